@@ -1,0 +1,165 @@
+//! The parts of profiles and sessions every device shares.
+
+use crate::{ConfigError, Key, Positive, Source};
+use serde::Deserialize;
+
+/// `[device]` of a profile: what the runtime itself needs to know of a robot.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeviceSection {
+    /// Which crate under `devices/` models this robot (for example `elbow-trainer`).
+    pub kind: String,
+    /// One line for people.
+    pub description: String,
+    /// Rate of the driver's clock and the controller's loop.
+    pub rate_hz: Positive,
+    /// Rate at which the behaviour is stepped; divides `rate_hz`.
+    pub behaviour_rate_hz: Positive,
+    /// No fresh command for this long: the driver turns the output off.
+    pub command_timeout_s: Positive,
+    /// A behaviour reference older than this: the controller falls back to the safe behaviour.
+    pub reference_timeout_s: Positive,
+}
+
+impl DeviceSection {
+    /// The loop period in ns.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.rate_hz.get()).round() as u64
+    }
+
+    /// The loop period in s.
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz.get()
+    }
+
+    /// How many loop cycles make one behaviour step.
+    pub fn behaviour_decimation(&self) -> u64 {
+        (self.rate_hz.get() / self.behaviour_rate_hz.get()).round() as u64
+    }
+
+    /// The reference timeout in loop cycles (at least one behaviour step and one cycle).
+    pub fn reference_timeout_cycles(&self) -> u64 {
+        ((self.reference_timeout_s.get() * self.rate_hz.get()).round() as u64).max(1)
+    }
+
+    /// The command timeout in loop cycles (at least one).
+    pub fn command_timeout_cycles(&self) -> u64 {
+        ((self.command_timeout_s.get() * self.rate_hz.get()).round() as u64).max(1)
+    }
+
+    /// Checks the relations between the fields; `at` is where `[device]` sits.
+    pub fn check(&self, src: &Source) -> Result<(), ConfigError> {
+        let key = |k: &str| [Key::from("device"), Key::from(k)];
+        let rate = self.rate_hz.get();
+        let behaviour = self.behaviour_rate_hz.get();
+        if rate > 20_000.0 {
+            return Err(src.error_at(
+                &key("rate_hz"),
+                format!("{rate} Hz is above the 20 kHz a process loop can hold; use 1000"),
+            ));
+        }
+        if behaviour > rate {
+            return Err(src.error_at(
+                &key("behaviour_rate_hz"),
+                format!("must not exceed rate_hz ({rate} Hz); got {behaviour} Hz"),
+            ));
+        }
+        let ratio = rate / behaviour;
+        if (ratio - ratio.round()).abs() > 1e-9 {
+            return Err(src.error_at(
+                &key("behaviour_rate_hz"),
+                format!(
+                    "rate_hz / behaviour_rate_hz must be a whole number (got {ratio:.3}); \
+                     for example {} Hz",
+                    rate / ratio.round().max(1.0)
+                ),
+            ));
+        }
+        let period = 1.0 / rate;
+        if self.command_timeout_s.get() < period {
+            return Err(src.error_at(
+                &key("command_timeout_s"),
+                format!(
+                    "must be at least one period ({period} s); got {}",
+                    self.command_timeout_s
+                ),
+            ));
+        }
+        if self.reference_timeout_s.get() < 1.0 / behaviour {
+            return Err(src.error_at(
+                &key("reference_timeout_s"),
+                format!(
+                    "must be at least one behaviour period ({} s); got {}",
+                    1.0 / behaviour,
+                    self.reference_timeout_s
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The common part of a profile: `[device]`; the rest belongs to the device crate.
+#[derive(Debug, Clone, Deserialize)]
+pub struct ProfileHeader {
+    /// `[device]`.
+    pub device: DeviceSection,
+}
+
+/// How time advances in a session.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    /// The driver ticks on a periodic timer.
+    #[default]
+    Realtime,
+    /// The simulated driver steps when the command for the current step has arrived.
+    Lockstep,
+}
+
+/// `[session]` of a session file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionSection {
+    /// A name for people and logs.
+    pub name: String,
+    /// `realtime` (default) or `lockstep`.
+    #[serde(default)]
+    pub clock: Clock,
+    /// How long to run; default: as long as the operators' movements last.
+    pub duration_s: Option<Positive>,
+    /// Cross-fade window of a behaviour swap.
+    #[serde(default = "default_crossfade_ms")]
+    pub crossfade_ms: Positive,
+    /// Reload a behaviour when its plugin file is rebuilt.
+    #[serde(default)]
+    pub reload_plugins: bool,
+}
+
+fn default_crossfade_ms() -> Positive {
+    Positive::new(50.0).unwrap_or_else(|_| unreachable!("50 is positive"))
+}
+
+/// One `[[trainer]]` of a session.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainerEntry {
+    /// Unique on the host: lowercase letters, digits and '-'.
+    pub id: String,
+    /// Path of the robot's profile, relative to the session file.
+    pub profile: String,
+    /// `[trainer.behaviour]`: `name` and the behaviour's parameters.
+    pub behaviour: toml::Table,
+    /// `[trainer.operator]`: the simulated person; its schema belongs to the device.
+    pub operator: Option<toml::Table>,
+}
+
+/// A whole session file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionFile {
+    /// `[session]`.
+    pub session: SessionSection,
+    /// `[[trainer]]`, at least one.
+    pub trainer: Vec<TrainerEntry>,
+}

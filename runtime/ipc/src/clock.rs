@@ -1,0 +1,91 @@
+//! CLOCK_MONOTONIC time and an absolute periodic sleep.
+//!
+//! iceoryx2's WaitSet interval rounds 1 ms up and ticks about 900 times a
+//! second; an absolute `clock_nanosleep` holds the period without drift.
+//!
+//! ```
+//! use tonus_ipc::clock::{monotonic_ns, Periodic};
+//! let mut tick = Periodic::start(1_000_000); // 1 kHz
+//! let before = monotonic_ns();
+//! let late_ns = tick.wait_next();
+//! assert!(monotonic_ns() >= before);
+//! assert!(late_ns < 1_000_000_000);
+//! ```
+
+/// CLOCK_MONOTONIC in nanoseconds.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (returns at once if it has passed).
+pub fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: `ts` is a valid timespec; a null remainder is allowed with TIMER_ABSTIME.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                core::ptr::null_mut(),
+            )
+        };
+        // EINTR: a signal arrived; an absolute deadline makes the retry exact.
+        if rc != libc::EINTR {
+            return;
+        }
+        if crate::signals::stop_requested() {
+            return;
+        }
+    }
+}
+
+/// A periodic tick on absolute deadlines.
+pub struct Periodic {
+    period_ns: u64,
+    next_ns: u64,
+}
+
+impl Periodic {
+    /// Starts a tick of `period_ns`; the first deadline is one period from now.
+    pub fn start(period_ns: u64) -> Self {
+        Self {
+            period_ns,
+            next_ns: monotonic_ns() + period_ns,
+        }
+    }
+
+    /// The deadline of the next tick.
+    pub fn next_deadline_ns(&self) -> u64 {
+        self.next_ns
+    }
+
+    /// The period.
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// Sleeps until the next deadline and advances it by one period.
+    /// Returns how late the wake-up was, in ns. When a whole period or more
+    /// was lost, the schedule skips ahead rather than bursting to catch up.
+    pub fn wait_next(&mut self) -> u64 {
+        sleep_until(self.next_ns);
+        let now = monotonic_ns();
+        let late = now.saturating_sub(self.next_ns);
+        self.next_ns += self.period_ns;
+        if now >= self.next_ns {
+            let behind = (now - self.next_ns) / self.period_ns + 1;
+            self.next_ns += behind * self.period_ns;
+        }
+        late
+    }
+}

@@ -1,0 +1,392 @@
+//! A trainer's namespace on iceoryx2.
+//!
+//! ```no_run
+//! use tonus_ipc::{Namespace, topics};
+//! use tonus_messages::DeviceState;
+//!
+//! # fn main() -> Result<(), tonus_ipc::Error> {
+//! let ns = Namespace::trainer("tonus_", "elbow-1")?;
+//! let node = ns.node("driver")?;
+//! let state = ns.publisher::<DeviceState>(&node, topics::STATE)?;
+//! let wake = ns.notifier(&node, topics::WAKE_CONTROLLER)?;
+//! state.publish(&DeviceState::default())?;
+//! wake.notify()?;
+//! # Ok(())
+//! # }
+//! ```
+
+pub mod clock;
+pub mod signals;
+
+use core::fmt;
+use core::marker::PhantomData;
+use core::time::Duration;
+use iceoryx2::config::Config;
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher as IoxPublisher;
+use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
+use iceoryx2::prelude::*;
+
+/// The iceoryx2 service type every tonus process uses.
+pub type Service = ipc::Service;
+/// A node of a tonus process.
+pub type Node = iceoryx2::node::Node<Service>;
+
+/// Names of a trainer's services (each lives under the trainer's prefix).
+pub mod topics {
+    /// `DeviceState`, driver → controller, behaviour host.
+    pub const STATE: &str = "tonus/state";
+    /// `BehaviourRef`, behaviour host → controller.
+    pub const REFERENCE: &str = "tonus/reference";
+    /// `MotorCommand`, controller → driver.
+    pub const COMMAND: &str = "tonus/command";
+    /// `Heartbeat` of the driver.
+    pub const HEARTBEAT_DRIVER: &str = "tonus/heartbeat/driver";
+    /// `Heartbeat` of the controller.
+    pub const HEARTBEAT_CONTROLLER: &str = "tonus/heartbeat/controller";
+    /// `Heartbeat` of the behaviour host.
+    pub const HEARTBEAT_BEHAVIOUR_HOST: &str = "tonus/heartbeat/behaviour-host";
+    /// Event: a new state or reference for the controller.
+    pub const WAKE_CONTROLLER: &str = "tonus/wake/controller";
+    /// Event: a new state (or a request) for the behaviour host.
+    pub const WAKE_BEHAVIOUR_HOST: &str = "tonus/wake/behaviour-host";
+    /// Event: a new command for the driver.
+    pub const WAKE_DRIVER: &str = "tonus/wake/driver";
+}
+
+/// What went wrong in the IPC layer, with the service it concerns.
+#[derive(Debug)]
+pub struct Error(String);
+
+impl Error {
+    fn new(what: impl fmt::Display, detail: impl fmt::Debug) -> Self {
+        Self(format!("{what}: {detail:?}"))
+    }
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Error {}
+
+/// How many subscribers a topic admits (roles, recorder, external readers).
+const MAX_SUBSCRIBERS: usize = 16;
+/// How many publishers a topic admits (a restarted role may overlap its predecessor).
+const MAX_PUBLISHERS: usize = 4;
+/// How many nodes may open one service.
+const MAX_NODES: usize = 24;
+
+/// A trainer's (or the host's) iceoryx2 namespace: a config prefix under which
+/// every shared-memory file of its services is created.
+#[derive(Clone)]
+pub struct Namespace {
+    prefix: String,
+    config: Config,
+}
+
+impl fmt::Debug for Namespace {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Namespace").field("prefix", &self.prefix).finish()
+    }
+}
+
+impl Namespace {
+    /// The namespace of trainer `id` under the host prefix `base` (for example `tonus_`).
+    pub fn trainer(base: &str, id: &str) -> Result<Self, Error> {
+        Self::with_prefix(&format!("{base}{id}_"))
+    }
+
+    /// The host-wide namespace (control requests, discovery).
+    pub fn host(base: &str) -> Result<Self, Error> {
+        Self::with_prefix(&format!("{base}host_"))
+    }
+
+    /// A namespace with an explicit prefix.
+    pub fn with_prefix(prefix: &str) -> Result<Self, Error> {
+        if prefix.is_empty()
+            || !prefix
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.')
+        {
+            return Err(Error(format!(
+                "namespace prefix {prefix:?} may hold only letters, digits, '_', '-' and '.'"
+            )));
+        }
+        let mut config = Config::default();
+        config.global.prefix = prefix
+            .try_into()
+            .map_err(|e| Error::new(format!("namespace prefix {prefix:?}"), e))?;
+        Ok(Self {
+            prefix: prefix.to_string(),
+            config,
+        })
+    }
+
+    /// The config prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// The iceoryx2 config of this namespace.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Creates a node in this namespace; tonus handles signals itself, so the
+    /// node never installs handlers.
+    pub fn node(&self, name: &str) -> Result<Node, Error> {
+        let node_name: NodeName = name
+            .try_into()
+            .map_err(|e| Error::new(format!("node name {name:?}"), e))?;
+        NodeBuilder::new()
+            .name(&node_name)
+            .config(&self.config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Service>()
+            .map_err(|e| Error::new(format!("node {name} in {}", self.prefix), e))
+    }
+
+    fn service_name(name: &str) -> Result<ServiceName, Error> {
+        name.try_into()
+            .map_err(|e| Error::new(format!("service name {name:?}"), e))
+    }
+
+    fn pubsub<T: ZeroCopySend + fmt::Debug + Copy + 'static>(
+        &self,
+        node: &Node,
+        name: &str,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>, Error>
+    {
+        node.service_builder(&Self::service_name(name)?)
+            .publish_subscribe::<T>()
+            .history_size(1)
+            .subscriber_max_buffer_size(1)
+            .subscriber_max_borrowed_samples(1)
+            .enable_safe_overflow(true)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| Error::new(format!("topic {name} in {}", self.prefix), e))
+    }
+
+    /// A latest-value publisher on topic `name`.
+    pub fn publisher<T: ZeroCopySend + fmt::Debug + Copy + 'static>(
+        &self,
+        node: &Node,
+        name: &str,
+    ) -> Result<Publisher<T>, Error> {
+        let port = self
+            .pubsub::<T>(node, name)?
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| Error::new(format!("publisher on {name}"), e))?;
+        Ok(Publisher {
+            port,
+            name: name.to_string(),
+        })
+    }
+
+    /// A latest-value subscriber on topic `name`.
+    pub fn subscriber<T: ZeroCopySend + fmt::Debug + Copy + 'static>(
+        &self,
+        node: &Node,
+        name: &str,
+    ) -> Result<Subscriber<T>, Error> {
+        let port = self
+            .pubsub::<T>(node, name)?
+            .subscriber_builder()
+            .buffer_size(1)
+            .create()
+            .map_err(|e| Error::new(format!("subscriber on {name}"), e))?;
+        Ok(Subscriber {
+            port,
+            name: name.to_string(),
+            _t: PhantomData,
+        })
+    }
+
+    fn event(
+        &self,
+        node: &Node,
+        name: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Service>, Error> {
+        node.service_builder(&Self::service_name(name)?)
+            .event()
+            .max_notifiers(MAX_SUBSCRIBERS)
+            .max_listeners(MAX_PUBLISHERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| Error::new(format!("event {name} in {}", self.prefix), e))
+    }
+
+    /// A notifier for the wake-up event `name`.
+    pub fn notifier(&self, node: &Node, name: &str) -> Result<Wake, Error> {
+        let port = self
+            .event(node, name)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| Error::new(format!("notifier on {name}"), e))?;
+        Ok(Wake { port })
+    }
+
+    /// A listener for the wake-up event `name`.
+    pub fn listener(&self, node: &Node, name: &str) -> Result<WakeListener, Error> {
+        let port = self
+            .event(node, name)?
+            .listener_builder()
+            .create()
+            .map_err(|e| Error::new(format!("listener on {name}"), e))?;
+        Ok(WakeListener { port })
+    }
+
+    /// Removes the resources of dead nodes in this namespace (a crashed earlier run).
+    /// Returns how many were cleaned up.
+    pub fn remove_dead_nodes(&self) -> usize {
+        let mut cleaned = 0;
+        let _ = iceoryx2::node::Node::<Service>::list(&self.config, |state| {
+            if let NodeState::Dead(view) = state
+                && view.try_remove_stale_resources().is_ok()
+            {
+                cleaned += 1;
+            }
+            CallbackProgression::Continue
+        });
+        cleaned
+    }
+
+    /// Process ids of the live nodes in this namespace.
+    pub fn live_node_pids(&self) -> Vec<(String, u32)> {
+        let mut pids = Vec::new();
+        let _ = iceoryx2::node::Node::<Service>::list(&self.config, |state| {
+            if let NodeState::Alive(view) = state
+                && let Some(details) = view.details()
+            {
+                pids.push((
+                    details.name().to_string(),
+                    details.process_id().value() as u32,
+                ));
+            }
+            CallbackProgression::Continue
+        });
+        pids
+    }
+
+    /// Deletes the files this namespace left in `/dev/shm` once no node of it
+    /// is alive; iceoryx2 keeps one management segment per prefix otherwise.
+    /// Returns the number of files removed.
+    pub fn remove_leftovers(&self) -> usize {
+        self.remove_dead_nodes();
+        if !self.live_node_pids().is_empty() {
+            return 0;
+        }
+        remove_shm_files_with_prefix(&self.prefix)
+    }
+}
+
+/// Removes every file in `/dev/shm` whose name starts with `prefix`.
+pub fn remove_shm_files_with_prefix(prefix: &str) -> usize {
+    let Ok(dir) = std::fs::read_dir("/dev/shm") else {
+        return 0;
+    };
+    let mut removed = 0;
+    for entry in dir.flatten() {
+        if entry.file_name().to_string_lossy().starts_with(prefix)
+            && std::fs::remove_file(entry.path()).is_ok()
+        {
+            removed += 1;
+        }
+    }
+    removed
+}
+
+/// Publishes the latest value of a topic; never blocks.
+pub struct Publisher<T: ZeroCopySend + fmt::Debug + Copy + 'static> {
+    port: IoxPublisher<Service, T, ()>,
+    name: String,
+}
+
+impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Publisher<T> {
+    /// Publishes `value` (copied into shared memory; no allocation).
+    pub fn publish(&self, value: &T) -> Result<(), Error> {
+        let sample = self
+            .port
+            .loan_uninit()
+            .map_err(|e| Error::new(format!("loan on {}", self.name), e))?;
+        sample
+            .write_payload(*value)
+            .send()
+            .map_err(|e| Error::new(format!("send on {}", self.name), e))?;
+        Ok(())
+    }
+}
+
+/// Reads the latest value of a topic; a slow reader only ever misses old values.
+pub struct Subscriber<T: ZeroCopySend + fmt::Debug + Copy + 'static> {
+    port: IoxSubscriber<Service, T, ()>,
+    name: String,
+    _t: PhantomData<T>,
+}
+
+impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Subscriber<T> {
+    /// The newest value received since the last call, if any.
+    pub fn latest(&self) -> Result<Option<T>, Error> {
+        let mut newest = None;
+        loop {
+            match self.port.receive() {
+                Ok(Some(sample)) => newest = Some(*sample),
+                Ok(None) => return Ok(newest),
+                Err(e) => return Err(Error::new(format!("receive on {}", self.name), e)),
+            }
+        }
+    }
+}
+
+/// Wakes the processes listening on an event.
+pub struct Wake {
+    port: Notifier<Service>,
+}
+
+impl Wake {
+    /// Wakes every listener.
+    pub fn notify(&self) -> Result<(), Error> {
+        self.port
+            .notify()
+            .map(|_| ())
+            .map_err(|e| Error::new("notify", e))
+    }
+}
+
+/// Sleeps until an event arrives; no busy polling.
+pub struct WakeListener {
+    port: Listener<Service>,
+}
+
+impl WakeListener {
+    /// Waits up to `timeout` for a wake-up and consumes every pending one.
+    /// Returns `true` when woken, `false` on timeout or interruption.
+    pub fn wait(&self, timeout: Duration) -> bool {
+        let mut woken = false;
+        match self.port.timed_wait(|_| woken = true, timeout) {
+            Ok(_) => {
+                // Consume what else is pending, so the next wait blocks.
+                let _ = self.port.try_wait(|_| woken = true);
+                woken
+            }
+            Err(_) => false,
+        }
+    }
+
+    /// Consumes pending wake-ups without blocking; `true` if there were any.
+    pub fn drain(&self) -> bool {
+        let mut woken = false;
+        let _ = self.port.try_wait(|_| woken = true);
+        woken
+    }
+}

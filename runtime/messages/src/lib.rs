@@ -1,0 +1,267 @@
+//! Fixed-size payloads of a trainer's topics.
+//!
+//! Every message carries a sequence number and a timestamp; a reply names the
+//! sequence number of the [`DeviceState`] it was computed from, so latency and
+//! staleness can be measured anywhere. Units are SI: on a revolute joint the
+//! joint fields carry rad, rad/s, rad/s² and N·m; on a prismatic joint the same
+//! fields carry m, m/s, m/s² and N.
+//!
+//! ```
+//! use tonus_messages::{DeviceState, MAX_JOINTS};
+//! let mut state = DeviceState::default();
+//! state.seq = 7;
+//! state.joints = 1;
+//! state.position_rad[0] = 1.2;
+//! assert_eq!(state.position_rad.len(), MAX_JOINTS);
+//! ```
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// The most joints a trainer may have (the exoskeleton uses four).
+pub const MAX_JOINTS: usize = 8;
+
+/// Per-joint values, one slot per joint; unused slots stay zero.
+pub type Joints = [f64; MAX_JOINTS];
+
+/// Lifecycle of the driver, as published in [`DeviceState::driver_state`].
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DriverState {
+    /// Output off, waiting for the other roles.
+    Disabled = 0,
+    /// Output on, ramping the torque limit up.
+    Enabling = 1,
+    /// Output on, commands applied.
+    Active = 2,
+    /// Output off after a fault (watchdog, limit); latched until re-enabled.
+    FaultLatched = 3,
+    /// Output off, shutting down.
+    Stopping = 4,
+}
+
+impl DriverState {
+    /// Decodes the wire value; unknown values read as `FaultLatched`.
+    pub fn from_u32(value: u32) -> Self {
+        match value {
+            0 => Self::Disabled,
+            1 => Self::Enabling,
+            2 => Self::Active,
+            4 => Self::Stopping,
+            _ => Self::FaultLatched,
+        }
+    }
+}
+
+/// What the driver measured at one tick, published every period.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[type_name("tonus::DeviceState")]
+pub struct DeviceState {
+    /// Tick number, from 0 at the start of the session.
+    pub seq: u64,
+    /// Device time of the sample since the session started, ns.
+    pub time_ns: u64,
+    /// CLOCK_MONOTONIC when the sample was published, ns.
+    pub publish_mono_ns: u64,
+    /// Number of joints in use.
+    pub joints: u32,
+    /// [`DriverState`] as u32.
+    pub driver_state: u32,
+    /// Output (joint) position.
+    pub position_rad: Joints,
+    /// Output velocity, filtered derivative of the position.
+    pub velocity_rad_s: Joints,
+    /// Output acceleration, filtered second derivative of the position.
+    pub acceleration_rad_s2: Joints,
+    /// Motor position reflected to the joint side of the spring.
+    pub motor_position_rad: Joints,
+    /// Motor velocity reflected to the joint side.
+    pub motor_velocity_rad_s: Joints,
+    /// Torque in the series spring, sign as the device's paper defines it.
+    pub spring_torque_nm: Joints,
+    /// Estimated torque the person applies to the joint (eq. 17 on the task trainer).
+    pub interaction_torque_nm: Joints,
+    /// Actuator effort the driver applied during the last period, after its limits.
+    pub applied_effort: Joints,
+}
+
+/// What the active behaviour asks of each joint, computed from one [`DeviceState`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[type_name("tonus::BehaviourRef")]
+pub struct BehaviourRef {
+    /// Reference number, counting up from 0.
+    pub seq: u64,
+    /// `seq` of the state this reference was computed from.
+    pub state_seq: u64,
+    /// CLOCK_MONOTONIC when published, ns.
+    pub publish_mono_ns: u64,
+    /// Number of joints in use.
+    pub joints: u32,
+    /// Bit field of [`BehaviourRef::FLAG_SAFE`] and friends.
+    pub flags: u32,
+    /// Identifier of the behaviour instance that produced it (changes on swap).
+    pub behaviour_instance: u64,
+    /// Torque the behaviour renders on the person's limb at each joint
+    /// (a resisting tissue gives a torque against the motion).
+    pub torque_nm: Joints,
+    /// Optional impedance the controller may use: stiffness, per joint.
+    pub stiffness_nm_per_rad: Joints,
+    /// Optional impedance: damping, per joint.
+    pub damping_nms_per_rad: Joints,
+    /// Bit i set: joint i's impedance fields are valid.
+    pub impedance_mask: u32,
+    /// Padding to keep the layout free of implicit gaps.
+    pub reserved: u32,
+}
+
+impl BehaviourRef {
+    /// Produced by the built-in safe behaviour, not by a plugin.
+    pub const FLAG_SAFE: u32 = 1;
+    /// Produced during a cross-fade between two behaviours.
+    pub const FLAG_CROSSFADE: u32 = 2;
+}
+
+/// How the driver interprets a joint's command.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandMode {
+    /// No output: the actuator is off.
+    Off = 0,
+    /// `effort` is an actuator torque (N·m) or force (N) at the joint side of the gearing.
+    Effort = 1,
+    /// `velocity_rad_s` is an actuator velocity set point.
+    Velocity = 2,
+    /// `position_rad` is an actuator position set point.
+    Position = 3,
+}
+
+impl CommandMode {
+    /// Decodes the wire value; unknown values read as `Off`.
+    pub fn from_u32(value: u32) -> Self {
+        match value {
+            1 => Self::Effort,
+            2 => Self::Velocity,
+            3 => Self::Position,
+            _ => Self::Off,
+        }
+    }
+}
+
+/// What the controller asks of the actuators, computed from one [`DeviceState`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[type_name("tonus::MotorCommand")]
+pub struct MotorCommand {
+    /// Command number, counting up from 0.
+    pub seq: u64,
+    /// `seq` of the state this command was computed from.
+    pub state_seq: u64,
+    /// `seq` of the behaviour reference it used.
+    pub ref_seq: u64,
+    /// CLOCK_MONOTONIC when published, ns.
+    pub publish_mono_ns: u64,
+    /// Number of joints in use.
+    pub joints: u32,
+    /// Bit field of [`MotorCommand::FLAG_FALLBACK`].
+    pub flags: u32,
+    /// [`CommandMode`] per joint, as u32.
+    pub mode: [u32; MAX_JOINTS],
+    /// Actuator effort at the joint side (N·m, or N on a prismatic joint).
+    pub effort: Joints,
+    /// Actuator velocity set point (joint side).
+    pub velocity_rad_s: Joints,
+    /// Actuator position set point (joint side).
+    pub position_rad: Joints,
+    /// Diagnostics: the interaction torque the controller wants the person to feel.
+    pub desired_torque_nm: Joints,
+    /// Diagnostics: the interaction torque the controller estimates the person feels.
+    pub estimated_torque_nm: Joints,
+}
+
+impl MotorCommand {
+    /// The controller used its built-in safe behaviour: the reference was stale.
+    pub const FLAG_FALLBACK: u32 = 1;
+}
+
+/// Which process a [`Heartbeat`] comes from.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// Owns the device and the clock.
+    Driver = 1,
+    /// Low-level control loop.
+    Controller = 2,
+    /// Runs the behaviour plugins.
+    BehaviourHost = 3,
+    /// Spawns and watches the others.
+    Supervisor = 4,
+}
+
+/// Liveness and loop figures of one role, published a few times a second.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[type_name("tonus::Heartbeat")]
+pub struct Heartbeat {
+    /// Heartbeat number.
+    pub seq: u64,
+    /// CLOCK_MONOTONIC when published, ns.
+    pub publish_mono_ns: u64,
+    /// [`Role`] as u32.
+    pub role: u32,
+    /// Process id of the role.
+    pub pid: u32,
+    /// Role-specific state (the driver: [`DriverState`]).
+    pub state: u32,
+    /// Bit field of role-specific flags (the controller: in fallback).
+    pub flags: u32,
+    /// Loop cycles completed.
+    pub cycles: u64,
+    /// Cycles that missed their deadline.
+    pub missed_deadlines: u64,
+    /// Faults reported so far.
+    pub faults: u64,
+    /// Latest `DeviceState::seq` the role has seen.
+    pub last_state_seq: u64,
+}
+
+impl Heartbeat {
+    /// Controller flag: the built-in safe behaviour is in use.
+    pub const FLAG_FALLBACK: u32 = 1;
+    /// The role has set up its ports and waits for the clock.
+    pub const FLAG_READY: u32 = 2;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layouts_have_no_implicit_padding() {
+        // 8-byte aligned, sizes are the sum of their fields.
+        assert_eq!(core::mem::size_of::<DeviceState>(), 8 * 3 + 4 * 2 + 8 * 8 * MAX_JOINTS);
+        assert_eq!(
+            core::mem::size_of::<BehaviourRef>(),
+            8 * 3 + 4 * 2 + 8 + 8 * 3 * MAX_JOINTS + 4 * 2
+        );
+        assert_eq!(
+            core::mem::size_of::<MotorCommand>(),
+            8 * 4 + 4 * 2 + 4 * MAX_JOINTS + 8 * 5 * MAX_JOINTS
+        );
+        assert_eq!(core::mem::size_of::<Heartbeat>(), 8 * 2 + 4 * 4 + 8 * 4);
+    }
+
+    #[test]
+    fn enums_round_trip() {
+        for s in [
+            DriverState::Disabled,
+            DriverState::Enabling,
+            DriverState::Active,
+            DriverState::FaultLatched,
+            DriverState::Stopping,
+        ] {
+            assert_eq!(DriverState::from_u32(s as u32), s);
+        }
+        assert_eq!(CommandMode::from_u32(99), CommandMode::Off);
+    }
+}
