@@ -1,1 +1,164 @@
-//! x
+//! The elbow task trainer of the spasticity/rigidity paper (SPEC.md section 1).
+//!
+//! ```
+//! use std::path::Path;
+//! use tonus_config::Source;
+//! let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../profiles/elbow-trainer.toml");
+//! let profile = (tonus_elbow_trainer::KIND.load)(&Source::read(path).unwrap()).unwrap();
+//! assert_eq!(profile.device().rate_hz.get(), 1000.0);
+//! let limits = profile.limits();
+//! assert_eq!(limits[0].name, "elbow");
+//! assert!((limits[0].position_min.to_degrees() - 45.0).abs() < 1e-9);
+//! ```
+
+pub mod controller;
+pub mod examiner;
+pub mod plant;
+pub mod profile;
+
+use controller::{ElbowController, Settings};
+use examiner::Operator;
+use plant::{Plant, Sensors};
+use profile::ElbowProfile;
+use serde::Deserialize;
+use tonus_config::{ConfigError, DeviceSection, Key, Source};
+use tonus_device::{Controller, Device, DeviceKind, JointKind, JointLimits, Profile, Simulation};
+use tonus_messages::{CommandMode, DeviceState, MotorCommand};
+
+/// The entry the `tonus` binary lists.
+pub const KIND: DeviceKind = DeviceKind {
+    name: "elbow-trainer",
+    load: load_profile,
+};
+
+fn load_profile(src: &Source) -> Result<Box<dyn Profile>, ConfigError> {
+    Ok(Box::new(ElbowProfile::load(src)?))
+}
+
+/// `[trainer.controller]`: which parts of the controller a session turns on.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerOverrides {
+    /// C_FF on or off.
+    pub feedforward: Option<bool>,
+    /// C_DOB on or off.
+    pub disturbance_observer: Option<bool>,
+    /// High-gain torque loop on or off.
+    pub high_gain: Option<bool>,
+}
+
+impl ElbowProfile {
+    /// The hard limits of the elbow.
+    pub fn joint_limits(&self) -> JointLimits {
+        let p = self.plant_params();
+        JointLimits {
+            name: self.joint.name.clone(),
+            kind: JointKind::Revolute,
+            effort_max: p.effort_max,
+            velocity_max: self.joint.velocity_limit_deg_s.get().to_radians(),
+            position_min: p.rom_min,
+            position_max: p.rom_max,
+        }
+    }
+
+    /// The controller settings of the profile, with a session's overrides.
+    pub fn settings(&self, overrides: &ControllerOverrides) -> Settings {
+        Settings {
+            feedforward: overrides.feedforward.unwrap_or(self.controller.feedforward),
+            disturbance_observer: overrides
+                .disturbance_observer
+                .unwrap_or(self.controller.disturbance_observer),
+            high_gain: overrides.high_gain.unwrap_or(self.controller.high_gain),
+        }
+    }
+
+    /// The simulated trainer with `operator`.
+    pub fn device(&self, operator: Operator) -> ElbowDevice {
+        let params = self.plant_params();
+        let s = &self.sensors;
+        ElbowDevice {
+            plant: Plant::new(params, operator),
+            sensors: Sensors::new(
+                params,
+                s.joint_filter_hz.get(),
+                s.motor_filter_hz.get(),
+                s.filter_damping_ratio.get(),
+                self.device.period_s(),
+            ),
+            limits: vec![self.joint_limits()],
+            applied: 0.0,
+        }
+    }
+}
+
+impl Profile for ElbowProfile {
+    fn device(&self) -> &DeviceSection {
+        &self.device
+    }
+
+    fn limits(&self) -> Vec<JointLimits> {
+        vec![self.joint_limits()]
+    }
+
+    fn simulate(&self, session: &Source, at: &[Key]) -> Result<Simulation, ConfigError> {
+        let rom = (self.joint.rom_min_deg.get(), self.joint.rom_max_deg.get());
+        let operator = Operator::load(session, at, rom)?;
+        let natural_duration_s = operator.duration_s();
+        Ok(Simulation {
+            device: Box::new(self.device(operator)),
+            natural_duration_s,
+        })
+    }
+
+    fn controller(&self, session: &Source, at: &[Key]) -> Result<Box<dyn Controller>, ConfigError> {
+        let overrides: ControllerOverrides = session.deserialize_at(at)?.unwrap_or_default();
+        Ok(Box::new(ElbowController::new(
+            self,
+            self.settings(&overrides),
+            self.device.period_s(),
+        )))
+    }
+}
+
+/// The simulated trainer as the driver sees it.
+pub struct ElbowDevice {
+    plant: Plant,
+    sensors: Sensors,
+    limits: Vec<JointLimits>,
+    applied: f64,
+}
+
+impl ElbowDevice {
+    /// The simulated mechanics (for tests and benches).
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+}
+
+impl Device for ElbowDevice {
+    fn limits(&self) -> &[JointLimits] {
+        &self.limits
+    }
+
+    fn step(&mut self, command: &MotorCommand, dt_s: f64) {
+        self.applied = match CommandMode::from_u32(command.mode[0]) {
+            CommandMode::Effort => command.effort[0],
+            // The trainer's drive takes current (torque) commands only.
+            _ => 0.0,
+        };
+        self.plant.step(self.applied, dt_s);
+    }
+
+    fn read(&mut self, state: &mut DeviceState) {
+        let r = self.sensors.read(self.plant.mechanics());
+        state.joints = 1;
+        state.position_rad[0] = r.forearm_angle;
+        state.velocity_rad_s[0] = r.forearm_velocity;
+        state.acceleration_rad_s2[0] = r.forearm_acceleration;
+        state.motor_position_rad[0] = r.motor_angle;
+        state.motor_velocity_rad_s[0] = r.motor_velocity;
+        state.spring_torque_nm[0] = r.spring_torque;
+        state.interaction_torque_nm[0] = r.user_torque;
+        state.applied_effort[0] = self.applied;
+    }
+}

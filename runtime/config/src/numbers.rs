@@ -24,6 +24,14 @@ macro_rules! checked {
                 self.0
             }
 
+            /// A value written in code; panics if it is invalid (a programming error).
+            pub fn literal(value: f64) -> Self {
+                match Self::new(value) {
+                    Ok(v) => v,
+                    Err(e) => panic!("invalid literal {value}: {e}"),
+                }
+            }
+
             /// Checks `value` as when it is read from a file.
             pub fn new(value: f64) -> Result<Self, String> {
                 let check: fn(f64) -> Result<f64, String> = $check;

@@ -137,7 +137,7 @@ pub struct SessionSection {
 }
 
 fn default_crossfade_ms() -> Positive {
-    Positive::new(50.0).unwrap_or_else(|_| unreachable!("50 is positive"))
+    Positive::literal(50.0)
 }
 
 /// One `[[trainer]]` of a session.
@@ -152,6 +152,8 @@ pub struct TrainerEntry {
     pub behaviour: toml::Table,
     /// `[trainer.operator]`: the simulated person; its schema belongs to the device.
     pub operator: Option<toml::Table>,
+    /// `[trainer.controller]`: overrides of the profile's controller; schema of the device.
+    pub controller: Option<toml::Table>,
 }
 
 /// A whole session file.

@@ -1,1 +1,97 @@
-//! placeholder
+//! The contract between the runtime and a robot crate.
+//!
+//! A robot crate exports a [`DeviceKind`]; its `load` reads a profile into a
+//! [`Profile`], which builds the simulated [`Device`] (with its operator) and
+//! the [`Controller`] a session asks for. The driver and controller roles only
+//! see these traits, so a new robot needs no change to any role.
+
+mod session;
+
+pub use session::{
+    BehaviourSpec, FileKind, Session, Trainer, check_file, load_profile, load_session,
+};
+
+use tonus_config::{ConfigError, DeviceSection, Key, Source};
+use tonus_messages::{BehaviourRef, DeviceState, MotorCommand};
+
+/// Revolute (rad, N·m) or prismatic (m, N).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointKind {
+    /// Angles in rad, torques in N·m.
+    Revolute,
+    /// Positions in m, forces in N.
+    Prismatic,
+}
+
+/// Hard limits of one joint, SI, that no command may exceed.
+#[derive(Debug, Clone)]
+pub struct JointLimits {
+    /// Name, as in the profile.
+    pub name: String,
+    /// Revolute or prismatic.
+    pub kind: JointKind,
+    /// Largest actuator effort at the joint side (N·m or N).
+    pub effort_max: f64,
+    /// Largest joint speed before the driver faults (rad/s or m/s).
+    pub velocity_max: f64,
+    /// Lower end of the range of motion (rad or m).
+    pub position_min: f64,
+    /// Upper end of the range of motion (rad or m).
+    pub position_max: f64,
+}
+
+/// The plant the driver owns: a simulation (with its operator) or hardware.
+pub trait Device: Send {
+    /// The joints' hard limits, one per joint.
+    fn limits(&self) -> &[JointLimits];
+
+    /// Applies `command` (already limited by the driver) for one period of
+    /// `dt_s` and advances the device.
+    fn step(&mut self, command: &MotorCommand, dt_s: f64);
+
+    /// Reads the sensors: fills the joint fields of `state` (not the header).
+    fn read(&mut self, state: &mut DeviceState);
+}
+
+/// The device's low-level loop: from a state and a behaviour reference, a command.
+pub trait Controller: Send {
+    /// One step. `reference` is the behaviour's latest output (the safe one
+    /// when the controller has fallen back). Writes mode, set points and the
+    /// diagnostics fields of `command`; the role fills the header.
+    fn update(&mut self, state: &DeviceState, reference: &BehaviourRef, command: &mut MotorCommand);
+
+    /// Forgets internal state (integrators, filters), for a restart.
+    fn reset(&mut self);
+}
+
+/// A simulated device with its operator, built from a session.
+pub struct Simulation {
+    /// The plant and operator.
+    pub device: Box<dyn Device>,
+    /// How long the operator's movements last, s.
+    pub natural_duration_s: f64,
+}
+
+/// A validated profile of one robot.
+pub trait Profile: Send + Sync {
+    /// `[device]` of the profile.
+    fn device(&self) -> &DeviceSection;
+
+    /// The joints' hard limits.
+    fn limits(&self) -> Vec<JointLimits>;
+
+    /// Builds the simulated device with the operator described at `at` in
+    /// `session` (absent: the device's default operator).
+    fn simulate(&self, session: &Source, at: &[Key]) -> Result<Simulation, ConfigError>;
+
+    /// Builds the controller, with the overrides at `at` in `session` if present.
+    fn controller(&self, session: &Source, at: &[Key]) -> Result<Box<dyn Controller>, ConfigError>;
+}
+
+/// One robot crate, as the `tonus` binary lists it.
+pub struct DeviceKind {
+    /// The value of `device.kind` in its profiles.
+    pub name: &'static str,
+    /// Reads and validates a profile of this kind.
+    pub load: fn(&Source) -> Result<Box<dyn Profile>, ConfigError>,
+}

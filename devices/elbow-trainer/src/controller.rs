@@ -1,0 +1,168 @@
+//! The trainer's low-level loop (Sec. II-C of the task-trainer paper).
+//!
+//! Desired user torque, eq. (7): τ_user_d = τ_muscle + τ_dyn, with the virtual
+//! human forearm τ_dyn = I_H θ_F'' + m_H g l cos θ_F (eq. 11). Behaviours
+//! report the torque they render *on the person* (a resisting tissue pushes
+//! against the motion), which is the opposite of the paper's felt τ_muscle:
+//! τ_muscle = −τ_behaviour.
+//!
+//! Feedback C_FB: a torque loop on e = τ_user_d − τ̂_user (eq. 17) whose output is
+//! a change of motor velocity added to the motor velocity measured at the
+//! previous step, θ_m'_d = θ_m'_prev + Δθ_m'_d, inside a PI velocity loop that
+//! outputs the geared motor torque the drive applies through its current loop.
+
+use crate::profile::{ControllerSection, ElbowProfile, G};
+use tonus_control::Pi;
+use tonus_messages::{BehaviourRef, CommandMode, DeviceState, MotorCommand};
+
+/// Which parts of the controller are on (the ablation of Table VI).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Settings {
+    /// C_FF, eq. (12).
+    pub feedforward: bool,
+    /// C_DOB, eqs. (14)-(15).
+    pub disturbance_observer: bool,
+    /// The high-gain torque loop.
+    pub high_gain: bool,
+}
+
+/// Nominal model the controller uses, SI, joint side.
+#[derive(Debug, Clone, Copy)]
+pub struct Model {
+    /// I_m.
+    pub motor_inertia: f64,
+    /// k_s.
+    pub spring_stiffness: f64,
+    /// I_T.
+    pub trainer_inertia: f64,
+    /// m_T.
+    pub trainer_mass: f64,
+    /// l.
+    pub com_distance: f64,
+    /// I_H.
+    pub human_inertia: f64,
+    /// m_H.
+    pub human_mass: f64,
+    /// Largest geared motor torque.
+    pub effort_max: f64,
+}
+
+impl Model {
+    /// From a profile.
+    pub fn from_profile(p: &ElbowProfile) -> Self {
+        let plant = p.plant_params();
+        Self {
+            motor_inertia: plant.motor_inertia,
+            spring_stiffness: plant.spring_stiffness,
+            trainer_inertia: plant.forearm_inertia,
+            trainer_mass: plant.forearm_mass,
+            com_distance: plant.com_distance,
+            human_inertia: p.virtual_forearm.inertia_kgm2.get(),
+            human_mass: p.virtual_forearm.mass_kg.get(),
+            effort_max: plant.effort_max,
+        }
+    }
+
+    /// τ_dyn of eq. (11): the virtual human forearm.
+    pub fn virtual_forearm(&self, angle: f64, acceleration: f64) -> f64 {
+        self.human_inertia * acceleration + self.human_mass * G * self.com_distance * angle.cos()
+    }
+}
+
+/// The elbow trainer's controller.
+#[derive(Debug, Clone)]
+pub struct ElbowController {
+    model: Model,
+    settings: Settings,
+    gains: ControllerSection,
+    dt: f64,
+    velocity: Pi,
+    torque_kp: f64,
+    torque_ki: f64,
+    prev_error: Option<f64>,
+    prev_motor_velocity: Option<f64>,
+}
+
+impl ElbowController {
+    /// A controller for `profile` with the given settings, at period `dt_s`.
+    pub fn new(profile: &ElbowProfile, settings: Settings, dt_s: f64) -> Self {
+        let model = Model::from_profile(profile);
+        let gains = profile.controller.clone();
+        let (kp, ki) = if settings.high_gain {
+            (
+                gains.torque_kp_high_gain_rad_per_nms.get(),
+                gains.torque_ki_high_gain_rad_per_nms2.get(),
+            )
+        } else {
+            (gains.torque_kp_rad_per_nms.get(), gains.torque_ki_rad_per_nms2.get())
+        };
+        Self {
+            velocity: Pi::new(
+                gains.velocity_kp_nms_per_rad.get(),
+                gains.velocity_ki_nm_per_rad.get(),
+                dt_s,
+                model.effort_max,
+            ),
+            torque_kp: kp,
+            torque_ki: ki,
+            prev_error: None,
+            model,
+            settings,
+            gains,
+            dt: dt_s,
+            prev_motor_velocity: None,
+        }
+    }
+
+    /// The settings in use.
+    pub fn settings(&self) -> Settings {
+        self.settings
+    }
+
+    /// One step on raw numbers: returns (geared motor torque command, τ_user_d, τ̂_user).
+    pub fn step(
+        &mut self,
+        angle: f64,
+        acceleration: f64,
+        motor_velocity: f64,
+        user_torque: f64,
+        behaviour_torque: f64,
+    ) -> (f64, f64, f64) {
+        let muscle = -behaviour_torque;
+        let desired = muscle + self.model.virtual_forearm(angle, acceleration);
+        let error = desired - user_torque;
+        // τ_s = k_s (θ_F − θ_m): turning the motor forward lowers the user torque.
+        let prev_error = self.prev_error.unwrap_or(error);
+        self.prev_error = Some(error);
+        let delta = -(self.torque_kp * (error - prev_error) + self.torque_ki * error * self.dt);
+        let prev = self.prev_motor_velocity.unwrap_or(motor_velocity);
+        let limit = self.gains.velocity_limit_rad_s.get();
+        let velocity_ref = (prev + delta).clamp(-limit, limit);
+        self.prev_motor_velocity = Some(motor_velocity);
+        let command = self.velocity.step(velocity_ref - motor_velocity);
+        (command, desired, user_torque)
+    }
+}
+
+impl tonus_device::Controller for ElbowController {
+    fn update(&mut self, state: &DeviceState, reference: &BehaviourRef, command: &mut MotorCommand) {
+        let (effort, desired, estimated) = self.step(
+            state.position_rad[0],
+            state.acceleration_rad_s2[0],
+            state.motor_velocity_rad_s[0],
+            state.interaction_torque_nm[0],
+            reference.torque_nm[0],
+        );
+        command.joints = 1;
+        command.mode[0] = CommandMode::Effort as u32;
+        command.effort[0] = effort;
+        command.desired_torque_nm[0] = desired;
+        command.estimated_torque_nm[0] = estimated;
+    }
+
+    fn reset(&mut self) {
+        self.velocity.reset();
+        self.prev_error = None;
+        self.prev_motor_velocity = None;
+    }
+}

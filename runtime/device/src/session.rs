@@ -1,0 +1,223 @@
+//! Loading profiles and sessions through the devices that own their sections.
+
+use crate::{DeviceKind, Profile};
+use std::collections::BTreeSet;
+use std::path::Path;
+use tonus_config::{ConfigError, ConfigErrors, Key, ProfileHeader, SessionFile, Source};
+
+/// The behaviour a trainer starts with: a name and its parameters.
+#[derive(Debug, Clone)]
+pub struct BehaviourSpec {
+    /// Plugin (or built-in) name.
+    pub name: String,
+    /// Every other key of `[trainer.behaviour]`.
+    pub params: toml::Table,
+}
+
+/// One trainer of a loaded session.
+pub struct Trainer {
+    /// Position in the session's `[[trainer]]` list.
+    pub index: usize,
+    /// Unique id on the host.
+    pub id: String,
+    /// The profile's file.
+    pub profile_source: Source,
+    /// The validated profile.
+    pub profile: Box<dyn Profile>,
+    /// The starting behaviour.
+    pub behaviour: BehaviourSpec,
+    /// How long the operator's movements last.
+    pub natural_duration_s: f64,
+}
+
+impl Trainer {
+    /// Where `[trainer.operator]` of this trainer sits in the session file.
+    pub fn operator_path(&self) -> Vec<Key> {
+        vec!["trainer".into(), self.index.into(), "operator".into()]
+    }
+
+    /// Where `[trainer.controller]` of this trainer sits in the session file.
+    pub fn controller_path(&self) -> Vec<Key> {
+        vec!["trainer".into(), self.index.into(), "controller".into()]
+    }
+}
+
+/// A validated session.
+pub struct Session {
+    /// The session file.
+    pub source: Source,
+    /// Its common sections.
+    pub file: SessionFile,
+    /// Its trainers, in order.
+    pub trainers: Vec<Trainer>,
+}
+
+impl Session {
+    /// How long the session runs: `session.duration_s`, else the longest operator.
+    pub fn duration_s(&self) -> f64 {
+        match self.file.session.duration_s {
+            Some(d) => d.get(),
+            None => self
+                .trainers
+                .iter()
+                .map(|t| t.natural_duration_s)
+                .fold(0.0, f64::max),
+        }
+    }
+
+    /// The trainer with `id`.
+    pub fn trainer(&self, id: &str) -> Option<&Trainer> {
+        self.trainers.iter().find(|t| t.id == id)
+    }
+}
+
+/// What a checked file turned out to be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FileKind {
+    /// A robot profile (`[device]`).
+    Profile,
+    /// A session (`[session]`, `[[trainer]]`).
+    Session,
+}
+
+/// Reads and validates a profile.
+pub fn load_profile(source: &Source, kinds: &[DeviceKind]) -> Result<Box<dyn Profile>, ConfigError> {
+    let header: ProfileHeader = source.deserialize()?;
+    let kind_name = header.device.kind.as_str();
+    let Some(kind) = kinds.iter().find(|k| k.name == kind_name) else {
+        let known: Vec<&str> = kinds.iter().map(|k| k.name).collect();
+        return Err(source.error_at(
+            &["device".into(), "kind".into()],
+            format!(
+                "no device crate named {kind_name:?}; known: {}",
+                known.join(", ")
+            ),
+        ));
+    };
+    header.device.check(source)?;
+    (kind.load)(source)
+}
+
+fn valid_id(id: &str) -> bool {
+    !id.is_empty()
+        && id.len() <= 32
+        && id
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
+        && !id.starts_with('-')
+}
+
+/// Reads and validates a session and every profile it names.
+pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, ConfigErrors> {
+    let source = Source::read(path)?;
+    let file: SessionFile = source.deserialize()?;
+    let mut errors = Vec::new();
+    if file.trainer.is_empty() {
+        errors.push(source.error_at(
+            &["session".into()],
+            "a session needs at least one [[trainer]]",
+        ));
+    }
+    let mut seen = BTreeSet::new();
+    let mut trainers = Vec::new();
+    for (index, entry) in file.trainer.iter().enumerate() {
+        let at = |k: &str| -> Vec<Key> { vec!["trainer".into(), index.into(), k.into()] };
+        if !valid_id(&entry.id) {
+            errors.push(source.error_at(
+                &at("id"),
+                format!(
+                    "trainer id {:?} must be 1-32 lowercase letters, digits or '-' (for example \"elbow-1\")",
+                    entry.id
+                ),
+            ));
+            continue;
+        }
+        if !seen.insert(entry.id.clone()) {
+            errors.push(source.error_at(
+                &at("id"),
+                format!("trainer id {:?} is used twice; ids must be unique", entry.id),
+            ));
+            continue;
+        }
+        let behaviour = match entry.behaviour.get("name") {
+            Some(toml::Value::String(name)) => {
+                let mut params = entry.behaviour.clone();
+                params.remove("name");
+                BehaviourSpec {
+                    name: name.clone(),
+                    params,
+                }
+            }
+            _ => {
+                errors.push(source.error_at(
+                    &at("behaviour"),
+                    "[trainer.behaviour] needs `name = \"...\"` (a plugin, or \"safe\")",
+                ));
+                continue;
+            }
+        };
+        let profile_path = source.resolve(&entry.profile);
+        let profile_source = match Source::read(&profile_path) {
+            Ok(s) => s,
+            Err(e) => {
+                errors.push(source.error_at(
+                    &at("profile"),
+                    format!("profile {}: {}", profile_path.display(), e.message),
+                ));
+                continue;
+            }
+        };
+        let profile = match load_profile(&profile_source, kinds) {
+            Ok(p) => p,
+            Err(e) => {
+                errors.push(e);
+                continue;
+            }
+        };
+        let natural_duration_s = match profile.simulate(&source, &at("operator")) {
+            Ok(sim) => sim.natural_duration_s,
+            Err(e) => {
+                errors.push(e);
+                continue;
+            }
+        };
+        if let Err(e) = profile.controller(&source, &at("controller")) {
+            errors.push(e);
+            continue;
+        }
+        trainers.push(Trainer {
+            index,
+            id: entry.id.clone(),
+            profile_source,
+            profile,
+            behaviour,
+            natural_duration_s,
+        });
+    }
+    if !errors.is_empty() {
+        return Err(ConfigErrors(errors));
+    }
+    Ok(Session {
+        source,
+        file,
+        trainers,
+    })
+}
+
+/// Validates a profile or a session, whichever `path` holds.
+pub fn check_file(path: &Path, kinds: &[DeviceKind]) -> Result<FileKind, ConfigErrors> {
+    let source = Source::read(path)?;
+    let table: toml::Table = source.deserialize()?;
+    if table.contains_key("session") || table.contains_key("trainer") {
+        load_session(path, kinds).map(|_| FileKind::Session)
+    } else if table.contains_key("device") {
+        load_profile(&source, kinds)
+            .map(|_| FileKind::Profile)
+            .map_err(ConfigErrors::from)
+    } else {
+        Err(ConfigErrors::from(source.error_at(
+            &[],
+            "neither a profile (no [device] table) nor a session (no [session] table)",
+        )))
+    }
+}
