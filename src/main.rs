@@ -1,1 +1,349 @@
-fn main() {}
+//! `tonus`: a runtime for series-elastic haptic devices.
+//!
+//! One binary plays every role: the commands people type (`run`, `check`,
+//! `bench`) and the hidden `__role` the supervisor spawns per trainer.
+
+mod devices;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+use tonus_config::Clock;
+use tonus_device::{FileKind, Session, load_session};
+use tonus_ipc::{Namespace, signals};
+use tonus_supervisor::{RunOptions, Summary};
+
+#[derive(Parser)]
+#[command(
+    name = "tonus",
+    version,
+    about = "A runtime for series-elastic haptic devices"
+)]
+struct Cli {
+    /// Prefix of every iceoryx2 namespace this invocation uses.
+    #[arg(long, global = true, env = "TONUS_NAMESPACE", default_value = "tonus_")]
+    namespace: String,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a session (default: profiles/sessions/demo.toml) and print a summary.
+    Run(RunArgs),
+    /// Validate profiles and sessions without starting anything.
+    Check {
+        /// Profile or session files.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+    /// Benchmarks that print their numbers.
+    Bench {
+        #[command(subcommand)]
+        bench: Bench,
+    },
+    /// Internal: play one role of a trainer (spawned by the supervisor).
+    #[command(name = "__role", hide = true)]
+    Role(RoleArgs),
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// The session file.
+    session: Option<PathBuf>,
+    /// Run for this many seconds instead of the session's duration.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Step in lockstep (deterministic, faster than real time).
+    #[arg(long)]
+    lockstep: bool,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Subcommand)]
+enum Bench {
+    /// One trainer in real time: cycles, missed deadlines, state-to-command latency.
+    Loop {
+        /// Seconds to run.
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        /// The session to run (default: the demo).
+        #[arg(long)]
+        session: Option<PathBuf>,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum RoleName {
+    Driver,
+    Controller,
+    BehaviourHost,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ClockArg {
+    Realtime,
+    Lockstep,
+}
+
+#[derive(Args)]
+struct RoleArgs {
+    role: RoleName,
+    #[arg(long)]
+    session: PathBuf,
+    #[arg(long)]
+    trainer: String,
+    #[arg(long, value_enum)]
+    clock: ClockArg,
+    #[arg(long)]
+    duration: f64,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("TONUS_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .init();
+    match dispatch(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("tonus: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Run(args) => run(&cli.namespace, args),
+        Command::Check { files } => Ok(check(&files)),
+        Command::Bench { bench } => match bench {
+            Bench::Loop {
+                duration,
+                session,
+                json,
+            } => bench_loop(&cli.namespace, session, duration, json),
+        },
+        Command::Role(args) => role(&cli.namespace, args),
+    }
+}
+
+/// The demo session: relative to the working directory, else to the checkout.
+fn default_session() -> PathBuf {
+    let local = PathBuf::from("profiles/sessions/demo.toml");
+    if local.exists() {
+        return local;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/sessions/demo.toml")
+}
+
+fn load(path: &Path) -> anyhow::Result<Session> {
+    load_session(path, devices::DEVICES).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+fn supervise(
+    namespace: &str,
+    session_path: PathBuf,
+    clock: Option<Clock>,
+    duration: Option<f64>,
+) -> anyhow::Result<Summary> {
+    let session = load(&session_path)?;
+    signals::install();
+    let opts = RunOptions {
+        session_path,
+        namespace_base: namespace.to_string(),
+        clock,
+        duration_s: duration,
+        exe: std::env::current_exe().context("locating the tonus executable")?,
+    };
+    tonus_supervisor::run(&session, &opts)
+}
+
+fn run(namespace: &str, args: RunArgs) -> anyhow::Result<ExitCode> {
+    let path = args.session.unwrap_or_else(default_session);
+    let clock = args.lockstep.then_some(Clock::Lockstep);
+    let summary = supervise(namespace, path, clock, args.duration)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        print_summary(&summary);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_summary(s: &Summary) {
+    println!(
+        "session {} ({}, {:.1} s): {}",
+        s.session, s.clock, s.duration_s, s.ended
+    );
+    for t in &s.trainers {
+        println!("trainer {} (namespace {})", t.id, t.namespace);
+        if let Some(d) = &t.driver {
+            println!(
+                "  cycles {}  missed deadlines {}  late ticks {}  wall {:.2} s for {:.2} s of device time",
+                d.cycles, d.missed_deadlines, d.late_ticks, d.wall_s, d.device_s
+            );
+            println!(
+                "  state-to-command latency: p50 {:.0} us  p99 {:.0} us  p99.9 {:.0} us  max {:.0} us",
+                d.latency_us.p50, d.latency_us.p99, d.latency_us.p999, d.latency_us.max
+            );
+            for j in &d.joints {
+                println!(
+                    "  {}: {:.1} to {:.1} deg, peak effort {:.2} N·m",
+                    j.name,
+                    j.position_min_rad.to_degrees(),
+                    j.position_max_rad.to_degrees(),
+                    j.effort_peak
+                );
+            }
+        }
+        if let Some(c) = &t.controller {
+            println!(
+                "  torque tracking RMSE {:.3} N·m (peak desired {:.2} N·m), fallback cycles {}",
+                c.rmse_nm.first().copied().unwrap_or(0.0),
+                c.peak_desired_nm.first().copied().unwrap_or(0.0),
+                c.fallback_cycles
+            );
+        }
+    }
+    let pids: Vec<String> = s
+        .processes
+        .iter()
+        .map(|p| format!("{}/{} {}", p.trainer, p.role, p.pid))
+        .collect();
+    println!("processes: {}", pids.join(", "));
+}
+
+fn check(files: &[PathBuf]) -> ExitCode {
+    let mut ok = true;
+    for f in files {
+        match tonus_device::check_file(f, devices::DEVICES) {
+            Ok(kind) => println!(
+                "{}: valid {}",
+                f.display(),
+                match kind {
+                    FileKind::Profile => "profile",
+                    FileKind::Session => "session",
+                }
+            ),
+            Err(e) => {
+                eprintln!("{e}");
+                ok = false;
+            }
+        }
+    }
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+fn bench_loop(
+    namespace: &str,
+    session: Option<PathBuf>,
+    duration: f64,
+    json: bool,
+) -> anyhow::Result<ExitCode> {
+    let path = session.unwrap_or_else(default_session);
+    // The machine's own timer first, so tonus's figures can be read against it.
+    let timer = tonus_ipc::clock::measure_timer(1_000_000, (duration * 1000.0).round() as u64);
+    let s = supervise(namespace, path, Some(Clock::Realtime), Some(duration))?;
+    let d = s
+        .trainers
+        .first()
+        .and_then(|t| t.driver.clone())
+        .context("no driver report")?;
+    if json {
+        let out = serde_json::json!({
+            "bench": "loop",
+            "duration_s": duration,
+            "cycles": d.cycles,
+            "missed_deadlines": d.missed_deadlines,
+            "late_ticks": d.late_ticks,
+            "missed_rate": d.missed_deadlines as f64 / d.cycles.max(1) as f64,
+            "latency_us": d.latency_us,
+            "bare_timer": {
+                "ticks": timer.ticks,
+                "late_ticks": timer.late_ticks,
+                "late_p50_us": timer.p50_us,
+                "late_p99_us": timer.p99_us,
+                "late_max_us": timer.max_us,
+            },
+        });
+        println!("{out}");
+    } else {
+        println!("bench loop: one trainer, real time, {duration} s");
+        println!("  cycles            {}", d.cycles);
+        println!(
+            "  missed deadlines  {} ({:.2e} of cycles)",
+            d.missed_deadlines,
+            d.missed_deadlines as f64 / d.cycles.max(1) as f64
+        );
+        println!(
+            "  late ticks        {} (a bare 1 kHz timer on this machine, same run: {} of {}; lateness p50 {:.0} us, p99 {:.0} us, max {:.0} us)",
+            d.late_ticks, timer.late_ticks, timer.ticks, timer.p50_us, timer.p99_us, timer.max_us
+        );
+        println!("  state -> command latency (us):");
+        println!("    p50   {:8.1}", d.latency_us.p50);
+        println!("    p99   {:8.1}", d.latency_us.p99);
+        println!("    p99.9 {:8.1}", d.latency_us.p999);
+        println!("    max   {:8.1}", d.latency_us.max);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
+    signals::install();
+    let session = load(&args.session)?;
+    let trainer = session.trainer(&args.trainer).with_context(|| {
+        format!(
+            "no trainer {:?} in {}",
+            args.trainer,
+            args.session.display()
+        )
+    })?;
+    let ns = Namespace::trainer(namespace, &trainer.id)?;
+    let clock = match args.clock {
+        ClockArg::Realtime => Clock::Realtime,
+        ClockArg::Lockstep => Clock::Lockstep,
+    };
+    let report = match args.role {
+        RoleName::Driver => serde_json::to_string(&tonus_driver::run(
+            &session,
+            trainer,
+            &ns,
+            &tonus_driver::DriverOptions {
+                clock,
+                duration_s: args.duration,
+                startup_timeout: Duration::from_secs(10),
+                lockstep_timeout: Duration::from_secs(2),
+            },
+        )?)?,
+        RoleName::Controller => serde_json::to_string(&tonus_controller::run(
+            &session,
+            trainer,
+            &ns,
+            &tonus_controller::ControllerOptions {
+                clock,
+                lockstep_reference_wait: Duration::from_secs(1),
+            },
+        )?)?,
+        RoleName::BehaviourHost => {
+            serde_json::to_string(&tonus_behaviour_host::run(&session, trainer, &ns)?)?
+        }
+    };
+    println!("{report}");
+    Ok(ExitCode::SUCCESS)
+}

@@ -10,6 +10,27 @@
 //! a change of motor velocity added to the motor velocity measured at the
 //! previous step, θ_m'_d = θ_m'_prev + Δθ_m'_d, inside a PI velocity loop that
 //! outputs the geared motor torque the drive applies through its current loop.
+//!
+//! How the paper's words are read, and why:
+//!
+//! - The torque loop is a PI in incremental form,
+//!   Δθ_m'_d = −[k_p (e_k − e_(k−1)) + k_i T e_k]. With a velocity loop that
+//!   holds the velocity it is given, the increments sum to the classic
+//!   velocity-sourced SEA law θ_m'_d = −(k_p e + k_i ∫e), whose closed-loop
+//!   torque bandwidth with the forearm grounded is set by k_s k_p (tuned to the
+//!   paper's ~4 Hz and ~7.5 Hz). Read as a positional PI whose output is added
+//!   each step, the loop integrates twice; every such setting we tried on this
+//!   plant that reaches those bandwidths was unstable.
+//! - Δθ_m'_d also carries the change of the forearm velocity over the step.
+//!   The paper calls adding the previous motor velocity "in the same spirit of
+//!   load motion compensation" [32]; with an integrating velocity loop the
+//!   previous velocity alone is forgotten by the integrator, and the error of
+//!   a 1 s stretch with feedback only is ~3.8 N·m, an order of magnitude above
+//!   Table VI's C_FB column. With the forearm's velocity change it is ~0.2 N·m.
+//! - With the previous measured velocity as its base, the velocity PI's
+//!   integral gain times the period acts as its proportional gain (k_i T = 44
+//!   N·m·s/rad gives the stated ~40 Hz on I_m = 0.15 kg·m²), and its
+//!   proportional gain as a small virtual inertia.
 
 use crate::profile::{ControllerSection, ElbowProfile, G};
 use tonus_control::Pi;
@@ -94,7 +115,10 @@ impl ElbowController {
                 gains.torque_ki_high_gain_rad_per_nms2.get(),
             )
         } else {
-            (gains.torque_kp_rad_per_nms.get(), gains.torque_ki_rad_per_nms2.get())
+            (
+                gains.torque_kp_rad_per_nms.get(),
+                gains.torque_ki_rad_per_nms2.get(),
+            )
         };
         Self {
             velocity: Pi::new(
@@ -134,7 +158,11 @@ impl ElbowController {
         // τ_s = k_s (θ_F − θ_m): turning the motor forward lowers the user torque.
         let prev_error = self.prev_error.unwrap_or(error);
         self.prev_error = Some(error);
-        let delta = -(self.torque_kp * (error - prev_error) + self.torque_ki * error * self.dt);
+        // The torque loop's change of motor velocity (an incremental PI on the
+        // torque error), plus the forearm's own change of velocity over the
+        // step: load motion compensation, so the motor follows the person.
+        let delta = -(self.torque_kp * (error - prev_error) + self.torque_ki * error * self.dt)
+            + acceleration * self.dt;
         let prev = self.prev_motor_velocity.unwrap_or(motor_velocity);
         let limit = self.gains.velocity_limit_rad_s.get();
         let velocity_ref = (prev + delta).clamp(-limit, limit);
@@ -145,7 +173,12 @@ impl ElbowController {
 }
 
 impl tonus_device::Controller for ElbowController {
-    fn update(&mut self, state: &DeviceState, reference: &BehaviourRef, command: &mut MotorCommand) {
+    fn update(
+        &mut self,
+        state: &DeviceState,
+        reference: &BehaviourRef,
+        command: &mut MotorCommand,
+    ) {
         let (effort, desired, estimated) = self.step(
             state.position_rad[0],
             state.acceleration_rad_s2[0],

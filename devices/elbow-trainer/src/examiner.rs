@@ -229,7 +229,9 @@ impl Examiner {
             start: spec.start_deg.get().to_radians(),
             end: spec.end_deg.get().to_radians(),
             stretch_s: spec.stretch_time_s.get(),
-            return_s: spec.return_time_s.map_or(spec.stretch_time_s.get(), |r| r.get()),
+            return_s: spec
+                .return_time_s
+                .map_or(spec.stretch_time_s.get(), |r| r.get()),
             hold_s: spec.hold_s.get(),
             rest_s: spec.rest_s.get(),
             repetitions: spec.repetitions,
@@ -259,7 +261,8 @@ impl Examiner {
         let c = t % self.cycle_s();
         if c < self.stretch_s {
             Some(true)
-        } else if c >= self.stretch_s + self.hold_s && c < self.stretch_s + self.hold_s + self.return_s
+        } else if c >= self.stretch_s + self.hold_s
+            && c < self.stretch_s + self.hold_s + self.return_s
         {
             Some(false)
         } else {

@@ -105,7 +105,13 @@ impl Plant {
         } else {
             0.0
         };
-        let spring = p.spring_stiffness * (m.motor_angle - m.forearm_angle);
+        // Torque the spring and the friction across it transmit to the forearm.
+        let forearm_velocity = match self.operator {
+            Operator::Blocked { .. } => 0.0,
+            Operator::Examiner(_) => m.forearm_velocity,
+        };
+        let spring = p.spring_stiffness * (m.motor_angle - m.forearm_angle)
+            + p.spring_damping * (m.motor_velocity - forearm_velocity);
         let motor_acc =
             (p.efficiency * m.drive_torque - p.motor_damping * m.motor_velocity - spring)
                 / p.motor_inertia;
@@ -114,18 +120,12 @@ impl Plant {
             Operator::Examiner(e) => {
                 let arm = e.arm_torque(t, m.forearm_angle, m.forearm_velocity);
                 let gravity = p.forearm_mass * G * p.com_distance * m.forearm_angle.cos();
-                let passive = spring
-                    - gravity
-                    - p.joint_damping * m.forearm_velocity
+                let passive = spring - gravity - p.joint_damping * m.forearm_velocity
                     + self.stop_torque(m.forearm_angle, m.forearm_velocity);
                 // The hand moves with the forearm: its inertia adds to the trainer's.
                 let acc = (arm + passive) / (p.forearm_inertia + e.hand_inertia);
                 (acc, arm - e.hand_inertia * acc)
             }
-        };
-        let forearm_velocity = match self.operator {
-            Operator::Blocked { .. } => 0.0,
-            Operator::Examiner(_) => m.forearm_velocity,
         };
         (
             Mechanics {
@@ -151,17 +151,18 @@ impl Plant {
         let mut x: [f64; 5] = self.m.into();
         let mut t = self.t;
         {
-        let f = |t: f64, x: [f64; 5]| self.derivatives(t, &Mechanics::from(x), command).0.into();
-        for _ in 0..SUBSTEPS {
-            let k1: [f64; 5] = f(t, x);
-            let k2: [f64; 5] = f(t + h / 2.0, axpy(x, k1, h / 2.0));
-            let k3: [f64; 5] = f(t + h / 2.0, axpy(x, k2, h / 2.0));
-            let k4: [f64; 5] = f(t + h, axpy(x, k3, h));
-            for i in 0..5 {
-                x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            let f =
+                |t: f64, x: [f64; 5]| self.derivatives(t, &Mechanics::from(x), command).0.into();
+            for _ in 0..SUBSTEPS {
+                let k1: [f64; 5] = f(t, x);
+                let k2: [f64; 5] = f(t + h / 2.0, axpy(x, k1, h / 2.0));
+                let k3: [f64; 5] = f(t + h / 2.0, axpy(x, k2, h / 2.0));
+                let k4: [f64; 5] = f(t + h, axpy(x, k3, h));
+                for i in 0..5 {
+                    x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+                }
+                t += h;
             }
-            t += h;
-        }
         }
         self.m = Mechanics::from(x);
         self.t = t;

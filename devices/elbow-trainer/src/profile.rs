@@ -56,6 +56,10 @@ pub struct PlantSection {
     pub p_ol_stiffness_per_s2: Positive,
     /// Motor, gearbox and drivetrain inertia reflected to the elbow: I_m.
     pub reflected_motor_inertia_kgm2: Positive,
+    /// Part of eq. (13)'s damping that acts between the motor and the frame
+    /// (gearbox friction); the rest acts across the spring (crank-slider and
+    /// spring-cage friction). A blocked output cannot tell them apart.
+    pub motor_damping_nms_per_rad: NonNegative,
     /// Elbow angle at which eq. (13) was identified.
     pub identified_at_deg: Finite,
 }
@@ -153,8 +157,10 @@ pub struct PlantParams {
     pub motor_inertia: f64,
     /// k_s.
     pub spring_stiffness: f64,
-    /// b_m: motor-side viscous damping.
+    /// Viscous damping between the motor and the frame.
     pub motor_damping: f64,
+    /// Viscous damping across the spring (between motor and forearm).
+    pub spring_damping: f64,
     /// η: drivetrain efficiency (DC gain of eq. 13).
     pub efficiency: f64,
     /// Total ratio rotor → elbow.
@@ -217,6 +223,17 @@ impl ElbowProfile {
                 ),
             ));
         }
+        let total_damping =
+            self.plant.p_ol_damping_per_s.get() * self.plant.reflected_motor_inertia_kgm2.get();
+        if self.plant.motor_damping_nms_per_rad.get() > total_damping {
+            return Err(src.error_at(
+                &at("plant", "motor_damping_nms_per_rad"),
+                format!(
+                    "must not exceed the whole damping of eq. (13), {total_damping:.4} N·m·s/rad \
+                     (p_ol_damping_per_s x reflected_motor_inertia_kgm2)"
+                ),
+            ));
+        }
         let bits = self.sensors.joint_encoder_bits;
         if !(8..=24).contains(&bits) {
             return Err(src.error_at(
@@ -259,7 +276,9 @@ impl ElbowProfile {
         PlantParams {
             motor_inertia: im,
             spring_stiffness: wn2 * im,
-            motor_damping: self.plant.p_ol_damping_per_s.get() * im,
+            motor_damping: self.plant.motor_damping_nms_per_rad.get(),
+            spring_damping: self.plant.p_ol_damping_per_s.get() * im
+                - self.plant.motor_damping_nms_per_rad.get(),
             efficiency: self.plant.p_ol_numerator_per_s2.get() / wn2,
             total_ratio: total,
             drivetrain_ratio: n,
@@ -273,7 +292,8 @@ impl ElbowProfile {
             rom_max: self.joint.rom_max_deg.get().to_radians(),
             stop_stiffness: self.joint.stop_stiffness_nm_per_rad.get(),
             stop_damping: self.joint.stop_damping_nms_per_rad.get(),
-            joint_quantum: core::f64::consts::TAU / (1u64 << self.sensors.joint_encoder_bits) as f64,
+            joint_quantum: core::f64::consts::TAU
+                / (1u64 << self.sensors.joint_encoder_bits) as f64,
             motor_quantum: core::f64::consts::TAU
                 / (self.sensors.motor_encoder_counts_per_rev as f64 * total),
         }

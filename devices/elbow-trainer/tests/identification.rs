@@ -7,6 +7,8 @@
 //! through the drive, the spring torque from the encoders, and a least-squares
 //! fit of a second-order model (ARX), converted to continuous time.
 
+#![allow(clippy::needless_range_loop)] // matrix code reads best with indices
+
 use std::path::Path;
 use tonus_config::Source;
 use tonus_elbow_trainer::examiner::Operator;
@@ -22,7 +24,9 @@ fn profile() -> ElbowProfile {
 fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
     let n = b.len();
     for i in 0..n {
-        let p = (i..n).max_by(|&x, &y| a[x][i].abs().total_cmp(&a[y][i].abs())).unwrap();
+        let p = (i..n)
+            .max_by(|&x, &y| a[x][i].abs().total_cmp(&a[y][i].abs()))
+            .unwrap();
         a.swap(i, p);
         b.swap(i, p);
         for r in i + 1..n {
@@ -93,10 +97,24 @@ fn blocked_output_response_is_eq_13() {
     let zeta = -sr / wn;
     let fn_hz = wn / (2.0 * std::f64::consts::PI);
     eprintln!("identified: DC gain {dc:.4}, fn {fn_hz:.4} Hz, zeta {zeta:.4}");
-    let paper: (f64, f64, f64) = (312.5 / 366.4, 366.4f64.sqrt() / (2.0 * std::f64::consts::PI), 9.945 / (2.0 * 366.4f64.sqrt()));
+    let paper: (f64, f64, f64) = (
+        312.5 / 366.4,
+        366.4f64.sqrt() / (2.0 * std::f64::consts::PI),
+        9.945 / (2.0 * 366.4f64.sqrt()),
+    );
     assert!((dc / 0.853 - 1.0).abs() < 0.05, "DC gain {dc} vs 0.853");
-    assert!((fn_hz / 3.05 - 1.0).abs() < 0.05, "natural frequency {fn_hz} Hz vs 3.05 Hz");
-    assert!((zeta / 0.26 - 1.0).abs() < 0.05, "damping ratio {zeta} vs 0.26");
+    assert!(
+        (fn_hz / 3.05 - 1.0).abs() < 0.05,
+        "natural frequency {fn_hz} Hz vs 3.05 Hz"
+    );
+    assert!(
+        (zeta / 0.26 - 1.0).abs() < 0.05,
+        "damping ratio {zeta} vs 0.26"
+    );
     // And the published figures are what eq. (13) implies.
-    assert!((paper.0 - 0.853).abs() < 1e-3 && (paper.1 - 3.05).abs() < 0.01 && (paper.2 - 0.26).abs() < 1e-3);
+    assert!(
+        (paper.0 - 0.853).abs() < 1e-3
+            && (paper.1 - 3.05).abs() < 0.01
+            && (paper.2 - 0.26).abs() < 1e-3
+    );
 }

@@ -47,8 +47,13 @@ fn closed_loop_gain(high_gain: bool, f_hz: f64) -> f64 {
         let t = k as f64 * dt;
         let r = sensors.read(plant.mechanics());
         // A behaviour torque -sin gives a desired user torque of +sin (cos 90° = 0).
-        let (cmd, desired, estimated) =
-            c.step(r.forearm_angle, 0.0, r.motor_velocity, r.user_torque, -(w * t).sin());
+        let (cmd, desired, estimated) = c.step(
+            r.forearm_angle,
+            0.0,
+            r.motor_velocity,
+            r.user_torque,
+            -(w * t).sin(),
+        );
         plant.step(cmd, dt);
         if t >= 3.0 {
             es += estimated * (w * t).sin();
@@ -81,8 +86,14 @@ fn torque_loop_bandwidths_are_the_papers() {
     let normal = bandwidth_hz(false);
     let high = bandwidth_hz(true);
     eprintln!("torque loop bandwidth: {normal:.2} Hz, high gain {high:.2} Hz");
-    assert!((normal / 4.0 - 1.0).abs() < 0.15, "normal {normal} Hz, paper ~4 Hz");
-    assert!((high / 7.5 - 1.0).abs() < 0.15, "high gain {high} Hz, paper ~7.5 Hz");
+    assert!(
+        (normal / 4.0 - 1.0).abs() < 0.15,
+        "normal {normal} Hz, paper ~4 Hz"
+    );
+    assert!(
+        (high / 7.5 - 1.0).abs() < 0.15,
+        "high gain {high} Hz, paper ~7.5 Hz"
+    );
     // No resonant peak: the loop is well damped at every frequency below the bandwidth.
     for f in [0.5, 1.0, 2.0, 3.0] {
         assert!(closed_loop_gain(true, f) < 1.12, "peak at {f} Hz");

@@ -169,7 +169,7 @@ impl Source {
     }
 
     fn parse(&self) -> Result<Spanned<DeTable<'_>>, ConfigError> {
-        DeTable::parse(&self.text).map_err(|e| self.from_toml(e))
+        DeTable::parse(&self.text).map_err(|e| self.error_from_toml(e))
     }
 
     /// Reads the whole file into `T`.
@@ -177,7 +177,7 @@ impl Source {
         let root = self.parse()?;
         let span = root.span();
         let value = Spanned::new(span, DeValue::Table(root.into_inner()));
-        T::deserialize(ValueDeserializer::from(value)).map_err(|e| self.from_toml(e))
+        T::deserialize(ValueDeserializer::from(value)).map_err(|e| self.error_from_toml(e))
     }
 
     /// Reads the value at `path` into `T`; `Ok(None)` when it is absent.
@@ -201,7 +201,7 @@ impl Source {
         }
         T::deserialize(ValueDeserializer::from(value))
             .map(Some)
-            .map_err(|e| self.from_toml(e))
+            .map_err(|e| self.error_from_toml(e))
     }
 
     /// The byte span of the value at `path`, if present.
@@ -252,7 +252,7 @@ impl Source {
         }
     }
 
-    fn from_toml(&self, e: toml::de::Error) -> ConfigError {
+    fn error_from_toml(&self, e: toml::de::Error) -> ConfigError {
         let message = e.message().trim().replace('\n', " ");
         self.error_span(e.span(), message)
     }
@@ -260,7 +260,10 @@ impl Source {
     fn line_col(&self, offset: usize) -> (usize, usize) {
         let before = &self.text[..offset.min(self.text.len())];
         let line = before.matches('\n').count() + 1;
-        let column = before.rfind('\n').map_or(before.len(), |i| before.len() - i - 1) + 1;
+        let column = before
+            .rfind('\n')
+            .map_or(before.len(), |i| before.len() - i - 1)
+            + 1;
         (line, column)
     }
 
@@ -376,11 +379,13 @@ mod tests {
     #[test]
     fn deserialize_at_keeps_document_lines() {
         let src = Source::from_text("a.toml", GOOD.replace("= 3", "= 0"));
-        let err = src
-            .deserialize_at::<Inner>(&["inner".into()])
-            .unwrap_err();
+        let err = src.deserialize_at::<Inner>(&["inner".into()]).unwrap_err();
         assert_eq!(err.line, 4, "{err}");
-        assert!(src.deserialize_at::<Inner>(&["absent".into()]).unwrap().is_none());
+        assert!(
+            src.deserialize_at::<Inner>(&["absent".into()])
+                .unwrap()
+                .is_none()
+        );
     }
 
     #[test]

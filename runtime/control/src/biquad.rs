@@ -50,7 +50,10 @@ impl Biquad {
     /// (n1 s + n2) / (d0 s² + d1 s + d2) (`num[0]` must be 0) at period `dt_s`.
     /// The result has b0 = 0: the output never depends on the same step's input.
     pub fn zoh(num: [f64; 3], den: [f64; 3], dt_s: f64) -> Self {
-        assert!(num[0] == 0.0, "zero-order hold needs a strictly proper transfer function");
+        assert!(
+            num[0] == 0.0,
+            "zero-order hold needs a strictly proper transfer function"
+        );
         let (a1, a0) = (den[1] / den[0], den[2] / den[0]);
         let (c1, c0) = (num[1] / den[0], num[2] / den[0]);
         // Controllable canonical form: x' = A x + B u, y = C x.
@@ -111,7 +114,10 @@ impl Biquad {
             self.b[0] + self.b[1] * c1 + self.b[2] * c2,
             self.b[1] * s1 + self.b[2] * s2,
         );
-        let den = (1.0 + self.a[1] * c1 + self.a[2] * c2, self.a[1] * s1 + self.a[2] * s2);
+        let den = (
+            1.0 + self.a[1] * c1 + self.a[2] * c2,
+            self.a[1] * s1 + self.a[2] * s2,
+        );
         let d = den.0 * den.0 + den.1 * den.1;
         (
             (num.0 * den.0 + num.1 * den.1) / d,

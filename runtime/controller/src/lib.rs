@@ -1,1 +1,250 @@
-//! placeholder
+//! The controller role.
+//!
+//! Wakes on each `DeviceState`, takes the newest `BehaviourRef` (in lockstep:
+//! the one computed from the same state), runs the device's controller and
+//! publishes the `MotorCommand`. A stale reference means the built-in safe
+//! behaviour, flagged in the command and the heartbeat, until a fresh one arrives.
+
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
+use tonus_config::Clock;
+use tonus_device::{Controller, Session, Trainer};
+use tonus_ipc::clock::monotonic_ns;
+use tonus_ipc::{Namespace, signals, topics};
+use tonus_messages::{BehaviourRef, DeviceState, Heartbeat, MotorCommand, Role};
+
+/// How the controller runs.
+#[derive(Debug, Clone)]
+pub struct ControllerOptions {
+    /// Real time or lockstep.
+    pub clock: Clock,
+    /// Lockstep only: how long to wait for the reference of a state before falling back.
+    pub lockstep_reference_wait: Duration,
+}
+
+/// What the controller prints on stdout at exit.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ControllerReport {
+    /// `"controller"`.
+    pub role: String,
+    /// Process id.
+    pub pid: u32,
+    /// Commands computed.
+    pub cycles: u64,
+    /// Commands computed with the safe behaviour because the reference was stale.
+    pub fallback_cycles: u64,
+    /// Times the controller fell back.
+    pub fallbacks: u64,
+    /// RMS of desired minus estimated interaction torque while the joints move
+    /// inside their range of motion (the paper's "throughout the ROM"), per joint.
+    pub rmse_nm: Vec<f64>,
+    /// The same over every cycle, contact with the stops and rest included.
+    pub rmse_all_nm: Vec<f64>,
+    /// Cycles that counted for `rmse_nm`.
+    pub rmse_cycles: u64,
+    /// Largest |desired| interaction torque, per joint.
+    pub peak_desired_nm: Vec<f64>,
+}
+
+fn rms(sum_sq: f64, n: u64) -> f64 {
+    if n > 0 {
+        (sum_sq / n as f64).sqrt()
+    } else {
+        0.0
+    }
+}
+
+/// The built-in safe behaviour: no behaviour torque on any joint.
+pub fn safe_reference(state: &DeviceState) -> BehaviourRef {
+    BehaviourRef {
+        state_seq: state.seq,
+        joints: state.joints,
+        flags: BehaviourRef::FLAG_SAFE,
+        ..BehaviourRef::default()
+    }
+}
+
+/// Is `reference` too old to use for `state`?
+pub fn is_stale(
+    reference: Option<&BehaviourRef>,
+    state: &DeviceState,
+    timeout_cycles: u64,
+) -> bool {
+    match reference {
+        None => true,
+        Some(r) => state.seq.saturating_sub(r.state_seq) > timeout_cycles,
+    }
+}
+
+fn heartbeat(seq: u64, flags: u32, cycles: u64, fallbacks: u64, last: u64) -> Heartbeat {
+    Heartbeat {
+        seq,
+        publish_mono_ns: monotonic_ns(),
+        role: Role::Controller as u32,
+        pid: std::process::id(),
+        state: 0,
+        flags,
+        cycles,
+        missed_deadlines: 0,
+        faults: fallbacks,
+        last_state_seq: last,
+    }
+}
+
+/// Runs the controller of `trainer` until a stop signal.
+pub fn run(
+    session: &Session,
+    trainer: &Trainer,
+    ns: &Namespace,
+    opts: &ControllerOptions,
+) -> anyhow::Result<ControllerReport> {
+    let device = trainer.profile.device().clone();
+    let mut controller: Box<dyn Controller> = trainer
+        .profile
+        .controller(&session.source, &trainer.controller_path())
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let limits = trainer.profile.limits();
+    let joints = limits.len();
+    let timeout_cycles = device.reference_timeout_cycles();
+    let decimation = device.behaviour_decimation();
+    let lockstep = opts.clock == Clock::Lockstep;
+
+    let node = ns.node("controller")?;
+    let state_sub = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
+    let reference_sub = ns.subscriber::<BehaviourRef>(&node, topics::REFERENCE)?;
+    let command_pub = ns.publisher::<MotorCommand>(&node, topics::COMMAND)?;
+    let heartbeat_pub = ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?;
+    let wake_driver = ns.notifier(&node, topics::WAKE_DRIVER)?;
+    let wake_me = ns.listener(&node, topics::WAKE_CONTROLLER)?;
+
+    let mut hb_seq = 0u64;
+    let mut last_state: Option<u64> = None;
+    let mut reference: Option<BehaviourRef> = None;
+    let mut command = MotorCommand::default();
+    let mut in_fallback = false;
+    let (mut cycles, mut fallback_cycles, mut fallbacks) = (0u64, 0u64, 0u64);
+    let mut sq = vec![0.0f64; joints];
+    let mut sq_all = vec![0.0f64; joints];
+    let mut rmse_cycles = 0u64;
+    let mut peak = vec![0.0f64; joints];
+    let mut last_heartbeat = Instant::now();
+
+    while !signals::stop_requested() {
+        // Liveness at ~10 Hz: by cycle count while running, by time while idle.
+        if hb_seq == 0 || last_heartbeat.elapsed() >= Duration::from_millis(100) {
+            let flags = Heartbeat::FLAG_READY
+                | if in_fallback {
+                    Heartbeat::FLAG_FALLBACK
+                } else {
+                    0
+                };
+            let hb = heartbeat(hb_seq, flags, cycles, fallbacks, last_state.unwrap_or(0));
+            heartbeat_pub.publish(&hb)?;
+            hb_seq += 1;
+            last_heartbeat = Instant::now();
+        }
+        wake_me.wait(Duration::from_millis(100));
+        if let Some(r) = reference_sub.latest()? {
+            reference = Some(r);
+        }
+        let Some(state) = state_sub.latest()? else {
+            continue;
+        };
+        if last_state.is_some_and(|s| state.seq <= s) {
+            continue;
+        }
+        if lockstep && state.seq % decimation == 0 {
+            // Deterministic: wait for the reference computed from this very state.
+            let started = Instant::now();
+            while reference.is_none_or(|r| r.state_seq < state.seq)
+                && started.elapsed() < opts.lockstep_reference_wait
+                && !signals::stop_requested()
+            {
+                wake_me.wait(Duration::from_millis(20));
+                if let Some(r) = reference_sub.latest()? {
+                    reference = Some(r);
+                }
+            }
+        }
+        last_state = Some(state.seq);
+        let stale = is_stale(reference.as_ref(), &state, timeout_cycles);
+        // Transitions are reported through the heartbeat's fallback flag and
+        // counter; nothing is logged from the loop.
+        if stale && !in_fallback {
+            fallbacks += 1;
+        }
+        in_fallback = stale;
+        let used = match (&reference, stale) {
+            (Some(r), false) => *r,
+            _ => safe_reference(&state),
+        };
+        controller.update(&state, &used, &mut command);
+        command.seq = cycles;
+        command.state_seq = state.seq;
+        command.ref_seq = used.seq;
+        command.flags = if stale {
+            MotorCommand::FLAG_FALLBACK
+        } else {
+            0
+        };
+        command.publish_mono_ns = monotonic_ns();
+        command_pub.publish(&command)?;
+        wake_driver.notify()?;
+        cycles += 1;
+        if stale {
+            fallback_cycles += 1;
+        }
+        let in_motion = limits.iter().enumerate().all(|(i, l)| {
+            let margin = 0.02 * (l.position_max - l.position_min);
+            let p = state.position_rad[i];
+            p > l.position_min + margin
+                && p < l.position_max - margin
+                && state.velocity_rad_s[i].abs() > 0.01 * l.velocity_max
+        });
+        if in_motion {
+            rmse_cycles += 1;
+        }
+        for i in 0..joints {
+            let e = command.desired_torque_nm[i] - command.estimated_torque_nm[i];
+            sq_all[i] += e * e;
+            if in_motion {
+                sq[i] += e * e;
+            }
+            peak[i] = peak[i].max(command.desired_torque_nm[i].abs());
+        }
+    }
+    Ok(ControllerReport {
+        role: "controller".into(),
+        pid: std::process::id(),
+        cycles,
+        fallback_cycles,
+        fallbacks,
+        rmse_nm: sq.iter().map(|s| rms(*s, rmse_cycles)).collect(),
+        rmse_all_nm: sq_all.iter().map(|s| rms(*s, cycles)).collect(),
+        rmse_cycles,
+        peak_desired_nm: peak,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn staleness_counts_states_since_the_reference() {
+        let state = DeviceState {
+            seq: 100,
+            ..DeviceState::default()
+        };
+        let fresh = BehaviourRef {
+            state_seq: 90,
+            ..BehaviourRef::default()
+        };
+        assert!(!is_stale(Some(&fresh), &state, 20));
+        assert!(is_stale(Some(&fresh), &state, 5));
+        assert!(is_stale(None, &state, 20));
+        let safe = safe_reference(&state);
+        assert_eq!(safe.flags, BehaviourRef::FLAG_SAFE);
+        assert!(safe.torque_nm.iter().all(|&t| t == 0.0));
+    }
+}

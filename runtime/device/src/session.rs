@@ -81,7 +81,10 @@ pub enum FileKind {
 }
 
 /// Reads and validates a profile.
-pub fn load_profile(source: &Source, kinds: &[DeviceKind]) -> Result<Box<dyn Profile>, ConfigError> {
+pub fn load_profile(
+    source: &Source,
+    kinds: &[DeviceKind],
+) -> Result<Box<dyn Profile>, ConfigError> {
     let header: ProfileHeader = source.deserialize()?;
     let kind_name = header.device.kind.as_str();
     let Some(kind) = kinds.iter().find(|k| k.name == kind_name) else {
@@ -135,7 +138,10 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
         if !seen.insert(entry.id.clone()) {
             errors.push(source.error_at(
                 &at("id"),
-                format!("trainer id {:?} is used twice; ids must be unique", entry.id),
+                format!(
+                    "trainer id {:?} is used twice; ids must be unique",
+                    entry.id
+                ),
             ));
             continue;
         }

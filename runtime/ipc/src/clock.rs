@@ -49,6 +49,9 @@ pub fn sleep_until(deadline_ns: u64) {
     }
 }
 
+/// The most periods a tick catches up after a stall before it skips ahead.
+pub const MAX_CATCH_UP: u64 = 1000;
+
 /// A periodic tick on absolute deadlines.
 pub struct Periodic {
     period_ns: u64,
@@ -75,17 +78,58 @@ impl Periodic {
     }
 
     /// Sleeps until the next deadline and advances it by one period.
-    /// Returns how late the wake-up was, in ns. When a whole period or more
-    /// was lost, the schedule skips ahead rather than bursting to catch up.
+    /// Returns how late the wake-up was, in ns. After a stall the following
+    /// deadlines are already past and return at once, so the tick catches up
+    /// and holds the rate on average; only when more than `MAX_CATCH_UP`
+    /// periods were lost does the schedule skip ahead.
     pub fn wait_next(&mut self) -> u64 {
         sleep_until(self.next_ns);
         let now = monotonic_ns();
         let late = now.saturating_sub(self.next_ns);
         self.next_ns += self.period_ns;
-        if now >= self.next_ns {
+        if now >= self.next_ns + MAX_CATCH_UP * self.period_ns {
             let behind = (now - self.next_ns) / self.period_ns + 1;
             self.next_ns += behind * self.period_ns;
         }
         late
+    }
+}
+
+/// Lateness of a bare periodic tick on this machine: what the OS and any
+/// hypervisor give before tonus does anything. For benchmarks, not loops.
+#[derive(Debug, Clone, Copy)]
+pub struct TimerJitter {
+    /// Ticks measured.
+    pub ticks: u64,
+    /// Ticks that woke more than half a period late.
+    pub late_ticks: u64,
+    /// Median lateness, µs.
+    pub p50_us: f64,
+    /// 99th percentile lateness, µs.
+    pub p99_us: f64,
+    /// Largest lateness, µs.
+    pub max_us: f64,
+}
+
+/// Runs a bare [`Periodic`] for `ticks` periods and measures its lateness.
+pub fn measure_timer(period_ns: u64, ticks: u64) -> TimerJitter {
+    let mut tick = Periodic::start(period_ns);
+    let mut late: Vec<u64> = Vec::with_capacity(ticks as usize);
+    for _ in 0..ticks {
+        late.push(tick.wait_next());
+    }
+    late.sort_unstable();
+    let q = |f: f64| {
+        late.get(((late.len() as f64 * f) as usize).min(late.len().saturating_sub(1)))
+            .copied()
+            .unwrap_or(0) as f64
+            / 1000.0
+    };
+    TimerJitter {
+        ticks,
+        late_ticks: late.iter().filter(|&&l| l > period_ns / 2).count() as u64,
+        p50_us: q(0.5),
+        p99_us: q(0.99),
+        max_us: late.last().copied().unwrap_or(0) as f64 / 1000.0,
     }
 }

@@ -91,7 +91,9 @@ pub struct Namespace {
 
 impl fmt::Debug for Namespace {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("Namespace").field("prefix", &self.prefix).finish()
+        f.debug_struct("Namespace")
+            .field("prefix", &self.prefix)
+            .finish()
     }
 }
 
@@ -160,8 +162,10 @@ impl Namespace {
         &self,
         node: &Node,
         name: &str,
-    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>, Error>
-    {
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>,
+        Error,
+    > {
         node.service_builder(&Self::service_name(name)?)
             .publish_subscribe::<T>()
             .history_size(1)

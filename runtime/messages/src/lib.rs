@@ -239,7 +239,10 @@ mod tests {
     #[test]
     fn layouts_have_no_implicit_padding() {
         // 8-byte aligned, sizes are the sum of their fields.
-        assert_eq!(core::mem::size_of::<DeviceState>(), 8 * 3 + 4 * 2 + 8 * 8 * MAX_JOINTS);
+        assert_eq!(
+            core::mem::size_of::<DeviceState>(),
+            8 * 3 + 4 * 2 + 8 * 8 * MAX_JOINTS
+        );
         assert_eq!(
             core::mem::size_of::<BehaviourRef>(),
             8 * 3 + 4 * 2 + 8 + 8 * 3 * MAX_JOINTS + 4 * 2

@@ -1,0 +1,6 @@
+//! The robot crates this binary knows: one line per crate under `devices/`.
+
+use tonus_device::DeviceKind;
+
+/// Every device kind a profile's `device.kind` may name.
+pub const DEVICES: &[DeviceKind] = &[tonus_elbow_trainer::KIND];

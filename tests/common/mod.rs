@@ -1,0 +1,115 @@
+//! Helpers for tests that start real `tonus` processes: a unique iceoryx2
+//! namespace per test, session files in a temporary directory, and cleanup of
+//! whatever the namespace left in /dev/shm.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::atomic::{AtomicU32, Ordering};
+
+static COUNTER: AtomicU32 = AtomicU32::new(0);
+
+/// The repository root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The elbow trainer's profile, absolute.
+pub fn elbow_profile() -> PathBuf {
+    root().join("profiles/elbow-trainer.toml")
+}
+
+/// A test's own namespace and scratch directory; cleans both on drop.
+pub struct Sandbox {
+    /// The iceoryx2 prefix base passed as TONUS_NAMESPACE.
+    pub namespace: String,
+    /// A scratch directory for session files.
+    pub dir: PathBuf,
+}
+
+impl Sandbox {
+    pub fn new(name: &str) -> Self {
+        let n = COUNTER.fetch_add(1, Ordering::SeqCst);
+        let namespace = format!("tt{}x{}{}_", std::process::id(), n, name);
+        let dir = std::env::temp_dir().join(format!("tonus-test-{namespace}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        Self { namespace, dir }
+    }
+
+    /// Writes `text` to `name` in the scratch directory.
+    pub fn write(&self, name: &str, text: &str) -> PathBuf {
+        let path = self.dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    /// A `tonus` command in this sandbox's namespace.
+    pub fn tonus(&self) -> Command {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_tonus"));
+        cmd.env("TONUS_NAMESPACE", &self.namespace);
+        cmd
+    }
+
+    /// Runs `tonus args...` to completion.
+    pub fn run(&self, args: &[&str]) -> Output {
+        self.tonus().args(args).output().unwrap()
+    }
+
+    /// Files of this namespace in /dev/shm.
+    pub fn shm_files(&self) -> Vec<String> {
+        shm_files_with_prefix(&self.namespace)
+    }
+}
+
+impl Drop for Sandbox {
+    fn drop(&mut self) {
+        for f in self.shm_files() {
+            let _ = std::fs::remove_file(Path::new("/dev/shm").join(f));
+        }
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+pub fn shm_files_with_prefix(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().to_string())
+                .filter(|n| n.starts_with(prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Is process `pid` still alive (and not a zombie)?
+pub fn alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => !stat
+            .rsplit_once(')')
+            .is_some_and(|(_, rest)| rest.trim_start().starts_with('Z')),
+        Err(_) => false,
+    }
+}
+
+/// The demo session rewritten for a test: absolute profile, given clock and operator.
+pub fn elbow_session(clock: &str, behaviour: &str, operator: &str) -> String {
+    format!(
+        "[session]\nname = \"test\"\nclock = \"{clock}\"\n\n[[trainer]]\nid = \"elbow-1\"\nprofile = \"{}\"\n\n[trainer.behaviour]\n{behaviour}\n\n[trainer.operator]\n{operator}\n",
+        elbow_profile().display()
+    )
+}
+
+/// The demo's examiner: two stretches through the ROM in about 1 s each.
+pub const EXAMINER: &str = "kind = \"examiner\"\nstart_deg = 45.0\nend_deg = 150.0\nstretch_time_s = 1.0\nhold_s = 0.5\nrest_s = 0.5\nrepetitions = 2\n";
+
+pub fn json(output: &Output) -> serde_json::Value {
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "tonus failed: {}\nstdout: {stdout}\nstderr: {}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("not JSON ({e}): {stdout}"))
+}
