@@ -3,14 +3,17 @@
 //! One binary plays every role: the commands people type (`run`, `check`,
 //! `bench`) and the hidden `__role` the supervisor spawns per trainer.
 
+mod bench;
 mod devices;
+mod new_plugin;
+mod swap;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
-use tonus_config::Clock;
+use tonus_config::{Clock, ConfigErrors, Key};
 use tonus_device::{FileKind, Session, load_session};
 use tonus_ipc::{Namespace, signals};
 use tonus_supervisor::{RunOptions, Summary};
@@ -38,6 +41,37 @@ enum Command {
         /// Profile or session files.
         #[arg(required = true)]
         files: Vec<PathBuf>,
+    },
+    /// Swap a running trainer's behaviour without stopping its loop.
+    Swap {
+        /// The trainer id.
+        #[arg(long)]
+        trainer: String,
+        /// A plugin name (see `tonus plugins`) or a library path.
+        behaviour: String,
+        /// Parameters and choices, e.g. `--set mas=1+ --set muscle=triceps`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// How long to wait for the takeover, s.
+        #[arg(long, default_value_t = 10.0)]
+        timeout: f64,
+        /// Print the final answer as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the installed behaviour plugins with their parameters.
+    Plugins {
+        /// Also look in this directory.
+        #[arg(long)]
+        path: Vec<PathBuf>,
+    },
+    /// Create plugins/NAME from a template that builds, loads and passes its test.
+    NewPlugin {
+        /// The behaviour's name (lowercase letters, digits, '-').
+        name: String,
+        /// Where to create it (default: the checkout's plugins/).
+        #[arg(long)]
+        dir: Option<PathBuf>,
     },
     /// Benchmarks that print their numbers.
     Bench {
@@ -78,6 +112,15 @@ enum Bench {
         #[arg(long)]
         json: bool,
     },
+    /// Behaviour swaps in real time on one trainer: missed deadlines, takeover latency, cross-fade steps.
+    Swap {
+        /// How many swaps.
+        #[arg(long, default_value_t = 100)]
+        swaps: usize,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -107,6 +150,11 @@ struct RoleArgs {
 }
 
 fn main() -> ExitCode {
+    // A closed stdout (`tonus plugins | head`) ends the program quietly.
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
@@ -128,12 +176,24 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Run(args) => run(&cli.namespace, args),
         Command::Check { files } => Ok(check(&files)),
+        Command::Swap {
+            trainer,
+            behaviour,
+            set,
+            timeout,
+            json,
+        } => run_swap(&cli.namespace, &trainer, &behaviour, &set, timeout, json),
+        Command::Plugins { path } => Ok(list_plugins(&path)),
+        Command::NewPlugin { name, dir } => new_plugin::create(&name, dir.as_deref()),
         Command::Bench { bench } => match bench {
             Bench::Loop {
                 duration,
                 session,
                 json,
             } => bench_loop(&cli.namespace, session, duration, json),
+            Bench::Swap { swaps, json } => {
+                bench::swap(&cli.namespace, &default_session(), swaps, json)
+            }
         },
         Command::Role(args) => role(&cli.namespace, args),
     }
@@ -148,8 +208,47 @@ fn default_session() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/sessions/demo.toml")
 }
 
-fn load(path: &Path) -> anyhow::Result<Session> {
-    load_session(path, devices::DEVICES).map_err(|e| anyhow::anyhow!("{e}"))
+pub(crate) fn load(path: &Path) -> anyhow::Result<Session> {
+    let session = load_session(path, devices::DEVICES).map_err(|e| anyhow::anyhow!("{e}"))?;
+    check_behaviours(&session).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(session)
+}
+
+/// Checks every trainer's behaviour against its plugin's declaration.
+fn check_behaviours(session: &Session) -> Result<(), ConfigErrors> {
+    let mut errors = Vec::new();
+    for t in &session.trainers {
+        let at = |k: &str| -> Vec<Key> {
+            vec![
+                "trainer".into(),
+                t.index.into(),
+                "behaviour".into(),
+                k.into(),
+            ]
+        };
+        if let Err(e) = tonus_behaviour_host::joint_map(&t.behaviour, &t.profile.limits()) {
+            errors.push(session.source.error_at(&at("joints"), e));
+            continue;
+        }
+        let entries = match tonus_behaviour_host::spec_entries(&t.behaviour) {
+            Ok(e) => e,
+            Err(e) => {
+                errors.push(session.source.error_at(&at("name"), e));
+                continue;
+            }
+        };
+        if let Err(problems) = tonus_behaviour_host::prepare(&t.behaviour.name, entries) {
+            for p in problems {
+                let key = p.key.clone().unwrap_or_else(|| "name".into());
+                errors.push(session.source.error_at(&at(&key), p.message));
+            }
+        }
+    }
+    if errors.is_empty() {
+        Ok(())
+    } else {
+        Err(ConfigErrors(errors))
+    }
 }
 
 fn supervise(
@@ -228,7 +327,14 @@ fn print_summary(s: &Summary) {
 fn check(files: &[PathBuf]) -> ExitCode {
     let mut ok = true;
     for f in files {
-        match tonus_device::check_file(f, devices::DEVICES) {
+        let checked = tonus_device::check_file(f, devices::DEVICES).and_then(|kind| {
+            if kind == FileKind::Session {
+                let session = load_session(f, devices::DEVICES)?;
+                check_behaviours(&session)?;
+            }
+            Ok(kind)
+        });
+        match checked {
             Ok(kind) => println!(
                 "{}: valid {}",
                 f.display(),
@@ -341,9 +447,126 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
             },
         )?)?,
         RoleName::BehaviourHost => {
-            serde_json::to_string(&tonus_behaviour_host::run(&session, trainer, &ns)?)?
+            let s = &session.file.session;
+            serde_json::to_string(&tonus_behaviour_host::run(
+                &session,
+                trainer,
+                &ns,
+                &tonus_behaviour_host::HostOptions {
+                    clock,
+                    crossfade_s: s.crossfade_ms.get() * 1e-3,
+                    step_budget: Duration::from_secs_f64(s.step_budget_us.get() * 1e-6),
+                    reload: s.reload_plugins,
+                    shadow_steps: 5,
+                },
+            )?)?
         }
     };
     println!("{report}");
     Ok(ExitCode::SUCCESS)
+}
+
+fn run_swap(
+    namespace: &str,
+    trainer: &str,
+    behaviour: &str,
+    set: &[String],
+    timeout: f64,
+    json: bool,
+) -> anyhow::Result<ExitCode> {
+    let entries = tonus_plugin_host::entries_from_args(set).map_err(|e| anyhow::anyhow!(e))?;
+    let req = swap::request(behaviour, &entries, false)?;
+    let outcome = swap::swap(namespace, trainer, req, Duration::from_secs_f64(timeout))?;
+    let ok = outcome.status() == Some(tonus_messages::SwapStatus::TookOver);
+    if json {
+        let l = &outcome.last;
+        println!(
+            "{}",
+            serde_json::json!({
+                "status": match outcome.status() {
+                    Some(tonus_messages::SwapStatus::TookOver) => "took-over",
+                    Some(tonus_messages::SwapStatus::Refused) => "refused",
+                    Some(tonus_messages::SwapStatus::Failed) => "failed",
+                    _ => "unknown",
+                },
+                "message": tonus_messages::read_str(&l.message),
+                "requested_cycle": l.requested_cycle,
+                "takeover_cycle": l.takeover_cycle,
+                "takeover_cycles": l.takeover_cycle.saturating_sub(l.requested_cycle),
+                "missed_deadlines": l.missed_deadlines,
+                "max_step_nm": l.max_step_nm,
+                "step_bound_nm": l.step_bound_nm,
+                "wall_ms": outcome.wall.as_secs_f64() * 1e3,
+            })
+        );
+    } else {
+        println!("{}", swap::describe(&outcome, 1e-3));
+    }
+    Ok(if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+fn list_plugins(extra: &[PathBuf]) -> ExitCode {
+    let mut dirs = extra.to_vec();
+    dirs.extend(tonus_plugin_host::search_path());
+    // Every library in a directory given explicitly; tonus plugins by name elsewhere.
+    let mut found: Vec<(String, PathBuf)> = extra
+        .iter()
+        .flat_map(|d| tonus_plugin_host::libraries_in(d))
+        .map(|p| (p.display().to_string(), p))
+        .collect();
+    for (name, path) in tonus_plugin_host::installed(&dirs) {
+        if !found.iter().any(|(_, p)| p == &path) {
+            found.push((name, path));
+        }
+    }
+    if found.is_empty() {
+        println!(
+            "no plugins found in {}",
+            dirs.iter()
+                .map(|d| d.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        println!("build them with: cargo build --workspace");
+        return ExitCode::FAILURE;
+    }
+    for (name, path) in found {
+        match tonus_plugin_host::Library::open(&path) {
+            Ok(lib) => {
+                let i = lib.info();
+                println!("{} {} — {}", i.name, i.version, i.description);
+                println!("  file {}", path.display());
+                for c in &i.choices {
+                    let opts: Vec<String> = c
+                        .options
+                        .iter()
+                        .enumerate()
+                        .map(|(k, o)| {
+                            if k == c.default_option {
+                                format!("{}*", o.name)
+                            } else {
+                                o.name.clone()
+                            }
+                        })
+                        .collect();
+                    println!("  {} = {}   {}", c.key, opts.join(" | "), c.help);
+                }
+                for p in &i.params {
+                    println!(
+                        "  {} = {} [{} .. {} {}]   {}",
+                        p.name, p.default_value, p.min, p.max, p.unit, p.help
+                    );
+                }
+                if i.params.is_empty() && i.choices.is_empty() {
+                    println!("  (no parameters)");
+                }
+            }
+            Err(e) => println!("{name}: {e}"),
+        }
+    }
+    ExitCode::SUCCESS
 }

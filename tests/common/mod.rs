@@ -113,3 +113,32 @@ pub fn json(output: &Output) -> serde_json::Value {
     );
     serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("not JSON ({e}): {stdout}"))
 }
+
+/// Compiles a C fixture (tests/fixtures/c/NAME.c) into `dir/libNAME.so` with the
+/// machine's C compiler and the repository's header.
+pub fn compile_c(name: &str, dir: &Path, defines: &[&str]) -> PathBuf {
+    let src = root().join(format!("tests/fixtures/c/{name}.c"));
+    let out = dir.join(format!("lib{name}.so"));
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let mut cmd = Command::new(&cc);
+    cmd.args(["-shared", "-fPIC", "-O2", "-Wall", "-Werror", "-I"])
+        .arg(root().join("runtime/plugin/include"))
+        .arg(&src)
+        .arg("-o")
+        .arg(&out);
+    for d in defines {
+        cmd.arg(format!("-D{d}"));
+    }
+    let status = cmd.status().unwrap_or_else(|e| {
+        panic!("the C compiler `{cc}` is needed for this test and could not run: {e}")
+    });
+    assert!(status.success(), "{cc} failed on {}", src.display());
+    out
+}
+
+/// A realtime or lockstep session whose examiner keeps stretching for `reps` repetitions.
+pub fn examiner(reps: u32) -> String {
+    format!(
+        "kind = \"examiner\"\nstretch_time_s = 1.0\nhold_s = 0.2\nrest_s = 0.3\nrepetitions = {reps}\n"
+    )
+}

@@ -11,6 +11,7 @@
 //! assert!((limits[0].position_min.to_degrees() - 45.0).abs() < 1e-9);
 //! ```
 
+pub mod conditions;
 pub mod controller;
 pub mod examiner;
 pub mod plant;

@@ -30,24 +30,68 @@ pub struct Cogwheel {
 const UPDRS: &[ChoiceOption] = &[
     ChoiceOption::new(
         c"1",
-        &[Setting::new(c"tau_avg_flexion_nm", 1.2), Setting::new(c"tau_avg_extension_nm", 2.0)],
+        &[
+            Setting::new(c"tau_avg_flexion_nm", 1.2),
+            Setting::new(c"tau_avg_extension_nm", 2.0),
+        ],
     ),
     ChoiceOption::new(
         c"2",
-        &[Setting::new(c"tau_avg_flexion_nm", 2.0), Setting::new(c"tau_avg_extension_nm", 2.5)],
+        &[
+            Setting::new(c"tau_avg_flexion_nm", 2.0),
+            Setting::new(c"tau_avg_extension_nm", 2.5),
+        ],
     ),
     ChoiceOption::new(
         c"3",
-        &[Setting::new(c"tau_avg_flexion_nm", 2.6), Setting::new(c"tau_avg_extension_nm", 3.2)],
+        &[
+            Setting::new(c"tau_avg_flexion_nm", 2.6),
+            Setting::new(c"tau_avg_extension_nm", 3.2),
+        ],
     ),
 ];
 
 const PARAMS: [Param; 5] = [
-    Param::new(c"tau_avg_flexion_nm", c"N·m", 0.0, 20.0, 1.2, c"Resistance in flexion (Table II)"),
-    Param::new(c"tau_avg_extension_nm", c"N·m", 0.0, 20.0, 2.0, c"Resistance in extension (Table II)"),
-    Param::new(c"w_thresh_deg_s", c"deg/s", 1.0, 1000.0, 66.0, c"Speed at which the resistance is reached (eq. 1)"),
-    Param::new(c"cogwheel_hz", c"Hz", 0.5, 20.0, 6.0, c"Catches per second (Table II: 6 Hz)"),
-    Param::new(c"smoothing_s", c"s", 0.0, 0.1, 0.01, c"Time constant of the moving average (assumed)"),
+    Param::new(
+        c"tau_avg_flexion_nm",
+        c"N·m",
+        0.0,
+        20.0,
+        1.2,
+        c"Resistance in flexion (Table II)",
+    ),
+    Param::new(
+        c"tau_avg_extension_nm",
+        c"N·m",
+        0.0,
+        20.0,
+        2.0,
+        c"Resistance in extension (Table II)",
+    ),
+    Param::new(
+        c"w_thresh_deg_s",
+        c"deg/s",
+        1.0,
+        1000.0,
+        66.0,
+        c"Speed at which the resistance is reached (eq. 1)",
+    ),
+    Param::new(
+        c"cogwheel_hz",
+        c"Hz",
+        0.5,
+        20.0,
+        6.0,
+        c"Catches per second (Table II: 6 Hz)",
+    ),
+    Param::new(
+        c"smoothing_s",
+        c"s",
+        0.0,
+        0.1,
+        0.01,
+        c"Time constant of the moving average (assumed)",
+    ),
 ];
 
 impl Behaviour for Cogwheel {
@@ -56,7 +100,12 @@ impl Behaviour for Cogwheel {
         version: c"1.0.0",
         description: c"Cogwheel rigidity, UPDRS 1-3, 6 Hz (eq. 2, Table II)",
         params: &PARAMS,
-        choices: &[Choice::new(c"updrs", c"UPDRS rigidity score 1-3 (Table II)", UPDRS, 0)],
+        choices: &[Choice::new(
+            c"updrs",
+            c"UPDRS rigidity score 1-3 (Table II)",
+            UPDRS,
+            0,
+        )],
     };
 
     fn create(p: &ParamValues) -> Result<Self, String> {
@@ -71,7 +120,9 @@ impl Behaviour for Cogwheel {
     }
 
     fn step(&mut self, input: &Input, output: &mut Output) {
-        let gate = (core::f64::consts::PI * self.frequency_hz * input.time_s).sin().abs();
+        let gate = (core::f64::consts::PI * self.frequency_hz * input.time_s)
+            .sin()
+            .abs();
         let alpha = if self.time_constant_s > 0.0 {
             1.0 - (-input.dt_s / self.time_constant_s).exp()
         } else {
@@ -79,7 +130,11 @@ impl Behaviour for Cogwheel {
         };
         for i in 0..input.joint_count() {
             let w = input.joint[i].velocity;
-            let level = if w >= 0.0 { self.extension_nm } else { self.flexion_nm };
+            let level = if w >= 0.0 {
+                self.extension_nm
+            } else {
+                self.flexion_nm
+            };
             let raw = -level * (w / self.threshold_rad_s).tanh() * gate;
             self.smoothed[i] += alpha * (raw - self.smoothed[i]);
             output.torque[i] = self.smoothed[i];
@@ -121,7 +176,12 @@ mod tests {
         let dt = 1e-3;
         let mut torque = Vec::new();
         for k in 0..2000 {
-            let mut input = Input { joints: 1, dt_s: dt, time_s: k as f64 * dt, ..Input::default() };
+            let mut input = Input {
+                joints: 1,
+                dt_s: dt,
+                time_s: k as f64 * dt,
+                ..Input::default()
+            };
             input.joint[0].velocity = 100f64.to_radians();
             let mut out = Output::default();
             c.step(&input, &mut out);
@@ -134,11 +194,17 @@ mod tests {
             .map(|i| i as f64 * 0.1)
             .map(|f| (f, dft(&ac, f, dt)))
             .fold((0.0, 0.0), |b, x| if x.1 > b.1 { x } else { b });
-        assert!((best - 6.0).abs() < 0.15, "strongest component at {best} Hz");
+        assert!(
+            (best - 6.0).abs() < 0.15,
+            "strongest component at {best} Hz"
+        );
         assert!(dft(&ac, 6.0, dt) > 5.0 * dft(&ac, 12.0, dt).max(dft(&ac, 3.0, dt)));
         // Mean of |sin| is 2/π of the lead-pipe level (extension, UPDRS 2: 2.5 N·m).
         let level = 2.5 * (100f64 / 66.0).tanh();
-        assert!((mean + level * 2.0 / core::f64::consts::PI).abs() < 0.03 * level, "mean {mean}");
+        assert!(
+            (mean + level * 2.0 / core::f64::consts::PI).abs() < 0.03 * level,
+            "mean {mean}"
+        );
     }
 
     #[test]
@@ -148,7 +214,12 @@ mod tests {
         let mut prev = 0.0;
         let mut worst: f64 = 0.0;
         for k in 0..1000 {
-            let mut input = Input { joints: 1, dt_s: dt, time_s: k as f64 * dt, ..Input::default() };
+            let mut input = Input {
+                joints: 1,
+                dt_s: dt,
+                time_s: k as f64 * dt,
+                ..Input::default()
+            };
             input.joint[0].velocity = -2.0;
             let mut out = Output::default();
             c.step(&input, &mut out);

@@ -30,27 +30,58 @@ pub fn lead_pipe_torque(flexion_nm: f64, extension_nm: f64, threshold_rad_s: f64
 const UPDRS: &[ChoiceOption] = &[
     ChoiceOption::new(
         c"1",
-        &[Setting::new(c"tau_avg_flexion_nm", 1.2), Setting::new(c"tau_avg_extension_nm", 2.0)],
+        &[
+            Setting::new(c"tau_avg_flexion_nm", 1.2),
+            Setting::new(c"tau_avg_extension_nm", 2.0),
+        ],
     ),
     ChoiceOption::new(
         c"2",
-        &[Setting::new(c"tau_avg_flexion_nm", 2.0), Setting::new(c"tau_avg_extension_nm", 2.5)],
+        &[
+            Setting::new(c"tau_avg_flexion_nm", 2.0),
+            Setting::new(c"tau_avg_extension_nm", 2.5),
+        ],
     ),
     ChoiceOption::new(
         c"3",
-        &[Setting::new(c"tau_avg_flexion_nm", 2.6), Setting::new(c"tau_avg_extension_nm", 3.2)],
+        &[
+            Setting::new(c"tau_avg_flexion_nm", 2.6),
+            Setting::new(c"tau_avg_extension_nm", 3.2),
+        ],
     ),
 ];
 
 /// The parameters, in the order `create` receives them.
 pub const PARAMS: [Param; 3] = [
-    Param::new(c"tau_avg_flexion_nm", c"N·m", 0.0, 20.0, 1.2, c"Resistance in flexion (Table II)"),
-    Param::new(c"tau_avg_extension_nm", c"N·m", 0.0, 20.0, 2.0, c"Resistance in extension (Table II)"),
-    Param::new(c"w_thresh_deg_s", c"deg/s", 1.0, 1000.0, 66.0, c"Speed at which the resistance is reached (eq. 1)"),
+    Param::new(
+        c"tau_avg_flexion_nm",
+        c"N·m",
+        0.0,
+        20.0,
+        1.2,
+        c"Resistance in flexion (Table II)",
+    ),
+    Param::new(
+        c"tau_avg_extension_nm",
+        c"N·m",
+        0.0,
+        20.0,
+        2.0,
+        c"Resistance in extension (Table II)",
+    ),
+    Param::new(
+        c"w_thresh_deg_s",
+        c"deg/s",
+        1.0,
+        1000.0,
+        66.0,
+        c"Speed at which the resistance is reached (eq. 1)",
+    ),
 ];
 
 /// The UPDRS choice (Table II).
-pub const UPDRS_CHOICE: Choice = Choice::new(c"updrs", c"UPDRS rigidity score 1-3 (Table II)", UPDRS, 0);
+pub const UPDRS_CHOICE: Choice =
+    Choice::new(c"updrs", c"UPDRS rigidity score 1-3 (Table II)", UPDRS, 0);
 
 impl LeadPipe {
     /// Reads the three rigidity parameters.

@@ -89,20 +89,118 @@ const MUSCLE: &[ChoiceOption] = &[
 
 /// The parameters, in the order `create` receives them.
 pub const PARAMS: [Param; 14] = [
-    Param::new(c"catch_angle_deg", c"deg", 0.0, 200.0, 110.0, c"theta_catch: stretch angle of the catch (Table III)"),
-    Param::new(c"catch_gain_nms_per_rad", c"N·m·s/rad", 0.0, 20.0, 1.8, c"H: catch torque per stretch speed (Table III)"),
-    Param::new(c"release_fraction", c"1", 0.0, 1.0, 0.075, c"Q: fraction of the catch left after the release (Table III)"),
-    Param::new(c"rom_angle_deg", c"deg", 0.0, 200.0, 150.0, c"theta_ROM: where the bumper starts (Table III)"),
-    Param::new(c"catch_travel_deg", c"deg", 0.1, 200.0, 60.0, c"D: catch duration is D / average pre-catch speed (Table III)"),
-    Param::new(c"post_stiffness_nm_per_deg", c"N·m/deg", 0.0, 2.0, 0.0, c"k_post: post-catch stiffness (Table III)"),
-    Param::new(c"pre_damping_nms_per_rad", c"N·m·s/rad", 0.0, 5.0, 0.1, c"b_pre: pre-catch damping (eq. 3)"),
-    Param::new(c"post_damping_nms_per_rad", c"N·m·s/rad", 0.0, 5.0, 0.1, c"b_post: post-catch damping (Table III)"),
-    Param::new(c"rom_stiffness_nm_per_deg", c"N·m/deg", 0.0, 10.0, 0.3, c"k_ROM: bumper stiffness (Table III)"),
-    Param::new(c"rom_damping_nms_per_rad", c"N·m·s/rad", 0.0, 5.0, 0.05, c"b_ROM: bumper damping (Table III)"),
-    Param::new(c"catch_speed_deg_s", c"deg/s", 0.0, 1000.0, 60.0, c"v_L: least average stretch speed for a catch (eq. 4)"),
-    Param::new(c"stretch_sign", c"1", -1.0, 1.0, 1.0, c"+1: the stretch is extension (biceps); -1: flexion (triceps)"),
-    Param::new(c"mirror_sum_deg", c"deg", 0.0, 400.0, 195.0, c"Triceps: stretch angle = mirror_sum_deg - elbow angle (ROM 45 + 150)"),
-    Param::new(c"motion_deg_s", c"deg/s", 0.1, 100.0, 5.0, c"Speed that starts (forwards) or ends (backwards) a stretch"),
+    Param::new(
+        c"catch_angle_deg",
+        c"deg",
+        0.0,
+        200.0,
+        110.0,
+        c"theta_catch: stretch angle of the catch (Table III)",
+    ),
+    Param::new(
+        c"catch_gain_nms_per_rad",
+        c"N·m·s/rad",
+        0.0,
+        20.0,
+        1.8,
+        c"H: catch torque per stretch speed (Table III)",
+    ),
+    Param::new(
+        c"release_fraction",
+        c"1",
+        0.0,
+        1.0,
+        0.075,
+        c"Q: fraction of the catch left after the release (Table III)",
+    ),
+    Param::new(
+        c"rom_angle_deg",
+        c"deg",
+        0.0,
+        200.0,
+        150.0,
+        c"theta_ROM: where the bumper starts (Table III)",
+    ),
+    Param::new(
+        c"catch_travel_deg",
+        c"deg",
+        0.1,
+        200.0,
+        60.0,
+        c"D: catch duration is D / average pre-catch speed (Table III)",
+    ),
+    Param::new(
+        c"post_stiffness_nm_per_deg",
+        c"N·m/deg",
+        0.0,
+        2.0,
+        0.0,
+        c"k_post: post-catch stiffness (Table III)",
+    ),
+    Param::new(
+        c"pre_damping_nms_per_rad",
+        c"N·m·s/rad",
+        0.0,
+        5.0,
+        0.1,
+        c"b_pre: pre-catch damping (eq. 3)",
+    ),
+    Param::new(
+        c"post_damping_nms_per_rad",
+        c"N·m·s/rad",
+        0.0,
+        5.0,
+        0.1,
+        c"b_post: post-catch damping (Table III)",
+    ),
+    Param::new(
+        c"rom_stiffness_nm_per_deg",
+        c"N·m/deg",
+        0.0,
+        10.0,
+        0.3,
+        c"k_ROM: bumper stiffness (Table III)",
+    ),
+    Param::new(
+        c"rom_damping_nms_per_rad",
+        c"N·m·s/rad",
+        0.0,
+        5.0,
+        0.05,
+        c"b_ROM: bumper damping (Table III)",
+    ),
+    Param::new(
+        c"catch_speed_deg_s",
+        c"deg/s",
+        0.0,
+        1000.0,
+        60.0,
+        c"v_L: least average stretch speed for a catch (eq. 4)",
+    ),
+    Param::new(
+        c"stretch_sign",
+        c"1",
+        -1.0,
+        1.0,
+        1.0,
+        c"+1: the stretch is extension (biceps); -1: flexion (triceps)",
+    ),
+    Param::new(
+        c"mirror_sum_deg",
+        c"deg",
+        0.0,
+        400.0,
+        195.0,
+        c"Triceps: stretch angle = mirror_sum_deg - elbow angle (ROM 45 + 150)",
+    ),
+    Param::new(
+        c"motion_deg_s",
+        c"deg/s",
+        0.1,
+        100.0,
+        5.0,
+        c"Speed that starts (forwards) or ends (backwards) a stretch",
+    ),
 ];
 
 /// The phase of the current stretch.
@@ -183,7 +281,11 @@ impl Spasticity {
             Phase::PreCatch { t0, s0 } => {
                 if s >= self.catch_angle_deg {
                     let elapsed = t - t0;
-                    let average = if elapsed > 0.0 { (s - s0) / elapsed } else { 0.0 };
+                    let average = if elapsed > 0.0 {
+                        (s - s0) / elapsed
+                    } else {
+                        0.0
+                    };
                     if average >= self.v_l && average > 0.0 {
                         let amplitude = self.h * v_rad;
                         self.phase[i] = Phase::Catch {
@@ -201,7 +303,12 @@ impl Spasticity {
                     pre
                 }
             }
-            Phase::Catch { t0, duration, pre_end, amplitude } => {
+            Phase::Catch {
+                t0,
+                duration,
+                pre_end,
+                amplitude,
+            } => {
                 if t - t0 < duration {
                     pre_end + amplitude
                 } else {
@@ -230,8 +337,18 @@ impl Behaviour for Spasticity {
         description: c"Spasticity, biceps or triceps, MAS 1, 1+, 2, 3 (eqs. 3-6, Table III)",
         params: &PARAMS,
         choices: &[
-            Choice::new(c"mas", c"Modified Ashworth Scale 1, 1+, 2, 3 (Table III)", MAS, 0),
-            Choice::new(c"muscle", c"biceps (resists extension) or triceps (resists flexion)", MUSCLE, 0),
+            Choice::new(
+                c"mas",
+                c"Modified Ashworth Scale 1, 1+, 2, 3 (Table III)",
+                MAS,
+                0,
+            ),
+            Choice::new(
+                c"muscle",
+                c"biceps (resists extension) or triceps (resists flexion)",
+                MUSCLE,
+                0,
+            ),
         ],
     };
 

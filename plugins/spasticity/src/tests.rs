@@ -18,7 +18,12 @@ type Sample = (f64, f64, f64);
 fn run(sp: &mut Spasticity, traj: &[Sample]) -> Vec<(Sample, f64, Phase)> {
     traj.iter()
         .map(|&(t, a, v)| {
-            let mut input = Input { joints: 1, dt_s: 1e-3, time_s: t, ..Input::default() };
+            let mut input = Input {
+                joints: 1,
+                dt_s: 1e-3,
+                time_s: t,
+                ..Input::default()
+            };
             input.joint[0].position = a.to_radians();
             input.joint[0].velocity = v.to_radians();
             let mut out = Output::default();
@@ -68,29 +73,60 @@ fn catches_at_the_mas_angle_and_releases_after_d_over_speed() {
         let mut sp = spasticity(mas, "biceps");
         let speed = 100.0; // deg/s, above v_L = 60
         let trace = run(&mut sp, &ramp(45.0, 185.0, speed));
-        let first_catch = trace.iter().position(|r| matches!(r.2, Phase::Catch { .. })).unwrap();
+        let first_catch = trace
+            .iter()
+            .position(|r| matches!(r.2, Phase::Catch { .. }))
+            .unwrap();
         let (t_catch, angle, _) = trace[first_catch].0;
-        assert!((angle - catch).abs() < 0.2, "MAS {mas}: caught at {angle} deg");
+        assert!(
+            (angle - catch).abs() < 0.2,
+            "MAS {mas}: caught at {angle} deg"
+        );
         // Catch torque, eq. (5): τ_pre_end + H θ'_catch_init (felt; the limb gets its negative).
         let v = speed.to_radians();
         let pre = 0.1 * v;
-        assert!((trace[first_catch].1 + pre + h * v).abs() < 1e-9, "MAS {mas} catch torque");
-        assert!((trace[first_catch - 1].1 + pre).abs() < 1e-9, "MAS {mas} pre-catch, eq. (3)");
+        assert!(
+            (trace[first_catch].1 + pre + h * v).abs() < 1e-9,
+            "MAS {mas} catch torque"
+        );
+        assert!(
+            (trace[first_catch - 1].1 + pre).abs() < 1e-9,
+            "MAS {mas} pre-catch, eq. (3)"
+        );
         // Release after ΔT = D / average pre-catch speed.
-        let release = trace.iter().position(|r| matches!(r.2, Phase::PostCatch { .. })).unwrap();
+        let release = trace
+            .iter()
+            .position(|r| matches!(r.2, Phase::PostCatch { .. }))
+            .unwrap();
         let t_release = trace[release].0.0;
-        assert!(((t_release - t_catch) - d / speed).abs() <= 1.5e-3, "MAS {mas} catch lasted {}", t_release - t_catch);
+        assert!(
+            ((t_release - t_catch) - d / speed).abs() <= 1.5e-3,
+            "MAS {mas} catch lasted {}",
+            t_release - t_catch
+        );
         // After the release: Q of the catch remains, plus post-catch damping, eq. (6).
         let catch_end = pre + q * h * v;
-        let bumper = |a: f64| if a > rom { 0.3 * (a - rom) + 0.05 * v } else { 0.0 };
+        let bumper = |a: f64| {
+            if a > rom {
+                0.3 * (a - rom) + 0.05 * v
+            } else {
+                0.0
+            }
+        };
         let released = catch_end + 0.1 * v + bumper(trace[release].0.1);
-        assert!((trace[release].1 + released).abs() < 1e-9, "MAS {mas} released level");
+        assert!(
+            (trace[release].1 + released).abs() < 1e-9,
+            "MAS {mas} released level"
+        );
         // Post-catch spring: k_post per degree of stretch since the release.
         let later = trace.iter().position(|r| r.0.0 >= t_release + 0.1).unwrap();
         let (_, a_later, _) = trace[later].0;
         if a_later < rom {
             let expected = k_post * (a_later - trace[release].0.1) + 0.1 * v + catch_end;
-            assert!((trace[later].1 + expected).abs() < 1e-9, "MAS {mas} post-catch spring");
+            assert!(
+                (trace[later].1 + expected).abs() < 1e-9,
+                "MAS {mas} post-catch spring"
+            );
         }
         // The ROM bumper adds k_ROM per degree beyond θ_ROM.
         let beyond = trace.iter().rposition(|r| r.0.1 < rom + 5.0).unwrap();
@@ -98,7 +134,10 @@ fn catches_at_the_mas_angle_and_releases_after_d_over_speed() {
         if matches!(trace[beyond].2, Phase::PostCatch { .. }) && a_b > rom {
             let s0 = trace[release].0.1;
             let expected = k_post * (a_b - s0) + 0.1 * v + catch_end + 0.3 * (a_b - rom) + 0.05 * v;
-            assert!((trace[beyond].1 + expected).abs() < 1e-9, "MAS {mas} bumper");
+            assert!(
+                (trace[beyond].1 + expected).abs() < 1e-9,
+                "MAS {mas} bumper"
+            );
         }
     }
 }
@@ -108,7 +147,12 @@ fn a_slow_stretch_never_catches() {
     for (mas, ..) in TABLE_III {
         let mut sp = spasticity(mas, "biceps");
         let trace = run(&mut sp, &ramp(45.0, 125.0, 40.0)); // below v_L = 60 deg/s
-        assert!(trace.iter().all(|r| !matches!(r.2, Phase::Catch { .. } | Phase::PostCatch { .. })), "MAS {mas}");
+        assert!(
+            trace
+                .iter()
+                .all(|r| !matches!(r.2, Phase::Catch { .. } | Phase::PostCatch { .. })),
+            "MAS {mas}"
+        );
         // Only the pre-catch damping: 0.1 N·m·s/rad x 40 deg/s.
         let felt = 0.1 * 40f64.to_radians();
         assert!(trace[100..].iter().all(|r| (r.1 + felt).abs() < 1e-9));
@@ -121,7 +165,12 @@ fn the_catch_depends_on_the_average_not_the_instant_speed() {
     // below 60 deg/s although the instant speed is far above: no catch (eq. 4).
     let mut traj = ramp(45.0, 75.0, 30.0);
     let t_end = traj.last().unwrap().0;
-    traj.extend(ramp(75.0, 120.0, 200.0).into_iter().skip(1).map(|(t, a, v)| (t + t_end, a, v)));
+    traj.extend(
+        ramp(75.0, 120.0, 200.0)
+            .into_iter()
+            .skip(1)
+            .map(|(t, a, v)| (t + t_end, a, v)),
+    );
     let mut sp = spasticity("2", "biceps");
     let trace = run(&mut sp, &traj);
     assert!(trace.iter().all(|r| !matches!(r.2, Phase::Catch { .. })));
@@ -132,9 +181,17 @@ fn a_new_stretch_starts_over() {
     let mut sp = spasticity("1+", "biceps");
     let mut traj = ramp(45.0, 140.0, 100.0);
     let t1 = traj.last().unwrap().0;
-    traj.extend(ramp(140.0, 45.0, 100.0).into_iter().map(|(t, a, v)| (t + t1 + 1e-3, a, v)));
+    traj.extend(
+        ramp(140.0, 45.0, 100.0)
+            .into_iter()
+            .map(|(t, a, v)| (t + t1 + 1e-3, a, v)),
+    );
     let t2 = traj.last().unwrap().0;
-    traj.extend(ramp(45.0, 100.0, 100.0).into_iter().map(|(t, a, v)| (t + t2 + 1e-3, a, v)));
+    traj.extend(
+        ramp(45.0, 100.0, 100.0)
+            .into_iter()
+            .map(|(t, a, v)| (t + t2 + 1e-3, a, v)),
+    );
     let trace = run(&mut sp, &traj);
     let catches = trace
         .windows(2)
@@ -148,9 +205,15 @@ fn triceps_resists_flexion_at_the_mirrored_angle() {
     let mut sp = spasticity("1+", "triceps");
     // Flexion from 150 to 45 deg: the stretch angle is 195 - elbow angle.
     let trace = run(&mut sp, &ramp(150.0, 45.0, 100.0));
-    let first = trace.iter().position(|r| matches!(r.2, Phase::Catch { .. })).unwrap();
+    let first = trace
+        .iter()
+        .position(|r| matches!(r.2, Phase::Catch { .. }))
+        .unwrap();
     let angle = trace[first].0.1;
-    assert!((angle - (195.0 - 80.0)).abs() < 0.2, "triceps caught at {angle} deg");
+    assert!(
+        (angle - (195.0 - 80.0)).abs() < 0.2,
+        "triceps caught at {angle} deg"
+    );
     // Flexion is negative velocity; the resistance on the limb is positive.
     assert!(trace[first].1 > 0.0);
     // And the biceps model does nothing special in flexion.
@@ -168,16 +231,25 @@ fn profiles_of_a_one_second_stretch_have_the_shape_of_fig_4() {
         let mut sp = spasticity(mas, "biceps");
         let trace = run(&mut sp, &traj);
         let felt: Vec<f64> = trace.iter().map(|r| -r.1).collect();
-        let catch = trace.iter().position(|r| matches!(r.2, Phase::Catch { .. })).unwrap();
+        let catch = trace
+            .iter()
+            .position(|r| matches!(r.2, Phase::Catch { .. }))
+            .unwrap();
         let pre_max = felt[..catch].iter().cloned().fold(0.0, f64::max);
         let peak = felt[catch..].iter().cloned().fold(0.0, f64::max);
         // Pre-catch: mild. Catch: an abrupt rise to a peak within the device's 25 N·m.
         assert!(pre_max < 0.4, "MAS {mas} pre-catch {pre_max}");
         assert!(peak > 2.0 && peak < 25.0, "MAS {mas} catch peak {peak}");
-        assert!(felt[catch] - felt[catch - 1] > 1.5, "MAS {mas} abrupt catch");
+        assert!(
+            felt[catch] - felt[catch - 1] > 1.5,
+            "MAS {mas} abrupt catch"
+        );
         // Within the ROM (at most 10 deg of bumper beyond theta_ROM).
         assert!(trace[catch].0.1 < rom);
-        match trace.iter().position(|r| matches!(r.2, Phase::PostCatch { .. })) {
+        match trace
+            .iter()
+            .position(|r| matches!(r.2, Phase::PostCatch { .. }))
+        {
             Some(release) => {
                 // Release: a drop; then post-catch tone rises again (MAS 2, 3: k_post > 0).
                 assert!(felt[release] < 0.8 * felt[release - 1], "MAS {mas} release");
@@ -185,7 +257,13 @@ fn profiles_of_a_one_second_stretch_have_the_shape_of_fig_4() {
                 if mas == "2" || mas == "3" {
                     assert!(end > felt[release], "MAS {mas} post-catch rise");
                 }
-                peaks.push((mas, trace[catch].0.1, peak, trace[release].0.1, felt[release]));
+                peaks.push((
+                    mas,
+                    trace[catch].0.1,
+                    peak,
+                    trace[release].0.1,
+                    felt[release],
+                ));
             }
             None => {
                 // MAS 1: the release comes after the end of the ROM (the paper's
@@ -196,6 +274,8 @@ fn profiles_of_a_one_second_stretch_have_the_shape_of_fig_4() {
         }
     }
     for (mas, c, p, r, after) in peaks {
-        eprintln!("MAS {mas}: catch at {c:.1} deg, peak {p:.2} N·m, release at {r:.1} deg to {after:.2} N·m");
+        eprintln!(
+            "MAS {mas}: catch at {c:.1} deg, peak {p:.2} N·m, release at {r:.1} deg to {after:.2} N·m"
+        );
     }
 }

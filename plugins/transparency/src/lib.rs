@@ -38,9 +38,16 @@ mod tests {
     #[test]
     fn renders_nothing() {
         let mut t = Transparency::create(&ParamValues::new(&[], &[])).unwrap();
-        let mut input = Input { joints: 1, dt_s: 1e-3, ..Input::default() };
+        let mut input = Input {
+            joints: 1,
+            dt_s: 1e-3,
+            ..Input::default()
+        };
         input.joint[0].velocity = 3.0;
-        let mut out = Output { torque: [1.0; 8], ..Output::default() };
+        let mut out = Output {
+            torque: [1.0; 8],
+            ..Output::default()
+        };
         t.step(&input, &mut out);
         assert!(out.torque.iter().all(|&x| x == 0.0));
     }

@@ -1,18 +1,53 @@
 //! The behaviour host role.
 //!
-//! Wakes on each `DeviceState`; every `behaviour_decimation` states it steps
-//! the active behaviour and publishes the `BehaviourRef` computed from that
-//! state. Until a plugin is named, it runs the built-in safe behaviour.
+//! Two threads. The loop thread wakes on each `DeviceState`, steps the
+//! [`engine::Engine`] every `behaviour_decimation` states and publishes the
+//! `BehaviourRef` computed from that state; it never loads, creates or destroys
+//! anything. The control thread serves swap requests (`tonus swap`): it finds,
+//! loads, checks and creates the new behaviour, hands it to the loop, streams
+//! the outcome back, watches for rebuilt plugin files, destroys retired
+//! instances and unloads their libraries, and publishes `HostStatus`.
 
+pub mod engine;
+
+use engine::{Engine, EngineConfig, Event, Slot};
 use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::time::{Duration, Instant};
-use tonus_device::{Session, Trainer};
+use tonus_config::Clock;
+use tonus_device::{BehaviourSpec, JointLimits, Session, Trainer};
 use tonus_ipc::clock::monotonic_ns;
-use tonus_ipc::{Namespace, signals, topics};
-use tonus_messages::{BehaviourRef, DeviceState, Heartbeat, Role};
+use tonus_ipc::{ActiveRequest, Namespace, respond, signals, topics};
+use tonus_messages::{
+    BehaviourRef, DeviceState, Heartbeat, HostStatus, MAX_JOINTS, Role, SwapRequest, SwapResponse,
+    SwapStatus, read_str, write_str,
+};
+use tonus_plugin::{Input, Value};
+use tonus_plugin_host::{Library, entries_from_toml, find, search_path};
 
 /// The name of the built-in behaviour: zero torque on every joint.
 pub const SAFE: &str = "safe";
+
+/// Keys of `[trainer.behaviour]` that belong to the host, not the plugin.
+pub const HOST_KEYS: [&str; 2] = ["name", "joints"];
+
+/// How the behaviour host runs.
+#[derive(Debug, Clone)]
+pub struct HostOptions {
+    /// Real time or lockstep.
+    pub clock: Clock,
+    /// Cross-fade window of a swap, s.
+    pub crossfade_s: f64,
+    /// Longest a plugin step may take.
+    pub step_budget: Duration,
+    /// Reload the active plugin when its file is rebuilt.
+    pub reload: bool,
+    /// Steps a new behaviour runs in shadow before the cross-fade.
+    pub shadow_steps: u32,
+}
 
 /// What the behaviour host prints on stdout at exit.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -25,6 +60,113 @@ pub struct HostReport {
     pub steps: u64,
     /// The behaviour active at the end.
     pub behaviour: String,
+    /// Swaps completed.
+    pub swaps: u64,
+    /// Plugin faults.
+    pub faults: u64,
+}
+
+/// A behaviour ready to run: its library and resolved parameter values.
+pub struct Prepared {
+    /// Name or path as asked.
+    pub name: String,
+    /// The library (None: the built-in safe behaviour).
+    pub library: Option<Arc<Library>>,
+    /// The parameters as written.
+    pub entries: Vec<(String, Value)>,
+    /// Resolved values for `create`.
+    pub values: Vec<f64>,
+}
+
+/// Why a behaviour could not be prepared; `key` is the parameter at fault.
+#[derive(Debug, Clone)]
+pub struct PrepareError {
+    /// The offending key, when one is.
+    pub key: Option<String>,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// Finds, loads and checks behaviour `name` with `entries` (off the loop's thread).
+pub fn prepare(name: &str, entries: Vec<(String, Value)>) -> Result<Prepared, Vec<PrepareError>> {
+    let plain = |message: String| vec![PrepareError { key: None, message }];
+    if name == SAFE {
+        if let Some((k, _)) = entries.first() {
+            return Err(vec![PrepareError {
+                key: Some(k.clone()),
+                message: format!("the built-in {SAFE:?} behaviour takes no parameters (got `{k}`)"),
+            }]);
+        }
+        return Ok(Prepared {
+            name: name.into(),
+            library: None,
+            entries,
+            values: Vec::new(),
+        });
+    }
+    let path = find(name, &search_path()).map_err(plain)?;
+    let library = Library::open(&path).map_err(|e| plain(e.to_string()))?;
+    let values = library.info().resolve(&entries).map_err(|errors| {
+        errors
+            .iter()
+            .map(|e| PrepareError {
+                key: Some(match e {
+                    tonus_plugin::ParamError::Unknown { key, .. }
+                    | tonus_plugin::ParamError::WrongUnit { key, .. }
+                    | tonus_plugin::ParamError::OutOfRange { key, .. }
+                    | tonus_plugin::ParamError::BadValue { key, .. } => key.clone(),
+                }),
+                message: format!("plugin {}: {e}", path.display()),
+            })
+            .collect::<Vec<_>>()
+    })?;
+    Ok(Prepared {
+        name: name.into(),
+        library: Some(library),
+        entries,
+        values,
+    })
+}
+
+/// The plugin parameters of a session's behaviour (its table without the host's keys).
+pub fn spec_entries(spec: &BehaviourSpec) -> Result<Vec<(String, Value)>, String> {
+    let mut table = spec.params.clone();
+    for k in HOST_KEYS {
+        table.remove(k);
+    }
+    entries_from_toml(&table)
+}
+
+/// Which device joints the behaviour acts on, in plugin order (`joints = [...]`, default all).
+pub fn joint_map(spec: &BehaviourSpec, limits: &[JointLimits]) -> Result<Vec<usize>, String> {
+    match spec.params.get("joints") {
+        None => Ok((0..limits.len().min(MAX_JOINTS)).collect()),
+        Some(toml::Value::Array(names)) => names
+            .iter()
+            .map(|n| {
+                let n = n.as_str().ok_or("`joints` lists joint names as strings")?;
+                limits.iter().position(|l| l.name == n).ok_or_else(|| {
+                    format!(
+                        "no joint {n:?} on this device; its joints: {}",
+                        limits
+                            .iter()
+                            .map(|l| l.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )
+                })
+            })
+            .collect(),
+        Some(_) => Err("`joints` must be a list of joint names".into()),
+    }
+}
+
+/// Builds a slot from a prepared behaviour (off the loop's thread).
+fn instantiate(p: &Prepared, id: u64) -> Result<Option<Slot>, String> {
+    match &p.library {
+        None => Ok(None),
+        Some(lib) => Ok(Some(Slot::new(id, Box::new(lib.instantiate(&p.values)?)))),
+    }
 }
 
 fn heartbeat(seq: u64, steps: u64, last: u64) -> Heartbeat {
@@ -43,16 +185,68 @@ fn heartbeat(seq: u64, steps: u64, last: u64) -> Heartbeat {
 }
 
 /// Runs the behaviour host of `trainer` until a stop signal.
-pub fn run(_session: &Session, trainer: &Trainer, ns: &Namespace) -> anyhow::Result<HostReport> {
-    if trainer.behaviour.name != SAFE {
-        anyhow::bail!(
-            "trainer {}: unknown behaviour {:?}; the built-in one is {SAFE:?}",
-            trainer.id,
-            trainer.behaviour.name
-        );
-    }
+pub fn run(
+    _session: &Session,
+    trainer: &Trainer,
+    ns: &Namespace,
+    opts: &HostOptions,
+) -> anyhow::Result<HostReport> {
     let device = trainer.profile.device().clone();
+    let limits = trainer.profile.limits();
     let decimation = device.behaviour_decimation();
+    let behaviour_dt = decimation as f64 * device.period_s();
+    let map = joint_map(&trainer.behaviour, &limits)
+        .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
+    let entries = spec_entries(&trainer.behaviour)
+        .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
+    let initial = prepare(&trainer.behaviour.name, entries).map_err(|e| {
+        anyhow::anyhow!(
+            "trainer {}: {}",
+            trainer.id,
+            e.iter()
+                .map(|e| e.message.clone())
+                .collect::<Vec<_>>()
+                .join("; ")
+        )
+    })?;
+
+    let mut torque_limit = [0.0; MAX_JOINTS];
+    for (j, &d) in map.iter().enumerate() {
+        torque_limit[j] = limits[d].effort_max;
+    }
+    let mut engine = Engine::new(EngineConfig {
+        shadow_steps: opts.shadow_steps,
+        fade_steps: ((opts.crossfade_s / behaviour_dt).round() as u32).max(1),
+        budget_ns: opts.step_budget.as_nanos() as u64,
+        torque_limit,
+    });
+    let next_id = Arc::new(AtomicU64::new(1));
+    if let Some(slot) = instantiate(&initial, next_id.fetch_add(1, Ordering::SeqCst))
+        .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?
+    {
+        engine.install(slot);
+    }
+
+    let (to_loop, from_control) = sync_channel::<Slot>(4);
+    let (to_control, from_loop) = sync_channel::<Event>(256);
+    let cycle = Arc::new(AtomicU64::new(0));
+    let done = Arc::new(AtomicBool::new(false));
+    let control = {
+        let ns = ns.clone();
+        let cycle = Arc::clone(&cycle);
+        let done = Arc::clone(&done);
+        let next_id = Arc::clone(&next_id);
+        let reload = opts.reload;
+        let active_id = engine.active_id();
+        std::thread::Builder::new()
+            .name("control".into())
+            .spawn(move || {
+                control_thread(
+                    ns, initial, active_id, to_loop, from_loop, cycle, done, next_id, reload,
+                )
+            })?
+    };
+
     let node = ns.node("behaviour-host")?;
     let state_sub = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
     let reference_pub = ns.publisher::<BehaviourRef>(&node, topics::REFERENCE)?;
@@ -65,6 +259,17 @@ pub fn run(_session: &Session, trainer: &Trainer, ns: &Namespace) -> anyhow::Res
     let mut hb_seq = 0u64;
     let mut last_heartbeat = Instant::now();
     let mut reference = BehaviourRef::default();
+    let mut input = Input {
+        joints: map.len() as u32,
+        dt_s: behaviour_dt,
+        ..Input::default()
+    };
+    let mut torque = [0.0; MAX_JOINTS];
+    let mut emit = |ev: Event| {
+        // The control thread drains this; if it ever fell 256 events behind,
+        // the event (and a retired instance in it) is dropped here.
+        let _ = to_control.try_send(ev);
+    };
     while !signals::stop_requested() {
         if hb_seq == 0 || last_heartbeat.elapsed() >= Duration::from_millis(100) {
             heartbeat_pub.publish(&heartbeat(hb_seq, steps, last_state.unwrap_or(0)))?;
@@ -72,6 +277,14 @@ pub fn run(_session: &Session, trainer: &Trainer, ns: &Namespace) -> anyhow::Res
             last_heartbeat = Instant::now();
         }
         wake_me.wait(Duration::from_millis(100));
+        match from_control.try_recv() {
+            Ok(slot) => {
+                if let Err(slot) = engine.offer(slot) {
+                    emit(Event::Busy(slot));
+                }
+            }
+            Err(TryRecvError::Empty) | Err(TryRecvError::Disconnected) => {}
+        }
         let Some(state) = state_sub.latest()? else {
             continue;
         };
@@ -79,20 +292,367 @@ pub fn run(_session: &Session, trainer: &Trainer, ns: &Namespace) -> anyhow::Res
             continue;
         }
         last_state = Some(state.seq);
+        cycle.store(state.seq, Ordering::Relaxed);
+        for (j, &d) in map.iter().enumerate() {
+            input.joint[j].position = state.position_rad[d];
+            input.joint[j].velocity = state.velocity_rad_s[d];
+            input.joint[j].acceleration = state.acceleration_rad_s2[d];
+            input.joint[j].user_torque = state.interaction_torque_nm[d];
+        }
+        let time_s = state.time_ns as f64 * 1e-9;
+        let flags = engine.step(&input, time_s, state.seq, &mut torque, &mut emit);
         reference.seq = steps;
         reference.state_seq = state.seq;
         reference.joints = state.joints;
-        reference.flags = BehaviourRef::FLAG_SAFE;
-        reference.torque_nm = [0.0; tonus_messages::MAX_JOINTS];
+        reference.behaviour_instance = engine.active_id().unwrap_or(0);
+        reference.flags = (if flags & engine::SAFE != 0 {
+            BehaviourRef::FLAG_SAFE
+        } else {
+            0
+        }) | (if flags & engine::CROSSFADE != 0 {
+            BehaviourRef::FLAG_CROSSFADE
+        } else {
+            0
+        });
+        reference.torque_nm = [0.0; MAX_JOINTS];
+        for (j, &d) in map.iter().enumerate() {
+            reference.torque_nm[d] = torque[j];
+        }
         reference.publish_mono_ns = monotonic_ns();
         reference_pub.publish(&reference)?;
         wake_controller.notify()?;
         steps += 1;
     }
+    done.store(true, Ordering::SeqCst);
+    let summary = control
+        .join()
+        .map_err(|_| anyhow::anyhow!("the control thread panicked"))??;
     Ok(HostReport {
         role: "behaviour-host".into(),
         pid: std::process::id(),
         steps,
-        behaviour: trainer.behaviour.name.clone(),
+        behaviour: summary.behaviour,
+        swaps: summary.swaps,
+        faults: summary.faults,
     })
+}
+
+/// What the control thread knows at the end.
+struct ControlSummary {
+    behaviour: String,
+    swaps: u64,
+    faults: u64,
+}
+
+/// A behaviour the control thread is tracking (active, or in a swap).
+struct Tracked {
+    name: String,
+    library: Option<Arc<Library>>,
+    entries: Vec<(String, Value)>,
+}
+
+struct Pending {
+    id: u64,
+    request: Option<ActiveRequest<SwapRequest, SwapResponse>>,
+    requested_cycle: u64,
+    missed_at_request: u64,
+    tracked: Tracked,
+}
+
+fn file_stamp(path: &std::path::Path) -> Option<(u64, i64, u64)> {
+    use std::os::unix::fs::MetadataExt;
+    let m = std::fs::metadata(path).ok()?;
+    Some((m.ino(), m.mtime_nsec() + m.mtime() * 1_000_000_000, m.len()))
+}
+
+fn response(status: SwapStatus, message: &str) -> SwapResponse {
+    let mut r = SwapResponse {
+        status: status as u32,
+        ..SwapResponse::default()
+    };
+    write_str(&mut r.message, message);
+    r
+}
+
+fn entries_of(request: &SwapRequest) -> Vec<(String, Value)> {
+    request.entries[..(request.count as usize).min(request.entries.len())]
+        .iter()
+        .map(|e| {
+            let key = read_str(&e.key);
+            let value = if e.is_text != 0 {
+                Value::Text(read_str(&e.text))
+            } else {
+                Value::Number(e.number)
+            };
+            (key, value)
+        })
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn control_thread(
+    ns: Namespace,
+    initial: Prepared,
+    initial_id: Option<u64>,
+    to_loop: SyncSender<Slot>,
+    from_loop: Receiver<Event>,
+    cycle: Arc<AtomicU64>,
+    done: Arc<AtomicBool>,
+    next_id: Arc<AtomicU64>,
+    reload: bool,
+) -> anyhow::Result<ControlSummary> {
+    let node = ns.node("behaviour-host-control")?;
+    let server = ns.server::<SwapRequest, SwapResponse>(&node, topics::CONTROL_BEHAVIOUR)?;
+    let status_pub = ns.publisher::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
+    let driver_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)?;
+    let mut driver_missed = 0u64;
+    let mut active = Tracked {
+        name: initial.name,
+        library: initial.library,
+        entries: initial.entries,
+    };
+    let mut active_id = initial_id;
+    let mut pending: Option<Pending> = None;
+    let (mut swaps, mut faults) = (0u64, 0u64);
+    let mut last_fault = String::new();
+    let mut status = HostStatus::default();
+    let mut last_status = Instant::now() - Duration::from_secs(1);
+    let mut last_reload_check = Instant::now();
+    let mut stamp = active.library.as_ref().and_then(|l| file_stamp(l.path()));
+    let mut changed_stamp: Option<(u64, i64, u64)> = None;
+
+    loop {
+        if let Some(h) = driver_hb.latest()? {
+            driver_missed = h.missed_deadlines;
+        }
+        // Events from the loop.
+        loop {
+            match from_loop.try_recv() {
+                Ok(Event::Retire(slot)) => drop(slot),
+                Ok(Event::Busy(slot)) => {
+                    if let Some(p) = pending.take_if(|p| p.id == slot.id)
+                        && let Some(req) = &p.request
+                    {
+                        let _ = respond(
+                            req,
+                            response(SwapStatus::Refused, "a swap is already in progress"),
+                        );
+                    }
+                    drop(slot);
+                }
+                Ok(Event::TookOver {
+                    id,
+                    cycle: at,
+                    max_step_nm,
+                    step_bound_nm,
+                }) => {
+                    swaps += 1;
+                    active_id = Some(id);
+                    if let Some(p) = pending.take_if(|p| p.id == id) {
+                        if let Some(req) = &p.request {
+                            let mut r = response(
+                                SwapStatus::TookOver,
+                                &format!("{} took over", p.tracked.name),
+                            );
+                            r.requested_cycle = p.requested_cycle;
+                            r.takeover_cycle = at;
+                            r.missed_deadlines = driver_missed.saturating_sub(p.missed_at_request);
+                            r.max_step_nm = max_step_nm;
+                            r.step_bound_nm = step_bound_nm;
+                            r.instance = id;
+                            let _ = respond(req, r);
+                        }
+                        stamp = p
+                            .tracked
+                            .library
+                            .as_ref()
+                            .and_then(|l| file_stamp(l.path()));
+                        active = p.tracked;
+                    }
+                }
+                Ok(Event::Rejected { id, fault, .. }) => {
+                    faults += 1;
+                    last_fault = format!("candidate {id}: {}", fault.describe());
+                    if let Some(p) = pending.take_if(|p| p.id == id)
+                        && let Some(req) = &p.request
+                    {
+                        let message = format!(
+                            "{} {}; the previous behaviour stays",
+                            p.tracked.name,
+                            fault.describe()
+                        );
+                        let _ = respond(req, response(SwapStatus::Failed, &message));
+                    }
+                }
+                Ok(Event::Faulted {
+                    id,
+                    fault,
+                    cycle: at,
+                }) => {
+                    faults += 1;
+                    last_fault = format!(
+                        "{} {} at cycle {at}; the safe behaviour runs",
+                        active.name,
+                        fault.describe()
+                    );
+                    if active_id == Some(id) {
+                        active = Tracked {
+                            name: SAFE.into(),
+                            library: None,
+                            entries: Vec::new(),
+                        };
+                        active_id = None;
+                        stamp = None;
+                    }
+                }
+                Err(_) => break,
+            }
+        }
+        if done.load(Ordering::SeqCst) {
+            break;
+        }
+        // Requests from `tonus swap`.
+        while let Some(request) = server.receive()? {
+            let asked = *request.payload();
+            let name = read_str(&asked.behaviour);
+            if pending.is_some() {
+                let _ = respond(
+                    &request,
+                    response(SwapStatus::Refused, "a swap is already in progress"),
+                );
+                continue;
+            }
+            let (name, entries) = if asked.reload != 0 {
+                match &active.library {
+                    Some(l) => (l.path().display().to_string(), active.entries.clone()),
+                    None => {
+                        let _ = respond(
+                            &request,
+                            response(
+                                SwapStatus::Refused,
+                                "the safe behaviour has no library to reload",
+                            ),
+                        );
+                        continue;
+                    }
+                }
+            } else {
+                (name, entries_of(&asked))
+            };
+            match offer(&name, entries, &next_id, &to_loop) {
+                Ok((id, tracked)) => {
+                    let mut r =
+                        response(SwapStatus::Accepted, &format!("{name} loaded; in shadow"));
+                    r.requested_cycle = cycle.load(Ordering::Relaxed);
+                    r.instance = id;
+                    let _ = respond(&request, r);
+                    pending = Some(Pending {
+                        id,
+                        request: Some(request),
+                        requested_cycle: r.requested_cycle,
+                        missed_at_request: driver_missed,
+                        tracked,
+                    });
+                }
+                Err(message) => {
+                    let _ = respond(&request, response(SwapStatus::Refused, &message));
+                }
+            }
+        }
+        // A rebuilt plugin file: reload it the same way, with the same parameters.
+        if reload && pending.is_none() && last_reload_check.elapsed() >= Duration::from_millis(200)
+        {
+            last_reload_check = Instant::now();
+            if let Some(lib) = &active.library {
+                let now = file_stamp(lib.path());
+                if now.is_some() && now != stamp {
+                    // Wait one more check for the file to settle (a build writes in steps).
+                    if changed_stamp == now {
+                        let path = lib.path().display().to_string();
+                        match offer(&path, active.entries.clone(), &next_id, &to_loop) {
+                            Ok((id, tracked)) => {
+                                pending = Some(Pending {
+                                    id,
+                                    request: None,
+                                    requested_cycle: cycle.load(Ordering::Relaxed),
+                                    missed_at_request: driver_missed,
+                                    tracked,
+                                });
+                            }
+                            Err(message) => {
+                                last_fault = format!("reload of {path} refused: {message}")
+                            }
+                        }
+                        stamp = now;
+                        changed_stamp = None;
+                    } else {
+                        changed_stamp = now;
+                    }
+                }
+            }
+        }
+        if last_status.elapsed() >= Duration::from_millis(100) {
+            status.seq += 1;
+            write_str(&mut status.behaviour, &active.name);
+            status.instance = active_id.unwrap_or(0);
+            status.swaps = swaps;
+            status.faults = faults;
+            write_str(&mut status.last_fault, &last_fault);
+            status.library_hash = active.library.as_ref().map_or(0, |l| l.hash());
+            status_pub.publish(&status)?;
+            last_status = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(ControlSummary {
+        behaviour: active.name,
+        swaps,
+        faults,
+    })
+}
+
+/// Prepares `name` and hands a new instance to the loop.
+fn offer(
+    name: &str,
+    entries: Vec<(String, Value)>,
+    next_id: &AtomicU64,
+    to_loop: &SyncSender<Slot>,
+) -> Result<(u64, Tracked), String> {
+    let prepared = prepare(name, entries).map_err(|e| {
+        e.iter()
+            .map(|e| e.message.clone())
+            .collect::<Vec<_>>()
+            .join("; ")
+    })?;
+    let id = next_id.fetch_add(1, Ordering::SeqCst);
+    let slot = match instantiate(&prepared, id)? {
+        Some(slot) => slot,
+        None => Slot::new(id, Box::new(Zero)),
+    };
+    to_loop
+        .try_send(slot)
+        .map_err(|_| "the loop is not taking new behaviours".to_string())?;
+    Ok((
+        id,
+        Tracked {
+            name: prepared.name,
+            library: prepared.library,
+            entries: prepared.entries,
+        },
+    ))
+}
+
+/// The built-in safe behaviour as a swappable instance.
+struct Zero;
+
+impl engine::Stepper for Zero {
+    fn step(&mut self, _: &Input, output: &mut tonus_plugin::Output) -> i32 {
+        output.torque = [0.0; MAX_JOINTS];
+        0
+    }
+}
+
+/// The default search path, for the command line.
+pub fn plugin_search_path() -> Vec<PathBuf> {
+    search_path()
 }

@@ -134,6 +134,13 @@ pub struct SessionSection {
     /// Reload a behaviour when its plugin file is rebuilt.
     #[serde(default)]
     pub reload_plugins: bool,
+    /// Longest a behaviour step may take before it counts as a fault.
+    #[serde(default = "default_step_budget_us")]
+    pub step_budget_us: Positive,
+}
+
+fn default_step_budget_us() -> Positive {
+    Positive::literal(300.0)
 }
 
 fn default_crossfade_ms() -> Positive {

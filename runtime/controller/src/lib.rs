@@ -44,6 +44,8 @@ pub struct ControllerReport {
     pub rmse_cycles: u64,
     /// Largest |desired| interaction torque, per joint.
     pub peak_desired_nm: Vec<f64>,
+    /// Mean |behaviour torque| of the references used, per joint.
+    pub mean_behaviour_nm: Vec<f64>,
 }
 
 fn rms(sum_sq: f64, n: u64) -> f64 {
@@ -127,6 +129,7 @@ pub fn run(
     let mut sq_all = vec![0.0f64; joints];
     let mut rmse_cycles = 0u64;
     let mut peak = vec![0.0f64; joints];
+    let mut behaviour_abs = vec![0.0f64; joints];
     let mut last_heartbeat = Instant::now();
 
     while !signals::stop_requested() {
@@ -153,7 +156,9 @@ pub fn run(
         if last_state.is_some_and(|s| state.seq <= s) {
             continue;
         }
-        if lockstep && state.seq % decimation == 0 {
+        // Lockstep, and the priming cycle 0 in real time: wait for the
+        // reference computed from this very state.
+        if (lockstep || state.seq == 0) && state.seq % decimation == 0 {
             // Deterministic: wait for the reference computed from this very state.
             let started = Instant::now();
             while reference.is_none_or(|r| r.state_seq < state.seq)
@@ -211,6 +216,7 @@ pub fn run(
                 sq[i] += e * e;
             }
             peak[i] = peak[i].max(command.desired_torque_nm[i].abs());
+            behaviour_abs[i] += used.torque_nm[i].abs();
         }
     }
     Ok(ControllerReport {
@@ -223,6 +229,10 @@ pub fn run(
         rmse_all_nm: sq_all.iter().map(|s| rms(*s, cycles)).collect(),
         rmse_cycles,
         peak_desired_nm: peak,
+        mean_behaviour_nm: behaviour_abs
+            .iter()
+            .map(|s| if cycles > 0 { s / cycles as f64 } else { 0.0 })
+            .collect(),
     })
 }
 

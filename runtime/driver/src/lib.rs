@@ -223,7 +223,12 @@ pub fn run(
             ended = "stop requested";
             break;
         }
-        if !lockstep {
+        if k == 1 && !lockstep {
+            // Cycle 0 primes the pipeline (state, reference, command) without a
+            // deadline; the clock starts now.
+            tick = Periodic::start(period_ns);
+        }
+        if !lockstep && k > 0 {
             let late = tick.wait_next();
             if late > period_ns / 2 {
                 late_ticks += 1;
@@ -278,7 +283,7 @@ pub fn run(
             if signals::stop_requested() {
                 break;
             }
-            let timeout = if lockstep {
+            let timeout = if lockstep || k == 0 {
                 if wait_started.elapsed() > opts.lockstep_timeout {
                     bail!(
                         "lockstep: no command for state {k} within {:?}; is the controller alive?",

@@ -54,6 +54,10 @@ pub mod topics {
     pub const WAKE_BEHAVIOUR_HOST: &str = "tonus/wake/behaviour-host";
     /// Event: a new command for the driver.
     pub const WAKE_DRIVER: &str = "tonus/wake/driver";
+    /// Request-response: `SwapRequest` → `SwapResponse`s, served by the behaviour host.
+    pub const CONTROL_BEHAVIOUR: &str = "tonus/control/behaviour";
+    /// `HostStatus` of the behaviour host.
+    pub const STATUS_BEHAVIOUR_HOST: &str = "tonus/status/behaviour-host";
 }
 
 /// What went wrong in the IPC layer, with the service it concerns.
@@ -250,6 +254,57 @@ impl Namespace {
         Ok(WakeListener { port })
     }
 
+    fn request_response<Req, Resp>(
+        &self,
+        node: &Node,
+        name: &str,
+    ) -> Result<
+        iceoryx2::service::port_factory::request_response::PortFactory<Service, Req, (), Resp, ()>,
+        Error,
+    >
+    where
+        Req: ZeroCopySend + fmt::Debug + Copy + 'static,
+        Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
+    {
+        node.service_builder(&Self::service_name(name)?)
+            .request_response::<Req, Resp>()
+            .max_clients(8)
+            .max_servers(2)
+            .max_active_requests_per_client(4)
+            .max_response_buffer_size(8)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| Error::new(format!("service {name} in {}", self.prefix), e))
+    }
+
+    /// A server for requests `Req` answered with `Resp` (streams allowed).
+    pub fn server<Req, Resp>(&self, node: &Node, name: &str) -> Result<Server<Req, Resp>, Error>
+    where
+        Req: ZeroCopySend + fmt::Debug + Copy + 'static,
+        Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
+    {
+        let port = self
+            .request_response::<Req, Resp>(node, name)?
+            .server_builder()
+            .create()
+            .map_err(|e| Error::new(format!("server on {name}"), e))?;
+        Ok(Server { port })
+    }
+
+    /// A client sending `Req` and receiving `Resp`.
+    pub fn client<Req, Resp>(&self, node: &Node, name: &str) -> Result<Client<Req, Resp>, Error>
+    where
+        Req: ZeroCopySend + fmt::Debug + Copy + 'static,
+        Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
+    {
+        let port = self
+            .request_response::<Req, Resp>(node, name)?
+            .client_builder()
+            .create()
+            .map_err(|e| Error::new(format!("client on {name}"), e))?;
+        Ok(Client { port })
+    }
+
     /// Removes the resources of dead nodes in this namespace (a crashed earlier run).
     /// Returns how many were cleaned up.
     pub fn remove_dead_nodes(&self) -> usize {
@@ -392,5 +447,81 @@ impl WakeListener {
         let mut woken = false;
         let _ = self.port.try_wait(|_| woken = true);
         woken
+    }
+}
+
+/// Serves requests; each request may be answered several times.
+pub struct Server<Req, Resp>
+where
+    Req: ZeroCopySend + fmt::Debug + Copy + 'static,
+    Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
+{
+    port: iceoryx2::port::server::Server<Service, Req, (), Resp, ()>,
+}
+
+/// A request being answered; keep it to stream more responses.
+pub type ActiveRequest<Req, Resp> =
+    iceoryx2::active_request::ActiveRequest<Service, Req, (), Resp, ()>;
+
+impl<Req, Resp> Server<Req, Resp>
+where
+    Req: ZeroCopySend + fmt::Debug + Copy + 'static,
+    Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
+{
+    /// The next pending request, if any (never blocks).
+    pub fn receive(&self) -> Result<Option<ActiveRequest<Req, Resp>>, Error> {
+        self.port
+            .receive()
+            .map_err(|e| Error::new("receive request", e))
+    }
+}
+
+/// Answers `request` with `response`.
+pub fn respond<Req, Resp>(request: &ActiveRequest<Req, Resp>, response: Resp) -> Result<(), Error>
+where
+    Req: ZeroCopySend + fmt::Debug + Copy + 'static,
+    Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
+{
+    request
+        .send_copy(response)
+        .map_err(|e| Error::new("send response", e))
+}
+
+/// Sends requests and collects their responses.
+pub struct Client<Req, Resp>
+where
+    Req: ZeroCopySend + fmt::Debug + Copy + 'static,
+    Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
+{
+    port: iceoryx2::port::client::Client<Service, Req, (), Resp, ()>,
+}
+
+/// A sent request whose responses are still coming.
+pub type PendingResponse<Req, Resp> =
+    iceoryx2::pending_response::PendingResponse<Service, Req, (), Resp, ()>;
+
+impl<Req, Resp> Client<Req, Resp>
+where
+    Req: ZeroCopySend + fmt::Debug + Copy + 'static,
+    Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
+{
+    /// Sends `request`.
+    pub fn send(&self, request: Req) -> Result<PendingResponse<Req, Resp>, Error> {
+        self.port
+            .send_copy(request)
+            .map_err(|e| Error::new("send request", e))
+    }
+}
+
+/// The next response to `pending`, if one has arrived.
+pub fn next_response<Req, Resp>(pending: &PendingResponse<Req, Resp>) -> Result<Option<Resp>, Error>
+where
+    Req: ZeroCopySend + fmt::Debug + Copy + 'static,
+    Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
+{
+    match pending.receive() {
+        Ok(Some(r)) => Ok(Some(*r)),
+        Ok(None) => Ok(None),
+        Err(e) => Err(Error::new("receive response", e)),
     }
 }

@@ -268,3 +268,180 @@ mod tests {
         assert_eq!(CommandMode::from_u32(99), CommandMode::Off);
     }
 }
+
+/// Copies `s` into a fixed, NUL-padded byte field (truncated on a char boundary).
+pub fn write_str(field: &mut [u8], s: &str) {
+    field.fill(0);
+    let mut n = s.len().min(field.len().saturating_sub(1));
+    while !s.is_char_boundary(n) {
+        n -= 1;
+    }
+    field[..n].copy_from_slice(&s.as_bytes()[..n]);
+}
+
+/// Reads a fixed, NUL-padded byte field.
+pub fn read_str(field: &[u8]) -> String {
+    let end = field.iter().position(|&b| b == 0).unwrap_or(field.len());
+    String::from_utf8_lossy(&field[..end]).into_owned()
+}
+
+/// One parameter of a [`SwapRequest`]: a number, or a word (a choice option).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("tonus::ParamEntry")]
+pub struct ParamEntry {
+    /// Parameter or choice name, NUL-padded.
+    pub key: [u8; 48],
+    /// The word, when `is_text` is 1.
+    pub text: [u8; 16],
+    /// The number, when `is_text` is 0.
+    pub number: f64,
+    /// 1: `text` holds the value.
+    pub is_text: u32,
+    /// Padding.
+    pub reserved: u32,
+}
+
+impl Default for ParamEntry {
+    fn default() -> Self {
+        Self {
+            key: [0; 48],
+            text: [0; 16],
+            number: 0.0,
+            is_text: 0,
+            reserved: 0,
+        }
+    }
+}
+
+/// Most parameters a swap request carries.
+pub const MAX_SWAP_PARAMS: usize = 24;
+
+/// Asks a behaviour host to swap to another behaviour (request-response).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("tonus::SwapRequest")]
+pub struct SwapRequest {
+    /// Plugin name or library path, NUL-padded.
+    pub behaviour: [u8; 128],
+    /// Entries in use.
+    pub count: u32,
+    /// 1: reload the active behaviour's library with its parameters (ignores the rest).
+    pub reload: u32,
+    /// Parameters.
+    pub entries: [ParamEntry; MAX_SWAP_PARAMS],
+}
+
+impl Default for SwapRequest {
+    fn default() -> Self {
+        Self {
+            behaviour: [0; 128],
+            count: 0,
+            reload: 0,
+            entries: [ParamEntry::default(); MAX_SWAP_PARAMS],
+        }
+    }
+}
+
+/// How a swap went, streamed back to the requester.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SwapStatus {
+    /// Loaded and created; now in shadow, then cross-fading.
+    Accepted = 1,
+    /// Refused before anything changed (`message` says why).
+    Refused = 2,
+    /// The new behaviour has taken over.
+    TookOver = 3,
+    /// Failed in shadow or during the cross-fade; the previous behaviour stays.
+    Failed = 4,
+}
+
+impl SwapStatus {
+    /// Decodes the wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            1 => Some(Self::Accepted),
+            2 => Some(Self::Refused),
+            3 => Some(Self::TookOver),
+            4 => Some(Self::Failed),
+            _ => None,
+        }
+    }
+}
+
+/// One answer to a [`SwapRequest`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("tonus::SwapResponse")]
+pub struct SwapResponse {
+    /// [`SwapStatus`] as u32.
+    pub status: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// Loop cycle (state seq) when the request arrived.
+    pub requested_cycle: u64,
+    /// Loop cycle when the new behaviour took over (0 until then).
+    pub takeover_cycle: u64,
+    /// Deadlines the driver missed between request and takeover.
+    pub missed_deadlines: u64,
+    /// Largest per-cycle change of the output torque during the cross-fade, N·m.
+    pub max_step_nm: f64,
+    /// The bound the window implies for that change, N·m.
+    pub step_bound_nm: f64,
+    /// Instance id of the new behaviour.
+    pub instance: u64,
+    /// Human-readable detail, NUL-padded.
+    pub message: [u8; 256],
+}
+
+impl Default for SwapResponse {
+    fn default() -> Self {
+        Self {
+            status: 0,
+            reserved: 0,
+            requested_cycle: 0,
+            takeover_cycle: 0,
+            missed_deadlines: 0,
+            max_step_nm: 0.0,
+            step_bound_nm: 0.0,
+            instance: 0,
+            message: [0; 256],
+        }
+    }
+}
+
+/// What the behaviour host runs, published a few times a second.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("tonus::HostStatus")]
+pub struct HostStatus {
+    /// Status number.
+    pub seq: u64,
+    /// Active behaviour name ("safe" for the built-in), NUL-padded.
+    pub behaviour: [u8; 64],
+    /// Active instance id.
+    pub instance: u64,
+    /// Swaps completed.
+    pub swaps: u64,
+    /// Plugin faults so far.
+    pub faults: u64,
+    /// Last fault, NUL-padded.
+    pub last_fault: [u8; 128],
+    /// FNV-1a hash of the active plugin file (0 for the built-in).
+    pub library_hash: u64,
+}
+
+impl Default for HostStatus {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            behaviour: [0; 64],
+            instance: 0,
+            swaps: 0,
+            faults: 0,
+            last_fault: [0; 128],
+            library_hash: 0,
+        }
+    }
+}

@@ -116,20 +116,41 @@ impl fmt::Display for ParamError {
             ParamError::Unknown { key, known } => write!(
                 f,
                 "unknown parameter `{key}`; this behaviour takes: {}",
-                if known.is_empty() { "nothing".into() } else { known.join(", ") }
+                if known.is_empty() {
+                    "nothing".into()
+                } else {
+                    known.join(", ")
+                }
             ),
-            ParamError::WrongUnit { key, expected, converted } => {
-                write!(f, "`{key}` is in the wrong unit: the parameter is `{expected}`")?;
+            ParamError::WrongUnit {
+                key,
+                expected,
+                converted,
+            } => {
+                write!(
+                    f,
+                    "`{key}` is in the wrong unit: the parameter is `{expected}`"
+                )?;
                 if let Some(v) = converted {
                     write!(f, " (write {expected} = {v:.6})")?;
                 }
                 Ok(())
             }
-            ParamError::OutOfRange { key, value, min, max, unit } => write!(
+            ParamError::OutOfRange {
+                key,
+                value,
+                min,
+                max,
+                unit,
+            } => write!(
                 f,
                 "`{key}` = {value} is outside its range {min} to {max} {unit}"
             ),
-            ParamError::BadValue { key, written, valid } => {
+            ParamError::BadValue {
+                key,
+                written,
+                valid,
+            } => {
                 write!(f, "`{key}` = {written} is not valid; use {valid}")
             }
         }
@@ -347,7 +368,11 @@ impl PluginInfo {
                 }),
             }
         }
-        if errors.is_empty() { Ok(values) } else { Err(errors) }
+        if errors.is_empty() {
+            Ok(values)
+        } else {
+            Err(errors)
+        }
     }
 
     fn unknown_or_unit(&self, key: &str, value: &Value) -> ParamError {
@@ -427,9 +452,18 @@ mod tests {
                 help: String::new(),
                 default_option: 0,
                 options: vec![
-                    OptionInfo { name: "1".into(), settings: vec![("catch_angle_deg".into(), 110.0)] },
-                    OptionInfo { name: "1+".into(), settings: vec![("catch_angle_deg".into(), 80.0)] },
-                    OptionInfo { name: "2".into(), settings: vec![("gain_nms_per_rad".into(), 3.0)] },
+                    OptionInfo {
+                        name: "1".into(),
+                        settings: vec![("catch_angle_deg".into(), 110.0)],
+                    },
+                    OptionInfo {
+                        name: "1+".into(),
+                        settings: vec![("catch_angle_deg".into(), 80.0)],
+                    },
+                    OptionInfo {
+                        name: "2".into(),
+                        settings: vec![("gain_nms_per_rad".into(), 3.0)],
+                    },
                 ],
             }],
         }
@@ -444,11 +478,20 @@ mod tests {
         let i = info();
         assert!(i.validate().is_ok());
         assert_eq!(i.resolve(&[]).unwrap(), vec![110.0, 1.0]);
-        assert_eq!(i.resolve(&[e("mas", Value::Text("1+".into()))]).unwrap(), vec![80.0, 1.0]);
+        assert_eq!(
+            i.resolve(&[e("mas", Value::Text("1+".into()))]).unwrap(),
+            vec![80.0, 1.0]
+        );
         // A bare number selects the option of that name.
-        assert_eq!(i.resolve(&[e("mas", Value::Number(2.0))]).unwrap(), vec![110.0, 3.0]);
+        assert_eq!(
+            i.resolve(&[e("mas", Value::Number(2.0))]).unwrap(),
+            vec![110.0, 3.0]
+        );
         let v = i
-            .resolve(&[e("mas", Value::Text("1+".into())), e("catch_angle_deg", Value::Number(95.0))])
+            .resolve(&[
+                e("mas", Value::Text("1+".into())),
+                e("catch_angle_deg", Value::Number(95.0)),
+            ])
             .unwrap();
         assert_eq!(v, vec![95.0, 1.0]);
     }
@@ -456,22 +499,35 @@ mod tests {
     #[test]
     fn refusals_say_what_is_wrong() {
         let i = info();
-        let err = i.resolve(&[e("catch_angle_rad", Value::Number(1.0))]).unwrap_err();
+        let err = i
+            .resolve(&[e("catch_angle_rad", Value::Number(1.0))])
+            .unwrap_err();
         match &err[0] {
-            ParamError::WrongUnit { expected, converted, .. } => {
+            ParamError::WrongUnit {
+                expected,
+                converted,
+                ..
+            } => {
                 assert_eq!(expected, "catch_angle_deg");
                 assert!((converted.unwrap() - 57.29578).abs() < 1e-4);
             }
             other => panic!("{other:?}"),
         }
-        let err = i.resolve(&[e("catch_angle_deg", Value::Number(200.0))]).unwrap_err();
+        let err = i
+            .resolve(&[e("catch_angle_deg", Value::Number(200.0))])
+            .unwrap_err();
         assert!(matches!(err[0], ParamError::OutOfRange { .. }), "{err:?}");
         let err = i.resolve(&[e("speed", Value::Number(1.0))]).unwrap_err();
         let text = err[0].to_string();
-        assert!(text.contains("unknown parameter `speed`") && text.contains("mas (1|1+|2)"), "{text}");
+        assert!(
+            text.contains("unknown parameter `speed`") && text.contains("mas (1|1+|2)"),
+            "{text}"
+        );
         let err = i.resolve(&[e("mas", Value::Text("4".into()))]).unwrap_err();
         assert!(err[0].to_string().contains("\"1+\""), "{}", err[0]);
-        let err = i.resolve(&[e("gain_nms_per_rad", Value::Text("high".into()))]).unwrap_err();
+        let err = i
+            .resolve(&[e("gain_nms_per_rad", Value::Text("high".into()))])
+            .unwrap_err();
         assert!(matches!(err[0], ParamError::BadValue { .. }));
     }
 
@@ -479,7 +535,11 @@ mod tests {
     fn flawed_declarations_are_caught() {
         let mut i = info();
         i.choices[0].options[0].settings[0].0 = "nothing".into();
-        assert!(i.validate().unwrap_err().contains("unknown parameter nothing"));
+        assert!(
+            i.validate()
+                .unwrap_err()
+                .contains("unknown parameter nothing")
+        );
         let mut i = info();
         i.params[0].default_value = 500.0;
         assert!(i.validate().is_err());

@@ -67,7 +67,9 @@ impl CStrPtr {
             return String::new();
         }
         // SAFETY: guaranteed by the caller.
-        unsafe { CStr::from_ptr(self.0) }.to_string_lossy().into_owned()
+        unsafe { CStr::from_ptr(self.0) }
+            .to_string_lossy()
+            .into_owned()
     }
 }
 
@@ -459,7 +461,10 @@ mod tests {
     fn layouts_match_the_header() {
         // Sizes the C header implies on LP64.
         assert_eq!(core::mem::size_of::<JointInput>(), 32);
-        assert_eq!(core::mem::size_of::<Input>(), 8 + 8 + 4 + 4 + 32 * MAX_JOINTS);
+        assert_eq!(
+            core::mem::size_of::<Input>(),
+            8 + 8 + 4 + 4 + 32 * MAX_JOINTS
+        );
         assert_eq!(core::mem::size_of::<Output>(), 3 * 8 * MAX_JOINTS + 8);
         assert_eq!(core::mem::size_of::<Param>(), 6 * 8);
         assert_eq!(core::mem::size_of::<Choice>(), 5 * 8);

@@ -1,0 +1,489 @@
+//! The loop-thread side of the behaviour host: steps the active behaviour,
+//! runs a candidate in shadow, cross-fades, and turns any misbehaviour into a
+//! fault of that behaviour. Allocation-free in `step`; instances come and go
+//! through the control thread.
+
+use tonus_ipc::clock::monotonic_ns;
+use tonus_plugin::{Input, MAX_JOINTS, Output};
+use tonus_plugin_host::Instance;
+
+/// Something that steps like a plugin instance.
+pub trait Stepper: Send {
+    /// One step; 0 is success.
+    fn step(&mut self, input: &Input, output: &mut Output) -> i32;
+}
+
+impl Stepper for Instance {
+    fn step(&mut self, input: &Input, output: &mut Output) -> i32 {
+        Instance::step(self, input, output)
+    }
+}
+
+/// A behaviour instance the engine owns.
+pub struct Slot {
+    /// Unique per instance on this host.
+    pub id: u64,
+    /// The instance.
+    pub stepper: Box<dyn Stepper>,
+    started_at_s: Option<f64>,
+    overruns: u32,
+}
+
+/// Consecutive steps over budget that make a fault. One long step can be the
+/// machine's doing (a preempted thread, a stalled virtual CPU); a behaviour
+/// that is too slow is slow every step.
+pub const OVERRUNS_FOR_FAULT: u32 = 3;
+
+impl Slot {
+    /// Wraps an instance.
+    pub fn new(id: u64, stepper: Box<dyn Stepper>) -> Self {
+        Self {
+            id,
+            stepper,
+            started_at_s: None,
+            overruns: 0,
+        }
+    }
+}
+
+/// Why a behaviour was dropped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Fault {
+    /// The plugin returned this code (1: a Rust panic).
+    Code(i32),
+    /// A torque was NaN or infinite.
+    NonFinite,
+    /// The step took this long, over its budget.
+    OverBudget {
+        /// Duration of the step, ns.
+        ns: u64,
+    },
+}
+
+impl Fault {
+    /// A fixed description (no formatting in the loop).
+    pub fn describe(&self) -> &'static str {
+        match self {
+            Fault::Code(1) => "panicked inside step",
+            Fault::Code(_) => "returned an error from step",
+            Fault::NonFinite => "produced a non-finite torque",
+            Fault::OverBudget { .. } => "took longer than its step budget",
+        }
+    }
+}
+
+/// What the engine reports to the control thread.
+pub enum Event {
+    /// A candidate took over at `cycle`.
+    TookOver {
+        /// Its id.
+        id: u64,
+        /// State seq.
+        cycle: u64,
+        /// Largest per-cycle change of the output during the cross-fade, N·m.
+        max_step_nm: f64,
+        /// What the window implies for it, N·m.
+        step_bound_nm: f64,
+    },
+    /// A candidate failed in shadow or during the fade; the previous stays.
+    Rejected {
+        /// Its id.
+        id: u64,
+        /// Why.
+        fault: Fault,
+        /// State seq.
+        cycle: u64,
+    },
+    /// The active behaviour failed; the safe behaviour (zero torque) runs.
+    Faulted {
+        /// Its id.
+        id: u64,
+        /// Why.
+        fault: Fault,
+        /// State seq.
+        cycle: u64,
+    },
+    /// An instance to destroy off the loop's thread.
+    Retire(Slot),
+    /// A candidate offered while another swap was in progress.
+    Busy(Slot),
+}
+
+/// How swaps run.
+#[derive(Debug, Clone, Copy)]
+pub struct EngineConfig {
+    /// Steps a candidate runs in shadow before the fade.
+    pub shadow_steps: u32,
+    /// Steps of the cross-fade.
+    pub fade_steps: u32,
+    /// Longest a step may take.
+    pub budget_ns: u64,
+    /// Largest torque per joint leaving the host (the device's effort limit).
+    pub torque_limit: [f64; MAX_JOINTS],
+}
+
+struct Candidate {
+    slot: Slot,
+    shadow_left: u32,
+    fade_done: u32,
+    max_step: f64,
+    bound: f64,
+    prev_old: [f64; MAX_JOINTS],
+    prev_new: [f64; MAX_JOINTS],
+}
+
+/// The behaviour host's loop state.
+pub struct Engine {
+    cfg: EngineConfig,
+    active: Option<Slot>,
+    candidate: Option<Candidate>,
+    last: [f64; MAX_JOINTS],
+    scratch: Output,
+}
+
+/// Output flag: the built-in safe behaviour produced this step.
+pub const SAFE: u32 = 1;
+/// Output flag: a cross-fade produced this step.
+pub const CROSSFADE: u32 = 2;
+
+fn run(
+    slot: &mut Slot,
+    input: &Input,
+    time_s: f64,
+    budget_ns: u64,
+    out: &mut Output,
+) -> Result<(), Fault> {
+    let t0 = *slot.started_at_s.get_or_insert(time_s);
+    let mut local = *input;
+    local.time_s = time_s - t0;
+    *out = Output::default();
+    let start = monotonic_ns();
+    let code = slot.stepper.step(&local, out);
+    let took = monotonic_ns().saturating_sub(start);
+    if code != 0 {
+        return Err(Fault::Code(code));
+    }
+    if out.torque[..input.joint_count()]
+        .iter()
+        .any(|t| !t.is_finite())
+    {
+        return Err(Fault::NonFinite);
+    }
+    if took > budget_ns {
+        slot.overruns += 1;
+        if slot.overruns >= OVERRUNS_FOR_FAULT {
+            return Err(Fault::OverBudget { ns: took });
+        }
+    } else {
+        slot.overruns = 0;
+    }
+    Ok(())
+}
+
+impl Engine {
+    /// An engine running the safe behaviour until `offer`ed another.
+    pub fn new(cfg: EngineConfig) -> Self {
+        Self {
+            cfg,
+            active: None,
+            candidate: None,
+            last: [0.0; MAX_JOINTS],
+            scratch: Output::default(),
+        }
+    }
+
+    /// Installs `slot` as the active behaviour at once (before the loop starts).
+    pub fn install(&mut self, slot: Slot) -> Option<Slot> {
+        self.active.replace(slot)
+    }
+
+    /// Id of the active behaviour (None: the safe one).
+    pub fn active_id(&self) -> Option<u64> {
+        self.active.as_ref().map(|s| s.id)
+    }
+
+    /// Is a swap in progress?
+    pub fn swapping(&self) -> bool {
+        self.candidate.is_some()
+    }
+
+    /// Starts a swap to `slot`; gives it back if one is already in progress.
+    pub fn offer(&mut self, slot: Slot) -> Result<(), Slot> {
+        if self.candidate.is_some() {
+            return Err(slot);
+        }
+        self.candidate = Some(Candidate {
+            slot,
+            shadow_left: self.cfg.shadow_steps,
+            fade_done: 0,
+            max_step: 0.0,
+            bound: 0.0,
+            prev_old: [0.0; MAX_JOINTS],
+            prev_new: [0.0; MAX_JOINTS],
+        });
+        Ok(())
+    }
+
+    /// One behaviour step at device time `time_s` for state `cycle`: writes the
+    /// torque per joint into `torque` and returns the output flags.
+    pub fn step(
+        &mut self,
+        input: &Input,
+        time_s: f64,
+        cycle: u64,
+        torque: &mut [f64; MAX_JOINTS],
+        emit: &mut dyn FnMut(Event),
+    ) -> u32 {
+        let n = input.joint_count();
+        let budget = self.cfg.budget_ns;
+        let mut old = [0.0; MAX_JOINTS];
+        let mut flags = 0;
+        if let Some(slot) = self.active.as_mut() {
+            match run(slot, input, time_s, budget, &mut self.scratch) {
+                Ok(()) => old = self.scratch.torque,
+                Err(fault) => {
+                    let id = slot.id;
+                    emit(Event::Faulted { id, fault, cycle });
+                    if let Some(s) = self.active.take() {
+                        emit(Event::Retire(s));
+                    }
+                }
+            }
+        }
+        if self.active.is_none() {
+            flags |= SAFE;
+        }
+        let mut out = old;
+        if let Some(c) = self.candidate.as_mut() {
+            match run(&mut c.slot, input, time_s, budget, &mut self.scratch) {
+                Err(fault) => {
+                    let id = c.slot.id;
+                    emit(Event::Rejected { id, fault, cycle });
+                    if let Some(c) = self.candidate.take() {
+                        emit(Event::Retire(c.slot));
+                    }
+                }
+                Ok(()) => {
+                    let new = self.scratch.torque;
+                    if c.shadow_left > 0 {
+                        c.shadow_left -= 1;
+                    } else {
+                        flags |= CROSSFADE;
+                        c.fade_done += 1;
+                        let steps = self.cfg.fade_steps.max(1);
+                        let w = c.fade_done as f64 / steps as f64;
+                        for i in 0..n {
+                            out[i] = (1.0 - w) * old[i] + w * new[i];
+                            // The window's bound: each side's own change plus
+                            // one step of the weight across their gap.
+                            let own = (old[i] - c.prev_old[i])
+                                .abs()
+                                .max((new[i] - c.prev_new[i]).abs());
+                            let bound = own + (new[i] - old[i]).abs() / steps as f64;
+                            c.bound = c.bound.max(bound);
+                            c.max_step = c.max_step.max((out[i] - self.last[i]).abs());
+                        }
+                    }
+                    c.prev_old = old;
+                    c.prev_new = new;
+                    if c.fade_done >= self.cfg.fade_steps.max(1) {
+                        if let Some(c) = self.candidate.take() {
+                            emit(Event::TookOver {
+                                id: c.slot.id,
+                                cycle,
+                                max_step_nm: c.max_step,
+                                step_bound_nm: c.bound,
+                            });
+                            if let Some(previous) = self.active.replace(c.slot) {
+                                emit(Event::Retire(previous));
+                            }
+                        }
+                        flags &= !SAFE;
+                    }
+                }
+            }
+        }
+        for i in 0..MAX_JOINTS {
+            let limit = self.cfg.torque_limit[i];
+            torque[i] = if i < n {
+                out[i].clamp(-limit, limit)
+            } else {
+                0.0
+            };
+        }
+        self.last = *torque;
+        flags
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Constant(f64);
+    impl Stepper for Constant {
+        fn step(&mut self, input: &Input, output: &mut Output) -> i32 {
+            for i in 0..input.joint_count() {
+                output.torque[i] = self.0;
+            }
+            0
+        }
+    }
+
+    struct Failing(Fault, u32);
+    impl Stepper for Failing {
+        fn step(&mut self, _: &Input, output: &mut Output) -> i32 {
+            if self.1 > 0 {
+                self.1 -= 1;
+                return 0;
+            }
+            match self.0 {
+                Fault::Code(c) => c,
+                Fault::NonFinite => {
+                    output.torque[0] = f64::NAN;
+                    0
+                }
+                Fault::OverBudget { .. } => {
+                    std::thread::sleep(std::time::Duration::from_millis(2));
+                    0
+                }
+            }
+        }
+    }
+
+    fn engine(fade: u32) -> Engine {
+        Engine::new(EngineConfig {
+            shadow_steps: 5,
+            fade_steps: fade,
+            budget_ns: 1_000_000,
+            torque_limit: [10.0; MAX_JOINTS],
+        })
+    }
+
+    fn input() -> Input {
+        Input {
+            joints: 1,
+            dt_s: 1e-3,
+            ..Input::default()
+        }
+    }
+
+    #[test]
+    fn shadow_then_linear_fade_then_takeover() {
+        let mut e = engine(50);
+        e.install(Slot::new(1, Box::new(Constant(1.0))));
+        assert!(e.offer(Slot::new(2, Box::new(Constant(3.0)))).is_ok());
+        let mut events = Vec::new();
+        let mut torque = [0.0; MAX_JOINTS];
+        let mut trace = Vec::new();
+        for k in 0..60u64 {
+            let flags = e.step(&input(), k as f64 * 1e-3, k, &mut torque, &mut |ev| {
+                events.push(ev)
+            });
+            trace.push((torque[0], flags));
+        }
+        // Five shadow steps at the old torque, then 50 steps from 1 to 3 N·m.
+        for (k, (t, _)) in trace.iter().enumerate().take(5) {
+            assert_eq!(*t, 1.0, "shadow step {k}");
+        }
+        for j in 1..=50 {
+            let expected = 1.0 + 2.0 * j as f64 / 50.0;
+            assert!((trace[4 + j].0 - expected).abs() < 1e-12, "fade step {j}");
+            assert!(trace[4 + j].1 & CROSSFADE != 0);
+        }
+        assert_eq!(trace[59].0, 3.0);
+        let took: Vec<_> = events
+            .iter()
+            .filter_map(|ev| match ev {
+                Event::TookOver {
+                    id,
+                    cycle,
+                    max_step_nm,
+                    step_bound_nm,
+                } => Some((*id, *cycle, *max_step_nm, *step_bound_nm)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(took.len(), 1);
+        let (id, cycle, max_step, bound) = took[0];
+        assert_eq!((id, cycle), (2, 54));
+        // The step is (3 - 1) / 50 per cycle, exactly the window's bound.
+        assert!((max_step - 0.04).abs() < 1e-12 && (bound - 0.04).abs() < 1e-12);
+        assert!(
+            events
+                .iter()
+                .any(|ev| matches!(ev, Event::Retire(s) if s.id == 1))
+        );
+        assert_eq!(e.active_id(), Some(2));
+    }
+
+    #[test]
+    fn a_failing_candidate_leaves_the_previous_behaviour() {
+        for fault in [
+            Fault::Code(1),
+            Fault::NonFinite,
+            Fault::OverBudget { ns: 0 },
+        ] {
+            let mut e = engine(10);
+            e.install(Slot::new(1, Box::new(Constant(2.0))));
+            assert!(e.offer(Slot::new(2, Box::new(Failing(fault, 8)))).is_ok());
+            let mut events = Vec::new();
+            let mut torque = [0.0; MAX_JOINTS];
+            for k in 0..30u64 {
+                e.step(&input(), k as f64 * 1e-3, k, &mut torque, &mut |ev| {
+                    events.push(ev)
+                });
+            }
+            assert_eq!(torque[0], 2.0, "{fault:?}");
+            assert_eq!(e.active_id(), Some(1));
+            assert!(
+                events
+                    .iter()
+                    .any(|ev| matches!(ev, Event::Rejected { id: 2, .. })),
+                "{fault:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_failing_active_behaviour_gives_way_to_the_safe_one() {
+        let mut e = engine(10);
+        e.install(Slot::new(1, Box::new(Failing(Fault::Code(1), 3))));
+        let mut events = Vec::new();
+        let mut torque = [5.0; MAX_JOINTS];
+        let mut flags = 0;
+        for k in 0..6u64 {
+            flags = e.step(&input(), k as f64 * 1e-3, k, &mut torque, &mut |ev| {
+                events.push(ev)
+            });
+        }
+        assert_eq!(torque[0], 0.0);
+        assert!(flags & SAFE != 0);
+        assert!(events.iter().any(|ev| matches!(
+            ev,
+            Event::Faulted {
+                id: 1,
+                fault: Fault::Code(1),
+                cycle: 3
+            }
+        )));
+        assert_eq!(e.active_id(), None);
+    }
+
+    #[test]
+    fn outputs_are_clamped_to_the_device_limit() {
+        let mut e = engine(10);
+        e.install(Slot::new(1, Box::new(Constant(-50.0))));
+        let mut torque = [0.0; MAX_JOINTS];
+        e.step(&input(), 0.0, 0, &mut torque, &mut |_| {});
+        assert_eq!(torque[0], -10.0);
+        assert_eq!(torque[1], 0.0, "unused joints stay at zero");
+    }
+
+    #[test]
+    fn only_one_swap_at_a_time() {
+        let mut e = engine(10);
+        assert!(e.offer(Slot::new(2, Box::new(Constant(1.0)))).is_ok());
+        assert!(e.offer(Slot::new(3, Box::new(Constant(1.0)))).is_err());
+    }
+}

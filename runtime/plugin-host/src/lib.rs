@@ -1,0 +1,409 @@
+//! Loading behaviour plugins.
+//!
+//! ```no_run
+//! use tonus_plugin_host::{Library, search_path, find};
+//! let path = find("lead-pipe", &search_path()).unwrap();
+//! let lib = Library::open(&path).unwrap();
+//! let values = lib.info().resolve(&[]).unwrap();
+//! let mut instance = lib.instantiate(&values).unwrap();
+//! let mut out = tonus_plugin::Output::default();
+//! let _ = instance.step(&tonus_plugin::Input::default(), &mut out);
+//! ```
+
+use std::ffi::c_void;
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use tonus_plugin::{ABI_VERSION, ENTRY_SYMBOL, Input, Output, PluginInfo, VTable, Value};
+
+/// Why a plugin file was refused; always names the file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoadError {
+    /// The file.
+    pub path: PathBuf,
+    /// What is wrong.
+    pub reason: String,
+}
+
+impl fmt::Display for LoadError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "plugin {}: {}", self.path.display(), self.reason)
+    }
+}
+
+impl std::error::Error for LoadError {}
+
+/// A loaded plugin library with its declaration.
+pub struct Library {
+    // Field order: the table points into the library, which drops last.
+    vtable: *const VTable,
+    info: PluginInfo,
+    path: PathBuf,
+    hash: u64,
+    _lib: libloading::Library,
+}
+
+// SAFETY: the table is immutable 'static data of the library, which stays
+// loaded as long as this value; plugins may be created, stepped and destroyed
+// from different threads (the ABI says so).
+unsafe impl Send for Library {}
+// SAFETY: as above; nothing here is mutated after opening.
+unsafe impl Sync for Library {}
+
+static COPIES: AtomicU64 = AtomicU64::new(0);
+
+/// FNV-1a, 64 bit: the identity of a plugin file in logs and recordings.
+pub fn file_hash(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x100000001b3);
+    }
+    h
+}
+
+impl Library {
+    /// Opens the plugin at `path` (off the loop's thread: this reads and copies
+    /// the file and runs the dynamic loader).
+    pub fn open(path: &Path) -> Result<Arc<Library>, LoadError> {
+        let err = |reason: String| LoadError {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read: {e}")))?;
+        if bytes.len() < 4 || &bytes[..4] != b"\x7fELF" {
+            return Err(err("not a shared library (no ELF header)".into()));
+        }
+        // Load a private copy: a rebuild that rewrites the file in place would
+        // otherwise change code under a running loop. The copy is unlinked as
+        // soon as it is mapped.
+        let dir = std::env::temp_dir().join(format!("tonus-plugins-{}", std::process::id()));
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| err(format!("cannot create {}: {e}", dir.display())))?;
+        let n = COPIES.fetch_add(1, Ordering::SeqCst);
+        let file = path
+            .file_name()
+            .map(|f| f.to_string_lossy().to_string())
+            .unwrap_or_default();
+        let copy = dir.join(format!("{n}-{file}"));
+        std::fs::write(&copy, &bytes)
+            .map_err(|e| err(format!("cannot copy to {}: {e}", copy.display())))?;
+        // SAFETY: loading a library runs its initializers; that is the contract of a plugin.
+        let lib = unsafe { libloading::Library::new(&copy) };
+        let _ = std::fs::remove_file(&copy);
+        let _ = std::fs::remove_dir(&dir);
+        let lib = lib.map_err(|e| err(format!("not a loadable shared library: {e}")))?;
+        // SAFETY: the symbol's type is the ABI's entry point.
+        let entry: libloading::Symbol<unsafe extern "C" fn() -> *const VTable> =
+            unsafe { lib.get(ENTRY_SYMBOL) }.map_err(|_| {
+                err(format!(
+                    "missing symbol `{}`: not a tonus plugin (export it with export_behaviour! or from C)",
+                    String::from_utf8_lossy(ENTRY_SYMBOL)
+                ))
+            })?;
+        // SAFETY: calling the plugin's entry point, which takes nothing.
+        let vtable = unsafe { entry() };
+        if vtable.is_null() {
+            return Err(err("tonus_plugin_entry returned NULL".into()));
+        }
+        // SAFETY: non-null; the first two fields are read before trusting the layout.
+        let (abi, size) = unsafe { ((*vtable).abi_version, (*vtable).size) };
+        if abi != ABI_VERSION {
+            return Err(err(format!(
+                "ABI version {abi}, but this host speaks version {ABI_VERSION}; rebuild the plugin against this tonus"
+            )));
+        }
+        if (size as usize) < core::mem::size_of::<VTable>() {
+            return Err(err(format!(
+                "its table is {size} bytes, the ABI's is {}",
+                core::mem::size_of::<VTable>()
+            )));
+        }
+        // SAFETY: a version-1 table of the right size from a loaded library.
+        let info = unsafe { PluginInfo::from_vtable(&*vtable) };
+        info.validate()
+            .map_err(|e| err(format!("flawed declaration: {e}")))?;
+        Ok(Arc::new(Library {
+            vtable,
+            info,
+            path: path.to_path_buf(),
+            hash: file_hash(&bytes),
+            _lib: lib,
+        }))
+    }
+
+    /// The plugin's declaration.
+    pub fn info(&self) -> &PluginInfo {
+        &self.info
+    }
+
+    /// The file it was opened from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// FNV-1a hash of the file.
+    pub fn hash(&self) -> u64 {
+        self.hash
+    }
+
+    /// Creates an instance from resolved values (see [`PluginInfo::resolve`]).
+    pub fn instantiate(self: &Arc<Self>, values: &[f64]) -> Result<Instance, String> {
+        let mut message = [0u8; 256];
+        // SAFETY: the table is valid while `self` lives; the buffer is writable.
+        let ptr = unsafe {
+            ((*self.vtable).create)(
+                values.as_ptr(),
+                values.len(),
+                message.as_mut_ptr() as *mut std::ffi::c_char,
+                message.len(),
+            )
+        };
+        if ptr.is_null() {
+            let end = message
+                .iter()
+                .position(|&b| b == 0)
+                .unwrap_or(message.len());
+            let text = String::from_utf8_lossy(&message[..end]).to_string();
+            return Err(format!(
+                "plugin {} refused its parameters: {}",
+                self.path.display(),
+                if text.is_empty() {
+                    "no reason given".into()
+                } else {
+                    text
+                }
+            ));
+        }
+        Ok(Instance {
+            lib: Arc::clone(self),
+            ptr,
+        })
+    }
+}
+
+/// A live behaviour instance; destroyed (by its plugin) on drop.
+pub struct Instance {
+    lib: Arc<Library>,
+    ptr: *mut c_void,
+}
+
+// SAFETY: the ABI allows create, step and destroy on different threads; an
+// instance is used by one thread at a time (it is moved, never shared).
+unsafe impl Send for Instance {}
+
+impl Instance {
+    /// One step; returns the plugin's code (0 is success). No allocation.
+    pub fn step(&mut self, input: &Input, output: &mut Output) -> i32 {
+        // SAFETY: `ptr` came from this library's create and is alive.
+        unsafe { ((*self.lib.vtable).step)(self.ptr, input, output) }
+    }
+
+    /// Back to its initial state.
+    pub fn reset(&mut self) {
+        // SAFETY: as in `step`.
+        unsafe { ((*self.lib.vtable).reset)(self.ptr) }
+    }
+
+    /// The library it belongs to.
+    pub fn library(&self) -> &Arc<Library> {
+        &self.lib
+    }
+}
+
+impl Drop for Instance {
+    fn drop(&mut self) {
+        // SAFETY: destroyed once, with the library still loaded (we hold an Arc).
+        unsafe { ((*self.lib.vtable).destroy)(self.ptr) }
+    }
+}
+
+/// Where plugins are looked for: `TONUS_PLUGIN_PATH` (colon-separated), then
+/// the directory of the running executable (where cargo puts the workspace's
+/// plugins), then its `plugins/` subdirectory.
+pub fn search_path() -> Vec<PathBuf> {
+    let mut dirs: Vec<PathBuf> = std::env::var_os("TONUS_PLUGIN_PATH")
+        .map(|v| std::env::split_paths(&v).collect())
+        .unwrap_or_default();
+    if let Ok(exe) = std::env::current_exe()
+        && let Some(dir) = exe.parent()
+    {
+        // Test binaries live in target/<profile>/deps; the plugins one level up.
+        if dir.ends_with("deps")
+            && let Some(up) = dir.parent()
+        {
+            dirs.push(up.to_path_buf());
+        }
+        dirs.push(dir.to_path_buf());
+        dirs.push(dir.join("plugins"));
+    }
+    dirs
+}
+
+/// The file name a plugin crate named `tonus-plugin-<name>` builds to.
+pub fn library_file_name(name: &str) -> String {
+    format!("libtonus_plugin_{}.so", name.replace('-', "_"))
+}
+
+/// Finds behaviour `name`: a path to a library (contains '/' or ends in .so),
+/// or a plugin name looked up on `dirs`.
+pub fn find(name: &str, dirs: &[PathBuf]) -> Result<PathBuf, String> {
+    if name.contains('/') || name.ends_with(".so") {
+        let p = PathBuf::from(name);
+        return if p.exists() {
+            Ok(p)
+        } else {
+            Err(format!("plugin file {name} does not exist"))
+        };
+    }
+    let file = library_file_name(name);
+    for d in dirs {
+        let p = d.join(&file);
+        if p.exists() {
+            return Ok(p);
+        }
+    }
+    let known: Vec<String> = installed(dirs).into_iter().map(|(n, _)| n).collect();
+    Err(format!(
+        "no plugin named {name:?} (looked for {file} in {}); installed: {}",
+        dirs.iter()
+            .map(|d| d.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+        if known.is_empty() {
+            "none (build them: cargo build --workspace)".into()
+        } else {
+            known.join(", ")
+        }
+    ))
+}
+
+/// Every shared library in `dir` (for `tonus plugins --path DIR`).
+pub fn libraries_in(dir: &Path) -> Vec<PathBuf> {
+    let mut out: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|x| x == "so"))
+                .collect()
+        })
+        .unwrap_or_default();
+    out.sort();
+    out
+}
+
+/// Installed plugins on `dirs`: (name, path), by their file names.
+pub fn installed(dirs: &[PathBuf]) -> Vec<(String, PathBuf)> {
+    let mut out: Vec<(String, PathBuf)> = Vec::new();
+    for d in dirs {
+        let Ok(entries) = std::fs::read_dir(d) else {
+            continue;
+        };
+        let mut here: Vec<(String, PathBuf)> = entries
+            .flatten()
+            .filter_map(|e| {
+                let file = e.file_name().to_string_lossy().to_string();
+                let name = file.strip_prefix("libtonus_plugin_")?.strip_suffix(".so")?;
+                Some((name.replace('_', "-"), e.path()))
+            })
+            .collect();
+        here.sort();
+        for (n, p) in here {
+            if !out.iter().any(|(m, _)| m == &n) {
+                out.push((n, p));
+            }
+        }
+    }
+    out
+}
+
+/// A session's `[trainer.behaviour]` entries (without `name` and the host's
+/// own keys) as parameter entries.
+pub fn entries_from_toml(table: &toml::Table) -> Result<Vec<(String, Value)>, String> {
+    let mut out = Vec::new();
+    for (k, v) in table {
+        let value = match v {
+            toml::Value::Float(f) => Value::Number(*f),
+            toml::Value::Integer(i) => Value::Number(*i as f64),
+            toml::Value::String(s) => Value::Text(s.clone()),
+            other => {
+                return Err(format!(
+                    "`{k}` must be a number or a word, not {}",
+                    other.type_str()
+                ));
+            }
+        };
+        out.push((k.clone(), value));
+    }
+    Ok(out)
+}
+
+/// `KEY=VALUE` words from a command line as parameter entries.
+pub fn entries_from_args(args: &[String]) -> Result<Vec<(String, Value)>, String> {
+    args.iter()
+        .map(|a| {
+            let (k, v) = a
+                .split_once('=')
+                .ok_or_else(|| format!("`{a}` is not KEY=VALUE"))?;
+            let v = v.trim().trim_matches('"');
+            // Words that parse as floats ("nan", "inf") stay words.
+            let value = match v.parse::<f64>() {
+                Ok(n) if n.is_finite() && !v.ends_with('+') => Value::Number(n),
+                _ => Value::Text(v.to_string()),
+            };
+            Ok((k.trim().to_string(), value))
+        })
+        .collect()
+}
+
+/// Resolution errors as one message.
+pub fn explain(errors: &[tonus_plugin::ParamError]) -> String {
+    errors
+        .iter()
+        .map(|e| e.to_string())
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn command_line_entries() {
+        let e = entries_from_args(&[
+            "mas=1+".into(),
+            "catch_angle_deg=95".into(),
+            "mode=nan".into(),
+        ])
+        .unwrap();
+        assert_eq!(e[2], ("mode".into(), Value::Text("nan".into())));
+        assert_eq!(e[0], ("mas".into(), Value::Text("1+".into())));
+        assert_eq!(e[1], ("catch_angle_deg".into(), Value::Number(95.0)));
+        assert!(entries_from_args(&["oops".into()]).is_err());
+    }
+
+    #[test]
+    fn hash_is_fnv1a() {
+        // Published FNV-1a 64 test vectors.
+        assert_eq!(file_hash(b""), 0xcbf29ce484222325);
+        assert_eq!(file_hash(b"a"), 0xaf63dc4c8601ec8c);
+    }
+
+    #[test]
+    fn refuses_files_that_are_not_libraries() {
+        let dir = std::env::temp_dir().join(format!("tonus-ph-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("notes.so");
+        std::fs::write(&p, "hello").unwrap();
+        let e = Library::open(&p).err().unwrap();
+        assert!(
+            e.to_string().contains("notes.so") && e.reason.contains("not a shared library"),
+            "{e}"
+        );
+        let e = Library::open(&dir.join("missing.so")).err().unwrap();
+        assert!(e.reason.contains("cannot read"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

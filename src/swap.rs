@@ -1,0 +1,143 @@
+//! `tonus swap`: asks a trainer's behaviour host to swap behaviours and
+//! follows the swap to its end.
+
+use anyhow::{Context, bail};
+use std::time::{Duration, Instant};
+use tonus_ipc::{Namespace, next_response, topics};
+use tonus_messages::{MAX_SWAP_PARAMS, SwapRequest, SwapResponse, SwapStatus, read_str, write_str};
+use tonus_plugin::Value;
+
+/// How a swap went.
+pub struct Outcome {
+    /// The last answer (took over, failed or refused).
+    pub last: SwapResponse,
+    /// Wall time from request to the last answer.
+    pub wall: Duration,
+}
+
+impl Outcome {
+    /// The final status.
+    pub fn status(&self) -> Option<SwapStatus> {
+        SwapStatus::from_u32(self.last.status)
+    }
+}
+
+/// Encodes a swap request.
+pub fn request(
+    behaviour: &str,
+    entries: &[(String, Value)],
+    reload: bool,
+) -> anyhow::Result<SwapRequest> {
+    let mut r = SwapRequest::default();
+    if behaviour.len() >= r.behaviour.len() {
+        bail!(
+            "behaviour name or path longer than {} bytes",
+            r.behaviour.len() - 1
+        );
+    }
+    write_str(&mut r.behaviour, behaviour);
+    if entries.len() > MAX_SWAP_PARAMS {
+        bail!("at most {MAX_SWAP_PARAMS} parameters per swap");
+    }
+    for (slot, (k, v)) in r.entries.iter_mut().zip(entries) {
+        if k.len() >= slot.key.len() {
+            bail!(
+                "parameter name `{k}` is longer than {} bytes",
+                slot.key.len() - 1
+            );
+        }
+        write_str(&mut slot.key, k);
+        match v {
+            Value::Number(n) => slot.number = *n,
+            Value::Text(t) => {
+                if t.len() >= slot.text.len() {
+                    bail!("`{k}` = {t:?} is longer than {} bytes", slot.text.len() - 1);
+                }
+                write_str(&mut slot.text, t);
+                slot.is_text = 1;
+            }
+        }
+    }
+    r.count = entries.len() as u32;
+    r.reload = reload as u32;
+    Ok(r)
+}
+
+/// Sends `req` to trainer `trainer` and waits up to `timeout` for its end.
+pub fn swap(
+    namespace: &str,
+    trainer: &str,
+    req: SwapRequest,
+    timeout: Duration,
+) -> anyhow::Result<Outcome> {
+    let ns = Namespace::trainer(namespace, trainer)?;
+    if ns.live_node_pids().is_empty() {
+        bail!(
+            "trainer {trainer} is not running (no nodes in namespace {})",
+            ns.prefix()
+        );
+    }
+    let node = ns.node(&format!("swap-{}", std::process::id()))?;
+    let client = ns.client::<SwapRequest, SwapResponse>(&node, topics::CONTROL_BEHAVIOUR)?;
+    let started = Instant::now();
+    let pending = client.send(req).context("sending the swap request")?;
+    let mut first = None;
+    loop {
+        if started.elapsed() > timeout {
+            bail!(
+                "no {} from trainer {trainer} within {timeout:?}",
+                if first.is_some() {
+                    "takeover"
+                } else {
+                    "answer"
+                }
+            );
+        }
+        match next_response(&pending)? {
+            Some(r) => {
+                let status = SwapStatus::from_u32(r.status);
+                if first.is_none() {
+                    first = Some(r);
+                }
+                if status != Some(SwapStatus::Accepted) {
+                    return Ok(Outcome {
+                        last: r,
+                        wall: started.elapsed(),
+                    });
+                }
+            }
+            None => std::thread::sleep(Duration::from_millis(1)),
+        }
+    }
+}
+
+/// One line per answer, for people.
+pub fn describe(o: &Outcome, period_s: f64) -> String {
+    let l = &o.last;
+    match o.status() {
+        Some(SwapStatus::TookOver) => {
+            let cycles = l.takeover_cycle.saturating_sub(l.requested_cycle);
+            format!(
+                "swap asked at cycle {}; took over at cycle {} ({} cycles, {:.1} ms); missed deadlines during the swap: {}; largest torque step in the cross-fade {:.4} N·m (window bound {:.4})",
+                l.requested_cycle,
+                l.takeover_cycle,
+                cycles,
+                cycles as f64 * period_s * 1e3,
+                l.missed_deadlines,
+                l.max_step_nm,
+                l.step_bound_nm
+            )
+        }
+        _ => format!("swap {}: {}", status_word(o.status()), read_str(&l.message)),
+    }
+}
+
+fn status_word(s: Option<SwapStatus>) -> &'static str {
+    match s {
+        Some(SwapStatus::Refused) => "refused",
+        Some(SwapStatus::Failed) => "failed",
+        Some(SwapStatus::TookOver) => "done",
+        Some(SwapStatus::Accepted) => "accepted",
+        None => "answered oddly",
+    }
+}
