@@ -26,12 +26,14 @@ fn sigint_stops_all_roles_within_a_second() {
     let mut roles = Vec::new();
     while start.elapsed() < Duration::from_secs(20) {
         roles = ns.live_node_pids();
+        roles.sort_by_key(|r| r.1);
+        roles.dedup_by_key(|r| r.1);
         if roles.len() == 3 {
             break;
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    assert_eq!(roles.len(), 3, "roles up: {roles:?}");
+    assert_eq!(roles.len(), 3, "role processes up: {roles:?}");
     std::thread::sleep(Duration::from_millis(500)); // the loop is running
 
     // SAFETY: signalling our own child.
