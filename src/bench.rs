@@ -56,9 +56,11 @@ pub fn swap(
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    drop(status);
+    drop(node);
     std::thread::sleep(Duration::from_millis(300));
     let mut latencies = Vec::with_capacity(swaps);
-    let (mut missed, mut failures) = (0u64, 0usize);
+    let (mut missed, mut failures, mut swap_cycles) = (0u64, 0usize, 0u64);
     let (mut worst_step, mut worst_ratio, mut bound_at_worst) = (0.0f64, 0.0f64, 0.0f64);
     let progress_every = (swaps / 20).max(1);
     for k in 0..swaps {
@@ -80,7 +82,9 @@ pub fn swap(
         match outcome {
             Ok(o) if o.status() == Some(SwapStatus::TookOver) => {
                 let l = o.last;
-                latencies.push(l.takeover_cycle.saturating_sub(l.requested_cycle));
+                let cycles = l.takeover_cycle.saturating_sub(l.requested_cycle);
+                latencies.push(cycles);
+                swap_cycles += cycles;
                 missed += l.missed_deadlines;
                 if l.max_step_nm > worst_step {
                     worst_step = l.max_step_nm;
@@ -112,7 +116,11 @@ pub fn swap(
         .first()
         .and_then(|t| t.driver.clone())
         .context("no driver report")?;
+    ns.remove_leftovers();
     latencies.sort_unstable();
+    let outside_cycles = driver.cycles.saturating_sub(swap_cycles);
+    let outside_missed = driver.missed_deadlines.saturating_sub(missed);
+    let rate = |m: u64, c: u64| if c == 0 { 0.0 } else { m as f64 / c as f64 };
     let (p50, max) = (
         quantile(&latencies, 0.5),
         latencies.last().copied().unwrap_or(0),
@@ -127,6 +135,8 @@ pub fn swap(
                 "missed_deadlines": missed,
                 "missed_deadlines_whole_run": driver.missed_deadlines,
                 "cycles": driver.cycles,
+                "missed_rate_during_swaps": rate(missed, swap_cycles),
+                "missed_rate_outside_swaps": rate(outside_missed, outside_cycles),
                 "takeover_cycles": { "p50": p50, "max": max },
                 "max_crossfade_step_nm": worst_step,
                 "crossfade_bound_nm": bound_at_worst,

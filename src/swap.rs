@@ -100,6 +100,11 @@ pub fn swap(
                     first = Some(r);
                 }
                 if status != Some(SwapStatus::Accepted) {
+                    drop(pending);
+                    drop(client);
+                    drop(node);
+                    // If the trainer ended meanwhile, leave nothing of its namespace behind.
+                    ns.remove_leftovers();
                     return Ok(Outcome {
                         last: r,
                         wall: started.elapsed(),

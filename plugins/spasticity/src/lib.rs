@@ -266,12 +266,16 @@ impl Spasticity {
     /// speed `v` (deg/s) at time `t`, advancing the phase of joint `i`.
     fn felt(&mut self, i: usize, t: f64, s: f64, v: f64) -> f64 {
         let v_rad = v.to_radians();
-        // A stretch begins with forward motion and ends with backward motion.
+        // A stretch is continuous forward motion: it begins when the stretch
+        // speed rises above `motion_deg_s`, is not begun yet while it falls
+        // back below it before the catch (a jiggle at rest, a pause), and
+        // ends with backward motion.
         match self.phase[i] {
             Phase::Rest if v > self.motion_deg_s => {
                 self.phase[i] = Phase::PreCatch { t0: t, s0: s };
             }
             Phase::Rest => {}
+            Phase::PreCatch { .. } if v <= self.motion_deg_s => self.phase[i] = Phase::Rest,
             _ if v < -self.motion_deg_s => self.phase[i] = Phase::Rest,
             _ => {}
         }

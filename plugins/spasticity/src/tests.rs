@@ -279,3 +279,24 @@ fn profiles_of_a_one_second_stretch_have_the_shape_of_fig_4() {
         );
     }
 }
+
+#[test]
+fn jiggles_at_rest_do_not_start_the_stretch_clock() {
+    // At the end of the way back the arm rests against the stop and wobbles
+    // (+-10 deg/s) for 0.5 s; then a 100 deg/s stretch must still catch.
+    let mut traj: Vec<Sample> = (0..500)
+        .map(|k| {
+            let t = k as f64 * 1e-3;
+            let v = 10.0 * (2.0 * core::f64::consts::PI * 8.0 * t).sin();
+            (t, 45.0 + v / 50.0, v)
+        })
+        .collect();
+    traj.extend(
+        ramp(45.0, 140.0, 100.0)
+            .into_iter()
+            .map(|(t, a, v)| (t + 0.5, a, v)),
+    );
+    let mut sp = spasticity("1+", "biceps");
+    let trace = run(&mut sp, &traj);
+    assert!(trace.iter().any(|r| matches!(r.2, Phase::Catch { .. })));
+}

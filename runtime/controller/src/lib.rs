@@ -46,6 +46,8 @@ pub struct ControllerReport {
     pub peak_desired_nm: Vec<f64>,
     /// Mean |behaviour torque| of the references used, per joint.
     pub mean_behaviour_nm: Vec<f64>,
+    /// Largest |behaviour torque| of the references used, per joint.
+    pub peak_behaviour_nm: Vec<f64>,
 }
 
 fn rms(sum_sq: f64, n: u64) -> f64 {
@@ -130,6 +132,7 @@ pub fn run(
     let mut rmse_cycles = 0u64;
     let mut peak = vec![0.0f64; joints];
     let mut behaviour_abs = vec![0.0f64; joints];
+    let mut behaviour_peak = vec![0.0f64; joints];
     let mut last_heartbeat = Instant::now();
 
     while !signals::stop_requested() {
@@ -217,6 +220,7 @@ pub fn run(
             }
             peak[i] = peak[i].max(command.desired_torque_nm[i].abs());
             behaviour_abs[i] += used.torque_nm[i].abs();
+            behaviour_peak[i] = behaviour_peak[i].max(used.torque_nm[i].abs());
         }
     }
     Ok(ControllerReport {
@@ -233,6 +237,7 @@ pub fn run(
             .iter()
             .map(|s| if cycles > 0 { s / cycles as f64 } else { 0.0 })
             .collect(),
+        peak_behaviour_nm: behaviour_peak,
     })
 }
 
