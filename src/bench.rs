@@ -150,8 +150,9 @@ pub fn swap(
         );
         println!("  failed swaps                  {failures}");
         println!(
-            "  missed deadlines during swaps {missed}   (whole run: {} of {} cycles)",
-            driver.missed_deadlines, driver.cycles
+            "  missed deadlines during swaps {missed} in {swap_cycles} cycles ({:.1e}); outside swaps {outside_missed} in {outside_cycles} cycles ({:.1e})",
+            rate(missed, swap_cycles),
+            rate(outside_missed, outside_cycles)
         );
         println!(
             "  takeover latency (cycles)     p50 {p50}   max {max}   (5 shadow + the cross-fade window + loading)"

@@ -401,6 +401,13 @@ fn control_thread(
     next_id: Arc<AtomicU64>,
     reload: bool,
 ) -> anyhow::Result<ControlSummary> {
+    // Loading and unloading libraries must never take the CPU from a loop:
+    // this thread runs at a lower priority than the roles' loops.
+    // SAFETY: plain syscalls on this thread's own id.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, 10);
+    }
     let node = ns.node("behaviour-host-control")?;
     let server = ns.server::<SwapRequest, SwapResponse>(&node, topics::CONTROL_BEHAVIOUR)?;
     let status_pub = ns.publisher::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
