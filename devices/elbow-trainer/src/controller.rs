@@ -33,7 +33,7 @@
 //!   proportional gain as a small virtual inertia.
 
 use crate::profile::{ControllerSection, ElbowProfile, G};
-use tonus_control::Pi;
+use tonus_control::{Dob, Pi, Tf2};
 use tonus_messages::{BehaviourRef, CommandMode, DeviceState, MotorCommand};
 
 /// Which parts of the controller are on (the ablation of Table VI).
@@ -102,6 +102,7 @@ pub struct ElbowController {
     torque_ki: f64,
     prev_error: Option<f64>,
     prev_motor_velocity: Option<f64>,
+    dob: Option<Dob>,
 }
 
 impl ElbowController {
@@ -130,6 +131,22 @@ impl ElbowController {
             torque_kp: kp,
             torque_ki: ki,
             prev_error: None,
+            dob: settings.disturbance_observer.then(|| {
+                let c = &profile.controller;
+                Dob::new(
+                    Tf2::second_order(
+                        c.dob_nominal_numerator_per_s2.get(),
+                        c.dob_nominal_damping_per_s.get(),
+                        c.dob_nominal_stiffness_per_s2.get(),
+                    ),
+                    Tf2::second_order(
+                        c.dob_q_numerator_per_s2.get(),
+                        c.dob_q_damping_per_s.get(),
+                        c.dob_q_stiffness_per_s2.get(),
+                    ),
+                    dt_s,
+                )
+            }),
             model,
             settings,
             gains,
@@ -143,18 +160,11 @@ impl ElbowController {
         self.settings
     }
 
-    /// One step on raw numbers: returns (geared motor torque command, τ_user_d, τ̂_user).
-    pub fn step(
-        &mut self,
-        angle: f64,
-        acceleration: f64,
-        motor_velocity: f64,
-        user_torque: f64,
-        behaviour_torque: f64,
-    ) -> (f64, f64, f64) {
+    /// One step: returns (geared motor torque command, τ_user_d, τ̂_user).
+    pub fn step(&mut self, m: &Measured, behaviour_torque: f64) -> (f64, f64, f64) {
         let muscle = -behaviour_torque;
-        let desired = muscle + self.model.virtual_forearm(angle, acceleration);
-        let error = desired - user_torque;
+        let desired = muscle + self.model.virtual_forearm(m.angle, m.acceleration);
+        let error = desired - m.user_torque;
         // τ_s = k_s (θ_F − θ_m): turning the motor forward lowers the user torque.
         let prev_error = self.prev_error.unwrap_or(error);
         self.prev_error = Some(error);
@@ -162,13 +172,87 @@ impl ElbowController {
         // torque error), plus the forearm's own change of velocity over the
         // step: load motion compensation, so the motor follows the person.
         let delta = -(self.torque_kp * (error - prev_error) + self.torque_ki * error * self.dt)
-            + acceleration * self.dt;
-        let prev = self.prev_motor_velocity.unwrap_or(motor_velocity);
+            + m.acceleration * self.dt;
+        let prev = self.prev_motor_velocity.unwrap_or(m.motor_velocity);
         let limit = self.gains.velocity_limit_rad_s.get();
         let velocity_ref = (prev + delta).clamp(-limit, limit);
-        self.prev_motor_velocity = Some(motor_velocity);
-        let command = self.velocity.step(velocity_ref - motor_velocity);
-        (command, desired, user_torque)
+        self.prev_motor_velocity = Some(m.motor_velocity);
+        let mut command = self.velocity.step(velocity_ref - m.motor_velocity);
+        if self.settings.feedforward {
+            command += self.feedforward(m, muscle, (velocity_ref - prev) / self.dt);
+        }
+        if let Some(dob) = self.dob.as_mut() {
+            // The observer's plant output: the spring torque the motor transmits.
+            command = dob.step(command, -m.spring_torque);
+        }
+        let applied = command.clamp(-self.model.effort_max, self.model.effort_max);
+        if let Some(dob) = self.dob.as_mut() {
+            dob.applied(applied);
+        }
+        (applied, desired, m.user_torque)
+    }
+
+    /// C_FF, eq. (12): the inertia and gravity difference between the human and
+    /// the trainer forearm, the motor inertia at the reference acceleration, and
+    /// the muscle torque, plus the spring torque of the previous step.
+    fn feedforward(&self, m: &Measured, muscle: f64, motor_acceleration_ref: f64) -> f64 {
+        let md = &self.model;
+        let inertia_delta = md.human_inertia - md.trainer_inertia;
+        let mass_delta = md.human_mass - md.trainer_mass;
+        let eq12 = -inertia_delta * m.acceleration
+            - mass_delta * G * md.com_distance * m.angle.cos()
+            + md.motor_inertia * motor_acceleration_ref
+            - muscle;
+        match FF_FORM.get_or_init(|| {
+            std::env::var("FF_FORM")
+                .map(|v| v.parse().unwrap_or(0))
+                .unwrap_or(0)
+        }) {
+            1 => md.motor_inertia * motor_acceleration_ref - m.spring_torque,
+            2 => eq12,
+            _ => eq12 - m.spring_torque,
+        }
+    }
+}
+
+static FF_FORM: std::sync::OnceLock<u32> = std::sync::OnceLock::new();
+
+/// What the controller reads of a state, SI, joint side.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Measured {
+    /// θ_F.
+    pub angle: f64,
+    /// θ_F'' (filtered).
+    pub acceleration: f64,
+    /// θ_m' (filtered).
+    pub motor_velocity: f64,
+    /// τ_s = k_s (θ_F − θ_m), eq. (16).
+    pub spring_torque: f64,
+    /// τ̂_user, eq. (17).
+    pub user_torque: f64,
+}
+
+impl Measured {
+    /// From a device state's first joint.
+    pub fn from_state(state: &DeviceState) -> Self {
+        Self {
+            angle: state.position_rad[0],
+            acceleration: state.acceleration_rad_s2[0],
+            motor_velocity: state.motor_velocity_rad_s[0],
+            spring_torque: state.spring_torque_nm[0],
+            user_torque: state.interaction_torque_nm[0],
+        }
+    }
+
+    /// From a sensor reading of the simulated trainer.
+    pub fn from_reading(r: &crate::plant::Reading) -> Self {
+        Self {
+            angle: r.forearm_angle,
+            acceleration: r.forearm_acceleration,
+            motor_velocity: r.motor_velocity,
+            spring_torque: r.spring_torque,
+            user_torque: r.user_torque,
+        }
     }
 }
 
@@ -179,13 +263,8 @@ impl tonus_device::Controller for ElbowController {
         reference: &BehaviourRef,
         command: &mut MotorCommand,
     ) {
-        let (effort, desired, estimated) = self.step(
-            state.position_rad[0],
-            state.acceleration_rad_s2[0],
-            state.motor_velocity_rad_s[0],
-            state.interaction_torque_nm[0],
-            reference.torque_nm[0],
-        );
+        let (effort, desired, estimated) =
+            self.step(&Measured::from_state(state), reference.torque_nm[0]);
         command.joints = 1;
         command.mode[0] = CommandMode::Effort as u32;
         command.effort[0] = effort;
@@ -197,5 +276,8 @@ impl tonus_device::Controller for ElbowController {
         self.velocity.reset();
         self.prev_error = None;
         self.prev_motor_velocity = None;
+        if let Some(d) = self.dob.as_mut() {
+            d.reset();
+        }
     }
 }

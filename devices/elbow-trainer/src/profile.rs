@@ -120,6 +120,18 @@ pub struct ControllerSection {
     pub torque_ki_high_gain_rad_per_nms2: NonNegative,
     /// Largest motor velocity the torque loop may ask for.
     pub velocity_limit_rad_s: Positive,
+    /// Nominal plant of the disturbance observer, eq. (14): numerator, 1/s².
+    pub dob_nominal_numerator_per_s2: Positive,
+    /// Nominal plant: s¹ coefficient of the denominator, 1/s.
+    pub dob_nominal_damping_per_s: Positive,
+    /// Nominal plant: s⁰ coefficient of the denominator, 1/s².
+    pub dob_nominal_stiffness_per_s2: Positive,
+    /// Low-pass Q of the disturbance observer, eq. (15): numerator, 1/s².
+    pub dob_q_numerator_per_s2: Positive,
+    /// Q: s¹ coefficient of the denominator, 1/s.
+    pub dob_q_damping_per_s: Positive,
+    /// Q: s⁰ coefficient of the denominator, 1/s².
+    pub dob_q_stiffness_per_s2: Positive,
     /// Use the feedforward of eq. (12).
     pub feedforward: bool,
     /// Use the disturbance observer of eqs. (14)-(15).

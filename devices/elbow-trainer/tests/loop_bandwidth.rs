@@ -5,7 +5,7 @@
 
 use std::path::Path;
 use tonus_config::Source;
-use tonus_elbow_trainer::controller::{ElbowController, Settings};
+use tonus_elbow_trainer::controller::{ElbowController, Measured, Settings};
 use tonus_elbow_trainer::examiner::Operator;
 use tonus_elbow_trainer::plant::{Plant, Sensors};
 use tonus_elbow_trainer::profile::ElbowProfile;

@@ -88,7 +88,7 @@ const MUSCLE: &[ChoiceOption] = &[
 ];
 
 /// The parameters, in the order `create` receives them.
-pub const PARAMS: [Param; 14] = [
+pub const PARAMS: [Param; 15] = [
     Param::new(
         c"catch_angle_deg",
         c"deg",
@@ -201,6 +201,14 @@ pub const PARAMS: [Param; 14] = [
         5.0,
         c"Speed that starts (forwards) or ends (backwards) a stretch",
     ),
+    Param::new(
+        c"onset_s",
+        c"s",
+        0.0,
+        0.2,
+        0.0,
+        c"Time constant of the catch's onset and release (0: an ideal step)",
+    ),
 ];
 
 /// The phase of the current stretch.
@@ -253,7 +261,9 @@ pub struct Spasticity {
     sign: f64,
     mirror_deg: f64,
     motion_deg_s: f64,
+    onset_s: f64,
     phase: [Phase; MAX_JOINTS],
+    smoothed: [f64; MAX_JOINTS],
 }
 
 impl Spasticity {
@@ -376,7 +386,9 @@ impl Behaviour for Spasticity {
             sign: sign.signum(),
             mirror_deg: p.get("mirror_sum_deg")?,
             motion_deg_s: p.get("motion_deg_s")?,
+            onset_s: p.get("onset_s")?,
             phase: [Phase::Rest; MAX_JOINTS],
+            smoothed: [0.0; MAX_JOINTS],
         })
     }
 
@@ -390,13 +402,21 @@ impl Behaviour for Spasticity {
                 (self.mirror_deg - angle, -speed)
             };
             let felt = self.felt(i, input.time_s, s, v);
+            // The catch and the release as first-order transitions when onset_s > 0.
+            let alpha = if self.onset_s > 0.0 {
+                1.0 - (-input.dt_s / self.onset_s).exp()
+            } else {
+                1.0
+            };
+            self.smoothed[i] += alpha * (felt - self.smoothed[i]);
             // Felt against the stretch → torque on the limb in joint coordinates.
-            output.torque[i] = -self.sign * felt;
+            output.torque[i] = -self.sign * self.smoothed[i];
         }
     }
 
     fn reset(&mut self) {
         self.phase = [Phase::Rest; MAX_JOINTS];
+        self.smoothed = [0.0; MAX_JOINTS];
     }
 }
 

@@ -77,6 +77,16 @@ impl Biquad {
         Self::new([0.0, n1, n2], [1.0, -tr, det])
     }
 
+    /// The next output, when it does not depend on the next input (b0 = 0):
+    /// what a zero-order-hold section gives from past inputs only.
+    pub fn next_output(&self) -> f64 {
+        debug_assert!(
+            self.b[0] == 0.0,
+            "next_output needs a strictly proper section"
+        );
+        self.s1
+    }
+
     /// One sample.
     pub fn step(&mut self, u: f64) -> f64 {
         let y = self.b[0] * u + self.s1;

@@ -16,10 +16,12 @@
 
 mod biquad;
 mod differentiator;
+mod dob;
 mod pi;
 
 pub use biquad::Biquad;
 pub use differentiator::Differentiator;
+pub use dob::{Dob, Tf2};
 pub use pi::Pi;
 
 /// Exponential moving average: y += alpha (u - y).
