@@ -41,6 +41,7 @@ pub fn swap(
         clock: Some(Clock::Realtime),
         duration_s: Some(24.0 * 3600.0),
         exe: std::env::current_exe()?,
+        trace_dir: None,
     };
     let runner = std::thread::spawn(move || tonus_supervisor::run(&session, &opts));
     // Wait for the behaviour host to publish its status: the trainer is up.
@@ -59,10 +60,10 @@ pub fn swap(
     drop(status);
     drop(node);
     std::thread::sleep(Duration::from_millis(300));
+    let swaps_started = Instant::now();
     let mut latencies = Vec::with_capacity(swaps);
     let (mut missed, mut failures, mut swap_cycles) = (0u64, 0usize, 0u64);
     let (mut worst_step, mut worst_ratio, mut bound_at_worst) = (0.0f64, 0.0f64, 0.0f64);
-    let progress_every = (swaps / 20).max(1);
     for k in 0..swaps {
         if signals::stop_requested() {
             break;
@@ -103,8 +104,8 @@ pub fn swap(
                 eprintln!("swap {k} to {}: {e:#}", c.label);
             }
         }
-        if !json && (k + 1) % progress_every == 0 {
-            eprintln!("  {}/{swaps} swaps", k + 1);
+        if !json {
+            crate::progress::report(k + 1, swaps, swaps_started, c.label);
         }
     }
     signals::request_stop();

@@ -3,9 +3,12 @@
 //! One binary plays every role: the commands people type (`run`, `check`,
 //! `bench`) and the hidden `__role` the supervisor spawns per trainer.
 
+mod ablation;
 mod bench;
 mod devices;
 mod new_plugin;
+mod plot;
+mod progress;
 mod swap;
 
 use anyhow::Context;
@@ -112,6 +115,15 @@ enum Bench {
         #[arg(long)]
         json: bool,
     },
+    /// Table VI of the task-trainer paper: tracking RMSE of four controller settings, 15 conditions.
+    Ablation {
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Write Fig. 7 and Fig. 3 style PNGs here.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+    },
     /// Behaviour swaps in real time on one trainer: missed deadlines, takeover latency, cross-fade steps.
     Swap {
         /// How many swaps.
@@ -147,6 +159,9 @@ struct RoleArgs {
     clock: ClockArg,
     #[arg(long)]
     duration: f64,
+    /// Controller only: write a per-cycle trace to this CSV file.
+    #[arg(long)]
+    trace: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -193,6 +208,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             } => bench_loop(&cli.namespace, session, duration, json),
             Bench::Swap { swaps, json } => {
                 bench::swap(&cli.namespace, &default_session(), swaps, json)
+            }
+            Bench::Ablation { json, plots } => {
+                ablation::run(&cli.namespace, json, plots.as_deref())
             }
         },
         Command::Role(args) => role(&cli.namespace, args),
@@ -265,6 +283,7 @@ fn supervise(
         clock,
         duration_s: duration,
         exe: std::env::current_exe().context("locating the tonus executable")?,
+        trace_dir: None,
     };
     tonus_supervisor::run(&session, &opts)
 }
@@ -444,6 +463,9 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
             &tonus_controller::ControllerOptions {
                 clock,
                 lockstep_reference_wait: Duration::from_secs(1),
+                trace: args.trace.clone(),
+                trace_cycles: (args.duration * trainer.profile.device().rate_hz.get()) as usize
+                    + 16,
             },
         )?)?,
         RoleName::BehaviourHost => {

@@ -194,28 +194,22 @@ impl ElbowController {
 
     /// C_FF, eq. (12): the inertia and gravity difference between the human and
     /// the trainer forearm, the motor inertia at the reference acceleration, and
-    /// the muscle torque, plus the spring torque of the previous step.
+    /// the muscle torque.
+    ///
+    /// The paper also feeds the previous step's spring torque forward. Eq. (12)
+    /// already is the whole motor torque for the desired user torque
+    /// (τ_m = I_m θ_m'' − τ_s,desired, from eqs. 8-10): adding τ_s,prev counts
+    /// the spring twice, and raised the tracking error in every condition we
+    /// simulated, so it is left out.
     fn feedforward(&self, m: &Measured, muscle: f64, motor_acceleration_ref: f64) -> f64 {
         let md = &self.model;
         let inertia_delta = md.human_inertia - md.trainer_inertia;
         let mass_delta = md.human_mass - md.trainer_mass;
-        let eq12 = -inertia_delta * m.acceleration
-            - mass_delta * G * md.com_distance * m.angle.cos()
+        -inertia_delta * m.acceleration - mass_delta * G * md.com_distance * m.angle.cos()
             + md.motor_inertia * motor_acceleration_ref
-            - muscle;
-        match FF_FORM.get_or_init(|| {
-            std::env::var("FF_FORM")
-                .map(|v| v.parse().unwrap_or(0))
-                .unwrap_or(0)
-        }) {
-            1 => md.motor_inertia * motor_acceleration_ref - m.spring_torque,
-            2 => eq12,
-            _ => eq12 - m.spring_torque,
-        }
+            - muscle
     }
 }
-
-static FF_FORM: std::sync::OnceLock<u32> = std::sync::OnceLock::new();
 
 /// What the controller reads of a state, SI, joint side.
 #[derive(Debug, Clone, Copy, Default)]

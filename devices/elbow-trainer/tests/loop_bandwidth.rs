@@ -47,13 +47,9 @@ fn closed_loop_gain(high_gain: bool, f_hz: f64) -> f64 {
         let t = k as f64 * dt;
         let r = sensors.read(plant.mechanics());
         // A behaviour torque -sin gives a desired user torque of +sin (cos 90° = 0).
-        let (cmd, desired, estimated) = c.step(
-            r.forearm_angle,
-            0.0,
-            r.motor_velocity,
-            r.user_torque,
-            -(w * t).sin(),
-        );
+        let mut m = Measured::from_reading(&r);
+        m.acceleration = 0.0;
+        let (cmd, desired, estimated) = c.step(&m, -(w * t).sin());
         plant.step(cmd, dt);
         if t >= 3.0 {
             es += estimated * (w * t).sin();

@@ -20,6 +20,22 @@ pub struct ControllerOptions {
     pub clock: Clock,
     /// Lockstep only: how long to wait for the reference of a state before falling back.
     pub lockstep_reference_wait: Duration,
+    /// Write every cycle's figures to this CSV file at exit (preallocated, not in the loop).
+    pub trace: Option<std::path::PathBuf>,
+    /// Cycles to preallocate the trace for.
+    pub trace_cycles: usize,
+}
+
+/// One cycle of the controller's trace.
+#[derive(Debug, Clone, Copy, Default)]
+struct TraceRow {
+    seq: u64,
+    position: f64,
+    velocity: f64,
+    desired: f64,
+    estimated: f64,
+    behaviour: f64,
+    effort: f64,
 }
 
 /// What the controller prints on stdout at exit.
@@ -42,6 +58,10 @@ pub struct ControllerReport {
     pub rmse_all_nm: Vec<f64>,
     /// Cycles that counted for `rmse_nm`.
     pub rmse_cycles: u64,
+    /// `rmse_nm` restricted to positive velocity (extension on the task trainer), per joint.
+    pub rmse_positive_nm: Vec<f64>,
+    /// `rmse_nm` restricted to negative velocity (flexion), per joint.
+    pub rmse_negative_nm: Vec<f64>,
     /// Largest |desired| interaction torque, per joint.
     pub peak_desired_nm: Vec<f64>,
     /// Mean |behaviour torque| of the references used, per joint.
@@ -130,6 +150,13 @@ pub fn run(
     let mut sq = vec![0.0f64; joints];
     let mut sq_all = vec![0.0f64; joints];
     let mut rmse_cycles = 0u64;
+    let mut sq_dir = vec![[0.0f64; 2]; joints];
+    let mut n_dir = vec![[0u64; 2]; joints];
+    let mut trace: Vec<TraceRow> = Vec::with_capacity(if opts.trace.is_some() {
+        opts.trace_cycles
+    } else {
+        0
+    });
     let mut peak = vec![0.0f64; joints];
     let mut behaviour_abs = vec![0.0f64; joints];
     let mut behaviour_peak = vec![0.0f64; joints];
@@ -202,6 +229,18 @@ pub fn run(
         if stale {
             fallback_cycles += 1;
         }
+        // Preallocated: a full trace stops growing instead of allocating.
+        if opts.trace.is_some() && trace.len() < trace.capacity() {
+            trace.push(TraceRow {
+                seq: state.seq,
+                position: state.position_rad[0],
+                velocity: state.velocity_rad_s[0],
+                desired: command.desired_torque_nm[0],
+                estimated: command.estimated_torque_nm[0],
+                behaviour: used.torque_nm[0],
+                effort: command.effort[0],
+            });
+        }
         let in_motion = limits.iter().enumerate().all(|(i, l)| {
             let margin = 0.02 * (l.position_max - l.position_min);
             let p = state.position_rad[i];
@@ -217,11 +256,17 @@ pub fn run(
             sq_all[i] += e * e;
             if in_motion {
                 sq[i] += e * e;
+                let d = usize::from(state.velocity_rad_s[i] < 0.0);
+                sq_dir[i][d] += e * e;
+                n_dir[i][d] += 1;
             }
             peak[i] = peak[i].max(command.desired_torque_nm[i].abs());
             behaviour_abs[i] += used.torque_nm[i].abs();
             behaviour_peak[i] = behaviour_peak[i].max(used.torque_nm[i].abs());
         }
+    }
+    if let Some(path) = &opts.trace {
+        write_trace(path, &trace, device.period_s())?;
     }
     Ok(ControllerReport {
         role: "controller".into(),
@@ -232,6 +277,16 @@ pub fn run(
         rmse_nm: sq.iter().map(|s| rms(*s, rmse_cycles)).collect(),
         rmse_all_nm: sq_all.iter().map(|s| rms(*s, cycles)).collect(),
         rmse_cycles,
+        rmse_positive_nm: sq_dir
+            .iter()
+            .zip(&n_dir)
+            .map(|(s, n)| rms(s[0], n[0]))
+            .collect(),
+        rmse_negative_nm: sq_dir
+            .iter()
+            .zip(&n_dir)
+            .map(|(s, n)| rms(s[1], n[1]))
+            .collect(),
         peak_desired_nm: peak,
         mean_behaviour_nm: behaviour_abs
             .iter()
@@ -262,4 +317,27 @@ mod tests {
         assert_eq!(safe.flags, BehaviourRef::FLAG_SAFE);
         assert!(safe.torque_nm.iter().all(|&t| t == 0.0));
     }
+}
+
+fn write_trace(path: &std::path::Path, rows: &[TraceRow], period_s: f64) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(
+        f,
+        "time_s,position_rad,velocity_rad_s,desired_torque_nm,estimated_torque_nm,behaviour_torque_nm,effort"
+    )?;
+    for r in rows {
+        writeln!(
+            f,
+            "{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
+            r.seq as f64 * period_s,
+            r.position,
+            r.velocity,
+            r.desired,
+            r.estimated,
+            r.behaviour,
+            r.effort
+        )?;
+    }
+    Ok(())
 }

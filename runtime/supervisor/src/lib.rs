@@ -31,6 +31,8 @@ pub struct RunOptions {
     pub duration_s: Option<f64>,
     /// The `tonus` executable that plays the roles.
     pub exe: PathBuf,
+    /// Where controllers write their per-cycle traces (`<trainer>.csv`), if anywhere.
+    pub trace_dir: Option<PathBuf>,
 }
 
 /// One process of a trainer.
@@ -130,8 +132,13 @@ fn spawn_role(
             Clock::Lockstep => "lockstep",
         })
         .arg("--duration")
-        .arg(format!("{duration_s}"))
-        .stdin(Stdio::null())
+        .arg(format!("{duration_s}"));
+    if role == "controller"
+        && let Some(dir) = &opts.trace_dir
+    {
+        cmd.arg("--trace").arg(dir.join(format!("{trainer}.csv")));
+    }
+    cmd.stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit());
     // SAFETY: only async-signal-safe calls between fork and exec.

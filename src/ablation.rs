@@ -1,0 +1,394 @@
+//! `tonus bench ablation`: Table VI of the task-trainer paper from our
+//! controller on our simulated trainer, in lockstep, through the real processes.
+
+use crate::plot::{Panel, Series, read_csv, stacked};
+use anyhow::Context;
+use plotters::style::RGBColor;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use tonus_config::Clock;
+use tonus_elbow_trainer::conditions::{CONDITIONS, Condition, Family};
+use tonus_supervisor::RunOptions;
+
+/// The four controller settings of Table VI.
+const SETTINGS: [(&str, bool, bool, bool); 4] = [
+    ("C_FB", false, false, false),
+    ("C_FB+C_FF", true, false, false),
+    ("C_FB+C_FF+C_DOB", true, true, false),
+    ("C_FB+C_FF+C_DOB(HG)", true, true, true),
+];
+
+/// Three examiners around "through the ROM within about 1 s": stretch time,
+/// arm stiffness, arm damping.
+const TRIALS: [(f64, f64, f64); 3] = [(0.9, 35.0, 1.8), (1.0, 40.0, 2.0), (1.1, 45.0, 2.2)];
+
+/// Table VI: mean RMSE, N·m, per setting (biceps spasticity, rigidity).
+fn paper(c: &Condition) -> Option<[f64; 4]> {
+    Some(match (c.family, c.severity) {
+        (Family::BicepsSpasticity, "1") => [0.36, 0.27, 0.19, 0.12],
+        (Family::BicepsSpasticity, "1+") => [0.34, 0.26, 0.19, 0.12],
+        (Family::BicepsSpasticity, "2") => [0.47, 0.39, 0.29, 0.21],
+        (Family::BicepsSpasticity, "3") => [0.66, 0.41, 0.31, 0.24],
+        (Family::LeadPipe, "1") => [0.14, 0.10, 0.08, 0.07],
+        (Family::LeadPipe, "2") => [0.16, 0.11, 0.09, 0.07],
+        (Family::LeadPipe, "3") => [0.16, 0.11, 0.10, 0.09],
+        (Family::Cogwheel, "1") => [0.33, 0.17, 0.12, 0.09],
+        (Family::Cogwheel, "2") => [0.29, 0.24, 0.16, 0.11],
+        (Family::Cogwheel, "3") => [0.40, 0.34, 0.19, 0.13],
+        _ => return None,
+    })
+}
+
+/// The paper's error bound for the final setting, % of peak torque.
+fn paper_bound(c: &Condition) -> f64 {
+    match c.family {
+        Family::LeadPipe => 2.5,
+        Family::Cogwheel => 2.8,
+        _ => 2.3,
+    }
+}
+
+/// One condition under one setting.
+#[derive(Debug, Clone, serde::Serialize)]
+struct Cell {
+    rmse_nm: f64,
+    rmse_se_nm: f64,
+    error_pct: f64,
+    peak_nm: f64,
+    trials_nm: Vec<f64>,
+}
+
+fn session_text(
+    profile: &Path,
+    c: &Condition,
+    setting: (bool, bool, bool),
+    trial: (f64, f64, f64),
+) -> String {
+    let choices: String = c
+        .choices
+        .iter()
+        .map(|(k, v)| format!("{k} = \"{v}\"\n"))
+        .collect();
+    format!(
+        "[session]\nname = \"ablation\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"elbow-1\"\nprofile = \"{}\"\n\n\
+         [trainer.behaviour]\nname = \"{}\"\n{choices}\n[trainer.operator]\nkind = \"examiner\"\nstretch_time_s = {}\n\
+         stiffness_nm_per_rad = {}\ndamping_nms_per_rad = {}\nhold_s = 0.5\nrest_s = 0.5\nrepetitions = 1\n\n\
+         [trainer.controller]\nfeedforward = {}\ndisturbance_observer = {}\nhigh_gain = {}\n",
+        profile.display(),
+        c.behaviour,
+        trial.0,
+        trial.1,
+        trial.2,
+        setting.0,
+        setting.1,
+        setting.2
+    )
+}
+
+/// Runs every condition, setting and trial; prints Table VI.
+pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<ExitCode> {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let profile = root.join("profiles/elbow-trainer.toml").canonicalize()?;
+    let work = std::env::temp_dir().join(format!("tonus-ablation-{}", std::process::id()));
+    std::fs::create_dir_all(&work)?;
+    if let Some(dir) = plots {
+        std::fs::create_dir_all(dir)?;
+    }
+    tonus_ipc::signals::install();
+    let exe = std::env::current_exe()?;
+    let mut table: Vec<(Condition, Vec<Cell>)> = Vec::new();
+    let total = CONDITIONS.len() * SETTINGS.len() * TRIALS.len();
+    let mut done = 0;
+    let started = std::time::Instant::now();
+    for c in CONDITIONS {
+        let mut cells = Vec::new();
+        for (si, (_, ff, dob, hg)) in SETTINGS.iter().enumerate() {
+            let mut rmses = Vec::new();
+            let mut peaks = Vec::new();
+            for (ti, trial) in TRIALS.iter().enumerate() {
+                if tonus_ipc::signals::stop_requested() {
+                    anyhow::bail!("stopped");
+                }
+                let path = work.join("session.toml");
+                std::fs::write(&path, session_text(&profile, &c, (*ff, *dob, *hg), *trial))?;
+                let session = crate::load(&path)?;
+                // Plots use the middle trial; Fig. 7 the final setting.
+                let trace_dir =
+                    (plots.is_some() && ti == 1 && si == SETTINGS.len() - 1).then(|| work.clone());
+                let opts = RunOptions {
+                    session_path: path.clone(),
+                    namespace_base: format!("{namespace}abl{}_", done),
+                    clock: Some(Clock::Lockstep),
+                    duration_s: None,
+                    exe: exe.clone(),
+                    trace_dir: trace_dir.clone(),
+                };
+                let summary = tonus_supervisor::run(&session, &opts)?;
+                let ctl = summary.trainers[0]
+                    .controller
+                    .clone()
+                    .context("no controller report")?;
+                let rmse = match c.family {
+                    // Spasticity in the stretching direction of its muscle only.
+                    Family::BicepsSpasticity => ctl.rmse_positive_nm[0],
+                    Family::TricepsSpasticity => ctl.rmse_negative_nm[0],
+                    _ => ctl.rmse_nm[0],
+                };
+                rmses.push(rmse);
+                // % of the peak muscle torque (the red curve of Fig. 3); healthy
+                // has none, so of the peak desired (virtual forearm) torque.
+                peaks.push(if c.family == Family::Healthy {
+                    ctl.peak_desired_nm[0]
+                } else {
+                    ctl.peak_behaviour_nm[0]
+                });
+                if let Some(dir) = trace_dir {
+                    let label = c.label.replace(' ', "_").replace('+', "plus");
+                    std::fs::rename(dir.join("elbow-1.csv"), work.join(format!("{label}.csv")))?;
+                }
+                done += 1;
+                if !json {
+                    crate::progress::report(
+                        done,
+                        total,
+                        started,
+                        &format!("{}, {}", c.label, SETTINGS[si].0),
+                    );
+                }
+            }
+            let n = rmses.len() as f64;
+            let mean = rmses.iter().sum::<f64>() / n;
+            let sd = (rmses.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+            let peak = peaks.iter().sum::<f64>() / n;
+            cells.push(Cell {
+                rmse_nm: mean,
+                rmse_se_nm: sd / n.sqrt(),
+                error_pct: 100.0 * mean / peak,
+                peak_nm: peak,
+                trials_nm: rmses,
+            });
+        }
+        table.push((c, cells));
+    }
+    if !json {
+        crate::progress::finish();
+    }
+    let mut all_hold = true;
+    let mut rows = Vec::new();
+    for (c, cells) in &table {
+        let falls = cells.windows(2).all(|w| w[1].rmse_nm < w[0].rmse_nm);
+        let below = cells[3].error_pct < 2.8;
+        all_hold &= falls && below;
+        rows.push((c, cells, falls, below));
+    }
+    if json {
+        let conditions: Vec<serde_json::Value> = rows
+            .iter()
+            .map(|(c, cells, falls, below)| {
+                let settings: serde_json::Map<String, serde_json::Value> = SETTINGS
+                    .iter()
+                    .zip(cells.iter())
+                    .map(|((name, ..), cell)| {
+                        (
+                            name.to_string(),
+                            serde_json::to_value(cell).unwrap_or_default(),
+                        )
+                    })
+                    .collect();
+                serde_json::json!({
+                    "condition": c.label,
+                    "settings": settings,
+                    "paper_rmse_nm": paper(c),
+                    "rmse_falls_with_each_part": falls,
+                    "final_below_2_8_pct": below,
+                })
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({ "bench": "ablation", "conditions": conditions, "all_outcomes_hold": all_hold })
+        );
+    } else {
+        println!(
+            "Table VI: torque tracking RMSE, mean (SE) over 3 trials, N·m; [paper]; final error as % of peak torque"
+        );
+        println!(
+            "{:<18} {:>22} {:>22} {:>22} {:>22} {:>14}",
+            "condition",
+            SETTINGS[0].0,
+            SETTINGS[1].0,
+            SETTINGS[2].0,
+            SETTINGS[3].0,
+            "final % [paper]"
+        );
+        for (c, cells, falls, below) in &rows {
+            let p = paper(c);
+            let mut line = format!("{:<18}", c.label);
+            for (i, cell) in cells.iter().enumerate() {
+                let pv = p
+                    .map(|p| format!("[{:.2}]", p[i]))
+                    .unwrap_or_else(|| "[ - ]".into());
+                line += &format!(" {:>7.3} ({:.3}) {:>6}", cell.rmse_nm, cell.rmse_se_nm, pv);
+            }
+            line += &format!(" {:>6.2} [<{}]", cells[3].error_pct, paper_bound(c));
+            if !falls {
+                line += "  (not falling)";
+            }
+            if !below {
+                line += "  (above 2.8 %)";
+            }
+            println!("{line}");
+        }
+        println!(
+            "outcomes: RMSE falls with each part and final error < 2.8 % for every condition: {}",
+            if all_hold { "yes" } else { "no" }
+        );
+    }
+    if let Some(dir) = plots {
+        plot_fig7(&work, dir)?;
+        plot_fig3(&work, dir)?;
+        if !json {
+            println!("plots in {}", dir.display());
+        }
+    }
+    let _ = std::fs::remove_dir_all(&work);
+    Ok(ExitCode::SUCCESS)
+}
+
+const BLUE: RGBColor = RGBColor(31, 119, 180);
+const RED: RGBColor = RGBColor(214, 39, 40);
+const GREY: RGBColor = RGBColor(90, 90, 90);
+const PALETTE: [RGBColor; 4] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+];
+
+fn trace_file(work: &Path, label: &str) -> PathBuf {
+    work.join(format!(
+        "{}.csv",
+        label.replace(' ', "_").replace('+', "plus")
+    ))
+}
+
+/// Fig. 7: desired vs estimated user torque and the elbow angle, one trial per behaviour.
+fn plot_fig7(work: &Path, dir: &Path) -> anyhow::Result<()> {
+    for label in [
+        "Healthy",
+        "LR UPDRS 2",
+        "CR UPDRS 2",
+        "Biceps SP MAS 2",
+        "Triceps SP MAS 2",
+    ] {
+        let cols = read_csv(&trace_file(work, label))?;
+        let t = &cols["time_s"];
+        let pick = |name: &str| {
+            t.iter()
+                .copied()
+                .zip(cols[name].iter().copied())
+                .collect::<Vec<_>>()
+        };
+        let angle: Vec<(f64, f64)> = t
+            .iter()
+            .copied()
+            .zip(cols["position_rad"].iter().map(|a| a.to_degrees()))
+            .collect();
+        let file = dir.join(format!(
+            "fig7-{}.png",
+            label.to_lowercase().replace(' ', "-").replace('+', "plus")
+        ));
+        stacked(
+            &file,
+            900,
+            320,
+            &[
+                Panel {
+                    title: format!("{label}: user torque, C_FB+C_FF+C_DOB(HG)"),
+                    x: "time (s)",
+                    y: "torque (N·m)",
+                    series: vec![
+                        Series {
+                            label: "desired",
+                            color: RED,
+                            points: pick("desired_torque_nm"),
+                        },
+                        Series {
+                            label: "estimated",
+                            color: BLUE,
+                            points: pick("estimated_torque_nm"),
+                        },
+                    ],
+                },
+                Panel {
+                    title: "elbow angle".into(),
+                    x: "time (s)",
+                    y: "angle (deg)",
+                    series: vec![Series {
+                        label: "angle",
+                        color: GREY,
+                        points: angle,
+                    }],
+                },
+            ],
+        )?;
+    }
+    Ok(())
+}
+
+/// Fig. 3: muscle torque profiles across severities, per behaviour.
+fn plot_fig3(work: &Path, dir: &Path) -> anyhow::Result<()> {
+    let families: [(&str, &[&str]); 4] = [
+        (
+            "Lead-pipe rigidity",
+            &["LR UPDRS 1", "LR UPDRS 2", "LR UPDRS 3"],
+        ),
+        (
+            "Cogwheel rigidity",
+            &["CR UPDRS 1", "CR UPDRS 2", "CR UPDRS 3"],
+        ),
+        (
+            "Biceps spasticity",
+            &[
+                "Biceps SP MAS 1",
+                "Biceps SP MAS 1+",
+                "Biceps SP MAS 2",
+                "Biceps SP MAS 3",
+            ],
+        ),
+        (
+            "Triceps spasticity",
+            &[
+                "Triceps SP MAS 1",
+                "Triceps SP MAS 1+",
+                "Triceps SP MAS 2",
+                "Triceps SP MAS 3",
+            ],
+        ),
+    ];
+    let mut panels = Vec::new();
+    for (title, labels) in families {
+        let mut series = Vec::new();
+        for (i, label) in labels.iter().enumerate() {
+            let cols = read_csv(&trace_file(work, label))?;
+            // The muscle tone the trainee feels, τ_muscle = −τ_behaviour.
+            let points = cols["time_s"]
+                .iter()
+                .copied()
+                .zip(cols["behaviour_torque_nm"].iter().map(|b| -b))
+                .collect();
+            series.push(Series {
+                label,
+                color: PALETTE[i % PALETTE.len()],
+                points,
+            });
+        }
+        panels.push(Panel {
+            title: format!("{title}: muscle tone over one stretch and return"),
+            x: "time (s)",
+            y: "tau_muscle (N·m)",
+            series,
+        });
+    }
+    stacked(&dir.join("fig3-profiles.png"), 900, 300, &panels)
+}
