@@ -18,7 +18,7 @@ pub fn report(done: usize, total: usize, started: Instant, what: &str) {
             "-".repeat(width - filled)
         );
         let _ = err.flush();
-    } else if total < 20 || done % (total / 20).max(1) == 0 || done == total {
+    } else if total < 20 || done.is_multiple_of((total / 20).max(1)) || done == total {
         let _ = writeln!(err, "{done}/{total} {what}, ~{left:.0} s left");
     }
 }
