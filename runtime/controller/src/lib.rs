@@ -296,29 +296,6 @@ pub fn run(
     })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn staleness_counts_states_since_the_reference() {
-        let state = DeviceState {
-            seq: 100,
-            ..DeviceState::default()
-        };
-        let fresh = BehaviourRef {
-            state_seq: 90,
-            ..BehaviourRef::default()
-        };
-        assert!(!is_stale(Some(&fresh), &state, 20));
-        assert!(is_stale(Some(&fresh), &state, 5));
-        assert!(is_stale(None, &state, 20));
-        let safe = safe_reference(&state);
-        assert_eq!(safe.flags, BehaviourRef::FLAG_SAFE);
-        assert!(safe.torque_nm.iter().all(|&t| t == 0.0));
-    }
-}
-
 fn write_trace(path: &std::path::Path, rows: &[TraceRow], period_s: f64) -> anyhow::Result<()> {
     use std::io::Write;
     let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
@@ -340,4 +317,27 @@ fn write_trace(path: &std::path::Path, rows: &[TraceRow], period_s: f64) -> anyh
         )?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn staleness_counts_states_since_the_reference() {
+        let state = DeviceState {
+            seq: 100,
+            ..DeviceState::default()
+        };
+        let fresh = BehaviourRef {
+            state_seq: 90,
+            ..BehaviourRef::default()
+        };
+        assert!(!is_stale(Some(&fresh), &state, 20));
+        assert!(is_stale(Some(&fresh), &state, 5));
+        assert!(is_stale(None, &state, 20));
+        let safe = safe_reference(&state);
+        assert_eq!(safe.flags, BehaviourRef::FLAG_SAFE);
+        assert!(safe.torque_nm.iter().all(|&t| t == 0.0));
+    }
 }
