@@ -88,7 +88,7 @@ const MUSCLE: &[ChoiceOption] = &[
 ];
 
 /// The parameters, in the order `create` receives them.
-pub const PARAMS: [Param; 15] = [
+pub const PARAMS: [Param; 16] = [
     Param::new(
         c"catch_angle_deg",
         c"deg",
@@ -202,6 +202,14 @@ pub const PARAMS: [Param; 15] = [
         c"Speed that starts (forwards) or ends (backwards) a stretch",
     ),
     Param::new(
+        c"return_deg_s",
+        c"deg/s",
+        0.1,
+        200.0,
+        20.0,
+        c"Backward speed that ends a stretch (a recoil against the catch does not)",
+    ),
+    Param::new(
         c"onset_s",
         c"s",
         0.0,
@@ -261,6 +269,7 @@ pub struct Spasticity {
     sign: f64,
     mirror_deg: f64,
     motion_deg_s: f64,
+    return_deg_s: f64,
     onset_s: f64,
     phase: [Phase; MAX_JOINTS],
     smoothed: [f64; MAX_JOINTS],
@@ -279,14 +288,15 @@ impl Spasticity {
         // A stretch is continuous forward motion: it begins when the stretch
         // speed rises above `motion_deg_s`, is not begun yet while it falls
         // back below it before the catch (a jiggle at rest, a pause), and
-        // ends with backward motion.
+        // ends with backward motion faster than `return_deg_s` (the arm
+        // recoiling a little against the catch does not end it).
         match self.phase[i] {
             Phase::Rest if v > self.motion_deg_s => {
                 self.phase[i] = Phase::PreCatch { t0: t, s0: s };
             }
             Phase::Rest => {}
             Phase::PreCatch { .. } if v <= self.motion_deg_s => self.phase[i] = Phase::Rest,
-            _ if v < -self.motion_deg_s => self.phase[i] = Phase::Rest,
+            _ if v < -self.return_deg_s => self.phase[i] = Phase::Rest,
             _ => {}
         }
         let pre = self.b_pre * v_rad;
@@ -386,6 +396,7 @@ impl Behaviour for Spasticity {
             sign: sign.signum(),
             mirror_deg: p.get("mirror_sum_deg")?,
             motion_deg_s: p.get("motion_deg_s")?,
+            return_deg_s: p.get("return_deg_s")?,
             onset_s: p.get("onset_s")?,
             phase: [Phase::Rest; MAX_JOINTS],
             smoothed: [0.0; MAX_JOINTS],
