@@ -5,6 +5,7 @@
 
 mod ablation;
 mod bench;
+mod control;
 mod devices;
 mod new_plugin;
 mod plot;
@@ -61,6 +62,29 @@ enum Command {
         /// Print the final answer as JSON.
         #[arg(long)]
         json: bool,
+    },
+    /// The trainers of the running session: state, behaviour, loop rate, latency, faults.
+    Status {
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Turn a trainer's output off at once (latched until re-enabled).
+    Estop {
+        /// The trainer id.
+        #[arg(long)]
+        trainer: String,
+        /// Send SIGUSR1 to the driver instead of the request topic.
+        #[arg(long)]
+        signal: bool,
+    },
+    /// Restart one role of a running trainer (the driver is restarted only this way).
+    Restart {
+        /// The trainer id.
+        #[arg(long)]
+        trainer: String,
+        /// driver, controller or behaviour-host.
+        role: String,
     },
     /// List the installed behaviour plugins with their parameters.
     Plugins {
@@ -162,6 +186,12 @@ struct RoleArgs {
     /// Controller only: write a per-cycle trace to this CSV file.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Behaviour host only: start with this behaviour instead of the session's.
+    #[arg(long)]
+    behaviour: Option<String>,
+    /// Behaviour host only: its parameters, KEY=VALUE.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
 }
 
 fn main() -> ExitCode {
@@ -199,6 +229,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             json,
         } => run_swap(&cli.namespace, &trainer, &behaviour, &set, timeout, json),
         Command::Plugins { path } => Ok(list_plugins(&path)),
+        Command::Status { json } => control::status(&cli.namespace, json),
+        Command::Estop { trainer, signal } => control::estop(&cli.namespace, &trainer, signal),
+        Command::Restart { trainer, role } => control::restart(&cli.namespace, &trainer, &role),
         Command::NewPlugin { name, dir } => new_plugin::create(&name, dir.as_deref()),
         Command::Bench { bench } => match bench {
             Bench::Loop {
@@ -480,6 +513,14 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
                     step_budget: Duration::from_secs_f64(s.step_budget_us.get() * 1e-6),
                     reload: s.reload_plugins,
                     shadow_steps: 5,
+                    behaviour_override: match &args.behaviour {
+                        Some(name) => Some((
+                            name.clone(),
+                            tonus_plugin_host::entries_from_args(&args.set)
+                                .map_err(|e| anyhow::anyhow!(e))?,
+                        )),
+                        None => None,
+                    },
                 },
             )?)?
         }

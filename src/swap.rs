@@ -4,7 +4,7 @@
 use anyhow::{Context, bail};
 use std::time::{Duration, Instant};
 use tonus_ipc::{Namespace, next_response, topics};
-use tonus_messages::{MAX_SWAP_PARAMS, SwapRequest, SwapResponse, SwapStatus, read_str, write_str};
+use tonus_messages::{SwapRequest, SwapResponse, SwapStatus, read_str};
 use tonus_plugin::Value;
 
 /// How a swap went.
@@ -28,39 +28,7 @@ pub fn request(
     entries: &[(String, Value)],
     reload: bool,
 ) -> anyhow::Result<SwapRequest> {
-    let mut r = SwapRequest::default();
-    if behaviour.len() >= r.behaviour.len() {
-        bail!(
-            "behaviour name or path longer than {} bytes",
-            r.behaviour.len() - 1
-        );
-    }
-    write_str(&mut r.behaviour, behaviour);
-    if entries.len() > MAX_SWAP_PARAMS {
-        bail!("at most {MAX_SWAP_PARAMS} parameters per swap");
-    }
-    for (slot, (k, v)) in r.entries.iter_mut().zip(entries) {
-        if k.len() >= slot.key.len() {
-            bail!(
-                "parameter name `{k}` is longer than {} bytes",
-                slot.key.len() - 1
-            );
-        }
-        write_str(&mut slot.key, k);
-        match v {
-            Value::Number(n) => slot.number = *n,
-            Value::Text(t) => {
-                if t.len() >= slot.text.len() {
-                    bail!("`{k}` = {t:?} is longer than {} bytes", slot.text.len() - 1);
-                }
-                write_str(&mut slot.text, t);
-                slot.is_text = 1;
-            }
-        }
-    }
-    r.count = entries.len() as u32;
-    r.reload = reload as u32;
-    Ok(r)
+    tonus_behaviour_host::swap_request(behaviour, entries, reload).map_err(|e| anyhow::anyhow!(e))
 }
 
 /// Sends `req` to trainer `trainer` and waits up to `timeout` for its end.

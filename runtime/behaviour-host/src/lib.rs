@@ -34,6 +34,59 @@ pub const SAFE: &str = "safe";
 /// Keys of `[trainer.behaviour]` that belong to the host, not the plugin.
 pub const HOST_KEYS: [&str; 2] = ["name", "joints"];
 
+/// Encodes a behaviour and its parameters as a swap request (what `tonus swap`
+/// sends and `HostStatus::active` reports).
+pub fn swap_request(
+    behaviour: &str,
+    entries: &[(String, Value)],
+    reload: bool,
+) -> Result<SwapRequest, String> {
+    let mut r = SwapRequest::default();
+    if behaviour.len() >= r.behaviour.len() {
+        return Err(format!(
+            "behaviour name or path longer than {} bytes",
+            r.behaviour.len() - 1
+        ));
+    }
+    write_str(&mut r.behaviour, behaviour);
+    if entries.len() > tonus_messages::MAX_SWAP_PARAMS {
+        return Err(format!(
+            "at most {} parameters per swap",
+            tonus_messages::MAX_SWAP_PARAMS
+        ));
+    }
+    for (slot, (k, v)) in r.entries.iter_mut().zip(entries) {
+        if k.len() >= slot.key.len() {
+            return Err(format!(
+                "parameter name `{k}` is longer than {} bytes",
+                slot.key.len() - 1
+            ));
+        }
+        write_str(&mut slot.key, k);
+        match v {
+            Value::Number(n) => slot.number = *n,
+            Value::Text(t) => {
+                if t.len() >= slot.text.len() {
+                    return Err(format!(
+                        "`{k}` = {t:?} is longer than {} bytes",
+                        slot.text.len() - 1
+                    ));
+                }
+                write_str(&mut slot.text, t);
+                slot.is_text = 1;
+            }
+        }
+    }
+    r.count = entries.len() as u32;
+    r.reload = reload as u32;
+    Ok(r)
+}
+
+/// The behaviour a request names, and its parameters.
+pub fn request_entries(request: &SwapRequest) -> (String, Vec<(String, Value)>) {
+    (read_str(&request.behaviour), entries_of(request))
+}
+
 /// How the behaviour host runs.
 #[derive(Debug, Clone)]
 pub struct HostOptions {
@@ -47,6 +100,9 @@ pub struct HostOptions {
     pub reload: bool,
     /// Steps a new behaviour runs in shadow before the cross-fade.
     pub shadow_steps: u32,
+    /// Start with this behaviour instead of the session's (a restart re-applying
+    /// the last one).
+    pub behaviour_override: Option<(String, Vec<(String, Value)>)>,
 }
 
 /// What the behaviour host prints on stdout at exit.
@@ -181,6 +237,7 @@ fn heartbeat(seq: u64, steps: u64, last: u64) -> Heartbeat {
         missed_deadlines: 0,
         faults: 0,
         last_state_seq: last,
+        ..Heartbeat::default()
     }
 }
 
@@ -606,6 +663,17 @@ fn control_thread(
             status.faults = faults;
             write_str(&mut status.last_fault, &last_fault);
             status.library_hash = active.library.as_ref().map_or(0, |l| l.hash());
+            let path = active
+                .library
+                .as_ref()
+                .map(|l| l.path().display().to_string());
+            if let Ok(r) = swap_request(
+                path.as_deref().unwrap_or(&active.name),
+                &active.entries,
+                false,
+            ) {
+                status.active = r;
+            }
             status_pub.publish(&status)?;
             last_status = Instant::now();
         }

@@ -19,6 +19,20 @@ pub struct DeviceSection {
     pub command_timeout_s: Positive,
     /// A behaviour reference older than this: the controller falls back to the safe behaviour.
     pub reference_timeout_s: Positive,
+    /// How long the driver ramps its effort limit up when it enables.
+    #[serde(default = "default_enable_ramp_s")]
+    pub enable_ramp_s: Positive,
+    /// How long the driver ramps the output down after a fault (an e-stop is immediate).
+    #[serde(default = "default_fault_ramp_s")]
+    pub fault_ramp_s: Positive,
+}
+
+fn default_enable_ramp_s() -> Positive {
+    Positive::literal(0.2)
+}
+
+fn default_fault_ramp_s() -> Positive {
+    Positive::literal(0.01)
 }
 
 impl DeviceSection {

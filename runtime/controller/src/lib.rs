@@ -112,6 +112,7 @@ fn heartbeat(seq: u64, flags: u32, cycles: u64, fallbacks: u64, last: u64) -> He
         missed_deadlines: 0,
         faults: fallbacks,
         last_state_seq: last,
+        ..Heartbeat::default()
     }
 }
 

@@ -5,20 +5,30 @@
 //! controller and the behaviour host, then wait for the command computed from
 //! state k. In real time the wait ends at the next tick and a late command is a
 //! missed deadline; in lockstep the next step starts when the command arrives.
+//!
+//! Lifecycle (`DriverState`): disabled until the other roles are ready;
+//! enabling, with the effort limit ramped up over `enable_ramp_s`; active;
+//! fault latched (the command watchdog, an over-speed, an e-stop), with the
+//! output ramped to zero over `fault_ramp_s` (an e-stop: at once) until a
+//! re-enable request; stopping.
 
 mod histogram;
+mod limits;
 
 pub use histogram::Histogram;
+pub use limits::{bumper, limit_command, off_command};
 
 use anyhow::bail;
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tonus_config::Clock;
-use tonus_device::{Device, JointLimits, Session, Trainer};
+use tonus_device::{Device, Session, Trainer};
 use tonus_ipc::clock::{Periodic, monotonic_ns};
 use tonus_ipc::{Namespace, signals, topics};
 use tonus_messages::{
-    CommandMode, DeviceState, DriverState, Heartbeat, MAX_JOINTS, MotorCommand, Role,
+    DeviceState, DriverControl, DriverRequest, DriverState, Heartbeat, MAX_JOINTS, MotorCommand,
+    Role,
 };
 
 /// How the driver runs.
@@ -58,6 +68,8 @@ pub struct JointReport {
     pub position_max_rad: f64,
     /// Largest |effort| applied, N·m (or N).
     pub effort_peak: f64,
+    /// The effort limit of the profile.
+    pub effort_limit: f64,
 }
 
 /// What the driver prints on stdout at exit.
@@ -75,6 +87,14 @@ pub struct DriverReport {
     pub late_ticks: u64,
     /// Times the command watchdog turned the output off.
     pub watchdog_trips: u64,
+    /// Times the joint speed exceeded its limit.
+    pub overspeed_trips: u64,
+    /// E-stops served.
+    pub estops: u64,
+    /// Re-enables served.
+    pub enables: u64,
+    /// Cycles run with the output off (fault latched).
+    pub fault_cycles: u64,
     /// State-to-command latency.
     pub latency_us: LatencyUs,
     /// Wall time of the loop, s.
@@ -87,56 +107,48 @@ pub struct DriverReport {
     pub ended: String,
 }
 
-/// Clamps a command to the hard limits; returns the limited copy.
-pub fn limit_command(command: &MotorCommand, limits: &[JointLimits]) -> MotorCommand {
-    let mut out = *command;
-    for (i, l) in limits.iter().enumerate().take(MAX_JOINTS) {
-        out.effort[i] = clamp_finite(out.effort[i], -l.effort_max, l.effort_max);
-        out.velocity_rad_s[i] =
-            clamp_finite(out.velocity_rad_s[i], -l.velocity_max, l.velocity_max);
-        out.position_rad[i] = clamp_finite(out.position_rad[i], l.position_min, l.position_max);
-    }
-    for i in limits.len()..MAX_JOINTS {
-        out.mode[i] = CommandMode::Off as u32;
-    }
-    out
+static ESTOP_SIGNAL: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_sigusr1(_: libc::c_int) {
+    ESTOP_SIGNAL.store(true, Ordering::SeqCst);
 }
 
-/// Clamps `x` to [lo, hi]; a non-finite value becomes 0.
-fn clamp_finite(x: f64, lo: f64, hi: f64) -> f64 {
-    if x.is_finite() { x.clamp(lo, hi) } else { 0.0 }
-}
-
-fn off_command(joints: usize) -> MotorCommand {
-    let mut c = MotorCommand {
-        joints: joints as u32,
-        ..MotorCommand::default()
-    };
-    for m in c.mode.iter_mut() {
-        *m = CommandMode::Off as u32;
+/// SIGUSR1 is an e-stop for the driver that receives it.
+fn install_estop_signal() {
+    // SAFETY: a zeroed sigaction with a handler that only stores an atomic.
+    unsafe {
+        let mut action: libc::sigaction = core::mem::zeroed();
+        action.sa_sigaction = on_sigusr1 as *const () as usize;
+        libc::sigemptyset(&mut action.sa_mask);
+        action.sa_flags = libc::SA_RESTART;
+        libc::sigaction(libc::SIGUSR1, &action, core::ptr::null_mut());
     }
-    c
 }
 
-fn heartbeat(
-    seq: u64,
-    state: DriverState,
-    cycles: u64,
-    missed: u64,
-    faults: u64,
-    last: u64,
-) -> Heartbeat {
-    Heartbeat {
-        seq,
-        publish_mono_ns: monotonic_ns(),
-        role: Role::Driver as u32,
-        pid: std::process::id(),
-        state: state as u32,
-        flags: 0,
-        cycles,
-        missed_deadlines: missed,
-        faults,
-        last_state_seq: last,
+/// Recent latencies for the heartbeat (the full histogram is for the report).
+struct Window {
+    values: [f64; 128],
+    len: usize,
+}
+
+impl Window {
+    fn push(&mut self, v: f64) {
+        if self.len < self.values.len() {
+            self.values[self.len] = v;
+            self.len += 1;
+        }
+    }
+
+    /// (median, max), then empty.
+    fn take(&mut self) -> (f64, f64) {
+        let n = self.len;
+        self.len = 0;
+        if n == 0 {
+            return (0.0, 0.0);
+        }
+        let v = &mut self.values[..n];
+        v.sort_unstable_by(f64::total_cmp);
+        (v[n / 2], v[n - 1])
     }
 }
 
@@ -155,10 +167,12 @@ pub fn run(
     let mut device: Box<dyn Device> = sim.device;
     let limits = device.limits().to_vec();
     let joints = limits.len();
+    install_estop_signal();
 
     let node = ns.node("driver")?;
     let state_pub = ns.publisher::<DeviceState>(&node, topics::STATE)?;
     let command_sub = ns.subscriber::<MotorCommand>(&node, topics::COMMAND)?;
+    let control_sub = ns.subscriber::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
     let heartbeat_pub = ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)?;
     let wake_controller = ns.notifier(&node, topics::WAKE_CONTROLLER)?;
     let wake_host = ns.notifier(&node, topics::WAKE_BEHAVIOUR_HOST)?;
@@ -166,10 +180,22 @@ pub fn run(
     let controller_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?;
     let host_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?;
 
+    let mut hb = Heartbeat {
+        role: Role::Driver as u32,
+        pid: std::process::id(),
+        state: DriverState::Disabled as u32,
+        ..Heartbeat::default()
+    };
+    let publish_hb = |hb: &mut Heartbeat| -> anyhow::Result<()> {
+        hb.publish_mono_ns = monotonic_ns();
+        heartbeat_pub.publish(hb)?;
+        hb.seq += 1;
+        Ok(())
+    };
+
     // Wait until the controller and the behaviour host have their ports up.
     let started = Instant::now();
     let (mut controller_ready, mut host_ready) = (false, false);
-    let mut hb_seq = 0;
     while !(controller_ready && host_ready) {
         if signals::stop_requested() {
             bail!("stopped before the loop started");
@@ -191,25 +217,36 @@ pub fn run(
         host_ready |= host_hb
             .latest()?
             .is_some_and(|h| h.flags & Heartbeat::FLAG_READY != 0);
-        heartbeat_pub.publish(&heartbeat(hb_seq, DriverState::Disabled, 0, 0, 0, 0))?;
-        hb_seq += 1;
+        publish_hb(&mut hb)?;
         std::thread::sleep(Duration::from_millis(5));
     }
+    // A request left over from before this driver started is not for it.
+    let mut last_control = control_sub.latest()?.map_or(0, |c| c.seq);
 
     let period_ns = device_section.period_ns();
     let dt = device_section.period_s();
     let total_cycles = (opts.duration_s / dt).round().max(1.0) as u64;
     let timeout_cycles = device_section.command_timeout_cycles();
+    let enable_cycles = ((device_section.enable_ramp_s.get() / dt).round() as u64).max(1);
+    let ramp_cycles = ((device_section.fault_ramp_s.get() / dt).round() as u64).max(1);
     let heartbeat_every = (device_section.rate_hz.get() / 10.0).round().max(1.0) as u64;
     let lockstep = opts.clock == Clock::Lockstep;
 
     let mut histogram = Histogram::new();
+    let mut window = Window {
+        values: [0.0; 128],
+        len: 0,
+    };
     let mut state = DeviceState::default();
     let mut command = off_command(joints);
+    let mut applied = off_command(joints);
+    let mut ramp_from = off_command(joints);
     let mut command_arrived = false;
     let mut last_fresh_seq: Option<u64> = None;
-    let mut driver_state = DriverState::Active;
-    let (mut missed, mut late_ticks, mut trips) = (0u64, 0u64, 0u64);
+    let mut driver_state = DriverState::Enabling;
+    let (mut since, mut estopped) = (0u64, false);
+    let (mut missed, mut late_ticks, mut trips, mut overspeeds) = (0u64, 0u64, 0u64, 0u64);
+    let (mut estops, mut enables, mut fault_cycles) = (0u64, 0u64, 0u64);
     let mut pos_min = [f64::INFINITY; MAX_JOINTS];
     let mut pos_max = [f64::NEG_INFINITY; MAX_JOINTS];
     let mut effort_peak = [0.0f64; MAX_JOINTS];
@@ -234,21 +271,88 @@ pub fn run(
                 late_ticks += 1;
             }
         }
+        // Requests: e-stop (topic or SIGUSR1) and re-enable.
+        let mut request = DriverRequest::None;
+        if let Some(c) = control_sub.latest()?
+            && c.seq != last_control
+        {
+            last_control = c.seq;
+            request = match c.request {
+                1 => DriverRequest::EStop,
+                2 => DriverRequest::Enable,
+                _ => DriverRequest::None,
+            };
+        }
+        if ESTOP_SIGNAL.swap(false, Ordering::SeqCst) {
+            request = DriverRequest::EStop;
+        }
+        match request {
+            DriverRequest::EStop => {
+                driver_state = DriverState::FaultLatched;
+                estopped = true;
+                estops += 1;
+            }
+            DriverRequest::Enable if driver_state == DriverState::FaultLatched => {
+                driver_state = DriverState::Enabling;
+                estopped = false;
+                since = k;
+                enables += 1;
+                // Only commands from now on count as fresh.
+                last_fresh_seq = None;
+            }
+            _ => {}
+        }
         if k > 0 {
             if !command_arrived {
                 missed += 1;
             }
+            let running = matches!(driver_state, DriverState::Enabling | DriverState::Active);
             // Watchdog: no command computed from a recent state means output off.
             let fresh = last_fresh_seq.is_some_and(|s| k - 1 - s < timeout_cycles);
-            let applied = if fresh && driver_state == DriverState::Active {
-                limit_command(&command, &limits)
-            } else {
-                if driver_state == DriverState::Active {
-                    driver_state = DriverState::FaultLatched;
+            let overspeed =
+                (0..joints).any(|i| state.velocity_rad_s[i].abs() > limits[i].velocity_max);
+            if running && (!fresh && k > since + timeout_cycles || overspeed) {
+                if overspeed {
+                    overspeeds += 1;
+                } else {
                     trips += 1;
                 }
-                off_command(joints)
+                driver_state = DriverState::FaultLatched;
+                ramp_from = applied;
+                since = k;
+            }
+            applied = match driver_state {
+                DriverState::Enabling => {
+                    let scale = ((k - since) as f64 / enable_cycles as f64).min(1.0);
+                    if scale >= 1.0 {
+                        driver_state = DriverState::Active;
+                    }
+                    let mut c = limit_command(&command, &limits);
+                    for e in c.effort.iter_mut() {
+                        *e *= scale;
+                    }
+                    c
+                }
+                DriverState::Active => limit_command(&command, &limits),
+                DriverState::FaultLatched if !estopped => {
+                    // Ramp the last output down; nothing new is applied.
+                    let left = 1.0 - ((k - since) as f64 / ramp_cycles as f64).min(1.0);
+                    let mut c = ramp_from;
+                    for e in c.effort.iter_mut() {
+                        *e *= left;
+                    }
+                    c.velocity_rad_s = [0.0; MAX_JOINTS];
+                    if left == 0.0 {
+                        c = off_command(joints);
+                    }
+                    c
+                }
+                _ => off_command(joints),
             };
+            if driver_state == DriverState::FaultLatched {
+                fault_cycles += 1;
+            }
+            bumper(&mut applied, &state, &limits);
             device.step(&applied, dt);
             for (peak, e) in effort_peak.iter_mut().zip(&applied.effort).take(joints) {
                 *peak = peak.max(e.abs());
@@ -276,7 +380,9 @@ pub fn run(
                 if c.state_seq == k {
                     command_arrived = true;
                     last_fresh_seq = Some(k);
-                    histogram.record(monotonic_ns().saturating_sub(state.publish_mono_ns));
+                    let latency = monotonic_ns().saturating_sub(state.publish_mono_ns);
+                    histogram.record(latency);
+                    window.push(latency as f64 / 1000.0);
                     break;
                 }
             }
@@ -286,7 +392,7 @@ pub fn run(
             let timeout = if lockstep || k == 0 {
                 if wait_started.elapsed() > opts.lockstep_timeout {
                     bail!(
-                        "lockstep: no command for state {k} within {:?}; is the controller alive?",
+                        "no command for state {k} within {:?}; is the controller alive?",
                         opts.lockstep_timeout
                     );
                 }
@@ -307,20 +413,23 @@ pub fn run(
         }
         cycles = k + 1;
         if k % heartbeat_every == 0 {
-            heartbeat_pub.publish(&heartbeat(hb_seq, driver_state, cycles, missed, trips, k))?;
-            hb_seq += 1;
+            let (p50, max) = window.take();
+            hb.state = driver_state as u32;
+            hb.cycles = cycles;
+            hb.missed_deadlines = missed;
+            hb.faults = trips + overspeeds + estops;
+            hb.last_state_seq = k;
+            hb.latency_p50_us = p50;
+            hb.latency_max_us = max;
+            hb.effort_peak = effort_peak[0];
+            publish_hb(&mut hb)?;
         }
     }
     // Output off, and say so.
     device.step(&off_command(joints), 0.0);
-    heartbeat_pub.publish(&heartbeat(
-        hb_seq,
-        DriverState::Stopping,
-        cycles,
-        missed,
-        trips,
-        cycles,
-    ))?;
+    hb.state = DriverState::Stopping as u32;
+    hb.cycles = cycles;
+    publish_hb(&mut hb)?;
 
     Ok(DriverReport {
         role: "driver".into(),
@@ -329,6 +438,10 @@ pub fn run(
         missed_deadlines: missed,
         late_ticks,
         watchdog_trips: trips,
+        overspeed_trips: overspeeds,
+        estops,
+        enables,
+        fault_cycles,
         latency_us: LatencyUs {
             p50: histogram.quantile_us(0.5),
             p99: histogram.quantile_us(0.99),
@@ -345,6 +458,7 @@ pub fn run(
                 position_min_rad: pos_min[i],
                 position_max_rad: pos_max[i],
                 effort_peak: effort_peak[i],
+                effort_limit: l.effort_max,
             })
             .collect(),
         ended: ended.to_string(),

@@ -58,6 +58,12 @@ pub mod topics {
     pub const CONTROL_BEHAVIOUR: &str = "tonus/control/behaviour";
     /// `HostStatus` of the behaviour host.
     pub const STATUS_BEHAVIOUR_HOST: &str = "tonus/status/behaviour-host";
+    /// `DriverControl`: e-stop and re-enable requests to the driver.
+    pub const CONTROL_DRIVER: &str = "tonus/control/driver";
+    /// Host namespace: `SessionStatus` of the running supervisor.
+    pub const SESSION_STATUS: &str = "tonus/session/status";
+    /// Host namespace: `SupervisorRequest` → `SupervisorResponse`.
+    pub const CONTROL_SUPERVISOR: &str = "tonus/control/supervisor";
 }
 
 /// What went wrong in the IPC layer, with the service it concerns.

@@ -223,6 +223,12 @@ pub struct Heartbeat {
     pub faults: u64,
     /// Latest `DeviceState::seq` the role has seen.
     pub last_state_seq: u64,
+    /// The driver: median state-to-command latency over the last heartbeat period, µs.
+    pub latency_p50_us: f64,
+    /// The driver: largest state-to-command latency over the last heartbeat period, µs.
+    pub latency_max_us: f64,
+    /// The driver: the largest |effort| applied so far, per the first joint.
+    pub effort_peak: f64,
 }
 
 impl Heartbeat {
@@ -251,7 +257,10 @@ mod tests {
             core::mem::size_of::<MotorCommand>(),
             8 * 4 + 4 * 2 + 4 * MAX_JOINTS + 8 * 5 * MAX_JOINTS
         );
-        assert_eq!(core::mem::size_of::<Heartbeat>(), 8 * 2 + 4 * 4 + 8 * 4);
+        assert_eq!(
+            core::mem::size_of::<Heartbeat>(),
+            8 * 2 + 4 * 4 + 8 * 4 + 8 * 3
+        );
     }
 
     #[test]
@@ -312,6 +321,33 @@ impl Default for ParamEntry {
             reserved: 0,
         }
     }
+}
+
+/// What the supervisor or `tonus estop` asks of a driver.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DriverRequest {
+    /// Nothing.
+    None = 0,
+    /// Output off at once, latched.
+    EStop = 1,
+    /// Leave a latched fault: ramp the output back on.
+    Enable = 2,
+}
+
+/// A request to a driver, on its control topic; `seq` counts requests.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[type_name("tonus::DriverControl")]
+pub struct DriverControl {
+    /// Request number: the driver acts once per new number.
+    pub seq: u64,
+    /// CLOCK_MONOTONIC when sent, ns.
+    pub sent_mono_ns: u64,
+    /// [`DriverRequest`] as u32.
+    pub request: u32,
+    /// Padding.
+    pub reserved: u32,
 }
 
 /// Most parameters a swap request carries.
@@ -430,6 +466,9 @@ pub struct HostStatus {
     pub last_fault: [u8; 128],
     /// FNV-1a hash of the active plugin file (0 for the built-in).
     pub library_hash: u64,
+    /// The active behaviour and its parameters, as a swap would ask for it
+    /// (the supervisor re-applies it after a restart).
+    pub active: SwapRequest,
 }
 
 impl Default for HostStatus {
@@ -442,6 +481,175 @@ impl Default for HostStatus {
             faults: 0,
             last_fault: [0; 128],
             library_hash: 0,
+            active: SwapRequest::default(),
+        }
+    }
+}
+
+/// Most trainers one session runs.
+pub const MAX_TRAINERS: usize = 32;
+
+/// Lifecycle of a trainer as the supervisor sees it.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrainerState {
+    /// Roles starting, driver enabling.
+    Enabling = 0,
+    /// Running with its behaviour.
+    Active = 1,
+    /// Running with the safe behaviour (behaviour host down or stale).
+    Fallback = 2,
+    /// Output off: a latched driver fault, an e-stop, or a role down.
+    Fault = 3,
+    /// Stopped.
+    Stopped = 4,
+}
+
+impl TrainerState {
+    /// Decodes the wire value.
+    pub fn from_u32(v: u32) -> Self {
+        match v {
+            0 => Self::Enabling,
+            1 => Self::Active,
+            2 => Self::Fallback,
+            3 => Self::Fault,
+            _ => Self::Stopped,
+        }
+    }
+
+    /// For people.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Enabling => "enabling",
+            Self::Active => "active",
+            Self::Fallback => "fallback",
+            Self::Fault => "fault",
+            Self::Stopped => "stopped",
+        }
+    }
+}
+
+/// One trainer in a [`SessionStatus`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("tonus::TrainerStatus")]
+pub struct TrainerStatus {
+    /// Trainer id, NUL-padded.
+    pub id: [u8; 32],
+    /// [`TrainerState`] as u32.
+    pub state: u32,
+    /// Restarts of any role so far.
+    pub restarts: u32,
+    /// Process ids: driver, controller, behaviour host (0: not running).
+    pub pids: [u32; 3],
+    /// Padding.
+    pub reserved: u32,
+    /// Active behaviour, NUL-padded.
+    pub behaviour: [u8; 64],
+    /// Loop rate over the last status period, Hz.
+    pub rate_hz: f64,
+    /// Driver cycles.
+    pub cycles: u64,
+    /// Missed deadlines.
+    pub missed_deadlines: u64,
+    /// Median state-to-command latency, last period, µs.
+    pub latency_p50_us: f64,
+    /// Largest state-to-command latency, last period, µs.
+    pub latency_max_us: f64,
+    /// Faults: plugin faults + driver faults + role failures.
+    pub faults: u64,
+    /// The latest fault, NUL-padded.
+    pub last_fault: [u8; 128],
+}
+
+impl Default for TrainerStatus {
+    fn default() -> Self {
+        Self {
+            id: [0; 32],
+            state: TrainerState::Stopped as u32,
+            restarts: 0,
+            pids: [0; 3],
+            reserved: 0,
+            behaviour: [0; 64],
+            rate_hz: 0.0,
+            cycles: 0,
+            missed_deadlines: 0,
+            latency_p50_us: 0.0,
+            latency_max_us: 0.0,
+            faults: 0,
+            last_fault: [0; 128],
+        }
+    }
+}
+
+/// What a supervisor runs, published on the host namespace a few times a second.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("tonus::SessionStatus")]
+pub struct SessionStatus {
+    /// Status number.
+    pub seq: u64,
+    /// Supervisor process id.
+    pub pid: u32,
+    /// Trainers in use.
+    pub count: u32,
+    /// Session name, NUL-padded.
+    pub session: [u8; 64],
+    /// Per trainer.
+    pub trainers: [TrainerStatus; MAX_TRAINERS],
+}
+
+impl Default for SessionStatus {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            pid: 0,
+            count: 0,
+            session: [0; 64],
+            trainers: [TrainerStatus::default(); MAX_TRAINERS],
+        }
+    }
+}
+
+/// What `tonus restart` asks of the supervisor.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("tonus::SupervisorRequest")]
+pub struct SupervisorRequest {
+    /// Trainer id, NUL-padded.
+    pub trainer: [u8; 32],
+    /// Role name ("driver", "controller", "behaviour-host"), NUL-padded.
+    pub role: [u8; 32],
+}
+
+impl Default for SupervisorRequest {
+    fn default() -> Self {
+        Self {
+            trainer: [0; 32],
+            role: [0; 32],
+        }
+    }
+}
+
+/// The supervisor's answer.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("tonus::SupervisorResponse")]
+pub struct SupervisorResponse {
+    /// 1: done; 0: refused.
+    pub ok: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// Detail, NUL-padded.
+    pub message: [u8; 256],
+}
+
+impl Default for SupervisorResponse {
+    fn default() -> Self {
+        Self {
+            ok: 0,
+            reserved: 0,
+            message: [0; 256],
         }
     }
 }

@@ -1,10 +1,24 @@
-//! The supervisor: spawns, watches and stops the roles of every trainer of a session.
+//! The supervisor: spawns, watches, restarts and stops the roles of every
+//! trainer of a session.
+//!
+//! Liveness: a role's exit is seen at once (its process is our child); a hung
+//! role by its heartbeat, which must advance within `hung_after`. Policies:
+//! - behaviour host: restart with backoff, re-applying the behaviour it last
+//!   ran (the safe one if it dies again within `crash_loop` of a restart);
+//!   meanwhile the controller renders the safe behaviour;
+//! - controller: the driver's command watchdog has already turned the output
+//!   off; restart with backoff, then re-enable the driver (it ramps back on);
+//! - driver: never restarted by itself (`tonus restart --trainer ID driver`).
+//!
+//! Every trainer has its own namespace, processes and clock: a fault of one
+//! never reaches another. The supervisor publishes a `SessionStatus` on the
+//! host namespace and serves `SupervisorRequest`s there.
 
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, BufReader};
 use std::os::unix::process::CommandExt;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -13,7 +27,12 @@ use tonus_config::Clock;
 use tonus_controller::ControllerReport;
 use tonus_device::Session;
 use tonus_driver::{DriverReport, LatencyUs};
-use tonus_ipc::{Namespace, signals};
+use tonus_ipc::clock::monotonic_ns;
+use tonus_ipc::{Namespace, Publisher, Subscriber, respond, signals, topics};
+use tonus_messages::{
+    DriverControl, DriverRequest, DriverState, Heartbeat, HostStatus, MAX_TRAINERS, SessionStatus,
+    SupervisorRequest, SupervisorResponse, TrainerState, TrainerStatus, read_str, write_str,
+};
 
 /// The roles of a trainer, in the order they are stopped.
 pub const ROLES: [&str; 3] = ["driver", "controller", "behaviour-host"];
@@ -48,6 +67,21 @@ pub struct ProcessInfo {
     pub exit_code: Option<i32>,
 }
 
+/// A role failure and what the supervisor did about it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Incident {
+    /// Trainer id.
+    pub trainer: String,
+    /// Role.
+    pub role: String,
+    /// What happened ("exited with signal 9", "hung").
+    pub what: String,
+    /// Seconds since the session started.
+    pub at_s: f64,
+    /// What was done.
+    pub action: String,
+}
+
 /// What one trainer did.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrainerSummary {
@@ -57,13 +91,15 @@ pub struct TrainerSummary {
     pub namespace: String,
     /// The driver's report.
     pub driver: Option<DriverReport>,
-    /// The controller's report.
+    /// The controller's report (its last incarnation).
     pub controller: Option<ControllerReport>,
-    /// The behaviour host's report.
+    /// The behaviour host's report (its last incarnation).
     pub behaviour_host: Option<HostReport>,
+    /// Role restarts.
+    pub restarts: u32,
 }
 
-/// What a run did: per trainer, and aggregated at the top for one-trainer sessions.
+/// What a run did: per trainer, and aggregated at the top.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Summary {
     /// Session name.
@@ -84,28 +120,84 @@ pub struct Summary {
     pub processes: Vec<ProcessInfo>,
     /// Per trainer.
     pub trainers: Vec<TrainerSummary>,
+    /// Role failures and what was done.
+    pub incidents: Vec<Incident>,
     /// Why the run ended.
     pub ended: String,
     /// Files removed from /dev/shm at the end.
     pub shm_files_removed: usize,
 }
 
-struct RoleProcess {
-    role: &'static str,
+/// Timing of the policies.
+const HUNG_AFTER: Duration = Duration::from_millis(500);
+const STARTUP_GRACE: Duration = Duration::from_secs(10);
+const FIRST_BACKOFF: Duration = Duration::from_millis(100);
+const MAX_BACKOFF: Duration = Duration::from_secs(2);
+const CRASH_LOOP: Duration = Duration::from_secs(2);
+
+struct Incarnation {
     child: Child,
     reader: Option<JoinHandle<Option<String>>>,
     status: Option<ExitStatus>,
+    started: Instant,
+}
+
+struct RoleSlot {
+    role: &'static str,
+    current: Option<Incarnation>,
+    past: Vec<Incarnation>,
+    restart_at: Option<Instant>,
+    backoff: Duration,
+    last_hb_seq: Option<u64>,
+    last_hb_change: Instant,
+    /// Behaviour host: what to re-apply at the next start.
+    behaviour: Option<(String, Vec<String>)>,
+}
+
+impl RoleSlot {
+    fn pid(&self) -> u32 {
+        self.current
+            .as_ref()
+            .filter(|i| i.status.is_none())
+            .map_or(0, |i| i.child.id())
+    }
 }
 
 struct TrainerRun {
     id: String,
     ns: Namespace,
-    roles: Vec<RoleProcess>,
+    slots: Vec<RoleSlot>,
+    _node: tonus_ipc::Node,
+    heartbeats: [Subscriber<Heartbeat>; 3],
+    host_status: Subscriber<HostStatus>,
+    driver_control: Publisher<DriverControl>,
+    control_seq: u64,
+    enable_after_controller: bool,
+    last_host_status: HostStatus,
+    last_driver_hb: Heartbeat,
+    last_controller_hb: Heartbeat,
+    restarts: u32,
+    faults: u64,
+    last_fault: String,
+    done: bool,
+    rate: (u64, Instant, f64),
 }
 
 impl TrainerRun {
-    fn role_mut(&mut self, role: &str) -> Option<&mut RoleProcess> {
-        self.roles.iter_mut().find(|r| r.role == role)
+    fn slot(&mut self, role: &str) -> &mut RoleSlot {
+        let i = ROLES.iter().position(|r| *r == role).unwrap_or(0);
+        &mut self.slots[i]
+    }
+
+    fn send_driver(&mut self, request: DriverRequest) {
+        self.control_seq += 1;
+        let c = DriverControl {
+            seq: self.control_seq,
+            sent_mono_ns: monotonic_ns(),
+            request: request as u32,
+            reserved: 0,
+        };
+        let _ = self.driver_control.publish(&c);
     }
 }
 
@@ -115,7 +207,8 @@ fn spawn_role(
     trainer: &str,
     clock: Clock,
     duration_s: f64,
-) -> anyhow::Result<RoleProcess> {
+    behaviour: Option<&(String, Vec<String>)>,
+) -> anyhow::Result<Incarnation> {
     let parent = std::process::id() as libc::pid_t;
     let mut cmd = Command::new(&opts.exe);
     cmd.arg("__role")
@@ -137,6 +230,12 @@ fn spawn_role(
         && let Some(dir) = &opts.trace_dir
     {
         cmd.arg("--trace").arg(dir.join(format!("{trainer}.csv")));
+    }
+    if let Some((name, sets)) = behaviour {
+        cmd.arg("--behaviour").arg(name);
+        for s in sets {
+            cmd.arg("--set").arg(s);
+        }
     }
     cmd.stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -168,11 +267,11 @@ fn spawn_role(
         }
         last
     });
-    Ok(RoleProcess {
-        role,
+    Ok(Incarnation {
         child,
         reader: Some(reader),
         status: None,
+        started: Instant::now(),
     })
 }
 
@@ -184,7 +283,7 @@ fn signal(child: &Child, sig: libc::c_int) {
 }
 
 /// Waits up to `timeout` for `p` to exit; kills it after that.
-fn reap(p: &mut RoleProcess, timeout: Duration) {
+fn reap(p: &mut Incarnation, timeout: Duration) {
     let start = Instant::now();
     while p.status.is_none() {
         match p.child.try_wait() {
@@ -193,7 +292,6 @@ fn reap(p: &mut RoleProcess, timeout: Duration) {
             _ => {
                 signal(&p.child, libc::SIGKILL);
                 p.status = p.child.wait().ok();
-                tracing::warn!(role = p.role, "did not stop in time: killed");
             }
         }
     }
@@ -201,12 +299,15 @@ fn reap(p: &mut RoleProcess, timeout: Duration) {
 
 fn stop_trainer(run: &mut TrainerRun) {
     // Driver first: its output goes off before the controller stops commanding.
-    for role in ROLES {
-        if let Some(p) = run.role_mut(role) {
-            if p.status.is_none() {
-                signal(&p.child, libc::SIGTERM);
+    for slot in run.slots.iter_mut() {
+        slot.restart_at = None;
+        if let Some(inc) = slot.current.as_mut() {
+            if inc.status.is_none() {
+                // A stopped (SIGSTOP) process cannot act on SIGTERM.
+                signal(&inc.child, libc::SIGCONT);
+                signal(&inc.child, libc::SIGTERM);
             }
-            reap(p, Duration::from_millis(800));
+            reap(inc, Duration::from_millis(800));
         }
     }
 }
@@ -222,6 +323,23 @@ fn parse<T: for<'de> Deserialize<'de>>(line: Option<String>, what: &str) -> Opti
     }
 }
 
+fn describe(status: &ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exited with code {c}"),
+        (None, Some(s)) => format!("killed by signal {s}"),
+        _ => "ended".into(),
+    }
+}
+
+/// Is another supervisor running in this namespace base?
+fn other_supervisor(host: &Namespace) -> Option<u32> {
+    host.live_node_pids()
+        .into_iter()
+        .find(|(name, pid)| name == "supervisor" && *pid != std::process::id())
+        .map(|(_, pid)| pid)
+}
+
 /// Runs a loaded session to its end (or Ctrl-C) and returns what it did.
 pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     let clock = opts.clock.unwrap_or(session.file.session.clock);
@@ -229,6 +347,32 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     if !(duration_s.is_finite() && duration_s > 0.0) {
         bail!("the duration must be a positive number of seconds (got {duration_s})");
     }
+    if session.trainers.len() > MAX_TRAINERS {
+        bail!(
+            "a session runs at most {MAX_TRAINERS} trainers (this one lists {})",
+            session.trainers.len()
+        );
+    }
+    // One session per namespace base: refuse a second supervisor.
+    let host = Namespace::host(&opts.namespace_base)?;
+    host.remove_dead_nodes();
+    if let Some(pid) = other_supervisor(&host) {
+        bail!(
+            "another session is running in namespace {} (supervisor pid {pid}); stop it or use another --namespace",
+            opts.namespace_base
+        );
+    }
+    let host_node = host.node("supervisor")?;
+    if let Some(pid) = other_supervisor(&host) {
+        bail!(
+            "another session started in namespace {} at the same time (pid {pid})",
+            opts.namespace_base
+        );
+    }
+    let status_pub = host.publisher::<SessionStatus>(&host_node, topics::SESSION_STATUS)?;
+    let server = host
+        .server::<SupervisorRequest, SupervisorResponse>(&host_node, topics::CONTROL_SUPERVISOR)?;
+
     // Namespaces: refuse one that is in use, clean one a crashed run left behind.
     let mut runs = Vec::new();
     for t in &session.trainers {
@@ -254,17 +398,52 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                 "removed shared memory of an earlier run"
             );
         }
+        let node = ns.node("supervisor")?;
+        let heartbeats = [
+            ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)?,
+            ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?,
+            ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
+        ];
+        let host_status = ns.subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
+        let driver_control = ns.publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
+        let now = Instant::now();
         runs.push(TrainerRun {
             id: t.id.clone(),
             ns,
-            roles: Vec::new(),
+            slots: ROLES
+                .iter()
+                .map(|r| RoleSlot {
+                    role: r,
+                    current: None,
+                    past: Vec::new(),
+                    restart_at: None,
+                    backoff: FIRST_BACKOFF,
+                    last_hb_seq: None,
+                    last_hb_change: now,
+                    behaviour: None,
+                })
+                .collect(),
+            _node: node,
+            heartbeats,
+            host_status,
+            driver_control,
+            control_seq: 0,
+            enable_after_controller: false,
+            last_host_status: HostStatus::default(),
+            last_driver_hb: Heartbeat::default(),
+            last_controller_hb: Heartbeat::default(),
+            restarts: 0,
+            faults: 0,
+            last_fault: String::new(),
+            done: false,
+            rate: (0, now, 0.0),
         });
     }
     for run in runs.iter_mut() {
         // Controller and behaviour host first; the driver waits for them to be ready.
         for role in ["controller", "behaviour-host", "driver"] {
-            match spawn_role(opts, role, &run.id, clock, duration_s) {
-                Ok(p) => run.roles.push(p),
+            match spawn_role(opts, role, &run.id, clock, duration_s, None) {
+                Ok(p) => run.slot(role).current = Some(p),
                 Err(e) => {
                     stop_trainer(run);
                     return Err(e);
@@ -272,33 +451,81 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             }
         }
     }
+    let session_started = Instant::now();
+    let mut incidents: Vec<Incident> = Vec::new();
     let mut ended = String::from("session complete");
-    'watch: loop {
+    let mut last_status = Instant::now() - Duration::from_secs(1);
+    let mut status = SessionStatus {
+        pid: std::process::id(),
+        count: runs.len() as u32,
+        ..SessionStatus::default()
+    };
+    write_str(&mut status.session, &session.file.session.name);
+
+    loop {
         if signals::stop_requested() {
             ended = format!("stopped by signal {}", signals::last_signal());
             break;
         }
-        let mut drivers_done = 0;
+        let now = Instant::now();
         for run in runs.iter_mut() {
-            for p in run.roles.iter_mut() {
-                if p.status.is_none()
-                    && let Ok(Some(status)) = p.child.try_wait()
-                {
-                    p.status = Some(status);
-                    if p.role != "driver" {
-                        ended = format!(
-                            "the {} of trainer {} exited ({status}) while the session ran",
-                            p.role, run.id
-                        );
-                        break 'watch;
-                    }
-                }
-            }
-            if run.role_mut("driver").is_some_and(|d| d.status.is_some()) {
-                drivers_done += 1;
-            }
+            watch(
+                run,
+                opts,
+                clock,
+                duration_s,
+                session_started,
+                &mut incidents,
+            )?;
         }
-        if drivers_done == runs.len() {
+        // Requests from `tonus restart`.
+        while let Ok(Some(req)) = server.receive() {
+            let asked = *req.payload();
+            let (trainer, role) = (read_str(&asked.trainer), read_str(&asked.role));
+            let mut answer = SupervisorResponse::default();
+            match (
+                runs.iter_mut().find(|r| r.id == trainer),
+                ROLES.iter().find(|r| **r == role),
+            ) {
+                (Some(run), Some(&role)) => {
+                    let slot = run.slot(role);
+                    if let Some(inc) = slot.current.as_mut()
+                        && inc.status.is_none()
+                    {
+                        signal(&inc.child, libc::SIGKILL);
+                        reap(inc, Duration::from_millis(500));
+                    }
+                    slot.restart_at = Some(Instant::now());
+                    run.done = false;
+                    answer.ok = 1;
+                    write_str(
+                        &mut answer.message,
+                        &format!("restarting the {role} of {trainer}"),
+                    );
+                    incidents.push(Incident {
+                        trainer: trainer.clone(),
+                        role: role.into(),
+                        what: "restart requested".into(),
+                        at_s: session_started.elapsed().as_secs_f64(),
+                        action: "restarting".into(),
+                    });
+                }
+                _ => write_str(
+                    &mut answer.message,
+                    &format!("no trainer {trainer:?} with a role {role:?}"),
+                ),
+            }
+            let _ = respond(&req, answer);
+        }
+        if now.duration_since(last_status) >= Duration::from_millis(200) {
+            for (i, run) in runs.iter_mut().enumerate() {
+                status.trainers[i] = trainer_status(run);
+            }
+            status.seq += 1;
+            let _ = status_pub.publish(&status);
+            last_status = now;
+        }
+        if runs.iter().all(|r| r.done) {
             break;
         }
         std::thread::sleep(Duration::from_millis(10));
@@ -317,28 +544,45 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             driver: None,
             controller: None,
             behaviour_host: None,
+            restarts: run.restarts,
         };
-        for p in run.roles.iter_mut() {
-            let line = p.reader.take().and_then(|h| h.join().ok()).flatten();
-            let code = p.status.and_then(|s| s.code());
-            if code != Some(0) {
-                failed.push(format!("{} of {} ({:?})", p.role, run.id, p.status));
+        for slot in run.slots.iter_mut() {
+            let mut last_line = None;
+            let mut incarnations: Vec<Incarnation> = std::mem::take(&mut slot.past);
+            incarnations.extend(slot.current.take());
+            let count = incarnations.len();
+            for (n, mut inc) in incarnations.into_iter().enumerate() {
+                let line = inc.reader.take().and_then(|h| h.join().ok()).flatten();
+                let code = inc.status.and_then(|s| s.code());
+                if n + 1 == count {
+                    if code != Some(0) && slot.role == "driver" {
+                        failed.push(format!("{} of {} ({:?})", slot.role, run.id, inc.status));
+                    }
+                    last_line = line;
+                }
+                processes.push(ProcessInfo {
+                    trainer: run.id.clone(),
+                    role: slot.role.to_string(),
+                    pid: inc.child.id(),
+                    exit_code: code,
+                });
             }
-            processes.push(ProcessInfo {
-                trainer: run.id.clone(),
-                role: p.role.to_string(),
-                pid: p.child.id(),
-                exit_code: code,
-            });
-            match p.role {
-                "driver" => summary.driver = parse(line, "driver"),
-                "controller" => summary.controller = parse(line, "controller"),
-                _ => summary.behaviour_host = parse(line, "behaviour host"),
+            match slot.role {
+                "driver" => summary.driver = parse(last_line, "driver"),
+                "controller" => summary.controller = parse(last_line, "controller"),
+                _ => summary.behaviour_host = parse(last_line, "behaviour host"),
             }
         }
-        shm_files_removed += run.ns.remove_leftovers();
+        // Our own ports and node first: the namespace is cleaned once nothing lives in it.
+        let ns = run.ns.clone();
+        drop(run);
+        shm_files_removed += ns.remove_leftovers();
         trainers.push(summary);
     }
+    drop(server);
+    drop(status_pub);
+    drop(host_node);
+    shm_files_removed += host.remove_leftovers();
     let drivers: Vec<DriverReport> = trainers.iter().filter_map(|t| t.driver.clone()).collect();
     let worst =
         |f: fn(&LatencyUs) -> f64| drivers.iter().map(|d| f(&d.latency_us)).fold(0.0, f64::max);
@@ -372,24 +616,246 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         },
         processes,
         trainers,
+        incidents,
         ended,
         shm_files_removed,
     };
-    if drivers.len() != session.trainers.len() {
+    if drivers.is_empty() {
         bail!(
-            "{}; roles that failed: {}",
+            "{}; no driver report; roles that failed: {}",
             summary.ended,
-            if failed.is_empty() {
-                "none".into()
-            } else {
-                failed.join(", ")
-            }
+            failed.join(", ")
         );
     }
     Ok(summary)
 }
 
-/// The default session of a fresh checkout.
-pub fn default_session(root: &Path) -> PathBuf {
-    root.join("profiles/sessions/demo.toml")
+/// One pass of the policies over one trainer.
+fn watch(
+    run: &mut TrainerRun,
+    opts: &RunOptions,
+    clock: Clock,
+    duration_s: f64,
+    session_started: Instant,
+    incidents: &mut Vec<Incident>,
+) -> anyhow::Result<()> {
+    let now = Instant::now();
+    if let Ok(Some(s)) = run.host_status.latest() {
+        run.last_host_status = s;
+    }
+    for (i, sub) in run.heartbeats.iter().enumerate() {
+        if let Ok(Some(h)) = sub.latest() {
+            let slot = &mut run.slots[i];
+            if slot.last_hb_seq != Some(h.seq) {
+                slot.last_hb_seq = Some(h.seq);
+                slot.last_hb_change = now;
+            }
+            match i {
+                0 => run.last_driver_hb = h,
+                1 => run.last_controller_hb = h,
+                _ => {}
+            }
+        }
+    }
+    // A restarted controller that is ready again: re-enable the driver.
+    if run.enable_after_controller {
+        let slot = &run.slots[1];
+        let pid = slot.pid();
+        if pid != 0
+            && run.last_controller_hb.pid == pid
+            && run.last_controller_hb.flags & Heartbeat::FLAG_READY != 0
+        {
+            run.send_driver(DriverRequest::Enable);
+            run.enable_after_controller = false;
+        }
+    }
+    let at_s = session_started.elapsed().as_secs_f64();
+    for i in 0..run.slots.len() {
+        let role = run.slots[i].role;
+        // Exit or hang of the current incarnation.
+        let mut failure: Option<String> = None;
+        if let Some(inc) = run.slots[i].current.as_mut()
+            && inc.status.is_none()
+        {
+            if let Ok(Some(status)) = inc.child.try_wait() {
+                inc.status = Some(status);
+                let normal_end = role == "driver" && status.code() == Some(0);
+                if normal_end {
+                    run.done = true;
+                } else {
+                    failure = Some(describe(&status));
+                }
+            } else {
+                let slot = &run.slots[i];
+                let quiet = now.duration_since(slot.last_hb_change);
+                let since_start =
+                    now.duration_since(slot.current.as_ref().map_or(now, |c| c.started));
+                let heard = slot.last_hb_change > slot.current.as_ref().map_or(now, |c| c.started);
+                if (heard && quiet > HUNG_AFTER) || (!heard && since_start > STARTUP_GRACE) {
+                    failure = Some(format!("hung (no heartbeat for {} ms)", quiet.as_millis()));
+                    if let Some(inc) = run.slots[i].current.as_mut() {
+                        signal(&inc.child, libc::SIGKILL);
+                        reap(inc, Duration::from_millis(500));
+                    }
+                }
+            }
+        }
+        if let Some(what) = failure {
+            run.faults += 1;
+            run.last_fault = format!("{role} {what}");
+            // Leave nothing of the dead process in the namespace.
+            run.ns.remove_dead_nodes();
+            let action = match role {
+                "driver" => {
+                    run.done = true;
+                    "output off with the driver; not restarted (tonus restart --trainer ID driver)"
+                        .to_string()
+                }
+                "controller" => {
+                    let slot = &mut run.slots[i];
+                    slot.restart_at = Some(now + slot.backoff);
+                    let b = slot.backoff;
+                    slot.backoff = (slot.backoff * 2).min(MAX_BACKOFF);
+                    run.enable_after_controller = true;
+                    format!(
+                        "driver watchdog turned the output off; restart in {} ms, then re-enable",
+                        b.as_millis()
+                    )
+                }
+                _ => {
+                    // Re-apply what it ran, unless it dies again soon after a restart.
+                    let (name, entries) =
+                        tonus_behaviour_host::request_entries(&run.last_host_status.active);
+                    let slot = &mut run.slots[i];
+                    let crash_loop = !slot.past.is_empty()
+                        && slot
+                            .current
+                            .as_ref()
+                            .is_some_and(|c| now.duration_since(c.started) < CRASH_LOOP);
+                    slot.behaviour = if crash_loop || name.is_empty() {
+                        Some(("safe".into(), Vec::new()))
+                    } else {
+                        Some((
+                            name.clone(),
+                            entries
+                                .iter()
+                                .map(|(k, v)| match v {
+                                    tonus_plugin::Value::Number(n) => format!("{k}={n}"),
+                                    tonus_plugin::Value::Text(t) => format!("{k}={t}"),
+                                })
+                                .collect(),
+                        ))
+                    };
+                    slot.restart_at = Some(now + slot.backoff);
+                    let b = slot.backoff;
+                    slot.backoff = (slot.backoff * 2).min(MAX_BACKOFF);
+                    let with = slot
+                        .behaviour
+                        .as_ref()
+                        .map_or("safe", |(n, _)| n.as_str())
+                        .to_string();
+                    format!(
+                        "controller runs the safe behaviour; restart in {} ms with {with}",
+                        b.as_millis()
+                    )
+                }
+            };
+            tracing::warn!(trainer = run.id, role, "{}: {action}", run.last_fault);
+            incidents.push(Incident {
+                trainer: run.id.clone(),
+                role: role.into(),
+                what: run.last_fault.clone(),
+                at_s,
+                action,
+            });
+        }
+        // Due restarts.
+        if let Some(when) = run.slots[i].restart_at
+            && now >= when
+        {
+            run.slots[i].restart_at = None;
+            let behaviour = run.slots[i].behaviour.clone();
+            let inc = spawn_role(opts, role, &run.id, clock, duration_s, behaviour.as_ref())?;
+            let slot = &mut run.slots[i];
+            if let Some(old) = slot.current.replace(inc) {
+                slot.past.push(old);
+            }
+            slot.last_hb_change = Instant::now();
+            run.restarts += 1;
+            if role == "driver" {
+                run.done = false;
+            }
+        }
+    }
+    // A role that has lived well past its last restart has earned a fresh backoff.
+    for slot in run.slots.iter_mut() {
+        if slot
+            .current
+            .as_ref()
+            .is_some_and(|c| c.status.is_none() && now.duration_since(c.started) > CRASH_LOOP * 5)
+        {
+            slot.backoff = FIRST_BACKOFF;
+        }
+    }
+    Ok(())
+}
+
+fn trainer_status(run: &mut TrainerRun) -> TrainerStatus {
+    let mut s = TrainerStatus::default();
+    write_str(&mut s.id, &run.id);
+    let d = run.last_driver_hb;
+    let driver_alive = run.slots[0].pid() != 0;
+    let host_alive = run.slots[2].pid() != 0;
+    let fallback = run.last_controller_hb.flags & Heartbeat::FLAG_FALLBACK != 0;
+    s.state = if run.done && !driver_alive {
+        if run.slots[0]
+            .current
+            .as_ref()
+            .and_then(|c| c.status)
+            .is_some_and(|st| st.code() == Some(0))
+        {
+            TrainerState::Stopped
+        } else {
+            TrainerState::Fault
+        }
+    } else {
+        match DriverState::from_u32(d.state) {
+            DriverState::FaultLatched => TrainerState::Fault,
+            DriverState::Disabled | DriverState::Enabling => TrainerState::Enabling,
+            DriverState::Stopping => TrainerState::Stopped,
+            DriverState::Active if fallback || !host_alive => TrainerState::Fallback,
+            DriverState::Active => TrainerState::Active,
+        }
+    } as u32;
+    s.restarts = run.restarts;
+    s.pids = [run.slots[0].pid(), run.slots[1].pid(), run.slots[2].pid()];
+    s.behaviour = if fallback || !host_alive {
+        let mut b = [0u8; 64];
+        write_str(&mut b, "safe (fallback)");
+        b
+    } else {
+        run.last_host_status.behaviour
+    };
+    let now = Instant::now();
+    let (cycles0, t0, rate) = run.rate;
+    let dt = now.duration_since(t0).as_secs_f64();
+    let new_rate = if dt > 0.0 && d.cycles >= cycles0 {
+        (d.cycles - cycles0) as f64 / dt
+    } else {
+        rate
+    };
+    run.rate = (d.cycles, now, new_rate);
+    s.rate_hz = new_rate;
+    s.cycles = d.cycles;
+    s.missed_deadlines = d.missed_deadlines;
+    s.latency_p50_us = d.latency_p50_us;
+    s.latency_max_us = d.latency_max_us;
+    s.faults = run.faults + run.last_host_status.faults + d.faults;
+    let last = if run.last_fault.is_empty() {
+        read_str(&run.last_host_status.last_fault)
+    } else {
+        run.last_fault.clone()
+    };
+    write_str(&mut s.last_fault, &last);
+    s
 }

@@ -1,0 +1,171 @@
+//! `tonus status`, `tonus estop`, `tonus restart`: talking to a running session.
+
+use anyhow::{Context, bail};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+use tonus_ipc::clock::monotonic_ns;
+use tonus_ipc::{Namespace, next_response, topics};
+use tonus_messages::{
+    DriverControl, DriverRequest, SessionStatus, SupervisorRequest, SupervisorResponse,
+    TrainerState, read_str, write_str,
+};
+
+/// The running session's latest status, waiting up to `timeout` for one.
+pub fn session_status(namespace: &str, timeout: Duration) -> anyhow::Result<SessionStatus> {
+    let host = Namespace::host(namespace)?;
+    if !host.live_node_pids().iter().any(|(n, _)| n == "supervisor") {
+        bail!("no session is running in namespace {namespace}");
+    }
+    let node = host.node(&format!("status-{}", std::process::id()))?;
+    let sub = host.subscriber::<SessionStatus>(&node, topics::SESSION_STATUS)?;
+    let start = Instant::now();
+    loop {
+        if let Some(s) = sub.latest()? {
+            return Ok(s);
+        }
+        if start.elapsed() > timeout {
+            bail!("the session in namespace {namespace} published no status within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `tonus status`.
+pub fn status(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
+    let s = session_status(namespace, Duration::from_secs(2))?;
+    let trainers = &s.trainers[..(s.count as usize).min(s.trainers.len())];
+    if json {
+        let list: Vec<serde_json::Value> = trainers
+            .iter()
+            .map(|t| {
+                serde_json::json!({
+                    "id": read_str(&t.id),
+                    "state": TrainerState::from_u32(t.state).name(),
+                    "processes": { "driver": t.pids[0], "controller": t.pids[1], "behaviour_host": t.pids[2] },
+                    "behaviour": read_str(&t.behaviour),
+                    "rate_hz": t.rate_hz,
+                    "cycles": t.cycles,
+                    "missed_deadlines": t.missed_deadlines,
+                    "latency_us": { "p50": t.latency_p50_us, "max": t.latency_max_us },
+                    "faults": t.faults,
+                    "last_fault": read_str(&t.last_fault),
+                    "restarts": t.restarts,
+                })
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({ "session": read_str(&s.session), "supervisor_pid": s.pid, "trainers": list })
+        );
+    } else {
+        println!(
+            "session {} (supervisor pid {})",
+            read_str(&s.session),
+            s.pid
+        );
+        println!(
+            "{:<12} {:<9} {:>7} {:>7} {:>7} {:<24} {:>8} {:>7} {:>9} {:>9} {:>6}",
+            "trainer",
+            "state",
+            "driver",
+            "ctrl",
+            "host",
+            "behaviour",
+            "rate Hz",
+            "missed",
+            "lat p50",
+            "lat max",
+            "faults"
+        );
+        for t in trainers {
+            println!(
+                "{:<12} {:<9} {:>7} {:>7} {:>7} {:<24} {:>8.1} {:>7} {:>7.0}us {:>7.0}us {:>6}",
+                read_str(&t.id),
+                TrainerState::from_u32(t.state).name(),
+                t.pids[0],
+                t.pids[1],
+                t.pids[2],
+                read_str(&t.behaviour),
+                t.rate_hz,
+                t.missed_deadlines,
+                t.latency_p50_us,
+                t.latency_max_us,
+                t.faults
+            );
+            let f = read_str(&t.last_fault);
+            if !f.is_empty() {
+                println!("{:<12} last fault: {f}", "");
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `tonus estop`.
+pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result<ExitCode> {
+    let ns = Namespace::trainer(namespace, trainer)?;
+    let driver = ns
+        .live_node_pids()
+        .into_iter()
+        .find(|(n, _)| n == "driver")
+        .with_context(|| {
+            format!(
+                "trainer {trainer} has no running driver in namespace {}",
+                ns.prefix()
+            )
+        })?;
+    if use_signal {
+        // SAFETY: a signal to a process id we just found alive.
+        let rc = unsafe { libc::kill(driver.1 as libc::pid_t, libc::SIGUSR1) };
+        if rc != 0 {
+            bail!("could not signal the driver (pid {})", driver.1);
+        }
+    } else {
+        let node = ns.node(&format!("estop-{}", std::process::id()))?;
+        let publisher = ns.publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
+        let wake = ns.notifier(&node, topics::WAKE_DRIVER)?;
+        let now = monotonic_ns();
+        publisher.publish(&DriverControl {
+            seq: now,
+            sent_mono_ns: now,
+            request: DriverRequest::EStop as u32,
+            reserved: 0,
+        })?;
+        wake.notify()?;
+        // Stay until the driver has taken it (a latest-value topic keeps it for the
+        // driver only while this publisher lives).
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    println!("e-stop sent to the driver of {trainer} (pid {})", driver.1);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `tonus restart`.
+pub fn restart(namespace: &str, trainer: &str, role: &str) -> anyhow::Result<ExitCode> {
+    let host = Namespace::host(namespace)?;
+    if !host.live_node_pids().iter().any(|(n, _)| n == "supervisor") {
+        bail!("no session is running in namespace {namespace}");
+    }
+    let node = host.node(&format!("restart-{}", std::process::id()))?;
+    let client =
+        host.client::<SupervisorRequest, SupervisorResponse>(&node, topics::CONTROL_SUPERVISOR)?;
+    let mut req = SupervisorRequest::default();
+    write_str(&mut req.trainer, trainer);
+    write_str(&mut req.role, role);
+    let pending = client.send(req)?;
+    let start = Instant::now();
+    loop {
+        if let Some(r) = next_response(&pending)? {
+            println!("{}", read_str(&r.message));
+            return Ok(if r.ok == 1 {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            });
+        }
+        if start.elapsed() > Duration::from_secs(5) {
+            bail!("the supervisor did not answer");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
