@@ -254,9 +254,16 @@ pub fn run(
     let behaviour_dt = decimation as f64 * device.period_s();
     let map = joint_map(&trainer.behaviour, &limits)
         .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
-    let entries = spec_entries(&trainer.behaviour)
-        .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
-    let initial = prepare(&trainer.behaviour.name, entries).map_err(|e| {
+    // A restart re-applies what the host ran before; otherwise the session's.
+    let (name, entries) = match &opts.behaviour_override {
+        Some((name, entries)) => (name.clone(), entries.clone()),
+        None => (
+            trainer.behaviour.name.clone(),
+            spec_entries(&trainer.behaviour)
+                .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?,
+        ),
+    };
+    let initial = prepare(&name, entries).map_err(|e| {
         anyhow::anyhow!(
             "trainer {}: {}",
             trainer.id,

@@ -422,6 +422,11 @@ pub fn run(
             hb.latency_p50_us = p50;
             hb.latency_max_us = max;
             hb.effort_peak = effort_peak[0];
+            hb.flags = if estopped {
+                Heartbeat::FLAG_ESTOPPED
+            } else {
+                0
+            };
             publish_hb(&mut hb)?;
         }
     }

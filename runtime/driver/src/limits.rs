@@ -59,10 +59,8 @@ pub fn bumper(command: &mut MotorCommand, state: &DeviceState, limits: &[JointLi
                 let inward = if e * outward > 0.0 { 0.0 } else { e };
                 command.effort[i] = (inward + push_back).clamp(-l.effort_max, l.effort_max);
             }
-            CommandMode::Velocity => {
-                if command.velocity_rad_s[i] * outward > 0.0 {
-                    command.velocity_rad_s[i] = 0.0;
-                }
+            CommandMode::Velocity if command.velocity_rad_s[i] * outward > 0.0 => {
+                command.velocity_rad_s[i] = 0.0;
             }
             _ => {}
         }

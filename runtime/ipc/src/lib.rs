@@ -436,16 +436,26 @@ pub struct WakeListener {
 impl WakeListener {
     /// Waits up to `timeout` for a wake-up and consumes every pending one.
     /// Returns `true` when woken, `false` on timeout or interruption.
+    ///
+    /// The wait is a `ppoll` on the listener's descriptor with a nanosecond
+    /// timeout: a socket receive timeout (what the listener's own timed wait
+    /// uses) is rounded to the kernel's tick, several milliseconds, which a
+    /// 1 kHz loop cannot afford when the peer is silent.
     pub fn wait(&self, timeout: Duration) -> bool {
-        let mut woken = false;
-        match self.port.timed_wait(|_| woken = true, timeout) {
-            Ok(_) => {
-                // Consume what else is pending, so the next wait blocks.
-                let _ = self.port.try_wait(|_| woken = true);
-                woken
-            }
-            Err(_) => false,
-        }
+        // SAFETY: the descriptor lives as long as the listener port, which outlives this call.
+        let fd = unsafe { self.port.file_descriptor().native_handle() };
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: timeout.as_secs() as libc::time_t,
+            tv_nsec: timeout.subsec_nanos() as libc::c_long,
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+        let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+        if rc > 0 { self.drain() } else { false }
     }
 
     /// Consumes pending wake-ups without blocking; `true` if there were any.

@@ -236,6 +236,8 @@ impl Heartbeat {
     pub const FLAG_FALLBACK: u32 = 1;
     /// The role has set up its ports and waits for the clock.
     pub const FLAG_READY: u32 = 2;
+    /// Driver: the latched fault is an e-stop (only a person re-enables it).
+    pub const FLAG_ESTOPPED: u32 = 4;
 }
 
 #[cfg(test)]
@@ -613,22 +615,13 @@ impl Default for SessionStatus {
 
 /// What `tonus restart` asks of the supervisor.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 #[type_name("tonus::SupervisorRequest")]
 pub struct SupervisorRequest {
     /// Trainer id, NUL-padded.
     pub trainer: [u8; 32],
     /// Role name ("driver", "controller", "behaviour-host"), NUL-padded.
     pub role: [u8; 32],
-}
-
-impl Default for SupervisorRequest {
-    fn default() -> Self {
-        Self {
-            trainer: [0; 32],
-            role: [0; 32],
-        }
-    }
 }
 
 /// The supervisor's answer.

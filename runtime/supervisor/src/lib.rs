@@ -133,7 +133,8 @@ const HUNG_AFTER: Duration = Duration::from_millis(500);
 const STARTUP_GRACE: Duration = Duration::from_secs(10);
 const FIRST_BACKOFF: Duration = Duration::from_millis(100);
 const MAX_BACKOFF: Duration = Duration::from_secs(2);
-const CRASH_LOOP: Duration = Duration::from_secs(2);
+const CRASH_LOOP: Duration = Duration::from_secs(5);
+const REENABLE_AFTER: Duration = Duration::from_millis(300);
 
 struct Incarnation {
     child: Child,
@@ -173,6 +174,7 @@ struct TrainerRun {
     driver_control: Publisher<DriverControl>,
     control_seq: u64,
     enable_after_controller: bool,
+    latched_since: Option<Instant>,
     last_host_status: HostStatus,
     last_driver_hb: Heartbeat,
     last_controller_hb: Heartbeat,
@@ -429,6 +431,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             driver_control,
             control_seq: 0,
             enable_after_controller: false,
+            latched_since: None,
             last_host_status: HostStatus::default(),
             last_driver_hb: Heartbeat::default(),
             last_controller_hb: Heartbeat::default(),
@@ -667,6 +670,33 @@ fn watch(
         {
             run.send_driver(DriverRequest::Enable);
             run.enable_after_controller = false;
+        }
+    }
+    // A watchdog trip (a stalled controller that commands again), not an
+    // e-stop: re-enable once the controller has been answering for a while.
+    let latched = DriverState::from_u32(run.last_driver_hb.state) == DriverState::FaultLatched
+        && run.last_driver_hb.flags & Heartbeat::FLAG_ESTOPPED == 0
+        && run.slots[0].pid() != 0;
+    match (latched, run.latched_since) {
+        (true, None) => run.latched_since = Some(now),
+        (false, _) => run.latched_since = None,
+        (true, Some(since)) => {
+            let controller_fresh = run.slots[1].pid() != 0
+                && now.duration_since(run.slots[1].last_hb_change) < Duration::from_millis(200);
+            if controller_fresh
+                && !run.enable_after_controller
+                && now.duration_since(since) > REENABLE_AFTER
+            {
+                run.send_driver(DriverRequest::Enable);
+                run.latched_since = None;
+                incidents.push(Incident {
+                    trainer: run.id.clone(),
+                    role: "driver".into(),
+                    what: "command watchdog tripped with the controller alive".into(),
+                    at_s: session_started.elapsed().as_secs_f64(),
+                    action: "re-enabled".into(),
+                });
+            }
         }
     }
     let at_s = session_started.elapsed().as_secs_f64();
