@@ -168,3 +168,192 @@ pub fn swap(
         ExitCode::FAILURE
     })
 }
+
+/// `tonus bench faults`: every fault scenario, time to safe and to recovery.
+pub fn faults(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let exe = std::env::current_exe()?;
+    let mut results = Vec::new();
+    let started = Instant::now();
+    let all = tonus_fault_injection::ALL;
+    for (i, fault) in all.iter().enumerate() {
+        let dir = std::env::temp_dir().join(format!("tonus-faults-{}-{i}", std::process::id()));
+        let setup = tonus_fault_injection::Setup {
+            exe: exe.clone(),
+            profile: root.join("profiles/elbow-trainer.toml"),
+            dir: dir.clone(),
+            namespace: format!("{namespace}flt{i}_"),
+        };
+        let r = tonus_fault_injection::run(&setup, *fault);
+        let _ = std::fs::remove_dir_all(&dir);
+        // Whatever a scenario left (a killed supervisor's files) goes too.
+        tonus_ipc::remove_shm_files_with_prefix(&setup.namespace);
+        if !json {
+            crate::progress::report(i + 1, all.len(), started, fault.name());
+        }
+        results.push(r.with_context(|| fault.name().to_string())?);
+    }
+    if !json {
+        crate::progress::finish();
+    }
+    let all_hold = results.iter().all(|r| r.holds());
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({ "bench": "faults", "faults": results, "all_within_bounds": all_hold })
+        );
+    } else {
+        println!("bench faults: two simulated trainers, real time, one the victim");
+        println!(
+            "{:<30} {:>14} {:>10} {:>14} {:>11}  safe means",
+            "fault", "to safe (ms)", "bound", "recovered (ms)", "max effort"
+        );
+        for r in &results {
+            let unit = if r.name.starts_with("e-stop") {
+                "cycles"
+            } else {
+                ""
+            };
+            println!(
+                "{:<30} {:>10.1}{unit:<4} {:>10} {:>14} {:>9.2} N·m  {}{}",
+                r.name,
+                r.time_to_safe_ms,
+                r.bound_ms,
+                r.recovered_ms
+                    .map(|v| format!("{v:.0}"))
+                    .unwrap_or_else(|| "-".into()),
+                r.max_effort_nm,
+                r.safe_means,
+                if r.holds() { "" } else { "  (BOUND MISSED)" }
+            );
+        }
+        println!(
+            "all within bounds, effort within the limit, bystander whole: {}",
+            if all_hold { "yes" } else { "no" }
+        );
+    }
+    Ok(if all_hold {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+/// `tonus bench scale`: 1 to 32 simulated elbow trainers in real time.
+pub fn scale(
+    namespace: &str,
+    duration: f64,
+    counts: &[usize],
+    json: bool,
+) -> anyhow::Result<ExitCode> {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let profile = root.join("profiles/elbow-trainer.toml").canonicalize()?;
+    let dir = std::env::temp_dir().join(format!("tonus-scale-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    signals::install();
+    let mut runs = Vec::new();
+    let started = Instant::now();
+    for (i, &n) in counts.iter().enumerate() {
+        let mut text = String::from("[session]\nname = \"scale\"\nclock = \"realtime\"\n\n");
+        for t in 0..n {
+            text += &format!(
+                "[[trainer]]\nid = \"t{t}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"lead-pipe\"\nupdrs = \"2\"\n\n\
+                 [trainer.operator]\nkind = \"examiner\"\nrepetitions = 100\n\n",
+                profile.display()
+            );
+        }
+        let path = dir.join(format!("scale-{n}.toml"));
+        std::fs::write(&path, text)?;
+        let session = crate::load(&path)?;
+        let opts = RunOptions {
+            session_path: path,
+            namespace_base: format!("{namespace}sc{n}_"),
+            clock: Some(Clock::Realtime),
+            duration_s: Some(duration),
+            exe: std::env::current_exe()?,
+            trace_dir: None,
+        };
+        let cpu0 = tonus_ipc::clock::children_cpu_s();
+        let wall0 = Instant::now();
+        let summary = tonus_supervisor::run(&session, &opts)?;
+        let wall = wall0.elapsed().as_secs_f64();
+        let cpu = tonus_ipc::clock::children_cpu_s() - cpu0;
+        let drivers: Vec<_> = summary
+            .trainers
+            .iter()
+            .filter_map(|t| t.driver.clone())
+            .collect();
+        let ctls: Vec<_> = summary
+            .trainers
+            .iter()
+            .filter_map(|t| t.controller.clone())
+            .collect();
+        let hosts: Vec<_> = summary
+            .trainers
+            .iter()
+            .filter_map(|t| t.behaviour_host.clone())
+            .collect();
+        let cycles: u64 = drivers.iter().map(|d| d.cycles).sum();
+        let missed: u64 = drivers.iter().map(|d| d.missed_deadlines).sum();
+        let sum = |v: Vec<f64>| v.iter().sum::<f64>();
+        let driver_cpu = sum(drivers.iter().map(|d| d.cpu_s).collect());
+        let sim = sum(drivers.iter().map(|d| d.device_step_s).collect());
+        let ctl_cpu = sum(ctls.iter().map(|c| c.cpu_s).collect());
+        let law = sum(ctls.iter().map(|c| c.update_s).collect());
+        let host_cpu = sum(hosts.iter().map(|h| h.cpu_s).collect());
+        runs.push(serde_json::json!({
+            "trainers": n,
+            "cycles": cycles,
+            "missed_deadlines": missed,
+            "missed_rate": if cycles > 0 { missed as f64 / cycles as f64 } else { 0.0 },
+            "latency_us": summary.latency_us,
+            "cpu_pct": 100.0 * cpu / wall,
+            "cpu_s": {
+                "driver": driver_cpu, "simulation": sim,
+                "controller": ctl_cpu, "control_law": law,
+                "behaviour_host": host_cpu,
+                "ipc_and_wakeups": (driver_cpu - sim) + (ctl_cpu - law) + host_cpu,
+            },
+        }));
+        if !json {
+            crate::progress::report(i + 1, counts.len(), started, &format!("{n} trainers"));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({ "bench": "scale", "duration_s": duration, "runs": runs })
+        );
+    } else {
+        crate::progress::finish();
+        println!(
+            "bench scale: simulated elbow trainers in real time, {duration} s each, this machine ({} cores)",
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        );
+        println!(
+            "{:>8} {:>11} {:>10} {:>9} {:>9} {:>9} {:>8}   CPU s: sim / law / ipc+wake-ups",
+            "trainers", "missed rate", "p50 us", "p99 us", "p99.9 us", "max us", "CPU %"
+        );
+        for r in &runs {
+            let l = &r["latency_us"];
+            let c = &r["cpu_s"];
+            println!(
+                "{:>8} {:>11.2e} {:>10.0} {:>9.0} {:>9.0} {:>9.0} {:>8.0}   {:.2} / {:.2} / {:.2}",
+                r["trainers"],
+                r["missed_rate"].as_f64().unwrap_or(0.0),
+                l["p50"].as_f64().unwrap_or(0.0),
+                l["p99"].as_f64().unwrap_or(0.0),
+                l["p999"].as_f64().unwrap_or(0.0),
+                l["max"].as_f64().unwrap_or(0.0),
+                r["cpu_pct"].as_f64().unwrap_or(0.0),
+                c["simulation"].as_f64().unwrap_or(0.0),
+                c["control_law"].as_f64().unwrap_or(0.0),
+                c["ipc_and_wakeups"].as_f64().unwrap_or(0.0)
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -148,6 +148,24 @@ enum Bench {
         #[arg(long)]
         plots: Option<PathBuf>,
     },
+    /// Every fault scenario on two trainers: time to a safe state and to recovery.
+    Faults {
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// 1 to 32 simulated trainers in real time: missed deadlines, latency, CPU.
+    Scale {
+        /// Seconds per count.
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        /// The trainer counts.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
+        counts: Vec<usize>,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Behaviour swaps in real time on one trainer: missed deadlines, takeover latency, cross-fade steps.
     Swap {
         /// How many swaps.
@@ -245,6 +263,12 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Bench::Ablation { json, plots } => {
                 ablation::run(&cli.namespace, json, plots.as_deref())
             }
+            Bench::Faults { json } => bench::faults(&cli.namespace, json),
+            Bench::Scale {
+                duration,
+                counts,
+                json,
+            } => bench::scale(&cli.namespace, duration, &counts, json),
         },
         Command::Role(args) => role(&cli.namespace, args),
     }

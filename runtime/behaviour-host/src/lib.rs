@@ -120,6 +120,8 @@ pub struct HostReport {
     pub swaps: u64,
     /// Plugin faults.
     pub faults: u64,
+    /// CPU time of the behaviour host process, s.
+    pub cpu_s: f64,
 }
 
 /// A behaviour ready to run: its library and resolved parameter values.
@@ -398,6 +400,7 @@ pub fn run(
         behaviour: summary.behaviour,
         swaps: summary.swaps,
         faults: summary.faults,
+        cpu_s: tonus_ipc::clock::process_cpu_s(),
     })
 }
 

@@ -68,6 +68,10 @@ pub struct ControllerReport {
     pub mean_behaviour_nm: Vec<f64>,
     /// Largest |behaviour torque| of the references used, per joint.
     pub peak_behaviour_nm: Vec<f64>,
+    /// CPU time of the controller process, s.
+    pub cpu_s: f64,
+    /// Wall time spent in the device's control law, s.
+    pub update_s: f64,
 }
 
 fn rms(sum_sq: f64, n: u64) -> f64 {
@@ -162,6 +166,7 @@ pub fn run(
     let mut behaviour_abs = vec![0.0f64; joints];
     let mut behaviour_peak = vec![0.0f64; joints];
     let mut last_heartbeat = Instant::now();
+    let mut update_ns = 0u64;
 
     while !signals::stop_requested() {
         // Liveness at ~10 Hz: by cycle count while running, by time while idle.
@@ -214,7 +219,9 @@ pub fn run(
             (Some(r), false) => *r,
             _ => safe_reference(&state),
         };
+        let t_update = monotonic_ns();
         controller.update(&state, &used, &mut command);
+        update_ns += monotonic_ns() - t_update;
         command.seq = cycles;
         command.state_seq = state.seq;
         command.ref_seq = used.seq;
@@ -294,6 +301,8 @@ pub fn run(
             .map(|s| if cycles > 0 { s / cycles as f64 } else { 0.0 })
             .collect(),
         peak_behaviour_nm: behaviour_peak,
+        cpu_s: tonus_ipc::clock::process_cpu_s(),
+        update_s: update_ns as f64 * 1e-9,
     })
 }
 

@@ -105,6 +105,10 @@ pub struct DriverReport {
     pub joints: Vec<JointReport>,
     /// Why the loop ended.
     pub ended: String,
+    /// CPU time of the driver process, s.
+    pub cpu_s: f64,
+    /// Wall time spent stepping and reading the device (the simulation), s.
+    pub device_step_s: f64,
 }
 
 static ESTOP_SIGNAL: AtomicBool = AtomicBool::new(false);
@@ -254,6 +258,7 @@ pub fn run(
     let wall = Instant::now();
     let mut tick = Periodic::start(period_ns);
     let mut cycles = 0u64;
+    let mut sim_ns = 0u64;
 
     for k in 0..total_cycles {
         if signals::stop_requested() {
@@ -353,12 +358,16 @@ pub fn run(
                 fault_cycles += 1;
             }
             bumper(&mut applied, &state, &limits);
+            let t_sim = monotonic_ns();
             device.step(&applied, dt);
+            sim_ns += monotonic_ns() - t_sim;
             for (peak, e) in effort_peak.iter_mut().zip(&applied.effort).take(joints) {
                 *peak = peak.max(e.abs());
             }
         }
+        let t_read = monotonic_ns();
         device.read(&mut state);
+        sim_ns += monotonic_ns() - t_read;
         state.seq = k;
         state.time_ns = k * period_ns;
         state.driver_state = driver_state as u32;
@@ -467,5 +476,7 @@ pub fn run(
             })
             .collect(),
         ended: ended.to_string(),
+        cpu_s: tonus_ipc::clock::process_cpu_s(),
+        device_step_s: sim_ns as f64 * 1e-9,
     })
 }

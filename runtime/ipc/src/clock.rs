@@ -133,3 +133,21 @@ pub fn measure_timer(period_ns: u64, ticks: u64) -> TimerJitter {
         max_us: late.last().copied().unwrap_or(0) as f64 / 1000.0,
     }
 }
+
+/// CPU time this process has used (user + system), s. For reports, not loops.
+pub fn process_cpu_s() -> f64 {
+    // SAFETY: getrusage writes into a zeroed struct we own.
+    let mut u: libc::rusage = unsafe { core::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(u.ru_utime) + tv(u.ru_stime)
+}
+
+/// CPU time of this process's reaped children (user + system), s.
+pub fn children_cpu_s() -> f64 {
+    // SAFETY: as above.
+    let mut u: libc::rusage = unsafe { core::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut u) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(u.ru_utime) + tv(u.ru_stime)
+}
