@@ -26,6 +26,7 @@ fn sigint_stops_all_roles_within_a_second() {
     let mut roles = Vec::new();
     while start.elapsed() < Duration::from_secs(20) {
         roles = ns.live_node_pids();
+        roles.retain(|(n, _)| ["driver", "controller", "behaviour-host"].contains(&n.as_str()));
         roles.sort_by_key(|r| r.1);
         roles.dedup_by_key(|r| r.1);
         if roles.len() == 3 {
