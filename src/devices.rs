@@ -3,4 +3,4 @@
 use tonus_device::DeviceKind;
 
 /// Every device kind a profile's `device.kind` may name.
-pub const DEVICES: &[DeviceKind] = &[tonus_elbow_trainer::KIND];
+pub const DEVICES: &[DeviceKind] = &[tonus_elbow_trainer::KIND, tonus_mr_sea::KIND];

@@ -7,6 +7,7 @@ mod ablation;
 mod bench;
 mod control;
 mod devices;
+mod mr_sea_bench;
 mod new_plugin;
 mod plot;
 mod progress;
@@ -123,6 +124,9 @@ struct RunArgs {
     /// Print one JSON object on stdout.
     #[arg(long)]
     json: bool,
+    /// Write each controller's per-cycle trace to DIR/<trainer>.csv.
+    #[arg(long, value_name = "DIR")]
+    trace: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -153,6 +157,15 @@ enum Bench {
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
+    },
+    /// The MR-SEA: zero-force impedance, backdrive force, stiffness bandwidth, coupled stability.
+    MrSea {
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Write a Fig. 9 style PNG here.
+        #[arg(long)]
+        plots: Option<PathBuf>,
     },
     /// 1 to 32 simulated trainers in real time: missed deadlines, latency, CPU.
     Scale {
@@ -264,6 +277,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 ablation::run(&cli.namespace, json, plots.as_deref())
             }
             Bench::Faults { json } => bench::faults(&cli.namespace, json),
+            Bench::MrSea { json, plots } => mr_sea_bench::run(&cli.namespace, json, plots.as_deref()),
             Bench::Scale {
                 duration,
                 counts,
@@ -332,6 +346,16 @@ fn supervise(
     clock: Option<Clock>,
     duration: Option<f64>,
 ) -> anyhow::Result<Summary> {
+    supervise_traced(namespace, session_path, clock, duration, None)
+}
+
+fn supervise_traced(
+    namespace: &str,
+    session_path: PathBuf,
+    clock: Option<Clock>,
+    duration: Option<f64>,
+    trace_dir: Option<PathBuf>,
+) -> anyhow::Result<Summary> {
     let session = load(&session_path)?;
     signals::install();
     let opts = RunOptions {
@@ -340,7 +364,7 @@ fn supervise(
         clock,
         duration_s: duration,
         exe: std::env::current_exe().context("locating the tonus executable")?,
-        trace_dir: None,
+        trace_dir,
     };
     tonus_supervisor::run(&session, &opts)
 }
@@ -348,7 +372,10 @@ fn supervise(
 fn run(namespace: &str, args: RunArgs) -> anyhow::Result<ExitCode> {
     let path = args.session.unwrap_or_else(default_session);
     let clock = args.lockstep.then_some(Clock::Lockstep);
-    let summary = supervise(namespace, path, clock, args.duration)?;
+    if let Some(dir) = &args.trace {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let summary = supervise_traced(namespace, path, clock, args.duration, args.trace.clone())?;
     if args.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {

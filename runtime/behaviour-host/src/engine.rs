@@ -139,6 +139,7 @@ pub struct Engine {
     candidate: Option<Candidate>,
     last: [f64; MAX_JOINTS],
     scratch: Output,
+    impedance: Impedance,
 }
 
 /// Output flag: the built-in safe behaviour produced this step.
@@ -189,6 +190,7 @@ impl Engine {
             candidate: None,
             last: [0.0; MAX_JOINTS],
             scratch: Output::default(),
+            impedance: Impedance::default(),
         }
     }
 
@@ -237,10 +239,14 @@ impl Engine {
         let n = input.joint_count();
         let budget = self.cfg.budget_ns;
         let mut old = [0.0; MAX_JOINTS];
+        let mut old_impedance = Impedance::default();
         let mut flags = 0;
         if let Some(slot) = self.active.as_mut() {
             match run(slot, input, time_s, budget, &mut self.scratch) {
-                Ok(()) => old = self.scratch.torque,
+                Ok(()) => {
+                    old = self.scratch.torque;
+                    old_impedance = Impedance::of(&self.scratch);
+                }
                 Err(fault) => {
                     let id = slot.id;
                     emit(Event::Faulted { id, fault, cycle });
@@ -254,6 +260,7 @@ impl Engine {
             flags |= SAFE;
         }
         let mut out = old;
+        self.impedance = old_impedance;
         if let Some(c) = self.candidate.as_mut() {
             match run(&mut c.slot, input, time_s, budget, &mut self.scratch) {
                 Err(fault) => {
@@ -265,6 +272,7 @@ impl Engine {
                 }
                 Ok(()) => {
                     let new = self.scratch.torque;
+                    let new_impedance = Impedance::of(&self.scratch);
                     if c.shadow_left > 0 {
                         c.shadow_left -= 1;
                     } else {
@@ -272,6 +280,7 @@ impl Engine {
                         c.fade_done += 1;
                         let steps = self.cfg.fade_steps.max(1);
                         let w = c.fade_done as f64 / steps as f64;
+                        self.impedance = old_impedance.blend(&new_impedance, w);
                         for i in 0..n {
                             out[i] = (1.0 - w) * old[i] + w * new[i];
                             // The window's bound: each side's own change plus
@@ -313,6 +322,50 @@ impl Engine {
         }
         self.last = *torque;
         flags
+    }
+
+    /// The impedance the behaviour reported with the last step's torque.
+    pub fn impedance(&self) -> &Impedance {
+        &self.impedance
+    }
+}
+
+/// A behaviour's optional impedance, per joint.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Impedance {
+    /// Stiffness, N·m/rad (N/m).
+    pub stiffness: [f64; MAX_JOINTS],
+    /// Damping, N·m·s/rad (N·s/m).
+    pub damping: [f64; MAX_JOINTS],
+    /// Bit i: joint i's values are valid.
+    pub mask: u32,
+}
+
+impl Impedance {
+    fn of(o: &Output) -> Self {
+        let mut i = Self {
+            stiffness: o.stiffness,
+            damping: o.damping,
+            mask: o.impedance_mask,
+        };
+        for j in 0..MAX_JOINTS {
+            if i.mask & (1 << j) == 0 || !i.stiffness[j].is_finite() || !i.damping[j].is_finite() {
+                i.mask &= !(1 << j);
+                i.stiffness[j] = 0.0;
+                i.damping[j] = 0.0;
+            }
+        }
+        i
+    }
+
+    /// (1 − w) self + w other; a joint is valid if either side is.
+    fn blend(&self, other: &Self, w: f64) -> Self {
+        let mut out = Self { mask: self.mask | other.mask, ..Self::default() };
+        for j in 0..MAX_JOINTS {
+            out.stiffness[j] = (1.0 - w) * self.stiffness[j] + w * other.stiffness[j];
+            out.damping[j] = (1.0 - w) * self.damping[j] + w * other.damping[j];
+        }
+        out
     }
 }
 

@@ -381,8 +381,17 @@ pub fn run(
             0
         });
         reference.torque_nm = [0.0; MAX_JOINTS];
+        reference.stiffness_nm_per_rad = [0.0; MAX_JOINTS];
+        reference.damping_nms_per_rad = [0.0; MAX_JOINTS];
+        reference.impedance_mask = 0;
+        let imp = engine.impedance();
         for (j, &d) in map.iter().enumerate() {
             reference.torque_nm[d] = torque[j];
+            if imp.mask & (1 << j) != 0 {
+                reference.stiffness_nm_per_rad[d] = imp.stiffness[j];
+                reference.damping_nms_per_rad[d] = imp.damping[j];
+                reference.impedance_mask |= 1 << d;
+            }
         }
         reference.publish_mono_ns = monotonic_ns();
         reference_pub.publish(&reference)?;

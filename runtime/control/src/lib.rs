@@ -18,6 +18,7 @@ mod biquad;
 mod differentiator;
 mod dob;
 mod pi;
+pub mod spectral;
 
 pub use biquad::Biquad;
 pub use differentiator::Differentiator;

@@ -1,0 +1,224 @@
+//! The simulated MR-SEA: velocity-sourced motor, cable, springs, slider, hand.
+
+use crate::operator::Hand;
+use crate::profile::MrSeaProfile;
+use tonus_control::Differentiator;
+
+/// Sub-steps per loop period: the slider (80 g on 3.85 N/mm, 35 Hz) and the
+/// bearing's stick-slip want a fine step; 20 µs is far inside both.
+const SUBSTEPS: usize = 50;
+
+/// The true mechanical state.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Mechanics {
+    /// Cable (motor) position, m.
+    pub motor_position: f64,
+    /// Motor speed, rpm.
+    pub motor_rpm: f64,
+    /// Velocity loop state: output, rpm.
+    pub loop_y: f64,
+    /// Velocity loop state: its rate, rpm/s.
+    pub loop_dy: f64,
+    /// Slider position, m.
+    pub load_position: f64,
+    /// Slider velocity, m/s.
+    pub load_velocity: f64,
+}
+
+/// The simulated actuator and the hand on it.
+pub struct Plant {
+    p: MrSeaProfile,
+    hand: Hand,
+    m: Mechanics,
+    t: f64,
+    hand_force: f64,
+    stuck: bool,
+}
+
+impl Plant {
+    /// At rest, springs balanced, slider at the middle of its travel.
+    pub fn new(p: MrSeaProfile, hand: Hand) -> Self {
+        let mid = 0.5 * (p.joint.rom_min_m.get() + p.joint.rom_max_m.get());
+        Self {
+            m: Mechanics {
+                motor_position: mid,
+                load_position: mid,
+                ..Mechanics::default()
+            },
+            p,
+            hand,
+            t: 0.0,
+            hand_force: 0.0,
+            stuck: true,
+        }
+    }
+
+    /// The mechanics.
+    pub fn mechanics(&self) -> &Mechanics {
+        &self.m
+    }
+
+    /// The hand.
+    pub fn hand(&self) -> &Hand {
+        &self.hand
+    }
+
+    /// The hand's force on the slider, N.
+    pub fn hand_force(&self) -> f64 {
+        self.hand_force
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.t
+    }
+
+    /// The speed the velocity controller regulates for a command of `rpm`:
+    /// the voltage map with its range, then eq. (4)'s minimum and maximum.
+    pub fn regulated_rpm(&self, rpm: f64) -> f64 {
+        let mo = &self.p.motor;
+        if rpm == 0.0 {
+            return 0.0;
+        }
+        let (a, b) = (mo.rpm_per_volt.get(), mo.rpm_offset.get());
+        let volts = ((rpm.abs() - b) / a).clamp(mo.volt_min.get(), mo.volt_max.get());
+        let out = (a * volts + b).clamp(mo.min_rpm.get(), mo.max_rpm.get());
+        out * rpm.signum()
+    }
+
+    /// Natural frequency and damping of the velocity loop for a target speed.
+    fn loop_dynamics(&self, target_rpm: f64) -> (f64, f64) {
+        let mo = &self.p.motor;
+        let s = ((target_rpm.abs() - mo.low_speed_rpm.get()) / (mo.high_speed_rpm.get() - mo.low_speed_rpm.get())).clamp(0.0, 1.0);
+        if mo.compensation {
+            let f = mo.compensated_low_hz.get() + s * (mo.compensated_high_hz.get() - mo.compensated_low_hz.get());
+            (2.0 * core::f64::consts::PI * f, core::f64::consts::FRAC_1_SQRT_2)
+        } else {
+            let z = mo.loop_damping_low.get() + s * (mo.loop_damping_high.get() - mo.loop_damping_low.get());
+            (2.0 * core::f64::consts::PI * mo.loop_natural_hz.get(), z)
+        }
+    }
+
+    /// Advances by `dt_s` with a cable velocity command of `command_m_s`
+    /// (`None`: motor off).
+    pub fn step(&mut self, command_m_s: Option<f64>, dt_s: f64) {
+        let p = &self.p;
+        let r = p.motor.pulley_radius_m.get();
+        let rpm_per_m_s = 60.0 / (core::f64::consts::TAU * r);
+        let target = match command_m_s {
+            Some(v) => self.regulated_rpm(v * rpm_per_m_s),
+            None => 0.0,
+        };
+        let (wn, zeta) = self.loop_dynamics(target);
+        let ks = p.spring.stiffness_n_per_m.get();
+        let mass = p.slider.mass_kg.get() + if self.hand.attached(self.t) { self.hand.mass } else { 0.0 };
+        let f_static = p.slider.static_friction_n.get();
+        let b = p.slider.viscous_friction_ns_per_m.get();
+        let y = p.motor.admittance_rpm_per_nm.get();
+        let h = dt_s / SUBSTEPS as f64;
+        let start = 0.5 * (p.joint.rom_min_m.get() + p.joint.rom_max_m.get());
+        for _ in 0..SUBSTEPS {
+            let m = &mut self.m;
+            // The factory velocity loop, as a second-order filter of the target.
+            let ddy = wn * wn * (target - m.loop_y) - 2.0 * zeta * wn * m.loop_dy;
+            m.loop_dy += h * ddy;
+            m.loop_y += h * m.loop_dy;
+            // The spring pulls the cable; the load torque barely changes the speed.
+            let spring = ks * (m.motor_position - m.load_position);
+            m.motor_rpm = if command_m_s.is_none() && m.loop_y.abs() < 0.5 {
+                // Powered off: the ultrasonic motor holds (not backdrivable).
+                0.0
+            } else {
+                m.loop_y - y * spring * r
+            };
+            m.motor_position += h * m.motor_rpm / rpm_per_m_s;
+            // The slider: spring, hand, bearing friction (stick-slip).
+            let hand = if self.hand.attached(self.t) {
+                self.hand.force(self.t, m.load_position - start, m.load_velocity)
+            } else {
+                0.0
+            };
+            self.hand_force = hand;
+            let drive = spring + hand - b * m.load_velocity;
+            if self.stuck {
+                if drive.abs() > f_static {
+                    self.stuck = false;
+                } else {
+                    m.load_velocity = 0.0;
+                }
+            }
+            if !self.stuck {
+                let v_before = m.load_velocity;
+                let friction = if v_before != 0.0 { f_static * v_before.signum() } else { f_static * drive.signum() };
+                m.load_velocity += h * (drive - friction) / mass;
+                // Crossing zero speed under a force below the stiction: stick.
+                if v_before * m.load_velocity < 0.0 && (drive.abs() <= f_static) {
+                    m.load_velocity = 0.0;
+                    self.stuck = true;
+                }
+            }
+            m.load_position += h * m.load_velocity;
+            self.t += h;
+        }
+    }
+}
+
+/// What the encoders and the estimator make of the mechanics.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Reading {
+    /// Load position (linear encoder), m.
+    pub load_position: f64,
+    /// Filtered load velocity, m/s.
+    pub load_velocity: f64,
+    /// Filtered load acceleration, m/s².
+    pub load_acceleration: f64,
+    /// Cable position (motor encoder), m.
+    pub motor_position: f64,
+    /// Filtered cable velocity, m/s.
+    pub motor_velocity: f64,
+    /// F_S = k_S (x_M − x_L): the actuator's force on the load, N.
+    pub spring_force: f64,
+}
+
+/// Encoders and filters.
+pub struct Sensors {
+    ks: f64,
+    motor_q: f64,
+    linear_q: f64,
+    load: Differentiator,
+    motor: Differentiator,
+}
+
+fn quantize(x: f64, q: f64) -> f64 {
+    (x / q).round() * q
+}
+
+impl Sensors {
+    /// From a profile, at period `dt_s`.
+    pub fn new(p: &MrSeaProfile, dt_s: f64) -> Self {
+        let s = &p.sensors;
+        Self {
+            ks: p.spring.stiffness_n_per_m.get(),
+            motor_q: core::f64::consts::TAU * p.motor.pulley_radius_m.get() / s.motor_counts_per_rev as f64,
+            linear_q: 0.0254 / (s.linear_lines_per_inch.get() * s.linear_counts_per_line as f64),
+            load: Differentiator::new(s.filter_hz.get(), core::f64::consts::FRAC_1_SQRT_2, dt_s),
+            motor: Differentiator::new(s.filter_hz.get(), core::f64::consts::FRAC_1_SQRT_2, dt_s),
+        }
+    }
+
+    /// One sample.
+    pub fn read(&mut self, m: &Mechanics) -> Reading {
+        let load_position = quantize(m.load_position, self.linear_q);
+        let motor_position = quantize(m.motor_position, self.motor_q);
+        let (_, load_velocity, load_acceleration) = self.load.step(load_position);
+        let (_, motor_velocity, _) = self.motor.step(motor_position);
+        Reading {
+            load_position,
+            load_velocity,
+            load_acceleration,
+            motor_position,
+            motor_velocity,
+            spring_force: self.ks * (motor_position - load_position),
+        }
+    }
+}
