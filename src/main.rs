@@ -277,7 +277,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 ablation::run(&cli.namespace, json, plots.as_deref())
             }
             Bench::Faults { json } => bench::faults(&cli.namespace, json),
-            Bench::MrSea { json, plots } => mr_sea_bench::run(&cli.namespace, json, plots.as_deref()),
+            Bench::MrSea { json, plots } => {
+                mr_sea_bench::run(&cli.namespace, json, plots.as_deref())
+            }
             Bench::Scale {
                 duration,
                 counts,
@@ -384,6 +386,33 @@ fn run(namespace: &str, args: RunArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// How a joint's quantities print.
+struct Units {
+    position: &'static str,
+    position_scale: f64,
+    effort: &'static str,
+    effort_word: &'static str,
+}
+
+impl Units {
+    fn of(kind: tonus_device::JointKind) -> Self {
+        match kind {
+            tonus_device::JointKind::Revolute => Units {
+                position: "deg",
+                position_scale: 180.0 / core::f64::consts::PI,
+                effort: "N·m",
+                effort_word: "torque",
+            },
+            tonus_device::JointKind::Prismatic => Units {
+                position: "mm",
+                position_scale: 1e3,
+                effort: "N",
+                effort_word: "force",
+            },
+        }
+    }
+}
+
 fn print_summary(s: &Summary) {
     println!(
         "session {} ({}, {:.1} s): {}",
@@ -400,23 +429,62 @@ fn print_summary(s: &Summary) {
                 "  state-to-command latency: p50 {:.0} us  p99 {:.0} us  p99.9 {:.0} us  max {:.0} us",
                 d.latency_us.p50, d.latency_us.p99, d.latency_us.p999, d.latency_us.max
             );
+            let faults = [
+                ("watchdog trips", d.watchdog_trips),
+                ("over-speed trips", d.overspeed_trips),
+                ("e-stops", d.estops),
+                ("cycles with the output off by a fault", d.fault_cycles),
+            ];
+            let faults: Vec<String> = faults
+                .iter()
+                .filter(|(_, n)| *n > 0)
+                .map(|(what, n)| format!("{what} {n}"))
+                .collect();
+            if !faults.is_empty() {
+                println!("  faults: {}", faults.join(", "));
+            }
             for j in &d.joints {
-                println!(
-                    "  {}: {:.1} to {:.1} deg, peak effort {:.2} N·m",
+                let u = Units::of(j.kind);
+                print!(
+                    "  {}: {:.1} to {:.1} {}",
                     j.name,
-                    j.position_min_rad.to_degrees(),
-                    j.position_max_rad.to_degrees(),
-                    j.effort_peak
+                    j.position_min_rad * u.position_scale,
+                    j.position_max_rad * u.position_scale,
+                    u.position
                 );
+                // A velocity-sourced joint applies no effort.
+                if j.effort_peak > 0.0 {
+                    print!(", peak effort {:.2} {}", j.effort_peak, u.effort);
+                }
+                println!();
             }
         }
         if let Some(c) = &t.controller {
-            println!(
-                "  torque tracking RMSE {:.3} N·m (peak desired {:.2} N·m), fallback cycles {}",
-                c.rmse_nm.first().copied().unwrap_or(0.0),
-                c.peak_desired_nm.first().copied().unwrap_or(0.0),
-                c.fallback_cycles
-            );
+            let kinds: Vec<tonus_device::JointKind> = t
+                .driver
+                .as_ref()
+                .map(|d| d.joints.iter().map(|j| j.kind).collect())
+                .unwrap_or_default();
+            for (i, (rmse, peak)) in c.rmse_nm.iter().zip(&c.peak_desired_nm).enumerate() {
+                let u = Units::of(
+                    kinds
+                        .get(i)
+                        .copied()
+                        .unwrap_or(tonus_device::JointKind::Revolute),
+                );
+                println!(
+                    "  {} tracking RMSE{} {rmse:.3} {} (peak desired {peak:.2} {})",
+                    u.effort_word,
+                    if c.rmse_nm.len() > 1 {
+                        format!(" joint {i}")
+                    } else {
+                        String::new()
+                    },
+                    u.effort,
+                    u.effort
+                );
+            }
+            println!("  fallback cycles {}", c.fallback_cycles);
         }
     }
     let pids: Vec<String> = s

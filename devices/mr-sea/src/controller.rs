@@ -24,7 +24,12 @@ impl MrSeaController {
     }
 
     /// One step on numbers: the cable velocity to command (None: motor off).
-    pub fn step(&self, spring_force_n: f64, desired_n: f64, stiffness_n_per_m: Option<f64>) -> Option<f64> {
+    pub fn step(
+        &self,
+        spring_force_n: f64,
+        desired_n: f64,
+        stiffness_n_per_m: Option<f64>,
+    ) -> Option<f64> {
         let kpf = self.p.kpf(stiffness_n_per_m);
         let e = desired_n - spring_force_n;
         let dz = self.p.controller.dead_zone_n.get();
@@ -37,8 +42,14 @@ impl MrSeaController {
 }
 
 impl tonus_device::Controller for MrSeaController {
-    fn update(&mut self, state: &DeviceState, reference: &BehaviourRef, command: &mut MotorCommand) {
-        let stiffness = (reference.impedance_mask & 1 != 0).then_some(reference.stiffness_nm_per_rad[0]);
+    fn update(
+        &mut self,
+        state: &DeviceState,
+        reference: &BehaviourRef,
+        command: &mut MotorCommand,
+    ) {
+        let stiffness =
+            (reference.impedance_mask & 1 != 0).then_some(reference.stiffness_nm_per_rad[0]);
         let f_s = state.spring_torque_nm[0];
         let f_des = reference.torque_nm[0];
         command.joints = 1;

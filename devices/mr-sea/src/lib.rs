@@ -9,6 +9,7 @@
 //! assert_eq!(profile.limits()[0].kind, tonus_device::JointKind::Prismatic);
 //! ```
 
+pub mod analysis;
 pub mod controller;
 pub mod operator;
 pub mod plant;
@@ -116,7 +117,9 @@ impl Device for MrSeaDevice {
     }
 
     fn read(&mut self, state: &mut DeviceState) {
-        let r = self.sensors.read(self.plant.mechanics());
+        let r = self
+            .sensors
+            .read(self.plant.mechanics(), self.plant.hand_force());
         state.joints = 1;
         state.position_rad[0] = r.load_position;
         state.velocity_rad_s[0] = r.load_velocity;
@@ -124,8 +127,9 @@ impl Device for MrSeaDevice {
         state.motor_position_rad[0] = r.motor_position;
         state.motor_velocity_rad_s[0] = r.motor_velocity;
         state.spring_torque_nm[0] = r.spring_force;
-        // The force the person feels is the spring's force on the slider (the paper's F_S).
-        state.interaction_torque_nm[0] = r.spring_force;
+        // The bench's force sensor between hand and slider (the paper's
+        // Nano17, F_L): what the person feels, spring and bearing together.
+        state.interaction_torque_nm[0] = r.hand_force;
         state.applied_effort[0] = 0.0;
     }
 }

@@ -52,6 +52,12 @@ pub struct HandSpec {
     /// Highest frequency of the sines.
     #[serde(default = "d_f1")]
     pub f_max_hz: Positive,
+    /// Size of the impact-like pushes (their peak speed is π size / width).
+    #[serde(default = "d_impulse_m")]
+    pub impulse_m: Positive,
+    /// Duration of one push.
+    #[serde(default = "d_impulse_s")]
+    pub impulse_width_s: Positive,
     /// Force of the step before the release.
     #[serde(default = "d_force")]
     pub force_n: Positive,
@@ -81,6 +87,13 @@ fn d_f0() -> Positive {
 }
 fn d_f1() -> Positive {
     Positive::literal(3.0)
+}
+fn d_impulse_m() -> Positive {
+    // Assumed: a quick 2.5 mm jab, 0.1 m/s at its fastest.
+    Positive::literal(0.0025)
+}
+fn d_impulse_s() -> Positive {
+    Positive::literal(0.08)
 }
 fn d_force() -> Positive {
     Positive::literal(10.0)
@@ -115,6 +128,10 @@ pub struct Hand {
     pub f_min: f64,
     /// Hz.
     pub f_max: f64,
+    /// Impulse size, m.
+    pub impulse: f64,
+    /// Impulse width, s.
+    pub impulse_width: f64,
     /// N.
     pub force: f64,
     /// s.
@@ -130,12 +147,21 @@ impl Hand {
             Some(k) => {
                 let mut p = at.to_vec();
                 p.push("kind".into());
-                return Err(session.error_at(&p, format!("unknown operator {:?} for the MR-SEA; use \"hand\"", k.kind)));
+                return Err(session.error_at(
+                    &p,
+                    format!("unknown operator {:?} for the MR-SEA; use \"hand\"", k.kind),
+                ));
             }
         };
         let spec: HandSpec = match text {
-            Some(()) => session.deserialize_at(at)?.ok_or_else(|| session.error_at(at, "missing operator"))?,
-            None => Source::from_text("<default>", "kind = \"hand\"\npattern = \"rest\"\nduration_s = 5\n").deserialize()?,
+            Some(()) => session
+                .deserialize_at(at)?
+                .ok_or_else(|| session.error_at(at, "missing operator"))?,
+            None => Source::from_text(
+                "<default>",
+                "kind = \"hand\"\npattern = \"rest\"\nduration_s = 5\n",
+            )
+            .deserialize()?,
         };
         if spec.f_min_hz.get() >= spec.f_max_hz.get() {
             let mut p = at.to_vec();
@@ -152,6 +178,8 @@ impl Hand {
             amplitude: spec.amplitude_m.get(),
             f_min: spec.f_min_hz.get(),
             f_max: spec.f_max_hz.get(),
+            impulse: spec.impulse_m.get(),
+            impulse_width: spec.impulse_width_s.get(),
             force: spec.force_n.get(),
             release_s: spec.release_s.get(),
         })
@@ -164,32 +192,93 @@ impl Hand {
         let k = (self.f_max / self.f_min).ln();
         let half = period_s / 2.0;
         let cycle = t % period_s;
-        let tau = if cycle < half { cycle } else { period_s - cycle };
+        let tau = if cycle < half {
+            cycle
+        } else {
+            period_s - cycle
+        };
         let f = self.f_min * (k * tau / half).exp();
         // Phase integral of the up-sweep, mirrored for the down-sweep.
         let up = |tt: f64| self.f_min * half / k * ((k * tt / half).exp() - 1.0);
         let phase_up = up(half);
         let cycles = (t / period_s).floor();
-        let phase = 2.0 * core::f64::consts::PI
-            * (cycles * 2.0 * phase_up + if cycle < half { up(cycle) } else { 2.0 * phase_up - up(period_s - cycle) });
-        let amp = self.amplitude.min(self.peak_speed / (2.0 * core::f64::consts::PI * f));
-        (amp * phase.sin(), amp * 2.0 * core::f64::consts::PI * f * phase.cos())
+        let phase = 2.0
+            * core::f64::consts::PI
+            * (cycles * 2.0 * phase_up
+                + if cycle < half {
+                    up(cycle)
+                } else {
+                    2.0 * phase_up - up(period_s - cycle)
+                });
+        let amp = self
+            .amplitude
+            .min(self.peak_speed / (2.0 * core::f64::consts::PI * f));
+        (
+            amp * phase.sin(),
+            amp * 2.0 * core::f64::consts::PI * f * phase.cos(),
+        )
     }
 
-    /// Impulse-like pushes: 40 ms raised-cosine displacements every 0.5 s,
-    /// alternating in direction.
-    fn impulses(&self, t: f64) -> (f64, f64) {
-        let every = 0.5;
-        let width = 0.04;
-        let n = (t / every).floor();
-        let local = t - n * every;
-        if local > width {
-            return (0.0, 0.0);
+    /// Impact-like displacements: quick moves to a new place, held until the
+    /// next. In each slot of 0.3 s (or four widths) the hand moves once, at a
+    /// pseudo-random time, over a pseudo-random width (0.6-1.0 of the nominal,
+    /// so that the moves fill each other's spectral nulls), to a pseudo-random
+    /// place within ± `impulse` of the start; its peak speed is π Δ / (2 width)
+    /// for a move of Δ. Before `until_s` ends the hand is back at the start.
+    fn impulses(&self, t: f64, until_s: f64) -> (f64, f64) {
+        let slot = (4.0 * self.impulse_width).max(0.3);
+        let n = (t / slot).floor() as u64;
+        let level = |n: u64| {
+            if (n + 1) as f64 * slot > until_s {
+                0.0
+            } else {
+                self.impulse * (2.0 * unit(hash(n).rotate_left(21)) - 1.0)
+            }
+        };
+        let from = if n == 0 { 0.0 } else { level(n - 1) };
+        let to = level(n);
+        let h = hash(n);
+        let width = self.impulse_width * (0.6 + 0.4 * unit(h.rotate_left(42)));
+        let start = n as f64 * slot + unit(h) * (slot - width);
+        let local = t - start;
+        if local < 0.0 {
+            return (from, 0.0);
         }
-        let sign = if (n as i64) % 2 == 0 { 1.0 } else { -1.0 };
-        let a = 0.25 * self.amplitude * sign;
-        let w = 2.0 * core::f64::consts::PI / width;
-        (a * 0.5 * (1.0 - (w * local).cos()), a * 0.5 * w * (w * local).sin())
+        if local > width {
+            return (to, 0.0);
+        }
+        let w = core::f64::consts::PI / width;
+        let d = to - from;
+        (
+            from + d * 0.5 * (1.0 - (w * local).cos()),
+            d * 0.5 * w * (w * local).sin(),
+        )
+    }
+
+    /// Back and forth over ± the amplitude at the peak speed, reversing
+    /// smoothly (a half-cosine of speed over `REVERSE_S`).
+    fn constant_speed(&self, t: f64) -> (f64, f64) {
+        const REVERSE_S: f64 = 0.15;
+        let (a, v) = (self.amplitude, self.peak_speed);
+        // A reversal covers v·REVERSE_S/π on each side of its turning point.
+        let turn = v * REVERSE_S / core::f64::consts::PI;
+        let cruise_s = (2.0 * (a - turn)).max(0.0) / v;
+        let half = cruise_s + REVERSE_S;
+        // Start in the middle of a cruise, where the slider is.
+        let cycle = (t + 0.5 * cruise_s) % (2.0 * half);
+        let (c, dir) = if cycle < half {
+            (cycle, 1.0)
+        } else {
+            (cycle - half, -1.0)
+        };
+        // Each half: cruise from -a+turn to a-turn, then reverse.
+        let (x, xv) = if c < cruise_s {
+            (-(a - turn) + v * c, v)
+        } else {
+            let u = (c - cruise_s) / REVERSE_S * core::f64::consts::PI;
+            ((a - turn) + turn * u.sin(), v * u.cos())
+        };
+        (dir * x, dir * xv)
     }
 
     /// Where the hand wants the slider, relative to where it started, and how fast.
@@ -197,23 +286,20 @@ impl Hand {
         match self.pattern {
             Pattern::Rest | Pattern::StepRelease => (0.0, 0.0),
             Pattern::Sines => self.sines(t, 20.0),
-            Pattern::Impulses => self.impulses(t),
+            Pattern::Impulses => self.impulses(t, f64::INFINITY),
             Pattern::Mixed => {
-                // 8 s of sines, 4 s of impulses, repeated.
+                // 8 s of sines (tapered in and out over 0.5 s), 4 s of
+                // impact-like moves, repeated.
                 let c = t % 12.0;
-                if c < 8.0 { self.sines(c, 8.0) } else { self.impulses(c - 8.0) }
-            }
-            Pattern::ConstantSpeed => {
-                // A triangle at the peak speed over ± the amplitude.
-                let a = self.amplitude;
-                let period = 4.0 * a / self.peak_speed;
-                let c = (t + period / 4.0) % period;
-                if c < period / 2.0 {
-                    (-a + self.peak_speed * c, self.peak_speed)
+                if c < 8.0 {
+                    let (x, v) = self.sines(c, 8.0);
+                    let (w, dw) = taper(c, 8.0, 0.5);
+                    (x * w, v * w + x * dw)
                 } else {
-                    (a - self.peak_speed * (c - period / 2.0), -self.peak_speed)
+                    self.impulses(c - 8.0, 4.0)
                 }
             }
+            Pattern::ConstantSpeed => self.constant_speed(t),
         }
     }
 
@@ -227,8 +313,9 @@ impl Hand {
     pub fn force(&self, t: f64, x: f64, v: f64) -> f64 {
         match self.pattern {
             Pattern::StepRelease => {
+                // A pressing hand is a force with the hand's own damping.
                 if t < self.release_s {
-                    self.force
+                    self.force - self.damping * v
                 } else {
                     0.0
                 }
@@ -239,4 +326,32 @@ impl Hand {
             }
         }
     }
+}
+
+/// A raised-cosine taper over `edge_s` at both ends of [0, `length_s`]:
+/// (weight, its rate).
+fn taper(t: f64, length_s: f64, edge_s: f64) -> (f64, f64) {
+    let w = core::f64::consts::PI / edge_s;
+    let u = if t < edge_s {
+        t
+    } else if t > length_s - edge_s {
+        length_s - t
+    } else {
+        return (1.0, 0.0);
+    };
+    let sign = if t < edge_s { 1.0 } else { -1.0 };
+    (0.5 * (1.0 - (w * u).cos()), sign * 0.5 * w * (w * u).sin())
+}
+
+/// SplitMix64: a deterministic pseudo-random word for slot `n`.
+fn hash(n: u64) -> u64 {
+    let mut z = n.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The top 53 bits of `h` as a number in [0, 1).
+fn unit(h: u64) -> f64 {
+    (h >> 11) as f64 / (1u64 << 53) as f64
 }

@@ -8,6 +8,9 @@ use tonus_control::Differentiator;
 /// bearing's stick-slip want a fine step; 20 µs is far inside both.
 const SUBSTEPS: usize = 50;
 
+/// Time constant of the motor's stop when unpowered: 2 ms is four of them.
+const UNPOWER_TAU_S: f64 = 0.5e-3;
+
 /// The true mechanical state.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Mechanics {
@@ -23,6 +26,15 @@ pub struct Mechanics {
     pub load_position: f64,
     /// Slider velocity, m/s.
     pub load_velocity: f64,
+}
+
+/// How the motor's velocity follows its target.
+#[derive(Debug, Clone, Copy)]
+enum LoopDynamics {
+    /// A first-order lag.
+    FirstOrder { tau_s: f64 },
+    /// Two poles.
+    SecondOrder { wn_rad_s: f64, zeta: f64 },
 }
 
 /// The simulated actuator and the hand on it.
@@ -74,28 +86,43 @@ impl Plant {
     }
 
     /// The speed the velocity controller regulates for a command of `rpm`:
-    /// the voltage map with its range, then eq. (4)'s minimum and maximum.
+    /// the voltage map (nothing below its linear region), then eq. (4)'s
+    /// minimum and maximum.
     pub fn regulated_rpm(&self, rpm: f64) -> f64 {
         let mo = &self.p.motor;
         if rpm == 0.0 {
             return 0.0;
         }
         let (a, b) = (mo.rpm_per_volt.get(), mo.rpm_offset.get());
-        let volts = ((rpm.abs() - b) / a).clamp(mo.volt_min.get(), mo.volt_max.get());
+        let volts = ((rpm.abs() - b) / a).max(mo.volt_min.get());
         let out = (a * volts + b).clamp(mo.min_rpm.get(), mo.max_rpm.get());
         out * rpm.signum()
     }
 
-    /// Natural frequency and damping of the velocity loop for a target speed.
-    fn loop_dynamics(&self, target_rpm: f64) -> (f64, f64) {
+    /// The velocity loop's dynamics for a target speed: the compensation
+    /// weighs its low- and high-speed compensators by the desired speed
+    /// (Fig. 5d), so the dynamics follow the target as it changes.
+    fn loop_dynamics(&self, target_rpm: f64) -> LoopDynamics {
         let mo = &self.p.motor;
-        let s = ((target_rpm.abs() - mo.low_speed_rpm.get()) / (mo.high_speed_rpm.get() - mo.low_speed_rpm.get())).clamp(0.0, 1.0);
+        let s = ((target_rpm.abs() - mo.low_speed_rpm.get())
+            / (mo.high_speed_rpm.get() - mo.low_speed_rpm.get()))
+        .clamp(0.0, 1.0);
         if mo.compensation {
-            let f = mo.compensated_low_hz.get() + s * (mo.compensated_high_hz.get() - mo.compensated_low_hz.get());
-            (2.0 * core::f64::consts::PI * f, core::f64::consts::FRAC_1_SQRT_2)
+            // Compensated (Fig. 5e): the resonance cancelled, a low-pass whose
+            // bandwidth falls with speed, as in the paper's own model (Fig. 3d, eq. 5).
+            let f = mo.compensated_low_hz.get()
+                + s * (mo.compensated_high_hz.get() - mo.compensated_low_hz.get());
+            LoopDynamics::FirstOrder {
+                tau_s: 1.0 / (core::f64::consts::TAU * f),
+            }
         } else {
-            let z = mo.loop_damping_low.get() + s * (mo.loop_damping_high.get() - mo.loop_damping_low.get());
-            (2.0 * core::f64::consts::PI * mo.loop_natural_hz.get(), z)
+            // Factory loop (Fig. 5a): two underdamped poles, less damped at high amplitude.
+            let z = mo.loop_damping_low.get()
+                + s * (mo.loop_damping_high.get() - mo.loop_damping_low.get());
+            LoopDynamics::SecondOrder {
+                wn_rad_s: core::f64::consts::TAU * mo.loop_natural_hz.get(),
+                zeta: z,
+            }
         }
     }
 
@@ -109,10 +136,22 @@ impl Plant {
             Some(v) => self.regulated_rpm(v * rpm_per_m_s),
             None => 0.0,
         };
-        let (wn, zeta) = self.loop_dynamics(target);
+        let dynamics = match command_m_s {
+            // Footnote 8: unpowered, the velocity falls to zero in under 2 ms.
+            None => LoopDynamics::FirstOrder {
+                tau_s: UNPOWER_TAU_S,
+            },
+            Some(_) => self.loop_dynamics(target),
+        };
         let ks = p.spring.stiffness_n_per_m.get();
-        let mass = p.slider.mass_kg.get() + if self.hand.attached(self.t) { self.hand.mass } else { 0.0 };
+        let mass = p.slider.mass_kg.get()
+            + if self.hand.attached(self.t) {
+                self.hand.mass
+            } else {
+                0.0
+            };
         let f_static = p.slider.static_friction_n.get();
+        let f_sliding = p.slider.sliding_friction_n.get();
         let b = p.slider.viscous_friction_ns_per_m.get();
         let y = p.motor.admittance_rpm_per_nm.get();
         let h = dt_s / SUBSTEPS as f64;
@@ -120,9 +159,17 @@ impl Plant {
         for _ in 0..SUBSTEPS {
             let m = &mut self.m;
             // The factory velocity loop, as a second-order filter of the target.
-            let ddy = wn * wn * (target - m.loop_y) - 2.0 * zeta * wn * m.loop_dy;
-            m.loop_dy += h * ddy;
-            m.loop_y += h * m.loop_dy;
+            match dynamics {
+                LoopDynamics::FirstOrder { tau_s } => {
+                    m.loop_dy = (target - m.loop_y) / tau_s;
+                    m.loop_y += h * m.loop_dy;
+                }
+                LoopDynamics::SecondOrder { wn_rad_s: wn, zeta } => {
+                    let ddy = wn * wn * (target - m.loop_y) - 2.0 * zeta * wn * m.loop_dy;
+                    m.loop_dy += h * ddy;
+                    m.loop_y += h * m.loop_dy;
+                }
+            }
             // The spring pulls the cable; the load torque barely changes the speed.
             let spring = ks * (m.motor_position - m.load_position);
             m.motor_rpm = if command_m_s.is_none() && m.loop_y.abs() < 0.5 {
@@ -134,7 +181,8 @@ impl Plant {
             m.motor_position += h * m.motor_rpm / rpm_per_m_s;
             // The slider: spring, hand, bearing friction (stick-slip).
             let hand = if self.hand.attached(self.t) {
-                self.hand.force(self.t, m.load_position - start, m.load_velocity)
+                self.hand
+                    .force(self.t, m.load_position - start, m.load_velocity)
             } else {
                 0.0
             };
@@ -149,7 +197,11 @@ impl Plant {
             }
             if !self.stuck {
                 let v_before = m.load_velocity;
-                let friction = if v_before != 0.0 { f_static * v_before.signum() } else { f_static * drive.signum() };
+                let friction = if v_before != 0.0 {
+                    f_sliding * v_before.signum()
+                } else {
+                    f_sliding * drive.signum()
+                };
                 m.load_velocity += h * (drive - friction) / mass;
                 // Crossing zero speed under a force below the stiction: stick.
                 if v_before * m.load_velocity < 0.0 && (drive.abs() <= f_static) {
@@ -178,6 +230,8 @@ pub struct Reading {
     pub motor_velocity: f64,
     /// F_S = k_S (x_M − x_L): the actuator's force on the load, N.
     pub spring_force: f64,
+    /// F_L: the hand's force on the slider, N (ideal sensor).
+    pub hand_force: f64,
 }
 
 /// Encoders and filters.
@@ -199,7 +253,8 @@ impl Sensors {
         let s = &p.sensors;
         Self {
             ks: p.spring.stiffness_n_per_m.get(),
-            motor_q: core::f64::consts::TAU * p.motor.pulley_radius_m.get() / s.motor_counts_per_rev as f64,
+            motor_q: core::f64::consts::TAU * p.motor.pulley_radius_m.get()
+                / s.motor_counts_per_rev as f64,
             linear_q: 0.0254 / (s.linear_lines_per_inch.get() * s.linear_counts_per_line as f64),
             load: Differentiator::new(s.filter_hz.get(), core::f64::consts::FRAC_1_SQRT_2, dt_s),
             motor: Differentiator::new(s.filter_hz.get(), core::f64::consts::FRAC_1_SQRT_2, dt_s),
@@ -207,7 +262,7 @@ impl Sensors {
     }
 
     /// One sample.
-    pub fn read(&mut self, m: &Mechanics) -> Reading {
+    pub fn read(&mut self, m: &Mechanics, hand_force_n: f64) -> Reading {
         let load_position = quantize(m.load_position, self.linear_q);
         let motor_position = quantize(m.motor_position, self.motor_q);
         let (_, load_velocity, load_acceleration) = self.load.step(load_position);
@@ -219,6 +274,7 @@ impl Sensors {
             motor_position,
             motor_velocity,
             spring_force: self.ks * (motor_position - load_position),
+            hand_force: hand_force_n,
         }
     }
 }

@@ -1,7 +1,9 @@
 //! The MR-SEA's profile schema.
 
 use serde::Deserialize;
-use tonus_config::{ConfigError, DeviceSection, Finite, Fraction, Key, NonNegative, Positive, Source};
+use tonus_config::{
+    ConfigError, DeviceSection, Finite, Fraction, Key, NonNegative, Positive, Source,
+};
 
 /// `[joint]`: the slider's travel.
 #[derive(Debug, Clone, Deserialize)]
@@ -31,8 +33,6 @@ pub struct MotorSection {
     pub rpm_offset: Finite,
     /// Lowest voltage of the linear region.
     pub volt_min: NonNegative,
-    /// Highest command voltage.
-    pub volt_max: Positive,
     /// Smallest regulated speed (eq. 4's v_min).
     pub min_rpm: Positive,
     /// Largest speed (eq. 4's v_max).
@@ -73,8 +73,10 @@ pub struct SpringSection {
 pub struct SliderSection {
     /// Moving mass.
     pub mass_kg: Positive,
-    /// Static (Coulomb) friction of the bearing (eq. 6).
+    /// Breakaway (static) friction of the bearing (eq. 6).
     pub static_friction_n: NonNegative,
+    /// Bearing friction while sliding (Coulomb), no more than the breakaway.
+    pub sliding_friction_n: NonNegative,
     /// Viscous friction of the bearing (eq. 6: below 0.1 N·s/m).
     pub viscous_friction_ns_per_m: NonNegative,
 }
@@ -107,6 +109,8 @@ pub struct ControllerSection {
     pub kpf_high_m_per_ns: Positive,
     /// Schedule: the high stiffness point, as a fraction of k_S.
     pub kv_high_over_ks: Positive,
+    /// Schedule: the line continues past the high point down to this gain.
+    pub kpf_min_m_per_ns: Positive,
     /// Use the schedule (false: the high-stiffness gain at every stiffness).
     pub gain_scheduling: bool,
     /// Force-error dead-zone; the motor is off inside it.
@@ -141,25 +145,55 @@ impl MrSeaProfile {
         if p.joint.rom_min_m.get() >= p.joint.rom_max_m.get() {
             return Err(src.error_at(
                 &at("joint", "rom_min_m"),
-                format!("rom_min_m ({}) must be below rom_max_m ({})", p.joint.rom_min_m, p.joint.rom_max_m),
+                format!(
+                    "rom_min_m ({}) must be below rom_max_m ({})",
+                    p.joint.rom_min_m, p.joint.rom_max_m
+                ),
             ));
         }
         if p.motor.min_rpm.get() >= p.motor.max_rpm.get() {
             return Err(src.error_at(&at("motor", "min_rpm"), "min_rpm must be below max_rpm"));
         }
         if p.motor.low_speed_rpm.get() >= p.motor.high_speed_rpm.get() {
-            return Err(src.error_at(&at("motor", "low_speed_rpm"), "low_speed_rpm must be below high_speed_rpm"));
+            return Err(src.error_at(
+                &at("motor", "low_speed_rpm"),
+                "low_speed_rpm must be below high_speed_rpm",
+            ));
+        }
+        if p.controller.kpf_min_m_per_ns.get() > p.controller.kpf_high_m_per_ns.get() {
+            return Err(src.error_at(
+                &at("controller", "kpf_min_m_per_ns"),
+                "kpf_min_m_per_ns cannot exceed kpf_high_m_per_ns",
+            ));
         }
         if p.controller.kv_low_over_ks.get() >= p.controller.kv_high_over_ks.get() {
-            return Err(src.error_at(&at("controller", "kv_low_over_ks"), "kv_low_over_ks must be below kv_high_over_ks"));
+            return Err(src.error_at(
+                &at("controller", "kv_low_over_ks"),
+                "kv_low_over_ks must be below kv_high_over_ks",
+            ));
         }
-        for (k, v) in [("loop_damping_low", p.motor.loop_damping_low), ("loop_damping_high", p.motor.loop_damping_high)] {
+        for (k, v) in [
+            ("loop_damping_low", p.motor.loop_damping_low),
+            ("loop_damping_high", p.motor.loop_damping_high),
+        ] {
             if Fraction::new(v.get()).is_err() {
-                return Err(src.error_at(&at("motor", k), format!("a damping ratio between 0 and 1 (got {v})")));
+                return Err(src.error_at(
+                    &at("motor", k),
+                    format!("a damping ratio between 0 and 1 (got {v})"),
+                ));
             }
         }
+        if p.slider.sliding_friction_n.get() > p.slider.static_friction_n.get() {
+            return Err(src.error_at(
+                &at("slider", "sliding_friction_n"),
+                "sliding friction cannot exceed the breakaway (static_friction_n)",
+            ));
+        }
         if p.sensors.motor_counts_per_rev < 4 || p.sensors.linear_counts_per_line < 1 {
-            return Err(src.error_at(&at("sensors", "motor_counts_per_rev"), "encoder counts must be at least 4 (motor) and 1 (linear)"));
+            return Err(src.error_at(
+                &at("sensors", "motor_counts_per_rev"),
+                "encoder counts must be at least 4 (motor) and 1 (linear)",
+            ));
         }
         Ok(p)
     }
@@ -182,7 +216,10 @@ impl MrSeaProfile {
         let x = kv / self.spring.stiffness_n_per_m.get();
         let (x0, x1) = (c.kv_low_over_ks.get(), c.kv_high_over_ks.get());
         let (k0, k1) = (c.kpf_low_m_per_ns.get(), c.kpf_high_m_per_ns.get());
-        let s = ((x - x0) / (x1 - x0)).clamp(0.0, 1.0);
-        k0 + s * (k1 - k0)
+        // A line through the two points (Sec. IV-B.2: "a linear function of
+        // the desired virtual stiffness"), never above the low-stiffness gain
+        // and never below the floor.
+        let s = ((x - x0) / (x1 - x0)).max(0.0);
+        (k0 + s * (k1 - k0)).max(c.kpf_min_m_per_ns.get())
     }
 }

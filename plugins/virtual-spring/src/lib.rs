@@ -19,9 +19,30 @@ impl Behaviour for VirtualSpring {
         version: c"1.0.0",
         description: c"A virtual spring and damper to a rest position, on any joint",
         params: &[
-            Param::new(c"stiffness_nm_per_rad", c"N·m/rad (N/m)", 0.0, 1e6, 100.0, c"k: restoring torque (force) per displacement"),
-            Param::new(c"damping_nms_per_rad", c"N·m·s/rad (N·s/m)", 0.0, 1e4, 0.0, c"b: resisting torque (force) per velocity"),
-            Param::new(c"rest_position_rad", c"rad (m)", -1e3, 1e3, 0.0, c"x0: where the spring is relaxed"),
+            Param::new(
+                c"stiffness_nm_per_rad",
+                c"N·m/rad (N/m)",
+                0.0,
+                1e6,
+                100.0,
+                c"k: restoring torque (force) per displacement",
+            ),
+            Param::new(
+                c"damping_nms_per_rad",
+                c"N·m·s/rad (N·s/m)",
+                0.0,
+                1e4,
+                0.0,
+                c"b: resisting torque (force) per velocity",
+            ),
+            Param::new(
+                c"rest_position_rad",
+                c"rad (m)",
+                -1e3,
+                1e3,
+                0.0,
+                c"x0: where the spring is relaxed",
+            ),
         ],
         choices: &[],
     };
@@ -62,7 +83,11 @@ mod tests {
             ("rest_position_rad", Value::Number(0.01)),
         ])
         .unwrap();
-        let mut input = Input { joints: 2, dt_s: 1e-3, ..Input::default() };
+        let mut input = Input {
+            joints: 2,
+            dt_s: 1e-3,
+            ..Input::default()
+        };
         input.joint[0].position = 0.02;
         input.joint[0].velocity = 0.1;
         input.joint[1].position = 0.0;

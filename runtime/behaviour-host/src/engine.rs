@@ -360,7 +360,10 @@ impl Impedance {
 
     /// (1 − w) self + w other; a joint is valid if either side is.
     fn blend(&self, other: &Self, w: f64) -> Self {
-        let mut out = Self { mask: self.mask | other.mask, ..Self::default() };
+        let mut out = Self {
+            mask: self.mask | other.mask,
+            ..Self::default()
+        };
         for j in 0..MAX_JOINTS {
             out.stiffness[j] = (1.0 - w) * self.stiffness[j] + w * other.stiffness[j];
             out.damping[j] = (1.0 - w) * self.damping[j] + w * other.damping[j];

@@ -58,7 +58,11 @@ impl Welch {
         let segments = segments.max(1) as f64;
         for k in 0..bins {
             // One-sided: double every bin but DC and (for even lengths) Nyquist.
-            let one_sided = if k == 0 || (nperseg % 2 == 0 && k == bins - 1) { 1.0 } else { 2.0 };
+            let one_sided = if k == 0 || (nperseg % 2 == 0 && k == bins - 1) {
+                1.0
+            } else {
+                2.0
+            };
             let f = scale * one_sided / segments;
             pxx[k] *= f;
             pyy[k] *= f;
@@ -74,7 +78,11 @@ impl Welch {
 
     /// The transfer function estimate H = P_xy / P_xx.
     pub fn transfer(&self) -> Vec<Complex64> {
-        self.pxy.iter().zip(&self.pxx).map(|(c, p)| c / p.max(f64::MIN_POSITIVE)).collect()
+        self.pxy
+            .iter()
+            .zip(&self.pxx)
+            .map(|(c, p)| c / p.max(f64::MIN_POSITIVE))
+            .collect()
     }
 
     /// Magnitude-squared coherence |P_xy|² / (P_xx P_yy).
@@ -94,7 +102,9 @@ mod tests {
     #[test]
     fn a_pure_gain_and_a_sine_power() {
         let fs = 1000.0;
-        let x: Vec<f64> = (0..8192).map(|k| (2.0 * core::f64::consts::PI * 50.0 * k as f64 / fs).sin()).collect();
+        let x: Vec<f64> = (0..8192)
+            .map(|k| (2.0 * core::f64::consts::PI * 50.0 * k as f64 / fs).sin())
+            .collect();
         let y: Vec<f64> = x.iter().map(|v| 3.0 * v).collect();
         let w = Welch::new(&x, &y, fs, 1000);
         let h = w.transfer();

@@ -36,6 +36,7 @@ struct TraceRow {
     estimated: f64,
     behaviour: f64,
     effort: f64,
+    interaction: f64,
 }
 
 /// What the controller prints on stdout at exit.
@@ -247,6 +248,7 @@ pub fn run(
                 estimated: command.estimated_torque_nm[0],
                 behaviour: used.torque_nm[0],
                 effort: command.effort[0],
+                interaction: state.interaction_torque_nm[0],
             });
         }
         let in_motion = limits.iter().enumerate().all(|(i, l)| {
@@ -311,19 +313,20 @@ fn write_trace(path: &std::path::Path, rows: &[TraceRow], period_s: f64) -> anyh
     let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
     writeln!(
         f,
-        "time_s,position_rad,velocity_rad_s,desired_torque_nm,estimated_torque_nm,behaviour_torque_nm,effort"
+        "time_s,position_rad,velocity_rad_s,desired_torque_nm,estimated_torque_nm,behaviour_torque_nm,effort,interaction_torque_nm"
     )?;
     for r in rows {
         writeln!(
             f,
-            "{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
+            "{:.4},{:.7},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
             r.seq as f64 * period_s,
             r.position,
             r.velocity,
             r.desired,
             r.estimated,
             r.behaviour,
-            r.effort
+            r.effort,
+            r.interaction
         )?;
     }
     Ok(())

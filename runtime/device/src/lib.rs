@@ -15,7 +15,8 @@ use tonus_config::{ConfigError, DeviceSection, Key, Source};
 use tonus_messages::{BehaviourRef, DeviceState, MotorCommand};
 
 /// Revolute (rad, N·m) or prismatic (m, N).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum JointKind {
     /// Angles in rad, torques in N·m.
     Revolute,

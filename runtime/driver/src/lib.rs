@@ -62,6 +62,8 @@ pub struct LatencyUs {
 pub struct JointReport {
     /// Joint name.
     pub name: String,
+    /// Revolute (rad, N·m) or prismatic (m, N): the units of the fields below.
+    pub kind: tonus_device::JointKind,
     /// Smallest position, rad (or m).
     pub position_min_rad: f64,
     /// Largest position, rad (or m).
@@ -469,6 +471,7 @@ pub fn run(
             .enumerate()
             .map(|(i, l)| JointReport {
                 name: l.name.clone(),
+                kind: l.kind,
                 position_min_rad: pos_min[i],
                 position_max_rad: pos_max[i],
                 effort_peak: effort_peak[i],
