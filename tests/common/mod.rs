@@ -142,3 +142,22 @@ pub fn examiner(reps: u32) -> String {
         "kind = \"examiner\"\nstretch_time_s = 1.0\nhold_s = 0.2\nrest_s = 0.3\nrepetitions = {reps}\n"
     )
 }
+
+/// The pinned Python with the oracles (scripts/setup-oracles); a test that
+/// needs it fails, saying so, when it is missing.
+pub fn python() -> PathBuf {
+    if let Ok(p) = std::env::var("TONUS_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let venv = root().join(".venv/bin/python");
+    assert!(
+        venv.exists(),
+        "the Python oracle is missing: run scripts/setup-oracles (or scripts/test), or set TONUS_PYTHON"
+    );
+    venv
+}
+
+/// The MR-SEA's profile, absolute.
+pub fn mr_sea_profile() -> PathBuf {
+    root().join("profiles/mr-sea.toml")
+}

@@ -26,8 +26,9 @@ fn least_squares(rows: &[Vec<f64>], y: &[f64]) -> Vec<f64> {
         b.swap(i, p);
         for r in i + 1..n {
             let f = a[r][i] / a[i][i];
-            for c in i..n {
-                a[r][c] -= f * a[i][c];
+            let (pivot, below) = a.split_at_mut(r);
+            for (x, p) in below[0][i..].iter_mut().zip(&pivot[i][i..]) {
+                *x -= f * p;
             }
             b[r] -= f * b[i];
         }

@@ -1,4 +1,7 @@
-//! The simulated actuator under its controller, without the runtime.
+//! The simulated actuator and its controller, without the runtime, against
+//! the paper's equations: the speed map (Fig. 4, eq. 4), the motor holding
+//! when off (Sec. III-A.2), the zero-force damper b_eq = 1/k_pf (eq. 7), the
+//! rendered spring at low frequency (eq. 9) and the gain schedule.
 
 use std::path::Path;
 use tonus_config::Source;
@@ -7,96 +10,155 @@ use tonus_mr_sea::operator::Hand;
 use tonus_mr_sea::plant::{Plant, Sensors};
 use tonus_mr_sea::profile::MrSeaProfile;
 
+const DT: f64 = 1e-3;
+
 fn profile() -> MrSeaProfile {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../profiles/mr-sea.toml");
     MrSeaProfile::load(&Source::read(path).expect("profile")).expect("valid profile")
 }
 
 fn hand(text: &str) -> Hand {
-    let src = Source::from_text("<test>", &format!("[op]\nkind = \"hand\"\n{text}\n"));
+    let src = Source::from_text("<test>", format!("[op]\nkind = \"hand\"\n{text}\n"));
     Hand::load(&src, &["op".into()]).expect("valid hand")
 }
 
-#[test]
-fn debug_cruise() {
-    let p = profile();
-    let h = hand(
-        "pattern = \"constant-speed\"\nduration_s = 3\npeak_speed_m_s = 0.1\namplitude_m = 0.015\nstiffness_n_per_m = 3000",
-    );
+/// Runs the loop as the runtime does in lockstep (the command computed from
+/// one sample acts over the next period) with the desired force a function of
+/// the load position; returns (time, load position, load velocity, spring force).
+fn closed_loop(
+    p: &MrSeaProfile,
+    h: Hand,
+    seconds: f64,
+    kv: Option<f64>,
+) -> Vec<(f64, f64, f64, f64)> {
     let mut plant = Plant::new(p.clone(), h);
-    let mut sensors = Sensors::new(&p, 1e-3);
-    let c = MrSeaController::new(&p);
+    let mut sensors = Sensors::new(p, DT);
+    let c = MrSeaController::new(p);
     let mut cmd = None;
-    for i in 0..1500 {
-        plant.step(cmd, 1e-3);
+    let mut out = Vec::new();
+    for i in 0..(seconds / DT) as usize {
+        plant.step(cmd, DT);
         let r = sensors.read(plant.mechanics(), plant.hand_force());
-        cmd = c.step(r.spring_force, 0.0, None);
-        if i > 1000 && i % 10 == 0 {
-            let m = plant.mechanics();
-            println!(
-                "{i} vL={:.4} vM={:.4} rpm={:.1} loop={:.1} F={:.3} cmd={:?}",
-                m.load_velocity, r.motor_velocity, m.motor_rpm, m.loop_y, r.spring_force, cmd
-            );
-        }
-    }
-}
-
-#[test]
-fn debug_impulse() {
-    let p = profile();
-    let h = hand(
-        "pattern = \"impulses\"\nduration_s = 3\nimpulse_m = 0.005\nimpulse_width_s = 0.16\nstiffness_n_per_m = 1500",
-    );
-    let mut plant = Plant::new(p.clone(), h);
-    let mut sensors = Sensors::new(&p, 1e-3);
-    let c = MrSeaController::new(&p);
-    let mut cmd = None;
-    let kv = 385.0;
-    for i in 0..3000 {
-        plant.step(cmd, 1e-3);
-        let r = sensors.read(plant.mechanics(), plant.hand_force());
-        let fd = -kv * r.load_position;
-        cmd = c.step(r.spring_force, fd, Some(kv));
-        let m = plant.mechanics();
-        if m.load_velocity.abs() > 0.001 && i % 5 == 0 {
-            println!(
-                "{i} xL={:.2}mm vL={:.4} vM={:.4} loop={:.1} F={:.3} Fd={fd:.3} cmd={:?}",
-                m.load_position * 1e3,
-                m.load_velocity,
-                r.motor_velocity,
-                m.loop_y,
-                r.spring_force,
-                cmd
-            );
-        }
-    }
-}
-
-#[test]
-fn debug_mixed_csv() {
-    let p = profile();
-    let kv: f64 = std::env::var("KV")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(385.0);
-    let h =
-        hand("pattern = \"mixed\"\nduration_s = 24\namplitude_m = 0.01\nstiffness_n_per_m = 1500");
-    let mut plant = Plant::new(p.clone(), h);
-    let mut sensors = Sensors::new(&p, 1e-3);
-    let c = MrSeaController::new(&p);
-    let mut cmd = None;
-    let mut out = String::from("time_s,position_rad,estimated_torque_nm\n");
-    for i in 0..24000 {
-        plant.step(cmd, 1e-3);
-        let r = sensors.read(plant.mechanics(), plant.hand_force());
-        let fd = -kv * r.load_position;
-        cmd = c.step(r.spring_force, fd, Some(kv));
-        out += &format!(
-            "{},{},{}\n",
-            i as f64 * 1e-3,
+        let desired = kv.map_or(0.0, |k| -k * r.load_position);
+        cmd = c.step(r.spring_force, desired, kv);
+        out.push((
+            i as f64 * DT,
             r.load_position,
-            r.spring_force
+            r.load_velocity,
+            r.spring_force,
+        ));
+    }
+    out
+}
+
+#[test]
+fn the_speed_map_has_the_papers_dead_band_linear_region_and_ceiling() {
+    let p = profile();
+    let plant = Plant::new(p.clone(), hand("pattern = \"rest\"\nduration_s = 1"));
+    // Linear region: what is asked is what is regulated (w = 49.25 v - 6.62).
+    for rpm in [20.0, 75.0, 150.0] {
+        assert!((plant.regulated_rpm(rpm) - rpm).abs() < 1e-9, "{rpm}");
+        assert!((plant.regulated_rpm(-rpm) + rpm).abs() < 1e-9, "{rpm}");
+    }
+    // The controller regulates nothing below 14 rpm: smaller commands run at
+    // 14 rpm (eq. 4).
+    assert_eq!(plant.regulated_rpm(3.0), 14.0);
+    assert_eq!(plant.regulated_rpm(-3.0), -14.0);
+    // Saturation at 170 rpm.
+    assert_eq!(plant.regulated_rpm(400.0), 170.0);
+    assert_eq!(plant.regulated_rpm(0.0), 0.0);
+}
+
+#[test]
+fn powered_off_the_motor_holds_and_the_springs_alone_meet_the_hand() {
+    // A steady 5 N push with the motor off: the cable does not move (the USM
+    // is not backdrivable) and the slider settles where the springs carry
+    // the push less the bearing's friction: x = (F - f) / k_S for some
+    // friction f within the breakaway.
+    let p = profile();
+    let mut plant = Plant::new(
+        p.clone(),
+        hand("pattern = \"step-release\"\nforce_n = 5\nrelease_s = 10\nduration_s = 10"),
+    );
+    for _ in 0..2000 {
+        plant.step(None, DT);
+    }
+    let m = plant.mechanics();
+    assert_eq!(m.motor_position, 0.0);
+    let ks = p.spring.stiffness_n_per_m.get();
+    let friction = 5.0 - ks * m.load_position;
+    assert!(
+        friction.abs() <= p.slider.static_friction_n.get() + 1e-9,
+        "{friction}"
+    );
+    assert!(m.load_velocity.abs() < 1e-9);
+}
+
+#[test]
+fn zero_force_mode_renders_the_damper_of_eq_7() {
+    // The hand drives the slider back and forth at 3 cm/s (low-speed regime:
+    // the loop is fast against the motion). Cruising, the springs resist with
+    // v / k_pf + the dead-zone (the motor runs at k_pf (F - dz)).
+    let p = profile();
+    let kpf = p.controller.zero_force_kpf_m_per_ns.get();
+    let dz = p.controller.dead_zone_n.get();
+    let v = 0.03;
+    let h = hand(&format!(
+        "pattern = \"constant-speed\"\nduration_s = 6\npeak_speed_m_s = {v}\namplitude_m = 0.012\nstiffness_n_per_m = 5000"
+    ));
+    let trace = closed_loop(&p, h, 6.0, None);
+    let vel: Vec<f64> = trace.iter().map(|r| r.2).collect();
+    let force: Vec<f64> = trace.iter().map(|r| r.3).collect();
+    // Mean |F_S| over the cruising samples.
+    let cruise: Vec<f64> = (1000..vel.len() - 10)
+        .filter(|&i| {
+            (vel[i].abs() - v).abs() < 0.05 * v && ((vel[i + 10] - vel[i - 10]) / 0.02).abs() < 0.5
+        })
+        .map(|i| force[i].abs())
+        .collect();
+    assert!(cruise.len() > 1000, "{} cruising samples", cruise.len());
+    let mean = cruise.iter().sum::<f64>() / cruise.len() as f64;
+    let expected = v / kpf + dz;
+    assert!(
+        (mean / expected - 1.0).abs() < 0.1,
+        "mean |F_S| {mean:.3} N, eq. 7 gives {expected:.3} N"
+    );
+}
+
+#[test]
+fn stiffness_mode_renders_the_spring_of_eq_9_at_low_frequency() {
+    // A slow push and hold: F_S settles at -k_V x_L to within the dead-zone.
+    let p = profile();
+    let dz = p.controller.dead_zone_n.get();
+    for kv in [385.0, 1925.0, 4812.5] {
+        let h = hand(
+            "pattern = \"step-release\"\nforce_n = 3\nrelease_s = 10\nduration_s = 3\ndamping_ns_per_m = 6",
+        );
+        let trace = closed_loop(&p, h, 3.0, Some(kv));
+        let (_, x, v, f) = *trace.last().expect("samples");
+        assert!(v.abs() < 1e-3, "settled (v = {v})");
+        assert!(
+            (f + kv * x).abs() <= dz + 1e-6,
+            "k_V {kv}: F_S {f:.3} N against -k_V x = {:.3} N",
+            -kv * x
         );
     }
-    std::fs::write("/tmp/mrd/mr-sea.csv", out).unwrap();
+}
+
+#[test]
+fn the_gain_schedule_is_the_papers_line() {
+    let p = profile();
+    let ks = p.spring.stiffness_n_per_m.get();
+    let at = |r: f64| p.kpf(Some(r * ks));
+    assert!((at(0.1) - 0.08).abs() < 1e-12);
+    assert!((at(0.9) - 0.04).abs() < 1e-12);
+    assert!((at(0.5) - 0.06).abs() < 1e-12);
+    // Never above the low-stiffness gain, on along the line above 0.9 k_S.
+    assert!((at(0.01) - 0.08).abs() < 1e-12);
+    assert!((at(1.25) - 0.0225).abs() < 1e-12);
+    assert_eq!(at(5.0), p.controller.kpf_min_m_per_ns.get());
+    assert_eq!(p.kpf(None), 0.12);
+    let mut fixed = p.clone();
+    fixed.controller.gain_scheduling = false;
+    assert_eq!(fixed.kpf(Some(0.1 * ks)), 0.04);
 }

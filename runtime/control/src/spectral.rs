@@ -58,7 +58,7 @@ impl Welch {
         let segments = segments.max(1) as f64;
         for k in 0..bins {
             // One-sided: double every bin but DC and (for even lengths) Nyquist.
-            let one_sided = if k == 0 || (nperseg % 2 == 0 && k == bins - 1) {
+            let one_sided = if k == 0 || (nperseg.is_multiple_of(2) && k == bins - 1) {
                 1.0
             } else {
                 2.0

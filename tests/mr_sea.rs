@@ -1,0 +1,150 @@
+//! The MR-SEA through the real processes, in lockstep: the zero-force mode
+//! renders eq. 7's damper, stiffness mode renders eq. 9's spring at low
+//! frequency, and the Welch estimates behind `tonus bench mr-sea` match
+//! scipy's on the same recorded signals.
+
+mod common;
+
+use common::{Sandbox, json, mr_sea_profile, python};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+use tonus_control::spectral::Welch;
+use tonus_mr_sea::analysis;
+
+const DT: f64 = 1e-3;
+const SKIP: usize = 500;
+
+fn session(behaviour: &str, hand: &str, seconds: f64) -> String {
+    format!(
+        "[session]\nname = \"mr-sea-test\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"mr-sea\"\nprofile = \"{}\"\n\n\
+         [trainer.behaviour]\n{behaviour}\n\n[trainer.operator]\nkind = \"hand\"\nduration_s = {seconds}\n{hand}\n",
+        mr_sea_profile().display()
+    )
+}
+
+/// Runs a session with a trace; the trace's columns and the run's JSON summary.
+fn run(sb: &Sandbox, text: &str) -> (BTreeMap<String, Vec<f64>>, serde_json::Value) {
+    let path = sb.write("session.toml", text);
+    let trace = sb.dir.join("trace");
+    let out = sb.run(&[
+        "run",
+        path.to_str().unwrap(),
+        "--json",
+        "--trace",
+        trace.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (read_csv(&trace.join("mr-sea.csv")), json(&out))
+}
+
+fn read_csv(path: &Path) -> BTreeMap<String, Vec<f64>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let mut cols: BTreeMap<String, Vec<f64>> =
+        header.iter().map(|h| (h.to_string(), Vec::new())).collect();
+    for line in lines {
+        for (h, v) in header.iter().zip(line.split(',')) {
+            cols.get_mut(*h).unwrap().push(v.parse().unwrap());
+        }
+    }
+    cols
+}
+
+fn no_faults(summary: &serde_json::Value) {
+    let d = &summary["trainers"][0]["driver"];
+    for k in ["watchdog_trips", "overspeed_trips", "estops"] {
+        assert_eq!(d[k], 0, "{k}: {d}");
+    }
+}
+
+#[test]
+fn zero_force_mode_renders_the_damper_of_eq_7() {
+    let sb = Sandbox::new("mrzf");
+    let (t, summary) = run(
+        &sb,
+        &session("name = \"transparency\"", "pattern = \"sines\"", 16.0),
+    );
+    no_faults(&summary);
+    assert_eq!(
+        summary["trainers"][0]["driver"]["joints"][0]["kind"],
+        "prismatic"
+    );
+    let resisting: Vec<f64> = t["estimated_torque_nm"].iter().map(|f| -f).collect();
+    let fit = analysis::fit_zero_force(&t["velocity_rad_s"], &resisting, DT, SKIP);
+    // eq. 7: b_eq = 1 / k_pf = 8.33 N·s/m; the 0.19 N dead-zone adds about
+    // itself to the static term (the paper identified 8.81 and 0.18).
+    assert!((fit.b_eq / (1.0 / 0.12) - 1.0).abs() < 0.15, "{fit:?}");
+    assert!((fit.f_static - 0.19).abs() < 0.1, "{fit:?}");
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+#[test]
+fn stiffness_mode_welch_matches_scipy_and_renders_k_v_at_low_frequency() {
+    let sb = Sandbox::new("mrkv");
+    let kv = 0.5 * 3850.0;
+    let (t, summary) = run(
+        &sb,
+        &session(
+            &format!(
+                "name = \"virtual-spring\"\nstiffness_nm_per_rad = {kv}\nrest_position_rad = 0.0"
+            ),
+            "pattern = \"mixed\"\namplitude_m = 0.01\nstiffness_n_per_m = 1500",
+            16.0,
+        ),
+    );
+    no_faults(&summary);
+    let (x, f) = (
+        &t["position_rad"][SKIP..],
+        &t["estimated_torque_nm"][SKIP..],
+    );
+
+    // eq. 9 at low frequency: |K_V| is k_V within 1 dB below 2 Hz.
+    let k = analysis::stiffness_response(x, f, 1.0 / DT);
+    let low: Vec<&(f64, f64)> = k.iter().filter(|(hz, _)| (0.3..2.0).contains(hz)).collect();
+    assert!(low.len() >= 5, "{k:?}");
+    for (hz, m) in low {
+        assert!(
+            (20.0 * (m / kv).log10()).abs() < 1.0,
+            "{hz} Hz: {m} N/m against {kv}"
+        );
+    }
+
+    // The estimate itself against scipy.
+    let w = Welch::new(x, f, 1.0 / DT, analysis::NPERSEG);
+    let coh = w.coherence();
+    let spectra = serde_json::json!({
+        "csv": sb.dir.join("trace/mr-sea.csv"),
+        "x": "position_rad",
+        "y": "estimated_torque_nm",
+        "skip": SKIP,
+        "fs_hz": 1.0 / DT,
+        "nperseg": analysis::NPERSEG,
+        "freqs_hz": w.freqs_hz,
+        "pxx": w.pxx,
+        "pyy": w.pyy,
+        "pxy_re": w.pxy.iter().map(|c| c.re).collect::<Vec<_>>(),
+        "pxy_im": w.pxy.iter().map(|c| c.im).collect::<Vec<_>>(),
+        "coherence": coh,
+    });
+    let path = sb.write("welch.json", &spectra.to_string());
+    let script = common::root().join("scripts/oracles/check_welch.py");
+    let out = Command::new(python())
+        .arg(script)
+        .arg(&path)
+        .output()
+        .expect("running the Python oracle");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    eprintln!("{text}");
+    assert!(out.status.success(), "oracle disagrees or failed:\n{text}");
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
