@@ -317,10 +317,17 @@ fn check_behaviours(session: &Session) -> Result<(), ConfigErrors> {
                 k.into(),
             ]
         };
-        if let Err(e) = tonus_behaviour_host::joint_map(&t.behaviour, &t.profile.limits()) {
-            errors.push(session.source.error_at(&at("joints"), e));
-            continue;
-        }
+        let limits = t.profile.limits();
+        let map = match tonus_behaviour_host::joint_map(&t.behaviour, &limits) {
+            Ok(m) => m,
+            Err(e) => {
+                errors.push(session.source.error_at(&at("joints"), e));
+                continue;
+            }
+        };
+        let linear = map
+            .iter()
+            .all(|&d| limits[d].kind == tonus_device::JointKind::Prismatic);
         let entries = match tonus_behaviour_host::spec_entries(&t.behaviour) {
             Ok(e) => e,
             Err(e) => {
@@ -328,7 +335,7 @@ fn check_behaviours(session: &Session) -> Result<(), ConfigErrors> {
                 continue;
             }
         };
-        if let Err(problems) = tonus_behaviour_host::prepare(&t.behaviour.name, entries) {
+        if let Err(problems) = tonus_behaviour_host::prepare(&t.behaviour.name, entries, linear) {
             for p in problems {
                 let key = p.key.clone().unwrap_or_else(|| "name".into());
                 errors.push(session.source.error_at(&at(&key), p.message));

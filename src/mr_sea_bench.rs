@@ -149,9 +149,8 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
     let mut curves = Vec::new();
     for (i, r) in KV_OVER_KS.iter().enumerate() {
         let kv = r * ks;
-        let beh = format!(
-            "name = \"virtual-spring\"\nstiffness_nm_per_rad = {kv}\nrest_position_rad = 0.0"
-        );
+        let beh =
+            format!("name = \"virtual-spring\"\nstiffness_n_per_m = {kv}\nrest_position_m = 0.0");
         let hand = "pattern = \"mixed\"\namplitude_m = 0.01\nstiffness_n_per_m = 1500";
         let t = measure(&format!("s{i}"), &beh, hand, "gain_scheduling = true", 24.0)?;
         let sched = an::stiffness_response(

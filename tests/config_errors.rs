@@ -53,11 +53,20 @@ fn assert_refused(sb: &Sandbox, name: &str, text: &str, line: usize, needles: &[
 fn valid_files_pass() {
     let sb = Sandbox::new("cfgok");
     let root = common::root();
-    let out = sb.run(&[
-        "check",
-        root.join("profiles/elbow-trainer.toml").to_str().unwrap(),
-        root.join("profiles/sessions/demo.toml").to_str().unwrap(),
-    ]);
+    // Every shipped profile and session.
+    let mut files: Vec<String> = Vec::new();
+    for dir in ["profiles", "profiles/sessions"] {
+        for e in std::fs::read_dir(root.join(dir)).unwrap().flatten() {
+            let p = e.path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                files.push(p.to_string_lossy().into_owned());
+            }
+        }
+    }
+    assert!(files.len() >= 5, "{files:?}");
+    let mut args = vec!["check"];
+    args.extend(files.iter().map(String::as_str));
+    let out = sb.run(&args);
     assert!(
         out.status.success(),
         "{}",

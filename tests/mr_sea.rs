@@ -91,9 +91,7 @@ fn stiffness_mode_welch_matches_scipy_and_renders_k_v_at_low_frequency() {
     let (t, summary) = run(
         &sb,
         &session(
-            &format!(
-                "name = \"virtual-spring\"\nstiffness_nm_per_rad = {kv}\nrest_position_rad = 0.0"
-            ),
+            &format!("name = \"virtual-spring\"\nstiffness_n_per_m = {kv}\nrest_position_m = 0.0"),
             "pattern = \"mixed\"\namplitude_m = 0.01\nstiffness_n_per_m = 1500",
             16.0,
         ),
@@ -147,4 +145,22 @@ fn stiffness_mode_welch_matches_scipy_and_renders_k_v_at_low_frequency() {
     eprintln!("{text}");
     assert!(out.status.success(), "oracle disagrees or failed:\n{text}");
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+#[test]
+fn a_rotational_parameter_name_on_the_linear_joint_is_refused() {
+    let sb = Sandbox::new("mrname");
+    let text = session(
+        "name = \"virtual-spring\"\nstiffness_nm_per_rad = 1925.0",
+        "pattern = \"rest\"",
+        1.0,
+    );
+    let path = sb.write("wall.toml", &text);
+    let out = sb.run(&["check", path.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("wall.toml:") && err.contains("write `stiffness_n_per_m`"),
+        "{err}"
+    );
 }

@@ -1,8 +1,9 @@
 //! `virtual-spring`: F = −k (x − x₀) − b x' on every joint it is given, with
 //! its stiffness and damping reported as the behaviour's impedance.
 //!
-//! On a prismatic joint the parameters carry N/m, N·s/m and m in the same
-//! fields (the runtime's convention for linear joints).
+//! On linear joints a session writes the parameters in linear units
+//! (`stiffness_n_per_m`, `damping_ns_per_m`, `rest_position_m`); the host maps
+//! them onto these names, whose SI numbers are the same.
 
 use tonus_plugin::{Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour};
 

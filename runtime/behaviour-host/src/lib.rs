@@ -145,8 +145,14 @@ pub struct PrepareError {
     pub message: String,
 }
 
-/// Finds, loads and checks behaviour `name` with `entries` (off the loop's thread).
-pub fn prepare(name: &str, entries: Vec<(String, Value)>) -> Result<Prepared, Vec<PrepareError>> {
+/// Finds, loads and checks behaviour `name` with `entries` (off the loop's
+/// thread). On `linear` joints the entries are written in linear units
+/// (`stiffness_n_per_m` for the plugin's `stiffness_nm_per_rad`).
+pub fn prepare(
+    name: &str,
+    entries: Vec<(String, Value)>,
+    linear: bool,
+) -> Result<Prepared, Vec<PrepareError>> {
     let plain = |message: String| vec![PrepareError { key: None, message }];
     if name == SAFE {
         if let Some((k, _)) = entries.first() {
@@ -164,20 +170,33 @@ pub fn prepare(name: &str, entries: Vec<(String, Value)>) -> Result<Prepared, Ve
     }
     let path = find(name, &search_path()).map_err(plain)?;
     let library = Library::open(&path).map_err(|e| plain(e.to_string()))?;
-    let values = library.info().resolve(&entries).map_err(|errors| {
+    let param_errors = |errors: Vec<tonus_plugin::ParamError>| {
         errors
             .iter()
             .map(|e| PrepareError {
                 key: Some(match e {
                     tonus_plugin::ParamError::Unknown { key, .. }
                     | tonus_plugin::ParamError::WrongUnit { key, .. }
+                    | tonus_plugin::ParamError::RotationalName { key, .. }
                     | tonus_plugin::ParamError::OutOfRange { key, .. }
                     | tonus_plugin::ParamError::BadValue { key, .. } => key.clone(),
                 }),
                 message: format!("plugin {}: {e}", path.display()),
             })
             .collect::<Vec<_>>()
-    })?;
+    };
+    let plugin_entries = if linear {
+        library
+            .info()
+            .linear_entries(&entries)
+            .map_err(param_errors)?
+    } else {
+        entries.clone()
+    };
+    let values = library
+        .info()
+        .resolve(&plugin_entries)
+        .map_err(param_errors)?;
     Ok(Prepared {
         name: name.into(),
         library: Some(library),
@@ -265,7 +284,11 @@ pub fn run(
                 .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?,
         ),
     };
-    let initial = prepare(&name, entries).map_err(|e| {
+    // Parameters are written in linear units when every joint the behaviour drives is linear.
+    let linear = map
+        .iter()
+        .all(|&d| limits[d].kind == tonus_device::JointKind::Prismatic);
+    let initial = prepare(&name, entries, linear).map_err(|e| {
         anyhow::anyhow!(
             "trainer {}: {}",
             trainer.id,
@@ -302,13 +325,16 @@ pub fn run(
         let cycle = Arc::clone(&cycle);
         let done = Arc::clone(&done);
         let next_id = Arc::clone(&next_id);
-        let reload = opts.reload;
+        let options = ControlOptions {
+            reload: opts.reload,
+            linear,
+        };
         let active_id = engine.active_id();
         std::thread::Builder::new()
             .name("control".into())
             .spawn(move || {
                 control_thread(
-                    ns, initial, active_id, to_loop, from_loop, cycle, done, next_id, reload,
+                    ns, initial, active_id, to_loop, from_loop, cycle, done, next_id, options,
                 )
             })?
     };
@@ -420,6 +446,15 @@ struct ControlSummary {
     faults: u64,
 }
 
+/// How the control thread prepares behaviours.
+#[derive(Debug, Clone, Copy)]
+struct ControlOptions {
+    /// Reload the active plugin when its file changes.
+    reload: bool,
+    /// The behaviour's joints are linear (parameters in linear units).
+    linear: bool,
+}
+
 /// A behaviour the control thread is tracking (active, or in a swap).
 struct Tracked {
     name: String,
@@ -475,8 +510,9 @@ fn control_thread(
     cycle: Arc<AtomicU64>,
     done: Arc<AtomicBool>,
     next_id: Arc<AtomicU64>,
-    reload: bool,
+    options: ControlOptions,
 ) -> anyhow::Result<ControlSummary> {
+    let ControlOptions { reload, linear } = options;
     // Loading and unloading libraries must never take the CPU from a loop:
     // this thread runs at a lower priority than the roles' loops.
     // SAFETY: plain syscalls on this thread's own id.
@@ -622,7 +658,7 @@ fn control_thread(
             } else {
                 (name, entries_of(&asked))
             };
-            match offer(&name, entries, &next_id, &to_loop) {
+            match offer(&name, entries, linear, &next_id, &to_loop) {
                 Ok((id, tracked)) => {
                     let mut r =
                         response(SwapStatus::Accepted, &format!("{name} loaded; in shadow"));
@@ -652,7 +688,7 @@ fn control_thread(
                     // Wait one more check for the file to settle (a build writes in steps).
                     if changed_stamp == now {
                         let path = lib.path().display().to_string();
-                        match offer(&path, active.entries.clone(), &next_id, &to_loop) {
+                        match offer(&path, active.entries.clone(), linear, &next_id, &to_loop) {
                             Ok((id, tracked)) => {
                                 pending = Some(Pending {
                                     id,
@@ -709,10 +745,11 @@ fn control_thread(
 fn offer(
     name: &str,
     entries: Vec<(String, Value)>,
+    linear: bool,
     next_id: &AtomicU64,
     to_loop: &SyncSender<Slot>,
 ) -> Result<(u64, Tracked), String> {
-    let prepared = prepare(name, entries).map_err(|e| {
+    let prepared = prepare(name, entries, linear).map_err(|e| {
         e.iter()
             .map(|e| e.message.clone())
             .collect::<Vec<_>>()

@@ -86,6 +86,13 @@ pub enum ParamError {
         /// The value converted, when the conversion is known.
         converted: Option<f64>,
     },
+    /// A rotational name on a trainer whose joints are linear.
+    RotationalName {
+        /// The key as written.
+        key: String,
+        /// The name to write for linear joints.
+        linear: String,
+    },
     /// Outside the declared range.
     OutOfRange {
         /// The key.
@@ -136,6 +143,10 @@ impl fmt::Display for ParamError {
                 }
                 Ok(())
             }
+            ParamError::RotationalName { key, linear } => write!(
+                f,
+                "`{key}` is for revolute joints; this trainer's joints are linear (m, N): write `{linear}`"
+            ),
             ParamError::OutOfRange {
                 key,
                 value,
@@ -375,6 +386,46 @@ impl PluginInfo {
         }
     }
 
+    /// For a trainer whose joints are linear: the parameters written in
+    /// linear units (`stiffness_n_per_m`) under the plugin's names
+    /// (`stiffness_nm_per_rad`). A plugin declares its parameters for revolute
+    /// joints; in SI a joint's own units carry the same numbers, so only the
+    /// names change: `rad` → `m`, `nm` → `n`, `nms` → `ns`, token by token.
+    /// A rotational name that has a linear one is refused.
+    pub fn linear_entries(
+        &self,
+        entries: &[(String, Value)],
+    ) -> Result<Vec<(String, Value)>, Vec<ParamError>> {
+        let mut out = Vec::with_capacity(entries.len());
+        let mut errors = Vec::new();
+        for (key, value) in entries {
+            let by_linear = self
+                .params
+                .iter()
+                .find(|p| linear_name(&p.name).as_deref() == Some(key.as_str()));
+            if let Some(p) = by_linear {
+                out.push((p.name.clone(), value.clone()));
+            } else if let Some(linear) = self
+                .params
+                .iter()
+                .find(|p| &p.name == key)
+                .and_then(|p| linear_name(&p.name))
+            {
+                errors.push(ParamError::RotationalName {
+                    key: key.clone(),
+                    linear,
+                });
+            } else {
+                out.push((key.clone(), value.clone()));
+            }
+        }
+        if errors.is_empty() {
+            Ok(out)
+        } else {
+            Err(errors)
+        }
+    }
+
     fn unknown_or_unit(&self, key: &str, value: &Value) -> ParamError {
         // Same name up to the last '_'-separated unit, another unit: a unit error.
         for p in &self.params {
@@ -409,6 +460,25 @@ impl PluginInfo {
             known: self.known(),
         }
     }
+}
+
+/// The linear-joint name of a rotational parameter name, if it has units to change.
+pub fn linear_name(name: &str) -> Option<String> {
+    let mut changed = false;
+    let tokens: Vec<&str> = name
+        .split('_')
+        .map(|t| {
+            let to = match t {
+                "rad" => "m",
+                "nm" => "n",
+                "nms" => "ns",
+                other => other,
+            };
+            changed |= to != t;
+            to
+        })
+        .collect();
+    changed.then(|| tokens.join("_"))
 }
 
 /// How a number reads as a choice option (`2` → "2", `1.5` → "1.5").
@@ -543,5 +613,50 @@ mod tests {
         let mut i = info();
         i.params[0].default_value = 500.0;
         assert!(i.validate().is_err());
+    }
+
+    #[test]
+    fn linear_joints_take_linear_names_and_refuse_rotational_ones() {
+        let i = info();
+        let e = |k: &str, v: f64| (k.to_string(), Value::Number(v));
+        let mapped = i
+            .linear_entries(&[e("gain_ns_per_m", 2.0), e("catch_angle_deg", 90.0)])
+            .unwrap();
+        assert_eq!(
+            mapped,
+            vec![e("gain_nms_per_rad", 2.0), e("catch_angle_deg", 90.0)]
+        );
+        assert_eq!(i.resolve(&mapped).unwrap(), vec![90.0, 2.0]);
+        let err = i.linear_entries(&[e("gain_nms_per_rad", 2.0)]).unwrap_err();
+        assert_eq!(
+            err,
+            vec![ParamError::RotationalName {
+                key: "gain_nms_per_rad".into(),
+                linear: "gain_ns_per_m".into()
+            }]
+        );
+        assert!(
+            err[0].to_string().contains("write `gain_ns_per_m`"),
+            "{}",
+            err[0]
+        );
+    }
+
+    #[test]
+    fn linear_names_swap_the_unit_tokens() {
+        assert_eq!(
+            linear_name("stiffness_nm_per_rad").as_deref(),
+            Some("stiffness_n_per_m")
+        );
+        assert_eq!(
+            linear_name("damping_nms_per_rad").as_deref(),
+            Some("damping_ns_per_m")
+        );
+        assert_eq!(
+            linear_name("rest_position_rad").as_deref(),
+            Some("rest_position_m")
+        );
+        assert_eq!(linear_name("radius_ratio"), None);
+        assert_eq!(linear_name("catch_angle_deg"), None);
     }
 }
