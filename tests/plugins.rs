@@ -270,6 +270,13 @@ fn swap(sb: &Sandbox, behaviour: &str, set: &[&str]) -> serde_json::Value {
     })
 }
 
+/// Stops a running session as Ctrl-C would and returns its summary.
+fn stop(child: std::process::Child) -> serde_json::Value {
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    finish(child)
+}
+
 fn finish(child: std::process::Child) -> serde_json::Value {
     let out = child.wait_with_output().unwrap();
     json(&out)
@@ -336,7 +343,8 @@ fn swaps_among_all_fifteen_conditions_while_the_loop_runs() {
 #[test]
 fn a_failing_swap_keeps_the_previous_behaviour() {
     let sb = Sandbox::new("swapfail");
-    let (child, ns) = start_realtime(&sb, "name = \"lead-pipe\"\nupdrs = \"2\"", "", 4);
+    // Long enough for slow swaps on a loaded machine; stopped when done.
+    let (child, ns) = start_realtime(&sb, "name = \"lead-pipe\"\nupdrs = \"2\"", "", 120);
     let r = swap(&sb, "faulty", &["mode=panic"]);
     assert_eq!(r["status"], "failed", "{r}");
     assert!(r["message"].as_str().unwrap().contains("panicked"), "{r}");
@@ -354,7 +362,7 @@ fn a_failing_swap_keeps_the_previous_behaviour() {
     assert_eq!(s.faults, 2);
     drop(status);
     drop(node);
-    let v = finish(child);
+    let v = stop(child);
     assert_eq!(v["trainers"][0]["behaviour_host"]["behaviour"], "lead-pipe");
     assert!(sb.shm_files().is_empty());
 }
@@ -367,7 +375,7 @@ fn a_rebuilt_plugin_file_is_reloaded() {
         &sb,
         &format!("name = \"{}\"\ndamping_nms_per_rad = 1.0", lib.display()),
         "reload_plugins = true\n",
-        6,
+        120,
     );
     let node = ns.node("test-reload").unwrap();
     let status = ns
@@ -399,7 +407,7 @@ fn a_rebuilt_plugin_file_is_reloaded() {
     assert_eq!(after.faults, 0);
     drop(status);
     drop(node);
-    let v = finish(child);
+    let v = stop(child);
     assert_eq!(v["trainers"][0]["behaviour_host"]["swaps"], 1);
     let _ = std::fs::remove_dir_all(sb.dir.join("..").join(format!("{}-build", sb.namespace)));
     assert!(sb.shm_files().is_empty());
