@@ -384,7 +384,7 @@ pub fn run(
             continue;
         }
         last_state = Some(state.seq);
-        cycle.store(state.seq, Ordering::Relaxed);
+        cycle.store(state.seq, Ordering::SeqCst);
         for (j, &d) in map.iter().enumerate() {
             input.joint[j].position = state.position_rad[d];
             input.joint[j].velocity = state.velocity_rad_s[d];
@@ -658,11 +658,11 @@ fn control_thread(
             } else {
                 (name, entries_of(&asked))
             };
-            match offer(&name, entries, linear, &next_id, &to_loop) {
-                Ok((id, tracked)) => {
+            match offer(&name, entries, linear, &next_id, &to_loop, &cycle) {
+                Ok((id, tracked, before)) => {
                     let mut r =
                         response(SwapStatus::Accepted, &format!("{name} loaded; in shadow"));
-                    r.requested_cycle = cycle.load(Ordering::Relaxed);
+                    r.requested_cycle = before;
                     r.instance = id;
                     let _ = respond(&request, r);
                     pending = Some(Pending {
@@ -688,12 +688,19 @@ fn control_thread(
                     // Wait one more check for the file to settle (a build writes in steps).
                     if changed_stamp == now {
                         let path = lib.path().display().to_string();
-                        match offer(&path, active.entries.clone(), linear, &next_id, &to_loop) {
-                            Ok((id, tracked)) => {
+                        match offer(
+                            &path,
+                            active.entries.clone(),
+                            linear,
+                            &next_id,
+                            &to_loop,
+                            &cycle,
+                        ) {
+                            Ok((id, tracked, before)) => {
                                 pending = Some(Pending {
                                     id,
                                     request: None,
-                                    requested_cycle: cycle.load(Ordering::Relaxed),
+                                    requested_cycle: before,
                                     missed_at_request: driver_missed,
                                     tracked,
                                 });
@@ -741,14 +748,16 @@ fn control_thread(
     })
 }
 
-/// Prepares `name` and hands a new instance to the loop.
+/// Prepares `name` and hands a new instance to the loop; also returns the
+/// loop's last cycle before the hand-over (what a swap's timing counts from).
 fn offer(
     name: &str,
     entries: Vec<(String, Value)>,
     linear: bool,
     next_id: &AtomicU64,
     to_loop: &SyncSender<Slot>,
-) -> Result<(u64, Tracked), String> {
+    cycle: &AtomicU64,
+) -> Result<(u64, Tracked, u64), String> {
     let prepared = prepare(name, entries, linear).map_err(|e| {
         e.iter()
             .map(|e| e.message.clone())
@@ -760,6 +769,7 @@ fn offer(
         Some(slot) => slot,
         None => Slot::new(id, Box::new(Zero)),
     };
+    let before = cycle.load(Ordering::SeqCst);
     to_loop
         .try_send(slot)
         .map_err(|_| "the loop is not taking new behaviours".to_string())?;
@@ -770,6 +780,7 @@ fn offer(
             library: prepared.library,
             entries: prepared.entries,
         },
+        before,
     ))
 }
 
