@@ -118,6 +118,8 @@ impl Fault {
         match self {
             Fault::SupervisorKill => 30,
             Fault::PluginSegfault | Fault::PluginHang => 7,
+            // Room for the restart command on a loaded machine.
+            Fault::DriverKill => 10,
             _ => 5,
         }
     }
@@ -368,10 +370,13 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 .env("TONUS_NAMESPACE", &setup.namespace)
                 .args(["restart", "--trainer", "victim", "driver"])
                 .output()?;
-            if out.status.success() {
-                recovered = wait(Duration::from_secs(6), || obs.driver(DriverState::Active))
-                    .map(|_| ms(t0.elapsed()));
-            }
+            anyhow::ensure!(
+                out.status.success(),
+                "tonus restart failed: {}",
+                String::from_utf8_lossy(&out.stderr).trim()
+            );
+            recovered = wait(Duration::from_secs(6), || obs.driver(DriverState::Active))
+                .map(|_| ms(t0.elapsed()));
             gone
         }
         Fault::DriverStop => {
