@@ -89,8 +89,15 @@ fn controller_stopped() {
 #[test]
 fn driver_killed_is_restarted_only_on_request() {
     let (_sb, r) = scenario("dkill", Fault::DriverKill);
-    assert!(r.recovered_ms.is_some(), "tonus restart brought it back");
-    let incidents = r.summary.unwrap()["incidents"].to_string();
+    let incidents = r
+        .summary
+        .as_ref()
+        .map(|s| s["incidents"].to_string())
+        .unwrap_or_default();
+    assert!(
+        r.recovered_ms.is_some(),
+        "tonus restart did not bring it back: {incidents}"
+    );
     assert!(
         incidents.contains("not restarted") && incidents.contains("restart requested"),
         "{incidents}"

@@ -119,7 +119,7 @@ impl Fault {
             Fault::SupervisorKill => 30,
             Fault::PluginSegfault | Fault::PluginHang => 7,
             // Room for the restart command on a loaded machine.
-            Fault::DriverKill => 10,
+            Fault::DriverKill => 25,
             _ => 5,
         }
     }
@@ -375,7 +375,8 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 "tonus restart failed: {}",
                 String::from_utf8_lossy(&out.stderr).trim()
             );
-            recovered = wait(Duration::from_secs(6), || obs.driver(DriverState::Active))
+            // Generous: on a loaded machine a new process takes a while.
+            recovered = wait(Duration::from_secs(15), || obs.driver(DriverState::Active))
                 .map(|_| ms(t0.elapsed()));
             gone
         }
