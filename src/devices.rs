@@ -3,4 +3,8 @@
 use tonus_device::DeviceKind;
 
 /// Every device kind a profile's `device.kind` may name.
-pub const DEVICES: &[DeviceKind] = &[tonus_elbow_trainer::KIND, tonus_mr_sea::KIND];
+pub const DEVICES: &[DeviceKind] = &[
+    tonus_elbow_trainer::KIND,
+    tonus_mr_sea::KIND,
+    tonus_elbow_pendulum::KIND,
+];

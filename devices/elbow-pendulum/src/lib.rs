@@ -1,0 +1,119 @@
+//! The 1-DOF elbow assistance device of the adaptive-oscillator paper
+//! (SPEC.md section 3): a pendulum beside the forearm driven through a series
+//! elastic element by a position-controlled motor, with a simulated
+//! participant swinging the forearm.
+//!
+//! ```
+//! use std::path::Path;
+//! use tonus_config::Source;
+//! let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../profiles/elbow-pendulum.toml");
+//! let profile = (tonus_elbow_pendulum::KIND.load)(&Source::read(path).unwrap()).unwrap();
+//! assert!((profile.limits()[0].effort_max - 1.14).abs() < 1e-9);
+//! ```
+
+pub mod controller;
+pub mod participant;
+pub mod plant;
+pub mod profile;
+
+use controller::PendulumController;
+use participant::Participant;
+use plant::{Plant, Sensors};
+use profile::PendulumProfile;
+use tonus_config::{ConfigError, DeviceSection, Key, Source};
+use tonus_device::{Controller, Device, DeviceKind, JointKind, JointLimits, Profile, Simulation};
+use tonus_messages::{CommandMode, DeviceState, MotorCommand};
+
+/// The entry the `tonus` binary lists.
+pub const KIND: DeviceKind = DeviceKind {
+    name: "elbow-pendulum",
+    load: load_profile,
+};
+
+fn load_profile(src: &Source) -> Result<Box<dyn Profile>, ConfigError> {
+    Ok(Box::new(PendulumProfile::load(src)?))
+}
+
+impl PendulumProfile {
+    /// The joint's limits: what reaches the person is the SEE's torque.
+    pub fn joint_limits(&self) -> JointLimits {
+        JointLimits {
+            name: self.joint.name.clone(),
+            kind: JointKind::Revolute,
+            effort_max: self.see_torque_max_nm(),
+            velocity_max: self.joint.velocity_limit_rad_s.get(),
+            position_min: self.joint.rom_min_rad.get(),
+            position_max: self.joint.rom_max_rad.get(),
+        }
+    }
+}
+
+impl Profile for PendulumProfile {
+    fn device(&self) -> &DeviceSection {
+        &self.device
+    }
+
+    fn limits(&self) -> Vec<JointLimits> {
+        vec![self.joint_limits()]
+    }
+
+    fn simulate(&self, session: &Source, at: &[Key]) -> Result<Simulation, ConfigError> {
+        let person = Participant::load(session, at, self.device.period_s())?;
+        let natural_duration_s = person.duration_s;
+        Ok(Simulation {
+            device: Box::new(PendulumDevice {
+                plant: Plant::new(self.clone(), person),
+                sensors: Sensors::new(self, self.device.period_s()),
+                limits: vec![self.joint_limits()],
+            }),
+            natural_duration_s,
+        })
+    }
+
+    fn controller(&self, session: &Source, at: &[Key]) -> Result<Box<dyn Controller>, ConfigError> {
+        // Nothing of it is a session's to change: any key is refused.
+        let _: Option<NoOverrides> = session.deserialize_at(at)?;
+        Ok(Box::new(PendulumController::new(self)))
+    }
+}
+
+/// `[trainer.controller]`: empty.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NoOverrides {}
+
+/// The simulated pendulum as the driver sees it.
+pub struct PendulumDevice {
+    plant: Plant,
+    sensors: Sensors,
+    limits: Vec<JointLimits>,
+}
+
+impl Device for PendulumDevice {
+    fn limits(&self) -> &[JointLimits] {
+        &self.limits
+    }
+
+    fn step(&mut self, command: &MotorCommand, dt_s: f64) {
+        let target = match CommandMode::from_u32(command.mode[0]) {
+            CommandMode::Position => Some(command.position_rad[0]),
+            _ => None,
+        };
+        self.plant.step(target, dt_s);
+    }
+
+    fn read(&mut self, state: &mut DeviceState) {
+        let r = self.sensors.read(self.plant.mechanics());
+        state.joints = 1;
+        state.position_rad[0] = r.angle;
+        state.velocity_rad_s[0] = r.velocity;
+        state.acceleration_rad_s2[0] = r.acceleration;
+        state.motor_position_rad[0] = r.motor_angle;
+        state.motor_velocity_rad_s[0] = r.motor_velocity;
+        state.spring_torque_nm[0] = r.see_torque;
+        // The person's own torque: simulation truth (the device has no sensor
+        // for it), recorded so that effort can be studied.
+        state.interaction_torque_nm[0] = self.plant.mechanics().person_torque;
+        state.applied_effort[0] = 0.0;
+    }
+}

@@ -1,0 +1,126 @@
+//! The elbow pendulum's profile schema.
+
+use serde::Deserialize;
+use tonus_config::{
+    ConfigError, DeviceSection, Finite, Fraction, Key, NonNegative, Positive, Source,
+};
+
+/// `[joint]`: the pendulum beside the forearm; 0 rad hangs straight down.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointSection {
+    /// Joint name.
+    pub name: String,
+    /// Lower end of the range of motion.
+    pub rom_min_rad: Finite,
+    /// Upper end.
+    pub rom_max_rad: Finite,
+    /// Above this speed the driver faults.
+    pub velocity_limit_rad_s: Positive,
+}
+
+/// `[see]`: the series elastic element between motor and pendulum.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SeeSection {
+    /// k_SEE.
+    pub stiffness_nm_per_rad: Positive,
+    /// The deflection the disks' stops allow.
+    pub max_deflection_rad: Positive,
+    /// Stiffness of those stops.
+    pub stop_stiffness_nm_per_rad: Positive,
+}
+
+/// `[motor]`: the geared DC motor under its position-controlled driver.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotorSection {
+    /// Output torque limit after the gearbox (the driver's current limit).
+    pub torque_limit_nm: Positive,
+    /// Bandwidth of the driver's position loop.
+    pub position_loop_hz: Positive,
+    /// Its damping ratio.
+    pub position_loop_damping: Positive,
+}
+
+/// `[pendulum]`: the device's own link and handle.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PendulumSection {
+    /// Inertia about the axis.
+    pub inertia_kgm2: NonNegative,
+    /// Mass times the distance of its centre of mass from the axis.
+    pub mass_length_kgm: NonNegative,
+    /// Bearing damping.
+    pub damping_nms_per_rad: NonNegative,
+}
+
+/// `[sensors]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorSection {
+    /// Counts per revolution of both encoders.
+    pub counts_per_rev: u32,
+    /// Bandwidth of the velocity estimate.
+    pub velocity_filter_hz: Positive,
+}
+
+/// `[controller]`: torque by deflection.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSection {
+    /// Commanded deflections stay within this fraction of the stops.
+    pub deflection_margin: Positive,
+}
+
+/// A whole elbow-pendulum profile.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PendulumProfile {
+    /// `[device]`.
+    pub device: DeviceSection,
+    /// `[joint]`.
+    pub joint: JointSection,
+    /// `[see]`.
+    pub see: SeeSection,
+    /// `[motor]`.
+    pub motor: MotorSection,
+    /// `[pendulum]`.
+    pub pendulum: PendulumSection,
+    /// `[sensors]`.
+    pub sensors: SensorSection,
+    /// `[controller]`.
+    pub controller: ControllerSection,
+}
+
+impl PendulumProfile {
+    /// Reads and validates a profile.
+    pub fn load(src: &Source) -> Result<Self, ConfigError> {
+        let p: PendulumProfile = src.deserialize()?;
+        let at = |a: &str, b: &str| [Key::from(a), Key::from(b)];
+        if p.joint.rom_min_rad.get() >= p.joint.rom_max_rad.get() {
+            return Err(src.error_at(
+                &at("joint", "rom_min_rad"),
+                "rom_min_rad must be below rom_max_rad",
+            ));
+        }
+        if Fraction::new(p.controller.deflection_margin.get()).is_err() {
+            return Err(src.error_at(
+                &at("controller", "deflection_margin"),
+                "a fraction of the stops, at most 1",
+            ));
+        }
+        if p.sensors.counts_per_rev < 4 {
+            return Err(src.error_at(
+                &at("sensors", "counts_per_rev"),
+                "at least 4 counts per revolution",
+            ));
+        }
+        Ok(p)
+    }
+
+    /// The largest torque the SEE carries before its stops: k max_deflection.
+    pub fn see_torque_max_nm(&self) -> f64 {
+        self.see.stiffness_nm_per_rad.get() * self.see.max_deflection_rad.get()
+    }
+}
