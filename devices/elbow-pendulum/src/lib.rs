@@ -11,6 +11,7 @@
 //! assert!((profile.limits()[0].effort_max - 1.14).abs() < 1e-9);
 //! ```
 
+pub mod analysis;
 pub mod controller;
 pub mod participant;
 pub mod plant;

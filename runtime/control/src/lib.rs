@@ -17,6 +17,7 @@
 mod biquad;
 mod differentiator;
 mod dob;
+pub mod offline;
 mod pi;
 pub mod spectral;
 
