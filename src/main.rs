@@ -4,6 +4,7 @@
 //! `bench`) and the hidden `__role` the supervisor spawns per trainer.
 
 mod ablation;
+mod assistance_bench;
 mod bench;
 mod control;
 mod devices;
@@ -167,6 +168,24 @@ enum Bench {
         #[arg(long)]
         plots: Option<PathBuf>,
     },
+    /// The elbow-assistance protocol: movement frequency under model errors, Table I, sensitivities.
+    Assistance {
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Write Fig. 4 and Fig. 6 style PNGs here.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+        /// How many of the five participants (for a quick look).
+        #[arg(long, default_value_t = 5)]
+        participants: usize,
+        /// Seconds per trial (the paper: 60).
+        #[arg(long, default_value_t = 60.0)]
+        trial_s: f64,
+        /// Only these assisted conditions, comma-separated (default: all seven).
+        #[arg(long, value_delimiter = ',')]
+        conditions: Vec<String>,
+    },
     /// 1 to 32 simulated trainers in real time: missed deadlines, latency, CPU.
     Scale {
         /// Seconds per count.
@@ -285,6 +304,22 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 counts,
                 json,
             } => bench::scale(&cli.namespace, duration, &counts, json),
+            Bench::Assistance {
+                json,
+                plots,
+                participants,
+                trial_s,
+                conditions,
+            } => assistance_bench::run(
+                &cli.namespace,
+                json,
+                plots.as_deref(),
+                &assistance_bench::Options {
+                    participants,
+                    trial_s,
+                    conditions,
+                },
+            ),
         },
         Command::Role(args) => role(&cli.namespace, args),
     }

@@ -1,0 +1,598 @@
+//! `tonus bench assistance`: the elbow-assistance paper's protocol (Sec.
+//! II-F) with simulated participants, in lockstep through the real processes:
+//! per participant one session of alternating one-minute trials without
+//! assistance and with kappa = 1/3 under the seven model-error conditions in a
+//! random order, the behaviour swapped at each minute without stopping the
+//! loop; then Sec. II-G's analysis, Table I and Fig. 6's sensitivities.
+
+use crate::plot::{Panel, Series, read_csv, stacked};
+use anyhow::{Context, bail};
+use plotters::style::RGBColor;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+use tonus_config::Clock;
+use tonus_elbow_pendulum::analysis as an;
+use tonus_ipc::{Namespace, topics};
+use tonus_messages::{DeviceState, SwapStatus};
+use tonus_plugin::Value;
+use tonus_plugin_assistance::Oscillator;
+use tonus_supervisor::RunOptions;
+
+/// Five participants of 60-90 kg (Sec. II-D); the forearm lengths are assumed.
+pub const PARTICIPANTS: [(f64, f64); 5] = [
+    (60.0, 0.25),
+    (68.0, 0.26),
+    (75.0, 0.27),
+    (82.0, 0.28),
+    (90.0, 0.29),
+];
+
+/// Sec. II-F's conditions: name, (e_l, e_I, e_b).
+pub const CONDITIONS: [(&str, [f64; 3]); 7] = [
+    ("l-", [-0.5, 0.0, 0.0]),
+    ("l+", [0.5, 0.0, 0.0]),
+    ("I-", [0.0, -0.2, 0.0]),
+    ("I+", [0.0, 0.2, 0.0]),
+    ("b-", [0.0, 0.0, -1.0]),
+    ("b+", [0.0, 0.0, 1.0]),
+    ("none", [0.0, 0.0, 0.0]),
+];
+
+/// Table I's comparisons: (a, b, predicted ω_a > ω_b).
+const COMPARISONS: [(&str, &str, bool); 9] = [
+    ("l-", "none", true),
+    ("none", "l+", true),
+    ("l-", "l+", true),
+    ("I-", "none", false),
+    ("none", "I+", false),
+    ("I-", "I+", false),
+    ("b-", "none", false),
+    ("none", "b+", false),
+    ("b-", "b+", false),
+];
+
+const KAPPA: f64 = 1.0 / 3.0;
+const DAMPING_RATIO: f64 = 0.1;
+/// Behaviour steps per trial start the replayed oscillator is reset before the
+/// takeover: the host's five shadow steps and the 50 ms (3-step) cross-fade.
+const SHADOW_AND_FADE_STEPS: u64 = 8;
+
+/// What a bench run may shorten, for a quick look.
+pub struct Options {
+    /// How many of the five participants.
+    pub participants: usize,
+    /// Seconds per trial (the paper: 60).
+    pub trial_s: f64,
+    /// The assisted conditions to run (default all seven).
+    pub conditions: Vec<String>,
+}
+
+/// A deterministic shuffle (Fisher-Yates on SplitMix64) of `items` by `seed`.
+fn shuffle<T>(items: &mut [T], seed: u64) {
+    let mut s = seed;
+    let mut next = || {
+        s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = s;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    };
+    for i in (1..items.len()).rev() {
+        let j = (next() % (i as u64 + 1)) as usize;
+        items.swap(i, j);
+    }
+}
+
+/// One trial of a participant's sequence.
+#[derive(Debug, Clone)]
+struct Trial {
+    /// "off" (no assistance) or a condition.
+    condition: String,
+    /// First and last cycle of the trial.
+    start_cycle: u64,
+    end_cycle: u64,
+}
+
+/// The behaviour parameters of a trial.
+fn entries(condition: &str, mass: f64, length: f64) -> Vec<(String, Value)> {
+    let mut e = vec![
+        ("body_mass_kg".to_string(), Value::Number(mass)),
+        ("forearm_length_m".to_string(), Value::Number(length)),
+        ("damping_ratio".to_string(), Value::Number(DAMPING_RATIO)),
+    ];
+    if condition == "off" {
+        e.push(("kappa".into(), Value::Number(0.0)));
+    } else {
+        e.push(("kappa".into(), Value::Number(KAPPA)));
+        e.push(("condition".into(), Value::Text(condition.into())));
+    }
+    e
+}
+
+fn behaviour_toml(e: &[(String, Value)]) -> String {
+    let mut s = String::from("name = \"assistance\"\n");
+    for (k, v) in e {
+        match v {
+            Value::Number(n) => s += &format!("{k} = {n}\n"),
+            Value::Text(t) => s += &format!("{k} = \"{t}\"\n"),
+        }
+    }
+    s
+}
+
+/// Runs one participant's sequence; returns the trials and the trace.
+fn session(
+    namespace: &str,
+    work: &Path,
+    index: usize,
+    sequence: &[String],
+    trial_s: f64,
+) -> anyhow::Result<(Vec<Trial>, std::collections::BTreeMap<String, Vec<f64>>)> {
+    let (mass, length) = PARTICIPANTS[index];
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let profile = root
+        .join("profiles/elbow-pendulum.toml")
+        .canonicalize()
+        .context("the elbow-pendulum profile")?;
+    let total_s = trial_s * sequence.len() as f64;
+    let text = format!(
+        "[session]\nname = \"assistance-bench\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"p{index}\"\nprofile = \"{}\"\n\n\
+         [trainer.behaviour]\n{}\n[trainer.operator]\nkind = \"participant\"\nbody_mass_kg = {mass}\nforearm_length_m = {length}\n\
+         damping_ratio = {DAMPING_RATIO}\nduration_s = {total_s}\n",
+        profile.display(),
+        behaviour_toml(&entries(&sequence[0], mass, length))
+    );
+    let dir = work.join(format!("p{index}"));
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join("session.toml");
+    std::fs::write(&path, text)?;
+    let loaded = crate::load(&path)?;
+    let base = format!("{namespace}asb{index}_");
+    let trainer = format!("p{index}");
+    let opts = RunOptions {
+        session_path: path,
+        namespace_base: base.clone(),
+        clock: Some(Clock::Lockstep),
+        duration_s: None,
+        exe: std::env::current_exe()?,
+        trace_dir: Some(dir.clone()),
+    };
+    let runner = std::thread::spawn(move || tonus_supervisor::run(&loaded, &opts));
+    // Watch the device's cycles; swap at each trial boundary.
+    let ns = Namespace::trainer(&base, &trainer)?;
+    let started = std::time::Instant::now();
+    while !ns
+        .live_node_pids()
+        .iter()
+        .any(|(n, _)| n == "behaviour-host")
+    {
+        if runner.is_finished() || started.elapsed() > Duration::from_secs(30) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let node = ns.node(&format!("assistance-bench-{}", std::process::id()))?;
+    let state = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
+    let cycles_per_trial = (trial_s * 1000.0).round() as u64;
+    let mut trials = vec![Trial {
+        condition: sequence[0].clone(),
+        start_cycle: 0,
+        end_cycle: cycles_per_trial,
+    }];
+    for (j, condition) in sequence.iter().enumerate().skip(1) {
+        let boundary = j as u64 * cycles_per_trial;
+        loop {
+            if runner.is_finished() {
+                bail!("participant {index}: the session ended before trial {j}");
+            }
+            if state.latest()?.is_some_and(|s| s.seq + 40 >= boundary) {
+                break;
+            }
+            std::thread::sleep(Duration::from_micros(500));
+        }
+        let req = crate::swap::request("assistance", &entries(condition, mass, length), false)?;
+        let outcome = crate::swap::swap(&base, &trainer, req, Duration::from_secs(20))?;
+        if outcome.status() != Some(SwapStatus::TookOver) {
+            bail!(
+                "participant {index}, trial {j}: {}",
+                tonus_messages::read_str(&outcome.last.message)
+            );
+        }
+        let at = outcome.last.takeover_cycle;
+        if let Some(prev) = trials.last_mut() {
+            prev.end_cycle = at;
+        }
+        trials.push(Trial {
+            condition: condition.clone(),
+            start_cycle: at,
+            end_cycle: boundary + cycles_per_trial,
+        });
+    }
+    drop(state);
+    drop(node);
+    runner
+        .join()
+        .map_err(|_| anyhow::anyhow!("the session thread panicked"))??;
+    let trace = read_csv(&dir.join(format!("p{index}.csv")))?;
+    Ok((trials, trace))
+}
+
+/// The oscillator's frequency at every behaviour step, replayed from the
+/// recorded angle (the plugin's algorithm on the states it stepped on),
+/// restarted where each trial's instance started.
+fn replay_oscillator(angle: &[f64], trials: &[Trial], decimation: usize) -> Vec<(f64, f64)> {
+    let dt = decimation as f64 * 1e-3;
+    let fresh = || Oscillator::new(core::f64::consts::TAU, 20.0, 5.0);
+    let mut o = fresh();
+    let restarts: Vec<u64> = trials
+        .iter()
+        .skip(1)
+        .map(|t| {
+            t.start_cycle
+                .saturating_sub(SHADOW_AND_FADE_STEPS * decimation as u64)
+        })
+        .collect();
+    let mut next = 0;
+    let mut out = Vec::with_capacity(angle.len() / decimation + 1);
+    for (seq, &a) in angle.iter().enumerate().step_by(decimation) {
+        if next < restarts.len() && seq as u64 >= restarts[next] {
+            o = fresh();
+            next += 1;
+        }
+        o.step(a, dt, 15);
+        out.push((seq as f64 * 1e-3, o.omega));
+    }
+    out
+}
+
+/// Runs the bench.
+pub fn run(
+    namespace: &str,
+    json: bool,
+    plots: Option<&Path>,
+    opts: &Options,
+) -> anyhow::Result<ExitCode> {
+    let conditions: Vec<&str> = if opts.conditions.is_empty() {
+        CONDITIONS.iter().map(|c| c.0).collect()
+    } else {
+        for c in &opts.conditions {
+            if !CONDITIONS.iter().any(|k| k.0 == c) {
+                bail!("unknown condition {c:?}; the conditions are l-, l+, I-, I+, b-, b+, none");
+            }
+        }
+        opts.conditions.iter().map(String::as_str).collect()
+    };
+    if !(opts.trial_s >= 10.0) {
+        bail!("--trial-s must be at least 10 (the analysis uses each trial's second half)");
+    }
+    let count = opts.participants.clamp(1, PARTICIPANTS.len());
+    let work = std::env::temp_dir().join(format!("tonus-assistance-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&work)?;
+    tonus_ipc::signals::install();
+    let started = std::time::Instant::now();
+    let mut per_participant = Vec::new();
+    let mut fig4: Option<(Vec<(f64, f64)>, Vec<(f64, f64)>)> = None;
+    let mut worst_estimate_pct: f64 = 0.0;
+    for index in 0..count {
+        if !json {
+            crate::progress::report(
+                index,
+                count,
+                started,
+                &format!("participant {} of {count}", index + 1),
+            );
+        }
+        let mut order: Vec<String> = conditions.iter().map(|s| s.to_string()).collect();
+        shuffle(&mut order, 1000 + index as u64);
+        let mut sequence = vec!["off".to_string()];
+        for c in &order {
+            sequence.push(c.clone());
+            sequence.push("off".into());
+        }
+        let (trials, trace) = session(namespace, &work, index, &sequence, opts.trial_s)?;
+        let angle = &trace["position_rad"];
+        let freq = an::movement_frequency(angle, 1000.0);
+        let osc = replay_oscillator(angle, &trials, 15);
+        // Per trial: the second half's instantaneous frequencies and medians.
+        let mut rows = Vec::new();
+        for t in &trials {
+            let (a, b) = (t.start_cycle as f64 * 1e-3, t.end_cycle as f64 * 1e-3);
+            let half = 0.5 * (a + b);
+            let f: Vec<f64> = freq
+                .iter()
+                .filter(|(ti, _)| *ti >= half && *ti < b)
+                .map(|x| x.1)
+                .collect();
+            let o: Vec<f64> = osc
+                .iter()
+                .filter(|(ti, _)| *ti >= half && *ti < b)
+                .map(|x| x.1)
+                .collect();
+            let (fm, om) = (an::median(&f), an::median(&o));
+            let err = 100.0 * (om / fm - 1.0);
+            worst_estimate_pct = worst_estimate_pct.max(err.abs());
+            rows.push((t.clone(), f, fm, om, err));
+        }
+        let assisted = |c: &str| rows.iter().find(|r| r.0.condition == c);
+        let (mass, length) = PARTICIPANTS[index];
+        let predicted = |c: &str| {
+            CONDITIONS.iter().find(|k| k.0 == c).map(|k| {
+                an::predicted_resonance(mass, length, DAMPING_RATIO, KAPPA, k.1[0], k.1[1], k.1[2])
+            })
+        };
+        let mut comparisons = Vec::new();
+        for (a, b, a_higher) in COMPARISONS {
+            if let (Some(ra), Some(rb)) = (assisted(a), assisted(b)) {
+                let (_, p) = an::ranksums(&ra.1, &rb.1);
+                let observed_higher = ra.2 > rb.2;
+                comparisons.push(serde_json::json!({
+                    "a": a, "b": b, "predicted": if a_higher { ">" } else { "<" },
+                    "observed": if observed_higher { ">" } else { "<" },
+                    "agrees": observed_higher == a_higher, "p": p,
+                }));
+            }
+        }
+        let median_of = |c: &str| assisted(c).map(|r| r.2);
+        let sens =
+            |m: &str, p: &str, change: f64| match (median_of(m), median_of("none"), median_of(p)) {
+                (Some(a), Some(o), Some(b)) => Some(an::sensitivity(a, o, b, change)),
+                _ => None,
+            };
+        let model =
+            |m: &str, p: &str, change: f64| match (predicted(m), predicted("none"), predicted(p)) {
+                (Some(a), Some(o), Some(b)) => Some(an::sensitivity(a, o, b, change)),
+                _ => None,
+            };
+        if index == 0 {
+            fig4 = Some((freq.clone(), osc.clone()));
+        }
+        per_participant.push(serde_json::json!({
+            "body_mass_kg": mass,
+            "forearm_length_m": length,
+            "order": order,
+            "trials": rows.iter().map(|r| serde_json::json!({
+                "condition": r.0.condition,
+                "start_s": r.0.start_cycle as f64 * 1e-3,
+                "end_s": r.0.end_cycle as f64 * 1e-3,
+                "median_frequency_rad_s": r.2,
+                "oscillator_median_rad_s": r.3,
+                "oscillator_error_pct": r.4,
+                "predicted_resonance_rad_s": if r.0.condition == "off" {
+                    Some(an::predicted_resonance(mass, length, DAMPING_RATIO, 0.0, 0.0, 0.0, 0.0))
+                } else { predicted(&r.0.condition) },
+            })).collect::<Vec<_>>(),
+            "comparisons": comparisons,
+            "s_l": sens("l-", "l+", 1.0), "s_i": sens("I-", "I+", 0.4), "s_b": sens("b-", "b+", 2.0),
+            "model_s_l": model("l-", "l+", 1.0), "model_s_i": model("I-", "I+", 0.4), "model_s_b": model("b-", "b+", 2.0),
+        }));
+    }
+    if !json {
+        crate::progress::finish();
+    }
+    let _ = std::fs::remove_dir_all(&work);
+
+    let agreements = per_participant
+        .iter()
+        .flat_map(|p| p["comparisons"].as_array().cloned().unwrap_or_default())
+        .filter(|c| c["agrees"] == true)
+        .count();
+    let tests: usize = per_participant
+        .iter()
+        .map(|p| p["comparisons"].as_array().map_or(0, |c| c.len()))
+        .sum();
+    let stat = |key: &str| {
+        let v: Vec<f64> = per_participant
+            .iter()
+            .filter_map(|p| p[key].as_f64())
+            .collect();
+        if v.is_empty() {
+            return None;
+        }
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let sd = if v.len() > 1 {
+            (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+        } else {
+            0.0
+        };
+        Some((mean, sd / n.sqrt()))
+    };
+    let sensitivity = serde_json::json!({
+        "s_l": stat("s_l").map(|s| s.0), "s_l_sem": stat("s_l").map(|s| s.1),
+        "s_i": stat("s_i").map(|s| s.0), "s_i_sem": stat("s_i").map(|s| s.1),
+        "s_b": stat("s_b").map(|s| s.0), "s_b_sem": stat("s_b").map(|s| s.1),
+        "model_s_l": stat("model_s_l").map(|s| s.0),
+        "model_s_i": stat("model_s_i").map(|s| s.0),
+        "model_s_b": stat("model_s_b").map(|s| s.0),
+    });
+    let s = |k: &str| sensitivity[k].as_f64();
+    let outcomes = match (s("s_l"), s("s_i"), s("s_b")) {
+        (Some(l), Some(i), Some(b)) => serde_json::json!({
+            "oscillator_error_below_5_pct": worst_estimate_pct < 5.0,
+            "at_least_39_of_45_agree": tests == 45 && agreements >= 39,
+            "s_l_negative_s_i_s_b_positive": l < 0.0 && i > 0.0 && b > 0.0,
+            "s_b_smallest": b.abs() < l.abs() && b.abs() < i.abs(),
+            "all_below_0_3": l.abs() < 0.3 && i.abs() < 0.3 && b.abs() < 0.3,
+        }),
+        _ => serde_json::json!({ "oscillator_error_below_5_pct": worst_estimate_pct < 5.0 }),
+    };
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "assistance",
+                "trial_s": opts.trial_s,
+                "agreements": agreements,
+                "tests": tests,
+                "worst_oscillator_error_pct": worst_estimate_pct,
+                "sensitivity": sensitivity,
+                "participants": per_participant,
+                "outcomes": outcomes,
+            })
+        );
+    } else {
+        print_report(
+            &per_participant,
+            agreements,
+            tests,
+            worst_estimate_pct,
+            &sensitivity,
+            &outcomes,
+        );
+    }
+    if let Some(dir) = plots {
+        std::fs::create_dir_all(dir)?;
+        if let Some((freq, osc)) = &fig4 {
+            let measured = Series {
+                label: "measured (zero crossings)",
+                color: RGBColor(31, 119, 180),
+                points: freq.clone(),
+            };
+            let estimated = Series {
+                label: "adaptive oscillator",
+                color: RGBColor(214, 39, 40),
+                points: osc.iter().filter(|(t, _)| *t > 2.0).copied().collect(),
+            };
+            stacked(
+                &dir.join("fig4-frequency.png"),
+                1100,
+                420,
+                &[Panel {
+                    title: "Participant 1: movement frequency, measured and estimated".into(),
+                    x: "time (s)",
+                    y: "frequency (rad/s)",
+                    series: vec![measured, estimated],
+                }],
+            )
+            .context("plotting Fig. 4")?;
+        }
+        let mut series = Vec::new();
+        let names = ["S_l", "S_I", "S_b"];
+        let keys = [
+            ("s_l", "model_s_l"),
+            ("s_i", "model_s_i"),
+            ("s_b", "model_s_b"),
+        ];
+        let mut measured_pts = Vec::new();
+        let mut model_pts = Vec::new();
+        for (x, (k, m)) in keys.iter().enumerate() {
+            let x = x as f64 + 1.0;
+            if let (Some(v), Some(e)) = (s(k), s(&format!("{k}_sem"))) {
+                measured_pts.push((x - 0.1, v));
+                series.push(Series {
+                    label: names[x as usize - 1],
+                    color: RGBColor(120, 120, 120),
+                    points: vec![(x - 0.1, v - e), (x - 0.1, v + e)],
+                });
+            }
+            if let Some(v) = s(m) {
+                model_pts.push((x + 0.1, v));
+            }
+        }
+        series.push(Series {
+            label: "participants (mean, ± SEM bars)",
+            color: RGBColor(31, 119, 180),
+            points: measured_pts,
+        });
+        series.push(Series {
+            label: "model (eqs. 10-12)",
+            color: RGBColor(214, 39, 40),
+            points: model_pts,
+        });
+        stacked(
+            &dir.join("fig6-sensitivity.png"),
+            700,
+            450,
+            &[Panel {
+                title: "Sensitivities S_l (1), S_I (2), S_b (3), eq. 14".into(),
+                x: "parameter",
+                y: "sensitivity",
+                series,
+            }],
+        )
+        .context("plotting Fig. 6")?;
+        if !json {
+            println!("plots in {}", dir.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_report(
+    per: &[serde_json::Value],
+    agreements: usize,
+    tests: usize,
+    worst: f64,
+    sensitivity: &serde_json::Value,
+    outcomes: &serde_json::Value,
+) {
+    println!("bench assistance (lockstep): the protocol of Sec. II-F with simulated participants");
+    for (i, p) in per.iter().enumerate() {
+        println!(
+            "  participant {} ({} kg, forearm {} m), order {}:",
+            i + 1,
+            p["body_mass_kg"],
+            p["forearm_length_m"],
+            p["order"]
+                .as_array()
+                .map(|o| o
+                    .iter()
+                    .filter_map(|c| c.as_str())
+                    .collect::<Vec<_>>()
+                    .join(" "))
+                .unwrap_or_default()
+        );
+        println!(
+            "    {:>6} {:>10} {:>11} {:>9} {:>10}",
+            "trial", "ω (rad/s)", "oscillator", "error %", "model ω_r"
+        );
+        for t in p["trials"].as_array().into_iter().flatten() {
+            println!(
+                "    {:>6} {:>10.3} {:>11.3} {:>9.2} {:>10.3}",
+                t["condition"].as_str().unwrap_or(""),
+                t["median_frequency_rad_s"].as_f64().unwrap_or(f64::NAN),
+                t["oscillator_median_rad_s"].as_f64().unwrap_or(f64::NAN),
+                t["oscillator_error_pct"].as_f64().unwrap_or(f64::NAN),
+                t["predicted_resonance_rad_s"].as_f64().unwrap_or(f64::NAN)
+            );
+        }
+        let marks: Vec<String> = p["comparisons"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|c| {
+                format!(
+                    "ω{}{}ω{} {} p={:.0e}",
+                    c["a"].as_str().unwrap_or(""),
+                    c["predicted"].as_str().unwrap_or(""),
+                    c["b"].as_str().unwrap_or(""),
+                    if c["agrees"] == true { "✓" } else { "✗" },
+                    c["p"].as_f64().unwrap_or(f64::NAN)
+                )
+            })
+            .collect();
+        println!("    Table I: {}", marks.join(", "));
+    }
+    println!("  directions as predicted: {agreements} of {tests} [paper: 39 of 45]");
+    println!("  worst oscillator frequency error (second halves): {worst:.2} % [under 5 %]");
+    let f = |k: &str| {
+        sensitivity[k]
+            .as_f64()
+            .map(|v| format!("{v:+.3}"))
+            .unwrap_or_else(|| "-".into())
+    };
+    println!(
+        "  sensitivities (mean ± SEM) [model]: S_l {} ± {} [{}], S_I {} ± {} [{}], S_b {} ± {} [{}]",
+        f("s_l"),
+        f("s_l_sem"),
+        f("model_s_l"),
+        f("s_i"),
+        f("s_i_sem"),
+        f("model_s_i"),
+        f("s_b"),
+        f("s_b_sem"),
+        f("model_s_b")
+    );
+    println!("  outcomes: {outcomes}");
+}
