@@ -385,6 +385,7 @@ pub fn run(
         // Wait for the command computed from this state.
         command_arrived = false;
         let wait_started = Instant::now();
+        let mut last_wait_hb = wait_started;
         loop {
             if let Some(c) = command_sub.latest()? {
                 command = c;
@@ -401,6 +402,12 @@ pub fn run(
                 break;
             }
             let timeout = if lockstep || k == 0 {
+                // Waiting is not hanging: keep the supervisor told, so that a
+                // stalled peer is blamed and not the driver waiting for it.
+                if last_wait_hb.elapsed() >= Duration::from_millis(100) {
+                    publish_hb(&mut hb)?;
+                    last_wait_hb = Instant::now();
+                }
                 if wait_started.elapsed() > opts.lockstep_timeout {
                     bail!(
                         "no command for state {k} within {:?}; is the controller alive?",
