@@ -385,7 +385,6 @@ pub fn run(
         // Wait for the command computed from this state.
         command_arrived = false;
         let wait_started = Instant::now();
-        let mut last_wait_hb = wait_started;
         loop {
             if let Some(c) = command_sub.latest()? {
                 command = c;
@@ -402,11 +401,11 @@ pub fn run(
                 break;
             }
             let timeout = if lockstep || k == 0 {
-                // Waiting is not hanging: keep the supervisor told, so that a
-                // stalled peer is blamed and not the driver waiting for it.
-                if last_wait_hb.elapsed() >= Duration::from_millis(100) {
+                // Waiting is not hanging: keep the supervisor told (at least
+                // every 100 ms, however the waits add up across cycles), so
+                // that a stalled peer is blamed and not the driver waiting for it.
+                if monotonic_ns().saturating_sub(hb.publish_mono_ns) >= 100_000_000 {
                     publish_hb(&mut hb)?;
-                    last_wait_hb = Instant::now();
                 }
                 if wait_started.elapsed() > opts.lockstep_timeout {
                     bail!(

@@ -441,7 +441,16 @@ impl WakeListener {
     /// timeout: a socket receive timeout (what the listener's own timed wait
     /// uses) is rounded to the kernel's tick, several milliseconds, which a
     /// 1 kHz loop cannot afford when the peer is silent.
+    ///
+    /// iceoryx2 sends a notifier's datagram only while the listener is not
+    /// already marked as notified, and only its own wait calls clear that
+    /// mark. A drain racing a notifier can leave the mark set with the socket
+    /// empty; a bare `ppoll` would then sleep through every later wake-up. So
+    /// pending wake-ups are taken (and the mark cleared) before sleeping.
     pub fn wait(&self, timeout: Duration) -> bool {
+        if self.drain() {
+            return true;
+        }
         // SAFETY: the descriptor lives as long as the listener port, which outlives this call.
         let fd = unsafe { self.port.file_descriptor().native_handle() };
         let mut pfd = libc::pollfd {
@@ -539,5 +548,45 @@ where
         Ok(Some(r)) => Ok(Some(*r)),
         Ok(None) => Ok(None),
         Err(e) => Err(Error::new("receive response", e)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The state a drain racing a notifier leaves behind: the listener marked
+    /// as notified, its socket empty. iceoryx2 then sends no datagram for new
+    /// notifications; the wait must still see them.
+    #[test]
+    fn a_wake_marked_pending_with_an_empty_socket_is_not_lost() {
+        let ns = Namespace::with_prefix(&format!("tonus_test_wake_{}_", std::process::id()))
+            .expect("namespace");
+        {
+            let node = ns.node("wake-test").expect("node");
+            let wake = ns.notifier(&node, "wake").expect("notifier");
+            let listener = ns.listener(&node, "wake").expect("listener");
+
+            wake.notify().expect("notify");
+            // Take the datagram behind iceoryx2's back, as the racing drain did.
+            // SAFETY: the descriptor belongs to the live listener port.
+            let fd = unsafe { listener.port.file_descriptor().native_handle() };
+            let mut byte = [0u8; 16];
+            // SAFETY: a valid buffer of the given length.
+            let n =
+                unsafe { libc::recv(fd, byte.as_mut_ptr().cast(), byte.len(), libc::MSG_DONTWAIT) };
+            assert_eq!(n, 1, "the notification's datagram");
+
+            wake.notify().expect("notify");
+            assert!(
+                listener.wait(Duration::from_millis(20)),
+                "the second wake-up was lost"
+            );
+            // And the listener is back to normal: nothing pending, then one wake-up.
+            assert!(!listener.wait(Duration::from_millis(5)));
+            wake.notify().expect("notify");
+            assert!(listener.wait(Duration::from_millis(20)));
+        }
+        assert!(ns.remove_leftovers() > 0, "the test's files in /dev/shm");
     }
 }
