@@ -122,13 +122,18 @@ fn behaviour_toml(e: &[(String, Value)]) -> String {
 }
 
 /// Runs one participant's sequence; returns the trials and the trace.
+/// A trace's columns by name.
+type Columns = std::collections::BTreeMap<String, Vec<f64>>;
+/// (time s, frequency rad/s) points.
+type Curve = Vec<(f64, f64)>;
+
 fn session(
     namespace: &str,
     work: &Path,
     index: usize,
     sequence: &[String],
     trial_s: f64,
-) -> anyhow::Result<(Vec<Trial>, std::collections::BTreeMap<String, Vec<f64>>)> {
+) -> anyhow::Result<(Vec<Trial>, Columns)> {
     let (mass, length) = PARTICIPANTS[index];
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let profile = root
@@ -180,6 +185,51 @@ fn session(
         start_cycle: 0,
         end_cycle: cycles_per_trial,
     }];
+    let swaps = swap_at_boundaries(
+        &base,
+        &trainer,
+        &runner,
+        &state,
+        sequence,
+        (index, mass, length),
+        cycles_per_trial,
+        &mut trials,
+    );
+    drop(state);
+    drop(node);
+    if swaps.is_err() {
+        // Stop the session rather than leave it running behind the error.
+        tonus_ipc::signals::request_stop();
+    }
+    let ran = runner
+        .join()
+        .map_err(|_| anyhow::anyhow!("the session thread panicked"))?;
+    ran?;
+    swaps?;
+    let trace = read_csv(&dir.join(format!("p{index}.csv")))?;
+    // Every trial is analysed whole: a trace that stops early is an error, not
+    // a shorter trial.
+    let rows = trace.get("time_s").map_or(0, Vec::len) as u64;
+    let wanted = cycles_per_trial * sequence.len() as u64;
+    if rows < wanted {
+        bail!("participant {index}: the trace holds {rows} of {wanted} cycles");
+    }
+    Ok((trials, trace))
+}
+
+/// Swaps the behaviour at every trial boundary, recording where each trial
+/// really began (the cycle the new behaviour took over).
+#[allow(clippy::too_many_arguments)]
+fn swap_at_boundaries(
+    base: &str,
+    trainer: &str,
+    runner: &std::thread::JoinHandle<anyhow::Result<tonus_supervisor::Summary>>,
+    state: &tonus_ipc::Subscriber<DeviceState>,
+    sequence: &[String],
+    (index, mass, length): (usize, f64, f64),
+    cycles_per_trial: u64,
+    trials: &mut Vec<Trial>,
+) -> anyhow::Result<()> {
     for (j, condition) in sequence.iter().enumerate().skip(1) {
         let boundary = j as u64 * cycles_per_trial;
         loop {
@@ -192,7 +242,7 @@ fn session(
             std::thread::sleep(Duration::from_micros(500));
         }
         let req = crate::swap::request("assistance", &entries(condition, mass, length), false)?;
-        let outcome = crate::swap::swap(&base, &trainer, req, Duration::from_secs(20))?;
+        let outcome = crate::swap::swap(base, trainer, req, Duration::from_secs(20))?;
         if outcome.status() != Some(SwapStatus::TookOver) {
             bail!(
                 "participant {index}, trial {j}: {}",
@@ -209,13 +259,7 @@ fn session(
             end_cycle: boundary + cycles_per_trial,
         });
     }
-    drop(state);
-    drop(node);
-    runner
-        .join()
-        .map_err(|_| anyhow::anyhow!("the session thread panicked"))??;
-    let trace = read_csv(&dir.join(format!("p{index}.csv")))?;
-    Ok((trials, trace))
+    Ok(())
 }
 
 /// The oscillator's frequency at every behaviour step, replayed from the
@@ -247,6 +291,20 @@ fn replay_oscillator(angle: &[f64], trials: &[Trial], decimation: usize) -> Vec<
 }
 
 /// Runs the bench.
+/// Removes the bench's work directory and whatever its sessions left in
+/// `/dev/shm`, however the bench ends.
+struct Cleanup {
+    work: PathBuf,
+    shm_prefix: String,
+}
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.work);
+        tonus_ipc::remove_shm_files_with_prefix(&self.shm_prefix);
+    }
+}
+
 pub fn run(
     namespace: &str,
     json: bool,
@@ -263,18 +321,22 @@ pub fn run(
         }
         opts.conditions.iter().map(String::as_str).collect()
     };
-    if !(opts.trial_s >= 10.0) {
+    if opts.trial_s.is_nan() || opts.trial_s < 10.0 {
         bail!("--trial-s must be at least 10 (the analysis uses each trial's second half)");
     }
     let count = opts.participants.clamp(1, PARTICIPANTS.len());
     let work = std::env::temp_dir().join(format!("tonus-assistance-bench-{}", std::process::id()));
     std::fs::create_dir_all(&work)?;
+    let _cleanup = Cleanup {
+        work: work.clone(),
+        shm_prefix: format!("{namespace}asb"),
+    };
     tonus_ipc::signals::install();
     let started = std::time::Instant::now();
     let mut per_participant = Vec::new();
-    let mut fig4: Option<(Vec<(f64, f64)>, Vec<(f64, f64)>)> = None;
+    let mut fig4: Option<(Curve, Curve)> = None;
     let mut worst_estimate_pct: f64 = 0.0;
-    for index in 0..count {
+    for (index, &(mass, length)) in PARTICIPANTS.iter().enumerate().take(count) {
         if !json {
             crate::progress::report(
                 index,
@@ -315,7 +377,6 @@ pub fn run(
             rows.push((t.clone(), f, fm, om, err));
         }
         let assisted = |c: &str| rows.iter().find(|r| r.0.condition == c);
-        let (mass, length) = PARTICIPANTS[index];
         let predicted = |c: &str| {
             CONDITIONS.iter().find(|k| k.0 == c).map(|k| {
                 an::predicted_resonance(mass, length, DAMPING_RATIO, KAPPA, k.1[0], k.1[1], k.1[2])
@@ -467,49 +528,33 @@ pub fn run(
             )
             .context("plotting Fig. 4")?;
         }
-        let mut series = Vec::new();
-        let names = ["S_l", "S_I", "S_b"];
-        let keys = [
-            ("s_l", "model_s_l"),
-            ("s_i", "model_s_i"),
-            ("s_b", "model_s_b"),
-        ];
-        let mut measured_pts = Vec::new();
-        let mut model_pts = Vec::new();
-        for (x, (k, m)) in keys.iter().enumerate() {
-            let x = x as f64 + 1.0;
-            if let (Some(v), Some(e)) = (s(k), s(&format!("{k}_sem"))) {
-                measured_pts.push((x - 0.1, v));
-                series.push(Series {
-                    label: names[x as usize - 1],
-                    color: RGBColor(120, 120, 120),
-                    points: vec![(x - 0.1, v - e), (x - 0.1, v + e)],
-                });
-            }
-            if let Some(v) = s(m) {
-                model_pts.push((x + 0.1, v));
-            }
-        }
-        series.push(Series {
-            label: "participants (mean, ± SEM bars)",
-            color: RGBColor(31, 119, 180),
-            points: measured_pts,
-        });
-        series.push(Series {
-            label: "model (eqs. 10-12)",
-            color: RGBColor(214, 39, 40),
-            points: model_pts,
-        });
-        stacked(
+        let keys = ["s_l", "s_i", "s_b"];
+        let measured: Vec<(f64, f64)> = keys
+            .iter()
+            .map(|k| {
+                (
+                    s(k).unwrap_or(f64::NAN),
+                    s(&format!("{k}_sem")).unwrap_or(0.0),
+                )
+            })
+            .collect();
+        let model: Vec<(f64, f64)> = keys
+            .iter()
+            .map(|k| (s(&format!("model_{k}")).unwrap_or(f64::NAN), 0.0))
+            .collect();
+        crate::plot::bars(
             &dir.join("fig6-sensitivity.png"),
-            700,
-            450,
-            &[Panel {
-                title: "Sensitivities S_l (1), S_I (2), S_b (3), eq. 14".into(),
-                x: "parameter",
-                y: "sensitivity",
-                series,
-            }],
+            "Sensitivities of the movement frequency, eq. 14",
+            "sensitivity",
+            &["S_l (length)", "S_I (inertia)", "S_b (damping)"],
+            &[
+                (
+                    "participants (mean ± SEM)",
+                    RGBColor(31, 119, 180),
+                    measured,
+                ),
+                ("model (eqs. 10-12)", RGBColor(214, 39, 40), model),
+            ],
         )
         .context("plotting Fig. 6")?;
         if !json {

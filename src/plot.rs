@@ -115,6 +115,93 @@ pub fn stacked(path: &Path, width: u32, panel_height: u32, panels: &[Panel]) -> 
     Ok(())
 }
 
+/// Bars of one colour: legend, colour, (value, error) per category.
+pub type BarGroup<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+
+/// A bar chart: one bar per category and group, with ± error bars.
+/// `groups`: (legend, colour, (value, error) per category).
+pub fn bars(
+    path: &Path,
+    title: &str,
+    y: &str,
+    categories: &[&str],
+    groups: &[BarGroup],
+) -> anyhow::Result<()> {
+    init_font()?;
+    let values = groups
+        .iter()
+        .flat_map(|g| g.2.iter().map(|(v, e)| [v - e, v + e]))
+        .flatten()
+        .filter(|v| v.is_finite());
+    let (lo, hi) = values.fold((0.0f64, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
+    let pad = ((hi - lo) * 0.1).max(1e-3);
+    let root = BitMapBackend::new(path, (700, 450)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let n = categories.len();
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(32)
+        .y_label_area_size(56)
+        .build_cartesian_2d(-0.5..(n as f64 - 0.5), (lo - pad)..(hi + pad))
+        .context("building a chart")?;
+    let names: Vec<String> = categories.iter().map(|c| c.to_string()).collect();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n)
+        .x_label_formatter(&|x| {
+            let i = x.round();
+            if (x - i).abs() < 0.05 && i >= 0.0 {
+                names.get(i as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .y_desc(y)
+        .label_style(("sans-serif", 14))
+        .draw()?;
+    chart.draw_series(std::iter::once(PathElement::new(
+        vec![(-0.5, 0.0), (n as f64 - 0.5, 0.0)],
+        BLACK.stroke_width(1),
+    )))?;
+    let width = 0.7 / groups.len().max(1) as f64;
+    for (g, (label, color, vals)) in groups.iter().enumerate() {
+        let color = *color;
+        let offset = (g as f64 - (groups.len() as f64 - 1.0) / 2.0) * width;
+        let bars = vals.iter().enumerate().filter(|(_, (v, _))| v.is_finite());
+        chart
+            .draw_series(bars.clone().map(|(i, (v, _))| {
+                let x = i as f64 + offset;
+                Rectangle::new(
+                    [(x - 0.45 * width, 0.0), (x + 0.45 * width, *v)],
+                    color.filled(),
+                )
+            }))?
+            .label(*label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
+        chart.draw_series(bars.filter(|(_, (_, e))| *e > 0.0).map(|(i, (v, e))| {
+            ErrorBar::new_vertical(
+                i as f64 + offset,
+                v - e,
+                *v,
+                v + e,
+                BLACK.stroke_width(1),
+                8,
+            )
+        }))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()?;
+    root.present().context("writing the PNG")?;
+    Ok(())
+}
+
 /// A trace CSV (header, then numbers) as columns by name.
 pub fn read_csv(path: &Path) -> anyhow::Result<std::collections::BTreeMap<String, Vec<f64>>> {
     let text =

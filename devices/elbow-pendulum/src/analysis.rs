@@ -60,6 +60,8 @@ fn ranks(values: &[f64]) -> Vec<f64> {
 
 /// The complementary error function (W. J. Cody's rational Chebyshev
 /// approximations, relative error below 1e-14 over the real line).
+// The coefficients as Cody published them.
+#[allow(clippy::excessive_precision)]
 pub fn erfc(x: f64) -> f64 {
     let ax = x.abs();
     let r = if ax < 0.5 {

@@ -22,8 +22,8 @@ use tonus_device::{BehaviourSpec, JointLimits, Session, Trainer};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{ActiveRequest, Namespace, respond, signals, topics};
 use tonus_messages::{
-    BehaviourRef, DeviceState, Heartbeat, HostStatus, MAX_JOINTS, Role, SwapRequest, SwapResponse,
-    SwapStatus, read_str, write_str,
+    BehaviourRef, DeviceState, Heartbeat, HostEvent, HostEventKind, HostStatus, MAX_JOINTS, Role,
+    SwapRequest, SwapResponse, SwapStatus, read_str, write_str,
 };
 use tonus_plugin::{Input, Value};
 use tonus_plugin_host::{Library, entries_from_toml, find, search_path};
@@ -476,6 +476,40 @@ fn file_stamp(path: &std::path::Path) -> Option<(u64, i64, u64)> {
     Some((m.ino(), m.mtime_nsec() + m.mtime() * 1_000_000_000, m.len()))
 }
 
+/// Publishes one `HostEvent` per event, for the recorder.
+struct Events {
+    publisher: tonus_ipc::Publisher<HostEvent>,
+    seq: u64,
+}
+
+impl Events {
+    fn emit(
+        &mut self,
+        kind: HostEventKind,
+        cycle: u64,
+        instance: u64,
+        behaviour: &Tracked,
+        detail: &str,
+    ) {
+        self.seq += 1;
+        let mut e = HostEvent {
+            seq: self.seq,
+            kind: kind as u32,
+            cycle,
+            instance,
+            library_hash: behaviour.library.as_ref().map_or(0, |l| l.hash()),
+            ..HostEvent::default()
+        };
+        write_str(&mut e.behaviour, &behaviour.name);
+        if let Some(l) = &behaviour.library {
+            write_str(&mut e.version, &l.info().version);
+        }
+        write_str(&mut e.detail, detail);
+        // A lost event must not stop the host; the status still tells.
+        let _ = self.publisher.publish(&e);
+    }
+}
+
 fn response(status: SwapStatus, message: &str) -> SwapResponse {
     let mut r = SwapResponse {
         status: status as u32,
@@ -523,6 +557,10 @@ fn control_thread(
     let node = ns.node("behaviour-host-control")?;
     let server = ns.server::<SwapRequest, SwapResponse>(&node, topics::CONTROL_BEHAVIOUR)?;
     let status_pub = ns.publisher::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
+    let mut events = Events {
+        publisher: ns.publisher::<HostEvent>(&node, topics::EVENTS_BEHAVIOUR_HOST)?,
+        seq: 0,
+    };
     let driver_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)?;
     let mut driver_missed = 0u64;
     let mut active = Tracked {
@@ -531,6 +569,13 @@ fn control_thread(
         entries: initial.entries,
     };
     let mut active_id = initial_id;
+    events.emit(
+        HostEventKind::Started,
+        cycle.load(Ordering::SeqCst),
+        active_id.unwrap_or(0),
+        &active,
+        "",
+    );
     let mut pending: Option<Pending> = None;
     let (mut swaps, mut faults) = (0u64, 0u64);
     let mut last_fault = String::new();
@@ -568,6 +613,7 @@ fn control_thread(
                     swaps += 1;
                     active_id = Some(id);
                     if let Some(p) = pending.take_if(|p| p.id == id) {
+                        events.emit(HostEventKind::TookOver, at, id, &p.tracked, "");
                         if let Some(req) = &p.request {
                             let mut r = response(
                                 SwapStatus::TookOver,
@@ -592,15 +638,22 @@ fn control_thread(
                 Ok(Event::Rejected { id, fault, .. }) => {
                     faults += 1;
                     last_fault = format!("candidate {id}: {}", fault.describe());
-                    if let Some(p) = pending.take_if(|p| p.id == id)
-                        && let Some(req) = &p.request
-                    {
+                    if let Some(p) = pending.take_if(|p| p.id == id) {
                         let message = format!(
                             "{} {}; the previous behaviour stays",
                             p.tracked.name,
                             fault.describe()
                         );
-                        let _ = respond(req, response(SwapStatus::Failed, &message));
+                        events.emit(
+                            HostEventKind::SwapFailed,
+                            cycle.load(Ordering::SeqCst),
+                            id,
+                            &p.tracked,
+                            &message,
+                        );
+                        if let Some(req) = &p.request {
+                            let _ = respond(req, response(SwapStatus::Failed, &message));
+                        }
                     }
                 }
                 Ok(Event::Faulted {
@@ -614,6 +667,7 @@ fn control_thread(
                         active.name,
                         fault.describe()
                     );
+                    events.emit(HostEventKind::Faulted, at, id, &active, &last_fault);
                     if active_id == Some(id) {
                         active = Tracked {
                             name: SAFE.into(),
@@ -665,6 +719,7 @@ fn control_thread(
                     r.requested_cycle = before;
                     r.instance = id;
                     let _ = respond(&request, r);
+                    events.emit(HostEventKind::SwapAsked, before, id, &tracked, "");
                     pending = Some(Pending {
                         id,
                         request: Some(request),
@@ -674,6 +729,13 @@ fn control_thread(
                     });
                 }
                 Err(message) => {
+                    let asked = Tracked {
+                        name,
+                        library: None,
+                        entries: Vec::new(),
+                    };
+                    let at = cycle.load(Ordering::SeqCst);
+                    events.emit(HostEventKind::SwapFailed, at, 0, &asked, &message);
                     let _ = respond(&request, response(SwapStatus::Refused, &message));
                 }
             }
@@ -697,6 +759,13 @@ fn control_thread(
                             &cycle,
                         ) {
                             Ok((id, tracked, before)) => {
+                                events.emit(
+                                    HostEventKind::SwapAsked,
+                                    before,
+                                    id,
+                                    &tracked,
+                                    "the plugin file changed",
+                                );
                                 pending = Some(Pending {
                                     id,
                                     request: None,

@@ -58,6 +58,10 @@ pub mod topics {
     pub const CONTROL_BEHAVIOUR: &str = "tonus/control/behaviour";
     /// `HostStatus` of the behaviour host.
     pub const STATUS_BEHAVIOUR_HOST: &str = "tonus/status/behaviour-host";
+    /// `HostEvent`s of the behaviour host, one sample per event.
+    pub const EVENTS_BEHAVIOUR_HOST: &str = "tonus/events/behaviour-host";
+    /// `Heartbeat` of the recorder (`last_state_seq`: the newest state written).
+    pub const HEARTBEAT_RECORDER: &str = "tonus/heartbeat/recorder";
     /// `DriverControl`: e-stop and re-enable requests to the driver.
     pub const CONTROL_DRIVER: &str = "tonus/control/driver";
     /// Host namespace: `SessionStatus` of the running supervisor.
@@ -179,7 +183,7 @@ impl Namespace {
         node.service_builder(&Self::service_name(name)?)
             .publish_subscribe::<T>()
             .history_size(1)
-            .subscriber_max_buffer_size(1)
+            .subscriber_max_buffer_size(max_buffer(name))
             .subscriber_max_borrowed_samples(1)
             .enable_safe_overflow(true)
             .max_publishers(MAX_PUBLISHERS)
@@ -204,6 +208,28 @@ impl Namespace {
         Ok(Publisher {
             port,
             name: name.to_string(),
+        })
+    }
+
+    /// A subscriber that keeps up to `depth` values of topic `name` (at most
+    /// [`RECORD_DEPTH`]; see [`max_buffer`]), for a reader that must see every
+    /// one: read them with [`Subscriber::drain`].
+    pub fn buffered_subscriber<T: ZeroCopySend + fmt::Debug + Copy + 'static>(
+        &self,
+        node: &Node,
+        name: &str,
+        depth: usize,
+    ) -> Result<Subscriber<T>, Error> {
+        let port = self
+            .pubsub::<T>(node, name)?
+            .subscriber_builder()
+            .buffer_size(depth.clamp(1, max_buffer(name)))
+            .create()
+            .map_err(|e| Error::new(format!("buffered subscriber on {name}"), e))?;
+        Ok(Subscriber {
+            port,
+            name: name.to_string(),
+            _t: PhantomData,
         })
     }
 
@@ -392,6 +418,21 @@ impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Publisher<T> {
     }
 }
 
+/// How many values a subscriber of a recorded topic may keep: 256 ms of the
+/// 1 kHz loop. Every publisher preallocates this many samples per possible
+/// subscriber, so only the topics a recorder must see whole have it.
+pub const RECORD_DEPTH: usize = 256;
+
+/// The largest subscriber buffer topic `name` allows.
+pub fn max_buffer(name: &str) -> usize {
+    match name {
+        topics::STATE | topics::COMMAND | topics::REFERENCE | topics::EVENTS_BEHAVIOUR_HOST => {
+            RECORD_DEPTH
+        }
+        _ => 1,
+    }
+}
+
 /// Reads the latest value of a topic; a slow reader only ever misses old values.
 pub struct Subscriber<T: ZeroCopySend + fmt::Debug + Copy + 'static> {
     port: IoxSubscriber<Service, T, ()>,
@@ -407,6 +448,22 @@ impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Subscriber<T> {
             match self.port.receive() {
                 Ok(Some(sample)) => newest = Some(*sample),
                 Ok(None) => return Ok(newest),
+                Err(e) => return Err(Error::new(format!("receive on {}", self.name), e)),
+            }
+        }
+    }
+
+    /// Hands every value received since the last call to `each`, oldest
+    /// first; returns how many there were.
+    pub fn drain(&self, mut each: impl FnMut(&T)) -> Result<usize, Error> {
+        let mut n = 0;
+        loop {
+            match self.port.receive() {
+                Ok(Some(sample)) => {
+                    each(&sample);
+                    n += 1;
+                }
+                Ok(None) => return Ok(n),
                 Err(e) => return Err(Error::new(format!("receive on {}", self.name), e)),
             }
         }

@@ -196,6 +196,8 @@ pub enum Role {
     BehaviourHost = 3,
     /// Spawns and watches the others.
     Supervisor = 4,
+    /// Writes the trainer's topics to an MCAP file.
+    Recorder = 5,
 }
 
 /// Liveness and loop figures of one role, published a few times a second.
@@ -484,6 +486,89 @@ impl Default for HostStatus {
             last_fault: [0; 128],
             library_hash: 0,
             active: SwapRequest::default(),
+        }
+    }
+}
+
+/// What a [`HostEvent`] reports.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HostEventKind {
+    /// The host started with this behaviour.
+    Started = 1,
+    /// A swap was asked for and accepted (loaded, now in shadow).
+    SwapAsked = 2,
+    /// The new behaviour took over.
+    TookOver = 3,
+    /// A swap was refused or failed; the previous behaviour stays.
+    SwapFailed = 4,
+    /// The running behaviour faulted; the safe behaviour runs.
+    Faulted = 5,
+}
+
+impl HostEventKind {
+    /// Decodes the wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            1 => Some(Self::Started),
+            2 => Some(Self::SwapAsked),
+            3 => Some(Self::TookOver),
+            4 => Some(Self::SwapFailed),
+            5 => Some(Self::Faulted),
+            _ => None,
+        }
+    }
+
+    /// The name used in recordings.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Started => "started",
+            Self::SwapAsked => "swap_asked",
+            Self::TookOver => "took_over",
+            Self::SwapFailed => "swap_failed",
+            Self::Faulted => "fault",
+        }
+    }
+}
+
+/// One thing the behaviour host did, published once per event (a recorder
+/// keeps every one; see `tonus_ipc::topics::EVENTS_BEHAVIOUR_HOST`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("tonus::HostEvent")]
+pub struct HostEvent {
+    /// Event number, from 1.
+    pub seq: u64,
+    /// [`HostEventKind`] as u32.
+    pub kind: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// Loop cycle (state seq) the event refers to.
+    pub cycle: u64,
+    /// Instance id of the behaviour concerned.
+    pub instance: u64,
+    /// FNV-1a hash of its plugin file (0 for the built-in).
+    pub library_hash: u64,
+    /// Behaviour name, NUL-padded.
+    pub behaviour: [u8; 64],
+    /// Plugin version, NUL-padded.
+    pub version: [u8; 32],
+    /// Detail, NUL-padded.
+    pub detail: [u8; 128],
+}
+
+impl Default for HostEvent {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            kind: 0,
+            reserved: 0,
+            cycle: 0,
+            instance: 0,
+            library_hash: 0,
+            behaviour: [0; 64],
+            version: [0; 32],
+            detail: [0; 128],
         }
     }
 }

@@ -299,9 +299,20 @@ fn reap(p: &mut Incarnation, timeout: Duration) {
     }
 }
 
-fn stop_trainer(run: &mut TrainerRun) {
+/// How long a stopping role may take to write what it must before it is
+/// killed: a controller writing a long trace needs seconds (its output is
+/// already off, the driver stopped first); the others only their report.
+const STOP_GRACE: Duration = Duration::from_millis(800);
+const TRACE_WRITE_GRACE: Duration = Duration::from_secs(60);
+
+fn stop_trainer(run: &mut TrainerRun, tracing: bool) {
     // Driver first: its output goes off before the controller stops commanding.
     for slot in run.slots.iter_mut() {
+        let grace = if tracing && slot.role == "controller" {
+            TRACE_WRITE_GRACE
+        } else {
+            STOP_GRACE
+        };
         slot.restart_at = None;
         if let Some(inc) = slot.current.as_mut() {
             if inc.status.is_none() {
@@ -309,7 +320,7 @@ fn stop_trainer(run: &mut TrainerRun) {
                 signal(&inc.child, libc::SIGCONT);
                 signal(&inc.child, libc::SIGTERM);
             }
-            reap(inc, Duration::from_millis(800));
+            reap(inc, grace);
         }
     }
 }
@@ -448,7 +459,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             match spawn_role(opts, role, &run.id, clock, duration_s, None) {
                 Ok(p) => run.slot(role).current = Some(p),
                 Err(e) => {
-                    stop_trainer(run);
+                    stop_trainer(run, opts.trace_dir.is_some());
                     return Err(e);
                 }
             }
@@ -534,7 +545,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         std::thread::sleep(Duration::from_millis(10));
     }
     for run in runs.iter_mut() {
-        stop_trainer(run);
+        stop_trainer(run, opts.trace_dir.is_some());
     }
     let mut processes = Vec::new();
     let mut trainers = Vec::new();
