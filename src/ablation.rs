@@ -122,6 +122,7 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
                     duration_s: None,
                     exe: exe.clone(),
                     trace_dir: trace_dir.clone(),
+                    record: None,
                 };
                 let summary = tonus_supervisor::run(&session, &opts)?;
                 let ctl = summary.trainers[0]

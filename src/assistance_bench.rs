@@ -162,6 +162,7 @@ fn session(
         duration_s: None,
         exe: std::env::current_exe()?,
         trace_dir: Some(dir.clone()),
+        record: None,
     };
     let runner = std::thread::spawn(move || tonus_supervisor::run(&loaded, &opts));
     // Watch the device's cycles; swap at each trial boundary.

@@ -42,6 +42,7 @@ pub fn swap(
         duration_s: Some(24.0 * 3600.0),
         exe: std::env::current_exe()?,
         trace_dir: None,
+        record: None,
     };
     let runner = std::thread::spawn(move || tonus_supervisor::run(&session, &opts));
     // Wait for the behaviour host to publish its status: the trainer is up.
@@ -272,6 +273,7 @@ pub fn scale(
             duration_s: Some(duration),
             exe: std::env::current_exe()?,
             trace_dir: None,
+            record: None,
         };
         let cpu0 = tonus_ipc::clock::children_cpu_s();
         let wall0 = Instant::now();

@@ -128,6 +128,11 @@ struct RunArgs {
     /// Write each controller's per-cycle trace to DIR/<trainer>.csv.
     #[arg(long, value_name = "DIR")]
     trace: Option<PathBuf>,
+    /// Record every trainer's topics and events to this MCAP file
+    /// (`{trainer}` in the name becomes the trainer's id; with several
+    /// trainers the id is added before the extension otherwise).
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -214,6 +219,7 @@ enum RoleName {
     Driver,
     Controller,
     BehaviourHost,
+    Recorder,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -242,6 +248,9 @@ struct RoleArgs {
     /// Behaviour host only: its parameters, KEY=VALUE.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+    /// Recorder only: the MCAP file to write.
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -390,7 +399,7 @@ fn supervise(
     clock: Option<Clock>,
     duration: Option<f64>,
 ) -> anyhow::Result<Summary> {
-    supervise_traced(namespace, session_path, clock, duration, None)
+    supervise_traced(namespace, session_path, clock, duration, None, None)
 }
 
 fn supervise_traced(
@@ -399,6 +408,7 @@ fn supervise_traced(
     clock: Option<Clock>,
     duration: Option<f64>,
     trace_dir: Option<PathBuf>,
+    record: Option<PathBuf>,
 ) -> anyhow::Result<Summary> {
     let session = load(&session_path)?;
     signals::install();
@@ -409,6 +419,7 @@ fn supervise_traced(
         duration_s: duration,
         exe: std::env::current_exe().context("locating the tonus executable")?,
         trace_dir,
+        record,
     };
     tonus_supervisor::run(&session, &opts)
 }
@@ -419,7 +430,14 @@ fn run(namespace: &str, args: RunArgs) -> anyhow::Result<ExitCode> {
     if let Some(dir) = &args.trace {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let summary = supervise_traced(namespace, path, clock, args.duration, args.trace.clone())?;
+    let summary = supervise_traced(
+        namespace,
+        path,
+        clock,
+        args.duration,
+        args.trace.clone(),
+        args.record.clone(),
+    )?;
     if args.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {
@@ -527,6 +545,22 @@ fn print_summary(s: &Summary) {
                 );
             }
             println!("  fallback cycles {}", c.fallback_cycles);
+        }
+    }
+    for t in &s.trainers {
+        if let Some(r) = &t.recorder {
+            let gaps: u64 = r.gaps.values().sum();
+            println!(
+                "{}: recorded {} states, {} commands, {} references, {} events to {} ({} kB, {} missing)",
+                t.id,
+                r.messages.get("/state").unwrap_or(&0),
+                r.messages.get("/command").unwrap_or(&0),
+                r.messages.get("/reference").unwrap_or(&0),
+                r.messages.get("/events").unwrap_or(&0),
+                r.path,
+                r.bytes / 1000,
+                gaps
+            );
         }
     }
     let pids: Vec<String> = s
@@ -685,9 +719,91 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
                 },
             )?)?
         }
+        RoleName::Recorder => {
+            let out = args.out.clone().context("the recorder needs --out FILE")?;
+            let opts = tonus_recorder::Options {
+                out,
+                period_ns: (1e9 / trainer.profile.device().rate_hz.get()).round() as u64,
+                joints: trainer.profile.limits().len(),
+                metadata: recording_metadata(&session, trainer, clock),
+            };
+            serde_json::to_string(&tonus_recorder::run(&ns, &opts)?)?
+        }
     };
     println!("{report}");
     Ok(ExitCode::SUCCESS)
+}
+
+/// What a recording says about where it came from: the session, the
+/// trainer's profile (name, file, FNV-1a hash of the text), the clock.
+fn recording_metadata(
+    session: &tonus_device::Session,
+    trainer: &tonus_device::Trainer,
+    clock: Clock,
+) -> Vec<(String, std::collections::BTreeMap<String, String>)> {
+    let map = |pairs: &[(&str, String)]| {
+        pairs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.clone()))
+            .collect::<std::collections::BTreeMap<_, _>>()
+    };
+    let hash = |text: &str| format!("{:016x}", tonus_plugin_host::file_hash(text.as_bytes()));
+    let absolute = |p: &std::path::Path| {
+        std::fs::canonicalize(p)
+            .unwrap_or_else(|_| p.to_path_buf())
+            .display()
+            .to_string()
+    };
+    let device = trainer.profile.device();
+    vec![
+        (
+            "session".into(),
+            map(&[
+                ("name", session.file.session.name.clone()),
+                ("file", absolute(session.source.path())),
+                ("file_fnv1a64", hash(session.source.text())),
+                (
+                    "clock",
+                    match clock {
+                        Clock::Realtime => "realtime".into(),
+                        Clock::Lockstep => "lockstep".into(),
+                    },
+                ),
+                ("tonus_version", env!("CARGO_PKG_VERSION").into()),
+            ]),
+        ),
+        (
+            "trainer".into(),
+            map(&[
+                ("id", trainer.id.clone()),
+                ("behaviour", trainer.behaviour.name.clone()),
+                ("rate_hz", device.rate_hz.get().to_string()),
+                (
+                    "behaviour_rate_hz",
+                    device.behaviour_rate_hz.get().to_string(),
+                ),
+            ]),
+        ),
+        (
+            "profile".into(),
+            map(&[
+                ("kind", device.kind.clone()),
+                ("description", device.description.clone()),
+                ("file", absolute(trainer.profile_source.path())),
+                ("file_fnv1a64", hash(trainer.profile_source.text())),
+                (
+                    "joints",
+                    trainer
+                        .profile
+                        .limits()
+                        .iter()
+                        .map(|j| j.name.clone())
+                        .collect::<Vec<_>>()
+                        .join(","),
+                ),
+            ]),
+        ),
+    ]
 }
 
 fn run_swap(

@@ -56,6 +56,7 @@ pub fn trial(
         duration_s: None,
         exe: std::env::current_exe()?,
         trace_dir: Some(dir.clone()),
+        record: None,
     };
     let summary = tonus_supervisor::run(&session, &opts)?;
     let faults = summary

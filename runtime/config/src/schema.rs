@@ -151,6 +151,10 @@ pub struct SessionSection {
     /// Longest a behaviour step may take before it counts as a fault.
     #[serde(default = "default_step_budget_us")]
     pub step_budget_us: Positive,
+    /// Record every trainer to this MCAP file (relative to the session
+    /// file; `{trainer}` becomes the trainer's id, and with several trainers
+    /// and no `{trainer}` the id is added before the extension).
+    pub record: Option<String>,
 }
 
 fn default_step_budget_us() -> Positive {

@@ -184,6 +184,11 @@ pub fn run(
     let wake_host = ns.notifier(&node, topics::WAKE_BEHAVIOUR_HOST)?;
     let wake_me = ns.listener(&node, topics::WAKE_DRIVER)?;
     let controller_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?;
+    let mut recorder = RecorderPace {
+        heartbeat: ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_RECORDER)?,
+        last: None,
+        changed: Instant::now(),
+    };
     let host_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?;
 
     let mut hb = Heartbeat {
@@ -377,6 +382,9 @@ pub fn run(
             pos_min[i] = pos_min[i].min(state.position_rad[i]);
             pos_max[i] = pos_max[i].max(state.position_rad[i]);
         }
+        if lockstep {
+            recorder.keep_up(k)?;
+        }
         state.publish_mono_ns = monotonic_ns();
         state_pub.publish(&state)?;
         wake_controller.notify()?;
@@ -488,4 +496,41 @@ pub fn run(
         cpu_s: tonus_ipc::clock::process_cpu_s(),
         device_step_s: sim_ns as f64 * 1e-9,
     })
+}
+
+/// In lockstep the loop runs faster than real time, faster than a recorder's
+/// buffer allows: when a recorder records this trainer, the driver keeps it
+/// within half its buffer, so a lockstep recording is whole too.
+struct RecorderPace {
+    heartbeat: tonus_ipc::Subscriber<Heartbeat>,
+    last: Option<Heartbeat>,
+    changed: Instant,
+}
+
+impl RecorderPace {
+    /// A recorder that has been silent this long is gone (the supervisor
+    /// reports it); the loop goes on without it.
+    const GONE_AFTER: Duration = Duration::from_secs(1);
+    const SLACK: u64 = tonus_ipc::RECORD_DEPTH as u64 / 2;
+
+    fn keep_up(&mut self, k: u64) -> anyhow::Result<()> {
+        loop {
+            if let Some(h) = self.heartbeat.latest()? {
+                if self.last.is_none_or(|l| l.seq != h.seq) {
+                    self.changed = Instant::now();
+                }
+                self.last = Some(h);
+            }
+            let Some(h) = self.last else {
+                return Ok(());
+            };
+            if h.last_state_seq + Self::SLACK >= k
+                || self.changed.elapsed() > Self::GONE_AFTER
+                || signals::stop_requested()
+            {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
 }

@@ -123,8 +123,11 @@ struct Seq {
 }
 
 impl Seq {
+    /// Every topic's sequence starts at 0 (the recorder starts before its
+    /// publishers), so values missing before the first one count too.
     fn see(&mut self, seq: u64) {
         match self.last {
+            None => self.gaps += seq,
             Some(l) if seq > l + 1 => self.gaps += seq - l - 1,
             Some(l) if seq <= l => self.restarts += 1,
             _ => {}

@@ -52,6 +52,30 @@ pub struct RunOptions {
     pub exe: PathBuf,
     /// Where controllers write their per-cycle traces (`<trainer>.csv`), if anywhere.
     pub trace_dir: Option<PathBuf>,
+    /// Record every trainer to this MCAP file (see [`recording_path`]);
+    /// overrides the session's `record`.
+    pub record: Option<PathBuf>,
+}
+
+/// The recording of trainer `id` for the path `template`: `{trainer}` is
+/// replaced by the id; with several trainers and no `{trainer}`, `-<id>` goes
+/// before the extension (`run.mcap` → `run-left.mcap`).
+pub fn recording_path(template: &std::path::Path, id: &str, trainers: usize) -> PathBuf {
+    let text = template.to_string_lossy();
+    if text.contains("{trainer}") {
+        return PathBuf::from(text.replace("{trainer}", id));
+    }
+    if trainers <= 1 {
+        return template.to_path_buf();
+    }
+    let stem = template
+        .file_stem()
+        .map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned());
+    let name = match template.extension() {
+        Some(ext) => format!("{stem}-{id}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-{id}"),
+    };
+    template.with_file_name(name)
 }
 
 /// One process of a trainer.
@@ -97,6 +121,8 @@ pub struct TrainerSummary {
     pub behaviour_host: Option<HostReport>,
     /// Role restarts.
     pub restarts: u32,
+    /// The recorder's report, when the trainer was recorded.
+    pub recorder: Option<tonus_recorder::RecorderReport>,
 }
 
 /// What a run did: per trainer, and aggregated at the top.
@@ -164,8 +190,18 @@ impl RoleSlot {
     }
 }
 
+/// The recorder of a trainer: not a safety role, so not restarted (a new
+/// one would start the file anew); it starts first and stops last.
+struct Recorder {
+    path: PathBuf,
+    process: Incarnation,
+    heartbeat: Subscriber<Heartbeat>,
+    reported_exit: bool,
+}
+
 struct TrainerRun {
     id: String,
+    recorder: Option<Recorder>,
     ns: Namespace,
     slots: Vec<RoleSlot>,
     _node: tonus_ipc::Node,
@@ -210,6 +246,7 @@ fn spawn_role(
     clock: Clock,
     duration_s: f64,
     behaviour: Option<&(String, Vec<String>)>,
+    out: Option<&std::path::Path>,
 ) -> anyhow::Result<Incarnation> {
     let parent = std::process::id() as libc::pid_t;
     let mut cmd = Command::new(&opts.exe);
@@ -232,6 +269,9 @@ fn spawn_role(
         && let Some(dir) = &opts.trace_dir
     {
         cmd.arg("--trace").arg(dir.join(format!("{trainer}.csv")));
+    }
+    if let Some(out) = out {
+        cmd.arg("--out").arg(out);
     }
     if let Some((name, sets)) = behaviour {
         cmd.arg("--behaviour").arg(name);
@@ -420,8 +460,40 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         let host_status = ns.subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
         let driver_control = ns.publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
         let now = Instant::now();
+        let recording = opts
+            .record
+            .clone()
+            .or_else(|| {
+                session.file.session.record.as_ref().map(|r| {
+                    let base = session
+                        .source
+                        .path()
+                        .parent()
+                        .unwrap_or(std::path::Path::new("."));
+                    base.join(r)
+                })
+            })
+            .map(|template| recording_path(&template, &t.id, session.trainers.len()));
+        let recorder = match recording {
+            Some(path) => Some(Recorder {
+                heartbeat: ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_RECORDER)?,
+                process: spawn_role(
+                    opts,
+                    "recorder",
+                    &t.id,
+                    clock,
+                    duration_s,
+                    None,
+                    Some(&path),
+                )?,
+                path,
+                reported_exit: false,
+            }),
+            None => None,
+        };
         runs.push(TrainerRun {
             id: t.id.clone(),
+            recorder,
             ns,
             slots: ROLES
                 .iter()
@@ -453,13 +525,23 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             rate: (0, now, 0.0),
         });
     }
+    // Recorders first, and ready before anything they record exists.
+    for i in 0..runs.len() {
+        if let Err(e) = wait_for_recorder(&mut runs[i]) {
+            for run in runs.iter_mut() {
+                stop_recorder(run);
+            }
+            return Err(e);
+        }
+    }
     for run in runs.iter_mut() {
         // Controller and behaviour host first; the driver waits for them to be ready.
         for role in ["controller", "behaviour-host", "driver"] {
-            match spawn_role(opts, role, &run.id, clock, duration_s, None) {
+            match spawn_role(opts, role, &run.id, clock, duration_s, None, None) {
                 Ok(p) => run.slot(role).current = Some(p),
                 Err(e) => {
                     stop_trainer(run, opts.trace_dir.is_some());
+                    stop_recorder(run);
                     return Err(e);
                 }
             }
@@ -546,6 +628,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     }
     for run in runs.iter_mut() {
         stop_trainer(run, opts.trace_dir.is_some());
+        stop_recorder(run);
     }
     let mut processes = Vec::new();
     let mut trainers = Vec::new();
@@ -559,7 +642,27 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             controller: None,
             behaviour_host: None,
             restarts: run.restarts,
+            recorder: None,
         };
+        if let Some(mut r) = run.recorder.take() {
+            let line = r
+                .process
+                .reader
+                .take()
+                .and_then(|h| h.join().ok())
+                .flatten();
+            let code = r.process.status.and_then(|s| s.code());
+            if code != Some(0) {
+                failed.push(format!("recorder of {} ({:?})", run.id, r.process.status));
+            }
+            processes.push(ProcessInfo {
+                trainer: run.id.clone(),
+                role: "recorder".into(),
+                pid: r.process.child.id(),
+                exit_code: code,
+            });
+            summary.recorder = parse(line, "recorder");
+        }
         for slot in run.slots.iter_mut() {
             let mut last_line = None;
             let mut incarnations: Vec<Incarnation> = std::mem::take(&mut slot.past);
@@ -644,6 +747,52 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     Ok(summary)
 }
 
+/// How long a recorder may take to start, and to finish its file.
+const RECORDER_START: Duration = Duration::from_secs(10);
+const RECORDER_FINISH: Duration = Duration::from_secs(30);
+
+/// Waits until the trainer's recorder (if any) is subscribed and says ready.
+fn wait_for_recorder(run: &mut TrainerRun) -> anyhow::Result<()> {
+    let Some(r) = run.recorder.as_mut() else {
+        return Ok(());
+    };
+    let started = Instant::now();
+    loop {
+        if let Ok(Some(h)) = r.heartbeat.latest()
+            && h.flags & Heartbeat::FLAG_READY != 0
+        {
+            return Ok(());
+        }
+        if let Ok(Some(status)) = r.process.child.try_wait() {
+            r.process.status = Some(status);
+            bail!(
+                "the recorder of {} {} before it was ready (writing {})",
+                run.id,
+                describe(&status),
+                r.path.display()
+            );
+        }
+        if started.elapsed() > RECORDER_START {
+            bail!(
+                "the recorder of {} was not ready within {RECORDER_START:?}",
+                run.id
+            );
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Stops the recorder after everything it records has stopped, and lets it
+/// finish the file.
+fn stop_recorder(run: &mut TrainerRun) {
+    if let Some(r) = run.recorder.as_mut()
+        && r.process.status.is_none()
+    {
+        signal(&r.process.child, libc::SIGTERM);
+        reap(&mut r.process, RECORDER_FINISH);
+    }
+}
+
 /// One pass of the policies over one trainer.
 fn watch(
     run: &mut TrainerRun,
@@ -656,6 +805,28 @@ fn watch(
     let now = Instant::now();
     if let Ok(Some(s)) = run.host_status.latest() {
         run.last_host_status = s;
+    }
+    // A recorder that died: the trainer runs on (nothing of its safety depends
+    // on it), the recording is incomplete, and the run says so.
+    if let Some(r) = run.recorder.as_mut()
+        && !r.reported_exit
+        && let Ok(Some(status)) = r.process.child.try_wait()
+    {
+        r.process.status = Some(status);
+        r.reported_exit = true;
+        tracing::warn!(
+            trainer = run.id,
+            "the recorder {}: {} is incomplete",
+            describe(&status),
+            r.path.display()
+        );
+        incidents.push(Incident {
+            trainer: run.id.clone(),
+            role: "recorder".into(),
+            what: describe(&status),
+            at_s: session_started.elapsed().as_secs_f64(),
+            action: format!("not restarted; {} is incomplete", r.path.display()),
+        });
     }
     for (i, sub) in run.heartbeats.iter().enumerate() {
         if let Ok(Some(h)) = sub.latest() {
@@ -816,7 +987,15 @@ fn watch(
         {
             run.slots[i].restart_at = None;
             let behaviour = run.slots[i].behaviour.clone();
-            let inc = spawn_role(opts, role, &run.id, clock, duration_s, behaviour.as_ref())?;
+            let inc = spawn_role(
+                opts,
+                role,
+                &run.id,
+                clock,
+                duration_s,
+                behaviour.as_ref(),
+                None,
+            )?;
             let slot = &mut run.slots[i];
             if let Some(old) = slot.current.replace(inc) {
                 slot.past.push(old);

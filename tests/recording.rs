@@ -1,0 +1,253 @@
+//! Recording: `tonus run --record FILE` writes an MCAP file that the official
+//! Python `mcap` reader opens; every cycle is in it (no sequence gaps, in real
+//! time and in lockstep), its values agree with the controller's own trace,
+//! the swap appears as events, and the metadata names the session, the
+//! profile and every plugin that ran (with the hash of its file).
+
+mod common;
+
+use common::{EXAMINER, Sandbox, elbow_session, json, python, root};
+use std::collections::BTreeMap;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use tonus_ipc::{Namespace, topics};
+use tonus_messages::HostStatus;
+
+/// Waits until the trainer's behaviour host publishes its status.
+fn wait_for_host(sb: &Sandbox) {
+    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
+    let start = Instant::now();
+    let node = loop {
+        if ns.live_node_pids().len() >= 4 {
+            break ns.node("test-watch").unwrap();
+        }
+        assert!(start.elapsed() < Duration::from_secs(20), "no trainer");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let status = ns
+        .subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)
+        .unwrap();
+    while status.latest().unwrap().is_none() {
+        assert!(start.elapsed() < Duration::from_secs(20), "no host status");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn plugin_hash(name: &str) -> String {
+    let dir = std::path::Path::new(env!("CARGO_BIN_EXE_tonus"))
+        .parent()
+        .unwrap()
+        .to_path_buf();
+    let file = dir.join(tonus_plugin_host::library_file_name(name));
+    let bytes = std::fs::read(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+    format!("{:016x}", tonus_plugin_host::file_hash(&bytes))
+}
+
+#[test]
+fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
+    let sb = Sandbox::new("rec");
+    let session = sb.write(
+        "s.toml",
+        &elbow_session(
+            "realtime",
+            "name = \"spasticity\"\nmas = \"1+\"",
+            &common::examiner(3),
+        ),
+    );
+    let file = sb.dir.join("run.mcap");
+    let trace = sb.dir.join("trace");
+    std::fs::create_dir_all(&trace).unwrap();
+    let child = sb
+        .tonus()
+        .args([
+            "run",
+            session.to_str().unwrap(),
+            "--duration",
+            "4",
+            "--json",
+        ])
+        .arg("--record")
+        .arg(&file)
+        .arg("--trace")
+        .arg(&trace)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_host(&sb);
+    let swapped = json(&sb.run(&[
+        "swap",
+        "--trainer",
+        "elbow-1",
+        "lead-pipe",
+        "--set",
+        "updrs=2",
+        "--json",
+    ]));
+    let takeover = swapped["takeover_cycle"].as_u64().unwrap();
+    let summary = json(&child.wait_with_output().unwrap());
+    let t = &summary["trainers"][0];
+    let cycles = t["driver"]["cycles"].as_u64().unwrap();
+    assert_eq!(cycles, 4000, "{t}");
+    let rec = &t["recorder"];
+    for topic in ["/state", "/command", "/reference"] {
+        assert_eq!(rec["gaps"][topic], 0, "{rec}");
+    }
+    assert_eq!(rec["messages"]["/state"], cycles, "{rec}");
+
+    // The official reader.
+    let out = Command::new(python())
+        .arg(root().join("scripts/oracles/read_mcap.py"))
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "read_mcap.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ch = &v["channels"];
+    for (topic, schema) in [
+        ("/state", "tonus.DeviceState"),
+        ("/command", "tonus.MotorCommand"),
+        ("/reference", "tonus.BehaviourRef"),
+        ("/events", "tonus.Event"),
+    ] {
+        let c = &ch[topic];
+        assert_eq!(c["schema"], schema);
+        assert_eq!(c["schema_encoding"], "jsonschema");
+        assert_eq!(c["message_encoding"], "json");
+        assert_eq!(c["schema_is_json"], true);
+        assert_eq!(c["seq_gaps"], 0, "{topic}: {c}");
+        assert_eq!(c["sequence_mismatches"], 0, "{topic}");
+        assert_eq!(c["log_time_mismatches"], 0, "{topic}");
+    }
+    // Every cycle: states 0..N-1, a command for each.
+    assert_eq!(ch["/state"]["count"], cycles);
+    assert_eq!(ch["/state"]["first_seq"], 0);
+    assert_eq!(ch["/state"]["last_seq"], cycles - 1);
+    assert_eq!(
+        ch["/command"]["count"], t["controller"]["cycles"],
+        "{}",
+        t["controller"]
+    );
+    let total: u64 = ["/state", "/command", "/reference", "/events"]
+        .iter()
+        .map(|k| ch[*k]["count"].as_u64().unwrap())
+        .sum();
+    assert_eq!(v["statistics_message_count"], total);
+    // Values: the examiner moved the arm through the ROM (45-150 deg).
+    let s = &ch["/state"]["values"];
+    let (lo, hi) = (
+        s["position_min_rad"].as_f64().unwrap().to_degrees(),
+        s["position_max_rad"].as_f64().unwrap().to_degrees(),
+    );
+    assert!(
+        lo > 44.0 && lo < 50.0 && hi > 140.0 && hi < 151.0,
+        "{lo}..{hi}"
+    );
+    // The desired torque of every command is the one the controller traced.
+    let csv = std::fs::read_to_string(trace.join("elbow-1.csv")).unwrap();
+    let mut traced = BTreeMap::new();
+    for line in csv.lines().skip(1) {
+        let f: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        traced.insert((f[0] * 1000.0).round() as u64, f[3]);
+    }
+    let recorded = ch["/command"]["values"]["desired_by_state"]
+        .as_object()
+        .unwrap();
+    assert_eq!(recorded.len(), traced.len());
+    for (seq, desired) in recorded {
+        let seq: u64 = seq.parse().unwrap();
+        let d = desired.as_f64().unwrap();
+        assert!(
+            (d - traced[&seq]).abs() < 2e-6,
+            "state {seq}: {d} vs {}",
+            traced[&seq]
+        );
+    }
+    // Events: the start, the swap asked and the takeover at the swap's cycle.
+    let events = v["events"].as_array().unwrap();
+    let find = |kind: &str| {
+        events
+            .iter()
+            .find(|e| e["kind"] == kind)
+            .unwrap_or_else(|| panic!("no {kind} event in {events:?}"))
+    };
+    assert_eq!(find("started")["behaviour"], "spasticity");
+    assert_eq!(find("swap_asked")["behaviour"], "lead-pipe");
+    let took = find("took_over");
+    assert_eq!(took["behaviour"], "lead-pipe");
+    assert_eq!(took["cycle"], takeover);
+    assert!((took["time_s"].as_f64().unwrap() - takeover as f64 * 1e-3).abs() < 1e-9);
+    // Metadata: where it came from, and every plugin with its file's hash.
+    let m = &v["metadata"];
+    assert_eq!(m["session"]["name"], "test");
+    assert_eq!(m["session"]["clock"], "realtime");
+    assert_eq!(m["trainer"]["id"], "elbow-1");
+    assert_eq!(m["profile"]["kind"], "elbow-trainer");
+    for name in ["spasticity", "lead-pipe"] {
+        let p = &m[format!("plugin:{name}")];
+        assert_eq!(p["name"], name, "{m}");
+        assert_eq!(p["version"], "1.0.0", "{m}");
+        assert_eq!(p["file_fnv1a64"], plugin_hash(name), "{m}");
+    }
+    assert_eq!(m["recording"]["/state gaps"], "0");
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+#[test]
+fn a_lockstep_recording_is_whole_too() {
+    // Lockstep runs many times faster than real time; the driver waits for
+    // a recorder that falls behind rather than let it lose a cycle.
+    let sb = Sandbox::new("reclock");
+    let session = sb.write(
+        "s.toml",
+        &elbow_session("lockstep", "name = \"spasticity\"\nmas = \"2\"", EXAMINER),
+    );
+    let file = sb.dir.join("{trainer}.mcap");
+    let child = sb
+        .tonus()
+        .args([
+            "run",
+            session.to_str().unwrap(),
+            "--duration",
+            "20",
+            "--json",
+        ])
+        .arg("--record")
+        .arg(&file)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The recorder stalls for 300 ms (as a loaded machine may stall it):
+    // far longer than its buffer lasts at lockstep speed.
+    wait_for_host(&sb);
+    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
+    let (_, pid) = ns
+        .live_node_pids()
+        .into_iter()
+        .find(|(n, _)| n == "recorder")
+        .expect("a recorder node");
+    // SAFETY: signals to the recorder this test's run started.
+    unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(300));
+    unsafe { libc::kill(pid as i32, libc::SIGCONT) };
+    let summary = json(&child.wait_with_output().unwrap());
+    let t = &summary["trainers"][0];
+    assert_eq!(t["driver"]["cycles"], 20000);
+    let rec = &t["recorder"];
+    assert_eq!(rec["messages"]["/state"], 20000, "{rec}");
+    assert_eq!(rec["messages"]["/command"], 20000, "{rec}");
+    for topic in ["/state", "/command", "/reference"] {
+        assert_eq!(rec["gaps"][topic], 0, "{rec}");
+    }
+    assert_eq!(
+        rec["path"],
+        sb.dir.join("elbow-1.mcap").display().to_string()
+    );
+    assert!(sb.dir.join("elbow-1.mcap").exists());
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
