@@ -12,6 +12,7 @@ mod mr_sea_bench;
 mod new_plugin;
 mod plot;
 mod progress;
+mod recording_plot;
 mod swap;
 
 use anyhow::Context;
@@ -107,6 +108,15 @@ enum Command {
         #[command(subcommand)]
         bench: Bench,
     },
+    /// Plot a recording: desired vs estimated user torque and the position over
+    /// time, swaps and faults marked (the paper's Fig. 7).
+    Plot {
+        /// The MCAP file (`tonus run --record FILE`).
+        file: PathBuf,
+        /// The PNG to write (default: FILE with .png).
+        #[arg(short = 'o', long = "out")]
+        out: Option<PathBuf>,
+    },
     /// Internal: play one role of a trainer (spawned by the supervisor).
     #[command(name = "__role", hide = true)]
     Role(RoleArgs),
@@ -145,6 +155,9 @@ enum Bench {
         /// The session to run (default: the demo).
         #[arg(long)]
         session: Option<PathBuf>,
+        /// Run it a second time with a recorder, and print both side by side.
+        #[arg(long)]
+        record: bool,
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
@@ -292,12 +305,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Estop { trainer, signal } => control::estop(&cli.namespace, &trainer, signal),
         Command::Restart { trainer, role } => control::restart(&cli.namespace, &trainer, &role),
         Command::NewPlugin { name, dir } => new_plugin::create(&name, dir.as_deref()),
+        Command::Plot { file, out } => recording_plot::run(&file, out),
         Command::Bench { bench } => match bench {
             Bench::Loop {
                 duration,
                 session,
+                record,
                 json,
-            } => bench_loop(&cli.namespace, session, duration, json),
+            } => bench_loop(&cli.namespace, session, duration, record, json),
             Bench::Swap { swaps, json } => {
                 bench::swap(&cli.namespace, &default_session(), swaps, json)
             }
@@ -607,25 +622,57 @@ fn bench_loop(
     namespace: &str,
     session: Option<PathBuf>,
     duration: f64,
+    record: bool,
     json: bool,
 ) -> anyhow::Result<ExitCode> {
     let path = session.unwrap_or_else(default_session);
     // The machine's own timer first, so tonus's figures can be read against it.
     let timer = tonus_ipc::clock::measure_timer(1_000_000, (duration * 1000.0).round() as u64);
-    let s = supervise(namespace, path, Some(Clock::Realtime), Some(duration))?;
+    let s = supervise(
+        namespace,
+        path.clone(),
+        Some(Clock::Realtime),
+        Some(duration),
+    )?;
     let d = s
         .trainers
         .first()
         .and_then(|t| t.driver.clone())
         .context("no driver report")?;
+    // With --record, the same run again with a recorder, in the same invocation.
+    let recorded = if record {
+        let file =
+            std::env::temp_dir().join(format!("tonus-bench-loop-{}.mcap", std::process::id()));
+        let s = supervise_traced(
+            namespace,
+            path,
+            Some(Clock::Realtime),
+            Some(duration),
+            None,
+            Some(file.clone()),
+        );
+        let _ = std::fs::remove_file(&file);
+        let t = s?
+            .trainers
+            .into_iter()
+            .next()
+            .context("no trainer report")?;
+        Some((
+            t.driver.context("no driver report")?,
+            t.recorder.context("no recorder report")?,
+        ))
+    } else {
+        None
+    };
+    let rate = |d: &tonus_driver::DriverReport| d.missed_deadlines as f64 / d.cycles.max(1) as f64;
     if json {
-        let out = serde_json::json!({
+        let mut out = serde_json::json!({
             "bench": "loop",
             "duration_s": duration,
             "cycles": d.cycles,
             "missed_deadlines": d.missed_deadlines,
             "late_ticks": d.late_ticks,
-            "missed_rate": d.missed_deadlines as f64 / d.cycles.max(1) as f64,
+            "missed_rate": rate(&d),
             "latency_us": d.latency_us,
             "bare_timer": {
                 "ticks": timer.ticks,
@@ -635,24 +682,66 @@ fn bench_loop(
                 "late_max_us": timer.max_us,
             },
         });
+        if let Some((rd, rec)) = &recorded {
+            out["recorded"] = serde_json::json!({
+                "cycles": rd.cycles,
+                "missed_deadlines": rd.missed_deadlines,
+                "late_ticks": rd.late_ticks,
+                "missed_rate": rate(rd),
+                "latency_us": rd.latency_us,
+                "recorder": rec,
+            });
+        }
         println!("{out}");
     } else {
         println!("bench loop: one trainer, real time, {duration} s");
-        println!("  cycles            {}", d.cycles);
+        let column = |d: &tonus_driver::DriverReport| {
+            [
+                d.cycles.to_string(),
+                format!("{} ({:.2e})", d.missed_deadlines, rate(d)),
+                d.late_ticks.to_string(),
+                format!("{:.1}", d.latency_us.p50),
+                format!("{:.1}", d.latency_us.p99),
+                format!("{:.1}", d.latency_us.p999),
+                format!("{:.1}", d.latency_us.max),
+            ]
+        };
+        let plain = column(&d);
+        let with = recorded.as_ref().map(|(rd, _)| column(rd));
+        let rows = [
+            "cycles",
+            "missed deadlines",
+            "late ticks",
+            "latency p50 (us)",
+            "latency p99 (us)",
+            "latency p99.9 (us)",
+            "latency max (us)",
+        ];
+        if with.is_some() {
+            println!("  {:20} {:>20} {:>20}", "", "plain", "recording");
+        }
+        for (i, row) in rows.iter().enumerate() {
+            match &with {
+                Some(w) => println!("  {row:20} {:>20} {:>20}", plain[i], w[i]),
+                None => println!("  {row:20} {:>20}", plain[i]),
+            }
+        }
         println!(
-            "  missed deadlines  {} ({:.2e} of cycles)",
-            d.missed_deadlines,
-            d.missed_deadlines as f64 / d.cycles.max(1) as f64
+            "  a bare 1 kHz timer on this machine, same run: {} of {} ticks late (> 0.5 ms); lateness p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+            timer.late_ticks, timer.ticks, timer.p50_us, timer.p99_us, timer.max_us
         );
-        println!(
-            "  late ticks        {} (a bare 1 kHz timer on this machine, same run: {} of {}; lateness p50 {:.0} us, p99 {:.0} us, max {:.0} us)",
-            d.late_ticks, timer.late_ticks, timer.ticks, timer.p50_us, timer.p99_us, timer.max_us
-        );
-        println!("  state -> command latency (us):");
-        println!("    p50   {:8.1}", d.latency_us.p50);
-        println!("    p99   {:8.1}", d.latency_us.p99);
-        println!("    p99.9 {:8.1}", d.latency_us.p999);
-        println!("    max   {:8.1}", d.latency_us.max);
+        if let Some((_, rec)) = &recorded {
+            let gaps: u64 = rec.gaps.values().sum();
+            println!(
+                "  recorder: {} states, {} commands, {} references, {} missing; {} kB; {:.2} s CPU",
+                rec.messages.get("/state").unwrap_or(&0),
+                rec.messages.get("/command").unwrap_or(&0),
+                rec.messages.get("/reference").unwrap_or(&0),
+                gaps,
+                rec.bytes / 1000,
+                rec.cpu_s
+            );
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -798,6 +887,19 @@ fn recording_metadata(
                         .limits()
                         .iter()
                         .map(|j| j.name.clone())
+                        .collect::<Vec<_>>()
+                        .join(","),
+                ),
+                (
+                    "joint_kinds",
+                    trainer
+                        .profile
+                        .limits()
+                        .iter()
+                        .map(|j| match j.kind {
+                            tonus_device::JointKind::Revolute => "revolute",
+                            tonus_device::JointKind::Prismatic => "prismatic",
+                        })
                         .collect::<Vec<_>>()
                         .join(","),
                 ),

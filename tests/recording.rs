@@ -194,7 +194,38 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
         assert_eq!(p["file_fnv1a64"], plugin_hash(name), "{m}");
     }
     assert_eq!(m["recording"]["/state gaps"], "0");
+
+    // `tonus plot` draws it, from the same messages the reader counted.
+    let png = sb.dir.join("run.png");
+    let out = sb.run(&["plot", file.to_str().unwrap(), "-o", png.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        said.contains(&format!(
+            "{} commands, {} states, {} events",
+            ch["/command"]["count"], ch["/state"]["count"], ch["/events"]["count"]
+        )),
+        "{said}"
+    );
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+#[test]
+fn plot_refuses_a_file_that_is_not_a_recording() {
+    let sb = Sandbox::new("plotbad");
+    let bad = sb.write("not.mcap", "hello");
+    let out = sb.run(&["plot", bad.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("is not an MCAP file"), "{err}");
+    let missing = sb.run(&["plot", "/nonexistent/x.mcap"]);
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("reading /nonexistent/x.mcap"));
 }
 
 #[test]

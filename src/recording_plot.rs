@@ -1,0 +1,222 @@
+//! `tonus plot FILE.mcap`: desired against estimated user torque and the
+//! joint's position over time, with swaps and faults marked (the layout of
+//! the task-trainer paper's Fig. 7).
+
+use anyhow::{Context, bail};
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// What a recording holds for the plot, first joint.
+#[derive(Debug, Default)]
+pub struct Traces {
+    /// (time s, desired torque or force).
+    pub desired: Vec<(f64, f64)>,
+    /// (time s, estimated user torque or force).
+    pub estimated: Vec<(f64, f64)>,
+    /// (time s, position in rad or m).
+    pub position: Vec<(f64, f64)>,
+    /// (time s, kind, behaviour or detail).
+    pub events: Vec<(f64, String, String)>,
+    /// The first joint is prismatic (m, N) rather than revolute (rad, N·m).
+    pub prismatic: bool,
+    /// Session name from the metadata.
+    pub session: String,
+}
+
+/// Reads the channels the plot needs.
+pub fn read(path: &Path) -> anyhow::Result<Traces> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    // The MCAP magic (format version 0).
+    if !bytes.starts_with(b"\x89MCAP0\r\n") {
+        bail!("{} is not an MCAP file", path.display());
+    }
+    let mut t = Traces::default();
+    let first =
+        |v: &serde_json::Value, key: &str| v[key].get(0).and_then(serde_json::Value::as_f64);
+    for message in mcap::MessageStream::new(&bytes)? {
+        let m = message.with_context(|| format!("a damaged record in {}", path.display()))?;
+        let topic = m.channel.topic.as_str();
+        if !matches!(topic, "/command" | "/state" | "/events") {
+            continue;
+        }
+        let v: serde_json::Value = serde_json::from_slice(&m.data)
+            .with_context(|| format!("a {topic} message that is not JSON"))?;
+        let time = v["time_s"].as_f64().unwrap_or(m.log_time as f64 * 1e-9);
+        match topic {
+            "/command" => {
+                if let (Some(d), Some(e)) = (
+                    first(&v, "desired_torque_nm"),
+                    first(&v, "estimated_torque_nm"),
+                ) {
+                    t.desired.push((time, d));
+                    t.estimated.push((time, e));
+                }
+            }
+            "/state" => {
+                if let Some(p) = first(&v, "position_rad") {
+                    t.position.push((time, p));
+                }
+            }
+            _ => {
+                let kind = v["kind"].as_str().unwrap_or("event").to_string();
+                let what = v["behaviour"]
+                    .as_str()
+                    .filter(|b| !b.is_empty())
+                    .or(v["detail"].as_str())
+                    .unwrap_or("")
+                    .to_string();
+                t.events.push((time, kind, what));
+            }
+        }
+    }
+    let summary = mcap::Summary::read(&bytes)?;
+    if let Some(summary) = summary {
+        for index in &summary.metadata_indexes {
+            if let Ok(meta) = mcap::read::metadata(&bytes, index) {
+                match meta.name.as_str() {
+                    "profile" => {
+                        t.prismatic = meta
+                            .metadata
+                            .get("joint_kinds")
+                            .is_some_and(|k| k.split(',').next() == Some("prismatic"));
+                    }
+                    "session" => {
+                        t.session = meta.metadata.get("name").cloned().unwrap_or_default();
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+    if t.desired.is_empty() && t.position.is_empty() {
+        bail!("{} holds no /command or /state messages", path.display());
+    }
+    Ok(t)
+}
+
+/// Draws the two panels into `out`.
+pub fn draw(t: &Traces, title: &str, out: &Path) -> anyhow::Result<()> {
+    crate::plot::init_font()?;
+    let (pos_scale, pos_unit, effort_unit) = if t.prismatic {
+        (1000.0, "mm", "N")
+    } else {
+        (180.0 / std::f64::consts::PI, "deg", "N·m")
+    };
+    let root = BitMapBackend::new(out, (1100, 700)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (top, bottom) = root.split_vertically(380);
+    let span = |pts: &[&[(f64, f64)]]| {
+        pts.iter()
+            .flat_map(|p| p.iter())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &(_, y)| {
+                (a.min(y), b.max(y))
+            })
+    };
+    let t_end = t
+        .position
+        .last()
+        .or(t.desired.last())
+        .map_or(1.0, |p| p.0)
+        .max(1e-3);
+    let marks =
+        |chart: &mut ChartContext<_, Cartesian2d<_, _>>, lo: f64, hi: f64| -> anyhow::Result<()> {
+            for (time, kind, what) in &t.events {
+                let color = match kind.as_str() {
+                    "swap_asked" => RGBColor(150, 150, 150),
+                    "took_over" | "started" => RGBColor(44, 160, 44),
+                    _ => RGBColor(214, 39, 40),
+                };
+                chart.draw_series(std::iter::once(PathElement::new(
+                    vec![(*time, lo), (*time, hi)],
+                    color.stroke_width(1),
+                )))?;
+                if kind != "swap_asked" {
+                    chart.draw_series(std::iter::once(Text::new(
+                        format!("{kind} {what}"),
+                        (*time, hi),
+                        ("sans-serif", 12).into_font().color(&color),
+                    )))?;
+                }
+            }
+            Ok(())
+        };
+    let (lo, hi) = span(&[&t.desired, &t.estimated]);
+    let pad = ((hi - lo) * 0.15).max(1e-3);
+    let mut chart = ChartBuilder::on(&top)
+        .caption(title, ("sans-serif", 18))
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
+    chart
+        .configure_mesh()
+        .y_desc(format!("user torque ({effort_unit})"))
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    for (label, color, pts) in [
+        ("desired", RGBColor(31, 119, 180), &t.desired),
+        ("estimated", RGBColor(255, 127, 14), &t.estimated),
+    ] {
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))?
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
+    }
+    marks(&mut chart, lo - pad, hi + pad * 0.5)?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()?;
+
+    let position: Vec<(f64, f64)> = t
+        .position
+        .iter()
+        .map(|&(x, y)| (x, y * pos_scale))
+        .collect();
+    let (lo, hi) = span(&[&position]);
+    let pad = ((hi - lo) * 0.1).max(1e-3);
+    let mut chart = ChartBuilder::on(&bottom)
+        .margin(8)
+        .x_label_area_size(36)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_desc(format!("position ({pos_unit})"))
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    chart.draw_series(LineSeries::new(position, BLACK.stroke_width(2)))?;
+    marks(&mut chart, lo - pad, hi + pad)?;
+    root.present().context("writing the PNG")?;
+    Ok(())
+}
+
+/// `tonus plot FILE [-o OUT]`.
+pub fn run(file: &Path, out: Option<PathBuf>) -> anyhow::Result<ExitCode> {
+    let traces = read(file)?;
+    let out = out.unwrap_or_else(|| file.with_extension("png"));
+    let title = format!(
+        "{}: desired and estimated user torque, position",
+        if traces.session.is_empty() {
+            file.display().to_string()
+        } else {
+            format!("session {}", traces.session)
+        }
+    );
+    draw(&traces, &title, &out)?;
+    println!(
+        "{}: {} commands, {} states, {} events",
+        out.display(),
+        traces.desired.len(),
+        traces.position.len(),
+        traces.events.len()
+    );
+    Ok(ExitCode::SUCCESS)
+}
