@@ -14,6 +14,7 @@ mod plot;
 mod progress;
 mod recording_plot;
 mod swap;
+mod top;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -107,6 +108,20 @@ enum Command {
     Bench {
         #[command(subcommand)]
         bench: Bench,
+    },
+    /// Every trainer on this host, live: state, behaviour, loop rate,
+    /// latency, missed deadlines, faults, a torque trace. Reads latest values
+    /// only; never slows a loop.
+    Top {
+        /// Print one frame and exit.
+        #[arg(long)]
+        once: bool,
+        /// Seconds between refreshes.
+        #[arg(long, default_value_t = 0.25)]
+        interval: f64,
+        /// Only sessions whose namespace base starts with this.
+        #[arg(long, value_name = "PREFIX")]
+        only: Option<String>,
     },
     /// Plot a recording: desired vs estimated user torque and the position over
     /// time, swaps and faults marked (the paper's Fig. 7).
@@ -306,6 +321,11 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Restart { trainer, role } => control::restart(&cli.namespace, &trainer, &role),
         Command::NewPlugin { name, dir } => new_plugin::create(&name, dir.as_deref()),
         Command::Plot { file, out } => recording_plot::run(&file, out),
+        Command::Top {
+            once,
+            interval,
+            only,
+        } => top::run(once, interval, only.as_deref()),
         Command::Bench { bench } => match bench {
             Bench::Loop {
                 duration,

@@ -1,0 +1,66 @@
+"""Reads a running trainer's state and command live, from Python.
+
+    python examples/python/read_state.py TRAINER [--namespace BASE] [--count N]
+
+Prints one JSON line per new state seen (sequence number, device time, first
+joint's position and velocity, the desired and estimated user torque of the
+newest command), N lines in all. Start a session first, for example
+`target/release/tonus run`, whose trainer is `elbow-1`.
+"""
+
+import argparse
+import json
+import sys
+import time
+
+import tonus_payloads as tp
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("trainer")
+    ap.add_argument("--namespace", default="tonus_")
+    ap.add_argument("--count", type=int, default=20)
+    ap.add_argument("--timeout", type=float, default=10.0)
+    args = ap.parse_args()
+
+    node = tp.open_trainer(args.trainer, args.namespace)
+    state_sub = tp.subscriber(node, tp.STATE, tp.DeviceState)
+    command_sub = tp.subscriber(node, tp.COMMAND, tp.MotorCommand)
+    command = None
+    seen = 0
+    last_seq = None
+    deadline = time.monotonic() + args.timeout
+    while seen < args.count:
+        if time.monotonic() > deadline:
+            sys.exit(f"only {seen} of {args.count} states within {args.timeout} s")
+        c = tp.latest(command_sub)
+        if c is not None:
+            command = c
+        s = tp.latest(state_sub)
+        if s is None or s.seq == last_seq:
+            time.sleep(0.01)
+            continue
+        last_seq = s.seq
+        seen += 1
+        print(
+            json.dumps(
+                {
+                    "seq": s.seq,
+                    "time_s": s.time_ns * 1e-9,
+                    "joints": s.joints,
+                    "driver_state": s.driver_state,
+                    "position_rad": s.position_rad[0],
+                    "velocity_rad_s": s.velocity_rad_s[0],
+                    "desired_torque_nm": command.desired_torque_nm[0] if command else None,
+                    "estimated_torque_nm": command.estimated_torque_nm[0] if command else None,
+                    "command_state_seq": command.state_seq if command else None,
+                }
+            ),
+            flush=True,
+        )
+        time.sleep(0.01)
+
+
+if __name__ == "__main__":
+    main()

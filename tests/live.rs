@@ -1,0 +1,74 @@
+//! `tonus top`: every trainer of every session on the host, with its state,
+//! behaviour, loop rate and a torque trace; it reads latest values only.
+
+mod common;
+
+use common::{Sandbox, elbow_session};
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+use tonus_ipc::Namespace;
+
+#[test]
+fn top_shows_every_running_trainer() {
+    let sb = Sandbox::new("top");
+    let session = sb.write(
+        "s.toml",
+        &elbow_session(
+            "realtime",
+            "name = \"lead-pipe\"\nupdrs = 2",
+            &common::examiner(4),
+        ),
+    );
+    let child = sb
+        .tonus()
+        .args([
+            "run",
+            session.to_str().unwrap(),
+            "--duration",
+            "5",
+            "--json",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
+    let start = Instant::now();
+    while ns.live_node_pids().len() < 3 {
+        assert!(start.elapsed() < Duration::from_secs(20), "no trainer");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    // Only this test's session: a reader in another test's namespace would
+    // keep that test's supervisor from cleaning it.
+    let out = sb.run(&["top", "--once", "--only", &sb.namespace]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .find(|l| l.starts_with(&sb.namespace))
+        .unwrap_or_else(|| panic!("no line for {}:\n{text}", sb.namespace));
+    let words: Vec<&str> = line.split_whitespace().collect();
+    assert_eq!(words[1], "elbow-1", "{line}");
+    assert_eq!(words[2], "active", "{line}");
+    assert_eq!(words[3], "lead-pipe", "{line}");
+    let rate: f64 = words[4].parse().unwrap();
+    assert!((800.0..1100.0).contains(&rate), "{line}");
+    // A torque trace of block characters ends the line.
+    assert!(line.chars().any(|c| ('▁'..='█').contains(&c)), "{line}");
+    let summary = common::json(&child.wait_with_output().unwrap());
+    assert_eq!(summary["trainers"][0]["driver"]["cycles"], 5000);
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+#[test]
+fn top_refuses_a_silly_interval() {
+    let sb = Sandbox::new("topbad");
+    let out = sb.run(&["top", "--interval", "0"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--interval must be at least 0.05 s"));
+}

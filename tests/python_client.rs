@@ -1,0 +1,204 @@
+//! The Python client example (examples/python): the iceoryx2 Python package,
+//! the same version as the crate, reads a running trainer's state and command
+//! live, through the payload layouts the project publishes
+//! (examples/python/tonus_payloads.py), which must match the Rust ones.
+
+mod common;
+
+use common::{Sandbox, elbow_session, python, root};
+use std::collections::BTreeMap;
+use std::mem::{align_of, offset_of, size_of};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use tonus_ipc::{Namespace, topics};
+use tonus_messages::{DeviceState, HostStatus, MotorCommand};
+
+fn example_dir() -> std::path::PathBuf {
+    root().join("examples/python")
+}
+
+#[test]
+fn the_published_python_layouts_match_the_rust_payloads() {
+    let script = "import ctypes, json, tonus_payloads as tp\n\
+        print(json.dumps({c.__name__: {'size': ctypes.sizeof(c), 'align': ctypes.alignment(c), \
+        'type_name': c.type_name(), 'fields': {f[0]: getattr(c, f[0]).offset for f in c._fields_}} \
+        for c in (tp.DeviceState, tp.MotorCommand)}))";
+    let out = Command::new(python())
+        .arg("-c")
+        .arg(script)
+        .current_dir(example_dir())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+
+    let state: BTreeMap<&str, usize> = [
+        ("seq", offset_of!(DeviceState, seq)),
+        ("time_ns", offset_of!(DeviceState, time_ns)),
+        ("publish_mono_ns", offset_of!(DeviceState, publish_mono_ns)),
+        ("joints", offset_of!(DeviceState, joints)),
+        ("driver_state", offset_of!(DeviceState, driver_state)),
+        ("position_rad", offset_of!(DeviceState, position_rad)),
+        ("velocity_rad_s", offset_of!(DeviceState, velocity_rad_s)),
+        (
+            "acceleration_rad_s2",
+            offset_of!(DeviceState, acceleration_rad_s2),
+        ),
+        (
+            "motor_position_rad",
+            offset_of!(DeviceState, motor_position_rad),
+        ),
+        (
+            "motor_velocity_rad_s",
+            offset_of!(DeviceState, motor_velocity_rad_s),
+        ),
+        (
+            "spring_torque_nm",
+            offset_of!(DeviceState, spring_torque_nm),
+        ),
+        (
+            "interaction_torque_nm",
+            offset_of!(DeviceState, interaction_torque_nm),
+        ),
+        ("applied_effort", offset_of!(DeviceState, applied_effort)),
+    ]
+    .into();
+    let command: BTreeMap<&str, usize> = [
+        ("seq", offset_of!(MotorCommand, seq)),
+        ("state_seq", offset_of!(MotorCommand, state_seq)),
+        ("ref_seq", offset_of!(MotorCommand, ref_seq)),
+        ("publish_mono_ns", offset_of!(MotorCommand, publish_mono_ns)),
+        ("joints", offset_of!(MotorCommand, joints)),
+        ("flags", offset_of!(MotorCommand, flags)),
+        ("mode", offset_of!(MotorCommand, mode)),
+        ("effort", offset_of!(MotorCommand, effort)),
+        ("velocity_rad_s", offset_of!(MotorCommand, velocity_rad_s)),
+        ("position_rad", offset_of!(MotorCommand, position_rad)),
+        (
+            "desired_torque_nm",
+            offset_of!(MotorCommand, desired_torque_nm),
+        ),
+        (
+            "estimated_torque_nm",
+            offset_of!(MotorCommand, estimated_torque_nm),
+        ),
+    ]
+    .into();
+    for (name, size, align, fields, type_name) in [
+        (
+            "DeviceState",
+            size_of::<DeviceState>(),
+            align_of::<DeviceState>(),
+            &state,
+            "tonus::DeviceState",
+        ),
+        (
+            "MotorCommand",
+            size_of::<MotorCommand>(),
+            align_of::<MotorCommand>(),
+            &command,
+            "tonus::MotorCommand",
+        ),
+    ] {
+        let py = &v[name];
+        assert_eq!(py["size"], size, "{name}: {py}");
+        assert_eq!(py["align"], align, "{name}");
+        assert_eq!(py["type_name"], type_name, "{name}");
+        let py_fields: BTreeMap<String, usize> = py["fields"]
+            .as_object()
+            .unwrap()
+            .iter()
+            .map(|(k, o)| (k.clone(), o.as_u64().unwrap() as usize))
+            .collect();
+        let rust_fields: BTreeMap<String, usize> =
+            fields.iter().map(|(k, o)| (k.to_string(), *o)).collect();
+        assert_eq!(py_fields, rust_fields, "{name}");
+    }
+}
+
+#[test]
+fn the_python_example_reads_a_running_trainer_live() {
+    let sb = Sandbox::new("py");
+    let session = sb.write(
+        "s.toml",
+        &elbow_session(
+            "realtime",
+            "name = \"spasticity\"\nmas = \"2\"",
+            &common::examiner(3),
+        ),
+    );
+    let child = sb
+        .tonus()
+        .args([
+            "run",
+            session.to_str().unwrap(),
+            "--duration",
+            "5",
+            "--json",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait for the trainer to run.
+    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
+    let start = Instant::now();
+    {
+        let node = loop {
+            if ns.live_node_pids().len() >= 3 {
+                break ns.node("test-watch").unwrap();
+            }
+            assert!(start.elapsed() < Duration::from_secs(20), "no trainer");
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let status = ns
+            .subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)
+            .unwrap();
+        while status.latest().unwrap().is_none() {
+            assert!(start.elapsed() < Duration::from_secs(20), "no host status");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    let out = Command::new(python())
+        .arg("read_state.py")
+        .args(["elbow-1", "--namespace", &sb.namespace, "--count", "30"])
+        .current_dir(example_dir())
+        .output()
+        .unwrap();
+    let summary = common::json(&child.wait_with_output().unwrap());
+    assert!(
+        out.status.success(),
+        "read_state.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 30);
+    let cycles = summary["trainers"][0]["driver"]["cycles"].as_u64().unwrap();
+    let mut last = None;
+    for l in &lines {
+        let seq = l["seq"].as_u64().unwrap();
+        assert!(last.is_none_or(|p| seq > p), "{l}");
+        assert!(seq < cycles);
+        last = Some(seq);
+        assert!((l["time_s"].as_f64().unwrap() - seq as f64 * 1e-3).abs() < 1e-9);
+        assert_eq!(l["joints"], 1);
+        let deg = l["position_rad"].as_f64().unwrap().to_degrees();
+        assert!((44.0..151.0).contains(&deg), "{deg}");
+    }
+    // The newest command is the one computed from (about) the newest state.
+    let l = lines.last().unwrap();
+    let (seq, cmd) = (
+        l["seq"].as_u64().unwrap(),
+        l["command_state_seq"].as_u64().unwrap(),
+    );
+    assert!(cmd + 50 >= seq && cmd <= seq + 50, "{l}");
+    assert!(l["desired_torque_nm"].as_f64().unwrap().is_finite());
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
