@@ -69,7 +69,8 @@ pub struct Options {
 }
 
 /// A deterministic shuffle (Fisher-Yates on SplitMix64) of `items` by `seed`.
-fn shuffle<T>(items: &mut [T], seed: u64) {
+/// A seeded Fisher-Yates shuffle (splitmix64): the same seed, the same order.
+pub(crate) fn shuffle<T>(items: &mut [T], seed: u64) {
     let mut s = seed;
     let mut next = || {
         s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);

@@ -12,6 +12,7 @@ mod mr_sea_bench;
 mod new_plugin;
 mod plot;
 mod progress;
+mod protocol;
 mod recording_plot;
 mod swap;
 mod top;
@@ -123,6 +124,11 @@ enum Command {
         #[arg(long, value_name = "PREFIX")]
         only: Option<String>,
     },
+    /// Protocols run on a running trainer.
+    Protocol {
+        #[command(subcommand)]
+        protocol: Protocol,
+    },
     /// Plot a recording: desired vs estimated user torque and the position over
     /// time, swaps and faults marked (the paper's Fig. 7).
     Plot {
@@ -158,6 +164,35 @@ struct RunArgs {
     /// trainers the id is added before the extension otherwise).
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum Protocol {
+    /// The Classification Test (Fig. 8): the 15 conditions in a seeded random
+    /// order, one trial each; the trainee names behaviour and severity; a
+    /// confusion matrix and the accuracy per behaviour at the end.
+    Classification {
+        /// The running elbow trainer.
+        #[arg(long)]
+        trainer: String,
+        /// Seed of the order (default: from the clock; printed).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Read the judgements from this file (one per line, in trial order,
+        /// e.g. `lead-pipe 2`) instead of prompting; trials start by themselves.
+        #[arg(long, value_name = "FILE")]
+        answers: Option<PathBuf>,
+        /// With --answers: seconds each trial renders before its answer.
+        #[arg(long, default_value_t = 1.0)]
+        trial_s: f64,
+        /// Save the result here (default: beside the trainer's recording, or
+        /// classification-<trainer>-seed<N>.json).
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+        /// Print the result as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -321,6 +356,27 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Restart { trainer, role } => control::restart(&cli.namespace, &trainer, &role),
         Command::NewPlugin { name, dir } => new_plugin::create(&name, dir.as_deref()),
         Command::Plot { file, out } => recording_plot::run(&file, out),
+        Command::Protocol {
+            protocol:
+                Protocol::Classification {
+                    trainer,
+                    seed,
+                    answers,
+                    trial_s,
+                    out,
+                    json,
+                },
+        } => protocol::classification(
+            &cli.namespace,
+            &protocol::Options {
+                trainer: &trainer,
+                seed,
+                answers: answers.as_deref(),
+                trial_s,
+                out,
+                json,
+            },
+        ),
         Command::Top {
             once,
             interval,

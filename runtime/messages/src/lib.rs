@@ -647,6 +647,8 @@ pub struct TrainerStatus {
     pub faults: u64,
     /// The latest fault, NUL-padded.
     pub last_fault: [u8; 128],
+    /// The MCAP file the trainer is recorded to ("" when not), NUL-padded.
+    pub recording: [u8; 256],
 }
 
 impl Default for TrainerStatus {
@@ -665,6 +667,7 @@ impl Default for TrainerStatus {
             latency_max_us: 0.0,
             faults: 0,
             last_fault: [0; 128],
+            recording: [0; 256],
         }
     }
 }

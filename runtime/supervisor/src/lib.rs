@@ -473,7 +473,12 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                     base.join(r)
                 })
             })
-            .map(|template| recording_path(&template, &t.id, session.trainers.len()));
+            .map(|template| recording_path(&template, &t.id, session.trainers.len()))
+            .map(|p| match std::env::current_dir() {
+                // Absolute, so that others (a protocol saving beside it) find it.
+                Ok(cwd) if p.is_relative() => cwd.join(p),
+                _ => p,
+            });
         let recorder = match recording {
             Some(path) => Some(Recorder {
                 heartbeat: ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_RECORDER)?,
@@ -1023,6 +1028,9 @@ fn watch(
 fn trainer_status(run: &mut TrainerRun) -> TrainerStatus {
     let mut s = TrainerStatus::default();
     write_str(&mut s.id, &run.id);
+    if let Some(r) = &run.recorder {
+        write_str(&mut s.recording, &r.path.display().to_string());
+    }
     let d = run.last_driver_hb;
     let driver_alive = run.slots[0].pid() != 0;
     let host_alive = run.slots[2].pid() != 0;
