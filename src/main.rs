@@ -703,7 +703,11 @@ fn bench_loop(
 ) -> anyhow::Result<ExitCode> {
     let path = session.unwrap_or_else(default_session);
     // The machine's own timer first, so tonus's figures can be read against it.
+    let runs = if record { 3 } else { 2 };
+    let started = std::time::Instant::now();
+    progress::report(0, runs, started, "a bare 1 kHz timer");
     let timer = tonus_ipc::clock::measure_timer(1_000_000, (duration * 1000.0).round() as u64);
+    progress::report(1, runs, started, "the loop");
     let s = supervise(
         namespace,
         path.clone(),
@@ -717,6 +721,7 @@ fn bench_loop(
         .context("no driver report")?;
     // With --record, the same run again with a recorder, in the same invocation.
     let recorded = if record {
+        progress::report(2, runs, started, "the loop, recorded");
         let file =
             std::env::temp_dir().join(format!("tonus-bench-loop-{}.mcap", std::process::id()));
         let s = supervise_traced(
@@ -740,6 +745,8 @@ fn bench_loop(
     } else {
         None
     };
+    progress::report(runs, runs, started, "done");
+    progress::finish();
     let rate = |d: &tonus_driver::DriverReport| d.missed_deadlines as f64 / d.cycles.max(1) as f64;
     if json {
         let mut out = serde_json::json!({
