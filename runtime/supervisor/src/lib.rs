@@ -218,7 +218,8 @@ struct TrainerRun {
     faults: u64,
     last_fault: String,
     done: bool,
-    rate: (u64, Instant, f64),
+    /// (driver cycles, their heartbeat's publish time in ns, loop rate in Hz).
+    rate: (u64, u64, f64),
 }
 
 impl TrainerRun {
@@ -527,7 +528,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             faults: 0,
             last_fault: String::new(),
             done: false,
-            rate: (0, now, 0.0),
+            rate: (0, 0, 0.0),
         });
     }
     // Recorders first, and ready before anything they record exists.
@@ -1064,16 +1065,24 @@ fn trainer_status(run: &mut TrainerRun) -> TrainerStatus {
     } else {
         run.last_host_status.behaviour
     };
-    let now = Instant::now();
-    let (cycles0, t0, rate) = run.rate;
-    let dt = now.duration_since(t0).as_secs_f64();
-    let new_rate = if dt > 0.0 && d.cycles >= cycles0 {
-        (d.cycles - cycles0) as f64 / dt
+    // The loop rate from the driver's own heartbeats (cycles and the time it
+    // published them), over at least half a second: heartbeats come every
+    // 100 cycles, so a rate from when they were seen would jump by 50 %.
+    let (cycles0, mono0, rate) = run.rate;
+    let span_ns = d.publish_mono_ns.saturating_sub(mono0);
+    // The anchor is a heartbeat from the running loop (cycle 0 primes the
+    // pipeline before the clock starts).
+    run.rate = if d.cycles <= 1 {
+        run.rate
+    } else if mono0 == 0 || d.cycles < cycles0 {
+        (d.cycles, d.publish_mono_ns, rate)
+    } else if span_ns >= 500_000_000 {
+        let new_rate = (d.cycles - cycles0) as f64 / (span_ns as f64 * 1e-9);
+        (d.cycles, d.publish_mono_ns, new_rate)
     } else {
-        rate
+        run.rate
     };
-    run.rate = (d.cycles, now, new_rate);
-    s.rate_hz = new_rate;
+    s.rate_hz = run.rate.2;
     s.cycles = d.cycles;
     s.missed_deadlines = d.missed_deadlines;
     s.latency_p50_us = d.latency_p50_us;
