@@ -1,0 +1,3 @@
+//! NESM-gamma (SPEC.md section 4).
+pub mod kinematics;
+pub mod profile;
