@@ -125,11 +125,10 @@ impl Arm {
             let r_j0 = f[j].fixed_view::<3, 3>(0, 0).transpose();
             let gj = r_j0 * g0;
             let mut sum = Vector3::zeros();
-            for k in j..5 {
-                let p =
-                    inv * f[k] * Vector4::new(self.coms[k].x, self.coms[k].y, self.coms[k].z, 1.0);
+            for ((fk, com), m) in f.iter().zip(&self.coms).zip(&self.masses).skip(j) {
+                let p = inv * fk * Vector4::new(com.x, com.y, com.z, 1.0);
                 let r = Vector3::new(p.x, p.y, p.z);
-                sum += r.cross(&(self.masses[k] * gj));
+                sum += r.cross(&(m * gj));
             }
             sum.z
         })
