@@ -128,7 +128,7 @@ impl Arm {
             for ((fk, com), m) in f.iter().zip(&self.coms).zip(&self.masses).skip(j) {
                 let p = inv * fk * Vector4::new(com.x, com.y, com.z, 1.0);
                 let r = Vector3::new(p.x, p.y, p.z);
-                sum += r.cross(&(m * gj));
+                sum += r.cross(&(*m * gj));
             }
             sum.z
         })
