@@ -295,9 +295,9 @@ fn replay_oscillator(angle: &[f64], trials: &[Trial], decimation: usize) -> Vec<
 /// Runs the bench.
 /// Removes the bench's work directory and whatever its sessions left in
 /// `/dev/shm`, however the bench ends.
-struct Cleanup {
-    work: PathBuf,
-    shm_prefix: String,
+pub(crate) struct Cleanup {
+    pub(crate) work: PathBuf,
+    pub(crate) shm_prefix: String,
 }
 
 impl Drop for Cleanup {

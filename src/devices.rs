@@ -7,4 +7,5 @@ pub const DEVICES: &[DeviceKind] = &[
     tonus_elbow_trainer::KIND,
     tonus_mr_sea::KIND,
     tonus_elbow_pendulum::KIND,
+    tonus_nesm_gamma::KIND,
 ];

@@ -9,6 +9,7 @@ mod bench;
 mod control;
 mod devices;
 mod mr_sea_bench;
+mod nesm_bench;
 mod new_plugin;
 mod plot;
 mod progress;
@@ -212,6 +213,15 @@ enum Bench {
         #[arg(long)]
         json: bool,
     },
+    /// NESM-gamma: step, chirp, transparency and the multi-joint tasks (Figs. 8-9).
+    Nesm {
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Write Fig. 8 and Fig. 9 style PNGs here.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+    },
     /// Table VI of the task-trainer paper: tracking RMSE of four controller settings, 15 conditions.
     Ablation {
         /// Print one JSON object on stdout.
@@ -396,6 +406,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 ablation::run(&cli.namespace, json, plots.as_deref())
             }
             Bench::Faults { json } => bench::faults(&cli.namespace, json),
+            Bench::Nesm { json, plots } => nesm_bench::run(&cli.namespace, json, plots.as_deref()),
             Bench::MrSea { json, plots } => {
                 mr_sea_bench::run(&cli.namespace, json, plots.as_deref())
             }

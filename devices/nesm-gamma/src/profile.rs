@@ -63,8 +63,8 @@ pub struct ControllerSection {
     pub pole_pair_hz: Positive,
     /// Its damping ratio (below 1).
     pub pole_pair_damping: Positive,
-    /// The two real poles sit at this multiple of the pair's frequency.
-    pub real_poles_factor: Positive,
+    /// The two real poles sit at these multiples of the pair's frequency.
+    pub real_pole_factors: [Positive; 2],
 }
 
 /// A whole NESM-gamma profile.

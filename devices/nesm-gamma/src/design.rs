@@ -1,0 +1,158 @@
+//! The low-level torque controller of Sec. II-E, designed when the
+//! controller starts: a 2-pole-2-zero controller with an integrator,
+//!
+//! ```text
+//! C(s) = K (s² + S s + P) / (s (s + a1)),
+//! ```
+//!
+//! placed on the RFSEA's locked-output plant of eq. (11),
+//!
+//! ```text
+//! τ/τ_m = K_s (N+1) / (J s² + B s + K_s),  J = N² I_M,  B = (N+1)² B_F,
+//! ```
+//!
+//! so that the closed loop's characteristic polynomial
+//! s (s + a1)(J s² + B s + K_s) + K K_s (N+1)(s² + S s + P) has the poles the
+//! profile asks for: a pair (ω0, ζ) and two real poles at f1 ω0 and f2 ω0.
+//! Four unknowns (K, a1, S, P), four coefficients.
+
+use tonus_control::Biquad;
+
+/// Eq. (11) for one unit.
+#[derive(Debug, Clone, Copy)]
+pub struct Rfsea {
+    /// K_s, N·m/rad.
+    pub k_s: f64,
+    /// N.
+    pub n: f64,
+    /// I_M, kg·m².
+    pub i_m: f64,
+    /// B_F, N·m·s/rad.
+    pub b_f: f64,
+}
+
+impl Rfsea {
+    /// J = N² I_M.
+    pub fn j(&self) -> f64 {
+        self.n * self.n * self.i_m
+    }
+
+    /// B = (N+1)² B_F.
+    pub fn b(&self) -> f64 {
+        (self.n + 1.0).powi(2) * self.b_f
+    }
+}
+
+/// The placed controller.
+#[derive(Debug, Clone, Copy)]
+pub struct Design {
+    /// K.
+    pub k: f64,
+    /// The pole a1, rad/s.
+    pub a1: f64,
+    /// Sum of the zeros, S = b1 + b2.
+    pub s: f64,
+    /// Their product, P = b1 b2.
+    pub p: f64,
+}
+
+/// The monic polynomial with roots −ζω0 ± jω0√(1−ζ²), −f1 ω0 and −f2 ω0:
+/// [c3, c2, c1, c0] of s⁴ + c3 s³ + c2 s² + c1 s + c0.
+pub fn desired(w0: f64, zeta: f64, factors: [f64; 2]) -> [f64; 4] {
+    let (a, b) = (2.0 * zeta * w0, w0 * w0); // s² + a s + b
+    let (r1, r2) = (factors[0] * w0, factors[1] * w0); // (s + r1)(s + r2) = s² + c s + d
+    let (c, d) = (r1 + r2, r1 * r2);
+    [a + c, b + a * c + d, a * d + b * c, b * d]
+}
+
+/// Places the poles; refuses a design whose controller would be unstable or
+/// of the wrong sign.
+pub fn place(plant: &Rfsea, w0: f64, zeta: f64, factors: [f64; 2]) -> Result<Design, String> {
+    let (j, b, ks) = (plant.j(), plant.b(), plant.k_s);
+    let [c3, c2, c1, c0] = desired(w0, zeta, factors);
+    let a1 = c3 - b / j;
+    let kp = c2 * j - ks - a1 * b; // K K_s (N+1)
+    if !(a1 > 0.0 && kp > 0.0) {
+        return Err(format!(
+            "poles at {:.1} Hz are too slow for this unit (a1 = {a1:.1}, K K_s (N+1) = {kp:.3}): raise pole_pair_hz",
+            w0 / std::f64::consts::TAU
+        ));
+    }
+    let s = (c1 * j - a1 * ks) / kp;
+    let p = c0 * j / kp;
+    Ok(Design {
+        k: kp / (ks * (plant.n + 1.0)),
+        a1,
+        s,
+        p,
+    })
+}
+
+impl Design {
+    /// C(z): Tustin at `dt_s`, from the torque error to the motor torque.
+    pub fn discretize(&self, dt_s: f64) -> Biquad {
+        Biquad::tustin(
+            [self.k, self.k * self.s, self.k * self.p],
+            [1.0, self.a1, 0.0],
+            dt_s,
+            None,
+        )
+    }
+
+    /// The closed loop's characteristic polynomial, monic: [c3, c2, c1, c0].
+    pub fn characteristic(&self, plant: &Rfsea) -> [f64; 4] {
+        let (j, b, ks) = (plant.j(), plant.b(), plant.k_s);
+        let kp = self.k * ks * (plant.n + 1.0);
+        [
+            (b + self.a1 * j) / j,
+            (ks + self.a1 * b + kp) / j,
+            (self.a1 * ks + kp * self.s) / j,
+            kp * self.p / j,
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ELBOW: Rfsea = Rfsea {
+        k_s: 190.0,
+        n: 100.0,
+        i_m: 2e-6,
+        b_f: 1e-4,
+    };
+
+    #[test]
+    fn the_closed_loop_has_the_poles_asked_for() {
+        let w0 = std::f64::consts::TAU * 14.0;
+        let d = place(&ELBOW, w0, 0.2, [0.8, 3.0]).unwrap();
+        let got = d.characteristic(&ELBOW);
+        // The desired polynomial, expanded by hand from its roots.
+        let (r1, r2) = (0.8 * w0, 3.0 * w0);
+        let (a, b) = (0.4 * w0, w0 * w0);
+        let want = [
+            a + r1 + r2,
+            b + a * (r1 + r2) + r1 * r2,
+            a * r1 * r2 + b * (r1 + r2),
+            b * r1 * r2,
+        ];
+        for (g, w) in got.iter().zip(want) {
+            assert!((g / w - 1.0).abs() < 1e-12, "{got:?} vs {want:?}");
+        }
+        // An integrator: infinite DC gain of C(z), so no steady-state error.
+        let c = d.discretize(1e-3);
+        assert!(
+            (c.a[1] + c.a[2] + 1.0).abs() < 1e-12,
+            "a pole at z = 1: {:?}",
+            c.a
+        );
+    }
+
+    #[test]
+    fn too_slow_poles_are_refused() {
+        let slow = Rfsea { b_f: 1e-2, ..ELBOW };
+        let e = place(&slow, std::f64::consts::TAU * 0.5, 0.8, [1.0, 1.0]).unwrap_err();
+        assert!(e.contains("too slow"), "{e}");
+    }
+}
