@@ -1,6 +1,7 @@
 //! `tonus top`: every trainer of every session on this host, refreshed a few
 //! times a second: state, behaviour, loop rate, latency, missed deadlines,
-//! faults, and a live trace of the desired and estimated user torque.
+//! faults, and a live trace of the torque on the person (on a multi-joint
+//! trainer, of its busiest joint, `jN`).
 //!
 //! It only reads latest values (the supervisors' `SessionStatus`, each
 //! trainer's newest `MotorCommand`); a latest-value publisher never waits for
@@ -11,7 +12,7 @@ use std::io::{IsTerminal, Write};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 use tonus_ipc::{Namespace, Node, Subscriber, signals, topics};
-use tonus_messages::{MotorCommand, SessionStatus, TrainerState, read_str};
+use tonus_messages::{MAX_JOINTS, MotorCommand, SessionStatus, TrainerState, read_str};
 
 /// How many torque samples a trace keeps (sampled at 20 Hz: 6 s).
 const TRACE_LEN: usize = 120;
@@ -56,6 +57,9 @@ struct Trace {
     desired: VecDeque<f64>,
     estimated: VecDeque<f64>,
     last: Option<MotorCommand>,
+    /// The joint traced: the one whose estimated torque has been largest.
+    joint: usize,
+    peak: [f64; MAX_JOINTS],
 }
 
 impl Session {
@@ -132,6 +136,8 @@ impl Trace {
             desired: VecDeque::with_capacity(TRACE_LEN),
             estimated: VecDeque::with_capacity(TRACE_LEN),
             last: None,
+            joint: 0,
+            peak: [0.0; MAX_JOINTS],
         })
     }
 
@@ -140,9 +146,22 @@ impl Trace {
             self.last = Some(c);
         }
         if let Some(c) = &self.last {
+            let n = (c.joints as usize).clamp(1, MAX_JOINTS);
+            for (p, e) in self.peak.iter_mut().zip(&c.estimated_torque_nm).take(n) {
+                *p = p.max(e.abs());
+            }
+            let busiest = (0..n)
+                .max_by(|a, b| self.peak[*a].total_cmp(&self.peak[*b]))
+                .unwrap_or(0);
+            if busiest != self.joint {
+                self.joint = busiest;
+                self.desired.clear();
+                self.estimated.clear();
+            }
+            let j = self.joint;
             for (q, v) in [
-                (&mut self.desired, c.desired_torque_nm[0]),
-                (&mut self.estimated, c.estimated_torque_nm[0]),
+                (&mut self.desired, c.desired_torque_nm[j]),
+                (&mut self.estimated, c.estimated_torque_nm[j]),
             ] {
                 if q.len() == TRACE_LEN {
                     q.pop_front();
@@ -181,7 +200,8 @@ fn frame(sessions: &BTreeMap<String, Session>, width: usize) -> String {
         out.push_str("no session is running on this host\n");
         return out;
     }
-    let trace_w = width.saturating_sub(112).clamp(10, TRACE_LEN);
+    // The columns before the trace take 124 characters.
+    let trace_w = width.saturating_sub(125).clamp(10, TRACE_LEN);
     out.push_str(&format!(
         "{:<10} {:<10} {:<8} {:<22} {:>7} {:>9} {:>7} {:>8} {:>9} {:>6} {:>15}  {}\n",
         "namespace",
@@ -195,7 +215,7 @@ fn frame(sessions: &BTreeMap<String, Session>, width: usize) -> String {
         "lat max",
         "faults",
         "τ des/est N·m",
-        "desired torque (last 6 s)"
+        "torque on the person, estimated (last 6 s)"
     ));
     for (base, s) in sessions {
         let Some(status) = &s.last else {
@@ -216,13 +236,20 @@ fn frame(sessions: &BTreeMap<String, Session>, width: usize) -> String {
                         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
                             (a.min(v), b.max(v))
                         });
+                    let j = tr.joint;
                     let now = tr.last.map_or("-".to_string(), |c| {
                         format!(
-                            "{:+.2}/{:+.2}",
-                            c.desired_torque_nm[0], c.estimated_torque_nm[0]
+                            "{}{:+.2}/{:+.2}",
+                            if c.joints > 1 {
+                                format!("j{j} ")
+                            } else {
+                                String::new()
+                            },
+                            c.desired_torque_nm[j],
+                            c.estimated_torque_nm[j]
                         )
                     });
-                    (sparkline(&tr.desired, lo, hi, trace_w), now)
+                    (sparkline(&tr.estimated, lo, hi, trace_w), now)
                 }
                 None => (String::new(), "-".into()),
             };
