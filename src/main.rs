@@ -321,7 +321,8 @@ struct RoleArgs {
     /// Behaviour host only: its parameters, KEY=VALUE.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
-    /// Recorder only: the MCAP file to write.
+    /// Recorder: the MCAP file to write; driver: the trainer is recorded
+    /// there (in lockstep it keeps the recorder up).
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -865,6 +866,7 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
                 duration_s: args.duration,
                 startup_timeout: Duration::from_secs(10),
                 lockstep_timeout: Duration::from_secs(2),
+                recorded: args.out.is_some(),
             },
         )?)?,
         RoleName::Controller => serde_json::to_string(&tonus_controller::run(

@@ -253,8 +253,10 @@ fn a_lockstep_recording_is_whole_too() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // The recorder stalls for 300 ms (as a loaded machine may stall it):
-    // far longer than its buffer lasts at lockstep speed.
+    // The recorder stalls for 700 ms (as a loaded machine may stall it):
+    // far longer than its buffer lasts at lockstep speed, and longer than the
+    // supervisor lets a silent driver be (the waiting driver keeps its
+    // heartbeat going).
     wait_for_host(&sb);
     let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
     let (_, pid) = ns
@@ -264,11 +266,12 @@ fn a_lockstep_recording_is_whole_too() {
         .expect("a recorder node");
     // SAFETY: signals to the recorder this test's run started.
     unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
-    std::thread::sleep(Duration::from_millis(300));
+    std::thread::sleep(Duration::from_millis(700));
     unsafe { libc::kill(pid as i32, libc::SIGCONT) };
     let summary = json(&child.wait_with_output().unwrap());
     let t = &summary["trainers"][0];
     assert_eq!(t["driver"]["cycles"], 20000);
+    assert_eq!(summary["incidents"], serde_json::json!([]), "{summary}");
     let rec = &t["recorder"];
     assert_eq!(rec["messages"]["/state"], 20000, "{rec}");
     assert_eq!(rec["messages"]["/command"], 20000, "{rec}");

@@ -42,6 +42,8 @@ pub struct DriverOptions {
     pub startup_timeout: Duration,
     /// Lockstep only: how long to wait for a command before giving up.
     pub lockstep_timeout: Duration,
+    /// A recorder records this trainer (lockstep keeps it within its buffer).
+    pub recorded: bool,
 }
 
 /// Latency of the loop, µs: driver publishes a state → driver holds the command computed from it.
@@ -186,6 +188,7 @@ pub fn run(
     let controller_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?;
     let mut recorder = RecorderPace {
         heartbeat: ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_RECORDER)?,
+        expected: opts.recorded,
         last: None,
         changed: Instant::now(),
     };
@@ -383,7 +386,12 @@ pub fn run(
             pos_max[i] = pos_max[i].max(state.position_rad[i]);
         }
         if lockstep {
-            recorder.keep_up(k)?;
+            while !recorder.keep_up(k)? {
+                // Waiting for the recorder is not hanging.
+                if monotonic_ns().saturating_sub(hb.publish_mono_ns) >= 100_000_000 {
+                    publish_hb(&mut hb)?;
+                }
+            }
         }
         state.publish_mono_ns = monotonic_ns();
         state_pub.publish(&state)?;
@@ -503,6 +511,10 @@ pub fn run(
 /// within half its buffer, so a lockstep recording is whole too.
 struct RecorderPace {
     heartbeat: tonus_ipc::Subscriber<Heartbeat>,
+    /// Told by the supervisor: a recorder exists even before its first
+    /// heartbeat reaches us (a stalled recorder publishes none, and a new
+    /// subscriber gets the last one only when the publisher next publishes).
+    expected: bool,
     last: Option<Heartbeat>,
     changed: Instant,
 }
@@ -513,7 +525,13 @@ impl RecorderPace {
     const GONE_AFTER: Duration = Duration::from_secs(1);
     const SLACK: u64 = tonus_ipc::RECORD_DEPTH as u64 / 2;
 
-    fn keep_up(&mut self, k: u64) -> anyhow::Result<()> {
+    /// `true` once state `k` may be published; `false` after 50 ms of
+    /// waiting (the caller keeps its heartbeat going and asks again).
+    fn keep_up(&mut self, k: u64) -> anyhow::Result<bool> {
+        if !self.expected {
+            return Ok(true);
+        }
+        let started = Instant::now();
         loop {
             if let Some(h) = self.heartbeat.latest()? {
                 if self.last.is_none_or(|l| l.seq != h.seq) {
@@ -521,14 +539,16 @@ impl RecorderPace {
                 }
                 self.last = Some(h);
             }
-            let Some(h) = self.last else {
-                return Ok(());
-            };
-            if h.last_state_seq + Self::SLACK >= k
+            // Nothing heard yet: the recorder has written nothing.
+            let written = self.last.map_or(0, |h| h.last_state_seq);
+            if written + Self::SLACK >= k
                 || self.changed.elapsed() > Self::GONE_AFTER
                 || signals::stop_requested()
             {
-                return Ok(());
+                return Ok(true);
+            }
+            if started.elapsed() > Duration::from_millis(50) {
+                return Ok(false);
             }
             std::thread::sleep(Duration::from_micros(200));
         }

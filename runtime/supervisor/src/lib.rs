@@ -543,7 +543,21 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     for run in runs.iter_mut() {
         // Controller and behaviour host first; the driver waits for them to be ready.
         for role in ["controller", "behaviour-host", "driver"] {
-            match spawn_role(opts, role, &run.id, clock, duration_s, None, None) {
+            // The driver is told the trainer is recorded: in lockstep it keeps the recorder up.
+            let recording = run
+                .recorder
+                .as_ref()
+                .filter(|_| role == "driver")
+                .map(|r| r.path.clone());
+            match spawn_role(
+                opts,
+                role,
+                &run.id,
+                clock,
+                duration_s,
+                None,
+                recording.as_deref(),
+            ) {
                 Ok(p) => run.slot(role).current = Some(p),
                 Err(e) => {
                     stop_trainer(run, opts.trace_dir.is_some());
@@ -993,6 +1007,11 @@ fn watch(
         {
             run.slots[i].restart_at = None;
             let behaviour = run.slots[i].behaviour.clone();
+            let recording = run
+                .recorder
+                .as_ref()
+                .filter(|_| run.slots[i].role == "driver")
+                .map(|r| r.path.clone());
             let inc = spawn_role(
                 opts,
                 role,
@@ -1000,7 +1019,7 @@ fn watch(
                 clock,
                 duration_s,
                 behaviour.as_ref(),
-                None,
+                recording.as_deref(),
             )?;
             let slot = &mut run.slots[i];
             if let Some(old) = slot.current.replace(inc) {
