@@ -34,6 +34,20 @@ pub struct Slot {
 /// that is too slow is slow every step.
 pub const OVERRUNS_FOR_FAULT: u32 = 3;
 
+/// Involuntary context switches of the calling thread so far: a step during
+/// which the kernel took the CPU away ran long through no fault of its own.
+fn preemptions() -> i64 {
+    // SAFETY: getrusage fills the struct we own; RUSAGE_THREAD is the caller.
+    unsafe {
+        let mut ru: libc::rusage = core::mem::zeroed();
+        if libc::getrusage(libc::RUSAGE_THREAD, &mut ru) == 0 {
+            ru.ru_nivcsw
+        } else {
+            0
+        }
+    }
+}
+
 impl Slot {
     /// Wraps an instance.
     pub fn new(id: u64, stepper: Box<dyn Stepper>) -> Self {
@@ -158,6 +172,7 @@ fn run(
     let mut local = *input;
     local.time_s = time_s - t0;
     *out = Output::default();
+    let preempted_before = preemptions();
     let start = monotonic_ns();
     let code = slot.stepper.step(&local, out);
     let took = monotonic_ns().saturating_sub(start);
@@ -170,12 +185,14 @@ fn run(
     {
         return Err(Fault::NonFinite);
     }
-    if took > budget_ns {
+    // Over budget counts against the behaviour only if the thread kept the CPU
+    // (a plugin that sleeps or computes too long does; a preempted one did not).
+    if took > budget_ns && preemptions() == preempted_before {
         slot.overruns += 1;
         if slot.overruns >= OVERRUNS_FOR_FAULT {
             return Err(Fault::OverBudget { ns: took });
         }
-    } else {
+    } else if took <= budget_ns {
         slot.overruns = 0;
     }
     Ok(())
