@@ -138,6 +138,9 @@ enum Command {
         /// The PNG to write (default: FILE with .png).
         #[arg(short = 'o', long = "out")]
         out: Option<PathBuf>,
+        /// The joint to plot, by its profile name (default: the first).
+        #[arg(long)]
+        joint: Option<String>,
     },
     /// Internal: play one role of a trainer (spawned by the supervisor).
     #[command(name = "__role", hide = true)]
@@ -366,7 +369,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Estop { trainer, signal } => control::estop(&cli.namespace, &trainer, signal),
         Command::Restart { trainer, role } => control::restart(&cli.namespace, &trainer, &role),
         Command::NewPlugin { name, dir } => new_plugin::create(&name, dir.as_deref()),
-        Command::Plot { file, out } => recording_plot::run(&file, out),
+        Command::Plot { file, out, joint } => recording_plot::run(&file, out, joint.as_deref()),
         Command::Protocol {
             protocol:
                 Protocol::Classification {

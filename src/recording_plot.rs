@@ -1,6 +1,7 @@
 //! `tonus plot FILE.mcap`: desired against estimated user torque and the
 //! joint's position over time, with swaps and faults marked (the layout of
-//! the task-trainer paper's Fig. 7).
+//! the task-trainer paper's Fig. 7), for one joint (`--joint NAME`, default
+//! the first).
 
 use anyhow::{Context, bail};
 use plotters::prelude::*;
@@ -22,18 +23,56 @@ pub struct Traces {
     pub prismatic: bool,
     /// Session name from the metadata.
     pub session: String,
+    /// The joint plotted.
+    pub joint: String,
 }
 
 /// Reads the channels the plot needs.
-pub fn read(path: &Path) -> anyhow::Result<Traces> {
+pub fn read(path: &Path, joint: Option<&str>) -> anyhow::Result<Traces> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     // The MCAP magic (format version 0).
     if !bytes.starts_with(b"\x89MCAP0\r\n") {
         bail!("{} is not an MCAP file", path.display());
     }
     let mut t = Traces::default();
+    // The metadata first: which joint, of what kind.
+    let (mut names, mut kinds) = (Vec::new(), Vec::new());
+    if let Some(summary) = mcap::Summary::read(&bytes)? {
+        for index in &summary.metadata_indexes {
+            if let Ok(meta) = mcap::read::metadata(&bytes, index) {
+                let list = |k: &str| {
+                    meta.metadata
+                        .get(k)
+                        .map(|v| v.split(',').map(str::to_string).collect::<Vec<_>>())
+                        .unwrap_or_default()
+                };
+                match meta.name.as_str() {
+                    "profile" => {
+                        names = list("joints");
+                        kinds = list("joint_kinds");
+                    }
+                    "session" => {
+                        t.session = meta.metadata.get("name").cloned().unwrap_or_default();
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+    let j = match joint {
+        None => 0,
+        Some(name) => names.iter().position(|n| n == name).with_context(|| {
+            format!(
+                "{} has no joint {name:?}; its joints are {}",
+                path.display(),
+                names.join(", ")
+            )
+        })?,
+    };
+    t.joint = names.get(j).cloned().unwrap_or_default();
+    t.prismatic = kinds.get(j).is_some_and(|k| k == "prismatic");
     let first =
-        |v: &serde_json::Value, key: &str| v[key].get(0).and_then(serde_json::Value::as_f64);
+        |v: &serde_json::Value, key: &str| v[key].get(j).and_then(serde_json::Value::as_f64);
     for message in mcap::MessageStream::new(&bytes)? {
         let m = message.with_context(|| format!("a damaged record in {}", path.display()))?;
         let topic = m.channel.topic.as_str();
@@ -67,25 +106,6 @@ pub fn read(path: &Path) -> anyhow::Result<Traces> {
                     .unwrap_or("")
                     .to_string();
                 t.events.push((time, kind, what));
-            }
-        }
-    }
-    let summary = mcap::Summary::read(&bytes)?;
-    if let Some(summary) = summary {
-        for index in &summary.metadata_indexes {
-            if let Ok(meta) = mcap::read::metadata(&bytes, index) {
-                match meta.name.as_str() {
-                    "profile" => {
-                        t.prismatic = meta
-                            .metadata
-                            .get("joint_kinds")
-                            .is_some_and(|k| k.split(',').next() == Some("prismatic"));
-                    }
-                    "session" => {
-                        t.session = meta.metadata.get("name").cloned().unwrap_or_default();
-                    }
-                    _ => {}
-                }
             }
         }
     }
@@ -199,15 +219,20 @@ pub fn draw(t: &Traces, title: &str, out: &Path) -> anyhow::Result<()> {
 }
 
 /// `tonus plot FILE [-o OUT]`.
-pub fn run(file: &Path, out: Option<PathBuf>) -> anyhow::Result<ExitCode> {
-    let traces = read(file)?;
+pub fn run(file: &Path, out: Option<PathBuf>, joint: Option<&str>) -> anyhow::Result<ExitCode> {
+    let traces = read(file, joint)?;
     let out = out.unwrap_or_else(|| file.with_extension("png"));
     let title = format!(
-        "{}: desired and estimated user torque, position",
+        "{}: desired and estimated user torque, position{}",
         if traces.session.is_empty() {
             file.display().to_string()
         } else {
             format!("session {}", traces.session)
+        },
+        if traces.joint.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", traces.joint)
         }
     );
     draw(&traces, &title, &out)?;

@@ -48,7 +48,14 @@ fn spasticity_runs_on_the_elbow_joint_unchanged() {
             root().join("profiles/nesm-gamma.toml").display()
         ),
     );
-    let v = json(&sb.run(&["run", session.to_str().unwrap(), "--json"]));
+    let rec = sb.dir.join("sp.mcap");
+    let v = json(&sb.run(&[
+        "run",
+        session.to_str().unwrap(),
+        "--json",
+        "--record",
+        rec.to_str().unwrap(),
+    ]));
     let t = &v["trainers"][0];
     assert_eq!(t["driver"]["cycles"], 3000, "{t}");
     assert_eq!(t["controller"]["fallback_cycles"], 0, "{t}");
@@ -62,5 +69,27 @@ fn spasticity_runs_on_the_elbow_joint_unchanged() {
     assert_eq!(peaks.len(), 4, "{peaks:?}");
     assert!(peaks[3] > 0.01, "{peaks:?}");
     assert!(peaks[..3].iter().all(|p| *p == 0.0), "{peaks:?}");
+    // All four joints are recorded; `tonus plot` draws the one asked for.
+    let png = sb.dir.join("sp.png");
+    let out = sb.run(&[
+        "plot",
+        rec.to_str().unwrap(),
+        "--joint",
+        "eF/E",
+        "-o",
+        png.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("3000 states"));
+    let out = sb.run(&["plot", rec.to_str().unwrap(), "--joint", "wrist"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("its joints are sA/A, sF/E, sI/E, eF/E"),
+        "{err}"
+    );
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
