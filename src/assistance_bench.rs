@@ -68,23 +68,6 @@ pub struct Options {
     pub conditions: Vec<String>,
 }
 
-/// A deterministic shuffle (Fisher-Yates on SplitMix64) of `items` by `seed`.
-/// A seeded Fisher-Yates shuffle (splitmix64): the same seed, the same order.
-pub(crate) fn shuffle<T>(items: &mut [T], seed: u64) {
-    let mut s = seed;
-    let mut next = || {
-        s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = s;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    };
-    for i in (1..items.len()).rev() {
-        let j = (next() % (i as u64 + 1)) as usize;
-        items.swap(i, j);
-    }
-}
-
 /// One trial of a participant's sequence.
 #[derive(Debug, Clone)]
 struct Trial {
@@ -293,20 +276,6 @@ fn replay_oscillator(angle: &[f64], trials: &[Trial], decimation: usize) -> Vec<
 }
 
 /// Runs the bench.
-/// Removes the bench's work directory and whatever its sessions left in
-/// `/dev/shm`, however the bench ends.
-pub(crate) struct Cleanup {
-    pub(crate) work: PathBuf,
-    pub(crate) shm_prefix: String,
-}
-
-impl Drop for Cleanup {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.work);
-        tonus_ipc::remove_shm_files_with_prefix(&self.shm_prefix);
-    }
-}
-
 pub fn run(
     namespace: &str,
     json: bool,
@@ -327,12 +296,8 @@ pub fn run(
         bail!("--trial-s must be at least 10 (the analysis uses each trial's second half)");
     }
     let count = opts.participants.clamp(1, PARTICIPANTS.len());
-    let work = std::env::temp_dir().join(format!("tonus-assistance-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&work)?;
-    let _cleanup = Cleanup {
-        work: work.clone(),
-        shm_prefix: format!("{namespace}asb"),
-    };
+    let scratch = crate::scratch::Scratch::new("assistance-bench", format!("{namespace}asb"))?;
+    let work = scratch.path();
     tonus_ipc::signals::install();
     let started = std::time::Instant::now();
     let mut per_participant = Vec::new();
@@ -348,13 +313,13 @@ pub fn run(
             );
         }
         let mut order: Vec<String> = conditions.iter().map(|s| s.to_string()).collect();
-        shuffle(&mut order, 1000 + index as u64);
+        crate::seeded::shuffle(&mut order, 1000 + index as u64);
         let mut sequence = vec!["off".to_string()];
         for c in &order {
             sequence.push(c.clone());
             sequence.push("off".into());
         }
-        let (trials, trace) = session(namespace, &work, index, &sequence, opts.trial_s)?;
+        let (trials, trace) = session(namespace, work, index, &sequence, opts.trial_s)?;
         let angle = &trace["position_rad"];
         let freq = an::movement_frequency(angle, 1000.0);
         let osc = replay_oscillator(angle, &trials, 15);
@@ -433,7 +398,6 @@ pub fn run(
     if !json {
         crate::progress::finish();
     }
-    let _ = std::fs::remove_dir_all(&work);
 
     let agreements = per_participant
         .iter()

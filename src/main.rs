@@ -14,7 +14,10 @@ mod new_plugin;
 mod plot;
 mod progress;
 mod protocol;
+mod recording;
 mod recording_plot;
+mod scratch;
+mod seeded;
 mod swap;
 mod top;
 
@@ -943,6 +946,7 @@ fn recording_metadata(
             .to_string()
     };
     let device = trainer.profile.device();
+    let limits = trainer.profile.limits();
     vec![
         (
             "session".into(),
@@ -981,9 +985,7 @@ fn recording_metadata(
                 ("file_fnv1a64", hash(trainer.profile_source.text())),
                 (
                     "joints",
-                    trainer
-                        .profile
-                        .limits()
+                    limits
                         .iter()
                         .map(|j| j.name.clone())
                         .collect::<Vec<_>>()
@@ -991,9 +993,7 @@ fn recording_metadata(
                 ),
                 (
                     "joint_kinds",
-                    trainer
-                        .profile
-                        .limits()
+                    limits
                         .iter()
                         .map(|j| match j.kind {
                             tonus_device::JointKind::Revolute => "revolute",

@@ -9,6 +9,7 @@ use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tonus_config::Clock;
+use tonus_control::offline::median;
 use tonus_control::spectral::Welch;
 use tonus_supervisor::RunOptions;
 
@@ -37,36 +38,24 @@ fn joints(v: &serde_json::Value, key: &str) -> [f64; 4] {
 }
 
 fn read_recording(path: &Path) -> anyhow::Result<Run> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let mut states = std::collections::BTreeMap::new();
     let mut commands = std::collections::BTreeMap::new();
-    for m in mcap::MessageStream::new(&bytes)? {
-        let m = m?;
-        let topic = m.channel.topic.clone();
-        if topic != "/state" && topic != "/command" {
-            continue;
-        }
-        let v: serde_json::Value = serde_json::from_slice(&m.data)?;
+    crate::recording::Recording::open(path)?.each(&["/state", "/command"], |topic, v, _| {
         if topic == "/state" {
             let seq = v["seq"].as_u64().unwrap_or(0);
-            states.insert(
-                seq,
-                (
-                    v["time_s"].as_f64().unwrap_or(0.0),
-                    joints(&v, "position_rad"),
-                ),
-            );
+            let t = v["time_s"].as_f64().unwrap_or(0.0);
+            states.insert(seq, (t, joints(v, "position_rad")));
         } else {
             let seq = v["state_seq"].as_u64().unwrap_or(0);
             commands.insert(
                 seq,
                 (
-                    joints(&v, "desired_torque_nm"),
-                    joints(&v, "estimated_torque_nm"),
+                    joints(v, "desired_torque_nm"),
+                    joints(v, "estimated_torque_nm"),
                 ),
             );
         }
-    }
+    })?;
     let mut run = Run::default();
     for (seq, (t, q)) in states {
         if let Some((d, e)) = commands.get(&seq) {
@@ -159,27 +148,10 @@ fn sine_fit(t: &[f64], x: &[f64], f_hz: f64) -> (f64, f64) {
     )
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 /// `tonus bench nesm [--json] [--plots DIR]`.
 pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<ExitCode> {
-    let work = std::env::temp_dir().join(format!("tonus-nesm-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&work)?;
-    let _cleanup = crate::assistance_bench::Cleanup {
-        work: work.clone(),
-        shm_prefix: format!("{namespace}nesm"),
-    };
+    let scratch = crate::scratch::Scratch::new("nesm-bench", format!("{namespace}nesm"))?;
+    let work = scratch.path();
     tonus_ipc::signals::install();
     let total = 3 + 2 * SPEEDS_BPM.len();
     let started = std::time::Instant::now();
@@ -194,14 +166,13 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
     progress("step");
     let step = trial(
         namespace,
-        &work,
+        work,
         "step",
         "name = \"torque-signal\"\njoints = [\"eF/E\"]\nbase_nm = 2.0\nstep_nm = 5.0\nstep_at_s = 1.0",
         locked,
     )?;
     let at = step.time_s.iter().position(|t| *t >= 1.0).unwrap_or(0);
     let e: Vec<f64> = step.estimated.iter().map(|x| x[ELBOW]).collect();
-    let t0 = step.time_s[at];
     // The reference changes at the behaviour's first step on or after 1 s.
     let moved = (at..e.len())
         .find(|&k| step.desired[k][ELBOW] > 3.5)
@@ -218,13 +189,12 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
         (Some(a), Some(b)) => b - a,
         _ => f64::NAN,
     };
-    let _ = t0;
 
     // Chirp, 1 N·m, 0.01 to 10 Hz, output locked (Fig. 8c-d).
     progress("chirp");
     let chirp = trial(
         namespace,
-        &work,
+        work,
         "chirp",
         "name = \"torque-signal\"\njoints = [\"eF/E\"]\nchirp_amplitude_nm = 1.0\nchirp_start_hz = 0.01\nchirp_end_hz = 10.0\nchirp_duration_s = 60.0\nchirp_at_s = 0.5",
         "kind = \"locked\"\nduration_s = 60.5\npose_deg = [20.0, 40.0, -20.0, -60.0]",
@@ -259,7 +229,7 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
     progress("transparency");
     let tr = trial(
         namespace,
-        &work,
+        work,
         "transp",
         "name = \"transparency\"",
         "kind = \"metronome\"",
@@ -294,7 +264,7 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
             progress(&format!("{task} at {bpm} bpm"));
             let r = trial(
                 namespace,
-                &work,
+                work,
                 &format!("{task}{bpm}"),
                 "name = \"transparency\"",
                 &format!(
@@ -314,17 +284,10 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
                         .fold(0.0f64, f64::max);
                     peaks.push(p);
                 }
-                per_joint.push(median(&mut peaks));
+                per_joint.push(median(&peaks));
             }
             if (bpm - 22.0).abs() < 1e-9 || (bpm - 42.0).abs() < 1e-9 {
-                fig9.push((
-                    task,
-                    bpm,
-                    r.time_s.clone(),
-                    r.estimated.clone(),
-                    r.position.clone(),
-                    period,
-                ));
+                fig9.push((task, bpm, r.time_s, r.estimated, period));
             }
             per_speed.insert(format!("{bpm}"), serde_json::json!(per_joint));
         }
@@ -556,7 +519,7 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
             RGBColor(214, 39, 40),
         ];
         let mut panels = Vec::new();
-        for (task, bpm, t, est, _q, period) in &fig9 {
+        for (task, bpm, t, est, period) in &fig9 {
             let (a, b) = (5.0 * period, 6.0 * period);
             let idx: Vec<usize> = (0..t.len()).filter(|&k| t[k] >= a && t[k] < b).collect();
             panels.push(Panel {

@@ -3,12 +3,13 @@
 //! the task-trainer paper's Fig. 7), for one joint (`--joint NAME`, default
 //! the first).
 
+use crate::recording::Recording;
 use anyhow::{Context, bail};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// What a recording holds for the plot, first joint.
+/// What a recording holds for the plot, for one joint.
 #[derive(Debug, Default)]
 pub struct Traces {
     /// (time s, desired torque or force).
@@ -19,7 +20,7 @@ pub struct Traces {
     pub position: Vec<(f64, f64)>,
     /// (time s, kind, behaviour or detail).
     pub events: Vec<(f64, String, String)>,
-    /// The first joint is prismatic (m, N) rather than revolute (rad, N·m).
+    /// The joint is prismatic (m, N) rather than revolute (rad, N·m).
     pub prismatic: bool,
     /// Session name from the metadata.
     pub session: String,
@@ -29,36 +30,15 @@ pub struct Traces {
 
 /// Reads the channels the plot needs.
 pub fn read(path: &Path, joint: Option<&str>) -> anyhow::Result<Traces> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    // The MCAP magic (format version 0).
-    if !bytes.starts_with(b"\x89MCAP0\r\n") {
-        bail!("{} is not an MCAP file", path.display());
-    }
-    let mut t = Traces::default();
-    // The metadata first: which joint, of what kind.
-    let (mut names, mut kinds) = (Vec::new(), Vec::new());
-    if let Some(summary) = mcap::Summary::read(&bytes)? {
-        for index in &summary.metadata_indexes {
-            if let Ok(meta) = mcap::read::metadata(&bytes, index) {
-                let list = |k: &str| {
-                    meta.metadata
-                        .get(k)
-                        .map(|v| v.split(',').map(str::to_string).collect::<Vec<_>>())
-                        .unwrap_or_default()
-                };
-                match meta.name.as_str() {
-                    "profile" => {
-                        names = list("joints");
-                        kinds = list("joint_kinds");
-                    }
-                    "session" => {
-                        t.session = meta.metadata.get("name").cloned().unwrap_or_default();
-                    }
-                    _ => {}
-                }
-            }
-        }
-    }
+    let rec = Recording::open(path)?;
+    let meta = rec.metadata()?;
+    let list = |record: &str, key: &str| -> Vec<String> {
+        meta.get(record)
+            .and_then(|m| m.get(key))
+            .map(|v| v.split(',').map(str::to_string).collect())
+            .unwrap_or_default()
+    };
+    let (names, kinds) = (list("profile", "joints"), list("profile", "joint_kinds"));
     let j = match joint {
         None => 0,
         Some(name) => names.iter().position(|n| n == name).with_context(|| {
@@ -69,31 +49,30 @@ pub fn read(path: &Path, joint: Option<&str>) -> anyhow::Result<Traces> {
             )
         })?,
     };
-    t.joint = names.get(j).cloned().unwrap_or_default();
-    t.prismatic = kinds.get(j).is_some_and(|k| k == "prismatic");
-    let first =
-        |v: &serde_json::Value, key: &str| v[key].get(j).and_then(serde_json::Value::as_f64);
-    for message in mcap::MessageStream::new(&bytes)? {
-        let m = message.with_context(|| format!("a damaged record in {}", path.display()))?;
-        let topic = m.channel.topic.as_str();
-        if !matches!(topic, "/command" | "/state" | "/events") {
-            continue;
-        }
-        let v: serde_json::Value = serde_json::from_slice(&m.data)
-            .with_context(|| format!("a {topic} message that is not JSON"))?;
-        let time = v["time_s"].as_f64().unwrap_or(m.log_time as f64 * 1e-9);
+    let mut t = Traces {
+        joint: names.get(j).cloned().unwrap_or_default(),
+        prismatic: kinds.get(j).is_some_and(|k| k == "prismatic"),
+        session: meta
+            .get("session")
+            .and_then(|m| m.get("name"))
+            .cloned()
+            .unwrap_or_default(),
+        ..Traces::default()
+    };
+    let at = |v: &serde_json::Value, key: &str| v[key].get(j).and_then(serde_json::Value::as_f64);
+    rec.each(&["/command", "/state", "/events"], |topic, v, log_time| {
+        let time = v["time_s"].as_f64().unwrap_or(log_time as f64 * 1e-9);
         match topic {
             "/command" => {
-                if let (Some(d), Some(e)) = (
-                    first(&v, "desired_torque_nm"),
-                    first(&v, "estimated_torque_nm"),
-                ) {
+                if let (Some(d), Some(e)) =
+                    (at(v, "desired_torque_nm"), at(v, "estimated_torque_nm"))
+                {
                     t.desired.push((time, d));
                     t.estimated.push((time, e));
                 }
             }
             "/state" => {
-                if let Some(p) = first(&v, "position_rad") {
+                if let Some(p) = at(v, "position_rad") {
                     t.position.push((time, p));
                 }
             }
@@ -108,7 +87,7 @@ pub fn read(path: &Path, joint: Option<&str>) -> anyhow::Result<Traces> {
                 t.events.push((time, kind, what));
             }
         }
-    }
+    })?;
     if t.desired.is_empty() && t.position.is_empty() {
         bail!("{} holds no /command or /state messages", path.display());
     }

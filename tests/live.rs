@@ -5,8 +5,7 @@ mod common;
 
 use common::{Sandbox, elbow_session};
 use std::process::Stdio;
-use std::time::{Duration, Instant};
-use tonus_ipc::Namespace;
+use std::time::Duration;
 
 #[test]
 fn top_shows_every_running_trainer() {
@@ -32,12 +31,7 @@ fn top_shows_every_running_trainer() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
-    let start = Instant::now();
-    while ns.live_node_pids().len() < 3 {
-        assert!(start.elapsed() < Duration::from_secs(20), "no trainer");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    common::wait_for_trainer(&sb, "elbow-1", 3);
     std::thread::sleep(Duration::from_millis(1500));
     // Only this test's session: a reader in another test's namespace would
     // keep that test's supervisor from cleaning it.

@@ -230,28 +230,8 @@ fn start(
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
-    let start = Instant::now();
-    let node = loop {
-        if ns.live_node_pids().len() >= 3 {
-            break ns.node("test-watch").unwrap();
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "trainer did not start"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    let status = ns
-        .subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)
-        .unwrap();
-    while status.latest().unwrap().is_none() {
-        assert!(start.elapsed() < Duration::from_secs(20), "no host status");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    drop(status);
-    drop(node);
-    (child, ns)
+    common::wait_for_trainer(sb, "elbow-1", 3);
+    (child, Namespace::trainer(&sb.namespace, "elbow-1").unwrap())
 }
 
 fn swap(sb: &Sandbox, behaviour: &str, set: &[&str]) -> serde_json::Value {

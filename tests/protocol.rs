@@ -8,9 +8,6 @@ mod common;
 use common::{Sandbox, elbow_session, json};
 use std::collections::BTreeSet;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
-use tonus_ipc::{Namespace, topics};
-use tonus_messages::HostStatus;
 
 fn protocol(sb: &Sandbox, answers: &[String]) -> serde_json::Value {
     let file = sb.write("answers.txt", &(answers.join("\n") + "\n"));
@@ -65,24 +62,7 @@ fn the_classification_protocol_runs_on_a_live_trainer() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
-    let start = Instant::now();
-    {
-        let node = loop {
-            if ns.live_node_pids().len() >= 4 {
-                break ns.node("test-watch").unwrap();
-            }
-            assert!(start.elapsed() < Duration::from_secs(20), "no trainer");
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        let status = ns
-            .subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)
-            .unwrap();
-        while status.latest().unwrap().is_none() {
-            assert!(start.elapsed() < Duration::from_secs(20));
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
+    common::wait_for_trainer(&sb, "elbow-1", 4);
 
     // A trainee who always says healthy: the matrix's first column holds the
     // count of each condition family, the accuracies follow from it.

@@ -9,9 +9,7 @@ use common::{Sandbox, elbow_session, python, root};
 use std::collections::BTreeMap;
 use std::mem::{align_of, offset_of, size_of};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
-use tonus_ipc::{Namespace, topics};
-use tonus_messages::{DeviceState, HostStatus, MotorCommand};
+use tonus_messages::{DeviceState, MotorCommand};
 
 fn example_dir() -> std::path::PathBuf {
     root().join("examples/python")
@@ -144,25 +142,7 @@ fn the_python_example_reads_a_running_trainer_live() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Wait for the trainer to run.
-    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
-    let start = Instant::now();
-    {
-        let node = loop {
-            if ns.live_node_pids().len() >= 3 {
-                break ns.node("test-watch").unwrap();
-            }
-            assert!(start.elapsed() < Duration::from_secs(20), "no trainer");
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        let status = ns
-            .subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)
-            .unwrap();
-        while status.latest().unwrap().is_none() {
-            assert!(start.elapsed() < Duration::from_secs(20), "no host status");
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
+    common::wait_for_trainer(&sb, "elbow-1", 3);
     let out = Command::new(python())
         .arg("read_state.py")
         .args(["elbow-1", "--namespace", &sb.namespace, "--count", "30"])

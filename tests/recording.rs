@@ -6,32 +6,11 @@
 
 mod common;
 
-use common::{EXAMINER, Sandbox, elbow_session, json, python, root};
+use common::{EXAMINER, Sandbox, elbow_session, json, python, root, wait_for_trainer};
 use std::collections::BTreeMap;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
-use tonus_ipc::{Namespace, topics};
-use tonus_messages::HostStatus;
-
-/// Waits until the trainer's behaviour host publishes its status.
-fn wait_for_host(sb: &Sandbox) {
-    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
-    let start = Instant::now();
-    let node = loop {
-        if ns.live_node_pids().len() >= 4 {
-            break ns.node("test-watch").unwrap();
-        }
-        assert!(start.elapsed() < Duration::from_secs(20), "no trainer");
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    let status = ns
-        .subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)
-        .unwrap();
-    while status.latest().unwrap().is_none() {
-        assert!(start.elapsed() < Duration::from_secs(20), "no host status");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
+use std::time::Duration;
+use tonus_ipc::Namespace;
 
 fn plugin_hash(name: &str) -> String {
     let dir = std::path::Path::new(env!("CARGO_BIN_EXE_tonus"))
@@ -74,7 +53,7 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    wait_for_host(&sb);
+    wait_for_trainer(&sb, "elbow-1", 4);
     let swapped = json(&sb.run(&[
         "swap",
         "--trainer",
@@ -257,7 +236,7 @@ fn a_lockstep_recording_is_whole_too() {
     // far longer than its buffer lasts at lockstep speed, and longer than the
     // supervisor lets a silent driver be (the waiting driver keeps its
     // heartbeat going).
-    wait_for_host(&sb);
+    wait_for_trainer(&sb, "elbow-1", 4);
     let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
     let (_, pid) = ns
         .live_node_pids()

@@ -161,3 +161,31 @@ pub fn python() -> PathBuf {
 pub fn mr_sea_profile() -> PathBuf {
     root().join("profiles/mr-sea.toml")
 }
+
+/// Waits until trainer `id` of the sandbox's running session has `nodes` live
+/// nodes and its behaviour host has published a status (it runs).
+pub fn wait_for_trainer(sb: &Sandbox, id: &str, nodes: usize) {
+    use std::time::{Duration, Instant};
+    let ns = tonus_ipc::Namespace::trainer(&sb.namespace, id).unwrap();
+    let start = Instant::now();
+    let node = loop {
+        if ns.live_node_pids().len() >= nodes {
+            break ns.node("test-watch").unwrap();
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "trainer {id} did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let status = ns
+        .subscriber::<tonus_messages::HostStatus>(&node, tonus_ipc::topics::STATUS_BEHAVIOUR_HOST)
+        .unwrap();
+    while status.latest().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "trainer {id}: no host status"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}

@@ -23,20 +23,7 @@ pub fn movement_frequency(angle_rad: &[f64], fs_hz: f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// The median (NaN for no values).
-pub fn median(values: &[f64]) -> f64 {
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| !x.is_nan()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
+pub use tonus_control::offline::median;
 
 /// Ranks 1..n, ties given their average rank.
 fn ranks(values: &[f64]) -> Vec<f64> {

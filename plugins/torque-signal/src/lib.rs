@@ -151,17 +151,33 @@ mod tests {
 
     #[test]
     fn the_chirp_frequency_rises_geometrically() {
+        // A logarithmic chirp's frequency is f0 (f1/f0)^(t/T). Measured on
+        // the output: two successive zero crossings around t are half a
+        // period apart, at the frequency of their midpoint.
         let s = signal(1.0);
-        // Instantaneous frequency by the phase's slope: f0 k^(t/T).
-        let k: f64 = 1000.0;
-        for t in [0.0, 20.0, 40.0, 59.0] {
-            let ph =
-                |tc: f64| core::f64::consts::TAU * 0.01 * 60.0 / k.ln() * (k.powf(tc / 60.0) - 1.0);
-            let f = (ph(t + 1e-4) - ph(t)) / 1e-4 / core::f64::consts::TAU;
-            let want = 0.01 * k.powf(t / 60.0);
-            assert!((f / want - 1.0).abs() < 1e-3, "{f} vs {want}");
+        let k: f64 = 10.0 / 0.01;
+        for t in [45.0, 55.0, 59.0] {
+            let x = |tc: f64| s.at(1.0 + tc) - 5.0;
+            let h = 1e-6;
+            let mut crossings = Vec::new();
+            let mut tc = t;
+            while crossings.len() < 2 {
+                if x(tc) == 0.0 || x(tc).signum() != x(tc + h).signum() {
+                    crossings.push(tc);
+                    tc += 10.0 * h;
+                }
+                tc += h;
+            }
+            let (a, b) = (crossings[0], crossings[1]);
+            let measured = 0.5 / (b - a);
+            let want = 0.01 * k.powf(0.5 * (a + b) / 60.0);
+            assert!(
+                (measured / want - 1.0).abs() < 5e-3,
+                "at {t} s: {measured} Hz vs {want}"
+            );
         }
-        assert!(s.at(30.0) - 5.0 <= 1.0 && s.at(30.0) - 5.0 >= -1.0);
+        // Within its amplitude about the level, and gone after its duration.
+        assert!((s.at(30.0) - 5.0).abs() <= 1.0);
         assert_eq!(s.at(62.0), 5.0);
     }
 }

@@ -444,13 +444,8 @@ impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Subscriber<T> {
     /// The newest value received since the last call, if any.
     pub fn latest(&self) -> Result<Option<T>, Error> {
         let mut newest = None;
-        loop {
-            match self.port.receive() {
-                Ok(Some(sample)) => newest = Some(*sample),
-                Ok(None) => return Ok(newest),
-                Err(e) => return Err(Error::new(format!("receive on {}", self.name), e)),
-            }
-        }
+        self.drain(|v| newest = Some(*v))?;
+        Ok(newest)
     }
 
     /// Hands every value received since the last call to `each`, oldest

@@ -302,13 +302,17 @@ struct Recording {
 }
 
 impl Recording {
-    fn write(
+    /// Writes `v` as one message of `channel`.
+    fn put(
         &mut self,
         channel: u16,
         seq: u64,
         time_s: f64,
         published_ns: u64,
+        v: &serde_json::Value,
     ) -> anyhow::Result<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, v)?;
         self.out.write_to_known_channel(
             &MessageHeader {
                 channel_id: channel,
@@ -336,7 +340,6 @@ impl Recording {
             let time_s = s.seq as f64 * self.period_s;
             self.now_s = time_s;
             self.state.see(s.seq);
-            self.buf.clear();
             let v = json!({
                 "seq": s.seq,
                 "time_s": time_s,
@@ -350,17 +353,12 @@ impl Recording {
                 "interaction_torque_nm": &s.interaction_torque_nm[..j],
                 "applied_effort": &s.applied_effort[..j],
             });
-            let r = serde_json::to_writer(&mut self.buf, &v)
-                .map_err(anyhow::Error::from)
-                .and_then(|_| self.write(self.ch.state, s.seq, time_s, s.publish_mono_ns));
-            if let Err(e) = r {
-                failed.get_or_insert(e);
-            }
+            let r = self.put(self.ch.state, s.seq, time_s, s.publish_mono_ns, &v);
+            failed = failed.take().or(r.err());
         })?;
         n += command.drain(|c| {
             let time_s = c.state_seq as f64 * self.period_s;
             self.command.see(c.seq);
-            self.buf.clear();
             let v = json!({
                 "seq": c.seq,
                 "state_seq": c.state_seq,
@@ -372,17 +370,12 @@ impl Recording {
                 "desired_torque_nm": &c.desired_torque_nm[..j],
                 "estimated_torque_nm": &c.estimated_torque_nm[..j],
             });
-            let r = serde_json::to_writer(&mut self.buf, &v)
-                .map_err(anyhow::Error::from)
-                .and_then(|_| self.write(self.ch.command, c.seq, time_s, c.publish_mono_ns));
-            if let Err(e) = r {
-                failed.get_or_insert(e);
-            }
+            let r = self.put(self.ch.command, c.seq, time_s, c.publish_mono_ns, &v);
+            failed = failed.take().or(r.err());
         })?;
         n += reference.drain(|r| {
             let time_s = r.state_seq as f64 * self.period_s;
             self.reference.see(r.seq);
-            self.buf.clear();
             let v = json!({
                 "seq": r.seq,
                 "state_seq": r.state_seq,
@@ -392,12 +385,8 @@ impl Recording {
                 "stiffness_nm_per_rad": &r.stiffness_nm_per_rad[..j],
                 "damping_nms_per_rad": &r.damping_nms_per_rad[..j],
             });
-            let res = serde_json::to_writer(&mut self.buf, &v)
-                .map_err(anyhow::Error::from)
-                .and_then(|_| self.write(self.ch.reference, r.seq, time_s, r.publish_mono_ns));
-            if let Err(e) = res {
-                failed.get_or_insert(e);
-            }
+            let res = self.put(self.ch.reference, r.seq, time_s, r.publish_mono_ns, &v);
+            failed = failed.take().or(res.err());
         })?;
         let mut host_events = Vec::new();
         n += events.drain(|e| host_events.push(*e))?;
@@ -444,10 +433,8 @@ impl Recording {
             v["cycle"] = json!(e.cycle);
             v["time_s"] = json!(e.cycle as f64 * self.period_s);
         }
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, &v)?;
         let time_s = v["time_s"].as_f64().unwrap_or(self.now_s);
-        self.write(self.ch.events, self.event_seq, time_s, monotonic_ns())
+        self.put(self.ch.events, self.event_seq, time_s, monotonic_ns(), &v)
     }
 
     fn finish(mut self, opts: &Options) -> anyhow::Result<RecorderReport> {

@@ -223,6 +223,15 @@ struct TrainerRun {
 }
 
 impl TrainerRun {
+    /// What `role` is told of the recording: the driver, that there is one
+    /// (in lockstep it keeps the recorder up); the others nothing.
+    fn recording_for(&self, role: &str) -> Option<PathBuf> {
+        self.recorder
+            .as_ref()
+            .filter(|_| role == "driver")
+            .map(|r| r.path.clone())
+    }
+
     fn slot(&mut self, role: &str) -> &mut RoleSlot {
         let i = ROLES.iter().position(|r| *r == role).unwrap_or(0);
         &mut self.slots[i]
@@ -543,12 +552,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     for run in runs.iter_mut() {
         // Controller and behaviour host first; the driver waits for them to be ready.
         for role in ["controller", "behaviour-host", "driver"] {
-            // The driver is told the trainer is recorded: in lockstep it keeps the recorder up.
-            let recording = run
-                .recorder
-                .as_ref()
-                .filter(|_| role == "driver")
-                .map(|r| r.path.clone());
+            let recording = run.recording_for(role);
             match spawn_role(
                 opts,
                 role,
@@ -1007,11 +1011,7 @@ fn watch(
         {
             run.slots[i].restart_at = None;
             let behaviour = run.slots[i].behaviour.clone();
-            let recording = run
-                .recorder
-                .as_ref()
-                .filter(|_| run.slots[i].role == "driver")
-                .map(|r| r.path.clone());
+            let recording = run.recording_for(run.slots[i].role);
             let inc = spawn_role(
                 opts,
                 role,
