@@ -380,7 +380,9 @@ pub fn run(
         let Some(state) = state_sub.latest()? else {
             continue;
         };
-        if last_state.is_some_and(|s| state.seq <= s) || state.seq % decimation != 0 {
+        // An older state than the last is a restarted driver's (it counts
+        // from 0 again): step on it.
+        if last_state == Some(state.seq) || state.seq % decimation != 0 {
             continue;
         }
         last_state = Some(state.seq);

@@ -190,8 +190,14 @@ pub fn run(
         let Some(state) = state_sub.latest()? else {
             continue;
         };
-        if last_state.is_some_and(|s| state.seq <= s) {
+        if last_state == Some(state.seq) {
             continue;
+        }
+        // A latest-value topic never goes back: an older state is a new
+        // driver's (a restarted one counts from 0 again). Start afresh with it.
+        if last_state.is_some_and(|s| state.seq < s) {
+            controller.reset();
+            reference = None;
         }
         // Lockstep, and the priming cycle 0 in real time: wait for the
         // reference computed from this very state.
