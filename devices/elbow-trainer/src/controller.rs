@@ -33,7 +33,7 @@
 //!   proportional gain as a small virtual inertia.
 
 use crate::profile::{ControllerSection, ElbowProfile, G};
-use tonus_control::{Dob, Pi, Tf2};
+use tonus_control::{Differentiator, Dob, Tf2};
 use tonus_messages::{BehaviourRef, CommandMode, DeviceState, MotorCommand};
 
 /// Which parts of the controller are on (the ablation of Table VI).
@@ -97,12 +97,19 @@ pub struct ElbowController {
     settings: Settings,
     gains: ControllerSection,
     dt: f64,
-    velocity: Pi,
+    velocity_kp: f64,
+    velocity_ki: f64,
+    /// Σ (θ_m'_d − θ_m'): the velocity PI's integral, rad/s.
+    velocity_error_sum: f64,
     torque_kp: f64,
     torque_ki: f64,
     prev_error: Option<f64>,
     prev_motor_velocity: Option<f64>,
     dob: Option<Dob>,
+    /// τ_s,d filtered, with its first and second derivative (C_FF).
+    spring_ref: Differentiator,
+    /// The feedforward's motor velocity −τ_s,d'/k_s at the previous step.
+    prev_ff_velocity: f64,
 }
 
 impl ElbowController {
@@ -122,12 +129,9 @@ impl ElbowController {
             )
         };
         Self {
-            velocity: Pi::new(
-                gains.velocity_kp_nms_per_rad.get(),
-                gains.velocity_ki_nm_per_rad.get(),
-                dt_s,
-                model.effort_max,
-            ),
+            velocity_kp: gains.velocity_kp_nms_per_rad.get(),
+            velocity_ki: gains.velocity_ki_nm_per_rad.get(),
+            velocity_error_sum: 0.0,
             torque_kp: kp,
             torque_ki: ki,
             prev_error: None,
@@ -152,6 +156,12 @@ impl ElbowController {
             gains,
             dt: dt_s,
             prev_motor_velocity: None,
+            spring_ref: Differentiator::new(
+                profile.controller.feedforward_filter_hz.get(),
+                std::f64::consts::FRAC_1_SQRT_2,
+                dt_s,
+            ),
+            prev_ff_velocity: 0.0,
         }
     }
 
@@ -166,21 +176,53 @@ impl ElbowController {
         let desired = muscle + self.model.virtual_forearm(m.angle, m.acceleration);
         let error = desired - m.user_torque;
         // τ_s = k_s (θ_F − θ_m): turning the motor forward lowers the user torque.
-        let prev_error = self.prev_error.unwrap_or(error);
+        let prev_error = self.prev_error.unwrap_or(0.0);
         self.prev_error = Some(error);
         // The torque loop's change of motor velocity (an incremental PI on the
         // torque error), plus the forearm's own change of velocity over the
         // step: load motion compensation, so the motor follows the person.
-        let delta = -(self.torque_kp * (error - prev_error) + self.torque_ki * error * self.dt)
+        let mut delta = -(self.torque_kp * (error - prev_error)
+            + self.torque_ki * error * self.dt)
             + m.acceleration * self.dt;
+        let mut ff = 0.0;
+        if self.settings.feedforward {
+            let md = &self.model;
+            // τ_s,d: the spring torque that gives τ_user_d (eq. 17 solved for τ_s).
+            let spring_ref = muscle
+                + (md.human_inertia - md.trainer_inertia) * m.acceleration
+                + (md.human_mass - md.trainer_mass) * G * md.com_distance * m.angle.cos();
+            // Its smooth part is differentiated: the virtual inertia's share
+            // is θ_F'' already, and its derivatives would be the encoder's noise.
+            let smooth = spring_ref - (md.human_inertia - md.trainer_inertia) * m.acceleration;
+            let (_, rate, rate2) = self.spring_ref.step(smooth);
+            // The motor trajectory that makes it: θ_m,d = θ_F − τ_s,d / k_s.
+            let ff_velocity = -rate / md.spring_stiffness;
+
+            delta += ff_velocity - self.prev_ff_velocity;
+            self.prev_ff_velocity = ff_velocity;
+            let _ = rate2;
+            ff = -spring_ref;
+        }
         let prev = self.prev_motor_velocity.unwrap_or(m.motor_velocity);
         let limit = self.gains.velocity_limit_rad_s.get();
         let velocity_ref = (prev + delta).clamp(-limit, limit);
         self.prev_motor_velocity = Some(m.motor_velocity);
-        let mut command = self.velocity.step(velocity_ref - m.motor_velocity);
+        // The velocity PI on θ_m'_d − θ_m'. Its integral sums the torque loop's
+        // increments: it is the motor velocity asked for, so it keeps
+        // integrating while the drive is at its limit (bounded by the speed
+        // limit instead). Frozen there, as a textbook anti-windup would, it
+        // dropped the increments of every step the drive saturated: a catch
+        // then took ~400 ms to build instead of ~40 ms.
+        let v = m.motor_velocity;
+        self.velocity_error_sum =
+            (self.velocity_error_sum + velocity_ref - v).clamp(-limit - v, limit - v);
+        let mut command = self.velocity_kp * (velocity_ref - v)
+            + self.velocity_ki * self.dt * self.velocity_error_sum;
         if self.settings.feedforward {
-            command += self.feedforward(m, muscle, (velocity_ref - prev) / self.dt);
+            // Eq. (12): τ_m = I_m θ_m,d'' − τ_s,d, θ_m,d'' the velocity reference's rate.
+            ff += self.model.motor_inertia * (velocity_ref - prev) / self.dt;
         }
+        command += ff;
         if let Some(dob) = self.dob.as_mut() {
             // The observer's plant output: the spring torque the motor transmits.
             command = dob.step(command, -m.spring_torque);
@@ -190,24 +232,6 @@ impl ElbowController {
             dob.applied(applied);
         }
         (applied, desired, m.user_torque)
-    }
-
-    /// C_FF, eq. (12): the inertia and gravity difference between the human and
-    /// the trainer forearm, the motor inertia at the reference acceleration, and
-    /// the muscle torque.
-    ///
-    /// The paper also feeds the previous step's spring torque forward. Eq. (12)
-    /// already is the whole motor torque for the desired user torque
-    /// (τ_m = I_m θ_m'' − τ_s,desired, from eqs. 8-10): adding τ_s,prev counts
-    /// the spring twice, and raised the tracking error in every condition we
-    /// simulated, so it is left out.
-    fn feedforward(&self, m: &Measured, muscle: f64, motor_acceleration_ref: f64) -> f64 {
-        let md = &self.model;
-        let inertia_delta = md.human_inertia - md.trainer_inertia;
-        let mass_delta = md.human_mass - md.trainer_mass;
-        -inertia_delta * m.acceleration - mass_delta * G * md.com_distance * m.angle.cos()
-            + md.motor_inertia * motor_acceleration_ref
-            - muscle
     }
 }
 
@@ -267,7 +291,9 @@ impl tonus_device::Controller for ElbowController {
     }
 
     fn reset(&mut self) {
-        self.velocity.reset();
+        self.velocity_error_sum = 0.0;
+        self.spring_ref.reset();
+        self.prev_ff_velocity = 0.0;
         self.prev_error = None;
         self.prev_motor_velocity = None;
         if let Some(d) = self.dob.as_mut() {

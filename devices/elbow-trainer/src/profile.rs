@@ -120,6 +120,9 @@ pub struct ControllerSection {
     pub torque_ki_high_gain_rad_per_nms2: NonNegative,
     /// Largest motor velocity the torque loop may ask for.
     pub velocity_limit_rad_s: Positive,
+    /// Bandwidth of the filter that differentiates the desired spring torque
+    /// for the feedforward (its rate and its second derivative).
+    pub feedforward_filter_hz: Positive,
     /// Nominal plant of the disturbance observer, eq. (14): numerator, 1/s².
     pub dob_nominal_numerator_per_s2: Positive,
     /// Nominal plant: s¹ coefficient of the denominator, 1/s.
