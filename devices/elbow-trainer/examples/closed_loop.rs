@@ -30,11 +30,14 @@ fn behaviour(ci: usize) -> B {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/release");
     let file = tonus_plugin_host::find(c.behaviour, &[dir]).unwrap();
     let lib = tonus_plugin_host::Library::open(&file).unwrap();
-    let e: Vec<(String, Value)> = c
+    let mut e: Vec<(String, Value)> = c
         .choices
         .iter()
         .map(|(k, v)| (k.to_string(), Value::Text((*v).into())))
         .collect();
+    if let (Ok(o), "spasticity") = (std::env::var("ONSET"), c.behaviour) {
+        e.push(("onset_s".into(), Value::Number(o.parse().unwrap())));
+    }
     let values = lib.info().resolve(&e).unwrap();
     B(Some(lib.instantiate(&values).unwrap()))
 }
@@ -93,7 +96,9 @@ fn trial(p: &ElbowProfile, ci: usize, si: usize, ti: usize, trace: bool) -> (f64
     let vmax = p.joint.velocity_limit_deg_s.get().to_radians();
     let (mut sq, mut n, mut peak) = (0.0, 0usize, 0.0f64);
     if trace {
-        println!("t,angle_deg,vel_deg_s,desired,estimated,behaviour,effort,motor_vel,true_user,true_mv,true_fv");
+        println!(
+            "t,angle_deg,vel_deg_s,desired,estimated,behaviour,effort,motor_vel,true_user,true_mv,true_fv"
+        );
     }
     let steps = (dur / dt).round() as usize;
     for kk in 0..steps {
@@ -124,12 +129,8 @@ fn trial(p: &ElbowProfile, ci: usize, si: usize, ti: usize, trace: bool) -> (f64
         if moving && dir_ok {
             sq += e * e;
             n += 1;
+            peak = peak.max(desired.abs());
         }
-        peak = peak.max(if fam == Family::Healthy {
-            desired.abs()
-        } else {
-            bt.abs()
-        });
         if trace {
             println!(
                 "{t:.3},{:.2},{:.1},{desired:.4},{est:.4},{bt:.4},{cmd:.3},{:.3},{:.4},{:.4},{:.4}",
@@ -146,9 +147,11 @@ fn trial(p: &ElbowProfile, ci: usize, si: usize, ti: usize, trace: bool) -> (f64
 }
 
 fn main() {
-    let path = std::env::var("PROFILE").map(std::path::PathBuf::from).unwrap_or_else(|_| {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../profiles/elbow-trainer.toml")
-    });
+    let path = std::env::var("PROFILE")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../profiles/elbow-trainer.toml")
+        });
     let p = ElbowProfile::load(&Source::read(path).unwrap()).unwrap();
     let args: Vec<String> = std::env::args().collect();
     if args.len() > 1 && args[1] == "--trace" {
@@ -174,7 +177,11 @@ fn main() {
             last = r;
             last_peak = pk;
         }
-        line += &format!("  {:6.2} %  peak {:.2}", 100.0 * last / last_peak, last_peak);
+        line += &format!(
+            "  {:6.2} %  peak {:.2}",
+            100.0 * last / last_peak,
+            last_peak
+        );
         println!("{line}");
     }
 }

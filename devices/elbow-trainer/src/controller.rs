@@ -33,7 +33,7 @@
 //!   proportional gain as a small virtual inertia.
 
 use crate::profile::{ControllerSection, ElbowProfile, G};
-use tonus_control::{Differentiator, Dob, Tf2};
+use tonus_control::{Differentiator, Dob, Shaper, Tf2};
 use tonus_messages::{BehaviourRef, CommandMode, DeviceState, MotorCommand};
 
 /// Which parts of the controller are on (the ablation of Table VI).
@@ -66,6 +66,8 @@ pub struct Model {
     pub human_mass: f64,
     /// Largest geared motor torque.
     pub effort_max: f64,
+    /// η: the DC gain of eq. (13), spring torque per geared motor torque.
+    pub efficiency: f64,
 }
 
 impl Model {
@@ -81,6 +83,7 @@ impl Model {
             human_inertia: p.virtual_forearm.inertia_kgm2.get(),
             human_mass: p.virtual_forearm.mass_kg.get(),
             effort_max: plant.effort_max,
+            efficiency: plant.efficiency,
         }
     }
 
@@ -106,8 +109,9 @@ pub struct ElbowController {
     prev_error: Option<f64>,
     prev_motor_velocity: Option<f64>,
     dob: Option<Dob>,
-    /// τ_s,d filtered, with its first and second derivative (C_FF).
-    spring_ref: Differentiator,
+    /// τ_s,d as the drive can follow it, with its derivatives (C_FF).
+    spring_ref: Shaper,
+    spring_ref_rate: Differentiator,
     /// The feedforward's motor velocity −τ_s,d'/k_s at the previous step.
     prev_ff_velocity: f64,
 }
@@ -156,7 +160,16 @@ impl ElbowController {
             gains,
             dt: dt_s,
             prev_motor_velocity: None,
-            spring_ref: Differentiator::new(
+            spring_ref: Shaper::new(
+                model.spring_stiffness
+                    * profile.controller.feedforward_effort_fraction.get()
+                    * model.effort_max
+                    / model.motor_inertia,
+                model.spring_stiffness * 0.5 * profile.controller.velocity_limit_rad_s.get(),
+                profile.controller.feedforward_filter_hz.get(),
+                dt_s,
+            ),
+            spring_ref_rate: Differentiator::new(
                 profile.controller.feedforward_filter_hz.get(),
                 std::f64::consts::FRAC_1_SQRT_2,
                 dt_s,
@@ -172,37 +185,38 @@ impl ElbowController {
 
     /// One step: returns (geared motor torque command, τ_user_d, τ̂_user).
     pub fn step(&mut self, m: &Measured, behaviour_torque: f64) -> (f64, f64, f64) {
+        let md = self.model;
         let muscle = -behaviour_torque;
-        let desired = muscle + self.model.virtual_forearm(m.angle, m.acceleration);
+        let desired = muscle + md.virtual_forearm(m.angle, m.acceleration);
+        // C_FF's reference. τ_s,d, the spring torque that gives τ_user_d
+        // (eq. 17 solved for τ_s), has a smooth part (muscle and gravity) and
+        // the virtual inertia's share, which is θ_F'' already: differentiated
+        // again it would be the encoder's noise. The smooth part is shaped to
+        // what the drive can follow, then differentiated.
+        let inertia_share = (md.human_inertia - md.trainer_inertia) * m.acceleration;
+        let smooth =
+            muscle + (md.human_mass - md.trainer_mass) * G * md.com_distance * m.angle.cos();
+        let (mut ff_velocity, mut ff) = (0.0, 0.0);
+        if self.settings.feedforward {
+            let (shaped, _, _) = self.spring_ref.step(smooth);
+            let (_, rate, _) = self.spring_ref_rate.step(shaped);
+            // The motor trajectory that makes it: θ_m,d = θ_F − τ_s,d / k_s.
+            ff_velocity = -rate / md.spring_stiffness;
+            // Eq. (12) without its inertia term, added below: −τ_s,d.
+            ff = -(shaped + inertia_share);
+        }
         let error = desired - m.user_torque;
         // τ_s = k_s (θ_F − θ_m): turning the motor forward lowers the user torque.
         let prev_error = self.prev_error.unwrap_or(0.0);
         self.prev_error = Some(error);
         // The torque loop's change of motor velocity (an incremental PI on the
         // torque error), plus the forearm's own change of velocity over the
-        // step: load motion compensation, so the motor follows the person.
-        let mut delta = -(self.torque_kp * (error - prev_error)
-            + self.torque_ki * error * self.dt)
-            + m.acceleration * self.dt;
-        let mut ff = 0.0;
-        if self.settings.feedforward {
-            let md = &self.model;
-            // τ_s,d: the spring torque that gives τ_user_d (eq. 17 solved for τ_s).
-            let spring_ref = muscle
-                + (md.human_inertia - md.trainer_inertia) * m.acceleration
-                + (md.human_mass - md.trainer_mass) * G * md.com_distance * m.angle.cos();
-            // Its smooth part is differentiated: the virtual inertia's share
-            // is θ_F'' already, and its derivatives would be the encoder's noise.
-            let smooth = spring_ref - (md.human_inertia - md.trainer_inertia) * m.acceleration;
-            let (_, rate, rate2) = self.spring_ref.step(smooth);
-            // The motor trajectory that makes it: θ_m,d = θ_F − τ_s,d / k_s.
-            let ff_velocity = -rate / md.spring_stiffness;
-
-            delta += ff_velocity - self.prev_ff_velocity;
-            self.prev_ff_velocity = ff_velocity;
-            let _ = rate2;
-            ff = -spring_ref;
-        }
+        // step (load motion compensation, so the motor follows the person)
+        // and the change of the feedforward's motor velocity.
+        let feedback = -(self.torque_kp * (error - prev_error) + self.torque_ki * error * self.dt);
+        let trajectory = m.acceleration * self.dt + ff_velocity - self.prev_ff_velocity;
+        let delta = feedback + trajectory;
+        self.prev_ff_velocity = ff_velocity;
         let prev = self.prev_motor_velocity.unwrap_or(m.motor_velocity);
         let limit = self.gains.velocity_limit_rad_s.get();
         let velocity_ref = (prev + delta).clamp(-limit, limit);
@@ -222,7 +236,12 @@ impl ElbowController {
             // Eq. (12): τ_m = I_m θ_m,d'' − τ_s,d, θ_m,d'' the velocity reference's rate.
             ff += self.model.motor_inertia * (velocity_ref - prev) / self.dt;
         }
-        command += ff;
+        command += ff
+            / if std::env::var("ETA").is_ok() {
+                self.model.efficiency
+            } else {
+                1.0
+            };
         if let Some(dob) = self.dob.as_mut() {
             // The observer's plant output: the spring torque the motor transmits.
             command = dob.step(command, -m.spring_torque);

@@ -120,9 +120,12 @@ pub struct ControllerSection {
     pub torque_ki_high_gain_rad_per_nms2: NonNegative,
     /// Largest motor velocity the torque loop may ask for.
     pub velocity_limit_rad_s: Positive,
-    /// Bandwidth of the filter that differentiates the desired spring torque
-    /// for the feedforward (its rate and its second derivative).
+    /// How fast the feedforward's reference closes on the desired spring
+    /// torque near it (see `tonus_control::Shaper`).
     pub feedforward_filter_hz: Positive,
+    /// Share of the drive's torque the feedforward's reference may take to
+    /// accelerate the motor (the rest is left to the feedback and the spring).
+    pub feedforward_effort_fraction: Positive,
     /// Nominal plant of the disturbance observer, eq. (14): numerator, 1/s².
     pub dob_nominal_numerator_per_s2: Positive,
     /// Nominal plant: s¹ coefficient of the denominator, 1/s.

@@ -30,7 +30,12 @@ impl Differentiator {
         // States x, v and the input u(τ) = a + b τ over the period (a' = b, b' = 0).
         let m = [
             [0.0, dt_s, 0.0, 0.0],
-            [-wn * wn * dt_s, -2.0 * zeta * wn * dt_s, wn * wn * dt_s, 0.0],
+            [
+                -wn * wn * dt_s,
+                -2.0 * zeta * wn * dt_s,
+                wn * wn * dt_s,
+                0.0,
+            ],
             [0.0, 0.0, 0.0, dt_s],
             [0.0, 0.0, 0.0, 0.0],
         ];

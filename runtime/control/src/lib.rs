@@ -19,12 +19,14 @@ mod differentiator;
 mod dob;
 pub mod offline;
 mod pi;
+mod shaper;
 pub mod spectral;
 
 pub use biquad::Biquad;
 pub use differentiator::Differentiator;
 pub use dob::{Dob, Tf2};
 pub use pi::Pi;
+pub use shaper::Shaper;
 
 /// Exponential moving average: y += alpha (u - y).
 #[derive(Debug, Clone, Copy)]
