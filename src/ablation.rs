@@ -56,6 +56,10 @@ struct Cell {
     error_pct: f64,
     peak_nm: f64,
     trials_nm: Vec<f64>,
+    /// Spasticity, final setting: the least RMSE the drive allows for the
+    /// catch and release steps of these trials (`tonus_elbow_trainer::floor`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    floor_nm: Option<f64>,
 }
 
 fn session_text(
@@ -89,6 +93,8 @@ fn session_text(
 pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<ExitCode> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let profile = root.join("profiles/elbow-trainer.toml").canonicalize()?;
+    let elbow =
+        tonus_elbow_trainer::profile::ElbowProfile::load(&tonus_config::Source::read(&profile)?)?;
     let work = std::env::temp_dir().join(format!("tonus-ablation-{}", std::process::id()));
     std::fs::create_dir_all(&work)?;
     if let Some(dir) = plots {
@@ -105,6 +111,8 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
         for (si, (_, ff, dob, hg)) in SETTINGS.iter().enumerate() {
             let mut rmses = Vec::new();
             let mut peaks = Vec::new();
+            let mut floors = Vec::new();
+            let last = si == SETTINGS.len() - 1;
             for (ti, trial) in TRIALS.iter().enumerate() {
                 if tonus_ipc::signals::stop_requested() {
                     anyhow::bail!("stopped");
@@ -112,9 +120,9 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
                 let path = work.join("session.toml");
                 std::fs::write(&path, session_text(&profile, &c, (*ff, *dob, *hg), *trial))?;
                 let session = crate::load(&path)?;
-                // Plots use the middle trial; Fig. 7 the final setting.
-                let trace_dir =
-                    (plots.is_some() && ti == 1 && si == SETTINGS.len() - 1).then(|| work.clone());
+                // The final setting's traces: the drive's floor and the plots
+                // (the middle trial).
+                let trace_dir = last.then(|| work.clone());
                 let opts = RunOptions {
                     session_path: path.clone(),
                     namespace_base: format!("{namespace}abl{}_", done),
@@ -136,16 +144,24 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
                     _ => ctl.rmse_nm[0],
                 };
                 rmses.push(rmse);
-                // % of the peak muscle torque (the red curve of Fig. 3); healthy
-                // has none, so of the peak desired (virtual forearm) torque.
-                peaks.push(if c.family == Family::Healthy {
-                    ctl.peak_desired_nm[0]
-                } else {
-                    ctl.peak_behaviour_nm[0]
+                // % of the peak desired torque over the same samples (SPEC.md;
+                // the paper's "red curve in Fig. 3"): the muscle torque alone
+                // cannot be it, 0.07 N·m would be 3.5 % of LR UPDRS 1's 2 N·m
+                // where the paper reports < 2.5 %.
+                peaks.push(match c.family {
+                    Family::BicepsSpasticity => ctl.peak_desired_positive_nm[0],
+                    Family::TricepsSpasticity => ctl.peak_desired_negative_nm[0],
+                    _ => ctl.peak_desired_positive_nm[0].max(ctl.peak_desired_negative_nm[0]),
                 });
                 if let Some(dir) = trace_dir {
-                    let label = c.label.replace(' ', "_").replace('+', "plus");
-                    std::fs::rename(dir.join("elbow-1.csv"), work.join(format!("{label}.csv")))?;
+                    let file = trace_file(&work, c.label, ti);
+                    std::fs::rename(dir.join("elbow-1.csv"), &file)?;
+                    if matches!(
+                        c.family,
+                        Family::BicepsSpasticity | Family::TricepsSpasticity
+                    ) {
+                        floors.push(floor_of(&file, &elbow, c.family)?);
+                    }
                 }
                 done += 1;
                 if !json {
@@ -167,6 +183,8 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
                 error_pct: 100.0 * mean / peak,
                 peak_nm: peak,
                 trials_nm: rmses,
+                floor_nm: (!floors.is_empty())
+                    .then(|| floors.iter().sum::<f64>() / floors.len() as f64),
             });
         }
         table.push((c, cells));
@@ -198,6 +216,7 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
                     .collect();
                 serde_json::json!({
                     "condition": c.label,
+                    "drive_floor_pct": cells[3].floor_nm.map(|f| 100.0 * f / cells[3].peak_nm),
                     "settings": settings,
                     "paper_rmse_nm": paper(c),
                     "rmse_falls_with_each_part": falls,
@@ -238,7 +257,24 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
             if !below {
                 line += "  (above 2.8 %)";
             }
+            if let Some(f) = cells[3].floor_nm {
+                line += &format!(
+                    "  drive floor {f:.3} N·m = {:.1} %",
+                    100.0 * f / cells[3].peak_nm
+                );
+            }
             println!("{line}");
+        }
+        if rows
+            .iter()
+            .any(|(_, cells, ..)| cells[3].floor_nm.is_some())
+        {
+            println!(
+                "drive floor: the least RMSE any controller reaches for the catch and release steps on this \
+                 drive, (23/60) A² T per step of A over the window, T = 2 sqrt(A / R) the bang-bang time, \
+                 R = {:.0} N·m/s² (eq. 13's numerator x the peak geared torque)",
+                tonus_elbow_trainer::floor::acceleration_max(&elbow)
+            );
         }
         println!(
             "outcomes: RMSE falls with each part and final error < 2.8 % for every condition: {}",
@@ -266,10 +302,50 @@ const PALETTE: [RGBColor; 4] = [
     RGBColor(214, 39, 40),
 ];
 
-fn trace_file(work: &Path, label: &str) -> PathBuf {
+fn trace_file(work: &Path, label: &str, trial: usize) -> PathBuf {
     work.join(format!(
-        "{}.csv",
+        "{}-{trial}.csv",
         label.replace(' ', "_").replace('+', "plus")
+    ))
+}
+
+/// The drive's floor for one spasticity trial's trace: the catch and release
+/// steps inside the samples the RMSE counts, over their duration.
+fn floor_of(
+    file: &Path,
+    elbow: &tonus_elbow_trainer::profile::ElbowProfile,
+    family: Family,
+) -> anyhow::Result<f64> {
+    use tonus_elbow_trainer::floor;
+    let cols = read_csv(file)?;
+    let (t, pos, vel, beh) = (
+        &cols["time_s"],
+        &cols["position_rad"],
+        &cols["velocity_rad_s"],
+        &cols["behaviour_torque_nm"],
+    );
+    let limits = elbow.joint_limits();
+    let margin = 0.02 * (limits.position_max - limits.position_min);
+    let counts = |k: usize| {
+        let dir_ok = match family {
+            Family::TricepsSpasticity => vel[k] < 0.0,
+            _ => vel[k] > 0.0,
+        };
+        pos[k] > limits.position_min + margin
+            && pos[k] < limits.position_max - margin
+            && vel[k].abs() > 0.01 * limits.velocity_max
+            && dir_ok
+    };
+    let period = if t.len() > 1 { t[1] - t[0] } else { 1e-3 };
+    let window: Vec<usize> = (1..beh.len()).filter(|&k| counts(k)).collect();
+    let steps: Vec<f64> = window
+        .iter()
+        .flat_map(|&k| floor::steps(&beh[k - 1..=k], 0.3))
+        .collect();
+    Ok(floor::floor_rmse(
+        &steps,
+        floor::acceleration_max(elbow),
+        window.len() as f64 * period,
     ))
 }
 
@@ -282,7 +358,7 @@ fn plot_fig7(work: &Path, dir: &Path) -> anyhow::Result<()> {
         "Biceps SP MAS 2",
         "Triceps SP MAS 2",
     ] {
-        let cols = read_csv(&trace_file(work, label))?;
+        let cols = read_csv(&trace_file(work, label, 1))?;
         let t = &cols["time_s"];
         let pick = |name: &str| {
             t.iter()
@@ -371,7 +447,7 @@ fn plot_fig3(work: &Path, dir: &Path) -> anyhow::Result<()> {
     for (title, labels) in families {
         let mut series = Vec::new();
         for (i, label) in labels.iter().enumerate() {
-            let cols = read_csv(&trace_file(work, label))?;
+            let cols = read_csv(&trace_file(work, label, 1))?;
             // The muscle tone the trainee feels, τ_muscle = −τ_behaviour.
             let points = cols["time_s"]
                 .iter()

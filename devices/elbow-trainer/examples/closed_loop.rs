@@ -101,6 +101,9 @@ fn trial(p: &ElbowProfile, ci: usize, si: usize, ti: usize, trace: bool) -> (f64
         );
     }
     let steps = (dur / dt).round() as usize;
+    let r = params.spring_stiffness * params.efficiency * params.effort_max / params.motor_inertia;
+    let mut bound = tonus_control::Shaper::new(r, 1e9, 500.0, dt);
+    let (mut bsq, mut bprev) = (0.0, 0.0);
     for kk in 0..steps {
         let t = kk as f64 * dt;
         let r = sensors.read(plant.mechanics());
@@ -126,7 +129,16 @@ fn trial(p: &ElbowProfile, ci: usize, si: usize, ti: usize, trace: bool) -> (f64
             Family::TricepsSpasticity => v < 0.0,
             _ => true,
         };
+        let smooth = -bt
+            + (p.virtual_forearm.mass_kg.get() - params.forearm_mass)
+                * 9.81
+                * params.com_distance
+                * a.cos();
+        let (b, _, _) = bound.step(smooth);
+        let _ = bprev;
+        bprev = b;
         if moving && dir_ok {
+            bsq += (smooth - b) * (smooth - b);
             sq += e * e;
             n += 1;
             peak = peak.max(desired.abs());
@@ -142,6 +154,13 @@ fn trial(p: &ElbowProfile, ci: usize, si: usize, ti: usize, trace: bool) -> (f64
                 plant.mechanics().forearm_velocity
             );
         }
+    }
+    if !trace && std::env::var("BOUND").is_ok() {
+        eprintln!(
+            "{} bound {:.3}",
+            CONDITIONS[ci].label,
+            (bsq / n.max(1) as f64).sqrt()
+        );
     }
     ((sq / n.max(1) as f64).sqrt(), peak)
 }

@@ -102,18 +102,23 @@ pub struct ElbowController {
     dt: f64,
     velocity_kp: f64,
     velocity_ki: f64,
-    /// Σ (θ_m'_d − θ_m'): the velocity PI's integral, rad/s.
-    velocity_error_sum: f64,
     torque_kp: f64,
     torque_ki: f64,
-    prev_error: Option<f64>,
-    prev_motor_velocity: Option<f64>,
+    /// ∫ (τ_user_d − τ̂_user) dt, N·m·s.
+    torque_integral: f64,
+    /// The motor velocity asked for at the last step, θ_m'_d.
+    prev_target: Option<f64>,
+    /// θ_m'_d − θ_m' at the last step.
+    prev_miss: Option<f64>,
     dob: Option<Dob>,
     /// τ_s,d as the drive can follow it, with its derivatives (C_FF).
     spring_ref: Shaper,
     spring_ref_rate: Differentiator,
     /// The feedforward's motor velocity −τ_s,d'/k_s at the previous step.
     prev_ff_velocity: f64,
+    /// The command of the last step, before and after the drive's limit.
+    last_command: Option<f64>,
+    last_applied: Option<f64>,
 }
 
 impl ElbowController {
@@ -135,10 +140,11 @@ impl ElbowController {
         Self {
             velocity_kp: gains.velocity_kp_nms_per_rad.get(),
             velocity_ki: gains.velocity_ki_nm_per_rad.get(),
-            velocity_error_sum: 0.0,
+            torque_integral: 0.0,
+            prev_target: None,
+            prev_miss: None,
             torque_kp: kp,
             torque_ki: ki,
-            prev_error: None,
             dob: settings.disturbance_observer.then(|| {
                 let c = &profile.controller;
                 Dob::new(
@@ -159,7 +165,6 @@ impl ElbowController {
             settings,
             gains,
             dt: dt_s,
-            prev_motor_velocity: None,
             spring_ref: Shaper::new(
                 model.spring_stiffness
                     * profile.controller.feedforward_effort_fraction.get()
@@ -175,6 +180,8 @@ impl ElbowController {
                 dt_s,
             ),
             prev_ff_velocity: 0.0,
+            last_command: None,
+            last_applied: None,
         }
     }
 
@@ -186,6 +193,18 @@ impl ElbowController {
     /// One step: returns (geared motor torque command, τ_user_d, τ̂_user).
     pub fn step(&mut self, m: &Measured, behaviour_torque: f64) -> (f64, f64, f64) {
         let md = self.model;
+        // Was the last command applied as computed? The drive's limit, the
+        // driver's enable ramp, its bumper at the range of motion or a fault
+        // ramp may have changed it; the observer must learn what was applied,
+        // and the torque loop's integral must not wind up meanwhile.
+        let applied_last = m.applied_effort.or(self.last_applied);
+        let limited = match (applied_last, self.last_command) {
+            (Some(applied), Some(computed)) => (applied - computed).abs() > 1e-9,
+            _ => false,
+        };
+        if let (Some(applied), Some(dob)) = (applied_last, self.dob.as_mut()) {
+            dob.applied(applied);
+        }
         let muscle = -behaviour_torque;
         let desired = muscle + md.virtual_forearm(m.angle, m.acceleration);
         // C_FF's reference. τ_s,d, the spring torque that gives τ_user_d
@@ -205,51 +224,38 @@ impl ElbowController {
             // Eq. (12) without its inertia term, added below: −τ_s,d.
             ff = -(shaped + inertia_share);
         }
+        // The torque loop: the motor velocity asked for is the forearm's
+        // (load motion compensation, so the motor follows the person), the
+        // feedforward's, and the PI on the torque error. τ_s = k_s (θ_F − θ_m):
+        // turning the motor forward lowers the user torque.
         let error = desired - m.user_torque;
-        // τ_s = k_s (θ_F − θ_m): turning the motor forward lowers the user torque.
-        let prev_error = self.prev_error.unwrap_or(0.0);
-        self.prev_error = Some(error);
-        // The torque loop's change of motor velocity (an incremental PI on the
-        // torque error), plus the forearm's own change of velocity over the
-        // step (load motion compensation, so the motor follows the person)
-        // and the change of the feedforward's motor velocity.
-        let feedback = -(self.torque_kp * (error - prev_error) + self.torque_ki * error * self.dt);
-        let trajectory = m.acceleration * self.dt + ff_velocity - self.prev_ff_velocity;
-        let delta = feedback + trajectory;
-        self.prev_ff_velocity = ff_velocity;
-        let prev = self.prev_motor_velocity.unwrap_or(m.motor_velocity);
+        if !limited {
+            self.torque_integral += error * self.dt;
+        }
         let limit = self.gains.velocity_limit_rad_s.get();
-        let velocity_ref = (prev + delta).clamp(-limit, limit);
-        self.prev_motor_velocity = Some(m.motor_velocity);
-        // The velocity PI on θ_m'_d − θ_m'. Its integral sums the torque loop's
-        // increments: it is the motor velocity asked for, so it keeps
-        // integrating while the drive is at its limit (bounded by the speed
-        // limit instead). Frozen there, as a textbook anti-windup would, it
-        // dropped the increments of every step the drive saturated: a catch
-        // then took ~400 ms to build instead of ~40 ms.
-        let v = m.motor_velocity;
-        self.velocity_error_sum =
-            (self.velocity_error_sum + velocity_ref - v).clamp(-limit - v, limit - v);
-        let mut command = self.velocity_kp * (velocity_ref - v)
-            + self.velocity_ki * self.dt * self.velocity_error_sum;
+        let target = (m.velocity + ff_velocity
+            - self.torque_kp * error
+            - self.torque_ki * self.torque_integral)
+            .clamp(-limit, limit);
+        let step_change = target - self.prev_target.unwrap_or(target);
+        self.prev_target = Some(target);
+        // The velocity loop.
+        let miss = target - m.motor_velocity;
+        let miss_change = miss - self.prev_miss.unwrap_or(miss);
+        self.prev_miss = Some(miss);
+        let mut command = self.velocity_ki * self.dt * miss + self.velocity_kp * miss_change;
         if self.settings.feedforward {
             // Eq. (12): τ_m = I_m θ_m,d'' − τ_s,d, θ_m,d'' the velocity reference's rate.
-            ff += self.model.motor_inertia * (velocity_ref - prev) / self.dt;
+            ff += md.motor_inertia * step_change / self.dt;
         }
-        command += ff
-            / if std::env::var("ETA").is_ok() {
-                self.model.efficiency
-            } else {
-                1.0
-            };
+        command += ff;
         if let Some(dob) = self.dob.as_mut() {
             // The observer's plant output: the spring torque the motor transmits.
             command = dob.step(command, -m.spring_torque);
         }
-        let applied = command.clamp(-self.model.effort_max, self.model.effort_max);
-        if let Some(dob) = self.dob.as_mut() {
-            dob.applied(applied);
-        }
+        let applied = command.clamp(-md.effort_max, md.effort_max);
+        self.last_command = Some(command);
+        self.last_applied = Some(applied);
         (applied, desired, m.user_torque)
     }
 }
@@ -259,14 +265,19 @@ impl ElbowController {
 pub struct Measured {
     /// θ_F.
     pub angle: f64,
+    /// θ_F' (filtered).
+    pub velocity: f64,
     /// θ_F'' (filtered).
     pub acceleration: f64,
     /// θ_m' (filtered).
     pub motor_velocity: f64,
     /// τ_s = k_s (θ_F − θ_m), eq. (16).
     pub spring_torque: f64,
-    /// τ̂_user, eq. (17).
+    /// τ̂_user = τ_s + I_T θ_F'' + m_T g l cos θ_F, eq. (17).
     pub user_torque: f64,
+    /// The effort the driver applied over the last period, when known (its
+    /// enable ramp, bumper or fault ramp may have changed the command).
+    pub applied_effort: Option<f64>,
 }
 
 impl Measured {
@@ -274,10 +285,12 @@ impl Measured {
     pub fn from_state(state: &DeviceState) -> Self {
         Self {
             angle: state.position_rad[0],
+            velocity: state.velocity_rad_s[0],
             acceleration: state.acceleration_rad_s2[0],
             motor_velocity: state.motor_velocity_rad_s[0],
             spring_torque: state.spring_torque_nm[0],
             user_torque: state.interaction_torque_nm[0],
+            applied_effort: Some(state.applied_effort[0]),
         }
     }
 
@@ -285,10 +298,12 @@ impl Measured {
     pub fn from_reading(r: &crate::plant::Reading) -> Self {
         Self {
             angle: r.forearm_angle,
+            velocity: r.forearm_velocity,
             acceleration: r.forearm_acceleration,
             motor_velocity: r.motor_velocity,
             spring_torque: r.spring_torque,
             user_torque: r.user_torque,
+            applied_effort: None,
         }
     }
 }
@@ -310,11 +325,14 @@ impl tonus_device::Controller for ElbowController {
     }
 
     fn reset(&mut self) {
-        self.velocity_error_sum = 0.0;
+        self.torque_integral = 0.0;
+        self.prev_target = None;
+        self.prev_miss = None;
         self.spring_ref.reset();
+        self.spring_ref_rate.reset();
         self.prev_ff_velocity = 0.0;
-        self.prev_error = None;
-        self.prev_motor_velocity = None;
+        self.last_command = None;
+        self.last_applied = None;
         if let Some(d) = self.dob.as_mut() {
             d.reset();
         }

@@ -14,6 +14,7 @@
 pub mod conditions;
 pub mod controller;
 pub mod examiner;
+pub mod floor;
 pub mod plant;
 pub mod profile;
 

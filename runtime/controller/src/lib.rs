@@ -65,6 +65,10 @@ pub struct ControllerReport {
     pub rmse_negative_nm: Vec<f64>,
     /// Largest |desired| interaction torque, per joint.
     pub peak_desired_nm: Vec<f64>,
+    /// Largest |desired| while `rmse_positive_nm` counts, per joint.
+    pub peak_desired_positive_nm: Vec<f64>,
+    /// Largest |desired| while `rmse_negative_nm` counts, per joint.
+    pub peak_desired_negative_nm: Vec<f64>,
     /// Mean |behaviour torque| of the references used, per joint.
     pub mean_behaviour_nm: Vec<f64>,
     /// Largest |behaviour torque| of the references used, per joint.
@@ -157,6 +161,7 @@ pub fn run(
     let mut sq_all = vec![0.0f64; joints];
     let mut rmse_cycles = 0u64;
     let mut sq_dir = vec![[0.0f64; 2]; joints];
+    let mut peak_dir = vec![[0.0f64; 2]; joints];
     let mut n_dir = vec![[0u64; 2]; joints];
     let mut trace: Vec<TraceRow> = Vec::with_capacity(if opts.trace.is_some() {
         opts.trace_cycles
@@ -274,6 +279,7 @@ pub fn run(
                 sq[i] += e * e;
                 let d = usize::from(state.velocity_rad_s[i] < 0.0);
                 sq_dir[i][d] += e * e;
+                peak_dir[i][d] = peak_dir[i][d].max(command.desired_torque_nm[i].abs());
                 n_dir[i][d] += 1;
             }
             peak[i] = peak[i].max(command.desired_torque_nm[i].abs());
@@ -304,6 +310,8 @@ pub fn run(
             .map(|(s, n)| rms(s[1], n[1]))
             .collect(),
         peak_desired_nm: peak,
+        peak_desired_positive_nm: peak_dir.iter().map(|p| p[0]).collect(),
+        peak_desired_negative_nm: peak_dir.iter().map(|p| p[1]).collect(),
         mean_behaviour_nm: behaviour_abs
             .iter()
             .map(|s| if cycles > 0 { s / cycles as f64 } else { 0.0 })
