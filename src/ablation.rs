@@ -89,8 +89,30 @@ fn session_text(
     )
 }
 
-/// Runs every condition, setting and trial; prints Table VI.
-pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<ExitCode> {
+/// Runs every condition (or those named in `only`), setting and trial; prints Table VI.
+pub fn run(
+    namespace: &str,
+    json: bool,
+    plots: Option<&Path>,
+    only: &[String],
+) -> anyhow::Result<ExitCode> {
+    for name in only {
+        if !CONDITIONS.iter().any(|c| c.label == name.trim()) {
+            let labels: Vec<&str> = CONDITIONS.iter().map(|c| c.label).collect();
+            anyhow::bail!(
+                "unknown condition {name:?}; the conditions are: {}",
+                labels.join(", ")
+            );
+        }
+    }
+    if plots.is_some() && !only.is_empty() {
+        anyhow::bail!("--plots draws every behaviour and severity: run it without --conditions");
+    }
+    let chosen: Vec<Condition> = CONDITIONS
+        .iter()
+        .filter(|c| only.is_empty() || only.iter().any(|n| n.trim() == c.label))
+        .copied()
+        .collect();
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let profile = root.join("profiles/elbow-trainer.toml").canonicalize()?;
     let elbow =
@@ -103,10 +125,10 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
     tonus_ipc::signals::install();
     let exe = std::env::current_exe()?;
     let mut table: Vec<(Condition, Vec<Cell>)> = Vec::new();
-    let total = CONDITIONS.len() * SETTINGS.len() * TRIALS.len();
+    let total = chosen.len() * SETTINGS.len() * TRIALS.len();
     let mut done = 0;
     let started = std::time::Instant::now();
-    for c in CONDITIONS {
+    for c in chosen {
         let mut cells = Vec::new();
         for (si, (_, ff, dob, hg)) in SETTINGS.iter().enumerate() {
             let mut rmses = Vec::new();

@@ -233,9 +233,13 @@ enum Bench {
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
-        /// Write Fig. 7 and Fig. 3 style PNGs here.
+        /// Write Fig. 7 and Fig. 3 style PNGs here (needs every condition).
         #[arg(long)]
         plots: Option<PathBuf>,
+        /// Only these conditions, comma-separated labels as in the table
+        /// ("LR UPDRS 2,Biceps SP MAS 1+"; default: all 15).
+        #[arg(long, value_delimiter = ',')]
+        conditions: Vec<String>,
     },
     /// Every fault scenario on two trainers: time to a safe state and to recovery.
     Faults {
@@ -409,9 +413,11 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Bench::Swap { swaps, json } => {
                 bench::swap(&cli.namespace, &default_session(), swaps, json)
             }
-            Bench::Ablation { json, plots } => {
-                ablation::run(&cli.namespace, json, plots.as_deref())
-            }
+            Bench::Ablation {
+                json,
+                plots,
+                conditions,
+            } => ablation::run(&cli.namespace, json, plots.as_deref(), &conditions),
             Bench::Faults { json } => bench::faults(&cli.namespace, json),
             Bench::Nesm { json, plots } => nesm_bench::run(&cli.namespace, json, plots.as_deref()),
             Bench::MrSea { json, plots } => {
