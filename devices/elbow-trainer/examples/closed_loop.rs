@@ -1,8 +1,13 @@
 //! Offline closed loop: plant, sensors, controller and behaviour in one
-//! process, no runtime. Prints Table VI fast; `--trace COND SETTING TRIAL`
-//! writes one trial's signals as CSV on stdout.
+//! process, no runtime and no driver (so no enable ramp and no bumper).
+//! Prints Table VI (mean RMSE per setting, and the final error as % of the
+//! peak desired torque) in under a second; `--trace CONDITION SETTING TRIAL`
+//! (indices) writes one trial's signals as CSV on stdout; `PROFILE=FILE` runs
+//! another elbow-trainer profile. The plugins are loaded from target/release:
+//! build the workspace in release first. This is for trying a change;
+//! `tonus bench ablation` is the measurement.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use tonus_config::Source;
 use tonus_elbow_trainer::conditions::{CONDITIONS, Family};
 use tonus_elbow_trainer::controller::{ElbowController, Measured, Settings};
@@ -11,67 +16,65 @@ use tonus_elbow_trainer::plant::{Plant, Sensors};
 use tonus_elbow_trainer::profile::ElbowProfile;
 use tonus_plugin::{Input, Output, Value};
 
+type Error = Box<dyn std::error::Error>;
+
+/// Table VI's settings: feedforward, disturbance observer, high gain.
 const SETTINGS: [(bool, bool, bool); 4] = [
     (false, false, false),
     (true, false, false),
     (true, true, false),
     (true, true, true),
 ];
+
+/// The bench's examiners: stretch time, arm stiffness, arm damping.
 const TRIALS: [(f64, f64, f64); 3] = [(0.9, 35.0, 1.8), (1.0, 40.0, 2.0), (1.1, 45.0, 2.2)];
 
-struct B(Option<tonus_plugin_host::Instance>);
-
-/// Loads the condition's plugin from the build's own libraries (build them first).
-fn behaviour(ci: usize) -> B {
+/// The condition's plugin, from the build's own libraries (none for healthy).
+fn behaviour(ci: usize) -> Result<Option<tonus_plugin_host::Instance>, Error> {
     let c = &CONDITIONS[ci];
     if c.behaviour == "transparency" {
-        return B(None);
+        return Ok(None);
     }
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/release");
-    let file = tonus_plugin_host::find(c.behaviour, &[dir]).unwrap();
-    let lib = tonus_plugin_host::Library::open(&file).unwrap();
-    let mut e: Vec<(String, Value)> = c
+    let lib = tonus_plugin_host::Library::open(&tonus_plugin_host::find(c.behaviour, &[dir])?)?;
+    let entries: Vec<(String, Value)> = c
         .choices
         .iter()
         .map(|(k, v)| (k.to_string(), Value::Text((*v).into())))
         .collect();
-    if let (Ok(o), "spasticity") = (std::env::var("ONSET"), c.behaviour) {
-        e.push(("onset_s".into(), Value::Number(o.parse().unwrap())));
-    }
-    let values = lib.info().resolve(&e).unwrap();
-    B(Some(lib.instantiate(&values).unwrap()))
+    let values = lib
+        .info()
+        .resolve(&entries)
+        .map_err(|e| tonus_plugin_host::explain(&e))?;
+    Ok(Some(lib.instantiate(&values)?))
 }
 
-fn step(b: &mut B, i: &Input) -> f64 {
-    let mut o = Output::default();
-    match b.0.as_mut() {
-        None => 0.0,
-        Some(x) => {
-            x.step(i, &mut o);
-            o.torque[0]
-        }
-    }
-}
-
-fn trial(p: &ElbowProfile, ci: usize, si: usize, ti: usize, trace: bool) -> (f64, f64) {
-    let (ff, dob, hg) = SETTINGS[si];
-    let (st, k, bd) = TRIALS[ti];
-    let ex = Examiner {
+/// One trial: (RMSE over the samples the bench counts, peak desired torque there).
+fn trial(
+    p: &ElbowProfile,
+    ci: usize,
+    si: usize,
+    ti: usize,
+    trace: bool,
+) -> Result<(f64, f64), Error> {
+    let (feedforward, disturbance_observer, high_gain) = SETTINGS[si];
+    let (stretch_s, stiffness, damping) = TRIALS[ti];
+    let examiner = Examiner {
         start: 45f64.to_radians(),
         end: 150f64.to_radians(),
-        stretch_s: st,
-        return_s: st,
+        stretch_s,
+        return_s: stretch_s,
         hold_s: 0.5,
         rest_s: 0.5,
         repetitions: 1,
-        stiffness: k,
-        damping: bd,
+        stiffness,
+        damping,
         hand_inertia: 0.02,
     };
-    let dur = ex.duration_s();
+    let dt = p.device.period_s();
+    let steps = (examiner.duration_s() / dt).round() as usize;
     let params = p.plant_params();
-    let dt = 1e-3;
-    let mut plant = Plant::new(params, Operator::Examiner(ex));
+    let mut plant = Plant::new(params, Operator::Examiner(examiner));
     let s = &p.sensors;
     let mut sensors = Sensors::new(
         params,
@@ -80,32 +83,22 @@ fn trial(p: &ElbowProfile, ci: usize, si: usize, ti: usize, trace: bool) -> (f64
         s.filter_damping_ratio.get(),
         dt,
     );
-    let mut c = ElbowController::new(
-        p,
-        Settings {
-            feedforward: ff,
-            disturbance_observer: dob,
-            high_gain: hg,
-        },
-        dt,
-    );
-    let mut b = behaviour(ci);
-    let fam = CONDITIONS[ci].family;
-    let (rmin, rmax) = (params.rom_min, params.rom_max);
-    let margin = 0.02 * (rmax - rmin);
-    let vmax = p.joint.velocity_limit_deg_s.get().to_radians();
+    let settings = Settings {
+        feedforward,
+        disturbance_observer,
+        high_gain,
+    };
+    let mut controller = ElbowController::new(p, settings, dt);
+    let mut plugin = behaviour(ci)?;
+    let family = CONDITIONS[ci].family;
+    let margin = 0.02 * (params.rom_max - params.rom_min);
+    let v_min = 0.01 * p.joint.velocity_limit_deg_s.get().to_radians();
     let (mut sq, mut n, mut peak) = (0.0, 0usize, 0.0f64);
     if trace {
-        println!(
-            "t,angle_deg,vel_deg_s,desired,estimated,behaviour,effort,motor_vel,true_user,true_mv,true_fv"
-        );
+        println!("t,angle_deg,vel_deg_s,desired,estimated,behaviour,effort,motor_vel");
     }
-    let steps = (dur / dt).round() as usize;
-    let r = params.spring_stiffness * params.efficiency * params.effort_max / params.motor_inertia;
-    let mut bound = tonus_control::Shaper::new(r, 1e9, 500.0, dt);
-    let (mut bsq, mut bprev) = (0.0, 0.0);
-    for kk in 0..steps {
-        let t = kk as f64 * dt;
+    for k in 0..steps {
+        let t = k as f64 * dt;
         let r = sensors.read(plant.mechanics());
         let mut input = Input {
             joints: 1,
@@ -117,90 +110,86 @@ fn trial(p: &ElbowProfile, ci: usize, si: usize, ti: usize, trace: bool) -> (f64
         input.joint[0].velocity = r.forearm_velocity;
         input.joint[0].acceleration = r.forearm_acceleration;
         input.joint[0].user_torque = r.user_torque;
-        let bt = step(&mut b, &input);
-        let (cmd, desired, est) = c.step(&Measured::from_reading(&r), bt);
-        plant.step(cmd, dt);
-        let e = desired - est;
-        let a = r.forearm_angle;
-        let v = r.forearm_velocity;
-        let moving = a > rmin + margin && a < rmax - margin && v.abs() > 0.01 * vmax;
-        let dir_ok = match fam {
+        let mut out = Output::default();
+        if let Some(b) = plugin.as_mut() {
+            b.step(&input, &mut out);
+        }
+        let behaviour = out.torque[0];
+        let (command, desired, estimated) = controller.step(&Measured::from_reading(&r), behaviour);
+        plant.step(command, dt);
+        let (a, v) = (r.forearm_angle, r.forearm_velocity);
+        let direction = match family {
             Family::BicepsSpasticity => v > 0.0,
             Family::TricepsSpasticity => v < 0.0,
             _ => true,
         };
-        let smooth = -bt
-            + (p.virtual_forearm.mass_kg.get() - params.forearm_mass)
-                * 9.81
-                * params.com_distance
-                * a.cos();
-        let (b, _, _) = bound.step(smooth);
-        let _ = bprev;
-        bprev = b;
-        if moving && dir_ok {
-            bsq += (smooth - b) * (smooth - b);
-            sq += e * e;
+        if a > params.rom_min + margin
+            && a < params.rom_max - margin
+            && v.abs() > v_min
+            && direction
+        {
+            sq += (desired - estimated).powi(2);
             n += 1;
             peak = peak.max(desired.abs());
         }
         if trace {
             println!(
-                "{t:.3},{:.2},{:.1},{desired:.4},{est:.4},{bt:.4},{cmd:.3},{:.3},{:.4},{:.4},{:.4}",
+                "{t:.3},{:.2},{:.1},{desired:.4},{estimated:.4},{behaviour:.4},{command:.3},{:.3}",
                 a.to_degrees(),
                 v.to_degrees(),
                 r.motor_velocity,
-                plant.true_interaction_torque(),
-                plant.mechanics().motor_velocity,
-                plant.mechanics().forearm_velocity
             );
         }
     }
-    if !trace && std::env::var("BOUND").is_ok() {
-        eprintln!(
-            "{} bound {:.3}",
-            CONDITIONS[ci].label,
-            (bsq / n.max(1) as f64).sqrt()
-        );
-    }
-    ((sq / n.max(1) as f64).sqrt(), peak)
+    Ok(((sq / n.max(1) as f64).sqrt(), peak))
 }
 
-fn main() {
+fn main() -> Result<(), Error> {
     let path = std::env::var("PROFILE")
-        .map(std::path::PathBuf::from)
+        .map(PathBuf::from)
         .unwrap_or_else(|_| {
             Path::new(env!("CARGO_MANIFEST_DIR")).join("../../profiles/elbow-trainer.toml")
         });
-    let p = ElbowProfile::load(&Source::read(path).unwrap()).unwrap();
-    let args: Vec<String> = std::env::args().collect();
-    if args.len() > 1 && args[1] == "--trace" {
-        let ci: usize = args[2].parse().unwrap();
-        let si: usize = args[3].parse().unwrap();
-        let ti: usize = args[4].parse().unwrap();
-        trial(&p, ci, si, ti, true);
-        return;
+    let p = ElbowProfile::load(&Source::read(path)?)?;
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if let [flag, c, s, t] = args.as_slice()
+        && flag == "--trace"
+    {
+        let (ci, si, ti): (usize, usize, usize) = (c.parse()?, s.parse()?, t.parse()?);
+        if ci >= CONDITIONS.len() || si >= SETTINGS.len() || ti >= TRIALS.len() {
+            return Err(format!(
+                "indices out of range: {} conditions, {} settings, {} trials",
+                CONDITIONS.len(),
+                SETTINGS.len(),
+                TRIALS.len()
+            )
+            .into());
+        }
+        trial(&p, ci, si, ti, true)?;
+        return Ok(());
     }
+    if !args.is_empty() {
+        return Err("usage: closed_loop [--trace CONDITION SETTING TRIAL]".into());
+    }
+    println!(
+        "{:<18} {:>7} {:>7} {:>7} {:>7}  final % of peak desired",
+        "condition", "FB", "+FF", "+DOB", "+HG"
+    );
     for (ci, cond) in CONDITIONS.iter().enumerate() {
         let mut line = format!("{:<18}", cond.label);
-        let mut last_peak = 1.0;
-        let mut last = 0.0;
-        for si in 0..4 {
-            let mut r = 0.0;
-            let mut pk = 0.0;
-            for ti in 0..3 {
-                let (rm, pp) = trial(&p, ci, si, ti, false);
-                r += rm / 3.0;
-                pk += pp / 3.0;
+        let (mut last, mut last_peak) = (0.0, 1.0);
+        for si in 0..SETTINGS.len() {
+            let (mut rmse, mut peak) = (0.0, 0.0);
+            for ti in 0..TRIALS.len() {
+                let (r, pk) = trial(&p, ci, si, ti, false)?;
+                rmse += r / TRIALS.len() as f64;
+                peak += pk / TRIALS.len() as f64;
             }
-            line += &format!(" {r:7.3}");
-            last = r;
-            last_peak = pk;
+            line += &format!(" {rmse:7.3}");
+            (last, last_peak) = (rmse, peak);
         }
-        line += &format!(
-            "  {:6.2} %  peak {:.2}",
-            100.0 * last / last_peak,
-            last_peak
-        );
+        line += &format!("  {:6.2}", 100.0 * last / last_peak);
         println!("{line}");
     }
+    Ok(())
 }

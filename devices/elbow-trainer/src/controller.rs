@@ -6,31 +6,52 @@
 //! against the motion), which is the opposite of the paper's felt τ_muscle:
 //! τ_muscle = −τ_behaviour.
 //!
-//! Feedback C_FB: a torque loop on e = τ_user_d − τ̂_user (eq. 17) whose output is
-//! a change of motor velocity added to the motor velocity measured at the
-//! previous step, θ_m'_d = θ_m'_prev + Δθ_m'_d, inside a PI velocity loop that
-//! outputs the geared motor torque the drive applies through its current loop.
+//! Three parts, each switchable for the ablation of Table VI:
+//!
+//! - C_FB: a torque loop on e = τ_user_d − τ̂_user (eq. 17) whose output is the
+//!   motor velocity θ_m'_d, inside a velocity loop whose output is the geared
+//!   motor torque the drive applies through its current loop.
+//! - C_FF, eq. (12): τ_m,ff = I_m θ_m,d'' − τ_s,d, with τ_s,d = τ_muscle +
+//!   I_Δ θ_F'' + m_Δ g l cos θ_F the spring torque that gives τ_user_d. That is
+//!   eq. (8) solved for the motor torque along the desired spring torque, so
+//!   the motor trajectory it implies, θ_m,d = θ_F − τ_s,d / k_s, is fed to the
+//!   velocity loop too (θ_m,d' = θ_F' − τ_s,d' / k_s).
+//! - C_DOB, eqs. (14)-(15): the observer around the motor-torque-to-spring-torque
+//!   plant, with the nominal P_n (8 Hz) and the 15 Hz Butterworth Q.
 //!
 //! How the paper's words are read, and why:
 //!
-//! - The torque loop is a PI in incremental form,
-//!   Δθ_m'_d = −[k_p (e_k − e_(k−1)) + k_i T e_k]. With a velocity loop that
-//!   holds the velocity it is given, the increments sum to the classic
-//!   velocity-sourced SEA law θ_m'_d = −(k_p e + k_i ∫e), whose closed-loop
-//!   torque bandwidth with the forearm grounded is set by k_s k_p (tuned to the
-//!   paper's ~4 Hz and ~7.5 Hz). Read as a positional PI whose output is added
-//!   each step, the loop integrates twice; every such setting we tried on this
-//!   plant that reaches those bandwidths was unstable.
-//! - Δθ_m'_d also carries the change of the forearm velocity over the step.
-//!   The paper calls adding the previous motor velocity "in the same spirit of
-//!   load motion compensation" [32]; with an integrating velocity loop the
-//!   previous velocity alone is forgotten by the integrator, and the error of
-//!   a 1 s stretch with feedback only is ~3.8 N·m, an order of magnitude above
-//!   Table VI's C_FB column. With the forearm's velocity change it is ~0.2 N·m.
-//! - With the previous measured velocity as its base, the velocity PI's
-//!   integral gain times the period acts as its proportional gain (k_i T = 44
-//!   N·m·s/rad gives the stated ~40 Hz on I_m = 0.15 kg·m²), and its
-//!   proportional gain as a small virtual inertia.
+//! - The paper adds the torque loop's output to the motor velocity measured at
+//!   the previous step, θ_m'_d = θ_m'_prev + Δθ_m'_d, and closes a PI velocity
+//!   loop on it. Summed over the steps, that is the velocity-sourced SEA law
+//!   θ_m'_d = θ_F' − (k_p e + k_i ∫e) (the forearm's velocity is the "load
+//!   motion compensation" the paper cites), the velocity PI's integral gain
+//!   times the period acting as its proportional gain (k_i T = 44 N·m·s/rad
+//!   gives the stated ~40 Hz on I_m = 0.15 kg·m²) and its proportional gain as
+//!   a small virtual inertia. The loop is written in that summed form because
+//!   its state then survives the drive's limits: in the incremental form the
+//!   P action lives in the velocity PI's integral, and an anti-windup that
+//!   freezes the integral while the drive is saturated threw away every
+//!   increment of those steps (a spasticity catch took ~400 ms to build
+//!   instead of ~40 ms); one that lets it run wound it up while the driver's
+//!   bumper held the arm at the end of its range. Here only ∫e is frozen, and
+//!   only while the last command was not applied as computed.
+//! - The torque gains are SI values tuned on this plant to the paper's
+//!   closed-loop bandwidths with the forearm grounded: 4.0 Hz, and 7.65 Hz for
+//!   the high-gain setting (the paper: ~4 and ~7.5 Hz; tests/loop_bandwidth.rs).
+//! - C_FF needs τ_s,d' and τ_s,d''. Taken from an ideal step (spasticity's
+//!   catch) they are impulses no drive gives; clipped by the drive, their
+//!   braking half survives the accelerating half and the inversion drives the
+//!   motor the wrong way (+8 N·m of error at MAS 3). So τ_s,d is first shaped
+//!   to what the drive can follow (`tonus_control::Shaper`: |τ_s''| at most
+//!   eq. (13)'s numerator times the drive's peak torque, time-optimal for a
+//!   step), then differentiated through a 25 Hz filter. The virtual inertia's
+//!   share I_Δ θ_F'' is left out of the differentiation: it is θ_F'' already,
+//!   and its derivatives would be the encoder's noise.
+//! - The paper also feeds the previous step's spring torque forward. Eq. (12)
+//!   already is the whole motor torque for the desired spring torque; adding
+//!   τ_s,prev counts the spring twice and raised the error in every condition
+//!   we simulated, so it is left out.
 
 use crate::profile::{ControllerSection, ElbowProfile, G};
 use tonus_control::{Differentiator, Dob, Shaper, Tf2};
@@ -66,8 +87,6 @@ pub struct Model {
     pub human_mass: f64,
     /// Largest geared motor torque.
     pub effort_max: f64,
-    /// η: the DC gain of eq. (13), spring torque per geared motor torque.
-    pub efficiency: f64,
 }
 
 impl Model {
@@ -83,7 +102,6 @@ impl Model {
             human_inertia: p.virtual_forearm.inertia_kgm2.get(),
             human_mass: p.virtual_forearm.mass_kg.get(),
             effort_max: plant.effort_max,
-            efficiency: plant.efficiency,
         }
     }
 
