@@ -13,7 +13,7 @@ import sys
 
 import control
 import numpy as np
-from scipy import signal
+from scipy import linalg, signal
 
 
 def discretize(f, dt):
@@ -66,6 +66,29 @@ def main(path):
         err = rel_err(ours, ref)
         worst = int(err.argmax())
         print(f"{name:>10} (loop): worst relative error {err.max():.2e} at {freqs[worst]:.1f} Hz (|H| {abs(ref[worst]):.3g})")
+        if err.max() > 0.01:
+            failures.append(name)
+    # The differentiators: x'' = w^2 (u - x) - 2 zeta w x' with the measurement
+    # extrapolated over each period from its last two samples,
+    # u(tau) = u_k + (u_k - u_{k-1}) tau / dt. Discretized here with scipy's
+    # matrix exponential of the system augmented by the input and its slope;
+    # the velocity at sample k is the state before that sample's update.
+    for d in data.get("differentiators", []):
+        w = 2 * np.pi * d["cutoff_hz"]
+        z = d["zeta"]
+        a = np.array([[0, 1, 0, 0], [-w * w, -2 * z * w, w * w, 0], [0, 0, 0, 1], [0, 0, 0, 0]], float)
+        e = linalg.expm(a * dt)
+        phi, g0, g1 = e[:2, :2], e[:2, 2], e[:2, 3]
+        ref = []
+        for fq in freqs:
+            zz = np.exp(2j * np.pi * fq * dt)
+            x = np.linalg.solve(zz * np.eye(2) - phi, g0 + g1 * (1 - 1 / zz) / dt)
+            ref.append(x[1])
+        ref = np.array(ref)
+        ours = np.array([complex(re, im) for re, im in d["velocity"]])
+        err = rel_err(ours, ref)
+        name = f"d/dt {d['cutoff_hz']:g} Hz"
+        print(f"{name:>14} (causal first-order hold): worst relative error {err.max():.2e} up to {freqs.max():.0f} Hz")
         if err.max() > 0.01:
             failures.append(name)
     if failures:

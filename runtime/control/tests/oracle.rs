@@ -1,12 +1,12 @@
 //! The discretized filters of the task trainer's disturbance observer (eqs.
-//! 14-15) and the observer loop, against an independent oracle: scipy's
-//! discretization and python-control's loop algebra, within 1 % up to 50 Hz at
-//! 1 kHz. The oracle is installed by scripts/setup-oracles (pinned); the test
+//! 14-15), the observer loop and the differentiators, against an independent
+//! oracle: scipy's discretization and python-control's loop algebra, within
+//! 1 % up to 50 Hz at 1 kHz. The oracle is installed by scripts/setup-oracles (pinned); the test
 //! fails, saying so, when it is missing.
 
 use std::path::PathBuf;
 use std::process::Command;
-use tonus_control::{Biquad, Dob, Tf2};
+use tonus_control::{Biquad, Differentiator, Dob, Tf2};
 
 const DT: f64 = 1e-3;
 
@@ -107,11 +107,28 @@ fn observer_filters_and_loop_match_scipy_and_python_control() {
             [re, im]
         })
         .collect();
+    // The differentiators (sensor estimates and the task trainer's
+    // feedforward): velocity output per measured position, simulated.
+    let differentiators: Vec<String> = [(30.0, 0.707), (150.0, 0.707), (25.0, 0.707)]
+        .iter()
+        .map(|&(hz, zeta)| {
+            let resp: Vec<[f64; 2]> = freqs()
+                .iter()
+                .map(|&f| {
+                    let mut d = Differentiator::new(hz, zeta, DT);
+                    let (re, im) = measure(f, |u| d.step(u).1);
+                    [re, im]
+                })
+                .collect();
+            format!("{{\"cutoff_hz\": {hz}, \"zeta\": {zeta}, \"velocity\": {resp:?}}}")
+        })
+        .collect();
     let json = format!(
-        "{{\"dt\": {DT}, \"freqs_hz\": {:?}, \"filters\": [{filters}], \"loops\": {{\"u_to_y\": {:?}, \"d_to_y\": {:?}}}}}",
+        "{{\"dt\": {DT}, \"freqs_hz\": {:?}, \"filters\": [{filters}], \"loops\": {{\"u_to_y\": {:?}, \"d_to_y\": {:?}}}, \"differentiators\": [{}]}}",
         freqs(),
         u_to_y,
-        d_to_y
+        d_to_y,
+        differentiators.join(", ")
     );
     let path = std::env::temp_dir().join(format!("tonus-oracle-{}.json", std::process::id()));
     std::fs::write(&path, json).unwrap();
