@@ -43,9 +43,10 @@
 //!   catch) they are impulses no drive gives; clipped by the drive, their
 //!   braking half survives the accelerating half and the inversion drives the
 //!   motor the wrong way (+8 N·m of error at MAS 3). So τ_s,d is first shaped
-//!   to what the drive can follow (`tonus_control::Shaper`: |τ_s''| at most
-//!   eq. (13)'s numerator times the drive's peak torque, time-optimal for a
-//!   step), then differentiated through a 25 Hz filter. The virtual inertia's
+//!   to what the drive can follow (`tonus_control::Shaper`, time-optimal for
+//!   a step: |τ_s''| at most k_s / I_m times the drive's peak torque and
+//!   `feedforward_effort_fraction`, the drivetrain's losses left to the
+//!   feedback), then differentiated through `feedforward_filter_hz` (25 Hz). The virtual inertia's
 //!   share I_Δ θ_F'' is left out of the differentiation: it is θ_F'' already,
 //!   and its derivatives would be the encoder's noise.
 //! - The paper also feeds the previous step's spring torque forward. Eq. (12)
