@@ -486,13 +486,19 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             let publisher = obs
                 .ns
                 .publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
-            let at = obs.state.latest()?.map_or(0, |s| s.seq);
             publisher.publish(&DriverControl {
                 seq: 77,
                 sent_mono_ns: 0,
                 request: DriverRequest::EStop as u32,
                 reserved: 0,
             })?;
+            // The newest state *after* the request is out: the driver starts
+            // cycle at + 2 after publishing state at + 1, which it had not yet
+            // done when this read found `at` the newest, which is after the
+            // publish. So the request is seen by cycle at + 2 whatever delays
+            // this process between its calls. Read before the publish, a
+            // preempted observer counted its own delay (4 cycles, once in CI).
+            let at = obs.state.latest()?.map_or(0, |s| s.seq);
             let mut off = at;
             wait(Duration::from_secs(1), || {
                 obs.state.latest().ok().flatten().is_some_and(|s| {
