@@ -109,6 +109,38 @@ pub fn is_stale(
     }
 }
 
+/// The controller's heartbeat, at ~10 Hz by time: from the loop and from
+/// every wait inside it.
+struct Liveness {
+    publisher: tonus_ipc::Publisher<Heartbeat>,
+    seq: u64,
+    last: Instant,
+}
+
+impl Liveness {
+    fn beat(
+        &mut self,
+        in_fallback: bool,
+        cycles: u64,
+        fallbacks: u64,
+        last_state: Option<u64>,
+    ) -> anyhow::Result<()> {
+        if self.seq == 0 || self.last.elapsed() >= Duration::from_millis(100) {
+            let flags = Heartbeat::FLAG_READY
+                | if in_fallback {
+                    Heartbeat::FLAG_FALLBACK
+                } else {
+                    0
+                };
+            let hb = heartbeat(self.seq, flags, cycles, fallbacks, last_state.unwrap_or(0));
+            self.publisher.publish(&hb)?;
+            self.seq += 1;
+            self.last = Instant::now();
+        }
+        Ok(())
+    }
+}
+
 fn heartbeat(seq: u64, flags: u32, cycles: u64, fallbacks: u64, last: u64) -> Heartbeat {
     Heartbeat {
         seq,
@@ -147,11 +179,14 @@ pub fn run(
     let state_sub = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
     let reference_sub = ns.subscriber::<BehaviourRef>(&node, topics::REFERENCE)?;
     let command_pub = ns.publisher::<MotorCommand>(&node, topics::COMMAND)?;
-    let heartbeat_pub = ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?;
+    let mut liveness = Liveness {
+        publisher: ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?,
+        seq: 0,
+        last: Instant::now(),
+    };
     let wake_driver = ns.notifier(&node, topics::WAKE_DRIVER)?;
     let wake_me = ns.listener(&node, topics::WAKE_CONTROLLER)?;
 
-    let mut hb_seq = 0u64;
     let mut last_state: Option<u64> = None;
     let mut reference: Option<BehaviourRef> = None;
     let mut command = MotorCommand::default();
@@ -171,23 +206,10 @@ pub fn run(
     let mut peak = vec![0.0f64; joints];
     let mut behaviour_abs = vec![0.0f64; joints];
     let mut behaviour_peak = vec![0.0f64; joints];
-    let mut last_heartbeat = Instant::now();
     let mut update_ns = 0u64;
 
     while !signals::stop_requested() {
-        // Liveness at ~10 Hz: by cycle count while running, by time while idle.
-        if hb_seq == 0 || last_heartbeat.elapsed() >= Duration::from_millis(100) {
-            let flags = Heartbeat::FLAG_READY
-                | if in_fallback {
-                    Heartbeat::FLAG_FALLBACK
-                } else {
-                    0
-                };
-            let hb = heartbeat(hb_seq, flags, cycles, fallbacks, last_state.unwrap_or(0));
-            heartbeat_pub.publish(&hb)?;
-            hb_seq += 1;
-            last_heartbeat = Instant::now();
-        }
+        liveness.beat(in_fallback, cycles, fallbacks, last_state)?;
         wake_me.wait(Duration::from_millis(100));
         if let Some(r) = reference_sub.latest()? {
             reference = Some(r);
@@ -213,6 +235,8 @@ pub fn run(
                 && started.elapsed() < opts.lockstep_reference_wait
                 && !signals::stop_requested()
             {
+                // Alive while waiting, not hung.
+                liveness.beat(in_fallback, cycles, fallbacks, last_state)?;
                 wake_me.wait(Duration::from_millis(20));
                 if let Some(r) = reference_sub.latest()? {
                     reference = Some(r);
