@@ -6,7 +6,6 @@ use anyhow::Context;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use tonus_config::Clock;
 use tonus_elbow_trainer::conditions::{CONDITIONS, Condition, Family};
 use tonus_supervisor::RunOptions;
 
@@ -123,7 +122,6 @@ pub fn run(
         std::fs::create_dir_all(dir)?;
     }
     tonus_ipc::signals::install();
-    let exe = std::env::current_exe()?;
     let mut table: Vec<(Condition, Vec<Cell>)> = Vec::new();
     let total = chosen.len() * SETTINGS.len() * TRIALS.len();
     let mut done = 0;
@@ -139,20 +137,17 @@ pub fn run(
                 if tonus_ipc::signals::stop_requested() {
                     anyhow::bail!("stopped");
                 }
-                let path = work.join("session.toml");
-                std::fs::write(&path, session_text(&profile, &c, (*ff, *dob, *hg), *trial))?;
-                let session = crate::load(&path)?;
+                let (session, opts) = crate::bench::generated_session(
+                    &work.join("session.toml"),
+                    &session_text(&profile, &c, (*ff, *dob, *hg), *trial),
+                    format!("{namespace}abl{done}_"),
+                )?;
                 // The final setting's traces: the drive's floor and the plots
                 // (the middle trial).
                 let trace_dir = last.then(|| work.clone());
                 let opts = RunOptions {
-                    session_path: path.clone(),
-                    namespace_base: format!("{namespace}abl{}_", done),
-                    clock: Some(Clock::Lockstep),
-                    duration_s: None,
-                    exe: exe.clone(),
                     trace_dir: trace_dir.clone(),
-                    record: None,
+                    ..opts
                 };
                 let summary = tonus_supervisor::run(&session, &opts)?;
                 let ctl = summary.trainers[0]
@@ -340,30 +335,27 @@ fn floor_of(
 ) -> anyhow::Result<f64> {
     use tonus_elbow_trainer::floor;
     let cols = read_csv(file)?;
+    let col = |name: &str| {
+        cols.get(name)
+            .with_context(|| format!("{}: no column {name}", file.display()))
+    };
     let (t, pos, vel, beh) = (
-        &cols["time_s"],
-        &cols["position_rad"],
-        &cols["velocity_rad_s"],
-        &cols["behaviour_torque_nm"],
+        col("time_s")?,
+        col("position_rad")?,
+        col("velocity_rad_s")?,
+        col("behaviour_torque_nm")?,
     );
     let limits = elbow.joint_limits();
-    let margin = 0.02 * (limits.position_max - limits.position_min);
     let counts = |k: usize| {
-        let dir_ok = match family {
+        let direction = match family {
             Family::TricepsSpasticity => vel[k] < 0.0,
             _ => vel[k] > 0.0,
         };
-        pos[k] > limits.position_min + margin
-            && pos[k] < limits.position_max - margin
-            && vel[k].abs() > 0.01 * limits.velocity_max
-            && dir_ok
+        direction && limits.in_motion(pos[k], vel[k])
     };
     let period = if t.len() > 1 { t[1] - t[0] } else { 1e-3 };
     let window: Vec<usize> = (1..beh.len()).filter(|&k| counts(k)).collect();
-    let steps: Vec<f64> = window
-        .iter()
-        .flat_map(|&k| floor::steps(&beh[k - 1..=k], 0.3))
-        .collect();
+    let steps = floor::steps(window.iter().map(|&k| beh[k] - beh[k - 1]));
     Ok(floor::floor_rmse(
         &steps,
         floor::acceleration_max(elbow),

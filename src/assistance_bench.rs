@@ -11,7 +11,6 @@ use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
-use tonus_config::Clock;
 use tonus_elbow_pendulum::analysis as an;
 use tonus_ipc::{Namespace, topics};
 use tonus_messages::{DeviceState, SwapStatus};
@@ -134,19 +133,13 @@ fn session(
     );
     let dir = work.join(format!("p{index}"));
     std::fs::create_dir_all(&dir)?;
-    let path = dir.join("session.toml");
-    std::fs::write(&path, text)?;
-    let loaded = crate::load(&path)?;
     let base = format!("{namespace}asb{index}_");
     let trainer = format!("p{index}");
+    let (loaded, opts) =
+        crate::bench::generated_session(&dir.join("session.toml"), &text, base.clone())?;
     let opts = RunOptions {
-        session_path: path,
-        namespace_base: base.clone(),
-        clock: Some(Clock::Lockstep),
-        duration_s: None,
-        exe: std::env::current_exe()?,
         trace_dir: Some(dir.clone()),
-        record: None,
+        ..opts
     };
     let runner = std::thread::spawn(move || tonus_supervisor::run(&loaded, &opts));
     // Watch the device's cycles; swap at each trial boundary.

@@ -20,6 +20,28 @@ fn quantile(sorted: &[u64], q: f64) -> u64 {
 }
 
 /// `tonus bench swap`: `swaps` swaps through the 15 conditions in real time.
+/// A session a bench wrote: `text` saved to `path` and loaded, with the
+/// options to run it in lockstep under `namespace_base` (no trace, no
+/// recording, the session's own duration; a caller changes what it needs).
+pub fn generated_session(
+    path: &Path,
+    text: &str,
+    namespace_base: String,
+) -> anyhow::Result<(tonus_device::Session, RunOptions)> {
+    std::fs::write(path, text)?;
+    let session = crate::load(path)?;
+    let opts = RunOptions {
+        session_path: path.to_path_buf(),
+        namespace_base,
+        clock: Some(Clock::Lockstep),
+        duration_s: None,
+        exe: std::env::current_exe()?,
+        trace_dir: None,
+        record: None,
+    };
+    Ok((session, opts))
+}
+
 pub fn swap(
     namespace: &str,
     session_path: &Path,
@@ -263,17 +285,15 @@ pub fn scale(
                 profile.display()
             );
         }
-        let path = dir.join(format!("scale-{n}.toml"));
-        std::fs::write(&path, text)?;
-        let session = crate::load(&path)?;
+        let (session, opts) = generated_session(
+            &dir.join(format!("scale-{n}.toml")),
+            &text,
+            format!("{namespace}sc{n}_"),
+        )?;
         let opts = RunOptions {
-            session_path: path,
-            namespace_base: format!("{namespace}sc{n}_"),
             clock: Some(Clock::Realtime),
             duration_s: Some(duration),
-            exe: std::env::current_exe()?,
-            trace_dir: None,
-            record: None,
+            ..opts
         };
         let cpu0 = tonus_ipc::clock::children_cpu_s();
         let wall0 = Instant::now();

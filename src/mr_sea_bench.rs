@@ -7,7 +7,6 @@ use plotters::style::RGBColor;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use tonus_config::Clock;
 use tonus_mr_sea::analysis as an;
 use tonus_supervisor::RunOptions;
 
@@ -46,17 +45,14 @@ pub fn trial(
     );
     let dir = work.join(tag);
     std::fs::create_dir_all(&dir)?;
-    let path = dir.join("session.toml");
-    std::fs::write(&path, text)?;
-    let session = crate::load(&path)?;
+    let (session, opts) = crate::bench::generated_session(
+        &dir.join("session.toml"),
+        &text,
+        format!("{namespace}mrs{}_", tag.replace('.', "")),
+    )?;
     let opts = RunOptions {
-        session_path: path,
-        namespace_base: format!("{namespace}mrs{}_", tag.replace('.', "")),
-        clock: Some(Clock::Lockstep),
-        duration_s: None,
-        exe: std::env::current_exe()?,
         trace_dir: Some(dir.clone()),
-        record: None,
+        ..opts
     };
     let summary = tonus_supervisor::run(&session, &opts)?;
     let faults = summary

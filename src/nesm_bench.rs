@@ -8,7 +8,6 @@ use anyhow::{Context, bail};
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use tonus_config::Clock;
 use tonus_control::offline::median;
 use tonus_control::spectral::Welch;
 use tonus_supervisor::RunOptions;
@@ -89,18 +88,15 @@ fn trial(
     );
     let dir = work.join(tag);
     std::fs::create_dir_all(&dir)?;
-    let path = dir.join("session.toml");
-    std::fs::write(&path, text)?;
-    let session = crate::load(&path)?;
     let record = dir.join("run.mcap");
+    let (session, opts) = crate::bench::generated_session(
+        &dir.join("session.toml"),
+        &text,
+        format!("{namespace}nesm{tag}_"),
+    )?;
     let opts = RunOptions {
-        session_path: path,
-        namespace_base: format!("{namespace}nesm{tag}_"),
-        clock: Some(Clock::Lockstep),
-        duration_s: None,
-        exe: std::env::current_exe()?,
-        trace_dir: None,
         record: Some(record.clone()),
+        ..opts
     };
     let summary = tonus_supervisor::run(&session, &opts)?;
     let t = summary.trainers.first().context("no trainer report")?;

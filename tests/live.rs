@@ -4,7 +4,6 @@
 mod common;
 
 use common::{Sandbox, elbow_session};
-use std::process::Stdio;
 use std::time::Duration;
 
 #[test]
@@ -18,19 +17,7 @@ fn top_shows_every_running_trainer() {
             &common::examiner(4),
         ),
     );
-    let child = sb
-        .tonus()
-        .args([
-            "run",
-            session.to_str().unwrap(),
-            "--duration",
-            "5",
-            "--json",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = sb.spawn_run(&session, 5, &[]);
     common::wait_for_trainer(&sb, "elbow-1", 3);
     std::thread::sleep(Duration::from_millis(1500));
     // Only this test's session: a reader in another test's namespace would

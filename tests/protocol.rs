@@ -7,7 +7,7 @@ mod common;
 
 use common::{Sandbox, elbow_session, json};
 use std::collections::BTreeSet;
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 fn protocol(sb: &Sandbox, answers: &[String]) -> serde_json::Value {
     let file = sb.write("answers.txt", &(answers.join("\n") + "\n"));
@@ -47,21 +47,7 @@ fn the_classification_protocol_runs_on_a_live_trainer() {
         &elbow_session("realtime", "name = \"transparency\"", &common::examiner(60)),
     );
     let recording = sb.dir.join("class.mcap");
-    let mut child = sb
-        .tonus()
-        .args([
-            "run",
-            session.to_str().unwrap(),
-            "--duration",
-            "60",
-            "--json",
-        ])
-        .arg("--record")
-        .arg(&recording)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = sb.spawn_run(&session, 60, &["--record".as_ref(), recording.as_os_str()]);
     common::wait_for_trainer(&sb, "elbow-1", 4);
 
     // A trainee who always says healthy: the matrix's first column holds the
@@ -124,12 +110,7 @@ fn the_classification_protocol_runs_on_a_live_trainer() {
         .arg(&recording)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = json(&out);
     let took: Vec<u64> = v["events"]
         .as_array()
         .unwrap()

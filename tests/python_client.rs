@@ -8,7 +8,7 @@ mod common;
 use common::{Sandbox, elbow_session, python, root};
 use std::collections::BTreeMap;
 use std::mem::{align_of, offset_of, size_of};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use tonus_messages::{DeviceState, MotorCommand};
 
 fn example_dir() -> std::path::PathBuf {
@@ -27,12 +27,7 @@ fn the_published_python_layouts_match_the_rust_payloads() {
         .current_dir(example_dir())
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = common::json(&out);
 
     let state: BTreeMap<&str, usize> = [
         ("seq", offset_of!(DeviceState, seq)),
@@ -129,19 +124,7 @@ fn the_python_example_reads_a_running_trainer_live() {
             &common::examiner(3),
         ),
     );
-    let child = sb
-        .tonus()
-        .args([
-            "run",
-            session.to_str().unwrap(),
-            "--duration",
-            "5",
-            "--json",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = sb.spawn_run(&session, 5, &[]);
     common::wait_for_trainer(&sb, "elbow-1", 3);
     let out = Command::new(python())
         .arg("read_state.py")

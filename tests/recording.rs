@@ -8,7 +8,7 @@ mod common;
 
 use common::{EXAMINER, Sandbox, elbow_session, json, python, root, wait_for_trainer};
 use std::collections::BTreeMap;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 use tonus_ipc::Namespace;
 
@@ -36,23 +36,16 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
     let file = sb.dir.join("run.mcap");
     let trace = sb.dir.join("trace");
     std::fs::create_dir_all(&trace).unwrap();
-    let child = sb
-        .tonus()
-        .args([
-            "run",
-            session.to_str().unwrap(),
-            "--duration",
-            "4",
-            "--json",
-        ])
-        .arg("--record")
-        .arg(&file)
-        .arg("--trace")
-        .arg(&trace)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = sb.spawn_run(
+        &session,
+        4,
+        &[
+            "--record".as_ref(),
+            file.as_os_str(),
+            "--trace".as_ref(),
+            trace.as_os_str(),
+        ],
+    );
     wait_for_trainer(&sb, "elbow-1", 4);
     let swapped = json(&sb.run(&[
         "swap",
@@ -80,12 +73,7 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
         .arg(&file)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "read_mcap.py: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = json(&out);
     let ch = &v["channels"];
     for (topic, schema) in [
         ("/state", "tonus.DeviceState"),
@@ -217,21 +205,7 @@ fn a_lockstep_recording_is_whole_too() {
         &elbow_session("lockstep", "name = \"spasticity\"\nmas = \"2\"", EXAMINER),
     );
     let file = sb.dir.join("{trainer}.mcap");
-    let child = sb
-        .tonus()
-        .args([
-            "run",
-            session.to_str().unwrap(),
-            "--duration",
-            "20",
-            "--json",
-        ])
-        .arg("--record")
-        .arg(&file)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = sb.spawn_run(&session, 20, &["--record".as_ref(), file.as_os_str()]);
     // The recorder stalls for 700 ms (as a loaded machine may stall it):
     // far longer than its buffer lasts at lockstep speed, and longer than the
     // supervisor lets a silent driver be (the waiting driver keeps its

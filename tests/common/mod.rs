@@ -56,6 +56,25 @@ impl Sandbox {
         self.tonus().args(args).output().unwrap()
     }
 
+    /// Starts `tonus run SESSION --duration S --json EXTRA...` in the
+    /// background, its output piped (read it with `wait_with_output`).
+    pub fn spawn_run(
+        &self,
+        session: &Path,
+        duration_s: u32,
+        extra: &[&std::ffi::OsStr],
+    ) -> std::process::Child {
+        self.tonus()
+            .arg("run")
+            .arg(session)
+            .args(["--duration", &duration_s.to_string(), "--json"])
+            .args(extra)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    }
+
     /// Files of this namespace in /dev/shm.
     pub fn shm_files(&self) -> Vec<String> {
         shm_files_with_prefix(&self.namespace)
@@ -103,11 +122,12 @@ pub fn elbow_session(clock: &str, behaviour: &str, operator: &str) -> String {
 /// The demo's examiner: two stretches through the ROM in about 1 s each.
 pub const EXAMINER: &str = "kind = \"examiner\"\nstart_deg = 45.0\nend_deg = 150.0\nstretch_time_s = 1.0\nhold_s = 0.5\nrest_s = 0.5\nrepetitions = 2\n";
 
+/// The JSON a successful process printed on stdout (it fails the test otherwise).
 pub fn json(output: &Output) -> serde_json::Value {
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(
         output.status.success(),
-        "tonus failed: {}\nstdout: {stdout}\nstderr: {}",
+        "failed: {}\nstdout: {stdout}\nstderr: {}",
         output.status,
         String::from_utf8_lossy(&output.stderr)
     );

@@ -12,7 +12,7 @@ use tonus_config::Source;
 use tonus_elbow_trainer::conditions::{CONDITIONS, Family};
 use tonus_elbow_trainer::controller::{ElbowController, Measured, Settings};
 use tonus_elbow_trainer::examiner::{Examiner, Operator};
-use tonus_elbow_trainer::plant::{Plant, Sensors};
+use tonus_elbow_trainer::plant::Plant;
 use tonus_elbow_trainer::profile::ElbowProfile;
 use tonus_plugin::{Input, Output, Value};
 
@@ -75,14 +75,7 @@ fn trial(
     let steps = (examiner.duration_s() / dt).round() as usize;
     let params = p.plant_params();
     let mut plant = Plant::new(params, Operator::Examiner(examiner));
-    let s = &p.sensors;
-    let mut sensors = Sensors::new(
-        params,
-        s.joint_filter_hz.get(),
-        s.motor_filter_hz.get(),
-        s.filter_damping_ratio.get(),
-        dt,
-    );
+    let mut sensors = p.sensors();
     let settings = Settings {
         feedforward,
         disturbance_observer,
@@ -91,8 +84,7 @@ fn trial(
     let mut controller = ElbowController::new(p, settings, dt);
     let mut plugin = behaviour(ci)?;
     let family = CONDITIONS[ci].family;
-    let margin = 0.02 * (params.rom_max - params.rom_min);
-    let v_min = 0.01 * p.joint.velocity_limit_deg_s.get().to_radians();
+    let limits = p.joint_limits();
     let (mut sq, mut n, mut peak) = (0.0, 0usize, 0.0f64);
     if trace {
         println!("t,angle_deg,vel_deg_s,desired,estimated,behaviour,effort,motor_vel");
@@ -123,11 +115,7 @@ fn trial(
             Family::TricepsSpasticity => v < 0.0,
             _ => true,
         };
-        if a > params.rom_min + margin
-            && a < params.rom_max - margin
-            && v.abs() > v_min
-            && direction
-        {
+        if direction && limits.in_motion(a, v) {
             sq += (desired - estimated).powi(2);
             n += 1;
             peak = peak.max(desired.abs());

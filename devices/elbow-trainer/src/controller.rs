@@ -54,7 +54,7 @@
 //!   τ_s,prev counts the spring twice and raised the error in every condition
 //!   we simulated, so it is left out.
 
-use crate::profile::{ControllerSection, ElbowProfile, G};
+use crate::profile::{ElbowProfile, G};
 use tonus_control::{Differentiator, Dob, Shaper, Tf2};
 use tonus_messages::{BehaviourRef, CommandMode, DeviceState, MotorCommand};
 
@@ -117,7 +117,8 @@ impl Model {
 pub struct ElbowController {
     model: Model,
     settings: Settings,
-    gains: ControllerSection,
+    /// The largest motor velocity the torque loop may ask for.
+    velocity_limit: f64,
     dt: f64,
     velocity_kp: f64,
     velocity_ki: f64,
@@ -133,8 +134,6 @@ pub struct ElbowController {
     /// τ_s,d as the drive can follow it, with its derivatives (C_FF).
     spring_ref: Shaper,
     spring_ref_rate: Differentiator,
-    /// The feedforward's motor velocity −τ_s,d'/k_s at the previous step.
-    prev_ff_velocity: f64,
     /// The command of the last step, before and after the drive's limit.
     last_command: Option<f64>,
     last_applied: Option<f64>,
@@ -144,7 +143,7 @@ impl ElbowController {
     /// A controller for `profile` with the given settings, at period `dt_s`.
     pub fn new(profile: &ElbowProfile, settings: Settings, dt_s: f64) -> Self {
         let model = Model::from_profile(profile);
-        let gains = profile.controller.clone();
+        let gains = &profile.controller;
         let (kp, ki) = if settings.high_gain {
             (
                 gains.torque_kp_high_gain_rad_per_nms.get(),
@@ -165,7 +164,7 @@ impl ElbowController {
             torque_kp: kp,
             torque_ki: ki,
             dob: settings.disturbance_observer.then(|| {
-                let c = &profile.controller;
+                let c = gains;
                 Dob::new(
                     Tf2::second_order(
                         c.dob_nominal_numerator_per_s2.get(),
@@ -182,23 +181,23 @@ impl ElbowController {
             }),
             model,
             settings,
-            gains,
+            velocity_limit: gains.velocity_limit_rad_s.get(),
             dt: dt_s,
+            // The motor's acceleration with the share of the drive allowed,
+            // and half its speed limit (the other half follows the person),
+            // as rates of the spring torque.
             spring_ref: Shaper::new(
-                model.spring_stiffness
-                    * profile.controller.feedforward_effort_fraction.get()
-                    * model.effort_max
+                model.spring_stiffness * gains.feedforward_effort_fraction.get() * model.effort_max
                     / model.motor_inertia,
-                model.spring_stiffness * 0.5 * profile.controller.velocity_limit_rad_s.get(),
-                profile.controller.feedforward_filter_hz.get(),
+                model.spring_stiffness * 0.5 * gains.velocity_limit_rad_s.get(),
+                gains.feedforward_filter_hz.get(),
                 dt_s,
             ),
             spring_ref_rate: Differentiator::new(
-                profile.controller.feedforward_filter_hz.get(),
+                gains.feedforward_filter_hz.get(),
                 std::f64::consts::FRAC_1_SQRT_2,
                 dt_s,
             ),
-            prev_ff_velocity: 0.0,
             last_command: None,
             last_applied: None,
         }
@@ -251,7 +250,7 @@ impl ElbowController {
         if !limited {
             self.torque_integral += error * self.dt;
         }
-        let limit = self.gains.velocity_limit_rad_s.get();
+        let limit = self.velocity_limit;
         let target = (m.velocity + ff_velocity
             - self.torque_kp * error
             - self.torque_ki * self.torque_integral)
@@ -349,7 +348,6 @@ impl tonus_device::Controller for ElbowController {
         self.prev_miss = None;
         self.spring_ref.reset();
         self.spring_ref_rate.reset();
-        self.prev_ff_velocity = 0.0;
         self.last_command = None;
         self.last_applied = None;
         if let Some(d) = self.dob.as_mut() {

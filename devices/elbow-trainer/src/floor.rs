@@ -24,14 +24,15 @@ pub fn step_cost(amplitude_nm: f64, acceleration_max_nm_s2: f64) -> f64 {
     23.0 / 60.0 * a * a * duration
 }
 
-/// The steps of a sampled torque: every change larger than `threshold_nm`
-/// from one sample to the next (an ideal step changes within one period;
-/// a smooth torque at 1 kHz moves by a few mN·m).
-pub fn steps(torque_nm: &[f64], threshold_nm: f64) -> Vec<f64> {
-    torque_nm
-        .windows(2)
-        .map(|w| w[1] - w[0])
-        .filter(|d| d.abs() > threshold_nm)
+/// A change from one sample to the next larger than this is a step: an ideal
+/// step changes within one period, a smooth torque at 1 kHz by a few mN·m.
+pub const STEP_THRESHOLD_NM: f64 = 0.3;
+
+/// The steps among a torque's sample-to-sample `changes_nm`.
+pub fn steps(changes_nm: impl IntoIterator<Item = f64>) -> Vec<f64> {
+    changes_nm
+        .into_iter()
+        .filter(|d| d.abs() > STEP_THRESHOLD_NM)
         .collect()
 }
 
@@ -78,7 +79,7 @@ mod tests {
         let mut torque: Vec<f64> = (0..100).map(|k| 0.001 * k as f64).collect();
         torque.extend((0..50).map(|_| 6.6));
         torque.extend((0..50).map(|_| 0.5));
-        let found = steps(&torque, 0.3);
+        let found = steps(torque.windows(2).map(|w| w[1] - w[0]));
         assert_eq!(found.len(), 2);
         assert!((found[0] - (6.6 - 0.099)).abs() < 1e-9 && (found[1] + 6.1).abs() < 1e-9);
         assert_eq!(floor_rmse(&[], 7812.5, 1.0), 0.0);

@@ -74,19 +74,23 @@ impl ElbowProfile {
         }
     }
 
+    /// The trainer's encoders and estimator, read every period.
+    pub fn sensors(&self) -> Sensors {
+        let s = &self.sensors;
+        Sensors::new(
+            self.plant_params(),
+            s.joint_filter_hz.get(),
+            s.motor_filter_hz.get(),
+            s.filter_damping_ratio.get(),
+            self.device.period_s(),
+        )
+    }
+
     /// The simulated trainer with `operator`.
     pub fn device(&self, operator: Operator) -> ElbowDevice {
-        let params = self.plant_params();
-        let s = &self.sensors;
         ElbowDevice {
-            plant: Plant::new(params, operator),
-            sensors: Sensors::new(
-                params,
-                s.joint_filter_hz.get(),
-                s.motor_filter_hz.get(),
-                s.filter_damping_ratio.get(),
-                self.device.period_s(),
-            ),
+            plant: Plant::new(self.plant_params(), operator),
+            sensors: self.sensors(),
             limits: vec![self.joint_limits()],
             applied: 0.0,
         }

@@ -7,7 +7,7 @@ use std::path::Path;
 use tonus_config::Source;
 use tonus_elbow_trainer::controller::{ElbowController, Measured, Settings};
 use tonus_elbow_trainer::examiner::Operator;
-use tonus_elbow_trainer::plant::{Plant, Sensors};
+use tonus_elbow_trainer::plant::Plant;
 use tonus_elbow_trainer::profile::ElbowProfile;
 
 fn profile() -> ElbowProfile {
@@ -27,14 +27,7 @@ fn closed_loop_gain(high_gain: bool, f_hz: f64) -> f64 {
             duration_s: 1.0,
         },
     );
-    let s = &p.sensors;
-    let mut sensors = Sensors::new(
-        params,
-        s.joint_filter_hz.get(),
-        s.motor_filter_hz.get(),
-        s.filter_damping_ratio.get(),
-        dt,
-    );
+    let mut sensors = p.sensors();
     let settings = Settings {
         feedforward: false,
         disturbance_observer: false,

@@ -286,13 +286,10 @@ pub fn run(
                 interaction: state.interaction_torque_nm[0],
             });
         }
-        let in_motion = limits.iter().enumerate().all(|(i, l)| {
-            let margin = 0.02 * (l.position_max - l.position_min);
-            let p = state.position_rad[i];
-            p > l.position_min + margin
-                && p < l.position_max - margin
-                && state.velocity_rad_s[i].abs() > 0.01 * l.velocity_max
-        });
+        let in_motion = limits
+            .iter()
+            .enumerate()
+            .all(|(i, l)| l.in_motion(state.position_rad[i], state.velocity_rad_s[i]));
         if in_motion {
             rmse_cycles += 1;
         }

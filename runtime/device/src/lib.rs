@@ -41,6 +41,19 @@ pub struct JointLimits {
     pub position_max: f64,
 }
 
+impl JointLimits {
+    /// Whether a sample counts for tracking figures: the joint moves
+    /// (faster than 1 % of its speed limit) inside its range of motion (at
+    /// least 2 % of the range from either end), the task trainer paper's
+    /// "throughout the ROM". Resting against a stop does not count.
+    pub fn in_motion(&self, position: f64, velocity: f64) -> bool {
+        let margin = 0.02 * (self.position_max - self.position_min);
+        position > self.position_min + margin
+            && position < self.position_max - margin
+            && velocity.abs() > 0.01 * self.velocity_max
+    }
+}
+
 /// The plant the driver owns: a simulation (with its operator) or hardware.
 pub trait Device: Send {
     /// The joints' hard limits, one per joint.
