@@ -210,7 +210,7 @@ pub fn faults(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
         let r = tonus_fault_injection::run(&setup, *fault);
         let _ = std::fs::remove_dir_all(&dir);
         // Whatever a scenario left (a killed supervisor's files) goes too.
-        tonus_ipc::remove_shm_files_with_prefix(&setup.namespace);
+        tonus_ipc::remove_dead_namespaces(|base| base == setup.namespace);
         if !json {
             crate::progress::report(i + 1, all.len(), started, fault.name());
         }

@@ -39,7 +39,7 @@ use tonus_supervisor::{RunOptions, Summary};
 )]
 struct Cli {
     /// Prefix of every iceoryx2 namespace this invocation uses.
-    #[arg(long, global = true, env = "TONUS_NAMESPACE", default_value = "tonus_")]
+    #[arg(long, global = true, env = "TONUS_NAMESPACE", default_value = "tonus")]
     namespace: String,
     #[command(subcommand)]
     command: Command,
@@ -361,6 +361,17 @@ fn main() -> ExitCode {
 }
 
 fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
+    let uses_namespace = !matches!(
+        cli.command,
+        Command::Check { .. }
+            | Command::Plugins { .. }
+            | Command::NewPlugin { .. }
+            | Command::Plot { .. }
+            | Command::Top { .. }
+    );
+    if uses_namespace {
+        tonus_ipc::check_base(&cli.namespace).map_err(|e| anyhow::anyhow!("--namespace: {e}"))?;
+    }
     match cli.command {
         Command::Run(args) => run(&cli.namespace, args),
         Command::Check { files } => Ok(check(&files)),
@@ -494,7 +505,21 @@ fn check_behaviours(session: &Session) -> Result<(), ConfigErrors> {
                 continue;
             }
         };
-        if let Err(problems) = tonus_behaviour_host::prepare(&t.behaviour.name, entries, linear) {
+        let plugins = match tonus_behaviour_host::Plugins::of(t, session.source.path()) {
+            Ok(p) => p,
+            Err(e) => {
+                let key = if t.behaviour.params.contains_key("sha256") {
+                    "sha256"
+                } else {
+                    "name"
+                };
+                errors.push(session.source.error_at(&at(key), e));
+                continue;
+            }
+        };
+        if let Err(problems) =
+            tonus_behaviour_host::prepare(&t.behaviour.name, entries, linear, &plugins)
+        {
             for p in problems {
                 let key = p.key.clone().unwrap_or_else(|| "name".into());
                 errors.push(session.source.error_at(&at(&key), p.message));
@@ -558,6 +583,22 @@ fn run(namespace: &str, args: RunArgs) -> anyhow::Result<ExitCode> {
     } else {
         print_summary(&summary);
     }
+    // A device that reported an impossible state is not a run that worked.
+    let faulted: Vec<String> = summary
+        .trainers
+        .iter()
+        .filter_map(|t| {
+            let f = t.driver.as_ref()?.device_fault.as_ref()?;
+            Some(format!("{}: {} (cycle {})", t.id, f.what, f.cycle))
+        })
+        .collect();
+    if !faulted.is_empty() {
+        eprintln!(
+            "tonus: the run stopped on a device fault, output off: {}",
+            faulted.join("; ")
+        );
+        return Ok(ExitCode::FAILURE);
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -617,6 +658,12 @@ fn print_summary(s: &Summary) {
                 .collect();
             if !faults.is_empty() {
                 println!("  faults: {}", faults.join(", "));
+            }
+            if let Some(f) = &d.device_fault {
+                println!(
+                    "  DEVICE FAULT in cycle {}: {}; output off, loop stopped",
+                    f.cycle, f.what
+                );
             }
             for j in &d.joints {
                 let u = Units::of(j.kind);
@@ -868,19 +915,26 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
         ClockArg::Realtime => Clock::Realtime,
         ClockArg::Lockstep => Clock::Lockstep,
     };
+    let mut code = ExitCode::SUCCESS;
     let report = match args.role {
-        RoleName::Driver => serde_json::to_string(&tonus_driver::run(
-            &session,
-            trainer,
-            &ns,
-            &tonus_driver::DriverOptions {
-                clock,
-                duration_s: args.duration,
-                startup_timeout: Duration::from_secs(10),
-                lockstep_timeout: Duration::from_secs(2),
-                recorded: args.out.is_some(),
-            },
-        )?)?,
+        RoleName::Driver => {
+            let report = tonus_driver::run(
+                &session,
+                trainer,
+                &ns,
+                &tonus_driver::DriverOptions {
+                    clock,
+                    duration_s: args.duration,
+                    startup_timeout: Duration::from_secs(10),
+                    lockstep_timeout: Duration::from_secs(2),
+                    recorded: args.out.is_some(),
+                },
+            )?;
+            if report.device_fault.is_some() {
+                code = ExitCode::from(tonus_driver::EXIT_DEVICE_FAULT);
+            }
+            serde_json::to_string(&report)?
+        }
         RoleName::Controller => serde_json::to_string(&tonus_controller::run(
             &session,
             trainer,
@@ -928,11 +982,11 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
         }
     };
     println!("{report}");
-    Ok(ExitCode::SUCCESS)
+    Ok(code)
 }
 
 /// What a recording says about where it came from: the session, the
-/// trainer's profile (name, file, FNV-1a hash of the text), the clock.
+/// trainer's profile (name, file, SHA-256 of the text), the clock.
 fn recording_metadata(
     session: &tonus_device::Session,
     trainer: &tonus_device::Trainer,
@@ -944,7 +998,7 @@ fn recording_metadata(
             .map(|(k, v)| (k.to_string(), v.clone()))
             .collect::<std::collections::BTreeMap<_, _>>()
     };
-    let hash = |text: &str| format!("{:016x}", tonus_plugin_host::file_hash(text.as_bytes()));
+    let hash = |text: &str| tonus_plugin_host::hex(&tonus_plugin_host::sha256(text.as_bytes()));
     let absolute = |p: &std::path::Path| {
         std::fs::canonicalize(p)
             .unwrap_or_else(|_| p.to_path_buf())
@@ -959,7 +1013,7 @@ fn recording_metadata(
             map(&[
                 ("name", session.file.session.name.clone()),
                 ("file", absolute(session.source.path())),
-                ("file_fnv1a64", hash(session.source.text())),
+                ("file_sha256", hash(session.source.text())),
                 (
                     "clock",
                     match clock {
@@ -988,7 +1042,7 @@ fn recording_metadata(
                 ("kind", device.kind.clone()),
                 ("description", device.description.clone()),
                 ("file", absolute(trainer.profile_source.path())),
-                ("file_fnv1a64", hash(trainer.profile_source.text())),
+                ("file_sha256", hash(trainer.profile_source.text())),
                 (
                     "joints",
                     limits
@@ -1022,7 +1076,16 @@ fn run_swap(
     json: bool,
 ) -> anyhow::Result<ExitCode> {
     let entries = tonus_plugin_host::entries_from_args(set).map_err(|e| anyhow::anyhow!(e))?;
-    let req = swap::request(behaviour, &entries, false)?;
+    // A path typed here is relative to where it was typed; the host takes it
+    // only if it lies on the trainer's plugin search path.
+    let behaviour = if (behaviour.contains('/') || behaviour.ends_with(".so"))
+        && Path::new(behaviour).is_relative()
+    {
+        std::env::current_dir()?.join(behaviour).display().to_string()
+    } else {
+        behaviour.to_string()
+    };
+    let req = swap::request(&behaviour, &entries, false)?;
     let outcome = swap::swap(namespace, trainer, req, Duration::from_secs_f64(timeout))?;
     let ok = outcome.status() == Some(tonus_messages::SwapStatus::TookOver);
     if json {
@@ -1057,8 +1120,11 @@ fn run_swap(
 }
 
 fn list_plugins(extra: &[PathBuf]) -> ExitCode {
-    let mut dirs = extra.to_vec();
-    dirs.extend(tonus_plugin_host::search_path());
+    let mut search = tonus_plugin_host::SearchPath::standard();
+    for d in extra.iter().rev() {
+        search.prepend(d.clone());
+    }
+    let dirs = search.dirs().to_vec();
     // Every library in a directory given explicitly; tonus plugins by name elsewhere.
     let mut found: Vec<(String, PathBuf)> = extra
         .iter()
@@ -1082,11 +1148,12 @@ fn list_plugins(extra: &[PathBuf]) -> ExitCode {
         return ExitCode::FAILURE;
     }
     for (name, path) in found {
-        match tonus_plugin_host::Library::open(&path) {
+        match tonus_plugin_host::Library::open(&tonus_plugin_host::given(path.clone()), None) {
             Ok(lib) => {
                 let i = lib.info();
                 println!("{} {} — {}", i.name, i.version, i.description);
                 println!("  file {}", path.display());
+                println!("  sha256 {}", tonus_plugin_host::hex(lib.sha256()));
                 for c in &i.choices {
                     let opts: Vec<String> = c
                         .options

@@ -26,6 +26,8 @@ impl Scratch {
 impl Drop for Scratch {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.path);
-        tonus_ipc::remove_shm_files_with_prefix(&self.shm_prefix);
+        // Only namespaces in which nothing lives any more: never a running session's.
+        let prefix = &self.shm_prefix;
+        tonus_ipc::remove_dead_namespaces(|base| base.starts_with(prefix.as_str()));
     }
 }

@@ -7,7 +7,7 @@
 //! trainer's newest `MotorCommand`); a latest-value publisher never waits for
 //! a reader, so no loop can be slowed by it.
 
-use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::collections::{BTreeMap, VecDeque};
 use std::io::{IsTerminal, Write};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -18,29 +18,7 @@ use tonus_messages::{MAX_JOINTS, MotorCommand, SessionStatus, TrainerState, read
 const TRACE_LEN: usize = 120;
 const SAMPLE_EVERY: Duration = Duration::from_millis(50);
 
-/// The namespace bases with a session status on this host: the part of a
-/// `/dev/shm` name before `host_<hash>`.
-pub fn session_bases() -> BTreeSet<String> {
-    let mut bases = BTreeSet::new();
-    let Ok(dir) = std::fs::read_dir("/dev/shm") else {
-        return bases;
-    };
-    for entry in dir.flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        let mut from = 0;
-        while let Some(i) = name[from..].find("host_") {
-            let at = from + i;
-            let rest = &name[at + 5..];
-            let hash = rest.split('_').next().unwrap_or("");
-            if hash.len() == 40 && hash.bytes().all(|b| b.is_ascii_hexdigit()) {
-                bases.insert(name[..at].to_string());
-                break;
-            }
-            from = at + 5;
-        }
-    }
-    bases
-}
+pub use tonus_ipc::session_bases;
 
 struct Session {
     ns: Namespace,

@@ -19,7 +19,8 @@ fn a_c_plugin_runs_through_the_same_host() {
     let lib = compile_c("damper", &sb.dir, &[]);
 
     // The host's own loader reads it: declaration and step.
-    let loaded = tonus_plugin_host::Library::open(&lib).unwrap();
+    let loaded = tonus_plugin_host::Library::open(&tonus_plugin_host::given(lib.clone()), None)
+        .unwrap();
     assert_eq!(loaded.info().name, "c-damper");
     assert_eq!(loaded.info().params[0].name, "damping_nms_per_rad");
     let values = loaded

@@ -36,7 +36,8 @@ fn behaviour(ci: usize) -> Result<Option<tonus_plugin_host::Instance>, Error> {
         return Ok(None);
     }
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/release");
-    let lib = tonus_plugin_host::Library::open(&tonus_plugin_host::find(c.behaviour, &[dir])?)?;
+    let found = tonus_plugin_host::SearchPath::with(&[dir], Path::new(".")).find(c.behaviour)?;
+    let lib = tonus_plugin_host::Library::open(&found, None)?;
     let entries: Vec<(String, Value)> = c
         .choices
         .iter()

@@ -12,7 +12,6 @@ pub mod engine;
 
 use engine::{Engine, EngineConfig, Event, Slot};
 use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
@@ -26,13 +25,69 @@ use tonus_messages::{
     SwapRequest, SwapResponse, SwapStatus, read_str, write_str,
 };
 use tonus_plugin::{Input, Value};
-use tonus_plugin_host::{Library, entries_from_toml, find, search_path};
+use tonus_plugin_host::{Found, Library, SearchPath, Sha256, entries_from_toml};
 
 /// The name of the built-in behaviour: zero torque on every joint.
 pub const SAFE: &str = "safe";
 
 /// Keys of `[trainer.behaviour]` that belong to the host, not the plugin.
-pub const HOST_KEYS: [&str; 2] = ["name", "joints"];
+pub const HOST_KEYS: [&str; 3] = ["name", "joints", "sha256"];
+
+/// Where a trainer's plugins come from, and the file its session pins.
+#[derive(Debug, Clone)]
+pub struct Plugins {
+    /// The search path: the standard directories and the trainer's declared folders.
+    pub path: SearchPath,
+    /// `sha256 = "..."` of the session's behaviour: the file it names must
+    /// have this digest, whenever it is loaded (at start, swapped to, reloaded).
+    pub pin: Option<(Found, Sha256)>,
+}
+
+impl Plugins {
+    /// The plugins of `trainer`: relative paths resolve against the session
+    /// file `session_file`; the behaviour's `sha256` pins its file.
+    pub fn of(trainer: &Trainer, session_file: &std::path::Path) -> Result<Self, String> {
+        let base = session_file
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(std::path::Path::new("."));
+        let path = SearchPath::with(&trainer.plugin_dirs, base);
+        let pin = match trainer.behaviour.params.get("sha256") {
+            None => None,
+            Some(toml::Value::String(text)) => {
+                let digest = tonus_plugin_host::parse_sha256(text).ok_or_else(|| {
+                    format!("`sha256` must be 64 hex digits (as sha256sum prints them); got {text:?}")
+                })?;
+                if trainer.behaviour.name == SAFE {
+                    return Err(format!("the built-in {SAFE:?} behaviour has no file to pin"));
+                }
+                Some((path.find(&trainer.behaviour.name)?, digest))
+            }
+            Some(other) => {
+                return Err(format!(
+                    "`sha256` must be a string of 64 hex digits, not {}",
+                    other.type_str()
+                ));
+            }
+        };
+        Ok(Self { path, pin })
+    }
+
+    /// The standard search path, nothing pinned (`tonus plugins`, tests).
+    pub fn standard() -> Self {
+        Self {
+            path: SearchPath::standard(),
+            pin: None,
+        }
+    }
+
+    fn pin_for(&self, found: &Found) -> Option<&Sha256> {
+        self.pin
+            .as_ref()
+            .filter(|(f, _)| f == found)
+            .map(|(_, digest)| digest)
+    }
+}
 
 /// Encodes a behaviour and its parameters as a swap request (what `tonus swap`
 /// sends and `HostStatus::active` reports).
@@ -121,6 +176,7 @@ pub struct HostReport {
     /// Plugin faults.
     pub faults: u64,
     /// CPU time of the behaviour host process, s.
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub cpu_s: f64,
 }
 
@@ -152,6 +208,7 @@ pub fn prepare(
     name: &str,
     entries: Vec<(String, Value)>,
     linear: bool,
+    plugins: &Plugins,
 ) -> Result<Prepared, Vec<PrepareError>> {
     let plain = |message: String| vec![PrepareError { key: None, message }];
     if name == SAFE {
@@ -168,8 +225,10 @@ pub fn prepare(
             values: Vec::new(),
         });
     }
-    let path = find(name, &search_path()).map_err(plain)?;
-    let library = Library::open(&path).map_err(|e| plain(e.to_string()))?;
+    let found = plugins.path.find(name).map_err(plain)?;
+    let library =
+        Library::open(&found, plugins.pin_for(&found)).map_err(|e| plain(e.to_string()))?;
+    let path = found.path();
     let param_errors = |errors: Vec<tonus_plugin::ParamError>| {
         errors
             .iter()
@@ -264,7 +323,7 @@ fn heartbeat(seq: u64, steps: u64, last: u64) -> Heartbeat {
 
 /// Runs the behaviour host of `trainer` until a stop signal.
 pub fn run(
-    _session: &Session,
+    session: &Session,
     trainer: &Trainer,
     ns: &Namespace,
     opts: &HostOptions,
@@ -288,7 +347,9 @@ pub fn run(
     let linear = map
         .iter()
         .all(|&d| limits[d].kind == tonus_device::JointKind::Prismatic);
-    let initial = prepare(&name, entries, linear).map_err(|e| {
+    let plugins = Plugins::of(trainer, session.source.path())
+        .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
+    let initial = prepare(&name, entries, linear, &plugins).map_err(|e| {
         anyhow::anyhow!(
             "trainer {}: {}",
             trainer.id,
@@ -328,6 +389,7 @@ pub fn run(
         let options = ControlOptions {
             reload: opts.reload,
             linear,
+            plugins,
         };
         let active_id = engine.active_id();
         std::thread::Builder::new()
@@ -449,12 +511,14 @@ struct ControlSummary {
 }
 
 /// How the control thread prepares behaviours.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct ControlOptions {
     /// Reload the active plugin when its file changes.
     reload: bool,
     /// The behaviour's joints are linear (parameters in linear units).
     linear: bool,
+    /// Where plugins load from.
+    plugins: Plugins,
 }
 
 /// A behaviour the control thread is tracking (active, or in a swap).
@@ -499,7 +563,7 @@ impl Events {
             kind: kind as u32,
             cycle,
             instance,
-            library_hash: behaviour.library.as_ref().map_or(0, |l| l.hash()),
+            library_sha256: behaviour.library.as_ref().map_or([0; 32], |l| *l.sha256()),
             ..HostEvent::default()
         };
         write_str(&mut e.behaviour, &behaviour.name);
@@ -548,7 +612,11 @@ fn control_thread(
     next_id: Arc<AtomicU64>,
     options: ControlOptions,
 ) -> anyhow::Result<ControlSummary> {
-    let ControlOptions { reload, linear } = options;
+    let ControlOptions {
+        reload,
+        linear,
+        plugins,
+    } = options;
     // Loading and unloading libraries must never take the CPU from a loop:
     // this thread runs at a lower priority than the roles' loops.
     // SAFETY: plain syscalls on this thread's own id.
@@ -714,7 +782,7 @@ fn control_thread(
             } else {
                 (name, entries_of(&asked))
             };
-            match offer(&name, entries, linear, &next_id, &to_loop, &cycle) {
+            match offer(&name, entries, linear, &plugins, &next_id, &to_loop, &cycle) {
                 Ok((id, tracked, before)) => {
                     let mut r =
                         response(SwapStatus::Accepted, &format!("{name} loaded; in shadow"));
@@ -756,6 +824,7 @@ fn control_thread(
                             &path,
                             active.entries.clone(),
                             linear,
+                            &plugins,
                             &next_id,
                             &to_loop,
                             &cycle,
@@ -795,7 +864,7 @@ fn control_thread(
             status.swaps = swaps;
             status.faults = faults;
             write_str(&mut status.last_fault, &last_fault);
-            status.library_hash = active.library.as_ref().map_or(0, |l| l.hash());
+            status.library_sha256 = active.library.as_ref().map_or([0; 32], |l| *l.sha256());
             let path = active
                 .library
                 .as_ref()
@@ -825,11 +894,12 @@ fn offer(
     name: &str,
     entries: Vec<(String, Value)>,
     linear: bool,
+    plugins: &Plugins,
     next_id: &AtomicU64,
     to_loop: &SyncSender<Slot>,
     cycle: &AtomicU64,
 ) -> Result<(u64, Tracked, u64), String> {
-    let prepared = prepare(name, entries, linear).map_err(|e| {
+    let prepared = prepare(name, entries, linear, plugins).map_err(|e| {
         e.iter()
             .map(|e| e.message.clone())
             .collect::<Vec<_>>()
@@ -865,7 +935,4 @@ impl engine::Stepper for Zero {
     }
 }
 
-/// The default search path, for the command line.
-pub fn plugin_search_path() -> Vec<PathBuf> {
-    search_path()
-}
+

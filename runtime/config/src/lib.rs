@@ -26,7 +26,7 @@
 mod numbers;
 mod schema;
 
-pub use numbers::{Finite, Fraction, NonNegative, Positive};
+pub use numbers::{Finite, Fraction, NonNegative, Positive, sig6};
 pub use schema::{Clock, DeviceSection, ProfileHeader, SessionFile, SessionSection, TrainerEntry};
 
 use core::fmt;
@@ -122,15 +122,41 @@ pub struct Source {
 
 impl Source {
     /// Reads a file.
+    ///
+    /// Only a regular file is read (a FIFO or a device would block or never
+    /// end); an empty file and one that is not UTF-8 are refused, the latter
+    /// with the byte offset of the first bad byte.
     pub fn read(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        let fail = |message: String| ConfigError {
             file: path.to_path_buf(),
             line: 0,
             column: 0,
             key: None,
-            message: format!("cannot read the file: {e}"),
+            message,
             snippet: None,
+        };
+        let meta =
+            std::fs::metadata(path).map_err(|e| fail(format!("cannot read the file: {e}")))?;
+        if !meta.is_file() {
+            return Err(fail(if meta.is_dir() {
+                "is a directory, not a profile or session file".into()
+            } else {
+                "is not a regular file (a FIFO, socket or device); give a TOML file".into()
+            }));
+        }
+        let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read the file: {e}")))?;
+        if bytes.iter().all(|b| b.is_ascii_whitespace()) {
+            return Err(fail(
+                "the file is empty: a profile needs a [device] table, a session a [session] table and a [[trainer]]".into(),
+            ));
+        }
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let at = e.utf8_error().valid_up_to();
+            fail(format!(
+                "not UTF-8 text: invalid byte 0x{:02x} at byte offset {at}",
+                e.as_bytes()[at]
+            ))
         })?;
         Ok(Self::from_text(path, text))
     }

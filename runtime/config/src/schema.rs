@@ -25,6 +25,9 @@ pub struct DeviceSection {
     /// How long the driver ramps the output down after a fault (an e-stop is immediate).
     #[serde(default = "default_fault_ramp_s")]
     pub fault_ramp_s: Positive,
+    /// Folders (relative to the profile) whose plugins this robot's trainers may load.
+    #[serde(default)]
+    pub plugin_dirs: Vec<String>,
 }
 
 fn default_enable_ramp_s() -> Positive {
@@ -155,6 +158,10 @@ pub struct SessionSection {
     /// file; `{trainer}` becomes the trainer's id, and with several trainers
     /// and no `{trainer}` the id is added before the extension).
     pub record: Option<String>,
+    /// Folders (relative to the session file) whose plugins the session may
+    /// load, besides `TONUS_PLUGIN_PATH` and the executable's directory.
+    #[serde(default)]
+    pub plugin_dirs: Vec<String>,
 }
 
 fn default_step_budget_us() -> Positive {

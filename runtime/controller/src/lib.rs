@@ -54,28 +54,39 @@ pub struct ControllerReport {
     pub fallbacks: u64,
     /// RMS of desired minus estimated interaction torque while the joints move
     /// inside their range of motion (the paper's "throughout the ROM"), per joint.
+    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
     pub rmse_nm: Vec<f64>,
     /// The same over every cycle, contact with the stops and rest included.
+    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
     pub rmse_all_nm: Vec<f64>,
     /// Cycles that counted for `rmse_nm`.
     pub rmse_cycles: u64,
     /// `rmse_nm` restricted to positive velocity (extension on the task trainer), per joint.
+    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
     pub rmse_positive_nm: Vec<f64>,
     /// `rmse_nm` restricted to negative velocity (flexion), per joint.
+    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
     pub rmse_negative_nm: Vec<f64>,
     /// Largest |desired| interaction torque, per joint.
+    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
     pub peak_desired_nm: Vec<f64>,
     /// Largest |desired| while `rmse_positive_nm` counts, per joint.
+    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
     pub peak_desired_positive_nm: Vec<f64>,
     /// Largest |desired| while `rmse_negative_nm` counts, per joint.
+    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
     pub peak_desired_negative_nm: Vec<f64>,
     /// Mean |behaviour torque| of the references used, per joint.
+    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
     pub mean_behaviour_nm: Vec<f64>,
     /// Largest |behaviour torque| of the references used, per joint.
+    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
     pub peak_behaviour_nm: Vec<f64>,
     /// CPU time of the controller process, s.
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub cpu_s: f64,
     /// Wall time spent in the device's control law, s.
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub update_s: f64,
 }
 

@@ -109,3 +109,46 @@ pub struct DeviceKind {
     /// Reads and validates a profile of this kind.
     pub load: fn(&Source) -> Result<Box<dyn Profile>, ConfigError>,
 }
+
+/// Reading the roles' JSON reports back: serde_json writes a non-finite
+/// number as `null`, which these read as NaN, so a report with a figure
+/// that blew up stays readable (`#[serde(deserialize_with = ...)]`).
+pub mod lenient {
+    use serde::{Deserialize, Deserializer};
+
+    /// An `f64` that may be `null` (NaN).
+    pub fn f64<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+
+    /// A list of `f64`s, any of which may be `null` (NaN).
+    pub fn vec_f64<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        Ok(Vec::<Option<f64>>::deserialize(d)?
+            .into_iter()
+            .map(|v| v.unwrap_or(f64::NAN))
+            .collect())
+    }
+
+    #[cfg(test)]
+    mod tests {
+        #[derive(serde::Serialize, serde::Deserialize)]
+        struct R {
+            #[serde(deserialize_with = "super::f64")]
+            x: f64,
+            #[serde(deserialize_with = "super::vec_f64")]
+            v: Vec<f64>,
+        }
+
+        #[test]
+        fn non_finite_figures_survive_the_round_trip() {
+            let text = serde_json::to_string(&R {
+                x: f64::INFINITY,
+                v: vec![1.0, f64::NAN],
+            })
+            .unwrap();
+            assert_eq!(text, r#"{"x":null,"v":[1.0,null]}"#);
+            let r: R = serde_json::from_str(&text).unwrap();
+            assert!(r.x.is_nan() && r.v[0] == 1.0 && r.v[1].is_nan());
+        }
+    }
+}

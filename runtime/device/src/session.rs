@@ -28,6 +28,9 @@ pub struct Trainer {
     pub behaviour: BehaviourSpec,
     /// How long the operator's movements last.
     pub natural_duration_s: f64,
+    /// Plugin folders the session and the profile declare, resolved against
+    /// their files (the search path adds them to the standard directories).
+    pub plugin_dirs: Vec<std::path::PathBuf>,
 }
 
 impl Trainer {
@@ -101,6 +104,9 @@ pub fn load_profile(
     (kind.load)(source)
 }
 
+/// The id that names a session's own namespace; no trainer may take it.
+pub const RESERVED_ID: &str = "host";
+
 fn valid_id(id: &str) -> bool {
     !id.is_empty()
         && id.len() <= 32
@@ -121,6 +127,33 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
             "a session needs at least one [[trainer]]",
         ));
     }
+    if file.trainer.len() > tonus_messages::MAX_TRAINERS {
+        errors.push(source.error_at(
+            &["trainer".into(), tonus_messages::MAX_TRAINERS.into()],
+            format!(
+                "a session runs at most {} trainers; this one lists {} (split it into sessions with their own --namespace)",
+                tonus_messages::MAX_TRAINERS,
+                file.trainer.len()
+            ),
+        ));
+    }
+    if let Some(record) = &file.session.record {
+        check_record(&source, record, &mut errors);
+    }
+    let session_dirs: Vec<std::path::PathBuf> = file
+        .session
+        .plugin_dirs
+        .iter()
+        .map(|d| source.resolve(d))
+        .collect();
+    for (i, d) in session_dirs.iter().enumerate() {
+        if !d.is_dir() {
+            errors.push(source.error_at(
+                &["session".into(), "plugin_dirs".into(), i.into()],
+                format!("plugin folder {} does not exist", d.display()),
+            ));
+        }
+    }
     let mut seen = BTreeSet::new();
     let mut trainers = Vec::new();
     for (index, entry) in file.trainer.iter().enumerate() {
@@ -131,6 +164,15 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
                 format!(
                     "trainer id {:?} must be 1-32 lowercase letters, digits or '-' (for example \"elbow-1\")",
                     entry.id
+                ),
+            ));
+            continue;
+        }
+        if entry.id == RESERVED_ID {
+            errors.push(source.error_at(
+                &at("id"),
+                format!(
+                    "trainer id {RESERVED_ID:?} is reserved for the session's own namespace; choose another (for example \"{RESERVED_ID}-1\")"
                 ),
             ));
             continue;
@@ -191,6 +233,17 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
             errors.push(e);
             continue;
         }
+        let mut plugin_dirs = session_dirs.clone();
+        for (i, d) in profile.device().plugin_dirs.iter().enumerate() {
+            let dir = profile_source.resolve(d);
+            if !dir.is_dir() {
+                errors.push(profile_source.error_at(
+                    &["device".into(), "plugin_dirs".into(), i.into()],
+                    format!("plugin folder {} does not exist", dir.display()),
+                ));
+            }
+            plugin_dirs.push(dir);
+        }
         trainers.push(Trainer {
             index,
             id: entry.id.clone(),
@@ -198,6 +251,7 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
             profile,
             behaviour,
             natural_duration_s,
+            plugin_dirs,
         });
     }
     if !errors.is_empty() {
@@ -208,6 +262,39 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
         file,
         trainers,
     })
+}
+
+/// `[session] record`: a file name in a folder that exists.
+fn check_record(source: &Source, record: &str, errors: &mut Vec<ConfigError>) {
+    let at = ["session".into(), "record".into()];
+    if record.trim().is_empty() {
+        errors.push(source.error_at(
+            &at,
+            "names no file; give an MCAP file (for example \"run.mcap\") or leave `record` out",
+        ));
+        return;
+    }
+    let path = source.resolve(record);
+    if record.ends_with('/') || path.is_dir() {
+        errors.push(source.error_at(
+            &at,
+            format!("{} is a folder; name a file in it (for example \"run.mcap\")", path.display()),
+        ));
+        return;
+    }
+    let folder = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !folder.is_dir() {
+        errors.push(source.error_at(
+            &at,
+            format!(
+                "the folder {} does not exist (the recording is written there, relative to the session file)",
+                folder.display()
+            ),
+        ));
+    }
 }
 
 /// Validates a profile or a session, whichever `path` holds.

@@ -16,7 +16,7 @@ mod histogram;
 mod limits;
 
 pub use histogram::Histogram;
-pub use limits::{bumper, limit_command, off_command};
+pub use limits::{bumper, implausible, limit_command, off_command};
 
 use anyhow::bail;
 use serde::{Deserialize, Serialize};
@@ -50,12 +50,16 @@ pub struct DriverOptions {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct LatencyUs {
     /// Median.
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub p50: f64,
     /// 99th percentile.
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub p99: f64,
     /// 99.9th percentile.
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub p999: f64,
     /// Largest.
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub max: f64,
 }
 
@@ -67,12 +71,16 @@ pub struct JointReport {
     /// Revolute (rad, N·m) or prismatic (m, N): the units of the fields below.
     pub kind: tonus_device::JointKind,
     /// Smallest position, rad (or m).
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub position_min_rad: f64,
     /// Largest position, rad (or m).
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub position_max_rad: f64,
     /// Largest |effort| applied, N·m (or N).
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub effort_peak: f64,
     /// The effort limit of the profile.
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub effort_limit: f64,
 }
 
@@ -102,18 +110,38 @@ pub struct DriverReport {
     /// State-to-command latency.
     pub latency_us: LatencyUs,
     /// Wall time of the loop, s.
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub wall_s: f64,
     /// Device time simulated, s.
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub device_s: f64,
     /// Per joint.
     pub joints: Vec<JointReport>,
     /// Why the loop ended.
     pub ended: String,
     /// CPU time of the driver process, s.
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub cpu_s: f64,
     /// Wall time spent stepping and reading the device (the simulation), s.
+    #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub device_step_s: f64,
+    /// A physically impossible device state (see [`implausible`]) that
+    /// turned the output off and stopped the loop, with the cycle it came in.
+    #[serde(default)]
+    pub device_fault: Option<DeviceFault>,
 }
+
+/// A device state that cannot be real: the output went off in its cycle.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DeviceFault {
+    /// The cycle whose state it was.
+    pub cycle: u64,
+    /// What was impossible.
+    pub what: String,
+}
+
+/// The exit code of a driver that stopped on a [`DeviceFault`].
+pub const EXIT_DEVICE_FAULT: u8 = 3;
 
 static ESTOP_SIGNAL: AtomicBool = AtomicBool::new(false);
 
@@ -265,6 +293,7 @@ pub fn run(
     let mut pos_max = [f64::NEG_INFINITY; MAX_JOINTS];
     let mut effort_peak = [0.0f64; MAX_JOINTS];
     let mut ended = "duration reached";
+    let mut device_fault: Option<DeviceFault> = None;
     let wall = Instant::now();
     let mut tick = Periodic::start(period_ns);
     let mut cycles = 0u64;
@@ -376,8 +405,28 @@ pub fn run(
             }
         }
         let t_read = monotonic_ns();
+        let last_good = state;
         device.read(&mut state);
         sim_ns += monotonic_ns() - t_read;
+        if let Some(what) = implausible(&state, &limits) {
+            // Nothing can control this device: output off now, latched, and
+            // the loop ends; the others see the last real state, faulted.
+            device.step(&off_command(joints), 0.0);
+            driver_state = DriverState::FaultLatched;
+            fault_cycles += 1;
+            state = last_good;
+            state.seq = k;
+            state.time_ns = k * period_ns;
+            state.driver_state = driver_state as u32;
+            state.applied_effort = [0.0; MAX_JOINTS];
+            state.publish_mono_ns = monotonic_ns();
+            state_pub.publish(&state)?;
+            eprintln!("driver: device fault in cycle {k}: {what}; output off, loop stopped");
+            device_fault = Some(DeviceFault { cycle: k, what });
+            ended = "device fault";
+            cycles = k + 1;
+            break;
+        }
         state.seq = k;
         state.time_ns = k * period_ns;
         state.driver_state = driver_state as u32;
@@ -465,8 +514,13 @@ pub fn run(
     }
     // Output off, and say so.
     device.step(&off_command(joints), 0.0);
-    hb.state = DriverState::Stopping as u32;
+    hb.state = if device_fault.is_some() {
+        DriverState::FaultLatched
+    } else {
+        DriverState::Stopping
+    } as u32;
     hb.cycles = cycles;
+    hb.faults += u64::from(device_fault.is_some());
     publish_hb(&mut hb)?;
 
     Ok(DriverReport {
@@ -503,6 +557,7 @@ pub fn run(
         ended: ended.to_string(),
         cpu_s: tonus_ipc::clock::process_cpu_s(),
         device_step_s: sim_ns as f64 * 1e-9,
+        device_fault,
     })
 }
 

@@ -67,6 +67,74 @@ pub fn bumper(command: &mut MotorCommand, state: &DeviceState, limits: &[JointLi
     }
 }
 
+/// How far past its range a joint can physically be, in ranges: the
+/// mechanical stops sit well inside one range beyond either end.
+const IMPOSSIBLE_RANGES: f64 = 1.0;
+/// How many times its speed limit a joint can physically move.
+const IMPOSSIBLE_SPEED: f64 = 10.0;
+/// How many times its effort limit a spring or a person can load a joint.
+const IMPOSSIBLE_EFFORT: f64 = 100.0;
+
+/// What is physically impossible in `state`, if anything: a non-finite
+/// reading, a joint more than a whole range past either end, moving faster
+/// than ten times its speed limit, or loaded with more than a hundred times
+/// its effort limit. A device that reports such a state (a diverged
+/// simulation, a broken sensor) cannot be controlled; the driver turns the
+/// output off in that cycle and stops.
+pub fn implausible(state: &DeviceState, limits: &[JointLimits]) -> Option<String> {
+    for (i, l) in limits.iter().enumerate().take(MAX_JOINTS) {
+        let fields = [
+            ("position", state.position_rad[i]),
+            ("velocity", state.velocity_rad_s[i]),
+            ("acceleration", state.acceleration_rad_s2[i]),
+            ("motor position", state.motor_position_rad[i]),
+            ("motor velocity", state.motor_velocity_rad_s[i]),
+            ("spring effort", state.spring_torque_nm[i]),
+            ("interaction effort", state.interaction_torque_nm[i]),
+            ("applied effort", state.applied_effort[i]),
+        ];
+        if let Some((what, v)) = fields.iter().find(|(_, v)| !v.is_finite()) {
+            return Some(format!("joint {}: {what} is {v}", l.name));
+        }
+        let span = l.position_max - l.position_min;
+        let p = state.position_rad[i];
+        if p > l.position_max + IMPOSSIBLE_RANGES * span
+            || p < l.position_min - IMPOSSIBLE_RANGES * span
+        {
+            return Some(format!(
+                "joint {}: position {} is more than a whole range past its limits [{}, {}]",
+                l.name,
+                tonus_config::sig6(p),
+                tonus_config::sig6(l.position_min),
+                tonus_config::sig6(l.position_max)
+            ));
+        }
+        let v = state.velocity_rad_s[i];
+        if v.abs() > IMPOSSIBLE_SPEED * l.velocity_max {
+            return Some(format!(
+                "joint {}: velocity {} is more than {IMPOSSIBLE_SPEED} times its limit {}",
+                l.name,
+                tonus_config::sig6(v),
+                tonus_config::sig6(l.velocity_max)
+            ));
+        }
+        for (what, e) in [
+            ("spring effort", state.spring_torque_nm[i]),
+            ("interaction effort", state.interaction_torque_nm[i]),
+        ] {
+            if e.abs() > IMPOSSIBLE_EFFORT * l.effort_max {
+                return Some(format!(
+                    "joint {}: {what} {} is more than {IMPOSSIBLE_EFFORT} times its limit {}",
+                    l.name,
+                    tonus_config::sig6(e),
+                    tonus_config::sig6(l.effort_max)
+                ));
+            }
+        }
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -112,5 +180,31 @@ mod tests {
         s.position_rad[0] = 1.5;
         bumper(&mut c, &s, &elbow());
         assert_eq!(c.effort[0], 10.0);
+    }
+
+    #[test]
+    fn impossible_states_are_named() {
+        let mut s = DeviceState::default();
+        s.position_rad[0] = 1.5;
+        assert_eq!(implausible(&s, &elbow()), None);
+        // Past the stop, but by less than a range: a hard push, still physical.
+        s.position_rad[0] = 2.6 + 1.7;
+        assert_eq!(implausible(&s, &elbow()), None);
+        s.position_rad[0] = 2.6 + 1.9;
+        let why = implausible(&s, &elbow()).expect("a whole range past the end");
+        assert!(why.contains("elbow") && why.contains("position 4.5"), "{why}");
+        s.position_rad[0] = 1.5;
+        s.velocity_rad_s[0] = 121.0;
+        assert!(implausible(&s, &elbow()).unwrap().contains("velocity 121"));
+        s.velocity_rad_s[0] = 119.0;
+        assert_eq!(implausible(&s, &elbow()), None);
+        s.interaction_torque_nm[0] = -2501.0;
+        assert!(implausible(&s, &elbow()).unwrap().contains("interaction effort -2501"));
+        s.interaction_torque_nm[0] = 0.0;
+        s.motor_velocity_rad_s[0] = f64::NAN;
+        assert!(implausible(&s, &elbow()).unwrap().contains("motor velocity is NaN"));
+        s.motor_velocity_rad_s[0] = 0.0;
+        s.spring_torque_nm[0] = f64::INFINITY;
+        assert!(implausible(&s, &elbow()).unwrap().contains("spring effort is inf"));
     }
 }

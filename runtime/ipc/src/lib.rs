@@ -5,7 +5,7 @@
 //! use tonus_messages::DeviceState;
 //!
 //! # fn main() -> Result<(), tonus_ipc::Error> {
-//! let ns = Namespace::trainer("tonus_", "elbow-1")?;
+//! let ns = Namespace::trainer("tonus", "elbow-1")?; // prefix "tonus.elbow-1."
 //! let node = ns.node("driver")?;
 //! let state = ns.publisher::<DeviceState>(&node, topics::STATE)?;
 //! let wake = ns.notifier(&node, topics::WAKE_CONTROLLER)?;
@@ -111,15 +111,46 @@ impl fmt::Debug for Namespace {
     }
 }
 
+/// The longest namespace base.
+pub const MAX_BASE_LEN: usize = 48;
+
+/// The id no trainer may take: it names the host's own namespace.
+pub const HOST_ID: &str = "host";
+
+/// Checks a namespace base: 1 to [`MAX_BASE_LEN`] letters, digits, '_' or '-'.
+///
+/// Namespaces are `<base>.<id>.`: neither a base nor a trainer id holds a
+/// '.', so the first two dots of any file name in `/dev/shm` tell whose it
+/// is, and no namespace is a prefix of another's (`a_` and `a_b_` were).
+pub fn check_base(base: &str) -> Result<(), Error> {
+    if base.is_empty()
+        || base.len() > MAX_BASE_LEN
+        || !base
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+    {
+        return Err(Error(format!(
+            "namespace {base:?} must be 1-{MAX_BASE_LEN} letters, digits, '_' or '-' (for example \"tonus\" or \"lab-2\")"
+        )));
+    }
+    Ok(())
+}
+
 impl Namespace {
-    /// The namespace of trainer `id` under the host prefix `base` (for example `tonus_`).
+    /// The namespace of trainer `id` under the host prefix `base` (for
+    /// example `tonus`): the config prefix `<base>.<id>.`.
     pub fn trainer(base: &str, id: &str) -> Result<Self, Error> {
-        Self::with_prefix(&format!("{base}{id}_"))
+        check_base(base)?;
+        if id.is_empty() || id.contains('.') {
+            return Err(Error(format!("trainer id {id:?} may not be empty or hold a '.'")));
+        }
+        Self::with_prefix(&format!("{base}.{id}."))
     }
 
-    /// The host-wide namespace (control requests, discovery).
+    /// The host-wide namespace of a session (control requests, discovery):
+    /// `<base>.host.`.
     pub fn host(base: &str) -> Result<Self, Error> {
-        Self::with_prefix(&format!("{base}host_"))
+        Self::trainer(base, HOST_ID)
     }
 
     /// A namespace with an explicit prefix.
@@ -381,8 +412,9 @@ impl Namespace {
     }
 }
 
-/// Removes every file in `/dev/shm` whose name starts with `prefix`.
-pub fn remove_shm_files_with_prefix(prefix: &str) -> usize {
+/// Removes every file in `/dev/shm` whose name starts with `prefix`; only
+/// ever called with a whole namespace prefix that no live node holds.
+fn remove_shm_files_with_prefix(prefix: &str) -> usize {
     let Ok(dir) = std::fs::read_dir("/dev/shm") else {
         return 0;
     };
@@ -395,6 +427,51 @@ pub fn remove_shm_files_with_prefix(prefix: &str) -> usize {
         }
     }
     removed
+}
+
+/// The namespaces that have files in `/dev/shm`, as `(base, id)` (the
+/// host's id is [`HOST_ID`]), read from the file names.
+pub fn namespaces_in_shm() -> std::collections::BTreeSet<(String, String)> {
+    let mut out = std::collections::BTreeSet::new();
+    if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+        for entry in dir.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if let Some((base, id)) = split_file_name(&name)
+                && check_base(base).is_ok()
+            {
+                out.insert((base.to_string(), id.to_string()));
+            }
+        }
+    }
+    out
+}
+
+/// The bases with a session's host namespace in `/dev/shm`.
+pub fn session_bases() -> std::collections::BTreeSet<String> {
+    namespaces_in_shm()
+        .into_iter()
+        .filter(|(_, id)| id == HOST_ID)
+        .map(|(base, _)| base)
+        .collect()
+}
+
+/// `<base>.<id>.<rest>` → `(base, id)`.
+fn split_file_name(name: &str) -> Option<(&str, &str)> {
+    let (base, rest) = name.split_once('.')?;
+    let (id, _) = rest.split_once('.')?;
+    (!base.is_empty() && !id.is_empty()).then_some((base, id))
+}
+
+/// Removes what dead namespaces left in `/dev/shm`: every namespace whose
+/// base `select` selects and in which no node lives (a live one, a running
+/// session's, is never touched). Returns the files removed.
+pub fn remove_dead_namespaces(select: impl Fn(&str) -> bool) -> usize {
+    namespaces_in_shm()
+        .iter()
+        .filter(|(base, _)| select(base))
+        .filter_map(|(base, id)| Namespace::trainer(base, id).ok())
+        .map(|ns| ns.remove_leftovers())
+        .sum()
 }
 
 /// Publishes the latest value of a topic; never blocks.

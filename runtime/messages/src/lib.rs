@@ -468,8 +468,8 @@ pub struct HostStatus {
     pub faults: u64,
     /// Last fault, NUL-padded.
     pub last_fault: [u8; 128],
-    /// FNV-1a hash of the active plugin file (0 for the built-in).
-    pub library_hash: u64,
+    /// SHA-256 of the active plugin file (zeros for the built-in).
+    pub library_sha256: [u8; 32],
     /// The active behaviour and its parameters, as a swap would ask for it
     /// (the supervisor re-applies it after a restart).
     pub active: SwapRequest,
@@ -484,7 +484,7 @@ impl Default for HostStatus {
             swaps: 0,
             faults: 0,
             last_fault: [0; 128],
-            library_hash: 0,
+            library_sha256: [0; 32],
             active: SwapRequest::default(),
         }
     }
@@ -547,8 +547,8 @@ pub struct HostEvent {
     pub cycle: u64,
     /// Instance id of the behaviour concerned.
     pub instance: u64,
-    /// FNV-1a hash of its plugin file (0 for the built-in).
-    pub library_hash: u64,
+    /// SHA-256 of its plugin file (zeros for the built-in).
+    pub library_sha256: [u8; 32],
     /// Behaviour name, NUL-padded.
     pub behaviour: [u8; 64],
     /// Plugin version, NUL-padded.
@@ -565,7 +565,7 @@ impl Default for HostEvent {
             reserved: 0,
             cycle: 0,
             instance: 0,
-            library_hash: 0,
+            library_sha256: [0; 32],
             behaviour: [0; 64],
             version: [0; 32],
             detail: [0; 128],

@@ -1,9 +1,10 @@
 //! Loading behaviour plugins.
 //!
 //! ```no_run
-//! use tonus_plugin_host::{Library, search_path, find};
-//! let path = find("lead-pipe", &search_path()).unwrap();
-//! let lib = Library::open(&path).unwrap();
+//! use tonus_plugin_host::{Library, SearchPath};
+//! let plugins = SearchPath::standard();
+//! let found = plugins.find("lead-pipe").unwrap();
+//! let lib = Library::open(&found, None).unwrap();
 //! let values = lib.info().resolve(&[]).unwrap();
 //! let mut instance = lib.instantiate(&values).unwrap();
 //! let mut out = tonus_plugin::Output::default();
@@ -40,7 +41,7 @@ pub struct Library {
     vtable: *const VTable,
     info: PluginInfo,
     path: PathBuf,
-    hash: u64,
+    sha256: Sha256,
     _lib: libloading::Library,
 }
 
@@ -53,20 +54,39 @@ unsafe impl Sync for Library {}
 
 static COPIES: AtomicU64 = AtomicU64::new(0);
 
-/// FNV-1a, 64 bit: the identity of a plugin file in logs and recordings.
-pub fn file_hash(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf29ce484222325;
-    for b in bytes {
-        h ^= *b as u64;
-        h = h.wrapping_mul(0x100000001b3);
+/// A plugin file's identity: the SHA-256 of its bytes.
+pub type Sha256 = [u8; 32];
+
+/// SHA-256 of `bytes`.
+pub fn sha256(bytes: &[u8]) -> Sha256 {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes).into()
+}
+
+/// A digest as 64 lowercase hex digits (as `sha256sum` prints it).
+pub fn hex(digest: &[u8]) -> String {
+    digest.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Parses 64 hex digits (either case) into a digest.
+pub fn parse_sha256(text: &str) -> Option<Sha256> {
+    let t = text.trim();
+    if t.len() != 64 || !t.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return None;
     }
-    h
+    let mut out = [0u8; 32];
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = u8::from_str_radix(&t[2 * i..2 * i + 2], 16).ok()?;
+    }
+    Some(out)
 }
 
 impl Library {
-    /// Opens the plugin at `path` (off the loop's thread: this reads and copies
-    /// the file and runs the dynamic loader).
-    pub fn open(path: &Path) -> Result<Arc<Library>, LoadError> {
+    /// Opens a plugin found on the search path (off the loop's thread: this
+    /// reads and copies the file and runs the dynamic loader). With `pin`,
+    /// a file whose SHA-256 differs is refused before anything of it runs.
+    pub fn open(found: &Found, pin: Option<&Sha256>) -> Result<Arc<Library>, LoadError> {
+        let path = found.path();
         let err = |reason: String| LoadError {
             path: path.to_path_buf(),
             reason,
@@ -74,6 +94,16 @@ impl Library {
         let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read: {e}")))?;
         if bytes.len() < 4 || &bytes[..4] != b"\x7fELF" {
             return Err(err("not a shared library (no ELF header)".into()));
+        }
+        let digest = sha256(&bytes);
+        if let Some(pin) = pin
+            && *pin != digest
+        {
+            return Err(err(format!(
+                "its sha256 is {}, but the session pins {}; refused before loading",
+                hex(&digest),
+                hex(pin)
+            )));
         }
         // Load a private copy: a rebuild that rewrites the file in place would
         // otherwise change code under a running loop. The copy is unlinked as
@@ -128,7 +158,7 @@ impl Library {
             vtable,
             info,
             path: path.to_path_buf(),
-            hash: file_hash(&bytes),
+            sha256: digest,
             _lib: lib,
         }))
     }
@@ -143,9 +173,9 @@ impl Library {
         &self.path
     }
 
-    /// FNV-1a hash of the file.
-    pub fn hash(&self) -> u64 {
-        self.hash
+    /// SHA-256 of the file as it was loaded.
+    pub fn sha256(&self) -> &Sha256 {
+        &self.sha256
     }
 
     /// Creates an instance from resolved values (see [`PluginInfo::resolve`]).
@@ -219,12 +249,124 @@ impl Drop for Instance {
     }
 }
 
-/// Where plugins are looked for: `TONUS_PLUGIN_PATH` (colon-separated), then
-/// the directory of the running executable (where cargo puts the workspace's
-/// plugins), then its `plugins/` subdirectory.
-pub fn search_path() -> Vec<PathBuf> {
+/// Where plugins are looked for, and the only places they load from:
+/// `TONUS_PLUGIN_PATH` (colon-separated), the directory of the running
+/// executable (where cargo puts the workspace's plugins) and its `plugins/`
+/// subdirectory, then the folders a session or profile declares.
+#[derive(Debug, Clone)]
+pub struct SearchPath {
+    dirs: Vec<PathBuf>,
+    /// What a relative plugin path is relative to (the session file's folder).
+    base: PathBuf,
+}
+
+/// A plugin file on the search path: the only thing [`Library::open`] takes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Found(PathBuf);
+
+impl Found {
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl SearchPath {
+    /// The standard directories, with relative paths taken from the working directory.
+    pub fn standard() -> Self {
+        Self {
+            dirs: standard_dirs(),
+            base: PathBuf::from("."),
+        }
+    }
+
+    /// The standard directories, then `declared` (already resolved against
+    /// the file that declared them); relative plugin paths resolve against `base`.
+    pub fn with(declared: &[PathBuf], base: &Path) -> Self {
+        let mut dirs = standard_dirs();
+        dirs.extend(declared.iter().cloned());
+        Self {
+            dirs,
+            base: base.to_path_buf(),
+        }
+    }
+
+    /// The directories, in order.
+    pub fn dirs(&self) -> &[PathBuf] {
+        &self.dirs
+    }
+
+    /// Adds a directory at the front (`tonus plugins --path DIR`).
+    pub fn prepend(&mut self, dir: PathBuf) {
+        self.dirs.insert(0, dir);
+    }
+
+    /// Finds behaviour `name`: a plugin name looked up on the directories,
+    /// or a path to a library (contains '/' or ends in `.so`, relative to
+    /// the session file), which must lie in one of the directories. Nothing
+    /// is opened; a file elsewhere is refused before any of its code can run.
+    pub fn find(&self, name: &str) -> Result<Found, String> {
+        if name.contains('/') || name.ends_with(".so") {
+            return self.check_path(name);
+        }
+        let file = library_file_name(name);
+        for d in &self.dirs {
+            let p = d.join(&file);
+            if p.is_file() {
+                return Ok(Found(std::fs::canonicalize(&p).unwrap_or(p)));
+            }
+        }
+        let known: Vec<String> = installed(&self.dirs).into_iter().map(|(n, _)| n).collect();
+        Err(format!(
+            "no plugin named {name:?} (looked for {file} in {}); installed: {}",
+            self.describe(),
+            if known.is_empty() {
+                "none (build them: cargo build --workspace)".into()
+            } else {
+                known.join(", ")
+            }
+        ))
+    }
+
+    fn check_path(&self, name: &str) -> Result<Found, String> {
+        let p = self.base.join(name);
+        let meta = std::fs::metadata(&p)
+            .map_err(|_| format!("plugin file {} does not exist", p.display()))?;
+        if !meta.is_file() {
+            return Err(format!("plugin file {} is not a regular file", p.display()));
+        }
+        let real = std::fs::canonicalize(&p)
+            .map_err(|e| format!("plugin file {}: {e}", p.display()))?;
+        let parent = real.parent().map(Path::to_path_buf).unwrap_or_default();
+        let allowed = self
+            .dirs
+            .iter()
+            .filter_map(|d| std::fs::canonicalize(d).ok())
+            .any(|d| d == parent);
+        if !allowed {
+            return Err(format!(
+                "plugin file {} is not on the plugin search path ({}); plugins load only from there: \
+                 add its folder to `plugin_dirs` in [session] or TONUS_PLUGIN_PATH",
+                p.display(),
+                self.describe()
+            ));
+        }
+        Ok(Found(real))
+    }
+
+    fn describe(&self) -> String {
+        self.dirs
+            .iter()
+            .map(|d| d.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// `TONUS_PLUGIN_PATH`, then the executable's directory and its `plugins/`.
+fn standard_dirs() -> Vec<PathBuf> {
     let mut dirs: Vec<PathBuf> = std::env::var_os("TONUS_PLUGIN_PATH")
-        .map(|v| std::env::split_paths(&v).collect())
+        .map(|v| std::env::split_paths(&v).filter(|p| !p.as_os_str().is_empty()).collect())
         .unwrap_or_default();
     if let Ok(exe) = std::env::current_exe()
         && let Some(dir) = exe.parent()
@@ -246,37 +388,10 @@ pub fn library_file_name(name: &str) -> String {
     format!("libtonus_plugin_{}.so", name.replace('-', "_"))
 }
 
-/// Finds behaviour `name`: a path to a library (contains '/' or ends in .so),
-/// or a plugin name looked up on `dirs`.
-pub fn find(name: &str, dirs: &[PathBuf]) -> Result<PathBuf, String> {
-    if name.contains('/') || name.ends_with(".so") {
-        let p = PathBuf::from(name);
-        return if p.exists() {
-            Ok(p)
-        } else {
-            Err(format!("plugin file {name} does not exist"))
-        };
-    }
-    let file = library_file_name(name);
-    for d in dirs {
-        let p = d.join(&file);
-        if p.exists() {
-            return Ok(p);
-        }
-    }
-    let known: Vec<String> = installed(dirs).into_iter().map(|(n, _)| n).collect();
-    Err(format!(
-        "no plugin named {name:?} (looked for {file} in {}); installed: {}",
-        dirs.iter()
-            .map(|d| d.display().to_string())
-            .collect::<Vec<_>>()
-            .join(", "),
-        if known.is_empty() {
-            "none (build them: cargo build --workspace)".into()
-        } else {
-            known.join(", ")
-        }
-    ))
+/// A library in a directory the user named on the command line
+/// (`tonus plugins --path DIR`): that is their choice of where to load from.
+pub fn given(path: PathBuf) -> Found {
+    Found(path)
 }
 
 /// Every shared library in `dir` (for `tonus plugins --path DIR`).
@@ -385,10 +500,19 @@ mod tests {
     }
 
     #[test]
-    fn hash_is_fnv1a() {
-        // Published FNV-1a 64 test vectors.
-        assert_eq!(file_hash(b""), 0xcbf29ce484222325);
-        assert_eq!(file_hash(b"a"), 0xaf63dc4c8601ec8c);
+    fn sha256_is_fips_180() {
+        // FIPS 180-2 appendix B.1 and the empty message.
+        assert_eq!(
+            hex(&sha256(b"abc")),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+        assert_eq!(
+            hex(&sha256(b"")),
+            "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855"
+        );
+        let d = sha256(b"abc");
+        assert_eq!(parse_sha256(&hex(&d).to_uppercase()), Some(d));
+        assert_eq!(parse_sha256("abc"), None);
     }
 
     #[test]
@@ -397,12 +521,14 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("notes.so");
         std::fs::write(&p, "hello").unwrap();
-        let e = Library::open(&p).err().unwrap();
+        let e = Library::open(&given(p), None).err().unwrap();
         assert!(
             e.to_string().contains("notes.so") && e.reason.contains("not a shared library"),
             "{e}"
         );
-        let e = Library::open(&dir.join("missing.so")).err().unwrap();
+        let e = Library::open(&given(dir.join("missing.so")), None)
+            .err()
+            .unwrap();
         assert!(e.reason.contains("cannot read"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -109,7 +109,7 @@ const EVENT_SCHEMA: &str = r#"{"title":"tonus event","type":"object","properties
 "source":{"type":"string","description":"the role that reported it"},
 "behaviour":{"type":"string"},
 "version":{"type":"string"},
-"library_fnv1a64":{"type":"string"},
+"library_sha256":{"type":"string","description":"SHA-256 of the plugin file, hex"},
 "instance":{"type":"integer"},
 "cycle":{"type":"integer"},
 "detail":{"type":"string"}}}"#;
@@ -297,7 +297,7 @@ struct Recording {
     event_seq: u64,
     now_s: f64,
     /// name → (version, file hash) of every plugin that ran.
-    plugins: BTreeMap<String, (String, u64)>,
+    plugins: BTreeMap<String, (String, [u8; 32])>,
     buf: Vec<u8>,
 }
 
@@ -424,11 +424,11 @@ impl Recording {
                 Some(HostEventKind::Started | HostEventKind::TookOver)
             ) {
                 self.plugins
-                    .insert(behaviour.clone(), (version.clone(), e.library_hash));
+                    .insert(behaviour.clone(), (version.clone(), e.library_sha256));
             }
             v["behaviour"] = json!(behaviour);
             v["version"] = json!(version);
-            v["library_fnv1a64"] = json!(format!("{:016x}", e.library_hash));
+            v["library_sha256"] = json!(hex(&e.library_sha256));
             v["instance"] = json!(e.instance);
             v["cycle"] = json!(e.cycle);
             v["time_s"] = json!(e.cycle as f64 * self.period_s);
@@ -442,7 +442,7 @@ impl Recording {
             let mut m = BTreeMap::new();
             m.insert("name".to_string(), name.clone());
             m.insert("version".to_string(), version.clone());
-            m.insert("file_fnv1a64".to_string(), format!("{hash:016x}"));
+            m.insert("file_sha256".to_string(), hex(hash));
             self.out.write_metadata(&Metadata {
                 name: format!("plugin:{name}"),
                 metadata: m,
@@ -478,4 +478,9 @@ impl Recording {
         report.cpu_s = tonus_ipc::clock::process_cpu_s();
         Ok(report)
     }
+}
+
+/// A digest as lowercase hex, as `sha256sum` prints it.
+fn hex(digest: &[u8]) -> String {
+    digest.iter().map(|b| format!("{b:02x}")).collect()
 }

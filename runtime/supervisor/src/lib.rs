@@ -709,7 +709,16 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                 });
             }
             match slot.role {
-                "driver" => summary.driver = parse(last_line, "driver"),
+                "driver" => {
+                    summary.driver = parse::<DriverReport>(last_line, "driver");
+                    if let Some(f) = summary.driver.as_ref().and_then(|d| d.device_fault.as_ref())
+                        && let Some(i) = incidents.iter_mut().find(|i| {
+                            i.trainer == run.id && i.role == "driver" && i.what.contains("device fault")
+                        })
+                    {
+                        i.what = format!("device fault in cycle {}: {}", f.cycle, f.what);
+                    }
+                }
                 "controller" => summary.controller = parse(last_line, "controller"),
                 _ => summary.behaviour_host = parse(last_line, "behaviour host"),
             }
@@ -724,6 +733,14 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     drop(status_pub);
     drop(host_node);
     shm_files_removed += host.remove_leftovers();
+    let faulted: Vec<&str> = trainers
+        .iter()
+        .filter(|t| t.driver.as_ref().is_some_and(|d| d.device_fault.is_some()))
+        .map(|t| t.id.as_str())
+        .collect();
+    if !faulted.is_empty() {
+        ended = format!("stopped on a device fault ({})", faulted.join(", "));
+    }
     let drivers: Vec<DriverReport> = trainers.iter().filter_map(|t| t.driver.clone()).collect();
     let worst =
         |f: fn(&LatencyUs) -> f64| drivers.iter().map(|d| f(&d.latency_us)).fold(0.0, f64::max);
@@ -918,6 +935,10 @@ fn watch(
                 let normal_end = role == "driver" && status.code() == Some(0);
                 if normal_end {
                     run.done = true;
+                } else if role == "driver"
+                    && status.code() == Some(i32::from(tonus_driver::EXIT_DEVICE_FAULT))
+                {
+                    failure = Some("stopped on a device fault (an impossible state)".into());
                 } else {
                     failure = Some(describe(&status));
                 }
