@@ -112,8 +112,7 @@ pub fn run(
         .filter(|c| only.is_empty() || only.iter().any(|n| n.trim() == c.label))
         .copied()
         .collect();
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let profile = root.join("profiles/elbow-trainer.toml").canonicalize()?;
+    let profile = crate::home::profile("elbow-trainer.toml")?;
     let elbow =
         tonus_elbow_trainer::profile::ElbowProfile::load(&tonus_config::Source::read(&profile)?)?;
     let work = std::env::temp_dir().join(format!("tonus-ablation-{}", std::process::id()));
@@ -140,7 +139,7 @@ pub fn run(
                 let (session, opts) = crate::bench::generated_session(
                     &work.join("session.toml"),
                     &session_text(&profile, &c, (*ff, *dob, *hg), *trial),
-                    format!("{namespace}abl{done}_"),
+                    format!("{namespace}-abl{done}"),
                 )?;
                 // The final setting's traces: the drive's floor and the plots
                 // (the middle trial).

@@ -8,7 +8,7 @@
 use crate::plot::{Panel, Series, read_csv, stacked};
 use anyhow::{Context, bail};
 use plotters::style::RGBColor;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::Duration;
 use tonus_elbow_pendulum::analysis as an;
@@ -118,11 +118,7 @@ fn session(
     trial_s: f64,
 ) -> anyhow::Result<(Vec<Trial>, Columns)> {
     let (mass, length) = PARTICIPANTS[index];
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let profile = root
-        .join("profiles/elbow-pendulum.toml")
-        .canonicalize()
-        .context("the elbow-pendulum profile")?;
+    let profile = crate::home::profile("elbow-pendulum.toml")?;
     let total_s = trial_s * sequence.len() as f64;
     let text = format!(
         "[session]\nname = \"assistance-bench\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"p{index}\"\nprofile = \"{}\"\n\n\
@@ -133,7 +129,7 @@ fn session(
     );
     let dir = work.join(format!("p{index}"));
     std::fs::create_dir_all(&dir)?;
-    let base = format!("{namespace}asb{index}_");
+    let base = format!("{namespace}-asb{index}");
     let trainer = format!("p{index}");
     let (loaded, opts) =
         crate::bench::generated_session(&dir.join("session.toml"), &text, base.clone())?;
@@ -289,7 +285,7 @@ pub fn run(
         bail!("--trial-s must be at least 10 (the analysis uses each trial's second half)");
     }
     let count = opts.participants.clamp(1, PARTICIPANTS.len());
-    let scratch = crate::scratch::Scratch::new("assistance-bench", format!("{namespace}asb"))?;
+    let scratch = crate::scratch::Scratch::new("assistance-bench", format!("{namespace}-asb"))?;
     let work = scratch.path();
     tonus_ipc::signals::install();
     let started = std::time::Instant::now();

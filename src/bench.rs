@@ -1,7 +1,7 @@
 //! Benchmarks that run the real processes and print their numbers.
 
 use crate::swap;
-use anyhow::{Context, bail};
+use anyhow::Context;
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -67,16 +67,41 @@ pub fn swap(
         record: None,
     };
     let runner = std::thread::spawn(move || tonus_supervisor::run(&session, &opts));
-    // Wait for the behaviour host to publish its status: the trainer is up.
     let ns = Namespace::trainer(namespace, &trainer)?;
+    let started = Instant::now();
+    // Why the trainer is not up: the supervisor's own error, if it ended.
+    let not_up = |runner: std::thread::JoinHandle<anyhow::Result<tonus_supervisor::Summary>>,
+                  waited: &str| {
+        signals::request_stop();
+        let cause = match runner.join() {
+            Ok(Err(e)) => format!("{e:#}"),
+            Ok(Ok(s)) => format!("the session ended at once ({})", s.ended),
+            Err(_) => "the supervisor thread panicked".into(),
+        };
+        anyhow::anyhow!("bench swap: the trainer did not come up ({waited}): {cause}")
+    };
+    // Join the trainer's namespace only once the supervisor has claimed it
+    // (it refuses a namespace in which any node lives).
+    while !ns
+        .live_node_pids()
+        .iter()
+        .any(|(name, pid)| name == "supervisor" && *pid == std::process::id())
+    {
+        if started.elapsed() > Duration::from_secs(20) || runner.is_finished() {
+            return Err(not_up(runner, "no supervisor in its namespace"));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // Wait for the behaviour host to publish its status: the trainer is up.
     let node = ns.node(&format!("bench-swap-{}", std::process::id()))?;
     let status = ns.subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
-    let started = Instant::now();
     while status.latest()?.is_none() {
         if started.elapsed() > Duration::from_secs(20) || runner.is_finished() {
-            signals::request_stop();
-            let _ = runner.join();
-            bail!("the trainer did not come up");
+            drop(status);
+            drop(node);
+            let e = not_up(runner, "no behaviour host status within 20 s");
+            ns.remove_leftovers();
+            return Err(e);
         }
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -194,7 +219,7 @@ pub fn swap(
 
 /// `tonus bench faults`: every fault scenario, time to safe and to recovery.
 pub fn faults(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
-    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let profile = crate::home::profile("elbow-trainer.toml")?;
     let exe = std::env::current_exe()?;
     let mut results = Vec::new();
     let started = Instant::now();
@@ -203,9 +228,9 @@ pub fn faults(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
         let dir = std::env::temp_dir().join(format!("tonus-faults-{}-{i}", std::process::id()));
         let setup = tonus_fault_injection::Setup {
             exe: exe.clone(),
-            profile: root.join("profiles/elbow-trainer.toml"),
+            profile: profile.clone(),
             dir: dir.clone(),
-            namespace: format!("{namespace}flt{i}_"),
+            namespace: format!("{namespace}-flt{i}"),
         };
         let r = tonus_fault_injection::run(&setup, *fault);
         let _ = std::fs::remove_dir_all(&dir);
@@ -269,8 +294,7 @@ pub fn scale(
     counts: &[usize],
     json: bool,
 ) -> anyhow::Result<ExitCode> {
-    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let profile = root.join("profiles/elbow-trainer.toml").canonicalize()?;
+    let profile = crate::home::profile("elbow-trainer.toml")?;
     let dir = std::env::temp_dir().join(format!("tonus-scale-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     signals::install();
@@ -288,7 +312,7 @@ pub fn scale(
         let (session, opts) = generated_session(
             &dir.join(format!("scale-{n}.toml")),
             &text,
-            format!("{namespace}sc{n}_"),
+            format!("{namespace}-sc{n}"),
         )?;
         let opts = RunOptions {
             clock: Some(Clock::Realtime),

@@ -32,7 +32,14 @@ pub fn session_status(namespace: &str, timeout: Duration) -> anyhow::Result<Sess
 
 /// `tonus status`.
 pub fn status(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
-    let s = session_status(namespace, Duration::from_secs(2))?;
+    let s = match session_status(namespace, Duration::from_secs(2)) {
+        Ok(s) => s,
+        Err(e) if json => {
+            println!("{}", serde_json::json!({ "error": format!("{e:#}") }));
+            return Ok(ExitCode::FAILURE);
+        }
+        Err(e) => return Err(e),
+    };
     let trainers = &s.trainers[..(s.count as usize).min(s.trainers.len())];
     if json {
         let list: Vec<serde_json::Value> = trainers

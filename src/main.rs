@@ -8,6 +8,7 @@ mod assistance_bench;
 mod bench;
 mod control;
 mod devices;
+mod home;
 mod mr_sea_bench;
 mod nesm_bench;
 mod new_plugin;
@@ -41,6 +42,11 @@ struct Cli {
     /// Prefix of every iceoryx2 namespace this invocation uses.
     #[arg(long, global = true, env = "TONUS_NAMESPACE", default_value = "tonus")]
     namespace: String,
+    /// The folder of profiles and sessions (default: the working
+    /// directory's checkout, else the one around the executable, else the
+    /// ones built into this binary).
+    #[arg(long, global = true, env = "TONUS_PROFILES", value_name = "DIR")]
+    profiles: Option<PathBuf>,
     #[command(subcommand)]
     command: Command,
 }
@@ -361,6 +367,9 @@ fn main() -> ExitCode {
 }
 
 fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
+    if let Some(dir) = &cli.profiles {
+        home::set_profiles(dir.clone());
+    }
     let uses_namespace = !matches!(
         cli.command,
         Command::Check { .. }
@@ -422,7 +431,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 json,
             } => bench_loop(&cli.namespace, session, duration, record, json),
             Bench::Swap { swaps, json } => {
-                bench::swap(&cli.namespace, &default_session(), swaps, json)
+                bench::swap(&cli.namespace, &default_session()?, swaps, json)
             }
             Bench::Ablation {
                 json,
@@ -460,13 +469,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
-/// The demo session: relative to the working directory, else to the checkout.
-fn default_session() -> PathBuf {
-    let local = PathBuf::from("profiles/sessions/demo.toml");
-    if local.exists() {
-        return local;
-    }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/sessions/demo.toml")
+/// The demo session (see [`home`] for where profiles are found).
+fn default_session() -> anyhow::Result<PathBuf> {
+    home::profile("sessions/demo.toml")
 }
 
 pub(crate) fn load(path: &Path) -> anyhow::Result<Session> {
@@ -500,8 +505,8 @@ fn check_behaviours(session: &Session) -> Result<(), ConfigErrors> {
             .all(|&d| limits[d].kind == tonus_device::JointKind::Prismatic);
         let entries = match tonus_behaviour_host::spec_entries(&t.behaviour) {
             Ok(e) => e,
-            Err(e) => {
-                errors.push(session.source.error_at(&at("name"), e));
+            Err((key, e)) => {
+                errors.push(session.source.error_at(&at(&key), e));
                 continue;
             }
         };
@@ -565,8 +570,27 @@ fn supervise_traced(
 }
 
 fn run(namespace: &str, args: RunArgs) -> anyhow::Result<ExitCode> {
-    let path = args.session.unwrap_or_else(default_session);
+    let path = match args.session {
+        Some(p) => p,
+        None => default_session()?,
+    };
     let clock = args.lockstep.then_some(Clock::Lockstep);
+    if let Some(record) = &args.record {
+        let folder = record
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        if record.as_os_str().is_empty() || record.is_dir() {
+            anyhow::bail!("--record needs a file name (for example run.mcap)");
+        }
+        if !folder.is_dir() {
+            anyhow::bail!(
+                "--record {}: the folder {} does not exist",
+                record.display(),
+                folder.display()
+            );
+        }
+    }
     if let Some(dir) = &args.trace {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -772,7 +796,10 @@ fn bench_loop(
     record: bool,
     json: bool,
 ) -> anyhow::Result<ExitCode> {
-    let path = session.unwrap_or_else(default_session);
+    let path = match session {
+        Some(p) => p,
+        None => default_session()?,
+    };
     // The machine's own timer first, so tonus's figures can be read against it.
     let runs = if record { 3 } else { 2 };
     let started = std::time::Instant::now();
@@ -1081,7 +1108,10 @@ fn run_swap(
     let behaviour = if (behaviour.contains('/') || behaviour.ends_with(".so"))
         && Path::new(behaviour).is_relative()
     {
-        std::env::current_dir()?.join(behaviour).display().to_string()
+        std::env::current_dir()?
+            .join(behaviour)
+            .display()
+            .to_string()
     } else {
         behaviour.to_string()
     };

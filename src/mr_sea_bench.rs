@@ -22,9 +22,7 @@ pub struct Trial {
 }
 
 fn profile_path() -> anyhow::Result<PathBuf> {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("profiles/mr-sea.toml");
-    path.canonicalize()
-        .with_context(|| format!("the MR-SEA profile {}", path.display()))
+    crate::home::profile("mr-sea.toml")
 }
 
 /// Runs one trial.
@@ -48,7 +46,7 @@ pub fn trial(
     let (session, opts) = crate::bench::generated_session(
         &dir.join("session.toml"),
         &text,
-        format!("{namespace}mrs{}_", tag.replace('.', "")),
+        format!("{namespace}-mrs{}", tag.replace('.', "")),
     )?;
     let opts = RunOptions {
         trace_dir: Some(dir.clone()),

@@ -6,7 +6,7 @@
 use crate::plot::{Panel, Series, stacked};
 use anyhow::{Context, bail};
 use plotters::style::RGBColor;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 use tonus_control::offline::median;
 use tonus_control::spectral::Welch;
@@ -77,10 +77,7 @@ fn trial(
     behaviour: &str,
     operator: &str,
 ) -> anyhow::Result<Run> {
-    let profile = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("profiles/nesm-gamma.toml")
-        .canonicalize()
-        .context("the NESM-gamma profile")?;
+    let profile = crate::home::profile("nesm-gamma.toml")?;
     let text = format!(
         "[session]\nname = \"nesm-bench\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"nesm\"\nprofile = \"{}\"\n\n\
          [trainer.behaviour]\n{behaviour}\n\n[trainer.operator]\n{operator}\n",
@@ -92,7 +89,7 @@ fn trial(
     let (session, opts) = crate::bench::generated_session(
         &dir.join("session.toml"),
         &text,
-        format!("{namespace}nesm{tag}_"),
+        format!("{namespace}-nesm{tag}"),
     )?;
     let opts = RunOptions {
         record: Some(record.clone()),
@@ -146,7 +143,7 @@ fn sine_fit(t: &[f64], x: &[f64], f_hz: f64) -> (f64, f64) {
 
 /// `tonus bench nesm [--json] [--plots DIR]`.
 pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<ExitCode> {
-    let scratch = crate::scratch::Scratch::new("nesm-bench", format!("{namespace}nesm"))?;
+    let scratch = crate::scratch::Scratch::new("nesm-bench", format!("{namespace}-nesm"))?;
     let work = scratch.path();
     tonus_ipc::signals::install();
     let total = 3 + 2 * SPEEDS_BPM.len();

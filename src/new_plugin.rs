@@ -48,13 +48,19 @@ pub fn create(name: &str, dir: Option<&Path>) -> anyhow::Result<ExitCode> {
             "plugin name {name:?} must be lowercase letters, digits and '-', starting with a letter (for example \"clonus\")"
         );
     }
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let parent = match dir {
         Some(d) => d.to_path_buf(),
-        None => root.join("plugins"),
+        None => crate::home::checkout()?.join("plugins"),
     };
     std::fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
     let parent = parent.canonicalize()?;
+    // The plugin ABI of the checkout the crate lands in (a workspace member
+    // must depend on its own workspace's crate), else the working
+    // directory's or the executable's checkout.
+    let root = match crate::home::checkout_around(&parent) {
+        Some(root) => root,
+        None => crate::home::checkout()?,
+    };
     let crate_dir = parent.join(name);
     if crate_dir.exists() {
         bail!(

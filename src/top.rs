@@ -168,6 +168,150 @@ pub fn sparkline(values: &VecDeque<f64>, lo: f64, hi: f64, width: usize) -> Stri
     s
 }
 
+/// One column of the table: its header, width, alignment, and how much it
+/// matters (columns that matter less go first when the terminal is narrow).
+struct Column {
+    header: &'static str,
+    width: usize,
+    right: bool,
+    rank: u8,
+}
+
+const COLUMNS: [Column; 11] = [
+    Column {
+        header: "namespace",
+        width: 16,
+        right: false,
+        rank: 8,
+    },
+    Column {
+        header: "trainer",
+        width: 10,
+        right: false,
+        rank: 0,
+    },
+    Column {
+        header: "state",
+        width: 8,
+        right: false,
+        rank: 1,
+    },
+    Column {
+        header: "behaviour",
+        width: 28,
+        right: false,
+        rank: 2,
+    },
+    Column {
+        header: "rate Hz",
+        width: 7,
+        right: true,
+        rank: 4,
+    },
+    Column {
+        header: "cycles",
+        width: 9,
+        right: true,
+        rank: 9,
+    },
+    Column {
+        header: "missed",
+        width: 7,
+        right: true,
+        rank: 6,
+    },
+    Column {
+        header: "lat p50",
+        width: 8,
+        right: true,
+        rank: 7,
+    },
+    Column {
+        header: "lat max",
+        width: 8,
+        right: true,
+        rank: 10,
+    },
+    Column {
+        header: "faults",
+        width: 6,
+        right: true,
+        rank: 5,
+    },
+    Column {
+        header: "τ des/est N·m",
+        width: 15,
+        right: true,
+        rank: 3,
+    },
+];
+
+/// The narrowest trace worth drawing.
+const MIN_TRACE: usize = 12;
+
+/// Which columns fit in `width` (each takes its width and a space), most
+/// important first; what is left goes to the trace (0: none).
+fn layout(width: usize) -> ([bool; COLUMNS.len()], usize) {
+    let mut shown = [true; COLUMNS.len()];
+    let used = |shown: &[bool; COLUMNS.len()]| -> usize {
+        COLUMNS
+            .iter()
+            .zip(shown)
+            .filter(|(_, s)| **s)
+            .map(|(c, _)| c.width + 1)
+            .sum()
+    };
+    let mut by_rank: Vec<usize> = (0..COLUMNS.len()).collect();
+    by_rank.sort_by_key(|&i| std::cmp::Reverse(COLUMNS[i].rank));
+    for i in by_rank {
+        if used(&shown) < width || COLUMNS[i].rank == 0 {
+            break;
+        }
+        shown[i] = false;
+    }
+    let left = width.saturating_sub(used(&shown) + 1);
+    (
+        shown,
+        if left >= MIN_TRACE {
+            left.min(TRACE_LEN)
+        } else {
+            0
+        },
+    )
+}
+
+/// `text` cut to `width` characters (with … when cut), padded to it.
+fn cell(text: &str, width: usize, right: bool) -> String {
+    let n = text.chars().count();
+    let text: String = if n > width {
+        text.chars()
+            .take(width.saturating_sub(1))
+            .chain(['…'])
+            .collect()
+    } else {
+        text.to_string()
+    };
+    if right {
+        format!("{text:>width$}")
+    } else {
+        format!("{text:<width$}")
+    }
+}
+
+fn row(cells: &[String; COLUMNS.len()], shown: &[bool; COLUMNS.len()], trace: &str) -> String {
+    let mut line: Vec<String> = COLUMNS
+        .iter()
+        .zip(cells)
+        .zip(shown)
+        .filter(|(_, s)| **s)
+        .map(|((c, text), _)| cell(text, c.width, c.right))
+        .collect();
+    if !trace.is_empty() {
+        line.push(trace.to_string());
+    }
+    line.join(" ").trim_end().to_string() + "\n"
+}
+
 fn frame(sessions: &BTreeMap<String, Session>, width: usize) -> String {
     let mut out = String::new();
     out.push_str(&format!(
@@ -178,27 +322,23 @@ fn frame(sessions: &BTreeMap<String, Session>, width: usize) -> String {
         out.push_str("no session is running on this host\n");
         return out;
     }
-    // The columns before the trace take 124 characters.
-    let trace_w = width.saturating_sub(125).clamp(10, TRACE_LEN);
-    out.push_str(&format!(
-        "{:<10} {:<10} {:<8} {:<22} {:>7} {:>9} {:>7} {:>8} {:>9} {:>6} {:>15}  {}\n",
-        "namespace",
-        "trainer",
-        "state",
-        "behaviour",
-        "rate Hz",
-        "cycles",
-        "missed",
-        "lat p50",
-        "lat max",
-        "faults",
-        "τ des/est N·m",
-        "torque on the person, estimated (last 6 s)"
-    ));
+    let (shown, trace_w) = layout(width);
+    let headers = COLUMNS.map(|c| c.header.to_string());
+    let trace_header = if trace_w > 0 {
+        cell("torque on the person, estimated (last 6 s)", trace_w, false)
+    } else {
+        String::new()
+    };
+    out.push_str(&row(&headers, &shown, &trace_header));
     for (base, s) in sessions {
         let Some(status) = &s.last else {
             out.push_str(&format!(
-                "{base:<10} (waiting for the supervisor's status)\n"
+                "{}\n",
+                cell(
+                    &format!("{base} (waiting for the supervisor's status)"),
+                    width,
+                    false
+                )
             ));
             continue;
         };
@@ -227,28 +367,35 @@ fn frame(sessions: &BTreeMap<String, Session>, width: usize) -> String {
                             c.estimated_torque_nm[j]
                         )
                     });
-                    (sparkline(&tr.estimated, lo, hi, trace_w), now)
+                    let spark = if trace_w > 0 {
+                        sparkline(&tr.estimated, lo, hi, trace_w)
+                    } else {
+                        String::new()
+                    };
+                    (spark, now)
                 }
                 None => (String::new(), "-".into()),
             };
-            out.push_str(&format!(
-                "{:<10} {:<10} {:<8} {:<22} {:>7.0} {:>9} {:>7} {:>6.0}us {:>7.0}us {:>6} {:>15}  {}\n",
-                base,
+            let cells = [
+                base.clone(),
                 id,
-                TrainerState::from_u32(t.state).name(),
+                TrainerState::from_u32(t.state).name().to_string(),
                 read_str(&t.behaviour),
-                t.rate_hz,
-                t.cycles,
-                t.missed_deadlines,
-                t.latency_p50_us,
-                t.latency_max_us,
-                t.faults,
+                format!("{:.0}", t.rate_hz),
+                t.cycles.to_string(),
+                t.missed_deadlines.to_string(),
+                format!("{:.0}us", t.latency_p50_us),
+                format!("{:.0}us", t.latency_max_us),
+                t.faults.to_string(),
                 now,
-                spark
-            ));
+            ];
+            out.push_str(&row(&cells, &shown, &spark));
             let fault = read_str(&t.last_fault);
             if !fault.is_empty() {
-                out.push_str(&format!("{:<21} last fault: {fault}\n", ""));
+                out.push_str(&format!(
+                    "{}\n",
+                    cell(&format!("{:<11}last fault: {fault}", ""), width, false).trim_end()
+                ));
             }
         }
     }
@@ -341,4 +488,38 @@ pub fn run(once: bool, interval_s: f64, only: Option<&str>) -> anyhow::Result<Ex
         s.close();
     }
     result.map(|_| ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_row_fits_the_terminal() {
+        for width in [80, 100, 120, 160, 240] {
+            let (shown, trace) = layout(width);
+            let cells = COLUMNS.map(|c| "x".repeat(c.width + 5));
+            let line = row(&cells, &shown, &"▁".repeat(trace));
+            let n = line.trim_end().chars().count();
+            assert!(n <= width, "{width} columns: a row of {n}: {line}");
+            // The trainer, its state and its behaviour are always there.
+            assert!(shown[1] && shown[2] && shown[3], "{width}");
+        }
+        // Wide enough: every column and a trace.
+        let (shown, trace) = layout(240);
+        assert!(shown.iter().all(|s| *s) && trace >= MIN_TRACE);
+        // 120 columns: no trace, the least useful columns gone.
+        let (shown, trace) = layout(120);
+        assert_eq!(trace, 0);
+        assert!(!shown[8] && !shown[5], "lat max and cycles go first");
+    }
+
+    #[test]
+    fn a_cut_cell_says_so() {
+        assert_eq!(
+            cell("spasticity (biceps, MAS 1+)", 12, false),
+            "spasticity …"
+        );
+        assert_eq!(cell("42", 5, true), "   42");
+    }
 }

@@ -36,8 +36,11 @@ fn top_shows_every_running_trainer() {
     let words: Vec<&str> = line.split_whitespace().collect();
     assert_eq!(words[1], "elbow-1", "{line}");
     assert_eq!(words[2], "active", "{line}");
-    assert_eq!(words[3], "lead-pipe", "{line}");
-    let rate: f64 = words[4].parse().unwrap();
+    // The behaviour as a person reads it: the plugin and what was chosen.
+    let (_, after) = line
+        .split_once("lead-pipe (UPDRS 2)")
+        .unwrap_or_else(|| panic!("no behaviour in {line}"));
+    let rate: f64 = after.split_whitespace().next().unwrap().parse().unwrap();
     assert!((800.0..1100.0).contains(&rate), "{line}");
     // A torque trace of block characters ends the line.
     assert!(line.chars().any(|c| ('▁'..='█').contains(&c)), "{line}");

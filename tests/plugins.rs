@@ -19,8 +19,8 @@ fn a_c_plugin_runs_through_the_same_host() {
     let lib = compile_c("damper", &sb.dir, &[]);
 
     // The host's own loader reads it: declaration and step.
-    let loaded = tonus_plugin_host::Library::open(&tonus_plugin_host::given(lib.clone()), None)
-        .unwrap();
+    let loaded =
+        tonus_plugin_host::Library::open(&tonus_plugin_host::given(lib.clone()), None).unwrap();
     assert_eq!(loaded.info().name, "c-damper");
     assert_eq!(loaded.info().params[0].name, "damping_nms_per_rad");
     let values = loaded
@@ -339,7 +339,7 @@ fn a_failing_swap_keeps_the_previous_behaviour() {
         .unwrap();
     std::thread::sleep(Duration::from_millis(300));
     let s = status.latest().unwrap().unwrap();
-    assert_eq!(read_str(&s.behaviour), "lead-pipe");
+    assert_eq!(read_str(&s.behaviour), "lead-pipe (UPDRS 2)");
     assert_eq!(s.faults, 2);
     drop(status);
     drop(node);
@@ -377,7 +377,7 @@ fn a_rebuilt_plugin_file_is_reloaded() {
     let start = Instant::now();
     let after = loop {
         if let Some(s) = status.latest().unwrap()
-            && s.library_hash != before.library_hash
+            && s.library_sha256 != before.library_sha256
         {
             break s;
         }
@@ -435,14 +435,12 @@ fn the_new_plugin_template_builds_loads_and_passes_its_test() {
         text.contains("clonus-test 0.1.0") && text.contains("damping_nms_per_rad"),
         "{text}"
     );
-    // And a session runs it.
-    let lib = dir.join("libtonus_plugin_clonus_test.so");
+    // And a session runs it, from the folder it declares for its plugins.
     let session = sb.write(
         "s.toml",
-        &elbow_session(
-            "lockstep",
-            &format!("name = \"{}\"", lib.display()),
-            EXAMINER,
+        &elbow_session("lockstep", "name = \"clonus-test\"", EXAMINER).replace(
+            "[session]\n",
+            "[session]\nplugin_dirs = [\"target/debug\"]\n",
         ),
     );
     let v = json(&sb.run(&[

@@ -124,8 +124,9 @@ fn the_python_example_reads_a_running_trainer_live() {
             &common::examiner(3),
         ),
     );
+    // As the README says: `tonus run &`, then the script at once; it waits
+    // for the topics and the first command itself.
     let child = sb.spawn_run(&session, 5, &[]);
-    common::wait_for_trainer(&sb, "elbow-1", 3);
     let out = Command::new(python())
         .arg("read_state.py")
         .args(["elbow-1", "--namespace", &sb.namespace, "--count", "30"])
@@ -154,6 +155,9 @@ fn the_python_example_reads_a_running_trainer_live() {
         assert_eq!(l["joints"], 1);
         let deg = l["position_rad"].as_f64().unwrap().to_degrees();
         assert!((44.0..151.0).contains(&deg), "{deg}");
+        // Every line carries a command: none is printed before the first.
+        assert!(l["desired_torque_nm"].as_f64().is_some(), "{l}");
+        assert!(l["command_state_seq"].as_u64().is_some(), "{l}");
     }
     // The newest command is the one computed from (about) the newest state.
     let l = lines.last().unwrap();

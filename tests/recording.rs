@@ -18,8 +18,17 @@ fn plugin_hash(name: &str) -> String {
         .unwrap()
         .to_path_buf();
     let file = dir.join(tonus_plugin_host::library_file_name(name));
-    let bytes = std::fs::read(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
-    format!("{:016x}", tonus_plugin_host::file_hash(&bytes))
+    // coreutils' sha256sum, not our own hashing.
+    let out = std::process::Command::new("sha256sum")
+        .arg(&file)
+        .output()
+        .unwrap_or_else(|e| panic!("sha256sum is needed for this test: {e}"));
+    assert!(out.status.success(), "sha256sum {}", file.display());
+    String::from_utf8_lossy(&out.stdout)
+        .split_whitespace()
+        .next()
+        .unwrap_or_default()
+        .to_string()
 }
 
 #[test]
@@ -158,7 +167,7 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
         let p = &m[format!("plugin:{name}")];
         assert_eq!(p["name"], name, "{m}");
         assert_eq!(p["version"], "1.0.0", "{m}");
-        assert_eq!(p["file_fnv1a64"], plugin_hash(name), "{m}");
+        assert_eq!(p["file_sha256"], plugin_hash(name), "{m}");
     }
     assert_eq!(m["recording"]["/state gaps"], "0");
 

@@ -68,7 +68,7 @@ fn status_reports_every_trainer_and_a_second_session_is_refused() {
     pids.sort();
     pids.dedup();
     assert_eq!(pids.len(), 9, "nine distinct role processes: {pids:?}");
-    assert_eq!(trainers[1]["behaviour"], "cogwheel");
+    assert_eq!(trainers[1]["behaviour"], "cogwheel (UPDRS 3)");
     assert!(
         trainers
             .iter()

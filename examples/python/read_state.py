@@ -4,8 +4,11 @@
 
 Prints one JSON line per new state seen (sequence number, device time, first
 joint's position and velocity, the desired and estimated user torque of the
-newest command), N lines in all. Start a session first, for example
-`target/release/tonus run`, whose trainer is `elbow-1`.
+newest command computed from it or an earlier state), N lines in all. Start a
+session first, for example `target/release/tonus run`, whose trainer is
+`elbow-1`; the script waits up to --timeout seconds for the trainer to come up
+and for its first command (states before it are not printed: the command is
+what the lines are for).
 """
 
 import argparse
@@ -19,18 +22,29 @@ import tonus_payloads as tp
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("trainer")
-    ap.add_argument("--namespace", default="tonus_")
+    ap.add_argument("--namespace", default="tonus")
     ap.add_argument("--count", type=int, default=20)
     ap.add_argument("--timeout", type=float, default=10.0)
     args = ap.parse_args()
 
+    deadline = time.monotonic() + args.timeout
     node = tp.open_trainer(args.trainer, args.namespace)
-    state_sub = tp.subscriber(node, tp.STATE, tp.DeviceState)
-    command_sub = tp.subscriber(node, tp.COMMAND, tp.MotorCommand)
+    # A session just started may not have created its topics yet.
+    while True:
+        try:
+            state_sub = tp.subscriber(node, tp.STATE, tp.DeviceState)
+            command_sub = tp.subscriber(node, tp.COMMAND, tp.MotorCommand)
+            break
+        except Exception as e:  # iceoryx2 says DoesNotExist until the roles are up
+            if time.monotonic() > deadline:
+                sys.exit(
+                    f"trainer {args.trainer} (namespace {args.namespace}) did not come up "
+                    f"within {args.timeout} s: {e!r}"
+                )
+            time.sleep(0.05)
     command = None
     seen = 0
     last_seq = None
-    deadline = time.monotonic() + args.timeout
     while seen < args.count:
         if time.monotonic() > deadline:
             sys.exit(f"only {seen} of {args.count} states within {args.timeout} s")
@@ -38,7 +52,7 @@ def main():
         if c is not None:
             command = c
         s = tp.latest(state_sub)
-        if s is None or s.seq == last_seq:
+        if s is None or s.seq == last_seq or command is None:
             time.sleep(0.01)
             continue
         last_seq = s.seq
@@ -52,9 +66,9 @@ def main():
                     "driver_state": s.driver_state,
                     "position_rad": s.position_rad[0],
                     "velocity_rad_s": s.velocity_rad_s[0],
-                    "desired_torque_nm": command.desired_torque_nm[0] if command else None,
-                    "estimated_torque_nm": command.estimated_torque_nm[0] if command else None,
-                    "command_state_seq": command.state_seq if command else None,
+                    "desired_torque_nm": command.desired_torque_nm[0],
+                    "estimated_torque_nm": command.estimated_torque_nm[0],
+                    "command_state_seq": command.state_seq,
                 }
             ),
             flush=True,

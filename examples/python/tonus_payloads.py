@@ -7,7 +7,7 @@ tests/python_client.rs checks every size and field offset against the Rust
 definitions. Units are SI, and every name says its unit.
 
 Namespaces: trainer ID of a session started with namespace base BASE (default
-"tonus_") lives under the iceoryx2 config prefix BASE + ID + "_".
+"tonus") lives under the iceoryx2 config prefix BASE + "." + ID + ".".
 """
 
 import ctypes
@@ -82,10 +82,10 @@ class MotorCommand(ctypes.Structure):
         return "tonus::MotorCommand"
 
 
-def open_trainer(trainer, base="tonus_"):
+def open_trainer(trainer, base="tonus"):
     """A node in trainer `trainer`'s namespace."""
     config = iox2.config.default()
-    config.global_cfg.prefix = iox2.FileName.new(f"{base}{trainer}_")
+    config.global_cfg.prefix = iox2.FileName.new(f"{base}.{trainer}.")
     return (
         iox2.NodeBuilder.new()
         .config(config)

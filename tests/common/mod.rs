@@ -44,10 +44,13 @@ impl Sandbox {
         path
     }
 
-    /// A `tonus` command in this sandbox's namespace.
+    /// A `tonus` command in this sandbox's namespace, with the sandbox's
+    /// folder on the plugin search path (as a lab's own plugin folder
+    /// would be), where the tests compile their C plugins.
     pub fn tonus(&self) -> Command {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_tonus"));
         cmd.env("TONUS_NAMESPACE", &self.namespace);
+        cmd.env("TONUS_PLUGIN_PATH", &self.dir);
         cmd
     }
 
@@ -75,9 +78,9 @@ impl Sandbox {
             .unwrap()
     }
 
-    /// Files of this namespace in /dev/shm.
+    /// Files of this sandbox's namespaces (`<base>.<id>.`) in /dev/shm.
     pub fn shm_files(&self) -> Vec<String> {
-        shm_files_with_prefix(&self.namespace)
+        shm_files_with_prefix(&format!("{}.", self.namespace))
     }
 }
 

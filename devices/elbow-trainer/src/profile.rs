@@ -226,7 +226,8 @@ impl ElbowProfile {
                 &at("joint", "rom_min_deg"),
                 format!(
                     "rom_min_deg ({}) must be below rom_max_deg ({})",
-                    self.joint.rom_min_deg, self.joint.rom_max_deg
+                    tonus_config::sig6(self.joint.rom_min_deg.get()),
+                    tonus_config::sig6(self.joint.rom_max_deg.get())
                 ),
             ));
         }
@@ -235,8 +236,9 @@ impl ElbowProfile {
             return Err(src.error_at(
                 &at("plant", "p_ol_numerator_per_s2"),
                 format!(
-                    "gives a drivetrain efficiency of {eff:.3} (numerator / stiffness); \
+                    "gives a drivetrain efficiency of {} (numerator / stiffness); \
                      it must be at most 1, so the numerator at most {}",
+                    tonus_config::sig6(eff),
                     self.plant.p_ol_stiffness_per_s2
                 ),
             ));
@@ -247,8 +249,9 @@ impl ElbowProfile {
             return Err(src.error_at(
                 &at("plant", "motor_damping_nms_per_rad"),
                 format!(
-                    "must not exceed the whole damping of eq. (13), {total_damping:.4} N·m·s/rad \
-                     (p_ol_damping_per_s x reflected_motor_inertia_kgm2)"
+                    "must not exceed the whole damping of eq. (13), {} N·m·s/rad \
+                     (p_ol_damping_per_s x reflected_motor_inertia_kgm2)",
+                    tonus_config::sig6(total_damping)
                 ),
             ));
         }

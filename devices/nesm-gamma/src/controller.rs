@@ -46,6 +46,14 @@ impl NesmController {
     /// Designs the four loops from `p` by pole placement.
     pub fn new(p: &NesmProfile, gravity: bool) -> Result<Self, String> {
         let c = &p.controller;
+        let nyquist_quarter = 0.25 * p.device.rate_hz.get();
+        if c.pole_pair_hz.get() > nyquist_quarter {
+            return Err(format!(
+                "pole_pair_hz = {} Hz is out of range: the discrete controller places poles up to rate_hz / 4 = {} Hz",
+                tonus_config::sig6(c.pole_pair_hz.get()),
+                tonus_config::sig6(nyquist_quarter)
+            ));
+        }
         let w0 = std::f64::consts::TAU * c.pole_pair_hz.get();
         let mut loops = Vec::new();
         for i in 0..4 {

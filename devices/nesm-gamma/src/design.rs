@@ -68,14 +68,49 @@ pub fn desired(w0: f64, zeta: f64, factors: [f64; 2]) -> [f64; 4] {
 /// Places the poles; refuses a design whose controller would be unstable or
 /// of the wrong sign.
 pub fn place(plant: &Rfsea, w0: f64, zeta: f64, factors: [f64; 2]) -> Result<Design, String> {
+    use tonus_config::sig6;
     let (j, b, ks) = (plant.j(), plant.b(), plant.k_s);
+    let hz = w0 / std::f64::consts::TAU;
+    for (what, v) in [
+        ("the reflected inertia J (kg·m²)", j),
+        ("the damping b (N·m·s/rad)", b),
+        ("the spring stiffness k_s (N·m/rad)", ks),
+        ("the pole pair's frequency (rad/s)", w0),
+    ] {
+        if !v.is_finite() || v < 0.0 || (v == 0.0 && what != "the damping b (N·m·s/rad)") {
+            return Err(format!(
+                "{what} is {}, out of range: no controller can be placed; check the profile",
+                sig6(v)
+            ));
+        }
+    }
     let [c3, c2, c1, c0] = desired(w0, zeta, factors);
     let a1 = c3 - b / j;
     let kp = c2 * j - ks - a1 * b; // K K_s (N+1)
-    if !(a1 > 0.0 && kp > 0.0) {
+    if !(a1.is_finite() && kp.is_finite()) {
         return Err(format!(
-            "poles at {:.1} Hz are too slow for this unit (a1 = {a1:.1}, K K_s (N+1) = {kp:.3}): raise pole_pair_hz",
-            w0 / std::f64::consts::TAU
+            "J = {} kg·m², b = {} N·m·s/rad and k_s = {} N·m/rad give no finite design at {} Hz: one of them is out of range",
+            sig6(j),
+            sig6(b),
+            sig6(ks),
+            sig6(hz)
+        ));
+    }
+    if a1 <= 0.0 {
+        return Err(format!(
+            "poles at {} Hz are too slow for this unit: its damping b/J = {} 1/s exceeds the poles' sum {} 1/s; raise pole_pair_hz or lower the damping",
+            sig6(hz),
+            sig6(b / j),
+            sig6(c3)
+        ));
+    }
+    if kp <= 0.0 {
+        return Err(format!(
+            "poles at {} Hz are too slow for this unit: its spring k_s = {} N·m/rad is above the {} N·m/rad they can place on J = {} kg·m²; lower k_s or raise pole_pair_hz",
+            sig6(hz),
+            sig6(ks),
+            sig6(c2 * j - a1 * b),
+            sig6(j)
         ));
     }
     let s = (c1 * j - a1 * ks) / kp;

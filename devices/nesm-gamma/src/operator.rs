@@ -17,7 +17,7 @@
 use crate::kinematics::Arm;
 use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
-use tonus_config::{ConfigError, Key, Source};
+use tonus_config::{ConfigError, Key, Source, sig6};
 
 /// `[trainer.operator]`.
 #[derive(Debug, Clone, Deserialize)]
@@ -138,21 +138,78 @@ impl Operator {
             p.push(k.into());
             p
         };
+        let at_index = |k: &str, i: usize| {
+            let mut p = key(k);
+            p.push(i.into());
+            p
+        };
+        for (i, q) in spec.pose_deg.iter().enumerate() {
+            if !(q.is_finite() && q.abs() <= 360.0) {
+                return Err(session.error_at(
+                    &at_index("pose_deg", i),
+                    format!(
+                        "must be an angle between -360 and 360 deg (got {})",
+                        sig6(*q)
+                    ),
+                ));
+            }
+        }
         let pose = spec.pose_deg.map(f64::to_radians);
-        if !(spec.bpm.is_finite() && spec.bpm > 0.0) {
-            return Err(session.error_at(&key("bpm"), "a positive number of beats per minute"));
+        let positive = |k: &str, v: f64, max: f64, unit: &str| {
+            if v.is_finite() && v > 0.0 && v <= max {
+                Ok(())
+            } else {
+                Err(session.error_at(
+                    &key(k),
+                    format!(
+                        "must be greater than 0 and at most {} {unit} (got {})",
+                        sig6(max),
+                        sig6(v)
+                    ),
+                ))
+            }
+        };
+        positive("bpm", spec.bpm, 600.0, "beats per minute")?;
+        positive("duration_s", spec.duration_s, 86_400.0, "s")?;
+        positive("amplitude_deg", spec.amplitude_deg, 180.0, "deg")?;
+        positive("radius_m", spec.radius_m, 2.0, "m")?;
+        if !(spec.centre_deg.is_finite() && spec.centre_deg.abs() <= 360.0) {
+            return Err(session.error_at(
+                &key("centre_deg"),
+                format!(
+                    "must be an angle between -360 and 360 deg (got {})",
+                    sig6(spec.centre_deg)
+                ),
+            ));
+        }
+        for (k, n) in [
+            ("cycles", spec.cycles),
+            ("cycles_per_frequency", spec.cycles_per_frequency),
+        ] {
+            if n == 0 {
+                return Err(session.error_at(&key(k), "must be at least 1"));
+            }
         }
         let period_s = 60.0 / spec.bpm;
         match spec.kind.as_str() {
             "locked" => Ok((Self::Locked { pose }, spec.duration_s)),
             "metronome" => {
-                if spec.frequencies_hz.is_empty()
-                    || spec.frequencies_hz.iter().any(|f| !(f.is_finite() && *f > 0.0))
-                {
+                if spec.frequencies_hz.is_empty() {
                     return Err(session.error_at(
                         &key("frequencies_hz"),
-                        "positive frequencies, Hz",
+                        "lists no frequency; give at least one, Hz (for example [0.5, 1.0])",
                     ));
+                }
+                for (i, f) in spec.frequencies_hz.iter().enumerate() {
+                    if !(f.is_finite() && *f > 0.0 && *f <= 20.0) {
+                        return Err(session.error_at(
+                            &at_index("frequencies_hz", i),
+                            format!(
+                                "must be a frequency greater than 0 and at most 20 Hz (got {})",
+                                sig6(*f)
+                            ),
+                        ));
+                    }
                 }
                 let mut steps = Vec::new();
                 let mut t = 0.0;

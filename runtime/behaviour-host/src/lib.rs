@@ -56,10 +56,14 @@ impl Plugins {
             None => None,
             Some(toml::Value::String(text)) => {
                 let digest = tonus_plugin_host::parse_sha256(text).ok_or_else(|| {
-                    format!("`sha256` must be 64 hex digits (as sha256sum prints them); got {text:?}")
+                    format!(
+                        "`sha256` must be 64 hex digits (as sha256sum prints them); got {text:?}"
+                    )
                 })?;
                 if trainer.behaviour.name == SAFE {
-                    return Err(format!("the built-in {SAFE:?} behaviour has no file to pin"));
+                    return Err(format!(
+                        "the built-in {SAFE:?} behaviour has no file to pin"
+                    ));
                 }
                 Some((path.find(&trainer.behaviour.name)?, digest))
             }
@@ -229,18 +233,38 @@ pub fn prepare(
     let library =
         Library::open(&found, plugins.pin_for(&found)).map_err(|e| plain(e.to_string()))?;
     let path = found.path();
+    // On linear joints the plugin's own (rotational) name is not what the
+    // user wrote: point at, and speak of, the key in the file.
+    let written = |key: &str| -> String {
+        if linear && !entries.iter().any(|(k, _)| k == key) {
+            if let Some(w) = tonus_plugin::linear_name(key)
+                && entries.iter().any(|(k, _)| *k == w)
+            {
+                return w;
+            }
+        }
+        key.to_string()
+    };
     let param_errors = |errors: Vec<tonus_plugin::ParamError>| {
         errors
             .iter()
-            .map(|e| PrepareError {
-                key: Some(match e {
+            .map(|e| {
+                let key = match e {
                     tonus_plugin::ParamError::Unknown { key, .. }
                     | tonus_plugin::ParamError::WrongUnit { key, .. }
                     | tonus_plugin::ParamError::RotationalName { key, .. }
                     | tonus_plugin::ParamError::OutOfRange { key, .. }
                     | tonus_plugin::ParamError::BadValue { key, .. } => key.clone(),
-                }),
-                message: format!("plugin {}: {e}", path.display()),
+                };
+                let user_key = written(&key);
+                let mut message = format!("plugin {}: {e}", path.display());
+                if user_key != key {
+                    message = format!("{user_key} (the plugin's {key}): {message}");
+                }
+                PrepareError {
+                    key: Some(user_key),
+                    message,
+                }
             })
             .collect::<Vec<_>>()
     };
@@ -265,7 +289,8 @@ pub fn prepare(
 }
 
 /// The plugin parameters of a session's behaviour (its table without the host's keys).
-pub fn spec_entries(spec: &BehaviourSpec) -> Result<Vec<(String, Value)>, String> {
+/// On a bad value, the error names its key.
+pub fn spec_entries(spec: &BehaviourSpec) -> Result<Vec<(String, Value)>, (String, String)> {
     let mut table = spec.params.clone();
     for k in HOST_KEYS {
         table.remove(k);
@@ -277,22 +302,33 @@ pub fn spec_entries(spec: &BehaviourSpec) -> Result<Vec<(String, Value)>, String
 pub fn joint_map(spec: &BehaviourSpec, limits: &[JointLimits]) -> Result<Vec<usize>, String> {
     match spec.params.get("joints") {
         None => Ok((0..limits.len().min(MAX_JOINTS)).collect()),
-        Some(toml::Value::Array(names)) => names
-            .iter()
-            .map(|n| {
+        Some(toml::Value::Array(names)) => {
+            let all = || {
+                limits
+                    .iter()
+                    .map(|l| l.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            if names.is_empty() {
+                return Err(format!(
+                    "`joints` names no joint; name at least one of {} (or leave it out for all)",
+                    all()
+                ));
+            }
+            let mut map: Vec<usize> = Vec::new();
+            for n in names {
                 let n = n.as_str().ok_or("`joints` lists joint names as strings")?;
-                limits.iter().position(|l| l.name == n).ok_or_else(|| {
-                    format!(
-                        "no joint {n:?} on this device; its joints: {}",
-                        limits
-                            .iter()
-                            .map(|l| l.name.as_str())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    )
-                })
-            })
-            .collect(),
+                let d = limits.iter().position(|l| l.name == n).ok_or_else(|| {
+                    format!("no joint {n:?} on this device; its joints: {}", all())
+                })?;
+                if map.contains(&d) {
+                    return Err(format!("`joints` names {n:?} twice; name each joint once"));
+                }
+                map.push(d);
+            }
+            Ok(map)
+        }
         Some(_) => Err("`joints` must be a list of joint names".into()),
     }
 }
@@ -340,7 +376,7 @@ pub fn run(
         None => (
             trainer.behaviour.name.clone(),
             spec_entries(&trainer.behaviour)
-                .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?,
+                .map_err(|(_, e)| anyhow::anyhow!("trainer {}: {e}", trainer.id))?,
         ),
     };
     // Parameters are written in linear units when every joint the behaviour drives is linear.
@@ -859,7 +895,7 @@ fn control_thread(
         }
         if last_status.elapsed() >= Duration::from_millis(100) {
             status.seq += 1;
-            write_str(&mut status.behaviour, &active.name);
+            write_str(&mut status.behaviour, &display_name(&active));
             status.instance = active_id.unwrap_or(0);
             status.swaps = swaps;
             status.faults = faults;
@@ -886,6 +922,42 @@ fn control_thread(
         swaps,
         faults,
     })
+}
+
+/// How people read a behaviour: the plugin's own name and what was chosen,
+/// `spasticity (biceps, MAS 1+)`, `virtual-spring (stiffness_nm_per_rad 20)`.
+fn display_name(t: &Tracked) -> String {
+    let name = t
+        .library
+        .as_ref()
+        .map_or(t.name.clone(), |l| l.info().name.clone());
+    // Words first (a muscle), then the clinical scales, then numbers.
+    let mut entries: Vec<&(String, Value)> = t.entries.iter().collect();
+    entries.sort_by_key(|(k, v)| match (k.as_str(), v) {
+        ("mas" | "updrs", _) => 1,
+        (_, Value::Text(_)) => 0,
+        (_, Value::Number(_)) => 2,
+    });
+    let chosen: Vec<String> = entries
+        .into_iter()
+        .map(|(k, v)| {
+            let value = match v {
+                Value::Text(text) => text.clone(),
+                Value::Number(n) => tonus_config::sig6(*n),
+            };
+            match (k.as_str(), v) {
+                // The clinical scales read as clinicians write them.
+                ("mas" | "updrs", _) => format!("{} {value}", k.to_uppercase()),
+                (_, Value::Text(_)) => value,
+                (_, Value::Number(_)) => format!("{k} {value}"),
+            }
+        })
+        .collect();
+    if chosen.is_empty() {
+        name
+    } else {
+        format!("{name} ({})", chosen.join(", "))
+    }
 }
 
 /// Prepares `name` and hands a new instance to the loop; also returns the
@@ -934,5 +1006,3 @@ impl engine::Stepper for Zero {
         0
     }
 }
-
-

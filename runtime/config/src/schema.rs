@@ -1,6 +1,6 @@
 //! The parts of profiles and sessions every device shares.
 
-use crate::{ConfigError, Key, Positive, Source};
+use crate::{ConfigError, Key, Positive, Source, sig6};
 use serde::Deserialize;
 
 /// `[device]` of a profile: what the runtime itself needs to know of a robot.
@@ -72,13 +72,20 @@ impl DeviceSection {
         if rate > 20_000.0 {
             return Err(src.error_at(
                 &key("rate_hz"),
-                format!("{rate} Hz is above the 20 kHz a process loop can hold; use 1000"),
+                format!(
+                    "{} Hz is above the 20 kHz a process loop can hold; use 1000",
+                    sig6(rate)
+                ),
             ));
         }
         if behaviour > rate {
             return Err(src.error_at(
                 &key("behaviour_rate_hz"),
-                format!("must not exceed rate_hz ({rate} Hz); got {behaviour} Hz"),
+                format!(
+                    "must not exceed rate_hz ({} Hz); got {} Hz",
+                    sig6(rate),
+                    sig6(behaviour)
+                ),
             ));
         }
         let ratio = rate / behaviour;
@@ -86,9 +93,10 @@ impl DeviceSection {
             return Err(src.error_at(
                 &key("behaviour_rate_hz"),
                 format!(
-                    "rate_hz / behaviour_rate_hz must be a whole number (got {ratio:.3}); \
+                    "rate_hz / behaviour_rate_hz must be a whole number (got {}); \
                      for example {} Hz",
-                    rate / ratio.round().max(1.0)
+                    sig6(ratio),
+                    sig6(rate / ratio.round().max(1.0))
                 ),
             ));
         }
@@ -97,7 +105,8 @@ impl DeviceSection {
             return Err(src.error_at(
                 &key("command_timeout_s"),
                 format!(
-                    "must be at least one period ({period} s); got {}",
+                    "must be at least one period ({} s); got {}",
+                    sig6(period),
                     self.command_timeout_s
                 ),
             ));
@@ -107,7 +116,7 @@ impl DeviceSection {
                 &key("reference_timeout_s"),
                 format!(
                     "must be at least one behaviour period ({} s); got {}",
-                    1.0 / behaviour,
+                    sig6(1.0 / behaviour),
                     self.reference_timeout_s
                 ),
             ));

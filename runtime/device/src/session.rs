@@ -119,6 +119,19 @@ fn valid_id(id: &str) -> bool {
 /// Reads and validates a session and every profile it names.
 pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, ConfigErrors> {
     let source = Source::read(path)?;
+    let table: toml::Table = source.deserialize()?;
+    for (key, list) in [("trainer", "[[trainer]]")] {
+        if let Some(v) = table.get(key)
+            && !v.is_array()
+        {
+            return Err(ConfigErrors::from(source.error_at(
+                &[key.into()],
+                format!(
+                    "`{key}` must be a list of tables: write {list} (two brackets), one per trainer, not [{key}]"
+                ),
+            )));
+        }
+    }
     let file: SessionFile = source.deserialize()?;
     let mut errors = Vec::new();
     if file.trainer.is_empty() {
@@ -215,6 +228,19 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
                 continue;
             }
         };
+        if let Ok(t) = profile_source.deserialize::<toml::Table>()
+            && (t.contains_key("session") || t.contains_key("trainer"))
+            && !t.contains_key("device")
+        {
+            errors.push(source.error_at(
+                &at("profile"),
+                format!(
+                    "{} is a session file, not a profile: name a robot's profile (a file with [device], such as profiles/elbow-trainer.toml)",
+                    profile_path.display()
+                ),
+            ));
+            continue;
+        }
         let profile = match load_profile(&profile_source, kinds) {
             Ok(p) => p,
             Err(e) => {
@@ -278,7 +304,10 @@ fn check_record(source: &Source, record: &str, errors: &mut Vec<ConfigError>) {
     if record.ends_with('/') || path.is_dir() {
         errors.push(source.error_at(
             &at,
-            format!("{} is a folder; name a file in it (for example \"run.mcap\")", path.display()),
+            format!(
+                "{} is a folder; name a file in it (for example \"run.mcap\")",
+                path.display()
+            ),
         ));
         return;
     }

@@ -192,19 +192,34 @@ mod tests {
         assert_eq!(implausible(&s, &elbow()), None);
         s.position_rad[0] = 2.6 + 1.9;
         let why = implausible(&s, &elbow()).expect("a whole range past the end");
-        assert!(why.contains("elbow") && why.contains("position 4.5"), "{why}");
+        assert!(
+            why.contains("elbow") && why.contains("position 4.5"),
+            "{why}"
+        );
         s.position_rad[0] = 1.5;
         s.velocity_rad_s[0] = 121.0;
         assert!(implausible(&s, &elbow()).unwrap().contains("velocity 121"));
         s.velocity_rad_s[0] = 119.0;
         assert_eq!(implausible(&s, &elbow()), None);
         s.interaction_torque_nm[0] = -2501.0;
-        assert!(implausible(&s, &elbow()).unwrap().contains("interaction effort -2501"));
+        assert!(
+            implausible(&s, &elbow())
+                .unwrap()
+                .contains("interaction effort -2501")
+        );
         s.interaction_torque_nm[0] = 0.0;
         s.motor_velocity_rad_s[0] = f64::NAN;
-        assert!(implausible(&s, &elbow()).unwrap().contains("motor velocity is NaN"));
+        assert!(
+            implausible(&s, &elbow())
+                .unwrap()
+                .contains("motor velocity is NaN")
+        );
         s.motor_velocity_rad_s[0] = 0.0;
         s.spring_torque_nm[0] = f64::INFINITY;
-        assert!(implausible(&s, &elbow()).unwrap().contains("spring effort is inf"));
+        assert!(
+            implausible(&s, &elbow())
+                .unwrap()
+                .contains("spring effort is inf")
+        );
     }
 }

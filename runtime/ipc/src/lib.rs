@@ -142,7 +142,9 @@ impl Namespace {
     pub fn trainer(base: &str, id: &str) -> Result<Self, Error> {
         check_base(base)?;
         if id.is_empty() || id.contains('.') {
-            return Err(Error(format!("trainer id {id:?} may not be empty or hold a '.'")));
+            return Err(Error(format!(
+                "trainer id {id:?} may not be empty or hold a '.'"
+            )));
         }
         Self::with_prefix(&format!("{base}.{id}."))
     }

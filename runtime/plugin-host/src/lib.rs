@@ -335,8 +335,8 @@ impl SearchPath {
         if !meta.is_file() {
             return Err(format!("plugin file {} is not a regular file", p.display()));
         }
-        let real = std::fs::canonicalize(&p)
-            .map_err(|e| format!("plugin file {}: {e}", p.display()))?;
+        let real =
+            std::fs::canonicalize(&p).map_err(|e| format!("plugin file {}: {e}", p.display()))?;
         let parent = real.parent().map(Path::to_path_buf).unwrap_or_default();
         let allowed = self
             .dirs
@@ -366,7 +366,11 @@ impl SearchPath {
 /// `TONUS_PLUGIN_PATH`, then the executable's directory and its `plugins/`.
 fn standard_dirs() -> Vec<PathBuf> {
     let mut dirs: Vec<PathBuf> = std::env::var_os("TONUS_PLUGIN_PATH")
-        .map(|v| std::env::split_paths(&v).filter(|p| !p.as_os_str().is_empty()).collect())
+        .map(|v| {
+            std::env::split_paths(&v)
+                .filter(|p| !p.as_os_str().is_empty())
+                .collect()
+        })
         .unwrap_or_default();
     if let Ok(exe) = std::env::current_exe()
         && let Some(dir) = exe.parent()
@@ -434,8 +438,9 @@ pub fn installed(dirs: &[PathBuf]) -> Vec<(String, PathBuf)> {
 }
 
 /// A session's `[trainer.behaviour]` entries (without `name` and the host's
-/// own keys) as parameter entries.
-pub fn entries_from_toml(table: &toml::Table) -> Result<Vec<(String, Value)>, String> {
+/// own keys) as parameter entries; a value of the wrong type is refused with
+/// its key.
+pub fn entries_from_toml(table: &toml::Table) -> Result<Vec<(String, Value)>, (String, String)> {
     let mut out = Vec::new();
     for (k, v) in table {
         let value = match v {
@@ -443,9 +448,9 @@ pub fn entries_from_toml(table: &toml::Table) -> Result<Vec<(String, Value)>, St
             toml::Value::Integer(i) => Value::Number(*i as f64),
             toml::Value::String(s) => Value::Text(s.clone()),
             other => {
-                return Err(format!(
-                    "`{k}` must be a number or a word, not {}",
-                    other.type_str()
+                return Err((
+                    k.clone(),
+                    format!("`{k}` must be a number or a word, not {}", other.type_str()),
                 ));
             }
         };

@@ -473,7 +473,7 @@ mod tests {
 }
 
 pub mod info;
-pub use info::{ChoiceInfo, OptionInfo, ParamError, ParamInfo, PluginInfo, Value};
+pub use info::{ChoiceInfo, OptionInfo, ParamError, ParamInfo, PluginInfo, Value, linear_name};
 
 /// The declaration of Rust behaviour `B`, read as the host reads a library's.
 pub fn info_of<B: Behaviour>() -> PluginInfo {

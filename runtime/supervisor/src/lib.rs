@@ -416,8 +416,14 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             session.trainers.len()
         );
     }
+    // Whatever happens from here on, an error return included, the run's
+    // namespaces leave nothing in /dev/shm once its ports are gone (a
+    // namespace in which anything still lives is never touched). Declared
+    // before every node, so it drops after them.
+    let mut leftovers = Leftovers(Vec::new());
     // One session per namespace base: refuse a second supervisor.
     let host = Namespace::host(&opts.namespace_base)?;
+    leftovers.0.push(host.clone());
     host.remove_dead_nodes();
     if let Some(pid) = other_supervisor(&host) {
         bail!(
@@ -440,6 +446,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     let mut runs = Vec::new();
     for t in &session.trainers {
         let ns = Namespace::trainer(&opts.namespace_base, &t.id)?;
+        leftovers.0.push(ns.clone());
         let alive = ns.live_node_pids();
         if !alive.is_empty() {
             let pids: Vec<String> = alive
@@ -711,9 +718,14 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             match slot.role {
                 "driver" => {
                     summary.driver = parse::<DriverReport>(last_line, "driver");
-                    if let Some(f) = summary.driver.as_ref().and_then(|d| d.device_fault.as_ref())
+                    if let Some(f) = summary
+                        .driver
+                        .as_ref()
+                        .and_then(|d| d.device_fault.as_ref())
                         && let Some(i) = incidents.iter_mut().find(|i| {
-                            i.trainer == run.id && i.role == "driver" && i.what.contains("device fault")
+                            i.trainer == run.id
+                                && i.role == "driver"
+                                && i.what.contains("device fault")
                         })
                     {
                         i.what = format!("device fault in cycle {}: {}", f.cycle, f.what);
@@ -786,6 +798,17 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         );
     }
     Ok(summary)
+}
+
+/// The namespaces of a run, cleaned of what they left in /dev/shm on drop.
+struct Leftovers(Vec<Namespace>);
+
+impl Drop for Leftovers {
+    fn drop(&mut self) {
+        for ns in &self.0 {
+            ns.remove_leftovers();
+        }
+    }
 }
 
 /// How long a recorder may take to start, and to finish its file.
