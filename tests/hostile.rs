@@ -87,7 +87,18 @@ fn sessions_whose_namespaces_prefix_each_other_run_side_by_side() {
             .filter(|f| !f.ends_with(".connection"))
             .collect()
     };
-    let before = lasting(files_starting_with(&format!("{long}.")));
+    // The long session's files: its trainer's and its host namespace's.
+    let of_long = || -> Vec<String> {
+        let mut files = Vec::new();
+        for ns in [
+            tonus_ipc::Namespace::trainer(&long, "elbow-1").unwrap(),
+            tonus_ipc::Namespace::host(&long).unwrap(),
+        ] {
+            files.extend(files_starting_with(ns.prefix()));
+        }
+        files
+    };
+    let before = lasting(of_long());
     assert!(!before.is_empty());
 
     // The short namespace runs a whole session and cleans up after itself.
@@ -103,7 +114,7 @@ fn sessions_whose_namespaces_prefix_each_other_run_side_by_side() {
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 
     // The long one's files are all still there and it still answers.
-    let after = lasting(files_starting_with(&format!("{long}.")));
+    let after = lasting(of_long());
     let lost: Vec<&String> = before.iter().filter(|f| !after.contains(f)).collect();
     assert!(
         lost.is_empty(),
@@ -121,7 +132,7 @@ fn sessions_whose_namespaces_prefix_each_other_run_side_by_side() {
         "{v}"
     );
     assert!(v["cycles"].as_u64().unwrap() > 0, "{v}");
-    assert!(files_starting_with(&format!("{long}.")).is_empty());
+    assert!(of_long().is_empty(), "{:?}", of_long());
 }
 
 /// A namespace that could be read two ways is refused before anything starts.

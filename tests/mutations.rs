@@ -17,8 +17,8 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 /// How many mutated files are checked, and how many accepted ones are run.
-const CASES: usize = 320;
-const RUNS: usize = 32;
+const CASES: usize = 600;
+const RUNS: usize = 80;
 const SEED: u64 = 0x7e57_0f_70_0e;
 
 /// splitmix64: a small, fixed generator, so every CI run sees the same cases.
@@ -278,8 +278,19 @@ fn assert_good_refusal(file: &Path, text: &str, err: &str, what: &str) {
             assert!(err.contains('`'), "{what}: no key in the refusal:\n{err}");
         }
     }
+    // The file's own line, quoted back (`  16 | key = 4294967296`), is the
+    // user's text, not a number the message prints.
     let dir = file.parent().unwrap().display().to_string();
-    let stripped = err.replace(&name, "FILE").replace(&dir, "DIR");
+    let message: String = err
+        .lines()
+        .filter(|l| {
+            !l.trim_start()
+                .split_once(" | ")
+                .is_some_and(|(n, _)| n.trim().parse::<usize>().is_ok())
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let stripped = message.replace(&name, "FILE").replace(&dir, "DIR");
     for word in stripped.split(|c: char| !(c.is_ascii_digit() || c == '.')) {
         let digits: String = word.chars().filter(|c| c.is_ascii_digit()).collect();
         let significant = digits.trim_start_matches('0').trim_end_matches('0');
@@ -290,9 +301,10 @@ fn assert_good_refusal(file: &Path, text: &str, err: &str, what: &str) {
     }
 }
 
-/// A run of an accepted case: finite, or a device fault that failed the run.
+/// A run of an accepted case: finite, or a device fault that failed the run
+/// (`true`).
 #[track_caller]
-fn assert_good_run(out: &Output, what: &str) {
+fn assert_good_run(out: &Output, what: &str) -> bool {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{what}: a panic:\n{err}");
     let v: serde_json::Value = serde_json::from_slice(&out.stdout)
@@ -312,7 +324,7 @@ fn assert_good_run(out: &Output, what: &str) {
                 .any(|i| i["what"].as_str().unwrap_or("").contains("device fault")),
             "{what}: no incident: {v}"
         );
-        return;
+        return true;
     }
     assert!(
         out.status.success(),
@@ -327,11 +339,17 @@ fn assert_good_run(out: &Output, what: &str) {
             for k in ["position_min_rad", "position_max_rad", "effort_peak"] {
                 assert!(j[k].is_f64(), "{what}: joint {k} is not finite: {j}");
             }
+            // And physical: no joint of these robots gets 100 rad (or m) far.
+            for k in ["position_min_rad", "position_max_rad"] {
+                let x = j[k].as_f64().unwrap_or(f64::NAN);
+                assert!(x.abs() < 100.0, "{what}: joint {k} = {x}, exit 0: {j}");
+            }
         }
         for r in t["controller"]["rmse_nm"].as_array().unwrap() {
             assert!(r.is_f64(), "{what}: RMSE not finite: {v}");
         }
     }
+    false
 }
 
 #[test]
@@ -394,17 +412,25 @@ fn mutated_profiles_and_sessions_never_panic_hang_or_lie() {
         refused > CASES / 4 && accepted.len() >= RUNS,
         "{refused} of {checked} refused"
     );
+    let mut faulted = 0;
     for (file, what) in accepted.iter().take(RUNS) {
         let mut cmd = sb.tonus();
         cmd.arg("run")
             .arg(file)
             .args(["--lockstep", "--duration", "0.5", "--json"]);
         let out = run_bounded(cmd, Duration::from_secs(60), what);
-        assert_good_run(&out, what);
+        faulted += usize::from(assert_good_run(&out, what));
         assert!(
             sb.shm_files().is_empty(),
             "{what}: left {:?}",
             sb.shm_files()
         );
     }
+    eprintln!(
+        "{checked} mutated files: {refused} refused, {} accepted; {} run, {faulted} of them stopped on a device fault",
+        accepted.len(),
+        RUNS.min(accepted.len())
+    );
+    // The runs include blown-up physics, or they prove nothing about it.
+    assert!(faulted > 0, "no accepted case diverged");
 }

@@ -2,7 +2,7 @@
 //! stretches, or a fixture that blocks the output.
 
 use serde::Deserialize;
-use tonus_config::{ConfigError, Finite, Key, NonNegative, Positive, Source};
+use tonus_config::{sig6, ConfigError, Finite, Key, NonNegative, Positive, Source};
 
 /// `[trainer.operator]` with `kind = "examiner"`: a clinician performing
 /// passive stretches. The hand holds the forearm through the arm's impedance
@@ -134,16 +134,23 @@ impl Operator {
                 if lo >= hi {
                     return Err(session.error_at(
                         &key("start_deg"),
-                        format!("start_deg ({lo}) must be below end_deg ({hi})"),
+                        format!(
+                            "start_deg ({}) must be below end_deg ({})",
+                            sig6(lo),
+                            sig6(hi)
+                        ),
                     ));
                 }
                 if lo < rom_deg.0 - 10.0 || hi > rom_deg.1 + 10.0 {
                     return Err(session.error_at(
                         &key("end_deg"),
                         format!(
-                            "the stretch {lo}..{hi} deg reaches more than 10 deg past the \
+                            "the stretch {}..{} deg reaches more than 10 deg past the \
                              trainer's range of motion {}..{} deg",
-                            rom_deg.0, rom_deg.1
+                            sig6(lo),
+                            sig6(hi),
+                            sig6(rom_deg.0),
+                            sig6(rom_deg.1)
                         ),
                     ));
                 }

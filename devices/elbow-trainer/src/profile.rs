@@ -276,7 +276,11 @@ impl ElbowProfile {
             if f >= nyquist {
                 return Err(src.error_at(
                     &at("sensors", key),
-                    format!("{f} Hz must be below the Nyquist frequency ({nyquist} Hz)"),
+                    format!(
+                        "{} Hz must be below the Nyquist frequency ({} Hz)",
+                        tonus_config::sig6(f),
+                        tonus_config::sig6(nyquist)
+                    ),
                 ));
             }
         }

@@ -236,17 +236,25 @@ impl Source {
         let span = root.span();
         let mut value = Spanned::new(span, DeValue::Table(root.into_inner()));
         let mut key_span = None;
-        for key in path {
+        for (depth, key) in path.iter().enumerate() {
             let next = match (value.get_ref(), key) {
                 (DeValue::Table(table), Key::Name(name)) => {
                     let found = table.get_key_value(name.as_str());
-                    key_span = found.map(|(k, _)| k.span());
+                    if found.is_some() {
+                        key_span = found.map(|(k, _)| k.span());
+                    }
                     found.map(|(_, v)| v.clone())
                 }
                 (DeValue::Array(array), Key::Index(i)) => array.get(*i).cloned(),
                 _ => None,
             };
-            value = next?;
+            match next {
+                Some(v) => value = v,
+                // Absent (a table the file left out): point at where it
+                // belongs, the deepest part of the path that is there.
+                None if depth > 0 => return key_span.or(Some(value.span())),
+                None => return None,
+            }
         }
         // Prefer the key's own position: a table value's span may start at its header.
         key_span.or(Some(value.span()))

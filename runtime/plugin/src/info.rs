@@ -117,6 +117,18 @@ pub enum ParamError {
     },
 }
 
+/// A number as messages print it: six significant digits at most, in
+/// scientific notation outside 1e-4..1e6 (`1e-300`, not 300 zeros).
+fn short(v: f64) -> String {
+    let rounded: f64 = format!("{v:.5e}").parse().unwrap_or(v);
+    let a = rounded.abs();
+    if a != 0.0 && a.is_finite() && !(1e-4..1e6).contains(&a) {
+        format!("{rounded:e}")
+    } else {
+        format!("{rounded}")
+    }
+}
+
 impl fmt::Display for ParamError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
@@ -139,7 +151,7 @@ impl fmt::Display for ParamError {
                     "`{key}` is in the wrong unit: the parameter is `{expected}`"
                 )?;
                 if let Some(v) = converted {
-                    write!(f, " (write {expected} = {v:.6})")?;
+                    write!(f, " (write {expected} = {})", short(*v))?;
                 }
                 Ok(())
             }
@@ -155,7 +167,10 @@ impl fmt::Display for ParamError {
                 unit,
             } => write!(
                 f,
-                "`{key}` = {value} is outside its range {min} to {max} {unit}"
+                "`{key}` = {} is outside its range {} to {} {unit}",
+                short(*value),
+                short(*min),
+                short(*max)
             ),
             ParamError::BadValue {
                 key,
