@@ -409,7 +409,12 @@ fn terminal_width() -> usize {
     if ok && ws.ws_col > 0 {
         ws.ws_col as usize
     } else {
-        160
+        // Not a terminal (`top --once | less`): the shell's COLUMNS, else 160.
+        std::env::var("COLUMNS")
+            .ok()
+            .and_then(|c| c.parse().ok())
+            .filter(|&c: &usize| c >= 40)
+            .unwrap_or(160)
     }
 }
 

@@ -345,19 +345,54 @@ fn a_diverged_simulation_latches_a_fault_and_fails_the_run() {
                     .contains("device fault in cycle")),
             "{what}: {v}"
         );
-        // The last state published is a real one, with the output off.
+        // The range the joints covered holds only real states (none, when
+        // the very first state was impossible).
         for j in v["trainers"][0]["driver"]["joints"].as_array().unwrap() {
-            let (lo, hi) = (
-                j["position_min_rad"].as_f64(),
-                j["position_max_rad"].as_f64(),
-            );
-            assert!(
-                lo.is_some_and(|x| x.abs() < 10.0) && hi.is_some_and(|x| x.abs() < 10.0),
-                "{j}"
-            );
+            for k in ["position_min_rad", "position_max_rad"] {
+                let x = j[k].as_f64();
+                assert!(x.is_none_or(|x| x.abs() < 10.0), "{what}: {j}");
+                assert!(x.is_some() || fault["cycle"] == 0, "{what}: {j}");
+            }
         }
         assert!(sb.shm_files().is_empty(), "{what}: {:?}", sb.shm_files());
     }
+}
+
+/// Defect 3 on the exoskeleton: a link offset of 1e308 m made every state
+/// impossible from the first; the output never came on.
+#[test]
+fn an_impossible_exoskeleton_never_turns_its_output_on() {
+    let sb = Sandbox::new("nesmdiv");
+    let profile = std::fs::read_to_string(common::root().join("profiles/nesm-gamma.toml")).unwrap();
+    let broken = sb.write("nesm.toml", &profile.replacen("a_m = 0.0", "a_m = 1e308", 1));
+    let session = sb.write(
+        "s.toml",
+        &format!(
+            "[session]\nname = \"x\"\n\n[[trainer]]\nid = \"nesm\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"transparency\"\n\n[trainer.operator]\nkind = \"metronome\"\n",
+            broken.display()
+        ),
+    );
+    let out = sb.run(&["run", session.to_str().unwrap(), "--lockstep", "--duration", "0.5", "--json"]);
+    assert!(!out.status.success(), "exit 0");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let d = &v["trainers"][0]["driver"];
+    assert!(d["device_fault"]["what"].as_str().unwrap().contains("more than"), "{d}");
+    for j in d["joints"].as_array().unwrap() {
+        assert_eq!(j["effort_peak"], 0.0, "{j}");
+    }
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+/// Defect 11: a recorder that cannot write its file fails the start, and
+/// the namespaces it and the supervisor opened leave nothing behind.
+#[test]
+fn a_recorder_that_fails_leaves_nothing_in_shared_memory() {
+    let sb = Sandbox::new("recfail");
+    let session = sb.write("s.toml", &elbow_session("lockstep", "name = \"safe\"", EXAMINER));
+    let out = sb.run(&["run", session.to_str().unwrap(), "--record", "/proc/tonus.mcap"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("recorder"), "{}", stderr(&out));
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
 /// Defects 5, 6 and 9: what `run` would refuse, `check` refuses, with the line.

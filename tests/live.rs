@@ -4,6 +4,8 @@
 mod common;
 
 use common::{Sandbox, elbow_session};
+use std::path::Path;
+use std::process::Command;
 use std::time::Duration;
 
 #[test]
@@ -55,4 +57,63 @@ fn top_refuses_a_silly_interval() {
     let out = sb.run(&["top", "--interval", "0"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--interval must be at least 0.05 s"));
+}
+
+/// `tonus top` in a real 120-column terminal (tmux, as a person would see
+/// it): every trainer's row on one line, the torque column on it.
+#[test]
+fn top_fits_a_120_column_terminal() {
+    let tmux = Path::new("/usr/bin/tmux");
+    assert!(
+        tmux.exists() || which("tmux"),
+        "tmux is needed for this test: scripts/setup-tools installs it"
+    );
+    let sb = Sandbox::new("tmux");
+    let session = sb.write(
+        "s.toml",
+        &elbow_session("realtime", "name = \"lead-pipe\"\nupdrs = 2", &common::examiner(20)),
+    );
+    let child = sb.spawn_run(&session, 6, &[]);
+    common::wait_for_trainer(&sb, "elbow-1", 3);
+    let server = format!("tonus-{}", sb.namespace);
+    let tmux = |args: &[&str]| {
+        Command::new("tmux")
+            .args(["-L", &server, "-f", "/dev/null"])
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let command = format!(
+        "TONUS_NAMESPACE={} {} top --only {} --interval 0.25",
+        sb.namespace,
+        env!("CARGO_BIN_EXE_tonus"),
+        sb.namespace
+    );
+    let out = tmux(&["new-session", "-d", "-x", "120", "-y", "20", &command]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    std::thread::sleep(Duration::from_millis(2500));
+    let screen = String::from_utf8_lossy(&tmux(&["capture-pane", "-p"]).stdout).to_string();
+    let _ = tmux(&["kill-server"]);
+    let _ = common::json(&child.wait_with_output().unwrap());
+    let header = screen
+        .lines()
+        .find(|l| l.contains("trainer"))
+        .unwrap_or_else(|| panic!("no header:\n{screen}"));
+    assert!(header.contains("τ des/est"), "header wrapped:\n{screen}");
+    let row = screen
+        .lines()
+        .find(|l| l.contains("elbow-1"))
+        .unwrap_or_else(|| panic!("no row:\n{screen}"));
+    // The row holds the behaviour and, at its end, the torque now.
+    assert!(row.contains("lead-pipe (UPDRS 2)"), "{screen}");
+    assert!(row.trim_end().rsplit(' ').next().unwrap().contains('/'), "row wrapped:\n{screen}");
+    assert!(screen.lines().all(|l| l.chars().count() <= 120), "{screen}");
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+fn which(tool: &str) -> bool {
+    Command::new("sh")
+        .args(["-c", &format!("command -v {tool}")])
+        .output()
+        .is_ok_and(|o| o.status.success())
 }
