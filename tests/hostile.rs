@@ -277,6 +277,32 @@ fn plugin_paths_resolve_against_the_session_file_and_pins_hold() {
     std::fs::write(&lib, b"\x7fELF not the same file").unwrap();
     let (ok, err) = check(&sb, &session);
     assert!(!ok && err.contains("refused before loading"), "{err}");
+
+    // A profile may declare the folder too, relative to the profile file.
+    let restored = compile_c("damper", &plugins, &[]);
+    let profile = std::fs::read_to_string(common::elbow_profile()).unwrap();
+    let own = sb.write(
+        "own-profile.toml",
+        &profile.replacen("[device]\n", "[device]\nplugin_dirs = [\"plugins\"]\n", 1),
+    );
+    let text = elbow_session(
+        "lockstep",
+        "name = \"plugins/libdamper.so\"\ndamping_nms_per_rad = 1.0",
+        EXAMINER,
+    )
+    .replace(
+        &common::elbow_profile().display().to_string(),
+        &own.display().to_string(),
+    );
+    let by_profile = sb.write("by-profile.toml", &text);
+    let out = sb
+        .tonus()
+        .env_remove("TONUS_PLUGIN_PATH")
+        .args(["check", by_profile.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    drop(restored);
     assert!(sb.shm_files().is_empty());
 }
 
@@ -364,7 +390,10 @@ fn a_diverged_simulation_latches_a_fault_and_fails_the_run() {
 fn an_impossible_exoskeleton_never_turns_its_output_on() {
     let sb = Sandbox::new("nesmdiv");
     let profile = std::fs::read_to_string(common::root().join("profiles/nesm-gamma.toml")).unwrap();
-    let broken = sb.write("nesm.toml", &profile.replacen("a_m = 0.0", "a_m = 1e308", 1));
+    let broken = sb.write(
+        "nesm.toml",
+        &profile.replacen("a_m = 0.0", "a_m = 1e308", 1),
+    );
     let session = sb.write(
         "s.toml",
         &format!(
@@ -372,11 +401,24 @@ fn an_impossible_exoskeleton_never_turns_its_output_on() {
             broken.display()
         ),
     );
-    let out = sb.run(&["run", session.to_str().unwrap(), "--lockstep", "--duration", "0.5", "--json"]);
+    let out = sb.run(&[
+        "run",
+        session.to_str().unwrap(),
+        "--lockstep",
+        "--duration",
+        "0.5",
+        "--json",
+    ]);
     assert!(!out.status.success(), "exit 0");
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let d = &v["trainers"][0]["driver"];
-    assert!(d["device_fault"]["what"].as_str().unwrap().contains("more than"), "{d}");
+    assert!(
+        d["device_fault"]["what"]
+            .as_str()
+            .unwrap()
+            .contains("more than"),
+        "{d}"
+    );
     for j in d["joints"].as_array().unwrap() {
         assert_eq!(j["effort_peak"], 0.0, "{j}");
     }
@@ -388,8 +430,16 @@ fn an_impossible_exoskeleton_never_turns_its_output_on() {
 #[test]
 fn a_recorder_that_fails_leaves_nothing_in_shared_memory() {
     let sb = Sandbox::new("recfail");
-    let session = sb.write("s.toml", &elbow_session("lockstep", "name = \"safe\"", EXAMINER));
-    let out = sb.run(&["run", session.to_str().unwrap(), "--record", "/proc/tonus.mcap"]);
+    let session = sb.write(
+        "s.toml",
+        &elbow_session("lockstep", "name = \"safe\"", EXAMINER),
+    );
+    let out = sb.run(&[
+        "run",
+        session.to_str().unwrap(),
+        "--record",
+        "/proc/tonus.mcap",
+    ]);
     assert!(!out.status.success());
     assert!(stderr(&out).contains("recorder"), "{}", stderr(&out));
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
@@ -740,6 +790,28 @@ fn status_shows_the_behaviour_as_a_person_reads_it() {
         std::thread::sleep(Duration::from_millis(100));
     };
     assert_eq!(behaviour, "spasticity (biceps, MAS 1+)");
+    // A swap to a library off the trainer's plugin search path is refused
+    // by its behaviour host, and the loop runs on with what it had.
+    let outside = sb.dir.join("outside");
+    std::fs::create_dir_all(&outside).unwrap();
+    let lib = compile_c("damper", &outside, &[]);
+    let out = sb.run(&[
+        "swap",
+        "--trainer",
+        "elbow-1",
+        lib.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(!out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["status"], "refused", "{v}");
+    assert!(
+        v["message"]
+            .as_str()
+            .unwrap()
+            .contains("not on the plugin search path"),
+        "{v}"
+    );
     sigint(&child);
     let _ = child.wait();
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());

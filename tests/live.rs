@@ -71,7 +71,11 @@ fn top_fits_a_120_column_terminal() {
     let sb = Sandbox::new("tmux");
     let session = sb.write(
         "s.toml",
-        &elbow_session("realtime", "name = \"lead-pipe\"\nupdrs = 2", &common::examiner(20)),
+        &elbow_session(
+            "realtime",
+            "name = \"lead-pipe\"\nupdrs = 2",
+            &common::examiner(20),
+        ),
     );
     let child = sb.spawn_run(&session, 6, &[]);
     common::wait_for_trainer(&sb, "elbow-1", 3);
@@ -90,7 +94,11 @@ fn top_fits_a_120_column_terminal() {
         sb.namespace
     );
     let out = tmux(&["new-session", "-d", "-x", "120", "-y", "20", &command]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     std::thread::sleep(Duration::from_millis(2500));
     let screen = String::from_utf8_lossy(&tmux(&["capture-pane", "-p"]).stdout).to_string();
     let _ = tmux(&["kill-server"]);
@@ -106,7 +114,10 @@ fn top_fits_a_120_column_terminal() {
         .unwrap_or_else(|| panic!("no row:\n{screen}"));
     // The row holds the behaviour and, at its end, the torque now.
     assert!(row.contains("lead-pipe (UPDRS 2)"), "{screen}");
-    assert!(row.trim_end().rsplit(' ').next().unwrap().contains('/'), "row wrapped:\n{screen}");
+    assert!(
+        row.trim_end().rsplit(' ').next().unwrap().contains('/'),
+        "row wrapped:\n{screen}"
+    );
     assert!(screen.lines().all(|l| l.chars().count() <= 120), "{screen}");
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }

@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 /// How many mutated files are checked, and how many accepted ones are run.
 const CASES: usize = 600;
 const RUNS: usize = 80;
-const SEED: u64 = 0x7e57_0f_70_0e;
+const SEED: u64 = 0x007e_570f_700e;
 
 /// splitmix64: a small, fixed generator, so every CI run sees the same cases.
 struct Rng(u64);
@@ -284,9 +284,9 @@ fn assert_good_refusal(file: &Path, text: &str, err: &str, what: &str) {
     let message: String = err
         .lines()
         .filter(|l| {
-            !l.trim_start()
+            l.trim_start()
                 .split_once(" | ")
-                .is_some_and(|(n, _)| n.trim().parse::<usize>().is_ok())
+                .is_none_or(|(n, _)| n.trim().parse::<usize>().is_err())
         })
         .collect::<Vec<_>>()
         .join("\n");

@@ -2,7 +2,7 @@
 //! stretches, or a fixture that blocks the output.
 
 use serde::Deserialize;
-use tonus_config::{sig6, ConfigError, Finite, Key, NonNegative, Positive, Source};
+use tonus_config::{ConfigError, Finite, Key, NonNegative, Positive, Source, sig6};
 
 /// `[trainer.operator]` with `kind = "examiner"`: a clinician performing
 /// passive stretches. The hand holds the forearm through the arm's impedance

@@ -236,12 +236,12 @@ pub fn prepare(
     // On linear joints the plugin's own (rotational) name is not what the
     // user wrote: point at, and speak of, the key in the file.
     let written = |key: &str| -> String {
-        if linear && !entries.iter().any(|(k, _)| k == key) {
-            if let Some(w) = tonus_plugin::linear_name(key)
-                && entries.iter().any(|(k, _)| *k == w)
-            {
-                return w;
-            }
+        if linear
+            && !entries.iter().any(|(k, _)| k == key)
+            && let Some(w) = tonus_plugin::linear_name(key)
+            && entries.iter().any(|(k, _)| *k == w)
+        {
+            return w;
         }
         key.to_string()
     };
