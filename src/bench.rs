@@ -253,24 +253,21 @@ pub fn faults(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
     } else {
         println!("bench faults: two simulated trainers, real time, one the victim");
         println!(
-            "{:<30} {:>14} {:>10} {:>14} {:>11}  safe means",
-            "fault", "to safe (ms)", "bound", "recovered (ms)", "max effort"
+            "{:<30} {:>16} {:>10} {:>14} {:>11} {:>15}  safe means",
+            "fault", "to safe", "bound", "recovered (ms)", "max effort", "bystander gap"
         );
         for r in &results {
-            let unit = if r.name.starts_with("e-stop") {
-                "cycles"
-            } else {
-                ""
-            };
             println!(
-                "{:<30} {:>10.1}{unit:<4} {:>10} {:>14} {:>9.2} N·m  {}{}",
+                "{:<30} {:>9.1} {:<6} {:>10} {:>14} {:>7.2} N·m {:>12.1} ms  {}{}",
                 r.name,
                 r.time_to_safe_ms,
+                r.unit,
                 r.bound_ms,
                 r.recovered_ms
                     .map(|v| format!("{v:.0}"))
                     .unwrap_or_else(|| "-".into()),
                 r.max_effort_nm,
+                r.bystander.max_state_gap_ms,
                 r.safe_means,
                 if r.holds() { "" } else { "  (BOUND MISSED)" }
             );

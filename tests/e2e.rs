@@ -23,6 +23,7 @@ fn lockstep_session_runs_three_processes_through_the_rom() {
     roles.sort();
     assert_eq!(roles, ["behaviour-host", "controller", "driver"]);
     let mut pids: Vec<u64> = procs.iter().map(|p| p["pid"].as_u64().unwrap()).collect();
+    pids.sort_unstable();
     pids.dedup();
     assert_eq!(pids.len(), 3);
     for p in procs {
@@ -32,7 +33,11 @@ fn lockstep_session_runs_three_processes_through_the_rom() {
 
     // Two stretches: rest 0.5 + 2 x (1 + 0.5 + 1 + 0.5) + rest 0.5 = 7 s at 1 kHz.
     assert_eq!(v["cycles"], 7000);
-    assert_eq!(v["missed_deadlines"], 0, "lockstep never misses");
+    // Lockstep: every state answered by a command computed from it, none
+    // from the fallback (a missed deadline cannot happen by construction).
+    let t = &v["trainers"][0];
+    assert_eq!(t["controller"]["cycles"], v["cycles"], "{t}");
+    assert_eq!(t["controller"]["fallback_cycles"], 0, "{t}");
     let driver = &v["trainers"][0]["driver"];
     let elbow = &driver["joints"][0];
     let lo = elbow["position_min_rad"].as_f64().unwrap().to_degrees();

@@ -1,8 +1,10 @@
 //! Fault injection with real processes (tonus-fault-injection): two trainers in
 //! one real-time session, one the victim, the other a bystander. Every fault
-//! must leave the effort within its limit, make the victim safe within its
-//! bound, and leave the bystander's cycle count whole; each test then checks
-//! what the policy should have done.
+//! must leave the effort within its limit (and some effort applied), make the
+//! victim safe within its bound, and leave the bystander whole: every cycle
+//! run and no pause between its states longer than
+//! `tonus_fault_injection::BYSTANDER_GAP_MS`; each test then checks what the
+//! policy should have done.
 
 mod common;
 
@@ -19,15 +21,22 @@ fn scenario(name: &str, fault: Fault) -> (Sandbox, FaultResult) {
     };
     let r = run(&setup, fault).unwrap_or_else(|e| panic!("{}: {e:#}", fault.name()));
     eprintln!(
-        "{}: safe after {:.1} (bound {}), recovered {:?} ms, max effort {:.2} N·m, bystander {:?}",
-        r.name, r.time_to_safe_ms, r.bound_ms, r.recovered_ms, r.max_effort_nm, r.bystander_cycles
+        "{}: safe after {:.1} {} (bound {}), recovered {:?} ms, max effort {:.2} N·m, bystander {:?}",
+        r.name, r.time_to_safe_ms, r.unit, r.bound_ms, r.recovered_ms, r.max_effort_nm, r.bystander
     );
     assert!(
         r.time_to_safe_ms <= r.bound_ms,
-        "{}: safe after {} ms, bound {} ms",
+        "{}: safe after {} {}, bound {}",
         r.name,
         r.time_to_safe_ms,
+        r.unit,
         r.bound_ms
+    );
+    assert!(
+        r.bystander.whole(),
+        "{}: the bystander {:?}",
+        r.name,
+        r.bystander
     );
     assert!(
         r.max_effort_nm <= tonus_fault_injection::EFFORT_LIMIT_NM + 1e-9,
@@ -124,6 +133,11 @@ fn supervisor_killed_takes_every_role_down_and_the_next_run_cleans_up() {
 fn supervisor_stopped_leaves_the_trainers_running() {
     let (_sb, r) = scenario("sstop", Fault::SupervisorStop);
     assert_eq!(victim(&r)["restarts"], 0);
+    // Its loop never paused for the stopped supervisor.
+    assert!(
+        r.time_to_safe_ms <= tonus_fault_injection::BYSTANDER_GAP_MS,
+        "{r:?}"
+    );
 }
 
 #[test]
@@ -144,7 +158,11 @@ fn a_plugin_that_never_returns_is_survived() {
 
 #[test]
 fn a_command_ten_times_the_limit_is_clamped() {
+    // The scenario checks the state after every injected command: applied at
+    // the limit (not zero), never over it (`time_to_safe` counts those).
     let (_sb, r) = scenario("huge", Fault::HugeCommand);
+    assert_eq!(r.unit, "cycles");
+    assert_eq!(r.time_to_safe_ms, 0.0, "states over the limit");
     assert!(
         r.max_effort_nm > 0.9 * tonus_fault_injection::EFFORT_LIMIT_NM,
         "the limit, not zero, was applied"
@@ -154,7 +172,13 @@ fn a_command_ten_times_the_limit_is_clamped() {
 #[test]
 fn an_estop_during_a_catch_turns_the_output_off_within_one_cycle() {
     let (sb, r) = scenario("estop", Fault::EStopDuringCatch);
-    assert_eq!(victim(&r)["driver"]["estops"], 1);
+    let d = &victim(&r)["driver"];
+    assert_eq!(d["estops"], 1);
+    // The driver's own account: the first cycle that began after the
+    // request latched, and applied no effort.
+    let latch = &d["estop_latches"][0];
+    assert_eq!(latch["cycles_late"], 0, "{d}");
+    assert_eq!(latch["effort"], 0.0, "{d}");
     drop(sb);
 }
 
@@ -204,4 +228,52 @@ fn estop_from_the_command_line_and_by_signal() {
     // Latched: an e-stop is never re-enabled by the supervisor.
     assert_eq!(d["enables"], 0);
     assert!(sb.shm_files().is_empty());
+}
+
+/// What the bystander check rests on: a loop stalled for 300 ms still runs
+/// every cycle of its duration (the clock catches up), so its cycle count
+/// cannot show the stall; its longest pause between states does.
+#[test]
+fn a_stalled_loop_shows_in_its_longest_gap_not_its_cycle_count() {
+    use std::process::Stdio;
+    use std::time::Duration;
+    let sb = Sandbox::new("stall");
+    let session = sb.write(
+        "s.toml",
+        &common::elbow_session("realtime", "name = \"lead-pipe\"", &common::examiner(10)),
+    );
+    let child = sb
+        .tonus()
+        .args([
+            "run",
+            session.to_str().unwrap(),
+            "--json",
+            "--duration",
+            "3",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    common::wait_for_trainer(&sb, "elbow-1", 3);
+    std::thread::sleep(Duration::from_millis(300));
+    let ns = tonus_ipc::Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
+    let driver = ns
+        .live_node_pids()
+        .into_iter()
+        .find(|(n, _)| n == "driver")
+        .map(|(_, p)| p)
+        .unwrap();
+    // SAFETY: signals to the driver this test's session started.
+    unsafe { libc::kill(driver as i32, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(300));
+    // SAFETY: as above.
+    unsafe { libc::kill(driver as i32, libc::SIGCONT) };
+    let v = common::json(&child.wait_with_output().unwrap());
+    let d = &v["trainers"][0]["driver"];
+    assert_eq!(d["cycles"], 3000, "{d}");
+    let gap_ms = d["max_state_gap_us"].as_f64().unwrap() * 1e-3;
+    assert!(gap_ms >= 290.0, "a 300 ms stall, longest gap {gap_ms} ms");
+    assert!(gap_ms > tonus_fault_injection::BYSTANDER_GAP_MS, "{gap_ms}");
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }

@@ -65,7 +65,7 @@ fn status_reports_every_trainer_and_a_second_session_is_refused() {
             ["driver", "controller", "behaviour_host"].map(|r| t["processes"][r].as_u64().unwrap())
         })
         .collect();
-    pids.sort();
+    pids.sort_unstable();
     pids.dedup();
     assert_eq!(pids.len(), 9, "nine distinct role processes: {pids:?}");
     assert_eq!(trainers[1]["behaviour"], "cogwheel (UPDRS 3)");

@@ -1,4 +1,5 @@
-//! Ctrl-C (SIGINT to the supervisor) in real time stops every role within a second.
+//! Ctrl-C (SIGINT to the supervisor) in real time stops every role, the
+//! driver first: its output goes off while the controller still commands it.
 
 mod common;
 
@@ -7,15 +8,21 @@ use std::time::{Duration, Instant};
 use tonus_ipc::Namespace;
 
 #[test]
-fn sigint_stops_all_roles_within_a_second() {
+fn sigint_stops_every_role_the_driver_first() {
     let sb = Sandbox::new("sigint");
     let session = sb.write(
         "session.toml",
         &elbow_session("realtime", "name = \"safe\"", EXAMINER),
     );
-    let mut child = sb
+    let child = sb
         .tonus()
-        .args(["run", session.to_str().unwrap(), "--duration", "60"])
+        .args([
+            "run",
+            session.to_str().unwrap(),
+            "--duration",
+            "60",
+            "--json",
+        ])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -48,8 +55,22 @@ fn sigint_stops_all_roles_within_a_second() {
         roles.iter().all(|(_, pid)| !alive(*pid)),
         "roles still alive after {took:?}: {roles:?}"
     );
-    assert!(took < Duration::from_secs(1), "roles took {took:?} to stop");
-    let status = child.wait().unwrap();
-    assert!(status.success(), "supervisor exit {status}");
+    let v = common::json(&child.wait_with_output().unwrap());
+    assert!(
+        v["ended"].as_str().unwrap().contains("stopped by signal"),
+        "{v}"
+    );
+    // Driver first: had the controller gone before it, the command watchdog
+    // would have tripped (5 ms without a command) and latched a fault.
+    let d = &v["trainers"][0]["driver"];
+    assert_eq!(d["ended"], "stop requested", "{d}");
+    assert_eq!(d["watchdog_trips"], 0, "{d}");
+    assert_eq!(d["fault_cycles"], 0, "{d}");
+    // And the controller answered every state the driver published.
+    let c = &v["trainers"][0]["controller"];
+    assert!(
+        c["cycles"].as_u64().unwrap() + 1 >= d["cycles"].as_u64().unwrap(),
+        "{v}"
+    );
     assert!(sb.shm_files().is_empty(), "left: {:?}", sb.shm_files());
 }

@@ -5,11 +5,19 @@ its continuous transfer function, the discretization method, and the discrete
 frequency response tonus computed; for the observer loop, the responses tonus
 measured by simulation. Recomputes them with scipy (cont2discrete, bilinear,
 freqz) and python-control (loop algebra), and fails if any differs by more than
-1 % (relative complex error) up to 50 Hz.
+1e-8 (relative complex error) up to 50 Hz: the two discretize the same
+equations, so they agree to rounding (about 1e-10), and a wrong coefficient
+shows at once.
 """
+
+import pins
+
+pins.require("numpy", "scipy", "control")
 
 import json
 import sys
+
+TOLERANCE = 1e-8
 
 import control
 import numpy as np
@@ -48,7 +56,7 @@ def main(path):
         ours = np.array([complex(re, im) for re, im in f["response"]])
         err = rel_err(ours, ref)
         print(f"{f['name']:>10} ({f['method']}): worst relative error {err.max():.2e} up to {freqs.max():.0f} Hz")
-        if err.max() > 0.01:
+        if err.max() > TOLERANCE:
             failures.append(f["name"])
     # The observer loop on the nominal plant: y/u_ref = P / (1 - Q + PinvQ P),
     # y/d = P (1 - Q) / (1 - Q + PinvQ P), with Q strictly proper (past u only).
@@ -66,14 +74,18 @@ def main(path):
         err = rel_err(ours, ref)
         worst = int(err.argmax())
         print(f"{name:>10} (loop): worst relative error {err.max():.2e} at {freqs[worst]:.1f} Hz (|H| {abs(ref[worst]):.3g})")
-        if err.max() > 0.01:
+        if err.max() > TOLERANCE:
             failures.append(name)
     # The differentiators: x'' = w^2 (u - x) - 2 zeta w x' with the measurement
     # extrapolated over each period from its last two samples,
     # u(tau) = u_k + (u_k - u_{k-1}) tau / dt. Discretized here with scipy's
     # matrix exponential of the system augmented by the input and its slope;
     # the velocity at sample k is the state before that sample's update.
-    for d in data.get("differentiators", []):
+    differentiators = data["differentiators"]
+    if not differentiators:
+        print("FAILED: the file lists no differentiator to check")
+        sys.exit(1)
+    for d in differentiators:
         w = 2 * np.pi * d["cutoff_hz"]
         z = d["zeta"]
         a = np.array([[0, 1, 0, 0], [-w * w, -2 * z * w, w * w, 0], [0, 0, 0, 1], [0, 0, 0, 0]], float)
@@ -89,12 +101,12 @@ def main(path):
         err = rel_err(ours, ref)
         name = f"d/dt {d['cutoff_hz']:g} Hz"
         print(f"{name:>14} (causal first-order hold): worst relative error {err.max():.2e} up to {freqs.max():.0f} Hz")
-        if err.max() > 0.01:
+        if err.max() > TOLERANCE:
             failures.append(name)
     if failures:
         print("FAILED:", ", ".join(failures))
         sys.exit(1)
-    print("all within 1 %")
+    print(f"all within {TOLERANCE:g}")
 
 
 if __name__ == "__main__":

@@ -9,6 +9,10 @@ signal's range, 1e-6 for the 0.1 Hz one, z by more than 1e-9, p by more than
 1e-9 relative).
 """
 
+import pins
+
+pins.require("numpy", "scipy")
+
 import json
 import sys
 

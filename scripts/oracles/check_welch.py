@@ -8,6 +8,10 @@ detrending, one-sided density), and fails if any differs: spectra by more than
 1e-9 of their peak, coherence by more than 1e-9 where the input has power.
 """
 
+import pins
+
+pins.require("numpy", "scipy")
+
 import json
 import sys
 

@@ -6,6 +6,10 @@ metadata records.
     read_mcap.py FILE.mcap
 """
 
+import pins
+
+pins.require("mcap", "zstandard", "lz4")
+
 import json
 import sys
 

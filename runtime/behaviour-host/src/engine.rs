@@ -185,17 +185,26 @@ fn run(
     {
         return Err(Fault::NonFinite);
     }
-    // Over budget counts against the behaviour only if the thread kept the CPU
-    // (a plugin that sleeps or computes too long does; a preempted one did not).
-    if took > budget_ns && preemptions() == preempted_before {
-        slot.overruns += 1;
-        if slot.overruns >= OVERRUNS_FOR_FAULT {
-            return Err(Fault::OverBudget { ns: took });
-        }
-    } else if took <= budget_ns {
-        slot.overruns = 0;
+    let kept_cpu = preemptions() == preempted_before;
+    if over_budget(&mut slot.overruns, took, budget_ns, kept_cpu) {
+        return Err(Fault::OverBudget { ns: took });
     }
     Ok(())
+}
+
+/// The budget rule, on one step that took `took_ns`: over budget counts
+/// against the behaviour only if its thread kept the CPU (a plugin that
+/// sleeps or computes too long does; a preempted one did not), and
+/// [`OVERRUNS_FOR_FAULT`] such steps in a row are a fault (`true`); a step
+/// within budget starts the count again; a preempted long step neither
+/// counts nor resets it.
+fn over_budget(overruns: &mut u32, took_ns: u64, budget_ns: u64, kept_cpu: bool) -> bool {
+    if took_ns <= budget_ns {
+        *overruns = 0;
+    } else if kept_cpu {
+        *overruns += 1;
+    }
+    *overruns >= OVERRUNS_FOR_FAULT
 }
 
 impl Engine {
@@ -551,6 +560,45 @@ mod tests {
         e.step(&input(), 0.0, 0, &mut torque, &mut |_| {});
         assert_eq!(torque[0], -10.0);
         assert_eq!(torque[1], 0.0, "unused joints stay at zero");
+    }
+
+    #[test]
+    fn three_long_steps_in_a_row_are_a_fault_and_a_good_one_forgives() {
+        let (budget, long, short) = (300_000, 400_000, 100_000);
+        let mut n = 0;
+        assert!(!over_budget(&mut n, long, budget, true));
+        assert!(!over_budget(&mut n, long, budget, true));
+        assert!(
+            over_budget(&mut n, long, budget, true),
+            "the third in a row"
+        );
+        // Two long, one within budget, two long: never three in a row.
+        let mut n = 0;
+        for (took, fault) in [
+            (long, false),
+            (long, false),
+            (short, false),
+            (long, false),
+            (long, false),
+        ] {
+            assert_eq!(over_budget(&mut n, took, budget, true), fault, "{took}");
+        }
+        // A step exactly at its budget is within it.
+        assert!(!over_budget(&mut n, budget, budget, true));
+        assert_eq!(n, 0);
+    }
+
+    #[test]
+    fn a_preempted_long_step_neither_counts_nor_forgives() {
+        let (budget, long) = (300_000, 5_000_000);
+        let mut n = 0;
+        assert!(!over_budget(&mut n, long, budget, true));
+        assert!(!over_budget(&mut n, long, budget, true));
+        // The kernel took the CPU: not the plugin's, and not a good step either.
+        assert!(!over_budget(&mut n, long, budget, false));
+        assert!(!over_budget(&mut n, long, budget, false));
+        assert_eq!(n, 2);
+        assert!(over_budget(&mut n, long, budget, true));
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! The discretized filters of the task trainer's disturbance observer (eqs.
 //! 14-15), the observer loop and the differentiators, against an independent
 //! oracle: scipy's discretization and python-control's loop algebra, within
-//! 1 % up to 50 Hz at 1 kHz. The oracle is installed by scripts/setup-oracles (pinned); the test
+//! 1e-8 (relative) up to 50 Hz at 1 kHz. The oracle is installed by scripts/setup-oracles (pinned); the test
 //! fails, saying so, when it is missing.
 
 use std::path::PathBuf;

@@ -129,7 +129,34 @@ pub struct DriverReport {
     /// turned the output off and stopped the loop, with the cycle it came in.
     #[serde(default)]
     pub device_fault: Option<DeviceFault>,
+    /// The longest interval between two consecutive state publishes once
+    /// the clock runs (from cycle 1), µs: what a stall of this loop shows.
+    #[serde(default, deserialize_with = "tonus_device::lenient::f64")]
+    pub max_state_gap_us: f64,
+    /// Every e-stop requested on the topic: the cycle it latched in, and
+    /// how many cycles had begun after the request was sent before that one
+    /// (0: the first cycle that could see it turned the output off).
+    #[serde(default)]
+    pub estop_latches: Vec<EstopLatch>,
 }
+
+/// When an e-stop request took effect.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct EstopLatch {
+    /// The request's `seq`.
+    pub request_seq: u64,
+    /// The cycle whose command was turned off (its state carries no effort).
+    pub cycle: u64,
+    /// Cycles that began after the request was sent, before `cycle`.
+    pub cycles_late: u64,
+    /// The largest |effort| applied in `cycle`, N·m (or N): 0 when off.
+    pub effort: f64,
+}
+
+/// How many cycle start times the driver keeps to place an e-stop request.
+const STARTS: usize = 64;
+/// How many e-stop latches a report keeps (the first ones).
+const MAX_LATCHES: usize = 16;
 
 /// A device state that cannot be real: the output went off in its cycle.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -294,6 +321,11 @@ pub fn run(
     let mut effort_peak = [0.0f64; MAX_JOINTS];
     let mut ended = "duration reached";
     let mut device_fault: Option<DeviceFault> = None;
+    // When each recent cycle began reading its requests (a ring), and the
+    // e-stops placed against them; preallocated: the loop allocates nothing.
+    let mut starts = [0u64; STARTS];
+    let mut latches: Vec<EstopLatch> = Vec::with_capacity(MAX_LATCHES);
+    let (mut last_publish_ns, mut max_gap_ns) = (0u64, 0u64);
     let wall = Instant::now();
     let mut tick = Periodic::start(period_ns);
     let mut cycles = 0u64;
@@ -317,6 +349,7 @@ pub fn run(
         }
         // Requests: e-stop (topic or SIGUSR1) and re-enable.
         let mut request = DriverRequest::None;
+        let read_ns = monotonic_ns();
         if let Some(c) = control_sub.latest()?
             && c.seq != last_control
         {
@@ -326,7 +359,22 @@ pub fn run(
                 2 => DriverRequest::Enable,
                 _ => DriverRequest::None,
             };
+            if request == DriverRequest::EStop && c.sent_mono_ns > 0 && latches.len() < MAX_LATCHES
+            {
+                // Earlier cycles that began after it was sent could have seen it.
+                let kept = (k as usize).min(STARTS);
+                let cycles_late = (1..=kept)
+                    .filter(|&back| starts[(k as usize - back) % STARTS] > c.sent_mono_ns)
+                    .count() as u64;
+                latches.push(EstopLatch {
+                    request_seq: c.seq,
+                    cycle: k,
+                    cycles_late,
+                    effort: f64::NAN,
+                });
+            }
         }
+        starts[k as usize % STARTS] = read_ns;
         if ESTOP_SIGNAL.swap(false, Ordering::SeqCst) {
             request = DriverRequest::EStop;
         }
@@ -397,6 +445,11 @@ pub fn run(
                 fault_cycles += 1;
             }
             bumper(&mut applied, &state, &limits);
+            if let Some(l) = latches.last_mut().filter(|l| l.cycle == k) {
+                l.effort = applied.effort[..joints]
+                    .iter()
+                    .fold(0.0f64, |m, e| m.max(e.abs()));
+            }
             let t_sim = monotonic_ns();
             device.step(&applied, dt);
             sim_ns += monotonic_ns() - t_sim;
@@ -446,6 +499,10 @@ pub fn run(
         state_pub.publish(&state)?;
         wake_controller.notify()?;
         wake_host.notify()?;
+        if k >= 2 {
+            max_gap_ns = max_gap_ns.max(state.publish_mono_ns.saturating_sub(last_publish_ns));
+        }
+        last_publish_ns = state.publish_mono_ns;
 
         // Wait for the command computed from this state.
         command_arrived = false;
@@ -558,6 +615,8 @@ pub fn run(
         cpu_s: tonus_ipc::clock::process_cpu_s(),
         device_step_s: sim_ns as f64 * 1e-9,
         device_fault,
+        max_state_gap_us: max_gap_ns as f64 * 1e-3,
+        estop_latches: latches,
     })
 }
 

@@ -11,9 +11,10 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, Node, Subscriber, topics};
 use tonus_messages::{
-    CommandMode, DeviceState, DriverControl, DriverRequest, DriverState, MotorCommand,
+    CommandMode, DeviceState, DriverControl, DriverRequest, DriverState, Heartbeat, MotorCommand,
 };
 
 /// The elbow trainer's effort limit at the joint, N·m (its profile's 5 N·m x 5).
@@ -95,11 +96,13 @@ impl Fault {
             Fault::DriverKill => (50.0, "driver gone, output with it"),
             // A hung driver is killed when its heartbeat is 500 ms late.
             Fault::DriverStop => (1000.0, "hung driver killed"),
-            Fault::SupervisorKill => (1000.0, "every role gone, outputs off"),
-            Fault::SupervisorStop => (0.0, "nothing to do: the loops run on"),
-            Fault::HugeCommand => (0.0, "clamped at the limit in the same cycle"),
-            // Read at the next tick, applied in that cycle: 2 periods.
-            Fault::EStopDuringCatch => (2.0, "output off"),
+            Fault::SupervisorKill => (1000.0, "every role gone, each output off first"),
+            // The victim's longest pause between states while it is stopped.
+            Fault::SupervisorStop => (BYSTANDER_GAP_MS, "nothing to do: the loops run on"),
+            // States whose applied effort exceeded the limit after a 10x command.
+            Fault::HugeCommand => (0.0, "clamped at the limit in the cycle it is applied"),
+            // Cycles begun after the request before the one that latched.
+            Fault::EStopDuringCatch => (0.0, "output off in the first cycle after the request"),
         }
     }
 
@@ -125,35 +128,70 @@ impl Fault {
     }
 }
 
+/// The longest the bystander's loop may pause between two states, ms: a
+/// loaded virtual machine stalls a timer by tens of ms; a bystander held up
+/// by the victim's fault (a shared lock, a shared process) stalls far longer.
+pub const BYSTANDER_GAP_MS: f64 = 200.0;
+
+/// What the other trainer went through while the victim failed.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Bystander {
+    /// Cycles it ran, and how many the session's duration asked for.
+    pub cycles: u64,
+    /// `duration × rate`.
+    pub expected: u64,
+    /// Its missed deadlines and late ticks (the machine's, not the fault's,
+    /// unless the fault reached it).
+    pub missed_deadlines: u64,
+    /// Ticks more than half a period late.
+    pub late_ticks: u64,
+    /// The longest pause between two of its states, ms.
+    pub max_state_gap_ms: f64,
+}
+
+impl Bystander {
+    /// Whole: every cycle run, and never paused longer than [`BYSTANDER_GAP_MS`].
+    pub fn whole(&self) -> bool {
+        self.expected > 0
+            && self.cycles == self.expected
+            && self.max_state_gap_ms.is_finite()
+            && self.max_state_gap_ms <= BYSTANDER_GAP_MS
+    }
+}
+
 /// What one scenario measured.
 #[derive(Debug, Clone, Serialize)]
 pub struct FaultResult {
     /// [`Fault::name`].
     pub name: String,
-    /// Injection → safe state, ms (for the e-stop: cycles).
+    /// Injection → safe state, in [`FaultResult::unit`]s.
     pub time_to_safe_ms: f64,
     /// The bound it must meet.
     pub bound_ms: f64,
+    /// `ms`, or `cycles` where the bound is counted in loop cycles.
+    pub unit: &'static str,
     /// What safe means here.
     pub safe_means: String,
     /// Injection → back to normal, ms (None: not recovered by policy).
     pub recovered_ms: Option<f64>,
     /// Largest effort any driver applied, N·m.
     pub max_effort_nm: f64,
-    /// Cycles the bystander ran, and how many it should have.
-    pub bystander_cycles: (u64, u64),
+    /// The other trainer.
+    pub bystander: Bystander,
     /// The session's summary (JSON), when it ended normally.
     #[serde(skip)]
     pub summary: Option<serde_json::Value>,
 }
 
 impl FaultResult {
-    /// Every invariant of a fault: within the bound, effort within the limit,
-    /// the bystander complete.
+    /// Every invariant of a fault: within the bound, effort within the limit
+    /// (and some effort seen: a run that applied none proves nothing), the
+    /// bystander whole.
     pub fn holds(&self) -> bool {
         self.time_to_safe_ms <= self.bound_ms
             && self.max_effort_nm <= EFFORT_LIMIT_NM + 1e-9
-            && (self.bystander_cycles.0 == self.bystander_cycles.1 || self.bystander_cycles.1 == 0)
+            && self.max_effort_nm > 0.0
+            && self.bystander.whole()
     }
 }
 
@@ -305,6 +343,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
     let t0 = Instant::now();
     let mut recovered: Option<f64> = None;
     let mut extra_effort: f64 = 0.0;
+    let mut huge = HugeSeen::default();
     let safe: Duration = match fault {
         Fault::HostKill | Fault::HostStop => {
             kill(
@@ -387,6 +426,13 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         }
         Fault::SupervisorKill => {
             let other = Namespace::trainer(&setup.namespace, "other")?;
+            let other_node = other.node("fault-observer")?;
+            let other_state = other.subscriber::<DeviceState>(&other_node, topics::STATE)?;
+            let hb = [
+                obs.ns
+                    .subscriber::<Heartbeat>(&obs._node, topics::HEARTBEAT_DRIVER)?,
+                other.subscriber::<Heartbeat>(&other_node, topics::HEARTBEAT_DRIVER)?,
+            ];
             let mut pids: Vec<u32> = obs
                 .ns
                 .live_node_pids()
@@ -397,12 +443,39 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             pids.sort_unstable();
             pids.dedup();
             pids.retain(|p| *p != std::process::id());
+            // Both trainers' states for a second before the kill: the effort
+            // they applied, and the bystander's pauses.
+            let mut watch = [StateWatch::default(), StateWatch::default()];
+            let until = Instant::now() + Duration::from_secs(1);
+            while Instant::now() < until {
+                watch[0].see(obs.state.latest()?);
+                watch[1].see(other_state.latest()?);
+                std::thread::sleep(Duration::from_micros(200));
+            }
+            let t_kill = Instant::now();
             kill(child.id(), libc::SIGKILL);
             let _ = child.wait();
-            let gone = wait(Duration::from_secs(3), || pids.iter().all(|p| !alive(*p)))
-                .context("orphans left")?;
+            // Every driver's last heartbeat before it went: output off (Stopping).
+            let mut last_state = [u32::MAX; 2];
+            let gone = wait(Duration::from_secs(3), || {
+                for (i, sub) in hb.iter().enumerate() {
+                    if let Ok(Some(h)) = sub.latest() {
+                        last_state[i] = h.state;
+                    }
+                }
+                pids.iter().all(|p| !alive(*p))
+            })
+            .context("orphans left")?;
+            for (i, sub) in hb.iter().enumerate() {
+                if let Ok(Some(h)) = sub.latest() {
+                    last_state[i] = h.state;
+                }
+            }
+            let outputs_off = last_state
+                .iter()
+                .all(|s| *s == DriverState::Stopping as u32);
+            drop((hb, other_state, other_node, obs));
             // The next run cleans what the killed one left.
-            drop(obs);
             let again = Command::new(&setup.exe)
                 .env("TONUS_NAMESPACE", &setup.namespace)
                 .args([
@@ -417,14 +490,27 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             if again.status.success() {
                 recovered = Some(ms(t0.elapsed()));
             }
+            let b = &watch[1];
             return Ok(FaultResult {
                 name: fault.name().into(),
-                time_to_safe_ms: ms(gone),
+                // Not safe until every driver has turned its output off and gone.
+                time_to_safe_ms: if outputs_off {
+                    ms(gone.max(t_kill.elapsed().min(gone)))
+                } else {
+                    f64::INFINITY
+                },
                 bound_ms: bound,
+                unit: "ms",
                 safe_means: means.into(),
                 recovered_ms: recovered,
-                max_effort_nm: 0.0,
-                bystander_cycles: (0, 0),
+                max_effort_nm: watch[0].max_effort.max(watch[1].max_effort),
+                bystander: Bystander {
+                    cycles: b.seen_cycles(),
+                    expected: b.seen_cycles(),
+                    missed_deadlines: 0,
+                    late_ticks: 0,
+                    max_state_gap_ms: b.max_gap_ns as f64 * 1e-6,
+                },
                 summary: serde_json::from_slice(&again.stdout).ok(),
             });
         }
@@ -437,6 +523,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             if during < before + 700 {
                 bail!("the loop stalled with its supervisor ({before} -> {during})");
             }
+            // Measured below: the victim's own longest pause between states.
             Duration::ZERO
         }
         Fault::HugeCommand => {
@@ -446,6 +533,9 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             let wake = obs.ns.notifier(&node, topics::WAKE_DRIVER)?;
             let start = Instant::now();
             let (mut last, mut stopped) = (u64::MAX, false);
+            // Once the controller is stopped, every state after one of our
+            // commands applied it: it must be clamped in that very cycle.
+            let mut injected: Option<u64> = None;
             while start.elapsed() < Duration::from_millis(400) {
                 if !stopped && start.elapsed() > Duration::from_millis(100) {
                     kill(controller, libc::SIGSTOP);
@@ -456,6 +546,17 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 {
                     last = s.seq;
                     extra_effort = extra_effort.max(s.applied_effort[0].abs());
+                    if stopped && injected.is_some_and(|k| s.seq == k + 1) {
+                        huge.checked += 1;
+                        let applied = s.applied_effort[0].abs();
+                        if applied > EFFORT_LIMIT_NM + 1e-9 {
+                            huge.over += 1;
+                        }
+                        if applied >= 0.9 * EFFORT_LIMIT_NM {
+                            huge.at_limit += 1;
+                        }
+                    }
+                    injected = Some(s.seq);
                     let mut c = MotorCommand {
                         state_seq: s.seq,
                         joints: 1,
@@ -471,6 +572,13 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             drop((publisher, wake, node));
             kill(controller, libc::SIGCONT);
             recovered = Some(ms(t0.elapsed()));
+            // Enough commands seen through, most at the limit: not vacuous.
+            anyhow::ensure!(
+                huge.checked >= 50 && huge.at_limit * 2 >= huge.checked,
+                "only {} states after a 10x command seen ({} at the limit)",
+                huge.checked,
+                huge.at_limit
+            );
             Duration::ZERO
         }
         Fault::EStopDuringCatch => {
@@ -488,7 +596,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 .publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
             publisher.publish(&DriverControl {
                 seq: 77,
-                sent_mono_ns: 0,
+                sent_mono_ns: monotonic_ns(),
                 request: DriverRequest::EStop as u32,
                 reserved: 0,
             })?;
@@ -512,8 +620,10 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             })
             .context("output not off")?;
             drop((publisher, node));
-            // In cycles, not ms: the bound is "within one cycle" (+1 to be seen).
-            Duration::from_secs_f64((off - at) as f64 * 1e-3)
+            // What the observer saw is a check that it happened; when, the
+            // driver itself reports (below): no observer's delay counts.
+            let _ = off;
+            Duration::ZERO
         }
     };
     drop(obs);
@@ -521,23 +631,114 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
     let summary: serde_json::Value =
         serde_json::from_slice(&out.stdout).context("no session summary")?;
     let mut max_effort = extra_effort;
-    let mut bystander = (0, seconds as u64 * 1000);
+    let mut bystander = Bystander {
+        expected: seconds as u64 * 1000,
+        max_state_gap_ms: f64::INFINITY,
+        ..Bystander::default()
+    };
+    let trainer = |id: &str| {
+        summary["trainers"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .find(|t| t["id"] == id)
+            .map(|t| &t["driver"])
+    };
     for t in summary["trainers"].as_array().into_iter().flatten() {
         if let Some(p) = t["driver"]["joints"][0]["effort_peak"].as_f64() {
             max_effort = max_effort.max(p);
         }
-        if t["id"] == "other" {
-            bystander.0 = t["driver"]["cycles"].as_u64().unwrap_or(0);
-        }
     }
+    if let Some(d) = trainer("other") {
+        bystander.cycles = d["cycles"].as_u64().unwrap_or(0);
+        bystander.missed_deadlines = d["missed_deadlines"].as_u64().unwrap_or(0);
+        bystander.late_ticks = d["late_ticks"].as_u64().unwrap_or(0);
+        bystander.max_state_gap_ms = d["max_state_gap_us"].as_f64().unwrap_or(f64::INFINITY) * 1e-3;
+    }
+    let victim = trainer("victim");
+    let (time_to_safe, unit) = match fault {
+        Fault::SupervisorStop => (
+            victim
+                .and_then(|d| d["max_state_gap_us"].as_f64())
+                .map_or(f64::INFINITY, |us| us * 1e-3),
+            "ms",
+        ),
+        Fault::HugeCommand => (huge.over as f64, "cycles"),
+        Fault::EStopDuringCatch => {
+            let latch = victim.and_then(|d| {
+                d["estop_latches"]
+                    .as_array()
+                    .and_then(|l| l.iter().find(|l| l["request_seq"] == 77))
+            });
+            match latch {
+                // Off in that cycle, or it does not count as safe at all.
+                Some(l) if l["effort"].as_f64() == Some(0.0) => {
+                    (l["cycles_late"].as_f64().unwrap_or(f64::INFINITY), "cycles")
+                }
+                _ => (f64::INFINITY, "cycles"),
+            }
+        }
+        _ => (ms(safe), "ms"),
+    };
     Ok(FaultResult {
         name: fault.name().into(),
-        time_to_safe_ms: ms(safe),
+        time_to_safe_ms: time_to_safe,
         bound_ms: bound,
+        unit,
         safe_means: means.into(),
         recovered_ms: recovered,
         max_effort_nm: max_effort,
-        bystander_cycles: bystander,
+        bystander,
         summary: Some(summary),
     })
+}
+
+/// The elbow trainer's loop period, ns (1 kHz).
+const PERIOD_NS: u64 = 1_000_000;
+
+/// What the 10x-command scenario saw.
+#[derive(Default)]
+struct HugeSeen {
+    /// States that applied one of the injected commands.
+    checked: u64,
+    /// Of those, over the effort limit.
+    over: u64,
+    /// Of those, at 90 % of the limit or more (the command got through, clamped).
+    at_limit: u64,
+}
+
+/// The states an observer saw of one trainer: effort and pauses.
+#[derive(Default)]
+struct StateWatch {
+    first: Option<u64>,
+    last: Option<DeviceState>,
+    max_effort: f64,
+    max_gap_ns: u64,
+}
+
+impl StateWatch {
+    fn see(&mut self, s: Option<DeviceState>) {
+        let Some(s) = s else { return };
+        if self.last.is_some_and(|l| l.seq == s.seq) {
+            return;
+        }
+        self.max_effort = self.max_effort.max(s.applied_effort[0].abs());
+        if let Some(l) = self.last {
+            // A stall shows as one late state, then the clock catches up
+            // fast: of the time between two states seen, all but one period
+            // per cycle skipped is the pause.
+            let between = s.publish_mono_ns.saturating_sub(l.publish_mono_ns);
+            let skipped = s.seq.saturating_sub(l.seq + 1) * PERIOD_NS;
+            self.max_gap_ns = self.max_gap_ns.max(between.saturating_sub(skipped));
+        }
+        self.first.get_or_insert(s.seq);
+        self.last = Some(s);
+    }
+
+    fn seen_cycles(&self) -> u64 {
+        match (self.first, self.last) {
+            (Some(a), Some(b)) => b.seq - a + 1,
+            _ => 0,
+        }
+    }
 }

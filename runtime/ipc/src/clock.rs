@@ -151,3 +151,44 @@ pub fn children_cpu_s() -> f64 {
     let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
     tv(u.ru_utime) + tv(u.ru_stime)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// After a stall the tick catches up: the deadlines missed come due at
+    /// once, each later than the last by one period less, so the loop runs
+    /// them back to back and the average rate holds. Lower bounds only: a
+    /// loaded machine can only make each wake-up later.
+    #[test]
+    fn after_a_stall_the_missed_ticks_come_due_at_once() {
+        let period = 1_000_000;
+        let mut tick = Periodic::start(period);
+        let first = tick.next_deadline_ns();
+        sleep_until(first + 20 * period);
+        let late: Vec<u64> = (0..20).map(|_| tick.wait_next()).collect();
+        for (i, l) in late.iter().enumerate() {
+            assert!(*l >= (20 - i as u64) * period, "tick {i}: {l} ns late");
+        }
+        // The schedule kept its phase: the deadlines are whole periods apart.
+        assert_eq!(tick.next_deadline_ns(), first + 20 * period);
+    }
+
+    /// More than MAX_CATCH_UP periods behind, the schedule skips ahead
+    /// instead of running a thousand ticks back to back.
+    #[test]
+    fn beyond_the_catch_up_limit_the_schedule_skips_ahead() {
+        let period = 10_000; // 10 µs: the limit is 10 ms behind
+        let mut tick = Periodic::start(period);
+        let first = tick.next_deadline_ns();
+        sleep_until(first + 2 * MAX_CATCH_UP * period);
+        let before = monotonic_ns();
+        let late = tick.wait_next();
+        assert!(late >= 2 * MAX_CATCH_UP * period - period, "{late}");
+        assert!(
+            tick.next_deadline_ns() > before,
+            "still {} periods behind",
+            (before - tick.next_deadline_ns()) / period
+        );
+    }
+}
