@@ -164,3 +164,43 @@ fn a_rotational_parameter_name_on_the_linear_joint_is_refused() {
         "{err}"
     );
 }
+
+/// `tonus bench mr-sea`, whole, against the paper's own numbers (Table II,
+/// Fig. 9), recomputed from its JSON rather than read from its flags.
+#[test]
+fn the_bench_reproduces_table_ii_and_the_low_stiffness_bandwidth() {
+    let sb = Sandbox::new("mrbench");
+    let v = common::json(&sb.run(&["bench", "mr-sea", "--json"]));
+    // Table II: the zero-force damper, 1/k_pf = 8.33 rendered, 8.81 identified.
+    let b_eq = v["b_eq_ns_per_m"].as_f64().unwrap();
+    assert!(
+        (8.33 * 0.95..=8.81 * 1.05).contains(&b_eq),
+        "b_eq {b_eq} N·s/m"
+    );
+    // Backdriving at 10 cm/s takes under 1.5 N.
+    let backdrive = v["max_backdrive_n"].as_f64().unwrap();
+    assert!(backdrive > 0.0 && backdrive < 1.5, "{backdrive} N");
+    // Fig. 9: 4 Hz at 0.1 k_S with the scheduled gain; the fixed
+    // high-stiffness gain there gives less (the paper: 1.5 Hz).
+    let low = v["stiffness"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["kv_over_ks"] == 0.1)
+        .unwrap();
+    let scheduled = low["bandwidth_hz"].as_f64().unwrap();
+    let fixed = low["bandwidth_fixed_gain_hz"].as_f64().unwrap();
+    assert!(
+        (3.0..=5.0).contains(&scheduled),
+        "{scheduled} Hz at 0.1 k_S (paper 4)"
+    );
+    assert!(
+        fixed < 0.75 * scheduled,
+        "fixed {fixed} Hz, scheduled {scheduled} Hz"
+    );
+    // Stable over the paper's whole range, 0.1 to 1.25 k_S.
+    for s in v["stiffness"].as_array().unwrap() {
+        assert_eq!(s["stable"], true, "{s}");
+    }
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}

@@ -1,0 +1,150 @@
+//! Every command a user types and every shipped session, run once exactly as
+//! the README says (lockstep where a session runs longer than a test should
+//! wait: the same processes and messages), each checked for what it prints.
+
+mod common;
+
+use common::{Sandbox, json};
+
+fn stdout(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stdout).to_string()
+}
+
+/// The README's first command: `tonus run`, no arguments, from the checkout.
+#[test]
+fn tonus_run_with_no_arguments_runs_the_demo_in_real_time() {
+    let sb = Sandbox::new("demo");
+    let out = sb
+        .tonus()
+        .current_dir(common::root())
+        .arg("run")
+        .output()
+        .unwrap();
+    let text = stdout(&out);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.starts_with("session demo (realtime, 7.0 s): session complete"),
+        "{text}"
+    );
+    assert!(
+        text.contains("trainer elbow-1") && text.contains("torque tracking RMSE"),
+        "{text}"
+    );
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+/// Every shipped session runs to its end and its devices stay healthy.
+#[test]
+fn every_shipped_session_runs_to_its_end() {
+    let sb = Sandbox::new("shipped");
+    for name in [
+        "demo",
+        "mr-sea",
+        "mr-sea-wall",
+        "elbow-assistance",
+        "nesm-transparency",
+    ] {
+        let path = common::root().join(format!("profiles/sessions/{name}.toml"));
+        let v = json(&sb.run(&["run", path.to_str().unwrap(), "--lockstep", "--json"]));
+        assert_eq!(v["ended"], "session complete", "{name}: {v}");
+        assert!(v["incidents"].as_array().unwrap().is_empty(), "{name}: {v}");
+        let d = &v["trainers"][0]["driver"];
+        let cycles = d["cycles"].as_f64().unwrap();
+        assert!(
+            (cycles - v["duration_s"].as_f64().unwrap() * 1000.0).abs() < 1.5,
+            "{name}: {d}"
+        );
+        for k in ["watchdog_trips", "overspeed_trips", "fault_cycles"] {
+            assert_eq!(d[k], 0, "{name}: {k}: {d}");
+        }
+        assert!(d["device_fault"].is_null(), "{name}: {d}");
+        assert_eq!(
+            v["trainers"][0]["behaviour_host"]["faults"], 0,
+            "{name}: {v}"
+        );
+        assert!(sb.shm_files().is_empty(), "{name}: {:?}", sb.shm_files());
+    }
+}
+
+/// `tonus bench loop`: one trainer in real time, beside a bare timer.
+#[test]
+fn bench_loop_prints_the_loop_beside_a_bare_timer() {
+    let sb = Sandbox::new("bloop");
+    let v = json(&sb.run(&["bench", "loop", "--duration", "1", "--record", "--json"]));
+    assert_eq!(v["bench"], "loop");
+    assert_eq!(v["cycles"], 1000, "{v}");
+    assert_eq!(v["recorded"]["cycles"], 1000, "{v}");
+    assert_eq!(v["bare_timer"]["ticks"], 1000, "{v}");
+    for k in ["p50", "p99", "p999", "max"] {
+        assert!(v["latency_us"][k].as_f64().unwrap() > 0.0, "{v}");
+    }
+    let states = v["recorded"]["recorder"]["messages"]["/state"]
+        .as_u64()
+        .unwrap();
+    let gaps: u64 = v["recorded"]["recorder"]["gaps"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|g| g.as_u64().unwrap())
+        .sum();
+    // Every state is either recorded or counted as missing.
+    assert_eq!(states + gaps, 1000, "{v}");
+    let text = stdout(&sb.run(&["bench", "loop", "--duration", "0.5"]));
+    assert!(
+        text.contains("a bare 1 kHz timer on this machine"),
+        "{text}"
+    );
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+/// `tonus bench scale`: several trainers in real time, their cost.
+#[test]
+fn bench_scale_runs_each_count() {
+    let sb = Sandbox::new("bscale");
+    let v = json(&sb.run(&[
+        "bench",
+        "scale",
+        "--counts",
+        "1,2",
+        "--duration",
+        "1",
+        "--json",
+    ]));
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2, "{v}");
+    for (run, n) in runs.iter().zip([1u64, 2]) {
+        assert_eq!(run["trainers"], n, "{run}");
+        assert_eq!(run["cycles"], n * 1000, "{run}");
+        assert!(run["cpu_pct"].as_f64().unwrap() > 0.0, "{run}");
+    }
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+/// `tonus bench faults`: every scenario, each within its bound.
+#[test]
+fn bench_faults_holds_every_bound() {
+    let sb = Sandbox::new("bfaults");
+    let out = sb.run(&["bench", "faults", "--json"]);
+    let v = json(&out);
+    let faults = v["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), tonus_fault_injection::ALL.len(), "{v}");
+    for f in faults {
+        let (safe, bound) = (
+            f["time_to_safe_ms"].as_f64(),
+            f["bound_ms"].as_f64().unwrap(),
+        );
+        assert!(safe.is_some_and(|s| s <= bound), "{f}");
+        assert!(
+            f["max_effort_nm"].as_f64().unwrap() <= tonus_fault_injection::EFFORT_LIMIT_NM + 1e-9,
+            "{f}"
+        );
+        let gap = f["bystander"]["max_state_gap_ms"].as_f64().unwrap();
+        assert!(gap <= tonus_fault_injection::BYSTANDER_GAP_MS, "{f}");
+    }
+    assert_eq!(v["all_within_bounds"], true, "{v}");
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
