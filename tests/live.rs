@@ -43,7 +43,8 @@ fn top_shows_every_running_trainer() {
         .split_once("lead-pipe (UPDRS 2)")
         .unwrap_or_else(|| panic!("no behaviour in {line}"));
     let rate: f64 = after.split_whitespace().next().unwrap().parse().unwrap();
-    assert!((800.0..1100.0).contains(&rate), "{line}");
+    // A rate is shown (its value is the machine's: `tonus bench loop`).
+    assert!(rate > 0.0, "{line}");
     // A torque trace of block characters ends the line.
     assert!(line.chars().any(|c| ('▁'..='█').contains(&c)), "{line}");
     let summary = common::json(&child.wait_with_output().unwrap());

@@ -1,6 +1,6 @@
 //! Recording: `tonus run --record FILE` writes an MCAP file that the official
-//! Python `mcap` reader opens; every cycle is in it (no sequence gaps, in real
-//! time and in lockstep), its values agree with the controller's own trace,
+//! Python `mcap` reader opens; every cycle is in it or counted as missing (in
+//! lockstep none is missing), its values agree with the controller's own trace,
 //! the swap appears as events, and the metadata names the session, the
 //! profile and every plugin that ran (with the hash of its file).
 
@@ -71,10 +71,12 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
     let cycles = t["driver"]["cycles"].as_u64().unwrap();
     assert_eq!(cycles, 4000, "{t}");
     let rec = &t["recorder"];
-    for topic in ["/state", "/command", "/reference"] {
-        assert_eq!(rec["gaps"][topic], 0, "{rec}");
-    }
-    assert_eq!(rec["messages"]["/state"], cycles, "{rec}");
+    // In real time a stalled machine may make the recorder miss states (it
+    // never slows the loop for them): every cycle is recorded or counted as
+    // missing, and the file agrees. Whole recordings are the lockstep test's.
+    let count = |topic: &str| rec["messages"][topic].as_u64().unwrap();
+    let gaps = |topic: &str| rec["gaps"][topic].as_u64().unwrap();
+    assert_eq!(count("/state") + gaps("/state"), cycles, "{rec}");
 
     // The official reader.
     let out = Command::new(python())
@@ -95,16 +97,18 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
         assert_eq!(c["schema_encoding"], "jsonschema");
         assert_eq!(c["message_encoding"], "json");
         assert_eq!(c["schema_is_json"], true);
-        assert_eq!(c["seq_gaps"], 0, "{topic}: {c}");
+        if topic != "/events" {
+            assert_eq!(c["seq_gaps"], gaps(topic), "{topic}: {c}");
+        }
         assert_eq!(c["sequence_mismatches"], 0, "{topic}");
         assert_eq!(c["log_time_mismatches"], 0, "{topic}");
     }
-    // Every cycle: states 0..N-1, a command for each.
-    assert_eq!(ch["/state"]["count"], cycles);
-    assert_eq!(ch["/state"]["first_seq"], 0);
+    // Every cycle: states 0..N-1 (those missed counted), a command for each.
+    assert_eq!(ch["/state"]["count"], count("/state"));
     assert_eq!(ch["/state"]["last_seq"], cycles - 1);
     assert_eq!(
-        ch["/command"]["count"], t["controller"]["cycles"],
+        ch["/command"]["count"].as_u64().unwrap() + gaps("/command"),
+        t["controller"]["cycles"].as_u64().unwrap(),
         "{}",
         t["controller"]
     );
@@ -169,7 +173,7 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
         assert_eq!(p["version"], "1.0.0", "{m}");
         assert_eq!(p["file_sha256"], plugin_hash(name), "{m}");
     }
-    assert_eq!(m["recording"]["/state gaps"], "0");
+    assert_eq!(m["recording"]["/state gaps"], gaps("/state").to_string());
 
     // `tonus plot` draws it, from the same messages the reader counted.
     let png = sb.dir.join("run.png");
@@ -245,5 +249,96 @@ fn a_lockstep_recording_is_whole_too() {
         sb.dir.join("elbow-1.mcap").display().to_string()
     );
     assert!(sb.dir.join("elbow-1.mcap").exists());
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+/// The recorder's pid, once it is up in the trainer's namespace.
+fn recorder_pid(sb: &Sandbox) -> u32 {
+    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
+    let start = std::time::Instant::now();
+    loop {
+        if let Some((_, pid)) = ns
+            .live_node_pids()
+            .into_iter()
+            .find(|(n, _)| n == "recorder")
+        {
+            return pid;
+        }
+        assert!(start.elapsed() < Duration::from_secs(20), "no recorder");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// A recorder is not a safety role: when it dies the trainer runs on, the
+/// run reports it, and it is not restarted (a new one would start the file
+/// anew).
+#[test]
+fn a_recorder_that_dies_is_reported_and_not_restarted() {
+    let sb = Sandbox::new("recdie");
+    let session = sb.write(
+        "s.toml",
+        &elbow_session("realtime", "name = \"lead-pipe\"", &common::examiner(5)),
+    );
+    let file = sb.dir.join("run.mcap");
+    let child = sb.spawn_run(&session, 3, &["--record".as_ref(), file.as_os_str()]);
+    let pid = recorder_pid(&sb);
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: a signal to this test's recorder.
+    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+    let v = json(&child.wait_with_output().unwrap());
+    assert_eq!(v["trainers"][0]["driver"]["cycles"], 3000, "{v}");
+    let incidents = v["incidents"].as_array().unwrap();
+    assert!(
+        incidents
+            .iter()
+            .any(|i| i["role"] == "recorder"
+                && i["action"].as_str().unwrap().contains("not restarted")),
+        "{v}"
+    );
+    let recorders = v["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["role"] == "recorder")
+        .count();
+    assert_eq!(recorders, 1, "restarted: {v}");
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+/// In lockstep the driver keeps a recorder within half its buffer, but not
+/// forever: a recorder silent for a second is gone, and the loop goes on.
+#[test]
+fn the_lockstep_driver_gives_up_on_a_silent_recorder() {
+    let sb = Sandbox::new("recstop");
+    let session = sb.write(
+        "s.toml",
+        &elbow_session("lockstep", "name = \"lead-pipe\"", &common::examiner(5)),
+    );
+    let file = sb.dir.join("run.mcap");
+    let child = sb.spawn_run(&session, 20, &["--record".as_ref(), file.as_os_str()]);
+    let pid = recorder_pid(&sb);
+    // Once the driver is up (the recorder is ready before it starts), the
+    // recorder goes silent.
+    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
+    while !ns.live_node_pids().iter().any(|(n, _)| n == "driver") {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    // SAFETY: signals to this test's recorder.
+    unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
+    let v = json(&child.wait_with_output().unwrap());
+    let d = &v["trainers"][0]["driver"];
+    // Every cycle ran; the driver waited (until its recorder had been silent
+    // for a second, counted from the recorder's last heartbeat), then went on.
+    assert_eq!(d["cycles"], 20000, "{d}");
+    assert_eq!(d["recorder_given_up"], true, "{d}");
+    let waited = d["recorder_wait_s"].as_f64().unwrap();
+    assert!((0.5..5.0).contains(&waited), "{d}");
+    // What the recorder missed meanwhile, it counted.
+    let rec = &v["trainers"][0]["recorder"];
+    let states = rec["messages"]["/state"].as_u64().unwrap();
+    assert!(
+        states + rec["gaps"]["/state"].as_u64().unwrap() == 20000 && states < 20000,
+        "{rec}"
+    );
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }

@@ -138,6 +138,13 @@ pub struct DriverReport {
     /// (0: the first cycle that could see it turned the output off).
     #[serde(default)]
     pub estop_latches: Vec<EstopLatch>,
+    /// Lockstep with a recorder: how long the loop waited for it, s, and
+    /// whether it went on without it (silent for a second: gone).
+    #[serde(default, deserialize_with = "tonus_device::lenient::f64")]
+    pub recorder_wait_s: f64,
+    /// See `recorder_wait_s`.
+    #[serde(default)]
+    pub recorder_given_up: bool,
 }
 
 /// When an e-stop request took effect.
@@ -246,6 +253,7 @@ pub fn run(
         expected: opts.recorded,
         last: None,
         changed: Instant::now(),
+        given_up: false,
     };
     let host_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?;
 
@@ -319,6 +327,7 @@ pub fn run(
     let mut pos_min = [f64::INFINITY; MAX_JOINTS];
     let mut pos_max = [f64::NEG_INFINITY; MAX_JOINTS];
     let mut effort_peak = [0.0f64; MAX_JOINTS];
+    let mut recorder_wait_ns = 0u64;
     let mut ended = "duration reached";
     let mut device_fault: Option<DeviceFault> = None;
     // When each recent cycle began reading its requests (a ring), and the
@@ -488,12 +497,14 @@ pub fn run(
             pos_max[i] = pos_max[i].max(state.position_rad[i]);
         }
         if lockstep {
+            let waited_from = monotonic_ns();
             while !recorder.keep_up(k)? {
                 // Waiting for the recorder is not hanging.
                 if monotonic_ns().saturating_sub(hb.publish_mono_ns) >= 100_000_000 {
                     publish_hb(&mut hb)?;
                 }
             }
+            recorder_wait_ns += monotonic_ns() - waited_from;
         }
         state.publish_mono_ns = monotonic_ns();
         state_pub.publish(&state)?;
@@ -617,6 +628,8 @@ pub fn run(
         device_fault,
         max_state_gap_us: max_gap_ns as f64 * 1e-3,
         estop_latches: latches,
+        recorder_wait_s: recorder_wait_ns as f64 * 1e-9,
+        recorder_given_up: recorder.given_up,
     })
 }
 
@@ -631,6 +644,9 @@ struct RecorderPace {
     expected: bool,
     last: Option<Heartbeat>,
     changed: Instant,
+    /// The recorder fell silent for [`RecorderPace::GONE_AFTER`] and the
+    /// loop went on without it (it waits again if the recorder speaks again).
+    given_up: bool,
 }
 
 impl RecorderPace {
@@ -655,10 +671,11 @@ impl RecorderPace {
             }
             // Nothing heard yet: the recorder has written nothing.
             let written = self.last.map_or(0, |h| h.last_state_seq);
-            if written + Self::SLACK >= k
-                || self.changed.elapsed() > Self::GONE_AFTER
-                || signals::stop_requested()
-            {
+            if self.changed.elapsed() > Self::GONE_AFTER {
+                self.given_up = true;
+                return Ok(true);
+            }
+            if written + Self::SLACK >= k || signals::stop_requested() {
                 return Ok(true);
             }
             if started.elapsed() > Duration::from_millis(50) {

@@ -739,6 +739,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         let ns = run.ns.clone();
         drop(run);
         shm_files_removed += ns.remove_leftovers();
+        account_for_unrecorded(&mut summary);
         trainers.push(summary);
     }
     drop(server);
@@ -800,6 +801,31 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     Ok(summary)
 }
 
+/// A recorder counts the gaps between the messages it received; what it
+/// never received at all (it was stalled until the roles had gone) it cannot
+/// count. The roles' own reports say how many there were: every message a
+/// role published is recorded or counted as missing.
+fn account_for_unrecorded(summary: &mut TrainerSummary) {
+    let Some(rec) = summary.recorder.as_mut() else {
+        return;
+    };
+    let published = [
+        ("/state", summary.driver.as_ref().map(|d| d.cycles)),
+        ("/command", summary.controller.as_ref().map(|c| c.cycles)),
+        (
+            "/reference",
+            summary.behaviour_host.as_ref().map(|h| h.steps),
+        ),
+    ];
+    for (topic, count) in published {
+        if let Some(count) = count {
+            let seen = rec.messages.get(topic).copied().unwrap_or(0);
+            let gaps = rec.gaps.entry(topic.to_string()).or_insert(0);
+            *gaps = (*gaps).max(count.saturating_sub(seen));
+        }
+    }
+}
+
 /// The namespaces of a run, cleaned of what they left in /dev/shm on drop.
 struct Leftovers(Vec<Namespace>);
 
@@ -852,6 +878,8 @@ fn stop_recorder(run: &mut TrainerRun) {
     if let Some(r) = run.recorder.as_mut()
         && r.process.status.is_none()
     {
+        // A stopped (SIGSTOP) recorder cannot act on SIGTERM.
+        signal(&r.process.child, libc::SIGCONT);
         signal(&r.process.child, libc::SIGTERM);
         reap(&mut r.process, RECORDER_FINISH);
     }
