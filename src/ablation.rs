@@ -212,7 +212,7 @@ pub fn run(
     let mut rows = Vec::new();
     for (c, cells) in &table {
         let falls = cells.windows(2).all(|w| w[1].rmse_nm < w[0].rmse_nm);
-        let below = cells[3].error_pct < 2.8;
+        let below = cells[3].error_pct < paper_bound(c);
         all_hold &= falls && below;
         rows.push((c, cells, falls, below));
     }
@@ -236,7 +236,8 @@ pub fn run(
                     "settings": settings,
                     "paper_rmse_nm": paper(c),
                     "rmse_falls_with_each_part": falls,
-                    "final_below_2_8_pct": below,
+                    "paper_bound_pct": paper_bound(c),
+                    "final_below_paper_bound": below,
                 })
             })
             .collect();
@@ -271,7 +272,7 @@ pub fn run(
                 line += "  (not falling)";
             }
             if !below {
-                line += "  (above 2.8 %)";
+                line += &format!("  (above {} %)", paper_bound(c));
             }
             if let Some(f) = cells[3].floor_nm {
                 line += &format!(
@@ -293,7 +294,7 @@ pub fn run(
             );
         }
         println!(
-            "outcomes: RMSE falls with each part and final error < 2.8 % for every condition: {}",
+            "outcomes: RMSE falls with each part and final error below the paper's bound (2.3 % SP, 2.5 % LR, 2.8 % CR) for every condition: {}",
             if all_hold { "yes" } else { "no" }
         );
     }

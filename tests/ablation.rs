@@ -1,10 +1,21 @@
-//! Table VI through the real processes (`tonus bench ablation`), on three of
-//! its 15 conditions: the easiest rigidity, the hardest one, and a
-//! spasticity, against the paper's figures and the drive's own limit.
+//! Table VI through the real processes (`tonus bench ablation`), all 15
+//! conditions, recomputed from the bench's figures against the paper's: the
+//! error falls with each part and ends below the family's own bound (2.5 %
+//! of the peak desired torque for lead-pipe, 2.8 % for cogwheel), within
+//! 40 % of Table VI's final RMSE; spasticity's ideal-step catch ends at the
+//! drive's floor (within 15 % either way: the floor is an estimate), below
+//! feedback alone once the feedforward comes in.
 
 mod common;
 
 use common::{Sandbox, json};
+
+const SETTINGS: [&str; 4] = [
+    "C_FB",
+    "C_FB+C_FF",
+    "C_FB+C_FF+C_DOB",
+    "C_FB+C_FF+C_DOB(HG)",
+];
 
 fn rmse(cond: &serde_json::Value, setting: &str) -> f64 {
     cond["settings"][setting]["rmse_nm"].as_f64().unwrap()
@@ -13,54 +24,52 @@ fn rmse(cond: &serde_json::Value, setting: &str) -> f64 {
 #[test]
 fn each_part_lowers_the_error_down_to_the_papers_level() {
     let sb = Sandbox::new("ablation");
-    let v = json(&sb.run(&[
-        "bench",
-        "ablation",
-        "--json",
-        "--conditions",
-        "LR UPDRS 1,CR UPDRS 3,Biceps SP MAS 2",
-    ]));
+    let v = json(&sb.run(&["bench", "ablation", "--json"]));
     let conditions = v["conditions"].as_array().unwrap();
-    assert_eq!(conditions.len(), 3, "{v}");
-    let settings = [
-        "C_FB",
-        "C_FB+C_FF",
-        "C_FB+C_FF+C_DOB",
-        "C_FB+C_FF+C_DOB(HG)",
-    ];
-    for c in &conditions[..2] {
+    assert_eq!(conditions.len(), 15, "{v}");
+    // The paper's bounds (Sec. IV), written here, not read from the bench.
+    let bound = |label: &str| {
+        if label.starts_with("LR") {
+            Some(2.5)
+        } else if label.starts_with("CR") {
+            Some(2.8)
+        } else {
+            None
+        }
+    };
+    let mut checked = (0, 0);
+    for c in conditions {
         let label = c["condition"].as_str().unwrap();
-        // Table VI's outcomes: each added part lowers the error, and the
-        // final error is below 2.8 % of the peak desired torque.
-        assert_eq!(c["rmse_falls_with_each_part"], true, "{label}: {c}");
-        assert_eq!(c["final_below_2_8_pct"], true, "{label}: {c}");
-        let ours: Vec<f64> = settings.iter().map(|s| rmse(c, s)).collect();
-        assert!(ours.windows(2).all(|w| w[1] < w[0]), "{label}: {ours:?}");
-        // Within 40 % of the paper's final RMSE (LR 1: 0.07, CR 3: 0.13 N·m).
-        let paper = c["paper_rmse_nm"][3].as_f64().unwrap();
+        let ours: Vec<f64> = SETTINGS.iter().map(|s| rmse(c, s)).collect();
+        let final_pct = c["settings"][SETTINGS[3]]["error_pct"].as_f64().unwrap();
+        if label.contains("SP") {
+            // At the drive's floor, from above or below.
+            let floor = c["drive_floor_pct"].as_f64().unwrap();
+            assert!(floor > 2.3, "{label}: {c}");
+            assert!(
+                (final_pct / floor - 1.0).abs() <= 0.15,
+                "{label}: {final_pct} % vs floor {floor} %"
+            );
+            assert!(ours[1] < ours[0], "{label}: the feedforward did not help: {ours:?}");
+            checked.1 += 1;
+            continue;
+        }
         assert!(
-            (ours[3] / paper - 1.0).abs() < 0.4,
-            "{label}: {} N·m, paper {paper}",
-            ours[3]
+            ours.windows(2).all(|w| w[1] < w[0]),
+            "{label}: not falling with each part: {ours:?}"
         );
+        if let Some(b) = bound(label) {
+            assert!(final_pct < b, "{label}: {final_pct} % of the peak, bound {b} %");
+            let paper = c["paper_rmse_nm"][3].as_f64().unwrap();
+            assert!(
+                (ours[3] / paper - 1.0).abs() < 0.4,
+                "{label}: {} N·m, paper {paper}",
+                ours[3]
+            );
+        }
+        checked.0 += 1;
     }
-    // Spasticity's catch is an ideal step: no controller on this drive can
-    // follow it closer than the bang-bang floor. The final setting must come
-    // within 15 % of that floor, and well under feedback alone.
-    let sp = &conditions[2];
-    let floor_pct = sp["drive_floor_pct"].as_f64().unwrap();
-    let final_pct = sp["settings"]["C_FB+C_FF+C_DOB(HG)"]["error_pct"]
-        .as_f64()
-        .unwrap();
-    assert!(floor_pct > 2.8, "{sp}");
-    assert!(
-        final_pct < 1.15 * floor_pct,
-        "{final_pct} % vs floor {floor_pct} %"
-    );
-    assert!(
-        rmse(sp, "C_FB+C_FF+C_DOB(HG)") < 0.9 * rmse(sp, "C_FB"),
-        "{sp}"
-    );
+    assert_eq!(checked, (7, 8), "healthy, 3 LR, 3 CR; 8 SP");
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
