@@ -10,29 +10,46 @@ use common::{Sandbox, json, root};
 fn the_bench_reproduces_the_papers_figures() {
     let sb = Sandbox::new("nesm");
     let v = json(&sb.run(&["bench", "nesm", "--json"]));
-    let o = &v["outcomes"];
-    for k in [
-        "overshoot_5_to_15_pct",
-        "rise_time_below_0_05_s",
-        "no_3db_drop_below_10_hz",
-        "residual_below_0_5_nm_at_22_bpm",
-        "residual_grows_with_speed",
-    ] {
-        assert_eq!(o[k], true, "{k}: {v}");
-    }
-    // Beside the paper's numbers: 13.4 % error and 71.5 deg lag at 10 Hz.
-    let err = v["chirp"]["error_at_10hz_pct"].as_f64().unwrap();
-    let lag = v["chirp"]["lag_at_10hz_deg"].as_f64().unwrap();
-    assert!((8.0..20.0).contains(&err), "{err}");
-    assert!((55.0..85.0).contains(&lag), "{lag}");
-    // Transparency: the parasitic torque grows with the frequency.
+    let num = |x: &serde_json::Value| x.as_f64().unwrap_or_else(|| panic!("not a number: {x}"));
+    // The paper's figures (Sec. III-B, elbow unit), written here.
+    // Step with the output locked: overshoot 10.3 %, rise time under 50 ms.
+    let overshoot = num(&v["step"]["overshoot_pct"]);
+    assert!((5.0..=15.0).contains(&overshoot), "overshoot {overshoot} % (paper 10.3)");
+    let rise = num(&v["step"]["rise_time_s"]);
+    assert!(rise > 0.0 && rise < 0.05, "rise time {rise} s");
+    // Chirp: 13.4 % error and 71.5 deg lag at 10 Hz, within 20 %; no 3 dB
+    // drop before 10 Hz.
+    let err = num(&v["chirp"]["error_at_10hz_pct"]);
+    let lag = num(&v["chirp"]["lag_at_10hz_deg"]);
+    assert!((err / 13.4 - 1.0).abs() <= 0.2, "{err} % at 10 Hz (paper 13.4)");
+    assert!((lag / 71.5 - 1.0).abs() <= 0.2, "{lag} deg at 10 Hz (paper 71.5)");
+    let bw = &v["chirp"]["bandwidth_hz"];
+    assert!(bw.is_null() || num(bw) >= 10.0, "a 3 dB drop at {bw} Hz");
+    // Transparency: -43.1 dB at 2 Hz, within 3 dB, growing with frequency.
+    let z = num(&v["transparency"]["impedance_db_at_2hz"]);
+    assert!((z + 43.1).abs() <= 3.0, "{z} dB at 2 Hz (paper -43.1)");
     let p: Vec<f64> = v["transparency"]["parasitic_nm"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|x| x.as_f64().unwrap())
+        .map(num)
         .collect();
     assert!(p.windows(2).all(|w| w[1] > w[0]), "{p:?}");
+    // The multi-joint tasks: under 0.5 N·m of residual torque on every joint
+    // at 22 beats per minute, more at each faster beat.
+    for task in ["circle", "pour"] {
+        let worst = |bpm: &str| -> f64 {
+            v["residual_nm"][task][bpm]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(num)
+                .fold(0.0, f64::max)
+        };
+        let (slow, mid, fast) = (worst("22"), worst("32"), worst("42"));
+        assert!(slow < 0.5, "{task}: {slow} N·m at 22 bpm");
+        assert!(slow < mid && mid < fast, "{task}: {slow} {mid} {fast}");
+    }
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
