@@ -89,14 +89,27 @@ impl Plant {
     /// the voltage map (nothing below its linear region), then eq. (4)'s
     /// minimum and maximum.
     pub fn regulated_rpm(&self, rpm: f64) -> f64 {
-        let mo = &self.p.motor;
         if rpm == 0.0 {
             return 0.0;
         }
-        let (a, b) = (mo.rpm_per_volt.get(), mo.rpm_offset.get());
-        let volts = ((rpm.abs() - b) / a).max(mo.volt_min.get());
-        let out = (a * volts + b).clamp(mo.min_rpm.get(), mo.max_rpm.get());
-        out * rpm.signum()
+        self.rpm_at_volts(self.volts_for_rpm(rpm.abs())) * rpm.signum()
+    }
+
+    /// The command voltage that asks for `rpm` (≥ 0) through the inverse of
+    /// the paper's linear map w = 49.25 v − 6.62 (Fig. 4), never below the
+    /// linear region's lowest voltage.
+    pub fn volts_for_rpm(&self, rpm: f64) -> f64 {
+        let mo = &self.p.motor;
+        ((rpm - mo.rpm_offset.get()) / mo.rpm_per_volt.get()).max(mo.volt_min.get())
+    }
+
+    /// The speed the velocity controller regulates at a command voltage:
+    /// the linear map, between the smallest and the largest regulated speed
+    /// (eq. 4).
+    pub fn rpm_at_volts(&self, volts: f64) -> f64 {
+        let mo = &self.p.motor;
+        (mo.rpm_per_volt.get() * volts + mo.rpm_offset.get())
+            .clamp(mo.min_rpm.get(), mo.max_rpm.get())
     }
 
     /// The velocity loop's dynamics for a target speed: the compensation

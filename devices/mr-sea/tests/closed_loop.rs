@@ -55,7 +55,19 @@ fn closed_loop(
 fn the_speed_map_has_the_papers_dead_band_linear_region_and_ceiling() {
     let p = profile();
     let plant = Plant::new(p.clone(), hand("pattern = \"rest\"\nduration_s = 1"));
-    // Linear region: what is asked is what is regulated (w = 49.25 v - 6.62).
+    // The paper's points of w = 49.25 v - 6.62 (Fig. 4), by hand: 75 rpm is
+    // asked with 81.62 / 49.25 = 1.6573 V; 1 V regulates 42.63 rpm, 2 V
+    // 91.88 rpm, 3.33 V 157.38 rpm.
+    assert!((plant.volts_for_rpm(75.0) - 1.6573).abs() < 1e-4);
+    for (volts, rpm) in [(1.0, 42.63), (2.0, 91.88), (3.33, 157.3825)] {
+        assert!((plant.rpm_at_volts(volts) - rpm).abs() < 1e-9, "{volts} V");
+    }
+    // Below the linear region's 0.15 V nothing lower is asked for; the
+    // slowest regulated speed is 14 rpm, the fastest 170 rpm (eq. 4).
+    assert_eq!(plant.volts_for_rpm(0.0), 0.15);
+    assert_eq!(plant.rpm_at_volts(0.15), 14.0);
+    assert_eq!(plant.rpm_at_volts(5.0), 170.0);
+    // Linear region: what is asked is what is regulated.
     for rpm in [20.0, 75.0, 150.0] {
         assert!((plant.regulated_rpm(rpm) - rpm).abs() < 1e-9, "{rpm}");
         assert!((plant.regulated_rpm(-rpm) + rpm).abs() < 1e-9, "{rpm}");
