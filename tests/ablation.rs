@@ -50,7 +50,10 @@ fn each_part_lowers_the_error_down_to_the_papers_level() {
                 (final_pct / floor - 1.0).abs() <= 0.15,
                 "{label}: {final_pct} % vs floor {floor} %"
             );
-            assert!(ours[1] < ours[0], "{label}: the feedforward did not help: {ours:?}");
+            assert!(
+                ours[1] < ours[0],
+                "{label}: the feedforward did not help: {ours:?}"
+            );
             checked.1 += 1;
             continue;
         }
@@ -59,7 +62,10 @@ fn each_part_lowers_the_error_down_to_the_papers_level() {
             "{label}: not falling with each part: {ours:?}"
         );
         if let Some(b) = bound(label) {
-            assert!(final_pct < b, "{label}: {final_pct} % of the peak, bound {b} %");
+            assert!(
+                final_pct < b,
+                "{label}: {final_pct} % of the peak, bound {b} %"
+            );
             let paper = c["paper_rmse_nm"][3].as_f64().unwrap();
             assert!(
                 (ours[3] / paper - 1.0).abs() < 0.4,

@@ -14,15 +14,24 @@ fn the_bench_reproduces_the_papers_figures() {
     // The paper's figures (Sec. III-B, elbow unit), written here.
     // Step with the output locked: overshoot 10.3 %, rise time under 50 ms.
     let overshoot = num(&v["step"]["overshoot_pct"]);
-    assert!((5.0..=15.0).contains(&overshoot), "overshoot {overshoot} % (paper 10.3)");
+    assert!(
+        (5.0..=15.0).contains(&overshoot),
+        "overshoot {overshoot} % (paper 10.3)"
+    );
     let rise = num(&v["step"]["rise_time_s"]);
     assert!(rise > 0.0 && rise < 0.05, "rise time {rise} s");
     // Chirp: 13.4 % error and 71.5 deg lag at 10 Hz, within 20 %; no 3 dB
     // drop before 10 Hz.
     let err = num(&v["chirp"]["error_at_10hz_pct"]);
     let lag = num(&v["chirp"]["lag_at_10hz_deg"]);
-    assert!((err / 13.4 - 1.0).abs() <= 0.2, "{err} % at 10 Hz (paper 13.4)");
-    assert!((lag / 71.5 - 1.0).abs() <= 0.2, "{lag} deg at 10 Hz (paper 71.5)");
+    assert!(
+        (err / 13.4 - 1.0).abs() <= 0.2,
+        "{err} % at 10 Hz (paper 13.4)"
+    );
+    assert!(
+        (lag / 71.5 - 1.0).abs() <= 0.2,
+        "{lag} deg at 10 Hz (paper 71.5)"
+    );
     let bw = &v["chirp"]["bandwidth_hz"];
     assert!(bw.is_null() || num(bw) >= 10.0, "a 3 dB drop at {bw} Hz");
     // Transparency: -43.1 dB at 2 Hz, within 3 dB, growing with frequency.

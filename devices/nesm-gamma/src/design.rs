@@ -184,6 +184,76 @@ mod tests {
         );
     }
 
+    /// Not the design's algebra read backwards: the discrete controller runs
+    /// at 1 kHz on the simulated unit (output locked) under a varying torque
+    /// reference, and the closed loop identified from what it did (an
+    /// ARX(4,4) fit, exact for this loop's order) has the poles asked for.
+    /// By hand, for ω0 = 2π · 14 = 87.96 rad/s, ζ = 0.2, factors 0.8 and 3:
+    /// −17.59 ± 86.19j, −70.37 and −263.89 1/s, each within 8 % (the zero-order
+    /// hold and Tustin move the real poles by 3 to 5 %).
+    #[test]
+    fn the_discrete_loop_on_the_unit_has_the_poles_asked_for() {
+        use nalgebra::{DMatrix, DVector, Matrix4};
+        let w0 = std::f64::consts::TAU * 14.0;
+        let d = place(&ELBOW, w0, 0.2, [0.8, 3.0]).unwrap();
+        let dt = 1e-3;
+        let mut c = d.discretize(dt);
+        let mut sea = crate::sea::Sea::new(ELBOW);
+        // A reference that steps every few tens of ms (seeded, so fixed).
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let (mut r, mut reference, mut torque) = (0.0, Vec::new(), Vec::new());
+        for k in 0..3000 {
+            if k % 37 == 0 {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                r = (seed % 400) as f64 / 100.0 - 2.0;
+            }
+            torque.push(sea.torque());
+            reference.push(r);
+            let u = c.step(r - sea.torque());
+            sea.step(u, [(0.0, 0.0); 2], dt, 20);
+        }
+        let n = torque.len();
+        let rows = n - 4;
+        let mut m = DMatrix::zeros(rows, 8);
+        let mut y = DVector::zeros(rows);
+        for (i, k) in (4..n).enumerate() {
+            for j in 0..4 {
+                m[(i, j)] = -torque[k - 1 - j];
+                m[(i, 4 + j)] = reference[k - 1 - j];
+            }
+            y[i] = torque[k];
+        }
+        let theta = m.svd(true, true).solve(&y, 1e-14).unwrap();
+        let companion = Matrix4::new(
+            -theta[0], -theta[1], -theta[2], -theta[3], //
+            1.0, 0.0, 0.0, 0.0, //
+            0.0, 1.0, 0.0, 0.0, //
+            0.0, 0.0, 1.0, 0.0,
+        );
+        let mut poles: Vec<(f64, f64)> = companion
+            .complex_eigenvalues()
+            .iter()
+            .map(|z| (z.norm().ln() / dt, z.arg() / dt))
+            .collect();
+        poles.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let want: [(f64, f64); 4] = [
+            (-17.59, 86.19),
+            (-17.59, -86.19),
+            (-70.37, 0.0),
+            (-263.89, 0.0),
+        ];
+        for ((re, im), (wre, wim)) in poles.iter().zip(want) {
+            let miss = ((re - wre).powi(2) + (im.abs() - wim.abs()).powi(2)).sqrt();
+            let size = (wre * wre + wim * wim).sqrt();
+            assert!(
+                miss < 0.08 * size,
+                "pole {re:.2}{im:+.2}j, wanted {wre}{wim:+}j: {poles:?}"
+            );
+        }
+    }
+
     #[test]
     fn too_slow_poles_are_refused() {
         let slow = Rfsea { b_f: 1e-2, ..ELBOW };
