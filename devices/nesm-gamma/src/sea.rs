@@ -77,23 +77,49 @@ mod tests {
 
     #[test]
     fn locked_output_settles_at_the_gear_gain() {
-        // Eq. (11) at DC: τ = (N+1) τ_m.
+        // Eq. (11) at DC: τ = (N+1) τ_m = 101 × 0.02 = 2.02 N·m.
         let mut s = Sea::new(ELBOW);
         for _ in 0..2000 {
             s.step(0.02, [(0.0, 0.0); 2], 1e-3, 4);
         }
-        assert!((s.torque() - 101.0 * 0.02).abs() < 1e-9, "{}", s.torque());
+        assert!((s.torque() - 2.02).abs() < 1e-9, "{}", s.torque());
     }
 
     #[test]
     fn a_moving_output_meets_the_friction_b_times_speed() {
-        // τ_m = 0, output at constant speed: θ_s = B ω / K_s, τ = −B ω.
+        // τ_m = 0, output at constant speed ω = 1.5 rad/s: θ_s = B ω / K_s
+        // and τ = −B ω, with B = (N+1)² B_F = 101² × 1e-3 = 10.201 N·m·s/rad
+        // (by hand): τ = −15.3015 N·m.
         let mut s = Sea::new(ELBOW);
-        let w = 1.5;
         for _ in 0..3000 {
-            s.step(0.0, [(w, 0.0); 2], 1e-3, 4);
+            s.step(0.0, [(1.5, 0.0); 2], 1e-3, 4);
         }
-        let want = -ELBOW.b() * w;
-        assert!((s.torque() - want).abs() < 1e-9, "{} vs {want}", s.torque());
+        assert!((s.torque() + 15.3015).abs() < 1e-9, "{}", s.torque());
+    }
+
+    #[test]
+    fn the_locked_unit_settles_at_its_slow_root() {
+        // Free response of J θ_s'' + B θ_s' + K_s θ_s = 0 after a torque
+        // pulse, with J = N² I_M = 100² × 5e-6 = 0.05 kg·m², K_s = 190,
+        // B = 10.201: ω_n = √(190 / 0.05) = 61.644 rad/s, ζ = B / (2 √(K_s J))
+        // = 10.201 / (2 × 3.0822) = 1.655: overdamped, no overshoot; the
+        // slow root is −ζω_n + ω_n √(ζ² − 1) = −102.02 + 81.29 = −20.73 1/s.
+        let mut s = Sea::new(ELBOW);
+        for _ in 0..50 {
+            s.step(0.01, [(0.0, 0.0); 2], 1e-3, 8);
+        }
+        let x0 = s.torque();
+        for _ in 0..100 {
+            s.step(0.0, [(0.0, 0.0); 2], 1e-3, 8);
+            // Overdamped: it never swings through zero.
+            assert!(s.torque() * x0 > 0.0, "swung through zero");
+        }
+        // After 100 ms only the slow root is left: x ∝ exp(−20.73 t).
+        let x1 = s.torque();
+        for _ in 0..100 {
+            s.step(0.0, [(0.0, 0.0); 2], 1e-3, 8);
+        }
+        let rate = (s.torque() / x1).ln() / 0.1;
+        assert!((rate + 20.73).abs() < 0.1, "decay rate {rate} 1/s");
     }
 }
