@@ -383,11 +383,15 @@ mod tests {
 
     #[test]
     fn the_anthropometric_forearm_of_sec_ii_d() {
+        // A 75 kg person with a 0.27 m forearm, ζ = 0.1, by hand: m = 0.022 ×
+        // 75 = 1.65 kg; l = 0.682 × 0.27 = 0.18414 m; I = 1.65 × (0.827 ×
+        // 0.27)² = 1.65 × 0.22329² = 0.0822664 kg·m²; ω₀ = √(1.65 × 9.81 ×
+        // 0.18414 / 0.0822664) = 6.01921 rad/s; b = 2 × 0.1 × 0.0822664 ×
+        // 6.01921 = 0.0990357 N·m·s/rad.
         let (m, l, i, b) = forearm(75.0, 0.27, 0.1);
         assert!((m - 1.65).abs() < 1e-12 && (l - 0.18414).abs() < 1e-9);
-        assert!((i - 1.65 * (0.827f64 * 0.27).powi(2)).abs() < 1e-12);
-        let w0 = (m * G * l / i).sqrt();
-        assert!((b / (2.0 * i * w0) - 0.1).abs() < 1e-12);
+        assert!((i - 0.0822664).abs() < 1e-7, "{i}");
+        assert!((b - 0.0990357).abs() < 1e-7, "{b}");
     }
 
     #[test]
