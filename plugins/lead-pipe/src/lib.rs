@@ -151,10 +151,20 @@ mod tests {
     #[test]
     fn is_continuous_and_monotone_through_zero_speed() {
         let lp = updrs(2);
+        // Continuous: tanh's steepest slope is τ_avg / ω_thresh, at most
+        // 3.2 N·m / (66 deg/s = 1.15192 rad/s) = 2.778 N·m per rad/s (UPDRS 3,
+        // extension), so 0.01 rad/s apart the torque moves at most 0.0278
+        // N·m; a sign switch at zero speed would jump by 5.8 N·m.
         let mut prev = lp.torque(-5.0);
+        assert_eq!(lp.torque(0.0), 0.0);
         for k in -500..=500 {
             let t = lp.torque(k as f64 * 0.01);
             assert!(t <= prev + 1e-12, "resistance decreases with velocity");
+            assert!(
+                (t - prev).abs() <= 0.0278,
+                "a step of {} N·m at {k}",
+                t - prev
+            );
             prev = t;
         }
     }

@@ -227,7 +227,7 @@ fn profiles_of_a_one_second_stretch_have_the_shape_of_fig_4() {
     // Through the ROM (45 to 150 deg) in 1 s, minimum jerk, as the examiner does.
     let traj = min_jerk(45.0, 150.0, 1.0);
     let mut peaks = Vec::new();
-    for (mas, _catch, _h, _q, rom, ..) in TABLE_III {
+    for (mas, _catch, h, _q, rom, ..) in TABLE_III {
         let mut sp = spasticity(mas, "biceps");
         let trace = run(&mut sp, &traj);
         let felt: Vec<f64> = trace.iter().map(|r| -r.1).collect();
@@ -235,6 +235,32 @@ fn profiles_of_a_one_second_stretch_have_the_shape_of_fig_4() {
             .iter()
             .position(|r| matches!(r.2, Phase::Catch { .. }))
             .unwrap();
+        // Fig. 4's catch: a step of H θ'_catch_init (eq. 5; H per rad/s) on
+        // top of the pre-catch tone, in one sample.
+        let speed = trace[catch].0.2.to_radians();
+        let jump = felt[catch] - felt[catch - 1];
+        assert!(
+            (jump / (h * speed) - 1.0).abs() < 0.05,
+            "MAS {mas}: catch step {jump} N·m, H θ' = {}",
+            h * speed
+        );
+        // Everywhere but the catch, the release and the entry into the ROM
+        // bumper (its damping b_ROM θ' engages there: 0.05 × 3.6 rad/s = 0.18
+        // N·m at MAS 3's 130 deg) the profile is smooth: no sample-to-sample
+        // step above 0.1 N·m.
+        let release = trace
+            .iter()
+            .position(|r| matches!(r.2, Phase::PostCatch { .. }));
+        let bumper = (1..trace.len()).find(|&k| trace[k - 1].0.1 <= rom && trace[k].0.1 > rom);
+        for k in 1..felt.len() {
+            if k != catch && Some(k) != release && Some(k) != bumper {
+                assert!(
+                    (felt[k] - felt[k - 1]).abs() < 0.1,
+                    "MAS {mas}: a step of {} N·m at sample {k}",
+                    felt[k] - felt[k - 1]
+                );
+            }
+        }
         let pre_max = felt[..catch].iter().cloned().fold(0.0, f64::max);
         let peak = felt[catch..].iter().cloned().fold(0.0, f64::max);
         // Pre-catch: mild. Catch: an abrupt rise to a peak within the device's 25 N·m.
