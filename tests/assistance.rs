@@ -1,69 +1,52 @@
-//! The elbow-assistance protocol through the real processes, shortened: a
-//! participant swings through trials without assistance and with the
-//! length-error conditions, the behaviour swapped at each trial without
-//! stopping the loop; the oscillator follows the movement, and the movement
-//! frequency moves as the model of Sec. II-C predicts.
+//! The elbow-assistance protocol through the real processes, with shorter
+//! trials: five participants swing through trials without assistance and
+//! with each model-error condition, the behaviour swapped at each trial
+//! without stopping the loop; the oscillator follows the movement, and the
+//! movement frequency moves as the paper found (Table I, eq. 14).
 
 mod common;
 
 use common::{Sandbox, json};
 
 #[test]
-fn length_errors_shift_the_frequency_as_the_model_predicts() {
+fn the_protocol_confirms_the_papers_predictions() {
+    // The whole protocol (five participants, the seven conditions, each
+    // between trials without assistance), with 20 s trials instead of 60.
     let sb = Sandbox::new("assist");
-    let out = sb.run(&[
-        "bench",
-        "assistance",
-        "--participants",
-        "1",
-        "--trial-s",
-        "20",
-        "--conditions",
-        "l-,l+",
-        "--json",
-    ]);
+    let out = sb.run(&["bench", "assistance", "--trial-s", "20", "--json"]);
     let v = json(&out);
-    let p = &v["participants"][0];
-    let trials = p["trials"].as_array().unwrap();
-    assert_eq!(
-        trials.len(),
-        5,
-        "off, then each condition and off again: {p}"
-    );
-    // Every trial was swapped in at its boundary, one after another.
-    for w in trials.windows(2) {
-        let (a, b) = (
-            w[0]["end_s"].as_f64().unwrap(),
-            w[1]["start_s"].as_f64().unwrap(),
-        );
-        assert!(
-            (a - b).abs() < 1e-9 && b > w[0]["start_s"].as_f64().unwrap(),
-            "{p}"
-        );
+    let participants = v["participants"].as_array().unwrap();
+    assert_eq!(participants.len(), 5, "{v}");
+    for p in participants {
+        let trials = p["trials"].as_array().unwrap();
+        assert_eq!(trials.len(), 15, "off, then each condition and off again: {p}");
+        // Every trial was swapped in at its boundary, one after another.
+        for w in trials.windows(2) {
+            let (a, b) = (
+                w[0]["end_s"].as_f64().unwrap(),
+                w[1]["start_s"].as_f64().unwrap(),
+            );
+            assert!((a - b).abs() < 1e-9 && b > w[0]["start_s"].as_f64().unwrap(), "{p}");
+        }
     }
-    assert!(
-        v["worst_oscillator_error_pct"].as_f64().unwrap() < 5.0,
-        "{v}"
+    // The oscillator follows the movement's frequency within 5 %.
+    let osc = v["worst_oscillator_error_pct"].as_f64().unwrap();
+    assert!(osc < 5.0, "{osc} %");
+    // Table I: the predicted direction in at least 39 of the 45 tests.
+    let (agree, tests) = (v["agreements"].as_u64().unwrap(), v["tests"].as_u64().unwrap());
+    assert_eq!(tests, 45, "{v}");
+    assert!(agree >= 39, "{agree} of {tests}");
+    // Eq. (14): S_l < 0 < S_b, S_I > 0, |S_l| and |S_I| above |S_b|, all
+    // below 0.3 in magnitude.
+    let s = &v["sensitivity"];
+    let (sl, si, sb_) = (
+        s["s_l"].as_f64().unwrap(),
+        s["s_i"].as_f64().unwrap(),
+        s["s_b"].as_f64().unwrap(),
     );
-    let freq = |c: &str| {
-        trials.iter().find(|t| t["condition"] == c).map(|t| {
-            (
-                t["median_frequency_rad_s"].as_f64().unwrap(),
-                t["predicted_resonance_rad_s"].as_f64().unwrap(),
-            )
-        })
-    };
-    let (minus, minus_model) = freq("l-").unwrap();
-    let (plus, plus_model) = freq("l+").unwrap();
-    // Overestimating the length lowers the frequency (Sec. II-C), by about
-    // what eqs. 10-12 give.
-    assert!(minus > plus, "{p}");
-    let (ratio, model) = (minus / plus, minus_model / plus_model);
-    assert!(
-        (ratio / model - 1.0).abs() < 0.05,
-        "ω(l-)/ω(l+) {ratio:.3} against the model's {model:.3}"
-    );
-    assert_eq!(v["agreements"], 1, "{v}");
+    assert!(sl < 0.0 && si > 0.0 && sb_ > 0.0, "{s}");
+    assert!(sl.abs() > sb_.abs() && si.abs() > sb_.abs(), "{s}");
+    assert!([sl, si, sb_].iter().all(|x| x.abs() < 0.3), "{s}");
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 

@@ -52,6 +52,11 @@ pub struct ControllerReport {
     pub fallback_cycles: u64,
     /// Times the controller fell back.
     pub fallbacks: u64,
+    /// Each fall-back to the safe behaviour (the first 16): the state it
+    /// began on and the state of the last fresh reference before it, so the
+    /// cycles a stale reference lasted are the loop's own count.
+    #[serde(default)]
+    pub fallback_entries: Vec<FallbackEntry>,
     /// RMS of desired minus estimated interaction torque while the joints move
     /// inside their range of motion (the paper's "throughout the ROM"), per joint.
     #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
@@ -119,6 +124,19 @@ pub fn is_stale(
         Some(r) => state.seq.saturating_sub(r.state_seq) > timeout_cycles,
     }
 }
+
+/// When the controller fell back to the safe behaviour.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct FallbackEntry {
+    /// The state (driver cycle) it fell back on.
+    pub cycle: u64,
+    /// The state the last fresh reference was computed from (None: there
+    /// was none yet).
+    pub reference_state_seq: Option<u64>,
+}
+
+/// How many fall-backs a report lists.
+const MAX_FALLBACK_ENTRIES: usize = 16;
 
 /// The controller's heartbeat, at ~10 Hz by time: from the loop and from
 /// every wait inside it.
@@ -203,6 +221,8 @@ pub fn run(
     let mut command = MotorCommand::default();
     let mut in_fallback = false;
     let (mut cycles, mut fallback_cycles, mut fallbacks) = (0u64, 0u64, 0u64);
+    // Preallocated: the loop allocates nothing.
+    let mut entries: Vec<FallbackEntry> = Vec::with_capacity(MAX_FALLBACK_ENTRIES);
     let mut sq = vec![0.0f64; joints];
     let mut sq_all = vec![0.0f64; joints];
     let mut rmse_cycles = 0u64;
@@ -260,6 +280,12 @@ pub fn run(
         // counter; nothing is logged from the loop.
         if stale && !in_fallback {
             fallbacks += 1;
+            if entries.len() < MAX_FALLBACK_ENTRIES {
+                entries.push(FallbackEntry {
+                    cycle: state.seq,
+                    reference_state_seq: reference.map(|r| r.state_seq),
+                });
+            }
         }
         in_fallback = stale;
         let used = match (&reference, stale) {
@@ -328,6 +354,7 @@ pub fn run(
         cycles,
         fallback_cycles,
         fallbacks,
+        fallback_entries: entries,
         rmse_nm: sq.iter().map(|s| rms(*s, rmse_cycles)).collect(),
         rmse_all_nm: sq_all.iter().map(|s| rms(*s, cycles)).collect(),
         rmse_cycles,

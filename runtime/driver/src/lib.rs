@@ -145,6 +145,19 @@ pub struct DriverReport {
     /// See `recorder_wait_s`.
     #[serde(default)]
     pub recorder_given_up: bool,
+    /// Each trip of the command watchdog (the first 16): the cycle it turned
+    /// the output off in and the state of the last fresh command before it.
+    #[serde(default)]
+    pub watchdog_entries: Vec<WatchdogEntry>,
+}
+
+/// When the command watchdog tripped.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct WatchdogEntry {
+    /// The cycle whose output it turned off (ramped down from).
+    pub cycle: u64,
+    /// The state the last fresh command was computed from (None: none yet).
+    pub last_fresh_seq: Option<u64>,
 }
 
 /// When an e-stop request took effect.
@@ -334,6 +347,7 @@ pub fn run(
     // e-stops placed against them; preallocated: the loop allocates nothing.
     let mut starts = [0u64; STARTS];
     let mut latches: Vec<EstopLatch> = Vec::with_capacity(MAX_LATCHES);
+    let mut watchdog: Vec<WatchdogEntry> = Vec::with_capacity(MAX_LATCHES);
     let (mut last_publish_ns, mut max_gap_ns) = (0u64, 0u64);
     let wall = Instant::now();
     let mut tick = Periodic::start(period_ns);
@@ -417,6 +431,12 @@ pub fn run(
                     overspeeds += 1;
                 } else {
                     trips += 1;
+                    if watchdog.len() < MAX_LATCHES {
+                        watchdog.push(WatchdogEntry {
+                            cycle: k,
+                            last_fresh_seq,
+                        });
+                    }
                 }
                 driver_state = DriverState::FaultLatched;
                 ramp_from = applied;
@@ -630,6 +650,7 @@ pub fn run(
         estop_latches: latches,
         recorder_wait_s: recorder_wait_ns as f64 * 1e-9,
         recorder_given_up: recorder.given_up,
+        watchdog_entries: watchdog,
     })
 }
 
