@@ -253,16 +253,25 @@ pub fn faults(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
     } else {
         println!("bench faults: two simulated trainers, real time, one the victim");
         println!(
-            "{:<30} {:>16} {:>10} {:>14} {:>11} {:>15}  safe means",
-            "fault", "to safe", "bound", "recovered (ms)", "max effort", "bystander gap"
+            "{:<30} {:>16} {:>10} {:>13} {:>14} {:>11} {:>15}  safe means",
+            "fault",
+            "to safe",
+            "bound",
+            "observed (ms)",
+            "recovered (ms)",
+            "max effort",
+            "bystander gap"
         );
         for r in &results {
             println!(
-                "{:<30} {:>9.1} {:<6} {:>10} {:>14} {:>7.2} N·m {:>12.1} ms  {}{}",
+                "{:<30} {:>9.1} {:<6} {:>10} {:>13} {:>14} {:>7.2} N·m {:>12.1} ms  {}{}",
                 r.name,
                 r.time_to_safe_ms,
                 r.unit,
                 r.bound_ms,
+                r.observed_ms
+                    .map(|v| format!("{v:.1}"))
+                    .unwrap_or_else(|| "-".into()),
                 r.recovered_ms
                     .map(|v| format!("{v:.0}"))
                     .unwrap_or_else(|| "-".into()),

@@ -19,21 +19,31 @@ fn the_protocol_confirms_the_papers_predictions() {
     assert_eq!(participants.len(), 5, "{v}");
     for p in participants {
         let trials = p["trials"].as_array().unwrap();
-        assert_eq!(trials.len(), 15, "off, then each condition and off again: {p}");
+        assert_eq!(
+            trials.len(),
+            15,
+            "off, then each condition and off again: {p}"
+        );
         // Every trial was swapped in at its boundary, one after another.
         for w in trials.windows(2) {
             let (a, b) = (
                 w[0]["end_s"].as_f64().unwrap(),
                 w[1]["start_s"].as_f64().unwrap(),
             );
-            assert!((a - b).abs() < 1e-9 && b > w[0]["start_s"].as_f64().unwrap(), "{p}");
+            assert!(
+                (a - b).abs() < 1e-9 && b > w[0]["start_s"].as_f64().unwrap(),
+                "{p}"
+            );
         }
     }
     // The oscillator follows the movement's frequency within 5 %.
     let osc = v["worst_oscillator_error_pct"].as_f64().unwrap();
     assert!(osc < 5.0, "{osc} %");
     // Table I: the predicted direction in at least 39 of the 45 tests.
-    let (agree, tests) = (v["agreements"].as_u64().unwrap(), v["tests"].as_u64().unwrap());
+    let (agree, tests) = (
+        v["agreements"].as_u64().unwrap(),
+        v["tests"].as_u64().unwrap(),
+    );
     assert_eq!(tests, 45, "{v}");
     assert!(agree >= 39, "{agree} of {tests}");
     // Eq. (14): S_l < 0 < S_b, S_I > 0, |S_l| and |S_I| above |S_b|, all

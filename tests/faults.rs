@@ -1,7 +1,10 @@
 //! Fault injection with real processes (tonus-fault-injection): two trainers in
 //! one real-time session, one the victim, the other a bystander. Every fault
 //! must leave the effort within its limit (and some effort applied), make the
-//! victim safe within its bound, and leave the bystander whole: every cycle
+//! victim safe within its bound (counted in loop cycles by the processes
+//! themselves where they can: the controller's fall-back, the driver's
+//! watchdog and e-stop latch; a polling observer's milliseconds are the
+//! bench's figures), and leave the bystander whole: every cycle
 //! run and no pause between its states longer than
 //! `tonus_fault_injection::BYSTANDER_GAP_MS`; each test then checks what the
 //! policy should have done.

@@ -87,12 +87,16 @@ impl Fault {
     /// The longest the victim may take to be safe, ms, and what "safe" means.
     pub fn bound(self) -> (f64, &'static str) {
         match self {
-            // The controller's reference timeout is 20 ms.
+            // Cycles from the last fresh reference to the first command on
+            // the safe behaviour, as the controller counts them: its
+            // reference timeout is 20 cycles; twice that allows for states
+            // a preempted controller skipped.
             Fault::HostKill | Fault::HostStop | Fault::PluginSegfault | Fault::PluginHang => {
-                (100.0, "controller on the safe behaviour")
+                (40.0, "controller on the safe behaviour")
             }
-            // The driver's command timeout is 5 ms.
-            Fault::ControllerKill | Fault::ControllerStop => (50.0, "driver output off (watchdog)"),
+            // Cycles from the last fresh command to the watchdog's trip, as
+            // the driver counts them: its timeout is 5 cycles, so the 6th.
+            Fault::ControllerKill | Fault::ControllerStop => (6.0, "driver output off (watchdog)"),
             Fault::DriverKill => (50.0, "driver gone, output with it"),
             // A hung driver is killed when its heartbeat is 500 ms late.
             Fault::DriverStop => (1000.0, "hung driver killed"),
@@ -172,6 +176,9 @@ pub struct FaultResult {
     pub unit: &'static str,
     /// What safe means here.
     pub safe_means: String,
+    /// Injection → safe as a polling observer saw it, ms (the bench's
+    /// figure; the bound is checked on what the processes report).
+    pub observed_ms: Option<f64>,
     /// Injection → back to normal, ms (None: not recovered by policy).
     pub recovered_ms: Option<f64>,
     /// Largest effort any driver applied, N·m.
@@ -502,6 +509,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 bound_ms: bound,
                 unit: "ms",
                 safe_means: means.into(),
+                observed_ms: Some(ms(gone)),
                 recovered_ms: recovered,
                 max_effort_nm: watch[0].max_effort.max(watch[1].max_effort),
                 bystander: Bystander {
@@ -664,6 +672,29 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             "ms",
         ),
         Fault::HugeCommand => (huge.over as f64, "cycles"),
+        Fault::HostKill | Fault::HostStop | Fault::PluginSegfault | Fault::PluginHang => {
+            // The controller's own account of its first fall-back.
+            let entry = victim.and_then(|_| {
+                summary["trainers"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .find(|t| t["id"] == "victim")
+                    .and_then(|t| t["controller"]["fallback_entries"].as_array())
+                    .and_then(|e| e.first())
+            });
+            let cycles =
+                entry.and_then(|e| Some(e["cycle"].as_f64()? - e["reference_state_seq"].as_f64()?));
+            (cycles.unwrap_or(f64::INFINITY), "cycles")
+        }
+        Fault::ControllerKill | Fault::ControllerStop => {
+            let entry = victim
+                .and_then(|d| d["watchdog_entries"].as_array())
+                .and_then(|e| e.first());
+            let cycles =
+                entry.and_then(|e| Some(e["cycle"].as_f64()? - e["last_fresh_seq"].as_f64()?));
+            (cycles.unwrap_or(f64::INFINITY), "cycles")
+        }
         Fault::EStopDuringCatch => {
             let latch = victim.and_then(|d| {
                 d["estop_latches"]
@@ -686,6 +717,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         bound_ms: bound,
         unit,
         safe_means: means.into(),
+        observed_ms: Some(ms(safe)),
         recovered_ms: recovered,
         max_effort_nm: max_effort,
         bystander,
