@@ -277,6 +277,9 @@ fn a_stalled_loop_shows_in_its_longest_gap_not_its_cycle_count() {
     assert_eq!(d["cycles"], 3000, "{d}");
     let gap_ms = d["max_state_gap_us"].as_f64().unwrap() * 1e-3;
     assert!(gap_ms >= 290.0, "a 300 ms stall, longest gap {gap_ms} ms");
+    // The ticks that caught up were late: each by a period less than the
+    // last, so about 300 of them by more than half a period.
+    assert!(d["late_ticks"].as_u64().unwrap() >= 250, "{d}");
     assert!(gap_ms > tonus_fault_injection::BYSTANDER_GAP_MS, "{gap_ms}");
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
