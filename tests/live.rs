@@ -24,17 +24,28 @@ fn top_shows_every_running_trainer() {
     std::thread::sleep(Duration::from_millis(1500));
     // Only this test's session: a reader in another test's namespace would
     // keep that test's supervisor from cleaning it.
-    let out = sb.run(&["top", "--once", "--only", &sb.namespace]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
-    let line = text
-        .lines()
-        .find(|l| l.starts_with(&sb.namespace))
-        .unwrap_or_else(|| panic!("no line for {}:\n{text}", sb.namespace));
+    // A frame that shows the trainer active: on a loaded machine a stall can
+    // trip the command watchdog for a moment (the supervisor re-enables it
+    // after 300 ms), and top shows that too.
+    let mut line = String::new();
+    for _ in 0..10 {
+        let out = sb.run(&["top", "--once", "--only", &sb.namespace]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let text = String::from_utf8_lossy(&out.stdout).to_string();
+        line = text
+            .lines()
+            .find(|l| l.starts_with(&sb.namespace))
+            .unwrap_or_else(|| panic!("no line for {}:\n{text}", sb.namespace))
+            .to_string();
+        if line.split_whitespace().nth(2) == Some("active") {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
     let words: Vec<&str> = line.split_whitespace().collect();
     assert_eq!(words[1], "elbow-1", "{line}");
     assert_eq!(words[2], "active", "{line}");

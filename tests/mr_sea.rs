@@ -177,6 +177,12 @@ fn the_bench_reproduces_table_ii_and_the_low_stiffness_bandwidth() {
         (8.33 * 0.95..=8.81 * 1.05).contains(&b_eq),
         "b_eq {b_eq} N·s/m"
     );
+    // Its static friction: 0.18 N identified (within 25 %).
+    let f_static = v["f_static_n"].as_f64().unwrap();
+    assert!(
+        (f_static / 0.18 - 1.0).abs() < 0.25,
+        "static friction {f_static} N"
+    );
     // Backdriving at 10 cm/s takes under 1.5 N.
     let backdrive = v["max_backdrive_n"].as_f64().unwrap();
     assert!(backdrive > 0.0 && backdrive < 1.5, "{backdrive} N");
