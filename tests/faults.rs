@@ -238,35 +238,16 @@ fn estop_from_the_command_line_and_by_signal() {
 /// cannot show the stall; its longest pause between states does.
 #[test]
 fn a_stalled_loop_shows_in_its_longest_gap_not_its_cycle_count() {
-    use std::process::Stdio;
     use std::time::Duration;
     let sb = Sandbox::new("stall");
     let session = sb.write(
         "s.toml",
         &common::elbow_session("realtime", "name = \"lead-pipe\"", &common::examiner(10)),
     );
-    let child = sb
-        .tonus()
-        .args([
-            "run",
-            session.to_str().unwrap(),
-            "--json",
-            "--duration",
-            "3",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let child = sb.spawn_run(&session, 3, &[]);
     common::wait_for_trainer(&sb, "elbow-1", 3);
     std::thread::sleep(Duration::from_millis(300));
-    let ns = tonus_ipc::Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
-    let driver = ns
-        .live_node_pids()
-        .into_iter()
-        .find(|(n, _)| n == "driver")
-        .map(|(_, p)| p)
-        .unwrap();
+    let driver = common::node_pid(&sb, "elbow-1", "driver");
     // SAFETY: signals to the driver this test's session started.
     unsafe { libc::kill(driver as i32, libc::SIGSTOP) };
     std::thread::sleep(Duration::from_millis(300));

@@ -252,21 +252,8 @@ fn a_lockstep_recording_is_whole_too() {
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
-/// The recorder's pid, once it is up in the trainer's namespace.
 fn recorder_pid(sb: &Sandbox) -> u32 {
-    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
-    let start = std::time::Instant::now();
-    loop {
-        if let Some((_, pid)) = ns
-            .live_node_pids()
-            .into_iter()
-            .find(|(n, _)| n == "recorder")
-        {
-            return pid;
-        }
-        assert!(start.elapsed() < Duration::from_secs(20), "no recorder");
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    common::node_pid(sb, "elbow-1", "recorder")
 }
 
 /// A recorder is not a safety role: when it dies the trainer runs on, the
@@ -319,10 +306,7 @@ fn the_lockstep_driver_gives_up_on_a_silent_recorder() {
     let pid = recorder_pid(&sb);
     // Once the driver is up (the recorder is ready before it starts), the
     // recorder goes silent.
-    let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
-    while !ns.live_node_pids().iter().any(|(n, _)| n == "driver") {
-        std::thread::sleep(Duration::from_millis(1));
-    }
+    common::node_pid(&sb, "elbow-1", "driver");
     // SAFETY: signals to this test's recorder.
     unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
     let v = json(&child.wait_with_output().unwrap());

@@ -212,3 +212,20 @@ pub fn wait_for_trainer(sb: &Sandbox, id: &str, nodes: usize) {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
+
+/// The pid of node `node` of trainer `id` once it is up (20 s at most).
+pub fn node_pid(sb: &Sandbox, id: &str, node: &str) -> u32 {
+    use std::time::{Duration, Instant};
+    let ns = tonus_ipc::Namespace::trainer(&sb.namespace, id).unwrap();
+    let start = Instant::now();
+    loop {
+        if let Some((_, pid)) = ns.live_node_pids().into_iter().find(|(n, _)| n == node) {
+            return pid;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "no {node} in {id}"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
