@@ -644,26 +644,27 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         max_state_gap_ms: f64::INFINITY,
         ..Bystander::default()
     };
+    // A trainer's summary, and a role's report in it.
     let trainer = |id: &str| {
         summary["trainers"]
             .as_array()
             .into_iter()
             .flatten()
             .find(|t| t["id"] == id)
-            .map(|t| &t["driver"])
     };
+    let report = |id: &str, role: &str| trainer(id).map(|t| &t[role]);
     for t in summary["trainers"].as_array().into_iter().flatten() {
         if let Some(p) = t["driver"]["joints"][0]["effort_peak"].as_f64() {
             max_effort = max_effort.max(p);
         }
     }
-    if let Some(d) = trainer("other") {
+    if let Some(d) = report("other", "driver") {
         bystander.cycles = d["cycles"].as_u64().unwrap_or(0);
         bystander.missed_deadlines = d["missed_deadlines"].as_u64().unwrap_or(0);
         bystander.late_ticks = d["late_ticks"].as_u64().unwrap_or(0);
         bystander.max_state_gap_ms = d["max_state_gap_us"].as_f64().unwrap_or(f64::INFINITY) * 1e-3;
     }
-    let victim = trainer("victim");
+    let victim = report("victim", "driver");
     let (time_to_safe, unit) = match fault {
         Fault::SupervisorStop => (
             victim
@@ -674,15 +675,9 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         Fault::HugeCommand => (huge.over as f64, "cycles"),
         Fault::HostKill | Fault::HostStop | Fault::PluginSegfault | Fault::PluginHang => {
             // The controller's own account of its first fall-back.
-            let entry = victim.and_then(|_| {
-                summary["trainers"]
-                    .as_array()
-                    .into_iter()
-                    .flatten()
-                    .find(|t| t["id"] == "victim")
-                    .and_then(|t| t["controller"]["fallback_entries"].as_array())
-                    .and_then(|e| e.first())
-            });
+            let entry = report("victim", "controller")
+                .and_then(|c| c["fallback_entries"].as_array())
+                .and_then(|e| e.first());
             let cycles =
                 entry.and_then(|e| Some(e["cycle"].as_f64()? - e["reference_state_seq"].as_f64()?));
             (cycles.unwrap_or(f64::INFINITY), "cycles")
