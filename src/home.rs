@@ -102,7 +102,7 @@ fn shipped() -> anyhow::Result<PathBuf> {
         all.push_str(name);
         all.push_str(text);
     }
-    let tag = tonus_plugin_host::hex(&tonus_plugin_host::sha256(all.as_bytes()));
+    let tag = tonus_messages::hex(&tonus_plugin_host::sha256(all.as_bytes()));
     let dir = std::env::temp_dir().join(format!("tonus-profiles-{}", &tag[..16]));
     if is_profiles(&dir) {
         return Ok(dir);

@@ -510,7 +510,7 @@ fn check_behaviours(session: &Session) -> Result<(), ConfigErrors> {
                 continue;
             }
         };
-        let plugins = match tonus_behaviour_host::Plugins::of(t, session.source.path()) {
+        let plugins = match tonus_behaviour_host::Plugins::of(t, &session.source) {
             Ok(p) => p,
             Err(e) => {
                 let key = if t.behaviour.params.contains_key("sha256") {
@@ -575,21 +575,12 @@ fn run(namespace: &str, args: RunArgs) -> anyhow::Result<ExitCode> {
         None => default_session()?,
     };
     let clock = args.lockstep.then_some(Clock::Lockstep);
-    if let Some(record) = &args.record {
-        let folder = record
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        if record.as_os_str().is_empty() || record.is_dir() {
-            anyhow::bail!("--record needs a file name (for example run.mcap)");
-        }
-        if !folder.is_dir() {
-            anyhow::bail!(
-                "--record {}: the folder {} does not exist",
-                record.display(),
-                folder.display()
-            );
-        }
+    if let Some(problem) = args
+        .record
+        .as_deref()
+        .and_then(tonus_device::recording_path_problem)
+    {
+        anyhow::bail!("--record: {problem}");
     }
     if let Some(dir) = &args.trace {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -1025,7 +1016,7 @@ fn recording_metadata(
             .map(|(k, v)| (k.to_string(), v.clone()))
             .collect::<std::collections::BTreeMap<_, _>>()
     };
-    let hash = |text: &str| tonus_plugin_host::hex(&tonus_plugin_host::sha256(text.as_bytes()));
+    let hash = |text: &str| tonus_messages::hex(&tonus_plugin_host::sha256(text.as_bytes()));
     let absolute = |p: &std::path::Path| {
         std::fs::canonicalize(p)
             .unwrap_or_else(|_| p.to_path_buf())
@@ -1183,7 +1174,7 @@ fn list_plugins(extra: &[PathBuf]) -> ExitCode {
                 let i = lib.info();
                 println!("{} {} — {}", i.name, i.version, i.description);
                 println!("  file {}", path.display());
-                println!("  sha256 {}", tonus_plugin_host::hex(lib.sha256()));
+                println!("  sha256 {}", tonus_messages::hex(lib.sha256()));
                 for c in &i.choices {
                     let opts: Vec<String> = c
                         .options

@@ -18,7 +18,7 @@ use tonus_messages::{MAX_JOINTS, MotorCommand, SessionStatus, TrainerState, read
 const TRACE_LEN: usize = 120;
 const SAMPLE_EVERY: Duration = Duration::from_millis(50);
 
-pub use tonus_ipc::session_bases;
+use tonus_ipc::session_bases;
 
 struct Session {
     ns: Namespace,

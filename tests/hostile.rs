@@ -6,14 +6,13 @@
 
 mod common;
 
-use common::{EXAMINER, Sandbox, compile_c, elbow_session, examiner, json};
+use common::{
+    EXAMINER, Sandbox, assert_short_numbers, compile_c, elbow_session, examiner, json, sha256sum,
+    stderr,
+};
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).to_string()
-}
 
 /// `tonus check FILE` in the sandbox: (accepted, stderr).
 fn check(sb: &Sandbox, file: &Path) -> (bool, String) {
@@ -226,16 +225,6 @@ fn check_loads_no_library_off_the_plugin_search_path() {
     );
     assert!(!marker.exists(), "a mismatched pin ran the library");
     drop(lib);
-}
-
-fn sha256sum(path: &Path) -> String {
-    let out = Command::new("sha256sum").arg(path).output().unwrap();
-    assert!(out.status.success(), "sha256sum is needed for this test");
-    String::from_utf8_lossy(&out.stdout)
-        .split_whitespace()
-        .next()
-        .unwrap()
-        .to_string()
 }
 
 /// Defect 2: plugin paths resolve against the session file (`name =
@@ -533,26 +522,11 @@ fn check_refuses_what_run_would() {
     let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
     // SAFETY: a valid C path.
     assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
-    let mut child = sb
-        .tonus()
-        .args(["check", fifo.to_str().unwrap()])
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let started = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if started.elapsed() > Duration::from_secs(20) {
-            let _ = child.kill();
-            panic!("check blocked on a FIFO");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    assert!(!status.success());
-    let mut err = String::new();
-    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    let mut cmd = sb.tonus();
+    cmd.args(["check", fifo.to_str().unwrap()]);
+    let out = common::run_bounded(cmd, Duration::from_secs(20), "check of a FIFO");
+    assert!(!out.status.success());
+    let err = stderr(&out);
     assert!(err.contains("not a regular file"), "{err}");
 
     // `--record` into a missing folder is refused before anything starts.
@@ -663,16 +637,6 @@ fn refusals_name_the_key_written_with_short_numbers() {
         "{err}"
     );
     assert_short_numbers(&err.replace(&dir, "DIR"));
-}
-
-/// Every number in `text` has at most six significant digits.
-#[track_caller]
-pub fn assert_short_numbers(text: &str) {
-    for word in text.split(|c: char| !(c.is_ascii_digit() || c == '.')) {
-        let digits: String = word.chars().filter(|c| c.is_ascii_digit()).collect();
-        let significant = digits.trim_start_matches('0').trim_end_matches('0');
-        assert!(significant.len() <= 6, "a long number {word:?} in: {text}");
-    }
 }
 
 /// Defect 9: `status --json` answers in JSON, also when no session runs.

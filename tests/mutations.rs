@@ -13,8 +13,8 @@ mod common;
 
 use common::Sandbox;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Output;
+use std::time::Duration;
 
 /// How many mutated files are checked, and how many accepted ones are run.
 const CASES: usize = 600;
@@ -206,30 +206,6 @@ fn value_of(line: &str) -> &str {
     v.split('#').next().unwrap_or("").trim()
 }
 
-/// Runs `cmd` to its end, killing it (and failing) after `limit`.
-fn run_bounded(mut cmd: Command, limit: Duration, what: &str) -> Output {
-    let mut child = cmd
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let started = Instant::now();
-    loop {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        if started.elapsed() > limit {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!(
-                "{what}: still running after {limit:?}\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
 /// The shipped robots and the session that runs each.
 const ROBOTS: [(&str, &str); 4] = [
     ("elbow-trainer.toml", "sessions/demo.toml"),
@@ -290,15 +266,7 @@ fn assert_good_refusal(file: &Path, text: &str, err: &str, what: &str) {
         })
         .collect::<Vec<_>>()
         .join("\n");
-    let stripped = message.replace(&name, "FILE").replace(&dir, "DIR");
-    for word in stripped.split(|c: char| !(c.is_ascii_digit() || c == '.')) {
-        let digits: String = word.chars().filter(|c| c.is_ascii_digit()).collect();
-        let significant = digits.trim_start_matches('0').trim_end_matches('0');
-        assert!(
-            significant.len() <= 6,
-            "{what}: a long number {word:?} in:\n{err}"
-        );
-    }
+    common::assert_short_numbers(&message.replace(&name, "FILE").replace(&dir, "DIR"));
 }
 
 /// A run of an accepted case: finite, or a device fault that failed the run
@@ -376,7 +344,7 @@ fn mutated_profiles_and_sessions_never_panic_hang_or_lie() {
         let what = format!("case {case} ({original}, {how})");
         let mut cmd = sb.tonus();
         cmd.arg("check").arg(&file);
-        let out = run_bounded(cmd, Duration::from_secs(30), &what);
+        let out = common::run_bounded(cmd, Duration::from_secs(30), &what);
         checked += 1;
         let err = String::from_utf8_lossy(&out.stderr).to_string();
         assert!(
@@ -418,7 +386,7 @@ fn mutated_profiles_and_sessions_never_panic_hang_or_lie() {
         cmd.arg("run")
             .arg(file)
             .args(["--lockstep", "--duration", "0.5", "--json"]);
-        let out = run_bounded(cmd, Duration::from_secs(60), what);
+        let out = common::run_bounded(cmd, Duration::from_secs(60), what);
         faulted += usize::from(assert_good_run(&out, what));
         assert!(
             sb.shm_files().is_empty(),

@@ -4,13 +4,38 @@
 
 mod common;
 
-use common::{EXAMINER, Sandbox, compile_c, elbow_session, examiner, json};
+use common::{EXAMINER, Sandbox, compile_c, elbow_session, examiner, json, stderr};
 use std::time::{Duration, Instant};
 use tonus_ipc::{Namespace, topics};
 use tonus_messages::{HostStatus, read_str};
 
-fn stderr(out: &std::process::Output) -> String {
-    String::from_utf8_lossy(&out.stderr).to_string()
+/// An instance of the C damper fixture with `damping` N·m·s/rad.
+fn damper(
+    lib: &std::sync::Arc<tonus_plugin_host::Library>,
+    damping: f64,
+) -> tonus_plugin_host::Instance {
+    let values = lib
+        .info()
+        .resolve(&[(
+            "damping_nms_per_rad".into(),
+            tonus_plugin::Value::Number(damping),
+        )])
+        .unwrap();
+    lib.instantiate(&values).unwrap()
+}
+
+/// One step at joint velocity `velocity`; the torque it returns (the step
+/// must succeed).
+fn step_at(instance: &mut tonus_plugin_host::Instance, velocity: f64) -> f64 {
+    let mut input = tonus_plugin::Input {
+        joints: 1,
+        dt_s: 1e-3,
+        ..Default::default()
+    };
+    input.joint[0].velocity = velocity;
+    let mut out = tonus_plugin::Output::default();
+    assert_eq!(instance.step(&input, &mut out), 0);
+    out.torque[0]
 }
 
 #[test]
@@ -23,23 +48,8 @@ fn a_c_plugin_runs_through_the_same_host() {
         tonus_plugin_host::Library::open(&tonus_plugin_host::given(lib.clone()), None).unwrap();
     assert_eq!(loaded.info().name, "c-damper");
     assert_eq!(loaded.info().params[0].name, "damping_nms_per_rad");
-    let values = loaded
-        .info()
-        .resolve(&[(
-            "damping_nms_per_rad".into(),
-            tonus_plugin::Value::Number(2.0),
-        )])
-        .unwrap();
-    let mut instance = loaded.instantiate(&values).unwrap();
-    let mut input = tonus_plugin::Input {
-        joints: 1,
-        dt_s: 1e-3,
-        ..Default::default()
-    };
-    input.joint[0].velocity = 1.5;
-    let mut out = tonus_plugin::Output::default();
-    assert_eq!(instance.step(&input, &mut out), 0);
-    assert_eq!(out.torque[0], -3.0);
+    let mut instance = damper(&loaded, 2.0);
+    assert_eq!(step_at(&mut instance, 1.5), -3.0);
 
     // `tonus plugins` lists it with its parameter.
     let listed = sb.run(&["plugins", "--path", sb.dir.to_str().unwrap()]);
@@ -466,27 +476,13 @@ fn a_loaded_plugin_survives_its_file_being_rewritten_in_place() {
     let lib = compile_c("damper", &sb.dir, &[]);
     let loaded =
         tonus_plugin_host::Library::open(&tonus_plugin_host::given(lib.clone()), None).unwrap();
-    let values = loaded
-        .info()
-        .resolve(&[(
-            "damping_nms_per_rad".into(),
-            tonus_plugin::Value::Number(2.0),
-        )])
-        .unwrap();
-    let mut instance = loaded.instantiate(&values).unwrap();
+    let mut instance = damper(&loaded, 2.0);
     let inode =
         |p: &std::path::Path| std::os::unix::fs::MetadataExt::ino(&std::fs::metadata(p).unwrap());
     let before = inode(&lib);
     std::fs::write(&lib, b"rewritten in place by a build\n").unwrap();
     assert_eq!(inode(&lib), before, "the same file, not a new one");
-    let mut input = tonus_plugin::Input {
-        joints: 1,
-        ..Default::default()
-    };
-    input.joint[0].velocity = 1.5;
-    let mut out = tonus_plugin::Output::default();
-    assert_eq!(instance.step(&input, &mut out), 0);
-    assert_eq!(out.torque[0], -3.0);
+    assert_eq!(step_at(&mut instance, 1.5), -3.0);
     drop(instance);
     drop(loaded);
 }

@@ -17,18 +17,7 @@ fn plugin_hash(name: &str) -> String {
         .parent()
         .unwrap()
         .to_path_buf();
-    let file = dir.join(tonus_plugin_host::library_file_name(name));
-    // coreutils' sha256sum, not our own hashing.
-    let out = std::process::Command::new("sha256sum")
-        .arg(&file)
-        .output()
-        .unwrap_or_else(|e| panic!("sha256sum is needed for this test: {e}"));
-    assert!(out.status.success(), "sha256sum {}", file.display());
-    String::from_utf8_lossy(&out.stdout)
-        .split_whitespace()
-        .next()
-        .unwrap_or_default()
-        .to_string()
+    common::sha256sum(&dir.join(tonus_plugin_host::library_file_name(name)))
 }
 
 #[test]
@@ -252,10 +241,6 @@ fn a_lockstep_recording_is_whole_too() {
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
-fn recorder_pid(sb: &Sandbox) -> u32 {
-    common::node_pid(sb, "elbow-1", "recorder")
-}
-
 /// A recorder is not a safety role: when it dies the trainer runs on, the
 /// run reports it, and it is not restarted (a new one would start the file
 /// anew).
@@ -268,7 +253,7 @@ fn a_recorder_that_dies_is_reported_and_not_restarted() {
     );
     let file = sb.dir.join("run.mcap");
     let child = sb.spawn_run(&session, 3, &["--record".as_ref(), file.as_os_str()]);
-    let pid = recorder_pid(&sb);
+    let pid = common::node_pid(&sb, "elbow-1", "recorder");
     std::thread::sleep(Duration::from_millis(500));
     // SAFETY: a signal to this test's recorder.
     unsafe { libc::kill(pid as i32, libc::SIGKILL) };
@@ -303,7 +288,7 @@ fn the_lockstep_driver_gives_up_on_a_silent_recorder() {
     );
     let file = sb.dir.join("run.mcap");
     let child = sb.spawn_run(&session, 20, &["--record".as_ref(), file.as_os_str()]);
-    let pid = recorder_pid(&sb);
+    let pid = common::node_pid(&sb, "elbow-1", "recorder");
     // Once the driver is up (the recorder is ready before it starts), the
     // recorder goes silent.
     common::node_pid(&sb, "elbow-1", "driver");

@@ -229,3 +229,59 @@ pub fn node_pid(sb: &Sandbox, id: &str, node: &str) -> u32 {
         std::thread::sleep(Duration::from_millis(1));
     }
 }
+
+/// What a process printed on stderr.
+pub fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).to_string()
+}
+
+/// coreutils' `sha256sum` of `path`: an independent digest, not our own.
+pub fn sha256sum(path: &Path) -> String {
+    let out = Command::new("sha256sum")
+        .arg(path)
+        .output()
+        .unwrap_or_else(|e| panic!("sha256sum is needed for this test: {e}"));
+    assert!(out.status.success(), "sha256sum {}", path.display());
+    String::from_utf8_lossy(&out.stdout)
+        .split_whitespace()
+        .next()
+        .unwrap_or_default()
+        .to_string()
+}
+
+/// Every number in `text` has at most six significant digits.
+#[track_caller]
+pub fn assert_short_numbers(text: &str) {
+    for word in text.split(|c: char| !(c.is_ascii_digit() || c == '.')) {
+        let digits: String = word.chars().filter(|c| c.is_ascii_digit()).collect();
+        let significant = digits.trim_start_matches('0').trim_end_matches('0');
+        assert!(significant.len() <= 6, "a long number {word:?} in: {text}");
+    }
+}
+
+/// Runs `cmd` to its end (stdout and stderr captured), killing it and
+/// failing after `limit`: for a command that must not hang.
+pub fn run_bounded(mut cmd: Command, limit: std::time::Duration, what: &str) -> Output {
+    use std::process::Stdio;
+    use std::time::{Duration, Instant};
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        if started.elapsed() > limit {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "{what}: still running after {limit:?}\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}

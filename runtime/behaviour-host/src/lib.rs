@@ -45,13 +45,9 @@ pub struct Plugins {
 
 impl Plugins {
     /// The plugins of `trainer`: relative paths resolve against the session
-    /// file `session_file`; the behaviour's `sha256` pins its file.
-    pub fn of(trainer: &Trainer, session_file: &std::path::Path) -> Result<Self, String> {
-        let base = session_file
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(std::path::Path::new("."));
-        let path = SearchPath::with(&trainer.plugin_dirs, base);
+    /// file's folder; the behaviour's `sha256` pins its file.
+    pub fn of(trainer: &Trainer, session: &tonus_config::Source) -> Result<Self, String> {
+        let path = SearchPath::with(&trainer.plugin_dirs, session.dir());
         let pin = match trainer.behaviour.params.get("sha256") {
             None => None,
             Some(toml::Value::String(text)) => {
@@ -75,14 +71,6 @@ impl Plugins {
             }
         };
         Ok(Self { path, pin })
-    }
-
-    /// The standard search path, nothing pinned (`tonus plugins`, tests).
-    pub fn standard() -> Self {
-        Self {
-            path: SearchPath::standard(),
-            pin: None,
-        }
     }
 
     fn pin_for(&self, found: &Found) -> Option<&Sha256> {
@@ -383,7 +371,7 @@ pub fn run(
     let linear = map
         .iter()
         .all(|&d| limits[d].kind == tonus_device::JointKind::Prismatic);
-    let plugins = Plugins::of(trainer, session.source.path())
+    let plugins = Plugins::of(trainer, &session.source)
         .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
     let initial = prepare(&name, entries, linear, &plugins).map_err(|e| {
         anyhow::anyhow!(

@@ -13,7 +13,7 @@ fn finite(v: f64) -> Result<f64, String> {
 
 /// `v` with at most six significant digits, as messages print numbers:
 /// plain between 1e-4 and 1e6 (`0.0125`, `250000`), scientific outside
-/// (`1e-300`, `2.5e+12`), no trailing zeros.
+/// (`1e-300`, `2.5e12`), no trailing zeros.
 ///
 /// ```
 /// use tonus_config::sig6;
@@ -23,34 +23,14 @@ fn finite(v: f64) -> Result<f64, String> {
 /// assert_eq!(sig6(85.0), "85");
 /// ```
 pub fn sig6(v: f64) -> String {
-    if !v.is_finite() || v == 0.0 {
-        return format!("{v}");
-    }
-    let a = v.abs();
-    if (1e-4..1e6).contains(&a) {
-        let decimals = (5 - a.log10().floor() as i32).max(0) as usize;
-        let text = format!("{v:.decimals$}");
-        // 999999.5 rounds up to seven digits.
-        let text = if text.contains('.') {
-            text.trim_end_matches('0').trim_end_matches('.').to_string()
-        } else {
-            text
-        };
-        if text.trim_start_matches('-').len() <= 8 {
-            return text;
-        }
-    }
-    let text = format!("{v:.5e}");
-    match text.split_once('e') {
-        Some((mantissa, exp)) => {
-            let mantissa = if mantissa.contains('.') {
-                mantissa.trim_end_matches('0').trim_end_matches('.')
-            } else {
-                mantissa
-            };
-            format!("{mantissa}e{exp}")
-        }
-        None => text,
+    // Round to six significant digits, then print plainly or in scientific
+    // notation (Rust's plain form would spell out 1e-300 in full).
+    let rounded: f64 = format!("{v:.5e}").parse().unwrap_or(v);
+    let a = rounded.abs();
+    if a != 0.0 && a.is_finite() && !(1e-4..1e6).contains(&a) {
+        format!("{rounded:e}")
+    } else {
+        format!("{rounded}")
     }
 }
 

@@ -120,17 +120,11 @@ fn valid_id(id: &str) -> bool {
 pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, ConfigErrors> {
     let source = Source::read(path)?;
     let table: toml::Table = source.deserialize()?;
-    for (key, list) in [("trainer", "[[trainer]]")] {
-        if let Some(v) = table.get(key)
-            && !v.is_array()
-        {
-            return Err(ConfigErrors::from(source.error_at(
-                &[key.into()],
-                format!(
-                    "`{key}` must be a list of tables: write {list} (two brackets), one per trainer, not [{key}]"
-                ),
-            )));
-        }
+    if table.get("trainer").is_some_and(|v| !v.is_array()) {
+        return Err(ConfigErrors::from(source.error_at(
+            &["trainer".into()],
+            "`trainer` must be a list of tables: write [[trainer]] (two brackets), one per trainer, not [trainer]",
+        )));
     }
     let file: SessionFile = source.deserialize()?;
     let mut errors = Vec::new();
@@ -153,20 +147,7 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
     if let Some(record) = &file.session.record {
         check_record(&source, record, &mut errors);
     }
-    let session_dirs: Vec<std::path::PathBuf> = file
-        .session
-        .plugin_dirs
-        .iter()
-        .map(|d| source.resolve(d))
-        .collect();
-    for (i, d) in session_dirs.iter().enumerate() {
-        if !d.is_dir() {
-            errors.push(source.error_at(
-                &["session".into(), "plugin_dirs".into(), i.into()],
-                format!("plugin folder {} does not exist", d.display()),
-            ));
-        }
-    }
+    let session_dirs = declared_dirs(&source, "session", &file.session.plugin_dirs, &mut errors);
     let mut seen = BTreeSet::new();
     let mut trainers = Vec::new();
     for (index, entry) in file.trainer.iter().enumerate() {
@@ -260,16 +241,12 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
             continue;
         }
         let mut plugin_dirs = session_dirs.clone();
-        for (i, d) in profile.device().plugin_dirs.iter().enumerate() {
-            let dir = profile_source.resolve(d);
-            if !dir.is_dir() {
-                errors.push(profile_source.error_at(
-                    &["device".into(), "plugin_dirs".into(), i.into()],
-                    format!("plugin folder {} does not exist", dir.display()),
-                ));
-            }
-            plugin_dirs.push(dir);
-        }
+        plugin_dirs.extend(declared_dirs(
+            &profile_source,
+            "device",
+            &profile.device().plugin_dirs,
+            &mut errors,
+        ));
         trainers.push(Trainer {
             index,
             id: entry.id.clone(),
@@ -290,40 +267,59 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
     })
 }
 
+/// `[table] plugin_dirs` of `source`, resolved against it; a folder that
+/// does not exist is an error at its entry.
+fn declared_dirs(
+    source: &Source,
+    table: &str,
+    written: &[String],
+    errors: &mut Vec<ConfigError>,
+) -> Vec<std::path::PathBuf> {
+    let mut dirs = Vec::new();
+    for (i, d) in written.iter().enumerate() {
+        let dir = source.resolve(d);
+        if !dir.is_dir() {
+            errors.push(source.error_at(
+                &[table.into(), "plugin_dirs".into(), i.into()],
+                format!("plugin folder {} does not exist", dir.display()),
+            ));
+        }
+        dirs.push(dir);
+    }
+    dirs
+}
+
 /// `[session] record`: a file name in a folder that exists.
 fn check_record(source: &Source, record: &str, errors: &mut Vec<ConfigError>) {
-    let at = ["session".into(), "record".into()];
-    if record.trim().is_empty() {
-        errors.push(source.error_at(
-            &at,
-            "names no file; give an MCAP file (for example \"run.mcap\") or leave `record` out",
-        ));
-        return;
+    let path = if record.trim().is_empty() {
+        std::path::PathBuf::new()
+    } else {
+        source.resolve(record)
+    };
+    if let Some(problem) = recording_path_problem(&path) {
+        errors.push(source.error_at(&["session".into(), "record".into()], problem));
     }
-    let path = source.resolve(record);
-    if record.ends_with('/') || path.is_dir() {
-        errors.push(source.error_at(
-            &at,
-            format!(
-                "{} is a folder; name a file in it (for example \"run.mcap\")",
-                path.display()
-            ),
+}
+
+/// Why `path` cannot be written as a recording, if it cannot: it names no
+/// file, it is a folder, or the folder it is in does not exist (the session's
+/// `record` and `tonus run --record` are checked alike, before anything starts).
+pub fn recording_path_problem(path: &Path) -> Option<String> {
+    let text = path.to_string_lossy();
+    if text.trim().is_empty() {
+        return Some("names no file; give an MCAP file (for example \"run.mcap\")".into());
+    }
+    if text.ends_with('/') || path.is_dir() {
+        return Some(format!(
+            "{} is a folder; name a file in it (for example \"run.mcap\")",
+            path.display()
         ));
-        return;
     }
     let folder = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    if !folder.is_dir() {
-        errors.push(source.error_at(
-            &at,
-            format!(
-                "the folder {} does not exist (the recording is written there, relative to the session file)",
-                folder.display()
-            ),
-        ));
-    }
+    (!folder.is_dir()).then(|| format!("the folder {} does not exist", folder.display()))
 }
 
 /// Validates a profile or a session, whichever `path` holds.

@@ -16,7 +16,7 @@ mod histogram;
 mod limits;
 
 pub use histogram::Histogram;
-pub use limits::{bumper, implausible, limit_command, off_command};
+pub use limits::{Bound, Impossible, bumper, implausible, limit_command, off_command};
 
 use anyhow::bail;
 use serde::{Deserialize, Serialize};
@@ -342,7 +342,7 @@ pub fn run(
     let mut effort_peak = [0.0f64; MAX_JOINTS];
     let mut recorder_wait_ns = 0u64;
     let mut ended = "duration reached";
-    let mut device_fault: Option<DeviceFault> = None;
+    let mut device_fault: Option<(u64, limits::Impossible)> = None;
     // When each recent cycle began reading its requests (a ring), and the
     // e-stops placed against them; preallocated: the loop allocates nothing.
     let mut starts = [0u64; STARTS];
@@ -490,7 +490,7 @@ pub fn run(
         let last_good = state;
         device.read(&mut state);
         sim_ns += monotonic_ns() - t_read;
-        if let Some(what) = implausible(&state, &limits) {
+        if let Some(impossible) = implausible(&state, &limits) {
             // Nothing can control this device: output off now, latched, and
             // the loop ends; the others see the last real state, faulted.
             device.step(&off_command(joints), 0.0);
@@ -503,8 +503,7 @@ pub fn run(
             state.applied_effort = [0.0; MAX_JOINTS];
             state.publish_mono_ns = monotonic_ns();
             state_pub.publish(&state)?;
-            eprintln!("driver: device fault in cycle {k}: {what}; output off, loop stopped");
-            device_fault = Some(DeviceFault { cycle: k, what });
+            device_fault = Some((k, impossible));
             ended = "device fault";
             cycles = k + 1;
             break;
@@ -602,6 +601,12 @@ pub fn run(
     }
     // Output off, and say so.
     device.step(&off_command(joints), 0.0);
+    // Described off the loop, now that it has ended.
+    let device_fault = device_fault.map(|(cycle, impossible)| {
+        let what = impossible.describe(&limits);
+        eprintln!("driver: device fault in cycle {cycle}: {what}; output off, loop stopped");
+        DeviceFault { cycle, what }
+    });
     hb.state = if device_fault.is_some() {
         DriverState::FaultLatched
     } else {

@@ -75,14 +75,73 @@ const IMPOSSIBLE_SPEED: f64 = 10.0;
 /// How many times its effort limit a spring or a person can load a joint.
 const IMPOSSIBLE_EFFORT: f64 = 100.0;
 
+/// A reading no device can give: which joint, which quantity, its value,
+/// and the bound it broke (none for a non-finite value). Plain data, so the
+/// loop that finds it formats nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Impossible {
+    /// The joint's index.
+    pub joint: usize,
+    /// The quantity (`"position"`, `"spring effort"`, …).
+    pub what: &'static str,
+    /// Its value, SI.
+    pub value: f64,
+    /// The physical bound it is past.
+    pub bound: Bound,
+}
+
+/// The bound an [`Impossible`] reading broke.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Bound {
+    /// Not a finite number at all.
+    Finite,
+    /// Outside the range of motion widened by a whole range either side.
+    Range(f64, f64),
+    /// Larger in magnitude than `factor` times the joint's `limit`.
+    Times {
+        /// How many limits.
+        factor: f64,
+        /// The profile's limit.
+        limit: f64,
+    },
+}
+
+impl Impossible {
+    /// For people, with the joint's name.
+    pub fn describe(&self, limits: &[JointLimits]) -> String {
+        let name = limits.get(self.joint).map_or("?", |l| l.name.as_str());
+        let (what, v) = (self.what, tonus_config::sig6(self.value));
+        match self.bound {
+            Bound::Finite => format!("joint {name}: {what} is {}", self.value),
+            Bound::Range(lo, hi) => format!(
+                "joint {name}: {what} {v} is more than a whole range past its limits [{}, {}]",
+                tonus_config::sig6(lo),
+                tonus_config::sig6(hi)
+            ),
+            Bound::Times { factor, limit } => format!(
+                "joint {name}: {what} {v} is more than {factor} times its limit {}",
+                tonus_config::sig6(limit)
+            ),
+        }
+    }
+}
+
 /// What is physically impossible in `state`, if anything: a non-finite
 /// reading, a joint more than a whole range past either end, moving faster
 /// than ten times its speed limit, or loaded with more than a hundred times
 /// its effort limit. A device that reports such a state (a diverged
 /// simulation, a broken sensor) cannot be controlled; the driver turns the
 /// output off in that cycle and stops.
-pub fn implausible(state: &DeviceState, limits: &[JointLimits]) -> Option<String> {
+pub fn implausible(state: &DeviceState, limits: &[JointLimits]) -> Option<Impossible> {
     for (i, l) in limits.iter().enumerate().take(MAX_JOINTS) {
+        let at = |what, value, bound| {
+            Some(Impossible {
+                joint: i,
+                what,
+                value,
+                bound,
+            })
+        };
         let fields = [
             ("position", state.position_rad[i]),
             ("velocity", state.velocity_rad_s[i]),
@@ -93,42 +152,33 @@ pub fn implausible(state: &DeviceState, limits: &[JointLimits]) -> Option<String
             ("interaction effort", state.interaction_torque_nm[i]),
             ("applied effort", state.applied_effort[i]),
         ];
-        if let Some((what, v)) = fields.iter().find(|(_, v)| !v.is_finite()) {
-            return Some(format!("joint {}: {what} is {v}", l.name));
+        if let Some(&(what, v)) = fields.iter().find(|(_, v)| !v.is_finite()) {
+            return at(what, v, Bound::Finite);
         }
-        let span = l.position_max - l.position_min;
+        let span = IMPOSSIBLE_RANGES * (l.position_max - l.position_min);
+        let (lo, hi) = (l.position_min - span, l.position_max + span);
         let p = state.position_rad[i];
-        if p > l.position_max + IMPOSSIBLE_RANGES * span
-            || p < l.position_min - IMPOSSIBLE_RANGES * span
-        {
-            return Some(format!(
-                "joint {}: position {} is more than a whole range past its limits [{}, {}]",
-                l.name,
-                tonus_config::sig6(p),
-                tonus_config::sig6(l.position_min),
-                tonus_config::sig6(l.position_max)
-            ));
+        if p > hi || p < lo {
+            return at("position", p, Bound::Range(l.position_min, l.position_max));
         }
         let v = state.velocity_rad_s[i];
         if v.abs() > IMPOSSIBLE_SPEED * l.velocity_max {
-            return Some(format!(
-                "joint {}: velocity {} is more than {IMPOSSIBLE_SPEED} times its limit {}",
-                l.name,
-                tonus_config::sig6(v),
-                tonus_config::sig6(l.velocity_max)
-            ));
+            let bound = Bound::Times {
+                factor: IMPOSSIBLE_SPEED,
+                limit: l.velocity_max,
+            };
+            return at("velocity", v, bound);
         }
         for (what, e) in [
             ("spring effort", state.spring_torque_nm[i]),
             ("interaction effort", state.interaction_torque_nm[i]),
         ] {
             if e.abs() > IMPOSSIBLE_EFFORT * l.effort_max {
-                return Some(format!(
-                    "joint {}: {what} {} is more than {IMPOSSIBLE_EFFORT} times its limit {}",
-                    l.name,
-                    tonus_config::sig6(e),
-                    tonus_config::sig6(l.effort_max)
-                ));
+                let bound = Bound::Times {
+                    factor: IMPOSSIBLE_EFFORT,
+                    limit: l.effort_max,
+                };
+                return at(what, e, bound);
             }
         }
     }
@@ -191,20 +241,28 @@ mod tests {
         s.position_rad[0] = 2.6 + 1.7;
         assert_eq!(implausible(&s, &elbow()), None);
         s.position_rad[0] = 2.6 + 1.9;
-        let why = implausible(&s, &elbow()).expect("a whole range past the end");
+        let why = implausible(&s, &elbow())
+            .expect("a whole range past the end")
+            .describe(&elbow());
         assert!(
             why.contains("elbow") && why.contains("position 4.5"),
             "{why}"
         );
         s.position_rad[0] = 1.5;
         s.velocity_rad_s[0] = 121.0;
-        assert!(implausible(&s, &elbow()).unwrap().contains("velocity 121"));
+        assert!(
+            implausible(&s, &elbow())
+                .unwrap()
+                .describe(&elbow())
+                .contains("velocity 121")
+        );
         s.velocity_rad_s[0] = 119.0;
         assert_eq!(implausible(&s, &elbow()), None);
         s.interaction_torque_nm[0] = -2501.0;
         assert!(
             implausible(&s, &elbow())
                 .unwrap()
+                .describe(&elbow())
                 .contains("interaction effort -2501")
         );
         s.interaction_torque_nm[0] = 0.0;
@@ -212,6 +270,7 @@ mod tests {
         assert!(
             implausible(&s, &elbow())
                 .unwrap()
+                .describe(&elbow())
                 .contains("motor velocity is NaN")
         );
         s.motor_velocity_rad_s[0] = 0.0;
@@ -219,6 +278,7 @@ mod tests {
         assert!(
             implausible(&s, &elbow())
                 .unwrap()
+                .describe(&elbow())
                 .contains("spring effort is inf")
         );
     }

@@ -459,7 +459,6 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 watch[1].see(other_state.latest()?);
                 std::thread::sleep(Duration::from_micros(200));
             }
-            let t_kill = Instant::now();
             kill(child.id(), libc::SIGKILL);
             let _ = child.wait();
             // Every driver's last heartbeat before it went: output off (Stopping).
@@ -501,17 +500,15 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             return Ok(FaultResult {
                 name: fault.name().into(),
                 // Not safe until every driver has turned its output off and gone.
-                time_to_safe_ms: if outputs_off {
-                    ms(gone.max(t_kill.elapsed().min(gone)))
-                } else {
-                    f64::INFINITY
-                },
+                time_to_safe_ms: if outputs_off { ms(gone) } else { f64::INFINITY },
                 bound_ms: bound,
                 unit: "ms",
                 safe_means: means.into(),
                 observed_ms: Some(ms(gone)),
                 recovered_ms: recovered,
                 max_effort_nm: watch[0].max_effort.max(watch[1].max_effort),
+                // Its cycle count went with the killed session; what the
+                // observer saw before the kill are its pauses.
                 bystander: Bystander {
                     cycles: b.seen_cycles(),
                     expected: b.seen_cycles(),
@@ -608,30 +605,16 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 request: DriverRequest::EStop as u32,
                 reserved: 0,
             })?;
-            // The newest state *after* the request is out: the driver starts
-            // cycle at + 2 after publishing state at + 1, which it had not yet
-            // done when this read found `at` the newest, which is after the
-            // publish. So the request is seen by cycle at + 2 whatever delays
-            // this process between its calls. Read before the publish, a
-            // preempted observer counted its own delay (4 cycles, once in CI).
-            let at = obs.state.latest()?.map_or(0, |s| s.seq);
-            let mut off = at;
-            wait(Duration::from_secs(1), || {
+            // When it latched, the driver itself reports (below): no
+            // observer's delay counts. The observer only sees it happen.
+            let seen = wait(Duration::from_secs(1), || {
                 obs.state.latest().ok().flatten().is_some_and(|s| {
-                    let is_off = s.driver_state == DriverState::FaultLatched as u32
-                        && s.applied_effort[0] == 0.0;
-                    if is_off {
-                        off = s.seq;
-                    }
-                    is_off
+                    s.driver_state == DriverState::FaultLatched as u32 && s.applied_effort[0] == 0.0
                 })
             })
             .context("output not off")?;
             drop((publisher, node));
-            // What the observer saw is a check that it happened; when, the
-            // driver itself reports (below): no observer's delay counts.
-            let _ = off;
-            Duration::ZERO
+            seen
         }
     };
     drop(obs);

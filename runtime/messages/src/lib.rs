@@ -292,6 +292,12 @@ pub fn write_str(field: &mut [u8], s: &str) {
     field[..n].copy_from_slice(&s.as_bytes()[..n]);
 }
 
+/// A digest (a plugin's `library_sha256`) as lowercase hex, as `sha256sum`
+/// prints it.
+pub fn hex(digest: &[u8]) -> String {
+    digest.iter().map(|b| format!("{b:02x}")).collect()
+}
+
 /// Reads a fixed, NUL-padded byte field.
 pub fn read_str(field: &[u8]) -> String {
     let end = field.iter().position(|&b| b == 0).unwrap_or(field.len());

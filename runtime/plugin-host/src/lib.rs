@@ -16,6 +16,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
+use tonus_messages::hex;
 use tonus_plugin::{ABI_VERSION, ENTRY_SYMBOL, Input, Output, PluginInfo, VTable, Value};
 
 /// Why a plugin file was refused; always names the file.
@@ -61,11 +62,6 @@ pub type Sha256 = [u8; 32];
 pub fn sha256(bytes: &[u8]) -> Sha256 {
     use sha2::Digest;
     sha2::Sha256::digest(bytes).into()
-}
-
-/// A digest as 64 lowercase hex digits (as `sha256sum` prints it).
-pub fn hex(digest: &[u8]) -> String {
-    digest.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// Parses 64 hex digits (either case) into a digest.

@@ -118,7 +118,9 @@ pub enum ParamError {
 }
 
 /// A number as messages print it: six significant digits at most, in
-/// scientific notation outside 1e-4..1e6 (`1e-300`, not 300 zeros).
+/// scientific notation outside 1e-4..1e6 (`1e-300`, not 300 zeros). The
+/// same as `tonus_config::sig6`, kept here because the plugin ABI crate
+/// depends on nothing.
 fn short(v: f64) -> String {
     let rounded: f64 = format!("{v:.5e}").parse().unwrap_or(v);
     let a = rounded.abs();

@@ -32,7 +32,8 @@ use std::time::{Duration, Instant};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, RECORD_DEPTH, signals, topics};
 use tonus_messages::{
-    BehaviourRef, DeviceState, Heartbeat, HostEvent, HostEventKind, MotorCommand, Role, read_str,
+    BehaviourRef, DeviceState, Heartbeat, HostEvent, HostEventKind, MotorCommand, Role, hex,
+    read_str,
 };
 
 /// What to record and where.
@@ -478,9 +479,4 @@ impl Recording {
         report.cpu_s = tonus_ipc::clock::process_cpu_s();
         Ok(report)
     }
-}
-
-/// A digest as lowercase hex, as `sha256sum` prints it.
-fn hex(digest: &[u8]) -> String {
-    digest.iter().map(|b| format!("{b:02x}")).collect()
 }

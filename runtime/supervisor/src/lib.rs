@@ -725,7 +725,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                         && let Some(i) = incidents.iter_mut().find(|i| {
                             i.trainer == run.id
                                 && i.role == "driver"
-                                && i.what.contains("device fault")
+                                && i.what.ends_with(DEVICE_FAULT_EXIT)
                         })
                     {
                         i.what = format!("device fault in cycle {}: {}", f.cycle, f.what);
@@ -746,6 +746,8 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     drop(status_pub);
     drop(host_node);
     shm_files_removed += host.remove_leftovers();
+    // Cleaned, and counted: the guard has nothing left to do.
+    leftovers.0.clear();
     let faulted: Vec<&str> = trainers
         .iter()
         .filter(|t| t.driver.as_ref().is_some_and(|d| d.device_fault.is_some()))
@@ -825,6 +827,10 @@ fn account_for_unrecorded(summary: &mut TrainerSummary) {
         }
     }
 }
+
+/// The incident of a driver that stopped on a device fault, until its
+/// report (read at the end) says which cycle and what.
+const DEVICE_FAULT_EXIT: &str = "stopped on a device fault (an impossible state)";
 
 /// The namespaces of a run, cleaned of what they left in /dev/shm on drop.
 struct Leftovers(Vec<Namespace>);
@@ -989,7 +995,7 @@ fn watch(
                 } else if role == "driver"
                     && status.code() == Some(i32::from(tonus_driver::EXIT_DEVICE_FAULT))
                 {
-                    failure = Some("stopped on a device fault (an impossible state)".into());
+                    failure = Some(DEVICE_FAULT_EXIT.into());
                 } else {
                     failure = Some(describe(&status));
                 }
