@@ -14,19 +14,7 @@ fn sigint_stops_every_role_the_driver_first() {
         "session.toml",
         &elbow_session("realtime", "name = \"safe\"", EXAMINER),
     );
-    let child = sb
-        .tonus()
-        .args([
-            "run",
-            session.to_str().unwrap(),
-            "--duration",
-            "60",
-            "--json",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = sb.spawn_run(&session, 60, &[]);
     // Wait until the three roles have their nodes up.
     let ns = Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
     let start = Instant::now();
