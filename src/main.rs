@@ -28,7 +28,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 use tonus_config::{Clock, ConfigErrors, Key};
-use tonus_device::{FileKind, Session, load_session};
+use tonus_device::{FileKind, Session, load_session, load_session_of};
 use tonus_ipc::{Namespace, signals};
 use tonus_supervisor::{RunOptions, Summary};
 
@@ -322,25 +322,29 @@ struct RoleArgs {
     role: RoleName,
     #[arg(long)]
     session: PathBuf,
-    #[arg(long)]
-    trainer: String,
+    /// The trainers this process serves (its execution group), in order;
+    /// the recorder serves one.
+    #[arg(long, required = true)]
+    trainer: Vec<String>,
     #[arg(long, value_enum)]
     clock: ClockArg,
     #[arg(long)]
     duration: f64,
-    /// Controller only: write a per-cycle trace to this CSV file.
-    #[arg(long)]
+    /// Controller only: write each trainer's per-cycle trace to DIR/<trainer>.csv.
+    #[arg(long, value_name = "DIR")]
     trace: Option<PathBuf>,
-    /// Behaviour host only: start with this behaviour instead of the session's.
-    #[arg(long)]
-    behaviour: Option<String>,
-    /// Behaviour host only: its parameters, KEY=VALUE.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    /// Behaviour host only: start trainer ID with this behaviour instead of the session's.
+    #[arg(long, value_name = "ID=BEHAVIOUR")]
+    behaviour: Vec<String>,
+    /// Behaviour host only: a parameter of an overridden behaviour.
+    #[arg(long = "set", value_name = "ID=KEY=VALUE")]
     set: Vec<String>,
-    /// Recorder: the MCAP file to write; driver: the trainer is recorded
-    /// there (in lockstep it keeps the recorder up).
+    /// Recorder only: the MCAP file to write.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Driver only: trainer ID is recorded (in lockstep it keeps the recorder up).
+    #[arg(long, value_name = "ID")]
+    recorded: Vec<String>,
 }
 
 fn main() -> ExitCode {
@@ -920,75 +924,100 @@ fn bench_loop(
 
 fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
     signals::install();
-    let session = load(&args.session)?;
-    let trainer = session.trainer(&args.trainer).with_context(|| {
-        format!(
-            "no trainer {:?} in {}",
-            args.trainer,
-            args.session.display()
-        )
-    })?;
-    let ns = Namespace::trainer(namespace, &trainer.id)?;
+    // A role loads only the trainers it serves.
+    let session = load_session_of(&args.session, devices::DEVICES, |id| {
+        args.trainer.iter().any(|t| t == id)
+    })
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let trainers = args
+        .trainer
+        .iter()
+        .map(|id| {
+            session
+                .trainer(id)
+                .with_context(|| format!("no trainer {id:?} in {}", args.session.display()))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let clock = match args.clock {
         ClockArg::Realtime => Clock::Realtime,
         ClockArg::Lockstep => Clock::Lockstep,
     };
     let mut code = ExitCode::SUCCESS;
-    let report = match args.role {
+    let reports: Vec<String> = match args.role {
         RoleName::Driver => {
-            let report = tonus_driver::run(
+            let reports = tonus_driver::run(
                 &session,
-                trainer,
-                &ns,
+                &trainers,
+                namespace,
                 &tonus_driver::DriverOptions {
                     clock,
                     duration_s: args.duration,
                     startup_timeout: Duration::from_secs(10),
                     lockstep_timeout: Duration::from_secs(2),
-                    recorded: args.out.is_some(),
+                    recorded: args.recorded.clone(),
                 },
             )?;
-            if report.device_fault.is_some() {
+            if reports.iter().any(|r| r.device_fault.is_some()) {
                 code = ExitCode::from(tonus_driver::EXIT_DEVICE_FAULT);
             }
-            serde_json::to_string(&report)?
+            reports
+                .iter()
+                .map(serde_json::to_string)
+                .collect::<Result<_, _>>()?
         }
-        RoleName::Controller => serde_json::to_string(&tonus_controller::run(
+        RoleName::Controller => tonus_controller::run(
             &session,
-            trainer,
-            &ns,
+            &trainers,
+            namespace,
             &tonus_controller::ControllerOptions {
                 clock,
                 lockstep_reference_wait: Duration::from_secs(1),
-                trace: args.trace.clone(),
-                trace_cycles: (args.duration * trainer.profile.device().rate_hz.get()) as usize
-                    + 16,
+                trace_dir: args.trace.clone(),
+                duration_s: args.duration,
             },
-        )?)?,
+        )?
+        .iter()
+        .map(serde_json::to_string)
+        .collect::<Result<_, _>>()?,
         RoleName::BehaviourHost => {
             let s = &session.file.session;
-            serde_json::to_string(&tonus_behaviour_host::run(
+            let mut behaviour_override = Vec::new();
+            for b in &args.behaviour {
+                let (id, name) = b
+                    .split_once('=')
+                    .with_context(|| format!("--behaviour {b:?}: write ID=BEHAVIOUR"))?;
+                let sets: Vec<String> = args
+                    .set
+                    .iter()
+                    .filter_map(|s| s.strip_prefix(id).and_then(|r| r.strip_prefix('=')))
+                    .map(str::to_string)
+                    .collect();
+                let entries =
+                    tonus_plugin_host::entries_from_args(&sets).map_err(|e| anyhow::anyhow!(e))?;
+                behaviour_override.push((id.to_string(), name.to_string(), entries));
+            }
+            tonus_behaviour_host::run(
                 &session,
-                trainer,
-                &ns,
+                &trainers,
+                namespace,
                 &tonus_behaviour_host::HostOptions {
                     clock,
                     crossfade_s: s.crossfade_ms.get() * 1e-3,
                     step_budget: Duration::from_secs_f64(s.step_budget_us.get() * 1e-6),
                     reload: s.reload_plugins,
                     shadow_steps: 5,
-                    behaviour_override: match &args.behaviour {
-                        Some(name) => Some((
-                            name.clone(),
-                            tonus_plugin_host::entries_from_args(&args.set)
-                                .map_err(|e| anyhow::anyhow!(e))?,
-                        )),
-                        None => None,
-                    },
+                    behaviour_override,
                 },
-            )?)?
+            )?
+            .iter()
+            .map(serde_json::to_string)
+            .collect::<Result<_, _>>()?
         }
         RoleName::Recorder => {
+            let [trainer] = trainers[..] else {
+                anyhow::bail!("a recorder records one trainer");
+            };
+            let ns = Namespace::trainer(namespace, &trainer.id)?;
             let out = args.out.clone().context("the recorder needs --out FILE")?;
             let opts = tonus_recorder::Options {
                 out,
@@ -996,10 +1025,12 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
                 joints: trainer.profile.limits().len(),
                 metadata: recording_metadata(&session, trainer, clock),
             };
-            serde_json::to_string(&tonus_recorder::run(&ns, &opts)?)?
+            vec![serde_json::to_string(&tonus_recorder::run(&ns, &opts)?)?]
         }
     };
-    println!("{report}");
+    for r in reports {
+        println!("{r}");
+    }
     Ok(code)
 }
 

@@ -48,6 +48,29 @@ fn preemptions() -> i64 {
     }
 }
 
+std::thread_local! {
+    /// [`preemptions`] when the loop last woke (or last judged a long step).
+    static PREEMPTED: core::cell::Cell<Option<i64>> = const { core::cell::Cell::new(None) };
+}
+
+/// Notes the calling thread's involuntary context switches: the loop calls
+/// this once per wake-up, so that a step is judged by one system call only
+/// when it went over its budget (a switch anywhere since the note excuses
+/// it; without a note, nothing does).
+pub fn note_preemptions() {
+    PREEMPTED.with(|p| p.set(Some(preemptions())));
+}
+
+/// Did the calling thread keep the CPU since the last note? Notes again.
+fn kept_cpu_since_note() -> bool {
+    PREEMPTED.with(|p| {
+        let now = preemptions();
+        let kept = p.get().is_none_or(|before| before == now);
+        p.set(Some(now));
+        kept
+    })
+}
+
 impl Slot {
     /// Wraps an instance.
     pub fn new(id: u64, stepper: Box<dyn Stepper>) -> Self {
@@ -172,7 +195,6 @@ fn run(
     let mut local = *input;
     local.time_s = time_s - t0;
     *out = Output::default();
-    let preempted_before = preemptions();
     let start = monotonic_ns();
     let code = slot.stepper.step(&local, out);
     let took = monotonic_ns().saturating_sub(start);
@@ -185,7 +207,7 @@ fn run(
     {
         return Err(Fault::NonFinite);
     }
-    let kept_cpu = preemptions() == preempted_before;
+    let kept_cpu = took <= budget_ns || kept_cpu_since_note();
     if over_budget(&mut slot.overruns, took, budget_ns, kept_cpu) {
         return Err(Fault::OverBudget { ns: took });
     }

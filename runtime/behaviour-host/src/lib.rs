@@ -13,8 +13,8 @@ pub mod engine;
 use engine::{Engine, EngineConfig, Event, Slot};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::time::{Duration, Instant};
 use tonus_config::Clock;
 use tonus_device::{BehaviourSpec, JointLimits, Session, Trainer};
@@ -147,9 +147,9 @@ pub struct HostOptions {
     pub reload: bool,
     /// Steps a new behaviour runs in shadow before the cross-fade.
     pub shadow_steps: u32,
-    /// Start with this behaviour instead of the session's (a restart re-applying
-    /// the last one).
-    pub behaviour_override: Option<(String, Vec<(String, Value)>)>,
+    /// Start these trainers with these behaviours instead of the session's (a
+    /// restart re-applying the last ones): (trainer, behaviour, parameters).
+    pub behaviour_override: Vec<(String, String, Vec<(String, Value)>)>,
 }
 
 /// What the behaviour host prints on stdout at exit.
@@ -157,6 +157,9 @@ pub struct HostOptions {
 pub struct HostReport {
     /// `"behaviour-host"`.
     pub role: String,
+    /// The trainer whose behaviour it stepped.
+    #[serde(default)]
+    pub trainer: String,
     /// Process id.
     pub pid: u32,
     /// Behaviour steps.
@@ -167,9 +170,16 @@ pub struct HostReport {
     pub swaps: u64,
     /// Plugin faults.
     pub faults: u64,
-    /// CPU time of the behaviour host process, s.
+    /// CPU time of the behaviour host process, s, divided by `group_size`.
     #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub cpu_s: f64,
+    /// How many trainers the behaviour host process stepped.
+    #[serde(default = "one")]
+    pub group_size: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// A behaviour ready to run: its library and resolved parameter values.
@@ -345,146 +355,77 @@ fn heartbeat(seq: u64, steps: u64, last: u64) -> Heartbeat {
     }
 }
 
-/// Runs the behaviour host of `trainer` until a stop signal.
-pub fn run(
-    session: &Session,
-    trainer: &Trainer,
-    ns: &Namespace,
-    opts: &HostOptions,
-) -> anyhow::Result<HostReport> {
-    let device = trainer.profile.device().clone();
-    let limits = trainer.profile.limits();
-    let decimation = device.behaviour_decimation();
-    let behaviour_dt = decimation as f64 * device.period_s();
-    let map = joint_map(&trainer.behaviour, &limits)
-        .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
-    // A restart re-applies what the host ran before; otherwise the session's.
-    let (name, entries) = match &opts.behaviour_override {
-        Some((name, entries)) => (name.clone(), entries.clone()),
-        None => (
-            trainer.behaviour.name.clone(),
-            spec_entries(&trainer.behaviour)
-                .map_err(|(_, e)| anyhow::anyhow!("trainer {}: {e}", trainer.id))?,
-        ),
-    };
-    // Parameters are written in linear units when every joint the behaviour drives is linear.
-    let linear = map
-        .iter()
-        .all(|&d| limits[d].kind == tonus_device::JointKind::Prismatic);
-    let plugins = Plugins::of(trainer, &session.source)
-        .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
-    let initial = prepare(&name, entries, linear, &plugins).map_err(|e| {
-        anyhow::anyhow!(
-            "trainer {}: {}",
-            trainer.id,
-            e.iter()
-                .map(|e| e.message.clone())
-                .collect::<Vec<_>>()
-                .join("; ")
-        )
-    })?;
+/// One trainer on the loop's side: its engine, joint map and ports.
+struct LoopUnit {
+    engine: Engine,
+    map: Vec<usize>,
+    decimation: u64,
+    state_sub: tonus_ipc::Subscriber<DeviceState>,
+    reference_pub: tonus_ipc::Publisher<BehaviourRef>,
+    heartbeat_pub: tonus_ipc::Publisher<Heartbeat>,
+    from_control: Receiver<Slot>,
+    to_control: SyncSender<Event>,
+    cycle: Arc<AtomicU64>,
+    last_state: Option<u64>,
+    steps: u64,
+    hb_seq: u64,
+    reference: BehaviourRef,
+    input: Input,
+    torque: [f64; MAX_JOINTS],
+}
 
-    let mut torque_limit = [0.0; MAX_JOINTS];
-    for (j, &d) in map.iter().enumerate() {
-        torque_limit[j] = limits[d].effort_max;
-    }
-    let mut engine = Engine::new(EngineConfig {
-        shadow_steps: opts.shadow_steps,
-        fade_steps: ((opts.crossfade_s / behaviour_dt).round() as u32).max(1),
-        budget_ns: opts.step_budget.as_nanos() as u64,
-        torque_limit,
-    });
-    let next_id = Arc::new(AtomicU64::new(1));
-    if let Some(slot) = instantiate(&initial, next_id.fetch_add(1, Ordering::SeqCst))
-        .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?
-    {
-        engine.install(slot);
+impl LoopUnit {
+    fn beat(&mut self) -> anyhow::Result<()> {
+        self.heartbeat_pub.publish(&heartbeat(
+            self.hb_seq,
+            self.steps,
+            self.last_state.unwrap_or(0),
+        ))?;
+        self.hb_seq += 1;
+        Ok(())
     }
 
-    let (to_loop, from_control) = sync_channel::<Slot>(4);
-    let (to_control, from_loop) = sync_channel::<Event>(256);
-    let cycle = Arc::new(AtomicU64::new(0));
-    let done = Arc::new(AtomicBool::new(false));
-    let control = {
-        let ns = ns.clone();
-        let cycle = Arc::clone(&cycle);
-        let done = Arc::clone(&done);
-        let next_id = Arc::clone(&next_id);
-        let options = ControlOptions {
-            reload: opts.reload,
-            linear,
-            plugins,
+    /// Takes a behaviour the control side offers, and steps on a new state
+    /// (every `decimation` states). `true`: a reference was published.
+    fn run_once(&mut self, index: usize) -> anyhow::Result<bool> {
+        let to_control = &self.to_control;
+        let mut emit = |ev: Event| {
+            // The control thread drains this; if it ever fell 256 events behind,
+            // the event (and a retired instance in it) is dropped here.
+            let _ = to_control.try_send(ev);
         };
-        let active_id = engine.active_id();
-        std::thread::Builder::new()
-            .name("control".into())
-            .spawn(move || {
-                control_thread(
-                    ns, initial, active_id, to_loop, from_loop, cycle, done, next_id, options,
-                )
-            })?
-    };
-
-    let node = ns.node("behaviour-host")?;
-    let state_sub = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
-    let reference_pub = ns.publisher::<BehaviourRef>(&node, topics::REFERENCE)?;
-    let heartbeat_pub = ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?;
-    let wake_controller = ns.notifier(&node, topics::WAKE_CONTROLLER)?;
-    let wake_me = ns.listener(&node, topics::WAKE_BEHAVIOUR_HOST)?;
-
-    let mut last_state: Option<u64> = None;
-    let mut steps = 0u64;
-    let mut hb_seq = 0u64;
-    let mut last_heartbeat = Instant::now();
-    let mut reference = BehaviourRef::default();
-    let mut input = Input {
-        joints: map.len() as u32,
-        dt_s: behaviour_dt,
-        ..Input::default()
-    };
-    let mut torque = [0.0; MAX_JOINTS];
-    let mut emit = |ev: Event| {
-        // The control thread drains this; if it ever fell 256 events behind,
-        // the event (and a retired instance in it) is dropped here.
-        let _ = to_control.try_send(ev);
-    };
-    while !signals::stop_requested() {
-        if hb_seq == 0 || last_heartbeat.elapsed() >= Duration::from_millis(100) {
-            heartbeat_pub.publish(&heartbeat(hb_seq, steps, last_state.unwrap_or(0)))?;
-            hb_seq += 1;
-            last_heartbeat = Instant::now();
+        if let Ok(slot) = self.from_control.try_recv()
+            && let Err(slot) = self.engine.offer(slot)
+        {
+            emit(Event::Busy(slot));
         }
-        wake_me.wait(Duration::from_millis(100));
-        match from_control.try_recv() {
-            Ok(slot) => {
-                if let Err(slot) = engine.offer(slot) {
-                    emit(Event::Busy(slot));
-                }
-            }
-            Err(TryRecvError::Empty) | Err(TryRecvError::Disconnected) => {}
-        }
-        let Some(state) = state_sub.latest()? else {
-            continue;
+        let Some(state) = self.state_sub.latest()? else {
+            return Ok(false);
         };
         // An older state than the last is a restarted driver's (it counts
         // from 0 again): step on it.
-        if last_state == Some(state.seq) || state.seq % decimation != 0 {
-            continue;
+        if self.last_state == Some(state.seq) || state.seq % self.decimation != 0 {
+            return Ok(false);
         }
-        last_state = Some(state.seq);
-        cycle.store(state.seq, Ordering::SeqCst);
-        for (j, &d) in map.iter().enumerate() {
-            input.joint[j].position = state.position_rad[d];
-            input.joint[j].velocity = state.velocity_rad_s[d];
-            input.joint[j].acceleration = state.acceleration_rad_s2[d];
-            input.joint[j].user_torque = state.interaction_torque_nm[d];
+        self.last_state = Some(state.seq);
+        self.cycle.store(state.seq, Ordering::SeqCst);
+        for (j, &d) in self.map.iter().enumerate() {
+            self.input.joint[j].position = state.position_rad[d];
+            self.input.joint[j].velocity = state.velocity_rad_s[d];
+            self.input.joint[j].acceleration = state.acceleration_rad_s2[d];
+            self.input.joint[j].user_torque = state.interaction_torque_nm[d];
         }
         let time_s = state.time_ns as f64 * 1e-9;
-        let flags = engine.step(&input, time_s, state.seq, &mut torque, &mut emit);
-        reference.seq = steps;
+        STEPPING.store(index + 1, Ordering::SeqCst);
+        let flags = self
+            .engine
+            .step(&self.input, time_s, state.seq, &mut self.torque, &mut emit);
+        STEPPING.store(0, Ordering::SeqCst);
+        let reference = &mut self.reference;
+        reference.seq = self.steps;
         reference.state_seq = state.seq;
         reference.joints = state.joints;
-        reference.behaviour_instance = engine.active_id().unwrap_or(0);
+        reference.behaviour_instance = self.engine.active_id().unwrap_or(0);
         reference.flags = (if flags & engine::SAFE != 0 {
             BehaviourRef::FLAG_SAFE
         } else {
@@ -498,9 +439,9 @@ pub fn run(
         reference.stiffness_nm_per_rad = [0.0; MAX_JOINTS];
         reference.damping_nms_per_rad = [0.0; MAX_JOINTS];
         reference.impedance_mask = 0;
-        let imp = engine.impedance();
-        for (j, &d) in map.iter().enumerate() {
-            reference.torque_nm[d] = torque[j];
+        let imp = self.engine.impedance();
+        for (j, &d) in self.map.iter().enumerate() {
+            reference.torque_nm[d] = self.torque[j];
             if imp.mask & (1 << j) != 0 {
                 reference.stiffness_nm_per_rad[d] = imp.stiffness[j];
                 reference.damping_nms_per_rad[d] = imp.damping[j];
@@ -508,23 +449,274 @@ pub fn run(
             }
         }
         reference.publish_mono_ns = monotonic_ns();
-        reference_pub.publish(&reference)?;
-        wake_controller.notify()?;
-        steps += 1;
+        self.reference_pub.publish(reference)?;
+        self.steps += 1;
+        Ok(true)
+    }
+}
+
+/// Which trainer of the group the loop is stepping (its index + 1; 0: none).
+/// A plugin that crashes the process or hangs in its step is blamed on it.
+static STEPPING: AtomicUsize = AtomicUsize::new(0);
+
+/// The exit code of a group's behaviour host whose plugin crashed or hung
+/// while stepping trainer `i` of the group: `EXIT_BLAME + i`.
+pub const EXIT_BLAME: u8 = 64;
+
+/// How long one step may hang before the host of a group blames its trainer
+/// and exits (the supervisor restarts it; the controllers fall back long
+/// before, in their own reference timeout).
+const STUCK_AFTER: Duration = Duration::from_millis(150);
+
+/// The trainer of the group whose plugin crashed or hung the host, from the
+/// host's exit code.
+pub fn blamed(exit_code: Option<i32>, group_size: usize) -> Option<usize> {
+    let i = exit_code? - i32::from(EXIT_BLAME);
+    (0..group_size as i32).contains(&i).then_some(i as usize)
+}
+
+extern "C" fn on_fatal(sig: libc::c_int) {
+    let stepping = STEPPING.load(Ordering::SeqCst);
+    if stepping > 0 {
+        // SAFETY: _exit is async-signal-safe; the process is beyond repair.
+        unsafe { libc::_exit(i32::from(EXIT_BLAME) + stepping as i32 - 1) }
+    }
+    // SAFETY: back to the default action, and the signal again: the crash it was.
+    unsafe {
+        libc::signal(sig, libc::SIG_DFL);
+        libc::raise(sig);
+    }
+}
+
+/// In a group, a crash inside a plugin's step names the trainer it was for.
+fn install_blame() {
+    for sig in [
+        libc::SIGSEGV,
+        libc::SIGBUS,
+        libc::SIGILL,
+        libc::SIGFPE,
+        libc::SIGABRT,
+    ] {
+        // SAFETY: a handler that only reads an atomic and exits.
+        unsafe {
+            let mut action: libc::sigaction = core::mem::zeroed();
+            action.sa_sigaction = on_fatal as *const () as usize;
+            libc::sigemptyset(&mut action.sa_mask);
+            action.sa_flags = libc::SA_ONSTACK;
+            libc::sigaction(sig, &action, core::ptr::null_mut());
+        }
+    }
+}
+
+/// The control thread's watch on the loop of a group: a step that has not
+/// returned for [`STUCK_AFTER`] blames its trainer.
+fn watch_for_a_stuck_step() {
+    static SEEN: std::sync::Mutex<(usize, u64, Option<Instant>)> =
+        std::sync::Mutex::new((0, 0, None));
+    if !GROUP.load(Ordering::SeqCst) {
+        return;
+    }
+    let stepping = STEPPING.load(Ordering::SeqCst);
+    let steps = STEPS.load(Ordering::SeqCst);
+    let Ok(mut seen) = SEEN.lock() else {
+        return;
+    };
+    if stepping == 0 || seen.0 != stepping || seen.1 != steps {
+        *seen = (stepping, steps, Some(Instant::now()));
+        return;
+    }
+    if seen.2.is_some_and(|t| t.elapsed() > STUCK_AFTER) {
+        eprintln!(
+            "behaviour host: the step of trainer {} of the group has not returned for {} ms; exiting for a restart",
+            stepping - 1,
+            STUCK_AFTER.as_millis()
+        );
+        // SAFETY: ends the process; the loop thread is stuck in foreign code.
+        unsafe { libc::_exit(i32::from(EXIT_BLAME) + stepping as i32 - 1) }
+    }
+}
+
+/// The host serves a group of more than one trainer.
+static GROUP: AtomicBool = AtomicBool::new(false);
+/// Steps of the loop, all trainers together (what the stuck-step watch reads).
+static STEPS: AtomicU64 = AtomicU64::new(0);
+
+/// Runs the behaviour host of `trainers` (one execution group, each in its
+/// own namespace under `base`) until a stop signal. The loop thread steps
+/// every trainer's behaviour on one wake-up; the control thread serves every
+/// trainer's swaps. Returns one report per trainer, in order.
+pub fn run(
+    session: &Session,
+    trainers: &[&Trainer],
+    base: &str,
+    opts: &HostOptions,
+) -> anyhow::Result<Vec<HostReport>> {
+    let Some(first) = trainers.first() else {
+        anyhow::bail!("a behaviour host needs at least one trainer");
+    };
+    let lockstep = opts.clock == Clock::Lockstep;
+    if trainers.len() > 1 {
+        GROUP.store(true, Ordering::SeqCst);
+        install_blame();
+    }
+    let group_ns = Namespace::trainer(base, &first.id)?;
+    let next_id = Arc::new(AtomicU64::new(1));
+    let mut units = Vec::with_capacity(trainers.len());
+    let mut starts = Vec::with_capacity(trainers.len());
+    let mut nodes = Vec::with_capacity(trainers.len());
+    for trainer in trainers {
+        let device = trainer.profile.device().clone();
+        let limits = trainer.profile.limits();
+        let decimation = device.behaviour_decimation();
+        let behaviour_dt = decimation as f64 * device.period_s();
+        let map = joint_map(&trainer.behaviour, &limits)
+            .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
+        // A restart re-applies what the host ran before; otherwise the session's.
+        let (name, entries) = match opts.behaviour_override.iter().find(|o| o.0 == trainer.id) {
+            Some((_, name, entries)) => (name.clone(), entries.clone()),
+            None => (
+                trainer.behaviour.name.clone(),
+                spec_entries(&trainer.behaviour)
+                    .map_err(|(_, e)| anyhow::anyhow!("trainer {}: {e}", trainer.id))?,
+            ),
+        };
+        // Parameters are written in linear units when every joint the behaviour drives is linear.
+        let linear = map
+            .iter()
+            .all(|&d| limits[d].kind == tonus_device::JointKind::Prismatic);
+        let plugins = Plugins::of(trainer, &session.source)
+            .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
+        let initial = prepare(&name, entries, linear, &plugins).map_err(|e| {
+            anyhow::anyhow!(
+                "trainer {}: {}",
+                trainer.id,
+                e.iter()
+                    .map(|e| e.message.clone())
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            )
+        })?;
+        let mut torque_limit = [0.0; MAX_JOINTS];
+        for (j, &d) in map.iter().enumerate() {
+            torque_limit[j] = limits[d].effort_max;
+        }
+        let mut engine = Engine::new(EngineConfig {
+            shadow_steps: opts.shadow_steps,
+            fade_steps: ((opts.crossfade_s / behaviour_dt).round() as u32).max(1),
+            budget_ns: opts.step_budget.as_nanos() as u64,
+            torque_limit,
+        });
+        if let Some(slot) = instantiate(&initial, next_id.fetch_add(1, Ordering::SeqCst))
+            .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?
+        {
+            engine.install(slot);
+        }
+        let (to_loop, from_control) = sync_channel::<Slot>(4);
+        let (to_control, from_loop) = sync_channel::<Event>(256);
+        let cycle = Arc::new(AtomicU64::new(0));
+        let ns = Namespace::trainer(base, &trainer.id)?;
+        starts.push(ControlStart {
+            ns: ns.clone(),
+            initial,
+            initial_id: engine.active_id(),
+            to_loop,
+            from_loop,
+            cycle: Arc::clone(&cycle),
+            next_id: Arc::clone(&next_id),
+            options: ControlOptions {
+                reload: opts.reload,
+                linear,
+                plugins,
+            },
+        });
+        let node = ns.node("behaviour-host")?;
+        units.push(LoopUnit {
+            engine,
+            decimation,
+            state_sub: ns.subscriber::<DeviceState>(&node, topics::STATE)?,
+            reference_pub: ns.publisher::<BehaviourRef>(&node, topics::REFERENCE)?,
+            heartbeat_pub: ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
+            from_control,
+            to_control,
+            cycle,
+            last_state: None,
+            steps: 0,
+            hb_seq: 0,
+            reference: BehaviourRef::default(),
+            input: Input {
+                joints: map.len() as u32,
+                dt_s: behaviour_dt,
+                ..Input::default()
+            },
+            torque: [0.0; MAX_JOINTS],
+            map,
+        });
+        nodes.push(node);
+    }
+    let done = Arc::new(AtomicBool::new(false));
+    let control = {
+        let done = Arc::clone(&done);
+        std::thread::Builder::new()
+            .name("control".into())
+            .spawn(move || control_thread(starts, done))?
+    };
+
+    let group_node = group_ns.node("behaviour-host-group")?;
+    let wake_controller = group_ns.notifier(&group_node, topics::WAKE_CONTROLLER)?;
+    let wake_me = group_ns.listener(&group_node, topics::WAKE_BEHAVIOUR_HOST)?;
+    let mut last_heartbeat: Option<Instant> = None;
+    while !signals::stop_requested() {
+        if last_heartbeat.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
+            for u in units.iter_mut() {
+                u.beat()?;
+            }
+            last_heartbeat = Some(Instant::now());
+        }
+        wake_me.wait(Duration::from_millis(100));
+        engine::note_preemptions();
+        let mut stepped = false;
+        let mut priming = false;
+        for (i, u) in units.iter_mut().enumerate() {
+            if u.run_once(i)? {
+                stepped = true;
+                priming |= u.last_state == Some(0);
+            }
+        }
+        if stepped {
+            STEPS.fetch_add(1, Ordering::SeqCst);
+            // In real time the controller takes the newest reference when
+            // the next state wakes it: only the priming cycle and lockstep,
+            // where it waits for the reference of the very state, need a wake-up.
+            if lockstep || priming {
+                wake_controller.notify()?;
+            }
+        }
     }
     done.store(true, Ordering::SeqCst);
-    let summary = control
+    let summaries = control
         .join()
         .map_err(|_| anyhow::anyhow!("the control thread panicked"))??;
-    Ok(HostReport {
-        role: "behaviour-host".into(),
-        pid: std::process::id(),
-        steps,
-        behaviour: summary.behaviour,
-        swaps: summary.swaps,
-        faults: summary.faults,
-        cpu_s: tonus_ipc::clock::process_cpu_s(),
-    })
+    let cpu_s = tonus_ipc::clock::process_cpu_s() / units.len() as f64;
+    let n = units.len();
+    let reports = units
+        .iter()
+        .zip(summaries)
+        .zip(trainers)
+        .map(|((u, summary), t)| HostReport {
+            role: "behaviour-host".into(),
+            trainer: t.id.clone(),
+            pid: std::process::id(),
+            steps: u.steps,
+            behaviour: summary.behaviour,
+            swaps: summary.swaps,
+            faults: summary.faults,
+            cpu_s,
+            group_size: n,
+        })
+        .collect();
+    drop(units);
+    drop(nodes);
+    Ok(reports)
 }
 
 /// What the control thread knows at the end.
@@ -624,71 +816,120 @@ fn entries_of(request: &SwapRequest) -> Vec<(String, Value)> {
         .collect()
 }
 
-#[allow(clippy::too_many_arguments)]
-fn control_thread(
+/// The control side of one trainer of the host: serves its swap requests,
+/// loads and checks behaviours off the loop's thread, destroys retired
+/// instances, watches for rebuilt plugin files, publishes its `HostStatus`.
+struct Control {
+    _node: tonus_ipc::Node,
+    server: tonus_ipc::Server<SwapRequest, SwapResponse>,
+    status_pub: tonus_ipc::Publisher<HostStatus>,
+    events: Events,
+    driver_hb: tonus_ipc::Subscriber<Heartbeat>,
+    driver_missed: u64,
+    active: Tracked,
+    active_id: Option<u64>,
+    pending: Option<Pending>,
+    swaps: u64,
+    faults: u64,
+    last_fault: String,
+    status: HostStatus,
+    last_status: Instant,
+    last_reload_check: Instant,
+    stamp: Option<(u64, i64, u64)>,
+    changed_stamp: Option<(u64, i64, u64)>,
+    to_loop: SyncSender<Slot>,
+    from_loop: Receiver<Event>,
+    cycle: Arc<AtomicU64>,
+    next_id: Arc<AtomicU64>,
+    reload: bool,
+    linear: bool,
+    plugins: Plugins,
+}
+
+/// What the control side of a trainer starts from.
+struct ControlStart {
     ns: Namespace,
     initial: Prepared,
     initial_id: Option<u64>,
     to_loop: SyncSender<Slot>,
     from_loop: Receiver<Event>,
     cycle: Arc<AtomicU64>,
-    done: Arc<AtomicBool>,
     next_id: Arc<AtomicU64>,
     options: ControlOptions,
-) -> anyhow::Result<ControlSummary> {
-    let ControlOptions {
-        reload,
-        linear,
-        plugins,
-    } = options;
-    // Loading and unloading libraries must never take the CPU from a loop:
-    // this thread runs at a lower priority than the roles' loops.
-    // SAFETY: plain syscalls on this thread's own id.
-    unsafe {
-        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-        libc::setpriority(libc::PRIO_PROCESS, tid, 10);
-    }
-    let node = ns.node("behaviour-host-control")?;
-    let server = ns.server::<SwapRequest, SwapResponse>(&node, topics::CONTROL_BEHAVIOUR)?;
-    let status_pub = ns.publisher::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
-    let mut events = Events {
-        publisher: ns.publisher::<HostEvent>(&node, topics::EVENTS_BEHAVIOUR_HOST)?,
-        seq: 0,
-    };
-    let driver_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)?;
-    let mut driver_missed = 0u64;
-    let mut active = Tracked {
-        name: initial.name,
-        library: initial.library,
-        entries: initial.entries,
-    };
-    let mut active_id = initial_id;
-    events.emit(
-        HostEventKind::Started,
-        cycle.load(Ordering::SeqCst),
-        active_id.unwrap_or(0),
-        &active,
-        "",
-    );
-    let mut pending: Option<Pending> = None;
-    let (mut swaps, mut faults) = (0u64, 0u64);
-    let mut last_fault = String::new();
-    let mut status = HostStatus::default();
-    let mut last_status = Instant::now() - Duration::from_secs(1);
-    let mut last_reload_check = Instant::now();
-    let mut stamp = active.library.as_ref().and_then(|l| file_stamp(l.path()));
-    let mut changed_stamp: Option<(u64, i64, u64)> = None;
+}
 
-    loop {
-        if let Some(h) = driver_hb.latest()? {
-            driver_missed = h.missed_deadlines;
+impl Control {
+    fn new(start: ControlStart) -> anyhow::Result<Self> {
+        let ControlStart {
+            ns,
+            initial,
+            initial_id,
+            to_loop,
+            from_loop,
+            cycle,
+            next_id,
+            options,
+        } = start;
+        let node = ns.node("behaviour-host-control")?;
+        let server = ns.server::<SwapRequest, SwapResponse>(&node, topics::CONTROL_BEHAVIOUR)?;
+        let status_pub = ns.publisher::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
+        let mut events = Events {
+            publisher: ns.publisher::<HostEvent>(&node, topics::EVENTS_BEHAVIOUR_HOST)?,
+            seq: 0,
+        };
+        let driver_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)?;
+        let active = Tracked {
+            name: initial.name,
+            library: initial.library,
+            entries: initial.entries,
+        };
+        events.emit(
+            HostEventKind::Started,
+            cycle.load(Ordering::SeqCst),
+            initial_id.unwrap_or(0),
+            &active,
+            "",
+        );
+        let stamp = active.library.as_ref().and_then(|l| file_stamp(l.path()));
+        Ok(Self {
+            _node: node,
+            server,
+            status_pub,
+            events,
+            driver_hb,
+            driver_missed: 0,
+            active,
+            active_id: initial_id,
+            pending: None,
+            swaps: 0,
+            faults: 0,
+            last_fault: String::new(),
+            status: HostStatus::default(),
+            last_status: Instant::now() - Duration::from_secs(1),
+            last_reload_check: Instant::now(),
+            stamp,
+            changed_stamp: None,
+            to_loop,
+            from_loop,
+            cycle,
+            next_id,
+            reload: options.reload,
+            linear: options.linear,
+            plugins: options.plugins,
+        })
+    }
+
+    /// One pass: events from the loop, requests, a rebuilt file, the status.
+    fn poll(&mut self) -> anyhow::Result<()> {
+        if let Some(h) = self.driver_hb.latest()? {
+            self.driver_missed = h.missed_deadlines;
         }
         // Events from the loop.
         loop {
-            match from_loop.try_recv() {
+            match self.from_loop.try_recv() {
                 Ok(Event::Retire(slot)) => drop(slot),
                 Ok(Event::Busy(slot)) => {
-                    if let Some(p) = pending.take_if(|p| p.id == slot.id)
+                    if let Some(p) = self.pending.take_if(|p| p.id == slot.id)
                         && let Some(req) = &p.request
                     {
                         let _ = respond(
@@ -704,10 +945,11 @@ fn control_thread(
                     max_step_nm,
                     step_bound_nm,
                 }) => {
-                    swaps += 1;
-                    active_id = Some(id);
-                    if let Some(p) = pending.take_if(|p| p.id == id) {
-                        events.emit(HostEventKind::TookOver, at, id, &p.tracked, "");
+                    self.swaps += 1;
+                    self.active_id = Some(id);
+                    if let Some(p) = self.pending.take_if(|p| p.id == id) {
+                        self.events
+                            .emit(HostEventKind::TookOver, at, id, &p.tracked, "");
                         if let Some(req) = &p.request {
                             let mut r = response(
                                 SwapStatus::TookOver,
@@ -715,32 +957,33 @@ fn control_thread(
                             );
                             r.requested_cycle = p.requested_cycle;
                             r.takeover_cycle = at;
-                            r.missed_deadlines = driver_missed.saturating_sub(p.missed_at_request);
+                            r.missed_deadlines =
+                                self.driver_missed.saturating_sub(p.missed_at_request);
                             r.max_step_nm = max_step_nm;
                             r.step_bound_nm = step_bound_nm;
                             r.instance = id;
                             let _ = respond(req, r);
                         }
-                        stamp = p
+                        self.stamp = p
                             .tracked
                             .library
                             .as_ref()
                             .and_then(|l| file_stamp(l.path()));
-                        active = p.tracked;
+                        self.active = p.tracked;
                     }
                 }
                 Ok(Event::Rejected { id, fault, .. }) => {
-                    faults += 1;
-                    last_fault = format!("candidate {id}: {}", fault.describe());
-                    if let Some(p) = pending.take_if(|p| p.id == id) {
+                    self.faults += 1;
+                    self.last_fault = format!("candidate {id}: {}", fault.describe());
+                    if let Some(p) = self.pending.take_if(|p| p.id == id) {
                         let message = format!(
                             "{} {}; the previous behaviour stays",
                             p.tracked.name,
                             fault.describe()
                         );
-                        events.emit(
+                        self.events.emit(
                             HostEventKind::SwapFailed,
-                            cycle.load(Ordering::SeqCst),
+                            self.cycle.load(Ordering::SeqCst),
                             id,
                             &p.tracked,
                             &message,
@@ -755,34 +998,37 @@ fn control_thread(
                     fault,
                     cycle: at,
                 }) => {
-                    faults += 1;
-                    last_fault = format!(
-                        "{} {} at cycle {at}; the safe behaviour runs",
-                        active.name,
+                    self.faults += 1;
+                    self.last_fault = format!(
+                        "{} {} at self.cycle {at}; the safe behaviour runs",
+                        self.active.name,
                         fault.describe()
                     );
-                    events.emit(HostEventKind::Faulted, at, id, &active, &last_fault);
-                    if active_id == Some(id) {
-                        active = Tracked {
+                    self.events.emit(
+                        HostEventKind::Faulted,
+                        at,
+                        id,
+                        &self.active,
+                        &self.last_fault,
+                    );
+                    if self.active_id == Some(id) {
+                        self.active = Tracked {
                             name: SAFE.into(),
                             library: None,
                             entries: Vec::new(),
                         };
-                        active_id = None;
-                        stamp = None;
+                        self.active_id = None;
+                        self.stamp = None;
                     }
                 }
                 Err(_) => break,
             }
         }
-        if done.load(Ordering::SeqCst) {
-            break;
-        }
         // Requests from `tonus swap`.
-        while let Some(request) = server.receive()? {
+        while let Some(request) = self.server.receive()? {
             let asked = *request.payload();
             let name = read_str(&asked.behaviour);
-            if pending.is_some() {
+            if self.pending.is_some() {
                 let _ = respond(
                     &request,
                     response(SwapStatus::Refused, "a swap is already in progress"),
@@ -790,14 +1036,14 @@ fn control_thread(
                 continue;
             }
             let (name, entries) = if asked.reload != 0 {
-                match &active.library {
-                    Some(l) => (l.path().display().to_string(), active.entries.clone()),
+                match &self.active.library {
+                    Some(l) => (l.path().display().to_string(), self.active.entries.clone()),
                     None => {
                         let _ = respond(
                             &request,
                             response(
                                 SwapStatus::Refused,
-                                "the safe behaviour has no library to reload",
+                                "the safe behaviour has no library to self.reload",
                             ),
                         );
                         continue;
@@ -806,19 +1052,28 @@ fn control_thread(
             } else {
                 (name, entries_of(&asked))
             };
-            match offer(&name, entries, linear, &plugins, &next_id, &to_loop, &cycle) {
+            match offer(
+                &name,
+                entries,
+                self.linear,
+                &self.plugins,
+                &self.next_id,
+                &self.to_loop,
+                &self.cycle,
+            ) {
                 Ok((id, tracked, before)) => {
                     let mut r =
                         response(SwapStatus::Accepted, &format!("{name} loaded; in shadow"));
                     r.requested_cycle = before;
                     r.instance = id;
                     let _ = respond(&request, r);
-                    events.emit(HostEventKind::SwapAsked, before, id, &tracked, "");
-                    pending = Some(Pending {
+                    self.events
+                        .emit(HostEventKind::SwapAsked, before, id, &tracked, "");
+                    self.pending = Some(Pending {
                         id,
                         request: Some(request),
                         requested_cycle: r.requested_cycle,
-                        missed_at_request: driver_missed,
+                        missed_at_request: self.driver_missed,
                         tracked,
                     });
                 }
@@ -828,88 +1083,131 @@ fn control_thread(
                         library: None,
                         entries: Vec::new(),
                     };
-                    let at = cycle.load(Ordering::SeqCst);
-                    events.emit(HostEventKind::SwapFailed, at, 0, &asked, &message);
+                    let at = self.cycle.load(Ordering::SeqCst);
+                    self.events
+                        .emit(HostEventKind::SwapFailed, at, 0, &asked, &message);
                     let _ = respond(&request, response(SwapStatus::Refused, &message));
                 }
             }
         }
-        // A rebuilt plugin file: reload it the same way, with the same parameters.
-        if reload && pending.is_none() && last_reload_check.elapsed() >= Duration::from_millis(200)
+        // A rebuilt plugin file: self.reload it the same way, with the same parameters.
+        if self.reload
+            && self.pending.is_none()
+            && self.last_reload_check.elapsed() >= Duration::from_millis(200)
         {
-            last_reload_check = Instant::now();
-            if let Some(lib) = &active.library {
+            self.last_reload_check = Instant::now();
+            if let Some(lib) = &self.active.library {
                 let now = file_stamp(lib.path());
-                if now.is_some() && now != stamp {
+                if now.is_some() && now != self.stamp {
                     // Wait one more check for the file to settle (a build writes in steps).
-                    if changed_stamp == now {
+                    if self.changed_stamp == now {
                         let path = lib.path().display().to_string();
                         match offer(
                             &path,
-                            active.entries.clone(),
-                            linear,
-                            &plugins,
-                            &next_id,
-                            &to_loop,
-                            &cycle,
+                            self.active.entries.clone(),
+                            self.linear,
+                            &self.plugins,
+                            &self.next_id,
+                            &self.to_loop,
+                            &self.cycle,
                         ) {
                             Ok((id, tracked, before)) => {
-                                events.emit(
+                                self.events.emit(
                                     HostEventKind::SwapAsked,
                                     before,
                                     id,
                                     &tracked,
                                     "the plugin file changed",
                                 );
-                                pending = Some(Pending {
+                                self.pending = Some(Pending {
                                     id,
                                     request: None,
                                     requested_cycle: before,
-                                    missed_at_request: driver_missed,
+                                    missed_at_request: self.driver_missed,
                                     tracked,
                                 });
                             }
                             Err(message) => {
-                                last_fault = format!("reload of {path} refused: {message}")
+                                self.last_fault =
+                                    format!("self.reload of {path} refused: {message}")
                             }
                         }
-                        stamp = now;
-                        changed_stamp = None;
+                        self.stamp = now;
+                        self.changed_stamp = None;
                     } else {
-                        changed_stamp = now;
+                        self.changed_stamp = now;
                     }
                 }
             }
         }
-        if last_status.elapsed() >= Duration::from_millis(100) {
-            status.seq += 1;
-            write_str(&mut status.behaviour, &display_name(&active));
-            status.instance = active_id.unwrap_or(0);
-            status.swaps = swaps;
-            status.faults = faults;
-            write_str(&mut status.last_fault, &last_fault);
-            status.library_sha256 = active.library.as_ref().map_or([0; 32], |l| *l.sha256());
-            let path = active
+        if self.last_status.elapsed() >= Duration::from_millis(100) {
+            self.status.seq += 1;
+            write_str(&mut self.status.behaviour, &display_name(&self.active));
+            self.status.instance = self.active_id.unwrap_or(0);
+            self.status.swaps = self.swaps;
+            self.status.faults = self.faults;
+            write_str(&mut self.status.last_fault, &self.last_fault);
+            self.status.library_sha256 = self
+                .active
+                .library
+                .as_ref()
+                .map_or([0; 32], |l| *l.sha256());
+            let path = self
+                .active
                 .library
                 .as_ref()
                 .map(|l| l.path().display().to_string());
             if let Ok(r) = swap_request(
-                path.as_deref().unwrap_or(&active.name),
-                &active.entries,
+                path.as_deref().unwrap_or(&self.active.name),
+                &self.active.entries,
                 false,
             ) {
-                status.active = r;
+                self.status.active = r;
             }
-            status_pub.publish(&status)?;
-            last_status = Instant::now();
+            self.status_pub.publish(&self.status)?;
+            self.last_status = Instant::now();
         }
+        Ok(())
+    }
+
+    fn summary(self) -> ControlSummary {
+        ControlSummary {
+            behaviour: self.active.name,
+            swaps: self.swaps,
+            faults: self.faults,
+        }
+    }
+}
+
+/// The control thread of the host: every trainer's [`Control`], in turn,
+/// every 2 ms, at a lower priority than the loop.
+fn control_thread(
+    starts: Vec<ControlStart>,
+    done: Arc<AtomicBool>,
+) -> anyhow::Result<Vec<ControlSummary>> {
+    // Loading and unloading libraries must never take the CPU from a loop:
+    // this thread runs at a lower priority than the roles' loops.
+    // SAFETY: plain syscalls on this thread's own id.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, 10);
+    }
+    let mut controls = starts
+        .into_iter()
+        .map(Control::new)
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    while !done.load(Ordering::SeqCst) {
+        for c in controls.iter_mut() {
+            c.poll()?;
+        }
+        watch_for_a_stuck_step();
         std::thread::sleep(Duration::from_millis(2));
     }
-    Ok(ControlSummary {
-        behaviour: active.name,
-        swaps,
-        faults,
-    })
+    // The last events of the loop.
+    for c in controls.iter_mut() {
+        c.poll()?;
+    }
+    Ok(controls.into_iter().map(Control::summary).collect())
 }
 
 /// How people read a behaviour: the plugin's own name and what was chosen,

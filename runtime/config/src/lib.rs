@@ -27,7 +27,10 @@ mod numbers;
 mod schema;
 
 pub use numbers::{Finite, Fraction, NonNegative, Positive, sig6};
-pub use schema::{Clock, DeviceSection, ProfileHeader, SessionFile, SessionSection, TrainerEntry};
+pub use schema::{
+    Clock, DEFAULT_GROUP_SIZE, DeviceSection, ISOLATED_UP_TO, Isolation, MAX_GROUP_SIZE,
+    ProfileHeader, SessionFile, SessionSection, TrainerEntry,
+};
 
 use core::fmt;
 use core::ops::Range;

@@ -143,6 +143,27 @@ pub enum Clock {
     Lockstep,
 }
 
+/// Which trainers share a role process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Isolation {
+    /// Every trainer has its own driver, controller and behaviour host: a
+    /// fault of any of them reaches no other trainer.
+    Trainer,
+    /// Trainers run in groups of `group_size`: one driver process steps
+    /// every device of the group on one timer, one controller computes every
+    /// trainer, one behaviour host steps every behaviour. A fault of a
+    /// group's process reaches only that group.
+    Group,
+}
+
+/// Trainers per group when `group_size` is not given.
+pub const DEFAULT_GROUP_SIZE: usize = 16;
+/// The largest group.
+pub const MAX_GROUP_SIZE: usize = 64;
+/// Up to this many trainers, a session without `isolation` isolates each.
+pub const ISOLATED_UP_TO: usize = 4;
+
 /// `[session]` of a session file.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -171,6 +192,40 @@ pub struct SessionSection {
     /// load, besides `TONUS_PLUGIN_PATH` and the executable's directory.
     #[serde(default)]
     pub plugin_dirs: Vec<String>,
+    /// `trainer` or `group`; default: `trainer` up to [`ISOLATED_UP_TO`]
+    /// trainers, `group` beyond (see [`SessionSection::isolation`]).
+    #[serde(default, rename = "isolation")]
+    pub isolation_written: Option<Isolation>,
+    /// Trainers per group with `isolation = "group"` (1 to [`MAX_GROUP_SIZE`]).
+    pub group_size: Option<usize>,
+}
+
+impl SessionSection {
+    /// The isolation a session of `trainers` trainers runs with.
+    pub fn isolation(&self, trainers: usize) -> Isolation {
+        self.isolation_written
+            .unwrap_or(if trainers <= ISOLATED_UP_TO {
+                Isolation::Trainer
+            } else {
+                Isolation::Group
+            })
+    }
+
+    /// The session's execution groups, as index ranges into its trainers:
+    /// one per trainer, or consecutive runs of `group_size`.
+    pub fn groups(&self, trainers: usize) -> Vec<core::ops::Range<usize>> {
+        let size = match self.isolation(trainers) {
+            Isolation::Trainer => 1,
+            Isolation::Group => self
+                .group_size
+                .unwrap_or(DEFAULT_GROUP_SIZE)
+                .clamp(1, MAX_GROUP_SIZE),
+        };
+        (0..trainers)
+            .step_by(size)
+            .map(|start| start..(start + size).min(trainers))
+            .collect()
+    }
 }
 
 fn default_step_budget_us() -> Positive {

@@ -20,10 +20,11 @@ pub struct ControllerOptions {
     pub clock: Clock,
     /// Lockstep only: how long to wait for the reference of a state before falling back.
     pub lockstep_reference_wait: Duration,
-    /// Write every cycle's figures to this CSV file at exit (preallocated, not in the loop).
-    pub trace: Option<std::path::PathBuf>,
-    /// Cycles to preallocate the trace for.
-    pub trace_cycles: usize,
+    /// Write every cycle's figures of each trainer to `<trainer>.csv` in
+    /// this folder at exit (preallocated, not in the loop).
+    pub trace_dir: Option<std::path::PathBuf>,
+    /// Session length, s (what the traces are preallocated for).
+    pub duration_s: f64,
 }
 
 /// One cycle of the controller's trace.
@@ -44,6 +45,9 @@ struct TraceRow {
 pub struct ControllerReport {
     /// `"controller"`.
     pub role: String,
+    /// The trainer it controlled.
+    #[serde(default)]
+    pub trainer: String,
     /// Process id.
     pub pid: u32,
     /// Commands computed.
@@ -87,12 +91,19 @@ pub struct ControllerReport {
     /// Largest |behaviour torque| of the references used, per joint.
     #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
     pub peak_behaviour_nm: Vec<f64>,
-    /// CPU time of the controller process, s.
+    /// CPU time of the controller process, s, divided by `group_size`.
     #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub cpu_s: f64,
+    /// How many trainers the controller process computed.
+    #[serde(default = "one")]
+    pub group_size: usize,
     /// Wall time spent in the device's control law, s.
     #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub update_s: f64,
+}
+
+fn one() -> usize {
+    1
 }
 
 fn rms(sum_sq: f64, n: u64) -> f64 {
@@ -186,116 +197,108 @@ fn heartbeat(seq: u64, flags: u32, cycles: u64, fallbacks: u64, last: u64) -> He
     }
 }
 
-/// Runs the controller of `trainer` until a stop signal.
-pub fn run(
-    session: &Session,
-    trainer: &Trainer,
-    ns: &Namespace,
-    opts: &ControllerOptions,
-) -> anyhow::Result<ControllerReport> {
-    let device = trainer.profile.device().clone();
-    let mut controller: Box<dyn Controller> = trainer
-        .profile
-        .controller(&session.source, &trainer.controller_path())
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let limits = trainer.profile.limits();
-    let joints = limits.len();
-    let timeout_cycles = device.reference_timeout_cycles();
-    let decimation = device.behaviour_decimation();
-    let lockstep = opts.clock == Clock::Lockstep;
+/// One trainer of the group: its ports, its control law and its figures.
+struct Unit {
+    id: String,
+    controller: Box<dyn Controller>,
+    limits: Vec<tonus_device::JointLimits>,
+    joints: usize,
+    timeout_cycles: u64,
+    decimation: u64,
+    period_s: f64,
+    state_sub: tonus_ipc::Subscriber<DeviceState>,
+    reference_sub: tonus_ipc::Subscriber<BehaviourRef>,
+    command_pub: tonus_ipc::Publisher<MotorCommand>,
+    liveness: Liveness,
+    trace_path: Option<std::path::PathBuf>,
+    last_state: Option<u64>,
+    reference: Option<BehaviourRef>,
+    command: MotorCommand,
+    in_fallback: bool,
+    cycles: u64,
+    fallback_cycles: u64,
+    fallbacks: u64,
+    entries: Vec<FallbackEntry>,
+    sq: Vec<f64>,
+    sq_all: Vec<f64>,
+    rmse_cycles: u64,
+    sq_dir: Vec<[f64; 2]>,
+    peak_dir: Vec<[f64; 2]>,
+    n_dir: Vec<[u64; 2]>,
+    trace: Vec<TraceRow>,
+    peak: Vec<f64>,
+    behaviour_abs: Vec<f64>,
+    behaviour_peak: Vec<f64>,
+    update_ns: u64,
+}
 
-    let node = ns.node("controller")?;
-    let state_sub = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
-    let reference_sub = ns.subscriber::<BehaviourRef>(&node, topics::REFERENCE)?;
-    let command_pub = ns.publisher::<MotorCommand>(&node, topics::COMMAND)?;
-    let mut liveness = Liveness {
-        publisher: ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?,
-        seq: 0,
-        last: Instant::now(),
-    };
-    let wake_driver = ns.notifier(&node, topics::WAKE_DRIVER)?;
-    let wake_me = ns.listener(&node, topics::WAKE_CONTROLLER)?;
+impl Unit {
+    fn beat(&mut self) -> anyhow::Result<()> {
+        self.liveness.beat(
+            self.in_fallback,
+            self.cycles,
+            self.fallbacks,
+            self.last_state,
+        )
+    }
 
-    let mut last_state: Option<u64> = None;
-    let mut reference: Option<BehaviourRef> = None;
-    let mut command = MotorCommand::default();
-    let mut in_fallback = false;
-    let (mut cycles, mut fallback_cycles, mut fallbacks) = (0u64, 0u64, 0u64);
-    // Preallocated: the loop allocates nothing.
-    let mut entries: Vec<FallbackEntry> = Vec::with_capacity(MAX_FALLBACK_ENTRIES);
-    let mut sq = vec![0.0f64; joints];
-    let mut sq_all = vec![0.0f64; joints];
-    let mut rmse_cycles = 0u64;
-    let mut sq_dir = vec![[0.0f64; 2]; joints];
-    let mut peak_dir = vec![[0.0f64; 2]; joints];
-    let mut n_dir = vec![[0u64; 2]; joints];
-    let mut trace: Vec<TraceRow> = Vec::with_capacity(if opts.trace.is_some() {
-        opts.trace_cycles
-    } else {
-        0
-    });
-    let mut peak = vec![0.0f64; joints];
-    let mut behaviour_abs = vec![0.0f64; joints];
-    let mut behaviour_peak = vec![0.0f64; joints];
-    let mut update_ns = 0u64;
-
-    while !signals::stop_requested() {
-        liveness.beat(in_fallback, cycles, fallbacks, last_state)?;
-        wake_me.wait(Duration::from_millis(100));
-        if let Some(r) = reference_sub.latest()? {
-            reference = Some(r);
+    fn take_reference(&mut self) -> anyhow::Result<()> {
+        if let Some(r) = self.reference_sub.latest()? {
+            self.reference = Some(r);
         }
-        let Some(state) = state_sub.latest()? else {
-            continue;
+        Ok(())
+    }
+
+    /// The newest state, if it is one this unit has not yet answered.
+    fn new_state(&mut self) -> anyhow::Result<Option<DeviceState>> {
+        let Some(state) = self.state_sub.latest()? else {
+            return Ok(None);
         };
-        if last_state == Some(state.seq) {
-            continue;
+        if self.last_state == Some(state.seq) {
+            return Ok(None);
         }
         // A latest-value topic never goes back: an older state is a new
         // driver's (a restarted one counts from 0 again). Start afresh with it.
-        if last_state.is_some_and(|s| state.seq < s) {
-            controller.reset();
-            reference = None;
+        if self.last_state.is_some_and(|s| state.seq < s) {
+            self.controller.reset();
+            self.reference = None;
         }
-        // Lockstep, and the priming cycle 0 in real time: wait for the
-        // reference computed from this very state.
-        if (lockstep || state.seq == 0) && state.seq % decimation == 0 {
-            // Deterministic: wait for the reference computed from this very state.
-            let started = Instant::now();
-            while reference.is_none_or(|r| r.state_seq < state.seq)
-                && started.elapsed() < opts.lockstep_reference_wait
-                && !signals::stop_requested()
-            {
-                // Alive while waiting, not hung.
-                liveness.beat(in_fallback, cycles, fallbacks, last_state)?;
-                wake_me.wait(Duration::from_millis(20));
-                if let Some(r) = reference_sub.latest()? {
-                    reference = Some(r);
-                }
-            }
-        }
-        last_state = Some(state.seq);
-        let stale = is_stale(reference.as_ref(), &state, timeout_cycles);
+        Ok(Some(state))
+    }
+
+    /// Does `state` wait for the reference computed from it (lockstep, and
+    /// the priming cycle 0 in real time), and has that not arrived yet?
+    fn awaits_reference(&self, state: &DeviceState, lockstep: bool) -> bool {
+        (lockstep || state.seq == 0)
+            && state.seq % self.decimation == 0
+            && self.reference.is_none_or(|r| r.state_seq < state.seq)
+    }
+
+    /// Computes and publishes the command for `state`.
+    fn answer(&mut self, state: &DeviceState) -> anyhow::Result<()> {
+        self.last_state = Some(state.seq);
+        let stale = is_stale(self.reference.as_ref(), state, self.timeout_cycles);
         // Transitions are reported through the heartbeat's fallback flag and
         // counter; nothing is logged from the loop.
-        if stale && !in_fallback {
-            fallbacks += 1;
-            if entries.len() < MAX_FALLBACK_ENTRIES {
-                entries.push(FallbackEntry {
+        if stale && !self.in_fallback {
+            self.fallbacks += 1;
+            if self.entries.len() < MAX_FALLBACK_ENTRIES {
+                self.entries.push(FallbackEntry {
                     cycle: state.seq,
-                    reference_state_seq: reference.map(|r| r.state_seq),
+                    reference_state_seq: self.reference.map(|r| r.state_seq),
                 });
             }
         }
-        in_fallback = stale;
-        let used = match (&reference, stale) {
+        self.in_fallback = stale;
+        let used = match (&self.reference, stale) {
             (Some(r), false) => *r,
-            _ => safe_reference(&state),
+            _ => safe_reference(state),
         };
         let t_update = monotonic_ns();
-        controller.update(&state, &used, &mut command);
-        update_ns += monotonic_ns() - t_update;
-        command.seq = cycles;
+        self.controller.update(state, &used, &mut self.command);
+        self.update_ns += monotonic_ns() - t_update;
+        let command = &mut self.command;
+        command.seq = self.cycles;
         command.state_seq = state.seq;
         command.ref_seq = used.seq;
         command.flags = if stale {
@@ -304,15 +307,15 @@ pub fn run(
             0
         };
         command.publish_mono_ns = monotonic_ns();
-        command_pub.publish(&command)?;
-        wake_driver.notify()?;
-        cycles += 1;
+        self.command_pub.publish(command)?;
+        self.cycles += 1;
         if stale {
-            fallback_cycles += 1;
+            self.fallback_cycles += 1;
         }
+        let command = self.command;
         // Preallocated: a full trace stops growing instead of allocating.
-        if opts.trace.is_some() && trace.len() < trace.capacity() {
-            trace.push(TraceRow {
+        if self.trace_path.is_some() && self.trace.len() < self.trace.capacity() {
+            self.trace.push(TraceRow {
                 seq: state.seq,
                 position: state.position_rad[0],
                 velocity: state.velocity_rad_s[0],
@@ -323,62 +326,205 @@ pub fn run(
                 interaction: state.interaction_torque_nm[0],
             });
         }
-        let in_motion = limits
+        let in_motion = self
+            .limits
             .iter()
             .enumerate()
             .all(|(i, l)| l.in_motion(state.position_rad[i], state.velocity_rad_s[i]));
         if in_motion {
-            rmse_cycles += 1;
+            self.rmse_cycles += 1;
         }
-        for i in 0..joints {
+        for i in 0..self.joints {
             let e = command.desired_torque_nm[i] - command.estimated_torque_nm[i];
-            sq_all[i] += e * e;
+            self.sq_all[i] += e * e;
             if in_motion {
-                sq[i] += e * e;
+                self.sq[i] += e * e;
                 let d = usize::from(state.velocity_rad_s[i] < 0.0);
-                sq_dir[i][d] += e * e;
-                peak_dir[i][d] = peak_dir[i][d].max(command.desired_torque_nm[i].abs());
-                n_dir[i][d] += 1;
+                self.sq_dir[i][d] += e * e;
+                self.peak_dir[i][d] = self.peak_dir[i][d].max(command.desired_torque_nm[i].abs());
+                self.n_dir[i][d] += 1;
             }
-            peak[i] = peak[i].max(command.desired_torque_nm[i].abs());
-            behaviour_abs[i] += used.torque_nm[i].abs();
-            behaviour_peak[i] = behaviour_peak[i].max(used.torque_nm[i].abs());
+            self.peak[i] = self.peak[i].max(command.desired_torque_nm[i].abs());
+            self.behaviour_abs[i] += used.torque_nm[i].abs();
+            self.behaviour_peak[i] = self.behaviour_peak[i].max(used.torque_nm[i].abs());
         }
+        Ok(())
     }
-    if let Some(path) = &opts.trace {
-        write_trace(path, &trace, device.period_s())?;
+
+    fn report(self, cpu_s: f64, group_size: usize) -> anyhow::Result<ControllerReport> {
+        if let Some(path) = &self.trace_path {
+            write_trace(path, &self.trace, self.period_s)?;
+        }
+        let cycles = self.cycles;
+        Ok(ControllerReport {
+            role: "controller".into(),
+            trainer: self.id,
+            pid: std::process::id(),
+            cycles,
+            fallback_cycles: self.fallback_cycles,
+            fallbacks: self.fallbacks,
+            fallback_entries: self.entries,
+            rmse_nm: self.sq.iter().map(|s| rms(*s, self.rmse_cycles)).collect(),
+            rmse_all_nm: self.sq_all.iter().map(|s| rms(*s, cycles)).collect(),
+            rmse_cycles: self.rmse_cycles,
+            rmse_positive_nm: self
+                .sq_dir
+                .iter()
+                .zip(&self.n_dir)
+                .map(|(s, n)| rms(s[0], n[0]))
+                .collect(),
+            rmse_negative_nm: self
+                .sq_dir
+                .iter()
+                .zip(&self.n_dir)
+                .map(|(s, n)| rms(s[1], n[1]))
+                .collect(),
+            peak_desired_nm: self.peak,
+            peak_desired_positive_nm: self.peak_dir.iter().map(|p| p[0]).collect(),
+            peak_desired_negative_nm: self.peak_dir.iter().map(|p| p[1]).collect(),
+            mean_behaviour_nm: self
+                .behaviour_abs
+                .iter()
+                .map(|s| if cycles > 0 { s / cycles as f64 } else { 0.0 })
+                .collect(),
+            peak_behaviour_nm: self.behaviour_peak,
+            cpu_s,
+            group_size,
+            update_s: self.update_ns as f64 * 1e-9,
+        })
     }
-    Ok(ControllerReport {
-        role: "controller".into(),
-        pid: std::process::id(),
-        cycles,
-        fallback_cycles,
-        fallbacks,
-        fallback_entries: entries,
-        rmse_nm: sq.iter().map(|s| rms(*s, rmse_cycles)).collect(),
-        rmse_all_nm: sq_all.iter().map(|s| rms(*s, cycles)).collect(),
-        rmse_cycles,
-        rmse_positive_nm: sq_dir
+}
+
+/// Runs the controller of `trainers` (one execution group, each in its own
+/// namespace under `base`) until a stop signal: one wake-up computes every
+/// trainer with a new state, and one wakes the driver. Returns one report
+/// per trainer, in order.
+pub fn run(
+    session: &Session,
+    trainers: &[&Trainer],
+    base: &str,
+    opts: &ControllerOptions,
+) -> anyhow::Result<Vec<ControllerReport>> {
+    let Some(first) = trainers.first() else {
+        anyhow::bail!("a controller needs at least one trainer");
+    };
+    let lockstep = opts.clock == Clock::Lockstep;
+    let group_ns = Namespace::trainer(base, &first.id)?;
+    let group_node = group_ns.node("controller-group")?;
+    let wake_driver = group_ns.notifier(&group_node, topics::WAKE_DRIVER)?;
+    let wake_me = group_ns.listener(&group_node, topics::WAKE_CONTROLLER)?;
+    let mut nodes = Vec::with_capacity(trainers.len());
+    let mut units = Vec::with_capacity(trainers.len());
+    for trainer in trainers {
+        let device = trainer.profile.device().clone();
+        let controller: Box<dyn Controller> = trainer
+            .profile
+            .controller(&session.source, &trainer.controller_path())
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let limits = trainer.profile.limits();
+        let joints = limits.len();
+        let ns = Namespace::trainer(base, &trainer.id)?;
+        let node = ns.node("controller")?;
+        let trace_path = opts
+            .trace_dir
+            .as_ref()
+            .map(|d| d.join(format!("{}.csv", trainer.id)));
+        let trace_cycles = (opts.duration_s * device.rate_hz.get()) as usize + 16;
+        units.push(Unit {
+            id: trainer.id.clone(),
+            controller,
+            joints,
+            timeout_cycles: device.reference_timeout_cycles(),
+            decimation: device.behaviour_decimation(),
+            period_s: device.period_s(),
+            state_sub: ns.subscriber::<DeviceState>(&node, topics::STATE)?,
+            reference_sub: ns.subscriber::<BehaviourRef>(&node, topics::REFERENCE)?,
+            command_pub: ns.publisher::<MotorCommand>(&node, topics::COMMAND)?,
+            liveness: Liveness {
+                publisher: ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?,
+                seq: 0,
+                last: Instant::now(),
+            },
+            trace: Vec::with_capacity(if trace_path.is_some() {
+                trace_cycles
+            } else {
+                0
+            }),
+            trace_path,
+            last_state: None,
+            reference: None,
+            command: MotorCommand::default(),
+            in_fallback: false,
+            cycles: 0,
+            fallback_cycles: 0,
+            fallbacks: 0,
+            // Preallocated: the loop allocates nothing.
+            entries: Vec::with_capacity(MAX_FALLBACK_ENTRIES),
+            sq: vec![0.0; joints],
+            sq_all: vec![0.0; joints],
+            rmse_cycles: 0,
+            sq_dir: vec![[0.0; 2]; joints],
+            peak_dir: vec![[0.0; 2]; joints],
+            n_dir: vec![[0; 2]; joints],
+            peak: vec![0.0; joints],
+            behaviour_abs: vec![0.0; joints],
+            behaviour_peak: vec![0.0; joints],
+            update_ns: 0,
+            limits,
+        });
+        nodes.push(node);
+    }
+    // The states of this wake-up, one slot per unit (preallocated).
+    let mut pending: Vec<Option<DeviceState>> = vec![None; units.len()];
+
+    while !signals::stop_requested() {
+        for u in units.iter_mut() {
+            u.beat()?;
+        }
+        wake_me.wait(Duration::from_millis(100));
+        let mut any = false;
+        for (u, p) in units.iter_mut().zip(pending.iter_mut()) {
+            u.take_reference()?;
+            *p = u.new_state()?;
+            any |= p.is_some();
+        }
+        if !any {
+            continue;
+        }
+        // Deterministic where it must be: wait for the reference computed
+        // from the very state (the behaviour host wakes us once per batch).
+        let started = Instant::now();
+        while units
             .iter()
-            .zip(&n_dir)
-            .map(|(s, n)| rms(s[0], n[0]))
-            .collect(),
-        rmse_negative_nm: sq_dir
-            .iter()
-            .zip(&n_dir)
-            .map(|(s, n)| rms(s[1], n[1]))
-            .collect(),
-        peak_desired_nm: peak,
-        peak_desired_positive_nm: peak_dir.iter().map(|p| p[0]).collect(),
-        peak_desired_negative_nm: peak_dir.iter().map(|p| p[1]).collect(),
-        mean_behaviour_nm: behaviour_abs
-            .iter()
-            .map(|s| if cycles > 0 { s / cycles as f64 } else { 0.0 })
-            .collect(),
-        peak_behaviour_nm: behaviour_peak,
-        cpu_s: tonus_ipc::clock::process_cpu_s(),
-        update_s: update_ns as f64 * 1e-9,
-    })
+            .zip(&pending)
+            .any(|(u, p)| p.as_ref().is_some_and(|s| u.awaits_reference(s, lockstep)))
+            && started.elapsed() < opts.lockstep_reference_wait
+            && !signals::stop_requested()
+        {
+            for u in units.iter_mut() {
+                // Alive while waiting, not hung.
+                u.beat()?;
+            }
+            wake_me.wait(Duration::from_millis(20));
+            for u in units.iter_mut() {
+                u.take_reference()?;
+            }
+        }
+        for (u, p) in units.iter_mut().zip(pending.iter_mut()) {
+            if let Some(state) = p.take() {
+                u.answer(&state)?;
+            }
+        }
+        wake_driver.notify()?;
+    }
+    let cpu_s = tonus_ipc::clock::process_cpu_s() / units.len() as f64;
+    let n = units.len();
+    let reports = units
+        .into_iter()
+        .map(|u| u.report(cpu_s, n))
+        .collect::<anyhow::Result<Vec<_>>>();
+    drop(nodes);
+    reports
 }
 
 fn write_trace(path: &std::path::Path, rows: &[TraceRow], period_s: f64) -> anyhow::Result<()> {

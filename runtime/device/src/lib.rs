@@ -9,7 +9,7 @@ mod session;
 
 pub use session::{
     BehaviourSpec, FileKind, Session, Trainer, check_file, load_profile, load_session,
-    recording_path_problem,
+    load_session_of, recording_path_problem,
 };
 
 use tonus_config::{ConfigError, DeviceSection, Key, Source};

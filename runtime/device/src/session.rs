@@ -118,6 +118,17 @@ fn valid_id(id: &str) -> bool {
 
 /// Reads and validates a session and every profile it names.
 pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, ConfigErrors> {
+    load_session_of(path, kinds, |_| true)
+}
+
+/// Reads a session and validates the trainers `serve` selects by id (a role
+/// process loads only what it serves: no profile, simulation or controller
+/// of another trainer is built). The others are left out of `trainers`.
+pub fn load_session_of(
+    path: &Path,
+    kinds: &[DeviceKind],
+    serve: impl Fn(&str) -> bool,
+) -> Result<Session, ConfigErrors> {
     let source = Source::read(path)?;
     let table: toml::Table = source.deserialize()?;
     if table.get("trainer").is_some_and(|v| !v.is_array()) {
@@ -143,6 +154,23 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
                 file.trainer.len()
             ),
         ));
+    }
+    if let Some(size) = file.session.group_size {
+        let at = ["session".into(), "group_size".into()];
+        if !(1..=tonus_config::MAX_GROUP_SIZE).contains(&size) {
+            errors.push(source.error_at(
+                &at,
+                format!(
+                    "group_size must be 1 to {} trainers (got {size})",
+                    tonus_config::MAX_GROUP_SIZE
+                ),
+            ));
+        } else if file.session.isolation(file.trainer.len()) == tonus_config::Isolation::Trainer {
+            errors.push(source.error_at(
+                &at,
+                "group_size applies only with isolation = \"group\" (each trainer runs alone with \"trainer\")",
+            ));
+        }
     }
     if let Some(record) = &file.session.record {
         check_record(&source, record, &mut errors);
@@ -179,6 +207,9 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
                     entry.id
                 ),
             ));
+            continue;
+        }
+        if !serve(&entry.id) {
             continue;
         }
         let behaviour = match entry.behaviour.get("name") {

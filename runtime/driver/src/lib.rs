@@ -24,6 +24,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tonus_config::Clock;
 use tonus_device::{Device, Session, Trainer};
+
 use tonus_ipc::clock::{Periodic, monotonic_ns};
 use tonus_ipc::{Namespace, signals, topics};
 use tonus_messages::{
@@ -42,8 +43,8 @@ pub struct DriverOptions {
     pub startup_timeout: Duration,
     /// Lockstep only: how long to wait for a command before giving up.
     pub lockstep_timeout: Duration,
-    /// A recorder records this trainer (lockstep keeps it within its buffer).
-    pub recorded: bool,
+    /// The trainers a recorder records (lockstep keeps each within its buffer).
+    pub recorded: Vec<String>,
 }
 
 /// Latency of the loop, µs: driver publishes a state → driver holds the command computed from it.
@@ -89,6 +90,9 @@ pub struct JointReport {
 pub struct DriverReport {
     /// `"driver"`.
     pub role: String,
+    /// The trainer whose device this was.
+    #[serde(default)]
+    pub trainer: String,
     /// Process id.
     pub pid: u32,
     /// Cycles completed.
@@ -119,9 +123,12 @@ pub struct DriverReport {
     pub joints: Vec<JointReport>,
     /// Why the loop ended.
     pub ended: String,
-    /// CPU time of the driver process, s.
+    /// CPU time of the driver process, s, divided by `group_size`.
     #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub cpu_s: f64,
+    /// How many devices the driver process stepped (its execution group).
+    #[serde(default = "one")]
+    pub group_size: usize,
     /// Wall time spent stepping and reading the device (the simulation), s.
     #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub device_step_s: f64,
@@ -177,6 +184,10 @@ pub struct EstopLatch {
 const STARTS: usize = 64;
 /// How many e-stop latches a report keeps (the first ones).
 const MAX_LATCHES: usize = 16;
+
+fn one() -> usize {
+    1
+}
 
 /// A device state that cannot be real: the output went off in its cycle.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -235,128 +246,458 @@ impl Window {
     }
 }
 
-/// Runs the driver of `trainer` until the session's duration or a stop signal.
+/// One device of the group: its ports, its safety state machine and its
+/// figures. Everything is preallocated; a cycle allocates nothing.
+struct Unit {
+    id: String,
+    device: Box<dyn Device>,
+    limits: Vec<tonus_device::JointLimits>,
+    joints: usize,
+    state_pub: tonus_ipc::Publisher<DeviceState>,
+    command_sub: tonus_ipc::Subscriber<MotorCommand>,
+    control_sub: tonus_ipc::Subscriber<DriverControl>,
+    heartbeat_pub: tonus_ipc::Publisher<Heartbeat>,
+    controller_hb: tonus_ipc::Subscriber<Heartbeat>,
+    host_hb: tonus_ipc::Subscriber<Heartbeat>,
+    recorder: RecorderPace,
+    hb: Heartbeat,
+    // The timing of the profile, in cycles.
+    timeout_cycles: u64,
+    enable_cycles: u64,
+    ramp_cycles: u64,
+    // The loop's state.
+    state: DeviceState,
+    command: MotorCommand,
+    applied: MotorCommand,
+    ramp_from: MotorCommand,
+    command_arrived: bool,
+    last_fresh_seq: Option<u64>,
+    last_control: u64,
+    driver_state: DriverState,
+    since: u64,
+    estopped: bool,
+    /// Why this unit's loop ended (None: it runs).
+    ended: Option<&'static str>,
+    device_fault: Option<(u64, limits::Impossible)>,
+    // Figures.
+    histogram: Histogram,
+    window: Window,
+    missed: u64,
+    trips: u64,
+    overspeeds: u64,
+    estops: u64,
+    enables: u64,
+    fault_cycles: u64,
+    cycles: u64,
+    sim_ns: u64,
+    pos_min: [f64; MAX_JOINTS],
+    pos_max: [f64; MAX_JOINTS],
+    effort_peak: [f64; MAX_JOINTS],
+    starts: [u64; STARTS],
+    latches: Vec<EstopLatch>,
+    watchdog: Vec<WatchdogEntry>,
+    last_publish_ns: u64,
+    max_gap_ns: u64,
+    recorder_wait_ns: u64,
+}
+
+impl Unit {
+    fn publish_hb(&mut self) -> anyhow::Result<()> {
+        self.hb.publish_mono_ns = monotonic_ns();
+        self.heartbeat_pub.publish(&self.hb)?;
+        self.hb.seq += 1;
+        Ok(())
+    }
+
+    /// The first half of cycle `k`: requests, the watchdog, the limited
+    /// command applied for one period, the device read. `false`: the device
+    /// state is impossible, the output is off and this unit has ended.
+    fn advance(&mut self, k: u64, dt: f64, period_ns: u64) -> anyhow::Result<bool> {
+        let joints = self.joints;
+        // Requests: e-stop (topic or SIGUSR1, which stops every device of
+        // the process) and re-enable.
+        let mut request = DriverRequest::None;
+        let read_ns = monotonic_ns();
+        if let Some(c) = self.control_sub.latest()?
+            && c.seq != self.last_control
+        {
+            self.last_control = c.seq;
+            request = match c.request {
+                1 => DriverRequest::EStop,
+                2 => DriverRequest::Enable,
+                _ => DriverRequest::None,
+            };
+            if request == DriverRequest::EStop
+                && c.sent_mono_ns > 0
+                && self.latches.len() < MAX_LATCHES
+            {
+                // Earlier cycles that began after it was sent could have seen it.
+                let kept = (k as usize).min(STARTS);
+                let cycles_late = (1..=kept)
+                    .filter(|&back| self.starts[(k as usize - back) % STARTS] > c.sent_mono_ns)
+                    .count() as u64;
+                self.latches.push(EstopLatch {
+                    request_seq: c.seq,
+                    cycle: k,
+                    cycles_late,
+                    effort: f64::NAN,
+                });
+            }
+        }
+        self.starts[k as usize % STARTS] = read_ns;
+        if ESTOP_SIGNAL.load(Ordering::SeqCst) {
+            request = DriverRequest::EStop;
+        }
+        match request {
+            DriverRequest::EStop => {
+                self.driver_state = DriverState::FaultLatched;
+                self.estopped = true;
+                self.estops += 1;
+            }
+            DriverRequest::Enable if self.driver_state == DriverState::FaultLatched => {
+                self.driver_state = DriverState::Enabling;
+                self.estopped = false;
+                self.since = k;
+                self.enables += 1;
+                // Only commands from now on count as fresh.
+                self.last_fresh_seq = None;
+            }
+            _ => {}
+        }
+        if k > 0 {
+            if !self.command_arrived {
+                self.missed += 1;
+            }
+            let running = matches!(
+                self.driver_state,
+                DriverState::Enabling | DriverState::Active
+            );
+            // Watchdog: no command computed from a recent state means output off.
+            let fresh = self
+                .last_fresh_seq
+                .is_some_and(|s| k - 1 - s < self.timeout_cycles);
+            let overspeed = (0..joints)
+                .any(|i| self.state.velocity_rad_s[i].abs() > self.limits[i].velocity_max);
+            if running && (!fresh && k > self.since + self.timeout_cycles || overspeed) {
+                if overspeed {
+                    self.overspeeds += 1;
+                } else {
+                    self.trips += 1;
+                    if self.watchdog.len() < MAX_LATCHES {
+                        self.watchdog.push(WatchdogEntry {
+                            cycle: k,
+                            last_fresh_seq: self.last_fresh_seq,
+                        });
+                    }
+                }
+                self.driver_state = DriverState::FaultLatched;
+                self.ramp_from = self.applied;
+                self.since = k;
+            }
+            self.applied = match self.driver_state {
+                DriverState::Enabling => {
+                    let scale = ((k - self.since) as f64 / self.enable_cycles as f64).min(1.0);
+                    if scale >= 1.0 {
+                        self.driver_state = DriverState::Active;
+                    }
+                    let mut c = limit_command(&self.command, &self.limits);
+                    for e in c.effort.iter_mut() {
+                        *e *= scale;
+                    }
+                    c
+                }
+                DriverState::Active => limit_command(&self.command, &self.limits),
+                DriverState::FaultLatched if !self.estopped => {
+                    // Ramp the last output down; nothing new is applied.
+                    let left = 1.0 - ((k - self.since) as f64 / self.ramp_cycles as f64).min(1.0);
+                    let mut c = self.ramp_from;
+                    for e in c.effort.iter_mut() {
+                        *e *= left;
+                    }
+                    c.velocity_rad_s = [0.0; MAX_JOINTS];
+                    if left == 0.0 {
+                        c = off_command(joints);
+                    }
+                    c
+                }
+                _ => off_command(joints),
+            };
+            if self.driver_state == DriverState::FaultLatched {
+                self.fault_cycles += 1;
+            }
+            bumper(&mut self.applied, &self.state, &self.limits);
+            if let Some(l) = self.latches.last_mut().filter(|l| l.cycle == k) {
+                l.effort = self.applied.effort[..joints]
+                    .iter()
+                    .fold(0.0f64, |m, e| m.max(e.abs()));
+            }
+            let t_sim = monotonic_ns();
+            self.device.step(&self.applied, dt);
+            self.sim_ns += monotonic_ns() - t_sim;
+            for (peak, e) in self
+                .effort_peak
+                .iter_mut()
+                .zip(&self.applied.effort)
+                .take(joints)
+            {
+                *peak = peak.max(e.abs());
+            }
+        }
+        let t_read = monotonic_ns();
+        let last_good = self.state;
+        self.device.read(&mut self.state);
+        self.sim_ns += monotonic_ns() - t_read;
+        if let Some(impossible) = implausible(&self.state, &self.limits) {
+            // Nothing can control this device: output off now, latched, and
+            // its loop ends; the others see the last real state, faulted.
+            self.device.step(&off_command(joints), 0.0);
+            self.driver_state = DriverState::FaultLatched;
+            self.fault_cycles += 1;
+            self.state = last_good;
+            self.state.seq = k;
+            self.state.time_ns = k * period_ns;
+            self.state.driver_state = self.driver_state as u32;
+            self.state.applied_effort = [0.0; MAX_JOINTS];
+            self.state.publish_mono_ns = monotonic_ns();
+            self.state_pub.publish(&self.state)?;
+            self.device_fault = Some((k, impossible));
+            self.ended = Some("device fault");
+            self.cycles = k + 1;
+            return Ok(false);
+        }
+        self.state.seq = k;
+        self.state.time_ns = k * period_ns;
+        self.state.driver_state = self.driver_state as u32;
+        for i in 0..joints {
+            self.pos_min[i] = self.pos_min[i].min(self.state.position_rad[i]);
+            self.pos_max[i] = self.pos_max[i].max(self.state.position_rad[i]);
+        }
+        Ok(true)
+    }
+
+    /// Publishes the state of cycle `k`; the command computed from it is awaited.
+    fn publish(&mut self, k: u64) -> anyhow::Result<()> {
+        self.state.publish_mono_ns = monotonic_ns();
+        self.state_pub.publish(&self.state)?;
+        if k >= 2 {
+            self.max_gap_ns = self.max_gap_ns.max(
+                self.state
+                    .publish_mono_ns
+                    .saturating_sub(self.last_publish_ns),
+            );
+        }
+        self.last_publish_ns = self.state.publish_mono_ns;
+        self.command_arrived = false;
+        Ok(())
+    }
+
+    /// Takes the newest command; `true` once the one computed from state `k` is here.
+    fn take_command(&mut self, k: u64) -> anyhow::Result<bool> {
+        if self.command_arrived {
+            return Ok(true);
+        }
+        if let Some(c) = self.command_sub.latest()? {
+            self.command = c;
+            if c.state_seq == k {
+                self.command_arrived = true;
+                self.last_fresh_seq = Some(k);
+                let latency = monotonic_ns().saturating_sub(self.state.publish_mono_ns);
+                self.histogram.record(latency);
+                self.window.push(latency as f64 / 1000.0);
+            }
+        }
+        Ok(self.command_arrived)
+    }
+
+    fn heartbeat(&mut self, k: u64) -> anyhow::Result<()> {
+        let (p50, max) = self.window.take();
+        self.hb.state = self.driver_state as u32;
+        self.hb.cycles = self.cycles;
+        self.hb.missed_deadlines = self.missed;
+        self.hb.faults = self.trips + self.overspeeds + self.estops;
+        self.hb.last_state_seq = k;
+        self.hb.latency_p50_us = p50;
+        self.hb.latency_max_us = max;
+        self.hb.effort_peak = self.effort_peak[0];
+        self.hb.flags = if self.estopped {
+            Heartbeat::FLAG_ESTOPPED
+        } else {
+            0
+        };
+        self.publish_hb()
+    }
+}
+
+/// Runs the driver of `trainers` (one execution group; each trainer in its
+/// own namespace under `base`) until the session's duration or a stop
+/// signal. Every device is stepped in this one thread on one timer; the
+/// group's wake-ups live in the first trainer's namespace. Returns one
+/// report per trainer, in order.
 pub fn run(
     session: &Session,
-    trainer: &Trainer,
-    ns: &Namespace,
+    trainers: &[&Trainer],
+    base: &str,
     opts: &DriverOptions,
-) -> anyhow::Result<DriverReport> {
-    let device_section = trainer.profile.device().clone();
-    let sim = trainer
-        .profile
-        .simulate(&session.source, &trainer.operator_path())
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut device: Box<dyn Device> = sim.device;
-    let limits = device.limits().to_vec();
-    let joints = limits.len();
+) -> anyhow::Result<Vec<DriverReport>> {
+    let Some(first) = trainers.first() else {
+        bail!("a driver needs at least one trainer");
+    };
+    let device_section = first.profile.device().clone();
+    if let Some(t) = trainers.iter().find(|t| {
+        let d = t.profile.device();
+        d.rate_hz.get() != device_section.rate_hz.get()
+    }) {
+        bail!(
+            "the trainers of a group share one clock: {} runs at {} Hz, {} at {} Hz (group them apart)",
+            first.id,
+            device_section.rate_hz.get(),
+            t.id,
+            t.profile.device().rate_hz.get()
+        );
+    }
     install_estop_signal();
+    let group_ns = Namespace::trainer(base, &first.id)?;
+    let group_node = group_ns.node("driver-group")?;
+    let wake_controller = group_ns.notifier(&group_node, topics::WAKE_CONTROLLER)?;
+    let wake_host = group_ns.notifier(&group_node, topics::WAKE_BEHAVIOUR_HOST)?;
+    let wake_me = group_ns.listener(&group_node, topics::WAKE_DRIVER)?;
+    let mut nodes = Vec::with_capacity(trainers.len());
+    let mut units = Vec::with_capacity(trainers.len());
+    for trainer in trainers {
+        let section = trainer.profile.device();
+        let sim = trainer
+            .profile
+            .simulate(&session.source, &trainer.operator_path())
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let device: Box<dyn Device> = sim.device;
+        let limits = device.limits().to_vec();
+        let joints = limits.len();
+        let ns = Namespace::trainer(base, &trainer.id)?;
+        let node = ns.node("driver")?;
+        let dt = section.period_s();
+        units.push(Unit {
+            id: trainer.id.clone(),
+            device,
+            joints,
+            state_pub: ns.publisher::<DeviceState>(&node, topics::STATE)?,
+            command_sub: ns.subscriber::<MotorCommand>(&node, topics::COMMAND)?,
+            control_sub: ns.subscriber::<DriverControl>(&node, topics::CONTROL_DRIVER)?,
+            heartbeat_pub: ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)?,
+            controller_hb: ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?,
+            host_hb: ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
+            recorder: RecorderPace {
+                heartbeat: ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_RECORDER)?,
+                expected: opts.recorded.contains(&trainer.id),
+                last: None,
+                changed: Instant::now(),
+                given_up: false,
+            },
+            hb: Heartbeat {
+                role: Role::Driver as u32,
+                pid: std::process::id(),
+                state: DriverState::Disabled as u32,
+                ..Heartbeat::default()
+            },
+            timeout_cycles: section.command_timeout_cycles(),
+            enable_cycles: ((section.enable_ramp_s.get() / dt).round() as u64).max(1),
+            ramp_cycles: ((section.fault_ramp_s.get() / dt).round() as u64).max(1),
+            state: DeviceState::default(),
+            command: off_command(joints),
+            applied: off_command(joints),
+            ramp_from: off_command(joints),
+            command_arrived: false,
+            last_fresh_seq: None,
+            last_control: 0,
+            driver_state: DriverState::Enabling,
+            since: 0,
+            estopped: false,
+            ended: None,
+            device_fault: None,
+            histogram: Histogram::new(),
+            window: Window {
+                values: [0.0; 128],
+                len: 0,
+            },
+            missed: 0,
+            trips: 0,
+            overspeeds: 0,
+            estops: 0,
+            enables: 0,
+            fault_cycles: 0,
+            cycles: 0,
+            sim_ns: 0,
+            pos_min: [f64::INFINITY; MAX_JOINTS],
+            pos_max: [f64::NEG_INFINITY; MAX_JOINTS],
+            effort_peak: [0.0f64; MAX_JOINTS],
+            starts: [0u64; STARTS],
+            latches: Vec::with_capacity(MAX_LATCHES),
+            watchdog: Vec::with_capacity(MAX_LATCHES),
+            last_publish_ns: 0,
+            max_gap_ns: 0,
+            recorder_wait_ns: 0,
+            limits,
+        });
+        nodes.push(node);
+    }
 
-    let node = ns.node("driver")?;
-    let state_pub = ns.publisher::<DeviceState>(&node, topics::STATE)?;
-    let command_sub = ns.subscriber::<MotorCommand>(&node, topics::COMMAND)?;
-    let control_sub = ns.subscriber::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
-    let heartbeat_pub = ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)?;
-    let wake_controller = ns.notifier(&node, topics::WAKE_CONTROLLER)?;
-    let wake_host = ns.notifier(&node, topics::WAKE_BEHAVIOUR_HOST)?;
-    let wake_me = ns.listener(&node, topics::WAKE_DRIVER)?;
-    let controller_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?;
-    let mut recorder = RecorderPace {
-        heartbeat: ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_RECORDER)?,
-        expected: opts.recorded,
-        last: None,
-        changed: Instant::now(),
-        given_up: false,
-    };
-    let host_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?;
-
-    let mut hb = Heartbeat {
-        role: Role::Driver as u32,
-        pid: std::process::id(),
-        state: DriverState::Disabled as u32,
-        ..Heartbeat::default()
-    };
-    let publish_hb = |hb: &mut Heartbeat| -> anyhow::Result<()> {
-        hb.publish_mono_ns = monotonic_ns();
-        heartbeat_pub.publish(hb)?;
-        hb.seq += 1;
-        Ok(())
-    };
-
-    // Wait until the controller and the behaviour host have their ports up.
+    // Wait until every controller and behaviour host has its ports up.
     let started = Instant::now();
-    let (mut controller_ready, mut host_ready) = (false, false);
-    while !(controller_ready && host_ready) {
+    let mut ready = vec![(false, false); units.len()];
+    while !ready.iter().all(|&(c, h)| c && h) {
         if signals::stop_requested() {
             bail!("stopped before the loop started");
         }
         if started.elapsed() > opts.startup_timeout {
+            let (i, (c, h)) = ready
+                .iter()
+                .enumerate()
+                .find(|(_, (c, h))| !(*c && *h))
+                .map_or((0, (true, true)), |(i, r)| (i, *r));
             bail!(
-                "the {} did not start within {:?}",
-                match (controller_ready, host_ready) {
+                "the {} of {} did not start within {:?}",
+                match (c, h) {
                     (false, false) => "controller and the behaviour host",
                     (false, true) => "controller",
                     _ => "behaviour host",
                 },
+                units[i].id,
                 opts.startup_timeout
             );
         }
-        controller_ready |= controller_hb
-            .latest()?
-            .is_some_and(|h| h.flags & Heartbeat::FLAG_READY != 0);
-        host_ready |= host_hb
-            .latest()?
-            .is_some_and(|h| h.flags & Heartbeat::FLAG_READY != 0);
-        publish_hb(&mut hb)?;
+        for (u, r) in units.iter_mut().zip(ready.iter_mut()) {
+            r.0 |= u
+                .controller_hb
+                .latest()?
+                .is_some_and(|h| h.flags & Heartbeat::FLAG_READY != 0);
+            r.1 |= u
+                .host_hb
+                .latest()?
+                .is_some_and(|h| h.flags & Heartbeat::FLAG_READY != 0);
+            u.publish_hb()?;
+        }
         std::thread::sleep(Duration::from_millis(5));
     }
-    // A request left over from before this driver started is not for it.
-    let mut last_control = control_sub.latest()?.map_or(0, |c| c.seq);
+    for u in units.iter_mut() {
+        // A request left over from before this driver started is not for it.
+        u.last_control = u.control_sub.latest()?.map_or(0, |c| c.seq);
+    }
 
     let period_ns = device_section.period_ns();
     let dt = device_section.period_s();
     let total_cycles = (opts.duration_s / dt).round().max(1.0) as u64;
-    let timeout_cycles = device_section.command_timeout_cycles();
-    let enable_cycles = ((device_section.enable_ramp_s.get() / dt).round() as u64).max(1);
-    let ramp_cycles = ((device_section.fault_ramp_s.get() / dt).round() as u64).max(1);
     let heartbeat_every = (device_section.rate_hz.get() / 10.0).round().max(1.0) as u64;
     let lockstep = opts.clock == Clock::Lockstep;
-
-    let mut histogram = Histogram::new();
-    let mut window = Window {
-        values: [0.0; 128],
-        len: 0,
-    };
-    let mut state = DeviceState::default();
-    let mut command = off_command(joints);
-    let mut applied = off_command(joints);
-    let mut ramp_from = off_command(joints);
-    let mut command_arrived = false;
-    let mut last_fresh_seq: Option<u64> = None;
-    let mut driver_state = DriverState::Enabling;
-    let (mut since, mut estopped) = (0u64, false);
-    let (mut missed, mut late_ticks, mut trips, mut overspeeds) = (0u64, 0u64, 0u64, 0u64);
-    let (mut estops, mut enables, mut fault_cycles) = (0u64, 0u64, 0u64);
-    let mut pos_min = [f64::INFINITY; MAX_JOINTS];
-    let mut pos_max = [f64::NEG_INFINITY; MAX_JOINTS];
-    let mut effort_peak = [0.0f64; MAX_JOINTS];
-    let mut recorder_wait_ns = 0u64;
+    let mut late_ticks = 0u64;
     let mut ended = "duration reached";
-    let mut device_fault: Option<(u64, limits::Impossible)> = None;
-    // When each recent cycle began reading its requests (a ring), and the
-    // e-stops placed against them; preallocated: the loop allocates nothing.
-    let mut starts = [0u64; STARTS];
-    let mut latches: Vec<EstopLatch> = Vec::with_capacity(MAX_LATCHES);
-    let mut watchdog: Vec<WatchdogEntry> = Vec::with_capacity(MAX_LATCHES);
-    let (mut last_publish_ns, mut max_gap_ns) = (0u64, 0u64);
     let wall = Instant::now();
     let mut tick = Periodic::start(period_ns);
-    let mut cycles = 0u64;
-    let mut sim_ns = 0u64;
 
     for k in 0..total_cycles {
         if signals::stop_requested() {
             ended = "stop requested";
+            break;
+        }
+        if units.iter().all(|u| u.ended.is_some()) {
             break;
         }
         if k == 1 && !lockstep {
@@ -370,198 +711,56 @@ pub fn run(
                 late_ticks += 1;
             }
         }
-        // Requests: e-stop (topic or SIGUSR1) and re-enable.
-        let mut request = DriverRequest::None;
-        let read_ns = monotonic_ns();
-        if let Some(c) = control_sub.latest()?
-            && c.seq != last_control
-        {
-            last_control = c.seq;
-            request = match c.request {
-                1 => DriverRequest::EStop,
-                2 => DriverRequest::Enable,
-                _ => DriverRequest::None,
-            };
-            if request == DriverRequest::EStop && c.sent_mono_ns > 0 && latches.len() < MAX_LATCHES
-            {
-                // Earlier cycles that began after it was sent could have seen it.
-                let kept = (k as usize).min(STARTS);
-                let cycles_late = (1..=kept)
-                    .filter(|&back| starts[(k as usize - back) % STARTS] > c.sent_mono_ns)
-                    .count() as u64;
-                latches.push(EstopLatch {
-                    request_seq: c.seq,
-                    cycle: k,
-                    cycles_late,
-                    effort: f64::NAN,
-                });
+        for u in units.iter_mut().filter(|u| u.ended.is_none()) {
+            if !u.advance(k, dt, period_ns)? {
+                continue;
             }
-        }
-        starts[k as usize % STARTS] = read_ns;
-        if ESTOP_SIGNAL.swap(false, Ordering::SeqCst) {
-            request = DriverRequest::EStop;
-        }
-        match request {
-            DriverRequest::EStop => {
-                driver_state = DriverState::FaultLatched;
-                estopped = true;
-                estops += 1;
-            }
-            DriverRequest::Enable if driver_state == DriverState::FaultLatched => {
-                driver_state = DriverState::Enabling;
-                estopped = false;
-                since = k;
-                enables += 1;
-                // Only commands from now on count as fresh.
-                last_fresh_seq = None;
-            }
-            _ => {}
-        }
-        if k > 0 {
-            if !command_arrived {
-                missed += 1;
-            }
-            let running = matches!(driver_state, DriverState::Enabling | DriverState::Active);
-            // Watchdog: no command computed from a recent state means output off.
-            let fresh = last_fresh_seq.is_some_and(|s| k - 1 - s < timeout_cycles);
-            let overspeed =
-                (0..joints).any(|i| state.velocity_rad_s[i].abs() > limits[i].velocity_max);
-            if running && (!fresh && k > since + timeout_cycles || overspeed) {
-                if overspeed {
-                    overspeeds += 1;
-                } else {
-                    trips += 1;
-                    if watchdog.len() < MAX_LATCHES {
-                        watchdog.push(WatchdogEntry {
-                            cycle: k,
-                            last_fresh_seq,
-                        });
+            if lockstep {
+                let waited_from = monotonic_ns();
+                while !u.recorder.keep_up(k)? {
+                    // Waiting for the recorder is not hanging.
+                    if monotonic_ns().saturating_sub(u.hb.publish_mono_ns) >= 100_000_000 {
+                        u.publish_hb()?;
                     }
                 }
-                driver_state = DriverState::FaultLatched;
-                ramp_from = applied;
-                since = k;
+                u.recorder_wait_ns += monotonic_ns() - waited_from;
             }
-            applied = match driver_state {
-                DriverState::Enabling => {
-                    let scale = ((k - since) as f64 / enable_cycles as f64).min(1.0);
-                    if scale >= 1.0 {
-                        driver_state = DriverState::Active;
-                    }
-                    let mut c = limit_command(&command, &limits);
-                    for e in c.effort.iter_mut() {
-                        *e *= scale;
-                    }
-                    c
-                }
-                DriverState::Active => limit_command(&command, &limits),
-                DriverState::FaultLatched if !estopped => {
-                    // Ramp the last output down; nothing new is applied.
-                    let left = 1.0 - ((k - since) as f64 / ramp_cycles as f64).min(1.0);
-                    let mut c = ramp_from;
-                    for e in c.effort.iter_mut() {
-                        *e *= left;
-                    }
-                    c.velocity_rad_s = [0.0; MAX_JOINTS];
-                    if left == 0.0 {
-                        c = off_command(joints);
-                    }
-                    c
-                }
-                _ => off_command(joints),
-            };
-            if driver_state == DriverState::FaultLatched {
-                fault_cycles += 1;
-            }
-            bumper(&mut applied, &state, &limits);
-            if let Some(l) = latches.last_mut().filter(|l| l.cycle == k) {
-                l.effort = applied.effort[..joints]
-                    .iter()
-                    .fold(0.0f64, |m, e| m.max(e.abs()));
-            }
-            let t_sim = monotonic_ns();
-            device.step(&applied, dt);
-            sim_ns += monotonic_ns() - t_sim;
-            for (peak, e) in effort_peak.iter_mut().zip(&applied.effort).take(joints) {
-                *peak = peak.max(e.abs());
-            }
+            u.publish(k)?;
         }
-        let t_read = monotonic_ns();
-        let last_good = state;
-        device.read(&mut state);
-        sim_ns += monotonic_ns() - t_read;
-        if let Some(impossible) = implausible(&state, &limits) {
-            // Nothing can control this device: output off now, latched, and
-            // the loop ends; the others see the last real state, faulted.
-            device.step(&off_command(joints), 0.0);
-            driver_state = DriverState::FaultLatched;
-            fault_cycles += 1;
-            state = last_good;
-            state.seq = k;
-            state.time_ns = k * period_ns;
-            state.driver_state = driver_state as u32;
-            state.applied_effort = [0.0; MAX_JOINTS];
-            state.publish_mono_ns = monotonic_ns();
-            state_pub.publish(&state)?;
-            device_fault = Some((k, impossible));
-            ended = "device fault";
-            cycles = k + 1;
-            break;
-        }
-        state.seq = k;
-        state.time_ns = k * period_ns;
-        state.driver_state = driver_state as u32;
-        for i in 0..joints {
-            pos_min[i] = pos_min[i].min(state.position_rad[i]);
-            pos_max[i] = pos_max[i].max(state.position_rad[i]);
-        }
-        if lockstep {
-            let waited_from = monotonic_ns();
-            while !recorder.keep_up(k)? {
-                // Waiting for the recorder is not hanging.
-                if monotonic_ns().saturating_sub(hb.publish_mono_ns) >= 100_000_000 {
-                    publish_hb(&mut hb)?;
-                }
-            }
-            recorder_wait_ns += monotonic_ns() - waited_from;
-        }
-        state.publish_mono_ns = monotonic_ns();
-        state_pub.publish(&state)?;
+        ESTOP_SIGNAL.store(false, Ordering::SeqCst);
+        // One wake-up of each peer for the whole group.
         wake_controller.notify()?;
         wake_host.notify()?;
-        if k >= 2 {
-            max_gap_ns = max_gap_ns.max(state.publish_mono_ns.saturating_sub(last_publish_ns));
-        }
-        last_publish_ns = state.publish_mono_ns;
 
-        // Wait for the command computed from this state.
-        command_arrived = false;
+        // Wait for the commands computed from these states.
+        let published_ns = monotonic_ns();
         let wait_started = Instant::now();
         loop {
-            if let Some(c) = command_sub.latest()? {
-                command = c;
-                if c.state_seq == k {
-                    command_arrived = true;
-                    last_fresh_seq = Some(k);
-                    let latency = monotonic_ns().saturating_sub(state.publish_mono_ns);
-                    histogram.record(latency);
-                    window.push(latency as f64 / 1000.0);
-                    break;
-                }
+            let mut all = true;
+            for u in units.iter_mut().filter(|u| u.ended.is_none()) {
+                all &= u.take_command(k)?;
             }
-            if signals::stop_requested() {
+            if all || signals::stop_requested() {
                 break;
             }
             let timeout = if lockstep || k == 0 {
                 // Waiting is not hanging: keep the supervisor told (at least
                 // every 100 ms, however the waits add up across cycles), so
                 // that a stalled peer is blamed and not the driver waiting for it.
-                if monotonic_ns().saturating_sub(hb.publish_mono_ns) >= 100_000_000 {
-                    publish_hb(&mut hb)?;
+                for u in units.iter_mut() {
+                    if monotonic_ns().saturating_sub(u.hb.publish_mono_ns) >= 100_000_000 {
+                        u.publish_hb()?;
+                    }
                 }
                 if wait_started.elapsed() > opts.lockstep_timeout {
+                    let late: Vec<&str> = units
+                        .iter()
+                        .filter(|u| u.ended.is_none() && !u.command_arrived)
+                        .map(|u| u.id.as_str())
+                        .collect();
                     bail!(
-                        "no command for state {k} within {:?}; is the controller alive?",
+                        "no command for state {k} of {} within {:?}; is the controller alive?",
+                        late.join(", "),
                         opts.lockstep_timeout
                     );
                 }
@@ -570,9 +769,7 @@ pub fn run(
                 // Until the next tick; while catching up after a stall the
                 // tick is already due, so the controller still gets half a period.
                 let now = monotonic_ns();
-                let deadline = tick
-                    .next_deadline_ns()
-                    .max(state.publish_mono_ns + period_ns / 2);
+                let deadline = tick.next_deadline_ns().max(published_ns + period_ns / 2);
                 if now >= deadline {
                     break;
                 }
@@ -580,83 +777,87 @@ pub fn run(
             };
             wake_me.wait(timeout);
         }
-        cycles = k + 1;
+        for u in units.iter_mut().filter(|u| u.ended.is_none()) {
+            u.cycles = k + 1;
+        }
         if k % heartbeat_every == 0 {
-            let (p50, max) = window.take();
-            hb.state = driver_state as u32;
-            hb.cycles = cycles;
-            hb.missed_deadlines = missed;
-            hb.faults = trips + overspeeds + estops;
-            hb.last_state_seq = k;
-            hb.latency_p50_us = p50;
-            hb.latency_max_us = max;
-            hb.effort_peak = effort_peak[0];
-            hb.flags = if estopped {
-                Heartbeat::FLAG_ESTOPPED
-            } else {
-                0
-            };
-            publish_hb(&mut hb)?;
+            for u in units.iter_mut() {
+                u.heartbeat(k)?;
+            }
         }
     }
-    // Output off, and say so.
-    device.step(&off_command(joints), 0.0);
-    // Described off the loop, now that it has ended.
-    let device_fault = device_fault.map(|(cycle, impossible)| {
-        let what = impossible.describe(&limits);
-        eprintln!("driver: device fault in cycle {cycle}: {what}; output off, loop stopped");
-        DeviceFault { cycle, what }
-    });
-    hb.state = if device_fault.is_some() {
-        DriverState::FaultLatched
-    } else {
-        DriverState::Stopping
-    } as u32;
-    hb.cycles = cycles;
-    hb.faults += u64::from(device_fault.is_some());
-    publish_hb(&mut hb)?;
-
-    Ok(DriverReport {
-        role: "driver".into(),
-        pid: std::process::id(),
-        cycles,
-        missed_deadlines: missed,
-        late_ticks,
-        watchdog_trips: trips,
-        overspeed_trips: overspeeds,
-        estops,
-        enables,
-        fault_cycles,
-        latency_us: LatencyUs {
-            p50: histogram.quantile_us(0.5),
-            p99: histogram.quantile_us(0.99),
-            p999: histogram.quantile_us(0.999),
-            max: histogram.max_us(),
-        },
-        wall_s: wall.elapsed().as_secs_f64(),
-        device_s: cycles as f64 * dt,
-        joints: limits
-            .iter()
-            .enumerate()
-            .map(|(i, l)| JointReport {
-                name: l.name.clone(),
-                kind: l.kind,
-                position_min_rad: pos_min[i],
-                position_max_rad: pos_max[i],
-                effort_peak: effort_peak[i],
-                effort_limit: l.effort_max,
-            })
-            .collect(),
-        ended: ended.to_string(),
-        cpu_s: tonus_ipc::clock::process_cpu_s(),
-        device_step_s: sim_ns as f64 * 1e-9,
-        device_fault,
-        max_state_gap_us: max_gap_ns as f64 * 1e-3,
-        estop_latches: latches,
-        recorder_wait_s: recorder_wait_ns as f64 * 1e-9,
-        recorder_given_up: recorder.given_up,
-        watchdog_entries: watchdog,
-    })
+    let wall_s = wall.elapsed().as_secs_f64();
+    let cpu_s = tonus_ipc::clock::process_cpu_s();
+    let mut reports = Vec::with_capacity(units.len());
+    for mut u in units {
+        // Output off, and say so.
+        u.device.step(&off_command(u.joints), 0.0);
+        // Described off the loop, now that it has ended.
+        let device_fault = u.device_fault.take().map(|(cycle, impossible)| {
+            let what = impossible.describe(&u.limits);
+            eprintln!(
+                "driver of {}: device fault in cycle {cycle}: {what}; output off, loop stopped",
+                u.id
+            );
+            DeviceFault { cycle, what }
+        });
+        u.hb.state = if device_fault.is_some() {
+            DriverState::FaultLatched
+        } else {
+            DriverState::Stopping
+        } as u32;
+        u.hb.cycles = u.cycles;
+        u.hb.faults += u64::from(device_fault.is_some());
+        u.publish_hb()?;
+        let n = trainers.len() as f64;
+        reports.push(DriverReport {
+            role: "driver".into(),
+            trainer: u.id.clone(),
+            pid: std::process::id(),
+            cycles: u.cycles,
+            missed_deadlines: u.missed,
+            late_ticks,
+            watchdog_trips: u.trips,
+            overspeed_trips: u.overspeeds,
+            estops: u.estops,
+            enables: u.enables,
+            fault_cycles: u.fault_cycles,
+            latency_us: LatencyUs {
+                p50: u.histogram.quantile_us(0.5),
+                p99: u.histogram.quantile_us(0.99),
+                p999: u.histogram.quantile_us(0.999),
+                max: u.histogram.max_us(),
+            },
+            wall_s,
+            device_s: u.cycles as f64 * dt,
+            joints: u
+                .limits
+                .iter()
+                .enumerate()
+                .map(|(i, l)| JointReport {
+                    name: l.name.clone(),
+                    kind: l.kind,
+                    position_min_rad: u.pos_min[i],
+                    position_max_rad: u.pos_max[i],
+                    effort_peak: u.effort_peak[i],
+                    effort_limit: l.effort_max,
+                })
+                .collect(),
+            ended: u.ended.unwrap_or(ended).to_string(),
+            // The process's CPU, shared evenly among the devices it steps.
+            cpu_s: cpu_s / n,
+            group_size: trainers.len(),
+            device_step_s: u.sim_ns as f64 * 1e-9,
+            device_fault,
+            max_state_gap_us: u.max_gap_ns as f64 * 1e-3,
+            estop_latches: u.latches,
+            recorder_wait_s: u.recorder_wait_ns as f64 * 1e-9,
+            recorder_given_up: u.recorder.given_up,
+            watchdog_entries: u.watchdog,
+        });
+    }
+    drop(nodes);
+    Ok(reports)
 }
 
 /// In lockstep the loop runs faster than real time, faster than a recorder's

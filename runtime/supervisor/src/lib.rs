@@ -164,21 +164,40 @@ const REENABLE_AFTER: Duration = Duration::from_millis(300);
 
 struct Incarnation {
     child: Child,
-    reader: Option<JoinHandle<Option<String>>>,
+    reader: Option<JoinHandle<Vec<String>>>,
     status: Option<ExitStatus>,
     started: Instant,
 }
 
+/// One role process of an execution group.
 struct RoleSlot {
     role: &'static str,
     current: Option<Incarnation>,
     past: Vec<Incarnation>,
     restart_at: Option<Instant>,
     backoff: Duration,
-    last_hb_seq: Option<u64>,
+    /// The last heartbeat seq of each member trainer.
+    last_hb_seq: Vec<Option<u64>>,
+    /// When any member's heartbeat last advanced.
     last_hb_change: Instant,
-    /// Behaviour host: what to re-apply at the next start.
-    behaviour: Option<(String, Vec<String>)>,
+    /// Behaviour host: what to re-apply at the next start, per trainer
+    /// (trainer, behaviour, KEY=VALUE parameters).
+    behaviour: Vec<(String, String, Vec<String>)>,
+}
+
+/// Trainers that share their role processes (see `[session] isolation`).
+struct Group {
+    /// Indexes of its trainers in the run's list.
+    members: Vec<usize>,
+    /// Driver, controller, behaviour host, in [`ROLES`] order.
+    slots: Vec<RoleSlot>,
+}
+
+impl Group {
+    fn slot(&mut self, role: &str) -> &mut RoleSlot {
+        let i = ROLES.iter().position(|r| *r == role).unwrap_or(0);
+        &mut self.slots[i]
+    }
 }
 
 impl RoleSlot {
@@ -203,7 +222,8 @@ struct TrainerRun {
     id: String,
     recorder: Option<Recorder>,
     ns: Namespace,
-    slots: Vec<RoleSlot>,
+    /// The pids of its driver, controller and behaviour host (0: none running).
+    pids: [u32; 3],
     _node: tonus_ipc::Node,
     heartbeats: [Subscriber<Heartbeat>; 3],
     host_status: Subscriber<HostStatus>,
@@ -218,25 +238,13 @@ struct TrainerRun {
     faults: u64,
     last_fault: String,
     done: bool,
+    /// Its driver exited normally (the session's end).
+    driver_ended_well: bool,
     /// (driver cycles, their heartbeat's publish time in ns, loop rate in Hz).
     rate: (u64, u64, f64),
 }
 
 impl TrainerRun {
-    /// What `role` is told of the recording: the driver, that there is one
-    /// (in lockstep it keeps the recorder up); the others nothing.
-    fn recording_for(&self, role: &str) -> Option<PathBuf> {
-        self.recorder
-            .as_ref()
-            .filter(|_| role == "driver")
-            .map(|r| r.path.clone())
-    }
-
-    fn slot(&mut self, role: &str) -> &mut RoleSlot {
-        let i = ROLES.iter().position(|r| *r == role).unwrap_or(0);
-        &mut self.slots[i]
-    }
-
     fn send_driver(&mut self, request: DriverRequest) {
         self.control_seq += 1;
         let c = DriverControl {
@@ -249,23 +257,32 @@ impl TrainerRun {
     }
 }
 
+/// How a role process is started: its trainers and what they are told.
+struct Spawn<'a> {
+    role: &'static str,
+    /// The trainers it serves, in group order.
+    trainers: Vec<String>,
+    /// Behaviour host: (trainer, behaviour, KEY=VALUE) to start with.
+    behaviour: &'a [(String, String, Vec<String>)],
+    /// Recorder: the file to write.
+    out: Option<&'a std::path::Path>,
+    /// Driver: the trainers that are recorded.
+    recorded: Vec<String>,
+}
+
 fn spawn_role(
     opts: &RunOptions,
-    role: &'static str,
-    trainer: &str,
     clock: Clock,
     duration_s: f64,
-    behaviour: Option<&(String, Vec<String>)>,
-    out: Option<&std::path::Path>,
+    spawn: Spawn<'_>,
 ) -> anyhow::Result<Incarnation> {
+    let role = spawn.role;
     let parent = std::process::id() as libc::pid_t;
     let mut cmd = Command::new(&opts.exe);
     cmd.arg("__role")
         .arg(role)
         .arg("--session")
         .arg(&opts.session_path)
-        .arg("--trainer")
-        .arg(trainer)
         .arg("--namespace")
         .arg(&opts.namespace_base)
         .arg("--clock")
@@ -275,18 +292,24 @@ fn spawn_role(
         })
         .arg("--duration")
         .arg(format!("{duration_s}"));
+    for t in &spawn.trainers {
+        cmd.arg("--trainer").arg(t);
+    }
     if role == "controller"
         && let Some(dir) = &opts.trace_dir
     {
-        cmd.arg("--trace").arg(dir.join(format!("{trainer}.csv")));
+        cmd.arg("--trace").arg(dir);
     }
-    if let Some(out) = out {
+    if let Some(out) = spawn.out {
         cmd.arg("--out").arg(out);
     }
-    if let Some((name, sets)) = behaviour {
-        cmd.arg("--behaviour").arg(name);
+    for t in &spawn.recorded {
+        cmd.arg("--recorded").arg(t);
+    }
+    for (trainer, name, sets) in spawn.behaviour {
+        cmd.arg("--behaviour").arg(format!("{trainer}={name}"));
         for s in sets {
-            cmd.arg("--set").arg(s);
+            cmd.arg("--set").arg(format!("{trainer}={s}"));
         }
     }
     cmd.stdin(Stdio::null())
@@ -306,18 +329,18 @@ fn spawn_role(
             Ok(())
         });
     }
+    let who = spawn.trainers.join(", ");
     let mut child = cmd
         .spawn()
-        .with_context(|| format!("spawning the {role} of {trainer} ({})", opts.exe.display()))?;
+        .with_context(|| format!("spawning the {role} of {who} ({})", opts.exe.display()))?;
     let stdout = child.stdout.take().context("role stdout")?;
+    // Its reports: one JSON line per trainer it served.
     let reader = std::thread::spawn(move || {
-        let mut last = None;
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-            if line.trim_start().starts_with('{') {
-                last = Some(line);
-            }
-        }
-        last
+        BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+            .filter(|line| line.trim_start().starts_with('{'))
+            .collect()
     });
     Ok(Incarnation {
         child,
@@ -355,9 +378,9 @@ fn reap(p: &mut Incarnation, timeout: Duration) {
 const STOP_GRACE: Duration = Duration::from_millis(800);
 const TRACE_WRITE_GRACE: Duration = Duration::from_secs(60);
 
-fn stop_trainer(run: &mut TrainerRun, tracing: bool) {
+fn stop_group(group: &mut Group, tracing: bool) {
     // Driver first: its output goes off before the controller stops commanding.
-    for slot in run.slots.iter_mut() {
+    for slot in group.slots.iter_mut() {
         let grace = if tracing && slot.role == "controller" {
             TRACE_WRITE_GRACE
         } else {
@@ -375,12 +398,20 @@ fn stop_trainer(run: &mut TrainerRun, tracing: bool) {
     }
 }
 
-fn parse<T: for<'de> Deserialize<'de>>(line: Option<String>, what: &str) -> Option<T> {
-    let line = line?;
-    match serde_json::from_str(&line) {
+/// The report of `trainer` among a role process's lines (one per trainer
+/// it served; an older role's single line names none).
+fn parse<T: for<'de> Deserialize<'de>>(lines: &[String], trainer: &str, what: &str) -> Option<T> {
+    let line = lines.iter().find(|l| {
+        serde_json::from_str::<serde_json::Value>(l).is_ok_and(|v| {
+            v.get("trainer")
+                .and_then(|t| t.as_str())
+                .is_none_or(|t| t == trainer || t.is_empty())
+        })
+    })?;
+    match serde_json::from_str(line) {
         Ok(v) => Some(v),
         Err(e) => {
-            tracing::warn!("unreadable {what} report: {e}");
+            tracing::warn!("unreadable {what} report of {trainer}: {e}");
             None
         }
     }
@@ -501,12 +532,15 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                 heartbeat: ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_RECORDER)?,
                 process: spawn_role(
                     opts,
-                    "recorder",
-                    &t.id,
                     clock,
                     duration_s,
-                    None,
-                    Some(&path),
+                    Spawn {
+                        role: "recorder",
+                        trainers: vec![t.id.clone()],
+                        behaviour: &[],
+                        out: Some(&path),
+                        recorded: Vec::new(),
+                    },
                 )?,
                 path,
                 reported_exit: false,
@@ -517,19 +551,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             id: t.id.clone(),
             recorder,
             ns,
-            slots: ROLES
-                .iter()
-                .map(|r| RoleSlot {
-                    role: r,
-                    current: None,
-                    past: Vec::new(),
-                    restart_at: None,
-                    backoff: FIRST_BACKOFF,
-                    last_hb_seq: None,
-                    last_hb_change: now,
-                    behaviour: None,
-                })
-                .collect(),
+            pids: [0; 3],
             _node: node,
             heartbeats,
             host_status,
@@ -544,9 +566,33 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             faults: 0,
             last_fault: String::new(),
             done: false,
+            driver_ended_well: false,
             rate: (0, 0, 0.0),
         });
+        let _ = now;
     }
+    let mut groups: Vec<Group> = session
+        .file
+        .session
+        .groups(runs.len())
+        .into_iter()
+        .map(|range| Group {
+            slots: ROLES
+                .iter()
+                .map(|r| RoleSlot {
+                    role: r,
+                    current: None,
+                    past: Vec::new(),
+                    restart_at: None,
+                    backoff: FIRST_BACKOFF,
+                    last_hb_seq: vec![None; range.len()],
+                    last_hb_change: Instant::now(),
+                    behaviour: Vec::new(),
+                })
+                .collect(),
+            members: range.collect(),
+        })
+        .collect();
     // Recorders first, and ready before anything they record exists.
     for i in 0..runs.len() {
         if let Err(e) = wait_for_recorder(&mut runs[i]) {
@@ -556,27 +602,23 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             return Err(e);
         }
     }
-    for run in runs.iter_mut() {
+    for g in 0..groups.len() {
         // Controller and behaviour host first; the driver waits for them to be ready.
         for role in ["controller", "behaviour-host", "driver"] {
-            let recording = run.recording_for(role);
-            match spawn_role(
-                opts,
-                role,
-                &run.id,
-                clock,
-                duration_s,
-                None,
-                recording.as_deref(),
-            ) {
-                Ok(p) => run.slot(role).current = Some(p),
+            match spawn_role(opts, clock, duration_s, spawn_of(&groups[g], &runs, role)) {
+                Ok(p) => groups[g].slot(role).current = Some(p),
                 Err(e) => {
-                    stop_trainer(run, opts.trace_dir.is_some());
-                    stop_recorder(run);
+                    for group in groups.iter_mut() {
+                        stop_group(group, opts.trace_dir.is_some());
+                    }
+                    for run in runs.iter_mut() {
+                        stop_recorder(run);
+                    }
                     return Err(e);
                 }
             }
         }
+        note_pids(&groups[g], &mut runs);
     }
     let session_started = Instant::now();
     let mut incidents: Vec<Incident> = Vec::new();
@@ -595,9 +637,10 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             break;
         }
         let now = Instant::now();
-        for run in runs.iter_mut() {
+        for group in groups.iter_mut() {
             watch(
-                run,
+                group,
+                &mut runs,
                 opts,
                 clock,
                 duration_s,
@@ -610,12 +653,13 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             let asked = *req.payload();
             let (trainer, role) = (read_str(&asked.trainer), read_str(&asked.role));
             let mut answer = SupervisorResponse::default();
+            let index = runs.iter().position(|r| r.id == trainer);
             match (
-                runs.iter_mut().find(|r| r.id == trainer),
+                index.and_then(|i| groups.iter_mut().find(|g| g.members.contains(&i))),
                 ROLES.iter().find(|r| **r == role),
             ) {
-                (Some(run), Some(&role)) => {
-                    let slot = run.slot(role);
+                (Some(group), Some(&role)) => {
+                    let slot = group.slot(role);
                     if let Some(inc) = slot.current.as_mut()
                         && inc.status.is_none()
                     {
@@ -623,11 +667,24 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                         reap(inc, Duration::from_millis(500));
                     }
                     slot.restart_at = Some(Instant::now());
-                    run.done = false;
+                    let others: Vec<String> = group
+                        .members
+                        .iter()
+                        .map(|&m| runs[m].id.clone())
+                        .filter(|id| *id != trainer)
+                        .collect();
+                    for &m in &group.members {
+                        runs[m].done = false;
+                    }
                     answer.ok = 1;
+                    let shared = if others.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" (its group's process: also {})", others.join(", "))
+                    };
                     write_str(
                         &mut answer.message,
-                        &format!("restarting the {role} of {trainer}"),
+                        &format!("restarting the {role} of {trainer}{shared}"),
                     );
                     incidents.push(Incident {
                         trainer: trainer.clone(),
@@ -657,15 +714,50 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         }
         std::thread::sleep(Duration::from_millis(10));
     }
+    for group in groups.iter_mut() {
+        stop_group(group, opts.trace_dir.is_some());
+    }
     for run in runs.iter_mut() {
-        stop_trainer(run, opts.trace_dir.is_some());
         stop_recorder(run);
     }
+    // Every role process's reports, by trainer.
+    let mut failed = Vec::new();
     let mut processes = Vec::new();
+    let mut reports: Vec<[Vec<String>; 3]> = vec![Default::default(); runs.len()];
+    for group in groups.iter_mut() {
+        for (r, slot) in group.slots.iter_mut().enumerate() {
+            let mut incarnations: Vec<Incarnation> = std::mem::take(&mut slot.past);
+            incarnations.extend(slot.current.take());
+            let count = incarnations.len();
+            for (n, mut inc) in incarnations.into_iter().enumerate() {
+                let lines = inc
+                    .reader
+                    .take()
+                    .and_then(|h| h.join().ok())
+                    .unwrap_or_default();
+                let code = inc.status.and_then(|s| s.code());
+                for &m in &group.members {
+                    if n + 1 == count {
+                        reports[m][r] = lines.clone();
+                    }
+                    processes.push(ProcessInfo {
+                        trainer: runs[m].id.clone(),
+                        role: slot.role.to_string(),
+                        pid: inc.child.id(),
+                        exit_code: code,
+                    });
+                }
+                if n + 1 == count && code != Some(0) && slot.role == "driver" {
+                    let ids: Vec<&str> =
+                        group.members.iter().map(|&m| runs[m].id.as_str()).collect();
+                    failed.push(format!("driver of {} ({:?})", ids.join(", "), inc.status));
+                }
+            }
+        }
+    }
     let mut trainers = Vec::new();
     let mut shm_files_removed = 0;
-    let mut failed = Vec::new();
-    for mut run in runs {
+    for (mut run, lines) in runs.into_iter().zip(reports) {
         let mut summary = TrainerSummary {
             id: run.id.clone(),
             namespace: run.ns.prefix().to_string(),
@@ -676,12 +768,12 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             recorder: None,
         };
         if let Some(mut r) = run.recorder.take() {
-            let line = r
+            let lines = r
                 .process
                 .reader
                 .take()
                 .and_then(|h| h.join().ok())
-                .flatten();
+                .unwrap_or_default();
             let code = r.process.status.and_then(|s| s.code());
             if code != Some(0) {
                 failed.push(format!("recorder of {} ({:?})", run.id, r.process.status));
@@ -692,49 +784,21 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                 pid: r.process.child.id(),
                 exit_code: code,
             });
-            summary.recorder = parse(line, "recorder");
+            summary.recorder = parse(&lines, &run.id, "recorder");
         }
-        for slot in run.slots.iter_mut() {
-            let mut last_line = None;
-            let mut incarnations: Vec<Incarnation> = std::mem::take(&mut slot.past);
-            incarnations.extend(slot.current.take());
-            let count = incarnations.len();
-            for (n, mut inc) in incarnations.into_iter().enumerate() {
-                let line = inc.reader.take().and_then(|h| h.join().ok()).flatten();
-                let code = inc.status.and_then(|s| s.code());
-                if n + 1 == count {
-                    if code != Some(0) && slot.role == "driver" {
-                        failed.push(format!("{} of {} ({:?})", slot.role, run.id, inc.status));
-                    }
-                    last_line = line;
-                }
-                processes.push(ProcessInfo {
-                    trainer: run.id.clone(),
-                    role: slot.role.to_string(),
-                    pid: inc.child.id(),
-                    exit_code: code,
-                });
-            }
-            match slot.role {
-                "driver" => {
-                    summary.driver = parse::<DriverReport>(last_line, "driver");
-                    if let Some(f) = summary
-                        .driver
-                        .as_ref()
-                        .and_then(|d| d.device_fault.as_ref())
-                        && let Some(i) = incidents.iter_mut().find(|i| {
-                            i.trainer == run.id
-                                && i.role == "driver"
-                                && i.what.ends_with(DEVICE_FAULT_EXIT)
-                        })
-                    {
-                        i.what = format!("device fault in cycle {}: {}", f.cycle, f.what);
-                    }
-                }
-                "controller" => summary.controller = parse(last_line, "controller"),
-                _ => summary.behaviour_host = parse(last_line, "behaviour host"),
-            }
+        summary.driver = parse::<DriverReport>(&lines[0], &run.id, "driver");
+        if let Some(f) = summary
+            .driver
+            .as_ref()
+            .and_then(|d| d.device_fault.as_ref())
+            && let Some(i) = incidents.iter_mut().find(|i| {
+                i.trainer == run.id && i.role == "driver" && i.what.ends_with(DEVICE_FAULT_EXIT)
+            })
+        {
+            i.what = format!("device fault in cycle {}: {}", f.cycle, f.what);
         }
+        summary.controller = parse(&lines[1], &run.id, "controller");
+        summary.behaviour_host = parse(&lines[2], &run.id, "behaviour host");
         // Our own ports and node first: the namespace is cleaned once nothing lives in it.
         let ns = run.ns.clone();
         drop(run);
@@ -891,9 +955,41 @@ fn stop_recorder(run: &mut TrainerRun) {
     }
 }
 
-/// One pass of the policies over one trainer.
+/// How `role` of `group` is started: its trainers; the driver is told which
+/// are recorded (in lockstep it keeps their recorders up); the behaviour host
+/// what to re-apply.
+fn spawn_of<'a>(group: &'a Group, runs: &[TrainerRun], role: &'static str) -> Spawn<'a> {
+    let slot = &group.slots[ROLES.iter().position(|r| *r == role).unwrap_or(0)];
+    Spawn {
+        role,
+        trainers: group.members.iter().map(|&m| runs[m].id.clone()).collect(),
+        behaviour: &slot.behaviour,
+        out: None,
+        recorded: if role == "driver" {
+            group
+                .members
+                .iter()
+                .filter(|&&m| runs[m].recorder.is_some())
+                .map(|&m| runs[m].id.clone())
+                .collect()
+        } else {
+            Vec::new()
+        },
+    }
+}
+
+/// Tells every member of `group` the pids of its role processes.
+fn note_pids(group: &Group, runs: &mut [TrainerRun]) {
+    let pids = [0, 1, 2].map(|i| group.slots[i].pid());
+    for &m in &group.members {
+        runs[m].pids = pids;
+    }
+}
+
+/// One pass of the policies over one execution group.
 fn watch(
-    run: &mut TrainerRun,
+    group: &mut Group,
+    runs: &mut [TrainerRun],
     opts: &RunOptions,
     clock: Clock,
     duration_s: f64,
@@ -901,97 +997,106 @@ fn watch(
     incidents: &mut Vec<Incident>,
 ) -> anyhow::Result<()> {
     let now = Instant::now();
-    if let Ok(Some(s)) = run.host_status.latest() {
-        run.last_host_status = s;
-    }
-    // A recorder that died: the trainer runs on (nothing of its safety depends
-    // on it), the recording is incomplete, and the run says so.
-    if let Some(r) = run.recorder.as_mut()
-        && !r.reported_exit
-        && let Ok(Some(status)) = r.process.child.try_wait()
-    {
-        r.process.status = Some(status);
-        r.reported_exit = true;
-        tracing::warn!(
-            trainer = run.id,
-            "the recorder {}: {} is incomplete",
-            describe(&status),
-            r.path.display()
-        );
-        incidents.push(Incident {
-            trainer: run.id.clone(),
-            role: "recorder".into(),
-            what: describe(&status),
-            at_s: session_started.elapsed().as_secs_f64(),
-            action: format!("not restarted; {} is incomplete", r.path.display()),
-        });
-    }
-    for (i, sub) in run.heartbeats.iter().enumerate() {
-        if let Ok(Some(h)) = sub.latest() {
-            let slot = &mut run.slots[i];
-            if slot.last_hb_seq != Some(h.seq) {
-                slot.last_hb_seq = Some(h.seq);
-                slot.last_hb_change = now;
-            }
-            match i {
-                0 => run.last_driver_hb = h,
-                1 => run.last_controller_hb = h,
-                _ => {}
-            }
+    note_pids(group, runs);
+    for (n, &m) in group.members.iter().enumerate() {
+        let run = &mut runs[m];
+        if let Ok(Some(s)) = run.host_status.latest() {
+            run.last_host_status = s;
         }
-    }
-    // A restarted controller that is ready again: re-enable the driver.
-    if run.enable_after_controller {
-        let slot = &run.slots[1];
-        let pid = slot.pid();
-        if pid != 0
-            && run.last_controller_hb.pid == pid
-            && run.last_controller_hb.flags & Heartbeat::FLAG_READY != 0
+        // A recorder that died: the trainer runs on (nothing of its safety depends
+        // on it), the recording is incomplete, and the run says so.
+        if let Some(r) = run.recorder.as_mut()
+            && !r.reported_exit
+            && let Ok(Some(status)) = r.process.child.try_wait()
         {
-            run.send_driver(DriverRequest::Enable);
-            run.enable_after_controller = false;
+            r.process.status = Some(status);
+            r.reported_exit = true;
+            tracing::warn!(
+                trainer = run.id,
+                "the recorder {}: {} is incomplete",
+                describe(&status),
+                r.path.display()
+            );
+            incidents.push(Incident {
+                trainer: run.id.clone(),
+                role: "recorder".into(),
+                what: describe(&status),
+                at_s: session_started.elapsed().as_secs_f64(),
+                action: format!("not restarted; {} is incomplete", r.path.display()),
+            });
         }
-    }
-    // A watchdog trip (a stalled controller that commands again), not an
-    // e-stop: re-enable once the controller has been answering for a while.
-    let latched = DriverState::from_u32(run.last_driver_hb.state) == DriverState::FaultLatched
-        && run.last_driver_hb.flags & Heartbeat::FLAG_ESTOPPED == 0
-        && run.slots[0].pid() != 0;
-    match (latched, run.latched_since) {
-        (true, None) => run.latched_since = Some(now),
-        (false, _) => run.latched_since = None,
-        (true, Some(since)) => {
-            let controller_fresh = run.slots[1].pid() != 0
-                && now.duration_since(run.slots[1].last_hb_change) < Duration::from_millis(200);
-            if controller_fresh
-                && !run.enable_after_controller
-                && now.duration_since(since) > REENABLE_AFTER
+        for (i, sub) in run.heartbeats.iter().enumerate() {
+            if let Ok(Some(h)) = sub.latest() {
+                let slot = &mut group.slots[i];
+                if slot.last_hb_seq[n] != Some(h.seq) {
+                    slot.last_hb_seq[n] = Some(h.seq);
+                    slot.last_hb_change = now;
+                }
+                match i {
+                    0 => run.last_driver_hb = h,
+                    1 => run.last_controller_hb = h,
+                    _ => {}
+                }
+            }
+        }
+        // A restarted controller that is ready again: re-enable the driver.
+        if run.enable_after_controller {
+            let pid = run.pids[1];
+            if pid != 0
+                && run.last_controller_hb.pid == pid
+                && run.last_controller_hb.flags & Heartbeat::FLAG_READY != 0
             {
                 run.send_driver(DriverRequest::Enable);
-                run.latched_since = None;
-                incidents.push(Incident {
-                    trainer: run.id.clone(),
-                    role: "driver".into(),
-                    what: "command watchdog tripped with the controller alive".into(),
-                    at_s: session_started.elapsed().as_secs_f64(),
-                    action: "re-enabled".into(),
-                });
+                run.enable_after_controller = false;
+            }
+        }
+        // A watchdog trip (a stalled controller that commands again), not an
+        // e-stop: re-enable once the controller has been answering for a while.
+        let latched = DriverState::from_u32(run.last_driver_hb.state) == DriverState::FaultLatched
+            && run.last_driver_hb.flags & Heartbeat::FLAG_ESTOPPED == 0
+            && run.pids[0] != 0;
+        match (latched, run.latched_since) {
+            (true, None) => run.latched_since = Some(now),
+            (false, _) => run.latched_since = None,
+            (true, Some(since)) => {
+                let controller_fresh = run.pids[1] != 0
+                    && now.duration_since(group.slots[1].last_hb_change)
+                        < Duration::from_millis(200);
+                if controller_fresh
+                    && !run.enable_after_controller
+                    && now.duration_since(since) > REENABLE_AFTER
+                {
+                    run.send_driver(DriverRequest::Enable);
+                    run.latched_since = None;
+                    incidents.push(Incident {
+                        trainer: run.id.clone(),
+                        role: "driver".into(),
+                        what: "command watchdog tripped with the controller alive".into(),
+                        at_s: session_started.elapsed().as_secs_f64(),
+                        action: "re-enabled".into(),
+                    });
+                }
             }
         }
     }
     let at_s = session_started.elapsed().as_secs_f64();
-    for i in 0..run.slots.len() {
-        let role = run.slots[i].role;
+    for i in 0..group.slots.len() {
+        let role = group.slots[i].role;
         // Exit or hang of the current incarnation.
         let mut failure: Option<String> = None;
-        if let Some(inc) = run.slots[i].current.as_mut()
+        let mut exit_code = None;
+        if let Some(inc) = group.slots[i].current.as_mut()
             && inc.status.is_none()
         {
             if let Ok(Some(status)) = inc.child.try_wait() {
                 inc.status = Some(status);
+                exit_code = status.code();
                 let normal_end = role == "driver" && status.code() == Some(0);
                 if normal_end {
-                    run.done = true;
+                    for &m in &group.members {
+                        runs[m].done = true;
+                        runs[m].driver_ended_well = true;
+                    }
                 } else if role == "driver"
                     && status.code() == Some(i32::from(tonus_driver::EXIT_DEVICE_FAULT))
                 {
@@ -1000,14 +1105,14 @@ fn watch(
                     failure = Some(describe(&status));
                 }
             } else {
-                let slot = &run.slots[i];
+                let slot = &group.slots[i];
                 let quiet = now.duration_since(slot.last_hb_change);
                 let since_start =
                     now.duration_since(slot.current.as_ref().map_or(now, |c| c.started));
                 let heard = slot.last_hb_change > slot.current.as_ref().map_or(now, |c| c.started);
                 if (heard && quiet > HUNG_AFTER) || (!heard && since_start > STARTUP_GRACE) {
                     failure = Some(format!("hung (no heartbeat for {} ms)", quiet.as_millis()));
-                    if let Some(inc) = run.slots[i].current.as_mut() {
+                    if let Some(inc) = group.slots[i].current.as_mut() {
                         signal(&inc.child, libc::SIGKILL);
                         reap(inc, Duration::from_millis(500));
                     }
@@ -1015,103 +1120,140 @@ fn watch(
             }
         }
         if let Some(what) = failure {
-            run.faults += 1;
-            run.last_fault = format!("{role} {what}");
-            // Leave nothing of the dead process in the namespace.
-            run.ns.remove_dead_nodes();
+            let solo = group.members.len() == 1;
+            let blamed = if solo {
+                None
+            } else {
+                tonus_behaviour_host::blamed(exit_code, group.members.len())
+                    .filter(|_| role == "behaviour-host")
+            };
+            let what = match blamed {
+                Some(b) => format!(
+                    "crashed or hung in the plugin of {} ({what})",
+                    runs[group.members[b]].id
+                ),
+                None => what,
+            };
+            for &m in &group.members {
+                let run = &mut runs[m];
+                run.faults += 1;
+                run.last_fault = format!("{role} {what}");
+                // Leave nothing of the dead process in the namespace.
+                run.ns.remove_dead_nodes();
+            }
             let action = match role {
                 "driver" => {
-                    run.done = true;
+                    for &m in &group.members {
+                        runs[m].done = true;
+                    }
                     "output off with the driver; not restarted (tonus restart --trainer ID driver)"
                         .to_string()
                 }
                 "controller" => {
-                    let slot = &mut run.slots[i];
+                    let slot = &mut group.slots[i];
                     slot.restart_at = Some(now + slot.backoff);
                     let b = slot.backoff;
                     slot.backoff = (slot.backoff * 2).min(MAX_BACKOFF);
-                    run.enable_after_controller = true;
+                    for &m in &group.members {
+                        runs[m].enable_after_controller = true;
+                    }
                     format!(
                         "driver watchdog turned the output off; restart in {} ms, then re-enable",
                         b.as_millis()
                     )
                 }
                 _ => {
-                    // Re-apply what it ran, unless it dies again soon after a restart.
-                    let (name, entries) =
-                        tonus_behaviour_host::request_entries(&run.last_host_status.active);
-                    let slot = &mut run.slots[i];
+                    // Re-apply what each trainer ran, unless the host dies again
+                    // soon after a restart; in a group, the trainer whose plugin
+                    // took the host down gets the safe behaviour at once.
+                    let slot = &mut group.slots[i];
                     let crash_loop = !slot.past.is_empty()
                         && slot
                             .current
                             .as_ref()
                             .is_some_and(|c| now.duration_since(c.started) < CRASH_LOOP);
-                    slot.behaviour = if crash_loop || name.is_empty() {
-                        Some(("safe".into(), Vec::new()))
-                    } else {
-                        Some((
-                            name.clone(),
-                            entries
-                                .iter()
-                                .map(|(k, v)| match v {
-                                    tonus_plugin::Value::Number(n) => format!("{k}={n}"),
-                                    tonus_plugin::Value::Text(t) => format!("{k}={t}"),
-                                })
-                                .collect(),
-                        ))
-                    };
+                    slot.behaviour = group
+                        .members
+                        .iter()
+                        .enumerate()
+                        .map(|(n, &m)| {
+                            let run = &runs[m];
+                            let (name, entries) =
+                                tonus_behaviour_host::request_entries(&run.last_host_status.active);
+                            let guilty = blamed == Some(n) || (crash_loop && blamed.is_none());
+                            if guilty || name.is_empty() {
+                                (run.id.clone(), "safe".to_string(), Vec::new())
+                            } else {
+                                (
+                                    run.id.clone(),
+                                    name,
+                                    entries
+                                        .iter()
+                                        .map(|(k, v)| match v {
+                                            tonus_plugin::Value::Number(n) => format!("{k}={n}"),
+                                            tonus_plugin::Value::Text(t) => format!("{k}={t}"),
+                                        })
+                                        .collect(),
+                                )
+                            }
+                        })
+                        .collect();
                     slot.restart_at = Some(now + slot.backoff);
                     let b = slot.backoff;
                     slot.backoff = (slot.backoff * 2).min(MAX_BACKOFF);
-                    let with = slot
+                    let with: Vec<String> = slot
                         .behaviour
-                        .as_ref()
-                        .map_or("safe", |(n, _)| n.as_str())
-                        .to_string();
+                        .iter()
+                        .map(|(id, name, _)| {
+                            if solo {
+                                name.clone()
+                            } else {
+                                format!("{id}: {name}")
+                            }
+                        })
+                        .collect();
                     format!(
-                        "controller runs the safe behaviour; restart in {} ms with {with}",
-                        b.as_millis()
+                        "controller runs the safe behaviour; restart in {} ms with {}",
+                        b.as_millis(),
+                        with.join(", ")
                     )
                 }
             };
-            tracing::warn!(trainer = run.id, role, "{}: {action}", run.last_fault);
-            incidents.push(Incident {
-                trainer: run.id.clone(),
-                role: role.into(),
-                what: run.last_fault.clone(),
-                at_s,
-                action,
-            });
+            for &m in &group.members {
+                let run = &runs[m];
+                tracing::warn!(trainer = run.id, role, "{}: {action}", run.last_fault);
+                incidents.push(Incident {
+                    trainer: run.id.clone(),
+                    role: role.into(),
+                    what: run.last_fault.clone(),
+                    at_s,
+                    action: action.clone(),
+                });
+            }
         }
         // Due restarts.
-        if let Some(when) = run.slots[i].restart_at
+        if let Some(when) = group.slots[i].restart_at
             && now >= when
         {
-            run.slots[i].restart_at = None;
-            let behaviour = run.slots[i].behaviour.clone();
-            let recording = run.recording_for(run.slots[i].role);
-            let inc = spawn_role(
-                opts,
-                role,
-                &run.id,
-                clock,
-                duration_s,
-                behaviour.as_ref(),
-                recording.as_deref(),
-            )?;
-            let slot = &mut run.slots[i];
+            group.slots[i].restart_at = None;
+            let inc = spawn_role(opts, clock, duration_s, spawn_of(group, runs, role))?;
+            let slot = &mut group.slots[i];
             if let Some(old) = slot.current.replace(inc) {
                 slot.past.push(old);
             }
             slot.last_hb_change = Instant::now();
-            run.restarts += 1;
-            if role == "driver" {
-                run.done = false;
+            for &m in &group.members {
+                runs[m].restarts += 1;
+                if role == "driver" {
+                    runs[m].done = false;
+                    runs[m].driver_ended_well = false;
+                }
             }
+            note_pids(group, runs);
         }
     }
     // A role that has lived well past its last restart has earned a fresh backoff.
-    for slot in run.slots.iter_mut() {
+    for slot in group.slots.iter_mut() {
         if slot
             .current
             .as_ref()
@@ -1130,16 +1272,11 @@ fn trainer_status(run: &mut TrainerRun) -> TrainerStatus {
         write_str(&mut s.recording, &r.path.display().to_string());
     }
     let d = run.last_driver_hb;
-    let driver_alive = run.slots[0].pid() != 0;
-    let host_alive = run.slots[2].pid() != 0;
+    let driver_alive = run.pids[0] != 0;
+    let host_alive = run.pids[2] != 0;
     let fallback = run.last_controller_hb.flags & Heartbeat::FLAG_FALLBACK != 0;
     s.state = if run.done && !driver_alive {
-        if run.slots[0]
-            .current
-            .as_ref()
-            .and_then(|c| c.status)
-            .is_some_and(|st| st.code() == Some(0))
-        {
+        if run.driver_ended_well {
             TrainerState::Stopped
         } else {
             TrainerState::Fault
@@ -1154,7 +1291,7 @@ fn trainer_status(run: &mut TrainerRun) -> TrainerStatus {
         }
     } as u32;
     s.restarts = run.restarts;
-    s.pids = [run.slots[0].pid(), run.slots[1].pid(), run.slots[2].pid()];
+    s.pids = run.pids;
     s.behaviour = if fallback || !host_alive {
         let mut b = [0u8; 64];
         write_str(&mut b, "safe (fallback)");
