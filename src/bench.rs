@@ -298,77 +298,127 @@ pub fn scale(
     namespace: &str,
     duration: f64,
     counts: &[usize],
+    isolation: &[crate::IsolationArg],
     json: bool,
 ) -> anyhow::Result<ExitCode> {
+    if let Some(&n) = counts
+        .iter()
+        .find(|&&n| n == 0 || n > tonus_messages::MAX_TRAINERS)
+    {
+        anyhow::bail!(
+            "--counts: {n} trainers; a session runs 1 to {}",
+            tonus_messages::MAX_TRAINERS
+        );
+    }
+    if !(duration.is_finite() && duration > 0.0) {
+        anyhow::bail!("--duration must be a positive number of seconds (got {duration})");
+    }
     let profile = crate::home::profile("elbow-trainer.toml")?;
     let dir = std::env::temp_dir().join(format!("tonus-scale-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     signals::install();
     let mut runs = Vec::new();
     let started = Instant::now();
-    for (i, &n) in counts.iter().enumerate() {
-        let mut text = String::from("[session]\nname = \"scale\"\nclock = \"realtime\"\n\n");
-        for t in 0..n {
-            text += &format!(
-                "[[trainer]]\nid = \"t{t}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"lead-pipe\"\nupdrs = \"2\"\n\n\
-                 [trainer.operator]\nkind = \"examiner\"\nrepetitions = 100\n\n",
-                profile.display()
+    let total = counts.len() * isolation.len();
+    for &mode in isolation {
+        for &n in counts {
+            let mut text = format!(
+                "[session]\nname = \"scale\"\nclock = \"realtime\"\nisolation = \"{}\"\n{}\n",
+                mode.name(),
+                if mode == crate::IsolationArg::Group {
+                    format!("group_size = {}\n", tonus_config::MAX_GROUP_SIZE)
+                } else {
+                    String::new()
+                }
             );
-        }
-        let (session, opts) = generated_session(
-            &dir.join(format!("scale-{n}.toml")),
-            &text,
-            format!("{namespace}-sc{n}"),
-        )?;
-        let opts = RunOptions {
-            clock: Some(Clock::Realtime),
-            duration_s: Some(duration),
-            ..opts
-        };
-        let cpu0 = tonus_ipc::clock::children_cpu_s();
-        let wall0 = Instant::now();
-        let summary = tonus_supervisor::run(&session, &opts)?;
-        let wall = wall0.elapsed().as_secs_f64();
-        let cpu = tonus_ipc::clock::children_cpu_s() - cpu0;
-        let drivers: Vec<_> = summary
-            .trainers
-            .iter()
-            .filter_map(|t| t.driver.clone())
-            .collect();
-        let ctls: Vec<_> = summary
-            .trainers
-            .iter()
-            .filter_map(|t| t.controller.clone())
-            .collect();
-        let hosts: Vec<_> = summary
-            .trainers
-            .iter()
-            .filter_map(|t| t.behaviour_host.clone())
-            .collect();
-        let cycles: u64 = drivers.iter().map(|d| d.cycles).sum();
-        let missed: u64 = drivers.iter().map(|d| d.missed_deadlines).sum();
-        let sum = |v: Vec<f64>| v.iter().sum::<f64>();
-        let driver_cpu = sum(drivers.iter().map(|d| d.cpu_s).collect());
-        let sim = sum(drivers.iter().map(|d| d.device_step_s).collect());
-        let ctl_cpu = sum(ctls.iter().map(|c| c.cpu_s).collect());
-        let law = sum(ctls.iter().map(|c| c.update_s).collect());
-        let host_cpu = sum(hosts.iter().map(|h| h.cpu_s).collect());
-        runs.push(serde_json::json!({
-            "trainers": n,
-            "cycles": cycles,
-            "missed_deadlines": missed,
-            "missed_rate": if cycles > 0 { missed as f64 / cycles as f64 } else { 0.0 },
-            "latency_us": summary.latency_us,
-            "cpu_pct": 100.0 * cpu / wall,
-            "cpu_s": {
-                "driver": driver_cpu, "simulation": sim,
-                "controller": ctl_cpu, "control_law": law,
-                "behaviour_host": host_cpu,
-                "ipc_and_wakeups": (driver_cpu - sim) + (ctl_cpu - law) + host_cpu,
-            },
-        }));
-        if !json {
-            crate::progress::report(i + 1, counts.len(), started, &format!("{n} trainers"));
+            for t in 0..n {
+                text += &format!(
+                    "[[trainer]]\nid = \"t{t}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"lead-pipe\"\nupdrs = \"2\"\n\n\
+                     [trainer.operator]\nkind = \"examiner\"\nrepetitions = 100\n\n",
+                    profile.display()
+                );
+            }
+            let tag = format!("{}{n}", &mode.name()[..1]);
+            let (session, opts) = generated_session(
+                &dir.join(format!("scale-{tag}.toml")),
+                &text,
+                format!("{namespace}-sc{tag}"),
+            )?;
+            let opts = RunOptions {
+                clock: Some(Clock::Realtime),
+                duration_s: Some(duration),
+                ..opts
+            };
+            // The bare timer, in the same run: what the machine gives a
+            // 1 kHz loop that does nothing while the trainers run.
+            let ticks = (duration * 1000.0) as u64;
+            let bare = std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_millis(300));
+                tonus_ipc::clock::measure_timer(1_000_000, ticks.saturating_sub(600).max(1))
+            });
+            let cpu0 = tonus_ipc::clock::children_cpu_s();
+            let wall0 = Instant::now();
+            let summary = tonus_supervisor::run(&session, &opts);
+            let wall = wall0.elapsed().as_secs_f64();
+            let cpu = tonus_ipc::clock::children_cpu_s() - cpu0;
+            let bare = bare
+                .join()
+                .map_err(|_| anyhow::anyhow!("the bare timer thread panicked"))?;
+            let summary = summary?;
+            let drivers: Vec<_> = summary
+                .trainers
+                .iter()
+                .filter_map(|t| t.driver.clone())
+                .collect();
+            let ctls: Vec<_> = summary
+                .trainers
+                .iter()
+                .filter_map(|t| t.controller.clone())
+                .collect();
+            let hosts: Vec<_> = summary
+                .trainers
+                .iter()
+                .filter_map(|t| t.behaviour_host.clone())
+                .collect();
+            let cycles: u64 = drivers.iter().map(|d| d.cycles).sum();
+            let missed: u64 = drivers.iter().map(|d| d.missed_deadlines).sum();
+            let sim: f64 = drivers.iter().map(|d| d.device_step_s).sum();
+            let law: f64 = ctls.iter().map(|c| c.update_s).sum();
+            let steps: f64 = hosts.iter().map(|h| h.step_s).sum();
+            let per_cycle_us = |s: f64| {
+                if cycles > 0 {
+                    s * 1e6 / cycles as f64
+                } else {
+                    0.0
+                }
+            };
+            runs.push(serde_json::json!({
+                "trainers": n,
+                "isolation": mode.name(),
+                "pinned": session.file.session.pin(n),
+                "processes": summary.processes.iter().map(|p| p.pid).collect::<std::collections::BTreeSet<_>>().len(),
+                "cycles": cycles,
+                "missed_deadlines": missed,
+                "missed_rate": if cycles > 0 { missed as f64 / cycles as f64 } else { 0.0 },
+                "bare_timer_late_rate": bare.late_ticks as f64 / bare.ticks.max(1) as f64,
+                "latency_us": summary.latency_us,
+                "cpu_pct": 100.0 * cpu / wall,
+                "cpu_us_per_trainer_cycle": per_cycle_us(cpu),
+                "split_us_per_trainer_cycle": {
+                    "simulation": per_cycle_us(sim),
+                    "control_law": per_cycle_us(law),
+                    "behaviour_steps": per_cycle_us(steps),
+                    "rest": per_cycle_us(cpu - sim - law - steps),
+                },
+            }));
+            if !json {
+                crate::progress::report(
+                    runs.len(),
+                    total,
+                    started,
+                    &format!("{n} trainers, {} isolation", mode.name()),
+                );
+            }
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -377,35 +427,54 @@ pub fn scale(
             "{}",
             serde_json::json!({ "bench": "scale", "duration_s": duration, "runs": runs })
         );
-    } else {
-        crate::progress::finish();
+        return Ok(ExitCode::SUCCESS);
+    }
+    crate::progress::finish();
+    println!(
+        "bench scale: simulated elbow trainers at 1 kHz in real time, {duration} s each, this machine ({} cores)",
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    );
+    println!(
+        "{:>8} {:>9} {:>5} {:>10} {:>10} {:>7} {:>7} {:>8} {:>8} {:>6} {:>8}   us per trainer-cycle: sim / law / behaviour / rest",
+        "trainers",
+        "isolation",
+        "procs",
+        "missed",
+        "bare late",
+        "p50 us",
+        "p99 us",
+        "p99.9 us",
+        "max us",
+        "CPU %",
+        "us/cycle"
+    );
+    // Both modes side by side: by count, then mode.
+    let mut order: Vec<&serde_json::Value> = runs.iter().collect();
+    order.sort_by_key(|r| r["trainers"].as_u64().unwrap_or(0));
+    for r in order {
+        let l = &r["latency_us"];
+        let c = &r["split_us_per_trainer_cycle"];
+        let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
         println!(
-            "bench scale: simulated elbow trainers in real time, {duration} s each, this machine ({} cores)",
-            std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1)
+            "{:>8} {:>9} {:>5} {:>10.2e} {:>10.2e} {:>7.0} {:>7.0} {:>8.0} {:>8.0} {:>6.1} {:>8.1}   {:.2} / {:.2} / {:.2} / {:.1}",
+            r["trainers"],
+            r["isolation"].as_str().unwrap_or(""),
+            r["processes"],
+            f(&r["missed_rate"]),
+            f(&r["bare_timer_late_rate"]),
+            f(&l["p50"]),
+            f(&l["p99"]),
+            f(&l["p999"]),
+            f(&l["max"]),
+            f(&r["cpu_pct"]),
+            f(&r["cpu_us_per_trainer_cycle"]),
+            f(&c["simulation"]),
+            f(&c["control_law"]),
+            f(&c["behaviour_steps"]),
+            f(&c["rest"]),
         );
-        println!(
-            "{:>8} {:>11} {:>10} {:>9} {:>9} {:>9} {:>8}   CPU s: sim / law / ipc+wake-ups",
-            "trainers", "missed rate", "p50 us", "p99 us", "p99.9 us", "max us", "CPU %"
-        );
-        for r in &runs {
-            let l = &r["latency_us"];
-            let c = &r["cpu_s"];
-            println!(
-                "{:>8} {:>11.2e} {:>10.0} {:>9.0} {:>9.0} {:>9.0} {:>8.0}   {:.2} / {:.2} / {:.2}",
-                r["trainers"],
-                r["missed_rate"].as_f64().unwrap_or(0.0),
-                l["p50"].as_f64().unwrap_or(0.0),
-                l["p99"].as_f64().unwrap_or(0.0),
-                l["p999"].as_f64().unwrap_or(0.0),
-                l["max"].as_f64().unwrap_or(0.0),
-                r["cpu_pct"].as_f64().unwrap_or(0.0),
-                c["simulation"].as_f64().unwrap_or(0.0),
-                c["control_law"].as_f64().unwrap_or(0.0),
-                c["ipc_and_wakeups"].as_f64().unwrap_or(0.0)
-            );
-        }
     }
     Ok(ExitCode::SUCCESS)
 }

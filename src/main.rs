@@ -286,8 +286,12 @@ enum Bench {
         #[arg(long, default_value_t = 10.0)]
         duration: f64,
         /// The trainer counts.
-        #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
+        #[arg(long, value_delimiter = ',', default_value = "1,4,16,32,64")]
         counts: Vec<usize>,
+        /// Which process isolation: `trainer` (a driver, controller and
+        /// behaviour host per trainer), `group` (per group of up to 64), or both.
+        #[arg(long, value_delimiter = ',', default_value = "trainer,group")]
+        isolation: Vec<IsolationArg>,
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
@@ -345,6 +349,22 @@ struct RoleArgs {
     /// Driver only: trainer ID is recorded (in lockstep it keeps the recorder up).
     #[arg(long, value_name = "ID")]
     recorded: Vec<String>,
+}
+
+/// `--isolation` of `bench scale`.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum IsolationArg {
+    Trainer,
+    Group,
+}
+
+impl IsolationArg {
+    fn name(self) -> &'static str {
+        match self {
+            IsolationArg::Trainer => "trainer",
+            IsolationArg::Group => "group",
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -450,8 +470,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Bench::Scale {
                 duration,
                 counts,
+                isolation,
                 json,
-            } => bench::scale(&cli.namespace, duration, &counts, json),
+            } => bench::scale(&cli.namespace, duration, &counts, &isolation, json),
             Bench::Assistance {
                 json,
                 plots,

@@ -440,15 +440,15 @@ fn check_refuses_what_run_would() {
     let sb = Sandbox::new("chk");
     let base = elbow_session("lockstep", "name = \"safe\"", EXAMINER);
     let trainer = base[base.find("[[trainer]]").unwrap()..].to_string();
-    let forty: String = (0..40)
+    let seventy: String = (0..70)
         .map(|i| trainer.replace("id = \"elbow-1\"", &format!("id = \"t{i}\"")))
         .collect();
     let cases: Vec<(&str, String, &str, &str)> = vec![
         (
-            "forty",
-            format!("[session]\nname = \"x\"\nclock = \"lockstep\"\n\n{forty}"),
-            "at most 32 trainers",
-            "forty.toml:",
+            "seventy",
+            format!("[session]\nname = \"x\"\nclock = \"lockstep\"\n\n{seventy}"),
+            "at most 64 trainers",
+            "seventy.toml:",
         ),
         (
             "host",

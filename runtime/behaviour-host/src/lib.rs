@@ -176,6 +176,10 @@ pub struct HostReport {
     /// How many trainers the behaviour host process stepped.
     #[serde(default = "one")]
     pub group_size: usize,
+    /// Wall time spent in this trainer's behaviour steps (the plugins,
+    /// shadow and cross-fade included), s.
+    #[serde(default, deserialize_with = "tonus_device::lenient::f64")]
+    pub step_s: f64,
 }
 
 fn one() -> usize {
@@ -368,6 +372,8 @@ struct LoopUnit {
     cycle: Arc<AtomicU64>,
     last_state: Option<u64>,
     steps: u64,
+    /// Wall time in the engine's steps (the behaviours), ns.
+    step_ns: u64,
     hb_seq: u64,
     reference: BehaviourRef,
     input: Input,
@@ -417,9 +423,11 @@ impl LoopUnit {
         }
         let time_s = state.time_ns as f64 * 1e-9;
         STEPPING.store(index + 1, Ordering::SeqCst);
+        let t_step = monotonic_ns();
         let flags = self
             .engine
             .step(&self.input, time_s, state.seq, &mut self.torque, &mut emit);
+        self.step_ns += monotonic_ns() - t_step;
         STEPPING.store(0, Ordering::SeqCst);
         let reference = &mut self.reference;
         reference.seq = self.steps;
@@ -641,6 +649,7 @@ pub fn run(
             cycle,
             last_state: None,
             steps: 0,
+            step_ns: 0,
             hb_seq: 0,
             reference: BehaviourRef::default(),
             input: Input {
@@ -712,6 +721,7 @@ pub fn run(
             faults: summary.faults,
             cpu_s,
             group_size: n,
+            step_s: u.step_ns as f64 * 1e-9,
         })
         .collect();
     drop(units);

@@ -198,6 +198,11 @@ pub struct SessionSection {
     pub isolation_written: Option<Isolation>,
     /// Trainers per group with `isolation = "group"` (1 to [`MAX_GROUP_SIZE`]).
     pub group_size: Option<usize>,
+    /// Run each group's driver, controller and behaviour host on one CPU
+    /// (groups spread over the CPUs): their wake-ups of each other stay on
+    /// one core. Default: with `isolation = "group"`.
+    #[serde(rename = "pin")]
+    pub pin_written: Option<bool>,
 }
 
 impl SessionSection {
@@ -209,6 +214,12 @@ impl SessionSection {
             } else {
                 Isolation::Group
             })
+    }
+
+    /// Whether a group's processes share one CPU (see `pin`).
+    pub fn pin(&self, trainers: usize) -> bool {
+        self.pin_written
+            .unwrap_or(self.isolation(trainers) == Isolation::Group)
     }
 
     /// The session's execution groups, as index ranges into its trainers:

@@ -501,7 +501,14 @@ impl Unit {
             if c.state_seq == k {
                 self.command_arrived = true;
                 self.last_fresh_seq = Some(k);
-                let latency = monotonic_ns().saturating_sub(self.state.publish_mono_ns);
+                // From the state's publication to the command's, both on
+                // this host's monotonic clock (a command without a stamp: now).
+                let held = if c.publish_mono_ns > 0 {
+                    c.publish_mono_ns
+                } else {
+                    monotonic_ns()
+                };
+                let latency = held.saturating_sub(self.state.publish_mono_ns);
                 self.histogram.record(latency);
                 self.window.push(latency as f64 / 1000.0);
             }
@@ -711,6 +718,12 @@ pub fn run(
                 late_ticks += 1;
             }
         }
+        if !lockstep && k > 0 {
+            // The commands computed from the last states arrived while we slept.
+            for u in units.iter_mut().filter(|u| u.ended.is_none()) {
+                u.take_command(k - 1)?;
+            }
+        }
         for u in units.iter_mut().filter(|u| u.ended.is_none()) {
             if !u.advance(k, dt, period_ns)? {
                 continue;
@@ -735,14 +748,24 @@ pub fn run(
         // Wait for the commands computed from these states.
         let published_ns = monotonic_ns();
         let wait_started = Instant::now();
-        loop {
-            let mut all = true;
-            for u in units.iter_mut().filter(|u| u.ended.is_none()) {
-                all &= u.take_command(k)?;
+        // In real time the driver sleeps until the tick and takes the
+        // commands then: it waits for them (woken by the controller) only
+        // in lockstep, in the priming cycle 0, and while catching up after a
+        // stall, when the tick is already due and the controller still gets
+        // half a period.
+        let wait = lockstep || k == 0 || tick.next_deadline_ns() < published_ns + period_ns / 2;
+        let mut look = lockstep || k == 0;
+        while wait {
+            if look {
+                let mut all = true;
+                for u in units.iter_mut().filter(|u| u.ended.is_none()) {
+                    all &= u.take_command(k)?;
+                }
+                if all || signals::stop_requested() {
+                    break;
+                }
             }
-            if all || signals::stop_requested() {
-                break;
-            }
+            look = true;
             let timeout = if lockstep || k == 0 {
                 // Waiting is not hanging: keep the supervisor told (at least
                 // every 100 ms, however the waits add up across cycles), so

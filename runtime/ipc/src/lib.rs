@@ -262,6 +262,7 @@ impl Namespace {
         Ok(Subscriber {
             port,
             name: name.to_string(),
+            single: false,
             _t: PhantomData,
         })
     }
@@ -281,6 +282,7 @@ impl Namespace {
         Ok(Subscriber {
             port,
             name: name.to_string(),
+            single: true,
             _t: PhantomData,
         })
     }
@@ -292,6 +294,8 @@ impl Namespace {
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Service>, Error> {
         node.service_builder(&Self::service_name(name)?)
             .event()
+            // A wake-up carries no id: every listener drains one event bit, not 256.
+            .event_id_max_value(1)
             .max_notifiers(MAX_SUBSCRIBERS)
             .max_listeners(MAX_PUBLISHERS)
             .max_nodes(MAX_NODES)
@@ -516,12 +520,26 @@ pub fn max_buffer(name: &str) -> usize {
 pub struct Subscriber<T: ZeroCopySend + fmt::Debug + Copy + 'static> {
     port: IoxSubscriber<Service, T, ()>,
     name: String,
+    /// A buffer of one: at most one value waits per publisher.
+    single: bool,
     _t: PhantomData<T>,
 }
 
 impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Subscriber<T> {
     /// The newest value received since the last call, if any.
+    ///
+    /// A latest-value subscriber keeps one value per publisher, and a topic
+    /// has one publisher but while a restarted role overlaps its
+    /// predecessor: one receive, not a drain to the empty answer (the loops
+    /// call this several times per cycle). In an overlap the other
+    /// publisher's value comes with the next call.
     pub fn latest(&self) -> Result<Option<T>, Error> {
+        if self.single {
+            return match self.port.receive() {
+                Ok(sample) => Ok(sample.map(|s| *s)),
+                Err(e) => Err(Error::new(format!("receive on {}", self.name), e)),
+            };
+        }
         let mut newest = None;
         self.drain(|v| newest = Some(*v))?;
         Ok(newest)

@@ -580,7 +580,7 @@ impl Default for HostEvent {
 }
 
 /// Most trainers one session runs.
-pub const MAX_TRAINERS: usize = 32;
+pub const MAX_TRAINERS: usize = 64;
 
 /// Lifecycle of a trainer as the supervisor sees it.
 #[repr(u32)]

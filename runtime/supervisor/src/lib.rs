@@ -189,6 +189,8 @@ struct RoleSlot {
 struct Group {
     /// Indexes of its trainers in the run's list.
     members: Vec<usize>,
+    /// The CPU its processes share (`[session] pin`).
+    cpu: Option<usize>,
     /// Driver, controller, behaviour host, in [`ROLES`] order.
     slots: Vec<RoleSlot>,
 }
@@ -268,6 +270,8 @@ struct Spawn<'a> {
     out: Option<&'a std::path::Path>,
     /// Driver: the trainers that are recorded.
     recorded: Vec<String>,
+    /// The CPU the process runs on (None: wherever the scheduler puts it).
+    cpu: Option<usize>,
 }
 
 fn spawn_role(
@@ -315,9 +319,16 @@ fn spawn_role(
     cmd.stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit());
+    let cpu = spawn.cpu;
     // SAFETY: only async-signal-safe calls between fork and exec.
     unsafe {
         cmd.pre_exec(move || {
+            if let Some(cpu) = cpu {
+                // A group's roles wake each other on one core.
+                let mut set: libc::cpu_set_t = core::mem::zeroed();
+                libc::CPU_SET(cpu, &mut set);
+                libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set);
+            }
             // Own process group: a terminal's Ctrl-C reaches only the supervisor,
             // which stops the roles in a safe order.
             libc::setpgid(0, 0);
@@ -540,6 +551,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                         behaviour: &[],
                         out: Some(&path),
                         recorded: Vec::new(),
+                        cpu: None,
                     },
                 )?,
                 path,
@@ -571,12 +583,21 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         });
         let _ = now;
     }
+    let cpus = if session.file.session.pin(runs.len()) {
+        allowed_cpus()
+    } else {
+        Vec::new()
+    };
+    // Sessions side by side start their groups on different CPUs.
+    let first_cpu = std::process::id() as usize;
     let mut groups: Vec<Group> = session
         .file
         .session
         .groups(runs.len())
         .into_iter()
-        .map(|range| Group {
+        .enumerate()
+        .map(|(g, range)| Group {
+            cpu: (!cpus.is_empty()).then(|| cpus[(first_cpu + g) % cpus.len()]),
             slots: ROLES
                 .iter()
                 .map(|r| RoleSlot {
@@ -965,6 +986,7 @@ fn spawn_of<'a>(group: &'a Group, runs: &[TrainerRun], role: &'static str) -> Sp
         trainers: group.members.iter().map(|&m| runs[m].id.clone()).collect(),
         behaviour: &slot.behaviour,
         out: None,
+        cpu: group.cpu,
         recorded: if role == "driver" {
             group
                 .members
@@ -976,6 +998,20 @@ fn spawn_of<'a>(group: &'a Group, runs: &[TrainerRun], role: &'static str) -> Sp
             Vec::new()
         },
     }
+}
+
+/// The CPUs this process may run on.
+fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: sched_getaffinity fills the set we own.
+    let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+    let rc = unsafe { libc::sched_getaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    if rc != 0 {
+        return Vec::new();
+    }
+    (0..libc::CPU_SETSIZE as usize)
+        // SAFETY: reading a bit of the set we own.
+        .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+        .collect()
 }
 
 /// Tells every member of `group` the pids of its role processes.
