@@ -218,28 +218,41 @@ pub fn swap(
 }
 
 /// `tonus bench faults`: every fault scenario, time to safe and to recovery.
-pub fn faults(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
+pub fn faults(
+    namespace: &str,
+    isolation: &[crate::IsolationArg],
+    json: bool,
+) -> anyhow::Result<ExitCode> {
     let profile = crate::home::profile("elbow-trainer.toml")?;
     let exe = std::env::current_exe()?;
     let mut results = Vec::new();
     let started = Instant::now();
-    let all = tonus_fault_injection::ALL;
-    for (i, fault) in all.iter().enumerate() {
+    let all: Vec<(crate::IsolationArg, tonus_fault_injection::Fault)> = isolation
+        .iter()
+        .flat_map(|&m| tonus_fault_injection::ALL.iter().map(move |&f| (m, f)))
+        .collect();
+    for (i, &(mode, fault)) in all.iter().enumerate() {
         let dir = std::env::temp_dir().join(format!("tonus-faults-{}-{i}", std::process::id()));
         let setup = tonus_fault_injection::Setup {
             exe: exe.clone(),
             profile: profile.clone(),
             dir: dir.clone(),
             namespace: format!("{namespace}-flt{i}"),
+            group: mode == crate::IsolationArg::Group,
         };
-        let r = tonus_fault_injection::run(&setup, *fault);
+        let r = tonus_fault_injection::run(&setup, fault);
         let _ = std::fs::remove_dir_all(&dir);
         // Whatever a scenario left (a killed supervisor's files) goes too.
         tonus_ipc::remove_dead_namespaces(|base| base == setup.namespace);
         if !json {
-            crate::progress::report(i + 1, all.len(), started, fault.name());
+            crate::progress::report(
+                i + 1,
+                all.len(),
+                started,
+                &format!("{}, {} isolation", fault.name(), mode.name()),
+            );
         }
-        results.push(r.with_context(|| fault.name().to_string())?);
+        results.push(r.with_context(|| format!("{}, {} isolation", fault.name(), mode.name()))?);
     }
     if !json {
         crate::progress::finish();
@@ -251,10 +264,13 @@ pub fn faults(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
             serde_json::json!({ "bench": "faults", "faults": results, "all_within_bounds": all_hold })
         );
     } else {
-        println!("bench faults: two simulated trainers, real time, one the victim");
         println!(
-            "{:<30} {:>16} {:>10} {:>13} {:>14} {:>11} {:>15}  safe means",
+            "bench faults: simulated trainers in real time, one the victim, one a bystander in other processes; with group isolation the victim shares its processes with a group-mate, and both must be safe within the bound"
+        );
+        println!(
+            "{:<30} {:>9} {:>16} {:>10} {:>13} {:>14} {:>11} {:>15}  safe means",
             "fault",
+            "isolation",
             "to safe",
             "bound",
             "observed (ms)",
@@ -264,8 +280,9 @@ pub fn faults(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
         );
         for r in &results {
             println!(
-                "{:<30} {:>9.1} {:<6} {:>10} {:>13} {:>14} {:>7.2} N·m {:>12.1} ms  {}{}",
+                "{:<30} {:>9} {:>9.1} {:<6} {:>10} {:>13} {:>14} {:>7.2} N·m {:>12.1} ms  {}{}",
                 r.name,
+                r.isolation,
                 r.time_to_safe_ms,
                 r.unit,
                 r.bound_ms,

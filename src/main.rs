@@ -249,6 +249,10 @@ enum Bench {
     },
     /// Every fault scenario on two trainers: time to a safe state and to recovery.
     Faults {
+        /// Which process isolation: `trainer`, `group` (the victim shares
+        /// its processes with a group-mate), or both.
+        #[arg(long, value_delimiter = ',', default_value = "trainer,group")]
+        isolation: Vec<IsolationArg>,
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
@@ -462,7 +466,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 plots,
                 conditions,
             } => ablation::run(&cli.namespace, json, plots.as_deref(), &conditions),
-            Bench::Faults { json } => bench::faults(&cli.namespace, json),
+            Bench::Faults { isolation, json } => bench::faults(&cli.namespace, &isolation, json),
             Bench::Nesm { json, plots } => nesm_bench::run(&cli.namespace, json, plots.as_deref()),
             Bench::MrSea { json, plots } => {
                 mr_sea_bench::run(&cli.namespace, json, plots.as_deref())

@@ -15,12 +15,24 @@ use common::{Sandbox, elbow_profile};
 use tonus_fault_injection::{Fault, FaultResult, Setup, run};
 
 fn scenario(name: &str, fault: Fault) -> (Sandbox, FaultResult) {
+    scenario_in(name, fault, false)
+}
+
+/// The same fault with group isolation: the victim shares its driver,
+/// controller and behaviour host with a group-mate; the bystander is in
+/// another group.
+fn in_group(name: &str, fault: Fault) -> (Sandbox, FaultResult) {
+    scenario_in(name, fault, true)
+}
+
+fn scenario_in(name: &str, fault: Fault, group: bool) -> (Sandbox, FaultResult) {
     let sb = Sandbox::new(name);
     let setup = Setup {
         exe: env!("CARGO_BIN_EXE_tonus").into(),
         profile: elbow_profile(),
         dir: sb.dir.clone(),
         namespace: sb.namespace.clone(),
+        group,
     };
     let r = run(&setup, fault).unwrap_or_else(|e| panic!("{}: {e:#}", fault.name()));
     eprintln!(
@@ -59,6 +71,12 @@ fn scenario(name: &str, fault: Fault) -> (Sandbox, FaultResult) {
 
 fn victim(r: &FaultResult) -> &serde_json::Value {
     &r.summary.as_ref().expect("a summary")["trainers"][0]
+}
+
+fn mate(r: &FaultResult) -> &serde_json::Value {
+    let t = &r.summary.as_ref().expect("a summary")["trainers"][1];
+    assert_eq!(t["id"], tonus_fault_injection::MATE);
+    t
 }
 
 #[test]
@@ -263,4 +281,153 @@ fn a_stalled_loop_shows_in_its_longest_gap_not_its_cycle_count() {
     assert!(d["late_ticks"].as_u64().unwrap() >= 250, "{d}");
     assert!(gap_ms > tonus_fault_injection::BYSTANDER_GAP_MS, "{gap_ms}");
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+// The same faults with group isolation. The bounds are the same, and
+// `scenario_in` checks them for the victim and its group-mate alike (each
+// controller's fall-back, each watchdog), with the bystander in another
+// group whole.
+
+#[test]
+fn group_behaviour_host_killed() {
+    let (_sb, r) = in_group("ghkill", Fault::HostKill);
+    assert!(r.recovered_ms.is_some());
+    // Not blamed on any trainer: every one gets its behaviour back.
+    let (v, m) = (victim(&r), mate(&r));
+    assert!(
+        v["behaviour_host"]["behaviour"]
+            .as_str()
+            .unwrap()
+            .contains("spasticity"),
+        "{v}"
+    );
+    assert!(
+        m["behaviour_host"]["behaviour"]
+            .as_str()
+            .unwrap()
+            .contains("lead-pipe"),
+        "{m}"
+    );
+    assert_eq!(v["behaviour_host"]["pid"], m["behaviour_host"]["pid"]);
+}
+
+#[test]
+fn group_behaviour_host_stopped() {
+    let (_sb, r) = in_group("ghstop", Fault::HostStop);
+    assert!(r.recovered_ms.is_some());
+    assert!(r.summary.unwrap()["incidents"].to_string().contains("hung"));
+}
+
+#[test]
+fn group_controller_killed() {
+    let (_sb, r) = in_group("gckill", Fault::ControllerKill);
+    assert!(r.recovered_ms.is_some(), "re-enabled after the restart");
+    for t in [victim(&r), mate(&r)] {
+        let d = &t["driver"];
+        assert!(
+            d["watchdog_trips"].as_u64().unwrap() >= 1 && d["enables"].as_u64().unwrap() >= 1,
+            "{t}"
+        );
+    }
+}
+
+#[test]
+fn group_controller_stopped() {
+    let (_sb, r) = in_group("gcstop", Fault::ControllerStop);
+    assert!(r.recovered_ms.is_some());
+}
+
+#[test]
+fn group_driver_killed_takes_its_whole_group_safe_and_no_other() {
+    let (_sb, r) = in_group("gdkill", Fault::DriverKill);
+    let s = r.summary.as_ref().unwrap();
+    let incidents = s["incidents"].to_string();
+    assert!(r.recovered_ms.is_some(), "{incidents}");
+    // Both trainers of the group lost their driver (one process) and were
+    // brought back by the one restart; the bystander never noticed.
+    for t in [victim(&r), mate(&r)] {
+        assert!(t["restarts"].as_u64().unwrap() >= 1, "{t}");
+    }
+    assert!(
+        incidents.contains("\"trainer\":\"mate\",\"role\":\"driver\""),
+        "{incidents}"
+    );
+    assert!(!incidents.contains("\"trainer\":\"other\""), "{incidents}");
+}
+
+#[test]
+fn group_driver_stopped_is_killed_as_hung() {
+    let (_sb, r) = in_group("gdstop", Fault::DriverStop);
+    assert!(r.summary.unwrap()["incidents"].to_string().contains("hung"));
+}
+
+#[test]
+fn group_supervisor_killed_takes_every_role_down() {
+    let (_sb, r) = in_group("gskill", Fault::SupervisorKill);
+    assert!(r.recovered_ms.is_some());
+    assert_eq!(r.summary.unwrap()["cycles"], 3000);
+}
+
+#[test]
+fn group_supervisor_stopped_leaves_the_trainers_running() {
+    let (_sb, r) = in_group("gsstop", Fault::SupervisorStop);
+    assert_eq!(victim(&r)["restarts"], 0);
+    assert!(r.time_to_safe_ms <= tonus_fault_injection::BYSTANDER_GAP_MS);
+}
+
+/// The test: a plugin segfault in a group's behaviour host. Every
+/// trainer of the group falls back within its bound (checked for both by
+/// `scenario_in`) with no cycle lost; the host comes back with every other
+/// trainer's behaviour re-applied, the one whose plugin crashed it on the
+/// safe behaviour; a trainer of another group keeps its exact cycle count.
+#[test]
+fn group_plugin_segfault_is_blamed_on_its_trainer_alone() {
+    let (_sb, r) = in_group("gsegv", Fault::PluginSegfault);
+    let (v, m) = (victim(&r), mate(&r));
+    assert_eq!(v["behaviour_host"]["behaviour"], "safe", "{v}");
+    assert!(
+        m["behaviour_host"]["behaviour"]
+            .as_str()
+            .unwrap()
+            .contains("lead-pipe"),
+        "{m}"
+    );
+    let cycles = |t: &serde_json::Value| t["driver"]["cycles"].as_u64().unwrap();
+    assert_eq!(cycles(v), r.bystander.expected, "{v}");
+    assert_eq!(cycles(m), r.bystander.expected, "{m}");
+    assert_eq!(r.bystander.cycles, r.bystander.expected);
+    let incidents = r.summary.as_ref().unwrap()["incidents"].to_string();
+    assert!(incidents.contains("in the plugin of victim"), "{incidents}");
+}
+
+#[test]
+fn group_plugin_that_never_returns_is_blamed_on_its_trainer_alone() {
+    let (_sb, r) = in_group("ghang", Fault::PluginHang);
+    let (v, m) = (victim(&r), mate(&r));
+    assert_eq!(v["behaviour_host"]["behaviour"], "safe", "{v}");
+    assert!(
+        m["behaviour_host"]["behaviour"]
+            .as_str()
+            .unwrap()
+            .contains("lead-pipe"),
+        "{m}"
+    );
+    let incidents = r.summary.as_ref().unwrap()["incidents"].to_string();
+    assert!(incidents.contains("in the plugin of victim"), "{incidents}");
+}
+
+#[test]
+fn group_command_ten_times_the_limit_is_clamped() {
+    let (_sb, r) = in_group("ghuge", Fault::HugeCommand);
+    assert_eq!(r.time_to_safe_ms, 0.0, "states over the limit");
+    assert!(r.max_effort_nm > 0.9 * tonus_fault_injection::EFFORT_LIMIT_NM);
+}
+
+#[test]
+fn group_estop_turns_only_its_trainer_off_within_one_cycle() {
+    let (_sb, r) = in_group("gestop", Fault::EStopDuringCatch);
+    let d = &victim(&r)["driver"];
+    assert_eq!(d["estop_latches"][0]["cycles_late"], 0, "{d}");
+    // The group-mate shares the driver process, not the e-stop.
+    assert_eq!(mate(&r)["driver"]["estops"], 0);
 }

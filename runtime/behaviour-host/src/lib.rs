@@ -405,7 +405,7 @@ impl LoopUnit {
         {
             emit(Event::Busy(slot));
         }
-        let Some(state) = self.state_sub.latest()? else {
+        let Some(state) = self.state_sub.take_one()? else {
             return Ok(false);
         };
         // An older state than the last is a restarted driver's (it counts

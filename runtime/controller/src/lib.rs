@@ -243,7 +243,7 @@ impl Unit {
     }
 
     fn take_reference(&mut self) -> anyhow::Result<()> {
-        if let Some(r) = self.reference_sub.latest()? {
+        if let Some(r) = self.reference_sub.take_one()? {
             self.reference = Some(r);
         }
         Ok(())
@@ -251,7 +251,7 @@ impl Unit {
 
     /// The newest state, if it is one this unit has not yet answered.
     fn new_state(&mut self) -> anyhow::Result<Option<DeviceState>> {
-        let Some(state) = self.state_sub.latest()? else {
+        let Some(state) = self.state_sub.take_one()? else {
             return Ok(None);
         };
         if self.last_state == Some(state.seq) {

@@ -168,6 +168,8 @@ impl Bystander {
 pub struct FaultResult {
     /// [`Fault::name`].
     pub name: String,
+    /// `trainer` or `group` (the victim shared its processes with [`MATE`]).
+    pub isolation: &'static str,
     /// Injection → safe state, in [`FaultResult::unit`]s.
     pub time_to_safe_ms: f64,
     /// The bound it must meet.
@@ -212,9 +214,15 @@ pub struct Setup {
     pub dir: PathBuf,
     /// Namespace base for this scenario (unique).
     pub namespace: String,
+    /// Group isolation: the victim shares its processes with a group-mate
+    /// (`mate`), and the bystander runs in a group of its own.
+    pub group: bool,
 }
 
-fn session(profile: &Path, victim: &str) -> String {
+/// The victim's group-mate, with group isolation.
+pub const MATE: &str = "mate";
+
+fn session(profile: &Path, victim: &str, group: bool) -> String {
     let trainer = |id: &str, behaviour: &str| {
         format!(
             "[[trainer]]\nid = \"{id}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\n{behaviour}\n\n\
@@ -222,6 +230,14 @@ fn session(profile: &Path, victim: &str) -> String {
             profile.display()
         )
     };
+    if group {
+        return format!(
+            "[session]\nname = \"faults\"\nclock = \"realtime\"\nisolation = \"group\"\ngroup_size = 2\n\n{}\n{}\n{}",
+            trainer("victim", victim),
+            trainer(MATE, "name = \"lead-pipe\"\nupdrs = \"1\""),
+            trainer("other", "name = \"lead-pipe\"\nupdrs = \"2\"")
+        );
+    }
     format!(
         "[session]\nname = \"faults\"\nclock = \"realtime\"\n\n{}\n{}",
         trainer("victim", victim),
@@ -303,7 +319,10 @@ fn ms(d: Duration) -> f64 {
 pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
     std::fs::create_dir_all(&setup.dir)?;
     let path = setup.dir.join("faults.toml");
-    std::fs::write(&path, session(&setup.profile, fault.victim_behaviour()))?;
+    std::fs::write(
+        &path,
+        session(&setup.profile, fault.victim_behaviour(), setup.group),
+    )?;
     let seconds = fault.seconds();
     let mut child: Child = Command::new(&setup.exe)
         .env("TONUS_NAMESPACE", &setup.namespace)
@@ -499,6 +518,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             let b = &watch[1];
             return Ok(FaultResult {
                 name: fault.name().into(),
+                isolation: if setup.group { "group" } else { "trainer" },
                 // Not safe until every driver has turned its output off and gone.
                 time_to_safe_ms: if outputs_off { ms(gone) } else { f64::INFINITY },
                 bound_ms: bound,
@@ -648,6 +668,24 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         bystander.max_state_gap_ms = d["max_state_gap_us"].as_f64().unwrap_or(f64::INFINITY) * 1e-3;
     }
     let victim = report("victim", "driver");
+    // Every trainer of the victim's processes must be safe within the bound.
+    let struck: &[&str] = if setup.group {
+        &["victim", MATE]
+    } else {
+        &["victim"]
+    };
+    let worst = |role: &str, list: &str, last: &str| -> f64 {
+        struck
+            .iter()
+            .map(|id| {
+                report(id, role)
+                    .and_then(|r| r[list].as_array())
+                    .and_then(|e| e.first())
+                    .and_then(|e| Some(e["cycle"].as_f64()? - e[last].as_f64()?))
+                    .unwrap_or(f64::INFINITY)
+            })
+            .fold(0.0, f64::max)
+    };
     let (time_to_safe, unit) = match fault {
         Fault::SupervisorStop => (
             victim
@@ -657,22 +695,16 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         ),
         Fault::HugeCommand => (huge.over as f64, "cycles"),
         Fault::HostKill | Fault::HostStop | Fault::PluginSegfault | Fault::PluginHang => {
-            // The controller's own account of its first fall-back.
-            let entry = report("victim", "controller")
-                .and_then(|c| c["fallback_entries"].as_array())
-                .and_then(|e| e.first());
-            let cycles =
-                entry.and_then(|e| Some(e["cycle"].as_f64()? - e["reference_state_seq"].as_f64()?));
-            (cycles.unwrap_or(f64::INFINITY), "cycles")
+            // The controllers' own account of their first fall-back.
+            (
+                worst("controller", "fallback_entries", "reference_state_seq"),
+                "cycles",
+            )
         }
-        Fault::ControllerKill | Fault::ControllerStop => {
-            let entry = victim
-                .and_then(|d| d["watchdog_entries"].as_array())
-                .and_then(|e| e.first());
-            let cycles =
-                entry.and_then(|e| Some(e["cycle"].as_f64()? - e["last_fresh_seq"].as_f64()?));
-            (cycles.unwrap_or(f64::INFINITY), "cycles")
-        }
+        Fault::ControllerKill | Fault::ControllerStop => (
+            worst("driver", "watchdog_entries", "last_fresh_seq"),
+            "cycles",
+        ),
         Fault::EStopDuringCatch => {
             let latch = victim.and_then(|d| {
                 d["estop_latches"]
@@ -691,6 +723,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
     };
     Ok(FaultResult {
         name: fault.name().into(),
+        isolation: if setup.group { "group" } else { "trainer" },
         time_to_safe_ms: time_to_safe,
         bound_ms: bound,
         unit,

@@ -526,23 +526,28 @@ pub struct Subscriber<T: ZeroCopySend + fmt::Debug + Copy + 'static> {
 }
 
 impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Subscriber<T> {
-    /// The newest value received since the last call, if any.
-    ///
-    /// A latest-value subscriber keeps one value per publisher, and a topic
-    /// has one publisher but while a restarted role overlaps its
-    /// predecessor: one receive, not a drain to the empty answer (the loops
-    /// call this several times per cycle). In an overlap the other
-    /// publisher's value comes with the next call.
+    /// The newest value received since the last call, if any (every
+    /// publisher's pending value is taken; the last one wins).
     pub fn latest(&self) -> Result<Option<T>, Error> {
-        if self.single {
-            return match self.port.receive() {
-                Ok(sample) => Ok(sample.map(|s| *s)),
-                Err(e) => Err(Error::new(format!("receive on {}", self.name), e)),
-            };
-        }
         let mut newest = None;
         self.drain(|v| newest = Some(*v))?;
         Ok(newest)
+    }
+
+    /// One pending value, if any: one receive, where [`Subscriber::latest`]
+    /// needs two for one value (the second finds the queue empty). For a
+    /// latest-value topic with one publisher (the state for the controller
+    /// and the behaviour host, the reference for the controller), read
+    /// several times per cycle; while a restarted role overlaps its
+    /// predecessor, the other publisher's value comes with the next call.
+    pub fn take_one(&self) -> Result<Option<T>, Error> {
+        if !self.single {
+            return self.latest();
+        }
+        match self.port.receive() {
+            Ok(sample) => Ok(sample.map(|s| *s)),
+            Err(e) => Err(Error::new(format!("receive on {}", self.name), e)),
+        }
     }
 
     /// Hands every value received since the last call to `each`, oldest

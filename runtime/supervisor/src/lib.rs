@@ -1004,7 +1004,8 @@ fn spawn_of<'a>(group: &'a Group, runs: &[TrainerRun], role: &'static str) -> Sp
 fn allowed_cpus() -> Vec<usize> {
     // SAFETY: sched_getaffinity fills the set we own.
     let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
-    let rc = unsafe { libc::sched_getaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    let rc =
+        unsafe { libc::sched_getaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &mut set) };
     if rc != 0 {
         return Vec::new();
     }
