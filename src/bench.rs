@@ -412,7 +412,7 @@ pub fn scale(
             runs.push(serde_json::json!({
                 "trainers": n,
                 "isolation": mode.name(),
-                "pinned": session.file.session.pin(n),
+                "pinned": session.file.session.pin(n, Clock::Realtime),
                 "processes": summary.processes.iter().map(|p| p.pid).collect::<std::collections::BTreeSet<_>>().len(),
                 "cycles": cycles,
                 "missed_deadlines": missed,

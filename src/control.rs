@@ -122,6 +122,25 @@ pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result
             )
         })?;
     if use_signal {
+        // A group's driver steps several devices: the signal stops them all.
+        let mates: Vec<String> = tonus_ipc::namespaces_in_shm()
+            .into_iter()
+            .filter(|(base, id)| base == namespace && id != trainer && id != tonus_ipc::HOST_ID)
+            .filter(|(base, id)| {
+                Namespace::trainer(base, id).is_ok_and(|n| {
+                    n.live_node_pids()
+                        .iter()
+                        .any(|(name, pid)| name == "driver" && *pid == driver.1)
+                })
+            })
+            .map(|(_, id)| id)
+            .collect();
+        if !mates.is_empty() {
+            println!(
+                "the driver of {trainer} also drives {} (one execution group): the signal stops every one of them",
+                mates.join(", ")
+            );
+        }
         // SAFETY: a signal to a process id we just found alive.
         let rc = unsafe { libc::kill(driver.1 as libc::pid_t, libc::SIGUSR1) };
         if rc != 0 {

@@ -89,7 +89,8 @@ enum Command {
         /// The trainer id.
         #[arg(long)]
         trainer: String,
-        /// Send SIGUSR1 to the driver instead of the request topic.
+        /// Send SIGUSR1 to the driver instead of the request topic (a group's
+        /// driver stops every device of its group).
         #[arg(long)]
         signal: bool,
     },

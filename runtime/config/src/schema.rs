@@ -200,7 +200,7 @@ pub struct SessionSection {
     pub group_size: Option<usize>,
     /// Run each group's driver, controller and behaviour host on one CPU
     /// (groups spread over the CPUs): their wake-ups of each other stay on
-    /// one core. Default: with `isolation = "group"`.
+    /// one core. Default: with `isolation = "group"`, and in lockstep.
     #[serde(rename = "pin")]
     pub pin_written: Option<bool>,
 }
@@ -216,10 +216,13 @@ impl SessionSection {
             })
     }
 
-    /// Whether a group's processes share one CPU (see `pin`).
-    pub fn pin(&self, trainers: usize) -> bool {
-        self.pin_written
-            .unwrap_or(self.isolation(trainers) == Isolation::Group)
+    /// Whether a group's processes share one CPU (see `pin`): by default
+    /// with group isolation, and in lockstep (where the roles run one after
+    /// the other anyway).
+    pub fn pin(&self, trainers: usize, clock: Clock) -> bool {
+        self.pin_written.unwrap_or(
+            self.isolation(trainers) == Isolation::Group || clock == Clock::Lockstep,
+        )
     }
 
     /// The session's execution groups, as index ranges into its trainers:

@@ -263,6 +263,8 @@ struct Unit {
     hb: Heartbeat,
     // The timing of the profile, in cycles.
     timeout_cycles: u64,
+    /// The behaviour host steps every `decimation`-th state.
+    decimation: u64,
     enable_cycles: u64,
     ramp_cycles: u64,
     // The loop's state.
@@ -606,6 +608,7 @@ pub fn run(
                 ..Heartbeat::default()
             },
             timeout_cycles: section.command_timeout_cycles(),
+            decimation: section.behaviour_decimation(),
             enable_cycles: ((section.enable_ramp_s.get() / dt).round() as u64).max(1),
             ramp_cycles: ((section.fault_ramp_s.get() / dt).round() as u64).max(1),
             state: DeviceState::default(),
@@ -741,8 +744,13 @@ pub fn run(
             u.publish(k)?;
         }
         ESTOP_SIGNAL.store(false, Ordering::SeqCst);
-        // One wake-up of each peer for the whole group.
-        wake_controller.notify()?;
+        // One wake-up of each peer for the whole group. In lockstep the
+        // controller waits for the references of these very states, and the
+        // behaviour host wakes it once they are out: it is woken here only
+        // for a state the host does not step.
+        if !lockstep || units.iter().any(|u| k % u.decimation != 0) {
+            wake_controller.notify()?;
+        }
         wake_host.notify()?;
 
         // Wait for the commands computed from these states.

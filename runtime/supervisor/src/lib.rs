@@ -583,7 +583,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         });
         let _ = now;
     }
-    let cpus = if session.file.session.pin(runs.len()) {
+    let cpus = if session.file.session.pin(runs.len(), clock) {
         allowed_cpus()
     } else {
         Vec::new()
@@ -817,6 +817,17 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             })
         {
             i.what = format!("device fault in cycle {}: {}", f.cycle, f.what);
+        }
+        // A group's driver exits so when any of its devices faulted: the
+        // incident belongs to the trainers whose device it was.
+        if summary
+            .driver
+            .as_ref()
+            .is_some_and(|d| d.device_fault.is_none())
+        {
+            incidents.retain(|i| {
+                !(i.trainer == run.id && i.role == "driver" && i.what.ends_with(DEVICE_FAULT_EXIT))
+            });
         }
         summary.controller = parse(&lines[1], &run.id, "controller");
         summary.behaviour_host = parse(&lines[2], &run.id, "behaviour host");

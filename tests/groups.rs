@@ -1,0 +1,157 @@
+//! Execution groups (`[session] isolation = "group"`): one driver, one
+//! controller and one behaviour host process serve several trainers. What a
+//! trainer feels must not depend on the company it keeps: each trainer of a
+//! group, in lockstep, gives exactly the torque trace it gives alone. The
+//! faults of a group's processes are in tests/faults.rs (`group_*`).
+
+mod common;
+
+use common::{Sandbox, elbow_profile, json};
+use std::path::Path;
+
+/// Eight trainers, each its own behaviour and examiner.
+const TRAINERS: [(&str, &str, u32); 8] = [
+    ("a", "name = \"lead-pipe\"\nupdrs = \"1\"", 1),
+    ("b", "name = \"lead-pipe\"\nupdrs = \"3\"", 2),
+    ("c", "name = \"cogwheel\"\nupdrs = \"2\"", 1),
+    ("d", "name = \"spasticity\"\nmas = \"1+\"", 2),
+    ("e", "name = \"spasticity\"\nmas = \"3\"", 1),
+    ("f", "name = \"safe\"", 1),
+    ("g", "name = \"cogwheel\"\nupdrs = \"3\"", 2),
+    ("h", "name = \"spasticity\"\nmas = \"2\"", 1),
+];
+
+fn trainer(id: &str, behaviour: &str, reps: u32) -> String {
+    format!(
+        "[[trainer]]\nid = \"{id}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\n{behaviour}\n\n\
+         [trainer.operator]\nkind = \"examiner\"\nstretch_time_s = 0.8\nhold_s = 0.2\nrest_s = 0.3\nrepetitions = {reps}\n\n",
+        elbow_profile().display()
+    )
+}
+
+fn run_traced(sb: &Sandbox, session: &Path, traces: &Path) -> serde_json::Value {
+    std::fs::create_dir_all(traces).unwrap();
+    json(&sb.run(&[
+        "run",
+        session.to_str().unwrap(),
+        "--lockstep",
+        "--duration",
+        "3",
+        "--json",
+        "--trace",
+        traces.to_str().unwrap(),
+    ]))
+}
+
+/// The issue's test: a group of 8 in lockstep gives, for each trainer, the
+/// same torque trace as that trainer run alone, number for number.
+#[test]
+fn a_group_of_eight_in_lockstep_gives_each_trainer_its_solo_trace() {
+    let sb = Sandbox::new("grp8");
+    let all: String = TRAINERS
+        .iter()
+        .map(|(id, b, reps)| trainer(id, b, *reps))
+        .collect();
+    let group = sb.write(
+        "group.toml",
+        &format!("[session]\nname = \"g\"\nisolation = \"group\"\ngroup_size = 8\n\n{all}"),
+    );
+    let grouped = run_traced(&sb, &group, &sb.dir.join("group"));
+    // One process per role served all eight.
+    let pids = |role: &str| -> std::collections::BTreeSet<u64> {
+        grouped["processes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|p| p["role"] == role)
+            .map(|p| p["pid"].as_u64().unwrap())
+            .collect()
+    };
+    for role in ["driver", "controller", "behaviour-host"] {
+        assert_eq!(pids(role).len(), 1, "{role}: {:?}", pids(role));
+    }
+    for (i, (id, behaviour, reps)) in TRAINERS.iter().enumerate() {
+        let solo = sb.write(
+            &format!("solo-{id}.toml"),
+            &format!(
+                "[session]\nname = \"g\"\n\n{}",
+                trainer(id, behaviour, *reps)
+            ),
+        );
+        let alone = run_traced(&sb, &solo, &sb.dir.join(format!("solo-{id}")));
+        let g = &grouped["trainers"][i];
+        let a = &alone["trainers"][0];
+        assert_eq!(g["id"], *id);
+        assert_eq!(g["driver"]["group_size"], 8);
+        assert_eq!(a["driver"]["group_size"], 1);
+        assert_eq!(g["driver"]["cycles"], 3000, "{id}");
+        // Full-precision figures, and the trace row by row.
+        for key in [
+            "rmse_nm",
+            "rmse_all_nm",
+            "peak_desired_nm",
+            "mean_behaviour_nm",
+        ] {
+            assert_eq!(g["controller"][key], a["controller"][key], "{id}: {key}");
+        }
+        assert_eq!(
+            g["driver"]["joints"], a["driver"]["joints"],
+            "{id}: range and effort"
+        );
+        let read = |dir: &str| {
+            std::fs::read_to_string(sb.dir.join(dir).join(format!("{id}.csv")))
+                .unwrap_or_else(|e| panic!("{id}: trace in {dir}: {e}"))
+        };
+        let (gt, at) = (read("group"), read(&format!("solo-{id}")));
+        assert_eq!(
+            gt.lines().count(),
+            3001,
+            "{id}: a row per cycle and a header"
+        );
+        if let Some((n, (x, y))) = gt
+            .lines()
+            .zip(at.lines())
+            .enumerate()
+            .find(|(_, (x, y))| x != y)
+        {
+            panic!("{id}: the traces part at row {n}:\n group {x}\n alone {y}");
+        }
+        // The behaviour acted (every trainer but the safe one feels something).
+        let behaviour_nm = a["controller"]["peak_behaviour_nm"][0].as_f64().unwrap();
+        assert_eq!(behaviour_nm > 0.1, *id != "f", "{id}: {behaviour_nm}");
+    }
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+/// Grouping is the session's to say, and checked like the rest of it.
+#[test]
+fn isolation_and_group_size_are_checked_with_the_line() {
+    let sb = Sandbox::new("grpchk");
+    let one = trainer("a", "name = \"safe\"", 1);
+    for (name, head, says) in [
+        (
+            "zero",
+            "isolation = \"group\"\ngroup_size = 0",
+            "group_size must be 1 to 64 trainers (got 0)",
+        ),
+        (
+            "solo",
+            "isolation = \"trainer\"\ngroup_size = 4",
+            "group_size applies only with isolation = \"group\"",
+        ),
+        ("word", "isolation = \"all\"", "unknown variant `all`"),
+    ] {
+        let path = sb.write(
+            &format!("{name}.toml"),
+            &format!("[session]\nname = \"x\"\n{head}\n\n{one}"),
+        );
+        let out = sb.run(&["check", path.to_str().unwrap()]);
+        let err = common::stderr(&out);
+        assert!(!out.status.success(), "{name}: accepted");
+        assert!(err.contains(says), "{name}: {err}");
+        assert!(
+            err.contains(&format!("{name}.toml:")),
+            "{name}: no line: {err}"
+        );
+    }
+}
