@@ -305,6 +305,7 @@ fn group_behaviour_host_killed() {
         m["behaviour_host"]["behaviour"]
             .as_str()
             .unwrap()
+            .replace('_', "-")
             .contains("lead-pipe"),
         "{m}"
     );
@@ -348,11 +349,23 @@ fn group_driver_killed_takes_its_whole_group_safe_and_no_other() {
     for t in [victim(&r), mate(&r)] {
         assert!(t["restarts"].as_u64().unwrap() >= 1, "{t}");
     }
+    let of = |id: &str| {
+        s["incidents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|i| i["trainer"] == id)
+            .count()
+    };
     assert!(
-        incidents.contains("\"trainer\":\"mate\",\"role\":\"driver\""),
+        s["incidents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|i| i["trainer"] == "mate" && i["role"] == "driver"),
         "{incidents}"
     );
-    assert!(!incidents.contains("\"trainer\":\"other\""), "{incidents}");
+    assert_eq!(of("other"), 0, "{incidents}");
 }
 
 #[test]
@@ -389,6 +402,7 @@ fn group_plugin_segfault_is_blamed_on_its_trainer_alone() {
         m["behaviour_host"]["behaviour"]
             .as_str()
             .unwrap()
+            .replace('_', "-")
             .contains("lead-pipe"),
         "{m}"
     );
@@ -409,6 +423,7 @@ fn group_plugin_that_never_returns_is_blamed_on_its_trainer_alone() {
         m["behaviour_host"]["behaviour"]
             .as_str()
             .unwrap()
+            .replace('_', "-")
             .contains("lead-pipe"),
         "{m}"
     );
