@@ -370,6 +370,8 @@ struct LoopUnit {
     from_control: Receiver<Slot>,
     to_control: SyncSender<Event>,
     cycle: Arc<AtomicU64>,
+    /// The control side is preparing a behaviour for this trainer.
+    preparing: Arc<AtomicBool>,
     last_state: Option<u64>,
     steps: u64,
     /// Wall time in the engine's steps (the behaviours), ns.
@@ -622,6 +624,7 @@ pub fn run(
         let (to_loop, from_control) = sync_channel::<Slot>(4);
         let (to_control, from_loop) = sync_channel::<Event>(256);
         let cycle = Arc::new(AtomicU64::new(0));
+        let preparing = Arc::new(AtomicBool::new(false));
         let ns = Namespace::trainer(base, &trainer.id)?;
         starts.push(ControlStart {
             ns: ns.clone(),
@@ -631,6 +634,7 @@ pub fn run(
             from_loop,
             cycle: Arc::clone(&cycle),
             next_id: Arc::clone(&next_id),
+            preparing: Arc::clone(&preparing),
             options: ControlOptions {
                 reload: opts.reload,
                 linear,
@@ -647,6 +651,7 @@ pub fn run(
             from_control,
             to_control,
             cycle,
+            preparing,
             last_state: None,
             steps: 0,
             step_ns: 0,
@@ -682,6 +687,22 @@ pub fn run(
             last_heartbeat = Some(Instant::now());
         }
         wake_me.wait(Duration::from_millis(100));
+        if lockstep {
+            // Device time waits for a swap being prepared: a swap asked in
+            // lockstep takes over a fixed number of steps after the host saw
+            // it, however long loading took, and never after the session's end.
+            while units.iter().any(|u| u.preparing.load(Ordering::SeqCst))
+                && !signals::stop_requested()
+            {
+                if last_heartbeat.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
+                    for u in units.iter_mut() {
+                        u.beat()?;
+                    }
+                    last_heartbeat = Some(Instant::now());
+                }
+                std::thread::sleep(Duration::from_micros(100));
+            }
+        }
         engine::note_preemptions();
         let mut stepped = false;
         let mut priming = false;
@@ -851,6 +872,7 @@ struct Control {
     from_loop: Receiver<Event>,
     cycle: Arc<AtomicU64>,
     next_id: Arc<AtomicU64>,
+    preparing: Arc<AtomicBool>,
     reload: bool,
     linear: bool,
     plugins: Plugins,
@@ -865,6 +887,7 @@ struct ControlStart {
     from_loop: Receiver<Event>,
     cycle: Arc<AtomicU64>,
     next_id: Arc<AtomicU64>,
+    preparing: Arc<AtomicBool>,
     options: ControlOptions,
 }
 
@@ -878,6 +901,7 @@ impl Control {
             from_loop,
             cycle,
             next_id,
+            preparing,
             options,
         } = start;
         let node = ns.node("behaviour-host-control")?;
@@ -923,6 +947,7 @@ impl Control {
             from_loop,
             cycle,
             next_id,
+            preparing,
             reload: options.reload,
             linear: options.linear,
             plugins: options.plugins,
@@ -1070,6 +1095,7 @@ impl Control {
                 &self.next_id,
                 &self.to_loop,
                 &self.cycle,
+                &self.preparing,
             ) {
                 Ok((id, tracked, before)) => {
                     let mut r =
@@ -1120,6 +1146,7 @@ impl Control {
                             &self.next_id,
                             &self.to_loop,
                             &self.cycle,
+                            &self.preparing,
                         ) {
                             Ok((id, tracked, before)) => {
                                 self.events.emit(
@@ -1180,6 +1207,24 @@ impl Control {
         Ok(())
     }
 
+    /// The host stops: a swap still in progress will not take over.
+    fn abandon(&mut self) {
+        if let Some(p) = self.pending.take()
+            && let Some(req) = &p.request
+        {
+            let _ = respond(
+                req,
+                response(
+                    SwapStatus::Failed,
+                    &format!(
+                        "the behaviour host stopped before {} took over",
+                        p.tracked.name
+                    ),
+                ),
+            );
+        }
+    }
+
     fn summary(self) -> ControlSummary {
         ControlSummary {
             behaviour: self.active.name,
@@ -1216,6 +1261,7 @@ fn control_thread(
     // The last events of the loop.
     for c in controls.iter_mut() {
         c.poll()?;
+        c.abandon();
     }
     Ok(controls.into_iter().map(Control::summary).collect())
 }
@@ -1258,6 +1304,7 @@ fn display_name(t: &Tracked) -> String {
 
 /// Prepares `name` and hands a new instance to the loop; also returns the
 /// loop's last cycle before the hand-over (what a swap's timing counts from).
+#[allow(clippy::too_many_arguments)]
 fn offer(
     name: &str,
     entries: Vec<(String, Value)>,
@@ -1266,7 +1313,17 @@ fn offer(
     next_id: &AtomicU64,
     to_loop: &SyncSender<Slot>,
     cycle: &AtomicU64,
+    preparing: &AtomicBool,
 ) -> Result<(u64, Tracked, u64), String> {
+    /// Clears `preparing` however the offer ends.
+    struct Prepared<'a>(&'a AtomicBool);
+    impl Drop for Prepared<'_> {
+        fn drop(&mut self) {
+            self.0.store(false, Ordering::SeqCst);
+        }
+    }
+    preparing.store(true, Ordering::SeqCst);
+    let _done = Prepared(preparing);
     let prepared = prepare(name, entries, linear, plugins).map_err(|e| {
         e.iter()
             .map(|e| e.message.clone())
