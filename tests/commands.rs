@@ -109,18 +109,51 @@ fn bench_scale_runs_each_count() {
         "bench",
         "scale",
         "--counts",
-        "1,2",
+        "1,3",
         "--duration",
         "1",
         "--json",
     ]));
+    // Both isolations by default, each count in each.
     let runs = v["runs"].as_array().unwrap();
-    assert_eq!(runs.len(), 2, "{v}");
-    for (run, n) in runs.iter().zip([1u64, 2]) {
+    assert_eq!(runs.len(), 4, "{v}");
+    let expected = [
+        ("trainer", 1u64, 3u64),
+        ("trainer", 3, 9),
+        ("group", 1, 3),
+        ("group", 3, 3),
+    ];
+    for (run, (isolation, n, processes)) in runs.iter().zip(expected) {
+        assert_eq!(run["isolation"], isolation, "{run}");
         assert_eq!(run["trainers"], n, "{run}");
+        assert_eq!(run["processes"], processes, "{run}");
         assert_eq!(run["cycles"], n * 1000, "{run}");
         assert!(run["cpu_pct"].as_f64().unwrap() > 0.0, "{run}");
+        let per_cycle = run["cpu_us_per_trainer_cycle"].as_f64().unwrap();
+        let split = &run["split_us_per_trainer_cycle"];
+        let parts: f64 = ["simulation", "control_law", "behaviour_steps", "rest"]
+            .iter()
+            .map(|k| split[k].as_f64().unwrap())
+            .sum();
+        assert!(
+            (parts - per_cycle).abs() < 1e-6 * per_cycle.max(1.0),
+            "{run}"
+        );
+        assert!(split["simulation"].as_f64().unwrap() > 0.0, "{run}");
+        let bare = run["bare_timer_late_rate"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&bare), "{run}");
     }
+    // The table shows both modes side by side.
+    let text = stdout(&sb.run(&["bench", "scale", "--counts", "2", "--duration", "0.5"]));
+    let rows: Vec<&str> = text
+        .lines()
+        .filter(|l| l.trim_start().starts_with('2'))
+        .collect();
+    assert_eq!(rows.len(), 2, "{text}");
+    assert!(
+        rows[0].contains("trainer") && rows[1].contains("group"),
+        "{text}"
+    );
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
@@ -131,7 +164,18 @@ fn bench_faults_holds_every_bound() {
     let out = sb.run(&["bench", "faults", "--json"]);
     let v = json(&out);
     let faults = v["faults"].as_array().unwrap();
-    assert_eq!(faults.len(), tonus_fault_injection::ALL.len(), "{v}");
+    // Every fault in both isolations.
+    assert_eq!(faults.len(), 2 * tonus_fault_injection::ALL.len(), "{v}");
+    for isolation in ["trainer", "group"] {
+        assert_eq!(
+            faults
+                .iter()
+                .filter(|f| f["isolation"] == isolation)
+                .count(),
+            tonus_fault_injection::ALL.len(),
+            "{v}"
+        );
+    }
     for f in faults {
         let (safe, bound) = (
             f["time_to_safe_ms"].as_f64(),

@@ -220,9 +220,8 @@ impl SessionSection {
     /// with group isolation, and in lockstep (where the roles run one after
     /// the other anyway).
     pub fn pin(&self, trainers: usize, clock: Clock) -> bool {
-        self.pin_written.unwrap_or(
-            self.isolation(trainers) == Isolation::Group || clock == Clock::Lockstep,
-        )
+        self.pin_written
+            .unwrap_or(self.isolation(trainers) == Isolation::Group || clock == Clock::Lockstep)
     }
 
     /// The session's execution groups, as index ranges into its trainers:

@@ -607,6 +607,20 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             Duration::ZERO
         }
         Fault::EStopDuringCatch => {
+            // The publisher and its connection to the driver first, with a
+            // request that asks nothing: the e-stop's stamp then times the
+            // request, not the setting up of a new port (which can outlast a
+            // cycle on a loaded machine and read as a late latch).
+            let node = obs.ns.node("fault-estop")?;
+            let publisher = obs
+                .ns
+                .publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
+            publisher.publish(&DriverControl {
+                seq: 76,
+                sent_mono_ns: 0,
+                request: DriverRequest::None as u32,
+                reserved: 0,
+            })?;
             wait(Duration::from_secs(8), || {
                 obs.command
                     .latest()
@@ -615,10 +629,6 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                     .is_some_and(|c| c.desired_torque_nm[0] > 6.0)
             })
             .context("no catch")?;
-            let node = obs.ns.node("fault-estop")?;
-            let publisher = obs
-                .ns
-                .publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
             publisher.publish(&DriverControl {
                 seq: 77,
                 sent_mono_ns: monotonic_ns(),
