@@ -1020,7 +1020,11 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
                     .collect();
                 let entries =
                     tonus_plugin_host::entries_from_args(&sets).map_err(|e| anyhow::anyhow!(e))?;
-                behaviour_override.push((id.to_string(), name.to_string(), entries));
+                behaviour_override.push(tonus_behaviour_host::Override {
+                    trainer: id.to_string(),
+                    behaviour: name.to_string(),
+                    entries,
+                });
             }
             tonus_behaviour_host::run(
                 &session,

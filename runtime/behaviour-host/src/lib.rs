@@ -148,8 +148,19 @@ pub struct HostOptions {
     /// Steps a new behaviour runs in shadow before the cross-fade.
     pub shadow_steps: u32,
     /// Start these trainers with these behaviours instead of the session's (a
-    /// restart re-applying the last ones): (trainer, behaviour, parameters).
-    pub behaviour_override: Vec<(String, String, Vec<(String, Value)>)>,
+    /// restart re-applying the last ones).
+    pub behaviour_override: Vec<Override>,
+}
+
+/// A trainer's behaviour instead of the session's.
+#[derive(Debug, Clone)]
+pub struct Override {
+    /// The trainer.
+    pub trainer: String,
+    /// The behaviour (a name or a path).
+    pub behaviour: String,
+    /// Its parameters.
+    pub entries: Vec<(String, Value)>,
 }
 
 /// What the behaviour host prints on stdout at exit.
@@ -582,8 +593,12 @@ pub fn run(
         let map = joint_map(&trainer.behaviour, &limits)
             .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
         // A restart re-applies what the host ran before; otherwise the session's.
-        let (name, entries) = match opts.behaviour_override.iter().find(|o| o.0 == trainer.id) {
-            Some((_, name, entries)) => (name.clone(), entries.clone()),
+        let (name, entries) = match opts
+            .behaviour_override
+            .iter()
+            .find(|o| o.trainer == trainer.id)
+        {
+            Some(o) => (o.behaviour.clone(), o.entries.clone()),
             None => (
                 trainer.behaviour.name.clone(),
                 spec_entries(&trainer.behaviour)

@@ -270,7 +270,7 @@ impl Unit {
     /// the priming cycle 0 in real time), and has that not arrived yet?
     fn awaits_reference(&self, state: &DeviceState, lockstep: bool) -> bool {
         (lockstep || state.seq == 0)
-            && state.seq % self.decimation == 0
+            && state.seq.is_multiple_of(self.decimation)
             && self.reference.is_none_or(|r| r.state_seq < state.seq)
     }
 

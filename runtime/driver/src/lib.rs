@@ -763,7 +763,10 @@ pub fn run(
         // half a period.
         let wait = lockstep || k == 0 || tick.next_deadline_ns() < published_ns + period_ns / 2;
         let mut look = lockstep || k == 0;
-        while wait {
+        loop {
+            if !wait {
+                break;
+            }
             if look {
                 let mut all = true;
                 for u in units.iter_mut().filter(|u| u.ended.is_none()) {
