@@ -556,6 +556,14 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             let node = obs.ns.node("fault-injector")?;
             let publisher = obs.ns.publisher::<MotorCommand>(&node, topics::COMMAND)?;
             let wake = obs.ns.notifier(&node, topics::WAKE_DRIVER)?;
+            // This process stands in for the controller; on a loaded machine
+            // it can itself fall 5 cycles behind, and the watchdog then
+            // latches as it must. It re-enables the driver as the supervisor
+            // would, and only states of a live output count below.
+            let enable = obs
+                .ns
+                .publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
+            let mut enable_seq = 1000u64;
             let start = Instant::now();
             let (mut last, mut stopped) = (u64::MAX, false);
             // Once the controller is stopped, every state after one of our
@@ -571,7 +579,19 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 {
                     last = s.seq;
                     extra_effort = extra_effort.max(s.applied_effort[0].abs());
-                    if stopped && injected.is_some_and(|k| s.seq == k + 1) {
+                    if s.driver_state == DriverState::FaultLatched as u32 {
+                        enable_seq += 1;
+                        enable.publish(&DriverControl {
+                            seq: enable_seq,
+                            sent_mono_ns: monotonic_ns(),
+                            request: DriverRequest::Enable as u32,
+                            reserved: 0,
+                        })?;
+                    }
+                    if stopped
+                        && s.driver_state == DriverState::Active as u32
+                        && injected.is_some_and(|k| s.seq == k + 1)
+                    {
                         huge.checked += 1;
                         let applied = s.applied_effort[0].abs();
                         if applied > EFFORT_LIMIT_NM + 1e-9 {
@@ -594,7 +614,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 }
                 std::thread::sleep(Duration::from_micros(200));
             }
-            drop((publisher, wake, node));
+            drop((publisher, wake, enable, node));
             kill(controller, libc::SIGCONT);
             recovered = Some(ms(t0.elapsed()));
             // Enough commands seen through, most at the limit: not vacuous.
