@@ -396,7 +396,20 @@ fn group_supervisor_stopped_leaves_the_trainers_running() {
 #[test]
 fn group_plugin_segfault_is_blamed_on_its_trainer_alone() {
     let (_sb, r) = in_group("gsegv", Fault::PluginSegfault);
-    let (v, m) = (victim(&r), mate(&r));
+    blamed_on_the_victim_alone(&r);
+}
+
+#[test]
+fn group_plugin_that_never_returns_is_blamed_on_its_trainer_alone() {
+    let (_sb, r) = in_group("ghang", Fault::PluginHang);
+    blamed_on_the_victim_alone(&r);
+}
+
+/// The victim's plugin took its group's behaviour host down: it came back
+/// on the safe behaviour, its group-mate with its own, and no trainer lost
+/// a cycle.
+fn blamed_on_the_victim_alone(r: &FaultResult) {
+    let (v, m) = (victim(r), mate(r));
     assert_eq!(v["behaviour_host"]["behaviour"], "safe", "{v}");
     assert!(
         m["behaviour_host"]["behaviour"]
@@ -410,23 +423,6 @@ fn group_plugin_segfault_is_blamed_on_its_trainer_alone() {
     assert_eq!(cycles(v), r.bystander.expected, "{v}");
     assert_eq!(cycles(m), r.bystander.expected, "{m}");
     assert_eq!(r.bystander.cycles, r.bystander.expected);
-    let incidents = r.summary.as_ref().unwrap()["incidents"].to_string();
-    assert!(incidents.contains("in the plugin of victim"), "{incidents}");
-}
-
-#[test]
-fn group_plugin_that_never_returns_is_blamed_on_its_trainer_alone() {
-    let (_sb, r) = in_group("ghang", Fault::PluginHang);
-    let (v, m) = (victim(&r), mate(&r));
-    assert_eq!(v["behaviour_host"]["behaviour"], "safe", "{v}");
-    assert!(
-        m["behaviour_host"]["behaviour"]
-            .as_str()
-            .unwrap()
-            .replace('_', "-")
-            .contains("lead-pipe"),
-        "{m}"
-    );
     let incidents = r.summary.as_ref().unwrap()["incidents"].to_string();
     assert!(incidents.contains("in the plugin of victim"), "{incidents}");
 }

@@ -1102,16 +1102,7 @@ impl Control {
             } else {
                 (name, entries_of(&asked))
             };
-            match offer(
-                &name,
-                entries,
-                self.linear,
-                &self.plugins,
-                &self.next_id,
-                &self.to_loop,
-                &self.cycle,
-                &self.preparing,
-            ) {
+            match self.offer(&name, entries) {
                 Ok((id, tracked, before)) => {
                     let mut r =
                         response(SwapStatus::Accepted, &format!("{name} loaded; in shadow"));
@@ -1153,16 +1144,7 @@ impl Control {
                     // Wait one more check for the file to settle (a build writes in steps).
                     if self.changed_stamp == now {
                         let path = lib.path().display().to_string();
-                        match offer(
-                            &path,
-                            self.active.entries.clone(),
-                            self.linear,
-                            &self.plugins,
-                            &self.next_id,
-                            &self.to_loop,
-                            &self.cycle,
-                            &self.preparing,
-                        ) {
+                        match self.offer(&path, self.active.entries.clone()) {
                             Ok((id, tracked, before)) => {
                                 self.events.emit(
                                     HostEventKind::SwapAsked,
@@ -1317,52 +1299,49 @@ fn display_name(t: &Tracked) -> String {
     }
 }
 
-/// Prepares `name` and hands a new instance to the loop; also returns the
-/// loop's last cycle before the hand-over (what a swap's timing counts from).
-#[allow(clippy::too_many_arguments)]
-fn offer(
-    name: &str,
-    entries: Vec<(String, Value)>,
-    linear: bool,
-    plugins: &Plugins,
-    next_id: &AtomicU64,
-    to_loop: &SyncSender<Slot>,
-    cycle: &AtomicU64,
-    preparing: &AtomicBool,
-) -> Result<(u64, Tracked, u64), String> {
-    /// Clears `preparing` however the offer ends.
-    struct Prepared<'a>(&'a AtomicBool);
-    impl Drop for Prepared<'_> {
-        fn drop(&mut self) {
-            self.0.store(false, Ordering::SeqCst);
+impl Control {
+    /// Prepares `name` and hands a new instance to the loop; also returns
+    /// the loop's last cycle before the hand-over (what a swap's timing
+    /// counts from). While it prepares, a lockstep loop waits.
+    fn offer(
+        &self,
+        name: &str,
+        entries: Vec<(String, Value)>,
+    ) -> Result<(u64, Tracked, u64), String> {
+        /// Clears `preparing` however the offer ends.
+        struct Preparing<'a>(&'a AtomicBool);
+        impl Drop for Preparing<'_> {
+            fn drop(&mut self) {
+                self.0.store(false, Ordering::SeqCst);
+            }
         }
+        self.preparing.store(true, Ordering::SeqCst);
+        let _done = Preparing(&self.preparing);
+        let prepared = prepare(name, entries, self.linear, &self.plugins).map_err(|e| {
+            e.iter()
+                .map(|e| e.message.clone())
+                .collect::<Vec<_>>()
+                .join("; ")
+        })?;
+        let id = self.next_id.fetch_add(1, Ordering::SeqCst);
+        let slot = match instantiate(&prepared, id)? {
+            Some(slot) => slot,
+            None => Slot::new(id, Box::new(Zero)),
+        };
+        let before = self.cycle.load(Ordering::SeqCst);
+        self.to_loop
+            .try_send(slot)
+            .map_err(|_| "the loop is not taking new behaviours".to_string())?;
+        Ok((
+            id,
+            Tracked {
+                name: prepared.name,
+                library: prepared.library,
+                entries: prepared.entries,
+            },
+            before,
+        ))
     }
-    preparing.store(true, Ordering::SeqCst);
-    let _done = Prepared(preparing);
-    let prepared = prepare(name, entries, linear, plugins).map_err(|e| {
-        e.iter()
-            .map(|e| e.message.clone())
-            .collect::<Vec<_>>()
-            .join("; ")
-    })?;
-    let id = next_id.fetch_add(1, Ordering::SeqCst);
-    let slot = match instantiate(&prepared, id)? {
-        Some(slot) => slot,
-        None => Slot::new(id, Box::new(Zero)),
-    };
-    let before = cycle.load(Ordering::SeqCst);
-    to_loop
-        .try_send(slot)
-        .map_err(|_| "the loop is not taking new behaviours".to_string())?;
-    Ok((
-        id,
-        Tracked {
-            name: prepared.name,
-            library: prepared.library,
-            entries: prepared.entries,
-        },
-        before,
-    ))
 }
 
 /// The built-in safe behaviour as a swappable instance.
