@@ -314,7 +314,13 @@ impl Unit {
     /// The first half of cycle `k`: requests, the watchdog, the limited
     /// command applied for one period, the device read. `false`: the device
     /// state is impossible, the output is off and this unit has ended.
-    fn advance(&mut self, k: u64, dt: f64, period_ns: u64) -> anyhow::Result<bool> {
+    fn advance(
+        &mut self,
+        k: u64,
+        dt: f64,
+        period_ns: u64,
+        estop_signal: bool,
+    ) -> anyhow::Result<bool> {
         let joints = self.joints;
         // Requests: e-stop (topic or SIGUSR1, which stops every device of
         // the process) and re-enable.
@@ -347,7 +353,7 @@ impl Unit {
             }
         }
         self.starts[k as usize % STARTS] = read_ns;
-        if ESTOP_SIGNAL.load(Ordering::SeqCst) {
+        if estop_signal {
             request = DriverRequest::EStop;
         }
         match request {
@@ -727,8 +733,10 @@ pub fn run(
                 u.take_command(k - 1)?;
             }
         }
+        // SIGUSR1 since the last cycle: an e-stop of every device.
+        let estop_signal = ESTOP_SIGNAL.swap(false, Ordering::SeqCst);
         for u in units.iter_mut().filter(|u| u.ended.is_none()) {
-            if !u.advance(k, dt, period_ns)? {
+            if !u.advance(k, dt, period_ns, estop_signal)? {
                 continue;
             }
             if lockstep {
@@ -743,7 +751,6 @@ pub fn run(
             }
             u.publish(k)?;
         }
-        ESTOP_SIGNAL.store(false, Ordering::SeqCst);
         // One wake-up of each peer for the whole group. In lockstep the
         // controller waits for the references of these very states, and the
         // behaviour host wakes it once they are out: it is woken here only
