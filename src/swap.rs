@@ -52,6 +52,12 @@ pub fn swap(
     let mut first = None;
     loop {
         if started.elapsed() > timeout {
+            // The trainer may have ended meanwhile: leave nothing of its
+            // namespace behind (a live one is never touched).
+            drop(pending);
+            drop(client);
+            drop(node);
+            ns.remove_leftovers();
             bail!(
                 "no {} from trainer {trainer} within {timeout:?}",
                 if first.is_some() {
