@@ -330,6 +330,13 @@ pub fn scale(
     if !(duration.is_finite() && duration > 0.0) {
         anyhow::bail!("--duration must be a positive number of seconds (got {duration})");
     }
+    // The floor first (it forks): what three processes that only wake each
+    // other at 1 kHz cost this machine, unpinned and on one CPU.
+    let floor_cycles = ((duration * 1000.0) as u32).clamp(500, 5000);
+    let floor = serde_json::json!({
+        "unpinned_us_per_cycle": tonus_ipc::clock::wake_floor_us(1_000_000, floor_cycles, None)?,
+        "pinned_us_per_cycle": tonus_ipc::clock::wake_floor_us(1_000_000, floor_cycles, Some(0))?,
+    });
     let profile = crate::home::profile("elbow-trainer.toml")?;
     let dir = std::env::temp_dir().join(format!("tonus-scale-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -442,7 +449,7 @@ pub fn scale(
     if json {
         println!(
             "{}",
-            serde_json::json!({ "bench": "scale", "duration_s": duration, "runs": runs })
+            serde_json::json!({ "bench": "scale", "duration_s": duration, "wake_floor": floor, "runs": runs })
         );
         return Ok(ExitCode::SUCCESS);
     }
@@ -452,6 +459,14 @@ pub fn scale(
         std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1)
+    );
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    println!(
+        "the floor: three processes that only wake each other at 1 kHz (pipes, no work) use {:.1} us per cycle ({:.1} % of a core), {:.1} us ({:.1} %) on one CPU",
+        f(&floor["unpinned_us_per_cycle"]),
+        f(&floor["unpinned_us_per_cycle"]) / 10.0,
+        f(&floor["pinned_us_per_cycle"]),
+        f(&floor["pinned_us_per_cycle"]) / 10.0
     );
     println!(
         "{:>8} {:>9} {:>5} {:>10} {:>10} {:>7} {:>7} {:>8} {:>8} {:>6} {:>8}   us per trainer-cycle: sim / law / behaviour / rest",
@@ -473,7 +488,6 @@ pub fn scale(
     for r in order {
         let l = &r["latency_us"];
         let c = &r["split_us_per_trainer_cycle"];
-        let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
         println!(
             "{:>8} {:>9} {:>5} {:>10.2e} {:>10.2e} {:>7.0} {:>7.0} {:>8.0} {:>8.0} {:>6.1} {:>8.1}   {:.2} / {:.2} / {:.2} / {:.1}",
             r["trainers"],

@@ -114,6 +114,11 @@ fn bench_scale_runs_each_count() {
         "1",
         "--json",
     ]));
+    // The floor under it all: three bare processes waking each other.
+    for key in ["unpinned_us_per_cycle", "pinned_us_per_cycle"] {
+        let us = v["wake_floor"][key].as_f64().unwrap();
+        assert!(us > 0.0 && us < 1000.0, "{key}: {us}");
+    }
     // Both isolations by default, each count in each.
     let runs = v["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 4, "{v}");
