@@ -278,7 +278,9 @@ fn swaps_among_all_fifteen_conditions_while_the_loop_runs() {
     let sb = Sandbox::new("swap15");
     // Lockstep: the counts below are exact whatever else runs on this machine
     // (the real-time figures are `tonus bench swap`'s).
-    let (child, _ns) = start(&sb, "lockstep", "name = \"transparency\"", "", 60);
+    // Ten minutes of device time: pinned, lockstep runs at about 70 times
+    // real time, and every `tonus swap` below is a process of its own.
+    let (child, _ns) = start(&sb, "lockstep", "name = \"transparency\"", "", 600);
     let conditions: [(&str, &[&str]); 15] = [
         ("transparency", &[]),
         ("lead-pipe", &["updrs=1"]),
@@ -317,9 +319,9 @@ fn swaps_among_all_fifteen_conditions_while_the_loop_runs() {
     }
     let v = finish(child);
     let t = &v["trainers"][0];
-    // No gap: all 60000 cycles ran, each state stepped and answered, through 15 swaps.
+    // No gap: all 600000 cycles ran, each state stepped and answered, through 15 swaps.
     let cycles = t["driver"]["cycles"].as_u64().unwrap();
-    assert_eq!(cycles, 60000);
+    assert_eq!(cycles, 600_000);
     assert_eq!(t["behaviour_host"]["faults"], 0, "{t}");
     assert_eq!(t["controller"]["cycles"].as_u64().unwrap(), cycles, "{t}");
     assert_eq!(
