@@ -45,6 +45,21 @@ pub fn swap(
             ns.prefix()
         );
     }
+    let outcome = exchange(&ns, trainer, req, timeout);
+    // Our ports are gone: if the trainer ended meanwhile, however the
+    // exchange ended, leave nothing of its namespace behind (a live one is
+    // never touched).
+    ns.remove_leftovers();
+    outcome
+}
+
+/// Sends `req` and collects the responses until the swap's end.
+fn exchange(
+    ns: &Namespace,
+    trainer: &str,
+    req: SwapRequest,
+    timeout: Duration,
+) -> anyhow::Result<Outcome> {
     let node = ns.node(&format!("swap-{}", std::process::id()))?;
     let client = ns.client::<SwapRequest, SwapResponse>(&node, topics::CONTROL_BEHAVIOUR)?;
     let started = Instant::now();
@@ -52,12 +67,6 @@ pub fn swap(
     let mut first = None;
     loop {
         if started.elapsed() > timeout {
-            // The trainer may have ended meanwhile: leave nothing of its
-            // namespace behind (a live one is never touched).
-            drop(pending);
-            drop(client);
-            drop(node);
-            ns.remove_leftovers();
             bail!(
                 "no {} from trainer {trainer} within {timeout:?}",
                 if first.is_some() {
@@ -69,16 +78,10 @@ pub fn swap(
         }
         match next_response(&pending)? {
             Some(r) => {
-                let status = SwapStatus::from_u32(r.status);
                 if first.is_none() {
                     first = Some(r);
                 }
-                if status != Some(SwapStatus::Accepted) {
-                    drop(pending);
-                    drop(client);
-                    drop(node);
-                    // If the trainer ended meanwhile, leave nothing of its namespace behind.
-                    ns.remove_leftovers();
+                if SwapStatus::from_u32(r.status) != Some(SwapStatus::Accepted) {
                     return Ok(Outcome {
                         last: r,
                         wall: started.elapsed(),

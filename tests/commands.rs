@@ -134,17 +134,13 @@ fn bench_scale_runs_each_count() {
         assert_eq!(run["processes"], processes, "{run}");
         assert_eq!(run["cycles"], n * 1000, "{run}");
         assert!(run["cpu_pct"].as_f64().unwrap() > 0.0, "{run}");
-        let per_cycle = run["cpu_us_per_trainer_cycle"].as_f64().unwrap();
+        // The roles time their own work inside the loop (wall time); the
+        // bench takes the processes' CPU from the kernel: the work fits in it,
+        // and leaves a rest (the wake-ups and the ports).
         let split = &run["split_us_per_trainer_cycle"];
-        let parts: f64 = ["simulation", "control_law", "behaviour_steps", "rest"]
-            .iter()
-            .map(|k| split[k].as_f64().unwrap())
-            .sum();
-        assert!(
-            (parts - per_cycle).abs() < 1e-6 * per_cycle.max(1.0),
-            "{run}"
-        );
-        assert!(split["simulation"].as_f64().unwrap() > 0.0, "{run}");
+        for k in ["simulation", "control_law", "behaviour_steps", "rest"] {
+            assert!(split[k].as_f64().unwrap() > 0.0, "{k}: {run}");
+        }
         let bare = run["bare_timer_late_rate"].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&bare), "{run}");
     }

@@ -98,8 +98,7 @@ fn behaviour_host_killed() {
 #[test]
 fn behaviour_host_stopped() {
     let (_sb, r) = scenario("hstop", Fault::HostStop);
-    assert!(r.recovered_ms.is_some());
-    assert!(r.summary.unwrap()["incidents"].to_string().contains("hung"));
+    killed_as_hung_and_back(&r);
 }
 
 #[test]
@@ -153,7 +152,11 @@ fn supervisor_killed_takes_every_role_down_and_the_next_run_cleans_up() {
 #[test]
 fn supervisor_stopped_leaves_the_trainers_running() {
     let (_sb, r) = scenario("sstop", Fault::SupervisorStop);
-    assert_eq!(victim(&r)["restarts"], 0);
+    ran_on_without_its_supervisor(&r);
+}
+
+fn ran_on_without_its_supervisor(r: &FaultResult) {
+    assert_eq!(victim(r)["restarts"], 0);
     // Its loop never paused for the stopped supervisor.
     assert!(
         r.time_to_safe_ms <= tonus_fault_injection::BYSTANDER_GAP_MS,
@@ -179,14 +182,28 @@ fn a_plugin_that_never_returns_is_survived() {
 
 #[test]
 fn a_command_ten_times_the_limit_is_clamped() {
-    // The scenario checks the state after every injected command: applied at
-    // the limit (not zero), never over it (`time_to_safe` counts those).
     let (_sb, r) = scenario("huge", Fault::HugeCommand);
+    clamped_at_the_limit(&r);
+}
+
+/// The scenario checks the state after every injected command: applied at
+/// the limit (not zero), never over it (`time_to_safe` counts those).
+fn clamped_at_the_limit(r: &FaultResult) {
     assert_eq!(r.unit, "cycles");
     assert_eq!(r.time_to_safe_ms, 0.0, "states over the limit");
     assert!(
         r.max_effort_nm > 0.9 * tonus_fault_injection::EFFORT_LIMIT_NM,
         "the limit, not zero, was applied"
+    );
+}
+
+/// A stopped role was killed as hung, and the policy brought it back.
+fn killed_as_hung_and_back(r: &FaultResult) {
+    assert!(r.recovered_ms.is_some());
+    assert!(
+        r.summary.as_ref().unwrap()["incidents"]
+            .to_string()
+            .contains("hung")
     );
 }
 
@@ -315,8 +332,7 @@ fn group_behaviour_host_killed() {
 #[test]
 fn group_behaviour_host_stopped() {
     let (_sb, r) = in_group("ghstop", Fault::HostStop);
-    assert!(r.recovered_ms.is_some());
-    assert!(r.summary.unwrap()["incidents"].to_string().contains("hung"));
+    killed_as_hung_and_back(&r);
 }
 
 #[test]
@@ -384,8 +400,7 @@ fn group_supervisor_killed_takes_every_role_down() {
 #[test]
 fn group_supervisor_stopped_leaves_the_trainers_running() {
     let (_sb, r) = in_group("gsstop", Fault::SupervisorStop);
-    assert_eq!(victim(&r)["restarts"], 0);
-    assert!(r.time_to_safe_ms <= tonus_fault_injection::BYSTANDER_GAP_MS);
+    ran_on_without_its_supervisor(&r);
 }
 
 /// The test: a plugin segfault in a group's behaviour host. Every
@@ -430,8 +445,7 @@ fn blamed_on_the_victim_alone(r: &FaultResult) {
 #[test]
 fn group_command_ten_times_the_limit_is_clamped() {
     let (_sb, r) = in_group("ghuge", Fault::HugeCommand);
-    assert_eq!(r.time_to_safe_ms, 0.0, "states over the limit");
-    assert!(r.max_effort_nm > 0.9 * tonus_fault_injection::EFFORT_LIMIT_NM);
+    clamped_at_the_limit(&r);
 }
 
 #[test]

@@ -531,34 +531,35 @@ fn install_blame() {
 
 /// The control thread's watch on the loop of a group: a step that has not
 /// returned for [`STUCK_AFTER`] blames its trainer.
-fn watch_for_a_stuck_step() {
-    static SEEN: std::sync::Mutex<(usize, u64, Option<Instant>)> =
-        std::sync::Mutex::new((0, 0, None));
-    if !GROUP.load(Ordering::SeqCst) {
-        return;
-    }
-    let stepping = STEPPING.load(Ordering::SeqCst);
-    let steps = STEPS.load(Ordering::SeqCst);
-    let Ok(mut seen) = SEEN.lock() else {
-        return;
-    };
-    if stepping == 0 || seen.0 != stepping || seen.1 != steps {
-        *seen = (stepping, steps, Some(Instant::now()));
-        return;
-    }
-    if seen.2.is_some_and(|t| t.elapsed() > STUCK_AFTER) {
-        eprintln!(
-            "behaviour host: the step of trainer {} of the group has not returned for {} ms; exiting for a restart",
-            stepping - 1,
-            STUCK_AFTER.as_millis()
+#[derive(Default)]
+struct StuckWatch {
+    /// What the loop was last seen doing: (trainer + 1, steps), and since when.
+    seen: Option<(usize, u64, Instant)>,
+}
+
+impl StuckWatch {
+    fn check(&mut self) {
+        let now = (
+            STEPPING.load(Ordering::SeqCst),
+            STEPS.load(Ordering::SeqCst),
         );
-        // SAFETY: ends the process; the loop thread is stuck in foreign code.
-        unsafe { libc::_exit(i32::from(EXIT_BLAME) + stepping as i32 - 1) }
+        match self.seen {
+            Some((stepping, steps, since)) if now == (stepping, steps) && stepping > 0 => {
+                if since.elapsed() > STUCK_AFTER {
+                    eprintln!(
+                        "behaviour host: the step of trainer {} of the group has not returned for {} ms; exiting for a restart",
+                        stepping - 1,
+                        STUCK_AFTER.as_millis()
+                    );
+                    // SAFETY: ends the process; the loop thread is stuck in foreign code.
+                    unsafe { libc::_exit(i32::from(EXIT_BLAME) + stepping as i32 - 1) }
+                }
+            }
+            _ => self.seen = Some((now.0, now.1, Instant::now())),
+        }
     }
 }
 
-/// The host serves a group of more than one trainer.
-static GROUP: AtomicBool = AtomicBool::new(false);
 /// Steps of the loop, all trainers together (what the stuck-step watch reads).
 static STEPS: AtomicU64 = AtomicU64::new(0);
 
@@ -576,8 +577,8 @@ pub fn run(
         anyhow::bail!("a behaviour host needs at least one trainer");
     };
     let lockstep = opts.clock == Clock::Lockstep;
-    if trainers.len() > 1 {
-        GROUP.store(true, Ordering::SeqCst);
+    let group = trainers.len() > 1;
+    if group {
         install_blame();
     }
     let group_ns = Namespace::trainer(base, &first.id)?;
@@ -687,7 +688,7 @@ pub fn run(
         let done = Arc::clone(&done);
         std::thread::Builder::new()
             .name("control".into())
-            .spawn(move || control_thread(starts, done))?
+            .spawn(move || control_thread(starts, done, group))?
     };
 
     let group_node = group_ns.node("behaviour-host-group")?;
@@ -1236,6 +1237,7 @@ impl Control {
 fn control_thread(
     starts: Vec<ControlStart>,
     done: Arc<AtomicBool>,
+    group: bool,
 ) -> anyhow::Result<Vec<ControlSummary>> {
     // Loading and unloading libraries must never take the CPU from a loop:
     // this thread runs at a lower priority than the roles' loops.
@@ -1248,11 +1250,14 @@ fn control_thread(
         .into_iter()
         .map(Control::new)
         .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut stuck = StuckWatch::default();
     while !done.load(Ordering::SeqCst) {
         for c in controls.iter_mut() {
             c.poll()?;
         }
-        watch_for_a_stuck_step();
+        if group {
+            stuck.check();
+        }
         std::thread::sleep(Duration::from_millis(2));
     }
     // The last events of the loop.

@@ -136,20 +136,37 @@ pub fn measure_timer(period_ns: u64, ticks: u64) -> TimerJitter {
 
 /// CPU time this process has used (user + system), s. For reports, not loops.
 pub fn process_cpu_s() -> f64 {
-    // SAFETY: getrusage writes into a zeroed struct we own.
-    let mut u: libc::rusage = unsafe { core::mem::zeroed() };
-    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
-    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    tv(u.ru_utime) + tv(u.ru_stime)
+    rusage_cpu_s(libc::RUSAGE_SELF)
 }
 
 /// CPU time of this process's reaped children (user + system), s.
 pub fn children_cpu_s() -> f64 {
-    // SAFETY: as above.
+    rusage_cpu_s(libc::RUSAGE_CHILDREN)
+}
+
+/// User + system time of `who` (`RUSAGE_SELF`, `_CHILDREN`, `_THREAD`), s.
+fn rusage_cpu_s(who: libc::c_int) -> f64 {
+    // SAFETY: getrusage writes into a zeroed struct we own.
     let mut u: libc::rusage = unsafe { core::mem::zeroed() };
-    unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut u) };
+    unsafe { libc::getrusage(who, &mut u) };
+    cpu_s(&u)
+}
+
+fn cpu_s(u: &libc::rusage) -> f64 {
     let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
     tv(u.ru_utime) + tv(u.ru_stime)
+}
+
+/// Runs the calling thread (a process just forked: the process) on `cpu`
+/// only. One system call, async-signal-safe: a child may call it between
+/// fork and exec.
+pub fn pin_to_cpu(cpu: usize) {
+    // SAFETY: a zeroed set we own, one CPU in it, for the caller.
+    unsafe {
+        let mut set: libc::cpu_set_t = core::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
 }
 
 /// The floor under a trainer's cycle on this machine: three processes that
@@ -168,16 +185,7 @@ pub fn wake_floor_us(period_ns: u64, cycles: u32, cpu: Option<usize>) -> std::io
         }
         Ok(fds)
     }
-    fn pin(cpu: Option<usize>) {
-        if let Some(cpu) = cpu {
-            // SAFETY: a zeroed set we own, one CPU in it, for this process.
-            unsafe {
-                let mut set: libc::cpu_set_t = core::mem::zeroed();
-                libc::CPU_SET(cpu, &mut set);
-                libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set);
-            }
-        }
-    }
+    let pin = |cpu: Option<usize>| cpu.map_or((), pin_to_cpu);
     let (to_controller, to_host, answer) = (pipe()?, pipe()?, pipe()?);
     let mut byte = 0u8;
     let buf = (&mut byte as *mut u8).cast::<libc::c_void>();
@@ -212,7 +220,7 @@ pub fn wake_floor_us(period_ns: u64, cycles: u32, cpu: Option<usize>) -> std::io
         let mut byte = 0u8;
         let buf = (&mut byte as *mut u8).cast::<libc::c_void>();
         let mut tick = Periodic::start(period_ns);
-        let cpu0 = thread_cpu_s();
+        let cpu0 = rusage_cpu_s(libc::RUSAGE_THREAD);
         for i in 0..cycles {
             tick.wait_next();
             // SAFETY: one byte into and out of a buffer we own.
@@ -224,7 +232,7 @@ pub fn wake_floor_us(period_ns: u64, cycles: u32, cpu: Option<usize>) -> std::io
                 libc::write(to_host[1], buf, 1);
             }
         }
-        thread_cpu_s() - cpu0
+        rusage_cpu_s(libc::RUSAGE_THREAD) - cpu0
     });
     let driver_s = driver
         .join()
@@ -235,23 +243,13 @@ pub fn wake_floor_us(period_ns: u64, cycles: u32, cpu: Option<usize>) -> std::io
         let mut u: libc::rusage = unsafe { core::mem::zeroed() };
         let mut status = 0;
         unsafe { libc::wait4(pid, &mut status, 0, &mut u) };
-        let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-        children_s += tv(u.ru_utime) + tv(u.ru_stime);
+        children_s += cpu_s(&u);
     }
     for fd in to_controller.iter().chain(&to_host).chain(&answer) {
         // SAFETY: closing descriptors this call opened.
         unsafe { libc::close(*fd) };
     }
     Ok((driver_s + children_s) * 1e6 / f64::from(cycles.max(1)))
-}
-
-/// CPU time of the calling thread, s.
-fn thread_cpu_s() -> f64 {
-    // SAFETY: getrusage writes into a zeroed struct we own.
-    let mut u: libc::rusage = unsafe { core::mem::zeroed() };
-    unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut u) };
-    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    tv(u.ru_utime) + tv(u.ru_stime)
 }
 
 #[cfg(test)]

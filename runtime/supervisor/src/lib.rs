@@ -325,9 +325,7 @@ fn spawn_role(
         cmd.pre_exec(move || {
             if let Some(cpu) = cpu {
                 // A group's roles wake each other on one core.
-                let mut set: libc::cpu_set_t = core::mem::zeroed();
-                libc::CPU_SET(cpu, &mut set);
-                libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set);
+                tonus_ipc::clock::pin_to_cpu(cpu);
             }
             // Own process group: a terminal's Ctrl-C reaches only the supervisor,
             // which stops the roles in a safe order.
