@@ -1,6 +1,6 @@
 //! The parts of profiles and sessions every device shares.
 
-use crate::{ConfigError, Key, Positive, Source, sig6};
+use crate::{ConfigError, Key, NonNegative, Positive, Source, sig6};
 use serde::Deserialize;
 
 /// `[device]` of a profile: what the runtime itself needs to know of a robot.
@@ -25,6 +25,12 @@ pub struct DeviceSection {
     /// How long the driver ramps the output down after a fault (an e-stop is immediate).
     #[serde(default = "default_fault_ramp_s")]
     pub fault_ramp_s: Positive,
+    /// After a command-watchdog trip, the driver ramps the output back on by
+    /// itself once fresh commands flow again from the same controller, if
+    /// they do within this long of the trip (a stall of the machine, not a
+    /// failure); 0: only an enable request brings it back.
+    #[serde(default = "default_watchdog_resume_s")]
+    pub watchdog_resume_s: NonNegative,
     /// Folders (relative to the profile) whose plugins this robot's trainers may load.
     #[serde(default)]
     pub plugin_dirs: Vec<String>,
@@ -36,6 +42,10 @@ fn default_enable_ramp_s() -> Positive {
 
 fn default_fault_ramp_s() -> Positive {
     Positive::literal(0.01)
+}
+
+fn default_watchdog_resume_s() -> NonNegative {
+    NonNegative::literal(0.25)
 }
 
 impl DeviceSection {
@@ -62,6 +72,11 @@ impl DeviceSection {
     /// The command timeout in loop cycles (at least one).
     pub fn command_timeout_cycles(&self) -> u64 {
         ((self.command_timeout_s.get() * self.rate_hz.get()).round() as u64).max(1)
+    }
+
+    /// The watchdog's resume window in loop cycles (0: never).
+    pub fn watchdog_resume_cycles(&self) -> u64 {
+        (self.watchdog_resume_s.get() * self.rate_hz.get()).round() as u64
     }
 
     /// Checks the relations between the fields; `at` is where `[device]` sits.
@@ -118,6 +133,19 @@ impl DeviceSection {
                     "must be at least one behaviour period ({} s); got {}",
                     sig6(1.0 / behaviour),
                     self.reference_timeout_s
+                ),
+            ));
+        }
+        let resume = self.watchdog_resume_s.get();
+        // The driver resumes after as many fresh commands as the timeout
+        // counts, so a shorter window never lets it.
+        if resume > 0.0 && resume < 2.0 * self.command_timeout_s.get() {
+            return Err(src.error_at(
+                &key("watchdog_resume_s"),
+                format!(
+                    "must be 0 (never resume by itself) or at least twice command_timeout_s ({} s); got {}",
+                    sig6(2.0 * self.command_timeout_s.get()),
+                    self.watchdog_resume_s
                 ),
             ));
         }

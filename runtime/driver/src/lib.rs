@@ -6,17 +6,22 @@
 //! state k. In real time the wait ends at the next tick and a late command is a
 //! missed deadline; in lockstep the next step starts when the command arrives.
 //!
-//! Lifecycle (`DriverState`): disabled until the other roles are ready;
-//! enabling, with the effort limit ramped up over `enable_ramp_s`; active;
-//! fault latched (the command watchdog, an over-speed, an e-stop), with the
-//! output ramped to zero over `fault_ramp_s` (an e-stop: at once) until a
-//! re-enable request; stopping.
+//! Lifecycle (`DriverState`, the pure core in [`safety`]): disabled until the
+//! other roles are ready; enabling, with the effort limit ramped up over
+//! `enable_ramp_s`; active; fault latched (the command watchdog, an
+//! over-speed, an e-stop), with the output ramped to zero over
+//! `fault_ramp_s` (an e-stop: at once) until a re-enable request, or, after
+//! a watchdog trip that a stall caused, until fresh commands flow again
+//! (`watchdog_resume_s`); stopping.
 
 mod histogram;
 mod limits;
+pub mod safety;
 
 pub use histogram::Histogram;
 pub use limits::{Bound, Impossible, bumper, implausible, limit_command, off_command};
+pub use safety::{Cause, OffInterval, WayBack};
+use safety::{Inputs, Output, Safety};
 
 use anyhow::bail;
 use serde::{Deserialize, Serialize};
@@ -156,6 +161,18 @@ pub struct DriverReport {
     /// the output off in and the state of the last fresh command before it.
     #[serde(default)]
     pub watchdog_entries: Vec<WatchdogEntry>,
+    /// Times the driver ramped the output back on by itself after a stall
+    /// (see [`safety`]).
+    #[serde(default)]
+    pub resumes: u64,
+    /// Every interval the output was off or ramping back on after a trip or
+    /// an e-stop (the first [`safety::MAX_INTERVALS`]): when, how long, why,
+    /// and how it came back.
+    #[serde(default)]
+    pub off_intervals: Vec<OffInterval>,
+    /// How many there were in all.
+    #[serde(default)]
+    pub off_intervals_total: u64,
 }
 
 /// When the command watchdog tripped.
@@ -261,23 +278,20 @@ struct Unit {
     host_hb: tonus_ipc::Subscriber<Heartbeat>,
     recorder: RecorderPace,
     hb: Heartbeat,
-    // The timing of the profile, in cycles.
-    timeout_cycles: u64,
     /// The behaviour host steps every `decimation`-th state.
     decimation: u64,
-    enable_cycles: u64,
-    ramp_cycles: u64,
     // The loop's state.
+    safety: Safety,
     state: DeviceState,
     command: MotorCommand,
     applied: MotorCommand,
     ramp_from: MotorCommand,
     command_arrived: bool,
-    last_fresh_seq: Option<u64>,
+    /// When the command computed from the last state arrived, ns.
+    arrived_ns: u64,
+    /// The controller process last heard from.
+    controller_pid: u32,
     last_control: u64,
-    driver_state: DriverState,
-    since: u64,
-    estopped: bool,
     /// Why this unit's loop ended (None: it runs).
     ended: Option<&'static str>,
     device_fault: Option<(u64, limits::Impossible)>,
@@ -285,11 +299,6 @@ struct Unit {
     histogram: Histogram,
     window: Window,
     missed: u64,
-    trips: u64,
-    overspeeds: u64,
-    estops: u64,
-    enables: u64,
-    fault_cycles: u64,
     cycles: u64,
     sim_ns: u64,
     pos_min: [f64; MAX_JOINTS],
@@ -356,83 +365,57 @@ impl Unit {
         if estop_signal {
             request = DriverRequest::EStop;
         }
-        match request {
-            DriverRequest::EStop => {
-                self.driver_state = DriverState::FaultLatched;
-                self.estopped = true;
-                self.estops += 1;
+        if self.safety.watching_controller() {
+            // A stall or a restart: which, the controller's pid tells.
+            if let Some(h) = self.controller_hb.latest()? {
+                self.controller_pid = h.pid;
             }
-            DriverRequest::Enable if self.driver_state == DriverState::FaultLatched => {
-                self.driver_state = DriverState::Enabling;
-                self.estopped = false;
-                self.since = k;
-                self.enables += 1;
-                // Only commands from now on count as fresh.
-                self.last_fresh_seq = None;
-            }
-            _ => {}
         }
+        let overspeed = k > 0
+            && (0..joints).any(|i| self.state.velocity_rad_s[i].abs() > self.limits[i].velocity_max);
+        let last_fresh = self.safety.last_fresh_seq();
+        let (output, tripped) = self.safety.cycle(
+            k,
+            &Inputs {
+                request,
+                arrived: self.command_arrived,
+                arrived_ns: self.arrived_ns,
+                overspeed,
+                controller_pid: self.controller_pid,
+            },
+        );
         if k > 0 {
             if !self.command_arrived {
                 self.missed += 1;
             }
-            let running = matches!(
-                self.driver_state,
-                DriverState::Enabling | DriverState::Active
-            );
-            // Watchdog: no command computed from a recent state means output off.
-            let fresh = self
-                .last_fresh_seq
-                .is_some_and(|s| k - 1 - s < self.timeout_cycles);
-            let overspeed = (0..joints)
-                .any(|i| self.state.velocity_rad_s[i].abs() > self.limits[i].velocity_max);
-            if running && (!fresh && k > self.since + self.timeout_cycles || overspeed) {
-                if overspeed {
-                    self.overspeeds += 1;
-                } else {
-                    self.trips += 1;
-                    if self.watchdog.len() < MAX_LATCHES {
-                        self.watchdog.push(WatchdogEntry {
-                            cycle: k,
-                            last_fresh_seq: self.last_fresh_seq,
-                        });
-                    }
+            if tripped {
+                if !overspeed && self.watchdog.len() < MAX_LATCHES {
+                    self.watchdog.push(WatchdogEntry {
+                        cycle: k,
+                        last_fresh_seq: last_fresh,
+                    });
                 }
-                self.driver_state = DriverState::FaultLatched;
                 self.ramp_from = self.applied;
-                self.since = k;
             }
-            self.applied = match self.driver_state {
-                DriverState::Enabling => {
-                    let scale = ((k - self.since) as f64 / self.enable_cycles as f64).min(1.0);
-                    if scale >= 1.0 {
-                        self.driver_state = DriverState::Active;
-                    }
+            self.applied = match output {
+                Output::Scaled(scale) => {
                     let mut c = limit_command(&self.command, &self.limits);
                     for e in c.effort.iter_mut() {
                         *e *= scale;
                     }
                     c
                 }
-                DriverState::Active => limit_command(&self.command, &self.limits),
-                DriverState::FaultLatched if !self.estopped => {
-                    // Ramp the last output down; nothing new is applied.
-                    let left = 1.0 - ((k - self.since) as f64 / self.ramp_cycles as f64).min(1.0);
+                // Ramp the last output down; nothing new is applied.
+                Output::Fading(left) if left > 0.0 => {
                     let mut c = self.ramp_from;
                     for e in c.effort.iter_mut() {
                         *e *= left;
                     }
                     c.velocity_rad_s = [0.0; MAX_JOINTS];
-                    if left == 0.0 {
-                        c = off_command(joints);
-                    }
                     c
                 }
                 _ => off_command(joints),
             };
-            if self.driver_state == DriverState::FaultLatched {
-                self.fault_cycles += 1;
-            }
             bumper(&mut self.applied, &self.state, &self.limits);
             if let Some(l) = self.latches.last_mut().filter(|l| l.cycle == k) {
                 l.effort = self.applied.effort[..joints]
@@ -459,12 +442,11 @@ impl Unit {
             // Nothing can control this device: output off now, latched, and
             // its loop ends; the others see the last real state, faulted.
             self.device.step(&off_command(joints), 0.0);
-            self.driver_state = DriverState::FaultLatched;
-            self.fault_cycles += 1;
+            self.safety.latch_device_fault();
             self.state = last_good;
             self.state.seq = k;
             self.state.time_ns = k * period_ns;
-            self.state.driver_state = self.driver_state as u32;
+            self.state.driver_state = self.safety.state() as u32;
             self.state.applied_effort = [0.0; MAX_JOINTS];
             self.state.publish_mono_ns = monotonic_ns();
             self.state_pub.publish(&self.state)?;
@@ -475,7 +457,7 @@ impl Unit {
         }
         self.state.seq = k;
         self.state.time_ns = k * period_ns;
-        self.state.driver_state = self.driver_state as u32;
+        self.state.driver_state = self.safety.state() as u32;
         for i in 0..joints {
             self.pos_min[i] = self.pos_min[i].min(self.state.position_rad[i]);
             self.pos_max[i] = self.pos_max[i].max(self.state.position_rad[i]);
@@ -508,7 +490,7 @@ impl Unit {
             self.command = c;
             if c.state_seq == k {
                 self.command_arrived = true;
-                self.last_fresh_seq = Some(k);
+                self.arrived_ns = monotonic_ns();
                 // From the state's publication to the command's, both on
                 // this host's monotonic clock (a command without a stamp: now).
                 let held = if c.publish_mono_ns > 0 {
@@ -525,16 +507,22 @@ impl Unit {
     }
 
     fn heartbeat(&mut self, k: u64) -> anyhow::Result<()> {
+        // Which controller is commanding (a watchdog trip asks whether it
+        // is the same one when the commands come back).
+        if let Some(h) = self.controller_hb.latest()? {
+            self.controller_pid = h.pid;
+        }
         let (p50, max) = self.window.take();
-        self.hb.state = self.driver_state as u32;
+        self.hb.state = self.safety.state() as u32;
         self.hb.cycles = self.cycles;
         self.hb.missed_deadlines = self.missed;
-        self.hb.faults = self.trips + self.overspeeds + self.estops;
+        let s = &self.safety;
+        self.hb.faults = s.trips + s.overspeeds + s.estops;
         self.hb.last_state_seq = k;
         self.hb.latency_p50_us = p50;
         self.hb.latency_max_us = max;
         self.hb.effort_peak = self.effort_peak[0];
-        self.hb.flags = if self.estopped {
+        self.hb.flags = if self.safety.estopped() {
             Heartbeat::FLAG_ESTOPPED
         } else {
             0
@@ -613,20 +601,22 @@ pub fn run(
                 state: DriverState::Disabled as u32,
                 ..Heartbeat::default()
             },
-            timeout_cycles: section.command_timeout_cycles(),
             decimation: section.behaviour_decimation(),
-            enable_cycles: ((section.enable_ramp_s.get() / dt).round() as u64).max(1),
-            ramp_cycles: ((section.fault_ramp_s.get() / dt).round() as u64).max(1),
+            safety: Safety::new(safety::Timing {
+                timeout_cycles: section.command_timeout_cycles(),
+                enable_cycles: ((section.enable_ramp_s.get() / dt).round() as u64).max(1),
+                ramp_cycles: ((section.fault_ramp_s.get() / dt).round() as u64).max(1),
+                resume_within_cycles: section.watchdog_resume_cycles(),
+                resume_window_cycles: (safety::RESUME_WINDOW_S / dt).round() as u64,
+            }),
             state: DeviceState::default(),
             command: off_command(joints),
             applied: off_command(joints),
             ramp_from: off_command(joints),
             command_arrived: false,
-            last_fresh_seq: None,
+            arrived_ns: 0,
+            controller_pid: 0,
             last_control: 0,
-            driver_state: DriverState::Enabling,
-            since: 0,
-            estopped: false,
             ended: None,
             device_fault: None,
             histogram: Histogram::new(),
@@ -635,11 +625,6 @@ pub fn run(
                 len: 0,
             },
             missed: 0,
-            trips: 0,
-            overspeeds: 0,
-            estops: 0,
-            enables: 0,
-            fault_cycles: 0,
             cycles: 0,
             sim_ns: 0,
             pos_min: [f64::INFINITY; MAX_JOINTS],
@@ -681,10 +666,10 @@ pub fn run(
             );
         }
         for (u, r) in units.iter_mut().zip(ready.iter_mut()) {
-            r.0 |= u
-                .controller_hb
-                .latest()?
-                .is_some_and(|h| h.flags & Heartbeat::FLAG_READY != 0);
+            if let Some(h) = u.controller_hb.latest()? {
+                u.controller_pid = h.pid;
+                r.0 |= h.flags & Heartbeat::FLAG_READY != 0;
+            }
             r.1 |= u
                 .host_hb
                 .latest()?
@@ -831,6 +816,7 @@ pub fn run(
     let cpu_s = tonus_ipc::clock::process_cpu_s();
     let mut reports = Vec::with_capacity(units.len());
     for mut u in units {
+        u.safety.finish();
         // Output off, and say so.
         u.device.step(&off_command(u.joints), 0.0);
         // Described off the loop, now that it has ended.
@@ -858,11 +844,11 @@ pub fn run(
             cycles: u.cycles,
             missed_deadlines: u.missed,
             late_ticks,
-            watchdog_trips: u.trips,
-            overspeed_trips: u.overspeeds,
-            estops: u.estops,
-            enables: u.enables,
-            fault_cycles: u.fault_cycles,
+            watchdog_trips: u.safety.trips,
+            overspeed_trips: u.safety.overspeeds,
+            estops: u.safety.estops,
+            enables: u.safety.enables,
+            fault_cycles: u.safety.fault_cycles,
             latency_us: LatencyUs {
                 p50: u.histogram.quantile_us(0.5),
                 p99: u.histogram.quantile_us(0.99),
@@ -895,6 +881,9 @@ pub fn run(
             recorder_wait_s: u.recorder_wait_ns as f64 * 1e-9,
             recorder_given_up: u.recorder.given_up,
             watchdog_entries: u.watchdog,
+            resumes: u.safety.resumes,
+            off_intervals: u.safety.intervals().to_vec(),
+            off_intervals_total: u.safety.intervals_total,
         });
     }
     drop(nodes);

@@ -1,0 +1,682 @@
+//! The driver's safety state machine, without ports or clocks: what the
+//! output may be in cycle `k`, given the requests, whether the command
+//! computed from the previous state arrived, and the joint speeds.
+//!
+//! - **Enabling**: the limited command, scaled up over `enable_cycles`; then
+//!   **active**: the limited command.
+//! - **Watchdog**: no command computed from one of the last `timeout_cycles`
+//!   states, or a joint over its speed limit: fault latched, the last output
+//!   faded to zero over `ramp_cycles`.
+//! - **E-stop**: latched, output off at once; only an enable request leaves it.
+//! - **Resume** (the short way back from a stall): after a watchdog trip,
+//!   once `timeout_cycles` consecutive fresh commands have arrived from the
+//!   same controller process, within `resume_within_cycles` of the trip and
+//!   at most [`MAX_RESUMES`] times in [`RESUME_WINDOW_S`], the output ramps
+//!   back on from where the fade had reached, at the enable ramp's rate. A
+//!   restarted controller, an over-speed and an e-stop never resume: they
+//!   wait for an enable request (the supervisor's policy, or a person).
+//!
+//! Every trip and e-stop opens an [`OffInterval`], closed when the output is
+//! active again; the first [`MAX_INTERVALS`] are kept (preallocated).
+
+use serde::{Deserialize, Serialize};
+use tonus_messages::{DriverRequest, DriverState};
+
+/// How many off intervals a report lists (the first ones).
+pub const MAX_INTERVALS: usize = 256;
+/// At most this many resumes in [`RESUME_WINDOW_S`]; more, and a trip waits
+/// for an enable request like any other (a machine that stalls that often is
+/// not fit to run a person, and the supervisor's incidents say so).
+pub const MAX_RESUMES: usize = 3;
+/// See [`MAX_RESUMES`], s.
+pub const RESUME_WINDOW_S: f64 = 10.0;
+
+/// The timing of a profile, in loop cycles.
+#[derive(Debug, Clone, Copy)]
+pub struct Timing {
+    /// The command timeout (`command_timeout_s`).
+    pub timeout_cycles: u64,
+    /// The enable ramp (`enable_ramp_s`).
+    pub enable_cycles: u64,
+    /// The fault ramp (`fault_ramp_s`).
+    pub ramp_cycles: u64,
+    /// How long after a watchdog trip the driver may resume on its own
+    /// (`watchdog_resume_s`; 0: never).
+    pub resume_within_cycles: u64,
+    /// Loop cycles in [`RESUME_WINDOW_S`].
+    pub resume_window_cycles: u64,
+}
+
+/// Why the output went off.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Cause {
+    /// The command watchdog: no fresh command within the timeout.
+    Watchdog,
+    /// A joint over its speed limit.
+    Overspeed,
+    /// An e-stop (topic or signal).
+    EStop,
+}
+
+/// How the output came back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WayBack {
+    /// The driver itself, once fresh commands flowed again (see the module).
+    Resumed,
+    /// An enable request (the supervisor's policy, or `tonus estop --release`).
+    ReEnabled,
+}
+
+/// One interval with the output off or ramping back on.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct OffInterval {
+    /// The cycle it went off in.
+    pub start_cycle: u64,
+    /// Cycles until the output was active again (None: still off at the end).
+    pub cycles: Option<u64>,
+    /// Why.
+    pub cause: Cause,
+    /// Watchdog: did the controller process change (a restart) before the
+    /// output came back? None: it did not come back.
+    pub controller_restarted: Option<bool>,
+    /// Watchdog: from the arrival of the last fresh command before the trip
+    /// to the first one after it, ms (what the stall lasted as the driver
+    /// saw it). None: none came.
+    pub stall_ms: Option<f64>,
+    /// How it came back.
+    pub way_back: Option<WayBack>,
+}
+
+/// What one cycle's inputs are.
+#[derive(Debug, Clone, Copy)]
+pub struct Inputs {
+    /// A request read this cycle.
+    pub request: DriverRequest,
+    /// The command computed from the previous state arrived in time.
+    pub arrived: bool,
+    /// When it arrived (monotonic ns); only read when `arrived`.
+    pub arrived_ns: u64,
+    /// A joint is over its speed limit.
+    pub overspeed: bool,
+    /// The controller process the driver last heard from (0: none).
+    pub controller_pid: u32,
+}
+
+/// What the output is in this cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Output {
+    /// The limited command, times this (1 when active).
+    Scaled(f64),
+    /// The output of the cycle before the trip, times this (0: off).
+    Fading(f64),
+    /// Off.
+    Off,
+}
+
+/// The open interval's bookkeeping.
+#[derive(Debug, Clone, Copy)]
+struct Open {
+    /// Index into `intervals` (None: the list was full).
+    index: Option<usize>,
+    start_cycle: u64,
+    cause: Cause,
+    /// The controller's pid at the trip.
+    pid: u32,
+    /// When the last fresh command before the trip arrived, ns.
+    last_fresh_ns: Option<u64>,
+    /// Consecutive fresh commands since the trip.
+    fresh_run: u64,
+    stall_ms: Option<f64>,
+    controller_restarted: Option<bool>,
+    way_back: Option<WayBack>,
+}
+
+/// The state machine. Preallocated; a cycle allocates nothing.
+#[derive(Debug)]
+pub struct Safety {
+    timing: Timing,
+    state: DriverState,
+    since: u64,
+    estopped: bool,
+    last_fresh_seq: Option<u64>,
+    last_fresh_ns: Option<u64>,
+    open: Option<Open>,
+    intervals: Vec<OffInterval>,
+    /// Cycles of the last resumes (a ring).
+    recent_resumes: [Option<u64>; MAX_RESUMES],
+    /// Times the watchdog tripped.
+    pub trips: u64,
+    /// Times a joint exceeded its speed limit.
+    pub overspeeds: u64,
+    /// E-stops served.
+    pub estops: u64,
+    /// Enable requests served.
+    pub enables: u64,
+    /// Times the driver resumed on its own.
+    pub resumes: u64,
+    /// Cycles with the output off by a fault (latched).
+    pub fault_cycles: u64,
+    /// Off intervals begun (all, not only the listed ones).
+    pub intervals_total: u64,
+}
+
+impl Safety {
+    /// Enabling from cycle 0.
+    pub fn new(timing: Timing) -> Self {
+        Self {
+            timing,
+            state: DriverState::Enabling,
+            since: 0,
+            estopped: false,
+            last_fresh_seq: None,
+            last_fresh_ns: None,
+            open: None,
+            intervals: Vec::with_capacity(MAX_INTERVALS),
+            recent_resumes: [None; MAX_RESUMES],
+            trips: 0,
+            overspeeds: 0,
+            estops: 0,
+            enables: 0,
+            resumes: 0,
+            fault_cycles: 0,
+            intervals_total: 0,
+        }
+    }
+
+    /// The state after the last cycle.
+    pub fn state(&self) -> DriverState {
+        self.state
+    }
+
+    /// Latched by an e-stop (only an enable request leaves it).
+    pub fn estopped(&self) -> bool {
+        self.estopped
+    }
+
+    /// The state the last fresh command was computed from.
+    pub fn last_fresh_seq(&self) -> Option<u64> {
+        self.last_fresh_seq
+    }
+
+    /// Latched by the watchdog: the loop keeps `controller_pid` current.
+    pub fn watching_controller(&self) -> bool {
+        self.open.is_some_and(|o| o.cause == Cause::Watchdog)
+    }
+
+    /// The intervals (the first [`MAX_INTERVALS`]).
+    pub fn intervals(&self) -> &[OffInterval] {
+        &self.intervals
+    }
+
+    /// Cycle `k`. Returns what the output is, and `true` in the cycle the
+    /// watchdog or an over-speed tripped (the caller keeps the output it
+    /// applied last, to fade it).
+    pub fn cycle(&mut self, k: u64, i: &Inputs) -> (Output, bool) {
+        if k > 0 && i.arrived {
+            self.last_fresh_seq = Some(k - 1);
+            if let Some(o) = self.open.as_mut() {
+                o.fresh_run += 1;
+                if o.stall_ms.is_none()
+                    && let Some(before) = o.last_fresh_ns
+                {
+                    o.stall_ms = Some(i.arrived_ns.saturating_sub(before) as f64 * 1e-6);
+                }
+            }
+            self.last_fresh_ns = Some(i.arrived_ns);
+        } else if let Some(o) = self.open.as_mut() {
+            o.fresh_run = 0;
+        }
+        match i.request {
+            DriverRequest::EStop => {
+                self.state = DriverState::FaultLatched;
+                self.estopped = true;
+                self.estops += 1;
+                if self.open.is_none() {
+                    self.open_interval(k, Cause::EStop, i.controller_pid);
+                }
+            }
+            DriverRequest::Enable if self.state == DriverState::FaultLatched => {
+                self.state = DriverState::Enabling;
+                self.estopped = false;
+                self.since = k;
+                self.enables += 1;
+                // Only commands from now on count as fresh.
+                self.last_fresh_seq = None;
+                self.way_back(WayBack::ReEnabled, i.controller_pid);
+            }
+            _ => {}
+        }
+        if k == 0 {
+            return (Output::Off, false);
+        }
+        let t = self.timing;
+        let running = matches!(self.state, DriverState::Enabling | DriverState::Active);
+        let fresh = self
+            .last_fresh_seq
+            .is_some_and(|s| k - 1 - s < t.timeout_cycles);
+        let mut tripped = false;
+        if running && (!fresh && k > self.since + t.timeout_cycles || i.overspeed) {
+            let cause = if i.overspeed {
+                self.overspeeds += 1;
+                Cause::Overspeed
+            } else {
+                self.trips += 1;
+                Cause::Watchdog
+            };
+            self.state = DriverState::FaultLatched;
+            self.since = k;
+            tripped = true;
+            // A trip while ramping back on from an earlier one continues it.
+            match self.open.as_mut() {
+                Some(o) => o.way_back = None,
+                None => self.open_interval(k, cause, i.controller_pid),
+            }
+        }
+        if !tripped && self.may_resume(k, i) {
+            // Ramp back on from where the fade has reached.
+            let level = self.fade_level(k);
+            self.state = DriverState::Enabling;
+            self.since = k - (level * t.enable_cycles as f64).round() as u64;
+            self.resumes += 1;
+            self.recent_resumes[(self.resumes as usize) % MAX_RESUMES] = Some(k);
+            self.way_back(WayBack::Resumed, i.controller_pid);
+        }
+        let out = match self.state {
+            DriverState::Enabling => {
+                let scale = ((k - self.since) as f64 / t.enable_cycles as f64).min(1.0);
+                if scale >= 1.0 {
+                    self.state = DriverState::Active;
+                    self.close_interval(k);
+                }
+                Output::Scaled(scale)
+            }
+            DriverState::Active => Output::Scaled(1.0),
+            DriverState::FaultLatched if !self.estopped => Output::Fading(self.fade_level(k)),
+            _ => Output::Off,
+        };
+        if self.state == DriverState::FaultLatched {
+            self.fault_cycles += 1;
+        }
+        (out, tripped)
+    }
+
+    /// What is left of the output `k - since` cycles into the fade.
+    fn fade_level(&self, k: u64) -> f64 {
+        1.0 - ((k - self.since) as f64 / self.timing.ramp_cycles as f64).min(1.0)
+    }
+
+    fn may_resume(&self, k: u64, i: &Inputs) -> bool {
+        let t = self.timing;
+        let Some(o) = self.open else { return false };
+        self.state == DriverState::FaultLatched
+            && !self.estopped
+            && o.cause == Cause::Watchdog
+            && t.resume_within_cycles > 0
+            && k - o.start_cycle <= t.resume_within_cycles
+            && o.fresh_run >= t.timeout_cycles
+            && o.pid != 0
+            && i.controller_pid == o.pid
+            && self
+                .recent_resumes
+                .iter()
+                .flatten()
+                .filter(|&&c| k - c < t.resume_window_cycles)
+                .count()
+                < MAX_RESUMES
+    }
+
+    fn open_interval(&mut self, k: u64, cause: Cause, pid: u32) {
+        self.intervals_total += 1;
+        let index = (self.intervals.len() < MAX_INTERVALS).then(|| {
+            self.intervals.push(OffInterval {
+                start_cycle: k,
+                cycles: None,
+                cause,
+                controller_restarted: None,
+                stall_ms: None,
+                way_back: None,
+            });
+            self.intervals.len() - 1
+        });
+        self.open = Some(Open {
+            index,
+            start_cycle: k,
+            cause,
+            pid,
+            last_fresh_ns: self.last_fresh_ns,
+            fresh_run: 0,
+            stall_ms: None,
+            controller_restarted: None,
+            way_back: None,
+        });
+    }
+
+    fn way_back(&mut self, how: WayBack, pid: u32) {
+        if let Some(o) = self.open.as_mut() {
+            o.way_back = Some(how);
+            if o.cause == Cause::Watchdog {
+                o.controller_restarted = Some(pid != o.pid);
+            }
+        }
+        self.sync();
+    }
+
+    fn close_interval(&mut self, k: u64) {
+        if let Some(o) = self.open.take()
+            && let Some(x) = o.index.and_then(|n| self.intervals.get_mut(n))
+        {
+            x.cycles = Some(k - o.start_cycle);
+            x.stall_ms = o.stall_ms;
+            x.controller_restarted = o.controller_restarted;
+            x.way_back = o.way_back;
+        }
+    }
+
+    /// Copies the open interval's findings into its listed entry.
+    fn sync(&mut self) {
+        if let Some(o) = self.open
+            && let Some(x) = o.index.and_then(|n| self.intervals.get_mut(n))
+        {
+            x.stall_ms = o.stall_ms;
+            x.controller_restarted = o.controller_restarted;
+            x.way_back = o.way_back;
+        }
+    }
+
+    /// The device reported an impossible state: latched, and the loop ends.
+    pub fn latch_device_fault(&mut self) {
+        self.state = DriverState::FaultLatched;
+        self.fault_cycles += 1;
+    }
+
+    /// At the end of the loop: an open interval keeps what it found.
+    pub fn finish(&mut self) {
+        self.sync();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const T: Timing = Timing {
+        timeout_cycles: 5,
+        enable_cycles: 200,
+        ramp_cycles: 10,
+        resume_within_cycles: 250,
+        resume_window_cycles: 10_000,
+    };
+    const PID: u32 = 42;
+
+    fn inputs(arrived: bool) -> Inputs {
+        Inputs {
+            request: DriverRequest::None,
+            arrived,
+            arrived_ns: 0,
+            overspeed: false,
+            controller_pid: PID,
+        }
+    }
+
+    /// Runs cycles `from..to` with the commands arriving (or not); the last output.
+    fn run(s: &mut Safety, from: u64, to: u64, arrived: bool) -> Output {
+        let mut out = Output::Off;
+        for k in from..to {
+            let mut i = inputs(arrived);
+            i.arrived_ns = k * 1_000_000;
+            out = s.cycle(k, &i).0;
+        }
+        out
+    }
+
+    fn active(k0: u64) -> Safety {
+        let mut s = Safety::new(T);
+        run(&mut s, 0, k0, true);
+        assert_eq!(s.state(), DriverState::Active);
+        s
+    }
+
+    #[test]
+    fn enables_over_the_ramp_then_is_active() {
+        let mut s = Safety::new(T);
+        assert_eq!(s.cycle(0, &inputs(false)).0, Output::Off);
+        assert_eq!(run(&mut s, 1, 101, true), Output::Scaled(0.5));
+        assert_eq!(s.state(), DriverState::Enabling);
+        assert_eq!(run(&mut s, 101, 201, true), Output::Scaled(1.0));
+        assert_eq!(s.state(), DriverState::Active);
+        // The start is not a dropout.
+        assert!(s.intervals().is_empty());
+    }
+
+    #[test]
+    fn watchdog_trips_on_the_sixth_cycle_without_a_command_and_fades() {
+        let mut s = active(300);
+        // The commands computed from states 0..=298 arrived (the last in
+        // cycle 299); none from 300 on: the five of states 299..=303 are
+        // missing in cycle 304.
+        assert_eq!(run(&mut s, 300, 304, false), Output::Scaled(1.0));
+        let (out, tripped) = s.cycle(304, &inputs(false));
+        assert!(tripped);
+        assert_eq!(out, Output::Fading(1.0));
+        assert_eq!(run(&mut s, 305, 310, false), Output::Fading(0.5));
+        assert_eq!(run(&mut s, 310, 400, false), Output::Fading(0.0));
+        assert_eq!(s.trips, 1);
+        assert_eq!(s.intervals()[0].cause, Cause::Watchdog);
+        assert_eq!(s.intervals()[0].start_cycle, 304);
+    }
+
+    #[test]
+    fn a_stall_resumes_after_as_many_fresh_commands_as_the_timeout() {
+        let mut s = active(300);
+        run(&mut s, 300, 320, false); // tripped at 304, faded out by 314
+        // Fresh commands again from cycle 320: four are not enough.
+        run(&mut s, 320, 324, true);
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        // The fifth resumes, from zero (the fade had ended).
+        let (out, _) = s.cycle(324, &inputs(true));
+        assert_eq!(s.state(), DriverState::Enabling);
+        assert_eq!(out, Output::Scaled(0.0));
+        assert_eq!(run(&mut s, 325, 525, true), Output::Scaled(1.0));
+        assert_eq!(s.state(), DriverState::Active);
+        let x = s.intervals()[0];
+        assert_eq!(x.way_back, Some(WayBack::Resumed));
+        assert_eq!(x.controller_restarted, Some(false));
+        // Active again in cycle 524: 324 + 200 of ramp.
+        assert_eq!(x.cycles, Some(524 - 304));
+        // The last fresh command came in cycle 299, the next in 320: 21 ms
+        // at 1 ms a cycle.
+        assert_eq!(x.stall_ms, Some(21.0));
+        assert_eq!(s.resumes, 1);
+        assert_eq!(s.enables, 0);
+    }
+
+    #[test]
+    fn a_resume_during_the_fade_starts_the_ramp_where_the_fade_is() {
+        let mut s = active(300);
+        run(&mut s, 300, 305, false); // tripped at 304
+        // Fresh from 305: the fifth in 309, 5 cycles into a 10-cycle fade.
+        run(&mut s, 305, 309, true);
+        let (out, _) = s.cycle(309, &inputs(true));
+        assert_eq!(s.state(), DriverState::Enabling);
+        assert_eq!(out, Output::Scaled(0.5));
+    }
+
+    #[test]
+    fn a_gap_in_the_fresh_commands_starts_the_count_again() {
+        let mut s = active(300);
+        run(&mut s, 300, 320, false);
+        run(&mut s, 320, 324, true);
+        s.cycle(324, &inputs(false));
+        run(&mut s, 325, 329, true);
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        s.cycle(329, &inputs(true));
+        assert_eq!(s.state(), DriverState::Enabling);
+    }
+
+    #[test]
+    fn a_restarted_controller_waits_for_the_enable_request() {
+        let mut s = active(300);
+        run(&mut s, 300, 320, false);
+        for k in 320..400 {
+            let mut i = inputs(true);
+            i.controller_pid = PID + 1;
+            s.cycle(k, &i);
+        }
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        let mut i = inputs(true);
+        i.controller_pid = PID + 1;
+        i.request = DriverRequest::Enable;
+        s.cycle(400, &i);
+        assert_eq!(s.state(), DriverState::Enabling);
+        let x = s.intervals()[0];
+        assert_eq!(x.way_back, Some(WayBack::ReEnabled));
+        assert_eq!(x.controller_restarted, Some(true));
+    }
+
+    #[test]
+    fn no_resume_after_the_window() {
+        let mut s = active(300);
+        // Tripped at 304; commands back only after 250 cycles.
+        run(&mut s, 300, 560, false);
+        run(&mut s, 560, 700, true);
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        assert_eq!(s.resumes, 0);
+    }
+
+    #[test]
+    fn no_resume_when_the_profile_says_never() {
+        let mut s = Safety::new(Timing {
+            resume_within_cycles: 0,
+            ..T
+        });
+        run(&mut s, 0, 300, true);
+        run(&mut s, 300, 320, false);
+        run(&mut s, 320, 400, true);
+        assert_eq!(s.state(), DriverState::FaultLatched);
+    }
+
+    #[test]
+    fn an_estop_never_resumes_and_is_off_at_once() {
+        let mut s = active(300);
+        let mut i = inputs(true);
+        i.request = DriverRequest::EStop;
+        assert_eq!(s.cycle(300, &i).0, Output::Off);
+        assert_eq!(run(&mut s, 301, 2000, true), Output::Off);
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        assert_eq!(s.intervals()[0].cause, Cause::EStop);
+        assert_eq!(s.intervals()[0].cycles, None);
+        // Released: ramps back on, and the interval closes.
+        let mut i = inputs(true);
+        i.request = DriverRequest::Enable;
+        s.cycle(2000, &i);
+        run(&mut s, 2001, 2201, true);
+        assert_eq!(s.state(), DriverState::Active);
+        assert_eq!(s.intervals()[0].cycles, Some(1900));
+        assert_eq!(s.intervals()[0].way_back, Some(WayBack::ReEnabled));
+    }
+
+    #[test]
+    fn an_estop_during_enabling_latches() {
+        let mut s = Safety::new(T);
+        run(&mut s, 0, 50, true);
+        let mut i = inputs(true);
+        i.request = DriverRequest::EStop;
+        assert_eq!(s.cycle(50, &i).0, Output::Off);
+        assert_eq!(run(&mut s, 51, 400, true), Output::Off);
+    }
+
+    #[test]
+    fn an_estop_during_a_fade_turns_the_output_off_and_stops_the_resume() {
+        let mut s = active(300);
+        run(&mut s, 300, 307, false); // tripped at 304, fading
+        let mut i = inputs(true);
+        i.request = DriverRequest::EStop;
+        assert_eq!(s.cycle(307, &i).0, Output::Off);
+        assert_eq!(run(&mut s, 308, 400, true), Output::Off);
+        assert_eq!(s.resumes, 0);
+        // One interval: the watchdog's, ended by a person.
+        assert_eq!(s.intervals_total, 1);
+    }
+
+    #[test]
+    fn the_watchdog_trips_during_a_resumed_ramp_and_the_interval_goes_on() {
+        let mut s = active(300);
+        run(&mut s, 300, 320, false);
+        run(&mut s, 320, 330, true); // resumed at 324
+        assert_eq!(s.state(), DriverState::Enabling);
+        run(&mut s, 330, 336, false); // trips again at 334 (last fresh 328)
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        assert_eq!(s.trips, 2);
+        assert_eq!(s.intervals_total, 1);
+        run(&mut s, 336, 600, true);
+        assert_eq!(s.state(), DriverState::Active);
+        assert_eq!(s.intervals()[0].way_back, Some(WayBack::Resumed));
+    }
+
+    #[test]
+    fn overspeed_fades_and_waits_for_the_enable_request() {
+        let mut s = active(300);
+        let mut i = inputs(true);
+        i.overspeed = true;
+        let (out, tripped) = s.cycle(300, &i);
+        assert!(tripped);
+        assert_eq!(out, Output::Fading(1.0));
+        run(&mut s, 301, 600, true);
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        assert_eq!(s.intervals()[0].cause, Cause::Overspeed);
+    }
+
+    #[test]
+    fn a_machine_that_stalls_too_often_stops_resuming() {
+        let mut s = active(300);
+        let mut k = 300;
+        for _ in 0..MAX_RESUMES {
+            run(&mut s, k, k + 20, false);
+            run(&mut s, k + 20, k + 300, true);
+            assert_eq!(s.state(), DriverState::Active);
+            k += 300;
+        }
+        run(&mut s, k, k + 20, false);
+        run(&mut s, k + 20, k + 300, true);
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        assert_eq!(s.resumes, MAX_RESUMES as u64);
+        // Ten seconds after the first resume, it may again.
+        let mut s2 = active(300);
+        let mut k = 300;
+        for _ in 0..MAX_RESUMES {
+            run(&mut s2, k, k + 20, false);
+            run(&mut s2, k + 20, k + 300, true);
+            k += 300;
+        }
+        run(&mut s2, k, k + 10_400, true);
+        k += 10_400;
+        run(&mut s2, k, k + 20, false);
+        run(&mut s2, k + 20, k + 300, true);
+        assert_eq!(s2.state(), DriverState::Active);
+    }
+
+    #[test]
+    fn the_list_stops_at_its_capacity_and_the_count_goes_on() {
+        let mut s = Safety::new(Timing {
+            resume_within_cycles: 0,
+            ..T
+        });
+        run(&mut s, 0, 300, true);
+        let mut k = 300;
+        for _ in 0..MAX_INTERVALS + 10 {
+            let mut i = inputs(true);
+            i.request = DriverRequest::EStop;
+            s.cycle(k, &i);
+            let mut i = inputs(true);
+            i.request = DriverRequest::Enable;
+            s.cycle(k + 1, &i);
+            run(&mut s, k + 2, k + 210, true);
+            k += 210;
+        }
+        assert_eq!(s.intervals().len(), MAX_INTERVALS);
+        assert_eq!(s.intervals_total, MAX_INTERVALS as u64 + 10);
+        assert!(s.intervals().iter().all(|x| x.cycles == Some(201)));
+    }
+}
