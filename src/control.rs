@@ -6,8 +6,8 @@ use std::time::{Duration, Instant};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, next_response, topics};
 use tonus_messages::{
-    DriverControl, DriverRequest, SessionStatus, SupervisorRequest, SupervisorResponse,
-    TrainerState, read_str, write_str,
+    DeviceState, DriverControl, DriverRequest, DriverState, SessionStatus, SupervisorRequest,
+    SupervisorResponse, TrainerState, read_str, write_str,
 };
 
 /// The running session's latest status, waiting up to `timeout` for one.
@@ -164,6 +164,65 @@ pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result
     }
     println!("e-stop sent to the driver of {trainer} (pid {})", driver.1);
     Ok(ExitCode::SUCCESS)
+}
+
+/// `tonus estop --release`: an enable request to the trainer's driver,
+/// followed until the output ramps back on.
+pub fn release(namespace: &str, trainer: &str) -> anyhow::Result<ExitCode> {
+    let ns = Namespace::trainer(namespace, trainer)?;
+    let driver = ns
+        .live_node_pids()
+        .into_iter()
+        .find(|(n, _)| n == "driver")
+        .with_context(|| {
+            format!(
+                "trainer {trainer} has no running driver in namespace {}",
+                ns.prefix()
+            )
+        })?;
+    let node = ns.node(&format!("release-{}", std::process::id()))?;
+    let state = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
+    let latched =
+        |s: &DeviceState| DriverState::from_u32(s.driver_state) == DriverState::FaultLatched;
+    let started = Instant::now();
+    let first = loop {
+        if let Some(s) = state.latest()? {
+            break s;
+        }
+        if started.elapsed() > Duration::from_secs(2) {
+            bail!("no state from the driver of {trainer} within 2 s");
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    if !latched(&first) {
+        println!("trainer {trainer} is not stopped (its output is on); nothing to release");
+        return Ok(ExitCode::SUCCESS);
+    }
+    let publisher = ns.publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
+    let wake = ns.notifier(&node, topics::WAKE_DRIVER)?;
+    let now = monotonic_ns();
+    publisher.publish(&DriverControl {
+        seq: now,
+        sent_mono_ns: now,
+        request: DriverRequest::Enable as u32,
+        reserved: 0,
+    })?;
+    wake.notify()?;
+    // The publisher stays until the driver has left the latch.
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs(2) {
+        if let Some(s) = state.latest()?
+            && !latched(&s)
+        {
+            println!(
+                "released the driver of {trainer} (pid {}): the output ramps back on",
+                driver.1
+            );
+            return Ok(ExitCode::SUCCESS);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    bail!("the driver of {trainer} did not leave its latch within 2 s");
 }
 
 /// `tonus restart`.

@@ -84,7 +84,7 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Turn a trainer's output off at once (latched until re-enabled).
+    /// Turn a trainer's output off at once (latched until released).
     Estop {
         /// The trainer id.
         #[arg(long)]
@@ -93,6 +93,10 @@ enum Command {
         /// driver stops every device of its group).
         #[arg(long)]
         signal: bool,
+        /// Release the trainer's e-stop (or any latched fault): the output
+        /// ramps back on over the profile's enable ramp.
+        #[arg(long, conflicts_with = "signal")]
+        release: bool,
     },
     /// Restart one role of a running trainer (the driver is restarted only this way).
     Restart {
@@ -422,7 +426,16 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         } => run_swap(&cli.namespace, &trainer, &behaviour, &set, timeout, json),
         Command::Plugins { path } => Ok(list_plugins(&path)),
         Command::Status { json } => control::status(&cli.namespace, json),
-        Command::Estop { trainer, signal } => control::estop(&cli.namespace, &trainer, signal),
+        Command::Estop {
+            trainer,
+            signal,
+            release: false,
+        } => control::estop(&cli.namespace, &trainer, signal),
+        Command::Estop {
+            trainer,
+            release: true,
+            ..
+        } => control::release(&cli.namespace, &trainer),
         Command::Restart { trainer, role } => control::restart(&cli.namespace, &trainer, &role),
         Command::NewPlugin { name, dir } => new_plugin::create(&name, dir.as_deref()),
         Command::Plot { file, out, joint } => recording_plot::run(&file, out, joint.as_deref()),

@@ -236,7 +236,7 @@ fn estop_from_the_command_line_and_by_signal() {
             session.to_str().unwrap(),
             "--json",
             "--duration",
-            "3",
+            "5",
         ])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -260,12 +260,111 @@ fn estop_from_the_command_line_and_by_signal() {
     std::thread::sleep(Duration::from_millis(300));
     let out = sb.run(&["estop", "--trainer", "elbow-1", "--signal"]);
     assert!(out.status.success());
+    // Latched: an e-stop is never re-enabled by the supervisor, nor does
+    // the driver resume by itself, however fresh its commands.
+    std::thread::sleep(Duration::from_millis(700));
+    let state = |sb: &Sandbox| {
+        let out = sb.run(&["status", "--json"]);
+        common::json(&out)["trainers"][0]["state"].clone()
+    };
+    assert_eq!(state(&sb), "fault");
+    let out = sb.run(&["estop", "--trainer", "elbow-1", "--release"]);
+    let said = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success() && said.contains("released"), "{said}");
+    // Released once: a second release finds nothing to do.
+    std::thread::sleep(Duration::from_millis(400));
+    let out = sb.run(&["estop", "--trainer", "elbow-1", "--release"]);
+    let said = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success() && said.contains("nothing to release"),
+        "{said}"
+    );
     let v = common::json(&child.wait_with_output().unwrap());
     let d = &v["trainers"][0]["driver"];
     assert_eq!(d["estops"], 2, "{d}");
-    // Latched: an e-stop is never re-enabled by the supervisor.
-    assert_eq!(d["enables"], 0);
+    assert_eq!(d["enables"], 1, "{d}");
+    assert_eq!(d["resumes"], 0, "{d}");
+    // One interval off, from the first e-stop to the end of the ramp after
+    // the release (more than the latch's 1.0 s and the 0.2 s ramp).
+    assert_eq!(d["off_intervals_total"], 1, "{d}");
+    let x = &d["off_intervals"][0];
+    assert_eq!(x["cause"], "e-stop", "{x}");
+    assert_eq!(x["way_back"], "re-enabled", "{x}");
+    assert!(x["cycles"].as_u64().unwrap() > 1200, "{x}");
     assert!(sb.shm_files().is_empty());
+}
+
+/// A controller stalled for 40 ms (SIGSTOP, then SIGCONT, as a loaded
+/// machine stalls a process): the watchdog turns the output off, and the
+/// driver ramps it back on as soon as five fresh commands have come from the
+/// same controller, without waiting for the supervisor. With
+/// `watchdog_resume_s = 0` (the earlier behaviour) it waits for the
+/// supervisor's re-enable, which needs 300 ms of a latched driver first.
+#[test]
+fn a_stalled_controller_is_resumed_by_the_driver_and_the_off_time_is_the_stall_and_the_ramp() {
+    use std::time::Duration;
+    let sb = Sandbox::new("resume");
+    let text = std::fs::read_to_string(elbow_profile()).unwrap();
+    assert!(text.contains("watchdog_resume_s = 0.25 "));
+    let never = sb.write(
+        "never.toml",
+        &text.replace("watchdog_resume_s = 0.25 ", "watchdog_resume_s = 0 "),
+    );
+    let run = |profile: &std::path::Path, name: &str| {
+        let session =
+            common::elbow_session("realtime", "name = \"lead-pipe\"", &common::examiner(10))
+                .replace(
+                    &elbow_profile().display().to_string(),
+                    &profile.display().to_string(),
+                );
+        let session = sb.write(name, &session);
+        let child = sb.spawn_run(&session, 3, &[]);
+        common::wait_for_trainer(&sb, "elbow-1", 3);
+        std::thread::sleep(Duration::from_millis(800));
+        let controller = common::node_pid(&sb, "elbow-1", "controller");
+        // SAFETY: signals to the controller this test's session started.
+        unsafe { libc::kill(controller as i32, libc::SIGSTOP) };
+        std::thread::sleep(Duration::from_millis(40));
+        // SAFETY: as above.
+        unsafe { libc::kill(controller as i32, libc::SIGCONT) };
+        common::json(&child.wait_with_output().unwrap())
+    };
+    let v = run(&elbow_profile(), "resume.toml");
+    let d = &v["trainers"][0]["driver"];
+    let x = d["off_intervals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|x| x["cause"] == "watchdog")
+        .unwrap_or_else(|| panic!("no watchdog interval: {d}"));
+    assert_eq!(x["way_back"], "resumed", "{x}");
+    assert_eq!(x["controller_restarted"], false, "{x}");
+    let stall_ms = x["stall_ms"].as_f64().unwrap();
+    assert!(stall_ms >= 39.0, "a 40 ms stall seen as {stall_ms} ms");
+    // Off from the trip (6 cycles into the stall) to the end of the enable
+    // ramp (200 cycles) that began 5 fresh commands after it.
+    let cycles = x["cycles"].as_f64().unwrap();
+    assert!(cycles <= stall_ms + 205.0, "{x}");
+    assert!(d["resumes"].as_u64().unwrap() >= 1, "{d}");
+    assert_eq!(d["enables"], 0, "the supervisor had nothing to do: {d}");
+
+    let v = run(&never, "session-never.toml");
+    let d = &v["trainers"][0]["driver"];
+    let x = &d["off_intervals"][0];
+    assert_eq!(x["cause"], "watchdog", "{d}");
+    assert_eq!(x["way_back"], "re-enabled", "{x}");
+    assert_eq!(d["resumes"], 0, "{d}");
+    // The supervisor waits 300 ms of a latched driver, then the ramp.
+    assert!(x["cycles"].as_u64().unwrap() > 500, "{x}");
+    assert!(
+        v["incidents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|i| i["what"] == "command watchdog tripped with the controller alive"),
+        "{v}"
+    );
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
 /// What the bystander check rests on: a loop stalled for 300 ms still runs

@@ -372,7 +372,8 @@ impl Unit {
             }
         }
         let overspeed = k > 0
-            && (0..joints).any(|i| self.state.velocity_rad_s[i].abs() > self.limits[i].velocity_max);
+            && (0..joints)
+                .any(|i| self.state.velocity_rad_s[i].abs() > self.limits[i].velocity_max);
         let last_fresh = self.safety.last_fresh_seq();
         let (output, tripped) = self.safety.cycle(
             k,
