@@ -302,7 +302,7 @@ pub fn run(
             );
         }
         let mut order: Vec<String> = conditions.iter().map(|s| s.to_string()).collect();
-        crate::seeded::shuffle(&mut order, 1000 + index as u64);
+        tonus_control::seeded::shuffle(&mut order, 1000 + index as u64);
         let mut sequence = vec!["off".to_string()];
         for c in &order {
             sequence.push(c.clone());

@@ -18,7 +18,6 @@ mod protocol;
 mod recording;
 mod recording_plot;
 mod scratch;
-mod seeded;
 mod swap;
 mod top;
 

@@ -257,7 +257,7 @@ pub fn classification(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
             .map_or(1, |d| d.as_secs())
     });
     let mut order: Vec<usize> = (0..CONDITIONS.len()).collect();
-    crate::seeded::shuffle(&mut order, seed);
+    tonus_control::seeded::shuffle(&mut order, seed);
     let total = order.len();
     let automated = matches!(answers, Answers::File { .. });
     eprintln!(

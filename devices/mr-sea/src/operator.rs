@@ -2,6 +2,7 @@
 
 use serde::Deserialize;
 use tonus_config::{ConfigError, Key, NonNegative, Positive, Source};
+use tonus_control::seeded::{hash, unit};
 
 /// What the hand does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -341,17 +342,4 @@ fn taper(t: f64, length_s: f64, edge_s: f64) -> (f64, f64) {
     };
     let sign = if t < edge_s { 1.0 } else { -1.0 };
     (0.5 * (1.0 - (w * u).cos()), sign * 0.5 * w * (w * u).sin())
-}
-
-/// SplitMix64: a deterministic pseudo-random word for slot `n`.
-fn hash(n: u64) -> u64 {
-    let mut z = n.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// The top 53 bits of `h` as a number in [0, 1).
-fn unit(h: u64) -> f64 {
-    (h >> 11) as f64 / (1u64 << 53) as f64
 }

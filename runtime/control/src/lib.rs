@@ -19,6 +19,7 @@ mod differentiator;
 mod dob;
 pub mod offline;
 mod pi;
+pub mod seeded;
 mod shaper;
 pub mod spectral;
 

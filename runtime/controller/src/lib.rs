@@ -56,7 +56,7 @@ pub struct ControllerReport {
     pub fallback_cycles: u64,
     /// Times the controller fell back.
     pub fallbacks: u64,
-    /// Each fall-back to the safe behaviour (the first 16): the state it
+    /// Each fall-back to the safe behaviour (the first 256): the state it
     /// began on and the state of the last fresh reference before it, so the
     /// cycles a stale reference lasted are the loop's own count.
     #[serde(default)]
@@ -144,10 +144,14 @@ pub struct FallbackEntry {
     /// The state the last fresh reference was computed from (None: there
     /// was none yet).
     pub reference_state_seq: Option<u64>,
+    /// Commands computed on the safe behaviour before a fresh reference
+    /// came back (None: still falling back at the end).
+    #[serde(default)]
+    pub cycles: Option<u64>,
 }
 
-/// How many fall-backs a report lists.
-const MAX_FALLBACK_ENTRIES: usize = 16;
+/// How many fall-backs a report lists (the first ones).
+const MAX_FALLBACK_ENTRIES: usize = 256;
 
 /// The controller's heartbeat, at ~10 Hz by time: from the loop and from
 /// every wait inside it.
@@ -286,8 +290,15 @@ impl Unit {
                 self.entries.push(FallbackEntry {
                     cycle: state.seq,
                     reference_state_seq: self.reference.map(|r| r.state_seq),
+                    cycles: None,
                 });
             }
+        }
+        if !stale
+            && self.in_fallback
+            && let Some(e) = self.entries.last_mut().filter(|e| e.cycles.is_none())
+        {
+            e.cycles = Some(state.seq.saturating_sub(e.cycle));
         }
         self.in_fallback = stale;
         let used = match (&self.reference, stale) {
