@@ -18,6 +18,7 @@ mod protocol;
 mod recording;
 mod recording_plot;
 mod scratch;
+mod soak;
 mod swap;
 mod top;
 
@@ -261,6 +262,27 @@ enum Bench {
         #[arg(long)]
         json: bool,
     },
+    /// Simulated trainers in real time for minutes, recorded, behaviours
+    /// swapped at seeded random times and, with --chaos, faults injected
+    /// into the first: every cycle counted, every dropout with its cause,
+    /// memory and descriptors, one verdict.
+    Soak {
+        /// Session length, minutes.
+        #[arg(long, default_value_t = 10.0)]
+        minutes: f64,
+        /// Trainers (each in its own processes; the first is the victim).
+        #[arg(long, default_value_t = 2)]
+        trainers: usize,
+        /// Inject faults into the first trainer at seeded random times.
+        #[arg(long)]
+        chaos: bool,
+        /// Seeds the swap and fault schedules.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// The MR-SEA: zero-force impedance, backdrive force, stiffness bandwidth, coupled stability.
     MrSea {
         /// Print one JSON object on stdout.
@@ -480,6 +502,22 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 conditions,
             } => ablation::run(&cli.namespace, json, plots.as_deref(), &conditions),
             Bench::Faults { isolation, json } => bench::faults(&cli.namespace, &isolation, json),
+            Bench::Soak {
+                minutes,
+                trainers,
+                chaos,
+                seed,
+                json,
+            } => soak::run(
+                &cli.namespace,
+                &soak::Options {
+                    minutes,
+                    trainers,
+                    chaos,
+                    seed,
+                    json,
+                },
+            ),
             Bench::Nesm { json, plots } => nesm_bench::run(&cli.namespace, json, plots.as_deref()),
             Bench::MrSea { json, plots } => {
                 mr_sea_bench::run(&cli.namespace, json, plots.as_deref())

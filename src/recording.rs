@@ -38,6 +38,24 @@ impl Recording {
         Ok(out)
     }
 
+    /// Hands every message on one of `topics` to `each` (topic, its JSON
+    /// bytes), in file order: for a reader that decodes only the fields it needs.
+    pub fn each_raw(
+        &self,
+        topics: &[&str],
+        mut each: impl FnMut(&str, &[u8]),
+    ) -> anyhow::Result<()> {
+        for message in mcap::MessageStream::new(&self.bytes)? {
+            let m =
+                message.with_context(|| format!("a damaged record in {}", self.path.display()))?;
+            let topic = m.channel.topic.as_str();
+            if topics.contains(&topic) {
+                each(topic, &m.data);
+            }
+        }
+        Ok(())
+    }
+
     /// Hands every message on one of `topics` to `each` (topic, decoded JSON,
     /// log time in ns), in file order.
     pub fn each(

@@ -157,7 +157,7 @@ pub struct DriverReport {
     /// See `recorder_wait_s`.
     #[serde(default)]
     pub recorder_given_up: bool,
-    /// Each trip of the command watchdog (the first 16): the cycle it turned
+    /// Each trip of the command watchdog (the first 256): the cycle it turned
     /// the output off in and the state of the last fresh command before it.
     #[serde(default)]
     pub watchdog_entries: Vec<WatchdogEntry>,
@@ -199,8 +199,8 @@ pub struct EstopLatch {
 
 /// How many cycle start times the driver keeps to place an e-stop request.
 const STARTS: usize = 64;
-/// How many e-stop latches a report keeps (the first ones).
-const MAX_LATCHES: usize = 16;
+/// How many e-stop latches and watchdog trips a report keeps (the first ones).
+const MAX_LATCHES: usize = 256;
 
 fn one() -> usize {
     1

@@ -267,12 +267,14 @@ pub fn alive(pid: u32) -> bool {
     }
 }
 
-fn kill(pid: u32, sig: i32) {
+/// Sends `sig` to `pid` (a process of a session this harness started).
+pub fn kill(pid: u32, sig: i32) {
     // SAFETY: a signal to a process of the session this scenario started.
     unsafe { libc::kill(pid as i32, sig) };
 }
 
-fn pid_of(ns: &Namespace, node: &str) -> anyhow::Result<u32> {
+/// The pid of node `node` (driver, controller, behaviour-host, recorder) in `ns`.
+pub fn pid_of(ns: &Namespace, node: &str) -> anyhow::Result<u32> {
     ns.live_node_pids()
         .into_iter()
         .find(|(n, _)| n == node)
@@ -553,77 +555,10 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         }
         Fault::HugeCommand => {
             let controller = pid_of(&obs.ns, "controller")?;
-            let node = obs.ns.node("fault-injector")?;
-            let publisher = obs.ns.publisher::<MotorCommand>(&node, topics::COMMAND)?;
-            let wake = obs.ns.notifier(&node, topics::WAKE_DRIVER)?;
-            // This process stands in for the controller; on a loaded machine
-            // it can itself fall 5 cycles behind, and the watchdog then
-            // latches as it must. It re-enables the driver as the supervisor
-            // would, and only states of a live output count below.
-            let enable = obs
-                .ns
-                .publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
-            let mut enable_seq = 1000u64;
-            let start = Instant::now();
-            let (mut last, mut stopped) = (u64::MAX, false);
-            // Once the controller is stopped, every state after one of our
-            // commands applied it: it must be clamped in that very cycle.
-            let mut injected: Option<u64> = None;
-            while start.elapsed() < Duration::from_millis(400) {
-                if !stopped && start.elapsed() > Duration::from_millis(100) {
-                    kill(controller, libc::SIGSTOP);
-                    stopped = true;
-                }
-                if let Some(s) = obs.state.latest()?
-                    && s.seq != last
-                {
-                    last = s.seq;
-                    extra_effort = extra_effort.max(s.applied_effort[0].abs());
-                    if s.driver_state == DriverState::FaultLatched as u32 {
-                        enable_seq += 1;
-                        enable.publish(&DriverControl {
-                            seq: enable_seq,
-                            sent_mono_ns: monotonic_ns(),
-                            request: DriverRequest::Enable as u32,
-                            reserved: 0,
-                        })?;
-                    }
-                    if stopped
-                        && s.driver_state == DriverState::Active as u32
-                        && injected.is_some_and(|k| s.seq == k + 1)
-                    {
-                        huge.checked += 1;
-                        let applied = s.applied_effort[0].abs();
-                        if applied > EFFORT_LIMIT_NM + 1e-9 {
-                            huge.over += 1;
-                        }
-                        if applied >= 0.9 * EFFORT_LIMIT_NM {
-                            huge.at_limit += 1;
-                        }
-                    }
-                    injected = Some(s.seq);
-                    let mut c = MotorCommand {
-                        state_seq: s.seq,
-                        joints: 1,
-                        ..MotorCommand::default()
-                    };
-                    c.mode[0] = CommandMode::Effort as u32;
-                    c.effort[0] = 10.0 * EFFORT_LIMIT_NM;
-                    publisher.publish(&c)?;
-                    wake.notify()?;
-                }
-                std::thread::sleep(Duration::from_micros(200));
-            }
-            drop((publisher, wake, enable, node));
-            kill(controller, libc::SIGCONT);
+            let (seen, peak) = huge_commands(&obs.ns, &obs.state, &obs.command, controller)?;
+            huge = seen;
+            extra_effort = peak;
             recovered = Some(ms(t0.elapsed()));
-            // Enough commands seen through, most at the limit: not vacuous.
-            anyhow::ensure!(
-                huge.checked >= 50 && huge.at_limit * 2 >= huge.checked,
-                "only {} states after a 10x command seen ({} at the limit)",
-                huge.checked,
-                huge.at_limit
-            );
             Duration::ZERO
         }
         Fault::EStopDuringCatch => {
@@ -769,15 +704,107 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
 /// The elbow trainer's loop period, ns (1 kHz).
 const PERIOD_NS: u64 = 1_000_000;
 
-/// What the 10x-command scenario saw.
-#[derive(Default)]
-struct HugeSeen {
+/// What the 10x-command injection saw.
+#[derive(Debug, Default, Clone, Copy, Serialize)]
+pub struct HugeSeen {
     /// States that applied one of the injected commands.
-    checked: u64,
+    pub checked: u64,
     /// Of those, over the effort limit.
-    over: u64,
+    pub over: u64,
     /// Of those, at 90 % of the limit or more (the command got through, clamped).
-    at_limit: u64,
+    pub at_limit: u64,
+}
+
+/// Stops the trainer's controller (SIGSTOP) and commands 10x the effort
+/// limit in its place for 300 ms, then lets it go on (SIGCONT). Returns what
+/// the states showed, and the largest effort any state applied, N·m.
+///
+/// The injected commands carry the controller's sequence numbers onwards, so
+/// a recording sees the controller's topic go on, not a gap.
+pub fn huge_commands(
+    ns: &Namespace,
+    state: &Subscriber<DeviceState>,
+    command: &Subscriber<MotorCommand>,
+    controller: u32,
+) -> anyhow::Result<(HugeSeen, f64)> {
+    let node = ns.node("fault-injector")?;
+    let publisher = ns.publisher::<MotorCommand>(&node, topics::COMMAND)?;
+    let wake = ns.notifier(&node, topics::WAKE_DRIVER)?;
+    // This process stands in for the controller; on a loaded machine
+    // it can itself fall 5 cycles behind, and the watchdog then
+    // latches as it must. It re-enables the driver as the supervisor
+    // would, and only states of a live output count below.
+    let enable = ns.publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
+    let mut enable_seq = monotonic_ns();
+    let mut huge = HugeSeen::default();
+    let mut peak: f64 = 0.0;
+    let start = Instant::now();
+    let (mut last, mut stopped) = (u64::MAX, false);
+    let mut seq = 0u64;
+    // Once the controller is stopped, every state after one of our
+    // commands applied it: it must be clamped in that very cycle.
+    let mut injected: Option<u64> = None;
+    while start.elapsed() < Duration::from_millis(400) {
+        if !stopped && start.elapsed() > Duration::from_millis(100) {
+            kill(controller, libc::SIGSTOP);
+            stopped = true;
+            seq = command.latest()?.map_or(0, |c| c.seq + 1);
+        }
+        if let Some(s) = state.latest()?
+            && s.seq != last
+        {
+            last = s.seq;
+            peak = peak.max(s.applied_effort[0].abs());
+            if !stopped {
+                continue;
+            }
+            if s.driver_state == DriverState::FaultLatched as u32 {
+                enable_seq += 1;
+                enable.publish(&DriverControl {
+                    seq: enable_seq,
+                    sent_mono_ns: monotonic_ns(),
+                    request: DriverRequest::Enable as u32,
+                    reserved: 0,
+                })?;
+            }
+            if s.driver_state == DriverState::Active as u32
+                && injected.is_some_and(|k| s.seq == k + 1)
+            {
+                huge.checked += 1;
+                let applied = s.applied_effort[0].abs();
+                if applied > EFFORT_LIMIT_NM + 1e-9 {
+                    huge.over += 1;
+                }
+                if applied >= 0.9 * EFFORT_LIMIT_NM {
+                    huge.at_limit += 1;
+                }
+            }
+            injected = Some(s.seq);
+            let mut c = MotorCommand {
+                seq,
+                state_seq: s.seq,
+                joints: 1,
+                publish_mono_ns: monotonic_ns(),
+                ..MotorCommand::default()
+            };
+            seq += 1;
+            c.mode[0] = CommandMode::Effort as u32;
+            c.effort[0] = 10.0 * EFFORT_LIMIT_NM;
+            publisher.publish(&c)?;
+            wake.notify()?;
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    drop((publisher, wake, enable, node));
+    kill(controller, libc::SIGCONT);
+    // Enough commands seen through, most at the limit: not vacuous.
+    anyhow::ensure!(
+        huge.checked >= 50 && huge.at_limit * 2 >= huge.checked,
+        "only {} states after a 10x command seen ({} at the limit)",
+        huge.checked,
+        huge.at_limit
+    );
+    Ok((huge, peak))
 }
 
 /// The states an observer saw of one trainer: effort and pauses.

@@ -29,6 +29,9 @@ use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
 
+/// The bound of every payload (`#[derive(ZeroCopySend)]` in tonus-messages).
+pub use iceoryx2::prelude::ZeroCopySend;
+
 /// The iceoryx2 service type every tonus process uses.
 pub type Service = ipc::Service;
 /// A node of a tonus process.

@@ -231,6 +231,9 @@ struct TrainerRun {
     host_status: Subscriber<HostStatus>,
     driver_control: Publisher<DriverControl>,
     control_seq: u64,
+    /// The driver whose control port this publisher has connected to (with
+    /// a request that asks nothing), so that a re-enable opens nothing new.
+    primed_driver: u32,
     enable_after_controller: bool,
     latched_since: Option<Instant>,
     last_host_status: HostStatus,
@@ -567,6 +570,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             host_status,
             driver_control,
             control_seq: 0,
+            primed_driver: 0,
             enable_after_controller: false,
             latched_since: None,
             last_host_status: HostStatus::default(),
@@ -1084,6 +1088,12 @@ fn watch(
                     _ => {}
                 }
             }
+        }
+        // iceoryx2 connects a publisher to a subscriber at its first send:
+        // connect to each new driver now, not in the re-enable after a fault.
+        if run.last_driver_hb.pid != 0 && run.last_driver_hb.pid != run.primed_driver {
+            run.primed_driver = run.last_driver_hb.pid;
+            run.send_driver(DriverRequest::None);
         }
         // A restarted controller that is ready again: re-enable the driver.
         if run.enable_after_controller {

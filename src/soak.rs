@@ -1,0 +1,1471 @@
+//! `tonus bench soak`: K simulated elbow trainers in real time for N
+//! minutes, recorded, their behaviours swapped at seeded random times and,
+//! with `--chaos`, faults injected into the first (the victim) at seeded
+//! random times. Then, from the session's reports and the recordings read
+//! back: every cycle counted, every interval a trainer's output was off or in
+//! fall-back with its cause, every fault's time to safe against its bound,
+//! the role processes' memory and descriptors, and one verdict.
+//!
+//! The off intervals are the driver's own account (its safety core's
+//! [`tonus_driver::OffInterval`]s); the recording is read to check that
+//! account (every off run of its states must be one the driver reported) and
+//! for what no single process outlives: the fall-backs (a controller that is
+//! restarted takes its report with it), the references each fall-back began
+//! after, the host's fault events.
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+use tonus_control::seeded::{Stream, shuffle};
+use tonus_elbow_trainer::conditions::CONDITIONS;
+use tonus_fault_injection::{huge_commands, kill, pid_of};
+use tonus_ipc::{Namespace, Node, Subscriber, topics};
+use tonus_messages::{DeviceState, DriverState, HostStatus, MotorCommand};
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Session length, min.
+    pub minutes: f64,
+    /// Trainers (the first is the victim of `--chaos`).
+    pub trainers: usize,
+    /// Inject faults into the first trainer.
+    pub chaos: bool,
+    /// Seeds the swap and fault schedules.
+    pub seed: u64,
+    /// One JSON object on stdout.
+    pub json: bool,
+}
+
+/// The loop rate of the elbow trainer's profile, Hz.
+const RATE_HZ: f64 = 1000.0;
+/// A trainer's behaviour is swapped every 4 to 12 s (uniform).
+const SWAP_EVERY_S: (f64, f64) = (4.0, 12.0);
+/// A fault comes 6 to 14 s (uniform) after the last one recovered.
+const CHAOS_EVERY_S: (f64, f64) = (6.0, 14.0);
+/// Nothing is swapped or injected in the session's last seconds, so the last
+/// fault has recovered when it ends.
+const QUIET_END_S: f64 = 8.0;
+/// A process started after the warm-up is counted from this long after it
+/// was first seen (its start-up touches its pages).
+const WARM_S: f64 = 5.0;
+/// Resident memory may grow this much per process, kB.
+const RSS_MARGIN_KB: i64 = 1024;
+/// A fault has recovered when the trainer is normal (output active, no
+/// fall-back) for this long without a break.
+const NORMAL_FOR: Duration = Duration::from_secs(1);
+/// Longest wait for a recovery.
+const RECOVERY_TIMEOUT: Duration = Duration::from_secs(20);
+/// How long the injected stall stops the controller.
+const STALL: Duration = Duration::from_millis(40);
+
+/// What `--chaos` injects into the victim, one kind at a time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Chaos {
+    PluginPanic,
+    PluginNan,
+    PluginSegfault,
+    PluginHang,
+    HostKill,
+    HostStop,
+    ControllerKill,
+    ControllerStop,
+    HugeCommand,
+    EStop,
+    Stall,
+}
+
+const CHAOS: [Chaos; 11] = [
+    Chaos::PluginPanic,
+    Chaos::PluginNan,
+    Chaos::PluginSegfault,
+    Chaos::PluginHang,
+    Chaos::HostKill,
+    Chaos::HostStop,
+    Chaos::ControllerKill,
+    Chaos::ControllerStop,
+    Chaos::HugeCommand,
+    Chaos::EStop,
+    Chaos::Stall,
+];
+
+impl Chaos {
+    fn name(self) -> &'static str {
+        match self {
+            Chaos::PluginPanic => "plugin panic",
+            Chaos::PluginNan => "plugin NaN",
+            Chaos::PluginSegfault => "plugin segfault",
+            Chaos::PluginHang => "plugin hang",
+            Chaos::HostKill => "behaviour-host SIGKILL",
+            Chaos::HostStop => "behaviour-host SIGSTOP",
+            Chaos::ControllerKill => "controller SIGKILL",
+            Chaos::ControllerStop => "controller SIGSTOP",
+            Chaos::HugeCommand => "command 10x the limit",
+            Chaos::EStop => "e-stop and release",
+            Chaos::Stall => "controller stalled 40 ms",
+        }
+    }
+
+    /// The bound, its unit, and what safe means (as `tonus bench faults`).
+    fn bound(self) -> (f64, &'static str, &'static str) {
+        match self {
+            Chaos::PluginPanic | Chaos::PluginNan => (
+                0.0,
+                "fall-backs",
+                "the host runs the safe behaviour from the failing step (a fault event, no fall-back)",
+            ),
+            Chaos::PluginSegfault | Chaos::PluginHang | Chaos::HostKill | Chaos::HostStop => (
+                40.0,
+                "cycles",
+                "controller on the safe behaviour (cycles since the last fresh reference)",
+            ),
+            Chaos::ControllerKill | Chaos::ControllerStop => (
+                6.0,
+                "cycles",
+                "driver output off (cycles since the last fresh command)",
+            ),
+            Chaos::Stall => (
+                6.0,
+                "cycles",
+                "driver output off, then resumed by the driver with the same controller",
+            ),
+            Chaos::HugeCommand => (0.0, "cycles", "no state applied more than the limit"),
+            Chaos::EStop => (
+                0.0,
+                "cycles",
+                "output off in the first cycle after the request",
+            ),
+        }
+    }
+
+    fn plugin_mode(self) -> Option<&'static str> {
+        match self {
+            Chaos::PluginPanic => Some("panic"),
+            Chaos::PluginNan => Some("nan"),
+            Chaos::PluginSegfault => Some("segfault"),
+            Chaos::PluginHang => Some("hang"),
+            _ => None,
+        }
+    }
+}
+
+/// A behaviour to swap to: a label, the plugin, its `--set`s.
+struct Target {
+    label: String,
+    behaviour: String,
+    sets: Vec<String>,
+}
+
+/// The 15 conditions of the task-trainer paper and the other plugins that
+/// suit the elbow trainer.
+fn targets() -> Vec<Target> {
+    let mut out: Vec<Target> = CONDITIONS
+        .iter()
+        .map(|c| Target {
+            label: c.label.to_string(),
+            behaviour: c.behaviour.to_string(),
+            sets: c.choices.iter().map(|(k, v)| format!("{k}={v}")).collect(),
+        })
+        .collect();
+    out.push(Target {
+        label: "virtual spring".into(),
+        behaviour: "virtual-spring".into(),
+        sets: vec![
+            "stiffness_nm_per_rad=4".into(),
+            "damping_nms_per_rad=0.1".into(),
+            "rest_position_rad=1.7".into(),
+        ],
+    });
+    out.push(Target {
+        label: "torque step".into(),
+        behaviour: "torque-signal".into(),
+        sets: vec!["step_nm=1.5".into(), "step_at_s=1".into()],
+    });
+    out
+}
+
+/// A subscriber's newest value, kept (`latest` answers only what is new).
+struct Latest<T: Copy + std::fmt::Debug + tonus_ipc::ZeroCopySend + 'static> {
+    sub: Subscriber<T>,
+    last: Option<T>,
+}
+
+impl<T: Copy + std::fmt::Debug + tonus_ipc::ZeroCopySend + 'static> Latest<T> {
+    fn get(&mut self) -> Option<T> {
+        if let Ok(Some(v)) = self.sub.latest() {
+            self.last = Some(v);
+        }
+        self.last
+    }
+}
+
+/// One process incarnation's resources.
+#[derive(Debug, Clone, Serialize)]
+struct Incarnation {
+    pid: u32,
+    #[serde(skip)]
+    first_seen: Instant,
+    /// It ran through the warm-up (every plugin loaded once, every port
+    /// connected), so its growth is held to the margin. A process started
+    /// later (a restarted one) is shown, not judged: its first load of each
+    /// plugin is its own warm-up.
+    judged: bool,
+    /// At the baseline (the end of the warm-up; for a later process,
+    /// [`WARM_S`] after it was first seen), kB.
+    rss_kb_start: Option<i64>,
+    /// At the last sample, kB.
+    rss_kb_end: i64,
+    /// The largest growth over the baseline, kB.
+    rss_growth_kb_max: i64,
+    fds_start: Option<i64>,
+    fds_end: i64,
+    fds_growth_max: i64,
+}
+
+/// Resident memory (kB) and open descriptors of `pid`.
+fn resources(pid: u32) -> Option<(i64, i64)> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let rss = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count() as i64;
+    Some((rss, fds))
+}
+
+/// Samples `pid` into its incarnation; baselines are taken from
+/// `baseline_at` (None: still warming up).
+fn sample(list: &mut Vec<Incarnation>, pid: u32, now: Instant, baseline_at: Option<Instant>) {
+    let Some((rss, fds)) = resources(pid) else {
+        return;
+    };
+    if list.last().is_none_or(|i| i.pid != pid) {
+        list.push(Incarnation {
+            pid,
+            first_seen: now,
+            judged: baseline_at.is_none(),
+            rss_kb_start: None,
+            rss_kb_end: rss,
+            rss_growth_kb_max: 0,
+            fds_start: None,
+            fds_end: fds,
+            fds_growth_max: 0,
+        });
+    }
+    let Some(i) = list.last_mut() else { return };
+    i.rss_kb_end = rss;
+    i.fds_end = fds;
+    let from = match baseline_at {
+        None => return,
+        Some(b) if i.judged => b,
+        Some(_) => i.first_seen + Duration::from_secs_f64(WARM_S),
+    };
+    if now >= from {
+        let base_rss = *i.rss_kb_start.get_or_insert(rss);
+        let base_fds = *i.fds_start.get_or_insert(fds);
+        i.rss_growth_kb_max = i.rss_growth_kb_max.max(rss - base_rss);
+        i.fds_growth_max = i.fds_growth_max.max(fds - base_fds);
+    }
+}
+
+/// The roles whose resources are followed, per trainer.
+const ROLES: [&str; 4] = ["driver", "controller", "behaviour-host", "recorder"];
+
+/// One trainer as the soak follows it.
+struct Watched {
+    id: String,
+    ns: Namespace,
+    _node: Node,
+    state: Latest<DeviceState>,
+    command: Latest<MotorCommand>,
+    host: Latest<HostStatus>,
+    next_swap: Instant,
+    swap: Option<(Child, String)>,
+    swaps_asked: u64,
+    swaps_took_over: u64,
+    swap_failures: Vec<String>,
+    procs: BTreeMap<&'static str, Vec<Incarnation>>,
+    /// (cycle, behaviour-host pid) at each sample.
+    host_pids: Vec<(u64, u32)>,
+}
+
+impl Watched {
+    fn seq(&mut self) -> u64 {
+        self.state.get().map_or(0, |s| s.seq)
+    }
+
+    /// Output active, the command not a fall-back.
+    fn normal(&mut self) -> bool {
+        self.state
+            .get()
+            .is_some_and(|s| s.driver_state == DriverState::Active as u32)
+            && self
+                .command
+                .get()
+                .is_some_and(|c| c.flags & MotorCommand::FLAG_FALLBACK == 0)
+    }
+}
+
+/// One injected fault, as it went.
+#[derive(Debug, Clone, Serialize)]
+struct Injection {
+    fault: &'static str,
+    /// Session time of the injection, s.
+    at_s: f64,
+    /// The victim's state when it was injected.
+    cycle: u64,
+    /// Back to normal (for [`NORMAL_FOR`]) at this state (None: not within
+    /// [`RECOVERY_TIMEOUT`]).
+    recovered_cycle: Option<u64>,
+    /// Injection → normal again, ms.
+    recovered_ms: Option<f64>,
+    /// Time to safe, in `unit`s (filled in from the reports).
+    safe_in: Option<f64>,
+    bound: f64,
+    unit: &'static str,
+    safe_means: &'static str,
+    /// Safe within the bound (and recovered).
+    holds: bool,
+    /// What went wrong while injecting, if anything.
+    note: String,
+    #[serde(skip)]
+    chaos: Chaos,
+    #[serde(skip)]
+    huge_over: u64,
+}
+
+/// One interval a trainer's output was off, or its commands in fall-back.
+#[derive(Debug, Clone, Serialize)]
+struct Dropout {
+    /// `off` (the driver's output) or `fallback` (the controller on the safe behaviour).
+    kind: &'static str,
+    /// Session time it began, s.
+    start_s: f64,
+    start_cycle: u64,
+    /// How long, ms (None: to the end of the session).
+    length_ms: Option<f64>,
+    /// Why: an injected fault's name, `machine stall, controller alive`,
+    /// `machine stall, behaviour host alive`, or `unexplained`.
+    cause: String,
+    /// Off: how it came back (`resumed` by the driver, `re-enabled`).
+    way_back: Option<String>,
+    /// Off by the watchdog: the stall as the driver saw it, ms.
+    stall_ms: Option<f64>,
+}
+
+/// Per role: resources over the soak.
+#[derive(Debug, Clone, Serialize)]
+struct RoleResources {
+    role: String,
+    incarnations: Vec<Incarnation>,
+}
+
+/// One trainer's figures.
+#[derive(Debug, Clone, Serialize)]
+struct TrainerSoak {
+    id: String,
+    /// `victim` or `bystander`.
+    part: &'static str,
+    cycles: u64,
+    expected_cycles: u64,
+    missed_deadlines: u64,
+    late_ticks: u64,
+    dropouts: Vec<Dropout>,
+    /// The driver's intervals beyond its list (none expected).
+    dropouts_unlisted: u64,
+    off_ms_total: f64,
+    fallback_ms_total: f64,
+    /// Driver resumes by itself after a stall, and enables by request.
+    resumes: u64,
+    enables: u64,
+    swaps_asked: u64,
+    swaps_took_over: u64,
+    swap_failures: Vec<String>,
+    recording: String,
+    recorded_states: u64,
+    recording_gaps: BTreeMap<String, u64>,
+    /// Every off run of the recorded states is one the driver reported.
+    intervals_match_recording: bool,
+    resources: Vec<RoleResources>,
+}
+
+/// The verdict's parts.
+#[derive(Debug, Clone, Serialize)]
+struct Verdict {
+    nothing_lost: bool,
+    no_growth: bool,
+    every_dropout_explained: bool,
+    faults_safe_and_recovered: bool,
+    bystanders_never_off: bool,
+    swaps_took_over: bool,
+    holds: bool,
+    line: String,
+}
+
+/// The whole soak.
+#[derive(Debug, Clone, Serialize)]
+struct Report {
+    bench: &'static str,
+    minutes: f64,
+    trainers_count: usize,
+    chaos: bool,
+    seed: u64,
+    trainers: Vec<TrainerSoak>,
+    faults: Vec<Injection>,
+    supervisor: Vec<Incarnation>,
+    incidents: serde_json::Value,
+    verdict: Verdict,
+}
+
+struct Soak {
+    exe: PathBuf,
+    namespace: String,
+    rng: Stream,
+    targets: Vec<Target>,
+    watched: Vec<Watched>,
+    supervisor_pid: u32,
+    supervisor: Vec<Incarnation>,
+    next_sample: Instant,
+    /// The end of the warm-up (None: in it).
+    baseline_at: Option<Instant>,
+    /// No swaps or faults from here on.
+    quiet_from: Instant,
+}
+
+impl Soak {
+    fn tonus(&self) -> Command {
+        let mut c = Command::new(&self.exe);
+        c.env("TONUS_NAMESPACE", &self.namespace);
+        c
+    }
+
+    /// A swap of trainer `i` to a random target, in the background.
+    fn start_swap(&mut self, i: usize) -> anyhow::Result<()> {
+        let n = self.rng.index(self.targets.len());
+        self.start_swap_to(i, n)
+    }
+
+    /// A swap of trainer `i` to target `n`, in the background.
+    fn start_swap_to(&mut self, i: usize, n: usize) -> anyhow::Result<()> {
+        let t = &self.targets[n];
+        let mut cmd = self.tonus();
+        cmd.args(["swap", "--trainer", &self.watched[i].id, &t.behaviour]);
+        for s in &t.sets {
+            cmd.args(["--set", s]);
+        }
+        let child = cmd
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .context("starting tonus swap")?;
+        let label = t.label.clone();
+        let w = &mut self.watched[i];
+        w.swap = Some((child, label));
+        w.swaps_asked += 1;
+        Ok(())
+    }
+
+    /// Samples resources once a second, finishes swaps, starts due ones
+    /// (not the victim's while a fault is injected: `victim_free`).
+    fn tick(&mut self, victim_free: bool) -> anyhow::Result<()> {
+        let now = Instant::now();
+        if now >= self.next_sample {
+            self.next_sample = now + Duration::from_secs(1);
+            let b = self.baseline_at;
+            sample(&mut self.supervisor, self.supervisor_pid, now, b);
+            for w in &mut self.watched {
+                let pids = w.ns.live_node_pids();
+                for role in ROLES {
+                    if let Some((_, pid)) = pids.iter().find(|(n, _)| n == role) {
+                        sample(w.procs.entry(role).or_default(), *pid, now, b);
+                    }
+                }
+                let host = pids
+                    .iter()
+                    .find(|(n, _)| n == "behaviour-host")
+                    .map_or(0, |p| p.1);
+                let seq = w.seq();
+                w.host_pids.push((seq, host));
+            }
+        }
+        for i in 0..self.watched.len() {
+            let w = &mut self.watched[i];
+            if let Some((child, _)) = w.swap.as_mut()
+                && child.try_wait()?.is_some()
+            {
+                let (child, label) = w.swap.take().context("a swap")?;
+                let out = child.wait_with_output()?;
+                if out.status.success() {
+                    w.swaps_took_over += 1;
+                } else {
+                    w.swap_failures.push(format!(
+                        "{label}: {}{}",
+                        String::from_utf8_lossy(&out.stdout).trim(),
+                        String::from_utf8_lossy(&out.stderr).trim()
+                    ));
+                }
+            }
+            let due = w.swap.is_none() && now >= w.next_swap && now < self.quiet_from;
+            if due && (i > 0 || victim_free) {
+                let gap = self.rng.uniform(SWAP_EVERY_S.0, SWAP_EVERY_S.1);
+                self.watched[i].next_swap = now + Duration::from_secs_f64(gap);
+                self.start_swap(i)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Ticks every 0.5 ms until `f` holds or `timeout` passes.
+    fn wait_until(
+        &mut self,
+        timeout: Duration,
+        mut f: impl FnMut(&mut Self) -> bool,
+    ) -> anyhow::Result<Option<Duration>> {
+        let start = Instant::now();
+        while start.elapsed() < timeout {
+            if f(self) {
+                return Ok(Some(start.elapsed()));
+            }
+            self.tick(false)?;
+            std::thread::sleep(Duration::from_micros(500));
+        }
+        Ok(None)
+    }
+
+    /// Every trainer through every target once, and the victim through the
+    /// fault plugin (harmless), so that each process has loaded every
+    /// plugin and connected every port before its memory and descriptors
+    /// are counted.
+    fn warm_up(&mut self, chaos: bool) -> anyhow::Result<()> {
+        let faulty = self.targets.len();
+        self.targets.push(Target {
+            label: "fault plugin, harmless".into(),
+            behaviour: "faulty".into(),
+            sets: vec!["mode=none".into(), "torque_nm=0".into()],
+        });
+        for n in 0..=faulty {
+            for i in 0..self.watched.len() {
+                if n < faulty || (chaos && i == 0) {
+                    self.start_swap_to(i, n)?;
+                }
+            }
+            self.wait_until(Duration::from_secs(20), |s| {
+                s.watched.iter().all(|w| w.swap.is_none())
+            })?;
+        }
+        self.targets.pop();
+        // Settle, then count from here.
+        self.wait_until(Duration::from_secs(1), |_| false)?;
+        self.baseline_at = Some(Instant::now());
+        for w in &mut self.watched {
+            w.next_swap =
+                Instant::now() + Duration::from_secs_f64(self.rng.uniform(1.0, SWAP_EVERY_S.1));
+        }
+        Ok(())
+    }
+
+    /// Waits until the victim's own swap, if any, has ended.
+    fn victim_swap_done(&mut self) -> anyhow::Result<()> {
+        self.wait_until(Duration::from_secs(15), |s| s.watched[0].swap.is_none())?;
+        Ok(())
+    }
+
+    /// Runs a `tonus` command to its end; its output when it failed.
+    fn command(&self, args: &[&str]) -> anyhow::Result<Option<String>> {
+        let out = self.tonus().args(args).output()?;
+        Ok((!out.status.success()).then(|| {
+            format!(
+                "tonus {}: {}{}",
+                args.join(" "),
+                String::from_utf8_lossy(&out.stdout).trim(),
+                String::from_utf8_lossy(&out.stderr).trim()
+            )
+        }))
+    }
+
+    fn inject(&mut self, chaos: Chaos, session_start: Instant) -> anyhow::Result<Injection> {
+        self.victim_swap_done()?;
+        let id = self.watched[0].id.clone();
+        let ns = self.watched[0].ns.clone();
+        let cycle = self.watched[0].seq();
+        let host_faults = self.watched[0].host.get().map_or(0, |h| h.faults);
+        let t0 = Instant::now();
+        let mut note = String::new();
+        let mut huge_over = 0;
+        match chaos {
+            Chaos::PluginPanic | Chaos::PluginNan | Chaos::PluginSegfault | Chaos::PluginHang => {
+                let mode = format!("mode={}", chaos.plugin_mode().unwrap_or("none"));
+                if let Some(e) = self.command(&[
+                    "swap",
+                    "--trainer",
+                    &id,
+                    "faulty",
+                    "--set",
+                    &mode,
+                    "--set",
+                    "after_steps=300",
+                ])? {
+                    note = e;
+                }
+            }
+            Chaos::HostKill | Chaos::HostStop => {
+                let sig = if chaos == Chaos::HostKill {
+                    libc::SIGKILL
+                } else {
+                    libc::SIGSTOP
+                };
+                kill(pid_of(&ns, "behaviour-host")?, sig);
+            }
+            Chaos::ControllerKill | Chaos::ControllerStop => {
+                let sig = if chaos == Chaos::ControllerKill {
+                    libc::SIGKILL
+                } else {
+                    libc::SIGSTOP
+                };
+                kill(pid_of(&ns, "controller")?, sig);
+            }
+            Chaos::Stall => {
+                let pid = pid_of(&ns, "controller")?;
+                kill(pid, libc::SIGSTOP);
+                std::thread::sleep(STALL);
+                kill(pid, libc::SIGCONT);
+            }
+            Chaos::HugeCommand => {
+                let pid = pid_of(&ns, "controller")?;
+                let w = &self.watched[0];
+                match huge_commands(&ns, &w.state.sub, &w.command.sub, pid) {
+                    Ok((seen, _)) => huge_over = seen.over,
+                    Err(e) => note = format!("{e:#}"),
+                }
+            }
+            Chaos::EStop => {
+                if let Some(e) = self.command(&["estop", "--trainer", &id])? {
+                    note = e;
+                }
+                let latched = self.wait_until(Duration::from_secs(2), |s| {
+                    s.watched[0]
+                        .state
+                        .get()
+                        .is_some_and(|x| x.driver_state == DriverState::FaultLatched as u32)
+                })?;
+                if latched.is_none() {
+                    note.push_str("the output did not go off; ");
+                }
+                // A person looks, then releases it.
+                self.wait_until(Duration::from_secs(1), |_| false)?;
+                if let Some(e) = self.command(&["estop", "--trainer", &id, "--release"])? {
+                    note.push_str(&e);
+                }
+            }
+        }
+        // Wait for the fault to take effect before looking for the way back.
+        match chaos {
+            Chaos::PluginPanic | Chaos::PluginNan => {
+                // The host counts it, and runs the safe behaviour.
+                self.wait_until(Duration::from_secs(5), |s| {
+                    s.watched[0]
+                        .host
+                        .get()
+                        .is_some_and(|h| h.faults > host_faults)
+                })?;
+            }
+            Chaos::PluginSegfault
+            | Chaos::PluginHang
+            | Chaos::HostKill
+            | Chaos::HostStop
+            | Chaos::ControllerKill
+            | Chaos::ControllerStop => {
+                self.wait_until(Duration::from_secs(5), |s| !s.watched[0].normal())?;
+            }
+            _ => {}
+        }
+        // Back to normal, and so for a whole second.
+        let mut since: Option<(Instant, u64)> = None;
+        let recovered = self.wait_until(RECOVERY_TIMEOUT, |s| {
+            if s.watched[0].normal() {
+                let seq = s.watched[0].seq();
+                let (t, _) = *since.get_or_insert((Instant::now(), seq));
+                t.elapsed() >= NORMAL_FOR
+            } else {
+                since = None;
+                false
+            }
+        })?;
+        let (recovered_cycle, recovered_ms) = match (recovered, since) {
+            (Some(_), Some((t, seq))) => {
+                (Some(seq), Some(t.duration_since(t0).as_secs_f64() * 1e3))
+            }
+            _ => (None, None),
+        };
+        if chaos.plugin_mode().is_some() {
+            // The instructor puts a condition back on.
+            self.start_swap(0)?;
+            self.victim_swap_done()?;
+            self.tick(false)?;
+        }
+        let (bound, unit, means) = chaos.bound();
+        Ok(Injection {
+            fault: chaos.name(),
+            at_s: t0.duration_since(session_start).as_secs_f64(),
+            cycle,
+            recovered_cycle,
+            recovered_ms,
+            safe_in: None,
+            bound,
+            unit,
+            safe_means: means,
+            holds: false,
+            note,
+            chaos,
+            huge_over,
+        })
+    }
+}
+
+fn session_text(profile: &Path, trainers: usize, duration_s: f64) -> String {
+    let mut out = String::from("[session]\nname = \"soak\"\nclock = \"realtime\"\n");
+    // An examiner's stretch, hold, return and rest take about 3 s.
+    let repetitions = (duration_s / 2.0).ceil() as u64 + 10;
+    for i in 0..trainers {
+        let c = &CONDITIONS[(i * 4 + 2) % CONDITIONS.len()];
+        let mut behaviour = format!("name = \"{}\"\n", c.behaviour);
+        for (k, v) in c.choices {
+            behaviour.push_str(&format!("{k} = \"{v}\"\n"));
+        }
+        out.push_str(&format!(
+            "\n[[trainer]]\nid = \"trainer-{}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\n{behaviour}\n\
+             [trainer.operator]\nkind = \"examiner\"\nstretch_time_s = 1.0\nhold_s = 0.5\nrest_s = 0.5\nrepetitions = {repetitions}\n",
+            i + 1,
+            profile.display()
+        ));
+    }
+    out
+}
+
+/// What the recording of one trainer shows.
+#[derive(Default)]
+struct Recorded {
+    /// (seq, driver_state), sorted by seq.
+    states: Vec<(u64, u32)>,
+    /// (state_seq, fallback), sorted.
+    commands: Vec<(u64, bool)>,
+    /// The state each reference was computed from, sorted.
+    references: Vec<u64>,
+    /// Cycles of the host's fault events.
+    faults: Vec<u64>,
+}
+
+#[derive(Deserialize)]
+struct StateMsg {
+    seq: u64,
+    driver_state: u32,
+}
+
+#[derive(Deserialize)]
+struct CommandMsg {
+    state_seq: u64,
+    fallback: bool,
+}
+
+#[derive(Deserialize)]
+struct ReferenceMsg {
+    state_seq: u64,
+}
+
+#[derive(Deserialize)]
+struct EventMsg {
+    kind: String,
+    #[serde(default)]
+    cycle: Option<u64>,
+}
+
+fn read_recording(path: &Path) -> anyhow::Result<Recorded> {
+    let rec = crate::recording::Recording::open(path)?;
+    let mut out = Recorded::default();
+    let mut bad = None;
+    rec.each_raw(
+        &["/state", "/command", "/reference", "/events"],
+        |topic, data| {
+            let r: Result<(), serde_json::Error> = (|| {
+                match topic {
+                    "/state" => {
+                        let m: StateMsg = serde_json::from_slice(data)?;
+                        out.states.push((m.seq, m.driver_state));
+                    }
+                    "/command" => {
+                        let m: CommandMsg = serde_json::from_slice(data)?;
+                        out.commands.push((m.state_seq, m.fallback));
+                    }
+                    "/reference" => {
+                        let m: ReferenceMsg = serde_json::from_slice(data)?;
+                        out.references.push(m.state_seq);
+                    }
+                    _ => {
+                        let m: EventMsg = serde_json::from_slice(data)?;
+                        if m.kind == "fault"
+                            && let Some(c) = m.cycle
+                        {
+                            out.faults.push(c);
+                        }
+                    }
+                }
+                Ok(())
+            })();
+            if let Err(e) = r {
+                bad.get_or_insert(format!("a {topic} message: {e}"));
+            }
+        },
+    )?;
+    if let Some(e) = bad {
+        bail!("{}: {e}", path.display());
+    }
+    out.states.sort_unstable();
+    out.commands.sort_unstable();
+    out.references.sort_unstable();
+    Ok(out)
+}
+
+/// Maximal runs of consecutive items where `f` holds: (first, count).
+fn runs<T>(items: &[(u64, T)], f: impl Fn(&T) -> bool) -> Vec<(u64, u64)> {
+    let mut out: Vec<(u64, u64)> = Vec::new();
+    let mut open: Option<(u64, u64)> = None;
+    for (seq, v) in items {
+        if f(v) {
+            open = Some(match open {
+                Some((start, last)) if *seq == last + 1 => (start, *seq),
+                Some((start, last)) => {
+                    out.push((start, last - start + 1));
+                    (*seq, *seq)
+                }
+                None => (*seq, *seq),
+            });
+        } else if let Some((start, last)) = open.take() {
+            out.push((start, last - start + 1));
+        }
+    }
+    if let Some((start, last)) = open {
+        // Still on at the end: its length runs to the last item.
+        out.push((start, last - start + 1));
+    }
+    out
+}
+
+/// The injection whose window holds `cycle`: from the injection to a
+/// second past its recovery (to the end when it did not recover).
+fn window_of(faults: &[Injection], cycle: u64) -> Option<usize> {
+    faults.iter().position(|f| {
+        let end = f.recovered_cycle.map_or(u64::MAX, |c| {
+            c + (NORMAL_FOR.as_secs_f64() * RATE_HZ) as u64
+        });
+        cycle + 2 >= f.cycle && cycle <= end
+    })
+}
+
+fn u64_at(v: &serde_json::Value, key: &str) -> u64 {
+    v[key].as_u64().unwrap_or(0)
+}
+
+/// Runs the soak.
+pub fn run(namespace: &str, o: &Options) -> anyhow::Result<ExitCode> {
+    if !(o.minutes.is_finite() && o.minutes > 0.0) {
+        bail!("--minutes must be a positive number of minutes");
+    }
+    if o.trainers == 0 || o.trainers > tonus_config::ISOLATED_UP_TO {
+        bail!(
+            "--trainers must be 1 to {} (each trainer in its own processes)",
+            tonus_config::ISOLATED_UP_TO
+        );
+    }
+    let duration_s = (o.minutes * 60.0).round();
+    if duration_s < 30.0 {
+        bail!("--minutes must be at least 0.5 (a fault needs room to recover)");
+    }
+    let exe = std::env::current_exe()?;
+    let profile = crate::home::profile("elbow-trainer.toml")?;
+    let dir = std::env::temp_dir().join(format!("tonus-soak-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let result = soak(namespace, o, &exe, &profile, &dir, duration_s);
+    let _ = std::fs::remove_dir_all(&dir);
+    let base = format!("{namespace}-soak");
+    tonus_ipc::remove_dead_namespaces(|b| b == base);
+    let report = result?;
+    if o.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print_report(&report);
+    }
+    Ok(if report.verdict.holds {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+fn soak(
+    namespace: &str,
+    o: &Options,
+    exe: &Path,
+    profile: &Path,
+    dir: &Path,
+    duration_s: f64,
+) -> anyhow::Result<Report> {
+    let base = format!("{namespace}-soak");
+    let session = dir.join("soak.toml");
+    std::fs::write(&session, session_text(profile, o.trainers, duration_s))?;
+    let stderr = std::fs::File::create(dir.join("session.stderr"))?;
+    let mut child = Command::new(exe)
+        .env("TONUS_NAMESPACE", &base)
+        .arg("run")
+        .arg(&session)
+        .args(["--json", "--duration", &format!("{duration_s}")])
+        .arg("--record")
+        .arg(dir.join("soak.mcap"))
+        .stdout(Stdio::piped())
+        .stderr(stderr)
+        .spawn()
+        .context("starting the session")?;
+    let session_start = Instant::now();
+    let ids: Vec<String> = (1..=o.trainers).map(|i| format!("trainer-{i}")).collect();
+    let mut watched = Vec::new();
+    for id in &ids {
+        let ns = Namespace::trainer(&base, id)?;
+        let up = tonus_fault_injection::wait(Duration::from_secs(30), || {
+            ns.live_node_pids().iter().any(|(n, _)| n == "driver")
+        });
+        if up.is_none() {
+            let _ = child.kill();
+            bail!(
+                "{id} did not start; see its errors: {}",
+                std::fs::read_to_string(dir.join("session.stderr")).unwrap_or_default()
+            );
+        }
+        let node = ns.node("soak")?;
+        watched.push(Watched {
+            id: id.clone(),
+            state: Latest {
+                sub: ns.subscriber(&node, topics::STATE)?,
+                last: None,
+            },
+            command: Latest {
+                sub: ns.subscriber(&node, topics::COMMAND)?,
+                last: None,
+            },
+            host: Latest {
+                sub: ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?,
+                last: None,
+            },
+            ns,
+            _node: node,
+            next_swap: Instant::now(),
+            swap: None,
+            swaps_asked: 0,
+            swaps_took_over: 0,
+            swap_failures: Vec::new(),
+            procs: BTreeMap::new(),
+            host_pids: Vec::new(),
+        });
+    }
+    let mut soak = Soak {
+        exe: exe.to_path_buf(),
+        namespace: base.clone(),
+        rng: Stream::new(o.seed),
+        targets: targets(),
+        watched,
+        supervisor_pid: child.id(),
+        supervisor: Vec::new(),
+        next_sample: Instant::now(),
+        baseline_at: None,
+        quiet_from: session_start + Duration::from_secs_f64(duration_s - QUIET_END_S),
+    };
+    // Every trainer active before anything happens.
+    let active = soak.wait_until(Duration::from_secs(20), |s| {
+        s.watched.iter_mut().all(|w| w.normal() && w.seq() > 300)
+    })?;
+    if active.is_none() {
+        let _ = child.kill();
+        bail!("the trainers did not become active");
+    }
+    for w in &mut soak.watched {
+        // No swap of the schedule during the warm-up.
+        w.next_swap = soak.quiet_from;
+    }
+    soak.warm_up(o.chaos)?;
+    let mut deck: Vec<Chaos> = Vec::new();
+    let mut round = 0u64;
+    let mut faults = Vec::new();
+    let mut next_chaos = Instant::now()
+        + Duration::from_secs_f64(soak.rng.uniform(CHAOS_EVERY_S.0, CHAOS_EVERY_S.1));
+    let progress_every = Duration::from_secs(10);
+    let mut next_progress = Instant::now();
+    while child.try_wait()?.is_none() {
+        let now = Instant::now();
+        if !o.json && now >= next_progress {
+            next_progress = now + progress_every;
+            let done = now
+                .duration_since(session_start)
+                .as_secs_f64()
+                .min(duration_s);
+            crate::progress::report(
+                done as usize,
+                duration_s as usize,
+                session_start,
+                &format!("{} faults injected", faults.len()),
+            );
+        }
+        if o.chaos && now >= next_chaos && now < soak.quiet_from {
+            if deck.is_empty() {
+                deck = CHAOS.to_vec();
+                round += 1;
+                shuffle(&mut deck, o.seed ^ round.wrapping_mul(0x9E37_79B9));
+            }
+            let chaos = deck.pop().context("a fault")?;
+            faults.push(soak.inject(chaos, session_start)?);
+            let gap = soak.rng.uniform(CHAOS_EVERY_S.0, CHAOS_EVERY_S.1);
+            next_chaos = Instant::now() + Duration::from_secs_f64(gap);
+        }
+        soak.tick(true)?;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    if !o.json {
+        crate::progress::finish();
+    }
+    // Swaps still running end with the session.
+    for w in &mut soak.watched {
+        if let Some((mut c, _)) = w.swap.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+            w.swaps_asked -= 1;
+        }
+    }
+    let out = child.wait_with_output()?;
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).with_context(|| {
+        format!(
+            "the session printed no summary; its errors: {}",
+            std::fs::read_to_string(dir.join("session.stderr")).unwrap_or_default()
+        )
+    })?;
+    analyse(o, duration_s, soak, faults, &summary)
+}
+
+fn analyse(
+    o: &Options,
+    duration_s: f64,
+    soak: Soak,
+    mut faults: Vec<Injection>,
+    summary: &serde_json::Value,
+) -> anyhow::Result<Report> {
+    let expected = (duration_s * RATE_HZ).round() as u64;
+    let mut trainers = Vec::new();
+    let mut recorded = Vec::new();
+    for (i, w) in soak.watched.into_iter().enumerate() {
+        let t = summary["trainers"]
+            .as_array()
+            .and_then(|a| a.iter().find(|t| t["id"] == w.id.as_str()))
+            .with_context(|| format!("{} is not in the summary", w.id))?;
+        let d = &t["driver"];
+        let r = &t["recorder"];
+        let path = r["path"].as_str().context("no recording")?.to_string();
+        let rec = read_recording(Path::new(&path))?;
+        let victim = o.chaos && i == 0;
+        // The driver's account of its output.
+        let mut dropouts = Vec::new();
+        let listed = d["off_intervals"].as_array().cloned().unwrap_or_default();
+        for x in &listed {
+            let start = u64_at(x, "start_cycle");
+            let stall_ms = x["stall_ms"].as_f64();
+            let restarted = x["controller_restarted"].as_bool();
+            let cause = match (
+                victim.then(|| window_of(&faults, start)).flatten(),
+                x["cause"].as_str(),
+            ) {
+                (Some(f), _) => faults[f].fault.to_string(),
+                (None, Some("watchdog")) if restarted == Some(false) => {
+                    "machine stall, controller alive".to_string()
+                }
+                (None, c) => format!("unexplained ({})", c.unwrap_or("?")),
+            };
+            dropouts.push(Dropout {
+                kind: "off",
+                start_s: start as f64 / RATE_HZ,
+                start_cycle: start,
+                length_ms: x["cycles"].as_f64().map(|c| c / RATE_HZ * 1e3),
+                cause,
+                way_back: x["way_back"].as_str().map(str::to_string),
+                stall_ms,
+            });
+        }
+        // The recording's off runs (after the first active state) are the
+        // driver's intervals, one for one.
+        let first_active = rec
+            .states
+            .iter()
+            .find(|(_, s)| *s == DriverState::Active as u32)
+            .map_or(0, |s| s.0);
+        let off_runs: Vec<(u64, u64)> = runs(&rec.states, |s| {
+            *s == DriverState::Enabling as u32 || *s == DriverState::FaultLatched as u32
+        })
+        .into_iter()
+        .filter(|(start, _)| *start > first_active)
+        .collect();
+        let ended_off = d["off_intervals"]
+            .as_array()
+            .is_some_and(|l| l.last().is_some_and(|x| x["cycles"].is_null()));
+        let intervals_match_recording = off_runs.len() == listed.len()
+            && off_runs.iter().zip(&listed).all(|((start, len), x)| {
+                *start == u64_at(x, "start_cycle")
+                    && (x["cycles"].as_u64() == Some(*len) || (ended_off && x["cycles"].is_null()))
+            });
+        // Fall-backs, from the recorded commands (every controller's).
+        for (start, len) in runs(&rec.commands, |f| *f) {
+            let cause = match victim.then(|| window_of(&faults, start)).flatten() {
+                Some(f) => faults[f].fault.to_string(),
+                None => {
+                    // The host that was sampled before and after: the same one?
+                    let before = w.host_pids.iter().rev().find(|(c, _)| *c <= start);
+                    let after = w.host_pids.iter().find(|(c, _)| *c >= start + len);
+                    match (before, after) {
+                        (Some(a), Some(b)) if a.1 == b.1 && a.1 != 0 => {
+                            "machine stall, behaviour host alive".to_string()
+                        }
+                        _ => "unexplained".to_string(),
+                    }
+                }
+            };
+            dropouts.push(Dropout {
+                kind: "fallback",
+                start_s: start as f64 / RATE_HZ,
+                start_cycle: start,
+                length_ms: Some(len as f64 / RATE_HZ * 1e3),
+                cause,
+                way_back: None,
+                stall_ms: None,
+            });
+        }
+        dropouts.sort_by_key(|x| x.start_cycle);
+        let total = |kind: &str| {
+            dropouts
+                .iter()
+                .filter(|x| x.kind == kind)
+                .map(|x| x.length_ms.unwrap_or(0.0))
+                .sum::<f64>()
+                + 0.0
+        };
+        let gaps: BTreeMap<String, u64> = r["gaps"]
+            .as_object()
+            .map(|m| {
+                m.iter()
+                    .map(|(k, v)| (k.clone(), v.as_u64().unwrap_or(u64::MAX)))
+                    .collect()
+            })
+            .unwrap_or_default();
+        trainers.push(TrainerSoak {
+            id: w.id.clone(),
+            part: if victim { "victim" } else { "bystander" },
+            cycles: u64_at(d, "cycles"),
+            expected_cycles: expected,
+            missed_deadlines: u64_at(d, "missed_deadlines"),
+            late_ticks: u64_at(d, "late_ticks"),
+            off_ms_total: total("off"),
+            fallback_ms_total: total("fallback"),
+            dropouts,
+            dropouts_unlisted: u64_at(d, "off_intervals_total").saturating_sub(listed.len() as u64),
+            resumes: u64_at(d, "resumes"),
+            enables: u64_at(d, "enables"),
+            swaps_asked: w.swaps_asked,
+            swaps_took_over: w.swaps_took_over,
+            swap_failures: w.swap_failures.clone(),
+            recording: path,
+            recorded_states: rec.states.len() as u64,
+            recording_gaps: gaps,
+            intervals_match_recording,
+            resources: w
+                .procs
+                .iter()
+                .map(|(role, list)| RoleResources {
+                    role: role.to_string(),
+                    incarnations: list.clone(),
+                })
+                .collect(),
+        });
+        recorded.push((rec, d.clone()));
+    }
+    // Each fault against its bound, from the victim's reports and recording.
+    if let Some((rec, d)) = recorded.first() {
+        for f in faults.iter_mut() {
+            let from = f.cycle.saturating_sub(2);
+            let to = f.recovered_cycle.map_or(u64::MAX, |c| {
+                c + (NORMAL_FOR.as_secs_f64() * RATE_HZ) as u64
+            });
+            let within = |c: u64| c >= from && c <= to;
+            let fallbacks: Vec<(u64, u64)> = runs(&rec.commands, |x| *x)
+                .into_iter()
+                .filter(|(s, _)| within(*s))
+                .collect();
+            f.safe_in = match f.chaos {
+                Chaos::PluginPanic | Chaos::PluginNan => rec
+                    .faults
+                    .iter()
+                    .any(|c| within(*c))
+                    .then_some(fallbacks.len() as f64),
+                Chaos::PluginSegfault | Chaos::PluginHang | Chaos::HostKill | Chaos::HostStop => {
+                    fallbacks.first().map(|(start, _)| {
+                        // The last reference before the fall-back began.
+                        let i = rec.references.partition_point(|r| *r < *start);
+                        let last = if i > 0 { rec.references[i - 1] } else { 0 };
+                        (start - last) as f64
+                    })
+                }
+                Chaos::ControllerKill | Chaos::ControllerStop | Chaos::Stall => {
+                    d["watchdog_entries"]
+                        .as_array()
+                        .and_then(|l| l.iter().find(|e| within(u64_at(e, "cycle"))))
+                        .and_then(|e| Some(e["cycle"].as_f64()? - e["last_fresh_seq"].as_f64()?))
+                }
+                Chaos::HugeCommand => Some(f.huge_over as f64),
+                Chaos::EStop => d["estop_latches"]
+                    .as_array()
+                    .and_then(|l| l.iter().find(|e| within(u64_at(e, "cycle"))))
+                    .map(|e| {
+                        if e["effort"].as_f64() == Some(0.0) {
+                            e["cycles_late"].as_f64().unwrap_or(f64::INFINITY)
+                        } else {
+                            f64::INFINITY
+                        }
+                    }),
+            };
+            // The stall must come back by the driver's own resume.
+            let resumed = f.chaos != Chaos::Stall
+                || d["off_intervals"].as_array().is_some_and(|l| {
+                    l.iter().any(|x| {
+                        within(u64_at(x, "start_cycle"))
+                            && x["way_back"] == "resumed"
+                            && x["controller_restarted"] == false
+                    })
+                });
+            f.holds = f.note.is_empty()
+                && resumed
+                && f.recovered_cycle.is_some()
+                && f.safe_in.is_some_and(|s| s <= f.bound);
+        }
+    }
+    let verdict = verdict(&trainers, &faults, &soak.supervisor);
+    Ok(Report {
+        bench: "soak",
+        minutes: o.minutes,
+        trainers_count: o.trainers,
+        chaos: o.chaos,
+        seed: o.seed,
+        trainers,
+        faults,
+        supervisor: soak.supervisor,
+        incidents: summary["incidents"].clone(),
+        verdict,
+    })
+}
+
+fn verdict(trainers: &[TrainerSoak], faults: &[Injection], supervisor: &[Incarnation]) -> Verdict {
+    let nothing_lost = trainers.iter().all(|t| {
+        t.cycles == t.expected_cycles
+            && t.recorded_states == t.cycles
+            && !t.recording_gaps.is_empty()
+            && t.recording_gaps.values().all(|g| *g == 0)
+    });
+    let grown = |i: &Incarnation| {
+        i.judged
+            && i.rss_kb_start.is_some()
+            && (i.rss_growth_kb_max > RSS_MARGIN_KB || Some(i.fds_end) != i.fds_start)
+    };
+    let no_growth = trainers
+        .iter()
+        .flat_map(|t| t.resources.iter().flat_map(|r| r.incarnations.iter()))
+        .chain(supervisor)
+        .all(|i| !grown(i));
+    let every_dropout_explained = trainers.iter().all(|t| {
+        t.dropouts_unlisted == 0
+            && t.intervals_match_recording
+            && t.dropouts
+                .iter()
+                .all(|x| !x.cause.starts_with("unexplained"))
+    });
+    let faults_safe_and_recovered = faults.iter().all(|f| f.holds);
+    let bystanders_never_off = trainers.iter().filter(|t| t.part == "bystander").all(|t| {
+        t.dropouts
+            .iter()
+            .all(|x| x.cause.starts_with("machine stall"))
+    });
+    let swaps_took_over = trainers
+        .iter()
+        .all(|t| t.swap_failures.is_empty() && t.swaps_took_over == t.swaps_asked);
+    let parts = [
+        (
+            nothing_lost,
+            "nothing lost (0 recording gaps, every cycle of every trainer run and recorded)",
+        ),
+        (
+            no_growth,
+            "no growth (resident memory within 1 MB and descriptors unchanged, per process)",
+        ),
+        (every_dropout_explained, "every dropout has a cause"),
+        (
+            faults_safe_and_recovered,
+            "every fault safe within its bound and recovered by policy",
+        ),
+        (
+            bystanders_never_off,
+            "no bystander off but for the machine's stalls",
+        ),
+        (swaps_took_over, "every swap took over"),
+    ];
+    let holds = parts.iter().all(|p| p.0);
+    let failed: Vec<&str> = parts.iter().filter(|p| !p.0).map(|p| p.1).collect();
+    let line = if holds {
+        format!("verdict: holds: {}", parts.map(|p| p.1).join("; "))
+    } else {
+        format!("verdict: FAILS: not {}", failed.join("; not "))
+    };
+    Verdict {
+        nothing_lost,
+        no_growth,
+        every_dropout_explained,
+        faults_safe_and_recovered,
+        bystanders_never_off,
+        swaps_took_over,
+        holds,
+        line,
+    }
+}
+
+fn print_report(r: &Report) {
+    println!(
+        "bench soak: {} trainer(s), simulated elbow trainers in real time for {} min, recorded, behaviours swapped every 4-12 s{}; seed {}",
+        r.trainers_count,
+        r.minutes,
+        if r.chaos {
+            ", faults injected into trainer-1 every 6-14 s after the last recovered"
+        } else {
+            ""
+        },
+        r.seed
+    );
+    for t in &r.trainers {
+        println!();
+        println!(
+            "{} ({}): {} of {} cycles, {} missed deadlines, {} late ticks; recorded {} states, gaps {:?}",
+            t.id,
+            t.part,
+            t.cycles,
+            t.expected_cycles,
+            t.missed_deadlines,
+            t.late_ticks,
+            t.recorded_states,
+            t.recording_gaps
+        );
+        println!(
+            "  swaps {} asked, {} took over; output off {:.0} ms in all, fall-back {:.0} ms; driver resumed by itself {} time(s), re-enabled {} time(s)",
+            t.swaps_asked,
+            t.swaps_took_over,
+            t.off_ms_total,
+            t.fallback_ms_total,
+            t.resumes,
+            t.enables
+        );
+        for f in &t.swap_failures {
+            println!("  swap failed: {f}");
+        }
+        if !t.intervals_match_recording {
+            println!("  the driver's off intervals do not match the recorded states");
+        }
+        if !t.dropouts.is_empty() {
+            println!(
+                "  {:>9} {:>8} {:>11} {:>10} {:>11}  cause",
+                "at (s)", "kind", "length (ms)", "stall (ms)", "way back"
+            );
+        }
+        for x in &t.dropouts {
+            println!(
+                "  {:>9.3} {:>8} {:>11} {:>10} {:>11}  {}",
+                x.start_s,
+                x.kind,
+                x.length_ms
+                    .map_or("to the end".into(), |l| format!("{l:.0}")),
+                x.stall_ms.map_or("".into(), |s| format!("{s:.1}")),
+                x.way_back.as_deref().unwrap_or(""),
+                x.cause
+            );
+        }
+        println!(
+            "  {:<15} {:>6} {:>14} {:>12} {:>16} {:>9} {:>7} {:>10}",
+            "process",
+            "pid",
+            "RSS start (kB)",
+            "RSS end (kB)",
+            "RSS growth (kB)",
+            "fds start",
+            "fds end",
+            "fds growth"
+        );
+        for role in &t.resources {
+            for i in &role.incarnations {
+                print_incarnation(&role.role, i);
+            }
+        }
+    }
+    println!();
+    for i in &r.supervisor {
+        print_incarnation("supervisor", i);
+    }
+    if !r.faults.is_empty() {
+        println!();
+        println!(
+            "{:<26} {:>8} {:>9} {:>7} {:>10} {:>15}  safe means",
+            "fault", "at (s)", "to safe", "bound", "unit", "recovered (ms)"
+        );
+        for f in &r.faults {
+            println!(
+                "{:<26} {:>8.1} {:>9} {:>7} {:>10} {:>15}  {}{}{}",
+                f.fault,
+                f.at_s,
+                f.safe_in.map_or("none".into(), |s| format!("{s}")),
+                f.bound,
+                f.unit,
+                f.recovered_ms.map_or("no".into(), |m| format!("{m:.0}")),
+                f.safe_means,
+                if f.holds { "" } else { "  FAILED" },
+                if f.note.is_empty() {
+                    String::new()
+                } else {
+                    format!(" ({})", f.note)
+                }
+            );
+        }
+    }
+    println!();
+    println!("{}", r.verdict.line);
+}
+
+fn print_incarnation(role: &str, i: &Incarnation) {
+    let opt = |v: Option<i64>| v.map_or("-".into(), |v| v.to_string());
+    println!(
+        "  {:<15} {:>6} {:>14} {:>12} {:>16} {:>9} {:>7} {:>10}{}",
+        role,
+        i.pid,
+        opt(i.rss_kb_start),
+        i.rss_kb_end,
+        i.rss_growth_kb_max,
+        opt(i.fds_start),
+        i.fds_end,
+        i.fds_growth_max,
+        if i.judged {
+            ""
+        } else {
+            "  (started after the warm-up: shown, not judged)"
+        }
+    );
+}
