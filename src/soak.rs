@@ -241,8 +241,15 @@ fn resources(pid: u32) -> Option<(i64, i64)> {
 }
 
 /// Samples `pid` into its incarnation; baselines are taken from
-/// `baseline_at` (None: still warming up).
-fn sample(list: &mut Vec<Incarnation>, pid: u32, now: Instant, baseline_at: Option<Instant>) {
+/// `baseline_at` (None: still warming up) for the processes of `warm` (alive
+/// at the end of the warm-up).
+fn sample(
+    list: &mut Vec<Incarnation>,
+    pid: u32,
+    now: Instant,
+    baseline_at: Option<Instant>,
+    warm: &[u32],
+) {
     let Some((rss, fds)) = resources(pid) else {
         return;
     };
@@ -250,7 +257,7 @@ fn sample(list: &mut Vec<Incarnation>, pid: u32, now: Instant, baseline_at: Opti
         list.push(Incarnation {
             pid,
             first_seen: now,
-            judged: baseline_at.is_none(),
+            judged: baseline_at.is_none() || warm.contains(&pid),
             rss_kb_start: None,
             rss_kb_end: rss,
             rss_growth_kb_max: 0,
@@ -288,6 +295,10 @@ struct Watched {
     host: Latest<HostStatus>,
     next_swap: Instant,
     swap: Option<(Child, String)>,
+    /// When its last swap ended: a swap's client holds ports in the
+    /// trainer's processes for a moment after it exits, so resources are
+    /// sampled only at rest.
+    swap_ended: Instant,
     swaps_asked: u64,
     swaps_took_over: u64,
     swap_failures: Vec<String>,
@@ -435,6 +446,11 @@ struct Soak {
     next_sample: Instant,
     /// The end of the warm-up (None: in it).
     baseline_at: Option<Instant>,
+    /// The processes alive at the end of the warm-up.
+    warm: Vec<u32>,
+    /// A fault is being injected into the victim (its tools hold ports in
+    /// its processes: its resources are not sampled meanwhile).
+    injecting: bool,
     /// No swaps or faults from here on.
     quiet_from: Instant,
 }
@@ -479,12 +495,18 @@ impl Soak {
         if now >= self.next_sample {
             self.next_sample = now + Duration::from_secs(1);
             let b = self.baseline_at;
-            sample(&mut self.supervisor, self.supervisor_pid, now, b);
-            for w in &mut self.watched {
+            let warm = &self.warm;
+            sample(&mut self.supervisor, self.supervisor_pid, now, b, warm);
+            for (i, w) in self.watched.iter_mut().enumerate() {
                 let pids = w.ns.live_node_pids();
+                let at_rest = w.swap.is_none()
+                    && now.duration_since(w.swap_ended) > Duration::from_millis(300)
+                    && !(i == 0 && self.injecting);
                 for role in ROLES {
-                    if let Some((_, pid)) = pids.iter().find(|(n, _)| n == role) {
-                        sample(w.procs.entry(role).or_default(), *pid, now, b);
+                    if let Some((_, pid)) = pids.iter().find(|(n, _)| n == role)
+                        && at_rest
+                    {
+                        sample(w.procs.entry(role).or_default(), *pid, now, b, warm);
                     }
                 }
                 let host = pids
@@ -501,6 +523,7 @@ impl Soak {
                 && child.try_wait()?.is_some()
             {
                 let (child, label) = w.swap.take().context("a swap")?;
+                w.swap_ended = Instant::now();
                 let out = child.wait_with_output()?;
                 if out.status.success() {
                     w.swaps_took_over += 1;
@@ -564,6 +587,12 @@ impl Soak {
         // Settle, then count from here.
         self.wait_until(Duration::from_secs(1), |_| false)?;
         self.baseline_at = Some(Instant::now());
+        self.warm = self
+            .watched
+            .iter()
+            .flat_map(|w| w.ns.live_node_pids().into_iter().map(|(_, p)| p))
+            .chain([self.supervisor_pid])
+            .collect();
         for w in &mut self.watched {
             w.next_swap =
                 Instant::now() + Duration::from_secs_f64(self.rng.uniform(1.0, SWAP_EVERY_S.1));
@@ -592,6 +621,15 @@ impl Soak {
 
     fn inject(&mut self, chaos: Chaos, session_start: Instant) -> anyhow::Result<Injection> {
         self.victim_swap_done()?;
+        self.injecting = true;
+        let r = self.injection(chaos, session_start);
+        self.injecting = false;
+        // Its tools' ports go with them: at rest again a moment later.
+        self.watched[0].swap_ended = Instant::now();
+        r
+    }
+
+    fn injection(&mut self, chaos: Chaos, session_start: Instant) -> anyhow::Result<Injection> {
         let id = self.watched[0].id.clone();
         let ns = self.watched[0].ns.clone();
         let cycle = self.watched[0].seq();
@@ -965,6 +1003,7 @@ fn soak(
             _node: node,
             next_swap: Instant::now(),
             swap: None,
+            swap_ended: Instant::now(),
             swaps_asked: 0,
             swaps_took_over: 0,
             swap_failures: Vec::new(),
@@ -982,6 +1021,8 @@ fn soak(
         supervisor: Vec::new(),
         next_sample: Instant::now(),
         baseline_at: None,
+        warm: Vec::new(),
+        injecting: false,
         quiet_from: session_start + Duration::from_secs_f64(duration_s - QUIET_END_S),
     };
     // Every trainer active before anything happens.
@@ -1468,4 +1509,160 @@ fn print_incarnation(role: &str, i: &Incarnation) {
             "  (started after the warm-up: shown, not judged)"
         }
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_are_maximal_and_a_gap_in_the_sequence_ends_one() {
+        let items = [
+            (1, false),
+            (2, true),
+            (3, true),
+            (4, false),
+            (5, true),
+            (7, true),
+            (8, true),
+        ];
+        assert_eq!(runs(&items, |x| *x), vec![(2, 2), (5, 1), (7, 2)]);
+        assert!(runs::<bool>(&[], |x| *x).is_empty());
+    }
+
+    fn injection(cycle: u64, recovered: Option<u64>) -> Injection {
+        Injection {
+            fault: "controller SIGKILL",
+            at_s: 0.0,
+            cycle,
+            recovered_cycle: recovered,
+            recovered_ms: None,
+            safe_in: None,
+            bound: 6.0,
+            unit: "cycles",
+            safe_means: "",
+            holds: true,
+            note: String::new(),
+            chaos: Chaos::ControllerKill,
+            huge_over: 0,
+        }
+    }
+
+    #[test]
+    fn a_window_runs_from_the_injection_to_a_second_past_its_recovery() {
+        let f = [injection(10_000, Some(12_000)), injection(20_000, None)];
+        assert_eq!(window_of(&f, 9_990), None);
+        assert_eq!(window_of(&f, 9_998), Some(0));
+        assert_eq!(window_of(&f, 13_000), Some(0));
+        assert_eq!(window_of(&f, 13_001), None);
+        // Not recovered: to the end.
+        assert_eq!(window_of(&f, 900_000), Some(1));
+    }
+
+    fn incarnation(judged: bool, growth_kb: i64, fds: (i64, i64)) -> Incarnation {
+        Incarnation {
+            pid: 1,
+            first_seen: Instant::now(),
+            judged,
+            rss_kb_start: Some(10_000),
+            rss_kb_end: 10_000 + growth_kb,
+            rss_growth_kb_max: growth_kb,
+            fds_start: Some(fds.0),
+            fds_end: fds.1,
+            fds_growth_max: fds.1 - fds.0,
+        }
+    }
+
+    fn trainer(part: &'static str) -> TrainerSoak {
+        TrainerSoak {
+            id: "trainer-1".into(),
+            part,
+            cycles: 60_000,
+            expected_cycles: 60_000,
+            missed_deadlines: 0,
+            late_ticks: 0,
+            dropouts: Vec::new(),
+            dropouts_unlisted: 0,
+            off_ms_total: 0.0,
+            fallback_ms_total: 0.0,
+            resumes: 0,
+            enables: 0,
+            swaps_asked: 20,
+            swaps_took_over: 20,
+            swap_failures: Vec::new(),
+            recording: String::new(),
+            recorded_states: 60_000,
+            recording_gaps: [("/state".to_string(), 0)].into(),
+            intervals_match_recording: true,
+            resources: vec![RoleResources {
+                role: "driver".into(),
+                incarnations: vec![incarnation(true, 100, (100, 100))],
+            }],
+        }
+    }
+
+    fn dropout(cause: &str) -> Dropout {
+        Dropout {
+            kind: "off",
+            start_s: 1.0,
+            start_cycle: 1000,
+            length_ms: Some(100.0),
+            cause: cause.into(),
+            way_back: None,
+            stall_ms: None,
+        }
+    }
+
+    #[test]
+    fn the_verdict_fails_on_each_of_its_parts() {
+        let ok = || vec![trainer("victim"), trainer("bystander")];
+        assert!(verdict(&ok(), &[], &[]).holds);
+        let mut t = ok();
+        t[0].recording_gaps.insert("/command".into(), 1);
+        let v = verdict(&t, &[], &[]);
+        assert!(!v.holds && !v.nothing_lost, "{}", v.line);
+        let mut t = ok();
+        t[1].cycles = 59_999;
+        assert!(!verdict(&t, &[], &[]).nothing_lost);
+        let mut t = ok();
+        t[1].recorded_states = 59_999;
+        assert!(!verdict(&t, &[], &[]).nothing_lost);
+        // Growth: over the margin, a descriptor more; a process started
+        // after the warm-up is not judged.
+        let mut t = ok();
+        t[0].resources[0].incarnations[0] = incarnation(true, 1025, (100, 100));
+        assert!(!verdict(&t, &[], &[]).no_growth);
+        let mut t = ok();
+        t[0].resources[0].incarnations[0] = incarnation(true, 0, (100, 101));
+        assert!(!verdict(&t, &[], &[]).no_growth);
+        assert!(!verdict(&ok(), &[], &[incarnation(true, 2000, (1, 1))]).no_growth);
+        let mut t = ok();
+        t[0].resources[0].incarnations[0] = incarnation(false, 5000, (100, 120));
+        assert!(verdict(&t, &[], &[]).no_growth);
+        // Causes.
+        let mut t = ok();
+        t[0].dropouts.push(dropout("unexplained (watchdog)"));
+        assert!(!verdict(&t, &[], &[]).every_dropout_explained);
+        let mut t = ok();
+        t[0].intervals_match_recording = false;
+        assert!(!verdict(&t, &[], &[]).every_dropout_explained);
+        let mut t = ok();
+        t[0].dropouts_unlisted = 1;
+        assert!(!verdict(&t, &[], &[]).every_dropout_explained);
+        // A bystander off for a fault of the victim's; a stall is the machine's.
+        let mut t = ok();
+        t[1].dropouts.push(dropout("controller SIGKILL"));
+        assert!(!verdict(&t, &[], &[]).bystanders_never_off);
+        let mut t = ok();
+        t[1].dropouts
+            .push(dropout("machine stall, controller alive"));
+        assert!(verdict(&t, &[], &[]).holds);
+        // Faults and swaps.
+        let mut f = injection(10_000, Some(11_000));
+        f.holds = false;
+        assert!(!verdict(&ok(), &[f], &[]).faults_safe_and_recovered);
+        let mut t = ok();
+        t[0].swaps_took_over = 19;
+        assert!(!verdict(&t, &[], &[]).swaps_took_over);
+    }
 }

@@ -172,6 +172,29 @@ fn bad_profiles_are_refused_with_file_line_and_key() {
         line_of(&text, "kind = "),
         &["toaster", "elbow-trainer"],
     );
+
+    // A resume window the driver's five fresh commands cannot fit in, and
+    // a negative one.
+    for (n, value) in [(10, "0.004"), (11, "-1")] {
+        let text = replace_line(
+            &p,
+            "watchdog_resume_s",
+            &format!("watchdog_resume_s = {value}"),
+        );
+        assert_refused(
+            &sb,
+            &format!("p{n}.toml"),
+            &text,
+            line_of(&text, "watchdog_resume_s"),
+            &["watchdog_resume_s"],
+        );
+    }
+    let text = replace_line(&p, "watchdog_resume_s", "watchdog_resume_s = 0.004");
+    let (_, err) = check(&sb, "p12.toml", &text);
+    assert!(
+        err.contains("at least twice command_timeout_s (0.01 s)"),
+        "{err}"
+    );
 }
 
 #[test]

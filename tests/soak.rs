@@ -1,0 +1,95 @@
+//! `tonus bench soak --minutes 1 --chaos`, exactly as a user runs it: two
+//! trainers in real time for a minute, recorded, swapped every few seconds,
+//! faults injected into the first; the verdict must hold, and what it rests
+//! on is checked here too.
+
+mod common;
+
+use common::Sandbox;
+
+#[test]
+fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
+    let sb = Sandbox::new("soak");
+    let out = common::run_bounded(
+        {
+            let mut c = sb.tonus();
+            c.args([
+                "bench",
+                "soak",
+                "--minutes",
+                "1",
+                "--chaos",
+                "--seed",
+                "3",
+                "--json",
+            ]);
+            c
+        },
+        std::time::Duration::from_secs(300),
+        "tonus bench soak",
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| {
+        panic!(
+            "no JSON ({e}): {stdout}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    let verdict = &v["verdict"];
+    assert!(
+        out.status.success() && verdict["holds"] == true,
+        "{}\n{v:#}",
+        verdict["line"]
+    );
+    let trainers = v["trainers"].as_array().unwrap();
+    assert_eq!(trainers.len(), 2);
+    for t in trainers {
+        // A minute of cycles, every one recorded, no gaps.
+        assert_eq!(t["cycles"], 60_000, "{t}");
+        assert_eq!(t["recorded_states"], 60_000, "{t}");
+        for (topic, gaps) in t["recording_gaps"].as_object().unwrap() {
+            assert_eq!(gaps, 0, "{topic}");
+        }
+        // The warm-up swapped through all 17 targets, the schedule more.
+        assert!(t["swaps_took_over"].as_u64().unwrap() >= 17, "{t}");
+        assert_eq!(t["swaps_took_over"], t["swaps_asked"]);
+        assert_eq!(t["intervals_match_recording"], true, "{t}");
+        // Every process that ran through was followed.
+        let roles: Vec<&str> = t["resources"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["role"].as_str().unwrap())
+            .collect();
+        assert_eq!(
+            roles,
+            ["behaviour-host", "controller", "driver", "recorder"]
+        );
+    }
+    // The bystander is off only in the machine's stalls, each resumed by
+    // its driver; its fall-backs the same.
+    for x in trainers[1]["dropouts"].as_array().unwrap() {
+        assert!(
+            x["cause"].as_str().unwrap().starts_with("machine stall"),
+            "{x}"
+        );
+    }
+    // Faults came, each safe within its bound and recovered.
+    let faults = v["faults"].as_array().unwrap();
+    assert!(faults.len() >= 3, "{v:#}");
+    for f in faults {
+        assert_eq!(f["holds"], true, "{f}");
+        assert!(f["safe_in"].as_f64().unwrap() <= f["bound"].as_f64().unwrap());
+    }
+    // Every dropout of the victim in a fault's window is that fault's.
+    for x in trainers[0]["dropouts"].as_array().unwrap() {
+        let cause = x["cause"].as_str().unwrap();
+        assert!(
+            cause.starts_with("machine stall") || faults.iter().any(|f| f["fault"] == cause),
+            "{x}"
+        );
+    }
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+    let soak = common::shm_files_with_prefix(&format!("{}-soak.", sb.namespace));
+    assert!(soak.is_empty(), "{soak:?}");
+}
