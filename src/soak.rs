@@ -362,9 +362,15 @@ struct Dropout {
     start_cycle: u64,
     /// How long, ms (None: to the end of the session).
     length_ms: Option<f64>,
-    /// Why: an injected fault's name, `machine stall, controller alive`,
-    /// `machine stall, behaviour host alive`, or `unexplained`.
+    /// Why: `fault`, `restart` (the fault's process was restarted before
+    /// the way back), `e-stop` (each for an injected fault, named in
+    /// `fault`), `machine stall (controller alive)` (the watchdog tripped
+    /// and the same controller commanded again), `machine stall (behaviour
+    /// host alive)` (a fall-back with the same host before and after), or
+    /// `unexplained`.
     cause: String,
+    /// The injected fault whose window it began in.
+    fault: Option<&'static str>,
     /// Off: how it came back (`resumed` by the driver, `re-enabled`).
     way_back: Option<String>,
     /// Off by the watchdog: the stall as the driver saw it, ms.
@@ -453,6 +459,9 @@ struct Soak {
     injecting: bool,
     /// No swaps or faults from here on.
     quiet_from: Instant,
+    /// No samples from here on: the session is about to stop, and its
+    /// processes let go of their ports as they do.
+    samples_until: Instant,
 }
 
 impl Soak {
@@ -492,7 +501,7 @@ impl Soak {
     /// (not the victim's while a fault is injected: `victim_free`).
     fn tick(&mut self, victim_free: bool) -> anyhow::Result<()> {
         let now = Instant::now();
-        if now >= self.next_sample {
+        if now >= self.next_sample && now < self.samples_until {
             self.next_sample = now + Duration::from_secs(1);
             let b = self.baseline_at;
             let warm = &self.warm;
@@ -1024,6 +1033,7 @@ fn soak(
         warm: Vec::new(),
         injecting: false,
         quiet_from: session_start + Duration::from_secs_f64(duration_s - QUIET_END_S),
+        samples_until: session_start + Duration::from_secs_f64(duration_s - 1.0),
     };
     // Every trainer active before anything happens.
     let active = soak.wait_until(Duration::from_secs(20), |s| {
@@ -1122,13 +1132,13 @@ fn analyse(
             let start = u64_at(x, "start_cycle");
             let stall_ms = x["stall_ms"].as_f64();
             let restarted = x["controller_restarted"].as_bool();
-            let cause = match (
-                victim.then(|| window_of(&faults, start)).flatten(),
-                x["cause"].as_str(),
-            ) {
-                (Some(f), _) => faults[f].fault.to_string(),
+            let fault = victim.then(|| window_of(&faults, start)).flatten();
+            let cause = match (fault, x["cause"].as_str()) {
+                (Some(_), Some("e-stop")) => "e-stop".to_string(),
+                (Some(_), _) if restarted == Some(true) => "restart".to_string(),
+                (Some(_), _) => "fault".to_string(),
                 (None, Some("watchdog")) if restarted == Some(false) => {
-                    "machine stall, controller alive".to_string()
+                    "machine stall (controller alive)".to_string()
                 }
                 (None, c) => format!("unexplained ({})", c.unwrap_or("?")),
             };
@@ -1138,6 +1148,7 @@ fn analyse(
                 start_cycle: start,
                 length_ms: x["cycles"].as_f64().map(|c| c / RATE_HZ * 1e3),
                 cause,
+                fault: fault.map(|f| faults[f].fault),
                 way_back: x["way_back"].as_str().map(str::to_string),
                 stall_ms,
             });
@@ -1165,26 +1176,24 @@ fn analyse(
             });
         // Fall-backs, from the recorded commands (every controller's).
         for (start, len) in runs(&rec.commands, |f| *f) {
-            let cause = match victim.then(|| window_of(&faults, start)).flatten() {
-                Some(f) => faults[f].fault.to_string(),
-                None => {
-                    // The host that was sampled before and after: the same one?
-                    let before = w.host_pids.iter().rev().find(|(c, _)| *c <= start);
-                    let after = w.host_pids.iter().find(|(c, _)| *c >= start + len);
-                    match (before, after) {
-                        (Some(a), Some(b)) if a.1 == b.1 && a.1 != 0 => {
-                            "machine stall, behaviour host alive".to_string()
-                        }
-                        _ => "unexplained".to_string(),
-                    }
-                }
+            // The host that was sampled before and after: the same one?
+            let before = w.host_pids.iter().rev().find(|(c, _)| *c <= start);
+            let after = w.host_pids.iter().find(|(c, _)| *c >= start + len);
+            let same_host = matches!((before, after), (Some(a), Some(b)) if a.1 == b.1 && a.1 != 0);
+            let fault = victim.then(|| window_of(&faults, start)).flatten();
+            let cause = match fault {
+                Some(_) if same_host => "fault",
+                Some(_) => "restart",
+                None if same_host => "machine stall (behaviour host alive)",
+                None => "unexplained",
             };
             dropouts.push(Dropout {
                 kind: "fallback",
                 start_s: start as f64 / RATE_HZ,
                 start_cycle: start,
                 length_ms: Some(len as f64 / RATE_HZ * 1e3),
-                cause,
+                cause: cause.to_string(),
+                fault: fault.map(|f| faults[f].fault),
                 way_back: None,
                 stall_ms: None,
             });
@@ -1425,7 +1434,7 @@ fn print_report(r: &Report) {
         }
         if !t.dropouts.is_empty() {
             println!(
-                "  {:>9} {:>8} {:>11} {:>10} {:>11}  cause",
+                "  {:>9} {:>8} {:>11} {:>10} {:>11}  cause (fault injected)",
                 "at (s)", "kind", "length (ms)", "stall (ms)", "way back"
             );
         }
@@ -1438,7 +1447,10 @@ fn print_report(r: &Report) {
                     .map_or("to the end".into(), |l| format!("{l:.0}")),
                 x.stall_ms.map_or("".into(), |s| format!("{s:.1}")),
                 x.way_back.as_deref().unwrap_or(""),
-                x.cause
+                match x.fault {
+                    Some(f) => format!("{} ({f})", x.cause),
+                    None => x.cause.clone(),
+                }
             );
         }
         println!(
@@ -1464,6 +1476,15 @@ fn print_report(r: &Report) {
     }
     if !r.faults.is_empty() {
         println!();
+        println!(
+            "faults: {} injected into trainer-1, {} safe within their bound, {} recovered by policy",
+            r.faults.len(),
+            r.faults
+                .iter()
+                .filter(|f| f.safe_in.is_some_and(|s| s <= f.bound))
+                .count(),
+            r.faults.iter().filter(|f| f.recovered_ms.is_some()).count()
+        );
         println!(
             "{:<26} {:>8} {:>9} {:>7} {:>10} {:>15}  safe means",
             "fault", "at (s)", "to safe", "bound", "unit", "recovered (ms)"
@@ -1608,6 +1629,7 @@ mod tests {
             start_cycle: 1000,
             length_ms: Some(100.0),
             cause: cause.into(),
+            fault: None,
             way_back: None,
             stall_ms: None,
         }
@@ -1651,11 +1673,11 @@ mod tests {
         assert!(!verdict(&t, &[], &[]).every_dropout_explained);
         // A bystander off for a fault of the victim's; a stall is the machine's.
         let mut t = ok();
-        t[1].dropouts.push(dropout("controller SIGKILL"));
+        t[1].dropouts.push(dropout("restart"));
         assert!(!verdict(&t, &[], &[]).bystanders_never_off);
         let mut t = ok();
         t[1].dropouts
-            .push(dropout("machine stall, controller alive"));
+            .push(dropout("machine stall (controller alive)"));
         assert!(verdict(&t, &[], &[]).holds);
         // Faults and swaps.
         let mut f = injection(10_000, Some(11_000));

@@ -189,13 +189,29 @@ fn plugin_faults_give_way_to_the_safe_behaviour_and_the_loop_goes_on() {
                 EXAMINER,
             ),
         );
-        let v = json(&sb.run(&[
-            "run",
-            session.to_str().unwrap(),
-            "--json",
-            "--duration",
-            "3",
-        ]));
+        // As a developer's shell often has it: a panic must still not
+        // symbolize a backtrace in the loop's thread (tens of ms, tens of MB).
+        let out = sb
+            .tonus()
+            .env("RUST_BACKTRACE", "1")
+            .args([
+                "run",
+                session.to_str().unwrap(),
+                "--json",
+                "--duration",
+                "3",
+            ])
+            .output()
+            .unwrap();
+        let err = stderr(&out);
+        if mode == "panic" {
+            assert!(
+                err.contains("behaviour plugin panicked at") && err.contains("panic on purpose"),
+                "{err}"
+            );
+        }
+        assert!(!err.contains("stack backtrace"), "{mode}: {err}");
+        let v = json(&out);
         let t = &v["trainers"][0];
         assert_eq!(t["behaviour_host"]["faults"], 1, "{mode}: {t}");
         assert_eq!(t["behaviour_host"]["behaviour"], "safe", "{mode}");

@@ -81,11 +81,13 @@ fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
         assert_eq!(f["holds"], true, "{f}");
         assert!(f["safe_in"].as_f64().unwrap() <= f["bound"].as_f64().unwrap());
     }
-    // Every dropout of the victim in a fault's window is that fault's.
+    // Every dropout of the victim is the machine's or an injected fault's.
     for x in trainers[0]["dropouts"].as_array().unwrap() {
         let cause = x["cause"].as_str().unwrap();
+        let injected = faults.iter().any(|f| f["fault"] == x["fault"]);
         assert!(
-            cause.starts_with("machine stall") || faults.iter().any(|f| f["fault"] == cause),
+            cause.starts_with("machine stall")
+                || (injected && ["fault", "restart", "e-stop"].contains(&cause)),
             "{x}"
         );
     }

@@ -556,6 +556,16 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         Fault::HugeCommand => {
             let controller = pid_of(&obs.ns, "controller")?;
             let (seen, peak) = huge_commands(&obs.ns, &obs.state, &obs.command, controller)?;
+            // Most at the limit: the commands got through, clamped (here;
+            // near the end of its range the bumper lowers the effort a
+            // command gets, so `tonus bench soak` counts only what exceeds
+            // the limit).
+            anyhow::ensure!(
+                seen.at_limit * 2 >= seen.checked,
+                "only {} of {} states after a 10x command at the limit",
+                seen.at_limit,
+                seen.checked
+            );
             huge = seen;
             extra_effort = peak;
             recovered = Some(ms(t0.elapsed()));
@@ -797,12 +807,11 @@ pub fn huge_commands(
     }
     drop((publisher, wake, enable, node));
     kill(controller, libc::SIGCONT);
-    // Enough commands seen through, most at the limit: not vacuous.
+    // Enough commands seen through: not vacuous.
     anyhow::ensure!(
-        huge.checked >= 50 && huge.at_limit * 2 >= huge.checked,
-        "only {} states after a 10x command seen ({} at the limit)",
-        huge.checked,
-        huge.at_limit
+        huge.checked >= 50,
+        "only {} states after a 10x command seen",
+        huge.checked
     );
     Ok((huge, peak))
 }

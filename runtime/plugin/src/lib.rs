@@ -356,12 +356,32 @@ fn write_error(error: *mut c_char, len: usize, message: &str) {
     }
 }
 
+/// A panic inside `step` unwinds in the behaviour host's loop thread. The
+/// default hook, with `RUST_BACKTRACE=1` in the environment (as many a
+/// developer's shell has), symbolizes a backtrace there: on this machine it
+/// stalled the loop about 50 ms (the controller fell back to the safe
+/// behaviour for as long) and left 38 MB of debug information mapped in the
+/// host. So a loaded plugin's panics print one line, the place and the
+/// message, whatever the environment. Installed once, from `create` (which
+/// the host calls off the loop thread); the hook is the plugin's own (a
+/// `cdylib` has its own copy of std), so the host's panics are untouched.
+fn quiet_panics() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        std::panic::set_hook(Box::new(|info| {
+            use std::io::Write;
+            let _ = writeln!(std::io::stderr(), "behaviour plugin {info}");
+        }));
+    });
+}
+
 unsafe extern "C" fn create_shim<B: Behaviour>(
     values: *const f64,
     count: usize,
     error: *mut c_char,
     error_len: usize,
 ) -> *mut c_void {
+    quiet_panics();
     let params = B::DESCRIPTOR.params;
     if count != params.len() || (count > 0 && values.is_null()) {
         write_error(error, error_len, "wrong number of parameter values");
