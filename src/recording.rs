@@ -38,6 +38,11 @@ impl Recording {
         Ok(out)
     }
 
+    /// How many chunks the file's summary indexes (0: no summary).
+    pub fn chunks(&self) -> anyhow::Result<usize> {
+        Ok(mcap::Summary::read(&self.bytes)?.map_or(0, |s| s.chunk_indexes.len()))
+    }
+
     /// Hands every message on one of `topics` to `each` (topic, its JSON
     /// bytes), in file order: for a reader that decodes only the fields it needs.
     pub fn each_raw(

@@ -54,6 +54,12 @@ const QUIET_END_S: f64 = 8.0;
 const WARM_S: f64 = 5.0;
 /// Resident memory may grow this much per process, kB.
 const RSS_MARGIN_KB: i64 = 1024;
+/// The recorder keeps one index entry per MCAP chunk it has written, for the
+/// summary it writes at the end (the mcap crate's `ChunkIndex`, with its map
+/// of four channels' message-index offsets: about 0.4 kB; one chunk is 1 MiB
+/// of JSON, about half a second of one trainer). Its growth may exceed the
+/// margin by this much per chunk, kB: by design, not a leak.
+const CHUNK_INDEX_KB: f64 = 0.5;
 /// A fault has recovered when the trainer is normal (output active, no
 /// fall-back) for this long without a break.
 const NORMAL_FOR: Duration = Duration::from_secs(1);
@@ -407,6 +413,8 @@ struct TrainerSoak {
     swap_failures: Vec<String>,
     recording: String,
     recorded_states: u64,
+    /// MCAP chunks written (the recorder's index grows with them).
+    recording_chunks: u64,
     recording_gaps: BTreeMap<String, u64>,
     /// Every off run of the recorded states is one the driver reported.
     intervals_match_recording: bool,
@@ -807,6 +815,8 @@ struct Recorded {
     references: Vec<u64>,
     /// Cycles of the host's fault events.
     faults: Vec<u64>,
+    /// Chunks in the file.
+    chunks: u64,
 }
 
 #[derive(Deserialize)]
@@ -835,7 +845,10 @@ struct EventMsg {
 
 fn read_recording(path: &Path) -> anyhow::Result<Recorded> {
     let rec = crate::recording::Recording::open(path)?;
-    let mut out = Recorded::default();
+    let mut out = Recorded {
+        chunks: rec.chunks()? as u64,
+        ..Recorded::default()
+    };
     let mut bad = None;
     rec.each_raw(
         &["/state", "/command", "/reference", "/events"],
@@ -1233,6 +1246,7 @@ fn analyse(
             swap_failures: w.swap_failures.clone(),
             recording: path,
             recorded_states: rec.states.len() as u64,
+            recording_chunks: rec.chunks,
             recording_gaps: gaps,
             intervals_match_recording,
             resources: w
@@ -1327,16 +1341,22 @@ fn verdict(trainers: &[TrainerSoak], faults: &[Injection], supervisor: &[Incarna
             && !t.recording_gaps.is_empty()
             && t.recording_gaps.values().all(|g| *g == 0)
     });
-    let grown = |i: &Incarnation| {
+    let grown = |i: &Incarnation, margin_kb: i64| {
         i.judged
             && i.rss_kb_start.is_some()
-            && (i.rss_growth_kb_max > RSS_MARGIN_KB || Some(i.fds_end) != i.fds_start)
+            && (i.rss_growth_kb_max > margin_kb || Some(i.fds_end) != i.fds_start)
     };
-    let no_growth = trainers
-        .iter()
-        .flat_map(|t| t.resources.iter().flat_map(|r| r.incarnations.iter()))
-        .chain(supervisor)
-        .all(|i| !grown(i));
+    let no_growth = trainers.iter().all(|t| {
+        t.resources.iter().all(|r| {
+            let margin = RSS_MARGIN_KB
+                + if r.role == "recorder" {
+                    (t.recording_chunks as f64 * CHUNK_INDEX_KB).ceil() as i64
+                } else {
+                    0
+                };
+            r.incarnations.iter().all(|i| !grown(i, margin))
+        })
+    }) && supervisor.iter().all(|i| !grown(i, RSS_MARGIN_KB));
     let every_dropout_explained = trainers.iter().all(|t| {
         t.dropouts_unlisted == 0
             && t.intervals_match_recording
@@ -1360,7 +1380,7 @@ fn verdict(trainers: &[TrainerSoak], faults: &[Injection], supervisor: &[Incarna
         ),
         (
             no_growth,
-            "no growth (resident memory within 1 MB and descriptors unchanged, per process)",
+            "no growth (resident memory within 1 MB, the recorder's MCAP index aside, and descriptors unchanged, per process)",
         ),
         (every_dropout_explained, "every dropout has a cause"),
         (
@@ -1407,7 +1427,7 @@ fn print_report(r: &Report) {
     for t in &r.trainers {
         println!();
         println!(
-            "{} ({}): {} of {} cycles, {} missed deadlines, {} late ticks; recorded {} states, gaps {:?}",
+            "{} ({}): {} of {} cycles, {} missed deadlines, {} late ticks; recorded {} states in {} chunks, gaps {:?}",
             t.id,
             t.part,
             t.cycles,
@@ -1415,6 +1435,7 @@ fn print_report(r: &Report) {
             t.missed_deadlines,
             t.late_ticks,
             t.recorded_states,
+            t.recording_chunks,
             t.recording_gaps
         );
         println!(
@@ -1613,6 +1634,7 @@ mod tests {
             swap_failures: Vec::new(),
             recording: String::new(),
             recorded_states: 60_000,
+            recording_chunks: 100,
             recording_gaps: [("/state".to_string(), 0)].into(),
             intervals_match_recording: true,
             resources: vec![RoleResources {
@@ -1660,6 +1682,13 @@ mod tests {
         assert!(!verdict(&ok(), &[], &[incarnation(true, 2000, (1, 1))]).no_growth);
         let mut t = ok();
         t[0].resources[0].incarnations[0] = incarnation(false, 5000, (100, 120));
+        assert!(verdict(&t, &[], &[]).no_growth);
+        // The recorder's index: 0.5 kB a chunk beyond the margin.
+        let mut t = ok();
+        t[0].resources[0].role = "recorder".into();
+        t[0].resources[0].incarnations[0] = incarnation(true, 1500, (70, 70));
+        assert!(!verdict(&t, &[], &[]).no_growth);
+        t[0].recording_chunks = 1000;
         assert!(verdict(&t, &[], &[]).no_growth);
         // Causes.
         let mut t = ok();
