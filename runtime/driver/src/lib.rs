@@ -367,7 +367,9 @@ impl Unit {
         }
         if self.safety.watching_controller() {
             // A stall or a restart: which, the controller's pid tells.
-            if let Some(h) = self.controller_hb.latest()? {
+            // A peer's heartbeat that cannot be read is no reason to stop
+            // the loop: the pid stays the last one read.
+            if let Ok(Some(h)) = self.controller_hb.latest() {
                 self.controller_pid = h.pid;
             }
         }
@@ -510,7 +512,7 @@ impl Unit {
     fn heartbeat(&mut self, k: u64) -> anyhow::Result<()> {
         // Which controller is commanding (a watchdog trip asks whether it
         // is the same one when the commands come back).
-        if let Some(h) = self.controller_hb.latest()? {
+        if let Ok(Some(h)) = self.controller_hb.latest() {
             self.controller_pid = h.pid;
         }
         let (p50, max) = self.window.take();

@@ -336,7 +336,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             &seconds.to_string(),
         ])
         .stdout(Stdio::piped())
-        .stderr(Stdio::null())
+        .stderr(std::fs::File::create(setup.dir.join("session.stderr"))?)
         .spawn()?;
     let ns = Namespace::trainer(&setup.namespace, "victim")?;
     // Join the namespace only once the supervisor has claimed it.
@@ -635,6 +635,14 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         if let Some(p) = t["driver"]["joints"][0]["effort_peak"].as_f64() {
             max_effort = max_effort.max(p);
         }
+    }
+    if report("other", "driver").is_none_or(|d| d.is_null()) {
+        // Say why, where the figures will show only zeros.
+        eprintln!(
+            "{}: no driver report of the bystander; the session said:\n{}",
+            fault.name(),
+            std::fs::read_to_string(setup.dir.join("session.stderr")).unwrap_or_default()
+        );
     }
     if let Some(d) = report("other", "driver") {
         bystander.cycles = d["cycles"].as_u64().unwrap_or(0);
