@@ -108,8 +108,8 @@ pub fn status(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `tonus estop`.
-pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result<ExitCode> {
+/// The trainer's namespace and its running driver (node name, pid).
+fn running_driver(namespace: &str, trainer: &str) -> anyhow::Result<(Namespace, (String, u32))> {
     let ns = Namespace::trainer(namespace, trainer)?;
     let driver = ns
         .live_node_pids()
@@ -121,6 +121,12 @@ pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result
                 ns.prefix()
             )
         })?;
+    Ok((ns, driver))
+}
+
+/// `tonus estop`.
+pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result<ExitCode> {
+    let (ns, driver) = running_driver(namespace, trainer)?;
     if use_signal {
         // A group's driver steps several devices: the signal stops them all.
         let mates: Vec<String> = tonus_ipc::namespaces_in_shm()
@@ -169,17 +175,7 @@ pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result
 /// `tonus estop --release`: an enable request to the trainer's driver,
 /// followed until the output ramps back on.
 pub fn release(namespace: &str, trainer: &str) -> anyhow::Result<ExitCode> {
-    let ns = Namespace::trainer(namespace, trainer)?;
-    let driver = ns
-        .live_node_pids()
-        .into_iter()
-        .find(|(n, _)| n == "driver")
-        .with_context(|| {
-            format!(
-                "trainer {trainer} has no running driver in namespace {}",
-                ns.prefix()
-            )
-        })?;
+    let (ns, driver) = running_driver(namespace, trainer)?;
     let node = ns.node(&format!("release-{}", std::process::id()))?;
     let state = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
     let latched =

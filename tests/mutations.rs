@@ -266,6 +266,15 @@ fn assert_good_refusal(file: &Path, text: &str, err: &str, what: &str) {
         })
         .collect::<Vec<_>>()
         .join("\n");
+    // A value quoted back in backticks (`123456789.123`, as the TOML parser
+    // echoes a wrong type) is the user's too.
+    let message: String = message
+        .split('`')
+        .enumerate()
+        .filter(|(i, part)| i % 2 == 0 || part.trim().parse::<f64>().is_err())
+        .map(|(_, part)| part)
+        .collect::<Vec<_>>()
+        .join("`");
     common::assert_short_numbers(&message.replace(&name, "FILE").replace(&dir, "DIR"));
 }
 

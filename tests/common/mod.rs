@@ -252,6 +252,8 @@ pub fn sha256sum(path: &Path) -> String {
 /// Every number in `text` has at most six significant digits.
 #[track_caller]
 pub fn assert_short_numbers(text: &str) {
+    // `45..150` is two numbers: a range's `..` is no part of either.
+    let text = &text.replace("..", " ");
     for word in text.split(|c: char| !(c.is_ascii_digit() || c == '.')) {
         let digits: String = word.chars().filter(|c| c.is_ascii_digit()).collect();
         let significant = digits.trim_start_matches('0').trim_end_matches('0');

@@ -151,6 +151,19 @@ impl MrSeaProfile {
                 ),
             ));
         }
+        // The paper's slider travels +-25 mm; a metre either way is no
+        // linear SEA of this kind, and a typo that large would run.
+        for (k, v) in [
+            ("rom_min_m", p.joint.rom_min_m),
+            ("rom_max_m", p.joint.rom_max_m),
+        ] {
+            if v.get().abs() > 1.0 {
+                return Err(src.error_at(
+                    &at("joint", k),
+                    format!("{k} must be within 1 m of the centre (the paper's slider travels 25 mm either way); got {v}"),
+                ));
+            }
+        }
         if p.motor.min_rpm.get() >= p.motor.max_rpm.get() {
             return Err(src.error_at(&at("motor", "min_rpm"), "min_rpm must be below max_rpm"));
         }
