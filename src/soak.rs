@@ -991,6 +991,14 @@ fn soak(
         .stderr(stderr)
         .spawn()
         .context("starting the session")?;
+    // Read its output as it comes: a long run's summary is far more than a
+    // pipe holds, and a session blocked on writing it never ends.
+    let mut stdout = child.stdout.take().context("the session's output")?;
+    let reader = std::thread::spawn(move || {
+        let mut out = Vec::new();
+        let _ = std::io::Read::read_to_end(&mut stdout, &mut out);
+        out
+    });
     let session_start = Instant::now();
     let ids: Vec<String> = (1..=o.trainers).map(|i| format!("trainer-{i}")).collect();
     let mut watched = Vec::new();
@@ -1108,8 +1116,11 @@ fn soak(
             w.swaps_asked -= 1;
         }
     }
-    let out = child.wait_with_output()?;
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).with_context(|| {
+    child.wait()?;
+    let out = reader
+        .join()
+        .map_err(|_| anyhow::anyhow!("the session's output could not be read"))?;
+    let summary: serde_json::Value = serde_json::from_slice(&out).with_context(|| {
         format!(
             "the session printed no summary; its errors: {}",
             std::fs::read_to_string(dir.join("session.stderr")).unwrap_or_default()
@@ -1189,9 +1200,19 @@ fn analyse(
             });
         // Fall-backs, from the recorded commands (every controller's).
         for (start, len) in runs(&rec.commands, |f| *f) {
-            // The host that was sampled before and after: the same one?
-            let before = w.host_pids.iter().rev().find(|(c, _)| *c <= start);
-            let after = w.host_pids.iter().find(|(c, _)| *c >= start + len);
+            // The host that was sampled before and after: the same one? (In
+            // the first or the last second, the nearest sample.)
+            let before = w
+                .host_pids
+                .iter()
+                .rev()
+                .find(|(c, _)| *c <= start)
+                .or(w.host_pids.first());
+            let after = w
+                .host_pids
+                .iter()
+                .find(|(c, _)| *c >= start + len)
+                .or(w.host_pids.last());
             let same_host = matches!((before, after), (Some(a), Some(b)) if a.1 == b.1 && a.1 != 0);
             let fault = victim.then(|| window_of(&faults, start)).flatten();
             let cause = match fault {
