@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use tonus_messages::{DriverRequest, DriverState};
 
 /// How many off intervals a report lists (the first ones).
-pub const MAX_INTERVALS: usize = 256;
+pub const MAX_INTERVALS: usize = 1024;
 /// At most this many resumes in [`RESUME_WINDOW_S`]; more, and a trip waits
 /// for an enable request like any other (a machine that stalls that often is
 /// not fit to run a person, and the supervisor's incidents say so).
