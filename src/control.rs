@@ -124,6 +124,27 @@ fn running_driver(namespace: &str, trainer: &str) -> anyhow::Result<(Namespace, 
     Ok((ns, driver))
 }
 
+/// Sends `request` to the driver (stamped now) and wakes it; the ports are
+/// returned, since a latest-value topic keeps the request for the driver only
+/// while its publisher lives.
+fn request_driver(
+    ns: &Namespace,
+    node: &tonus_ipc::Node,
+    request: DriverRequest,
+) -> anyhow::Result<(tonus_ipc::Publisher<DriverControl>, tonus_ipc::Wake)> {
+    let publisher = ns.publisher::<DriverControl>(node, topics::CONTROL_DRIVER)?;
+    let wake = ns.notifier(node, topics::WAKE_DRIVER)?;
+    let now = monotonic_ns();
+    publisher.publish(&DriverControl {
+        seq: now,
+        sent_mono_ns: now,
+        request: request as u32,
+        reserved: 0,
+    })?;
+    wake.notify()?;
+    Ok((publisher, wake))
+}
+
 /// `tonus estop`.
 pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result<ExitCode> {
     let (ns, driver) = running_driver(namespace, trainer)?;
@@ -154,16 +175,7 @@ pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result
         }
     } else {
         let node = ns.node(&format!("estop-{}", std::process::id()))?;
-        let publisher = ns.publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
-        let wake = ns.notifier(&node, topics::WAKE_DRIVER)?;
-        let now = monotonic_ns();
-        publisher.publish(&DriverControl {
-            seq: now,
-            sent_mono_ns: now,
-            request: DriverRequest::EStop as u32,
-            reserved: 0,
-        })?;
-        wake.notify()?;
+        let _ports = request_driver(&ns, &node, DriverRequest::EStop)?;
         // Stay until the driver has taken it (a latest-value topic keeps it for the
         // driver only while this publisher lives).
         std::thread::sleep(Duration::from_millis(50));
@@ -194,16 +206,7 @@ pub fn release(namespace: &str, trainer: &str) -> anyhow::Result<ExitCode> {
         println!("trainer {trainer} is not stopped (its output is on); nothing to release");
         return Ok(ExitCode::SUCCESS);
     }
-    let publisher = ns.publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
-    let wake = ns.notifier(&node, topics::WAKE_DRIVER)?;
-    let now = monotonic_ns();
-    publisher.publish(&DriverControl {
-        seq: now,
-        sent_mono_ns: now,
-        request: DriverRequest::Enable as u32,
-        reserved: 0,
-    })?;
-    wake.notify()?;
+    let _ports = request_driver(&ns, &node, DriverRequest::Enable)?;
     // The publisher stays until the driver has left the latch.
     let started = Instant::now();
     while started.elapsed() < Duration::from_secs(2) {
