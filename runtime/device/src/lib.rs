@@ -56,7 +56,7 @@ impl JointLimits {
 }
 
 /// The plant the driver owns: a simulation (with its operator) or hardware.
-pub trait Device: Send {
+pub trait Device {
     /// The joints' hard limits, one per joint.
     fn limits(&self) -> &[JointLimits];
 

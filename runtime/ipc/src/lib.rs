@@ -300,7 +300,7 @@ impl Namespace {
             // A wake-up carries no id: every listener drains one event bit, not 256.
             .event_id_max_value(1)
             .max_notifiers(MAX_SUBSCRIBERS)
-            .max_listeners(MAX_PUBLISHERS)
+            .max_listeners(max_listeners(name))
             .max_nodes(MAX_NODES)
             .open_or_create()
             .map_err(|e| Error::new(format!("event {name} in {}", self.prefix), e))
@@ -516,6 +516,19 @@ pub fn max_buffer(name: &str) -> usize {
             RECORD_DEPTH
         }
         _ => 1,
+    }
+}
+
+/// The prefix of the virtual CAN buses' services (`tonus-can`): every node
+/// on a bus listens on its wake-up event.
+pub const BUS_PREFIX: &str = "tonus/can/";
+
+/// How many listeners the wake-up event `name` admits.
+pub fn max_listeners(name: &str) -> usize {
+    if name.starts_with(BUS_PREFIX) {
+        MAX_SUBSCRIBERS
+    } else {
+        MAX_PUBLISHERS
     }
 }
 
