@@ -11,12 +11,15 @@
 //! assert!((limits[0].position_min.to_degrees() - 45.0).abs() < 1e-9);
 //! ```
 
+pub mod backend;
 pub mod conditions;
 pub mod controller;
+pub mod drive;
 pub mod examiner;
 pub mod floor;
 pub mod plant;
 pub mod profile;
+pub mod sim_drive;
 
 use controller::{ElbowController, Settings};
 use examiner::Operator;
@@ -24,7 +27,9 @@ use plant::{Plant, Sensors};
 use profile::ElbowProfile;
 use serde::Deserialize;
 use tonus_config::{ConfigError, DeviceSection, Key, Source};
-use tonus_device::{Controller, Device, DeviceKind, JointKind, JointLimits, Profile, Simulation};
+use tonus_device::{
+    Backend, Controller, Device, DeviceKind, JointKind, JointLimits, Opening, Profile, Simulation,
+};
 use tonus_messages::{CommandMode, DeviceState, MotorCommand};
 
 /// The entry the `tonus` binary lists.
@@ -123,6 +128,35 @@ impl Profile for ElbowProfile {
             self.settings(&overrides),
             self.device.period_s(),
         )))
+    }
+
+    fn backend(&self, session: &Source, at: &[Key]) -> Result<Backend, ConfigError> {
+        self.backend_of(session, at)
+    }
+
+    fn open(&self, o: &Opening<'_>) -> Result<Box<dyn Device>, String> {
+        let Some(cfg) = self
+            .can_backend(o.session, o.backend_at)
+            .map_err(|e| e.to_string())?
+        else {
+            let sim = self
+                .simulate(o.session, o.operator_at)
+                .map_err(|e| e.to_string())?;
+            return Ok(sim.device);
+        };
+        let p = self.plant_params();
+        Ok(Box::new(drive::C620Elbow::open(
+            cfg,
+            o.base,
+            o.lockstep,
+            self.sensors(),
+            vec![self.joint_limits()],
+            1.0 / (self.motor.torque_constant_nm_per_a.get() * p.drivetrain_ratio),
+            self.motor.current_limit_a.get(),
+            drive::rad_per_count(p.total_ratio),
+            self.device.period_s(),
+            self.device.fault_ramp_s.get(),
+        )?))
     }
 }
 

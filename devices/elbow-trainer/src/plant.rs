@@ -243,9 +243,15 @@ impl Sensors {
 
     /// One sample of the mechanics.
     pub fn read(&mut self, m: &Mechanics) -> Reading {
+        let forearm_angle = quantize(m.forearm_angle, self.p.joint_quantum);
+        let motor_angle = quantize(m.motor_angle, self.p.motor_quantum);
+        self.estimate(forearm_angle, motor_angle)
+    }
+
+    /// The estimate from the two encoders' readings at the elbow, rad (the
+    /// hardware backend's, from the drive's and the joint encoder's frames).
+    pub fn estimate(&mut self, forearm_angle: f64, motor_angle: f64) -> Reading {
         let p = &self.p;
-        let forearm_angle = quantize(m.forearm_angle, p.joint_quantum);
-        let motor_angle = quantize(m.motor_angle, p.motor_quantum);
         let (_, forearm_velocity, forearm_acceleration) = self.joint.step(forearm_angle);
         let (_, motor_velocity, _) = self.motor.step(motor_angle);
         let spring_torque = p.spring_stiffness * (forearm_angle - motor_angle);

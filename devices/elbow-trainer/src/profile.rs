@@ -166,6 +166,9 @@ pub struct ElbowProfile {
     pub sensors: SensorSection,
     /// `[controller]`.
     pub controller: ControllerSection,
+    /// `[backend]`: simulated (absent) or the C620 on a CAN bus.
+    #[serde(default)]
+    pub backend: Option<crate::backend::BackendSection>,
 }
 
 /// Physical parameters of the simulated trainer, SI, joint side.
@@ -221,6 +224,13 @@ impl ElbowProfile {
 
     fn check(&self, src: &Source) -> Result<(), ConfigError> {
         let at = |a: &str, b: &str| [Key::from(a), Key::from(b)];
+        if let Some(b) = &self.backend {
+            b.resolve(
+                &Default::default(),
+                self.sensors.joint_encoder_bits,
+                |key, _, message| src.error_at(&at("backend", key), message),
+            )?;
+        }
         if self.joint.rom_min_deg.get() >= self.joint.rom_max_deg.get() {
             return Err(src.error_at(
                 &at("joint", "rom_min_deg"),

@@ -138,6 +138,11 @@ pub struct Turns {
 }
 
 impl Turns {
+    /// The angle of the last reading, counts (0 before the first).
+    pub fn counts(&self) -> i64 {
+        self.counts
+    }
+
     /// Takes a reading; returns the rotor angle since the first reading's
     /// turn began, in counts.
     pub fn update(&mut self, angle: u16) -> i64 {

@@ -291,6 +291,9 @@ pub struct TrainerEntry {
     pub operator: Option<toml::Table>,
     /// `[trainer.controller]`: overrides of the profile's controller; schema of the device.
     pub controller: Option<toml::Table>,
+    /// `[trainer.backend]`: simulated or hardware, over the profile's
+    /// `[backend]`; schema of the device.
+    pub backend: Option<toml::Table>,
 }
 
 /// A whole session file.

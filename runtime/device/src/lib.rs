@@ -56,6 +56,7 @@ impl JointLimits {
 }
 
 /// The plant the driver owns: a simulation (with its operator) or hardware.
+/// It lives in the driver's thread (a bus port is not `Send`).
 pub trait Device {
     /// The joints' hard limits, one per joint.
     fn limits(&self) -> &[JointLimits];
@@ -66,6 +67,25 @@ pub trait Device {
 
     /// Reads the sensors: fills the joint fields of `state` (not the header).
     fn read(&mut self, state: &mut DeviceState);
+
+    /// A fault of the hardware seen in the last [`Device::read`] (no
+    /// feedback, a bus error, over-temperature): the driver turns the output
+    /// off, latches and ends this device's loop, as for an impossible state.
+    /// Cheap and allocation-free: the loop asks every cycle.
+    fn fault(&self) -> bool {
+        false
+    }
+
+    /// What the fault was, in words (asked once, off the loop).
+    fn describe_fault(&self) -> String {
+        String::new()
+    }
+
+    /// Counters of the device's own, for the driver's report (asked once,
+    /// off the loop): for hardware, frames received and ignored.
+    fn counters(&self) -> Vec<(String, u64)> {
+        Vec::new()
+    }
 }
 
 /// The device's low-level loop: from a state and a behaviour reference, a command.
@@ -101,6 +121,63 @@ pub trait Profile: Send + Sync {
 
     /// Builds the controller, with the overrides at `at` in `session` if present.
     fn controller(&self, session: &Source, at: &[Key]) -> Result<Box<dyn Controller>, ConfigError>;
+
+    /// The backend the trainer runs, with the session's `[trainer.backend]`
+    /// at `at` (checked by `tonus check`). A robot without hardware support
+    /// runs simulated and refuses the table.
+    fn backend(&self, session: &Source, at: &[Key]) -> Result<Backend, ConfigError> {
+        match session.deserialize_at::<toml::Table>(at)? {
+            None => Ok(Backend::Simulated),
+            Some(_) => Err(session.error_at(
+                at,
+                format!(
+                    "a {} runs simulated only: it has no hardware backend to choose",
+                    self.device().kind
+                ),
+            )),
+        }
+    }
+
+    /// Opens the device the driver runs: the simulation, or the hardware
+    /// of [`Profile::backend`] (an error says what did not answer, and where).
+    fn open(&self, o: &Opening<'_>) -> Result<Box<dyn Device>, String> {
+        Ok(self
+            .simulate(o.session, o.operator_at)
+            .map_err(|e| e.to_string())?
+            .device)
+    }
+}
+
+/// Which backend runs a trainer's device: the profile's `[backend]`, with
+/// the session's `[trainer.backend]` over it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Backend {
+    /// The simulation, with the session's operator.
+    Simulated,
+    /// Hardware on a CAN bus.
+    Can {
+        /// The bus as a user names it (`can0`, `sim:NAME`).
+        bus: String,
+        /// What answers on it, for messages (`C620 drive 1`).
+        drive: String,
+        /// The session asks for the simulated drive on this (virtual) bus:
+        /// the supervisor starts `tonus can sim-motor` for the trainer.
+        simulated_drive: bool,
+    },
+}
+
+/// What the driver gives a profile to open a trainer's device.
+pub struct Opening<'a> {
+    /// The session file.
+    pub session: &'a Source,
+    /// Where the trainer's `[trainer.operator]` sits.
+    pub operator_at: &'a [Key],
+    /// Where the trainer's `[trainer.backend]` sits.
+    pub backend_at: &'a [Key],
+    /// The session's namespace base (a virtual bus lives in it).
+    pub base: &'a str,
+    /// The session runs in lockstep: a simulated drive answers each command.
+    pub lockstep: bool,
 }
 
 /// One robot crate, as the `tonus` binary lists it.

@@ -39,6 +39,11 @@ impl Trainer {
         vec!["trainer".into(), self.index.into(), "operator".into()]
     }
 
+    /// Where `[trainer.backend]` of this trainer sits in the session file.
+    pub fn backend_path(&self) -> Vec<Key> {
+        vec!["trainer".into(), self.index.into(), "backend".into()]
+    }
+
     /// Where `[trainer.controller]` of this trainer sits in the session file.
     pub fn controller_path(&self) -> Vec<Key> {
         vec!["trainer".into(), self.index.into(), "controller".into()]
@@ -268,6 +273,10 @@ pub fn load_session_of(
             }
         };
         if let Err(e) = profile.controller(&source, &at("controller")) {
+            errors.push(e);
+            continue;
+        }
+        if let Err(e) = profile.backend(&source, &at("backend")) {
             errors.push(e);
             continue;
         }

@@ -173,6 +173,9 @@ pub struct DriverReport {
     /// How many there were in all.
     #[serde(default)]
     pub off_intervals_total: u64,
+    /// The device's own counters (hardware: frames received, ignored).
+    #[serde(default)]
+    pub device_counters: std::collections::BTreeMap<String, u64>,
 }
 
 /// When the command watchdog tripped.
@@ -263,6 +266,14 @@ impl Window {
     }
 }
 
+/// Why a device's loop ended: an impossible state, or the device's own
+/// fault (the hardware's: no feedback, a bus error, over-temperature).
+#[derive(Debug, Clone, Copy)]
+enum Ending {
+    Impossible(limits::Impossible),
+    Hardware,
+}
+
 /// One device of the group: its ports, its safety state machine and its
 /// figures. Everything is preallocated; a cycle allocates nothing.
 struct Unit {
@@ -294,7 +305,7 @@ struct Unit {
     last_control: u64,
     /// Why this unit's loop ended (None: it runs).
     ended: Option<&'static str>,
-    device_fault: Option<(u64, limits::Impossible)>,
+    device_fault: Option<(u64, Ending)>,
     // Figures.
     histogram: Histogram,
     window: Window,
@@ -441,7 +452,12 @@ impl Unit {
         let last_good = self.state;
         self.device.read(&mut self.state);
         self.sim_ns += monotonic_ns() - t_read;
-        if let Some(impossible) = implausible(&self.state, &self.limits) {
+        let fault = if self.device.fault() {
+            Some(Ending::Hardware)
+        } else {
+            implausible(&self.state, &self.limits).map(Ending::Impossible)
+        };
+        if let Some(impossible) = fault {
             // Nothing can control this device: output off now, latched, and
             // its loop ends; the others see the last real state, faulted.
             self.device.step(&off_command(joints), 0.0);
@@ -571,11 +587,16 @@ pub fn run(
     let mut units = Vec::with_capacity(trainers.len());
     for trainer in trainers {
         let section = trainer.profile.device();
-        let sim = trainer
+        let device: Box<dyn Device> = trainer
             .profile
-            .simulate(&session.source, &trainer.operator_path())
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let device: Box<dyn Device> = sim.device;
+            .open(&tonus_device::Opening {
+                session: &session.source,
+                operator_at: &trainer.operator_path(),
+                backend_at: &trainer.backend_path(),
+                base,
+                lockstep: opts.clock == Clock::Lockstep,
+            })
+            .map_err(|e| anyhow::anyhow!("the device of {}: {e}", trainer.id))?;
         let limits = device.limits().to_vec();
         let joints = limits.len();
         let ns = Namespace::trainer(base, &trainer.id)?;
@@ -824,7 +845,10 @@ pub fn run(
         u.device.step(&off_command(u.joints), 0.0);
         // Described off the loop, now that it has ended.
         let device_fault = u.device_fault.take().map(|(cycle, impossible)| {
-            let what = impossible.describe(&u.limits);
+            let what = match impossible {
+                Ending::Hardware => u.device.describe_fault(),
+                Ending::Impossible(i) => i.describe(&u.limits),
+            };
             eprintln!(
                 "driver of {}: device fault in cycle {cycle}: {what}; output off, loop stopped",
                 u.id
@@ -887,6 +911,7 @@ pub fn run(
             resumes: u.safety.resumes,
             off_intervals: u.safety.intervals().to_vec(),
             off_intervals_total: u.safety.intervals_total,
+            device_counters: u.device.counters().into_iter().collect(),
         });
     }
     drop(nodes);
