@@ -6,6 +6,7 @@
 mod ablation;
 mod assistance_bench;
 mod bench;
+mod can;
 mod control;
 mod devices;
 mod home;
@@ -156,9 +157,77 @@ enum Command {
         #[arg(long)]
         joint: Option<String>,
     },
+    /// CAN buses: watch one, list its drives, send a frame, or play the
+    /// elbow trainer's drive on a virtual bus.
+    Can {
+        #[command(subcommand)]
+        can: Can,
+    },
     /// Internal: play one role of a trainer (spawned by the supervisor).
     #[command(name = "__role", hide = true)]
     Role(RoleArgs),
+}
+
+#[derive(Subcommand)]
+enum Can {
+    /// Print every frame on the bus, decoded where tonus knows it.
+    Dump {
+        /// `can0`, `vcan0`, or `sim:NAME` (a virtual bus of the namespace).
+        #[arg(long)]
+        bus: String,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// Stop after this many frames.
+        #[arg(long)]
+        count: Option<u64>,
+    },
+    /// List the C620 drives whose feedback reaches the bus.
+    Probe {
+        /// `can0`, `vcan0`, or `sim:NAME`.
+        #[arg(long)]
+        bus: String,
+        /// How long to listen, s.
+        #[arg(long, default_value_t = 0.5)]
+        seconds: f64,
+    },
+    /// Send one frame, in cansend's notation (`200#0400FC00`; an error
+    /// frame on a virtual bus: `20000040#0000000000000000` is bus-off).
+    Send {
+        /// `can0`, `vcan0`, or `sim:NAME`.
+        #[arg(long)]
+        bus: String,
+        /// The frame.
+        frame: String,
+    },
+    /// Play the C620, its M3508 and the elbow trainer's plant on a virtual
+    /// bus, answering set-points with feedback as the real drive does.
+    SimMotor {
+        /// `sim:NAME` (default: the profile's or the session's bus).
+        #[arg(long)]
+        bus: Option<String>,
+        /// The elbow trainer's profile (its default operator moves the arm).
+        #[arg(long, conflicts_with = "session")]
+        profile: Option<PathBuf>,
+        /// A session: play this trainer's drive, with its operator and backend.
+        #[arg(long, requires = "trainer")]
+        session: Option<PathBuf>,
+        /// See --session.
+        #[arg(long, requires = "session")]
+        trainer: Option<String>,
+        /// The drive's id, 1-8 (default: the profile's or the session's).
+        #[arg(long)]
+        drive_id: Option<u8>,
+        /// Answer each set-point at once, one period per set-point.
+        #[arg(long)]
+        lockstep: bool,
+        /// A fault at a time of the plant: silent@S, bus-off@S, overheat@S.
+        #[arg(long, value_name = "KIND@S")]
+        inject: Vec<String>,
+        /// Stop after this many seconds of the plant.
+        #[arg(long)]
+        duration: Option<f64>,
+    },
 }
 
 #[derive(Args)]
@@ -458,6 +527,37 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             ..
         } => control::release(&cli.namespace, &trainer),
         Command::Restart { trainer, role } => control::restart(&cli.namespace, &trainer, &role),
+        Command::Can { can } => match can {
+            Can::Dump {
+                bus,
+                seconds,
+                count,
+            } => can::dump(&cli.namespace, &bus, seconds, count),
+            Can::Probe { bus, seconds } => can::probe(&cli.namespace, &bus, seconds),
+            Can::Send { bus, frame } => can::send(&cli.namespace, &bus, &frame),
+            Can::SimMotor {
+                bus,
+                profile,
+                session,
+                trainer,
+                drive_id,
+                lockstep,
+                inject,
+                duration,
+            } => can::sim_motor(
+                &cli.namespace,
+                can::SimMotorArgs {
+                    bus: bus.as_deref(),
+                    profile: profile.as_deref(),
+                    session: session.as_deref(),
+                    trainer: trainer.as_deref(),
+                    drive_id,
+                    lockstep,
+                    inject: &inject,
+                    duration_s: duration,
+                },
+            ),
+        },
         Command::NewPlugin { name, dir } => new_plugin::create(&name, dir.as_deref()),
         Command::Plot { file, out, joint } => recording_plot::run(&file, out, joint.as_deref()),
         Command::Protocol {

@@ -29,7 +29,24 @@ pub struct VirtualBus {
     subscriber: Subscriber<Service, Frame, ()>,
     wake: Wake,
     woken: WakeListener,
+    /// When this node last sent, ns.
+    last_sent_ns: u64,
     _node: Node,
+}
+
+/// How long a node that leaves stays after its last frame: a frame lives in
+/// its sender's shared memory, so the others get this long to read it (a
+/// driver's last zero set-point among them).
+pub const LINGER_NS: u64 = 50_000_000;
+
+impl Drop for VirtualBus {
+    fn drop(&mut self) {
+        let until = self.last_sent_ns + LINGER_NS;
+        let now = monotonic_ns();
+        if self.last_sent_ns > 0 && now < until {
+            std::thread::sleep(Duration::from_nanos(until - now));
+        }
+    }
 }
 
 impl VirtualBus {
@@ -76,6 +93,7 @@ impl VirtualBus {
             subscriber,
             wake,
             woken,
+            last_sent_ns: 0,
             _node: node,
         })
     }
@@ -109,6 +127,7 @@ impl Bus for VirtualBus {
         let sample = self.publisher.loan_uninit().map_err(|e| io(&e))?;
         sample.write_payload(f).send().map_err(|e| io(&e))?;
         self.wake.notify().map_err(|e| io(&e))?;
+        self.last_sent_ns = f.timestamp_ns;
         Ok(())
     }
 

@@ -485,6 +485,19 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     let server = host
         .server::<SupervisorRequest, SupervisorResponse>(&host_node, topics::CONTROL_SUPERVISOR)?;
 
+    // The simulated drives a session asks for, up before any driver opens
+    // its bus; stopped after every role (and on any error return).
+    let mut drives = SimulatedDrives(Vec::new());
+    for t in &session.trainers {
+        if let Ok(tonus_device::Backend::Can {
+            simulated_drive: true,
+            ..
+        }) = t.profile.backend(&session.source, &t.backend_path())
+        {
+            drives.0.push(start_simulated_drive(opts, clock, &t.id)?);
+        }
+    }
+
     // Namespaces: refuse one that is in use, clean one a crashed run left behind.
     let mut runs = Vec::new();
     for t in &session.trainers {
@@ -743,6 +756,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     for run in runs.iter_mut() {
         stop_recorder(run);
     }
+    drop(drives);
     // Every role process's reports, by trainer.
     let mut failed = Vec::new();
     let mut processes = Vec::new();
@@ -922,6 +936,84 @@ fn account_for_unrecorded(summary: &mut TrainerSummary) {
             let seen = rec.messages.get(topic).copied().unwrap_or(0);
             let gaps = rec.gaps.entry(topic.to_string()).or_insert(0);
             *gaps = (*gaps).max(count.saturating_sub(seen));
+        }
+    }
+}
+
+/// `tonus can sim-motor` processes of the trainers whose session asks for
+/// a simulated drive (`[trainer.backend] simulated_drive = true`): the
+/// hardware, to the session, so never restarted; stopped on drop.
+struct SimulatedDrives(Vec<Child>);
+
+impl Drop for SimulatedDrives {
+    fn drop(&mut self) {
+        for child in &mut self.0 {
+            signal(child, libc::SIGCONT);
+            signal(child, libc::SIGTERM);
+        }
+        for child in &mut self.0 {
+            let started = Instant::now();
+            while matches!(child.try_wait(), Ok(None)) {
+                if started.elapsed() > Duration::from_secs(2) {
+                    signal(child, libc::SIGKILL);
+                    let _ = child.wait();
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+    }
+}
+
+/// Starts trainer `id`'s simulated drive and waits until it is on its bus.
+fn start_simulated_drive(opts: &RunOptions, clock: Clock, id: &str) -> anyhow::Result<Child> {
+    let mut cmd = Command::new(&opts.exe);
+    cmd.arg("--namespace")
+        .arg(&opts.namespace_base)
+        .args(["can", "sim-motor", "--session"])
+        .arg(&opts.session_path)
+        .arg("--trainer")
+        .arg(id);
+    if clock == Clock::Lockstep {
+        cmd.arg("--lockstep");
+    }
+    cmd.stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::setpgid(0, 0);
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+    let mut child = cmd
+        .spawn()
+        .with_context(|| format!("starting the simulated drive of {id}"))?;
+    // It prints one line once its bus is open.
+    let out = child.stdout.take();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut line = String::new();
+        if let Some(out) = out {
+            let _ = std::io::BufRead::read_line(&mut std::io::BufReader::new(out), &mut line);
+        }
+        let _ = tx.send(line);
+    });
+    match rx.recv_timeout(Duration::from_secs(10)) {
+        Ok(line) if line.starts_with("ready") => Ok(child),
+        other => {
+            signal(&child, libc::SIGKILL);
+            let _ = child.wait();
+            bail!(
+                "the simulated drive of {id} did not start ({})",
+                match other {
+                    Ok(l) if l.is_empty() => "it exited".to_string(),
+                    Ok(l) => l.trim().to_string(),
+                    Err(_) => "not on its bus within 10 s".to_string(),
+                }
+            )
         }
     }
 }

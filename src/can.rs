@@ -1,0 +1,211 @@
+//! `tonus can`: look at a CAN bus (`dump`, `probe`), put a frame on it
+//! (`send`), and play the elbow trainer's drive on a virtual bus
+//! (`sim-motor`).
+
+use anyhow::{Context, bail};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+use std::process::ExitCode;
+use tonus_can::{Bus, BusSpec, Frame, c620};
+use tonus_config::Source;
+use tonus_elbow_trainer::backend::CanBackend;
+use tonus_elbow_trainer::examiner::Operator;
+use tonus_elbow_trainer::profile::ElbowProfile;
+use tonus_elbow_trainer::sim_drive::{Injection, SimDrive};
+use tonus_ipc::clock::monotonic_ns;
+use tonus_ipc::signals;
+
+fn open(namespace: &str, bus: &str) -> anyhow::Result<Box<dyn Bus>> {
+    let spec = BusSpec::parse(bus).map_err(|e| anyhow::anyhow!("--bus: {e}"))?;
+    Ok(spec.open(namespace)?)
+}
+
+/// `tonus can dump`: every frame, decoded where tonus knows it.
+pub fn dump(namespace: &str, bus: &str, seconds: Option<f64>, count: Option<u64>) -> anyhow::Result<ExitCode> {
+    signals::install();
+    let mut bus = open(namespace, bus)?;
+    let start = monotonic_ns();
+    let end = seconds.map(|s| start + (s * 1e9) as u64);
+    let mut n = 0u64;
+    let mut origin = None;
+    // Written in blocks, flushed whenever the bus is quiet: a line per
+    // write could not keep up with a lockstep session's frames.
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    eprintln!("listening on {} (Ctrl-C to stop)", bus.name());
+    while !signals::stop_requested() && count.is_none_or(|c| n < c) {
+        let now = monotonic_ns();
+        if end.is_some_and(|e| now >= e) {
+            break;
+        }
+        let frame = match bus.recv(0)? {
+            Some(f) => Some(f),
+            None => {
+                out.flush()?;
+                bus.recv(end.unwrap_or(u64::MAX).min(now + 100_000_000))?
+            }
+        };
+        if let Some(f) = frame {
+            n += 1;
+            // Times from the first frame seen.
+            let t0 = *origin.get_or_insert(f.timestamp_ns.min(start));
+            let t_ms = f.timestamp_ns.saturating_sub(t0) as f64 * 1e-6;
+            match c620::describe(&f) {
+                Some(d) => writeln!(out, "{t_ms:10.3}  {f:<24} {d}")?,
+                None => writeln!(out, "{t_ms:10.3}  {f}")?,
+            }
+        }
+    }
+    out.flush()?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `tonus can probe`: the drives that send feedback within `seconds`.
+pub fn probe(namespace: &str, bus: &str, seconds: f64) -> anyhow::Result<ExitCode> {
+    let mut bus = open(namespace, bus)?;
+    let end = monotonic_ns() + (seconds * 1e9) as u64;
+    let mut drives: BTreeMap<u8, (u64, c620::Feedback)> = BTreeMap::new();
+    let mut others: BTreeMap<u32, u64> = BTreeMap::new();
+    while let Some(f) = bus.recv(end)? {
+        match c620::Feedback::decode(&f) {
+            Some(fb) => {
+                let e = drives.entry(fb.drive).or_insert((0, fb));
+                *e = (e.0 + 1, fb);
+            }
+            None => *others.entry(f.id).or_insert(0) += 1,
+        }
+    }
+    if drives.is_empty() {
+        println!(
+            "no C620 drive answers on {} within {seconds} s (a drive streams its feedback at 1 kHz; \
+             a lockstep sim-motor answers only set-points)",
+            bus.name()
+        );
+    }
+    for (id, (n, fb)) in &drives {
+        println!(
+            "C620 drive {id} (feedback {:#x}): {:.0} frames/s, angle {}, {} rpm, {:+.3} A, {} degC",
+            c620::feedback_id(*id),
+            *n as f64 / seconds,
+            fb.angle,
+            fb.speed_rpm,
+            c620::amps_from_raw(fb.current),
+            fb.temperature_c
+        );
+    }
+    for (id, n) in &others {
+        let f = Frame { id: *id, ..Frame::default() };
+        println!("other frames {}: {:.0}/s", f.to_string().trim_end_matches('#'), *n as f64 / seconds);
+    }
+    Ok(if drives.is_empty() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+}
+
+/// `tonus can send`: one frame in `cansend`'s notation.
+pub fn send(namespace: &str, bus: &str, frame: &str) -> anyhow::Result<ExitCode> {
+    let frame = Frame::parse(frame).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut bus = open(namespace, bus)?;
+    bus.send(&frame)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// What `tonus can sim-motor` plays.
+pub struct SimMotorArgs<'a> {
+    /// `--bus` (over the profile's or the session's).
+    pub bus: Option<&'a str>,
+    /// `--profile`.
+    pub profile: Option<&'a Path>,
+    /// `--session` and `--trainer`.
+    pub session: Option<&'a Path>,
+    /// See `session`.
+    pub trainer: Option<&'a str>,
+    /// `--drive-id`.
+    pub drive_id: Option<u8>,
+    /// `--lockstep`.
+    pub lockstep: bool,
+    /// `--inject KIND@S`.
+    pub inject: &'a [String],
+    /// `--duration`, s of the plant.
+    pub duration_s: Option<f64>,
+}
+
+fn c620_of(profile: &ElbowProfile, src: &Source, at: &[tonus_config::Key], bus: Option<&str>, drive_id: Option<u8>) -> anyhow::Result<CanBackend> {
+    let mut over = tonus_elbow_trainer::backend::BackendSection {
+        kind: Some("c620".into()),
+        ..Default::default()
+    };
+    if let Some(session_over) = src.deserialize_at::<tonus_elbow_trainer::backend::BackendSection>(at)? {
+        over = tonus_elbow_trainer::backend::BackendSection {
+            kind: Some("c620".into()),
+            simulated_drive: None,
+            ..session_over
+        };
+    }
+    if let Some(b) = bus {
+        over.bus = Some(b.to_string());
+    }
+    if drive_id.is_some() {
+        over.drive_id = drive_id;
+    }
+    let base = profile.backend.clone().unwrap_or_default();
+    let cfg = base
+        .resolve(&over, profile.sensors.joint_encoder_bits, |key, _, m| {
+            let mut p = at.to_vec();
+            p.push(tonus_config::Key::from(key));
+            src.error_at(&p, m)
+        })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    cfg.context("no bus: give --bus sim:NAME")
+}
+
+/// `tonus can sim-motor`: the C620, its M3508 and the trainer's plant on a bus.
+pub fn sim_motor(namespace: &str, a: SimMotorArgs<'_>) -> anyhow::Result<ExitCode> {
+    signals::install();
+    let (profile, operator, cfg, rate_hz) = match (a.session, a.trainer) {
+        (Some(path), Some(id)) => {
+            let session = tonus_device::load_session(path, crate::devices::DEVICES)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let Some(t) = session.trainers.iter().find(|t| t.id == id) else {
+                bail!("{} has no trainer {id}", path.display());
+            };
+            let profile = ElbowProfile::load(&t.profile_source).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let rom = (profile.joint.rom_min_deg.get(), profile.joint.rom_max_deg.get());
+            let operator = Operator::load(&session.source, &t.operator_path(), rom)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let cfg = c620_of(&profile, &session.source, &t.backend_path(), a.bus, a.drive_id)?;
+            let rate = profile.device.rate_hz.get();
+            (profile, operator, cfg, rate)
+        }
+        (None, None) => {
+            let path = a.profile.context("give --profile FILE, or --session FILE --trainer ID")?;
+            let src = Source::read(path).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let profile = ElbowProfile::load(&src).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let rom = (profile.joint.rom_min_deg.get(), profile.joint.rom_max_deg.get());
+            let empty = Source::from_text("(none)", "");
+            let at = [tonus_config::Key::from("operator")];
+            let operator = Operator::load(&empty, &at, rom).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let cfg = c620_of(&profile, &empty, &[], a.bus, a.drive_id)?;
+            let rate = profile.device.rate_hz.get();
+            (profile, operator, cfg, rate)
+        }
+        _ => bail!("--session and --trainer go together"),
+    };
+    let mut bus = cfg.bus.open(namespace)?;
+    let name = bus.name().to_string();
+    let duration = a.duration_s.unwrap_or(f64::INFINITY).max(0.0);
+    let mut drive = SimDrive::new(&profile, operator, cfg.clone());
+    for i in a.inject {
+        let (what, at) = Injection::parse(i).map_err(|e| anyhow::anyhow!("--inject {e}"))?;
+        drive.inject(what, at);
+    }
+    // The supervisor waits for this line.
+    println!("ready: C620 drive {} on {name}", cfg.drive_id);
+    std::io::Write::flush(&mut std::io::stdout())?;
+    eprintln!(
+        "sim-motor: C620 drive {} on {name}, {}",
+        cfg.drive_id,
+        if a.lockstep { "lockstep" } else { "real time at the profile's rate" }
+    );
+    drive.run(bus.as_mut(), 1.0 / rate_hz, a.lockstep, duration, signals::stop_requested)?;
+    eprintln!("sim-motor: {} set-points, {} periods of the plant", drive.setpoints, drive.steps);
+    Ok(ExitCode::SUCCESS)
+}
