@@ -509,3 +509,46 @@ pub fn scale(
     }
     Ok(ExitCode::SUCCESS)
 }
+
+/// A session rewritten with every trainer simulated (for `bench loop`
+/// beside a session on hardware); the file is removed on drop.
+pub struct SimulatedCopy(std::path::PathBuf);
+
+impl SimulatedCopy {
+    /// The rewritten session.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for SimulatedCopy {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// `session` with every `[trainer.backend]` removed and its profile paths
+/// made absolute, if any trainer had a backend table (None: nothing to compare).
+pub fn simulated_copy(session: &Path) -> anyhow::Result<Option<SimulatedCopy>> {
+    let text = std::fs::read_to_string(session)
+        .with_context(|| format!("reading {}", session.display()))?;
+    let mut doc: toml::Table =
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", session.display()))?;
+    let dir = session.parent().unwrap_or(Path::new("."));
+    let mut any = false;
+    if let Some(toml::Value::Array(trainers)) = doc.get_mut("trainer") {
+        for t in trainers.iter_mut().filter_map(toml::Value::as_table_mut) {
+            any |= t.remove("backend").is_some();
+            if let Some(toml::Value::String(p)) = t.get_mut("profile") {
+                let abs = std::path::absolute(dir.join(&*p))?;
+                *p = abs.to_string_lossy().into_owned();
+            }
+        }
+    }
+    if !any {
+        return Ok(None);
+    }
+    let path = std::env::temp_dir().join(format!("tonus-bench-direct-{}.toml", std::process::id()));
+    std::fs::write(&path, toml::to_string(&doc)?)?;
+    Ok(Some(SimulatedCopy(path)))
+}

@@ -22,7 +22,12 @@ fn open(namespace: &str, bus: &str) -> anyhow::Result<Box<dyn Bus>> {
 }
 
 /// `tonus can dump`: every frame, decoded where tonus knows it.
-pub fn dump(namespace: &str, bus: &str, seconds: Option<f64>, count: Option<u64>) -> anyhow::Result<ExitCode> {
+pub fn dump(
+    namespace: &str,
+    bus: &str,
+    seconds: Option<f64>,
+    count: Option<u64>,
+) -> anyhow::Result<ExitCode> {
     signals::install();
     let mut bus = open(namespace, bus)?;
     let start = monotonic_ns();
@@ -94,10 +99,21 @@ pub fn probe(namespace: &str, bus: &str, seconds: f64) -> anyhow::Result<ExitCod
         );
     }
     for (id, n) in &others {
-        let f = Frame { id: *id, ..Frame::default() };
-        println!("other frames {}: {:.0}/s", f.to_string().trim_end_matches('#'), *n as f64 / seconds);
+        let f = Frame {
+            id: *id,
+            ..Frame::default()
+        };
+        println!(
+            "other frames {}: {:.0}/s",
+            f.to_string().trim_end_matches('#'),
+            *n as f64 / seconds
+        );
     }
-    Ok(if drives.is_empty() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+    Ok(if drives.is_empty() {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 /// `tonus can send`: one frame in `cansend`'s notation.
@@ -128,12 +144,20 @@ pub struct SimMotorArgs<'a> {
     pub duration_s: Option<f64>,
 }
 
-fn c620_of(profile: &ElbowProfile, src: &Source, at: &[tonus_config::Key], bus: Option<&str>, drive_id: Option<u8>) -> anyhow::Result<CanBackend> {
+fn c620_of(
+    profile: &ElbowProfile,
+    src: &Source,
+    at: &[tonus_config::Key],
+    bus: Option<&str>,
+    drive_id: Option<u8>,
+) -> anyhow::Result<CanBackend> {
     let mut over = tonus_elbow_trainer::backend::BackendSection {
         kind: Some("c620".into()),
         ..Default::default()
     };
-    if let Some(session_over) = src.deserialize_at::<tonus_elbow_trainer::backend::BackendSection>(at)? {
+    if let Some(session_over) =
+        src.deserialize_at::<tonus_elbow_trainer::backend::BackendSection>(at)?
+    {
         over = tonus_elbow_trainer::backend::BackendSection {
             kind: Some("c620".into()),
             simulated_drive: None,
@@ -167,19 +191,34 @@ pub fn sim_motor(namespace: &str, a: SimMotorArgs<'_>) -> anyhow::Result<ExitCod
             let Some(t) = session.trainers.iter().find(|t| t.id == id) else {
                 bail!("{} has no trainer {id}", path.display());
             };
-            let profile = ElbowProfile::load(&t.profile_source).map_err(|e| anyhow::anyhow!("{e}"))?;
-            let rom = (profile.joint.rom_min_deg.get(), profile.joint.rom_max_deg.get());
+            let profile =
+                ElbowProfile::load(&t.profile_source).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let rom = (
+                profile.joint.rom_min_deg.get(),
+                profile.joint.rom_max_deg.get(),
+            );
             let operator = Operator::load(&session.source, &t.operator_path(), rom)
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
-            let cfg = c620_of(&profile, &session.source, &t.backend_path(), a.bus, a.drive_id)?;
+            let cfg = c620_of(
+                &profile,
+                &session.source,
+                &t.backend_path(),
+                a.bus,
+                a.drive_id,
+            )?;
             let rate = profile.device.rate_hz.get();
             (profile, operator, cfg, rate)
         }
         (None, None) => {
-            let path = a.profile.context("give --profile FILE, or --session FILE --trainer ID")?;
+            let path = a
+                .profile
+                .context("give --profile FILE, or --session FILE --trainer ID")?;
             let src = Source::read(path).map_err(|e| anyhow::anyhow!("{e}"))?;
             let profile = ElbowProfile::load(&src).map_err(|e| anyhow::anyhow!("{e}"))?;
-            let rom = (profile.joint.rom_min_deg.get(), profile.joint.rom_max_deg.get());
+            let rom = (
+                profile.joint.rom_min_deg.get(),
+                profile.joint.rom_max_deg.get(),
+            );
             let empty = Source::from_text("(none)", "");
             let at = [tonus_config::Key::from("operator")];
             let operator = Operator::load(&empty, &at, rom).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -203,9 +242,22 @@ pub fn sim_motor(namespace: &str, a: SimMotorArgs<'_>) -> anyhow::Result<ExitCod
     eprintln!(
         "sim-motor: C620 drive {} on {name}, {}",
         cfg.drive_id,
-        if a.lockstep { "lockstep" } else { "real time at the profile's rate" }
+        if a.lockstep {
+            "lockstep"
+        } else {
+            "real time at the profile's rate"
+        }
     );
-    drive.run(bus.as_mut(), 1.0 / rate_hz, a.lockstep, duration, signals::stop_requested)?;
-    eprintln!("sim-motor: {} set-points, {} periods of the plant", drive.setpoints, drive.steps);
+    drive.run(
+        bus.as_mut(),
+        1.0 / rate_hz,
+        a.lockstep,
+        duration,
+        signals::stop_requested,
+    )?;
+    eprintln!(
+        "sim-motor: {} set-points, {} periods of the plant",
+        drive.setpoints, drive.steps
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -971,8 +971,11 @@ fn bench_loop(
         Some(p) => p,
         None => default_session()?,
     };
+    // A session on hardware runs once more with every device simulated, in
+    // the same invocation, so the wire's cost reads beside the direct loop.
+    let direct = bench::simulated_copy(&path)?;
     // The machine's own timer first, so tonus's figures can be read against it.
-    let runs = if record { 3 } else { 2 };
+    let runs = 2 + usize::from(record) + usize::from(direct.is_some());
     let started = std::time::Instant::now();
     progress::report(0, runs, started, "a bare 1 kHz timer");
     let timer = tonus_ipc::clock::measure_timer(1_000_000, (duration * 1000.0).round() as u64);
@@ -1014,9 +1017,29 @@ fn bench_loop(
     } else {
         None
     };
+    let direct = match direct {
+        Some(copy) => {
+            progress::report(runs - 1, runs, started, "the loop, simulated directly");
+            let s = supervise(
+                namespace,
+                copy.path().to_path_buf(),
+                Some(Clock::Realtime),
+                Some(duration),
+            )?;
+            let t = s.trainers.into_iter().next().context("no trainer report")?;
+            Some((t.driver.context("no driver report")?, t.controller))
+        }
+        None => None,
+    };
+    let rmse = s
+        .trainers
+        .first()
+        .and_then(|t| t.controller.as_ref())
+        .and_then(|c| c.rmse_nm.first().copied());
     progress::report(runs, runs, started, "done");
     progress::finish();
     let rate = |d: &tonus_driver::DriverReport| d.missed_deadlines as f64 / d.cycles.max(1) as f64;
+    let step_us = |d: &tonus_driver::DriverReport| d.device_step_s * 1e6 / d.cycles.max(1) as f64;
     if json {
         let mut out = serde_json::json!({
             "bench": "loop",
@@ -1034,6 +1057,19 @@ fn bench_loop(
                 "late_max_us": timer.max_us,
             },
         });
+        out["device_step_us_per_cycle"] = serde_json::json!(step_us(&d));
+        out["rmse_nm"] = serde_json::json!(rmse);
+        out["device_counters"] = serde_json::json!(d.device_counters);
+        if let Some((dd, dc)) = &direct {
+            out["direct"] = serde_json::json!({
+                "cycles": dd.cycles,
+                "missed_deadlines": dd.missed_deadlines,
+                "late_ticks": dd.late_ticks,
+                "latency_us": dd.latency_us,
+                "device_step_us_per_cycle": step_us(dd),
+                "rmse_nm": dc.as_ref().and_then(|c| c.rmse_nm.first().copied()),
+            });
+        }
         if let Some((rd, rec)) = &recorded {
             out["recorded"] = serde_json::json!({
                 "cycles": rd.cycles,
@@ -1069,14 +1105,44 @@ fn bench_loop(
             "latency p99.9 (us)",
             "latency max (us)",
         ];
-        if with.is_some() {
-            println!("  {:20} {:>20} {:>20}", "", "plain", "recording");
+        let mut columns = vec![("as the session runs", plain)];
+        if let Some(w) = with {
+            columns.push(("recording", w));
+        }
+        if let Some((dd, _)) = &direct {
+            columns.push(("simulated directly", column(dd)));
+        }
+        if columns.len() > 1 {
+            let heads: Vec<String> = columns.iter().map(|(h, _)| format!("{h:>20}")).collect();
+            println!("  {:24} {}", "", heads.join(" "));
         }
         for (i, row) in rows.iter().enumerate() {
-            match &with {
-                Some(w) => println!("  {row:20} {:>20} {:>20}", plain[i], w[i]),
-                None => println!("  {row:20} {:>20}", plain[i]),
-            }
+            let cells: Vec<String> = columns
+                .iter()
+                .map(|(_, c)| format!("{:>20}", c[i]))
+                .collect();
+            println!("  {row:24} {}", cells.join(" "));
+        }
+        if let Some((dd, dc)) = &direct {
+            let r = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+            println!(
+                "  {:24} {:>20.1} {:>20.1}",
+                "device step+read (us)",
+                step_us(&d),
+                step_us(dd)
+            );
+            println!(
+                "  {:24} {:>20} {:>20}",
+                "torque RMSE (N·m)",
+                r(rmse),
+                r(dc.as_ref().and_then(|c| c.rmse_nm.first().copied()))
+            );
+            let frames: Vec<String> = d
+                .device_counters
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
+            println!("  on the bus: {}", frames.join(", "));
         }
         println!(
             "  a bare 1 kHz timer on this machine, same run: {} of {} ticks late (> 0.5 ms); lateness p50 {:.0} us, p99 {:.0} us, max {:.0} us",

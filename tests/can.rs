@@ -51,7 +51,8 @@ fn dump(sb: &Sandbox, bus: &str) -> Dump {
         .unwrap();
     let (mut child, _) = started(child, true, "listening on");
     let out = child.stdout.take().unwrap();
-    let lines = std::thread::spawn(move || BufReader::new(out).lines().map_while(Result::ok).collect());
+    let lines =
+        std::thread::spawn(move || BufReader::new(out).lines().map_while(Result::ok).collect());
     (child, lines)
 }
 
@@ -68,7 +69,14 @@ type Dump = (Child, std::thread::JoinHandle<Vec<String>>);
 fn sim_motor(sb: &Sandbox, session: &std::path::Path, extra: &[&str]) -> Child {
     let child = sb
         .tonus()
-        .args(["can", "sim-motor", "--lockstep", "--trainer", "elbow-1", "--session"])
+        .args([
+            "can",
+            "sim-motor",
+            "--lockstep",
+            "--trainer",
+            "elbow-1",
+            "--session",
+        ])
         .arg(session)
         .args(extra)
         .stdout(Stdio::piped())
@@ -89,7 +97,10 @@ fn setpoints(lines: &[String]) -> Vec<i16> {
         .iter()
         .filter_map(|l| l.split_whitespace().nth(1))
         .filter_map(|f| f.strip_prefix("200#"))
-        .map(|d| i16::from_str_radix(&d[0..4], 16).unwrap_or_else(|_| u16::from_str_radix(&d[0..4], 16).unwrap() as i16))
+        .map(|d| {
+            i16::from_str_radix(&d[0..4], 16)
+                .unwrap_or_else(|_| u16::from_str_radix(&d[0..4], 16).unwrap() as i16)
+        })
         .collect()
 }
 
@@ -98,7 +109,12 @@ fn the_demo_over_the_wire_tracks_as_the_direct_simulation_and_no_frame_exceeds_t
     let sb = Sandbox::new("candemo");
     let bus = dump(&sb, "elbow-1");
     // The shipped session, as a user runs it, in lockstep.
-    let wire = json(&sb.run(&["run", "profiles/sessions/demo-can.toml", "--lockstep", "--json"]));
+    let wire = json(&sb.run(&[
+        "run",
+        "profiles/sessions/demo-can.toml",
+        "--lockstep",
+        "--json",
+    ]));
     let frames = stop_dump(bus);
     let direct = json(&sb.run(&["run", "profiles/sessions/demo.toml", "--lockstep", "--json"]));
     let (w, d) = (&wire["trainers"][0], &direct["trainers"][0]);
@@ -106,7 +122,10 @@ fn the_demo_over_the_wire_tracks_as_the_direct_simulation_and_no_frame_exceeds_t
     assert_eq!(w["driver"]["cycles"], d["driver"]["cycles"]);
     let rmse = |v: &serde_json::Value| v["controller"]["rmse_nm"][0].as_f64().unwrap();
     let (rw, rd) = (rmse(w), rmse(d));
-    assert!((rw - rd).abs() <= 0.10 * rd, "RMSE over the wire {rw} vs direct {rd}");
+    assert!(
+        (rw - rd).abs() <= 0.10 * rd,
+        "RMSE over the wire {rw} vs direct {rd}"
+    );
     for key in ["position_min_rad", "position_max_rad"] {
         let (a, b) = (
             w["driver"]["joints"][0][key].as_f64().unwrap(),
@@ -128,7 +147,11 @@ fn the_demo_over_the_wire_tracks_as_the_direct_simulation_and_no_frame_exceeds_t
     assert!(peak <= limit, "peak set-point {peak}, limit {limit}");
     assert_eq!(peak, (25.0f64 / 1.5 * 819.2).round() as u16);
     assert_eq!(*sp.last().unwrap(), 0);
-    assert!(frames.iter().any(|l| l.contains("C620 drive 1 feedback: angle")));
+    assert!(
+        frames
+            .iter()
+            .any(|l| l.contains("C620 drive 1 feedback: angle"))
+    );
 }
 
 #[test]
@@ -141,7 +164,8 @@ fn feedback_lost_mid_run_turns_the_output_off_within_the_bound_and_spares_the_ot
     stop(drive);
     let frames = stop_dump(bus);
     let text = String::from_utf8_lossy(&out.stdout);
-    let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text} {}", stderr(&out)));
+    let v: serde_json::Value = serde_json::from_str(text.trim())
+        .unwrap_or_else(|e| panic!("{e}: {text} {}", stderr(&out)));
     let victim = &v["trainers"][0];
     let fault = &victim["driver"]["device_fault"];
     // The plant's 2 s are cycle 2000 (the probe's answer took no time);
@@ -149,10 +173,20 @@ fn feedback_lost_mid_run_turns_the_output_off_within_the_bound_and_spares_the_ot
     let cycle = fault["cycle"].as_u64().unwrap();
     assert!((2000..=2006).contains(&cycle), "{fault}");
     let what = fault["what"].as_str().unwrap();
-    assert!(what.contains("no feedback from C620 drive 1 on sim:t1 for 5 cycles"), "{what}");
     assert!(
-        v["incidents"].as_array().unwrap().iter().any(|i| i["trainer"] == "elbow-1"
-            && i["what"].as_str().unwrap().contains("no feedback from C620 drive 1")),
+        what.contains("no feedback from C620 drive 1 on sim:t1 for 5 cycles"),
+        "{what}"
+    );
+    assert!(
+        v["incidents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|i| i["trainer"] == "elbow-1"
+                && i["what"]
+                    .as_str()
+                    .unwrap()
+                    .contains("no feedback from C620 drive 1")),
         "{}",
         v["incidents"]
     );
@@ -162,14 +196,23 @@ fn feedback_lost_mid_run_turns_the_output_off_within_the_bound_and_spares_the_ot
     let other = &v["trainers"][1];
     assert_eq!(other["driver"]["cycles"], 7000, "{other}");
     assert!(other["driver"]["device_fault"].is_null());
-    assert!(v["incidents"].as_array().unwrap().iter().all(|i| i["trainer"] != "elbow-2"));
+    assert!(
+        v["incidents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|i| i["trainer"] != "elbow-2")
+    );
 }
 
 #[test]
 fn bus_off_and_over_temperature_fault_with_their_reason_and_a_zero_last_frame() {
     for (inject, expect) in [
         ("bus-off@1", "sim:t2: error frame: bus-off"),
-        ("overheat@1", "the motor is at 120 degC, over the profile's 80 degC: current ramped down"),
+        (
+            "overheat@1",
+            "the motor is at 120 degC, over the profile's 80 degC: current ramped down",
+        ),
     ] {
         let sb = Sandbox::new("canfault");
         let s = session(&sb, "sim:t2", "answer_timeout_s = 0.05", false);
@@ -179,9 +222,13 @@ fn bus_off_and_over_temperature_fault_with_their_reason_and_a_zero_last_frame() 
         stop(drive);
         let frames = stop_dump(bus);
         let text = String::from_utf8_lossy(&out.stdout);
-        let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}"));
+        let v: serde_json::Value =
+            serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}"));
         let fault = &v["trainers"][0]["driver"]["device_fault"];
-        assert!(fault["what"].as_str().is_some_and(|w| w.contains(expect)), "{inject}: {fault}");
+        assert!(
+            fault["what"].as_str().is_some_and(|w| w.contains(expect)),
+            "{inject}: {fault}"
+        );
         let cycle = fault["cycle"].as_u64().unwrap();
         let sp = setpoints(&frames);
         assert_eq!(*sp.last().unwrap(), 0, "{inject}");
@@ -196,9 +243,16 @@ fn bus_off_and_over_temperature_fault_with_their_reason_and_a_zero_last_frame() 
             for j in 0..12 {
                 let bound = (full * (10.0 - j as f64) / 10.0).max(0.0) + 2.0;
                 let v = f64::from(sp[1002 + j]).abs();
-                assert!(v <= bound, "cycle {}: set-point {v} over the ramp's {bound}", 1002 + j);
+                assert!(
+                    v <= bound,
+                    "cycle {}: set-point {v} over the ramp's {bound}",
+                    1002 + j
+                );
             }
-            assert!(sp[cycle as usize..].iter().all(|&v| v == 0), "not off after the fault");
+            assert!(
+                sp[cycle as usize..].iter().all(|&v| v == 0),
+                "not off after the fault"
+            );
         } else {
             assert!((1000..=1002).contains(&cycle), "{fault}");
         }
@@ -256,10 +310,40 @@ fn can_commands_report_what_is_on_the_bus_and_refuse_bad_input() {
         "{lines:?}"
     );
     for (args, says) in [
-        (&["can", "send", "--bus", "sim:p", "200#0"][..], "is not a frame"),
-        (&["can", "dump", "--bus", "sim:a.b"][..], "must be a SocketCAN interface"),
-        (&["can", "sim-motor", "--bus", "sim:p", "--profile", "profiles/elbow-trainer.toml", "--inject", "boom@1"][..], "write KIND@SECONDS"),
-        (&["can", "sim-motor", "--bus", "sim:p", "--profile", "profiles/elbow-trainer.toml", "--drive-id", "9"][..], "a C620's id is 1 to 8"),
+        (
+            &["can", "send", "--bus", "sim:p", "200#0"][..],
+            "is not a frame",
+        ),
+        (
+            &["can", "dump", "--bus", "sim:a.b"][..],
+            "must be a SocketCAN interface",
+        ),
+        (
+            &[
+                "can",
+                "sim-motor",
+                "--bus",
+                "sim:p",
+                "--profile",
+                "profiles/elbow-trainer.toml",
+                "--inject",
+                "boom@1",
+            ][..],
+            "write KIND@SECONDS",
+        ),
+        (
+            &[
+                "can",
+                "sim-motor",
+                "--bus",
+                "sim:p",
+                "--profile",
+                "profiles/elbow-trainer.toml",
+                "--drive-id",
+                "9",
+            ][..],
+            "a C620's id is 1 to 8",
+        ),
     ] {
         let out = sb.tonus().args(args).current_dir(root()).output().unwrap();
         assert!(!out.status.success(), "{args:?}");
@@ -272,17 +356,38 @@ fn a_session_refuses_a_bad_backend_with_its_place() {
     let sb = Sandbox::new("cancheck");
     for (bus, backend, says) in [
         ("sim:c", "drive_id = 9", "a C620's id is 1 to 8 (got 9)"),
-        ("can0", "simulated_drive = true", "the simulated drive needs kind = \"c620\" on a virtual bus"),
-        ("sim:c", "joint_encoder_id = 0x201", "outside the C620's 0x1ff-0x208"),
-        ("sim:c", "feedback_timeout_s = 1.0", "a drive silent for more than 0.1 s is not controlled"),
-        ("sim:a.b", "", "must be a SocketCAN interface (can0, vcan0) or sim:NAME"),
+        (
+            "can0",
+            "simulated_drive = true",
+            "the simulated drive needs kind = \"c620\" on a virtual bus",
+        ),
+        (
+            "sim:c",
+            "joint_encoder_id = 0x201",
+            "outside the C620's 0x1ff-0x208",
+        ),
+        (
+            "sim:c",
+            "feedback_timeout_s = 1.0",
+            "a drive silent for more than 0.1 s is not controlled",
+        ),
+        (
+            "sim:a.b",
+            "",
+            "must be a SocketCAN interface (can0, vcan0) or sim:NAME",
+        ),
     ] {
         let s = session(&sb, bus, backend, false);
         let out = sb.run(&["check", s.to_str().unwrap()]);
         assert!(!out.status.success(), "{backend}");
         let all = format!("{}{}", String::from_utf8_lossy(&out.stdout), stderr(&out));
         assert!(all.contains(says), "{backend}: {all}");
-        assert!(all.contains("trainer.backend") || all.contains("[[trainer]]") || all.contains("backend"), "{all}");
+        assert!(
+            all.contains("trainer.backend")
+                || all.contains("[[trainer]]")
+                || all.contains("backend"),
+            "{all}"
+        );
     }
     // A robot without hardware refuses the table.
     let mr = common::mr_sea_profile();
@@ -309,5 +414,39 @@ fn the_session_runs_over_socketcan_vcan0() {
     stop(drive);
     let t = &wire["trainers"][0];
     assert_eq!(t["driver"]["cycles"], 7000, "{t}");
-    assert_eq!(t["driver"]["device_counters"]["can_frames_received"], 2 * 7000, "{t}");
+    assert_eq!(
+        t["driver"]["device_counters"]["can_frames_received"],
+        2 * 7000,
+        "{t}"
+    );
+}
+
+#[test]
+fn bench_loop_prints_the_wire_beside_the_direct_simulation() {
+    let sb = Sandbox::new("canbench");
+    let out = sb
+        .tonus()
+        .args([
+            "bench",
+            "loop",
+            "--session",
+            "profiles/sessions/demo-can.toml",
+            "--duration",
+            "1",
+            "--json",
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let v = json(&out);
+    assert_eq!(v["cycles"], 1000, "{v}");
+    assert_eq!(v["direct"]["cycles"], 1000, "{v}");
+    // The wire ran: the drive answered every cycle or so (real time: the
+    // drive streams on its own clock).
+    let received = v["device_counters"]["can_frames_received"]
+        .as_u64()
+        .unwrap();
+    assert!(received > 1500, "{v}");
+    assert!(v["direct"]["device_step_us_per_cycle"].as_f64().unwrap() > 0.0);
+    assert!(v["rmse_nm"].as_f64().unwrap() > 0.0 && v["direct"]["rmse_nm"].as_f64().unwrap() > 0.0);
 }

@@ -82,7 +82,8 @@ impl JointEncoder {
         let raw = data.get(self.byte..self.byte + self.bytes)?;
         let counts = raw.iter().fold(0u64, |a, &b| (a << 8) | u64::from(b));
         let turn = f64::from(self.counts_per_rev);
-        let mut a = (counts % u64::from(self.counts_per_rev)) as f64 * core::f64::consts::TAU / turn;
+        let mut a =
+            (counts % u64::from(self.counts_per_rev)) as f64 * core::f64::consts::TAU / turn;
         if a > core::f64::consts::PI {
             a -= core::f64::consts::TAU;
         }
@@ -136,7 +137,11 @@ impl BackendSection {
         let (drive_id, id_here) = pick!(drive_id);
         let drive_id = drive_id.unwrap_or(1);
         if !c620::valid_drive(drive_id) {
-            return Err(err("drive_id", id_here, format!("a C620's id is 1 to 8 (got {drive_id})")));
+            return Err(err(
+                "drive_id",
+                id_here,
+                format!("a C620's id is 1 to 8 (got {drive_id})"),
+            ));
         }
         let (feedback, fb_here) = pick!(feedback_timeout_s);
         let feedback_timeout_s = feedback.map_or(0.005, Positive::get);
@@ -166,7 +171,11 @@ impl BackendSection {
         let (bytes, bytes_here) = pick!(joint_encoder_bytes);
         let bytes = bytes.unwrap_or(2);
         if !(2..=4).contains(&bytes) {
-            return Err(err("joint_encoder_bytes", bytes_here, format!("must be 2, 3 or 4 (got {bytes})")));
+            return Err(err(
+                "joint_encoder_bytes",
+                bytes_here,
+                format!("must be 2, 3 or 4 (got {bytes})"),
+            ));
         }
         let (byte, byte_here) = pick!(joint_encoder_byte);
         let byte = byte.unwrap_or(0);
@@ -189,14 +198,17 @@ impl BackendSection {
                 ),
             ));
         }
-        let zero_rad = pick!(joint_encoder_zero_deg).0.map_or(0.0, |z| z.get().to_radians());
+        let zero_rad = pick!(joint_encoder_zero_deg)
+            .0
+            .map_or(0.0, |z| z.get().to_radians());
         let (simulated_drive, sd_here) = pick!(simulated_drive);
         let simulated_drive = simulated_drive.unwrap_or(false);
         if simulated_drive && !(c620 && matches!(bus, Some(BusSpec::Virtual(_)))) {
             return Err(err(
                 "simulated_drive",
                 sd_here,
-                "the simulated drive needs kind = \"c620\" on a virtual bus (bus = \"sim:NAME\")".into(),
+                "the simulated drive needs kind = \"c620\" on a virtual bus (bus = \"sim:NAME\")"
+                    .into(),
             ));
         }
         if !c620 {
@@ -206,7 +218,8 @@ impl BackendSection {
             return Err(err(
                 "kind",
                 kind_here,
-                "kind = \"c620\" needs bus = \"can0\" (an adapter) or \"sim:NAME\" (a virtual bus)".into(),
+                "kind = \"c620\" needs bus = \"can0\" (an adapter) or \"sim:NAME\" (a virtual bus)"
+                    .into(),
             ));
         };
         Ok(Some(CanBackend {
@@ -238,13 +251,17 @@ impl ElbowProfile {
     ) -> Result<Option<CanBackend>, ConfigError> {
         let over: BackendSection = session.deserialize_at(at)?.unwrap_or_default();
         let base = self.backend.clone().unwrap_or_default();
-        base.resolve(&over, self.sensors.joint_encoder_bits, |key, here, message| {
-            let mut p = at.to_vec();
-            if here {
-                p.push(Key::from(key));
-            }
-            session.error_at(&p, message)
-        })
+        base.resolve(
+            &over,
+            self.sensors.joint_encoder_bits,
+            |key, here, message| {
+                let mut p = at.to_vec();
+                if here {
+                    p.push(Key::from(key));
+                }
+                session.error_at(&p, message)
+            },
+        )
     }
 
     /// The backend as the runtime lists it.
@@ -285,7 +302,12 @@ mod tests {
         let d = e.encode(-10f64.to_radians());
         assert!((e.angle(&d).unwrap().to_degrees() + 10.0).abs() < 0.01);
         assert_eq!(e.angle(&[0, 1]), None);
-        let three = JointEncoder { bytes: 3, byte: 0, counts_per_rev: 1 << 20, ..e };
+        let three = JointEncoder {
+            bytes: 3,
+            byte: 0,
+            counts_per_rev: 1 << 20,
+            ..e
+        };
         assert_eq!(three.encode(core::f64::consts::PI)[..3], [0x08, 0x00, 0x00]);
     }
 }

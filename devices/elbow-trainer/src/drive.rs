@@ -174,7 +174,8 @@ impl C620Elbow {
     fn take(&mut self, frame: &Frame) {
         self.received += 1;
         if frame.is_error() {
-            self.fault.get_or_insert(DriveFault::Bus(frame.id & 0x1FFF_FFFF));
+            self.fault
+                .get_or_insert(DriveFault::Bus(frame.id & 0x1FFF_FFFF));
             return;
         }
         if let Some(fb) = Feedback::decode(frame).filter(|f| f.drive == self.cfg.drive_id) {
@@ -209,7 +210,9 @@ impl C620Elbow {
                 "{bus}: {} (error class {class:#x}): output off; restart the driver once the bus is up",
                 tonus_can::c620::describe(&Frame::error(class)).unwrap_or_default()
             ),
-            DriveFault::Send => format!("{bus}: a set-point for C620 drive {id} could not be sent: output off"),
+            DriveFault::Send => {
+                format!("{bus}: a set-point for C620 drive {id} could not be sent: output off")
+            }
             DriveFault::Hot(t) => format!(
                 "C620 drive {id} on {bus}: the motor is at {t} degC, over the profile's {} degC: \
                  current ramped down, output off",
@@ -248,7 +251,11 @@ impl Device for C620Elbow {
         let deadline = monotonic_ns() + (self.cfg.answer_timeout_s * 1e9) as u64;
         let before = self.feedbacks;
         loop {
-            let wait = if self.lockstep && self.awaiting { deadline } else { 0 };
+            let wait = if self.lockstep && self.awaiting {
+                deadline
+            } else {
+                0
+            };
             match self.bus.recv(wait) {
                 Ok(Some(frame)) => self.take(&frame),
                 Ok(None) => break,
@@ -263,7 +270,8 @@ impl Device for C620Elbow {
         } else {
             self.silent_cycles += 1;
             if self.silent_cycles >= self.timeout_cycles {
-                self.fault.get_or_insert(DriveFault::Silent(self.silent_cycles));
+                self.fault
+                    .get_or_insert(DriveFault::Silent(self.silent_cycles));
             }
         }
         if let Some(fb) = self.feedback {

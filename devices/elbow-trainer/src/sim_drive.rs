@@ -40,7 +40,11 @@ impl Injection {
     pub fn parse(text: &str) -> Result<(Self, f64), String> {
         let bad = || format!("{text:?}: write KIND@SECONDS, KIND one of silent, bus-off, overheat");
         let (kind, at) = text.split_once('@').ok_or_else(bad)?;
-        let at: f64 = at.parse().ok().filter(|t: &f64| t.is_finite() && *t >= 0.0).ok_or_else(bad)?;
+        let at: f64 = at
+            .parse()
+            .ok()
+            .filter(|t: &f64| t.is_finite() && *t >= 0.0)
+            .ok_or_else(bad)?;
         let kind = match kind {
             "silent" => Injection::Silent,
             "bus-off" => Injection::BusOff,
@@ -139,8 +143,12 @@ impl SimDrive {
         }
         let m = *self.plant.mechanics();
         let e = self.cfg.encoder;
-        bus.send(&Frame::new(e.id, &e.encode(m.forearm_angle)[..e.byte + e.bytes]))?;
-        let rotor_counts = (m.motor_angle * self.ratio / TAU * f64::from(c620::COUNTS_PER_TURN)).round();
+        bus.send(&Frame::new(
+            e.id,
+            &e.encode(m.forearm_angle)[..e.byte + e.bytes],
+        ))?;
+        let rotor_counts =
+            (m.motor_angle * self.ratio / TAU * f64::from(c620::COUNTS_PER_TURN)).round();
         let rpm = (m.motor_velocity * self.ratio * 60.0 / TAU).round();
         let fb = Feedback {
             drive: self.cfg.drive_id,
@@ -204,8 +212,14 @@ mod tests {
 
     #[test]
     fn injections_parse() {
-        assert_eq!(Injection::parse("silent@2.5").unwrap(), (Injection::Silent, 2.5));
-        assert_eq!(Injection::parse("bus-off@0").unwrap(), (Injection::BusOff, 0.0));
+        assert_eq!(
+            Injection::parse("silent@2.5").unwrap(),
+            (Injection::Silent, 2.5)
+        );
+        assert_eq!(
+            Injection::parse("bus-off@0").unwrap(),
+            (Injection::BusOff, 0.0)
+        );
         for bad in ["silent", "boom@1", "silent@-1", "silent@x"] {
             assert!(Injection::parse(bad).is_err(), "{bad}");
         }

@@ -198,7 +198,10 @@ pub fn describe(frame: &Frame) -> Option<String> {
         ));
     }
     let id = frame.raw_id();
-    if (id == SETPOINTS_1_TO_4 || id == SETPOINTS_5_TO_8) && frame.len == 8 && frame.id & crate::EFF_FLAG == 0 {
+    if (id == SETPOINTS_1_TO_4 || id == SETPOINTS_5_TO_8)
+        && frame.len == 8
+        && frame.id & crate::EFF_FLAG == 0
+    {
         let first = if id == SETPOINTS_1_TO_4 { 1 } else { 5 };
         let amps: Vec<String> = (0..4u8)
             .map(|i| {
@@ -218,7 +221,15 @@ mod tests {
     #[test]
     fn set_points_by_hand() {
         // 1 A = 819.2 -> 819 = 0x0333; -20 A = -16384 = 0xC000; 20.5 A clamps to 0x4000.
-        let f = setpoints(0x200, [raw_from_amps(1.0), raw_from_amps(-20.0), raw_from_amps(20.5), -1]);
+        let f = setpoints(
+            0x200,
+            [
+                raw_from_amps(1.0),
+                raw_from_amps(-20.0),
+                raw_from_amps(20.5),
+                -1,
+            ],
+        );
         assert_eq!(f.id, 0x200);
         assert_eq!(f.bytes(), &[0x03, 0x33, 0xC0, 0x00, 0x40, 0x00, 0xFF, 0xFF]);
         assert_eq!(setpoint_of(&f, 1), Some(819));
@@ -256,8 +267,16 @@ mod tests {
         assert_eq!(Feedback::decode(&Frame::new(0x209, &[0; 8])), None);
         assert_eq!(Feedback::decode(&Frame::new(0x201, &[0; 7])), None);
         assert_eq!(Feedback::decode(&Frame::error(crate::ERR_BUSOFF)), None);
-        assert!(describe(&frame).unwrap().contains("drive 3 feedback: angle 4096 (180.0 deg"));
-        assert!(describe(&Frame::error(crate::ERR_BUSOFF)).unwrap().contains("bus-off"));
+        assert!(
+            describe(&frame)
+                .unwrap()
+                .contains("drive 3 feedback: angle 4096 (180.0 deg")
+        );
+        assert!(
+            describe(&Frame::error(crate::ERR_BUSOFF))
+                .unwrap()
+                .contains("bus-off")
+        );
         assert!(describe(&Frame::new(0x300, &[1])).is_none());
     }
 

@@ -234,7 +234,12 @@ mod tests {
 
     #[test]
     fn cansend_notation_round_trips() {
-        for text in ["200#0400FC00", "201#", "7FF#0102030405060708", "1F334455#00"] {
+        for text in [
+            "200#0400FC00",
+            "201#",
+            "7FF#0102030405060708",
+            "1F334455#00",
+        ] {
             assert_eq!(Frame::parse(text).unwrap().to_string(), text);
         }
         let ext = Frame::parse("1F334455#00").unwrap();
@@ -244,7 +249,14 @@ mod tests {
         assert!(err.is_error());
         assert_eq!(err.id & ERR_BUSOFF, ERR_BUSOFF);
         assert_eq!(Frame::parse("123#R").unwrap().to_string(), "123#R");
-        for bad in ["200", "800#00", "20#00", "200#0", "200#zz", "200#000102030405060708"] {
+        for bad in [
+            "200",
+            "800#00",
+            "20#00",
+            "200#0",
+            "200#zz",
+            "200#000102030405060708",
+        ] {
             assert!(Frame::parse(bad).is_err(), "{bad}");
         }
     }

@@ -67,7 +67,8 @@ impl Bus for SocketCanBus {
         loop {
             match self.socket.read_raw_frame() {
                 Ok(raw) => {
-                    let mut f = Frame::new(raw.can_id, &raw.data[..usize::from(raw.can_dlc.min(8))]);
+                    let mut f =
+                        Frame::new(raw.can_id, &raw.data[..usize::from(raw.can_dlc.min(8))]);
                     f.timestamp_ns = monotonic_ns();
                     return Ok(Some(f));
                 }

@@ -175,7 +175,10 @@ mod tests {
         let mut other = VirtualBus::open(&b, "u").unwrap();
         c.send(&Frame::new(0x201, &[])).unwrap();
         assert_eq!(other.recv(monotonic_ns() + 2_000_000).unwrap(), None);
-        assert_eq!(a.recv(monotonic_ns() + 100_000_000).unwrap().unwrap().id, 0x201);
+        assert_eq!(
+            a.recv(monotonic_ns() + 100_000_000).unwrap().unwrap().id,
+            0x201
+        );
         drop((a, c, d, other));
         Namespace::host(&b).unwrap().remove_leftovers();
     }
