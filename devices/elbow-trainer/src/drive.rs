@@ -291,15 +291,7 @@ impl Device for C620Elbow {
         let counts = self.turns.counts() as f64;
         let motor = self.motor_offset.unwrap_or(joint) + counts * self.rad_per_count;
         let r = self.sensors.estimate(joint, motor);
-        state.joints = 1;
-        state.position_rad[0] = r.forearm_angle;
-        state.velocity_rad_s[0] = r.forearm_velocity;
-        state.acceleration_rad_s2[0] = r.forearm_acceleration;
-        state.motor_position_rad[0] = r.motor_angle;
-        state.motor_velocity_rad_s[0] = r.motor_velocity;
-        state.spring_torque_nm[0] = r.spring_torque;
-        state.interaction_torque_nm[0] = r.user_torque;
-        state.applied_effort[0] = self.applied_nm;
+        r.write(self.applied_nm, state);
     }
 
     fn fault(&self) -> bool {

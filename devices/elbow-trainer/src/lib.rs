@@ -191,14 +191,6 @@ impl Device for ElbowDevice {
 
     fn read(&mut self, state: &mut DeviceState) {
         let r = self.sensors.read(self.plant.mechanics());
-        state.joints = 1;
-        state.position_rad[0] = r.forearm_angle;
-        state.velocity_rad_s[0] = r.forearm_velocity;
-        state.acceleration_rad_s2[0] = r.forearm_acceleration;
-        state.motor_position_rad[0] = r.motor_angle;
-        state.motor_velocity_rad_s[0] = r.motor_velocity;
-        state.spring_torque_nm[0] = r.spring_torque;
-        state.interaction_torque_nm[0] = r.user_torque;
-        state.applied_effort[0] = self.applied;
+        r.write(self.applied, state);
     }
 }

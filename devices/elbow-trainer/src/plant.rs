@@ -219,6 +219,22 @@ pub struct Reading {
     pub user_torque: f64,
 }
 
+impl Reading {
+    /// Fills the joint fields of `state` with this reading and the torque
+    /// `applied_nm` applied at the elbow (the simulation's and the hardware's).
+    pub fn write(&self, applied_nm: f64, state: &mut tonus_messages::DeviceState) {
+        state.joints = 1;
+        state.position_rad[0] = self.forearm_angle;
+        state.velocity_rad_s[0] = self.forearm_velocity;
+        state.acceleration_rad_s2[0] = self.forearm_acceleration;
+        state.motor_position_rad[0] = self.motor_angle;
+        state.motor_velocity_rad_s[0] = self.motor_velocity;
+        state.spring_torque_nm[0] = self.spring_torque;
+        state.interaction_torque_nm[0] = self.user_torque;
+        state.applied_effort[0] = applied_nm;
+    }
+}
+
 /// Encoders (quantization) and the estimator (filters, eq. 17).
 #[derive(Debug, Clone)]
 pub struct Sensors {

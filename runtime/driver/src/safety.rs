@@ -146,6 +146,8 @@ pub struct Safety {
     intervals: Vec<OffInterval>,
     /// Cycles of the last resumes (a ring).
     recent_resumes: [Option<u64>; MAX_RESUMES],
+    /// The enable ramp's share of the command when the watchdog last tripped.
+    trip_scale: f64,
     /// Times the watchdog tripped.
     pub trips: u64,
     /// Times a joint exceeded its speed limit.
@@ -175,6 +177,7 @@ impl Safety {
             open: None,
             intervals: Vec::with_capacity(MAX_INTERVALS),
             recent_resumes: [None; MAX_RESUMES],
+            trip_scale: 0.0,
             trips: 0,
             overspeeds: 0,
             estops: 0,
@@ -265,6 +268,13 @@ impl Safety {
                 self.trips += 1;
                 Cause::Watchdog
             };
+            // The output's share of the command when it tripped: a resume
+            // ramps back from that share faded, never from above it.
+            self.trip_scale = if self.state == DriverState::Enabling {
+                ((k - self.since) as f64 / t.enable_cycles as f64).min(1.0)
+            } else {
+                1.0
+            };
             self.state = DriverState::FaultLatched;
             self.since = k;
             tripped = true;
@@ -276,9 +286,9 @@ impl Safety {
         }
         if !tripped && self.may_resume(k, i) {
             // Ramp back on from where the fade has reached.
-            let level = self.fade_level(k);
+            let level = self.trip_scale * self.fade_level(k);
             self.state = DriverState::Enabling;
-            self.since = k - (level * t.enable_cycles as f64).round() as u64;
+            self.since = k.saturating_sub((level * t.enable_cycles as f64).round() as u64);
             self.resumes += 1;
             self.recent_resumes[(self.resumes as usize) % MAX_RESUMES] = Some(k);
             self.way_back(WayBack::Resumed, i.controller_pid);
@@ -429,6 +439,25 @@ mod tests {
             out = s.cycle(k, &i).0;
         }
         out
+    }
+
+    /// A stall during the first enable ramp (at 5 % of the command) resumes
+    /// from that 5 % faded, not from the fade's share of the whole command;
+    /// early in a session that share once put the ramp's start before cycle
+    /// 0 (a subtraction overflow: the driver panicked in CI).
+    #[test]
+    fn a_trip_during_the_enable_ramp_resumes_from_its_own_level() {
+        let mut s = Safety::new(T);
+        run(&mut s, 0, 12, true);
+        assert_eq!(s.state(), DriverState::Enabling);
+        run(&mut s, 12, 18, false);
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        let out = run(&mut s, 18, 24, true);
+        assert_eq!(s.resumes, 1);
+        match out {
+            Output::Scaled(x) => assert!(x <= 0.06, "resumed at {x}, above the 5 % it tripped at"),
+            other => panic!("{other:?}"),
+        }
     }
 
     fn active(k0: u64) -> Safety {
