@@ -220,11 +220,6 @@ impl C620Elbow {
             ),
         }
     }
-
-    /// The latched fault, if any.
-    pub fn drive_fault(&self) -> Option<DriveFault> {
-        self.fault
-    }
 }
 
 impl Device for C620Elbow {

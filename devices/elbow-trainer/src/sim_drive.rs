@@ -100,11 +100,6 @@ impl SimDrive {
         self.injections.push((what, at_s));
     }
 
-    /// The plant (for tests).
-    pub fn plant(&self) -> &Plant {
-        &self.plant
-    }
-
     /// Takes a frame off the bus: `true` if it was a set-point for this drive.
     pub fn take(&mut self, frame: &Frame) -> bool {
         match c620::setpoint_of(frame, self.cfg.drive_id) {
