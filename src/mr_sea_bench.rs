@@ -1,9 +1,9 @@
 //! `tonus bench mr-sea`: the MR-SEA paper's figures from our simulated actuator,
 //! in lockstep through the real processes.
 
-use crate::plot::{Panel, Series, read_csv, stacked};
+use crate::plot::read_csv;
 use anyhow::Context;
-use plotters::style::RGBColor;
+use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -63,6 +63,106 @@ pub fn trial(
         trace: read_csv(&dir.join("mr-sea.csv"))?,
         faults,
     })
+}
+
+/// Highest frequency the linear model's bandwidth is looked for at, Hz.
+const MODEL_MAX_HZ: f64 = 200.0;
+
+/// One k_V's stiffness estimate, for Fig. 9.
+struct Curve {
+    kv_over_ks: f64,
+    /// (frequency Hz, |K_V| / k_V dB) at the coherent grid points.
+    points: Vec<(f64, f64)>,
+    /// The paper's linear model at the same k_V (low-speed loop).
+    model: an::LinearStiffness,
+}
+
+/// Fig. 9 of the paper as |K_V| / k_V: every k_V's coherent points, the paper's linear model
+/// beside each as a thin dashed line, the ±3 dB band, and the paper's
+/// bandwidths (4 Hz at low k_V, 8-9 Hz at high).
+fn fig9(path: &Path, curves: &[Curve]) -> anyhow::Result<()> {
+    crate::plot::init_font()?;
+    let palette = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+    ];
+    let (f0, f1) = (0.1f64, 100.0f64);
+    let root = BitMapBackend::new(path, (1000, 620)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "MR-SEA Fig. 9: |K_V(f)| / k_V, coherence > 0.8 (dashed: the paper's linear model, 15 Hz loop)",
+            ("sans-serif", 18),
+        )
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(56)
+        .build_cartesian_2d((f0..f1).log_scale(), -6.0f64..32.0)?;
+    chart
+        .configure_mesh()
+        .x_desc("frequency (Hz)")
+        .y_desc("|K_V| / k_V (dB)")
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    // The paper's bandwidths: 4 Hz at low k_V, the 8-9 Hz band at high.
+    let grey = RGBColor(120, 120, 120);
+    chart.draw_series(std::iter::once(Rectangle::new(
+        [(8.0, -6.0), (9.0, 32.0)],
+        RGBColor(200, 200, 200).mix(0.5).filled(),
+    )))?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            vec![(4.0, -6.0), (4.0, 32.0)],
+            grey.stroke_width(2),
+        )))?
+        .label("paper: 4 Hz (low k_V), 8-9 Hz band (high k_V)")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], grey.stroke_width(2)));
+    for level in [3.0, -3.0] {
+        chart.draw_series(DashedLineSeries::new(
+            vec![(f0, level), (f1, level)],
+            6,
+            4,
+            BLACK.stroke_width(1),
+        ))?;
+    }
+    for (i, c) in curves.iter().enumerate() {
+        let color = palette[i % palette.len()];
+        let points: Vec<(f64, f64)> = c
+            .points
+            .iter()
+            .filter(|(f, _)| *f >= f0)
+            .map(|&(f, d)| (f, d.clamp(-6.0, 32.0)))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(
+                points.iter().copied(),
+                color.stroke_width(2),
+            ))?
+            .label(format!("k_V = {} k_S", c.kv_over_ks))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
+        chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, color.filled())))?;
+        let model: Vec<(f64, f64)> = (0..=300)
+            .map(|k| f0 * (f1 / f0).powf(k as f64 / 300.0))
+            .map(|f| (f, c.model.db_over_kv(f).clamp(-6.0, 32.0)))
+            .collect();
+        chart.draw_series(DashedLineSeries::new(model, 4, 4, color.stroke_width(1)))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()?;
+    root.present().context("writing the PNG")?;
+    Ok(())
 }
 
 /// The loop period of the profile, s.
@@ -154,6 +254,30 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
             1.0 / DT_S,
         );
         let bw = an::bandwidth(&sched, kv);
+        let coherent_to = sched.last().map_or(0.0, |p| p.0);
+        // How fast the controller asked the motor to run: which of the
+        // velocity loop's regimes (15 Hz to 75 rpm, 3.5 Hz above 125 rpm)
+        // the trial exercised. The controller's own law on the trace.
+        let controller = tonus_mr_sea::controller::MrSeaController::new(&profile);
+        let rpm_per_m_s = 60.0 / (std::f64::consts::TAU * profile.motor.pulley_radius_m.get());
+        let command_rpm: Vec<f64> = t["estimated_torque_nm"][SKIP..]
+            .iter()
+            .zip(&t["desired_torque_nm"][SKIP..])
+            .map(|(f_s, f_des)| {
+                controller.step(*f_s, *f_des, Some(kv)).unwrap_or(0.0) * rpm_per_m_s
+            })
+            .collect();
+        let command_rpm_p95 = an::abs_quantile(&command_rpm, 0.95);
+        let slider_m_s_p95 = an::abs_quantile(&t["velocity_rad_s"][SKIP..], 0.95);
+        // The paper's linear model with its loop at each regime.
+        let linear = |loop_hz: f64| an::LinearStiffness {
+            ks_n_per_m: ks,
+            kv_n_per_m: kv,
+            kpf_m_per_ns: profile.kpf(Some(kv)),
+            loop_hz: Some(loop_hz),
+        };
+        let model_low = linear(profile.motor.compensated_low_hz.get());
+        let model_high = linear(profile.motor.compensated_high_hz.get());
         step(&format!("k_V {r} k_S scheduled"));
         let t = measure(
             &format!("f{i}"),
@@ -186,13 +310,28 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
         // fraction of what the release caused; and no fault stopped it.
         let stable = rel.faults == 0 && (last < 0.2e-3 || last < 0.1 * after);
         step(&format!("k_V {r} k_S step release"));
-        curves.push((*r, sched));
+        curves.push(Curve {
+            kv_over_ks: *r,
+            points: sched
+                .iter()
+                .map(|(f, m)| (*f, 20.0 * (m / kv).log10()))
+                .collect(),
+            model: model_low,
+        });
         // Within 3 dB over the whole coherent range: the bandwidth is at
         // least that range, and the JSON says so.
         stiffness.push(serde_json::json!({
             "kv_over_ks": r,
             "bandwidth_hz": bw.unwrap_or_else(|f| f),
             "bandwidth_is_lower_bound": bw.is_err(),
+            "coherent_to_hz": coherent_to,
+            "response_db_over_kv": sched.iter().map(|(f, m)| [*f, 20.0 * (m / kv).log10()]).collect::<Vec<_>>(),
+            "command_rpm_p95": command_rpm_p95,
+            "slider_speed_p95_m_s": slider_m_s_p95,
+            "linear_model_bandwidth_hz": {
+                "loop_low_speed": model_low.bandwidth_hz(MODEL_MAX_HZ),
+                "loop_high_speed": model_high.bandwidth_hz(MODEL_MAX_HZ),
+            },
             "bandwidth_fixed_gain_hz": bw_fixed.unwrap_or_else(|f| f),
             "bandwidth_fixed_gain_is_lower_bound": bw_fixed.is_err(),
             "stable": stable,
@@ -269,11 +408,30 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
              (not in the paper: the 3.5 Hz high-speed loop and the 170 rpm = 0.113 m/s ceiling)"
         );
         println!(
-            "  stiffness bandwidth (3 dB from k_V), Hz [paper: ~4 at low k_V, 8-9 at high; fixed gain at 0.1 k_S: 1.5]:"
+            "  stiffness bandwidth, Hz: the first 3 dB departure of |K_V|/k_V among the coherent points, \
+             or \"> f\" when it stays within 3 dB up to the highest coherent frequency f"
         );
         println!(
-            "    {:>8} {:>10} {:>12} {:>8}",
-            "k_V/k_S", "scheduled", "fixed gain", "stable"
+            "  [paper: ~4 at low k_V, 8-9 at high; fixed gain at 0.1 k_S: 1.5]; the paper's linear model \
+             (eq. 5, 7) with its loop at {:.0} Hz (to 75 rpm) and {:.1} Hz (above 125 rpm):",
+            profile.motor.compensated_low_hz.get(),
+            profile.motor.compensated_high_hz.get()
+        );
+        println!(
+            "    {:>8} {:>10} {:>11} {:>10} {:>10} {:>10} {:>10} {:>10} {:>7}",
+            "k_V/k_S",
+            "scheduled",
+            "fixed gain",
+            "coherent",
+            "model lo",
+            "model hi",
+            "command",
+            "slider",
+            "stable"
+        );
+        println!(
+            "    {:>8} {:>10} {:>11} {:>10} {:>10} {:>10} {:>10} {:>10} {:>7}",
+            "", "", "", "to, Hz", "Hz", "Hz", "rpm p95", "m/s p95", ""
         );
         for s in &stiffness {
             let f = |key: &str| {
@@ -285,11 +443,21 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
                     format!("{v:.2}")
                 }
             };
+            let model = |key: &str| {
+                s["linear_model_bandwidth_hz"][key]
+                    .as_f64()
+                    .map_or_else(|| "none".to_string(), |v| format!("{v:.2}"))
+            };
             println!(
-                "    {:>8} {:>10} {:>12} {:>8}",
+                "    {:>8} {:>10} {:>11} {:>10.1} {:>10} {:>10} {:>10.0} {:>10.3} {:>7}",
                 s["kv_over_ks"],
                 f("bandwidth_hz"),
                 f("bandwidth_fixed_gain_hz"),
+                s["coherent_to_hz"].as_f64().unwrap_or(0.0),
+                model("loop_low_speed"),
+                model("loop_high_speed"),
+                s["command_rpm_p95"].as_f64().unwrap_or(0.0),
+                s["slider_speed_p95_m_s"].as_f64().unwrap_or(0.0),
                 s["stable"]
             );
         }
@@ -297,46 +465,10 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
     }
     if let Some(dir) = plots {
         std::fs::create_dir_all(dir)?;
-        let palette = [
-            RGBColor(31, 119, 180),
-            RGBColor(255, 127, 14),
-            RGBColor(44, 160, 44),
-            RGBColor(214, 39, 40),
-            RGBColor(148, 103, 189),
-            RGBColor(140, 86, 75),
-            RGBColor(227, 119, 194),
-        ];
-        let labels: Vec<String> = curves
-            .iter()
-            .map(|(r, _)| format!("k_V = {r} k_S"))
-            .collect();
-        let series: Vec<Series> = curves
-            .iter()
-            .zip(&labels)
-            .enumerate()
-            .map(|(i, ((_, pts), label))| Series {
-                label,
-                color: palette[i % palette.len()],
-                points: pts
-                    .iter()
-                    .map(|(f, m)| (f.log10(), 20.0 * (m / ks).log10()))
-                    .collect(),
-            })
-            .collect();
-        stacked(
-            &dir.join("fig9-stiffness.png"),
-            900,
-            500,
-            &[Panel {
-                title: "Normalized virtual stiffness |K_V(f)| / k_S (coherence > 0.8)".into(),
-                x: "log10 frequency (Hz)",
-                y: "magnitude (dB)",
-                series,
-            }],
-        )
-        .context("plotting")?;
+        let path = dir.join("fig9-stiffness.png");
+        fig9(&path, &curves).context("plotting Fig. 9")?;
         if !json {
-            println!("plot in {}", dir.display());
+            println!("plot: {}", path.display());
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -170,7 +170,39 @@ fn a_rotational_parameter_name_on_the_linear_joint_is_refused() {
 #[test]
 fn the_bench_reproduces_table_ii_and_the_low_stiffness_bandwidth() {
     let sb = Sandbox::new("mrbench");
-    let v = common::json(&sb.run(&["bench", "mr-sea", "--json"]));
+    let plots = sb.dir.join("plots");
+    let out = sb.run(&[
+        "bench",
+        "mr-sea",
+        "--json",
+        "--plots",
+        plots.to_str().unwrap(),
+    ]);
+    let v = common::json(&out);
+    // Fig. 9 drawn: a PNG of a real size.
+    let png = std::fs::read(plots.join("fig9-stiffness.png")).expect("the Fig. 9 plot");
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 20_000,
+        "{} bytes",
+        png.len()
+    );
+    // The linear model the bench prints beside each trial, against
+    // python-control built from the paper's numbers alone.
+    let path = sb.write("bench.json", &v.to_string());
+    let check = Command::new(python())
+        .arg(common::root().join("scripts/oracles/check_stiffness_model.py"))
+        .arg(&path)
+        .output()
+        .expect("running the Python oracle");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&check.stdout),
+        String::from_utf8_lossy(&check.stderr)
+    );
+    assert!(
+        check.status.success(),
+        "oracle disagrees or failed:\n{text}"
+    );
     // Table II: the zero-force damper, 1/k_pf = 8.33 rendered, 8.81 identified.
     let b_eq = v["b_eq_ns_per_m"].as_f64().unwrap();
     assert!(

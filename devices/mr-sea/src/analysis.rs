@@ -2,7 +2,7 @@
 //! impedance fit of Table II and the stiffness transfer function of Fig. 9.
 //! Shared by `tonus bench mr-sea` and the tests; signals at 1 kHz, SI.
 
-use tonus_control::spectral::Welch;
+use tonus_control::spectral::{Complex64, Welch};
 
 /// Least squares by the normal equations (a handful of regressors).
 fn least_squares(rows: &[Vec<f64>], y: &[f64]) -> Vec<f64> {
@@ -144,10 +144,15 @@ pub fn stiffness_response(position_m: &[f64], force_n: &[f64], fs_hz: f64) -> Ve
         .collect()
 }
 
-/// The 3 dB stiffness bandwidth (Sec. IV-B.2, after [34]): the frequency at
-/// or above 0.2 Hz where |K_V| / k_V first leaves ±3 dB, interpolated in log
-/// frequency between grid points; `Err(f)` when it stays within 3 dB up to the
-/// highest coherent frequency `f`.
+/// The stiffness bandwidth as we read the paper's (Sec. IV-B.2, after [34]):
+/// the frequency at or above 0.2 Hz where |K_V| / k_V first leaves ±3 dB
+/// among the coherent grid points (the points of Fig. 9), interpolated in log
+/// frequency between neighbouring ones. `Err(f)` when it stays within 3 dB up
+/// to the highest coherent frequency `f`: the bandwidth is then at least `f`,
+/// which is all such a trial can demonstrate (the paper's abstract: "8 Hz is
+/// demonstrated at higher stiffness"), and what we take the paper's 8-9 Hz
+/// at high k_V to be, since no 3 dB crossing exists there (see
+/// [`LinearStiffness`]).
 pub fn bandwidth(points: &[(f64, f64)], kv_n_per_m: f64) -> Result<f64, f64> {
     let off = |m: f64| 20.0 * (m / kv_n_per_m).log10();
     let mut prev: Option<(f64, f64)> = None;
@@ -165,6 +170,79 @@ pub fn bandwidth(points: &[(f64, f64)], kv_n_per_m: f64) -> Result<f64, f64> {
         prev = Some((f, d));
     }
     Err(prev.map_or(0.0, |(f, _)| f))
+}
+
+/// The paper's linear model of stiffness control (Sec. III-B, eq. 5 and 7):
+/// a velocity source behind the spring, whose velocity loop is a first-order
+/// low-pass (what the compensation leaves of it, Fig. 3d and 5e), under the
+/// proportional force loop v = k_pf (F_des − F_S) with F_des = −k_V x_L.
+/// The dead-zone, the 14 rpm floor and the bearing are left out.
+#[derive(Debug, Clone, Copy)]
+pub struct LinearStiffness {
+    /// k_S, N/m.
+    pub ks_n_per_m: f64,
+    /// k_V, N/m.
+    pub kv_n_per_m: f64,
+    /// k_pf, m/(s·N).
+    pub kpf_m_per_ns: f64,
+    /// The velocity loop's bandwidth, Hz; `None`: an ideal velocity source.
+    pub loop_hz: Option<f64>,
+}
+
+impl LinearStiffness {
+    /// K_V(j 2π f) = −F_S / x_L =
+    /// k_S (s + H k_pf k_V) / (s + H k_pf k_S), H = 1 / (1 + s / ω_c), N/m.
+    pub fn response(&self, f_hz: f64) -> Complex64 {
+        let s = Complex64::new(0.0, core::f64::consts::TAU * f_hz);
+        let h = match self.loop_hz {
+            Some(fc) => 1.0 / (1.0 + s / (core::f64::consts::TAU * fc)),
+            None => Complex64::new(1.0, 0.0),
+        };
+        let a = h * self.kpf_m_per_ns;
+        self.ks_n_per_m * (s + a * self.kv_n_per_m) / (s + a * self.ks_n_per_m)
+    }
+
+    /// |K_V| / k_V in dB at `f_hz`.
+    pub fn db_over_kv(&self, f_hz: f64) -> f64 {
+        20.0 * (self.response(f_hz).norm() / self.kv_n_per_m).log10()
+    }
+
+    /// The first frequency from 0.2 Hz to `f_max_hz` where |K_V| / k_V leaves
+    /// ±3 dB (a scan 0.1 % apart, then bisection); `None` if it never does.
+    pub fn bandwidth_hz(&self, f_max_hz: f64) -> Option<f64> {
+        let out = |f: f64| self.db_over_kv(f).abs() > 3.0;
+        let mut lo = 0.2;
+        if out(lo) {
+            return Some(lo);
+        }
+        while lo < f_max_hz {
+            let hi = (lo * 1.001).min(f_max_hz);
+            if out(hi) {
+                let (mut a, mut b) = (lo, hi);
+                for _ in 0..40 {
+                    let m = (a * b).sqrt();
+                    if out(m) { b = m } else { a = m }
+                }
+                return Some(b);
+            }
+            lo = hi;
+        }
+        None
+    }
+}
+
+/// The `q`-quantile (0..=1) of |x|, nearest rank; 0 for no samples.
+pub fn abs_quantile(x: &[f64], q: f64) -> f64 {
+    let mut a: Vec<f64> = x
+        .iter()
+        .map(|v| v.abs())
+        .filter(|v| v.is_finite())
+        .collect();
+    if a.is_empty() {
+        return 0.0;
+    }
+    a.sort_by(f64::total_cmp);
+    a[((q.clamp(0.0, 1.0) * (a.len() - 1) as f64).round()) as usize]
 }
 
 /// Peak-to-peak of `x` over the samples with `from_s <= t < to_s`.
@@ -230,5 +308,45 @@ mod tests {
         // Interpolation between grid points (20 % apart) is good to a few %.
         assert!((bw / f0 - 1.0).abs() < 0.03, "{bw}");
         assert_eq!(bandwidth(&pts[..20], kv), Err(pts[19].0));
+    }
+
+    #[test]
+    fn the_linear_model_with_an_ideal_loop_has_the_closed_form_bandwidth() {
+        // K / k_V = (k_S / k_V) (s + z) / (s + p), z = k_pf k_V, p = k_pf k_S:
+        // |K / k_V|² = r² (3 dB: r² = 10^0.3) at
+        // ω² = z² p² (r² − 1) / (p² − r² z²), which exists only for
+        // k_V < k_S / r (about k_S / √2).
+        let (ks, kpf) = (3850.0, 0.06);
+        for kv in [385.0, 962.5, 1925.0, 2500.0] {
+            let m = LinearStiffness {
+                ks_n_per_m: ks,
+                kv_n_per_m: kv,
+                kpf_m_per_ns: kpf,
+                loop_hz: None,
+            };
+            let (z, p) = (kpf * kv, kpf * ks);
+            let r2 = 10f64.powf(0.3);
+            let want = z * p * ((r2 - 1.0) / (p * p - r2 * z * z)).sqrt() / core::f64::consts::TAU;
+            let got = m.bandwidth_hz(1000.0).expect("a crossing below k_S / √2");
+            assert!((got / want - 1.0).abs() < 1e-6, "k_V {kv}: {got} vs {want}");
+        }
+        for kv in [2750.0, 3465.0, 4235.0, 4812.5] {
+            let m = LinearStiffness {
+                ks_n_per_m: ks,
+                kv_n_per_m: kv,
+                kpf_m_per_ns: kpf,
+                loop_hz: None,
+            };
+            assert_eq!(m.bandwidth_hz(1000.0), None, "k_V {kv}");
+            // Between k_V and k_S at every frequency.
+            let hi = 20.0 * (ks / kv).log10();
+            for f in [0.5, 5.0, 50.0, 500.0] {
+                let d = m.db_over_kv(f);
+                assert!(
+                    d.abs() <= hi.abs() + 1e-9 && d * hi >= 0.0,
+                    "{f} Hz: {d} dB"
+                );
+            }
+        }
     }
 }

@@ -22,6 +22,9 @@ pub struct Mechanics {
     pub loop_y: f64,
     /// Velocity loop state: its rate, rpm/s.
     pub loop_dy: f64,
+    /// Amplitude of the desired speed (its peak, held and released), rpm:
+    /// what picks the loop's regime.
+    pub amplitude_rpm: f64,
     /// Slider position, m.
     pub load_position: f64,
     /// Slider velocity, m/s.
@@ -112,12 +115,12 @@ impl Plant {
             .clamp(mo.min_rpm.get(), mo.max_rpm.get())
     }
 
-    /// The velocity loop's dynamics for a target speed: the compensation
-    /// weighs its low- and high-speed compensators by the desired speed
-    /// (Fig. 5d), so the dynamics follow the target as it changes.
-    fn loop_dynamics(&self, target_rpm: f64) -> LoopDynamics {
+    /// The velocity loop's dynamics at a desired-speed amplitude: the paper
+    /// measured them per peak speed of its test signal (Fig. 5a and 5e), so
+    /// the amplitude, not the instant, picks the regime.
+    fn loop_dynamics(&self, amplitude_rpm: f64) -> LoopDynamics {
         let mo = &self.p.motor;
-        let s = ((target_rpm.abs() - mo.low_speed_rpm.get())
+        let s = ((amplitude_rpm - mo.low_speed_rpm.get())
             / (mo.high_speed_rpm.get() - mo.low_speed_rpm.get()))
         .clamp(0.0, 1.0);
         if mo.compensation {
@@ -149,12 +152,15 @@ impl Plant {
             Some(v) => self.regulated_rpm(v * rpm_per_m_s),
             None => 0.0,
         };
+        // The amplitude: the peak of |w_des|, released over amplitude_release_s.
+        let release = (-dt_s / p.motor.amplitude_release_s.get()).exp();
+        self.m.amplitude_rpm = target.abs().max(self.m.amplitude_rpm * release);
         let dynamics = match command_m_s {
             // Footnote 8: unpowered, the velocity falls to zero in under 2 ms.
             None => LoopDynamics::FirstOrder {
                 tau_s: UNPOWER_TAU_S,
             },
-            Some(_) => self.loop_dynamics(target),
+            Some(_) => self.loop_dynamics(self.m.amplitude_rpm),
         };
         let ks = p.spring.stiffness_n_per_m.get();
         let mass = p.slider.mass_kg.get()

@@ -53,6 +53,11 @@ pub struct MotorSection {
     pub low_speed_rpm: Positive,
     /// From this speed the loop is "high speed".
     pub high_speed_rpm: Positive,
+    /// The speed that picks the loop's regime is the amplitude of the desired
+    /// speed: its peak, held and released with this time constant (Fig. 5
+    /// is parameterised by the peak of the test signal); 0: the instantaneous
+    /// desired speed, as the compensator weighs its two halves (Fig. 5d).
+    pub amplitude_release_s: NonNegative,
     /// Change of speed per load torque on the shaft (Fig. 6: < 1 rpm at 0.092 N·m).
     pub admittance_rpm_per_nm: NonNegative,
 }

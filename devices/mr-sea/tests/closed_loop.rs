@@ -174,3 +174,76 @@ fn the_gain_schedule_is_the_papers_line() {
     fixed.controller.gain_scheduling = false;
     assert_eq!(fixed.kpf(Some(0.1 * ks)), 0.04);
 }
+
+/// The velocity loop's bandwidth as the paper measured it (Sec. III-A.1,
+/// Fig. 5e): a symmetric Schroeder multisine of desired speed, flat from
+/// 0.24 to 20 Hz, at a given peak; ω_des to ω by Welch; the first frequency
+/// where the gain falls 3 dB.
+fn loop_bandwidth_under_multisine(p: &MrSeaProfile, peak_rpm: f64) -> f64 {
+    use tonus_control::spectral::Welch;
+    let n = 4096;
+    let df = 1.0 / (n as f64 * DT);
+    let k_max = (20.0 / df) as usize;
+    // Schroeder phases: φ_k = −π k (k − 1) / K.
+    let raw: Vec<f64> = (0..n)
+        .map(|i| {
+            let t = i as f64 * DT;
+            (1..=k_max)
+                .map(|k| {
+                    let ph = -core::f64::consts::PI * (k * (k - 1)) as f64 / k_max as f64;
+                    (core::f64::consts::TAU * k as f64 * df * t + ph).cos()
+                })
+                .sum::<f64>()
+        })
+        .collect();
+    let peak = raw.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let mut plant = Plant::new(p.clone(), hand("pattern = \"rest\"\nduration_s = 40"));
+    let r = p.motor.pulley_radius_m.get();
+    let rpm_per_m_s = 60.0 / (core::f64::consts::TAU * r);
+    let (mut des, mut got) = (Vec::new(), Vec::new());
+    for period in 0..8 {
+        for v in &raw {
+            let rpm = v / peak * peak_rpm;
+            plant.step(Some(rpm / rpm_per_m_s), DT);
+            if period > 0 {
+                des.push(plant.regulated_rpm(rpm));
+                got.push(plant.mechanics().motor_rpm);
+            }
+        }
+    }
+    let w = Welch::new(&des, &got, 1.0 / DT, n);
+    let h = w.transfer();
+    let g0 = h[1].norm();
+    (1..h.len())
+        .find(|&k| h[k].norm() < g0 / 2f64.sqrt())
+        .map_or(f64::INFINITY, |k| w.freqs_hz[k])
+}
+
+/// Fig. 5e: the compensated loop's bandwidth is 15 Hz for signals peaking
+/// from 14 to 75 rpm and 3.5 Hz for signals peaking above 125 rpm. With the
+/// regime following the signal's amplitude (its peak, released over 1 s) the
+/// model measures so; with the profile's instantaneous weighting (0 s), a
+/// 150 rpm multisine, mostly far slower, runs near 12 Hz: the trade the
+/// profile documents.
+#[test]
+fn the_compensated_loop_has_fig_5e_bandwidth_when_the_amplitude_picks_the_regime() {
+    let mut p = profile();
+    for peak in [40.0, 75.0] {
+        let bw = loop_bandwidth_under_multisine(&p, peak);
+        assert!((bw / 15.0 - 1.0).abs() < 0.1, "{peak} rpm peak: {bw} Hz");
+    }
+    let instantaneous = loop_bandwidth_under_multisine(&p, 150.0);
+    assert!(
+        instantaneous > 9.0,
+        "instantaneous weighting: {instantaneous} Hz"
+    );
+    p.motor.amplitude_release_s = tonus_config::NonNegative::literal(1.0);
+    for peak in [40.0, 75.0] {
+        let bw = loop_bandwidth_under_multisine(&p, peak);
+        assert!((bw / 15.0 - 1.0).abs() < 0.1, "{peak} rpm peak: {bw} Hz");
+    }
+    for peak in [150.0, 170.0] {
+        let bw = loop_bandwidth_under_multisine(&p, peak);
+        assert!((bw / 3.5 - 1.0).abs() < 0.15, "{peak} rpm peak: {bw} Hz");
+    }
+}

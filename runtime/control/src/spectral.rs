@@ -4,7 +4,8 @@
 //! scaling). For benchmarks, not loops.
 
 use rustfft::FftPlanner;
-use rustfft::num_complex::Complex64;
+/// The complex type of the spectra.
+pub use rustfft::num_complex::Complex64;
 
 /// Welch estimates of one input/output pair.
 #[derive(Debug, Clone)]
