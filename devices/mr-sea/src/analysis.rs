@@ -317,13 +317,14 @@ mod tests {
         // ω² = z² p² (r² − 1) / (p² − r² z²), which exists only for
         // k_V < k_S / r (about k_S / √2).
         let (ks, kpf) = (3850.0, 0.06);
+        let ideal = |kv: f64| LinearStiffness {
+            ks_n_per_m: ks,
+            kv_n_per_m: kv,
+            kpf_m_per_ns: kpf,
+            loop_hz: None,
+        };
         for kv in [385.0, 962.5, 1925.0, 2500.0] {
-            let m = LinearStiffness {
-                ks_n_per_m: ks,
-                kv_n_per_m: kv,
-                kpf_m_per_ns: kpf,
-                loop_hz: None,
-            };
+            let m = ideal(kv);
             let (z, p) = (kpf * kv, kpf * ks);
             let r2 = 10f64.powf(0.3);
             let want = z * p * ((r2 - 1.0) / (p * p - r2 * z * z)).sqrt() / core::f64::consts::TAU;
@@ -331,12 +332,7 @@ mod tests {
             assert!((got / want - 1.0).abs() < 1e-6, "k_V {kv}: {got} vs {want}");
         }
         for kv in [2750.0, 3465.0, 4235.0, 4812.5] {
-            let m = LinearStiffness {
-                ks_n_per_m: ks,
-                kv_n_per_m: kv,
-                kpf_m_per_ns: kpf,
-                loop_hz: None,
-            };
+            let m = ideal(kv);
             assert_eq!(m.bandwidth_hz(1000.0), None, "k_V {kv}");
             // Between k_V and k_S at every frequency.
             let hi = 20.0 * (ks / kv).log10();
