@@ -16,7 +16,7 @@ pub fn session_status(namespace: &str, timeout: Duration) -> anyhow::Result<Sess
     if !host.live_node_pids().iter().any(|(n, _)| n == "supervisor") {
         bail!("no session is running in namespace {namespace}");
     }
-    let node = host.node(&format!("status-{}", std::process::id()))?;
+    let node = host.node(&format!("status-{}-{}", std::process::id(), unique()))?;
     let sub = host.subscriber::<SessionStatus>(&node, topics::SESSION_STATUS)?;
     let start = Instant::now();
     loop {
@@ -28,6 +28,31 @@ pub fn session_status(namespace: &str, timeout: Duration) -> anyhow::Result<Sess
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// The session's status as `tonus status --json` prints it.
+pub fn status_json(s: &SessionStatus) -> serde_json::Value {
+    let trainers = &s.trainers[..(s.count as usize).min(s.trainers.len())];
+    let list: Vec<serde_json::Value> = trainers
+        .iter()
+        .map(|t| {
+            serde_json::json!({
+                "id": read_str(&t.id),
+                "state": TrainerState::from_u32(t.state).name(),
+                "processes": { "driver": t.pids[0], "controller": t.pids[1], "behaviour_host": t.pids[2] },
+                "behaviour": read_str(&t.behaviour),
+                "rate_hz": t.rate_hz,
+                "cycles": t.cycles,
+                "missed_deadlines": t.missed_deadlines,
+                "latency_us": { "p50": t.latency_p50_us, "max": t.latency_max_us },
+                "faults": t.faults,
+                "last_fault": read_str(&t.last_fault),
+                "restarts": t.restarts,
+                "recording": read_str(&t.recording),
+            })
+        })
+        .collect();
+    serde_json::json!({ "session": read_str(&s.session), "supervisor_pid": s.pid, "trainers": list })
 }
 
 /// `tonus status`.
@@ -42,28 +67,7 @@ pub fn status(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
     };
     let trainers = &s.trainers[..(s.count as usize).min(s.trainers.len())];
     if json {
-        let list: Vec<serde_json::Value> = trainers
-            .iter()
-            .map(|t| {
-                serde_json::json!({
-                    "id": read_str(&t.id),
-                    "state": TrainerState::from_u32(t.state).name(),
-                    "processes": { "driver": t.pids[0], "controller": t.pids[1], "behaviour_host": t.pids[2] },
-                    "behaviour": read_str(&t.behaviour),
-                    "rate_hz": t.rate_hz,
-                    "cycles": t.cycles,
-                    "missed_deadlines": t.missed_deadlines,
-                    "latency_us": { "p50": t.latency_p50_us, "max": t.latency_max_us },
-                    "faults": t.faults,
-                    "last_fault": read_str(&t.last_fault),
-                    "restarts": t.restarts,
-                })
-            })
-            .collect();
-        println!(
-            "{}",
-            serde_json::json!({ "session": read_str(&s.session), "supervisor_pid": s.pid, "trainers": list })
-        );
+        println!("{}", status_json(&s));
     } else {
         println!(
             "session {} (supervisor pid {})",
@@ -174,21 +178,57 @@ pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result
             bail!("could not signal the driver (pid {})", driver.1);
         }
     } else {
-        let node = ns.node(&format!("estop-{}", std::process::id()))?;
-        let _ports = request_driver(&ns, &node, DriverRequest::EStop)?;
-        // Stay until the driver has taken it (a latest-value topic keeps it for the
-        // driver only while this publisher lives).
-        std::thread::sleep(Duration::from_millis(50));
+        send_estop(&ns)?;
     }
     println!("e-stop sent to the driver of {trainer} (pid {})", driver.1);
     Ok(ExitCode::SUCCESS)
 }
 
+/// Sends the e-stop request to trainer `trainer`'s driver and stays until
+/// the driver has taken it; the driver's pid.
+pub fn estop_request(namespace: &str, trainer: &str) -> anyhow::Result<u32> {
+    let (ns, driver) = running_driver(namespace, trainer)?;
+    send_estop(&ns)?;
+    Ok(driver.1)
+}
+
+fn send_estop(ns: &Namespace) -> anyhow::Result<()> {
+    let node = ns.node(&format!("estop-{}-{}", std::process::id(), unique()))?;
+    let state = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
+    let _ports = request_driver(ns, &node, DriverRequest::EStop)?;
+    // Stay until the driver has taken it (a latest-value topic keeps it for
+    // the driver only while this publisher lives): its state says latched,
+    // or 50 ms have passed.
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_millis(50) {
+        if let Some(s) = state.latest()?
+            && DriverState::from_u32(s.driver_state) == DriverState::FaultLatched
+        {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    Ok(())
+}
+
+/// A number unique within this process, for node names of concurrent requests.
+fn unique() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+}
+
 /// `tonus estop --release`: an enable request to the trainer's driver,
 /// followed until the output ramps back on.
 pub fn release(namespace: &str, trainer: &str) -> anyhow::Result<ExitCode> {
+    println!("{}", release_request(namespace, trainer)?);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Releases trainer `trainer`'s latch and follows it until the output ramps
+/// back on; what happened, in a sentence.
+pub fn release_request(namespace: &str, trainer: &str) -> anyhow::Result<String> {
     let (ns, driver) = running_driver(namespace, trainer)?;
-    let node = ns.node(&format!("release-{}", std::process::id()))?;
+    let node = ns.node(&format!("release-{}-{}", std::process::id(), unique()))?;
     let state = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
     let latched =
         |s: &DeviceState| DriverState::from_u32(s.driver_state) == DriverState::FaultLatched;
@@ -203,8 +243,9 @@ pub fn release(namespace: &str, trainer: &str) -> anyhow::Result<ExitCode> {
         std::thread::sleep(Duration::from_millis(1));
     };
     if !latched(&first) {
-        println!("trainer {trainer} is not stopped (its output is on); nothing to release");
-        return Ok(ExitCode::SUCCESS);
+        return Ok(format!(
+            "trainer {trainer} is not stopped (its output is on); nothing to release"
+        ));
     }
     let _ports = request_driver(&ns, &node, DriverRequest::Enable)?;
     // The publisher stays until the driver has left the latch.
@@ -213,11 +254,10 @@ pub fn release(namespace: &str, trainer: &str) -> anyhow::Result<ExitCode> {
         if let Some(s) = state.latest()?
             && !latched(&s)
         {
-            println!(
+            return Ok(format!(
                 "released the driver of {trainer} (pid {}): the output ramps back on",
                 driver.1
-            );
-            return Ok(ExitCode::SUCCESS);
+            ));
         }
         std::thread::sleep(Duration::from_millis(1));
     }
@@ -226,11 +266,26 @@ pub fn release(namespace: &str, trainer: &str) -> anyhow::Result<ExitCode> {
 
 /// `tonus restart`.
 pub fn restart(namespace: &str, trainer: &str, role: &str) -> anyhow::Result<ExitCode> {
+    let (ok, message) = restart_request(namespace, trainer, role)?;
+    println!("{message}");
+    Ok(if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+/// Asks the supervisor to restart one role; (done, the supervisor's answer).
+pub fn restart_request(
+    namespace: &str,
+    trainer: &str,
+    role: &str,
+) -> anyhow::Result<(bool, String)> {
     let host = Namespace::host(namespace)?;
     if !host.live_node_pids().iter().any(|(n, _)| n == "supervisor") {
         bail!("no session is running in namespace {namespace}");
     }
-    let node = host.node(&format!("restart-{}", std::process::id()))?;
+    let node = host.node(&format!("restart-{}-{}", std::process::id(), unique()))?;
     let client =
         host.client::<SupervisorRequest, SupervisorResponse>(&node, topics::CONTROL_SUPERVISOR)?;
     let mut req = SupervisorRequest::default();
@@ -240,12 +295,7 @@ pub fn restart(namespace: &str, trainer: &str, role: &str) -> anyhow::Result<Exi
     let start = Instant::now();
     loop {
         if let Some(r) = next_response(&pending)? {
-            println!("{}", read_str(&r.message));
-            return Ok(if r.ok == 1 {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::FAILURE
-            });
+            return Ok((r.ok == 1, read_str(&r.message)));
         }
         if start.elapsed() > Duration::from_secs(5) {
             bail!("the supervisor did not answer");

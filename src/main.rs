@@ -20,6 +20,7 @@ mod recording;
 mod recording_plot;
 mod scratch;
 mod soak;
+mod station;
 mod swap;
 mod top;
 
@@ -125,6 +126,19 @@ enum Command {
     Bench {
         #[command(subcommand)]
         bench: Bench,
+    },
+    /// The instructor's station: a web page that shows every trainer of the
+    /// session and runs it (swap, e-stop, restart, the classification test,
+    /// recordings). Outside every loop's path.
+    Serve {
+        /// Address to listen on; beyond loopback only with --token-file.
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        listen: String,
+        /// The token for control actions: read from this file if it exists,
+        /// else made and saved there, readable by you only (default: in
+        /// $XDG_RUNTIME_DIR or the temporary directory).
+        #[arg(long)]
+        token_file: Option<PathBuf>,
     },
     /// Every trainer on this host, live: state, behaviour, loop rate,
     /// latency, missed deadlines, faults, a torque trace. Reads latest values
@@ -515,6 +529,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             json,
         } => run_swap(&cli.namespace, &trainer, &behaviour, &set, timeout, json),
         Command::Plugins { path } => Ok(list_plugins(&path)),
+        Command::Serve { listen, token_file } => {
+            station::run(&cli.namespace, &station::Options { listen, token_file })
+        }
         Command::Status { json } => control::status(&cli.namespace, json),
         Command::Estop {
             trainer,
@@ -1387,26 +1404,7 @@ fn run_swap(
     let outcome = swap::swap(namespace, trainer, req, Duration::from_secs_f64(timeout))?;
     let ok = outcome.status() == Some(tonus_messages::SwapStatus::TookOver);
     if json {
-        let l = &outcome.last;
-        println!(
-            "{}",
-            serde_json::json!({
-                "status": match outcome.status() {
-                    Some(tonus_messages::SwapStatus::TookOver) => "took-over",
-                    Some(tonus_messages::SwapStatus::Refused) => "refused",
-                    Some(tonus_messages::SwapStatus::Failed) => "failed",
-                    _ => "unknown",
-                },
-                "message": tonus_messages::read_str(&l.message),
-                "requested_cycle": l.requested_cycle,
-                "takeover_cycle": l.takeover_cycle,
-                "takeover_cycles": l.takeover_cycle.saturating_sub(l.requested_cycle),
-                "missed_deadlines": l.missed_deadlines,
-                "max_step_nm": l.max_step_nm,
-                "step_bound_nm": l.step_bound_nm,
-                "wall_ms": outcome.wall.as_secs_f64() * 1e3,
-            })
-        );
+        println!("{}", swap::outcome_json(&outcome));
     } else {
         println!("{}", swap::describe(&outcome, 1e-3));
     }

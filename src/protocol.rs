@@ -102,6 +102,20 @@ pub fn parse_judgement(text: &str) -> Result<Judgement, String> {
     Ok(Judgement { family, severity })
 }
 
+/// Who runs the trials: confirms each one's start and enters the trainee's
+/// judgement (at the terminal, from a file, or from the station's page).
+pub trait Investigator {
+    /// Trial `trial` of `total`, condition `label`, is on the trainer;
+    /// returns when the trial may be judged.
+    fn start(&mut self, trial: usize, total: usize, label: &str) -> anyhow::Result<()>;
+    /// The trainee's judgement of trial `trial`.
+    fn judgement(&mut self, trial: usize) -> anyhow::Result<Judgement>;
+    /// Reports progress as a bar (nobody types).
+    fn automated(&self) -> bool {
+        false
+    }
+}
+
 /// Where the judgements come from.
 enum Answers {
     Prompt,
@@ -109,11 +123,12 @@ enum Answers {
         path: PathBuf,
         lines: Vec<(usize, String)>,
         next: usize,
+        trial_s: f64,
     },
 }
 
 impl Answers {
-    fn open(path: Option<&Path>) -> anyhow::Result<Self> {
+    fn open(path: Option<&Path>, trial_s: f64) -> anyhow::Result<Self> {
         let Some(path) = path else {
             return Ok(Self::Prompt);
         };
@@ -141,10 +156,13 @@ impl Answers {
             path: path.to_path_buf(),
             lines,
             next: 0,
+            trial_s,
         })
     }
+}
 
-    fn confirm_start(&mut self, trial: usize, total: usize) -> anyhow::Result<()> {
+impl Investigator for Answers {
+    fn start(&mut self, trial: usize, total: usize, _label: &str) -> anyhow::Result<()> {
         match self {
             Self::Prompt => {
                 prompt(&format!(
@@ -152,8 +170,15 @@ impl Answers {
                 ))?;
                 Ok(())
             }
-            Self::File { .. } => Ok(()),
+            Self::File { trial_s, .. } => {
+                std::thread::sleep(Duration::from_secs_f64(*trial_s));
+                Ok(())
+            }
         }
+    }
+
+    fn automated(&self) -> bool {
+        matches!(self, Self::File { .. })
     }
 
     fn judgement(&mut self, trial: usize) -> anyhow::Result<Judgement> {
@@ -167,7 +192,9 @@ impl Answers {
                     Err(e) => eprintln!("  {e}; again"),
                 }
             },
-            Self::File { path, lines, next } => {
+            Self::File {
+                path, lines, next, ..
+            } => {
                 let (n, l) = &lines[*next];
                 *next += 1;
                 parse_judgement(l).map_err(|e| anyhow::anyhow!("{}:{n}: {e}", path.display()))
@@ -249,20 +276,41 @@ pub fn classification(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
     if !(o.trial_s.is_finite() && o.trial_s >= 0.0) {
         bail!("--trial-s must be a number of seconds, 0 or more");
     }
-    let mut answers = Answers::open(o.answers)?;
-    let (before, recording) = trainer_now(base, o.trainer)?;
-    let seed = o.seed.unwrap_or_else(|| {
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(1, |d| d.as_secs())
-    });
-    let mut order: Vec<usize> = (0..CONDITIONS.len()).collect();
-    tonus_control::seeded::shuffle(&mut order, seed);
+    let mut answers = Answers::open(o.answers, o.trial_s)?;
+    let (result, out) = run_test(base, o.trainer, o.seed, o.out.clone(), &mut answers)?;
+    if o.json {
+        println!("{result}");
+    } else {
+        print_result(&result);
+        println!("saved to {}", out.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The seed of a test that names none: from the clock.
+pub fn clock_seed() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(1, |d| d.as_secs())
+}
+
+/// Runs the whole test on trainer `trainer` with `investigator`, restores
+/// the trainer's behaviour, and saves the result (to `out`, or beside the
+/// trainer's recording, or in the working directory); (result, where saved).
+pub fn run_test(
+    base: &str,
+    trainer: &str,
+    seed: Option<u64>,
+    out: Option<PathBuf>,
+    investigator: &mut dyn Investigator,
+) -> anyhow::Result<(serde_json::Value, PathBuf)> {
+    let (before, recording) = trainer_now(base, trainer)?;
+    let seed = seed.unwrap_or_else(clock_seed);
+    let order = order(seed);
     let total = order.len();
-    let automated = matches!(answers, Answers::File { .. });
+    let automated = investigator.automated();
     eprintln!(
-        "classification test on trainer {}: {total} conditions, seed {seed}{}",
-        o.trainer,
+        "classification test on trainer {trainer}: {total} conditions, seed {seed}{}",
         if recording.is_empty() {
             String::new()
         } else {
@@ -271,60 +319,61 @@ pub fn classification(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
     );
     let started = Instant::now();
     let mut trials = Vec::new();
-    for (i, &c) in order.iter().enumerate() {
-        let condition = &CONDITIONS[c];
-        if automated {
-            crate::progress::report(i, total, started, &format!("trial {} of {total}", i + 1));
+    let mut run = || -> anyhow::Result<()> {
+        for (i, &c) in order.iter().enumerate() {
+            let condition = &CONDITIONS[c];
+            if automated {
+                crate::progress::report(i, total, started, &format!("trial {} of {total}", i + 1));
+            }
+            let cycle = swap_to(base, trainer, condition)?;
+            investigator.start(i + 1, total, condition.label)?;
+            let j = investigator.judgement(i + 1)?;
+            trials.push(serde_json::json!({
+                "trial": i + 1,
+                "condition": condition.label,
+                "behaviour": family_name(condition.family),
+                "severity": condition.severity,
+                "answer_behaviour": family_name(j.family),
+                "answer_severity": j.severity,
+                "behaviour_right": j.family == condition.family,
+                "right": j.family == condition.family && j.severity == condition.severity,
+                "took_over_cycle": cycle,
+            }));
         }
-        let cycle = swap_to(base, o.trainer, condition)?;
-        answers.confirm_start(i + 1, total)?;
-        if automated {
-            std::thread::sleep(Duration::from_secs_f64(o.trial_s));
-        }
-        let j = answers.judgement(i + 1)?;
-        trials.push(serde_json::json!({
-            "trial": i + 1,
-            "condition": condition.label,
-            "behaviour": family_name(condition.family),
-            "severity": condition.severity,
-            "answer_behaviour": family_name(j.family),
-            "answer_severity": j.severity,
-            "behaviour_right": j.family == condition.family,
-            "right": j.family == condition.family && j.severity == condition.severity,
-            "took_over_cycle": cycle,
-        }));
-    }
+        Ok(())
+    };
+    let ran = run();
     if automated {
         crate::progress::report(total, total, started, "done");
         crate::progress::finish();
     }
-    // Back to what the trainer ran before the test.
-    let restore = before.active;
-    let back = crate::swap::swap(base, o.trainer, restore, Duration::from_secs(10));
+    // Back to what the trainer ran before the test, however it ended.
+    let back = crate::swap::swap(base, trainer, before.active, Duration::from_secs(10));
     if let Err(e) = &back {
         eprintln!(
             "tonus: could not restore {}: {e:#}",
             read_str(&before.behaviour)
         );
     }
-
-    let result = summarize(seed, o.trainer, &recording, &trials);
-    let out = o.out.clone().unwrap_or_else(|| {
+    ran?;
+    let result = summarize(seed, trainer, &recording, &trials);
+    let out = out.unwrap_or_else(|| {
         if recording.is_empty() {
-            PathBuf::from(format!("classification-{}-seed{seed}.json", o.trainer))
+            PathBuf::from(format!("classification-{trainer}-seed{seed}.json"))
         } else {
             Path::new(&recording).with_extension("classification.json")
         }
     });
     std::fs::write(&out, serde_json::to_string_pretty(&result)? + "\n")
         .with_context(|| format!("saving the result to {}", out.display()))?;
-    if o.json {
-        println!("{result}");
-    } else {
-        print_result(&result);
-        println!("saved to {}", out.display());
-    }
-    Ok(ExitCode::SUCCESS)
+    Ok((result, out))
+}
+
+/// The conditions' order for `seed` (indices into [`CONDITIONS`]).
+pub fn order(seed: u64) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..CONDITIONS.len()).collect();
+    tonus_control::seeded::shuffle(&mut order, seed);
+    order
 }
 
 /// Confusion matrices and accuracies from the trials.

@@ -22,6 +22,27 @@ impl Outcome {
     }
 }
 
+/// The outcome as `tonus swap --json` prints it.
+pub fn outcome_json(outcome: &Outcome) -> serde_json::Value {
+    let l = &outcome.last;
+    serde_json::json!({
+        "status": match outcome.status() {
+            Some(SwapStatus::TookOver) => "took-over",
+            Some(SwapStatus::Refused) => "refused",
+            Some(SwapStatus::Failed) => "failed",
+            _ => "unknown",
+        },
+        "message": read_str(&l.message),
+        "requested_cycle": l.requested_cycle,
+        "takeover_cycle": l.takeover_cycle,
+        "takeover_cycles": l.takeover_cycle.saturating_sub(l.requested_cycle),
+        "missed_deadlines": l.missed_deadlines,
+        "max_step_nm": l.max_step_nm,
+        "step_bound_nm": l.step_bound_nm,
+        "wall_ms": outcome.wall.as_secs_f64() * 1e3,
+    })
+}
+
 /// Encodes a swap request.
 pub fn request(
     behaviour: &str,

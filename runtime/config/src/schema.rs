@@ -216,6 +216,12 @@ pub struct SessionSection {
     /// file; `{trainer}` becomes the trainer's id, and with several trainers
     /// and no `{trainer}` the id is added before the extension).
     pub record: Option<String>,
+    /// Start the instructor's station (`tonus serve`) on this address with
+    /// the session, for example "127.0.0.1:8080".
+    pub serve: Option<String>,
+    /// The station's token file (relative to the session file); required
+    /// when `serve` listens beyond loopback.
+    pub serve_token_file: Option<String>,
     /// Folders (relative to the session file) whose plugins the session may
     /// load, besides `TONUS_PLUGIN_PATH` and the executable's directory.
     #[serde(default)]

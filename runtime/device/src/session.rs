@@ -180,6 +180,19 @@ pub fn load_session_of(
     if let Some(record) = &file.session.record {
         check_record(&source, record, &mut errors);
     }
+    if let Some(serve) = &file.session.serve {
+        check_serve(
+            &source,
+            serve,
+            file.session.serve_token_file.as_deref(),
+            &mut errors,
+        );
+    } else if file.session.serve_token_file.is_some() {
+        errors.push(source.error_at(
+            &["session".into(), "serve_token_file".into()],
+            "is for the station; set `serve` too (for example serve = \"127.0.0.1:8080\")",
+        ));
+    }
     let session_dirs = declared_dirs(&source, "session", &file.session.plugin_dirs, &mut errors);
     let mut seen = BTreeSet::new();
     let mut trainers = Vec::new();
@@ -327,6 +340,38 @@ fn declared_dirs(
         dirs.push(dir);
     }
     dirs
+}
+
+/// `[session] serve`: an address and port; beyond loopback only with a
+/// token file that exists.
+fn check_serve(
+    source: &Source,
+    serve: &str,
+    token_file: Option<&str>,
+    errors: &mut Vec<ConfigError>,
+) {
+    let at = ["session".into(), "serve".into()];
+    match serve.parse::<std::net::SocketAddr>() {
+        Err(_) => errors.push(source.error_at(
+            &at,
+            format!("{serve:?} is no address and port; write for example \"127.0.0.1:8080\""),
+        )),
+        Ok(addr) if !addr.ip().is_loopback() => match token_file {
+            None => errors.push(source.error_at(
+                &at,
+                format!(
+                    "{addr} is beyond this machine: set serve_token_file to a file with the station's token \
+                     (readable by its owner only), or listen on 127.0.0.1"
+                ),
+            )),
+            Some(f) if !source.resolve(f).is_file() => errors.push(source.error_at(
+                &["session".into(), "serve_token_file".into()],
+                format!("{} does not exist", source.resolve(f).display()),
+            )),
+            Some(_) => {}
+        },
+        Ok(_) => {}
+    }
 }
 
 /// `[session] record`: a file name in a folder that exists.

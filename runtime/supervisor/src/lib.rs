@@ -498,6 +498,21 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         }
     }
 
+    // The instructor's station, when the session asks for it: outside every
+    // loop's path, stopped with the drives.
+    if let Some(addr) = &session.file.session.serve {
+        drives.0.push(start_station(
+            opts,
+            addr,
+            session
+                .file
+                .session
+                .serve_token_file
+                .as_ref()
+                .map(|f| session.source.resolve(f)),
+        )?);
+    }
+
     // Namespaces: refuse one that is in use, clean one a crashed run left behind.
     let mut runs = Vec::new();
     for t in &session.trainers {
@@ -940,9 +955,11 @@ fn account_for_unrecorded(summary: &mut TrainerSummary) {
     }
 }
 
-/// `tonus can sim-motor` processes of the trainers whose session asks for
-/// a simulated drive (`[trainer.backend] simulated_drive = true`): the
-/// hardware, to the session, so never restarted; stopped on drop.
+/// Processes the session runs beside its roles, outside every loop's path:
+/// `tonus can sim-motor` for the trainers whose session asks for a simulated
+/// drive (`[trainer.backend] simulated_drive = true`: the hardware, to the
+/// session, so never restarted), and the station (`[session] serve`);
+/// stopped on drop.
 struct SimulatedDrives(Vec<Child>);
 
 impl Drop for SimulatedDrives {
@@ -963,6 +980,33 @@ impl Drop for SimulatedDrives {
             }
         }
     }
+}
+
+/// Starts `tonus serve` for the session; its lines (the address and the
+/// token) go to the session's stderr, so a `--json` summary stays one object.
+fn start_station(
+    opts: &RunOptions,
+    addr: &str,
+    token_file: Option<PathBuf>,
+) -> anyhow::Result<Child> {
+    let mut cmd = Command::new(&opts.exe);
+    cmd.arg("--namespace")
+        .arg(&opts.namespace_base)
+        .args(["serve", "--listen", addr]);
+    if let Some(f) = token_file {
+        cmd.arg("--token-file").arg(f);
+    }
+    cmd.stdin(Stdio::null()).stderr(Stdio::inherit());
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::setpgid(0, 0);
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            libc::dup2(2, 1);
+            Ok(())
+        });
+    }
+    cmd.spawn().context("starting the station (tonus serve)")
 }
 
 /// Starts trainer `id`'s simulated drive and waits until it is on its bus.
