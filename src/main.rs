@@ -313,6 +313,17 @@ enum Bench {
         #[arg(long)]
         json: bool,
     },
+    /// The station: three trainers' loop figures with and without `tonus
+    /// serve` and a page watching, and what an e-stop, a release and a swap
+    /// cost from the HTTP request to the driver.
+    Station {
+        /// Seconds each run lasts.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// NESM-gamma: step, chirp, transparency and the multi-joint tasks (Figs. 8-9).
     Nesm {
         /// Print one JSON object on stdout.
@@ -636,6 +647,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 },
             ),
             Bench::Nesm { json, plots } => nesm_bench::run(&cli.namespace, json, plots.as_deref()),
+            Bench::Station { seconds, json } => station::bench::run(&cli.namespace, json, seconds),
             Bench::MrSea { json, plots } => {
                 mr_sea_bench::run(&cli.namespace, json, plots.as_deref())
             }

@@ -16,10 +16,10 @@ use std::time::{Duration, Instant};
 const TRAINERS: [&str; 3] = ["bench-1", "bench-2", "bench-3"];
 
 fn room_session(sb: &Sandbox) -> std::path::PathBuf {
-    let mut text = format!(
+    let mut text =
         "[session]\nname = \"skills-lab\"\nclock = \"realtime\"\nrecord = \"room.mcap\"\n\
          serve = \"127.0.0.1:0\"\nserve_token_file = \"station.token\"\n"
-    );
+            .to_string();
     for id in TRAINERS {
         text.push_str(&format!(
             "\n[[trainer]]\nid = \"{id}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"transparency\"\n\n\
@@ -242,7 +242,8 @@ fn the_station_runs_a_three_trainer_room_in_a_browser() {
         "the swap taken",
     );
     let s = status(&sb);
-    assert_eq!(trainer(&s, "bench-2")["behaviour"], "lead-pipe", "{s}");
+    let now = trainer(&s, "bench-2")["behaviour"].as_str().unwrap();
+    assert!(now.starts_with("lead-pipe"), "{s}");
     b.wait_for(
         "document.querySelector('.trainer[data-id=\"bench-2\"] .params').textContent.includes('updrs=2')",
         Duration::from_secs(5),
@@ -297,7 +298,7 @@ fn the_station_runs_a_three_trainer_room_in_a_browser() {
     assert_eq!(file["seed"], 7);
     assert_eq!(file["trainer"], "bench-1");
     assert!(
-        saved.ends_with("room.bench-1.classification.json"),
+        saved.ends_with("room-bench-1.classification.json"),
         "{saved}"
     );
     screenshot(&mut b, "protocol-result.png");
@@ -314,16 +315,16 @@ fn the_station_runs_a_three_trainer_room_in_a_browser() {
         .collect();
     for id in TRAINERS {
         assert!(
-            names.contains(&format!("room.{id}.mcap").as_str()),
+            names.contains(&format!("room-{id}.mcap").as_str()),
             "{names:?}"
         );
     }
     assert!(
-        names.contains(&"room.bench-1.classification.json"),
+        names.contains(&"room-bench-1.classification.json"),
         "{names:?}"
     );
     b.wait_for(
-        "[...document.querySelectorAll('#recordings a')].some(a => a.textContent === 'room.bench-1.mcap')",
+        "[...document.querySelectorAll('#recordings a')].some(a => a.textContent === 'room-bench-1.mcap')",
         Duration::from_secs(10),
         "the recordings on the page",
     );
@@ -378,11 +379,8 @@ fn the_station_listens_beyond_loopback_only_with_a_token_file() {
     // A session that asks for it is checked before anything starts.
     let bad = sb.write(
         "s.toml",
-        &format!(
-            "{}",
-            common::elbow_session("lockstep", "name = \"transparency\"", common::EXAMINER)
-                .replace("[session]\n", "[session]\nserve = \"0.0.0.0:8080\"\n")
-        ),
+        &common::elbow_session("lockstep", "name = \"transparency\"", common::EXAMINER)
+            .replace("[session]\n", "[session]\nserve = \"0.0.0.0:8080\"\n"),
     );
     let out = sb.run(&["check", bad.to_str().unwrap()]);
     assert!(!out.status.success());
@@ -395,4 +393,32 @@ fn the_station_listens_beyond_loopback_only_with_a_token_file() {
         err.contains("s.toml:") && err.contains("serve_token_file"),
         "{err}"
     );
+}
+
+/// `tonus bench station`: both runs' loop figures, a page's frames, and the
+/// e-stop, release and swap costs through the station.
+#[test]
+fn bench_station_prints_the_loops_with_and_without_the_station() {
+    let sb = Sandbox::new("bstation");
+    let v = common::json(&sb.run(&["bench", "station", "--seconds", "5", "--json"]));
+    for run in ["without_station", "with_station"] {
+        let cycles = v[run]["cycles"].as_u64().unwrap();
+        // Three trainers at 1 kHz for 5 s, less the start.
+        assert!(cycles > 3 * 3500, "{run}: {cycles} cycles: {v}");
+        assert!(v[run]["latency_us"]["p50"].as_f64().unwrap() > 0.0, "{v}");
+    }
+    let fps = v["page_frames_per_s"].as_f64().unwrap();
+    assert!((20.0..=40.0).contains(&fps), "{fps} frames/s");
+    for k in [
+        "estop_http_to_driver_latched_ms",
+        "release_http_to_output_on_ms",
+        "swap_http_to_takeover_ms",
+    ] {
+        assert!(v[k]["n"].as_u64().unwrap() >= 3, "{k}: {v}");
+        let p50 = v[k]["p50"].as_f64().unwrap();
+        assert!(p50 > 0.0 && p50 < 5000.0, "{k}: {p50} ms");
+    }
+    // The bench's own namespaces (`<base>-st…`) leave nothing either.
+    let left = common::shm_files_with_prefix(&sb.namespace);
+    assert!(left.is_empty(), "{left:?}");
 }

@@ -12,6 +12,7 @@
 //! page is read-only. E-stop needs no token: anyone who can see the page may
 //! stop a trainer.
 
+pub mod bench;
 mod protocol;
 mod watch;
 

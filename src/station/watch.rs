@@ -185,12 +185,16 @@ pub fn run(base: String, shared: Shared, stop: Arc<std::sync::atomic::AtomicBool
     let mut last: Option<SessionStatus> = None;
     let mut trainers: BTreeMap<String, TrainerWatch> = BTreeMap::new();
     let mut next = Instant::now();
+    let mut alive = false;
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-        let alive = Namespace::host(&base).is_ok_and(|h| {
-            h.live_node_pids()
-                .iter()
-                .any(|(name, _)| name == "supervisor")
-        });
+        // Is the session there? (Looked at twice a second: it lists /dev/shm.)
+        if n.is_multiple_of(50) {
+            alive = Namespace::host(&base).is_ok_and(|h| {
+                h.live_node_pids()
+                    .iter()
+                    .any(|(name, _)| name == "supervisor")
+            });
+        }
         if !alive {
             // The session ended (or never began): let go of everything of it.
             host = None;
@@ -254,6 +258,16 @@ pub fn run(base: String, shared: Shared, stop: Arc<std::sync::atomic::AtomicBool
             next = now;
         }
     }
+    // Leave nothing of ours in the session's namespaces, even when the
+    // session ended first (its own cleanup spared our live nodes then).
+    let mut spaces: Vec<Namespace> = trainers.values().map(|t| t.ns.clone()).collect();
     drop(trainers);
-    drop(host);
+    if let Some((ns, node, sub)) = host {
+        drop(sub);
+        drop(node);
+        spaces.push(ns);
+    }
+    for ns in spaces {
+        ns.remove_leftovers();
+    }
 }

@@ -91,7 +91,7 @@ function showStatus(s) {
     $(".stats", c).textContent =
       `${fmt(t.rate_hz, 1)} Hz · ${t.cycles} cycles · missed ${t.missed_deadlines} · ` +
       `latency p50 ${fmt(t.latency_us.p50, 0)} µs, max ${fmt(t.latency_us.max, 0)} µs · faults ${t.faults} · restarts ${t.restarts}`;
-    $(".fault", c).textContent = t.last_fault ? `last fault: ${t.last_fault}` : "";
+    $(".last-fault", c).textContent = t.last_fault ? `last fault: ${t.last_fault}` : "";
   }
   for (const [id, t] of state.trainers) {
     if (!seen.has(id)) { t.card.remove(); state.trainers.delete(id); }

@@ -1,0 +1,351 @@
+//! `tonus bench station`: the loop's figures with and without the station
+//! watching (a page connected to its live view), in one run of the bench,
+//! and what a control action costs from the HTTP request to the driver.
+
+use anyhow::{Context, bail};
+use std::io::{BufRead, Read, Write};
+use std::net::TcpStream;
+use std::path::Path;
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+use tonus_config::Clock;
+use tonus_supervisor::RunOptions;
+
+const TRAINERS: usize = 3;
+/// E-stops, releases and swaps measured through the station.
+const ACTIONS: usize = 6;
+
+/// A blocking HTTP/1.1 request: (status, body).
+fn http(
+    addr: &str,
+    method: &str,
+    path: &str,
+    token: Option<&str>,
+    body: &str,
+) -> anyhow::Result<(u16, String)> {
+    let mut s =
+        TcpStream::connect(addr).with_context(|| format!("connecting to the station at {addr}"))?;
+    s.set_read_timeout(Some(Duration::from_secs(20)))?;
+    let auth = token.map_or(String::new(), |t| format!("X-Tonus-Token: {t}\r\n"));
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n{auth}\
+         Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    )?;
+    let mut raw = Vec::new();
+    s.read_to_end(&mut raw)?;
+    let text = String::from_utf8_lossy(&raw).into_owned();
+    let status = text
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = text
+        .split_once("\r\n\r\n")
+        .map_or("", |(_, b)| b)
+        .to_string();
+    Ok((status, body))
+}
+
+/// Starts `tonus serve` on a free loopback port; (child, address, token).
+fn start_station(namespace: &str, dir: &Path) -> anyhow::Result<(Child, String, String)> {
+    let token_file = dir.join("station.token");
+    let mut child = Command::new(std::env::current_exe()?)
+        .args([
+            "--namespace",
+            namespace,
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--token-file",
+        ])
+        .arg(&token_file)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("starting tonus serve")?;
+    let out = child.stdout.take().context("the station's stdout")?;
+    let mut addr = None;
+    for line in std::io::BufReader::new(out).lines().take(2) {
+        let line = line?;
+        if let Some(rest) = line.strip_prefix("tonus serve: http://") {
+            addr = rest.split('/').next().map(String::from);
+        }
+    }
+    let token = std::fs::read_to_string(&token_file)?.trim().to_string();
+    match addr {
+        Some(a) => Ok((child, a, token)),
+        None => {
+            let _ = child.kill();
+            bail!("the station printed no address")
+        }
+    }
+}
+
+fn cpu_s(pid: u32) -> f64 {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return 0.0;
+    };
+    let fields: Vec<&str> = stat
+        .rsplit_once(')')
+        .map_or("", |(_, r)| r)
+        .split_whitespace()
+        .collect();
+    let ticks = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    (ticks(11) + ticks(12)) / hz.max(1.0)
+}
+
+fn quantiles(mut v: Vec<f64>) -> serde_json::Value {
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| {
+        v.get(((v.len().saturating_sub(1)) as f64 * p).round() as usize)
+            .copied()
+    };
+    serde_json::json!({ "n": v.len(), "p50": q(0.5), "max": v.last().copied() })
+}
+
+fn loop_figures(summary: &tonus_supervisor::Summary) -> serde_json::Value {
+    let drivers: Vec<_> = summary
+        .trainers
+        .iter()
+        .filter_map(|t| t.driver.clone())
+        .collect();
+    let cycles: u64 = drivers.iter().map(|d| d.cycles).sum();
+    let missed: u64 = drivers.iter().map(|d| d.missed_deadlines).sum();
+    serde_json::json!({
+        "cycles": cycles,
+        "missed_deadlines": missed,
+        "missed_rate": if cycles > 0 { missed as f64 / cycles as f64 } else { 0.0 },
+        "latency_us": summary.latency_us,
+    })
+}
+
+/// `tonus bench station`.
+pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode> {
+    if !(seconds.is_finite() && seconds >= 4.0) {
+        bail!("--seconds must be 4 or more");
+    }
+    let dir = std::env::temp_dir().join(format!("tonus-bench-station-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    tonus_ipc::signals::install();
+    let profile = crate::home::profile("elbow-trainer.toml")?;
+    let mut text = "[session]\nname = \"bench-station\"\nclock = \"realtime\"\n\n".to_string();
+    for t in 1..=TRAINERS {
+        text.push_str(&format!(
+            "[[trainer]]\nid = \"t{t}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"lead-pipe\"\nupdrs = \"2\"\n\n\
+             [trainer.operator]\nkind = \"examiner\"\nrepetitions = 100\n\n",
+            profile.display()
+        ));
+    }
+    let session_run = |tag: &str| -> anyhow::Result<(tonus_device::Session, RunOptions)> {
+        let (session, opts) = crate::bench::generated_session(
+            &dir.join(format!("{tag}.toml")),
+            &text,
+            format!("{namespace}-st{tag}"),
+        )?;
+        Ok((
+            session,
+            RunOptions {
+                clock: Some(Clock::Realtime),
+                duration_s: Some(seconds),
+                ..opts
+            },
+        ))
+    };
+
+    // 1. Without the station.
+    if !json {
+        eprintln!(
+            "bench station: {TRAINERS} trainers, {seconds} s without the station, then {seconds} s with it…"
+        );
+    }
+    let (session, opts) = session_run("a")?;
+    let bare = tonus_supervisor::run(&session, &opts)?;
+
+    // 2. With it, a page connected, and control actions sent through it.
+    // This run lasts until the actions are measured (at least as long as
+    // the first); the figures compared are rates and quantiles.
+    let (session, opts) = session_run("b")?;
+    let opts = RunOptions {
+        duration_s: Some(seconds + 120.0),
+        ..opts
+    };
+    let ns = opts.namespace_base.clone();
+    let (mut station, addr, token) = start_station(&ns, &dir)?;
+    let cpu0 = cpu_s(station.id());
+    let running = std::thread::spawn(move || tonus_supervisor::run(&session, &opts));
+    let measured = measure(&addr, &token, seconds);
+    let cpu = cpu_s(station.id()) - cpu0;
+    tonus_ipc::signals::request_stop();
+    let watched = running
+        .join()
+        .map_err(|_| anyhow::anyhow!("the session thread panicked"))??;
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(station.id() as libc::pid_t, libc::SIGTERM) };
+    let _ = station.wait();
+    let _ = std::fs::remove_dir_all(&dir);
+    let m = measured?;
+
+    let result = serde_json::json!({
+        "bench": "station",
+        "trainers": TRAINERS,
+        "seconds": seconds,
+        "without_station": loop_figures(&bare),
+        "with_station": loop_figures(&watched),
+        "page_frames_per_s": m.frames as f64 / m.watched_s,
+        "station_cpu_pct": 100.0 * cpu / m.watched_s,
+        "estop_http_to_driver_latched_ms": quantiles(m.estop_ms),
+        "release_http_to_output_on_ms": quantiles(m.release_ms),
+        "swap_http_to_takeover_ms": quantiles(m.swap_ms),
+    });
+    if json {
+        println!("{result}");
+    } else {
+        let row = |name: &str, f: &serde_json::Value| {
+            println!(
+                "  {name:<16} cycles {:>7}  missed {:>5} ({:.1e})  latency p50 {:>5.1} µs  p99 {:>6.1} µs  max {:>7.1} µs",
+                f["cycles"],
+                f["missed_deadlines"],
+                f["missed_rate"].as_f64().unwrap_or(0.0),
+                f["latency_us"]["p50"].as_f64().unwrap_or(0.0),
+                f["latency_us"]["p99"].as_f64().unwrap_or(0.0),
+                f["latency_us"]["max"].as_f64().unwrap_or(0.0),
+            )
+        };
+        println!(
+            "bench station ({TRAINERS} trainers, {seconds} s each, realtime): the loops' figures"
+        );
+        row("without station", &result["without_station"]);
+        row("with station", &result["with_station"]);
+        println!(
+            "  the page's live view: {:.1} frames/s; the station's CPU: {:.1} % of one core",
+            result["page_frames_per_s"].as_f64().unwrap_or(0.0),
+            result["station_cpu_pct"].as_f64().unwrap_or(0.0)
+        );
+        let q = |k: &str| {
+            let v = &result[k];
+            format!(
+                "p50 {:.1} ms, max {:.1} ms over {}",
+                v["p50"].as_f64().unwrap_or(f64::NAN),
+                v["max"].as_f64().unwrap_or(f64::NAN),
+                v["n"]
+            )
+        };
+        println!(
+            "  e-stop, HTTP request to the driver latched: {}",
+            q("estop_http_to_driver_latched_ms")
+        );
+        println!(
+            "  release, HTTP request to the output back on: {}",
+            q("release_http_to_output_on_ms")
+        );
+        println!(
+            "  swap, HTTP request to the new behaviour's takeover: {}",
+            q("swap_http_to_takeover_ms")
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+struct Measured {
+    frames: u64,
+    watched_s: f64,
+    estop_ms: Vec<f64>,
+    release_ms: Vec<f64>,
+    swap_ms: Vec<f64>,
+}
+
+/// While the session runs: a page's live view, then e-stops, releases and swaps.
+fn measure(addr: &str, token: &str, seconds: f64) -> anyhow::Result<Measured> {
+    let started = Instant::now();
+    // Until every trainer is active.
+    loop {
+        if let Ok((200, body)) = http(addr, "GET", "/api/state", None, "")
+            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&body)
+            && v["trainers"]
+                .as_array()
+                .is_some_and(|a| a.len() == TRAINERS && a.iter().all(|t| t["state"] == "active"))
+        {
+            break;
+        }
+        if started.elapsed() > Duration::from_secs(30) {
+            bail!("the trainers were not active through the station within 30 s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let frames = Arc::new(AtomicU64::new(0));
+    let stop = Arc::new(AtomicBool::new(false));
+    let page = {
+        let (frames, stop, url) = (
+            frames.clone(),
+            stop.clone(),
+            format!("ws://{addr}/api/live"),
+        );
+        std::thread::spawn(move || -> anyhow::Result<()> {
+            let (mut ws, _) = tungstenite::connect(url.as_str())?;
+            while !stop.load(Ordering::Relaxed) {
+                if let tungstenite::Message::Text(_) = ws.read()? {
+                    frames.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            Ok(())
+        })
+    };
+    let watch_start = Instant::now();
+    let (mut estop_ms, mut release_ms, mut swap_ms) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..ACTIONS {
+        let t0 = Instant::now();
+        let (code, body) = http(addr, "POST", "/api/trainers/t1/estop", None, "{}")?;
+        if code != 200 {
+            bail!("the e-stop through the station failed: {body}");
+        }
+        estop_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        std::thread::sleep(Duration::from_millis(100));
+        let t0 = Instant::now();
+        let (code, body) = http(addr, "POST", "/api/trainers/t1/release", Some(token), "{}")?;
+        if code != 200 {
+            bail!("the release through the station failed: {body}");
+        }
+        release_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        let updrs = if k % 2 == 0 { "1" } else { "2" };
+        let t0 = Instant::now();
+        let (code, body) = http(
+            addr,
+            "POST",
+            "/api/trainers/t2/swap",
+            Some(token),
+            &format!(r#"{{"behaviour":"lead-pipe","set":["updrs={updrs}"]}}"#),
+        )?;
+        if code != 200 {
+            bail!("the swap through the station failed: {body}");
+        }
+        swap_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        std::thread::sleep(Duration::from_millis(150));
+    }
+    // The page keeps watching at least as long as the first run lasted.
+    while watch_start.elapsed() < Duration::from_secs_f64(seconds) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    stop.store(true, Ordering::Relaxed);
+    let watched_s = watch_start.elapsed().as_secs_f64();
+    let n = frames.load(Ordering::Relaxed);
+    let _ = page.join();
+    Ok(Measured {
+        frames: n,
+        watched_s,
+        estop_ms,
+        release_ms,
+        swap_ms,
+    })
+}
