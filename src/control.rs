@@ -195,13 +195,17 @@ pub fn estop_request(namespace: &str, trainer: &str) -> anyhow::Result<u32> {
 fn send_estop(ns: &Namespace) -> anyhow::Result<()> {
     let node = ns.node(&format!("estop-{}-{}", std::process::id(), unique()))?;
     let state = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
+    let sent = monotonic_ns();
     let _ports = request_driver(ns, &node, DriverRequest::EStop)?;
     // Stay until the driver has taken it (a latest-value topic keeps it for
-    // the driver only while this publisher lives): its state says latched,
-    // or 50 ms have passed.
+    // the driver only while this publisher lives): a state published two
+    // periods after the request says latched (an earlier one may be latched
+    // by a watchdog trip, before the driver read the request), or 50 ms
+    // have passed.
     let started = Instant::now();
     while started.elapsed() < Duration::from_millis(50) {
         if let Some(s) = state.latest()?
+            && s.publish_mono_ns > sent + 2_000_000
             && DriverState::from_u32(s.driver_state) == DriverState::FaultLatched
         {
             return Ok(());

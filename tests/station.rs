@@ -146,7 +146,7 @@ fn the_station_runs_a_three_trainer_room_in_a_browser() {
         "the angle did not change: {before} {after}"
     );
     assert!(
-        b.eval("window.tonus.drawn > 20").as_bool().unwrap(),
+        b.eval("window.tonus.drawn > 15").as_bool().unwrap(),
         "the trace was not drawn"
     );
     screenshot(&mut b, "main.png");

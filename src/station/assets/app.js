@@ -124,6 +124,9 @@ function addSamples(traces) {
 }
 
 function draw() {
+  // Redraw when a frame brought new samples (30 a second): no work in between.
+  if (state.frames === state.drawnFrame) { requestAnimationFrame(draw); return; }
+  state.drawnFrame = state.frames;
   for (const t of state.trainers.values()) {
     const cv = $("canvas", t.card);
     const g = cv.getContext("2d");
