@@ -9,18 +9,24 @@ use std::path::{Path, PathBuf};
 pub struct Recording {
     path: PathBuf,
     bytes: Vec<u8>,
+    /// Still being written (no closing magic yet): read up to its last
+    /// whole record, without the summary it does not have yet.
+    live: bool,
 }
+
+const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
 impl Recording {
     /// Reads `path`; refuses a file that is not MCAP.
     pub fn open(path: &Path) -> anyhow::Result<Self> {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
         // The MCAP magic (format version 0).
-        if !bytes.starts_with(b"\x89MCAP0\r\n") {
+        if !bytes.starts_with(MAGIC) {
             bail!("{} is not an MCAP file", path.display());
         }
         Ok(Self {
             path: path.to_path_buf(),
+            live: bytes.len() < 2 * MAGIC.len() || !bytes.ends_with(MAGIC),
             bytes,
         })
     }
@@ -28,6 +34,19 @@ impl Recording {
     /// The metadata records, by name.
     pub fn metadata(&self) -> anyhow::Result<BTreeMap<String, BTreeMap<String, String>>> {
         let mut out = BTreeMap::new();
+        if self.live {
+            // No summary yet: the metadata records as they come.
+            for record in mcap::read::LinearReader::new(&self.bytes)? {
+                match record {
+                    Ok(mcap::records::Record::Metadata(m)) => {
+                        out.insert(m.name, m.metadata);
+                    }
+                    Ok(_) => {}
+                    Err(_) => break,
+                }
+            }
+            return Ok(out);
+        }
         if let Some(summary) = mcap::Summary::read(&self.bytes)? {
             for index in &summary.metadata_indexes {
                 if let Ok(meta) = mcap::read::metadata(&self.bytes, index) {
@@ -36,6 +55,21 @@ impl Recording {
             }
         }
         Ok(out)
+    }
+
+    /// A message read; in a live file the first record that fails to read
+    /// is where writing has got to (None), in a closed one it is damage.
+    fn whole<'a>(
+        &self,
+        message: Result<mcap::Message<'a>, mcap::McapError>,
+    ) -> anyhow::Result<Option<mcap::Message<'a>>> {
+        match message {
+            Ok(m) => Ok(Some(m)),
+            Err(_) if self.live => Ok(None),
+            Err(e) => {
+                Err(e).with_context(|| format!("a damaged record in {}", self.path.display()))
+            }
+        }
     }
 
     /// How many chunks the file's summary indexes (0: no summary).
@@ -51,8 +85,7 @@ impl Recording {
         mut each: impl FnMut(&str, &[u8]),
     ) -> anyhow::Result<()> {
         for message in mcap::MessageStream::new(&self.bytes)? {
-            let m =
-                message.with_context(|| format!("a damaged record in {}", self.path.display()))?;
+            let Some(m) = self.whole(message)? else { break };
             let topic = m.channel.topic.as_str();
             if topics.contains(&topic) {
                 each(topic, &m.data);
@@ -69,8 +102,7 @@ impl Recording {
         mut each: impl FnMut(&str, &serde_json::Value, u64),
     ) -> anyhow::Result<()> {
         for message in mcap::MessageStream::new(&self.bytes)? {
-            let m =
-                message.with_context(|| format!("a damaged record in {}", self.path.display()))?;
+            let Some(m) = self.whole(message)? else { break };
             let topic = m.channel.topic.as_str();
             if !topics.contains(&topic) {
                 continue;

@@ -8,7 +8,7 @@
 mod common;
 
 use common::Sandbox;
-use common::browser::{Browser, http};
+use common::browser::{Browser, http, http_bytes};
 use std::io::BufRead;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
@@ -323,6 +323,13 @@ fn the_station_runs_a_three_trainer_room_in_a_browser() {
         names.contains(&"room-bench-1.classification.json"),
         "{names:?}"
     );
+    let first = &list["recordings"][0];
+    let (code, body) = http_bytes(&addr, first["file"].as_str().unwrap());
+    assert_eq!(code, 200);
+    assert!(body.starts_with(b"\x89MCAP0\r\n"), "not an MCAP file");
+    let (code, png) = http_bytes(&addr, first["plot"].as_str().unwrap());
+    assert_eq!(code, 200, "{}", String::from_utf8_lossy(&png));
+    assert!(png.starts_with(b"\x89PNG"), "the plot is no PNG");
     b.wait_for(
         "[...document.querySelectorAll('#recordings a')].some(a => a.textContent === 'room-bench-1.mcap')",
         Duration::from_secs(10),
