@@ -7,7 +7,7 @@ use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, next_response, topics};
 use tonus_messages::{
     DeviceState, DriverControl, DriverRequest, DriverState, SessionStatus, SupervisorRequest,
-    SupervisorResponse, TrainerState, read_str, write_str,
+    SupervisorResponse, TrainerState, TrainerStatus, read_str, write_str,
 };
 
 /// The running session's latest status, waiting up to `timeout` for one.
@@ -30,28 +30,28 @@ pub fn session_status(namespace: &str, timeout: Duration) -> anyhow::Result<Sess
     }
 }
 
+/// One trainer of the session's status as `tonus status --json` prints it.
+pub fn trainer_json(t: &TrainerStatus) -> serde_json::Value {
+    serde_json::json!({
+        "id": read_str(&t.id),
+        "state": TrainerState::from_u32(t.state).name(),
+        "processes": { "driver": t.pids[0], "controller": t.pids[1], "behaviour_host": t.pids[2] },
+        "behaviour": read_str(&t.behaviour),
+        "rate_hz": t.rate_hz,
+        "cycles": t.cycles,
+        "missed_deadlines": t.missed_deadlines,
+        "latency_us": { "p50": t.latency_p50_us, "max": t.latency_max_us },
+        "faults": t.faults,
+        "last_fault": read_str(&t.last_fault),
+        "restarts": t.restarts,
+        "recording": read_str(&t.recording),
+    })
+}
+
 /// The session's status as `tonus status --json` prints it.
 pub fn status_json(s: &SessionStatus) -> serde_json::Value {
     let trainers = &s.trainers[..(s.count as usize).min(s.trainers.len())];
-    let list: Vec<serde_json::Value> = trainers
-        .iter()
-        .map(|t| {
-            serde_json::json!({
-                "id": read_str(&t.id),
-                "state": TrainerState::from_u32(t.state).name(),
-                "processes": { "driver": t.pids[0], "controller": t.pids[1], "behaviour_host": t.pids[2] },
-                "behaviour": read_str(&t.behaviour),
-                "rate_hz": t.rate_hz,
-                "cycles": t.cycles,
-                "missed_deadlines": t.missed_deadlines,
-                "latency_us": { "p50": t.latency_p50_us, "max": t.latency_max_us },
-                "faults": t.faults,
-                "last_fault": read_str(&t.last_fault),
-                "restarts": t.restarts,
-                "recording": read_str(&t.recording),
-            })
-        })
-        .collect();
+    let list: Vec<serde_json::Value> = trainers.iter().map(trainer_json).collect();
     serde_json::json!({ "session": read_str(&s.session), "supervisor_pid": s.pid, "trainers": list })
 }
 

@@ -8,9 +8,7 @@ use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tonus_ipc::{Namespace, Node, Subscriber, topics};
-use tonus_messages::{
-    DeviceState, DriverState, HostStatus, MotorCommand, SessionStatus, TrainerState, read_str,
-};
+use tonus_messages::{DeviceState, DriverState, HostStatus, MotorCommand, SessionStatus, read_str};
 
 /// Samples per second of the traces the page draws.
 pub const TRACE_HZ: f64 = 100.0;
@@ -146,23 +144,17 @@ fn status_json(
             let driver = w
                 .and_then(|w| w.last_state)
                 .map(|s| DriverState::from_u32(s.driver_state));
-            serde_json::json!({
-                "id": id,
-                "state": TrainerState::from_u32(t.state).name(),
-                "driver_state": driver.map(driver_state_name),
-                "output_on": matches!(driver, Some(DriverState::Enabling | DriverState::Active)),
-                "behaviour": read_str(&t.behaviour),
-                "params": params,
-                "rate_hz": t.rate_hz,
-                "cycles": t.cycles,
-                "missed_deadlines": t.missed_deadlines,
-                "latency_us": { "p50": t.latency_p50_us, "max": t.latency_max_us },
-                "faults": t.faults,
-                "last_fault": read_str(&t.last_fault),
-                "restarts": t.restarts,
-                "recording": read_str(&t.recording),
-                "joint": w.map_or(0, |w| w.joint),
-            })
+            let mut v = crate::control::trainer_json(t);
+            if let Some(o) = v.as_object_mut() {
+                o.insert("driver_state".into(), driver.map(driver_state_name).into());
+                o.insert(
+                    "output_on".into(),
+                    matches!(driver, Some(DriverState::Enabling | DriverState::Active)).into(),
+                );
+                o.insert("params".into(), params.into());
+                o.insert("joint".into(), w.map_or(0, |w| w.joint).into());
+            }
+            v
         })
         .collect();
     serde_json::json!({
