@@ -429,3 +429,42 @@ fn bench_station_prints_the_loops_with_and_without_the_station() {
     let left = common::shm_files_with_prefix(&sb.namespace);
     assert!(left.is_empty(), "{left:?}");
 }
+
+/// The shipped room session, as a user runs it: three trainers and the
+/// station on 127.0.0.1:8080, its token made in the user's runtime folder.
+#[test]
+fn the_shipped_room_session_serves_its_station() {
+    let sb = Sandbox::new("room");
+    let path = common::root().join("profiles/sessions/room.toml");
+    let mut child = sb
+        .tonus()
+        .env("XDG_RUNTIME_DIR", &sb.dir)
+        .arg("run")
+        .arg(&path)
+        .args(["--duration", "6", "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (addr, token, _lines) = station_lines(&mut child);
+    assert_eq!(addr, "127.0.0.1:8080");
+    let file = sb.dir.join(format!("tonus-serve-{}.token", sb.namespace));
+    assert_eq!(std::fs::read_to_string(&file).unwrap().trim(), token);
+    let started = Instant::now();
+    let listed = loop {
+        let (code, body) = http(&addr, "GET", "/api/state", None, "");
+        let v: serde_json::Value = serde_json::from_str(&body).unwrap_or_default();
+        let n = v["trainers"].as_array().map_or(0, Vec::len);
+        if code == 200 && n == 3 {
+            break v;
+        }
+        assert!(started.elapsed() < Duration::from_secs(10), "{code} {body}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(listed["session"], "skills-lab");
+    let out = child.wait_with_output().unwrap();
+    let v = common::json(&out);
+    assert_eq!(v["ended"], "session complete", "{v}");
+    assert_eq!(v["trainers"].as_array().unwrap().len(), 3);
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
