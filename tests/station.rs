@@ -383,6 +383,29 @@ fn the_station_listens_beyond_loopback_only_with_a_token_file() {
     assert!(!out.status.success());
     let err = common::stderr(&out);
     assert!(err.contains("can be read by others"), "{err}");
+    // A token file of another user is refused (making one takes root).
+    let foreign = sb.write("foreign.token", "0123456789abcdef0123456789abcdef\n");
+    std::fs::set_permissions(
+        &foreign,
+        std::os::unix::fs::PermissionsExt::from_mode(0o600),
+    )
+    .unwrap();
+    let c = std::ffi::CString::new(foreign.to_str().unwrap()).unwrap();
+    // SAFETY: a NUL-terminated path of our own.
+    if unsafe { libc::chown(c.as_ptr(), 65534, 65534) } == 0 {
+        let out = sb.run(&[
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--token-file",
+            foreign.to_str().unwrap(),
+        ]);
+        assert!(!out.status.success());
+        let err = common::stderr(&out);
+        assert!(err.contains("belongs to another user"), "{err}");
+    } else {
+        eprintln!("not root: the check of a token file owned by another user was not run");
+    }
     // A session that asks for it is checked before anything starts.
     let bad = sb.write(
         "s.toml",

@@ -74,6 +74,14 @@ fn token(path: &Path) -> anyhow::Result<(String, bool)> {
     use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
     if path.exists() {
         let meta = std::fs::metadata(path)?;
+        // SAFETY: geteuid has no preconditions.
+        let me = unsafe { libc::geteuid() };
+        if std::os::unix::fs::MetadataExt::uid(&meta) != me {
+            bail!(
+                "the token file {} belongs to another user; use your own (--token-file)",
+                path.display()
+            );
+        }
         if meta.permissions().mode() & 0o077 != 0 {
             bail!(
                 "the token file {} can be read by others (mode {:o}); chmod 600 it",
