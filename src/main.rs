@@ -85,6 +85,13 @@ enum Command {
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
+        /// The trainers of other hosts instead: the bridges at these Zenoh
+        /// endpoints (`tonus serve --zenoh-listen`; repeatable).
+        #[arg(long)]
+        remote: Vec<String>,
+        /// A Zenoh configuration file (TLS, authentication) for --remote.
+        #[arg(long)]
+        zenoh_config: Option<PathBuf>,
     },
     /// Turn a trainer's output off at once (latched until released).
     Estop {
@@ -139,6 +146,23 @@ enum Command {
         /// $XDG_RUNTIME_DIR or the temporary directory).
         #[arg(long)]
         token_file: Option<PathBuf>,
+        /// Bridge this host's trainers to other hosts: listen on this Zenoh
+        /// endpoint (e.g. tcp/0.0.0.0:7447; repeatable).
+        #[arg(long)]
+        zenoh_listen: Vec<String>,
+        /// Show the trainers of other hosts' bridges: connect to this Zenoh
+        /// endpoint (e.g. tcp/bench-3.lab:7447; repeatable).
+        #[arg(long)]
+        zenoh_connect: Vec<String>,
+        /// A Zenoh configuration file (TLS, authentication), as the lab writes it.
+        #[arg(long)]
+        zenoh_config: Option<PathBuf>,
+        /// This host's name under tonus/ (default: the machine's host name).
+        #[arg(long)]
+        host: Option<String>,
+        /// Trainer states the bridge publishes per second.
+        #[arg(long, default_value_t = 100.0)]
+        zenoh_rate_hz: f64,
     },
     /// Every trainer on this host, live: state, behaviour, loop rate,
     /// latency, missed deadlines, faults, a torque trace. Reads latest values
@@ -540,10 +564,39 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             json,
         } => run_swap(&cli.namespace, &trainer, &behaviour, &set, timeout, json),
         Command::Plugins { path } => Ok(list_plugins(&path)),
-        Command::Serve { listen, token_file } => {
-            station::run(&cli.namespace, &station::Options { listen, token_file })
+        Command::Serve {
+            listen,
+            token_file,
+            zenoh_listen,
+            zenoh_connect,
+            zenoh_config,
+            host,
+            zenoh_rate_hz,
+        } => station::run(
+            &cli.namespace,
+            &station::Options {
+                listen,
+                token_file,
+                zenoh: station::remote::ZenohOptions {
+                    listen: zenoh_listen,
+                    connect: zenoh_connect,
+                    config: zenoh_config,
+                    host,
+                    rate_hz: zenoh_rate_hz,
+                },
+            },
+        ),
+        Command::Status {
+            json,
+            remote,
+            zenoh_config,
+        } => {
+            if remote.is_empty() {
+                control::status(&cli.namespace, json)
+            } else {
+                station::remote::status_remote(&remote, zenoh_config.as_deref(), json)
+            }
         }
-        Command::Status { json } => control::status(&cli.namespace, json),
         Command::Estop {
             trainer,
             signal,

@@ -14,6 +14,7 @@
 
 pub mod bench;
 mod protocol;
+pub mod remote;
 mod watch;
 
 use anyhow::{Context, bail};
@@ -41,6 +42,8 @@ pub struct Options {
     /// The token file: read if it exists, else written (owner-only) with a
     /// new token. Required to listen beyond loopback.
     pub token_file: Option<PathBuf>,
+    /// Other hosts over Zenoh: this host's bridge, other hosts' bridges.
+    pub zenoh: remote::ZenohOptions,
 }
 
 /// A parameter's value as a person writes it.
@@ -56,6 +59,10 @@ struct App {
     token: String,
     view: watch::Shared,
     protocol: Arc<protocol::Protocol>,
+    /// Other hosts heard over Zenoh.
+    hosts: remote::SharedHosts,
+    /// The Zenoh session, when the station takes part.
+    zenoh: std::sync::OnceLock<zenoh::Session>,
 }
 
 type Shared = Arc<App>;
@@ -158,6 +165,8 @@ pub fn run(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
         token,
         view,
         protocol: Arc::default(),
+        hosts: remote::SharedHosts::default(),
+        zenoh: std::sync::OnceLock::new(),
     });
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -178,16 +187,43 @@ pub fn run(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
         } else {
             println!("token for control actions: the one in {}", path.display());
         }
+        if o.zenoh.enabled() {
+            let session = remote::open(&o.zenoh).await?;
+            let host = o.zenoh.host.clone().unwrap_or_else(remote::host_name);
+            let own = (!o.zenoh.listen.is_empty()).then(|| host.clone());
+            if own.is_some() {
+                println!(
+                    "bridge: trainers of this host under tonus/{host}/ on {}",
+                    o.zenoh.listen.join(", ")
+                );
+                tokio::spawn(remote::bridge(
+                    app.clone(),
+                    session.clone(),
+                    host.clone(),
+                    o.zenoh.rate_hz,
+                ));
+            }
+            if !o.zenoh.connect.is_empty() {
+                println!("station: the trainers of {}", o.zenoh.connect.join(", "));
+            }
+            tokio::spawn(remote::watch_hosts(session.clone(), app.hosts.clone(), own));
+            let _ = app.zenoh.set(session);
+        }
         use std::io::Write;
         let _ = std::io::stdout().flush();
-        axum::serve(listener, router(app.clone()))
+        let served = axum::serve(listener, router(app.clone()))
             .with_graceful_shutdown(async {
                 while !tonus_ipc::signals::stop_requested() {
                     tokio::time::sleep(Duration::from_millis(50)).await;
                 }
             })
             .await
-            .context("serving")
+            .context("serving");
+        // Close Zenoh here, inside its runtime: peers see us go at once.
+        if let Some(z) = app.zenoh.get() {
+            let _ = tokio::time::timeout(Duration::from_secs(2), z.close()).await;
+        }
+        served
     });
     app.protocol.cancel();
     stop.store(true, Ordering::Relaxed);
@@ -235,6 +271,7 @@ fn router(app: Shared) -> Router {
         .route("/api/protocol/confirm", post(protocol_confirm))
         .route("/api/protocol/answer", post(protocol_answer))
         .route("/api/protocol/cancel", post(protocol_cancel))
+        .route("/api/remote/{host}/{id}/{action}", post(remote_action))
         .route("/api/recordings", get(recordings))
         .route("/api/recordings/{n}/file", get(recording_file))
         .route("/api/recordings/{n}/plot.png", get(recording_plot))
@@ -304,9 +341,11 @@ fn snapshot(app: &App, after: Option<u64>) -> (u64, serde_json::Value) {
             (id.clone(), serde_json::json!(samples))
         })
         .collect();
+    let hosts = app.hosts.lock().map(|h| h.json()).unwrap_or_default();
     if let Some(o) = status.as_object_mut() {
         o.insert("traces".into(), serde_json::Value::Object(traces));
         o.insert("seq".into(), v.seq.into());
+        o.insert("remote".into(), hosts);
     }
     (v.seq, status)
 }
@@ -536,6 +575,47 @@ async fn swap(
         }
         Ok(Err(e)) => answer(StatusCode::UNPROCESSABLE_ENTITY, false, format!("{e:#}")),
         Err(r) => r,
+    }
+}
+
+/// A control action on another host's trainer, through its bridge: the
+/// token the page sent goes with it (the bridge checks it).
+async fn remote_action(
+    State(app): State<Shared>,
+    headers: HeaderMap,
+    UrlPath((host, id, action)): UrlPath<(String, String, String)>,
+    body: Option<axum::Json<serde_json::Value>>,
+) -> Response {
+    if action != "estop"
+        && let Err(r) = authorized(&app, &headers)
+    {
+        return r;
+    }
+    let Some(session) = app.zenoh.get() else {
+        return answer(
+            StatusCode::CONFLICT,
+            false,
+            "this station is connected to no other host (--zenoh-connect)",
+        );
+    };
+    let mut payload = body.map_or_else(|| serde_json::json!({}), |b| b.0);
+    if let Some(t) = headers.get("x-tonus-token").and_then(|v| v.to_str().ok()) {
+        payload["token"] = t.into();
+    }
+    match remote::query(session, &format!("tonus/{host}/{id}/{action}"), payload).await {
+        Ok(v) => {
+            let ok = v["ok"] == true;
+            (
+                if ok {
+                    StatusCode::OK
+                } else {
+                    StatusCode::CONFLICT
+                },
+                axum::Json(v),
+            )
+                .into_response()
+        }
+        Err(e) => answer(StatusCode::BAD_GATEWAY, false, format!("{e:#}")),
     }
 }
 

@@ -47,23 +47,31 @@ $("#token-use").onclick = () => useToken($("#token").value);
 $("#token").onkeydown = e => { if (e.key === "Enter") useToken($("#token").value); };
 
 // --- the trainers ------------------------------------------------------
+// The actions' path of a trainer: this host's, or another host's through its bridge.
+function api(id) {
+  const slash = id.indexOf("/");
+  return slash < 0
+    ? `/api/trainers/${encodeURIComponent(id)}`
+    : `/api/remote/${encodeURIComponent(id.slice(0, slash))}/${encodeURIComponent(id.slice(slash + 1))}`;
+}
+
 function card(id) {
   let t = state.trainers.get(id);
   if (t) return t;
   const node = $("#trainer-card").content.firstElementChild.cloneNode(true);
   node.dataset.id = id;
-  $(".id", node).textContent = id;
+  $(".id", node).textContent = id.includes("/") ? id.replace("/", " · ") : id;
   $(".estop", node).onclick = async () => {
-    const r = await call(`/api/trainers/${encodeURIComponent(id)}/estop`, {}, false);
+    const r = await call(`${api(id)}/estop`, {}, false);
     log(r.message, r.ok);
   };
   $(".release", node).onclick = async () => {
-    const r = await call(`/api/trainers/${encodeURIComponent(id)}/release`);
+    const r = await call(`${api(id)}/release`);
     log(r.message, r.ok);
   };
   $(".restart", node).onclick = async () => {
     const role = $(".role", node).value;
-    const r = await call(`/api/trainers/${encodeURIComponent(id)}/restart`, { role });
+    const r = await call(`${api(id)}/restart`, { role });
     log(r.message, r.ok);
   };
   node.querySelectorAll("button.control").forEach(b => { b.disabled = !state.control; });
@@ -80,9 +88,18 @@ function fmt(x, digits = 3) {
 function showStatus(s) {
   $("#session").textContent = s.running ? `— ${s.session} (namespace ${s.namespace})` : `— no session in namespace ${s.namespace}`;
   const seen = new Set();
-  for (const t of s.trainers) {
+  // This host's trainers, then every other host's, labelled by host.
+  const all = [...s.trainers];
+  for (const h of s.remote || []) {
+    for (const t of h.trainers) {
+      all.push({ ...t, id: `${h.host}/${t.id}`, state: h.gone ? "gone" : t.state, remote: true });
+    }
+  }
+  const now = performance.now() / 1000;
+  for (const t of all) {
     seen.add(t.id);
     const c = card(t.id).card;
+    if (t.remote && t.sample) addSamples({ [t.id]: [[now, t.sample.angle, t.sample.desired, t.sample.measured]] });
     const st = $(".state", c);
     st.textContent = t.state + (t.driver_state === "latched" ? " (output off)" : "");
     st.className = `state ${t.state}`;
@@ -96,7 +113,7 @@ function showStatus(s) {
   for (const [id, t] of state.trainers) {
     if (!seen.has(id)) { t.card.remove(); state.trainers.delete(id); }
   }
-  fillTrainerSelects(s.trainers.map(t => t.id));
+  fillTrainerSelects(all.map(t => t.id));
 }
 
 function fillTrainerSelects(ids) {
@@ -230,7 +247,7 @@ $("#swap-form").onsubmit = async e => {
   const behaviour = $("#swap-plugin").value;
   const msg = $("#swap-message");
   msg.textContent = "asking…"; msg.className = "message";
-  const r = await call(`/api/trainers/${encodeURIComponent(trainer)}/swap`, { behaviour, set });
+  const r = await call(`${api(trainer)}/swap`, { behaviour, set });
   msg.textContent = r.ok ? `${trainer} now runs ${behaviour}: ${r.message}` : r.message;
   msg.className = `message ${r.ok ? "ok" : "refused"}`;
   log(`swap ${trainer} → ${behaviour}: ${r.message}`, r.ok);

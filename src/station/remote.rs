@@ -1,0 +1,504 @@
+//! Beyond one host, over Zenoh: the bridge a station runs for its own
+//! trainers (`--zenoh-listen`), and the view of other hosts' bridges a
+//! station connects to (`--zenoh-connect`).
+//!
+//! Under `tonus/<host>/`:
+//! - `status`: the host's session status, twice a second;
+//! - `<trainer>/state`: the trainer's state and latest sample, decimated
+//!   (default 100 Hz);
+//! - queries `status`, and `<trainer>/estop|release|swap|restart`, answered
+//!   through the same code as the local commands; every one but `estop`
+//!   needs the station's token in its payload, and the queries of all
+//!   peers together are held to [`QUERIES_PER_S`] a second.
+//!
+//! The network never reaches a loop: the bridge reads the snapshot the
+//! station's watcher leaves, and control goes through the station's own
+//! blocking calls.
+
+use super::App;
+use anyhow::Context;
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Queries a bridge answers per second, from all peers together; beyond, a
+/// refusal that says so.
+pub const QUERIES_PER_S: f64 = 50.0;
+
+/// A host not heard from for this long is shown as gone.
+pub const GONE_AFTER: Duration = Duration::from_secs(3);
+
+/// How the station takes part in Zenoh.
+#[derive(Debug, Clone, Default)]
+pub struct ZenohOptions {
+    /// Endpoints to listen on (a bridge), e.g. `tcp/0.0.0.0:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints of other hosts' bridges to connect to (a station).
+    pub connect: Vec<String>,
+    /// A Zenoh configuration file (TLS, authentication) the lab writes;
+    /// `listen` and `connect` are added to it.
+    pub config: Option<std::path::PathBuf>,
+    /// This host's name under `tonus/` (default: the machine's host name).
+    pub host: Option<String>,
+    /// Trainer states published per second.
+    pub rate_hz: f64,
+}
+
+impl ZenohOptions {
+    /// Does the station use Zenoh at all?
+    pub fn enabled(&self) -> bool {
+        !self.listen.is_empty() || !self.connect.is_empty()
+    }
+}
+
+/// The machine's host name, as a key-expression chunk.
+pub fn host_name() -> String {
+    let raw =
+        std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_else(|_| "localhost".into());
+    key_chunk(raw.trim())
+}
+
+/// `text` with everything a key expression cannot hold replaced by '-'.
+fn key_chunk(text: &str) -> String {
+    let s: String = text
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' {
+                c
+            } else {
+                '-'
+            }
+        })
+        .collect();
+    if s.is_empty() { "host".into() } else { s }
+}
+
+/// Opens the Zenoh session the options describe.
+pub async fn open(o: &ZenohOptions) -> anyhow::Result<zenoh::Session> {
+    let mut config = match &o.config {
+        Some(p) => zenoh::Config::from_file(p)
+            .map_err(|e| anyhow::anyhow!("the Zenoh configuration {}: {e}", p.display()))?,
+        None => zenoh::Config::default(),
+    };
+    let json = |v: &Vec<String>| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+    let set = |config: &mut zenoh::Config, key: &str, value: &str| {
+        config
+            .insert_json5(key, value)
+            .map_err(|e| anyhow::anyhow!("Zenoh configuration {key} = {value}: {e}"))
+    };
+    if o.config.is_none() {
+        // Only the endpoints given: no multicast scouting unless the lab's
+        // configuration asks for it.
+        set(&mut config, "scouting/multicast/enabled", "false")?;
+    }
+    if !o.listen.is_empty() {
+        set(&mut config, "listen/endpoints", &json(&o.listen))?;
+    }
+    if !o.connect.is_empty() {
+        set(&mut config, "connect/endpoints", &json(&o.connect))?;
+    }
+    zenoh::open(config)
+        .await
+        .map_err(|e| anyhow::anyhow!("opening the Zenoh session: {e}"))
+}
+
+/// A token bucket: `rate` a second, bursts of `rate`.
+struct Bucket {
+    tokens: f64,
+    at: Instant,
+}
+
+impl Bucket {
+    fn take(&mut self) -> bool {
+        let now = Instant::now();
+        self.tokens = (self.tokens + now.duration_since(self.at).as_secs_f64() * QUERIES_PER_S)
+            .min(QUERIES_PER_S);
+        self.at = now;
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+/// The bridge: publishes this host's trainers and answers queries for them.
+pub(super) async fn bridge(
+    app: Arc<App>,
+    session: zenoh::Session,
+    host: String,
+    rate_hz: f64,
+) -> anyhow::Result<()> {
+    let queryable = session
+        .declare_queryable(format!("tonus/{host}/**"))
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring the bridge's queries: {e}"))?;
+    let answering = {
+        let (app, host) = (app.clone(), host.clone());
+        tokio::spawn(async move {
+            let bucket = Mutex::new(Bucket {
+                tokens: QUERIES_PER_S,
+                at: Instant::now(),
+            });
+            while let Ok(query) = queryable.recv_async().await {
+                let allowed = bucket.lock().map(|mut b| b.take()).unwrap_or(false);
+                let key = query.key_expr().as_str().to_string();
+                let payload = query
+                    .payload()
+                    .and_then(|p| p.try_to_string().ok().map(|s| s.into_owned()))
+                    .unwrap_or_default();
+                // What is asked of this host, whatever the query named it
+                // (`tonus/*/status` reaches every bridge).
+                let rest = key.splitn(3, '/').nth(2).unwrap_or("").to_string();
+                let reply = if allowed {
+                    answer(&app, &host, &rest, &payload).await
+                } else {
+                    serde_json::json!({ "ok": false, "message": format!(
+                        "refused: this bridge answers at most {QUERIES_PER_S} queries a second") })
+                };
+                let _ = query
+                    .reply(format!("tonus/{host}/{rest}"), reply.to_string())
+                    .await;
+            }
+        })
+    };
+    let period = Duration::from_secs_f64(1.0 / rate_hz.clamp(1.0, 1000.0));
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last_status = Instant::now() - Duration::from_secs(1);
+    loop {
+        tick.tick().await;
+        if tonus_ipc::signals::stop_requested() {
+            break;
+        }
+        let (status, latest) = {
+            let Ok(v) = app.view.lock() else { continue };
+            let latest: BTreeMap<String, super::watch::Sample> = v
+                .traces
+                .iter()
+                .filter_map(|(id, q)| q.back().map(|s| (id.clone(), *s)))
+                .collect();
+            (v.status.clone(), latest)
+        };
+        for t in status["trainers"].as_array().into_iter().flatten() {
+            let Some(id) = t["id"].as_str() else { continue };
+            let mut state = t.clone();
+            state["sample"] = latest.get(id).map_or(serde_json::Value::Null, |s| {
+                serde_json::json!({ "angle": s.angle, "desired": s.desired, "measured": s.measured })
+            });
+            let _ = session
+                .put(
+                    format!("tonus/{host}/{}/state", key_chunk(id)),
+                    state.to_string(),
+                )
+                .await;
+        }
+        if last_status.elapsed() >= Duration::from_millis(500) {
+            last_status = Instant::now();
+            let _ = session
+                .put(format!("tonus/{host}/status"), status.to_string())
+                .await;
+        }
+    }
+    answering.abort();
+    Ok(())
+}
+
+/// One query to this host's bridge (`rest`: the key after `tonus/<host>/`):
+/// its answer, as JSON.
+async fn answer(app: &Arc<App>, host: &str, rest: &str, payload: &str) -> serde_json::Value {
+    let refuse = |m: String| serde_json::json!({ "ok": false, "message": m });
+    let body: serde_json::Value = if payload.trim().is_empty() {
+        serde_json::json!({})
+    } else {
+        match serde_json::from_str(payload) {
+            Ok(v) => v,
+            Err(e) => return refuse(format!("the query's payload is not JSON: {e}")),
+        }
+    };
+    if rest == "status" {
+        let status = app
+            .view
+            .lock()
+            .map(|v| v.status.clone())
+            .unwrap_or_default();
+        return serde_json::json!({ "ok": true, "host": host, "status": status });
+    }
+    let Some((trainer, action)) = rest.rsplit_once('/') else {
+        return refuse(format!("no such query: tonus/{host}/{rest}"));
+    };
+    let token_ok = body["token"]
+        .as_str()
+        .is_some_and(|t| super::same(t.trim().as_bytes(), app.token.as_bytes()));
+    if action != "estop" && !token_ok {
+        return refuse(format!(
+            "{action} needs the station's token in the query (this bridge's token file); refused"
+        ));
+    }
+    let (base, trainer, action) = (app.base.clone(), trainer.to_string(), action.to_string());
+    let done = tokio::task::spawn_blocking(move || -> anyhow::Result<serde_json::Value> {
+        let (ok, message) = action_of(&body, &base, &trainer, &action)?;
+        Ok(serde_json::json!({ "ok": ok, "message": message }))
+    })
+    .await;
+    match done {
+        Ok(Ok(v)) => v,
+        Ok(Err(e)) => refuse(format!("{e:#}")),
+        Err(e) => refuse(format!("{e}")),
+    }
+}
+
+/// Runs one control action on this host: (done, what happened).
+fn action_of(
+    body: &serde_json::Value,
+    base: &str,
+    trainer: &str,
+    action: &str,
+) -> anyhow::Result<(bool, String)> {
+    match action {
+        "estop" => {
+            let pid = crate::control::estop_request(base, trainer)?;
+            Ok((
+                true,
+                format!("e-stop: the driver of {trainer} (pid {pid}) turned the output off"),
+            ))
+        }
+        "release" => Ok((true, crate::control::release_request(base, trainer)?)),
+        "restart" => {
+            let role = body["role"].as_str().context("restart needs a role")?;
+            crate::control::restart_request(base, trainer, role)
+        }
+        "swap" => {
+            let behaviour = body["behaviour"]
+                .as_str()
+                .context("swap needs a behaviour")?;
+            let set: Vec<String> = body["set"]
+                .as_array()
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|s| s.as_str().map(String::from))
+                        .collect()
+                })
+                .unwrap_or_default();
+            let entries =
+                tonus_plugin_host::entries_from_args(&set).map_err(|e| anyhow::anyhow!(e))?;
+            let req = crate::swap::request(behaviour, &entries, false)?;
+            let outcome = crate::swap::swap(base, trainer, req, Duration::from_secs(10))?;
+            let v = crate::swap::outcome_json(&outcome);
+            Ok((
+                v["status"] == "took-over",
+                v["message"].as_str().unwrap_or("").to_string(),
+            ))
+        }
+        other => anyhow::bail!("no such action {other:?}: estop, release, swap or restart"),
+    }
+}
+
+/// Other hosts, as the station sees them.
+#[derive(Default)]
+pub struct Hosts {
+    hosts: BTreeMap<String, Host>,
+}
+
+struct Host {
+    seen: Instant,
+    status: serde_json::Value,
+    states: BTreeMap<String, serde_json::Value>,
+}
+
+/// Shared between the subscriber task and the handlers.
+pub type SharedHosts = Arc<Mutex<Hosts>>;
+
+impl Hosts {
+    /// Every host heard from, with its trainers and whether it is gone.
+    pub fn json(&self) -> serde_json::Value {
+        let list: Vec<serde_json::Value> = self
+            .hosts
+            .iter()
+            .map(|(name, h)| {
+                let trainers: Vec<serde_json::Value> = h.states.values().cloned().collect();
+                serde_json::json!({
+                    "host": name,
+                    "gone": h.seen.elapsed() > GONE_AFTER,
+                    "seen_s_ago": h.seen.elapsed().as_secs_f64(),
+                    "session": h.status["session"],
+                    "trainers": trainers,
+                })
+            })
+            .collect();
+        serde_json::Value::Array(list)
+    }
+}
+
+/// The station's view of other hosts: everything under `tonus/*/`.
+pub async fn watch_hosts(
+    session: zenoh::Session,
+    hosts: SharedHosts,
+    own: Option<String>,
+) -> anyhow::Result<()> {
+    let sub = session
+        .declare_subscriber("tonus/**")
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to tonus/**: {e}"))?;
+    while let Ok(sample) = sub.recv_async().await {
+        let key = sample.key_expr().as_str().to_string();
+        let parts: Vec<&str> = key.split('/').collect();
+        let Some(host) = parts.get(1).map(|h| h.to_string()) else {
+            continue;
+        };
+        if own.as_deref() == Some(host.as_str()) {
+            continue;
+        }
+        let Ok(text) = sample.payload().try_to_string() else {
+            continue;
+        };
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+            continue;
+        };
+        let Ok(mut all) = hosts.lock() else { continue };
+        let h = all.hosts.entry(host.clone()).or_insert_with(|| Host {
+            seen: Instant::now(),
+            status: serde_json::Value::Null,
+            states: BTreeMap::new(),
+        });
+        h.seen = Instant::now();
+        match parts.as_slice() {
+            [_, _, "status"] => {
+                // Trainers the session no longer has go.
+                let ids: Vec<String> = v["trainers"]
+                    .as_array()
+                    .map(|a| {
+                        a.iter()
+                            .filter_map(|t| t["id"].as_str().map(String::from))
+                            .collect()
+                    })
+                    .unwrap_or_default();
+                h.states.retain(|id, _| ids.contains(id));
+                h.status = v;
+            }
+            [_, _, trainer, "state"] => {
+                let mut v = v;
+                v["host"] = host.clone().into();
+                h.states.insert(trainer.to_string(), v);
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// A query to a host's bridge; the first answer's JSON.
+pub async fn query(
+    session: &zenoh::Session,
+    key: &str,
+    payload: serde_json::Value,
+) -> anyhow::Result<serde_json::Value> {
+    let replies = session
+        .get(key)
+        .payload(payload.to_string())
+        .timeout(Duration::from_secs(15))
+        .await
+        .map_err(|e| anyhow::anyhow!("querying {key}: {e}"))?;
+    match replies.recv_async().await {
+        Ok(reply) => match reply.result() {
+            Ok(sample) => {
+                let text = sample
+                    .payload()
+                    .try_to_string()
+                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+                Ok(serde_json::from_str(&text)?)
+            }
+            Err(e) => anyhow::bail!("{key}: {}", e.payload().try_to_string().unwrap_or_default()),
+        },
+        Err(_) => anyhow::bail!("no bridge answered {key} (the host is gone, or unreachable)"),
+    }
+}
+
+/// `tonus status --remote ENDPOINT...`: every host's trainers that the
+/// bridges at these endpoints (and what they reach) answer for.
+pub fn status_remote(
+    connect: &[String],
+    config: Option<&std::path::Path>,
+    json: bool,
+) -> anyhow::Result<std::process::ExitCode> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let hosts: Vec<serde_json::Value> = runtime.block_on(async {
+        let session = open(&ZenohOptions {
+            connect: connect.to_vec(),
+            config: config.map(std::path::Path::to_path_buf),
+            ..ZenohOptions::default()
+        })
+        .await?;
+        let replies = session
+            .get("tonus/*/status")
+            .payload("{}")
+            .timeout(Duration::from_secs(3))
+            .await
+            .map_err(|e| anyhow::anyhow!("querying tonus/*/status: {e}"))?;
+        let mut hosts = Vec::new();
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result()
+                && let Ok(text) = sample.payload().try_to_string()
+                && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
+            {
+                hosts.push(v);
+            }
+        }
+        let _ = session.close().await;
+        anyhow::Ok(hosts)
+    })?;
+    if json {
+        println!("{}", serde_json::json!({ "hosts": hosts }));
+    } else if hosts.is_empty() {
+        println!("no bridge answered at {}", connect.join(", "));
+    } else {
+        for h in &hosts {
+            let s = &h["status"];
+            println!(
+                "host {} — session {}",
+                h["host"].as_str().unwrap_or("?"),
+                s["session"].as_str().unwrap_or("(none)")
+            );
+            for t in s["trainers"].as_array().into_iter().flatten() {
+                println!(
+                    "  {:<12} {:<9} {:<26} {:>8.1} Hz  missed {:>5}  faults {:>3}",
+                    t["id"].as_str().unwrap_or(""),
+                    t["state"].as_str().unwrap_or(""),
+                    t["behaviour"].as_str().unwrap_or(""),
+                    t["rate_hz"].as_f64().unwrap_or(0.0),
+                    t["missed_deadlines"],
+                    t["faults"],
+                );
+            }
+        }
+    }
+    Ok(if hosts.is_empty() {
+        std::process::ExitCode::FAILURE
+    } else {
+        std::process::ExitCode::SUCCESS
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_example_lab_configuration_is_a_zenoh_configuration() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/zenoh/lab.json5");
+        let config = zenoh::Config::from_file(&path)
+            .expect("the example parses as a Zenoh 1.x configuration");
+        let text = format!("{config:?}");
+        assert!(text.contains("enable_mtls: Some(true)"), "{text}");
+    }
+
+    #[test]
+    fn host_names_become_key_chunks() {
+        assert_eq!(super::key_chunk("bench-3.lab"), "bench-3.lab");
+        assert_eq!(super::key_chunk("a b/c*"), "a-b-c-");
+        assert_eq!(super::key_chunk(""), "host");
+    }
+}
