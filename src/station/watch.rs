@@ -188,8 +188,13 @@ pub fn run(base: String, shared: Shared, stop: Arc<std::sync::atomic::AtomicBool
             });
         }
         if !alive {
-            // The session ended (or never began): let go of everything of it.
-            host = None;
+            // The session ended (or never began): let go of everything of
+            // it, and leave nothing of ours in its namespaces.
+            if let Some((ns, node, sub)) = host.take() {
+                drop(sub);
+                drop(node);
+                ns.remove_leftovers();
+            }
             last = None;
             for (_, t) in std::mem::take(&mut trainers) {
                 let ns = t.ns.clone();
