@@ -74,8 +74,9 @@ fn wait(limit: Duration, what: &str, mut ok: impl FnMut() -> bool) {
     }
 }
 
-/// Kills what is left of the test's processes, however it ends.
-struct Reap(std::sync::Mutex<Vec<u32>>);
+/// Kills what is left of the test's processes and removes what their
+/// namespaces left in /dev/shm, however the test ends.
+struct Reap(std::sync::Mutex<Vec<u32>>, Vec<String>);
 
 impl Reap {
     fn add(&self, c: &Child) {
@@ -89,6 +90,11 @@ impl Drop for Reap {
     fn drop(&mut self) {
         for pid in self.0.lock().map(|v| v.clone()).unwrap_or_default() {
             unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+        }
+        for prefix in &self.1 {
+            for f in common::shm_files_with_prefix(prefix) {
+                let _ = std::fs::remove_file(std::path::Path::new("/dev/shm").join(f));
+            }
         }
     }
 }
@@ -123,7 +129,10 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
             .spawn()
             .unwrap()
     };
-    let reap = Reap(std::sync::Mutex::new(Vec::new()));
+    let reap = Reap(
+        std::sync::Mutex::new(Vec::new()),
+        [&ns_a, &ns_b, &ns_c].map(|n| format!("{n}.")).to_vec(),
+    );
     let run_a = run(&ns_a, &session(&sb, "host-a-room", "a-1"));
     let run_b = run(&ns_b, &session(&sb, "host-b-room", "b-1"));
     let (pa, pb) = (free_port(), free_port());
