@@ -175,8 +175,36 @@ enum Command {
         #[arg(long, default_value_t = 0.25)]
         interval: f64,
         /// Only sessions whose namespace base starts with this.
-        #[arg(long, value_name = "PREFIX")]
+        #[arg(long, value_name = "PREFIX", conflicts_with = "remote")]
         only: Option<String>,
+        /// The trainers of other hosts instead: the bridges at these Zenoh
+        /// endpoints (`tonus serve --zenoh-listen`; repeatable).
+        #[arg(long, value_name = "ENDPOINT")]
+        remote: Vec<String>,
+        /// A Zenoh configuration file (TLS, authentication) for --remote.
+        #[arg(long, requires = "remote")]
+        zenoh_config: Option<PathBuf>,
+    },
+    /// Record other hosts' trainers into MCAP: the decimated state and
+    /// command and every event their bridges publish, with the metadata of
+    /// a local recording. (On this host: `tonus run --record`.)
+    Record {
+        /// The bridges' Zenoh endpoints (`tonus serve --zenoh-listen`; repeatable).
+        #[arg(long, value_name = "ENDPOINT", required = true)]
+        remote: Vec<String>,
+        /// A Zenoh configuration file (TLS, authentication).
+        #[arg(long)]
+        zenoh_config: Option<PathBuf>,
+        /// HOST/TRAINER to record (repeatable; default: every trainer found).
+        #[arg(long, value_name = "HOST/TRAINER")]
+        trainer: Vec<String>,
+        /// The MCAP file (`{host}` and `{trainer}` are replaced; with several
+        /// trainers and neither, `-HOST-TRAINER` goes before the extension).
+        #[arg(short = 'o', long = "out")]
+        out: PathBuf,
+        /// Seconds to record (default: until Ctrl-C).
+        #[arg(long)]
+        duration: Option<f64>,
     },
     /// Protocols run on a running trainer.
     Protocol {
@@ -549,6 +577,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             | Command::NewPlugin { .. }
             | Command::Plot { .. }
             | Command::Top { .. }
+            | Command::Record { .. }
     );
     if uses_namespace {
         tonus_ipc::check_base(&cli.namespace).map_err(|e| anyhow::anyhow!("--namespace: {e}"))?;
@@ -666,7 +695,28 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             once,
             interval,
             only,
-        } => top::run(once, interval, only.as_deref()),
+            remote,
+            zenoh_config,
+        } => {
+            if remote.is_empty() {
+                top::run(once, interval, only.as_deref())
+            } else {
+                top::run_remote(&remote, zenoh_config.as_deref(), once, interval)
+            }
+        }
+        Command::Record {
+            remote,
+            zenoh_config,
+            trainer,
+            out,
+            duration,
+        } => station::record::run(&station::record::Options {
+            connect: remote,
+            config: zenoh_config,
+            trainers: trainer,
+            out,
+            duration_s: duration,
+        }),
         Command::Bench { bench } => match bench {
             Bench::Loop {
                 duration,
@@ -1351,7 +1401,7 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
                 out,
                 period_ns: (1e9 / trainer.profile.device().rate_hz.get()).round() as u64,
                 joints: trainer.profile.limits().len(),
-                metadata: recording_metadata(&session, trainer, clock),
+                metadata: recording::metadata(&session, trainer, clock),
             };
             vec![serde_json::to_string(&tonus_recorder::run(&ns, &opts)?)?]
         }
@@ -1360,88 +1410,6 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
         println!("{r}");
     }
     Ok(code)
-}
-
-/// What a recording says about where it came from: the session, the
-/// trainer's profile (name, file, SHA-256 of the text), the clock.
-fn recording_metadata(
-    session: &tonus_device::Session,
-    trainer: &tonus_device::Trainer,
-    clock: Clock,
-) -> Vec<(String, std::collections::BTreeMap<String, String>)> {
-    let map = |pairs: &[(&str, String)]| {
-        pairs
-            .iter()
-            .map(|(k, v)| (k.to_string(), v.clone()))
-            .collect::<std::collections::BTreeMap<_, _>>()
-    };
-    let hash = |text: &str| tonus_messages::hex(&tonus_plugin_host::sha256(text.as_bytes()));
-    let absolute = |p: &std::path::Path| {
-        std::fs::canonicalize(p)
-            .unwrap_or_else(|_| p.to_path_buf())
-            .display()
-            .to_string()
-    };
-    let device = trainer.profile.device();
-    let limits = trainer.profile.limits();
-    vec![
-        (
-            "session".into(),
-            map(&[
-                ("name", session.file.session.name.clone()),
-                ("file", absolute(session.source.path())),
-                ("file_sha256", hash(session.source.text())),
-                (
-                    "clock",
-                    match clock {
-                        Clock::Realtime => "realtime".into(),
-                        Clock::Lockstep => "lockstep".into(),
-                    },
-                ),
-                ("tonus_version", env!("CARGO_PKG_VERSION").into()),
-            ]),
-        ),
-        (
-            "trainer".into(),
-            map(&[
-                ("id", trainer.id.clone()),
-                ("behaviour", trainer.behaviour.name.clone()),
-                ("rate_hz", device.rate_hz.get().to_string()),
-                (
-                    "behaviour_rate_hz",
-                    device.behaviour_rate_hz.get().to_string(),
-                ),
-            ]),
-        ),
-        (
-            "profile".into(),
-            map(&[
-                ("kind", device.kind.clone()),
-                ("description", device.description.clone()),
-                ("file", absolute(trainer.profile_source.path())),
-                ("file_sha256", hash(trainer.profile_source.text())),
-                (
-                    "joints",
-                    limits
-                        .iter()
-                        .map(|j| j.name.clone())
-                        .collect::<Vec<_>>()
-                        .join(","),
-                ),
-                (
-                    "joint_kinds",
-                    limits
-                        .iter()
-                        .map(|j| match j.kind {
-                            tonus_device::JointKind::Revolute => "revolute",
-                            tonus_device::JointKind::Prismatic => "prismatic",
-                        })
-                        .collect::<Vec<_>>()
-                        .join(","),
-                ),
-            ]),
-        ),
-    ]
 }
 
 fn run_swap(

@@ -1,5 +1,6 @@
-//! Reading tonus recordings (MCAP, JSON messages): what `tonus plot` and the
-//! benches that analyse their runs share.
+//! Tonus recordings (MCAP, JSON messages): reading them (what `tonus plot`
+//! and the benches that analyse their runs share), and the metadata that
+//! says where one came from.
 
 use anyhow::{Context, bail};
 use std::collections::BTreeMap;
@@ -113,4 +114,116 @@ impl Recording {
         }
         Ok(())
     }
+}
+
+/// What a recording says about where it came from: the session, the
+/// trainer's profile (name, file, SHA-256 of the text), the clock.
+pub fn metadata(
+    session: &tonus_device::Session,
+    trainer: &tonus_device::Trainer,
+    clock: tonus_config::Clock,
+) -> Vec<(String, std::collections::BTreeMap<String, String>)> {
+    let map = |pairs: &[(&str, String)]| {
+        pairs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.clone()))
+            .collect::<std::collections::BTreeMap<_, _>>()
+    };
+    let hash = |text: &str| tonus_messages::hex(&tonus_plugin_host::sha256(text.as_bytes()));
+    let absolute = |p: &std::path::Path| {
+        std::fs::canonicalize(p)
+            .unwrap_or_else(|_| p.to_path_buf())
+            .display()
+            .to_string()
+    };
+    let device = trainer.profile.device();
+    let limits = trainer.profile.limits();
+    vec![
+        (
+            "session".into(),
+            map(&[
+                ("name", session.file.session.name.clone()),
+                ("file", absolute(session.source.path())),
+                ("file_sha256", hash(session.source.text())),
+                (
+                    "clock",
+                    match clock {
+                        tonus_config::Clock::Realtime => "realtime".into(),
+                        tonus_config::Clock::Lockstep => "lockstep".into(),
+                    },
+                ),
+                ("tonus_version", env!("CARGO_PKG_VERSION").into()),
+            ]),
+        ),
+        (
+            "trainer".into(),
+            map(&[
+                ("id", trainer.id.clone()),
+                ("behaviour", trainer.behaviour.name.clone()),
+                ("rate_hz", device.rate_hz.get().to_string()),
+                (
+                    "behaviour_rate_hz",
+                    device.behaviour_rate_hz.get().to_string(),
+                ),
+            ]),
+        ),
+        (
+            "profile".into(),
+            map(&[
+                ("kind", device.kind.clone()),
+                ("description", device.description.clone()),
+                ("file", absolute(trainer.profile_source.path())),
+                ("file_sha256", hash(trainer.profile_source.text())),
+                (
+                    "joints",
+                    limits
+                        .iter()
+                        .map(|j| j.name.clone())
+                        .collect::<Vec<_>>()
+                        .join(","),
+                ),
+                (
+                    "joint_kinds",
+                    limits
+                        .iter()
+                        .map(|j| match j.kind {
+                            tonus_device::JointKind::Revolute => "revolute",
+                            tonus_device::JointKind::Prismatic => "prismatic",
+                        })
+                        .collect::<Vec<_>>()
+                        .join(","),
+                ),
+            ]),
+        ),
+    ]
+}
+
+
+/// The metadata a recording of trainer `id` of the running session whose
+/// status is `s` carries, as a local recording of it would: the session file
+/// is read again (the status names it).
+pub fn metadata_of_running(
+    s: &tonus_messages::SessionStatus,
+    id: &str,
+) -> anyhow::Result<Vec<(String, std::collections::BTreeMap<String, String>)>> {
+    let file = tonus_messages::read_str(&s.session_file);
+    anyhow::ensure!(
+        !file.is_empty(),
+        "the session's status names no session file (its path is longer than 255 bytes)"
+    );
+    let session = tonus_device::load_session_of(
+        std::path::Path::new(&file),
+        crate::devices::DEVICES,
+        |t| t == id,
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let trainer = session
+        .trainer(id)
+        .with_context(|| format!("no trainer {id:?} in {file}"))?;
+    let clock = if s.lockstep == 1 {
+        tonus_config::Clock::Lockstep
+    } else {
+        tonus_config::Clock::Realtime
+    };
+    Ok(metadata(&session, trainer, clock))
 }

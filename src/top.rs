@@ -312,94 +312,133 @@ fn row(cells: &[String; COLUMNS.len()], shown: &[bool; COLUMNS.len()], trace: &s
     line.join(" ").trim_end().to_string() + "\n"
 }
 
-fn frame(sessions: &BTreeMap<String, Session>, width: usize) -> String {
-    let mut out = String::new();
-    out.push_str(&format!(
-        "tonus top — {} session(s); Ctrl-C to quit\n\n",
-        sessions.len()
-    ));
-    if sessions.is_empty() {
-        out.push_str("no session is running on this host\n");
+/// One trainer's line of the table, wherever it runs.
+pub struct Line {
+    /// The cells, in [`COLUMNS`] order.
+    cells: [String; COLUMNS.len()],
+    /// The last fault ("" for none).
+    fault: String,
+    /// The trace: the estimated torque on the person, oldest first, and the
+    /// scale (desired and estimated together).
+    trace: Option<(VecDeque<f64>, f64, f64)>,
+}
+
+/// The lines of a session on this host, or of another host; None while its
+/// first status has not come.
+type Group = (String, Option<Vec<Line>>);
+
+/// The table: a title, a first column named `first` (namespace or host),
+/// and the groups' lines, fitted to `width`.
+fn frame(title: &str, first: &str, groups: &[Group], width: usize) -> String {
+    let mut out = format!("{title}; Ctrl-C to quit\n\n");
+    if groups.is_empty() {
+        out.push_str(if first == "host" {
+            "no host's bridge has been heard from\n"
+        } else {
+            "no session is running on this host\n"
+        });
         return out;
     }
     let (shown, trace_w) = layout(width);
-    let headers = COLUMNS.map(|c| c.header.to_string());
+    let mut headers = COLUMNS.map(|c| c.header.to_string());
+    headers[0] = first.to_string();
     let trace_header = if trace_w > 0 {
         cell("torque on the person, estimated (last 6 s)", trace_w, false)
     } else {
         String::new()
     };
     out.push_str(&row(&headers, &shown, &trace_header));
-    for (base, s) in sessions {
-        let Some(status) = &s.last else {
+    for (label, lines) in groups {
+        let Some(lines) = lines else {
             out.push_str(&format!(
                 "{}\n",
-                cell(
-                    &format!("{base} (waiting for the supervisor's status)"),
-                    width,
-                    false
-                )
+                cell(&format!("{label} (waiting for its status)"), width, false)
             ));
             continue;
         };
-        for t in &status.trainers[..(status.count as usize).min(status.trainers.len())] {
-            let id = read_str(&t.id);
-            let trace = s.trainers.get(&id);
-            let (spark, now) = match trace {
-                Some(tr) => {
-                    let (lo, hi) = tr
-                        .desired
-                        .iter()
-                        .chain(&tr.estimated)
-                        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-                            (a.min(v), b.max(v))
-                        });
-                    let j = tr.joint;
-                    let now = tr.last.map_or("-".to_string(), |c| {
-                        format!(
-                            "{}{:+.2}/{:+.2}",
-                            if c.joints > 1 {
-                                format!("j{j} ")
-                            } else {
-                                String::new()
-                            },
-                            c.desired_torque_nm[j],
-                            c.estimated_torque_nm[j]
-                        )
-                    });
-                    let spark = if trace_w > 0 {
-                        sparkline(&tr.estimated, lo, hi, trace_w)
-                    } else {
-                        String::new()
-                    };
-                    (spark, now)
-                }
-                None => (String::new(), "-".into()),
+        for l in lines {
+            let spark = match &l.trace {
+                Some((values, lo, hi)) if trace_w > 0 => sparkline(values, *lo, *hi, trace_w),
+                _ => String::new(),
             };
-            let cells = [
-                base.clone(),
-                id,
-                TrainerState::from_u32(t.state).name().to_string(),
-                read_str(&t.behaviour),
-                format!("{:.0}", t.rate_hz),
-                t.cycles.to_string(),
-                t.missed_deadlines.to_string(),
-                format!("{:.0}us", t.latency_p50_us),
-                format!("{:.0}us", t.latency_max_us),
-                t.faults.to_string(),
-                now,
-            ];
-            out.push_str(&row(&cells, &shown, &spark));
-            let fault = read_str(&t.last_fault);
-            if !fault.is_empty() {
+            out.push_str(&row(&l.cells, &shown, &spark));
+            if !l.fault.is_empty() {
                 out.push_str(&format!(
                     "{}\n",
-                    cell(&format!("{:<11}last fault: {fault}", ""), width, false).trim_end()
+                    cell(&format!("{:<11}last fault: {}", "", l.fault), width, false).trim_end()
                 ));
             }
         }
     }
     out
+}
+
+/// The scale of a trace: the range of `a` and `b` together.
+fn scale(a: &VecDeque<f64>, b: &VecDeque<f64>) -> (f64, f64) {
+    a.iter()
+        .chain(b)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        })
+}
+
+fn local_frame(sessions: &BTreeMap<String, Session>, width: usize) -> String {
+    let title = format!("tonus top — {} session(s)", sessions.len());
+    frame(&title, "namespace", &local_groups(sessions), width)
+}
+
+/// This host's sessions as table groups.
+fn local_groups(sessions: &BTreeMap<String, Session>) -> Vec<Group> {
+    sessions
+        .iter()
+        .map(|(base, s)| {
+            let lines = s.last.as_ref().map(|status| {
+                status.trainers[..(status.count as usize).min(status.trainers.len())]
+                    .iter()
+                    .map(|t| {
+                        let id = read_str(&t.id);
+                        let trace = s.trainers.get(&id);
+                        let now = trace.and_then(|tr| tr.last.map(|c| (tr.joint, c))).map_or(
+                            "-".to_string(),
+                            |(j, c)| {
+                                format!(
+                                    "{}{:+.2}/{:+.2}",
+                                    if c.joints > 1 {
+                                        format!("j{j} ")
+                                    } else {
+                                        String::new()
+                                    },
+                                    c.desired_torque_nm[j],
+                                    c.estimated_torque_nm[j]
+                                )
+                            },
+                        );
+                        Line {
+                            cells: [
+                                base.clone(),
+                                id,
+                                TrainerState::from_u32(t.state).name().to_string(),
+                                read_str(&t.behaviour),
+                                format!("{:.0}", t.rate_hz),
+                                t.cycles.to_string(),
+                                t.missed_deadlines.to_string(),
+                                format!("{:.0}us", t.latency_p50_us),
+                                format!("{:.0}us", t.latency_max_us),
+                                t.faults.to_string(),
+                                now,
+                            ],
+                            fault: read_str(&t.last_fault),
+                            trace: trace.map(|tr| {
+                                let (lo, hi) = scale(&tr.desired, &tr.estimated);
+                                (tr.estimated.clone(), lo, hi)
+                            }),
+                        }
+                    })
+                    .collect()
+            });
+            (base.clone(), lines)
+        })
+        .collect()
 }
 
 fn terminal_width() -> usize {
@@ -470,18 +509,18 @@ pub fn run(once: bool, interval_s: f64, only: Option<&str>) -> anyhow::Result<Ex
         }
         // --once: one frame, once every session had time to publish a status.
         if once && started.elapsed() >= Duration::from_millis(600) {
-            print!("{}", frame(&sessions, terminal_width()));
+            print!("{}", local_frame(&sessions, terminal_width()));
             break Ok(());
         }
         if tty && last_draw.elapsed() >= interval {
             last_draw = Instant::now();
-            let text = frame(&sessions, terminal_width());
+            let text = local_frame(&sessions, terminal_width());
             let mut stdout = std::io::stdout();
             let _ = write!(stdout, "\x1b[H\x1b[2J{text}");
             let _ = stdout.flush();
         } else if !tty && !once && last_draw.elapsed() >= interval {
             last_draw = Instant::now();
-            println!("{}", frame(&sessions, 160));
+            println!("{}", local_frame(&sessions, 160));
         }
         std::thread::sleep(SAMPLE_EVERY);
     };
@@ -493,6 +532,155 @@ pub fn run(once: bool, interval_s: f64, only: Option<&str>) -> anyhow::Result<Ex
         s.close();
     }
     result.map(|_| ExitCode::SUCCESS)
+}
+
+/// Other hosts' trainers as table groups, from what the station's Zenoh
+/// view holds (`hosts`: [`crate::station::remote::Hosts::json`]) and the
+/// traces kept here (by `host/trainer`).
+fn remote_groups(
+    hosts: &serde_json::Value,
+    traces: &BTreeMap<String, (VecDeque<f64>, VecDeque<f64>)>,
+) -> Vec<Group> {
+    let text = |v: &serde_json::Value| match v {
+        serde_json::Value::String(s) => s.clone(),
+        serde_json::Value::Null => String::new(),
+        other => other.to_string(),
+    };
+    hosts
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|h| {
+            let name = text(&h["host"]);
+            let gone = h["gone"] == true;
+            let lines = h["session"].is_string().then(|| {
+                h["trainers"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .map(|t| {
+                        let id = text(&t["id"]);
+                        let now = t["sample"]
+                            .as_object()
+                            .map_or("-".to_string(), |s| {
+                                format!(
+                                    "{:+.2}/{:+.2}",
+                                    s["desired"].as_f64().unwrap_or(0.0),
+                                    s["measured"].as_f64().unwrap_or(0.0)
+                                )
+                            });
+                        let trace = traces.get(&format!("{name}/{id}")).map(|(d, e)| {
+                            let (lo, hi) = scale(d, e);
+                            (e.clone(), lo, hi)
+                        });
+                        Line {
+                            cells: [
+                                name.clone(),
+                                id,
+                                if gone { "gone".into() } else { text(&t["state"]) },
+                                text(&t["behaviour"]),
+                                format!("{:.0}", t["rate_hz"].as_f64().unwrap_or(0.0)),
+                                text(&t["cycles"]),
+                                text(&t["missed_deadlines"]),
+                                format!("{:.0}us", t["latency_us"]["p50"].as_f64().unwrap_or(0.0)),
+                                format!("{:.0}us", t["latency_us"]["max"].as_f64().unwrap_or(0.0)),
+                                text(&t["faults"]),
+                                now,
+                            ],
+                            fault: text(&t["last_fault"]),
+                            trace,
+                        }
+                    })
+                    .collect()
+            });
+            (name, lines)
+        })
+        .collect()
+}
+
+/// `tonus top --remote ENDPOINT...`: the trainers of every host whose bridge
+/// these endpoints reach, as `tonus top` shows this host's.
+pub fn run_remote(
+    connect: &[String],
+    config: Option<&std::path::Path>,
+    once: bool,
+    interval_s: f64,
+) -> anyhow::Result<ExitCode> {
+    use crate::station::remote;
+    if !(interval_s.is_finite() && interval_s >= 0.05) {
+        anyhow::bail!("--interval must be at least 0.05 s (got {interval_s})");
+    }
+    signals::install();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let hosts = remote::SharedHosts::default();
+    let session = runtime.block_on(remote::open(&remote::ZenohOptions {
+        connect: connect.to_vec(),
+        config: config.map(std::path::Path::to_path_buf),
+        ..remote::ZenohOptions::default()
+    }))?;
+    runtime.spawn(remote::watch_hosts(session.clone(), hosts.clone(), None));
+    let tty = std::io::stdout().is_terminal() && !once;
+    if tty {
+        print!("\x1b[?1049h\x1b[?25l");
+    }
+    let mut traces: BTreeMap<String, (VecDeque<f64>, VecDeque<f64>)> = BTreeMap::new();
+    let (started, interval) = (Instant::now(), Duration::from_secs_f64(interval_s));
+    let mut last_draw = Instant::now();
+    let title = || format!("tonus top — the hosts at {}", connect.join(", "));
+    loop {
+        let view = hosts.lock().map(|h| h.json()).unwrap_or_default();
+        for h in view.as_array().into_iter().flatten() {
+            for t in h["trainers"].as_array().into_iter().flatten() {
+                let key = format!("{}/{}", h["host"].as_str().unwrap_or(""), t["id"].as_str().unwrap_or(""));
+                let (d, e) = traces.entry(key).or_default();
+                if let (Some(des), Some(est)) = (t["sample"]["desired"].as_f64(), t["sample"]["measured"].as_f64()) {
+                    for (q, v) in [(&mut *d, des), (&mut *e, est)] {
+                        if q.len() == TRACE_LEN {
+                            q.pop_front();
+                        }
+                        q.push_back(v);
+                    }
+                }
+            }
+        }
+        if signals::stop_requested() {
+            break;
+        }
+        // --once: one frame, when every host heard has its status and a
+        // sample of each trainer (or after 5 s).
+        let ready = view.as_array().is_some_and(|a| {
+            !a.is_empty()
+                && a.iter().all(|h| {
+                    h["session"].is_string()
+                        && h["trainers"].as_array().is_some_and(|ts| ts.iter().all(|t| t["sample"].is_object()))
+                })
+        });
+        if once && ((ready && started.elapsed() >= Duration::from_millis(600)) || started.elapsed() >= Duration::from_secs(5)) {
+            print!("{}", frame(&title(), "host", &remote_groups(&view, &traces), terminal_width()));
+            break;
+        }
+        if !once && last_draw.elapsed() >= interval {
+            last_draw = Instant::now();
+            let width = if tty { terminal_width() } else { 160 };
+            let text = frame(&title(), "host", &remote_groups(&view, &traces), width);
+            let mut stdout = std::io::stdout();
+            let _ = if tty { write!(stdout, "\x1b[H\x1b[2J{text}") } else { writeln!(stdout, "{text}") };
+            let _ = stdout.flush();
+        }
+        std::thread::sleep(SAMPLE_EVERY);
+    }
+    if tty {
+        print!("\x1b[?25h\x1b[?1049l");
+        let _ = std::io::stdout().flush();
+    }
+    let _ = runtime.block_on(async {
+        tokio::time::timeout(Duration::from_secs(2), session.close()).await
+    });
+    runtime.shutdown_timeout(Duration::from_secs(1));
+    Ok(ExitCode::SUCCESS)
 }
 
 #[cfg(test)]

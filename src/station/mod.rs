@@ -12,7 +12,9 @@
 //! page is read-only. E-stop needs no token: anyone who can see the page may
 //! stop a trainer.
 
+mod act;
 pub mod bench;
+pub mod record;
 mod protocol;
 pub mod remote;
 mod watch;
@@ -262,10 +264,7 @@ fn router(app: Shared) -> Router {
         .route("/api/plugins", get(plugins))
         .route("/api/auth", get(auth))
         .route("/api/estop", post(estop_all))
-        .route("/api/trainers/{id}/estop", post(estop))
-        .route("/api/trainers/{id}/release", post(release))
-        .route("/api/trainers/{id}/restart", post(restart))
-        .route("/api/trainers/{id}/swap", post(swap))
+        .route("/api/trainers/{id}/{action}", post(trainer_action))
         .route("/api/protocol", get(protocol_view))
         .route("/api/protocol/start", post(protocol_start))
         .route("/api/protocol/confirm", post(protocol_confirm))
@@ -430,18 +429,55 @@ async fn plugins() -> Response {
     }
 }
 
-async fn estop(State(app): State<Shared>, UrlPath(id): UrlPath<String>) -> Response {
-    let base = app.base.clone();
-    let name = id.clone();
-    match blocking(move || crate::control::estop_request(&base, &name)).await {
-        Ok(Ok(pid)) => answer(
-            StatusCode::OK,
-            true,
-            format!("e-stop: the driver of {id} (pid {pid}) turned the output off"),
-        ),
-        Ok(Err(e)) => answer(StatusCode::CONFLICT, false, format!("{e:#}")),
+/// A control action on one trainer of this host (`estop`, `release`,
+/// `restart`, `swap`, `set`; see [`act::Act`]). Every one but an e-stop
+/// needs the token.
+async fn trainer_action(
+    State(app): State<Shared>,
+    headers: HeaderMap,
+    UrlPath((id, action)): UrlPath<(String, String)>,
+    body: Option<axum::Json<serde_json::Value>>,
+) -> Response {
+    let body = body.map_or_else(|| serde_json::json!({}), |b| b.0);
+    let act = match act::Act::parse(&action, &body) {
+        Ok(a) => a,
+        Err(e) => return answer(StatusCode::BAD_REQUEST, false, format!("{e:#}")),
+    };
+    if act.needs_token()
+        && let Err(r) = authorized(&app, &headers)
+    {
+        return r;
+    }
+    // A swap the behaviour host refused is unprocessable; anything else
+    // that did not happen conflicts with the trainer's state.
+    let failed = if matches!(act, act::Act::Swap { .. } | act::Act::Set { .. }) {
+        StatusCode::UNPROCESSABLE_ENTITY
+    } else {
+        StatusCode::CONFLICT
+    };
+    match blocking(move || run_act(&app, &id, &act)).await {
+        Ok(v) => {
+            let code = if v["ok"] == true {
+                StatusCode::OK
+            } else {
+                failed
+            };
+            (code, axum::Json(v)).into_response()
+        }
         Err(r) => r,
     }
+}
+
+/// Runs `act` on trainer `id` of this host (blocking): the answer, with
+/// `ok` and `message` whatever happened.
+fn run_act(app: &App, id: &str, act: &act::Act) -> serde_json::Value {
+    let active = app
+        .view
+        .lock()
+        .ok()
+        .and_then(|v| v.latest.get(id).and_then(|l| l.active));
+    act.run(&app.base, id, active.as_ref())
+        .unwrap_or_else(|e| serde_json::json!({ "ok": false, "message": format!("{e:#}") }))
 }
 
 /// Every trainer of the session, each on its own thread at once.
@@ -486,95 +522,6 @@ async fn estop_all(State(app): State<Shared>) -> Response {
         )
     } else {
         answer(StatusCode::CONFLICT, false, failed.join("; "))
-    }
-}
-
-async fn release(
-    State(app): State<Shared>,
-    headers: HeaderMap,
-    UrlPath(id): UrlPath<String>,
-) -> Response {
-    if let Err(r) = authorized(&app, &headers) {
-        return r;
-    }
-    let base = app.base.clone();
-    match blocking(move || crate::control::release_request(&base, &id)).await {
-        Ok(Ok(m)) => answer(StatusCode::OK, true, m),
-        Ok(Err(e)) => answer(StatusCode::CONFLICT, false, format!("{e:#}")),
-        Err(r) => r,
-    }
-}
-
-#[derive(serde::Deserialize)]
-struct RestartBody {
-    role: String,
-}
-
-async fn restart(
-    State(app): State<Shared>,
-    headers: HeaderMap,
-    UrlPath(id): UrlPath<String>,
-    axum::Json(body): axum::Json<RestartBody>,
-) -> Response {
-    if let Err(r) = authorized(&app, &headers) {
-        return r;
-    }
-    let base = app.base.clone();
-    match blocking(move || crate::control::restart_request(&base, &id, &body.role)).await {
-        Ok(Ok((ok, m))) => answer(
-            if ok {
-                StatusCode::OK
-            } else {
-                StatusCode::CONFLICT
-            },
-            ok,
-            m,
-        ),
-        Ok(Err(e)) => answer(StatusCode::CONFLICT, false, format!("{e:#}")),
-        Err(r) => r,
-    }
-}
-
-#[derive(serde::Deserialize)]
-struct SwapBody {
-    behaviour: String,
-    /// `KEY=VALUE` entries, as `tonus swap --set` takes them.
-    #[serde(default)]
-    set: Vec<String>,
-}
-
-async fn swap(
-    State(app): State<Shared>,
-    headers: HeaderMap,
-    UrlPath(id): UrlPath<String>,
-    axum::Json(body): axum::Json<SwapBody>,
-) -> Response {
-    if let Err(r) = authorized(&app, &headers) {
-        return r;
-    }
-    let base = app.base.clone();
-    let done = blocking(move || -> anyhow::Result<serde_json::Value> {
-        let entries =
-            tonus_plugin_host::entries_from_args(&body.set).map_err(|e| anyhow::anyhow!(e))?;
-        let req = crate::swap::request(&body.behaviour, &entries, false)?;
-        let outcome = crate::swap::swap(&base, &id, req, Duration::from_secs(10))?;
-        Ok(crate::swap::outcome_json(&outcome))
-    })
-    .await;
-    match done {
-        Ok(Ok(v)) => {
-            let ok = v["status"] == "took-over";
-            let code = if ok {
-                StatusCode::OK
-            } else {
-                StatusCode::UNPROCESSABLE_ENTITY
-            };
-            let mut v = v;
-            v["ok"] = ok.into();
-            (code, axum::Json(v)).into_response()
-        }
-        Ok(Err(e)) => answer(StatusCode::UNPROCESSABLE_ENTITY, false, format!("{e:#}")),
-        Err(r) => r,
     }
 }
 

@@ -3,20 +3,27 @@
 //! station connects to (`--zenoh-connect`).
 //!
 //! Under `tonus/<host>/`:
-//! - `status`: the host's session status, twice a second;
-//! - `<trainer>/state`: the trainer's state and latest sample, decimated
-//!   (default 100 Hz);
-//! - queries `status`, and `<trainer>/estop|release|swap|restart`, answered
-//!   through the same code as the local commands; every one but `estop`
-//!   needs the station's token in its payload, and the queries of all
-//!   peers together are held to [`QUERIES_PER_S`] a second.
+//! - `status`: the host's session status as the station's page shows it
+//!   (each trainer's state, behaviour and parameters, loop rate, cycles,
+//!   missed deadlines, latency, faults), twice a second;
+//! - `<trainer>/state`: `{"state": …, "command": …, "joint": j}`, the
+//!   trainer's newest state and command as a recording's `/state` and
+//!   `/command` messages, decimated (default 100 a second);
+//! - `<trainer>/events`: each of the trainer's events as a recording's
+//!   `/events` message (the behaviour host's, and the incidents its
+//!   heartbeats tell: e-stop, release, driver fault, controller fallback);
+//! - queries `status`, `<trainer>/metadata` (what a recording of the
+//!   trainer says of where it came from), and `<trainer>/estop|release|
+//!   restart|swap|set`, answered through the same code as the local
+//!   commands ([`super::act`]); every one but `estop` needs the station's
+//!   token in its payload (`{"token": …}`), and the queries of all peers
+//!   together are held to [`QUERIES_PER_S`] a second.
 //!
 //! The network never reaches a loop: the bridge reads the snapshot the
 //! station's watcher leaves, and control goes through the station's own
 //! blocking calls.
 
 use super::App;
-use anyhow::Context;
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -167,32 +174,52 @@ pub(super) async fn bridge(
     let mut tick = tokio::time::interval(period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut last_status = Instant::now() - Duration::from_secs(1);
+    // The state sequence last sent per trainer: a state goes out once.
+    let mut sent: BTreeMap<String, u64> = BTreeMap::new();
     loop {
         tick.tick().await;
         if tonus_ipc::signals::stop_requested() {
             break;
         }
-        let (status, latest) = {
-            let Ok(v) = app.view.lock() else { continue };
-            let latest: BTreeMap<String, super::watch::Sample> = v
-                .traces
-                .iter()
-                .filter_map(|(id, q)| q.back().map(|s| (id.clone(), *s)))
+        let (status, latest, events) = {
+            let Ok(mut v) = app.view.lock() else { continue };
+            let latest: Vec<(String, super::watch::Latest)> =
+                v.latest.iter().map(|(id, l)| (id.clone(), *l)).collect();
+            let events: Vec<(String, Vec<serde_json::Value>)> = v
+                .events
+                .iter_mut()
+                .map(|(id, q)| (id.clone(), q.drain(..).collect()))
                 .collect();
-            (v.status.clone(), latest)
+            (v.status.clone(), latest, events)
         };
-        for t in status["trainers"].as_array().into_iter().flatten() {
-            let Some(id) = t["id"].as_str() else { continue };
-            let mut state = t.clone();
-            state["sample"] = latest.get(id).map_or(serde_json::Value::Null, |s| {
-                serde_json::json!({ "angle": s.angle, "desired": s.desired, "measured": s.measured })
+        let joint_of = |id: &str| {
+            status["trainers"]
+                .as_array()
+                .and_then(|a| a.iter().find(|t| t["id"] == id))
+                .and_then(|t| t["joint"].as_u64())
+                .unwrap_or(0)
+        };
+        for (id, l) in latest {
+            if sent.get(&id) == Some(&l.state.seq) {
+                continue;
+            }
+            sent.insert(id.clone(), l.state.seq);
+            let joints = l.state.joints as usize;
+            let v = serde_json::json!({
+                "state": tonus_recorder::state_json(&l.state, joints, l.period_s),
+                "command": l.command.map(|c| tonus_recorder::command_json(&c, joints, l.period_s)),
+                "joint": joint_of(&id),
             });
             let _ = session
-                .put(
-                    format!("tonus/{host}/{}/state", key_chunk(id)),
-                    state.to_string(),
-                )
+                .put(format!("tonus/{host}/{}/state", key_chunk(&id)), v.to_string())
                 .await;
+        }
+        for (id, list) in events {
+            for e in list {
+                let _ = session
+                    .put(format!("tonus/{host}/{}/events", key_chunk(&id)), e.to_string())
+                    .await;
+            }
         }
         if last_status.elapsed() >= Duration::from_millis(500) {
             last_status = Instant::now();
@@ -228,71 +255,38 @@ async fn answer(app: &Arc<App>, host: &str, rest: &str, payload: &str) -> serde_
     let Some((trainer, action)) = rest.rsplit_once('/') else {
         return refuse(format!("no such query: tonus/{host}/{rest}"));
     };
+    let trainer = trainer.to_string();
+    if action == "metadata" {
+        let session = app.view.lock().ok().and_then(|v| v.session);
+        let Some(session) = session else {
+            return refuse(format!("no session is running on {host}"));
+        };
+        let done = tokio::task::spawn_blocking(move || {
+            crate::recording::metadata_of_running(&session, &trainer)
+        })
+        .await;
+        return match done {
+            Ok(Ok(list)) => serde_json::json!({ "ok": true, "metadata": list }),
+            Ok(Err(e)) => refuse(format!("{e:#}")),
+            Err(e) => refuse(format!("{e}")),
+        };
+    }
+    let act = match super::act::Act::parse(action, &body) {
+        Ok(a) => a,
+        Err(e) => return refuse(format!("{e:#}")),
+    };
     let token_ok = body["token"]
         .as_str()
         .is_some_and(|t| super::same(t.trim().as_bytes(), app.token.as_bytes()));
-    if action != "estop" && !token_ok {
+    if act.needs_token() && !token_ok {
         return refuse(format!(
             "{action} needs the station's token in the query (this bridge's token file); refused"
         ));
     }
-    let (base, trainer, action) = (app.base.clone(), trainer.to_string(), action.to_string());
-    let done = tokio::task::spawn_blocking(move || -> anyhow::Result<serde_json::Value> {
-        let (ok, message) = action_of(&body, &base, &trainer, &action)?;
-        Ok(serde_json::json!({ "ok": ok, "message": message }))
-    })
-    .await;
-    match done {
-        Ok(Ok(v)) => v,
-        Ok(Err(e)) => refuse(format!("{e:#}")),
-        Err(e) => refuse(format!("{e}")),
-    }
-}
-
-/// Runs one control action on this host: (done, what happened).
-fn action_of(
-    body: &serde_json::Value,
-    base: &str,
-    trainer: &str,
-    action: &str,
-) -> anyhow::Result<(bool, String)> {
-    match action {
-        "estop" => {
-            let pid = crate::control::estop_request(base, trainer)?;
-            Ok((
-                true,
-                format!("e-stop: the driver of {trainer} (pid {pid}) turned the output off"),
-            ))
-        }
-        "release" => Ok((true, crate::control::release_request(base, trainer)?)),
-        "restart" => {
-            let role = body["role"].as_str().context("restart needs a role")?;
-            crate::control::restart_request(base, trainer, role)
-        }
-        "swap" => {
-            let behaviour = body["behaviour"]
-                .as_str()
-                .context("swap needs a behaviour")?;
-            let set: Vec<String> = body["set"]
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|s| s.as_str().map(String::from))
-                        .collect()
-                })
-                .unwrap_or_default();
-            let entries =
-                tonus_plugin_host::entries_from_args(&set).map_err(|e| anyhow::anyhow!(e))?;
-            let req = crate::swap::request(behaviour, &entries, false)?;
-            let outcome = crate::swap::swap(base, trainer, req, Duration::from_secs(10))?;
-            let v = crate::swap::outcome_json(&outcome);
-            Ok((
-                v["status"] == "took-over",
-                v["message"].as_str().unwrap_or("").to_string(),
-            ))
-        }
-        other => anyhow::bail!("no such action {other:?}: estop, release, swap or restart"),
-    }
+    let app = app.clone();
+    tokio::task::spawn_blocking(move || super::run_act(&app, &trainer, &act))
+        .await
+        .unwrap_or_else(|e| refuse(format!("{e}")))
 }
 
 /// Other hosts, as the station sees them.
@@ -301,23 +295,61 @@ pub struct Hosts {
     hosts: BTreeMap<String, Host>,
 }
 
+/// Events kept per remote trainer.
+const EVENTS_SHOWN: usize = 50;
+
 struct Host {
     seen: Instant,
+    /// The host's `status` (its page's status JSON).
     status: serde_json::Value,
-    states: BTreeMap<String, serde_json::Value>,
+    /// Per trainer: its newest `state` message, and its last events.
+    trainers: BTreeMap<String, (serde_json::Value, std::collections::VecDeque<serde_json::Value>)>,
 }
 
 /// Shared between the subscriber task and the handlers.
 pub type SharedHosts = Arc<Mutex<Hosts>>;
 
+/// The trace sample of a trainer's `state` message: (angle, desired torque,
+/// measured torque) of its traced joint.
+pub fn sample_of(state: &serde_json::Value) -> Option<(f64, f64, f64)> {
+    let j = state["joint"].as_u64().unwrap_or(0) as usize;
+    Some((
+        state["state"]["position_rad"][j].as_f64()?,
+        state["command"]["desired_torque_nm"][j].as_f64()?,
+        state["command"]["estimated_torque_nm"][j].as_f64()?,
+    ))
+}
+
 impl Hosts {
-    /// Every host heard from, with its trainers and whether it is gone.
+    /// Every host heard from, with its trainers (each the card of its
+    /// host's status, with `host`, the newest trace `sample` and its last
+    /// `events`) and whether it is gone.
     pub fn json(&self) -> serde_json::Value {
         let list: Vec<serde_json::Value> = self
             .hosts
             .iter()
             .map(|(name, h)| {
-                let trainers: Vec<serde_json::Value> = h.states.values().cloned().collect();
+                let trainers: Vec<serde_json::Value> = h.status["trainers"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .map(|card| {
+                        let mut card = card.clone();
+                        card["host"] = name.clone().into();
+                        if let Some((state, events)) =
+                            card["id"].as_str().and_then(|id| h.trainers.get(id))
+                        {
+                            card["sample"] = sample_of(state).map_or(
+                                serde_json::Value::Null,
+                                |(angle, desired, measured)| {
+                                    serde_json::json!({ "angle": angle, "desired": desired, "measured": measured })
+                                },
+                            );
+                            card["events"] = events.iter().cloned().collect();
+                        }
+                        card
+                    })
+                    .collect();
                 serde_json::json!({
                     "host": name,
                     "gone": h.seen.elapsed() > GONE_AFTER,
@@ -328,6 +360,17 @@ impl Hosts {
             })
             .collect();
         serde_json::Value::Array(list)
+    }
+}
+
+/// What a key under `tonus/` is about: (host, trainer, kind) with kind
+/// `status`, `state` or `events`; None for anything else.
+pub fn parse_key(key: &str) -> Option<(&str, Option<&str>, &str)> {
+    let parts: Vec<&str> = key.split('/').collect();
+    match parts.as_slice() {
+        ["tonus", host, "status"] => Some((host, None, "status")),
+        ["tonus", host, trainer, kind @ ("state" | "events")] => Some((host, Some(trainer), kind)),
+        _ => None,
     }
 }
 
@@ -343,11 +386,10 @@ pub async fn watch_hosts(
         .map_err(|e| anyhow::anyhow!("subscribing to tonus/**: {e}"))?;
     while let Ok(sample) = sub.recv_async().await {
         let key = sample.key_expr().as_str().to_string();
-        let parts: Vec<&str> = key.split('/').collect();
-        let Some(host) = parts.get(1).map(|h| h.to_string()) else {
+        let Some((host, trainer, kind)) = parse_key(&key) else {
             continue;
         };
-        if own.as_deref() == Some(host.as_str()) {
+        if own.as_deref() == Some(host) {
             continue;
         }
         let Ok(text) = sample.payload().try_to_string() else {
@@ -357,14 +399,14 @@ pub async fn watch_hosts(
             continue;
         };
         let Ok(mut all) = hosts.lock() else { continue };
-        let h = all.hosts.entry(host.clone()).or_insert_with(|| Host {
+        let h = all.hosts.entry(host.to_string()).or_insert_with(|| Host {
             seen: Instant::now(),
             status: serde_json::Value::Null,
-            states: BTreeMap::new(),
+            trainers: BTreeMap::new(),
         });
         h.seen = Instant::now();
-        match parts.as_slice() {
-            [_, _, "status"] => {
+        match (trainer, kind) {
+            (None, _) => {
                 // Trainers the session no longer has go.
                 let ids: Vec<String> = v["trainers"]
                     .as_array()
@@ -374,15 +416,19 @@ pub async fn watch_hosts(
                             .collect()
                     })
                     .unwrap_or_default();
-                h.states.retain(|id, _| ids.contains(id));
+                h.trainers.retain(|id, _| ids.contains(id));
                 h.status = v;
             }
-            [_, _, trainer, "state"] => {
-                let mut v = v;
-                v["host"] = host.clone().into();
-                h.states.insert(trainer.to_string(), v);
+            (Some(t), "state") => {
+                h.trainers.entry(t.to_string()).or_default().0 = v;
             }
-            _ => {}
+            (Some(t), _) => {
+                let q = &mut h.trainers.entry(t.to_string()).or_default().1;
+                if q.len() == EVENTS_SHOWN {
+                    q.pop_front();
+                }
+                q.push_back(v);
+            }
         }
     }
     Ok(())

@@ -8,7 +8,11 @@ use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tonus_ipc::{Namespace, Node, Subscriber, topics};
-use tonus_messages::{DeviceState, DriverState, HostStatus, MotorCommand, SessionStatus, read_str};
+use tonus_messages::{
+    DeviceState, DriverState, Heartbeat, HostEvent, HostStatus, MotorCommand, SessionStatus,
+    read_str,
+};
+use tonus_recorder::Incidents;
 
 /// Samples per second of the traces the page draws.
 pub const TRACE_HZ: f64 = 100.0;
@@ -30,13 +34,37 @@ pub struct Sample {
     pub measured: f64,
 }
 
+/// Events kept per trainer for the bridge to pass on.
+const EVENTS_KEPT: usize = 256;
+
+/// A trainer's newest state and command, for the bridge.
+#[derive(Debug, Clone, Copy)]
+pub struct Latest {
+    /// The newest state.
+    pub state: DeviceState,
+    /// The newest command.
+    pub command: Option<MotorCommand>,
+    /// The loop period, s (from the state's device time).
+    pub period_s: f64,
+    /// The running behaviour as its host reports it.
+    pub active: Option<tonus_messages::SwapRequest>,
+}
+
 /// What the web side reads: replaced whole at every sample.
 #[derive(Debug, Default)]
 pub struct View {
     /// The status part of the snapshot (no traces), JSON.
     pub status: serde_json::Value,
+    /// The session's status as published.
+    pub session: Option<SessionStatus>,
     /// The last samples of each trainer.
     pub traces: BTreeMap<String, VecDeque<Sample>>,
+    /// Each trainer's newest state and command.
+    pub latest: BTreeMap<String, Latest>,
+    /// Each trainer's events (the behaviour host's, and what its heartbeats
+    /// tell), as a recording's `/events` messages, numbered from 1; the
+    /// newest [`EVENTS_KEPT`].
+    pub events: BTreeMap<String, VecDeque<serde_json::Value>>,
     /// Snapshot number.
     pub seq: u64,
 }
@@ -50,6 +78,16 @@ struct TrainerWatch {
     state: Subscriber<DeviceState>,
     command: Subscriber<MotorCommand>,
     host: Subscriber<HostStatus>,
+    host_events: Subscriber<HostEvent>,
+    driver_hb: Subscriber<Heartbeat>,
+    controller_hb: Subscriber<Heartbeat>,
+    incidents: Incidents,
+    /// Events seen, not yet handed to the view.
+    new_events: Vec<serde_json::Value>,
+    event_seq: u64,
+    period_s: f64,
+    /// Plugin versions the host's events have named.
+    versions: BTreeMap<String, String>,
     last_state: Option<DeviceState>,
     last_command: Option<MotorCommand>,
     last_host: Option<HostStatus>,
@@ -68,6 +106,24 @@ impl TrainerWatch {
             host: ns
                 .subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)
                 .ok()?,
+            host_events: ns
+                .buffered_subscriber::<HostEvent>(
+                    &node,
+                    topics::EVENTS_BEHAVIOUR_HOST,
+                    tonus_ipc::RECORD_DEPTH,
+                )
+                .ok()?,
+            driver_hb: ns
+                .subscriber::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)
+                .ok()?,
+            controller_hb: ns
+                .subscriber::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)
+                .ok()?,
+            incidents: Incidents::default(),
+            new_events: Vec::new(),
+            event_seq: 0,
+            period_s: 1e-3,
+            versions: BTreeMap::new(),
             ns,
             _node: node,
             last_state: None,
@@ -80,7 +136,30 @@ impl TrainerWatch {
 
     fn sample(&mut self) {
         if let Ok(Some(s)) = self.state.latest() {
+            if s.seq > 0 {
+                self.period_s = s.time_ns as f64 * 1e-9 / s.seq as f64;
+            }
             self.last_state = Some(s);
+        }
+        let now_s = self.last_state.map_or(0.0, |s| s.time_ns as f64 * 1e-9);
+        let mut host_events = Vec::new();
+        let _ = self.host_events.drain(|e| host_events.push(*e));
+        for e in host_events {
+            self.event_seq += 1;
+            let v = tonus_recorder::host_event_json(&e, self.event_seq, self.period_s);
+            if let (Some(b), Some(ver)) = (v["behaviour"].as_str(), v["version"].as_str())
+                && !ver.is_empty()
+            {
+                self.versions.insert(b.to_string(), ver.to_string());
+            }
+            self.new_events.push(v);
+        }
+        if let Ok(found) = self.incidents.look(&self.driver_hb, &self.controller_hb) {
+            for (kind, detail) in found {
+                self.event_seq += 1;
+                let v = tonus_recorder::incident_json(kind, &detail, self.event_seq, now_s);
+                self.new_events.push(v);
+            }
         }
         if let Ok(Some(c)) = self.command.latest() {
             let n = (c.joints as usize).clamp(1, tonus_messages::MAX_JOINTS);
@@ -152,6 +231,17 @@ fn status_json(
                     matches!(driver, Some(DriverState::Enabling | DriverState::Active)).into(),
                 );
                 o.insert("params".into(), params.into());
+                if let Some(h) = host {
+                    let name = read_str(&h.behaviour);
+                    o.insert(
+                        "library_sha256".into(),
+                        tonus_messages::hex(&h.library_sha256).into(),
+                    );
+                    o.insert(
+                        "behaviour_version".into(),
+                        w.and_then(|w| w.versions.get(&name)).cloned().into(),
+                    );
+                }
                 o.insert("joint".into(), w.map_or(0, |w| w.joint).into());
             }
             v
@@ -243,7 +333,30 @@ pub fn run(base: String, shared: Shared, stop: Arc<std::sync::atomic::AtomicBool
                     q.push_back(sample);
                 }
             }
+            v.latest.retain(|id, _| trainers.contains_key(id));
+            v.events.retain(|id, _| trainers.contains_key(id));
+            for (id, w) in trainers.iter_mut() {
+                if let Some(state) = w.last_state {
+                    v.latest.insert(
+                        id.clone(),
+                        Latest {
+                            state,
+                            command: w.last_command,
+                            period_s: w.period_s,
+                            active: w.last_host.map(|h| h.active),
+                        },
+                    );
+                }
+                let q = v.events.entry(id.clone()).or_default();
+                for e in w.new_events.drain(..) {
+                    if q.len() == EVENTS_KEPT {
+                        q.pop_front();
+                    }
+                    q.push_back(e);
+                }
+            }
             v.status = status;
+            v.session = last;
             v.seq = n;
         }
         n += 1;

@@ -691,6 +691,12 @@ pub struct SessionStatus {
     pub count: u32,
     /// Session name, NUL-padded.
     pub session: [u8; 64],
+    /// The session file, absolute, NUL-padded (empty when it does not fit).
+    pub session_file: [u8; 256],
+    /// The session's clock: 0 real time, 1 lockstep.
+    pub lockstep: u32,
+    /// Padding.
+    pub reserved: u32,
     /// Per trainer.
     pub trainers: [TrainerStatus; MAX_TRAINERS],
 }
@@ -702,6 +708,9 @@ impl Default for SessionStatus {
             pid: 0,
             count: 0,
             session: [0; 64],
+            session_file: [0; 256],
+            lockstep: 0,
+            reserved: 0,
             trainers: [TrainerStatus::default(); MAX_TRAINERS],
         }
     }

@@ -139,11 +139,212 @@ impl Seq {
     }
 }
 
-struct Channels {
-    state: u16,
-    command: u16,
-    reference: u16,
-    events: u16,
+/// The four channels of a tonus recording.
+#[derive(Debug, Clone, Copy)]
+pub enum Channel {
+    /// `/state`: [`state_json`].
+    State,
+    /// `/command`: [`command_json`].
+    Command,
+    /// `/reference`: [`reference_json`].
+    Reference,
+    /// `/events`: [`host_event_json`] and [`incident_json`].
+    Events,
+}
+
+/// An MCAP file with the channels, schemas and metadata of a tonus
+/// recording; the local recorder and `tonus record --remote` both write
+/// through it, so their files read alike.
+pub struct Mcap {
+    out: Writer<BufWriter<File>>,
+    ids: [u16; 4],
+    /// name → (version, file hash) of every plugin seen running.
+    plugins: BTreeMap<String, (String, String)>,
+    buf: Vec<u8>,
+}
+
+impl Mcap {
+    /// Creates `path` (replacing it) with the channels and the metadata
+    /// records `metadata` (record name, key-values).
+    pub fn create(
+        path: &std::path::Path,
+        metadata: &[(String, BTreeMap<String, String>)],
+    ) -> anyhow::Result<Self> {
+        let file = File::create(path)
+            .with_context(|| format!("cannot create the recording {}", path.display()))?;
+        let mut out = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            .profile("tonus")
+            .library(format!("tonus {}", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(file))?;
+        let mut channel = |topic: &str, name: &str, schema: &str| -> anyhow::Result<u16> {
+            let id = out.add_schema(name, "jsonschema", schema.as_bytes())?;
+            Ok(out.add_channel(id, topic, "json", &BTreeMap::new())?)
+        };
+        let ids = [
+            channel("/state", "tonus.DeviceState", STATE_SCHEMA)?,
+            channel("/command", "tonus.MotorCommand", COMMAND_SCHEMA)?,
+            channel("/reference", "tonus.BehaviourRef", REFERENCE_SCHEMA)?,
+            channel("/events", "tonus.Event", EVENT_SCHEMA)?,
+        ];
+        for (name, map) in metadata {
+            out.write_metadata(&Metadata {
+                name: name.clone(),
+                metadata: map.clone(),
+            })?;
+        }
+        Ok(Self {
+            out,
+            ids,
+            plugins: BTreeMap::new(),
+            buf: Vec::with_capacity(2048),
+        })
+    }
+
+    /// Writes `v` as one message of `channel`: log time `time_s` (device
+    /// time), publish time `published_ns`, MCAP sequence `seq` (low 32 bits).
+    /// An event that says a plugin started or took over is remembered for
+    /// the plugin metadata written at the end.
+    pub fn put(
+        &mut self,
+        channel: Channel,
+        seq: u64,
+        time_s: f64,
+        published_ns: u64,
+        v: &serde_json::Value,
+    ) -> anyhow::Result<()> {
+        if matches!(channel, Channel::Events)
+            && matches!(v["kind"].as_str(), Some("started" | "took_over"))
+            && let Some(name) = v["behaviour"].as_str()
+        {
+            self.plugins.insert(
+                name.to_string(),
+                (
+                    v["version"].as_str().unwrap_or("").to_string(),
+                    v["library_sha256"].as_str().unwrap_or("").to_string(),
+                ),
+            );
+        }
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, v)?;
+        self.out.write_to_known_channel(
+            &MessageHeader {
+                channel_id: self.ids[channel as usize],
+                sequence: seq as u32,
+                log_time: (time_s.max(0.0) * 1e9).round() as u64,
+                publish_time: published_ns,
+            },
+            &self.buf,
+        )?;
+        Ok(())
+    }
+
+    /// A plugin known to run although no event of it was written (a
+    /// recording that began after it started).
+    pub fn note_plugin(&mut self, name: &str, version: &str, file_sha256: &str) {
+        self.plugins
+            .entry(name.to_string())
+            .or_insert_with(|| (version.to_string(), file_sha256.to_string()));
+    }
+
+    /// Writes the plugin metadata (`plugin:NAME`: name, version,
+    /// file_sha256), a `recording` record with `summary`, and closes the
+    /// file.
+    pub fn finish(mut self, summary: BTreeMap<String, String>) -> anyhow::Result<()> {
+        for (name, (version, hash)) in &self.plugins {
+            let mut m = BTreeMap::new();
+            m.insert("name".to_string(), name.clone());
+            m.insert("version".to_string(), version.clone());
+            m.insert("file_sha256".to_string(), hash.clone());
+            self.out.write_metadata(&Metadata {
+                name: format!("plugin:{name}"),
+                metadata: m,
+            })?;
+        }
+        self.out.write_metadata(&Metadata {
+            name: "recording".into(),
+            metadata: summary,
+        })?;
+        self.out.finish()?;
+        Ok(())
+    }
+}
+
+/// One `/state` message: the state's first `joints` joints, at device time
+/// `seq × period_s`.
+pub fn state_json(s: &DeviceState, joints: usize, period_s: f64) -> serde_json::Value {
+    let j = joints.min(s.position_rad.len());
+    json!({
+        "seq": s.seq,
+        "time_s": s.seq as f64 * period_s,
+        "driver_state": s.driver_state,
+        "position_rad": &s.position_rad[..j],
+        "velocity_rad_s": &s.velocity_rad_s[..j],
+        "acceleration_rad_s2": &s.acceleration_rad_s2[..j],
+        "motor_position_rad": &s.motor_position_rad[..j],
+        "motor_velocity_rad_s": &s.motor_velocity_rad_s[..j],
+        "spring_torque_nm": &s.spring_torque_nm[..j],
+        "interaction_torque_nm": &s.interaction_torque_nm[..j],
+        "applied_effort": &s.applied_effort[..j],
+    })
+}
+
+/// One `/command` message, at the device time of the state it answers.
+pub fn command_json(c: &MotorCommand, joints: usize, period_s: f64) -> serde_json::Value {
+    let j = joints.min(c.effort.len());
+    json!({
+        "seq": c.seq,
+        "state_seq": c.state_seq,
+        "ref_seq": c.ref_seq,
+        "time_s": c.state_seq as f64 * period_s,
+        "fallback": c.flags & MotorCommand::FLAG_FALLBACK != 0,
+        "mode": &c.mode[..j],
+        "effort": &c.effort[..j],
+        "desired_torque_nm": &c.desired_torque_nm[..j],
+        "estimated_torque_nm": &c.estimated_torque_nm[..j],
+    })
+}
+
+/// One `/reference` message, at the device time of the state it answers.
+pub fn reference_json(r: &BehaviourRef, joints: usize, period_s: f64) -> serde_json::Value {
+    let j = joints.min(r.torque_nm.len());
+    json!({
+        "seq": r.seq,
+        "state_seq": r.state_seq,
+        "time_s": r.state_seq as f64 * period_s,
+        "behaviour_instance": r.behaviour_instance,
+        "torque_nm": &r.torque_nm[..j],
+        "stiffness_nm_per_rad": &r.stiffness_nm_per_rad[..j],
+        "damping_nms_per_rad": &r.damping_nms_per_rad[..j],
+    })
+}
+
+/// One `/events` message for a behaviour host's event (its own number `seq`
+/// among the recording's events).
+pub fn host_event_json(e: &HostEvent, seq: u64, period_s: f64) -> serde_json::Value {
+    json!({
+        "seq": seq,
+        "time_s": e.cycle as f64 * period_s,
+        "kind": HostEventKind::from_u32(e.kind).map_or("unknown", HostEventKind::name),
+        "source": "behaviour-host",
+        "detail": read_str(&e.detail),
+        "behaviour": read_str(&e.behaviour),
+        "version": read_str(&e.version),
+        "library_sha256": hex(&e.library_sha256),
+        "instance": e.instance,
+        "cycle": e.cycle,
+    })
+}
+
+/// One `/events` message for what a heartbeat told ([`Incidents`]).
+pub fn incident_json(kind: &str, detail: &str, seq: u64, time_s: f64) -> serde_json::Value {
+    json!({
+        "seq": seq,
+        "time_s": time_s,
+        "kind": kind,
+        "source": "heartbeat",
+        "detail": detail,
+    })
 }
 
 /// Records until stopped (SIGTERM or SIGINT), then finishes the file.
@@ -160,38 +361,8 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
     let controller_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?;
     let hb_pub = ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_RECORDER)?;
 
-    let file = File::create(&opts.out)
-        .with_context(|| format!("cannot create the recording {}", opts.out.display()))?;
-    let mut out = WriteOptions::new()
-        .compression(Some(Compression::Zstd))
-        .profile("tonus")
-        .library(format!("tonus {}", env!("CARGO_PKG_VERSION")))
-        .create(BufWriter::new(file))?;
-    let channel = |w: &mut Writer<BufWriter<File>>, topic: &str, name: &str, schema: &str| {
-        let id = w.add_schema(name, "jsonschema", schema.as_bytes())?;
-        w.add_channel(id, topic, "json", &BTreeMap::new())
-    };
-    let ch = Channels {
-        state: channel(&mut out, "/state", "tonus.DeviceState", STATE_SCHEMA)?,
-        command: channel(&mut out, "/command", "tonus.MotorCommand", COMMAND_SCHEMA)?,
-        reference: channel(
-            &mut out,
-            "/reference",
-            "tonus.BehaviourRef",
-            REFERENCE_SCHEMA,
-        )?,
-        events: channel(&mut out, "/events", "tonus.Event", EVENT_SCHEMA)?,
-    };
-    for (name, map) in &opts.metadata {
-        out.write_metadata(&Metadata {
-            name: name.clone(),
-            metadata: map.clone(),
-        })?;
-    }
-
     let mut rec = Recording {
-        out,
-        ch,
+        out: Mcap::create(&opts.out, &opts.metadata)?,
         period_s: opts.period_ns as f64 * 1e-9,
         joints: opts.joints,
         state: Seq::default(),
@@ -199,8 +370,6 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
         reference: Seq::default(),
         event_seq: 0,
         now_s: 0.0,
-        plugins: BTreeMap::new(),
-        buf: Vec::with_capacity(2048),
     };
     let mut hb = Heartbeat {
         role: Role::Recorder as u32,
@@ -208,13 +377,16 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
         flags: Heartbeat::FLAG_READY,
         ..Heartbeat::default()
     };
-    let mut watch = Watch::default();
+    let mut incidents = Incidents::default();
     let mut last_hb = Instant::now() - Duration::from_secs(1);
     loop {
         let stopping = signals::stop_requested();
         let n = rec.drain(&state_sub, &command_sub, &reference_sub, &events_sub)?;
-        for (kind, detail) in watch.look(&driver_hb, &controller_hb)? {
-            rec.event(kind, "heartbeat", None, &detail)?;
+        for (kind, detail) in incidents.look(&driver_hb, &controller_hb)? {
+            rec.event_seq += 1;
+            let v = incident_json(kind, &detail, rec.event_seq, rec.now_s);
+            rec.out
+                .put(Channel::Events, rec.event_seq, rec.now_s, monotonic_ns(), &v)?;
         }
         if n > 0 || last_hb.elapsed() >= Duration::from_millis(100) {
             hb.seq += 1;
@@ -235,15 +407,17 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
     rec.finish(opts)
 }
 
-/// Edges of the heartbeats' flags and counters, as events.
+/// Edges of a trainer's driver and controller heartbeats, as events: e-stop
+/// latched and released, driver faults, controller fallback and its end.
 #[derive(Default)]
-struct Watch {
+pub struct Incidents {
     driver: Option<Heartbeat>,
     controller: Option<Heartbeat>,
 }
 
-impl Watch {
-    fn look(
+impl Incidents {
+    /// What changed since the last look: (event kind, detail).
+    pub fn look(
         &mut self,
         driver: &tonus_ipc::Subscriber<Heartbeat>,
         controller: &tonus_ipc::Subscriber<Heartbeat>,
@@ -288,8 +462,7 @@ impl Watch {
 }
 
 struct Recording {
-    out: Writer<BufWriter<File>>,
-    ch: Channels,
+    out: Mcap,
     period_s: f64,
     joints: usize,
     state: Seq,
@@ -297,35 +470,9 @@ struct Recording {
     reference: Seq,
     event_seq: u64,
     now_s: f64,
-    /// name → (version, file hash) of every plugin that ran.
-    plugins: BTreeMap<String, (String, [u8; 32])>,
-    buf: Vec<u8>,
 }
 
 impl Recording {
-    /// Writes `v` as one message of `channel`.
-    fn put(
-        &mut self,
-        channel: u16,
-        seq: u64,
-        time_s: f64,
-        published_ns: u64,
-        v: &serde_json::Value,
-    ) -> anyhow::Result<()> {
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, v)?;
-        self.out.write_to_known_channel(
-            &MessageHeader {
-                channel_id: channel,
-                sequence: seq as u32,
-                log_time: (time_s.max(0.0) * 1e9).round() as u64,
-                publish_time: published_ns,
-            },
-            &self.buf,
-        )?;
-        Ok(())
-    }
-
     fn drain(
         &mut self,
         state: &tonus_ipc::Subscriber<DeviceState>,
@@ -333,60 +480,36 @@ impl Recording {
         reference: &tonus_ipc::Subscriber<BehaviourRef>,
         events: &tonus_ipc::Subscriber<HostEvent>,
     ) -> anyhow::Result<usize> {
-        let j = self.joints;
+        let (j, period_s) = (self.joints, self.period_s);
         let mut n = 0;
         let mut failed = None;
         // States first: the commands and references that follow refer to them.
         n += state.drain(|s| {
-            let time_s = s.seq as f64 * self.period_s;
+            let time_s = s.seq as f64 * period_s;
             self.now_s = time_s;
             self.state.see(s.seq);
-            let v = json!({
-                "seq": s.seq,
-                "time_s": time_s,
-                "driver_state": s.driver_state,
-                "position_rad": &s.position_rad[..j],
-                "velocity_rad_s": &s.velocity_rad_s[..j],
-                "acceleration_rad_s2": &s.acceleration_rad_s2[..j],
-                "motor_position_rad": &s.motor_position_rad[..j],
-                "motor_velocity_rad_s": &s.motor_velocity_rad_s[..j],
-                "spring_torque_nm": &s.spring_torque_nm[..j],
-                "interaction_torque_nm": &s.interaction_torque_nm[..j],
-                "applied_effort": &s.applied_effort[..j],
-            });
-            let r = self.put(self.ch.state, s.seq, time_s, s.publish_mono_ns, &v);
+            let v = state_json(s, j, period_s);
+            let r = self
+                .out
+                .put(Channel::State, s.seq, time_s, s.publish_mono_ns, &v);
             failed = failed.take().or(r.err());
         })?;
         n += command.drain(|c| {
-            let time_s = c.state_seq as f64 * self.period_s;
             self.command.see(c.seq);
-            let v = json!({
-                "seq": c.seq,
-                "state_seq": c.state_seq,
-                "ref_seq": c.ref_seq,
-                "time_s": time_s,
-                "fallback": c.flags & MotorCommand::FLAG_FALLBACK != 0,
-                "mode": &c.mode[..j],
-                "effort": &c.effort[..j],
-                "desired_torque_nm": &c.desired_torque_nm[..j],
-                "estimated_torque_nm": &c.estimated_torque_nm[..j],
-            });
-            let r = self.put(self.ch.command, c.seq, time_s, c.publish_mono_ns, &v);
+            let v = command_json(c, j, period_s);
+            let time_s = c.state_seq as f64 * period_s;
+            let r = self
+                .out
+                .put(Channel::Command, c.seq, time_s, c.publish_mono_ns, &v);
             failed = failed.take().or(r.err());
         })?;
         n += reference.drain(|r| {
-            let time_s = r.state_seq as f64 * self.period_s;
             self.reference.see(r.seq);
-            let v = json!({
-                "seq": r.seq,
-                "state_seq": r.state_seq,
-                "time_s": time_s,
-                "behaviour_instance": r.behaviour_instance,
-                "torque_nm": &r.torque_nm[..j],
-                "stiffness_nm_per_rad": &r.stiffness_nm_per_rad[..j],
-                "damping_nms_per_rad": &r.damping_nms_per_rad[..j],
-            });
-            let res = self.put(self.ch.reference, r.seq, time_s, r.publish_mono_ns, &v);
+            let v = reference_json(r, j, period_s);
+            let time_s = r.state_seq as f64 * period_s;
+            let res = self
+                .out
+                .put(Channel::Reference, r.seq, time_s, r.publish_mono_ns, &v);
             failed = failed.take().or(res.err());
         })?;
         let mut host_events = Vec::new();
@@ -395,60 +518,16 @@ impl Recording {
             return Err(e);
         }
         for e in host_events {
-            let kind = HostEventKind::from_u32(e.kind).map_or("unknown", HostEventKind::name);
-            let detail = read_str(&e.detail);
-            self.event(kind, "behaviour-host", Some(&e), &detail)?;
+            self.event_seq += 1;
+            let v = host_event_json(&e, self.event_seq, period_s);
+            let time_s = e.cycle as f64 * period_s;
+            self.out
+                .put(Channel::Events, self.event_seq, time_s, monotonic_ns(), &v)?;
         }
         Ok(n)
     }
 
-    fn event(
-        &mut self,
-        kind: &str,
-        source: &str,
-        host: Option<&HostEvent>,
-        detail: &str,
-    ) -> anyhow::Result<()> {
-        self.event_seq += 1;
-        let mut v = json!({
-            "seq": self.event_seq,
-            "time_s": self.now_s,
-            "kind": kind,
-            "source": source,
-            "detail": detail,
-        });
-        if let Some(e) = host {
-            let behaviour = read_str(&e.behaviour);
-            let version = read_str(&e.version);
-            if matches!(
-                HostEventKind::from_u32(e.kind),
-                Some(HostEventKind::Started | HostEventKind::TookOver)
-            ) {
-                self.plugins
-                    .insert(behaviour.clone(), (version.clone(), e.library_sha256));
-            }
-            v["behaviour"] = json!(behaviour);
-            v["version"] = json!(version);
-            v["library_sha256"] = json!(hex(&e.library_sha256));
-            v["instance"] = json!(e.instance);
-            v["cycle"] = json!(e.cycle);
-            v["time_s"] = json!(e.cycle as f64 * self.period_s);
-        }
-        let time_s = v["time_s"].as_f64().unwrap_or(self.now_s);
-        self.put(self.ch.events, self.event_seq, time_s, monotonic_ns(), &v)
-    }
-
-    fn finish(mut self, opts: &Options) -> anyhow::Result<RecorderReport> {
-        for (name, (version, hash)) in &self.plugins {
-            let mut m = BTreeMap::new();
-            m.insert("name".to_string(), name.clone());
-            m.insert("version".to_string(), version.clone());
-            m.insert("file_sha256".to_string(), hex(hash));
-            self.out.write_metadata(&Metadata {
-                name: format!("plugin:{name}"),
-                metadata: m,
-            })?;
-        }
+    fn finish(self, opts: &Options) -> anyhow::Result<RecorderReport> {
         let channels = [
             ("/state", &self.state),
             ("/command", &self.command),
@@ -469,12 +548,7 @@ impl Recording {
             m.insert(format!("{name} gaps"), s.gaps.to_string());
         }
         report.messages.insert("/events".into(), self.event_seq);
-        self.out.write_metadata(&Metadata {
-            name: "recording".into(),
-            metadata: m,
-        })?;
-        self.out.finish()?;
-        drop(self.out);
+        self.out.finish(m)?;
         report.bytes = std::fs::metadata(&opts.out).map_or(0, |m| m.len());
         report.cpu_s = tonus_ipc::clock::process_cpu_s();
         Ok(report)

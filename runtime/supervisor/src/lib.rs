@@ -681,6 +681,14 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         ..SessionStatus::default()
     };
     write_str(&mut status.session, &session.file.session.name);
+    let file = std::fs::canonicalize(session.source.path())
+        .unwrap_or_else(|_| session.source.path().to_path_buf())
+        .display()
+        .to_string();
+    if file.len() < status.session_file.len() {
+        write_str(&mut status.session_file, &file);
+    }
+    status.lockstep = u32::from(matches!(clock, Clock::Lockstep));
 
     loop {
         if signals::stop_requested() {

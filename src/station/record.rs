@@ -1,0 +1,286 @@
+//! `tonus record --remote ENDPOINT...`: other hosts' trainers into MCAP,
+//! from what their bridges publish (the decimated state and command, every
+//! event), with the metadata a local recording of the same trainer carries
+//! (asked of the bridge) and a `remote` record saying how it was made.
+
+use super::remote::{self, ZenohOptions};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use tonus_recorder::{Channel, Mcap};
+
+/// What `tonus record --remote` was asked.
+pub struct Options {
+    /// Zenoh endpoints of the bridges.
+    pub connect: Vec<String>,
+    /// A Zenoh configuration file (TLS, authentication).
+    pub config: Option<PathBuf>,
+    /// `HOST/TRAINER` to record (empty: every trainer the bridges answer for).
+    pub trainers: Vec<String>,
+    /// The file; `{host}` and `{trainer}` are replaced, and with several
+    /// trainers and neither, `-HOST-TRAINER` goes before the extension.
+    pub out: PathBuf,
+    /// Seconds to record (None: until SIGINT or SIGTERM).
+    pub duration_s: Option<f64>,
+}
+
+/// The file trainer `host/id` is recorded into.
+pub fn path_for(out: &Path, host: &str, id: &str, several: bool) -> PathBuf {
+    let text = out.display().to_string();
+    if text.contains("{host}") || text.contains("{trainer}") {
+        return PathBuf::from(text.replace("{host}", host).replace("{trainer}", id));
+    }
+    if !several {
+        return out.to_path_buf();
+    }
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name = match out.extension() {
+        Some(e) => format!("{stem}-{host}-{id}.{}", e.to_string_lossy()),
+        None => format!("{stem}-{host}-{id}"),
+    };
+    out.with_file_name(name)
+}
+
+struct Target {
+    host: String,
+    id: String,
+    path: PathBuf,
+    mcap: Mcap,
+    states: u64,
+    commands: u64,
+    events: u64,
+    last_state_seq: Option<u64>,
+}
+
+/// Records until the duration ends or a signal; prints one JSON line per
+/// file written.
+pub fn run(o: &Options) -> anyhow::Result<std::process::ExitCode> {
+    if let Some(d) = o.duration_s {
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--duration must be a positive number of seconds (got {d})"
+        );
+    }
+    for t in &o.trainers {
+        anyhow::ensure!(
+            t.split_once('/').is_some_and(|(h, i)| !h.is_empty() && !i.is_empty()),
+            "--trainer takes HOST/TRAINER (got {t:?})"
+        );
+    }
+    tonus_ipc::signals::install();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let result = runtime.block_on(record(o));
+    runtime.shutdown_timeout(Duration::from_secs(1));
+    let reports = result?;
+    for r in &reports {
+        println!("{r}");
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
+async fn record(o: &Options) -> anyhow::Result<Vec<serde_json::Value>> {
+    let session = remote::open(&ZenohOptions {
+        connect: o.connect.clone(),
+        config: o.config.clone(),
+        ..ZenohOptions::default()
+    })
+    .await?;
+    let done = record_with(&session, o).await;
+    let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+    done
+}
+
+async fn record_with(
+    session: &zenoh::Session,
+    o: &Options,
+) -> anyhow::Result<Vec<serde_json::Value>> {
+    // Which trainers: what the bridges answer for, checked against --trainer.
+    let mut found: Vec<(String, String, serde_json::Value)> = Vec::new();
+    let replies = session
+        .get("tonus/*/status")
+        .payload("{}")
+        .timeout(Duration::from_secs(3))
+        .await
+        .map_err(|e| anyhow::anyhow!("querying tonus/*/status: {e}"))?;
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result()
+            && let Ok(text) = sample.payload().try_to_string()
+            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
+        {
+            let host = v["host"].as_str().unwrap_or("").to_string();
+            for t in v["status"]["trainers"].as_array().into_iter().flatten() {
+                if let Some(id) = t["id"].as_str() {
+                    found.push((host.clone(), id.to_string(), t.clone()));
+                }
+            }
+        }
+    }
+    anyhow::ensure!(
+        !found.is_empty(),
+        "no bridge answered at {} (or its hosts run no trainer)",
+        o.connect.join(", ")
+    );
+    let chosen: Vec<(String, String, serde_json::Value)> = if o.trainers.is_empty() {
+        found
+    } else {
+        let mut chosen = Vec::new();
+        for want in &o.trainers {
+            let hit = found.iter().find(|(h, i, _)| format!("{h}/{i}") == *want);
+            match hit {
+                Some(t) => chosen.push(t.clone()),
+                None => anyhow::bail!(
+                    "no trainer {want} among {}",
+                    found
+                        .iter()
+                        .map(|(h, i, _)| format!("{h}/{i}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            }
+        }
+        chosen
+    };
+    let several = chosen.len() > 1;
+    let mut targets = Vec::new();
+    for (host, id, card) in &chosen {
+        let answer = remote::query(
+            session,
+            &format!("tonus/{host}/{id}/metadata"),
+            serde_json::json!({}),
+        )
+        .await?;
+        anyhow::ensure!(
+            answer["ok"] == true,
+            "{host}/{id}: {}",
+            answer["message"].as_str().unwrap_or("no metadata")
+        );
+        let mut metadata: Vec<(String, BTreeMap<String, String>)> =
+            serde_json::from_value(answer["metadata"].clone())?;
+        let mut how = BTreeMap::new();
+        how.insert("host".to_string(), host.clone());
+        how.insert("endpoints".to_string(), o.connect.join(","));
+        how.insert(
+            "made_by".to_string(),
+            "tonus record --remote: the bridge's decimated state and command, every event"
+                .to_string(),
+        );
+        metadata.push(("remote".to_string(), how));
+        let path = path_for(&o.out, host, id, several);
+        let mut mcap = Mcap::create(&path, &metadata)?;
+        if let Some(b) = card["behaviour"].as_str() {
+            mcap.note_plugin(
+                b,
+                card["behaviour_version"].as_str().unwrap_or(""),
+                card["library_sha256"].as_str().unwrap_or(""),
+            );
+        }
+        targets.push(Target {
+            host: host.clone(),
+            id: id.clone(),
+            path,
+            mcap,
+            states: 0,
+            commands: 0,
+            events: 0,
+            last_state_seq: None,
+        });
+    }
+    let mut subs = Vec::new();
+    for (i, t) in targets.iter().enumerate() {
+        for kind in ["state", "events"] {
+            let sub = session
+                .declare_subscriber(format!("tonus/{}/{}/{kind}", t.host, t.id))
+                .await
+                .map_err(|e| anyhow::anyhow!("subscribing to {}/{}: {e}", t.host, t.id))?;
+            subs.push((i, sub));
+        }
+    }
+    let started = Instant::now();
+    let end = o.duration_s.map(Duration::from_secs_f64);
+    loop {
+        if tonus_ipc::signals::stop_requested() || end.is_some_and(|e| started.elapsed() >= e) {
+            break;
+        }
+        let mut any = false;
+        for (i, sub) in &subs {
+            while let Ok(Some(sample)) = sub.try_recv() {
+                any = true;
+                let t = &mut targets[*i];
+                let Ok(text) = sample.payload().try_to_string() else {
+                    continue;
+                };
+                let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+                    continue;
+                };
+                let Some((_, _, kind)) = remote::parse_key(sample.key_expr().as_str()) else {
+                    continue;
+                };
+                let now_ns = tonus_ipc::clock::monotonic_ns();
+                let time = |m: &serde_json::Value| m["time_s"].as_f64().unwrap_or(0.0);
+                let seq = |m: &serde_json::Value| m["seq"].as_u64().unwrap_or(0);
+                if kind == "events" {
+                    t.events += 1;
+                    t.mcap.put(Channel::Events, seq(&v), time(&v), now_ns, &v)?;
+                    continue;
+                }
+                let state = &v["state"];
+                if t.last_state_seq.is_some_and(|l| seq(state) <= l) {
+                    continue;
+                }
+                t.last_state_seq = Some(seq(state));
+                t.states += 1;
+                t.mcap
+                    .put(Channel::State, seq(state), time(state), now_ns, state)?;
+                let command = &v["command"];
+                if command.is_object() {
+                    t.commands += 1;
+                    t.mcap
+                        .put(Channel::Command, seq(command), time(command), now_ns, command)?;
+                }
+            }
+        }
+        if !any {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+    let seconds = started.elapsed().as_secs_f64();
+    let mut reports = Vec::new();
+    for t in targets {
+        let mut summary = BTreeMap::new();
+        summary.insert("/state messages".to_string(), t.states.to_string());
+        summary.insert("/command messages".to_string(), t.commands.to_string());
+        summary.insert("/events messages".to_string(), t.events.to_string());
+        summary.insert("seconds".to_string(), format!("{seconds:.3}"));
+        t.mcap.finish(summary)?;
+        reports.push(serde_json::json!({
+            "host": t.host,
+            "trainer": t.id,
+            "path": t.path.display().to_string(),
+            "messages": { "/state": t.states, "/command": t.commands, "/events": t.events },
+            "seconds": seconds,
+            "bytes": std::fs::metadata(&t.path).map_or(0, |m| m.len()),
+        }));
+    }
+    Ok(reports)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::path_for;
+    use std::path::Path;
+
+    #[test]
+    fn each_remote_trainer_has_its_own_file() {
+        let p = |out: &str, several| path_for(Path::new(out), "bench-1", "elbow", several);
+        assert_eq!(p("run.mcap", false), Path::new("run.mcap"));
+        assert_eq!(p("d/run.mcap", true), Path::new("d/run-bench-1-elbow.mcap"));
+        assert_eq!(p("{host}_{trainer}.mcap", true), Path::new("bench-1_elbow.mcap"));
+        assert_eq!(p("run", true), Path::new("run-bench-1-elbow"));
+    }
+}
