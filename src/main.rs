@@ -376,6 +376,17 @@ enum Bench {
         #[arg(long)]
         json: bool,
     },
+    /// The Zenoh bridge: e-stop, release and swap over loopback and over a
+    /// delayed link, a state's age on arrival, what crosses the network per
+    /// trainer, the bridge's CPU, and the loops beside it.
+    Remote {
+        /// Seconds of the measured window (at least 4).
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// NESM-gamma: step, chirp, transparency and the multi-joint tasks (Figs. 8-9).
     Nesm {
         /// Print one JSON object on stdout.
@@ -751,6 +762,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             ),
             Bench::Nesm { json, plots } => nesm_bench::run(&cli.namespace, json, plots.as_deref()),
             Bench::Station { seconds, json } => station::bench::run(&cli.namespace, json, seconds),
+            Bench::Remote { seconds, json } => {
+                station::remote_bench::run(&cli.namespace, json, seconds)
+            }
             Bench::MrSea { json, plots } => {
                 mr_sea_bench::run(&cli.namespace, json, plots.as_deref())
             }

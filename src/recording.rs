@@ -198,7 +198,6 @@ pub fn metadata(
     ]
 }
 
-
 /// The metadata a recording of trainer `id` of the running session whose
 /// status is `s` carries, as a local recording of it would: the session file
 /// is read again (the status names it).
@@ -211,12 +210,11 @@ pub fn metadata_of_running(
         !file.is_empty(),
         "the session's status names no session file (its path is longer than 255 bytes)"
     );
-    let session = tonus_device::load_session_of(
-        std::path::Path::new(&file),
-        crate::devices::DEVICES,
-        |t| t == id,
-    )
-    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let session =
+        tonus_device::load_session_of(std::path::Path::new(&file), crate::devices::DEVICES, |t| {
+            t == id
+        })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let trainer = session
         .trainer(id)
         .with_context(|| format!("no trainer {id:?} in {file}"))?;

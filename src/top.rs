@@ -560,15 +560,13 @@ fn remote_groups(
                     .flatten()
                     .map(|t| {
                         let id = text(&t["id"]);
-                        let now = t["sample"]
-                            .as_object()
-                            .map_or("-".to_string(), |s| {
-                                format!(
-                                    "{:+.2}/{:+.2}",
-                                    s["desired"].as_f64().unwrap_or(0.0),
-                                    s["measured"].as_f64().unwrap_or(0.0)
-                                )
-                            });
+                        let now = t["sample"].as_object().map_or("-".to_string(), |s| {
+                            format!(
+                                "{:+.2}/{:+.2}",
+                                s["desired"].as_f64().unwrap_or(0.0),
+                                s["measured"].as_f64().unwrap_or(0.0)
+                            )
+                        });
                         let trace = traces.get(&format!("{name}/{id}")).map(|(d, e)| {
                             let (lo, hi) = scale(d, e);
                             (e.clone(), lo, hi)
@@ -577,7 +575,11 @@ fn remote_groups(
                             cells: [
                                 name.clone(),
                                 id,
-                                if gone { "gone".into() } else { text(&t["state"]) },
+                                if gone {
+                                    "gone".into()
+                                } else {
+                                    text(&t["state"])
+                                },
                                 text(&t["behaviour"]),
                                 format!("{:.0}", t["rate_hz"].as_f64().unwrap_or(0.0)),
                                 text(&t["cycles"]),
@@ -634,9 +636,16 @@ pub fn run_remote(
         let view = hosts.lock().map(|h| h.json()).unwrap_or_default();
         for h in view.as_array().into_iter().flatten() {
             for t in h["trainers"].as_array().into_iter().flatten() {
-                let key = format!("{}/{}", h["host"].as_str().unwrap_or(""), t["id"].as_str().unwrap_or(""));
+                let key = format!(
+                    "{}/{}",
+                    h["host"].as_str().unwrap_or(""),
+                    t["id"].as_str().unwrap_or("")
+                );
                 let (d, e) = traces.entry(key).or_default();
-                if let (Some(des), Some(est)) = (t["sample"]["desired"].as_f64(), t["sample"]["measured"].as_f64()) {
+                if let (Some(des), Some(est)) = (
+                    t["sample"]["desired"].as_f64(),
+                    t["sample"]["measured"].as_f64(),
+                ) {
                     for (q, v) in [(&mut *d, des), (&mut *e, est)] {
                         if q.len() == TRACE_LEN {
                             q.pop_front();
@@ -655,11 +664,24 @@ pub fn run_remote(
             !a.is_empty()
                 && a.iter().all(|h| {
                     h["session"].is_string()
-                        && h["trainers"].as_array().is_some_and(|ts| ts.iter().all(|t| t["sample"].is_object()))
+                        && h["trainers"]
+                            .as_array()
+                            .is_some_and(|ts| ts.iter().all(|t| t["sample"].is_object()))
                 })
         });
-        if once && ((ready && started.elapsed() >= Duration::from_millis(600)) || started.elapsed() >= Duration::from_secs(5)) {
-            print!("{}", frame(&title(), "host", &remote_groups(&view, &traces), terminal_width()));
+        if once
+            && ((ready && started.elapsed() >= Duration::from_millis(600))
+                || started.elapsed() >= Duration::from_secs(5))
+        {
+            print!(
+                "{}",
+                frame(
+                    &title(),
+                    "host",
+                    &remote_groups(&view, &traces),
+                    terminal_width()
+                )
+            );
             break;
         }
         if !once && last_draw.elapsed() >= interval {
@@ -667,7 +689,11 @@ pub fn run_remote(
             let width = if tty { terminal_width() } else { 160 };
             let text = frame(&title(), "host", &remote_groups(&view, &traces), width);
             let mut stdout = std::io::stdout();
-            let _ = if tty { write!(stdout, "\x1b[H\x1b[2J{text}") } else { writeln!(stdout, "{text}") };
+            let _ = if tty {
+                write!(stdout, "\x1b[H\x1b[2J{text}")
+            } else {
+                writeln!(stdout, "{text}")
+            };
             let _ = stdout.flush();
         }
         std::thread::sleep(SAMPLE_EVERY);
@@ -676,9 +702,8 @@ pub fn run_remote(
         print!("\x1b[?25h\x1b[?1049l");
         let _ = std::io::stdout().flush();
     }
-    let _ = runtime.block_on(async {
-        tokio::time::timeout(Duration::from_secs(2), session.close()).await
-    });
+    let _ = runtime
+        .block_on(async { tokio::time::timeout(Duration::from_secs(2), session.close()).await });
     runtime.shutdown_timeout(Duration::from_secs(1));
     Ok(ExitCode::SUCCESS)
 }

@@ -6,12 +6,12 @@
 mod common;
 
 use common::Sandbox;
-use common::browser::http;
+use common::browser::{Browser, http};
 use std::io::BufRead;
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
-const SECONDS: u32 = 30;
+const SECONDS: u32 = 40;
 
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
@@ -215,6 +215,67 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
         "{v}"
     );
 
+    // The station's page shows both hosts' trainers as cards, labelled by
+    // host, with their traces moving.
+    let mut b = Browser::launch(&sb.dir);
+    b.goto(&format!("http://{st}/"));
+    b.wait_for(
+        "['host-a/a-1', 'host-b/b-1'].every(id => { const c = document.querySelector(`.trainer[data-id='${id}']`); \
+         return c && c.querySelector('.state').textContent.startsWith('active'); })",
+        Duration::from_secs(20),
+        "both remote trainers' cards, active, on the page",
+    );
+    assert_eq!(
+        b.eval("document.querySelector(\".trainer[data-id='host-a/a-1'] .id\").textContent"),
+        "host-a · a-1"
+    );
+    b.wait_for(
+        "window.tonus.trainers.get('host-b/b-1').samples.length > 20",
+        Duration::from_secs(10),
+        "host b's trace on the page",
+    );
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("station-screenshots");
+    std::fs::create_dir_all(&dir).unwrap();
+    b.screenshot(&dir.join("remote.png"));
+    println!("screenshot: {}", dir.join("remote.png").display());
+    drop(b);
+
+    // `tonus top --remote` shows them in the terminal.
+    let out = sb.run(&["top", "--remote", &ea, "--remote", &eb, "--once"]);
+    assert!(out.status.success(), "{}", common::stderr(&out));
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    for (h, t) in [("host-a", "a-1"), ("host-b", "b-1")] {
+        assert!(
+            text.lines().any(|l| l.starts_with(h)
+                && l.contains(t)
+                && l.contains("active")
+                && l.contains("transparency")),
+            "{h}/{t} in:\n{text}"
+        );
+    }
+
+    // Recording host b's trainer from here, while it is e-stopped below.
+    let recording = sb.dir.join("remote-{host}-{trainer}.mcap");
+    let recorder = sb
+        .tonus()
+        .env("TONUS_NAMESPACE", &ns_c)
+        .args([
+            "record",
+            "--remote",
+            &eb,
+            "--trainer",
+            "host-b/b-1",
+            "--duration",
+            "6",
+            "-o",
+        ])
+        .arg(&recording)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    reap.add(&recorder);
+
     // A swap at the station reaches the right trainer.
     let (code, body) = http(
         &st,
@@ -261,9 +322,79 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
     assert_eq!(code, 409, "{body}");
     assert!(body.contains("needs the station's token"), "{body}");
 
+    // New parameters for the running behaviour: the others stay.
+    let (code, body) = http(
+        &st,
+        "POST",
+        "/api/remote/host-a/a-1/set",
+        Some(lab_token),
+        r#"{"set":["updrs=3"]}"#,
+    );
+    assert_eq!(code, 200, "{body}");
+    let a = common::json(
+        &sb.tonus()
+            .env("TONUS_NAMESPACE", &ns_a)
+            .args(["status", "--json"])
+            .output()
+            .unwrap(),
+    );
+    assert_eq!(a["trainers"][0]["behaviour"], "lead-pipe (UPDRS 3)", "{a}");
+
     // An e-stop at the station reaches host b's driver (no token needed).
+    std::thread::sleep(Duration::from_secs(2));
     let (code, body) = http(&st, "POST", "/api/remote/host-b/b-1/estop", None, "{}");
     assert_eq!(code, 200, "{body}");
+
+    // The recording: the channels and metadata of a local one (read by the
+    // official reader), host b's states in order, and the e-stop among its
+    // events.
+    let out = recorder.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", common::stderr(&out));
+    let report = common::json(&out);
+    let file = sb.dir.join("remote-host-b-b-1.mcap");
+    assert_eq!(report["path"], file.display().to_string(), "{report}");
+    let read = std::process::Command::new(common::python())
+        .arg(common::root().join("scripts/oracles/read_mcap.py"))
+        .arg(&file)
+        .output()
+        .unwrap();
+    let v = common::json(&read);
+    for (topic, schema) in [
+        ("/state", "tonus.DeviceState"),
+        ("/command", "tonus.MotorCommand"),
+        ("/events", "tonus.Event"),
+    ] {
+        let c = &v["channels"][topic];
+        assert_eq!(c["schema"], schema, "{topic}: {v}");
+        assert_eq!(c["message_encoding"], "json");
+        assert_eq!(c["sequence_mismatches"], 0, "{c}");
+        assert_eq!(c["log_time_mismatches"], 0, "{c}");
+        assert_eq!(c["count"], report["messages"][topic], "{c} {report}");
+    }
+    // Decimated to about 100 a second: far fewer than the loop's 1000, and
+    // a state every 10 cycles or so.
+    let st_ch = &v["channels"]["/state"];
+    let n = st_ch["count"].as_f64().unwrap();
+    let span = st_ch["last_seq"].as_f64().unwrap() - st_ch["first_seq"].as_f64().unwrap();
+    assert!(n > 100.0 && span / n > 5.0 && span / n < 40.0, "{st_ch}");
+    let m = &v["metadata"];
+    assert_eq!(m["session"]["name"], "host-b-room", "{m}");
+    assert_eq!(
+        m["session"]["file_sha256"],
+        common::sha256sum(&sb.dir.join("host-b-room.toml")),
+        "{m}"
+    );
+    assert_eq!(m["trainer"]["id"], "b-1", "{m}");
+    assert_eq!(m["profile"]["kind"], "elbow-trainer", "{m}");
+    assert_eq!(m["remote"]["host"], "host-b", "{m}");
+    assert!(m["plugin:transparency"].is_object(), "{m}");
+    let events = v["events"].as_array().unwrap();
+    assert!(
+        events
+            .iter()
+            .any(|e| e["kind"] == "estop" && e["source"] == "heartbeat"),
+        "{events:?}"
+    );
 
     // Host a's bridge dies: the station shows the host gone; a new bridge
     // brings it back without a restart of the station.

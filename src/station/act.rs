@@ -60,9 +60,9 @@ impl Act {
                 anyhow::ensure!(!set.is_empty(), "set needs at least one KEY=VALUE");
                 Self::Set { set }
             }
-            other => anyhow::bail!(
-                "no such action {other:?}: estop, release, restart, swap or set"
-            ),
+            other => {
+                anyhow::bail!("no such action {other:?}: estop, release, restart, swap or set")
+            }
         })
     }
 
@@ -136,7 +136,11 @@ mod tests {
         assert_eq!(Act::parse("estop", &json!({})).unwrap(), Act::Estop);
         assert!(!Act::Estop.needs_token());
         assert_eq!(
-            Act::parse("swap", &json!({"behaviour": "lead-pipe", "set": ["updrs=2"]})).unwrap(),
+            Act::parse(
+                "swap",
+                &json!({"behaviour": "lead-pipe", "set": ["updrs=2"]})
+            )
+            .unwrap(),
             Act::Swap {
                 behaviour: "lead-pipe".into(),
                 set: vec!["updrs=2".into()]

@@ -18,7 +18,7 @@ const TRAINERS: usize = 3;
 const ACTIONS: usize = 6;
 
 /// A blocking HTTP/1.1 request: (status, body).
-fn http(
+pub(super) fn http(
     addr: &str,
     method: &str,
     path: &str,
@@ -86,7 +86,7 @@ fn start_station(namespace: &str, dir: &Path) -> anyhow::Result<(Child, String, 
     }
 }
 
-fn cpu_s(pid: u32) -> f64 {
+pub(super) fn cpu_s(pid: u32) -> f64 {
     let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
         return 0.0;
     };
@@ -106,7 +106,7 @@ fn cpu_s(pid: u32) -> f64 {
     (ticks(11) + ticks(12)) / hz.max(1.0)
 }
 
-fn quantiles(mut v: Vec<f64>) -> serde_json::Value {
+pub(super) fn quantiles(mut v: Vec<f64>) -> serde_json::Value {
     v.sort_by(f64::total_cmp);
     let q = |p: f64| {
         v.get(((v.len().saturating_sub(1)) as f64 * p).round() as usize)
@@ -115,7 +115,7 @@ fn quantiles(mut v: Vec<f64>) -> serde_json::Value {
     serde_json::json!({ "n": v.len(), "p50": q(0.5), "max": v.last().copied() })
 }
 
-fn loop_figures(summary: &tonus_supervisor::Summary) -> serde_json::Value {
+pub(super) fn loop_figures(summary: &tonus_supervisor::Summary) -> serde_json::Value {
     let drivers: Vec<_> = summary
         .trainers
         .iter()

@@ -14,9 +14,10 @@
 
 mod act;
 pub mod bench;
-pub mod record;
 mod protocol;
+pub mod record;
 pub mod remote;
+pub mod remote_bench;
 mod watch;
 
 use anyhow::{Context, bail};

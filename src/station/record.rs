@@ -66,7 +66,8 @@ pub fn run(o: &Options) -> anyhow::Result<std::process::ExitCode> {
     }
     for t in &o.trainers {
         anyhow::ensure!(
-            t.split_once('/').is_some_and(|(h, i)| !h.is_empty() && !i.is_empty()),
+            t.split_once('/')
+                .is_some_and(|(h, i)| !h.is_empty() && !i.is_empty()),
             "--trainer takes HOST/TRAINER (got {t:?})"
         );
     }
@@ -173,7 +174,7 @@ async fn record_with(
         metadata.push(("remote".to_string(), how));
         let path = path_for(&o.out, host, id, several);
         let mut mcap = Mcap::create(&path, &metadata)?;
-        if let Some(b) = card["behaviour"].as_str() {
+        if let Some(b) = card["plugin"].as_str() {
             mcap.note_plugin(
                 b,
                 card["behaviour_version"].as_str().unwrap_or(""),
@@ -240,8 +241,13 @@ async fn record_with(
                 let command = &v["command"];
                 if command.is_object() {
                     t.commands += 1;
-                    t.mcap
-                        .put(Channel::Command, seq(command), time(command), now_ns, command)?;
+                    t.mcap.put(
+                        Channel::Command,
+                        seq(command),
+                        time(command),
+                        now_ns,
+                        command,
+                    )?;
                 }
             }
         }
@@ -280,7 +286,10 @@ mod tests {
         let p = |out: &str, several| path_for(Path::new(out), "bench-1", "elbow", several);
         assert_eq!(p("run.mcap", false), Path::new("run.mcap"));
         assert_eq!(p("d/run.mcap", true), Path::new("d/run-bench-1-elbow.mcap"));
-        assert_eq!(p("{host}_{trainer}.mcap", true), Path::new("bench-1_elbow.mcap"));
+        assert_eq!(
+            p("{host}_{trainer}.mcap", true),
+            Path::new("bench-1_elbow.mcap")
+        );
         assert_eq!(p("run", true), Path::new("run-bench-1-elbow"));
     }
 }

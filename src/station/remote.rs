@@ -6,9 +6,11 @@
 //! - `status`: the host's session status as the station's page shows it
 //!   (each trainer's state, behaviour and parameters, loop rate, cycles,
 //!   missed deadlines, latency, faults), twice a second;
-//! - `<trainer>/state`: `{"state": …, "command": …, "joint": j}`, the
-//!   trainer's newest state and command as a recording's `/state` and
-//!   `/command` messages, decimated (default 100 a second);
+//! - `<trainer>/state`: `{"state": …, "command": …, "joint": j,
+//!   "published_mono_ns": …}`, the trainer's newest state and command as a
+//!   recording's `/state` and `/command` messages, decimated (default 100 a
+//!   second), and when the driver published that state (its host's
+//!   CLOCK_MONOTONIC);
 //! - `<trainer>/events`: each of the trainer's events as a recording's
 //!   `/events` message (the behaviour host's, and the incidents its
 //!   heartbeats tell: e-stop, release, driver fault, controller fallback);
@@ -29,7 +31,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Queries a bridge answers per second, from all peers together; beyond, a
-/// refusal that says so.
+/// refusal that says so. E-stops have a bucket of their own, so that a storm
+/// of other queries never keeps an e-stop out.
 pub const QUERIES_PER_S: f64 = 50.0;
 
 /// A host not heard from for this long is shown as gone.
@@ -94,9 +97,14 @@ pub async fn open(o: &ZenohOptions) -> anyhow::Result<zenoh::Session> {
             .map_err(|e| anyhow::anyhow!("Zenoh configuration {key} = {value}: {e}"))
     };
     if o.config.is_none() {
-        // Only the endpoints given: no multicast scouting unless the lab's
-        // configuration asks for it.
+        // Only the endpoints given: no multicast scouting, and no peers
+        // learnt from peers, unless the lab's configuration asks for them.
         set(&mut config, "scouting/multicast/enabled", "false")?;
+        set(
+            &mut config,
+            "scouting/gossip/autoconnect",
+            r#"{ router: [], peer: [] }"#,
+        )?;
     }
     if !o.listen.is_empty() {
         set(&mut config, "listen/endpoints", &json(&o.listen))?;
@@ -144,13 +152,18 @@ pub(super) async fn bridge(
     let answering = {
         let (app, host) = (app.clone(), host.clone());
         tokio::spawn(async move {
-            let bucket = Mutex::new(Bucket {
+            let full = || Bucket {
                 tokens: QUERIES_PER_S,
                 at: Instant::now(),
-            });
+            };
+            let (mut queries, mut estops) = (full(), full());
             while let Ok(query) = queryable.recv_async().await {
-                let allowed = bucket.lock().map(|mut b| b.take()).unwrap_or(false);
                 let key = query.key_expr().as_str().to_string();
+                let allowed = if key.ends_with("/estop") {
+                    estops.take()
+                } else {
+                    queries.take()
+                };
                 let payload = query
                     .payload()
                     .and_then(|p| p.try_to_string().ok().map(|s| s.into_owned()))
@@ -209,15 +222,22 @@ pub(super) async fn bridge(
                 "state": tonus_recorder::state_json(&l.state, joints, l.period_s),
                 "command": l.command.map(|c| tonus_recorder::command_json(&c, joints, l.period_s)),
                 "joint": joint_of(&id),
+                "published_mono_ns": l.state.publish_mono_ns,
             });
             let _ = session
-                .put(format!("tonus/{host}/{}/state", key_chunk(&id)), v.to_string())
+                .put(
+                    format!("tonus/{host}/{}/state", key_chunk(&id)),
+                    v.to_string(),
+                )
                 .await;
         }
         for (id, list) in events {
             for e in list {
                 let _ = session
-                    .put(format!("tonus/{host}/{}/events", key_chunk(&id)), e.to_string())
+                    .put(
+                        format!("tonus/{host}/{}/events", key_chunk(&id)),
+                        e.to_string(),
+                    )
                     .await;
             }
         }
@@ -303,7 +323,13 @@ struct Host {
     /// The host's `status` (its page's status JSON).
     status: serde_json::Value,
     /// Per trainer: its newest `state` message, and its last events.
-    trainers: BTreeMap<String, (serde_json::Value, std::collections::VecDeque<serde_json::Value>)>,
+    trainers: BTreeMap<
+        String,
+        (
+            serde_json::Value,
+            std::collections::VecDeque<serde_json::Value>,
+        ),
+    >,
 }
 
 /// Shared between the subscriber task and the handlers.

@@ -233,6 +233,7 @@ fn status_json(
                 o.insert("params".into(), params.into());
                 if let Some(h) = host {
                     let name = read_str(&h.behaviour);
+                    o.insert("plugin".into(), name.clone().into());
                     o.insert(
                         "library_sha256".into(),
                         tonus_messages::hex(&h.library_sha256).into(),

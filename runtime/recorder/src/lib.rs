@@ -385,8 +385,13 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
         for (kind, detail) in incidents.look(&driver_hb, &controller_hb)? {
             rec.event_seq += 1;
             let v = incident_json(kind, &detail, rec.event_seq, rec.now_s);
-            rec.out
-                .put(Channel::Events, rec.event_seq, rec.now_s, monotonic_ns(), &v)?;
+            rec.out.put(
+                Channel::Events,
+                rec.event_seq,
+                rec.now_s,
+                monotonic_ns(),
+                &v,
+            )?;
         }
         if n > 0 || last_hb.elapsed() >= Duration::from_millis(100) {
             hb.seq += 1;
