@@ -46,10 +46,15 @@ fn serve(sb: &Sandbox, namespace: &str, args: &[&str]) -> (Child, String) {
 }
 
 fn session(sb: &Sandbox, name: &str, id: &str) -> std::path::PathBuf {
+    session_with(sb, name, id, "")
+}
+
+/// A one-trainer session whose `[session]` also holds `extra`.
+fn session_with(sb: &Sandbox, name: &str, id: &str, extra: &str) -> std::path::PathBuf {
     sb.write(
         &format!("{name}.toml"),
         &format!(
-            "[session]\nname = \"{name}\"\nclock = \"realtime\"\n\n[[trainer]]\nid = \"{id}\"\nprofile = \"{}\"\n\n\
+            "[session]\nname = \"{name}\"\nclock = \"realtime\"\n{extra}\n[[trainer]]\nid = \"{id}\"\nprofile = \"{}\"\n\n\
              [trainer.behaviour]\nname = \"transparency\"\n\n[trainer.operator]\n{}\n",
             common::elbow_profile().display(),
             common::examiner(100)
@@ -133,10 +138,23 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
         std::sync::Mutex::new(Vec::new()),
         [&ns_a, &ns_b, &ns_c].map(|n| format!("{n}.")).to_vec(),
     );
-    let run_a = run(&ns_a, &session(&sb, "host-a-room", "a-1"));
-    let run_b = run(&ns_b, &session(&sb, "host-b-room", "b-1"));
     let (pa, pb) = (free_port(), free_port());
     let (ea, eb) = (format!("tcp/127.0.0.1:{pa}"), format!("tcp/127.0.0.1:{pb}"));
+    let run_a = run(&ns_a, &session(&sb, "host-a-room", "a-1"));
+    // Host b's session starts its station and bridge itself, with a token
+    // of its own: the lab's is not good there.
+    let run_b = run(
+        &ns_b,
+        &session_with(
+            &sb,
+            "host-b-room",
+            "b-1",
+            &format!(
+                "serve = \"127.0.0.1:0\"\nserve_token_file = \"other.token\"\n\
+                 zenoh_listen = [\"{eb}\"]\nzenoh_host = \"host-b\"\nzenoh_rate_hz = 100\n"
+            ),
+        ),
+    );
     let bridge_a_args = [
         "--token-file",
         lab.to_str().unwrap(),
@@ -149,20 +167,6 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
     reap.add(&run_b);
     let (bridge_a, _) = serve(&sb, &ns_a, &bridge_a_args);
     reap.add(&bridge_a);
-    // Host b's bridge has a token of its own: the lab's is not good there.
-    let (bridge_b, _) = serve(
-        &sb,
-        &ns_b,
-        &[
-            "--token-file",
-            other.to_str().unwrap(),
-            "--zenoh-listen",
-            &eb,
-            "--host",
-            "host-b",
-        ],
-    );
-    reap.add(&bridge_b);
     let (station, st) = serve(
         &sb,
         &ns_c,
@@ -419,10 +423,509 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
         assert_eq!(d["estops"], estops, "{d}");
     }
     stop(bridge_a);
-    stop(bridge_b);
     stop(station);
     for ns in [&ns_a, &ns_b, &ns_c] {
         let left = common::shm_files_with_prefix(&format!("{ns}."));
         assert!(left.is_empty(), "{left:?}");
     }
+}
+
+/// A Zenoh peer of the test's own, connected to `endpoint` (`config`: a
+/// Zenoh configuration file, as `--zenoh-config` takes it).
+fn peer(runtime: &tokio::runtime::Runtime, endpoint: &str) -> zenoh::Session {
+    runtime.block_on(async {
+        let mut c = zenoh::Config::default();
+        c.insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
+            .unwrap();
+        zenoh::open(c).await.unwrap()
+    })
+}
+
+/// Every answer to a query of `key` with `payload` (15 s at most).
+async fn ask(z: &zenoh::Session, key: &str, payload: &str) -> Vec<serde_json::Value> {
+    let replies = z
+        .get(key)
+        .payload(payload.to_string())
+        .timeout(Duration::from_secs(15))
+        .await
+        .unwrap();
+    let mut out = Vec::new();
+    while let Ok(r) = replies.recv_async().await {
+        if let Ok(s) = r.result() {
+            out.push(serde_json::from_str(&s.payload().try_to_string().unwrap()).unwrap());
+        }
+    }
+    out
+}
+
+#[test]
+fn a_query_storm_is_refused_beyond_the_rate_and_never_reaches_the_loop() {
+    let sb = Sandbox::new("zstorm");
+    let reap = Reap(
+        std::sync::Mutex::new(Vec::new()),
+        vec![format!("{}.", sb.namespace)],
+    );
+    let token = sb.write("t.token", "storm-token-0123456789abcdef\n");
+    std::fs::set_permissions(&token, std::os::unix::fs::PermissionsExt::from_mode(0o600)).unwrap();
+    const RUN_S: u32 = 20;
+    let run = sb
+        .tonus()
+        .arg("run")
+        .arg(session(&sb, "storm-room", "s-1"))
+        .args(["--duration", &RUN_S.to_string(), "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    reap.add(&run);
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let (bridge, _) = serve(
+        &sb,
+        &sb.namespace,
+        &[
+            "--token-file",
+            token.to_str().unwrap(),
+            "--zenoh-listen",
+            &endpoint,
+            "--host",
+            "storm",
+        ],
+    );
+    reap.add(&bridge);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let z = peer(&runtime, &endpoint);
+    wait(
+        Duration::from_secs(20),
+        "the bridge answers, the trainer active",
+        || {
+            runtime
+                .block_on(ask(&z, "tonus/storm/status", "{}"))
+                .first()
+                .is_some_and(|v| v["status"]["trainers"][0]["state"] == "active")
+        },
+    );
+    std::thread::sleep(Duration::from_millis(1500)); // the bucket refills
+
+    // 400 control queries at once, without a token.
+    let storm = |n: usize| -> Vec<tokio::task::JoinHandle<Vec<serde_json::Value>>> {
+        (0..n)
+            .map(|_| {
+                let z = z.clone();
+                runtime.spawn(async move { ask(&z, "tonus/storm/s-1/release", "{}").await })
+            })
+            .collect()
+    };
+    let answers: Vec<serde_json::Value> = runtime.block_on(async {
+        let mut all = Vec::new();
+        for t in storm(400) {
+            all.extend(t.await.unwrap());
+        }
+        all
+    });
+    assert_eq!(answers.len(), 400, "every query is answered");
+    let rate = answers
+        .iter()
+        .filter(|v| {
+            v["message"]
+                .as_str()
+                .is_some_and(|m| m.contains("at most 50 queries a second"))
+        })
+        .count();
+    let token_refusals = answers
+        .iter()
+        .filter(|v| {
+            v["message"]
+                .as_str()
+                .is_some_and(|m| m.contains("needs the station's token"))
+        })
+        .count();
+    assert!(answers.iter().all(|v| v["ok"] == false));
+    // At most a second's worth (and what refilled meanwhile) got through to
+    // the token check; the rest were refused for the rate.
+    assert!(
+        rate >= 300,
+        "{rate} refused for the rate, {token_refusals} for the token"
+    );
+    assert_eq!(rate + token_refusals, 400);
+
+    // An e-stop during a storm still goes through: it has its own bucket.
+    let during = storm(200);
+    let estop = runtime.block_on(async {
+        let estop = ask(&z, "tonus/storm/s-1/estop", "{}").await;
+        for t in during {
+            t.await.unwrap();
+        }
+        estop
+    });
+    assert_eq!(estop.len(), 1);
+    assert_eq!(estop[0]["ok"], true, "{}", estop[0]);
+
+    runtime.block_on(async { z.close().await.unwrap() });
+    drop(runtime);
+    // The loop never saw any of it: every cycle ran, one e-stop counted.
+    let s = common::json(&run.wait_with_output().unwrap());
+    let d = &s["trainers"][0]["driver"];
+    assert_eq!(d["cycles"], u64::from(RUN_S) * 1000, "{d}");
+    assert_eq!(d["estops"], 1, "{d}");
+    stop(bridge);
+    let left = common::shm_files_with_prefix(&format!("{}.", sb.namespace));
+    assert!(left.is_empty(), "{left:?}");
+}
+
+/// `openssl` with `args` in `dir`; fails the test, saying so, when it is
+/// missing (scripts/setup-tools installs it).
+fn openssl(dir: &std::path::Path, args: &[&str]) {
+    let out = std::process::Command::new("openssl")
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("openssl is needed for this test (scripts/setup-tools): {e}"));
+    assert!(
+        out.status.success(),
+        "openssl {args:?}: {}",
+        common::stderr(&out)
+    );
+}
+
+/// A certificate authority `name` in `dir`, and a certificate for
+/// `localhost` it signs: (ca.pem, cert.pem, key.pem).
+fn lab_certificates(dir: &std::path::Path, name: &str) -> [std::path::PathBuf; 3] {
+    let f = |s: &str| format!("{name}-{s}");
+    openssl(
+        dir,
+        &[
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-days",
+            "2",
+            "-subj",
+            &format!("/CN={name} CA"),
+            "-keyout",
+            &f("ca.key"),
+            "-out",
+            &f("ca.pem"),
+        ],
+    );
+    openssl(
+        dir,
+        &[
+            "req",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-subj",
+            "/CN=localhost",
+            "-keyout",
+            &f("host.key"),
+            "-out",
+            &f("host.csr"),
+        ],
+    );
+    std::fs::write(
+        dir.join(f("ext.cnf")),
+        "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n\
+         keyUsage=digitalSignature,keyEncipherment\nextendedKeyUsage=serverAuth,clientAuth\n",
+    )
+    .unwrap();
+    openssl(
+        dir,
+        &[
+            "x509",
+            "-req",
+            "-in",
+            &f("host.csr"),
+            "-CA",
+            &f("ca.pem"),
+            "-CAkey",
+            &f("ca.key"),
+            "-CAcreateserial",
+            "-days",
+            "2",
+            "-extfile",
+            &f("ext.cnf"),
+            "-out",
+            &f("host.pem"),
+        ],
+    );
+    ["ca.pem", "host.pem", "host.key"].map(|s| dir.join(f(s)))
+}
+
+/// A Zenoh configuration as the lab writes it (profiles/zenoh/lab.json5):
+/// mutual TLS with `ca` and `cert`/`key`, and user/password (`user`) and
+/// the peers it accepts (`dictionary`), each when given.
+fn lab_config(
+    ca: &std::path::Path,
+    cert: &std::path::Path,
+    key: &std::path::Path,
+    user: Option<(&str, &str)>,
+    dictionary: Option<&std::path::Path>,
+) -> String {
+    let mut usrpwd = String::new();
+    if let Some((u, p)) = user {
+        usrpwd.push_str(&format!("user: \"{u}\", password: \"{p}\", "));
+    }
+    if let Some(d) = dictionary {
+        usrpwd.push_str(&format!("dictionary_file: \"{}\", ", d.display()));
+    }
+    format!(
+        "{{ mode: \"peer\", scouting: {{ multicast: {{ enabled: false }} }},\n\
+         transport: {{ link: {{ tls: {{ root_ca_certificate: \"{ca}\",\n\
+         listen_certificate: \"{cert}\", listen_private_key: \"{key}\",\n\
+         connect_certificate: \"{cert}\", connect_private_key: \"{key}\",\n\
+         enable_mtls: true, verify_name_on_connect: true }} }},\n\
+         auth: {{ usrpwd: {{ {usrpwd} }} }} }} }}\n",
+        ca = ca.display(),
+        cert = cert.display(),
+        key = key.display(),
+    )
+}
+
+#[test]
+fn a_bridge_answers_only_peers_the_labs_configuration_authenticates() {
+    let sb = Sandbox::new("zauth");
+    let reap = Reap(
+        std::sync::Mutex::new(Vec::new()),
+        vec![format!("{}.", sb.namespace)],
+    );
+    let [ca, cert, key] = lab_certificates(&sb.dir, "lab");
+    let [_, rogue_cert, rogue_key] = lab_certificates(&sb.dir, "rogue");
+    let users = sb.write("lab-users.txt", "station:right-password\n");
+    let bridge_config = sb.write(
+        "bridge.json5",
+        &lab_config(
+            &ca,
+            &cert,
+            &key,
+            Some(("bench-1", "bench-password")),
+            Some(&users),
+        ),
+    );
+    let run = sb
+        .tonus()
+        .arg("run")
+        .arg(session(&sb, "auth-room", "x-1"))
+        .args(["--duration", "60", "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    reap.add(&run);
+    let port = free_port();
+    let (bridge, _) = serve(
+        &sb,
+        &sb.namespace,
+        &[
+            "--zenoh-config",
+            bridge_config.to_str().unwrap(),
+            "--zenoh-listen",
+            &format!("tls/localhost:{port}"),
+            "--host",
+            "bench-1",
+        ],
+    );
+    reap.add(&bridge);
+    let tls = format!("tls/localhost:{port}");
+    let status = |endpoint: &str, config: Option<&std::path::Path>| {
+        let mut args = vec!["status", "--remote", endpoint, "--json"];
+        let c;
+        if let Some(p) = config {
+            c = p.display().to_string();
+            args.extend(["--zenoh-config", &c]);
+        }
+        let out = sb.run(&args);
+        eprintln!(
+            "status --remote {endpoint} {config:?}: {}",
+            common::stderr(&out)
+        );
+        (out.status.success(), common::json_any(&out))
+    };
+
+    // The station the lab configured: its certificate, its user.
+    let good = sb.write(
+        "station.json5",
+        &lab_config(&ca, &cert, &key, Some(("station", "right-password")), None),
+    );
+    wait(
+        Duration::from_secs(20),
+        "the lab's station sees the bridge's trainer",
+        || {
+            let (ok, v) = status(&tls, Some(&good));
+            ok && v["hosts"][0]["status"]["trainers"][0]["state"] == "active"
+        },
+    );
+
+    // Refused, each: no TLS at all; a wrong password; no user; a
+    // certificate another CA signed.
+    let wrong = sb.write(
+        "wrong.json5",
+        &lab_config(&ca, &cert, &key, Some(("station", "wrong-password")), None),
+    );
+    let nobody = sb.write("nobody.json5", &lab_config(&ca, &cert, &key, None, None));
+    let rogue = sb.write(
+        "rogue.json5",
+        &lab_config(
+            &ca,
+            &rogue_cert,
+            &rogue_key,
+            Some(("station", "right-password")),
+            None,
+        ),
+    );
+    let plain = format!("tcp/127.0.0.1:{port}");
+    for (what, endpoint, config) in [
+        ("plain TCP", plain.as_str(), None),
+        ("a wrong password", tls.as_str(), Some(wrong.as_path())),
+        ("no user", tls.as_str(), Some(nobody.as_path())),
+        ("a rogue certificate", tls.as_str(), Some(rogue.as_path())),
+    ] {
+        let (ok, v) = status(endpoint, config);
+        eprintln!("{what}: {v}");
+        assert!(!ok, "{what}: the bridge answered: {v}");
+        assert_eq!(v["hosts"], serde_json::json!([]), "{what}: {v}");
+    }
+    stop(bridge);
+    unsafe { libc::kill(run.id() as i32, libc::SIGTERM) };
+    let _ = run.wait_with_output();
+    let left = common::shm_files_with_prefix(&format!("{}.", sb.namespace));
+    assert!(left.is_empty(), "{left:?}");
+}
+
+#[test]
+fn the_bridges_settings_are_checked_before_anything_starts() {
+    let sb = Sandbox::new("zcheck");
+    let base = common::elbow_session("lockstep", "name = \"transparency\"", common::EXAMINER);
+    let check = |extra: &str| {
+        let f = sb.write(
+            "s.toml",
+            &base.replace("[session]\n", &format!("[session]\n{extra}\n")),
+        );
+        let out = sb.run(&["check", f.to_str().unwrap()]);
+        let text = format!(
+            "{}{}",
+            common::stderr(&out),
+            String::from_utf8_lossy(&out.stdout)
+        );
+        (out.status.success(), text)
+    };
+    let (ok, text) = check(
+        "serve = \"127.0.0.1:0\"\nzenoh_listen = [\"tcp/127.0.0.1:7447\"]\nzenoh_rate_hz = 50",
+    );
+    assert!(ok, "{text}");
+    for (extra, says) in [
+        ("zenoh_listen = [\"tcp/127.0.0.1:7447\"]", "set `serve` too"),
+        (
+            "serve = \"127.0.0.1:0\"\nzenoh_listen = [\"udp/127.0.0.1\"]",
+            "is no Zenoh endpoint",
+        ),
+        (
+            "serve = \"127.0.0.1:0\"\nzenoh_config = \"nowhere.json5\"",
+            "does not exist",
+        ),
+        (
+            "serve = \"127.0.0.1:0\"\nzenoh_host = \"bench 3\"",
+            "a host name holds",
+        ),
+        (
+            "serve = \"127.0.0.1:0\"\nzenoh_rate_hz = 5000",
+            "at most 1000",
+        ),
+        (
+            "serve = \"127.0.0.1:0\"\nzenoh_rate_hz = 0",
+            "zenoh_rate_hz",
+        ),
+    ] {
+        let (ok, text) = check(extra);
+        assert!(!ok, "{extra}: accepted");
+        assert!(
+            text.contains("s.toml:") && text.contains(says),
+            "{extra}: {text}"
+        );
+    }
+    // The command line refuses the same, saying which option.
+    let out = sb.run(&[
+        "serve",
+        "--listen",
+        "127.0.0.1:0",
+        "--zenoh-listen",
+        "tcp/127.0.0.1:1",
+        "--zenoh-rate-hz",
+        "0",
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        common::stderr(&out).contains("--zenoh-rate-hz 0"),
+        "{}",
+        common::stderr(&out)
+    );
+    let out = sb.run(&[
+        "serve",
+        "--listen",
+        "127.0.0.1:0",
+        "--zenoh-connect",
+        "tcp/127.0.0.1:1",
+        "--zenoh-config",
+        "nowhere.json5",
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        common::stderr(&out).contains("no such file"),
+        "{}",
+        common::stderr(&out)
+    );
+    let out = sb.run(&[
+        "record",
+        "--remote",
+        "tcp/127.0.0.1:1",
+        "--trainer",
+        "nohost",
+        "-o",
+        "x.mcap",
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        common::stderr(&out).contains("HOST/TRAINER"),
+        "{}",
+        common::stderr(&out)
+    );
+}
+
+/// `tonus bench remote`: both links' figures, the state's age, the bytes per
+/// trainer, and the loops beside the bridge.
+#[test]
+fn bench_remote_prints_the_bridges_figures() {
+    let sb = Sandbox::new("bremote");
+    let v = common::json(&sb.run(&["bench", "remote", "--seconds", "5", "--json"]));
+    assert!(v["loops"]["cycles"].as_u64().unwrap() > 3 * 3500, "{v}");
+    for link in ["loopback", "delayed"] {
+        for k in [
+            "estop_query_to_driver_latched_ms",
+            "release_query_to_output_on_ms",
+            "swap_query_to_takeover_ms",
+        ] {
+            assert_eq!(v[link][k]["n"], 6, "{link} {k}: {v}");
+        }
+    }
+    // The delayed link holds each byte 25 ms each way: an e-stop's query and
+    // its answer cross it once each, so it takes at least 50 ms in all.
+    let delayed = v["delayed"]["estop_query_to_driver_latched_ms"]["p50"]
+        .as_f64()
+        .unwrap();
+    assert!(delayed >= 50.0, "{v}");
+    // About 100 states a second per trainer, as decimated.
+    let states = v["network_per_trainer"]["state"]["messages_per_trainer_s"]
+        .as_f64()
+        .unwrap();
+    assert!((50.0..=110.0).contains(&states), "{v}");
+    assert!(v["netem"].is_string(), "{v}");
+    let left = sb.shm_files();
+    assert!(left.is_empty(), "{left:?}");
 }

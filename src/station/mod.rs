@@ -149,6 +149,7 @@ pub fn run(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
              with the token (readable by its owner only): anyone on the network could otherwise control the trainers"
         );
     }
+    o.zenoh.check()?;
     let path = o
         .token_file
         .clone()

@@ -59,6 +59,38 @@ impl ZenohOptions {
     pub fn enabled(&self) -> bool {
         !self.listen.is_empty() || !self.connect.is_empty()
     }
+
+    /// Refuses what the bridge cannot do; warns (on stderr) of a bridge
+    /// that listens beyond loopback in clear.
+    pub fn check(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.rate_hz.is_finite() && self.rate_hz >= 1.0 && self.rate_hz <= 1000.0,
+            "--zenoh-rate-hz {}: from 1 to 1000 states a second (the loop's own rate)",
+            self.rate_hz
+        );
+        if let Some(h) = &self.host {
+            anyhow::ensure!(
+                !h.is_empty() && key_chunk(h) == *h,
+                "--host {h:?}: a host name holds letters, digits, '-', '_' and '.'"
+            );
+        }
+        if let Some(c) = &self.config {
+            anyhow::ensure!(c.is_file(), "--zenoh-config {}: no such file", c.display());
+        }
+        for e in &self.listen {
+            let loopback = e
+                .split_once('/')
+                .and_then(|(_, a)| a.rsplit_once(':'))
+                .is_some_and(|(h, _)| matches!(h, "127.0.0.1" | "localhost" | "[::1]"));
+            if e.starts_with("tcp/") && !loopback {
+                eprintln!(
+                    "warning: the bridge listens on {e} without TLS: the token of every control \
+                     query crosses the network in clear (see profiles/zenoh/lab.json5 for TLS)"
+                );
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The machine's host name, as a key-expression chunk.

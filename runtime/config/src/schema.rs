@@ -222,6 +222,21 @@ pub struct SessionSection {
     /// The station's token file (relative to the session file); required
     /// when `serve` listens beyond loopback.
     pub serve_token_file: Option<String>,
+    /// The station also bridges this host's trainers over Zenoh, listening
+    /// on these endpoints (for example ["tcp/0.0.0.0:7447"]); needs `serve`.
+    #[serde(default)]
+    pub zenoh_listen: Vec<String>,
+    /// The station shows the trainers of other hosts' bridges at these Zenoh
+    /// endpoints (for example ["tls/bench-3.lab:7447"]); needs `serve`.
+    #[serde(default)]
+    pub zenoh_connect: Vec<String>,
+    /// The lab's Zenoh configuration (TLS, authentication), relative to the
+    /// session file.
+    pub zenoh_config: Option<String>,
+    /// This host's name under `tonus/` (default: the machine's host name).
+    pub zenoh_host: Option<String>,
+    /// Trainer states the bridge publishes per second (default 100).
+    pub zenoh_rate_hz: Option<Positive>,
     /// Folders (relative to the session file) whose plugins the session may
     /// load, besides `TONUS_PLUGIN_PATH` and the executable's directory.
     #[serde(default)]

@@ -187,12 +187,25 @@ pub fn load_session_of(
             file.session.serve_token_file.as_deref(),
             &mut errors,
         );
-    } else if file.session.serve_token_file.is_some() {
-        errors.push(source.error_at(
-            &["session".into(), "serve_token_file".into()],
-            "is for the station; set `serve` too (for example serve = \"127.0.0.1:8080\")",
-        ));
+    } else {
+        let s = &file.session;
+        for (key, given) in [
+            ("serve_token_file", s.serve_token_file.is_some()),
+            ("zenoh_listen", !s.zenoh_listen.is_empty()),
+            ("zenoh_connect", !s.zenoh_connect.is_empty()),
+            ("zenoh_config", s.zenoh_config.is_some()),
+            ("zenoh_host", s.zenoh_host.is_some()),
+            ("zenoh_rate_hz", s.zenoh_rate_hz.is_some()),
+        ] {
+            if given {
+                errors.push(source.error_at(
+                    &["session".into(), key.into()],
+                    "is for the station; set `serve` too (for example serve = \"127.0.0.1:8080\")",
+                ));
+            }
+        }
     }
+    check_zenoh(&source, &file.session, &mut errors);
     let session_dirs = declared_dirs(&source, "session", &file.session.plugin_dirs, &mut errors);
     let mut seen = BTreeSet::new();
     let mut trainers = Vec::new();
@@ -371,6 +384,58 @@ fn check_serve(
             Some(_) => {}
         },
         Ok(_) => {}
+    }
+}
+
+/// `[session] zenoh_*`: endpoints `PROTOCOL/HOST:PORT` over TCP or TLS, a
+/// configuration file that exists, a host name a key expression can hold,
+/// a rate the bridge can keep.
+fn check_zenoh(source: &Source, s: &tonus_config::SessionSection, errors: &mut Vec<ConfigError>) {
+    for (key, list) in [
+        ("zenoh_listen", &s.zenoh_listen),
+        ("zenoh_connect", &s.zenoh_connect),
+    ] {
+        for (i, e) in list.iter().enumerate() {
+            let ok = e.split_once('/').is_some_and(|(proto, addr)| {
+                matches!(proto, "tcp" | "tls")
+                    && addr
+                        .rsplit_once(':')
+                        .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok())
+            });
+            if !ok {
+                errors.push(source.error_at(
+                    &["session".into(), key.into(), i.into()],
+                    format!("{e:?} is no Zenoh endpoint; write for example \"tcp/0.0.0.0:7447\" or \"tls/bench-3.lab:7447\""),
+                ));
+            }
+        }
+    }
+    if let Some(f) = &s.zenoh_config
+        && !source.resolve(f).is_file()
+    {
+        errors.push(source.error_at(
+            &["session".into(), "zenoh_config".into()],
+            format!("{} does not exist", source.resolve(f).display()),
+        ));
+    }
+    if let Some(h) = &s.zenoh_host
+        && (h.is_empty()
+            || !h
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.')))
+    {
+        errors.push(source.error_at(
+            &["session".into(), "zenoh_host".into()],
+            format!("{h:?}: a host name holds letters, digits, '-', '_' and '.'"),
+        ));
+    }
+    if let Some(r) = s.zenoh_rate_hz
+        && r.get() > 1000.0
+    {
+        errors.push(source.error_at(
+            &["session".into(), "zenoh_rate_hz".into()],
+            format!("{} Hz is faster than the loop; at most 1000", r.get()),
+        ));
     }
 }
 

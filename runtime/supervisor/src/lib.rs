@@ -501,16 +501,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     // The instructor's station, when the session asks for it: outside every
     // loop's path, stopped with the drives.
     if let Some(addr) = &session.file.session.serve {
-        drives.0.push(start_station(
-            opts,
-            addr,
-            session
-                .file
-                .session
-                .serve_token_file
-                .as_ref()
-                .map(|f| session.source.resolve(f)),
-        )?);
+        drives.0.push(start_station(opts, session, addr)?);
     }
 
     // Namespaces: refuse one that is in use, clean one a crashed run left behind.
@@ -992,17 +983,29 @@ impl Drop for SimulatedDrives {
 
 /// Starts `tonus serve` for the session; its lines (the address and the
 /// token) go to the session's stderr, so a `--json` summary stays one object.
-fn start_station(
-    opts: &RunOptions,
-    addr: &str,
-    token_file: Option<PathBuf>,
-) -> anyhow::Result<Child> {
+fn start_station(opts: &RunOptions, session: &Session, addr: &str) -> anyhow::Result<Child> {
+    let s = &session.file.session;
     let mut cmd = Command::new(&opts.exe);
     cmd.arg("--namespace")
         .arg(&opts.namespace_base)
         .args(["serve", "--listen", addr]);
-    if let Some(f) = token_file {
-        cmd.arg("--token-file").arg(f);
+    if let Some(f) = &s.serve_token_file {
+        cmd.arg("--token-file").arg(session.source.resolve(f));
+    }
+    for e in &s.zenoh_listen {
+        cmd.args(["--zenoh-listen", e]);
+    }
+    for e in &s.zenoh_connect {
+        cmd.args(["--zenoh-connect", e]);
+    }
+    if let Some(f) = &s.zenoh_config {
+        cmd.arg("--zenoh-config").arg(session.source.resolve(f));
+    }
+    if let Some(h) = &s.zenoh_host {
+        cmd.args(["--host", h]);
+    }
+    if let Some(r) = s.zenoh_rate_hz {
+        cmd.args(["--zenoh-rate-hz", &r.get().to_string()]);
     }
     cmd.stdin(Stdio::null()).stderr(Stdio::inherit());
     // SAFETY: only async-signal-safe calls between fork and exec.
