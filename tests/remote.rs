@@ -414,6 +414,11 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
         host(&remote(&st), "host-a").is_some_and(|h| h["gone"] == false)
     });
 
+    // The station dies.
+    unsafe { libc::kill(station.id() as i32, libc::SIGKILL) };
+    let mut station = station;
+    let _ = station.wait();
+
     // The loops never noticed: every cycle of both sessions ran.
     let summary = |c: Child| common::json(&c.wait_with_output().unwrap());
     let (sa, sbm) = (summary(run_a), summary(run_b));
@@ -423,7 +428,6 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
         assert_eq!(d["estops"], estops, "{d}");
     }
     stop(bridge_a);
-    stop(station);
     for ns in [&ns_a, &ns_b, &ns_c] {
         let left = common::shm_files_with_prefix(&format!("{ns}."));
         assert!(left.is_empty(), "{left:?}");
@@ -441,6 +445,45 @@ fn peer(runtime: &tokio::runtime::Runtime, endpoint: &str) -> zenoh::Session {
             .unwrap();
         zenoh::open(c).await.unwrap()
     })
+}
+
+/// A TCP relay on loopback to `target`, as a network between a station and
+/// a bridge: (its port, a switch that cuts it: every connection it carries
+/// is shut, and new ones are refused, as when a network drops).
+fn relay(target: String) -> (u16, impl Fn()) {
+    use std::sync::{Arc, Mutex, atomic::AtomicBool, atomic::Ordering};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let carried: Arc<Mutex<Vec<std::net::TcpStream>>> = Arc::default();
+    let down = Arc::new(AtomicBool::new(false));
+    let (kept, is_down) = (carried.clone(), down.clone());
+    std::thread::spawn(move || {
+        for client in listener.incoming().flatten() {
+            if is_down.load(Ordering::SeqCst) {
+                continue;
+            }
+            let Ok(server) = std::net::TcpStream::connect(&target) else {
+                continue;
+            };
+            for (mut from, mut to) in [
+                (client.try_clone().unwrap(), server.try_clone().unwrap()),
+                (server.try_clone().unwrap(), client.try_clone().unwrap()),
+            ] {
+                std::thread::spawn(move || {
+                    let _ = std::io::copy(&mut from, &mut to);
+                    let _ = to.shutdown(std::net::Shutdown::Both);
+                });
+            }
+            kept.lock().unwrap().extend([client, server]);
+        }
+    });
+    let cut = move || {
+        down.store(true, Ordering::SeqCst);
+        for c in carried.lock().unwrap().iter() {
+            let _ = c.shutdown(std::net::Shutdown::Both);
+        }
+    };
+    (port, cut)
 }
 
 /// Every answer to a query of `key` with `payload` (15 s at most).
@@ -566,7 +609,36 @@ fn a_query_storm_is_refused_beyond_the_rate_and_never_reaches_the_loop() {
     assert_eq!(estop.len(), 1);
     assert_eq!(estop[0]["ok"], true, "{}", estop[0]);
 
-    runtime.block_on(async { z.close().await.unwrap() });
+    // A station whose network drops: its link to the bridge is cut mid-way.
+    let (relayed, cut) = relay(endpoint.trim_start_matches("tcp/").to_string());
+    let far = peer(&runtime, &format!("tcp/127.0.0.1:{relayed}"));
+    wait(
+        Duration::from_secs(10),
+        "the bridge answers through the relay",
+        || {
+            !runtime
+                .block_on(ask(&far, "tonus/storm/status", "{}"))
+                .is_empty()
+        },
+    );
+    cut();
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(
+        runtime
+            .block_on(ask(&far, "tonus/storm/status", "{}"))
+            .is_empty(),
+        "answered over a cut link"
+    );
+    // The bridge carries on for the others.
+    assert_eq!(
+        runtime.block_on(ask(&z, "tonus/storm/status", "{}")).len(),
+        1
+    );
+
+    runtime.block_on(async {
+        far.close().await.unwrap();
+        z.close().await.unwrap()
+    });
     drop(runtime);
     // The loop never saw any of it: every cycle ran, one e-stop counted.
     let s = common::json(&run.wait_with_output().unwrap());

@@ -19,7 +19,8 @@
 //!   restart|swap|set`, answered through the same code as the local
 //!   commands ([`super::act`]); every one but `estop` needs the station's
 //!   token in its payload (`{"token": …}`), and the queries of all peers
-//!   together are held to [`QUERIES_PER_S`] a second.
+//!   together are held to [`QUERIES_PER_S`] a second (e-stops apart, in a
+//!   bucket of their own).
 //!
 //! The network never reaches a loop: the bridge reads the snapshot the
 //! station's watcher leaves, and control goes through the station's own
