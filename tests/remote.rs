@@ -516,7 +516,12 @@ fn a_query_storm_is_refused_beyond_the_rate_and_never_reaches_the_loop() {
     let run = sb
         .tonus()
         .arg("run")
-        .arg(session(&sb, "storm-room", "s-1"))
+        .arg(session_with(
+            &sb,
+            "storm-room",
+            "s-1",
+            "crossfade_ms = 3000\n",
+        ))
         .args(["--duration", &RUN_S.to_string(), "--json"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -608,6 +613,33 @@ fn a_query_storm_is_refused_beyond_the_rate_and_never_reaches_the_loop() {
     });
     assert_eq!(estop.len(), 1);
     assert_eq!(estop[0]["ok"], true, "{}", estop[0]);
+    std::thread::sleep(Duration::from_millis(1500)); // the bucket refills
+    let token = r#"{"token":"storm-token-0123456789abcdef"}"#;
+    let released = runtime.block_on(ask(&z, "tonus/storm/s-1/release", token));
+    assert_eq!(released[0]["ok"], true, "{released:?}");
+
+    // An e-stop is answered while a swap (a 3 s cross-fade) is still under
+    // way: queries do not wait for one another.
+    let swapping = {
+        let z = z.clone();
+        runtime.spawn(async move {
+            ask(
+                &z,
+                "tonus/storm/s-1/swap",
+                r#"{"token":"storm-token-0123456789abcdef","behaviour":"lead-pipe"}"#,
+            )
+            .await
+        })
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    let estop = runtime.block_on(ask(&z, "tonus/storm/s-1/estop", "{}"));
+    assert_eq!(estop[0]["ok"], true, "{estop:?}");
+    assert!(
+        !swapping.is_finished(),
+        "the e-stop was answered only after the swap"
+    );
+    let swapped = runtime.block_on(swapping).unwrap();
+    assert_eq!(swapped.len(), 1, "{swapped:?}");
 
     // A station whose network drops: its link to the bridge is cut mid-way.
     let (relayed, cut) = relay(endpoint.trim_start_matches("tcp/").to_string());
@@ -640,11 +672,11 @@ fn a_query_storm_is_refused_beyond_the_rate_and_never_reaches_the_loop() {
         z.close().await.unwrap()
     });
     drop(runtime);
-    // The loop never saw any of it: every cycle ran, one e-stop counted.
+    // The loop never saw any of it: every cycle ran, both e-stops counted.
     let s = common::json(&run.wait_with_output().unwrap());
     let d = &s["trainers"][0]["driver"];
     assert_eq!(d["cycles"], u64::from(RUN_S) * 1000, "{d}");
-    assert_eq!(d["estops"], 1, "{d}");
+    assert_eq!(d["estops"], 2, "{d}");
     stop(bridge);
     let left = common::shm_files_with_prefix(&format!("{}.", sb.namespace));
     assert!(left.is_empty(), "{left:?}");

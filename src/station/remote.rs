@@ -204,15 +204,20 @@ pub(super) async fn bridge(
                 // What is asked of this host, whatever the query named it
                 // (`tonus/*/status` reaches every bridge).
                 let rest = key.splitn(3, '/').nth(2).unwrap_or("").to_string();
-                let reply = if allowed {
-                    answer(&app, &host, &rest, &payload).await
-                } else {
-                    serde_json::json!({ "ok": false, "message": format!(
-                        "refused: this bridge answers at most {QUERIES_PER_S} queries a second") })
-                };
-                let _ = query
-                    .reply(format!("tonus/{host}/{rest}"), reply.to_string())
-                    .await;
+                // Each query is answered on its own task: an e-stop never
+                // waits behind a swap that is still cross-fading.
+                let (app, host) = (app.clone(), host.clone());
+                tokio::spawn(async move {
+                    let reply = if allowed {
+                        answer(&app, &host, &rest, &payload).await
+                    } else {
+                        serde_json::json!({ "ok": false, "message": format!(
+                            "refused: this bridge answers at most {QUERIES_PER_S} queries a second") })
+                    };
+                    let _ = query
+                        .reply(format!("tonus/{host}/{rest}"), reply.to_string())
+                        .await;
+                });
             }
         })
     };
