@@ -13,9 +13,9 @@ use std::process::ExitCode;
 use std::time::Duration;
 use tonus_elbow_pendulum::analysis as an;
 use tonus_ipc::{Namespace, topics};
-use tonus_messages::{DeviceState, SwapStatus};
+use tonus_messages::{HostStatus, SwapStatus};
+use tonus_models::Oscillator;
 use tonus_plugin::Value;
-use tonus_plugin_assistance::Oscillator;
 use tonus_supervisor::RunOptions;
 
 /// Five participants of 60-90 kg (Sec. II-D); the forearm lengths are assumed.
@@ -138,21 +138,33 @@ fn session(
         ..opts
     };
     let runner = std::thread::spawn(move || tonus_supervisor::run(&loaded, &opts));
-    // Watch the device's cycles; swap at each trial boundary.
+    // Until the behaviour host answers swaps: it publishes its status once
+    // its control side is up.
     let ns = Namespace::trainer(&base, &trainer)?;
     let started = std::time::Instant::now();
-    while !ns
-        .live_node_pids()
-        .iter()
-        .any(|(n, _)| n == "behaviour-host")
-    {
+    let mut watch = None;
+    loop {
         if runner.is_finished() || started.elapsed() > Duration::from_secs(30) {
+            break;
+        }
+        if watch.is_none()
+            && ns
+                .live_node_pids()
+                .iter()
+                .any(|(n, _)| n == "behaviour-host")
+        {
+            let node = ns.node(&format!("assistance-bench-{}", std::process::id()))?;
+            let sub = ns.subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
+            watch = Some((node, sub));
+        }
+        if let Some((_, sub)) = &watch
+            && sub.latest()?.is_some()
+        {
             break;
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    let node = ns.node(&format!("assistance-bench-{}", std::process::id()))?;
-    let state = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
+    drop(watch);
     let cycles_per_trial = (trial_s * 1000.0).round() as u64;
     let mut trials = vec![Trial {
         condition: sequence[0].clone(),
@@ -163,14 +175,11 @@ fn session(
         &base,
         &trainer,
         &runner,
-        &state,
         sequence,
         (index, mass, length),
         cycles_per_trial,
         &mut trials,
     );
-    drop(state);
-    drop(node);
     if swaps.is_err() {
         // Stop the session rather than leave it running behind the error.
         tonus_ipc::signals::request_stop();
@@ -192,31 +201,29 @@ fn session(
 }
 
 /// Swaps the behaviour at every trial boundary, recording where each trial
-/// really began (the cycle the new behaviour took over).
-#[allow(clippy::too_many_arguments)]
+/// really began (the cycle the new behaviour took over). Each swap is asked
+/// ahead, for the boundary's cycle (`start_cycle`): the behaviour host holds
+/// it until then, so where a trial begins does not depend on how fast the
+/// request travelled, and the bench gives the same figures every run.
 fn swap_at_boundaries(
     base: &str,
     trainer: &str,
     runner: &std::thread::JoinHandle<anyhow::Result<tonus_supervisor::Summary>>,
-    state: &tonus_ipc::Subscriber<DeviceState>,
     sequence: &[String],
     (index, mass, length): (usize, f64, f64),
     cycles_per_trial: u64,
     trials: &mut Vec<Trial>,
 ) -> anyhow::Result<()> {
     for (j, condition) in sequence.iter().enumerate().skip(1) {
-        let boundary = j as u64 * cycles_per_trial;
-        loop {
-            if runner.is_finished() {
-                bail!("participant {index}: the session ended before trial {j}");
-            }
-            if state.latest()?.is_some_and(|s| s.seq + 40 >= boundary) {
-                break;
-            }
-            std::thread::sleep(Duration::from_micros(500));
+        if runner.is_finished() {
+            bail!("participant {index}: the session ended before trial {j}");
         }
-        let req = crate::swap::request("assistance", &entries(condition, mass, length), false)?;
-        let outcome = crate::swap::swap(base, trainer, req, Duration::from_secs(20))?;
+        let boundary = j as u64 * cycles_per_trial;
+        let mut req = crate::swap::request("assistance", &entries(condition, mass, length), false)?;
+        req.start_cycle = boundary;
+        // Until the loop reaches the boundary, and the new behaviour's shadow
+        // and fade after it: a trial of lockstep time at the slowest.
+        let outcome = crate::swap::swap(base, trainer, req, Duration::from_secs(600))?;
         if outcome.status() != Some(SwapStatus::TookOver) {
             bail!(
                 "participant {index}, trial {j}: {}",

@@ -87,6 +87,9 @@ fn exchange(
     let pending = client.send(req).context("sending the swap request")?;
     let mut first = None;
     loop {
+        if tonus_ipc::signals::stop_requested() {
+            bail!("stopped by a signal before the swap ended");
+        }
         if started.elapsed() > timeout {
             bail!(
                 "no {} from trainer {trainer} within {timeout:?}",

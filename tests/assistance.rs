@@ -24,7 +24,19 @@ fn the_protocol_confirms_the_papers_predictions() {
             15,
             "off, then each condition and off again: {p}"
         );
-        // Every trial was swapped in at its boundary, one after another.
+        // Every trial was swapped in at its boundary, asked ahead: it took
+        // over at the 8th behaviour step (one every 15 cycles) from the
+        // boundary on (5 shadow steps, then 3 fade steps: the default 50 ms
+        // cross-fade at 15 ms a step), 7 × 15 = 105 cycles after the first
+        // step at or after the boundary, whatever the machine's load.
+        for (j, t) in trials.iter().enumerate().skip(1) {
+            let first_step = (20_000 * j as u64).div_ceil(15) * 15;
+            let start = t["start_s"].as_f64().unwrap();
+            assert!(
+                (start - (first_step + 105) as f64 * 1e-3).abs() < 1e-9,
+                "trial {j} began at {start} s: {p}"
+            );
+        }
         for w in trials.windows(2) {
             let (a, b) = (
                 w[0]["end_s"].as_f64().unwrap(),

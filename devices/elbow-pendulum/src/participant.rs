@@ -15,7 +15,7 @@
 
 use serde::Deserialize;
 use tonus_config::{ConfigError, Key, NonNegative, Positive, Source};
-pub use tonus_plugin_assistance::{G, forearm};
+pub use tonus_models::{G, forearm};
 
 /// `[trainer.operator]` with `kind = "participant"`.
 #[derive(Debug, Clone, Deserialize)]

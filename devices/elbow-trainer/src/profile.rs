@@ -3,8 +3,7 @@
 use serde::Deserialize;
 use tonus_config::{ConfigError, DeviceSection, Finite, Key, NonNegative, Positive, Source};
 
-/// Standard gravity, m/s².
-pub const G: f64 = 9.81;
+pub use tonus_models::G;
 
 /// `[joint]`: the elbow.
 #[derive(Debug, Clone, Deserialize)]

@@ -15,8 +15,7 @@
 use crate::profile::NesmProfile;
 use nalgebra::{Matrix4, Vector3, Vector4};
 
-/// Standard gravity, m/s².
-pub const G: f64 = 9.81;
+pub use tonus_models::G;
 
 /// The DH chain with the links' masses.
 #[derive(Debug, Clone)]

@@ -12,9 +12,9 @@
 //! moving average's time constant is not published: 10 ms keeps the 6 Hz pulses
 //! (their period is 167 ms) and rounds the rectifier's cusps.
 
+use tonus_models::rigidity::{RIGIDITY_PARAMS, UPDRS_CHOICE, lead_pipe_torque};
 use tonus_plugin::{
-    Behaviour, Choice, ChoiceOption, Descriptor, Input, MAX_JOINTS, Output, Param, ParamValues,
-    Setting, export_behaviour,
+    Behaviour, Descriptor, Input, MAX_JOINTS, Output, Param, ParamValues, export_behaviour,
 };
 
 /// Cogwheel rigidity on every joint it is given.
@@ -27,55 +27,10 @@ pub struct Cogwheel {
     smoothed: [f64; MAX_JOINTS],
 }
 
-const UPDRS: &[ChoiceOption] = &[
-    ChoiceOption::new(
-        c"1",
-        &[
-            Setting::new(c"tau_avg_flexion_nm", 1.2),
-            Setting::new(c"tau_avg_extension_nm", 2.0),
-        ],
-    ),
-    ChoiceOption::new(
-        c"2",
-        &[
-            Setting::new(c"tau_avg_flexion_nm", 2.0),
-            Setting::new(c"tau_avg_extension_nm", 2.5),
-        ],
-    ),
-    ChoiceOption::new(
-        c"3",
-        &[
-            Setting::new(c"tau_avg_flexion_nm", 2.6),
-            Setting::new(c"tau_avg_extension_nm", 3.2),
-        ],
-    ),
-];
-
 const PARAMS: [Param; 5] = [
-    Param::new(
-        c"tau_avg_flexion_nm",
-        c"N·m",
-        0.0,
-        20.0,
-        1.2,
-        c"Resistance in flexion (Table II)",
-    ),
-    Param::new(
-        c"tau_avg_extension_nm",
-        c"N·m",
-        0.0,
-        20.0,
-        2.0,
-        c"Resistance in extension (Table II)",
-    ),
-    Param::new(
-        c"w_thresh_deg_s",
-        c"deg/s",
-        1.0,
-        1000.0,
-        66.0,
-        c"Speed at which the resistance is reached (eq. 1)",
-    ),
+    RIGIDITY_PARAMS[0],
+    RIGIDITY_PARAMS[1],
+    RIGIDITY_PARAMS[2],
     Param::new(
         c"cogwheel_hz",
         c"Hz",
@@ -100,12 +55,7 @@ impl Behaviour for Cogwheel {
         version: c"1.0.0",
         description: c"Cogwheel rigidity, UPDRS 1-3, 6 Hz (eq. 2, Table II)",
         params: &PARAMS,
-        choices: &[Choice::new(
-            c"updrs",
-            c"UPDRS rigidity score 1-3 (Table II)",
-            UPDRS,
-            0,
-        )],
+        choices: &[UPDRS_CHOICE],
     };
 
     fn create(p: &ParamValues) -> Result<Self, String> {
@@ -130,12 +80,8 @@ impl Behaviour for Cogwheel {
         };
         for i in 0..input.joint_count() {
             let w = input.joint[i].velocity;
-            let level = if w >= 0.0 {
-                self.extension_nm
-            } else {
-                self.flexion_nm
-            };
-            let raw = -level * (w / self.threshold_rad_s).tanh() * gate;
+            let raw = lead_pipe_torque(self.flexion_nm, self.extension_nm, self.threshold_rad_s, w)
+                * gate;
             self.smoothed[i] += alpha * (raw - self.smoothed[i]);
             output.torque[i] = self.smoothed[i];
         }

@@ -8,11 +8,10 @@
 //! independent of speed beyond ω_thresh = 66 deg/s.
 //!
 //! Units as read: τ_avg in N·m, ω_thresh in deg/s (Table II), velocities in rad/s.
+//! The law, the UPDRS presets and the parameters are `tonus-models`'
+//! (`rigidity`), shared with `cogwheel`.
 
-use tonus_plugin::{
-    Behaviour, Choice, ChoiceOption, Descriptor, Input, Output, Param, ParamValues, Setting,
-    export_behaviour,
-};
+use tonus_plugin::{Behaviour, Descriptor, Input, Output, ParamValues, export_behaviour};
 
 /// Lead-pipe rigidity on every joint it is given.
 pub struct LeadPipe {
@@ -21,67 +20,8 @@ pub struct LeadPipe {
     threshold_rad_s: f64,
 }
 
-/// The resisting torque for velocity `w` (rad/s), eq. (1).
-pub fn lead_pipe_torque(flexion_nm: f64, extension_nm: f64, threshold_rad_s: f64, w: f64) -> f64 {
-    let level = if w >= 0.0 { extension_nm } else { flexion_nm };
-    -level * (w / threshold_rad_s).tanh()
-}
-
-const UPDRS: &[ChoiceOption] = &[
-    ChoiceOption::new(
-        c"1",
-        &[
-            Setting::new(c"tau_avg_flexion_nm", 1.2),
-            Setting::new(c"tau_avg_extension_nm", 2.0),
-        ],
-    ),
-    ChoiceOption::new(
-        c"2",
-        &[
-            Setting::new(c"tau_avg_flexion_nm", 2.0),
-            Setting::new(c"tau_avg_extension_nm", 2.5),
-        ],
-    ),
-    ChoiceOption::new(
-        c"3",
-        &[
-            Setting::new(c"tau_avg_flexion_nm", 2.6),
-            Setting::new(c"tau_avg_extension_nm", 3.2),
-        ],
-    ),
-];
-
-/// The parameters, in the order `create` receives them.
-pub const PARAMS: [Param; 3] = [
-    Param::new(
-        c"tau_avg_flexion_nm",
-        c"N·m",
-        0.0,
-        20.0,
-        1.2,
-        c"Resistance in flexion (Table II)",
-    ),
-    Param::new(
-        c"tau_avg_extension_nm",
-        c"N·m",
-        0.0,
-        20.0,
-        2.0,
-        c"Resistance in extension (Table II)",
-    ),
-    Param::new(
-        c"w_thresh_deg_s",
-        c"deg/s",
-        1.0,
-        1000.0,
-        66.0,
-        c"Speed at which the resistance is reached (eq. 1)",
-    ),
-];
-
-/// The UPDRS choice (Table II).
-pub const UPDRS_CHOICE: Choice =
-    Choice::new(c"updrs", c"UPDRS rigidity score 1-3 (Table II)", UPDRS, 0);
+pub use tonus_models::rigidity::lead_pipe_torque;
+use tonus_models::rigidity::{RIGIDITY_PARAMS, UPDRS_CHOICE};
 
 impl LeadPipe {
     /// Reads the three rigidity parameters.
@@ -104,7 +44,7 @@ impl Behaviour for LeadPipe {
         name: c"lead-pipe",
         version: c"1.0.0",
         description: c"Lead-pipe rigidity, UPDRS 1-3 (eq. 1, Table II)",
-        params: &PARAMS,
+        params: &RIGIDITY_PARAMS,
         choices: &[UPDRS_CHOICE],
     };
 

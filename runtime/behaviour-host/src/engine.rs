@@ -25,6 +25,8 @@ pub struct Slot {
     pub id: u64,
     /// The instance.
     pub stepper: Box<dyn Stepper>,
+    /// As a candidate: the cycle at which its shadow steps begin (0: at once).
+    pub start_cycle: u64,
     started_at_s: Option<f64>,
     overruns: u32,
 }
@@ -77,6 +79,7 @@ impl Slot {
         Self {
             id,
             stepper,
+            start_cycle: 0,
             started_at_s: None,
             overruns: 0,
         }
@@ -309,7 +312,12 @@ impl Engine {
         }
         let mut out = old;
         self.impedance = old_impedance;
-        if let Some(c) = self.candidate.as_mut() {
+        // A candidate asked for a later cycle waits, unstepped, until then.
+        if let Some(c) = self
+            .candidate
+            .as_mut()
+            .filter(|c| cycle >= c.slot.start_cycle)
+        {
             match run(&mut c.slot, input, time_s, budget, &mut self.scratch) {
                 Err(fault) => {
                     let id = c.slot.id;
@@ -519,6 +527,37 @@ mod tests {
                 .any(|ev| matches!(ev, Event::Retire(s) if s.id == 1))
         );
         assert_eq!(e.active_id(), Some(2));
+    }
+
+    #[test]
+    fn a_candidate_asked_for_a_later_cycle_waits_for_it() {
+        let mut e = engine(10);
+        e.install(Slot::new(1, Box::new(Constant(1.0))));
+        let mut later = Slot::new(2, Box::new(Constant(3.0)));
+        later.start_cycle = 100;
+        assert!(e.offer(later).is_ok());
+        let mut torque = [0.0; MAX_JOINTS];
+        let mut took = None;
+        for k in 0..200u64 {
+            let flags = e.step(&input(), k as f64 * 1e-3, k, &mut torque, &mut |ev| {
+                if let Event::TookOver { cycle, .. } = ev {
+                    took = Some(cycle);
+                }
+            });
+            if k < 105 {
+                // Waiting, then five shadow steps: the old torque, no fade.
+                assert_eq!((torque[0], flags & CROSSFADE), (1.0, 0), "cycle {k}");
+            }
+        }
+        // Shadow at 100..=104, ten fade steps at 105..=114.
+        assert_eq!(took, Some(114));
+        assert_eq!(torque[0], 3.0);
+        // Meanwhile it is a swap in progress: another is turned away.
+        let mut e = engine(10);
+        let mut later = Slot::new(3, Box::new(Constant(2.0)));
+        later.start_cycle = 1_000;
+        assert!(e.offer(later).is_ok());
+        assert!(e.offer(Slot::new(4, Box::new(Constant(2.0)))).is_err());
     }
 
     #[test]

@@ -27,6 +27,9 @@ use tonus_messages::{
 use tonus_plugin::{Input, Value};
 use tonus_plugin_host::{Found, Library, SearchPath, Sha256, entries_from_toml};
 
+// The joints a message carries are the joints a plugin acts on.
+const _: () = assert!(MAX_JOINTS == tonus_plugin::MAX_JOINTS);
+
 /// The name of the built-in behaviour: zero torque on every joint.
 pub const SAFE: &str = "safe";
 
@@ -1103,7 +1106,7 @@ impl Control {
             } else {
                 (name, entries_of(&asked))
             };
-            match self.offer(&name, entries) {
+            match self.offer(&name, entries, asked.start_cycle) {
                 Ok((id, tracked, before)) => {
                     let mut r =
                         response(SwapStatus::Accepted, &format!("{name} loaded; in shadow"));
@@ -1145,7 +1148,7 @@ impl Control {
                     // Wait one more check for the file to settle (a build writes in steps).
                     if self.changed_stamp == now {
                         let path = lib.path().display().to_string();
-                        match self.offer(&path, self.active.entries.clone()) {
+                        match self.offer(&path, self.active.entries.clone(), 0) {
                             Ok((id, tracked, before)) => {
                                 self.events.emit(
                                     HostEventKind::SwapAsked,
@@ -1312,6 +1315,7 @@ impl Control {
         &self,
         name: &str,
         entries: Vec<(String, Value)>,
+        start_cycle: u64,
     ) -> Result<(u64, Tracked, u64), String> {
         /// Clears `preparing` however the offer ends.
         struct Preparing<'a>(&'a AtomicBool);
@@ -1329,10 +1333,11 @@ impl Control {
                 .join("; ")
         })?;
         let id = self.next_id.fetch_add(1, Ordering::SeqCst);
-        let slot = match instantiate(&prepared, id)? {
+        let mut slot = match instantiate(&prepared, id)? {
             Some(slot) => slot,
             None => Slot::new(id, Box::new(Zero)),
         };
+        slot.start_cycle = start_cycle;
         let before = self.cycle.load(Ordering::SeqCst);
         self.to_loop
             .try_send(slot)

@@ -376,6 +376,11 @@ pub struct SwapRequest {
     pub reload: u32,
     /// Parameters.
     pub entries: [ParamEntry; MAX_SWAP_PARAMS],
+    /// The loop cycle (state seq) at which the new behaviour starts its
+    /// shadow steps; 0 (or a cycle already past): at once. A protocol that
+    /// swaps at set moments asks ahead with it, so that when the swap
+    /// happens does not depend on how fast its request travelled.
+    pub start_cycle: u64,
 }
 
 impl Default for SwapRequest {
@@ -385,6 +390,7 @@ impl Default for SwapRequest {
             count: 0,
             reload: 0,
             entries: [ParamEntry::default(); MAX_SWAP_PARAMS],
+            start_cycle: 0,
         }
     }
 }

@@ -37,8 +37,43 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 
 /// Version of the table layout; the host refuses any other.
 pub const ABI_VERSION: u32 = 1;
-/// Joints a plugin can act on.
+/// Joints a plugin can act on (the C header's `TONUS_MAX_JOINTS`: checked
+/// when this crate compiles).
 pub const MAX_JOINTS: usize = 8;
+
+/// The value of `#define NAME <digits>` in `header`, at compile time (0 when
+/// it is not there).
+const fn header_define(header: &[u8], name: &[u8]) -> usize {
+    let mut i = 0;
+    while i + name.len() < header.len() {
+        let mut j = 0;
+        while j < name.len() && header[i + j] == name[j] {
+            j += 1;
+        }
+        if j == name.len() {
+            let mut k = i + j;
+            while k < header.len() && header[k] == b' ' {
+                k += 1;
+            }
+            let mut value = 0;
+            while k < header.len() && header[k].is_ascii_digit() {
+                value = value * 10 + (header[k] - b'0') as usize;
+                k += 1;
+            }
+            return value;
+        }
+        i += 1;
+    }
+    0
+}
+
+const _: () = assert!(
+    header_define(
+        include_bytes!("../include/tonus_plugin.h"),
+        b"#define TONUS_MAX_JOINTS "
+    ) == MAX_JOINTS,
+    "MAX_JOINTS differs from the C header's TONUS_MAX_JOINTS"
+);
 /// Name of the one exported symbol.
 pub const ENTRY_SYMBOL: &[u8] = b"tonus_plugin_entry";
 
