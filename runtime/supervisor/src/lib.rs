@@ -157,9 +157,8 @@ pub struct Summary {
 /// Timing of the policies.
 const HUNG_AFTER: Duration = Duration::from_millis(500);
 const STARTUP_GRACE: Duration = Duration::from_secs(10);
-const FIRST_BACKOFF: Duration = Duration::from_millis(100);
-const MAX_BACKOFF: Duration = Duration::from_secs(2);
-const CRASH_LOOP: Duration = Duration::from_secs(5);
+pub mod policy;
+use policy::Backoff;
 const REENABLE_AFTER: Duration = Duration::from_millis(300);
 
 struct Incarnation {
@@ -175,7 +174,7 @@ struct RoleSlot {
     current: Option<Incarnation>,
     past: Vec<Incarnation>,
     restart_at: Option<Instant>,
-    backoff: Duration,
+    backoff: Backoff,
     /// The last heartbeat seq of each member trainer.
     last_hb_seq: Vec<Option<u64>>,
     /// When any member's heartbeat last advanced.
@@ -626,7 +625,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                     current: None,
                     past: Vec::new(),
                     restart_at: None,
-                    backoff: FIRST_BACKOFF,
+                    backoff: Backoff::default(),
                     last_hb_seq: vec![None; range.len()],
                     last_hb_change: Instant::now(),
                     behaviour: Vec::new(),
@@ -1354,9 +1353,8 @@ fn watch(
                 }
                 "controller" => {
                     let slot = &mut group.slots[i];
-                    slot.restart_at = Some(now + slot.backoff);
-                    let b = slot.backoff;
-                    slot.backoff = (slot.backoff * 2).min(MAX_BACKOFF);
+                    let b = slot.backoff.failed();
+                    slot.restart_at = Some(now + b);
                     for &m in &group.members {
                         runs[m].enable_after_controller = true;
                     }
@@ -1370,11 +1368,10 @@ fn watch(
                     // soon after a restart; in a group, the trainer whose plugin
                     // took the host down gets the safe behaviour at once.
                     let slot = &mut group.slots[i];
-                    let crash_loop = !slot.past.is_empty()
-                        && slot
-                            .current
-                            .as_ref()
-                            .is_some_and(|c| now.duration_since(c.started) < CRASH_LOOP);
+                    let crash_loop = slot.current.as_ref().is_some_and(|c| {
+                        policy::crash_loop(!slot.past.is_empty(), now.duration_since(c.started))
+                    });
+                    let safe = policy::safe_at_restart(group.members.len(), blamed, crash_loop);
                     slot.behaviour = group
                         .members
                         .iter()
@@ -1383,8 +1380,7 @@ fn watch(
                             let run = &runs[m];
                             let (name, entries) =
                                 tonus_behaviour_host::request_entries(&run.last_host_status.active);
-                            let guilty = blamed == Some(n) || (crash_loop && blamed.is_none());
-                            if guilty || name.is_empty() {
+                            if safe[n] || name.is_empty() {
                                 (run.id.clone(), "safe".to_string(), Vec::new())
                             } else {
                                 (
@@ -1401,9 +1397,8 @@ fn watch(
                             }
                         })
                         .collect();
-                    slot.restart_at = Some(now + slot.backoff);
-                    let b = slot.backoff;
-                    slot.backoff = (slot.backoff * 2).min(MAX_BACKOFF);
+                    let b = slot.backoff.failed();
+                    slot.restart_at = Some(now + b);
                     let with: Vec<String> = slot
                         .behaviour
                         .iter()
@@ -1457,12 +1452,8 @@ fn watch(
     }
     // A role that has lived well past its last restart has earned a fresh backoff.
     for slot in group.slots.iter_mut() {
-        if slot
-            .current
-            .as_ref()
-            .is_some_and(|c| c.status.is_none() && now.duration_since(c.started) > CRASH_LOOP * 5)
-        {
-            slot.backoff = FIRST_BACKOFF;
+        if let Some(c) = slot.current.as_ref().filter(|c| c.status.is_none()) {
+            slot.backoff.running_for(now.duration_since(c.started));
         }
     }
     Ok(())
