@@ -153,6 +153,66 @@ pub struct FallbackEntry {
 /// How many fall-backs a report lists (the first ones).
 const MAX_FALLBACK_ENTRIES: usize = 256;
 
+/// The controller's fallback, without ports: whether each command renders
+/// the safe behaviour, and the record of every fall-back (when, from which
+/// reference, for how long). Preallocated; the loop never allocates here.
+#[derive(Debug)]
+pub struct Fallback {
+    timeout_cycles: u64,
+    active: bool,
+    /// Fall-backs so far.
+    pub count: u64,
+    /// Commands computed on the safe behaviour so far.
+    pub cycles: u64,
+    /// The first [`MAX_FALLBACK_ENTRIES`] fall-backs.
+    pub entries: Vec<FallbackEntry>,
+}
+
+impl Fallback {
+    /// Falls back when the reference is more than `timeout_cycles` states old.
+    pub fn new(timeout_cycles: u64) -> Self {
+        Self {
+            timeout_cycles,
+            active: false,
+            count: 0,
+            cycles: 0,
+            entries: Vec::with_capacity(MAX_FALLBACK_ENTRIES),
+        }
+    }
+
+    /// Is the safe behaviour rendering?
+    pub fn active(&self) -> bool {
+        self.active
+    }
+
+    /// The command for `state`, with `reference` the newest one: does it
+    /// render the safe behaviour? Records a fall-back's start and end.
+    pub fn command(&mut self, reference: Option<&BehaviourRef>, state: &DeviceState) -> bool {
+        let stale = is_stale(reference, state, self.timeout_cycles);
+        if stale && !self.active {
+            self.count += 1;
+            if self.entries.len() < MAX_FALLBACK_ENTRIES {
+                self.entries.push(FallbackEntry {
+                    cycle: state.seq,
+                    reference_state_seq: reference.map(|r| r.state_seq),
+                    cycles: None,
+                });
+            }
+        }
+        if !stale
+            && self.active
+            && let Some(e) = self.entries.last_mut().filter(|e| e.cycles.is_none())
+        {
+            e.cycles = Some(state.seq.saturating_sub(e.cycle));
+        }
+        self.active = stale;
+        if stale {
+            self.cycles += 1;
+        }
+        stale
+    }
+}
+
 /// The controller's heartbeat, at ~10 Hz by time: from the loop and from
 /// every wait inside it.
 struct Liveness {
@@ -207,7 +267,6 @@ struct Unit {
     controller: Box<dyn Controller>,
     limits: Vec<tonus_device::JointLimits>,
     joints: usize,
-    timeout_cycles: u64,
     decimation: u64,
     period_s: f64,
     state_sub: tonus_ipc::Subscriber<DeviceState>,
@@ -218,11 +277,8 @@ struct Unit {
     last_state: Option<u64>,
     reference: Option<BehaviourRef>,
     command: MotorCommand,
-    in_fallback: bool,
+    fallback: Fallback,
     cycles: u64,
-    fallback_cycles: u64,
-    fallbacks: u64,
-    entries: Vec<FallbackEntry>,
     sq: Vec<f64>,
     sq_all: Vec<f64>,
     rmse_cycles: u64,
@@ -239,9 +295,9 @@ struct Unit {
 impl Unit {
     fn beat(&mut self) -> anyhow::Result<()> {
         self.liveness.beat(
-            self.in_fallback,
+            self.fallback.active(),
             self.cycles,
-            self.fallbacks,
+            self.fallback.count,
             self.last_state,
         )
     }
@@ -281,26 +337,9 @@ impl Unit {
     /// Computes and publishes the command for `state`.
     fn answer(&mut self, state: &DeviceState) -> anyhow::Result<()> {
         self.last_state = Some(state.seq);
-        let stale = is_stale(self.reference.as_ref(), state, self.timeout_cycles);
         // Transitions are reported through the heartbeat's fallback flag and
         // counter; nothing is logged from the loop.
-        if stale && !self.in_fallback {
-            self.fallbacks += 1;
-            if self.entries.len() < MAX_FALLBACK_ENTRIES {
-                self.entries.push(FallbackEntry {
-                    cycle: state.seq,
-                    reference_state_seq: self.reference.map(|r| r.state_seq),
-                    cycles: None,
-                });
-            }
-        }
-        if !stale
-            && self.in_fallback
-            && let Some(e) = self.entries.last_mut().filter(|e| e.cycles.is_none())
-        {
-            e.cycles = Some(state.seq.saturating_sub(e.cycle));
-        }
-        self.in_fallback = stale;
+        let stale = self.fallback.command(self.reference.as_ref(), state);
         let used = match (&self.reference, stale) {
             (Some(r), false) => *r,
             _ => safe_reference(state),
@@ -320,9 +359,6 @@ impl Unit {
         command.publish_mono_ns = monotonic_ns();
         self.command_pub.publish(command)?;
         self.cycles += 1;
-        if stale {
-            self.fallback_cycles += 1;
-        }
         let command = self.command;
         // Preallocated: a full trace stops growing instead of allocating.
         if self.trace_path.is_some() && self.trace.len() < self.trace.capacity() {
@@ -372,9 +408,9 @@ impl Unit {
             trainer: self.id,
             pid: std::process::id(),
             cycles,
-            fallback_cycles: self.fallback_cycles,
-            fallbacks: self.fallbacks,
-            fallback_entries: self.entries,
+            fallback_cycles: self.fallback.cycles,
+            fallbacks: self.fallback.count,
+            fallback_entries: self.fallback.entries,
             rmse_nm: self.sq.iter().map(|s| rms(*s, self.rmse_cycles)).collect(),
             rmse_all_nm: self.sq_all.iter().map(|s| rms(*s, cycles)).collect(),
             rmse_cycles: self.rmse_cycles,
@@ -445,7 +481,6 @@ pub fn run(
             id: trainer.id.clone(),
             controller,
             joints,
-            timeout_cycles: device.reference_timeout_cycles(),
             decimation: device.behaviour_decimation(),
             period_s: device.period_s(),
             state_sub: ns.subscriber::<DeviceState>(&node, topics::STATE)?,
@@ -465,12 +500,8 @@ pub fn run(
             last_state: None,
             reference: None,
             command: MotorCommand::default(),
-            in_fallback: false,
+            fallback: Fallback::new(device.reference_timeout_cycles()),
             cycles: 0,
-            fallback_cycles: 0,
-            fallbacks: 0,
-            // Preallocated: the loop allocates nothing.
-            entries: Vec::with_capacity(MAX_FALLBACK_ENTRIES),
             sq: vec![0.0; joints],
             sq_all: vec![0.0; joints],
             rmse_cycles: 0,
@@ -582,5 +613,60 @@ mod tests {
         let safe = safe_reference(&state);
         assert_eq!(safe.flags, BehaviourRef::FLAG_SAFE);
         assert!(safe.torque_nm.iter().all(|&t| t == 0.0));
+    }
+
+    fn at(seq: u64) -> DeviceState {
+        DeviceState {
+            seq,
+            ..DeviceState::default()
+        }
+    }
+
+    fn from(state_seq: u64) -> BehaviourRef {
+        BehaviourRef {
+            state_seq,
+            ..BehaviourRef::default()
+        }
+    }
+
+    #[test]
+    fn the_fallback_starts_on_a_stale_reference_and_ends_on_a_fresh_one() {
+        let mut f = Fallback::new(20);
+        // No reference yet: the safe behaviour, from the first state.
+        assert!(f.command(None, &at(0)));
+        assert!(f.command(None, &at(1)));
+        // A fresh one: the behaviour is back; the fall-back lasted 2 commands.
+        assert!(!f.command(Some(&from(2)), &at(2)));
+        // 20 states old is still fresh; 21 is stale: a second fall-back,
+        // from the reference of state 2.
+        assert!(!f.command(Some(&from(2)), &at(22)));
+        assert!(f.command(Some(&from(2)), &at(23)));
+        assert!(f.active());
+        assert_eq!((f.count, f.cycles), (2, 3));
+        let e = &f.entries;
+        assert_eq!(e.len(), 2);
+        assert_eq!(
+            (e[0].cycle, e[0].reference_state_seq, e[0].cycles),
+            (0, None, Some(2))
+        );
+        // Still falling back: its length is not known yet.
+        assert_eq!(
+            (e[1].cycle, e[1].reference_state_seq, e[1].cycles),
+            (23, Some(2), None)
+        );
+    }
+
+    #[test]
+    fn the_record_stops_at_its_capacity_and_the_count_goes_on() {
+        let mut f = Fallback::new(0);
+        for k in 0..(MAX_FALLBACK_ENTRIES as u64 + 10) {
+            // Alternately stale (no reference) and fresh.
+            let r = from(2 * k + 1);
+            f.command(None, &at(2 * k));
+            f.command(Some(&r), &at(2 * k + 1));
+        }
+        assert_eq!(f.count, MAX_FALLBACK_ENTRIES as u64 + 10);
+        assert_eq!(f.entries.len(), MAX_FALLBACK_ENTRIES);
+        assert_eq!(f.entries.capacity(), MAX_FALLBACK_ENTRIES, "never grew");
     }
 }
