@@ -955,51 +955,47 @@ fn the_bridges_settings_are_checked_before_anything_starts() {
         );
     }
     // The command line refuses the same, saying which option.
-    let out = sb.run(&[
-        "serve",
-        "--listen",
-        "127.0.0.1:0",
-        "--zenoh-listen",
-        "tcp/127.0.0.1:1",
-        "--zenoh-rate-hz",
-        "0",
-    ]);
-    assert!(!out.status.success());
-    assert!(
-        common::stderr(&out).contains("--zenoh-rate-hz 0"),
-        "{}",
-        common::stderr(&out)
-    );
-    let out = sb.run(&[
-        "serve",
-        "--listen",
-        "127.0.0.1:0",
-        "--zenoh-connect",
-        "tcp/127.0.0.1:1",
-        "--zenoh-config",
-        "nowhere.json5",
-    ]);
-    assert!(!out.status.success());
-    assert!(
-        common::stderr(&out).contains("no such file"),
-        "{}",
-        common::stderr(&out)
-    );
-    let out = sb.run(&[
-        "record",
-        "--remote",
-        "tcp/127.0.0.1:1",
-        "--trainer",
-        "nohost",
-        "-o",
-        "x.mcap",
-    ]);
-    assert!(!out.status.success());
-    assert!(
-        common::stderr(&out).contains("HOST/TRAINER"),
-        "{}",
-        common::stderr(&out)
-    );
+    for (args, says) in [
+        (
+            &[
+                "serve",
+                "--zenoh-listen",
+                "tcp/127.0.0.1:1",
+                "--zenoh-rate-hz",
+                "0",
+            ][..],
+            "--zenoh-rate-hz 0",
+        ),
+        (
+            &[
+                "serve",
+                "--zenoh-connect",
+                "tcp/127.0.0.1:1",
+                "--zenoh-config",
+                "nowhere.json5",
+            ],
+            "no such file",
+        ),
+        (
+            &[
+                "record",
+                "--remote",
+                "tcp/127.0.0.1:1",
+                "--trainer",
+                "nohost",
+                "-o",
+                "x.mcap",
+            ],
+            "HOST/TRAINER",
+        ),
+    ] {
+        let out = sb.run(args);
+        let err = common::stderr(&out);
+        assert!(
+            !out.status.success() && err.contains(says),
+            "{args:?}: {err}"
+        );
+    }
 }
 
 /// `tonus bench remote`: both links' figures, the state's age, the bytes per

@@ -103,22 +103,11 @@ async fn record_with(
 ) -> anyhow::Result<Vec<serde_json::Value>> {
     // Which trainers: what the bridges answer for, checked against --trainer.
     let mut found: Vec<(String, String, serde_json::Value)> = Vec::new();
-    let replies = session
-        .get("tonus/*/status")
-        .payload("{}")
-        .timeout(Duration::from_secs(3))
-        .await
-        .map_err(|e| anyhow::anyhow!("querying tonus/*/status: {e}"))?;
-    while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result()
-            && let Ok(text) = sample.payload().try_to_string()
-            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
-        {
-            let host = v["host"].as_str().unwrap_or("").to_string();
-            for t in v["status"]["trainers"].as_array().into_iter().flatten() {
-                if let Some(id) = t["id"].as_str() {
-                    found.push((host.clone(), id.to_string(), t.clone()));
-                }
+    for v in remote::host_statuses(session).await? {
+        let host = v["host"].as_str().unwrap_or("").to_string();
+        for t in v["status"]["trainers"].as_array().into_iter().flatten() {
+            if let Some(id) = t["id"].as_str() {
+                found.push((host.clone(), id.to_string(), t.clone()));
             }
         }
     }

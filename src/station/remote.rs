@@ -525,6 +525,27 @@ pub async fn query(
     }
 }
 
+/// Every bridge's answer to `status` that reaches `session` within 3 s:
+/// `{"ok", "host", "status"}` each.
+pub async fn host_statuses(session: &zenoh::Session) -> anyhow::Result<Vec<serde_json::Value>> {
+    let replies = session
+        .get("tonus/*/status")
+        .payload("{}")
+        .timeout(Duration::from_secs(3))
+        .await
+        .map_err(|e| anyhow::anyhow!("querying tonus/*/status: {e}"))?;
+    let mut hosts = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result()
+            && let Ok(text) = sample.payload().try_to_string()
+            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
+        {
+            hosts.push(v);
+        }
+    }
+    Ok(hosts)
+}
+
 /// `tonus status --remote ENDPOINT...`: every host's trainers that the
 /// bridges at these endpoints (and what they reach) answer for.
 pub fn status_remote(
@@ -543,23 +564,9 @@ pub fn status_remote(
             ..ZenohOptions::default()
         })
         .await?;
-        let replies = session
-            .get("tonus/*/status")
-            .payload("{}")
-            .timeout(Duration::from_secs(3))
-            .await
-            .map_err(|e| anyhow::anyhow!("querying tonus/*/status: {e}"))?;
-        let mut hosts = Vec::new();
-        while let Ok(reply) = replies.recv_async().await {
-            if let Ok(sample) = reply.result()
-                && let Ok(text) = sample.payload().try_to_string()
-                && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
-            {
-                hosts.push(v);
-            }
-        }
+        let hosts = host_statuses(&session).await;
         let _ = session.close().await;
-        anyhow::Ok(hosts)
+        hosts
     })?;
     if json {
         println!("{}", serde_json::json!({ "hosts": hosts }));
