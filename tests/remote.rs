@@ -62,6 +62,17 @@ fn session_with(sb: &Sandbox, name: &str, id: &str, extra: &str) -> std::path::P
     )
 }
 
+/// `tonus status --json` of the session in `namespace`.
+fn status_in(sb: &Sandbox, namespace: &str) -> serde_json::Value {
+    common::json(
+        &sb.tonus()
+            .env("TONUS_NAMESPACE", namespace)
+            .args(["status", "--json"])
+            .output()
+            .unwrap(),
+    )
+}
+
 fn remote(addr: &str) -> serde_json::Value {
     let (_, body) = http(addr, "GET", "/api/state", None, "");
     serde_json::from_str::<serde_json::Value>(&body).unwrap_or_default()["remote"].clone()
@@ -289,13 +300,7 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
         r#"{"behaviour":"lead-pipe","set":["updrs=2"]}"#,
     );
     assert_eq!(code, 200, "{body}");
-    let a = common::json(
-        &sb.tonus()
-            .env("TONUS_NAMESPACE", &ns_a)
-            .args(["status", "--json"])
-            .output()
-            .unwrap(),
-    );
+    let a = status_in(&sb, &ns_a);
     assert!(
         a["trainers"][0]["behaviour"]
             .as_str()
@@ -303,13 +308,7 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
             .starts_with("lead-pipe"),
         "{a}"
     );
-    let b = common::json(
-        &sb.tonus()
-            .env("TONUS_NAMESPACE", &ns_b)
-            .args(["status", "--json"])
-            .output()
-            .unwrap(),
-    );
+    let b = status_in(&sb, &ns_b);
     assert_eq!(b["trainers"][0]["behaviour"], "transparency", "{b}");
 
     // Control without the token is refused at the station, and a token the
@@ -335,13 +334,7 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
         r#"{"set":["updrs=3"]}"#,
     );
     assert_eq!(code, 200, "{body}");
-    let a = common::json(
-        &sb.tonus()
-            .env("TONUS_NAMESPACE", &ns_a)
-            .args(["status", "--json"])
-            .output()
-            .unwrap(),
-    );
+    let a = status_in(&sb, &ns_a);
     assert_eq!(a["trainers"][0]["behaviour"], "lead-pipe (UPDRS 3)", "{a}");
 
     // An e-stop at the station reaches host b's driver (no token needed).
