@@ -137,17 +137,18 @@ impl Trace {
                 self.estimated.clear();
             }
             let j = self.joint;
-            for (q, v) in [
-                (&mut self.desired, c.desired_torque_nm[j]),
-                (&mut self.estimated, c.estimated_torque_nm[j]),
-            ] {
-                if q.len() == TRACE_LEN {
-                    q.pop_front();
-                }
-                q.push_back(v);
-            }
+            keep(&mut self.desired, c.desired_torque_nm[j]);
+            keep(&mut self.estimated, c.estimated_torque_nm[j]);
         }
     }
+}
+
+/// Appends `v` to a trace, dropping its oldest beyond [`TRACE_LEN`].
+fn keep(q: &mut VecDeque<f64>, v: f64) {
+    if q.len() == TRACE_LEN {
+        q.pop_front();
+    }
+    q.push_back(v);
 }
 
 /// A sparkline of `values` on a common scale `lo..hi`, `width` characters.
@@ -646,12 +647,8 @@ pub fn run_remote(
                     t["sample"]["desired"].as_f64(),
                     t["sample"]["measured"].as_f64(),
                 ) {
-                    for (q, v) in [(&mut *d, des), (&mut *e, est)] {
-                        if q.len() == TRACE_LEN {
-                            q.pop_front();
-                        }
-                        q.push_back(v);
-                    }
+                    keep(d, des);
+                    keep(e, est);
                 }
             }
         }

@@ -106,13 +106,29 @@ pub(super) fn cpu_s(pid: u32) -> f64 {
     (ticks(11) + ticks(12)) / hz.max(1.0)
 }
 
+/// A real-time session of `trainers` elbow trainers (`t1`, `t2`, …) with
+/// lead-pipe rigidity, UPDRS 2, and an examiner stretching each arm: what
+/// the station's benches run.
+pub(super) fn room(name: &str, trainers: usize) -> anyhow::Result<String> {
+    let profile = crate::home::profile("elbow-trainer.toml")?;
+    let mut text = format!("[session]\nname = \"{name}\"\nclock = \"realtime\"\n\n");
+    for t in 1..=trainers {
+        text.push_str(&format!(
+            "[[trainer]]\nid = \"t{t}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"lead-pipe\"\nupdrs = \"2\"\n\n\
+             [trainer.operator]\nkind = \"examiner\"\nrepetitions = 100\n\n",
+            profile.display()
+        ));
+    }
+    Ok(text)
+}
+
 pub(super) fn quantiles(mut v: Vec<f64>) -> serde_json::Value {
     v.sort_by(f64::total_cmp);
     let q = |p: f64| {
         v.get(((v.len().saturating_sub(1)) as f64 * p).round() as usize)
             .copied()
     };
-    serde_json::json!({ "n": v.len(), "p50": q(0.5), "max": v.last().copied() })
+    serde_json::json!({ "n": v.len(), "p50": q(0.5), "p99": q(0.99), "max": v.last().copied() })
 }
 
 pub(super) fn loop_figures(summary: &tonus_supervisor::Summary) -> serde_json::Value {
@@ -139,15 +155,7 @@ pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode
     let dir = std::env::temp_dir().join(format!("tonus-bench-station-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     tonus_ipc::signals::install();
-    let profile = crate::home::profile("elbow-trainer.toml")?;
-    let mut text = "[session]\nname = \"bench-station\"\nclock = \"realtime\"\n\n".to_string();
-    for t in 1..=TRAINERS {
-        text.push_str(&format!(
-            "[[trainer]]\nid = \"t{t}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"lead-pipe\"\nupdrs = \"2\"\n\n\
-             [trainer.operator]\nkind = \"examiner\"\nrepetitions = 100\n\n",
-            profile.display()
-        ));
-    }
+    let text = room("bench-station", TRAINERS)?;
     let session_run = |tag: &str| -> anyhow::Result<(tonus_device::Session, RunOptions)> {
         let (session, opts) = crate::bench::generated_session(
             &dir.join(format!("{tag}.toml")),

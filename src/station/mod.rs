@@ -535,7 +535,12 @@ async fn remote_action(
     UrlPath((host, id, action)): UrlPath<(String, String, String)>,
     body: Option<axum::Json<serde_json::Value>>,
 ) -> Response {
-    if action != "estop"
+    let mut payload = body.map_or_else(|| serde_json::json!({}), |b| b.0);
+    // What the bridge will refuse without the token, the station refuses
+    // here (an action it does not know, the bridge names).
+    if act::Act::parse(&action, &payload)
+        .ok()
+        .is_none_or(|a| a.needs_token())
         && let Err(r) = authorized(&app, &headers)
     {
         return r;
@@ -547,7 +552,6 @@ async fn remote_action(
             "this station is connected to no other host (--zenoh-connect)",
         );
     };
-    let mut payload = body.map_or_else(|| serde_json::json!({}), |b| b.0);
     if let Some(t) = headers.get("x-tonus-token").and_then(|v| v.to_str().ok()) {
         payload["token"] = t.into();
     }

@@ -72,35 +72,19 @@ pub fn run(o: &Options) -> anyhow::Result<std::process::ExitCode> {
         );
     }
     tonus_ipc::signals::install();
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()?;
-    let result = runtime.block_on(record(o));
-    runtime.shutdown_timeout(Duration::from_secs(1));
-    let reports = result?;
+    let zenoh = ZenohOptions {
+        connect: o.connect.clone(),
+        config: o.config.clone(),
+        ..ZenohOptions::default()
+    };
+    let reports = remote::with_session(&zenoh, async |session| record(session, o).await)?;
     for r in &reports {
         println!("{r}");
     }
     Ok(std::process::ExitCode::SUCCESS)
 }
 
-async fn record(o: &Options) -> anyhow::Result<Vec<serde_json::Value>> {
-    let session = remote::open(&ZenohOptions {
-        connect: o.connect.clone(),
-        config: o.config.clone(),
-        ..ZenohOptions::default()
-    })
-    .await?;
-    let done = record_with(&session, o).await;
-    let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
-    done
-}
-
-async fn record_with(
-    session: &zenoh::Session,
-    o: &Options,
-) -> anyhow::Result<Vec<serde_json::Value>> {
+async fn record(session: &zenoh::Session, o: &Options) -> anyhow::Result<Vec<serde_json::Value>> {
     // Which trainers: what the bridges answer for, checked against --trainer.
     let mut found: Vec<(String, String, serde_json::Value)> = Vec::new();
     for v in remote::host_statuses(session).await? {
@@ -219,8 +203,10 @@ async fn record_with(
                     t.mcap.put(Channel::Events, seq(&v), time(&v), now_ns, &v)?;
                     continue;
                 }
+                // The bridge sends each state once; a state seen again is
+                // a repeat, and an older one a restarted driver's (kept).
                 let state = &v["state"];
-                if t.last_state_seq.is_some_and(|l| seq(state) <= l) {
+                if t.last_state_seq == Some(seq(state)) {
                     continue;
                 }
                 t.last_state_seq = Some(seq(state));

@@ -150,7 +150,28 @@ pub async fn open(o: &ZenohOptions) -> anyhow::Result<zenoh::Session> {
         .map_err(|e| anyhow::anyhow!("opening the Zenoh session: {e}"))
 }
 
-/// A token bucket: `rate` a second, bursts of `rate`.
+/// Runs `f` on a Zenoh session the options describe, on a small runtime of
+/// its own, and closes the session after (within 2 s): what a command that
+/// asks other hosts once (`status --remote`, `record --remote`) needs.
+pub fn with_session<T>(
+    o: &ZenohOptions,
+    f: impl AsyncFnOnce(&zenoh::Session) -> anyhow::Result<T>,
+) -> anyhow::Result<T> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let done = runtime.block_on(async {
+        let session = open(o).await?;
+        let done = f(&session).await;
+        let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+        done
+    });
+    runtime.shutdown_timeout(Duration::from_secs(1));
+    done
+}
+
+/// A token bucket: [`QUERIES_PER_S`] a second, bursts of as many.
 struct Bucket {
     tokens: f64,
     at: Instant,
@@ -553,21 +574,14 @@ pub fn status_remote(
     config: Option<&std::path::Path>,
     json: bool,
 ) -> anyhow::Result<std::process::ExitCode> {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()?;
-    let hosts: Vec<serde_json::Value> = runtime.block_on(async {
-        let session = open(&ZenohOptions {
+    let hosts = with_session(
+        &ZenohOptions {
             connect: connect.to_vec(),
             config: config.map(std::path::Path::to_path_buf),
             ..ZenohOptions::default()
-        })
-        .await?;
-        let hosts = host_statuses(&session).await;
-        let _ = session.close().await;
-        hosts
-    })?;
+        },
+        async |session| host_statuses(session).await,
+    )?;
     if json {
         println!("{}", serde_json::json!({ "hosts": hosts }));
     } else if hosts.is_empty() {

@@ -16,6 +16,7 @@ use super::bench::{cpu_s, loop_figures, quantiles};
 use super::remote::{self, ZenohOptions};
 use anyhow::{Context, bail};
 use std::collections::BTreeMap;
+use std::collections::BTreeSet;
 use std::io::{BufRead, Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::process::{Child, Command, ExitCode, Stdio};
@@ -145,15 +146,7 @@ pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode
     let dir = std::env::temp_dir().join(format!("tonus-bench-remote-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     tonus_ipc::signals::install();
-    let profile = crate::home::profile("elbow-trainer.toml")?;
-    let mut text = "[session]\nname = \"bench-remote\"\nclock = \"realtime\"\n\n".to_string();
-    for t in 1..=TRAINERS {
-        text.push_str(&format!(
-            "[[trainer]]\nid = \"t{t}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"lead-pipe\"\nupdrs = \"2\"\n\n\
-             [trainer.operator]\nkind = \"examiner\"\nrepetitions = 100\n\n",
-            profile.display()
-        ));
-    }
+    let text = super::bench::room("bench-remote", TRAINERS)?;
     let (session, opts) = crate::bench::generated_session(
         &dir.join("remote.toml"),
         &text,
@@ -216,8 +209,7 @@ pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode
         "loops": loop_figures(&summary),
         "bridge_cpu_pct": 100.0 * m.cpu_s / m.window_s,
         "bridge_cpu_pct_per_trainer": 100.0 * m.cpu_s / m.window_s / TRAINERS as f64,
-        "state_age_on_arrival_ms": quantiles(m.ages_ms.clone()),
-        "state_age_p99_ms": p99(&m.ages_ms),
+        "state_age_on_arrival_ms": quantiles(m.ages_ms),
         "network_per_trainer": bytes,
         "network_bytes_per_trainer_s": total_bytes as f64 / per_trainer_s,
         "loopback": link_json(&m.direct),
@@ -231,13 +223,6 @@ pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode
         print_report(&result);
     }
     Ok(ExitCode::SUCCESS)
-}
-
-fn p99(v: &[f64]) -> Option<f64> {
-    let mut v = v.to_vec();
-    v.sort_by(f64::total_cmp);
-    v.get(((v.len().saturating_sub(1)) as f64 * 0.99).round() as usize)
-        .copied()
 }
 
 fn link_json(l: &Link) -> serde_json::Value {
@@ -271,7 +256,7 @@ fn print_report(r: &serde_json::Value) {
     println!(
         "  a trainer's state at the station: p50 {:.1} ms old, p99 {:.1} ms, max {:.1} ms",
         f(&r["state_age_on_arrival_ms"]["p50"]),
-        f(&r["state_age_p99_ms"]),
+        f(&r["state_age_on_arrival_ms"]["p99"]),
         f(&r["state_age_on_arrival_ms"]["max"])
     );
     for (k, v) in r["network_per_trainer"].as_object().into_iter().flatten() {
@@ -365,11 +350,7 @@ async fn measure_with(
     seconds: f64,
 ) -> anyhow::Result<Measured> {
     // What arrives on the direct link: sizes per kind, the states' ages.
-    type Seen = (
-        BTreeMap<String, (u64, u64)>,
-        Vec<f64>,
-        BTreeMap<String, bool>,
-    );
+    type Seen = (BTreeMap<String, (u64, u64)>, Vec<f64>, BTreeSet<String>);
     let seen: Arc<Mutex<Seen>> = Arc::default();
     let counting = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let sub = direct
@@ -390,7 +371,7 @@ async fn measure_with(
                 if kind == "state"
                     && let Some(t) = trainer
                 {
-                    s.2.insert(t.to_string(), true);
+                    s.2.insert(t.to_string());
                 }
                 if !counting.load(std::sync::atomic::Ordering::Relaxed) {
                     continue;
