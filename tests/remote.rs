@@ -255,18 +255,30 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
     println!("screenshot: {}", dir.join("remote.png").display());
     drop(b);
 
-    // `tonus top --remote` shows them in the terminal.
-    let out = sb.run(&["top", "--remote", &ea, "--remote", &eb, "--once"]);
-    assert!(out.status.success(), "{}", common::stderr(&out));
-    let text = String::from_utf8_lossy(&out.stdout).to_string();
-    for (h, t) in [("host-a", "a-1"), ("host-b", "b-1")] {
+    // `tonus top --remote` shows them in the terminal. A loop starved by the
+    // shared machine may fault and re-enable meanwhile (its driver's safety
+    // doing its job), so a frame is taken again until both are active.
+    let started = Instant::now();
+    loop {
+        let out = sb.run(&["top", "--remote", &ea, "--remote", &eb, "--once"]);
+        assert!(out.status.success(), "{}", common::stderr(&out));
+        let text = String::from_utf8_lossy(&out.stdout).to_string();
+        let shown = |h: &str, t: &str| {
+            text.lines().any(|l| {
+                l.starts_with(h)
+                    && l.contains(t)
+                    && l.contains("active")
+                    && l.contains("transparency")
+            })
+        };
+        if shown("host-a", "a-1") && shown("host-b", "b-1") {
+            break;
+        }
         assert!(
-            text.lines().any(|l| l.starts_with(h)
-                && l.contains(t)
-                && l.contains("active")
-                && l.contains("transparency")),
-            "{h}/{t} in:\n{text}"
+            started.elapsed() < Duration::from_secs(20),
+            "both trainers active in `tonus top --remote` (within 20 s); the last frame:\n{text}"
         );
+        std::thread::sleep(Duration::from_millis(200));
     }
 
     // Recording host b's trainer from here, while it is e-stopped below.
