@@ -1,10 +1,10 @@
 //! Benchmarks that run the real processes and print their numbers.
 
-use crate::swap;
 use anyhow::Context;
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
+use tonus_behaviour_host::client as swap;
 use tonus_config::Clock;
 use tonus_elbow_trainer::conditions::CONDITIONS;
 use tonus_ipc::{Namespace, signals, topics};
@@ -20,28 +20,6 @@ fn quantile(sorted: &[u64], q: f64) -> u64 {
 }
 
 /// `tonus bench swap`: `swaps` swaps through the 15 conditions in real time.
-/// A session a bench wrote: `text` saved to `path` and loaded, with the
-/// options to run it in lockstep under `namespace_base` (no trace, no
-/// recording, the session's own duration; a caller changes what it needs).
-pub fn generated_session(
-    path: &Path,
-    text: &str,
-    namespace_base: String,
-) -> anyhow::Result<(tonus_device::Session, RunOptions)> {
-    std::fs::write(path, text)?;
-    let session = crate::load(path)?;
-    let opts = RunOptions {
-        session_path: path.to_path_buf(),
-        namespace_base,
-        clock: Some(Clock::Lockstep),
-        duration_s: None,
-        exe: std::env::current_exe()?,
-        trace_dir: None,
-        record: None,
-    };
-    Ok((session, opts))
-}
-
 pub fn swap(
     namespace: &str,
     session_path: &Path,
@@ -153,7 +131,7 @@ pub fn swap(
             }
         }
         if !json {
-            crate::progress::report(k + 1, swaps, swaps_started, c.label);
+            tonus_bench_kit::progress::report(k + 1, swaps, swaps_started, c.label);
         }
     }
     signals::request_stop();
@@ -245,7 +223,7 @@ pub fn faults(
         // Whatever a scenario left (a killed supervisor's files) goes too.
         tonus_ipc::remove_dead_namespaces(|base| base == setup.namespace);
         if !json {
-            crate::progress::report(
+            tonus_bench_kit::progress::report(
                 i + 1,
                 all.len(),
                 started,
@@ -255,7 +233,7 @@ pub fn faults(
         results.push(r.with_context(|| format!("{}, {} isolation", fault.name(), mode.name()))?);
     }
     if !json {
-        crate::progress::finish();
+        tonus_bench_kit::progress::finish();
     }
     let all_hold = results.iter().all(|r| r.holds());
     if json {
@@ -363,7 +341,7 @@ pub fn scale(
                 );
             }
             let tag = format!("{}{n}", &mode.name()[..1]);
-            let (session, opts) = generated_session(
+            let (session, opts) = crate::bench_context(namespace)?.generated_session(
                 &dir.join(format!("scale-{tag}.toml")),
                 &text,
                 format!("{namespace}-sc{tag}"),
@@ -436,7 +414,7 @@ pub fn scale(
                 },
             }));
             if !json {
-                crate::progress::report(
+                tonus_bench_kit::progress::report(
                     runs.len(),
                     total,
                     started,
@@ -453,7 +431,7 @@ pub fn scale(
         );
         return Ok(ExitCode::SUCCESS);
     }
-    crate::progress::finish();
+    tonus_bench_kit::progress::finish();
     println!(
         "bench scale: simulated elbow trainers at 1 kHz in real time, {duration} s each, this machine ({} cores)",
         std::thread::available_parallelism()

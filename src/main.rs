@@ -3,32 +3,26 @@
 //! One binary plays every role: the commands people type (`run`, `check`,
 //! `bench`) and the hidden `__role` the supervisor spawns per trainer.
 
-mod ablation;
-mod assistance_bench;
 mod bench;
 mod can;
 mod control;
 mod devices;
 mod home;
-mod mr_sea_bench;
-mod nesm_bench;
 mod new_plugin;
-mod plot;
-mod progress;
 mod protocol;
 mod recording;
 mod recording_plot;
-mod scratch;
 mod soak;
 mod station;
-mod swap;
 mod top;
 
 use anyhow::Context;
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
+use tonus_behaviour_host::client;
+use tonus_bench_kit::progress;
 use tonus_config::{Clock, ConfigErrors, Key};
 use tonus_device::{FileKind, Session, load_session, load_session_of};
 use tonus_ipc::{Namespace, signals};
@@ -387,28 +381,6 @@ enum Bench {
         #[arg(long)]
         json: bool,
     },
-    /// NESM-gamma: step, chirp, transparency and the multi-joint tasks (Figs. 8-9).
-    Nesm {
-        /// Print one JSON object on stdout.
-        #[arg(long)]
-        json: bool,
-        /// Write Fig. 8 and Fig. 9 style PNGs here.
-        #[arg(long)]
-        plots: Option<PathBuf>,
-    },
-    /// Table VI of the task-trainer paper: tracking RMSE of four controller settings, 15 conditions.
-    Ablation {
-        /// Print one JSON object on stdout.
-        #[arg(long)]
-        json: bool,
-        /// Write Fig. 7 and Fig. 3 style PNGs here (needs every condition).
-        #[arg(long)]
-        plots: Option<PathBuf>,
-        /// Only these conditions, comma-separated labels as in the table
-        /// ("LR UPDRS 2,Biceps SP MAS 1+"; default: all 15).
-        #[arg(long, value_delimiter = ',')]
-        conditions: Vec<String>,
-    },
     /// Every fault scenario on two trainers: time to a safe state and to recovery.
     Faults {
         /// Which process isolation: `trainer`, `group` (the victim shares
@@ -439,33 +411,6 @@ enum Bench {
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
-    },
-    /// The MR-SEA: zero-force impedance, backdrive force, stiffness bandwidth, coupled stability.
-    MrSea {
-        /// Print one JSON object on stdout.
-        #[arg(long)]
-        json: bool,
-        /// Write a Fig. 9 style PNG here.
-        #[arg(long)]
-        plots: Option<PathBuf>,
-    },
-    /// The elbow-assistance protocol: movement frequency under model errors, Table I, sensitivities.
-    Assistance {
-        /// Print one JSON object on stdout.
-        #[arg(long)]
-        json: bool,
-        /// Write Fig. 4 and Fig. 6 style PNGs here.
-        #[arg(long)]
-        plots: Option<PathBuf>,
-        /// How many of the five participants (for a quick look).
-        #[arg(long, default_value_t = 5)]
-        participants: usize,
-        /// Seconds per trial (the paper: 60).
-        #[arg(long, default_value_t = 60.0)]
-        trial_s: f64,
-        /// Only these assisted conditions, comma-separated (default: all seven).
-        #[arg(long, value_delimiter = ',')]
-        conditions: Vec<String>,
     },
     /// 1 to 32 simulated trainers in real time: missed deadlines, latency, CPU.
     Scale {
@@ -560,7 +505,13 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-    let cli = Cli::parse();
+    // The paper benches come from the robots' crates (`devices.rs`): their
+    // subcommands are added to `bench` here and run before the rest is read.
+    let matches = Cli::command()
+        .mut_subcommand("bench", |b| {
+            devices::benches().fold(b, |b, bench| b.subcommand(bench.command()))
+        })
+        .get_matches();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
@@ -568,13 +519,51 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
         )
         .init();
-    match dispatch(cli) {
+    let outcome = match matches.subcommand() {
+        Some(("bench", b)) => match b.subcommand().and_then(|(name, m)| {
+            devices::benches()
+                .find(|bench| bench.name == name)
+                .map(|bench| (bench, m))
+        }) {
+            Some((bench, m)) => paper_bench(bench, m),
+            None => dispatch(Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())),
+        },
+        _ => dispatch(Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())),
+    };
+    match outcome {
         Ok(code) => code,
         Err(e) => {
             eprintln!("tonus: {e:#}");
             ExitCode::FAILURE
         }
     }
+}
+
+/// `tonus bench NAME` of a robot's paper (`matches`: its subcommand's, with
+/// the global options).
+fn paper_bench(
+    bench: &tonus_bench_kit::PaperBench,
+    matches: &clap::ArgMatches,
+) -> anyhow::Result<ExitCode> {
+    if let Some(dir) = matches.get_one::<PathBuf>("profiles") {
+        home::set_profiles(dir.clone());
+    }
+    let namespace = matches
+        .get_one::<String>("namespace")
+        .cloned()
+        .unwrap_or_else(|| "tonus".into());
+    tonus_ipc::check_base(&namespace).map_err(|e| anyhow::anyhow!("--namespace: {e}"))?;
+    let ctx = tonus_bench_kit::Context::new(namespace, home::profiles()?, load);
+    (bench.run)(&ctx, matches)
+}
+
+/// The context the binary's own benches run their sessions in.
+pub(crate) fn bench_context(namespace: &str) -> anyhow::Result<tonus_bench_kit::Context> {
+    Ok(tonus_bench_kit::Context::new(
+        namespace.to_string(),
+        home::profiles()?,
+        load,
+    ))
 }
 
 fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -738,11 +727,6 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Bench::Swap { swaps, json } => {
                 bench::swap(&cli.namespace, &default_session()?, swaps, json)
             }
-            Bench::Ablation {
-                json,
-                plots,
-                conditions,
-            } => ablation::run(&cli.namespace, json, plots.as_deref(), &conditions),
             Bench::Faults { isolation, json } => bench::faults(&cli.namespace, &isolation, json),
             Bench::Soak {
                 minutes,
@@ -760,13 +744,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     json,
                 },
             ),
-            Bench::Nesm { json, plots } => nesm_bench::run(&cli.namespace, json, plots.as_deref()),
             Bench::Station { seconds, json } => station::bench::run(&cli.namespace, json, seconds),
             Bench::Remote { seconds, json } => {
                 station::remote_bench::run(&cli.namespace, json, seconds)
-            }
-            Bench::MrSea { json, plots } => {
-                mr_sea_bench::run(&cli.namespace, json, plots.as_deref())
             }
             Bench::Scale {
                 duration,
@@ -774,22 +754,6 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 isolation,
                 json,
             } => bench::scale(&cli.namespace, duration, &counts, &isolation, json),
-            Bench::Assistance {
-                json,
-                plots,
-                participants,
-                trial_s,
-                conditions,
-            } => assistance_bench::run(
-                &cli.namespace,
-                json,
-                plots.as_deref(),
-                &assistance_bench::Options {
-                    participants,
-                    trial_s,
-                    conditions,
-                },
-            ),
         },
         Command::Role(args) => role(&cli.namespace, args),
     }
@@ -801,7 +765,7 @@ fn default_session() -> anyhow::Result<PathBuf> {
 }
 
 pub(crate) fn load(path: &Path) -> anyhow::Result<Session> {
-    let session = load_session(path, devices::DEVICES).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let session = load_session(path, &devices::DEVICES).map_err(|e| anyhow::anyhow!("{e}"))?;
     check_behaviours(&session).map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(session)
 }
@@ -1077,9 +1041,9 @@ fn print_summary(s: &Summary) {
 fn check(files: &[PathBuf]) -> ExitCode {
     let mut ok = true;
     for f in files {
-        let checked = tonus_device::check_file(f, devices::DEVICES).and_then(|kind| {
+        let checked = tonus_device::check_file(f, &devices::DEVICES).and_then(|kind| {
             if kind == FileKind::Session {
-                let session = load_session(f, devices::DEVICES)?;
+                let session = load_session(f, &devices::DEVICES)?;
                 check_behaviours(&session)?;
             }
             Ok(kind)
@@ -1313,7 +1277,7 @@ fn bench_loop(
 fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
     signals::install();
     // A role loads only the trainers it serves.
-    let session = load_session_of(&args.session, devices::DEVICES, |id| {
+    let session = load_session_of(&args.session, &devices::DEVICES, |id| {
         args.trainer.iter().any(|t| t == id)
     })
     .map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -1447,13 +1411,13 @@ fn run_swap(
     } else {
         behaviour.to_string()
     };
-    let req = swap::request(&behaviour, &entries, false)?;
-    let outcome = swap::swap(namespace, trainer, req, Duration::from_secs_f64(timeout))?;
+    let req = client::request(&behaviour, &entries, false)?;
+    let outcome = client::swap(namespace, trainer, req, Duration::from_secs_f64(timeout))?;
     let ok = outcome.status() == Some(tonus_messages::SwapStatus::TookOver);
     if json {
-        println!("{}", swap::outcome_json(&outcome));
+        println!("{}", client::outcome_json(&outcome));
     } else {
-        println!("{}", swap::describe(&outcome, 1e-3));
+        println!("{}", client::describe(&outcome, 1e-3));
     }
     Ok(if ok {
         ExitCode::SUCCESS

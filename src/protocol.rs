@@ -220,8 +220,8 @@ fn swap_to(base: &str, trainer: &str, c: &Condition) -> anyhow::Result<u64> {
         .iter()
         .map(|(k, v)| (k.to_string(), Value::Text(v.to_string())))
         .collect();
-    let req = crate::swap::request(c.behaviour, &entries, false)?;
-    let outcome = crate::swap::swap(base, trainer, req, Duration::from_secs(10))?;
+    let req = tonus_behaviour_host::client::request(c.behaviour, &entries, false)?;
+    let outcome = tonus_behaviour_host::client::swap(base, trainer, req, Duration::from_secs(10))?;
     if outcome.status() != Some(SwapStatus::TookOver) {
         bail!(
             "the swap to {} did not take over: {}",
@@ -323,7 +323,12 @@ pub fn run_test(
         for (i, &c) in order.iter().enumerate() {
             let condition = &CONDITIONS[c];
             if automated {
-                crate::progress::report(i, total, started, &format!("trial {} of {total}", i + 1));
+                tonus_bench_kit::progress::report(
+                    i,
+                    total,
+                    started,
+                    &format!("trial {} of {total}", i + 1),
+                );
             }
             let cycle = swap_to(base, trainer, condition)?;
             investigator.start(i + 1, total, condition.label)?;
@@ -344,11 +349,12 @@ pub fn run_test(
     };
     let ran = run();
     if automated {
-        crate::progress::report(total, total, started, "done");
-        crate::progress::finish();
+        tonus_bench_kit::progress::report(total, total, started, "done");
+        tonus_bench_kit::progress::finish();
     }
     // Back to what the trainer ran before the test, however it ended.
-    let back = crate::swap::swap(base, trainer, before.active, Duration::from_secs(10));
+    let back =
+        tonus_behaviour_host::client::swap(base, trainer, before.active, Duration::from_secs(10));
     if let Err(e) = &back {
         eprintln!(
             "tonus: could not restore {}: {e:#}",

@@ -1,120 +1,7 @@
-//! Tonus recordings (MCAP, JSON messages): reading them (what `tonus plot`
-//! and the benches that analyse their runs share), and the metadata that
-//! says where one came from.
+//! The metadata that says where a recording came from (read back with
+//! [`tonus_recorder::reader::Recording`]).
 
-use anyhow::{Context, bail};
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-
-/// A recording read into memory.
-pub struct Recording {
-    path: PathBuf,
-    bytes: Vec<u8>,
-    /// Still being written (no closing magic yet): read up to its last
-    /// whole record, without the summary it does not have yet.
-    live: bool,
-}
-
-const MAGIC: &[u8] = b"\x89MCAP0\r\n";
-
-impl Recording {
-    /// Reads `path`; refuses a file that is not MCAP.
-    pub fn open(path: &Path) -> anyhow::Result<Self> {
-        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-        // The MCAP magic (format version 0).
-        if !bytes.starts_with(MAGIC) {
-            bail!("{} is not an MCAP file", path.display());
-        }
-        Ok(Self {
-            path: path.to_path_buf(),
-            live: bytes.len() < 2 * MAGIC.len() || !bytes.ends_with(MAGIC),
-            bytes,
-        })
-    }
-
-    /// The metadata records, by name.
-    pub fn metadata(&self) -> anyhow::Result<BTreeMap<String, BTreeMap<String, String>>> {
-        let mut out = BTreeMap::new();
-        if self.live {
-            // No summary yet: the metadata records as they come.
-            for record in mcap::read::LinearReader::new(&self.bytes)? {
-                match record {
-                    Ok(mcap::records::Record::Metadata(m)) => {
-                        out.insert(m.name, m.metadata);
-                    }
-                    Ok(_) => {}
-                    Err(_) => break,
-                }
-            }
-            return Ok(out);
-        }
-        if let Some(summary) = mcap::Summary::read(&self.bytes)? {
-            for index in &summary.metadata_indexes {
-                if let Ok(meta) = mcap::read::metadata(&self.bytes, index) {
-                    out.insert(meta.name, meta.metadata);
-                }
-            }
-        }
-        Ok(out)
-    }
-
-    /// A message read; in a live file the first record that fails to read
-    /// is where writing has got to (None), in a closed one it is damage.
-    fn whole<'a>(
-        &self,
-        message: Result<mcap::Message<'a>, mcap::McapError>,
-    ) -> anyhow::Result<Option<mcap::Message<'a>>> {
-        match message {
-            Ok(m) => Ok(Some(m)),
-            Err(_) if self.live => Ok(None),
-            Err(e) => {
-                Err(e).with_context(|| format!("a damaged record in {}", self.path.display()))
-            }
-        }
-    }
-
-    /// How many chunks the file's summary indexes (0: no summary).
-    pub fn chunks(&self) -> anyhow::Result<usize> {
-        Ok(mcap::Summary::read(&self.bytes)?.map_or(0, |s| s.chunk_indexes.len()))
-    }
-
-    /// Hands every message on one of `topics` to `each` (topic, its JSON
-    /// bytes), in file order: for a reader that decodes only the fields it needs.
-    pub fn each_raw(
-        &self,
-        topics: &[&str],
-        mut each: impl FnMut(&str, &[u8]),
-    ) -> anyhow::Result<()> {
-        for message in mcap::MessageStream::new(&self.bytes)? {
-            let Some(m) = self.whole(message)? else { break };
-            let topic = m.channel.topic.as_str();
-            if topics.contains(&topic) {
-                each(topic, &m.data);
-            }
-        }
-        Ok(())
-    }
-
-    /// Hands every message on one of `topics` to `each` (topic, decoded JSON,
-    /// log time in ns), in file order.
-    pub fn each(
-        &self,
-        topics: &[&str],
-        mut each: impl FnMut(&str, &serde_json::Value, u64),
-    ) -> anyhow::Result<()> {
-        for message in mcap::MessageStream::new(&self.bytes)? {
-            let Some(m) = self.whole(message)? else { break };
-            let topic = m.channel.topic.as_str();
-            if !topics.contains(&topic) {
-                continue;
-            }
-            let v: serde_json::Value = serde_json::from_slice(&m.data)
-                .with_context(|| format!("a {topic} message that is not JSON"))?;
-            each(topic, &v, m.log_time);
-        }
-        Ok(())
-    }
-}
+use anyhow::Context;
 
 /// What a recording says about where it came from: the session, the
 /// trainer's profile (name, file, SHA-256 of the text), the clock.
@@ -211,7 +98,7 @@ pub fn metadata_of_running(
         "the session's status names no session file (its path is longer than 255 bytes)"
     );
     let session =
-        tonus_device::load_session_of(std::path::Path::new(&file), crate::devices::DEVICES, |t| {
+        tonus_device::load_session_of(std::path::Path::new(&file), &crate::devices::DEVICES, |t| {
             t == id
         })
         .map_err(|e| anyhow::anyhow!("{e}"))?;

@@ -3,11 +3,11 @@
 //! the task-trainer paper's Fig. 7), for one joint (`--joint NAME`, default
 //! the first).
 
-use crate::recording::Recording;
 use anyhow::{Context, bail};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use tonus_recorder::reader::Recording;
 
 /// What a recording holds for the plot, for one joint.
 #[derive(Debug, Default)]
@@ -96,7 +96,7 @@ pub fn read(path: &Path, joint: Option<&str>) -> anyhow::Result<Traces> {
 
 /// Draws the two panels into `out`.
 pub fn draw(t: &Traces, title: &str, out: &Path) -> anyhow::Result<()> {
-    crate::plot::init_font()?;
+    tonus_bench_kit::plot::init_font()?;
     let (pos_scale, pos_unit, effort_unit) = if t.prismatic {
         (1000.0, "mm", "N")
     } else {

@@ -844,7 +844,7 @@ struct EventMsg {
 }
 
 fn read_recording(path: &Path) -> anyhow::Result<Recorded> {
-    let rec = crate::recording::Recording::open(path)?;
+    let rec = tonus_recorder::reader::Recording::open(path)?;
     let mut out = Recorded {
         chunks: rec.chunks()? as u64,
         ..Recorded::default()
@@ -1084,7 +1084,7 @@ fn soak(
                 .duration_since(session_start)
                 .as_secs_f64()
                 .min(duration_s);
-            crate::progress::report(
+            tonus_bench_kit::progress::report(
                 done as usize,
                 duration_s as usize,
                 session_start,
@@ -1106,7 +1106,7 @@ fn soak(
         std::thread::sleep(Duration::from_millis(1));
     }
     if !o.json {
-        crate::progress::finish();
+        tonus_bench_kit::progress::finish();
     }
     // Swaps still running end with the session.
     for w in &mut soak.watched {

@@ -83,9 +83,10 @@ impl Act {
     ) -> anyhow::Result<serde_json::Value> {
         let done = |ok: bool, message: String| serde_json::json!({ "ok": ok, "message": message });
         let swap = |behaviour: &str, entries: &[(String, tonus_plugin::Value)]| {
-            let req = crate::swap::request(behaviour, entries, false)?;
-            let outcome = crate::swap::swap(base, trainer, req, Duration::from_secs(10))?;
-            let mut v = crate::swap::outcome_json(&outcome);
+            let req = tonus_behaviour_host::client::request(behaviour, entries, false)?;
+            let outcome =
+                tonus_behaviour_host::client::swap(base, trainer, req, Duration::from_secs(10))?;
+            let mut v = tonus_behaviour_host::client::outcome_json(&outcome);
             v["ok"] = (v["status"] == "took-over").into();
             anyhow::Ok(v)
         };

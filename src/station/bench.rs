@@ -157,7 +157,7 @@ pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode
     tonus_ipc::signals::install();
     let text = room("bench-station", TRAINERS)?;
     let session_run = |tag: &str| -> anyhow::Result<(tonus_device::Session, RunOptions)> {
-        let (session, opts) = crate::bench::generated_session(
+        let (session, opts) = crate::bench_context(namespace)?.generated_session(
             &dir.join(format!("{tag}.toml")),
             &text,
             format!("{namespace}-st{tag}"),

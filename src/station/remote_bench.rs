@@ -147,7 +147,7 @@ pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode
     std::fs::create_dir_all(&dir)?;
     tonus_ipc::signals::install();
     let text = super::bench::room("bench-remote", TRAINERS)?;
-    let (session, opts) = crate::bench::generated_session(
+    let (session, opts) = crate::bench_context(namespace)?.generated_session(
         &dir.join("remote.toml"),
         &text,
         format!("{namespace}-rm"),

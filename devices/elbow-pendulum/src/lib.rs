@@ -12,6 +12,7 @@
 //! ```
 
 pub mod analysis;
+pub mod bench;
 pub mod controller;
 pub mod participant;
 pub mod plant;
@@ -25,10 +26,16 @@ use tonus_config::{ConfigError, DeviceSection, Key, Source};
 use tonus_device::{Controller, Device, DeviceKind, JointKind, JointLimits, Profile, Simulation};
 use tonus_messages::{CommandMode, DeviceState, MotorCommand};
 
-/// The entry the `tonus` binary lists.
+/// The device kind profiles name.
 pub const KIND: DeviceKind = DeviceKind {
     name: "elbow-pendulum",
     load: load_profile,
+};
+
+/// The entry the `tonus` binary's registration lists.
+pub const ROBOT: tonus_bench_kit::Robot = tonus_bench_kit::Robot {
+    kind: KIND,
+    benches: &[bench::BENCH],
 };
 
 fn load_profile(src: &Source) -> Result<Box<dyn Profile>, ConfigError> {

@@ -12,6 +12,7 @@
 //! ```
 
 pub mod backend;
+pub mod bench;
 pub mod conditions;
 pub mod controller;
 pub mod drive;
@@ -32,10 +33,16 @@ use tonus_device::{
 };
 use tonus_messages::{CommandMode, DeviceState, MotorCommand};
 
-/// The entry the `tonus` binary lists.
+/// The device kind profiles name.
 pub const KIND: DeviceKind = DeviceKind {
     name: "elbow-trainer",
     load: load_profile,
+};
+
+/// The entry the `tonus` binary's registration lists.
+pub const ROBOT: tonus_bench_kit::Robot = tonus_bench_kit::Robot {
+    kind: KIND,
+    benches: &[bench::BENCH],
 };
 
 fn load_profile(src: &Source) -> Result<Box<dyn Profile>, ConfigError> {

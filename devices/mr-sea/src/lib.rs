@@ -10,6 +10,7 @@
 //! ```
 
 pub mod analysis;
+pub mod bench;
 pub mod controller;
 pub mod operator;
 pub mod plant;
@@ -24,10 +25,16 @@ use tonus_config::{ConfigError, DeviceSection, Key, Source};
 use tonus_device::{Controller, Device, DeviceKind, JointKind, JointLimits, Profile, Simulation};
 use tonus_messages::{CommandMode, DeviceState, MotorCommand};
 
-/// The entry the `tonus` binary lists.
+/// The device kind profiles name.
 pub const KIND: DeviceKind = DeviceKind {
     name: "mr-sea",
     load: load_profile,
+};
+
+/// The entry the `tonus` binary's registration lists.
+pub const ROBOT: tonus_bench_kit::Robot = tonus_bench_kit::Robot {
+    kind: KIND,
+    benches: &[bench::BENCH],
 };
 
 fn load_profile(src: &Source) -> Result<Box<dyn Profile>, ConfigError> {

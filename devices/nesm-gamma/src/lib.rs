@@ -16,6 +16,7 @@
 //! assert_eq!(profile.limits().len(), 4);
 //! ```
 
+pub mod bench;
 pub mod controller;
 pub mod design;
 pub mod kinematics;
@@ -32,10 +33,16 @@ use tonus_config::{ConfigError, DeviceSection, Key, Source};
 use tonus_device::{Controller, Device, DeviceKind, JointKind, JointLimits, Profile, Simulation};
 use tonus_messages::{DeviceState, MotorCommand};
 
-/// The entry the `tonus` binary lists.
+/// The device kind profiles name.
 pub const KIND: DeviceKind = DeviceKind {
     name: "nesm-gamma",
     load: load_profile,
+};
+
+/// The entry the `tonus` binary's registration lists.
+pub const ROBOT: tonus_bench_kit::Robot = tonus_bench_kit::Robot {
+    kind: KIND,
+    benches: &[bench::BENCH],
 };
 
 fn load_profile(src: &Source) -> Result<Box<dyn Profile>, ConfigError> {

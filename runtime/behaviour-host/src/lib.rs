@@ -8,6 +8,7 @@
 //! the outcome back, watches for rebuilt plugin files, destroys retired
 //! instances and unloads their libraries, and publishes `HostStatus`.
 
+pub mod client;
 pub mod engine;
 
 use engine::{Engine, EngineConfig, Event, Slot};

@@ -180,7 +180,9 @@ pub struct Opening<'a> {
     pub lockstep: bool,
 }
 
-/// One robot crate, as the `tonus` binary lists it.
+/// A kind of device: what a profile's `device.kind` names, and how its
+/// profiles are read.
+#[derive(Clone, Copy)]
 pub struct DeviceKind {
     /// The value of `device.kind` in its profiles.
     pub name: &'static str,

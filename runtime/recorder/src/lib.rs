@@ -19,6 +19,8 @@
 //! state it wrote; in lockstep the driver waits for it, so a recording is
 //! whole however fast the loop runs.
 
+pub mod reader;
+
 use anyhow::Context;
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, WriteOptions, Writer};

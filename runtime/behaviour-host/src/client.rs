@@ -1,5 +1,6 @@
-//! `tonus swap`: asks a trainer's behaviour host to swap behaviours and
-//! follows the swap to its end.
+//! The behaviour host's client: asks a trainer's behaviour host to swap
+//! behaviours and follows the swap to its end (`tonus swap`, the station,
+//! the benches).
 
 use anyhow::{Context, bail};
 use std::time::{Duration, Instant};
@@ -49,7 +50,7 @@ pub fn request(
     entries: &[(String, Value)],
     reload: bool,
 ) -> anyhow::Result<SwapRequest> {
-    tonus_behaviour_host::swap_request(behaviour, entries, reload).map_err(|e| anyhow::anyhow!(e))
+    crate::swap_request(behaviour, entries, reload).map_err(|e| anyhow::anyhow!(e))
 }
 
 /// Sends `req` to trainer `trainer` and waits up to `timeout` for its end.

@@ -5,13 +5,15 @@
 //! random order, the behaviour swapped at each minute without stopping the
 //! loop; then Sec. II-G's analysis, Table I and Fig. 6's sensitivities.
 
-use crate::plot::{Panel, Series, read_csv, stacked};
-use anyhow::{Context, bail};
+use crate::analysis as an;
+use anyhow::{Context as _, bail};
 use plotters::style::RGBColor;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
-use tonus_elbow_pendulum::analysis as an;
+use tonus_behaviour_host::client;
+use tonus_bench_kit::plot::{self, Panel, Series, read_csv, stacked};
+use tonus_bench_kit::{Context, PaperBench, Scratch, parse, progress};
 use tonus_ipc::{Namespace, topics};
 use tonus_messages::{HostStatus, SwapStatus};
 use tonus_models::Oscillator;
@@ -57,13 +59,31 @@ const DAMPING_RATIO: f64 = 0.1;
 /// takeover: the host's five shadow steps and the 50 ms (3-step) cross-fade.
 const SHADOW_AND_FADE_STEPS: u64 = 8;
 
-/// What a bench run may shorten, for a quick look.
+/// `tonus bench assistance`.
+pub const BENCH: PaperBench = PaperBench {
+    name: "assistance",
+    about: "The elbow-assistance protocol: movement frequency under model errors, Table I, sensitivities",
+    args: <Options as clap::Args>::augment_args,
+    run: |ctx, matches| run(ctx, &parse(matches)?),
+};
+
+/// `tonus bench assistance`'s options: what a run may shorten, for a quick look.
+#[derive(clap::Args)]
 pub struct Options {
-    /// How many of the five participants.
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Write Fig. 4 and Fig. 6 style PNGs here.
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
+    /// How many of the five participants (for a quick look).
+    #[arg(long, default_value_t = 5)]
     pub participants: usize,
     /// Seconds per trial (the paper: 60).
+    #[arg(long, default_value_t = 60.0)]
     pub trial_s: f64,
-    /// The assisted conditions to run (default all seven).
+    /// Only these assisted conditions, comma-separated (default: all seven).
+    #[arg(long, value_delimiter = ',')]
     pub conditions: Vec<String>,
 }
 
@@ -111,14 +131,14 @@ type Columns = std::collections::BTreeMap<String, Vec<f64>>;
 type Curve = Vec<(f64, f64)>;
 
 fn session(
-    namespace: &str,
+    ctx: &Context,
     work: &Path,
     index: usize,
     sequence: &[String],
     trial_s: f64,
 ) -> anyhow::Result<(Vec<Trial>, Columns)> {
     let (mass, length) = PARTICIPANTS[index];
-    let profile = crate::home::profile("elbow-pendulum.toml")?;
+    let profile = ctx.profile("elbow-pendulum.toml")?;
     let total_s = trial_s * sequence.len() as f64;
     let text = format!(
         "[session]\nname = \"assistance-bench\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"p{index}\"\nprofile = \"{}\"\n\n\
@@ -129,10 +149,9 @@ fn session(
     );
     let dir = work.join(format!("p{index}"));
     std::fs::create_dir_all(&dir)?;
-    let base = format!("{namespace}-asb{index}");
+    let base = format!("{}-asb{index}", ctx.namespace);
     let trainer = format!("p{index}");
-    let (loaded, opts) =
-        crate::bench::generated_session(&dir.join("session.toml"), &text, base.clone())?;
+    let (loaded, opts) = ctx.generated_session(&dir.join("session.toml"), &text, base.clone())?;
     let opts = RunOptions {
         trace_dir: Some(dir.clone()),
         ..opts
@@ -219,11 +238,11 @@ fn swap_at_boundaries(
             bail!("participant {index}: the session ended before trial {j}");
         }
         let boundary = j as u64 * cycles_per_trial;
-        let mut req = crate::swap::request("assistance", &entries(condition, mass, length), false)?;
+        let mut req = client::request("assistance", &entries(condition, mass, length), false)?;
         req.start_cycle = boundary;
         // Until the loop reaches the boundary, and the new behaviour's shadow
         // and fade after it: a trial of lockstep time at the slowest.
-        let outcome = crate::swap::swap(base, trainer, req, Duration::from_secs(600))?;
+        let outcome = client::swap(base, trainer, req, Duration::from_secs(600))?;
         if outcome.status() != Some(SwapStatus::TookOver) {
             bail!(
                 "participant {index}, trial {j}: {}",
@@ -272,12 +291,8 @@ fn replay_oscillator(angle: &[f64], trials: &[Trial], decimation: usize) -> Vec<
 }
 
 /// Runs the bench.
-pub fn run(
-    namespace: &str,
-    json: bool,
-    plots: Option<&Path>,
-    opts: &Options,
-) -> anyhow::Result<ExitCode> {
+pub fn run(ctx: &Context, opts: &Options) -> anyhow::Result<ExitCode> {
+    let (json, plots) = (opts.json, opts.plots.as_deref());
     let conditions: Vec<&str> = if opts.conditions.is_empty() {
         CONDITIONS.iter().map(|c| c.0).collect()
     } else {
@@ -292,7 +307,7 @@ pub fn run(
         bail!("--trial-s must be at least 10 (the analysis uses each trial's second half)");
     }
     let count = opts.participants.clamp(1, PARTICIPANTS.len());
-    let scratch = crate::scratch::Scratch::new("assistance-bench", format!("{namespace}-asb"))?;
+    let scratch = Scratch::new("assistance-bench", format!("{}-asb", ctx.namespace))?;
     let work = scratch.path();
     tonus_ipc::signals::install();
     let started = std::time::Instant::now();
@@ -301,7 +316,7 @@ pub fn run(
     let mut worst_estimate_pct: f64 = 0.0;
     for (index, &(mass, length)) in PARTICIPANTS.iter().enumerate().take(count) {
         if !json {
-            crate::progress::report(
+            progress::report(
                 index,
                 count,
                 started,
@@ -315,7 +330,7 @@ pub fn run(
             sequence.push(c.clone());
             sequence.push("off".into());
         }
-        let (trials, trace) = session(namespace, work, index, &sequence, opts.trial_s)?;
+        let (trials, trace) = session(ctx, work, index, &sequence, opts.trial_s)?;
         let angle = &trace["position_rad"];
         let freq = an::movement_frequency(angle, 1000.0);
         let osc = replay_oscillator(angle, &trials, 15);
@@ -392,7 +407,7 @@ pub fn run(
         }));
     }
     if !json {
-        crate::progress::finish();
+        progress::finish();
     }
 
     let agreements = per_participant
@@ -504,7 +519,7 @@ pub fn run(
             .iter()
             .map(|k| (s(&format!("model_{k}")).unwrap_or(f64::NAN), 0.0))
             .collect();
-        crate::plot::bars(
+        plot::bars(
             &dir.join("fig6-sensitivity.png"),
             "Sensitivities of the movement frequency, eq. 14",
             "sensitivity",

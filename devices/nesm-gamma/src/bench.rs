@@ -3,14 +3,34 @@
 //! processes, each run recorded and read back from its MCAP file (every
 //! joint, every cycle).
 
-use crate::plot::{Panel, Series, stacked};
-use anyhow::{Context, bail};
+use anyhow::{Context as _, bail};
 use plotters::style::RGBColor;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use tonus_bench_kit::plot::{Panel, Series, stacked};
+use tonus_bench_kit::{Context, PaperBench, Scratch, parse, progress};
 use tonus_control::offline::median;
 use tonus_control::spectral::Welch;
 use tonus_supervisor::RunOptions;
+
+/// `tonus bench nesm`.
+pub const BENCH: PaperBench = PaperBench {
+    name: "nesm",
+    about: "NESM-gamma: step, chirp, transparency and the multi-joint tasks (Figs. 8-9)",
+    args: <Options as clap::Args>::augment_args,
+    run: |ctx, matches| run(ctx, &parse(matches)?),
+};
+
+/// `tonus bench nesm`'s options.
+#[derive(clap::Args)]
+pub struct Options {
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Write Fig. 8 and Fig. 9 style PNGs here.
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
+}
 
 const JOINTS: [&str; 4] = ["sA/A", "sF/E", "sI/E", "eF/E"];
 const SPEEDS_BPM: [f64; 3] = [22.0, 32.0, 42.0];
@@ -39,22 +59,25 @@ fn joints(v: &serde_json::Value, key: &str) -> [f64; 4] {
 fn read_recording(path: &Path) -> anyhow::Result<Run> {
     let mut states = std::collections::BTreeMap::new();
     let mut commands = std::collections::BTreeMap::new();
-    crate::recording::Recording::open(path)?.each(&["/state", "/command"], |topic, v, _| {
-        if topic == "/state" {
-            let seq = v["seq"].as_u64().unwrap_or(0);
-            let t = v["time_s"].as_f64().unwrap_or(0.0);
-            states.insert(seq, (t, joints(v, "position_rad")));
-        } else {
-            let seq = v["state_seq"].as_u64().unwrap_or(0);
-            commands.insert(
-                seq,
-                (
-                    joints(v, "desired_torque_nm"),
-                    joints(v, "estimated_torque_nm"),
-                ),
-            );
-        }
-    })?;
+    tonus_recorder::reader::Recording::open(path)?.each(
+        &["/state", "/command"],
+        |topic, v, _| {
+            if topic == "/state" {
+                let seq = v["seq"].as_u64().unwrap_or(0);
+                let t = v["time_s"].as_f64().unwrap_or(0.0);
+                states.insert(seq, (t, joints(v, "position_rad")));
+            } else {
+                let seq = v["state_seq"].as_u64().unwrap_or(0);
+                commands.insert(
+                    seq,
+                    (
+                        joints(v, "desired_torque_nm"),
+                        joints(v, "estimated_torque_nm"),
+                    ),
+                );
+            }
+        },
+    )?;
     let mut run = Run::default();
     for (seq, (t, q)) in states {
         if let Some((d, e)) = commands.get(&seq) {
@@ -71,13 +94,13 @@ fn read_recording(path: &Path) -> anyhow::Result<Run> {
 }
 
 fn trial(
-    namespace: &str,
+    ctx: &Context,
     work: &Path,
     tag: &str,
     behaviour: &str,
     operator: &str,
 ) -> anyhow::Result<Run> {
-    let profile = crate::home::profile("nesm-gamma.toml")?;
+    let profile = ctx.profile("nesm-gamma.toml")?;
     let text = format!(
         "[session]\nname = \"nesm-bench\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"nesm\"\nprofile = \"{}\"\n\n\
          [trainer.behaviour]\n{behaviour}\n\n[trainer.operator]\n{operator}\n",
@@ -86,10 +109,10 @@ fn trial(
     let dir = work.join(tag);
     std::fs::create_dir_all(&dir)?;
     let record = dir.join("run.mcap");
-    let (session, opts) = crate::bench::generated_session(
+    let (session, opts) = ctx.generated_session(
         &dir.join("session.toml"),
         &text,
-        format!("{namespace}-nesm{tag}"),
+        format!("{}-nesm{tag}", ctx.namespace),
     )?;
     let opts = RunOptions {
         record: Some(record.clone()),
@@ -142,15 +165,16 @@ fn sine_fit(t: &[f64], x: &[f64], f_hz: f64) -> (f64, f64) {
 }
 
 /// `tonus bench nesm [--json] [--plots DIR]`.
-pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<ExitCode> {
-    let scratch = crate::scratch::Scratch::new("nesm-bench", format!("{namespace}-nesm"))?;
+pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
+    let (json, plots) = (options.json, options.plots.as_deref());
+    let scratch = Scratch::new("nesm-bench", format!("{}-nesm", ctx.namespace))?;
     let work = scratch.path();
     tonus_ipc::signals::install();
     let total = 3 + 2 * SPEEDS_BPM.len();
     let started = std::time::Instant::now();
     let mut done = 0;
     let mut progress = |what: &str| {
-        crate::progress::report(done, total, started, what);
+        progress::report(done, total, started, what);
         done += 1;
     };
     let locked = "kind = \"locked\"\nduration_s = 2.0\npose_deg = [20.0, 40.0, -20.0, -60.0]";
@@ -158,7 +182,7 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
     // Step, elbow, 2 to 5 N·m, output locked (Fig. 8b).
     progress("step");
     let step = trial(
-        namespace,
+        ctx,
         work,
         "step",
         "name = \"torque-signal\"\njoints = [\"eF/E\"]\nbase_nm = 2.0\nstep_nm = 5.0\nstep_at_s = 1.0",
@@ -186,7 +210,7 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
     // Chirp, 1 N·m, 0.01 to 10 Hz, output locked (Fig. 8c-d).
     progress("chirp");
     let chirp = trial(
-        namespace,
+        ctx,
         work,
         "chirp",
         "name = \"torque-signal\"\njoints = [\"eF/E\"]\nchirp_amplitude_nm = 1.0\nchirp_start_hz = 0.01\nchirp_end_hz = 10.0\nchirp_duration_s = 60.0\nchirp_at_s = 0.5",
@@ -221,7 +245,7 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
     // Transparency, elbow to a metronome 0.2-2 Hz (Fig. 8e-f).
     progress("transparency");
     let tr = trial(
-        namespace,
+        ctx,
         work,
         "transp",
         "name = \"transparency\"",
@@ -256,7 +280,7 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
         for bpm in SPEEDS_BPM {
             progress(&format!("{task} at {bpm} bpm"));
             let r = trial(
-                namespace,
+                ctx,
                 work,
                 &format!("{task}{bpm}"),
                 "name = \"transparency\"",
@@ -286,8 +310,8 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
         }
         residual.insert(task.to_string(), serde_json::Value::Object(per_speed));
     }
-    crate::progress::report(total, total, started, "done");
-    crate::progress::finish();
+    progress::report(total, total, started, "done");
+    progress::finish();
 
     let at22_ok = ["circle", "pour"].iter().all(|task| {
         residual[*task]["22"]

@@ -1,13 +1,37 @@
 //! `tonus bench ablation`: Table VI of the task-trainer paper from our
 //! controller on our simulated trainer, in lockstep, through the real processes.
 
-use crate::plot::{Panel, Series, read_csv, stacked};
-use anyhow::Context;
+use crate::conditions::{CONDITIONS, Condition, Family};
+use anyhow::Context as _;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use tonus_elbow_trainer::conditions::{CONDITIONS, Condition, Family};
+use tonus_bench_kit::plot::{Panel, Series, read_csv, stacked};
+use tonus_bench_kit::{Context, PaperBench, parse, progress};
 use tonus_supervisor::RunOptions;
+
+/// `tonus bench ablation`.
+pub const BENCH: PaperBench = PaperBench {
+    name: "ablation",
+    about: "Table VI of the task-trainer paper: tracking RMSE of four controller settings, 15 conditions",
+    args: <Options as clap::Args>::augment_args,
+    run: |ctx, matches| run(ctx, &parse(matches)?),
+};
+
+/// `tonus bench ablation`'s options.
+#[derive(clap::Args)]
+pub struct Options {
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Write Fig. 7 and Fig. 3 style PNGs here (needs every condition).
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
+    /// Only these conditions, comma-separated labels as in the table
+    /// ("LR UPDRS 2,Biceps SP MAS 1+"; default: all 15).
+    #[arg(long, value_delimiter = ',')]
+    pub conditions: Vec<String>,
+}
 
 /// The four controller settings of Table VI.
 const SETTINGS: [(&str, bool, bool, bool); 4] = [
@@ -56,7 +80,7 @@ struct Cell {
     peak_nm: f64,
     trials_nm: Vec<f64>,
     /// Spasticity, final setting: the least RMSE the drive allows for the
-    /// catch and release steps of these trials (`tonus_elbow_trainer::floor`).
+    /// catch and release steps of these trials (`crate::floor`).
     #[serde(skip_serializing_if = "Option::is_none")]
     floor_nm: Option<f64>,
 }
@@ -88,13 +112,14 @@ fn session_text(
     )
 }
 
-/// Runs every condition (or those named in `only`), setting and trial; prints Table VI.
-pub fn run(
-    namespace: &str,
-    json: bool,
-    plots: Option<&Path>,
-    only: &[String],
-) -> anyhow::Result<ExitCode> {
+/// Runs every condition (or those named in `--conditions`), setting and
+/// trial; prints Table VI.
+pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
+    let (json, plots, only) = (
+        options.json,
+        options.plots.as_deref(),
+        options.conditions.as_slice(),
+    );
     for name in only {
         if !CONDITIONS.iter().any(|c| c.label == name.trim()) {
             let labels: Vec<&str> = CONDITIONS.iter().map(|c| c.label).collect();
@@ -112,9 +137,8 @@ pub fn run(
         .filter(|c| only.is_empty() || only.iter().any(|n| n.trim() == c.label))
         .copied()
         .collect();
-    let profile = crate::home::profile("elbow-trainer.toml")?;
-    let elbow =
-        tonus_elbow_trainer::profile::ElbowProfile::load(&tonus_config::Source::read(&profile)?)?;
+    let profile = ctx.profile("elbow-trainer.toml")?;
+    let elbow = crate::profile::ElbowProfile::load(&tonus_config::Source::read(&profile)?)?;
     let work = std::env::temp_dir().join(format!("tonus-ablation-{}", std::process::id()));
     std::fs::create_dir_all(&work)?;
     if let Some(dir) = plots {
@@ -136,10 +160,10 @@ pub fn run(
                 if tonus_ipc::signals::stop_requested() {
                     anyhow::bail!("stopped");
                 }
-                let (session, opts) = crate::bench::generated_session(
+                let (session, opts) = ctx.generated_session(
                     &work.join("session.toml"),
                     &session_text(&profile, &c, (*ff, *dob, *hg), *trial),
-                    format!("{namespace}-abl{done}"),
+                    format!("{}-abl{done}", ctx.namespace),
                 )?;
                 // The final setting's traces: the drive's floor and the plots
                 // (the middle trial).
@@ -181,7 +205,7 @@ pub fn run(
                 }
                 done += 1;
                 if !json {
-                    crate::progress::report(
+                    progress::report(
                         done,
                         total,
                         started,
@@ -206,7 +230,7 @@ pub fn run(
         table.push((c, cells));
     }
     if !json {
-        crate::progress::finish();
+        progress::finish();
     }
     let mut all_hold = true;
     let mut rows = Vec::new();
@@ -290,7 +314,7 @@ pub fn run(
                 "drive floor: the least RMSE any controller reaches for the catch and release steps on this \
                  drive, (23/60) A² T per step of A over the window, T = 2 sqrt(A / R) the bang-bang time, \
                  R = {:.0} N·m/s² (eq. 13's numerator x the peak geared torque)",
-                tonus_elbow_trainer::floor::acceleration_max(&elbow)
+                crate::floor::acceleration_max(&elbow)
             );
         }
         println!(
@@ -330,10 +354,10 @@ fn trace_file(work: &Path, label: &str, trial: usize) -> PathBuf {
 /// steps inside the samples the RMSE counts, over their duration.
 fn floor_of(
     file: &Path,
-    elbow: &tonus_elbow_trainer::profile::ElbowProfile,
+    elbow: &crate::profile::ElbowProfile,
     family: Family,
 ) -> anyhow::Result<f64> {
-    use tonus_elbow_trainer::floor;
+    use crate::floor;
     let cols = read_csv(file)?;
     let col = |name: &str| {
         cols.get(name)

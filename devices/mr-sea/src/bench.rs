@@ -1,14 +1,34 @@
 //! `tonus bench mr-sea`: the MR-SEA paper's figures from our simulated actuator,
 //! in lockstep through the real processes.
 
-use crate::plot::read_csv;
-use anyhow::Context;
+use crate::analysis as an;
+use anyhow::Context as _;
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use tonus_mr_sea::analysis as an;
+use tonus_bench_kit::plot::read_csv;
+use tonus_bench_kit::{Context, PaperBench, parse, plot, progress};
 use tonus_supervisor::RunOptions;
+
+/// `tonus bench mr-sea`.
+pub const BENCH: PaperBench = PaperBench {
+    name: "mr-sea",
+    about: "The MR-SEA: zero-force impedance, backdrive force, stiffness bandwidth, coupled stability",
+    args: <Options as clap::Args>::augment_args,
+    run: |ctx, matches| run(ctx, &parse(matches)?),
+};
+
+/// `tonus bench mr-sea`'s options.
+#[derive(clap::Args)]
+pub struct Options {
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Write a Fig. 9 style PNG here.
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
+}
 
 /// The stiffness experiment's k_V / k_S.
 pub const KV_OVER_KS: [f64; 7] = [0.1, 0.25, 0.5, 0.75, 0.9, 1.1, 1.25];
@@ -21,13 +41,13 @@ pub struct Trial {
     pub faults: u64,
 }
 
-fn profile_path() -> anyhow::Result<PathBuf> {
-    crate::home::profile("mr-sea.toml")
+fn profile_path(ctx: &Context) -> anyhow::Result<PathBuf> {
+    ctx.profile("mr-sea.toml")
 }
 
 /// Runs one trial.
 pub fn trial(
-    namespace: &str,
+    ctx: &Context,
     work: &Path,
     tag: &str,
     behaviour: &str,
@@ -35,7 +55,7 @@ pub fn trial(
     controller: &str,
     seconds: f64,
 ) -> anyhow::Result<Trial> {
-    let profile = profile_path()?;
+    let profile = profile_path(ctx)?;
     let text = format!(
         "[session]\nname = \"mr-sea-bench\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"mr-sea\"\nprofile = \"{}\"\n\n\
          [trainer.behaviour]\n{behaviour}\n\n[trainer.operator]\nkind = \"hand\"\nduration_s = {seconds}\n{hand}\n\n[trainer.controller]\n{controller}\n",
@@ -43,10 +63,10 @@ pub fn trial(
     );
     let dir = work.join(tag);
     std::fs::create_dir_all(&dir)?;
-    let (session, opts) = crate::bench::generated_session(
+    let (session, opts) = ctx.generated_session(
         &dir.join("session.toml"),
         &text,
-        format!("{namespace}-mrs{}", tag.replace('.', "")),
+        format!("{}-mrs{}", ctx.namespace, tag.replace('.', "")),
     )?;
     let opts = RunOptions {
         trace_dir: Some(dir.clone()),
@@ -81,7 +101,7 @@ struct Curve {
 /// beside each as a thin dashed line, the ±3 dB band, and the paper's
 /// bandwidths (4 Hz at low k_V, 8-9 Hz at high).
 fn fig9(path: &Path, curves: &[Curve]) -> anyhow::Result<()> {
-    crate::plot::init_font()?;
+    plot::init_font()?;
     let palette = [
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),
@@ -171,9 +191,10 @@ const DT_S: f64 = 1e-3;
 const SKIP: usize = 500;
 
 /// Runs the whole bench.
-pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<ExitCode> {
-    let profile = tonus_config::Source::read(profile_path()?)
-        .and_then(|src| tonus_mr_sea::profile::MrSeaProfile::load(&src))
+pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
+    let (json, plots) = (options.json, options.plots.as_deref());
+    let profile = tonus_config::Source::read(profile_path(ctx)?)
+        .and_then(|src| crate::profile::MrSeaProfile::load(&src))
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     anyhow::ensure!(
         (profile.device.period_s() - DT_S).abs() < 1e-12,
@@ -189,13 +210,13 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
     let mut step = |what: &str| {
         done += 1;
         if !json {
-            crate::progress::report(done, total, started, what);
+            progress::report(done, total, started, what);
         }
     };
     // A measurement is only a figure of the controller if the driver never
     // took the output away.
     let measure = |tag: &str, behaviour: &str, hand: &str, controller: &str, seconds: f64| {
-        let t = trial(namespace, &work, tag, behaviour, hand, controller, seconds)?;
+        let t = trial(ctx, &work, tag, behaviour, hand, controller, seconds)?;
         if t.faults > 0 {
             anyhow::bail!(
                 "trial {tag}: the driver faulted {} time(s); its figures would not be the controller's",
@@ -258,7 +279,7 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
         // How fast the controller asked the motor to run: which of the
         // velocity loop's regimes (15 Hz to 75 rpm, 3.5 Hz above 125 rpm)
         // the trial exercised. The controller's own law on the trace.
-        let controller = tonus_mr_sea::controller::MrSeaController::new(&profile);
+        let controller = crate::controller::MrSeaController::new(&profile);
         let rpm_per_m_s = 60.0 / (std::f64::consts::TAU * profile.motor.pulley_radius_m.get());
         let command_rpm: Vec<f64> = t["estimated_torque_nm"][SKIP..]
             .iter()
@@ -294,7 +315,7 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
         let bw_fixed = an::bandwidth(&fixed, kv);
         step(&format!("k_V {r} k_S fixed gain"));
         let rel = trial(
-            namespace,
+            ctx,
             &work,
             &format!("r{i}"),
             &beh,
@@ -341,7 +362,7 @@ pub fn run(namespace: &str, json: bool, plots: Option<&Path>) -> anyhow::Result<
         }));
     }
     if !json {
-        crate::progress::finish();
+        progress::finish();
     }
     let _ = std::fs::remove_dir_all(&work);
     // A lower bound counts as unbounded: the magnitude never left 3 dB.
