@@ -8,6 +8,7 @@ mod can;
 mod control;
 mod devices;
 mod home;
+mod new_device;
 mod new_plugin;
 mod protocol;
 mod recording;
@@ -122,6 +123,16 @@ enum Command {
         /// Where to create it (default: the checkout's plugins/).
         #[arg(long)]
         dir: Option<PathBuf>,
+    },
+    /// Create a new robot from a template that builds, tests and runs: its
+    /// crate under devices/, its profile and session, its registration.
+    NewDevice {
+        /// The robot's name (lowercase letters, digits, '-'): its device kind,
+        /// crate (tonus-NAME), profile and bench.
+        name: String,
+        /// The checkout to add it to (default: the working directory's).
+        #[arg(long, value_name = "DIR")]
+        checkout: Option<PathBuf>,
     },
     /// Benchmarks that print their numbers.
     Bench {
@@ -575,6 +586,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Check { .. }
             | Command::Plugins { .. }
             | Command::NewPlugin { .. }
+            | Command::NewDevice { .. }
             | Command::Plot { .. }
             | Command::Top { .. }
             | Command::Record { .. }
@@ -669,6 +681,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             ),
         },
         Command::NewPlugin { name, dir } => new_plugin::create(&name, dir.as_deref()),
+        Command::NewDevice { name, checkout } => new_device::create(&name, checkout.as_deref()),
         Command::Plot { file, out, joint } => recording_plot::run(&file, out, joint.as_deref()),
         Command::Protocol {
             protocol:

@@ -5,7 +5,8 @@ use anyhow::{Context, bail};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-fn camel(name: &str) -> String {
+/// `lead-pipe` → `LeadPipe`.
+pub(crate) fn camel(name: &str) -> String {
     name.split('-')
         .map(|w| {
             let mut c = w.chars();
@@ -15,6 +16,25 @@ fn camel(name: &str) -> String {
             }
         })
         .collect()
+}
+
+/// Refuses a crate name that is not lowercase letters, digits and '-',
+/// starting with a letter (`what`: "plugin", "device"; `example` one).
+pub(crate) fn check_name(what: &str, name: &str, example: &str) -> anyhow::Result<()> {
+    if name.is_empty()
+        || !name
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
+        || name.starts_with('-')
+        || name.ends_with('-')
+        || name.contains("--")
+        || name.starts_with(|c: char| c.is_ascii_digit())
+    {
+        bail!(
+            "{what} name {name:?} must be lowercase letters, digits and '-', starting with a letter (for example {example:?})"
+        );
+    }
+    Ok(())
 }
 
 /// `to` relative to `from` (both absolute), for a path dependency.
@@ -37,17 +57,7 @@ fn relative(from: &Path, to: &Path) -> PathBuf {
 
 /// Creates the crate; prints what to do next.
 pub fn create(name: &str, dir: Option<&Path>) -> anyhow::Result<ExitCode> {
-    if name.is_empty()
-        || !name
-            .bytes()
-            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
-        || name.starts_with('-')
-        || name.starts_with(|c: char| c.is_ascii_digit())
-    {
-        bail!(
-            "plugin name {name:?} must be lowercase letters, digits and '-', starting with a letter (for example \"clonus\")"
-        );
-    }
+    check_name("plugin", name, "clonus")?;
     let parent = match dir {
         Some(d) => d.to_path_buf(),
         None => crate::home::checkout()?.join("plugins"),
