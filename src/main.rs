@@ -27,6 +27,7 @@ use tonus_bench_kit::progress;
 use tonus_config::{Clock, ConfigErrors, Key};
 use tonus_device::{FileKind, Session, load_session, load_session_of};
 use tonus_ipc::{Namespace, signals};
+use tonus_roles::Role;
 use tonus_supervisor::{RunOptions, Summary};
 
 #[derive(Parser)]
@@ -234,9 +235,6 @@ enum Command {
         #[command(subcommand)]
         can: Can,
     },
-    /// Internal: play one role of a trainer (spawned by the supervisor).
-    #[command(name = "__role", hide = true)]
-    Role(RoleArgs),
 }
 
 #[derive(Subcommand)]
@@ -450,50 +448,6 @@ enum Bench {
     },
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum RoleName {
-    Driver,
-    Controller,
-    BehaviourHost,
-    Recorder,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum ClockArg {
-    Realtime,
-    Lockstep,
-}
-
-#[derive(Args)]
-struct RoleArgs {
-    role: RoleName,
-    #[arg(long)]
-    session: PathBuf,
-    /// The trainers this process serves (its execution group), in order;
-    /// the recorder serves one.
-    #[arg(long, required = true)]
-    trainer: Vec<String>,
-    #[arg(long, value_enum)]
-    clock: ClockArg,
-    #[arg(long)]
-    duration: f64,
-    /// Controller only: write each trainer's per-cycle trace to DIR/<trainer>.csv.
-    #[arg(long, value_name = "DIR")]
-    trace: Option<PathBuf>,
-    /// Behaviour host only: start trainer ID with this behaviour instead of the session's.
-    #[arg(long, value_name = "ID=BEHAVIOUR")]
-    behaviour: Vec<String>,
-    /// Behaviour host only: a parameter of an overridden behaviour.
-    #[arg(long = "set", value_name = "ID=KEY=VALUE")]
-    set: Vec<String>,
-    /// Recorder only: the MCAP file to write.
-    #[arg(long)]
-    out: Option<PathBuf>,
-    /// Driver only: trainer ID is recorded (in lockstep it keeps the recorder up).
-    #[arg(long, value_name = "ID")]
-    recorded: Vec<String>,
-}
-
 /// `--isolation` of `bench scale`.
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum IsolationArg {
@@ -516,6 +470,21 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    // A role's process, as the supervisor starts it: not a user's command.
+    let mut args = std::env::args_os().skip(1).peekable();
+    if args.peek().is_some_and(|a| a == tonus_roles::ROLE_COMMAND) {
+        init_tracing();
+        return match tonus_roles::RoleCommand::parse(args)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .and_then(|c| role(&c))
+        {
+            Ok(code) => code,
+            Err(e) => {
+                eprintln!("tonus: {e:#}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     // The paper benches come from the robots' crates (`devices.rs`): their
     // subcommands are added to `bench` here and run before the rest is read.
     let matches = Cli::command()
@@ -523,13 +492,7 @@ fn main() -> ExitCode {
             devices::benches().fold(b, |b, bench| b.subcommand(bench.command()))
         })
         .get_matches();
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("TONUS_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .init();
+    init_tracing();
     let outcome = match matches.subcommand() {
         Some(("bench", b)) => match b.subcommand().and_then(|(name, m)| {
             devices::benches()
@@ -548,6 +511,17 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// Log lines on stderr, at `TONUS_LOG`'s level (default: warnings).
+fn init_tracing() {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("TONUS_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .init();
 }
 
 /// `tonus bench NAME` of a robot's paper (`matches`: its subcommand's, with
@@ -768,7 +742,6 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 json,
             } => bench::scale(&cli.namespace, duration, &counts, &isolation, json),
         },
-        Command::Role(args) => role(&cli.namespace, args),
     }
 }
 
@@ -1287,15 +1260,19 @@ fn bench_loop(
     Ok(ExitCode::SUCCESS)
 }
 
-fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
+/// A role's process: `tonus __role ROLE ...` as the supervisor starts it
+/// ([`tonus_roles::RoleCommand`]); its reports on stdout, one per trainer.
+fn role(args: &tonus_roles::RoleCommand) -> anyhow::Result<ExitCode> {
     signals::install();
+    tonus_ipc::check_base(&args.namespace).map_err(|e| anyhow::anyhow!("--namespace: {e}"))?;
+    let namespace = args.namespace.as_str();
     // A role loads only the trainers it serves.
     let session = load_session_of(&args.session, &devices::DEVICES, |id| {
-        args.trainer.iter().any(|t| t == id)
+        args.trainers.iter().any(|t| t == id)
     })
     .map_err(|e| anyhow::anyhow!("{e}"))?;
     let trainers = args
-        .trainer
+        .trainers
         .iter()
         .map(|id| {
             session
@@ -1303,22 +1280,19 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("no trainer {id:?} in {}", args.session.display()))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let clock = match args.clock {
-        ClockArg::Realtime => Clock::Realtime,
-        ClockArg::Lockstep => Clock::Lockstep,
-    };
+    let clock = args.clock;
     let mut code = ExitCode::SUCCESS;
     let reports: Vec<String> = match args.role {
-        RoleName::Driver => {
+        Role::Driver => {
             let reports = tonus_driver::run(
                 &session,
                 &trainers,
                 namespace,
                 &tonus_driver::DriverOptions {
                     clock,
-                    duration_s: args.duration,
-                    startup_timeout: Duration::from_secs(10),
-                    lockstep_timeout: Duration::from_secs(2),
+                    duration_s: args.duration_s,
+                    startup_timeout: tonus_roles::STARTUP_TIMEOUT,
+                    lockstep_timeout: tonus_roles::LOCKSTEP_TIMEOUT,
                     recorded: args.recorded.clone(),
                 },
             )?;
@@ -1330,38 +1304,29 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
                 .map(serde_json::to_string)
                 .collect::<Result<_, _>>()?
         }
-        RoleName::Controller => tonus_controller::run(
+        Role::Controller => tonus_controller::run(
             &session,
             &trainers,
             namespace,
             &tonus_controller::ControllerOptions {
                 clock,
-                lockstep_reference_wait: Duration::from_secs(1),
-                trace_dir: args.trace.clone(),
-                duration_s: args.duration,
+                lockstep_reference_wait: tonus_roles::LOCKSTEP_REFERENCE_WAIT,
+                trace_dir: args.trace_dir.clone(),
+                duration_s: args.duration_s,
             },
         )?
         .iter()
         .map(serde_json::to_string)
         .collect::<Result<_, _>>()?,
-        RoleName::BehaviourHost => {
+        Role::BehaviourHost => {
             let s = &session.file.session;
             let mut behaviour_override = Vec::new();
-            for b in &args.behaviour {
-                let (id, name) = b
-                    .split_once('=')
-                    .with_context(|| format!("--behaviour {b:?}: write ID=BEHAVIOUR"))?;
-                let sets: Vec<String> = args
-                    .set
-                    .iter()
-                    .filter_map(|s| s.strip_prefix(id).and_then(|r| r.strip_prefix('=')))
-                    .map(str::to_string)
-                    .collect();
-                let entries =
-                    tonus_plugin_host::entries_from_args(&sets).map_err(|e| anyhow::anyhow!(e))?;
+            for b in &args.behaviours {
+                let entries = tonus_plugin_host::entries_from_args(&b.sets)
+                    .map_err(|e| anyhow::anyhow!(e))?;
                 behaviour_override.push(tonus_behaviour_host::Override {
-                    trainer: id.to_string(),
-                    behaviour: name.to_string(),
+                    trainer: b.trainer.clone(),
+                    behaviour: b.behaviour.clone(),
                     entries,
                 });
             }
@@ -1374,7 +1339,7 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
                     crossfade_s: s.crossfade_ms.get() * 1e-3,
                     step_budget: Duration::from_secs_f64(s.step_budget_us.get() * 1e-6),
                     reload: s.reload_plugins,
-                    shadow_steps: 5,
+                    shadow_steps: tonus_roles::SHADOW_STEPS,
                     behaviour_override,
                 },
             )?
@@ -1382,7 +1347,7 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
             .map(serde_json::to_string)
             .collect::<Result<_, _>>()?
         }
-        RoleName::Recorder => {
+        Role::Recorder => {
             let [trainer] = trainers[..] else {
                 anyhow::bail!("a recorder records one trainer");
             };
@@ -1396,6 +1361,7 @@ fn role(namespace: &str, args: RoleArgs) -> anyhow::Result<ExitCode> {
             };
             vec![serde_json::to_string(&tonus_recorder::run(&ns, &opts)?)?]
         }
+        Role::Supervisor => anyhow::bail!("the supervisor is not a role to play"),
     };
     for r in reports {
         println!("{r}");

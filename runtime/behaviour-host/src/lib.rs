@@ -11,8 +11,10 @@
 pub mod client;
 pub mod engine;
 
+pub use tonus_roles::swap::{request_entries, swap_request};
+pub use tonus_roles::{EXIT_BLAME, HostReport, blamed};
+
 use engine::{Engine, EngineConfig, Event, Slot};
-use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
@@ -85,59 +87,6 @@ impl Plugins {
     }
 }
 
-/// Encodes a behaviour and its parameters as a swap request (what `tonus swap`
-/// sends and `HostStatus::active` reports).
-pub fn swap_request(
-    behaviour: &str,
-    entries: &[(String, Value)],
-    reload: bool,
-) -> Result<SwapRequest, String> {
-    let mut r = SwapRequest::default();
-    if behaviour.len() >= r.behaviour.len() {
-        return Err(format!(
-            "behaviour name or path longer than {} bytes",
-            r.behaviour.len() - 1
-        ));
-    }
-    write_str(&mut r.behaviour, behaviour);
-    if entries.len() > tonus_messages::MAX_SWAP_PARAMS {
-        return Err(format!(
-            "at most {} parameters per swap",
-            tonus_messages::MAX_SWAP_PARAMS
-        ));
-    }
-    for (slot, (k, v)) in r.entries.iter_mut().zip(entries) {
-        if k.len() >= slot.key.len() {
-            return Err(format!(
-                "parameter name `{k}` is longer than {} bytes",
-                slot.key.len() - 1
-            ));
-        }
-        write_str(&mut slot.key, k);
-        match v {
-            Value::Number(n) => slot.number = *n,
-            Value::Text(t) => {
-                if t.len() >= slot.text.len() {
-                    return Err(format!(
-                        "`{k}` = {t:?} is longer than {} bytes",
-                        slot.text.len() - 1
-                    ));
-                }
-                write_str(&mut slot.text, t);
-                slot.is_text = 1;
-            }
-        }
-    }
-    r.count = entries.len() as u32;
-    r.reload = reload as u32;
-    Ok(r)
-}
-
-/// The behaviour a request names, and its parameters.
-pub fn request_entries(request: &SwapRequest) -> (String, Vec<(String, Value)>) {
-    (read_str(&request.behaviour), entries_of(request))
-}
-
 /// How the behaviour host runs.
 #[derive(Debug, Clone)]
 pub struct HostOptions {
@@ -165,40 +114,6 @@ pub struct Override {
     pub behaviour: String,
     /// Its parameters.
     pub entries: Vec<(String, Value)>,
-}
-
-/// What the behaviour host prints on stdout at exit.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct HostReport {
-    /// `"behaviour-host"`.
-    pub role: String,
-    /// The trainer whose behaviour it stepped.
-    #[serde(default)]
-    pub trainer: String,
-    /// Process id.
-    pub pid: u32,
-    /// Behaviour steps.
-    pub steps: u64,
-    /// The behaviour active at the end.
-    pub behaviour: String,
-    /// Swaps completed.
-    pub swaps: u64,
-    /// Plugin faults.
-    pub faults: u64,
-    /// CPU time of the behaviour host process, s, divided by `group_size`.
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub cpu_s: f64,
-    /// How many trainers the behaviour host process stepped.
-    #[serde(default = "one")]
-    pub group_size: usize,
-    /// Wall time spent in this trainer's behaviour steps (the plugins,
-    /// shadow and cross-fade included), s.
-    #[serde(default, deserialize_with = "tonus_device::lenient::f64")]
-    pub step_s: f64,
-}
-
-fn one() -> usize {
-    1
 }
 
 /// A behaviour ready to run: its library and resolved parameter values.
@@ -484,21 +399,10 @@ impl LoopUnit {
 /// A plugin that crashes the process or hangs in its step is blamed on it.
 static STEPPING: AtomicUsize = AtomicUsize::new(0);
 
-/// The exit code of a group's behaviour host whose plugin crashed or hung
-/// while stepping trainer `i` of the group: `EXIT_BLAME + i`.
-pub const EXIT_BLAME: u8 = 64;
-
 /// How long one step may hang before the host of a group blames its trainer
 /// and exits (the supervisor restarts it; the controllers fall back long
 /// before, in their own reference timeout).
 const STUCK_AFTER: Duration = Duration::from_millis(150);
-
-/// The trainer of the group whose plugin crashed or hung the host, from the
-/// host's exit code.
-pub fn blamed(exit_code: Option<i32>, group_size: usize) -> Option<usize> {
-    let i = exit_code? - i32::from(EXIT_BLAME);
-    (0..group_size as i32).contains(&i).then_some(i as usize)
-}
 
 extern "C" fn on_fatal(sig: libc::c_int) {
     let stepping = STEPPING.load(Ordering::SeqCst);
@@ -852,21 +756,6 @@ fn response(status: SwapStatus, message: &str) -> SwapResponse {
     r
 }
 
-fn entries_of(request: &SwapRequest) -> Vec<(String, Value)> {
-    request.entries[..(request.count as usize).min(request.entries.len())]
-        .iter()
-        .map(|e| {
-            let key = read_str(&e.key);
-            let value = if e.is_text != 0 {
-                Value::Text(read_str(&e.text))
-            } else {
-                Value::Number(e.number)
-            };
-            (key, value)
-        })
-        .collect()
-}
-
 /// The control side of one trainer of the host: serves its swap requests,
 /// loads and checks behaviours off the loop's thread, destroys retired
 /// instances, watches for rebuilt plugin files, publishes its `HostStatus`.
@@ -1105,7 +994,7 @@ impl Control {
                     }
                 }
             } else {
-                (name, entries_of(&asked))
+                (name, tonus_roles::swap::entries_of(&asked))
             };
             match self.offer(&name, entries, asked.start_cycle) {
                 Ok((id, tracked, before)) => {

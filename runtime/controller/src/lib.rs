@@ -5,13 +5,13 @@
 //! publishes the `MotorCommand`. A stale reference means the built-in safe
 //! behaviour, flagged in the command and the heartbeat, until a fresh one arrives.
 
-use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 use tonus_config::Clock;
 use tonus_device::{Controller, Session, Trainer};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, signals, topics};
 use tonus_messages::{BehaviourRef, DeviceState, Heartbeat, MotorCommand, Role};
+pub use tonus_roles::{ControllerReport, FallbackEntry};
 
 /// How the controller runs.
 #[derive(Debug, Clone)]
@@ -38,72 +38,6 @@ struct TraceRow {
     behaviour: f64,
     effort: f64,
     interaction: f64,
-}
-
-/// What the controller prints on stdout at exit.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct ControllerReport {
-    /// `"controller"`.
-    pub role: String,
-    /// The trainer it controlled.
-    #[serde(default)]
-    pub trainer: String,
-    /// Process id.
-    pub pid: u32,
-    /// Commands computed.
-    pub cycles: u64,
-    /// Commands computed with the safe behaviour because the reference was stale.
-    pub fallback_cycles: u64,
-    /// Times the controller fell back.
-    pub fallbacks: u64,
-    /// Each fall-back to the safe behaviour (the first 256): the state it
-    /// began on and the state of the last fresh reference before it, so the
-    /// cycles a stale reference lasted are the loop's own count.
-    #[serde(default)]
-    pub fallback_entries: Vec<FallbackEntry>,
-    /// RMS of desired minus estimated interaction torque while the joints move
-    /// inside their range of motion (the paper's "throughout the ROM"), per joint.
-    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
-    pub rmse_nm: Vec<f64>,
-    /// The same over every cycle, contact with the stops and rest included.
-    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
-    pub rmse_all_nm: Vec<f64>,
-    /// Cycles that counted for `rmse_nm`.
-    pub rmse_cycles: u64,
-    /// `rmse_nm` restricted to positive velocity (extension on the task trainer), per joint.
-    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
-    pub rmse_positive_nm: Vec<f64>,
-    /// `rmse_nm` restricted to negative velocity (flexion), per joint.
-    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
-    pub rmse_negative_nm: Vec<f64>,
-    /// Largest |desired| interaction torque, per joint.
-    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
-    pub peak_desired_nm: Vec<f64>,
-    /// Largest |desired| while `rmse_positive_nm` counts, per joint.
-    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
-    pub peak_desired_positive_nm: Vec<f64>,
-    /// Largest |desired| while `rmse_negative_nm` counts, per joint.
-    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
-    pub peak_desired_negative_nm: Vec<f64>,
-    /// Mean |behaviour torque| of the references used, per joint.
-    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
-    pub mean_behaviour_nm: Vec<f64>,
-    /// Largest |behaviour torque| of the references used, per joint.
-    #[serde(deserialize_with = "tonus_device::lenient::vec_f64")]
-    pub peak_behaviour_nm: Vec<f64>,
-    /// CPU time of the controller process, s, divided by `group_size`.
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub cpu_s: f64,
-    /// How many trainers the controller process computed.
-    #[serde(default = "one")]
-    pub group_size: usize,
-    /// Wall time spent in the device's control law, s.
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub update_s: f64,
-}
-
-fn one() -> usize {
-    1
 }
 
 fn rms(sum_sq: f64, n: u64) -> f64 {
@@ -134,20 +68,6 @@ pub fn is_stale(
         None => true,
         Some(r) => state.seq.saturating_sub(r.state_seq) > timeout_cycles,
     }
-}
-
-/// When the controller fell back to the safe behaviour.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-pub struct FallbackEntry {
-    /// The state (driver cycle) it fell back on.
-    pub cycle: u64,
-    /// The state the last fresh reference was computed from (None: there
-    /// was none yet).
-    pub reference_state_seq: Option<u64>,
-    /// Commands computed on the safe behaviour before a fresh reference
-    /// came back (None: still falling back at the end).
-    #[serde(default)]
-    pub cycles: Option<u64>,
 }
 
 /// How many fall-backs a report lists (the first ones).

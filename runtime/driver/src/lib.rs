@@ -18,13 +18,16 @@ mod histogram;
 mod limits;
 pub mod safety;
 
+pub use tonus_roles::{
+    DeviceFault, DriverReport, EXIT_DEVICE_FAULT, EstopLatch, JointReport, LatencyUs, WatchdogEntry,
+};
+
 pub use histogram::Histogram;
 pub use limits::{Bound, Impossible, bumper, implausible, limit_command, off_command};
 pub use safety::{Cause, OffInterval, WayBack};
 use safety::{Inputs, Output, Safety};
 
 use anyhow::bail;
-use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tonus_config::Clock;
@@ -52,174 +55,10 @@ pub struct DriverOptions {
     pub recorded: Vec<String>,
 }
 
-/// Latency of the loop, µs: driver publishes a state → driver holds the command computed from it.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct LatencyUs {
-    /// Median.
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub p50: f64,
-    /// 99th percentile.
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub p99: f64,
-    /// 99.9th percentile.
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub p999: f64,
-    /// Largest.
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub max: f64,
-}
-
-/// Range a joint covered during the session.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct JointReport {
-    /// Joint name.
-    pub name: String,
-    /// Revolute (rad, N·m) or prismatic (m, N): the units of the fields below.
-    pub kind: tonus_device::JointKind,
-    /// Smallest position, rad (or m).
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub position_min_rad: f64,
-    /// Largest position, rad (or m).
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub position_max_rad: f64,
-    /// Largest |effort| applied, N·m (or N).
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub effort_peak: f64,
-    /// The effort limit of the profile.
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub effort_limit: f64,
-}
-
-/// What the driver prints on stdout at exit.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct DriverReport {
-    /// `"driver"`.
-    pub role: String,
-    /// The trainer whose device this was.
-    #[serde(default)]
-    pub trainer: String,
-    /// Process id.
-    pub pid: u32,
-    /// Cycles completed.
-    pub cycles: u64,
-    /// Cycles whose command (computed from the previous state) had not arrived at the tick.
-    pub missed_deadlines: u64,
-    /// Ticks that woke more than half a period late.
-    pub late_ticks: u64,
-    /// Times the command watchdog turned the output off.
-    pub watchdog_trips: u64,
-    /// Times the joint speed exceeded its limit.
-    pub overspeed_trips: u64,
-    /// E-stops served.
-    pub estops: u64,
-    /// Re-enables served.
-    pub enables: u64,
-    /// Cycles run with the output off (fault latched).
-    pub fault_cycles: u64,
-    /// State-to-command latency.
-    pub latency_us: LatencyUs,
-    /// Wall time of the loop, s.
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub wall_s: f64,
-    /// Device time simulated, s.
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub device_s: f64,
-    /// Per joint.
-    pub joints: Vec<JointReport>,
-    /// Why the loop ended.
-    pub ended: String,
-    /// CPU time of the driver process, s, divided by `group_size`.
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub cpu_s: f64,
-    /// How many devices the driver process stepped (its execution group).
-    #[serde(default = "one")]
-    pub group_size: usize,
-    /// Wall time spent stepping and reading the device (the simulation), s.
-    #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub device_step_s: f64,
-    /// A physically impossible device state (see [`implausible`]) that
-    /// turned the output off and stopped the loop, with the cycle it came in.
-    #[serde(default)]
-    pub device_fault: Option<DeviceFault>,
-    /// The longest interval between two consecutive state publishes once
-    /// the clock runs (from cycle 1), µs: what a stall of this loop shows.
-    #[serde(default, deserialize_with = "tonus_device::lenient::f64")]
-    pub max_state_gap_us: f64,
-    /// Every e-stop requested on the topic: the cycle it latched in, and
-    /// how many cycles had begun after the request was sent before that one
-    /// (0: the first cycle that could see it turned the output off).
-    #[serde(default)]
-    pub estop_latches: Vec<EstopLatch>,
-    /// Lockstep with a recorder: how long the loop waited for it, s, and
-    /// whether it went on without it (silent for a second: gone).
-    #[serde(default, deserialize_with = "tonus_device::lenient::f64")]
-    pub recorder_wait_s: f64,
-    /// See `recorder_wait_s`.
-    #[serde(default)]
-    pub recorder_given_up: bool,
-    /// Each trip of the command watchdog (the first 256): the cycle it turned
-    /// the output off in and the state of the last fresh command before it.
-    #[serde(default)]
-    pub watchdog_entries: Vec<WatchdogEntry>,
-    /// Times the driver ramped the output back on by itself after a stall
-    /// (see [`safety`]).
-    #[serde(default)]
-    pub resumes: u64,
-    /// Every interval the output was off or ramping back on after a trip or
-    /// an e-stop (the first [`safety::MAX_INTERVALS`]): when, how long, why,
-    /// and how it came back.
-    #[serde(default)]
-    pub off_intervals: Vec<OffInterval>,
-    /// How many there were in all.
-    #[serde(default)]
-    pub off_intervals_total: u64,
-    /// The device's own counters (hardware: frames received, ignored).
-    #[serde(default)]
-    pub device_counters: std::collections::BTreeMap<String, u64>,
-}
-
-/// When the command watchdog tripped.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-pub struct WatchdogEntry {
-    /// The cycle whose output it turned off (ramped down from).
-    pub cycle: u64,
-    /// The state the last fresh command was computed from (None: none yet).
-    pub last_fresh_seq: Option<u64>,
-}
-
-/// When an e-stop request took effect.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-pub struct EstopLatch {
-    /// The request's `seq`.
-    pub request_seq: u64,
-    /// The cycle whose command was turned off (its state carries no effort).
-    pub cycle: u64,
-    /// Cycles that began after the request was sent, before `cycle`.
-    pub cycles_late: u64,
-    /// The largest |effort| applied in `cycle`, N·m (or N): 0 when off.
-    pub effort: f64,
-}
-
 /// How many cycle start times the driver keeps to place an e-stop request.
 const STARTS: usize = 64;
 /// How many e-stop latches and watchdog trips a report keeps (the first ones).
 const MAX_LATCHES: usize = 256;
-
-fn one() -> usize {
-    1
-}
-
-/// A device state that cannot be real: the output went off in its cycle.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct DeviceFault {
-    /// The cycle whose state it was.
-    pub cycle: u64,
-    /// What was impossible.
-    pub what: String,
-}
-
-/// The exit code of a driver that stopped on a [`DeviceFault`].
-pub const EXIT_DEVICE_FAULT: u8 = 3;
 
 static ESTOP_SIGNAL: AtomicBool = AtomicBool::new(false);
 

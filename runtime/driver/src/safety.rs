@@ -19,8 +19,8 @@
 //! Every trip and e-stop opens an [`OffInterval`], closed when the output is
 //! active again; the first [`MAX_INTERVALS`] are kept (preallocated).
 
-use serde::{Deserialize, Serialize};
 use tonus_messages::{DriverRequest, DriverState};
+pub use tonus_roles::{Cause, OffInterval, WayBack};
 
 /// How many off intervals a report lists (the first ones).
 pub const MAX_INTERVALS: usize = 1024;
@@ -45,48 +45,6 @@ pub struct Timing {
     pub resume_within_cycles: u64,
     /// Loop cycles in [`RESUME_WINDOW_S`].
     pub resume_window_cycles: u64,
-}
-
-/// Why the output went off.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Cause {
-    /// The command watchdog: no fresh command within the timeout.
-    Watchdog,
-    /// A joint over its speed limit.
-    Overspeed,
-    /// An e-stop (topic or signal).
-    EStop,
-}
-
-/// How the output came back.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum WayBack {
-    /// The driver itself, once fresh commands flowed again (see the module).
-    Resumed,
-    /// An enable request (the supervisor's policy, or `tonus estop --release`).
-    ReEnabled,
-}
-
-/// One interval with the output off or ramping back on.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-pub struct OffInterval {
-    /// The cycle it went off in.
-    pub start_cycle: u64,
-    /// Cycles until the output was active again (None: still off at the end).
-    pub cycles: Option<u64>,
-    /// Why.
-    pub cause: Cause,
-    /// Watchdog: did the controller process change (a restart) before the
-    /// output came back? None: it did not come back.
-    pub controller_restarted: Option<bool>,
-    /// Watchdog: from the arrival of the last fresh command before the trip
-    /// to the first one after it, ms (what the stall lasted as the driver
-    /// saw it). None: none came.
-    pub stall_ms: Option<f64>,
-    /// How it came back.
-    pub way_back: Option<WayBack>,
 }
 
 /// What one cycle's inputs are.

@@ -200,6 +200,40 @@ pub enum Role {
     Recorder = 5,
 }
 
+impl Role {
+    /// Every role, in the order of their codes.
+    pub const ALL: [Role; 5] = [
+        Role::Driver,
+        Role::Controller,
+        Role::BehaviourHost,
+        Role::Supervisor,
+        Role::Recorder,
+    ];
+
+    /// Its name: in its process's command line, its iceoryx2 node, its
+    /// report, and what a person reads.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Role::Driver => "driver",
+            Role::Controller => "controller",
+            Role::BehaviourHost => "behaviour-host",
+            Role::Supervisor => "supervisor",
+            Role::Recorder => "recorder",
+        }
+    }
+
+    /// The role named `name`.
+    pub fn from_name(name: &str) -> Option<Role> {
+        Role::ALL.into_iter().find(|r| r.name() == name)
+    }
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// Liveness and loop figures of one role, published a few times a second.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]

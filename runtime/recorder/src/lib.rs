@@ -21,10 +21,11 @@
 
 pub mod reader;
 
+pub use tonus_roles::RecorderReport;
+
 use anyhow::Context;
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, WriteOptions, Writer};
-use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -49,27 +50,6 @@ pub struct Options {
     pub joints: usize,
     /// Metadata records written at the start: (record name, key-values).
     pub metadata: Vec<(String, BTreeMap<String, String>)>,
-}
-
-/// What the recorder wrote, printed as its final report.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-pub struct RecorderReport {
-    /// Always `recorder`.
-    pub role: String,
-    /// Process id.
-    pub pid: u32,
-    /// The file written.
-    pub path: String,
-    /// Messages per channel.
-    pub messages: BTreeMap<String, u64>,
-    /// Sequence numbers missing per channel (0: lossless).
-    pub gaps: BTreeMap<String, u64>,
-    /// Times a publisher's sequence restarted (a role restarted).
-    pub restarts: BTreeMap<String, u64>,
-    /// File size, bytes.
-    pub bytes: u64,
-    /// CPU time used, s.
-    pub cpu_s: f64,
 }
 
 const STATE_SCHEMA: &str = r#"{"title":"tonus DeviceState","type":"object","properties":{

@@ -22,20 +22,21 @@ use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
-use tonus_behaviour_host::HostReport;
 use tonus_config::Clock;
-use tonus_controller::ControllerReport;
 use tonus_device::Session;
-use tonus_driver::{DriverReport, LatencyUs};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, Publisher, Subscriber, respond, signals, topics};
 use tonus_messages::{
     DriverControl, DriverRequest, DriverState, Heartbeat, HostStatus, MAX_TRAINERS, SessionStatus,
     SupervisorRequest, SupervisorResponse, TrainerState, TrainerStatus, read_str, write_str,
 };
+use tonus_roles::{
+    BehaviourOverride, ControllerReport, DriverReport, HostReport, LatencyUs, RecorderReport, Role,
+    RoleCommand,
+};
 
 /// The roles of a trainer, in the order they are stopped.
-pub const ROLES: [&str; 3] = ["driver", "controller", "behaviour-host"];
+pub const ROLES: [Role; 3] = [Role::Driver, Role::Controller, Role::BehaviourHost];
 
 /// What to run and how.
 #[derive(Debug, Clone)]
@@ -122,7 +123,7 @@ pub struct TrainerSummary {
     /// Role restarts.
     pub restarts: u32,
     /// The recorder's report, when the trainer was recorded.
-    pub recorder: Option<tonus_recorder::RecorderReport>,
+    pub recorder: Option<RecorderReport>,
 }
 
 /// What a run did: per trainer, and aggregated at the top.
@@ -170,7 +171,7 @@ struct Incarnation {
 
 /// One role process of an execution group.
 struct RoleSlot {
-    role: &'static str,
+    role: Role,
     current: Option<Incarnation>,
     past: Vec<Incarnation>,
     restart_at: Option<Instant>,
@@ -195,7 +196,7 @@ struct Group {
 }
 
 impl Group {
-    fn slot(&mut self, role: &str) -> &mut RoleSlot {
+    fn slot(&mut self, role: Role) -> &mut RoleSlot {
         let i = ROLES.iter().position(|r| *r == role).unwrap_or(0);
         &mut self.slots[i]
     }
@@ -263,7 +264,7 @@ impl TrainerRun {
 
 /// How a role process is started: its trainers and what they are told.
 struct Spawn<'a> {
-    role: &'static str,
+    role: Role,
     /// The trainers it serves, in group order.
     trainers: Vec<String>,
     /// Behaviour host: (trainer, behaviour, KEY=VALUE) to start with.
@@ -284,40 +285,28 @@ fn spawn_role(
 ) -> anyhow::Result<Incarnation> {
     let role = spawn.role;
     let parent = std::process::id() as libc::pid_t;
+    let command = RoleCommand {
+        role,
+        session: opts.session_path.clone(),
+        namespace: opts.namespace_base.clone(),
+        trainers: spawn.trainers.clone(),
+        clock,
+        duration_s,
+        trace_dir: opts.trace_dir.clone().filter(|_| role == Role::Controller),
+        behaviours: spawn
+            .behaviour
+            .iter()
+            .map(|(trainer, behaviour, sets)| BehaviourOverride {
+                trainer: trainer.clone(),
+                behaviour: behaviour.clone(),
+                sets: sets.clone(),
+            })
+            .collect(),
+        out: spawn.out.map(std::path::Path::to_path_buf),
+        recorded: spawn.recorded.clone(),
+    };
     let mut cmd = Command::new(&opts.exe);
-    cmd.arg("__role")
-        .arg(role)
-        .arg("--session")
-        .arg(&opts.session_path)
-        .arg("--namespace")
-        .arg(&opts.namespace_base)
-        .arg("--clock")
-        .arg(match clock {
-            Clock::Realtime => "realtime",
-            Clock::Lockstep => "lockstep",
-        })
-        .arg("--duration")
-        .arg(format!("{duration_s}"));
-    for t in &spawn.trainers {
-        cmd.arg("--trainer").arg(t);
-    }
-    if role == "controller"
-        && let Some(dir) = &opts.trace_dir
-    {
-        cmd.arg("--trace").arg(dir);
-    }
-    if let Some(out) = spawn.out {
-        cmd.arg("--out").arg(out);
-    }
-    for t in &spawn.recorded {
-        cmd.arg("--recorded").arg(t);
-    }
-    for (trainer, name, sets) in spawn.behaviour {
-        cmd.arg("--behaviour").arg(format!("{trainer}={name}"));
-        for s in sets {
-            cmd.arg("--set").arg(format!("{trainer}={s}"));
-        }
-    }
+    cmd.args(command.to_args());
     cmd.stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit());
@@ -392,7 +381,7 @@ const TRACE_WRITE_GRACE: Duration = Duration::from_secs(60);
 fn stop_group(group: &mut Group, tracing: bool) {
     // Driver first: its output goes off before the controller stops commanding.
     for slot in group.slots.iter_mut() {
-        let grace = if tracing && slot.role == "controller" {
+        let grace = if tracing && slot.role == Role::Controller {
             TRACE_WRITE_GRACE
         } else {
             STOP_GRACE
@@ -565,7 +554,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                     clock,
                     duration_s,
                     Spawn {
-                        role: "recorder",
+                        role: Role::Recorder,
                         trainers: vec![t.id.clone()],
                         behaviour: &[],
                         out: Some(&path),
@@ -621,7 +610,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             slots: ROLES
                 .iter()
                 .map(|r| RoleSlot {
-                    role: r,
+                    role: *r,
                     current: None,
                     past: Vec::new(),
                     restart_at: None,
@@ -645,7 +634,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     }
     for g in 0..groups.len() {
         // Controller and behaviour host first; the driver waits for them to be ready.
-        for role in ["controller", "behaviour-host", "driver"] {
+        for role in [Role::Controller, Role::BehaviourHost, Role::Driver] {
             match spawn_role(opts, clock, duration_s, spawn_of(&groups[g], &runs, role)) {
                 Ok(p) => groups[g].slot(role).current = Some(p),
                 Err(e) => {
@@ -705,7 +694,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             let index = runs.iter().position(|r| r.id == trainer);
             match (
                 index.and_then(|i| groups.iter_mut().find(|g| g.members.contains(&i))),
-                ROLES.iter().find(|r| **r == role),
+                ROLES.iter().find(|r| r.name() == role),
             ) {
                 (Some(group), Some(&role)) => {
                     let slot = group.slot(role);
@@ -737,7 +726,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                     );
                     incidents.push(Incident {
                         trainer: trainer.clone(),
-                        role: role.into(),
+                        role: role.name().into(),
                         what: "restart requested".into(),
                         at_s: session_started.elapsed().as_secs_f64(),
                         action: "restarting".into(),
@@ -797,7 +786,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                         exit_code: code,
                     });
                 }
-                if n + 1 == count && code != Some(0) && slot.role == "driver" {
+                if n + 1 == count && code != Some(0) && slot.role == Role::Driver {
                     let ids: Vec<&str> =
                         group.members.iter().map(|&m| runs[m].id.as_str()).collect();
                     failed.push(format!("driver of {} ({:?})", ids.join(", "), inc.status));
@@ -1138,7 +1127,7 @@ fn stop_recorder(run: &mut TrainerRun) {
 /// How `role` of `group` is started: its trainers; the driver is told which
 /// are recorded (in lockstep it keeps their recorders up); the behaviour host
 /// what to re-apply.
-fn spawn_of<'a>(group: &'a Group, runs: &[TrainerRun], role: &'static str) -> Spawn<'a> {
+fn spawn_of<'a>(group: &'a Group, runs: &[TrainerRun], role: Role) -> Spawn<'a> {
     let slot = &group.slots[ROLES.iter().position(|r| *r == role).unwrap_or(0)];
     Spawn {
         role,
@@ -1146,7 +1135,7 @@ fn spawn_of<'a>(group: &'a Group, runs: &[TrainerRun], role: &'static str) -> Sp
         behaviour: &slot.behaviour,
         out: None,
         cpu: group.cpu,
-        recorded: if role == "driver" {
+        recorded: if role == Role::Driver {
             group
                 .members
                 .iter()
@@ -1293,14 +1282,14 @@ fn watch(
             if let Ok(Some(status)) = inc.child.try_wait() {
                 inc.status = Some(status);
                 exit_code = status.code();
-                let normal_end = role == "driver" && status.code() == Some(0);
+                let normal_end = role == Role::Driver && status.code() == Some(0);
                 if normal_end {
                     for &m in &group.members {
                         runs[m].done = true;
                         runs[m].driver_ended_well = true;
                     }
-                } else if role == "driver"
-                    && status.code() == Some(i32::from(tonus_driver::EXIT_DEVICE_FAULT))
+                } else if role == Role::Driver
+                    && status.code() == Some(i32::from(tonus_roles::EXIT_DEVICE_FAULT))
                 {
                     failure = Some(DEVICE_FAULT_EXIT.into());
                 } else {
@@ -1326,8 +1315,8 @@ fn watch(
             let blamed = if solo {
                 None
             } else {
-                tonus_behaviour_host::blamed(exit_code, group.members.len())
-                    .filter(|_| role == "behaviour-host")
+                tonus_roles::blamed(exit_code, group.members.len())
+                    .filter(|_| role == Role::BehaviourHost)
             };
             let what = match blamed {
                 Some(b) => format!(
@@ -1344,14 +1333,14 @@ fn watch(
                 run.ns.remove_dead_nodes();
             }
             let action = match role {
-                "driver" => {
+                Role::Driver => {
                     for &m in &group.members {
                         runs[m].done = true;
                     }
                     "output off with the driver; not restarted (tonus restart --trainer ID driver)"
                         .to_string()
                 }
-                "controller" => {
+                Role::Controller => {
                     let slot = &mut group.slots[i];
                     let b = slot.backoff.failed();
                     slot.restart_at = Some(now + b);
@@ -1379,7 +1368,7 @@ fn watch(
                         .map(|(n, &m)| {
                             let run = &runs[m];
                             let (name, entries) =
-                                tonus_behaviour_host::request_entries(&run.last_host_status.active);
+                                tonus_roles::swap::request_entries(&run.last_host_status.active);
                             if safe[n] || name.is_empty() {
                                 (run.id.clone(), "safe".to_string(), Vec::new())
                             } else {
@@ -1419,10 +1408,15 @@ fn watch(
             };
             for &m in &group.members {
                 let run = &runs[m];
-                tracing::warn!(trainer = run.id, role, "{}: {action}", run.last_fault);
+                tracing::warn!(
+                    trainer = run.id,
+                    role = role.name(),
+                    "{}: {action}",
+                    run.last_fault
+                );
                 incidents.push(Incident {
                     trainer: run.id.clone(),
-                    role: role.into(),
+                    role: role.name().into(),
                     what: run.last_fault.clone(),
                     at_s,
                     action: action.clone(),
@@ -1442,7 +1436,7 @@ fn watch(
             slot.last_hb_change = Instant::now();
             for &m in &group.members {
                 runs[m].restarts += 1;
-                if role == "driver" {
+                if role == Role::Driver {
                     runs[m].done = false;
                     runs[m].driver_ended_well = false;
                 }
