@@ -8,7 +8,7 @@ use tonus_behaviour_host::client as swap;
 use tonus_config::Clock;
 use tonus_elbow_trainer::conditions::CONDITIONS;
 use tonus_ipc::{Namespace, signals, topics};
-use tonus_messages::{HostStatus, SwapStatus};
+use tonus_messages::SwapStatus;
 use tonus_plugin::Value;
 use tonus_supervisor::RunOptions;
 
@@ -72,7 +72,7 @@ pub fn swap(
     }
     // Wait for the behaviour host to publish its status: the trainer is up.
     let node = ns.node(&format!("bench-swap-{}", std::process::id()))?;
-    let status = ns.subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
+    let status = ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?;
     while status.latest()?.is_none() {
         if started.elapsed() > Duration::from_secs(20) || runner.is_finished() {
             drop(status);

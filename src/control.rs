@@ -7,7 +7,7 @@ use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, next_response, topics};
 use tonus_messages::{
     DeviceState, DriverControl, DriverRequest, DriverState, SessionStatus, SupervisorRequest,
-    SupervisorResponse, TrainerState, TrainerStatus, read_str, write_str,
+    TrainerState, TrainerStatus, read_str, write_str,
 };
 
 /// The running session's latest status, waiting up to `timeout` for one.
@@ -17,7 +17,7 @@ pub fn session_status(namespace: &str, timeout: Duration) -> anyhow::Result<Sess
         bail!("no session is running in namespace {namespace}");
     }
     let node = host.node(&format!("status-{}-{}", std::process::id(), unique()))?;
-    let sub = host.subscriber::<SessionStatus>(&node, topics::SESSION_STATUS)?;
+    let sub = host.subscriber(&node, topics::SESSION_STATUS)?;
     let start = Instant::now();
     loop {
         if let Some(s) = sub.latest()? {
@@ -136,7 +136,7 @@ fn request_driver(
     node: &tonus_ipc::Node,
     request: DriverRequest,
 ) -> anyhow::Result<(tonus_ipc::Publisher<DriverControl>, tonus_ipc::Wake)> {
-    let publisher = ns.publisher::<DriverControl>(node, topics::CONTROL_DRIVER)?;
+    let publisher = ns.publisher(node, topics::CONTROL_DRIVER)?;
     let wake = ns.notifier(node, topics::WAKE_DRIVER)?;
     let now = monotonic_ns();
     publisher.publish(&DriverControl {
@@ -194,7 +194,7 @@ pub fn estop_request(namespace: &str, trainer: &str) -> anyhow::Result<u32> {
 
 fn send_estop(ns: &Namespace) -> anyhow::Result<()> {
     let node = ns.node(&format!("estop-{}-{}", std::process::id(), unique()))?;
-    let state = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
+    let state = ns.subscriber(&node, topics::STATE)?;
     let sent = monotonic_ns();
     let _ports = request_driver(ns, &node, DriverRequest::EStop)?;
     // Stay until the driver has taken it (a latest-value topic keeps it for
@@ -233,7 +233,7 @@ pub fn release(namespace: &str, trainer: &str) -> anyhow::Result<ExitCode> {
 pub fn release_request(namespace: &str, trainer: &str) -> anyhow::Result<String> {
     let (ns, driver) = running_driver(namespace, trainer)?;
     let node = ns.node(&format!("release-{}-{}", std::process::id(), unique()))?;
-    let state = ns.subscriber::<DeviceState>(&node, topics::STATE)?;
+    let state = ns.subscriber(&node, topics::STATE)?;
     let latched =
         |s: &DeviceState| DriverState::from_u32(s.driver_state) == DriverState::FaultLatched;
     let started = Instant::now();
@@ -290,8 +290,7 @@ pub fn restart_request(
         bail!("no session is running in namespace {namespace}");
     }
     let node = host.node(&format!("restart-{}-{}", std::process::id(), unique()))?;
-    let client =
-        host.client::<SupervisorRequest, SupervisorResponse>(&node, topics::CONTROL_SUPERVISOR)?;
+    let client = host.client(&node, topics::CONTROL_SUPERVISOR)?;
     let mut req = SupervisorRequest::default();
     write_str(&mut req.trainer, trainer);
     write_str(&mut req.role, role);

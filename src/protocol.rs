@@ -242,7 +242,7 @@ fn trainer_now(base: &str, trainer: &str) -> anyhow::Result<(HostStatus, String)
     let recording = read_str(&t.recording);
     let ns = Namespace::trainer(base, trainer)?;
     let node = ns.node(&format!("protocol-{}", std::process::id()))?;
-    let sub = ns.subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
+    let sub = ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?;
     let started = Instant::now();
     loop {
         if let Some(s) = sub.latest()? {

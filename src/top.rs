@@ -71,9 +71,7 @@ impl Session {
             return None;
         }
         let node = ns.node(&format!("top-{}", std::process::id())).ok()?;
-        let status = ns
-            .subscriber::<SessionStatus>(&node, topics::SESSION_STATUS)
-            .ok()?;
+        let status = ns.subscriber(&node, topics::SESSION_STATUS).ok()?;
         Some(Self {
             ns,
             node,
@@ -106,7 +104,7 @@ impl Trace {
     fn open(base: &str, id: &str) -> Option<Self> {
         let ns = Namespace::trainer(base, id).ok()?;
         let node = ns.node(&format!("top-{}", std::process::id())).ok()?;
-        let command = ns.subscriber::<MotorCommand>(&node, topics::COMMAND).ok()?;
+        let command = ns.subscriber(&node, topics::COMMAND).ok()?;
         Some(Self {
             ns,
             _node: node,

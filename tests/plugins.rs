@@ -7,7 +7,7 @@ mod common;
 use common::{EXAMINER, Sandbox, compile_c, elbow_session, examiner, json, stderr};
 use std::time::{Duration, Instant};
 use tonus_ipc::{Namespace, topics};
-use tonus_messages::{HostStatus, read_str};
+use tonus_messages::read_str;
 
 /// An instance of the C damper fixture with `damping` N·m·s/rad.
 fn damper(
@@ -364,9 +364,7 @@ fn a_failing_swap_keeps_the_previous_behaviour() {
     let r = swap(&sb, "spasticity", &["mas=7"]);
     assert_eq!(r["status"], "refused", "{r}");
     let node = ns.node("test-status").unwrap();
-    let status = ns
-        .subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)
-        .unwrap();
+    let status = ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST).unwrap();
     std::thread::sleep(Duration::from_millis(300));
     let s = status.latest().unwrap().unwrap();
     assert_eq!(read_str(&s.behaviour), "lead-pipe (UPDRS 2)");
@@ -389,9 +387,7 @@ fn a_rebuilt_plugin_file_is_reloaded() {
         120,
     );
     let node = ns.node("test-reload").unwrap();
-    let status = ns
-        .subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)
-        .unwrap();
+    let status = ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST).unwrap();
     std::thread::sleep(Duration::from_millis(200));
     let before = status.latest().unwrap().unwrap();
     // Rebuild: write a new file beside it and rename it over the old one.

@@ -101,24 +101,18 @@ impl TrainerWatch {
         let ns = Namespace::trainer(base, id).ok()?;
         let node = ns.node(&format!("station-{}", std::process::id())).ok()?;
         Some(Self {
-            state: ns.subscriber::<DeviceState>(&node, topics::STATE).ok()?,
-            command: ns.subscriber::<MotorCommand>(&node, topics::COMMAND).ok()?,
-            host: ns
-                .subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)
-                .ok()?,
+            state: ns.subscriber(&node, topics::STATE).ok()?,
+            command: ns.subscriber(&node, topics::COMMAND).ok()?,
+            host: ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST).ok()?,
             host_events: ns
-                .buffered_subscriber::<HostEvent>(
+                .buffered_subscriber(
                     &node,
                     topics::EVENTS_BEHAVIOUR_HOST,
                     tonus_ipc::RECORD_DEPTH,
                 )
                 .ok()?,
-            driver_hb: ns
-                .subscriber::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)
-                .ok()?,
-            controller_hb: ns
-                .subscriber::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)
-                .ok()?,
+            driver_hb: ns.subscriber(&node, topics::HEARTBEAT_DRIVER).ok()?,
+            controller_hb: ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER).ok()?,
             incidents: Incidents::default(),
             new_events: Vec::new(),
             event_seq: 0,
@@ -295,7 +289,7 @@ pub fn run(base: String, shared: Shared, stop: Arc<std::sync::atomic::AtomicBool
         } else if host.is_none()
             && let Ok(ns) = Namespace::host(&base)
             && let Ok(node) = ns.node(&format!("station-{}", std::process::id()))
-            && let Ok(sub) = ns.subscriber::<SessionStatus>(&node, topics::SESSION_STATUS)
+            && let Ok(sub) = ns.subscriber(&node, topics::SESSION_STATUS)
         {
             host = Some((ns, node, sub));
         }

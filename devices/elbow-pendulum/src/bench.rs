@@ -15,7 +15,7 @@ use tonus_behaviour_host::client;
 use tonus_bench_kit::plot::{self, Panel, Series, read_csv, stacked};
 use tonus_bench_kit::{Context, PaperBench, Scratch, parse, progress};
 use tonus_ipc::{Namespace, topics};
-use tonus_messages::{HostStatus, SwapStatus};
+use tonus_messages::SwapStatus;
 use tonus_models::Oscillator;
 use tonus_plugin::Value;
 use tonus_supervisor::RunOptions;
@@ -173,7 +173,7 @@ fn session(
                 .any(|(n, _)| n == "behaviour-host")
         {
             let node = ns.node(&format!("assistance-bench-{}", std::process::id()))?;
-            let sub = ns.subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
+            let sub = ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?;
             watch = Some((node, sub));
         }
         if let Some((_, sub)) = &watch

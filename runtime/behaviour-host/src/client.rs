@@ -83,7 +83,7 @@ fn exchange(
     timeout: Duration,
 ) -> anyhow::Result<Outcome> {
     let node = ns.node(&format!("swap-{}", std::process::id()))?;
-    let client = ns.client::<SwapRequest, SwapResponse>(&node, topics::CONTROL_BEHAVIOUR)?;
+    let client = ns.client(&node, topics::CONTROL_BEHAVIOUR)?;
     let started = Instant::now();
     let pending = client.send(req).context("sending the swap request")?;
     let mut first = None;

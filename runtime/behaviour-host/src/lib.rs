@@ -569,9 +569,9 @@ pub fn run(
         units.push(LoopUnit {
             engine,
             decimation,
-            state_sub: ns.subscriber::<DeviceState>(&node, topics::STATE)?,
-            reference_pub: ns.publisher::<BehaviourRef>(&node, topics::REFERENCE)?,
-            heartbeat_pub: ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
+            state_sub: ns.subscriber(&node, topics::STATE)?,
+            reference_pub: ns.publisher(&node, topics::REFERENCE)?,
+            heartbeat_pub: ns.publisher(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
             from_control,
             to_control,
             cycle,
@@ -814,13 +814,13 @@ impl Control {
             options,
         } = start;
         let node = ns.node("behaviour-host-control")?;
-        let server = ns.server::<SwapRequest, SwapResponse>(&node, topics::CONTROL_BEHAVIOUR)?;
-        let status_pub = ns.publisher::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
+        let server = ns.server(&node, topics::CONTROL_BEHAVIOUR)?;
+        let status_pub = ns.publisher(&node, topics::STATUS_BEHAVIOUR_HOST)?;
         let mut events = Events {
-            publisher: ns.publisher::<HostEvent>(&node, topics::EVENTS_BEHAVIOUR_HOST)?,
+            publisher: ns.publisher(&node, topics::EVENTS_BEHAVIOUR_HOST)?,
             seq: 0,
         };
-        let driver_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)?;
+        let driver_hb = ns.subscriber(&node, topics::HEARTBEAT_DRIVER)?;
         let active = Tracked {
             name: initial.name,
             library: initial.library,

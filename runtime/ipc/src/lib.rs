@@ -7,7 +7,7 @@
 //! # fn main() -> Result<(), tonus_ipc::Error> {
 //! let ns = Namespace::trainer("tonus", "elbow-1")?; // prefix "tonus.elbow-1."
 //! let node = ns.node("driver")?;
-//! let state = ns.publisher::<DeviceState>(&node, topics::STATE)?;
+//! let state = ns.publisher(&node, topics::STATE)?; // a Publisher<DeviceState>
 //! let wake = ns.notifier(&node, topics::WAKE_CONTROLLER)?;
 //! state.publish(&DeviceState::default())?;
 //! wake.notify()?;
@@ -37,40 +37,109 @@ pub type Service = ipc::Service;
 /// A node of a tonus process.
 pub type Node = iceoryx2::node::Node<Service>;
 
-/// Names of a trainer's services (each lives under the trainer's prefix).
+/// A publish-subscribe topic and the payload it carries: a port opened on
+/// it has that type, so a topic's name is never paired with another payload.
+pub struct Topic<T> {
+    name: &'static str,
+    _payload: PhantomData<fn() -> T>,
+}
+
+impl<T> Topic<T> {
+    /// The topic `name`, carrying `T`.
+    pub const fn new(name: &'static str) -> Self {
+        Self {
+            name,
+            _payload: PhantomData,
+        }
+    }
+
+    /// Its name (under a namespace's prefix).
+    pub const fn name(&self) -> &'static str {
+        self.name
+    }
+}
+
+impl<T> Clone for Topic<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T> Copy for Topic<T> {}
+
+/// A request-response service and its request and response types.
+pub struct RequestTopic<Req, Resp> {
+    name: &'static str,
+    _payload: PhantomData<fn() -> (Req, Resp)>,
+}
+
+impl<Req, Resp> RequestTopic<Req, Resp> {
+    /// The service `name`: `Req` asked, `Resp` answered.
+    pub const fn new(name: &'static str) -> Self {
+        Self {
+            name,
+            _payload: PhantomData,
+        }
+    }
+
+    /// Its name (under a namespace's prefix).
+    pub const fn name(&self) -> &'static str {
+        self.name
+    }
+}
+
+impl<Req, Resp> Clone for RequestTopic<Req, Resp> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<Req, Resp> Copy for RequestTopic<Req, Resp> {}
+
+/// A trainer's services (each lives under the trainer's prefix), each with
+/// the payload it carries; the wake-up events carry none.
 pub mod topics {
-    /// `DeviceState`, driver → controller, behaviour host.
-    pub const STATE: &str = "tonus/state";
-    /// `BehaviourRef`, behaviour host → controller.
-    pub const REFERENCE: &str = "tonus/reference";
-    /// `MotorCommand`, controller → driver.
-    pub const COMMAND: &str = "tonus/command";
-    /// `Heartbeat` of the driver.
-    pub const HEARTBEAT_DRIVER: &str = "tonus/heartbeat/driver";
-    /// `Heartbeat` of the controller.
-    pub const HEARTBEAT_CONTROLLER: &str = "tonus/heartbeat/controller";
-    /// `Heartbeat` of the behaviour host.
-    pub const HEARTBEAT_BEHAVIOUR_HOST: &str = "tonus/heartbeat/behaviour-host";
+    use super::{RequestTopic, Topic};
+    use tonus_messages::{
+        BehaviourRef, DeviceState, DriverControl, Heartbeat, HostEvent, HostStatus, MotorCommand,
+        SessionStatus, SupervisorRequest, SupervisorResponse, SwapRequest, SwapResponse,
+    };
+
+    /// Driver → controller, behaviour host.
+    pub const STATE: Topic<DeviceState> = Topic::new("tonus/state");
+    /// Behaviour host → controller.
+    pub const REFERENCE: Topic<BehaviourRef> = Topic::new("tonus/reference");
+    /// Controller → driver.
+    pub const COMMAND: Topic<MotorCommand> = Topic::new("tonus/command");
+    /// The driver's heartbeat.
+    pub const HEARTBEAT_DRIVER: Topic<Heartbeat> = Topic::new("tonus/heartbeat/driver");
+    /// The controller's heartbeat.
+    pub const HEARTBEAT_CONTROLLER: Topic<Heartbeat> = Topic::new("tonus/heartbeat/controller");
+    /// The behaviour host's heartbeat.
+    pub const HEARTBEAT_BEHAVIOUR_HOST: Topic<Heartbeat> =
+        Topic::new("tonus/heartbeat/behaviour-host");
+    /// The recorder's heartbeat (`last_state_seq`: the newest state written).
+    pub const HEARTBEAT_RECORDER: Topic<Heartbeat> = Topic::new("tonus/heartbeat/recorder");
     /// Event: a new state or reference for the controller.
     pub const WAKE_CONTROLLER: &str = "tonus/wake/controller";
     /// Event: a new state (or a request) for the behaviour host.
     pub const WAKE_BEHAVIOUR_HOST: &str = "tonus/wake/behaviour-host";
     /// Event: a new command for the driver.
     pub const WAKE_DRIVER: &str = "tonus/wake/driver";
-    /// Request-response: `SwapRequest` → `SwapResponse`s, served by the behaviour host.
-    pub const CONTROL_BEHAVIOUR: &str = "tonus/control/behaviour";
-    /// `HostStatus` of the behaviour host.
-    pub const STATUS_BEHAVIOUR_HOST: &str = "tonus/status/behaviour-host";
-    /// `HostEvent`s of the behaviour host, one sample per event.
-    pub const EVENTS_BEHAVIOUR_HOST: &str = "tonus/events/behaviour-host";
-    /// `Heartbeat` of the recorder (`last_state_seq`: the newest state written).
-    pub const HEARTBEAT_RECORDER: &str = "tonus/heartbeat/recorder";
-    /// `DriverControl`: e-stop and re-enable requests to the driver.
-    pub const CONTROL_DRIVER: &str = "tonus/control/driver";
-    /// Host namespace: `SessionStatus` of the running supervisor.
-    pub const SESSION_STATUS: &str = "tonus/session/status";
-    /// Host namespace: `SupervisorRequest` → `SupervisorResponse`.
-    pub const CONTROL_SUPERVISOR: &str = "tonus/control/supervisor";
+    /// Swaps, served by the behaviour host: one request, a stream of answers.
+    pub const CONTROL_BEHAVIOUR: RequestTopic<SwapRequest, SwapResponse> =
+        RequestTopic::new("tonus/control/behaviour");
+    /// The behaviour host's status.
+    pub const STATUS_BEHAVIOUR_HOST: Topic<HostStatus> = Topic::new("tonus/status/behaviour-host");
+    /// The behaviour host's events, one sample per event.
+    pub const EVENTS_BEHAVIOUR_HOST: Topic<HostEvent> = Topic::new("tonus/events/behaviour-host");
+    /// E-stop and re-enable requests to the driver.
+    pub const CONTROL_DRIVER: Topic<DriverControl> = Topic::new("tonus/control/driver");
+    /// Host namespace: the running supervisor's status.
+    pub const SESSION_STATUS: Topic<SessionStatus> = Topic::new("tonus/session/status");
+    /// Host namespace: requests to the supervisor (restart a role).
+    pub const CONTROL_SUPERVISOR: RequestTopic<SupervisorRequest, SupervisorResponse> =
+        RequestTopic::new("tonus/control/supervisor");
 }
 
 /// What went wrong in the IPC layer, with the service it concerns.
@@ -229,12 +298,13 @@ impl Namespace {
             .map_err(|e| Error::new(format!("topic {name} in {}", self.prefix), e))
     }
 
-    /// A latest-value publisher on topic `name`.
+    /// A latest-value publisher on `topic`.
     pub fn publisher<T: ZeroCopySend + fmt::Debug + Copy + 'static>(
         &self,
         node: &Node,
-        name: &str,
+        topic: Topic<T>,
     ) -> Result<Publisher<T>, Error> {
+        let name = topic.name();
         let port = self
             .pubsub::<T>(node, name)?
             .publisher_builder()
@@ -253,9 +323,10 @@ impl Namespace {
     pub fn buffered_subscriber<T: ZeroCopySend + fmt::Debug + Copy + 'static>(
         &self,
         node: &Node,
-        name: &str,
+        topic: Topic<T>,
         depth: usize,
     ) -> Result<Subscriber<T>, Error> {
+        let name = topic.name();
         let port = self
             .pubsub::<T>(node, name)?
             .subscriber_builder()
@@ -270,12 +341,13 @@ impl Namespace {
         })
     }
 
-    /// A latest-value subscriber on topic `name`.
+    /// A latest-value subscriber on `topic`.
     pub fn subscriber<T: ZeroCopySend + fmt::Debug + Copy + 'static>(
         &self,
         node: &Node,
-        name: &str,
+        topic: Topic<T>,
     ) -> Result<Subscriber<T>, Error> {
+        let name = topic.name();
         let port = self
             .pubsub::<T>(node, name)?
             .subscriber_builder()
@@ -350,11 +422,16 @@ impl Namespace {
     }
 
     /// A server for requests `Req` answered with `Resp` (streams allowed).
-    pub fn server<Req, Resp>(&self, node: &Node, name: &str) -> Result<Server<Req, Resp>, Error>
+    pub fn server<Req, Resp>(
+        &self,
+        node: &Node,
+        topic: RequestTopic<Req, Resp>,
+    ) -> Result<Server<Req, Resp>, Error>
     where
         Req: ZeroCopySend + fmt::Debug + Copy + 'static,
         Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
     {
+        let name = topic.name();
         let port = self
             .request_response::<Req, Resp>(node, name)?
             .server_builder()
@@ -364,11 +441,16 @@ impl Namespace {
     }
 
     /// A client sending `Req` and receiving `Resp`.
-    pub fn client<Req, Resp>(&self, node: &Node, name: &str) -> Result<Client<Req, Resp>, Error>
+    pub fn client<Req, Resp>(
+        &self,
+        node: &Node,
+        topic: RequestTopic<Req, Resp>,
+    ) -> Result<Client<Req, Resp>, Error>
     where
         Req: ZeroCopySend + fmt::Debug + Copy + 'static,
         Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
     {
+        let name = topic.name();
         let port = self
             .request_response::<Req, Resp>(node, name)?
             .client_builder()
@@ -511,11 +593,16 @@ pub const RECORD_DEPTH: usize = 256;
 
 /// The largest subscriber buffer topic `name` allows.
 pub fn max_buffer(name: &str) -> usize {
-    match name {
-        topics::STATE | topics::COMMAND | topics::REFERENCE | topics::EVENTS_BEHAVIOUR_HOST => {
-            RECORD_DEPTH
-        }
-        _ => 1,
+    let recorded = [
+        topics::STATE.name(),
+        topics::COMMAND.name(),
+        topics::REFERENCE.name(),
+        topics::EVENTS_BEHAVIOUR_HOST.name(),
+    ];
+    if recorded.contains(&name) {
+        RECORD_DEPTH
+    } else {
+        1
     }
 }
 

@@ -332,16 +332,13 @@ pub fn incident_json(kind: &str, detail: &str, seq: u64, time_s: f64) -> serde_j
 /// Records until stopped (SIGTERM or SIGINT), then finishes the file.
 pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
     let node = ns.node("recorder")?;
-    let state_sub = ns.buffered_subscriber::<DeviceState>(&node, topics::STATE, RECORD_DEPTH)?;
-    let command_sub =
-        ns.buffered_subscriber::<MotorCommand>(&node, topics::COMMAND, RECORD_DEPTH)?;
-    let reference_sub =
-        ns.buffered_subscriber::<BehaviourRef>(&node, topics::REFERENCE, RECORD_DEPTH)?;
-    let events_sub =
-        ns.buffered_subscriber::<HostEvent>(&node, topics::EVENTS_BEHAVIOUR_HOST, RECORD_DEPTH)?;
-    let driver_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)?;
-    let controller_hb = ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?;
-    let hb_pub = ns.publisher::<Heartbeat>(&node, topics::HEARTBEAT_RECORDER)?;
+    let state_sub = ns.buffered_subscriber(&node, topics::STATE, RECORD_DEPTH)?;
+    let command_sub = ns.buffered_subscriber(&node, topics::COMMAND, RECORD_DEPTH)?;
+    let reference_sub = ns.buffered_subscriber(&node, topics::REFERENCE, RECORD_DEPTH)?;
+    let events_sub = ns.buffered_subscriber(&node, topics::EVENTS_BEHAVIOUR_HOST, RECORD_DEPTH)?;
+    let driver_hb = ns.subscriber(&node, topics::HEARTBEAT_DRIVER)?;
+    let controller_hb = ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER)?;
+    let hb_pub = ns.publisher(&node, topics::HEARTBEAT_RECORDER)?;
 
     let mut rec = Recording {
         out: Mcap::create(&opts.out, &opts.metadata)?,

@@ -28,7 +28,7 @@ use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, Publisher, Subscriber, respond, signals, topics};
 use tonus_messages::{
     DriverControl, DriverRequest, DriverState, Heartbeat, HostStatus, MAX_TRAINERS, SessionStatus,
-    SupervisorRequest, SupervisorResponse, TrainerState, TrainerStatus, read_str, write_str,
+    SupervisorResponse, TrainerState, TrainerStatus, read_str, write_str,
 };
 use tonus_roles::{
     BehaviourOverride, ControllerReport, DriverReport, HostReport, LatencyUs, RecorderReport, Role,
@@ -469,9 +469,8 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             opts.namespace_base
         );
     }
-    let status_pub = host.publisher::<SessionStatus>(&host_node, topics::SESSION_STATUS)?;
-    let server = host
-        .server::<SupervisorRequest, SupervisorResponse>(&host_node, topics::CONTROL_SUPERVISOR)?;
+    let status_pub = host.publisher(&host_node, topics::SESSION_STATUS)?;
+    let server = host.server(&host_node, topics::CONTROL_SUPERVISOR)?;
 
     // The simulated drives a session asks for, up before any driver opens
     // its bus; stopped after every role (and on any error return).
@@ -520,12 +519,12 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         }
         let node = ns.node("supervisor")?;
         let heartbeats = [
-            ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_DRIVER)?,
-            ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_CONTROLLER)?,
-            ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
+            ns.subscriber(&node, topics::HEARTBEAT_DRIVER)?,
+            ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER)?,
+            ns.subscriber(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
         ];
-        let host_status = ns.subscriber::<HostStatus>(&node, topics::STATUS_BEHAVIOUR_HOST)?;
-        let driver_control = ns.publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
+        let host_status = ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?;
+        let driver_control = ns.publisher(&node, topics::CONTROL_DRIVER)?;
         let now = Instant::now();
         let recording = opts
             .record
@@ -548,7 +547,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             });
         let recorder = match recording {
             Some(path) => Some(Recorder {
-                heartbeat: ns.subscriber::<Heartbeat>(&node, topics::HEARTBEAT_RECORDER)?,
+                heartbeat: ns.subscriber(&node, topics::HEARTBEAT_RECORDER)?,
                 process: spawn_role(
                     opts,
                     clock,

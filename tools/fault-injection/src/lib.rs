@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, Node, Subscriber, topics};
 use tonus_messages::{
-    CommandMode, DeviceState, DriverControl, DriverRequest, DriverState, Heartbeat, MotorCommand,
+    CommandMode, DeviceState, DriverControl, DriverRequest, DriverState, MotorCommand,
 };
 
 /// The elbow trainer's effort limit at the joint, N·m (its profile's 5 N·m x 5).
@@ -455,11 +455,10 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         Fault::SupervisorKill => {
             let other = Namespace::trainer(&setup.namespace, "other")?;
             let other_node = other.node("fault-observer")?;
-            let other_state = other.subscriber::<DeviceState>(&other_node, topics::STATE)?;
+            let other_state = other.subscriber(&other_node, topics::STATE)?;
             let hb = [
-                obs.ns
-                    .subscriber::<Heartbeat>(&obs._node, topics::HEARTBEAT_DRIVER)?,
-                other.subscriber::<Heartbeat>(&other_node, topics::HEARTBEAT_DRIVER)?,
+                obs.ns.subscriber(&obs._node, topics::HEARTBEAT_DRIVER)?,
+                other.subscriber(&other_node, topics::HEARTBEAT_DRIVER)?,
             ];
             let mut pids: Vec<u32> = obs
                 .ns
@@ -577,9 +576,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             // request, not the setting up of a new port (which can outlast a
             // cycle on a loaded machine and read as a late latch).
             let node = obs.ns.node("fault-estop")?;
-            let publisher = obs
-                .ns
-                .publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
+            let publisher = obs.ns.publisher(&node, topics::CONTROL_DRIVER)?;
             publisher.publish(&DriverControl {
                 seq: 76,
                 sent_mono_ns: 0,
@@ -746,13 +743,13 @@ pub fn huge_commands(
     controller: u32,
 ) -> anyhow::Result<(HugeSeen, f64)> {
     let node = ns.node("fault-injector")?;
-    let publisher = ns.publisher::<MotorCommand>(&node, topics::COMMAND)?;
+    let publisher = ns.publisher(&node, topics::COMMAND)?;
     let wake = ns.notifier(&node, topics::WAKE_DRIVER)?;
     // This process stands in for the controller; on a loaded machine
     // it can itself fall 5 cycles behind, and the watchdog then
     // latches as it must. It re-enables the driver as the supervisor
     // would, and only states of a live output count below.
-    let enable = ns.publisher::<DriverControl>(&node, topics::CONTROL_DRIVER)?;
+    let enable = ns.publisher(&node, topics::CONTROL_DRIVER)?;
     let mut enable_seq = monotonic_ns();
     let mut huge = HugeSeen::default();
     let mut peak: f64 = 0.0;
