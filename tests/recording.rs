@@ -239,6 +239,65 @@ fn a_lockstep_recording_is_whole_too() {
     );
     assert!(sb.dir.join("elbow-1.mcap").exists());
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+    applied_effort_is_what_the_driver_applied(&sb.dir.join("elbow-1.mcap"));
+}
+
+/// Each state's `applied_effort` is the effort the driver applied over the
+/// period before it, by the rule it documents: the command computed from the
+/// previous state, clamped to the profile's effort limit, and past either
+/// end of the range of motion (as the previous state saw the joint) the
+/// bumper's: no effort outward, and a push back that reaches the limit 5 %
+/// of the range beyond it. Exact, in every cycle the driver was active.
+fn applied_effort_is_what_the_driver_applied(file: &std::path::Path) {
+    let profile = (tonus_elbow_trainer::KIND.load)(
+        &tonus_config::Source::read(common::elbow_profile()).unwrap(),
+    )
+    .unwrap();
+    let l = &profile.limits()[0];
+    let rec = tonus_recorder::reader::Recording::open(file).unwrap();
+    let (mut states, mut commands) = (BTreeMap::new(), BTreeMap::new());
+    rec.each(&["/state", "/command"], |topic, v, _| {
+        if topic == "/state" {
+            states.insert(v["seq"].as_u64().unwrap(), v.clone());
+        } else {
+            commands.insert(v["state_seq"].as_u64().unwrap(), v.clone());
+        }
+    })
+    .unwrap();
+    let at = |v: &serde_json::Value, k: &str| v[k][0].as_f64().unwrap();
+    let k_bumper = l.effort_max / (0.05 * (l.position_max - l.position_min));
+    let (mut checked, mut in_bumper) = (0, 0);
+    for (k, state) in states.iter().skip(1) {
+        let applied = at(state, "applied_effort");
+        assert!(applied.abs() <= l.effort_max, "state {k}: {applied}");
+        if state["driver_state"] != 2 {
+            continue;
+        }
+        let (before, command) = (&states[&(k - 1)], &commands[&(k - 1)]);
+        let (p, e) = (
+            at(before, "position_rad"),
+            at(command, "effort").clamp(-l.effort_max, l.effort_max),
+        );
+        let want = if p > l.position_max {
+            in_bumper += 1;
+            (e.min(0.0) - k_bumper * (p - l.position_max)).clamp(-l.effort_max, l.effort_max)
+        } else if p < l.position_min {
+            in_bumper += 1;
+            (e.max(0.0) + k_bumper * (l.position_min - p)).clamp(-l.effort_max, l.effort_max)
+        } else {
+            e
+        };
+        assert!(
+            (applied - want).abs() <= 1e-12 * l.effort_max,
+            "state {k}: {applied} against {want}"
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 19_800, "every active cycle");
+    assert!(
+        in_bumper > 0 && in_bumper < checked,
+        "{in_bumper} of {checked} in the bumper"
+    );
 }
 
 /// A recorder is not a safety role: when it dies the trainer runs on, the

@@ -122,6 +122,5 @@ impl Device for PendulumDevice {
         // The person's own torque: simulation truth (the device has no sensor
         // for it), recorded so that effort can be studied.
         state.interaction_torque_nm[0] = self.plant.mechanics().person_torque;
-        state.applied_effort[0] = 0.0;
     }
 }

@@ -69,7 +69,6 @@ pub struct C620Elbow {
     /// Over-temperature: cycles of the ramp down left.
     derate: Option<u64>,
     fault: Option<DriveFault>,
-    applied_nm: f64,
     received: u64,
     ignored: u64,
     sent: u64,
@@ -112,7 +111,6 @@ impl C620Elbow {
             ramp_cycles: ((fault_ramp_s / period_s).round() as u64).max(1),
             derate: None,
             fault: None,
-            applied_nm: 0.0,
             received: 0,
             ignored: 0,
             sent: 0,
@@ -167,7 +165,6 @@ impl C620Elbow {
         }
         self.sent += 1;
         self.awaiting = true;
-        self.applied_nm = c620::amps_from_raw(raw) / self.amps_per_nm;
     }
 
     /// One frame from the bus.
@@ -286,7 +283,7 @@ impl Device for C620Elbow {
         let counts = self.turns.counts() as f64;
         let motor = self.motor_offset.unwrap_or(joint) + counts * self.rad_per_count;
         let r = self.sensors.estimate(joint, motor);
-        r.write(self.applied_nm, state);
+        r.write(state);
     }
 
     fn fault(&self) -> bool {

@@ -104,7 +104,6 @@ impl ElbowProfile {
             plant: Plant::new(self.plant_params(), operator),
             sensors: self.sensors(),
             limits: vec![self.joint_limits()],
-            applied: 0.0,
         }
     }
 }
@@ -172,7 +171,6 @@ pub struct ElbowDevice {
     plant: Plant,
     sensors: Sensors,
     limits: Vec<JointLimits>,
-    applied: f64,
 }
 
 impl ElbowDevice {
@@ -188,16 +186,16 @@ impl Device for ElbowDevice {
     }
 
     fn step(&mut self, command: &MotorCommand, dt_s: f64) {
-        self.applied = match CommandMode::from_u32(command.mode[0]) {
+        let applied = match CommandMode::from_u32(command.mode[0]) {
             CommandMode::Effort => command.effort[0],
             // The trainer's drive takes current (torque) commands only.
             _ => 0.0,
         };
-        self.plant.step(self.applied, dt_s);
+        self.plant.step(applied, dt_s);
     }
 
     fn read(&mut self, state: &mut DeviceState) {
         let r = self.sensors.read(self.plant.mechanics());
-        r.write(self.applied, state);
+        r.write(state);
     }
 }

@@ -220,9 +220,9 @@ pub struct Reading {
 }
 
 impl Reading {
-    /// Fills the joint fields of `state` with this reading and the torque
-    /// `applied_nm` applied at the elbow (the simulation's and the hardware's).
-    pub fn write(&self, applied_nm: f64, state: &mut tonus_messages::DeviceState) {
+    /// Fills the joint fields of `state` with this reading (the simulation's
+    /// and the hardware's; the driver writes what it applied).
+    pub fn write(&self, state: &mut tonus_messages::DeviceState) {
         state.joints = 1;
         state.position_rad[0] = self.forearm_angle;
         state.velocity_rad_s[0] = self.forearm_velocity;
@@ -231,7 +231,6 @@ impl Reading {
         state.motor_velocity_rad_s[0] = self.motor_velocity;
         state.spring_torque_nm[0] = self.spring_torque;
         state.interaction_torque_nm[0] = self.user_torque;
-        state.applied_effort[0] = applied_nm;
     }
 }
 

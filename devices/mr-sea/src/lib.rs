@@ -137,6 +137,5 @@ impl Device for MrSeaDevice {
         // The bench's force sensor between hand and slider (the paper's
         // Nano17, F_L): what the person feels, spring and bearing together.
         state.interaction_torque_nm[0] = r.hand_force;
-        state.applied_effort[0] = 0.0;
     }
 }

@@ -164,7 +164,6 @@ impl Device for NesmDevice {
             state.spring_torque_nm[i] = spring;
             // What the person gives the robot beyond its weight (simulation truth).
             state.interaction_torque_nm[i] = tau_g[i] - spring;
-            state.applied_effort[i] = self.effort[i];
         }
     }
 }

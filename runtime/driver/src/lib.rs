@@ -36,8 +36,8 @@ use tonus_device::{Device, Session, Trainer};
 use tonus_ipc::clock::{Periodic, monotonic_ns};
 use tonus_ipc::{Namespace, signals, topics};
 use tonus_messages::{
-    DeviceState, DriverControl, DriverRequest, DriverState, Heartbeat, MAX_JOINTS, MotorCommand,
-    Role,
+    CommandMode, DeviceState, DriverControl, DriverRequest, DriverState, Heartbeat, MAX_JOINTS,
+    MotorCommand, Role,
 };
 
 /// How the driver runs.
@@ -291,6 +291,18 @@ impl Unit {
         let last_good = self.state;
         self.device.read(&mut self.state);
         self.sim_ns += monotonic_ns() - t_read;
+        // What this driver applied over the last period: an effort-mode
+        // joint's effort after its limits, ramps and bumper; 0 for a joint
+        // driven by velocity or position, or off.
+        for i in 0..MAX_JOINTS {
+            self.state.applied_effort[i] = if i < joints
+                && CommandMode::from_u32(self.applied.mode[i]) == CommandMode::Effort
+            {
+                self.applied.effort[i]
+            } else {
+                0.0
+            };
+        }
         let fault = if self.device.fault() {
             Some(Ending::Hardware)
         } else {

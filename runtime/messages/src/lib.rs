@@ -81,7 +81,10 @@ pub struct DeviceState {
     pub spring_torque_nm: Joints,
     /// Estimated torque the person applies to the joint (eq. 17 on the task trainer).
     pub interaction_torque_nm: Joints,
-    /// Actuator effort the driver applied during the last period, after its limits.
+    /// Actuator effort the driver applied during the last period: an
+    /// effort-mode joint's command after the driver's limits, ramps and
+    /// bumper (N·m, or N on a prismatic joint); 0 for a joint driven by
+    /// velocity or position, or off. Written by the driver, not the device.
     pub applied_effort: Joints,
 }
 

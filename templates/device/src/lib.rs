@@ -92,7 +92,6 @@ impl Profile for __Type__Profile {
             device: Box::new(__Type__Device {
                 plant: Plant::new(self),
                 limits: vec![self.joint_limits()],
-                applied_nm: 0.0,
             }),
             natural_duration_s: operator.duration_s.get(),
         })
@@ -114,7 +113,6 @@ struct NoOverrides {}
 pub struct __Type__Device {
     plant: Plant,
     limits: Vec<JointLimits>,
-    applied_nm: f64,
 }
 
 impl Device for __Type__Device {
@@ -123,11 +121,11 @@ impl Device for __Type__Device {
     }
 
     fn step(&mut self, command: &MotorCommand, dt_s: f64) {
-        self.applied_nm = match CommandMode::from_u32(command.mode[0]) {
+        let torque_nm = match CommandMode::from_u32(command.mode[0]) {
             CommandMode::Effort => command.effort[0],
             _ => 0.0,
         };
-        self.plant.step(self.applied_nm, dt_s);
+        self.plant.step(torque_nm, dt_s);
     }
 
     fn read(&mut self, state: &mut DeviceState) {
@@ -141,6 +139,5 @@ impl Device for __Type__Device {
         state.spring_torque_nm[0] = self.plant.spring_torque_nm();
         // What the clamp (the person, on a real robot) feels.
         state.interaction_torque_nm[0] = self.plant.spring_torque_nm();
-        state.applied_effort[0] = self.applied_nm;
     }
 }
