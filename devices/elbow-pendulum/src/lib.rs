@@ -11,6 +11,8 @@
 //! assert!((profile.limits()[0].effort_max - 1.14).abs() < 1e-9);
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod analysis;
 pub mod bench;
 pub mod controller;

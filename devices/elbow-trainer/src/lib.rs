@@ -11,6 +11,8 @@
 //! assert!((limits[0].position_min.to_degrees() - 45.0).abs() < 1e-9);
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod backend;
 pub mod bench;
 pub mod conditions;

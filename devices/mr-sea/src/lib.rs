@@ -9,6 +9,8 @@
 //! assert_eq!(profile.limits()[0].kind, tonus_device::JointKind::Prismatic);
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod analysis;
 pub mod bench;
 pub mod controller;

@@ -16,6 +16,8 @@
 //! assert_eq!(profile.limits().len(), 4);
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod bench;
 pub mod controller;
 pub mod design;

@@ -20,6 +20,8 @@
 //! (0.3 rad at F = 1 rad) at once, and at low frequencies it learns a biased
 //! frequency (2 % at 0.6 Hz here).
 
+#![warn(missing_docs)]
+
 use tonus_plugin::{
     Behaviour, Choice, ChoiceOption, Descriptor, Input, Output, Param, ParamValues, Setting,
     export_behaviour,

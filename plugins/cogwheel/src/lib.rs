@@ -12,6 +12,8 @@
 //! moving average's time constant is not published: 10 ms keeps the 6 Hz pulses
 //! (their period is 167 ms) and rounds the rectifier's cusps.
 
+#![warn(missing_docs)]
+
 use tonus_models::rigidity::{RIGIDITY_PARAMS, UPDRS_CHOICE, lead_pipe_torque};
 use tonus_plugin::{
     Behaviour, Descriptor, Input, MAX_JOINTS, Output, Param, ParamValues, export_behaviour,

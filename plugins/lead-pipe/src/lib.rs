@@ -11,6 +11,8 @@
 //! The law, the UPDRS presets and the parameters are `tonus-models`'
 //! (`rigidity`), shared with `cogwheel`.
 
+#![warn(missing_docs)]
+
 use tonus_plugin::{Behaviour, Descriptor, Input, Output, ParamValues, export_behaviour};
 
 /// Lead-pipe rigidity on every joint it is given.

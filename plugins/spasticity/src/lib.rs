@@ -30,6 +30,8 @@
 //! the paper's clinicians reported ("the release was barely felt as it was too
 //! late"). The README holds the resulting profile figures.
 
+#![warn(missing_docs)]
+
 use tonus_plugin::{
     Behaviour, Choice, ChoiceOption, Descriptor, Input, MAX_JOINTS, Output, Param, ParamValues,
     Setting, export_behaviour,

@@ -4,6 +4,8 @@
 //! logarithmic chirp from `chirp_start_hz` to `chirp_end_hz` over
 //! `chirp_duration_s`, starting at `chirp_at_s` (zero before and after).
 
+#![warn(missing_docs)]
+
 use tonus_plugin::{Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour};
 
 /// Step plus chirp.

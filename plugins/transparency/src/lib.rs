@@ -4,6 +4,8 @@
 //! feels only the virtual human forearm of eq. 11); on the other robots it is
 //! their transparent or zero-force mode.
 
+#![warn(missing_docs)]
+
 use tonus_plugin::{Behaviour, Descriptor, Input, Output, ParamValues, export_behaviour};
 
 /// Zero torque.

@@ -5,6 +5,8 @@
 //! (`stiffness_n_per_m`, `damping_ns_per_m`, `rest_position_m`); the host maps
 //! them onto these names, whose SI numbers are the same.
 
+#![warn(missing_docs)]
+
 use tonus_plugin::{Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour};
 
 /// A spring-damper to a rest position.

@@ -8,6 +8,8 @@
 //! the outcome back, watches for rebuilt plugin files, destroys retired
 //! instances and unloads their libraries, and publishes `HostStatus`.
 
+#![warn(missing_docs)]
+
 pub mod client;
 pub mod engine;
 

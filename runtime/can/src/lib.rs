@@ -16,6 +16,8 @@
 //! assert_eq!(f.to_string(), "200#0400FC00");
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod c620;
 pub mod socket;
 pub mod virtual_bus;

@@ -23,6 +23,8 @@
 //! assert!(err.contains("must be greater than 0"), "{err}");
 //! ```
 
+#![warn(missing_docs)]
+
 mod numbers;
 mod schema;
 

@@ -14,6 +14,8 @@
 //! assert!((pi.step(1.0) - 2.01).abs() < 1e-12);
 //! ```
 
+#![warn(missing_docs)]
+
 mod biquad;
 mod differentiator;
 mod dob;

@@ -5,6 +5,8 @@
 //! publishes the `MotorCommand`. A stale reference means the built-in safe
 //! behaviour, flagged in the command and the heartbeat, until a fresh one arrives.
 
+#![warn(missing_docs)]
+
 use std::time::{Duration, Instant};
 use tonus_config::Clock;
 use tonus_device::{Controller, Session, Trainer};

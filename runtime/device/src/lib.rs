@@ -5,6 +5,8 @@
 //! the [`Controller`] a session asks for. The driver and controller roles only
 //! see these traits, so a new robot needs no change to any role.
 
+#![warn(missing_docs)]
+
 mod session;
 
 pub use session::{

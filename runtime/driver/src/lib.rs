@@ -14,6 +14,8 @@
 //! a watchdog trip that a stall caused, until fresh commands flow again
 //! (`watchdog_resume_s`); stopping.
 
+#![warn(missing_docs)]
+
 mod histogram;
 mod limits;
 pub mod safety;

@@ -15,6 +15,8 @@
 //! assert_eq!(state.position_rad.len(), MAX_JOINTS);
 //! ```
 
+#![warn(missing_docs)]
+
 use iceoryx2::prelude::ZeroCopySend;
 
 /// The most joints a trainer may have (the exoskeleton uses four).

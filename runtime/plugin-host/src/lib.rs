@@ -11,6 +11,8 @@
 //! let _ = instance.step(&tonus_plugin::Input::default(), &mut out);
 //! ```
 
+#![warn(missing_docs)]
+
 use std::ffi::c_void;
 use std::fmt;
 use std::path::{Path, PathBuf};

@@ -19,6 +19,8 @@
 //! state it wrote; in lockstep the driver waits for it, so a recording is
 //! whole however fast the loop runs.
 
+#![warn(missing_docs)]
+
 pub mod reader;
 
 pub use tonus_roles::RecorderReport;

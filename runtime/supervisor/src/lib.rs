@@ -14,6 +14,8 @@
 //! never reaches another. The supervisor publishes a `SessionStatus` on the
 //! host namespace and serves `SupervisorRequest`s there.
 
+#![warn(missing_docs)]
+
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, BufReader};

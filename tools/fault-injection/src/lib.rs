@@ -6,6 +6,8 @@
 //! recovery from the victim's own topics, and returns a [`FaultResult`] with
 //! the session's summary.
 
+#![warn(missing_docs)]
+
 use anyhow::{Context, bail};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
