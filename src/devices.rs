@@ -7,7 +7,7 @@
 //! all of them).
 
 use std::sync::LazyLock;
-use tonus_bench_kit::{PaperBench, Robot};
+use tonus_bench_kit::{Bench, Robot};
 use tonus_device::DeviceKind;
 
 /// The registration list.
@@ -23,6 +23,6 @@ pub static DEVICES: LazyLock<Vec<DeviceKind>> =
     LazyLock::new(|| ROBOTS.iter().map(|r| r.kind).collect());
 
 /// Every robot's paper benches.
-pub fn benches() -> impl Iterator<Item = &'static PaperBench> {
-    ROBOTS.iter().flat_map(|r| r.benches)
+pub fn benches() -> impl Iterator<Item = &'static dyn Bench> {
+    ROBOTS.iter().flat_map(|r| r.benches.iter().copied())
 }

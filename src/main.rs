@@ -496,7 +496,7 @@ fn main() -> ExitCode {
     let outcome = match matches.subcommand() {
         Some(("bench", b)) => match b.subcommand().and_then(|(name, m)| {
             devices::benches()
-                .find(|bench| bench.name == name)
+                .find(|bench| bench.name() == name)
                 .map(|bench| (bench, m))
         }) {
             Some((bench, m)) => paper_bench(bench, m),
@@ -527,7 +527,7 @@ fn init_tracing() {
 /// `tonus bench NAME` of a robot's paper (`matches`: its subcommand's, with
 /// the global options).
 fn paper_bench(
-    bench: &tonus_bench_kit::PaperBench,
+    bench: &dyn tonus_bench_kit::Bench,
     matches: &clap::ArgMatches,
 ) -> anyhow::Result<ExitCode> {
     if let Some(dir) = matches.get_one::<PathBuf>("profiles") {
@@ -539,7 +539,7 @@ fn paper_bench(
         .unwrap_or_else(|| "tonus".into());
     tonus_ipc::check_base(&namespace).map_err(|e| anyhow::anyhow!("--namespace: {e}"))?;
     let ctx = tonus_bench_kit::Context::new(namespace, home::profiles()?, load);
-    (bench.run)(&ctx, matches)
+    bench.run(&ctx, matches)
 }
 
 /// The context the binary's own benches run their sessions in.

@@ -99,7 +99,7 @@ fn register(text: &str, krate: &str) -> Option<String> {
 pub fn create(name: &str, root: Option<&Path>) -> anyhow::Result<ExitCode> {
     check_name("device", name, "wrist-sea")?;
     if crate::devices::DEVICES.iter().any(|d| d.name == name)
-        || crate::devices::benches().any(|b| b.name == name)
+        || crate::devices::benches().any(|b| b.name() == name)
     {
         bail!("{name:?} is already a robot or a bench of this tonus; pick another name");
     }

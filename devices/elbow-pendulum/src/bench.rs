@@ -13,7 +13,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 use tonus_behaviour_host::client;
 use tonus_bench_kit::plot::{self, Panel, Series, read_csv, stacked};
-use tonus_bench_kit::{Context, PaperBench, Scratch, parse, progress};
+use tonus_bench_kit::{Context, PaperBench, Scratch, progress};
 use tonus_ipc::{Namespace, topics};
 use tonus_messages::SwapStatus;
 use tonus_models::Oscillator;
@@ -60,11 +60,10 @@ const DAMPING_RATIO: f64 = 0.1;
 const SHADOW_AND_FADE_STEPS: u64 = 8;
 
 /// `tonus bench assistance`.
-pub const BENCH: PaperBench = PaperBench {
+pub const BENCH: PaperBench<Options> = PaperBench {
     name: "assistance",
     about: "The elbow-assistance protocol: movement frequency under model errors, Table I, sensitivities",
-    args: <Options as clap::Args>::augment_args,
-    run: |ctx, matches| run(ctx, &parse(matches)?),
+    run,
 };
 
 /// `tonus bench assistance`'s options: what a run may shorten, for a quick look.

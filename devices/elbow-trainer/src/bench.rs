@@ -7,15 +7,14 @@ use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tonus_bench_kit::plot::{Panel, Series, read_csv, stacked};
-use tonus_bench_kit::{Context, PaperBench, parse, progress};
+use tonus_bench_kit::{Context, PaperBench, progress};
 use tonus_supervisor::RunOptions;
 
 /// `tonus bench ablation`.
-pub const BENCH: PaperBench = PaperBench {
+pub const BENCH: PaperBench<Options> = PaperBench {
     name: "ablation",
     about: "Table VI of the task-trainer paper: tracking RMSE of four controller settings, 15 conditions",
-    args: <Options as clap::Args>::augment_args,
-    run: |ctx, matches| run(ctx, &parse(matches)?),
+    run,
 };
 
 /// `tonus bench ablation`'s options.

@@ -8,15 +8,14 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tonus_bench_kit::plot::read_csv;
-use tonus_bench_kit::{Context, PaperBench, parse, plot, progress};
+use tonus_bench_kit::{Context, PaperBench, plot, progress};
 use tonus_supervisor::RunOptions;
 
 /// `tonus bench mr-sea`.
-pub const BENCH: PaperBench = PaperBench {
+pub const BENCH: PaperBench<Options> = PaperBench {
     name: "mr-sea",
     about: "The MR-SEA: zero-force impedance, backdrive force, stiffness bandwidth, coupled stability",
-    args: <Options as clap::Args>::augment_args,
-    run: |ctx, matches| run(ctx, &parse(matches)?),
+    run,
 };
 
 /// `tonus bench mr-sea`'s options.

@@ -8,17 +8,16 @@ use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tonus_bench_kit::plot::{Panel, Series, stacked};
-use tonus_bench_kit::{Context, PaperBench, Scratch, parse, progress};
+use tonus_bench_kit::{Context, PaperBench, Scratch, progress};
 use tonus_control::offline::median;
 use tonus_control::spectral::Welch;
 use tonus_supervisor::RunOptions;
 
 /// `tonus bench nesm`.
-pub const BENCH: PaperBench = PaperBench {
+pub const BENCH: PaperBench<Options> = PaperBench {
     name: "nesm",
     about: "NESM-gamma: step, chirp, transparency and the multi-joint tasks (Figs. 8-9)",
-    args: <Options as clap::Args>::augment_args,
-    run: |ctx, matches| run(ctx, &parse(matches)?),
+    run,
 };
 
 /// `tonus bench nesm`'s options.

@@ -5,15 +5,14 @@
 use crate::profile::__Type__Profile;
 use std::process::ExitCode;
 use tonus_bench_kit::plot::read_csv;
-use tonus_bench_kit::{Context, PaperBench, Scratch, parse};
+use tonus_bench_kit::{Context, PaperBench, Scratch};
 use tonus_supervisor::RunOptions;
 
 /// `tonus bench __name__`.
-pub const BENCH: PaperBench = PaperBench {
+pub const BENCH: PaperBench<Options> = PaperBench {
     name: "__name__",
     about: "__name__: a torque step against the clamped loop's analytic response",
-    args: <Options as clap::Args>::augment_args,
-    run: |ctx, matches| run(ctx, &parse(matches)?),
+    run,
 };
 
 /// `tonus bench __name__`'s options.

@@ -33,7 +33,7 @@ pub const KIND: DeviceKind = DeviceKind {
 /// The entry the `tonus` binary's registration lists.
 pub const ROBOT: tonus_bench_kit::Robot = tonus_bench_kit::Robot {
     kind: KIND,
-    benches: &[bench::BENCH],
+    benches: &[&bench::BENCH],
 };
 
 fn load_profile(src: &Source) -> Result<Box<dyn Profile>, ConfigError> {

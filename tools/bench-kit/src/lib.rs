@@ -13,7 +13,7 @@
 //! line, [`Scratch`] a directory that is removed however it ends.
 //!
 //! ```
-//! use tonus_bench_kit::{PaperBench, Robot, parse};
+//! use tonus_bench_kit::{Bench, Context, PaperBench};
 //!
 //! /// `tonus bench my-robot`'s options.
 //! #[derive(clap::Args)]
@@ -23,22 +23,20 @@
 //!     json: bool,
 //! }
 //!
-//! const BENCH: PaperBench = PaperBench {
+//! fn run(_ctx: &Context, options: &Options) -> anyhow::Result<std::process::ExitCode> {
+//!     println!("{}", if options.json { "{}" } else { "nothing measured" });
+//!     Ok(std::process::ExitCode::SUCCESS)
+//! }
+//!
+//! const BENCH: PaperBench<Options> = PaperBench {
 //!     name: "my-robot",
 //!     about: "My robot's paper: its step response",
-//!     args: <Options as clap::Args>::augment_args,
-//!     run: |_ctx, matches| {
-//!         let options: Options = parse(matches)?;
-//!         println!("{}", if options.json { "{}" } else { "nothing measured" });
-//!         Ok(std::process::ExitCode::SUCCESS)
-//!     },
+//!     run,
 //! };
 //! let command = BENCH.command();
 //! assert_eq!(command.get_name(), "my-robot");
-//! let matches = command.try_get_matches_from(["my-robot", "--json"]).unwrap();
-//! let options: Options = parse(&matches).unwrap();
-//! assert!(options.json);
-//! # let _ = Robot { kind: tonus_device::DeviceKind { name: "x", load: |_| unreachable!() }, benches: &[BENCH] };
+//! assert_eq!(command.get_about().unwrap().to_string(), "My robot's paper: its step response");
+//! assert!(command.try_get_matches_from(["my-robot", "--json"]).is_ok());
 //! ```
 
 #![warn(missing_docs)]
@@ -62,32 +60,44 @@ pub struct Robot {
     /// The device kind.
     pub kind: DeviceKind,
     /// `tonus bench NAME` for each.
-    pub benches: &'static [PaperBench],
+    pub benches: &'static [&'static dyn Bench],
 }
 
-/// One paper bench: `tonus bench NAME [options]`.
-pub struct PaperBench {
+/// A bench as the command line sees it: `tonus bench NAME [options]`.
+pub trait Bench: Sync {
+    /// The subcommand's name.
+    fn name(&self) -> &'static str;
+    /// The subcommand, with its help and options.
+    fn command(&self) -> clap::Command;
+    /// Runs it with the matches of its subcommand.
+    fn run(&self, ctx: &Context, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode>;
+}
+
+/// One paper bench: its name, its one-line help, and the function that runs
+/// it with its options `A` (a `clap::Args` type).
+pub struct PaperBench<A> {
     /// The subcommand's name.
     pub name: &'static str,
     /// Its one-line help.
     pub about: &'static str,
-    /// Adds its options to the subcommand (`<Options as clap::Args>::augment_args`).
-    pub args: fn(clap::Command) -> clap::Command,
-    /// Runs it with its parsed options (read them back with [`parse`]).
-    pub run: fn(&Context, &clap::ArgMatches) -> anyhow::Result<ExitCode>,
+    /// Runs it.
+    pub run: fn(&Context, &A) -> anyhow::Result<ExitCode>,
 }
 
-impl PaperBench {
-    /// The subcommand, with its help and options.
-    pub fn command(&self) -> clap::Command {
-        // After the options: a derived `Args`'s doc comment would replace it.
-        (self.args)(clap::Command::new(self.name)).about(self.about)
+impl<A: clap::Args + clap::FromArgMatches> Bench for PaperBench<A> {
+    fn name(&self) -> &'static str {
+        self.name
     }
-}
 
-/// A bench's options from the matches of its subcommand.
-pub fn parse<A: clap::FromArgMatches>(matches: &clap::ArgMatches) -> anyhow::Result<A> {
-    A::from_arg_matches(matches).map_err(|e| anyhow::anyhow!("{e}"))
+    fn command(&self) -> clap::Command {
+        // After the options: a derived `Args`'s doc comment would replace it.
+        A::augment_args(clap::Command::new(self.name)).about(self.about)
+    }
+
+    fn run(&self, ctx: &Context, matches: &clap::ArgMatches) -> anyhow::Result<ExitCode> {
+        let options = A::from_arg_matches(matches).map_err(|e| anyhow::anyhow!("{e}"))?;
+        (self.run)(ctx, &options)
+    }
 }
 
 /// What the binary that runs a bench gives it.
