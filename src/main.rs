@@ -474,16 +474,11 @@ fn main() -> ExitCode {
     let mut args = std::env::args_os().skip(1).peekable();
     if args.peek().is_some_and(|a| a == tonus_roles::ROLE_COMMAND) {
         init_tracing();
-        return match tonus_roles::RoleCommand::parse(args)
-            .map_err(|e| anyhow::anyhow!("{e}"))
-            .and_then(|c| role(&c))
-        {
-            Ok(code) => code,
-            Err(e) => {
-                eprintln!("tonus: {e:#}");
-                ExitCode::FAILURE
-            }
-        };
+        return exit_code(
+            tonus_roles::RoleCommand::parse(args)
+                .map_err(|e| anyhow::anyhow!("{e}"))
+                .and_then(|c| role(&c)),
+        );
     }
     // The paper benches come from the robots' crates (`devices.rs`): their
     // subcommands are added to `bench` here and run before the rest is read.
@@ -504,13 +499,15 @@ fn main() -> ExitCode {
         },
         _ => dispatch(Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())),
     };
-    match outcome {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("tonus: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    exit_code(outcome)
+}
+
+/// A command's exit code; its error, if any, on stderr.
+fn exit_code(outcome: anyhow::Result<ExitCode>) -> ExitCode {
+    outcome.unwrap_or_else(|e| {
+        eprintln!("tonus: {e:#}");
+        ExitCode::FAILURE
+    })
 }
 
 /// Log lines on stderr, at `TONUS_LOG`'s level (default: warnings).
@@ -538,8 +535,7 @@ fn paper_bench(
         .cloned()
         .unwrap_or_else(|| "tonus".into());
     tonus_ipc::check_base(&namespace).map_err(|e| anyhow::anyhow!("--namespace: {e}"))?;
-    let ctx = tonus_bench_kit::Context::new(namespace, home::profiles()?, load);
-    bench.run(&ctx, matches)
+    bench.run(&bench_context(&namespace)?, matches)
 }
 
 /// The context the binary's own benches run their sessions in.

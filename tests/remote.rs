@@ -115,6 +115,19 @@ impl Drop for Reap {
     }
 }
 
+/// The TCP addresses process `pid` listens on (`ss`, from iproute2).
+fn listening(pid: u32) -> Vec<String> {
+    let out = std::process::Command::new("ss")
+        .args(["-Hltnp"])
+        .output()
+        .expect("ss (iproute2, installed by scripts/setup-tools) lists listening sockets");
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter(|l| l.contains(&format!("pid={pid},")))
+        .filter_map(|l| l.split_whitespace().nth(3).map(str::to_string))
+        .collect()
+}
+
 fn stop(mut c: Child) {
     unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
     let _ = c.wait();
@@ -192,6 +205,13 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
     );
 
     reap.add(&station);
+    // Without a lab's configuration the station listens only for its page:
+    // no Zenoh port of its own on any interface.
+    assert_eq!(
+        listening(station.id()),
+        vec![st.clone()],
+        "the station's listening sockets"
+    );
     // The station lists every trainer of both hosts, active.
     wait(
         Duration::from_secs(20),
@@ -312,13 +332,16 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
         r#"{"behaviour":"lead-pipe","set":["updrs=2"]}"#,
     );
     assert_eq!(code, 200, "{body}");
-    let a = status_in(&sb, &ns_a);
-    assert!(
-        a["trainers"][0]["behaviour"]
-            .as_str()
-            .unwrap()
-            .starts_with("lead-pipe"),
-        "{a}"
+    // The session's status follows the behaviour host's within its period.
+    let behaviour_of_a = || status_in(&sb, &ns_a)["trainers"][0]["behaviour"].clone();
+    wait(
+        Duration::from_secs(5),
+        &format!("a-1 on lead-pipe after {body}"),
+        || {
+            behaviour_of_a()
+                .as_str()
+                .is_some_and(|b| b.starts_with("lead-pipe"))
+        },
     );
     let b = status_in(&sb, &ns_b);
     assert_eq!(b["trainers"][0]["behaviour"], "transparency", "{b}");
@@ -346,8 +369,11 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
         r#"{"set":["updrs=3"]}"#,
     );
     assert_eq!(code, 200, "{body}");
-    let a = status_in(&sb, &ns_a);
-    assert_eq!(a["trainers"][0]["behaviour"], "lead-pipe (UPDRS 3)", "{a}");
+    wait(
+        Duration::from_secs(5),
+        &format!("a-1 on lead-pipe (UPDRS 3) after {body}"),
+        || behaviour_of_a() == "lead-pipe (UPDRS 3)",
+    );
 
     // An e-stop at the station reaches host b's driver (no token needed).
     std::thread::sleep(Duration::from_secs(2));
@@ -443,11 +469,21 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
 /// Zenoh configuration file, as `--zenoh-config` takes it).
 fn peer(runtime: &tokio::runtime::Runtime, endpoint: &str) -> zenoh::Session {
     runtime.block_on(async {
+        // As a station without a lab's configuration: only this endpoint,
+        // no peers learnt from peers (which would reach the bridge around
+        // a cut link), listening nowhere.
         let mut c = zenoh::Config::default();
-        c.insert_json5("scouting/multicast/enabled", "false")
-            .unwrap();
-        c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
-            .unwrap();
+        for (key, value) in [
+            ("scouting/multicast/enabled", "false".to_string()),
+            (
+                "scouting/gossip/autoconnect",
+                "{ router: [], peer: [] }".into(),
+            ),
+            ("listen/endpoints", "[]".into()),
+            ("connect/endpoints", format!("[\"{endpoint}\"]")),
+        ] {
+            c.insert_json5(key, &value).unwrap();
+        }
         zenoh::open(c).await.unwrap()
     })
 }

@@ -141,6 +141,10 @@ pub async fn open(o: &ZenohOptions) -> anyhow::Result<zenoh::Session> {
     }
     if !o.listen.is_empty() {
         set(&mut config, "listen/endpoints", &json(&o.listen))?;
+    } else if o.config.is_none() {
+        // A station, or a command asking once, listens nowhere (Zenoh's
+        // default peer would listen on a random port of every interface).
+        set(&mut config, "listen/endpoints", "[]")?;
     }
     if !o.connect.is_empty() {
         set(&mut config, "connect/endpoints", &json(&o.connect))?;
