@@ -1193,8 +1193,14 @@ fn analyse(
         let ended_off = d["off_intervals"]
             .as_array()
             .is_some_and(|l| l.last().is_some_and(|x| x["cycles"].is_null()));
-        let intervals_match_recording = off_runs.len() == listed.len()
-            && off_runs.iter().zip(&listed).all(|((start, len), x)| {
+        // An interval that began during the first enable ramp is part of the
+        // recording's first run, which is left out above: so is it here.
+        let after_first: Vec<&serde_json::Value> = listed
+            .iter()
+            .filter(|x| u64_at(x, "start_cycle") > first_active)
+            .collect();
+        let intervals_match_recording = off_runs.len() == after_first.len()
+            && off_runs.iter().zip(&after_first).all(|((start, len), x)| {
                 *start == u64_at(x, "start_cycle")
                     && (x["cycles"].as_u64() == Some(*len) || (ended_off && x["cycles"].is_null()))
             });

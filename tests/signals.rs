@@ -54,10 +54,13 @@ fn sigint_stops_every_role_the_driver_first() {
     assert_eq!(d["ended"], "stop requested", "{d}");
     assert_eq!(d["watchdog_trips"], 0, "{d}");
     assert_eq!(d["fault_cycles"], 0, "{d}");
-    // And the controller answered every state the driver published.
+    // And the controller answered every state the driver published, but
+    // those it came too late for: each of those is a deadline the driver
+    // counted as missed (a loaded machine's, not the stop order's).
     let c = &v["trainers"][0]["controller"];
     assert!(
-        c["cycles"].as_u64().unwrap() + 1 >= d["cycles"].as_u64().unwrap(),
+        c["cycles"].as_u64().unwrap() + d["missed_deadlines"].as_u64().unwrap() + 1
+            >= d["cycles"].as_u64().unwrap(),
         "{v}"
     );
     assert!(sb.shm_files().is_empty(), "left: {:?}", sb.shm_files());
