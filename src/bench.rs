@@ -113,12 +113,12 @@ pub fn swap(
                 latencies.push(cycles);
                 swap_cycles += cycles;
                 missed += l.missed_deadlines;
-                if l.max_step_nm > worst_step {
-                    worst_step = l.max_step_nm;
-                    bound_at_worst = l.step_bound_nm;
+                if l.max_effort_step > worst_step {
+                    worst_step = l.max_effort_step;
+                    bound_at_worst = l.effort_step_bound;
                 }
-                if l.step_bound_nm > 0.0 {
-                    worst_ratio = worst_ratio.max(l.max_step_nm / l.step_bound_nm);
+                if l.effort_step_bound > 0.0 {
+                    worst_ratio = worst_ratio.max(l.max_effort_step / l.effort_step_bound);
                 }
             }
             Ok(o) => {

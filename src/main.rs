@@ -957,8 +957,8 @@ fn print_summary(s: &Summary) {
                 print!(
                     "  {}: {:.1} to {:.1} {}",
                     j.name,
-                    j.position_min_rad * u.position_scale,
-                    j.position_max_rad * u.position_scale,
+                    j.position_min * u.position_scale,
+                    j.position_max * u.position_scale,
                     u.position
                 );
                 // A velocity-sourced joint applies no effort.

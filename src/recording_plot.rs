@@ -64,15 +64,13 @@ pub fn read(path: &Path, joint: Option<&str>) -> anyhow::Result<Traces> {
         let time = v["time_s"].as_f64().unwrap_or(log_time as f64 * 1e-9);
         match topic {
             "/command" => {
-                if let (Some(d), Some(e)) =
-                    (at(v, "desired_torque_nm"), at(v, "estimated_torque_nm"))
-                {
+                if let (Some(d), Some(e)) = (at(v, "desired_effort"), at(v, "estimated_effort")) {
                     t.desired.push((time, d));
                     t.estimated.push((time, e));
                 }
             }
             "/state" => {
-                if let Some(p) = at(v, "position_rad") {
+                if let Some(p) = at(v, "position") {
                     t.position.push((time, p));
                 }
             }

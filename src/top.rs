@@ -123,7 +123,7 @@ impl Trace {
         }
         if let Some(c) = &self.last {
             let n = (c.joints as usize).clamp(1, MAX_JOINTS);
-            for (p, e) in self.peak.iter_mut().zip(&c.estimated_torque_nm).take(n) {
+            for (p, e) in self.peak.iter_mut().zip(&c.estimated_effort).take(n) {
                 *p = p.max(e.abs());
             }
             let busiest = (0..n)
@@ -135,8 +135,8 @@ impl Trace {
                 self.estimated.clear();
             }
             let j = self.joint;
-            keep(&mut self.desired, c.desired_torque_nm[j]);
-            keep(&mut self.estimated, c.estimated_torque_nm[j]);
+            keep(&mut self.desired, c.desired_effort[j]);
+            keep(&mut self.estimated, c.estimated_effort[j]);
         }
     }
 }
@@ -407,8 +407,8 @@ fn local_groups(sessions: &BTreeMap<String, Session>) -> Vec<Group> {
                                     } else {
                                         String::new()
                                     },
-                                    c.desired_torque_nm[j],
-                                    c.estimated_torque_nm[j]
+                                    c.desired_effort[j],
+                                    c.estimated_effort[j]
                                 )
                             },
                         );

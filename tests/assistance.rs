@@ -91,7 +91,7 @@ fn the_example_session_assists_a_swinging_participant() {
     assert_eq!(t["controller"]["fallback_cycles"], 0, "{t}");
     // The participant keeps the 25 deg swing the session asks for.
     let j = &t["driver"]["joints"][0];
-    let swing = j["position_max_rad"].as_f64().unwrap().to_degrees();
+    let swing = j["position_max"].as_f64().unwrap().to_degrees();
     assert!((24.0..32.0).contains(&swing), "{swing} deg");
     // Torque by deflection tracks the assistance within a few percent of its peak.
     let (rmse, peak) = (

@@ -126,7 +126,7 @@ fn the_demo_over_the_wire_tracks_as_the_direct_simulation_and_no_frame_exceeds_t
         (rw - rd).abs() <= 0.10 * rd,
         "RMSE over the wire {rw} vs direct {rd}"
     );
-    for key in ["position_min_rad", "position_max_rad"] {
+    for key in ["position_min", "position_max"] {
         let (a, b) = (
             w["driver"]["joints"][0][key].as_f64().unwrap(),
             d["driver"]["joints"][0][key].as_f64().unwrap(),

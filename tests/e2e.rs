@@ -40,8 +40,8 @@ fn lockstep_session_runs_three_processes_through_the_rom() {
     assert_eq!(t["controller"]["fallback_cycles"], 0, "{t}");
     let driver = &v["trainers"][0]["driver"];
     let elbow = &driver["joints"][0];
-    let lo = elbow["position_min_rad"].as_f64().unwrap().to_degrees();
-    let hi = elbow["position_max_rad"].as_f64().unwrap().to_degrees();
+    let lo = elbow["position_min"].as_f64().unwrap().to_degrees();
+    let hi = elbow["position_max"].as_f64().unwrap().to_degrees();
     assert!((43.0..=45.5).contains(&lo), "flexed end {lo} deg");
     assert!((149.5..152.0).contains(&hi), "extended end {hi} deg");
     // Torque tracking (desired vs estimated user torque, eq. 7 vs eq. 17) while

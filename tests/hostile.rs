@@ -363,7 +363,7 @@ fn a_diverged_simulation_latches_a_fault_and_fails_the_run() {
         // The range the joints covered holds only real states (none, when
         // the very first state was impossible).
         for j in v["trainers"][0]["driver"]["joints"].as_array().unwrap() {
-            for k in ["position_min_rad", "position_max_rad"] {
+            for k in ["position_min", "position_max"] {
                 let x = j[k].as_f64();
                 assert!(x.is_none_or(|x| x.abs() < 10.0), "{what}: {j}");
                 assert!(x.is_some() || fault["cycle"] == 0, "{what}: {j}");

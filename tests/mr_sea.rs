@@ -75,8 +75,8 @@ fn zero_force_mode_renders_the_damper_of_eq_7() {
         summary["trainers"][0]["driver"]["joints"][0]["kind"],
         "prismatic"
     );
-    let resisting: Vec<f64> = t["estimated_torque_nm"].iter().map(|f| -f).collect();
-    let fit = analysis::fit_zero_force(&t["velocity_rad_s"], &resisting, DT, SKIP);
+    let resisting: Vec<f64> = t["estimated_force_n"].iter().map(|f| -f).collect();
+    let fit = analysis::fit_zero_force(&t["velocity_m_s"], &resisting, DT, SKIP);
     // eq. 7: b_eq = 1 / k_pf = 8.33 N·s/m; the 0.19 N dead-zone adds about
     // itself to the static term (the paper identified 8.81 and 0.18).
     assert!((fit.b_eq / (1.0 / 0.12) - 1.0).abs() < 0.15, "{fit:?}");
@@ -97,10 +97,7 @@ fn stiffness_mode_welch_matches_scipy_and_renders_k_v_at_low_frequency() {
         ),
     );
     no_faults(&summary);
-    let (x, f) = (
-        &t["position_rad"][SKIP..],
-        &t["estimated_torque_nm"][SKIP..],
-    );
+    let (x, f) = (&t["position_m"][SKIP..], &t["estimated_force_n"][SKIP..]);
 
     // eq. 9 at low frequency: |K_V| is k_V within 1 dB below 2 Hz.
     let k = analysis::stiffness_response(x, f, 1.0 / DT);
@@ -118,8 +115,8 @@ fn stiffness_mode_welch_matches_scipy_and_renders_k_v_at_low_frequency() {
     let coh = w.coherence();
     let spectra = serde_json::json!({
         "csv": sb.dir.join("trace/mr-sea.csv"),
-        "x": "position_rad",
-        "y": "estimated_torque_nm",
+        "x": "position_m",
+        "y": "estimated_force_n",
         "skip": SKIP,
         "fs_hz": 1.0 / DT,
         "nperseg": analysis::NPERSEG,

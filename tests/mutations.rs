@@ -313,11 +313,11 @@ fn assert_good_run(out: &Output, what: &str) -> bool {
             assert!(d["latency_us"][k].is_f64(), "{what}: latency {k}: {v}");
         }
         for j in d["joints"].as_array().unwrap() {
-            for k in ["position_min_rad", "position_max_rad", "effort_peak"] {
+            for k in ["position_min", "position_max", "effort_peak"] {
                 assert!(j[k].is_f64(), "{what}: joint {k} is not finite: {j}");
             }
             // And physical: no joint of these robots gets 100 rad (or m) far.
-            for k in ["position_min_rad", "position_max_rad"] {
+            for k in ["position_min", "position_max"] {
                 let x = j[k].as_f64().unwrap_or(f64::NAN);
                 assert!(x.abs() < 100.0, "{what}: joint {k} = {x}, exit 0: {j}");
             }

@@ -329,7 +329,8 @@ fn swaps_among_all_fifteen_conditions_while_the_loop_runs() {
         last_takeover = takeover;
         // The cross-fade never stepped more than its window allows.
         assert!(
-            r["max_step_nm"].as_f64().unwrap() <= r["step_bound_nm"].as_f64().unwrap() + 1e-9,
+            r["max_effort_step"].as_f64().unwrap()
+                <= r["effort_step_bound"].as_f64().unwrap() + 1e-9,
             "{r}"
         );
     }

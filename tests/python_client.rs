@@ -35,27 +35,15 @@ fn the_published_python_layouts_match_the_rust_payloads() {
         ("publish_mono_ns", offset_of!(DeviceState, publish_mono_ns)),
         ("joints", offset_of!(DeviceState, joints)),
         ("driver_state", offset_of!(DeviceState, driver_state)),
-        ("position_rad", offset_of!(DeviceState, position_rad)),
-        ("velocity_rad_s", offset_of!(DeviceState, velocity_rad_s)),
+        ("position", offset_of!(DeviceState, position)),
+        ("velocity", offset_of!(DeviceState, velocity)),
+        ("acceleration", offset_of!(DeviceState, acceleration)),
+        ("motor_position", offset_of!(DeviceState, motor_position)),
+        ("motor_velocity", offset_of!(DeviceState, motor_velocity)),
+        ("spring_effort", offset_of!(DeviceState, spring_effort)),
         (
-            "acceleration_rad_s2",
-            offset_of!(DeviceState, acceleration_rad_s2),
-        ),
-        (
-            "motor_position_rad",
-            offset_of!(DeviceState, motor_position_rad),
-        ),
-        (
-            "motor_velocity_rad_s",
-            offset_of!(DeviceState, motor_velocity_rad_s),
-        ),
-        (
-            "spring_torque_nm",
-            offset_of!(DeviceState, spring_torque_nm),
-        ),
-        (
-            "interaction_torque_nm",
-            offset_of!(DeviceState, interaction_torque_nm),
+            "interaction_effort",
+            offset_of!(DeviceState, interaction_effort),
         ),
         ("applied_effort", offset_of!(DeviceState, applied_effort)),
     ]
@@ -69,15 +57,12 @@ fn the_published_python_layouts_match_the_rust_payloads() {
         ("flags", offset_of!(MotorCommand, flags)),
         ("mode", offset_of!(MotorCommand, mode)),
         ("effort", offset_of!(MotorCommand, effort)),
-        ("velocity_rad_s", offset_of!(MotorCommand, velocity_rad_s)),
-        ("position_rad", offset_of!(MotorCommand, position_rad)),
+        ("velocity", offset_of!(MotorCommand, velocity)),
+        ("position", offset_of!(MotorCommand, position)),
+        ("desired_effort", offset_of!(MotorCommand, desired_effort)),
         (
-            "desired_torque_nm",
-            offset_of!(MotorCommand, desired_torque_nm),
-        ),
-        (
-            "estimated_torque_nm",
-            offset_of!(MotorCommand, estimated_torque_nm),
+            "estimated_effort",
+            offset_of!(MotorCommand, estimated_effort),
         ),
     ]
     .into();
@@ -153,10 +138,10 @@ fn the_python_example_reads_a_running_trainer_live() {
         last = Some(seq);
         assert!((l["time_s"].as_f64().unwrap() - seq as f64 * 1e-3).abs() < 1e-9);
         assert_eq!(l["joints"], 1);
-        let deg = l["position_rad"].as_f64().unwrap().to_degrees();
+        let deg = l["position"].as_f64().unwrap().to_degrees();
         assert!((44.0..151.0).contains(&deg), "{deg}");
         // Every line carries a command: none is printed before the first.
-        assert!(l["desired_torque_nm"].as_f64().is_some(), "{l}");
+        assert!(l["desired_effort"].as_f64().is_some(), "{l}");
         assert!(l["command_state_seq"].as_u64().is_some(), "{l}");
     }
     // The newest command is the one computed from (about) the newest state.
@@ -166,6 +151,6 @@ fn the_python_example_reads_a_running_trainer_live() {
         l["command_state_seq"].as_u64().unwrap(),
     );
     assert!(cmd + 50 >= seq && cmd <= seq + 50, "{l}");
-    assert!(l["desired_torque_nm"].as_f64().unwrap().is_finite());
+    assert!(l["desired_effort"].as_f64().unwrap().is_finite());
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }

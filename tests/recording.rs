@@ -89,6 +89,11 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
         if topic != "/events" {
             assert_eq!(c["seq_gaps"], gaps(topic), "{topic}: {c}");
         }
+        if topic != "/events" {
+            // The schema declares exactly the fields a message carries (an
+            // event's optional fields come and go with its kind).
+            assert_eq!(c["schema_properties"], c["message_keys"], "{topic}");
+        }
         assert_eq!(c["sequence_mismatches"], 0, "{topic}");
         assert_eq!(c["log_time_mismatches"], 0, "{topic}");
     }
@@ -109,8 +114,8 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
     // Values: the examiner moved the arm through the ROM (45-150 deg).
     let s = &ch["/state"]["values"];
     let (lo, hi) = (
-        s["position_min_rad"].as_f64().unwrap().to_degrees(),
-        s["position_max_rad"].as_f64().unwrap().to_degrees(),
+        s["position_min"].as_f64().unwrap().to_degrees(),
+        s["position_max"].as_f64().unwrap().to_degrees(),
     );
     assert!(
         lo > 44.0 && lo < 50.0 && hi > 140.0 && hi < 151.0,
@@ -156,6 +161,23 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
     assert_eq!(m["session"]["clock"], "realtime");
     assert_eq!(m["trainer"]["id"], "elbow-1");
     assert_eq!(m["profile"]["kind"], "elbow-trainer");
+    // The joint fields' units: the format (version 2 names them for the
+    // quantity) and the joint's kind.
+    assert_eq!(m["format"]["version"], "2", "{m}");
+    assert!(
+        m["format"]["joint_units"]
+            .as_str()
+            .is_some_and(|u| u.contains("revolute rad") && u.contains("prismatic m")),
+        "{m}"
+    );
+    assert_eq!(m["profile"]["joint_kinds"], "revolute");
+    assert!(
+        ch["/state"]["message_keys"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|k| k == "position")
+    );
     for name in ["spasticity", "lead-pipe"] {
         let p = &m[format!("plugin:{name}")];
         assert_eq!(p["name"], name, "{m}");
@@ -195,6 +217,49 @@ fn plot_refuses_a_file_that_is_not_a_recording() {
     assert!(err.contains("is not an MCAP file"), "{err}");
     let missing = sb.run(&["plot", "/nonexistent/x.mcap"]);
     assert!(String::from_utf8_lossy(&missing.stderr).contains("reading /nonexistent/x.mcap"));
+}
+
+#[test]
+fn plot_refuses_a_recording_in_another_format() {
+    // An MCAP file as a tonus before format 2 wrote it, by the official
+    // writer: the same channel, a state named for a revolute joint, and no
+    // `format` record.
+    let sb = Sandbox::new("plotold");
+    let old = sb.dir.join("old.mcap");
+    let script = r#"
+import sys, json
+import pins
+pins.require("mcap", "zstandard", "lz4")
+from mcap.writer import Writer
+with open(sys.argv[1], "wb") as f:
+    w = Writer(f)
+    w.start(profile="tonus", library="tonus 0.1.0")
+    s = w.register_schema(name="tonus.DeviceState", encoding="jsonschema", data=b"{}")
+    c = w.register_channel(topic="/state", message_encoding="json", schema_id=s)
+    w.add_metadata("session", {"name": "old"})
+    body = {"seq": 0, "time_s": 0.0, "driver_state": 2, "position_rad": [1.0]}
+    w.add_message(channel_id=c, log_time=0, publish_time=0, sequence=0, data=json.dumps(body).encode())
+    w.finish()
+"#;
+    let out = Command::new(python())
+        .arg("-c")
+        .arg(script)
+        .arg(&old)
+        .current_dir(root().join("scripts/oracles"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "the mcap writer: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = sb.run(&["plot", old.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("has no format record") && err.contains("this tonus reads format 2"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -275,7 +340,7 @@ fn applied_effort_is_what_the_driver_applied(file: &std::path::Path) {
         }
         let (before, command) = (&states[&(k - 1)], &commands[&(k - 1)]);
         let (p, e) = (
-            at(before, "position_rad"),
+            at(before, "position"),
             at(command, "effort").clamp(-l.effort_max, l.effort_max),
         );
         let want = if p > l.position_max {

@@ -4,7 +4,10 @@ trainer through iceoryx2.
 
 The layouts mirror runtime/messages/src/lib.rs (#[repr(C)]); the test
 tests/python_client.rs checks every size and field offset against the Rust
-definitions. Units are SI, and every name says its unit.
+definitions. Units are SI. A joint field (position, velocity, spring_effort)
+carries its joint's units: rad, rad/s, N·m on a revolute joint, m, m/s, N on
+a prismatic one (the trainer's profile says which); every other name says
+its unit (time_ns).
 
 Namespaces: trainer ID of a session started with namespace base BASE (default
 "tonus") lives under the iceoryx2 config prefix BASE + "." + ID + ".".
@@ -44,13 +47,13 @@ class DeviceState(ctypes.Structure):
         ("publish_mono_ns", ctypes.c_uint64),
         ("joints", ctypes.c_uint32),
         ("driver_state", ctypes.c_uint32),
-        ("position_rad", Joints),
-        ("velocity_rad_s", Joints),
-        ("acceleration_rad_s2", Joints),
-        ("motor_position_rad", Joints),
-        ("motor_velocity_rad_s", Joints),
-        ("spring_torque_nm", Joints),
-        ("interaction_torque_nm", Joints),
+        ("position", Joints),
+        ("velocity", Joints),
+        ("acceleration", Joints),
+        ("motor_position", Joints),
+        ("motor_velocity", Joints),
+        ("spring_effort", Joints),
+        ("interaction_effort", Joints),
         ("applied_effort", Joints),
     ]
 
@@ -71,10 +74,10 @@ class MotorCommand(ctypes.Structure):
         ("flags", ctypes.c_uint32),
         ("mode", ctypes.c_uint32 * MAX_JOINTS),
         ("effort", Joints),
-        ("velocity_rad_s", Joints),
-        ("position_rad", Joints),
-        ("desired_torque_nm", Joints),
-        ("estimated_torque_nm", Joints),
+        ("velocity", Joints),
+        ("position", Joints),
+        ("desired_effort", Joints),
+        ("estimated_effort", Joints),
     ]
 
     @staticmethod

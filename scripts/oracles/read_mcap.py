@@ -38,6 +38,10 @@ def main(path):
                     "last_seq": None,
                     "log_time_mismatches": 0,
                     "values": {},
+                    # What the schema declares and what the first message
+                    # carries: a test checks they are the same fields.
+                    "schema_properties": sorted(json.loads(schema.data).get("properties", {})),
+                    "message_keys": sorted(body),
                 },
             )
             seq = body["seq"]
@@ -53,13 +57,13 @@ def main(path):
             c["count"] += 1
             if channel.topic == "/state":
                 v = c["values"]
-                p = body["position_rad"][0]
-                v["position_min_rad"] = min(v.get("position_min_rad", p), p)
-                v["position_max_rad"] = max(v.get("position_max_rad", p), p)
+                p = body["position"][0]
+                v["position_min"] = min(v.get("position_min", p), p)
+                v["position_max"] = max(v.get("position_max", p), p)
             elif channel.topic == "/command":
                 # seq of the state → desired torque, to compare with the trace.
                 c["values"].setdefault("desired_by_state", {})[str(body["state_seq"])] = body[
-                    "desired_torque_nm"
+                    "desired_effort"
                 ][0]
             elif channel.topic == "/events":
                 events.append(body)

@@ -403,9 +403,9 @@ pub type SharedHosts = Arc<Mutex<Hosts>>;
 pub fn sample_of(state: &serde_json::Value) -> Option<(f64, f64, f64)> {
     let j = state["joint"].as_u64().unwrap_or(0) as usize;
     Some((
-        state["state"]["position_rad"][j].as_f64()?,
-        state["command"]["desired_torque_nm"][j].as_f64()?,
-        state["command"]["estimated_torque_nm"][j].as_f64()?,
+        state["state"]["position"][j].as_f64()?,
+        state["command"]["desired_effort"][j].as_f64()?,
+        state["command"]["estimated_effort"][j].as_f64()?,
     ))
 }
 

@@ -157,7 +157,7 @@ impl TrainerWatch {
         }
         if let Ok(Some(c)) = self.command.latest() {
             let n = (c.joints as usize).clamp(1, tonus_messages::MAX_JOINTS);
-            for (p, e) in self.peak.iter_mut().zip(&c.estimated_torque_nm).take(n) {
+            for (p, e) in self.peak.iter_mut().zip(&c.estimated_effort).take(n) {
                 *p = p.max(e.abs());
             }
             self.joint = (0..n)
@@ -176,9 +176,9 @@ impl TrainerWatch {
         Some(Sample {
             n,
             t_s,
-            angle: s.position_rad[j],
-            desired: c.desired_torque_nm[j],
-            measured: c.estimated_torque_nm[j],
+            angle: s.position[j],
+            desired: c.desired_effort[j],
+            measured: c.estimated_effort[j],
         })
     }
 }

@@ -43,12 +43,12 @@ impl tonus_device::Controller for PendulumController {
         reference: &BehaviourRef,
         command: &mut MotorCommand,
     ) {
-        let tau = self.torque(reference.torque_nm[0]);
+        let tau = self.torque(reference.effort[0]);
         command.joints = 1;
         command.mode[0] = CommandMode::Position as u32;
-        command.position_rad[0] = self.motor_target(state.position_rad[0], tau);
-        command.desired_torque_nm[0] = tau;
-        command.estimated_torque_nm[0] = state.spring_torque_nm[0];
+        command.position[0] = self.motor_target(state.position[0], tau);
+        command.desired_effort[0] = tau;
+        command.estimated_effort[0] = state.spring_effort[0];
     }
 
     fn reset(&mut self) {}

@@ -106,7 +106,7 @@ impl Device for PendulumDevice {
 
     fn step(&mut self, command: &MotorCommand, dt_s: f64) {
         let target = match CommandMode::from_u32(command.mode[0]) {
-            CommandMode::Position => Some(command.position_rad[0]),
+            CommandMode::Position => Some(command.position[0]),
             _ => None,
         };
         self.plant.step(target, dt_s);
@@ -115,14 +115,14 @@ impl Device for PendulumDevice {
     fn read(&mut self, state: &mut DeviceState) {
         let r = self.sensors.read(self.plant.mechanics());
         state.joints = 1;
-        state.position_rad[0] = r.angle;
-        state.velocity_rad_s[0] = r.velocity;
-        state.acceleration_rad_s2[0] = r.acceleration;
-        state.motor_position_rad[0] = r.motor_angle;
-        state.motor_velocity_rad_s[0] = r.motor_velocity;
-        state.spring_torque_nm[0] = r.see_torque;
+        state.position[0] = r.angle;
+        state.velocity[0] = r.velocity;
+        state.acceleration[0] = r.acceleration;
+        state.motor_position[0] = r.motor_angle;
+        state.motor_velocity[0] = r.motor_velocity;
+        state.spring_effort[0] = r.see_torque;
         // The person's own torque: simulation truth (the device has no sensor
         // for it), recorded so that effort can be studied.
-        state.interaction_torque_nm[0] = self.plant.mechanics().person_torque;
+        state.interaction_effort[0] = self.plant.mechanics().person_torque;
     }
 }

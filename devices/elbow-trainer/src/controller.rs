@@ -302,12 +302,12 @@ impl Measured {
     /// From a device state's first joint.
     pub fn from_state(state: &DeviceState) -> Self {
         Self {
-            angle: state.position_rad[0],
-            velocity: state.velocity_rad_s[0],
-            acceleration: state.acceleration_rad_s2[0],
-            motor_velocity: state.motor_velocity_rad_s[0],
-            spring_torque: state.spring_torque_nm[0],
-            user_torque: state.interaction_torque_nm[0],
+            angle: state.position[0],
+            velocity: state.velocity[0],
+            acceleration: state.acceleration[0],
+            motor_velocity: state.motor_velocity[0],
+            spring_torque: state.spring_effort[0],
+            user_torque: state.interaction_effort[0],
             applied_effort: Some(state.applied_effort[0]),
         }
     }
@@ -334,12 +334,12 @@ impl tonus_device::Controller for ElbowController {
         command: &mut MotorCommand,
     ) {
         let (effort, desired, estimated) =
-            self.step(&Measured::from_state(state), reference.torque_nm[0]);
+            self.step(&Measured::from_state(state), reference.effort[0]);
         command.joints = 1;
         command.mode[0] = CommandMode::Effort as u32;
         command.effort[0] = effort;
-        command.desired_torque_nm[0] = desired;
-        command.estimated_torque_nm[0] = estimated;
+        command.desired_effort[0] = desired;
+        command.estimated_effort[0] = estimated;
     }
 
     fn reset(&mut self) {

@@ -224,13 +224,13 @@ impl Reading {
     /// and the hardware's; the driver writes what it applied).
     pub fn write(&self, state: &mut tonus_messages::DeviceState) {
         state.joints = 1;
-        state.position_rad[0] = self.forearm_angle;
-        state.velocity_rad_s[0] = self.forearm_velocity;
-        state.acceleration_rad_s2[0] = self.forearm_acceleration;
-        state.motor_position_rad[0] = self.motor_angle;
-        state.motor_velocity_rad_s[0] = self.motor_velocity;
-        state.spring_torque_nm[0] = self.spring_torque;
-        state.interaction_torque_nm[0] = self.user_torque;
+        state.position[0] = self.forearm_angle;
+        state.velocity[0] = self.forearm_velocity;
+        state.acceleration[0] = self.forearm_acceleration;
+        state.motor_position[0] = self.motor_angle;
+        state.motor_velocity[0] = self.motor_velocity;
+        state.spring_effort[0] = self.spring_torque;
+        state.interaction_effort[0] = self.user_torque;
     }
 }
 

@@ -232,14 +232,9 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         "",
         24.0,
     )?;
-    let resisting: Vec<f64> = zf["estimated_torque_nm"].iter().map(|f| -f).collect();
-    let fit = an::fit_zero_force(&zf["velocity_rad_s"], &resisting, DT_S, SKIP);
-    let fit_l = an::fit_zero_force(
-        &zf["velocity_rad_s"],
-        &zf["interaction_torque_nm"],
-        DT_S,
-        SKIP,
-    );
+    let resisting: Vec<f64> = zf["estimated_force_n"].iter().map(|f| -f).collect();
+    let fit = an::fit_zero_force(&zf["velocity_m_s"], &resisting, DT_S, SKIP);
+    let fit_l = an::fit_zero_force(&zf["velocity_m_s"], &zf["interaction_force_n"], DT_S, SKIP);
     // The paper's figure (Sec. V): the user-side model at 10 cm/s.
     let backdrive_model = fit_l.f_static + fit_l.b_eq * 0.1;
     step("zero-force fit");
@@ -252,8 +247,8 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         8.0,
     )?;
     let backdrive_cruise = an::max_force_at_speed(
-        &bd["velocity_rad_s"],
-        &bd["estimated_torque_nm"],
+        &bd["velocity_m_s"],
+        &bd["estimated_force_n"],
         DT_S,
         0.1,
         SKIP,
@@ -269,8 +264,8 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         let hand = "pattern = \"mixed\"\namplitude_m = 0.01\nstiffness_n_per_m = 1500";
         let t = measure(&format!("s{i}"), &beh, hand, "gain_scheduling = true", 24.0)?;
         let sched = an::stiffness_response(
-            &t["position_rad"][SKIP..],
-            &t["estimated_torque_nm"][SKIP..],
+            &t["position_m"][SKIP..],
+            &t["estimated_force_n"][SKIP..],
             1.0 / DT_S,
         );
         let bw = an::bandwidth(&sched, kv);
@@ -280,15 +275,15 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         // the trial exercised. The controller's own law on the trace.
         let controller = crate::controller::MrSeaController::new(&profile);
         let rpm_per_m_s = 60.0 / (std::f64::consts::TAU * profile.motor.pulley_radius_m.get());
-        let command_rpm: Vec<f64> = t["estimated_torque_nm"][SKIP..]
+        let command_rpm: Vec<f64> = t["estimated_force_n"][SKIP..]
             .iter()
-            .zip(&t["desired_torque_nm"][SKIP..])
+            .zip(&t["desired_force_n"][SKIP..])
             .map(|(f_s, f_des)| {
                 controller.step(*f_s, *f_des, Some(kv)).unwrap_or(0.0) * rpm_per_m_s
             })
             .collect();
         let command_rpm_p95 = an::abs_quantile(&command_rpm, 0.95);
-        let slider_m_s_p95 = an::abs_quantile(&t["velocity_rad_s"][SKIP..], 0.95);
+        let slider_m_s_p95 = an::abs_quantile(&t["velocity_m_s"][SKIP..], 0.95);
         // The paper's linear model with its loop at each regime.
         let linear = |loop_hz: f64| an::LinearStiffness {
             ks_n_per_m: ks,
@@ -307,8 +302,8 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
             24.0,
         )?;
         let fixed = an::stiffness_response(
-            &t["position_rad"][SKIP..],
-            &t["estimated_torque_nm"][SKIP..],
+            &t["position_m"][SKIP..],
+            &t["estimated_force_n"][SKIP..],
             1.0 / DT_S,
         );
         let bw_fixed = an::bandwidth(&fixed, kv);
@@ -322,7 +317,7 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
             "gain_scheduling = true",
             4.0,
         )?;
-        let (ts, x) = (&rel.trace["time_s"], &rel.trace["position_rad"]);
+        let (ts, x) = (&rel.trace["time_s"], &rel.trace["position_m"]);
         let end = ts.last().copied().unwrap_or(0.0);
         let after = an::peak_to_peak(ts, x, 1.0, 1.5);
         let last = an::peak_to_peak(ts, x, end - 1.0, end);

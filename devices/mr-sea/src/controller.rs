@@ -48,23 +48,22 @@ impl tonus_device::Controller for MrSeaController {
         reference: &BehaviourRef,
         command: &mut MotorCommand,
     ) {
-        let stiffness =
-            (reference.impedance_mask & 1 != 0).then_some(reference.stiffness_nm_per_rad[0]);
-        let f_s = state.spring_torque_nm[0];
-        let f_des = reference.torque_nm[0];
+        let stiffness = (reference.impedance_mask & 1 != 0).then_some(reference.stiffness[0]);
+        let f_s = state.spring_effort[0];
+        let f_des = reference.effort[0];
         command.joints = 1;
         match self.step(f_s, f_des, stiffness) {
             Some(v) => {
                 command.mode[0] = CommandMode::Velocity as u32;
-                command.velocity_rad_s[0] = v;
+                command.velocity[0] = v;
             }
             None => {
                 command.mode[0] = CommandMode::Off as u32;
-                command.velocity_rad_s[0] = 0.0;
+                command.velocity[0] = 0.0;
             }
         }
-        command.desired_torque_nm[0] = f_des;
-        command.estimated_torque_nm[0] = f_s;
+        command.desired_effort[0] = f_des;
+        command.estimated_effort[0] = f_s;
     }
 
     fn reset(&mut self) {}

@@ -119,7 +119,7 @@ impl Device for MrSeaDevice {
 
     fn step(&mut self, command: &MotorCommand, dt_s: f64) {
         let v = match CommandMode::from_u32(command.mode[0]) {
-            CommandMode::Velocity => Some(command.velocity_rad_s[0]),
+            CommandMode::Velocity => Some(command.velocity[0]),
             _ => None,
         };
         self.plant.step(v, dt_s);
@@ -130,14 +130,14 @@ impl Device for MrSeaDevice {
             .sensors
             .read(self.plant.mechanics(), self.plant.hand_force());
         state.joints = 1;
-        state.position_rad[0] = r.load_position;
-        state.velocity_rad_s[0] = r.load_velocity;
-        state.acceleration_rad_s2[0] = r.load_acceleration;
-        state.motor_position_rad[0] = r.motor_position;
-        state.motor_velocity_rad_s[0] = r.motor_velocity;
-        state.spring_torque_nm[0] = r.spring_force;
+        state.position[0] = r.load_position;
+        state.velocity[0] = r.load_velocity;
+        state.acceleration[0] = r.load_acceleration;
+        state.motor_position[0] = r.motor_position;
+        state.motor_velocity[0] = r.motor_velocity;
+        state.spring_effort[0] = r.spring_force;
         // The bench's force sensor between hand and slider (the paper's
         // Nano17, F_L): what the person feels, spring and bearing together.
-        state.interaction_torque_nm[0] = r.hand_force;
+        state.interaction_effort[0] = r.hand_force;
     }
 }

@@ -64,15 +64,12 @@ fn read_recording(path: &Path) -> anyhow::Result<Run> {
             if topic == "/state" {
                 let seq = v["seq"].as_u64().unwrap_or(0);
                 let t = v["time_s"].as_f64().unwrap_or(0.0);
-                states.insert(seq, (t, joints(v, "position_rad")));
+                states.insert(seq, (t, joints(v, "position")));
             } else {
                 let seq = v["state_seq"].as_u64().unwrap_or(0);
                 commands.insert(
                     seq,
-                    (
-                        joints(v, "desired_torque_nm"),
-                        joints(v, "estimated_torque_nm"),
-                    ),
+                    (joints(v, "desired_effort"), joints(v, "estimated_effort")),
                 );
             }
         },

@@ -84,7 +84,7 @@ impl tonus_device::Controller for NesmController {
         reference: &BehaviourRef,
         command: &mut MotorCommand,
     ) {
-        let q: [f64; 4] = std::array::from_fn(|i| state.position_rad[i]);
+        let q: [f64; 4] = std::array::from_fn(|i| state.position[i]);
         let tau_g = if self.gravity {
             self.arm.compensation(&q)
         } else {
@@ -92,20 +92,20 @@ impl tonus_device::Controller for NesmController {
         };
         command.joints = 4;
         for (i, g) in tau_g.iter().enumerate() {
-            let behaviour = if reference.torque_nm[i].is_finite() {
-                reference.torque_nm[i]
+            let behaviour = if reference.effort[i].is_finite() {
+                reference.effort[i]
             } else {
                 0.0
             };
             let desired = (g + behaviour) / self.scale[i];
-            let measured = state.spring_torque_nm[i] / self.scale[i];
+            let measured = state.spring_effort[i] / self.scale[i];
             let tau_m = self.loops[i].step(desired - measured);
             // The motor's torque as the output would see it at DC, within the unit's limit.
             let effort = (self.gear[i] * tau_m).clamp(-self.limit[i], self.limit[i]);
             command.mode[i] = CommandMode::Effort as u32;
             command.effort[i] = effort;
-            command.desired_torque_nm[i] = behaviour;
-            command.estimated_torque_nm[i] = state.spring_torque_nm[i] - g;
+            command.desired_effort[i] = behaviour;
+            command.estimated_effort[i] = state.spring_effort[i] - g;
         }
     }
 

@@ -158,14 +158,14 @@ impl Device for NesmDevice {
         state.joints = 4;
         for i in 0..4 {
             let spring = self.seas[i].torque() * self.scale[i];
-            state.position_rad[i] = m[i].0;
-            state.velocity_rad_s[i] = m[i].1;
-            state.acceleration_rad_s2[i] = m[i].2;
-            state.motor_position_rad[i] = m[i].0;
-            state.motor_velocity_rad_s[i] = m[i].1;
-            state.spring_torque_nm[i] = spring;
+            state.position[i] = m[i].0;
+            state.velocity[i] = m[i].1;
+            state.acceleration[i] = m[i].2;
+            state.motor_position[i] = m[i].0;
+            state.motor_velocity[i] = m[i].1;
+            state.spring_effort[i] = spring;
             // What the person gives the robot beyond its weight (simulation truth).
-            state.interaction_torque_nm[i] = tau_g[i] - spring;
+            state.interaction_effort[i] = tau_g[i] - spring;
         }
     }
 }

@@ -38,8 +38,8 @@ pub fn outcome_json(outcome: &Outcome) -> serde_json::Value {
         "takeover_cycle": l.takeover_cycle,
         "takeover_cycles": l.takeover_cycle.saturating_sub(l.requested_cycle),
         "missed_deadlines": l.missed_deadlines,
-        "max_step_nm": l.max_step_nm,
-        "step_bound_nm": l.step_bound_nm,
+        "max_effort_step": l.max_effort_step,
+        "effort_step_bound": l.effort_step_bound,
         "wall_ms": outcome.wall.as_secs_f64() * 1e3,
     })
 }
@@ -125,14 +125,14 @@ pub fn describe(o: &Outcome, period_s: f64) -> String {
         Some(SwapStatus::TookOver) => {
             let cycles = l.takeover_cycle.saturating_sub(l.requested_cycle);
             format!(
-                "swap asked at cycle {}; took over at cycle {} ({} cycles, {:.1} ms); missed deadlines during the swap: {}; largest torque step in the cross-fade {:.4} N·m (window bound {:.4})",
+                "swap asked at cycle {}; took over at cycle {} ({} cycles, {:.1} ms); missed deadlines during the swap: {}; largest effort step in the cross-fade {:.4} (window bound {:.4}; N·m, or N on a linear joint)",
                 l.requested_cycle,
                 l.takeover_cycle,
                 cycles,
                 cycles as f64 * period_s * 1e3,
                 l.missed_deadlines,
-                l.max_step_nm,
-                l.step_bound_nm
+                l.max_effort_step,
+                l.effort_step_bound
             )
         }
         _ => format!("swap {}: {}", status_word(o.status()), read_str(&l.message)),

@@ -121,9 +121,9 @@ pub enum Event {
         /// State seq.
         cycle: u64,
         /// Largest per-cycle change of the output during the cross-fade, N·m.
-        max_step_nm: f64,
+        max_effort_step: f64,
         /// What the window implies for it, N·m.
-        step_bound_nm: f64,
+        effort_step_bound: f64,
     },
     /// A candidate failed in shadow or during the fade; the previous stays.
     Rejected {
@@ -356,8 +356,8 @@ impl Engine {
                             emit(Event::TookOver {
                                 id: c.slot.id,
                                 cycle,
-                                max_step_nm: c.max_step,
-                                step_bound_nm: c.bound,
+                                max_effort_step: c.max_step,
+                                effort_step_bound: c.bound,
                             });
                             if let Some(previous) = self.active.replace(c.slot) {
                                 emit(Event::Retire(previous));
@@ -510,9 +510,9 @@ mod tests {
                 Event::TookOver {
                     id,
                     cycle,
-                    max_step_nm,
-                    step_bound_nm,
-                } => Some((*id, *cycle, *max_step_nm, *step_bound_nm)),
+                    max_effort_step,
+                    effort_step_bound,
+                } => Some((*id, *cycle, *max_effort_step, *effort_step_bound)),
                 _ => None,
             })
             .collect();

@@ -350,10 +350,10 @@ impl LoopUnit {
         self.last_state = Some(state.seq);
         self.cycle.store(state.seq, Ordering::SeqCst);
         for (j, &d) in self.map.iter().enumerate() {
-            self.input.joint[j].position = state.position_rad[d];
-            self.input.joint[j].velocity = state.velocity_rad_s[d];
-            self.input.joint[j].acceleration = state.acceleration_rad_s2[d];
-            self.input.joint[j].user_torque = state.interaction_torque_nm[d];
+            self.input.joint[j].position = state.position[d];
+            self.input.joint[j].velocity = state.velocity[d];
+            self.input.joint[j].acceleration = state.acceleration[d];
+            self.input.joint[j].user_torque = state.interaction_effort[d];
         }
         let time_s = state.time_ns as f64 * 1e-9;
         STEPPING.store(index + 1, Ordering::SeqCst);
@@ -377,16 +377,16 @@ impl LoopUnit {
         } else {
             0
         });
-        reference.torque_nm = [0.0; MAX_JOINTS];
-        reference.stiffness_nm_per_rad = [0.0; MAX_JOINTS];
-        reference.damping_nms_per_rad = [0.0; MAX_JOINTS];
+        reference.effort = [0.0; MAX_JOINTS];
+        reference.stiffness = [0.0; MAX_JOINTS];
+        reference.damping = [0.0; MAX_JOINTS];
         reference.impedance_mask = 0;
         let imp = self.engine.impedance();
         for (j, &d) in self.map.iter().enumerate() {
-            reference.torque_nm[d] = self.torque[j];
+            reference.effort[d] = self.torque[j];
             if imp.mask & (1 << j) != 0 {
-                reference.stiffness_nm_per_rad[d] = imp.stiffness[j];
-                reference.damping_nms_per_rad[d] = imp.damping[j];
+                reference.stiffness[d] = imp.stiffness[j];
+                reference.damping[d] = imp.damping[j];
                 reference.impedance_mask |= 1 << d;
             }
         }
@@ -888,8 +888,8 @@ impl Control {
                 Ok(Event::TookOver {
                     id,
                     cycle: at,
-                    max_step_nm,
-                    step_bound_nm,
+                    max_effort_step,
+                    effort_step_bound,
                 }) => {
                     self.swaps += 1;
                     self.active_id = Some(id);
@@ -905,8 +905,8 @@ impl Control {
                             r.takeover_cycle = at;
                             r.missed_deadlines =
                                 self.driver_missed.saturating_sub(p.missed_at_request);
-                            r.max_step_nm = max_step_nm;
-                            r.step_bound_nm = step_bound_nm;
+                            r.max_effort_step = max_effort_step;
+                            r.effort_step_bound = effort_step_bound;
                             r.instance = id;
                             let _ = respond(req, r);
                         }

@@ -196,6 +196,8 @@ struct Unit {
     command_pub: tonus_ipc::Publisher<MotorCommand>,
     liveness: Liveness,
     trace_path: Option<std::path::PathBuf>,
+    /// The kind of the traced (first) joint: the units of its columns.
+    trace_kind: tonus_device::JointKind,
     last_state: Option<u64>,
     reference: Option<BehaviourRef>,
     command: MotorCommand,
@@ -286,43 +288,43 @@ impl Unit {
         if self.trace_path.is_some() && self.trace.len() < self.trace.capacity() {
             self.trace.push(TraceRow {
                 seq: state.seq,
-                position: state.position_rad[0],
-                velocity: state.velocity_rad_s[0],
-                desired: command.desired_torque_nm[0],
-                estimated: command.estimated_torque_nm[0],
-                behaviour: used.torque_nm[0],
+                position: state.position[0],
+                velocity: state.velocity[0],
+                desired: command.desired_effort[0],
+                estimated: command.estimated_effort[0],
+                behaviour: used.effort[0],
                 effort: command.effort[0],
-                interaction: state.interaction_torque_nm[0],
+                interaction: state.interaction_effort[0],
             });
         }
         let in_motion = self
             .limits
             .iter()
             .enumerate()
-            .all(|(i, l)| l.in_motion(state.position_rad[i], state.velocity_rad_s[i]));
+            .all(|(i, l)| l.in_motion(state.position[i], state.velocity[i]));
         if in_motion {
             self.rmse_cycles += 1;
         }
         for i in 0..self.joints {
-            let e = command.desired_torque_nm[i] - command.estimated_torque_nm[i];
+            let e = command.desired_effort[i] - command.estimated_effort[i];
             self.sq_all[i] += e * e;
             if in_motion {
                 self.sq[i] += e * e;
-                let d = usize::from(state.velocity_rad_s[i] < 0.0);
+                let d = usize::from(state.velocity[i] < 0.0);
                 self.sq_dir[i][d] += e * e;
-                self.peak_dir[i][d] = self.peak_dir[i][d].max(command.desired_torque_nm[i].abs());
+                self.peak_dir[i][d] = self.peak_dir[i][d].max(command.desired_effort[i].abs());
                 self.n_dir[i][d] += 1;
             }
-            self.peak[i] = self.peak[i].max(command.desired_torque_nm[i].abs());
-            self.behaviour_abs[i] += used.torque_nm[i].abs();
-            self.behaviour_peak[i] = self.behaviour_peak[i].max(used.torque_nm[i].abs());
+            self.peak[i] = self.peak[i].max(command.desired_effort[i].abs());
+            self.behaviour_abs[i] += used.effort[i].abs();
+            self.behaviour_peak[i] = self.behaviour_peak[i].max(used.effort[i].abs());
         }
         Ok(())
     }
 
     fn report(self, cpu_s: f64, group_size: usize) -> anyhow::Result<ControllerReport> {
         if let Some(path) = &self.trace_path {
-            write_trace(path, &self.trace, self.period_s)?;
+            write_trace(path, &self.trace, self.period_s, self.trace_kind)?;
         }
         let cycles = self.cycles;
         Ok(ControllerReport {
@@ -419,6 +421,9 @@ pub fn run(
                 0
             }),
             trace_path,
+            trace_kind: limits
+                .first()
+                .map_or(tonus_device::JointKind::Revolute, |l| l.kind),
             last_state: None,
             reference: None,
             command: MotorCommand::default(),
@@ -491,13 +496,19 @@ pub fn run(
     reports
 }
 
-fn write_trace(path: &std::path::Path, rows: &[TraceRow], period_s: f64) -> anyhow::Result<()> {
+/// Writes the first joint's trace: one row per cycle, each column named
+/// with its unit for a joint of kind `kind` (`position_rad`,
+/// `desired_torque_nm` on a revolute joint; `position_m`, `desired_force_n`
+/// on a prismatic one).
+fn write_trace(
+    path: &std::path::Path,
+    rows: &[TraceRow],
+    period_s: f64,
+    kind: tonus_device::JointKind,
+) -> anyhow::Result<()> {
     use std::io::Write;
     let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
-    writeln!(
-        f,
-        "time_s,position_rad,velocity_rad_s,desired_torque_nm,estimated_torque_nm,behaviour_torque_nm,effort,interaction_torque_nm"
-    )?;
+    writeln!(f, "{}", trace_header(kind))?;
     for r in rows {
         writeln!(
             f,
@@ -515,9 +526,35 @@ fn write_trace(path: &std::path::Path, rows: &[TraceRow], period_s: f64) -> anyh
     Ok(())
 }
 
+/// The trace's first line: its columns, each with its unit.
+fn trace_header(kind: tonus_device::JointKind) -> String {
+    let u = kind.units();
+    let (p, v, e, w) = (
+        u.position_suffix,
+        u.velocity_suffix,
+        u.effort_suffix,
+        u.effort_word,
+    );
+    format!(
+        "time_s,position_{p},velocity_{v},desired_{w}_{e},estimated_{w}_{e},behaviour_{w}_{e},effort_{e},interaction_{w}_{e}"
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_trace_names_each_column_with_its_joints_unit() {
+        assert_eq!(
+            trace_header(tonus_device::JointKind::Revolute),
+            "time_s,position_rad,velocity_rad_s,desired_torque_nm,estimated_torque_nm,behaviour_torque_nm,effort_nm,interaction_torque_nm"
+        );
+        assert_eq!(
+            trace_header(tonus_device::JointKind::Prismatic),
+            "time_s,position_m,velocity_m_s,desired_force_n,estimated_force_n,behaviour_force_n,effort_n,interaction_force_n"
+        );
+    }
 
     #[test]
     fn staleness_counts_states_since_the_reference() {
@@ -534,7 +571,7 @@ mod tests {
         assert!(is_stale(None, &state, 20));
         let safe = safe_reference(&state);
         assert_eq!(safe.flags, BehaviourRef::FLAG_SAFE);
-        assert!(safe.torque_nm.iter().all(|&t| t == 0.0));
+        assert!(safe.effort.iter().all(|&t| t == 0.0));
     }
 
     fn at(seq: u64) -> DeviceState {

@@ -27,6 +27,71 @@ pub enum JointKind {
     Prismatic,
 }
 
+impl JointKind {
+    /// The units its quantities carry, in text: a message's joint fields
+    /// carry them unnamed (`position`), a name that crosses a boundary for one
+    /// joint carries them (`position_rad`, a trace column).
+    pub const fn units(self) -> JointUnits {
+        match self {
+            JointKind::Revolute => JointUnits {
+                position: "rad",
+                velocity: "rad/s",
+                acceleration: "rad/s²",
+                effort: "N·m",
+                stiffness: "N·m/rad",
+                damping: "N·m·s/rad",
+                effort_word: "torque",
+                position_suffix: "rad",
+                velocity_suffix: "rad_s",
+                effort_suffix: "nm",
+            },
+            JointKind::Prismatic => JointUnits {
+                position: "m",
+                velocity: "m/s",
+                acceleration: "m/s²",
+                effort: "N",
+                stiffness: "N/m",
+                damping: "N·s/m",
+                effort_word: "force",
+                position_suffix: "m",
+                velocity_suffix: "m_s",
+                effort_suffix: "n",
+            },
+        }
+    }
+}
+
+/// The SI units of one joint's quantities, by its [`JointKind`].
+///
+/// ```
+/// use tonus_device::JointKind;
+/// assert_eq!(JointKind::Prismatic.units().effort, "N");
+/// assert_eq!(JointKind::Revolute.units().velocity_suffix, "rad_s");
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct JointUnits {
+    /// Position: rad or m.
+    pub position: &'static str,
+    /// Velocity: rad/s or m/s.
+    pub velocity: &'static str,
+    /// Acceleration: rad/s² or m/s².
+    pub acceleration: &'static str,
+    /// Effort: N·m or N.
+    pub effort: &'static str,
+    /// Stiffness: N·m/rad or N/m.
+    pub stiffness: &'static str,
+    /// Damping: N·m·s/rad or N·s/m.
+    pub damping: &'static str,
+    /// What the effort is called: "torque" or "force".
+    pub effort_word: &'static str,
+    /// The position's unit as a name's suffix: `rad` or `m`.
+    pub position_suffix: &'static str,
+    /// The velocity's: `rad_s` or `m_s`.
+    pub velocity_suffix: &'static str,
+    /// The effort's: `nm` or `n`.
+    pub effort_suffix: &'static str,
+}
+
 /// Hard limits of one joint, SI, that no command may exceed.
 #[derive(Debug, Clone)]
 pub struct JointLimits {

@@ -226,8 +226,7 @@ impl Unit {
             }
         }
         let overspeed = k > 0
-            && (0..joints)
-                .any(|i| self.state.velocity_rad_s[i].abs() > self.limits[i].velocity_max);
+            && (0..joints).any(|i| self.state.velocity[i].abs() > self.limits[i].velocity_max);
         let last_fresh = self.safety.last_fresh_seq();
         let (output, tripped) = self.safety.cycle(
             k,
@@ -266,7 +265,7 @@ impl Unit {
                     for e in c.effort.iter_mut() {
                         *e *= left;
                     }
-                    c.velocity_rad_s = [0.0; MAX_JOINTS];
+                    c.velocity = [0.0; MAX_JOINTS];
                     c
                 }
                 _ => off_command(joints),
@@ -331,8 +330,8 @@ impl Unit {
         self.state.time_ns = k * period_ns;
         self.state.driver_state = self.safety.state() as u32;
         for i in 0..joints {
-            self.pos_min[i] = self.pos_min[i].min(self.state.position_rad[i]);
-            self.pos_max[i] = self.pos_max[i].max(self.state.position_rad[i]);
+            self.pos_min[i] = self.pos_min[i].min(self.state.position[i]);
+            self.pos_max[i] = self.pos_max[i].max(self.state.position[i]);
         }
         Ok(true)
     }
@@ -744,8 +743,8 @@ pub fn run(
                 .map(|(i, l)| JointReport {
                     name: l.name.clone(),
                     kind: l.kind,
-                    position_min_rad: u.pos_min[i],
-                    position_max_rad: u.pos_max[i],
+                    position_min: u.pos_min[i],
+                    position_max: u.pos_max[i],
                     effort_peak: u.effort_peak[i],
                     effort_limit: l.effort_max,
                 })

@@ -8,9 +8,8 @@ pub fn limit_command(command: &MotorCommand, limits: &[JointLimits]) -> MotorCom
     let mut out = *command;
     for (i, l) in limits.iter().enumerate().take(MAX_JOINTS) {
         out.effort[i] = clamp_finite(out.effort[i], -l.effort_max, l.effort_max);
-        out.velocity_rad_s[i] =
-            clamp_finite(out.velocity_rad_s[i], -l.velocity_max, l.velocity_max);
-        out.position_rad[i] = clamp_finite(out.position_rad[i], l.position_min, l.position_max);
+        out.velocity[i] = clamp_finite(out.velocity[i], -l.velocity_max, l.velocity_max);
+        out.position[i] = clamp_finite(out.position[i], l.position_min, l.position_max);
     }
     for i in limits.len()..MAX_JOINTS {
         out.mode[i] = CommandMode::Off as u32;
@@ -43,7 +42,7 @@ const BUMPER_DEPTH: f64 = 0.05;
 /// depth (full effort limit at 5 % of the range beyond it).
 pub fn bumper(command: &mut MotorCommand, state: &DeviceState, limits: &[JointLimits]) {
     for (i, l) in limits.iter().enumerate().take(MAX_JOINTS) {
-        let p = state.position_rad[i];
+        let p = state.position[i];
         let depth = BUMPER_DEPTH * (l.position_max - l.position_min);
         let k = l.effort_max / depth;
         let (outward, push_back) = if p > l.position_max {
@@ -59,8 +58,8 @@ pub fn bumper(command: &mut MotorCommand, state: &DeviceState, limits: &[JointLi
                 let inward = if e * outward > 0.0 { 0.0 } else { e };
                 command.effort[i] = (inward + push_back).clamp(-l.effort_max, l.effort_max);
             }
-            CommandMode::Velocity if command.velocity_rad_s[i] * outward > 0.0 => {
-                command.velocity_rad_s[i] = 0.0;
+            CommandMode::Velocity if command.velocity[i] * outward > 0.0 => {
+                command.velocity[i] = 0.0;
             }
             _ => {}
         }
@@ -143,13 +142,13 @@ pub fn implausible(state: &DeviceState, limits: &[JointLimits]) -> Option<Imposs
             })
         };
         let fields = [
-            ("position", state.position_rad[i]),
-            ("velocity", state.velocity_rad_s[i]),
-            ("acceleration", state.acceleration_rad_s2[i]),
-            ("motor position", state.motor_position_rad[i]),
-            ("motor velocity", state.motor_velocity_rad_s[i]),
-            ("spring effort", state.spring_torque_nm[i]),
-            ("interaction effort", state.interaction_torque_nm[i]),
+            ("position", state.position[i]),
+            ("velocity", state.velocity[i]),
+            ("acceleration", state.acceleration[i]),
+            ("motor position", state.motor_position[i]),
+            ("motor velocity", state.motor_velocity[i]),
+            ("spring effort", state.spring_effort[i]),
+            ("interaction effort", state.interaction_effort[i]),
             ("applied effort", state.applied_effort[i]),
         ];
         if let Some(&(what, v)) = fields.iter().find(|(_, v)| !v.is_finite()) {
@@ -157,11 +156,11 @@ pub fn implausible(state: &DeviceState, limits: &[JointLimits]) -> Option<Imposs
         }
         let span = IMPOSSIBLE_RANGES * (l.position_max - l.position_min);
         let (lo, hi) = (l.position_min - span, l.position_max + span);
-        let p = state.position_rad[i];
+        let p = state.position[i];
         if p > hi || p < lo {
             return at("position", p, Bound::Range(l.position_min, l.position_max));
         }
-        let v = state.velocity_rad_s[i];
+        let v = state.velocity[i];
         if v.abs() > IMPOSSIBLE_SPEED * l.velocity_max {
             let bound = Bound::Times {
                 factor: IMPOSSIBLE_SPEED,
@@ -170,8 +169,8 @@ pub fn implausible(state: &DeviceState, limits: &[JointLimits]) -> Option<Imposs
             return at("velocity", v, bound);
         }
         for (what, e) in [
-            ("spring effort", state.spring_torque_nm[i]),
-            ("interaction effort", state.interaction_torque_nm[i]),
+            ("spring effort", state.spring_effort[i]),
+            ("interaction effort", state.interaction_effort[i]),
         ] {
             if e.abs() > IMPOSSIBLE_EFFORT * l.effort_max {
                 let bound = Bound::Times {
@@ -206,11 +205,11 @@ mod tests {
         let mut c = MotorCommand::default();
         c.mode[0] = CommandMode::Effort as u32;
         c.effort[0] = 250.0;
-        c.velocity_rad_s[0] = -99.0;
+        c.velocity[0] = -99.0;
         c.effort[1] = 7.0;
         let out = limit_command(&c, &elbow());
         assert_eq!(out.effort[0], 25.0);
-        assert_eq!(out.velocity_rad_s[0], -12.0);
+        assert_eq!(out.velocity[0], -12.0);
         assert_eq!(out.mode[1], CommandMode::Off as u32);
         c.effort[0] = f64::NAN;
         assert_eq!(limit_command(&c, &elbow()).effort[0], 0.0);
@@ -222,12 +221,12 @@ mod tests {
         c.mode[0] = CommandMode::Effort as u32;
         c.effort[0] = 10.0; // outward, past the upper end
         let mut s = DeviceState::default();
-        s.position_rad[0] = 2.6 + 0.5 * 0.05 * 1.8; // half the bumper depth past the end
+        s.position[0] = 2.6 + 0.5 * 0.05 * 1.8; // half the bumper depth past the end
         bumper(&mut c, &s, &elbow());
         assert!((c.effort[0] + 12.5).abs() < 1e-9, "{}", c.effort[0]);
         // Inside the range nothing changes.
         c.effort[0] = 10.0;
-        s.position_rad[0] = 1.5;
+        s.position[0] = 1.5;
         bumper(&mut c, &s, &elbow());
         assert_eq!(c.effort[0], 10.0);
     }
@@ -235,12 +234,12 @@ mod tests {
     #[test]
     fn impossible_states_are_named() {
         let mut s = DeviceState::default();
-        s.position_rad[0] = 1.5;
+        s.position[0] = 1.5;
         assert_eq!(implausible(&s, &elbow()), None);
         // Past the stop, but by less than a range: a hard push, still physical.
-        s.position_rad[0] = 2.6 + 1.7;
+        s.position[0] = 2.6 + 1.7;
         assert_eq!(implausible(&s, &elbow()), None);
-        s.position_rad[0] = 2.6 + 1.9;
+        s.position[0] = 2.6 + 1.9;
         let why = implausible(&s, &elbow())
             .expect("a whole range past the end")
             .describe(&elbow());
@@ -248,33 +247,33 @@ mod tests {
             why.contains("elbow") && why.contains("position 4.5"),
             "{why}"
         );
-        s.position_rad[0] = 1.5;
-        s.velocity_rad_s[0] = 121.0;
+        s.position[0] = 1.5;
+        s.velocity[0] = 121.0;
         assert!(
             implausible(&s, &elbow())
                 .unwrap()
                 .describe(&elbow())
                 .contains("velocity 121")
         );
-        s.velocity_rad_s[0] = 119.0;
+        s.velocity[0] = 119.0;
         assert_eq!(implausible(&s, &elbow()), None);
-        s.interaction_torque_nm[0] = -2501.0;
+        s.interaction_effort[0] = -2501.0;
         assert!(
             implausible(&s, &elbow())
                 .unwrap()
                 .describe(&elbow())
                 .contains("interaction effort -2501")
         );
-        s.interaction_torque_nm[0] = 0.0;
-        s.motor_velocity_rad_s[0] = f64::NAN;
+        s.interaction_effort[0] = 0.0;
+        s.motor_velocity[0] = f64::NAN;
         assert!(
             implausible(&s, &elbow())
                 .unwrap()
                 .describe(&elbow())
                 .contains("motor velocity is NaN")
         );
-        s.motor_velocity_rad_s[0] = 0.0;
-        s.spring_torque_nm[0] = f64::INFINITY;
+        s.motor_velocity[0] = 0.0;
+        s.spring_effort[0] = f64::INFINITY;
         assert!(
             implausible(&s, &elbow())
                 .unwrap()

@@ -2,17 +2,23 @@
 //!
 //! Every message carries a sequence number and a timestamp; a reply names the
 //! sequence number of the [`DeviceState`] it was computed from, so latency and
-//! staleness can be measured anywhere. Units are SI: on a revolute joint the
-//! joint fields carry rad, rad/s, rad/s² and N·m; on a prismatic joint the same
-//! fields carry m, m/s, m/s² and N.
+//! staleness can be measured anywhere.
+//!
+//! Units are SI, and a joint's kind says which: the joint fields are named
+//! for the quantity (`position`, `velocity`, `effort`, as ROS's JointState
+//! and the plugin ABI name them), and carry rad, rad/s, rad/s², N·m, N·m/rad
+//! and N·m·s/rad on a revolute joint, m, m/s, m/s², N, N/m and N·s/m on a
+//! prismatic one. A trainer's joint kinds are in its profile, its reports and
+//! its recordings' metadata; `tonus_device::JointKind::units` names each
+//! quantity's unit per kind. Every other field names its unit.
 //!
 //! ```
 //! use tonus_messages::{DeviceState, MAX_JOINTS};
 //! let mut state = DeviceState::default();
 //! state.seq = 7;
 //! state.joints = 1;
-//! state.position_rad[0] = 1.2;
-//! assert_eq!(state.position_rad.len(), MAX_JOINTS);
+//! state.position[0] = 1.2;
+//! assert_eq!(state.position.len(), MAX_JOINTS);
 //! ```
 
 #![warn(missing_docs)]
@@ -69,20 +75,23 @@ pub struct DeviceState {
     pub joints: u32,
     /// [`DriverState`] as u32.
     pub driver_state: u32,
-    /// Output (joint) position.
-    pub position_rad: Joints,
-    /// Output velocity, filtered derivative of the position.
-    pub velocity_rad_s: Joints,
-    /// Output acceleration, filtered second derivative of the position.
-    pub acceleration_rad_s2: Joints,
-    /// Motor position reflected to the joint side of the spring.
-    pub motor_position_rad: Joints,
-    /// Motor velocity reflected to the joint side.
-    pub motor_velocity_rad_s: Joints,
-    /// Torque in the series spring, sign as the device's paper defines it.
-    pub spring_torque_nm: Joints,
-    /// Estimated torque the person applies to the joint (eq. 17 on the task trainer).
-    pub interaction_torque_nm: Joints,
+    /// Output (joint) position: rad, or m on a prismatic joint.
+    pub position: Joints,
+    /// Output velocity, filtered derivative of the position: rad/s (m/s).
+    pub velocity: Joints,
+    /// Output acceleration, filtered second derivative of the position:
+    /// rad/s² (m/s²).
+    pub acceleration: Joints,
+    /// Motor position reflected to the joint side of the spring: rad (m).
+    pub motor_position: Joints,
+    /// Motor velocity reflected to the joint side: rad/s (m/s).
+    pub motor_velocity: Joints,
+    /// Torque (force) in the series spring, sign as the device's paper
+    /// defines it: N·m (N).
+    pub spring_effort: Joints,
+    /// Estimated torque (force) the person applies to the joint (eq. 17 on
+    /// the task trainer): N·m (N).
+    pub interaction_effort: Joints,
     /// Actuator effort the driver applied during the last period: an
     /// effort-mode joint's command after the driver's limits, ramps and
     /// bumper (N·m, or N on a prismatic joint); 0 for a joint driven by
@@ -107,13 +116,14 @@ pub struct BehaviourRef {
     pub flags: u32,
     /// Identifier of the behaviour instance that produced it (changes on swap).
     pub behaviour_instance: u64,
-    /// Torque the behaviour renders on the person's limb at each joint
-    /// (a resisting tissue gives a torque against the motion).
-    pub torque_nm: Joints,
-    /// Optional impedance the controller may use: stiffness, per joint.
-    pub stiffness_nm_per_rad: Joints,
-    /// Optional impedance: damping, per joint.
-    pub damping_nms_per_rad: Joints,
+    /// Torque (force) the behaviour renders on the person's limb at each
+    /// joint, N·m (N): a resisting tissue gives one against the motion.
+    pub effort: Joints,
+    /// Optional impedance the controller may use: stiffness, per joint,
+    /// N·m/rad (N/m).
+    pub stiffness: Joints,
+    /// Optional impedance: damping, per joint, N·m·s/rad (N·s/m).
+    pub damping: Joints,
     /// Bit i set: joint i's impedance fields are valid.
     pub impedance_mask: u32,
     /// Padding to keep the layout free of implicit gaps.
@@ -135,9 +145,9 @@ pub enum CommandMode {
     Off = 0,
     /// `effort` is an actuator torque (N·m) or force (N) at the joint side of the gearing.
     Effort = 1,
-    /// `velocity_rad_s` is an actuator velocity set point.
+    /// `velocity` is an actuator velocity set point.
     Velocity = 2,
-    /// `position_rad` is an actuator position set point.
+    /// `position` is an actuator position set point.
     Position = 3,
 }
 
@@ -174,14 +184,16 @@ pub struct MotorCommand {
     pub mode: [u32; MAX_JOINTS],
     /// Actuator effort at the joint side (N·m, or N on a prismatic joint).
     pub effort: Joints,
-    /// Actuator velocity set point (joint side).
-    pub velocity_rad_s: Joints,
-    /// Actuator position set point (joint side).
-    pub position_rad: Joints,
-    /// Diagnostics: the interaction torque the controller wants the person to feel.
-    pub desired_torque_nm: Joints,
-    /// Diagnostics: the interaction torque the controller estimates the person feels.
-    pub estimated_torque_nm: Joints,
+    /// Actuator velocity set point (joint side), rad/s (m/s).
+    pub velocity: Joints,
+    /// Actuator position set point (joint side), rad (m).
+    pub position: Joints,
+    /// Diagnostics: the interaction torque (force) the controller wants the
+    /// person to feel, N·m (N).
+    pub desired_effort: Joints,
+    /// Diagnostics: the interaction torque (force) the controller estimates
+    /// the person feels, N·m (N).
+    pub estimated_effort: Joints,
 }
 
 impl MotorCommand {
@@ -476,10 +488,11 @@ pub struct SwapResponse {
     pub takeover_cycle: u64,
     /// Deadlines the driver missed between request and takeover.
     pub missed_deadlines: u64,
-    /// Largest per-cycle change of the output torque during the cross-fade, N·m.
-    pub max_step_nm: f64,
-    /// The bound the window implies for that change, N·m.
-    pub step_bound_nm: f64,
+    /// Largest per-cycle change of the output effort during the cross-fade,
+    /// N·m (N on a prismatic joint).
+    pub max_effort_step: f64,
+    /// The bound the window implies for that change, N·m (N).
+    pub effort_step_bound: f64,
     /// Instance id of the new behaviour.
     pub instance: u64,
     /// Human-readable detail, NUL-padded.
@@ -494,8 +507,8 @@ impl Default for SwapResponse {
             requested_cycle: 0,
             takeover_cycle: 0,
             missed_deadlines: 0,
-            max_step_nm: 0.0,
-            step_bound_nm: 0.0,
+            max_effort_step: 0.0,
+            effort_step_bound: 0.0,
             instance: 0,
             message: [0; 256],
         }

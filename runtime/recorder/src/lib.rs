@@ -11,9 +11,14 @@
 //! - Log time is device time (cycle × period), publish time the monotonic
 //!   clock of the publisher; the MCAP sequence is the topic's own sequence
 //!   number (low 32 bits), and each message carries the full one as `seq`.
-//! - Metadata: the identities the supervisor hands over (session, profile,
-//!   trainer) and, at the end, every plugin that ran (name, version, file
-//!   hash) and what was written.
+//! - Metadata: `format` (the message format's [`FORMAT_VERSION`], and where
+//!   each joint's units come from: its kind, in the `profile` record), the
+//!   identities the supervisor hands over (session, profile, trainer) and, at
+//!   the end, every plugin that ran (name, version, file hash) and what was
+//!   written.
+//! - Joint fields are named for their quantity (`position`, `velocity`,
+//!   `effort`): rad, rad/s, N·m on a revolute joint, m, m/s, N on a
+//!   prismatic one.
 //!
 //! The recorder publishes a heartbeat whose `last_state_seq` is the newest
 //! state it wrote; in lockstep the driver waits for it, so a recording is
@@ -54,38 +59,48 @@ pub struct Options {
     pub metadata: Vec<(String, BTreeMap<String, String>)>,
 }
 
+/// The version of the recording's message format, in its `format`
+/// metadata record. 2: the joint fields are named for their quantity
+/// (`position`, `effort`), the unit given by the joint's kind (1 named them
+/// for a revolute joint, `position_rad`, whatever the joint).
+pub const FORMAT_VERSION: u32 = 2;
+
+/// What the `format` metadata record says of the joint fields' units.
+pub const JOINT_UNITS: &str = "per joint, by the profile record's joint_kinds: \
+revolute rad, rad/s, rad/s^2, N·m, N·m/rad, N·m·s/rad; prismatic m, m/s, m/s^2, N, N/m, N·s/m";
+
 const STATE_SCHEMA: &str = r#"{"title":"tonus DeviceState","type":"object","properties":{
 "seq":{"type":"integer","description":"loop cycle"},
-"time_s":{"type":"number","description":"device time"},
+"time_s":{"type":"number","description":"device time, s"},
 "driver_state":{"type":"integer","description":"0 disabled, 1 enabling, 2 active, 3 fault latched, 4 stopping"},
-"position_rad":{"type":"array","items":{"type":"number"}},
-"velocity_rad_s":{"type":"array","items":{"type":"number"}},
-"acceleration_rad_s2":{"type":"array","items":{"type":"number"}},
-"motor_position_rad":{"type":"array","items":{"type":"number"}},
-"motor_velocity_rad_s":{"type":"array","items":{"type":"number"}},
-"spring_torque_nm":{"type":"array","items":{"type":"number"}},
-"interaction_torque_nm":{"type":"array","items":{"type":"number"}},
-"applied_effort":{"type":"array","items":{"type":"number"}}}}"#;
+"position":{"type":"array","items":{"type":"number"},"description":"joint position per joint: rad (revolute) or m (prismatic)"},
+"velocity":{"type":"array","items":{"type":"number"},"description":"rad/s or m/s"},
+"acceleration":{"type":"array","items":{"type":"number"},"description":"rad/s^2 or m/s^2"},
+"motor_position":{"type":"array","items":{"type":"number"},"description":"at the joint side of the spring: rad or m"},
+"motor_velocity":{"type":"array","items":{"type":"number"},"description":"rad/s or m/s"},
+"spring_effort":{"type":"array","items":{"type":"number"},"description":"torque (N·m) or force (N) in the series spring"},
+"interaction_effort":{"type":"array","items":{"type":"number"},"description":"estimated torque (N·m) or force (N) the person applies"},
+"applied_effort":{"type":"array","items":{"type":"number"},"description":"actuator effort the driver applied: N·m or N"}}}"#;
 
 const COMMAND_SCHEMA: &str = r#"{"title":"tonus MotorCommand","type":"object","properties":{
 "seq":{"type":"integer","description":"controller cycle"},
 "state_seq":{"type":"integer","description":"the state it was computed from"},
 "ref_seq":{"type":"integer","description":"the behaviour reference it used"},
-"time_s":{"type":"number","description":"device time of that state"},
+"time_s":{"type":"number","description":"device time of that state, s"},
 "fallback":{"type":"boolean","description":"the safe behaviour was rendered"},
-"mode":{"type":"array","items":{"type":"integer"}},
-"effort":{"type":"array","items":{"type":"number"}},
-"desired_torque_nm":{"type":"array","items":{"type":"number"}},
-"estimated_torque_nm":{"type":"array","items":{"type":"number"}}}}"#;
+"mode":{"type":"array","items":{"type":"integer"},"description":"0 off, 1 effort, 2 velocity, 3 position"},
+"effort":{"type":"array","items":{"type":"number"},"description":"actuator effort asked: N·m or N"},
+"desired_effort":{"type":"array","items":{"type":"number"},"description":"interaction torque (N·m) or force (N) the person should feel"},
+"estimated_effort":{"type":"array","items":{"type":"number"},"description":"interaction torque (N·m) or force (N) the person is estimated to feel"}}}"#;
 
 const REFERENCE_SCHEMA: &str = r#"{"title":"tonus BehaviourRef","type":"object","properties":{
 "seq":{"type":"integer","description":"behaviour step"},
 "state_seq":{"type":"integer","description":"the state it was computed from"},
-"time_s":{"type":"number","description":"device time of that state"},
+"time_s":{"type":"number","description":"device time of that state, s"},
 "behaviour_instance":{"type":"integer"},
-"torque_nm":{"type":"array","items":{"type":"number"},"description":"torque on the person"},
-"stiffness_nm_per_rad":{"type":"array","items":{"type":"number"}},
-"damping_nms_per_rad":{"type":"array","items":{"type":"number"}}}}"#;
+"effort":{"type":"array","items":{"type":"number"},"description":"torque (N·m) or force (N) on the person"},
+"stiffness":{"type":"array","items":{"type":"number"},"description":"N·m/rad or N/m"},
+"damping":{"type":"array","items":{"type":"number"},"description":"N·m·s/rad or N·s/m"}}}"#;
 
 const EVENT_SCHEMA: &str = r#"{"title":"tonus event","type":"object","properties":{
 "seq":{"type":"integer"},
@@ -171,6 +186,13 @@ impl Mcap {
             channel("/reference", "tonus.BehaviourRef", REFERENCE_SCHEMA)?,
             channel("/events", "tonus.Event", EVENT_SCHEMA)?,
         ];
+        out.write_metadata(&Metadata {
+            name: "format".into(),
+            metadata: BTreeMap::from([
+                ("version".to_string(), FORMAT_VERSION.to_string()),
+                ("joint_units".to_string(), JOINT_UNITS.to_string()),
+            ]),
+        })?;
         for (name, map) in metadata {
             out.write_metadata(&Metadata {
                 name: name.clone(),
@@ -257,18 +279,18 @@ impl Mcap {
 /// One `/state` message: the state's first `joints` joints, at device time
 /// `seq × period_s`.
 pub fn state_json(s: &DeviceState, joints: usize, period_s: f64) -> serde_json::Value {
-    let j = joints.min(s.position_rad.len());
+    let j = joints.min(s.position.len());
     json!({
         "seq": s.seq,
         "time_s": s.seq as f64 * period_s,
         "driver_state": s.driver_state,
-        "position_rad": &s.position_rad[..j],
-        "velocity_rad_s": &s.velocity_rad_s[..j],
-        "acceleration_rad_s2": &s.acceleration_rad_s2[..j],
-        "motor_position_rad": &s.motor_position_rad[..j],
-        "motor_velocity_rad_s": &s.motor_velocity_rad_s[..j],
-        "spring_torque_nm": &s.spring_torque_nm[..j],
-        "interaction_torque_nm": &s.interaction_torque_nm[..j],
+        "position": &s.position[..j],
+        "velocity": &s.velocity[..j],
+        "acceleration": &s.acceleration[..j],
+        "motor_position": &s.motor_position[..j],
+        "motor_velocity": &s.motor_velocity[..j],
+        "spring_effort": &s.spring_effort[..j],
+        "interaction_effort": &s.interaction_effort[..j],
         "applied_effort": &s.applied_effort[..j],
     })
 }
@@ -284,22 +306,22 @@ pub fn command_json(c: &MotorCommand, joints: usize, period_s: f64) -> serde_jso
         "fallback": c.flags & MotorCommand::FLAG_FALLBACK != 0,
         "mode": &c.mode[..j],
         "effort": &c.effort[..j],
-        "desired_torque_nm": &c.desired_torque_nm[..j],
-        "estimated_torque_nm": &c.estimated_torque_nm[..j],
+        "desired_effort": &c.desired_effort[..j],
+        "estimated_effort": &c.estimated_effort[..j],
     })
 }
 
 /// One `/reference` message, at the device time of the state it answers.
 pub fn reference_json(r: &BehaviourRef, joints: usize, period_s: f64) -> serde_json::Value {
-    let j = joints.min(r.torque_nm.len());
+    let j = joints.min(r.effort.len());
     json!({
         "seq": r.seq,
         "state_seq": r.state_seq,
         "time_s": r.state_seq as f64 * period_s,
         "behaviour_instance": r.behaviour_instance,
-        "torque_nm": &r.torque_nm[..j],
-        "stiffness_nm_per_rad": &r.stiffness_nm_per_rad[..j],
-        "damping_nms_per_rad": &r.damping_nms_per_rad[..j],
+        "effort": &r.effort[..j],
+        "stiffness": &r.stiffness[..j],
+        "damping": &r.damping[..j],
     })
 }
 

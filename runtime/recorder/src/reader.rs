@@ -72,18 +72,44 @@ impl Recording {
         }
     }
 
+    /// Refuses a recording in another message format than this tonus
+    /// writes ([`crate::FORMAT_VERSION`], in the `format` metadata record):
+    /// its fields would read as missing, not as what they are. A live file
+    /// whose first records are not written out yet passes.
+    pub fn check_format(&self) -> anyhow::Result<()> {
+        let want = crate::FORMAT_VERSION.to_string();
+        match self
+            .metadata()?
+            .get("format")
+            .and_then(|m| m.get("version"))
+        {
+            Some(v) if *v == want => Ok(()),
+            None if self.live => Ok(()),
+            Some(v) => bail!(
+                "{} is in tonus recording format {v}; this tonus reads format {want}",
+                self.path.display()
+            ),
+            None => bail!(
+                "{} has no format record: it was written by a tonus before format 2 (whose joint fields were named position_rad, whatever the joint) or by another program; this tonus reads format {want}",
+                self.path.display()
+            ),
+        }
+    }
+
     /// How many chunks the file's summary indexes (0: no summary).
     pub fn chunks(&self) -> anyhow::Result<usize> {
         Ok(mcap::Summary::read(&self.bytes)?.map_or(0, |s| s.chunk_indexes.len()))
     }
 
     /// Hands every message on one of `topics` to `each` (topic, its JSON
-    /// bytes), in file order: for a reader that decodes only the fields it needs.
+    /// bytes), in file order: for a reader that decodes only the fields it
+    /// needs. Refuses a file in another format ([`Recording::check_format`]).
     pub fn each_raw(
         &self,
         topics: &[&str],
         mut each: impl FnMut(&str, &[u8]),
     ) -> anyhow::Result<()> {
+        self.check_format()?;
         for message in mcap::MessageStream::new(&self.bytes)? {
             let Some(m) = self.whole(message)? else { break };
             let topic = m.channel.topic.as_str();
@@ -95,12 +121,14 @@ impl Recording {
     }
 
     /// Hands every message on one of `topics` to `each` (topic, decoded JSON,
-    /// log time in ns), in file order.
+    /// log time in ns), in file order. Refuses a file in another format
+    /// ([`Recording::check_format`]).
     pub fn each(
         &self,
         topics: &[&str],
         mut each: impl FnMut(&str, &serde_json::Value, u64),
     ) -> anyhow::Result<()> {
+        self.check_format()?;
         for message in mcap::MessageStream::new(&self.bytes)? {
             let Some(m) = self.whole(message)? else { break };
             let topic = m.channel.topic.as_str();

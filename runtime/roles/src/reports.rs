@@ -33,10 +33,10 @@ pub struct JointReport {
     pub kind: tonus_device::JointKind,
     /// Smallest position, rad (or m).
     #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub position_min_rad: f64,
+    pub position_min: f64,
     /// Largest position, rad (or m).
     #[serde(deserialize_with = "tonus_device::lenient::f64")]
-    pub position_max_rad: f64,
+    pub position_max: f64,
     /// Largest |effort| applied, N·m (or N).
     #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub effort_peak: f64,

@@ -33,13 +33,13 @@ impl tonus_device::Controller for __Type__Controller {
         reference: &BehaviourRef,
         command: &mut MotorCommand,
     ) {
-        let desired = reference.torque_nm[0];
-        let spring = state.spring_torque_nm[0];
+        let desired = reference.effort[0];
+        let spring = state.spring_effort[0];
         command.joints = 1;
         command.mode[0] = CommandMode::Effort as u32;
-        command.effort[0] = self.step(desired, spring, state.motor_velocity_rad_s[0]);
-        command.desired_torque_nm[0] = desired;
-        command.estimated_torque_nm[0] = spring;
+        command.effort[0] = self.step(desired, spring, state.motor_velocity[0]);
+        command.desired_effort[0] = desired;
+        command.estimated_effort[0] = spring;
     }
 
     fn reset(&mut self) {}

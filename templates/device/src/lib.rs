@@ -131,13 +131,13 @@ impl Device for __Type__Device {
     fn read(&mut self, state: &mut DeviceState) {
         state.joints = 1;
         // The clamp holds the output still.
-        state.position_rad[0] = 0.0;
-        state.velocity_rad_s[0] = 0.0;
-        state.acceleration_rad_s2[0] = 0.0;
-        state.motor_position_rad[0] = self.plant.motor_rad;
-        state.motor_velocity_rad_s[0] = self.plant.motor_rad_s;
-        state.spring_torque_nm[0] = self.plant.spring_torque_nm();
+        state.position[0] = 0.0;
+        state.velocity[0] = 0.0;
+        state.acceleration[0] = 0.0;
+        state.motor_position[0] = self.plant.motor_rad;
+        state.motor_velocity[0] = self.plant.motor_rad_s;
+        state.spring_effort[0] = self.plant.spring_torque_nm();
         // What the clamp (the person, on a real robot) feels.
-        state.interaction_torque_nm[0] = self.plant.spring_torque_nm();
+        state.interaction_effort[0] = self.plant.spring_torque_nm();
     }
 }

@@ -590,7 +590,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                     .latest()
                     .ok()
                     .flatten()
-                    .is_some_and(|c| c.desired_torque_nm[0] > 6.0)
+                    .is_some_and(|c| c.desired_effort[0] > 6.0)
             })
             .context("no catch")?;
             publisher.publish(&DriverControl {
