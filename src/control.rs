@@ -48,6 +48,15 @@ pub fn trainer_json(t: &TrainerStatus) -> serde_json::Value {
     })
 }
 
+/// The kind of joint `j` of trainer `t`, as its status says.
+pub fn joint_kind(t: &tonus_messages::TrainerStatus, j: usize) -> tonus_device::JointKind {
+    if t.prismatic(j) {
+        tonus_device::JointKind::Prismatic
+    } else {
+        tonus_device::JointKind::Revolute
+    }
+}
+
 /// The session's status as `tonus status --json` prints it.
 pub fn status_json(s: &SessionStatus) -> serde_json::Value {
     let trainers = &s.trainers[..(s.count as usize).min(s.trainers.len())];

@@ -238,7 +238,7 @@ const COLUMNS: [Column; 11] = [
         rank: 5,
     },
     Column {
-        header: "τ des/est N·m",
+        header: "des/est effort",
         width: 15,
         right: true,
         rank: 3,
@@ -342,7 +342,7 @@ fn frame(title: &str, first: &str, groups: &[Group], width: usize) -> String {
     let mut headers = COLUMNS.map(|c| c.header.to_string());
     headers[0] = first.to_string();
     let trace_header = if trace_w > 0 {
-        cell("torque on the person, estimated (last 6 s)", trace_w, false)
+        cell("effort on the person, estimated (last 6 s)", trace_w, false)
     } else {
         String::new()
     };
@@ -401,14 +401,15 @@ fn local_groups(sessions: &BTreeMap<String, Session>) -> Vec<Group> {
                             "-".to_string(),
                             |(j, c)| {
                                 format!(
-                                    "{}{:+.2}/{:+.2}",
+                                    "{}{:+.2}/{:+.2} {}",
                                     if c.joints > 1 {
                                         format!("j{j} ")
                                     } else {
                                         String::new()
                                     },
                                     c.desired_effort[j],
-                                    c.estimated_effort[j]
+                                    c.estimated_effort[j],
+                                    crate::control::joint_kind(t, j).units().effort
                                 )
                             },
                         );
@@ -561,9 +562,10 @@ fn remote_groups(
                         let id = text(&t["id"]);
                         let now = t["sample"].as_object().map_or("-".to_string(), |s| {
                             format!(
-                                "{:+.2}/{:+.2}",
+                                "{:+.2}/{:+.2} {}",
                                 s["desired"].as_f64().unwrap_or(0.0),
-                                s["measured"].as_f64().unwrap_or(0.0)
+                                s["measured"].as_f64().unwrap_or(0.0),
+                                t["units"]["effort"].as_str().unwrap_or("")
                             )
                         });
                         let trace = traces.get(&format!("{name}/{id}")).map(|(d, e)| {

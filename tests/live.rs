@@ -64,6 +64,55 @@ fn top_shows_every_running_trainer() {
 }
 
 #[test]
+fn top_shows_each_trainers_effort_in_its_joints_unit() {
+    // The elbow trainer's joint is revolute (N·m), the MR-SEA's slider
+    // prismatic (N): the status says which, and top prints it.
+    let sb = Sandbox::new("topunits");
+    let mut text = elbow_session("realtime", "name = \"transparency\"", &common::examiner(4));
+    text.push_str(&format!(
+        "\n[[trainer]]\nid = \"slider\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"virtual-spring\"\nstiffness_n_per_m = 1925.0\n\n\
+         [trainer.operator]\nkind = \"hand\"\npattern = \"mixed\"\nduration_s = 4.0\namplitude_m = 0.01\nstiffness_n_per_m = 1500\n",
+        common::mr_sea_profile().display()
+    ));
+    let session = sb.write("s.toml", &text);
+    let child = sb.spawn_run(&session, 4, &[]);
+    common::wait_for_trainer(&sb, "elbow-1", 3);
+    common::wait_for_trainer(&sb, "slider", 3);
+    // A frame in which both show a command (the effort cell is "-" before).
+    let mut lines = Vec::new();
+    for _ in 0..20 {
+        let out = sb.run(&["top", "--once", "--only", &sb.namespace]);
+        let text = String::from_utf8_lossy(&out.stdout).to_string();
+        lines = ["elbow-1", "slider"]
+            .iter()
+            .filter_map(|id| {
+                text.lines()
+                    .find(|l| l.split_whitespace().nth(1) == Some(id))
+                    .map(str::to_string)
+            })
+            .collect();
+        if lines.len() == 2 && lines.iter().all(|l| l.contains('/')) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    assert_eq!(lines.len(), 2, "{lines:?}");
+    let unit = |line: &str| {
+        // The effort cell, "+0.12/+0.10 UNIT", comes before the trace.
+        let words: Vec<&str> = line.split_whitespace().collect();
+        let at = words
+            .iter()
+            .position(|w| w.contains('/') && w.starts_with(['+', '-']))
+            .unwrap_or_else(|| panic!("no effort in {line}"));
+        words[at + 1].to_string()
+    };
+    assert_eq!(unit(&lines[0]), "N·m", "{lines:?}");
+    assert_eq!(unit(&lines[1]), "N", "{lines:?}");
+    let _ = common::json(&child.wait_with_output().unwrap());
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
+#[test]
 fn top_refuses_a_silly_interval() {
     let sb = Sandbox::new("topbad");
     let out = sb.run(&["top", "--interval", "0"]);
@@ -119,17 +168,19 @@ fn top_fits_a_120_column_terminal() {
         .lines()
         .find(|l| l.contains("trainer"))
         .unwrap_or_else(|| panic!("no header:\n{screen}"));
-    assert!(header.contains("τ des/est"), "header wrapped:\n{screen}");
+    assert!(
+        header.contains("des/est effort"),
+        "header wrapped:\n{screen}"
+    );
     let row = screen
         .lines()
         .find(|l| l.contains("elbow-1"))
         .unwrap_or_else(|| panic!("no row:\n{screen}"));
-    // The row holds the behaviour and, at its end, the torque now.
+    // The row holds the behaviour and, at its end, the torque now in N·m.
     assert!(row.contains("lead-pipe (UPDRS 2)"), "{screen}");
-    assert!(
-        row.trim_end().rsplit(' ').next().unwrap().contains('/'),
-        "row wrapped:\n{screen}"
-    );
+    let mut end = row.trim_end().rsplit(' ');
+    assert_eq!(end.next(), Some("N·m"), "row wrapped:\n{screen}");
+    assert!(end.next().unwrap().contains('/'), "row wrapped:\n{screen}");
     assert!(screen.lines().all(|l| l.chars().count() <= 120), "{screen}");
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }

@@ -237,7 +237,14 @@ fn status_json(
                         w.and_then(|w| w.versions.get(&name)).cloned().into(),
                     );
                 }
-                o.insert("joint".into(), w.map_or(0, |w| w.joint).into());
+                let joint = w.map_or(0, |w| w.joint);
+                o.insert("joint".into(), joint.into());
+                // The shown joint's units: its trace and readouts carry them.
+                let u = crate::control::joint_kind(t, joint).units();
+                o.insert(
+                    "units".into(),
+                    serde_json::json!({ "position": u.position, "effort": u.effort }),
+                );
             }
             v
         })

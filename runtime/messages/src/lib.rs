@@ -693,8 +693,9 @@ pub struct TrainerStatus {
     pub restarts: u32,
     /// Process ids: driver, controller, behaviour host (0: not running).
     pub pids: [u32; 3],
-    /// Padding.
-    pub reserved: u32,
+    /// Bit i set: joint i is prismatic (m, N), clear: revolute (rad, N·m):
+    /// the units of its joint fields ([`TrainerStatus::prismatic`]).
+    pub prismatic_joints: u32,
     /// Active behaviour, NUL-padded.
     pub behaviour: [u8; 64],
     /// Loop rate over the last status period, Hz.
@@ -715,6 +716,13 @@ pub struct TrainerStatus {
     pub recording: [u8; 256],
 }
 
+impl TrainerStatus {
+    /// Whether joint `j` is prismatic (m, N) rather than revolute (rad, N·m).
+    pub fn prismatic(&self, j: usize) -> bool {
+        j < 32 && self.prismatic_joints & (1 << j) != 0
+    }
+}
+
 impl Default for TrainerStatus {
     fn default() -> Self {
         Self {
@@ -722,7 +730,7 @@ impl Default for TrainerStatus {
             state: TrainerState::Stopped as u32,
             restarts: 0,
             pids: [0; 3],
-            reserved: 0,
+            prismatic_joints: 0,
             behaviour: [0; 64],
             rate_hz: 0.0,
             cycles: 0,

@@ -249,6 +249,8 @@ struct TrainerRun {
     driver_ended_well: bool,
     /// (driver cycles, their heartbeat's publish time in ns, loop rate in Hz).
     rate: (u64, u64, f64),
+    /// Bit i: joint i is prismatic ([`TrainerStatus::prismatic_joints`]).
+    prismatic_joints: u32,
 }
 
 impl TrainerRun {
@@ -590,6 +592,13 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             done: false,
             driver_ended_well: false,
             rate: (0, 0, 0.0),
+            prismatic_joints: t
+                .profile
+                .limits()
+                .iter()
+                .enumerate()
+                .filter(|(_, l)| l.kind == tonus_device::JointKind::Prismatic)
+                .fold(0, |mask, (j, _)| mask | 1 << j),
         });
         let _ = now;
     }
@@ -1481,6 +1490,7 @@ fn trainer_status(run: &mut TrainerRun) -> TrainerStatus {
     } as u32;
     s.restarts = run.restarts;
     s.pids = run.pids;
+    s.prismatic_joints = run.prismatic_joints;
     s.behaviour = if fallback || !host_alive {
         let mut b = [0u8; 64];
         write_str(&mut b, "safe (fallback)");

@@ -109,6 +109,9 @@ function showStatus(s) {
       `${fmt(t.rate_hz, 1)} Hz · ${t.cycles} cycles · missed ${t.missed_deadlines} · ` +
       `latency p50 ${fmt(t.latency_us.p50, 0)} µs, max ${fmt(t.latency_us.max, 0)} µs · faults ${t.faults} · restarts ${t.restarts}`;
     $(".last-fault", c).textContent = t.last_fault ? `last fault: ${t.last_fault}` : "";
+    // The shown joint's units (rad and N·m, or m and N on a linear joint).
+    $(".position-unit", c).textContent = t.units ? t.units.position : "";
+    for (const u of c.querySelectorAll(".effort-unit")) u.textContent = t.units ? t.units.effort : "";
   }
   for (const [id, t] of state.trainers) {
     if (!seen.has(id)) { t.card.remove(); state.trainers.delete(id); }
