@@ -43,6 +43,7 @@ pub fn swap(
         exe: std::env::current_exe()?,
         trace_dir: None,
         record: None,
+        hold_at_cycle: 0,
     };
     let runner = std::thread::spawn(move || tonus_supervisor::run(&session, &opts));
     let ns = Namespace::trainer(namespace, &trainer)?;

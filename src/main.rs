@@ -837,6 +837,7 @@ fn supervise_traced(
         exe: std::env::current_exe().context("locating the tonus executable")?,
         trace_dir,
         record,
+        hold_at_cycle: 0,
     };
     tonus_supervisor::run(&session, &opts)
 }
@@ -1336,6 +1337,7 @@ fn role(args: &tonus_roles::RoleCommand) -> anyhow::Result<ExitCode> {
                     step_budget: Duration::from_secs_f64(s.step_budget_us.get() * 1e-6),
                     reload: s.reload_plugins,
                     shadow_steps: tonus_roles::SHADOW_STEPS,
+                    hold_at_cycle: args.hold_at_cycle,
                     behaviour_override,
                 },
             )?

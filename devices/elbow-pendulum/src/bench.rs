@@ -151,8 +151,16 @@ fn session(
     let base = format!("{}-asb{index}", ctx.namespace);
     let trainer = format!("p{index}");
     let (loaded, opts) = ctx.generated_session(&dir.join("session.toml"), &text, base.clone())?;
+    let cycles_per_trial = (trial_s * 1000.0).round() as u64;
+    // Device time waits at each boundary until its swap is asked: the
+    // first here, each next one in the swap before it.
     let opts = RunOptions {
         trace_dir: Some(dir.clone()),
+        hold_at_cycle: if sequence.len() > 1 {
+            cycles_per_trial
+        } else {
+            0
+        },
         ..opts
     };
     let runner = std::thread::spawn(move || tonus_supervisor::run(&loaded, &opts));
@@ -183,7 +191,6 @@ fn session(
         std::thread::sleep(Duration::from_millis(5));
     }
     drop(watch);
-    let cycles_per_trial = (trial_s * 1000.0).round() as u64;
     let mut trials = vec![Trial {
         condition: sequence[0].clone(),
         start_cycle: 0,
@@ -222,7 +229,10 @@ fn session(
 /// really began (the cycle the new behaviour took over). Each swap is asked
 /// ahead, for the boundary's cycle (`start_cycle`): the behaviour host holds
 /// it until then, so where a trial begins does not depend on how fast the
-/// request travelled, and the bench gives the same figures every run.
+/// request travelled. And device time never passes a boundary before its
+/// swap is asked: the session starts holding at the first boundary, and each
+/// swap names the next (`hold_at_cycle`), so however slowly this thread runs
+/// on a loaded machine, the bench gives the same figures every run.
 fn swap_at_boundaries(
     base: &str,
     trainer: &str,
@@ -239,6 +249,12 @@ fn swap_at_boundaries(
         let boundary = j as u64 * cycles_per_trial;
         let mut req = client::request("assistance", &entries(condition, mass, length), false)?;
         req.start_cycle = boundary;
+        // The loop holds at the next boundary until that swap is asked.
+        req.hold_at_cycle = if j + 1 < sequence.len() {
+            boundary + cycles_per_trial
+        } else {
+            0
+        };
         // Until the loop reaches the boundary, and the new behaviour's shadow
         // and fade after it: a trial of lockstep time at the slowest.
         let outcome = client::swap(base, trainer, req, Duration::from_secs(600))?;

@@ -102,6 +102,9 @@ pub struct HostOptions {
     pub reload: bool,
     /// Steps a new behaviour runs in shadow before the cross-fade.
     pub shadow_steps: u32,
+    /// Lockstep: device time stops at this cycle until the first swap
+    /// request arrives (0: no hold); see `SwapRequest::hold_at_cycle`.
+    pub hold_at_cycle: u64,
     /// Start these trainers with these behaviours instead of the session's (a
     /// restart re-applying the last ones).
     pub behaviour_override: Vec<Override>,
@@ -304,6 +307,9 @@ struct LoopUnit {
     cycle: Arc<AtomicU64>,
     /// The control side is preparing a behaviour for this trainer.
     preparing: Arc<AtomicBool>,
+    /// Lockstep: the cycle device time stops at until the next swap request
+    /// arrives ([`SwapRequest::hold_at_cycle`]; 0: none).
+    hold_at: Arc<AtomicU64>,
     last_state: Option<u64>,
     steps: u64,
     /// Wall time in the engine's steps (the behaviours), ns.
@@ -315,6 +321,32 @@ struct LoopUnit {
 }
 
 impl LoopUnit {
+    /// Takes a behaviour the control side offers; one the engine has no room
+    /// for goes back as busy.
+    fn take_offer(&mut self) {
+        if let Ok(slot) = self.from_control.try_recv()
+            && let Err(slot) = self.engine.offer(slot)
+        {
+            let _ = self.to_control.try_send(Event::Busy(slot));
+        }
+    }
+
+    /// Lockstep: waits at state `seq` until the hold is lifted (the next
+    /// swap request arrived) or the host stops, telling the supervisor it
+    /// lives. The driver and the controller wait for this state's reference
+    /// meanwhile, as they do while a swap is prepared.
+    fn hold(&mut self, seq: u64) -> anyhow::Result<()> {
+        let mut beat = Instant::now();
+        while held(self.hold_at.load(Ordering::SeqCst), seq) && !signals::stop_requested() {
+            if beat.elapsed() >= Duration::from_millis(100) {
+                self.beat()?;
+                beat = Instant::now();
+            }
+            std::thread::sleep(Duration::from_micros(100));
+        }
+        Ok(())
+    }
+
     fn beat(&mut self) -> anyhow::Result<()> {
         self.heartbeat_pub.publish(&heartbeat(
             self.hb_seq,
@@ -326,19 +358,11 @@ impl LoopUnit {
     }
 
     /// Takes a behaviour the control side offers, and steps on a new state
-    /// (every `decimation` states). `true`: a reference was published.
-    fn run_once(&mut self, index: usize) -> anyhow::Result<bool> {
-        let to_control = &self.to_control;
-        let mut emit = |ev: Event| {
-            // The control thread drains this; if it ever fell 256 events behind,
-            // the event (and a retired instance in it) is dropped here.
-            let _ = to_control.try_send(ev);
-        };
-        if let Ok(slot) = self.from_control.try_recv()
-            && let Err(slot) = self.engine.offer(slot)
-        {
-            emit(Event::Busy(slot));
-        }
+    /// (every `decimation` states). `true`: a reference was published. In
+    /// lockstep a state at or past a hold waits, unstepped, until the next
+    /// swap is asked.
+    fn run_once(&mut self, index: usize, lockstep: bool) -> anyhow::Result<bool> {
+        self.take_offer();
         let Some(state) = self.state_sub.take_one()? else {
             return Ok(false);
         };
@@ -349,6 +373,10 @@ impl LoopUnit {
         }
         self.last_state = Some(state.seq);
         self.cycle.store(state.seq, Ordering::SeqCst);
+        if lockstep && held(self.hold_at.load(Ordering::SeqCst), state.seq) {
+            self.hold(state.seq)?;
+            self.take_offer();
+        }
         for (j, &d) in self.map.iter().enumerate() {
             self.input.joint[j].position = state.position[d];
             self.input.joint[j].velocity = state.velocity[d];
@@ -358,6 +386,12 @@ impl LoopUnit {
         let time_s = state.time_ns as f64 * 1e-9;
         STEPPING.store(index + 1, Ordering::SeqCst);
         let t_step = monotonic_ns();
+        let to_control = &self.to_control;
+        let mut emit = |ev: Event| {
+            // The control thread drains this; if it ever fell 256 events behind,
+            // the event (and a retired instance in it) is dropped here.
+            let _ = to_control.try_send(ev);
+        };
         let flags = self
             .engine
             .step(&self.input, time_s, state.seq, &mut self.torque, &mut emit);
@@ -551,6 +585,7 @@ pub fn run(
         let (to_control, from_loop) = sync_channel::<Event>(256);
         let cycle = Arc::new(AtomicU64::new(0));
         let preparing = Arc::new(AtomicBool::new(false));
+        let hold_at = Arc::new(AtomicU64::new(opts.hold_at_cycle));
         let ns = Namespace::trainer(base, &trainer.id)?;
         starts.push(ControlStart {
             ns: ns.clone(),
@@ -561,6 +596,7 @@ pub fn run(
             cycle: Arc::clone(&cycle),
             next_id: Arc::clone(&next_id),
             preparing: Arc::clone(&preparing),
+            hold_at: Arc::clone(&hold_at),
             options: ControlOptions {
                 reload: opts.reload,
                 linear,
@@ -578,6 +614,7 @@ pub fn run(
             to_control,
             cycle,
             preparing,
+            hold_at,
             last_state: None,
             steps: 0,
             step_ns: 0,
@@ -633,7 +670,7 @@ pub fn run(
         let mut stepped = false;
         let mut priming = false;
         for (i, u) in units.iter_mut().enumerate() {
-            if u.run_once(i)? {
+            if u.run_once(i, lockstep)? {
                 stepped = true;
                 priming |= u.last_state == Some(0);
             }
@@ -784,6 +821,7 @@ struct Control {
     cycle: Arc<AtomicU64>,
     next_id: Arc<AtomicU64>,
     preparing: Arc<AtomicBool>,
+    hold_at: Arc<AtomicU64>,
     reload: bool,
     linear: bool,
     plugins: Plugins,
@@ -799,6 +837,7 @@ struct ControlStart {
     cycle: Arc<AtomicU64>,
     next_id: Arc<AtomicU64>,
     preparing: Arc<AtomicBool>,
+    hold_at: Arc<AtomicU64>,
     options: ControlOptions,
 }
 
@@ -813,6 +852,7 @@ impl Control {
             cycle,
             next_id,
             preparing,
+            hold_at,
             options,
         } = start;
         let node = ns.node("behaviour-host-control")?;
@@ -859,6 +899,7 @@ impl Control {
             cycle,
             next_id,
             preparing,
+            hold_at,
             reload: options.reload,
             linear: options.linear,
             plugins: options.plugins,
@@ -974,7 +1015,11 @@ impl Control {
         while let Some(request) = self.server.receive()? {
             let asked = *request.payload();
             let name = read_str(&asked.behaviour);
+            // The next request has arrived: a hold ends (refused at once;
+            // accepted once its behaviour is with the loop, whose own hold
+            // follows).
             if self.pending.is_some() {
+                self.hold_at.store(0, Ordering::SeqCst);
                 let _ = respond(
                     &request,
                     response(SwapStatus::Refused, "a swap is already in progress"),
@@ -985,6 +1030,7 @@ impl Control {
                 match &self.active.library {
                     Some(l) => (l.path().display().to_string(), self.active.entries.clone()),
                     None => {
+                        self.hold_at.store(0, Ordering::SeqCst);
                         let _ = respond(
                             &request,
                             response(
@@ -1005,6 +1051,9 @@ impl Control {
                     r.requested_cycle = before;
                     r.instance = id;
                     let _ = respond(&request, r);
+                    // After the behaviour went to the loop: a held loop
+                    // takes it before it steps on.
+                    self.hold_at.store(asked.hold_at_cycle, Ordering::SeqCst);
                     self.events
                         .emit(HostEventKind::SwapAsked, before, id, &tracked, "");
                     self.pending = Some(Pending {
@@ -1016,6 +1065,7 @@ impl Control {
                     });
                 }
                 Err(message) => {
+                    self.hold_at.store(0, Ordering::SeqCst);
                     let asked = Tracked {
                         name,
                         library: None,
@@ -1244,6 +1294,11 @@ impl Control {
             before,
         ))
     }
+}
+
+/// Whether a loop at state `seq` waits for a hold at `hold_at` (0: none).
+fn held(hold_at: u64, seq: u64) -> bool {
+    hold_at != 0 && seq >= hold_at
 }
 
 /// The built-in safe behaviour as a swappable instance.

@@ -432,6 +432,13 @@ pub struct SwapRequest {
     /// swaps at set moments asks ahead with it, so that when the swap
     /// happens does not depend on how fast its request travelled.
     pub start_cycle: u64,
+    /// Lockstep only: device time stops at this cycle (its first behaviour
+    /// step at or after it) until the host's next swap request arrives; 0:
+    /// no hold. A protocol that swaps at set moments names its next moment
+    /// here, so that the loop never runs past it before that swap is asked,
+    /// however slowly the asker runs. Real time ignores it: a real loop
+    /// never waits.
+    pub hold_at_cycle: u64,
 }
 
 impl Default for SwapRequest {
@@ -442,6 +449,7 @@ impl Default for SwapRequest {
             reload: 0,
             entries: [ParamEntry::default(); MAX_SWAP_PARAMS],
             start_cycle: 0,
+            hold_at_cycle: 0,
         }
     }
 }

@@ -76,6 +76,10 @@ pub struct RoleCommand {
     pub out: Option<PathBuf>,
     /// Driver: the trainers that are recorded (lockstep keeps the recorder up).
     pub recorded: Vec<String>,
+    /// Behaviour host, lockstep: device time stops at this cycle until the
+    /// first swap request arrives (a protocol's first moment, as
+    /// `SwapRequest::hold_at_cycle` names the next); 0: no hold.
+    pub hold_at_cycle: u64,
 }
 
 impl RoleCommand {
@@ -108,6 +112,9 @@ impl RoleCommand {
         }
         for t in &self.recorded {
             pair("--recorded", t.into());
+        }
+        if self.hold_at_cycle != 0 {
+            pair("--hold-at-cycle", self.hold_at_cycle.to_string().into());
         }
         for b in &self.behaviours {
             pair(
@@ -148,6 +155,7 @@ impl RoleCommand {
             behaviours: Vec::new(),
             out: None,
             recorded: Vec::new(),
+            hold_at_cycle: 0,
         };
         while let Some(key) = args.next() {
             let key = key
@@ -183,6 +191,12 @@ impl RoleCommand {
                 "--trace" => c.trace_dir = Some(PathBuf::from(value)),
                 "--out" => c.out = Some(PathBuf::from(value)),
                 "--recorded" => c.recorded.push(text()?),
+                "--hold-at-cycle" => {
+                    let v = text()?;
+                    c.hold_at_cycle = v
+                        .parse()
+                        .map_err(|_| format!("--hold-at-cycle {v:?}: a cycle number"))?;
+                }
                 "--behaviour" => {
                     let v = text()?;
                     let (trainer, behaviour) = v
@@ -248,6 +262,7 @@ mod tests {
             ],
             out: Some("/tmp/a.mcap".into()),
             recorded: vec!["a".into()],
+            hold_at_cycle: 20_000,
         }
     }
 
@@ -272,7 +287,7 @@ mod tests {
             args.join(" "),
             "__role behaviour-host --session /lab/room 1.toml --namespace tonus --clock lockstep \
              --duration 2.5 --trainer a --trainer b --trace /tmp/traces --out /tmp/a.mcap \
-             --recorded a --behaviour b=lead-pipe --set b=updrs=3 --set b=muscle=biceps \
+             --recorded a --hold-at-cycle 20000 --behaviour b=lead-pipe --set b=updrs=3 --set b=muscle=biceps \
              --behaviour a=/lib/x.so"
         );
     }
@@ -294,6 +309,10 @@ mod tests {
             (
                 "__role driver --session s --namespace n --clock realtime --duration -1 --trainer a",
                 "at least 0",
+            ),
+            (
+                "__role behaviour-host --session s --namespace n --clock lockstep --duration 1 --trainer a --hold-at-cycle soon",
+                "a cycle number",
             ),
             (
                 "__role driver --session s --namespace n --clock realtime --duration 1",

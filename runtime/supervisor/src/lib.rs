@@ -58,6 +58,11 @@ pub struct RunOptions {
     /// Record every trainer to this MCAP file (see [`recording_path`]);
     /// overrides the session's `record`.
     pub record: Option<PathBuf>,
+    /// Lockstep: the behaviour hosts start holding device time at this
+    /// cycle until their first swap request arrives (a protocol that swaps
+    /// at set moments; `SwapRequest::hold_at_cycle` holds for the next one);
+    /// 0: no hold. A restarted host does not hold again.
+    pub hold_at_cycle: u64,
 }
 
 /// The recording of trainer `id` for the path `template`: `{trainer}` is
@@ -279,6 +284,8 @@ struct Spawn<'a> {
     recorded: Vec<String>,
     /// The CPU the process runs on (None: wherever the scheduler puts it).
     cpu: Option<usize>,
+    /// Behaviour host, lockstep: the hold it starts with (0: none).
+    hold_at_cycle: u64,
 }
 
 fn spawn_role(
@@ -308,6 +315,7 @@ fn spawn_role(
             .collect(),
         out: spawn.out.map(std::path::Path::to_path_buf),
         recorded: spawn.recorded.clone(),
+        hold_at_cycle: spawn.hold_at_cycle,
     };
     let mut cmd = Command::new(&opts.exe);
     cmd.args(command.to_args());
@@ -563,6 +571,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                         out: Some(&path),
                         recorded: Vec::new(),
                         cpu: None,
+                        hold_at_cycle: 0,
                     },
                 )?,
                 path,
@@ -645,7 +654,15 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     for g in 0..groups.len() {
         // Controller and behaviour host first; the driver waits for them to be ready.
         for role in [Role::Controller, Role::BehaviourHost, Role::Driver] {
-            match spawn_role(opts, clock, duration_s, spawn_of(&groups[g], &runs, role)) {
+            let first = Spawn {
+                hold_at_cycle: if role == Role::BehaviourHost {
+                    opts.hold_at_cycle
+                } else {
+                    0
+                },
+                ..spawn_of(&groups[g], &runs, role)
+            };
+            match spawn_role(opts, clock, duration_s, first) {
                 Ok(p) => groups[g].slot(role).current = Some(p),
                 Err(e) => {
                     for group in groups.iter_mut() {
@@ -1155,6 +1172,7 @@ fn spawn_of<'a>(group: &'a Group, runs: &[TrainerRun], role: Role) -> Spawn<'a> 
         } else {
             Vec::new()
         },
+        hold_at_cycle: 0,
     }
 }
 

@@ -154,6 +154,7 @@ impl Context {
             exe: std::env::current_exe()?,
             trace_dir: None,
             record: None,
+            hold_at_cycle: 0,
         };
         Ok((session, opts))
     }
