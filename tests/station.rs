@@ -131,6 +131,11 @@ fn the_station_runs_a_three_trainer_room_in_a_browser() {
     );
     let ids = b.eval("[...document.querySelectorAll('.trainer')].map(c => c.dataset.id).sort()");
     assert_eq!(ids, serde_json::json!(TRAINERS));
+    // Each readout says its unit: the elbow trainer's joint is revolute.
+    let units = b.eval(
+        "(c => [c.querySelector('.position-unit').textContent, ...[...c.querySelectorAll('.effort-unit')].map(u => u.textContent)])(document.querySelector('.trainer[data-id=\"bench-1\"]'))",
+    );
+    assert_eq!(units, serde_json::json!(["rad", "N·m", "N·m"]));
 
     // The trace moves: the angle the page shows changes within a second,
     // and frames arrive at 30 a second (at least 20 counted in one).

@@ -187,9 +187,8 @@ struct RoleSlot {
     last_hb_seq: Vec<Option<u64>>,
     /// When any member's heartbeat last advanced.
     last_hb_change: Instant,
-    /// Behaviour host: what to re-apply at the next start, per trainer
-    /// (trainer, behaviour, KEY=VALUE parameters).
-    behaviour: Vec<(String, String, Vec<String>)>,
+    /// Behaviour host: what to re-apply at the next start, per trainer.
+    behaviour: Vec<BehaviourOverride>,
 }
 
 /// Trainers that share their role processes (see `[session] isolation`).
@@ -271,58 +270,43 @@ impl TrainerRun {
     }
 }
 
-/// How a role process is started: its trainers and what they are told.
-struct Spawn<'a> {
-    role: Role,
-    /// The trainers it serves, in group order.
-    trainers: Vec<String>,
-    /// Behaviour host: (trainer, behaviour, KEY=VALUE) to start with.
-    behaviour: &'a [(String, String, Vec<String>)],
-    /// Recorder: the file to write.
-    out: Option<&'a std::path::Path>,
-    /// Driver: the trainers that are recorded.
-    recorded: Vec<String>,
-    /// The CPU the process runs on (None: wherever the scheduler puts it).
-    cpu: Option<usize>,
-    /// Behaviour host, lockstep: the hold it starts with (0: none).
-    hold_at_cycle: u64,
-}
-
-fn spawn_role(
+/// The command line of `role` serving `trainers` in this run, told nothing
+/// role-specific yet (the controller its trace folder).
+fn role_command(
     opts: &RunOptions,
     clock: Clock,
     duration_s: f64,
-    spawn: Spawn<'_>,
-) -> anyhow::Result<Incarnation> {
-    let role = spawn.role;
-    let parent = std::process::id() as libc::pid_t;
-    let command = RoleCommand {
+    role: Role,
+    trainers: Vec<String>,
+) -> RoleCommand {
+    RoleCommand {
         role,
         session: opts.session_path.clone(),
         namespace: opts.namespace_base.clone(),
-        trainers: spawn.trainers.clone(),
+        trainers,
         clock,
         duration_s,
         trace_dir: opts.trace_dir.clone().filter(|_| role == Role::Controller),
-        behaviours: spawn
-            .behaviour
-            .iter()
-            .map(|(trainer, behaviour, sets)| BehaviourOverride {
-                trainer: trainer.clone(),
-                behaviour: behaviour.clone(),
-                sets: sets.clone(),
-            })
-            .collect(),
-        out: spawn.out.map(std::path::Path::to_path_buf),
-        recorded: spawn.recorded.clone(),
-        hold_at_cycle: spawn.hold_at_cycle,
-    };
+        behaviours: Vec::new(),
+        out: None,
+        recorded: Vec::new(),
+        hold_at_cycle: 0,
+    }
+}
+
+/// Starts the role process `command` describes, on `cpu` if given.
+fn spawn_role(
+    opts: &RunOptions,
+    command: &RoleCommand,
+    cpu: Option<usize>,
+) -> anyhow::Result<Incarnation> {
+    let role = command.role;
+    let parent = std::process::id() as libc::pid_t;
     let mut cmd = Command::new(&opts.exe);
     cmd.args(command.to_args());
     cmd.stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit());
-    let cpu = spawn.cpu;
     // SAFETY: only async-signal-safe calls between fork and exec.
     unsafe {
         cmd.pre_exec(move || {
@@ -341,7 +325,7 @@ fn spawn_role(
             Ok(())
         });
     }
-    let who = spawn.trainers.join(", ");
+    let who = command.trainers.join(", ");
     let mut child = cmd
         .spawn()
         .with_context(|| format!("spawning the {role} of {who} ({})", opts.exe.display()))?;
@@ -562,17 +546,11 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                 heartbeat: ns.subscriber(&node, topics::HEARTBEAT_RECORDER)?,
                 process: spawn_role(
                     opts,
-                    clock,
-                    duration_s,
-                    Spawn {
-                        role: Role::Recorder,
-                        trainers: vec![t.id.clone()],
-                        behaviour: &[],
-                        out: Some(&path),
-                        recorded: Vec::new(),
-                        cpu: None,
-                        hold_at_cycle: 0,
+                    &RoleCommand {
+                        out: Some(path.clone()),
+                        ..role_command(opts, clock, duration_s, Role::Recorder, vec![t.id.clone()])
                     },
+                    None,
                 )?,
                 path,
                 reported_exit: false,
@@ -654,15 +632,15 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     for g in 0..groups.len() {
         // Controller and behaviour host first; the driver waits for them to be ready.
         for role in [Role::Controller, Role::BehaviourHost, Role::Driver] {
-            let first = Spawn {
+            let first = RoleCommand {
                 hold_at_cycle: if role == Role::BehaviourHost {
                     opts.hold_at_cycle
                 } else {
                     0
                 },
-                ..spawn_of(&groups[g], &runs, role)
+                ..command_of(opts, clock, duration_s, &groups[g], &runs, role)
             };
-            match spawn_role(opts, clock, duration_s, first) {
+            match spawn_role(opts, &first, groups[g].cpu) {
                 Ok(p) => groups[g].slot(role).current = Some(p),
                 Err(e) => {
                     for group in groups.iter_mut() {
@@ -1151,17 +1129,21 @@ fn stop_recorder(run: &mut TrainerRun) {
     }
 }
 
-/// How `role` of `group` is started: its trainers; the driver is told which
-/// are recorded (in lockstep it keeps their recorders up); the behaviour host
-/// what to re-apply.
-fn spawn_of<'a>(group: &'a Group, runs: &[TrainerRun], role: Role) -> Spawn<'a> {
+/// The command line of `role` of `group`: its trainers; the driver is told
+/// which are recorded (in lockstep it keeps their recorders up); the
+/// behaviour host what to re-apply.
+fn command_of(
+    opts: &RunOptions,
+    clock: Clock,
+    duration_s: f64,
+    group: &Group,
+    runs: &[TrainerRun],
+    role: Role,
+) -> RoleCommand {
     let slot = &group.slots[ROLES.iter().position(|r| *r == role).unwrap_or(0)];
-    Spawn {
-        role,
-        trainers: group.members.iter().map(|&m| runs[m].id.clone()).collect(),
-        behaviour: &slot.behaviour,
-        out: None,
-        cpu: group.cpu,
+    let trainers = group.members.iter().map(|&m| runs[m].id.clone()).collect();
+    RoleCommand {
+        behaviours: slot.behaviour.clone(),
         recorded: if role == Role::Driver {
             group
                 .members
@@ -1172,7 +1154,7 @@ fn spawn_of<'a>(group: &'a Group, runs: &[TrainerRun], role: Role) -> Spawn<'a> 
         } else {
             Vec::new()
         },
-        hold_at_cycle: 0,
+        ..role_command(opts, clock, duration_s, role, trainers)
     }
 }
 
@@ -1398,19 +1380,23 @@ fn watch(
                             let (name, entries) =
                                 tonus_roles::swap::request_entries(&run.last_host_status.active);
                             if safe[n] || name.is_empty() {
-                                (run.id.clone(), "safe".to_string(), Vec::new())
+                                BehaviourOverride {
+                                    trainer: run.id.clone(),
+                                    behaviour: "safe".into(),
+                                    sets: Vec::new(),
+                                }
                             } else {
-                                (
-                                    run.id.clone(),
-                                    name,
-                                    entries
+                                BehaviourOverride {
+                                    trainer: run.id.clone(),
+                                    behaviour: name,
+                                    sets: entries
                                         .iter()
                                         .map(|(k, v)| match v {
                                             tonus_plugin::Value::Number(n) => format!("{k}={n}"),
                                             tonus_plugin::Value::Text(t) => format!("{k}={t}"),
                                         })
                                         .collect(),
-                                )
+                                }
                             }
                         })
                         .collect();
@@ -1419,11 +1405,11 @@ fn watch(
                     let with: Vec<String> = slot
                         .behaviour
                         .iter()
-                        .map(|(id, name, _)| {
+                        .map(|b| {
                             if solo {
-                                name.clone()
+                                b.behaviour.clone()
                             } else {
-                                format!("{id}: {name}")
+                                format!("{}: {}", b.trainer, b.behaviour)
                             }
                         })
                         .collect();
@@ -1456,7 +1442,8 @@ fn watch(
             && now >= when
         {
             group.slots[i].restart_at = None;
-            let inc = spawn_role(opts, clock, duration_s, spawn_of(group, runs, role))?;
+            let command = command_of(opts, clock, duration_s, group, runs, role);
+            let inc = spawn_role(opts, &command, group.cpu)?;
             let slot = &mut group.slots[i];
             if let Some(old) = slot.current.replace(inc) {
                 slot.past.push(old);
