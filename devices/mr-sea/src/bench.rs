@@ -173,13 +173,7 @@ fn fig9(path: &Path, curves: &[Curve]) -> anyhow::Result<()> {
             .collect();
         chart.draw_series(DashedLineSeries::new(model, 4, 4, color.stroke_width(1)))?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()?;
+    plot::legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
     root.present().context("writing the PNG")?;
     Ok(())
 }

@@ -104,12 +104,7 @@ pub fn stacked(path: &Path, width: u32, panel_height: u32, panels: &[Panel]) -> 
                     PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
                 });
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .draw()?;
+        legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
     }
     root.present().context("writing the PNG")?;
     Ok(())
@@ -191,14 +186,29 @@ pub fn bars(
             )
         }))?;
     }
+    legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+    root.present().context("writing the PNG")?;
+    Ok(())
+}
+
+/// Draws the series' legend at `position`, in the style every plot of the
+/// benches shares (a white box with a black border, 13 px labels).
+pub fn legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> anyhow::Result<()>
+where
+    DB: DrawingBackend + 'a,
+    DB::ErrorType: 'static,
+    CT: CoordTranslate,
+{
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
+        .position(position)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font(("sans-serif", 13))
         .draw()?;
-    root.present().context("writing the PNG")?;
     Ok(())
 }
 
