@@ -163,13 +163,7 @@ pub fn draw(t: &Traces, title: &str, out: &Path) -> anyhow::Result<()> {
             });
     }
     marks(&mut chart, lo - pad, hi + pad * 0.5)?;
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()?;
+    tonus_bench_kit::plot::legend(&mut chart, SeriesLabelPosition::LowerRight)?;
 
     let position: Vec<(f64, f64)> = t
         .position
