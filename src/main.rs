@@ -2,6 +2,9 @@
 //!
 //! One binary plays every role: the commands people type (`run`, `check`,
 //! `bench`) and the hidden `__role` the supervisor spawns per trainer.
+// The commands' doc comments are their --help, written for people
+// (`DIR/<trainer>.csv`), not HTML.
+#![allow(rustdoc::invalid_html_tags)]
 
 mod bench;
 mod can;

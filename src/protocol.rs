@@ -45,7 +45,7 @@ pub struct Judgement {
     severity: String,
 }
 
-/// Reads "behaviour [severity]": `healthy`, `lead-pipe 2` (or `LR 2`),
+/// Reads "`behaviour [severity]`": `healthy`, `lead-pipe 2` (or `LR 2`),
 /// `cogwheel 3` (`CR`), `biceps-spasticity 1+` (`biceps SP 1+`),
 /// `triceps-spasticity 2` (`triceps SP 2`).
 pub fn parse_judgement(text: &str) -> Result<Judgement, String> {

@@ -144,7 +144,7 @@ pub fn stiffness_response(position_m: &[f64], force_n: &[f64], fs_hz: f64) -> Ve
         .collect()
 }
 
-/// The stiffness bandwidth as we read the paper's (Sec. IV-B.2, after [34]):
+/// The stiffness bandwidth as we read the paper's (Sec. IV-B.2, after ref. \[34\]):
 /// the frequency at or above 0.2 Hz where |K_V| / k_V first leaves ±3 dB
 /// among the coherent grid points (the points of Fig. 9), interpolated in log
 /// frequency between neighbouring ones. `Err(f)` when it stays within 3 dB up

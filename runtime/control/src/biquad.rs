@@ -7,7 +7,7 @@ use crate::expm;
 pub struct Biquad {
     /// Numerator b0, b1, b2.
     pub b: [f64; 3],
-    /// Denominator 1, a1, a2 (a[0] is always 1).
+    /// Denominator 1, a1, a2 (`a[0]` is always 1).
     pub a: [f64; 3],
     s1: f64,
     s2: f64,

@@ -5,12 +5,12 @@
 
 use rustfft::num_complex::Complex64;
 
-/// A transfer function b(z⁻¹) / a(z⁻¹), a[0] = 1.
+/// A transfer function b(z⁻¹) / a(z⁻¹), `a[0] = 1`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tf {
     /// Numerator, in powers of z⁻¹.
     pub b: Vec<f64>,
-    /// Denominator, a[0] = 1.
+    /// Denominator, `a[0] = 1`.
     pub a: Vec<f64>,
 }
 

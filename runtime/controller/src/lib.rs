@@ -86,7 +86,7 @@ pub struct Fallback {
     pub count: u64,
     /// Commands computed on the safe behaviour so far.
     pub cycles: u64,
-    /// The first [`MAX_FALLBACK_ENTRIES`] fall-backs.
+    /// The first fall-backs (at most 256, `MAX_FALLBACK_ENTRIES`).
     pub entries: Vec<FallbackEntry>,
 }
 
