@@ -651,6 +651,15 @@ impl Soak {
         let ns = self.watched[0].ns.clone();
         let cycle = self.watched[0].seq();
         let host_faults = self.watched[0].host.get().map_or(0, |h| h.faults);
+        // The host just before the fault (between the once-a-second
+        // samples): a fall-back shortly before a host is killed was the old
+        // host's, not a restart's.
+        let host = ns
+            .live_node_pids()
+            .iter()
+            .find(|(n, _)| n == "behaviour-host")
+            .map_or(0, |p| p.1);
+        self.watched[0].host_pids.push((cycle, host));
         let t0 = Instant::now();
         let mut note = String::new();
         let mut huge_over = 0;

@@ -334,14 +334,25 @@ fn a_stalled_controller_is_resumed_by_the_driver_and_the_off_time_is_the_stall_a
         unsafe { libc::kill(controller as i32, libc::SIGCONT) };
         common::json(&child.wait_with_output().unwrap())
     };
+    // The stall's interval: the watchdog's longest. A loaded machine may
+    // stall the loop for a few ms on its own too, and the driver resumes
+    // from that as well.
+    let stalled = |d: &serde_json::Value| -> serde_json::Value {
+        d["off_intervals"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|x| x["cause"] == "watchdog")
+            .max_by(|a, b| {
+                let ms = |x: &serde_json::Value| x["stall_ms"].as_f64().unwrap_or(0.0);
+                ms(a).total_cmp(&ms(b))
+            })
+            .cloned()
+            .unwrap_or_else(|| panic!("no watchdog interval: {d}"))
+    };
     let v = run(&elbow_profile(), "resume.toml");
     let d = &v["trainers"][0]["driver"];
-    let x = d["off_intervals"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|x| x["cause"] == "watchdog")
-        .unwrap_or_else(|| panic!("no watchdog interval: {d}"));
+    let x = &stalled(d);
     assert_eq!(x["way_back"], "resumed", "{x}");
     assert_eq!(x["controller_restarted"], false, "{x}");
     let stall_ms = x["stall_ms"].as_f64().unwrap();
@@ -355,7 +366,7 @@ fn a_stalled_controller_is_resumed_by_the_driver_and_the_off_time_is_the_stall_a
 
     let v = run(&never, "session-never.toml");
     let d = &v["trainers"][0]["driver"];
-    let x = &d["off_intervals"][0];
+    let x = &stalled(d);
     assert_eq!(x["cause"], "watchdog", "{d}");
     assert_eq!(x["way_back"], "re-enabled", "{x}");
     assert_eq!(d["resumes"], 0, "{d}");
