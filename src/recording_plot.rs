@@ -1,4 +1,4 @@
-//! `tonus plot FILE.mcap`: desired against estimated user torque and the
+//! `tonus plot FILE.mcap`: desired against estimated user torque (force) and the
 //! joint's position over time, with swaps and faults marked (the layout of
 //! the task-trainer paper's Fig. 7), for one joint (`--joint NAME`, default
 //! the first).
@@ -95,10 +95,10 @@ pub fn read(path: &Path, joint: Option<&str>) -> anyhow::Result<Traces> {
 /// Draws the two panels into `out`.
 pub fn draw(t: &Traces, title: &str, out: &Path) -> anyhow::Result<()> {
     tonus_bench_kit::plot::init_font()?;
-    let (pos_scale, pos_unit, effort_unit) = if t.prismatic {
-        (1000.0, "mm", "N")
+    let (pos_scale, pos_unit, effort_unit, effort_word) = if t.prismatic {
+        (1000.0, "mm", "N", "force")
     } else {
-        (180.0 / std::f64::consts::PI, "deg", "N·m")
+        (180.0 / std::f64::consts::PI, "deg", "N·m", "torque")
     };
     let root = BitMapBackend::new(out, (1100, 700)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -148,7 +148,7 @@ pub fn draw(t: &Traces, title: &str, out: &Path) -> anyhow::Result<()> {
         .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
     chart
         .configure_mesh()
-        .y_desc(format!("user torque ({effort_unit})"))
+        .y_desc(format!("user {effort_word} ({effort_unit})"))
         .label_style(("sans-serif", 13))
         .draw()?;
     for (label, color, pts) in [
@@ -194,12 +194,13 @@ pub fn run(file: &Path, out: Option<PathBuf>, joint: Option<&str>) -> anyhow::Re
     let traces = read(file, joint)?;
     let out = out.unwrap_or_else(|| file.with_extension("png"));
     let title = format!(
-        "{}: desired and estimated user torque, position{}",
+        "{}: desired and estimated user {}, position{}",
         if traces.session.is_empty() {
             file.display().to_string()
         } else {
             format!("session {}", traces.session)
         },
+        if traces.prismatic { "force" } else { "torque" },
         if traces.joint.is_empty() {
             String::new()
         } else {
