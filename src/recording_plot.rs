@@ -92,14 +92,27 @@ pub fn read(path: &Path, joint: Option<&str>) -> anyhow::Result<Traces> {
     Ok(t)
 }
 
+impl Traces {
+    /// The plotted joint's kind (its units).
+    fn kind(&self) -> tonus_device::JointKind {
+        if self.prismatic {
+            tonus_device::JointKind::Prismatic
+        } else {
+            tonus_device::JointKind::Revolute
+        }
+    }
+}
+
 /// Draws the two panels into `out`.
 pub fn draw(t: &Traces, title: &str, out: &Path) -> anyhow::Result<()> {
     tonus_bench_kit::plot::init_font()?;
-    let (pos_scale, pos_unit, effort_unit, effort_word) = if t.prismatic {
-        (1000.0, "mm", "N", "force")
+    let (pos_scale, pos_unit) = if t.prismatic {
+        (1000.0, "mm")
     } else {
-        (180.0 / std::f64::consts::PI, "deg", "N·m", "torque")
+        (180.0 / std::f64::consts::PI, "deg")
     };
+    let units = t.kind().units();
+    let (effort_unit, effort_word) = (units.effort, units.effort_word);
     let root = BitMapBackend::new(out, (1100, 700)).into_drawing_area();
     root.fill(&WHITE)?;
     let (top, bottom) = root.split_vertically(380);
@@ -200,7 +213,7 @@ pub fn run(file: &Path, out: Option<PathBuf>, joint: Option<&str>) -> anyhow::Re
         } else {
             format!("session {}", traces.session)
         },
-        if traces.prismatic { "force" } else { "torque" },
+        traces.kind().units().effort_word,
         if traces.joint.is_empty() {
             String::new()
         } else {
