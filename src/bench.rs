@@ -44,6 +44,7 @@ pub fn swap(
         trace_dir: None,
         record: None,
         hold_at_cycle: 0,
+        realtime: None,
     };
     let runner = std::thread::spawn(move || tonus_supervisor::run(&session, &opts));
     let ns = Namespace::trainer(namespace, &trainer)?;

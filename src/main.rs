@@ -21,6 +21,11 @@ mod station;
 mod top;
 
 use anyhow::Context;
+
+/// Every thread counts its allocations: a loop reports how many of its
+/// cycles allocated (`steady.allocations_per_cycle` in each role's report).
+#[global_allocator]
+static ALLOCATOR: tonus_realtime::alloc::CountingAlloc = tonus_realtime::alloc::CountingAlloc;
 use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -323,6 +328,14 @@ struct RunArgs {
     /// trainers the id is added before the extension otherwise).
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+    /// Real-time scheduling of the loops, over the session's `realtime`:
+    /// `auto` (where the host allows it), `on` (or refuse to start), `off`.
+    #[arg(long, value_name = "MODE", value_parser = parse_realtime)]
+    realtime: Option<tonus_config::RealtimeMode>,
+}
+
+fn parse_realtime(s: &str) -> Result<tonus_config::RealtimeMode, String> {
+    tonus_config::RealtimeMode::from_name(s).ok_or_else(|| format!("{s:?}: auto, on or off"))
 }
 
 #[derive(Subcommand)]
@@ -819,7 +832,7 @@ fn supervise(
     clock: Option<Clock>,
     duration: Option<f64>,
 ) -> anyhow::Result<Summary> {
-    supervise_traced(namespace, session_path, clock, duration, None, None)
+    supervise_traced(namespace, session_path, clock, duration, None, None, None)
 }
 
 fn supervise_traced(
@@ -829,6 +842,7 @@ fn supervise_traced(
     duration: Option<f64>,
     trace_dir: Option<PathBuf>,
     record: Option<PathBuf>,
+    realtime: Option<tonus_config::RealtimeMode>,
 ) -> anyhow::Result<Summary> {
     let session = load(&session_path)?;
     signals::install();
@@ -841,6 +855,7 @@ fn supervise_traced(
         trace_dir,
         record,
         hold_at_cycle: 0,
+        realtime,
     };
     tonus_supervisor::run(&session, &opts)
 }
@@ -868,6 +883,7 @@ fn run(namespace: &str, args: RunArgs) -> anyhow::Result<ExitCode> {
         args.duration,
         args.trace.clone(),
         args.record.clone(),
+        args.realtime,
     )?;
     if args.json {
         println!("{}", serde_json::to_string(&summary)?);
@@ -1099,6 +1115,7 @@ fn bench_loop(
             Some(duration),
             None,
             Some(file.clone()),
+            None,
         );
         let _ = std::fs::remove_file(&file);
         let t = s?
@@ -1294,6 +1311,7 @@ fn role(args: &tonus_roles::RoleCommand) -> anyhow::Result<ExitCode> {
                     startup_timeout: tonus_roles::STARTUP_TIMEOUT,
                     lockstep_timeout: tonus_roles::LOCKSTEP_TIMEOUT,
                     recorded: args.recorded.clone(),
+                    realtime: args.realtime,
                 },
             )?;
             if reports.iter().any(|r| r.device_fault.is_some()) {
@@ -1313,6 +1331,7 @@ fn role(args: &tonus_roles::RoleCommand) -> anyhow::Result<ExitCode> {
                 lockstep_reference_wait: tonus_roles::LOCKSTEP_REFERENCE_WAIT,
                 trace_dir: args.trace_dir.clone(),
                 duration_s: args.duration_s,
+                realtime: args.realtime,
             },
         )?
         .iter()
@@ -1342,6 +1361,7 @@ fn role(args: &tonus_roles::RoleCommand) -> anyhow::Result<ExitCode> {
                     shadow_steps: tonus_roles::SHADOW_STEPS,
                     hold_at_cycle: args.hold_at_cycle,
                     behaviour_override,
+                    realtime: args.realtime,
                 },
             )?
             .iter()

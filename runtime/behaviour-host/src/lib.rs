@@ -108,6 +108,8 @@ pub struct HostOptions {
     /// Start these trainers with these behaviours instead of the session's (a
     /// restart re-applying the last ones).
     pub behaviour_override: Vec<Override>,
+    /// Whether the loop asks for real-time scheduling (see `tonus-realtime`).
+    pub realtime: tonus_realtime::Mode,
 }
 
 /// A trainer's behaviour instead of the session's.
@@ -315,6 +317,7 @@ struct LoopUnit {
     /// Wall time in the engine's steps (the behaviours), ns.
     step_ns: u64,
     hb_seq: u64,
+    realtime: tonus_messages::RealtimeState,
     reference: BehaviourRef,
     input: Input,
     torque: [f64; MAX_JOINTS],
@@ -348,11 +351,9 @@ impl LoopUnit {
     }
 
     fn beat(&mut self) -> anyhow::Result<()> {
-        self.heartbeat_pub.publish(&heartbeat(
-            self.hb_seq,
-            self.steps,
-            self.last_state.unwrap_or(0),
-        ))?;
+        let mut hb = heartbeat(self.hb_seq, self.steps, self.last_state.unwrap_or(0));
+        hb.realtime = self.realtime;
+        self.heartbeat_pub.publish(&hb)?;
         self.hb_seq += 1;
         Ok(())
     }
@@ -504,6 +505,19 @@ impl StuckWatch {
     }
 }
 
+/// The stuck-step watch of a group's host, every 5 ms until `done`; at
+/// SCHED_FIFO above the loop's priority when the loop runs at real time.
+fn stuck_watch(done: &AtomicBool, fifo: bool) {
+    if fifo && let Err(d) = tonus_realtime::fifo_thread(tonus_roles::priority::HOST_WATCH) {
+        eprintln!("behaviour host: the stuck-step watch runs at normal priority: {d}");
+    }
+    let mut stuck = StuckWatch::default();
+    while !done.load(Ordering::SeqCst) {
+        stuck.check();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// Steps of the loop, all trainers together (what the stuck-step watch reads).
 static STEPS: AtomicU64 = AtomicU64::new(0);
 
@@ -619,6 +633,7 @@ pub fn run(
             steps: 0,
             step_ns: 0,
             hb_seq: 0,
+            realtime: Default::default(),
             reference: BehaviourRef::default(),
             input: Input {
                 joints: map.len() as u32,
@@ -635,8 +650,28 @@ pub fn run(
         let done = Arc::clone(&done);
         std::thread::Builder::new()
             .name("control".into())
-            .spawn(move || control_thread(starts, done, group))?
+            .spawn(move || control_thread(starts, done))?
     };
+    let realtime =
+        tonus_realtime::enter(opts.realtime, lockstep, tonus_roles::priority::HOST_LOOP)
+            .map_err(|d| anyhow::anyhow!("behaviour host: {d}"))?;
+    let rt_state = realtime.state(tonus_realtime::why_not_of(&realtime, opts.realtime, lockstep));
+    for u in units.iter_mut() {
+        u.realtime = rt_state;
+    }
+    // In a group, the stuck-step watch: its own thread, above the loop's
+    // priority, so that a plugin spinning at real-time priority is caught.
+    let watch = group
+        .then(|| {
+            let done = Arc::clone(&done);
+            let fifo = realtime.is_fifo();
+            std::thread::Builder::new()
+                .name("stuck-watch".into())
+                .spawn(move || stuck_watch(&done, fifo))
+        })
+        .transpose()?;
+    let mut meter = tonus_realtime::Meter::default();
+    let mut wakeups = 0u64;
 
     let group_node = group_ns.node("behaviour-host-group")?;
     let wake_controller = group_ns.notifier(&group_node, topics::WAKE_CONTROLLER)?;
@@ -676,6 +711,8 @@ pub fn run(
             }
         }
         if stepped {
+            meter.cycle(wakeups);
+            wakeups += 1;
             STEPS.fetch_add(1, Ordering::SeqCst);
             // In real time the controller takes the newest reference when
             // the next state wakes it: only the priming cycle and lockstep,
@@ -685,7 +722,11 @@ pub fn run(
             }
         }
     }
+    let steady = meter.finish(wakeups);
     done.store(true, Ordering::SeqCst);
+    if let Some(w) = watch {
+        let _ = w.join();
+    }
     let summaries = control
         .join()
         .map_err(|_| anyhow::anyhow!("the control thread panicked"))??;
@@ -706,6 +747,8 @@ pub fn run(
             cpu_s,
             group_size: n,
             step_s: u.step_ns as f64 * 1e-9,
+            realtime: Some(realtime.clone()),
+            steady,
         })
         .collect();
     drop(units);
@@ -1182,7 +1225,6 @@ impl Control {
 fn control_thread(
     starts: Vec<ControlStart>,
     done: Arc<AtomicBool>,
-    group: bool,
 ) -> anyhow::Result<Vec<ControlSummary>> {
     // Loading and unloading libraries must never take the CPU from a loop:
     // this thread runs at a lower priority than the roles' loops.
@@ -1195,13 +1237,9 @@ fn control_thread(
         .into_iter()
         .map(Control::new)
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let mut stuck = StuckWatch::default();
     while !done.load(Ordering::SeqCst) {
         for c in controls.iter_mut() {
             c.poll()?;
-        }
-        if group {
-            stuck.check();
         }
         std::thread::sleep(Duration::from_millis(2));
     }

@@ -171,6 +171,39 @@ pub enum Clock {
     Lockstep,
 }
 
+/// Whether the loop's processes ask the kernel for real-time scheduling
+/// (`[session] realtime`, `tonus run --realtime`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RealtimeMode {
+    /// Real time where the host allows it; otherwise one warning that says
+    /// why and how to grant it, and the session runs at normal priority.
+    #[default]
+    Auto,
+    /// Real time, or the session refuses to start.
+    On,
+    /// Normal priority.
+    Off,
+}
+
+impl RealtimeMode {
+    /// The word a session and the command line write.
+    pub fn name(self) -> &'static str {
+        match self {
+            RealtimeMode::Auto => "auto",
+            RealtimeMode::On => "on",
+            RealtimeMode::Off => "off",
+        }
+    }
+
+    /// Reads [`RealtimeMode::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        [RealtimeMode::Auto, RealtimeMode::On, RealtimeMode::Off]
+            .into_iter()
+            .find(|m| m.name() == name)
+    }
+}
+
 /// Which trainers share a role process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -252,6 +285,11 @@ pub struct SessionSection {
     /// one core. Default: with `isolation = "group"`, and in lockstep.
     #[serde(rename = "pin")]
     pub pin_written: Option<bool>,
+    /// `auto` (default), `on` or `off`: the driver, controller and behaviour
+    /// host loops at SCHED_FIFO with their memory locked (real-time clock
+    /// only; lockstep has no deadlines).
+    #[serde(default)]
+    pub realtime: RealtimeMode,
 }
 
 impl SessionSection {

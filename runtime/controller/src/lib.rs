@@ -27,6 +27,8 @@ pub struct ControllerOptions {
     pub trace_dir: Option<std::path::PathBuf>,
     /// Session length, s (what the traces are preallocated for).
     pub duration_s: f64,
+    /// Whether the loop asks for real-time scheduling (see `tonus-realtime`).
+    pub realtime: tonus_realtime::Mode,
 }
 
 /// One cycle of the controller's trace.
@@ -141,6 +143,7 @@ struct Liveness {
     publisher: tonus_ipc::Publisher<Heartbeat>,
     seq: u64,
     last: Instant,
+    realtime: tonus_messages::RealtimeState,
 }
 
 impl Liveness {
@@ -158,7 +161,8 @@ impl Liveness {
                 } else {
                     0
                 };
-            let hb = heartbeat(self.seq, flags, cycles, fallbacks, last_state.unwrap_or(0));
+            let mut hb = heartbeat(self.seq, flags, cycles, fallbacks, last_state.unwrap_or(0));
+            hb.realtime = self.realtime;
             self.publisher.publish(&hb)?;
             self.seq += 1;
             self.last = Instant::now();
@@ -322,7 +326,13 @@ impl Unit {
         Ok(())
     }
 
-    fn report(self, cpu_s: f64, group_size: usize) -> anyhow::Result<ControllerReport> {
+    fn report(
+        self,
+        cpu_s: f64,
+        group_size: usize,
+        realtime: &tonus_realtime::Realtime,
+        steady: Option<tonus_realtime::Steady>,
+    ) -> anyhow::Result<ControllerReport> {
         if let Some(path) = &self.trace_path {
             write_trace(path, &self.trace, self.period_s, self.trace_kind)?;
         }
@@ -362,6 +372,8 @@ impl Unit {
             cpu_s,
             group_size,
             update_s: self.update_ns as f64 * 1e-9,
+            realtime: Some(realtime.clone()),
+            steady,
         })
     }
 }
@@ -414,6 +426,7 @@ pub fn run(
                 publisher: ns.publisher(&node, topics::HEARTBEAT_CONTROLLER)?,
                 seq: 0,
                 last: Instant::now(),
+                realtime: Default::default(),
             },
             trace: Vec::with_capacity(if trace_path.is_some() {
                 trace_cycles
@@ -446,6 +459,16 @@ pub fn run(
     // The states of this wake-up, one slot per unit (preallocated).
     let mut pending: Vec<Option<DeviceState>> = vec![None; units.len()];
 
+    let realtime =
+        tonus_realtime::enter(opts.realtime, lockstep, tonus_roles::priority::CONTROLLER)
+            .map_err(|d| anyhow::anyhow!("controller: {d}"))?;
+    let rt_state = realtime.state(tonus_realtime::why_not_of(&realtime, opts.realtime, lockstep));
+    for u in units.iter_mut() {
+        u.liveness.realtime = rt_state;
+    }
+    // Wake-ups that answered a state: the controller's cycles.
+    let mut meter = tonus_realtime::Meter::default();
+    let mut answered = 0u64;
     while !signals::stop_requested() {
         for u in units.iter_mut() {
             u.beat()?;
@@ -460,6 +483,8 @@ pub fn run(
         if !any {
             continue;
         }
+        meter.cycle(answered);
+        answered += 1;
         // Deterministic where it must be: wait for the reference computed
         // from the very state (the behaviour host wakes us once per batch).
         let started = Instant::now();
@@ -486,11 +511,12 @@ pub fn run(
         }
         wake_driver.notify()?;
     }
+    let steady = meter.finish(answered);
     let cpu_s = tonus_ipc::clock::process_cpu_s() / units.len() as f64;
     let n = units.len();
     let reports = units
         .into_iter()
-        .map(|u| u.report(cpu_s, n))
+        .map(|u| u.report(cpu_s, n, &realtime, steady))
         .collect::<anyhow::Result<Vec<_>>>();
     drop(nodes);
     reports

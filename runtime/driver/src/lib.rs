@@ -55,6 +55,8 @@ pub struct DriverOptions {
     pub lockstep_timeout: Duration,
     /// The trainers a recorder records (lockstep keeps each within its buffer).
     pub recorded: Vec<String>,
+    /// Whether the loop asks for real-time scheduling (see `tonus-realtime`).
+    pub realtime: tonus_realtime::Mode,
 }
 
 /// How many cycle start times the driver keeps to place an e-stop request.
@@ -564,12 +566,21 @@ pub fn run(
     let total_cycles = (opts.duration_s / dt).round().max(1.0) as u64;
     let heartbeat_every = (device_section.rate_hz.get() / 10.0).round().max(1.0) as u64;
     let lockstep = opts.clock == Clock::Lockstep;
+    let realtime =
+        tonus_realtime::enter(opts.realtime, lockstep, tonus_roles::priority::DRIVER)
+            .map_err(|d| anyhow::anyhow!("driver: {d}"))?;
+    let rt_state = realtime.state(tonus_realtime::why_not_of(&realtime, opts.realtime, lockstep));
+    for u in units.iter_mut() {
+        u.hb.realtime = rt_state;
+    }
+    let mut meter = tonus_realtime::Meter::default();
     let mut late_ticks = 0u64;
     let mut ended = "duration reached";
     let wall = Instant::now();
     let mut tick = Periodic::start(period_ns);
 
     for k in 0..total_cycles {
+        meter.cycle(k);
         if signals::stop_requested() {
             ended = "stop requested";
             break;
@@ -688,6 +699,7 @@ pub fn run(
             }
         }
     }
+    let steady = meter.finish(units.iter().map(|u| u.cycles).max().unwrap_or(0));
     let wall_s = wall.elapsed().as_secs_f64();
     let cpu_s = tonus_ipc::clock::process_cpu_s();
     let mut reports = Vec::with_capacity(units.len());
@@ -764,6 +776,8 @@ pub fn run(
             off_intervals: u.safety.intervals().to_vec(),
             off_intervals_total: u.safety.intervals_total,
             device_counters: u.device.counters().into_iter().collect(),
+            realtime: Some(realtime.clone()),
+            steady,
         });
     }
     drop(nodes);

@@ -251,10 +251,41 @@ impl std::fmt::Display for Role {
     }
 }
 
+/// How a role's loop thread is scheduled, as its heartbeat carries it (the
+/// whole account, with the reason in words, is in the role's report).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("tonus::RealtimeState")]
+pub struct RealtimeState {
+    /// [`RealtimeState::POLICY_OTHER`], [`RealtimeState::POLICY_FIFO`]; 0: not told yet.
+    pub policy: u32,
+    /// The real-time priority (0 at normal priority).
+    pub priority: u32,
+    /// The CPU the loop thread last ran on (-1: not known).
+    pub cpu: i32,
+    /// Bit 0: memory locked ([`RealtimeState::FLAG_LOCKED`]); bits 8 to 15:
+    /// why real time is not in use, a `tonus_realtime::WhyNot` code (0: it is).
+    pub flags: u32,
+}
+
+impl RealtimeState {
+    /// The loop runs at normal priority (SCHED_OTHER).
+    pub const POLICY_OTHER: u32 = 1;
+    /// The loop runs at SCHED_FIFO.
+    pub const POLICY_FIFO: u32 = 2;
+    /// Its memory is locked (mlockall).
+    pub const FLAG_LOCKED: u32 = 1;
+
+    /// The why-not code of `flags`.
+    pub fn why_not(&self) -> u32 {
+        (self.flags >> 8) & 0xff
+    }
+}
+
 /// Liveness and loop figures of one role, published a few times a second.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
-#[type_name("tonus::Heartbeat")]
+#[type_name("tonus::Heartbeat.2")]
 pub struct Heartbeat {
     /// Heartbeat number.
     pub seq: u64,
@@ -282,6 +313,8 @@ pub struct Heartbeat {
     pub latency_max_us: f64,
     /// The driver: the largest |effort| applied so far, per the first joint.
     pub effort_peak: f64,
+    /// How the role's loop thread is scheduled.
+    pub realtime: RealtimeState,
 }
 
 impl Heartbeat {
@@ -314,7 +347,7 @@ mod tests {
         );
         assert_eq!(
             core::mem::size_of::<Heartbeat>(),
-            8 * 2 + 4 * 4 + 8 * 4 + 8 * 3
+            8 * 2 + 4 * 4 + 8 * 4 + 8 * 3 + 16
         );
     }
 
@@ -691,7 +724,7 @@ impl TrainerState {
 /// One trainer in a [`SessionStatus`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("tonus::TrainerStatus")]
+#[type_name("tonus::TrainerStatus.2")]
 pub struct TrainerStatus {
     /// Trainer id, NUL-padded.
     pub id: [u8; 32],
@@ -722,6 +755,9 @@ pub struct TrainerStatus {
     pub last_fault: [u8; 128],
     /// The MCAP file the trainer is recorded to ("" when not), NUL-padded.
     pub recording: [u8; 256],
+    /// How the loops of its driver, controller and behaviour host are
+    /// scheduled, as their last heartbeats said.
+    pub realtime: [RealtimeState; 3],
 }
 
 impl TrainerStatus {
@@ -748,6 +784,7 @@ impl Default for TrainerStatus {
             faults: 0,
             last_fault: [0; 128],
             recording: [0; 256],
+            realtime: [RealtimeState::default(); 3],
         }
     }
 }
@@ -755,7 +792,7 @@ impl Default for TrainerStatus {
 /// What a supervisor runs, published on the host namespace a few times a second.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("tonus::SessionStatus")]
+#[type_name("tonus::SessionStatus.2")]
 pub struct SessionStatus {
     /// Status number.
     pub seq: u64,

@@ -545,6 +545,7 @@ impl Recording {
             role: "recorder".into(),
             pid: std::process::id(),
             path: opts.out.display().to_string(),
+            realtime: Some(tonus_realtime::outside_loop()),
             ..RecorderReport::default()
         };
         let mut m = BTreeMap::new();

@@ -25,7 +25,27 @@ pub use tonus_messages::Role;
 use std::ffi::OsString;
 use std::path::PathBuf;
 use std::time::Duration;
-use tonus_config::Clock;
+use tonus_config::{Clock, RealtimeMode};
+
+/// The real-time priorities (SCHED_FIFO) of the loop threads, written once.
+/// The driver preempts the controller, the controller the behaviour host's
+/// loop; the host's stuck-step watch runs above its own loop, so a plugin
+/// that spins is still caught. All stay below 50, where a PREEMPT_RT
+/// kernel runs its interrupt threads (a CAN controller's among them), and
+/// far below 99 ([`tonus_realtime::MAX_PRIORITY`]).
+pub mod priority {
+    /// A simulated drive that stands for hardware: a drive's own
+    /// microcontroller is never preempted by the host.
+    pub const SIMULATED_DRIVE: u32 = 50;
+    /// The driver's loop.
+    pub const DRIVER: u32 = 49;
+    /// The controller's loop.
+    pub const CONTROLLER: u32 = 48;
+    /// The behaviour host's stuck-step watch.
+    pub const HOST_WATCH: u32 = 47;
+    /// The behaviour host's loop.
+    pub const HOST_LOOP: u32 = 46;
+}
 
 /// The hidden subcommand a role's process is started with.
 pub const ROLE_COMMAND: &str = "__role";
@@ -80,6 +100,8 @@ pub struct RoleCommand {
     /// first swap request arrives (a protocol's first moment, as
     /// `SwapRequest::hold_at_cycle` names the next); 0: no hold.
     pub hold_at_cycle: u64,
+    /// Whether the loop asks for real-time scheduling.
+    pub realtime: RealtimeMode,
 }
 
 impl RoleCommand {
@@ -101,6 +123,7 @@ impl RoleCommand {
             .into(),
         );
         pair("--duration", format!("{}", self.duration_s).into());
+        pair("--realtime", self.realtime.name().into());
         for t in &self.trainers {
             pair("--trainer", t.into());
         }
@@ -156,6 +179,7 @@ impl RoleCommand {
             out: None,
             recorded: Vec::new(),
             hold_at_cycle: 0,
+            realtime: RealtimeMode::Auto,
         };
         while let Some(key) = args.next() {
             let key = key
@@ -186,6 +210,11 @@ impl RoleCommand {
                             .filter(|d| d.is_finite() && *d >= 0.0)
                             .ok_or(format!("--duration {v:?}: seconds, at least 0"))?,
                     );
+                }
+                "--realtime" => {
+                    let v = text()?;
+                    c.realtime = RealtimeMode::from_name(&v)
+                        .ok_or(format!("--realtime {v:?}: auto, on or off"))?;
                 }
                 "--trainer" => c.trainers.push(text()?),
                 "--trace" => c.trace_dir = Some(PathBuf::from(value)),
@@ -263,6 +292,7 @@ mod tests {
             out: Some("/tmp/a.mcap".into()),
             recorded: vec!["a".into()],
             hold_at_cycle: 20_000,
+            realtime: RealtimeMode::On,
         }
     }
 
@@ -286,7 +316,7 @@ mod tests {
         assert_eq!(
             args.join(" "),
             "__role behaviour-host --session /lab/room 1.toml --namespace tonus --clock lockstep \
-             --duration 2.5 --trainer a --trainer b --trace /tmp/traces --out /tmp/a.mcap \
+             --duration 2.5 --realtime on --trainer a --trainer b --trace /tmp/traces --out /tmp/a.mcap \
              --recorded a --hold-at-cycle 20000 --behaviour b=lead-pipe --set b=updrs=3 --set b=muscle=biceps \
              --behaviour a=/lib/x.so"
         );
@@ -323,6 +353,7 @@ mod tests {
                 "--session is missing",
             ),
             ("__role driver --session", "needs a value"),
+            (&format!("{base} --realtime always"), "auto, on or off"),
             (&format!("{base} --colour red"), "unknown option --colour"),
             (&format!("{base} --set a=x=1"), "before --behaviour"),
             (&format!("{base} --behaviour lead-pipe"), "ID=BEHAVIOUR"),

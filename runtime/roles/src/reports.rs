@@ -4,6 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+pub use tonus_realtime::{PageFaults, Realtime, Steady};
 
 // ---- the driver
 
@@ -131,6 +132,12 @@ pub struct DriverReport {
     /// The device's own counters (hardware: frames received, ignored).
     #[serde(default)]
     pub device_counters: std::collections::BTreeMap<String, u64>,
+    /// How its loop thread was scheduled (real time or not, and why).
+    #[serde(default)]
+    pub realtime: Option<Realtime>,
+    /// Its loop thread's steady state: allocations and page faults after warm-up.
+    #[serde(default)]
+    pub steady: Option<Steady>,
 }
 
 /// When the command watchdog tripped.
@@ -271,6 +278,12 @@ pub struct ControllerReport {
     /// Wall time spent in the device's control law, s.
     #[serde(deserialize_with = "tonus_device::lenient::f64")]
     pub update_s: f64,
+    /// How its loop thread was scheduled (real time or not, and why).
+    #[serde(default)]
+    pub realtime: Option<Realtime>,
+    /// Its loop thread's steady state: allocations and page faults after warm-up.
+    #[serde(default)]
+    pub steady: Option<Steady>,
 }
 
 /// When the controller fell back to the safe behaviour.
@@ -317,6 +330,12 @@ pub struct HostReport {
     /// shadow and cross-fade included), s.
     #[serde(default, deserialize_with = "tonus_device::lenient::f64")]
     pub step_s: f64,
+    /// How its loop thread was scheduled (real time or not, and why).
+    #[serde(default)]
+    pub realtime: Option<Realtime>,
+    /// Its loop thread's steady state: allocations and page faults after warm-up.
+    #[serde(default)]
+    pub steady: Option<Steady>,
 }
 
 /// The exit code of a group's behaviour host whose plugin crashed or hung
@@ -351,6 +370,9 @@ pub struct RecorderReport {
     pub bytes: u64,
     /// CPU time used, s.
     pub cpu_s: f64,
+    /// How it was scheduled (normal priority: it is not a loop).
+    #[serde(default)]
+    pub realtime: Option<Realtime>,
 }
 
 fn one() -> usize {

@@ -24,7 +24,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
-use tonus_config::Clock;
+use tonus_config::{Clock, RealtimeMode};
 use tonus_device::Session;
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, Publisher, Subscriber, respond, signals, topics};
@@ -63,6 +63,8 @@ pub struct RunOptions {
     /// at set moments; `SwapRequest::hold_at_cycle` holds for the next one);
     /// 0: no hold. A restarted host does not hold again.
     pub hold_at_cycle: u64,
+    /// Overrides the session's `realtime`.
+    pub realtime: Option<RealtimeMode>,
 }
 
 /// The recording of trainer `id` for the path `template`: `{trainer}` is
@@ -160,6 +162,57 @@ pub struct Summary {
     pub ended: String,
     /// Files removed from /dev/shm at the end.
     pub shm_files_removed: usize,
+    /// Real time: asked, allowed, and the supervisor's own; each role's
+    /// loop says its own in its report (`realtime`, `steady`).
+    pub realtime: RealtimeSummary,
+}
+
+/// How a session's loops are scheduled: what was asked, whether the host
+/// allows it, and the supervisor's own (normal) scheduling.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RealtimeSummary {
+    /// `auto`, `on` or `off`, as the session (or `--realtime`) asked.
+    pub mode: String,
+    /// Whether the host allows real time (None: not asked, off or lockstep).
+    pub permitted: Option<bool>,
+    /// Why not, and how to grant it.
+    pub why_not: Option<String>,
+    /// The kernel's RT throttling.
+    pub rt_throttling: String,
+    /// The supervisor itself (not a loop: normal priority).
+    pub supervisor: tonus_realtime::Realtime,
+}
+
+/// What `realtime` comes to for this run: `on` and a host that refuses it
+/// is an error; `auto` and a refusal warns once.
+fn realtime_of(session: &Session, opts: &RunOptions, clock: Clock) -> anyhow::Result<Realtime> {
+    let mode = opts.realtime.unwrap_or(session.file.session.realtime);
+    let permission = (mode != RealtimeMode::Off && clock == Clock::Realtime)
+        .then(tonus_realtime::permission);
+    match (&permission, mode) {
+        (Some(Err(d)), RealtimeMode::On) => {
+            bail!("realtime = \"on\", but this host does not allow it: {d}")
+        }
+        (Some(Err(d)), _) => {
+            eprintln!("warning: the loops run at normal priority: {d}");
+        }
+        _ => {}
+    }
+    Ok(Realtime {
+        mode,
+        summary: RealtimeSummary {
+            mode: mode.name().into(),
+            permitted: permission.as_ref().map(Result::is_ok),
+            why_not: permission.and_then(|p| p.err()).map(|d| d.words),
+            rt_throttling: tonus_realtime::throttling().to_string(),
+            supervisor: tonus_realtime::outside_loop(),
+        },
+    })
+}
+
+struct Realtime {
+    mode: RealtimeMode,
+    summary: RealtimeSummary,
 }
 
 /// Timing of the policies.
@@ -291,6 +344,13 @@ fn role_command(
         out: None,
         recorded: Vec::new(),
         hold_at_cycle: 0,
+        // The recorder is not a loop: it stays at normal priority.
+        realtime: if role == Role::Recorder {
+            RealtimeMode::Off
+        } else {
+            // run() has made it the session's when not overridden.
+            opts.realtime.unwrap_or_default()
+        },
     }
 }
 
@@ -433,6 +493,11 @@ fn other_supervisor(host: &Namespace) -> Option<u32> {
 /// Runs a loaded session to its end (or Ctrl-C) and returns what it did.
 pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     let clock = opts.clock.unwrap_or(session.file.session.clock);
+    let realtime = realtime_of(session, opts, clock)?;
+    let opts = &RunOptions {
+        realtime: Some(realtime.mode),
+        ..opts.clone()
+    };
     let duration_s = opts.duration_s.unwrap_or_else(|| session.duration_s());
     if !(duration_s.is_finite() && duration_s > 0.0) {
         bail!("the duration must be a positive number of seconds (got {duration_s})");
@@ -907,6 +972,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             (rmse.iter().map(|r| r * r).sum::<f64>() / rmse.len() as f64).sqrt()
         },
         processes,
+        realtime: realtime.summary.clone(),
         trainers,
         incidents,
         ended,

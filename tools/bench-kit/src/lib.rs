@@ -155,6 +155,7 @@ impl Context {
             trace_dir: None,
             record: None,
             hold_at_cycle: 0,
+            realtime: None,
         };
         Ok((session, opts))
     }
