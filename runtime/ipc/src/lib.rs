@@ -18,6 +18,7 @@
 #![warn(missing_docs)]
 
 pub mod clock;
+mod service;
 pub mod signals;
 
 use core::fmt;
@@ -35,7 +36,7 @@ use iceoryx2::prelude::*;
 pub use iceoryx2::prelude::ZeroCopySend;
 
 /// The iceoryx2 service type every tonus process uses.
-pub type Service = ipc::Service;
+pub use service::Service;
 /// A node of a tonus process.
 pub type Node = iceoryx2::node::Node<Service>;
 
