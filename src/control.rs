@@ -45,6 +45,26 @@ pub fn trainer_json(t: &TrainerStatus) -> serde_json::Value {
         "last_fault": read_str(&t.last_fault),
         "restarts": t.restarts,
         "recording": read_str(&t.recording),
+        "realtime": {
+            "driver": realtime_json(&t.realtime[0]),
+            "controller": realtime_json(&t.realtime[1]),
+            "behaviour_host": realtime_json(&t.realtime[2]),
+        },
+    })
+}
+
+/// How one role's loop runs, as `tonus status --json` and the station say it.
+pub fn realtime_json(s: &tonus_messages::RealtimeState) -> serde_json::Value {
+    use tonus_messages::RealtimeState as R;
+    let why = tonus_realtime::WhyNot::from_code(s.why_not())
+        .filter(|w| *w != tonus_realtime::WhyNot::InUse)
+        .map(|w| w.words());
+    serde_json::json!({
+        "policy": match s.policy { R::POLICY_FIFO => "fifo", R::POLICY_OTHER => "other", _ => "unknown" },
+        "priority": s.priority,
+        "cpu": (s.cpu >= 0).then_some(s.cpu),
+        "memory_locked": s.flags & R::FLAG_LOCKED != 0,
+        "why_not": why,
     })
 }
 
@@ -111,6 +131,13 @@ pub fn status(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
                 t.latency_p50_us,
                 t.latency_max_us,
                 t.faults
+            );
+            println!(
+                "{:<12} real time: driver {}, controller {}, host {}",
+                "",
+                tonus_realtime::state_line(&t.realtime[0]),
+                tonus_realtime::state_line(&t.realtime[1]),
+                tonus_realtime::state_line(&t.realtime[2])
             );
             let f = read_str(&t.last_fault);
             if !f.is_empty() {

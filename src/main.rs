@@ -936,13 +936,56 @@ impl Units {
     }
 }
 
+/// Each loop's scheduling and steady state, two lines.
+fn print_realtime(t: &tonus_supervisor::TrainerSummary) {
+    let roles = [
+        ("driver", t.driver.as_ref().map(|r| (&r.realtime, &r.steady))),
+        ("controller", t.controller.as_ref().map(|r| (&r.realtime, &r.steady))),
+        ("host", t.behaviour_host.as_ref().map(|r| (&r.realtime, &r.steady))),
+    ];
+    let line: Vec<String> = roles
+        .iter()
+        .filter_map(|(name, r)| Some(format!("{name} {}", (*r)?.0.as_ref()?.line())))
+        .collect();
+    if !line.is_empty() {
+        println!("  real time: {}", line.join("; "));
+    }
+    let steady: Vec<String> = roles
+        .iter()
+        .filter_map(|(name, r)| {
+            let s = (*r)?.1.as_ref()?;
+            Some(format!(
+                "{name} {} allocations/cycle, {} minor and {} major page faults",
+                s.allocations_per_cycle
+                    .map_or("uncounted".to_string(), |a| format!("{a:.3}")),
+                s.page_faults.minor,
+                s.page_faults.major
+            ))
+        })
+        .collect();
+    if !steady.is_empty() {
+        println!("  steady state: {}", steady.join("; "));
+    }
+}
+
 fn print_summary(s: &Summary) {
     println!(
         "session {} ({}, {:.1} s): {}",
         s.session, s.clock, s.duration_s, s.ended
     );
+    println!(
+        "real time: {} ({}); RT throttling {}",
+        s.realtime.mode,
+        match (s.realtime.permitted, &s.realtime.why_not) {
+            (Some(true), _) => "the host allows it".to_string(),
+            (Some(false), Some(w)) => format!("not allowed: {w}"),
+            _ => "not asked".to_string(),
+        },
+        s.realtime.rt_throttling
+    );
     for t in &s.trainers {
         println!("trainer {} (namespace {})", t.id, t.namespace);
+        print_realtime(t);
         if let Some(d) = &t.driver {
             println!(
                 "  cycles {}  missed deadlines {}  late ticks {}  wall {:.2} s for {:.2} s of device time",

@@ -253,6 +253,15 @@ impl Mcap {
             .or_insert_with(|| (version.to_string(), file_sha256.to_string()));
     }
 
+    /// Writes a metadata record `name`.
+    pub fn metadata(&mut self, name: &str, metadata: BTreeMap<String, String>) -> anyhow::Result<()> {
+        self.out.write_metadata(&Metadata {
+            name: name.into(),
+            metadata,
+        })?;
+        Ok(())
+    }
+
     /// Writes the plugin metadata (`plugin:NAME`: name, version,
     /// file_sha256), a `recording` record with `summary`, and closes the
     /// file.
@@ -362,6 +371,9 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
     let events_sub = ns.buffered_subscriber(&node, topics::EVENTS_BEHAVIOUR_HOST, RECORD_DEPTH)?;
     let driver_hb = ns.subscriber(&node, topics::HEARTBEAT_DRIVER)?;
     let controller_hb = ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER)?;
+    let host_hb = ns.subscriber(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?;
+    // How each loop ran, as its heartbeats said (the `realtime` record).
+    let mut realtime = [tonus_messages::RealtimeState::default(); 3];
     let hb_pub = ns.publisher(&node, topics::HEARTBEAT_RECORDER)?;
 
     let mut rec = Recording {
@@ -396,6 +408,14 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
                 &v,
             )?;
         }
+        for (i, h) in [incidents.driver, incidents.controller, host_hb.latest()?]
+            .into_iter()
+            .enumerate()
+        {
+            if let Some(h) = h.filter(|h| h.realtime.policy != 0) {
+                realtime[i] = h.realtime;
+            }
+        }
         if n > 0 || last_hb.elapsed() >= Duration::from_millis(100) {
             hb.seq += 1;
             hb.cycles = rec.state.count;
@@ -412,15 +432,53 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
             std::thread::sleep(Duration::from_millis(1));
         }
     }
+    rec.out.metadata("realtime", realtime_record(&realtime))?;
     rec.finish(opts)
+}
+
+/// The `realtime` record: per role (`driver`, `controller`,
+/// `behaviour_host`, `recorder`) its `policy`, `priority`, `cpu`,
+/// `memory_locked` and `why_not`, as `ROLE.KEY`.
+fn realtime_record(loops: &[tonus_messages::RealtimeState; 3]) -> BTreeMap<String, String> {
+    use tonus_messages::RealtimeState as R;
+    let mut m = BTreeMap::new();
+    let recorder = tonus_realtime::outside_loop();
+    let recorder = recorder.state(tonus_realtime::WhyNot::NotALoop);
+    for (role, s) in ["driver", "controller", "behaviour_host", "recorder"]
+        .into_iter()
+        .zip(loops.iter().chain([&recorder]))
+    {
+        let policy = match s.policy {
+            R::POLICY_FIFO => "fifo",
+            R::POLICY_OTHER => "other",
+            _ => "unknown",
+        };
+        m.insert(format!("{role}.policy"), policy.to_string());
+        m.insert(format!("{role}.priority"), s.priority.to_string());
+        m.insert(
+            format!("{role}.cpu"),
+            if s.cpu >= 0 { s.cpu.to_string() } else { String::new() },
+        );
+        m.insert(
+            format!("{role}.memory_locked"),
+            (s.flags & R::FLAG_LOCKED != 0).to_string(),
+        );
+        let why = tonus_realtime::WhyNot::from_code(s.why_not())
+            .filter(|w| *w != tonus_realtime::WhyNot::InUse)
+            .map_or("", |w| w.words());
+        m.insert(format!("{role}.why_not"), why.to_string());
+    }
+    m
 }
 
 /// Edges of a trainer's driver and controller heartbeats, as events: e-stop
 /// latched and released, driver faults, controller fallback and its end.
 #[derive(Default)]
 pub struct Incidents {
-    driver: Option<Heartbeat>,
-    controller: Option<Heartbeat>,
+    /// The driver's last heartbeat.
+    pub driver: Option<Heartbeat>,
+    /// The controller's last heartbeat.
+    pub controller: Option<Heartbeat>,
 }
 
 impl Incidents {

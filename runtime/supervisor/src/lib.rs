@@ -308,6 +308,9 @@ struct TrainerRun {
     rate: (u64, u64, f64),
     /// Bit i: joint i is prismatic ([`TrainerStatus::prismatic_joints`]).
     prismatic_joints: u32,
+    /// How its driver, controller and behaviour host loops run, as their
+    /// last heartbeats said.
+    realtime: [tonus_messages::RealtimeState; 3],
 }
 
 impl TrainerRun {
@@ -644,6 +647,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             done: false,
             driver_ended_well: false,
             rate: (0, 0, 0.0),
+            realtime: Default::default(),
             prismatic_joints: t
                 .profile
                 .limits()
@@ -1293,6 +1297,7 @@ fn watch(
                     slot.last_hb_seq[n] = Some(h.seq);
                     slot.last_hb_change = now;
                 }
+                run.realtime[i] = h.realtime;
                 match i {
                     0 => run.last_driver_hb = h,
                     1 => run.last_controller_hb = h,
@@ -1562,6 +1567,12 @@ fn trainer_status(run: &mut TrainerRun) -> TrainerStatus {
     s.restarts = run.restarts;
     s.pids = run.pids;
     s.prismatic_joints = run.prismatic_joints;
+    for (i, rt) in s.realtime.iter_mut().enumerate() {
+        // A role that is not running says nothing.
+        if run.pids[i] != 0 {
+            *rt = run.realtime[i];
+        }
+    }
     s.behaviour = if fallback || !host_alive {
         let mut b = [0u8; 64];
         write_str(&mut b, "safe (fallback)");

@@ -85,6 +85,19 @@ function fmt(x, digits = 3) {
   return typeof x === "number" && isFinite(x) ? x.toFixed(digits) : "—";
 }
 
+// How each loop runs: "driver fifo 49 cpu 1 locked · controller ...".
+function realtimeText(rt) {
+  const one = (name, r) => {
+    if (!r || r.policy === "unknown") return `${name} —`;
+    let s = `${name} ${r.policy === "fifo" ? `fifo ${r.priority}` : "normal"}`;
+    if (r.cpu !== null && r.cpu !== undefined) s += ` cpu ${r.cpu}`;
+    s += r.memory_locked ? " locked" : " not locked";
+    if (r.why_not) s += ` (${r.why_not})`;
+    return s;
+  };
+  return [one("driver", rt.driver), one("controller", rt.controller), one("host", rt.behaviour_host)].join(" · ");
+}
+
 function showStatus(s) {
   $("#session").textContent = s.running ? `— ${s.session} (namespace ${s.namespace})` : `— no session in namespace ${s.namespace}`;
   const seen = new Set();
@@ -108,6 +121,7 @@ function showStatus(s) {
     $(".stats", c).textContent =
       `${fmt(t.rate_hz, 1)} Hz · ${t.cycles} cycles · missed ${t.missed_deadlines} · ` +
       `latency p50 ${fmt(t.latency_us.p50, 0)} µs, max ${fmt(t.latency_us.max, 0)} µs · faults ${t.faults} · restarts ${t.restarts}`;
+    $(".realtime", c).textContent = t.realtime ? "real time: " + realtimeText(t.realtime) : "";
     $(".last-fault", c).textContent = t.last_fault ? `last fault: ${t.last_fault}` : "";
     // The shown joint's units (rad and N·m, or m and N on a linear joint).
     $(".position-unit", c).textContent = t.units ? t.units.position : "";
