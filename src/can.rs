@@ -138,6 +138,8 @@ pub struct SimMotorArgs<'a> {
     pub drive_id: Option<u8>,
     /// `--lockstep`.
     pub lockstep: bool,
+    /// `--realtime`.
+    pub realtime: tonus_config::RealtimeMode,
     /// `--inject KIND@S`.
     pub inject: &'a [String],
     /// `--duration`, s of the plant.
@@ -248,6 +250,15 @@ pub fn sim_motor(namespace: &str, a: SimMotorArgs<'_>) -> anyhow::Result<ExitCod
             "real time at the profile's rate"
         }
     );
+    // A drive's microcontroller is never preempted by the host: the
+    // simulated one runs above every loop of the session.
+    let rt = tonus_realtime::enter(
+        a.realtime,
+        a.lockstep,
+        tonus_roles::priority::SIMULATED_DRIVE,
+    )
+    .map_err(|d| anyhow::anyhow!("sim-motor: {d}"))?;
+    eprintln!("sim-motor: real time: {}", rt.line());
     drive.run(
         bus.as_mut(),
         1.0 / rate_hz,

@@ -7,10 +7,12 @@
 #![allow(rustdoc::invalid_html_tags)]
 
 mod bench;
+mod bench_loop;
 mod can;
 mod control;
 mod devices;
 mod home;
+mod load;
 mod new_device;
 mod new_plugin;
 mod protocol;
@@ -31,7 +33,6 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 use tonus_behaviour_host::client;
-use tonus_bench_kit::progress;
 use tonus_config::{Clock, ConfigErrors, Key};
 use tonus_device::{FileKind, Session, load_session, load_session_of};
 use tonus_ipc::{Namespace, signals};
@@ -298,6 +299,10 @@ enum Can {
         /// Answer each set-point at once, one period per set-point.
         #[arg(long)]
         lockstep: bool,
+        /// Real-time scheduling of the drive's loop (it stands for the
+        /// drive's own microcontroller): auto, on or off.
+        #[arg(long, value_name = "MODE", value_parser = parse_realtime, default_value = "auto")]
+        realtime: tonus_config::RealtimeMode,
         /// A fault at a time of the plant: silent@S, bus-off@S, overheat@S.
         #[arg(long, value_name = "KIND@S")]
         inject: Vec<String>,
@@ -383,6 +388,13 @@ enum Bench {
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
+        /// Run this many CPU hogs at normal priority beside the loop.
+        #[arg(long, default_value_t = 0)]
+        load: usize,
+        /// Real time of each run, side by side (default: off,on where the
+        /// host allows real time, else off).
+        #[arg(long, value_name = "MODES")]
+        realtime: Option<String>,
     },
     /// The station: three trainers' loop figures with and without `tonus
     /// serve` and a page watching, and what an e-stop, a release and a swap
@@ -650,6 +662,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 trainer,
                 drive_id,
                 lockstep,
+                realtime,
                 inject,
                 duration,
             } => can::sim_motor(
@@ -661,6 +674,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     trainer: trainer.as_deref(),
                     drive_id,
                     lockstep,
+                    realtime,
                     inject: &inject,
                     duration_s: duration,
                 },
@@ -722,7 +736,19 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 session,
                 record,
                 json,
-            } => bench_loop(&cli.namespace, session, duration, record, json),
+                load,
+                realtime,
+            } => bench_loop::run(
+                &cli.namespace,
+                bench_loop::LoopArgs {
+                    session,
+                    duration_s: duration,
+                    record,
+                    json,
+                    load,
+                    realtime,
+                },
+            ),
             Bench::Swap { swaps, json } => {
                 bench::swap(&cli.namespace, &default_session()?, swaps, json)
             }
@@ -824,15 +850,6 @@ fn check_behaviours(session: &Session) -> Result<(), ConfigErrors> {
     } else {
         Err(ConfigErrors(errors))
     }
-}
-
-fn supervise(
-    namespace: &str,
-    session_path: PathBuf,
-    clock: Option<Clock>,
-    duration: Option<f64>,
-) -> anyhow::Result<Summary> {
-    supervise_traced(namespace, session_path, clock, duration, None, None, None)
 }
 
 fn supervise_traced(
@@ -1113,211 +1130,6 @@ fn check(files: &[PathBuf]) -> ExitCode {
     } else {
         ExitCode::FAILURE
     }
-}
-
-fn bench_loop(
-    namespace: &str,
-    session: Option<PathBuf>,
-    duration: f64,
-    record: bool,
-    json: bool,
-) -> anyhow::Result<ExitCode> {
-    let path = match session {
-        Some(p) => p,
-        None => default_session()?,
-    };
-    // A session on hardware runs once more with every device simulated, in
-    // the same invocation, so the wire's cost reads beside the direct loop.
-    let direct = bench::simulated_copy(&path)?;
-    // The machine's own timer first, so tonus's figures can be read against it.
-    let runs = 2 + usize::from(record) + usize::from(direct.is_some());
-    let started = std::time::Instant::now();
-    progress::report(0, runs, started, "a bare 1 kHz timer");
-    let timer = tonus_ipc::clock::measure_timer(1_000_000, (duration * 1000.0).round() as u64);
-    progress::report(1, runs, started, "the loop");
-    let s = supervise(
-        namespace,
-        path.clone(),
-        Some(Clock::Realtime),
-        Some(duration),
-    )?;
-    let d = s
-        .trainers
-        .first()
-        .and_then(|t| t.driver.clone())
-        .context("no driver report")?;
-    // With --record, the same run again with a recorder, in the same invocation.
-    let recorded = if record {
-        progress::report(2, runs, started, "the loop, recorded");
-        let file =
-            std::env::temp_dir().join(format!("tonus-bench-loop-{}.mcap", std::process::id()));
-        let s = supervise_traced(
-            namespace,
-            path,
-            Some(Clock::Realtime),
-            Some(duration),
-            None,
-            Some(file.clone()),
-            None,
-        );
-        let _ = std::fs::remove_file(&file);
-        let t = s?
-            .trainers
-            .into_iter()
-            .next()
-            .context("no trainer report")?;
-        Some((
-            t.driver.context("no driver report")?,
-            t.recorder.context("no recorder report")?,
-        ))
-    } else {
-        None
-    };
-    let direct = match direct {
-        Some(copy) => {
-            progress::report(runs - 1, runs, started, "the loop, simulated directly");
-            let s = supervise(
-                namespace,
-                copy.path().to_path_buf(),
-                Some(Clock::Realtime),
-                Some(duration),
-            )?;
-            let t = s.trainers.into_iter().next().context("no trainer report")?;
-            Some((t.driver.context("no driver report")?, t.controller))
-        }
-        None => None,
-    };
-    let rmse = s
-        .trainers
-        .first()
-        .and_then(|t| t.controller.as_ref())
-        .and_then(|c| c.rmse_nm.first().copied());
-    progress::report(runs, runs, started, "done");
-    progress::finish();
-    let rate = |d: &tonus_driver::DriverReport| d.missed_deadlines as f64 / d.cycles.max(1) as f64;
-    let step_us = |d: &tonus_driver::DriverReport| d.device_step_s * 1e6 / d.cycles.max(1) as f64;
-    if json {
-        let mut out = serde_json::json!({
-            "bench": "loop",
-            "duration_s": duration,
-            "cycles": d.cycles,
-            "missed_deadlines": d.missed_deadlines,
-            "late_ticks": d.late_ticks,
-            "missed_rate": rate(&d),
-            "latency_us": d.latency_us,
-            "bare_timer": {
-                "ticks": timer.ticks,
-                "late_ticks": timer.late_ticks,
-                "late_p50_us": timer.p50_us,
-                "late_p99_us": timer.p99_us,
-                "late_max_us": timer.max_us,
-            },
-        });
-        out["device_step_us_per_cycle"] = serde_json::json!(step_us(&d));
-        out["rmse_nm"] = serde_json::json!(rmse);
-        out["device_counters"] = serde_json::json!(d.device_counters);
-        if let Some((dd, dc)) = &direct {
-            out["direct"] = serde_json::json!({
-                "cycles": dd.cycles,
-                "missed_deadlines": dd.missed_deadlines,
-                "late_ticks": dd.late_ticks,
-                "latency_us": dd.latency_us,
-                "device_step_us_per_cycle": step_us(dd),
-                "rmse_nm": dc.as_ref().and_then(|c| c.rmse_nm.first().copied()),
-            });
-        }
-        if let Some((rd, rec)) = &recorded {
-            out["recorded"] = serde_json::json!({
-                "cycles": rd.cycles,
-                "missed_deadlines": rd.missed_deadlines,
-                "late_ticks": rd.late_ticks,
-                "missed_rate": rate(rd),
-                "latency_us": rd.latency_us,
-                "recorder": rec,
-            });
-        }
-        println!("{out}");
-    } else {
-        println!("bench loop: one trainer, real time, {duration} s");
-        let column = |d: &tonus_driver::DriverReport| {
-            [
-                d.cycles.to_string(),
-                format!("{} ({:.2e})", d.missed_deadlines, rate(d)),
-                d.late_ticks.to_string(),
-                format!("{:.1}", d.latency_us.p50),
-                format!("{:.1}", d.latency_us.p99),
-                format!("{:.1}", d.latency_us.p999),
-                format!("{:.1}", d.latency_us.max),
-            ]
-        };
-        let plain = column(&d);
-        let with = recorded.as_ref().map(|(rd, _)| column(rd));
-        let rows = [
-            "cycles",
-            "missed deadlines",
-            "late ticks",
-            "latency p50 (us)",
-            "latency p99 (us)",
-            "latency p99.9 (us)",
-            "latency max (us)",
-        ];
-        let mut columns = vec![("as the session runs", plain)];
-        if let Some(w) = with {
-            columns.push(("recording", w));
-        }
-        if let Some((dd, _)) = &direct {
-            columns.push(("simulated directly", column(dd)));
-        }
-        if columns.len() > 1 {
-            let heads: Vec<String> = columns.iter().map(|(h, _)| format!("{h:>20}")).collect();
-            println!("  {:24} {}", "", heads.join(" "));
-        }
-        for (i, row) in rows.iter().enumerate() {
-            let cells: Vec<String> = columns
-                .iter()
-                .map(|(_, c)| format!("{:>20}", c[i]))
-                .collect();
-            println!("  {row:24} {}", cells.join(" "));
-        }
-        if let Some((dd, dc)) = &direct {
-            let r = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
-            println!(
-                "  {:24} {:>20.1} {:>20.1}",
-                "device step+read (us)",
-                step_us(&d),
-                step_us(dd)
-            );
-            println!(
-                "  {:24} {:>20} {:>20}",
-                "torque RMSE (N·m)",
-                r(rmse),
-                r(dc.as_ref().and_then(|c| c.rmse_nm.first().copied()))
-            );
-            let frames: Vec<String> = d
-                .device_counters
-                .iter()
-                .map(|(k, v)| format!("{k} {v}"))
-                .collect();
-            println!("  on the bus: {}", frames.join(", "));
-        }
-        println!(
-            "  a bare 1 kHz timer on this machine, same run: {} of {} ticks late (> 0.5 ms); lateness p50 {:.0} us, p99 {:.0} us, max {:.0} us",
-            timer.late_ticks, timer.ticks, timer.p50_us, timer.p99_us, timer.max_us
-        );
-        if let Some((_, rec)) = &recorded {
-            let gaps: u64 = rec.gaps.values().sum();
-            println!(
-                "  recorder: {} states, {} commands, {} references, {} missing; {} kB; {:.2} s CPU",
-                rec.messages.get("/state").unwrap_or(&0),
-                rec.messages.get("/command").unwrap_or(&0),
-                rec.messages.get("/reference").unwrap_or(&0),
-                gaps,
-                rec.bytes / 1000,
-                rec.cpu_s
-            );
-        }
-    }
-    Ok(ExitCode::SUCCESS)
 }
 
 /// A role's process: `tonus __role ROLE ...` as the supervisor starts it

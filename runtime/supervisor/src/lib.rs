@@ -1095,6 +1095,7 @@ fn start_simulated_drive(opts: &RunOptions, clock: Clock, id: &str) -> anyhow::R
     if clock == Clock::Lockstep {
         cmd.arg("--lockstep");
     }
+    cmd.args(["--realtime", opts.realtime.unwrap_or_default().name()]);
     cmd.stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit());
