@@ -140,7 +140,12 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
     let mut runs = Vec::new();
     for (i, &mode) in modes.iter().enumerate() {
         let what = format!("real time {}", mode.name());
-        progress::report(2 * i, steps, started, &format!("a bare 1 kHz timer, {what}"));
+        progress::report(
+            2 * i,
+            steps,
+            started,
+            &format!("a bare 1 kHz timer, {what}"),
+        );
         let timer = timer(mode, ticks)?;
         progress::report(2 * i + 1, steps, started, &format!("the loop, {what}"));
         let s = crate::supervise_traced(
@@ -354,7 +359,11 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
     }
     println!(
         "  a bare 1 kHz timer on this machine, same run: {} of {} ticks late (> 0.5 ms); lateness p50 {:.0} us, p99 {:.0} us, max {:.0} us",
-        main.timer.late_ticks, main.timer.ticks, main.timer.p50_us, main.timer.p99_us, main.timer.max_us
+        main.timer.late_ticks,
+        main.timer.ticks,
+        main.timer.p50_us,
+        main.timer.p99_us,
+        main.timer.max_us
     );
     if let Some((_, rec)) = &recorded {
         let gaps: u64 = rec.gaps.values().sum();

@@ -24,10 +24,10 @@ mod top;
 
 use anyhow::Context;
 
-/// Every thread counts its allocations: a loop reports how many of its
-/// cycles allocated (`steady.allocations_per_cycle` in each role's report).
-#[global_allocator]
-static ALLOCATOR: tonus_realtime::alloc::CountingAlloc = tonus_realtime::alloc::CountingAlloc;
+// Every thread counts its allocations (malloc and its kin, a plugin's
+// included): a loop reports how many of its cycles allocated
+// (`steady.allocations_per_cycle` in each role's report).
+tonus_realtime::count_allocations!();
 use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -956,9 +956,18 @@ impl Units {
 /// Each loop's scheduling and steady state, two lines.
 fn print_realtime(t: &tonus_supervisor::TrainerSummary) {
     let roles = [
-        ("driver", t.driver.as_ref().map(|r| (&r.realtime, &r.steady))),
-        ("controller", t.controller.as_ref().map(|r| (&r.realtime, &r.steady))),
-        ("host", t.behaviour_host.as_ref().map(|r| (&r.realtime, &r.steady))),
+        (
+            "driver",
+            t.driver.as_ref().map(|r| (&r.realtime, &r.steady)),
+        ),
+        (
+            "controller",
+            t.controller.as_ref().map(|r| (&r.realtime, &r.steady)),
+        ),
+        (
+            "host",
+            t.behaviour_host.as_ref().map(|r| (&r.realtime, &r.steady)),
+        ),
     ];
     let line: Vec<String> = roles
         .iter()

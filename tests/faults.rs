@@ -555,6 +555,13 @@ fn blamed_on_the_victim_alone(r: &FaultResult) {
     assert_eq!(r.bystander.cycles, r.bystander.expected);
     let incidents = r.summary.as_ref().unwrap()["incidents"].to_string();
     assert!(incidents.contains("in the plugin of victim"), "{incidents}");
+    // Where real time is used, the stuck plugin spun at real-time priority
+    // and was caught by the watch above it (tests/realtime.rs checks that
+    // this machine allows real time).
+    if tonus_realtime::permission().is_ok() {
+        assert_eq!(v["behaviour_host"]["realtime"]["policy"], "fifo", "{v}");
+        assert_eq!(v["driver"]["realtime"]["policy"], "fifo", "{v}");
+    }
 }
 
 #[test]

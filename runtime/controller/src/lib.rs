@@ -462,7 +462,11 @@ pub fn run(
     let realtime =
         tonus_realtime::enter(opts.realtime, lockstep, tonus_roles::priority::CONTROLLER)
             .map_err(|d| anyhow::anyhow!("controller: {d}"))?;
-    let rt_state = realtime.state(tonus_realtime::why_not_of(&realtime, opts.realtime, lockstep));
+    let rt_state = realtime.state(tonus_realtime::why_not_of(
+        &realtime,
+        opts.realtime,
+        lockstep,
+    ));
     for u in units.iter_mut() {
         u.liveness.realtime = rt_state;
     }

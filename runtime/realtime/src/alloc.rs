@@ -1,18 +1,19 @@
-//! A counting global allocator: each thread counts its own allocations,
-//! so a loop thread can say how many of its cycles allocated.
+//! Allocation counting at the C allocator: each thread counts its own
+//! `malloc`, `calloc`, `realloc` and aligned allocations, so a loop thread
+//! can say how many of its cycles allocated, whoever asked: tonus's own
+//! code, iceoryx2, or a behaviour plugin (Rust or C), which calls the same
+//! `malloc`.
 //!
-//! The `tonus` executable installs it (`#[global_allocator]`); a program
-//! that does not reads `None` from [`thread_allocations`], never a 0 that
-//! was not measured.
+//! The `tonus` executable defines those symbols with
+//! [`count_allocations!`](crate::count_allocations), which wins over the C
+//! library's for every shared object of the process (glibc's documented
+//! way of replacing malloc) and passes each call on to glibc's own
+//! (`__libc_malloc` and the rest). A program that does not reads `None`
+//! from [`thread_allocations`], never a 0 that was not measured.
 
-use std::alloc::{GlobalAlloc, Layout, System};
+use core::ffi::c_void;
 use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, Ordering};
-
-/// The system allocator, counting every allocation (and reallocation) of
-/// the calling thread. Frees are not counted: what the loop must not do is
-/// ask for memory.
-pub struct CountingAlloc;
 
 static INSTALLED: AtomicBool = AtomicBool::new(false);
 
@@ -30,38 +31,151 @@ fn count() {
     let _ = COUNT.try_with(|c| c.set(c.get() + 1));
 }
 
-// SAFETY: every call is passed to the system allocator unchanged.
-unsafe impl GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: the caller's contract, passed on.
-        unsafe { System.alloc(layout) }
-    }
+unsafe extern "C" {
+    fn __libc_malloc(size: usize) -> *mut c_void;
+    fn __libc_calloc(n: usize, size: usize) -> *mut c_void;
+    fn __libc_realloc(p: *mut c_void, size: usize) -> *mut c_void;
+    fn __libc_memalign(align: usize, size: usize) -> *mut c_void;
+}
 
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: the caller's contract, passed on.
-        unsafe { System.alloc_zeroed(layout) }
-    }
+/// `malloc`, counted.
+///
+/// # Safety
+/// As `malloc`.
+pub unsafe fn malloc(size: usize) -> *mut c_void {
+    count();
+    // SAFETY: glibc's own malloc.
+    unsafe { __libc_malloc(size) }
+}
 
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        // SAFETY: the caller's contract, passed on.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
+/// `calloc`, counted.
+///
+/// # Safety
+/// As `calloc`.
+pub unsafe fn calloc(n: usize, size: usize) -> *mut c_void {
+    count();
+    // SAFETY: glibc's own calloc.
+    unsafe { __libc_calloc(n, size) }
+}
 
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: the caller's contract, passed on.
-        unsafe { System.dealloc(ptr, layout) }
+/// `realloc`, counted.
+///
+/// # Safety
+/// As `realloc`.
+pub unsafe fn realloc(p: *mut c_void, size: usize) -> *mut c_void {
+    count();
+    // SAFETY: glibc's own realloc.
+    unsafe { __libc_realloc(p, size) }
+}
+
+/// `memalign` and `aligned_alloc`, counted.
+///
+/// # Safety
+/// As `memalign`.
+pub unsafe fn memalign(align: usize, size: usize) -> *mut c_void {
+    count();
+    // SAFETY: glibc's own memalign.
+    unsafe { __libc_memalign(align, size) }
+}
+
+/// `posix_memalign`, counted.
+///
+/// # Safety
+/// As `posix_memalign`.
+pub unsafe fn posix_memalign(out: *mut *mut c_void, align: usize, size: usize) -> i32 {
+    if !align.is_power_of_two() || !align.is_multiple_of(core::mem::size_of::<usize>()) {
+        return libc::EINVAL;
     }
+    // SAFETY: as memalign; `out` is the caller's.
+    unsafe {
+        let p = memalign(align, size);
+        if p.is_null() && size != 0 {
+            return libc::ENOMEM;
+        }
+        *out = p;
+    }
+    0
+}
+
+/// Defines `malloc`, `calloc`, `realloc`, `memalign`, `aligned_alloc` and
+/// `posix_memalign` in the executable that invokes it, counting each call
+/// per thread ([`thread_allocations`]). Once per program, in its binary.
+#[macro_export]
+macro_rules! count_allocations {
+    () => {
+        /// `malloc`, counted per thread (tonus_realtime::alloc).
+        ///
+        /// # Safety
+        /// As `malloc`.
+        #[unsafe(no_mangle)]
+        pub unsafe extern "C" fn malloc(size: usize) -> *mut core::ffi::c_void {
+            // SAFETY: the caller's contract, passed on.
+            unsafe { $crate::alloc::malloc(size) }
+        }
+        /// `calloc`, counted per thread.
+        ///
+        /// # Safety
+        /// As `calloc`.
+        #[unsafe(no_mangle)]
+        pub unsafe extern "C" fn calloc(n: usize, size: usize) -> *mut core::ffi::c_void {
+            // SAFETY: the caller's contract, passed on.
+            unsafe { $crate::alloc::calloc(n, size) }
+        }
+        /// `realloc`, counted per thread.
+        ///
+        /// # Safety
+        /// As `realloc`.
+        #[unsafe(no_mangle)]
+        pub unsafe extern "C" fn realloc(
+            p: *mut core::ffi::c_void,
+            size: usize,
+        ) -> *mut core::ffi::c_void {
+            // SAFETY: the caller's contract, passed on.
+            unsafe { $crate::alloc::realloc(p, size) }
+        }
+        /// `memalign`, counted per thread.
+        ///
+        /// # Safety
+        /// As `memalign`.
+        #[unsafe(no_mangle)]
+        pub unsafe extern "C" fn memalign(align: usize, size: usize) -> *mut core::ffi::c_void {
+            // SAFETY: the caller's contract, passed on.
+            unsafe { $crate::alloc::memalign(align, size) }
+        }
+        /// `aligned_alloc`, counted per thread.
+        ///
+        /// # Safety
+        /// As `aligned_alloc`.
+        #[unsafe(no_mangle)]
+        pub unsafe extern "C" fn aligned_alloc(
+            align: usize,
+            size: usize,
+        ) -> *mut core::ffi::c_void {
+            // SAFETY: the caller's contract, passed on.
+            unsafe { $crate::alloc::memalign(align, size) }
+        }
+        /// `posix_memalign`, counted per thread.
+        ///
+        /// # Safety
+        /// As `posix_memalign`.
+        #[unsafe(no_mangle)]
+        pub unsafe extern "C" fn posix_memalign(
+            out: *mut *mut core::ffi::c_void,
+            align: usize,
+            size: usize,
+        ) -> i32 {
+            // SAFETY: the caller's contract, passed on.
+            unsafe { $crate::alloc::posix_memalign(out, align, size) }
+        }
+    };
 }
 
 /// How many times the calling thread has allocated so far; `None` when
-/// the program does not count (no [`CountingAlloc`] installed).
+/// the program does not count (no [`count_allocations!`](crate::count_allocations)).
 pub fn thread_allocations() -> Option<u64> {
     // Anything this program has run so far allocated once at least (the
-    // standard library's own start-up does), so a counting allocator in
-    // place has been seen by now.
+    // standard library's own start-up does), so a counting malloc in place
+    // has been seen by now.
     INSTALLED
         .load(Ordering::Relaxed)
         .then(|| COUNT.try_with(Cell::get).unwrap_or(0))

@@ -152,8 +152,7 @@ impl Realtime {
             },
             priority: self.priority,
             cpu: current_cpu().map_or(-1, |c| c as i32),
-            flags: u32::from(self.memory_locked) * RealtimeState::FLAG_LOCKED
-                | (why as u32) << 8,
+            flags: u32::from(self.memory_locked) * RealtimeState::FLAG_LOCKED | (why as u32) << 8,
         }
     }
 
@@ -354,7 +353,8 @@ pub fn current_cpu() -> Option<usize> {
 pub fn allowed_cpus() -> Vec<usize> {
     // SAFETY: sched_getaffinity fills the set we own.
     let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
-    let r = unsafe { libc::sched_getaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    let r =
+        unsafe { libc::sched_getaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &mut set) };
     if r != 0 {
         return Vec::new();
     }

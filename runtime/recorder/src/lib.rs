@@ -254,7 +254,11 @@ impl Mcap {
     }
 
     /// Writes a metadata record `name`.
-    pub fn metadata(&mut self, name: &str, metadata: BTreeMap<String, String>) -> anyhow::Result<()> {
+    pub fn metadata(
+        &mut self,
+        name: &str,
+        metadata: BTreeMap<String, String>,
+    ) -> anyhow::Result<()> {
         self.out.write_metadata(&Metadata {
             name: name.into(),
             metadata,
@@ -457,7 +461,11 @@ fn realtime_record(loops: &[tonus_messages::RealtimeState; 3]) -> BTreeMap<Strin
         m.insert(format!("{role}.priority"), s.priority.to_string());
         m.insert(
             format!("{role}.cpu"),
-            if s.cpu >= 0 { s.cpu.to_string() } else { String::new() },
+            if s.cpu >= 0 {
+                s.cpu.to_string()
+            } else {
+                String::new()
+            },
         );
         m.insert(
             format!("{role}.memory_locked"),

@@ -187,8 +187,8 @@ pub struct RealtimeSummary {
 /// is an error; `auto` and a refusal warns once.
 fn realtime_of(session: &Session, opts: &RunOptions, clock: Clock) -> anyhow::Result<Realtime> {
     let mode = opts.realtime.unwrap_or(session.file.session.realtime);
-    let permission = (mode != RealtimeMode::Off && clock == Clock::Realtime)
-        .then(tonus_realtime::permission);
+    let permission =
+        (mode != RealtimeMode::Off && clock == Clock::Realtime).then(tonus_realtime::permission);
     match (&permission, mode) {
         (Some(Err(d)), RealtimeMode::On) => {
             bail!("realtime = \"on\", but this host does not allow it: {d}")

@@ -43,7 +43,7 @@ pub enum Fault {
     SupervisorStop,
     /// A plugin that segfaults inside step.
     PluginSegfault,
-    /// A plugin that never returns from step.
+    /// A plugin that never returns from step, spinning on the CPU.
     PluginHang,
     /// Commands of ten times the effort limit.
     HugeCommand,
@@ -80,7 +80,7 @@ impl Fault {
             Fault::SupervisorKill => "supervisor SIGKILL",
             Fault::SupervisorStop => "supervisor SIGSTOP",
             Fault::PluginSegfault => "plugin segfault in step",
-            Fault::PluginHang => "plugin never returns",
+            Fault::PluginHang => "plugin spins, never returns",
             Fault::HugeCommand => "command 10x the effort limit",
             Fault::EStopDuringCatch => "e-stop during a catch",
         }
@@ -115,7 +115,7 @@ impl Fault {
     fn victim_behaviour(self) -> &'static str {
         match self {
             Fault::PluginSegfault => "name = \"faulty\"\nmode = \"segfault\"\nafter_steps = 1500",
-            Fault::PluginHang => "name = \"faulty\"\nmode = \"hang\"\nafter_steps = 1500",
+            Fault::PluginHang => "name = \"faulty\"\nmode = \"spin\"\nafter_steps = 1500",
             Fault::HostKill | Fault::HostStop | Fault::EStopDuringCatch => {
                 "name = \"spasticity\"\nmas = \"3\""
             }

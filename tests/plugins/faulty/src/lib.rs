@@ -14,6 +14,8 @@ const MODES: &[ChoiceOption] = &[
     ChoiceOption::new(c"hang", &[Setting::new(c"mode_code", 4.0)]),
     ChoiceOption::new(c"segfault", &[Setting::new(c"mode_code", 5.0)]),
     ChoiceOption::new(c"huge", &[Setting::new(c"mode_code", 6.0)]),
+    ChoiceOption::new(c"spin", &[Setting::new(c"mode_code", 7.0)]),
+    ChoiceOption::new(c"allocate", &[Setting::new(c"mode_code", 8.0)]),
 ];
 
 /// Constant torque, then a fault.
@@ -30,7 +32,7 @@ impl Behaviour for Faulty {
         name: c"faulty",
         version: c"1.0.0",
         description:
-            c"Fault injection for tests: constant torque, then panic/NaN/slow/hang/segfault/huge",
+            c"Fault injection for tests: constant torque, then panic/NaN/slow/hang/segfault/huge/spin/allocate",
         params: &[
             Param::new(
                 c"torque_nm",
@@ -48,7 +50,7 @@ impl Behaviour for Faulty {
                 0.0,
                 c"Steps before the fault",
             ),
-            Param::new(c"mode_code", c"1", 0.0, 6.0, 0.0, c"Set by `mode`"),
+            Param::new(c"mode_code", c"1", 0.0, 8.0, 0.0, c"Set by `mode`"),
             Param::new(
                 c"slow_ms",
                 c"ms",
@@ -91,6 +93,16 @@ impl Behaviour for Faulty {
                 unsafe { libc::raise(libc::SIGSEGV) };
             }
             6 => output.torque[0] = 1e6,
+            // Never returns, and never gives the CPU back: at real-time
+            // priority only a thread above it can see it.
+            7 => loop {
+                std::hint::spin_loop();
+            },
+            // A step that asks for memory every time (and renders as usual).
+            8 => {
+                let block = std::hint::black_box(Box::new([self.steps; 4]));
+                output.torque[0] += block[0] as f64 * 0.0;
+            }
             _ => {}
         }
     }
