@@ -361,7 +361,9 @@ impl SearchPath {
     }
 }
 
-/// `TONUS_PLUGIN_PATH`, then the executable's directory and its `plugins/`.
+/// `TONUS_PLUGIN_PATH`, then the executable's directory and its `plugins/`,
+/// and for an installed `bin/tonus` the package's `lib/tonus/plugins`
+/// (`/usr/lib/tonus/plugins` for `/usr/bin/tonus`).
 fn standard_dirs() -> Vec<PathBuf> {
     let mut dirs: Vec<PathBuf> = std::env::var_os("TONUS_PLUGIN_PATH")
         .map(|v| {
@@ -381,6 +383,11 @@ fn standard_dirs() -> Vec<PathBuf> {
         }
         dirs.push(dir.to_path_buf());
         dirs.push(dir.join("plugins"));
+        if dir.ends_with("bin")
+            && let Some(prefix) = dir.parent()
+        {
+            dirs.push(prefix.join("lib/tonus/plugins"));
+        }
     }
     dirs
 }
