@@ -19,6 +19,16 @@ fn quantile(sorted: &[u64], q: f64) -> u64 {
     sorted[((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
 }
 
+/// What a bench runs beside and under: `--load N` CPU hogs at normal
+/// priority, and each `--realtime` mode.
+#[derive(Debug, Clone)]
+pub struct Under {
+    /// CPU hogs.
+    pub load: usize,
+    /// The modes, in order.
+    pub realtime: Vec<tonus_config::RealtimeMode>,
+}
+
 /// `tonus bench swap`: `swaps` swaps through the 15 conditions in real time.
 pub fn swap(
     namespace: &str,
@@ -296,6 +306,7 @@ pub fn scale(
     duration: f64,
     counts: &[usize],
     isolation: &[crate::IsolationArg],
+    under: &Under,
     json: bool,
 ) -> anyhow::Result<ExitCode> {
     if let Some(&n) = counts
@@ -323,82 +334,94 @@ pub fn scale(
     signals::install();
     let mut runs = Vec::new();
     let started = Instant::now();
-    let total = counts.len() * isolation.len();
-    for &mode in isolation {
-        for &n in counts {
-            let mut text = format!(
-                "[session]\nname = \"scale\"\nclock = \"realtime\"\nisolation = \"{}\"\n{}\n",
-                mode.name(),
-                if mode == crate::IsolationArg::Group {
-                    format!("group_size = {}\n", tonus_config::MAX_GROUP_SIZE)
-                } else {
-                    String::new()
-                }
-            );
-            for t in 0..n {
-                text += &format!(
-                    "[[trainer]]\nid = \"t{t}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"lead-pipe\"\nupdrs = \"2\"\n\n\
-                     [trainer.operator]\nkind = \"examiner\"\nrepetitions = 100\n\n",
-                    profile.display()
+    let total = counts.len() * isolation.len() * under.realtime.len();
+    // The load lasts through every run (the hogs are reaped after the last,
+    // so no run's CPU counts theirs).
+    let hogs = crate::load::Load::start(under.load)?;
+    for &rt in &under.realtime {
+        for &mode in isolation {
+            for &n in counts {
+                let mut text = format!(
+                    "[session]\nname = \"scale\"\nclock = \"realtime\"\nisolation = \"{}\"\n{}\n",
+                    mode.name(),
+                    if mode == crate::IsolationArg::Group {
+                        format!("group_size = {}\n", tonus_config::MAX_GROUP_SIZE)
+                    } else {
+                        String::new()
+                    }
                 );
-            }
-            let tag = format!("{}{n}", &mode.name()[..1]);
-            let (session, opts) = crate::bench_context(namespace)?.generated_session(
-                &dir.join(format!("scale-{tag}.toml")),
-                &text,
-                format!("{namespace}-sc{tag}"),
-            )?;
-            let opts = RunOptions {
-                clock: Some(Clock::Realtime),
-                duration_s: Some(duration),
-                ..opts
-            };
-            // The bare timer, in the same run: what the machine gives a
-            // 1 kHz loop that does nothing while the trainers run.
-            let ticks = (duration * 1000.0) as u64;
-            let bare = std::thread::spawn(move || {
-                std::thread::sleep(Duration::from_millis(300));
-                tonus_ipc::clock::measure_timer(1_000_000, ticks.saturating_sub(600).max(1))
-            });
-            let cpu0 = tonus_ipc::clock::children_cpu_s();
-            let wall0 = Instant::now();
-            let summary = tonus_supervisor::run(&session, &opts);
-            let wall = wall0.elapsed().as_secs_f64();
-            let cpu = tonus_ipc::clock::children_cpu_s() - cpu0;
-            let bare = bare
-                .join()
-                .map_err(|_| anyhow::anyhow!("the bare timer thread panicked"))?;
-            let summary = summary?;
-            let drivers: Vec<_> = summary
-                .trainers
-                .iter()
-                .filter_map(|t| t.driver.clone())
-                .collect();
-            let ctls: Vec<_> = summary
-                .trainers
-                .iter()
-                .filter_map(|t| t.controller.clone())
-                .collect();
-            let hosts: Vec<_> = summary
-                .trainers
-                .iter()
-                .filter_map(|t| t.behaviour_host.clone())
-                .collect();
-            let cycles: u64 = drivers.iter().map(|d| d.cycles).sum();
-            let missed: u64 = drivers.iter().map(|d| d.missed_deadlines).sum();
-            let sim: f64 = drivers.iter().map(|d| d.device_step_s).sum();
-            let law: f64 = ctls.iter().map(|c| c.update_s).sum();
-            let steps: f64 = hosts.iter().map(|h| h.step_s).sum();
-            let per_cycle_us = |s: f64| {
-                if cycles > 0 {
-                    s * 1e6 / cycles as f64
-                } else {
-                    0.0
+                for t in 0..n {
+                    text += &format!(
+                        "[[trainer]]\nid = \"t{t}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"lead-pipe\"\nupdrs = \"2\"\n\n\
+                     [trainer.operator]\nkind = \"examiner\"\nrepetitions = 100\n\n",
+                        profile.display()
+                    );
                 }
-            };
-            runs.push(serde_json::json!({
+                let tag = format!("{}{n}{}", &mode.name()[..1], &rt.name()[..2]);
+                let (session, opts) = crate::bench_context(namespace)?.generated_session(
+                    &dir.join(format!("scale-{tag}.toml")),
+                    &text,
+                    format!("{namespace}-sc{tag}"),
+                )?;
+                let opts = RunOptions {
+                    clock: Some(Clock::Realtime),
+                    duration_s: Some(duration),
+                    realtime: Some(rt),
+                    ..opts
+                };
+                // The bare timer, in the same run: what the machine gives a
+                // 1 kHz loop that does nothing while the trainers run.
+                let ticks = (duration * 1000.0) as u64;
+                let bare = std::thread::spawn(move || {
+                    std::thread::sleep(Duration::from_millis(300));
+                    tonus_ipc::clock::measure_timer(1_000_000, ticks.saturating_sub(600).max(1))
+                });
+                let cpu0 = tonus_ipc::clock::children_cpu_s();
+                let wall0 = Instant::now();
+                let summary = tonus_supervisor::run(&session, &opts);
+                let wall = wall0.elapsed().as_secs_f64();
+                let cpu = tonus_ipc::clock::children_cpu_s() - cpu0;
+                let bare = bare
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("the bare timer thread panicked"))?;
+                let summary = summary?;
+                let drivers: Vec<_> = summary
+                    .trainers
+                    .iter()
+                    .filter_map(|t| t.driver.clone())
+                    .collect();
+                let ctls: Vec<_> = summary
+                    .trainers
+                    .iter()
+                    .filter_map(|t| t.controller.clone())
+                    .collect();
+                let hosts: Vec<_> = summary
+                    .trainers
+                    .iter()
+                    .filter_map(|t| t.behaviour_host.clone())
+                    .collect();
+                let cycles: u64 = drivers.iter().map(|d| d.cycles).sum();
+                let missed: u64 = drivers.iter().map(|d| d.missed_deadlines).sum();
+                let sim: f64 = drivers.iter().map(|d| d.device_step_s).sum();
+                let law: f64 = ctls.iter().map(|c| c.update_s).sum();
+                let steps: f64 = hosts.iter().map(|h| h.step_s).sum();
+                let per_cycle_us = |s: f64| {
+                    if cycles > 0 {
+                        s * 1e6 / cycles as f64
+                    } else {
+                        0.0
+                    }
+                };
+                let fifo = drivers
+                    .iter()
+                    .all(|d| d.realtime.as_ref().is_some_and(|r| r.is_fifo()));
+                runs.push(serde_json::json!({
                 "trainers": n,
                 "isolation": mode.name(),
+                "realtime": rt.name(),
+                "fifo": fifo,
+                "load": under.load,
+                "watchdog_trips": drivers.iter().map(|d| d.watchdog_trips).sum::<u64>(),
                 "pinned": session.file.session.pin(n, Clock::Realtime),
                 "processes": summary.processes.iter().map(|p| p.pid).collect::<std::collections::BTreeSet<_>>().len(),
                 "cycles": cycles,
@@ -415,16 +438,22 @@ pub fn scale(
                     "rest": per_cycle_us(cpu - sim - law - steps),
                 },
             }));
-            if !json {
-                tonus_bench_kit::progress::report(
-                    runs.len(),
-                    total,
-                    started,
-                    &format!("{n} trainers, {} isolation", mode.name()),
-                );
+                if !json {
+                    tonus_bench_kit::progress::report(
+                        runs.len(),
+                        total,
+                        started,
+                        &format!(
+                            "{n} trainers, {} isolation, real time {}",
+                            mode.name(),
+                            rt.name()
+                        ),
+                    );
+                }
             }
         }
     }
+    drop(hogs);
     let _ = std::fs::remove_dir_all(&dir);
     if json {
         println!(
@@ -435,10 +464,11 @@ pub fn scale(
     }
     tonus_bench_kit::progress::finish();
     println!(
-        "bench scale: simulated elbow trainers at 1 kHz in real time, {duration} s each, this machine ({} cores)",
+        "bench scale: simulated elbow trainers at 1 kHz in real time, {duration} s each, this machine ({} cores), {} CPU hog(s) beside them",
         std::thread::available_parallelism()
             .map(|n| n.get())
-            .unwrap_or(1)
+            .unwrap_or(1),
+        under.load
     );
     let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
     println!(
@@ -449,12 +479,14 @@ pub fn scale(
         f(&floor["pinned_us_per_cycle"]) / 10.0
     );
     println!(
-        "{:>8} {:>9} {:>5} {:>10} {:>10} {:>7} {:>7} {:>8} {:>8} {:>6} {:>8}   us per trainer-cycle: sim / law / behaviour / rest",
+        "{:>8} {:>9} {:>9} {:>5} {:>10} {:>10} {:>5} {:>7} {:>7} {:>8} {:>8} {:>6} {:>8}   us per trainer-cycle: sim / law / behaviour / rest",
         "trainers",
         "isolation",
+        "real time",
         "procs",
         "missed",
         "bare late",
+        "trips",
         "p50 us",
         "p99 us",
         "p99.9 us",
@@ -469,12 +501,18 @@ pub fn scale(
         let l = &r["latency_us"];
         let c = &r["split_us_per_trainer_cycle"];
         println!(
-            "{:>8} {:>9} {:>5} {:>10.2e} {:>10.2e} {:>7.0} {:>7.0} {:>8.0} {:>8.0} {:>6.1} {:>8.1}   {:.2} / {:.2} / {:.2} / {:.1}",
+            "{:>8} {:>9} {:>9} {:>5} {:>10.2e} {:>10.2e} {:>5} {:>7.0} {:>7.0} {:>8.0} {:>8.0} {:>6.1} {:>8.1}   {:.2} / {:.2} / {:.2} / {:.1}",
             r["trainers"],
             r["isolation"].as_str().unwrap_or(""),
+            format!(
+                "{}{}",
+                r["realtime"].as_str().unwrap_or(""),
+                if r["fifo"] == true { " (fifo)" } else { "" }
+            ),
             r["processes"],
             f(&r["missed_rate"]),
             f(&r["bare_timer_late_rate"]),
+            r["watchdog_trips"],
             f(&l["p50"]),
             f(&l["p99"]),
             f(&l["p999"]),

@@ -128,7 +128,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
         None => crate::default_session()?,
     };
     let duration = a.duration_s;
-    let modes = load::modes(a.realtime.as_deref())?;
+    let modes = load::modes(a.realtime.as_deref(), load::off_and_on)?;
     // A session on hardware runs once more with every device simulated, in
     // the same invocation, so the wire's cost reads beside the direct loop.
     let direct = crate::bench::simulated_copy(&path)?;

@@ -36,17 +36,25 @@ impl Drop for Load {
     }
 }
 
-/// `--realtime off,on`: the modes, in order; by default `off` and `on`
-/// where the host allows real time, else `off` alone (with a note why).
-pub fn modes(list: Option<&str>) -> anyhow::Result<Vec<RealtimeMode>> {
+/// `off` and `on` where the host allows real time, else `off` alone
+/// (with a note why): what `bench loop` compares by default.
+pub fn off_and_on() -> Vec<RealtimeMode> {
+    match tonus_realtime::permission() {
+        Ok(()) => vec![RealtimeMode::Off, RealtimeMode::On],
+        Err(d) => {
+            eprintln!("bench: real time only off: {d}");
+            vec![RealtimeMode::Off]
+        }
+    }
+}
+
+/// `--realtime off,on`: the modes, in order; without the option, `default`.
+pub fn modes(
+    list: Option<&str>,
+    default: impl FnOnce() -> Vec<RealtimeMode>,
+) -> anyhow::Result<Vec<RealtimeMode>> {
     let Some(list) = list else {
-        return Ok(match tonus_realtime::permission() {
-            Ok(()) => vec![RealtimeMode::Off, RealtimeMode::On],
-            Err(d) => {
-                eprintln!("bench: real time only off: {d}");
-                vec![RealtimeMode::Off]
-            }
-        });
+        return Ok(default());
     };
     let mut modes = Vec::new();
     for word in list.split(',').map(str::trim) {
@@ -69,13 +77,17 @@ mod tests {
     #[test]
     fn a_list_of_modes_reads_in_order_and_refuses_the_rest() {
         assert_eq!(
-            modes(Some("on,off")).unwrap(),
+            modes(Some("on,off"), Vec::new).unwrap(),
             [RealtimeMode::On, RealtimeMode::Off]
         );
         for (bad, says) in [("fast", "not auto"), ("on,on", "twice"), ("", "not auto")] {
-            let e = modes(Some(bad)).unwrap_err().to_string();
+            let e = modes(Some(bad), Vec::new).unwrap_err().to_string();
             assert!(e.contains(says), "{bad}: {e}");
         }
+        assert_eq!(
+            modes(None, || vec![RealtimeMode::Auto]).unwrap(),
+            [RealtimeMode::Auto]
+        );
     }
 
     #[test]

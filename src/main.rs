@@ -339,6 +339,29 @@ struct RunArgs {
     realtime: Option<tonus_config::RealtimeMode>,
 }
 
+/// `--load N` and `--realtime MODES` of a bench.
+#[derive(Args)]
+struct UnderArgs {
+    /// Run this many CPU hogs at normal priority beside the loops.
+    #[arg(long, default_value_t = 0)]
+    load: usize,
+    /// Real time of each run, in turn (a list: off,on); default auto, as a
+    /// session runs.
+    #[arg(long, value_name = "MODES")]
+    realtime: Option<String>,
+}
+
+impl UnderArgs {
+    fn resolve(&self) -> anyhow::Result<bench::Under> {
+        Ok(bench::Under {
+            load: self.load,
+            realtime: load::modes(self.realtime.as_deref(), || {
+                vec![tonus_config::RealtimeMode::Auto]
+            })?,
+        })
+    }
+}
+
 fn parse_realtime(s: &str) -> Result<tonus_config::RealtimeMode, String> {
     tonus_config::RealtimeMode::from_name(s).ok_or_else(|| format!("{s:?}: auto, on or off"))
 }
@@ -406,6 +429,8 @@ enum Bench {
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        under: UnderArgs,
     },
     /// The Zenoh bridge: e-stop, release and swap over loopback and over a
     /// delayed link, a state's age on arrival, what crosses the network per
@@ -448,6 +473,8 @@ enum Bench {
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        under: UnderArgs,
     },
     /// 1 to 32 simulated trainers in real time: missed deadlines, latency, CPU.
     Scale {
@@ -464,6 +491,8 @@ enum Bench {
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        under: UnderArgs,
     },
     /// Behaviour swaps in real time on one trainer: missed deadlines, takeover latency, cross-fade steps.
     Swap {
@@ -759,6 +788,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 chaos,
                 seed,
                 json,
+                under,
             } => soak::run(
                 &cli.namespace,
                 &soak::Options {
@@ -767,9 +797,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     chaos,
                     seed,
                     json,
+                    under: under.resolve()?,
                 },
             ),
-            Bench::Station { seconds, json } => station::bench::run(&cli.namespace, json, seconds),
+            Bench::Station {
+                seconds,
+                json,
+                under,
+            } => station::bench::run(&cli.namespace, json, seconds, &under.resolve()?),
             Bench::Remote { seconds, json } => {
                 station::remote_bench::run(&cli.namespace, json, seconds)
             }
@@ -778,7 +813,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 counts,
                 isolation,
                 json,
-            } => bench::scale(&cli.namespace, duration, &counts, &isolation, json),
+                under,
+            } => bench::scale(
+                &cli.namespace,
+                duration,
+                &counts,
+                &isolation,
+                &under.resolve()?,
+                json,
+            ),
         },
     }
 }

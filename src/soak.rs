@@ -38,6 +38,8 @@ pub struct Options {
     pub seed: u64,
     /// One JSON object on stdout.
     pub json: bool,
+    /// CPU hogs beside the session, and its real time (one mode).
+    pub under: crate::bench::Under,
 }
 
 /// The loop rate of the elbow trainer's profile, Hz.
@@ -989,11 +991,17 @@ fn soak(
     let session = dir.join("soak.toml");
     std::fs::write(&session, session_text(profile, o.trainers, duration_s))?;
     let stderr = std::fs::File::create(dir.join("session.stderr"))?;
+    let [realtime] = o.under.realtime[..] else {
+        bail!("bench soak runs one --realtime mode at a time (auto, on or off)");
+    };
+    // The hogs run as long as the session (dropped when this function returns).
+    let _hogs = crate::load::Load::start(o.under.load)?;
     let mut child = Command::new(exe)
         .env("TONUS_NAMESPACE", &base)
         .arg("run")
         .arg(&session)
         .args(["--json", "--duration", &format!("{duration_s}")])
+        .args(["--realtime", realtime.name()])
         .arg("--record")
         .arg(dir.join("soak.mcap"))
         .stdout(Stdio::piped())

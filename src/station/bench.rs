@@ -143,12 +143,85 @@ pub(super) fn loop_figures(summary: &tonus_supervisor::Summary) -> serde_json::V
         "cycles": cycles,
         "missed_deadlines": missed,
         "missed_rate": if cycles > 0 { missed as f64 / cycles as f64 } else { 0.0 },
+        "watchdog_trips": drivers.iter().map(|d| d.watchdog_trips).sum::<u64>(),
+        "off_intervals": drivers.iter().map(|d| d.off_intervals_total).sum::<u64>(),
+        "fifo": drivers.iter().all(|d| d.realtime.as_ref().is_some_and(|r| r.is_fifo())),
         "latency_us": summary.latency_us,
     })
 }
 
+/// Debian's Chromium, headless, with the station's page open (its live
+/// view and traces running) until killed.
+fn open_page(addr: &str, dir: &Path) -> anyhow::Result<Child> {
+    let profile = dir.join("chromium-profile");
+    std::fs::create_dir_all(&profile)?;
+    Command::new("/usr/bin/chromium")
+        .args([
+            "--headless=new",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-dev-shm-usage",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--disable-quic",
+            "--remote-debugging-port=0",
+        ])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg(format!("http://{addr}/"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .context("starting /usr/bin/chromium (Debian's chromium package) for the station's page")
+}
+
+/// The room for `seconds` under `mode`, with the station's page open in
+/// headless Chromium throughout: the loops' figures.
+fn with_browser(
+    namespace: &str,
+    dir: &Path,
+    text: &str,
+    seconds: f64,
+    mode: tonus_config::RealtimeMode,
+) -> anyhow::Result<serde_json::Value> {
+    let tag = format!("c{}", mode.name());
+    let (session, opts) = crate::bench_context(namespace)?.generated_session(
+        &dir.join(format!("{tag}.toml")),
+        text,
+        format!("{namespace}-st{tag}"),
+    )?;
+    let opts = RunOptions {
+        clock: Some(Clock::Realtime),
+        duration_s: Some(seconds),
+        realtime: Some(mode),
+        ..opts
+    };
+    let (mut station, addr, _token) = start_station(&opts.namespace_base, dir)?;
+    let mut page = open_page(&addr, dir)?;
+    let summary = tonus_supervisor::run(&session, &opts);
+    let page_alive = page.try_wait().ok().flatten().is_none();
+    let _ = page.kill();
+    let _ = page.wait();
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(station.id() as libc::pid_t, libc::SIGTERM) };
+    let _ = station.wait();
+    if !page_alive {
+        bail!("Chromium closed the station's page before the run ended");
+    }
+    let mut f = loop_figures(&summary?);
+    f["realtime"] = serde_json::json!(mode.name());
+    Ok(f)
+}
+
 /// `tonus bench station`.
-pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode> {
+pub fn run(
+    namespace: &str,
+    json: bool,
+    seconds: f64,
+    under: &crate::bench::Under,
+) -> anyhow::Result<ExitCode> {
     if !(seconds.is_finite() && seconds >= 4.0) {
         bail!("--seconds must be 4 or more");
     }
@@ -167,10 +240,12 @@ pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode
             RunOptions {
                 clock: Some(Clock::Realtime),
                 duration_s: Some(seconds),
+                realtime: under.realtime.first().copied(),
                 ..opts
             },
         ))
     };
+    let hogs = crate::load::Load::start(under.load)?;
 
     // 1. Without the station.
     if !json {
@@ -181,7 +256,19 @@ pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode
     let (session, opts) = session_run("a")?;
     let bare = tonus_supervisor::run(&session, &opts)?;
 
-    // 2. With it, a page connected, and control actions sent through it.
+    // 2. The page open in a real browser, under each real-time mode (before
+    // the run that ends with a stop request).
+    let mut browser = Vec::new();
+    for &mode in &under.realtime {
+        if !json {
+            eprintln!(
+                "bench station: {seconds} s with the page open in headless Chromium, real time {}…",
+                mode.name()
+            );
+        }
+        browser.push(with_browser(namespace, &dir, &text, seconds, mode)?);
+    }
+    // 3. With it, a page connected, and control actions sent through it.
     // This run lasts until the actions are measured (at least as long as
     // the first); the figures compared are rates and quantiles.
     let (session, opts) = session_run("b")?;
@@ -202,6 +289,7 @@ pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode
     // SAFETY: a signal to our own child.
     unsafe { libc::kill(station.id() as libc::pid_t, libc::SIGTERM) };
     let _ = station.wait();
+    drop(hogs);
     let _ = std::fs::remove_dir_all(&dir);
     let m = measured?;
 
@@ -211,6 +299,8 @@ pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode
         "seconds": seconds,
         "without_station": loop_figures(&bare),
         "with_station": loop_figures(&watched),
+        "load": under.load,
+        "with_browser": browser,
         "page_frames_per_s": m.frames as f64 / m.watched_s,
         "station_cpu_pct": 100.0 * cpu / m.watched_s,
         "estop_http_to_driver_latched_ms": quantiles(m.estop_ms),
@@ -222,20 +312,28 @@ pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode
     } else {
         let row = |name: &str, f: &serde_json::Value| {
             println!(
-                "  {name:<16} cycles {:>7}  missed {:>5} ({:.1e})  latency p50 {:>5.1} µs  p99 {:>6.1} µs  max {:>7.1} µs",
+                "  {name:<16} cycles {:>7}  missed {:>5} ({:.1e})  watchdog trips {:>3}  latency p50 {:>5.1} µs  p99 {:>6.1} µs  max {:>7.1} µs",
                 f["cycles"],
                 f["missed_deadlines"],
                 f["missed_rate"].as_f64().unwrap_or(0.0),
+                f["watchdog_trips"],
                 f["latency_us"]["p50"].as_f64().unwrap_or(0.0),
                 f["latency_us"]["p99"].as_f64().unwrap_or(0.0),
                 f["latency_us"]["max"].as_f64().unwrap_or(0.0),
             )
         };
         println!(
-            "bench station ({TRAINERS} trainers, {seconds} s each, realtime): the loops' figures"
+            "bench station ({TRAINERS} trainers, {seconds} s each, realtime, {} CPU hog(s)): the loops' figures",
+            under.load
         );
         row("without station", &result["without_station"]);
         row("with station", &result["with_station"]);
+        for b in &browser {
+            row(
+                &format!("Chromium, rt {}", b["realtime"].as_str().unwrap_or("")),
+                b,
+            );
+        }
         println!(
             "  the page's live view: {:.1} frames/s; the station's CPU: {:.1} % of one core",
             result["page_frames_per_s"].as_f64().unwrap_or(0.0),
