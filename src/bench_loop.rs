@@ -302,7 +302,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
     if let Some((rd, _)) = &recorded {
         let c = column(&Run {
             mode: last,
-            timer: main.timer.clone(),
+            timer: main.timer,
             trainer: main.trainer.clone(),
             driver: rd.clone(),
         });
@@ -311,7 +311,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
     if let Some((dd, _)) = &direct {
         let c = column(&Run {
             mode: last,
-            timer: main.timer.clone(),
+            timer: main.timer,
             trainer: main.trainer.clone(),
             driver: dd.clone(),
         });

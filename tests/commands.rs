@@ -74,8 +74,35 @@ fn every_shipped_session_runs_to_its_end() {
 #[test]
 fn bench_loop_prints_the_loop_beside_a_bare_timer() {
     let sb = Sandbox::new("bloop");
-    let v = json(&sb.run(&["bench", "loop", "--duration", "1", "--record", "--json"]));
+    let v = json(&sb.run(&[
+        "bench",
+        "loop",
+        "--duration",
+        "1",
+        "--record",
+        "--load",
+        "1",
+        "--realtime",
+        "off,on",
+        "--json",
+    ]));
     assert_eq!(v["bench"], "loop");
+    // Real time off and on side by side, a CPU hog beside both.
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2, "{v}");
+    for (run, (mode, policy)) in runs.iter().zip([("off", "other"), ("on", "fifo")]) {
+        assert_eq!(run["realtime"], mode, "{run}");
+        assert_eq!(run["load"], 1, "{run}");
+        assert_eq!(run["cycles"], 1000, "{run}");
+        assert_eq!(run["roles"]["driver"]["policy"], policy, "{run}");
+        assert_eq!(run["roles"]["behaviour_host"]["policy"], policy, "{run}");
+        // Measured by the loops themselves: no step allocates.
+        assert_eq!(run["allocations_per_cycle"], 0.0, "{run}");
+        assert!(run["watchdog_trips"].is_u64(), "{run}");
+        assert!(run["page_faults"]["major"].is_u64(), "{run}");
+        assert_eq!(run["bare_timer"]["ticks"], 1000, "{run}");
+    }
+    assert_eq!(runs[1]["page_faults"]["major"], 0, "{v}");
     assert_eq!(v["cycles"], 1000, "{v}");
     assert_eq!(v["recorded"]["cycles"], 1000, "{v}");
     assert_eq!(v["bare_timer"]["ticks"], 1000, "{v}");
@@ -112,6 +139,10 @@ fn bench_scale_runs_each_count() {
         "1,3",
         "--duration",
         "1",
+        "--load",
+        "1",
+        "--realtime",
+        "on",
         "--json",
     ]));
     // The floor under it all: three bare processes waking each other.
@@ -131,6 +162,12 @@ fn bench_scale_runs_each_count() {
     for (run, (isolation, n, processes)) in runs.iter().zip(expected) {
         assert_eq!(run["isolation"], isolation, "{run}");
         assert_eq!(run["trainers"], n, "{run}");
+        assert_eq!(
+            (run["realtime"].as_str(), run["fifo"].as_bool()),
+            (Some("on"), Some(true)),
+            "{run}"
+        );
+        assert_eq!(run["load"], 1, "{run}");
         assert_eq!(run["processes"], processes, "{run}");
         assert_eq!(run["cycles"], n * 1000, "{run}");
         assert!(run["cpu_pct"].as_f64().unwrap() > 0.0, "{run}");

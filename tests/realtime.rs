@@ -338,7 +338,7 @@ fn the_allocation_count_sees_a_step_that_allocates() {
     let t = &quiet["trainers"][0];
     for role in ["driver", "controller", "behaviour_host"] {
         let s = &t[role]["steady"];
-        assert_eq!(s["cycles"].as_u64().unwrap() > 1000, true, "{role}: {s}");
+        assert!(s["cycles"].as_u64().unwrap() > 1000, "{role}: {s}");
         assert_eq!(s["allocations"], 0, "{role}: {s}");
     }
     let noisy = run(

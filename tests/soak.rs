@@ -21,6 +21,8 @@ fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
                 "--chaos",
                 "--seed",
                 "3",
+                "--load",
+                "1",
                 "--json",
             ]);
             c

@@ -435,7 +435,25 @@ fn the_station_listens_beyond_loopback_only_with_a_token_file() {
 #[test]
 fn bench_station_prints_the_loops_with_and_without_the_station() {
     let sb = Sandbox::new("bstation");
-    let v = common::json(&sb.run(&["bench", "station", "--seconds", "5", "--json"]));
+    let v = common::json(&sb.run(&[
+        "bench",
+        "station",
+        "--seconds",
+        "5",
+        "--realtime",
+        "on",
+        "--load",
+        "1",
+        "--json",
+    ]));
+    // The page open in a real headless Chromium, under real time.
+    let browser = v["with_browser"].as_array().unwrap();
+    assert_eq!(browser.len(), 1, "{v}");
+    assert_eq!(browser[0]["realtime"], "on", "{v}");
+    assert_eq!(browser[0]["fifo"], true, "{v}");
+    assert_eq!(browser[0]["cycles"], 3 * 5000, "{v}");
+    assert!(browser[0]["watchdog_trips"].is_u64(), "{v}");
+    assert_eq!(v["load"], 1, "{v}");
     for run in ["without_station", "with_station"] {
         let cycles = v[run]["cycles"].as_u64().unwrap();
         // Three trainers at 1 kHz for 5 s, less the start.
