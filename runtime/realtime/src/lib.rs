@@ -152,7 +152,8 @@ impl Realtime {
             },
             priority: self.priority,
             cpu: current_cpu().map_or(-1, |c| c as i32),
-            flags: (u32::from(self.memory_locked) * RealtimeState::FLAG_LOCKED) | ((why as u32) << 8),
+            flags: (u32::from(self.memory_locked) * RealtimeState::FLAG_LOCKED)
+                | ((why as u32) << 8),
         }
     }
 
