@@ -55,6 +55,7 @@ pub fn swap(
         record: None,
         hold_at_cycle: 0,
         realtime: None,
+        overwrite: false,
     };
     let runner = std::thread::spawn(move || tonus_supervisor::run(&session, &opts));
     let ns = Namespace::trainer(namespace, &trainer)?;

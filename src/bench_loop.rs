@@ -121,6 +121,17 @@ fn timer_json(t: &TimerJitter) -> serde_json::Value {
     })
 }
 
+/// A run on the real-time clock for `duration_s`, scheduled as `mode`.
+fn realtime(duration_s: f64, mode: RealtimeMode, record: Option<PathBuf>) -> crate::Asked {
+    crate::Asked {
+        clock: Some(Clock::Realtime),
+        duration: Some(duration_s),
+        record,
+        realtime: Some(mode),
+        ..crate::Asked::default()
+    }
+}
+
 /// `tonus bench loop`.
 pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
     let path = match a.session {
@@ -148,15 +159,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
         );
         let timer = timer(mode, ticks)?;
         progress::report(2 * i + 1, steps, started, &format!("the loop, {what}"));
-        let s = crate::supervise_traced(
-            namespace,
-            path.clone(),
-            Some(Clock::Realtime),
-            Some(duration),
-            None,
-            None,
-            Some(mode),
-        )?;
+        let s = crate::supervise(namespace, path.clone(), realtime(duration, mode, None))?;
         let (trainer, driver) = first(s)?;
         runs.push(Run {
             mode,
@@ -173,14 +176,10 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
         step += 1;
         let file =
             std::env::temp_dir().join(format!("tonus-bench-loop-{}.mcap", std::process::id()));
-        let s = crate::supervise_traced(
+        let s = crate::supervise(
             namespace,
             path.clone(),
-            Some(Clock::Realtime),
-            Some(duration),
-            None,
-            Some(file.clone()),
-            Some(last),
+            realtime(duration, last, Some(file.clone())),
         );
         let _ = std::fs::remove_file(&file);
         let (t, d) = first(s?)?;
@@ -191,14 +190,10 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
     let direct = match direct {
         Some(copy) => {
             progress::report(step, steps, started, "the loop, simulated directly");
-            let s = crate::supervise_traced(
+            let s = crate::supervise(
                 namespace,
                 copy.path().to_path_buf(),
-                Some(Clock::Realtime),
-                Some(duration),
-                None,
-                None,
-                Some(last),
+                realtime(duration, last, None),
             )?;
             let (t, d) = first(s)?;
             Some((d, t.controller))

@@ -220,6 +220,9 @@ enum Command {
         /// Seconds to record (default: until Ctrl-C).
         #[arg(long)]
         duration: Option<f64>,
+        /// Replace an existing recording (never a file that is not one).
+        #[arg(long)]
+        overwrite: bool,
     },
     /// Protocols run on a running trainer.
     Protocol {
@@ -337,6 +340,10 @@ struct RunArgs {
     /// `auto` (where the host allows it), `on` (or refuse to start), `off`.
     #[arg(long, value_name = "MODE", value_parser = parse_realtime)]
     realtime: Option<tonus_config::RealtimeMode>,
+    /// Replace an existing recording (never a session, a profile or a file
+    /// that is not an MCAP recording).
+    #[arg(long)]
+    overwrite: bool,
 }
 
 /// `--load N` and `--realtime MODES` of a bench.
@@ -752,12 +759,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             trainer,
             out,
             duration,
+            overwrite,
         } => station::record::run(&station::record::Options {
             connect: remote,
             config: zenoh_config,
             trainers: trainer,
             out,
             duration_s: duration,
+            overwrite,
         }),
         Command::Bench { bench } => match bench {
             Bench::Loop {
@@ -837,6 +846,28 @@ pub(crate) fn load(path: &Path) -> anyhow::Result<Session> {
     Ok(session)
 }
 
+/// The session's `record` by the rule a run applies: a recording never
+/// replaces a file it did not write.
+fn check_recordings(session: &Session) -> Result<(), ConfigErrors> {
+    let s = &session.file.session;
+    let stamp = tonus_supervisor::time_stamp();
+    let errors: Vec<_> = session
+        .recording_problems(None, s.record_overwrite, &stamp)
+        .into_iter()
+        .map(|(id, p)| {
+            session.source.error_at(
+                &["session".into(), "record".into()],
+                format!("the recording of {id}: {p}"),
+            )
+        })
+        .collect();
+    if errors.is_empty() {
+        Ok(())
+    } else {
+        Err(ConfigErrors(errors))
+    }
+}
+
 /// Checks every trainer's behaviour against its plugin's declaration.
 fn check_behaviours(session: &Session) -> Result<(), ConfigErrors> {
     let mut errors = Vec::new();
@@ -895,27 +926,31 @@ fn check_behaviours(session: &Session) -> Result<(), ConfigErrors> {
     }
 }
 
-fn supervise_traced(
-    namespace: &str,
-    session_path: PathBuf,
+/// What `tonus run` (and `bench loop`) asks of a run beyond its session.
+#[derive(Default)]
+pub(crate) struct Asked {
     clock: Option<Clock>,
     duration: Option<f64>,
     trace_dir: Option<PathBuf>,
     record: Option<PathBuf>,
     realtime: Option<tonus_config::RealtimeMode>,
-) -> anyhow::Result<Summary> {
+    overwrite: bool,
+}
+
+fn supervise(namespace: &str, session_path: PathBuf, a: Asked) -> anyhow::Result<Summary> {
     let session = load(&session_path)?;
     signals::install();
     let opts = RunOptions {
         session_path,
         namespace_base: namespace.to_string(),
-        clock,
-        duration_s: duration,
+        clock: a.clock,
+        duration_s: a.duration,
         exe: std::env::current_exe().context("locating the tonus executable")?,
-        trace_dir,
-        record,
+        trace_dir: a.trace_dir,
+        record: a.record,
         hold_at_cycle: 0,
-        realtime,
+        realtime: a.realtime,
+        overwrite: a.overwrite,
     };
     tonus_supervisor::run(&session, &opts)
 }
@@ -936,14 +971,17 @@ fn run(namespace: &str, args: RunArgs) -> anyhow::Result<ExitCode> {
     if let Some(dir) = &args.trace {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let summary = supervise_traced(
+    let summary = supervise(
         namespace,
         path,
-        clock,
-        args.duration,
-        args.trace.clone(),
-        args.record.clone(),
-        args.realtime,
+        Asked {
+            clock,
+            duration: args.duration,
+            trace_dir: args.trace.clone(),
+            record: args.record.clone(),
+            realtime: args.realtime,
+            overwrite: args.overwrite,
+        },
     )?;
     if args.json {
         println!("{}", serde_json::to_string(&summary)?);
@@ -1159,6 +1197,7 @@ fn check(files: &[PathBuf]) -> ExitCode {
             if kind == FileKind::Session {
                 let session = load_session(f, &devices::DEVICES)?;
                 check_behaviours(&session)?;
+                check_recordings(&session)?;
             }
             Ok(kind)
         });
@@ -1283,6 +1322,7 @@ fn role(args: &tonus_roles::RoleCommand) -> anyhow::Result<ExitCode> {
             let out = args.out.clone().context("the recorder needs --out FILE")?;
             let opts = tonus_recorder::Options {
                 out,
+                overwrite: args.overwrite,
                 period_ns: (1e9 / trainer.profile.device().rate_hz.get()).round() as u64,
                 joints: trainer.profile.limits().len(),
                 metadata: recording::metadata(&session, trainer, clock),

@@ -22,6 +22,8 @@ pub struct Options {
     pub out: PathBuf,
     /// Seconds to record (None: until SIGINT or SIGTERM).
     pub duration_s: Option<f64>,
+    /// Replace an existing recording (never a file that is not one).
+    pub overwrite: bool,
 }
 
 /// The file trainer `host/id` is recorded into.
@@ -146,7 +148,7 @@ async fn record(session: &zenoh::Session, o: &Options) -> anyhow::Result<Vec<ser
         );
         metadata.push(("remote".to_string(), how));
         let path = path_for(&o.out, host, id, several);
-        let mut mcap = Mcap::create(&path, &metadata)?;
+        let mut mcap = Mcap::create(&path, &metadata, o.overwrite)?;
         if let Some(b) = card["plugin"].as_str() {
             mcap.note_plugin(
                 b,

@@ -246,9 +246,15 @@ pub struct SessionSection {
     #[serde(default = "default_step_budget_us")]
     pub step_budget_us: Positive,
     /// Record every trainer to this MCAP file (relative to the session
-    /// file; `{trainer}` becomes the trainer's id, and with several trainers
-    /// and no `{trainer}` the id is added before the extension).
+    /// file; `{trainer}` becomes the trainer's id, `{session}` the session's
+    /// name, `{time}` the run's start, and with several trainers and no
+    /// `{trainer}` the id is added before the extension). An existing file
+    /// is never replaced unless it is a recording and `record_overwrite`.
     pub record: Option<String>,
+    /// Replace an existing recording (never a session, a profile or a file
+    /// that is not an MCAP recording).
+    #[serde(default)]
+    pub record_overwrite: bool,
     /// Start the instructor's station (`tonus serve`) on this address with
     /// the session, for example "127.0.0.1:8080".
     pub serve: Option<String>,

@@ -2,7 +2,7 @@
 
 use crate::{DeviceKind, Profile};
 use std::collections::BTreeSet;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use tonus_config::{ConfigError, ConfigErrors, Key, ProfileHeader, SessionFile, Source};
 
 /// The behaviour a trainer starts with: a name and its parameters.
@@ -77,6 +77,161 @@ impl Session {
     pub fn trainer(&self, id: &str) -> Option<&Trainer> {
         self.trainers.iter().find(|t| t.id == id)
     }
+
+    /// Every trainer's recording for `template` (`tonus run --record`, else
+    /// the session's `record`, relative to the session file), with
+    /// `{trainer}`, `{session}` and `{time}` replaced ([`recording_file`]);
+    /// `stamp` is the run's start (`{time}`). Empty when nothing is recorded.
+    pub fn recordings(&self, template: Option<&Path>, stamp: &str) -> Vec<(String, PathBuf)> {
+        let template = template.map(Path::to_path_buf).or_else(|| {
+            self.file
+                .session
+                .record
+                .as_ref()
+                .map(|r| self.source.resolve(r))
+        });
+        let Some(template) = template else {
+            return Vec::new();
+        };
+        self.trainers
+            .iter()
+            .map(|t| {
+                let name = &self.file.session.name;
+                let n = self.trainers.len();
+                (
+                    t.id.clone(),
+                    recording_file(&template, name, &t.id, n, stamp),
+                )
+            })
+            .collect()
+    }
+
+    /// The files of this run a recording never replaces: the session file
+    /// and every trainer's profile.
+    pub fn own_files(&self) -> Vec<PathBuf> {
+        std::iter::once(self.source.path().to_path_buf())
+            .chain(
+                self.trainers
+                    .iter()
+                    .map(|t| t.profile_source.path().to_path_buf()),
+            )
+            .collect()
+    }
+
+    /// Why any of this run's recordings may not be written (see
+    /// [`recording_target_problem`]), as (trainer, problem).
+    pub fn recording_problems(
+        &self,
+        template: Option<&Path>,
+        overwrite: bool,
+        stamp: &str,
+    ) -> Vec<(String, String)> {
+        let own = self.own_files();
+        let mut seen = BTreeSet::new();
+        let mut problems = Vec::new();
+        for (id, path) in self.recordings(template, stamp) {
+            if !seen.insert(path.clone()) {
+                problems.push((
+                    id,
+                    format!(
+                        "{} is the recording of another trainer too; put {{trainer}} in the name",
+                        path.display()
+                    ),
+                ));
+                continue;
+            }
+            if let Some(p) = recording_path_problem(&path)
+                .or_else(|| recording_target_problem(&path, overwrite, &own))
+            {
+                problems.push((id, p));
+            }
+        }
+        problems
+    }
+}
+
+/// The first bytes of every MCAP file.
+pub const MCAP_MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+/// A trainer's recording for `template`: `{trainer}` becomes its id,
+/// `{session}` the session's name and `{time}` `stamp` (the run's start,
+/// `20261218-225445`); with several trainers and no `{trainer}`, `-<id>`
+/// goes before the extension (`run.mcap` → `run-left.mcap`).
+pub fn recording_file(
+    template: &Path,
+    session: &str,
+    id: &str,
+    trainers: usize,
+    stamp: &str,
+) -> PathBuf {
+    let text = template.to_string_lossy();
+    let named = text.contains("{trainer}");
+    let text = text
+        .replace("{trainer}", id)
+        .replace("{session}", session)
+        .replace("{time}", stamp);
+    let path = PathBuf::from(text);
+    if named || trainers <= 1 {
+        return path;
+    }
+    let stem = path
+        .file_stem()
+        .map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned());
+    let name = match path.extension() {
+        Some(ext) => format!("{stem}-{id}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-{id}"),
+    };
+    path.with_file_name(name)
+}
+
+/// Why a recording may not be written over what is at `path`: it is one of
+/// `own` (the run's session or a profile: never); it is not a regular file,
+/// or not an MCAP recording (never: a recording replaces only a
+/// recording); it is a recording and `overwrite` was not asked.
+pub fn recording_target_problem(path: &Path, overwrite: bool, own: &[PathBuf]) -> Option<String> {
+    let meta = match std::fs::symlink_metadata(path) {
+        Ok(m) => m,
+        Err(_) => return None,
+    };
+    let canonical = std::fs::canonicalize(path).ok();
+    if own.iter().any(|f| {
+        std::fs::canonicalize(f)
+            .ok()
+            .is_some_and(|f| Some(&f) == canonical.as_ref())
+    }) {
+        return Some(format!(
+            "{} is a file of this run (its session or a profile); a recording never replaces it",
+            path.display()
+        ));
+    }
+    if !meta.file_type().is_file() {
+        return Some(format!(
+            "{} exists and is not a regular file; a recording never replaces it",
+            path.display()
+        ));
+    }
+    if !is_mcap(path) {
+        return Some(format!(
+            "{} exists and is not an MCAP recording; a recording never replaces it (choose another name)",
+            path.display()
+        ));
+    }
+    (!overwrite).then(|| {
+        format!(
+            "{} exists; to replace it give --overwrite (or record_overwrite = true under [session]), \
+             or put {{time}} in the name (for example \"{{session}}-{{trainer}}-{{time}}.mcap\")",
+            path.display()
+        )
+    })
+}
+
+/// Whether `path` starts as an MCAP file does.
+pub fn is_mcap(path: &Path) -> bool {
+    use std::io::Read;
+    let mut head = [0u8; 8];
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_exact(&mut head))
+        .is_ok_and(|()| &head == MCAP_MAGIC)
 }
 
 /// What a checked file turned out to be.

@@ -14,7 +14,10 @@
 //! - Metadata: `format` (the message format's [`FORMAT_VERSION`], and where
 //!   each joint's units come from: its kind, in the `profile` record), the
 //!   identities the supervisor hands over (session, profile, trainer) and, at
-//!   the end, every plugin that ran (name, version, file hash) and what was
+//!   the end, every plugin that ran (name, version, file hash), how each
+//!   loop was scheduled (`realtime`: `driver.policy`, `driver.priority`,
+//!   `driver.cpu`, `driver.memory_locked`, `driver.why_not`, and the same
+//!   for `controller`, `behaviour_host` and `recorder`) and what was
 //!   written.
 //! - Joint fields are named for their quantity (`position`, `velocity`,
 //!   `effort`): rad, rad/s, N·m on a revolute joint, m, m/s, N on a
@@ -30,7 +33,6 @@ pub mod reader;
 
 pub use tonus_roles::RecorderReport;
 
-use anyhow::Context;
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, WriteOptions, Writer};
 use serde_json::json;
@@ -49,8 +51,11 @@ use tonus_messages::{
 /// What to record and where.
 #[derive(Debug, Clone)]
 pub struct Options {
-    /// The MCAP file to write (replaced if it exists).
+    /// The MCAP file to write: a new one, or with `overwrite` one that
+    /// is an earlier recording.
     pub out: PathBuf,
+    /// Replace `out` if it is a recording.
+    pub overwrite: bool,
     /// Loop period, ns (for the log time of each cycle).
     pub period_ns: u64,
     /// Joints recorded per message.
@@ -165,12 +170,38 @@ pub struct Mcap {
 impl Mcap {
     /// Creates `path` (replacing it) with the channels and the metadata
     /// records `metadata` (record name, key-values).
+    /// A new recording at `path`, which must not exist; with `overwrite`
+    /// it may be an earlier recording (an MCAP file), never anything else.
     pub fn create(
         path: &std::path::Path,
         metadata: &[(String, BTreeMap<String, String>)],
+        overwrite: bool,
     ) -> anyhow::Result<Self> {
-        let file = File::create(path)
-            .with_context(|| format!("cannot create the recording {}", path.display()))?;
+        let mut open = std::fs::OpenOptions::new();
+        open.write(true);
+        if overwrite && std::fs::symlink_metadata(path).is_ok() {
+            let is_recording =
+                std::fs::symlink_metadata(path).is_ok_and(|m| m.is_file()) && reader::is_mcap(path);
+            anyhow::ensure!(
+                is_recording,
+                "{} exists and is not an MCAP recording; a recording never replaces it",
+                path.display()
+            );
+            open.truncate(true);
+        } else {
+            // Atomically: a file that appeared meanwhile is not replaced.
+            open.create_new(true);
+        }
+        let file = open.open(path).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::AlreadyExists {
+                anyhow::anyhow!(
+                    "{} exists; give --overwrite to replace a recording, or choose another name",
+                    path.display()
+                )
+            } else {
+                anyhow::anyhow!("cannot create the recording {}: {e}", path.display())
+            }
+        })?;
         let mut out = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .profile("tonus")
@@ -381,7 +412,7 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
     let hb_pub = ns.publisher(&node, topics::HEARTBEAT_RECORDER)?;
 
     let mut rec = Recording {
-        out: Mcap::create(&opts.out, &opts.metadata)?,
+        out: Mcap::create(&opts.out, &opts.metadata, opts.overwrite)?,
         period_s: opts.period_ns as f64 * 1e-9,
         joints: opts.joints,
         state: Seq::default(),

@@ -16,6 +16,15 @@ pub struct Recording {
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
+/// Whether the file at `path` starts as an MCAP file does.
+pub fn is_mcap(path: &std::path::Path) -> bool {
+    use std::io::Read;
+    let mut head = [0u8; 8];
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_exact(&mut head))
+        .is_ok_and(|()| head[..] == *MAGIC)
+}
+
 impl Recording {
     /// Reads `path`; refuses a file that is not MCAP.
     pub fn open(path: &Path) -> anyhow::Result<Self> {

@@ -102,6 +102,8 @@ pub struct RoleCommand {
     pub hold_at_cycle: u64,
     /// Whether the loop asks for real-time scheduling.
     pub realtime: RealtimeMode,
+    /// Recorder: `out` may replace an earlier recording.
+    pub overwrite: bool,
 }
 
 impl RoleCommand {
@@ -135,6 +137,9 @@ impl RoleCommand {
         }
         for t in &self.recorded {
             pair("--recorded", t.into());
+        }
+        if self.overwrite {
+            pair("--overwrite", "yes".into());
         }
         if self.hold_at_cycle != 0 {
             pair("--hold-at-cycle", self.hold_at_cycle.to_string().into());
@@ -180,6 +185,7 @@ impl RoleCommand {
             recorded: Vec::new(),
             hold_at_cycle: 0,
             realtime: RealtimeMode::Auto,
+            overwrite: false,
         };
         while let Some(key) = args.next() {
             let key = key
@@ -215,6 +221,12 @@ impl RoleCommand {
                     let v = text()?;
                     c.realtime = RealtimeMode::from_name(&v)
                         .ok_or(format!("--realtime {v:?}: auto, on or off"))?;
+                }
+                "--overwrite" => {
+                    c.overwrite = match text()?.as_str() {
+                        "yes" => true,
+                        other => return Err(format!("--overwrite {other:?}: yes")),
+                    }
                 }
                 "--trainer" => c.trainers.push(text()?),
                 "--trace" => c.trace_dir = Some(PathBuf::from(value)),
@@ -293,6 +305,7 @@ mod tests {
             recorded: vec!["a".into()],
             hold_at_cycle: 20_000,
             realtime: RealtimeMode::On,
+            overwrite: true,
         }
     }
 
@@ -317,7 +330,7 @@ mod tests {
             args.join(" "),
             "__role behaviour-host --session /lab/room 1.toml --namespace tonus --clock lockstep \
              --duration 2.5 --realtime on --trainer a --trainer b --trace /tmp/traces --out /tmp/a.mcap \
-             --recorded a --hold-at-cycle 20000 --behaviour b=lead-pipe --set b=updrs=3 --set b=muscle=biceps \
+             --recorded a --overwrite yes --hold-at-cycle 20000 --behaviour b=lead-pipe --set b=updrs=3 --set b=muscle=biceps \
              --behaviour a=/lib/x.so"
         );
     }

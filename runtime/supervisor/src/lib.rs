@@ -55,7 +55,7 @@ pub struct RunOptions {
     pub exe: PathBuf,
     /// Where controllers write their per-cycle traces (`<trainer>.csv`), if anywhere.
     pub trace_dir: Option<PathBuf>,
-    /// Record every trainer to this MCAP file (see [`recording_path`]);
+    /// Record every trainer to this MCAP file (see `Session::recordings`);
     /// overrides the session's `record`.
     pub record: Option<PathBuf>,
     /// Lockstep: the behaviour hosts start holding device time at this
@@ -65,27 +65,10 @@ pub struct RunOptions {
     pub hold_at_cycle: u64,
     /// Overrides the session's `realtime`.
     pub realtime: Option<RealtimeMode>,
-}
-
-/// The recording of trainer `id` for the path `template`: `{trainer}` is
-/// replaced by the id; with several trainers and no `{trainer}`, `-<id>` goes
-/// before the extension (`run.mcap` → `run-left.mcap`).
-pub fn recording_path(template: &std::path::Path, id: &str, trainers: usize) -> PathBuf {
-    let text = template.to_string_lossy();
-    if text.contains("{trainer}") {
-        return PathBuf::from(text.replace("{trainer}", id));
-    }
-    if trainers <= 1 {
-        return template.to_path_buf();
-    }
-    let stem = template
-        .file_stem()
-        .map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned());
-    let name = match template.extension() {
-        Some(ext) => format!("{stem}-{id}.{}", ext.to_string_lossy()),
-        None => format!("{stem}-{id}"),
-    };
-    template.with_file_name(name)
+    /// Replace existing recordings (`tonus run --overwrite`, or the
+    /// session's `record_overwrite`); never a session, a profile or a file
+    /// that is not an MCAP recording.
+    pub overwrite: bool,
 }
 
 /// One process of a trainer.
@@ -165,6 +148,26 @@ pub struct Summary {
     /// Real time: asked, allowed, and the supervisor's own; each role's
     /// loop says its own in its report (`realtime`, `steady`).
     pub realtime: RealtimeSummary,
+}
+
+/// Now, local time, as a recording's `{time}`: `20261218-225445`.
+pub fn time_stamp() -> String {
+    // SAFETY: time and localtime_r fill values we own.
+    let tm = unsafe {
+        let t = libc::time(core::ptr::null_mut());
+        let mut tm: libc::tm = core::mem::zeroed();
+        libc::localtime_r(&t, &mut tm);
+        tm
+    };
+    format!(
+        "{:04}{:02}{:02}-{:02}{:02}{:02}",
+        tm.tm_year + 1900,
+        tm.tm_mon + 1,
+        tm.tm_mday,
+        tm.tm_hour,
+        tm.tm_min,
+        tm.tm_sec
+    )
 }
 
 /// How a session's loops are scheduled: what was asked, whether the host
@@ -347,6 +350,7 @@ fn role_command(
         out: None,
         recorded: Vec::new(),
         hold_at_cycle: 0,
+        overwrite: role == Role::Recorder && opts.overwrite,
         // The recorder is not a loop: it stays at normal priority.
         realtime: if role == Role::Recorder {
             RealtimeMode::Off
@@ -499,8 +503,21 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     let realtime = realtime_of(session, opts, clock)?;
     let opts = &RunOptions {
         realtime: Some(realtime.mode),
+        overwrite: opts.overwrite || session.file.session.record_overwrite,
         ..opts.clone()
     };
+    // A recording never replaces a file it did not write: refused before
+    // anything starts.
+    let stamp = time_stamp();
+    let problems = session.recording_problems(opts.record.as_deref(), opts.overwrite, &stamp);
+    if !problems.is_empty() {
+        let list: Vec<String> = problems
+            .iter()
+            .map(|(id, p)| format!("the recording of {id}: {p}"))
+            .collect();
+        bail!("{}", list.join("; "));
+    }
+    let recordings = session.recordings(opts.record.as_deref(), &stamp);
     let duration_s = opts.duration_s.unwrap_or_else(|| session.duration_s());
     if !(duration_s.is_finite() && duration_s > 0.0) {
         bail!("the duration must be a positive number of seconds (got {duration_s})");
@@ -590,25 +607,14 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         let host_status = ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?;
         let driver_control = ns.publisher(&node, topics::CONTROL_DRIVER)?;
         let now = Instant::now();
-        let recording = opts
-            .record
-            .clone()
-            .or_else(|| {
-                session.file.session.record.as_ref().map(|r| {
-                    let base = session
-                        .source
-                        .path()
-                        .parent()
-                        .unwrap_or(std::path::Path::new("."));
-                    base.join(r)
-                })
-            })
-            .map(|template| recording_path(&template, &t.id, session.trainers.len()))
-            .map(|p| match std::env::current_dir() {
-                // Absolute, so that others (a protocol saving beside it) find it.
-                Ok(cwd) if p.is_relative() => cwd.join(p),
-                _ => p,
-            });
+        let recording =
+            recordings.iter().find(|(id, _)| *id == t.id).map(
+                |(_, p)| match std::env::current_dir() {
+                    // Absolute, so that others (a protocol saving beside it) find it.
+                    Ok(cwd) if p.is_relative() => cwd.join(p),
+                    _ => p.clone(),
+                },
+            );
         let recorder = match recording {
             Some(path) => Some(Recorder {
                 heartbeat: ns.subscriber(&node, topics::HEARTBEAT_RECORDER)?,

@@ -156,6 +156,7 @@ impl Context {
             record: None,
             hold_at_cycle: 0,
             realtime: None,
+            overwrite: false,
         };
         Ok((session, opts))
     }
