@@ -136,6 +136,19 @@ fn the_station_runs_a_three_trainer_room_in_a_browser() {
         "(c => [c.querySelector('.position-unit').textContent, ...[...c.querySelectorAll('.effort-unit')].map(u => u.textContent)])(document.querySelector('.trainer[data-id=\"bench-1\"]'))",
     );
     assert_eq!(units, serde_json::json!(["rad", "N·m", "N·m"]));
+    // How each loop is scheduled, as the trainer's card says it (this
+    // machine allows real time: tests/realtime.rs).
+    let rt = b.eval(
+        "document.querySelector('.trainer[data-id=\"bench-1\"] .realtime').textContent",
+    );
+    let rt = rt.as_str().unwrap_or_default();
+    assert!(
+        rt.starts_with("real time: driver fifo 49")
+            && rt.contains("controller fifo 48")
+            && rt.contains("host fifo 46")
+            && rt.contains("locked"),
+        "{rt}"
+    );
 
     // The trace moves: the angle the page shows changes within a second,
     // and frames arrive at 30 a second (at least 20 counted in one).
