@@ -55,16 +55,12 @@ pub fn trainer_json(t: &TrainerStatus) -> serde_json::Value {
 
 /// How one role's loop runs, as `tonus status --json` and the station say it.
 pub fn realtime_json(s: &tonus_messages::RealtimeState) -> serde_json::Value {
-    use tonus_messages::RealtimeState as R;
-    let why = tonus_realtime::WhyNot::from_code(s.why_not())
-        .filter(|w| *w != tonus_realtime::WhyNot::InUse)
-        .map(|w| w.words());
     serde_json::json!({
-        "policy": match s.policy { R::POLICY_FIFO => "fifo", R::POLICY_OTHER => "other", _ => "unknown" },
+        "policy": tonus_realtime::policy_name(s),
         "priority": s.priority,
         "cpu": (s.cpu >= 0).then_some(s.cpu),
-        "memory_locked": s.flags & R::FLAG_LOCKED != 0,
-        "why_not": why,
+        "memory_locked": s.flags & tonus_messages::RealtimeState::FLAG_LOCKED != 0,
+        "why_not": tonus_realtime::why_words(s),
     })
 }
 

@@ -156,3 +156,22 @@ fn session_trainer_and_time_name_a_new_file() {
     assert!(std::path::Path::new(&written).exists());
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
+
+/// `tonus plot` reads only regular files: a device that never ends
+/// (`/dev/zero`) is refused at once, where it used to hang.
+#[test]
+fn plot_refuses_a_file_that_is_not_regular() {
+    let sb = Sandbox::new("plotdev");
+    let out = run_bounded(
+        {
+            let mut c = sb.tonus();
+            c.args(["plot", "/dev/zero", "-o"])
+                .arg(sb.dir.join("x.png"));
+            c
+        },
+        std::time::Duration::from_secs(30),
+        "tonus plot /dev/zero",
+    );
+    refused(&out, "/dev/zero is not a regular file");
+    assert!(!sb.dir.join("x.png").exists());
+}

@@ -138,9 +138,8 @@ fn the_station_runs_a_three_trainer_room_in_a_browser() {
     assert_eq!(units, serde_json::json!(["rad", "N·m", "N·m"]));
     // How each loop is scheduled, as the trainer's card says it (this
     // machine allows real time: tests/realtime.rs).
-    let rt = b.eval(
-        "document.querySelector('.trainer[data-id=\"bench-1\"] .realtime').textContent",
-    );
+    let rt =
+        b.eval("document.querySelector('.trainer[data-id=\"bench-1\"] .realtime').textContent");
     let rt = rt.as_str().unwrap_or_default();
     assert!(
         rt.starts_with("real time: driver fifo 49")

@@ -652,13 +652,9 @@ pub fn run(
             .name("control".into())
             .spawn(move || control_thread(starts, done))?
     };
-    let realtime = tonus_realtime::enter(opts.realtime, lockstep, tonus_roles::priority::HOST_LOOP)
-        .map_err(|d| anyhow::anyhow!("behaviour host: {d}"))?;
-    let rt_state = realtime.state(tonus_realtime::why_not_of(
-        &realtime,
-        opts.realtime,
-        lockstep,
-    ));
+    let (realtime, rt_state) =
+        tonus_realtime::enter_loop(opts.realtime, lockstep, tonus_roles::priority::HOST_LOOP)
+            .map_err(|d| anyhow::anyhow!("behaviour host: {d}"))?;
     for u in units.iter_mut() {
         u.realtime = rt_state;
     }

@@ -459,14 +459,9 @@ pub fn run(
     // The states of this wake-up, one slot per unit (preallocated).
     let mut pending: Vec<Option<DeviceState>> = vec![None; units.len()];
 
-    let realtime =
-        tonus_realtime::enter(opts.realtime, lockstep, tonus_roles::priority::CONTROLLER)
+    let (realtime, rt_state) =
+        tonus_realtime::enter_loop(opts.realtime, lockstep, tonus_roles::priority::CONTROLLER)
             .map_err(|d| anyhow::anyhow!("controller: {d}"))?;
-    let rt_state = realtime.state(tonus_realtime::why_not_of(
-        &realtime,
-        opts.realtime,
-        lockstep,
-    ));
     for u in units.iter_mut() {
         u.liveness.realtime = rt_state;
     }

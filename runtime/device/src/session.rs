@@ -644,3 +644,57 @@ pub fn check_file(path: &Path, kinds: &[DeviceKind]) -> Result<FileKind, ConfigE
         )))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_recording_is_named_for_its_session_trainer_and_time() {
+        let f = |t: &str, n| recording_file(Path::new(t), "lab", "left", n, "20261218-225445");
+        assert_eq!(f("run.mcap", 1), Path::new("run.mcap"));
+        assert_eq!(f("d/run.mcap", 2), Path::new("d/run-left.mcap"));
+        assert_eq!(f("d/run", 2), Path::new("d/run-left"));
+        assert_eq!(
+            f("{session}-{trainer}-{time}.mcap", 2),
+            Path::new("lab-left-20261218-225445.mcap")
+        );
+        // {session} and {time} alone still tell trainers apart.
+        assert_eq!(f("{session}.mcap", 2), Path::new("lab-left.mcap"));
+    }
+
+    #[test]
+    fn only_an_earlier_recording_may_be_replaced_and_only_when_asked() {
+        let dir = std::env::temp_dir().join(format!("tonus-rectarget-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let new = dir.join("new.mcap");
+        let old = dir.join("old.mcap");
+        std::fs::write(&old, b"\x89MCAP0\r\n...").unwrap();
+        let text = dir.join("notes.txt");
+        std::fs::write(&text, "keep").unwrap();
+        let own = dir.join("session.toml");
+        std::fs::write(&own, "[session]").unwrap();
+        let owns = [own.clone()];
+        assert_eq!(recording_target_problem(&new, false, &owns), None);
+        assert!(
+            recording_target_problem(&old, false, &owns)
+                .unwrap()
+                .contains("--overwrite")
+        );
+        assert_eq!(recording_target_problem(&old, true, &owns), None);
+        for (path, says) in [
+            (&text, "not an MCAP recording"),
+            (&own, "a file of this run"),
+            (&dir, "not a regular file"),
+        ] {
+            for overwrite in [false, true] {
+                let p = recording_target_problem(path, overwrite, &owns).unwrap();
+                assert!(p.contains(says), "{}: {p}", path.display());
+            }
+        }
+        // The same file by another name is still the run's.
+        let again = dir.join(".").join("session.toml");
+        assert!(recording_target_problem(&again, true, &owns).is_some());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -566,13 +566,9 @@ pub fn run(
     let total_cycles = (opts.duration_s / dt).round().max(1.0) as u64;
     let heartbeat_every = (device_section.rate_hz.get() / 10.0).round().max(1.0) as u64;
     let lockstep = opts.clock == Clock::Lockstep;
-    let realtime = tonus_realtime::enter(opts.realtime, lockstep, tonus_roles::priority::DRIVER)
-        .map_err(|d| anyhow::anyhow!("driver: {d}"))?;
-    let rt_state = realtime.state(tonus_realtime::why_not_of(
-        &realtime,
-        opts.realtime,
-        lockstep,
-    ));
+    let (realtime, rt_state) =
+        tonus_realtime::enter_loop(opts.realtime, lockstep, tonus_roles::priority::DRIVER)
+            .map_err(|d| anyhow::anyhow!("driver: {d}"))?;
     for u in units.iter_mut() {
         u.hb.realtime = rt_state;
     }

@@ -192,8 +192,8 @@ pub fn state_line(s: &RealtimeState) -> String {
     if s.flags & RealtimeState::FLAG_LOCKED != 0 {
         out += " locked";
     }
-    if let Some(w) = WhyNot::from_code(s.why_not()).filter(|w| *w != WhyNot::InUse) {
-        out += &format!(" ({})", w.words());
+    if let Some(w) = why_words(s) {
+        out += &format!(" ({w})");
     }
     out
 }
@@ -405,6 +405,34 @@ pub fn enter(mode: Mode, lockstep: bool, priority: u32) -> Result<Realtime, Deni
         why_not: locked.err(),
         rt_throttling: t.to_string(),
     })
+}
+
+/// [`enter`], and the compact state the loop's heartbeats carry.
+pub fn enter_loop(
+    mode: Mode,
+    lockstep: bool,
+    priority: u32,
+) -> Result<(Realtime, RealtimeState), Denied> {
+    let r = enter(mode, lockstep, priority)?;
+    let state = r.state(why_not_of(&r, mode, lockstep));
+    Ok((r, state))
+}
+
+/// `fifo`, `other` or `unknown` (not told yet), for a [`RealtimeState`].
+pub fn policy_name(s: &RealtimeState) -> &'static str {
+    match s.policy {
+        RealtimeState::POLICY_FIFO => "fifo",
+        RealtimeState::POLICY_OTHER => "other",
+        _ => "unknown",
+    }
+}
+
+/// Why a [`RealtimeState`]'s thread is not real time, in a few words
+/// (None: it is, or nothing was said).
+pub fn why_words(s: &RealtimeState) -> Option<&'static str> {
+    WhyNot::from_code(s.why_not())
+        .filter(|w| *w != WhyNot::InUse)
+        .map(WhyNot::words)
 }
 
 /// What a thread outside the loop reports (it stays at normal priority).

@@ -483,12 +483,10 @@ fn realtime_record(loops: &[tonus_messages::RealtimeState; 3]) -> BTreeMap<Strin
         .into_iter()
         .zip(loops.iter().chain([&recorder]))
     {
-        let policy = match s.policy {
-            R::POLICY_FIFO => "fifo",
-            R::POLICY_OTHER => "other",
-            _ => "unknown",
-        };
-        m.insert(format!("{role}.policy"), policy.to_string());
+        m.insert(
+            format!("{role}.policy"),
+            tonus_realtime::policy_name(s).to_string(),
+        );
         m.insert(format!("{role}.priority"), s.priority.to_string());
         m.insert(
             format!("{role}.cpu"),
@@ -502,9 +500,7 @@ fn realtime_record(loops: &[tonus_messages::RealtimeState; 3]) -> BTreeMap<Strin
             format!("{role}.memory_locked"),
             (s.flags & R::FLAG_LOCKED != 0).to_string(),
         );
-        let why = tonus_realtime::WhyNot::from_code(s.why_not())
-            .filter(|w| *w != tonus_realtime::WhyNot::InUse)
-            .map_or("", |w| w.words());
+        let why = tonus_realtime::why_words(s).unwrap_or("");
         m.insert(format!("{role}.why_not"), why.to_string());
     }
     m

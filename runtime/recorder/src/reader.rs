@@ -28,6 +28,15 @@ pub fn is_mcap(path: &std::path::Path) -> bool {
 impl Recording {
     /// Reads `path`; refuses a file that is not MCAP.
     pub fn open(path: &Path) -> anyhow::Result<Self> {
+        // Only a regular file: a device (/dev/zero) or a pipe never ends.
+        let meta =
+            std::fs::metadata(path).with_context(|| format!("reading {}", path.display()))?;
+        if !meta.is_file() {
+            bail!(
+                "{} is not a regular file; give an MCAP recording",
+                path.display()
+            );
+        }
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
         // The MCAP magic (format version 0).
         if !bytes.starts_with(MAGIC) {
