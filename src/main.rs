@@ -79,7 +79,7 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
         /// How long to wait for the takeover, s.
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, value_parser = seconds, default_value_t = 10.0)]
         timeout: f64,
         /// Print the final answer as JSON.
         #[arg(long)]
@@ -176,7 +176,7 @@ enum Command {
         #[arg(long)]
         host: Option<String>,
         /// Trainer states the bridge publishes per second.
-        #[arg(long, default_value_t = 100.0)]
+        #[arg(long, value_parser = rate_hz, default_value_t = 100.0)]
         zenoh_rate_hz: f64,
     },
     /// Every trainer on this host, live: state, behaviour, loop rate,
@@ -187,7 +187,7 @@ enum Command {
         #[arg(long)]
         once: bool,
         /// Seconds between refreshes.
-        #[arg(long, default_value_t = 0.25)]
+        #[arg(long, value_parser = seconds, default_value_t = 0.25)]
         interval: f64,
         /// Only sessions whose namespace base starts with this.
         #[arg(long, value_name = "PREFIX", conflicts_with = "remote")]
@@ -218,7 +218,7 @@ enum Command {
         #[arg(short = 'o', long = "out")]
         out: PathBuf,
         /// Seconds to record (default: until Ctrl-C).
-        #[arg(long)]
+        #[arg(long, value_parser = seconds)]
         duration: Option<f64>,
         /// Replace an existing recording (never a file that is not one).
         #[arg(long)]
@@ -257,7 +257,7 @@ enum Can {
         #[arg(long)]
         bus: String,
         /// Stop after this many seconds.
-        #[arg(long)]
+        #[arg(long, value_parser = seconds)]
         seconds: Option<f64>,
         /// Stop after this many frames.
         #[arg(long)]
@@ -269,7 +269,7 @@ enum Can {
         #[arg(long)]
         bus: String,
         /// How long to listen, s.
-        #[arg(long, default_value_t = 0.5)]
+        #[arg(long, value_parser = seconds, default_value_t = 0.5)]
         seconds: f64,
     },
     /// Send one frame, in cansend's notation (`200#0400FC00`; an error
@@ -310,7 +310,7 @@ enum Can {
         #[arg(long, value_name = "KIND@S")]
         inject: Vec<String>,
         /// Stop after this many seconds of the plant.
-        #[arg(long)]
+        #[arg(long, value_parser = seconds)]
         duration: Option<f64>,
     },
 }
@@ -320,7 +320,7 @@ struct RunArgs {
     /// The session file.
     session: Option<PathBuf>,
     /// Run for this many seconds instead of the session's duration.
-    #[arg(long)]
+    #[arg(long, value_parser = seconds)]
     duration: Option<f64>,
     /// Step in lockstep (deterministic, faster than real time).
     #[arg(long)]
@@ -369,6 +369,43 @@ impl UnderArgs {
     }
 }
 
+/// The largest number of seconds any option takes (11.6 days).
+const MAX_SECONDS: f64 = 1e6;
+
+/// A number of seconds on the command line: finite, more than 0, at most
+/// [`MAX_SECONDS`] (so that every conversion to a `Duration` or a cycle
+/// count holds).
+fn seconds(s: &str) -> Result<f64, String> {
+    s.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite() && *v > 0.0 && *v <= MAX_SECONDS)
+        .ok_or_else(|| format!("{s:?}: a number of seconds, more than 0 and at most {MAX_SECONDS}"))
+}
+
+/// A number of minutes on the command line (as [`seconds`]).
+fn minutes(s: &str) -> Result<f64, String> {
+    s.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite() && *v > 0.0 && *v * 60.0 <= MAX_SECONDS)
+        .ok_or_else(|| {
+            format!(
+                "{s:?}: a number of minutes, more than 0 and at most {}",
+                MAX_SECONDS / 60.0
+            )
+        })
+}
+
+/// A rate on the command line, 1 to 1000 Hz (the loop's).
+fn rate_hz(s: &str) -> Result<f64, String> {
+    s.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| (1.0..=1000.0).contains(v))
+        .ok_or_else(|| format!("{s:?}: a rate from 1 to 1000 Hz"))
+}
+
 fn parse_realtime(s: &str) -> Result<tonus_config::RealtimeMode, String> {
     tonus_config::RealtimeMode::from_name(s).ok_or_else(|| format!("{s:?}: auto, on or off"))
 }
@@ -390,7 +427,7 @@ enum Protocol {
         #[arg(long, value_name = "FILE")]
         answers: Option<PathBuf>,
         /// With --answers: seconds each trial renders before its answer.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, value_parser = seconds, default_value_t = 1.0)]
         trial_s: f64,
         /// Save the result here (default: beside the trainer's recording, or
         /// classification-<trainer>-seed<N>.json).
@@ -407,7 +444,7 @@ enum Bench {
     /// One trainer in real time: cycles, missed deadlines, state-to-command latency.
     Loop {
         /// Seconds to run.
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, value_parser = seconds, default_value_t = 10.0)]
         duration: f64,
         /// The session to run (default: the demo).
         #[arg(long)]
@@ -431,7 +468,7 @@ enum Bench {
     /// cost from the HTTP request to the driver.
     Station {
         /// Seconds each run lasts.
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, value_parser = seconds, default_value_t = 10.0)]
         seconds: f64,
         /// Print one JSON object on stdout.
         #[arg(long)]
@@ -444,7 +481,7 @@ enum Bench {
     /// trainer, the bridge's CPU, and the loops beside it.
     Remote {
         /// Seconds of the measured window (at least 4).
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, value_parser = seconds, default_value_t = 10.0)]
         seconds: f64,
         /// Print one JSON object on stdout.
         #[arg(long)]
@@ -466,7 +503,7 @@ enum Bench {
     /// memory and descriptors, one verdict.
     Soak {
         /// Session length, minutes.
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, value_parser = minutes, default_value_t = 10.0)]
         minutes: f64,
         /// Trainers (each in its own processes; the first is the victim).
         #[arg(long, default_value_t = 2)]
@@ -486,7 +523,7 @@ enum Bench {
     /// 1 to 32 simulated trainers in real time: missed deadlines, latency, CPU.
     Scale {
         /// Seconds per count.
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, value_parser = seconds, default_value_t = 10.0)]
         duration: f64,
         /// The trainer counts.
         #[arg(long, value_delimiter = ',', default_value = "1,4,16,32,64")]
@@ -1302,7 +1339,8 @@ fn role(args: &tonus_roles::RoleCommand) -> anyhow::Result<ExitCode> {
                 &tonus_behaviour_host::HostOptions {
                     clock,
                     crossfade_s: s.crossfade_ms.get() * 1e-3,
-                    step_budget: Duration::from_secs_f64(s.step_budget_us.get() * 1e-6),
+                    step_budget: Duration::try_from_secs_f64(s.step_budget_us.get() * 1e-6)
+                        .map_err(|_| anyhow::anyhow!("step_budget_us: out of range"))?,
                     reload: s.reload_plugins,
                     shadow_steps: tonus_roles::SHADOW_STEPS,
                     hold_at_cycle: args.hold_at_cycle,

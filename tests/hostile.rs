@@ -780,3 +780,63 @@ fn status_shows_the_behaviour_as_a_person_reads_it() {
     let _ = child.wait();
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
+
+/// Seconds and rates from the command line are refused when they are not
+/// finite or beyond what any option needs (they used to panic in
+/// `Duration::from_secs_f64`, exit 101, or end at once with exit 0), and a
+/// session's `step_budget_us` beyond the hang bound is refused by `check`
+/// and `run` at its line (the behaviour host panicked in a restart loop).
+#[test]
+fn seconds_and_rates_out_of_range_are_refused_and_never_panic() {
+    let sb = Sandbox::new("seconds");
+    let cases: &[&[&str]] = &[
+        &["swap", "--trainer", "x", "spasticity", "--timeout", "nan"],
+        &["bench", "loop", "--duration", "1e308"],
+        &["run", "--duration", "inf"],
+        &["top", "--interval", "0"],
+        &["can", "dump", "--bus", "sim:q", "--seconds", "nan"],
+        &["can", "probe", "--bus", "sim:q", "--seconds", "1e308"],
+        &[
+            "protocol",
+            "classification",
+            "--trainer",
+            "x",
+            "--trial-s=-1",
+        ],
+        &["bench", "soak", "--minutes", "1e308"],
+        &["bench", "station", "--seconds", "NaN"],
+        &["serve", "--zenoh-rate-hz", "1e-320"],
+    ];
+    for args in cases {
+        let out = sb.run(args);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains("more than 0 and at most") || err.contains("from 1 to 1000 Hz"),
+            "{args:?}: {err}"
+        );
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    let session = sb.write(
+        "budget.toml",
+        &elbow_session("lockstep", "name = \"virtual-spring\"", EXAMINER).replace(
+            "clock = \"lockstep\"",
+            "clock = \"lockstep\"\nstep_budget_us = 1e308",
+        ),
+    );
+    let (ok, err) = check(&sb, &session);
+    assert!(!ok);
+    assert!(
+        err.contains("budget.toml:4")
+            && err.contains("step_budget_us")
+            && err.contains("at most 100000"),
+        "{err}"
+    );
+    let out = sb.run(&["run", session.to_str().unwrap()]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("step_budget_us") && !err.contains("panicked"),
+        "{err}"
+    );
+}

@@ -981,7 +981,11 @@ fn the_bridges_settings_are_checked_before_anything_starts() {
         ),
         (
             "serve = \"127.0.0.1:0\"\nzenoh_rate_hz = 5000",
-            "at most 1000",
+            "from 1 to 1000",
+        ),
+        (
+            "serve = \"127.0.0.1:0\"\nzenoh_rate_hz = 1e-320",
+            "from 1 to 1000",
         ),
         (
             "serve = \"127.0.0.1:0\"\nzenoh_rate_hz = 0",
@@ -1005,7 +1009,7 @@ fn the_bridges_settings_are_checked_before_anything_starts() {
                 "--zenoh-rate-hz",
                 "0",
             ][..],
-            "--zenoh-rate-hz 0",
+            "a rate from 1 to 1000 Hz",
         ),
         (
             &[

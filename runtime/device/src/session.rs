@@ -335,6 +335,15 @@ pub fn load_session_of(
     if let Some(record) = &file.session.record {
         check_record(&source, record, &mut errors);
     }
+    let budget = file.session.step_budget_us.get();
+    if budget > MAX_STEP_BUDGET_US {
+        errors.push(source.error_at(
+            &["session".into(), "step_budget_us".into()],
+            format!(
+                "{budget} µs is longer than the host waits for a step that hangs; at most {MAX_STEP_BUDGET_US} µs"
+            ),
+        ));
+    }
     if let Some(serve) = &file.session.serve {
         check_serve(
             &source,
@@ -585,14 +594,21 @@ fn check_zenoh(source: &Source, s: &tonus_config::SessionSection, errors: &mut V
         ));
     }
     if let Some(r) = s.zenoh_rate_hz
-        && r.get() > 1000.0
+        && !(1.0..=1000.0).contains(&r.get())
     {
         errors.push(source.error_at(
             &["session".into(), "zenoh_rate_hz".into()],
-            format!("{} Hz is faster than the loop; at most 1000", r.get()),
+            format!(
+                "{} Hz: the bridge publishes from 1 to 1000 states a second (the loop's rate)",
+                r.get()
+            ),
         ));
     }
 }
+
+/// The longest `step_budget_us`: 100 ms (a step that has not returned
+/// after 150 ms is a hang; a budget beyond that binds nothing).
+pub const MAX_STEP_BUDGET_US: f64 = 100_000.0;
 
 /// `[session] record`: a file name in a folder that exists.
 fn check_record(source: &Source, record: &str, errors: &mut Vec<ConfigError>) {
