@@ -369,14 +369,20 @@ pub fn allowed_cpus() -> Vec<usize> {
 /// prefaults memory, as `mode` and the clock ask. `on` and a refusal: the
 /// error, in words that say how to grant it.
 pub fn enter(mode: Mode, lockstep: bool, priority: u32) -> Result<Realtime, Denied> {
+    enter_why(mode, lockstep, priority).map(|(r, _)| r)
+}
+
+/// [`enter`], and why it is not real time ([`WhyNot::InUse`]: it is).
+fn enter_why(mode: Mode, lockstep: bool, priority: u32) -> Result<(Realtime, WhyNot), Denied> {
+    let normal = |d: Denied| (Realtime::normal(&d), d.why);
     if mode == Mode::Off {
-        return Ok(Realtime::normal(&Denied {
+        return Ok(normal(Denied {
             why: WhyNot::Off,
             words: "the session asks for realtime = \"off\"".into(),
         }));
     }
     if lockstep {
-        return Ok(Realtime::normal(&Denied {
+        return Ok(normal(Denied {
             why: WhyNot::Lockstep,
             words: "lockstep has no deadlines: real time is for the real-time clock".into(),
         }));
@@ -390,13 +396,13 @@ pub fn enter(mode: Mode, lockstep: bool, priority: u32) -> Result<Realtime, Deni
     if let Err(d) = tried {
         return match mode {
             Mode::On => Err(d),
-            _ => Ok(Realtime::normal(&d)),
+            _ => Ok(normal(d)),
         };
     }
     let locked = lock_memory();
     prefault_stack();
     let (_, priority) = current_policy();
-    Ok(Realtime {
+    let r = Realtime {
         policy: "fifo".into(),
         priority,
         cpu: current_cpu(),
@@ -404,7 +410,8 @@ pub fn enter(mode: Mode, lockstep: bool, priority: u32) -> Result<Realtime, Deni
         memory_locked: locked.is_ok(),
         why_not: locked.err(),
         rt_throttling: t.to_string(),
-    })
+    };
+    Ok((r, WhyNot::InUse))
 }
 
 /// [`enter`], and the compact state the loop's heartbeats carry.
@@ -413,8 +420,8 @@ pub fn enter_loop(
     lockstep: bool,
     priority: u32,
 ) -> Result<(Realtime, RealtimeState), Denied> {
-    let r = enter(mode, lockstep, priority)?;
-    let state = r.state(why_not_of(&r, mode, lockstep));
+    let (r, why) = enter_why(mode, lockstep, priority)?;
+    let state = r.state(why);
     Ok((r, state))
 }
 
@@ -441,27 +448,6 @@ pub fn outside_loop() -> Realtime {
         why: WhyNot::NotALoop,
         words: "not a loop: normal priority by design".into(),
     })
-}
-
-/// The [`WhyNot`] of a report's [`Realtime`], for its heartbeat.
-pub fn why_not_of(r: &Realtime, mode: Mode, lockstep: bool) -> WhyNot {
-    if r.is_fifo() {
-        WhyNot::InUse
-    } else if mode == Mode::Off {
-        WhyNot::Off
-    } else if lockstep {
-        WhyNot::Lockstep
-    } else if !throttling().on() {
-        WhyNot::ThrottlingOff
-    } else if r
-        .why_not
-        .as_deref()
-        .is_some_and(|w| w.contains("CAP_SYS_NICE or an RLIMIT_RTPRIO"))
-    {
-        WhyNot::NotPermitted
-    } else {
-        WhyNot::Refused
-    }
 }
 
 /// mlockall, current and future, and a heap that glibc never gives back
