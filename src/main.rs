@@ -187,7 +187,7 @@ enum Command {
         #[arg(long)]
         once: bool,
         /// Seconds between refreshes.
-        #[arg(long, value_parser = seconds, default_value_t = 0.25)]
+        #[arg(long, default_value_t = 0.25)]
         interval: f64,
         /// Only sessions whose namespace base starts with this.
         #[arg(long, value_name = "PREFIX", conflicts_with = "remote")]

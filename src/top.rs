@@ -459,8 +459,10 @@ fn terminal_width() -> usize {
 
 /// `tonus top [--once] [--interval S] [--only PREFIX]`.
 pub fn run(once: bool, interval_s: f64, only: Option<&str>) -> anyhow::Result<ExitCode> {
-    if !(interval_s.is_finite() && interval_s >= 0.05) {
-        anyhow::bail!("--interval must be at least 0.05 s (got {interval_s})");
+    if !(interval_s.is_finite() && (0.05..=1e6).contains(&interval_s)) {
+        anyhow::bail!(
+            "--interval must be at least 0.05 s and at most 1000000 s (got {interval_s})"
+        );
     }
     signals::install();
     let tty = std::io::stdout().is_terminal() && !once;
@@ -610,8 +612,10 @@ pub fn run_remote(
     interval_s: f64,
 ) -> anyhow::Result<ExitCode> {
     use crate::station::remote;
-    if !(interval_s.is_finite() && interval_s >= 0.05) {
-        anyhow::bail!("--interval must be at least 0.05 s (got {interval_s})");
+    if !(interval_s.is_finite() && (0.05..=1e6).contains(&interval_s)) {
+        anyhow::bail!(
+            "--interval must be at least 0.05 s and at most 1000000 s (got {interval_s})"
+        );
     }
     signals::install();
     let runtime = tokio::runtime::Builder::new_multi_thread()

@@ -793,7 +793,6 @@ fn seconds_and_rates_out_of_range_are_refused_and_never_panic() {
         &["swap", "--trainer", "x", "spasticity", "--timeout", "nan"],
         &["bench", "loop", "--duration", "1e308"],
         &["run", "--duration", "inf"],
-        &["top", "--interval", "0"],
         &["can", "dump", "--bus", "sim:q", "--seconds", "nan"],
         &["can", "probe", "--bus", "sim:q", "--seconds", "1e308"],
         &[
@@ -817,6 +816,15 @@ fn seconds_and_rates_out_of_range_are_refused_and_never_panic() {
         );
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
+    // `top` says its own range (0.05 s and more).
+    let out = sb.run(&["top", "--interval", "1e308"]);
+    let err = stderr(&out);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("--interval must be at least 0.05 s and at most 1000000 s"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
     let session = sb.write(
         "budget.toml",
         &elbow_session("lockstep", "name = \"virtual-spring\"", EXAMINER).replace(
