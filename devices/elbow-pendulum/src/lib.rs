@@ -1,5 +1,5 @@
-//! The 1-DOF elbow assistance device of the adaptive-oscillator paper
-//! (SPEC.md section 3): a pendulum beside the forearm driven through a series
+//! The 1-DOF elbow assistance device of the adaptive-oscillator paper: a
+//! pendulum beside the forearm driven through a series
 //! elastic element by a position-controlled motor, with a simulated
 //! participant swinging the forearm.
 //!

@@ -183,7 +183,7 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
                     _ => ctl.rmse_nm[0],
                 };
                 rmses.push(rmse);
-                // % of the peak desired torque over the same samples (SPEC.md;
+                // % of the peak desired torque over the same samples (as
                 // the paper's "red curve in Fig. 3"): the muscle torque alone
                 // cannot be it, 0.07 N·m would be 3.5 % of LR UPDRS 1's 2 N·m
                 // where the paper reports < 2.5 %.

@@ -5,7 +5,7 @@
 //! encoder's frames come back as the same [`DeviceState`], through the same
 //! estimator ([`Sensors::estimate`]).
 //!
-//! Conversions (SPEC.md section 1, the profile's `[motor]`):
+//! Conversions (the profile's `[motor]`):
 //! - torque at the elbow N·τ_m = current × k_t (at the gearbox output) × N
 //!   (the 2 × 2.5 drivetrain);
 //! - motor angle at the elbow = rotor angle / (19 × N), the rotor's turns

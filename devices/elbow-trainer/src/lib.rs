@@ -1,4 +1,4 @@
-//! The elbow task trainer of the spasticity/rigidity paper (SPEC.md section 1).
+//! The elbow task trainer of the spasticity/rigidity paper.
 //!
 //! ```
 //! use std::path::Path;

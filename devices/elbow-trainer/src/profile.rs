@@ -101,7 +101,7 @@ pub struct SensorSection {
     pub filter_damping_ratio: Positive,
 }
 
-/// `[controller]`: the low-level loop (SPEC.md section 1, Sec. II-C).
+/// `[controller]`: the low-level loop (the paper's Sec. II-C).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSection {

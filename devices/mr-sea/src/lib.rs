@@ -1,4 +1,4 @@
-//! The MR-compatible linear SEA (SPEC.md section 2): a prismatic joint, so the
+//! The MR-compatible linear SEA: a prismatic joint, so the
 //! joint fields of the messages carry m, m/s and N.
 //!
 //! ```

@@ -1,5 +1,5 @@
-//! NESM-gamma, the shoulder-elbow exoskeleton of `papers/nesm-gamma-exoskeleton.txt`
-//! (SPEC.md section 4): four reaction-force-sensing SEAs with harmonic
+//! NESM-gamma, the shoulder-elbow exoskeleton of the NESM-gamma paper:
+//! four reaction-force-sensing SEAs with harmonic
 //! drives, a differential on the humeral rotation, gravity compensation from
 //! a DH model, and pole-placement torque control.
 //!

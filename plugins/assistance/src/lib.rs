@@ -1,5 +1,5 @@
 //! `assistance`: rhythmic movement assistance with an adaptive oscillator
-//! (SPEC.md section 3, eqs. 1-9 of the elbow-assistance paper).
+//! (eqs. 1-9 of the elbow-assistance paper).
 //!
 //! An adaptive phase oscillator locks onto the joint angle and learns its
 //! frequency ω, offset α₀ and amplitude α₁ (eqs. 1-4, ν = 20, η = 5); from it

@@ -18,7 +18,7 @@
 //! These are the torques the examiner feels against the stretch; the plugin
 //! returns the torque on the limb, their negative in joint coordinates.
 //!
-//! Units as read (SPEC.md explains the ambiguity): the paper prints the
+//! Units as read (the ambiguity is the paper's): the paper prints the
 //! damping-like coefficients (b_pre, b_post, b_ROM, H) in N·m/(deg/s), which at a
 //! 100 deg/s stretch gives catch torques of 180-380 N·m; read per rad/s they
 //! give 3-7 N·m, the range of the rigidity torques and within the trainer's

@@ -1,5 +1,5 @@
 //! The adaptive phase oscillator of eqs. (1)-(6) of the elbow-assistance
-//! paper (SPEC.md section 3): it locks onto a joint angle and learns its
+//! paper: it locks onto a joint angle and learns its
 //! frequency ω, offset α₀ and amplitude α₁, and estimates the angle and its
 //! first two derivatives from them.
 
