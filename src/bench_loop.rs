@@ -183,7 +183,8 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
         );
         let _ = std::fs::remove_file(&file);
         let (t, d) = first(s?)?;
-        Some((d, t.recorder.context("no recorder report")?))
+        let rec = t.recorder.clone().context("no recorder report")?;
+        Some((d, rec, t))
     } else {
         None
     };
@@ -196,7 +197,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
                 realtime(duration, last, None),
             )?;
             let (t, d) = first(s)?;
-            Some((d, t.controller))
+            Some((d, t.controller.clone(), t))
         }
         None => None,
     };
@@ -229,7 +230,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
         out["device_step_us_per_cycle"] = serde_json::json!(step_us(d));
         out["rmse_nm"] = serde_json::json!(rmse);
         out["device_counters"] = serde_json::json!(d.device_counters);
-        if let Some((dd, dc)) = &direct {
+        if let Some((dd, dc, _)) = &direct {
             out["direct"] = serde_json::json!({
                 "cycles": dd.cycles,
                 "missed_deadlines": dd.missed_deadlines,
@@ -239,7 +240,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
                 "rmse_nm": dc.as_ref().and_then(|c| c.rmse_nm.first().copied()),
             });
         }
-        if let Some((rd, rec)) = &recorded {
+        if let Some((rd, rec, _)) = &recorded {
             out["recorded"] = serde_json::json!({
                 "cycles": rd.cycles,
                 "missed_deadlines": rd.missed_deadlines,
@@ -294,23 +295,20 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
         .iter()
         .map(|r| (format!("real time {}", r.mode.name()), column(r)))
         .collect();
-    if let Some((rd, _)) = &recorded {
-        let c = column(&Run {
+    // Those runs' own figures, beside the same bare timer.
+    let beside = |t: &TrainerSummary, d: &DriverReport| {
+        column(&Run {
             mode: last,
             timer: main.timer,
-            trainer: main.trainer.clone(),
-            driver: rd.clone(),
-        });
-        columns.push(("recording".into(), c));
+            trainer: t.clone(),
+            driver: d.clone(),
+        })
+    };
+    if let Some((rd, _, t)) = &recorded {
+        columns.push(("recording".into(), beside(t, rd)));
     }
-    if let Some((dd, _)) = &direct {
-        let c = column(&Run {
-            mode: last,
-            timer: main.timer,
-            trainer: main.trainer.clone(),
-            driver: dd.clone(),
-        });
-        columns.push(("simulated directly".into(), c));
+    if let Some((dd, _, t)) = &direct {
+        columns.push(("simulated directly".into(), beside(t, dd)));
     }
     let heads: Vec<String> = columns.iter().map(|(h, _)| format!("{h:>20}")).collect();
     println!("  {:24} {}", "", heads.join(" "));
@@ -331,7 +329,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
                 .map_or("-".to_string(), |rt| format!("driver {}", rt.line()))
         );
     }
-    if let Some((dd, dc)) = &direct {
+    if let Some((dd, dc, _)) = &direct {
         let r = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
         println!(
             "  {:24} {:>20.1} {:>20.1}",
@@ -360,7 +358,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
         main.timer.p99_us,
         main.timer.max_us
     );
-    if let Some((_, rec)) = &recorded {
+    if let Some((_, rec, _)) = &recorded {
         let gaps: u64 = rec.gaps.values().sum();
         println!(
             "  recorder: {} states, {} commands, {} references, {} missing; {} kB; {:.2} s CPU",

@@ -179,9 +179,8 @@ impl Mcap {
     ) -> anyhow::Result<Self> {
         let mut open = std::fs::OpenOptions::new();
         open.write(true);
-        if overwrite && std::fs::symlink_metadata(path).is_ok() {
-            let is_recording =
-                std::fs::symlink_metadata(path).is_ok_and(|m| m.is_file()) && reader::is_mcap(path);
+        if overwrite && let Ok(meta) = std::fs::symlink_metadata(path) {
+            let is_recording = meta.is_file() && reader::is_mcap(path);
             anyhow::ensure!(
                 is_recording,
                 "{} exists and is not an MCAP recording; a recording never replaces it",
