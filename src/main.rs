@@ -947,12 +947,24 @@ fn check_behaviours(session: &Session) -> Result<(), ConfigErrors> {
                 continue;
             }
         };
-        if let Err(problems) =
-            tonus_behaviour_host::prepare(&t.behaviour.name, entries, linear, &plugins)
-        {
-            for p in problems {
-                let key = p.key.clone().unwrap_or_else(|| "name".into());
-                errors.push(session.source.error_at(&at(&key), p.message));
+        match tonus_behaviour_host::prepare(&t.behaviour.name, entries, linear, &plugins) {
+            Err(problems) => {
+                for p in problems {
+                    let key = p.key.clone().unwrap_or_else(|| "name".into());
+                    errors.push(session.source.error_at(&at(&key), p.message));
+                }
+            }
+            // The plugin's own rules, as it applies them at start.
+            Ok(prepared) => {
+                if let Err(message) = tonus_behaviour_host::try_create(&prepared) {
+                    let key = prepared
+                        .entries
+                        .iter()
+                        .map(|(k, _)| k.as_str())
+                        .find(|k| message.contains(k))
+                        .unwrap_or("name");
+                    errors.push(session.source.error_at(&at(key), message));
+                }
             }
         }
     }
@@ -1038,6 +1050,14 @@ fn run(namespace: &str, args: RunArgs) -> anyhow::Result<ExitCode> {
         eprintln!(
             "tonus: the run stopped on a device fault, output off: {}",
             faulted.join("; ")
+        );
+        return Ok(ExitCode::FAILURE);
+    }
+    // Ended in order, but not as asked: say so where the user looks.
+    if !summary.problems.is_empty() {
+        eprintln!(
+            "tonus: the run did not do what it was asked: {}",
+            summary.problems.join("; ")
         );
         return Ok(ExitCode::FAILURE);
     }
@@ -1225,6 +1245,9 @@ fn print_summary(s: &Summary) {
         .map(|p| format!("{}/{} {}", p.trainer, p.role, p.pid))
         .collect();
     println!("processes: {}", pids.join(", "));
+    for p in &s.problems {
+        println!("WENT WRONG: {p}");
+    }
 }
 
 fn check(files: &[PathBuf]) -> ExitCode {

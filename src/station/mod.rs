@@ -81,23 +81,10 @@ fn default_token_file(base: &str) -> PathBuf {
 /// Reads the token from `path`, or makes a new one there (mode 0600); (token, made).
 fn token(path: &Path) -> anyhow::Result<(String, bool)> {
     use std::io::Write;
-    use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+    use std::os::unix::fs::OpenOptionsExt;
     if path.exists() {
-        let meta = std::fs::metadata(path)?;
-        // SAFETY: geteuid has no preconditions.
-        let me = unsafe { libc::geteuid() };
-        if std::os::unix::fs::MetadataExt::uid(&meta) != me {
-            bail!(
-                "the token file {} belongs to another user; use your own (--token-file)",
-                path.display()
-            );
-        }
-        if meta.permissions().mode() & 0o077 != 0 {
-            bail!(
-                "the token file {} can be read by others (mode {:o}); chmod 600 it",
-                path.display(),
-                meta.permissions().mode() & 0o777
-            );
+        if let Some(problem) = tonus_device::token_file_problem(path) {
+            bail!("{problem}");
         }
         let t = std::fs::read_to_string(path)
             .with_context(|| format!("reading the token file {}", path.display()))?
@@ -150,6 +137,7 @@ pub fn run(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
         );
     }
     o.zenoh.check()?;
+    o.zenoh.warn_clear_text();
     let path = o
         .token_file
         .clone()
@@ -181,6 +169,13 @@ pub fn run(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
             .await
             .with_context(|| format!("listening on {addr}"))?;
         let local = listener.local_addr()?;
+        // Zenoh first: the first line says the station is up, so a
+        // supervisor that waits for it knows the bridge is too.
+        let zenoh = if o.zenoh.enabled() {
+            Some(remote::open(&o.zenoh).await?)
+        } else {
+            None
+        };
         println!("tonus serve: http://{local}/ (namespace {base})");
         if made {
             println!(
@@ -191,8 +186,7 @@ pub fn run(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
         } else {
             println!("token for control actions: the one in {}", path.display());
         }
-        if o.zenoh.enabled() {
-            let session = remote::open(&o.zenoh).await?;
+        if let Some(session) = zenoh {
             let host = o.zenoh.host.clone().unwrap_or_else(remote::host_name);
             let own = (!o.zenoh.listen.is_empty()).then(|| host.clone());
             if own.is_some() {

@@ -61,23 +61,30 @@ impl ZenohOptions {
         !self.listen.is_empty() || !self.connect.is_empty()
     }
 
-    /// Refuses what the bridge cannot do; warns (on stderr) of a bridge
-    /// that listens beyond loopback in clear.
+    /// Refuses what the bridge cannot do, by the rules `tonus check`
+    /// applies to a session's `zenoh_*` keys.
     pub fn check(&self) -> anyhow::Result<()> {
         anyhow::ensure!(
             self.rate_hz.is_finite() && self.rate_hz >= 1.0 && self.rate_hz <= 1000.0,
             "--zenoh-rate-hz {}: from 1 to 1000 states a second (the loop's own rate)",
             self.rate_hz
         );
-        if let Some(h) = &self.host {
-            anyhow::ensure!(
-                !h.is_empty() && key_chunk(h) == *h,
-                "--host {h:?}: a host name holds letters, digits, '-', '_' and '.'"
-            );
+        if let Some(problem) = self.host.as_deref().and_then(tonus_device::zenoh_host_problem) {
+            anyhow::bail!("--host {problem}");
         }
         if let Some(c) = &self.config {
             anyhow::ensure!(c.is_file(), "--zenoh-config {}: no such file", c.display());
         }
+        for (flag, list) in [("--zenoh-listen", &self.listen), ("--zenoh-connect", &self.connect)] {
+            if let Some(problem) = list.iter().find_map(|e| tonus_device::zenoh_endpoint_problem(e)) {
+                anyhow::bail!("{flag} {problem}");
+            }
+        }
+        Ok(())
+    }
+
+    /// Warns (on stderr) of a bridge that listens beyond loopback in clear.
+    pub fn warn_clear_text(&self) {
         for e in &self.listen {
             let loopback = e
                 .split_once('/')
@@ -90,7 +97,6 @@ impl ZenohOptions {
                 );
             }
         }
-        Ok(())
     }
 }
 
@@ -118,6 +124,12 @@ fn key_chunk(text: &str) -> String {
 
 /// Opens the Zenoh session the options describe.
 pub async fn open(o: &ZenohOptions) -> anyhow::Result<zenoh::Session> {
+    // Zenoh's own refusal of an endpoint is Debug text: ours first.
+    for e in o.listen.iter().chain(&o.connect) {
+        if let Some(problem) = tonus_device::zenoh_endpoint_problem(e) {
+            anyhow::bail!("{problem}");
+        }
+    }
     let mut config = match &o.config {
         Some(p) => zenoh::Config::from_file(p)
             .map_err(|e| anyhow::anyhow!("the Zenoh configuration {}: {e}", p.display()))?,

@@ -37,6 +37,11 @@ pub struct SeeSection {
 pub struct MotorSection {
     /// Output torque limit after the gearbox (the driver's current limit).
     pub torque_limit_nm: Positive,
+    /// The driver's current limit.
+    pub current_limit_a: Positive,
+    /// Torque per ampere after the gearbox (the motor's constant times the
+    /// gearbox's ratio and efficiency).
+    pub torque_constant_nm_per_a: Positive,
     /// Bandwidth of the driver's position loop.
     pub position_loop_hz: Positive,
     /// Its damping ratio.
@@ -108,6 +113,18 @@ impl PendulumProfile {
             return Err(src.error_at(
                 &at("controller", "deflection_margin"),
                 "a fraction of the stops, at most 1",
+            ));
+        }
+        let deliverable = p.motor.torque_constant_nm_per_a.get() * p.motor.current_limit_a.get();
+        if p.motor.torque_limit_nm.get() > deliverable * 1.01 {
+            return Err(src.error_at(
+                &at("motor", "torque_limit_nm"),
+                format!(
+                    "{} N·m is more than the motor delivers: torque_constant_nm_per_a x \
+                     current_limit_a = {} N·m; at most that",
+                    tonus_config::sig6(p.motor.torque_limit_nm.get()),
+                    tonus_config::sig6(deliverable)
+                ),
             ));
         }
         if p.sensors.counts_per_rev < 4 {

@@ -9,6 +9,13 @@ use tonus_can::c620;
 use tonus_config::{ConfigError, Finite, Key, Positive, Source};
 use tonus_device::Backend;
 
+/// The C620 sends its feedback every millisecond.
+const C620_FEEDBACK_PERIOD_S: f64 = 0.001;
+/// The longest a drive may take to answer at start.
+const MAX_ANSWER_TIMEOUT_S: f64 = 60.0;
+/// The hottest a small motor's windings are rated for (insulation class F).
+const MAX_WINDING_C: f64 = 155.0;
+
 /// `[backend]` of the profile, or `[trainer.backend]` of a session.
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -155,8 +162,43 @@ impl BackendSection {
                 ),
             ));
         }
-        let answer_timeout_s = pick!(answer_timeout_s).0.map_or(0.5, Positive::get);
-        let temperature_limit_c = pick!(temperature_limit_c).0.map_or(80.0, Positive::get);
+        if feedback_timeout_s < C620_FEEDBACK_PERIOD_S {
+            return Err(err(
+                "feedback_timeout_s",
+                fb_here,
+                format!(
+                    "{} s is shorter than the C620's feedback period ({C620_FEEDBACK_PERIOD_S} s): \
+                     it would latch a fault between two frames",
+                    tonus_config::sig6(feedback_timeout_s)
+                ),
+            ));
+        }
+        let (answer, answer_here) = pick!(answer_timeout_s);
+        let answer_timeout_s = answer.map_or(0.5, Positive::get);
+        if !(C620_FEEDBACK_PERIOD_S..=MAX_ANSWER_TIMEOUT_S).contains(&answer_timeout_s) {
+            return Err(err(
+                "answer_timeout_s",
+                answer_here,
+                format!(
+                    "{} s: a drive answers within a minute or not at all, and not before its first \
+                     frame; from {C620_FEEDBACK_PERIOD_S} to {MAX_ANSWER_TIMEOUT_S} s",
+                    tonus_config::sig6(answer_timeout_s)
+                ),
+            ));
+        }
+        let (temperature, t_here) = pick!(temperature_limit_c);
+        let temperature_limit_c = temperature.map_or(80.0, Positive::get);
+        if temperature_limit_c > MAX_WINDING_C {
+            return Err(err(
+                "temperature_limit_c",
+                t_here,
+                format!(
+                    "{} °C is beyond what a motor's windings survive (insulation class F, \
+                     {MAX_WINDING_C} °C): the derate would never act; at most that",
+                    tonus_config::sig6(temperature_limit_c)
+                ),
+            ));
+        }
         let (eid, eid_here) = pick!(joint_encoder_id);
         let id = eid.unwrap_or(0x301);
         if id > 0x7FF || (0x1FF..=0x208).contains(&id) {

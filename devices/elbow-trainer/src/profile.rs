@@ -264,6 +264,20 @@ impl ElbowProfile {
                 ),
             ));
         }
+        // The drive cannot give more than its current limit makes.
+        let deliverable =
+            self.motor.torque_constant_nm_per_a.get() * self.motor.current_limit_a.get();
+        if self.motor.peak_torque_nm.get() > deliverable * 1.01 {
+            return Err(src.error_at(
+                &at("motor", "peak_torque_nm"),
+                format!(
+                    "{} N·m is more than the motor delivers: torque_constant_nm_per_a x \
+                     current_limit_a = {} N·m; at most that",
+                    tonus_config::sig6(self.motor.peak_torque_nm.get()),
+                    tonus_config::sig6(deliverable)
+                ),
+            ));
+        }
         let bits = self.sensors.joint_encoder_bits;
         if !(8..=24).contains(&bits) {
             return Err(src.error_at(

@@ -169,6 +169,18 @@ impl MrSeaProfile {
                 ));
             }
         }
+        // The slider is pulled by its springs: no more than one spring's largest force.
+        if p.joint.force_limit_n.get() > p.spring.max_force_n.get() {
+            return Err(src.error_at(
+                &at("joint", "force_limit_n"),
+                format!(
+                    "{} N is more than the springs deliver: one spring's largest force \
+                     (max_force_n) is {} N; at most that",
+                    tonus_config::sig6(p.joint.force_limit_n.get()),
+                    tonus_config::sig6(p.spring.max_force_n.get())
+                ),
+            ));
+        }
         if p.motor.min_rpm.get() >= p.motor.max_rpm.get() {
             return Err(src.error_at(&at("motor", "min_rpm"), "min_rpm must be below max_rpm"));
         }

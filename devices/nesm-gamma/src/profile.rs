@@ -19,6 +19,9 @@ pub struct JointSection {
     pub stiffness_nm_per_rad: Positive,
     /// N of the harmonic drive.
     pub gear_ratio: Positive,
+    /// The motor's peak torque, at the motor: with `gear_ratio`, what the
+    /// unit can deliver.
+    pub motor_peak_torque_nm: Positive,
     /// I_M of eq. (11), at the motor.
     pub motor_inertia_kgm2: Positive,
     /// B_F of eq. (11), at the motor.
@@ -99,11 +102,28 @@ impl NesmProfile {
                 ),
             ));
         }
+        let mut names = std::collections::BTreeSet::new();
         for (i, j) in p.joint.iter().enumerate() {
-            if j.rom_min_deg.get() >= j.rom_max_deg.get() {
+            let at = |k: &str| [Key::from("joint"), Key::from(i), Key::from(k)];
+            if !names.insert(j.name.as_str()) {
                 return Err(src.error_at(
-                    &[Key::from("joint"), Key::from(i), Key::from("rom_min_deg")],
-                    "rom_min_deg must be below rom_max_deg",
+                    &at("name"),
+                    format!("joint {:?} is named twice; each joint has its own name", j.name),
+                ));
+            }
+            if j.rom_min_deg.get() >= j.rom_max_deg.get() {
+                return Err(src.error_at(&at("rom_min_deg"), "rom_min_deg must be below rom_max_deg"));
+            }
+            let deliverable = j.motor_peak_torque_nm.get() * j.gear_ratio.get();
+            if j.torque_max_nm.get() > deliverable * 1.01 {
+                return Err(src.error_at(
+                    &at("torque_max_nm"),
+                    format!(
+                        "{} N·m is more than the unit delivers: motor_peak_torque_nm x gear_ratio \
+                         = {} N·m; at most that",
+                        tonus_config::sig6(j.torque_max_nm.get()),
+                        tonus_config::sig6(deliverable)
+                    ),
                 ));
             }
         }

@@ -273,6 +273,12 @@ pub fn joint_map(spec: &BehaviourSpec, limits: &[JointLimits]) -> Result<Vec<usi
 }
 
 /// Builds a slot from a prepared behaviour (off the loop's thread).
+/// Whether the plugin's own `create` takes the prepared values: the refusal
+/// it would give at start, given before anything runs (`tonus check`).
+pub fn try_create(p: &Prepared) -> Result<(), String> {
+    instantiate(p, 0).map(drop)
+}
+
 fn instantiate(p: &Prepared, id: u64) -> Result<Option<Slot>, String> {
     match &p.library {
         None => Ok(None),

@@ -235,6 +235,26 @@ impl Source {
             .map_err(|e| self.error_from_toml(e))
     }
 
+    /// Whether the file writes a value at `path` (not only its table).
+    pub fn has(&self, path: &[Key]) -> bool {
+        let Ok(root) = self.parse() else { return false };
+        let mut value = DeValue::Table(root.into_inner());
+        for key in path {
+            let next = match (&value, key) {
+                (DeValue::Table(table), Key::Name(name)) => {
+                    table.get(name.as_str()).map(|v| v.get_ref().clone())
+                }
+                (DeValue::Array(array), Key::Index(i)) => array.get(*i).map(|v| v.get_ref().clone()),
+                _ => None,
+            };
+            match next {
+                Some(v) => value = v,
+                None => return false,
+            }
+        }
+        true
+    }
+
     /// The byte span of the value at `path`, if present.
     pub fn span_of(&self, path: &[Key]) -> Option<Range<usize>> {
         let root = self.parse().ok()?;
@@ -250,7 +270,11 @@ impl Source {
                     }
                     found.map(|(_, v)| v.clone())
                 }
-                (DeValue::Array(array), Key::Index(i)) => array.get(*i).cloned(),
+                (DeValue::Array(array), Key::Index(i)) => {
+                    // An element has no key of its own: its own span, not the array's key.
+                    key_span = None;
+                    array.get(*i).cloned()
+                }
                 _ => None,
             };
             match next {

@@ -136,6 +136,48 @@ impl DeviceSection {
                 ),
             ));
         }
+        // Every time binds: a watchdog that waits longer than a person
+        // would bear a runaway, or a ramp longer than a session, protects
+        // nobody.
+        for (name, value, most, why) in [
+            (
+                "command_timeout_s",
+                self.command_timeout_s.get(),
+                MAX_COMMAND_TIMEOUT_S,
+                "the command watchdog must turn the output off within a tenth of a second",
+            ),
+            (
+                "reference_timeout_s",
+                self.reference_timeout_s.get(),
+                MAX_REFERENCE_TIMEOUT_S,
+                "a behaviour silent for a second is gone: the safe behaviour must take over",
+            ),
+            (
+                "enable_ramp_s",
+                self.enable_ramp_s.get(),
+                MAX_RAMP_S,
+                "the output comes back on within ten seconds",
+            ),
+            (
+                "fault_ramp_s",
+                self.fault_ramp_s.get(),
+                MAX_FAULT_RAMP_S,
+                "a fault fades the output out within a tenth of a second",
+            ),
+            (
+                "watchdog_resume_s",
+                self.watchdog_resume_s.get(),
+                MAX_WATCHDOG_RESUME_S,
+                "a stall longer than a second is a failure, not the machine",
+            ),
+        ] {
+            if value > most {
+                return Err(src.error_at(
+                    &key(name),
+                    format!("{} s is too long: {why}; at most {most} s", sig6(value)),
+                ));
+            }
+        }
         let resume = self.watchdog_resume_s.get();
         // The driver resumes after as many fresh commands as the timeout
         // counts, so a shorter window never lets it.
@@ -152,6 +194,17 @@ impl DeviceSection {
         Ok(())
     }
 }
+
+/// The longest `command_timeout_s`, s.
+pub const MAX_COMMAND_TIMEOUT_S: f64 = 0.1;
+/// The longest `reference_timeout_s`, s.
+pub const MAX_REFERENCE_TIMEOUT_S: f64 = 1.0;
+/// The longest `enable_ramp_s`, s.
+pub const MAX_RAMP_S: f64 = 10.0;
+/// The longest `fault_ramp_s`, s.
+pub const MAX_FAULT_RAMP_S: f64 = 0.1;
+/// The longest `watchdog_resume_s`, s.
+pub const MAX_WATCHDOG_RESUME_S: f64 = 1.0;
 
 /// The common part of a profile: `[device]`; the rest belongs to the device crate.
 #[derive(Debug, Clone, Deserialize)]

@@ -11,7 +11,8 @@ mod session;
 
 pub use session::{
     BehaviourSpec, FileKind, Session, Trainer, check_file, load_profile, load_session,
-    load_session_of, recording_path_problem,
+    load_session_of, recording_path_problem, token_file_problem, zenoh_endpoint_problem,
+    zenoh_host_problem,
 };
 
 use tonus_config::{ConfigError, DeviceSection, Key, Source};

@@ -261,7 +261,110 @@ pub fn load_profile(
         ));
     };
     header.device.check(source)?;
-    (kind.load)(source)
+    let profile = (kind.load)(source)?;
+    check_joint_limits(source, &profile.limits())?;
+    Ok(profile)
+}
+
+/// The fastest a revolute joint of a person can be made to move, rad/s
+/// (about 2900 °/s: beyond the fastest elbow extension measured, about
+/// 2500 °/s in a baseball pitch). A speed limit above it never trips.
+pub const MAX_REVOLUTE_SPEED_RAD_S: f64 = 50.0;
+/// The same for a prismatic joint, m/s.
+pub const MAX_PRISMATIC_SPEED_M_S: f64 = 5.0;
+/// The farthest a revolute joint's range of motion may reach either side
+/// of zero: one turn.
+pub const MAX_REVOLUTE_POSITION_RAD: f64 = core::f64::consts::TAU;
+/// The same for a prismatic joint: a metre either side.
+pub const MAX_PRISMATIC_POSITION_M: f64 = 1.0;
+
+/// Every device's limits bind: a speed limit no joint of a person reaches,
+/// or a range of motion past a turn (a metre), protects nobody. The
+/// effort limits are the device crate's: only it knows its actuator.
+fn check_joint_limits(source: &Source, limits: &[crate::JointLimits]) -> Result<(), ConfigError> {
+    // The key as the profile writes it: `[joint]` or the j-th `[[joint]]`,
+    // in whichever unit it chose.
+    let key_of = |j: usize, names: &[&str]| -> Vec<Key> {
+        let tables: [Vec<Key>; 2] = [vec!["joint".into()], vec!["joint".into(), j.into()]];
+        for t in &tables {
+            for n in names {
+                let mut k = t.clone();
+                k.push((*n).into());
+                if source.has(&k) {
+                    return k;
+                }
+            }
+        }
+        vec!["joint".into()]
+    };
+    // A value in the unit its key is written in.
+    let written = |key: &[Key], si: f64| -> (String, f64) {
+        let deg = matches!(key.last(), Some(Key::Name(n)) if n.contains("_deg"));
+        if deg {
+            ("°".into(), si.to_degrees())
+        } else {
+            (String::new(), si)
+        }
+    };
+    for (j, l) in limits.iter().enumerate() {
+        let (speed, position, si_speed, si_position, reach) = match l.kind {
+            crate::JointKind::Revolute => (
+                MAX_REVOLUTE_SPEED_RAD_S,
+                MAX_REVOLUTE_POSITION_RAD,
+                "rad/s",
+                "rad",
+                "one turn",
+            ),
+            crate::JointKind::Prismatic => (
+                MAX_PRISMATIC_SPEED_M_S,
+                MAX_PRISMATIC_POSITION_M,
+                "m/s",
+                "m",
+                "a metre",
+            ),
+        };
+        if !(l.velocity_max <= speed) {
+            let key = key_of(
+                j,
+                &["velocity_limit_rad_s", "velocity_limit_deg_s", "velocity_limit_m_s"],
+            );
+            let (unit, value) = written(&key, l.velocity_max);
+            let (_, bound) = written(&key, speed);
+            let unit = if unit.is_empty() { si_speed.to_string() } else { "°/s".into() };
+            return Err(source.error_at(
+                &key,
+                format!(
+                    "joint {}: a speed limit of {} {unit} never trips: no joint of a person \
+                     moves faster than {} {unit}; at most that",
+                    l.name,
+                    tonus_config::sig6(value),
+                    tonus_config::sig6(bound)
+                ),
+            ));
+        }
+        for (si, names) in [
+            (l.position_min, ["rom_min_rad", "rom_min_deg", "rom_min_m"]),
+            (l.position_max, ["rom_max_rad", "rom_max_deg", "rom_max_m"]),
+        ] {
+            if !(si.abs() <= position) {
+                let key = key_of(j, &names);
+                let (unit, value) = written(&key, si);
+                let (_, bound) = written(&key, position);
+                let unit = if unit.is_empty() { si_position.to_string() } else { unit };
+                return Err(source.error_at(
+                    &key,
+                    format!(
+                        "joint {}: {} {unit} is beyond what a mechanism reaches; a range of \
+                         motion lies within ±{} {unit} ({reach})",
+                        l.name,
+                        tonus_config::sig6(value),
+                        tonus_config::sig6(bound),
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The id that names a session's own namespace; no trainer may take it.
@@ -314,6 +417,8 @@ pub fn load_session_of(
                 file.trainer.len()
             ),
         ));
+        // Before any profile is read: a session this large is refused as it is.
+        return Err(ConfigErrors(errors));
     }
     if let Some(size) = file.session.group_size {
         let at = ["session".into(), "group_size".into()];
@@ -541,13 +646,108 @@ fn check_serve(
                      (readable by its owner only), or listen on 127.0.0.1"
                 ),
             )),
-            Some(f) if !source.resolve(f).is_file() => errors.push(source.error_at(
+            Some(f) if !source.resolve(f).exists() => errors.push(source.error_at(
                 &["session".into(), "serve_token_file".into()],
                 format!("{} does not exist", source.resolve(f).display()),
             )),
             Some(_) => {}
         },
         Ok(_) => {}
+    }
+    // The station refuses a token file others can read: so does `check`.
+    if let Some(problem) = token_file.and_then(|f| token_file_problem(&source.resolve(f))) {
+        errors.push(source.error_at(&["session".into(), "serve_token_file".into()], problem));
+    }
+}
+
+/// Why `e` is no Zenoh endpoint the station can listen on or connect to
+/// (`tcp/HOST:PORT` or `tls/HOST:PORT`, HOST an IP address, `[IPv6]` or a
+/// host name), if it is not. `check` and `tonus serve` apply it alike.
+pub fn zenoh_endpoint_problem(e: &str) -> Option<String> {
+    let ok = e.split_once('/').is_some_and(|(proto, addr)| {
+        matches!(proto, "tcp" | "tls")
+            && addr.rsplit_once(':').is_some_and(|(h, p)| {
+                p.parse::<u16>().is_ok()
+                    && (h.parse::<std::net::IpAddr>().is_ok()
+                        || h
+                            .strip_prefix('[')
+                            .and_then(|h| h.strip_suffix(']'))
+                            .is_some_and(|h| h.parse::<std::net::Ipv6Addr>().is_ok())
+                        || host_name_ok(h))
+            })
+    });
+    (!ok).then(|| {
+        format!(
+            "{e:?} is no Zenoh endpoint; write PROTOCOL/HOST:PORT over tcp or tls, \
+             for example \"tcp/0.0.0.0:7447\" or \"tls/bench-3.lab:7447\""
+        )
+    })
+}
+
+/// A DNS host name: labels of letters, digits and '-', joined by '.'.
+fn host_name_ok(h: &str) -> bool {
+    h.len() <= 253
+        && h.split('.').all(|label| {
+            !label.is_empty()
+                && label.len() <= 63
+                && !label.starts_with('-')
+                && label.chars().all(|c| c.is_ascii_alphanumeric() || c == '-')
+        })
+}
+
+/// Why `h` cannot name this host under `tonus/` (a key-expression chunk of
+/// letters, digits, '-', '_' and '.', not only dots), if it cannot.
+pub fn zenoh_host_problem(h: &str) -> Option<String> {
+    let ok = !h.is_empty()
+        && h.len() <= 253
+        && h
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+        && !h.chars().all(|c| c == '.');
+    (!ok).then(|| {
+        format!(
+            "{:?}: a host name holds letters, digits, '-', '_' and '.' (not only dots), at most 253 of them",
+            shorten(h)
+        )
+    })
+}
+
+/// Why the station cannot take its token from `path`, if it exists and it
+/// cannot: not a regular file, another user's, or readable by others. A
+/// file that does not exist is not a problem (the station writes it).
+pub fn token_file_problem(path: &Path) -> Option<String> {
+    use std::os::unix::fs::MetadataExt;
+    let meta = std::fs::metadata(path).ok()?;
+    if !meta.is_file() {
+        return Some(format!(
+            "{} is not a file; name a file that holds the token (or none yet: the station writes one)",
+            path.display()
+        ));
+    }
+    // SAFETY: geteuid has no preconditions.
+    let me = unsafe { libc::geteuid() };
+    if meta.uid() != me {
+        return Some(format!(
+            "the token file {} belongs to another user; use your own",
+            path.display()
+        ));
+    }
+    if meta.mode() & 0o077 != 0 {
+        return Some(format!(
+            "the token file {} can be read by others (mode {:o}); chmod 600 it",
+            path.display(),
+            meta.mode() & 0o777
+        ));
+    }
+    None
+}
+
+/// At most 60 characters of a user's text, for a message.
+fn shorten(text: &str) -> String {
+    if text.chars().count() <= 60 {
+        text.to_string()
+    } else {
+        format!("{}…", text.chars().take(60).collect::<String>())
     }
 }
 
@@ -560,17 +760,8 @@ fn check_zenoh(source: &Source, s: &tonus_config::SessionSection, errors: &mut V
         ("zenoh_connect", &s.zenoh_connect),
     ] {
         for (i, e) in list.iter().enumerate() {
-            let ok = e.split_once('/').is_some_and(|(proto, addr)| {
-                matches!(proto, "tcp" | "tls")
-                    && addr
-                        .rsplit_once(':')
-                        .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok())
-            });
-            if !ok {
-                errors.push(source.error_at(
-                    &["session".into(), key.into(), i.into()],
-                    format!("{e:?} is no Zenoh endpoint; write for example \"tcp/0.0.0.0:7447\" or \"tls/bench-3.lab:7447\""),
-                ));
+            if let Some(problem) = zenoh_endpoint_problem(e) {
+                errors.push(source.error_at(&["session".into(), key.into(), i.into()], problem));
             }
         }
     }
@@ -582,16 +773,8 @@ fn check_zenoh(source: &Source, s: &tonus_config::SessionSection, errors: &mut V
             format!("{} does not exist", source.resolve(f).display()),
         ));
     }
-    if let Some(h) = &s.zenoh_host
-        && (h.is_empty()
-            || !h
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.')))
-    {
-        errors.push(source.error_at(
-            &["session".into(), "zenoh_host".into()],
-            format!("{h:?}: a host name holds letters, digits, '-', '_' and '.'"),
-        ));
+    if let Some(problem) = s.zenoh_host.as_deref().and_then(zenoh_host_problem) {
+        errors.push(source.error_at(&["session".into(), "zenoh_host".into()], problem));
     }
     if let Some(r) = s.zenoh_rate_hz
         && !(1.0..=1000.0).contains(&r.get())

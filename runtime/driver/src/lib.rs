@@ -739,6 +739,7 @@ pub fn run(
             estops: u.safety.estops,
             enables: u.safety.enables,
             fault_cycles: u.safety.fault_cycles,
+            estop_cycles: u.safety.estop_cycles,
             latency_us: LatencyUs {
                 p50: u.histogram.quantile_us(0.5),
                 p99: u.histogram.quantile_us(0.99),

@@ -116,8 +116,10 @@ pub struct Safety {
     pub enables: u64,
     /// Times the driver resumed on its own.
     pub resumes: u64,
-    /// Cycles with the output off by a fault (latched).
+    /// Cycles with the output off by a fault (latched), e-stops included.
     pub fault_cycles: u64,
+    /// Of `fault_cycles`, those latched by an e-stop (asked for, not a fault).
+    pub estop_cycles: u64,
     /// Off intervals begun (all, not only the listed ones).
     pub intervals_total: u64,
 }
@@ -142,6 +144,7 @@ impl Safety {
             enables: 0,
             resumes: 0,
             fault_cycles: 0,
+            estop_cycles: 0,
             intervals_total: 0,
         }
     }
@@ -266,6 +269,7 @@ impl Safety {
         };
         if self.state == DriverState::FaultLatched {
             self.fault_cycles += 1;
+            self.estop_cycles += u64::from(self.estopped);
         }
         (out, tripped)
     }

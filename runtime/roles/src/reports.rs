@@ -70,8 +70,11 @@ pub struct DriverReport {
     pub estops: u64,
     /// Re-enables served.
     pub enables: u64,
-    /// Cycles run with the output off (fault latched).
+    /// Cycles run with the output off (fault latched), e-stops included.
     pub fault_cycles: u64,
+    /// Of `fault_cycles`, those an e-stop latched (asked for, not a fault).
+    #[serde(default)]
+    pub estop_cycles: u64,
     /// State-to-command latency.
     pub latency_us: LatencyUs,
     /// Wall time of the loop, s.

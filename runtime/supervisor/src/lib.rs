@@ -148,6 +148,11 @@ pub struct Summary {
     /// Real time: asked, allowed, and the supervisor's own; each role's
     /// loop says its own in its report (`realtime`, `steady`).
     pub realtime: RealtimeSummary,
+    /// What went wrong although the run ended in order: a trainer off or
+    /// outside its range most of the run, a station that stopped
+    /// ([`verdict`]). `tonus run` exits non-zero when there is any.
+    #[serde(default)]
+    pub problems: Vec<String>,
 }
 
 /// Now, local time, as a recording's `{time}`: `20261218-225445`.
@@ -222,6 +227,7 @@ struct Realtime {
 const HUNG_AFTER: Duration = Duration::from_millis(500);
 const STARTUP_GRACE: Duration = Duration::from_secs(10);
 pub mod policy;
+pub mod verdict;
 use policy::Backoff;
 const REENABLE_AFTER: Duration = Duration::from_millis(300);
 
@@ -568,9 +574,13 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
 
     // The instructor's station, when the session asks for it: outside every
     // loop's path, stopped with the drives.
-    if let Some(addr) = &session.file.session.serve {
-        drives.0.push(start_station(opts, session, addr)?);
-    }
+    let station = session.file.session.serve.as_ref().map(|addr| {
+        start_station(opts, session, addr).map(|child| {
+            drives.0.push(child);
+            drives.0.len() - 1
+        })
+    });
+    let station = station.transpose()?;
 
     // Namespaces: refuse one that is in use, clean one a crashed run left behind.
     let mut runs = Vec::new();
@@ -838,6 +848,19 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     for run in runs.iter_mut() {
         stop_recorder(run);
     }
+    // The station the session asked for stops with the session, not before.
+    let mut problems = Vec::new();
+    if let Some(i) = station
+        && let Ok(Some(status)) = drives.0[i].try_wait()
+    {
+        problems.push(format!(
+            "the station ([session] serve) stopped during the run ({}; its message is above)",
+            match status.code() {
+                Some(c) => format!("exit code {c}"),
+                None => "killed by a signal".into(),
+            }
+        ));
+    }
     drop(drives);
     // Every role process's reports, by trainer.
     let mut failed = Vec::new();
@@ -934,6 +957,12 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         drop(run);
         shm_files_removed += ns.remove_leftovers();
         account_for_unrecorded(&mut summary);
+        if let (Some(d), Some(t)) = (
+            &summary.driver,
+            session.trainers.iter().find(|t| t.id == summary.id),
+        ) {
+            problems.extend(verdict::driver_problems(&summary.id, d, &t.profile.limits()));
+        }
         trainers.push(summary);
     }
     drop(server);
@@ -987,6 +1016,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         incidents,
         ended,
         shm_files_removed,
+        problems,
     };
     if drivers.is_empty() {
         bail!(
@@ -1050,8 +1080,10 @@ impl Drop for SimulatedDrives {
     }
 }
 
-/// Starts `tonus serve` for the session; its lines (the address and the
-/// token) go to the session's stderr, so a `--json` summary stays one object.
+/// Starts `tonus serve` for the session and waits until it is up (its
+/// first line comes once it listens, its Zenoh session open); its lines (the
+/// address and the token) go to the session's stderr, so a `--json` summary
+/// stays one object. A station that does not come up stops the run.
 fn start_station(opts: &RunOptions, session: &Session, addr: &str) -> anyhow::Result<Child> {
     let s = &session.file.session;
     let mut cmd = Command::new(&opts.exe);
@@ -1076,18 +1108,51 @@ fn start_station(opts: &RunOptions, session: &Session, addr: &str) -> anyhow::Re
     if let Some(r) = s.zenoh_rate_hz {
         cmd.args(["--zenoh-rate-hz", &r.get().to_string()]);
     }
-    cmd.stdin(Stdio::null()).stderr(Stdio::inherit());
+    cmd.stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
     // SAFETY: only async-signal-safe calls between fork and exec.
     unsafe {
         cmd.pre_exec(|| {
             libc::setpgid(0, 0);
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-            libc::dup2(2, 1);
             Ok(())
         });
     }
-    cmd.spawn().context("starting the station (tonus serve)")
+    let mut child = cmd.spawn().context("starting the station (tonus serve)")?;
+    let out = child.stdout.take();
+    let (tx, rx) = std::sync::mpsc::channel();
+    // Its lines to our stderr, for as long as it runs.
+    std::thread::spawn(move || {
+        let Some(out) = out else { return };
+        let mut up = Some(tx);
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            eprintln!("{line}");
+            if let Some(tx) = up.take() {
+                let _ = tx.send(());
+            }
+        }
+    });
+    match rx.recv_timeout(STATION_START) {
+        Ok(()) => Ok(child),
+        Err(e) => {
+            let gone = e == std::sync::mpsc::RecvTimeoutError::Disconnected;
+            signal(&child, libc::SIGKILL);
+            let status = child.wait().ok();
+            bail!(
+                "the station ([session] serve = {addr:?}) did not start: {}",
+                match (gone, status.and_then(|s| s.code())) {
+                    (true, Some(c)) => format!("tonus serve exited with code {c} (its message is above)"),
+                    (true, None) => "tonus serve exited".to_string(),
+                    (false, _) => format!("not up within {} s", STATION_START.as_secs()),
+                }
+            )
+        }
+    }
 }
+
+/// How long a station may take to come up (its Zenoh session included).
+const STATION_START: Duration = Duration::from_secs(20);
 
 /// Starts trainer `id`'s simulated drive and waits until it is on its bus.
 fn start_simulated_drive(opts: &RunOptions, clock: Clock, id: &str) -> anyhow::Result<Child> {

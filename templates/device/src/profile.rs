@@ -27,6 +27,10 @@ pub struct MotorSection {
     pub damping_nms_per_rad: NonNegative,
     /// The largest torque the driver lets it give.
     pub torque_limit_nm: Positive,
+    /// The driver's current limit.
+    pub current_limit_a: Positive,
+    /// Torque per ampere at the joint side of the gearing.
+    pub torque_constant_nm_per_a: Positive,
 }
 
 /// `[spring]`: the series elastic element.
@@ -71,6 +75,18 @@ impl __Type__Profile {
             return Err(src.error_at(
                 &[Key::from("joint"), Key::from("rom_min_rad")],
                 "rom_min_rad must be below rom_max_rad",
+            ));
+        }
+        // A limit beyond what the actuator delivers protects nobody.
+        let deliverable = p.motor.torque_constant_nm_per_a.get() * p.motor.current_limit_a.get();
+        if p.motor.torque_limit_nm.get() > deliverable {
+            return Err(src.error_at(
+                &[Key::from("motor"), Key::from("torque_limit_nm")],
+                format!(
+                    "{} N·m is more than the motor delivers: torque_constant_nm_per_a x \
+                     current_limit_a = {deliverable} N·m; at most that",
+                    p.motor.torque_limit_nm
+                ),
             ));
         }
         Ok(p)
