@@ -371,6 +371,8 @@ impl UnderArgs {
 
 /// The largest number of seconds any option takes (11.6 days).
 const MAX_SECONDS: f64 = 1e6;
+/// The smallest: one loop period (a smaller one would round to nothing).
+const MIN_SECONDS: f64 = 0.001;
 
 /// A number of seconds on the command line: finite, more than 0, at most
 /// [`MAX_SECONDS`] (so that every conversion to a `Duration` or a cycle
@@ -379,8 +381,8 @@ fn seconds(s: &str) -> Result<f64, String> {
     s.trim()
         .parse::<f64>()
         .ok()
-        .filter(|v| v.is_finite() && *v > 0.0 && *v <= MAX_SECONDS)
-        .ok_or_else(|| format!("{s:?}: a number of seconds, more than 0 and at most {MAX_SECONDS}"))
+        .filter(|v| (MIN_SECONDS..=MAX_SECONDS).contains(v))
+        .ok_or_else(|| format!("{s:?}: a number of seconds, from {MIN_SECONDS} to {MAX_SECONDS}"))
 }
 
 /// A number of minutes on the command line (as [`seconds`]).
@@ -388,10 +390,11 @@ fn minutes(s: &str) -> Result<f64, String> {
     s.trim()
         .parse::<f64>()
         .ok()
-        .filter(|v| v.is_finite() && *v > 0.0 && *v * 60.0 <= MAX_SECONDS)
+        .filter(|v| (MIN_SECONDS..=MAX_SECONDS).contains(&(v * 60.0)))
         .ok_or_else(|| {
             format!(
-                "{s:?}: a number of minutes, more than 0 and at most {}",
+                "{s:?}: a number of minutes, from {} to {}",
+                MIN_SECONDS / 60.0,
                 MAX_SECONDS / 60.0
             )
         })

@@ -18,6 +18,9 @@ pub(crate) fn camel(name: &str) -> String {
         .collect()
 }
 
+/// The longest plugin or device name: a trainer id's length.
+const MAX_NAME: usize = 32;
+
 /// Refuses a crate name that is not lowercase letters, digits and '-',
 /// starting with a letter (`what`: "plugin", "device"; `example` one).
 pub(crate) fn check_name(what: &str, name: &str, example: &str) -> anyhow::Result<()> {
@@ -33,6 +36,16 @@ pub(crate) fn check_name(what: &str, name: &str, example: &str) -> anyhow::Resul
         bail!(
             "{what} name {name:?} must be lowercase letters, digits and '-', starting with a letter (for example {example:?})"
         );
+    }
+    // Its trainer's id in the session written beside it is the name too.
+    if name.len() > MAX_NAME {
+        bail!(
+            "{what} name of {} characters is too long: at most {MAX_NAME} (for example {example:?})",
+            name.len()
+        );
+    }
+    if name == tonus_device::RESERVED_ID {
+        bail!("{what} name {name:?} is reserved (the session's own namespace); pick another");
     }
     Ok(())
 }

@@ -26,6 +26,8 @@ pub struct Traces {
     pub session: String,
     /// The joint plotted.
     pub joint: String,
+    /// The file ends before its footer (cut short, or still being written).
+    pub unfinished: bool,
 }
 
 /// Reads the channels the plot needs.
@@ -50,6 +52,7 @@ pub fn read(path: &Path, joint: Option<&str>) -> anyhow::Result<Traces> {
         })?,
     };
     let mut t = Traces {
+        unfinished: rec.unfinished(),
         joint: names.get(j).cloned().unwrap_or_default(),
         prismatic: kinds.get(j).is_some_and(|k| k == "prismatic"),
         session: meta
@@ -220,7 +223,16 @@ pub fn run(file: &Path, out: Option<PathBuf>, joint: Option<&str>) -> anyhow::Re
             format!(" ({})", traces.joint)
         }
     );
-    draw(&traces, &title, &out)?;
+    // The file first, so a folder that is not there is said plainly.
+    std::fs::File::create(&out).with_context(|| format!("writing {}", out.display()))?;
+    draw(&traces, &title, &out).with_context(|| format!("writing {}", out.display()))?;
+    if traces.unfinished {
+        eprintln!(
+            "warning: {} ends before its footer: the recording was cut short (or is still \
+             being written); the plot shows what it holds",
+            file.display()
+        );
+    }
     println!(
         "{}: {} commands, {} states, {} events",
         out.display(),

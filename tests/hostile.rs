@@ -804,6 +804,7 @@ fn seconds_and_rates_out_of_range_are_refused_and_never_panic() {
         ],
         &["bench", "soak", "--minutes", "1e308"],
         &["bench", "station", "--seconds", "NaN"],
+        &["can", "dump", "--bus", "sim:x", "--seconds", "1e-320"],
         &["serve", "--zenoh-rate-hz", "1e-320"],
     ];
     for args in cases {
@@ -811,7 +812,9 @@ fn seconds_and_rates_out_of_range_are_refused_and_never_panic() {
         let err = stderr(&out);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(
-            err.contains("more than 0 and at most") || err.contains("from 1 to 1000 Hz"),
+            err.contains("a number of seconds, from 0.001 to 1000000")
+                || err.contains("a number of minutes, from")
+                || err.contains("from 1 to 1000 Hz"),
             "{args:?}: {err}"
         );
         assert!(!err.contains("panicked"), "{args:?}: {err}");

@@ -69,14 +69,24 @@ impl ZenohOptions {
             "--zenoh-rate-hz {}: from 1 to 1000 states a second (the loop's own rate)",
             self.rate_hz
         );
-        if let Some(problem) = self.host.as_deref().and_then(tonus_device::zenoh_host_problem) {
+        if let Some(problem) = self
+            .host
+            .as_deref()
+            .and_then(tonus_device::zenoh_host_problem)
+        {
             anyhow::bail!("--host {problem}");
         }
         if let Some(c) = &self.config {
             anyhow::ensure!(c.is_file(), "--zenoh-config {}: no such file", c.display());
         }
-        for (flag, list) in [("--zenoh-listen", &self.listen), ("--zenoh-connect", &self.connect)] {
-            if let Some(problem) = list.iter().find_map(|e| tonus_device::zenoh_endpoint_problem(e)) {
+        for (flag, list) in [
+            ("--zenoh-listen", &self.listen),
+            ("--zenoh-connect", &self.connect),
+        ] {
+            if let Some(problem) = list
+                .iter()
+                .find_map(|e| tonus_device::zenoh_endpoint_problem(e))
+            {
                 anyhow::bail!("{flag} {problem}");
             }
         }

@@ -55,6 +55,7 @@ pub struct LinkSection {
     /// m_k.
     pub mass_kg: NonNegative,
     /// r_k^k, the centre of mass in the link's own frame.
+    #[serde(deserialize_with = "tonus_config::exactly")]
     pub com_m: [f64; 3],
 }
 
@@ -67,6 +68,7 @@ pub struct ControllerSection {
     /// Its damping ratio (below 1).
     pub pole_pair_damping: Positive,
     /// The two real poles sit at these multiples of the pair's frequency.
+    #[serde(deserialize_with = "tonus_config::exactly")]
     pub real_pole_factors: [Positive; 2],
 }
 
@@ -108,11 +110,16 @@ impl NesmProfile {
             if !names.insert(j.name.as_str()) {
                 return Err(src.error_at(
                     &at("name"),
-                    format!("joint {:?} is named twice; each joint has its own name", j.name),
+                    format!(
+                        "joint {:?} is named twice; each joint has its own name",
+                        j.name
+                    ),
                 ));
             }
             if j.rom_min_deg.get() >= j.rom_max_deg.get() {
-                return Err(src.error_at(&at("rom_min_deg"), "rom_min_deg must be below rom_max_deg"));
+                return Err(
+                    src.error_at(&at("rom_min_deg"), "rom_min_deg must be below rom_max_deg")
+                );
             }
             let deliverable = j.motor_peak_torque_nm.get() * j.gear_ratio.get();
             if j.torque_max_nm.get() > deliverable * 1.01 {

@@ -211,6 +211,12 @@ impl Behaviour for Assistance {
     };
 
     fn create(p: &ParamValues) -> Result<Self, String> {
+        let substeps = p.get("substeps")?;
+        if substeps.fract() != 0.0 {
+            return Err(format!(
+                "substeps must be a whole number of steps (got {substeps})"
+            ));
+        }
         let (m, l, i, b) = forearm(
             p.get("body_mass_kg")?,
             p.get("forearm_length_m")?,
@@ -224,7 +230,7 @@ impl Behaviour for Assistance {
             inertia: e("inertia_error_pct")? * i,
             damping: e("damping_error_pct")? * b,
             mass_length: m * e("length_error_pct")? * l,
-            substeps: p.get("substeps")?.round() as u32,
+            substeps: substeps as u32,
             oscillator: Oscillator::new(omega0, p.get("nu")?, p.get("eta")?),
             omega0,
         })

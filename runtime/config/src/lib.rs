@@ -28,7 +28,7 @@
 mod numbers;
 mod schema;
 
-pub use numbers::{Finite, Fraction, NonNegative, Positive, sig6};
+pub use numbers::{Finite, Fraction, NonNegative, Positive, exactly, sig6};
 pub use schema::{
     Clock, DEFAULT_GROUP_SIZE, DeviceSection, ISOLATED_UP_TO, Isolation, MAX_GROUP_SIZE,
     ProfileHeader, RealtimeMode, SessionFile, SessionSection, TrainerEntry,
@@ -244,7 +244,9 @@ impl Source {
                 (DeValue::Table(table), Key::Name(name)) => {
                     table.get(name.as_str()).map(|v| v.get_ref().clone())
                 }
-                (DeValue::Array(array), Key::Index(i)) => array.get(*i).map(|v| v.get_ref().clone()),
+                (DeValue::Array(array), Key::Index(i)) => {
+                    array.get(*i).map(|v| v.get_ref().clone())
+                }
                 _ => None,
             };
             match next {
@@ -293,15 +295,18 @@ impl Source {
     pub fn error_at(&self, path: &[Key], message: impl Into<String>) -> ConfigError {
         let span = self.span_of(path);
         let mut err = self.error_span(span, message);
-        err.key = Some(key_path(path));
+        err.key = (!path.is_empty()).then(|| key_path(path));
         err
     }
 
     fn error_span(&self, span: Option<Range<usize>>, message: impl Into<String>) -> ConfigError {
+        // A file that is no TOML file (`/etc/passwd` named as a profile) is
+        // named, never quoted: its lines are not the user's to print.
+        let quotable = self.path.extension().is_some_and(|e| e == "toml");
         let (line, column, snippet) = match span {
             Some(span) => {
                 let (line, column) = self.line_col(span.start);
-                (line, column, self.line_text(line))
+                (line, column, self.line_text(line).filter(|_| quotable))
             }
             None => (0, 0, None),
         };
@@ -316,7 +321,27 @@ impl Source {
     }
 
     fn error_from_toml(&self, e: toml::de::Error) -> ConfigError {
-        let message = e.message().trim().replace('\n', " ");
+        let mut message = e.message().trim().replace('\n', " ");
+        let written = e
+            .span()
+            .and_then(|r| self.text.get(r))
+            .map(|t| t.trim().to_string());
+        if message == "duplicate key"
+            && let Some(key) = &written
+        {
+            message = format!(
+                "duplicate key `{}`: it is written twice here; write each table and key once",
+                key.trim_matches(|c| c == '[' || c == ']')
+            );
+        } else if message.contains(" as i128") {
+            // toml's own words name its integer type, not the problem.
+            let number = message.split('`').nth(1).unwrap_or("").to_string();
+            message = format!(
+                "the integer {number} is too large for TOML (at most {}); write a decimal \
+                 (for example 1.8e19) if that is what you meant",
+                i64::MAX
+            );
+        }
         self.error_span(e.span(), message)
     }
 

@@ -97,3 +97,20 @@ checked!(
     Fraction,
     |v| if (0.0..=1.0).contains(&v) { Ok(v) } else { Err(format!("must be between 0 and 1 (got {})", sig6(v))) }
 );
+
+/// `#[serde(deserialize_with = "tonus_config::exactly")]` on a `[T; N]`
+/// field: a list of exactly `N` values, refused with both counts otherwise
+/// (serde alone takes the first `N` of a longer list).
+pub fn exactly<'de, D, T, const N: usize>(d: D) -> Result<[T; N], D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: serde::Deserialize<'de>,
+{
+    let list: Vec<T> = serde::Deserialize::deserialize(d)?;
+    let given = list.len();
+    list.try_into().map_err(|_| {
+        serde::de::Error::custom(format!(
+            "a list of exactly {N} values; this one has {given}"
+        ))
+    })
+}

@@ -93,6 +93,24 @@ impl DeviceSection {
                 ),
             ));
         }
+        if rate < MIN_RATE_HZ {
+            return Err(src.error_at(
+                &key("rate_hz"),
+                format!(
+                    "{} Hz is too slow for a haptic loop: at least {MIN_RATE_HZ} Hz; use 1000",
+                    sig6(rate)
+                ),
+            ));
+        }
+        if behaviour < MIN_BEHAVIOUR_RATE_HZ {
+            return Err(src.error_at(
+                &key("behaviour_rate_hz"),
+                format!(
+                    "{} Hz: a behaviour steps at least {MIN_BEHAVIOUR_RATE_HZ} times a second",
+                    sig6(behaviour)
+                ),
+            ));
+        }
         if behaviour > rate {
             return Err(src.error_at(
                 &key("behaviour_rate_hz"),
@@ -195,6 +213,10 @@ impl DeviceSection {
     }
 }
 
+/// The slowest loop, Hz.
+pub const MIN_RATE_HZ: f64 = 100.0;
+/// The slowest behaviour, Hz.
+pub const MIN_BEHAVIOUR_RATE_HZ: f64 = 1.0;
 /// The longest `command_timeout_s`, s.
 pub const MAX_COMMAND_TIMEOUT_S: f64 = 0.1;
 /// The longest `reference_timeout_s`, s.

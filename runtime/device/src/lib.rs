@@ -10,7 +10,7 @@
 mod session;
 
 pub use session::{
-    BehaviourSpec, FileKind, Session, Trainer, check_file, load_profile, load_session,
+    BehaviourSpec, FileKind, RESERVED_ID, Session, Trainer, check_file, load_profile, load_session,
     load_session_of, recording_path_problem, token_file_problem, zenoh_endpoint_problem,
     zenoh_host_problem,
 };

@@ -326,11 +326,19 @@ fn check_joint_limits(source: &Source, limits: &[crate::JointLimits]) -> Result<
         if !(l.velocity_max <= speed) {
             let key = key_of(
                 j,
-                &["velocity_limit_rad_s", "velocity_limit_deg_s", "velocity_limit_m_s"],
+                &[
+                    "velocity_limit_rad_s",
+                    "velocity_limit_deg_s",
+                    "velocity_limit_m_s",
+                ],
             );
             let (unit, value) = written(&key, l.velocity_max);
             let (_, bound) = written(&key, speed);
-            let unit = if unit.is_empty() { si_speed.to_string() } else { "°/s".into() };
+            let unit = if unit.is_empty() {
+                si_speed.to_string()
+            } else {
+                "°/s".into()
+            };
             return Err(source.error_at(
                 &key,
                 format!(
@@ -350,7 +358,11 @@ fn check_joint_limits(source: &Source, limits: &[crate::JointLimits]) -> Result<
                 let key = key_of(j, &names);
                 let (unit, value) = written(&key, si);
                 let (_, bound) = written(&key, position);
-                let unit = if unit.is_empty() { si_position.to_string() } else { unit };
+                let unit = if unit.is_empty() {
+                    si_position.to_string()
+                } else {
+                    unit
+                };
                 return Err(source.error_at(
                     &key,
                     format!(
@@ -669,8 +681,7 @@ pub fn zenoh_endpoint_problem(e: &str) -> Option<String> {
             && addr.rsplit_once(':').is_some_and(|(h, p)| {
                 p.parse::<u16>().is_ok()
                     && (h.parse::<std::net::IpAddr>().is_ok()
-                        || h
-                            .strip_prefix('[')
+                        || h.strip_prefix('[')
                             .and_then(|h| h.strip_suffix(']'))
                             .is_some_and(|h| h.parse::<std::net::Ipv6Addr>().is_ok())
                         || host_name_ok(h))
@@ -700,8 +711,7 @@ fn host_name_ok(h: &str) -> bool {
 pub fn zenoh_host_problem(h: &str) -> Option<String> {
     let ok = !h.is_empty()
         && h.len() <= 253
-        && h
-            .chars()
+        && h.chars()
             .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
         && !h.chars().all(|c| c == '.');
     (!ok).then(|| {

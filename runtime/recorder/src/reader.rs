@@ -49,6 +49,12 @@ impl Recording {
         })
     }
 
+    /// The file ends before its footer: cut short (the recorder stopped
+    /// before closing it) or still being written.
+    pub fn unfinished(&self) -> bool {
+        self.live
+    }
+
     /// The metadata records, by name.
     pub fn metadata(&self) -> anyhow::Result<BTreeMap<String, BTreeMap<String, String>>> {
         let mut out = BTreeMap::new();

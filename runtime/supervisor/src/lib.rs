@@ -961,7 +961,11 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             &summary.driver,
             session.trainers.iter().find(|t| t.id == summary.id),
         ) {
-            problems.extend(verdict::driver_problems(&summary.id, d, &t.profile.limits()));
+            problems.extend(verdict::driver_problems(
+                &summary.id,
+                d,
+                &t.profile.limits(),
+            ));
         }
         trainers.push(summary);
     }
@@ -1142,7 +1146,8 @@ fn start_station(opts: &RunOptions, session: &Session, addr: &str) -> anyhow::Re
             bail!(
                 "the station ([session] serve = {addr:?}) did not start: {}",
                 match (gone, status.and_then(|s| s.code())) {
-                    (true, Some(c)) => format!("tonus serve exited with code {c} (its message is above)"),
+                    (true, Some(c)) =>
+                        format!("tonus serve exited with code {c} (its message is above)"),
                     (true, None) => "tonus serve exited".to_string(),
                     (false, _) => format!("not up within {} s", STATION_START.as_secs()),
                 }

@@ -55,7 +55,8 @@ pub fn outside_range(min: f64, max: f64, l: &JointLimits) -> Option<f64> {
     } else {
         f64::NAN
     };
-    (beyond.is_nan() || beyond > OUTSIDE_RANGE * (l.position_max - l.position_min)).then_some(beyond)
+    (beyond.is_nan() || beyond > OUTSIDE_RANGE * (l.position_max - l.position_min))
+        .then_some(beyond)
 }
 
 /// A position of joint `l` as a person reads it: degrees or millimetres.
