@@ -323,7 +323,7 @@ fn check_joint_limits(source: &Source, limits: &[crate::JointLimits]) -> Result<
                 "a metre",
             ),
         };
-        if !(l.velocity_max <= speed) {
+        if !(0.0..=speed).contains(&l.velocity_max) {
             let key = key_of(
                 j,
                 &[
@@ -354,7 +354,7 @@ fn check_joint_limits(source: &Source, limits: &[crate::JointLimits]) -> Result<
             (l.position_min, ["rom_min_rad", "rom_min_deg", "rom_min_m"]),
             (l.position_max, ["rom_max_rad", "rom_max_deg", "rom_max_m"]),
         ] {
-            if !(si.abs() <= position) {
+            if !(-position..=position).contains(&si) {
                 let key = key_of(j, &names);
                 let (unit, value) = written(&key, si);
                 let (_, bound) = written(&key, position);
