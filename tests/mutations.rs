@@ -250,7 +250,8 @@ fn assert_good_refusal(file: &Path, text: &str, err: &str, what: &str) {
             located,
             "{what}: no line in the refusal:\n{err}\n--- file:\n{text}"
         );
-        if text.parse::<toml::Table>().is_ok() {
+        // A file with neither table has no key to name (it used to read "key ``").
+        if text.parse::<toml::Table>().is_ok() && !err.contains("neither a profile") {
             assert!(err.contains('`'), "{what}: no key in the refusal:\n{err}");
         }
     }
