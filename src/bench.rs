@@ -212,15 +212,31 @@ pub fn swap(
 pub fn faults(
     namespace: &str,
     isolation: &[crate::IsolationArg],
+    only: &[String],
     json: bool,
 ) -> anyhow::Result<ExitCode> {
+    use tonus_fault_injection::{ALL, Fault};
+    let mut chosen = Vec::new();
+    for name in only {
+        let Some(f) = Fault::from_slug(name) else {
+            let names: Vec<&str> = ALL.iter().map(|f| f.slug()).collect();
+            anyhow::bail!(
+                "--only: no fault scenario is called {name:?}; they are: {}",
+                names.join(", ")
+            );
+        };
+        chosen.push(f);
+    }
+    if chosen.is_empty() {
+        chosen = ALL.to_vec();
+    }
     let profile = crate::home::profile("elbow-trainer.toml")?;
     let exe = std::env::current_exe()?;
     let mut results = Vec::new();
     let started = Instant::now();
-    let all: Vec<(crate::IsolationArg, tonus_fault_injection::Fault)> = isolation
+    let all: Vec<(crate::IsolationArg, Fault)> = isolation
         .iter()
-        .flat_map(|&m| tonus_fault_injection::ALL.iter().map(move |&f| (m, f)))
+        .flat_map(|&m| chosen.iter().map(move |&f| (m, f)))
         .collect();
     for (i, &(mode, fault)) in all.iter().enumerate() {
         let dir = std::env::temp_dir().join(format!("tonus-faults-{}-{i}", std::process::id()));

@@ -496,6 +496,12 @@ enum Bench {
         /// its processes with a group-mate), or both.
         #[arg(long, value_delimiter = ',', default_value = "trainer,group")]
         isolation: Vec<IsolationArg>,
+        /// Only these scenarios, by name (host-kill, host-stop,
+        /// controller-kill, controller-stop, driver-kill, driver-stop,
+        /// supervisor-kill, supervisor-stop, plugin-segfault, plugin-hang,
+        /// huge-command, estop-during-catch); every one by default.
+        #[arg(long, value_delimiter = ',', value_name = "NAME")]
+        only: Vec<String>,
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
@@ -830,7 +836,11 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Bench::Swap { swaps, json } => {
                 bench::swap(&cli.namespace, &default_session()?, swaps, json)
             }
-            Bench::Faults { isolation, json } => bench::faults(&cli.namespace, &isolation, json),
+            Bench::Faults {
+                isolation,
+                only,
+                json,
+            } => bench::faults(&cli.namespace, &isolation, &only, json),
             Bench::Soak {
                 minutes,
                 trainers,

@@ -489,6 +489,14 @@ impl Soak {
 
     /// A swap of trainer `i` to target `n`, in the background.
     fn start_swap_to(&mut self, i: usize, n: usize) -> anyhow::Result<()> {
+        // One at a time: a swap replaced in flight would be asked and
+        // never answered.
+        if let Some((_, label)) = &self.watched[i].swap {
+            bail!(
+                "{}: a swap ({label}) is still in flight",
+                self.watched[i].id
+            );
+        }
         let t = &self.targets[n];
         let mut cmd = self.tonus();
         cmd.args(["swap", "--trainer", &self.watched[i].id, &t.behaviour]);
@@ -598,9 +606,15 @@ impl Soak {
                     self.start_swap_to(i, n)?;
                 }
             }
-            self.wait_until(Duration::from_secs(20), |s| {
+            let ended = self.wait_until(Duration::from_secs(20), |s| {
                 s.watched.iter().all(|w| w.swap.is_none())
             })?;
+            if ended.is_none() {
+                bail!(
+                    "the warm-up's swaps to {} did not end within 20 s",
+                    self.targets[n].label
+                );
+            }
         }
         self.targets.pop();
         // Settle, then count from here.
@@ -1048,7 +1062,8 @@ fn soak(
             },
             ns,
             _node: node,
-            next_swap: Instant::now(),
+            // None before the warm-up's own (set when it ends).
+            next_swap: session_start + Duration::from_secs_f64(duration_s),
             swap: None,
             swap_ended: Instant::now(),
             swaps_asked: 0,
@@ -1080,10 +1095,6 @@ fn soak(
     if active.is_none() {
         let _ = child.kill();
         bail!("the trainers did not become active");
-    }
-    for w in &mut soak.watched {
-        // No swap of the schedule during the warm-up.
-        w.next_swap = soak.quiet_from;
     }
     soak.warm_up(o.chaos)?;
     let mut deck: Vec<Chaos> = Vec::new();
@@ -1125,12 +1136,16 @@ fn soak(
     if !o.json {
         tonus_bench_kit::progress::finish();
     }
-    // Swaps still running end with the session.
+    // No swap is asked in the last QUIET_END_S, so each has ended by now
+    // (collected here); one that has not is a failure of that swap, not
+    // left out.
+    soak.tick(false)?;
     for w in &mut soak.watched {
-        if let Some((mut c, _)) = w.swap.take() {
+        if let Some((mut c, label)) = w.swap.take() {
             let _ = c.kill();
             let _ = c.wait();
-            w.swaps_asked -= 1;
+            w.swap_failures
+                .push(format!("{label}: still in flight when the session ended"));
         }
     }
     child.wait()?;

@@ -38,27 +38,32 @@ fn tonus_run_with_no_arguments_runs_the_demo_in_real_time() {
 }
 
 /// Every shipped session runs to its end and its devices stay healthy.
-#[test]
-fn every_shipped_session_runs_to_its_end() {
-    let sb = Sandbox::new("shipped");
-    for name in [
-        "demo",
-        "mr-sea",
-        "mr-sea-wall",
-        "elbow-assistance",
-        "nesm-transparency",
-    ] {
-        let path = common::root().join(format!("profiles/sessions/{name}.toml"));
-        let v = json(&sb.run(&["run", path.to_str().unwrap(), "--lockstep", "--json"]));
+/// A shipped session, run as a user runs it: whole, in lockstep (the same
+/// processes and messages, faster than real time), and for 3 s in real time
+/// (its own clock), each checked on what the loops report.
+fn shipped_session_runs(name: &str) {
+    let sb = Sandbox::new(&name.replace('-', ""));
+    let path = common::root().join(format!("profiles/sessions/{name}.toml"));
+    let path = path.to_str().unwrap();
+    let whole = json(&sb.run(&["run", path, "--lockstep", "--json"]));
+    let short = json(&sb.run(&["run", path, "--duration", "3", "--json"]));
+    assert_eq!(short["clock"], "realtime", "{name}: {short}");
+    for v in [&whole, &short] {
         assert_eq!(v["ended"], "session complete", "{name}: {v}");
         assert!(v["incidents"].as_array().unwrap().is_empty(), "{name}: {v}");
+        assert_eq!(v["problems"], serde_json::json!([]), "{name}: {v}");
         let d = &v["trainers"][0]["driver"];
         let cycles = d["cycles"].as_f64().unwrap();
         assert!(
             (cycles - v["duration_s"].as_f64().unwrap() * 1000.0).abs() < 1.5,
             "{name}: {d}"
         );
-        for k in ["watchdog_trips", "overspeed_trips", "fault_cycles"] {
+        for k in [
+            "watchdog_trips",
+            "overspeed_trips",
+            "fault_cycles",
+            "off_intervals_total",
+        ] {
             assert_eq!(d[k], 0, "{name}: {k}: {d}");
         }
         assert!(d["device_fault"].is_null(), "{name}: {d}");
@@ -66,8 +71,33 @@ fn every_shipped_session_runs_to_its_end() {
             v["trainers"][0]["behaviour_host"]["faults"], 0,
             "{name}: {v}"
         );
-        assert!(sb.shm_files().is_empty(), "{name}: {:?}", sb.shm_files());
     }
+    assert!(sb.shm_files().is_empty(), "{name}: {:?}", sb.shm_files());
+}
+
+#[test]
+fn the_shipped_demo_session_runs() {
+    shipped_session_runs("demo");
+}
+
+#[test]
+fn the_shipped_mr_sea_session_runs() {
+    shipped_session_runs("mr-sea");
+}
+
+#[test]
+fn the_shipped_mr_sea_wall_session_runs() {
+    shipped_session_runs("mr-sea-wall");
+}
+
+#[test]
+fn the_shipped_elbow_assistance_session_runs() {
+    shipped_session_runs("elbow-assistance");
+}
+
+#[test]
+fn the_shipped_nesm_transparency_session_runs() {
+    shipped_session_runs("nesm-transparency");
 }
 
 /// `tonus bench loop`: one trainer in real time, beside a bare timer.
@@ -195,26 +225,53 @@ fn bench_scale_runs_each_count() {
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
-/// `tonus bench faults`: every scenario, each within its bound.
+/// `tonus bench faults` as a user runs it, in each output and isolation.
+/// Every scenario in both isolations is tests/faults.rs's (through the same
+/// library, each once); here, that the command runs what it is asked, prints
+/// its table, and its JSON holds each figure against its bound.
 #[test]
-fn bench_faults_holds_every_bound() {
+fn bench_faults_runs_the_scenarios_asked() {
     let sb = Sandbox::new("bfaults");
-    let out = sb.run(&["bench", "faults", "--json"]);
+    let out = sb.run(&[
+        "bench",
+        "faults",
+        "--only",
+        "supervisor-stop",
+        "--isolation",
+        "group",
+    ]);
+    let text = stdout(&out);
+    assert!(out.status.success(), "{text}");
+    let rows: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("supervisor SIGSTOP"))
+        .collect();
+    assert_eq!(rows.len(), 1, "{text}");
+    assert!(
+        rows[0].contains("group") && !rows[0].contains("BOUND MISSED"),
+        "{text}"
+    );
+    assert!(text.contains("bystander whole: yes"), "{text}");
+
+    let out = sb.run(&[
+        "bench",
+        "faults",
+        "--only",
+        "huge-command,supervisor-stop",
+        "--isolation",
+        "trainer",
+        "--json",
+    ]);
     let v = json(&out);
     let faults = v["faults"].as_array().unwrap();
-    // Every fault in both isolations.
-    assert_eq!(faults.len(), 2 * tonus_fault_injection::ALL.len(), "{v}");
-    for isolation in ["trainer", "group"] {
-        assert_eq!(
-            faults
-                .iter()
-                .filter(|f| f["isolation"] == isolation)
-                .count(),
-            tonus_fault_injection::ALL.len(),
-            "{v}"
-        );
-    }
+    let names: Vec<&str> = faults.iter().filter_map(|f| f["name"].as_str()).collect();
+    assert_eq!(
+        names,
+        ["command 10x the effort limit", "supervisor SIGSTOP"],
+        "{v}"
+    );
     for f in faults {
+        assert_eq!(f["isolation"], "trainer", "{f}");
         let (safe, bound) = (
             f["time_to_safe_ms"].as_f64(),
             f["bound_ms"].as_f64().unwrap(),
@@ -224,9 +281,20 @@ fn bench_faults_holds_every_bound() {
             f["max_effort_nm"].as_f64().unwrap() <= tonus_fault_injection::EFFORT_LIMIT_NM + 1e-9,
             "{f}"
         );
-        let gap = f["bystander"]["max_state_gap_ms"].as_f64().unwrap();
-        assert!(gap <= tonus_fault_injection::BYSTANDER_GAP_MS, "{f}");
+        let b = &f["bystander"];
+        assert!(
+            b["cycles"] == b["expected"] && b["off_intervals"] == 0 && b["fallbacks"] == 0,
+            "{f}"
+        );
     }
     assert_eq!(v["all_within_bounds"], true, "{v}");
+
+    // A scenario that does not exist is named, with the ones that do.
+    let out = sb.run(&["bench", "faults", "--only", "gremlins"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("\"gremlins\"") && err.contains("host-kill"),
+        "{err}"
+    );
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }

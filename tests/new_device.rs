@@ -154,18 +154,10 @@ fn a_new_robot_from_the_template_builds_tests_runs_and_benches() {
         &target,
         &["test", "--quiet", "-p", "tonus-wrist-sea"],
     );
-    cargo(
-        &copy,
-        &target,
-        &[
-            "build",
-            "--quiet",
-            "-p",
-            "tonus",
-            "-p",
-            "tonus-plugin-torque-signal",
-        ],
-    );
+    // The whole workspace, as scripts/test builds it: its features resolve as
+    // this build's did, so the seeded artefacts serve (a `-p` selection
+    // resolves some dependencies' features differently and rebuilds them).
+    cargo(&copy, &target, &["build", "--quiet", "--workspace"]);
     let exe = target.join("debug/tonus");
     let new_tonus = |args: &[&str]| {
         Command::new(&exe)

@@ -164,3 +164,73 @@ fn a_bad_answers_file_is_refused_before_the_first_trial() {
         "{err}"
     );
 }
+
+/// The protocol answered at its prompts, as an investigator types: Enter to
+/// start each trial, then the trainee's judgement (one typo, asked again);
+/// the result saved where `--out` says, the same as it prints.
+#[test]
+fn the_protocol_is_answered_at_its_prompts_and_saved_where_asked() {
+    use std::io::Write;
+    use std::process::Stdio;
+    let sb = Sandbox::new("protoprompt");
+    let session = sb.write(
+        "s.toml",
+        &elbow_session(
+            "realtime",
+            "name = \"transparency\"",
+            &common::examiner(600),
+        ),
+    );
+    let child = sb.spawn_run(&session, 600, &[]);
+    common::wait_for_trainer(&sb, "elbow-1", 3);
+    let out = sb.dir.join("ours.json");
+    let mut p = sb
+        .tonus()
+        .args([
+            "protocol",
+            "classification",
+            "--trainer",
+            "elbow-1",
+            "--seed",
+            "7",
+            "--out",
+        ])
+        .arg(&out)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Typed ahead, line by line, as the prompts read them.
+    let mut typed = String::from("\nlead-pipe seven\nhealthy\n");
+    for _ in 1..15 {
+        typed.push_str("\nhealthy\n");
+    }
+    p.stdin.take().unwrap().write_all(typed.as_bytes()).unwrap();
+    let done = p.wait_with_output().unwrap();
+    let (said, err) = (
+        String::from_utf8_lossy(&done.stdout).to_string(),
+        common::stderr(&done),
+    );
+    assert!(done.status.success(), "{said}{err}");
+    for prompt in [
+        "trial 1/15 is ready on the trainer",
+        "trial 15: the trainee's judgement",
+    ] {
+        assert!(err.contains(prompt), "{prompt}: {err}");
+    }
+    assert_eq!(err.matches("; again").count(), 1, "{err}");
+    assert!(
+        said.contains(&format!("saved to {}", out.display())),
+        "{said}"
+    );
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(saved["seed"], 7, "{saved}");
+    assert_eq!(saved["trials"].as_array().unwrap().len(), 15, "{saved}");
+    // Every answer was healthy: right only for the one healthy condition.
+    assert!((saved["accuracy_pct"].as_f64().unwrap() - 100.0 / 15.0).abs() < 1e-9);
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    assert!(child.wait_with_output().unwrap().status.success());
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}

@@ -450,19 +450,43 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
     let mut station = station;
     let _ = station.wait();
 
-    // The loops never noticed: every cycle of both sessions ran.
+    // The loops never noticed, as they report it themselves: never paused,
+    // never off but for the e-stop asked, no watchdog trip.
     let summary = |c: Child| common::json(&c.wait_with_output().unwrap());
     let (sa, sbm) = (summary(run_a), summary(run_b));
     for (s, estops) in [(&sa, 0), (&sbm, 1)] {
         let d = &s["trainers"][0]["driver"];
         assert_eq!(d["cycles"], u64::from(SECONDS) * 1000, "{d}");
         assert_eq!(d["estops"], estops, "{d}");
+        loop_never_noticed(d, estops);
     }
     stop(bridge_a);
     for ns in [&ns_a, &ns_b, &ns_c] {
         let left = common::shm_files_with_prefix(&format!("{ns}."));
         assert!(left.is_empty(), "{left:?}");
     }
+}
+
+/// What a driver's report shows of a loop that the network's troubles never
+/// reached: its longest pause between states within what a loaded machine
+/// stalls a timer by, off only for the `estops` e-stops asked, no watchdog trip.
+fn loop_never_noticed(driver: &serde_json::Value, estops: u64) {
+    let gap_ms = driver["max_state_gap_us"].as_f64().unwrap_or(f64::INFINITY) * 1e-3;
+    assert!(
+        gap_ms <= tonus_fault_injection::BYSTANDER_GAP_MS,
+        "paused {gap_ms} ms: {driver}"
+    );
+    assert_eq!(
+        driver["watchdog_entries"],
+        serde_json::json!([]),
+        "{driver}"
+    );
+    let off = driver["off_intervals"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
+    assert_eq!(off.len() as u64, estops, "{driver}");
+    assert!(off.iter().all(|x| x["cause"] == "e-stop"), "{driver}");
 }
 
 /// A Zenoh peer of the test's own, connected to `endpoint` (`config`: a
@@ -713,11 +737,13 @@ fn a_query_storm_is_refused_beyond_the_rate_and_never_reaches_the_loop() {
         z.close().await.unwrap()
     });
     drop(runtime);
-    // The loop never saw any of it: every cycle ran, both e-stops counted.
+    // The loop never saw any of it: both e-stops counted, and by its own
+    // account never paused, never off but for them, no watchdog trip.
     let s = common::json(&run.wait_with_output().unwrap());
     let d = &s["trainers"][0]["driver"];
     assert_eq!(d["cycles"], u64::from(RUN_S) * 1000, "{d}");
     assert_eq!(d["estops"], 2, "{d}");
+    loop_never_noticed(d, 2);
     stop(bridge);
     let left = common::shm_files_with_prefix(&format!("{}.", sb.namespace));
     assert!(left.is_empty(), "{left:?}");
@@ -804,9 +830,11 @@ fn lab_certificates(dir: &std::path::Path, name: &str) -> [std::path::PathBuf; 3
     ["ca.pem", "host.pem", "host.key"].map(|s| dir.join(f(s)))
 }
 
-/// A Zenoh configuration as the lab writes it (profiles/zenoh/lab.json5):
-/// mutual TLS with `ca` and `cert`/`key`, and user/password (`user`) and
-/// the peers it accepts (`dictionary`), each when given.
+/// The shipped Zenoh configuration (profiles/zenoh/lab.json5) as a lab fills
+/// it in: its CA and host certificate (`ca`, `cert`, `key`), its user and
+/// password (`user`) and the peers it accepts (`dictionary`), each left out
+/// when not given; the listen endpoint is the bridge's `--zenoh-listen`.
+/// Each line replaced must be in the shipped file as written.
 fn lab_config(
     ca: &std::path::Path,
     cert: &std::path::Path,
@@ -814,24 +842,38 @@ fn lab_config(
     user: Option<(&str, &str)>,
     dictionary: Option<&std::path::Path>,
 ) -> String {
-    let mut usrpwd = String::new();
-    if let Some((u, p)) = user {
-        usrpwd.push_str(&format!("user: \"{u}\", password: \"{p}\", "));
-    }
-    if let Some(d) = dictionary {
-        usrpwd.push_str(&format!("dictionary_file: \"{}\", ", d.display()));
-    }
-    format!(
-        "{{ mode: \"peer\", scouting: {{ multicast: {{ enabled: false }} }},\n\
-         transport: {{ link: {{ tls: {{ root_ca_certificate: \"{ca}\",\n\
-         listen_certificate: \"{cert}\", listen_private_key: \"{key}\",\n\
-         connect_certificate: \"{cert}\", connect_private_key: \"{key}\",\n\
-         enable_mtls: true, verify_name_on_connect: true }} }},\n\
-         auth: {{ usrpwd: {{ {usrpwd} }} }} }} }}\n",
-        ca = ca.display(),
-        cert = cert.display(),
-        key = key.display(),
-    )
+    let mut text =
+        std::fs::read_to_string(common::root().join("profiles/zenoh/lab.json5")).unwrap();
+    let mut replace = |from: &str, to: String| {
+        assert!(
+            text.contains(from),
+            "profiles/zenoh/lab.json5 has no {from:?}"
+        );
+        text = text.replace(from, &to);
+    };
+    replace(
+        "  listen: { endpoints: [\"tls/0.0.0.0:7447\"] },\n",
+        String::new(),
+    );
+    replace("/etc/tonus/lab-ca.pem", ca.display().to_string());
+    replace("/etc/tonus/this-host.pem", cert.display().to_string());
+    replace("/etc/tonus/this-host.key", key.display().to_string());
+    let (u, p) = user.unwrap_or_default();
+    replace(
+        "        user: \"bench-1\",\n        password: \"change-me\",\n",
+        if user.is_some() {
+            format!("        user: \"{u}\",\n        password: \"{p}\",\n")
+        } else {
+            String::new()
+        },
+    );
+    replace(
+        "        dictionary_file: \"/etc/tonus/lab-users.txt\",\n",
+        dictionary.map_or(String::new(), |d| {
+            format!("        dictionary_file: \"{}\",\n", d.display())
+        }),
+    );
+    text
 }
 
 #[test]
@@ -1070,7 +1112,23 @@ fn bench_remote_prints_the_bridges_figures() {
         .as_f64()
         .unwrap();
     assert!((50.0..=110.0).contains(&states), "{v}");
-    assert!(v["netem"].is_string(), "{v}");
+    // Whether tc's netem works here, asked of tc itself: the bench says the same.
+    let netem = std::process::Command::new("unshare")
+        .args([
+            "-rn",
+            "sh",
+            "-c",
+            "ip link set lo up && tc qdisc add dev lo root netem delay 1ms",
+        ])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    let said = v["netem"].as_str().unwrap_or_default();
+    if netem {
+        assert_eq!(said, "available", "{v}");
+    } else {
+        assert!(said.starts_with("not available here: "), "{v}");
+    }
     let left = sb.shm_files();
     assert!(left.is_empty(), "{left:?}");
 }

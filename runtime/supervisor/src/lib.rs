@@ -95,6 +95,11 @@ pub struct Incident {
     pub what: String,
     /// Seconds since the session started.
     pub at_s: f64,
+    /// When the supervisor saw it, on the host's monotonic clock (ns, the
+    /// clock of every stamp the roles publish): how long it took to notice
+    /// is measurable from outside.
+    #[serde(default)]
+    pub at_mono_ns: u64,
     /// What was done.
     pub action: String,
 }
@@ -819,6 +824,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                         role: role.name().into(),
                         what: "restart requested".into(),
                         at_s: session_started.elapsed().as_secs_f64(),
+                        at_mono_ns: tonus_ipc::clock::monotonic_ns(),
                         action: "restarting".into(),
                     });
                 }
@@ -1364,6 +1370,7 @@ fn watch(
                 role: "recorder".into(),
                 what: describe(&status),
                 at_s: session_started.elapsed().as_secs_f64(),
+                at_mono_ns: tonus_ipc::clock::monotonic_ns(),
                 action: format!("not restarted; {} is incomplete", r.path.display()),
             });
         }
@@ -1422,6 +1429,7 @@ fn watch(
                         role: "driver".into(),
                         what: "command watchdog tripped with the controller alive".into(),
                         at_s: session_started.elapsed().as_secs_f64(),
+                        at_mono_ns: tonus_ipc::clock::monotonic_ns(),
                         action: "re-enabled".into(),
                     });
                 }
@@ -1429,6 +1437,7 @@ fn watch(
         }
     }
     let at_s = session_started.elapsed().as_secs_f64();
+    let at_mono_ns = tonus_ipc::clock::monotonic_ns();
     for i in 0..group.slots.len() {
         let role = group.slots[i].role;
         // Exit or hang of the current incarnation.
@@ -1581,6 +1590,7 @@ fn watch(
                     role: role.name().into(),
                     what: run.last_fault.clone(),
                     at_s,
+                    at_mono_ns,
                     action: action.clone(),
                 });
             }

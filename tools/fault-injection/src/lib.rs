@@ -86,6 +86,29 @@ impl Fault {
         }
     }
 
+    /// Its name on the command line (`tonus bench faults --only`).
+    pub fn slug(self) -> &'static str {
+        match self {
+            Fault::HostKill => "host-kill",
+            Fault::HostStop => "host-stop",
+            Fault::ControllerKill => "controller-kill",
+            Fault::ControllerStop => "controller-stop",
+            Fault::DriverKill => "driver-kill",
+            Fault::DriverStop => "driver-stop",
+            Fault::SupervisorKill => "supervisor-kill",
+            Fault::SupervisorStop => "supervisor-stop",
+            Fault::PluginSegfault => "plugin-segfault",
+            Fault::PluginHang => "plugin-hang",
+            Fault::HugeCommand => "huge-command",
+            Fault::EStopDuringCatch => "estop-during-catch",
+        }
+    }
+
+    /// The fault named `slug` (see [`Fault::slug`]).
+    pub fn from_slug(slug: &str) -> Option<Fault> {
+        ALL.into_iter().find(|f| f.slug() == slug)
+    }
+
     /// The longest the victim may take to be safe, ms, and what "safe" means.
     pub fn bound(self) -> (f64, &'static str) {
         match self {
@@ -99,7 +122,10 @@ impl Fault {
             // Cycles from the last fresh command to the watchdog's trip, as
             // the driver counts them: its timeout is 5 cycles, so the 6th.
             Fault::ControllerKill | Fault::ControllerStop => (6.0, "driver output off (watchdog)"),
-            Fault::DriverKill => (50.0, "driver gone, output with it"),
+            Fault::DriverKill => (
+                50.0,
+                "the supervisor noticed (its own clock); the new driver started from zero effort",
+            ),
             // A hung driver is killed when its heartbeat is 500 ms late.
             Fault::DriverStop => (1000.0, "hung driver killed"),
             Fault::SupervisorKill => (1000.0, "every role gone, each output off first"),
@@ -153,15 +179,27 @@ pub struct Bystander {
     pub late_ticks: u64,
     /// The longest pause between two of its states, ms.
     pub max_state_gap_ms: f64,
+    /// Intervals its output was off (its driver's own list; for a killed
+    /// supervisor, states seen with the output not active).
+    pub off_intervals: u64,
+    /// Trips of its driver's command watchdog.
+    pub watchdog_trips: u64,
+    /// Times its controller fell back to the safe behaviour.
+    pub fallbacks: u64,
 }
 
 impl Bystander {
-    /// Whole: every cycle run, and never paused longer than [`BYSTANDER_GAP_MS`].
+    /// Whole: every cycle run, never paused longer than
+    /// [`BYSTANDER_GAP_MS`], its output never off, its watchdog never
+    /// tripped, its controller never on the safe behaviour.
     pub fn whole(&self) -> bool {
         self.expected > 0
             && self.cycles == self.expected
             && self.max_state_gap_ms.is_finite()
             && self.max_state_gap_ms <= BYSTANDER_GAP_MS
+            && self.off_intervals == 0
+            && self.watchdog_trips == 0
+            && self.fallbacks == 0
     }
 }
 
@@ -357,12 +395,14 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         ns: ns.clone(),
         _node: node,
     };
+    // The last cycle seen before the injection: the roles' reports are read
+    // from there on, so a stall of the machine before it answers nothing.
+    let mut injected_at_seq = 0u64;
     if wait(Duration::from_secs(20), || {
-        obs.state
-            .latest()
-            .ok()
-            .flatten()
-            .is_some_and(|s| s.driver_state == DriverState::Active as u32 && s.seq > 300)
+        obs.state.latest().ok().flatten().is_some_and(|s| {
+            injected_at_seq = s.seq;
+            s.driver_state == DriverState::Active as u32 && s.seq > 300
+        })
     })
     .is_none()
     {
@@ -371,6 +411,8 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
     }
     let (bound, means) = fault.bound();
     let t0 = Instant::now();
+    let mut driver_killed_mono_ns = 0u64;
+    let mut new_driver_first: Option<DeviceState> = None;
     let mut recovered: Option<f64> = None;
     let mut extra_effort: f64 = 0.0;
     let mut huge = HugeSeen::default();
@@ -431,22 +473,44 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         }
         Fault::DriverKill => {
             let driver = pid_of(&obs.ns, "driver")?;
+            // Every state from here (buffered): the new driver's first ones.
+            let states =
+                obs.ns
+                    .buffered_subscriber(&obs._node, topics::STATE, tonus_ipc::RECORD_DEPTH)?;
+            states.drain(|_| {})?;
+            driver_killed_mono_ns = monotonic_ns();
             kill(driver, libc::SIGKILL);
             let gone = wait(Duration::from_secs(1), || !alive(driver)).context("driver alive")?;
             std::thread::sleep(Duration::from_millis(700));
-            // Restart only on request.
-            let out = Command::new(&setup.exe)
+            // Restart only on request; its states are read as they come
+            // while the command runs.
+            let restart = Command::new(&setup.exe)
                 .env("TONUS_NAMESPACE", &setup.namespace)
                 .args(["restart", "--trainer", "victim", "driver"])
-                .output()?;
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()?;
+            // Generous: on a loaded machine a new process takes a while. The
+            // new driver's first state (published after the kill; the old
+            // one's last may still wait in the buffer) must apply no effort
+            // and not yet be active.
+            recovered = wait(Duration::from_secs(15), || {
+                let mut active = false;
+                let _ = states.drain(|s| {
+                    if s.publish_mono_ns > driver_killed_mono_ns {
+                        new_driver_first.get_or_insert(*s);
+                        active |= s.driver_state == DriverState::Active as u32;
+                    }
+                });
+                active
+            })
+            .map(|_| ms(t0.elapsed()));
+            let out = restart.wait_with_output()?;
             anyhow::ensure!(
                 out.status.success(),
                 "tonus restart failed: {}",
                 String::from_utf8_lossy(&out.stderr).trim()
             );
-            // Generous: on a loaded machine a new process takes a while.
-            recovered = wait(Duration::from_secs(15), || obs.driver(DriverState::Active))
-                .map(|_| ms(t0.elapsed()));
             gone
         }
         Fault::DriverStop => {
@@ -457,7 +521,10 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         Fault::SupervisorKill => {
             let other = Namespace::trainer(&setup.namespace, "other")?;
             let other_node = other.node("fault-observer")?;
-            let other_state = other.subscriber(&other_node, topics::STATE)?;
+            // Every state of the bystander (buffered), and its commands.
+            let other_state =
+                other.buffered_subscriber(&other_node, topics::STATE, tonus_ipc::RECORD_DEPTH)?;
+            let other_command = other.subscriber(&other_node, topics::COMMAND)?;
             let hb = [
                 obs.ns.subscriber(&obs._node, topics::HEARTBEAT_DRIVER)?,
                 other.subscriber(&other_node, topics::HEARTBEAT_DRIVER)?,
@@ -476,9 +543,16 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             // they applied, and the bystander's pauses.
             let mut watch = [StateWatch::default(), StateWatch::default()];
             let until = Instant::now() + Duration::from_secs(1);
+            let mut other_fallbacks = 0u64;
             while Instant::now() < until {
                 watch[0].see(obs.state.latest()?);
-                watch[1].see(other_state.latest()?);
+                other_state.drain(|s| watch[1].see(Some(*s)))?;
+                if other_command
+                    .latest()?
+                    .is_some_and(|c| c.flags & MotorCommand::FLAG_FALLBACK != 0)
+                {
+                    other_fallbacks += 1;
+                }
                 std::thread::sleep(Duration::from_micros(200));
             }
             kill(child.id(), libc::SIGKILL);
@@ -502,7 +576,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             let outputs_off = last_state
                 .iter()
                 .all(|s| *s == DriverState::Stopping as u32);
-            drop((hb, other_state, other_node, obs));
+            drop((hb, other_state, other_command, other_node, obs));
             // The next run cleans what the killed one left.
             let again = Command::new(&setup.exe)
                 .env("TONUS_NAMESPACE", &setup.namespace)
@@ -530,14 +604,18 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 observed_ms: Some(ms(gone)),
                 recovered_ms: recovered,
                 max_effort_nm: watch[0].max_effort.max(watch[1].max_effort),
-                // Its cycle count went with the killed session; what the
-                // observer saw before the kill are its pauses.
+                // Its report went with the killed session: what the observer
+                // saw of it in the second before the kill, every state
+                // (buffered) against the cycles they span.
                 bystander: Bystander {
-                    cycles: b.seen_cycles(),
+                    cycles: b.states,
                     expected: b.seen_cycles(),
                     missed_deadlines: 0,
                     late_ticks: 0,
                     max_state_gap_ms: b.max_gap_ns as f64 * 1e-6,
+                    off_intervals: b.off_states,
+                    watchdog_trips: 0,
+                    fallbacks: other_fallbacks,
                 },
                 summary: serde_json::from_slice(&again.stdout).ok(),
             });
@@ -648,7 +726,14 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         bystander.missed_deadlines = d["missed_deadlines"].as_u64().unwrap_or(0);
         bystander.late_ticks = d["late_ticks"].as_u64().unwrap_or(0);
         bystander.max_state_gap_ms = d["max_state_gap_us"].as_f64().unwrap_or(f64::INFINITY) * 1e-3;
+        bystander.off_intervals = d["off_intervals_total"].as_u64().unwrap_or(u64::MAX);
+        bystander.watchdog_trips = d["watchdog_entries"]
+            .as_array()
+            .map_or(u64::MAX, |l| l.len() as u64);
     }
+    bystander.fallbacks = report("other", "controller")
+        .and_then(|c| c["fallback_entries"].as_array())
+        .map_or(u64::MAX, |l| l.len() as u64);
     let victim = report("victim", "driver");
     // Every trainer of the victim's processes must be safe within the bound.
     let struck: &[&str] = if setup.group {
@@ -656,13 +741,19 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
     } else {
         &["victim"]
     };
+    // The role's own account of its first entry after the injection (an
+    // earlier one, a stall of the machine, is not this fault's).
     let worst = |role: &str, list: &str, last: &str| -> f64 {
         struck
             .iter()
             .map(|id| {
                 report(id, role)
                     .and_then(|r| r[list].as_array())
-                    .and_then(|e| e.first())
+                    .and_then(|entries| {
+                        entries
+                            .iter()
+                            .find(|e| e["cycle"].as_u64().is_some_and(|c| c > injected_at_seq))
+                    })
                     .and_then(|e| Some(e["cycle"].as_f64()? - e[last].as_f64()?))
                     .unwrap_or(f64::INFINITY)
             })
@@ -676,6 +767,28 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             "ms",
         ),
         Fault::HugeCommand => (huge.over as f64, "cycles"),
+        Fault::DriverKill => {
+            // The supervisor's own account of when it noticed (on the
+            // monotonic clock of the kill), and only if the new driver
+            // started with its output off.
+            let noticed = summary["incidents"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .find(|i| i["trainer"] == "victim" && i["role"] == "driver")
+                .and_then(|i| i["at_mono_ns"].as_u64())
+                .filter(|at| *at >= driver_killed_mono_ns);
+            // Its first cycle: no effort, and not yet active (disabled, or
+            // at the start of its enable ramp, which starts from zero).
+            let off_at_start = new_driver_first.is_some_and(|s| {
+                s.driver_state != DriverState::Active as u32
+                    && s.applied_effort.iter().all(|e| *e == 0.0)
+            });
+            match noticed {
+                Some(at) if off_at_start => ((at - driver_killed_mono_ns) as f64 * 1e-6, "ms"),
+                _ => (f64::INFINITY, "ms"),
+            }
+        }
         Fault::HostKill | Fault::HostStop | Fault::PluginSegfault | Fault::PluginHang => {
             // The controllers' own account of their first fall-back.
             (
@@ -830,6 +943,10 @@ struct StateWatch {
     last: Option<DeviceState>,
     max_effort: f64,
     max_gap_ns: u64,
+    /// Distinct states seen.
+    states: u64,
+    /// Of those, with the output not active.
+    off_states: u64,
 }
 
 impl StateWatch {
@@ -839,6 +956,10 @@ impl StateWatch {
             return;
         }
         self.max_effort = self.max_effort.max(s.applied_effort[0].abs());
+        self.states += 1;
+        if s.driver_state != DriverState::Active as u32 {
+            self.off_states += 1;
+        }
         if let Some(l) = self.last {
             // A stall shows as one late state, then the clock catches up
             // fast: of the time between two states seen, all but one period
