@@ -526,9 +526,15 @@ impl Soak {
             sample(&mut self.supervisor, self.supervisor_pid, now, b, warm);
             for (i, w) in self.watched.iter_mut().enumerate() {
                 let pids = w.ns.live_node_pids();
+                // At rest: no swap of ours in flight or just ended, no fault
+                // being injected, and no other client's node in the namespace
+                // (its ports would count in the processes it talks to).
                 let at_rest = w.swap.is_none()
                     && now.duration_since(w.swap_ended) > Duration::from_millis(300)
-                    && !(i == 0 && self.injecting);
+                    && !(i == 0 && self.injecting)
+                    && pids
+                        .iter()
+                        .all(|(n, _)| n == "soak" || ROLES.contains(&n.as_str()));
                 for role in ROLES {
                     if let Some((_, pid)) = pids.iter().find(|(n, _)| n == role)
                         && at_rest

@@ -1,14 +1,18 @@
 //! Table VI through the real processes (`tonus bench ablation`), all 15
-//! conditions, recomputed from the bench's figures against the paper's: the
-//! error falls with each part and ends below the family's own bound (2.5 %
-//! of the peak desired torque for lead-pipe, 2.8 % for cogwheel), within
-//! 40 % of Table VI's final RMSE; spasticity's ideal-step catch ends at the
-//! drive's floor (within 15 % either way: the floor is an estimate), below
-//! feedback alone once the feedforward comes in.
+//! conditions. The final setting's error is recomputed here from the
+//! controller's own per-cycle traces (`--traces`), by the paper's rule (the
+//! samples in motion through the ROM; spasticity in its stretching
+//! direction), and held against Table VI as written here: it ends below the
+//! family's bound (2.5 % of the peak desired torque for lead-pipe, 2.8 % for
+//! cogwheel) and within 40 % of the paper's final RMSE; spasticity's catch
+//! ends at the drive's floor (within 15 % either way: the floor is an
+//! estimate). The bench's own figures must agree with the recomputation, and
+//! the error fall with each part of the controller.
 
 mod common;
 
 use common::{Sandbox, json};
+use std::path::Path;
 
 const SETTINGS: [&str; 4] = [
     "C_FB",
@@ -17,17 +21,78 @@ const SETTINGS: [&str; 4] = [
     "C_FB+C_FF+C_DOB(HG)",
 ];
 
+/// Table VI, the final setting (C_FB+C_FF+C_DOB with the high gain), N·m.
+fn table_vi_final_nm(label: &str) -> Option<f64> {
+    Some(match label {
+        "LR UPDRS 1" => 0.07,
+        "LR UPDRS 2" => 0.07,
+        "LR UPDRS 3" => 0.09,
+        "CR UPDRS 1" => 0.09,
+        "CR UPDRS 2" => 0.11,
+        "CR UPDRS 3" => 0.13,
+        _ => return None,
+    })
+}
+
 fn rmse(cond: &serde_json::Value, setting: &str) -> f64 {
     cond["settings"][setting]["rmse_nm"].as_f64().unwrap()
+}
+
+/// One trace's RMSE of desired minus estimated torque and its peak desired
+/// torque, over the cycles in motion inside the ROM (2 % from either end,
+/// faster than 1 % of the speed limit, the profile's figures), in direction
+/// `sign` (+1 extending, -1 flexing) or both (0).
+fn trace_rmse(path: &Path, sign: f64) -> (f64, f64) {
+    let profile: toml::Table = std::fs::read_to_string(common::elbow_profile())
+        .unwrap()
+        .parse()
+        .unwrap();
+    let joint = profile["joint"].as_table().unwrap();
+    let deg = |k: &str| joint[k].as_float().unwrap().to_radians();
+    let (lo, hi, vmax) = (
+        deg("rom_min_deg"),
+        deg("rom_max_deg"),
+        deg("velocity_limit_deg_s"),
+    );
+    let margin = 0.02 * (hi - lo);
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| h.starts_with(name)).unwrap();
+    let (p, v, d, e) = (
+        col("position"),
+        col("velocity"),
+        col("desired"),
+        col("estimated"),
+    );
+    let (mut sq, mut n, mut peak) = (0.0, 0u64, 0.0f64);
+    for line in lines {
+        let x: Vec<f64> = line.split(',').map(|f| f.parse().unwrap()).collect();
+        let moving = x[p] > lo + margin && x[p] < hi - margin && x[v].abs() > 0.01 * vmax;
+        let direction = sign == 0.0 || (sign > 0.0) == (x[v] >= 0.0);
+        if moving && direction {
+            sq += (x[d] - x[e]).powi(2);
+            n += 1;
+            peak = peak.max(x[d].abs());
+        }
+    }
+    assert!(n > 100, "{}: {n} cycles in motion", path.display());
+    ((sq / n as f64).sqrt(), peak)
 }
 
 #[test]
 fn each_part_lowers_the_error_down_to_the_papers_level() {
     let sb = Sandbox::new("ablation");
-    let v = json(&sb.run(&["bench", "ablation", "--json"]));
+    let traces = sb.dir.join("traces");
+    let v = json(&sb.run(&[
+        "bench",
+        "ablation",
+        "--json",
+        "--traces",
+        traces.to_str().unwrap(),
+    ]));
     let conditions = v["conditions"].as_array().unwrap();
     assert_eq!(conditions.len(), 15, "{v}");
-    // The paper's bounds (Sec. IV), written here, not read from the bench.
     let bound = |label: &str| {
         if label.starts_with("LR") {
             Some(2.5)
@@ -41,7 +106,40 @@ fn each_part_lowers_the_error_down_to_the_papers_level() {
     for c in conditions {
         let label = c["condition"].as_str().unwrap();
         let ours: Vec<f64> = SETTINGS.iter().map(|s| rmse(c, s)).collect();
-        let final_pct = c["settings"][SETTINGS[3]]["error_pct"].as_f64().unwrap();
+        // The final setting, from its traces (every trial of it).
+        let sign = if label.starts_with("Biceps") {
+            1.0
+        } else if label.starts_with("Triceps") {
+            -1.0
+        } else {
+            0.0
+        };
+        let stem = label.replace(' ', "_").replace('+', "plus");
+        let mut trials: Vec<(f64, f64)> = std::fs::read_dir(&traces)
+            .unwrap()
+            .flatten()
+            .filter(|e| {
+                let name = e.file_name().to_string_lossy().to_string();
+                name.rsplit_once('-').is_some_and(|(s, _)| s == stem)
+            })
+            .map(|e| trace_rmse(&e.path(), sign))
+            .collect();
+        trials.sort_by(|a, b| a.0.total_cmp(&b.0));
+        assert_eq!(trials.len(), 3, "{label}: {} traces", trials.len());
+        let n = trials.len() as f64;
+        let final_nm = trials.iter().map(|t| t.0).sum::<f64>() / n;
+        let final_pct = 100.0 * final_nm / (trials.iter().map(|t| t.1).sum::<f64>() / n);
+        // The bench's figures are these (the traces round to 1 µN·m).
+        let said_pct = c["settings"][SETTINGS[3]]["error_pct"].as_f64().unwrap();
+        assert!(
+            (ours[3] / final_nm - 1.0).abs() < 1e-3,
+            "{label}: {} vs {final_nm}",
+            ours[3]
+        );
+        assert!(
+            (said_pct / final_pct - 1.0).abs() < 1e-3,
+            "{label}: {said_pct} vs {final_pct}"
+        );
         if label.contains("SP") {
             // At the drive's floor, from above or below.
             let floor = c["drive_floor_pct"].as_f64().unwrap();
@@ -66,11 +164,12 @@ fn each_part_lowers_the_error_down_to_the_papers_level() {
                 final_pct < b,
                 "{label}: {final_pct} % of the peak, bound {b} %"
             );
-            let paper = c["paper_rmse_nm"][3].as_f64().unwrap();
+            // The level, not the digits: the paper's examiner and drive
+            // noise are its hardware's, ours are modelled from its ranges.
+            let paper = table_vi_final_nm(label).unwrap();
             assert!(
-                (ours[3] / paper - 1.0).abs() < 0.4,
-                "{label}: {} N·m, paper {paper}",
-                ours[3]
+                (final_nm / paper - 1.0).abs() < 0.4,
+                "{label}: {final_nm} N·m, Table VI {paper}"
             );
         }
         checked.0 += 1;

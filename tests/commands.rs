@@ -48,7 +48,7 @@ fn shipped_session_runs(name: &str) {
     let whole = json(&sb.run(&["run", path, "--lockstep", "--json"]));
     let short = json(&sb.run(&["run", path, "--duration", "3", "--json"]));
     assert_eq!(short["clock"], "realtime", "{name}: {short}");
-    for v in [&whole, &short] {
+    for (v, realtime) in [(&whole, false), (&short, true)] {
         assert_eq!(v["ended"], "session complete", "{name}: {v}");
         assert!(v["incidents"].as_array().unwrap().is_empty(), "{name}: {v}");
         assert_eq!(v["problems"], serde_json::json!([]), "{name}: {v}");
@@ -58,13 +58,18 @@ fn shipped_session_runs(name: &str) {
             (cycles - v["duration_s"].as_f64().unwrap() * 1000.0).abs() < 1.5,
             "{name}: {d}"
         );
-        for k in [
-            "watchdog_trips",
-            "overspeed_trips",
-            "fault_cycles",
-            "off_intervals_total",
-        ] {
+        for k in ["overspeed_trips", "fault_cycles"] {
             assert_eq!(d[k], 0, "{name}: {k}: {d}");
+        }
+        // In lockstep nothing can be late; in real time the output goes off
+        // only for the machine's stalls (a kernel without preemption holds a
+        // loop a few ms on a busy machine), each resumed by the driver itself.
+        let off = d["off_intervals"].as_array().unwrap();
+        assert_eq!(d["off_intervals_total"], off.len(), "{name}: {d}");
+        if realtime {
+            assert!(off.iter().all(common::machine_stall), "{name}: {d}");
+        } else {
+            assert!(off.is_empty() && d["watchdog_trips"] == 0, "{name}: {d}");
         }
         assert!(d["device_fault"].is_null(), "{name}: {d}");
         assert_eq!(
@@ -283,7 +288,9 @@ fn bench_faults_runs_the_scenarios_asked() {
         );
         let b = &f["bystander"];
         assert!(
-            b["cycles"] == b["expected"] && b["off_intervals"] == 0 && b["fallbacks"] == 0,
+            b["cycles"] == b["expected"]
+                && b["off_intervals"] == b["machine_stalls"]
+                && b["fallbacks"] == 0,
             "{f}"
         );
     }

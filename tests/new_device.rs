@@ -74,8 +74,7 @@ fn seed_target(target: &Path) {
 }
 
 fn cargo(copy: &Path, target: &Path, args: &[&str]) {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let out = Command::new(cargo)
+    let out = common::cargo()
         .current_dir(copy)
         .args(args)
         .env("CARGO_TARGET_DIR", target)

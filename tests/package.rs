@@ -11,7 +11,7 @@ use std::process::Command;
 fn the_package_unpacked_runs_the_demo_with_its_own_plugins_and_profiles() {
     let sb = Sandbox::new("deb");
     let deb = sb.dir.join("tonus.deb");
-    let out = Command::new(root().join("scripts/package-deb"))
+    let out = common::as_from_a_shell(&mut Command::new(root().join("scripts/package-deb")))
         .args(["--profile", "dev", "--no-build", "-o"])
         .arg(&deb)
         .output()

@@ -444,9 +444,8 @@ fn the_new_plugin_template_builds_loads_and_passes_its_test() {
     assert!(out.status.success(), "{}", stderr(&out));
     let manifest = sb.dir.join("clonus-test/Cargo.toml");
     let target = sb.dir.join("target");
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     for args in [vec!["test", "--quiet"], vec!["build", "--quiet"]] {
-        let status = std::process::Command::new(&cargo)
+        let status = common::cargo()
             .args(&args)
             .arg("--manifest-path")
             .arg(&manifest)

@@ -241,8 +241,8 @@ fn a_folder_of_profiles_is_used_when_given() {
         lab.join("sessions/demo.toml"),
         demo.replace("name = \"demo\"", "name = \"our-demo\"")
             .replace(
-                "[session]\n",
-                "[session]\nduration_s = 0.3\nclock = \"lockstep\"\n",
+                "clock = \"realtime\"",
+                "clock = \"lockstep\"\nduration_s = 0.3",
             ),
     )
     .unwrap();
@@ -267,7 +267,7 @@ fn a_folder_of_profiles_is_used_when_given() {
     }
     let out = sb
         .tonus()
-        .args(["check", "sessions/demo.toml", "--profiles"])
+        .args(["run", "--lockstep", "--profiles"])
         .arg(sb.dir.join("nowhere"))
         .output()
         .unwrap();

@@ -300,3 +300,32 @@ pub fn run_bounded(mut cmd: Command, limit: std::time::Duration, what: &str) -> 
         std::thread::sleep(Duration::from_millis(5));
     }
 }
+
+/// `cmd` as a user would run it from their shell: without the variables
+/// cargo sets for this test process (a build script that reads
+/// `CARGO_MANIFEST_DIR`, as ring's does, would otherwise see it changed, and
+/// every crate above it would be rebuilt).
+pub fn as_from_a_shell(cmd: &mut Command) -> &mut Command {
+    for (key, _) in std::env::vars_os() {
+        let key = key.to_string_lossy().to_string();
+        if key.starts_with("CARGO_") && key != "CARGO_HOME" {
+            cmd.env_remove(&key);
+        }
+    }
+    cmd
+}
+
+/// `cargo`, as from a shell (see [`as_from_a_shell`]).
+pub fn cargo() -> Command {
+    let mut cmd = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+    as_from_a_shell(&mut cmd);
+    cmd
+}
+
+/// An off interval of a driver's report that was the machine's stall, not a
+/// failure: a watchdog trip with the same controller alive, ramped back on
+/// by the driver itself once its commands came again (on a kernel without
+/// preemption a busy machine holds a real-time loop a few ms).
+pub fn machine_stall(x: &serde_json::Value) -> bool {
+    x["cause"] == "watchdog" && x["controller_restarted"] == false && x["way_back"] == "resumed"
+}

@@ -30,6 +30,10 @@ pub struct Options {
     /// ("LR UPDRS 2,Biceps SP MAS 1+"; default: all 15).
     #[arg(long, value_delimiter = ',')]
     pub conditions: Vec<String>,
+    /// Keep the final setting's per-cycle traces here, one CSV per condition
+    /// and trial (`LR_UPDRS_2-0.csv`: the controller's `--trace` columns).
+    #[arg(long, value_name = "DIR")]
+    pub traces: Option<PathBuf>,
 }
 
 /// The four controller settings of Table VI.
@@ -320,6 +324,15 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
             "outcomes: RMSE falls with each part and final error below the paper's bound (2.3 % SP, 2.5 % LR, 2.8 % CR) for every condition: {}",
             if all_hold { "yes" } else { "no" }
         );
+    }
+    if let Some(dir) = &options.traces {
+        std::fs::create_dir_all(dir).with_context(|| format!("--traces {}", dir.display()))?;
+        for e in std::fs::read_dir(&work)?.flatten() {
+            if e.path().extension().is_some_and(|x| x == "csv") {
+                std::fs::copy(e.path(), dir.join(e.file_name()))
+                    .with_context(|| format!("--traces {}", dir.display()))?;
+            }
+        }
     }
     if let Some(dir) = plots {
         plot_fig7(&work, dir)?;

@@ -388,18 +388,26 @@ fn enter_why(mode: Mode, lockstep: bool, priority: u32) -> Result<(Realtime, Why
         }));
     }
     let t = throttling();
-    let tried = if t.on() {
-        set_fifo(priority).map_err(|errno| denied(errno, priority))
-    } else {
-        permission()
+    // Asked first (on a helper thread), then the memory locked while this
+    // thread is still at normal priority, then FIFO: mlockall faults in every
+    // page, long work inside the kernel, and at FIFO it would hold every
+    // loop of this CPU at its priority or below (a restarted role beside
+    // running ones; on a kernel without preemption, for tens of ms).
+    let tried = permission().and_then(|()| {
+        let locked = lock_memory();
+        set_fifo(priority)
+            .map(|()| locked)
+            .map_err(|errno| denied(errno, priority))
+    });
+    let locked = match tried {
+        Ok(locked) => locked,
+        Err(d) => {
+            return match mode {
+                Mode::On => Err(d),
+                _ => Ok(normal(d)),
+            };
+        }
     };
-    if let Err(d) = tried {
-        return match mode {
-            Mode::On => Err(d),
-            _ => Ok(normal(d)),
-        };
-    }
-    let locked = lock_memory();
     prefault_stack();
     let (_, priority) = current_policy();
     let r = Realtime {

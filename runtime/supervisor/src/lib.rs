@@ -828,10 +828,20 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                         action: "restarting".into(),
                     });
                 }
-                _ => write_str(
+                (None, _) => write_str(
                     &mut answer.message,
-                    &format!("no trainer {trainer:?} with a role {role:?}"),
+                    &format!("no trainer {trainer:?} in this session"),
                 ),
+                (_, None) => {
+                    let roles: Vec<&str> = ROLES.iter().map(|r| r.name()).collect();
+                    write_str(
+                        &mut answer.message,
+                        &format!(
+                            "no role {role:?} to restart; the roles are {}",
+                            roles.join(", ")
+                        ),
+                    )
+                }
             }
             let _ = respond(&req, answer);
         }
@@ -898,7 +908,13 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                 if n + 1 == count && code != Some(0) && slot.role == Role::Driver {
                     let ids: Vec<&str> =
                         group.members.iter().map(|&m| runs[m].id.as_str()).collect();
-                    failed.push(format!("driver of {} ({:?})", ids.join(", "), inc.status));
+                    failed.push(format!(
+                        "driver of {} ({})",
+                        ids.join(", "),
+                        inc.status
+                            .as_ref()
+                            .map_or("no exit status".into(), describe)
+                    ));
                 }
             }
         }
@@ -924,7 +940,14 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                 .unwrap_or_default();
             let code = r.process.status.and_then(|s| s.code());
             if code != Some(0) {
-                failed.push(format!("recorder of {} ({:?})", run.id, r.process.status));
+                failed.push(format!(
+                    "recorder of {} ({})",
+                    run.id,
+                    r.process
+                        .status
+                        .as_ref()
+                        .map_or("no exit status".into(), describe)
+                ));
             }
             processes.push(ProcessInfo {
                 trainer: run.id.clone(),

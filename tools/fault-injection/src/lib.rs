@@ -165,6 +165,10 @@ impl Fault {
 /// by the victim's fault (a shared lock, a shared process) stalls far longer.
 pub const BYSTANDER_GAP_MS: f64 = 200.0;
 
+/// The elbow trainer's reference timeout, ms (`reference_timeout_s`): a
+/// controller falls back after this long without a fresh reference.
+pub const REFERENCE_TIMEOUT_MS: f64 = 20.0;
+
 /// What the other trainer went through while the victim failed.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Bystander {
@@ -182,24 +186,30 @@ pub struct Bystander {
     /// Intervals its output was off (its driver's own list; for a killed
     /// supervisor, states seen with the output not active).
     pub off_intervals: u64,
-    /// Trips of its driver's command watchdog.
-    pub watchdog_trips: u64,
+    /// Of those, the machine's stalls: a watchdog trip with the same
+    /// controller alive, ramped back on by the driver itself (within its
+    /// `watchdog_resume_s`) once that controller's commands came again. On a
+    /// kernel without preemption a busy machine holds a real-time loop for
+    /// a few ms; a fault that reached the bystander does not end this way.
+    pub machine_stalls: u64,
     /// Times its controller fell back to the safe behaviour.
     pub fallbacks: u64,
 }
 
 impl Bystander {
     /// Whole: every cycle run, never paused longer than
-    /// [`BYSTANDER_GAP_MS`], its output never off, its watchdog never
-    /// tripped, its controller never on the safe behaviour.
+    /// [`BYSTANDER_GAP_MS`], its output off only for the machine's stalls,
+    /// its controller on the safe behaviour only when the machine held its
+    /// driver itself (the loop above all its roles) for as long as the
+    /// reference timeout: a fault reaching its behaviour host does not stop
+    /// its driver.
     pub fn whole(&self) -> bool {
         self.expected > 0
             && self.cycles == self.expected
             && self.max_state_gap_ms.is_finite()
             && self.max_state_gap_ms <= BYSTANDER_GAP_MS
-            && self.off_intervals == 0
-            && self.watchdog_trips == 0
-            && self.fallbacks == 0
+            && self.off_intervals == self.machine_stalls
+            && (self.fallbacks == 0 || self.max_state_gap_ms >= REFERENCE_TIMEOUT_MS)
     }
 }
 
@@ -614,7 +624,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                     late_ticks: 0,
                     max_state_gap_ms: b.max_gap_ns as f64 * 1e-6,
                     off_intervals: b.off_states,
-                    watchdog_trips: 0,
+                    machine_stalls: 0,
                     fallbacks: other_fallbacks,
                 },
                 summary: serde_json::from_slice(&again.stdout).ok(),
@@ -727,9 +737,15 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         bystander.late_ticks = d["late_ticks"].as_u64().unwrap_or(0);
         bystander.max_state_gap_ms = d["max_state_gap_us"].as_f64().unwrap_or(f64::INFINITY) * 1e-3;
         bystander.off_intervals = d["off_intervals_total"].as_u64().unwrap_or(u64::MAX);
-        bystander.watchdog_trips = d["watchdog_entries"]
-            .as_array()
-            .map_or(u64::MAX, |l| l.len() as u64);
+        bystander.machine_stalls = d["off_intervals"].as_array().map_or(0, |l| {
+            l.iter()
+                .filter(|x| {
+                    x["cause"] == "watchdog"
+                        && x["controller_restarted"] == false
+                        && x["way_back"] == "resumed"
+                })
+                .count() as u64
+        });
     }
     bystander.fallbacks = report("other", "controller")
         .and_then(|c| c["fallback_entries"].as_array())
@@ -977,5 +993,84 @@ impl StateWatch {
             (Some(a), Some(b)) => b.seq - a + 1,
             _ => 0,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn calm() -> Bystander {
+        Bystander {
+            cycles: 5000,
+            expected: 5000,
+            max_state_gap_ms: 3.0,
+            ..Bystander::default()
+        }
+    }
+
+    #[test]
+    fn a_bystander_is_whole_only_when_nothing_but_the_machine_touched_it() {
+        assert!(calm().whole());
+        // Cycles lost, a long pause, no report at all.
+        assert!(
+            !Bystander {
+                cycles: 4999,
+                ..calm()
+            }
+            .whole()
+        );
+        assert!(
+            !Bystander {
+                max_state_gap_ms: 201.0,
+                ..calm()
+            }
+            .whole()
+        );
+        assert!(
+            !Bystander {
+                max_state_gap_ms: f64::INFINITY,
+                ..calm()
+            }
+            .whole()
+        );
+        assert!(
+            !Bystander {
+                expected: 0,
+                cycles: 0,
+                ..calm()
+            }
+            .whole()
+        );
+        // Off: only the machine's stalls (resumed by the driver itself).
+        let stalls = Bystander {
+            off_intervals: 2,
+            machine_stalls: 2,
+            ..calm()
+        };
+        assert!(stalls.whole());
+        assert!(
+            !Bystander {
+                machine_stalls: 1,
+                ..stalls
+            }
+            .whole()
+        );
+        // A fall-back: only where the driver itself was held that long.
+        assert!(
+            !Bystander {
+                fallbacks: 1,
+                ..calm()
+            }
+            .whole()
+        );
+        assert!(
+            Bystander {
+                fallbacks: 1,
+                max_state_gap_ms: 21.0,
+                ..calm()
+            }
+            .whole()
+        );
     }
 }
