@@ -1199,7 +1199,11 @@ fn analyse(
                 (Some(_), Some("e-stop")) => "e-stop".to_string(),
                 (Some(_), _) if restarted == Some(true) => "restart".to_string(),
                 (Some(_), _) => "fault".to_string(),
-                (None, Some("watchdog")) if restarted == Some(false) => {
+                // The machine's stall only as a stall ends: the same
+                // controller, and the driver ramped back on by itself.
+                (None, Some("watchdog"))
+                    if restarted == Some(false) && x["way_back"] == "resumed" =>
+                {
                     "machine stall (controller alive)".to_string()
                 }
                 (None, c) => format!("unexplained ({})", c.unwrap_or("?")),

@@ -83,14 +83,17 @@ fn trace_rmse(path: &Path, sign: f64) -> (f64, f64) {
 #[test]
 fn each_part_lowers_the_error_down_to_the_papers_level() {
     let sb = Sandbox::new("ablation");
-    let traces = sb.dir.join("traces");
+    let (traces, plots) = (sb.dir.join("traces"), sb.dir.join("plots"));
     let v = json(&sb.run(&[
         "bench",
         "ablation",
         "--json",
         "--traces",
         traces.to_str().unwrap(),
+        "--plots",
+        plots.to_str().unwrap(),
     ]));
+    common::plotted(&plots);
     let conditions = v["conditions"].as_array().unwrap();
     assert_eq!(conditions.len(), 15, "{v}");
     let bound = |label: &str| {

@@ -13,7 +13,19 @@ fn the_protocol_confirms_the_papers_predictions() {
     // The whole protocol (five participants, the seven conditions, each
     // between trials without assistance), with 20 s trials instead of 60.
     let sb = Sandbox::new("assist");
-    let out = sb.run(&["bench", "assistance", "--trial-s", "20", "--json"]);
+    let plots = sb.dir.join("plots");
+    let out = sb.run(&[
+        "bench",
+        "assistance",
+        "--participants",
+        "5",
+        "--trial-s",
+        "20",
+        "--json",
+        "--plots",
+        plots.to_str().unwrap(),
+    ]);
+    common::plotted(&plots);
     let v = json(&out);
     let participants = v["participants"].as_array().unwrap();
     assert_eq!(participants.len(), 5, "{v}");

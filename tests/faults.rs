@@ -236,7 +236,7 @@ fn estop_from_the_command_line_and_by_signal() {
             session.to_str().unwrap(),
             "--json",
             "--duration",
-            "5",
+            "600",
         ])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -279,6 +279,10 @@ fn estop_from_the_command_line_and_by_signal() {
         out.status.success() && said.contains("nothing to release"),
         "{said}"
     );
+    // Done: ended as a person ends it (the session is long enough for any
+    // machine's five commands).
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let v = common::json(&child.wait_with_output().unwrap());
     let d = &v["trainers"][0]["driver"];
     assert_eq!(d["estops"], 2, "{d}");
@@ -288,14 +292,12 @@ fn estop_from_the_command_line_and_by_signal() {
     // ramp), and brought back by the release, not by the driver. Any other
     // is a stall of the machine the driver resumed from.
     let list = d["off_intervals"].as_array().unwrap();
-    let x = &list[0];
-    assert_eq!(x["cause"], "e-stop", "{x}");
+    let (estops, others): (Vec<_>, Vec<_>) = list.iter().partition(|x| x["cause"] == "e-stop");
+    assert_eq!(estops.len(), 1, "{d}");
+    let x = estops[0];
     assert_eq!(x["way_back"], "re-enabled", "{x}");
     assert!(x["cycles"].as_u64().unwrap() > 1200, "{x}");
-    for x in &list[1..] {
-        assert_eq!(x["cause"], "watchdog", "{d}");
-        assert_eq!(x["controller_restarted"], false, "{d}");
-    }
+    assert!(others.into_iter().all(common::machine_stall), "{d}");
     assert!(sb.shm_files().is_empty());
 }
 

@@ -138,7 +138,7 @@ fn top_fits_a_120_column_terminal() {
             &common::examiner(20),
         ),
     );
-    let child = sb.spawn_run(&session, 6, &[]);
+    let child = sb.spawn_run(&session, 60, &[]);
     common::wait_for_trainer(&sb, "elbow-1", 3);
     let server = format!("tonus-{}", sb.namespace);
     let tmux = |args: &[&str]| {
@@ -160,9 +160,23 @@ fn top_fits_a_120_column_terminal() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    std::thread::sleep(Duration::from_millis(2500));
-    let screen = String::from_utf8_lossy(&tmux(&["capture-pane", "-p"]).stdout).to_string();
+    // The screen as soon as top has drawn the trainer's row (a loaded
+    // machine takes longer to start it; nothing here is timed).
+    let started = std::time::Instant::now();
+    let screen = loop {
+        let screen = String::from_utf8_lossy(&tmux(&["capture-pane", "-p"]).stdout).to_string();
+        if screen
+            .lines()
+            .any(|l| l.contains("elbow-1") && l.trim_end().ends_with("N·m"))
+            || started.elapsed() > Duration::from_secs(30)
+        {
+            break screen;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
     let _ = tmux(&["kill-server"]);
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let _ = common::json(&child.wait_with_output().unwrap());
     let header = screen
         .lines()

@@ -9,7 +9,15 @@ use common::{Sandbox, json, root};
 #[test]
 fn the_bench_reproduces_the_papers_figures() {
     let sb = Sandbox::new("nesm");
-    let v = json(&sb.run(&["bench", "nesm", "--json"]));
+    let plots = sb.dir.join("plots");
+    let v = json(&sb.run(&[
+        "bench",
+        "nesm",
+        "--json",
+        "--plots",
+        plots.to_str().unwrap(),
+    ]));
+    common::plotted(&plots);
     let num = |x: &serde_json::Value| x.as_f64().unwrap_or_else(|| panic!("not a number: {x}"));
     // The paper's figures (Sec. III-B, elbow unit), written here.
     // Step with the output locked: overshoot 10.3 %, rise time under 50 ms.

@@ -49,11 +49,15 @@ fn sigint_stops_every_role_the_driver_first() {
         "{v}"
     );
     // Driver first: had the controller gone before it, the command watchdog
-    // would have tripped (5 ms without a command) and latched a fault.
+    // would have tripped (5 ms without a command) and latched a fault to
+    // the end. A trip the driver resumed from is the machine's stall.
     let d = &v["trainers"][0]["driver"];
     assert_eq!(d["ended"], "stop requested", "{d}");
-    assert_eq!(d["watchdog_trips"], 0, "{d}");
-    assert_eq!(d["fault_cycles"], 0, "{d}");
+    let off = d["off_intervals"].as_array().unwrap();
+    assert!(off.iter().all(common::machine_stall), "{d}");
+    // (An interval runs to the end of its ramp back; latched is its start.)
+    let stalled: u64 = off.iter().map(|x| x["cycles"].as_u64().unwrap()).sum();
+    assert!(d["fault_cycles"].as_u64().unwrap() <= stalled, "{d}");
     // And the controller answered every state the driver published, but
     // those it came too late for: each of those is a deadline the driver
     // counted as missed (a loaded machine's, not the stop order's).

@@ -75,6 +75,14 @@ fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
             x["cause"].as_str().unwrap().starts_with("machine stall"),
             "{x}"
         );
+        // Not the bench's label alone: an off dropout ended as a stall ends
+        // (resumed by the driver itself), a fall-back is short (a stall, not
+        // a host that was gone: the reference timeout's 20 ms, and under the
+        // driver's resume window).
+        match x["kind"].as_str() {
+            Some("off") => assert_eq!(x["way_back"], "resumed", "{x}"),
+            _ => assert!(x["length_ms"].as_f64().unwrap() < 250.0, "{x}"),
+        }
     }
     // Faults came, each safe within its bound and recovered.
     let faults = v["faults"].as_array().unwrap();
@@ -96,4 +104,46 @@ fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
     let soak = common::shm_files_with_prefix(&format!("{}-soak.", sb.namespace));
     assert!(soak.is_empty(), "{soak:?}");
+}
+
+/// `tonus bench soak --minutes 0.5 --trainers 1`, no chaos: one trainer,
+/// swapped on its schedule, nothing injected; the verdict holds on it alone.
+#[test]
+fn a_soak_without_chaos_swaps_one_trainer_and_injects_nothing() {
+    let sb = Sandbox::new("soakcalm");
+    let out = common::run_bounded(
+        {
+            let mut c = sb.tonus();
+            c.args([
+                "bench",
+                "soak",
+                "--minutes",
+                "0.5",
+                "--trainers",
+                "1",
+                "--json",
+            ]);
+            c
+        },
+        std::time::Duration::from_secs(240),
+        "tonus bench soak",
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("no JSON ({e}): {}", common::stderr(&out)));
+    assert!(
+        out.status.success() && v["verdict"]["holds"] == true,
+        "{}\n{v:#}",
+        v["verdict"]["line"]
+    );
+    assert_eq!(v["chaos"], false, "{v}");
+    assert_eq!(v["faults"], serde_json::json!([]), "{v}");
+    let trainers = v["trainers"].as_array().unwrap();
+    assert_eq!(trainers.len(), 1, "{v}");
+    let t = &trainers[0];
+    assert_eq!(t["cycles"], 30_000, "{t}");
+    assert_eq!(t["recorded_states"], 30_000, "{t}");
+    assert!(t["swaps_took_over"].as_u64().unwrap() >= 17, "{t}");
+    assert_eq!(t["swaps_took_over"], t["swaps_asked"], "{t}");
+    let left = common::shm_files_with_prefix(&format!("{}-soak.", sb.namespace));
+    assert!(left.is_empty(), "{left:?}");
 }

@@ -329,3 +329,37 @@ pub fn cargo() -> Command {
 pub fn machine_stall(x: &serde_json::Value) -> bool {
     x["cause"] == "watchdog" && x["controller_restarted"] == false && x["way_back"] == "resumed"
 }
+
+/// The PNG files a bench's `--plots DIR` wrote: at least one, each a real
+/// PNG (its signature, and an IHDR of at least 400 × 300 pixels) of more
+/// than a blank image's bytes.
+pub fn plotted(dir: &Path) -> Vec<PathBuf> {
+    let mut pngs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "png"))
+        .collect();
+    pngs.sort();
+    assert!(!pngs.is_empty(), "no PNG in {}", dir.display());
+    for p in &pngs {
+        let bytes = std::fs::read(p).unwrap();
+        assert!(
+            bytes.starts_with(b"\x89PNG\r\n\x1a\n"),
+            "{}: not a PNG",
+            p.display()
+        );
+        assert_eq!(&bytes[12..16], b"IHDR", "{}", p.display());
+        let be =
+            |i: usize| u32::from_be_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+        let (w, h) = (be(16), be(20));
+        assert!(w >= 400 && h >= 300, "{}: {w} x {h}", p.display());
+        assert!(
+            bytes.len() > 10_000,
+            "{}: {} bytes",
+            p.display(),
+            bytes.len()
+        );
+    }
+    pngs
+}

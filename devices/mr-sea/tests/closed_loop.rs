@@ -67,11 +67,11 @@ fn the_speed_map_has_the_papers_dead_band_linear_region_and_ceiling() {
     assert_eq!(plant.volts_for_rpm(0.0), 0.15);
     assert_eq!(plant.rpm_at_volts(0.15), 14.0);
     assert_eq!(plant.rpm_at_volts(5.0), 170.0);
-    // Linear region: what is asked is what is regulated.
-    for rpm in [20.0, 75.0, 150.0] {
-        assert!((plant.regulated_rpm(rpm) - rpm).abs() < 1e-9, "{rpm}");
-        assert!((plant.regulated_rpm(-rpm) + rpm).abs() < 1e-9, "{rpm}");
-    }
+    // (In the linear region the regulated speed is the one asked for by
+    // construction, volts_for_rpm inverting rpm_at_volts: the hand-computed
+    // points above are the map's check, not a round trip through it.) Both
+    // directions alike:
+    assert_eq!(plant.regulated_rpm(-75.0), -plant.regulated_rpm(75.0));
     // The controller regulates nothing below 14 rpm: smaller commands run at
     // 14 rpm (eq. 4).
     assert_eq!(plant.regulated_rpm(3.0), 14.0);

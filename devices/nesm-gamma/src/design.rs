@@ -133,18 +133,6 @@ impl Design {
             None,
         )
     }
-
-    /// The closed loop's characteristic polynomial, monic: [c3, c2, c1, c0].
-    pub fn characteristic(&self, plant: &Rfsea) -> [f64; 4] {
-        let (j, b, ks) = (plant.j(), plant.b(), plant.k_s);
-        let kp = self.k * ks * (plant.n + 1.0);
-        [
-            (b + self.a1 * j) / j,
-            (ks + self.a1 * b + kp) / j,
-            (self.a1 * ks + kp * self.s) / j,
-            kp * self.p / j,
-        ]
-    }
 }
 
 #[cfg(test)]
@@ -158,22 +146,50 @@ mod tests {
         b_f: 1e-4,
     };
 
+    /// The product of two polynomials (highest power first).
+    fn conv(a: &[f64], b: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; a.len() + b.len() - 1];
+        for (i, x) in a.iter().enumerate() {
+            for (j, y) in b.iter().enumerate() {
+                out[i + j] += x * y;
+            }
+        }
+        out
+    }
+
     #[test]
     fn the_closed_loop_has_the_poles_asked_for() {
-        let w0 = std::f64::consts::TAU * 14.0;
-        let d = place(&ELBOW, w0, 0.2, [0.8, 3.0]).unwrap();
-        let got = d.characteristic(&ELBOW);
-        // The desired polynomial, expanded by hand from its roots.
-        let (r1, r2) = (0.8 * w0, 3.0 * w0);
-        let (a, b) = (0.4 * w0, w0 * w0);
-        let want = [
-            a + r1 + r2,
-            b + a * (r1 + r2) + r1 * r2,
-            a * r1 * r2 + b * (r1 + r2),
-            b * r1 * r2,
+        use nalgebra::{Complex, Matrix4};
+        let (w0, zeta) = (std::f64::consts::TAU * 14.0, 0.2);
+        let d = place(&ELBOW, w0, zeta, [0.8, 3.0]).unwrap();
+        // The loop's polynomial from the controller's and the plant's own,
+        // multiplied here (not from `desired`):
+        // den_C den_P + num_C num_P, C = K (s² + S s + P) / (s (s + a1)),
+        // P = K_s (N+1) / (J s² + B s + K_s).
+        let mut poly = conv(&[1.0, d.a1, 0.0], &[ELBOW.j(), ELBOW.b(), ELBOW.k_s]);
+        let gain = d.k * ELBOW.k_s * (ELBOW.n + 1.0);
+        for (i, c) in [1.0, d.s, d.p].iter().enumerate() {
+            poly[2 + i] += gain * c;
+        }
+        // Its roots: the companion matrix's eigenvalues.
+        let c: Vec<f64> = poly.iter().map(|x| x / poly[0]).collect();
+        let companion = Matrix4::new(
+            -c[1], -c[2], -c[3], -c[4], 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+        );
+        let mut got: Vec<Complex<f64>> = companion.complex_eigenvalues().iter().copied().collect();
+        // The poles asked for: the pair (ω0, ζ) and the real ones at 0.8 and 3 ω0.
+        let wd = w0 * (1.0 - zeta * zeta).sqrt();
+        let mut want = vec![
+            Complex::new(-zeta * w0, wd),
+            Complex::new(-zeta * w0, -wd),
+            Complex::new(-0.8 * w0, 0.0),
+            Complex::new(-3.0 * w0, 0.0),
         ];
-        for (g, w) in got.iter().zip(want) {
-            assert!((g / w - 1.0).abs() < 1e-12, "{got:?} vs {want:?}");
+        let key = |z: &Complex<f64>| (z.re, z.im);
+        got.sort_by(|a, b| key(a).partial_cmp(&key(b)).unwrap());
+        want.sort_by(|a, b| key(a).partial_cmp(&key(b)).unwrap());
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).norm() < 1e-6 * w0, "{got:?} vs {want:?}");
         }
         // An integrator: infinite DC gain of C(z), so no steady-state error.
         let c = d.discretize(1e-3);
