@@ -527,14 +527,19 @@ impl Soak {
             for (i, w) in self.watched.iter_mut().enumerate() {
                 let pids = w.ns.live_node_pids();
                 // At rest: no swap of ours in flight or just ended, no fault
-                // being injected, and no other client's node in the namespace
-                // (its ports would count in the processes it talks to).
+                // being injected, and no node in the namespace but those of
+                // the session's processes and ours (another client's ports
+                // count in the processes it talks to).
+                let session: Vec<u32> = pids
+                    .iter()
+                    .filter(|(n, _)| ROLES.contains(&n.as_str()))
+                    .map(|p| p.1)
+                    .chain([self.supervisor_pid, std::process::id()])
+                    .collect();
                 let at_rest = w.swap.is_none()
                     && now.duration_since(w.swap_ended) > Duration::from_millis(300)
                     && !(i == 0 && self.injecting)
-                    && pids
-                        .iter()
-                        .all(|(n, _)| n == "soak" || ROLES.contains(&n.as_str()));
+                    && pids.iter().all(|(_, pid)| session.contains(pid));
                 for role in ROLES {
                     if let Some((_, pid)) = pids.iter().find(|(n, _)| n == role)
                         && at_rest
