@@ -1204,11 +1204,7 @@ fn analyse(
                 (Some(_), Some("e-stop")) => "e-stop".to_string(),
                 (Some(_), _) if restarted == Some(true) => "restart".to_string(),
                 (Some(_), _) => "fault".to_string(),
-                // The machine's stall only as a stall ends: the same
-                // controller, and the driver ramped back on by itself.
-                (None, Some("watchdog"))
-                    if restarted == Some(false) && x["way_back"] == "resumed" =>
-                {
+                (None, Some("watchdog")) if tonus_roles::OffInterval::machine_stall_json(x) => {
                     "machine stall (controller alive)".to_string()
                 }
                 (None, c) => format!("unexplained ({})", c.unwrap_or("?")),

@@ -67,7 +67,10 @@ fn shipped_session_runs(name: &str) {
         let off = d["off_intervals"].as_array().unwrap();
         assert_eq!(d["off_intervals_total"], off.len(), "{name}: {d}");
         if realtime {
-            assert!(off.iter().all(common::machine_stall), "{name}: {d}");
+            assert!(
+                off.iter().all(tonus_roles::OffInterval::machine_stall_json),
+                "{name}: {d}"
+            );
         } else {
             assert!(off.is_empty() && d["watchdog_trips"] == 0, "{name}: {d}");
         }

@@ -2,7 +2,8 @@
 //! checked against what there is: every command in `tonus --help` (and each
 //! subcommand's), every shipped file under profiles/ and examples/ (their
 //! READMEs aside), each with a test function that holds the command's words
-//! or the file's name. A new command or file without a test fails here.
+//! or the file's name (itself, or a helper of its file that it calls). A
+//! new command or file without a test fails here.
 
 mod common;
 
@@ -163,11 +164,19 @@ fn every_command_and_shipped_file_has_a_test_that_runs_it() {
             .clone();
         (body, fns)
     };
+    // The function, or a helper of its file that it calls.
+    let holds = |body: &str, fns: &BTreeMap<String, String>, says: &dyn Fn(&str) -> bool| {
+        says(body)
+            || fns
+                .iter()
+                .filter(|(n, _)| body.contains(&format!("{n}(")))
+                .any(|(_, b)| says(b))
+    };
     for (command, entry) in &listed_commands {
-        let (body, _) = body_of(entry);
+        let (body, fns) = body_of(entry);
         let words: Vec<&str> = command.split(' ').collect();
         assert!(
-            holds_words(&body, &words),
+            holds(&body, &fns, &|b| holds_words(b, &words)),
             "{entry} does not run `tonus {command}` (no {words:?} in it)"
         );
     }
@@ -182,13 +191,8 @@ fn every_command_and_shipped_file_has_a_test_that_runs_it() {
                 || b.contains(&format!("\"{stem}\""))
                 || b.contains(&format!("\"{folder}\""))
         };
-        // The function, or a helper of its file that it calls.
-        let helpers = fns
-            .iter()
-            .filter(|(n, _)| body.contains(&format!("{n}(")))
-            .any(|(_, b)| names_it(b));
         assert!(
-            names_it(&body) || helpers,
+            holds(&body, &fns, &names_it),
             "{entry} does not name {file} (nor {stem:?}, nor {folder:?})"
         );
     }

@@ -281,9 +281,7 @@ fn estop_from_the_command_line_and_by_signal() {
     );
     // Done: ended as a person ends it (the session is long enough for any
     // machine's five commands).
-    // SAFETY: a signal to our own child.
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-    let v = common::json(&child.wait_with_output().unwrap());
+    let v = common::interrupt(child);
     let d = &v["trainers"][0]["driver"];
     assert_eq!(d["estops"], 2, "{d}");
     assert_eq!(d["enables"], 1, "{d}");
@@ -297,7 +295,12 @@ fn estop_from_the_command_line_and_by_signal() {
     let x = estops[0];
     assert_eq!(x["way_back"], "re-enabled", "{x}");
     assert!(x["cycles"].as_u64().unwrap() > 1200, "{x}");
-    assert!(others.into_iter().all(common::machine_stall), "{d}");
+    assert!(
+        others
+            .into_iter()
+            .all(tonus_roles::OffInterval::machine_stall_json),
+        "{d}"
+    );
     assert!(sb.shm_files().is_empty());
 }
 

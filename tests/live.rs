@@ -175,9 +175,7 @@ fn top_fits_a_120_column_terminal() {
         std::thread::sleep(Duration::from_millis(200));
     };
     let _ = tmux(&["kill-server"]);
-    // SAFETY: a signal to our own child.
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-    let _ = common::json(&child.wait_with_output().unwrap());
+    common::interrupt(child);
     let header = screen
         .lines()
         .find(|l| l.contains("trainer"))

@@ -230,7 +230,6 @@ fn the_protocol_is_answered_at_its_prompts_and_saved_where_asked() {
     assert_eq!(saved["trials"].as_array().unwrap().len(), 15, "{saved}");
     // Every answer was healthy: right only for the one healthy condition.
     assert!((saved["accuracy_pct"].as_f64().unwrap() - 100.0 / 15.0).abs() < 1e-9);
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-    assert!(child.wait_with_output().unwrap().status.success());
+    common::interrupt(child);
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }

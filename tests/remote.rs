@@ -485,7 +485,7 @@ fn loop_never_noticed(driver: &serde_json::Value, estops: u64) {
     assert_eq!(asked, estops, "{driver}");
     assert!(
         off.iter()
-            .all(|x| x["cause"] == "e-stop" || common::machine_stall(x)),
+            .all(|x| x["cause"] == "e-stop" || tonus_roles::OffInterval::machine_stall_json(x)),
         "{driver}"
     );
 }

@@ -8,26 +8,14 @@
 
 mod common;
 
-use common::{Sandbox, json, stderr};
-use std::process::{Child, Stdio};
+use common::{Sandbox, interrupt, json, stderr};
+use std::process::Child;
 use std::time::Duration;
 
-/// Starts `tonus run SESSION --json` (a long session: ended by `end`).
+/// Starts `tonus run SESSION --json`, long enough for any machine: ended by
+/// [`interrupt`] once the checks are done.
 fn start(sb: &Sandbox, session: &std::path::Path) -> Child {
-    sb.tonus()
-        .arg("run")
-        .arg(session)
-        .args(["--json", "--duration", "600"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-}
-
-/// Ends the session with SIGINT and reads its summary.
-fn end(child: Child) -> serde_json::Value {
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-    json(&child.wait_with_output().unwrap())
+    sb.spawn_run(session, 600, &[])
 }
 
 /// `status --json` of trainer `id`, once its state is `state` (within 20 s).
@@ -97,7 +85,7 @@ fn restart_brings_back_the_controller_and_the_behaviour_host() {
         !out.status.success() && said.contains("controller"),
         "{said}"
     );
-    let v = end(child);
+    let v = interrupt(child);
     let t = &v["trainers"][0];
     assert_eq!(t["restarts"], 2, "{v}");
     let incidents = v["incidents"].to_string();
@@ -165,7 +153,7 @@ fn swap_waits_as_long_as_its_timeout() {
         !out.status.success() && said.contains("within 1ms"),
         "{said}"
     );
-    end(child);
+    interrupt(child);
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
@@ -193,7 +181,7 @@ fn estop_by_signal_stops_every_trainer_of_the_group() {
     for id in ["elbow-1", "elbow-2"] {
         status_when(&sb, id, |t| t["state"] == "fault");
     }
-    let v = end(child);
+    let v = interrupt(child);
     for t in v["trainers"].as_array().unwrap() {
         let off = t["driver"]["off_intervals"].as_array().unwrap();
         assert!(off.iter().any(|x| x["cause"] == "e-stop"), "{t}");

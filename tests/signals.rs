@@ -54,7 +54,10 @@ fn sigint_stops_every_role_the_driver_first() {
     let d = &v["trainers"][0]["driver"];
     assert_eq!(d["ended"], "stop requested", "{d}");
     let off = d["off_intervals"].as_array().unwrap();
-    assert!(off.iter().all(common::machine_stall), "{d}");
+    assert!(
+        off.iter().all(tonus_roles::OffInterval::machine_stall_json),
+        "{d}"
+    );
     // (An interval runs to the end of its ramp back; latched is its start.)
     let stalled: u64 = off.iter().map(|x| x["cycles"].as_u64().unwrap()).sum();
     assert!(d["fault_cycles"].as_u64().unwrap() <= stalled, "{d}");

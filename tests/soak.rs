@@ -7,41 +7,37 @@ mod common;
 
 use common::Sandbox;
 
+/// `tonus bench soak ARGS --json`, bounded; its report once the verdict held.
+fn soak(sb: &Sandbox, args: &[&str], limit_s: u64) -> serde_json::Value {
+    let mut c = sb.tonus();
+    c.args(["bench", "soak"]).args(args).arg("--json");
+    let out = common::run_bounded(
+        c,
+        std::time::Duration::from_secs(limit_s),
+        "tonus bench soak",
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "no JSON ({e}): {}\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            common::stderr(&out)
+        )
+    });
+    assert!(
+        out.status.success() && v["verdict"]["holds"] == true,
+        "{}\n{v:#}",
+        v["verdict"]["line"]
+    );
+    v
+}
+
 #[test]
 fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
     let sb = Sandbox::new("soak");
-    let out = common::run_bounded(
-        {
-            let mut c = sb.tonus();
-            c.args([
-                "bench",
-                "soak",
-                "--minutes",
-                "1",
-                "--chaos",
-                "--seed",
-                "3",
-                "--load",
-                "1",
-                "--json",
-            ]);
-            c
-        },
-        std::time::Duration::from_secs(300),
-        "tonus bench soak",
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| {
-        panic!(
-            "no JSON ({e}): {stdout}\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        )
-    });
-    let verdict = &v["verdict"];
-    assert!(
-        out.status.success() && verdict["holds"] == true,
-        "{}\n{v:#}",
-        verdict["line"]
+    let v = soak(
+        &sb,
+        &["--minutes", "1", "--chaos", "--seed", "3", "--load", "1"],
+        300,
     );
     let trainers = v["trainers"].as_array().unwrap();
     assert_eq!(trainers.len(), 2);
@@ -111,30 +107,7 @@ fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
 #[test]
 fn a_soak_without_chaos_swaps_one_trainer_and_injects_nothing() {
     let sb = Sandbox::new("soakcalm");
-    let out = common::run_bounded(
-        {
-            let mut c = sb.tonus();
-            c.args([
-                "bench",
-                "soak",
-                "--minutes",
-                "0.5",
-                "--trainers",
-                "1",
-                "--json",
-            ]);
-            c
-        },
-        std::time::Duration::from_secs(240),
-        "tonus bench soak",
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("no JSON ({e}): {}", common::stderr(&out)));
-    assert!(
-        out.status.success() && v["verdict"]["holds"] == true,
-        "{}\n{v:#}",
-        v["verdict"]["line"]
-    );
+    let v = soak(&sb, &["--minutes", "0.5", "--trainers", "1"], 240);
     assert_eq!(v["chaos"], false, "{v}");
     assert_eq!(v["faults"], serde_json::json!([]), "{v}");
     let trainers = v["trainers"].as_array().unwrap();

@@ -155,21 +155,20 @@ fn the_station_runs_a_three_trainer_room_in_a_browser() {
     let before =
         b.eval("[window.tonus.frames, window.tonus.trainers.get('bench-1').samples.slice(-1)[0]]");
     let started = Instant::now();
-    let after = loop {
+    loop {
         std::thread::sleep(Duration::from_millis(200));
         let now = b.eval(
             "[window.tonus.frames, window.tonus.trainers.get('bench-1').samples.slice(-1)[0], window.tonus.drawn]",
         );
         let frames = now[0].as_f64().unwrap_or(0.0) - before[0].as_f64().unwrap_or(0.0);
         if frames >= 20.0 && now[1][1] != before[1][1] && now[2].as_f64().unwrap_or(0.0) > 15.0 {
-            break now;
+            break;
         }
         assert!(
             started.elapsed() < Duration::from_secs(30),
             "the page did not move: {before} then {now}"
         );
-    };
-    assert_ne!(before[1][1], after[1][1], "{before} {after}");
+    }
     screenshot(&mut b, "main.png");
 
     // Without the token the page is read-only, and the station refuses a

@@ -322,18 +322,10 @@ pub fn cargo() -> Command {
     cmd
 }
 
-/// An off interval of a driver's report that was the machine's stall, not a
-/// failure: a watchdog trip with the same controller alive, ramped back on
-/// by the driver itself once its commands came again (on a kernel without
-/// preemption a busy machine holds a real-time loop a few ms).
-pub fn machine_stall(x: &serde_json::Value) -> bool {
-    x["cause"] == "watchdog" && x["controller_restarted"] == false && x["way_back"] == "resumed"
-}
-
 /// The PNG files a bench's `--plots DIR` wrote: at least one, each a real
 /// PNG (its signature, and an IHDR of at least 400 × 300 pixels) of more
 /// than a blank image's bytes.
-pub fn plotted(dir: &Path) -> Vec<PathBuf> {
+pub fn plotted(dir: &Path) {
     let mut pngs: Vec<PathBuf> = std::fs::read_dir(dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .flatten()
@@ -361,5 +353,12 @@ pub fn plotted(dir: &Path) -> Vec<PathBuf> {
             bytes.len()
         );
     }
-    pngs
+}
+
+/// Ends a session started with [`Sandbox::spawn_run`] as a person ends it
+/// (SIGINT) once the test's checks are done, and reads its summary.
+pub fn interrupt(child: std::process::Child) -> serde_json::Value {
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    json(&child.wait_with_output().unwrap())
 }

@@ -147,6 +147,9 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
     if let Some(dir) = plots {
         std::fs::create_dir_all(dir)?;
     }
+    if let Some(dir) = &options.traces {
+        std::fs::create_dir_all(dir).with_context(|| format!("--traces {}", dir.display()))?;
+    }
     tonus_ipc::signals::install();
     let mut table: Vec<(Condition, Vec<Cell>)> = Vec::new();
     let total = chosen.len() * SETTINGS.len() * TRIALS.len();
@@ -326,7 +329,6 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         );
     }
     if let Some(dir) = &options.traces {
-        std::fs::create_dir_all(dir).with_context(|| format!("--traces {}", dir.display()))?;
         for e in std::fs::read_dir(&work)?.flatten() {
             if e.path().extension().is_some_and(|x| x == "csv") {
                 std::fs::copy(e.path(), dir.join(e.file_name()))

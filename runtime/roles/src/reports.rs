@@ -219,6 +219,25 @@ pub struct OffInterval {
     pub way_back: Option<WayBack>,
 }
 
+impl OffInterval {
+    /// The machine's stall, not a failure: a watchdog trip with the same
+    /// controller alive, ramped back on by the driver itself once that
+    /// controller's commands came again. (On a kernel without preemption a
+    /// busy machine holds a real-time loop a few ms; a failure does not end
+    /// this way.)
+    pub fn machine_stall(&self) -> bool {
+        self.cause == Cause::Watchdog
+            && self.controller_restarted == Some(false)
+            && self.way_back == Some(WayBack::Resumed)
+    }
+
+    /// [`OffInterval::machine_stall`] of an interval as a report's JSON
+    /// holds it (false for anything that is not one).
+    pub fn machine_stall_json(value: &serde_json::Value) -> bool {
+        serde_json::from_value::<OffInterval>(value.clone()).is_ok_and(|x| x.machine_stall())
+    }
+}
+
 // ---- the controller
 
 /// What the controller prints on stdout at exit.
@@ -380,4 +399,27 @@ pub struct RecorderReport {
 
 fn one() -> usize {
     1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::OffInterval;
+
+    #[test]
+    fn only_a_resumed_trip_of_the_same_controller_is_the_machines_stall() {
+        let x = |cause: &str, restarted: &str, way_back: &str| {
+            let text = format!(
+                r#"{{"start_cycle": 10, "cycles": 120, "cause": "{cause}", "controller_restarted": {restarted}, "stall_ms": 7.0, "way_back": {way_back}}}"#
+            );
+            OffInterval::machine_stall_json(&serde_json::from_str(&text).unwrap())
+        };
+        assert!(x("watchdog", "false", r#""resumed""#));
+        assert!(!x("watchdog", "true", r#""resumed""#));
+        assert!(!x("watchdog", "false", r#""re-enabled""#));
+        assert!(!x("watchdog", "false", "null"));
+        assert!(!x("e-stop", "false", r#""resumed""#));
+        assert!(!OffInterval::machine_stall_json(
+            &serde_json::json!({"cause": "watchdog"})
+        ));
+    }
 }

@@ -104,6 +104,26 @@ pub struct Incident {
     pub action: String,
 }
 
+impl Incident {
+    /// What happened to `role` of `trainer` and what was done, seen now.
+    fn now(
+        trainer: &str,
+        role: &str,
+        what: impl Into<String>,
+        action: impl Into<String>,
+        session_started: Instant,
+    ) -> Self {
+        Incident {
+            trainer: trainer.to_string(),
+            role: role.to_string(),
+            what: what.into(),
+            at_s: session_started.elapsed().as_secs_f64(),
+            at_mono_ns: tonus_ipc::clock::monotonic_ns(),
+            action: action.into(),
+        }
+    }
+}
+
 /// What one trainer did.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrainerSummary {
@@ -500,6 +520,11 @@ fn describe(status: &ExitStatus) -> String {
     }
 }
 
+/// [`describe`] of a status that may not have come.
+fn exit_words(status: Option<&ExitStatus>) -> String {
+    status.map_or("no exit status".into(), describe)
+}
+
 /// Is another supervisor running in this namespace base?
 fn other_supervisor(host: &Namespace) -> Option<u32> {
     host.live_node_pids()
@@ -819,14 +844,13 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                         &mut answer.message,
                         &format!("restarting the {role} of {trainer}{shared}"),
                     );
-                    incidents.push(Incident {
-                        trainer: trainer.clone(),
-                        role: role.name().into(),
-                        what: "restart requested".into(),
-                        at_s: session_started.elapsed().as_secs_f64(),
-                        at_mono_ns: tonus_ipc::clock::monotonic_ns(),
-                        action: "restarting".into(),
-                    });
+                    incidents.push(Incident::now(
+                        &trainer,
+                        role.name(),
+                        "restart requested",
+                        "restarting",
+                        session_started,
+                    ));
                 }
                 (None, _) => write_str(
                     &mut answer.message,
@@ -911,9 +935,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                     failed.push(format!(
                         "driver of {} ({})",
                         ids.join(", "),
-                        inc.status
-                            .as_ref()
-                            .map_or("no exit status".into(), describe)
+                        exit_words(inc.status.as_ref())
                     ));
                 }
             }
@@ -943,10 +965,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                 failed.push(format!(
                     "recorder of {} ({})",
                     run.id,
-                    r.process
-                        .status
-                        .as_ref()
-                        .map_or("no exit status".into(), describe)
+                    exit_words(r.process.status.as_ref())
                 ));
             }
             processes.push(ProcessInfo {
@@ -1388,14 +1407,13 @@ fn watch(
                 describe(&status),
                 r.path.display()
             );
-            incidents.push(Incident {
-                trainer: run.id.clone(),
-                role: "recorder".into(),
-                what: describe(&status),
-                at_s: session_started.elapsed().as_secs_f64(),
-                at_mono_ns: tonus_ipc::clock::monotonic_ns(),
-                action: format!("not restarted; {} is incomplete", r.path.display()),
-            });
+            incidents.push(Incident::now(
+                &run.id,
+                "recorder",
+                describe(&status),
+                format!("not restarted; {} is incomplete", r.path.display()),
+                session_started,
+            ));
         }
         for (i, sub) in run.heartbeats.iter().enumerate() {
             if let Ok(Some(h)) = sub.latest() {
@@ -1447,20 +1465,17 @@ fn watch(
                 {
                     run.send_driver(DriverRequest::Enable);
                     run.latched_since = None;
-                    incidents.push(Incident {
-                        trainer: run.id.clone(),
-                        role: "driver".into(),
-                        what: "command watchdog tripped with the controller alive".into(),
-                        at_s: session_started.elapsed().as_secs_f64(),
-                        at_mono_ns: tonus_ipc::clock::monotonic_ns(),
-                        action: "re-enabled".into(),
-                    });
+                    incidents.push(Incident::now(
+                        &run.id,
+                        "driver",
+                        "command watchdog tripped with the controller alive",
+                        "re-enabled",
+                        session_started,
+                    ));
                 }
             }
         }
     }
-    let at_s = session_started.elapsed().as_secs_f64();
-    let at_mono_ns = tonus_ipc::clock::monotonic_ns();
     for i in 0..group.slots.len() {
         let role = group.slots[i].role;
         // Exit or hang of the current incarnation.
@@ -1608,14 +1623,13 @@ fn watch(
                     "{}: {action}",
                     run.last_fault
                 );
-                incidents.push(Incident {
-                    trainer: run.id.clone(),
-                    role: role.name().into(),
-                    what: run.last_fault.clone(),
-                    at_s,
-                    at_mono_ns,
-                    action: action.clone(),
-                });
+                incidents.push(Incident::now(
+                    &run.id,
+                    role.name(),
+                    run.last_fault.clone(),
+                    action.clone(),
+                    session_started,
+                ));
             }
         }
         // Due restarts.

@@ -186,11 +186,7 @@ pub struct Bystander {
     /// Intervals its output was off (its driver's own list; for a killed
     /// supervisor, states seen with the output not active).
     pub off_intervals: u64,
-    /// Of those, the machine's stalls: a watchdog trip with the same
-    /// controller alive, ramped back on by the driver itself (within its
-    /// `watchdog_resume_s`) once that controller's commands came again. On a
-    /// kernel without preemption a busy machine holds a real-time loop for
-    /// a few ms; a fault that reached the bystander does not end this way.
+    /// Of those, the machine's stalls ([`tonus_roles::OffInterval::machine_stall`]).
     pub machine_stalls: u64,
     /// Times its controller fell back to the safe behaviour.
     pub fallbacks: u64,
@@ -739,11 +735,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         bystander.off_intervals = d["off_intervals_total"].as_u64().unwrap_or(u64::MAX);
         bystander.machine_stalls = d["off_intervals"].as_array().map_or(0, |l| {
             l.iter()
-                .filter(|x| {
-                    x["cause"] == "watchdog"
-                        && x["controller_restarted"] == false
-                        && x["way_back"] == "resumed"
-                })
+                .filter(|x| tonus_roles::OffInterval::machine_stall_json(x))
                 .count() as u64
         });
     }
