@@ -104,6 +104,23 @@ pub struct Incident {
     pub action: String,
 }
 
+/// When the supervisor saw something happen: seconds into the session and
+/// the host's monotonic clock.
+#[derive(Debug, Clone, Copy)]
+struct Seen {
+    at_s: f64,
+    at_mono_ns: u64,
+}
+
+impl Seen {
+    fn now(session_started: Instant) -> Self {
+        Seen {
+            at_s: session_started.elapsed().as_secs_f64(),
+            at_mono_ns: tonus_ipc::clock::monotonic_ns(),
+        }
+    }
+}
+
 impl Incident {
     /// What happened to `role` of `trainer` and what was done, seen now.
     fn now(
@@ -113,12 +130,23 @@ impl Incident {
         action: impl Into<String>,
         session_started: Instant,
     ) -> Self {
+        Incident::seen(trainer, role, what, action, Seen::now(session_started))
+    }
+
+    /// The same, seen at `seen` (what was done after it took a while).
+    fn seen(
+        trainer: &str,
+        role: &str,
+        what: impl Into<String>,
+        action: impl Into<String>,
+        seen: Seen,
+    ) -> Self {
         Incident {
             trainer: trainer.to_string(),
             role: role.to_string(),
             what: what.into(),
-            at_s: session_started.elapsed().as_secs_f64(),
-            at_mono_ns: tonus_ipc::clock::monotonic_ns(),
+            at_s: seen.at_s,
+            at_mono_ns: seen.at_mono_ns,
             action: action.into(),
         }
     }
@@ -1481,10 +1509,14 @@ fn watch(
         // Exit or hang of the current incarnation.
         let mut failure: Option<String> = None;
         let mut exit_code = None;
+        // When it was seen: what is done about it (removing the dead
+        // process's nodes) takes tens of ms on a loaded machine.
+        let mut seen = None;
         if let Some(inc) = group.slots[i].current.as_mut()
             && inc.status.is_none()
         {
             if let Ok(Some(status)) = inc.child.try_wait() {
+                seen = Some(Seen::now(session_started));
                 inc.status = Some(status);
                 exit_code = status.code();
                 let normal_end = role == Role::Driver && status.code() == Some(0);
@@ -1507,6 +1539,7 @@ fn watch(
                     now.duration_since(slot.current.as_ref().map_or(now, |c| c.started));
                 let heard = slot.last_hb_change > slot.current.as_ref().map_or(now, |c| c.started);
                 if (heard && quiet > HUNG_AFTER) || (!heard && since_start > STARTUP_GRACE) {
+                    seen = Some(Seen::now(session_started));
                     failure = Some(format!("hung (no heartbeat for {} ms)", quiet.as_millis()));
                     if let Some(inc) = group.slots[i].current.as_mut() {
                         signal(&inc.child, libc::SIGKILL);
@@ -1516,6 +1549,7 @@ fn watch(
             }
         }
         if let Some(what) = failure {
+            let seen = seen.unwrap_or_else(|| Seen::now(session_started));
             let solo = group.members.len() == 1;
             let blamed = if solo {
                 None
@@ -1623,12 +1657,12 @@ fn watch(
                     "{}: {action}",
                     run.last_fault
                 );
-                incidents.push(Incident::now(
+                incidents.push(Incident::seen(
                     &run.id,
                     role.name(),
                     run.last_fault.clone(),
                     action.clone(),
-                    session_started,
+                    seen,
                 ));
             }
         }
