@@ -133,6 +133,45 @@ fn driver_killed_is_restarted_only_on_request() {
     );
 }
 
+/// A behaviour host killed before its first status (a host publishes one
+/// every 100 ms): the supervisor heard nothing to re-apply, and the new host
+/// runs the session's behaviour, not the safe one.
+#[test]
+fn a_host_killed_before_its_first_status_gets_the_sessions_behaviour_back() {
+    let sb = Sandbox::new("hearly");
+    let session = sb.write(
+        "s.toml",
+        &common::elbow_session("realtime", "name = \"lead-pipe\"", &common::examiner(1000)),
+    );
+    let child = sb.spawn_run(&session, 600, &[]);
+    let host = common::node_pid(&sb, "elbow-1", "behaviour-host");
+    tonus_fault_injection::kill(host, libc::SIGKILL);
+    let back = common::status_when(&sb, "elbow-1", |t| {
+        t["processes"]["behaviour_host"]
+            .as_u64()
+            .is_some_and(|p| p != 0 && p != u64::from(host))
+            && t["behaviour"].as_str().is_some_and(|b| !b.is_empty())
+    });
+    let v = common::interrupt(child);
+    assert!(
+        back["behaviour"].as_str().unwrap().contains("lead"),
+        "{back}"
+    );
+    let incidents = v["incidents"].to_string();
+    assert!(
+        incidents.contains("restart in") && incidents.contains("the session's behaviour"),
+        "{incidents}"
+    );
+    assert!(
+        v["trainers"][0]["behaviour_host"]["behaviour"]
+            .as_str()
+            .unwrap()
+            .contains("lead"),
+        "{v}"
+    );
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
 #[test]
 fn driver_stopped_is_killed_as_hung() {
     let (_sb, r) = scenario("dstop", Fault::DriverStop);

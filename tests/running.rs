@@ -8,7 +8,7 @@
 
 mod common;
 
-use common::{Sandbox, interrupt, json, stderr};
+use common::{Sandbox, interrupt, json, status_when, stderr};
 use std::process::Child;
 use std::time::Duration;
 
@@ -16,30 +16,6 @@ use std::time::Duration;
 /// [`interrupt`] once the checks are done.
 fn start(sb: &Sandbox, session: &std::path::Path) -> Child {
     sb.spawn_run(session, 600, &[])
-}
-
-/// `status --json` of trainer `id`, once its state is `state` (within 20 s).
-fn status_when(
-    sb: &Sandbox,
-    id: &str,
-    f: impl Fn(&serde_json::Value) -> bool,
-) -> serde_json::Value {
-    let mut last = serde_json::Value::Null;
-    let found = tonus_fault_injection::wait(Duration::from_secs(20), || {
-        let out = sb.run(&["status", "--json"]);
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
-        last = v["trainers"]
-            .as_array()
-            .and_then(|l| l.iter().find(|t| t["id"] == id))
-            .cloned()
-            .unwrap_or_default();
-        f(&last)
-    });
-    assert!(
-        found.is_some(),
-        "{id} never reached the state asked: {last}"
-    );
-    last
 }
 
 fn active(t: &serde_json::Value) -> bool {

@@ -362,3 +362,27 @@ pub fn interrupt(child: std::process::Child) -> serde_json::Value {
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     json(&child.wait_with_output().unwrap())
 }
+
+/// `tonus status --json` of trainer `id`, once `f` holds of it (within 20 s).
+pub fn status_when(
+    sb: &Sandbox,
+    id: &str,
+    f: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let mut last = serde_json::Value::Null;
+    let found = tonus_fault_injection::wait(std::time::Duration::from_secs(20), || {
+        let out = sb.run(&["status", "--json"]);
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
+        last = v["trainers"]
+            .as_array()
+            .and_then(|l| l.iter().find(|t| t["id"] == id))
+            .cloned()
+            .unwrap_or_default();
+        f(&last)
+    });
+    assert!(
+        found.is_some(),
+        "{id} never reached the state asked: {last}"
+    );
+    last
+}

@@ -391,6 +391,7 @@ impl Unit {
         self.hb.missed_deadlines = self.missed;
         let s = &self.safety;
         self.hb.faults = s.trips + s.overspeeds + s.estops;
+        self.hb.resumes = s.resumes;
         self.hb.last_state_seq = k;
         self.hb.latency_p50_us = p50;
         self.hb.latency_max_us = max;

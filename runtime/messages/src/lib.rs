@@ -285,7 +285,7 @@ impl RealtimeState {
 /// Liveness and loop figures of one role, published a few times a second.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
-#[type_name("tonus::Heartbeat.2")]
+#[type_name("tonus::Heartbeat.3")]
 pub struct Heartbeat {
     /// Heartbeat number.
     pub seq: u64,
@@ -303,8 +303,12 @@ pub struct Heartbeat {
     pub cycles: u64,
     /// Cycles that missed their deadline.
     pub missed_deadlines: u64,
-    /// Faults reported so far.
+    /// Faults reported so far (the driver: watchdog trips, overspeed
+    /// trips and e-stops).
     pub faults: u64,
+    /// The driver: watchdog trips it ramped back from by itself, the same
+    /// controller commanding again (the machine's stalls).
+    pub resumes: u64,
     /// Latest `DeviceState::seq` the role has seen.
     pub last_state_seq: u64,
     /// The driver: median state-to-command latency over the last heartbeat period, µs.

@@ -1600,15 +1600,22 @@ fn watch(
                         policy::crash_loop(!slot.past.is_empty(), now.duration_since(c.started))
                     });
                     let safe = policy::safe_at_restart(group.members.len(), blamed, crash_loop);
+                    let before = std::mem::take(&mut slot.behaviour);
                     slot.behaviour = group
                         .members
                         .iter()
                         .enumerate()
-                        .map(|(n, &m)| {
+                        .filter_map(|(n, &m)| {
                             let run = &runs[m];
+                            // No status heard yet (a host killed in its first
+                            // tenth of a second, or a supervisor behind on a
+                            // loaded machine): it ran what it was started with.
+                            if !safe[n] && run.last_host_status.seq == 0 {
+                                return before.iter().find(|b| b.trainer == run.id).cloned();
+                            }
                             let (name, entries) =
                                 tonus_roles::swap::request_entries(&run.last_host_status.active);
-                            if safe[n] || name.is_empty() {
+                            Some(if safe[n] || name.is_empty() {
                                 BehaviourOverride {
                                     trainer: run.id.clone(),
                                     behaviour: "safe".into(),
@@ -1626,19 +1633,22 @@ fn watch(
                                         })
                                         .collect(),
                                 }
-                            }
+                            })
                         })
                         .collect();
                     let b = slot.backoff.failed();
                     slot.restart_at = Some(now + b);
-                    let with: Vec<String> = slot
-                        .behaviour
+                    let with: Vec<String> = group
+                        .members
                         .iter()
-                        .map(|b| {
+                        .map(|&m| {
+                            let id = &runs[m].id;
+                            let b = slot.behaviour.iter().find(|b| &b.trainer == id);
+                            let name = b.map_or("the session's behaviour", |b| &b.behaviour);
                             if solo {
-                                b.behaviour.clone()
+                                name.to_string()
                             } else {
-                                format!("{}: {}", b.trainer, b.behaviour)
+                                format!("{id}: {name}")
                             }
                         })
                         .collect();

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, Node, Subscriber, topics};
 use tonus_messages::{
-    CommandMode, DeviceState, DriverControl, DriverRequest, DriverState, MotorCommand,
+    CommandMode, DeviceState, DriverControl, DriverRequest, DriverState, Heartbeat, MotorCommand,
 };
 
 /// The elbow trainer's effort limit at the joint, N·m (its profile's 5 N·m x 5).
@@ -548,6 +548,10 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             // Both trainers' states for a second before the kill: the effort
             // they applied, and the bystander's pauses.
             let mut watch = [StateWatch::default(), StateWatch::default()];
+            // The bystander's driver counts its own trips and the ones it
+            // resumed from by itself (a heartbeat every 100 ms).
+            let other_hb = || hb[1].latest().ok().flatten().unwrap_or_default();
+            let first_hb = other_hb();
             let until = Instant::now() + Duration::from_secs(1);
             let mut other_fallbacks = 0u64;
             while Instant::now() < until {
@@ -561,14 +565,15 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 }
                 std::thread::sleep(Duration::from_micros(200));
             }
+            let before_kill_hb = other_hb();
             kill(child.id(), libc::SIGKILL);
             let _ = child.wait();
             // Every driver's last heartbeat before it went: output off (Stopping).
-            let mut last_state = [u32::MAX; 2];
+            let mut last = [Heartbeat::default(); 2];
             let gone = wait(Duration::from_secs(3), || {
                 for (i, sub) in hb.iter().enumerate() {
                     if let Ok(Some(h)) = sub.latest() {
-                        last_state[i] = h.state;
+                        last[i] = h;
                     }
                 }
                 pids.iter().all(|p| !alive(*p))
@@ -576,12 +581,17 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             .context("orphans left")?;
             for (i, sub) in hb.iter().enumerate() {
                 if let Ok(Some(h)) = sub.latest() {
-                    last_state[i] = h.state;
+                    last[i] = h;
                 }
             }
-            let outputs_off = last_state
+            let outputs_off = last
                 .iter()
-                .all(|s| *s == DriverState::Stopping as u32);
+                .all(|h| h.pid != 0 && h.state == DriverState::Stopping as u32);
+            // Trips in the window, and of them the ones resumed (by the
+            // driver's last heartbeat: a trip just before the kill resumes
+            // a few ms later).
+            let trips = before_kill_hb.faults.saturating_sub(first_hb.faults);
+            let resumed = last[1].resumes.saturating_sub(first_hb.resumes).min(trips);
             drop((hb, other_state, other_command, other_node, obs));
             // The next run cleans what the killed one left.
             let again = Command::new(&setup.exe)
@@ -619,8 +629,9 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                     missed_deadlines: 0,
                     late_ticks: 0,
                     max_state_gap_ms: b.max_gap_ns as f64 * 1e-6,
-                    off_intervals: b.off_states,
-                    machine_stalls: 0,
+                    // An off state no trip explains is an off interval too.
+                    off_intervals: trips.max(u64::from(b.off_states > 0)),
+                    machine_stalls: resumed,
                     fallbacks: other_fallbacks,
                 },
                 summary: serde_json::from_slice(&again.stdout).ok(),
