@@ -10,7 +10,6 @@ mod common;
 
 use common::{Sandbox, interrupt, json, status_when, stderr};
 use std::process::Child;
-use std::time::Duration;
 
 /// Starts `tonus run SESSION --json`, long enough for any machine: ended by
 /// [`interrupt`] once the checks are done.
