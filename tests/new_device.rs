@@ -43,12 +43,23 @@ fn copy_checkout(to: &Path) {
         }
         std::fs::create_dir_all(dest.parent().unwrap()).unwrap();
         std::fs::copy(&from, &dest).unwrap();
+        // With its time: cargo then finds the copy's crates as fresh as the
+        // seeded artefacts built from them (below).
+        let modified = std::fs::metadata(&from).unwrap().modified().unwrap();
+        std::fs::File::options()
+            .write(true)
+            .open(&dest)
+            .unwrap()
+            .set_modified(modified)
+            .unwrap();
     }
 }
 
-/// The copy's target directory, seeded with hard links to this build's
-/// third-party artefacts (never a workspace crate's, which the copy builds
-/// anew into files of its own), so that only the workspace is compiled.
+/// The copy's target directory, seeded from this build: hard links to the
+/// third-party artefacts, copies (with their times) of the workspace's, which
+/// the copy may rebuild in place. Cargo names a workspace crate's artefacts by
+/// its path inside the workspace, so only what `new-device` changed (the new
+/// crate and the `tonus` crate that registers it) is compiled again.
 fn seed_target(target: &Path) {
     let built = Path::new(env!("CARGO_BIN_EXE_tonus")).parent().unwrap();
     for dir in ["deps", "build", ".fingerprint"] {
@@ -59,16 +70,14 @@ fn seed_target(target: &Path) {
         };
         for e in entries.flatten() {
             let name = e.file_name().to_string_lossy().to_string();
-            if name.starts_with("tonus") || name.starts_with("libtonus") {
-                continue;
-            }
+            let ours = name.starts_with("tonus") || name.starts_with("libtonus");
             let status = Command::new("cp")
-                .arg("-al")
+                .arg(if ours { "-a" } else { "-al" })
                 .arg(e.path())
                 .arg(&to)
                 .status()
                 .unwrap();
-            assert!(status.success(), "cp -al {}", e.path().display());
+            assert!(status.success(), "cp {}", e.path().display());
         }
     }
 }
