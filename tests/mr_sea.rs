@@ -212,8 +212,44 @@ fn the_bench_reproduces_table_ii_and_the_low_stiffness_bandwidth() {
         (f_static / 0.18 - 1.0).abs() < 0.25,
         "static friction {f_static} N"
     );
-    // Backdriving at 10 cm/s takes under 1.5 N.
-    let backdrive = v["max_backdrive_n"].as_f64().unwrap();
+    // Its mass-damper fit: the mass the velocity loop's lag renders,
+    // Z_S = (tau s + 1) / (k_pf + s (tau s + 1) / k_S), whose s term is
+    // tau / k_pf - 1 / (k_pf^2 k_S): 0.070 kg with the loop at 15 Hz (to
+    // 75 rpm), 0.361 kg at 3.5 Hz (above 125 rpm), k_pf 0.12, k_S 3850 N/m.
+    // Where between depends on how fast the hand moves; the paper's 0.26 kg
+    // and ours both lie in it (ours, a hand under 0.08 m/s as the paper's,
+    // nearer the low-speed end; the paper's hand is not described enough to
+    // place it).
+    let mass = |loop_hz: f64| {
+        let (kpf, ks) = (0.12_f64, 3850.0_f64);
+        1.0 / (std::f64::consts::TAU * loop_hz) / kpf - 1.0 / (kpf * kpf * ks)
+    };
+    let m_eq = v["m_eq_kg"].as_f64().unwrap();
+    assert!(
+        (mass(15.0)..=mass(3.5)).contains(&m_eq),
+        "Z_S mass {m_eq} kg, the loop's {} to {} kg",
+        mass(15.0),
+        mass(3.5)
+    );
+    // Table II's user side (Z_L, the hand's own force, the bearings' friction
+    // and the slider's mass in it): b 8.3 N·s/m, F_static 0.62 N, m 0.30 kg.
+    // The paper's fit explains 92 % of its variance (R^2 0.92) from a
+    // person's perturbations, ours a simulated hand's sines: 15 % on the
+    // damper and the mass, 20 % on the friction (its sign smoothed over
+    // 2 mm/s, as the paper's atan).
+    let user = &v["user_side"];
+    let (b_l, f_l, m_l) = (
+        user["b_eq_ns_per_m"].as_f64().unwrap(),
+        user["f_static_n"].as_f64().unwrap(),
+        user["m_eq_kg"].as_f64().unwrap(),
+    );
+    assert!((b_l / 8.3 - 1.0).abs() < 0.15, "Z_L damper {b_l} N·s/m");
+    assert!((f_l / 0.62 - 1.0).abs() < 0.20, "Z_L friction {f_l} N");
+    assert!((m_l / 0.30 - 1.0).abs() < 0.15, "Z_L mass {m_l} kg");
+    // Backdriving at 10 cm/s, as the paper reckons it from Z_L
+    // (F_static + b v: its 0.62 + 0.83 = 1.45 N): under 1.5 N, from the fit
+    // to the trace.
+    let backdrive = f_l + b_l * 0.1;
     assert!(backdrive > 0.0 && backdrive < 1.5, "{backdrive} N");
     // Fig. 9: 4 Hz at 0.1 k_S with the scheduled gain; the fixed
     // high-stiffness gain there gives less (the paper: 1.5 Hz).
@@ -233,9 +269,16 @@ fn the_bench_reproduces_table_ii_and_the_low_stiffness_bandwidth() {
         fixed < 0.75 * scheduled,
         "fixed {fixed} Hz, scheduled {scheduled} Hz"
     );
-    // Stable over the paper's whole range, 0.1 to 1.25 k_S.
+    // Coupled stability over the paper's whole range, 0.1 to 1.25 k_S: after
+    // a held 8 N released at once, no driver fault and the slider at rest in
+    // the last second (its peak-to-peak under 0.2 mm, a tenth of what the
+    // release caused); the bench's own verdict must say the same.
     for s in v["stiffness"].as_array().unwrap() {
-        assert_eq!(s["stable"], true, "{s}");
+        let first = s["release_p2p_first_half_s_m"].as_f64().unwrap();
+        let last = s["release_p2p_last_s_m"].as_f64().unwrap();
+        let stable = s["release_faults"] == 0 && (last < 0.2e-3 || last < 0.1 * first);
+        assert!(stable && first > 1e-3, "{s}");
+        assert_eq!(s["stable"], stable, "{s}");
     }
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }

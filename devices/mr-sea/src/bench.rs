@@ -404,6 +404,10 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
             "    m_eq      {:6.3} kg      [0.26] (mass-damper model, b_eq {:.2})",
             fit.m_eq, fit.b_eq_mass_model
         );
+        println!(
+            "              the velocity loop's lag renders tau/k_pf - 1/(k_pf^2 k_S): 0.070 kg at 15 Hz \
+             (to 75 rpm), 0.361 kg at 3.5 Hz (above 125 rpm); where between, the hand's speeds decide"
+        );
         println!("  user side (hand force F_L, the paper's Z_L row):");
         println!(
             "    b_eq      {:6.2} N·s/m   [8.3]   F_static {:5.2} N [0.62]   m_eq {:5.3} kg [0.30]",
