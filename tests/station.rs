@@ -356,6 +356,23 @@ fn the_station_runs_a_three_trainer_room_in_a_browser() {
         "the recordings on the page",
     );
 
+    // Restart, with the controller chosen, brings bench-2's controller back
+    // as a new process (the trainer is active again).
+    b.eval(
+        "document.querySelector('.trainer[data-id=\"bench-2\"] .role').value = 'controller'; true",
+    );
+    b.click(".trainer[data-id=\"bench-2\"] .restart");
+    b.wait_for(
+        "[...document.querySelectorAll('#log li.ok')].some(li => li.textContent.includes('restarting the controller of bench-2'))",
+        Duration::from_secs(10),
+        "the restart answered on the page",
+    );
+    b.wait_for(
+        "document.querySelector('.trainer[data-id=\"bench-2\"] .stats').textContent.includes('restarts 1') && document.querySelector('.trainer[data-id=\"bench-2\"] .state').textContent.includes('active')",
+        Duration::from_secs(20),
+        "bench-2 shown active again after one restart",
+    );
+
     // The e-stop button turns bench-3's output off (no token needed).
     b.eval("sessionStorage.clear(); window.tonus.token = ''; true");
     b.click(".trainer[data-id=\"bench-3\"] .estop");
@@ -381,6 +398,28 @@ fn the_station_runs_a_three_trainer_room_in_a_browser() {
     assert_eq!(report("bench-3")["estops"], 1, "{}", report("bench-3"));
     assert_eq!(report("bench-1")["estops"], 0);
     assert_eq!(report("bench-2")["estops"], 0);
+    let restarts = |id: &str| {
+        summary["trainers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["id"] == id)
+            .unwrap()["restarts"]
+            .clone()
+    };
+    assert_eq!(restarts("bench-2"), 1, "{summary}");
+    assert_eq!(restarts("bench-1"), 0, "{summary}");
+    assert!(
+        summary["incidents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|i| i["trainer"] == "bench-2"
+                && i["role"] == "controller"
+                && i["what"] == "restart requested"),
+        "{}",
+        summary["incidents"]
+    );
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
