@@ -294,8 +294,9 @@ fn swaps_among_all_fifteen_conditions_while_the_loop_runs() {
     let sb = Sandbox::new("swap15");
     // Lockstep: the counts below are exact whatever else runs on this machine
     // (the real-time figures are `tonus bench swap`'s).
-    // Ten minutes of device time: pinned, lockstep runs at about 70 times
-    // real time, and every `tonus swap` below is a process of its own.
+    // Up to ten minutes of device time (lockstep runs at about 70 times
+    // real time, and every `tonus swap` below is a process of its own),
+    // ended once the last swap took over.
     let (child, _ns) = start(&sb, "lockstep", "name = \"transparency\"", "", 600);
     let conditions: [(&str, &[&str]); 15] = [
         ("transparency", &[]),
@@ -320,11 +321,12 @@ fn swaps_among_all_fifteen_conditions_while_the_loop_runs() {
         assert_eq!(r["status"], "took-over", "{behaviour} {set:?}: {r}");
         let takeover = r["takeover_cycle"].as_u64().unwrap();
         // Shadow (5) plus the 50 ms cross-fade at 1 kHz, counted from the
-        // last cycle before the request reached the loop.
-        // In lockstep the loop takes the new instance within a cycle or two
-        // of the request, so the whole hand-over is 55 cycles and a few.
+        // last cycle before the request reached the loop: in lockstep every
+        // state is stepped, so exactly 55 (54 for one the loop had before
+        // its first state, 0: no cycle comes before it).
         let cycles = r["takeover_cycles"].as_u64().unwrap();
-        assert!((54..=60).contains(&cycles), "{r}");
+        let exact = if r["requested_cycle"] == 0 { 54 } else { 55 };
+        assert_eq!(cycles, exact, "{r}");
         assert!(takeover > last_takeover);
         last_takeover = takeover;
         // The cross-fade never stepped more than its window allows.
@@ -334,11 +336,12 @@ fn swaps_among_all_fifteen_conditions_while_the_loop_runs() {
             "{r}"
         );
     }
-    let v = finish(child);
+    // Ended once the last swap took over (a person's Ctrl-C).
+    let v = common::interrupt(child);
     let t = &v["trainers"][0];
-    // No gap: all 600000 cycles ran, each state stepped and answered, through 15 swaps.
+    // No gap: every cycle ran, each state stepped and answered, through 15 swaps.
     let cycles = t["driver"]["cycles"].as_u64().unwrap();
-    assert_eq!(cycles, 600_000);
+    assert!(cycles > last_takeover, "{t}");
     assert_eq!(t["behaviour_host"]["faults"], 0, "{t}");
     assert_eq!(t["controller"]["cycles"].as_u64().unwrap(), cycles, "{t}");
     assert_eq!(

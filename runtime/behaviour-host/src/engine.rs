@@ -120,6 +120,9 @@ pub enum Event {
         id: u64,
         /// State seq.
         cycle: u64,
+        /// The state seq of its first step (in shadow): the loop had it
+        /// from the cycle before.
+        first_cycle: u64,
         /// Largest per-cycle change of the output during the cross-fade, N·m.
         max_effort_step: f64,
         /// What the window implies for it, N·m.
@@ -164,6 +167,8 @@ pub struct EngineConfig {
 
 struct Candidate {
     slot: Slot,
+    /// The cycle of its first step (in shadow).
+    first_cycle: Option<u64>,
     shadow_left: u32,
     fade_done: u32,
     max_step: f64,
@@ -267,6 +272,7 @@ impl Engine {
         }
         self.candidate = Some(Candidate {
             slot,
+            first_cycle: None,
             shadow_left: self.cfg.shadow_steps,
             fade_done: 0,
             max_step: 0.0,
@@ -327,6 +333,7 @@ impl Engine {
                     }
                 }
                 Ok(()) => {
+                    c.first_cycle.get_or_insert(cycle);
                     let new = self.scratch.torque;
                     let new_impedance = Impedance::of(&self.scratch);
                     if c.shadow_left > 0 {
@@ -356,6 +363,7 @@ impl Engine {
                             emit(Event::TookOver {
                                 id: c.slot.id,
                                 cycle,
+                                first_cycle: c.first_cycle.unwrap_or(cycle),
                                 max_effort_step: c.max_step,
                                 effort_step_bound: c.bound,
                             });
@@ -512,6 +520,7 @@ mod tests {
                     cycle,
                     max_effort_step,
                     effort_step_bound,
+                    ..
                 } => Some((*id, *cycle, *max_effort_step, *effort_step_bound)),
                 _ => None,
             })

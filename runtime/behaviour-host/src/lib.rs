@@ -789,7 +789,6 @@ struct Tracked {
 struct Pending {
     id: u64,
     request: Option<ActiveRequest<SwapRequest, SwapResponse>>,
-    requested_cycle: u64,
     missed_at_request: u64,
     tracked: Tracked,
 }
@@ -977,6 +976,7 @@ impl Control {
                 Ok(Event::TookOver {
                     id,
                     cycle: at,
+                    first_cycle,
                     max_effort_step,
                     effort_step_bound,
                 }) => {
@@ -990,7 +990,11 @@ impl Control {
                                 SwapStatus::TookOver,
                                 &format!("{} took over", p.tracked.name),
                             );
-                            r.requested_cycle = p.requested_cycle;
+                            // From the last cycle before the loop had it
+                            // (this thread's own count, taken before it
+                            // handed the behaviour on, may be cycles early
+                            // on a busy machine).
+                            r.requested_cycle = first_cycle.saturating_sub(1);
                             r.takeover_cycle = at;
                             r.missed_deadlines =
                                 self.driver_missed.saturating_sub(p.missed_at_request);
@@ -1035,7 +1039,7 @@ impl Control {
                 }) => {
                     self.faults += 1;
                     self.last_fault = format!(
-                        "{} {} at self.cycle {at}; the safe behaviour runs",
+                        "{} {} at cycle {at}; the safe behaviour runs",
                         self.active.name,
                         fault.describe()
                     );
@@ -1083,7 +1087,7 @@ impl Control {
                             &request,
                             response(
                                 SwapStatus::Refused,
-                                "the safe behaviour has no library to self.reload",
+                                "the safe behaviour has no library to reload",
                             ),
                         );
                         continue;
@@ -1107,7 +1111,6 @@ impl Control {
                     self.pending = Some(Pending {
                         id,
                         request: Some(request),
-                        requested_cycle: r.requested_cycle,
                         missed_at_request: self.driver_missed,
                         tracked,
                     });
@@ -1126,7 +1129,7 @@ impl Control {
                 }
             }
         }
-        // A rebuilt plugin file: self.reload it the same way, with the same parameters.
+        // A rebuilt plugin file: reload it the same way, with the same parameters.
         if self.reload
             && self.pending.is_none()
             && self.last_reload_check.elapsed() >= Duration::from_millis(200)
@@ -1150,14 +1153,12 @@ impl Control {
                                 self.pending = Some(Pending {
                                     id,
                                     request: None,
-                                    requested_cycle: before,
                                     missed_at_request: self.driver_missed,
                                     tracked,
                                 });
                             }
                             Err(message) => {
-                                self.last_fault =
-                                    format!("self.reload of {path} refused: {message}")
+                                self.last_fault = format!("reload of {path} refused: {message}")
                             }
                         }
                         self.stamp = now;
