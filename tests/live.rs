@@ -19,16 +19,25 @@ fn top_shows_every_running_trainer() {
             &common::examiner(4),
         ),
     );
-    let child = sb.spawn_run(&session, 5, &[]);
+    // Ended with SIGINT once the screen is read.
+    let child = sb.spawn_run(&session, 600, &[]);
     common::wait_for_trainer(&sb, "elbow-1", 3);
-    std::thread::sleep(Duration::from_millis(1500));
     // Only this test's session: a reader in another test's namespace would
     // keep that test's supervisor from cleaning it.
-    // A frame that shows the trainer active: on a loaded machine a stall can
-    // trip the command watchdog for a moment (the supervisor re-enables it
-    // after 300 ms), and top shows that too.
+    // A frame that shows the trainer active with a torque trace (the
+    // examiner's first stretch): on a loaded machine a stall can trip the
+    // command watchdog for a moment, and top shows that too.
     let mut line = String::new();
-    for _ in 0..10 {
+    let traced = |l: &str| l.chars().any(|c| ('▁'..='█').contains(&c));
+    // The loop rate top shows after the behaviour (0 until it has a second
+    // of the loop to reckon it from).
+    let rate = |l: &str| -> f64 {
+        l.split_once("lead-pipe (UPDRS 2)")
+            .and_then(|(_, after)| after.split_whitespace().next())
+            .and_then(|r| r.parse().ok())
+            .unwrap_or(0.0)
+    };
+    for _ in 0..100 {
         let out = sb.run(&["top", "--once", "--only", &sb.namespace]);
         assert!(
             out.status.success(),
@@ -41,7 +50,7 @@ fn top_shows_every_running_trainer() {
             .find(|l| l.starts_with(&sb.namespace))
             .unwrap_or_else(|| panic!("no line for {}:\n{text}", sb.namespace))
             .to_string();
-        if line.split_whitespace().nth(2) == Some("active") {
+        if line.split_whitespace().nth(2) == Some("active") && traced(&line) && rate(&line) > 0.0 {
             break;
         }
         std::thread::sleep(Duration::from_millis(200));
@@ -50,16 +59,16 @@ fn top_shows_every_running_trainer() {
     assert_eq!(words[1], "elbow-1", "{line}");
     assert_eq!(words[2], "active", "{line}");
     // The behaviour as a person reads it: the plugin and what was chosen.
-    let (_, after) = line
-        .split_once("lead-pipe (UPDRS 2)")
-        .unwrap_or_else(|| panic!("no behaviour in {line}"));
-    let rate: f64 = after.split_whitespace().next().unwrap().parse().unwrap();
+    assert!(
+        line.contains("lead-pipe (UPDRS 2)"),
+        "no behaviour in {line}"
+    );
     // A rate is shown (its value is the machine's: `tonus bench loop`).
-    assert!(rate > 0.0, "{line}");
+    assert!(rate(&line) > 0.0, "{line}");
     // A torque trace of block characters ends the line.
-    assert!(line.chars().any(|c| ('▁'..='█').contains(&c)), "{line}");
-    let summary = common::json(&child.wait_with_output().unwrap());
-    assert_eq!(summary["trainers"][0]["driver"]["cycles"], 5000);
+    assert!(traced(&line), "{line}");
+    let summary = common::interrupt(child);
+    assert_eq!(summary["ended"], "stopped by signal 2", "{summary}");
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
@@ -75,7 +84,7 @@ fn top_shows_each_trainers_effort_in_its_joints_unit() {
         common::mr_sea_profile().display()
     ));
     let session = sb.write("s.toml", &text);
-    let child = sb.spawn_run(&session, 4, &[]);
+    let child = sb.spawn_run(&session, 600, &[]);
     common::wait_for_trainer(&sb, "elbow-1", 3);
     common::wait_for_trainer(&sb, "slider", 3);
     // A frame in which both show a command (the effort cell is "-" before).
@@ -108,7 +117,7 @@ fn top_shows_each_trainers_effort_in_its_joints_unit() {
     };
     assert_eq!(unit(&lines[0]), "N·m", "{lines:?}");
     assert_eq!(unit(&lines[1]), "N", "{lines:?}");
-    let _ = common::json(&child.wait_with_output().unwrap());
+    common::interrupt(child);
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
