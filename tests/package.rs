@@ -11,8 +11,10 @@ use std::process::Command;
 fn the_package_unpacked_runs_the_demo_with_its_own_plugins_and_profiles() {
     let sb = Sandbox::new("deb");
     let deb = sb.dir.join("tonus.deb");
+    // Its faster compression: what is checked is the package's contents (a
+    // lab's package, `scripts/package-deb`, compresses as cargo-deb does).
     let out = common::as_from_a_shell(&mut Command::new(root().join("scripts/package-deb")))
-        .args(["--profile", "dev", "--no-build", "-o"])
+        .args(["--profile", "dev", "--no-build", "--fast", "-o"])
         .arg(&deb)
         .output()
         .expect("scripts/package-deb");

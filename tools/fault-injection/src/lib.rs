@@ -153,8 +153,9 @@ impl Fault {
         match self {
             Fault::SupervisorKill => 30,
             Fault::PluginSegfault | Fault::PluginHang => 7,
-            // Room for the restart command on a loaded machine.
-            Fault::DriverKill => 25,
+            // Room for the restart command on a loaded machine (the new
+            // driver is active about 1.2 s after the kill on a quiet one).
+            Fault::DriverKill => 12,
             _ => 5,
         }
     }
@@ -184,9 +185,12 @@ pub struct Bystander {
     /// The longest pause between two of its states, ms.
     pub max_state_gap_ms: f64,
     /// Intervals its output was off (its driver's own list; for a killed
-    /// supervisor, states seen with the output not active).
+    /// supervisor, whose report goes with it, the trips its driver's
+    /// heartbeats counted in the second before, or one for an off state no
+    /// trip explains).
     pub off_intervals: u64,
-    /// Of those, the machine's stalls ([`tonus_roles::OffInterval::machine_stall`]).
+    /// Of those, the machine's stalls ([`tonus_roles::OffInterval::machine_stall`];
+    /// for a killed supervisor, the trips its driver resumed from by itself).
     pub machine_stalls: u64,
     /// Times its controller fell back to the safe behaviour.
     pub fallbacks: u64,
@@ -629,8 +633,13 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                     missed_deadlines: 0,
                     late_ticks: 0,
                     max_state_gap_ms: b.max_gap_ns as f64 * 1e-6,
-                    // An off state no trip explains is an off interval too.
-                    off_intervals: trips.max(u64::from(b.off_states > 0)),
+                    // An off state no trip explains is an off interval too
+                    // (one after the driver's last heartbeat in the window
+                    // is judged by neither).
+                    off_intervals: trips.max(u64::from(
+                        b.first_off_seq
+                            .is_some_and(|q| q <= before_kill_hb.last_state_seq),
+                    )),
                     machine_stalls: resumed,
                     fallbacks: other_fallbacks,
                 },
@@ -964,8 +973,8 @@ struct StateWatch {
     max_gap_ns: u64,
     /// Distinct states seen.
     states: u64,
-    /// Of those, with the output not active.
-    off_states: u64,
+    /// The first of those with the output not active.
+    first_off_seq: Option<u64>,
 }
 
 impl StateWatch {
@@ -977,7 +986,7 @@ impl StateWatch {
         self.max_effort = self.max_effort.max(s.applied_effort[0].abs());
         self.states += 1;
         if s.driver_state != DriverState::Active as u32 {
-            self.off_states += 1;
+            self.first_off_seq.get_or_insert(s.seq);
         }
         if let Some(l) = self.last {
             // A stall shows as one late state, then the clock catches up
