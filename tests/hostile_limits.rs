@@ -48,12 +48,26 @@ fn a_run_that_left_its_range_exits_non_zero_and_says_why() {
         "{err}"
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let problems = v["problems"].as_array().unwrap();
-    assert_eq!(problems.len(), 1, "{problems:?}");
-    let p = problems[0].as_str().unwrap();
+    let problems: Vec<&str> = v["problems"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|p| p.as_str())
+        .collect();
+    let left: Vec<&&str> = problems
+        .iter()
+        .filter(|p| p.starts_with("elbow-1: joint elbow left its range of motion 45.0°..150.0°"))
+        .collect();
+    assert_eq!(left.len(), 1, "{problems:?}");
+    // Dragged that hard the elbow also trips the over-speed guard, and the
+    // supervisor re-enables it 300 ms later on its own (wall) clock, which a
+    // lockstep run outpaces by a varying amount: some runs are then off for
+    // most of their cycles. That is said too, as what it is, and nothing
+    // else is.
     assert!(
-        p.starts_with("elbow-1: joint elbow left its range of motion 45.0°..150.0°"),
-        "{p}"
+        problems.iter().all(|p| p.contains("left its range")
+            || (p.contains("the output was off") && !p.contains(" 0 over-speed trips"))),
+        "{problems:?}"
     );
     // The driver's own report is the evidence: its smallest position is
     // more than a tenth of the 105° range below 45°.

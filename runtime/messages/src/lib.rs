@@ -351,7 +351,7 @@ mod tests {
         );
         assert_eq!(
             core::mem::size_of::<Heartbeat>(),
-            8 * 2 + 4 * 4 + 8 * 4 + 8 * 3 + 16
+            8 * 2 + 4 * 4 + 8 * 5 + 8 * 3 + 16
         );
     }
 
