@@ -58,12 +58,11 @@ fn shipped_session_runs(name: &str) {
             (cycles - v["duration_s"].as_f64().unwrap() * 1000.0).abs() < 1.5,
             "{name}: {d}"
         );
-        for k in ["overspeed_trips", "fault_cycles"] {
-            assert_eq!(d[k], 0, "{name}: {k}: {d}");
-        }
+        assert_eq!(d["overspeed_trips"], 0, "{name}: {d}");
         // In lockstep nothing can be late; in real time the output goes off
         // only for the machine's stalls (a kernel without preemption holds a
-        // loop a few ms on a busy machine), each resumed by the driver itself.
+        // loop a few ms on a busy machine), each resumed by the driver itself,
+        // and its cycles latched are within those intervals.
         let off = d["off_intervals"].as_array().unwrap();
         assert_eq!(d["off_intervals_total"], off.len(), "{name}: {d}");
         if realtime {
@@ -71,7 +70,13 @@ fn shipped_session_runs(name: &str) {
                 off.iter().all(tonus_roles::OffInterval::machine_stall_json),
                 "{name}: {d}"
             );
+            let stalled: u64 = off.iter().filter_map(|x| x["cycles"].as_u64()).sum();
+            assert!(
+                d["fault_cycles"].as_u64().is_some_and(|c| c <= stalled),
+                "{name}: {d}"
+            );
         } else {
+            assert_eq!(d["fault_cycles"], 0, "{name}: {d}");
             assert!(off.is_empty() && d["watchdog_trips"] == 0, "{name}: {d}");
         }
         assert!(d["device_fault"].is_null(), "{name}: {d}");
