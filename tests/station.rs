@@ -383,32 +383,13 @@ fn the_station_runs_a_three_trainer_room_in_a_browser() {
     );
     drop(b);
 
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-    let out = child.wait_with_output().unwrap();
-    let summary = common::json(&out);
-    let report = |id: &str| {
-        summary["trainers"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|t| t["id"] == id)
-            .unwrap()["driver"]
-            .clone()
-    };
-    assert_eq!(report("bench-3")["estops"], 1, "{}", report("bench-3"));
-    assert_eq!(report("bench-1")["estops"], 0);
-    assert_eq!(report("bench-2")["estops"], 0);
-    let restarts = |id: &str| {
-        summary["trainers"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|t| t["id"] == id)
-            .unwrap()["restarts"]
-            .clone()
-    };
-    assert_eq!(restarts("bench-2"), 1, "{summary}");
-    assert_eq!(restarts("bench-1"), 0, "{summary}");
+    let summary = common::interrupt(child);
+    let driver = |id: &str| &trainer(&summary, id)["driver"];
+    assert_eq!(driver("bench-3")["estops"], 1, "{}", driver("bench-3"));
+    assert_eq!(driver("bench-1")["estops"], 0);
+    assert_eq!(driver("bench-2")["estops"], 0);
+    assert_eq!(trainer(&summary, "bench-2")["restarts"], 1, "{summary}");
+    assert_eq!(trainer(&summary, "bench-1")["restarts"], 0, "{summary}");
     assert!(
         summary["incidents"]
             .as_array()

@@ -125,7 +125,7 @@ pub fn describe(o: &Outcome, period_s: f64) -> String {
         Some(SwapStatus::TookOver) => {
             let cycles = l.takeover_cycle.saturating_sub(l.requested_cycle);
             format!(
-                "swap asked at cycle {}; took over at cycle {} ({} cycles, {:.1} ms); missed deadlines during the swap: {}; largest effort step in the cross-fade {:.4} (window bound {:.4}; N·m, or N on a linear joint)",
+                "swap in the loop after cycle {}; took over at cycle {} ({} cycles, {:.1} ms); missed deadlines during the swap: {}; largest effort step in the cross-fade {:.4} (window bound {:.4}; N·m, or N on a linear joint)",
                 l.requested_cycle,
                 l.takeover_cycle,
                 cycles,

@@ -527,7 +527,9 @@ pub struct SwapResponse {
     pub status: u32,
     /// Padding.
     pub reserved: u32,
-    /// Loop cycle (state seq) when the request arrived.
+    /// The last loop cycle (state seq) before the new behaviour reached the
+    /// loop: when accepted, as the control thread read it; when taken over,
+    /// the cycle before the loop's first shadow step of it.
     pub requested_cycle: u64,
     /// Loop cycle when the new behaviour took over (0 until then).
     pub takeover_cycle: u64,

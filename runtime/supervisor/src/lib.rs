@@ -122,24 +122,14 @@ impl Seen {
 }
 
 impl Incident {
-    /// What happened to `role` of `trainer` and what was done, seen now.
-    fn now(
-        trainer: &str,
-        role: &str,
-        what: impl Into<String>,
-        action: impl Into<String>,
-        session_started: Instant,
-    ) -> Self {
-        Incident::seen(trainer, role, what, action, Seen::now(session_started))
-    }
-
-    /// The same, seen at `seen` (what was done after it took a while).
-    fn seen(
-        trainer: &str,
-        role: &str,
-        what: impl Into<String>,
-        action: impl Into<String>,
+    /// What happened to `role` of `trainer`, seen at `seen`, and what was
+    /// done about it.
+    fn new(
         seen: Seen,
+        trainer: &str,
+        role: &str,
+        what: impl Into<String>,
+        action: impl Into<String>,
     ) -> Self {
         Incident {
             trainer: trainer.to_string(),
@@ -872,12 +862,12 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                         &mut answer.message,
                         &format!("restarting the {role} of {trainer}{shared}"),
                     );
-                    incidents.push(Incident::now(
+                    incidents.push(Incident::new(
+                        Seen::now(session_started),
                         &trainer,
                         role.name(),
                         "restart requested",
                         "restarting",
-                        session_started,
                     ));
                 }
                 (None, _) => write_str(
@@ -1435,12 +1425,12 @@ fn watch(
                 describe(&status),
                 r.path.display()
             );
-            incidents.push(Incident::now(
+            incidents.push(Incident::new(
+                Seen::now(session_started),
                 &run.id,
                 "recorder",
                 describe(&status),
                 format!("not restarted; {} is incomplete", r.path.display()),
-                session_started,
             ));
         }
         for (i, sub) in run.heartbeats.iter().enumerate() {
@@ -1493,12 +1483,12 @@ fn watch(
                 {
                     run.send_driver(DriverRequest::Enable);
                     run.latched_since = None;
-                    incidents.push(Incident::now(
+                    incidents.push(Incident::new(
+                        Seen::now(session_started),
                         &run.id,
                         "driver",
                         "command watchdog tripped with the controller alive",
                         "re-enabled",
-                        session_started,
                     ));
                 }
             }
@@ -1509,14 +1499,13 @@ fn watch(
         // Exit or hang of the current incarnation.
         let mut failure: Option<String> = None;
         let mut exit_code = None;
-        // When it was seen: what is done about it (removing the dead
+        // When it is seen: what is done about it (removing the dead
         // process's nodes) takes tens of ms on a loaded machine.
-        let mut seen = None;
+        let seen = Seen::now(session_started);
         if let Some(inc) = group.slots[i].current.as_mut()
             && inc.status.is_none()
         {
             if let Ok(Some(status)) = inc.child.try_wait() {
-                seen = Some(Seen::now(session_started));
                 inc.status = Some(status);
                 exit_code = status.code();
                 let normal_end = role == Role::Driver && status.code() == Some(0);
@@ -1539,7 +1528,6 @@ fn watch(
                     now.duration_since(slot.current.as_ref().map_or(now, |c| c.started));
                 let heard = slot.last_hb_change > slot.current.as_ref().map_or(now, |c| c.started);
                 if (heard && quiet > HUNG_AFTER) || (!heard && since_start > STARTUP_GRACE) {
-                    seen = Some(Seen::now(session_started));
                     failure = Some(format!("hung (no heartbeat for {} ms)", quiet.as_millis()));
                     if let Some(inc) = group.slots[i].current.as_mut() {
                         signal(&inc.child, libc::SIGKILL);
@@ -1549,7 +1537,6 @@ fn watch(
             }
         }
         if let Some(what) = failure {
-            let seen = seen.unwrap_or_else(|| Seen::now(session_started));
             let solo = group.members.len() == 1;
             let blamed = if solo {
                 None
@@ -1667,12 +1654,12 @@ fn watch(
                     "{}: {action}",
                     run.last_fault
                 );
-                incidents.push(Incident::seen(
+                incidents.push(Incident::new(
+                    seen,
                     &run.id,
                     role.name(),
                     run.last_fault.clone(),
                     action.clone(),
-                    seen,
                 ));
             }
         }

@@ -574,20 +574,19 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             let _ = child.wait();
             // Every driver's last heartbeat before it went: output off (Stopping).
             let mut last = [Heartbeat::default(); 2];
-            let gone = wait(Duration::from_secs(3), || {
+            let read_last = |last: &mut [Heartbeat; 2]| {
                 for (i, sub) in hb.iter().enumerate() {
                     if let Ok(Some(h)) = sub.latest() {
                         last[i] = h;
                     }
                 }
+            };
+            let gone = wait(Duration::from_secs(3), || {
+                read_last(&mut last);
                 pids.iter().all(|p| !alive(*p))
             })
             .context("orphans left")?;
-            for (i, sub) in hb.iter().enumerate() {
-                if let Ok(Some(h)) = sub.latest() {
-                    last[i] = h;
-                }
-            }
+            read_last(&mut last);
             let outputs_off = last
                 .iter()
                 .all(|h| h.pid != 0 && h.state == DriverState::Stopping as u32);
