@@ -17,7 +17,11 @@
 //!   wait for an enable request (the supervisor's policy, or a person).
 //!
 //! Every trip and e-stop opens an [`OffInterval`], closed when the output is
-//! active again; the first [`MAX_INTERVALS`] are kept (preallocated).
+//! active again; the first [`MAX_INTERVALS`] are kept (preallocated). One
+//! that comes while the output ramps back on ends the interval there and
+//! opens its own (but a stall during the ramp back from a stall, which goes
+//! on with it): an over-speed or an e-stop during a resume is never resumed,
+//! and a stall during the ramp after a release resumes like any stall.
 
 use tonus_messages::{DriverRequest, DriverState};
 pub use tonus_roles::{Cause, OffInterval, WayBack};
@@ -194,12 +198,10 @@ impl Safety {
         }
         match i.request {
             DriverRequest::EStop => {
+                self.went_off(k, Cause::EStop, i.controller_pid);
                 self.state = DriverState::FaultLatched;
                 self.estopped = true;
                 self.estops += 1;
-                if self.open.is_none() {
-                    self.open_interval(k, Cause::EStop, i.controller_pid);
-                }
             }
             DriverRequest::Enable if self.state == DriverState::FaultLatched => {
                 self.state = DriverState::Enabling;
@@ -236,14 +238,10 @@ impl Safety {
             } else {
                 1.0
             };
+            self.went_off(k, cause, i.controller_pid);
             self.state = DriverState::FaultLatched;
             self.since = k;
             tripped = true;
-            // A trip while ramping back on from an earlier one continues it.
-            match self.open.as_mut() {
-                Some(o) => o.way_back = None,
-                None => self.open_interval(k, cause, i.controller_pid),
-            }
         }
         if !tripped && self.may_resume(k, i) {
             // Ramp back on from where the fade has reached.
@@ -297,6 +295,26 @@ impl Safety {
                 .filter(|&&c| k - c < t.resume_window_cycles)
                 .count()
                 < MAX_RESUMES
+    }
+
+    /// The output goes off in cycle `k` for `cause` (called before the
+    /// state changes). While it is off already, the open interval goes on:
+    /// its cause is why the output went off. While it ramps back on, a stall
+    /// after a stall goes on with it too (one stall, seen twice); anything
+    /// else ends the interval there and opens its own, so that an over-speed
+    /// or an e-stop during a resume is never resumed as a stall, and a stall
+    /// during the ramp after a release is resumed as one.
+    fn went_off(&mut self, k: u64, cause: Cause, pid: u32) {
+        let ramping = self.state == DriverState::Enabling;
+        match self.open.as_mut() {
+            None => self.open_interval(k, cause, pid),
+            Some(_) if !ramping => {}
+            Some(o) if o.cause == Cause::Watchdog && cause == Cause::Watchdog => o.way_back = None,
+            Some(_) => {
+                self.close_interval(k);
+                self.open_interval(k, cause, pid);
+            }
+        }
     }
 
     fn open_interval(&mut self, k: u64, cause: Cause, pid: u32) {
@@ -604,6 +622,75 @@ mod tests {
         run(&mut s, 336, 600, true);
         assert_eq!(s.state(), DriverState::Active);
         assert_eq!(s.intervals()[0].way_back, Some(WayBack::Resumed));
+    }
+
+    fn request(s: &mut Safety, k: u64, request: DriverRequest) {
+        let mut i = inputs(true);
+        i.request = request;
+        s.cycle(k, &i);
+    }
+
+    /// CI, beside a loaded machine: released from an e-stop, the loop
+    /// stalled during the ramp back on; the stall continued the e-stop's
+    /// interval, which never resumes, and the trainer stayed off.
+    #[test]
+    fn a_stall_during_the_ramp_after_a_release_is_its_own_and_resumes() {
+        let mut s = active(300);
+        request(&mut s, 300, DriverRequest::EStop);
+        run(&mut s, 301, 1000, true);
+        request(&mut s, 1000, DriverRequest::Enable);
+        run(&mut s, 1001, 1050, true);
+        run(&mut s, 1050, 1060, false); // trips at 1054 (last fresh 1048)
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        run(&mut s, 1060, 1400, true);
+        assert_eq!(s.state(), DriverState::Active);
+        assert_eq!(s.resumes, 1);
+        assert_eq!(s.intervals_total, 2);
+        let [asked, stall] = s.intervals() else {
+            panic!("{:?}", s.intervals())
+        };
+        assert_eq!(asked.cause, Cause::EStop);
+        assert_eq!(
+            (asked.cycles, asked.way_back),
+            (Some(754), Some(WayBack::ReEnabled))
+        );
+        assert_eq!(stall.start_cycle, 1054);
+        assert!(stall.machine_stall(), "{stall:?}");
+    }
+
+    #[test]
+    fn an_overspeed_during_a_resume_is_never_resumed() {
+        let mut s = active(300);
+        run(&mut s, 300, 320, false);
+        run(&mut s, 320, 330, true); // resumed at 324
+        assert_eq!(s.state(), DriverState::Enabling);
+        let mut i = inputs(true);
+        i.overspeed = true;
+        assert!(s.cycle(330, &i).1);
+        run(&mut s, 331, 1000, true);
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        assert_eq!(s.resumes, 1);
+        let [stall, overspeed] = s.intervals() else {
+            panic!("{:?}", s.intervals())
+        };
+        assert_eq!(stall.cycles, Some(26));
+        assert!(stall.machine_stall(), "{stall:?}");
+        assert_eq!(
+            (overspeed.cause, overspeed.cycles),
+            (Cause::Overspeed, None)
+        );
+    }
+
+    #[test]
+    fn an_estop_during_a_resume_is_its_own_interval() {
+        let mut s = active(300);
+        run(&mut s, 300, 320, false);
+        run(&mut s, 320, 330, true); // resumed at 324
+        request(&mut s, 330, DriverRequest::EStop);
+        run(&mut s, 331, 1000, true);
+        let causes: Vec<_> = s.intervals().iter().map(|x| x.cause).collect();
+        assert_eq!(causes, [Cause::Watchdog, Cause::EStop]);
+        assert_eq!(s.intervals()[1].start_cycle, 330);
     }
 
     #[test]
