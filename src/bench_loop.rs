@@ -67,8 +67,9 @@ fn step_us(d: &DriverReport) -> f64 {
 
 impl Run {
     /// The loops' steady states: (minor, major) page faults summed, the
-    /// largest allocations per cycle of any role.
-    fn steady(&self) -> (u64, u64, Option<f64>) {
+    /// largest allocations per cycle of any role, the ports' allocations
+    /// summed.
+    fn steady(&self) -> (u64, u64, Option<f64>, u64) {
         let t = &self.trainer;
         let s = [
             t.driver.as_ref().and_then(|r| r.steady),
@@ -82,12 +83,13 @@ impl Run {
             .flatten()
             .filter_map(|s| s.allocations_per_cycle)
             .fold(None, |m: Option<f64>, a| Some(m.map_or(a, |m| m.max(a))));
-        (minor, major, alloc)
+        let ports = s.iter().flatten().filter_map(|s| s.port_allocations).sum();
+        (minor, major, alloc, ports)
     }
 
     fn json(&self, load: usize) -> serde_json::Value {
         let d = &self.driver;
-        let (minor, major, alloc) = self.steady();
+        let (minor, major, alloc, ports) = self.steady();
         let t = &self.trainer;
         serde_json::json!({
             "realtime": self.mode.name(),
@@ -101,6 +103,7 @@ impl Run {
             "off_intervals": d.off_intervals_total,
             "page_faults": { "minor": minor, "major": major },
             "allocations_per_cycle": alloc,
+            "port_allocations": ports,
             "bare_timer": timer_json(&self.timer),
             "roles": {
                 "driver": d.realtime,
@@ -259,7 +262,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
     );
     let column = |r: &Run| {
         let d = &r.driver;
-        let (minor, major, alloc) = r.steady();
+        let (minor, major, alloc, ports) = r.steady();
         vec![
             d.cycles.to_string(),
             format!("{} ({:.2e})", d.missed_deadlines, missed_rate(d)),
@@ -272,6 +275,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
             d.off_intervals_total.to_string(),
             format!("{minor} / {major}"),
             alloc.map_or("uncounted".into(), |a| format!("{a:.3}")),
+            ports.to_string(),
             format!("{:.0} / {:.0}", r.timer.p50_us, r.timer.p99_us),
             format!("{:.0}", r.timer.max_us),
         ]
@@ -288,6 +292,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
         "off intervals",
         "page faults min / maj",
         "allocations per cycle",
+        "port allocations",
         "bare timer late p50/p99",
         "bare timer late max (us)",
     ];

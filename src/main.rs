@@ -1132,9 +1132,11 @@ fn print_realtime(t: &tonus_supervisor::TrainerSummary) {
         .filter_map(|(name, r)| {
             let s = (*r)?.1.as_ref()?;
             Some(format!(
-                "{name} {} allocations/cycle, {} minor and {} major page faults",
+                "{name} {} allocations/cycle ({} by ports connecting), {} minor and {} major page faults",
                 s.allocations_per_cycle
                     .map_or("uncounted".to_string(), |a| format!("{a:.3}")),
+                s.port_allocations
+                    .map_or("uncounted".to_string(), |a| a.to_string()),
                 s.page_faults.minor,
                 s.page_faults.major
             ))

@@ -141,6 +141,7 @@ fn bench_loop_prints_the_loop_beside_a_bare_timer() {
         assert_eq!(run["roles"]["behaviour_host"]["policy"], policy, "{run}");
         // Measured by the loops themselves: no step allocates.
         assert_eq!(run["allocations_per_cycle"], 0.0, "{run}");
+        assert!(run["port_allocations"].is_u64(), "{run}");
         assert!(run["watchdog_trips"].is_u64(), "{run}");
         assert!(run["page_faults"]["major"].is_u64(), "{run}");
         assert_eq!(run["bare_timer"]["ticks"], 1000, "{run}");

@@ -354,3 +354,43 @@ fn the_allocation_count_sees_a_step_that_allocates() {
     }
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
+
+/// A client that comes and goes (`tonus status`, an e-stop and its
+/// release) makes iceoryx2 connect the driver's ports to it inside the
+/// loop's next send or receive, which allocates: counted as the ports'
+/// (`port_allocations`), not as the loop's own work, which stays at 0.
+/// (Beside a loaded machine a peer the session starts late connects the
+/// same way; it once read as the driver allocating.)
+#[test]
+fn a_client_that_comes_and_goes_is_counted_as_the_ports_and_not_the_loops() {
+    let sb = Sandbox::new("rtport");
+    let session = sb.write(
+        "clients.toml",
+        &elbow_session("realtime", "name = \"virtual-spring\"", &examiner(20)),
+    );
+    let child = sb.spawn_run(&session, 600, &[]);
+    running_status(&sb, 1);
+    // Past the warm-up (500 cycles), then the clients.
+    std::thread::sleep(Duration::from_millis(1000));
+    for args in [
+        &["status", "--json"][..],
+        &["estop", "--trainer", "elbow-1"],
+        &["estop", "--trainer", "elbow-1", "--release"],
+        &["status", "--json"],
+    ] {
+        let out = sb.run(args);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let v = interrupt(child);
+    let d = &v["trainers"][0]["driver"];
+    assert_eq!(d["estops"], 1, "{d}");
+    let s = &d["steady"];
+    assert_eq!(s["allocations"], 0, "{s}");
+    assert!(s["port_allocations"].as_u64().is_some_and(|p| p > 0), "{s}");
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}

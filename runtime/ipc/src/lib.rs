@@ -31,6 +31,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
+use tonus_realtime::alloc::port_operation;
 
 /// The bound of every payload (`#[derive(ZeroCopySend)]` in tonus-messages).
 pub use iceoryx2::prelude::ZeroCopySend;
@@ -577,13 +578,9 @@ pub struct Publisher<T: ZeroCopySend + fmt::Debug + Copy + 'static> {
 impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Publisher<T> {
     /// Publishes `value` (copied into shared memory; no allocation).
     pub fn publish(&self, value: &T) -> Result<(), Error> {
-        let sample = self
-            .port
-            .loan_uninit()
+        let sample = port_operation(|| self.port.loan_uninit())
             .map_err(|e| Error::new(format!("loan on {}", self.name), e))?;
-        sample
-            .write_payload(*value)
-            .send()
+        port_operation(|| sample.write_payload(*value).send())
             .map_err(|e| Error::new(format!("send on {}", self.name), e))?;
         Ok(())
     }
@@ -650,8 +647,8 @@ impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Subscriber<T> {
         if !self.single {
             return self.latest();
         }
-        match self.port.receive() {
-            Ok(sample) => Ok(sample.map(|s| *s)),
+        match port_operation(|| self.port.receive().map(|s| s.map(|s| *s))) {
+            Ok(value) => Ok(value),
             Err(e) => Err(Error::new(format!("receive on {}", self.name), e)),
         }
     }
@@ -661,9 +658,11 @@ impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Subscriber<T> {
     pub fn drain(&self, mut each: impl FnMut(&T)) -> Result<usize, Error> {
         let mut n = 0;
         loop {
-            match self.port.receive() {
-                Ok(Some(sample)) => {
-                    each(&sample);
+            // The value is copied out (and its sample let go) inside the
+            // port operation; `each` runs outside it.
+            match port_operation(|| self.port.receive().map(|s| s.map(|s| *s))) {
+                Ok(Some(value)) => {
+                    each(&value);
                     n += 1;
                 }
                 Ok(None) => return Ok(n),
@@ -681,8 +680,7 @@ pub struct Wake {
 impl Wake {
     /// Wakes every listener.
     pub fn notify(&self) -> Result<(), Error> {
-        self.port
-            .notify()
+        port_operation(|| self.port.notify())
             .map(|_| ())
             .map_err(|e| Error::new("notify", e))
     }
@@ -730,7 +728,7 @@ impl WakeListener {
     /// Consumes pending wake-ups without blocking; `true` if there were any.
     pub fn drain(&self) -> bool {
         let mut woken = false;
-        let _ = self.port.try_wait(|_| woken = true);
+        let _ = port_operation(|| self.port.try_wait(|_| woken = true));
         woken
     }
 }
@@ -755,9 +753,7 @@ where
 {
     /// The next pending request, if any (never blocks).
     pub fn receive(&self) -> Result<Option<ActiveRequest<Req, Resp>>, Error> {
-        self.port
-            .receive()
-            .map_err(|e| Error::new("receive request", e))
+        port_operation(|| self.port.receive()).map_err(|e| Error::new("receive request", e))
     }
 }
 
@@ -767,9 +763,7 @@ where
     Req: ZeroCopySend + fmt::Debug + Copy + 'static,
     Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
 {
-    request
-        .send_copy(response)
-        .map_err(|e| Error::new("send response", e))
+    port_operation(|| request.send_copy(response)).map_err(|e| Error::new("send response", e))
 }
 
 /// Sends requests and collects their responses.
@@ -792,9 +786,7 @@ where
 {
     /// Sends `request`.
     pub fn send(&self, request: Req) -> Result<PendingResponse<Req, Resp>, Error> {
-        self.port
-            .send_copy(request)
-            .map_err(|e| Error::new("send request", e))
+        port_operation(|| self.port.send_copy(request)).map_err(|e| Error::new("send request", e))
     }
 }
 
@@ -804,8 +796,8 @@ where
     Req: ZeroCopySend + fmt::Debug + Copy + 'static,
     Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
 {
-    match pending.receive() {
-        Ok(Some(r)) => Ok(Some(*r)),
+    match port_operation(|| pending.receive().map(|r| r.map(|r| *r))) {
+        Ok(Some(r)) => Ok(Some(r)),
         Ok(None) => Ok(None),
         Err(e) => Err(Error::new("receive response", e)),
     }

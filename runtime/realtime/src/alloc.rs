@@ -10,6 +10,12 @@
 //! way of replacing malloc) and passes each call on to glibc's own
 //! (`__libc_malloc` and the rest). A program that does not reads `None`
 //! from [`thread_allocations`], never a 0 that was not measured.
+//!
+//! iceoryx2 connects a port to a peer that came (or lets go of one that
+//! left) inside the next send or receive on it, and that allocates. The
+//! port operations of `tonus-ipc` run in [`port_operation`], so those
+//! allocations are counted apart ([`thread_port_allocations`]): a loop's
+//! own work (its step, its roles' code, a plugin) is what remains.
 
 use core::ffi::c_void;
 use std::cell::Cell;
@@ -21,6 +27,9 @@ thread_local! {
     // A const-initialized Cell has no destructor: reading it never allocates
     // and works while a thread is being torn down.
     static COUNT: Cell<u64> = const { Cell::new(0) };
+    /// Of `COUNT`, those inside a [`port_operation`].
+    static PORT_COUNT: Cell<u64> = const { Cell::new(0) };
+    static IN_PORT: Cell<bool> = const { Cell::new(false) };
 }
 
 #[inline]
@@ -29,6 +38,21 @@ fn count() {
         INSTALLED.store(true, Ordering::Relaxed);
     }
     let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+    if IN_PORT.try_with(Cell::get).unwrap_or(false) {
+        let _ = PORT_COUNT.try_with(|c| c.set(c.get() + 1));
+    }
+}
+
+/// Runs `f`, an operation on an iceoryx2 port (a send, a receive, a
+/// notification), with the allocations it makes counted as the ports'
+/// too ([`thread_port_allocations`]). Only the port call itself: never
+/// code of the caller's, which would hide its allocations.
+#[inline]
+pub fn port_operation<R>(f: impl FnOnce() -> R) -> R {
+    let outer = IN_PORT.try_with(|p| p.replace(true)).unwrap_or(false);
+    let r = f();
+    let _ = IN_PORT.try_with(|p| p.set(outer));
+    r
 }
 
 unsafe extern "C" {
@@ -179,4 +203,11 @@ pub fn thread_allocations() -> Option<u64> {
     INSTALLED
         .load(Ordering::Relaxed)
         .then(|| COUNT.try_with(Cell::get).unwrap_or(0))
+}
+
+/// Of [`thread_allocations`], those made inside a [`port_operation`].
+pub fn thread_port_allocations() -> Option<u64> {
+    INSTALLED
+        .load(Ordering::Relaxed)
+        .then(|| PORT_COUNT.try_with(Cell::get).unwrap_or(0))
 }

@@ -523,10 +523,15 @@ pub fn thread_page_faults() -> PageFaults {
 pub struct Steady {
     /// Cycles measured.
     pub cycles: u64,
-    /// Allocations by the loop thread (None: the program does not count).
+    /// Allocations by the loop thread's own work: its step, its role's
+    /// code, a plugin (None: the program does not count).
     pub allocations: Option<u64>,
     /// `allocations / cycles`.
     pub allocations_per_cycle: Option<f64>,
+    /// Allocations by iceoryx2 connecting the loop's ports to a peer that
+    /// came or went, within a send or a receive (not in `allocations`).
+    #[serde(default)]
+    pub port_allocations: Option<u64>,
     /// The loop thread's page faults.
     pub page_faults: PageFaults,
 }
@@ -538,7 +543,16 @@ pub const WARMUP_CYCLES: u64 = 500;
 /// the loop thread, [`Meter::finish`] there at the end. Allocates nothing.
 #[derive(Debug, Default)]
 pub struct Meter {
-    from: Option<(u64, Option<u64>, PageFaults)>,
+    from: Option<Start>,
+}
+
+/// Where the steady state began.
+#[derive(Debug, Clone, Copy)]
+struct Start {
+    cycle: u64,
+    allocations: Option<u64>,
+    port_allocations: Option<u64>,
+    page_faults: PageFaults,
 }
 
 impl Meter {
@@ -547,26 +561,33 @@ impl Meter {
     #[inline]
     pub fn cycle(&mut self, k: u64) {
         if k == WARMUP_CYCLES && self.from.is_none() {
-            self.from = Some((k, alloc::thread_allocations(), thread_page_faults()));
+            self.from = Some(Start {
+                cycle: k,
+                allocations: alloc::thread_allocations(),
+                port_allocations: alloc::thread_port_allocations(),
+                page_faults: thread_page_faults(),
+            });
         }
     }
 
     /// The steady state after `cycles` cycles in all (None: the loop never
     /// got past warm-up).
     pub fn finish(&self, cycles: u64) -> Option<Steady> {
-        let (from, allocations, faults) = self.from?;
+        let from = self.from?;
         let now = thread_page_faults();
-        let measured = cycles.saturating_sub(from);
-        let allocations = allocations
-            .zip(alloc::thread_allocations())
-            .map(|(a, b)| b.saturating_sub(a));
+        let measured = cycles.saturating_sub(from.cycle);
+        let since = |a: Option<u64>, b: Option<u64>| a.zip(b).map(|(a, b)| b.saturating_sub(a));
+        let all = since(from.allocations, alloc::thread_allocations());
+        let ports = since(from.port_allocations, alloc::thread_port_allocations());
+        let allocations = all.zip(ports).map(|(a, p)| a.saturating_sub(p));
         Some(Steady {
             cycles: measured,
             allocations,
             allocations_per_cycle: allocations.map(|a| a as f64 / measured.max(1) as f64),
+            port_allocations: ports,
             page_faults: PageFaults {
-                minor: now.minor.saturating_sub(faults.minor),
-                major: now.major.saturating_sub(faults.major),
+                minor: now.minor.saturating_sub(from.page_faults.minor),
+                major: now.major.saturating_sub(from.page_faults.major),
             },
         })
     }
