@@ -12,13 +12,6 @@ use tonus_messages::SwapStatus;
 use tonus_plugin::Value;
 use tonus_supervisor::RunOptions;
 
-fn quantile(sorted: &[u64], q: f64) -> u64 {
-    if sorted.is_empty() {
-        return 0;
-    }
-    sorted[((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
-}
-
 /// What a bench runs beside and under: `--load N` CPU hogs at normal
 /// priority, and each `--realtime` mode.
 #[derive(Debug, Clone)]
@@ -162,7 +155,7 @@ pub fn swap(
     let outside_missed = driver.missed_deadlines.saturating_sub(missed);
     let rate = |m: u64, c: u64| if c == 0 { 0.0 } else { m as f64 / c as f64 };
     let (p50, max) = (
-        quantile(&latencies, 0.5),
+        tonus_stats::quantile(&latencies, 0.5).unwrap_or(0),
         latencies.last().copied().unwrap_or(0),
     );
     if json {

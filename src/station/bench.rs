@@ -124,10 +124,7 @@ pub(super) fn room(name: &str, trainers: usize) -> anyhow::Result<String> {
 
 pub(super) fn quantiles(mut v: Vec<f64>) -> serde_json::Value {
     v.sort_by(f64::total_cmp);
-    let q = |p: f64| {
-        v.get(((v.len().saturating_sub(1)) as f64 * p).round() as usize)
-            .copied()
-    };
+    let q = |p: f64| tonus_stats::quantile(&v, p);
     serde_json::json!({ "n": v.len(), "p50": q(0.5), "p99": q(0.99), "max": v.last().copied() })
 }
 

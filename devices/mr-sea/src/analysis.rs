@@ -231,18 +231,15 @@ impl LinearStiffness {
     }
 }
 
-/// The `q`-quantile (0..=1) of |x|, nearest rank; 0 for no samples.
+/// The `q`-quantile (0..=1, as `tonus_stats` defines it) of the finite
+/// |x|; 0 for no samples.
 pub fn abs_quantile(x: &[f64], q: f64) -> f64 {
-    let mut a: Vec<f64> = x
+    let a: Vec<f64> = x
         .iter()
         .map(|v| v.abs())
         .filter(|v| v.is_finite())
         .collect();
-    if a.is_empty() {
-        return 0.0;
-    }
-    a.sort_by(f64::total_cmp);
-    a[((q.clamp(0.0, 1.0) * (a.len() - 1) as f64).round()) as usize]
+    tonus_stats::quantile_of(&a, q).unwrap_or(0.0)
 }
 
 /// Peak-to-peak of `x` over the samples with `from_s <= t < to_s`.

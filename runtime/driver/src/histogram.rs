@@ -49,16 +49,17 @@ impl Histogram {
         self.max_ns as f64 / 1000.0
     }
 
-    /// The `q` quantile (0..1), µs, to the bucket's upper edge; 0 when empty.
+    /// The `q` quantile (0..1), µs, as `tonus_stats` defines it: the upper
+    /// edge of the bucket holding that sample (at most the largest); 0 when
+    /// empty.
     pub fn quantile_us(&self, q: f64) -> f64 {
-        if self.count == 0 {
+        let Some(index) = tonus_stats::quantile_index(self.count as usize, q) else {
             return 0.0;
-        }
-        let rank = ((q * self.count as f64).ceil() as u64).clamp(1, self.count);
+        };
         let mut seen = 0u64;
         for (us, &n) in self.buckets.iter().enumerate() {
             seen += n as u64;
-            if seen >= rank {
+            if seen > index as u64 {
                 return ((us + 1) as f64).min(self.max_us());
             }
         }
@@ -77,8 +78,11 @@ mod tests {
             h.record(us * 1000 - 500);
         }
         assert_eq!(h.count(), 1000);
-        assert_eq!(h.quantile_us(0.5), 500.0);
+        // Index 499.5 -> 500: the 501st sample, 500.5 µs, in bucket 500.
+        assert_eq!(h.quantile_us(0.5), 501.0);
+        // Index 989.01 -> 989: 989.5 µs.
         assert_eq!(h.quantile_us(0.99), 990.0);
+        assert_eq!(h.quantile_us(0.0), 1.0);
         assert_eq!(h.max_us(), 999.5);
         h.record(50_000_000);
         assert_eq!(h.max_us(), 50_000.0);

@@ -105,7 +105,7 @@ impl Window {
         }
         let v = &mut self.values[..n];
         v.sort_unstable_by(f64::total_cmp);
-        (v[n / 2], v[n - 1])
+        (tonus_stats::quantile(v, 0.5).unwrap_or(0.0), v[n - 1])
     }
 }
 

@@ -119,12 +119,7 @@ pub fn measure_timer(period_ns: u64, ticks: u64) -> TimerJitter {
         late.push(tick.wait_next());
     }
     late.sort_unstable();
-    let q = |f: f64| {
-        late.get(((late.len() as f64 * f) as usize).min(late.len().saturating_sub(1)))
-            .copied()
-            .unwrap_or(0) as f64
-            / 1000.0
-    };
+    let q = |f: f64| tonus_stats::quantile(&late, f).unwrap_or(0) as f64 / 1000.0;
     TimerJitter {
         ticks,
         late_ticks: late.iter().filter(|&&l| l > period_ns / 2).count() as u64,
