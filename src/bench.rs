@@ -4,7 +4,6 @@ use anyhow::Context;
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-use tonus_behaviour_host::client as swap;
 use tonus_config::Clock;
 use tonus_elbow_trainer::conditions::CONDITIONS;
 use tonus_ipc::{Namespace, signals, topics};
@@ -92,6 +91,7 @@ pub fn swap(
     drop(status);
     drop(node);
     std::thread::sleep(Duration::from_millis(300));
+    let mut client = tonus_client::Session::connect(namespace)?;
     let swaps_started = Instant::now();
     let mut latencies = Vec::with_capacity(swaps);
     let (mut missed, mut failures, mut swap_cycles) = (0u64, 0usize, 0u64);
@@ -106,10 +106,9 @@ pub fn swap(
             .iter()
             .map(|(key, v)| (key.to_string(), Value::Text(v.to_string())))
             .collect();
-        let outcome = swap::swap(
-            namespace,
+        let outcome = client.swap(
             &trainer,
-            swap::request(c.behaviour, &entries, false)?,
+            tonus_client::swap::request(c.behaviour, &entries, false)?,
             Duration::from_secs(10),
         );
         match outcome {
@@ -129,7 +128,7 @@ pub fn swap(
             }
             Ok(o) => {
                 failures += 1;
-                eprintln!("swap {k} to {}: {}", c.label, swap::describe(&o, period_s));
+                eprintln!("swap {k} to {}: {}", c.label, o.describe(period_s));
             }
             Err(e) => {
                 failures += 1;

@@ -2,32 +2,13 @@
 
 use anyhow::{Context, bail};
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
-use tonus_ipc::clock::monotonic_ns;
-use tonus_ipc::{Namespace, next_response, topics};
-use tonus_messages::{
-    DeviceState, DriverControl, DriverRequest, DriverState, SessionStatus, SupervisorRequest,
-    TrainerState, TrainerStatus, read_str, write_str,
-};
+use std::time::Duration;
+use tonus_ipc::Namespace;
+use tonus_messages::{SessionStatus, TrainerState, TrainerStatus, read_str};
 
 /// The running session's latest status, waiting up to `timeout` for one.
 pub fn session_status(namespace: &str, timeout: Duration) -> anyhow::Result<SessionStatus> {
-    let host = Namespace::host(namespace)?;
-    if !host.live_node_pids().iter().any(|(n, _)| n == "supervisor") {
-        bail!("no session is running in namespace {namespace}");
-    }
-    let node = host.node(&format!("status-{}-{}", std::process::id(), unique()))?;
-    let sub = host.subscriber(&node, topics::SESSION_STATUS)?;
-    let start = Instant::now();
-    loop {
-        if let Some(s) = sub.latest()? {
-            return Ok(s);
-        }
-        if start.elapsed() > timeout {
-            bail!("the session in namespace {namespace} published no status within {timeout:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    tonus_client::Session::connect(namespace)?.status(timeout)
 }
 
 /// One trainer of the session's status as `tonus status --json` prints it.
@@ -144,8 +125,13 @@ pub fn status(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The trainer's namespace and its running driver (node name, pid).
-fn running_driver(namespace: &str, trainer: &str) -> anyhow::Result<(Namespace, (String, u32))> {
+/// `tonus estop`.
+pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result<ExitCode> {
+    if !use_signal {
+        let mut client = tonus_client::Session::connect(namespace)?;
+        println!("{}", estopped_words(trainer, &client.estop(trainer)?));
+        return Ok(ExitCode::SUCCESS);
+    }
     let ns = Namespace::trainer(namespace, trainer)?;
     let driver = ns
         .live_node_pids()
@@ -157,184 +143,70 @@ fn running_driver(namespace: &str, trainer: &str) -> anyhow::Result<(Namespace, 
                 ns.prefix()
             )
         })?;
-    Ok((ns, driver))
-}
-
-/// Sends `request` to the driver (stamped now) and wakes it; the ports are
-/// returned, since a latest-value topic keeps the request for the driver only
-/// while its publisher lives.
-fn request_driver(
-    ns: &Namespace,
-    node: &tonus_ipc::Node,
-    request: DriverRequest,
-) -> anyhow::Result<(tonus_ipc::Publisher<DriverControl>, tonus_ipc::Wake)> {
-    let publisher = ns.publisher(node, topics::CONTROL_DRIVER)?;
-    let wake = ns.notifier(node, topics::WAKE_DRIVER)?;
-    let now = monotonic_ns();
-    publisher.publish(&DriverControl {
-        seq: now,
-        sent_mono_ns: now,
-        request: request as u32,
-        reserved: 0,
-    })?;
-    wake.notify()?;
-    Ok((publisher, wake))
-}
-
-/// `tonus estop`.
-pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result<ExitCode> {
-    let (ns, driver) = running_driver(namespace, trainer)?;
-    if use_signal {
-        // A group's driver steps several devices: the signal stops them all.
-        let mates: Vec<String> = tonus_ipc::namespaces_in_shm()
-            .into_iter()
-            .filter(|(base, id)| base == namespace && id != trainer && id != tonus_ipc::HOST_ID)
-            .filter(|(base, id)| {
-                Namespace::trainer(base, id).is_ok_and(|n| {
-                    n.live_node_pids()
-                        .iter()
-                        .any(|(name, pid)| name == "driver" && *pid == driver.1)
-                })
+    // A group's driver steps several devices: the signal stops them all.
+    let mates: Vec<String> = tonus_ipc::namespaces_in_shm()
+        .into_iter()
+        .filter(|(base, id)| base == namespace && id != trainer && id != tonus_ipc::HOST_ID)
+        .filter(|(base, id)| {
+            Namespace::trainer(base, id).is_ok_and(|n| {
+                n.live_node_pids()
+                    .iter()
+                    .any(|(name, pid)| name == "driver" && *pid == driver.1)
             })
-            .map(|(_, id)| id)
-            .collect();
-        if !mates.is_empty() {
-            println!(
-                "the driver of {trainer} also drives {} (one execution group): the signal stops every one of them",
-                mates.join(", ")
-            );
-        }
-        // SAFETY: a signal to a process id we just found alive.
-        let rc = unsafe { libc::kill(driver.1 as libc::pid_t, libc::SIGUSR1) };
-        if rc != 0 {
-            bail!("could not signal the driver (pid {})", driver.1);
-        }
-    } else {
-        send_estop(&ns)?;
+        })
+        .map(|(_, id)| id)
+        .collect();
+    if !mates.is_empty() {
+        println!(
+            "the driver of {trainer} also drives {} (one execution group): the signal stops every one of them",
+            mates.join(", ")
+        );
+    }
+    // SAFETY: a signal to a process id we just found alive.
+    let rc = unsafe { libc::kill(driver.1 as libc::pid_t, libc::SIGUSR1) };
+    if rc != 0 {
+        bail!("could not signal the driver (pid {})", driver.1);
     }
     println!("e-stop sent to the driver of {trainer} (pid {})", driver.1);
     Ok(ExitCode::SUCCESS)
 }
 
-/// Sends the e-stop request to trainer `trainer`'s driver and stays until
-/// the driver has taken it; the driver's pid.
-pub fn estop_request(namespace: &str, trainer: &str) -> anyhow::Result<u32> {
-    let (ns, driver) = running_driver(namespace, trainer)?;
-    send_estop(&ns)?;
-    Ok(driver.1)
-}
-
-fn send_estop(ns: &Namespace) -> anyhow::Result<()> {
-    let node = ns.node(&format!("estop-{}-{}", std::process::id(), unique()))?;
-    let state = ns.subscriber(&node, topics::STATE)?;
-    let sent = monotonic_ns();
-    let _ports = request_driver(ns, &node, DriverRequest::EStop)?;
-    // Stay until the driver has taken it (a latest-value topic keeps it for
-    // the driver only while this publisher lives): a state published two
-    // periods after the request says latched (an earlier one may be latched
-    // by a watchdog trip, before the driver read the request), or 50 ms
-    // have passed.
-    let started = Instant::now();
-    while started.elapsed() < Duration::from_millis(50) {
-        if let Some(s) = state.latest()?
-            && s.publish_mono_ns > sent + 2_000_000
-            && DriverState::from_u32(s.driver_state) == DriverState::FaultLatched
-        {
-            return Ok(());
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    Ok(())
-}
-
-/// A number unique within this process, for node names of concurrent requests.
-fn unique() -> u64 {
-    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
-}
-
 /// `tonus estop --release`: an enable request to the trainer's driver,
 /// followed until the output ramps back on.
 pub fn release(namespace: &str, trainer: &str) -> anyhow::Result<ExitCode> {
-    println!("{}", release_request(namespace, trainer)?);
+    let mut client = tonus_client::Session::connect(namespace)?;
+    println!("{}", released_words(trainer, &client.release(trainer)?));
     Ok(ExitCode::SUCCESS)
 }
 
-/// Releases trainer `trainer`'s latch and follows it until the output ramps
-/// back on; what happened, in a sentence.
-pub fn release_request(namespace: &str, trainer: &str) -> anyhow::Result<String> {
-    let (ns, driver) = running_driver(namespace, trainer)?;
-    let node = ns.node(&format!("release-{}-{}", std::process::id(), unique()))?;
-    let state = ns.subscriber(&node, topics::STATE)?;
-    let latched =
-        |s: &DeviceState| DriverState::from_u32(s.driver_state) == DriverState::FaultLatched;
-    let started = Instant::now();
-    let first = loop {
-        if let Some(s) = state.latest()? {
-            break s;
+/// What a release did, in a sentence.
+pub fn released_words(trainer: &str, r: &tonus_client::Released) -> String {
+    match r {
+        tonus_client::Released::Released { driver_pid } => {
+            format!("released the driver of {trainer} (pid {driver_pid}): the output ramps back on")
         }
-        if started.elapsed() > Duration::from_secs(2) {
-            bail!("no state from the driver of {trainer} within 2 s");
+        tonus_client::Released::NotStopped => {
+            format!("trainer {trainer} is not stopped (its output is on); nothing to release")
         }
-        std::thread::sleep(Duration::from_millis(1));
-    };
-    if !latched(&first) {
-        return Ok(format!(
-            "trainer {trainer} is not stopped (its output is on); nothing to release"
-        ));
     }
-    let _ports = request_driver(&ns, &node, DriverRequest::Enable)?;
-    // The publisher stays until the driver has left the latch.
-    let started = Instant::now();
-    while started.elapsed() < Duration::from_secs(2) {
-        if let Some(s) = state.latest()?
-            && !latched(&s)
-        {
-            return Ok(format!(
-                "released the driver of {trainer} (pid {}): the output ramps back on",
-                driver.1
-            ));
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    bail!("the driver of {trainer} did not leave its latch within 2 s");
+}
+
+/// What an e-stop did, in a sentence.
+pub fn estopped_words(trainer: &str, e: &tonus_client::Estopped) -> String {
+    format!(
+        "e-stop: the driver of {trainer} (pid {}) turned the output off ({:.1} ms after the request)",
+        e.driver_pid,
+        e.latency_s * 1e3
+    )
 }
 
 /// `tonus restart`.
 pub fn restart(namespace: &str, trainer: &str, role: &str) -> anyhow::Result<ExitCode> {
-    let (ok, message) = restart_request(namespace, trainer, role)?;
+    let (ok, message) = tonus_client::Session::connect(namespace)?.restart(trainer, role)?;
     println!("{message}");
     Ok(if ok {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE
     })
-}
-
-/// Asks the supervisor to restart one role; (done, the supervisor's answer).
-pub fn restart_request(
-    namespace: &str,
-    trainer: &str,
-    role: &str,
-) -> anyhow::Result<(bool, String)> {
-    let host = Namespace::host(namespace)?;
-    if !host.live_node_pids().iter().any(|(n, _)| n == "supervisor") {
-        bail!("no session is running in namespace {namespace}");
-    }
-    let node = host.node(&format!("restart-{}-{}", std::process::id(), unique()))?;
-    let client = host.client(&node, topics::CONTROL_SUPERVISOR)?;
-    let mut req = SupervisorRequest::default();
-    write_str(&mut req.trainer, trainer);
-    write_str(&mut req.role, role);
-    let pending = client.send(req)?;
-    let start = Instant::now();
-    loop {
-        if let Some(r) = next_response(&pending)? {
-            return Ok((r.ok == 1, read_str(&r.message)));
-        }
-        if start.elapsed() > Duration::from_secs(5) {
-            bail!("the supervisor did not answer");
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
 }

@@ -32,7 +32,6 @@ use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
-use tonus_behaviour_host::client;
 use tonus_config::{Clock, ConfigErrors, Key};
 use tonus_device::{FileKind, Session, load_session, load_session_of};
 use tonus_ipc::{Namespace, signals};
@@ -1132,13 +1131,14 @@ fn print_realtime(t: &tonus_supervisor::TrainerSummary) {
         .filter_map(|(name, r)| {
             let s = (*r)?.1.as_ref()?;
             Some(format!(
-                "{name} {} allocations/cycle ({} by ports connecting), {} minor and {} major page faults",
+                "{name} {} allocations/cycle, {} minor and {} major page faults (ports connecting: {} allocations, {} page faults)",
                 s.allocations_per_cycle
                     .map_or("uncounted".to_string(), |a| format!("{a:.3}")),
+                s.page_faults.minor,
+                s.page_faults.major,
                 s.port_allocations
                     .map_or("uncounted".to_string(), |a| a.to_string()),
-                s.page_faults.minor,
-                s.page_faults.major
+                s.port_page_faults.minor + s.port_page_faults.major
             ))
         })
         .collect();
@@ -1434,13 +1434,17 @@ fn run_swap(
     } else {
         behaviour.to_string()
     };
-    let req = client::request(&behaviour, &entries, false)?;
-    let outcome = client::swap(namespace, trainer, req, Duration::from_secs_f64(timeout))?;
+    let req = tonus_client::swap::request(&behaviour, &entries, false)?;
+    let outcome = tonus_client::Session::connect(namespace)?.swap(
+        trainer,
+        req,
+        Duration::from_secs_f64(timeout),
+    )?;
     let ok = outcome.status() == Some(tonus_messages::SwapStatus::TookOver);
     if json {
-        println!("{}", client::outcome_json(&outcome));
+        println!("{}", outcome.json());
     } else {
-        println!("{}", client::describe(&outcome, 1e-3));
+        println!("{}", outcome.describe(1e-3));
     }
     Ok(if ok {
         ExitCode::SUCCESS

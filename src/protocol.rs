@@ -214,14 +214,18 @@ fn prompt(text: &str) -> anyhow::Result<String> {
     Ok(line.trim().to_string())
 }
 
-fn swap_to(base: &str, trainer: &str, c: &Condition) -> anyhow::Result<u64> {
+fn swap_to(
+    client: &mut tonus_client::Session,
+    trainer: &str,
+    c: &Condition,
+) -> anyhow::Result<u64> {
     let entries: Vec<(String, Value)> = c
         .choices
         .iter()
         .map(|(k, v)| (k.to_string(), Value::Text(v.to_string())))
         .collect();
-    let req = tonus_behaviour_host::client::request(c.behaviour, &entries, false)?;
-    let outcome = tonus_behaviour_host::client::swap(base, trainer, req, Duration::from_secs(10))?;
+    let req = tonus_client::swap::request(c.behaviour, &entries, false)?;
+    let outcome = client.swap(trainer, req, Duration::from_secs(10))?;
     if outcome.status() != Some(SwapStatus::TookOver) {
         bail!(
             "the swap to {} did not take over: {}",
@@ -233,13 +237,12 @@ fn swap_to(base: &str, trainer: &str, c: &Condition) -> anyhow::Result<u64> {
 }
 
 /// The trainer's current behaviour (to restore) and its recording, if any.
-fn trainer_now(base: &str, trainer: &str) -> anyhow::Result<(HostStatus, String)> {
-    let status = crate::control::session_status(base, Duration::from_secs(3))?;
-    let t = status.trainers[..(status.count as usize).min(status.trainers.len())]
-        .iter()
-        .find(|t| read_str(&t.id) == trainer)
-        .with_context(|| format!("the session in namespace {base} has no trainer {trainer:?}"))?;
-    let recording = read_str(&t.recording);
+fn trainer_now(
+    client: &tonus_client::Session,
+    trainer: &str,
+) -> anyhow::Result<(HostStatus, String)> {
+    let base = client.base();
+    let recording = read_str(&client.trainer_status(trainer)?.recording);
     let ns = Namespace::trainer(base, trainer)?;
     let node = ns.node(&format!("protocol-{}", std::process::id()))?;
     let sub = ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?;
@@ -304,7 +307,8 @@ pub fn run_test(
     out: Option<PathBuf>,
     investigator: &mut dyn Investigator,
 ) -> anyhow::Result<(serde_json::Value, PathBuf)> {
-    let (before, recording) = trainer_now(base, trainer)?;
+    let mut client = tonus_client::Session::connect(base)?;
+    let (before, recording) = trainer_now(&client, trainer)?;
     let seed = seed.unwrap_or_else(clock_seed);
     let order = order(seed);
     let total = order.len();
@@ -330,7 +334,7 @@ pub fn run_test(
                     &format!("trial {} of {total}", i + 1),
                 );
             }
-            let cycle = swap_to(base, trainer, condition)?;
+            let cycle = swap_to(&mut client, trainer, condition)?;
             investigator.start(i + 1, total, condition.label)?;
             let j = investigator.judgement(i + 1)?;
             trials.push(serde_json::json!({
@@ -353,8 +357,7 @@ pub fn run_test(
         tonus_bench_kit::progress::finish();
     }
     // Back to what the trainer ran before the test, however it ended.
-    let back =
-        tonus_behaviour_host::client::swap(base, trainer, before.active, Duration::from_secs(10));
+    let back = client.swap(trainer, before.active, Duration::from_secs(10));
     if let Err(e) = &back {
         eprintln!(
             "tonus: could not restore {}: {e:#}",

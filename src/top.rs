@@ -11,8 +11,8 @@ use std::collections::{BTreeMap, VecDeque};
 use std::io::{IsTerminal, Write};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-use tonus_ipc::{Namespace, Node, Subscriber, signals, topics};
-use tonus_messages::{MAX_JOINTS, MotorCommand, SessionStatus, TrainerState, read_str};
+use tonus_ipc::signals;
+use tonus_messages::{TrainerState, read_str};
 
 /// How many torque samples a trace keeps (sampled at 20 Hz: 6 s).
 const TRACE_LEN: usize = 120;
@@ -20,123 +20,49 @@ const SAMPLE_EVERY: Duration = Duration::from_millis(50);
 
 use tonus_ipc::session_bases;
 
+/// A session as top shows it: what its observer reads, and each trainer's
+/// torque trace.
 struct Session {
-    ns: Namespace,
-    node: Node,
-    status: Subscriber<SessionStatus>,
-    last: Option<SessionStatus>,
-    trainers: BTreeMap<String, Trace>,
+    observer: tonus_client::SessionObserver,
+    traces: BTreeMap<String, Trace>,
 }
 
+#[derive(Default)]
 struct Trace {
-    ns: Namespace,
-    _node: Node,
-    command: Subscriber<MotorCommand>,
     desired: VecDeque<f64>,
     estimated: VecDeque<f64>,
-    last: Option<MotorCommand>,
-    /// The joint traced: the one whose estimated torque has been largest.
+    /// The joint traced (the observer's busiest).
     joint: usize,
-    peak: [f64; MAX_JOINTS],
 }
 
 impl Session {
-    /// Lets go of the session's namespaces; when nothing else lives in them
-    /// (the session ended while we watched, so its supervisor could not
-    /// clean them), removes what is left in /dev/shm.
-    fn close(self) {
-        let Self {
-            ns,
-            node,
-            status,
-            trainers,
-            ..
-        } = self;
-        drop(status);
-        drop(node);
-        for (_, t) in trainers {
-            let Trace {
-                ns, _node, command, ..
-            } = t;
-            drop(command);
-            drop(_node);
-            ns.remove_leftovers();
-        }
-        ns.remove_leftovers();
-    }
-
     fn open(base: &str) -> Option<Self> {
-        let ns = Namespace::host(base).ok()?;
-        if !ns.live_node_pids().iter().any(|(n, _)| n == "supervisor") {
-            return None;
-        }
-        let node = ns.node(&format!("top-{}", std::process::id())).ok()?;
-        let status = ns.subscriber(&node, topics::SESSION_STATUS).ok()?;
         Some(Self {
-            ns,
-            node,
-            status,
-            last: None,
-            trainers: BTreeMap::new(),
+            observer: tonus_client::SessionObserver::open(base, "top")?,
+            traces: BTreeMap::new(),
         })
     }
 
-    fn sample(&mut self, base: &str) {
-        if let Ok(Some(s)) = self.status.latest() {
-            self.last = Some(s);
-        }
-        let Some(s) = &self.last else { return };
-        for t in &s.trainers[..(s.count as usize).min(s.trainers.len())] {
-            let id = read_str(&t.id);
-            if !self.trainers.contains_key(&id)
-                && let Some(trace) = Trace::open(base, &id)
-            {
-                self.trainers.insert(id.clone(), trace);
-            }
-            if let Some(trace) = self.trainers.get_mut(&id) {
-                trace.sample();
-            }
-        }
-    }
-}
-
-impl Trace {
-    fn open(base: &str, id: &str) -> Option<Self> {
-        let ns = Namespace::trainer(base, id).ok()?;
-        let node = ns.node(&format!("top-{}", std::process::id())).ok()?;
-        let command = ns.subscriber(&node, topics::COMMAND).ok()?;
-        Some(Self {
-            ns,
-            _node: node,
-            command,
-            desired: VecDeque::with_capacity(TRACE_LEN),
-            estimated: VecDeque::with_capacity(TRACE_LEN),
-            last: None,
-            joint: 0,
-            peak: [0.0; MAX_JOINTS],
-        })
+    fn close(self) {
+        self.observer.close();
     }
 
     fn sample(&mut self) {
-        if let Ok(Some(c)) = self.command.latest() {
-            self.last = Some(c);
-        }
-        if let Some(c) = &self.last {
-            let n = (c.joints as usize).clamp(1, MAX_JOINTS);
-            for (p, e) in self.peak.iter_mut().zip(&c.estimated_effort).take(n) {
-                *p = p.max(e.abs());
+        self.observer.sample();
+        let trainers = self.observer.trainers();
+        self.traces.retain(|id, _| trainers.contains_key(id));
+        for (id, t) in trainers {
+            let seen = t.observed();
+            let Some(c) = seen.command else { continue };
+            let trace = self.traces.entry(id.clone()).or_default();
+            if seen.joint != trace.joint {
+                *trace = Trace {
+                    joint: seen.joint,
+                    ..Trace::default()
+                };
             }
-            let busiest = (0..n)
-                .max_by(|a, b| self.peak[*a].total_cmp(&self.peak[*b]))
-                .unwrap_or(0);
-            if busiest != self.joint {
-                self.joint = busiest;
-                self.desired.clear();
-                self.estimated.clear();
-            }
-            let j = self.joint;
-            keep(&mut self.desired, c.desired_effort[j]);
-            keep(&mut self.estimated, c.estimated_effort[j]);
+            keep(&mut trace.desired, c.desired_effort[trace.joint]);
+            keep(&mut trace.estimated, c.estimated_effort[trace.joint]);
         }
     }
 }
@@ -391,13 +317,18 @@ fn local_groups(sessions: &BTreeMap<String, Session>) -> Vec<Group> {
     sessions
         .iter()
         .map(|(base, s)| {
-            let lines = s.last.as_ref().map(|status| {
+            let lines = s.observer.status().map(|status| {
                 status.trainers[..(status.count as usize).min(status.trainers.len())]
                     .iter()
                     .map(|t| {
                         let id = read_str(&t.id);
-                        let trace = s.trainers.get(&id);
-                        let now = trace.and_then(|tr| tr.last.map(|c| (tr.joint, c))).map_or(
+                        let trace = s.traces.get(&id);
+                        let command = s
+                            .observer
+                            .trainers()
+                            .get(&id)
+                            .and_then(|o| o.observed().command);
+                        let now = trace.zip(command).map(|(tr, c)| (tr.joint, c)).map_or(
                             "-".to_string(),
                             |(j, c)| {
                                 format!(
@@ -484,10 +415,7 @@ pub fn run(once: bool, interval_s: f64, only: Option<&str>) -> anyhow::Result<Ex
             }
             let ended: Vec<String> = sessions
                 .iter()
-                .filter(|(b, s)| {
-                    !bases.contains(*b)
-                        || !s.ns.live_node_pids().iter().any(|(n, _)| n == "supervisor")
-                })
+                .filter(|(b, _)| !bases.contains(*b) || !tonus_client::is_running(b))
                 .map(|(b, _)| b.clone())
                 .collect();
             for b in ended {
@@ -503,8 +431,8 @@ pub fn run(once: bool, interval_s: f64, only: Option<&str>) -> anyhow::Result<Ex
                 }
             }
         }
-        for (b, s) in sessions.iter_mut() {
-            s.sample(b);
+        for s in sessions.values_mut() {
+            s.sample();
         }
         if signals::stop_requested() {
             break Ok(());

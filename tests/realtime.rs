@@ -392,5 +392,10 @@ fn a_client_that_comes_and_goes_is_counted_as_the_ports_and_not_the_loops() {
     let s = &d["steady"];
     assert_eq!(s["allocations"], 0, "{s}");
     assert!(s["port_allocations"].as_u64().is_some_and(|p| p > 0), "{s}");
+    // Mapping a new peer's memory, locked, faults its pages in: the ports'
+    // too, not the loop's.
+    assert_eq!(s["page_faults"]["minor"], 0, "{s}");
+    assert_eq!(s["page_faults"]["major"], 0, "{s}");
+    eprintln!("driver steady state with clients coming and going: {s}");
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }

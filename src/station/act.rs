@@ -71,48 +71,49 @@ impl Act {
         !matches!(self, Self::Estop)
     }
 
-    /// Runs the action on trainer `trainer` of the session in namespace
-    /// `base` (blocking); `active` is the running behaviour as the behaviour
-    /// host reports it (for [`Act::Set`]). The answer: `ok`, `message`, and
-    /// for a swap every field of `tonus swap --json`.
+    /// Runs the action on trainer `trainer` through `client` (blocking);
+    /// `active` is the running behaviour as the behaviour host reports it
+    /// (for [`Act::Set`]). The answer: `ok`, `message`, and for a swap every
+    /// field of `tonus swap --json`.
     pub fn run(
         &self,
-        base: &str,
+        client: &mut tonus_client::Session,
         trainer: &str,
         active: Option<&tonus_messages::SwapRequest>,
     ) -> anyhow::Result<serde_json::Value> {
         let done = |ok: bool, message: String| serde_json::json!({ "ok": ok, "message": message });
-        let swap = |behaviour: &str, entries: &[(String, tonus_plugin::Value)]| {
-            let req = tonus_behaviour_host::client::request(behaviour, entries, false)?;
-            let outcome =
-                tonus_behaviour_host::client::swap(base, trainer, req, Duration::from_secs(10))?;
-            let mut v = tonus_behaviour_host::client::outcome_json(&outcome);
+        let swap = |client: &mut tonus_client::Session,
+                    behaviour: &str,
+                    entries: &[(String, tonus_plugin::Value)]| {
+            let req = tonus_client::swap::request(behaviour, entries, false)?;
+            let outcome = client.swap(trainer, req, Duration::from_secs(10))?;
+            let mut v = outcome.json();
             v["ok"] = (v["status"] == "took-over").into();
             anyhow::Ok(v)
         };
         match self {
             Self::Estop => {
-                let pid = crate::control::estop_request(base, trainer)?;
-                Ok(done(
-                    true,
-                    format!("e-stop: the driver of {trainer} (pid {pid}) turned the output off"),
-                ))
+                let e = client.estop(trainer)?;
+                Ok(done(true, crate::control::estopped_words(trainer, &e)))
             }
-            Self::Release => Ok(done(true, crate::control::release_request(base, trainer)?)),
+            Self::Release => {
+                let r = client.release(trainer)?;
+                Ok(done(true, crate::control::released_words(trainer, &r)))
+            }
             Self::Restart { role } => {
-                let (ok, m) = crate::control::restart_request(base, trainer, role)?;
+                let (ok, m) = client.restart(trainer, role)?;
                 Ok(done(ok, m))
             }
             Self::Swap { behaviour, set } => {
                 let entries =
                     tonus_plugin_host::entries_from_args(set).map_err(|e| anyhow::anyhow!(e))?;
-                swap(behaviour, &entries)
+                swap(client, behaviour, &entries)
             }
             Self::Set { set } => {
                 let active = active.with_context(|| {
                     format!("{trainer}'s behaviour host has not said what it runs yet")
                 })?;
-                let (behaviour, mut entries) = tonus_behaviour_host::request_entries(active);
+                let (behaviour, mut entries) = tonus_client::swap::entries(active);
                 let new =
                     tonus_plugin_host::entries_from_args(set).map_err(|e| anyhow::anyhow!(e))?;
                 for (k, v) in new {
@@ -121,7 +122,7 @@ impl Act {
                         None => entries.push((k, v)),
                     }
                 }
-                swap(&behaviour, &entries)
+                swap(client, &behaviour, &entries)
             }
         }
     }

@@ -14,6 +14,7 @@
 
 mod act;
 pub mod bench;
+mod estops;
 mod protocol;
 pub mod record;
 pub mod remote;
@@ -66,6 +67,8 @@ struct App {
     hosts: remote::SharedHosts,
     /// The Zenoh session, when the station takes part.
     zenoh: std::sync::OnceLock<zenoh::Session>,
+    /// The e-stop thread, with its ports kept open.
+    estops: estops::Estops,
 }
 
 type Shared = Arc<App>;
@@ -152,7 +155,9 @@ pub fn run(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
             .name("station-watch".into())
             .spawn(move || watch::run(base, view, stop))?
     };
+    let (estops, estop_thread) = estops::Estops::start(base.to_string(), stop.clone())?;
     let app = Arc::new(App {
+        estops,
         base: base.to_string(),
         token,
         view,
@@ -226,6 +231,7 @@ pub fn run(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
     app.protocol.cancel();
     stop.store(true, Ordering::Relaxed);
     let _ = watcher.join();
+    let _ = estop_thread.join();
     runtime.shutdown_timeout(Duration::from_secs(1));
     served?;
     Ok(ExitCode::SUCCESS)
@@ -451,29 +457,45 @@ async fn trainer_action(
     } else {
         StatusCode::CONFLICT
     };
-    match blocking(move || run_act(&app, &id, &act)).await {
-        Ok(v) => {
-            let code = if v["ok"] == true {
-                StatusCode::OK
-            } else {
-                failed
-            };
-            (code, axum::Json(v)).into_response()
-        }
-        Err(r) => r,
-    }
+    let v = run_act(app, id, act).await;
+    let code = if v["ok"] == true {
+        StatusCode::OK
+    } else {
+        failed
+    };
+    (code, axum::Json(v)).into_response()
 }
 
-/// Runs `act` on trainer `id` of this host (blocking): the answer, with
-/// `ok` and `message` whatever happened.
-fn run_act(app: &App, id: &str, act: &act::Act) -> serde_json::Value {
+/// Runs `act` on trainer `id` of this host: the answer, with `ok` and
+/// `message` whatever happened. An e-stop goes to the e-stop thread; the
+/// rest run on a blocking thread with a client of their own.
+async fn run_act(app: Shared, id: String, act: act::Act) -> serde_json::Value {
+    let refused = |e: String| serde_json::json!({ "ok": false, "message": e });
+    if act == act::Act::Estop {
+        return match app.estops.estop(vec![id.clone()]).await.pop() {
+            Some(Ok(e)) => {
+                serde_json::json!({ "ok": true, "message": crate::control::estopped_words(&id, &e) })
+            }
+            Some(Err(e)) => refused(e),
+            None => refused("the e-stop thread gave no answer".into()),
+        };
+    }
     let active = app
         .view
         .lock()
         .ok()
-        .and_then(|v| v.latest.get(id).and_then(|l| l.active));
-    act.run(&app.base, id, active.as_ref())
-        .unwrap_or_else(|e| serde_json::json!({ "ok": false, "message": format!("{e:#}") }))
+        .and_then(|v| v.latest.get(&id).and_then(|l| l.active));
+    let base = app.base.clone();
+    let ran = blocking(move || {
+        let mut client = tonus_client::Session::connect(&base)?;
+        act.run(&mut client, &id, active.as_ref())
+    })
+    .await;
+    match ran {
+        Ok(Ok(v)) => v,
+        Ok(Err(e)) => refused(format!("{e:#}")),
+        Err(_) => refused("the action's thread failed".into()),
+    }
 }
 
 /// Every trainer of the session, each on its own thread at once.
@@ -495,21 +517,12 @@ async fn estop_all(State(app): State<Shared>) -> Response {
     if ids.is_empty() {
         return answer(StatusCode::CONFLICT, false, "no trainer is running");
     }
-    let tasks: Vec<_> = ids
+    let answers = app.estops.estop(ids.clone()).await;
+    let failed: Vec<String> = ids
         .iter()
-        .map(|id| {
-            let (base, id) = (app.base.clone(), id.clone());
-            tokio::task::spawn_blocking(move || crate::control::estop_request(&base, &id))
-        })
+        .zip(answers)
+        .filter_map(|(id, a)| a.err().map(|e| format!("{id}: {e}")))
         .collect();
-    let mut failed = Vec::new();
-    for (id, t) in ids.iter().zip(tasks) {
-        match t.await {
-            Ok(Ok(_)) => {}
-            Ok(Err(e)) => failed.push(format!("{id}: {e:#}")),
-            Err(e) => failed.push(format!("{id}: {e}")),
-        }
-    }
     if failed.is_empty() {
         answer(
             StatusCode::OK,

@@ -388,10 +388,7 @@ async fn answer(app: &Arc<App>, host: &str, rest: &str, payload: &str) -> serde_
             "{action} needs the station's token in the query (this bridge's token file); refused"
         ));
     }
-    let app = app.clone();
-    tokio::task::spawn_blocking(move || super::run_act(&app, &trainer, &act))
-        .await
-        .unwrap_or_else(|e| refuse(format!("{e}")))
+    super::run_act(app.clone(), trainer, act).await
 }
 
 /// Other hosts, as the station sees them.

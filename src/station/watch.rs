@@ -7,10 +7,10 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tonus_ipc::{Namespace, Node, Subscriber, topics};
+use tonus_client::{Observed, SessionObserver, TrainerObserver};
+use tonus_ipc::{Subscriber, topics};
 use tonus_messages::{
-    DeviceState, DriverState, Heartbeat, HostEvent, HostStatus, MotorCommand, SessionStatus,
-    read_str,
+    DeviceState, DriverState, Heartbeat, HostEvent, MotorCommand, SessionStatus, read_str,
 };
 use tonus_recorder::Incidents;
 
@@ -72,12 +72,9 @@ pub struct View {
 /// Shared between the watcher and the web handlers.
 pub type Shared = Arc<Mutex<View>>;
 
-struct TrainerWatch {
-    ns: Namespace,
-    _node: Node,
-    state: Subscriber<DeviceState>,
-    command: Subscriber<MotorCommand>,
-    host: Subscriber<HostStatus>,
+/// What the station reads of a trainer beyond its observer's latest
+/// values: every event, and the heartbeats' incidents.
+struct Events {
     host_events: Subscriber<HostEvent>,
     driver_hb: Subscriber<Heartbeat>,
     controller_hb: Subscriber<Heartbeat>,
@@ -85,62 +82,34 @@ struct TrainerWatch {
     /// Events seen, not yet handed to the view.
     new_events: Vec<serde_json::Value>,
     event_seq: u64,
-    period_s: f64,
     /// Plugin versions the host's events have named.
     versions: BTreeMap<String, String>,
-    last_state: Option<DeviceState>,
-    last_command: Option<MotorCommand>,
-    last_host: Option<HostStatus>,
-    /// The joint shown: the one with the largest torque so far.
-    joint: usize,
-    peak: Vec<f64>,
 }
 
-impl TrainerWatch {
-    fn open(base: &str, id: &str) -> Option<Self> {
-        let ns = Namespace::trainer(base, id).ok()?;
-        let node = ns.node(&format!("station-{}", std::process::id())).ok()?;
+impl Events {
+    fn open(t: &TrainerObserver) -> Option<Self> {
+        let (ns, node) = (t.namespace(), t.node());
         Some(Self {
-            state: ns.subscriber(&node, topics::STATE).ok()?,
-            command: ns.subscriber(&node, topics::COMMAND).ok()?,
-            host: ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST).ok()?,
             host_events: ns
-                .buffered_subscriber(
-                    &node,
-                    topics::EVENTS_BEHAVIOUR_HOST,
-                    tonus_ipc::RECORD_DEPTH,
-                )
+                .buffered_subscriber(node, topics::EVENTS_BEHAVIOUR_HOST, tonus_ipc::RECORD_DEPTH)
                 .ok()?,
-            driver_hb: ns.subscriber(&node, topics::HEARTBEAT_DRIVER).ok()?,
-            controller_hb: ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER).ok()?,
+            driver_hb: ns.subscriber(node, topics::HEARTBEAT_DRIVER).ok()?,
+            controller_hb: ns.subscriber(node, topics::HEARTBEAT_CONTROLLER).ok()?,
             incidents: Incidents::default(),
             new_events: Vec::new(),
             event_seq: 0,
-            period_s: 1e-3,
             versions: BTreeMap::new(),
-            ns,
-            _node: node,
-            last_state: None,
-            last_command: None,
-            last_host: None,
-            joint: 0,
-            peak: vec![0.0; tonus_messages::MAX_JOINTS],
         })
     }
 
-    fn sample(&mut self) {
-        if let Ok(Some(s)) = self.state.latest() {
-            if s.seq > 0 {
-                self.period_s = s.time_ns as f64 * 1e-9 / s.seq as f64;
-            }
-            self.last_state = Some(s);
-        }
-        let now_s = self.last_state.map_or(0.0, |s| s.time_ns as f64 * 1e-9);
+    fn sample(&mut self, seen: &Observed) {
+        let period_s = seen.period_s();
+        let now_s = seen.state.map_or(0.0, |s| s.time_ns as f64 * 1e-9);
         let mut host_events = Vec::new();
         let _ = self.host_events.drain(|e| host_events.push(*e));
         for e in host_events {
             self.event_seq += 1;
-            let v = tonus_recorder::host_event_json(&e, self.event_seq, self.period_s);
+            let v = tonus_recorder::host_event_json(&e, self.event_seq, period_s);
             if let (Some(b), Some(ver)) = (v["behaviour"].as_str(), v["version"].as_str())
                 && !ver.is_empty()
             {
@@ -155,32 +124,19 @@ impl TrainerWatch {
                 self.new_events.push(v);
             }
         }
-        if let Ok(Some(c)) = self.command.latest() {
-            let n = (c.joints as usize).clamp(1, tonus_messages::MAX_JOINTS);
-            for (p, e) in self.peak.iter_mut().zip(&c.estimated_effort).take(n) {
-                *p = p.max(e.abs());
-            }
-            self.joint = (0..n)
-                .max_by(|a, b| self.peak[*a].total_cmp(&self.peak[*b]))
-                .unwrap_or(0);
-            self.last_command = Some(c);
-        }
-        if let Ok(Some(h)) = self.host.latest() {
-            self.last_host = Some(h);
-        }
     }
+}
 
-    fn trace_sample(&self, n: u64, t_s: f64) -> Option<Sample> {
-        let (s, c) = (self.last_state?, self.last_command?);
-        let j = self.joint;
-        Some(Sample {
-            n,
-            t_s,
-            angle: s.position[j],
-            desired: c.desired_effort[j],
-            measured: c.estimated_effort[j],
-        })
-    }
+fn trace_sample(seen: &Observed, n: u64, t_s: f64) -> Option<Sample> {
+    let (s, c) = (seen.state?, seen.command?);
+    let j = seen.joint;
+    Some(Sample {
+        n,
+        t_s,
+        angle: s.position[j],
+        desired: c.desired_effort[j],
+        measured: c.estimated_effort[j],
+    })
 }
 
 fn driver_state_name(s: DriverState) -> &'static str {
@@ -197,7 +153,8 @@ fn driver_state_name(s: DriverState) -> &'static str {
 fn status_json(
     base: &str,
     s: Option<&SessionStatus>,
-    trainers: &BTreeMap<String, TrainerWatch>,
+    trainers: &BTreeMap<String, TrainerObserver>,
+    events: &BTreeMap<String, Events>,
 ) -> serde_json::Value {
     let Some(s) = s else {
         return serde_json::json!({ "namespace": base, "running": false, "trainers": [] });
@@ -206,16 +163,16 @@ fn status_json(
         .iter()
         .map(|t| {
             let id = read_str(&t.id);
-            let w = trainers.get(&id);
-            let host = w.and_then(|w| w.last_host);
+            let w = trainers.get(&id).map(TrainerObserver::observed);
+            let host = w.and_then(|w| w.host);
             let params: Vec<serde_json::Value> = host
-                .map(|h| tonus_behaviour_host::request_entries(&h.active).1)
+                .map(|h| tonus_client::swap::entries(&h.active).1)
                 .unwrap_or_default()
                 .into_iter()
                 .map(|(k, v)| serde_json::json!([k, crate::station::value_text(&v)]))
                 .collect();
             let driver = w
-                .and_then(|w| w.last_state)
+                .and_then(|w| w.state)
                 .map(|s| DriverState::from_u32(s.driver_state));
             let mut v = crate::control::trainer_json(t);
             if let Some(o) = v.as_object_mut() {
@@ -234,7 +191,11 @@ fn status_json(
                     );
                     o.insert(
                         "behaviour_version".into(),
-                        w.and_then(|w| w.versions.get(&name)).cloned().into(),
+                        events
+                            .get(&id)
+                            .and_then(|e| e.versions.get(&name))
+                            .cloned()
+                            .into(),
                     );
                 }
                 let joint = w.map_or(0, |w| w.joint);
@@ -265,69 +226,50 @@ pub fn run(base: String, shared: Shared, stop: Arc<std::sync::atomic::AtomicBool
     let keep = (TRACE_HZ * TRACE_S) as usize;
     let started = Instant::now();
     let mut n = 0u64;
-    let mut host: Option<(Namespace, Node, Subscriber<SessionStatus>)> = None;
-    let mut last: Option<SessionStatus> = None;
-    let mut trainers: BTreeMap<String, TrainerWatch> = BTreeMap::new();
+    let mut session: Option<SessionObserver> = None;
+    let mut events: BTreeMap<String, Events> = BTreeMap::new();
     let mut next = Instant::now();
     let mut alive = false;
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
         // Is the session there? (Looked at twice a second: it lists /dev/shm.)
         if n.is_multiple_of(50) {
-            alive = Namespace::host(&base).is_ok_and(|h| {
-                h.live_node_pids()
-                    .iter()
-                    .any(|(name, _)| name == "supervisor")
-            });
+            alive = tonus_client::is_running(&base);
         }
         if !alive {
             // The session ended (or never began): let go of everything of
-            // it, and leave nothing of ours in its namespaces.
-            if let Some((ns, node, sub)) = host.take() {
-                drop(sub);
-                drop(node);
-                ns.remove_leftovers();
+            // it, and leave nothing of ours in its namespaces (the events'
+            // ports first: they share the observers' nodes).
+            events.clear();
+            if let Some(o) = session.take() {
+                o.close();
             }
-            last = None;
-            for (_, t) in std::mem::take(&mut trainers) {
-                let ns = t.ns.clone();
-                drop(t);
-                ns.remove_leftovers();
-            }
-        } else if host.is_none()
-            && let Ok(ns) = Namespace::host(&base)
-            && let Ok(node) = ns.node(&format!("station-{}", std::process::id()))
-            && let Ok(sub) = ns.subscriber(&node, topics::SESSION_STATUS)
-        {
-            host = Some((ns, node, sub));
+        } else if session.is_none() {
+            session = SessionObserver::open(&base, "station");
         }
-        if let Some((_, _, sub)) = &host
-            && let Ok(Some(s)) = sub.latest()
-        {
-            last = Some(s);
-        }
-        if let Some(s) = &last {
-            let ids: Vec<String> = s.trainers[..(s.count as usize).min(s.trainers.len())]
-                .iter()
-                .map(|t| read_str(&t.id))
-                .collect();
-            trainers.retain(|id, _| ids.contains(id));
-            for id in &ids {
-                if !trainers.contains_key(id)
-                    && let Some(w) = TrainerWatch::open(&base, id)
+        if let Some(o) = &mut session {
+            o.sample();
+            let trainers = o.trainers();
+            events.retain(|id, _| trainers.contains_key(id));
+            for (id, t) in trainers {
+                if !events.contains_key(id)
+                    && let Some(e) = Events::open(t)
                 {
-                    trainers.insert(id.clone(), w);
+                    events.insert(id.clone(), e);
+                }
+                if let Some(e) = events.get_mut(id) {
+                    e.sample(t.observed());
                 }
             }
         }
-        for t in trainers.values_mut() {
-            t.sample();
-        }
         let t_s = started.elapsed().as_secs_f64();
-        let status = status_json(&base, last.as_ref(), &trainers);
+        let empty = BTreeMap::new();
+        let trainers = session.as_ref().map_or(&empty, SessionObserver::trainers);
+        let last = session.as_ref().and_then(|o| o.status().copied());
+        let status = status_json(&base, last.as_ref(), trainers, &events);
         if let Ok(mut v) = shared.lock() {
             v.traces.retain(|id, _| trainers.contains_key(id));
-            for (id, w) in &trainers {
-                if let Some(sample) = w.trace_sample(n, t_s) {
+            for (id, t) in trainers {
+                if let Some(sample) = trace_sample(t.observed(), n, t_s) {
                     let q = v.traces.entry(id.clone()).or_default();
                     if q.len() == keep {
                         q.pop_front();
@@ -337,24 +279,27 @@ pub fn run(base: String, shared: Shared, stop: Arc<std::sync::atomic::AtomicBool
             }
             v.latest.retain(|id, _| trainers.contains_key(id));
             v.events.retain(|id, _| trainers.contains_key(id));
-            for (id, w) in trainers.iter_mut() {
-                if let Some(state) = w.last_state {
+            for (id, t) in trainers {
+                let seen = t.observed();
+                if let Some(state) = seen.state {
                     v.latest.insert(
                         id.clone(),
                         Latest {
                             state,
-                            command: w.last_command,
-                            period_s: w.period_s,
-                            active: w.last_host.map(|h| h.active),
+                            command: seen.command,
+                            period_s: seen.period_s(),
+                            active: seen.host.map(|h| h.active),
                         },
                     );
                 }
-                let q = v.events.entry(id.clone()).or_default();
-                for e in w.new_events.drain(..) {
-                    if q.len() == EVENTS_KEPT {
-                        q.pop_front();
+                if let Some(e) = events.get_mut(id) {
+                    let q = v.events.entry(id.clone()).or_default();
+                    for e in e.new_events.drain(..) {
+                        if q.len() == EVENTS_KEPT {
+                            q.pop_front();
+                        }
+                        q.push_back(e);
                     }
-                    q.push_back(e);
                 }
             }
             v.status = status;
@@ -372,14 +317,8 @@ pub fn run(base: String, shared: Shared, stop: Arc<std::sync::atomic::AtomicBool
     }
     // Leave nothing of ours in the session's namespaces, even when the
     // session ended first (its own cleanup spared our live nodes then).
-    let mut spaces: Vec<Namespace> = trainers.values().map(|t| t.ns.clone()).collect();
-    drop(trainers);
-    if let Some((ns, node, sub)) = host {
-        drop(sub);
-        drop(node);
-        spaces.push(ns);
-    }
-    for ns in spaces {
-        ns.remove_leftovers();
+    events.clear();
+    if let Some(o) = session {
+        o.close();
     }
 }

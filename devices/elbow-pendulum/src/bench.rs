@@ -11,7 +11,6 @@ use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
-use tonus_behaviour_host::client;
 use tonus_bench_kit::plot::{self, Panel, Series, read_csv, stacked};
 use tonus_bench_kit::{Context, PaperBench, Scratch, progress};
 use tonus_ipc::{Namespace, topics};
@@ -242,12 +241,14 @@ fn swap_at_boundaries(
     cycles_per_trial: u64,
     trials: &mut Vec<Trial>,
 ) -> anyhow::Result<()> {
+    let mut client = tonus_client::Session::connect(base)?;
     for (j, condition) in sequence.iter().enumerate().skip(1) {
         if runner.is_finished() {
             bail!("participant {index}: the session ended before trial {j}");
         }
         let boundary = j as u64 * cycles_per_trial;
-        let mut req = client::request("assistance", &entries(condition, mass, length), false)?;
+        let mut req =
+            tonus_client::swap::request("assistance", &entries(condition, mass, length), false)?;
         req.start_cycle = boundary;
         // The loop holds at the next boundary until that swap is asked.
         req.hold_at_cycle = if j + 1 < sequence.len() {
@@ -257,7 +258,7 @@ fn swap_at_boundaries(
         };
         // Until the loop reaches the boundary, and the new behaviour's shadow
         // and fade after it: a trial of lockstep time at the slowest.
-        let outcome = client::swap(base, trainer, req, Duration::from_secs(600))?;
+        let outcome = client.swap(trainer, req, Duration::from_secs(600))?;
         if outcome.status() != Some(SwapStatus::TookOver) {
             bail!(
                 "participant {index}, trial {j}: {}",

@@ -82,7 +82,7 @@ fn d_duration() -> f64 {
     5.0
 }
 
-/// The forearm's length to the hand (the SPEC's ~0.25 m), m.
+/// The forearm's length to the hand (assumed, about 0.25 m), m.
 pub const FOREARM_M: f64 = 0.25;
 
 /// Joint positions, velocities and accelerations at one instant.

@@ -10,7 +10,6 @@
 
 #![warn(missing_docs)]
 
-pub mod client;
 pub mod engine;
 
 pub use tonus_roles::swap::{request_entries, swap_request};

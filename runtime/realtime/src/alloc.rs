@@ -15,7 +15,10 @@
 //! left) inside the next send or receive on it, and that allocates. The
 //! port operations of `tonus-ipc` run in [`port_operation`], so those
 //! allocations are counted apart ([`thread_port_allocations`]): a loop's
-//! own work (its step, its roles' code, a plugin) is what remains.
+//! own work (its step, its roles' code, a plugin) is what remains. So are
+//! the page faults of such a connection (it maps the peer's shared memory,
+//! which locked memory faults in at once): from its first allocation to the
+//! end of the port operation ([`thread_port_page_faults`]).
 
 use core::ffi::c_void;
 use std::cell::Cell;
@@ -30,6 +33,20 @@ thread_local! {
     /// Of `COUNT`, those inside a [`port_operation`].
     static PORT_COUNT: Cell<u64> = const { Cell::new(0) };
     static IN_PORT: Cell<bool> = const { Cell::new(false) };
+    /// The thread's (minor, major) page faults at the first allocation of
+    /// the port operation under way; `None` while it has made none.
+    static OP_FAULTS_FROM: Cell<Option<(u64, u64)>> = const { Cell::new(None) };
+    /// (minor, major) page faults inside port operations that allocated.
+    static PORT_FAULTS: Cell<(u64, u64)> = const { Cell::new((0, 0)) };
+}
+
+/// The calling thread's (minor, major) page faults; one system call, no
+/// allocation (callable inside `malloc`).
+pub(crate) fn faults_now() -> (u64, u64) {
+    // SAFETY: getrusage writes into a struct we own.
+    let mut u: libc::rusage = unsafe { core::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut u) };
+    (u.ru_minflt.max(0) as u64, u.ru_majflt.max(0) as u64)
 }
 
 #[inline]
@@ -40,6 +57,9 @@ fn count() {
     let _ = COUNT.try_with(|c| c.set(c.get() + 1));
     if IN_PORT.try_with(Cell::get).unwrap_or(false) {
         let _ = PORT_COUNT.try_with(|c| c.set(c.get() + 1));
+        if OP_FAULTS_FROM.try_with(Cell::get).ok().flatten().is_none() {
+            let _ = OP_FAULTS_FROM.try_with(|f| f.set(Some(faults_now())));
+        }
     }
 }
 
@@ -52,6 +72,15 @@ pub fn port_operation<R>(f: impl FnOnce() -> R) -> R {
     let outer = IN_PORT.try_with(|p| p.replace(true)).unwrap_or(false);
     let r = f();
     let _ = IN_PORT.try_with(|p| p.set(outer));
+    // The outermost operation that allocated (a connection) closes its
+    // page-fault count; one that did not costs nothing more.
+    if !outer && let Some((minor, major)) = OP_FAULTS_FROM.try_with(Cell::take).ok().flatten() {
+        let (m, j) = faults_now();
+        let _ = PORT_FAULTS.try_with(|p| {
+            let (pm, pj) = p.get();
+            p.set((pm + m.saturating_sub(minor), pj + j.saturating_sub(major)));
+        });
+    }
     r
 }
 
@@ -203,6 +232,12 @@ pub fn thread_allocations() -> Option<u64> {
     INSTALLED
         .load(Ordering::Relaxed)
         .then(|| COUNT.try_with(Cell::get).unwrap_or(0))
+}
+
+/// The calling thread's (minor, major) page faults inside port operations
+/// that allocated (connections), from their first allocation on.
+pub fn thread_port_page_faults() -> (u64, u64) {
+    PORT_FAULTS.try_with(Cell::get).unwrap_or((0, 0))
 }
 
 /// Of [`thread_allocations`], those made inside a [`port_operation`].

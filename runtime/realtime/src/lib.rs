@@ -509,13 +509,15 @@ pub struct PageFaults {
 
 /// The calling thread's page faults so far.
 pub fn thread_page_faults() -> PageFaults {
-    // SAFETY: getrusage writes into a struct we own.
-    let mut u: libc::rusage = unsafe { core::mem::zeroed() };
-    unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut u) };
-    PageFaults {
-        minor: u.ru_minflt.max(0) as u64,
-        major: u.ru_majflt.max(0) as u64,
-    }
+    let (minor, major) = alloc::faults_now();
+    PageFaults { minor, major }
+}
+
+/// Of [`thread_page_faults`], those of iceoryx2 connecting a port
+/// ([`alloc::thread_port_page_faults`]).
+pub fn thread_port_page_faults() -> PageFaults {
+    let (minor, major) = alloc::thread_port_page_faults();
+    PageFaults { minor, major }
 }
 
 /// What a loop did in its steady state: from the end of warm-up to its end.
@@ -532,8 +534,12 @@ pub struct Steady {
     /// came or went, within a send or a receive (not in `allocations`).
     #[serde(default)]
     pub port_allocations: Option<u64>,
-    /// The loop thread's page faults.
+    /// The loop thread's page faults, but those of `port_page_faults`.
     pub page_faults: PageFaults,
+    /// Page faults of iceoryx2 connecting the loop's ports to a peer (it
+    /// maps the peer's memory; not in `page_faults`).
+    #[serde(default)]
+    pub port_page_faults: PageFaults,
 }
 
 /// Cycles a loop runs before its steady state is measured.
@@ -553,6 +559,7 @@ struct Start {
     allocations: Option<u64>,
     port_allocations: Option<u64>,
     page_faults: PageFaults,
+    port_page_faults: PageFaults,
 }
 
 impl Meter {
@@ -566,6 +573,7 @@ impl Meter {
                 allocations: alloc::thread_allocations(),
                 port_allocations: alloc::thread_port_allocations(),
                 page_faults: thread_page_faults(),
+                port_page_faults: thread_port_page_faults(),
             });
         }
     }
@@ -574,7 +582,11 @@ impl Meter {
     /// got past warm-up).
     pub fn finish(&self, cycles: u64) -> Option<Steady> {
         let from = self.from?;
-        let now = thread_page_faults();
+        let (now, ports_now) = (thread_page_faults(), thread_port_page_faults());
+        let port_page_faults = PageFaults {
+            minor: ports_now.minor.saturating_sub(from.port_page_faults.minor),
+            major: ports_now.major.saturating_sub(from.port_page_faults.major),
+        };
         let measured = cycles.saturating_sub(from.cycle);
         let since = |a: Option<u64>, b: Option<u64>| a.zip(b).map(|(a, b)| b.saturating_sub(a));
         let all = since(from.allocations, alloc::thread_allocations());
@@ -586,9 +598,16 @@ impl Meter {
             allocations_per_cycle: allocations.map(|a| a as f64 / measured.max(1) as f64),
             port_allocations: ports,
             page_faults: PageFaults {
-                minor: now.minor.saturating_sub(from.page_faults.minor),
-                major: now.major.saturating_sub(from.page_faults.major),
+                minor: now
+                    .minor
+                    .saturating_sub(from.page_faults.minor)
+                    .saturating_sub(port_page_faults.minor),
+                major: now
+                    .major
+                    .saturating_sub(from.page_faults.major)
+                    .saturating_sub(port_page_faults.major),
             },
+            port_page_faults,
         })
     }
 }

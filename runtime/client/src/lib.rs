@@ -1,0 +1,483 @@
+//! A client of a running session: its status, and per trainer e-stop,
+//! release, restart and swap, on ports it keeps open.
+//!
+//! `tonus status`, `tonus estop`, `tonus restart`, `tonus swap`, the station,
+//! the Zenoh bridge, the protocols and the benches all go through
+//! [`Session`]. A session client opens a trainer's ports the first time it
+//! is asked about that trainer and keeps them: an e-stop from a long-lived
+//! client (the station's) is one publish, one wake-up and the driver's next
+//! cycle, with no node to create and no connection for the driver's loop to
+//! make. A short-lived one (`tonus estop`) pays for its node once.
+//!
+//! While a client lives, its nodes keep the session's namespaces in
+//! `/dev/shm`; it removes what is left of them when it is dropped or told to
+//! [`Session::let_go`], once no other node lives there.
+//!
+//! Ports are not `Send` (iceoryx2's), so a client lives on one thread.
+
+use anyhow::{Context, bail};
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+use tonus_ipc::clock::monotonic_ns;
+use tonus_ipc::{Namespace, Node, Publisher, Subscriber, Wake, next_response, topics};
+use tonus_messages::{
+    DeviceState, DriverControl, DriverRequest, DriverState, SessionStatus, SupervisorRequest,
+    SupervisorResponse, SwapRequest, SwapResponse, SwapStatus, TrainerStatus, read_str, write_str,
+};
+
+pub mod observe;
+pub mod swap;
+
+pub use observe::{Observed, SessionObserver, TrainerObserver};
+pub use swap::Outcome;
+
+/// How long an e-stop or a release waits for the driver to show it took it.
+pub const CONFIRM_WITHIN: Duration = Duration::from_millis(500);
+
+/// A client of the session in one namespace (its `--namespace` base).
+pub struct Session {
+    base: String,
+    host: Namespace,
+    /// `None` only while the client is dropped.
+    ports: Option<HostPorts>,
+    trainers: BTreeMap<String, Trainer>,
+}
+
+/// The session's own ports, in the host namespace.
+struct HostPorts {
+    // Ports before the node they were opened on (fields drop in order).
+    status: Subscriber<SessionStatus>,
+    supervisor: tonus_ipc::Client<SupervisorRequest, SupervisorResponse>,
+    _node: Node,
+}
+
+/// One trainer's ports.
+struct Trainer {
+    ns: Namespace,
+    state: Subscriber<DeviceState>,
+    control: Publisher<DriverControl>,
+    wake: Wake,
+    swap: tonus_ipc::Client<SwapRequest, SwapResponse>,
+    _node: Node,
+}
+
+/// An e-stop the driver took.
+#[derive(Debug, Clone, Copy)]
+pub struct Estopped {
+    /// The driver's process.
+    pub driver_pid: u32,
+    /// The first state that shows it (its `seq`).
+    pub state_seq: u64,
+    /// From the request to that state's publication, on the host's
+    /// monotonic clock, s.
+    pub latency_s: f64,
+}
+
+/// What a release did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Released {
+    /// The driver left its latch; the output ramps back on.
+    Released {
+        /// The driver's process.
+        driver_pid: u32,
+    },
+    /// The output was on: nothing to release.
+    NotStopped,
+}
+
+/// A node name unique on this host.
+fn node_name(what: &str) -> String {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    format!("{what}-{}-{n}", std::process::id())
+}
+
+/// Whether the states a driver publishes show that it took a request sent
+/// at `sent_ns`. A state published after the request can come from a cycle
+/// that read the driver's requests before it arrived (and a watchdog trip
+/// latches too); the driver's next cycle reads them after that state's
+/// publication. So the answer is the first latched state that follows a
+/// state published after the request.
+#[derive(Debug, Clone, Copy)]
+struct Confirm {
+    sent_ns: u64,
+    /// The first state seen published after the request.
+    after_seq: Option<u64>,
+}
+
+impl Confirm {
+    fn new(sent_ns: u64) -> Self {
+        Self {
+            sent_ns,
+            after_seq: None,
+        }
+    }
+
+    /// Looks at the newest state; true once it shows the e-stop.
+    fn shows_estop(&mut self, s: &DeviceState) -> bool {
+        if s.publish_mono_ns <= self.sent_ns {
+            return false;
+        }
+        match self.after_seq {
+            Some(first) => s.seq > first && latched(s),
+            None => {
+                self.after_seq = Some(s.seq);
+                false
+            }
+        }
+    }
+}
+
+fn latched(s: &DeviceState) -> bool {
+    DriverState::from_u32(s.driver_state) == DriverState::FaultLatched
+}
+
+/// Whether the supervisor of namespace `base` is alive.
+pub fn is_running(base: &str) -> bool {
+    Namespace::host(base).is_ok_and(|h| {
+        h.live_node_pids()
+            .iter()
+            .any(|(name, _)| name == "supervisor")
+    })
+}
+
+impl Session {
+    /// A client of the session running in namespace `base`; an error when
+    /// none runs there.
+    pub fn connect(base: &str) -> anyhow::Result<Self> {
+        let host = Namespace::host(base)?;
+        if !is_running(base) {
+            bail!("no session is running in namespace {base}");
+        }
+        let node = host.node(&node_name("client"))?;
+        let ports = HostPorts {
+            status: host.subscriber(&node, topics::SESSION_STATUS)?,
+            supervisor: host.client(&node, topics::CONTROL_SUPERVISOR)?,
+            _node: node,
+        };
+        Ok(Self {
+            ports: Some(ports),
+            host,
+            base: base.to_string(),
+            trainers: BTreeMap::new(),
+        })
+    }
+
+    /// The namespace base.
+    pub fn base(&self) -> &str {
+        &self.base
+    }
+
+    /// Whether the session's supervisor is still alive (lists the
+    /// namespace's nodes: not for every cycle of a loop).
+    pub fn is_running(&self) -> bool {
+        is_running(&self.base)
+    }
+
+    fn ports(&self) -> anyhow::Result<&HostPorts> {
+        self.ports.as_ref().context("the session client is closed")
+    }
+
+    /// The session's newest status, waiting up to `timeout` for the first.
+    pub fn status(&self, timeout: Duration) -> anyhow::Result<SessionStatus> {
+        let start = Instant::now();
+        loop {
+            if let Some(s) = self.ports()?.status.latest()? {
+                return Ok(s);
+            }
+            if start.elapsed() > timeout {
+                bail!(
+                    "the session in namespace {} published no status within {timeout:?}",
+                    self.base
+                );
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Trainer `id`'s entry in the newest status (waiting up to a second
+    /// for one).
+    pub fn trainer_status(&self, id: &str) -> anyhow::Result<TrainerStatus> {
+        let s = self.status(Duration::from_secs(1))?;
+        s.trainers[..(s.count as usize).min(s.trainers.len())]
+            .iter()
+            .find(|t| read_str(&t.id) == id)
+            .copied()
+            .with_context(|| format!("the session in namespace {} has no trainer {id}", self.base))
+    }
+
+    /// Trainer `id`'s ports, opened the first time.
+    fn trainer(&mut self, id: &str) -> anyhow::Result<&mut Trainer> {
+        if !self.trainers.contains_key(id) {
+            let ns = Namespace::trainer(&self.base, id)?;
+            if !ns.live_node_pids().iter().any(|(n, _)| n == "driver") {
+                bail!(
+                    "trainer {id} has no running driver in namespace {}",
+                    ns.prefix()
+                );
+            }
+            let node = ns.node(&node_name("client"))?;
+            let t = Trainer {
+                state: ns.subscriber(&node, topics::STATE)?,
+                control: ns.publisher(&node, topics::CONTROL_DRIVER)?,
+                wake: ns.notifier(&node, topics::WAKE_DRIVER)?,
+                swap: ns.client(&node, topics::CONTROL_BEHAVIOUR)?,
+                _node: node,
+                ns,
+            };
+            self.trainers.insert(id.to_string(), t);
+        }
+        self.trainers
+            .get_mut(id)
+            .context("a trainer's ports just opened are gone")
+    }
+
+    /// Opens the ports of every trainer the newest status lists (those
+    /// whose driver runs), so that the first request to each costs no more
+    /// than the next: for a client that waits for requests.
+    pub fn open_all(&mut self) {
+        let Ok(s) = self.status(Duration::ZERO) else {
+            return;
+        };
+        for t in &s.trainers[..(s.count as usize).min(s.trainers.len())] {
+            let _ = self.trainer(&read_str(&t.id));
+        }
+    }
+
+    /// Trainer `id`'s newest state, if its driver published one.
+    pub fn state(&mut self, id: &str) -> anyhow::Result<Option<DeviceState>> {
+        Ok(self.trainer(id)?.state.latest()?)
+    }
+
+    /// E-stops trainer `id` and waits until its driver shows it took it.
+    pub fn estop(&mut self, id: &str) -> anyhow::Result<Estopped> {
+        self.estop_all(&[id])
+            .pop()
+            .context("no answer for the trainer")?
+    }
+
+    /// E-stops every trainer of `ids` at once (all requests first, then
+    /// the confirmations), each answered on its own.
+    pub fn estop_all(&mut self, ids: &[&str]) -> Vec<anyhow::Result<Estopped>> {
+        let sent: Vec<anyhow::Result<u64>> = ids
+            .iter()
+            .map(|id| self.request(id, DriverRequest::EStop))
+            .collect();
+        // Every request is out before anything else is asked.
+        let pids: BTreeMap<String, u32> = self
+            .status(Duration::from_millis(200))
+            .map(|s| {
+                s.trainers[..(s.count as usize).min(s.trainers.len())]
+                    .iter()
+                    .map(|t| (read_str(&t.id), t.pids[0]))
+                    .collect()
+            })
+            .unwrap_or_default();
+        let mut out: Vec<Option<anyhow::Result<Estopped>>> = sent
+            .iter()
+            .map(|s| s.as_ref().err().map(|e| Err(anyhow::anyhow!("{e:#}"))))
+            .collect();
+        let mut confirm: Vec<Option<Confirm>> = sent
+            .iter()
+            .map(|s| s.as_ref().ok().map(|&ns| Confirm::new(ns)))
+            .collect();
+        let started = Instant::now();
+        while out.iter().any(Option::is_none) {
+            for (i, id) in ids.iter().enumerate() {
+                let (Some(c), None) = (&mut confirm[i], &out[i]) else {
+                    continue;
+                };
+                let state = match self.trainer(id).map(|t| t.state.latest()) {
+                    Ok(Ok(s)) => s,
+                    Ok(Err(e)) => {
+                        out[i] = Some(Err(e.into()));
+                        continue;
+                    }
+                    Err(e) => {
+                        out[i] = Some(Err(e));
+                        continue;
+                    }
+                };
+                if let Some(s) = state
+                    && c.shows_estop(&s)
+                {
+                    out[i] = Some(Ok(Estopped {
+                        driver_pid: pids.get(*id).copied().unwrap_or(0),
+                        state_seq: s.seq,
+                        latency_s: s.publish_mono_ns.saturating_sub(c.sent_ns) as f64 * 1e-9,
+                    }));
+                }
+            }
+            if started.elapsed() > CONFIRM_WITHIN {
+                for (i, o) in out.iter_mut().enumerate() {
+                    if o.is_none() {
+                        *o = Some(Err(anyhow::anyhow!(
+                            "the driver of {} did not show the e-stop within {CONFIRM_WITHIN:?}: its output may still be on",
+                            ids[i]
+                        )));
+                    }
+                }
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        out.into_iter().flatten().collect()
+    }
+
+    /// Sends `request` to trainer `id`'s driver, stamped now, and wakes it;
+    /// when it was sent (monotonic ns).
+    fn request(&mut self, id: &str, request: DriverRequest) -> anyhow::Result<u64> {
+        let t = self.trainer(id)?;
+        let now = monotonic_ns();
+        t.control.publish(&DriverControl {
+            seq: now,
+            sent_mono_ns: now,
+            request: request as u32,
+            reserved: 0,
+        })?;
+        t.wake.notify()?;
+        Ok(now)
+    }
+
+    /// Releases trainer `id`'s latch (an e-stop's or a fault's) and waits
+    /// until the output ramps back on.
+    pub fn release(&mut self, id: &str) -> anyhow::Result<Released> {
+        let driver_pid = self.trainer_status(id).map_or(0, |t| t.pids[0]);
+        let started = Instant::now();
+        let first = loop {
+            if let Some(s) = self.state(id)? {
+                break s;
+            }
+            if started.elapsed() > Duration::from_secs(2) {
+                bail!("no state from the driver of {id} within 2 s");
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        if !latched(&first) {
+            return Ok(Released::NotStopped);
+        }
+        self.request(id, DriverRequest::Enable)?;
+        let started = Instant::now();
+        while started.elapsed() < Duration::from_secs(2) {
+            if let Some(s) = self.state(id)?
+                && !latched(&s)
+            {
+                return Ok(Released::Released { driver_pid });
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        bail!("the driver of {id} did not leave its latch within 2 s");
+    }
+
+    /// Asks the supervisor to restart trainer `id`'s `role`; whether it did,
+    /// and its answer.
+    pub fn restart(&self, id: &str, role: &str) -> anyhow::Result<(bool, String)> {
+        let mut req = SupervisorRequest::default();
+        write_str(&mut req.trainer, id);
+        write_str(&mut req.role, role);
+        let pending = self.ports()?.supervisor.send(req)?;
+        let start = Instant::now();
+        loop {
+            if let Some(r) = next_response(&pending)? {
+                return Ok((r.ok == 1, read_str(&r.message)));
+            }
+            if start.elapsed() > Duration::from_secs(5) {
+                bail!("the supervisor did not answer");
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Sends a swap request to trainer `id`'s behaviour host and follows it
+    /// to its end (took over, failed or refused), up to `timeout`.
+    pub fn swap(
+        &mut self,
+        id: &str,
+        req: SwapRequest,
+        timeout: Duration,
+    ) -> anyhow::Result<Outcome> {
+        let t = self.trainer(id)?;
+        let started = Instant::now();
+        let pending = t.swap.send(req).context("sending the swap request")?;
+        let mut answered = false;
+        loop {
+            if tonus_ipc::signals::stop_requested() {
+                bail!("stopped by a signal before the swap ended");
+            }
+            if started.elapsed() > timeout {
+                bail!(
+                    "no {} from trainer {id} within {timeout:?}",
+                    if answered { "takeover" } else { "answer" }
+                );
+            }
+            match next_response(&pending)? {
+                Some(r) => {
+                    answered = true;
+                    if SwapStatus::from_u32(r.status) != Some(SwapStatus::Accepted) {
+                        return Ok(Outcome {
+                            last: r,
+                            wall: started.elapsed(),
+                        });
+                    }
+                }
+                None => std::thread::sleep(Duration::from_millis(1)),
+            }
+        }
+    }
+
+    /// Closes every trainer's ports and removes what the session left of
+    /// their namespaces (only where no node lives any more).
+    pub fn let_go(&mut self) {
+        for (_, t) in std::mem::take(&mut self.trainers) {
+            let ns = t.ns.clone();
+            drop(t);
+            ns.remove_leftovers();
+        }
+    }
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        self.let_go();
+        drop(self.ports.take());
+        self.host.remove_leftovers();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(seq: u64, publish_mono_ns: u64, driver: DriverState) -> DeviceState {
+        DeviceState {
+            seq,
+            publish_mono_ns,
+            driver_state: driver as u32,
+            ..DeviceState::default()
+        }
+    }
+
+    #[test]
+    fn a_latch_from_before_the_request_was_read_is_not_the_answer() {
+        let mut c = Confirm::new(1_000);
+        // Published before the request: says nothing.
+        assert!(!c.shows_estop(&state(7, 900, DriverState::FaultLatched)));
+        // Published after it, latched (a watchdog trip, say), but its cycle
+        // may have read the requests before the request came.
+        assert!(!c.shows_estop(&state(8, 1_100, DriverState::FaultLatched)));
+        // The same state again (a fast poll): still not.
+        assert!(!c.shows_estop(&state(8, 1_100, DriverState::FaultLatched)));
+        // The next cycle read the requests after state 8 was out.
+        assert!(c.shows_estop(&state(9, 2_100, DriverState::FaultLatched)));
+    }
+
+    #[test]
+    fn an_output_still_on_after_the_request_is_not_an_estop() {
+        let mut c = Confirm::new(1_000);
+        assert!(!c.shows_estop(&state(8, 1_100, DriverState::Active)));
+        assert!(!c.shows_estop(&state(9, 2_100, DriverState::Active)));
+        // A poll that missed states in between still needs one after the first.
+        let mut c = Confirm::new(1_000);
+        assert!(!c.shows_estop(&state(20, 5_000, DriverState::FaultLatched)));
+        assert!(c.shows_estop(&state(21, 6_000, DriverState::FaultLatched)));
+    }
+}
