@@ -676,6 +676,9 @@ pub fn run(
         .transpose()?;
     let mut meter = tonus_realtime::Meter::default();
     let mut wakeups = 0u64;
+    // The longest the loop went between two steps (its own stalls, which
+    // a controller sees as a stale reference).
+    let (mut last_step_ns, mut max_step_gap_ns) = (None::<u64>, 0u64);
 
     let group_node = group_ns.node("behaviour-host-group")?;
     let wake_controller = group_ns.notifier(&group_node, topics::WAKE_CONTROLLER)?;
@@ -715,6 +718,11 @@ pub fn run(
             }
         }
         if stepped {
+            let now = tonus_ipc::clock::monotonic_ns();
+            if let Some(last) = last_step_ns {
+                max_step_gap_ns = max_step_gap_ns.max(now.saturating_sub(last));
+            }
+            last_step_ns = Some(now);
             meter.cycle(wakeups);
             wakeups += 1;
             STEPS.fetch_add(1, Ordering::SeqCst);
@@ -753,6 +761,7 @@ pub fn run(
             step_s: u.step_ns as f64 * 1e-9,
             realtime: Some(realtime.clone()),
             steady,
+            max_step_gap_us: max_step_gap_ns as f64 * 1e-3,
         })
         .collect();
     drop(units);

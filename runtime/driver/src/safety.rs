@@ -93,6 +93,8 @@ struct Open {
     stall_ms: Option<f64>,
     controller_restarted: Option<bool>,
     way_back: Option<WayBack>,
+    /// It would have resumed but for [`MAX_RESUMES`].
+    budget_spent: bool,
 }
 
 /// The state machine. Preallocated; a cycle allocates nothing.
@@ -243,7 +245,17 @@ impl Safety {
             self.since = k;
             tripped = true;
         }
-        if !tripped && self.may_resume(k, i) {
+        let (would, budget) = self.may_resume(k, i);
+        if !tripped
+            && would
+            && !budget
+            && let Some(o) = self.open.as_mut()
+            && !o.budget_spent
+        {
+            o.budget_spent = true;
+            self.sync();
+        }
+        if !tripped && would && budget {
             // Ramp back on from where the fade has reached.
             let level = self.trip_scale * self.fade_level(k);
             self.state = DriverState::Enabling;
@@ -277,24 +289,29 @@ impl Safety {
         1.0 - ((k - self.since) as f64 / self.timing.ramp_cycles as f64).min(1.0)
     }
 
-    fn may_resume(&self, k: u64, i: &Inputs) -> bool {
+    /// (whether this cycle shows a stall to resume from, whether the
+    /// resume budget allows it).
+    fn may_resume(&self, k: u64, i: &Inputs) -> (bool, bool) {
         let t = self.timing;
-        let Some(o) = self.open else { return false };
-        self.state == DriverState::FaultLatched
+        let Some(o) = self.open else {
+            return (false, false);
+        };
+        let stall = self.state == DriverState::FaultLatched
             && !self.estopped
             && o.cause == Cause::Watchdog
             && t.resume_within_cycles > 0
             && k - o.start_cycle <= t.resume_within_cycles
             && o.fresh_run >= t.timeout_cycles
             && o.pid != 0
-            && i.controller_pid == o.pid
-            && self
-                .recent_resumes
-                .iter()
-                .flatten()
-                .filter(|&&c| k - c < t.resume_window_cycles)
-                .count()
-                < MAX_RESUMES
+            && i.controller_pid == o.pid;
+        let budget = self
+            .recent_resumes
+            .iter()
+            .flatten()
+            .filter(|&&c| k - c < t.resume_window_cycles)
+            .count()
+            < MAX_RESUMES;
+        (stall, budget)
     }
 
     /// The output goes off in cycle `k` for `cause` (called before the
@@ -327,6 +344,7 @@ impl Safety {
                 controller_restarted: None,
                 stall_ms: None,
                 way_back: None,
+                resume_budget_spent: false,
             });
             self.intervals.len() - 1
         });
@@ -340,6 +358,7 @@ impl Safety {
             stall_ms: None,
             controller_restarted: None,
             way_back: None,
+            budget_spent: false,
         });
     }
 
@@ -361,6 +380,7 @@ impl Safety {
             x.stall_ms = o.stall_ms;
             x.controller_restarted = o.controller_restarted;
             x.way_back = o.way_back;
+            x.resume_budget_spent = o.budget_spent;
         }
     }
 
@@ -372,6 +392,7 @@ impl Safety {
             x.stall_ms = o.stall_ms;
             x.controller_restarted = o.controller_restarted;
             x.way_back = o.way_back;
+            x.resume_budget_spent = o.budget_spent;
         }
     }
 
@@ -720,6 +741,24 @@ mod tests {
         run(&mut s, k + 20, k + 300, true);
         assert_eq!(s.state(), DriverState::FaultLatched);
         assert_eq!(s.resumes, MAX_RESUMES as u64);
+        // The one it did not resume says why: it would have.
+        let last = s.intervals()[MAX_RESUMES];
+        assert!(last.resume_budget_spent, "{last:?}");
+        assert!(
+            s.intervals()[..MAX_RESUMES]
+                .iter()
+                .all(|x| !x.resume_budget_spent)
+        );
+        s.cycle(
+            k + 300,
+            &Inputs {
+                request: DriverRequest::Enable,
+                ..inputs(true)
+            },
+        );
+        let last = s.intervals()[MAX_RESUMES];
+        assert_eq!(last.way_back, Some(WayBack::ReEnabled));
+        assert!(last.machine_stall(), "{last:?}");
         // Ten seconds after the first resume, it may again.
         let mut s2 = active(300);
         let mut k = 300;

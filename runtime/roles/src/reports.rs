@@ -217,18 +217,29 @@ pub struct OffInterval {
     pub stall_ms: Option<f64>,
     /// How it came back.
     pub way_back: Option<WayBack>,
+    /// Watchdog: the driver would have resumed (the same controller's
+    /// fresh commands within the resume window) but had resumed
+    /// its most times in ten seconds already (the driver's `MAX_RESUMES`), so it
+    /// waited for an enable request instead.
+    #[serde(default)]
+    pub resume_budget_spent: bool,
 }
 
 impl OffInterval {
     /// The machine's stall, not a failure: a watchdog trip with the same
     /// controller alive, ramped back on by the driver itself once that
-    /// controller's commands came again. (On a kernel without preemption a
-    /// busy machine holds a real-time loop a few ms; a failure does not end
-    /// this way.)
+    /// controller's commands came again, or, on a machine that stalled more
+    /// often than the driver resumes, one it would have resumed, re-enabled
+    /// by the supervisor. (On a kernel without preemption a busy machine
+    /// holds a real-time loop a few ms; a failure does not end this way.)
     pub fn machine_stall(&self) -> bool {
         self.cause == Cause::Watchdog
             && self.controller_restarted == Some(false)
-            && self.way_back == Some(WayBack::Resumed)
+            && match self.way_back {
+                Some(WayBack::Resumed) => true,
+                Some(WayBack::ReEnabled) => self.resume_budget_spent,
+                None => false,
+            }
     }
 
     /// [`OffInterval::machine_stall`] of an interval as a report's JSON
@@ -358,6 +369,11 @@ pub struct HostReport {
     /// Its loop thread's steady state: allocations and page faults after warm-up.
     #[serde(default)]
     pub steady: Option<Steady>,
+    /// The longest its loop went between two steps, µs, on the host's
+    /// monotonic clock (a stall of its own; the controller sees one longer
+    /// than the reference timeout as a stale reference).
+    #[serde(default, deserialize_with = "tonus_device::lenient::f64")]
+    pub max_step_gap_us: f64,
 }
 
 /// The exit code of a group's behaviour host whose plugin crashed or hung

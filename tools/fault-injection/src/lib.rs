@@ -169,6 +169,10 @@ pub const BYSTANDER_GAP_MS: f64 = 200.0;
 /// The elbow trainer's reference timeout, ms (`reference_timeout_s`): a
 /// controller falls back after this long without a fresh reference.
 pub const REFERENCE_TIMEOUT_MS: f64 = 20.0;
+/// The elbow trainer's loop period, ms: a reference is stale after
+/// [`REFERENCE_TIMEOUT_MS`] of states, which a host that paused a period
+/// less than that already misses.
+pub const PERIOD_MS: f64 = 1.0;
 
 /// What the other trainer went through while the victim failed.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -194,22 +198,28 @@ pub struct Bystander {
     pub machine_stalls: u64,
     /// Times its controller fell back to the safe behaviour.
     pub fallbacks: u64,
+    /// The longest its behaviour host's loop went between two steps, ms
+    /// (as the host reports it).
+    pub host_max_gap_ms: f64,
 }
 
 impl Bystander {
     /// Whole: every cycle run, never paused longer than
     /// [`BYSTANDER_GAP_MS`], its output off only for the machine's stalls,
     /// its controller on the safe behaviour only when the machine held its
-    /// driver itself (the loop above all its roles) for as long as the
-    /// reference timeout: a fault reaching its behaviour host does not stop
-    /// its driver.
+    /// driver (the loop above all its roles) or its behaviour host's own
+    /// loop for as long as the reference timeout (the loops' own reports
+    /// say so): a fault that reaches its behaviour host otherwise, a host
+    /// that ran but did not publish, is not whole.
     pub fn whole(&self) -> bool {
         self.expected > 0
             && self.cycles == self.expected
             && self.max_state_gap_ms.is_finite()
             && self.max_state_gap_ms <= BYSTANDER_GAP_MS
             && self.off_intervals == self.machine_stalls
-            && (self.fallbacks == 0 || self.max_state_gap_ms >= REFERENCE_TIMEOUT_MS)
+            && (self.fallbacks == 0
+                || self.max_state_gap_ms >= REFERENCE_TIMEOUT_MS
+                || self.host_max_gap_ms + PERIOD_MS >= REFERENCE_TIMEOUT_MS)
     }
 }
 
@@ -641,6 +651,9 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                     )),
                     machine_stalls: resumed,
                     fallbacks: other_fallbacks,
+                    // The host's report went with the session: no stall of
+                    // its own excuses a fall-back here.
+                    host_max_gap_ms: 0.0,
                 },
                 summary: serde_json::from_slice(&again.stdout).ok(),
             });
@@ -758,6 +771,9 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 .count() as u64
         });
     }
+    bystander.host_max_gap_ms = report("other", "behaviour_host")
+        .and_then(|h| h["max_step_gap_us"].as_f64())
+        .map_or(0.0, |us| us * 1e-3);
     bystander.fallbacks = report("other", "controller")
         .and_then(|c| c["fallback_entries"].as_array())
         .map_or(u64::MAX, |l| l.len() as u64);
@@ -1079,6 +1095,26 @@ mod tests {
             Bystander {
                 fallbacks: 1,
                 max_state_gap_ms: 21.0,
+                ..calm()
+            }
+            .whole()
+        );
+        // ... or its behaviour host's own loop (a CI run: the driver's
+        // longest gap 19.8 ms, a fall-back, the host held longer).
+        assert!(
+            Bystander {
+                fallbacks: 1,
+                max_state_gap_ms: 19.8,
+                host_max_gap_ms: 19.5,
+                ..calm()
+            }
+            .whole()
+        );
+        assert!(
+            !Bystander {
+                fallbacks: 1,
+                max_state_gap_ms: 19.8,
+                host_max_gap_ms: 5.0,
                 ..calm()
             }
             .whole()
