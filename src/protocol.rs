@@ -238,11 +238,11 @@ fn swap_to(
 
 /// The trainer's current behaviour (to restore) and its recording, if any.
 fn trainer_now(
-    client: &tonus_client::Session,
+    client: &mut tonus_client::Session,
     trainer: &str,
 ) -> anyhow::Result<(HostStatus, String)> {
-    let base = client.base();
     let recording = read_str(&client.trainer_status(trainer)?.recording);
+    let base = client.base();
     let ns = Namespace::trainer(base, trainer)?;
     let node = ns.node(&format!("protocol-{}", std::process::id()))?;
     let sub = ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?;
@@ -308,7 +308,7 @@ pub fn run_test(
     investigator: &mut dyn Investigator,
 ) -> anyhow::Result<(serde_json::Value, PathBuf)> {
     let mut client = tonus_client::Session::connect(base)?;
-    let (before, recording) = trainer_now(&client, trainer)?;
+    let (before, recording) = trainer_now(&mut client, trainer)?;
     let seed = seed.unwrap_or_else(clock_seed);
     let order = order(seed);
     let total = order.len();

@@ -40,6 +40,9 @@ pub struct Session {
     host: Namespace,
     /// `None` only while the client is dropped.
     ports: Option<HostPorts>,
+    /// The newest status read (a latest-value read returns only what is
+    /// new since the last one).
+    last_status: Option<SessionStatus>,
     trainers: BTreeMap<String, Trainer>,
 }
 
@@ -57,8 +60,9 @@ struct Trainer {
     state: Subscriber<DeviceState>,
     control: Publisher<DriverControl>,
     wake: Wake,
-    swap: tonus_ipc::Client<SwapRequest, SwapResponse>,
-    _node: Node,
+    /// Opened at the first swap (a behaviour host serves few clients).
+    swap: Option<tonus_ipc::Client<SwapRequest, SwapResponse>>,
+    node: Node,
 }
 
 /// An e-stop the driver took.
@@ -157,6 +161,7 @@ impl Session {
         };
         Ok(Self {
             ports: Some(ports),
+            last_status: None,
             host,
             base: base.to_string(),
             trainers: BTreeMap::new(),
@@ -178,11 +183,15 @@ impl Session {
         self.ports.as_ref().context("the session client is closed")
     }
 
-    /// The session's newest status, waiting up to `timeout` for the first.
-    pub fn status(&self, timeout: Duration) -> anyhow::Result<SessionStatus> {
+    /// The session's newest status (the supervisor publishes it ten times
+    /// a second), waiting up to `timeout` for the first.
+    pub fn status(&mut self, timeout: Duration) -> anyhow::Result<SessionStatus> {
         let start = Instant::now();
         loop {
             if let Some(s) = self.ports()?.status.latest()? {
+                self.last_status = Some(s);
+            }
+            if let Some(s) = self.last_status {
                 return Ok(s);
             }
             if start.elapsed() > timeout {
@@ -197,7 +206,7 @@ impl Session {
 
     /// Trainer `id`'s entry in the newest status (waiting up to a second
     /// for one).
-    pub fn trainer_status(&self, id: &str) -> anyhow::Result<TrainerStatus> {
+    pub fn trainer_status(&mut self, id: &str) -> anyhow::Result<TrainerStatus> {
         let s = self.status(Duration::from_secs(1))?;
         s.trainers[..(s.count as usize).min(s.trainers.len())]
             .iter()
@@ -221,8 +230,8 @@ impl Session {
                 state: ns.subscriber(&node, topics::STATE)?,
                 control: ns.publisher(&node, topics::CONTROL_DRIVER)?,
                 wake: ns.notifier(&node, topics::WAKE_DRIVER)?,
-                swap: ns.client(&node, topics::CONTROL_BEHAVIOUR)?,
-                _node: node,
+                swap: None,
+                node,
                 ns,
             };
             self.trainers.insert(id.to_string(), t);
@@ -396,8 +405,12 @@ impl Session {
         timeout: Duration,
     ) -> anyhow::Result<Outcome> {
         let t = self.trainer(id)?;
+        let client = match &mut t.swap {
+            Some(c) => c,
+            empty => empty.insert(t.ns.client(&t.node, topics::CONTROL_BEHAVIOUR)?),
+        };
         let started = Instant::now();
-        let pending = t.swap.send(req).context("sending the swap request")?;
+        let pending = client.send(req).context("sending the swap request")?;
         let mut answered = false;
         loop {
             if tonus_ipc::signals::stop_requested() {
