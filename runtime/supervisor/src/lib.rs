@@ -936,6 +936,16 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                     .and_then(|h| h.join().ok())
                     .unwrap_or_default();
                 let code = inc.status.and_then(|s| s.code());
+                if n + 1 == count && lines.is_empty() {
+                    let ids: Vec<&str> =
+                        group.members.iter().map(|&m| runs[m].id.as_str()).collect();
+                    tracing::warn!(
+                        "the {} of {} left no report ({})",
+                        slot.role,
+                        ids.join(", "),
+                        exit_words(inc.status.as_ref())
+                    );
+                }
                 for &m in &group.members {
                     if n + 1 == count {
                         reports[m][r] = lines.clone();
