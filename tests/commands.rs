@@ -70,7 +70,17 @@ fn shipped_session_runs(name: &str) {
                 off.iter().all(tonus_roles::OffInterval::machine_stall_json),
                 "{name}: {d}"
             );
-            let stalled: u64 = off.iter().filter_map(|x| x["cycles"].as_u64()).sum();
+            // An interval still open at the end (a stall in the last
+            // cycles, its ramp unfinished) lasts to the end of the run.
+            let end = d["cycles"].as_u64().unwrap();
+            let stalled: u64 = off
+                .iter()
+                .map(|x| {
+                    x["cycles"].as_u64().unwrap_or_else(|| {
+                        end.saturating_sub(x["start_cycle"].as_u64().unwrap_or(end))
+                    })
+                })
+                .sum();
             assert!(
                 d["fault_cycles"].as_u64().is_some_and(|c| c <= stalled),
                 "{name}: {d}"

@@ -513,13 +513,22 @@ fn stop_group(group: &mut Group, tracing: bool) {
 /// The report of `trainer` among a role process's lines (one per trainer
 /// it served; an older role's single line names none).
 fn parse<T: for<'de> Deserialize<'de>>(lines: &[String], trainer: &str, what: &str) -> Option<T> {
-    let line = lines.iter().find(|l| {
+    let Some(line) = lines.iter().find(|l| {
         serde_json::from_str::<serde_json::Value>(l).is_ok_and(|v| {
             v.get("trainer")
                 .and_then(|t| t.as_str())
                 .is_none_or(|t| t == trainer || t.is_empty())
         })
-    })?;
+    }) else {
+        if let Some(first) = lines.first() {
+            let shown: String = first.chars().take(200).collect();
+            tracing::warn!(
+                "no {what} report of {trainer} among its {} line(s); the first: {shown}",
+                lines.len()
+            );
+        }
+        return None;
+    };
     match serde_json::from_str(line) {
         Ok(v) => Some(v),
         Err(e) => {
