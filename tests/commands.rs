@@ -182,7 +182,7 @@ fn bench_loop_prints_the_loop_beside_a_bare_timer() {
 #[test]
 fn bench_scale_runs_each_count() {
     let sb = Sandbox::new("bscale");
-    let v = json(&sb.run(&[
+    let out = sb.run(&[
         "bench",
         "scale",
         "--counts",
@@ -194,7 +194,10 @@ fn bench_scale_runs_each_count() {
         "--realtime",
         "on",
         "--json",
-    ]));
+    ]);
+    // What the supervisor warned of (a report it could not find), for a failure below.
+    let said = common::stderr(&out);
+    let v = json(&out);
     // The floor under it all: three bare processes waking each other.
     for key in ["unpinned_us_per_cycle", "pinned_us_per_cycle"] {
         let us = v["wake_floor"][key].as_f64().unwrap();
@@ -226,7 +229,7 @@ fn bench_scale_runs_each_count() {
         // and leaves a rest (the wake-ups and the ports).
         let split = &run["split_us_per_trainer_cycle"];
         for k in ["simulation", "control_law", "behaviour_steps", "rest"] {
-            assert!(split[k].as_f64().unwrap() > 0.0, "{k}: {run}");
+            assert!(split[k].as_f64().unwrap() > 0.0, "{k}: {run}\n{said}");
         }
         assert!(run["bare_timer_late_rate"].is_f64(), "{run}");
     }

@@ -651,11 +651,12 @@ pub fn run(
         nodes.push(node);
     }
     let done = Arc::new(AtomicBool::new(false));
+    let control_tid = Arc::new(std::sync::atomic::AtomicI32::new(0));
     let control = {
-        let done = Arc::clone(&done);
+        let (done, tid) = (Arc::clone(&done), Arc::clone(&control_tid));
         std::thread::Builder::new()
             .name("control".into())
-            .spawn(move || control_thread(starts, done))?
+            .spawn(move || control_thread(starts, done, &tid))?
     };
     let (realtime, rt_state) =
         tonus_realtime::enter_loop(opts.realtime, lockstep, tonus_roles::priority::HOST_LOOP)
@@ -736,6 +737,13 @@ pub fn run(
     }
     let steady = meter.finish(wakeups);
     done.store(true, Ordering::SeqCst);
+    // The loop is over: the control thread's last work (the report waits for
+    // it) no longer yields to anything; back to nice 0 where the host may.
+    let tid = control_tid.load(Ordering::SeqCst);
+    if tid > 0 {
+        // SAFETY: a plain syscall on a thread of this process.
+        unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, 0) };
+    }
     if let Some(w) = watch {
         let _ = w.join();
     }
@@ -1239,12 +1247,14 @@ impl Control {
 fn control_thread(
     starts: Vec<ControlStart>,
     done: Arc<AtomicBool>,
+    own_tid: &std::sync::atomic::AtomicI32,
 ) -> anyhow::Result<Vec<ControlSummary>> {
     // Loading and unloading libraries must never take the CPU from a loop:
     // this thread runs at a lower priority than the roles' loops.
     // SAFETY: plain syscalls on this thread's own id.
     unsafe {
         let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        own_tid.store(tid as i32, Ordering::SeqCst);
         libc::setpriority(libc::PRIO_PROCESS, tid, 10);
     }
     let mut controls = starts

@@ -489,14 +489,19 @@ fn reap(p: &mut Incarnation, timeout: Duration) {
 /// already off, the driver stopped first); the others only their report.
 const STOP_GRACE: Duration = Duration::from_millis(800);
 const TRACE_WRITE_GRACE: Duration = Duration::from_secs(60);
+/// The behaviour host's: its report waits for its control thread, which
+/// runs at nice 10 and, beside a compile, can take seconds to be scheduled
+/// (loaded runs lost a group host's reports, killed after 800 ms). Its
+/// output is long off by then (the driver stopped first).
+const HOST_STOP_GRACE: Duration = Duration::from_secs(5);
 
 fn stop_group(group: &mut Group, tracing: bool) {
     // Driver first: its output goes off before the controller stops commanding.
     for slot in group.slots.iter_mut() {
-        let grace = if tracing && slot.role == Role::Controller {
-            TRACE_WRITE_GRACE
-        } else {
-            STOP_GRACE
+        let grace = match slot.role {
+            Role::Controller if tracing => TRACE_WRITE_GRACE,
+            Role::BehaviourHost => HOST_STOP_GRACE,
+            _ => STOP_GRACE,
         };
         slot.restart_at = None;
         if let Some(inc) = slot.current.as_mut() {
