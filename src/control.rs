@@ -56,7 +56,7 @@ pub fn joint_kind(t: &tonus_messages::TrainerStatus, j: usize) -> tonus_device::
 
 /// The session's status as `tonus status --json` prints it.
 pub fn status_json(s: &SessionStatus) -> serde_json::Value {
-    let trainers = &s.trainers[..(s.count as usize).min(s.trainers.len())];
+    let trainers = s.listed();
     let list: Vec<serde_json::Value> = trainers.iter().map(trainer_json).collect();
     serde_json::json!({ "session": read_str(&s.session), "supervisor_pid": s.pid, "trainers": list })
 }
@@ -71,7 +71,7 @@ pub fn status(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
         }
         Err(e) => return Err(e),
     };
-    let trainers = &s.trainers[..(s.count as usize).min(s.trainers.len())];
+    let trainers = s.listed();
     if json {
         println!("{}", status_json(&s));
     } else {

@@ -318,7 +318,8 @@ fn local_groups(sessions: &BTreeMap<String, Session>) -> Vec<Group> {
         .iter()
         .map(|(base, s)| {
             let lines = s.observer.status().map(|status| {
-                status.trainers[..(status.count as usize).min(status.trainers.len())]
+                status
+                    .listed()
                     .iter()
                     .map(|t| {
                         let id = read_str(&t.id);

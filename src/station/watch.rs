@@ -159,7 +159,8 @@ fn status_json(
     let Some(s) = s else {
         return serde_json::json!({ "namespace": base, "running": false, "trainers": [] });
     };
-    let list: Vec<serde_json::Value> = s.trainers[..(s.count as usize).min(s.trainers.len())]
+    let list: Vec<serde_json::Value> = s
+        .listed()
         .iter()
         .map(|t| {
             let id = read_str(&t.id);

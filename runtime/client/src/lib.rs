@@ -208,7 +208,7 @@ impl Session {
     /// for one).
     pub fn trainer_status(&mut self, id: &str) -> anyhow::Result<TrainerStatus> {
         let s = self.status(Duration::from_secs(1))?;
-        s.trainers[..(s.count as usize).min(s.trainers.len())]
+        s.listed()
             .iter()
             .find(|t| read_str(&t.id) == id)
             .copied()
@@ -248,7 +248,7 @@ impl Session {
         let Ok(s) = self.status(Duration::ZERO) else {
             return;
         };
-        for t in &s.trainers[..(s.count as usize).min(s.trainers.len())] {
+        for t in s.listed() {
             let _ = self.trainer(&read_str(&t.id));
         }
     }
@@ -276,7 +276,7 @@ impl Session {
         let pids: BTreeMap<String, u32> = self
             .status(Duration::from_millis(200))
             .map(|s| {
-                s.trainers[..(s.count as usize).min(s.trainers.len())]
+                s.listed()
                     .iter()
                     .map(|t| (read_str(&t.id), t.pids[0]))
                     .collect()

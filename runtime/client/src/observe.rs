@@ -154,10 +154,7 @@ impl SessionObserver {
             self.last = Some(s);
         }
         let Some(s) = &self.last else { return };
-        let ids: Vec<String> = s.trainers[..(s.count as usize).min(s.trainers.len())]
-            .iter()
-            .map(|t| read_str(&t.id))
-            .collect();
+        let ids: Vec<String> = s.listed().iter().map(|t| read_str(&t.id)).collect();
         let gone: Vec<String> = self
             .trainers
             .keys()

@@ -818,6 +818,13 @@ pub struct SessionStatus {
     pub trainers: [TrainerStatus; MAX_TRAINERS],
 }
 
+impl SessionStatus {
+    /// The trainers it lists (the first `count`).
+    pub fn listed(&self) -> &[TrainerStatus] {
+        &self.trainers[..(self.count as usize).min(self.trainers.len())]
+    }
+}
+
 impl Default for SessionStatus {
     fn default() -> Self {
         Self {
