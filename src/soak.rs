@@ -123,7 +123,7 @@ impl Chaos {
             Chaos::PluginPanic | Chaos::PluginNan => (
                 0.0,
                 "fall-backs",
-                "the host runs the safe behaviour from the failing step (a fault event, no fall-back)",
+                "the host runs the safe behaviour from the failing step (a fault event, no fall-back but one that ended when a held host ran again)",
             ),
             Chaos::PluginSegfault | Chaos::PluginHang | Chaos::HostKill | Chaos::HostStop => (
                 40.0,
@@ -851,6 +851,10 @@ struct Recorded {
     references: Vec<u64>,
     /// Cycles of the host's fault events.
     faults: Vec<u64>,
+    /// Cycles the host stepped again after a stall it was held in (its
+    /// `stalled` events that say `held`: it waited, woken late or not
+    /// scheduled, and its steps took little of the time).
+    host_held: Vec<u64>,
     /// Chunks in the file.
     chunks: u64,
 }
@@ -877,6 +881,8 @@ struct EventMsg {
     kind: String,
     #[serde(default)]
     cycle: Option<u64>,
+    #[serde(default)]
+    detail: String,
 }
 
 fn read_recording(path: &Path) -> anyhow::Result<Recorded> {
@@ -905,10 +911,12 @@ fn read_recording(path: &Path) -> anyhow::Result<Recorded> {
                     }
                     _ => {
                         let m: EventMsg = serde_json::from_slice(data)?;
-                        if m.kind == "fault"
-                            && let Some(c) = m.cycle
-                        {
-                            out.faults.push(c);
+                        match (m.kind.as_str(), m.cycle) {
+                            ("fault", Some(c)) => out.faults.push(c),
+                            ("stalled", Some(c)) if m.detail.starts_with("held") => {
+                                out.host_held.push(c)
+                            }
+                            _ => {}
                         }
                     }
                 }
@@ -1342,12 +1350,22 @@ fn analyse(
                 .into_iter()
                 .filter(|(s, _)| within(*s))
                 .collect();
+            // A plugin that fails is replaced in its own step; a fall-back
+            // that ended when a held host ran again was the machine's.
+            let not_held = fallbacks
+                .iter()
+                .filter(|(start, len)| {
+                    !rec.host_held
+                        .iter()
+                        .any(|c| *c >= *start && *c <= start + len + 2)
+                })
+                .count();
             f.safe_in = match f.chaos {
                 Chaos::PluginPanic | Chaos::PluginNan => rec
                     .faults
                     .iter()
                     .any(|c| within(*c))
-                    .then_some(fallbacks.len() as f64),
+                    .then_some(not_held as f64),
                 Chaos::PluginSegfault | Chaos::PluginHang | Chaos::HostKill | Chaos::HostStop => {
                     fallbacks.first().map(|(start, _)| {
                         // The last reference before the fall-back began.

@@ -435,3 +435,64 @@ fn the_lockstep_driver_gives_up_on_a_silent_recorder() {
     );
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
+
+/// A behaviour host's stall is in the recording, told apart by what held it:
+/// a plugin step that sleeps 15 ms is `slow` (the host's own step took the
+/// time), a driver stopped for 60 ms is `held` (the host waited: no state
+/// came). The bounds are the times the test imposed.
+#[test]
+fn a_stalled_host_is_recorded_held_or_slow() {
+    let sb = Sandbox::new("recstall");
+    let session = sb.write(
+        "s.toml",
+        &elbow_session(
+            "realtime",
+            "name = \"faulty\"\nmode = \"slow\"\nslow_ms = 15.0\nafter_steps = 500\ntorque_nm = 0.0",
+            &common::examiner(3),
+        ),
+    );
+    let file = sb.dir.join("run.mcap");
+    let child = sb.spawn_run(&session, 3, &["--record".as_ref(), file.as_os_str()]);
+    wait_for_trainer(&sb, "elbow-1", 4);
+    std::thread::sleep(Duration::from_millis(1500));
+    let driver = common::node_pid(&sb, "elbow-1", "driver");
+    // SAFETY: signals to the driver this test's run started.
+    unsafe { libc::kill(driver as i32, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(60));
+    // SAFETY: as above.
+    unsafe { libc::kill(driver as i32, libc::SIGCONT) };
+    json(&child.wait_with_output().unwrap());
+    let rec = tonus_recorder::reader::Recording::open(&file).unwrap();
+    // (word, gap ms, step ms) of each stall, from its detail.
+    let mut stalls = Vec::new();
+    rec.each(&["/events"], |_, v, _| {
+        if v["kind"] == "stalled" {
+            let detail = v["detail"].as_str().unwrap().to_string();
+            let (word, rest) = detail.split_once(": ").unwrap();
+            let ms: Vec<f64> = rest
+                .split(' ')
+                .filter_map(|w| w.parse::<f64>().ok())
+                .collect();
+            stalls.push((word.to_string(), ms[0], ms[1], v["cycle"].as_u64().unwrap()));
+        }
+    })
+    .unwrap();
+    // Each label follows its numbers.
+    for (word, gap, step, _) in &stalls {
+        assert_eq!(word == "held", step * 2.0 < *gap, "{stalls:?}");
+    }
+    assert!(
+        stalls.iter().any(|(w, gap, step, cycle)| w == "slow"
+            && *step >= 15.0
+            && *gap >= 15.0
+            && *cycle > 500),
+        "the 15 ms plugin step: {stalls:?}"
+    );
+    assert!(
+        stalls
+            .iter()
+            .any(|(w, gap, _, _)| w == "held" && *gap >= 59.0),
+        "the 60 ms without a state: {stalls:?}"
+    );
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}

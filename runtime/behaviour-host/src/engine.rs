@@ -150,6 +150,16 @@ pub enum Event {
     Retire(Slot),
     /// A candidate offered while another swap was in progress.
     Busy(Slot),
+    /// The loop (not the engine) went more than two steps' time between
+    /// two steps.
+    Stalled {
+        /// The state it stepped when it ran again.
+        cycle: u64,
+        /// From the end of the step before to the end of this one, ns.
+        gap_ns: u64,
+        /// Of which the steps after it woke (every trainer of the group), ns.
+        step_ns: u64,
+    },
 }
 
 /// How swaps run.

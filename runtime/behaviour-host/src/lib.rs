@@ -549,11 +549,14 @@ pub fn run(
     let mut units = Vec::with_capacity(trainers.len());
     let mut starts = Vec::with_capacity(trainers.len());
     let mut nodes = Vec::with_capacity(trainers.len());
+    // The longest a trainer of the loop waits between two steps, ns.
+    let mut step_interval_ns = 0u64;
     for trainer in trainers {
         let device = trainer.profile.device().clone();
         let limits = trainer.profile.limits();
         let decimation = device.behaviour_decimation();
         let behaviour_dt = decimation as f64 * device.period_s();
+        step_interval_ns = step_interval_ns.max((behaviour_dt * 1e9).round() as u64);
         let map = joint_map(&trainer.behaviour, &limits)
             .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
         // A restart re-applies what the host ran before; otherwise the session's.
@@ -710,6 +713,7 @@ pub fn run(
             }
         }
         engine::note_preemptions();
+        let woke_ns = tonus_ipc::clock::monotonic_ns();
         let mut stepped = false;
         let mut priming = false;
         for (i, u) in units.iter_mut().enumerate() {
@@ -721,7 +725,20 @@ pub fn run(
         if stepped {
             let now = tonus_ipc::clock::monotonic_ns();
             if let Some(last) = last_step_ns {
-                max_step_gap_ns = max_step_gap_ns.max(now.saturating_sub(last));
+                let gap_ns = now.saturating_sub(last);
+                max_step_gap_ns = max_step_gap_ns.max(gap_ns);
+                // A stall of the loop's own, in each trainer's events (the
+                // recording tells a held host from a slow plugin with it).
+                if gap_ns > 2 * step_interval_ns {
+                    let step_ns = now.saturating_sub(woke_ns);
+                    for u in units.iter() {
+                        let _ = u.to_control.try_send(Event::Stalled {
+                            cycle: u.last_state.unwrap_or(0),
+                            gap_ns,
+                            step_ns,
+                        });
+                    }
+                }
             }
             last_step_ns = Some(now);
             meter.cycle(wakeups);
@@ -847,6 +864,18 @@ impl Events {
         // A lost event must not stop the host; the status still tells.
         let _ = self.publisher.publish(&e);
     }
+}
+
+/// The detail of a `stalled` event: `held` when the host waited for most of
+/// the gap (woken late or not scheduled: the machine's, or no state came),
+/// `slow` when its own steps took most of it.
+fn stall_detail(gap_ns: u64, step_ns: u64) -> String {
+    let word = if step_ns * 2 < gap_ns { "held" } else { "slow" };
+    format!(
+        "{word}: {:.3} ms between two steps, {:.3} ms of it stepping",
+        gap_ns as f64 * 1e-6,
+        step_ns as f64 * 1e-6
+    )
 }
 
 fn response(status: SwapStatus, message: &str) -> SwapResponse {
@@ -978,6 +1007,16 @@ impl Control {
         loop {
             match self.from_loop.try_recv() {
                 Ok(Event::Retire(slot)) => drop(slot),
+                Ok(Event::Stalled {
+                    cycle,
+                    gap_ns,
+                    step_ns,
+                }) => {
+                    let detail = stall_detail(gap_ns, step_ns);
+                    let id = self.active_id.unwrap_or(0);
+                    self.events
+                        .emit(HostEventKind::Stalled, cycle, id, &self.active, &detail);
+                }
                 Ok(Event::Busy(slot)) => {
                     if let Some(p) = self.pending.take_if(|p| p.id == slot.id)
                         && let Some(req) = &p.request

@@ -615,6 +615,9 @@ pub enum HostEventKind {
     SwapFailed = 4,
     /// The running behaviour faulted; the safe behaviour runs.
     Faulted = 5,
+    /// The host's loop went more than two behaviour steps between two steps
+    /// (the detail says `held` or `slow`, and for how long).
+    Stalled = 6,
 }
 
 impl HostEventKind {
@@ -626,6 +629,7 @@ impl HostEventKind {
             3 => Some(Self::TookOver),
             4 => Some(Self::SwapFailed),
             5 => Some(Self::Faulted),
+            6 => Some(Self::Stalled),
             _ => None,
         }
     }
@@ -638,6 +642,7 @@ impl HostEventKind {
             Self::TookOver => "took_over",
             Self::SwapFailed => "swap_failed",
             Self::Faulted => "fault",
+            Self::Stalled => "stalled",
         }
     }
 }

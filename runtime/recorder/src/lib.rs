@@ -110,7 +110,7 @@ const REFERENCE_SCHEMA: &str = r#"{"title":"tonus BehaviourRef","type":"object",
 const EVENT_SCHEMA: &str = r#"{"title":"tonus event","type":"object","properties":{
 "seq":{"type":"integer"},
 "time_s":{"type":"number","description":"device time"},
-"kind":{"type":"string","enum":["started","swap_asked","took_over","swap_failed","fault","fallback","fallback_end","estop","estop_released"]},
+"kind":{"type":"string","enum":["started","swap_asked","took_over","swap_failed","fault","stalled","fallback","fallback_end","estop","estop_released"]},
 "source":{"type":"string","description":"the role that reported it"},
 "behaviour":{"type":"string"},
 "version":{"type":"string"},
