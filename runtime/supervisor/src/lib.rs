@@ -27,18 +27,17 @@ use std::time::{Duration, Instant};
 use tonus_config::{Clock, RealtimeMode};
 use tonus_device::Session;
 use tonus_ipc::clock::monotonic_ns;
-use tonus_ipc::{Namespace, Publisher, Subscriber, respond, signals, topics};
+use tonus_ipc::{Namespace, Publisher, Server, Subscriber, respond, signals, topics};
 use tonus_messages::{
     DriverControl, DriverRequest, DriverState, Heartbeat, HostStatus, MAX_TRAINERS, SessionStatus,
-    SupervisorResponse, TrainerState, TrainerStatus, read_str, write_str,
+    SupervisorRequest, SupervisorResponse, TrainerState, TrainerStatus, read_str, write_str,
 };
 use tonus_roles::{
     BehaviourOverride, ControllerReport, DriverReport, HostReport, LatencyUs, RecorderReport, Role,
     RoleCommand,
 };
 
-/// The roles of a trainer, in the order they are stopped.
-pub const ROLES: [Role; 3] = [Role::Driver, Role::Controller, Role::BehaviourHost];
+pub use per_role::{PerRole, ROLES};
 
 /// What to run and how.
 #[derive(Debug, Clone)]
@@ -266,13 +265,10 @@ struct Realtime {
     summary: RealtimeSummary,
 }
 
-/// Timing of the policies.
-const HUNG_AFTER: Duration = Duration::from_millis(500);
-const STARTUP_GRACE: Duration = Duration::from_secs(10);
+mod per_role;
 pub mod policy;
 pub mod verdict;
 use policy::Backoff;
-const REENABLE_AFTER: Duration = Duration::from_millis(300);
 
 struct Incarnation {
     child: Child,
@@ -302,15 +298,8 @@ struct Group {
     members: Vec<usize>,
     /// The CPU its processes share (`[session] pin`).
     cpu: Option<usize>,
-    /// Driver, controller, behaviour host, in [`ROLES`] order.
-    slots: Vec<RoleSlot>,
-}
-
-impl Group {
-    fn slot(&mut self, role: Role) -> &mut RoleSlot {
-        let i = ROLES.iter().position(|r| *r == role).unwrap_or(0);
-        &mut self.slots[i]
-    }
+    /// Its driver, controller and behaviour host.
+    slots: PerRole<RoleSlot>,
 }
 
 impl RoleSlot {
@@ -336,9 +325,9 @@ struct TrainerRun {
     recorder: Option<Recorder>,
     ns: Namespace,
     /// The pids of its driver, controller and behaviour host (0: none running).
-    pids: [u32; 3],
+    pids: PerRole<u32>,
     _node: tonus_ipc::Node,
-    heartbeats: [Subscriber<Heartbeat>; 3],
+    heartbeats: PerRole<Subscriber<Heartbeat>>,
     host_status: Subscriber<HostStatus>,
     driver_control: Publisher<DriverControl>,
     control_seq: u64,
@@ -348,8 +337,8 @@ struct TrainerRun {
     enable_after_controller: bool,
     latched_since: Option<Instant>,
     last_host_status: HostStatus,
-    last_driver_hb: Heartbeat,
-    last_controller_hb: Heartbeat,
+    /// The last heartbeat of each role.
+    last_hb: PerRole<Heartbeat>,
     restarts: u32,
     faults: u64,
     last_fault: String,
@@ -362,7 +351,7 @@ struct TrainerRun {
     prismatic_joints: u32,
     /// How its driver, controller and behaviour host loops run, as their
     /// last heartbeats said.
-    realtime: [tonus_messages::RealtimeState; 3],
+    realtime: PerRole<tonus_messages::RealtimeState>,
 }
 
 impl TrainerRun {
@@ -497,7 +486,7 @@ const HOST_STOP_GRACE: Duration = Duration::from_secs(5);
 
 fn stop_group(group: &mut Group, tracing: bool) {
     // Driver first: its output goes off before the controller stops commanding.
-    for slot in group.slots.iter_mut() {
+    for (_, slot) in group.slots.iter_mut() {
         let grace = match slot.role {
             Role::Controller if tracing => TRACE_WRITE_GRACE,
             Role::BehaviourHost => HOST_STOP_GRACE,
@@ -565,381 +554,186 @@ fn other_supervisor(host: &Namespace) -> Option<u32> {
         .map(|(_, pid)| pid)
 }
 
-/// Runs a loaded session to its end (or Ctrl-C) and returns what it did.
-pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
-    let clock = opts.clock.unwrap_or(session.file.session.clock);
-    let realtime = realtime_of(session, opts, clock)?;
-    let opts = &RunOptions {
-        realtime: Some(realtime.mode),
-        overwrite: opts.overwrite || session.file.session.record_overwrite,
-        ..opts.clone()
-    };
-    // A recording never replaces a file it did not write: refused before
-    // anything starts.
-    let stamp = time_stamp();
-    let problems = session.recording_problems(opts.record.as_deref(), opts.overwrite, &stamp);
-    if !problems.is_empty() {
-        let list: Vec<String> = problems
+/// The supervisor's side of trainer `t`: its namespace (refused if in
+/// use, cleaned if a crashed run left it), its ports and its recorder.
+fn open_trainer(
+    opts: &RunOptions,
+    clock: Clock,
+    duration_s: f64,
+    t: &tonus_device::Trainer,
+    recordings: &[(String, PathBuf)],
+    leftovers: &mut Leftovers,
+) -> anyhow::Result<TrainerRun> {
+    let ns = Namespace::trainer(&opts.namespace_base, &t.id)?;
+    leftovers.0.push(ns.clone());
+    let alive = ns.live_node_pids();
+    if !alive.is_empty() {
+        let pids: Vec<String> = alive
             .iter()
-            .map(|(id, p)| format!("the recording of {id}: {p}"))
+            .map(|(n, p)| format!("{n} (pid {p})"))
             .collect();
-        bail!("{}", list.join("; "));
-    }
-    let recordings = session.recordings(opts.record.as_deref(), &stamp);
-    let duration_s = opts.duration_s.unwrap_or_else(|| session.duration_s());
-    if !(duration_s.is_finite() && duration_s > 0.0) {
-        bail!("the duration must be a positive number of seconds (got {duration_s})");
-    }
-    if session.trainers.len() > MAX_TRAINERS {
         bail!(
-            "a session runs at most {MAX_TRAINERS} trainers (this one lists {})",
-            session.trainers.len()
+            "trainer {} is already running in namespace {}: {}",
+            t.id,
+            ns.prefix(),
+            pids.join(", ")
         );
     }
-    // Whatever happens from here on, an error return included, the run's
-    // namespaces leave nothing in /dev/shm once its ports are gone (a
-    // namespace in which anything still lives is never touched). Declared
-    // before every node, so it drops after them.
-    let mut leftovers = Leftovers(Vec::new());
-    // One session per namespace base: refuse a second supervisor.
-    let host = Namespace::host(&opts.namespace_base)?;
-    leftovers.0.push(host.clone());
-    host.remove_dead_nodes();
-    if let Some(pid) = other_supervisor(&host) {
-        bail!(
-            "another session is running in namespace {} (supervisor pid {pid}); stop it or use another --namespace",
-            opts.namespace_base
+    let stale = ns.remove_leftovers();
+    if stale > 0 {
+        tracing::info!(
+            trainer = t.id,
+            files = stale,
+            "removed shared memory of an earlier run"
         );
     }
-    let host_node = host.node("supervisor")?;
-    if let Some(pid) = other_supervisor(&host) {
-        bail!(
-            "another session started in namespace {} at the same time (pid {pid})",
-            opts.namespace_base
-        );
-    }
-    let status_pub = host.publisher(&host_node, topics::SESSION_STATUS)?;
-    let server = host.server(&host_node, topics::CONTROL_SUPERVISOR)?;
-
-    // The simulated drives a session asks for, up before any driver opens
-    // its bus; stopped after every role (and on any error return).
-    let mut drives = SimulatedDrives(Vec::new());
-    for t in &session.trainers {
-        if let Ok(tonus_device::Backend::Can {
-            simulated_drive: true,
-            ..
-        }) = t.profile.backend(&session.source, &t.backend_path())
-        {
-            drives.0.push(start_simulated_drive(opts, clock, &t.id)?);
-        }
-    }
-
-    // The instructor's station, when the session asks for it: outside every
-    // loop's path, stopped with the drives.
-    let station = session.file.session.serve.as_ref().map(|addr| {
-        start_station(opts, session, addr).map(|child| {
-            drives.0.push(child);
-            drives.0.len() - 1
-        })
-    });
-    let station = station.transpose()?;
-
-    // Namespaces: refuse one that is in use, clean one a crashed run left behind.
-    let mut runs = Vec::new();
-    for t in &session.trainers {
-        let ns = Namespace::trainer(&opts.namespace_base, &t.id)?;
-        leftovers.0.push(ns.clone());
-        let alive = ns.live_node_pids();
-        if !alive.is_empty() {
-            let pids: Vec<String> = alive
-                .iter()
-                .map(|(n, p)| format!("{n} (pid {p})"))
-                .collect();
-            bail!(
-                "trainer {} is already running in namespace {}: {}",
-                t.id,
-                ns.prefix(),
-                pids.join(", ")
-            );
-        }
-        let stale = ns.remove_leftovers();
-        if stale > 0 {
-            tracing::info!(
-                trainer = t.id,
-                files = stale,
-                "removed shared memory of an earlier run"
-            );
-        }
-        let node = ns.node("supervisor")?;
-        let heartbeats = [
-            ns.subscriber(&node, topics::HEARTBEAT_DRIVER)?,
-            ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER)?,
-            ns.subscriber(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
-        ];
-        let host_status = ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?;
-        let driver_control = ns.publisher(&node, topics::CONTROL_DRIVER)?;
-        let now = Instant::now();
-        let recording =
-            recordings.iter().find(|(id, _)| *id == t.id).map(
-                |(_, p)| match std::env::current_dir() {
-                    // Absolute, so that others (a protocol saving beside it) find it.
-                    Ok(cwd) if p.is_relative() => cwd.join(p),
-                    _ => p.clone(),
-                },
-            );
-        let recorder = match recording {
-            Some(path) => Some(Recorder {
-                heartbeat: ns.subscriber(&node, topics::HEARTBEAT_RECORDER)?,
-                process: spawn_role(
-                    opts,
-                    &RoleCommand {
-                        out: Some(path.clone()),
-                        ..role_command(opts, clock, duration_s, Role::Recorder, vec![t.id.clone()])
-                    },
-                    None,
-                )?,
-                path,
-                reported_exit: false,
-            }),
-            None => None,
-        };
-        runs.push(TrainerRun {
-            id: t.id.clone(),
-            recorder,
-            ns,
-            pids: [0; 3],
-            _node: node,
-            heartbeats,
-            host_status,
-            driver_control,
-            control_seq: 0,
-            primed_driver: 0,
-            enable_after_controller: false,
-            latched_since: None,
-            last_host_status: HostStatus::default(),
-            last_driver_hb: Heartbeat::default(),
-            last_controller_hb: Heartbeat::default(),
-            restarts: 0,
-            faults: 0,
-            last_fault: String::new(),
-            done: false,
-            driver_ended_well: false,
-            rate: (0, 0, 0.0),
-            realtime: Default::default(),
-            prismatic_joints: t
-                .profile
-                .limits()
-                .iter()
-                .enumerate()
-                .filter(|(_, l)| l.kind == tonus_device::JointKind::Prismatic)
-                .fold(0, |mask, (j, _)| mask | 1 << j),
-        });
-        let _ = now;
-    }
-    let cpus = if session.file.session.pin(runs.len(), clock) {
-        allowed_cpus()
-    } else {
-        Vec::new()
+    let node = ns.node("supervisor")?;
+    let heartbeats = PerRole {
+        driver: ns.subscriber(&node, topics::HEARTBEAT_DRIVER)?,
+        controller: ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER)?,
+        behaviour_host: ns.subscriber(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
     };
-    // Sessions side by side start their groups on different CPUs.
-    let first_cpu = std::process::id() as usize;
-    let mut groups: Vec<Group> = session
-        .file
-        .session
-        .groups(runs.len())
-        .into_iter()
-        .enumerate()
-        .map(|(g, range)| Group {
-            cpu: (!cpus.is_empty()).then(|| cpus[(first_cpu + g) % cpus.len()]),
-            slots: ROLES
-                .iter()
-                .map(|r| RoleSlot {
-                    role: *r,
-                    current: None,
-                    past: Vec::new(),
-                    restart_at: None,
-                    backoff: Backoff::default(),
-                    last_hb_seq: vec![None; range.len()],
-                    last_hb_change: Instant::now(),
-                    behaviour: Vec::new(),
-                })
-                .collect(),
-            members: range.collect(),
-        })
-        .collect();
-    // Recorders first, and ready before anything they record exists.
-    for i in 0..runs.len() {
-        if let Err(e) = wait_for_recorder(&mut runs[i]) {
-            for run in runs.iter_mut() {
-                stop_recorder(run);
-            }
-            return Err(e);
-        }
-    }
-    for g in 0..groups.len() {
-        // Controller and behaviour host first; the driver waits for them to be ready.
-        for role in [Role::Controller, Role::BehaviourHost, Role::Driver] {
-            let first = RoleCommand {
-                hold_at_cycle: if role == Role::BehaviourHost {
-                    opts.hold_at_cycle
-                } else {
-                    0
-                },
-                ..command_of(opts, clock, duration_s, &groups[g], &runs, role)
-            };
-            match spawn_role(opts, &first, groups[g].cpu) {
-                Ok(p) => groups[g].slot(role).current = Some(p),
-                Err(e) => {
-                    for group in groups.iter_mut() {
-                        stop_group(group, opts.trace_dir.is_some());
-                    }
-                    for run in runs.iter_mut() {
-                        stop_recorder(run);
-                    }
-                    return Err(e);
-                }
-            }
-        }
-        note_pids(&groups[g], &mut runs);
-    }
-    let session_started = Instant::now();
-    let mut incidents: Vec<Incident> = Vec::new();
-    let mut ended = String::from("session complete");
-    let mut last_status = Instant::now() - Duration::from_secs(1);
-    let mut status = SessionStatus {
-        pid: std::process::id(),
-        count: runs.len() as u32,
-        ..SessionStatus::default()
-    };
-    write_str(&mut status.session, &session.file.session.name);
-    let file = std::fs::canonicalize(session.source.path())
-        .unwrap_or_else(|_| session.source.path().to_path_buf())
-        .display()
-        .to_string();
-    if file.len() < status.session_file.len() {
-        write_str(&mut status.session_file, &file);
-    }
-    status.lockstep = u32::from(matches!(clock, Clock::Lockstep));
-
-    loop {
-        if signals::stop_requested() {
-            ended = format!("stopped by signal {}", signals::last_signal());
-            break;
-        }
-        let now = Instant::now();
-        for group in groups.iter_mut() {
-            watch(
-                group,
-                &mut runs,
+    let host_status = ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?;
+    let driver_control = ns.publisher(&node, topics::CONTROL_DRIVER)?;
+    let recording =
+        recordings
+            .iter()
+            .find(|(id, _)| *id == t.id)
+            .map(|(_, p)| match std::env::current_dir() {
+                // Absolute, so that others (a protocol saving beside it) find it.
+                Ok(cwd) if p.is_relative() => cwd.join(p),
+                _ => p.clone(),
+            });
+    let recorder = match recording {
+        Some(path) => Some(Recorder {
+            heartbeat: ns.subscriber(&node, topics::HEARTBEAT_RECORDER)?,
+            process: spawn_role(
                 opts,
-                clock,
-                duration_s,
-                session_started,
-                &mut incidents,
-            )?;
+                &RoleCommand {
+                    out: Some(path.clone()),
+                    ..role_command(opts, clock, duration_s, Role::Recorder, vec![t.id.clone()])
+                },
+                None,
+            )?,
+            path,
+            reported_exit: false,
+        }),
+        None => None,
+    };
+    Ok(TrainerRun {
+        id: t.id.clone(),
+        recorder,
+        ns,
+        pids: PerRole::default(),
+        _node: node,
+        heartbeats,
+        host_status,
+        driver_control,
+        control_seq: 0,
+        primed_driver: 0,
+        enable_after_controller: false,
+        latched_since: None,
+        last_host_status: HostStatus::default(),
+        last_hb: PerRole::default(),
+        restarts: 0,
+        faults: 0,
+        last_fault: String::new(),
+        done: false,
+        driver_ended_well: false,
+        rate: (0, 0, 0.0),
+        realtime: Default::default(),
+        prismatic_joints: t
+            .profile
+            .limits()
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| l.kind == tonus_device::JointKind::Prismatic)
+            .fold(0, |mask, (j, _)| mask | 1 << j),
+    })
+}
+
+/// `tonus restart --trainer ID ROLE`: kills the role's process of the
+/// trainer's group, if it runs, and starts it again now.
+fn answer_restart(
+    asked: &SupervisorRequest,
+    groups: &mut [Group],
+    runs: &mut [TrainerRun],
+    session_started: Instant,
+    incidents: &mut Vec<Incident>,
+) -> SupervisorResponse {
+    let (trainer, role) = (read_str(&asked.trainer), read_str(&asked.role));
+    let mut answer = SupervisorResponse::default();
+    let index = runs.iter().position(|r| r.id == trainer);
+    match (
+        index.and_then(|i| groups.iter_mut().find(|g| g.members.contains(&i))),
+        ROLES.iter().find(|r| r.name() == role),
+    ) {
+        (Some(group), Some(&role)) => {
+            let slot = &mut group.slots[role];
+            if let Some(inc) = slot.current.as_mut()
+                && inc.status.is_none()
+            {
+                signal(&inc.child, libc::SIGKILL);
+                reap(inc, Duration::from_millis(500));
+            }
+            slot.restart_at = Some(Instant::now());
+            let others: Vec<String> = group
+                .members
+                .iter()
+                .map(|&m| runs[m].id.clone())
+                .filter(|id| *id != trainer)
+                .collect();
+            for &m in &group.members {
+                runs[m].done = false;
+            }
+            answer.ok = 1;
+            let shared = if others.is_empty() {
+                String::new()
+            } else {
+                format!(" (its group's process: also {})", others.join(", "))
+            };
+            write_str(
+                &mut answer.message,
+                &format!("restarting the {role} of {trainer}{shared}"),
+            );
+            incidents.push(Incident::new(
+                Seen::now(session_started),
+                &trainer,
+                role.name(),
+                "restart requested",
+                "restarting",
+            ));
         }
-        // Requests from `tonus restart`.
-        while let Ok(Some(req)) = server.receive() {
-            let asked = *req.payload();
-            let (trainer, role) = (read_str(&asked.trainer), read_str(&asked.role));
-            let mut answer = SupervisorResponse::default();
-            let index = runs.iter().position(|r| r.id == trainer);
-            match (
-                index.and_then(|i| groups.iter_mut().find(|g| g.members.contains(&i))),
-                ROLES.iter().find(|r| r.name() == role),
-            ) {
-                (Some(group), Some(&role)) => {
-                    let slot = group.slot(role);
-                    if let Some(inc) = slot.current.as_mut()
-                        && inc.status.is_none()
-                    {
-                        signal(&inc.child, libc::SIGKILL);
-                        reap(inc, Duration::from_millis(500));
-                    }
-                    slot.restart_at = Some(Instant::now());
-                    let others: Vec<String> = group
-                        .members
-                        .iter()
-                        .map(|&m| runs[m].id.clone())
-                        .filter(|id| *id != trainer)
-                        .collect();
-                    for &m in &group.members {
-                        runs[m].done = false;
-                    }
-                    answer.ok = 1;
-                    let shared = if others.is_empty() {
-                        String::new()
-                    } else {
-                        format!(" (its group's process: also {})", others.join(", "))
-                    };
-                    write_str(
-                        &mut answer.message,
-                        &format!("restarting the {role} of {trainer}{shared}"),
-                    );
-                    incidents.push(Incident::new(
-                        Seen::now(session_started),
-                        &trainer,
-                        role.name(),
-                        "restart requested",
-                        "restarting",
-                    ));
-                }
-                (None, _) => write_str(
-                    &mut answer.message,
-                    &format!("no trainer {trainer:?} in this session"),
+        (None, _) => write_str(
+            &mut answer.message,
+            &format!("no trainer {trainer:?} in this session"),
+        ),
+        (_, None) => {
+            let roles: Vec<&str> = ROLES.iter().map(|r| r.name()).collect();
+            write_str(
+                &mut answer.message,
+                &format!(
+                    "no role {role:?} to restart; the roles are {}",
+                    roles.join(", ")
                 ),
-                (_, None) => {
-                    let roles: Vec<&str> = ROLES.iter().map(|r| r.name()).collect();
-                    write_str(
-                        &mut answer.message,
-                        &format!(
-                            "no role {role:?} to restart; the roles are {}",
-                            roles.join(", ")
-                        ),
-                    )
-                }
-            }
-            let _ = respond(&req, answer);
+            )
         }
-        if now.duration_since(last_status) >= Duration::from_millis(200) {
-            for (i, run) in runs.iter_mut().enumerate() {
-                status.trainers[i] = trainer_status(run);
-            }
-            status.seq += 1;
-            let _ = status_pub.publish(&status);
-            last_status = now;
-        }
-        if runs.iter().all(|r| r.done) {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(10));
     }
+    answer
+}
+
+/// The last report of each role of each trainer (by trainer), with every
+/// process the run started in `processes`, and a driver that did not end
+/// well in `failed`.
+fn take_reports(
+    groups: &mut [Group],
+    runs: &[TrainerRun],
+    failed: &mut Vec<String>,
+    processes: &mut Vec<ProcessInfo>,
+) -> Vec<PerRole<Vec<String>>> {
+    let mut reports: Vec<PerRole<Vec<String>>> = vec![PerRole::default(); runs.len()];
     for group in groups.iter_mut() {
-        stop_group(group, opts.trace_dir.is_some());
-    }
-    for run in runs.iter_mut() {
-        stop_recorder(run);
-    }
-    // The station the session asked for stops with the session, not before.
-    let mut problems = Vec::new();
-    if let Some(i) = station
-        && let Ok(Some(status)) = drives.0[i].try_wait()
-    {
-        problems.push(format!(
-            "the station ([session] serve) stopped during the run ({}; its message is above)",
-            match status.code() {
-                Some(c) => format!("exit code {c}"),
-                None => "killed by a signal".into(),
-            }
-        ));
-    }
-    drop(drives);
-    // Every role process's reports, by trainer.
-    let mut failed = Vec::new();
-    let mut processes = Vec::new();
-    let mut reports: Vec<[Vec<String>; 3]> = vec![Default::default(); runs.len()];
-    for group in groups.iter_mut() {
-        for (r, slot) in group.slots.iter_mut().enumerate() {
+        for (r, slot) in group.slots.iter_mut() {
             let mut incarnations: Vec<Incarnation> = std::mem::take(&mut slot.past);
             incarnations.extend(slot.current.take());
             let count = incarnations.len();
@@ -983,65 +777,430 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             }
         }
     }
+    reports
+}
+
+/// What trainer `run` did, from its roles' last reports (`lines`) and its
+/// recorder's: a device fault named in its incident, a group's device
+/// fault left to the trainers whose device it was.
+fn trainer_summary(
+    run: &mut TrainerRun,
+    lines: &PerRole<Vec<String>>,
+    incidents: &mut Vec<Incident>,
+    failed: &mut Vec<String>,
+    processes: &mut Vec<ProcessInfo>,
+) -> TrainerSummary {
+    let mut summary = TrainerSummary {
+        id: run.id.clone(),
+        namespace: run.ns.prefix().to_string(),
+        driver: None,
+        controller: None,
+        behaviour_host: None,
+        restarts: run.restarts,
+        recorder: None,
+    };
+    if let Some(mut r) = run.recorder.take() {
+        let lines = r
+            .process
+            .reader
+            .take()
+            .and_then(|h| h.join().ok())
+            .unwrap_or_default();
+        let code = r.process.status.and_then(|s| s.code());
+        if code != Some(0) {
+            failed.push(format!(
+                "recorder of {} ({})",
+                run.id,
+                exit_words(r.process.status.as_ref())
+            ));
+        }
+        processes.push(ProcessInfo {
+            trainer: run.id.clone(),
+            role: "recorder".into(),
+            pid: r.process.child.id(),
+            exit_code: code,
+        });
+        summary.recorder = parse(&lines, &run.id, "recorder");
+    }
+    summary.driver = parse::<DriverReport>(&lines.driver, &run.id, "driver");
+    if let Some(f) = summary
+        .driver
+        .as_ref()
+        .and_then(|d| d.device_fault.as_ref())
+        && let Some(i) = incidents.iter_mut().find(|i| {
+            i.trainer == run.id && i.role == "driver" && i.what.ends_with(DEVICE_FAULT_EXIT)
+        })
+    {
+        i.what = format!("device fault in cycle {}: {}", f.cycle, f.what);
+    }
+    // A group's driver exits so when any of its devices faulted: the
+    // incident belongs to the trainers whose device it was.
+    if summary
+        .driver
+        .as_ref()
+        .is_some_and(|d| d.device_fault.is_none())
+    {
+        incidents.retain(|i| {
+            !(i.trainer == run.id && i.role == "driver" && i.what.ends_with(DEVICE_FAULT_EXIT))
+        });
+    }
+    summary.controller = parse(&lines.controller, &run.id, "controller");
+    summary.behaviour_host = parse(&lines.behaviour_host, &run.id, "behaviour host");
+    summary
+}
+
+/// The session's execution groups of its `count` trainers, each on its CPU
+/// when the session pins them, none of their processes started.
+fn groups_of(session: &Session, count: usize, clock: Clock) -> Vec<Group> {
+    let cpus = if session.file.session.pin(count, clock) {
+        allowed_cpus()
+    } else {
+        Vec::new()
+    };
+    // Sessions side by side start their groups on different CPUs.
+    let first_cpu = std::process::id() as usize;
+    session
+        .file
+        .session
+        .groups(count)
+        .into_iter()
+        .enumerate()
+        .map(|(g, range)| Group {
+            cpu: (!cpus.is_empty()).then(|| cpus[(first_cpu + g) % cpus.len()]),
+            slots: PerRole::from_fn(|role| RoleSlot {
+                role,
+                current: None,
+                past: Vec::new(),
+                restart_at: None,
+                backoff: Backoff::default(),
+                last_hb_seq: vec![None; range.len()],
+                last_hb_change: Instant::now(),
+                behaviour: Vec::new(),
+            }),
+            members: range.collect(),
+        })
+        .collect()
+}
+
+/// Starts every group's roles: controller and behaviour host first, the
+/// driver waits for them. A role that does not start stops everything.
+fn start_groups(
+    opts: &RunOptions,
+    clock: Clock,
+    duration_s: f64,
+    groups: &mut [Group],
+    runs: &mut [TrainerRun],
+) -> anyhow::Result<()> {
+    for g in 0..groups.len() {
+        // Controller and behaviour host first; the driver waits for them to be ready.
+        for role in [Role::Controller, Role::BehaviourHost, Role::Driver] {
+            let first = RoleCommand {
+                hold_at_cycle: if role == Role::BehaviourHost {
+                    opts.hold_at_cycle
+                } else {
+                    0
+                },
+                ..command_of(opts, clock, duration_s, &groups[g], runs, role)
+            };
+            match spawn_role(opts, &first, groups[g].cpu) {
+                Ok(p) => groups[g].slots[role].current = Some(p),
+                Err(e) => {
+                    for group in groups.iter_mut() {
+                        stop_group(group, opts.trace_dir.is_some());
+                    }
+                    for run in runs.iter_mut() {
+                        stop_recorder(run);
+                    }
+                    return Err(e);
+                }
+            }
+        }
+        note_pids(&groups[g], runs);
+    }
+    Ok(())
+}
+
+/// What refuses a run before anything starts: a recording that would
+/// replace a file it did not write, a duration that is no positive number,
+/// too many trainers. Returns the run's duration, s.
+fn refusals(session: &Session, opts: &RunOptions, stamp: &str) -> anyhow::Result<f64> {
+    let problems = session.recording_problems(opts.record.as_deref(), opts.overwrite, stamp);
+    if !problems.is_empty() {
+        let list: Vec<String> = problems
+            .iter()
+            .map(|(id, p)| format!("the recording of {id}: {p}"))
+            .collect();
+        bail!("{}", list.join("; "));
+    }
+    let duration_s = opts.duration_s.unwrap_or_else(|| session.duration_s());
+    if !(duration_s.is_finite() && duration_s > 0.0) {
+        bail!("the duration must be a positive number of seconds (got {duration_s})");
+    }
+    if session.trainers.len() > MAX_TRAINERS {
+        bail!(
+            "a session runs at most {MAX_TRAINERS} trainers (this one lists {})",
+            session.trainers.len()
+        );
+    }
+    Ok(duration_s)
+}
+
+/// The simulated drives a session asks for, and its instructor's station
+/// (outside every loop's path), whose index among them is returned.
+fn start_drives_and_station(
+    session: &Session,
+    opts: &RunOptions,
+    clock: Clock,
+) -> anyhow::Result<(SimulatedDrives, Option<usize>)> {
+    let mut drives = SimulatedDrives(Vec::new());
+    for t in &session.trainers {
+        if let Ok(tonus_device::Backend::Can {
+            simulated_drive: true,
+            ..
+        }) = t.profile.backend(&session.source, &t.backend_path())
+        {
+            drives.0.push(start_simulated_drive(opts, clock, &t.id)?);
+        }
+    }
+    let station = match session.file.session.serve.as_ref() {
+        Some(addr) => {
+            drives.0.push(start_station(opts, session, addr)?);
+            Some(drives.0.len() - 1)
+        }
+        None => None,
+    };
+    Ok((drives, station))
+}
+
+/// The supervisor's ports in the host's namespace.
+struct HostPorts {
+    /// Every trainer's status, five times a second.
+    status: Publisher<SessionStatus>,
+    /// `tonus restart`.
+    restart: Server<SupervisorRequest, SupervisorResponse>,
+}
+
+/// The session's status before anything is heard.
+fn session_status(session: &Session, clock: Clock, count: usize) -> SessionStatus {
+    let mut status = SessionStatus {
+        pid: std::process::id(),
+        count: count as u32,
+        lockstep: u32::from(matches!(clock, Clock::Lockstep)),
+        ..SessionStatus::default()
+    };
+    write_str(&mut status.session, &session.file.session.name);
+    let file = std::fs::canonicalize(session.source.path())
+        .unwrap_or_else(|_| session.source.path().to_path_buf())
+        .display()
+        .to_string();
+    if file.len() < status.session_file.len() {
+        write_str(&mut status.session_file, &file);
+    }
+    status
+}
+
+/// Watches the groups until every trainer is done or a signal stops the
+/// run, answering `tonus restart` and publishing the status. Returns how
+/// the run ended and its incidents; an error (a role that cannot be
+/// restarted) ends it at once.
+fn supervise(
+    opts: &RunOptions,
+    clock: Clock,
+    duration_s: f64,
+    groups: &mut [Group],
+    runs: &mut [TrainerRun],
+    ports: &HostPorts,
+    mut status: SessionStatus,
+) -> anyhow::Result<(String, Vec<Incident>)> {
+    let session_started = Instant::now();
+    let mut incidents: Vec<Incident> = Vec::new();
+    let mut last_status = Instant::now() - Duration::from_secs(1);
+    loop {
+        if signals::stop_requested() {
+            let ended = format!("stopped by signal {}", signals::last_signal());
+            return Ok((ended, incidents));
+        }
+        let now = Instant::now();
+        for group in groups.iter_mut() {
+            watch(
+                group,
+                runs,
+                opts,
+                clock,
+                duration_s,
+                session_started,
+                &mut incidents,
+            )?;
+        }
+        while let Ok(Some(req)) = ports.restart.receive() {
+            let answer =
+                answer_restart(req.payload(), groups, runs, session_started, &mut incidents);
+            let _ = respond(&req, answer);
+        }
+        if now.duration_since(last_status) >= Duration::from_millis(200) {
+            for (i, run) in runs.iter_mut().enumerate() {
+                status.trainers[i] = trainer_status(run);
+            }
+            status.seq += 1;
+            let _ = ports.status.publish(&status);
+            last_status = now;
+        }
+        if runs.iter().all(|r| r.done) {
+            return Ok(("session complete".into(), incidents));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// The worst of the drivers' latency figures, each on its own.
+fn worst_latency(drivers: &[&DriverReport]) -> LatencyUs {
+    let worst =
+        |f: fn(&LatencyUs) -> f64| drivers.iter().map(|d| f(&d.latency_us)).fold(0.0, f64::max);
+    LatencyUs {
+        p50: worst(|l| l.p50),
+        p99: worst(|l| l.p99),
+        p999: worst(|l| l.p999),
+        max: worst(|l| l.max),
+    }
+}
+
+/// The RMS of the trainers' torque RMSEs (their first joint's), N·m; 0
+/// when no controller reported one.
+fn rms_of_rmse(trainers: &[TrainerSummary]) -> f64 {
+    let rmse: Vec<f64> = trainers
+        .iter()
+        .filter_map(|t| {
+            t.controller
+                .as_ref()
+                .and_then(|c| c.rmse_nm.first().copied())
+        })
+        .collect();
+    if rmse.is_empty() {
+        0.0
+    } else {
+        (rmse.iter().map(|r| r * r).sum::<f64>() / rmse.len() as f64).sqrt()
+    }
+}
+
+/// The host's namespace for this run's supervisor, its node and ports;
+/// refused while another supervisor runs in it.
+fn claim_host(
+    opts: &RunOptions,
+    leftovers: &mut Leftovers,
+) -> anyhow::Result<(Namespace, tonus_ipc::Node, HostPorts)> {
+    let host = Namespace::host(&opts.namespace_base)?;
+    leftovers.0.push(host.clone());
+    host.remove_dead_nodes();
+    if let Some(pid) = other_supervisor(&host) {
+        bail!(
+            "another session is running in namespace {} (supervisor pid {pid}); stop it or use another --namespace",
+            opts.namespace_base
+        );
+    }
+    let host_node = host.node("supervisor")?;
+    if let Some(pid) = other_supervisor(&host) {
+        bail!(
+            "another session started in namespace {} at the same time (pid {pid})",
+            opts.namespace_base
+        );
+    }
+    let ports = HostPorts {
+        status: host.publisher(&host_node, topics::SESSION_STATUS)?,
+        restart: host.server(&host_node, topics::CONTROL_SUPERVISOR)?,
+    };
+    Ok((host, host_node, ports))
+}
+
+/// Runs a loaded session to its end (or Ctrl-C) and returns what it did.
+pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
+    let clock = opts.clock.unwrap_or(session.file.session.clock);
+    let realtime = realtime_of(session, opts, clock)?;
+    let opts = &RunOptions {
+        realtime: Some(realtime.mode),
+        overwrite: opts.overwrite || session.file.session.record_overwrite,
+        ..opts.clone()
+    };
+    // Refused before anything starts.
+    let stamp = time_stamp();
+    let duration_s = refusals(session, opts, &stamp)?;
+    let recordings = session.recordings(opts.record.as_deref(), &stamp);
+    // Whatever happens from here on, an error return included, the run's
+    // namespaces leave nothing in /dev/shm once its ports are gone (a
+    // namespace in which anything still lives is never touched). Declared
+    // before every node, so it drops after them.
+    let mut leftovers = Leftovers(Vec::new());
+    // One session per namespace base: refuse a second supervisor.
+    let (host, host_node, ports) = claim_host(opts, &mut leftovers)?;
+
+    // The simulated drives and the station the session asks for: up before
+    // any driver opens its bus, stopped after every role (and on any error
+    // return).
+    let (mut drives, station) = start_drives_and_station(session, opts, clock)?;
+
+    // Namespaces: refuse one that is in use, clean one a crashed run left
+    // behind. A refusal stops the recorders already started.
+    let mut runs = Vec::new();
+    for t in &session.trainers {
+        match open_trainer(opts, clock, duration_s, t, &recordings, &mut leftovers) {
+            Ok(run) => runs.push(run),
+            Err(e) => {
+                for run in runs.iter_mut() {
+                    stop_recorder(run);
+                }
+                return Err(e);
+            }
+        }
+    }
+    let mut groups = groups_of(session, runs.len(), clock);
+    // Recorders first, and ready before anything they record exists.
+    if let Err(e) = runs.iter_mut().try_for_each(wait_for_recorder) {
+        runs.iter_mut().for_each(stop_recorder);
+        return Err(e);
+    }
+    start_groups(opts, clock, duration_s, &mut groups, &mut runs)?;
+    let status = session_status(session, clock, runs.len());
+    let supervised = supervise(
+        opts,
+        clock,
+        duration_s,
+        &mut groups,
+        &mut runs,
+        &ports,
+        status,
+    );
+    for group in groups.iter_mut() {
+        stop_group(group, opts.trace_dir.is_some());
+    }
+    for run in runs.iter_mut() {
+        stop_recorder(run);
+    }
+    let (mut ended, mut incidents) = supervised?;
+    // The station the session asked for stops with the session, not before.
+    let mut problems: Vec<String> = station
+        .and_then(|i| drives.0[i].try_wait().ok().flatten())
+        .map(|status| {
+            format!(
+                "the station ([session] serve) stopped during the run ({}; its message is above)",
+                exit_words(Some(&status))
+            )
+        })
+        .into_iter()
+        .collect();
+    drop(drives);
+    // Every role process's reports, by trainer.
+    let mut failed = Vec::new();
+    let mut processes = Vec::new();
+    let reports = take_reports(&mut groups, &runs, &mut failed, &mut processes);
     let mut trainers = Vec::new();
     let mut shm_files_removed = 0;
     for (mut run, lines) in runs.into_iter().zip(reports) {
-        let mut summary = TrainerSummary {
-            id: run.id.clone(),
-            namespace: run.ns.prefix().to_string(),
-            driver: None,
-            controller: None,
-            behaviour_host: None,
-            restarts: run.restarts,
-            recorder: None,
-        };
-        if let Some(mut r) = run.recorder.take() {
-            let lines = r
-                .process
-                .reader
-                .take()
-                .and_then(|h| h.join().ok())
-                .unwrap_or_default();
-            let code = r.process.status.and_then(|s| s.code());
-            if code != Some(0) {
-                failed.push(format!(
-                    "recorder of {} ({})",
-                    run.id,
-                    exit_words(r.process.status.as_ref())
-                ));
-            }
-            processes.push(ProcessInfo {
-                trainer: run.id.clone(),
-                role: "recorder".into(),
-                pid: r.process.child.id(),
-                exit_code: code,
-            });
-            summary.recorder = parse(&lines, &run.id, "recorder");
-        }
-        summary.driver = parse::<DriverReport>(&lines[0], &run.id, "driver");
-        if let Some(f) = summary
-            .driver
-            .as_ref()
-            .and_then(|d| d.device_fault.as_ref())
-            && let Some(i) = incidents.iter_mut().find(|i| {
-                i.trainer == run.id && i.role == "driver" && i.what.ends_with(DEVICE_FAULT_EXIT)
-            })
-        {
-            i.what = format!("device fault in cycle {}: {}", f.cycle, f.what);
-        }
-        // A group's driver exits so when any of its devices faulted: the
-        // incident belongs to the trainers whose device it was.
-        if summary
-            .driver
-            .as_ref()
-            .is_some_and(|d| d.device_fault.is_none())
-        {
-            incidents.retain(|i| {
-                !(i.trainer == run.id && i.role == "driver" && i.what.ends_with(DEVICE_FAULT_EXIT))
-            });
-        }
-        summary.controller = parse(&lines[1], &run.id, "controller");
-        summary.behaviour_host = parse(&lines[2], &run.id, "behaviour host");
+        let mut summary = trainer_summary(
+            &mut run,
+            &lines,
+            &mut incidents,
+            &mut failed,
+            &mut processes,
+        );
         // Our own ports and node first: the namespace is cleaned once nothing lives in it.
         let ns = run.ns.clone();
         drop(run);
@@ -1059,8 +1218,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         }
         trainers.push(summary);
     }
-    drop(server);
-    drop(status_pub);
+    drop(ports);
     drop(host_node);
     shm_files_removed += host.remove_leftovers();
     // Cleaned, and counted: the guard has nothing left to do.
@@ -1073,17 +1231,13 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     if !faulted.is_empty() {
         ended = format!("stopped on a device fault ({})", faulted.join(", "));
     }
-    let drivers: Vec<DriverReport> = trainers.iter().filter_map(|t| t.driver.clone()).collect();
-    let worst =
-        |f: fn(&LatencyUs) -> f64| drivers.iter().map(|d| f(&d.latency_us)).fold(0.0, f64::max);
-    let rmse: Vec<f64> = trainers
-        .iter()
-        .filter_map(|t| {
-            t.controller
-                .as_ref()
-                .and_then(|c| c.rmse_nm.first().copied())
-        })
-        .collect();
+    let drivers: Vec<&DriverReport> = trainers.iter().filter_map(|t| t.driver.as_ref()).collect();
+    let (cycles, missed_deadlines) = (
+        drivers.iter().map(|d| d.cycles).sum(),
+        drivers.iter().map(|d| d.missed_deadlines).sum(),
+    );
+    let (latency_us, no_driver) = (worst_latency(&drivers), drivers.is_empty());
+    let rmse_nm = rms_of_rmse(&trainers);
     let summary = Summary {
         session: session.file.session.name.clone(),
         clock: match clock {
@@ -1091,19 +1245,10 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             Clock::Lockstep => "lockstep".into(),
         },
         duration_s,
-        cycles: drivers.iter().map(|d| d.cycles).sum(),
-        missed_deadlines: drivers.iter().map(|d| d.missed_deadlines).sum(),
-        latency_us: LatencyUs {
-            p50: worst(|l| l.p50),
-            p99: worst(|l| l.p99),
-            p999: worst(|l| l.p999),
-            max: worst(|l| l.max),
-        },
-        rmse_nm: if rmse.is_empty() {
-            0.0
-        } else {
-            (rmse.iter().map(|r| r * r).sum::<f64>() / rmse.len() as f64).sqrt()
-        },
+        cycles,
+        missed_deadlines,
+        latency_us,
+        rmse_nm,
         processes,
         realtime: realtime.summary.clone(),
         trainers,
@@ -1112,7 +1257,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         shm_files_removed,
         problems,
     };
-    if drivers.is_empty() {
+    if no_driver {
         bail!(
             "{}; no driver report; roles that failed: {}",
             summary.ended,
@@ -1377,7 +1522,7 @@ fn command_of(
     runs: &[TrainerRun],
     role: Role,
 ) -> RoleCommand {
-    let slot = &group.slots[ROLES.iter().position(|r| *r == role).unwrap_or(0)];
+    let slot = &group.slots[role];
     let trainers = group.members.iter().map(|&m| runs[m].id.clone()).collect();
     RoleCommand {
         behaviours: slot.behaviour.clone(),
@@ -1412,7 +1557,7 @@ fn allowed_cpus() -> Vec<usize> {
 
 /// Tells every member of `group` the pids of its role processes.
 fn note_pids(group: &Group, runs: &mut [TrainerRun]) {
-    let pids = [0, 1, 2].map(|i| group.slots[i].pid());
+    let pids = group.slots.map(RoleSlot::pid);
     for &m in &group.members {
         runs[m].pids = pids;
     }
@@ -1432,269 +1577,25 @@ fn watch(
     note_pids(group, runs);
     for (n, &m) in group.members.iter().enumerate() {
         let run = &mut runs[m];
-        if let Ok(Some(s)) = run.host_status.latest() {
-            run.last_host_status = s;
-        }
-        // A recorder that died: the trainer runs on (nothing of its safety depends
-        // on it), the recording is incomplete, and the run says so.
-        if let Some(r) = run.recorder.as_mut()
-            && !r.reported_exit
-            && let Ok(Some(status)) = r.process.child.try_wait()
-        {
-            r.process.status = Some(status);
-            r.reported_exit = true;
-            tracing::warn!(
-                trainer = run.id,
-                "the recorder {}: {} is incomplete",
-                describe(&status),
-                r.path.display()
-            );
-            incidents.push(Incident::new(
-                Seen::now(session_started),
-                &run.id,
-                "recorder",
-                describe(&status),
-                format!("not restarted; {} is incomplete", r.path.display()),
-            ));
-        }
-        for (i, sub) in run.heartbeats.iter().enumerate() {
-            if let Ok(Some(h)) = sub.latest() {
-                let slot = &mut group.slots[i];
-                if slot.last_hb_seq[n] != Some(h.seq) {
-                    slot.last_hb_seq[n] = Some(h.seq);
-                    slot.last_hb_change = now;
-                }
-                run.realtime[i] = h.realtime;
-                match i {
-                    0 => run.last_driver_hb = h,
-                    1 => run.last_controller_hb = h,
-                    _ => {}
-                }
-            }
-        }
-        // iceoryx2 connects a publisher to a subscriber at its first send:
-        // connect to each new driver now, not in the re-enable after a fault.
-        if run.last_driver_hb.pid != 0 && run.last_driver_hb.pid != run.primed_driver {
-            run.primed_driver = run.last_driver_hb.pid;
-            run.send_driver(DriverRequest::None);
-        }
-        // A restarted controller that is ready again: re-enable the driver.
-        if run.enable_after_controller {
-            let pid = run.pids[1];
-            if pid != 0
-                && run.last_controller_hb.pid == pid
-                && run.last_controller_hb.flags & Heartbeat::FLAG_READY != 0
-            {
-                run.send_driver(DriverRequest::Enable);
-                run.enable_after_controller = false;
-            }
-        }
-        // A watchdog trip (a stalled controller that commands again), not an
-        // e-stop: re-enable once the controller has been answering for a while.
-        let latched = DriverState::from_u32(run.last_driver_hb.state) == DriverState::FaultLatched
-            && run.last_driver_hb.flags & Heartbeat::FLAG_ESTOPPED == 0
-            && run.pids[0] != 0;
-        match (latched, run.latched_since) {
-            (true, None) => run.latched_since = Some(now),
-            (false, _) => run.latched_since = None,
-            (true, Some(since)) => {
-                let controller_fresh = run.pids[1] != 0
-                    && now.duration_since(group.slots[1].last_hb_change)
-                        < Duration::from_millis(200);
-                if controller_fresh
-                    && !run.enable_after_controller
-                    && now.duration_since(since) > REENABLE_AFTER
-                {
-                    run.send_driver(DriverRequest::Enable);
-                    run.latched_since = None;
-                    incidents.push(Incident::new(
-                        Seen::now(session_started),
-                        &run.id,
-                        "driver",
-                        "command watchdog tripped with the controller alive",
-                        "re-enabled",
-                    ));
-                }
-            }
-        }
+        hear(&mut group.slots, n, run, now);
+        recorder_exit(run, session_started, incidents);
+        reenable(group, run, now, session_started, incidents);
     }
-    for i in 0..group.slots.len() {
-        let role = group.slots[i].role;
-        // Exit or hang of the current incarnation.
-        let mut failure: Option<String> = None;
-        let mut exit_code = None;
+    for role in ROLES {
         // When it is seen: what is done about it (removing the dead
         // process's nodes) takes tens of ms on a loaded machine.
         let seen = Seen::now(session_started);
-        if let Some(inc) = group.slots[i].current.as_mut()
-            && inc.status.is_none()
-        {
-            if let Ok(Some(status)) = inc.child.try_wait() {
-                inc.status = Some(status);
-                exit_code = status.code();
-                let normal_end = role == Role::Driver && status.code() == Some(0);
-                if normal_end {
-                    for &m in &group.members {
-                        runs[m].done = true;
-                        runs[m].driver_ended_well = true;
-                    }
-                } else if role == Role::Driver
-                    && status.code() == Some(i32::from(tonus_roles::EXIT_DEVICE_FAULT))
-                {
-                    failure = Some(DEVICE_FAULT_EXIT.into());
-                } else {
-                    failure = Some(describe(&status));
-                }
-            } else {
-                let slot = &group.slots[i];
-                let quiet = now.duration_since(slot.last_hb_change);
-                let since_start =
-                    now.duration_since(slot.current.as_ref().map_or(now, |c| c.started));
-                let heard = slot.last_hb_change > slot.current.as_ref().map_or(now, |c| c.started);
-                if (heard && quiet > HUNG_AFTER) || (!heard && since_start > STARTUP_GRACE) {
-                    failure = Some(format!("hung (no heartbeat for {} ms)", quiet.as_millis()));
-                    if let Some(inc) = group.slots[i].current.as_mut() {
-                        signal(&inc.child, libc::SIGKILL);
-                        reap(inc, Duration::from_millis(500));
-                    }
-                }
-            }
-        }
-        if let Some(what) = failure {
-            let solo = group.members.len() == 1;
-            let blamed = if solo {
-                None
-            } else {
-                tonus_roles::blamed(exit_code, group.members.len())
-                    .filter(|_| role == Role::BehaviourHost)
-            };
-            let what = match blamed {
-                Some(b) => format!(
-                    "crashed or hung in the plugin of {} ({what})",
-                    runs[group.members[b]].id
-                ),
-                None => what,
-            };
-            for &m in &group.members {
-                let run = &mut runs[m];
-                run.faults += 1;
-                run.last_fault = format!("{role} {what}");
-                // Leave nothing of the dead process in the namespace.
-                run.ns.remove_dead_nodes();
-            }
-            let action = match role {
-                Role::Driver => {
-                    for &m in &group.members {
-                        runs[m].done = true;
-                    }
-                    "output off with the driver; not restarted (tonus restart --trainer ID driver)"
-                        .to_string()
-                }
-                Role::Controller => {
-                    let slot = &mut group.slots[i];
-                    let b = slot.backoff.failed();
-                    slot.restart_at = Some(now + b);
-                    for &m in &group.members {
-                        runs[m].enable_after_controller = true;
-                    }
-                    format!(
-                        "driver watchdog turned the output off; restart in {} ms, then re-enable",
-                        b.as_millis()
-                    )
-                }
-                _ => {
-                    // Re-apply what each trainer ran, unless the host dies again
-                    // soon after a restart; in a group, the trainer whose plugin
-                    // took the host down gets the safe behaviour at once.
-                    let slot = &mut group.slots[i];
-                    let crash_loop = slot.current.as_ref().is_some_and(|c| {
-                        policy::crash_loop(!slot.past.is_empty(), now.duration_since(c.started))
-                    });
-                    let safe = policy::safe_at_restart(group.members.len(), blamed, crash_loop);
-                    let before = std::mem::take(&mut slot.behaviour);
-                    slot.behaviour = group
-                        .members
-                        .iter()
-                        .enumerate()
-                        .filter_map(|(n, &m)| {
-                            let run = &runs[m];
-                            // No status heard yet (a host killed in its first
-                            // tenth of a second, or a supervisor behind on a
-                            // loaded machine): it ran what it was started with.
-                            if !safe[n] && run.last_host_status.seq == 0 {
-                                return before.iter().find(|b| b.trainer == run.id).cloned();
-                            }
-                            let (name, entries) =
-                                tonus_roles::swap::request_entries(&run.last_host_status.active);
-                            Some(if safe[n] || name.is_empty() {
-                                BehaviourOverride {
-                                    trainer: run.id.clone(),
-                                    behaviour: "safe".into(),
-                                    sets: Vec::new(),
-                                }
-                            } else {
-                                BehaviourOverride {
-                                    trainer: run.id.clone(),
-                                    behaviour: name,
-                                    sets: entries
-                                        .iter()
-                                        .map(|(k, v)| match v {
-                                            tonus_plugin::Value::Number(n) => format!("{k}={n}"),
-                                            tonus_plugin::Value::Text(t) => format!("{k}={t}"),
-                                        })
-                                        .collect(),
-                                }
-                            })
-                        })
-                        .collect();
-                    let b = slot.backoff.failed();
-                    slot.restart_at = Some(now + b);
-                    let with: Vec<String> = group
-                        .members
-                        .iter()
-                        .map(|&m| {
-                            let id = &runs[m].id;
-                            let b = slot.behaviour.iter().find(|b| &b.trainer == id);
-                            let name = b.map_or("the session's behaviour", |b| &b.behaviour);
-                            if solo {
-                                name.to_string()
-                            } else {
-                                format!("{id}: {name}")
-                            }
-                        })
-                        .collect();
-                    format!(
-                        "controller runs the safe behaviour; restart in {} ms with {}",
-                        b.as_millis(),
-                        with.join(", ")
-                    )
-                }
-            };
-            for &m in &group.members {
-                let run = &runs[m];
-                tracing::warn!(
-                    trainer = run.id,
-                    role = role.name(),
-                    "{}: {action}",
-                    run.last_fault
-                );
-                incidents.push(Incident::new(
-                    seen,
-                    &run.id,
-                    role.name(),
-                    run.last_fault.clone(),
-                    action.clone(),
-                ));
-            }
+        if let Some((what, exit_code)) = failure(group, runs, role, now) {
+            act_on_failure(group, runs, role, what, exit_code, now, seen, incidents);
         }
         // Due restarts.
-        if let Some(when) = group.slots[i].restart_at
+        if let Some(when) = group.slots[role].restart_at
             && now >= when
         {
-            group.slots[i].restart_at = None;
+            group.slots[role].restart_at = None;
             let command = command_of(opts, clock, duration_s, group, runs, role);
             let inc = spawn_role(opts, &command, group.cpu)?;
-            let slot = &mut group.slots[i];
+            let slot = &mut group.slots[role];
             if let Some(old) = slot.current.replace(inc) {
                 slot.past.push(old);
             }
@@ -1710,12 +1611,309 @@ fn watch(
         }
     }
     // A role that has lived well past its last restart has earned a fresh backoff.
-    for slot in group.slots.iter_mut() {
+    for (_, slot) in group.slots.iter_mut() {
         if let Some(c) = slot.current.as_ref().filter(|c| c.status.is_none()) {
             slot.backoff.running_for(now.duration_since(c.started));
         }
     }
     Ok(())
+}
+
+/// What member `n` of a group (`run`) has said since the last pass: its
+/// behaviour host's status and its roles' heartbeats, noted in the group's
+/// `slots`.
+fn hear(slots: &mut PerRole<RoleSlot>, n: usize, run: &mut TrainerRun, now: Instant) {
+    if let Ok(Some(s)) = run.host_status.latest() {
+        run.last_host_status = s;
+    }
+    for (role, sub) in run.heartbeats.iter() {
+        if let Ok(Some(h)) = sub.latest() {
+            let slot = &mut slots[role];
+            if slot.last_hb_seq[n] != Some(h.seq) {
+                slot.last_hb_seq[n] = Some(h.seq);
+                slot.last_hb_change = now;
+            }
+            run.realtime[role] = h.realtime;
+            run.last_hb[role] = h;
+        }
+    }
+    // iceoryx2 connects a publisher to a subscriber at its first send:
+    // connect to each new driver now, not in the re-enable after a fault.
+    let driver_pid = run.last_hb.driver.pid;
+    if driver_pid != 0 && driver_pid != run.primed_driver {
+        run.primed_driver = driver_pid;
+        run.send_driver(DriverRequest::None);
+    }
+}
+
+/// A recorder that died: the trainer runs on (nothing of its safety depends
+/// on it), the recording is incomplete, and the run says so.
+fn recorder_exit(run: &mut TrainerRun, session_started: Instant, incidents: &mut Vec<Incident>) {
+    let Some(r) = run.recorder.as_mut() else {
+        return;
+    };
+    if r.reported_exit {
+        return;
+    }
+    let Ok(Some(status)) = r.process.child.try_wait() else {
+        return;
+    };
+    r.process.status = Some(status);
+    r.reported_exit = true;
+    tracing::warn!(
+        trainer = run.id,
+        "the recorder {}: {} is incomplete",
+        describe(&status),
+        r.path.display()
+    );
+    incidents.push(Incident::new(
+        Seen::now(session_started),
+        &run.id,
+        "recorder",
+        describe(&status),
+        format!("not restarted; {} is incomplete", r.path.display()),
+    ));
+}
+
+/// The re-enables of `policy`: after a restarted controller is ready, and
+/// after a watchdog trip (a stalled controller that commands again), never
+/// after an e-stop.
+fn reenable(
+    group: &Group,
+    run: &mut TrainerRun,
+    now: Instant,
+    session_started: Instant,
+    incidents: &mut Vec<Incident>,
+) {
+    let controller = &run.last_hb.controller;
+    if run.enable_after_controller
+        && policy::reenable_after_restart(
+            run.pids.controller,
+            controller.pid,
+            controller.flags & Heartbeat::FLAG_READY != 0,
+        )
+    {
+        run.send_driver(DriverRequest::Enable);
+        run.enable_after_controller = false;
+    }
+    let driver = &run.last_hb.driver;
+    let latched = DriverState::from_u32(driver.state) == DriverState::FaultLatched
+        && driver.flags & Heartbeat::FLAG_ESTOPPED == 0
+        && run.pids.driver != 0;
+    match (latched, run.latched_since) {
+        (true, None) => run.latched_since = Some(now),
+        (false, _) => run.latched_since = None,
+        (true, Some(since)) => {
+            let controller_quiet = (run.pids.controller != 0)
+                .then(|| now.duration_since(group.slots.controller.last_hb_change));
+            if policy::reenable_after_watchdog(
+                now.duration_since(since),
+                controller_quiet,
+                run.enable_after_controller,
+            ) {
+                run.send_driver(DriverRequest::Enable);
+                run.latched_since = None;
+                incidents.push(Incident::new(
+                    Seen::now(session_started),
+                    &run.id,
+                    "driver",
+                    "command watchdog tripped with the controller alive",
+                    "re-enabled",
+                ));
+            }
+        }
+    }
+}
+
+/// Has the current process of `role` exited or hung? What, and its exit
+/// code. A hung process is killed here. A driver's normal end marks its
+/// trainers done, and is no failure.
+fn failure(
+    group: &mut Group,
+    runs: &mut [TrainerRun],
+    role: Role,
+    now: Instant,
+) -> Option<(String, Option<i32>)> {
+    let slot = &mut group.slots[role];
+    let inc = slot.current.as_mut().filter(|i| i.status.is_none())?;
+    if let Ok(Some(status)) = inc.child.try_wait() {
+        inc.status = Some(status);
+        if role == Role::Driver && status.code() == Some(0) {
+            for &m in &group.members {
+                runs[m].done = true;
+                runs[m].driver_ended_well = true;
+            }
+            return None;
+        }
+        let what = if role == Role::Driver
+            && status.code() == Some(i32::from(tonus_roles::EXIT_DEVICE_FAULT))
+        {
+            DEVICE_FAULT_EXIT.to_string()
+        } else {
+            describe(&status)
+        };
+        return Some((what, status.code()));
+    }
+    let quiet = now.duration_since(slot.last_hb_change);
+    let heard = slot.last_hb_change > inc.started;
+    if !policy::hung(heard, quiet, now.duration_since(inc.started)) {
+        return None;
+    }
+    signal(&inc.child, libc::SIGKILL);
+    reap(inc, Duration::from_millis(500));
+    Some((
+        format!("hung (no heartbeat for {} ms)", quiet.as_millis()),
+        None,
+    ))
+}
+
+/// What the supervisor does about a failed role: the driver's trainers are
+/// done (its output went off with it); a controller is restarted and its
+/// driver re-enabled; a behaviour host is restarted with what each trainer
+/// ran, or the safe behaviour (`policy::safe_at_restart`).
+#[allow(clippy::too_many_arguments)]
+fn act_on_failure(
+    group: &mut Group,
+    runs: &mut [TrainerRun],
+    role: Role,
+    what: String,
+    exit_code: Option<i32>,
+    now: Instant,
+    seen: Seen,
+    incidents: &mut Vec<Incident>,
+) {
+    let blamed = if group.members.len() == 1 || role != Role::BehaviourHost {
+        None
+    } else {
+        tonus_roles::blamed(exit_code, group.members.len())
+    };
+    let what = match blamed {
+        Some(b) => format!(
+            "crashed or hung in the plugin of {} ({what})",
+            runs[group.members[b]].id
+        ),
+        None => what,
+    };
+    for &m in &group.members {
+        let run = &mut runs[m];
+        run.faults += 1;
+        run.last_fault = format!("{role} {what}");
+        // Leave nothing of the dead process in the namespace.
+        run.ns.remove_dead_nodes();
+    }
+    let action = match role {
+        Role::Driver => {
+            for &m in &group.members {
+                runs[m].done = true;
+            }
+            "output off with the driver; not restarted (tonus restart --trainer ID driver)"
+                .to_string()
+        }
+        Role::Controller => {
+            let slot = &mut group.slots.controller;
+            let b = slot.backoff.failed();
+            slot.restart_at = Some(now + b);
+            for &m in &group.members {
+                runs[m].enable_after_controller = true;
+            }
+            format!(
+                "driver watchdog turned the output off; restart in {} ms, then re-enable",
+                b.as_millis()
+            )
+        }
+        _ => restart_host(group, runs, blamed, now),
+    };
+    for &m in &group.members {
+        let run = &runs[m];
+        tracing::warn!(
+            trainer = run.id,
+            role = role.name(),
+            "{}: {action}",
+            run.last_fault
+        );
+        incidents.push(Incident::new(
+            seen,
+            &run.id,
+            role.name(),
+            run.last_fault.clone(),
+            action.clone(),
+        ));
+    }
+}
+
+/// Schedules the restart of a group's failed behaviour host with what each
+/// trainer ran, unless the host dies again soon after a restart; in a
+/// group, the trainer whose plugin took the host down (`blamed`) gets the
+/// safe behaviour at once. Returns what is done, as the incident says it.
+fn restart_host(
+    group: &mut Group,
+    runs: &[TrainerRun],
+    blamed: Option<usize>,
+    now: Instant,
+) -> String {
+    let slot = &mut group.slots.behaviour_host;
+    let crash_loop = slot
+        .current
+        .as_ref()
+        .is_some_and(|c| policy::crash_loop(!slot.past.is_empty(), now.duration_since(c.started)));
+    let safe = policy::safe_at_restart(group.members.len(), blamed, crash_loop);
+    let before = std::mem::take(&mut slot.behaviour);
+    slot.behaviour = group
+        .members
+        .iter()
+        .enumerate()
+        .filter_map(|(n, &m)| {
+            let run = &runs[m];
+            // No status heard yet (a host killed in its first tenth of a
+            // second, or a supervisor behind on a loaded machine): it ran
+            // what it was started with.
+            if !safe[n] && run.last_host_status.seq == 0 {
+                return before.iter().find(|b| b.trainer == run.id).cloned();
+            }
+            let (name, entries) = tonus_roles::swap::request_entries(&run.last_host_status.active);
+            Some(if safe[n] || name.is_empty() {
+                BehaviourOverride {
+                    trainer: run.id.clone(),
+                    behaviour: "safe".into(),
+                    sets: Vec::new(),
+                }
+            } else {
+                BehaviourOverride {
+                    trainer: run.id.clone(),
+                    behaviour: name,
+                    sets: entries
+                        .iter()
+                        .map(|(k, v)| match v {
+                            tonus_plugin::Value::Number(n) => format!("{k}={n}"),
+                            tonus_plugin::Value::Text(t) => format!("{k}={t}"),
+                        })
+                        .collect(),
+                }
+            })
+        })
+        .collect();
+    let b = slot.backoff.failed();
+    slot.restart_at = Some(now + b);
+    let solo = group.members.len() == 1;
+    let with: Vec<String> = group
+        .members
+        .iter()
+        .map(|&m| {
+            let id = &runs[m].id;
+            let b = slot.behaviour.iter().find(|b| &b.trainer == id);
+            let name = b.map_or("the session's behaviour", |b| &b.behaviour);
+            if solo {
+                name.to_string()
+            } else {
+                format!("{id}: {name}")
+            }
+        })
+        .collect();
+    format!(
+        "controller runs the safe behaviour; restart in {} ms with {}",
+        b.as_millis(),
+        with.join(", ")
+    )
 }
 
 fn trainer_status(run: &mut TrainerRun) -> TrainerStatus {
@@ -1724,10 +1922,10 @@ fn trainer_status(run: &mut TrainerRun) -> TrainerStatus {
     if let Some(r) = &run.recorder {
         write_str(&mut s.recording, &r.path.display().to_string());
     }
-    let d = run.last_driver_hb;
-    let driver_alive = run.pids[0] != 0;
-    let host_alive = run.pids[2] != 0;
-    let fallback = run.last_controller_hb.flags & Heartbeat::FLAG_FALLBACK != 0;
+    let d = run.last_hb.driver;
+    let driver_alive = run.pids.driver != 0;
+    let host_alive = run.pids.behaviour_host != 0;
+    let fallback = run.last_hb.controller.flags & Heartbeat::FLAG_FALLBACK != 0;
     s.state = if run.done && !driver_alive {
         if run.driver_ended_well {
             TrainerState::Stopped
@@ -1744,14 +1942,17 @@ fn trainer_status(run: &mut TrainerRun) -> TrainerStatus {
         }
     } as u32;
     s.restarts = run.restarts;
-    s.pids = run.pids;
+    s.pids = run.pids.to_array();
     s.prismatic_joints = run.prismatic_joints;
-    for (i, rt) in s.realtime.iter_mut().enumerate() {
-        // A role that is not running says nothing.
-        if run.pids[i] != 0 {
-            *rt = run.realtime[i];
+    // A role that is not running says nothing.
+    s.realtime = PerRole::from_fn(|role| {
+        if run.pids[role] != 0 {
+            run.realtime[role]
+        } else {
+            tonus_messages::RealtimeState::default()
         }
-    }
+    })
+    .to_array();
     s.behaviour = if fallback || !host_alive {
         let mut b = [0u8; 64];
         write_str(&mut b, "safe (fallback)");

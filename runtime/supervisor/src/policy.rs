@@ -12,6 +12,13 @@
 //!   crash loop: its trainers get the safe behaviour, not what they ran.
 //!   In a group, the trainer whose plugin took the host down (its exit code
 //!   says which) gets the safe behaviour at once, the others what they ran.
+//! - A role is hung when its heartbeat has not advanced for [`HUNG_AFTER`],
+//!   or, never heard since its start, for [`STARTUP_GRACE`].
+//! - A driver whose command watchdog latched its output off (a stalled
+//!   controller, not an e-stop) is re-enabled once the latch has lasted
+//!   [`REENABLE_AFTER`] and the controller is answering again (its
+//!   heartbeat advanced within [`CONTROLLER_ANSWERING`]); a restarted
+//!   controller re-enables its driver as soon as it says it is ready.
 
 use std::time::Duration;
 
@@ -21,6 +28,14 @@ pub const FIRST_BACKOFF: Duration = Duration::from_millis(100);
 pub const MAX_BACKOFF: Duration = Duration::from_secs(2);
 /// A death this soon after a restart is a crash loop.
 pub const CRASH_LOOP: Duration = Duration::from_secs(5);
+/// A role whose heartbeat stops this long is hung.
+pub const HUNG_AFTER: Duration = Duration::from_millis(500);
+/// How long a role may take from its start to its first heartbeat.
+pub const STARTUP_GRACE: Duration = Duration::from_secs(10);
+/// How long a command-watchdog latch lasts before a re-enable.
+pub const REENABLE_AFTER: Duration = Duration::from_millis(300);
+/// A controller whose heartbeat advanced this recently is answering.
+pub const CONTROLLER_ANSWERING: Duration = Duration::from_millis(200);
 
 /// One role's backoff.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,6 +85,39 @@ pub fn safe_at_restart(members: usize, blamed: Option<usize>, crash_loop: bool) 
         .collect()
 }
 
+/// Is a role hung? `heard`: its heartbeat advanced since its start;
+/// `quiet`: since it last advanced; `alive`: since its start.
+pub fn hung(heard: bool, quiet: Duration, alive: Duration) -> bool {
+    if heard {
+        quiet > HUNG_AFTER
+    } else {
+        alive > STARTUP_GRACE
+    }
+}
+
+/// Is a driver that its command watchdog latched (not an e-stop) to be
+/// re-enabled? `latched_for`: how long the latch has lasted;
+/// `controller_quiet`: since the controller's heartbeat last advanced
+/// (`None`: no controller running); `restart_pending`: the controller is
+/// being restarted, whose readiness re-enables the driver instead.
+pub fn reenable_after_watchdog(
+    latched_for: Duration,
+    controller_quiet: Option<Duration>,
+    restart_pending: bool,
+) -> bool {
+    !restart_pending
+        && latched_for > REENABLE_AFTER
+        && controller_quiet.is_some_and(|q| q < CONTROLLER_ANSWERING)
+}
+
+/// Does a restarted controller re-enable its driver now? `running`: the pid
+/// the supervisor started (0: none); `heartbeat_pid` and `ready`: what its
+/// last heartbeat said. A heartbeat of the controller before it (its pid)
+/// does not count.
+pub fn reenable_after_restart(running: u32, heartbeat_pid: u32, ready: bool) -> bool {
+    running != 0 && heartbeat_pid == running && ready
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -109,5 +157,35 @@ mod tests {
         // Blame is precise even in a loop: the others keep what they ran.
         assert_eq!(safe_at_restart(3, Some(2), true), [false, false, true]);
         assert_eq!(safe_at_restart(3, None, true), [true, true, true]);
+    }
+
+    #[test]
+    fn a_role_is_hung_after_half_a_second_of_silence_or_ten_unheard_seconds() {
+        let ms = Duration::from_millis;
+        assert!(!hung(true, ms(500), ms(60_000)));
+        assert!(hung(true, ms(501), ms(600)));
+        // Never heard: its start may take its time, up to the grace.
+        assert!(!hung(false, ms(9_000), ms(9_000)));
+        assert!(hung(false, ms(10_001), ms(10_001)));
+    }
+
+    #[test]
+    fn a_watchdog_latch_is_re_enabled_only_with_the_controller_answering_after_300_ms() {
+        let ms = Duration::from_millis;
+        assert!(reenable_after_watchdog(ms(301), Some(ms(10)), false));
+        // Too soon, the controller silent or gone, or its restart pending.
+        assert!(!reenable_after_watchdog(ms(300), Some(ms(10)), false));
+        assert!(!reenable_after_watchdog(ms(301), Some(ms(200)), false));
+        assert!(!reenable_after_watchdog(ms(301), None, false));
+        assert!(!reenable_after_watchdog(ms(301), Some(ms(10)), true));
+    }
+
+    #[test]
+    fn a_restarted_controller_re_enables_when_it_says_ready_under_its_own_pid() {
+        assert!(reenable_after_restart(42, 42, true));
+        assert!(!reenable_after_restart(42, 42, false));
+        // The heartbeat of the controller it replaced, or none running.
+        assert!(!reenable_after_restart(42, 41, true));
+        assert!(!reenable_after_restart(0, 0, true));
     }
 }
