@@ -188,7 +188,7 @@ pub fn sim_motor(namespace: &str, a: SimMotorArgs<'_>) -> anyhow::Result<ExitCod
     signals::install();
     let (profile, operator, cfg, rate_hz) = match (a.session, a.trainer) {
         (Some(path), Some(id)) => {
-            let session = tonus_device::load_session(path, &crate::devices::DEVICES)
+            let session = tonus_device::load_session(path, crate::devices::DEVICES)
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
             let Some(t) = session.trainers.iter().find(|t| t.id == id) else {
                 bail!("{} has no trainer {id}", path.display());

@@ -343,6 +343,10 @@ struct RunArgs {
     /// that is not an MCAP recording).
     #[arg(long)]
     overwrite: bool,
+    /// Serve the station on this address instead of the session's `serve`
+    /// (port 0: a free one, printed at the start).
+    #[arg(long, value_name = "ADDR:PORT")]
+    serve: Option<std::net::SocketAddr>,
 }
 
 /// `--load N` and `--realtime MODES` of a bench.
@@ -593,15 +597,18 @@ fn main() -> ExitCode {
     // subcommands are added to `bench` here and run before the rest is read.
     let matches = Cli::command()
         .mut_subcommand("bench", |b| {
-            devices::benches().fold(b, |b, bench| b.subcommand(bench.command()))
+            devices::BENCHES
+                .iter()
+                .fold(b, |b, bench| b.subcommand(bench.command()))
         })
         .get_matches();
     init_tracing();
     let outcome = match matches.subcommand() {
         Some(("bench", b)) => match b.subcommand().and_then(|(name, m)| {
-            devices::benches()
+            devices::BENCHES
+                .iter()
                 .find(|bench| bench.name() == name)
-                .map(|bench| (bench, m))
+                .map(|bench| (*bench, m))
         }) {
             Some((bench, m)) => paper_bench(bench, m),
             None => dispatch(Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())),
@@ -890,7 +897,7 @@ fn default_session() -> anyhow::Result<PathBuf> {
 }
 
 pub(crate) fn load(path: &Path) -> anyhow::Result<Session> {
-    let session = load_session(path, &devices::DEVICES).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let session = load_session(path, devices::DEVICES).map_err(|e| anyhow::anyhow!("{e}"))?;
     check_behaviours(&session).map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(session)
 }
@@ -996,10 +1003,21 @@ pub(crate) struct Asked {
     record: Option<PathBuf>,
     realtime: Option<tonus_config::RealtimeMode>,
     overwrite: bool,
+    serve: Option<std::net::SocketAddr>,
 }
 
 fn supervise(namespace: &str, session_path: PathBuf, a: Asked) -> anyhow::Result<Summary> {
-    let session = load(&session_path)?;
+    let mut session = load(&session_path)?;
+    if let Some(addr) = a.serve {
+        let s = &mut session.file.session;
+        // The rule of the session's own `serve`: beyond loopback only with a token file.
+        if !addr.ip().is_loopback() && s.serve_token_file.is_none() {
+            anyhow::bail!(
+                "--serve {addr} is beyond this machine: set serve_token_file in the session, or listen on 127.0.0.1"
+            );
+        }
+        s.serve = Some(addr.to_string());
+    }
     signals::install();
     let opts = RunOptions {
         session_path,
@@ -1042,6 +1060,7 @@ fn run(namespace: &str, args: RunArgs) -> anyhow::Result<ExitCode> {
             record: args.record.clone(),
             realtime: args.realtime,
             overwrite: args.overwrite,
+            serve: args.serve,
         },
     )?;
     if args.json {
@@ -1268,9 +1287,9 @@ fn print_summary(s: &Summary) {
 fn check(files: &[PathBuf]) -> ExitCode {
     let mut ok = true;
     for f in files {
-        let checked = tonus_device::check_file(f, &devices::DEVICES).and_then(|kind| {
+        let checked = tonus_device::check_file(f, devices::DEVICES).and_then(|kind| {
             if kind == FileKind::Session {
-                let session = load_session(f, &devices::DEVICES)?;
+                let session = load_session(f, devices::DEVICES)?;
                 check_behaviours(&session)?;
                 check_recordings(&session)?;
             }
@@ -1305,7 +1324,7 @@ fn role(args: &tonus_roles::RoleCommand) -> anyhow::Result<ExitCode> {
     tonus_ipc::check_base(&args.namespace).map_err(|e| anyhow::anyhow!("--namespace: {e}"))?;
     let namespace = args.namespace.as_str();
     // A role loads only the trainers it serves.
-    let session = load_session_of(&args.session, &devices::DEVICES, |id| {
+    let session = load_session_of(&args.session, devices::DEVICES, |id| {
         args.trainers.iter().any(|t| t == id)
     })
     .map_err(|e| anyhow::anyhow!("{e}"))?;

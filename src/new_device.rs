@@ -3,7 +3,7 @@
 //!
 //! A robot is its folder (`devices/NAME/`), its profile and session
 //! (`profiles/NAME.toml`, `profiles/sessions/NAME.toml`), its dependency in
-//! the workspace's `Cargo.toml` and its line in `src/devices.rs`; this
+//! the workspace's `Cargo.toml` and its lines in `src/devices.rs`; this
 //! writes all of them, or nothing if any is in the way.
 
 use crate::new_plugin::{camel, check_name};
@@ -36,6 +36,10 @@ const FILES: &[(&str, &str)] = &[
     (
         "devices/{name}/src/controller.rs",
         include_str!("../templates/device/src/controller.rs"),
+    ),
+    (
+        "devices/{name}/src/analysis.rs",
+        include_str!("../templates/device/src/analysis.rs"),
     ),
     (
         "devices/{name}/src/bench.rs",
@@ -83,15 +87,26 @@ fn insert_in_table(text: &str, table: &str, after_prefix: &str, line: &str) -> O
     Some(format!("{}{line}\n{}", &text[..at], &text[at..]))
 }
 
-/// `src/devices.rs` with `tonus_<crate>::ROBOT` added to the list.
+/// `src/devices.rs` with `tonus_<crate>::KIND` and its `bench::BENCH`
+/// added at the end of their lists.
 fn register(text: &str, krate: &str) -> Option<String> {
-    let start = text.find("pub const ROBOTS: &[Robot] = &[\n")?;
+    let text = append_to_list(
+        text,
+        "pub const DEVICES: &[DeviceKind] = &[\n",
+        &format!("    tonus_{krate}::KIND,"),
+    )?;
+    append_to_list(
+        &text,
+        "pub const BENCHES: &[&dyn Bench] = &[\n",
+        &format!("    &tonus_{krate}::bench::BENCH,"),
+    )
+}
+
+/// `text` with `line` added as the last item of the list that `head` opens.
+fn append_to_list(text: &str, head: &str, line: &str) -> Option<String> {
+    let start = text.find(head)?;
     let end = start + text[start..].find("\n];")?;
-    Some(format!(
-        "{}\n    tonus_{krate}::ROBOT,{}",
-        &text[..end],
-        &text[end..]
-    ))
+    Some(format!("{}\n{line}{}", &text[..end], &text[end..]))
 }
 
 /// Creates the robot in the checkout `root` (default: the working
@@ -99,7 +114,7 @@ fn register(text: &str, krate: &str) -> Option<String> {
 pub fn create(name: &str, root: Option<&Path>) -> anyhow::Result<ExitCode> {
     check_name("device", name, "wrist-sea")?;
     if crate::devices::DEVICES.iter().any(|d| d.name == name)
-        || crate::devices::benches().any(|b| b.name() == name)
+        || crate::devices::BENCHES.iter().any(|b| b.name() == name)
     {
         bail!("{name:?} is already a robot or a bench of this tonus; pick another name");
     }
@@ -150,7 +165,7 @@ pub fn create(name: &str, root: Option<&Path>) -> anyhow::Result<ExitCode> {
                 &m,
                 "dependencies",
                 "tonus-",
-                &format!("tonus-{name}.workspace = true"),
+                &format!("tonus-{name} = {{ workspace = true, features = [\"bench\"] }}"),
             )
         })
         .with_context(|| {
@@ -161,7 +176,8 @@ pub fn create(name: &str, root: Option<&Path>) -> anyhow::Result<ExitCode> {
         })?;
     let registry = register(&registry, &krate).with_context(|| {
         format!(
-            "{} has no `pub const ROBOTS: &[Robot] = &[` list",
+            "{} has no `pub const DEVICES: &[DeviceKind] = &[` and \
+             `pub const BENCHES: &[&dyn Bench] = &[` lists",
             registry_path.display()
         )
     })?;
@@ -219,13 +235,21 @@ mod tests {
     }
 
     #[test]
-    fn a_robot_is_added_at_the_end_of_the_list() {
-        let text = "pub const ROBOTS: &[Robot] = &[\n    tonus_a::ROBOT,\n];\n";
+    fn a_robot_is_added_at_the_end_of_both_lists() {
+        let text = "pub const DEVICES: &[DeviceKind] = &[\n    tonus_a::KIND,\n];\n\n\
+                    pub const BENCHES: &[&dyn Bench] = &[\n    &tonus_a::bench::BENCH,\n];\n";
         assert_eq!(
             register(text, "wrist_sea").unwrap(),
-            "pub const ROBOTS: &[Robot] = &[\n    tonus_a::ROBOT,\n    tonus_wrist_sea::ROBOT,\n];\n"
+            "pub const DEVICES: &[DeviceKind] = &[\n    tonus_a::KIND,\n    tonus_wrist_sea::KIND,\n];\n\n\
+             pub const BENCHES: &[&dyn Bench] = &[\n    &tonus_a::bench::BENCH,\n    \
+             &tonus_wrist_sea::bench::BENCH,\n];\n"
         );
         assert_eq!(register("no list", "x"), None);
+        // Both lists, or nothing.
+        assert_eq!(
+            register("pub const DEVICES: &[DeviceKind] = &[\n];\n", "x"),
+            None
+        );
     }
 
     #[test]

@@ -98,7 +98,7 @@ pub fn metadata_of_running(
         "the session's status names no session file (its path is longer than 255 bytes)"
     );
     let session =
-        tonus_device::load_session_of(std::path::Path::new(&file), &crate::devices::DEVICES, |t| {
+        tonus_device::load_session_of(std::path::Path::new(&file), crate::devices::DEVICES, |t| {
             t == id
         })
         .map_err(|e| anyhow::anyhow!("{e}"))?;

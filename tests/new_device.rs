@@ -132,16 +132,18 @@ fn a_new_robot_from_the_template_builds_tests_runs_and_benches() {
     let text = String::from_utf8_lossy(&out.stdout).to_string();
     assert!(text.contains("cargo test -p tonus-wrist-sea"), "{text}");
     // What a new robot touches outside its folder: its profile and session,
-    // one dependency (two lines of Cargo.toml) and one registration line.
+    // one dependency (two lines of Cargo.toml) and two registration lines.
     let registry = std::fs::read_to_string(copy.join("src/devices.rs")).unwrap();
     assert!(
-        registry.contains("    tonus_wrist_sea::ROBOT,\n];"),
+        registry.contains("    tonus_wrist_sea::KIND,\n];")
+            && registry.contains("    &tonus_wrist_sea::bench::BENCH,\n];"),
         "{registry}"
     );
     let manifest = std::fs::read_to_string(copy.join("Cargo.toml")).unwrap();
     assert!(
         manifest.contains("tonus-wrist-sea = { path = \"devices/wrist-sea\" }")
-            && manifest.contains("\ntonus-wrist-sea.workspace = true\n"),
+            && manifest
+                .contains("\ntonus-wrist-sea = { workspace = true, features = [\"bench\"] }\n"),
         "{manifest}"
     );
     // A second time it refuses, and writes nothing.

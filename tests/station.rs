@@ -463,6 +463,20 @@ fn the_station_listens_beyond_loopback_only_with_a_token_file() {
         err.contains("s.toml:") && err.contains("serve_token_file"),
         "{err}"
     );
+    // So is `run --serve` beyond loopback, before anything starts.
+    let plain = sb.write(
+        "plain.toml",
+        &common::elbow_session("lockstep", "name = \"transparency\"", common::EXAMINER),
+    );
+    let out = sb.run(&["run", plain.to_str().unwrap(), "--serve", "0.0.0.0:0"]);
+    assert!(!out.status.success());
+    let err = common::stderr(&out);
+    assert!(
+        err.contains("--serve 0.0.0.0:0 is beyond this machine")
+            && err.contains("serve_token_file"),
+        "{err}"
+    );
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 
 /// `tonus bench station`: both runs' loop figures, a page's frames, and the
@@ -515,23 +529,30 @@ fn bench_station_prints_the_loops_with_and_without_the_station() {
 }
 
 /// The shipped room session, as a user runs it: three trainers and the
-/// station on 127.0.0.1:8080, its token made in the user's runtime folder.
+/// station, its token made in the user's runtime folder. The file serves on
+/// 127.0.0.1:8080; the test asks `--serve 127.0.0.1:0`, as a user whose
+/// 8080 is taken would, so that it never meets another program's port.
 #[test]
 fn the_shipped_room_session_serves_its_station() {
     let sb = Sandbox::new("room");
     let path = common::root().join("profiles/sessions/room.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains("serve = \"127.0.0.1:8080\""), "{text}");
     let mut child = sb
         .tonus()
         .env("XDG_RUNTIME_DIR", &sb.dir)
         .arg("run")
         .arg(&path)
-        .args(["--duration", "6", "--json"])
+        .args(["--duration", "6", "--json", "--serve", "127.0.0.1:0"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let (addr, token, _lines) = station_lines(&mut child);
-    assert_eq!(addr, "127.0.0.1:8080");
+    assert!(
+        addr.starts_with("127.0.0.1:") && addr != "127.0.0.1:0" && addr != "127.0.0.1:8080",
+        "{addr}"
+    );
     let file = sb.dir.join(format!("tonus-serve-{}.token", sb.namespace));
     assert_eq!(std::fs::read_to_string(&file).unwrap().trim(), token);
     let started = Instant::now();

@@ -14,6 +14,7 @@
 #![warn(missing_docs)]
 
 pub mod backend;
+#[cfg(feature = "bench")]
 pub mod bench;
 pub mod conditions;
 pub mod controller;
@@ -39,12 +40,6 @@ use tonus_messages::{CommandMode, DeviceState, MotorCommand};
 pub const KIND: DeviceKind = DeviceKind {
     name: "elbow-trainer",
     load: load_profile,
-};
-
-/// The entry the `tonus` binary's registration lists.
-pub const ROBOT: tonus_bench_kit::Robot = tonus_bench_kit::Robot {
-    kind: KIND,
-    benches: &[&bench::BENCH],
 };
 
 fn load_profile(src: &Source) -> Result<Box<dyn Profile>, ConfigError> {

@@ -12,6 +12,7 @@
 #![warn(missing_docs)]
 
 pub mod analysis;
+#[cfg(feature = "bench")]
 pub mod bench;
 pub mod controller;
 pub mod operator;
@@ -31,12 +32,6 @@ use tonus_messages::{CommandMode, DeviceState, MotorCommand};
 pub const KIND: DeviceKind = DeviceKind {
     name: "mr-sea",
     load: load_profile,
-};
-
-/// The entry the `tonus` binary's registration lists.
-pub const ROBOT: tonus_bench_kit::Robot = tonus_bench_kit::Robot {
-    kind: KIND,
-    benches: &[&bench::BENCH],
 };
 
 fn load_profile(src: &Source) -> Result<Box<dyn Profile>, ConfigError> {

@@ -18,6 +18,7 @@
 
 #![warn(missing_docs)]
 
+#[cfg(feature = "bench")]
 pub mod bench;
 pub mod controller;
 pub mod design;
@@ -39,12 +40,6 @@ use tonus_messages::{DeviceState, MotorCommand};
 pub const KIND: DeviceKind = DeviceKind {
     name: "nesm-gamma",
     load: load_profile,
-};
-
-/// The entry the `tonus` binary's registration lists.
-pub const ROBOT: tonus_bench_kit::Robot = tonus_bench_kit::Robot {
-    kind: KIND,
-    benches: &[&bench::BENCH],
 };
 
 fn load_profile(src: &Source) -> Result<Box<dyn Profile>, ConfigError> {

@@ -2,6 +2,7 @@
 //! lockstep, against the clamped loop's analytic second-order response
 //! (replace it with your paper's figures).
 
+use crate::analysis::{analytic, measured};
 use crate::profile::__Type__Profile;
 use std::process::ExitCode;
 use tonus_bench_kit::plot::read_csv;
@@ -30,57 +31,6 @@ pub struct Options {
 const STEP_AT_S: f64 = 1.0;
 /// How long the run lasts, s.
 const DURATION_S: f64 = 2.0;
-
-/// What a step response shows.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StepFigures {
-    /// Peak above the final value, % of the step.
-    pub overshoot_pct: f64,
-    /// From the step to the peak, s.
-    pub peak_time_s: f64,
-    /// The final value's error, % of the step.
-    pub final_error_pct: f64,
-}
-
-/// The analytic figures of the loop `profile` describes (underdamped).
-pub fn analytic(profile: &__Type__Profile) -> StepFigures {
-    let (wn, zeta) = (profile.natural_rad_s(), profile.damping_ratio());
-    let root = (1.0 - zeta * zeta).max(0.0).sqrt();
-    StepFigures {
-        overshoot_pct: 100.0 * (-std::f64::consts::PI * zeta / root).exp(),
-        peak_time_s: std::f64::consts::PI / (wn * root),
-        final_error_pct: 0.0,
-    }
-}
-
-/// The figures of `torque` (samples every `dt_s`, the step of `step` at
-/// sample `at`), its final value the mean of the last tenth.
-pub fn measured(torque: &[f64], dt_s: f64, at: usize, step: f64) -> anyhow::Result<StepFigures> {
-    anyhow::ensure!(step != 0.0, "a step of 0 shows nothing");
-    anyhow::ensure!(
-        at + 10 < torque.len(),
-        "the run ended before the step settled"
-    );
-    let after = &torque[at..];
-    let tail = &after[after.len() - after.len() / 10..];
-    let final_value = tail.iter().sum::<f64>() / tail.len() as f64;
-    let (peak_index, peak) = after
-        .iter()
-        .copied()
-        .enumerate()
-        .fold((0, f64::MIN), |m, (i, v)| {
-            if v * step.signum() > m.1 * step.signum() {
-                (i, v)
-            } else {
-                m
-            }
-        });
-    Ok(StepFigures {
-        overshoot_pct: 100.0 * (peak - final_value) / step,
-        peak_time_s: peak_index as f64 * dt_s,
-        final_error_pct: 100.0 * (final_value - step) / step,
-    })
-}
 
 /// Runs the bench.
 pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
@@ -122,7 +72,7 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         .iter()
         .position(|&t| t >= STEP_AT_S)
         .ok_or_else(|| anyhow::anyhow!("the run ended before the step"))?;
-    let got = measured(torque, dt_s, at, options.step_nm)?;
+    let got = measured(torque, dt_s, at, options.step_nm).map_err(anyhow::Error::msg)?;
     let want = analytic(&profile);
     // A period of delay through the processes (state, then command) and the
     // hold, and peaks read on the 1 ms grid: within 2 points of overshoot

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 use tonus_config::Source;
-use tonus___crate__::bench::{analytic, measured};
+use tonus___crate__::analysis::{analytic, measured};
 use tonus___crate__::controller::__Type__Controller;
 use tonus___crate__::plant::Plant;
 use tonus___crate__::profile::__Type__Profile;

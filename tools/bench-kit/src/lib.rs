@@ -1,10 +1,12 @@
-//! What a robot's crate hands the `tonus` binary, and the kit its paper
-//! bench is written with.
+//! The kit a robot's paper bench is written with, and the [`Bench`] its
+//! crate hands the `tonus` binary.
 //!
 //! A robot is one folder under `devices/`: its device (plant, controller,
-//! profile schema), its paper's analysis and its paper bench. The crate
-//! exports one [`Robot`]; the binary's registration list (`src/devices.rs`)
-//! names it, and `tonus bench NAME` and `tonus check` find it there.
+//! profile schema), its paper's analysis and, behind its `bench` feature,
+//! its paper bench. The crate exports its device kind (`KIND`) and
+//! `bench::BENCH`; the binary lists both in `src/devices.rs`, where
+//! `tonus check` and `tonus bench NAME` find them. Without the feature a
+//! robot's crate depends on neither this kit nor the supervisor.
 //!
 //! A bench runs real sessions through the supervisor (in lockstep, so its
 //! figures do not depend on the machine), reads what they wrote, and prints
@@ -51,17 +53,8 @@ use anyhow::Context as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tonus_config::Clock;
-use tonus_device::{DeviceKind, Session};
+use tonus_device::Session;
 use tonus_supervisor::RunOptions;
-
-/// A robot as its crate exports it: its device kind (what `device.kind` in
-/// a profile names) and its paper benches.
-pub struct Robot {
-    /// The device kind.
-    pub kind: DeviceKind,
-    /// `tonus bench NAME` for each.
-    pub benches: &'static [&'static dyn Bench],
-}
 
 /// A bench as the command line sees it: `tonus bench NAME [options]`.
 pub trait Bench: Sync {
