@@ -11,16 +11,6 @@ use tonus_messages::SwapStatus;
 use tonus_plugin::Value;
 use tonus_supervisor::RunOptions;
 
-/// What a bench runs beside and under: `--load N` CPU hogs at normal
-/// priority, and each `--realtime` mode.
-#[derive(Debug, Clone)]
-pub struct Under {
-    /// CPU hogs.
-    pub load: usize,
-    /// The modes, in order.
-    pub realtime: Vec<tonus_config::RealtimeMode>,
-}
-
 /// `tonus bench swap`: `swaps` swaps through the 15 conditions in real time.
 pub fn swap(
     namespace: &str,
@@ -315,7 +305,7 @@ pub fn scale(
     duration: f64,
     counts: &[usize],
     isolation: &[crate::IsolationArg],
-    under: &Under,
+    under: &tonus_bench_kit::Under,
     json: bool,
 ) -> anyhow::Result<ExitCode> {
     if let Some(&n) = counts
@@ -346,7 +336,7 @@ pub fn scale(
     let total = counts.len() * isolation.len() * under.realtime.len();
     // The load lasts through every run (the hogs are reaped after the last,
     // so no run's CPU counts theirs).
-    let hogs = crate::load::Load::start(under.load)?;
+    let hogs = tonus_bench_kit::Load::start(under.load)?;
     for &rt in &under.realtime {
         for &mode in isolation {
             for &n in counts {

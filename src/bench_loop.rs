@@ -1,11 +1,12 @@
 //! `tonus bench loop`: one trainer in real time beside a bare 1 kHz timer,
 //! with real time off and on side by side, and N CPU hogs beside it.
 
-use crate::load::{self, Load};
 use anyhow::Context;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use tonus_bench_kit::Load;
 use tonus_bench_kit::progress;
+use tonus_bench_kit::under as load;
 use tonus_config::{Clock, RealtimeMode};
 use tonus_driver::DriverReport;
 use tonus_ipc::clock::TimerJitter;

@@ -12,13 +12,11 @@ mod can;
 mod control;
 mod devices;
 mod home;
-mod load;
 mod new_device;
 mod new_plugin;
 mod protocol;
 mod recording;
 mod recording_plot;
-mod soak;
 mod station;
 mod top;
 
@@ -362,10 +360,10 @@ struct UnderArgs {
 }
 
 impl UnderArgs {
-    fn resolve(&self) -> anyhow::Result<bench::Under> {
-        Ok(bench::Under {
+    fn resolve(&self) -> anyhow::Result<tonus_bench_kit::Under> {
+        Ok(tonus_bench_kit::Under {
             load: self.load,
-            realtime: load::modes(self.realtime.as_deref(), || {
+            realtime: tonus_bench_kit::under::modes(self.realtime.as_deref(), || {
                 vec![tonus_config::RealtimeMode::Auto]
             })?,
         })
@@ -854,15 +852,16 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 seed,
                 json,
                 under,
-            } => soak::run(
+            } => tonus_soak::run(
                 &cli.namespace,
-                &soak::Options {
+                &tonus_soak::Options {
                     minutes,
                     trainers,
                     chaos,
                     seed,
                     json,
                     under: under.resolve()?,
+                    profile: home::profile("elbow-trainer.toml")?,
                 },
             ),
             Bench::Station {
@@ -1536,4 +1535,97 @@ fn list_plugins(extra: &[PathBuf]) -> ExitCode {
         }
     }
     ExitCode::SUCCESS
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tonus_roles::helpers::{SimDriveCommand, StationCommand};
+
+    fn parse(args: Vec<std::ffi::OsString>) -> Cli {
+        let argv = std::iter::once(std::ffi::OsString::from("tonus")).chain(args);
+        Cli::try_parse_from(argv).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// The supervisor starts these without naming a subcommand: what
+    /// `tonus-roles` writes must be what this binary reads.
+    #[test]
+    fn the_helpers_a_session_starts_parse_as_the_supervisor_means_them() {
+        let drive = SimDriveCommand {
+            namespace: "ns-7".into(),
+            session: "s.toml".into(),
+            trainer: "elbow-1".into(),
+            lockstep: true,
+            realtime: tonus_config::RealtimeMode::Off,
+        };
+        let cli = parse(drive.to_args());
+        assert_eq!(cli.namespace, "ns-7");
+        match cli.command {
+            Command::Can {
+                can:
+                    Can::SimMotor {
+                        session,
+                        trainer,
+                        lockstep,
+                        realtime,
+                        bus: None,
+                        profile: None,
+                        drive_id: None,
+                        ..
+                    },
+            } => {
+                assert_eq!(session, Some(PathBuf::from("s.toml")));
+                assert_eq!(trainer.as_deref(), Some("elbow-1"));
+                assert!(lockstep);
+                assert_eq!(realtime, tonus_config::RealtimeMode::Off);
+            }
+            _ => panic!("not can sim-motor: {:?}", drive.to_args()),
+        }
+        let station = StationCommand {
+            namespace: "ns-8".into(),
+            listen: "127.0.0.1:0".into(),
+            token_file: Some("t.txt".into()),
+            zenoh_listen: vec!["tcp/127.0.0.1:0".into()],
+            zenoh_connect: vec!["tcp/10.0.0.2:7447".into(), "tcp/10.0.0.3:7447".into()],
+            zenoh_config: Some("lab.json5".into()),
+            host: Some("bench-3".into()),
+            zenoh_rate_hz: Some(50.0),
+        };
+        let cli = parse(station.to_args());
+        assert_eq!(cli.namespace, "ns-8");
+        match cli.command {
+            Command::Serve {
+                listen,
+                token_file,
+                zenoh_listen,
+                zenoh_connect,
+                zenoh_config,
+                host,
+                zenoh_rate_hz,
+            } => {
+                assert_eq!(listen, "127.0.0.1:0");
+                assert_eq!(token_file, Some(PathBuf::from("t.txt")));
+                assert_eq!(zenoh_listen, ["tcp/127.0.0.1:0"]);
+                assert_eq!(zenoh_connect, ["tcp/10.0.0.2:7447", "tcp/10.0.0.3:7447"]);
+                assert_eq!(zenoh_config, Some(PathBuf::from("lab.json5")));
+                assert_eq!(host.as_deref(), Some("bench-3"));
+                assert_eq!(zenoh_rate_hz, 50.0);
+            }
+            _ => panic!("not serve: {:?}", station.to_args()),
+        }
+        // What a station without Zenoh options gets: the binary's defaults.
+        let bare = StationCommand {
+            namespace: "ns-9".into(),
+            listen: "127.0.0.1:8080".into(),
+            ..StationCommand::default()
+        };
+        match parse(bare.to_args()).command {
+            Command::Serve {
+                token_file: None,
+                zenoh_rate_hz,
+                ..
+            } => assert_eq!(zenoh_rate_hz, 100.0),
+            _ => panic!("not serve: {:?}", bare.to_args()),
+        }
+    }
 }

@@ -217,7 +217,7 @@ pub fn run(
     namespace: &str,
     json: bool,
     seconds: f64,
-    under: &crate::bench::Under,
+    under: &tonus_bench_kit::Under,
 ) -> anyhow::Result<ExitCode> {
     if !(seconds.is_finite() && seconds >= 4.0) {
         bail!("--seconds must be 4 or more");
@@ -242,7 +242,7 @@ pub fn run(
             },
         ))
     };
-    let hogs = crate::load::Load::start(under.load)?;
+    let hogs = tonus_bench_kit::Load::start(under.load)?;
 
     // 1. Without the station.
     if !json {

@@ -526,6 +526,163 @@ fn stuck_watch(done: &AtomicBool, fifo: bool) {
 /// Steps of the loop, all trainers together (what the stuck-step watch reads).
 static STEPS: AtomicU64 = AtomicU64::new(0);
 
+/// Each trainer's report: its loop unit's counts, its control thread's
+/// summary, and what the loop says of itself (the process's CPU shared
+/// evenly among the trainers it serves).
+fn host_reports(
+    units: &[LoopUnit],
+    summaries: Vec<ControlSummary>,
+    trainers: &[&Trainer],
+    realtime: &tonus_realtime::Realtime,
+    steady: Option<tonus_realtime::Steady>,
+    max_step_gap_ns: u64,
+) -> Vec<HostReport> {
+    let cpu_s = tonus_ipc::clock::process_cpu_s() / units.len() as f64;
+    let n = units.len();
+    units
+        .iter()
+        .zip(summaries)
+        .zip(trainers)
+        .map(|((u, summary), t)| HostReport {
+            role: "behaviour-host".into(),
+            trainer: t.id.clone(),
+            pid: std::process::id(),
+            steps: u.steps,
+            behaviour: summary.behaviour,
+            swaps: summary.swaps,
+            faults: summary.faults,
+            cpu_s,
+            group_size: n,
+            step_s: u.step_ns as f64 * 1e-9,
+            realtime: Some(realtime.clone()),
+            steady,
+            max_step_gap_us: max_step_gap_ns as f64 * 1e-3,
+        })
+        .collect()
+}
+
+/// Every unit's heartbeat, when the last went out 100 ms ago or more.
+fn beat_every_100_ms(units: &mut [LoopUnit], last: &mut Option<Instant>) -> anyhow::Result<()> {
+    if last.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
+        for u in units.iter_mut() {
+            u.beat()?;
+        }
+        *last = Some(Instant::now());
+    }
+    Ok(())
+}
+
+/// Trainer `trainer`'s part of the host: its loop's unit (its engine with
+/// the session's behaviour, or the one a restart re-applies, installed),
+/// what its control thread starts from, and its node.
+fn open_unit(
+    session: &Session,
+    trainer: &Trainer,
+    base: &str,
+    opts: &HostOptions,
+    next_id: &Arc<AtomicU64>,
+) -> anyhow::Result<(LoopUnit, ControlStart, tonus_ipc::Node)> {
+    let device = trainer.profile.device().clone();
+    let limits = trainer.profile.limits();
+    let decimation = device.behaviour_decimation();
+    let behaviour_dt = decimation as f64 * device.period_s();
+    let map = joint_map(&trainer.behaviour, &limits)
+        .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
+    // A restart re-applies what the host ran before; otherwise the session's.
+    let (name, entries) = match opts
+        .behaviour_override
+        .iter()
+        .find(|o| o.trainer == trainer.id)
+    {
+        Some(o) => (o.behaviour.clone(), o.entries.clone()),
+        None => (
+            trainer.behaviour.name.clone(),
+            spec_entries(&trainer.behaviour)
+                .map_err(|(_, e)| anyhow::anyhow!("trainer {}: {e}", trainer.id))?,
+        ),
+    };
+    // Parameters are written in linear units when every joint the behaviour drives is linear.
+    let linear = map
+        .iter()
+        .all(|&d| limits[d].kind == tonus_device::JointKind::Prismatic);
+    let plugins = Plugins::of(trainer, &session.source)
+        .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
+    let initial = prepare(&name, entries, linear, &plugins).map_err(|e| {
+        anyhow::anyhow!(
+            "trainer {}: {}",
+            trainer.id,
+            e.iter()
+                .map(|e| e.message.clone())
+                .collect::<Vec<_>>()
+                .join("; ")
+        )
+    })?;
+    let mut torque_limit = [0.0; MAX_JOINTS];
+    for (j, &d) in map.iter().enumerate() {
+        torque_limit[j] = limits[d].effort_max;
+    }
+    let mut engine = Engine::new(EngineConfig {
+        shadow_steps: opts.shadow_steps,
+        fade_steps: ((opts.crossfade_s / behaviour_dt).round() as u32).max(1),
+        budget_ns: opts.step_budget.as_nanos() as u64,
+        torque_limit,
+    });
+    if let Some(slot) = instantiate(&initial, next_id.fetch_add(1, Ordering::SeqCst))
+        .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?
+    {
+        engine.install(slot);
+    }
+    let (to_loop, from_control) = sync_channel::<Slot>(4);
+    let (to_control, from_loop) = sync_channel::<Event>(256);
+    let cycle = Arc::new(AtomicU64::new(0));
+    let preparing = Arc::new(AtomicBool::new(false));
+    let hold_at = Arc::new(AtomicU64::new(opts.hold_at_cycle));
+    let ns = Namespace::trainer(base, &trainer.id)?;
+    let start = ControlStart {
+        ns: ns.clone(),
+        initial,
+        initial_id: engine.active_id(),
+        to_loop,
+        from_loop,
+        cycle: Arc::clone(&cycle),
+        next_id: Arc::clone(next_id),
+        preparing: Arc::clone(&preparing),
+        hold_at: Arc::clone(&hold_at),
+        options: ControlOptions {
+            reload: opts.reload,
+            linear,
+            plugins,
+        },
+    };
+    let node = ns.node("behaviour-host")?;
+    let unit = LoopUnit {
+        engine,
+        decimation,
+        state_sub: ns.subscriber(&node, topics::STATE)?,
+        reference_pub: ns.publisher(&node, topics::REFERENCE)?,
+        heartbeat_pub: ns.publisher(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
+        from_control,
+        to_control,
+        cycle,
+        preparing,
+        hold_at,
+        last_state: None,
+        steps: 0,
+        step_ns: 0,
+        hb_seq: 0,
+        realtime: Default::default(),
+        reference: BehaviourRef::default(),
+        input: Input {
+            joints: map.len() as u32,
+            dt_s: behaviour_dt,
+            ..Input::default()
+        },
+        torque: [0.0; MAX_JOINTS],
+        map,
+    };
+    Ok((unit, start, node))
+}
+
 /// Runs the behaviour host of `trainers` (one execution group, each in its
 /// own namespace under `base`) until a stop signal. The loop thread steps
 /// every trainer's behaviour on one wake-up; the control thread serves every
@@ -552,105 +709,10 @@ pub fn run(
     // The longest a trainer of the loop waits between two steps, ns.
     let mut step_interval_ns = 0u64;
     for trainer in trainers {
-        let device = trainer.profile.device().clone();
-        let limits = trainer.profile.limits();
-        let decimation = device.behaviour_decimation();
-        let behaviour_dt = decimation as f64 * device.period_s();
-        step_interval_ns = step_interval_ns.max((behaviour_dt * 1e9).round() as u64);
-        let map = joint_map(&trainer.behaviour, &limits)
-            .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
-        // A restart re-applies what the host ran before; otherwise the session's.
-        let (name, entries) = match opts
-            .behaviour_override
-            .iter()
-            .find(|o| o.trainer == trainer.id)
-        {
-            Some(o) => (o.behaviour.clone(), o.entries.clone()),
-            None => (
-                trainer.behaviour.name.clone(),
-                spec_entries(&trainer.behaviour)
-                    .map_err(|(_, e)| anyhow::anyhow!("trainer {}: {e}", trainer.id))?,
-            ),
-        };
-        // Parameters are written in linear units when every joint the behaviour drives is linear.
-        let linear = map
-            .iter()
-            .all(|&d| limits[d].kind == tonus_device::JointKind::Prismatic);
-        let plugins = Plugins::of(trainer, &session.source)
-            .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
-        let initial = prepare(&name, entries, linear, &plugins).map_err(|e| {
-            anyhow::anyhow!(
-                "trainer {}: {}",
-                trainer.id,
-                e.iter()
-                    .map(|e| e.message.clone())
-                    .collect::<Vec<_>>()
-                    .join("; ")
-            )
-        })?;
-        let mut torque_limit = [0.0; MAX_JOINTS];
-        for (j, &d) in map.iter().enumerate() {
-            torque_limit[j] = limits[d].effort_max;
-        }
-        let mut engine = Engine::new(EngineConfig {
-            shadow_steps: opts.shadow_steps,
-            fade_steps: ((opts.crossfade_s / behaviour_dt).round() as u32).max(1),
-            budget_ns: opts.step_budget.as_nanos() as u64,
-            torque_limit,
-        });
-        if let Some(slot) = instantiate(&initial, next_id.fetch_add(1, Ordering::SeqCst))
-            .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?
-        {
-            engine.install(slot);
-        }
-        let (to_loop, from_control) = sync_channel::<Slot>(4);
-        let (to_control, from_loop) = sync_channel::<Event>(256);
-        let cycle = Arc::new(AtomicU64::new(0));
-        let preparing = Arc::new(AtomicBool::new(false));
-        let hold_at = Arc::new(AtomicU64::new(opts.hold_at_cycle));
-        let ns = Namespace::trainer(base, &trainer.id)?;
-        starts.push(ControlStart {
-            ns: ns.clone(),
-            initial,
-            initial_id: engine.active_id(),
-            to_loop,
-            from_loop,
-            cycle: Arc::clone(&cycle),
-            next_id: Arc::clone(&next_id),
-            preparing: Arc::clone(&preparing),
-            hold_at: Arc::clone(&hold_at),
-            options: ControlOptions {
-                reload: opts.reload,
-                linear,
-                plugins,
-            },
-        });
-        let node = ns.node("behaviour-host")?;
-        units.push(LoopUnit {
-            engine,
-            decimation,
-            state_sub: ns.subscriber(&node, topics::STATE)?,
-            reference_pub: ns.publisher(&node, topics::REFERENCE)?,
-            heartbeat_pub: ns.publisher(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
-            from_control,
-            to_control,
-            cycle,
-            preparing,
-            hold_at,
-            last_state: None,
-            steps: 0,
-            step_ns: 0,
-            hb_seq: 0,
-            realtime: Default::default(),
-            reference: BehaviourRef::default(),
-            input: Input {
-                joints: map.len() as u32,
-                dt_s: behaviour_dt,
-                ..Input::default()
-            },
-            torque: [0.0; MAX_JOINTS],
-            map,
-        });
+        let (unit, start, node) = open_unit(session, trainer, base, opts, &next_id)?;
+        step_interval_ns = step_interval_ns.max((unit.input.dt_s * 1e9).round() as u64);
+        units.push(unit);
+        starts.push(start);
         nodes.push(node);
     }
     let done = Arc::new(AtomicBool::new(false));
@@ -689,12 +751,7 @@ pub fn run(
     let wake_me = group_ns.listener(&group_node, topics::WAKE_BEHAVIOUR_HOST)?;
     let mut last_heartbeat: Option<Instant> = None;
     while !signals::stop_requested() {
-        if last_heartbeat.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
-            for u in units.iter_mut() {
-                u.beat()?;
-            }
-            last_heartbeat = Some(Instant::now());
-        }
+        beat_every_100_ms(&mut units, &mut last_heartbeat)?;
         wake_me.wait(Duration::from_millis(100));
         if lockstep {
             // Device time waits for a swap being prepared: a swap asked in
@@ -703,12 +760,7 @@ pub fn run(
             while units.iter().any(|u| u.preparing.load(Ordering::SeqCst))
                 && !signals::stop_requested()
             {
-                if last_heartbeat.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
-                    for u in units.iter_mut() {
-                        u.beat()?;
-                    }
-                    last_heartbeat = Some(Instant::now());
-                }
+                beat_every_100_ms(&mut units, &mut last_heartbeat)?;
                 std::thread::sleep(Duration::from_micros(100));
             }
         }
@@ -767,28 +819,14 @@ pub fn run(
     let summaries = control
         .join()
         .map_err(|_| anyhow::anyhow!("the control thread panicked"))??;
-    let cpu_s = tonus_ipc::clock::process_cpu_s() / units.len() as f64;
-    let n = units.len();
-    let reports = units
-        .iter()
-        .zip(summaries)
-        .zip(trainers)
-        .map(|((u, summary), t)| HostReport {
-            role: "behaviour-host".into(),
-            trainer: t.id.clone(),
-            pid: std::process::id(),
-            steps: u.steps,
-            behaviour: summary.behaviour,
-            swaps: summary.swaps,
-            faults: summary.faults,
-            cpu_s,
-            group_size: n,
-            step_s: u.step_ns as f64 * 1e-9,
-            realtime: Some(realtime.clone()),
-            steady,
-            max_step_gap_us: max_step_gap_ns as f64 * 1e-3,
-        })
-        .collect();
+    let reports = host_reports(
+        &units,
+        summaries,
+        trainers,
+        &realtime,
+        steady,
+        max_step_gap_ns,
+    );
     drop(units);
     drop(nodes);
     Ok(reports)
@@ -1004,187 +1042,202 @@ impl Control {
             self.driver_missed = h.missed_deadlines;
         }
         // Events from the loop.
-        loop {
-            match self.from_loop.try_recv() {
-                Ok(Event::Retire(slot)) => drop(slot),
-                Ok(Event::Stalled {
-                    cycle,
-                    gap_ns,
-                    step_ns,
-                }) => {
-                    let detail = stall_detail(gap_ns, step_ns);
-                    let id = self.active_id.unwrap_or(0);
-                    self.events
-                        .emit(HostEventKind::Stalled, cycle, id, &self.active, &detail);
-                }
-                Ok(Event::Busy(slot)) => {
-                    if let Some(p) = self.pending.take_if(|p| p.id == slot.id)
-                        && let Some(req) = &p.request
-                    {
-                        let _ = respond(
-                            req,
-                            response(SwapStatus::Refused, "a swap is already in progress"),
-                        );
-                    }
-                    drop(slot);
-                }
-                Ok(Event::TookOver {
-                    id,
-                    cycle: at,
-                    first_cycle,
-                    max_effort_step,
-                    effort_step_bound,
-                }) => {
-                    self.swaps += 1;
-                    self.active_id = Some(id);
-                    if let Some(p) = self.pending.take_if(|p| p.id == id) {
-                        self.events
-                            .emit(HostEventKind::TookOver, at, id, &p.tracked, "");
-                        if let Some(req) = &p.request {
-                            let mut r = response(
-                                SwapStatus::TookOver,
-                                &format!("{} took over", p.tracked.name),
-                            );
-                            // From the last cycle before the loop had it
-                            // (this thread's own count, taken before it
-                            // handed the behaviour on, may be cycles early
-                            // on a busy machine).
-                            r.requested_cycle = first_cycle.saturating_sub(1);
-                            r.takeover_cycle = at;
-                            r.missed_deadlines =
-                                self.driver_missed.saturating_sub(p.missed_at_request);
-                            r.max_effort_step = max_effort_step;
-                            r.effort_step_bound = effort_step_bound;
-                            r.instance = id;
-                            let _ = respond(req, r);
-                        }
-                        self.stamp = p
-                            .tracked
-                            .library
-                            .as_ref()
-                            .and_then(|l| file_stamp(l.path()));
-                        self.active = p.tracked;
-                    }
-                }
-                Ok(Event::Rejected { id, fault, .. }) => {
-                    self.faults += 1;
-                    self.last_fault = format!("candidate {id}: {}", fault.describe());
-                    if let Some(p) = self.pending.take_if(|p| p.id == id) {
-                        let message = format!(
-                            "{} {}; the previous behaviour stays",
-                            p.tracked.name,
-                            fault.describe()
-                        );
-                        self.events.emit(
-                            HostEventKind::SwapFailed,
-                            self.cycle.load(Ordering::SeqCst),
-                            id,
-                            &p.tracked,
-                            &message,
-                        );
-                        if let Some(req) = &p.request {
-                            let _ = respond(req, response(SwapStatus::Failed, &message));
-                        }
-                    }
-                }
-                Ok(Event::Faulted {
-                    id,
-                    fault,
-                    cycle: at,
-                }) => {
-                    self.faults += 1;
-                    self.last_fault = format!(
-                        "{} {} at cycle {at}; the safe behaviour runs",
-                        self.active.name,
-                        fault.describe()
-                    );
-                    self.events.emit(
-                        HostEventKind::Faulted,
-                        at,
-                        id,
-                        &self.active,
-                        &self.last_fault,
-                    );
-                    if self.active_id == Some(id) {
-                        self.active = Tracked {
-                            name: SAFE.into(),
-                            library: None,
-                            entries: Vec::new(),
-                        };
-                        self.active_id = None;
-                        self.stamp = None;
-                    }
-                }
-                Err(_) => break,
-            }
+        while let Ok(event) = self.from_loop.try_recv() {
+            self.on_event(event);
         }
         // Requests from `tonus swap`.
         while let Some(request) = self.server.receive()? {
-            let asked = *request.payload();
-            let name = read_str(&asked.behaviour);
-            // The next request has arrived: a hold ends (refused at once;
-            // accepted once its behaviour is with the loop, whose own hold
-            // follows).
-            if self.pending.is_some() {
-                self.hold_at.store(0, Ordering::SeqCst);
-                let _ = respond(
-                    &request,
-                    response(SwapStatus::Refused, "a swap is already in progress"),
-                );
-                continue;
+            self.answer_swap(request);
+        }
+        self.check_reload();
+        self.publish_status()
+    }
+
+    /// What the loop told this thread: a behaviour to drop, a stall, a
+    /// swap that took over or failed, a fault.
+    fn on_event(&mut self, event: Event) {
+        match event {
+            Event::Retire(slot) => drop(slot),
+            Event::Stalled {
+                cycle,
+                gap_ns,
+                step_ns,
+            } => {
+                let detail = stall_detail(gap_ns, step_ns);
+                let id = self.active_id.unwrap_or(0);
+                self.events
+                    .emit(HostEventKind::Stalled, cycle, id, &self.active, &detail);
             }
-            let (name, entries) = if asked.reload != 0 {
-                match &self.active.library {
-                    Some(l) => (l.path().display().to_string(), self.active.entries.clone()),
-                    None => {
-                        self.hold_at.store(0, Ordering::SeqCst);
-                        let _ = respond(
-                            &request,
-                            response(
-                                SwapStatus::Refused,
-                                "the safe behaviour has no library to reload",
-                            ),
+            Event::Busy(slot) => {
+                if let Some(p) = self.pending.take_if(|p| p.id == slot.id)
+                    && let Some(req) = &p.request
+                {
+                    let _ = respond(
+                        req,
+                        response(SwapStatus::Refused, "a swap is already in progress"),
+                    );
+                }
+                drop(slot);
+            }
+            Event::TookOver {
+                id,
+                cycle: at,
+                first_cycle,
+                max_effort_step,
+                effort_step_bound,
+            } => {
+                self.swaps += 1;
+                self.active_id = Some(id);
+                if let Some(p) = self.pending.take_if(|p| p.id == id) {
+                    self.events
+                        .emit(HostEventKind::TookOver, at, id, &p.tracked, "");
+                    if let Some(req) = &p.request {
+                        let mut r = response(
+                            SwapStatus::TookOver,
+                            &format!("{} took over", p.tracked.name),
                         );
-                        continue;
+                        // From the last cycle before the loop had it
+                        // (this thread's own count, taken before it
+                        // handed the behaviour on, may be cycles early
+                        // on a busy machine).
+                        r.requested_cycle = first_cycle.saturating_sub(1);
+                        r.takeover_cycle = at;
+                        r.missed_deadlines = self.driver_missed.saturating_sub(p.missed_at_request);
+                        r.max_effort_step = max_effort_step;
+                        r.effort_step_bound = effort_step_bound;
+                        r.instance = id;
+                        let _ = respond(req, r);
+                    }
+                    self.stamp = p
+                        .tracked
+                        .library
+                        .as_ref()
+                        .and_then(|l| file_stamp(l.path()));
+                    self.active = p.tracked;
+                }
+            }
+            Event::Rejected { id, fault, .. } => {
+                self.faults += 1;
+                self.last_fault = format!("candidate {id}: {}", fault.describe());
+                if let Some(p) = self.pending.take_if(|p| p.id == id) {
+                    let message = format!(
+                        "{} {}; the previous behaviour stays",
+                        p.tracked.name,
+                        fault.describe()
+                    );
+                    self.events.emit(
+                        HostEventKind::SwapFailed,
+                        self.cycle.load(Ordering::SeqCst),
+                        id,
+                        &p.tracked,
+                        &message,
+                    );
+                    if let Some(req) = &p.request {
+                        let _ = respond(req, response(SwapStatus::Failed, &message));
                     }
                 }
-            } else {
-                (name, tonus_roles::swap::entries_of(&asked))
-            };
-            match self.offer(&name, entries, asked.start_cycle) {
-                Ok((id, tracked, before)) => {
-                    let mut r =
-                        response(SwapStatus::Accepted, &format!("{name} loaded; in shadow"));
-                    r.requested_cycle = before;
-                    r.instance = id;
-                    let _ = respond(&request, r);
-                    // After the behaviour went to the loop: a held loop
-                    // takes it before it steps on.
-                    self.hold_at.store(asked.hold_at_cycle, Ordering::SeqCst);
-                    self.events
-                        .emit(HostEventKind::SwapAsked, before, id, &tracked, "");
-                    self.pending = Some(Pending {
-                        id,
-                        request: Some(request),
-                        missed_at_request: self.driver_missed,
-                        tracked,
-                    });
-                }
-                Err(message) => {
-                    self.hold_at.store(0, Ordering::SeqCst);
-                    let asked = Tracked {
-                        name,
+            }
+            Event::Faulted {
+                id,
+                fault,
+                cycle: at,
+            } => {
+                self.faults += 1;
+                self.last_fault = format!(
+                    "{} {} at cycle {at}; the safe behaviour runs",
+                    self.active.name,
+                    fault.describe()
+                );
+                self.events.emit(
+                    HostEventKind::Faulted,
+                    at,
+                    id,
+                    &self.active,
+                    &self.last_fault,
+                );
+                if self.active_id == Some(id) {
+                    self.active = Tracked {
+                        name: SAFE.into(),
                         library: None,
                         entries: Vec::new(),
                     };
-                    let at = self.cycle.load(Ordering::SeqCst);
-                    self.events
-                        .emit(HostEventKind::SwapFailed, at, 0, &asked, &message);
-                    let _ = respond(&request, response(SwapStatus::Refused, &message));
+                    self.active_id = None;
+                    self.stamp = None;
                 }
             }
         }
-        // A rebuilt plugin file: reload it the same way, with the same parameters.
+    }
+
+    /// A `tonus swap` request: refused while another is in progress, or
+    /// its behaviour offered to the loop (in shadow until it takes over).
+    fn answer_swap(&mut self, request: ActiveRequest<SwapRequest, SwapResponse>) {
+        let asked = *request.payload();
+        let name = read_str(&asked.behaviour);
+        // The next request has arrived: a hold ends (refused at once;
+        // accepted once its behaviour is with the loop, whose own hold
+        // follows).
+        if self.pending.is_some() {
+            self.hold_at.store(0, Ordering::SeqCst);
+            let _ = respond(
+                &request,
+                response(SwapStatus::Refused, "a swap is already in progress"),
+            );
+            return;
+        }
+        let (name, entries) = if asked.reload != 0 {
+            match &self.active.library {
+                Some(l) => (l.path().display().to_string(), self.active.entries.clone()),
+                None => {
+                    self.hold_at.store(0, Ordering::SeqCst);
+                    let _ = respond(
+                        &request,
+                        response(
+                            SwapStatus::Refused,
+                            "the safe behaviour has no library to reload",
+                        ),
+                    );
+                    return;
+                }
+            }
+        } else {
+            (name, tonus_roles::swap::entries_of(&asked))
+        };
+        match self.offer(&name, entries, asked.start_cycle) {
+            Ok((id, tracked, before)) => {
+                let mut r = response(SwapStatus::Accepted, &format!("{name} loaded; in shadow"));
+                r.requested_cycle = before;
+                r.instance = id;
+                let _ = respond(&request, r);
+                // After the behaviour went to the loop: a held loop
+                // takes it before it steps on.
+                self.hold_at.store(asked.hold_at_cycle, Ordering::SeqCst);
+                self.events
+                    .emit(HostEventKind::SwapAsked, before, id, &tracked, "");
+                self.pending = Some(Pending {
+                    id,
+                    request: Some(request),
+                    missed_at_request: self.driver_missed,
+                    tracked,
+                });
+            }
+            Err(message) => {
+                self.hold_at.store(0, Ordering::SeqCst);
+                let asked = Tracked {
+                    name,
+                    library: None,
+                    entries: Vec::new(),
+                };
+                let at = self.cycle.load(Ordering::SeqCst);
+                self.events
+                    .emit(HostEventKind::SwapFailed, at, 0, &asked, &message);
+                let _ = respond(&request, response(SwapStatus::Refused, &message));
+            }
+        }
+    }
+
+    /// A rebuilt plugin file: reload it the same way, with the same
+    /// parameters (once it has settled for one more check).
+    fn check_reload(&mut self) {
         if self.reload
             && self.pending.is_none()
             && self.last_reload_check.elapsed() >= Duration::from_millis(200)
@@ -1224,6 +1277,10 @@ impl Control {
                 }
             }
         }
+    }
+
+    /// The host's status, ten times a second.
+    fn publish_status(&mut self) -> anyhow::Result<()> {
         if self.last_status.elapsed() >= Duration::from_millis(100) {
             self.status.seq += 1;
             write_str(&mut self.status.behaviour, &display_name(&self.active));

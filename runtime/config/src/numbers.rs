@@ -1,7 +1,7 @@
 //! Numbers that refuse physically impossible values while they are read.
 
 use core::fmt;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 fn finite(v: f64) -> Result<f64, String> {
     if v.is_finite() {
@@ -37,9 +37,15 @@ pub fn sig6(v: f64) -> String {
 macro_rules! checked {
     ($(#[$doc:meta])* $name:ident, $check:expr) => {
         $(#[$doc])*
-        #[derive(Debug, Clone, Copy, PartialEq, PartialOrd, Deserialize)]
-        #[serde(try_from = "f64")]
+        #[derive(Debug, Clone, Copy, PartialEq, PartialOrd, Deserialize, Serialize)]
+        #[serde(try_from = "f64", into = "f64")]
         pub struct $name(f64);
+
+        impl From<$name> for f64 {
+            fn from(value: $name) -> f64 {
+                value.0
+            }
+        }
 
         impl $name {
             /// The value.

@@ -1,7 +1,7 @@
 //! The parts of profiles and sessions every device shares.
 
 use crate::{ConfigError, Key, NonNegative, Positive, Source, sig6};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// `[device]` of a profile: what the runtime itself needs to know of a robot.
 #[derive(Debug, Clone, Deserialize)]
@@ -236,7 +236,7 @@ pub struct ProfileHeader {
 }
 
 /// How time advances in a session.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Clock {
     /// The driver ticks on a periodic timer.
@@ -248,7 +248,7 @@ pub enum Clock {
 
 /// Whether the loop's processes ask the kernel for real-time scheduling
 /// (`[session] realtime`, `tonus run --realtime`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RealtimeMode {
     /// Real time where the host allows it; otherwise one warning that says
@@ -280,7 +280,7 @@ impl RealtimeMode {
 }
 
 /// Which trainers share a role process.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Isolation {
     /// Every trainer has its own driver, controller and behaviour host: a
@@ -301,7 +301,7 @@ pub const MAX_GROUP_SIZE: usize = 64;
 pub const ISOLATED_UP_TO: usize = 4;
 
 /// `[session]` of a session file.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SessionSection {
     /// A name for people and logs.
@@ -310,12 +310,13 @@ pub struct SessionSection {
     #[serde(default)]
     pub clock: Clock,
     /// How long to run; default: as long as the operators' movements last.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub duration_s: Option<Positive>,
     /// Cross-fade window of a behaviour swap.
     #[serde(default = "default_crossfade_ms")]
     pub crossfade_ms: Positive,
     /// Reload a behaviour when its plugin file is rebuilt.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub reload_plugins: bool,
     /// Longest a behaviour step may take before it counts as a fault.
     #[serde(default = "default_step_budget_us")]
@@ -325,46 +326,53 @@ pub struct SessionSection {
     /// name, `{time}` the run's start, and with several trainers and no
     /// `{trainer}` the id is added before the extension). An existing file
     /// is never replaced unless it is a recording and `record_overwrite`.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub record: Option<String>,
     /// Replace an existing recording (never a session, a profile or a file
     /// that is not an MCAP recording).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub record_overwrite: bool,
     /// Start the instructor's station (`tonus serve`) on this address with
     /// the session, for example "127.0.0.1:8080".
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub serve: Option<String>,
     /// The station's token file (relative to the session file); required
     /// when `serve` listens beyond loopback.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub serve_token_file: Option<String>,
     /// The station also bridges this host's trainers over Zenoh, listening
     /// on these endpoints (for example ["tcp/0.0.0.0:7447"]); needs `serve`.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub zenoh_listen: Vec<String>,
     /// The station shows the trainers of other hosts' bridges at these Zenoh
     /// endpoints (for example ["tls/bench-3.lab:7447"]); needs `serve`.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub zenoh_connect: Vec<String>,
     /// The lab's Zenoh configuration (TLS, authentication), relative to the
     /// session file.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub zenoh_config: Option<String>,
     /// This host's name under `tonus/` (default: the machine's host name).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub zenoh_host: Option<String>,
     /// Trainer states the bridge publishes per second (default 100).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub zenoh_rate_hz: Option<Positive>,
     /// Folders (relative to the session file) whose plugins the session may
     /// load, besides `TONUS_PLUGIN_PATH` and the executable's directory.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub plugin_dirs: Vec<String>,
     /// `trainer` or `group`; default: `trainer` up to [`ISOLATED_UP_TO`]
     /// trainers, `group` beyond (see [`SessionSection::isolation`]).
-    #[serde(default, rename = "isolation")]
+    #[serde(default, rename = "isolation", skip_serializing_if = "Option::is_none")]
     pub isolation_written: Option<Isolation>,
     /// Trainers per group with `isolation = "group"` (1 to [`MAX_GROUP_SIZE`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub group_size: Option<usize>,
     /// Run each group's driver, controller and behaviour host on one CPU
     /// (groups spread over the CPUs): their wake-ups of each other stay on
     /// one core. Default: with `isolation = "group"`, and in lockstep.
-    #[serde(rename = "pin")]
+    #[serde(rename = "pin", skip_serializing_if = "Option::is_none")]
     pub pin_written: Option<bool>,
     /// `auto` (default), `on` or `off`: the driver, controller and behaviour
     /// host loops at SCHED_FIFO with their memory locked (real-time clock
@@ -374,6 +382,33 @@ pub struct SessionSection {
 }
 
 impl SessionSection {
+    /// A `[session]` named `name` with every other key at its default, as a
+    /// file that gives only `name` reads: to build a session in code.
+    pub fn named(name: &str) -> Self {
+        Self {
+            name: name.to_string(),
+            clock: Clock::default(),
+            duration_s: None,
+            crossfade_ms: default_crossfade_ms(),
+            reload_plugins: false,
+            step_budget_us: default_step_budget_us(),
+            record: None,
+            record_overwrite: false,
+            serve: None,
+            serve_token_file: None,
+            zenoh_listen: Vec::new(),
+            zenoh_connect: Vec::new(),
+            zenoh_config: None,
+            zenoh_host: None,
+            zenoh_rate_hz: None,
+            plugin_dirs: Vec::new(),
+            isolation_written: None,
+            group_size: None,
+            pin_written: None,
+            realtime: RealtimeMode::default(),
+        }
+    }
+
     /// The isolation a session of `trainers` trainers runs with.
     pub fn isolation(&self, trainers: usize) -> Isolation {
         self.isolation_written
@@ -418,7 +453,7 @@ fn default_crossfade_ms() -> Positive {
 }
 
 /// One `[[trainer]]` of a session.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainerEntry {
     /// Unique on the host: lowercase letters, digits and '-'.
@@ -428,20 +463,99 @@ pub struct TrainerEntry {
     /// `[trainer.behaviour]`: `name` and the behaviour's parameters.
     pub behaviour: toml::Table,
     /// `[trainer.operator]`: the simulated person; its schema belongs to the device.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub operator: Option<toml::Table>,
     /// `[trainer.controller]`: overrides of the profile's controller; schema of the device.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub controller: Option<toml::Table>,
     /// `[trainer.backend]`: simulated or hardware, over the profile's
     /// `[backend]`; schema of the device.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub backend: Option<toml::Table>,
 }
 
-/// A whole session file.
-#[derive(Debug, Clone, Deserialize)]
+/// A whole session file. Built in code ([`SessionSection::named`],
+/// [`TrainerEntry::new`]) it writes itself as the TOML a person would
+/// ([`SessionFile::to_toml`]), which reads back to the same session.
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SessionFile {
     /// `[session]`.
     pub session: SessionSection,
     /// `[[trainer]]`, at least one.
     pub trainer: Vec<TrainerEntry>,
+}
+
+impl SessionFile {
+    /// The session file's text.
+    pub fn to_toml(&self) -> Result<String, String> {
+        toml::to_string(self).map_err(|e| format!("the session cannot be written as TOML: {e}"))
+    }
+}
+
+impl TrainerEntry {
+    /// Trainer `id` on the profile at `profile` (relative to where the
+    /// session file will be, or absolute) running behaviour `behaviour`
+    /// with its defaults; operator, controller and backend the profile's.
+    pub fn new(id: &str, profile: &str, behaviour: &str) -> Self {
+        let mut table = toml::Table::new();
+        table.insert("name".into(), toml::Value::String(behaviour.into()));
+        Self {
+            id: id.into(),
+            profile: profile.into(),
+            behaviour: table,
+            operator: None,
+            controller: None,
+            backend: None,
+        }
+    }
+
+    /// The behaviour's parameter `key` set to `value`.
+    pub fn set(mut self, key: &str, value: impl Into<toml::Value>) -> Self {
+        self.behaviour.insert(key.into(), value.into());
+        self
+    }
+
+    /// `[trainer.operator]`: the simulated person, as the device's schema
+    /// names it (`kind` and its keys).
+    pub fn operator(mut self, operator: toml::Table) -> Self {
+        self.operator = Some(operator);
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_session_built_in_code_writes_the_toml_a_person_would_and_reads_back() {
+        let mut examiner = toml::Table::new();
+        examiner.insert("kind".into(), "examiner".into());
+        examiner.insert("repetitions".into(), 2.into());
+        let mut session = SessionSection::named("built");
+        session.clock = Clock::Lockstep;
+        session.duration_s = Some(Positive::literal(2.5));
+        let file = SessionFile {
+            session,
+            trainer: vec![
+                TrainerEntry::new("elbow-1", "../elbow-trainer.toml", "lead-pipe")
+                    .set("updrs", "2")
+                    .operator(examiner),
+            ],
+        };
+        let text = file.to_toml().unwrap();
+        assert_eq!(
+            text,
+            "[session]\nname = \"built\"\nclock = \"lockstep\"\nduration_s = 2.5\n\
+             crossfade_ms = 50.0\nstep_budget_us = 300.0\nrealtime = \"auto\"\n\n\
+             [[trainer]]\nid = \"elbow-1\"\nprofile = \"../elbow-trainer.toml\"\n\n\
+             [trainer.behaviour]\nname = \"lead-pipe\"\nupdrs = \"2\"\n\n\
+             [trainer.operator]\nkind = \"examiner\"\nrepetitions = 2\n"
+        );
+        let back: SessionFile = toml::from_str(&text).unwrap();
+        assert_eq!(back.to_toml().unwrap(), text);
+        assert_eq!(back.session.clock, Clock::Lockstep);
+        assert_eq!(back.trainer[0].behaviour["updrs"], "2".into());
+    }
 }

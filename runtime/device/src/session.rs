@@ -3,7 +3,9 @@
 use crate::{DeviceKind, Profile};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use tonus_config::{ConfigError, ConfigErrors, Key, ProfileHeader, SessionFile, Source};
+use tonus_config::{
+    ConfigError, ConfigErrors, Key, ProfileHeader, SessionFile, Source, TrainerEntry,
+};
 
 /// The behaviour a trainer starts with: a name and its parameters.
 #[derive(Debug, Clone)]
@@ -396,6 +398,140 @@ pub fn load_session(path: &Path, kinds: &[DeviceKind]) -> Result<Session, Config
     load_session_of(path, kinds, |_| true)
 }
 
+/// The `[session]` table's checks that need the whole file: groups,
+/// recording, step budget, station and Zenoh.
+fn check_session_section(source: &Source, file: &SessionFile, errors: &mut Vec<ConfigError>) {
+    if let Some(size) = file.session.group_size {
+        let at = ["session".into(), "group_size".into()];
+        if !(1..=tonus_config::MAX_GROUP_SIZE).contains(&size) {
+            errors.push(source.error_at(
+                &at,
+                format!(
+                    "group_size must be 1 to {} trainers (got {size})",
+                    tonus_config::MAX_GROUP_SIZE
+                ),
+            ));
+        } else if file.session.isolation(file.trainer.len()) == tonus_config::Isolation::Trainer {
+            errors.push(source.error_at(
+                &at,
+                "group_size applies only with isolation = \"group\" (each trainer runs alone with \"trainer\")",
+            ));
+        }
+    }
+    if let Some(record) = &file.session.record {
+        check_record(source, record, errors);
+    }
+    let budget = file.session.step_budget_us.get();
+    if budget > MAX_STEP_BUDGET_US {
+        errors.push(source.error_at(
+            &["session".into(), "step_budget_us".into()],
+            format!(
+                "{budget} µs is longer than the host waits for a step that hangs; at most {MAX_STEP_BUDGET_US} µs"
+            ),
+        ));
+    }
+    if let Some(serve) = &file.session.serve {
+        check_serve(
+            source,
+            serve,
+            file.session.serve_token_file.as_deref(),
+            errors,
+        );
+    } else {
+        let s = &file.session;
+        for (key, given) in [
+            ("serve_token_file", s.serve_token_file.is_some()),
+            ("zenoh_listen", !s.zenoh_listen.is_empty()),
+            ("zenoh_connect", !s.zenoh_connect.is_empty()),
+            ("zenoh_config", s.zenoh_config.is_some()),
+            ("zenoh_host", s.zenoh_host.is_some()),
+            ("zenoh_rate_hz", s.zenoh_rate_hz.is_some()),
+        ] {
+            if given {
+                errors.push(source.error_at(
+                    &["session".into(), key.into()],
+                    "is for the station; set `serve` too (for example serve = \"127.0.0.1:8080\")",
+                ));
+            }
+        }
+    }
+    check_zenoh(source, &file.session, errors);
+}
+
+/// Trainer `entry` (the session's `index`th) with its profile, operator,
+/// controller and backend read and checked; its plugin folders after the
+/// session's (`session_dirs`; a folder that is not one goes to `errors`).
+fn trainer_of(
+    source: &Source,
+    index: usize,
+    entry: &TrainerEntry,
+    kinds: &[DeviceKind],
+    session_dirs: &[PathBuf],
+    errors: &mut Vec<ConfigError>,
+) -> Result<Trainer, ConfigError> {
+    let at = |k: &str| -> Vec<Key> { vec!["trainer".into(), index.into(), k.into()] };
+    let behaviour = match entry.behaviour.get("name") {
+        Some(toml::Value::String(name)) => {
+            let mut params = entry.behaviour.clone();
+            params.remove("name");
+            BehaviourSpec {
+                name: name.clone(),
+                params,
+            }
+        }
+        _ => {
+            return Err(source.error_at(
+                &at("behaviour"),
+                "[trainer.behaviour] needs `name = \"...\"` (a plugin, or \"safe\")",
+            ));
+        }
+    };
+    let profile_path = source.resolve(&entry.profile);
+    let profile_source = match Source::read(&profile_path) {
+        Ok(s) => s,
+        Err(e) => {
+            return Err(source.error_at(
+                &at("profile"),
+                format!("profile {}: {}", profile_path.display(), e.message),
+            ));
+        }
+    };
+    if let Ok(t) = profile_source.deserialize::<toml::Table>()
+        && (t.contains_key("session") || t.contains_key("trainer"))
+        && !t.contains_key("device")
+    {
+        return Err(source.error_at(
+            &at("profile"),
+            format!(
+                "{} is a session file, not a profile: name a robot's profile (a file with [device], such as profiles/elbow-trainer.toml)",
+                profile_path.display()
+            ),
+        ));
+    }
+    let profile = load_profile(&profile_source, kinds)?;
+    let natural_duration_s = profile
+        .simulate(source, &at("operator"))?
+        .natural_duration_s;
+    profile.controller(source, &at("controller"))?;
+    profile.backend(source, &at("backend"))?;
+    let mut plugin_dirs = session_dirs.to_vec();
+    plugin_dirs.extend(declared_dirs(
+        &profile_source,
+        "device",
+        &profile.device().plugin_dirs,
+        errors,
+    ));
+    Ok(Trainer {
+        index,
+        id: entry.id.clone(),
+        profile_source,
+        profile,
+        behaviour,
+        natural_duration_s,
+        plugin_dirs,
+    })
+}
+
 /// Reads a session and validates the trainers `serve` selects by id (a role
 /// process loads only what it serves: no profile, simulation or controller
 /// of another trainer is built). The others are left out of `trainers`.
@@ -432,61 +568,7 @@ pub fn load_session_of(
         // Before any profile is read: a session this large is refused as it is.
         return Err(ConfigErrors(errors));
     }
-    if let Some(size) = file.session.group_size {
-        let at = ["session".into(), "group_size".into()];
-        if !(1..=tonus_config::MAX_GROUP_SIZE).contains(&size) {
-            errors.push(source.error_at(
-                &at,
-                format!(
-                    "group_size must be 1 to {} trainers (got {size})",
-                    tonus_config::MAX_GROUP_SIZE
-                ),
-            ));
-        } else if file.session.isolation(file.trainer.len()) == tonus_config::Isolation::Trainer {
-            errors.push(source.error_at(
-                &at,
-                "group_size applies only with isolation = \"group\" (each trainer runs alone with \"trainer\")",
-            ));
-        }
-    }
-    if let Some(record) = &file.session.record {
-        check_record(&source, record, &mut errors);
-    }
-    let budget = file.session.step_budget_us.get();
-    if budget > MAX_STEP_BUDGET_US {
-        errors.push(source.error_at(
-            &["session".into(), "step_budget_us".into()],
-            format!(
-                "{budget} µs is longer than the host waits for a step that hangs; at most {MAX_STEP_BUDGET_US} µs"
-            ),
-        ));
-    }
-    if let Some(serve) = &file.session.serve {
-        check_serve(
-            &source,
-            serve,
-            file.session.serve_token_file.as_deref(),
-            &mut errors,
-        );
-    } else {
-        let s = &file.session;
-        for (key, given) in [
-            ("serve_token_file", s.serve_token_file.is_some()),
-            ("zenoh_listen", !s.zenoh_listen.is_empty()),
-            ("zenoh_connect", !s.zenoh_connect.is_empty()),
-            ("zenoh_config", s.zenoh_config.is_some()),
-            ("zenoh_host", s.zenoh_host.is_some()),
-            ("zenoh_rate_hz", s.zenoh_rate_hz.is_some()),
-        ] {
-            if given {
-                errors.push(source.error_at(
-                    &["session".into(), key.into()],
-                    "is for the station; set `serve` too (for example serve = \"127.0.0.1:8080\")",
-                ));
-            }
-        }
-    }
-    check_zenoh(&source, &file.session, &mut errors);
+    check_session_section(&source, &file, &mut errors);
     let session_dirs = declared_dirs(&source, "session", &file.session.plugin_dirs, &mut errors);
     let mut seen = BTreeSet::new();
     let mut trainers = Vec::new();
@@ -524,85 +606,10 @@ pub fn load_session_of(
         if !serve(&entry.id) {
             continue;
         }
-        let behaviour = match entry.behaviour.get("name") {
-            Some(toml::Value::String(name)) => {
-                let mut params = entry.behaviour.clone();
-                params.remove("name");
-                BehaviourSpec {
-                    name: name.clone(),
-                    params,
-                }
-            }
-            _ => {
-                errors.push(source.error_at(
-                    &at("behaviour"),
-                    "[trainer.behaviour] needs `name = \"...\"` (a plugin, or \"safe\")",
-                ));
-                continue;
-            }
-        };
-        let profile_path = source.resolve(&entry.profile);
-        let profile_source = match Source::read(&profile_path) {
-            Ok(s) => s,
-            Err(e) => {
-                errors.push(source.error_at(
-                    &at("profile"),
-                    format!("profile {}: {}", profile_path.display(), e.message),
-                ));
-                continue;
-            }
-        };
-        if let Ok(t) = profile_source.deserialize::<toml::Table>()
-            && (t.contains_key("session") || t.contains_key("trainer"))
-            && !t.contains_key("device")
-        {
-            errors.push(source.error_at(
-                &at("profile"),
-                format!(
-                    "{} is a session file, not a profile: name a robot's profile (a file with [device], such as profiles/elbow-trainer.toml)",
-                    profile_path.display()
-                ),
-            ));
-            continue;
+        match trainer_of(&source, index, entry, kinds, &session_dirs, &mut errors) {
+            Ok(t) => trainers.push(t),
+            Err(e) => errors.push(e),
         }
-        let profile = match load_profile(&profile_source, kinds) {
-            Ok(p) => p,
-            Err(e) => {
-                errors.push(e);
-                continue;
-            }
-        };
-        let natural_duration_s = match profile.simulate(&source, &at("operator")) {
-            Ok(sim) => sim.natural_duration_s,
-            Err(e) => {
-                errors.push(e);
-                continue;
-            }
-        };
-        if let Err(e) = profile.controller(&source, &at("controller")) {
-            errors.push(e);
-            continue;
-        }
-        if let Err(e) = profile.backend(&source, &at("backend")) {
-            errors.push(e);
-            continue;
-        }
-        let mut plugin_dirs = session_dirs.clone();
-        plugin_dirs.extend(declared_dirs(
-            &profile_source,
-            "device",
-            &profile.device().plugin_dirs,
-            &mut errors,
-        ));
-        trainers.push(Trainer {
-            index,
-            id: entry.id.clone(),
-            profile_source,
-            profile,
-            behaviour,
-            natural_duration_s,
-            plugin_dirs,
-        });
     }
     if !errors.is_empty() {
         return Err(ConfigErrors(errors));

@@ -167,6 +167,92 @@ struct Unit {
 }
 
 impl Unit {
+    /// Opens trainer `trainer`'s device and its ports in its namespace.
+    fn open(
+        session: &Session,
+        trainer: &Trainer,
+        base: &str,
+        opts: &DriverOptions,
+    ) -> anyhow::Result<(Unit, tonus_ipc::Node)> {
+        let section = trainer.profile.device();
+        let device: Box<dyn Device> = trainer
+            .profile
+            .open(&tonus_device::Opening {
+                session: &session.source,
+                operator_at: &trainer.operator_path(),
+                backend_at: &trainer.backend_path(),
+                base,
+                lockstep: opts.clock == Clock::Lockstep,
+            })
+            .map_err(|e| anyhow::anyhow!("the device of {}: {e}", trainer.id))?;
+        let limits = device.limits().to_vec();
+        let joints = limits.len();
+        let ns = Namespace::trainer(base, &trainer.id)?;
+        let node = ns.node("driver")?;
+        let dt = section.period_s();
+        let unit = Unit {
+            id: trainer.id.clone(),
+            device,
+            joints,
+            state_pub: ns.publisher(&node, topics::STATE)?,
+            command_sub: ns.subscriber(&node, topics::COMMAND)?,
+            control_sub: ns.subscriber(&node, topics::CONTROL_DRIVER)?,
+            heartbeat_pub: ns.publisher(&node, topics::HEARTBEAT_DRIVER)?,
+            controller_hb: ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER)?,
+            host_hb: ns.subscriber(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
+            recorder: RecorderPace {
+                heartbeat: ns.subscriber(&node, topics::HEARTBEAT_RECORDER)?,
+                expected: opts.recorded.contains(&trainer.id),
+                last: None,
+                changed: Instant::now(),
+                given_up: false,
+            },
+            hb: Heartbeat {
+                role: Role::Driver as u32,
+                pid: std::process::id(),
+                state: DriverState::Disabled as u32,
+                ..Heartbeat::default()
+            },
+            decimation: section.behaviour_decimation(),
+            safety: Safety::new(safety::Timing {
+                timeout_cycles: section.command_timeout_cycles(),
+                enable_cycles: ((section.enable_ramp_s.get() / dt).round() as u64).max(1),
+                ramp_cycles: ((section.fault_ramp_s.get() / dt).round() as u64).max(1),
+                resume_within_cycles: section.watchdog_resume_cycles(),
+                resume_window_cycles: (safety::RESUME_WINDOW_S / dt).round() as u64,
+            }),
+            state: DeviceState::default(),
+            command: off_command(joints),
+            applied: off_command(joints),
+            ramp_from: off_command(joints),
+            command_arrived: false,
+            arrived_ns: 0,
+            controller_pid: 0,
+            last_control: 0,
+            ended: None,
+            device_fault: None,
+            histogram: Histogram::new(),
+            window: Window {
+                values: [0.0; 128],
+                len: 0,
+            },
+            missed: 0,
+            cycles: 0,
+            sim_ns: 0,
+            pos_min: [f64::INFINITY; MAX_JOINTS],
+            pos_max: [f64::NEG_INFINITY; MAX_JOINTS],
+            effort_peak: [0.0f64; MAX_JOINTS],
+            starts: [0u64; STARTS],
+            latches: Vec::with_capacity(MAX_LATCHES),
+            watchdog: Vec::with_capacity(MAX_LATCHES),
+            last_publish_ns: 0,
+            max_gap_ns: 0,
+            recorder_wait_ns: 0,
+            limits,
+        };
+        Ok((unit, node))
+    }
+
     fn publish_hb(&mut self) -> anyhow::Result<()> {
         self.hb.publish_mono_ns = monotonic_ns();
         self.heartbeat_pub.publish(&self.hb)?;
@@ -174,21 +260,11 @@ impl Unit {
         Ok(())
     }
 
-    /// The first half of cycle `k`: requests, the watchdog, the limited
-    /// command applied for one period, the device read. `false`: the device
-    /// state is impossible, the output is off and this unit has ended.
-    fn advance(
-        &mut self,
-        k: u64,
-        dt: f64,
-        period_ns: u64,
-        estop_signal: bool,
-    ) -> anyhow::Result<bool> {
-        let joints = self.joints;
-        // Requests: e-stop (topic or SIGUSR1, which stops every device of
-        // the process) and re-enable.
+    /// The request on the driver's control port since the last cycle, if
+    /// any; an e-stop is noted with how many cycles could have seen it
+    /// before this one.
+    fn request(&mut self, k: u64) -> anyhow::Result<DriverRequest> {
         let mut request = DriverRequest::None;
-        let read_ns = monotonic_ns();
         if let Some(c) = self.control_sub.latest()?
             && c.seq != self.last_control
         {
@@ -215,6 +291,47 @@ impl Unit {
                 });
             }
         }
+        Ok(request)
+    }
+
+    /// What the safety's `output` applies this cycle, before the bumper.
+    fn output_of(&self, output: Output) -> MotorCommand {
+        match output {
+            Output::Scaled(scale) => {
+                let mut c = limit_command(&self.command, &self.limits);
+                for e in c.effort.iter_mut() {
+                    *e *= scale;
+                }
+                c
+            }
+            // Ramp the last output down; nothing new is applied.
+            Output::Fading(left) if left > 0.0 => {
+                let mut c = self.ramp_from;
+                for e in c.effort.iter_mut() {
+                    *e *= left;
+                }
+                c.velocity = [0.0; MAX_JOINTS];
+                c
+            }
+            _ => off_command(self.joints),
+        }
+    }
+
+    /// The first half of cycle `k`: requests, the watchdog, the limited
+    /// command applied for one period, the device read. `false`: the device
+    /// state is impossible, the output is off and this unit has ended.
+    fn advance(
+        &mut self,
+        k: u64,
+        dt: f64,
+        period_ns: u64,
+        estop_signal: bool,
+    ) -> anyhow::Result<bool> {
+        let joints = self.joints;
+        // Requests: e-stop (topic or SIGUSR1, which stops every device of
+        // the process) and re-enable.
+        let read_ns = monotonic_ns();
+        let mut request = self.request(k)?;
         self.starts[k as usize % STARTS] = read_ns;
         if estop_signal {
             request = DriverRequest::EStop;
@@ -253,25 +370,7 @@ impl Unit {
                 }
                 self.ramp_from = self.applied;
             }
-            self.applied = match output {
-                Output::Scaled(scale) => {
-                    let mut c = limit_command(&self.command, &self.limits);
-                    for e in c.effort.iter_mut() {
-                        *e *= scale;
-                    }
-                    c
-                }
-                // Ramp the last output down; nothing new is applied.
-                Output::Fading(left) if left > 0.0 => {
-                    let mut c = self.ramp_from;
-                    for e in c.effort.iter_mut() {
-                        *e *= left;
-                    }
-                    c.velocity = [0.0; MAX_JOINTS];
-                    c
-                }
-                _ => off_command(joints),
-            };
+            self.applied = self.output_of(output);
             bumper(&mut self.applied, &self.state, &self.limits);
             if let Some(l) = self.latches.last_mut().filter(|l| l.cycle == k) {
                 l.effort = self.applied.effort[..joints]
@@ -403,124 +502,104 @@ impl Unit {
         };
         self.publish_hb()
     }
+
+    /// The loop has ended: output off, the fault described, the last
+    /// heartbeat out, and the report.
+    fn finish(mut self, end: &LoopEnd) -> anyhow::Result<DriverReport> {
+        self.safety.finish();
+        // Output off, and say so.
+        self.device.step(&off_command(self.joints), 0.0);
+        // Described off the loop, now that it has ended.
+        let device_fault = self.device_fault.take().map(|(cycle, impossible)| {
+            let what = match impossible {
+                Ending::Hardware => self.device.describe_fault(),
+                Ending::Impossible(i) => i.describe(&self.limits),
+            };
+            eprintln!(
+                "driver of {}: device fault in cycle {cycle}: {what}; output off, loop stopped",
+                self.id
+            );
+            DeviceFault { cycle, what }
+        });
+        self.hb.state = if device_fault.is_some() {
+            DriverState::FaultLatched
+        } else {
+            DriverState::Stopping
+        } as u32;
+        self.hb.cycles = self.cycles;
+        self.hb.faults += u64::from(device_fault.is_some());
+        self.publish_hb()?;
+        Ok(DriverReport {
+            role: "driver".into(),
+            trainer: self.id.clone(),
+            pid: std::process::id(),
+            cycles: self.cycles,
+            missed_deadlines: self.missed,
+            late_ticks: end.late_ticks,
+            watchdog_trips: self.safety.trips,
+            overspeed_trips: self.safety.overspeeds,
+            estops: self.safety.estops,
+            enables: self.safety.enables,
+            fault_cycles: self.safety.fault_cycles,
+            estop_cycles: self.safety.estop_cycles,
+            latency_us: LatencyUs {
+                p50: self.histogram.quantile_us(0.5),
+                p99: self.histogram.quantile_us(0.99),
+                p999: self.histogram.quantile_us(0.999),
+                max: self.histogram.max_us(),
+            },
+            wall_s: end.wall_s,
+            device_s: self.cycles as f64 * end.dt,
+            joints: self
+                .limits
+                .iter()
+                .enumerate()
+                .map(|(i, l)| JointReport {
+                    name: l.name.clone(),
+                    kind: l.kind,
+                    position_min: self.pos_min[i],
+                    position_max: self.pos_max[i],
+                    effort_peak: self.effort_peak[i],
+                    effort_limit: l.effort_max,
+                })
+                .collect(),
+            ended: self.ended.unwrap_or(end.ended).to_string(),
+            // The process's CPU, shared evenly among the devices it steps.
+            cpu_s: end.cpu_s / end.group_size as f64,
+            group_size: end.group_size,
+            device_step_s: self.sim_ns as f64 * 1e-9,
+            device_fault,
+            max_state_gap_us: self.max_gap_ns as f64 * 1e-3,
+            estop_latches: self.latches,
+            recorder_wait_s: self.recorder_wait_ns as f64 * 1e-9,
+            recorder_given_up: self.recorder.given_up,
+            watchdog_entries: self.watchdog,
+            resumes: self.safety.resumes,
+            off_intervals: self.safety.intervals().to_vec(),
+            off_intervals_total: self.safety.intervals_total,
+            device_counters: self.device.counters().into_iter().collect(),
+            realtime: Some(end.realtime.clone()),
+            steady: end.steady,
+        })
+    }
 }
 
-/// Runs the driver of `trainers` (one execution group; each trainer in its
-/// own namespace under `base`) until the session's duration or a stop
-/// signal. Every device is stepped in this one thread on one timer; the
-/// group's wake-ups live in the first trainer's namespace. Returns one
-/// report per trainer, in order.
-pub fn run(
-    session: &Session,
-    trainers: &[&Trainer],
-    base: &str,
-    opts: &DriverOptions,
-) -> anyhow::Result<Vec<DriverReport>> {
-    let Some(first) = trainers.first() else {
-        bail!("a driver needs at least one trainer");
-    };
-    let device_section = first.profile.device().clone();
-    if let Some(t) = trainers.iter().find(|t| {
-        let d = t.profile.device();
-        d.rate_hz.get() != device_section.rate_hz.get()
-    }) {
-        bail!(
-            "the trainers of a group share one clock: {} runs at {} Hz, {} at {} Hz (group them apart)",
-            first.id,
-            device_section.rate_hz.get(),
-            t.id,
-            t.profile.device().rate_hz.get()
-        );
-    }
-    install_estop_signal();
-    let group_ns = Namespace::trainer(base, &first.id)?;
-    let group_node = group_ns.node("driver-group")?;
-    let wake_controller = group_ns.notifier(&group_node, topics::WAKE_CONTROLLER)?;
-    let wake_host = group_ns.notifier(&group_node, topics::WAKE_BEHAVIOUR_HOST)?;
-    let wake_me = group_ns.listener(&group_node, topics::WAKE_DRIVER)?;
-    let mut nodes = Vec::with_capacity(trainers.len());
-    let mut units = Vec::with_capacity(trainers.len());
-    for trainer in trainers {
-        let section = trainer.profile.device();
-        let device: Box<dyn Device> = trainer
-            .profile
-            .open(&tonus_device::Opening {
-                session: &session.source,
-                operator_at: &trainer.operator_path(),
-                backend_at: &trainer.backend_path(),
-                base,
-                lockstep: opts.clock == Clock::Lockstep,
-            })
-            .map_err(|e| anyhow::anyhow!("the device of {}: {e}", trainer.id))?;
-        let limits = device.limits().to_vec();
-        let joints = limits.len();
-        let ns = Namespace::trainer(base, &trainer.id)?;
-        let node = ns.node("driver")?;
-        let dt = section.period_s();
-        units.push(Unit {
-            id: trainer.id.clone(),
-            device,
-            joints,
-            state_pub: ns.publisher(&node, topics::STATE)?,
-            command_sub: ns.subscriber(&node, topics::COMMAND)?,
-            control_sub: ns.subscriber(&node, topics::CONTROL_DRIVER)?,
-            heartbeat_pub: ns.publisher(&node, topics::HEARTBEAT_DRIVER)?,
-            controller_hb: ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER)?,
-            host_hb: ns.subscriber(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
-            recorder: RecorderPace {
-                heartbeat: ns.subscriber(&node, topics::HEARTBEAT_RECORDER)?,
-                expected: opts.recorded.contains(&trainer.id),
-                last: None,
-                changed: Instant::now(),
-                given_up: false,
-            },
-            hb: Heartbeat {
-                role: Role::Driver as u32,
-                pid: std::process::id(),
-                state: DriverState::Disabled as u32,
-                ..Heartbeat::default()
-            },
-            decimation: section.behaviour_decimation(),
-            safety: Safety::new(safety::Timing {
-                timeout_cycles: section.command_timeout_cycles(),
-                enable_cycles: ((section.enable_ramp_s.get() / dt).round() as u64).max(1),
-                ramp_cycles: ((section.fault_ramp_s.get() / dt).round() as u64).max(1),
-                resume_within_cycles: section.watchdog_resume_cycles(),
-                resume_window_cycles: (safety::RESUME_WINDOW_S / dt).round() as u64,
-            }),
-            state: DeviceState::default(),
-            command: off_command(joints),
-            applied: off_command(joints),
-            ramp_from: off_command(joints),
-            command_arrived: false,
-            arrived_ns: 0,
-            controller_pid: 0,
-            last_control: 0,
-            ended: None,
-            device_fault: None,
-            histogram: Histogram::new(),
-            window: Window {
-                values: [0.0; 128],
-                len: 0,
-            },
-            missed: 0,
-            cycles: 0,
-            sim_ns: 0,
-            pos_min: [f64::INFINITY; MAX_JOINTS],
-            pos_max: [f64::NEG_INFINITY; MAX_JOINTS],
-            effort_peak: [0.0f64; MAX_JOINTS],
-            starts: [0u64; STARTS],
-            latches: Vec::with_capacity(MAX_LATCHES),
-            watchdog: Vec::with_capacity(MAX_LATCHES),
-            last_publish_ns: 0,
-            max_gap_ns: 0,
-            recorder_wait_ns: 0,
-            limits,
-        });
-        nodes.push(node);
-    }
+/// What the group's loop says of itself at its end, for every report.
+struct LoopEnd {
+    steady: Option<tonus_realtime::Steady>,
+    wall_s: f64,
+    cpu_s: f64,
+    late_ticks: u64,
+    ended: &'static str,
+    group_size: usize,
+    dt: f64,
+    realtime: tonus_realtime::Realtime,
+}
 
-    // Wait until every controller and behaviour host has its ports up.
+/// Waits until every controller and behaviour host of the group has its
+/// ports up (its heartbeat says ready), telling the supervisor meanwhile;
+/// a request left from before this driver started is not for it.
+fn wait_for_peers(units: &mut [Unit], opts: &DriverOptions) -> anyhow::Result<()> {
     let started = Instant::now();
     let mut ready = vec![(false, false); units.len()];
     while !ready.iter().all(|&(c, h)| c && h) {
@@ -561,6 +640,121 @@ pub fn run(
         // A request left over from before this driver started is not for it.
         u.last_control = u.control_sub.latest()?.map_or(0, |c| c.seq);
     }
+    Ok(())
+}
+
+/// After cycle `k`'s states are out: waits for the commands computed from
+/// them. In real time the driver sleeps until the tick and takes the
+/// commands then: it waits for them (woken by the controller) only in
+/// lockstep, in the priming cycle 0, and while catching up after a stall,
+/// when the tick is already due and the controller still gets half a
+/// period.
+fn wait_for_commands(
+    units: &mut [Unit],
+    k: u64,
+    lockstep: bool,
+    tick: &Periodic,
+    period_ns: u64,
+    wake_me: &tonus_ipc::WakeListener,
+    opts: &DriverOptions,
+) -> anyhow::Result<()> {
+    let published_ns = monotonic_ns();
+    let wait_started = Instant::now();
+    let wait = lockstep || k == 0 || tick.next_deadline_ns() < published_ns + period_ns / 2;
+    let mut look = lockstep || k == 0;
+    loop {
+        if !wait {
+            break;
+        }
+        if look {
+            let mut all = true;
+            for u in units.iter_mut().filter(|u| u.ended.is_none()) {
+                all &= u.take_command(k)?;
+            }
+            if all || signals::stop_requested() {
+                break;
+            }
+        }
+        look = true;
+        let timeout = if lockstep || k == 0 {
+            // Waiting is not hanging: keep the supervisor told (at least
+            // every 100 ms, however the waits add up across cycles), so
+            // that a stalled peer is blamed and not the driver waiting for it.
+            for u in units.iter_mut() {
+                if monotonic_ns().saturating_sub(u.hb.publish_mono_ns) >= 100_000_000 {
+                    u.publish_hb()?;
+                }
+            }
+            if wait_started.elapsed() > opts.lockstep_timeout {
+                let late: Vec<&str> = units
+                    .iter()
+                    .filter(|u| u.ended.is_none() && !u.command_arrived)
+                    .map(|u| u.id.as_str())
+                    .collect();
+                bail!(
+                    "no command for state {k} of {} within {:?}; is the controller alive?",
+                    late.join(", "),
+                    opts.lockstep_timeout
+                );
+            }
+            Duration::from_millis(50)
+        } else {
+            // Until the next tick; while catching up after a stall the
+            // tick is already due, so the controller still gets half a period.
+            let now = monotonic_ns();
+            let deadline = tick.next_deadline_ns().max(published_ns + period_ns / 2);
+            if now >= deadline {
+                break;
+            }
+            Duration::from_nanos(deadline - now)
+        };
+        wake_me.wait(timeout);
+    }
+    Ok(())
+}
+
+/// Runs the driver of `trainers` (one execution group; each trainer in its
+/// own namespace under `base`) until the session's duration or a stop
+/// signal. Every device is stepped in this one thread on one timer; the
+/// group's wake-ups live in the first trainer's namespace. Returns one
+/// report per trainer, in order.
+pub fn run(
+    session: &Session,
+    trainers: &[&Trainer],
+    base: &str,
+    opts: &DriverOptions,
+) -> anyhow::Result<Vec<DriverReport>> {
+    let Some(first) = trainers.first() else {
+        bail!("a driver needs at least one trainer");
+    };
+    let device_section = first.profile.device().clone();
+    if let Some(t) = trainers.iter().find(|t| {
+        let d = t.profile.device();
+        d.rate_hz.get() != device_section.rate_hz.get()
+    }) {
+        bail!(
+            "the trainers of a group share one clock: {} runs at {} Hz, {} at {} Hz (group them apart)",
+            first.id,
+            device_section.rate_hz.get(),
+            t.id,
+            t.profile.device().rate_hz.get()
+        );
+    }
+    install_estop_signal();
+    let group_ns = Namespace::trainer(base, &first.id)?;
+    let group_node = group_ns.node("driver-group")?;
+    let wake_controller = group_ns.notifier(&group_node, topics::WAKE_CONTROLLER)?;
+    let wake_host = group_ns.notifier(&group_node, topics::WAKE_BEHAVIOUR_HOST)?;
+    let wake_me = group_ns.listener(&group_node, topics::WAKE_DRIVER)?;
+    let mut nodes = Vec::with_capacity(trainers.len());
+    let mut units = Vec::with_capacity(trainers.len());
+    for trainer in trainers {
+        let (unit, node) = Unit::open(session, trainer, base, opts)?;
+        units.push(unit);
+        nodes.push(node);
+    }
+
+    wait_for_peers(&mut units, opts)?;
 
     let period_ns = device_section.period_ns();
     let dt = device_section.period_s();
@@ -633,63 +827,7 @@ pub fn run(
         wake_host.notify()?;
 
         // Wait for the commands computed from these states.
-        let published_ns = monotonic_ns();
-        let wait_started = Instant::now();
-        // In real time the driver sleeps until the tick and takes the
-        // commands then: it waits for them (woken by the controller) only
-        // in lockstep, in the priming cycle 0, and while catching up after a
-        // stall, when the tick is already due and the controller still gets
-        // half a period.
-        let wait = lockstep || k == 0 || tick.next_deadline_ns() < published_ns + period_ns / 2;
-        let mut look = lockstep || k == 0;
-        loop {
-            if !wait {
-                break;
-            }
-            if look {
-                let mut all = true;
-                for u in units.iter_mut().filter(|u| u.ended.is_none()) {
-                    all &= u.take_command(k)?;
-                }
-                if all || signals::stop_requested() {
-                    break;
-                }
-            }
-            look = true;
-            let timeout = if lockstep || k == 0 {
-                // Waiting is not hanging: keep the supervisor told (at least
-                // every 100 ms, however the waits add up across cycles), so
-                // that a stalled peer is blamed and not the driver waiting for it.
-                for u in units.iter_mut() {
-                    if monotonic_ns().saturating_sub(u.hb.publish_mono_ns) >= 100_000_000 {
-                        u.publish_hb()?;
-                    }
-                }
-                if wait_started.elapsed() > opts.lockstep_timeout {
-                    let late: Vec<&str> = units
-                        .iter()
-                        .filter(|u| u.ended.is_none() && !u.command_arrived)
-                        .map(|u| u.id.as_str())
-                        .collect();
-                    bail!(
-                        "no command for state {k} of {} within {:?}; is the controller alive?",
-                        late.join(", "),
-                        opts.lockstep_timeout
-                    );
-                }
-                Duration::from_millis(50)
-            } else {
-                // Until the next tick; while catching up after a stall the
-                // tick is already due, so the controller still gets half a period.
-                let now = monotonic_ns();
-                let deadline = tick.next_deadline_ns().max(published_ns + period_ns / 2);
-                if now >= deadline {
-                    break;
-                }
-                Duration::from_nanos(deadline - now)
-            };
-            wake_me.wait(timeout);
-        }
+        wait_for_commands(&mut units, k, lockstep, &tick, period_ns, &wake_me, opts)?;
         for u in units.iter_mut().filter(|u| u.ended.is_none()) {
             u.cycles = k + 1;
         }
@@ -699,87 +837,19 @@ pub fn run(
             }
         }
     }
-    let steady = meter.finish(units.iter().map(|u| u.cycles).max().unwrap_or(0));
-    let wall_s = wall.elapsed().as_secs_f64();
-    let cpu_s = tonus_ipc::clock::process_cpu_s();
+    let loop_end = LoopEnd {
+        steady: meter.finish(units.iter().map(|u| u.cycles).max().unwrap_or(0)),
+        wall_s: wall.elapsed().as_secs_f64(),
+        cpu_s: tonus_ipc::clock::process_cpu_s(),
+        late_ticks,
+        ended,
+        group_size: units.len(),
+        dt,
+        realtime,
+    };
     let mut reports = Vec::with_capacity(units.len());
-    for mut u in units {
-        u.safety.finish();
-        // Output off, and say so.
-        u.device.step(&off_command(u.joints), 0.0);
-        // Described off the loop, now that it has ended.
-        let device_fault = u.device_fault.take().map(|(cycle, impossible)| {
-            let what = match impossible {
-                Ending::Hardware => u.device.describe_fault(),
-                Ending::Impossible(i) => i.describe(&u.limits),
-            };
-            eprintln!(
-                "driver of {}: device fault in cycle {cycle}: {what}; output off, loop stopped",
-                u.id
-            );
-            DeviceFault { cycle, what }
-        });
-        u.hb.state = if device_fault.is_some() {
-            DriverState::FaultLatched
-        } else {
-            DriverState::Stopping
-        } as u32;
-        u.hb.cycles = u.cycles;
-        u.hb.faults += u64::from(device_fault.is_some());
-        u.publish_hb()?;
-        let n = trainers.len() as f64;
-        reports.push(DriverReport {
-            role: "driver".into(),
-            trainer: u.id.clone(),
-            pid: std::process::id(),
-            cycles: u.cycles,
-            missed_deadlines: u.missed,
-            late_ticks,
-            watchdog_trips: u.safety.trips,
-            overspeed_trips: u.safety.overspeeds,
-            estops: u.safety.estops,
-            enables: u.safety.enables,
-            fault_cycles: u.safety.fault_cycles,
-            estop_cycles: u.safety.estop_cycles,
-            latency_us: LatencyUs {
-                p50: u.histogram.quantile_us(0.5),
-                p99: u.histogram.quantile_us(0.99),
-                p999: u.histogram.quantile_us(0.999),
-                max: u.histogram.max_us(),
-            },
-            wall_s,
-            device_s: u.cycles as f64 * dt,
-            joints: u
-                .limits
-                .iter()
-                .enumerate()
-                .map(|(i, l)| JointReport {
-                    name: l.name.clone(),
-                    kind: l.kind,
-                    position_min: u.pos_min[i],
-                    position_max: u.pos_max[i],
-                    effort_peak: u.effort_peak[i],
-                    effort_limit: l.effort_max,
-                })
-                .collect(),
-            ended: u.ended.unwrap_or(ended).to_string(),
-            // The process's CPU, shared evenly among the devices it steps.
-            cpu_s: cpu_s / n,
-            group_size: trainers.len(),
-            device_step_s: u.sim_ns as f64 * 1e-9,
-            device_fault,
-            max_state_gap_us: u.max_gap_ns as f64 * 1e-3,
-            estop_latches: u.latches,
-            recorder_wait_s: u.recorder_wait_ns as f64 * 1e-9,
-            recorder_given_up: u.recorder.given_up,
-            watchdog_entries: u.watchdog,
-            resumes: u.safety.resumes,
-            off_intervals: u.safety.intervals().to_vec(),
-            off_intervals_total: u.safety.intervals_total,
-            device_counters: u.device.counters().into_iter().collect(),
-            realtime: Some(realtime.clone()),
-            steady,
-        });
+    for u in units {
+        reports.push(u.finish(&loop_end)?);
     }
     drop(nodes);
     Ok(reports)

@@ -9,6 +9,9 @@
 //! - [`reports`]: what each role prints at exit, and the exit codes the
 //!   supervisor reads ([`reports::EXIT_DEVICE_FAULT`], [`reports::blamed`]).
 //! - [`swap`]: the swap service's wire form.
+//! - [`helpers`]: the command lines of what a session starts beside its
+//!   roles (a simulated drive, the station), so that the supervisor names
+//!   no subcommand of the binary.
 //!
 //! The supervisor depends on this crate, not on the roles; the roles depend
 //! on it for what they report. The payloads and their topics are
@@ -16,6 +19,7 @@
 
 #![warn(missing_docs)]
 
+pub mod helpers;
 pub mod reports;
 pub mod swap;
 

@@ -32,6 +32,7 @@ use tonus_messages::{
     DriverControl, DriverRequest, DriverState, Heartbeat, HostStatus, MAX_TRAINERS, SessionStatus,
     SupervisorRequest, SupervisorResponse, TrainerState, TrainerStatus, read_str, write_str,
 };
+use tonus_roles::helpers::{SimDriveCommand, StationCommand};
 use tonus_roles::{
     BehaviourOverride, ControllerReport, DriverReport, HostReport, LatencyUs, RecorderReport, Role,
     RoleCommand,
@@ -1052,6 +1053,16 @@ fn supervise(
     }
 }
 
+/// The trainers whose device faulted, if any did.
+fn device_faults(trainers: &[TrainerSummary]) -> Option<String> {
+    let faulted: Vec<&str> = trainers
+        .iter()
+        .filter(|t| t.driver.as_ref().is_some_and(|d| d.device_fault.is_some()))
+        .map(|t| t.id.as_str())
+        .collect();
+    (!faulted.is_empty()).then(|| faulted.join(", "))
+}
+
 /// The worst of the drivers' latency figures, each on its own.
 fn worst_latency(drivers: &[&DriverReport]) -> LatencyUs {
     let worst =
@@ -1223,13 +1234,8 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     shm_files_removed += host.remove_leftovers();
     // Cleaned, and counted: the guard has nothing left to do.
     leftovers.0.clear();
-    let faulted: Vec<&str> = trainers
-        .iter()
-        .filter(|t| t.driver.as_ref().is_some_and(|d| d.device_fault.is_some()))
-        .map(|t| t.id.as_str())
-        .collect();
-    if !faulted.is_empty() {
-        ended = format!("stopped on a device fault ({})", faulted.join(", "));
+    if let Some(faulted) = device_faults(&trainers) {
+        ended = format!("stopped on a device fault ({faulted})");
     }
     let drivers: Vec<&DriverReport> = trainers.iter().filter_map(|t| t.driver.as_ref()).collect();
     let (cycles, missed_deadlines) = (
@@ -1293,7 +1299,7 @@ fn account_for_unrecorded(summary: &mut TrainerSummary) {
 }
 
 /// Processes the session runs beside its roles, outside every loop's path:
-/// `tonus can sim-motor` for the trainers whose session asks for a simulated
+/// The simulated drives ([`SimDriveCommand`]) of the trainers whose session asks for a simulated
 /// drive (`[trainer.backend] simulated_drive = true`: the hardware, to the
 /// session, so never restarted), and the station (`[session] serve`);
 /// stopped on drop.
@@ -1319,34 +1325,27 @@ impl Drop for SimulatedDrives {
     }
 }
 
-/// Starts `tonus serve` for the session and waits until it is up (its
+/// Starts the session's station ([`StationCommand`]) and waits until it is up (its
 /// first line comes once it listens, its Zenoh session open); its lines (the
 /// address and the token) go to the session's stderr, so a `--json` summary
 /// stays one object. A station that does not come up stops the run.
 fn start_station(opts: &RunOptions, session: &Session, addr: &str) -> anyhow::Result<Child> {
     let s = &session.file.session;
+    let station = StationCommand {
+        namespace: opts.namespace_base.clone(),
+        listen: addr.to_string(),
+        token_file: s
+            .serve_token_file
+            .as_ref()
+            .map(|f| session.source.resolve(f)),
+        zenoh_listen: s.zenoh_listen.clone(),
+        zenoh_connect: s.zenoh_connect.clone(),
+        zenoh_config: s.zenoh_config.as_ref().map(|f| session.source.resolve(f)),
+        host: s.zenoh_host.clone(),
+        zenoh_rate_hz: s.zenoh_rate_hz.map(|r| r.get()),
+    };
     let mut cmd = Command::new(&opts.exe);
-    cmd.arg("--namespace")
-        .arg(&opts.namespace_base)
-        .args(["serve", "--listen", addr]);
-    if let Some(f) = &s.serve_token_file {
-        cmd.arg("--token-file").arg(session.source.resolve(f));
-    }
-    for e in &s.zenoh_listen {
-        cmd.args(["--zenoh-listen", e]);
-    }
-    for e in &s.zenoh_connect {
-        cmd.args(["--zenoh-connect", e]);
-    }
-    if let Some(f) = &s.zenoh_config {
-        cmd.arg("--zenoh-config").arg(session.source.resolve(f));
-    }
-    if let Some(h) = &s.zenoh_host {
-        cmd.args(["--host", h]);
-    }
-    if let Some(r) = s.zenoh_rate_hz {
-        cmd.args(["--zenoh-rate-hz", &r.get().to_string()]);
-    }
+    cmd.args(station.to_args());
     cmd.stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit());
@@ -1358,7 +1357,7 @@ fn start_station(opts: &RunOptions, session: &Session, addr: &str) -> anyhow::Re
             Ok(())
         });
     }
-    let mut child = cmd.spawn().context("starting the station (tonus serve)")?;
+    let mut child = cmd.spawn().context("starting the station")?;
     let out = child.stdout.take();
     let (tx, rx) = std::sync::mpsc::channel();
     // Its lines to our stderr, for as long as it runs.
@@ -1381,9 +1380,8 @@ fn start_station(opts: &RunOptions, session: &Session, addr: &str) -> anyhow::Re
             bail!(
                 "the station ([session] serve = {addr:?}) did not start: {}",
                 match (gone, status.and_then(|s| s.code())) {
-                    (true, Some(c)) =>
-                        format!("tonus serve exited with code {c} (its message is above)"),
-                    (true, None) => "tonus serve exited".to_string(),
+                    (true, Some(c)) => format!("it exited with code {c} (its message is above)"),
+                    (true, None) => "it exited".to_string(),
                     (false, _) => format!("not up within {} s", STATION_START.as_secs()),
                 }
             )
@@ -1396,17 +1394,15 @@ const STATION_START: Duration = Duration::from_secs(20);
 
 /// Starts trainer `id`'s simulated drive and waits until it is on its bus.
 fn start_simulated_drive(opts: &RunOptions, clock: Clock, id: &str) -> anyhow::Result<Child> {
+    let drive = SimDriveCommand {
+        namespace: opts.namespace_base.clone(),
+        session: opts.session_path.clone(),
+        trainer: id.to_string(),
+        lockstep: clock == Clock::Lockstep,
+        realtime: opts.realtime.unwrap_or_default(),
+    };
     let mut cmd = Command::new(&opts.exe);
-    cmd.arg("--namespace")
-        .arg(&opts.namespace_base)
-        .args(["can", "sim-motor", "--session"])
-        .arg(&opts.session_path)
-        .arg("--trainer")
-        .arg(id);
-    if clock == Clock::Lockstep {
-        cmd.arg("--lockstep");
-    }
-    cmd.args(["--realtime", opts.realtime.unwrap_or_default().name()]);
+    cmd.args(drive.to_args());
     cmd.stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit());

@@ -46,8 +46,10 @@
 pub mod plot;
 pub mod progress;
 mod scratch;
+pub mod under;
 
 pub use scratch::Scratch;
+pub use under::{Load, Under};
 
 use anyhow::Context as _;
 use std::path::{Path, PathBuf};

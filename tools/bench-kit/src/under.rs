@@ -1,10 +1,21 @@
-//! CPU hogs beside a bench: `--load N` runs N busy processes at normal
-//! priority, as a browser, a build or a lab's other programs would, until
-//! dropped. `--realtime LIST`: the modes a bench runs its sessions with.
+//! What a bench runs beside and under: `--load N` runs N busy processes
+//! at normal priority, as a browser, a build or a lab's other programs
+//! would, until dropped; `--realtime LIST`: the modes a bench runs its
+//! sessions with.
 
 use anyhow::{Context, bail};
 use std::process::{Child, Command, Stdio};
 use tonus_config::RealtimeMode;
+
+/// What a bench runs beside and under: `--load N` CPU hogs at normal
+/// priority, and each `--realtime` mode.
+#[derive(Debug, Clone)]
+pub struct Under {
+    /// CPU hogs.
+    pub load: usize,
+    /// The modes, in order.
+    pub realtime: Vec<RealtimeMode>,
+}
 
 /// N busy processes (`sh -c 'while :; do :; done'`), killed when dropped.
 pub struct Load(Vec<Child>);

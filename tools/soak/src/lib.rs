@@ -7,7 +7,7 @@
 //! the role processes' memory and descriptors, and one verdict.
 //!
 //! The off intervals are the driver's own account (its safety core's
-//! [`tonus_driver::OffInterval`]s); the recording is read to check that
+//! [`tonus_roles::OffInterval`]s); the recording is read to check that
 //! account (every off run of its states must be one the driver reported) and
 //! for what no single process outlives: the fall-backs (a controller that is
 //! restarted takes its report with it), the references each fall-back began
@@ -39,7 +39,9 @@ pub struct Options {
     /// One JSON object on stdout.
     pub json: bool,
     /// CPU hogs beside the session, and its real time (one mode).
-    pub under: crate::bench::Under,
+    pub under: tonus_bench_kit::Under,
+    /// The elbow trainer's profile its trainers run.
+    pub profile: PathBuf,
 }
 
 /// The loop rate of the elbow trainer's profile, Hz.
@@ -976,7 +978,8 @@ fn u64_at(v: &serde_json::Value, key: &str) -> u64 {
     v[key].as_u64().unwrap_or(0)
 }
 
-/// Runs the soak.
+/// Runs the soak: its sessions under namespace base `namespace`, its role
+/// processes this executable's (the `tonus` binary that calls it).
 pub fn run(namespace: &str, o: &Options) -> anyhow::Result<ExitCode> {
     if !(o.minutes.is_finite() && o.minutes > 0.0) {
         bail!("--minutes must be a positive number of minutes");
@@ -992,7 +995,7 @@ pub fn run(namespace: &str, o: &Options) -> anyhow::Result<ExitCode> {
         bail!("--minutes must be at least 0.5 (a fault needs room to recover)");
     }
     let exe = std::env::current_exe()?;
-    let profile = crate::home::profile("elbow-trainer.toml")?;
+    let profile = o.profile.clone();
     let dir = std::env::temp_dir().join(format!("tonus-soak-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let result = soak(namespace, o, &exe, &profile, &dir, duration_s);
@@ -1028,7 +1031,7 @@ fn soak(
         bail!("bench soak runs one --realtime mode at a time (auto, on or off)");
     };
     // The hogs run as long as the session (dropped when this function returns).
-    let _hogs = crate::load::Load::start(o.under.load)?;
+    let _hogs = tonus_bench_kit::Load::start(o.under.load)?;
     let mut child = Command::new(exe)
         .env("TONUS_NAMESPACE", &base)
         .arg("run")
