@@ -197,11 +197,11 @@ pub fn faults(
     only: &[String],
     json: bool,
 ) -> anyhow::Result<ExitCode> {
-    use tonus_fault_injection::{ALL, Fault};
+    use tonus_fault_injection::{Fault, SCENARIOS};
     let mut chosen = Vec::new();
     for name in only {
-        let Some(f) = Fault::from_slug(name) else {
-            let names: Vec<&str> = ALL.iter().map(|f| f.slug()).collect();
+        let Some(f) = Fault::scenario(name) else {
+            let names: Vec<&str> = SCENARIOS.iter().map(|f| f.slug()).collect();
             anyhow::bail!(
                 "--only: no fault scenario is called {name:?}; they are: {}",
                 names.join(", ")
@@ -210,7 +210,7 @@ pub fn faults(
         chosen.push(f);
     }
     if chosen.is_empty() {
-        chosen = ALL.to_vec();
+        chosen = SCENARIOS.to_vec();
     }
     let profile = crate::home::profile("elbow-trainer.toml")?;
     let exe = std::env::current_exe()?;

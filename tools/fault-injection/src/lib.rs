@@ -22,122 +22,18 @@ use tonus_messages::{
 /// The elbow trainer's effort limit at the joint, N·m (its profile's 5 N·m x 5).
 pub const EFFORT_LIMIT_NM: f64 = 25.0;
 
-/// What to inject into the victim.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Fault {
-    /// SIGKILL of the behaviour host.
-    HostKill,
-    /// SIGSTOP of the behaviour host (hung).
-    HostStop,
-    /// SIGKILL of the controller.
-    ControllerKill,
-    /// SIGSTOP of the controller.
-    ControllerStop,
-    /// SIGKILL of the driver (restarted on request).
-    DriverKill,
-    /// SIGSTOP of the driver (hung: killed).
-    DriverStop,
-    /// SIGKILL of the supervisor: every role must go, output off.
-    SupervisorKill,
-    /// SIGSTOP of the supervisor: the loops must not notice.
-    SupervisorStop,
-    /// A plugin that segfaults inside step.
-    PluginSegfault,
-    /// A plugin that never returns from step, spinning on the CPU.
-    PluginHang,
-    /// Commands of ten times the effort limit.
-    HugeCommand,
-    /// An e-stop during a spasticity catch.
-    EStopDuringCatch,
+pub mod catalogue;
+pub use catalogue::{Bound, CHAOS, Fault, SCENARIOS};
+
+/// How the harness runs a scenario of [`SCENARIOS`].
+trait Scenario {
+    /// The victim's behaviour, as the session writes it.
+    fn victim_behaviour(self) -> &'static str;
+    /// The session's length, s.
+    fn seconds(self) -> u32;
 }
 
-/// Every fault, in the order they are run.
-pub const ALL: [Fault; 12] = [
-    Fault::HostKill,
-    Fault::HostStop,
-    Fault::ControllerKill,
-    Fault::ControllerStop,
-    Fault::DriverKill,
-    Fault::DriverStop,
-    Fault::SupervisorKill,
-    Fault::SupervisorStop,
-    Fault::PluginSegfault,
-    Fault::PluginHang,
-    Fault::HugeCommand,
-    Fault::EStopDuringCatch,
-];
-
-impl Fault {
-    /// Its name in reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            Fault::HostKill => "behaviour-host SIGKILL",
-            Fault::HostStop => "behaviour-host SIGSTOP",
-            Fault::ControllerKill => "controller SIGKILL",
-            Fault::ControllerStop => "controller SIGSTOP",
-            Fault::DriverKill => "driver SIGKILL",
-            Fault::DriverStop => "driver SIGSTOP",
-            Fault::SupervisorKill => "supervisor SIGKILL",
-            Fault::SupervisorStop => "supervisor SIGSTOP",
-            Fault::PluginSegfault => "plugin segfault in step",
-            Fault::PluginHang => "plugin spins, never returns",
-            Fault::HugeCommand => "command 10x the effort limit",
-            Fault::EStopDuringCatch => "e-stop during a catch",
-        }
-    }
-
-    /// Its name on the command line (`tonus bench faults --only`).
-    pub fn slug(self) -> &'static str {
-        match self {
-            Fault::HostKill => "host-kill",
-            Fault::HostStop => "host-stop",
-            Fault::ControllerKill => "controller-kill",
-            Fault::ControllerStop => "controller-stop",
-            Fault::DriverKill => "driver-kill",
-            Fault::DriverStop => "driver-stop",
-            Fault::SupervisorKill => "supervisor-kill",
-            Fault::SupervisorStop => "supervisor-stop",
-            Fault::PluginSegfault => "plugin-segfault",
-            Fault::PluginHang => "plugin-hang",
-            Fault::HugeCommand => "huge-command",
-            Fault::EStopDuringCatch => "estop-during-catch",
-        }
-    }
-
-    /// The fault named `slug` (see [`Fault::slug`]).
-    pub fn from_slug(slug: &str) -> Option<Fault> {
-        ALL.into_iter().find(|f| f.slug() == slug)
-    }
-
-    /// The longest the victim may take to be safe, ms, and what "safe" means.
-    pub fn bound(self) -> (f64, &'static str) {
-        match self {
-            // Cycles from the last fresh reference to the first command on
-            // the safe behaviour, as the controller counts them: its
-            // reference timeout is 20 cycles; twice that allows for states
-            // a preempted controller skipped.
-            Fault::HostKill | Fault::HostStop | Fault::PluginSegfault | Fault::PluginHang => {
-                (40.0, "controller on the safe behaviour")
-            }
-            // Cycles from the last fresh command to the watchdog's trip, as
-            // the driver counts them: its timeout is 5 cycles, so the 6th.
-            Fault::ControllerKill | Fault::ControllerStop => (6.0, "driver output off (watchdog)"),
-            Fault::DriverKill => (
-                50.0,
-                "the supervisor noticed (its own clock); the new driver started from zero effort",
-            ),
-            // A hung driver is killed when its heartbeat is 500 ms late.
-            Fault::DriverStop => (1000.0, "hung driver killed"),
-            Fault::SupervisorKill => (1000.0, "every role gone, each output off first"),
-            // The victim's longest pause between states while it is stopped.
-            Fault::SupervisorStop => (BYSTANDER_GAP_MS, "nothing to do: the loops run on"),
-            // States whose applied effort exceeded the limit after a 10x command.
-            Fault::HugeCommand => (0.0, "clamped at the limit in the cycle it is applied"),
-            // Cycles begun after the request before the one that latched.
-            Fault::EStopDuringCatch => (0.0, "output off in the first cycle after the request"),
-        }
-    }
-
+impl Scenario for Fault {
     fn victim_behaviour(self) -> &'static str {
         match self {
             Fault::PluginSegfault => "name = \"faulty\"\nmode = \"segfault\"\nafter_steps = 1500",
@@ -379,6 +275,12 @@ fn ms(d: Duration) -> f64 {
 
 /// Runs one scenario to the end of its session.
 pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
+    if !SCENARIOS.contains(&fault) {
+        bail!(
+            "{} is injected by bench soak --chaos, not run alone",
+            fault.name()
+        );
+    }
     std::fs::create_dir_all(&setup.dir)?;
     let path = setup.dir.join("faults.toml");
     std::fs::write(
@@ -429,7 +331,11 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         let _ = child.kill();
         bail!("the victim never became active");
     }
-    let (bound, means) = fault.bound();
+    let Bound {
+        limit: bound,
+        safe: means,
+        ..
+    } = fault.bound();
     let t0 = Instant::now();
     let mut driver_killed_mono_ns = 0u64;
     let mut new_driver_first: Option<DeviceState> = None;
@@ -725,6 +631,15 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             .context("output not off")?;
             drop((publisher, node));
             seen
+        }
+        // The soak's own kinds: refused above.
+        Fault::PluginPanic
+        | Fault::PluginNan
+        | Fault::PluginSleeps
+        | Fault::ControllerStall
+        | Fault::EStopAndRelease => {
+            let _ = child.kill();
+            bail!("{} is not a scenario of bench faults", fault.name())
         }
     };
     drop(obs);

@@ -21,7 +21,7 @@ use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 use tonus_control::seeded::{Stream, shuffle};
 use tonus_elbow_trainer::conditions::CONDITIONS;
-use tonus_fault_injection::{huge_commands, kill, pid_of};
+use tonus_fault_injection::{CHAOS, Fault as Chaos, huge_commands, kill, pid_of};
 use tonus_ipc::{Namespace, Node, Subscriber, topics};
 use tonus_messages::{DeviceState, DriverState, HostStatus, MotorCommand};
 
@@ -71,96 +71,6 @@ const NORMAL_FOR: Duration = Duration::from_secs(1);
 const RECOVERY_TIMEOUT: Duration = Duration::from_secs(20);
 /// How long the injected stall stops the controller.
 const STALL: Duration = Duration::from_millis(40);
-
-/// What `--chaos` injects into the victim, one kind at a time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Chaos {
-    PluginPanic,
-    PluginNan,
-    PluginSegfault,
-    PluginHang,
-    HostKill,
-    HostStop,
-    ControllerKill,
-    ControllerStop,
-    HugeCommand,
-    EStop,
-    Stall,
-}
-
-const CHAOS: [Chaos; 11] = [
-    Chaos::PluginPanic,
-    Chaos::PluginNan,
-    Chaos::PluginSegfault,
-    Chaos::PluginHang,
-    Chaos::HostKill,
-    Chaos::HostStop,
-    Chaos::ControllerKill,
-    Chaos::ControllerStop,
-    Chaos::HugeCommand,
-    Chaos::EStop,
-    Chaos::Stall,
-];
-
-impl Chaos {
-    fn name(self) -> &'static str {
-        match self {
-            Chaos::PluginPanic => "plugin panic",
-            Chaos::PluginNan => "plugin NaN",
-            Chaos::PluginSegfault => "plugin segfault",
-            Chaos::PluginHang => "plugin hang",
-            Chaos::HostKill => "behaviour-host SIGKILL",
-            Chaos::HostStop => "behaviour-host SIGSTOP",
-            Chaos::ControllerKill => "controller SIGKILL",
-            Chaos::ControllerStop => "controller SIGSTOP",
-            Chaos::HugeCommand => "command 10x the limit",
-            Chaos::EStop => "e-stop and release",
-            Chaos::Stall => "controller stalled 40 ms",
-        }
-    }
-
-    /// The bound, its unit, and what safe means (as `tonus bench faults`).
-    fn bound(self) -> (f64, &'static str, &'static str) {
-        match self {
-            Chaos::PluginPanic | Chaos::PluginNan => (
-                0.0,
-                "fall-backs",
-                "the host runs the safe behaviour from the failing step (a fault event, no fall-back but one that ended when a held host ran again)",
-            ),
-            Chaos::PluginSegfault | Chaos::PluginHang | Chaos::HostKill | Chaos::HostStop => (
-                40.0,
-                "cycles",
-                "controller on the safe behaviour (cycles since the last fresh reference)",
-            ),
-            Chaos::ControllerKill | Chaos::ControllerStop => (
-                6.0,
-                "cycles",
-                "driver output off (cycles since the last fresh command)",
-            ),
-            Chaos::Stall => (
-                6.0,
-                "cycles",
-                "driver output off, then resumed by the driver with the same controller",
-            ),
-            Chaos::HugeCommand => (0.0, "cycles", "no state applied more than the limit"),
-            Chaos::EStop => (
-                0.0,
-                "cycles",
-                "output off in the first cycle after the request",
-            ),
-        }
-    }
-
-    fn plugin_mode(self) -> Option<&'static str> {
-        match self {
-            Chaos::PluginPanic => Some("panic"),
-            Chaos::PluginNan => Some("nan"),
-            Chaos::PluginSegfault => Some("segfault"),
-            Chaos::PluginHang => Some("hang"),
-            _ => None,
-        }
-    }
-}
 
 /// A behaviour to swap to: a label, the plugin, its `--set`s.
 struct Target {
@@ -693,7 +603,7 @@ impl Soak {
         let mut note = String::new();
         let mut huge_over = 0;
         match chaos {
-            Chaos::PluginPanic | Chaos::PluginNan | Chaos::PluginSegfault | Chaos::PluginHang => {
+            Chaos::PluginPanic | Chaos::PluginNan | Chaos::PluginSegfault | Chaos::PluginSleeps => {
                 let mode = format!("mode={}", chaos.plugin_mode().unwrap_or("none"));
                 if let Some(e) = self.command(&[
                     "swap",
@@ -724,7 +634,7 @@ impl Soak {
                 };
                 kill(pid_of(&ns, "controller")?, sig);
             }
-            Chaos::Stall => {
+            Chaos::ControllerStall => {
                 let pid = pid_of(&ns, "controller")?;
                 kill(pid, libc::SIGSTOP);
                 std::thread::sleep(STALL);
@@ -738,7 +648,7 @@ impl Soak {
                     Err(e) => note = format!("{e:#}"),
                 }
             }
-            Chaos::EStop => {
+            Chaos::EStopAndRelease => {
                 if let Some(e) = self.command(&["estop", "--trainer", &id])? {
                     note = e;
                 }
@@ -757,6 +667,14 @@ impl Soak {
                     note.push_str(&e);
                 }
             }
+            // The scenarios of bench faults that end or replace the
+            // session's processes: never in CHAOS.
+            Chaos::DriverKill
+            | Chaos::DriverStop
+            | Chaos::SupervisorKill
+            | Chaos::SupervisorStop
+            | Chaos::PluginHang
+            | Chaos::EStopDuringCatch => bail!("{} is not injected by the soak", chaos.name()),
         }
         // Wait for the fault to take effect before looking for the way back.
         match chaos {
@@ -770,7 +688,7 @@ impl Soak {
                 })?;
             }
             Chaos::PluginSegfault
-            | Chaos::PluginHang
+            | Chaos::PluginSleeps
             | Chaos::HostKill
             | Chaos::HostStop
             | Chaos::ControllerKill
@@ -803,7 +721,11 @@ impl Soak {
             self.victim_swap_done()?;
             self.tick(false)?;
         }
-        let (bound, unit, means) = chaos.bound();
+        let tonus_fault_injection::Bound {
+            limit: bound,
+            unit,
+            safe: means,
+        } = chaos.bound();
         Ok(Injection {
             fault: chaos.name(),
             at_s: t0.duration_since(session_start).as_secs_f64(),
@@ -1369,7 +1291,7 @@ fn analyse(
                     .iter()
                     .any(|c| within(*c))
                     .then_some(not_held as f64),
-                Chaos::PluginSegfault | Chaos::PluginHang | Chaos::HostKill | Chaos::HostStop => {
+                Chaos::PluginSegfault | Chaos::PluginSleeps | Chaos::HostKill | Chaos::HostStop => {
                     fallbacks.first().map(|(start, _)| {
                         // The last reference before the fall-back began.
                         let i = rec.references.partition_point(|r| *r < *start);
@@ -1377,14 +1299,14 @@ fn analyse(
                         (start - last) as f64
                     })
                 }
-                Chaos::ControllerKill | Chaos::ControllerStop | Chaos::Stall => {
+                Chaos::ControllerKill | Chaos::ControllerStop | Chaos::ControllerStall => {
                     d["watchdog_entries"]
                         .as_array()
                         .and_then(|l| l.iter().find(|e| within(u64_at(e, "cycle"))))
                         .and_then(|e| Some(e["cycle"].as_f64()? - e["last_fresh_seq"].as_f64()?))
                 }
                 Chaos::HugeCommand => Some(f.huge_over as f64),
-                Chaos::EStop => d["estop_latches"]
+                Chaos::EStopAndRelease => d["estop_latches"]
                     .as_array()
                     .and_then(|l| l.iter().find(|e| within(u64_at(e, "cycle"))))
                     .map(|e| {
@@ -1394,9 +1316,16 @@ fn analyse(
                             f64::INFINITY
                         }
                     }),
+                // Never injected (see `injection`).
+                Chaos::DriverKill
+                | Chaos::DriverStop
+                | Chaos::SupervisorKill
+                | Chaos::SupervisorStop
+                | Chaos::PluginHang
+                | Chaos::EStopDuringCatch => None,
             };
             // The stall must come back by the driver's own resume.
-            let resumed = f.chaos != Chaos::Stall
+            let resumed = f.chaos != Chaos::ControllerStall
                 || d["off_intervals"].as_array().is_some_and(|l| {
                     l.iter().any(|x| {
                         within(u64_at(x, "start_cycle"))
