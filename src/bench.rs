@@ -340,22 +340,14 @@ pub fn scale(
     for &rt in &under.realtime {
         for &mode in isolation {
             for &n in counts {
-                let mut text = format!(
-                    "[session]\nname = \"scale\"\nclock = \"realtime\"\nisolation = \"{}\"\n{}\n",
-                    mode.name(),
-                    if mode == crate::IsolationArg::Group {
-                        format!("group_size = {}\n", tonus_config::MAX_GROUP_SIZE)
-                    } else {
-                        String::new()
-                    }
-                );
-                for t in 0..n {
-                    text += &format!(
-                        "[[trainer]]\nid = \"t{t}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"lead-pipe\"\nupdrs = \"2\"\n\n\
-                     [trainer.operator]\nkind = \"examiner\"\nrepetitions = 100\n\n",
-                        profile.display()
-                    );
+                let mut room = tonus_bench_kit::room("scale", &profile, n);
+                if mode == crate::IsolationArg::Group {
+                    room.session.isolation_written = Some(tonus_config::Isolation::Group);
+                    room.session.group_size = Some(tonus_config::MAX_GROUP_SIZE);
+                } else {
+                    room.session.isolation_written = Some(tonus_config::Isolation::Trainer);
                 }
+                let text = room.to_toml().map_err(anyhow::Error::msg)?;
                 let tag = format!("{}{n}{}", &mode.name()[..1], &rt.name()[..2]);
                 let (session, opts) = crate::bench_context(namespace)?.generated_session(
                     &dir.join(format!("scale-{tag}.toml")),

@@ -111,15 +111,9 @@ pub(super) fn cpu_s(pid: u32) -> f64 {
 /// the station's benches run.
 pub(super) fn room(name: &str, trainers: usize) -> anyhow::Result<String> {
     let profile = crate::home::profile("elbow-trainer.toml")?;
-    let mut text = format!("[session]\nname = \"{name}\"\nclock = \"realtime\"\n\n");
-    for t in 1..=trainers {
-        text.push_str(&format!(
-            "[[trainer]]\nid = \"t{t}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\nname = \"lead-pipe\"\nupdrs = \"2\"\n\n\
-             [trainer.operator]\nkind = \"examiner\"\nrepetitions = 100\n\n",
-            profile.display()
-        ));
-    }
-    Ok(text)
+    tonus_bench_kit::room(name, &profile, trainers)
+        .to_toml()
+        .map_err(anyhow::Error::msg)
 }
 
 pub(super) fn quantiles(mut v: Vec<f64>) -> serde_json::Value {

@@ -31,7 +31,7 @@ mod schema;
 pub use numbers::{Finite, Fraction, NonNegative, Positive, exactly, sig6};
 pub use schema::{
     Clock, DEFAULT_GROUP_SIZE, DeviceSection, ISOLATED_UP_TO, Isolation, MAX_GROUP_SIZE,
-    ProfileHeader, RealtimeMode, SessionFile, SessionSection, TrainerEntry,
+    ProfileHeader, RealtimeMode, SessionFile, SessionSection, TrainerEntry, table,
 };
 
 use core::fmt;

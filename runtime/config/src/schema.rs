@@ -493,6 +493,15 @@ impl SessionFile {
     }
 }
 
+/// A TOML table of `entries`, in order: a behaviour's, an operator's or a
+/// backend's keys when a session is built in code.
+pub fn table<const N: usize>(entries: [(&str, toml::Value); N]) -> toml::Table {
+    entries
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect()
+}
+
 impl TrainerEntry {
     /// Trainer `id` on the profile at `profile` (relative to where the
     /// session file will be, or absolute) running behaviour `behaviour`
@@ -521,6 +530,19 @@ impl TrainerEntry {
     pub fn operator(mut self, operator: toml::Table) -> Self {
         self.operator = Some(operator);
         self
+    }
+}
+
+impl SessionFile {
+    /// A session named `name` of `trainers`, every `[session]` key at its
+    /// default but `clock`.
+    pub fn of(name: &str, clock: Clock, trainers: Vec<TrainerEntry>) -> Self {
+        let mut session = SessionSection::named(name);
+        session.clock = clock;
+        Self {
+            session,
+            trainer: trainers,
+        }
     }
 }
 

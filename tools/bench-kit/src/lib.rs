@@ -58,6 +58,29 @@ use tonus_config::Clock;
 use tonus_device::Session;
 use tonus_supervisor::RunOptions;
 
+/// A real-time session named `name` of `trainers` elbow trainers (`t1`,
+/// `t2`, …) on the profile at `profile`, each with lead-pipe rigidity
+/// (UPDRS 2) and an examiner stretching the arm: what the station and
+/// scale benches run.
+pub fn room(name: &str, profile: &Path, trainers: usize) -> tonus_config::SessionFile {
+    use tonus_config::{TrainerEntry, table};
+    let trainers = (1..=trainers)
+        .map(|t| {
+            TrainerEntry::new(
+                &format!("t{t}"),
+                &profile.display().to_string(),
+                "lead-pipe",
+            )
+            .set("updrs", "2")
+            .operator(table([
+                ("kind", "examiner".into()),
+                ("repetitions", 100.into()),
+            ]))
+        })
+        .collect();
+    tonus_config::SessionFile::of(name, Clock::Realtime, trainers)
+}
+
 /// A bench as the command line sees it: `tonus bench NAME [options]`.
 pub trait Bench: Sync {
     /// The subcommand's name.

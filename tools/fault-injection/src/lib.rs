@@ -13,6 +13,7 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+use tonus_config::{Clock, Isolation, SessionFile, TrainerEntry, table};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, Node, Subscriber, topics};
 use tonus_messages::{
@@ -27,21 +28,27 @@ pub use catalogue::{Bound, CHAOS, Fault, SCENARIOS};
 
 /// How the harness runs a scenario of [`SCENARIOS`].
 trait Scenario {
-    /// The victim's behaviour, as the session writes it.
-    fn victim_behaviour(self) -> &'static str;
+    /// The victim's behaviour: its name and parameters.
+    fn victim_behaviour(self) -> (&'static str, toml::Table);
     /// The session's length, s.
     fn seconds(self) -> u32;
 }
 
 impl Scenario for Fault {
-    fn victim_behaviour(self) -> &'static str {
+    fn victim_behaviour(self) -> (&'static str, toml::Table) {
         match self {
-            Fault::PluginSegfault => "name = \"faulty\"\nmode = \"segfault\"\nafter_steps = 1500",
-            Fault::PluginHang => "name = \"faulty\"\nmode = \"spin\"\nafter_steps = 1500",
+            Fault::PluginSegfault => (
+                "faulty",
+                table([("mode", "segfault".into()), ("after_steps", 1500.into())]),
+            ),
+            Fault::PluginHang => (
+                "faulty",
+                table([("mode", "spin".into()), ("after_steps", 1500.into())]),
+            ),
             Fault::HostKill | Fault::HostStop | Fault::EStopDuringCatch => {
-                "name = \"spasticity\"\nmas = \"3\""
+                ("spasticity", table([("mas", "3".into())]))
             }
-            _ => "name = \"lead-pipe\"",
+            _ => ("lead-pipe", toml::Table::new()),
         }
     }
 
@@ -178,27 +185,36 @@ pub struct Setup {
 /// The victim's group-mate, with group isolation.
 pub const MATE: &str = "mate";
 
-fn session(profile: &Path, victim: &str, group: bool) -> String {
-    let trainer = |id: &str, behaviour: &str| {
-        format!(
-            "[[trainer]]\nid = \"{id}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\n{behaviour}\n\n\
-             [trainer.operator]\nkind = \"examiner\"\nstretch_time_s = 1.0\nhold_s = 0.5\nrest_s = 0.5\nrepetitions = 10\n",
-            profile.display()
-        )
+fn session(
+    profile: &Path,
+    (victim, params): (&str, toml::Table),
+    group: bool,
+) -> anyhow::Result<String> {
+    let trainer = |id: &str, behaviour: &str, params: toml::Table| {
+        let mut t =
+            TrainerEntry::new(id, &profile.display().to_string(), behaviour).operator(table([
+                ("kind", "examiner".into()),
+                ("stretch_time_s", 1.0.into()),
+                ("hold_s", 0.5.into()),
+                ("rest_s", 0.5.into()),
+                ("repetitions", 10.into()),
+            ]));
+        t.behaviour.extend(params);
+        t
+    };
+    let victim = trainer("victim", victim, params);
+    let other = trainer("other", "lead-pipe", table([("updrs", "2".into())]));
+    let mut file = if group {
+        let mate = trainer(MATE, "lead-pipe", table([("updrs", "1".into())]));
+        SessionFile::of("faults", Clock::Realtime, vec![victim, mate, other])
+    } else {
+        SessionFile::of("faults", Clock::Realtime, vec![victim, other])
     };
     if group {
-        return format!(
-            "[session]\nname = \"faults\"\nclock = \"realtime\"\nisolation = \"group\"\ngroup_size = 2\n\n{}\n{}\n{}",
-            trainer("victim", victim),
-            trainer(MATE, "name = \"lead-pipe\"\nupdrs = \"1\""),
-            trainer("other", "name = \"lead-pipe\"\nupdrs = \"2\"")
-        );
+        file.session.isolation_written = Some(Isolation::Group);
+        file.session.group_size = Some(2);
     }
-    format!(
-        "[session]\nname = \"faults\"\nclock = \"realtime\"\n\n{}\n{}",
-        trainer("victim", victim),
-        trainer("other", "name = \"lead-pipe\"\nupdrs = \"2\"")
-    )
+    file.to_toml().map_err(anyhow::Error::msg)
 }
 
 /// Polls `f` every 0.2 ms; how long it took to become true.
@@ -285,7 +301,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
     let path = setup.dir.join("faults.toml");
     std::fs::write(
         &path,
-        session(&setup.profile, fault.victim_behaviour(), setup.group),
+        session(&setup.profile, fault.victim_behaviour(), setup.group)?,
     )?;
     let seconds = fault.seconds();
     let mut child: Child = Command::new(&setup.exe)

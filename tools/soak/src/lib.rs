@@ -19,6 +19,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
+use tonus_config::{Clock, SessionFile, TrainerEntry, table};
 use tonus_control::seeded::{Stream, shuffle};
 use tonus_elbow_trainer::conditions::CONDITIONS;
 use tonus_fault_injection::{CHAOS, Fault as Chaos, huge_commands, kill, pid_of};
@@ -744,24 +745,30 @@ impl Soak {
     }
 }
 
-fn session_text(profile: &Path, trainers: usize, duration_s: f64) -> String {
-    let mut out = String::from("[session]\nname = \"soak\"\nclock = \"realtime\"\n");
+fn session_text(profile: &Path, trainers: usize, duration_s: f64) -> anyhow::Result<String> {
     // An examiner's stretch, hold, return and rest take about 3 s.
-    let repetitions = (duration_s / 2.0).ceil() as u64 + 10;
-    for i in 0..trainers {
-        let c = &CONDITIONS[(i * 4 + 2) % CONDITIONS.len()];
-        let mut behaviour = format!("name = \"{}\"\n", c.behaviour);
-        for (k, v) in c.choices {
-            behaviour.push_str(&format!("{k} = \"{v}\"\n"));
-        }
-        out.push_str(&format!(
-            "\n[[trainer]]\nid = \"trainer-{}\"\nprofile = \"{}\"\n\n[trainer.behaviour]\n{behaviour}\n\
-             [trainer.operator]\nkind = \"examiner\"\nstretch_time_s = 1.0\nhold_s = 0.5\nrest_s = 0.5\nrepetitions = {repetitions}\n",
-            i + 1,
-            profile.display()
-        ));
-    }
-    out
+    let repetitions = (duration_s / 2.0).ceil() as i64 + 10;
+    let trainers = (0..trainers)
+        .map(|i| {
+            let c = &CONDITIONS[(i * 4 + 2) % CONDITIONS.len()];
+            let entry = TrainerEntry::new(
+                &format!("trainer-{}", i + 1),
+                &profile.display().to_string(),
+                c.behaviour,
+            )
+            .operator(table([
+                ("kind", "examiner".into()),
+                ("stretch_time_s", 1.0.into()),
+                ("hold_s", 0.5.into()),
+                ("rest_s", 0.5.into()),
+                ("repetitions", repetitions.into()),
+            ]));
+            c.choices.iter().fold(entry, |e, (k, v)| e.set(k, *v))
+        })
+        .collect();
+    SessionFile::of("soak", Clock::Realtime, trainers)
+        .to_toml()
+        .map_err(anyhow::Error::msg)
 }
 
 /// What the recording of one trainer shows.
@@ -947,7 +954,7 @@ fn soak(
 ) -> anyhow::Result<Report> {
     let base = format!("{namespace}-soak");
     let session = dir.join("soak.toml");
-    std::fs::write(&session, session_text(profile, o.trainers, duration_s))?;
+    std::fs::write(&session, session_text(profile, o.trainers, duration_s)?)?;
     let stderr = std::fs::File::create(dir.join("session.stderr"))?;
     let [realtime] = o.under.realtime[..] else {
         bail!("bench soak runs one --realtime mode at a time (auto, on or off)");
