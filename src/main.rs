@@ -149,33 +149,7 @@ enum Command {
     /// The instructor's station: a web page that shows every trainer of the
     /// session and runs it (swap, e-stop, restart, the classification test,
     /// recordings). Outside every loop's path.
-    Serve {
-        /// Address to listen on; beyond loopback only with --token-file.
-        #[arg(long, default_value = "127.0.0.1:8080")]
-        listen: String,
-        /// The token for control actions: read from this file if it exists,
-        /// else made and saved there, readable by you only (default: in
-        /// $XDG_RUNTIME_DIR or the temporary directory).
-        #[arg(long)]
-        token_file: Option<PathBuf>,
-        /// Bridge this host's trainers to other hosts: listen on this Zenoh
-        /// endpoint (e.g. tcp/0.0.0.0:7447; repeatable).
-        #[arg(long)]
-        zenoh_listen: Vec<String>,
-        /// Show the trainers of other hosts' bridges: connect to this Zenoh
-        /// endpoint (e.g. tcp/bench-3.lab:7447; repeatable).
-        #[arg(long)]
-        zenoh_connect: Vec<String>,
-        /// A Zenoh configuration file (TLS, authentication), as the lab writes it.
-        #[arg(long)]
-        zenoh_config: Option<PathBuf>,
-        /// This host's name under tonus/ (default: the machine's host name).
-        #[arg(long)]
-        host: Option<String>,
-        /// Trainer states the bridge publishes per second.
-        #[arg(long, value_parser = rate_hz, default_value_t = 100.0)]
-        zenoh_rate_hz: f64,
-    },
+    Serve(station::Options),
     /// Every trainer on this host, live: state, behaviour, loop rate,
     /// latency, missed deadlines, faults, a torque trace. Reads latest values
     /// only; never slows a loop.
@@ -689,28 +663,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             json,
         } => run_swap(&cli.namespace, &trainer, &behaviour, &set, timeout, json),
         Command::Plugins { path } => Ok(list_plugins(&path)),
-        Command::Serve {
-            listen,
-            token_file,
-            zenoh_listen,
-            zenoh_connect,
-            zenoh_config,
-            host,
-            zenoh_rate_hz,
-        } => station::run(
-            &cli.namespace,
-            &station::Options {
-                listen,
-                token_file,
-                zenoh: station::remote::ZenohOptions {
-                    listen: zenoh_listen,
-                    connect: zenoh_connect,
-                    config: zenoh_config,
-                    host,
-                    rate_hz: zenoh_rate_hz,
-                },
-            },
-        ),
+        Command::Serve(o) => station::run(&cli.namespace, &o),
         Command::Status {
             json,
             remote,
@@ -1594,22 +1547,14 @@ mod tests {
         let cli = parse(station.to_args());
         assert_eq!(cli.namespace, "ns-8");
         match cli.command {
-            Command::Serve {
-                listen,
-                token_file,
-                zenoh_listen,
-                zenoh_connect,
-                zenoh_config,
-                host,
-                zenoh_rate_hz,
-            } => {
-                assert_eq!(listen, "127.0.0.1:0");
-                assert_eq!(token_file, Some(PathBuf::from("t.txt")));
-                assert_eq!(zenoh_listen, ["tcp/127.0.0.1:0"]);
-                assert_eq!(zenoh_connect, ["tcp/10.0.0.2:7447", "tcp/10.0.0.3:7447"]);
-                assert_eq!(zenoh_config, Some(PathBuf::from("lab.json5")));
-                assert_eq!(host.as_deref(), Some("bench-3"));
-                assert_eq!(zenoh_rate_hz, 50.0);
+            Command::Serve(o) => {
+                assert_eq!(o.listen, "127.0.0.1:0");
+                assert_eq!(o.token_file, Some(PathBuf::from("t.txt")));
+                assert_eq!(o.zenoh.listen, ["tcp/127.0.0.1:0"]);
+                assert_eq!(o.zenoh.connect, ["tcp/10.0.0.2:7447", "tcp/10.0.0.3:7447"]);
+                assert_eq!(o.zenoh.config, Some(PathBuf::from("lab.json5")));
+                assert_eq!(o.zenoh.host.as_deref(), Some("bench-3"));
+                assert_eq!(o.zenoh.rate_hz, 50.0);
             }
             _ => panic!("not serve: {:?}", station.to_args()),
         }
@@ -1620,11 +1565,7 @@ mod tests {
             ..StationCommand::default()
         };
         match parse(bare.to_args()).command {
-            Command::Serve {
-                token_file: None,
-                zenoh_rate_hz,
-                ..
-            } => assert_eq!(zenoh_rate_hz, 100.0),
+            Command::Serve(o) if o.token_file.is_none() => assert_eq!(o.zenoh.rate_hz, 100.0),
             _ => panic!("not serve: {:?}", bare.to_args()),
         }
     }

@@ -40,13 +40,17 @@ use tonus_plugin::Value;
 const FRAME_HZ: f64 = 30.0;
 
 /// How `tonus serve` was asked to run.
+#[derive(clap::Args)]
 pub struct Options {
-    /// Address to listen on (loopback unless a token file is given).
+    /// Address to listen on; beyond loopback only with --token-file.
+    #[arg(long, default_value = "127.0.0.1:8080")]
     pub listen: String,
-    /// The token file: read if it exists, else written (owner-only) with a
-    /// new token. Required to listen beyond loopback.
+    /// The token for control actions: read from this file if it exists,
+    /// else made and saved there, readable by you only (default: in
+    /// $XDG_RUNTIME_DIR or the temporary directory).
+    #[arg(long)]
     pub token_file: Option<PathBuf>,
-    /// Other hosts over Zenoh: this host's bridge, other hosts' bridges.
+    #[command(flatten)]
     pub zenoh: remote::ZenohOptions,
 }
 

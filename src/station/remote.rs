@@ -40,18 +40,25 @@ pub const QUERIES_PER_S: f64 = 50.0;
 pub const GONE_AFTER: Duration = Duration::from_secs(3);
 
 /// How the station takes part in Zenoh.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, clap::Args)]
 pub struct ZenohOptions {
-    /// Endpoints to listen on (a bridge), e.g. `tcp/0.0.0.0:7447`.
+    /// Bridge this host's trainers to other hosts: listen on this Zenoh
+    /// endpoint (e.g. tcp/0.0.0.0:7447; repeatable).
+    #[arg(id = "zenoh_listen", long = "zenoh-listen", value_name = "ENDPOINT")]
     pub listen: Vec<String>,
-    /// Endpoints of other hosts' bridges to connect to (a station).
+    /// Show the trainers of other hosts' bridges: connect to this Zenoh
+    /// endpoint (e.g. tcp/bench-3.lab:7447; repeatable).
+    #[arg(id = "zenoh_connect", long = "zenoh-connect", value_name = "ENDPOINT")]
     pub connect: Vec<String>,
-    /// A Zenoh configuration file (TLS, authentication) the lab writes;
-    /// `listen` and `connect` are added to it.
+    /// A Zenoh configuration file (TLS, authentication), as the lab writes
+    /// it; `--zenoh-listen` and `--zenoh-connect` are added to it.
+    #[arg(id = "zenoh_config", long = "zenoh-config", value_name = "FILE")]
     pub config: Option<std::path::PathBuf>,
-    /// This host's name under `tonus/` (default: the machine's host name).
+    /// This host's name under tonus/ (default: the machine's host name).
+    #[arg(long)]
     pub host: Option<String>,
-    /// Trainer states published per second.
+    /// Trainer states the bridge publishes per second.
+    #[arg(id = "zenoh_rate_hz", long = "zenoh-rate-hz", value_name = "HZ", value_parser = crate::rate_hz, default_value_t = 100.0)]
     pub rate_hz: f64,
 }
 
