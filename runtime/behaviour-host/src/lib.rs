@@ -561,6 +561,13 @@ fn host_reports(
         .collect()
 }
 
+/// The shortest stall of the host's loop that goes into the events: half
+/// the controller's reference timeout at 1 kHz (20 cycles), so every stall
+/// that can make a controller fall back is there. A loaded run's host,
+/// held 2-5 ms hundreds of times, flooded the events (a remote recording's
+/// e-stop event was crowded out).
+const STALL_EVENT_MIN_NS: u64 = 10_000_000;
+
 /// Every unit's heartbeat, when the last went out 100 ms ago or more.
 fn beat_every_100_ms(units: &mut [LoopUnit], last: &mut Option<Instant>) -> anyhow::Result<()> {
     if last.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
@@ -780,8 +787,10 @@ pub fn run(
                 let gap_ns = now.saturating_sub(last);
                 max_step_gap_ns = max_step_gap_ns.max(gap_ns);
                 // A stall of the loop's own, in each trainer's events (the
-                // recording tells a held host from a slow plugin with it).
-                if gap_ns > 2 * step_interval_ns {
+                // recording tells a held host from a slow plugin with it);
+                // only one long enough to matter, so that a busy host's
+                // many short ones do not flood the events.
+                if gap_ns > (2 * step_interval_ns).max(STALL_EVENT_MIN_NS) {
                     let step_ns = now.saturating_sub(woke_ns);
                     for u in units.iter() {
                         let _ = u.to_control.try_send(Event::Stalled {
