@@ -64,7 +64,6 @@ fn the_package_unpacked_runs_the_demo_with_its_own_plugins_and_profiles() {
     for line in [
         "LimitRTPRIO=50",
         "LimitMEMLOCK=infinity",
-        "LimitNICE=-10",
         "ExecStart=/usr/bin/tonus run ${TONUS_SESSION}",
         "User=tonus",
     ] {

@@ -92,8 +92,7 @@ fn fifo_session(sb: &Sandbox, extra: &str) -> std::path::PathBuf {
 /// The test: with `realtime = "on"`, the driver, controller and
 /// behaviour host loops run SCHED_FIFO (reset on fork) at 49, 48 and 46, the
 /// driver above the controller above the host, as `chrt` reads them; the
-/// supervisor and the recorder stay at normal priority (the recorder at
-/// nice -10, ahead of other normal processes); `tonus status`
+/// supervisor and the recorder stay at normal priority; `tonus status`
 /// says the same, and so does the run's summary.
 #[test]
 fn realtime_on_runs_the_loops_fifo_in_order_and_the_rest_normal() {
@@ -141,19 +140,6 @@ fn realtime_on_runs_the_loops_fifo_in_order_and_the_rest_normal() {
         })
         .expect("the recorder's process");
     assert_eq!(chrt(recorder).0, "SCHED_OTHER");
-    // Ahead of other normal processes: nice -10 (the 19th field of its stat,
-    // read by the kernel's own account).
-    let stat = std::fs::read_to_string(format!("/proc/{recorder}/stat")).unwrap();
-    let nice: i32 = stat
-        .rsplit_once(')')
-        .unwrap()
-        .1
-        .split_whitespace()
-        .nth(16)
-        .unwrap()
-        .parse()
-        .unwrap();
-    assert_eq!(nice, -10, "the recorder's nice");
     // tonus status says what chrt says.
     let rt = &t["realtime"];
     assert_eq!(rt["driver"]["policy"], "fifo", "{rt}");
@@ -177,13 +163,6 @@ fn realtime_on_runs_the_loops_fifo_in_order_and_the_rest_normal() {
         assert_eq!(steady["page_faults"]["minor"], 0, "{role}: {steady}");
     }
     assert_eq!(tr["recorder"]["realtime"]["policy"], "other", "{tr}");
-    assert!(
-        tr["recorder"]["realtime"]["why_not"]
-            .as_str()
-            .unwrap()
-            .contains("nice -10"),
-        "{tr}"
-    );
     // The recording's realtime record says it too (read with the mcap reader).
     let meta = recording_metadata(&rec, "realtime");
     assert_eq!(meta["driver.policy"], "fifo", "{meta:?}");

@@ -398,11 +398,6 @@ pub fn incident_json(kind: &str, detail: &str, seq: u64, time_s: f64) -> serde_j
 
 /// Records until stopped (SIGTERM or SIGINT), then finishes the file.
 pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
-    // Ahead of other normal processes (it has no thread of its own yet).
-    let niced = tonus_realtime::renice(tonus_roles::priority::RECORDER_NICE);
-    if let Err(why) = &niced {
-        eprintln!("recorder: at nice 0: {why}");
-    }
     let node = ns.node("recorder")?;
     let state_sub = ns.buffered_subscriber(&node, topics::STATE, RECORD_DEPTH)?;
     let command_sub = ns.buffered_subscriber(&node, topics::COMMAND, RECORD_DEPTH)?;
@@ -472,7 +467,7 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
         }
     }
     rec.out.metadata("realtime", realtime_record(&realtime))?;
-    rec.finish(opts, &niced)
+    rec.finish(opts)
 }
 
 /// The `realtime` record: per role (`driver`, `controller`,
@@ -632,8 +627,7 @@ impl Recording {
         Ok(n)
     }
 
-    /// `niced`: whether it runs at [`tonus_roles::priority::RECORDER_NICE`].
-    fn finish(self, opts: &Options, niced: &Result<(), String>) -> anyhow::Result<RecorderReport> {
+    fn finish(self, opts: &Options) -> anyhow::Result<RecorderReport> {
         let channels = [
             ("/state", &self.state),
             ("/command", &self.command),
@@ -643,16 +637,7 @@ impl Recording {
             role: "recorder".into(),
             pid: std::process::id(),
             path: opts.out.display().to_string(),
-            realtime: Some(tonus_realtime::Realtime {
-                why_not: Some(match niced {
-                    Ok(()) => format!(
-                        "not a loop: normal scheduling at nice {} by design, below every loop",
-                        tonus_roles::priority::RECORDER_NICE
-                    ),
-                    Err(why) => format!("not a loop: normal scheduling; {why}"),
-                }),
-                ..tonus_realtime::outside_loop()
-            }),
+            realtime: Some(tonus_realtime::outside_loop()),
             ..RecorderReport::default()
         };
         let mut m = BTreeMap::new();

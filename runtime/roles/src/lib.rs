@@ -49,12 +49,6 @@ pub mod priority {
     pub const HOST_WATCH: u32 = 47;
     /// The behaviour host's loop.
     pub const HOST_LOOP: u32 = 46;
-    /// The recorder is no loop (normal scheduling, below every loop), but
-    /// it must see every state whole through a buffer of 256 ms: it runs at
-    /// this nice value, ahead of a browser, a build or a CPU hog at nice 0
-    /// (a loaded run lost 14 states of each trainer with it at 0, beside
-    /// three hogs).
-    pub const RECORDER_NICE: i32 = -10;
 }
 
 /// The hidden subcommand a role's process is started with.
