@@ -4,9 +4,8 @@
 use anyhow::Context;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use tonus_bench_kit::Load;
 use tonus_bench_kit::progress;
-use tonus_bench_kit::under as load;
+use tonus_bench_kit::{Load, under};
 use tonus_config::{Clock, RealtimeMode};
 use tonus_driver::DriverReport;
 use tonus_ipc::clock::TimerJitter;
@@ -143,7 +142,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
         None => crate::default_session()?,
     };
     let duration = a.duration_s;
-    let modes = load::modes(a.realtime.as_deref(), load::off_and_on)?;
+    let modes = under::modes(a.realtime.as_deref(), under::off_and_on)?;
     // A session on hardware runs once more with every device simulated, in
     // the same invocation, so the wire's cost reads beside the direct loop.
     let direct = crate::bench::simulated_copy(&path)?;

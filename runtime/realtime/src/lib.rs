@@ -458,25 +458,6 @@ pub fn outside_loop() -> Realtime {
     })
 }
 
-/// This thread (and the threads it starts after) at nice `nice`, normal
-/// scheduling still: ahead of other normal processes, below every real-time
-/// loop. An error says why the host refused (RLIMIT_NICE, no CAP_SYS_NICE).
-pub fn renice(nice: i32) -> Result<(), String> {
-    // SAFETY: a plain syscall on this thread (Linux: PRIO_PROCESS with pid 0
-    // is the calling thread).
-    let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) };
-    if rc == 0 {
-        Ok(())
-    } else {
-        let e = std::io::Error::last_os_error();
-        let (soft, _) = rlimit(libc::RLIMIT_NICE);
-        Err(format!(
-            "nice {nice} refused: {e} (RLIMIT_NICE {}; root or CAP_SYS_NICE may)",
-            limit_text(soft)
-        ))
-    }
-}
-
 /// mlockall, current and future, and a heap that glibc never gives back
 /// (so memory once faulted in stays), grown once now.
 fn lock_memory() -> Result<(), String> {
