@@ -438,8 +438,8 @@ fn the_lockstep_driver_gives_up_on_a_silent_recorder() {
 
 /// A behaviour host's stall is in the recording, told apart by what held it:
 /// a plugin step that sleeps 15 ms is `slow` (the host's own step took the
-/// time), a driver stopped for 60 ms is `held` (the host waited: no state
-/// came). The bounds are the times the test imposed.
+/// time, blocked), a driver stopped for 60 ms is `held` (the host waited: no
+/// state came). The bounds are the times the test imposed.
 #[test]
 fn a_stalled_host_is_recorded_held_or_slow() {
     let sb = Sandbox::new("recstall");
@@ -463,8 +463,11 @@ fn a_stalled_host_is_recorded_held_or_slow() {
     unsafe { libc::kill(driver as i32, libc::SIGCONT) };
     json(&child.wait_with_output().unwrap());
     let rec = tonus_recorder::reader::Recording::open(&file).unwrap();
-    // (word, gap ms, step ms) of each stall, from its detail.
+    // (word, gap ms, step ms, cycle) of each stall, from its detail, and
+    // whether its numbers say held: the loop waited most of the gap, or its
+    // steps neither ran nor blocked most of theirs.
     let mut stalls = Vec::new();
+    let mut labels = Vec::new();
     rec.each(&["/events"], |_, v, _| {
         if v["kind"] == "stalled" {
             let detail = v["detail"].as_str().unwrap().to_string();
@@ -473,13 +476,18 @@ fn a_stalled_host_is_recorded_held_or_slow() {
                 .split(' ')
                 .filter_map(|w| w.parse::<f64>().ok())
                 .collect();
-            stalls.push((word.to_string(), ms[0], ms[1], v["cycle"].as_u64().unwrap()));
+            let (gap, step, cpu, blocked) = (ms[0], ms[1], ms[2], ms[3]);
+            labels.push((
+                word == "held",
+                step * 2.0 < gap || (cpu * 2.0 < step && blocked == 0.0),
+            ));
+            stalls.push((word.to_string(), gap, step, v["cycle"].as_u64().unwrap()));
         }
     })
     .unwrap();
     // Each label follows its numbers.
-    for (word, gap, step, _) in &stalls {
-        assert_eq!(word == "held", step * 2.0 < *gap, "{stalls:?}");
+    for (said, numbers) in &labels {
+        assert_eq!(said, numbers, "{stalls:?}");
     }
     assert!(
         stalls.iter().any(|(w, gap, step, cycle)| w == "slow"

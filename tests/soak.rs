@@ -66,17 +66,36 @@ fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
     }
     // The bystander is off only in the machine's stalls, each resumed by
     // its driver; its fall-backs the same.
-    for x in trainers[1]["dropouts"].as_array().unwrap() {
+    let dropouts = trainers[1]["dropouts"].as_array().unwrap();
+    for x in dropouts {
         assert!(
             x["cause"].as_str().unwrap().starts_with("machine stall"),
             "{x}"
         );
         // Not the bench's label alone: an off dropout ended as a stall ends
-        // (resumed by the driver itself), a fall-back is short (a stall, not
-        // a host that was gone: the reference timeout's 20 ms, and under the
-        // driver's resume window).
+        // (resumed by the driver itself, or, when the driver had resumed
+        // three times in the ten seconds before, re-enabled by the
+        // supervisor (the 10 s, and the 250 ms a resume may come after its
+        // trip): a machine that stalls that often is not fit to run a
+        // person alone), a fall-back is short (a stall, not a host that was
+        // gone: the reference timeout's 20 ms, and under the driver's resume
+        // window).
         match x["kind"].as_str() {
-            Some("off") => assert_eq!(x["way_back"], "resumed", "{x}"),
+            Some("off") if x["way_back"] == "resumed" => {}
+            Some("off") => {
+                let start = x["start_s"].as_f64().unwrap();
+                let resumed_before = dropouts
+                    .iter()
+                    .filter(|y| y["kind"] == "off" && y["way_back"] == "resumed")
+                    .filter(|y| (start - 10.25..start).contains(&y["start_s"].as_f64().unwrap()))
+                    .count();
+                assert!(
+                    x["way_back"] == "re-enabled"
+                        && x["resume_budget_spent"] == true
+                        && resumed_before >= 3,
+                    "{x}: {resumed_before} resumed in the 10 s before"
+                );
+            }
             _ => assert!(x["length_ms"].as_f64().unwrap() < 250.0, "{x}"),
         }
     }

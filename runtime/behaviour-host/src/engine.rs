@@ -36,41 +36,93 @@ pub struct Slot {
 /// that is too slow is slow every step.
 pub const OVERRUNS_FOR_FAULT: u32 = 3;
 
-/// Involuntary context switches of the calling thread so far: a step during
-/// which the kernel took the CPU away ran long through no fault of its own.
-fn preemptions() -> i64 {
-    // SAFETY: getrusage fills the struct we own; RUSAGE_THREAD is the caller.
-    unsafe {
-        let mut ru: libc::rusage = core::mem::zeroed();
-        if libc::getrusage(libc::RUSAGE_THREAD, &mut ru) == 0 {
-            ru.ru_nivcsw
-        } else {
-            0
+/// The calling thread's scheduling so far, from one `getrusage`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Usage {
+    /// Involuntary context switches: the kernel took the CPU away (a step
+    /// that ran long through one ran long through no fault of its own).
+    pub preempted: i64,
+    /// Voluntary ones: the thread blocked (slept, waited on a lock).
+    pub blocked: i64,
+    /// Time on the CPU, user and system, ns.
+    pub cpu_ns: u64,
+}
+
+impl Usage {
+    /// The calling thread's, now (all zero if the kernel refuses).
+    pub fn now() -> Self {
+        // SAFETY: getrusage fills the struct we own; RUSAGE_THREAD is the caller.
+        let ru = unsafe {
+            let mut ru: libc::rusage = core::mem::zeroed();
+            if libc::getrusage(libc::RUSAGE_THREAD, &mut ru) != 0 {
+                return Self::default();
+            }
+            ru
+        };
+        let ns = |t: libc::timeval| {
+            t.tv_sec.max(0) as u64 * 1_000_000_000 + t.tv_usec.max(0) as u64 * 1_000
+        };
+        Self {
+            preempted: ru.ru_nivcsw,
+            blocked: ru.ru_nvcsw,
+            cpu_ns: ns(ru.ru_utime) + ns(ru.ru_stime),
+        }
+    }
+
+    /// What happened between `before` and `self`.
+    pub fn since(self, before: Usage) -> Usage {
+        Usage {
+            preempted: self.preempted - before.preempted,
+            blocked: self.blocked - before.blocked,
+            cpu_ns: self.cpu_ns.saturating_sub(before.cpu_ns),
         }
     }
 }
 
 std::thread_local! {
-    /// [`preemptions`] when the loop last woke (or last judged a long step).
+    /// The thread's usage when the loop last woke.
+    static WOKE: core::cell::Cell<Option<Usage>> = const { core::cell::Cell::new(None) };
+    /// Its involuntary switches when the loop last woke or last judged a
+    /// long step.
     static PREEMPTED: core::cell::Cell<Option<i64>> = const { core::cell::Cell::new(None) };
 }
 
-/// Notes the calling thread's involuntary context switches: the loop calls
-/// this once per wake-up, so that a step is judged by one system call only
-/// when it went over its budget (a switch anywhere since the note excuses
-/// it; without a note, nothing does).
-pub fn note_preemptions() {
-    PREEMPTED.with(|p| p.set(Some(preemptions())));
+/// Notes the calling thread's usage: the loop calls this once per wake-up,
+/// so that a step is judged by one system call only when it went over its
+/// budget (a switch anywhere since the note excuses it; without a note,
+/// nothing does), and a stall by one more only when there was one.
+pub fn note_wake() {
+    let now = Usage::now();
+    WOKE.with(|w| w.set(Some(now)));
+    PREEMPTED.with(|p| p.set(Some(now.preempted)));
+}
+
+/// The calling thread's usage since it last woke (see [`note_wake`]).
+pub fn usage_since_wake() -> Usage {
+    let now = Usage::now();
+    WOKE.with(|w| w.get())
+        .map_or(Usage::default(), |before| now.since(before))
 }
 
 /// Did the calling thread keep the CPU since the last note? Notes again.
 fn kept_cpu_since_note() -> bool {
     PREEMPTED.with(|p| {
-        let now = preemptions();
+        let now = Usage::now().preempted;
         let kept = p.get().is_none_or(|before| before == now);
         p.set(Some(now));
         kept
     })
+}
+
+/// A stall of the loop: `gap_ns` from one step to the next, `step_ns` of it
+/// in the steps after it woke, with `usage` of the thread in them. Held
+/// (the machine's doing) when the loop waited most of the gap, or when the
+/// steps were long but the thread neither ran nor blocked for most of them
+/// (preempted, or its virtual CPU stopped: a stalled vCPU is not a context
+/// switch the guest sees); slow (the behaviour's doing) when its steps ran
+/// or slept the time away.
+pub fn held(gap_ns: u64, step_ns: u64, usage: Usage) -> bool {
+    step_ns * 2 < gap_ns || (usage.cpu_ns * 2 < step_ns && usage.blocked == 0)
 }
 
 impl Slot {
@@ -159,6 +211,8 @@ pub enum Event {
         gap_ns: u64,
         /// Of which the steps after it woke (every trainer of the group), ns.
         step_ns: u64,
+        /// The loop thread's usage in those steps.
+        usage: Usage,
     },
 }
 
@@ -449,6 +503,45 @@ impl Impedance {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Held or slow, each way a loop's stall can come about (ms).
+    #[test]
+    fn a_stall_is_held_when_the_thread_waited_or_lost_its_cpu_and_slow_when_it_stepped() {
+        let ms = |x: f64| (x * 1e6) as u64;
+        let usage = |cpu: f64, blocked: i64| Usage {
+            preempted: 0,
+            blocked,
+            cpu_ns: ms(cpu),
+        };
+        // Waited 30 ms for a state, stepped 0.1 ms.
+        assert!(held(ms(30.0), ms(0.1), usage(0.1, 0)));
+        // Stopped 25 ms in the middle of a step, off the CPU, never blocked
+        // (a stalled vCPU, or preempted).
+        assert!(held(ms(30.0), ms(25.0), usage(0.2, 0)));
+        // A step that computed 15 ms.
+        assert!(!held(ms(16.0), ms(15.0), usage(14.9, 0)));
+        // A step that slept 15 ms.
+        assert!(!held(ms(16.0), ms(15.0), usage(0.1, 1)));
+        // The edges: half the gap stepping, half the step on the CPU.
+        assert!(!held(ms(20.0), ms(10.0), usage(5.0, 0)));
+        assert!(held(ms(20.0), ms(10.0), usage(4.9, 0)));
+    }
+
+    /// The thread's own usage: CPU time while it spins, a block while it sleeps.
+    #[test]
+    fn usage_counts_the_threads_cpu_and_blocks() {
+        note_wake();
+        let t = std::time::Instant::now();
+        while t.elapsed() < std::time::Duration::from_millis(20) {
+            std::hint::black_box(0);
+        }
+        let spun = usage_since_wake();
+        assert!(spun.cpu_ns >= 10_000_000, "{spun:?}");
+        note_wake();
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let slept = usage_since_wake();
+        assert!(slept.blocked >= 1 && slept.cpu_ns < 10_000_000, "{slept:?}");
+    }
 
     struct Constant(f64);
     impl Stepper for Constant {

@@ -771,7 +771,7 @@ pub fn run(
                 std::thread::sleep(Duration::from_micros(100));
             }
         }
-        engine::note_preemptions();
+        engine::note_wake();
         let woke_ns = tonus_ipc::clock::monotonic_ns();
         let mut stepped = false;
         let mut priming = false;
@@ -792,11 +792,13 @@ pub fn run(
                 // many short ones do not flood the events.
                 if gap_ns > (2 * step_interval_ns).max(STALL_EVENT_MIN_NS) {
                     let step_ns = now.saturating_sub(woke_ns);
+                    let usage = engine::usage_since_wake();
                     for u in units.iter() {
                         let _ = u.to_control.try_send(Event::Stalled {
                             cycle: u.last_state.unwrap_or(0),
                             gap_ns,
                             step_ns,
+                            usage,
                         });
                     }
                 }
@@ -916,12 +918,18 @@ impl Events {
 /// The detail of a `stalled` event: `held` when the host waited for most of
 /// the gap (woken late or not scheduled: the machine's, or no state came),
 /// `slow` when its own steps took most of it.
-fn stall_detail(gap_ns: u64, step_ns: u64) -> String {
-    let word = if step_ns * 2 < gap_ns { "held" } else { "slow" };
+fn stall_detail(gap_ns: u64, step_ns: u64, usage: engine::Usage) -> String {
+    let word = if engine::held(gap_ns, step_ns, usage) {
+        "held"
+    } else {
+        "slow"
+    };
     format!(
-        "{word}: {:.3} ms between two steps, {:.3} ms of it stepping",
+        "{word}: {:.3} ms between two steps, {:.3} ms of it stepping, {:.3} ms of that on the CPU, {} times blocked",
         gap_ns as f64 * 1e-6,
-        step_ns as f64 * 1e-6
+        step_ns as f64 * 1e-6,
+        usage.cpu_ns as f64 * 1e-6,
+        usage.blocked
     )
 }
 
@@ -1071,8 +1079,9 @@ impl Control {
                 cycle,
                 gap_ns,
                 step_ns,
+                usage,
             } => {
-                let detail = stall_detail(gap_ns, step_ns);
+                let detail = stall_detail(gap_ns, step_ns, usage);
                 let id = self.active_id.unwrap_or(0);
                 self.events
                     .emit(HostEventKind::Stalled, cycle, id, &self.active, &detail);

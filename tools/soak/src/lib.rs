@@ -296,6 +296,10 @@ struct Dropout {
     way_back: Option<String>,
     /// Off by the watchdog: the stall as the driver saw it, ms.
     stall_ms: Option<f64>,
+    /// Off: the driver would have resumed, but had resumed its most in the
+    /// window already (`MAX_RESUMES` in `RESUME_WINDOW_S`), so it waited to
+    /// be re-enabled.
+    resume_budget_spent: bool,
 }
 
 /// Per role: resources over the soak.
@@ -1158,6 +1162,7 @@ fn analyse(
                 fault: fault.map(|f| faults[f].fault),
                 way_back: x["way_back"].as_str().map(str::to_string),
                 stall_ms,
+                resume_budget_spent: x["resume_budget_spent"] == true,
             });
         }
         // The recording's off runs (after the first active state) are the
@@ -1219,6 +1224,7 @@ fn analyse(
                 fault: fault.map(|f| faults[f].fault),
                 way_back: None,
                 stall_ms: None,
+                resume_budget_spent: false,
             });
         }
         dropouts.sort_by_key(|x| x.start_cycle);
@@ -1681,6 +1687,7 @@ mod tests {
             fault: None,
             way_back: None,
             stall_ms: None,
+            resume_budget_spent: false,
         }
     }
 
