@@ -504,3 +504,89 @@ fn a_stalled_host_is_recorded_held_or_slow() {
     );
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
+
+/// The recorder's writer (JSON, compression, the disk) held up for two
+/// seconds while the loop runs on: the states it had not written wait in
+/// memory and every one reaches the file (its reader, which only copies
+/// them out of the topics, keeps up). The hold is made by the test: the
+/// writing thread alone at `SCHED_IDLE`, on a CPU where the test spins.
+#[test]
+fn a_recorder_whose_writer_is_held_loses_nothing() {
+    let sb = Sandbox::new("recheld");
+    let session = sb.write(
+        "s.toml",
+        &elbow_session("realtime", "name = \"lead-pipe\"", &common::examiner(5)),
+    );
+    let file = sb.dir.join("run.mcap");
+    let child = sb.spawn_run(&session, 5, &["--record".as_ref(), file.as_os_str()]);
+    wait_for_trainer(&sb, "elbow-1", 4);
+    std::thread::sleep(Duration::from_millis(500));
+    let recorder = common::node_pid(&sb, "elbow-1", "recorder") as i32;
+    // Its writing thread is its main one; the reader is named.
+    let comm = |tid: i32| {
+        std::fs::read_to_string(format!("/proc/{recorder}/task/{tid}/comm")).unwrap_or_default()
+    };
+    assert_eq!(
+        std::fs::read_dir(format!("/proc/{recorder}/task"))
+            .unwrap()
+            .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<i32>().ok())
+            .filter(|t| comm(*t).trim() == "recorder-read")
+            .count(),
+        1,
+        "the recorder's reading thread"
+    );
+    let set = |tid: i32, policy: libc::c_int, cpu: Option<usize>| {
+        // SAFETY: plain structs we own, for a thread of this test's session.
+        unsafe {
+            let mut mask: libc::cpu_set_t = std::mem::zeroed();
+            match cpu {
+                Some(c) => libc::CPU_SET(c, &mut mask),
+                None => (0..libc::CPU_SETSIZE as usize).for_each(|c| libc::CPU_SET(c, &mut mask)),
+            }
+            assert_eq!(
+                libc::sched_setaffinity(tid, std::mem::size_of_val(&mask), &mask),
+                0
+            );
+            let p = libc::sched_param { sched_priority: 0 };
+            assert_eq!(libc::sched_setscheduler(tid, policy, &p), 0);
+        }
+    };
+    let ns = tonus_ipc::Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
+    let node = ns.node("test-observer").unwrap();
+    let states = ns.subscriber(&node, tonus_ipc::topics::STATE).unwrap();
+    let beats = ns
+        .subscriber(&node, tonus_ipc::topics::HEARTBEAT_RECORDER)
+        .unwrap();
+    let spin = std::thread::spawn(move || {
+        set(0, libc::SCHED_OTHER, Some(0));
+        let t = std::time::Instant::now();
+        while t.elapsed() < Duration::from_secs(2) {
+            std::hint::black_box(0);
+        }
+    });
+    set(recorder, libc::SCHED_IDLE, Some(0));
+    // How far behind the loop the writer fell, in states.
+    let mut behind = 0;
+    let t = std::time::Instant::now();
+    while t.elapsed() < Duration::from_millis(1900) {
+        if let (Some(s), Some(h)) = (states.latest().unwrap(), beats.latest().unwrap()) {
+            behind = behind.max(s.seq.saturating_sub(h.last_state_seq));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    spin.join().unwrap();
+    set(recorder, libc::SCHED_OTHER, None);
+    drop((states, beats, node));
+    let v = json(&child.wait_with_output().unwrap());
+    let rec = &v["trainers"][0]["recorder"];
+    // Held far past the topics' own buffers (256 states), and nothing lost.
+    assert!(
+        behind > 2 * tonus_ipc::RECORD_DEPTH as u64,
+        "{behind} states behind"
+    );
+    assert_eq!(rec["messages"]["/state"], 5000, "{rec}");
+    for topic in ["/state", "/command", "/reference"] {
+        assert_eq!(rec["gaps"][topic], 0, "{topic}: {rec}");
+    }
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}

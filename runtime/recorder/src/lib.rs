@@ -4,7 +4,8 @@
 //!
 //! - Channels `/state`, `/command`, `/reference` (JSON, with a JSON Schema
 //!   each), one message per loop cycle, read through buffered subscribers
-//!   ([`tonus_ipc::RECORD_DEPTH`] deep) so that none is lost; `/events`:
+//!   ([`tonus_ipc::RECORD_DEPTH`] deep) by a thread that only copies them
+//!   out, and written by another (see [`run`]), so that none is lost; `/events`:
 //!   the behaviour host's events (started, swap asked, took over, swap failed,
 //!   fault) and what the heartbeats tell (controller fallback, driver fault,
 //!   e-stop).
@@ -40,6 +41,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, RECORD_DEPTH, signals, topics};
@@ -396,20 +398,49 @@ pub fn incident_json(kind: &str, detail: &str, seq: u64, time_s: f64) -> serde_j
     })
 }
 
-/// Records until stopped (SIGTERM or SIGINT), then finishes the file.
-pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
-    let node = ns.node("recorder")?;
-    let state_sub = ns.buffered_subscriber(&node, topics::STATE, RECORD_DEPTH)?;
-    let command_sub = ns.buffered_subscriber(&node, topics::COMMAND, RECORD_DEPTH)?;
-    let reference_sub = ns.buffered_subscriber(&node, topics::REFERENCE, RECORD_DEPTH)?;
-    let events_sub = ns.buffered_subscriber(&node, topics::EVENTS_BEHAVIOUR_HOST, RECORD_DEPTH)?;
-    let driver_hb = ns.subscriber(&node, topics::HEARTBEAT_DRIVER)?;
-    let controller_hb = ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER)?;
-    let host_hb = ns.subscriber(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?;
-    // How each loop ran, as its heartbeats said (the `realtime` record).
-    let mut realtime = [tonus_messages::RealtimeState::default(); 3];
-    let hb_pub = ns.publisher(&node, topics::HEARTBEAT_RECORDER)?;
+/// What the reading thread hands the writing one, in the order it read it.
+enum Read {
+    State(DeviceState),
+    Command(MotorCommand),
+    Reference(BehaviourRef),
+    HostEvent(HostEvent),
+    /// What a heartbeat told ([`Incidents`]), at device time `time_s`.
+    Incident {
+        kind: &'static str,
+        detail: String,
+        time_s: f64,
+    },
+}
 
+/// How far the writing thread has come, for the reading thread's heartbeat.
+#[derive(Default)]
+struct Written {
+    /// States written.
+    states: AtomicU64,
+    /// The newest state written (0: none yet).
+    last_state_seq: AtomicU64,
+    /// Values missing so far on the three loop topics.
+    gaps: AtomicU64,
+    /// Read but not yet written.
+    backlog: AtomicUsize,
+    /// The writer stopped (it failed): the reader stops too.
+    stopped: AtomicBool,
+}
+
+/// The most values read ahead of the writer: 30 s of the loop's four
+/// topics. Beyond it the reader lets the subscribers' own buffers fill (and
+/// overflow, which the recording counts as gaps) rather than grow without end.
+const MAX_BACKLOG: usize = 120_000;
+
+/// Records until stopped (SIGTERM or SIGINT), then finishes the file.
+///
+/// Two threads: one reads the topics and heartbeats, copies each value out
+/// and publishes the recorder's heartbeat; the other turns them into JSON,
+/// compresses and writes. A writer held up (by the disk, or by a busy
+/// machine) is caught up on later, and the reader, which needs little CPU,
+/// is soon scheduled again, so its subscribers' buffers
+/// ([`RECORD_DEPTH`], 256 ms) need only cover how long the reader is held.
+pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
     let mut rec = Recording {
         out: Mcap::create(&opts.out, &opts.metadata, opts.overwrite)?,
         period_s: opts.period_ns as f64 * 1e-9,
@@ -418,8 +449,60 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
         command: Seq::default(),
         reference: Seq::default(),
         event_seq: 0,
-        now_s: 0.0,
     };
+    let written = std::sync::Arc::new(Written::default());
+    let (to_writer, from_reader) = std::sync::mpsc::channel();
+    let reader = {
+        let (ns, written, period_s) = (ns.clone(), written.clone(), rec.period_s);
+        std::thread::Builder::new()
+            .name("recorder-read".into())
+            .spawn(move || read(&ns, period_s, &written, &to_writer))?
+    };
+    let mut result = Ok(());
+    for m in from_reader {
+        written.backlog.fetch_sub(1, Ordering::SeqCst);
+        if let Err(e) = rec.write(m) {
+            result = Err(e);
+            break;
+        }
+        written.states.store(rec.state.count, Ordering::SeqCst);
+        written
+            .last_state_seq
+            .store(rec.state.last.unwrap_or(0), Ordering::SeqCst);
+        written.gaps.store(
+            rec.state.gaps + rec.command.gaps + rec.reference.gaps,
+            Ordering::SeqCst,
+        );
+    }
+    written.stopped.store(true, Ordering::SeqCst);
+    let realtime = reader
+        .join()
+        .map_err(|_| anyhow::anyhow!("the recorder's reading thread panicked"))??;
+    result?;
+    rec.out.metadata("realtime", realtime_record(&realtime))?;
+    rec.finish(opts)
+}
+
+/// The reading thread: every value of the recorded topics to `to_writer`,
+/// the heartbeats' incidents too, the recorder's heartbeat out, until the
+/// session stops (and the subscribers are empty) or the writer has. Returns
+/// how each loop ran, as its heartbeats said.
+fn read(
+    ns: &Namespace,
+    period_s: f64,
+    written: &Written,
+    to_writer: &std::sync::mpsc::Sender<Read>,
+) -> anyhow::Result<[tonus_messages::RealtimeState; 3]> {
+    let node = ns.node("recorder")?;
+    let state_sub = ns.buffered_subscriber(&node, topics::STATE, RECORD_DEPTH)?;
+    let command_sub = ns.buffered_subscriber(&node, topics::COMMAND, RECORD_DEPTH)?;
+    let reference_sub = ns.buffered_subscriber(&node, topics::REFERENCE, RECORD_DEPTH)?;
+    let events_sub = ns.buffered_subscriber(&node, topics::EVENTS_BEHAVIOUR_HOST, RECORD_DEPTH)?;
+    let driver_hb = ns.subscriber(&node, topics::HEARTBEAT_DRIVER)?;
+    let controller_hb = ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER)?;
+    let host_hb = ns.subscriber(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?;
+    let hb_pub = ns.publisher(&node, topics::HEARTBEAT_RECORDER)?;
+    let mut realtime = [tonus_messages::RealtimeState::default(); 3];
     let mut hb = Heartbeat {
         role: Role::Recorder as u32,
         pid: std::process::id(),
@@ -428,19 +511,31 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
     };
     let mut incidents = Incidents::default();
     let mut last_hb = Instant::now() - Duration::from_secs(1);
-    loop {
+    let mut now_s = 0.0;
+    while !written.stopped.load(Ordering::SeqCst) {
         let stopping = signals::stop_requested();
-        let n = rec.drain(&state_sub, &command_sub, &reference_sub, &events_sub)?;
-        for (kind, detail) in incidents.look(&driver_hb, &controller_hb)? {
-            rec.event_seq += 1;
-            let v = incident_json(kind, &detail, rec.event_seq, rec.now_s);
-            rec.out.put(
-                Channel::Events,
-                rec.event_seq,
-                rec.now_s,
-                monotonic_ns(),
-                &v,
-            )?;
+        let mut n = 0;
+        if written.backlog.load(Ordering::SeqCst) < MAX_BACKLOG {
+            let send = |m: Read| {
+                written.backlog.fetch_add(1, Ordering::SeqCst);
+                // A writer that is gone has failed; it says why.
+                let _ = to_writer.send(m);
+            };
+            // States first: the commands and references that follow refer to them.
+            n += state_sub.drain(|s| {
+                now_s = s.seq as f64 * period_s;
+                send(Read::State(*s));
+            })?;
+            n += command_sub.drain(|c| send(Read::Command(*c)))?;
+            n += reference_sub.drain(|r| send(Read::Reference(*r)))?;
+            n += events_sub.drain(|e| send(Read::HostEvent(*e)))?;
+            for (kind, detail) in incidents.look(&driver_hb, &controller_hb)? {
+                send(Read::Incident {
+                    kind,
+                    detail,
+                    time_s: now_s,
+                });
+            }
         }
         for (i, h) in [incidents.driver, incidents.controller, host_hb.latest()?]
             .into_iter()
@@ -452,9 +547,9 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
         }
         if n > 0 || last_hb.elapsed() >= Duration::from_millis(100) {
             hb.seq += 1;
-            hb.cycles = rec.state.count;
-            hb.last_state_seq = rec.state.last.unwrap_or(0);
-            hb.missed_deadlines = rec.state.gaps + rec.command.gaps + rec.reference.gaps;
+            hb.cycles = written.states.load(Ordering::SeqCst);
+            hb.last_state_seq = written.last_state_seq.load(Ordering::SeqCst);
+            hb.missed_deadlines = written.gaps.load(Ordering::SeqCst);
             hb.publish_mono_ns = monotonic_ns();
             hb_pub.publish(&hb)?;
             last_hb = Instant::now();
@@ -466,8 +561,7 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
             std::thread::sleep(Duration::from_millis(1));
         }
     }
-    rec.out.metadata("realtime", realtime_record(&realtime))?;
-    rec.finish(opts)
+    Ok(realtime)
 }
 
 /// The `realtime` record: per role (`driver`, `controller`,
@@ -569,62 +663,52 @@ struct Recording {
     command: Seq,
     reference: Seq,
     event_seq: u64,
-    now_s: f64,
 }
 
 impl Recording {
-    fn drain(
-        &mut self,
-        state: &tonus_ipc::Subscriber<DeviceState>,
-        command: &tonus_ipc::Subscriber<MotorCommand>,
-        reference: &tonus_ipc::Subscriber<BehaviourRef>,
-        events: &tonus_ipc::Subscriber<HostEvent>,
-    ) -> anyhow::Result<usize> {
+    /// Writes one value the reader read.
+    fn write(&mut self, m: Read) -> anyhow::Result<()> {
         let (j, period_s) = (self.joints, self.period_s);
-        let mut n = 0;
-        let mut failed = None;
-        // States first: the commands and references that follow refer to them.
-        n += state.drain(|s| {
-            let time_s = s.seq as f64 * period_s;
-            self.now_s = time_s;
-            self.state.see(s.seq);
-            let v = state_json(s, j, period_s);
-            let r = self
-                .out
-                .put(Channel::State, s.seq, time_s, s.publish_mono_ns, &v);
-            failed = failed.take().or(r.err());
-        })?;
-        n += command.drain(|c| {
-            self.command.see(c.seq);
-            let v = command_json(c, j, period_s);
-            let time_s = c.state_seq as f64 * period_s;
-            let r = self
-                .out
-                .put(Channel::Command, c.seq, time_s, c.publish_mono_ns, &v);
-            failed = failed.take().or(r.err());
-        })?;
-        n += reference.drain(|r| {
-            self.reference.see(r.seq);
-            let v = reference_json(r, j, period_s);
-            let time_s = r.state_seq as f64 * period_s;
-            let res = self
-                .out
-                .put(Channel::Reference, r.seq, time_s, r.publish_mono_ns, &v);
-            failed = failed.take().or(res.err());
-        })?;
-        let mut host_events = Vec::new();
-        n += events.drain(|e| host_events.push(*e))?;
-        if let Some(e) = failed {
-            return Err(e);
+        match m {
+            Read::State(s) => {
+                self.state.see(s.seq);
+                let v = state_json(&s, j, period_s);
+                let time_s = s.seq as f64 * period_s;
+                self.out
+                    .put(Channel::State, s.seq, time_s, s.publish_mono_ns, &v)
+            }
+            Read::Command(c) => {
+                self.command.see(c.seq);
+                let v = command_json(&c, j, period_s);
+                let time_s = c.state_seq as f64 * period_s;
+                self.out
+                    .put(Channel::Command, c.seq, time_s, c.publish_mono_ns, &v)
+            }
+            Read::Reference(r) => {
+                self.reference.see(r.seq);
+                let v = reference_json(&r, j, period_s);
+                let time_s = r.state_seq as f64 * period_s;
+                self.out
+                    .put(Channel::Reference, r.seq, time_s, r.publish_mono_ns, &v)
+            }
+            Read::HostEvent(e) => {
+                self.event_seq += 1;
+                let v = host_event_json(&e, self.event_seq, period_s);
+                let time_s = e.cycle as f64 * period_s;
+                self.out
+                    .put(Channel::Events, self.event_seq, time_s, monotonic_ns(), &v)
+            }
+            Read::Incident {
+                kind,
+                detail,
+                time_s,
+            } => {
+                self.event_seq += 1;
+                let v = incident_json(kind, &detail, self.event_seq, time_s);
+                self.out
+                    .put(Channel::Events, self.event_seq, time_s, monotonic_ns(), &v)
+            }
         }
-        for e in host_events {
-            self.event_seq += 1;
-            let v = host_event_json(&e, self.event_seq, period_s);
-            let time_s = e.cycle as f64 * period_s;
-            self.out
-                .put(Channel::Events, self.event_seq, time_s, monotonic_ns(), &v)?;
-        }
-        Ok(n)
     }
 
     fn finish(self, opts: &Options) -> anyhow::Result<RecorderReport> {
