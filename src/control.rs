@@ -4,61 +4,11 @@ use anyhow::{Context, bail};
 use std::process::ExitCode;
 use std::time::Duration;
 use tonus_ipc::Namespace;
-use tonus_messages::{SessionStatus, TrainerState, TrainerStatus, read_str};
+use tonus_messages::{SessionStatus, TrainerState, read_str};
 
 /// The running session's latest status, waiting up to `timeout` for one.
 pub fn session_status(namespace: &str, timeout: Duration) -> anyhow::Result<SessionStatus> {
     tonus_client::Session::connect(namespace)?.status(timeout)
-}
-
-/// One trainer of the session's status as `tonus status --json` prints it.
-pub fn trainer_json(t: &TrainerStatus) -> serde_json::Value {
-    serde_json::json!({
-        "id": read_str(&t.id),
-        "state": TrainerState::from_u32(t.state).name(),
-        "processes": { "driver": t.pids[0], "controller": t.pids[1], "behaviour_host": t.pids[2] },
-        "behaviour": read_str(&t.behaviour),
-        "rate_hz": t.rate_hz,
-        "cycles": t.cycles,
-        "missed_deadlines": t.missed_deadlines,
-        "latency_us": { "p50": t.latency_p50_us, "max": t.latency_max_us },
-        "faults": t.faults,
-        "last_fault": read_str(&t.last_fault),
-        "restarts": t.restarts,
-        "recording": read_str(&t.recording),
-        "realtime": {
-            "driver": realtime_json(&t.realtime[0]),
-            "controller": realtime_json(&t.realtime[1]),
-            "behaviour_host": realtime_json(&t.realtime[2]),
-        },
-    })
-}
-
-/// How one role's loop runs, as `tonus status --json` and the station say it.
-pub fn realtime_json(s: &tonus_messages::RealtimeState) -> serde_json::Value {
-    serde_json::json!({
-        "policy": tonus_realtime::policy_name(s),
-        "priority": s.priority,
-        "cpu": (s.cpu >= 0).then_some(s.cpu),
-        "memory_locked": s.flags & tonus_messages::RealtimeState::FLAG_LOCKED != 0,
-        "why_not": tonus_realtime::why_words(s),
-    })
-}
-
-/// The kind of joint `j` of trainer `t`, as its status says.
-pub fn joint_kind(t: &tonus_messages::TrainerStatus, j: usize) -> tonus_device::JointKind {
-    if t.prismatic(j) {
-        tonus_device::JointKind::Prismatic
-    } else {
-        tonus_device::JointKind::Revolute
-    }
-}
-
-/// The session's status as `tonus status --json` prints it.
-pub fn status_json(s: &SessionStatus) -> serde_json::Value {
-    let trainers = s.listed();
-    let list: Vec<serde_json::Value> = trainers.iter().map(trainer_json).collect();
-    serde_json::json!({ "session": read_str(&s.session), "supervisor_pid": s.pid, "trainers": list })
 }
 
 /// `tonus status`.
@@ -73,7 +23,7 @@ pub fn status(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
     };
     let trainers = s.listed();
     if json {
-        println!("{}", status_json(&s));
+        println!("{}", tonus_client::report::status_json(&s));
     } else {
         println!(
             "session {} (supervisor pid {})",
@@ -129,7 +79,7 @@ pub fn status(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
 pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result<ExitCode> {
     if !use_signal {
         let mut client = tonus_client::Session::connect(namespace)?;
-        println!("{}", estopped_words(trainer, &client.estop(trainer)?));
+        println!("{}", client.estop(trainer)?.words(trainer));
         return Ok(ExitCode::SUCCESS);
     }
     let ns = Namespace::trainer(namespace, trainer)?;
@@ -175,29 +125,8 @@ pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result
 /// followed until the output ramps back on.
 pub fn release(namespace: &str, trainer: &str) -> anyhow::Result<ExitCode> {
     let mut client = tonus_client::Session::connect(namespace)?;
-    println!("{}", released_words(trainer, &client.release(trainer)?));
+    println!("{}", client.release(trainer)?.words(trainer));
     Ok(ExitCode::SUCCESS)
-}
-
-/// What a release did, in a sentence.
-pub fn released_words(trainer: &str, r: &tonus_client::Released) -> String {
-    match r {
-        tonus_client::Released::Released { driver_pid } => {
-            format!("released the driver of {trainer} (pid {driver_pid}): the output ramps back on")
-        }
-        tonus_client::Released::NotStopped => {
-            format!("trainer {trainer} is not stopped (its output is on); nothing to release")
-        }
-    }
-}
-
-/// What an e-stop did, in a sentence.
-pub fn estopped_words(trainer: &str, e: &tonus_client::Estopped) -> String {
-    format!(
-        "e-stop: the driver of {trainer} (pid {}) turned the output off ({:.1} ms after the request)",
-        e.driver_pid,
-        e.latency_s * 1e3
-    )
 }
 
 /// `tonus restart`.

@@ -8,16 +8,14 @@
 
 mod bench;
 mod bench_loop;
+mod bench_remote;
+mod bench_station;
 mod can;
 mod control;
 mod devices;
 mod home;
 mod new_device;
 mod new_plugin;
-mod protocol;
-mod recording;
-mod recording_plot;
-mod station;
 mod top;
 
 use anyhow::Context;
@@ -149,7 +147,7 @@ enum Command {
     /// The instructor's station: a web page that shows every trainer of the
     /// session and runs it (swap, e-stop, restart, the classification test,
     /// recordings). Outside every loop's path.
-    Serve(station::Options),
+    Serve(tonus_station::Options),
     /// Every trainer on this host, live: state, behaviour, loop rate,
     /// latency, missed deadlines, faults, a torque trace. Reads latest values
     /// only; never slows a loop.
@@ -373,15 +371,6 @@ fn minutes(s: &str) -> Result<f64, String> {
                 MAX_SECONDS / 60.0
             )
         })
-}
-
-/// A rate on the command line, 1 to 1000 Hz (the loop's).
-fn rate_hz(s: &str) -> Result<f64, String> {
-    s.trim()
-        .parse::<f64>()
-        .ok()
-        .filter(|v| (1.0..=1000.0).contains(v))
-        .ok_or_else(|| format!("{s:?}: a rate from 1 to 1000 Hz"))
 }
 
 fn parse_realtime(s: &str) -> Result<tonus_config::RealtimeMode, String> {
@@ -663,7 +652,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             json,
         } => run_swap(&cli.namespace, &trainer, &behaviour, &set, timeout, json),
         Command::Plugins { path } => Ok(list_plugins(&path)),
-        Command::Serve(o) => station::run(&cli.namespace, &o),
+        Command::Serve(o) => tonus_station::run(&cli.namespace, &o, devices::DEVICES),
         Command::Status {
             json,
             remote,
@@ -672,7 +661,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             if remote.is_empty() {
                 control::status(&cli.namespace, json)
             } else {
-                station::remote::status_remote(&remote, zenoh_config.as_deref(), json)
+                tonus_station::remote::status_remote(&remote, zenoh_config.as_deref(), json)
             }
         }
         Command::Estop {
@@ -721,7 +710,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         },
         Command::NewPlugin { name, dir } => new_plugin::create(&name, dir.as_deref()),
         Command::NewDevice { name, checkout } => new_device::create(&name, checkout.as_deref()),
-        Command::Plot { file, out, joint } => recording_plot::run(&file, out, joint.as_deref()),
+        Command::Plot { file, out, joint } => {
+            tonus_station::plot::run(&file, out, joint.as_deref())
+        }
         Command::Protocol {
             protocol:
                 Protocol::Classification {
@@ -732,9 +723,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     out,
                     json,
                 },
-        } => protocol::classification(
+        } => tonus_station::classification::classification(
             &cli.namespace,
-            &protocol::Options {
+            &tonus_station::classification::Options {
                 trainer: &trainer,
                 seed,
                 answers: answers.as_deref(),
@@ -763,7 +754,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             out,
             duration,
             overwrite,
-        } => station::record::run(&station::record::Options {
+        } => tonus_station::record::run(&tonus_station::record::Options {
             connect: remote,
             config: zenoh_config,
             trainers: trainer,
@@ -821,10 +812,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 seconds,
                 json,
                 under,
-            } => station::bench::run(&cli.namespace, json, seconds, &under.resolve()?),
-            Bench::Remote { seconds, json } => {
-                station::remote_bench::run(&cli.namespace, json, seconds)
-            }
+            } => bench_station::run(&cli.namespace, json, seconds, &under.resolve()?),
+            Bench::Remote { seconds, json } => bench_remote::run(&cli.namespace, json, seconds),
             Bench::Scale {
                 duration,
                 counts,
@@ -1372,7 +1361,7 @@ fn role(args: &tonus_roles::RoleCommand) -> anyhow::Result<ExitCode> {
                 overwrite: args.overwrite,
                 period_ns: (1e9 / trainer.profile.device().rate_hz.get()).round() as u64,
                 joints: trainer.profile.limits().len(),
-                metadata: recording::metadata(&session, trainer, clock),
+                metadata: tonus_recorder::provenance::metadata(&session, trainer, clock),
             };
             vec![serde_json::to_string(&tonus_recorder::run(&ns, &opts)?)?]
         }

@@ -26,6 +26,7 @@ use tonus_messages::{
 };
 
 pub mod observe;
+pub mod report;
 pub mod swap;
 
 pub use observe::{Observed, SessionObserver, TrainerObserver};

@@ -30,6 +30,7 @@
 
 #![warn(missing_docs)]
 
+pub mod provenance;
 pub mod reader;
 
 pub use tonus_roles::RecorderReport;

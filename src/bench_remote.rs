@@ -12,8 +12,7 @@
 //! this host's monotonic clock), what crosses the network per trainer per
 //! second, the bridge's CPU, and the loops' own figures.
 
-use super::bench::{cpu_s, loop_figures, quantiles};
-use super::remote::{self, ZenohOptions};
+use crate::bench_station::{cpu_s, loop_figures, quantiles};
 use anyhow::{Context, bail};
 use std::collections::BTreeMap;
 use std::collections::BTreeSet;
@@ -23,6 +22,7 @@ use std::process::{Child, Command, ExitCode, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tonus_config::Clock;
+use tonus_station::remote::{self, ZenohOptions};
 use tonus_supervisor::RunOptions;
 
 const TRAINERS: usize = 3;
@@ -146,7 +146,7 @@ pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode
     let dir = std::env::temp_dir().join(format!("tonus-bench-remote-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     tonus_ipc::signals::install();
-    let text = super::bench::room("bench-remote", TRAINERS)?;
+    let text = crate::bench_station::room("bench-remote", TRAINERS)?;
     let (session, opts) = crate::bench_context(namespace)?.generated_session(
         &dir.join("remote.toml"),
         &text,

@@ -13,12 +13,12 @@
 //! stop a trainer.
 
 mod act;
-pub mod bench;
+pub mod classification;
 mod estops;
+pub mod plot;
 mod protocol;
 pub mod record;
 pub mod remote;
-pub mod remote_bench;
 mod watch;
 
 use anyhow::{Context, bail};
@@ -73,6 +73,8 @@ struct App {
     zenoh: std::sync::OnceLock<zenoh::Session>,
     /// The e-stop thread, with its ports kept open.
     estops: estops::Estops,
+    /// The device kinds a session file may name (to read one again).
+    devices: &'static [tonus_device::DeviceKind],
 }
 
 type Shared = Arc<App>;
@@ -129,8 +131,13 @@ fn same(a: &[u8], b: &[u8]) -> bool {
     diff == 0
 }
 
-/// `tonus serve`.
-pub fn run(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
+/// `tonus serve`: the station of the session under `base`, whose files
+/// name the device kinds `devices`.
+pub fn run(
+    base: &str,
+    o: &Options,
+    devices: &'static [tonus_device::DeviceKind],
+) -> anyhow::Result<ExitCode> {
     let addr: SocketAddr = o.listen.parse().with_context(|| {
         format!(
             "--listen {:?}: write an address and port, e.g. 127.0.0.1:8080",
@@ -162,6 +169,7 @@ pub fn run(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
     let (estops, estop_thread) = estops::Estops::start(base.to_string(), stop.clone())?;
     let app = Arc::new(App {
         estops,
+        devices,
         base: base.to_string(),
         token,
         view,
@@ -478,7 +486,7 @@ async fn run_act(app: Shared, id: String, act: act::Act) -> serde_json::Value {
     if act == act::Act::Estop {
         return match app.estops.estop(vec![id.clone()]).await.pop() {
             Some(Ok(e)) => {
-                serde_json::json!({ "ok": true, "message": crate::control::estopped_words(&id, &e) })
+                serde_json::json!({ "ok": true, "message": e.words(&id) })
             }
             Some(Err(e)) => refused(e),
             None => refused("the e-stop thread gave no answer".into()),
@@ -738,13 +746,13 @@ async fn recording_plot(State(app): State<Shared>, UrlPath(n): UrlPath<usize>) -
         Err(r) => return r,
     };
     let made = blocking(move || -> anyhow::Result<Vec<u8>> {
-        let traces = crate::recording_plot::read(&path, None)?;
+        let traces = crate::plot::read(&path, None)?;
         let out =
             std::env::temp_dir().join(format!("tonus-station-plot-{}-{n}.png", std::process::id()));
         let title = path
             .file_name()
             .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
-        crate::recording_plot::draw(&traces, &title, &out)?;
+        crate::plot::draw(&traces, &title, &out)?;
         let bytes = std::fs::read(&out)?;
         let _ = std::fs::remove_file(&out);
         Ok(bytes)

@@ -94,11 +94,11 @@ impl Act {
         match self {
             Self::Estop => {
                 let e = client.estop(trainer)?;
-                Ok(done(true, crate::control::estopped_words(trainer, &e)))
+                Ok(done(true, e.words(trainer)))
             }
             Self::Release => {
                 let r = client.release(trainer)?;
-                Ok(done(true, crate::control::released_words(trainer, &r)))
+                Ok(done(true, r.words(trainer)))
             }
             Self::Restart { role } => {
                 let (ok, m) = client.restart(trainer, role)?;

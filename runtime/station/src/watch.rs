@@ -170,12 +170,12 @@ fn status_json(
                 .map(|h| tonus_client::swap::entries(&h.active).1)
                 .unwrap_or_default()
                 .into_iter()
-                .map(|(k, v)| serde_json::json!([k, crate::station::value_text(&v)]))
+                .map(|(k, v)| serde_json::json!([k, crate::value_text(&v)]))
                 .collect();
             let driver = w
                 .and_then(|w| w.state)
                 .map(|s| DriverState::from_u32(s.driver_state));
-            let mut v = crate::control::trainer_json(t);
+            let mut v = tonus_client::report::trainer_json(t);
             if let Some(o) = v.as_object_mut() {
                 o.insert("driver_state".into(), driver.map(driver_state_name).into());
                 o.insert(
@@ -202,7 +202,7 @@ fn status_json(
                 let joint = w.map_or(0, |w| w.joint);
                 o.insert("joint".into(), joint.into());
                 // The shown joint's units: its trace and readouts carry them.
-                let u = crate::control::joint_kind(t, joint).units();
+                let u = tonus_client::report::joint_kind(t, joint).units();
                 o.insert(
                     "units".into(),
                     serde_json::json!({ "position": u.position, "effort": u.effort }),

@@ -39,6 +39,15 @@ pub const QUERIES_PER_S: f64 = 50.0;
 /// A host not heard from for this long is shown as gone.
 pub const GONE_AFTER: Duration = Duration::from_secs(3);
 
+/// A rate from 1 to 1000 Hz, as a command line gives it.
+pub fn rate_hz(s: &str) -> Result<f64, String> {
+    s.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| (1.0..=1000.0).contains(v))
+        .ok_or_else(|| format!("{s:?}: a rate from 1 to 1000 Hz"))
+}
+
 /// How the station takes part in Zenoh.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ZenohOptions {
@@ -58,7 +67,7 @@ pub struct ZenohOptions {
     #[arg(long)]
     pub host: Option<String>,
     /// Trainer states the bridge publishes per second.
-    #[arg(id = "zenoh_rate_hz", long = "zenoh-rate-hz", value_name = "HZ", value_parser = crate::rate_hz, default_value_t = 100.0)]
+    #[arg(id = "zenoh_rate_hz", long = "zenoh-rate-hz", value_name = "HZ", value_parser = rate_hz, default_value_t = 100.0)]
     pub rate_hz: f64,
 }
 
@@ -373,8 +382,9 @@ async fn answer(app: &Arc<App>, host: &str, rest: &str, payload: &str) -> serde_
         let Some(session) = session else {
             return refuse(format!("no session is running on {host}"));
         };
+        let devices = app.devices;
         let done = tokio::task::spawn_blocking(move || {
-            crate::recording::metadata_of_running(&session, &trainer)
+            tonus_recorder::provenance::metadata_of_running(&session, &trainer, devices)
         })
         .await;
         return match done {
@@ -649,7 +659,7 @@ mod tests {
     #[test]
     fn the_example_lab_configuration_is_a_zenoh_configuration() {
         let path =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/zenoh/lab.json5");
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../profiles/zenoh/lab.json5");
         let config = zenoh::Config::from_file(&path)
             .expect("the example parses as a Zenoh 1.x configuration");
         let text = format!("{config:?}");

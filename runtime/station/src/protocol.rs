@@ -3,7 +3,7 @@
 //! saved), with the investigator's confirmation and the trainee's answers
 //! coming from the browser.
 
-use crate::protocol::{Investigator, Judgement, parse_judgement};
+use crate::classification::{Investigator, Judgement, parse_judgement};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
@@ -78,12 +78,12 @@ impl Protocol {
             if matches!(v.phase.as_str(), "swapping" | "confirm" | "answer") {
                 return Err(format!("a test is running on trainer {}", v.trainer));
             }
-            let seed = seed.unwrap_or_else(crate::protocol::clock_seed);
+            let seed = seed.unwrap_or_else(crate::classification::clock_seed);
             *v = ProtocolView {
                 phase: "swapping".into(),
                 trainer: trainer.clone(),
                 seed,
-                total: crate::protocol::order(seed).len(),
+                total: crate::classification::order(seed).len(),
                 ..ProtocolView::default()
             };
         }
@@ -94,7 +94,13 @@ impl Protocol {
         let seed = self.view().seed;
         std::thread::spawn(move || {
             let mut investigator = Web(Arc::clone(&me));
-            match crate::protocol::run_test(&base, &trainer, Some(seed), None, &mut investigator) {
+            match crate::classification::run_test(
+                &base,
+                &trainer,
+                Some(seed),
+                None,
+                &mut investigator,
+            ) {
                 Ok((result, saved)) => me.set(|v| {
                     v.phase = "done".into();
                     v.result = Some(result);

@@ -87,20 +87,18 @@ pub fn metadata(
 
 /// The metadata a recording of trainer `id` of the running session whose
 /// status is `s` carries, as a local recording of it would: the session file
-/// is read again (the status names it).
+/// is read again (the status names it), its devices of the kinds `devices`.
 pub fn metadata_of_running(
     s: &tonus_messages::SessionStatus,
     id: &str,
+    devices: &[tonus_device::DeviceKind],
 ) -> anyhow::Result<Vec<(String, std::collections::BTreeMap<String, String>)>> {
     let file = tonus_messages::read_str(&s.session_file);
     anyhow::ensure!(
         !file.is_empty(),
         "the session's status names no session file (its path is longer than 255 bytes)"
     );
-    let session =
-        tonus_device::load_session_of(std::path::Path::new(&file), crate::devices::DEVICES, |t| {
-            t == id
-        })
+    let session = tonus_device::load_session_of(std::path::Path::new(&file), devices, |t| t == id)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let trainer = session
         .trainer(id)
