@@ -6,10 +6,6 @@
 // (`DIR/<trainer>.csv`), not HTML.
 #![allow(rustdoc::invalid_html_tags)]
 
-mod bench;
-mod bench_loop;
-mod bench_remote;
-mod bench_station;
 mod can;
 mod control;
 mod devices;
@@ -529,13 +525,15 @@ enum IsolationArg {
     Group,
 }
 
-impl IsolationArg {
-    fn name(self) -> &'static str {
-        match self {
-            IsolationArg::Trainer => "trainer",
-            IsolationArg::Group => "group",
-        }
-    }
+/// The isolations asked on the command line.
+fn isolations(asked: &[IsolationArg]) -> Vec<tonus_config::Isolation> {
+    asked
+        .iter()
+        .map(|a| match a {
+            IsolationArg::Trainer => tonus_config::Isolation::Trainer,
+            IsolationArg::Group => tonus_config::Isolation::Group,
+        })
+        .collect()
 }
 
 fn main() -> ExitCode {
@@ -770,9 +768,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 json,
                 load,
                 realtime,
-            } => bench_loop::run(
-                &cli.namespace,
-                bench_loop::LoopArgs {
+            } => tonus_benches::loops::run(
+                &bench_context(&cli.namespace)?,
+                tonus_benches::loops::LoopArgs {
                     session,
                     duration_s: duration,
                     record,
@@ -781,14 +779,22 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     realtime,
                 },
             ),
-            Bench::Swap { swaps, json } => {
-                bench::swap(&cli.namespace, &default_session()?, swaps, json)
-            }
+            Bench::Swap { swaps, json } => tonus_benches::runs::swap(
+                &bench_context(&cli.namespace)?,
+                &default_session()?,
+                swaps,
+                json,
+            ),
             Bench::Faults {
                 isolation,
                 only,
                 json,
-            } => bench::faults(&cli.namespace, &isolation, &only, json),
+            } => tonus_benches::runs::faults(
+                &bench_context(&cli.namespace)?,
+                &isolations(&isolation),
+                &only,
+                json,
+            ),
             Bench::Soak {
                 minutes,
                 trainers,
@@ -812,19 +818,26 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 seconds,
                 json,
                 under,
-            } => bench_station::run(&cli.namespace, json, seconds, &under.resolve()?),
-            Bench::Remote { seconds, json } => bench_remote::run(&cli.namespace, json, seconds),
+            } => tonus_benches::station::run(
+                &bench_context(&cli.namespace)?,
+                json,
+                seconds,
+                &under.resolve()?,
+            ),
+            Bench::Remote { seconds, json } => {
+                tonus_benches::remote::run(&bench_context(&cli.namespace)?, json, seconds)
+            }
             Bench::Scale {
                 duration,
                 counts,
                 isolation,
                 json,
                 under,
-            } => bench::scale(
-                &cli.namespace,
+            } => tonus_benches::runs::scale(
+                &bench_context(&cli.namespace)?,
                 duration,
                 &counts,
-                &isolation,
+                &isolations(&isolation),
                 &under.resolve()?,
                 json,
             ),

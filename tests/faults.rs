@@ -351,7 +351,6 @@ fn estop_from_the_command_line_and_by_signal() {
 /// supervisor's re-enable, which needs 300 ms of a latched driver first.
 #[test]
 fn a_stalled_controller_is_resumed_by_the_driver_and_the_off_time_is_the_stall_and_the_ramp() {
-    use std::time::Duration;
     let sb = Sandbox::new("resume");
     let text = std::fs::read_to_string(elbow_profile()).unwrap();
     assert!(text.contains("watchdog_resume_s = 0.25 "));
@@ -369,18 +368,16 @@ fn a_stalled_controller_is_resumed_by_the_driver_and_the_off_time_is_the_stall_a
         let session = sb.write(name, &session);
         let child = sb.spawn_run(&session, 3, &[]);
         common::wait_for_trainer(&sb, "elbow-1", 3);
-        std::thread::sleep(Duration::from_millis(800));
+        // A loaded machine may stall the loop for a few ms on its own too:
+        // not while a trip of its own is still open (it would go on with
+        // it), so the stall below is one interval.
+        common::wait_until_on_for(&sb, "elbow-1", 300);
         let controller = common::node_pid(&sb, "elbow-1", "controller");
-        // SAFETY: signals to the controller this test's session started.
-        unsafe { libc::kill(controller as i32, libc::SIGSTOP) };
-        std::thread::sleep(Duration::from_millis(40));
-        // SAFETY: as above.
-        unsafe { libc::kill(controller as i32, libc::SIGCONT) };
+        common::stall_process(controller, 40);
         common::json(&child.wait_with_output().unwrap())
     };
-    // The stall's interval: the watchdog's longest. A loaded machine may
-    // stall the loop for a few ms on its own too, and the driver resumes
-    // from that as well.
+    // The stall's interval: the watchdog's longest (the driver resumes from
+    // the machine's own short ones as well).
     let stalled = |d: &serde_json::Value| -> serde_json::Value {
         d["off_intervals"]
             .as_array()
@@ -407,7 +404,7 @@ fn a_stalled_controller_is_resumed_by_the_driver_and_the_off_time_is_the_stall_a
     );
     assert_eq!(x["controller_restarted"], false, "{x}");
     let stall_ms = x["stall_ms"].as_f64().unwrap();
-    assert!(stall_ms >= 39.0, "a 40 ms stall seen as {stall_ms} ms");
+    assert!(stall_ms >= 39.0, "a 40 ms stall seen as {stall_ms} ms: {d}");
     // Off from the trip (6 cycles into the stall) to the end of the enable
     // ramp (200 cycles) that began 5 fresh commands after it.
     let cycles = x["cycles"].as_f64().unwrap();

@@ -386,3 +386,48 @@ pub fn status_when(
     );
     last
 }
+
+/// Stops process `pid` for `ms` (SIGSTOP, then SIGCONT), timed on a thread
+/// at the driver's real-time priority where the host allows it, so that a
+/// busy machine neither delays nor lengthens the stall the test meant.
+pub fn stall_process(pid: u32, ms: u64) {
+    std::thread::spawn(move || {
+        let _raised = tonus_realtime::raise_thread(tonus_roles::priority::DRIVER);
+        // SAFETY: signals to a process of the session this test started.
+        unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
+        std::thread::sleep(std::time::Duration::from_millis(ms));
+        // SAFETY: as above.
+        unsafe { libc::kill(pid as i32, libc::SIGCONT) };
+    })
+    .join()
+    .expect("the stalling thread");
+}
+
+/// Waits until trainer `id`'s output has been on (the driver active) for
+/// `cycles` states in a row: a moment when no earlier trip is still open,
+/// so that one the test causes next is an interval of its own.
+pub fn wait_until_on_for(sb: &Sandbox, id: &str, cycles: u64) {
+    use std::time::{Duration, Instant};
+    let ns = tonus_ipc::Namespace::trainer(&sb.namespace, id).unwrap();
+    let node = ns.node("test-quiet").unwrap();
+    let states = ns.subscriber(&node, tonus_ipc::topics::STATE).unwrap();
+    let start = Instant::now();
+    let mut on_since: Option<u64> = None;
+    loop {
+        if let Some(s) = states.latest().unwrap() {
+            if s.driver_state == tonus_messages::DriverState::Active as u32 {
+                let since = *on_since.get_or_insert(s.seq);
+                if s.seq >= since + cycles {
+                    return;
+                }
+            } else {
+                on_since = None;
+            }
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "{id}'s output was never on for {cycles} cycles in a row"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}

@@ -527,16 +527,27 @@ mod tests {
         assert!(held(ms(20.0), ms(10.0), usage(4.9, 0)));
     }
 
-    /// The thread's own usage: CPU time while it spins, a block while it sleeps.
+    /// The thread's own usage: CPU time while it spins (against the
+    /// kernel's thread CPU clock, however often a busy machine preempts
+    /// it), a block while it sleeps.
     #[test]
     fn usage_counts_the_threads_cpu_and_blocks() {
+        let thread_cpu_ns = || {
+            let mut t = libc::timespec {
+                tv_sec: 0,
+                tv_nsec: 0,
+            };
+            // SAFETY: fills the struct we own, for the calling thread.
+            unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+            t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+        };
         note_wake();
-        let t = std::time::Instant::now();
-        while t.elapsed() < std::time::Duration::from_millis(20) {
+        let start = thread_cpu_ns();
+        while thread_cpu_ns() - start < 20_000_000 {
             std::hint::black_box(0);
         }
         let spun = usage_since_wake();
-        assert!(spun.cpu_ns >= 10_000_000, "{spun:?}");
+        assert!(spun.cpu_ns >= 19_000_000, "{spun:?}");
         note_wake();
         std::thread::sleep(std::time::Duration::from_millis(20));
         let slept = usage_since_wake();

@@ -293,6 +293,16 @@ pub enum Isolation {
     Group,
 }
 
+impl Isolation {
+    /// Its name in a session file (`trainer`, `group`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Isolation::Trainer => "trainer",
+            Isolation::Group => "group",
+        }
+    }
+}
+
 /// Trainers per group when `group_size` is not given.
 pub const DEFAULT_GROUP_SIZE: usize = 16;
 /// The largest group.

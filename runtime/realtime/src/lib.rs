@@ -332,6 +332,35 @@ pub fn fifo_thread(priority: u32) -> Result<(), Denied> {
     set_fifo(priority).map_err(|errno| denied(errno, priority))
 }
 
+/// The calling thread raised to SCHED_FIFO for a moment, put back as it
+/// was scheduled when the guard drops: for a tool's thread that stands in
+/// for a loop (a fault injector playing the controller), or that must act
+/// on time (a test's 40 ms stall of a process) on a busy machine.
+pub struct Raised {
+    policy: i32,
+    priority: u32,
+}
+
+/// Raises the calling thread to SCHED_FIFO `priority` (see [`Raised`]).
+pub fn raise_thread(priority: u32) -> Result<Raised, Denied> {
+    let (policy, was) = current_policy();
+    fifo_thread(priority)?;
+    Ok(Raised {
+        policy,
+        priority: was,
+    })
+}
+
+impl Drop for Raised {
+    fn drop(&mut self) {
+        let p = libc::sched_param {
+            sched_priority: self.priority as i32,
+        };
+        // SAFETY: back to the calling thread's own earlier scheduling.
+        unsafe { libc::sched_setscheduler(0, self.policy, &p) };
+    }
+}
+
 /// The calling thread's scheduling: (policy, priority) as the kernel has it.
 pub fn current_policy() -> (i32, u32) {
     // SAFETY: plain queries of the calling thread.

@@ -165,8 +165,19 @@ impl Context {
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
         let session = self.load(path)?;
         let opts = RunOptions {
-            session_path: path.to_path_buf(),
             namespace_base,
+            ..self.run_options(path)?
+        };
+        Ok((session, opts))
+    }
+
+    /// The options to run the session file `path` under the context's
+    /// namespace, in lockstep (no trace, no recording, the session's own
+    /// duration, its own real-time mode; a caller changes what it needs).
+    pub fn run_options(&self, path: &Path) -> anyhow::Result<RunOptions> {
+        Ok(RunOptions {
+            session_path: path.to_path_buf(),
+            namespace_base: self.namespace.clone(),
             clock: Some(Clock::Lockstep),
             duration_s: None,
             exe: std::env::current_exe()?,
@@ -175,7 +186,6 @@ impl Context {
             hold_at_cycle: 0,
             realtime: None,
             overwrite: false,
-        };
-        Ok((session, opts))
+        })
     }
 }

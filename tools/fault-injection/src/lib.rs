@@ -834,10 +834,12 @@ pub fn huge_commands(
     let node = ns.node("fault-injector")?;
     let publisher = ns.publisher(&node, topics::COMMAND)?;
     let wake = ns.notifier(&node, topics::WAKE_DRIVER)?;
-    // This process stands in for the controller; on a loaded machine
-    // it can itself fall 5 cycles behind, and the watchdog then
-    // latches as it must. It re-enables the driver as the supervisor
-    // would, and only states of a live output count below.
+    // This thread stands in for the controller, at its priority where the
+    // host allows it (a thread at normal priority beside a busy machine's
+    // hogs misses most cycles); should it still fall 5 cycles behind, the
+    // watchdog latches as it must. It re-enables the driver as the
+    // supervisor would, and only states of a live output count below.
+    let _raised = tonus_realtime::raise_thread(tonus_roles::priority::CONTROLLER);
     let enable = ns.publisher(&node, topics::CONTROL_DRIVER)?;
     let mut enable_seq = monotonic_ns();
     let mut huge = HugeSeen::default();

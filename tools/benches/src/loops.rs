@@ -2,14 +2,14 @@
 //! with real time off and on side by side, and N CPU hogs beside it.
 
 use anyhow::Context;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tonus_bench_kit::progress;
 use tonus_bench_kit::{Load, under};
 use tonus_config::{Clock, RealtimeMode};
 use tonus_driver::DriverReport;
 use tonus_ipc::clock::TimerJitter;
-use tonus_supervisor::{Summary, TrainerSummary};
+use tonus_supervisor::{RunOptions, Summary, TrainerSummary};
 
 /// What `tonus bench loop` was asked.
 pub struct LoopArgs {
@@ -124,28 +124,38 @@ fn timer_json(t: &TimerJitter) -> serde_json::Value {
     })
 }
 
-/// A run on the real-time clock for `duration_s`, scheduled as `mode`.
-fn realtime(duration_s: f64, mode: RealtimeMode, record: Option<PathBuf>) -> crate::Asked {
-    crate::Asked {
+/// A run of the session `path` on the real-time clock for `duration_s`,
+/// scheduled as `mode`.
+fn realtime(
+    ctx: &tonus_bench_kit::Context,
+    path: &Path,
+    duration_s: f64,
+    mode: RealtimeMode,
+    record: Option<PathBuf>,
+) -> anyhow::Result<Summary> {
+    let session = ctx.load(path)?;
+    let opts = RunOptions {
         clock: Some(Clock::Realtime),
-        duration: Some(duration_s),
+        duration_s: Some(duration_s),
         record,
         realtime: Some(mode),
-        ..crate::Asked::default()
-    }
+        ..ctx.run_options(path)?
+    };
+    tonus_ipc::signals::install();
+    tonus_supervisor::run(&session, &opts)
 }
 
 /// `tonus bench loop`.
-pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
+pub fn run(ctx: &tonus_bench_kit::Context, a: LoopArgs) -> anyhow::Result<ExitCode> {
     let path = match a.session {
         Some(p) => p,
-        None => crate::default_session()?,
+        None => ctx.profile("sessions/demo.toml")?,
     };
     let duration = a.duration_s;
     let modes = under::modes(a.realtime.as_deref(), under::off_and_on)?;
     // A session on hardware runs once more with every device simulated, in
     // the same invocation, so the wire's cost reads beside the direct loop.
-    let direct = crate::bench::simulated_copy(&path)?;
+    let direct = crate::runs::simulated_copy(&path)?;
     let steps = 2 * modes.len() + usize::from(a.record) + usize::from(direct.is_some());
     let started = std::time::Instant::now();
     let ticks = (duration * 1000.0).round() as u64;
@@ -162,7 +172,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
         );
         let timer = timer(mode, ticks)?;
         progress::report(2 * i + 1, steps, started, &format!("the loop, {what}"));
-        let s = crate::supervise(namespace, path.clone(), realtime(duration, mode, None))?;
+        let s = realtime(ctx, &path, duration, mode, None)?;
         let (trainer, driver) = first(s)?;
         runs.push(Run {
             mode,
@@ -179,11 +189,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
         step += 1;
         let file =
             std::env::temp_dir().join(format!("tonus-bench-loop-{}.mcap", std::process::id()));
-        let s = crate::supervise(
-            namespace,
-            path.clone(),
-            realtime(duration, last, Some(file.clone())),
-        );
+        let s = realtime(ctx, &path, duration, last, Some(file.clone()));
         let _ = std::fs::remove_file(&file);
         let (t, d) = first(s?)?;
         let rec = t.recorder.clone().context("no recorder report")?;
@@ -194,11 +200,7 @@ pub fn run(namespace: &str, a: LoopArgs) -> anyhow::Result<ExitCode> {
     let direct = match direct {
         Some(copy) => {
             progress::report(step, steps, started, "the loop, simulated directly");
-            let s = crate::supervise(
-                namespace,
-                copy.path().to_path_buf(),
-                realtime(duration, last, None),
-            )?;
+            let s = realtime(ctx, copy.path(), duration, last, None)?;
             let (t, d) = first(s)?;
             Some((d, t.controller.clone(), t))
         }

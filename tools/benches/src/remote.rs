@@ -12,7 +12,7 @@
 //! this host's monotonic clock), what crosses the network per trainer per
 //! second, the bridge's CPU, and the loops' own figures.
 
-use crate::bench_station::{cpu_s, loop_figures, quantiles};
+use crate::station::{cpu_s, loop_figures, quantiles};
 use anyhow::{Context, bail};
 use std::collections::BTreeMap;
 use std::collections::BTreeSet;
@@ -139,19 +139,17 @@ struct Link {
 }
 
 /// `tonus bench remote`.
-pub fn run(namespace: &str, json: bool, seconds: f64) -> anyhow::Result<ExitCode> {
+pub fn run(ctx: &tonus_bench_kit::Context, json: bool, seconds: f64) -> anyhow::Result<ExitCode> {
+    let namespace = ctx.namespace.as_str();
     if !(seconds.is_finite() && seconds >= 4.0) {
         bail!("--seconds must be 4 or more");
     }
     let dir = std::env::temp_dir().join(format!("tonus-bench-remote-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     tonus_ipc::signals::install();
-    let text = crate::bench_station::room("bench-remote", TRAINERS)?;
-    let (session, opts) = crate::bench_context(namespace)?.generated_session(
-        &dir.join("remote.toml"),
-        &text,
-        format!("{namespace}-rm"),
-    )?;
+    let text = crate::station::room(ctx, "bench-remote", TRAINERS)?;
+    let (session, opts) =
+        ctx.generated_session(&dir.join("remote.toml"), &text, format!("{namespace}-rm"))?;
     let opts = RunOptions {
         clock: Some(Clock::Realtime),
         duration_s: Some(seconds + 120.0),

@@ -109,8 +109,12 @@ pub(super) fn cpu_s(pid: u32) -> f64 {
 /// A real-time session of `trainers` elbow trainers (`t1`, `t2`, …) with
 /// lead-pipe rigidity, UPDRS 2, and an examiner stretching each arm: what
 /// the station's benches run.
-pub(super) fn room(name: &str, trainers: usize) -> anyhow::Result<String> {
-    let profile = crate::home::profile("elbow-trainer.toml")?;
+pub(super) fn room(
+    ctx: &tonus_bench_kit::Context,
+    name: &str,
+    trainers: usize,
+) -> anyhow::Result<String> {
+    let profile = ctx.profile("elbow-trainer.toml")?;
     tonus_bench_kit::room(name, &profile, trainers)
         .to_toml()
         .map_err(anyhow::Error::msg)
@@ -171,14 +175,15 @@ fn open_page(addr: &str, dir: &Path) -> anyhow::Result<Child> {
 /// The room for `seconds` under `mode`, with the station's page open in
 /// headless Chromium throughout: the loops' figures.
 fn with_browser(
-    namespace: &str,
+    ctx: &tonus_bench_kit::Context,
     dir: &Path,
     text: &str,
     seconds: f64,
     mode: tonus_config::RealtimeMode,
 ) -> anyhow::Result<serde_json::Value> {
+    let namespace = ctx.namespace.as_str();
     let tag = format!("c{}", mode.name());
-    let (session, opts) = crate::bench_context(namespace)?.generated_session(
+    let (session, opts) = ctx.generated_session(
         &dir.join(format!("{tag}.toml")),
         text,
         format!("{namespace}-st{tag}"),
@@ -208,20 +213,21 @@ fn with_browser(
 
 /// `tonus bench station`.
 pub fn run(
-    namespace: &str,
+    ctx: &tonus_bench_kit::Context,
     json: bool,
     seconds: f64,
     under: &tonus_bench_kit::Under,
 ) -> anyhow::Result<ExitCode> {
+    let namespace = ctx.namespace.as_str();
     if !(seconds.is_finite() && seconds >= 4.0) {
         bail!("--seconds must be 4 or more");
     }
     let dir = std::env::temp_dir().join(format!("tonus-bench-station-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     tonus_ipc::signals::install();
-    let text = room("bench-station", TRAINERS)?;
+    let text = room(ctx, "bench-station", TRAINERS)?;
     let session_run = |tag: &str| -> anyhow::Result<(tonus_device::Session, RunOptions)> {
-        let (session, opts) = crate::bench_context(namespace)?.generated_session(
+        let (session, opts) = ctx.generated_session(
             &dir.join(format!("{tag}.toml")),
             &text,
             format!("{namespace}-st{tag}"),
@@ -257,7 +263,7 @@ pub fn run(
                 mode.name()
             );
         }
-        browser.push(with_browser(namespace, &dir, &text, seconds, mode)?);
+        browser.push(with_browser(ctx, &dir, &text, seconds, mode)?);
     }
     // 3. With it, a page connected, and control actions sent through it.
     // This run lasts until the actions are measured (at least as long as

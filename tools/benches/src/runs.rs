@@ -4,7 +4,7 @@ use anyhow::Context;
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-use tonus_config::Clock;
+use tonus_config::{Clock, Isolation};
 use tonus_elbow_trainer::conditions::CONDITIONS;
 use tonus_ipc::{Namespace, signals, topics};
 use tonus_messages::SwapStatus;
@@ -13,12 +13,13 @@ use tonus_supervisor::RunOptions;
 
 /// `tonus bench swap`: `swaps` swaps through the 15 conditions in real time.
 pub fn swap(
-    namespace: &str,
+    ctx: &tonus_bench_kit::Context,
     session_path: &Path,
     swaps: usize,
     json: bool,
 ) -> anyhow::Result<ExitCode> {
-    let session = crate::load(session_path)?;
+    let namespace = ctx.namespace.as_str();
+    let session = ctx.load(session_path)?;
     let trainer = session
         .trainers
         .first()
@@ -192,12 +193,13 @@ pub fn swap(
 
 /// `tonus bench faults`: every fault scenario, time to safe and to recovery.
 pub fn faults(
-    namespace: &str,
-    isolation: &[crate::IsolationArg],
+    ctx: &tonus_bench_kit::Context,
+    isolation: &[Isolation],
     only: &[String],
     json: bool,
 ) -> anyhow::Result<ExitCode> {
     use tonus_fault_injection::{Fault, SCENARIOS};
+    let namespace = ctx.namespace.as_str();
     let mut chosen = Vec::new();
     for name in only {
         let Some(f) = Fault::scenario(name) else {
@@ -212,11 +214,11 @@ pub fn faults(
     if chosen.is_empty() {
         chosen = SCENARIOS.to_vec();
     }
-    let profile = crate::home::profile("elbow-trainer.toml")?;
+    let profile = ctx.profile("elbow-trainer.toml")?;
     let exe = std::env::current_exe()?;
     let mut results = Vec::new();
     let started = Instant::now();
-    let all: Vec<(crate::IsolationArg, Fault)> = isolation
+    let all: Vec<(Isolation, Fault)> = isolation
         .iter()
         .flat_map(|&m| chosen.iter().map(move |&f| (m, f)))
         .collect();
@@ -227,7 +229,7 @@ pub fn faults(
             profile: profile.clone(),
             dir: dir.clone(),
             namespace: format!("{namespace}-flt{i}"),
-            group: mode == crate::IsolationArg::Group,
+            group: mode == Isolation::Group,
         };
         let r = tonus_fault_injection::run(&setup, fault);
         let _ = std::fs::remove_dir_all(&dir);
@@ -301,13 +303,14 @@ pub fn faults(
 
 /// `tonus bench scale`: 1 to 32 simulated elbow trainers in real time.
 pub fn scale(
-    namespace: &str,
+    ctx: &tonus_bench_kit::Context,
     duration: f64,
     counts: &[usize],
-    isolation: &[crate::IsolationArg],
+    isolation: &[Isolation],
     under: &tonus_bench_kit::Under,
     json: bool,
 ) -> anyhow::Result<ExitCode> {
+    let namespace = ctx.namespace.as_str();
     if let Some(&n) = counts
         .iter()
         .find(|&&n| n == 0 || n > tonus_messages::MAX_TRAINERS)
@@ -327,7 +330,7 @@ pub fn scale(
         "unpinned_us_per_cycle": tonus_ipc::clock::wake_floor_us(1_000_000, floor_cycles, None)?,
         "pinned_us_per_cycle": tonus_ipc::clock::wake_floor_us(1_000_000, floor_cycles, Some(0))?,
     });
-    let profile = crate::home::profile("elbow-trainer.toml")?;
+    let profile = ctx.profile("elbow-trainer.toml")?;
     let dir = std::env::temp_dir().join(format!("tonus-scale-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     signals::install();
@@ -341,7 +344,7 @@ pub fn scale(
         for &mode in isolation {
             for &n in counts {
                 let mut room = tonus_bench_kit::room("scale", &profile, n);
-                if mode == crate::IsolationArg::Group {
+                if mode == Isolation::Group {
                     room.session.isolation_written = Some(tonus_config::Isolation::Group);
                     room.session.group_size = Some(tonus_config::MAX_GROUP_SIZE);
                 } else {
@@ -349,7 +352,7 @@ pub fn scale(
                 }
                 let text = room.to_toml().map_err(anyhow::Error::msg)?;
                 let tag = format!("{}{n}{}", &mode.name()[..1], &rt.name()[..2]);
-                let (session, opts) = crate::bench_context(namespace)?.generated_session(
+                let (session, opts) = ctx.generated_session(
                     &dir.join(format!("scale-{tag}.toml")),
                     &text,
                     format!("{namespace}-sc{tag}"),
