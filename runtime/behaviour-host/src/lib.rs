@@ -1486,3 +1486,75 @@ impl engine::Stepper for Zero {
         0
     }
 }
+
+/// Checks every trainer's behaviour of `session` against its plugin's
+/// declaration, as the host would at start (its joints, its parameters, the
+/// plugin's own rules): each problem at its place in the session file.
+pub fn check_session(session: &tonus_device::Session) -> Result<(), tonus_config::ConfigErrors> {
+    let mut errors = Vec::new();
+    for t in &session.trainers {
+        let at = |k: &str| -> Vec<tonus_config::Key> {
+            vec![
+                "trainer".into(),
+                t.index.into(),
+                "behaviour".into(),
+                k.into(),
+            ]
+        };
+        let limits = t.profile.limits();
+        let map = match crate::joint_map(&t.behaviour, &limits) {
+            Ok(m) => m,
+            Err(e) => {
+                errors.push(session.source.error_at(&at("joints"), e));
+                continue;
+            }
+        };
+        let linear = map
+            .iter()
+            .all(|&d| limits[d].kind == tonus_device::JointKind::Prismatic);
+        let entries = match crate::spec_entries(&t.behaviour) {
+            Ok(e) => e,
+            Err((key, e)) => {
+                errors.push(session.source.error_at(&at(&key), e));
+                continue;
+            }
+        };
+        let plugins = match crate::Plugins::of(t, &session.source) {
+            Ok(p) => p,
+            Err(e) => {
+                let key = if t.behaviour.params.contains_key("sha256") {
+                    "sha256"
+                } else {
+                    "name"
+                };
+                errors.push(session.source.error_at(&at(key), e));
+                continue;
+            }
+        };
+        match crate::prepare(&t.behaviour.name, entries, linear, &plugins) {
+            Err(problems) => {
+                for p in problems {
+                    let key = p.key.clone().unwrap_or_else(|| "name".into());
+                    errors.push(session.source.error_at(&at(&key), p.message));
+                }
+            }
+            // The plugin's own rules, as it applies them at start.
+            Ok(prepared) => {
+                if let Err(message) = crate::try_create(&prepared) {
+                    let key = prepared
+                        .entries
+                        .iter()
+                        .map(|(k, _)| k.as_str())
+                        .find(|k| message.contains(k))
+                        .unwrap_or("name");
+                    errors.push(session.source.error_at(&at(key), message));
+                }
+            }
+        }
+    }
+    if errors.is_empty() {
+        Ok(())
+    } else {
+        Err(tonus_config::ConfigErrors(errors))
+    }
+}

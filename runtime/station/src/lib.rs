@@ -19,6 +19,7 @@ pub mod plot;
 mod protocol;
 pub mod record;
 pub mod remote;
+pub mod top;
 mod watch;
 
 use anyhow::{Context, bail};

@@ -268,6 +268,7 @@ struct Realtime {
 
 mod per_role;
 pub mod policy;
+pub mod text;
 pub mod verdict;
 use policy::Backoff;
 

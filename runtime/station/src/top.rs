@@ -466,7 +466,7 @@ pub fn run(once: bool, interval_s: f64, only: Option<&str>) -> anyhow::Result<Ex
 }
 
 /// Other hosts' trainers as table groups, from what the station's Zenoh
-/// view holds (`hosts`: [`tonus_station::remote::Hosts::json`]) and the
+/// view holds (`hosts`: [`crate::remote::Hosts::json`]) and the
 /// traces kept here (by `host/trainer`).
 fn remote_groups(
     hosts: &serde_json::Value,
@@ -540,7 +540,7 @@ pub fn run_remote(
     once: bool,
     interval_s: f64,
 ) -> anyhow::Result<ExitCode> {
-    use tonus_station::remote;
+    use crate::remote;
     if !(interval_s.is_finite() && (0.05..=1e6).contains(&interval_s)) {
         anyhow::bail!(
             "--interval must be at least 0.05 s and at most 1000000 s (got {interval_s})"
