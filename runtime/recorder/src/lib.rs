@@ -670,34 +670,45 @@ impl Recording {
     /// Writes one value the reader read.
     fn write(&mut self, m: Read) -> anyhow::Result<()> {
         let (j, period_s) = (self.joints, self.period_s);
-        match m {
+        let at = |cycle: u64| cycle as f64 * period_s;
+        let (channel, seq, time_s, published_ns, v) = match m {
             Read::State(s) => {
                 self.state.see(s.seq);
                 let v = state_json(&s, j, period_s);
-                let time_s = s.seq as f64 * period_s;
-                self.out
-                    .put(Channel::State, s.seq, time_s, s.publish_mono_ns, &v)
+                (Channel::State, s.seq, at(s.seq), s.publish_mono_ns, v)
             }
             Read::Command(c) => {
                 self.command.see(c.seq);
                 let v = command_json(&c, j, period_s);
-                let time_s = c.state_seq as f64 * period_s;
-                self.out
-                    .put(Channel::Command, c.seq, time_s, c.publish_mono_ns, &v)
+                (
+                    Channel::Command,
+                    c.seq,
+                    at(c.state_seq),
+                    c.publish_mono_ns,
+                    v,
+                )
             }
             Read::Reference(r) => {
                 self.reference.see(r.seq);
                 let v = reference_json(&r, j, period_s);
-                let time_s = r.state_seq as f64 * period_s;
-                self.out
-                    .put(Channel::Reference, r.seq, time_s, r.publish_mono_ns, &v)
+                (
+                    Channel::Reference,
+                    r.seq,
+                    at(r.state_seq),
+                    r.publish_mono_ns,
+                    v,
+                )
             }
             Read::HostEvent(e) => {
                 self.event_seq += 1;
                 let v = host_event_json(&e, self.event_seq, period_s);
-                let time_s = e.cycle as f64 * period_s;
-                self.out
-                    .put(Channel::Events, self.event_seq, time_s, monotonic_ns(), &v)
+                (
+                    Channel::Events,
+                    self.event_seq,
+                    at(e.cycle),
+                    monotonic_ns(),
+                    v,
+                )
             }
             Read::Incident {
                 kind,
@@ -706,10 +717,10 @@ impl Recording {
             } => {
                 self.event_seq += 1;
                 let v = incident_json(kind, &detail, self.event_seq, time_s);
-                self.out
-                    .put(Channel::Events, self.event_seq, time_s, monotonic_ns(), &v)
+                (Channel::Events, self.event_seq, time_s, monotonic_ns(), v)
             }
-        }
+        };
+        self.out.put(channel, seq, time_s, published_ns, &v)
     }
 
     fn finish(self, opts: &Options) -> anyhow::Result<RecorderReport> {

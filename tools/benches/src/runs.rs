@@ -29,16 +29,9 @@ pub fn swap(
     let period_s = session.trainers[0].profile.device().period_s();
     signals::install();
     let opts = RunOptions {
-        session_path: session_path.to_path_buf(),
-        namespace_base: namespace.to_string(),
         clock: Some(Clock::Realtime),
         duration_s: Some(24.0 * 3600.0),
-        exe: std::env::current_exe()?,
-        trace_dir: None,
-        record: None,
-        hold_at_cycle: 0,
-        realtime: None,
-        overwrite: false,
+        ..ctx.run_options(session_path)?
     };
     let runner = std::thread::spawn(move || tonus_supervisor::run(&session, &opts));
     let ns = Namespace::trainer(namespace, &trainer)?;
