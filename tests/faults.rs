@@ -446,11 +446,7 @@ fn a_stalled_loop_shows_in_its_longest_gap_not_its_cycle_count() {
     common::wait_for_trainer(&sb, "elbow-1", 3);
     std::thread::sleep(Duration::from_millis(300));
     let driver = common::node_pid(&sb, "elbow-1", "driver");
-    // SAFETY: signals to the driver this test's session started.
-    unsafe { libc::kill(driver as i32, libc::SIGSTOP) };
-    std::thread::sleep(Duration::from_millis(300));
-    // SAFETY: as above.
-    unsafe { libc::kill(driver as i32, libc::SIGCONT) };
+    common::stall_process(driver, 300);
     let v = common::json(&child.wait_with_output().unwrap());
     let d = &v["trainers"][0]["driver"];
     assert_eq!(d["cycles"], 3000, "{d}");

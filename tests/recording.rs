@@ -284,10 +284,7 @@ fn a_lockstep_recording_is_whole_too() {
         .into_iter()
         .find(|(n, _)| n == "recorder")
         .expect("a recorder node");
-    // SAFETY: signals to the recorder this test's run started.
-    unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
-    std::thread::sleep(Duration::from_millis(700));
-    unsafe { libc::kill(pid as i32, libc::SIGCONT) };
+    common::stall_process(pid, 700);
     let summary = json(&child.wait_with_output().unwrap());
     let t = &summary["trainers"][0];
     assert_eq!(t["driver"]["cycles"], 20000);
@@ -456,11 +453,7 @@ fn a_stalled_host_is_recorded_held_or_slow() {
     wait_for_trainer(&sb, "elbow-1", 4);
     std::thread::sleep(Duration::from_millis(1500));
     let driver = common::node_pid(&sb, "elbow-1", "driver");
-    // SAFETY: signals to the driver this test's run started.
-    unsafe { libc::kill(driver as i32, libc::SIGSTOP) };
-    std::thread::sleep(Duration::from_millis(60));
-    // SAFETY: as above.
-    unsafe { libc::kill(driver as i32, libc::SIGCONT) };
+    common::stall_process(driver, 60);
     json(&child.wait_with_output().unwrap());
     let rec = tonus_recorder::reader::Recording::open(&file).unwrap();
     // (word, gap ms, step ms, cycle) of each stall, from its detail, and

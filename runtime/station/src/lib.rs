@@ -511,22 +511,26 @@ async fn run_act(app: Shared, id: String, act: act::Act) -> serde_json::Value {
     }
 }
 
-/// Every trainer of the session, each on its own thread at once.
-async fn estop_all(State(app): State<Shared>) -> Response {
-    let ids: Vec<String> = app
-        .view
+/// The string field `key` of every trainer in the session's latest status.
+fn trainer_strings(app: &App, key: &str) -> Vec<String> {
+    app.view
         .lock()
         .map(|v| {
             v.status["trainers"]
                 .as_array()
                 .map(|a| {
                     a.iter()
-                        .filter_map(|t| t["id"].as_str().map(String::from))
+                        .filter_map(|t| t[key].as_str().map(String::from))
                         .collect()
                 })
                 .unwrap_or_default()
         })
-        .unwrap_or_default();
+        .unwrap_or_default()
+}
+
+/// Every trainer of the session, each on its own thread at once.
+async fn estop_all(State(app): State<Shared>) -> Response {
+    let ids = trainer_strings(&app, "id");
     if ids.is_empty() {
         return answer(StatusCode::CONFLICT, false, "no trainer is running");
     }
@@ -658,22 +662,11 @@ async fn protocol_cancel(State(app): State<Shared>, headers: HeaderMap) -> Respo
 
 /// The session's recordings: each trainer's MCAP, and the results saved beside them.
 fn recording_list(app: &App) -> Vec<PathBuf> {
-    let mut files: Vec<PathBuf> = app
-        .view
-        .lock()
-        .map(|v| {
-            v.status["trainers"]
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|t| t["recording"].as_str())
-                        .filter(|r| !r.is_empty())
-                        .map(PathBuf::from)
-                        .collect()
-                })
-                .unwrap_or_default()
-        })
-        .unwrap_or_default();
+    let mut files: Vec<PathBuf> = trainer_strings(app, "recording")
+        .into_iter()
+        .filter(|r| !r.is_empty())
+        .map(PathBuf::from)
+        .collect();
     let results: Vec<PathBuf> = files
         .iter()
         .map(|f| f.with_extension("classification.json"))
