@@ -88,31 +88,48 @@ struct Cell {
     floor_nm: Option<f64>,
 }
 
-fn session_text(
-    profile: &Path,
-    c: &Condition,
-    setting: (bool, bool, bool),
-    trial: (f64, f64, f64),
-) -> String {
-    let choices: String = c
-        .choices
-        .iter()
-        .map(|(k, v)| format!("{k} = \"{v}\"\n"))
-        .collect();
-    format!(
-        "[session]\nname = \"ablation\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"elbow-1\"\nprofile = \"{}\"\n\n\
-         [trainer.behaviour]\nname = \"{}\"\n{choices}\n[trainer.operator]\nkind = \"examiner\"\nstretch_time_s = {}\n\
-         stiffness_nm_per_rad = {}\ndamping_nms_per_rad = {}\nhold_s = 0.5\nrest_s = 0.5\nrepetitions = 1\n\n\
-         [trainer.controller]\nfeedforward = {}\ndisturbance_observer = {}\nhigh_gain = {}\n",
-        profile.display(),
-        c.behaviour,
-        trial.0,
-        trial.1,
-        trial.2,
-        setting.0,
-        setting.1,
-        setting.2
-    )
+/// One trial's session: every chosen condition under every setting, each a
+/// trainer of its own (`c{condition}-s{setting}`), all with the same examiner.
+/// They run in execution groups: a trainer's simulation, controller and
+/// behaviour are its own whatever shares its processes (`tests/groups.rs`),
+/// and 60 trainers in four groups cost a fraction of 60 sessions.
+fn session_text(profile: &Path, chosen: &[Condition], trial: (f64, f64, f64)) -> String {
+    let mut text = String::from(
+        "[session]\nname = \"ablation\"\nclock = \"lockstep\"\nisolation = \"group\"\n",
+    );
+    for (ci, c) in chosen.iter().enumerate() {
+        let choices: String = c
+            .choices
+            .iter()
+            .map(|(k, v)| format!("{k} = \"{v}\"\n"))
+            .collect();
+        for (si, (_, ff, dob, hg)) in SETTINGS.iter().enumerate() {
+            text += &format!(
+                "\n[[trainer]]\nid = \"{}\"\nprofile = \"{}\"\n\n\
+                 [trainer.behaviour]\nname = \"{}\"\n{choices}\n[trainer.operator]\nkind = \"examiner\"\nstretch_time_s = {}\n\
+                 stiffness_nm_per_rad = {}\ndamping_nms_per_rad = {}\nhold_s = 0.5\nrest_s = 0.5\nrepetitions = 1\n\n\
+                 [trainer.controller]\nfeedforward = {ff}\ndisturbance_observer = {dob}\nhigh_gain = {hg}\n",
+                trainer_id(ci, si),
+                profile.display(),
+                c.behaviour,
+                trial.0,
+                trial.1,
+                trial.2,
+            );
+        }
+    }
+    text
+}
+
+fn trainer_id(condition: usize, setting: usize) -> String {
+    format!("c{condition}-s{setting}")
+}
+
+/// One trial of one condition under one setting.
+struct Trial {
+    rmse_nm: f64,
+    peak_nm: f64,
+    floor_nm: Option<f64>,
 }
 
 /// Runs every condition (or those named in `--conditions`), setting and
@@ -151,90 +168,102 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         std::fs::create_dir_all(dir).with_context(|| format!("--traces {}", dir.display()))?;
     }
     tonus_ipc::signals::install();
-    let mut table: Vec<(Condition, Vec<Cell>)> = Vec::new();
-    let total = chosen.len() * SETTINGS.len() * TRIALS.len();
-    let mut done = 0;
+    // trials[condition][setting]: one per examiner.
+    let mut trials: Vec<Vec<Vec<Trial>>> = chosen
+        .iter()
+        .map(|_| SETTINGS.iter().map(|_| Vec::new()).collect())
+        .collect();
     let started = std::time::Instant::now();
-    for c in chosen {
-        let mut cells = Vec::new();
-        for (si, (_, ff, dob, hg)) in SETTINGS.iter().enumerate() {
-            let mut rmses = Vec::new();
-            let mut peaks = Vec::new();
-            let mut floors = Vec::new();
-            let last = si == SETTINGS.len() - 1;
-            for (ti, trial) in TRIALS.iter().enumerate() {
-                if tonus_ipc::signals::stop_requested() {
-                    anyhow::bail!("stopped");
-                }
-                let (session, opts) = ctx.generated_session(
-                    &work.join("session.toml"),
-                    &session_text(&profile, &c, (*ff, *dob, *hg), *trial),
-                    format!("{}-abl{done}", ctx.namespace),
-                )?;
-                // The final setting's traces: the drive's floor and the plots
-                // (the middle trial).
-                let trace_dir = last.then(|| work.clone());
-                let opts = RunOptions {
-                    trace_dir: trace_dir.clone(),
-                    ..opts
-                };
-                let summary = tonus_supervisor::run(&session, &opts)?;
-                let ctl = summary.trainers[0]
-                    .controller
-                    .clone()
-                    .context("no controller report")?;
-                let rmse = match c.family {
-                    // Spasticity in the stretching direction of its muscle only.
-                    Family::BicepsSpasticity => ctl.rmse_positive_nm[0],
-                    Family::TricepsSpasticity => ctl.rmse_negative_nm[0],
-                    _ => ctl.rmse_nm[0],
-                };
-                rmses.push(rmse);
-                // % of the peak desired torque over the same samples (as
-                // the paper's "red curve in Fig. 3"): the muscle torque alone
-                // cannot be it, 0.07 N·m would be 3.5 % of LR UPDRS 1's 2 N·m
-                // where the paper reports < 2.5 %.
-                peaks.push(match c.family {
-                    Family::BicepsSpasticity => ctl.peak_desired_positive_nm[0],
-                    Family::TricepsSpasticity => ctl.peak_desired_negative_nm[0],
-                    _ => ctl.peak_desired_positive_nm[0].max(ctl.peak_desired_negative_nm[0]),
-                });
-                if let Some(dir) = trace_dir {
-                    let file = trace_file(&work, c.label, ti);
-                    std::fs::rename(dir.join("elbow-1.csv"), &file)?;
-                    if matches!(
-                        c.family,
-                        Family::BicepsSpasticity | Family::TricepsSpasticity
-                    ) {
-                        floors.push(floor_of(&file, &elbow, c.family)?);
-                    }
-                }
-                done += 1;
-                if !json {
-                    progress::report(
-                        done,
-                        total,
-                        started,
-                        &format!("{}, {}", c.label, SETTINGS[si].0),
-                    );
-                }
-            }
-            let n = rmses.len() as f64;
-            let mean = rmses.iter().sum::<f64>() / n;
-            let sd = (rmses.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-            let peak = peaks.iter().sum::<f64>() / n;
-            cells.push(Cell {
-                rmse_nm: mean,
-                rmse_se_nm: sd / n.sqrt(),
-                error_pct: 100.0 * mean / peak,
-                peak_nm: peak,
-                trials_nm: rmses,
-                floor_nm: (!floors.is_empty())
-                    .then(|| floors.iter().sum::<f64>() / floors.len() as f64),
-            });
+    for (ti, trial) in TRIALS.iter().enumerate() {
+        if tonus_ipc::signals::stop_requested() {
+            anyhow::bail!("stopped");
         }
-        table.push((c, cells));
+        let (session, opts) = ctx.generated_session(
+            &work.join("session.toml"),
+            &session_text(&profile, &chosen, *trial),
+            format!("{}-abl{ti}", ctx.namespace),
+        )?;
+        // Every trainer's trace: the final setting's give the drive's floor
+        // and the plots.
+        let opts = RunOptions {
+            trace_dir: Some(work.clone()),
+            ..opts
+        };
+        let summary = tonus_supervisor::run(&session, &opts)?;
+        // A figure from a run with an incident is not the simulated
+        // device's: no trainer may have lost a role or its driver's report.
+        let lost: Vec<String> = summary
+            .incidents
+            .iter()
+            .map(|i| format!("{} {}: {}", i.trainer, i.role, i.what))
+            .chain(
+                summary
+                    .trainers
+                    .iter()
+                    .filter(|t| t.driver.is_none())
+                    .map(|t| format!("{}: no driver report", t.id)),
+            )
+            .collect();
+        if !lost.is_empty() {
+            anyhow::bail!("trial {ti}'s run was not whole: {}", lost.join("; "));
+        }
+        for (ci, c) in chosen.iter().enumerate() {
+            for (si, cell) in trials[ci].iter_mut().enumerate() {
+                let id = trainer_id(ci, si);
+                let ctl = summary
+                    .trainers
+                    .iter()
+                    .find(|t| t.id == id)
+                    .and_then(|t| t.controller.clone())
+                    .with_context(|| format!("no controller report of {}", c.label))?;
+                let trace = work.join(format!("{id}.csv"));
+                let floor_nm = if si == SETTINGS.len() - 1 {
+                    let file = trace_file(&work, c.label, ti);
+                    std::fs::rename(&trace, &file)?;
+                    match c.family {
+                        Family::BicepsSpasticity | Family::TricepsSpasticity => {
+                            Some(floor_of(&file, &elbow, c.family)?)
+                        }
+                        _ => None,
+                    }
+                } else {
+                    std::fs::remove_file(&trace)?;
+                    None
+                };
+                cell.push(Trial {
+                    // Spasticity in the stretching direction of its muscle only.
+                    rmse_nm: match c.family {
+                        Family::BicepsSpasticity => ctl.rmse_positive_nm[0],
+                        Family::TricepsSpasticity => ctl.rmse_negative_nm[0],
+                        _ => ctl.rmse_nm[0],
+                    },
+                    // % of the peak desired torque over the same samples (as
+                    // the paper's "red curve in Fig. 3"): the muscle torque
+                    // alone cannot be it, 0.07 N·m would be 3.5 % of LR UPDRS
+                    // 1's 2 N·m where the paper reports < 2.5 %.
+                    peak_nm: match c.family {
+                        Family::BicepsSpasticity => ctl.peak_desired_positive_nm[0],
+                        Family::TricepsSpasticity => ctl.peak_desired_negative_nm[0],
+                        _ => ctl.peak_desired_positive_nm[0].max(ctl.peak_desired_negative_nm[0]),
+                    },
+                    floor_nm,
+                });
+            }
+        }
+        if !json {
+            progress::report(
+                ti + 1,
+                TRIALS.len(),
+                started,
+                &format!("{} trainers", chosen.len() * SETTINGS.len()),
+            );
+        }
     }
+    let table: Vec<(Condition, Vec<Cell>)> = chosen
+        .iter()
+        .zip(&trials)
+        .map(|(c, settings)| (*c, settings.iter().map(|t| cell(t)).collect()))
+        .collect();
     if !json {
         progress::finish();
     }
@@ -356,6 +385,25 @@ const PALETTE: [RGBColor; 4] = [
     RGBColor(44, 160, 44),
     RGBColor(214, 39, 40),
 ];
+
+/// A setting's figures over its trials: mean RMSE with its standard error,
+/// as % of the mean peak.
+fn cell(trials: &[Trial]) -> Cell {
+    let n = trials.len() as f64;
+    let rmses: Vec<f64> = trials.iter().map(|t| t.rmse_nm).collect();
+    let mean = rmses.iter().sum::<f64>() / n;
+    let sd = (rmses.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    let peak = trials.iter().map(|t| t.peak_nm).sum::<f64>() / n;
+    let floors: Vec<f64> = trials.iter().filter_map(|t| t.floor_nm).collect();
+    Cell {
+        rmse_nm: mean,
+        rmse_se_nm: sd / n.sqrt(),
+        error_pct: 100.0 * mean / peak,
+        peak_nm: peak,
+        trials_nm: rmses,
+        floor_nm: (!floors.is_empty()).then(|| floors.iter().sum::<f64>() / floors.len() as f64),
+    }
+}
 
 fn trace_file(work: &Path, label: &str, trial: usize) -> PathBuf {
     work.join(format!(

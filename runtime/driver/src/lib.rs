@@ -528,6 +528,7 @@ impl Unit {
         } as u32;
         self.hb.cycles = self.cycles;
         self.hb.faults += u64::from(device_fault.is_some());
+        self.hb.flags |= Heartbeat::FLAG_ENDED;
         self.publish_hb()?;
         Ok(DriverReport {
             role: "driver".into(),

@@ -328,6 +328,9 @@ impl Heartbeat {
     pub const FLAG_READY: u32 = 2;
     /// Driver: the latched fault is an e-stop (only a person re-enables it).
     pub const FLAG_ESTOPPED: u32 = 4;
+    /// The role's loop has ended and its output is off: it is writing its
+    /// report and closing its ports, then exits.
+    pub const FLAG_ENDED: u32 = 8;
 }
 
 #[cfg(test)]

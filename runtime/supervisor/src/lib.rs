@@ -475,33 +475,28 @@ fn reap(p: &mut Incarnation, timeout: Duration) {
     }
 }
 
-/// How long a stopping role may take to write what it must before it is
-/// killed: a controller writing a long trace needs seconds (its output is
-/// already off, the driver stopped first); the others only their report.
-const STOP_GRACE: Duration = Duration::from_millis(800);
-const TRACE_WRITE_GRACE: Duration = Duration::from_secs(60);
-/// The behaviour host's: its report waits for its control thread, which
-/// runs at nice 10 and, beside a compile, can take seconds to be scheduled
-/// (loaded runs lost a group host's reports, killed after 800 ms). Its
-/// output is long off by then (the driver stopped first).
-const HOST_STOP_GRACE: Duration = Duration::from_secs(5);
-
-fn stop_group(group: &mut Group, tracing: bool) {
-    // Driver first: its output goes off before the controller stops commanding.
-    for (_, slot) in group.slots.iter_mut() {
-        let grace = match slot.role {
-            Role::Controller if tracing => TRACE_WRITE_GRACE,
-            Role::BehaviourHost => HOST_STOP_GRACE,
-            _ => STOP_GRACE,
-        };
-        slot.restart_at = None;
-        if let Some(inc) = slot.current.as_mut() {
-            if inc.status.is_none() {
+/// Stops every group's roles: the drivers first (their outputs go off
+/// before any controller stops commanding), then the controllers, then the
+/// behaviour hosts; each role of every group is signalled at once and then
+/// given its grace (`policy::stop_grace`), so a session of many groups
+/// stops in the time of its slowest group, not of their sum.
+fn stop_groups(groups: &mut [Group], tracing: bool) {
+    for role in ROLES {
+        let signalled = Instant::now();
+        for group in groups.iter_mut() {
+            let slot = &mut group.slots[role];
+            slot.restart_at = None;
+            if let Some(inc) = slot.current.as_mut().filter(|i| i.status.is_none()) {
                 // A stopped (SIGSTOP) process cannot act on SIGTERM.
                 signal(&inc.child, libc::SIGCONT);
                 signal(&inc.child, libc::SIGTERM);
             }
-            reap(inc, grace);
+        }
+        for group in groups.iter_mut() {
+            let grace = policy::stop_grace(role, tracing, group.members.len());
+            if let Some(inc) = group.slots[role].current.as_mut() {
+                reap(inc, grace.saturating_sub(signalled.elapsed()));
+            }
         }
     }
 }
@@ -907,9 +902,7 @@ fn start_groups(
             match spawn_role(opts, &first, groups[g].cpu) {
                 Ok(p) => groups[g].slots[role].current = Some(p),
                 Err(e) => {
-                    for group in groups.iter_mut() {
-                        stop_group(group, opts.trace_dir.is_some());
-                    }
+                    stop_groups(groups, opts.trace_dir.is_some());
                     for run in runs.iter_mut() {
                         stop_recorder(run);
                     }
@@ -1180,9 +1173,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         &ports,
         status,
     );
-    for group in groups.iter_mut() {
-        stop_group(group, opts.trace_dir.is_some());
-    }
+    stop_groups(&mut groups, opts.trace_dir.is_some());
     for run in runs.iter_mut() {
         stop_recorder(run);
     }
@@ -1753,7 +1744,19 @@ fn failure(
     }
     let quiet = now.duration_since(slot.last_hb_change);
     let heard = slot.last_hb_change > inc.started;
-    if !policy::hung(heard, quiet, now.duration_since(inc.started)) {
+    // Its loop over and its output off, closing its ports: it is let finish.
+    let pid = inc.child.id();
+    let ended = group.members.iter().all(|&m| {
+        let hb = &runs[m].last_hb[role];
+        hb.pid == pid && hb.flags & Heartbeat::FLAG_ENDED != 0
+    });
+    let alive = now.duration_since(inc.started);
+    if !policy::hung(
+        heard,
+        quiet,
+        alive,
+        ended.then_some((role, group.members.len())),
+    ) {
         return None;
     }
     signal(&inc.child, libc::SIGKILL);

@@ -13,7 +13,11 @@
 //!   In a group, the trainer whose plugin took the host down (its exit code
 //!   says which) gets the safe behaviour at once, the others what they ran.
 //! - A role is hung when its heartbeat has not advanced for [`HUNG_AFTER`],
-//!   or, never heard since its start, for [`STARTUP_GRACE`].
+//!   or, never heard since its start, for [`STARTUP_GRACE`]. A role that
+//!   said its loop has ended (its output off, closing its ports) is hung
+//!   only once its [`stop_grace`] has passed: closing a group's ports takes
+//!   tens of ms per trainer, more than [`HUNG_AFTER`] for a group of 16.
+//! - A role asked to stop is killed once its [`stop_grace`] has passed.
 //! - A driver whose command watchdog latched its output off (a stalled
 //!   controller, not an e-stop) is re-enabled once the latch has lasted
 //!   [`REENABLE_AFTER`] and the controller is answering again (its
@@ -21,6 +25,7 @@
 //!   controller re-enables its driver as soon as it says it is ready.
 
 use std::time::Duration;
+use tonus_roles::Role;
 
 /// The first restart's delay.
 pub const FIRST_BACKOFF: Duration = Duration::from_millis(100);
@@ -85,10 +90,41 @@ pub fn safe_at_restart(members: usize, blamed: Option<usize>, crash_loop: bool) 
         .collect()
 }
 
+/// How long a stopping role (or one that said its loop ended) may take to
+/// write what it must and close its ports before it is killed: a controller
+/// writing a long trace needs seconds (its output is already off, the
+/// driver stopped first); a behaviour host's report waits for its control
+/// thread, which runs at nice 10 and, beside a compile, can take seconds to
+/// be scheduled (loaded runs lost a group host's reports, killed after
+/// 800 ms); the others only their report. Each trainer of a group adds its
+/// ports' closing: 30 to 50 ms each in a debug build on this machine (a
+/// driver of 16 took 570 to 730 ms to drop its nodes, and was killed as
+/// hung at 500 ms), allowed [`STOP_GRACE_PER_TRAINER`].
+pub fn stop_grace(role: Role, tracing: bool, trainers: usize) -> Duration {
+    let base = match role {
+        Role::Controller if tracing => TRACE_WRITE_GRACE,
+        Role::BehaviourHost => HOST_STOP_GRACE,
+        _ => STOP_GRACE,
+    };
+    base + STOP_GRACE_PER_TRAINER * trainers as u32
+}
+
+/// A stopping driver's or controller's grace (beside its trainers').
+pub const STOP_GRACE: Duration = Duration::from_millis(800);
+/// A stopping controller's that writes traces.
+pub const TRACE_WRITE_GRACE: Duration = Duration::from_secs(60);
+/// A stopping behaviour host's.
+pub const HOST_STOP_GRACE: Duration = Duration::from_secs(5);
+/// What each trainer of a group adds to its roles' grace.
+pub const STOP_GRACE_PER_TRAINER: Duration = Duration::from_millis(150);
+
 /// Is a role hung? `heard`: its heartbeat advanced since its start;
-/// `quiet`: since it last advanced; `alive`: since its start.
-pub fn hung(heard: bool, quiet: Duration, alive: Duration) -> bool {
-    if heard {
+/// `quiet`: since it last advanced; `alive`: since its start; `ended`: the
+/// trainers of a role that said its loop has ended.
+pub fn hung(heard: bool, quiet: Duration, alive: Duration, ended: Option<(Role, usize)>) -> bool {
+    if let Some((role, trainers)) = ended {
+        quiet > stop_grace(role, false, trainers)
+    } else if heard {
         quiet > HUNG_AFTER
     } else {
         alive > STARTUP_GRACE
@@ -162,11 +198,23 @@ mod tests {
     #[test]
     fn a_role_is_hung_after_half_a_second_of_silence_or_ten_unheard_seconds() {
         let ms = Duration::from_millis;
-        assert!(!hung(true, ms(500), ms(60_000)));
-        assert!(hung(true, ms(501), ms(600)));
+        assert!(!hung(true, ms(500), ms(60_000), None));
+        assert!(hung(true, ms(501), ms(600), None));
         // Never heard: its start may take its time, up to the grace.
-        assert!(!hung(false, ms(9_000), ms(9_000)));
-        assert!(hung(false, ms(10_001), ms(10_001)));
+        assert!(!hung(false, ms(9_000), ms(9_000), None));
+        assert!(hung(false, ms(10_001), ms(10_001), None));
+    }
+
+    #[test]
+    fn a_role_whose_loop_ended_has_its_groups_grace_to_exit() {
+        let ms = Duration::from_millis;
+        let driver_of = |n| Some((Role::Driver, n));
+        // A driver of 16 closing its ports: 800 + 16 x 150 ms.
+        assert!(!hung(true, ms(3_200), ms(9_000), driver_of(16)));
+        assert!(hung(true, ms(3_201), ms(9_000), driver_of(16)));
+        assert!(hung(true, ms(951), ms(9_000), driver_of(1)));
+        assert_eq!(stop_grace(Role::BehaviourHost, false, 4), ms(5_600));
+        assert_eq!(stop_grace(Role::Controller, true, 1), ms(60_150));
     }
 
     #[test]

@@ -49,8 +49,12 @@ pub struct Options {
 const RATE_HZ: f64 = 1000.0;
 /// A trainer's behaviour is swapped every 4 to 12 s (uniform).
 const SWAP_EVERY_S: (f64, f64) = (4.0, 12.0);
-/// A fault comes 6 to 14 s (uniform) after the last one recovered.
-const CHAOS_EVERY_S: (f64, f64) = (6.0, 14.0);
+/// A fault comes 3 to 7 s (uniform) after the last one recovered: a minute
+/// holds at least three whatever the draw (the warm-up ends about 10 s in,
+/// the quiet end starts 8 s before the end, and a recovery takes 1 to 2 s,
+/// up to 10 on a machine that withholds its CPUs), and a longer soak about
+/// one every 6 s.
+const CHAOS_EVERY_S: (f64, f64) = (3.0, 7.0);
 /// Nothing is swapped or injected in the session's last seconds, so the last
 /// fault has recovered when it ends.
 const QUIET_END_S: f64 = 8.0;
@@ -1451,7 +1455,7 @@ fn print_report(r: &Report) {
         r.trainers_count,
         r.minutes,
         if r.chaos {
-            ", faults injected into trainer-1 every 6-14 s after the last recovered"
+            ", faults injected into trainer-1 every 3-7 s after the last recovered"
         } else {
             ""
         },
