@@ -307,21 +307,13 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
         std::thread::sleep(Duration::from_millis(200));
     }
 
-    // Recording host b's trainer from here, while it is e-stopped below.
+    // Recording host b's trainer from here, while it is e-stopped below,
+    // until the test ends it (Ctrl-C) once the e-stop has latched.
     let recording = sb.dir.join("remote-{host}-{trainer}.mcap");
     let recorder = sb
         .tonus()
         .env("TONUS_NAMESPACE", &ns_c)
-        .args([
-            "record",
-            "--remote",
-            &eb,
-            "--trainer",
-            "host-b/b-1",
-            "--duration",
-            "6",
-            "-o",
-        ])
+        .args(["record", "--remote", &eb, "--trainer", "host-b/b-1", "-o"])
         .arg(&recording)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -385,6 +377,12 @@ fn a_station_runs_the_trainers_of_two_hosts_over_zenoh() {
     std::thread::sleep(Duration::from_secs(2));
     let (code, body) = http(&st, "POST", "/api/remote/host-b/b-1/estop", None, "{}");
     assert_eq!(code, 200, "{body}");
+    wait(Duration::from_secs(10), "b-1 latched by its e-stop", || {
+        status_in(&sb, &ns_b)["trainers"][0]["state"] == "fault"
+    });
+    // The bridge publishes the latch with its next heartbeat (every 100 ms).
+    std::thread::sleep(Duration::from_secs(1));
+    unsafe { libc::kill(recorder.id() as i32, libc::SIGINT) };
 
     // The recording: the channels and metadata of a local one (read by the
     // official reader), host b's states in order, and the e-stop among its

@@ -241,3 +241,64 @@ fn a_folder_of_profiles_is_used_when_given() {
     );
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
+
+/// The children of process `pid` (every thread's).
+fn children(pid: u32) -> Vec<u32> {
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return Vec::new();
+    };
+    tasks
+        .flatten()
+        .filter_map(|t| std::fs::read_to_string(t.path().join("children")).ok())
+        .flat_map(|c| {
+            c.split_whitespace()
+                .filter_map(|p| p.parse().ok())
+                .collect::<Vec<u32>>()
+        })
+        .collect()
+}
+
+/// A role the supervisor restarts has the start-up grace (10 s) before its
+/// first heartbeat, as at the session's start, not the 500 ms of a running
+/// role: the behaviour host is killed, its successor is held (SIGSTOP) from
+/// its fork for 1.5 s, and it is not killed as hung.
+#[test]
+fn a_restarted_role_has_the_start_up_grace_before_its_first_heartbeat() {
+    let sb = Sandbox::new("restartgrace");
+    let session = sb.write(
+        "s.toml",
+        &common::elbow_session("realtime", "name = \"lead-pipe\"", &common::examiner(1000)),
+    );
+    let child = start(&sb, &session);
+    let before = status_when(&sb, "elbow-1", active);
+    let host = before["processes"]["behaviour_host"].as_u64().unwrap() as u32;
+    let supervisor = child.id();
+    let old = children(supervisor);
+    unsafe { libc::kill(host as i32, libc::SIGKILL) };
+    let started = std::time::Instant::now();
+    let successor = loop {
+        if let Some(p) = children(supervisor).into_iter().find(|p| !old.contains(p)) {
+            unsafe { libc::kill(p as i32, libc::SIGSTOP) };
+            break p;
+        }
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(10),
+            "no new behaviour host within 10 s"
+        );
+        std::thread::sleep(std::time::Duration::from_micros(200));
+    };
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    unsafe { libc::kill(successor as i32, libc::SIGCONT) };
+    status_when(&sb, "elbow-1", |t| {
+        active(t) && t["processes"]["behaviour_host"] == successor
+    });
+    let v = interrupt(child);
+    let t = &v["trainers"][0];
+    assert_eq!(t["restarts"], 1, "{v}");
+    assert!(
+        !v["incidents"].to_string().contains("hung"),
+        "{}",
+        v["incidents"]
+    );
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}

@@ -75,11 +75,13 @@ fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
         // Not the bench's label alone: an off dropout ended as a stall ends
         // (resumed by the driver itself, or, when the driver had resumed
         // three times in the ten seconds before, re-enabled by the
-        // supervisor (the 10 s, and the 250 ms a resume may come after its
-        // trip): a machine that stalls that often is not fit to run a
+        // supervisor: a machine that stalls that often is not fit to run a
         // person alone), a fall-back is short (a stall, not a host that was
         // gone: the reference timeout's 20 ms, and under the driver's resume
-        // window).
+        // window). The driver counts a resume at the cycle it began to ramp
+        // back, inside its interval, against the cycle it would resume this
+        // one, inside this interval: every resume it counted is an interval
+        // that ended after 10 s before this one began.
         match x["kind"].as_str() {
             Some("off") if x["way_back"] == "resumed" => {}
             Some("off") => {
@@ -87,7 +89,11 @@ fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
                 let resumed_before = dropouts
                     .iter()
                     .filter(|y| y["kind"] == "off" && y["way_back"] == "resumed")
-                    .filter(|y| (start - 10.25..start).contains(&y["start_s"].as_f64().unwrap()))
+                    .filter(|y| {
+                        let y_start = y["start_s"].as_f64().unwrap();
+                        let y_end = y_start + y["length_ms"].as_f64().unwrap() / 1000.0;
+                        y_start < start && y_end > start - 10.0
+                    })
                     .count();
                 assert!(
                     x["way_back"] == "re-enabled"

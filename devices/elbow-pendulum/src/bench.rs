@@ -13,6 +13,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 use tonus_bench_kit::plot::{self, Panel, Series, read_csv, stacked};
 use tonus_bench_kit::{Context, PaperBench, Scratch, progress};
+use tonus_config::{Clock, SessionFile, Table, TrainerEntry, table};
 use tonus_ipc::{Namespace, topics};
 use tonus_messages::SwapStatus;
 use tonus_models::Oscillator;
@@ -111,15 +112,17 @@ fn entries(condition: &str, mass: f64, length: f64) -> Vec<(String, Value)> {
     e
 }
 
-fn behaviour_toml(e: &[(String, Value)]) -> String {
-    let mut s = String::from("name = \"assistance\"\n");
-    for (k, v) in e {
-        match v {
-            Value::Number(n) => s += &format!("{k} = {n}\n"),
-            Value::Text(t) => s += &format!("{k} = \"{t}\"\n"),
-        }
-    }
-    s
+/// The behaviour's parameters of a trial as a session's table.
+fn behaviour_table(e: &[(String, Value)]) -> Table {
+    e.iter()
+        .map(|(k, v)| {
+            let v = match v {
+                Value::Number(n) => (*n).into(),
+                Value::Text(t) => t.as_str().into(),
+            };
+            (k.clone(), v)
+        })
+        .collect()
 }
 
 /// Runs one participant's sequence; returns the trials and the trace.
@@ -138,18 +141,30 @@ fn session(
     let (mass, length) = PARTICIPANTS[index];
     let profile = ctx.profile("elbow-pendulum.toml")?;
     let total_s = trial_s * sequence.len() as f64;
-    let text = format!(
-        "[session]\nname = \"assistance-bench\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"p{index}\"\nprofile = \"{}\"\n\n\
-         [trainer.behaviour]\n{}\n[trainer.operator]\nkind = \"participant\"\nbody_mass_kg = {mass}\nforearm_length_m = {length}\n\
-         damping_ratio = {DAMPING_RATIO}\nduration_s = {total_s}\n",
-        profile.display(),
-        behaviour_toml(&entries(&sequence[0], mass, length))
+    let file = SessionFile::of(
+        "assistance-bench",
+        Clock::Lockstep,
+        vec![
+            TrainerEntry::new(
+                &format!("p{index}"),
+                &profile.display().to_string(),
+                "assistance",
+            )
+            .behaviour_table(behaviour_table(&entries(&sequence[0], mass, length)))
+            .operator(table([
+                ("kind", "participant".into()),
+                ("body_mass_kg", mass.into()),
+                ("forearm_length_m", length.into()),
+                ("damping_ratio", DAMPING_RATIO.into()),
+                ("duration_s", total_s.into()),
+            ])),
+        ],
     );
     let dir = work.join(format!("p{index}"));
     std::fs::create_dir_all(&dir)?;
     let base = format!("{}-asb{index}", ctx.namespace);
     let trainer = format!("p{index}");
-    let (loaded, opts) = ctx.generated_session(&dir.join("session.toml"), &text, base.clone())?;
+    let (loaded, opts) = ctx.generated_session(&dir.join("session.toml"), &file, base.clone())?;
     let cycles_per_trial = (trial_s * 1000.0).round() as u64;
     // Device time waits at each boundary until its swap is asked: the
     // first here, each next one in the swap before it.

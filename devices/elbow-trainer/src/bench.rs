@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tonus_bench_kit::plot::{Panel, Series, read_csv, stacked};
 use tonus_bench_kit::{Context, PaperBench, progress};
+use tonus_config::{Clock, Isolation, SessionFile, TrainerEntry, table};
 use tonus_supervisor::RunOptions;
 
 /// `tonus bench ablation`.
@@ -93,32 +94,40 @@ struct Cell {
 /// They run in execution groups: a trainer's simulation, controller and
 /// behaviour are its own whatever shares its processes (`tests/groups.rs`),
 /// and 60 trainers in four groups cost a fraction of 60 sessions.
-fn session_text(profile: &Path, chosen: &[Condition], trial: (f64, f64, f64)) -> String {
-    let mut text = String::from(
-        "[session]\nname = \"ablation\"\nclock = \"lockstep\"\nisolation = \"group\"\n",
-    );
+fn session_file(profile: &Path, chosen: &[Condition], trial: (f64, f64, f64)) -> SessionFile {
+    let mut trainers = Vec::new();
     for (ci, c) in chosen.iter().enumerate() {
-        let choices: String = c
-            .choices
-            .iter()
-            .map(|(k, v)| format!("{k} = \"{v}\"\n"))
-            .collect();
         for (si, (_, ff, dob, hg)) in SETTINGS.iter().enumerate() {
-            text += &format!(
-                "\n[[trainer]]\nid = \"{}\"\nprofile = \"{}\"\n\n\
-                 [trainer.behaviour]\nname = \"{}\"\n{choices}\n[trainer.operator]\nkind = \"examiner\"\nstretch_time_s = {}\n\
-                 stiffness_nm_per_rad = {}\ndamping_nms_per_rad = {}\nhold_s = 0.5\nrest_s = 0.5\nrepetitions = 1\n\n\
-                 [trainer.controller]\nfeedforward = {ff}\ndisturbance_observer = {dob}\nhigh_gain = {hg}\n",
-                trainer_id(ci, si),
-                profile.display(),
+            let mut entry = TrainerEntry::new(
+                &trainer_id(ci, si),
+                &profile.display().to_string(),
                 c.behaviour,
-                trial.0,
-                trial.1,
-                trial.2,
+            );
+            for (k, v) in c.choices {
+                entry = entry.set(k, *v);
+            }
+            trainers.push(
+                entry
+                    .operator(table([
+                        ("kind", "examiner".into()),
+                        ("stretch_time_s", trial.0.into()),
+                        ("stiffness_nm_per_rad", trial.1.into()),
+                        ("damping_nms_per_rad", trial.2.into()),
+                        ("hold_s", 0.5.into()),
+                        ("rest_s", 0.5.into()),
+                        ("repetitions", 1.into()),
+                    ]))
+                    .controller(table([
+                        ("feedforward", (*ff).into()),
+                        ("disturbance_observer", (*dob).into()),
+                        ("high_gain", (*hg).into()),
+                    ])),
             );
         }
     }
-    text
+    let mut file = SessionFile::of("ablation", Clock::Lockstep, trainers);
+    file.session.isolation_written = Some(Isolation::Group);
+    file
 }
 
 fn trainer_id(condition: usize, setting: usize) -> String {
@@ -180,7 +189,7 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         }
         let (session, opts) = ctx.generated_session(
             &work.join("session.toml"),
-            &session_text(&profile, &chosen, *trial),
+            &session_file(&profile, &chosen, *trial),
             format!("{}-abl{ti}", ctx.namespace),
         )?;
         // Every trainer's trace: the final setting's give the drive's floor

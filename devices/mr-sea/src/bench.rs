@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tonus_bench_kit::plot::read_csv;
 use tonus_bench_kit::{Context, PaperBench, plot, progress};
+use tonus_config::{Clock, SessionFile, Table, TrainerEntry, table};
 use tonus_supervisor::RunOptions;
 
 /// `tonus bench mr-sea`.
@@ -44,27 +45,37 @@ fn profile_path(ctx: &Context) -> anyhow::Result<PathBuf> {
     ctx.profile("mr-sea.toml")
 }
 
+/// A behaviour: its plugin's name and its parameters.
+pub type Behaviour = (&'static str, Table);
+
 /// Runs one trial.
 pub fn trial(
     ctx: &Context,
     work: &Path,
     tag: &str,
-    behaviour: &str,
-    hand: &str,
-    controller: &str,
+    behaviour: &Behaviour,
+    hand: Table,
+    controller: Table,
     seconds: f64,
 ) -> anyhow::Result<Trial> {
     let profile = profile_path(ctx)?;
-    let text = format!(
-        "[session]\nname = \"mr-sea-bench\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"mr-sea\"\nprofile = \"{}\"\n\n\
-         [trainer.behaviour]\n{behaviour}\n\n[trainer.operator]\nkind = \"hand\"\nduration_s = {seconds}\n{hand}\n\n[trainer.controller]\n{controller}\n",
-        profile.display()
+    let mut operator = table([("kind", "hand".into()), ("duration_s", seconds.into())]);
+    operator.extend(hand);
+    let file = SessionFile::of(
+        "mr-sea-bench",
+        Clock::Lockstep,
+        vec![
+            TrainerEntry::new("mr-sea", &profile.display().to_string(), behaviour.0)
+                .behaviour_table(behaviour.1.clone())
+                .operator(operator)
+                .controller(controller),
+        ],
     );
     let dir = work.join(tag);
     std::fs::create_dir_all(&dir)?;
     let (session, opts) = ctx.generated_session(
         &dir.join("session.toml"),
-        &text,
+        &file,
         format!("{}-mrs{}", ctx.namespace, tag.replace('.', "")),
     )?;
     let opts = RunOptions {
@@ -208,7 +219,11 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
     };
     // A measurement is only a figure of the controller if the driver never
     // took the output away.
-    let measure = |tag: &str, behaviour: &str, hand: &str, controller: &str, seconds: f64| {
+    let measure = |tag: &str,
+                   behaviour: &Behaviour,
+                   hand: Table,
+                   controller: Table,
+                   seconds: f64| {
         let t = trial(ctx, &work, tag, behaviour, hand, controller, seconds)?;
         if t.faults > 0 {
             anyhow::bail!(
@@ -219,11 +234,12 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         Ok(t.trace)
     };
     // 1. Zero-force mode under sines (Table II).
+    let transparency: Behaviour = ("transparency", Table::new());
     let zf = measure(
         "zf",
-        "name = \"transparency\"",
-        "pattern = \"sines\"",
-        "",
+        &transparency,
+        table([("pattern", "sines".into())]),
+        Table::new(),
         24.0,
     )?;
     let resisting: Vec<f64> = zf["estimated_force_n"].iter().map(|f| -f).collect();
@@ -235,9 +251,14 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
     // 2. Backdrive at 10 cm/s.
     let bd = measure(
         "bd",
-        "name = \"transparency\"",
-        "pattern = \"constant-speed\"\npeak_speed_m_s = 0.1\namplitude_m = 0.015\nstiffness_n_per_m = 3000",
-        "",
+        &transparency,
+        table([
+            ("pattern", "constant-speed".into()),
+            ("peak_speed_m_s", 0.1.into()),
+            ("amplitude_m", 0.015.into()),
+            ("stiffness_n_per_m", 3000.0.into()),
+        ]),
+        Table::new(),
         8.0,
     )?;
     let backdrive_cruise = an::max_force_at_speed(
@@ -253,10 +274,22 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
     let mut curves = Vec::new();
     for (i, r) in KV_OVER_KS.iter().enumerate() {
         let kv = r * ks;
-        let beh =
-            format!("name = \"virtual-spring\"\nstiffness_n_per_m = {kv}\nrest_position_m = 0.0");
-        let hand = "pattern = \"mixed\"\namplitude_m = 0.01\nstiffness_n_per_m = 1500";
-        let t = measure(&format!("s{i}"), &beh, hand, "gain_scheduling = true", 24.0)?;
+        let beh: Behaviour = (
+            "virtual-spring",
+            table([
+                ("stiffness_n_per_m", kv.into()),
+                ("rest_position_m", 0.0.into()),
+            ]),
+        );
+        let hand = || {
+            table([
+                ("pattern", "mixed".into()),
+                ("amplitude_m", 0.01.into()),
+                ("stiffness_n_per_m", 1500.0.into()),
+            ])
+        };
+        let scheduling = |on: bool| table([("gain_scheduling", on.into())]);
+        let t = measure(&format!("s{i}"), &beh, hand(), scheduling(true), 24.0)?;
         let sched = an::stiffness_response(
             &t["position_m"][SKIP..],
             &t["estimated_force_n"][SKIP..],
@@ -288,13 +321,7 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         let model_low = linear(profile.motor.compensated_low_hz.get());
         let model_high = linear(profile.motor.compensated_high_hz.get());
         step(&format!("k_V {r} k_S scheduled"));
-        let t = measure(
-            &format!("f{i}"),
-            &beh,
-            hand,
-            "gain_scheduling = false",
-            24.0,
-        )?;
+        let t = measure(&format!("f{i}"), &beh, hand(), scheduling(false), 24.0)?;
         let fixed = an::stiffness_response(
             &t["position_m"][SKIP..],
             &t["estimated_force_n"][SKIP..],
@@ -307,8 +334,12 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
             &work,
             &format!("r{i}"),
             &beh,
-            "pattern = \"step-release\"\nforce_n = 8\nrelease_s = 1.0",
-            "gain_scheduling = true",
+            table([
+                ("pattern", "step-release".into()),
+                ("force_n", 8.0.into()),
+                ("release_s", 1.0.into()),
+            ]),
+            scheduling(true),
             4.0,
         )?;
         let (ts, x) = (&rel.trace["time_s"], &rel.trace["position_m"]);

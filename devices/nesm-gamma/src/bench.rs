@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tonus_bench_kit::plot::{Panel, Series, stacked};
 use tonus_bench_kit::{Context, PaperBench, Scratch, progress};
+use tonus_config::{Clock, SessionFile, Table, TrainerEntry, table};
 use tonus_control::offline::median;
 use tonus_control::spectral::Welch;
 use tonus_supervisor::RunOptions;
@@ -93,21 +94,25 @@ fn trial(
     ctx: &Context,
     work: &Path,
     tag: &str,
-    behaviour: &str,
-    operator: &str,
+    behaviour: (&str, Table),
+    operator: Table,
 ) -> anyhow::Result<Run> {
     let profile = ctx.profile("nesm-gamma.toml")?;
-    let text = format!(
-        "[session]\nname = \"nesm-bench\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"nesm\"\nprofile = \"{}\"\n\n\
-         [trainer.behaviour]\n{behaviour}\n\n[trainer.operator]\n{operator}\n",
-        profile.display()
+    let file = SessionFile::of(
+        "nesm-bench",
+        Clock::Lockstep,
+        vec![
+            TrainerEntry::new("nesm", &profile.display().to_string(), behaviour.0)
+                .behaviour_table(behaviour.1)
+                .operator(operator),
+        ],
     );
     let dir = work.join(tag);
     std::fs::create_dir_all(&dir)?;
     let record = dir.join("run.mcap");
     let (session, opts) = ctx.generated_session(
         &dir.join("session.toml"),
-        &text,
+        &file,
         format!("{}-nesm{tag}", ctx.namespace),
     )?;
     let opts = RunOptions {
@@ -173,7 +178,19 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         progress::report(done, total, started, what);
         done += 1;
     };
-    let locked = "kind = \"locked\"\nduration_s = 2.0\npose_deg = [20.0, 40.0, -20.0, -60.0]";
+    let locked = |duration_s: f64| {
+        table([
+            ("kind", "locked".into()),
+            ("duration_s", duration_s.into()),
+            ("pose_deg", vec![20.0, 40.0, -20.0, -60.0].into()),
+        ])
+    };
+    let elbow_signal = |parameters: Table| {
+        let mut p = table([("joints", vec!["eF/E"].into())]);
+        p.extend(parameters);
+        ("torque-signal", p)
+    };
+    let transparency = || ("transparency", Table::new());
 
     // Step, elbow, 2 to 5 N·m, output locked (Fig. 8b).
     progress("step");
@@ -181,8 +198,12 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         ctx,
         work,
         "step",
-        "name = \"torque-signal\"\njoints = [\"eF/E\"]\nbase_nm = 2.0\nstep_nm = 5.0\nstep_at_s = 1.0",
-        locked,
+        elbow_signal(table([
+            ("base_nm", 2.0.into()),
+            ("step_nm", 5.0.into()),
+            ("step_at_s", 1.0.into()),
+        ])),
+        locked(2.0),
     )?;
     let at = step.time_s.iter().position(|t| *t >= 1.0).unwrap_or(0);
     let e: Vec<f64> = step.estimated.iter().map(|x| x[ELBOW]).collect();
@@ -209,8 +230,14 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         ctx,
         work,
         "chirp",
-        "name = \"torque-signal\"\njoints = [\"eF/E\"]\nchirp_amplitude_nm = 1.0\nchirp_start_hz = 0.01\nchirp_end_hz = 10.0\nchirp_duration_s = 60.0\nchirp_at_s = 0.5",
-        "kind = \"locked\"\nduration_s = 60.5\npose_deg = [20.0, 40.0, -20.0, -60.0]",
+        elbow_signal(table([
+            ("chirp_amplitude_nm", 1.0.into()),
+            ("chirp_start_hz", 0.01.into()),
+            ("chirp_end_hz", 10.0.into()),
+            ("chirp_duration_s", 60.0.into()),
+            ("chirp_at_s", 0.5.into()),
+        ])),
+        locked(60.5),
     )?;
     let (cd, ce): (Vec<f64>, Vec<f64>) = chirp
         .desired
@@ -244,8 +271,8 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         ctx,
         work,
         "transp",
-        "name = \"transparency\"",
-        "kind = \"metronome\"",
+        transparency(),
+        table([("kind", "metronome".into())]),
     )?;
     let freqs: Vec<f64> = (1..=10).map(|i| 0.2 * i as f64).collect();
     let mut start = 0.0;
@@ -279,10 +306,13 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
                 ctx,
                 work,
                 &format!("{task}{bpm}"),
-                "name = \"transparency\"",
-                &format!(
-                    "kind = \"{task}\"\nbpm = {bpm}\ncycles = 10\npose_deg = [25.0, 45.0, -30.0, -50.0]"
-                ),
+                transparency(),
+                table([
+                    ("kind", task.into()),
+                    ("bpm", bpm.into()),
+                    ("cycles", 10.into()),
+                    ("pose_deg", vec![25.0, 45.0, -30.0, -50.0].into()),
+                ]),
             )?;
             let period = 60.0 / bpm;
             let mut per_joint = Vec::new();

@@ -33,6 +33,9 @@ pub use schema::{
     Clock, DEFAULT_GROUP_SIZE, DeviceSection, ISOLATED_UP_TO, Isolation, MAX_GROUP_SIZE,
     ProfileHeader, RealtimeMode, SessionFile, SessionSection, TrainerEntry, table,
 };
+/// A table of a session built in code (a behaviour's parameters, an
+/// operator, a controller's overrides), as [`table`] makes one.
+pub use toml::Table;
 
 use core::fmt;
 use core::ops::Range;

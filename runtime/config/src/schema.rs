@@ -541,6 +541,19 @@ impl TrainerEntry {
         self.operator = Some(operator);
         self
     }
+
+    /// `[trainer.controller]`: overrides of the profile's controller, as the
+    /// device's schema names them.
+    pub fn controller(mut self, controller: toml::Table) -> Self {
+        self.controller = Some(controller);
+        self
+    }
+
+    /// The behaviour's parameters, beside its `name`.
+    pub fn behaviour_table(mut self, parameters: toml::Table) -> Self {
+        self.behaviour.extend(parameters);
+        self
+    }
 }
 
 impl SessionFile {

@@ -1584,10 +1584,14 @@ fn watch(
             let command = command_of(opts, clock, duration_s, group, runs, role);
             let inc = spawn_role(opts, &command, group.cpu)?;
             let slot = &mut group.slots[role];
+            // Not heard since its start until its own heartbeat comes: the
+            // start-up grace, not the 500 ms of a running role (a restarted
+            // host that took 506 ms to lock its memory beside a build was
+            // killed as hung).
+            slot.last_hb_change = inc.started;
             if let Some(old) = slot.current.replace(inc) {
                 slot.past.push(old);
             }
-            slot.last_hb_change = Instant::now();
             for &m in &group.members {
                 runs[m].restarts += 1;
                 if role == Role::Driver {

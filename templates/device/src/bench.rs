@@ -7,6 +7,7 @@ use crate::profile::__Type__Profile;
 use std::process::ExitCode;
 use tonus_bench_kit::plot::read_csv;
 use tonus_bench_kit::{Context, PaperBench, Scratch};
+use tonus_config::{Clock, SessionFile, TrainerEntry, table};
 use tonus_supervisor::RunOptions;
 
 /// `tonus bench __name__`.
@@ -43,17 +44,24 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         .and_then(|src| __Type__Profile::load(&src))
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let scratch = Scratch::new("__name__-bench", format!("{}-__crate__", ctx.namespace))?;
-    let text = format!(
-        "[session]\nname = \"__name__-bench\"\nclock = \"lockstep\"\n\n[[trainer]]\nid = \"__name__\"\nprofile = \"{}\"\n\n\
-         [trainer.behaviour]\nname = \"torque-signal\"\njoints = [\"{}\"]\nbase_nm = 0.0\nstep_nm = {}\nstep_at_s = {STEP_AT_S}\n\n\
-         [trainer.operator]\nkind = \"clamp\"\nduration_s = {DURATION_S}\n",
-        path.display(),
-        profile.joint.name,
-        options.step_nm
+    let file = SessionFile::of(
+        "__name__-bench",
+        Clock::Lockstep,
+        vec![
+            TrainerEntry::new("__name__", &path.display().to_string(), "torque-signal")
+                .set("joints", vec![profile.joint.name.as_str()])
+                .set("base_nm", 0.0)
+                .set("step_nm", options.step_nm)
+                .set("step_at_s", STEP_AT_S)
+                .operator(table([
+                    ("kind", "clamp".into()),
+                    ("duration_s", DURATION_S.into()),
+                ])),
+        ],
     );
     let (session, opts) = ctx.generated_session(
         &scratch.path().join("session.toml"),
-        &text,
+        &file,
         format!("{}-__crate__", ctx.namespace),
     )?;
     let trace_dir = scratch.path().to_path_buf();

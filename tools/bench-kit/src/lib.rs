@@ -153,15 +153,16 @@ impl Context {
         (self.load)(path)
     }
 
-    /// A session a bench wrote: `text` saved to `path` and loaded, with the
+    /// A session a bench built: `file` written to `path` and loaded, with the
     /// options to run it in lockstep under `namespace_base` (no trace, no
     /// recording, the session's own duration; a caller changes what it needs).
     pub fn generated_session(
         &self,
         path: &Path,
-        text: &str,
+        file: &tonus_config::SessionFile,
         namespace_base: String,
     ) -> anyhow::Result<(Session, RunOptions)> {
+        let text = file.to_toml().map_err(anyhow::Error::msg)?;
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
         let session = self.load(path)?;
         let opts = RunOptions {

@@ -147,9 +147,9 @@ pub fn run(ctx: &tonus_bench_kit::Context, json: bool, seconds: f64) -> anyhow::
     let dir = std::env::temp_dir().join(format!("tonus-bench-remote-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     tonus_ipc::signals::install();
-    let text = crate::station::room(ctx, "bench-remote", TRAINERS)?;
+    let room = crate::station::room(ctx, "bench-remote", TRAINERS)?;
     let (session, opts) =
-        ctx.generated_session(&dir.join("remote.toml"), &text, format!("{namespace}-rm"))?;
+        ctx.generated_session(&dir.join("remote.toml"), &room, format!("{namespace}-rm"))?;
     let opts = RunOptions {
         clock: Some(Clock::Realtime),
         duration_s: Some(seconds + 120.0),

@@ -343,11 +343,10 @@ pub fn scale(
                 } else {
                     room.session.isolation_written = Some(tonus_config::Isolation::Trainer);
                 }
-                let text = room.to_toml().map_err(anyhow::Error::msg)?;
                 let tag = format!("{}{n}{}", &mode.name()[..1], &rt.name()[..2]);
                 let (session, opts) = ctx.generated_session(
                     &dir.join(format!("scale-{tag}.toml")),
-                    &text,
+                    &room,
                     format!("{namespace}-sc{tag}"),
                 )?;
                 let opts = RunOptions {

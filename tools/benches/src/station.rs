@@ -113,11 +113,9 @@ pub(super) fn room(
     ctx: &tonus_bench_kit::Context,
     name: &str,
     trainers: usize,
-) -> anyhow::Result<String> {
+) -> anyhow::Result<tonus_config::SessionFile> {
     let profile = ctx.profile("elbow-trainer.toml")?;
-    tonus_bench_kit::room(name, &profile, trainers)
-        .to_toml()
-        .map_err(anyhow::Error::msg)
+    Ok(tonus_bench_kit::room(name, &profile, trainers))
 }
 
 pub(super) fn quantiles(mut v: Vec<f64>) -> serde_json::Value {
@@ -177,7 +175,7 @@ fn open_page(addr: &str, dir: &Path) -> anyhow::Result<Child> {
 fn with_browser(
     ctx: &tonus_bench_kit::Context,
     dir: &Path,
-    text: &str,
+    room: &tonus_config::SessionFile,
     seconds: f64,
     mode: tonus_config::RealtimeMode,
 ) -> anyhow::Result<serde_json::Value> {
@@ -185,7 +183,7 @@ fn with_browser(
     let tag = format!("c{}", mode.name());
     let (session, opts) = ctx.generated_session(
         &dir.join(format!("{tag}.toml")),
-        text,
+        room,
         format!("{namespace}-st{tag}"),
     )?;
     let opts = RunOptions {
@@ -225,11 +223,11 @@ pub fn run(
     let dir = std::env::temp_dir().join(format!("tonus-bench-station-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     tonus_ipc::signals::install();
-    let text = room(ctx, "bench-station", TRAINERS)?;
+    let room = room(ctx, "bench-station", TRAINERS)?;
     let session_run = |tag: &str| -> anyhow::Result<(tonus_device::Session, RunOptions)> {
         let (session, opts) = ctx.generated_session(
             &dir.join(format!("{tag}.toml")),
-            &text,
+            &room,
             format!("{namespace}-st{tag}"),
         )?;
         Ok((
@@ -263,7 +261,7 @@ pub fn run(
                 mode.name()
             );
         }
-        browser.push(with_browser(ctx, &dir, &text, seconds, mode)?);
+        browser.push(with_browser(ctx, &dir, &room, seconds, mode)?);
     }
     // 3. With it, a page connected, and control actions sent through it.
     // This run lasts until the actions are measured (at least as long as

@@ -183,7 +183,14 @@ impl Fault {
             ),
             // A hung driver is killed when its heartbeat is 500 ms late.
             Fault::DriverStop => (1000.0, "ms", "hung driver killed"),
-            Fault::SupervisorKill => (1000.0, "ms", "every role gone, each output off first"),
+            // The roles get SIGTERM as their parent dies; a driver's loop sees
+            // it within a cycle or two. Their exit (closing every port) is
+            // not the safety: it is bounded apart, 3 s, no orphan left.
+            Fault::SupervisorKill => (
+                100.0,
+                "ms",
+                "every driver's output off (its last heartbeat, on its own clock); then every role gone",
+            ),
             // The victim's longest pause between states while it is stopped.
             Fault::SupervisorStop => (
                 crate::BYSTANDER_GAP_MS,

@@ -502,6 +502,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 std::thread::sleep(Duration::from_micros(200));
             }
             let before_kill_hb = other_hb();
+            let killed_ns = monotonic_ns();
             kill(child.id(), libc::SIGKILL);
             let _ = child.wait();
             // Every driver's last heartbeat before it went: output off (Stopping).
@@ -522,6 +523,11 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             let outputs_off = last
                 .iter()
                 .all(|h| h.pid != 0 && h.state == DriverState::Stopping as u32);
+            // When the last driver said its output was off, on its own clock.
+            let off_ms = last
+                .iter()
+                .map(|h| h.publish_mono_ns.saturating_sub(killed_ns) as f64 * 1e-6)
+                .fold(0.0, f64::max);
             // Trips in the window, and of them the ones resumed (by the
             // driver's last heartbeat: a trip just before the kill resumes
             // a few ms later).
@@ -547,8 +553,9 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             return Ok(FaultResult {
                 name: fault.name().into(),
                 isolation: if setup.group { "group" } else { "trainer" },
-                // Not safe until every driver has turned its output off and gone.
-                time_to_safe_ms: if outputs_off { ms(gone) } else { f64::INFINITY },
+                // Safe once every driver has turned its output off (and gone,
+                // within the 3 s above).
+                time_to_safe_ms: if outputs_off { off_ms } else { f64::INFINITY },
                 bound_ms: bound,
                 unit: "ms",
                 safe_means: means.into(),
