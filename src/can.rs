@@ -5,7 +5,6 @@
 use anyhow::{Context, bail};
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::Path;
 use std::process::ExitCode;
 use tonus_can::{Bus, BusSpec, Frame, c620};
 use tonus_config::Source;
@@ -125,25 +124,36 @@ pub fn send(namespace: &str, bus: &str, frame: &str) -> anyhow::Result<ExitCode>
 }
 
 /// What `tonus can sim-motor` plays.
-pub struct SimMotorArgs<'a> {
-    /// `--bus` (over the profile's or the session's).
-    pub bus: Option<&'a str>,
-    /// `--profile`.
-    pub profile: Option<&'a Path>,
-    /// `--session` and `--trainer`.
-    pub session: Option<&'a Path>,
-    /// See `session`.
-    pub trainer: Option<&'a str>,
-    /// `--drive-id`.
+#[derive(clap::Args)]
+pub struct SimMotorArgs {
+    /// `sim:NAME` (default: the profile's or the session's bus).
+    #[arg(long)]
+    pub bus: Option<String>,
+    /// The elbow trainer's profile (its default operator moves the arm).
+    #[arg(long, conflicts_with = "session")]
+    pub profile: Option<std::path::PathBuf>,
+    /// A session: play this trainer's drive, with its operator and backend.
+    #[arg(long, requires = "trainer")]
+    pub session: Option<std::path::PathBuf>,
+    /// See --session.
+    #[arg(long, requires = "session")]
+    pub trainer: Option<String>,
+    /// The drive's id, 1-8 (default: the profile's or the session's).
+    #[arg(long)]
     pub drive_id: Option<u8>,
-    /// `--lockstep`.
+    /// Answer each set-point at once, one period per set-point.
+    #[arg(long)]
     pub lockstep: bool,
-    /// `--realtime`.
+    /// Real-time scheduling of the drive's loop (it stands for the
+    /// drive's own microcontroller): auto, on or off.
+    #[arg(long, value_name = "MODE", value_parser = crate::cli::parse_realtime, default_value = "auto")]
     pub realtime: tonus_config::RealtimeMode,
-    /// `--inject KIND@S`.
-    pub inject: &'a [String],
-    /// `--duration`, s of the plant.
-    pub duration_s: Option<f64>,
+    /// A fault at a time of the plant: silent@S, bus-off@S, overheat@S.
+    #[arg(long, value_name = "KIND@S")]
+    pub inject: Vec<String>,
+    /// Stop after this many seconds of the plant.
+    #[arg(long, value_parser = crate::cli::seconds)]
+    pub duration: Option<f64>,
 }
 
 fn c620_of(
@@ -184,9 +194,9 @@ fn c620_of(
 }
 
 /// `tonus can sim-motor`: the C620, its M3508 and the trainer's plant on a bus.
-pub fn sim_motor(namespace: &str, a: SimMotorArgs<'_>) -> anyhow::Result<ExitCode> {
+pub fn sim_motor(namespace: &str, a: &SimMotorArgs) -> anyhow::Result<ExitCode> {
     signals::install();
-    let (profile, operator, cfg, rate_hz) = match (a.session, a.trainer) {
+    let (profile, operator, cfg, rate_hz) = match (a.session.as_deref(), a.trainer.as_deref()) {
         (Some(path), Some(id)) => {
             let session = tonus_device::load_session(path, crate::devices::DEVICES)
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -205,7 +215,7 @@ pub fn sim_motor(namespace: &str, a: SimMotorArgs<'_>) -> anyhow::Result<ExitCod
                 &profile,
                 &session.source,
                 &t.backend_path(),
-                a.bus,
+                a.bus.as_deref(),
                 a.drive_id,
             )?;
             let rate = profile.device.rate_hz.get();
@@ -214,6 +224,7 @@ pub fn sim_motor(namespace: &str, a: SimMotorArgs<'_>) -> anyhow::Result<ExitCod
         (None, None) => {
             let path = a
                 .profile
+                .as_deref()
                 .context("give --profile FILE, or --session FILE --trainer ID")?;
             let src = Source::read(path).map_err(|e| anyhow::anyhow!("{e}"))?;
             let profile = ElbowProfile::load(&src).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -224,7 +235,7 @@ pub fn sim_motor(namespace: &str, a: SimMotorArgs<'_>) -> anyhow::Result<ExitCod
             let empty = Source::from_text("(none)", "");
             let at = [tonus_config::Key::from("operator")];
             let operator = Operator::load(&empty, &at, rom).map_err(|e| anyhow::anyhow!("{e}"))?;
-            let cfg = c620_of(&profile, &empty, &[], a.bus, a.drive_id)?;
+            let cfg = c620_of(&profile, &empty, &[], a.bus.as_deref(), a.drive_id)?;
             let rate = profile.device.rate_hz.get();
             (profile, operator, cfg, rate)
         }
@@ -232,9 +243,9 @@ pub fn sim_motor(namespace: &str, a: SimMotorArgs<'_>) -> anyhow::Result<ExitCod
     };
     let mut bus = cfg.bus.open(namespace)?;
     let name = bus.name().to_string();
-    let duration = a.duration_s.unwrap_or(f64::INFINITY).max(0.0);
+    let duration = a.duration.unwrap_or(f64::INFINITY).max(0.0);
     let mut drive = SimDrive::new(&profile, operator, cfg.clone());
-    for i in a.inject {
+    for i in &a.inject {
         let (what, at) = Injection::parse(i).map_err(|e| anyhow::anyhow!("--inject {e}"))?;
         drive.inject(what, at);
     }

@@ -222,36 +222,7 @@ pub(crate) enum Can {
     },
     /// Play the C620, its M3508 and the elbow trainer's plant on a virtual
     /// bus, answering set-points with feedback as the real drive does.
-    SimMotor {
-        /// `sim:NAME` (default: the profile's or the session's bus).
-        #[arg(long)]
-        bus: Option<String>,
-        /// The elbow trainer's profile (its default operator moves the arm).
-        #[arg(long, conflicts_with = "session")]
-        profile: Option<PathBuf>,
-        /// A session: play this trainer's drive, with its operator and backend.
-        #[arg(long, requires = "trainer")]
-        session: Option<PathBuf>,
-        /// See --session.
-        #[arg(long, requires = "session")]
-        trainer: Option<String>,
-        /// The drive's id, 1-8 (default: the profile's or the session's).
-        #[arg(long)]
-        drive_id: Option<u8>,
-        /// Answer each set-point at once, one period per set-point.
-        #[arg(long)]
-        lockstep: bool,
-        /// Real-time scheduling of the drive's loop (it stands for the
-        /// drive's own microcontroller): auto, on or off.
-        #[arg(long, value_name = "MODE", value_parser = parse_realtime, default_value = "auto")]
-        realtime: tonus_config::RealtimeMode,
-        /// A fault at a time of the plant: silent@S, bus-off@S, overheat@S.
-        #[arg(long, value_name = "KIND@S")]
-        inject: Vec<String>,
-        /// Stop after this many seconds of the plant.
-        #[arg(long, value_parser = seconds)]
-        duration: Option<f64>,
-    },
+    SimMotor(crate::can::SimMotorArgs),
 }
 
 #[derive(Args)]
@@ -312,21 +283,7 @@ impl UnderArgs {
     }
 }
 
-/// The largest number of seconds any option takes (11.6 days).
-pub(crate) const MAX_SECONDS: f64 = 1e6;
-/// The smallest: one loop period (a smaller one would round to nothing).
-pub(crate) const MIN_SECONDS: f64 = 0.001;
-
-/// A number of seconds on the command line: finite, more than 0, at most
-/// [`MAX_SECONDS`] (so that every conversion to a `Duration` or a cycle
-/// count holds).
-pub(crate) fn seconds(s: &str) -> Result<f64, String> {
-    s.trim()
-        .parse::<f64>()
-        .ok()
-        .filter(|v| (MIN_SECONDS..=MAX_SECONDS).contains(v))
-        .ok_or_else(|| format!("{s:?}: a number of seconds, from {MIN_SECONDS} to {MAX_SECONDS}"))
-}
+pub(crate) use tonus_config::args::{MAX_SECONDS, MIN_SECONDS, seconds};
 
 /// A number of minutes on the command line (as [`seconds`]).
 pub(crate) fn minutes(s: &str) -> Result<f64, String> {
@@ -352,28 +309,7 @@ pub(crate) enum Protocol {
     /// The Classification Test (Fig. 8): the 15 conditions in a seeded random
     /// order, one trial each; the trainee names behaviour and severity; a
     /// confusion matrix and the accuracy per behaviour at the end.
-    Classification {
-        /// The running elbow trainer.
-        #[arg(long)]
-        trainer: String,
-        /// Seed of the order (default: from the clock; printed).
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Read the judgements from this file (one per line, in trial order,
-        /// e.g. `lead-pipe 2`) instead of prompting; trials start by themselves.
-        #[arg(long, value_name = "FILE")]
-        answers: Option<PathBuf>,
-        /// With --answers: seconds each trial renders before its answer.
-        #[arg(long, value_parser = seconds, default_value_t = 1.0)]
-        trial_s: f64,
-        /// Save the result here (default: beside the trainer's recording, or
-        /// classification-<trainer>-seed<N>.json).
-        #[arg(long, value_name = "FILE")]
-        out: Option<PathBuf>,
-        /// Print the result as one JSON object.
-        #[arg(long)]
-        json: bool,
-    },
+    Classification(tonus_station::classification::Options),
 }
 
 #[derive(Subcommand)]
@@ -535,22 +471,12 @@ mod tests {
         assert_eq!(cli.namespace, "ns-7");
         match cli.command {
             Command::Can {
-                can:
-                    Can::SimMotor {
-                        session,
-                        trainer,
-                        lockstep,
-                        realtime,
-                        bus: None,
-                        profile: None,
-                        drive_id: None,
-                        ..
-                    },
-            } => {
-                assert_eq!(session, Some(PathBuf::from("s.toml")));
-                assert_eq!(trainer.as_deref(), Some("elbow-1"));
-                assert!(lockstep);
-                assert_eq!(realtime, tonus_config::RealtimeMode::Off);
+                can: Can::SimMotor(a),
+            } if a.bus.is_none() && a.profile.is_none() && a.drive_id.is_none() => {
+                assert_eq!(a.session, Some(PathBuf::from("s.toml")));
+                assert_eq!(a.trainer.as_deref(), Some("elbow-1"));
+                assert!(a.lockstep);
+                assert_eq!(a.realtime, tonus_config::RealtimeMode::Off);
             }
             _ => panic!("not can sim-motor: {:?}", drive.to_args()),
         }

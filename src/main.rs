@@ -173,30 +173,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             } => can::dump(&cli.namespace, &bus, seconds, count),
             Can::Probe { bus, seconds } => can::probe(&cli.namespace, &bus, seconds),
             Can::Send { bus, frame } => can::send(&cli.namespace, &bus, &frame),
-            Can::SimMotor {
-                bus,
-                profile,
-                session,
-                trainer,
-                drive_id,
-                lockstep,
-                realtime,
-                inject,
-                duration,
-            } => can::sim_motor(
-                &cli.namespace,
-                can::SimMotorArgs {
-                    bus: bus.as_deref(),
-                    profile: profile.as_deref(),
-                    session: session.as_deref(),
-                    trainer: trainer.as_deref(),
-                    drive_id,
-                    lockstep,
-                    realtime,
-                    inject: &inject,
-                    duration_s: duration,
-                },
-            ),
+            Can::SimMotor(a) => can::sim_motor(&cli.namespace, &a),
         },
         Command::NewPlugin { name, dir } => new_plugin::create(&name, dir.as_deref()),
         Command::NewDevice { name, checkout } => new_device::create(&name, checkout.as_deref()),
@@ -204,26 +181,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             tonus_station::plot::run(&file, out, joint.as_deref())
         }
         Command::Protocol {
-            protocol:
-                Protocol::Classification {
-                    trainer,
-                    seed,
-                    answers,
-                    trial_s,
-                    out,
-                    json,
-                },
-        } => tonus_station::classification::classification(
-            &cli.namespace,
-            &tonus_station::classification::Options {
-                trainer: &trainer,
-                seed,
-                answers: answers.as_deref(),
-                trial_s,
-                out,
-                json,
-            },
-        ),
+            protocol: Protocol::Classification(o),
+        } => tonus_station::classification::classification(&cli.namespace, &o),
         Command::Top {
             once,
             interval,

@@ -28,6 +28,28 @@
 mod numbers;
 mod schema;
 
+/// Numbers as the command line takes them (every command's and bench's
+/// options share these parsers).
+pub mod args {
+    /// The largest number of seconds any option takes (11.6 days).
+    pub const MAX_SECONDS: f64 = 1e6;
+    /// The smallest: one loop period (a smaller one would round to nothing).
+    pub const MIN_SECONDS: f64 = 0.001;
+
+    /// A number of seconds on the command line: finite, more than 0, at most
+    /// [`MAX_SECONDS`] (so that every conversion to a `Duration` or a cycle
+    /// count holds).
+    pub fn seconds(s: &str) -> Result<f64, String> {
+        s.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| (MIN_SECONDS..=MAX_SECONDS).contains(v))
+            .ok_or_else(|| {
+                format!("{s:?}: a number of seconds, from {MIN_SECONDS} to {MAX_SECONDS}")
+            })
+    }
+}
+
 pub use numbers::{Finite, Fraction, NonNegative, Positive, exactly, sig6};
 pub use schema::{
     Clock, DEFAULT_GROUP_SIZE, DeviceSection, ISOLATED_UP_TO, Isolation, MAX_GROUP_SIZE,

@@ -259,18 +259,27 @@ fn trainer_now(
 }
 
 /// What the protocol needs.
-pub struct Options<'a> {
-    /// Trainer id.
-    pub trainer: &'a str,
-    /// Order seed (default: from the clock, printed).
+#[derive(clap::Args)]
+pub struct Options {
+    /// The running elbow trainer.
+    #[arg(long)]
+    pub trainer: String,
+    /// Seed of the order (default: from the clock; printed).
+    #[arg(long)]
     pub seed: Option<u64>,
-    /// Answers file instead of prompts.
-    pub answers: Option<&'a Path>,
-    /// With an answers file: how long each trial renders, s.
+    /// Read the judgements from this file (one per line, in trial order,
+    /// e.g. `lead-pipe 2`) instead of prompting; trials start by themselves.
+    #[arg(long, value_name = "FILE")]
+    pub answers: Option<PathBuf>,
+    /// With --answers: seconds each trial renders before its answer.
+    #[arg(long, value_parser = tonus_config::args::seconds, default_value_t = 1.0)]
     pub trial_s: f64,
-    /// Where to save the result.
+    /// Save the result here (default: beside the trainer's recording, or
+    /// classification-<trainer>-seed<N>.json).
+    #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
     /// Print the result as one JSON object.
+    #[arg(long)]
     pub json: bool,
 }
 
@@ -279,8 +288,8 @@ pub fn classification(base: &str, o: &Options) -> anyhow::Result<ExitCode> {
     if !(o.trial_s.is_finite() && o.trial_s >= 0.0) {
         bail!("--trial-s must be a number of seconds, 0 or more");
     }
-    let mut answers = Answers::open(o.answers, o.trial_s)?;
-    let (result, out) = run_test(base, o.trainer, o.seed, o.out.clone(), &mut answers)?;
+    let mut answers = Answers::open(o.answers.as_deref(), o.trial_s)?;
+    let (result, out) = run_test(base, &o.trainer, o.seed, o.out.clone(), &mut answers)?;
     if o.json {
         println!("{result}");
     } else {

@@ -312,20 +312,42 @@ fn answer(code: StatusCode, ok: bool, message: impl Into<String>) -> Response {
         .into_response()
 }
 
-/// Refuses a control action without the station's token.
-fn authorized(app: &App, headers: &HeaderMap) -> Result<(), Response> {
-    let given = headers
-        .get("x-tonus-token")
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or("");
-    if !given.is_empty() && same(given.trim().as_bytes(), app.token.as_bytes()) {
-        Ok(())
-    } else {
-        Err(answer(
+/// A request that carries the station's token (the `X-Tonus-Token`
+/// header), the one check of every control action: a handler that takes it
+/// is refused (401) without the token; one whose need depends on the action
+/// (an e-stop needs none) takes `Result<Authorized, Refused>`.
+struct Authorized;
+
+/// A request without the station's token: a 401 that says where it is.
+struct Refused;
+
+impl IntoResponse for Refused {
+    fn into_response(self) -> Response {
+        answer(
             StatusCode::UNAUTHORIZED,
             false,
             "this action needs the station's token (printed when `tonus serve` started; the X-Tonus-Token header)",
-        ))
+        )
+    }
+}
+
+impl axum::extract::FromRequestParts<Shared> for Authorized {
+    type Rejection = Refused;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        app: &Shared,
+    ) -> Result<Self, Refused> {
+        let given = parts
+            .headers
+            .get("x-tonus-token")
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or("");
+        if !given.is_empty() && same(given.trim().as_bytes(), app.token.as_bytes()) {
+            Ok(Authorized)
+        } else {
+            Err(Refused)
+        }
     }
 }
 
@@ -394,15 +416,12 @@ async fn stream(app: Shared, mut socket: WebSocket) {
     }
 }
 
-async fn auth(State(app): State<Shared>, headers: HeaderMap) -> Response {
-    match authorized(&app, &headers) {
-        Ok(()) => answer(
-            StatusCode::OK,
-            true,
-            "the token is right: control actions are on",
-        ),
-        Err(r) => r,
-    }
+async fn auth(_: Authorized) -> Response {
+    answer(
+        StatusCode::OK,
+        true,
+        "the token is right: control actions are on",
+    )
 }
 
 /// The installed behaviours and what they declare (as `tonus plugins`).
@@ -449,7 +468,7 @@ async fn plugins() -> Response {
 /// needs the token.
 async fn trainer_action(
     State(app): State<Shared>,
-    headers: HeaderMap,
+    auth: Result<Authorized, Refused>,
     UrlPath((id, action)): UrlPath<(String, String)>,
     body: Option<axum::Json<serde_json::Value>>,
 ) -> Response {
@@ -459,9 +478,9 @@ async fn trainer_action(
         Err(e) => return answer(StatusCode::BAD_REQUEST, false, format!("{e:#}")),
     };
     if act.needs_token()
-        && let Err(r) = authorized(&app, &headers)
+        && let Err(r) = auth
     {
-        return r;
+        return r.into_response();
     }
     // A swap the behaviour host refused is unprocessable; anything else
     // that did not happen conflicts with the trainer's state.
@@ -555,6 +574,7 @@ async fn estop_all(State(app): State<Shared>) -> Response {
 /// token the page sent goes with it (the bridge checks it).
 async fn remote_action(
     State(app): State<Shared>,
+    auth: Result<Authorized, Refused>,
     headers: HeaderMap,
     UrlPath((host, id, action)): UrlPath<(String, String, String)>,
     body: Option<axum::Json<serde_json::Value>>,
@@ -565,9 +585,9 @@ async fn remote_action(
     if act::Act::parse(&action, &payload)
         .ok()
         .is_none_or(|a| a.needs_token())
-        && let Err(r) = authorized(&app, &headers)
+        && let Err(r) = auth
     {
-        return r;
+        return r.into_response();
     }
     let Some(session) = app.zenoh.get() else {
         return answer(
@@ -608,12 +628,9 @@ struct ProtocolStart {
 
 async fn protocol_start(
     State(app): State<Shared>,
-    headers: HeaderMap,
+    _: Authorized,
     axum::Json(body): axum::Json<ProtocolStart>,
 ) -> Response {
-    if let Err(r) = authorized(&app, &headers) {
-        return r;
-    }
     match app
         .protocol
         .start(app.base.clone(), body.trainer, body.seed)
@@ -623,10 +640,7 @@ async fn protocol_start(
     }
 }
 
-async fn protocol_confirm(State(app): State<Shared>, headers: HeaderMap) -> Response {
-    if let Err(r) = authorized(&app, &headers) {
-        return r;
-    }
+async fn protocol_confirm(State(app): State<Shared>, _: Authorized) -> Response {
     match app.protocol.confirm() {
         Ok(()) => answer(StatusCode::OK, true, "the trial started"),
         Err(m) => answer(StatusCode::CONFLICT, false, m),
@@ -640,22 +654,16 @@ struct ProtocolAnswer {
 
 async fn protocol_answer(
     State(app): State<Shared>,
-    headers: HeaderMap,
+    _: Authorized,
     axum::Json(body): axum::Json<ProtocolAnswer>,
 ) -> Response {
-    if let Err(r) = authorized(&app, &headers) {
-        return r;
-    }
     match app.protocol.answer(&body.answer) {
         Ok(()) => answer(StatusCode::OK, true, "answer taken"),
         Err(m) => answer(StatusCode::UNPROCESSABLE_ENTITY, false, m),
     }
 }
 
-async fn protocol_cancel(State(app): State<Shared>, headers: HeaderMap) -> Response {
-    if let Err(r) = authorized(&app, &headers) {
-        return r;
-    }
+async fn protocol_cancel(State(app): State<Shared>, _: Authorized) -> Response {
     app.protocol.cancel();
     answer(StatusCode::OK, true, "the test is being stopped")
 }

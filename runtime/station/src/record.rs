@@ -86,86 +86,15 @@ pub fn run(o: &Options) -> anyhow::Result<std::process::ExitCode> {
     Ok(std::process::ExitCode::SUCCESS)
 }
 
+/// A trainer a bridge answers for: its host, its id, and its status card.
+type Found = (String, String, serde_json::Value);
+
 async fn record(session: &zenoh::Session, o: &Options) -> anyhow::Result<Vec<serde_json::Value>> {
-    // Which trainers: what the bridges answer for, checked against --trainer.
-    let mut found: Vec<(String, String, serde_json::Value)> = Vec::new();
-    for v in remote::host_statuses(session).await? {
-        let host = v["host"].as_str().unwrap_or("").to_string();
-        for t in v["status"]["trainers"].as_array().into_iter().flatten() {
-            if let Some(id) = t["id"].as_str() {
-                found.push((host.clone(), id.to_string(), t.clone()));
-            }
-        }
-    }
-    anyhow::ensure!(
-        !found.is_empty(),
-        "no bridge answered at {} (or its hosts run no trainer)",
-        o.connect.join(", ")
-    );
-    let chosen: Vec<(String, String, serde_json::Value)> = if o.trainers.is_empty() {
-        found
-    } else {
-        let mut chosen = Vec::new();
-        for want in &o.trainers {
-            let hit = found.iter().find(|(h, i, _)| format!("{h}/{i}") == *want);
-            match hit {
-                Some(t) => chosen.push(t.clone()),
-                None => anyhow::bail!(
-                    "no trainer {want} among {}",
-                    found
-                        .iter()
-                        .map(|(h, i, _)| format!("{h}/{i}"))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ),
-            }
-        }
-        chosen
-    };
+    let chosen = choose(o, remote::host_statuses(session).await?)?;
     let several = chosen.len() > 1;
     let mut targets = Vec::new();
-    for (host, id, card) in &chosen {
-        let answer = remote::query(
-            session,
-            &format!("tonus/{host}/{id}/metadata"),
-            serde_json::json!({}),
-        )
-        .await?;
-        anyhow::ensure!(
-            answer["ok"] == true,
-            "{host}/{id}: {}",
-            answer["message"].as_str().unwrap_or("no metadata")
-        );
-        let mut metadata: Vec<(String, BTreeMap<String, String>)> =
-            serde_json::from_value(answer["metadata"].clone())?;
-        let mut how = BTreeMap::new();
-        how.insert("host".to_string(), host.clone());
-        how.insert("endpoints".to_string(), o.connect.join(","));
-        how.insert(
-            "made_by".to_string(),
-            "tonus record --remote: the bridge's decimated state and command, every event"
-                .to_string(),
-        );
-        metadata.push(("remote".to_string(), how));
-        let path = path_for(&o.out, host, id, several);
-        let mut mcap = Mcap::create(&path, &metadata, o.overwrite)?;
-        if let Some(b) = card["plugin"].as_str() {
-            mcap.note_plugin(
-                b,
-                card["behaviour_version"].as_str().unwrap_or(""),
-                card["library_sha256"].as_str().unwrap_or(""),
-            );
-        }
-        targets.push(Target {
-            host: host.clone(),
-            id: id.clone(),
-            path,
-            mcap,
-            states: 0,
-            commands: 0,
-            events: 0,
-            last_state_seq: None,
-        });
+    for found in &chosen {
+        targets.push(open(session, o, found, several).await?);
     }
     let mut subs = Vec::new();
     for (i, t) in targets.iter().enumerate() {
@@ -187,45 +116,7 @@ async fn record(session: &zenoh::Session, o: &Options) -> anyhow::Result<Vec<ser
         for (i, sub) in &subs {
             while let Ok(Some(sample)) = sub.try_recv() {
                 any = true;
-                let t = &mut targets[*i];
-                let Ok(text) = sample.payload().try_to_string() else {
-                    continue;
-                };
-                let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
-                    continue;
-                };
-                let Some((_, _, kind)) = remote::parse_key(sample.key_expr().as_str()) else {
-                    continue;
-                };
-                let now_ns = tonus_ipc::clock::monotonic_ns();
-                let time = |m: &serde_json::Value| m["time_s"].as_f64().unwrap_or(0.0);
-                let seq = |m: &serde_json::Value| m["seq"].as_u64().unwrap_or(0);
-                if kind == "events" {
-                    t.events += 1;
-                    t.mcap.put(Channel::Events, seq(&v), time(&v), now_ns, &v)?;
-                    continue;
-                }
-                // The bridge sends each state once; a state seen again is
-                // a repeat, and an older one a restarted driver's (kept).
-                let state = &v["state"];
-                if t.last_state_seq == Some(seq(state)) {
-                    continue;
-                }
-                t.last_state_seq = Some(seq(state));
-                t.states += 1;
-                t.mcap
-                    .put(Channel::State, seq(state), time(state), now_ns, state)?;
-                let command = &v["command"];
-                if command.is_object() {
-                    t.commands += 1;
-                    t.mcap.put(
-                        Channel::Command,
-                        seq(command),
-                        time(command),
-                        now_ns,
-                        command,
-                    )?;
-                }
+                take(&mut targets[*i], &sample)?;
             }
         }
         if !any {
@@ -233,24 +124,155 @@ async fn record(session: &zenoh::Session, o: &Options) -> anyhow::Result<Vec<ser
         }
     }
     let seconds = started.elapsed().as_secs_f64();
-    let mut reports = Vec::new();
-    for t in targets {
-        let mut summary = BTreeMap::new();
-        summary.insert("/state messages".to_string(), t.states.to_string());
-        summary.insert("/command messages".to_string(), t.commands.to_string());
-        summary.insert("/events messages".to_string(), t.events.to_string());
-        summary.insert("seconds".to_string(), format!("{seconds:.3}"));
-        t.mcap.finish(summary)?;
-        reports.push(serde_json::json!({
-            "host": t.host,
-            "trainer": t.id,
-            "path": t.path.display().to_string(),
-            "messages": { "/state": t.states, "/command": t.commands, "/events": t.events },
-            "seconds": seconds,
-            "bytes": std::fs::metadata(&t.path).map_or(0, |m| m.len()),
-        }));
+    targets.into_iter().map(|t| finish(t, seconds)).collect()
+}
+
+/// The trainers to record: what the bridges answer for (`statuses`),
+/// checked against `--trainer`.
+fn choose(o: &Options, statuses: Vec<serde_json::Value>) -> anyhow::Result<Vec<Found>> {
+    let mut found: Vec<Found> = Vec::new();
+    for v in statuses {
+        let host = v["host"].as_str().unwrap_or("").to_string();
+        for t in v["status"]["trainers"].as_array().into_iter().flatten() {
+            if let Some(id) = t["id"].as_str() {
+                found.push((host.clone(), id.to_string(), t.clone()));
+            }
+        }
     }
-    Ok(reports)
+    anyhow::ensure!(
+        !found.is_empty(),
+        "no bridge answered at {} (or its hosts run no trainer)",
+        o.connect.join(", ")
+    );
+    if o.trainers.is_empty() {
+        return Ok(found);
+    }
+    let mut chosen = Vec::new();
+    for want in &o.trainers {
+        match found.iter().find(|(h, i, _)| format!("{h}/{i}") == *want) {
+            Some(t) => chosen.push(t.clone()),
+            None => anyhow::bail!(
+                "no trainer {want} among {}",
+                found
+                    .iter()
+                    .map(|(h, i, _)| format!("{h}/{i}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        }
+    }
+    Ok(chosen)
+}
+
+/// One trainer's recording, opened with the metadata its bridge answers
+/// (a local recording's, and how this one was made).
+async fn open(
+    session: &zenoh::Session,
+    o: &Options,
+    (host, id, card): &Found,
+    several: bool,
+) -> anyhow::Result<Target> {
+    let answer = remote::query(
+        session,
+        &format!("tonus/{host}/{id}/metadata"),
+        serde_json::json!({}),
+    )
+    .await?;
+    anyhow::ensure!(
+        answer["ok"] == true,
+        "{host}/{id}: {}",
+        answer["message"].as_str().unwrap_or("no metadata")
+    );
+    let mut metadata: Vec<(String, BTreeMap<String, String>)> =
+        serde_json::from_value(answer["metadata"].clone())?;
+    let mut how = BTreeMap::new();
+    how.insert("host".to_string(), host.clone());
+    how.insert("endpoints".to_string(), o.connect.join(","));
+    how.insert(
+        "made_by".to_string(),
+        "tonus record --remote: the bridge's decimated state and command, every event".to_string(),
+    );
+    metadata.push(("remote".to_string(), how));
+    let path = path_for(&o.out, host, id, several);
+    let mut mcap = Mcap::create(&path, &metadata, o.overwrite)?;
+    if let Some(b) = card["plugin"].as_str() {
+        mcap.note_plugin(
+            b,
+            card["behaviour_version"].as_str().unwrap_or(""),
+            card["library_sha256"].as_str().unwrap_or(""),
+        );
+    }
+    Ok(Target {
+        host: host.clone(),
+        id: id.clone(),
+        path,
+        mcap,
+        states: 0,
+        commands: 0,
+        events: 0,
+        last_state_seq: None,
+    })
+}
+
+/// One message of a bridge into its trainer's recording: an event as it
+/// came, a state once (with the command computed from it).
+fn take(t: &mut Target, sample: &zenoh::sample::Sample) -> anyhow::Result<()> {
+    let Ok(text) = sample.payload().try_to_string() else {
+        return Ok(());
+    };
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return Ok(());
+    };
+    let Some((_, _, kind)) = remote::parse_key(sample.key_expr().as_str()) else {
+        return Ok(());
+    };
+    let now_ns = tonus_ipc::clock::monotonic_ns();
+    let time = |m: &serde_json::Value| m["time_s"].as_f64().unwrap_or(0.0);
+    let seq = |m: &serde_json::Value| m["seq"].as_u64().unwrap_or(0);
+    if kind == "events" {
+        t.events += 1;
+        return t.mcap.put(Channel::Events, seq(&v), time(&v), now_ns, &v);
+    }
+    // The bridge sends each state once; a state seen again is a repeat,
+    // and an older one a restarted driver's (kept).
+    let state = &v["state"];
+    if t.last_state_seq == Some(seq(state)) {
+        return Ok(());
+    }
+    t.last_state_seq = Some(seq(state));
+    t.states += 1;
+    t.mcap
+        .put(Channel::State, seq(state), time(state), now_ns, state)?;
+    let command = &v["command"];
+    if command.is_object() {
+        t.commands += 1;
+        t.mcap.put(
+            Channel::Command,
+            seq(command),
+            time(command),
+            now_ns,
+            command,
+        )?;
+    }
+    Ok(())
+}
+
+/// Closes one trainer's recording with its counts; its line of the report.
+fn finish(t: Target, seconds: f64) -> anyhow::Result<serde_json::Value> {
+    let mut summary = BTreeMap::new();
+    summary.insert("/state messages".to_string(), t.states.to_string());
+    summary.insert("/command messages".to_string(), t.commands.to_string());
+    summary.insert("/events messages".to_string(), t.events.to_string());
+    summary.insert("seconds".to_string(), format!("{seconds:.3}"));
+    t.mcap.finish(summary)?;
+    Ok(serde_json::json!({
+        "host": t.host,
+        "trainer": t.id,
+        "path": t.path.display().to_string(),
+        "messages": { "/state": t.states, "/command": t.commands, "/events": t.events },
+        "seconds": seconds,
+        "bytes": std::fs::metadata(&t.path).map_or(0, |m| m.len()),
+    }))
 }
 
 #[cfg(test)]
