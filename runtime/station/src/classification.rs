@@ -336,7 +336,7 @@ pub fn run_test(
         for (i, &c) in order.iter().enumerate() {
             let condition = &CONDITIONS[c];
             if automated {
-                tonus_bench_kit::progress::report(
+                tonus_output::progress::report(
                     i,
                     total,
                     started,
@@ -362,8 +362,8 @@ pub fn run_test(
     };
     let ran = run();
     if automated {
-        tonus_bench_kit::progress::report(total, total, started, "done");
-        tonus_bench_kit::progress::finish();
+        tonus_output::progress::report(total, total, started, "done");
+        tonus_output::progress::finish();
     }
     // Back to what the trainer ran before the test, however it ended.
     let back = client.swap(trainer, before.active, Duration::from_secs(10));

@@ -108,7 +108,7 @@ impl Traces {
 
 /// Draws the two panels into `out`.
 pub fn draw(t: &Traces, title: &str, out: &Path) -> anyhow::Result<()> {
-    tonus_bench_kit::plot::init_font()?;
+    tonus_output::plot::init_font()?;
     let (pos_scale, pos_unit) = if t.prismatic {
         (1000.0, "mm")
     } else {
@@ -179,7 +179,7 @@ pub fn draw(t: &Traces, title: &str, out: &Path) -> anyhow::Result<()> {
             });
     }
     marks(&mut chart, lo - pad, hi + pad * 0.5)?;
-    tonus_bench_kit::plot::legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+    tonus_output::plot::legend(&mut chart, SeriesLabelPosition::LowerRight)?;
 
     let position: Vec<(f64, f64)> = t
         .position

@@ -43,8 +43,8 @@
 
 #![warn(missing_docs)]
 
-pub mod plot;
-pub mod progress;
+/// The figures and the progress line (`tonus-output`), as every bench uses them.
+pub use tonus_output::{plot, progress};
 mod scratch;
 pub mod under;
 
