@@ -319,13 +319,12 @@ fn bench_faults_runs_the_scenarios_asked() {
             f["max_effort_nm"].as_f64().unwrap() <= tonus_fault_injection::EFFORT_LIMIT_NM + 1e-9,
             "{f}"
         );
-        let b = &f["bystander"];
-        assert!(
-            b["cycles"] == b["expected"]
-                && b["off_intervals"] == b["machine_stalls"]
-                && b["fallbacks"] == 0,
-            "{f}"
-        );
+        // The bystander by the fault scenarios' own rule (every cycle, off
+        // only in the machine's stalls, a fall-back only where its loops
+        // were held): what `bench faults` prints is what `faults.rs` judges.
+        let b: tonus_fault_injection::Bystander =
+            serde_json::from_value(f["bystander"].clone()).unwrap();
+        assert!(b.whole(), "{f}");
     }
     assert_eq!(v["all_within_bounds"], true, "{v}");
 

@@ -89,9 +89,14 @@ fn behaviour_host_killed() {
     assert!(
         v["behaviour_host"]["behaviour"]
             .as_str()
-            .unwrap()
-            .contains("spasticity"),
-        "{v}"
+            .is_some_and(|b| b.contains("spasticity")),
+        "{v}; the run's incidents and problems: {} {}",
+        r.summary
+            .as_ref()
+            .map_or(serde_json::Value::Null, |s| s["incidents"].clone()),
+        r.summary
+            .as_ref()
+            .map_or(serde_json::Value::Null, |s| s["problems"].clone()),
     );
 }
 
@@ -403,8 +408,16 @@ fn a_stalled_controller_is_resumed_by_the_driver_and_the_off_time_is_the_stall_a
         "{x}"
     );
     assert_eq!(x["controller_restarted"], false, "{x}");
+    // The driver times the stall between the commands it took before and
+    // after, on its own clock: a driver itself held late when it took the
+    // last one before (its longest gap between states, beyond its period)
+    // sees the stall that much shorter.
     let stall_ms = x["stall_ms"].as_f64().unwrap();
-    assert!(stall_ms >= 39.0, "a 40 ms stall seen as {stall_ms} ms: {d}");
+    let held_ms = d["max_state_gap_us"].as_f64().unwrap() * 1e-3 - 1.0;
+    assert!(
+        stall_ms >= 39.0 - held_ms.max(0.0),
+        "a 40 ms stall seen as {stall_ms} ms (the driver held {held_ms} ms at most): {d}"
+    );
     // Off from the trip (6 cycles into the stall) to the end of the enable
     // ramp (200 cycles) that began 5 fresh commands after it.
     let cycles = x["cycles"].as_f64().unwrap();

@@ -1586,8 +1586,7 @@ fn watch(
             let slot = &mut group.slots[role];
             // Not heard since its start until its own heartbeat comes: the
             // start-up grace, not the 500 ms of a running role (a restarted
-            // host that took 506 ms to lock its memory beside a build was
-            // killed as hung).
+            // host slow to start beside a build was killed as hung at 506 ms).
             slot.last_hb_change = inc.started;
             if let Some(old) = slot.current.replace(inc) {
                 slot.past.push(old);

@@ -78,7 +78,7 @@ pub const REFERENCE_TIMEOUT_MS: f64 = 20.0;
 pub const PERIOD_MS: f64 = 1.0;
 
 /// What the other trainer went through while the victim failed.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct Bystander {
     /// Cycles it ran, and how many the session's duration asked for.
     pub cycles: u64,
