@@ -86,15 +86,22 @@ fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
             Some("off") if x["way_back"] == "resumed" => {}
             Some("off") => {
                 let start = x["start_s"].as_f64().unwrap();
+                // The driver's resumes in its intervals that ended after
+                // 10 s before this one began, and in this one before its
+                // budget ran out (a stall during a ramp back on goes on with
+                // its interval, so an interval may hold several).
+                let resumes = |y: &serde_json::Value| y["resumes"].as_u64().unwrap();
                 let resumed_before = dropouts
                     .iter()
-                    .filter(|y| y["kind"] == "off" && y["way_back"] == "resumed")
+                    .filter(|y| y["kind"] == "off")
                     .filter(|y| {
                         let y_start = y["start_s"].as_f64().unwrap();
                         let y_end = y_start + y["length_ms"].as_f64().unwrap() / 1000.0;
                         y_start < start && y_end > start - 10.0
                     })
-                    .count();
+                    .map(resumes)
+                    .sum::<u64>()
+                    + resumes(x);
                 assert!(
                     x["way_back"] == "re-enabled"
                         && x["resume_budget_spent"] == true

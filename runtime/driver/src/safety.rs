@@ -95,6 +95,8 @@ struct Open {
     way_back: Option<WayBack>,
     /// It would have resumed but for [`MAX_RESUMES`].
     budget_spent: bool,
+    /// Resumes within it.
+    resumes: u32,
 }
 
 /// The state machine. Preallocated; a cycle allocates nothing.
@@ -262,6 +264,9 @@ impl Safety {
             self.since = k.saturating_sub((level * t.enable_cycles as f64).round() as u64);
             self.resumes += 1;
             self.recent_resumes[(self.resumes as usize) % MAX_RESUMES] = Some(k);
+            if let Some(o) = self.open.as_mut() {
+                o.resumes += 1;
+            }
             self.way_back(WayBack::Resumed, i.controller_pid);
         }
         let out = match self.state {
@@ -345,6 +350,7 @@ impl Safety {
                 stall_ms: None,
                 way_back: None,
                 resume_budget_spent: false,
+                resumes: 0,
             });
             self.intervals.len() - 1
         });
@@ -359,6 +365,7 @@ impl Safety {
             controller_restarted: None,
             way_back: None,
             budget_spent: false,
+            resumes: 0,
         });
     }
 
@@ -381,6 +388,7 @@ impl Safety {
             x.controller_restarted = o.controller_restarted;
             x.way_back = o.way_back;
             x.resume_budget_spent = o.budget_spent;
+            x.resumes = o.resumes;
         }
     }
 
@@ -393,6 +401,7 @@ impl Safety {
             x.controller_restarted = o.controller_restarted;
             x.way_back = o.way_back;
             x.resume_budget_spent = o.budget_spent;
+            x.resumes = o.resumes;
         }
     }
 
@@ -643,6 +652,9 @@ mod tests {
         run(&mut s, 336, 600, true);
         assert_eq!(s.state(), DriverState::Active);
         assert_eq!(s.intervals()[0].way_back, Some(WayBack::Resumed));
+        // Both resumes are the one interval's, as the budget counts them.
+        assert_eq!(s.intervals()[0].resumes, 2);
+        assert_eq!(s.resumes, 2);
     }
 
     fn request(s: &mut Safety, k: u64, request: DriverRequest) {
@@ -744,6 +756,8 @@ mod tests {
         // The one it did not resume says why: it would have.
         let last = s.intervals()[MAX_RESUMES];
         assert!(last.resume_budget_spent, "{last:?}");
+        assert_eq!(last.resumes, 0);
+        assert!(s.intervals()[..MAX_RESUMES].iter().all(|x| x.resumes == 1));
         assert!(
             s.intervals()[..MAX_RESUMES]
                 .iter()

@@ -223,6 +223,11 @@ pub struct OffInterval {
     /// waited for an enable request instead.
     #[serde(default)]
     pub resume_budget_spent: bool,
+    /// Watchdog: times the driver resumed by itself within this interval (a
+    /// stall during the ramp back on goes on with the interval, so one
+    /// interval may hold several; its `way_back` is the last).
+    #[serde(default)]
+    pub resumes: u32,
 }
 
 impl OffInterval {

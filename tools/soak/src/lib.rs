@@ -304,6 +304,9 @@ struct Dropout {
     /// window already (`MAX_RESUMES` in `RESUME_WINDOW_S`), so it waited to
     /// be re-enabled.
     resume_budget_spent: bool,
+    /// Off: the driver's resumes within it (a stall during the ramp back on
+    /// goes on with the interval).
+    resumes: u64,
 }
 
 /// Per role: resources over the soak.
@@ -1167,6 +1170,7 @@ fn analyse(
                 way_back: x["way_back"].as_str().map(str::to_string),
                 stall_ms,
                 resume_budget_spent: x["resume_budget_spent"] == true,
+                resumes: u64_at(x, "resumes"),
             });
         }
         // The recording's off runs (after the first active state) are the
@@ -1229,6 +1233,7 @@ fn analyse(
                 way_back: None,
                 stall_ms: None,
                 resume_budget_spent: false,
+                resumes: 0,
             });
         }
         dropouts.sort_by_key(|x| x.start_cycle);
@@ -1692,6 +1697,7 @@ mod tests {
             way_back: None,
             stall_ms: None,
             resume_budget_spent: false,
+            resumes: 0,
         }
     }
 
