@@ -1081,7 +1081,10 @@ fn soak(
                 &format!("{} faults injected", faults.len()),
             );
         }
-        if o.chaos && now >= next_chaos && now < soak.quiet_from {
+        // A fault goes into a victim that is running normally: one injected
+        // while the machine's last stall still holds its output off (the
+        // driver waiting to be re-enabled) would find nothing to trip.
+        if o.chaos && now >= next_chaos && now < soak.quiet_from && soak.watched[0].normal() {
             if deck.is_empty() {
                 deck = CHAOS.to_vec();
                 round += 1;
