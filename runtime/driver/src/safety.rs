@@ -380,15 +380,11 @@ impl Safety {
     }
 
     fn close_interval(&mut self, k: u64) {
+        self.sync();
         if let Some(o) = self.open.take()
             && let Some(x) = o.index.and_then(|n| self.intervals.get_mut(n))
         {
             x.cycles = Some(k - o.start_cycle);
-            x.stall_ms = o.stall_ms;
-            x.controller_restarted = o.controller_restarted;
-            x.way_back = o.way_back;
-            x.resume_budget_spent = o.budget_spent;
-            x.resumes = o.resumes;
         }
     }
 

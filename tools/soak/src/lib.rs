@@ -1459,13 +1459,18 @@ fn verdict(trainers: &[TrainerSoak], faults: &[Injection], supervisor: &[Incarna
 
 fn print_report(r: &Report) {
     println!(
-        "bench soak: {} trainer(s), simulated elbow trainers in real time for {} min, recorded, behaviours swapped every 4-12 s{}; seed {}",
+        "bench soak: {} trainer(s), simulated elbow trainers in real time for {} min, recorded, behaviours swapped every {}-{} s{}; seed {}",
         r.trainers_count,
         r.minutes,
+        SWAP_EVERY_S.0,
+        SWAP_EVERY_S.1,
         if r.chaos {
-            ", faults injected into trainer-1 every 3-7 s after the last recovered"
+            format!(
+                ", faults injected into trainer-1 every {}-{} s after the last recovered",
+                CHAOS_EVERY_S.0, CHAOS_EVERY_S.1
+            )
         } else {
-            ""
+            String::new()
         },
         r.seed
     );
