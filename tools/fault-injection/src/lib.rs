@@ -461,6 +461,11 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             wait(Duration::from_secs(3), || !alive(driver)).context("hung driver not killed")?
         }
         Fault::SupervisorKill => {
+            /// The bystander is watched this long before the kill; trips in
+            /// its last [`CUT`] are cut by the kill, not judged (a resume
+            /// takes a few ms after the stall it follows).
+            const WINDOW: Duration = Duration::from_secs(1);
+            const CUT: Duration = Duration::from_millis(200);
             let other = Namespace::trainer(&setup.namespace, "other")?;
             let other_node = other.node("fault-observer")?;
             // Every state of the bystander (buffered), and its commands.
@@ -485,12 +490,27 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             // they applied, and the bystander's pauses.
             let mut watch = [StateWatch::default(), StateWatch::default()];
             // The bystander's driver counts its own trips and the ones it
-            // resumed from by itself (a heartbeat every 100 ms).
+            // resumed from by itself (a heartbeat every 100 ms). The window
+            // opens with its output on and no interval open (a stall before
+            // it may still be ramping back), so every trip in it is counted
+            // from its start.
             let other_hb = || hb[1].latest().ok().flatten().unwrap_or_default();
+            wait(Duration::from_secs(5), || {
+                other_hb().state == DriverState::Active as u32
+            })
+            .context("the bystander's output never came on")?;
             let first_hb = other_hb();
-            let until = Instant::now() + Duration::from_secs(1);
+            let start = Instant::now();
+            let mut judged_hb = None;
             let mut other_fallbacks = 0u64;
-            while Instant::now() < until {
+            while start.elapsed() < WINDOW {
+                // A trip in the window's last part may have had no time to
+                // resume before the kill stopped its driver: judged are
+                // the trips until this heartbeat, and their resumes until
+                // the driver's last one.
+                if judged_hb.is_none() && start.elapsed() >= WINDOW - CUT {
+                    judged_hb = Some(other_hb());
+                }
                 watch[0].see(obs.state.latest()?);
                 other_state.drain(|s| watch[1].see(Some(*s)))?;
                 if other_command
@@ -501,7 +521,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 }
                 std::thread::sleep(Duration::from_micros(200));
             }
-            let before_kill_hb = other_hb();
+            let judged_hb = judged_hb.unwrap_or_else(other_hb);
             let killed_ns = monotonic_ns();
             kill(child.id(), libc::SIGKILL);
             let _ = child.wait();
@@ -528,10 +548,11 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 .iter()
                 .map(|h| h.publish_mono_ns.saturating_sub(killed_ns) as f64 * 1e-6)
                 .fold(0.0, f64::max);
-            // Trips in the window, and of them the ones resumed (by the
-            // driver's last heartbeat: a trip just before the kill resumes
-            // a few ms later).
-            let trips = before_kill_hb.faults.saturating_sub(first_hb.faults);
+            // Trips judged, and of them the ones resumed by the driver's
+            // last heartbeat. While an interval is open no other begins, so
+            // a judged trip not resumed leaves no later resume to count in
+            // its place.
+            let trips = judged_hb.faults.saturating_sub(first_hb.faults);
             let resumed = last[1].resumes.saturating_sub(first_hb.resumes).min(trips);
             drop((hb, other_state, other_command, other_node, obs));
             // The next run cleans what the killed one left.
@@ -572,11 +593,10 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                     late_ticks: 0,
                     max_state_gap_ms: b.max_gap_ns as f64 * 1e-6,
                     // An off state no trip explains is an off interval too
-                    // (one after the driver's last heartbeat in the window
-                    // is judged by neither).
+                    // (one after the judged heartbeat is judged by neither).
                     off_intervals: trips.max(u64::from(
                         b.first_off_seq
-                            .is_some_and(|q| q <= before_kill_hb.last_state_seq),
+                            .is_some_and(|q| q <= judged_hb.last_state_seq),
                     )),
                     machine_stalls: resumed,
                     fallbacks: other_fallbacks,
@@ -928,7 +948,7 @@ struct StateWatch {
     max_gap_ns: u64,
     /// Distinct states seen.
     states: u64,
-    /// The first of those with the output not active.
+    /// The first of those with the output off (not on or ramping on).
     first_off_seq: Option<u64>,
 }
 
@@ -940,7 +960,8 @@ impl StateWatch {
         }
         self.max_effort = self.max_effort.max(s.applied_effort[0].abs());
         self.states += 1;
-        if s.driver_state != DriverState::Active as u32 {
+        let on = [DriverState::Active, DriverState::Enabling].map(|d| d as u32);
+        if !on.contains(&s.driver_state) {
             self.first_off_seq.get_or_insert(s.seq);
         }
         if let Some(l) = self.last {
