@@ -1134,6 +1134,10 @@ fn analyse(
     summary: &serde_json::Value,
 ) -> anyhow::Result<Report> {
     let expected = (duration_s * RATE_HZ).round() as u64;
+    let device = tonus_config::Source::read(&o.profile)?
+        .deserialize::<tonus_config::ProfileHeader>()?
+        .device;
+    let reference_timeout = device.reference_timeout_cycles();
     let mut trainers = Vec::new();
     let mut recorded = Vec::new();
     for (i, w) in soak.watched.into_iter().enumerate() {
@@ -1300,22 +1304,32 @@ fn analyse(
                 .into_iter()
                 .filter(|(s, _)| within(*s))
                 .collect();
-            // A plugin that fails is replaced in its own step; a fall-back
-            // that ended when a held host ran again was the machine's.
-            let not_held = fallbacks
-                .iter()
-                .filter(|(start, len)| {
-                    !rec.host_held
-                        .iter()
-                        .any(|c| *c >= *start && *c <= start + len + 2)
-                })
-                .count();
+            // A plugin that fails is replaced in its own step: a fall-back
+            // of its doing begins within two reference timeouts of the host's
+            // `fault` event (a failing step that published nothing, or a
+            // non-finite reference, falls back by then). One that ended
+            // when a held host ran again was the machine's, and so is one
+            // later in the recovery (a machine that withholds its CPUs
+            // every 100 ms makes one every 100 ms, in both trainers).
+            let own = |at: u64| {
+                fallbacks
+                    .iter()
+                    .filter(|(start, len)| {
+                        *start + 2 >= at
+                            && *start <= at + 2 * reference_timeout
+                            && !rec
+                                .host_held
+                                .iter()
+                                .any(|c| *c >= *start && *c <= start + len + 2)
+                    })
+                    .count()
+            };
             f.safe_in = match f.chaos {
                 Chaos::PluginPanic | Chaos::PluginNan => rec
                     .faults
                     .iter()
-                    .any(|c| within(*c))
-                    .then_some(not_held as f64),
+                    .find(|c| within(**c))
+                    .map(|at| own(*at) as f64),
                 Chaos::PluginSegfault | Chaos::PluginSleeps | Chaos::HostKill | Chaos::HostStop => {
                     fallbacks.first().map(|(start, _)| {
                         // The last reference before the fall-back began.
