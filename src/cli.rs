@@ -142,27 +142,7 @@ pub(crate) enum Command {
     /// Record other hosts' trainers into MCAP: the decimated state and
     /// command and every event their bridges publish, with the metadata of
     /// a local recording. (On this host: `tonus run --record`.)
-    Record {
-        /// The bridges' Zenoh endpoints (`tonus serve --zenoh-listen`; repeatable).
-        #[arg(long, value_name = "ENDPOINT", required = true)]
-        remote: Vec<String>,
-        /// A Zenoh configuration file (TLS, authentication).
-        #[arg(long)]
-        zenoh_config: Option<PathBuf>,
-        /// HOST/TRAINER to record (repeatable; default: every trainer found).
-        #[arg(long, value_name = "HOST/TRAINER")]
-        trainer: Vec<String>,
-        /// The MCAP file (`{host}` and `{trainer}` are replaced; with several
-        /// trainers and neither, `-HOST-TRAINER` goes before the extension).
-        #[arg(short = 'o', long = "out")]
-        out: PathBuf,
-        /// Seconds to record (default: until Ctrl-C).
-        #[arg(long, value_parser = seconds)]
-        duration: Option<f64>,
-        /// Replace an existing recording (never a file that is not one).
-        #[arg(long)]
-        overwrite: bool,
-    },
+    Record(tonus_station::record::Options),
     /// Protocols run on a running trainer.
     Protocol {
         #[command(subcommand)]
@@ -315,27 +295,7 @@ pub(crate) enum Protocol {
 #[derive(Subcommand)]
 pub(crate) enum Bench {
     /// One trainer in real time: cycles, missed deadlines, state-to-command latency.
-    Loop {
-        /// Seconds to run.
-        #[arg(long, value_parser = seconds, default_value_t = 10.0)]
-        duration: f64,
-        /// The session to run (default: the demo).
-        #[arg(long)]
-        session: Option<PathBuf>,
-        /// Run it a second time with a recorder, and print both side by side.
-        #[arg(long)]
-        record: bool,
-        /// Print one JSON object on stdout.
-        #[arg(long)]
-        json: bool,
-        /// Run this many CPU hogs at normal priority beside the loop.
-        #[arg(long, default_value_t = 0)]
-        load: usize,
-        /// Real time of each run, side by side (default: off,on where the
-        /// host allows real time, else off).
-        #[arg(long, value_name = "MODES")]
-        realtime: Option<String>,
-    },
+    Loop(tonus_benches::loops::LoopArgs),
     /// The station: three trainers' loop figures with and without `tonus
     /// serve` and a page watching, and what an e-stop, a release and a swap
     /// cost from the HTTP request to the driver.

@@ -23,7 +23,10 @@ pub fn status(namespace: &str, json: bool) -> anyhow::Result<ExitCode> {
     };
     let trainers = s.listed();
     if json {
-        println!("{}", tonus_client::report::status_json(&s));
+        println!(
+            "{}",
+            serde_json::to_string(&tonus_client::report::SessionReport::of(&s))?
+        );
     } else {
         println!(
             "session {} (supervisor pid {})",

@@ -126,7 +126,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             | Command::NewDevice { .. }
             | Command::Plot { .. }
             | Command::Top { .. }
-            | Command::Record { .. }
+            | Command::Record(_)
     );
     if uses_namespace {
         tonus_ipc::check_base(&cli.namespace).map_err(|e| anyhow::anyhow!("--namespace: {e}"))?;
@@ -196,40 +196,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 tonus_station::top::run_remote(&remote, zenoh_config.as_deref(), once, interval)
             }
         }
-        Command::Record {
-            remote,
-            zenoh_config,
-            trainer,
-            out,
-            duration,
-            overwrite,
-        } => tonus_station::record::run(&tonus_station::record::Options {
-            connect: remote,
-            config: zenoh_config,
-            trainers: trainer,
-            out,
-            duration_s: duration,
-            overwrite,
-        }),
+        Command::Record(o) => tonus_station::record::run(&o),
         Command::Bench { bench } => match bench {
-            Bench::Loop {
-                duration,
-                session,
-                record,
-                json,
-                load,
-                realtime,
-            } => tonus_benches::loops::run(
-                &bench_context(&cli.namespace)?,
-                tonus_benches::loops::LoopArgs {
-                    session,
-                    duration_s: duration,
-                    record,
-                    json,
-                    load,
-                    realtime,
-                },
-            ),
+            Bench::Loop(a) => tonus_benches::loops::run(&bench_context(&cli.namespace)?, a),
             Bench::Swap { swaps, json } => tonus_benches::runs::swap(
                 &bench_context(&cli.namespace)?,
                 &default_session()?,

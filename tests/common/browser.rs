@@ -2,6 +2,7 @@
 //! commands), to test the station's page as a person uses it: load it,
 //! click, type, read what it shows, take a screenshot.
 
+use base64::Engine;
 use std::io::BufRead;
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
@@ -189,7 +190,9 @@ impl Browser {
             "Page.captureScreenshot",
             serde_json::json!({ "format": "png", "captureBeyondViewport": true }),
         );
-        let png = base64(r["data"].as_str().unwrap());
+        let png = base64::engine::general_purpose::STANDARD
+            .decode(r["data"].as_str().unwrap())
+            .expect("the screenshot is base64");
         assert!(png.starts_with(b"\x89PNG"), "not a PNG");
         std::fs::write(path, png).unwrap();
     }
@@ -203,55 +206,13 @@ impl Drop for Browser {
     }
 }
 
-/// Standard base64 (the screenshot's encoding).
-fn base64(text: &str) -> Vec<u8> {
-    let value = |c: u8| match c {
-        b'A'..=b'Z' => Some(c - b'A'),
-        b'a'..=b'z' => Some(c - b'a' + 26),
-        b'0'..=b'9' => Some(c - b'0' + 52),
-        b'+' => Some(62),
-        b'/' => Some(63),
-        _ => None,
-    };
-    let mut out = Vec::with_capacity(text.len() * 3 / 4);
-    let (mut acc, mut bits) = (0u32, 0);
-    for v in text.bytes().filter_map(value) {
-        acc = (acc << 6) | u32::from(v);
-        bits += 6;
-        if bits >= 8 {
-            bits -= 8;
-            out.push((acc >> bits) as u8);
-        }
-    }
-    out
-}
-
 /// A GET whose body is bytes (a download): (status, body).
 pub fn http_bytes(addr: &str, path: &str) -> (u16, Vec<u8>) {
-    use std::io::{Read, Write};
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
-    write!(
-        s,
-        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
-    )
-    .unwrap();
-    let mut raw = Vec::new();
-    s.read_to_end(&mut raw).unwrap();
-    let head_end = raw
-        .windows(4)
-        .position(|w| w == b"\r\n\r\n")
-        .map_or(raw.len(), |i| i + 4);
-    let head = String::from_utf8_lossy(&raw[..head_end]).into_owned();
-    let status = head
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    (status, raw[head_end..].to_vec())
+    tonus_benches::station::http_bytes(addr, "GET", path, None, "")
+        .unwrap_or_else(|e| panic!("{e:#}"))
 }
 
-/// A minimal HTTP/1.1 request to the station: (status, body).
+/// A request to the station, as `tonus bench station` makes it: (status, body).
 pub fn http(
     addr: &str,
     method: &str,
@@ -259,28 +220,6 @@ pub fn http(
     token: Option<&str>,
     body: &str,
 ) -> (u16, String) {
-    use std::io::{Read, Write};
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
-    let auth = token.map_or(String::new(), |t| format!("X-Tonus-Token: {t}\r\n"));
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n{auth}\
-         Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-        body.len()
-    )
-    .unwrap();
-    let mut raw = Vec::new();
-    s.read_to_end(&mut raw).unwrap();
-    let text = String::from_utf8_lossy(&raw).into_owned();
-    let status = text
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    let body = text
-        .split_once("\r\n\r\n")
-        .map_or("", |(_, b)| b)
-        .to_string();
-    (status, body)
+    tonus_benches::station::http(addr, method, path, token, body)
+        .unwrap_or_else(|e| panic!("{e:#}"))
 }

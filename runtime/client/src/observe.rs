@@ -1,6 +1,7 @@
 //! Watching a session without ever slowing it: every read is of a topic's
 //! latest value, so a loop never waits for an observer, however slow.
-//! `tonus top`, the station and the benches read trainers through these.
+//! `tonus top`, the station, the soak and the benches read trainers through
+//! these.
 
 use std::collections::BTreeMap;
 use tonus_ipc::{Namespace, Node, Subscriber, topics};
@@ -74,6 +75,17 @@ impl TrainerObserver {
     /// The node, for an observer that opens more ports beside these.
     pub fn node(&self) -> &Node {
         &self.node
+    }
+
+    /// The state topic's subscriber, for an observer that reads every
+    /// state itself (the fault harness's huge-command check).
+    pub fn state_subscriber(&self) -> &Subscriber<DeviceState> {
+        &self.state
+    }
+
+    /// The command topic's subscriber, likewise.
+    pub fn command_subscriber(&self) -> &Subscriber<MotorCommand> {
+        &self.command
     }
 
     /// Reads every topic's latest value (a topic that cannot be read keeps

@@ -32,12 +32,13 @@
 
 pub mod provenance;
 pub mod reader;
+pub mod schema;
 
+pub use schema::{CommandRecord, EventRecord, Record, ReferenceRecord, StateRecord};
 pub use tonus_roles::RecorderReport;
 
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, WriteOptions, Writer};
-use serde_json::json;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -46,10 +47,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, RECORD_DEPTH, signals, topics};
-use tonus_messages::{
-    BehaviourRef, DeviceState, Heartbeat, HostEvent, HostEventKind, MotorCommand, Role, hex,
-    read_str,
-};
+use tonus_messages::{BehaviourRef, DeviceState, Heartbeat, HostEvent, MotorCommand, Role};
 
 /// What to record and where.
 #[derive(Debug, Clone)]
@@ -76,51 +74,6 @@ pub const FORMAT_VERSION: u32 = 2;
 /// What the `format` metadata record says of the joint fields' units.
 pub const JOINT_UNITS: &str = "per joint, by the profile record's joint_kinds: \
 revolute rad, rad/s, rad/s^2, N·m, N·m/rad, N·m·s/rad; prismatic m, m/s, m/s^2, N, N/m, N·s/m";
-
-const STATE_SCHEMA: &str = r#"{"title":"tonus DeviceState","type":"object","properties":{
-"seq":{"type":"integer","description":"loop cycle"},
-"time_s":{"type":"number","description":"device time, s"},
-"driver_state":{"type":"integer","description":"0 disabled, 1 enabling, 2 active, 3 fault latched, 4 stopping"},
-"position":{"type":"array","items":{"type":"number"},"description":"joint position per joint: rad (revolute) or m (prismatic)"},
-"velocity":{"type":"array","items":{"type":"number"},"description":"rad/s or m/s"},
-"acceleration":{"type":"array","items":{"type":"number"},"description":"rad/s^2 or m/s^2"},
-"motor_position":{"type":"array","items":{"type":"number"},"description":"at the joint side of the spring: rad or m"},
-"motor_velocity":{"type":"array","items":{"type":"number"},"description":"rad/s or m/s"},
-"spring_effort":{"type":"array","items":{"type":"number"},"description":"torque (N·m) or force (N) in the series spring"},
-"interaction_effort":{"type":"array","items":{"type":"number"},"description":"estimated torque (N·m) or force (N) the person applies"},
-"applied_effort":{"type":"array","items":{"type":"number"},"description":"actuator effort the driver applied: N·m or N"}}}"#;
-
-const COMMAND_SCHEMA: &str = r#"{"title":"tonus MotorCommand","type":"object","properties":{
-"seq":{"type":"integer","description":"controller cycle"},
-"state_seq":{"type":"integer","description":"the state it was computed from"},
-"ref_seq":{"type":"integer","description":"the behaviour reference it used"},
-"time_s":{"type":"number","description":"device time of that state, s"},
-"fallback":{"type":"boolean","description":"the safe behaviour was rendered"},
-"mode":{"type":"array","items":{"type":"integer"},"description":"0 off, 1 effort, 2 velocity, 3 position"},
-"effort":{"type":"array","items":{"type":"number"},"description":"actuator effort asked: N·m or N"},
-"desired_effort":{"type":"array","items":{"type":"number"},"description":"interaction torque (N·m) or force (N) the person should feel"},
-"estimated_effort":{"type":"array","items":{"type":"number"},"description":"interaction torque (N·m) or force (N) the person is estimated to feel"}}}"#;
-
-const REFERENCE_SCHEMA: &str = r#"{"title":"tonus BehaviourRef","type":"object","properties":{
-"seq":{"type":"integer","description":"behaviour step"},
-"state_seq":{"type":"integer","description":"the state it was computed from"},
-"time_s":{"type":"number","description":"device time of that state, s"},
-"behaviour_instance":{"type":"integer"},
-"effort":{"type":"array","items":{"type":"number"},"description":"torque (N·m) or force (N) on the person"},
-"stiffness":{"type":"array","items":{"type":"number"},"description":"N·m/rad or N/m"},
-"damping":{"type":"array","items":{"type":"number"},"description":"N·m·s/rad or N·s/m"}}}"#;
-
-const EVENT_SCHEMA: &str = r#"{"title":"tonus event","type":"object","properties":{
-"seq":{"type":"integer"},
-"time_s":{"type":"number","description":"device time"},
-"kind":{"type":"string","enum":["started","swap_asked","took_over","swap_failed","fault","stalled","fallback","fallback_end","estop","estop_released"]},
-"source":{"type":"string","description":"the role that reported it"},
-"behaviour":{"type":"string"},
-"version":{"type":"string"},
-"library_sha256":{"type":"string","description":"SHA-256 of the plugin file, hex"},
-"instance":{"type":"integer"},
-"cycle":{"type":"integer"},
-"detail":{"type":"string"}}}"#;
 
 /// Sequence bookkeeping of one channel.
 #[derive(Default)]
@@ -149,13 +102,13 @@ impl Seq {
 /// The four channels of a tonus recording.
 #[derive(Debug, Clone, Copy)]
 pub enum Channel {
-    /// `/state`: [`state_json`].
+    /// `/state`: [`StateRecord`].
     State,
-    /// `/command`: [`command_json`].
+    /// `/command`: [`CommandRecord`].
     Command,
-    /// `/reference`: [`reference_json`].
+    /// `/reference`: [`ReferenceRecord`].
     Reference,
-    /// `/events`: [`host_event_json`] and [`incident_json`].
+    /// `/events`: [`EventRecord`].
     Events,
 }
 
@@ -209,15 +162,31 @@ impl Mcap {
             .profile("tonus")
             .library(format!("tonus {}", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))?;
-        let mut channel = |topic: &str, name: &str, schema: &str| -> anyhow::Result<u16> {
+        let mut channel = |topic: &str, name: &str, title: &str, fields| -> anyhow::Result<u16> {
+            let schema = schema::json_schema(title, fields);
             let id = out.add_schema(name, "jsonschema", schema.as_bytes())?;
             Ok(out.add_channel(id, topic, "json", &BTreeMap::new())?)
         };
         let ids = [
-            channel("/state", "tonus.DeviceState", STATE_SCHEMA)?,
-            channel("/command", "tonus.MotorCommand", COMMAND_SCHEMA)?,
-            channel("/reference", "tonus.BehaviourRef", REFERENCE_SCHEMA)?,
-            channel("/events", "tonus.Event", EVENT_SCHEMA)?,
+            channel(
+                "/state",
+                "tonus.DeviceState",
+                "tonus DeviceState",
+                StateRecord::FIELDS,
+            )?,
+            channel(
+                "/command",
+                "tonus.MotorCommand",
+                "tonus MotorCommand",
+                CommandRecord::FIELDS,
+            )?,
+            channel(
+                "/reference",
+                "tonus.BehaviourRef",
+                "tonus BehaviourRef",
+                ReferenceRecord::FIELDS,
+            )?,
+            channel("/events", "tonus.Event", "tonus event", EventRecord::FIELDS)?,
         ];
         out.write_metadata(&Metadata {
             name: "format".into(),
@@ -240,32 +209,44 @@ impl Mcap {
         })
     }
 
-    /// Writes `v` as one message of `channel`: log time `time_s` (device
-    /// time), publish time `published_ns`, MCAP sequence `seq` (low 32 bits).
-    /// An event that says a plugin started or took over is remembered for
-    /// the plugin metadata written at the end.
+    /// Writes `record` as one message of its channel: log time `time_s`
+    /// (device time), publish time `published_ns`, MCAP sequence `seq` (low
+    /// 32 bits). An event that says a plugin started or took over is
+    /// remembered for the plugin metadata written at the end.
     pub fn put(
         &mut self,
-        channel: Channel,
         seq: u64,
         time_s: f64,
         published_ns: u64,
-        v: &serde_json::Value,
+        record: &Record,
     ) -> anyhow::Result<()> {
-        if matches!(channel, Channel::Events)
-            && matches!(v["kind"].as_str(), Some("started" | "took_over"))
-            && let Some(name) = v["behaviour"].as_str()
-        {
-            self.plugins.insert(
-                name.to_string(),
-                (
-                    v["version"].as_str().unwrap_or("").to_string(),
-                    v["library_sha256"].as_str().unwrap_or("").to_string(),
-                ),
-            );
-        }
         self.buf.clear();
-        serde_json::to_writer(&mut self.buf, v)?;
+        let channel = match record {
+            Record::State(r) => {
+                serde_json::to_writer(&mut self.buf, r)?;
+                Channel::State
+            }
+            Record::Command(r) => {
+                serde_json::to_writer(&mut self.buf, r)?;
+                Channel::Command
+            }
+            Record::Reference(r) => {
+                serde_json::to_writer(&mut self.buf, r)?;
+                Channel::Reference
+            }
+            Record::Event(e) => {
+                if matches!(e.kind.as_str(), "started" | "took_over")
+                    && let Some(name) = &e.behaviour
+                {
+                    let text = |v: &Option<String>| v.clone().unwrap_or_default();
+                    self.plugins
+                        .insert(name.clone(), (text(&e.version), text(&e.library_sha256)));
+                }
+                serde_json::to_writer(&mut self.buf, e)?;
+                Channel::Events
+            }
+        };
+
         self.out.write_to_known_channel(
             &MessageHeader {
                 channel_id: self.ids[channel as usize],
@@ -320,83 +301,6 @@ impl Mcap {
         self.out.finish()?;
         Ok(())
     }
-}
-
-/// One `/state` message: the state's first `joints` joints, at device time
-/// `seq × period_s`.
-pub fn state_json(s: &DeviceState, joints: usize, period_s: f64) -> serde_json::Value {
-    let j = joints.min(s.position.len());
-    json!({
-        "seq": s.seq,
-        "time_s": s.seq as f64 * period_s,
-        "driver_state": s.driver_state,
-        "position": &s.position[..j],
-        "velocity": &s.velocity[..j],
-        "acceleration": &s.acceleration[..j],
-        "motor_position": &s.motor_position[..j],
-        "motor_velocity": &s.motor_velocity[..j],
-        "spring_effort": &s.spring_effort[..j],
-        "interaction_effort": &s.interaction_effort[..j],
-        "applied_effort": &s.applied_effort[..j],
-    })
-}
-
-/// One `/command` message, at the device time of the state it answers.
-pub fn command_json(c: &MotorCommand, joints: usize, period_s: f64) -> serde_json::Value {
-    let j = joints.min(c.effort.len());
-    json!({
-        "seq": c.seq,
-        "state_seq": c.state_seq,
-        "ref_seq": c.ref_seq,
-        "time_s": c.state_seq as f64 * period_s,
-        "fallback": c.flags & MotorCommand::FLAG_FALLBACK != 0,
-        "mode": &c.mode[..j],
-        "effort": &c.effort[..j],
-        "desired_effort": &c.desired_effort[..j],
-        "estimated_effort": &c.estimated_effort[..j],
-    })
-}
-
-/// One `/reference` message, at the device time of the state it answers.
-pub fn reference_json(r: &BehaviourRef, joints: usize, period_s: f64) -> serde_json::Value {
-    let j = joints.min(r.effort.len());
-    json!({
-        "seq": r.seq,
-        "state_seq": r.state_seq,
-        "time_s": r.state_seq as f64 * period_s,
-        "behaviour_instance": r.behaviour_instance,
-        "effort": &r.effort[..j],
-        "stiffness": &r.stiffness[..j],
-        "damping": &r.damping[..j],
-    })
-}
-
-/// One `/events` message for a behaviour host's event (its own number `seq`
-/// among the recording's events).
-pub fn host_event_json(e: &HostEvent, seq: u64, period_s: f64) -> serde_json::Value {
-    json!({
-        "seq": seq,
-        "time_s": e.cycle as f64 * period_s,
-        "kind": HostEventKind::from_u32(e.kind).map_or("unknown", HostEventKind::name),
-        "source": "behaviour-host",
-        "detail": read_str(&e.detail),
-        "behaviour": read_str(&e.behaviour),
-        "version": read_str(&e.version),
-        "library_sha256": hex(&e.library_sha256),
-        "instance": e.instance,
-        "cycle": e.cycle,
-    })
-}
-
-/// One `/events` message for what a heartbeat told ([`Incidents`]).
-pub fn incident_json(kind: &str, detail: &str, seq: u64, time_s: f64) -> serde_json::Value {
-    json!({
-        "seq": seq,
-        "time_s": time_s,
-        "kind": kind,
-        "source": "heartbeat",
-        "detail": detail,
-    })
 }
 
 /// What the reading thread hands the writing one, in the order it read it.
@@ -671,44 +575,26 @@ impl Recording {
     fn write(&mut self, m: Read) -> anyhow::Result<()> {
         let (j, period_s) = (self.joints, self.period_s);
         let at = |cycle: u64| cycle as f64 * period_s;
-        let (channel, seq, time_s, published_ns, v) = match m {
+        let (seq, time_s, published_ns, record) = match m {
             Read::State(s) => {
                 self.state.see(s.seq);
-                let v = state_json(&s, j, period_s);
-                (Channel::State, s.seq, at(s.seq), s.publish_mono_ns, v)
+                let r = Record::State(StateRecord::of(&s, j, period_s));
+                (s.seq, at(s.seq), s.publish_mono_ns, r)
             }
             Read::Command(c) => {
                 self.command.see(c.seq);
-                let v = command_json(&c, j, period_s);
-                (
-                    Channel::Command,
-                    c.seq,
-                    at(c.state_seq),
-                    c.publish_mono_ns,
-                    v,
-                )
+                let r = Record::Command(CommandRecord::of(&c, j, period_s));
+                (c.seq, at(c.state_seq), c.publish_mono_ns, r)
             }
             Read::Reference(r) => {
                 self.reference.see(r.seq);
-                let v = reference_json(&r, j, period_s);
-                (
-                    Channel::Reference,
-                    r.seq,
-                    at(r.state_seq),
-                    r.publish_mono_ns,
-                    v,
-                )
+                let rec = Record::Reference(ReferenceRecord::of(&r, j, period_s));
+                (r.seq, at(r.state_seq), r.publish_mono_ns, rec)
             }
             Read::HostEvent(e) => {
                 self.event_seq += 1;
-                let v = host_event_json(&e, self.event_seq, period_s);
-                (
-                    Channel::Events,
-                    self.event_seq,
-                    at(e.cycle),
-                    monotonic_ns(),
-                    v,
-                )
+                let r = Record::Event(EventRecord::of_host(&e, self.event_seq, period_s));
+                (self.event_seq, at(e.cycle), monotonic_ns(), r)
             }
             Read::Incident {
                 kind,
@@ -716,11 +602,11 @@ impl Recording {
                 time_s,
             } => {
                 self.event_seq += 1;
-                let v = incident_json(kind, &detail, self.event_seq, time_s);
-                (Channel::Events, self.event_seq, time_s, monotonic_ns(), v)
+                let r = EventRecord::of_incident(kind, &detail, self.event_seq, time_s);
+                (self.event_seq, time_s, monotonic_ns(), Record::Event(r))
             }
         };
-        self.out.put(channel, seq, time_s, published_ns, &v)
+        self.out.put(seq, time_s, published_ns, &record)
     }
 
     fn finish(self, opts: &Options) -> anyhow::Result<RecorderReport> {

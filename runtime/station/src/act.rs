@@ -3,6 +3,7 @@
 //! commands' own functions (`tonus estop`, `estop --release`, `restart`,
 //! `swap`), so a refusal reads the same wherever it was asked.
 
+use crate::wire::{ActionBody, Answer};
 use anyhow::Context;
 use std::time::Duration;
 
@@ -23,42 +24,26 @@ pub enum Act {
 }
 
 impl Act {
-    /// The action `name` with its JSON body (`role`, `behaviour`, `set`).
-    pub fn parse(name: &str, body: &serde_json::Value) -> anyhow::Result<Self> {
-        let set = || -> anyhow::Result<Vec<String>> {
-            match &body["set"] {
-                serde_json::Value::Null => Ok(Vec::new()),
-                serde_json::Value::Array(a) => a
-                    .iter()
-                    .map(|s| {
-                        s.as_str()
-                            .map(String::from)
-                            .context("set holds KEY=VALUE strings")
-                    })
-                    .collect(),
-                _ => anyhow::bail!("set is a list of KEY=VALUE strings"),
-            }
-        };
+    /// The action `name` with its body.
+    pub fn parse(name: &str, body: &ActionBody) -> anyhow::Result<Self> {
         Ok(match name {
             "estop" => Self::Estop,
             "release" => Self::Release,
             "restart" => Self::Restart {
-                role: body["role"]
-                    .as_str()
-                    .context("restart needs a role: driver, controller or behaviour-host")?
-                    .to_string(),
+                role: body
+                    .role
+                    .clone()
+                    .context("restart needs a role: driver, controller or behaviour-host")?,
             },
             "swap" => Self::Swap {
-                behaviour: body["behaviour"]
-                    .as_str()
-                    .context("swap needs a behaviour")?
-                    .to_string(),
-                set: set()?,
+                behaviour: body.behaviour.clone().context("swap needs a behaviour")?,
+                set: body.set.clone(),
             },
             "set" => {
-                let set = set()?;
-                anyhow::ensure!(!set.is_empty(), "set needs at least one KEY=VALUE");
-                Self::Set { set }
+                anyhow::ensure!(!body.set.is_empty(), "set needs at least one KEY=VALUE");
+                Self::Set {
+                    set: body.set.clone(),
+                }
             }
             other => {
                 anyhow::bail!("no such action {other:?}: estop, release, restart, swap or set")
@@ -73,36 +58,39 @@ impl Act {
 
     /// Runs the action on trainer `trainer` through `client` (blocking);
     /// `active` is the running behaviour as the behaviour host reports it
-    /// (for [`Act::Set`]). The answer: `ok`, `message`, and for a swap every
-    /// field of `tonus swap --json`.
+    /// (for [`Act::Set`]). A swap's answer carries every field of `tonus
+    /// swap --json`.
     pub fn run(
         &self,
         client: &mut tonus_client::Session,
         trainer: &str,
         active: Option<&tonus_messages::SwapRequest>,
-    ) -> anyhow::Result<serde_json::Value> {
-        let done = |ok: bool, message: String| serde_json::json!({ "ok": ok, "message": message });
+    ) -> anyhow::Result<Answer> {
         let swap = |client: &mut tonus_client::Session,
                     behaviour: &str,
                     entries: &[(String, tonus_plugin::Value)]| {
             let req = tonus_client::swap::request(behaviour, entries, false)?;
             let outcome = client.swap(trainer, req, Duration::from_secs(10))?;
-            let mut v = outcome.json();
-            v["ok"] = (v["status"] == "took-over").into();
-            anyhow::Ok(v)
+            let took_over = outcome.status() == Some(tonus_messages::SwapStatus::TookOver);
+            let mut a = Answer::new(took_over, tonus_messages::read_str(&outcome.last.message));
+            if let serde_json::Value::Object(more) = outcome.json() {
+                a.more = more;
+                a.more.remove("message");
+            }
+            anyhow::Ok(a)
         };
         match self {
             Self::Estop => {
                 let e = client.estop(trainer)?;
-                Ok(done(true, e.words(trainer)))
+                Ok(Answer::new(true, e.words(trainer)))
             }
             Self::Release => {
                 let r = client.release(trainer)?;
-                Ok(done(true, r.words(trainer)))
+                Ok(Answer::new(true, r.words(trainer)))
             }
             Self::Restart { role } => {
                 let (ok, m) = client.restart(trainer, role)?;
-                Ok(done(ok, m))
+                Ok(Answer::new(ok, m))
             }
             Self::Swap { behaviour, set } => {
                 let entries =
@@ -131,29 +119,41 @@ impl Act {
 #[cfg(test)]
 mod tests {
     use super::Act;
-    use serde_json::json;
+    use crate::wire::ActionBody;
 
     #[test]
     fn actions_parse_with_their_bodies_and_say_what_is_missing() {
-        assert_eq!(Act::parse("estop", &json!({})).unwrap(), Act::Estop);
+        let none = ActionBody::default();
+        assert_eq!(Act::parse("estop", &none).unwrap(), Act::Estop);
         assert!(!Act::Estop.needs_token());
+        let body = ActionBody {
+            behaviour: Some("lead-pipe".into()),
+            set: vec!["updrs=2".into()],
+            ..ActionBody::default()
+        };
         assert_eq!(
-            Act::parse(
-                "swap",
-                &json!({"behaviour": "lead-pipe", "set": ["updrs=2"]})
-            )
-            .unwrap(),
+            Act::parse("swap", &body).unwrap(),
             Act::Swap {
                 behaviour: "lead-pipe".into(),
                 set: vec!["updrs=2".into()]
             }
         );
-        assert!(Act::parse("release", &json!({})).unwrap().needs_token());
-        let e = |name: &str, body| format!("{:#}", Act::parse(name, &body).unwrap_err());
-        assert!(e("swap", json!({})).contains("needs a behaviour"));
-        assert!(e("restart", json!({})).contains("needs a role"));
-        assert!(e("set", json!({"set": []})).contains("at least one"));
-        assert!(e("set", json!({"set": "a=1"})).contains("list of KEY=VALUE"));
-        assert!(e("reboot", json!({})).contains("no such action"));
+        assert!(Act::parse("release", &none).unwrap().needs_token());
+        let e = |name: &str| format!("{:#}", Act::parse(name, &none).unwrap_err());
+        assert!(e("swap").contains("needs a behaviour"));
+        assert!(e("restart").contains("needs a role"));
+        assert!(e("set").contains("at least one"));
+        assert!(e("reboot").contains("no such action"));
+    }
+
+    #[test]
+    fn a_body_that_is_not_an_action_body_says_what_one_is() {
+        let e = |v| format!("{:#}", ActionBody::from_json(&v).unwrap_err());
+        assert!(e(serde_json::json!({"set": "a=1"})).contains("KEY=VALUE"));
+        assert!(e(serde_json::json!([1])).contains("KEY=VALUE"));
+        let b =
+            ActionBody::from_json(&serde_json::json!({"role": "driver", "token": "t"})).unwrap();
+        assert_eq!(b.role.as_deref(), Some("driver"));
+        assert_eq!(b.token.as_deref(), Some("t"));
     }
 }

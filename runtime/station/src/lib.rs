@@ -15,12 +15,16 @@
 mod act;
 pub mod classification;
 mod estops;
+pub mod hosts;
 pub mod plot;
 mod protocol;
+#[cfg(feature = "zenoh")]
 pub mod record;
+#[cfg(feature = "zenoh")]
 pub mod remote;
 pub mod top;
 mod watch;
+pub mod wire;
 
 use anyhow::{Context, bail};
 use axum::Router;
@@ -37,6 +41,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 use tonus_plugin::Value;
 
+#[cfg(not(feature = "zenoh"))]
+use hosts::Link;
+#[cfg(feature = "zenoh")]
+use remote::Link;
+
 /// Frames per second of the page's live view.
 const FRAME_HZ: f64 = 30.0;
 
@@ -52,7 +61,7 @@ pub struct Options {
     #[arg(long)]
     pub token_file: Option<PathBuf>,
     #[command(flatten)]
-    pub zenoh: remote::ZenohOptions,
+    pub zenoh: hosts::ZenohOptions,
 }
 
 /// A parameter's value as a person writes it.
@@ -69,12 +78,13 @@ struct App {
     view: watch::Shared,
     protocol: Arc<protocol::Protocol>,
     /// Other hosts heard over Zenoh.
-    hosts: remote::SharedHosts,
+    hosts: hosts::SharedHosts,
     /// The Zenoh session, when the station takes part.
-    zenoh: std::sync::OnceLock<zenoh::Session>,
+    link: Link,
     /// The e-stop thread, with its ports kept open.
     estops: estops::Estops,
     /// The device kinds a session file may name (to read one again).
+    #[cfg_attr(not(feature = "zenoh"), allow(dead_code))] // the bridge's metadata
     devices: &'static [tonus_device::DeviceKind],
 }
 
@@ -137,6 +147,7 @@ fn same(a: &[u8], b: &[u8]) -> bool {
 pub fn run(
     base: &str,
     o: &Options,
+    #[cfg_attr(not(feature = "zenoh"), allow(dead_code))] // the bridge's metadata
     devices: &'static [tonus_device::DeviceKind],
 ) -> anyhow::Result<ExitCode> {
     let addr: SocketAddr = o.listen.parse().with_context(|| {
@@ -175,8 +186,8 @@ pub fn run(
         token,
         view,
         protocol: Arc::default(),
-        hosts: remote::SharedHosts::default(),
-        zenoh: std::sync::OnceLock::new(),
+        hosts: hosts::SharedHosts::default(),
+        link: Link::default(),
     });
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -189,11 +200,7 @@ pub fn run(
         let local = listener.local_addr()?;
         // Zenoh first: the first line says the station is up, so a
         // supervisor that waits for it knows the bridge is too.
-        let zenoh = if o.zenoh.enabled() {
-            Some(remote::open(&o.zenoh).await?)
-        } else {
-            None
-        };
+        app.link.open(&o.zenoh).await?;
         println!("tonus serve: http://{local}/ (namespace {base})");
         if made {
             println!(
@@ -204,27 +211,7 @@ pub fn run(
         } else {
             println!("token for control actions: the one in {}", path.display());
         }
-        if let Some(session) = zenoh {
-            let host = o.zenoh.host.clone().unwrap_or_else(remote::host_name);
-            let own = (!o.zenoh.listen.is_empty()).then(|| host.clone());
-            if own.is_some() {
-                println!(
-                    "bridge: trainers of this host under tonus/{host}/ on {}",
-                    o.zenoh.listen.join(", ")
-                );
-                tokio::spawn(remote::bridge(
-                    app.clone(),
-                    session.clone(),
-                    host.clone(),
-                    o.zenoh.rate_hz,
-                ));
-            }
-            if !o.zenoh.connect.is_empty() {
-                println!("station: the trainers of {}", o.zenoh.connect.join(", "));
-            }
-            tokio::spawn(remote::watch_hosts(session.clone(), app.hosts.clone(), own));
-            let _ = app.zenoh.set(session);
-        }
+        app.link.take_part(&app, &o.zenoh);
         use std::io::Write;
         let _ = std::io::stdout().flush();
         let served = axum::serve(listener, router(app.clone()))
@@ -235,10 +222,7 @@ pub fn run(
             })
             .await
             .context("serving");
-        // Close Zenoh here, inside its runtime: peers see us go at once.
-        if let Some(z) = app.zenoh.get() {
-            let _ = tokio::time::timeout(Duration::from_secs(2), z.close()).await;
-        }
+        app.link.close().await;
         served
     });
     app.protocol.cancel();
@@ -305,11 +289,7 @@ fn page(kind: &'static str, body: &'static str) -> Response {
 
 /// An answer: `ok` and a message, as JSON.
 fn answer(code: StatusCode, ok: bool, message: impl Into<String>) -> Response {
-    (
-        code,
-        axum::Json(serde_json::json!({ "ok": ok, "message": message.into() })),
-    )
-        .into_response()
+    (code, axum::Json(wire::Answer::new(ok, message))).into_response()
 }
 
 /// A request that carries the station's token (the `X-Tonus-Token`
@@ -360,12 +340,11 @@ async fn blocking<T: Send + 'static>(
         .map_err(|e| answer(StatusCode::INTERNAL_SERVER_ERROR, false, format!("{e}")))
 }
 
-fn snapshot(app: &App, after: Option<u64>) -> (u64, serde_json::Value) {
+fn snapshot(app: &App, after: Option<u64>) -> wire::Frame {
     let Ok(v) = app.view.lock() else {
-        return (0, serde_json::json!({ "running": false, "trainers": [] }));
+        return wire::Frame::default();
     };
-    let mut status = v.status.clone();
-    let traces: serde_json::Map<String, serde_json::Value> = v
+    let traces = v
         .traces
         .iter()
         .map(|(id, q)| {
@@ -374,20 +353,19 @@ fn snapshot(app: &App, after: Option<u64>) -> (u64, serde_json::Value) {
                 .filter(|s| after.is_none_or(|a| s.n > a))
                 .map(|s| [s.t_s, s.angle, s.desired, s.measured])
                 .collect();
-            (id.clone(), serde_json::json!(samples))
+            (id.clone(), samples)
         })
         .collect();
-    let hosts = app.hosts.lock().map(|h| h.json()).unwrap_or_default();
-    if let Some(o) = status.as_object_mut() {
-        o.insert("traces".into(), serde_json::Value::Object(traces));
-        o.insert("seq".into(), v.seq.into());
-        o.insert("remote".into(), hosts);
+    wire::Frame {
+        status: v.status.clone(),
+        traces,
+        seq: v.seq,
+        remote: app.hosts.lock().map(|h| h.view()).unwrap_or_default(),
     }
-    (v.seq, status)
 }
 
 async fn state(State(app): State<Shared>) -> Response {
-    axum::Json(snapshot(&app, None).1).into_response()
+    axum::Json(snapshot(&app, None)).into_response()
 }
 
 async fn live(State(app): State<Shared>, ws: WebSocketUpgrade) -> Response {
@@ -401,16 +379,15 @@ async fn stream(app: Shared, mut socket: WebSocket) {
     let mut last: Option<u64> = None;
     loop {
         tick.tick().await;
-        let (seq, frame) = snapshot(&app, last);
-        if last == Some(seq) {
+        let frame = snapshot(&app, last);
+        if last == Some(frame.seq) {
             continue;
         }
-        last = Some(seq);
-        if socket
-            .send(Message::Text(frame.to_string().into()))
-            .await
-            .is_err()
-        {
+        last = Some(frame.seq);
+        let Ok(text) = serde_json::to_string(&frame) else {
+            return;
+        };
+        if socket.send(Message::Text(text.into())).await.is_err() {
             return;
         }
     }
@@ -472,8 +449,11 @@ async fn trainer_action(
     UrlPath((id, action)): UrlPath<(String, String)>,
     body: Option<axum::Json<serde_json::Value>>,
 ) -> Response {
-    let body = body.map_or_else(|| serde_json::json!({}), |b| b.0);
-    let act = match act::Act::parse(&action, &body) {
+    let body = body.map_or_else(
+        || Ok(wire::ActionBody::default()),
+        |b| wire::ActionBody::from_json(&b.0),
+    );
+    let act = match body.and_then(|b| act::Act::parse(&action, &b)) {
         Ok(a) => a,
         Err(e) => return answer(StatusCode::BAD_REQUEST, false, format!("{e:#}")),
     };
@@ -489,25 +469,19 @@ async fn trainer_action(
     } else {
         StatusCode::CONFLICT
     };
-    let v = run_act(app, id, act).await;
-    let code = if v["ok"] == true {
-        StatusCode::OK
-    } else {
-        failed
-    };
-    (code, axum::Json(v)).into_response()
+    let a = run_act(app, id, act).await;
+    let code = if a.ok { StatusCode::OK } else { failed };
+    (code, axum::Json(a)).into_response()
 }
 
 /// Runs `act` on trainer `id` of this host: the answer, with `ok` and
 /// `message` whatever happened. An e-stop goes to the e-stop thread; the
 /// rest run on a blocking thread with a client of their own.
-async fn run_act(app: Shared, id: String, act: act::Act) -> serde_json::Value {
-    let refused = |e: String| serde_json::json!({ "ok": false, "message": e });
+async fn run_act(app: Shared, id: String, act: act::Act) -> wire::Answer {
+    let refused = |e: String| wire::Answer::new(false, e);
     if act == act::Act::Estop {
         return match app.estops.estop(vec![id.clone()]).await.pop() {
-            Some(Ok(e)) => {
-                serde_json::json!({ "ok": true, "message": e.words(&id) })
-            }
+            Some(Ok(e)) => wire::Answer::new(true, e.words(&id)),
             Some(Err(e)) => refused(e),
             None => refused("the e-stop thread gave no answer".into()),
         };
@@ -530,26 +504,23 @@ async fn run_act(app: Shared, id: String, act: act::Act) -> serde_json::Value {
     }
 }
 
-/// The string field `key` of every trainer in the session's latest status.
-fn trainer_strings(app: &App, key: &str) -> Vec<String> {
+/// The id of every trainer in the session's latest status.
+fn trainer_ids(app: &App) -> Vec<String> {
     app.view
         .lock()
         .map(|v| {
-            v.status["trainers"]
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|t| t[key].as_str().map(String::from))
-                        .collect()
-                })
-                .unwrap_or_default()
+            v.status
+                .trainers
+                .iter()
+                .map(|t| t.report.id.clone())
+                .collect()
         })
         .unwrap_or_default()
 }
 
 /// Every trainer of the session, each on its own thread at once.
 async fn estop_all(State(app): State<Shared>) -> Response {
-    let ids = trainer_strings(&app, "id");
+    let ids = trainer_ids(&app);
     if ids.is_empty() {
         return answer(StatusCode::CONFLICT, false, "no trainer is running");
     }
@@ -579,38 +550,46 @@ async fn remote_action(
     UrlPath((host, id, action)): UrlPath<(String, String, String)>,
     body: Option<axum::Json<serde_json::Value>>,
 ) -> Response {
-    let mut payload = body.map_or_else(|| serde_json::json!({}), |b| b.0);
+    let body = match body.map_or_else(
+        || Ok(wire::ActionBody::default()),
+        |b| wire::ActionBody::from_json(&b.0),
+    ) {
+        Ok(b) => b,
+        Err(e) => return answer(StatusCode::BAD_REQUEST, false, format!("{e:#}")),
+    };
     // What the bridge will refuse without the token, the station refuses
     // here (an action it does not know, the bridge names).
-    if act::Act::parse(&action, &payload)
+    if act::Act::parse(&action, &body)
         .ok()
         .is_none_or(|a| a.needs_token())
         && let Err(r) = auth
     {
         return r.into_response();
     }
-    let Some(session) = app.zenoh.get() else {
+    let body = wire::ActionBody {
+        token: headers
+            .get("x-tonus-token")
+            .and_then(|v| v.to_str().ok())
+            .map(String::from),
+        ..body
+    };
+    let key = format!("tonus/{host}/{id}/{action}");
+    let payload = serde_json::to_value(&body).unwrap_or_default();
+    let Some(answered) = app.link.query(&key, payload).await else {
         return answer(
             StatusCode::CONFLICT,
             false,
             "this station is connected to no other host (--zenoh-connect)",
         );
     };
-    if let Some(t) = headers.get("x-tonus-token").and_then(|v| v.to_str().ok()) {
-        payload["token"] = t.into();
-    }
-    match remote::query(session, &format!("tonus/{host}/{id}/{action}"), payload).await {
-        Ok(v) => {
-            let ok = v["ok"] == true;
-            (
-                if ok {
-                    StatusCode::OK
-                } else {
-                    StatusCode::CONFLICT
-                },
-                axum::Json(v),
-            )
-                .into_response()
+    match answered.and_then(|v| Ok(serde_json::from_value::<wire::Answer>(v)?)) {
+        Ok(a) => {
+            let code = if a.ok {
+                StatusCode::OK
+            } else {
+                StatusCode::CONFLICT
+            };
+            (code, axum::Json(a)).into_response()
         }
         Err(e) => answer(StatusCode::BAD_GATEWAY, false, format!("{e:#}")),
     }
@@ -670,7 +649,17 @@ async fn protocol_cancel(State(app): State<Shared>, _: Authorized) -> Response {
 
 /// The session's recordings: each trainer's MCAP, and the results saved beside them.
 fn recording_list(app: &App) -> Vec<PathBuf> {
-    let mut files: Vec<PathBuf> = trainer_strings(app, "recording")
+    let mut files: Vec<PathBuf> = app
+        .view
+        .lock()
+        .map(|v| {
+            v.status
+                .trainers
+                .iter()
+                .map(|t| t.report.recording.clone())
+                .collect::<Vec<_>>()
+        })
+        .unwrap_or_default()
         .into_iter()
         .filter(|r| !r.is_empty())
         .map(PathBuf::from)

@@ -3,26 +3,41 @@
 //! event), with the metadata a local recording of the same trainer carries
 //! (asked of the bridge) and a `remote` record saying how it was made.
 
-use super::remote::{self, ZenohOptions};
+use crate::hosts::{ZenohOptions, parse_key};
+use crate::remote;
+use crate::wire::{Answer, StateMessage, StatusAnswer, TrainerCard};
+use anyhow::Context;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use tonus_recorder::{Channel, Mcap};
+use tonus_recorder::{EventRecord, Mcap, Record};
 
 /// What `tonus record --remote` was asked.
+#[derive(Debug, Clone, clap::Args)]
 pub struct Options {
-    /// Zenoh endpoints of the bridges.
+    /// The bridges' Zenoh endpoints (`tonus serve --zenoh-listen`; repeatable).
+    #[arg(
+        id = "remote",
+        long = "remote",
+        value_name = "ENDPOINT",
+        required = true
+    )]
     pub connect: Vec<String>,
     /// A Zenoh configuration file (TLS, authentication).
+    #[arg(id = "zenoh_config", long = "zenoh-config")]
     pub config: Option<PathBuf>,
-    /// `HOST/TRAINER` to record (empty: every trainer the bridges answer for).
+    /// HOST/TRAINER to record (repeatable; default: every trainer found).
+    #[arg(id = "trainer", long = "trainer", value_name = "HOST/TRAINER")]
     pub trainers: Vec<String>,
-    /// The file; `{host}` and `{trainer}` are replaced, and with several
-    /// trainers and neither, `-HOST-TRAINER` goes before the extension.
+    /// The MCAP file (`{host}` and `{trainer}` are replaced; with several
+    /// trainers and neither, `-HOST-TRAINER` goes before the extension).
+    #[arg(short = 'o', long = "out")]
     pub out: PathBuf,
-    /// Seconds to record (None: until SIGINT or SIGTERM).
+    /// Seconds to record (default: until Ctrl-C).
+    #[arg(id = "duration", long = "duration", value_parser = tonus_config::args::seconds)]
     pub duration_s: Option<f64>,
     /// Replace an existing recording (never a file that is not one).
+    #[arg(long)]
     pub overwrite: bool,
 }
 
@@ -87,7 +102,7 @@ pub fn run(o: &Options) -> anyhow::Result<std::process::ExitCode> {
 }
 
 /// A trainer a bridge answers for: its host, its id, and its status card.
-type Found = (String, String, serde_json::Value);
+type Found = (String, String, TrainerCard);
 
 async fn record(session: &zenoh::Session, o: &Options) -> anyhow::Result<Vec<serde_json::Value>> {
     let chosen = choose(o, remote::host_statuses(session).await?)?;
@@ -129,16 +144,17 @@ async fn record(session: &zenoh::Session, o: &Options) -> anyhow::Result<Vec<ser
 
 /// The trainers to record: what the bridges answer for (`statuses`),
 /// checked against `--trainer`.
-fn choose(o: &Options, statuses: Vec<serde_json::Value>) -> anyhow::Result<Vec<Found>> {
-    let mut found: Vec<Found> = Vec::new();
-    for v in statuses {
-        let host = v["host"].as_str().unwrap_or("").to_string();
-        for t in v["status"]["trainers"].as_array().into_iter().flatten() {
-            if let Some(id) = t["id"].as_str() {
-                found.push((host.clone(), id.to_string(), t.clone()));
-            }
-        }
-    }
+fn choose(o: &Options, statuses: Vec<StatusAnswer>) -> anyhow::Result<Vec<Found>> {
+    let found: Vec<Found> = statuses
+        .into_iter()
+        .flat_map(|a| {
+            let host = a.host;
+            a.status
+                .trainers
+                .into_iter()
+                .map(move |t| (host.clone(), t.report.id.clone(), t))
+        })
+        .collect();
     anyhow::ensure!(
         !found.is_empty(),
         "no bridge answered at {} (or its hosts run no trainer)",
@@ -172,19 +188,22 @@ async fn open(
     (host, id, card): &Found,
     several: bool,
 ) -> anyhow::Result<Target> {
-    let answer = remote::query(
-        session,
-        &format!("tonus/{host}/{id}/metadata"),
-        serde_json::json!({}),
-    )
-    .await?;
-    anyhow::ensure!(
-        answer["ok"] == true,
-        "{host}/{id}: {}",
-        answer["message"].as_str().unwrap_or("no metadata")
-    );
-    let mut metadata: Vec<(String, BTreeMap<String, String>)> =
-        serde_json::from_value(answer["metadata"].clone())?;
+    let answer: Answer = serde_json::from_value(
+        remote::query(
+            session,
+            &format!("tonus/{host}/{id}/metadata"),
+            serde_json::json!({}),
+        )
+        .await?,
+    )?;
+    anyhow::ensure!(answer.ok, "{host}/{id}: {}", answer.message);
+    let mut metadata: Vec<(String, BTreeMap<String, String>)> = serde_json::from_value(
+        answer
+            .more
+            .get("metadata")
+            .cloned()
+            .context("the bridge's answer has no metadata")?,
+    )?;
     let mut how = BTreeMap::new();
     how.insert("host".to_string(), host.clone());
     how.insert("endpoints".to_string(), o.connect.join(","));
@@ -195,11 +214,11 @@ async fn open(
     metadata.push(("remote".to_string(), how));
     let path = path_for(&o.out, host, id, several);
     let mut mcap = Mcap::create(&path, &metadata, o.overwrite)?;
-    if let Some(b) = card["plugin"].as_str() {
+    if let Some(b) = &card.plugin {
         mcap.note_plugin(
             b,
-            card["behaviour_version"].as_str().unwrap_or(""),
-            card["library_sha256"].as_str().unwrap_or(""),
+            card.behaviour_version.as_deref().unwrap_or(""),
+            card.library_sha256.as_deref().unwrap_or(""),
         );
     }
     Ok(Target {
@@ -220,39 +239,34 @@ fn take(t: &mut Target, sample: &zenoh::sample::Sample) -> anyhow::Result<()> {
     let Ok(text) = sample.payload().try_to_string() else {
         return Ok(());
     };
-    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
-        return Ok(());
-    };
-    let Some((_, _, kind)) = remote::parse_key(sample.key_expr().as_str()) else {
+    let Some((_, _, kind)) = parse_key(sample.key_expr().as_str()) else {
         return Ok(());
     };
     let now_ns = tonus_ipc::clock::monotonic_ns();
-    let time = |m: &serde_json::Value| m["time_s"].as_f64().unwrap_or(0.0);
-    let seq = |m: &serde_json::Value| m["seq"].as_u64().unwrap_or(0);
     if kind == "events" {
+        let Ok(e) = serde_json::from_str::<EventRecord>(&text) else {
+            return Ok(());
+        };
         t.events += 1;
-        return t.mcap.put(Channel::Events, seq(&v), time(&v), now_ns, &v);
+        let (seq, time_s) = (e.seq, e.time_s);
+        return t.mcap.put(seq, time_s, now_ns, &Record::Event(e));
     }
+    let Ok(m) = serde_json::from_str::<StateMessage>(&text) else {
+        return Ok(());
+    };
     // The bridge sends each state once; a state seen again is a repeat,
     // and an older one a restarted driver's (kept).
-    let state = &v["state"];
-    if t.last_state_seq == Some(seq(state)) {
+    if t.last_state_seq == Some(m.state.seq) {
         return Ok(());
     }
-    t.last_state_seq = Some(seq(state));
+    t.last_state_seq = Some(m.state.seq);
     t.states += 1;
-    t.mcap
-        .put(Channel::State, seq(state), time(state), now_ns, state)?;
-    let command = &v["command"];
-    if command.is_object() {
+    let (seq, time_s) = (m.state.seq, m.state.time_s);
+    t.mcap.put(seq, time_s, now_ns, &Record::State(m.state))?;
+    if let Some(c) = m.command {
         t.commands += 1;
-        t.mcap.put(
-            Channel::Command,
-            seq(command),
-            time(command),
-            now_ns,
-            command,
-        )?;
+        let (seq, time_s) = (c.seq, c.time_s);
+        t.mcap.put(seq, time_s, now_ns, &Record::Command(c))?;
     }
     Ok(())
 }

@@ -26,127 +26,17 @@
 //! station's watcher leaves, and control goes through the station's own
 //! blocking calls.
 
-use super::App;
+use crate::App;
+use crate::hosts::{SharedHosts, ZenohOptions, key_chunk};
+use crate::wire::{ActionBody, Answer, StateMessage, StatusAnswer};
 use std::collections::BTreeMap;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 /// Queries a bridge answers per second, from all peers together; beyond, a
 /// refusal that says so. E-stops have a bucket of their own, so that a storm
 /// of other queries never keeps an e-stop out.
 pub const QUERIES_PER_S: f64 = 50.0;
-
-/// A host not heard from for this long is shown as gone.
-pub const GONE_AFTER: Duration = Duration::from_secs(3);
-
-/// A rate from 1 to 1000 Hz, as a command line gives it.
-pub fn rate_hz(s: &str) -> Result<f64, String> {
-    s.trim()
-        .parse::<f64>()
-        .ok()
-        .filter(|v| (1.0..=1000.0).contains(v))
-        .ok_or_else(|| format!("{s:?}: a rate from 1 to 1000 Hz"))
-}
-
-/// How the station takes part in Zenoh.
-#[derive(Debug, Clone, Default, clap::Args)]
-pub struct ZenohOptions {
-    /// Bridge this host's trainers to other hosts: listen on this Zenoh
-    /// endpoint (e.g. tcp/0.0.0.0:7447; repeatable).
-    #[arg(id = "zenoh_listen", long = "zenoh-listen", value_name = "ENDPOINT")]
-    pub listen: Vec<String>,
-    /// Show the trainers of other hosts' bridges: connect to this Zenoh
-    /// endpoint (e.g. tcp/bench-3.lab:7447; repeatable).
-    #[arg(id = "zenoh_connect", long = "zenoh-connect", value_name = "ENDPOINT")]
-    pub connect: Vec<String>,
-    /// A Zenoh configuration file (TLS, authentication), as the lab writes
-    /// it; `--zenoh-listen` and `--zenoh-connect` are added to it.
-    #[arg(id = "zenoh_config", long = "zenoh-config", value_name = "FILE")]
-    pub config: Option<std::path::PathBuf>,
-    /// This host's name under tonus/ (default: the machine's host name).
-    #[arg(long)]
-    pub host: Option<String>,
-    /// Trainer states the bridge publishes per second.
-    #[arg(id = "zenoh_rate_hz", long = "zenoh-rate-hz", value_name = "HZ", value_parser = rate_hz, default_value_t = 100.0)]
-    pub rate_hz: f64,
-}
-
-impl ZenohOptions {
-    /// Does the station use Zenoh at all?
-    pub fn enabled(&self) -> bool {
-        !self.listen.is_empty() || !self.connect.is_empty()
-    }
-
-    /// Refuses what the bridge cannot do, by the rules `tonus check`
-    /// applies to a session's `zenoh_*` keys.
-    pub fn check(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(
-            self.rate_hz.is_finite() && self.rate_hz >= 1.0 && self.rate_hz <= 1000.0,
-            "--zenoh-rate-hz {}: from 1 to 1000 states a second (the loop's own rate)",
-            self.rate_hz
-        );
-        if let Some(problem) = self
-            .host
-            .as_deref()
-            .and_then(tonus_device::zenoh_host_problem)
-        {
-            anyhow::bail!("--host {problem}");
-        }
-        if let Some(c) = &self.config {
-            anyhow::ensure!(c.is_file(), "--zenoh-config {}: no such file", c.display());
-        }
-        for (flag, list) in [
-            ("--zenoh-listen", &self.listen),
-            ("--zenoh-connect", &self.connect),
-        ] {
-            if let Some(problem) = list
-                .iter()
-                .find_map(|e| tonus_device::zenoh_endpoint_problem(e))
-            {
-                anyhow::bail!("{flag} {problem}");
-            }
-        }
-        Ok(())
-    }
-
-    /// Warns (on stderr) of a bridge that listens beyond loopback in clear.
-    pub fn warn_clear_text(&self) {
-        for e in &self.listen {
-            let loopback = e
-                .split_once('/')
-                .and_then(|(_, a)| a.rsplit_once(':'))
-                .is_some_and(|(h, _)| matches!(h, "127.0.0.1" | "localhost" | "[::1]"));
-            if e.starts_with("tcp/") && !loopback {
-                eprintln!(
-                    "warning: the bridge listens on {e} without TLS: the token of every control \
-                     query crosses the network in clear (see profiles/zenoh/lab.json5 for TLS)"
-                );
-            }
-        }
-    }
-}
-
-/// The machine's host name, as a key-expression chunk.
-pub fn host_name() -> String {
-    let raw =
-        std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_else(|_| "localhost".into());
-    key_chunk(raw.trim())
-}
-
-/// `text` with everything a key expression cannot hold replaced by '-'.
-fn key_chunk(text: &str) -> String {
-    let s: String = text
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' {
-                c
-            } else {
-                '-'
-            }
-        })
-        .collect();
-    if s.is_empty() { "host".into() } else { s }
-}
 
 /// Opens the Zenoh session the options describe.
 pub async fn open(o: &ZenohOptions) -> anyhow::Result<zenoh::Session> {
@@ -213,6 +103,57 @@ pub fn with_session<T>(
     done
 }
 
+/// The station's link to other hosts: its Zenoh session, when it takes part.
+#[derive(Default)]
+pub(crate) struct Link(OnceLock<zenoh::Session>);
+
+impl Link {
+    /// Opens the session the options ask for, if any.
+    pub(crate) async fn open(&self, o: &ZenohOptions) -> anyhow::Result<()> {
+        if o.enabled() {
+            let _ = self.0.set(open(o).await?);
+        }
+        Ok(())
+    }
+
+    /// Bridges this host's trainers (`--zenoh-listen`) and watches the other
+    /// hosts' bridges, saying so on stdout.
+    pub(crate) fn take_part(&self, app: &Arc<App>, o: &ZenohOptions) {
+        let Some(session) = self.0.get() else { return };
+        let host = o.host.clone().unwrap_or_else(crate::hosts::host_name);
+        let own = (!o.listen.is_empty()).then(|| host.clone());
+        if own.is_some() {
+            println!(
+                "bridge: trainers of this host under tonus/{host}/ on {}",
+                o.listen.join(", ")
+            );
+            tokio::spawn(bridge(app.clone(), session.clone(), host, o.rate_hz));
+        }
+        if !o.connect.is_empty() {
+            println!("station: the trainers of {}", o.connect.join(", "));
+        }
+        tokio::spawn(watch_hosts(session.clone(), app.hosts.clone(), own));
+    }
+
+    /// Closes the session (within 2 s), inside its runtime: peers see the
+    /// station go at once.
+    pub(crate) async fn close(&self) {
+        if let Some(z) = self.0.get() {
+            let _ = tokio::time::timeout(Duration::from_secs(2), z.close()).await;
+        }
+    }
+
+    /// A query to another host's bridge; None when the station is
+    /// connected to no other host.
+    pub(crate) async fn query(
+        &self,
+        key: &str,
+        payload: serde_json::Value,
+    ) -> Option<anyhow::Result<serde_json::Value>> {
+        Some(query(self.0.get()?, key, payload).await)
+    }
+}
+
 /// A token bucket: [`QUERIES_PER_S`] a second, bursts of as many.
 struct Bucket {
     tokens: f64,
@@ -274,12 +215,12 @@ pub(super) async fn bridge(
                     let reply = if allowed {
                         answer(&app, &host, &rest, &payload).await
                     } else {
-                        serde_json::json!({ "ok": false, "message": format!(
-                            "refused: this bridge answers at most {QUERIES_PER_S} queries a second") })
+                        let m = format!(
+                            "refused: this bridge answers at most {QUERIES_PER_S} queries a second"
+                        );
+                        serde_json::to_string(&Answer::new(false, m)).unwrap_or_default()
                     };
-                    let _ = query
-                        .reply(format!("tonus/{host}/{rest}"), reply.to_string())
-                        .await;
+                    let _ = query.reply(format!("tonus/{host}/{rest}"), reply).await;
                 });
             }
         })
@@ -299,7 +240,7 @@ pub(super) async fn bridge(
             let Ok(mut v) = app.view.lock() else { continue };
             let latest: Vec<(String, super::watch::Latest)> =
                 v.latest.iter().map(|(id, l)| (id.clone(), *l)).collect();
-            let events: Vec<(String, Vec<serde_json::Value>)> = v
+            let events: Vec<(String, Vec<tonus_recorder::EventRecord>)> = v
                 .events
                 .iter_mut()
                 .map(|(id, q)| (id.clone(), q.drain(..).collect()))
@@ -307,11 +248,11 @@ pub(super) async fn bridge(
             (v.status.clone(), latest, events)
         };
         let joint_of = |id: &str| {
-            status["trainers"]
-                .as_array()
-                .and_then(|a| a.iter().find(|t| t["id"] == id))
-                .and_then(|t| t["joint"].as_u64())
-                .unwrap_or(0)
+            status
+                .trainers
+                .iter()
+                .find(|t| t.report.id == id)
+                .map_or(0, |t| t.joint)
         };
         for (id, l) in latest {
             if sent.get(&id) == Some(&l.state.seq) {
@@ -319,34 +260,34 @@ pub(super) async fn bridge(
             }
             sent.insert(id.clone(), l.state.seq);
             let joints = l.state.joints as usize;
-            let v = serde_json::json!({
-                "state": tonus_recorder::state_json(&l.state, joints, l.period_s),
-                "command": l.command.map(|c| tonus_recorder::command_json(&c, joints, l.period_s)),
-                "joint": joint_of(&id),
-                "published_mono_ns": l.state.publish_mono_ns,
-            });
-            let _ = session
-                .put(
-                    format!("tonus/{host}/{}/state", key_chunk(&id)),
-                    v.to_string(),
-                )
-                .await;
+            let m = StateMessage {
+                state: tonus_recorder::StateRecord::of(&l.state, joints, l.period_s),
+                command: l
+                    .command
+                    .map(|c| tonus_recorder::CommandRecord::of(&c, joints, l.period_s)),
+                joint: joint_of(&id),
+                published_mono_ns: l.state.publish_mono_ns,
+            };
+            if let Ok(text) = serde_json::to_string(&m) {
+                let _ = session
+                    .put(format!("tonus/{host}/{}/state", key_chunk(&id)), text)
+                    .await;
+            }
         }
         for (id, list) in events {
             for e in list {
-                let _ = session
-                    .put(
-                        format!("tonus/{host}/{}/events", key_chunk(&id)),
-                        e.to_string(),
-                    )
-                    .await;
+                if let Ok(text) = serde_json::to_string(&e) {
+                    let _ = session
+                        .put(format!("tonus/{host}/{}/events", key_chunk(&id)), text)
+                        .await;
+                }
             }
         }
         if last_status.elapsed() >= Duration::from_millis(500) {
             last_status = Instant::now();
-            let _ = session
-                .put(format!("tonus/{host}/status"), status.to_string())
-                .await;
+            if let Ok(text) = serde_json::to_string(&status) {
+                let _ = session.put(format!("tonus/{host}/status"), text).await;
+            }
         }
     }
     answering.abort();
@@ -354,25 +295,35 @@ pub(super) async fn bridge(
 }
 
 /// One query to this host's bridge (`rest`: the key after `tonus/<host>/`):
-/// its answer, as JSON.
-async fn answer(app: &Arc<App>, host: &str, rest: &str, payload: &str) -> serde_json::Value {
-    let refuse = |m: String| serde_json::json!({ "ok": false, "message": m });
-    let body: serde_json::Value = if payload.trim().is_empty() {
-        serde_json::json!({})
-    } else {
-        match serde_json::from_str(payload) {
-            Ok(v) => v,
-            Err(e) => return refuse(format!("the query's payload is not JSON: {e}")),
-        }
-    };
+/// its answer's JSON, a [`StatusAnswer`] to `status`, an [`Answer`] to
+/// anything else.
+async fn answer(app: &Arc<App>, host: &str, rest: &str, payload: &str) -> String {
+    let text = |a: &Answer| serde_json::to_string(a).unwrap_or_default();
+    let refuse = |m: String| text(&Answer::new(false, m));
     if rest == "status" {
         let status = app
             .view
             .lock()
             .map(|v| v.status.clone())
             .unwrap_or_default();
-        return serde_json::json!({ "ok": true, "host": host, "status": status });
+        let a = StatusAnswer {
+            ok: true,
+            host: host.to_string(),
+            status,
+        };
+        return serde_json::to_string(&a).unwrap_or_default();
     }
+    let body = if payload.trim().is_empty() {
+        ActionBody::default()
+    } else {
+        match serde_json::from_str(payload)
+            .map_err(anyhow::Error::from)
+            .and_then(|v| ActionBody::from_json(&v))
+        {
+            Ok(b) => b,
+            Err(e) => return refuse(format!("the query's payload: {e:#}")),
+        }
+    };
     let Some((trainer, action)) = rest.rsplit_once('/') else {
         return refuse(format!("no such query: tonus/{host}/{rest}"));
     };
@@ -383,120 +334,35 @@ async fn answer(app: &Arc<App>, host: &str, rest: &str, payload: &str) -> serde_
             return refuse(format!("no session is running on {host}"));
         };
         let devices = app.devices;
-        let done = tokio::task::spawn_blocking(move || {
-            tonus_recorder::provenance::metadata_of_running(&session, &trainer, devices)
+        let done = tokio::task::spawn_blocking({
+            let trainer = trainer.clone();
+            move || tonus_recorder::provenance::metadata_of_running(&session, &trainer, devices)
         })
         .await;
         return match done {
-            Ok(Ok(list)) => serde_json::json!({ "ok": true, "metadata": list }),
+            Ok(Ok(list)) => {
+                let mut a = Answer::new(true, format!("where {trainer}'s recording comes from"));
+                a.more.insert("metadata".into(), serde_json::json!(list));
+                text(&a)
+            }
             Ok(Err(e)) => refuse(format!("{e:#}")),
             Err(e) => refuse(format!("{e}")),
         };
     }
-    let act = match super::act::Act::parse(action, &body) {
+    let act = match crate::act::Act::parse(action, &body) {
         Ok(a) => a,
         Err(e) => return refuse(format!("{e:#}")),
     };
-    let token_ok = body["token"]
-        .as_str()
-        .is_some_and(|t| super::same(t.trim().as_bytes(), app.token.as_bytes()));
+    let token_ok = body
+        .token
+        .as_deref()
+        .is_some_and(|t| crate::same(t.trim().as_bytes(), app.token.as_bytes()));
     if act.needs_token() && !token_ok {
         return refuse(format!(
             "{action} needs the station's token in the query (this bridge's token file); refused"
         ));
     }
-    super::run_act(app.clone(), trainer, act).await
-}
-
-/// Other hosts, as the station sees them.
-#[derive(Default)]
-pub struct Hosts {
-    hosts: BTreeMap<String, Host>,
-}
-
-/// Events kept per remote trainer.
-const EVENTS_SHOWN: usize = 50;
-
-struct Host {
-    seen: Instant,
-    /// The host's `status` (its page's status JSON).
-    status: serde_json::Value,
-    /// Per trainer: its newest `state` message, and its last events.
-    trainers: BTreeMap<
-        String,
-        (
-            serde_json::Value,
-            std::collections::VecDeque<serde_json::Value>,
-        ),
-    >,
-}
-
-/// Shared between the subscriber task and the handlers.
-pub type SharedHosts = Arc<Mutex<Hosts>>;
-
-/// The trace sample of a trainer's `state` message: (angle, desired torque,
-/// measured torque) of its traced joint.
-pub fn sample_of(state: &serde_json::Value) -> Option<(f64, f64, f64)> {
-    let j = state["joint"].as_u64().unwrap_or(0) as usize;
-    Some((
-        state["state"]["position"][j].as_f64()?,
-        state["command"]["desired_effort"][j].as_f64()?,
-        state["command"]["estimated_effort"][j].as_f64()?,
-    ))
-}
-
-impl Hosts {
-    /// Every host heard from, with its trainers (each the card of its
-    /// host's status, with `host`, the newest trace `sample` and its last
-    /// `events`) and whether it is gone.
-    pub fn json(&self) -> serde_json::Value {
-        let list: Vec<serde_json::Value> = self
-            .hosts
-            .iter()
-            .map(|(name, h)| {
-                let trainers: Vec<serde_json::Value> = h.status["trainers"]
-                    .as_array()
-                    .into_iter()
-                    .flatten()
-                    .map(|card| {
-                        let mut card = card.clone();
-                        card["host"] = name.clone().into();
-                        if let Some((state, events)) =
-                            card["id"].as_str().and_then(|id| h.trainers.get(id))
-                        {
-                            card["sample"] = sample_of(state).map_or(
-                                serde_json::Value::Null,
-                                |(angle, desired, measured)| {
-                                    serde_json::json!({ "angle": angle, "desired": desired, "measured": measured })
-                                },
-                            );
-                            card["events"] = events.iter().cloned().collect();
-                        }
-                        card
-                    })
-                    .collect();
-                serde_json::json!({
-                    "host": name,
-                    "gone": h.seen.elapsed() > GONE_AFTER,
-                    "seen_s_ago": h.seen.elapsed().as_secs_f64(),
-                    "session": h.status["session"],
-                    "trainers": trainers,
-                })
-            })
-            .collect();
-        serde_json::Value::Array(list)
-    }
-}
-
-/// What a key under `tonus/` is about: (host, trainer, kind) with kind
-/// `status`, `state` or `events`; None for anything else.
-pub fn parse_key(key: &str) -> Option<(&str, Option<&str>, &str)> {
-    let parts: Vec<&str> = key.split('/').collect();
-    match parts.as_slice() {
-        ["tonus", host, "status"] => Some((host, None, "status")),
-        ["tonus", host, trainer, kind @ ("state" | "events")] => Some((host, Some(trainer), kind)),
-        _ => None,
-    }
+    text(&crate::run_act(app.clone(), trainer, act).await)
 }
 
 /// The station's view of other hosts: everything under `tonus/*/`.
@@ -510,50 +376,11 @@ pub async fn watch_hosts(
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to tonus/**: {e}"))?;
     while let Ok(sample) = sub.recv_async().await {
-        let key = sample.key_expr().as_str().to_string();
-        let Some((host, trainer, kind)) = parse_key(&key) else {
-            continue;
-        };
-        if own.as_deref() == Some(host) {
-            continue;
-        }
         let Ok(text) = sample.payload().try_to_string() else {
             continue;
         };
-        let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
-            continue;
-        };
-        let Ok(mut all) = hosts.lock() else { continue };
-        let h = all.hosts.entry(host.to_string()).or_insert_with(|| Host {
-            seen: Instant::now(),
-            status: serde_json::Value::Null,
-            trainers: BTreeMap::new(),
-        });
-        h.seen = Instant::now();
-        match (trainer, kind) {
-            (None, _) => {
-                // Trainers the session no longer has go.
-                let ids: Vec<String> = v["trainers"]
-                    .as_array()
-                    .map(|a| {
-                        a.iter()
-                            .filter_map(|t| t["id"].as_str().map(String::from))
-                            .collect()
-                    })
-                    .unwrap_or_default();
-                h.trainers.retain(|id, _| ids.contains(id));
-                h.status = v;
-            }
-            (Some(t), "state") => {
-                h.trainers.entry(t.to_string()).or_default().0 = v;
-            }
-            (Some(t), _) => {
-                let q = &mut h.trainers.entry(t.to_string()).or_default().1;
-                if q.len() == EVENTS_SHOWN {
-                    q.pop_front();
-                }
-                q.push_back(v);
-            }
+        if let Ok(mut all) = hosts.lock() {
+            all.take(sample.key_expr().as_str(), &text, own.as_deref());
         }
     }
     Ok(())
@@ -586,9 +413,8 @@ pub async fn query(
     }
 }
 
-/// Every bridge's answer to `status` that reaches `session` within 3 s:
-/// `{"ok", "host", "status"}` each.
-pub async fn host_statuses(session: &zenoh::Session) -> anyhow::Result<Vec<serde_json::Value>> {
+/// Every bridge's answer to `status` that reaches `session` within 3 s.
+pub async fn host_statuses(session: &zenoh::Session) -> anyhow::Result<Vec<StatusAnswer>> {
     let replies = session
         .get("tonus/*/status")
         .payload("{}")
@@ -599,9 +425,9 @@ pub async fn host_statuses(session: &zenoh::Session) -> anyhow::Result<Vec<serde
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(sample) = reply.result()
             && let Ok(text) = sample.payload().try_to_string()
-            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
+            && let Ok(a) = serde_json::from_str::<StatusAnswer>(&text)
         {
-            hosts.push(v);
+            hosts.push(a);
         }
     }
     Ok(hosts)
@@ -628,21 +454,16 @@ pub fn status_remote(
         println!("no bridge answered at {}", connect.join(", "));
     } else {
         for h in &hosts {
-            let s = &h["status"];
             println!(
                 "host {} — session {}",
-                h["host"].as_str().unwrap_or("?"),
-                s["session"].as_str().unwrap_or("(none)")
+                h.host,
+                h.status.session.as_deref().unwrap_or("(none)")
             );
-            for t in s["trainers"].as_array().into_iter().flatten() {
+            for t in &h.status.trainers {
+                let r = &t.report;
                 println!(
                     "  {:<12} {:<9} {:<26} {:>8.1} Hz  missed {:>5}  faults {:>3}",
-                    t["id"].as_str().unwrap_or(""),
-                    t["state"].as_str().unwrap_or(""),
-                    t["behaviour"].as_str().unwrap_or(""),
-                    t["rate_hz"].as_f64().unwrap_or(0.0),
-                    t["missed_deadlines"],
-                    t["faults"],
+                    r.id, r.state, r.behaviour, r.rate_hz, r.missed_deadlines, r.faults,
                 );
             }
         }
@@ -664,12 +485,5 @@ mod tests {
             .expect("the example parses as a Zenoh 1.x configuration");
         let text = format!("{config:?}");
         assert!(text.contains("enable_mtls: Some(true)"), "{text}");
-    }
-
-    #[test]
-    fn host_names_become_key_chunks() {
-        assert_eq!(super::key_chunk("bench-3.lab"), "bench-3.lab");
-        assert_eq!(super::key_chunk("a b/c*"), "a-b-c-");
-        assert_eq!(super::key_chunk(""), "host");
     }
 }

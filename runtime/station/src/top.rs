@@ -466,74 +466,63 @@ pub fn run(once: bool, interval_s: f64, only: Option<&str>) -> anyhow::Result<Ex
 }
 
 /// Other hosts' trainers as table groups, from what the station's Zenoh
-/// view holds (`hosts`: [`crate::remote::Hosts::json`]) and the
-/// traces kept here (by `host/trainer`).
+/// view holds ([`crate::hosts::Hosts::view`]) and the traces kept here (by
+/// `host/trainer`).
+#[cfg(feature = "zenoh")]
 fn remote_groups(
-    hosts: &serde_json::Value,
+    hosts: &[crate::wire::RemoteHost],
     traces: &BTreeMap<String, (VecDeque<f64>, VecDeque<f64>)>,
 ) -> Vec<Group> {
-    let text = |v: &serde_json::Value| match v {
-        serde_json::Value::String(s) => s.clone(),
-        serde_json::Value::Null => String::new(),
-        other => other.to_string(),
-    };
     hosts
-        .as_array()
-        .into_iter()
-        .flatten()
+        .iter()
         .map(|h| {
-            let name = text(&h["host"]);
-            let gone = h["gone"] == true;
-            let lines = h["session"].is_string().then(|| {
-                h["trainers"]
-                    .as_array()
-                    .into_iter()
-                    .flatten()
+            let lines = h.session.is_some().then(|| {
+                h.trainers
+                    .iter()
                     .map(|t| {
-                        let id = text(&t["id"]);
-                        let now = t["sample"].as_object().map_or("-".to_string(), |s| {
+                        let r = &t.card.report;
+                        let now = t.sample.map_or("-".to_string(), |s| {
                             format!(
                                 "{:+.2}/{:+.2} {}",
-                                s["desired"].as_f64().unwrap_or(0.0),
-                                s["measured"].as_f64().unwrap_or(0.0),
-                                t["units"]["effort"].as_str().unwrap_or("")
+                                s.desired, s.measured, t.card.units.effort
                             )
                         });
-                        let trace = traces.get(&format!("{name}/{id}")).map(|(d, e)| {
+                        let trace = traces.get(&format!("{}/{}", h.host, r.id)).map(|(d, e)| {
                             let (lo, hi) = scale(d, e);
                             (e.clone(), lo, hi)
                         });
                         Line {
                             cells: [
-                                name.clone(),
-                                id,
-                                if gone {
+                                h.host.clone(),
+                                r.id.clone(),
+                                if h.gone {
                                     "gone".into()
                                 } else {
-                                    text(&t["state"])
+                                    r.state.clone()
                                 },
-                                text(&t["behaviour"]),
-                                format!("{:.0}", t["rate_hz"].as_f64().unwrap_or(0.0)),
-                                text(&t["cycles"]),
-                                text(&t["missed_deadlines"]),
-                                format!("{:.0}us", t["latency_us"]["p50"].as_f64().unwrap_or(0.0)),
-                                format!("{:.0}us", t["latency_us"]["max"].as_f64().unwrap_or(0.0)),
-                                text(&t["faults"]),
+                                r.behaviour.clone(),
+                                format!("{:.0}", r.rate_hz),
+                                r.cycles.to_string(),
+                                r.missed_deadlines.to_string(),
+                                format!("{:.0}us", r.latency_us.p50),
+                                format!("{:.0}us", r.latency_us.max),
+                                r.faults.to_string(),
                                 now,
                             ],
-                            fault: text(&t["last_fault"]),
+                            fault: r.last_fault.clone(),
                             trace,
                         }
                     })
                     .collect()
             });
-            (name, lines)
+            (h.host.clone(), lines)
         })
         .collect()
 }
 
 /// `tonus top --remote ENDPOINT...`: the trainers of every host whose bridge
 /// these endpoints reach, as `tonus top` shows this host's.
+#[cfg(feature = "zenoh")]
 pub fn run_remote(
     connect: &[String],
     config: Option<&std::path::Path>,
@@ -551,11 +540,11 @@ pub fn run_remote(
         .worker_threads(1)
         .enable_all()
         .build()?;
-    let hosts = remote::SharedHosts::default();
-    let session = runtime.block_on(remote::open(&remote::ZenohOptions {
+    let hosts = crate::hosts::SharedHosts::default();
+    let session = runtime.block_on(remote::open(&crate::hosts::ZenohOptions {
         connect: connect.to_vec(),
         config: config.map(std::path::Path::to_path_buf),
-        ..remote::ZenohOptions::default()
+        ..crate::hosts::ZenohOptions::default()
     }))?;
     runtime.spawn(remote::watch_hosts(session.clone(), hosts.clone(), None));
     let tty = std::io::stdout().is_terminal() && !once;
@@ -567,21 +556,14 @@ pub fn run_remote(
     let mut last_draw = Instant::now();
     let title = || format!("tonus top — the hosts at {}", connect.join(", "));
     loop {
-        let view = hosts.lock().map(|h| h.json()).unwrap_or_default();
-        for h in view.as_array().into_iter().flatten() {
-            for t in h["trainers"].as_array().into_iter().flatten() {
-                let key = format!(
-                    "{}/{}",
-                    h["host"].as_str().unwrap_or(""),
-                    t["id"].as_str().unwrap_or("")
-                );
+        let view = hosts.lock().map(|h| h.view()).unwrap_or_default();
+        for h in &view {
+            for t in &h.trainers {
+                let key = format!("{}/{}", h.host, t.card.report.id);
                 let (d, e) = traces.entry(key).or_default();
-                if let (Some(des), Some(est)) = (
-                    t["sample"]["desired"].as_f64(),
-                    t["sample"]["measured"].as_f64(),
-                ) {
-                    keep(d, des);
-                    keep(e, est);
+                if let Some(s) = t.sample {
+                    keep(d, s.desired);
+                    keep(e, s.measured);
                 }
             }
         }
@@ -590,15 +572,10 @@ pub fn run_remote(
         }
         // --once: one frame, when every host heard has its status and a
         // sample of each trainer (or after 5 s).
-        let ready = view.as_array().is_some_and(|a| {
-            !a.is_empty()
-                && a.iter().all(|h| {
-                    h["session"].is_string()
-                        && h["trainers"]
-                            .as_array()
-                            .is_some_and(|ts| ts.iter().all(|t| t["sample"].is_object()))
-                })
-        });
+        let ready = !view.is_empty()
+            && view
+                .iter()
+                .all(|h| h.session.is_some() && h.trainers.iter().all(|t| t.sample.is_some()));
         if once
             && ((ready && started.elapsed() >= Duration::from_millis(600))
                 || started.elapsed() >= Duration::from_secs(5))

@@ -4,15 +4,17 @@
 //! waits for it), and leaves a snapshot and a decimated trace for the web
 //! side to take.
 
+use crate::wire::{StationStatus, TrainerCard, Units};
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use tonus_client::report::TrainerReport;
 use tonus_client::{Observed, SessionObserver, TrainerObserver};
 use tonus_ipc::{Subscriber, topics};
 use tonus_messages::{
     DeviceState, DriverState, Heartbeat, HostEvent, MotorCommand, SessionStatus, read_str,
 };
-use tonus_recorder::Incidents;
+use tonus_recorder::{EventRecord, Incidents};
 
 /// Samples per second of the traces the page draws.
 pub const TRACE_HZ: f64 = 100.0;
@@ -39,6 +41,7 @@ const EVENTS_KEPT: usize = 256;
 
 /// A trainer's newest state and command, for the bridge.
 #[derive(Debug, Clone, Copy)]
+#[cfg_attr(not(feature = "zenoh"), allow(dead_code))]
 pub struct Latest {
     /// The newest state.
     pub state: DeviceState,
@@ -53,8 +56,8 @@ pub struct Latest {
 /// What the web side reads: replaced whole at every sample.
 #[derive(Debug, Default)]
 pub struct View {
-    /// The status part of the snapshot (no traces), JSON.
-    pub status: serde_json::Value,
+    /// The status part of the snapshot (no traces).
+    pub status: crate::wire::StationStatus,
     /// The session's status as published.
     pub session: Option<SessionStatus>,
     /// The last samples of each trainer.
@@ -64,7 +67,7 @@ pub struct View {
     /// Each trainer's events (the behaviour host's, and what its heartbeats
     /// tell), as a recording's `/events` messages, numbered from 1; the
     /// newest [`EVENTS_KEPT`].
-    pub events: BTreeMap<String, VecDeque<serde_json::Value>>,
+    pub events: BTreeMap<String, VecDeque<EventRecord>>,
     /// Snapshot number.
     pub seq: u64,
 }
@@ -80,7 +83,7 @@ struct Events {
     controller_hb: Subscriber<Heartbeat>,
     incidents: Incidents,
     /// Events seen, not yet handed to the view.
-    new_events: Vec<serde_json::Value>,
+    new_events: Vec<EventRecord>,
     event_seq: u64,
     /// Plugin versions the host's events have named.
     versions: BTreeMap<String, String>,
@@ -109,18 +112,18 @@ impl Events {
         let _ = self.host_events.drain(|e| host_events.push(*e));
         for e in host_events {
             self.event_seq += 1;
-            let v = tonus_recorder::host_event_json(&e, self.event_seq, period_s);
-            if let (Some(b), Some(ver)) = (v["behaviour"].as_str(), v["version"].as_str())
+            let v = EventRecord::of_host(&e, self.event_seq, period_s);
+            if let (Some(b), Some(ver)) = (&v.behaviour, &v.version)
                 && !ver.is_empty()
             {
-                self.versions.insert(b.to_string(), ver.to_string());
+                self.versions.insert(b.clone(), ver.clone());
             }
             self.new_events.push(v);
         }
         if let Ok(found) = self.incidents.look(&self.driver_hb, &self.controller_hb) {
             for (kind, detail) in found {
                 self.event_seq += 1;
-                let v = tonus_recorder::incident_json(kind, &detail, self.event_seq, now_s);
+                let v = EventRecord::of_incident(kind, &detail, self.event_seq, now_s);
                 self.new_events.push(v);
             }
         }
@@ -150,74 +153,71 @@ fn driver_state_name(s: DriverState) -> &'static str {
 }
 
 /// The session's status as the page shows it.
-fn status_json(
+fn station_status(
     base: &str,
     s: Option<&SessionStatus>,
     trainers: &BTreeMap<String, TrainerObserver>,
     events: &BTreeMap<String, Events>,
-) -> serde_json::Value {
+) -> StationStatus {
     let Some(s) = s else {
-        return serde_json::json!({ "namespace": base, "running": false, "trainers": [] });
+        return StationStatus {
+            namespace: base.to_string(),
+            ..StationStatus::default()
+        };
     };
-    let list: Vec<serde_json::Value> = s
-        .listed()
-        .iter()
-        .map(|t| {
-            let id = read_str(&t.id);
-            let w = trainers.get(&id).map(TrainerObserver::observed);
-            let host = w.and_then(|w| w.host);
-            let params: Vec<serde_json::Value> = host
-                .map(|h| tonus_client::swap::entries(&h.active).1)
-                .unwrap_or_default()
-                .into_iter()
-                .map(|(k, v)| serde_json::json!([k, crate::value_text(&v)]))
-                .collect();
-            let driver = w
-                .and_then(|w| w.state)
-                .map(|s| DriverState::from_u32(s.driver_state));
-            let mut v = tonus_client::report::trainer_json(t);
-            if let Some(o) = v.as_object_mut() {
-                o.insert("driver_state".into(), driver.map(driver_state_name).into());
-                o.insert(
-                    "output_on".into(),
-                    matches!(driver, Some(DriverState::Enabling | DriverState::Active)).into(),
-                );
-                o.insert("params".into(), params.into());
-                if let Some(h) = host {
-                    let name = read_str(&h.behaviour);
-                    o.insert("plugin".into(), name.clone().into());
-                    o.insert(
-                        "library_sha256".into(),
-                        tonus_messages::hex(&h.library_sha256).into(),
-                    );
-                    o.insert(
-                        "behaviour_version".into(),
-                        events
-                            .get(&id)
-                            .and_then(|e| e.versions.get(&name))
-                            .cloned()
-                            .into(),
-                    );
-                }
-                let joint = w.map_or(0, |w| w.joint);
-                o.insert("joint".into(), joint.into());
-                // The shown joint's units: its trace and readouts carry them.
-                let u = tonus_client::report::joint_kind(t, joint).units();
-                o.insert(
-                    "units".into(),
-                    serde_json::json!({ "position": u.position, "effort": u.effort }),
-                );
-            }
-            v
-        })
-        .collect();
-    serde_json::json!({
-        "namespace": base,
-        "running": true,
-        "session": read_str(&s.session),
-        "supervisor_pid": s.pid,
-        "trainers": list,
-    })
+    StationStatus {
+        namespace: base.to_string(),
+        running: true,
+        session: Some(read_str(&s.session)),
+        supervisor_pid: Some(s.pid),
+        trainers: s
+            .listed()
+            .iter()
+            .map(|t| card(t, trainers.get(&read_str(&t.id)), events))
+            .collect(),
+    }
+}
+
+/// One trainer's card, from its status and what its observer saw.
+fn card(
+    t: &tonus_messages::TrainerStatus,
+    w: Option<&TrainerObserver>,
+    events: &BTreeMap<String, Events>,
+) -> TrainerCard {
+    let report = TrainerReport::of(t);
+    let w = w.map(TrainerObserver::observed);
+    let host = w.and_then(|w| w.host);
+    let driver = w
+        .and_then(|w| w.state)
+        .map(|s| DriverState::from_u32(s.driver_state));
+    let plugin = host.map(|h| read_str(&h.behaviour));
+    let joint = w.map_or(0, |w| w.joint);
+    // The shown joint's units: its trace and readouts carry them.
+    let u = tonus_client::report::joint_kind(t, joint).units();
+    TrainerCard {
+        driver_state: driver.map(|d| driver_state_name(d).to_string()),
+        output_on: matches!(driver, Some(DriverState::Enabling | DriverState::Active)),
+        params: host
+            .map(|h| tonus_client::swap::entries(&h.active).1)
+            .unwrap_or_default()
+            .into_iter()
+            .map(|(k, v)| (k, crate::value_text(&v)))
+            .collect(),
+        library_sha256: host.map(|h| tonus_messages::hex(&h.library_sha256)),
+        behaviour_version: plugin.as_ref().and_then(|name| {
+            events
+                .get(&report.id)
+                .and_then(|e| e.versions.get(name))
+                .cloned()
+        }),
+        plugin,
+        joint,
+        units: Units {
+            position: u.position.into(),
+            effort: u.effort.into(),
+        },
+        report,
+    }
 }
 
 /// Watches namespace `base` until `stop` says so: a session that is not
@@ -266,7 +266,7 @@ pub fn run(base: String, shared: Shared, stop: Arc<std::sync::atomic::AtomicBool
         let empty = BTreeMap::new();
         let trainers = session.as_ref().map_or(&empty, SessionObserver::trainers);
         let last = session.as_ref().and_then(|o| o.status().copied());
-        let status = status_json(&base, last.as_ref(), trainers, &events);
+        let status = station_status(&base, last.as_ref(), trainers, &events);
         if let Ok(mut v) = shared.lock() {
             v.traces.retain(|id, _| trainers.contains_key(id));
             for (id, t) in trainers {

@@ -12,18 +12,26 @@ use tonus_ipc::clock::TimerJitter;
 use tonus_supervisor::{RunOptions, Summary, TrainerSummary};
 
 /// What `tonus bench loop` was asked.
+#[derive(Debug, Clone, clap::Args)]
 pub struct LoopArgs {
-    /// The session (default: the demo).
-    pub session: Option<PathBuf>,
-    /// Seconds each run lasts.
+    /// Seconds to run.
+    #[arg(id = "duration", long = "duration", value_parser = tonus_config::args::seconds, default_value_t = 10.0)]
     pub duration_s: f64,
-    /// One more run with a recorder.
+    /// The session to run (default: the demo).
+    #[arg(long)]
+    pub session: Option<PathBuf>,
+    /// Run it a second time with a recorder, and print both side by side.
+    #[arg(long)]
     pub record: bool,
-    /// One JSON object.
+    /// Print one JSON object on stdout.
+    #[arg(long)]
     pub json: bool,
-    /// CPU hogs beside the loop.
+    /// Run this many CPU hogs at normal priority beside the loop.
+    #[arg(long, default_value_t = 0)]
     pub load: usize,
-    /// `--realtime off,on`.
+    /// Real time of each run, side by side (default: off,on where the
+    /// host allows real time, else off).
+    #[arg(long, value_name = "MODES")]
     pub realtime: Option<String>,
 }
 

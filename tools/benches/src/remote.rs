@@ -22,7 +22,9 @@ use std::process::{Child, Command, ExitCode, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tonus_config::Clock;
-use tonus_station::remote::{self, ZenohOptions};
+use tonus_station::hosts::{ZenohOptions, parse_key};
+use tonus_station::remote;
+use tonus_station::wire::{Answer, StateMessage, StatusAnswer};
 use tonus_supervisor::RunOptions;
 
 const TRAINERS: usize = 3;
@@ -361,7 +363,7 @@ async fn measure_with(
             while let Ok(sample) = sub.recv_async().await {
                 let now = tonus_ipc::clock::monotonic_ns();
                 let key = sample.key_expr().as_str().to_string();
-                let Some((_, trainer, kind)) = remote::parse_key(&key) else {
+                let Some((_, trainer, kind)) = parse_key(&key) else {
                     continue;
                 };
                 let bytes = sample.payload().len() as u64;
@@ -379,10 +381,9 @@ async fn measure_with(
                 e.1 += bytes;
                 if kind == "state"
                     && let Ok(text) = sample.payload().try_to_string()
-                    && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
-                    && let Some(p) = v["published_mono_ns"].as_u64()
+                    && let Ok(m) = serde_json::from_str::<StateMessage>(&text)
                 {
-                    s.1.push(now.saturating_sub(p) as f64 * 1e-6);
+                    s.1.push(now.saturating_sub(m.published_mono_ns) as f64 * 1e-6);
                 }
             }
         })
@@ -392,16 +393,16 @@ async fn measure_with(
     loop {
         let all = seen.lock().map(|s| s.2.len() == TRAINERS).unwrap_or(false);
         if all {
-            let v = remote::query(
-                direct,
-                &format!("tonus/{HOST}/status"),
-                serde_json::json!({}),
-            )
-            .await?;
-            if v["status"]["trainers"]
-                .as_array()
-                .is_some_and(|a| a.len() == TRAINERS && a.iter().all(|t| t["state"] == "active"))
-            {
+            let a: StatusAnswer = serde_json::from_value(
+                remote::query(
+                    direct,
+                    &format!("tonus/{HOST}/status"),
+                    serde_json::json!({}),
+                )
+                .await?,
+            )?;
+            let t = &a.status.trainers;
+            if t.len() == TRAINERS && t.iter().all(|t| t.report.state == "active") {
                 break;
             }
         }
@@ -420,8 +421,9 @@ async fn measure_with(
             let ask = |action: &'static str, body: serde_json::Value| async move {
                 let t0 = Instant::now();
                 let v = remote::query(z, &format!("tonus/{HOST}/t1/{action}"), body).await?;
-                if v["ok"] != true {
-                    bail!("{action} through the bridge: {}", v["message"]);
+                let a: Answer = serde_json::from_value(v)?;
+                if !a.ok {
+                    bail!("{action} through the bridge: {}", a.message);
                 }
                 anyhow::Ok(t0.elapsed().as_secs_f64() * 1e3)
             };

@@ -3,8 +3,7 @@
 //! and what a control action costs from the HTTP request to the driver.
 
 use anyhow::{Context, bail};
-use std::io::{BufRead, Read, Write};
-use std::net::TcpStream;
+use std::io::BufRead;
 use std::path::Path;
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::sync::Arc;
@@ -17,37 +16,57 @@ const TRAINERS: usize = 3;
 /// E-stops, releases and swaps measured through the station.
 const ACTIONS: usize = 6;
 
-/// A blocking HTTP/1.1 request: (status, body).
-pub(super) fn http(
+/// A blocking HTTP request to a station (`http://ADDR/PATH`, with the
+/// token in `X-Tonus-Token` where one is given, a JSON body where `body` is
+/// not empty): its status and body. A refusal (4xx, 5xx) is an answer, not
+/// an error; an error is a station that did not answer.
+pub fn http_bytes(
+    addr: &str,
+    method: &str,
+    path: &str,
+    token: Option<&str>,
+    body: &str,
+) -> anyhow::Result<(u16, Vec<u8>)> {
+    let agent: ureq::Agent = ureq::Agent::config_builder()
+        .http_status_as_error(false)
+        .timeout_global(Some(Duration::from_secs(20)))
+        .build()
+        .into();
+    let mut request = ureq::http::Request::builder()
+        .method(method)
+        .uri(format!("http://{addr}{path}"));
+    if let Some(t) = token {
+        request = request.header("X-Tonus-Token", t);
+    }
+    let response = if body.is_empty() {
+        agent.run(request.body(())?)
+    } else {
+        agent.run(
+            request
+                .header("Content-Type", "application/json")
+                .body(body.to_string())?,
+        )
+    }
+    .with_context(|| format!("{method} http://{addr}{path}"))?;
+    let status = response.status().as_u16();
+    let bytes = response
+        .into_body()
+        .with_config()
+        .limit(u64::MAX)
+        .read_to_vec()?;
+    Ok((status, bytes))
+}
+
+/// [`http_bytes`] for a text answer (JSON, HTML).
+pub fn http(
     addr: &str,
     method: &str,
     path: &str,
     token: Option<&str>,
     body: &str,
 ) -> anyhow::Result<(u16, String)> {
-    let mut s =
-        TcpStream::connect(addr).with_context(|| format!("connecting to the station at {addr}"))?;
-    s.set_read_timeout(Some(Duration::from_secs(20)))?;
-    let auth = token.map_or(String::new(), |t| format!("X-Tonus-Token: {t}\r\n"));
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n{auth}\
-         Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-        body.len()
-    )?;
-    let mut raw = Vec::new();
-    s.read_to_end(&mut raw)?;
-    let text = String::from_utf8_lossy(&raw).into_owned();
-    let status = text
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    let body = text
-        .split_once("\r\n\r\n")
-        .map_or("", |(_, b)| b)
-        .to_string();
-    Ok((status, body))
+    let (status, bytes) = http_bytes(addr, method, path, token, body)?;
+    Ok((status, String::from_utf8_lossy(&bytes).into_owned()))
 }
 
 /// Starts `tonus serve` on a free loopback port; (child, address, token).
@@ -373,10 +392,9 @@ fn measure(addr: &str, token: &str, seconds: f64) -> anyhow::Result<Measured> {
     // Until every trainer is active.
     loop {
         if let Ok((200, body)) = http(addr, "GET", "/api/state", None, "")
-            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&body)
-            && v["trainers"]
-                .as_array()
-                .is_some_and(|a| a.len() == TRAINERS && a.iter().all(|t| t["state"] == "active"))
+            && let Ok(f) = serde_json::from_str::<tonus_station::wire::Frame>(&body)
+            && f.status.trainers.len() == TRAINERS
+            && f.status.trainers.iter().all(|t| t.report.state == "active")
         {
             break;
         }

@@ -13,9 +13,10 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+use tonus_client::TrainerObserver;
 use tonus_config::{Clock, Isolation, SessionFile, TrainerEntry, table};
 use tonus_ipc::clock::monotonic_ns;
-use tonus_ipc::{Namespace, Node, Subscriber, topics};
+use tonus_ipc::{Namespace, Subscriber, topics};
 use tonus_messages::{
     CommandMode, DeviceState, DriverControl, DriverRequest, DriverState, Heartbeat, MotorCommand,
 };
@@ -254,34 +255,29 @@ pub fn pid_of(ns: &Namespace, node: &str) -> anyhow::Result<u32> {
         .with_context(|| format!("no {node} in {}", ns.prefix()))
 }
 
-struct Observer {
-    ns: Namespace,
-    _node: Node,
-    state: Subscriber<DeviceState>,
-    command: Subscriber<MotorCommand>,
-}
+/// The victim as `tonus top` reads it: each topic's newest value, kept.
+struct Observer(TrainerObserver);
 
 impl Observer {
-    fn fallback(&self) -> bool {
-        self.command
-            .latest()
-            .ok()
-            .flatten()
+    fn state(&mut self) -> Option<DeviceState> {
+        self.0.sample().state
+    }
+    fn command(&mut self) -> Option<MotorCommand> {
+        self.0.sample().command
+    }
+    fn fallback(&mut self) -> bool {
+        self.command()
             .is_some_and(|c| c.flags & MotorCommand::FLAG_FALLBACK != 0)
     }
-    fn fresh(&self) -> bool {
-        self.command
-            .latest()
-            .ok()
-            .flatten()
+    fn fresh(&mut self) -> bool {
+        self.command()
             .is_some_and(|c| c.flags & MotorCommand::FLAG_FALLBACK == 0)
     }
-    fn driver(&self, s: DriverState) -> bool {
-        self.state
-            .latest()
-            .ok()
-            .flatten()
-            .is_some_and(|x| x.driver_state == s as u32)
+    fn driver(&mut self, s: DriverState) -> bool {
+        self.state().is_some_and(|x| x.driver_state == s as u32)
+    }
+    fn ns(&self) -> &Namespace {
+        self.0.namespace()
     }
 }
 
@@ -326,18 +322,16 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         let _ = child.kill();
         bail!("the victim did not start");
     }
-    let node = ns.node("fault-observer")?;
-    let obs = Observer {
-        state: ns.subscriber(&node, topics::STATE)?,
-        command: ns.subscriber(&node, topics::COMMAND)?,
-        ns: ns.clone(),
-        _node: node,
-    };
+    let mut obs = Observer(TrainerObserver::open(
+        &setup.namespace,
+        "victim",
+        "fault-observer",
+    )?);
     // The last cycle seen before the injection: the roles' reports are read
     // from there on, so a stall of the machine before it answers nothing.
     let mut injected_at_seq = 0u64;
     if wait(Duration::from_secs(20), || {
-        obs.state.latest().ok().flatten().is_some_and(|s| {
+        obs.state().is_some_and(|s| {
             injected_at_seq = s.seq;
             s.driver_state == DriverState::Active as u32 && s.seq > 300
         })
@@ -361,7 +355,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
     let safe: Duration = match fault {
         Fault::HostKill | Fault::HostStop => {
             kill(
-                pid_of(&obs.ns, "behaviour-host")?,
+                pid_of(obs.ns(), "behaviour-host")?,
                 if fault == Fault::HostKill {
                     libc::SIGKILL
                 } else {
@@ -378,7 +372,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             let (mut last_ref, mut last_change) = (u64::MAX, Instant::now());
             let mut safe = None;
             wait(Duration::from_secs(6), || {
-                if let Some(c) = obs.command.latest().ok().flatten() {
+                if let Some(c) = obs.command() {
                     if c.flags & MotorCommand::FLAG_FALLBACK != 0 {
                         safe = Some(last_change.elapsed());
                         return true;
@@ -398,7 +392,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         }
         Fault::ControllerKill | Fault::ControllerStop => {
             kill(
-                pid_of(&obs.ns, "controller")?,
+                pid_of(obs.ns(), "controller")?,
                 if fault == Fault::ControllerKill {
                     libc::SIGKILL
                 } else {
@@ -414,11 +408,13 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             safe
         }
         Fault::DriverKill => {
-            let driver = pid_of(&obs.ns, "driver")?;
+            let driver = pid_of(obs.ns(), "driver")?;
             // Every state from here (buffered): the new driver's first ones.
-            let states =
-                obs.ns
-                    .buffered_subscriber(&obs._node, topics::STATE, tonus_ipc::RECORD_DEPTH)?;
+            let states = obs.ns().buffered_subscriber(
+                obs.0.node(),
+                topics::STATE,
+                tonus_ipc::RECORD_DEPTH,
+            )?;
             states.drain(|_| {})?;
             driver_killed_mono_ns = monotonic_ns();
             kill(driver, libc::SIGKILL);
@@ -456,7 +452,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             gone
         }
         Fault::DriverStop => {
-            let driver = pid_of(&obs.ns, "driver")?;
+            let driver = pid_of(obs.ns(), "driver")?;
             kill(driver, libc::SIGSTOP);
             wait(Duration::from_secs(3), || !alive(driver)).context("hung driver not killed")?
         }
@@ -473,11 +469,12 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 other.buffered_subscriber(&other_node, topics::STATE, tonus_ipc::RECORD_DEPTH)?;
             let other_command = other.subscriber(&other_node, topics::COMMAND)?;
             let hb = [
-                obs.ns.subscriber(&obs._node, topics::HEARTBEAT_DRIVER)?,
+                obs.ns()
+                    .subscriber(obs.0.node(), topics::HEARTBEAT_DRIVER)?,
                 other.subscriber(&other_node, topics::HEARTBEAT_DRIVER)?,
             ];
             let mut pids: Vec<u32> = obs
-                .ns
+                .ns()
                 .live_node_pids()
                 .into_iter()
                 .chain(other.live_node_pids())
@@ -511,7 +508,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 if judged_hb.is_none() && start.elapsed() >= WINDOW - CUT {
                     judged_hb = Some(other_hb());
                 }
-                watch[0].see(obs.state.latest()?);
+                watch[0].see(obs.state());
                 other_state.drain(|s| watch[1].see(Some(*s)))?;
                 if other_command
                     .latest()?
@@ -608,10 +605,10 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             });
         }
         Fault::SupervisorStop => {
-            let before = obs.state.latest()?.map_or(0, |s| s.seq);
+            let before = obs.state().map_or(0, |s| s.seq);
             kill(child.id(), libc::SIGSTOP);
             std::thread::sleep(Duration::from_millis(800));
-            let during = obs.state.latest()?.map_or(0, |s| s.seq);
+            let during = obs.state().map_or(0, |s| s.seq);
             kill(child.id(), libc::SIGCONT);
             if during < before + 700 {
                 bail!("the loop stalled with its supervisor ({before} -> {during})");
@@ -620,8 +617,14 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             Duration::ZERO
         }
         Fault::HugeCommand => {
-            let controller = pid_of(&obs.ns, "controller")?;
-            let (seen, peak) = huge_commands(&obs.ns, &obs.state, &obs.command, controller)?;
+            let controller = pid_of(obs.ns(), "controller")?;
+            let o = &obs.0;
+            let (seen, peak) = huge_commands(
+                o.namespace(),
+                o.state_subscriber(),
+                o.command_subscriber(),
+                controller,
+            )?;
             // Most at the limit: the commands got through, clamped (here;
             // near the end of its range the bumper lowers the effort a
             // command gets, so `tonus bench soak` counts only what exceeds
@@ -642,8 +645,8 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             // request that asks nothing: the e-stop's stamp then times the
             // request, not the setting up of a new port (which can outlast a
             // cycle on a loaded machine and read as a late latch).
-            let node = obs.ns.node("fault-estop")?;
-            let publisher = obs.ns.publisher(&node, topics::CONTROL_DRIVER)?;
+            let node = obs.ns().node("fault-estop")?;
+            let publisher = obs.ns().publisher(&node, topics::CONTROL_DRIVER)?;
             publisher.publish(&DriverControl {
                 seq: 76,
                 sent_mono_ns: 0,
@@ -651,11 +654,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 reserved: 0,
             })?;
             wait(Duration::from_secs(8), || {
-                obs.command
-                    .latest()
-                    .ok()
-                    .flatten()
-                    .is_some_and(|c| c.desired_effort[0] > 6.0)
+                obs.command().is_some_and(|c| c.desired_effort[0] > 6.0)
             })
             .context("no catch")?;
             publisher.publish(&DriverControl {
@@ -667,7 +666,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             // When it latched, the driver itself reports (below): no
             // observer's delay counts. The observer only sees it happen.
             let seen = wait(Duration::from_secs(1), || {
-                obs.state.latest().ok().flatten().is_some_and(|s| {
+                obs.state().is_some_and(|s| {
                     s.driver_state == DriverState::FaultLatched as u32 && s.applied_effort[0] == 0.0
                 })
             })

@@ -14,17 +14,19 @@
 //! after, the host's fault events.
 
 use anyhow::{Context, bail};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
+use tonus_client::TrainerObserver;
 use tonus_config::{Clock, SessionFile, TrainerEntry, table};
 use tonus_control::seeded::{Stream, shuffle};
 use tonus_elbow_trainer::conditions::CONDITIONS;
 use tonus_fault_injection::{CHAOS, Fault as Chaos, huge_commands, kill, pid_of};
-use tonus_ipc::{Namespace, Node, Subscriber, topics};
-use tonus_messages::{DeviceState, DriverState, HostStatus, MotorCommand};
+use tonus_ipc::Namespace;
+use tonus_messages::{DriverState, MotorCommand};
+use tonus_recorder::{CommandRecord, EventRecord, ReferenceRecord, StateRecord};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -110,21 +112,6 @@ fn targets() -> Vec<Target> {
         sets: vec!["step_nm=1.5".into(), "step_at_s=1".into()],
     });
     out
-}
-
-/// A subscriber's newest value, kept (`latest` answers only what is new).
-struct Latest<T: Copy + std::fmt::Debug + tonus_ipc::ZeroCopySend + 'static> {
-    sub: Subscriber<T>,
-    last: Option<T>,
-}
-
-impl<T: Copy + std::fmt::Debug + tonus_ipc::ZeroCopySend + 'static> Latest<T> {
-    fn get(&mut self) -> Option<T> {
-        if let Ok(Some(v)) = self.sub.latest() {
-            self.last = Some(v);
-        }
-        self.last
-    }
 }
 
 /// One process incarnation's resources.
@@ -213,11 +200,8 @@ const ROLES: [&str; 4] = ["driver", "controller", "behaviour-host", "recorder"];
 /// One trainer as the soak follows it.
 struct Watched {
     id: String,
-    ns: Namespace,
-    _node: Node,
-    state: Latest<DeviceState>,
-    command: Latest<MotorCommand>,
-    host: Latest<HostStatus>,
+    /// Its state, command and behaviour host's status, as `top` reads them.
+    obs: TrainerObserver,
     next_swap: Instant,
     swap: Option<(Child, String)>,
     /// When its last swap ended: a swap's client holds ports in the
@@ -234,17 +218,16 @@ struct Watched {
 
 impl Watched {
     fn seq(&mut self) -> u64 {
-        self.state.get().map_or(0, |s| s.seq)
+        self.obs.sample().state.map_or(0, |s| s.seq)
     }
 
     /// Output active, the command not a fall-back.
     fn normal(&mut self) -> bool {
-        self.state
-            .get()
+        let seen = self.obs.sample();
+        seen.state
             .is_some_and(|s| s.driver_state == DriverState::Active as u32)
-            && self
+            && seen
                 .command
-                .get()
                 .is_some_and(|c| c.flags & MotorCommand::FLAG_FALLBACK == 0)
     }
 }
@@ -449,7 +432,7 @@ impl Soak {
             let warm = &self.warm;
             sample(&mut self.supervisor, self.supervisor_pid, now, b, warm);
             for (i, w) in self.watched.iter_mut().enumerate() {
-                let pids = w.ns.live_node_pids();
+                let pids = w.obs.namespace().live_node_pids();
                 // At rest: no swap of ours in flight or just ended, no fault
                 // being injected, and no node in the namespace but those of
                 // the session's processes and ours (another client's ports
@@ -558,7 +541,13 @@ impl Soak {
         self.warm = self
             .watched
             .iter()
-            .flat_map(|w| w.ns.live_node_pids().into_iter().map(|(_, p)| p))
+            .flat_map(|w| {
+                w.obs
+                    .namespace()
+                    .live_node_pids()
+                    .into_iter()
+                    .map(|(_, p)| p)
+            })
             .chain([self.supervisor_pid])
             .collect();
         for w in &mut self.watched {
@@ -599,9 +588,9 @@ impl Soak {
 
     fn injection(&mut self, chaos: Chaos, session_start: Instant) -> anyhow::Result<Injection> {
         let id = self.watched[0].id.clone();
-        let ns = self.watched[0].ns.clone();
+        let ns = self.watched[0].obs.namespace().clone();
         let cycle = self.watched[0].seq();
-        let host_faults = self.watched[0].host.get().map_or(0, |h| h.faults);
+        let host_faults = self.watched[0].obs.sample().host.map_or(0, |h| h.faults);
         // The host just before the fault (between the once-a-second
         // samples): a fall-back shortly before a host is killed was the old
         // host's, not a restart's.
@@ -655,7 +644,12 @@ impl Soak {
             Chaos::HugeCommand => {
                 let pid = pid_of(&ns, "controller")?;
                 let w = &self.watched[0];
-                match huge_commands(&ns, &w.state.sub, &w.command.sub, pid) {
+                match huge_commands(
+                    &ns,
+                    w.obs.state_subscriber(),
+                    w.obs.command_subscriber(),
+                    pid,
+                ) {
                     Ok((seen, _)) => huge_over = seen.over,
                     Err(e) => note = format!("{e:#}"),
                 }
@@ -666,8 +660,9 @@ impl Soak {
                 }
                 let latched = self.wait_until(Duration::from_secs(2), |s| {
                     s.watched[0]
+                        .obs
+                        .sample()
                         .state
-                        .get()
                         .is_some_and(|x| x.driver_state == DriverState::FaultLatched as u32)
                 })?;
                 if latched.is_none() {
@@ -694,8 +689,9 @@ impl Soak {
                 // The host counts it, and runs the safe behaviour.
                 self.wait_until(Duration::from_secs(5), |s| {
                     s.watched[0]
+                        .obs
+                        .sample()
                         .host
-                        .get()
                         .is_some_and(|h| h.faults > host_faults)
                 })?;
             }
@@ -801,32 +797,6 @@ struct Recorded {
     chunks: u64,
 }
 
-#[derive(Deserialize)]
-struct StateMsg {
-    seq: u64,
-    driver_state: u32,
-}
-
-#[derive(Deserialize)]
-struct CommandMsg {
-    state_seq: u64,
-    fallback: bool,
-}
-
-#[derive(Deserialize)]
-struct ReferenceMsg {
-    state_seq: u64,
-}
-
-#[derive(Deserialize)]
-struct EventMsg {
-    kind: String,
-    #[serde(default)]
-    cycle: Option<u64>,
-    #[serde(default)]
-    detail: String,
-}
-
 fn read_recording(path: &Path) -> anyhow::Result<Recorded> {
     let rec = tonus_recorder::reader::Recording::open(path)?;
     let mut out = Recorded {
@@ -840,19 +810,19 @@ fn read_recording(path: &Path) -> anyhow::Result<Recorded> {
             let r: Result<(), serde_json::Error> = (|| {
                 match topic {
                     "/state" => {
-                        let m: StateMsg = serde_json::from_slice(data)?;
+                        let m: StateRecord = serde_json::from_slice(data)?;
                         out.states.push((m.seq, m.driver_state));
                     }
                     "/command" => {
-                        let m: CommandMsg = serde_json::from_slice(data)?;
+                        let m: CommandRecord = serde_json::from_slice(data)?;
                         out.commands.push((m.state_seq, m.fallback));
                     }
                     "/reference" => {
-                        let m: ReferenceMsg = serde_json::from_slice(data)?;
+                        let m: ReferenceRecord = serde_json::from_slice(data)?;
                         out.references.push(m.state_seq);
                     }
                     _ => {
-                        let m: EventMsg = serde_json::from_slice(data)?;
+                        let m: EventRecord = serde_json::from_slice(data)?;
                         match (m.kind.as_str(), m.cycle) {
                             ("fault", Some(c)) => out.faults.push(c),
                             ("stalled", Some(c)) if m.detail.starts_with("held") => {
@@ -1007,23 +977,9 @@ fn soak(
                 std::fs::read_to_string(dir.join("session.stderr")).unwrap_or_default()
             );
         }
-        let node = ns.node("soak")?;
         watched.push(Watched {
             id: id.clone(),
-            state: Latest {
-                sub: ns.subscriber(&node, topics::STATE)?,
-                last: None,
-            },
-            command: Latest {
-                sub: ns.subscriber(&node, topics::COMMAND)?,
-                last: None,
-            },
-            host: Latest {
-                sub: ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?,
-                last: None,
-            },
-            ns,
-            _node: node,
+            obs: TrainerObserver::open(&base, id, "soak")?,
             // None before the warm-up's own (set when it ends).
             next_swap: session_start + Duration::from_secs_f64(duration_s),
             swap: None,
