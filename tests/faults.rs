@@ -13,6 +13,7 @@ mod common;
 
 use common::{Sandbox, elbow_profile};
 use tonus_fault_injection::{Fault, FaultResult, Setup, run};
+use tonus_supervisor::{Summary, TrainerSummary};
 
 fn scenario(name: &str, fault: Fault) -> (Sandbox, FaultResult) {
     scenario_in(name, fault, false)
@@ -69,14 +70,36 @@ fn scenario_in(name: &str, fault: Fault, group: bool) -> (Sandbox, FaultResult) 
     (sb, r)
 }
 
-fn victim(r: &FaultResult) -> &serde_json::Value {
-    &r.summary.as_ref().expect("a summary")["trainers"][0]
+fn summary(r: &FaultResult) -> &Summary {
+    r.summary.as_ref().expect("a summary")
 }
 
-fn mate(r: &FaultResult) -> &serde_json::Value {
-    let t = &r.summary.as_ref().expect("a summary")["trainers"][1];
-    assert_eq!(t["id"], tonus_fault_injection::MATE);
-    t
+fn trainer<'a>(r: &'a FaultResult, id: &str) -> &'a TrainerSummary {
+    let s = summary(r);
+    s.trainers
+        .iter()
+        .find(|t| t.id == id)
+        .unwrap_or_else(|| panic!("no {id} in the summary: {s:?}"))
+}
+
+fn victim(r: &FaultResult) -> &TrainerSummary {
+    trainer(r, "victim")
+}
+
+fn mate(r: &FaultResult) -> &TrainerSummary {
+    trainer(r, tonus_fault_injection::MATE)
+}
+
+/// The behaviour the trainer's (last) behaviour host ran at the end.
+fn host_behaviour(t: &TrainerSummary) -> &str {
+    t.behaviour_host
+        .as_ref()
+        .map_or("", |h| h.behaviour.as_str())
+}
+
+/// Whether the supervisor killed a role as hung.
+fn killed_as_hung(r: &FaultResult) -> bool {
+    summary(r).incidents.iter().any(|i| i.what.contains("hung"))
 }
 
 #[test]
@@ -84,19 +107,14 @@ fn behaviour_host_killed() {
     let (_sb, r) = scenario("hkill", Fault::HostKill);
     assert!(r.recovered_ms.is_some());
     let v = victim(&r);
-    assert!(v["restarts"].as_u64().unwrap() >= 1);
+    assert!(v.restarts >= 1);
     // The restarted host re-applied the behaviour it ran.
+    let s = summary(&r);
     assert!(
-        v["behaviour_host"]["behaviour"]
-            .as_str()
-            .is_some_and(|b| b.contains("spasticity")),
-        "{v}; the run's incidents and problems: {} {}",
-        r.summary
-            .as_ref()
-            .map_or(serde_json::Value::Null, |s| s["incidents"].clone()),
-        r.summary
-            .as_ref()
-            .map_or(serde_json::Value::Null, |s| s["problems"].clone()),
+        host_behaviour(v).contains("spasticity"),
+        "{v:?}; the run's incidents and problems: {:?} {:?}",
+        s.incidents,
+        s.problems,
     );
 }
 
@@ -110,8 +128,8 @@ fn behaviour_host_stopped() {
 fn controller_killed() {
     let (_sb, r) = scenario("ckill", Fault::ControllerKill);
     assert!(r.recovered_ms.is_some(), "re-enabled after the restart");
-    let d = &victim(&r)["driver"];
-    assert!(d["watchdog_trips"].as_u64().unwrap() >= 1 && d["enables"].as_u64().unwrap() >= 1);
+    let d = victim(&r).driver.as_ref().expect("the driver's report");
+    assert!(d.watchdog_trips >= 1 && d.enables >= 1, "{d:?}");
 }
 
 #[test]
@@ -123,11 +141,7 @@ fn controller_stopped() {
 #[test]
 fn driver_killed_is_restarted_only_on_request() {
     let (_sb, r) = scenario("dkill", Fault::DriverKill);
-    let incidents = r
-        .summary
-        .as_ref()
-        .map(|s| s["incidents"].to_string())
-        .unwrap_or_default();
+    let incidents = format!("{:?}", summary(&r).incidents);
     assert!(
         r.recovered_ms.is_some(),
         "tonus restart did not bring it back: {incidents}"
@@ -180,7 +194,7 @@ fn a_host_killed_before_its_first_status_gets_the_sessions_behaviour_back() {
 #[test]
 fn driver_stopped_is_killed_as_hung() {
     let (_sb, r) = scenario("dstop", Fault::DriverStop);
-    assert!(r.summary.unwrap()["incidents"].to_string().contains("hung"));
+    assert!(killed_as_hung(&r), "{:?}", summary(&r).incidents);
 }
 
 #[test]
@@ -190,7 +204,7 @@ fn supervisor_killed_takes_every_role_down_and_the_next_run_cleans_up() {
         r.recovered_ms.is_some(),
         "the next run in the namespace failed"
     );
-    assert_eq!(r.summary.unwrap()["cycles"], 2000);
+    assert_eq!(summary(&r).cycles, 2000);
 }
 
 #[test]
@@ -200,7 +214,7 @@ fn supervisor_stopped_leaves_the_trainers_running() {
 }
 
 fn ran_on_without_its_supervisor(r: &FaultResult) {
-    assert_eq!(victim(r)["restarts"], 0);
+    assert_eq!(victim(r).restarts, 0);
     // Its loop never paused for the stopped supervisor.
     assert!(
         r.time_to_safe_ms <= tonus_fault_injection::BYSTANDER_GAP_MS,
@@ -213,15 +227,15 @@ fn a_plugin_that_segfaults_is_survived() {
     let (_sb, r) = scenario("segv", Fault::PluginSegfault);
     let v = victim(&r);
     // After failing again soon after its restart, the host runs the safe behaviour.
-    assert_eq!(v["behaviour_host"]["behaviour"], "safe", "{v}");
-    assert!(v["restarts"].as_u64().unwrap() >= 2);
+    assert_eq!(host_behaviour(v), "safe", "{v:?}");
+    assert!(v.restarts >= 2);
 }
 
 #[test]
 fn a_plugin_that_never_returns_is_survived() {
     let (_sb, r) = scenario("hang", Fault::PluginHang);
     let v = victim(&r);
-    assert_eq!(v["behaviour_host"]["behaviour"], "safe", "{v}");
+    assert_eq!(host_behaviour(v), "safe", "{v:?}");
 }
 
 #[test]
@@ -244,23 +258,19 @@ fn clamped_at_the_limit(r: &FaultResult) {
 /// A stopped role was killed as hung, and the policy brought it back.
 fn killed_as_hung_and_back(r: &FaultResult) {
     assert!(r.recovered_ms.is_some());
-    assert!(
-        r.summary.as_ref().unwrap()["incidents"]
-            .to_string()
-            .contains("hung")
-    );
+    assert!(killed_as_hung(r), "{:?}", summary(r).incidents);
 }
 
 #[test]
 fn an_estop_during_a_catch_turns_the_output_off_within_one_cycle() {
     let (sb, r) = scenario("estop", Fault::EStopDuringCatch);
-    let d = &victim(&r)["driver"];
-    assert_eq!(d["estops"], 1);
+    let d = victim(&r).driver.as_ref().expect("the driver's report");
+    assert_eq!(d.estops, 1);
     // The driver's own account: the first cycle that began after the
     // request latched, and applied no effort.
-    let latch = &d["estop_latches"][0];
-    assert_eq!(latch["cycles_late"], 0, "{d}");
-    assert_eq!(latch["effort"], 0.0, "{d}");
+    let latch = &d.estop_latches[0];
+    assert_eq!(latch.cycles_late, 0, "{d:?}");
+    assert_eq!(latch.effort, 0.0, "{d:?}");
     drop(sb);
 }
 
@@ -483,22 +493,14 @@ fn group_behaviour_host_killed() {
     assert!(r.recovered_ms.is_some());
     // Not blamed on any trainer: every one gets its behaviour back.
     let (v, m) = (victim(&r), mate(&r));
+    assert!(host_behaviour(v).contains("spasticity"), "{v:?}");
     assert!(
-        v["behaviour_host"]["behaviour"]
-            .as_str()
-            .unwrap()
-            .contains("spasticity"),
-        "{v}"
+        host_behaviour(m).replace('_', "-").contains("lead-pipe"),
+        "{m:?}"
     );
-    assert!(
-        m["behaviour_host"]["behaviour"]
-            .as_str()
-            .unwrap()
-            .replace('_', "-")
-            .contains("lead-pipe"),
-        "{m}"
-    );
-    assert_eq!(v["behaviour_host"]["pid"], m["behaviour_host"]["pid"]);
+    let pid = |t: &TrainerSummary| t.behaviour_host.as_ref().map(|h| h.pid);
+    assert!(pid(v).is_some());
+    assert_eq!(pid(v), pid(m));
 }
 
 #[test]
@@ -512,11 +514,8 @@ fn group_controller_killed() {
     let (_sb, r) = in_group("gckill", Fault::ControllerKill);
     assert!(r.recovered_ms.is_some(), "re-enabled after the restart");
     for t in [victim(&r), mate(&r)] {
-        let d = &t["driver"];
-        assert!(
-            d["watchdog_trips"].as_u64().unwrap() >= 1 && d["enables"].as_u64().unwrap() >= 1,
-            "{t}"
-        );
+        let d = t.driver.as_ref().expect("the driver's report");
+        assert!(d.watchdog_trips >= 1 && d.enables >= 1, "{t:?}");
     }
 }
 
@@ -529,28 +528,19 @@ fn group_controller_stopped() {
 #[test]
 fn group_driver_killed_takes_its_whole_group_safe_and_no_other() {
     let (_sb, r) = in_group("gdkill", Fault::DriverKill);
-    let s = r.summary.as_ref().unwrap();
-    let incidents = s["incidents"].to_string();
+    let s = summary(&r);
+    let incidents = format!("{:?}", s.incidents);
     assert!(r.recovered_ms.is_some(), "{incidents}");
     // Both trainers of the group lost their driver (one process) and were
     // brought back by the one restart; the bystander never noticed.
     for t in [victim(&r), mate(&r)] {
-        assert!(t["restarts"].as_u64().unwrap() >= 1, "{t}");
+        assert!(t.restarts >= 1, "{t:?}");
     }
-    let of = |id: &str| {
-        s["incidents"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .filter(|i| i["trainer"] == id)
-            .count()
-    };
+    let of = |id: &str| s.incidents.iter().filter(|i| i.trainer == id).count();
     assert!(
-        s["incidents"]
-            .as_array()
-            .unwrap()
+        s.incidents
             .iter()
-            .any(|i| i["trainer"] == "mate" && i["role"] == "driver"),
+            .any(|i| i.trainer == "mate" && i.role == "driver"),
         "{incidents}"
     );
     assert_eq!(of("other"), 0, "{incidents}");
@@ -559,14 +549,14 @@ fn group_driver_killed_takes_its_whole_group_safe_and_no_other() {
 #[test]
 fn group_driver_stopped_is_killed_as_hung() {
     let (_sb, r) = in_group("gdstop", Fault::DriverStop);
-    assert!(r.summary.unwrap()["incidents"].to_string().contains("hung"));
+    assert!(killed_as_hung(&r), "{:?}", summary(&r).incidents);
 }
 
 #[test]
 fn group_supervisor_killed_takes_every_role_down() {
     let (_sb, r) = in_group("gskill", Fault::SupervisorKill);
     assert!(r.recovered_ms.is_some());
-    assert_eq!(r.summary.unwrap()["cycles"], 3000);
+    assert_eq!(summary(&r).cycles, 3000);
 }
 
 #[test]
@@ -597,27 +587,29 @@ fn group_plugin_that_never_returns_is_blamed_on_its_trainer_alone() {
 /// a cycle.
 fn blamed_on_the_victim_alone(r: &FaultResult) {
     let (v, m) = (victim(r), mate(r));
-    assert_eq!(v["behaviour_host"]["behaviour"], "safe", "{v}");
+    assert_eq!(host_behaviour(v), "safe", "{v:?}");
     assert!(
-        m["behaviour_host"]["behaviour"]
-            .as_str()
-            .unwrap()
-            .replace('_', "-")
-            .contains("lead-pipe"),
-        "{m}"
+        host_behaviour(m).replace('_', "-").contains("lead-pipe"),
+        "{m:?}"
     );
-    let cycles = |t: &serde_json::Value| t["driver"]["cycles"].as_u64().unwrap();
-    assert_eq!(cycles(v), r.bystander.expected, "{v}");
-    assert_eq!(cycles(m), r.bystander.expected, "{m}");
+    let cycles = |t: &TrainerSummary| t.driver.as_ref().map_or(0, |d| d.cycles);
+    assert_eq!(cycles(v), r.bystander.expected, "{v:?}");
+    assert_eq!(cycles(m), r.bystander.expected, "{m:?}");
     assert_eq!(r.bystander.cycles, r.bystander.expected);
-    let incidents = r.summary.as_ref().unwrap()["incidents"].to_string();
+    let incidents = format!("{:?}", summary(r).incidents);
     assert!(incidents.contains("in the plugin of victim"), "{incidents}");
     // Where real time is used, the stuck plugin spun at real-time priority
     // and was caught by the watch above it (tests/realtime.rs checks that
     // this machine allows real time).
     if tonus_realtime::permission().is_ok() {
-        assert_eq!(v["behaviour_host"]["realtime"]["policy"], "fifo", "{v}");
-        assert_eq!(v["driver"]["realtime"]["policy"], "fifo", "{v}");
+        let policy = |r: Option<&tonus_realtime::Realtime>| r.map(|r| r.policy.clone());
+        let host = v
+            .behaviour_host
+            .as_ref()
+            .and_then(|h| policy(h.realtime.as_ref()));
+        let driver = v.driver.as_ref().and_then(|d| policy(d.realtime.as_ref()));
+        assert_eq!(host.as_deref(), Some("fifo"), "{v:?}");
+        assert_eq!(driver.as_deref(), Some("fifo"), "{v:?}");
     }
 }
 
@@ -630,8 +622,13 @@ fn group_command_ten_times_the_limit_is_clamped() {
 #[test]
 fn group_estop_turns_only_its_trainer_off_within_one_cycle() {
     let (_sb, r) = in_group("gestop", Fault::EStopDuringCatch);
-    let d = &victim(&r)["driver"];
-    assert_eq!(d["estop_latches"][0]["cycles_late"], 0, "{d}");
+    let d = victim(&r).driver.as_ref().expect("the driver's report");
+    assert_eq!(
+        d.estop_latches.first().map(|l| l.cycles_late),
+        Some(0),
+        "{d:?}"
+    );
     // The group-mate shares the driver process, not the e-stop.
-    assert_eq!(mate(&r)["driver"]["estops"], 0);
+    let mate = mate(&r).driver.as_ref().expect("the mate's driver report");
+    assert_eq!(mate.estops, 0);
 }

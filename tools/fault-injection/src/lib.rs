@@ -20,6 +20,7 @@ use tonus_ipc::{Namespace, Subscriber, topics};
 use tonus_messages::{
     CommandMode, DeviceState, DriverControl, DriverRequest, DriverState, Heartbeat, MotorCommand,
 };
+use tonus_supervisor::{Summary, TrainerSummary};
 
 /// The elbow trainer's effort limit at the joint, N·m (its profile's 5 N·m x 5).
 pub const EFFORT_LIMIT_NM: f64 = 25.0;
@@ -151,9 +152,9 @@ pub struct FaultResult {
     pub max_effort_nm: f64,
     /// The other trainer.
     pub bystander: Bystander,
-    /// The session's summary (JSON), when it ended normally.
+    /// The session's summary, when it ended normally.
     #[serde(skip)]
-    pub summary: Option<serde_json::Value>,
+    pub summary: Option<Summary>,
 }
 
 impl FaultResult {
@@ -686,55 +687,45 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
     };
     drop(obs);
     let out = child.wait_with_output()?;
-    let summary: serde_json::Value =
-        serde_json::from_slice(&out.stdout).context("no session summary")?;
+    let summary: Summary = serde_json::from_slice(&out.stdout).context("no session summary")?;
     let mut max_effort = extra_effort;
     let mut bystander = Bystander {
         expected: seconds as u64 * 1000,
         max_state_gap_ms: f64::INFINITY,
         ..Bystander::default()
     };
-    // A trainer's summary, and a role's report in it.
-    let trainer = |id: &str| {
-        summary["trainers"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .find(|t| t["id"] == id)
-    };
-    let report = |id: &str, role: &str| trainer(id).map(|t| &t[role]);
-    for t in summary["trainers"].as_array().into_iter().flatten() {
-        if let Some(p) = t["driver"]["joints"][0]["effort_peak"].as_f64() {
-            max_effort = max_effort.max(p);
+    // A trainer's summary.
+    let trainer = |id: &str| summary.trainers.iter().find(|t| t.id == id);
+    for t in &summary.trainers {
+        if let Some(j) = t.driver.as_ref().and_then(|d| d.joints.first()) {
+            max_effort = max_effort.max(j.effort_peak);
         }
     }
-    if report("other", "driver").is_none_or(|d| d.is_null()) {
+    let other = trainer("other");
+    match other.and_then(|t| t.driver.as_ref()) {
+        Some(d) => {
+            bystander.cycles = d.cycles;
+            bystander.missed_deadlines = d.missed_deadlines;
+            bystander.late_ticks = d.late_ticks;
+            bystander.max_state_gap_ms = d.max_state_gap_us * 1e-3;
+            bystander.off_intervals = d.off_intervals_total;
+            bystander.machine_stalls =
+                d.off_intervals.iter().filter(|x| x.machine_stall()).count() as u64;
+        }
         // Say why, where the figures will show only zeros.
-        eprintln!(
+        None => eprintln!(
             "{}: no driver report of the bystander; the session said:\n{}",
             fault.name(),
             std::fs::read_to_string(setup.dir.join("session.stderr")).unwrap_or_default()
-        );
+        ),
     }
-    if let Some(d) = report("other", "driver") {
-        bystander.cycles = d["cycles"].as_u64().unwrap_or(0);
-        bystander.missed_deadlines = d["missed_deadlines"].as_u64().unwrap_or(0);
-        bystander.late_ticks = d["late_ticks"].as_u64().unwrap_or(0);
-        bystander.max_state_gap_ms = d["max_state_gap_us"].as_f64().unwrap_or(f64::INFINITY) * 1e-3;
-        bystander.off_intervals = d["off_intervals_total"].as_u64().unwrap_or(u64::MAX);
-        bystander.machine_stalls = d["off_intervals"].as_array().map_or(0, |l| {
-            l.iter()
-                .filter(|x| tonus_roles::OffInterval::machine_stall_json(x))
-                .count() as u64
-        });
-    }
-    bystander.host_max_gap_ms = report("other", "behaviour_host")
-        .and_then(|h| h["max_step_gap_us"].as_f64())
-        .map_or(0.0, |us| us * 1e-3);
-    bystander.fallbacks = report("other", "controller")
-        .and_then(|c| c["fallback_entries"].as_array())
-        .map_or(u64::MAX, |l| l.len() as u64);
-    let victim = report("victim", "driver");
+    bystander.host_max_gap_ms = other
+        .and_then(|t| t.behaviour_host.as_ref())
+        .map_or(0.0, |h| h.max_step_gap_us * 1e-3);
+    bystander.fallbacks = other
+        .and_then(|t| t.controller.as_ref())
+        .map_or(u64::MAX, |c| c.fallback_entries.len() as u64);
+    let victim = trainer("victim").and_then(|t| t.driver.as_ref());
     // Every trainer of the victim's processes must be safe within the bound.
     let struck: &[&str] = if setup.group {
         &["victim", MATE]
@@ -742,28 +733,23 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         &["victim"]
     };
     // The role's own account of its first entry after the injection (an
-    // earlier one, a stall of the machine, is not this fault's).
-    let worst = |role: &str, list: &str, last: &str| -> f64 {
+    // earlier one, a stall of the machine, is not this fault's): its cycle
+    // less the last fresh input's, worst over the struck trainers.
+    let worst = |first: &FirstEntry<'_>| -> f64 {
         struck
             .iter()
             .map(|id| {
-                report(id, role)
-                    .and_then(|r| r[list].as_array())
-                    .and_then(|entries| {
-                        entries
-                            .iter()
-                            .find(|e| e["cycle"].as_u64().is_some_and(|c| c > injected_at_seq))
-                    })
-                    .and_then(|e| Some(e["cycle"].as_f64()? - e[last].as_f64()?))
+                trainer(id)
+                    .and_then(first)
+                    .and_then(|(cycle, fresh)| Some(cycle as f64 - fresh? as f64))
                     .unwrap_or(f64::INFINITY)
             })
             .fold(0.0, f64::max)
     };
+    let after = |c: u64| c > injected_at_seq;
     let (time_to_safe, unit) = match fault {
         Fault::SupervisorStop => (
-            victim
-                .and_then(|d| d["max_state_gap_us"].as_f64())
-                .map_or(f64::INFINITY, |us| us * 1e-3),
+            victim.map_or(f64::INFINITY, |d| d.max_state_gap_us * 1e-3),
             "ms",
         ),
         Fault::HugeCommand => (huge.over as f64, "cycles"),
@@ -771,12 +757,11 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             // The supervisor's own account of when it noticed (on the
             // monotonic clock of the kill), and only if the new driver
             // started with its output off.
-            let noticed = summary["incidents"]
-                .as_array()
-                .into_iter()
-                .flatten()
-                .find(|i| i["trainer"] == "victim" && i["role"] == "driver")
-                .and_then(|i| i["at_mono_ns"].as_u64())
+            let noticed = summary
+                .incidents
+                .iter()
+                .find(|i| i.trainer == "victim" && i.role == "driver")
+                .map(|i| i.at_mono_ns)
                 .filter(|at| *at >= driver_killed_mono_ns);
             // Its first cycle: no effort, and not yet active (disabled, or
             // at the start of its enable ramp, which starts from zero).
@@ -792,25 +777,27 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         Fault::HostKill | Fault::HostStop | Fault::PluginSegfault | Fault::PluginHang => {
             // The controllers' own account of their first fall-back.
             (
-                worst("controller", "fallback_entries", "reference_state_seq"),
+                worst(&|t| {
+                    let e = t.controller.as_ref()?.fallback_entries.iter();
+                    e.map(|e| (e.cycle, e.reference_state_seq))
+                        .find(|(c, _)| after(*c))
+                }),
                 "cycles",
             )
         }
         Fault::ControllerKill | Fault::ControllerStop => (
-            worst("driver", "watchdog_entries", "last_fresh_seq"),
+            worst(&|t| {
+                let e = t.driver.as_ref()?.watchdog_entries.iter();
+                e.map(|e| (e.cycle, e.last_fresh_seq))
+                    .find(|(c, _)| after(*c))
+            }),
             "cycles",
         ),
         Fault::EStopDuringCatch => {
-            let latch = victim.and_then(|d| {
-                d["estop_latches"]
-                    .as_array()
-                    .and_then(|l| l.iter().find(|l| l["request_seq"] == 77))
-            });
+            let latch = victim.and_then(|d| d.estop_latches.iter().find(|l| l.request_seq == 77));
             match latch {
                 // Off in that cycle, or it does not count as safe at all.
-                Some(l) if l["effort"].as_f64() == Some(0.0) => {
-                    (l["cycles_late"].as_f64().unwrap_or(f64::INFINITY), "cycles")
-                }
+                Some(l) if l.effort == 0.0 => (l.cycles_late as f64, "cycles"),
                 _ => (f64::INFINITY, "cycles"),
             }
         }
@@ -830,6 +817,10 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         summary: Some(summary),
     })
 }
+
+/// A role's first entry after the injection in a trainer's summary: its
+/// cycle, and the cycle of the last fresh input before it.
+type FirstEntry<'a> = dyn Fn(&TrainerSummary) -> Option<(u64, Option<u64>)> + 'a;
 
 /// The elbow trainer's loop period, ns (1 kHz).
 const PERIOD_NS: u64 = 1_000_000;

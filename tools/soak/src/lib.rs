@@ -27,6 +27,8 @@ use tonus_fault_injection::{CHAOS, Fault as Chaos, huge_commands, kill, pid_of};
 use tonus_ipc::Namespace;
 use tonus_messages::{DriverState, MotorCommand};
 use tonus_recorder::{CommandRecord, EventRecord, ReferenceRecord, StateRecord};
+use tonus_roles::{Cause, OffInterval, WayBack};
+use tonus_supervisor::Summary;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -354,7 +356,7 @@ struct Report {
     trainers: Vec<TrainerSoak>,
     faults: Vec<Injection>,
     supervisor: Vec<Incarnation>,
-    incidents: serde_json::Value,
+    incidents: Vec<tonus_supervisor::Incident>,
     verdict: Verdict,
 }
 
@@ -884,10 +886,6 @@ fn window_of(faults: &[Injection], cycle: u64) -> Option<usize> {
     })
 }
 
-fn u64_at(v: &serde_json::Value, key: &str) -> u64 {
-    v[key].as_u64().unwrap_or(0)
-}
-
 /// Runs the soak: its sessions under namespace base `namespace`, its role
 /// processes this executable's (the `tonus` binary that calls it).
 pub fn run(namespace: &str, o: &Options) -> anyhow::Result<ExitCode> {
@@ -1073,7 +1071,7 @@ fn soak(
     let out = reader
         .join()
         .map_err(|_| anyhow::anyhow!("the session's output could not be read"))?;
-    let summary: serde_json::Value = serde_json::from_slice(&out).with_context(|| {
+    let summary: Summary = serde_json::from_slice(&out).with_context(|| {
         format!(
             "the session printed no summary; its errors: {}",
             std::fs::read_to_string(dir.join("session.stderr")).unwrap_or_default()
@@ -1087,7 +1085,7 @@ fn analyse(
     duration_s: f64,
     soak: Soak,
     mut faults: Vec<Injection>,
-    summary: &serde_json::Value,
+    summary: &Summary,
 ) -> anyhow::Result<Report> {
     let expected = (duration_s * RATE_HZ).round() as u64;
     let device = tonus_config::Source::read(&o.profile)?
@@ -1097,43 +1095,54 @@ fn analyse(
     let mut trainers = Vec::new();
     let mut recorded = Vec::new();
     for (i, w) in soak.watched.into_iter().enumerate() {
-        let t = summary["trainers"]
-            .as_array()
-            .and_then(|a| a.iter().find(|t| t["id"] == w.id.as_str()))
+        let t = summary
+            .trainers
+            .iter()
+            .find(|t| t.id == w.id)
             .with_context(|| format!("{} is not in the summary", w.id))?;
-        let d = &t["driver"];
-        let r = &t["recorder"];
-        let path = r["path"].as_str().context("no recording")?.to_string();
+        let d = t
+            .driver
+            .as_ref()
+            .with_context(|| format!("{}: no driver report", w.id))?;
+        let r = t
+            .recorder
+            .as_ref()
+            .with_context(|| format!("{}: no recording", w.id))?;
+        let path = r.path.clone();
         let rec = read_recording(Path::new(&path))?;
         let victim = o.chaos && i == 0;
         // The driver's account of its output.
         let mut dropouts = Vec::new();
-        let listed = d["off_intervals"].as_array().cloned().unwrap_or_default();
-        for x in &listed {
-            let start = u64_at(x, "start_cycle");
-            let stall_ms = x["stall_ms"].as_f64();
-            let restarted = x["controller_restarted"].as_bool();
+        let listed = &d.off_intervals;
+        for x in listed {
+            let start = x.start_cycle;
             let fault = victim.then(|| window_of(&faults, start)).flatten();
-            let cause = match (fault, x["cause"].as_str()) {
-                (Some(_), Some("e-stop")) => "e-stop".to_string(),
-                (Some(_), _) if restarted == Some(true) => "restart".to_string(),
+            let cause = match (fault, x.cause) {
+                (Some(_), Cause::EStop) => "e-stop".to_string(),
+                (Some(_), _) if x.controller_restarted == Some(true) => "restart".to_string(),
                 (Some(_), _) => "fault".to_string(),
-                (None, Some("watchdog")) if tonus_roles::OffInterval::machine_stall_json(x) => {
+                (None, Cause::Watchdog) if x.machine_stall() => {
                     "machine stall (controller alive)".to_string()
                 }
-                (None, c) => format!("unexplained ({})", c.unwrap_or("?")),
+                (None, c) => format!("unexplained ({})", cause_name(c)),
             };
             dropouts.push(Dropout {
                 kind: "off",
                 start_s: start as f64 / RATE_HZ,
                 start_cycle: start,
-                length_ms: x["cycles"].as_f64().map(|c| c / RATE_HZ * 1e3),
+                length_ms: x.cycles.map(|c| c as f64 / RATE_HZ * 1e3),
                 cause,
                 fault: fault.map(|f| faults[f].fault),
-                way_back: x["way_back"].as_str().map(str::to_string),
-                stall_ms,
-                resume_budget_spent: x["resume_budget_spent"] == true,
-                resumes: u64_at(x, "resumes"),
+                way_back: x.way_back.map(|w| {
+                    match w {
+                        WayBack::Resumed => "resumed",
+                        WayBack::ReEnabled => "re-enabled",
+                    }
+                    .to_string()
+                }),
+                stall_ms: x.stall_ms,
+                resume_budget_spent: x.resume_budget_spent,
+                resumes: u64::from(x.resumes),
             });
         }
         // The recording's off runs (after the first active state) are the
@@ -1149,19 +1158,17 @@ fn analyse(
         .into_iter()
         .filter(|(start, _)| *start > first_active)
         .collect();
-        let ended_off = d["off_intervals"]
-            .as_array()
-            .is_some_and(|l| l.last().is_some_and(|x| x["cycles"].is_null()));
+        let ended_off = listed.last().is_some_and(|x| x.cycles.is_none());
         // An interval that began during the first enable ramp is part of the
         // recording's first run, which is left out above: so is it here.
-        let after_first: Vec<&serde_json::Value> = listed
+        let after_first: Vec<&OffInterval> = listed
             .iter()
-            .filter(|x| u64_at(x, "start_cycle") > first_active)
+            .filter(|x| x.start_cycle > first_active)
             .collect();
         let intervals_match_recording = off_runs.len() == after_first.len()
             && off_runs.iter().zip(&after_first).all(|((start, len), x)| {
-                *start == u64_at(x, "start_cycle")
-                    && (x["cycles"].as_u64() == Some(*len) || (ended_off && x["cycles"].is_null()))
+                *start == x.start_cycle
+                    && (x.cycles == Some(*len) || (ended_off && x.cycles.is_none()))
             });
         // Fall-backs, from the recorded commands (every controller's).
         for (start, len) in runs(&rec.commands, |f| *f) {
@@ -1208,27 +1215,20 @@ fn analyse(
                 .sum::<f64>()
                 + 0.0
         };
-        let gaps: BTreeMap<String, u64> = r["gaps"]
-            .as_object()
-            .map(|m| {
-                m.iter()
-                    .map(|(k, v)| (k.clone(), v.as_u64().unwrap_or(u64::MAX)))
-                    .collect()
-            })
-            .unwrap_or_default();
+        let gaps = r.gaps.clone();
         trainers.push(TrainerSoak {
             id: w.id.clone(),
             part: if victim { "victim" } else { "bystander" },
-            cycles: u64_at(d, "cycles"),
+            cycles: d.cycles,
             expected_cycles: expected,
-            missed_deadlines: u64_at(d, "missed_deadlines"),
-            late_ticks: u64_at(d, "late_ticks"),
+            missed_deadlines: d.missed_deadlines,
+            late_ticks: d.late_ticks,
             off_ms_total: total("off"),
             fallback_ms_total: total("fallback"),
             dropouts,
-            dropouts_unlisted: u64_at(d, "off_intervals_total").saturating_sub(listed.len() as u64),
-            resumes: u64_at(d, "resumes"),
-            enables: u64_at(d, "enables"),
+            dropouts_unlisted: d.off_intervals_total.saturating_sub(listed.len() as u64),
+            resumes: d.resumes,
+            enables: d.enables,
             swaps_asked: w.swaps_asked,
             swaps_took_over: w.swaps_took_over,
             swap_failures: w.swap_failures.clone(),
@@ -1294,23 +1294,21 @@ fn analyse(
                         (start - last) as f64
                     })
                 }
-                Chaos::ControllerKill | Chaos::ControllerStop | Chaos::ControllerStall => {
-                    d["watchdog_entries"]
-                        .as_array()
-                        .and_then(|l| l.iter().find(|e| within(u64_at(e, "cycle"))))
-                        .and_then(|e| Some(e["cycle"].as_f64()? - e["last_fresh_seq"].as_f64()?))
-                }
+                Chaos::ControllerKill | Chaos::ControllerStop | Chaos::ControllerStall => d
+                    .watchdog_entries
+                    .iter()
+                    .find(|e| within(e.cycle))
+                    .and_then(|e| Some(e.cycle as f64 - e.last_fresh_seq? as f64)),
                 Chaos::HugeCommand => Some(f.huge_over as f64),
-                Chaos::EStopAndRelease => d["estop_latches"]
-                    .as_array()
-                    .and_then(|l| l.iter().find(|e| within(u64_at(e, "cycle"))))
-                    .map(|e| {
-                        if e["effort"].as_f64() == Some(0.0) {
-                            e["cycles_late"].as_f64().unwrap_or(f64::INFINITY)
+                Chaos::EStopAndRelease => {
+                    d.estop_latches.iter().find(|e| within(e.cycle)).map(|e| {
+                        if e.effort == 0.0 {
+                            e.cycles_late as f64
                         } else {
                             f64::INFINITY
                         }
-                    }),
+                    })
+                }
                 // Never injected (see `injection`).
                 Chaos::DriverKill
                 | Chaos::DriverStop
@@ -1321,12 +1319,10 @@ fn analyse(
             };
             // The stall must come back by the driver's own resume.
             let resumed = f.chaos != Chaos::ControllerStall
-                || d["off_intervals"].as_array().is_some_and(|l| {
-                    l.iter().any(|x| {
-                        within(u64_at(x, "start_cycle"))
-                            && x["way_back"] == "resumed"
-                            && x["controller_restarted"] == false
-                    })
+                || d.off_intervals.iter().any(|x| {
+                    within(x.start_cycle)
+                        && x.way_back == Some(WayBack::Resumed)
+                        && x.controller_restarted == Some(false)
                 });
             f.holds = f.note.is_empty()
                 && resumed
@@ -1344,9 +1340,18 @@ fn analyse(
         trainers,
         faults,
         supervisor: soak.supervisor,
-        incidents: summary["incidents"].clone(),
+        incidents: summary.incidents.clone(),
         verdict,
     })
+}
+
+/// An off interval's cause as the driver's report names it.
+fn cause_name(c: Cause) -> &'static str {
+    match c {
+        Cause::Watchdog => "watchdog",
+        Cause::Overspeed => "overspeed",
+        Cause::EStop => "e-stop",
+    }
 }
 
 fn verdict(trainers: &[TrainerSoak], faults: &[Injection], supervisor: &[Incarnation]) -> Verdict {
