@@ -4,7 +4,7 @@
 //! `zenoh` feature (on by default); without it, a station and its commands
 //! refuse the Zenoh options and say why.
 
-use crate::wire::{RemoteCard, RemoteHost, StateMessage, StationStatus};
+use crate::wire::{Key, RemoteCard, RemoteHost, StateMessage, StationStatus};
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -194,19 +194,19 @@ impl Hosts {
         h
     }
 
-    /// Takes one message a host's bridge published under `key` (see
-    /// [`parse_key`]); `own` is this station's own host, whose messages it
-    /// shows from its own view. False when the key or the message is not
-    /// one of ours.
+    /// Takes one message a host's bridge published under `key`; `own` is
+    /// this station's own host, whose messages it shows from its own view.
+    /// False when the key or the message is not one of ours.
     pub fn take(&mut self, key: &str, text: &str, own: Option<&str>) -> bool {
-        let Some((host, trainer, kind)) = parse_key(key) else {
+        let Some(key) = Key::parse(key) else {
             return false;
         };
+        let host = key.host();
         if own == Some(host) {
             return true;
         }
-        match (trainer, kind) {
-            (None, _) => {
+        match key {
+            Key::Status { .. } => {
                 let Ok(status) = serde_json::from_str::<StationStatus>(text) else {
                     return false;
                 };
@@ -216,7 +216,7 @@ impl Hosts {
                     .retain(|id, _| status.trainers.iter().any(|t| t.report.id == *id));
                 h.status = Some(status);
             }
-            (Some(t), "state") => {
+            Key::State { trainer: t, .. } => {
                 let Ok(m) = serde_json::from_str::<StateMessage>(text) else {
                     return false;
                 };
@@ -226,7 +226,8 @@ impl Hosts {
                     .or_default()
                     .0 = Some(m);
             }
-            (Some(t), _) => {
+            Key::Action { .. } => return false,
+            Key::Events { trainer: t, .. } => {
                 let Ok(v) = serde_json::from_str::<EventRecord>(text) else {
                     return false;
                 };
@@ -243,17 +244,6 @@ impl Hosts {
             }
         }
         true
-    }
-}
-
-/// What a key under `tonus/` is about: (host, trainer, kind) with kind
-/// `status`, `state` or `events`; None for anything else.
-pub fn parse_key(key: &str) -> Option<(&str, Option<&str>, &str)> {
-    let parts: Vec<&str> = key.split('/').collect();
-    match parts.as_slice() {
-        ["tonus", host, "status"] => Some((host, None, "status")),
-        ["tonus", host, trainer, kind @ ("state" | "events")] => Some((host, Some(trainer), kind)),
-        _ => None,
     }
 }
 

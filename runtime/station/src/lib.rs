@@ -573,7 +573,12 @@ async fn remote_action(
             .map(String::from),
         ..body
     };
-    let key = format!("tonus/{host}/{id}/{action}");
+    let key = wire::Key::Action {
+        host: &host,
+        trainer: &id,
+        action: &action,
+    }
+    .to_string();
     let payload = serde_json::to_value(&body).unwrap_or_default();
     let Some(answered) = app.link.query(&key, payload).await else {
         return answer(

@@ -3,9 +3,9 @@
 //! event), with the metadata a local recording of the same trainer carries
 //! (asked of the bridge) and a `remote` record saying how it was made.
 
-use crate::hosts::{ZenohOptions, parse_key};
+use crate::hosts::ZenohOptions;
 use crate::remote;
-use crate::wire::{Answer, StateMessage, StatusAnswer, TrainerCard};
+use crate::wire::{Answer, Key, StateMessage, StatusAnswer, TrainerCard};
 use anyhow::Context;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -113,9 +113,10 @@ async fn record(session: &zenoh::Session, o: &Options) -> anyhow::Result<Vec<ser
     }
     let mut subs = Vec::new();
     for (i, t) in targets.iter().enumerate() {
-        for kind in ["state", "events"] {
+        let (host, trainer) = (t.host.as_str(), t.id.as_str());
+        for key in [Key::State { host, trainer }, Key::Events { host, trainer }] {
             let sub = session
-                .declare_subscriber(format!("tonus/{}/{}/{kind}", t.host, t.id))
+                .declare_subscriber(key.to_string())
                 .await
                 .map_err(|e| anyhow::anyhow!("subscribing to {}/{}: {e}", t.host, t.id))?;
             subs.push((i, sub));
@@ -191,7 +192,12 @@ async fn open(
     let answer: Answer = serde_json::from_value(
         remote::query(
             session,
-            &format!("tonus/{host}/{id}/metadata"),
+            &Key::Action {
+                host,
+                trainer: id,
+                action: "metadata",
+            }
+            .to_string(),
             serde_json::json!({}),
         )
         .await?,
@@ -239,11 +245,11 @@ fn take(t: &mut Target, sample: &zenoh::sample::Sample) -> anyhow::Result<()> {
     let Ok(text) = sample.payload().try_to_string() else {
         return Ok(());
     };
-    let Some((_, _, kind)) = parse_key(sample.key_expr().as_str()) else {
+    let Some(key) = Key::parse(sample.key_expr().as_str()) else {
         return Ok(());
     };
     let now_ns = tonus_ipc::clock::monotonic_ns();
-    if kind == "events" {
+    if matches!(key, Key::Events { .. }) {
         let Ok(e) = serde_json::from_str::<EventRecord>(&text) else {
             return Ok(());
         };

@@ -28,7 +28,7 @@
 
 use crate::App;
 use crate::hosts::{SharedHosts, ZenohOptions, key_chunk};
-use crate::wire::{ActionBody, Answer, StateMessage, StatusAnswer};
+use crate::wire::{ActionBody, Answer, Key, StateMessage, StatusAnswer};
 use std::collections::BTreeMap;
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
@@ -183,7 +183,7 @@ pub(super) async fn bridge(
     rate_hz: f64,
 ) -> anyhow::Result<()> {
     let queryable = session
-        .declare_queryable(format!("tonus/{host}/**"))
+        .declare_queryable(Key::all_of(&host))
         .await
         .map_err(|e| anyhow::anyhow!("declaring the bridge's queries: {e}"))?;
     let answering = {
@@ -270,7 +270,14 @@ pub(super) async fn bridge(
             };
             if let Ok(text) = serde_json::to_string(&m) {
                 let _ = session
-                    .put(format!("tonus/{host}/{}/state", key_chunk(&id)), text)
+                    .put(
+                        Key::State {
+                            host: &host,
+                            trainer: &key_chunk(&id),
+                        }
+                        .to_string(),
+                        text,
+                    )
                     .await;
             }
         }
@@ -278,7 +285,14 @@ pub(super) async fn bridge(
             for e in list {
                 if let Ok(text) = serde_json::to_string(&e) {
                     let _ = session
-                        .put(format!("tonus/{host}/{}/events", key_chunk(&id)), text)
+                        .put(
+                            Key::Events {
+                                host: &host,
+                                trainer: &key_chunk(&id),
+                            }
+                            .to_string(),
+                            text,
+                        )
                         .await;
                 }
             }
@@ -286,7 +300,8 @@ pub(super) async fn bridge(
         if last_status.elapsed() >= Duration::from_millis(500) {
             last_status = Instant::now();
             if let Ok(text) = serde_json::to_string(&status) {
-                let _ = session.put(format!("tonus/{host}/status"), text).await;
+                let key = Key::Status { host: &host }.to_string();
+                let _ = session.put(key, text).await;
             }
         }
     }

@@ -11,6 +11,91 @@ use std::collections::BTreeMap;
 use tonus_client::report::TrainerReport;
 use tonus_recorder::{CommandRecord, EventRecord, StateRecord};
 
+/// A key under `tonus/`: what a host's bridge publishes, and the queries it
+/// answers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Key<'a> {
+    /// `tonus/<host>/status`: the host's [`StationStatus`], published twice
+    /// a second; as a query (`*` for every host), a [`StatusAnswer`].
+    Status {
+        /// The host (`*` in a query to every host).
+        host: &'a str,
+    },
+    /// `tonus/<host>/<trainer>/state`: a [`StateMessage`].
+    State {
+        /// The host.
+        host: &'a str,
+        /// The trainer.
+        trainer: &'a str,
+    },
+    /// `tonus/<host>/<trainer>/events`: each an [`EventRecord`].
+    Events {
+        /// The host.
+        host: &'a str,
+        /// The trainer.
+        trainer: &'a str,
+    },
+    /// `tonus/<host>/<trainer>/<action>`: a query with an [`ActionBody`]
+    /// (`metadata`, `estop`, `release`, `restart`, `swap`, `set`), answered
+    /// with an [`Answer`].
+    Action {
+        /// The host.
+        host: &'a str,
+        /// The trainer.
+        trainer: &'a str,
+        /// What is asked.
+        action: &'a str,
+    },
+}
+
+impl<'a> Key<'a> {
+    /// The key `text` names; None for anything that is not one of ours.
+    pub fn parse(text: &'a str) -> Option<Self> {
+        let parts: Vec<&str> = text.split('/').collect();
+        Some(match parts.as_slice() {
+            ["tonus", host, "status"] => Self::Status { host },
+            ["tonus", host, trainer, "state"] => Self::State { host, trainer },
+            ["tonus", host, trainer, "events"] => Self::Events { host, trainer },
+            ["tonus", host, trainer, action] => Self::Action {
+                host,
+                trainer,
+                action,
+            },
+            _ => return None,
+        })
+    }
+
+    /// The host it is under.
+    pub fn host(&self) -> &'a str {
+        match *self {
+            Self::Status { host }
+            | Self::State { host, .. }
+            | Self::Events { host, .. }
+            | Self::Action { host, .. } => host,
+        }
+    }
+
+    /// Every key of `host` (`tonus/<host>/**`), to subscribe or answer.
+    pub fn all_of(host: &str) -> String {
+        format!("tonus/{host}/**")
+    }
+}
+
+impl std::fmt::Display for Key<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Status { host } => write!(f, "tonus/{host}/status"),
+            Self::State { host, trainer } => write!(f, "tonus/{host}/{trainer}/state"),
+            Self::Events { host, trainer } => write!(f, "tonus/{host}/{trainer}/events"),
+            Self::Action {
+                host,
+                trainer,
+                action,
+            } => write!(f, "tonus/{host}/{trainer}/{action}"),
+        }
+    }
+}
+
 /// This host's session as the page shows it: the status part of every
 /// snapshot, and the bridge's `tonus/<host>/status`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -212,6 +297,44 @@ impl ActionBody {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn keys_read_back_as_they_are_written() {
+        let keys = [
+            Key::Status { host: "bench-3" },
+            Key::Status { host: "*" },
+            Key::State {
+                host: "bench-3",
+                trainer: "elbow-1",
+            },
+            Key::Events {
+                host: "bench-3",
+                trainer: "elbow-1",
+            },
+            Key::Action {
+                host: "bench-3",
+                trainer: "elbow-1",
+                action: "estop",
+            },
+        ];
+        for k in keys {
+            let text = k.to_string();
+            assert_eq!(Key::parse(&text), Some(k), "{text}");
+            assert_eq!(Key::parse(&text).map(|k| k.host()), Some(k.host()));
+        }
+        assert_eq!(
+            Key::State {
+                host: "h",
+                trainer: "t"
+            }
+            .to_string(),
+            "tonus/h/t/state"
+        );
+        for other in ["tonus/h", "other/h/status", "tonus/h/t/a/b", ""] {
+            assert_eq!(Key::parse(other), None, "{other}");
+        }
+        assert_eq!(Key::all_of("h"), "tonus/h/**");
+    }
 
     #[test]
     fn a_station_without_a_session_says_so_without_session_fields() {

@@ -22,9 +22,9 @@ use std::process::{Child, Command, ExitCode, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tonus_config::Clock;
-use tonus_station::hosts::{ZenohOptions, parse_key};
+use tonus_station::hosts::ZenohOptions;
 use tonus_station::remote;
-use tonus_station::wire::{Answer, StateMessage, StatusAnswer};
+use tonus_station::wire::{Answer, Key, StateMessage, StatusAnswer};
 use tonus_supervisor::RunOptions;
 
 const TRAINERS: usize = 3;
@@ -354,7 +354,7 @@ async fn measure_with(
     let seen: Arc<Mutex<Seen>> = Arc::default();
     let counting = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let sub = direct
-        .declare_subscriber(format!("tonus/{HOST}/**"))
+        .declare_subscriber(Key::all_of(HOST))
         .await
         .map_err(|e| anyhow::anyhow!("subscribing: {e}"))?;
     let watcher = {
@@ -363,14 +363,15 @@ async fn measure_with(
             while let Ok(sample) = sub.recv_async().await {
                 let now = tonus_ipc::clock::monotonic_ns();
                 let key = sample.key_expr().as_str().to_string();
-                let Some((_, trainer, kind)) = parse_key(&key) else {
-                    continue;
+                let (kind, state_of) = match Key::parse(&key) {
+                    Some(Key::Status { .. }) => ("status", None),
+                    Some(Key::State { trainer, .. }) => ("state", Some(trainer)),
+                    Some(Key::Events { .. }) => ("events", None),
+                    Some(Key::Action { .. }) | None => continue,
                 };
                 let bytes = sample.payload().len() as u64;
                 let Ok(mut s) = seen.lock() else { continue };
-                if kind == "state"
-                    && let Some(t) = trainer
-                {
+                if let Some(t) = state_of {
                     s.2.insert(t.to_string());
                 }
                 if !counting.load(std::sync::atomic::Ordering::Relaxed) {
@@ -396,7 +397,7 @@ async fn measure_with(
             let a: StatusAnswer = serde_json::from_value(
                 remote::query(
                     direct,
-                    &format!("tonus/{HOST}/status"),
+                    &Key::Status { host: HOST }.to_string(),
                     serde_json::json!({}),
                 )
                 .await?,
@@ -420,7 +421,12 @@ async fn measure_with(
         for k in 0..ACTIONS {
             let ask = |action: &'static str, body: serde_json::Value| async move {
                 let t0 = Instant::now();
-                let v = remote::query(z, &format!("tonus/{HOST}/t1/{action}"), body).await?;
+                let key = Key::Action {
+                    host: HOST,
+                    trainer: "t1",
+                    action,
+                };
+                let v = remote::query(z, &key.to_string(), body).await?;
                 let a: Answer = serde_json::from_value(v)?;
                 if !a.ok {
                     bail!("{action} through the bridge: {}", a.message);
