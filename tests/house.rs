@@ -2,18 +2,16 @@
 //! on, how much of the command-line crate is glue, how long a runtime
 //! function may grow, and that the repository points only inside itself.
 
+mod common;
+
+use common::root;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
 
 /// The crates `package` depends on (normal dependencies, with `args`), as
 /// `cargo tree` prints them.
 fn tree(package: &str, args: &[&str]) -> Vec<String> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let out = Command::new(cargo)
+    let out = common::cargo()
         .current_dir(root())
         .args([
             "tree",
@@ -153,19 +151,20 @@ fn nothing_in_the_repository_points_outside_it() {
         .args(["ls-files"])
         .output()
         .expect("git ls-files");
+    // The team's own files, which a clone does not have (spelled so that
+    // this file does not name them itself).
+    let outside: Vec<String> = ["SPEC", "DESIGN", "STYLE"]
+        .iter()
+        .map(|n| format!("{n}.md"))
+        .chain([["..", "shared"].join("/")])
+        .collect();
     let mut found = Vec::new();
     for f in String::from_utf8_lossy(&out.stdout).lines() {
-        if f == "tests/house.rs" {
-            continue;
-        }
         let Ok(text) = std::fs::read_to_string(root().join(f)) else {
             continue;
         };
         for (n, l) in text.lines().enumerate() {
-            if ["SPEC.md", "DESIGN.md", "STYLE.md", "../shared"]
-                .iter()
-                .any(|w| l.contains(w))
-            {
+            if outside.iter().any(|w| l.contains(w.as_str())) {
                 found.push(format!("{f}:{}: {}", n + 1, l.trim()));
             }
         }

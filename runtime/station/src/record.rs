@@ -24,7 +24,11 @@ pub struct Options {
     )]
     pub connect: Vec<String>,
     /// A Zenoh configuration file (TLS, authentication).
-    #[arg(id = "zenoh_config", long = "zenoh-config")]
+    #[arg(
+        id = "zenoh_config",
+        long = "zenoh-config",
+        value_name = "ZENOH_CONFIG"
+    )]
     pub config: Option<PathBuf>,
     /// HOST/TRAINER to record (repeatable; default: every trainer found).
     #[arg(id = "trainer", long = "trainer", value_name = "HOST/TRAINER")]
@@ -34,7 +38,7 @@ pub struct Options {
     #[arg(short = 'o', long = "out")]
     pub out: PathBuf,
     /// Seconds to record (default: until Ctrl-C).
-    #[arg(id = "duration", long = "duration", value_parser = tonus_config::args::seconds)]
+    #[arg(id = "duration", long = "duration", value_name = "DURATION", value_parser = tonus_config::args::seconds)]
     pub duration_s: Option<f64>,
     /// Replace an existing recording (never a file that is not one).
     #[arg(long)]

@@ -268,45 +268,38 @@ pub(super) async fn bridge(
                 joint: joint_of(&id),
                 published_mono_ns: l.state.publish_mono_ns,
             };
-            if let Ok(text) = serde_json::to_string(&m) {
-                let _ = session
-                    .put(
-                        Key::State {
-                            host: &host,
-                            trainer: &key_chunk(&id),
-                        }
-                        .to_string(),
-                        text,
-                    )
-                    .await;
-            }
+            let trainer = key_chunk(&id);
+            let key = Key::State {
+                host: &host,
+                trainer: &trainer,
+            };
+            put(&session, key, &m).await;
         }
         for (id, list) in events {
+            let trainer = key_chunk(&id);
             for e in list {
-                if let Ok(text) = serde_json::to_string(&e) {
-                    let _ = session
-                        .put(
-                            Key::Events {
-                                host: &host,
-                                trainer: &key_chunk(&id),
-                            }
-                            .to_string(),
-                            text,
-                        )
-                        .await;
-                }
+                let key = Key::Events {
+                    host: &host,
+                    trainer: &trainer,
+                };
+                put(&session, key, &e).await;
             }
         }
         if last_status.elapsed() >= Duration::from_millis(500) {
             last_status = Instant::now();
-            if let Ok(text) = serde_json::to_string(&status) {
-                let key = Key::Status { host: &host }.to_string();
-                let _ = session.put(key, text).await;
-            }
+            put(&session, Key::Status { host: &host }, &status).await;
         }
     }
     answering.abort();
     Ok(())
+}
+
+/// Publishes `value` as JSON under `key`; a message that cannot go is
+/// dropped (the next one replaces it).
+async fn put(session: &zenoh::Session, key: Key<'_>, value: &impl serde::Serialize) {
+    if let Ok(text) = serde_json::to_string(value) {
+        let _ = session.put(key.to_string(), text).await;
+    }
 }
 
 /// One query to this host's bridge (`rest`: the key after `tonus/<host>/`):

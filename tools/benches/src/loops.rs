@@ -15,7 +15,7 @@ use tonus_supervisor::{RunOptions, Summary, TrainerSummary};
 #[derive(Debug, Clone, clap::Args)]
 pub struct LoopArgs {
     /// Seconds to run.
-    #[arg(id = "duration", long = "duration", value_parser = tonus_config::args::seconds, default_value_t = 10.0)]
+    #[arg(id = "duration", long = "duration", value_name = "DURATION", value_parser = tonus_config::args::seconds, default_value_t = 10.0)]
     pub duration_s: f64,
     /// The session to run (default: the demo).
     #[arg(long)]
