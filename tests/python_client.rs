@@ -46,6 +46,7 @@ fn the_published_python_layouts_match_the_rust_payloads() {
             offset_of!(DeviceState, interaction_effort),
         ),
         ("applied_effort", offset_of!(DeviceState, applied_effort)),
+        ("control_seq", offset_of!(DeviceState, control_seq)),
     ]
     .into();
     let command: BTreeMap<&str, usize> = [
@@ -72,7 +73,7 @@ fn the_published_python_layouts_match_the_rust_payloads() {
             size_of::<DeviceState>(),
             align_of::<DeviceState>(),
             &state,
-            "tonus::DeviceState",
+            "tonus::DeviceState.2",
         ),
         (
             "MotorCommand",

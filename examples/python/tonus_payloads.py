@@ -55,11 +55,12 @@ class DeviceState(ctypes.Structure):
         ("spring_effort", Joints),
         ("interaction_effort", Joints),
         ("applied_effort", Joints),
+        ("control_seq", ctypes.c_uint64),
     ]
 
     @staticmethod
     def type_name():
-        return "tonus::DeviceState"
+        return "tonus::DeviceState.2"
 
 
 class MotorCommand(ctypes.Structure):

@@ -97,39 +97,24 @@ fn node_name(what: &str) -> String {
     format!("{what}-{}-{n}", std::process::id())
 }
 
-/// Whether the states a driver publishes show that it took a request sent
-/// at `sent_ns`. A state published after the request can come from a cycle
-/// that read the driver's requests before it arrived (and a watchdog trip
-/// latches too); the driver's next cycle reads them after that state's
-/// publication. So the answer is the first latched state that follows a
-/// state published after the request.
+/// Whether the states a driver publishes show that it took an e-stop sent
+/// as request `seq`: every state names the last request its driver took
+/// (`control_seq`), so the answer is the first latched state naming this
+/// one or a later one. A latch from before (a watchdog trip, say) names an
+/// older request, and is not the answer.
 #[derive(Debug, Clone, Copy)]
 struct Confirm {
-    sent_ns: u64,
-    /// The first state seen published after the request.
-    after_seq: Option<u64>,
+    seq: u64,
 }
 
 impl Confirm {
-    fn new(sent_ns: u64) -> Self {
-        Self {
-            sent_ns,
-            after_seq: None,
-        }
+    fn new(seq: u64) -> Self {
+        Self { seq }
     }
 
     /// Looks at the newest state; true once it shows the e-stop.
-    fn shows_estop(&mut self, s: &DeviceState) -> bool {
-        if s.publish_mono_ns <= self.sent_ns {
-            return false;
-        }
-        match self.after_seq {
-            Some(first) => s.seq > first && latched(s),
-            None => {
-                self.after_seq = Some(s.seq);
-                false
-            }
-        }
+    fn shows_estop(&self, s: &DeviceState) -> bool {
+        s.control_seq >= self.seq && latched(s)
     }
 }
 
@@ -287,14 +272,14 @@ impl Session {
             .iter()
             .map(|s| s.as_ref().err().map(|e| Err(anyhow::anyhow!("{e:#}"))))
             .collect();
-        let mut confirm: Vec<Option<Confirm>> = sent
+        let confirm: Vec<Option<Confirm>> = sent
             .iter()
             .map(|s| s.as_ref().ok().map(|&ns| Confirm::new(ns)))
             .collect();
         let started = Instant::now();
         while out.iter().any(Option::is_none) {
             for (i, id) in ids.iter().enumerate() {
-                let (Some(c), None) = (&mut confirm[i], &out[i]) else {
+                let (Some(c), None) = (&confirm[i], &out[i]) else {
                     continue;
                 };
                 let state = match self.trainer(id).map(|t| t.state.latest()) {
@@ -314,7 +299,7 @@ impl Session {
                     out[i] = Some(Ok(Estopped {
                         driver_pid: pids.get(*id).copied().unwrap_or(0),
                         state_seq: s.seq,
-                        latency_s: s.publish_mono_ns.saturating_sub(c.sent_ns) as f64 * 1e-9,
+                        latency_s: s.publish_mono_ns.saturating_sub(c.seq) as f64 * 1e-9,
                     }));
                 }
             }
@@ -334,7 +319,8 @@ impl Session {
     }
 
     /// Sends `request` to trainer `id`'s driver, stamped now, and wakes it;
-    /// when it was sent (monotonic ns).
+    /// its `seq`, which is when it was sent (monotonic ns): the driver's
+    /// states name it as `control_seq` once it took it.
     fn request(&mut self, id: &str, request: DriverRequest) -> anyhow::Result<u64> {
         let t = self.trainer(id)?;
         let now = monotonic_ns();
@@ -365,10 +351,11 @@ impl Session {
         if !latched(&first) {
             return Ok(Released::NotStopped);
         }
-        self.request(id, DriverRequest::Enable)?;
+        let seq = self.request(id, DriverRequest::Enable)?;
         let started = Instant::now();
         while started.elapsed() < Duration::from_secs(2) {
             if let Some(s) = self.state(id)?
+                && s.control_seq >= seq
                 && !latched(&s)
             {
                 return Ok(Released::Released { driver_pid });
@@ -461,37 +448,35 @@ impl Drop for Session {
 mod tests {
     use super::*;
 
-    fn state(seq: u64, publish_mono_ns: u64, driver: DriverState) -> DeviceState {
+    fn state(seq: u64, control_seq: u64, driver: DriverState) -> DeviceState {
         DeviceState {
             seq,
-            publish_mono_ns,
+            control_seq,
             driver_state: driver as u32,
             ..DeviceState::default()
         }
     }
 
     #[test]
-    fn a_latch_from_before_the_request_was_read_is_not_the_answer() {
-        let mut c = Confirm::new(1_000);
-        // Published before the request: says nothing.
-        assert!(!c.shows_estop(&state(7, 900, DriverState::FaultLatched)));
-        // Published after it, latched (a watchdog trip, say), but its cycle
-        // may have read the requests before the request came.
-        assert!(!c.shows_estop(&state(8, 1_100, DriverState::FaultLatched)));
-        // The same state again (a fast poll): still not.
-        assert!(!c.shows_estop(&state(8, 1_100, DriverState::FaultLatched)));
-        // The next cycle read the requests after state 8 was out.
-        assert!(c.shows_estop(&state(9, 2_100, DriverState::FaultLatched)));
+    fn a_latch_from_before_the_request_was_taken_is_not_the_answer() {
+        let c = Confirm::new(1_000);
+        // Latched (a watchdog trip, say) by a driver that has not taken the
+        // request yet: the last one it took is older.
+        assert!(!c.shows_estop(&state(8, 0, DriverState::FaultLatched)));
+        assert!(!c.shows_estop(&state(9, 900, DriverState::FaultLatched)));
+        // The cycle that took it.
+        assert!(c.shows_estop(&state(10, 1_000, DriverState::FaultLatched)));
+        // A later e-stop taken in its place (two between two cycles) also
+        // latched it.
+        assert!(c.shows_estop(&state(11, 1_200, DriverState::FaultLatched)));
     }
 
     #[test]
     fn an_output_still_on_after_the_request_is_not_an_estop() {
-        let mut c = Confirm::new(1_000);
-        assert!(!c.shows_estop(&state(8, 1_100, DriverState::Active)));
-        assert!(!c.shows_estop(&state(9, 2_100, DriverState::Active)));
-        // A poll that missed states in between still needs one after the first.
-        let mut c = Confirm::new(1_000);
-        assert!(!c.shows_estop(&state(20, 5_000, DriverState::FaultLatched)));
-        assert!(c.shows_estop(&state(21, 6_000, DriverState::FaultLatched)));
+        let c = Confirm::new(1_000);
+        assert!(!c.shows_estop(&state(10, 1_000, DriverState::Active)));
+        assert!(!c.shows_estop(&state(10, 1_000, DriverState::Enabling)));
+        // A release taken after it: the output is back on.
+        assert!(!c.shows_estop(&state(12, 1_500, DriverState::Enabling)));
     }
 }

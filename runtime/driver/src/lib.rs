@@ -145,7 +145,12 @@ struct Unit {
     arrived_ns: u64,
     /// The controller process last heard from.
     controller_pid: u32,
+    /// `seq` of the newest request on the control port, taken or left over
+    /// from before this driver started.
     last_control: u64,
+    /// `seq` of the last request this driver took (0: none yet), published
+    /// in every state as `control_seq`.
+    taken_control: u64,
     /// Why this unit's loop ended (None: it runs).
     ended: Option<&'static str>,
     device_fault: Option<(u64, Ending)>,
@@ -229,6 +234,7 @@ impl Unit {
             arrived_ns: 0,
             controller_pid: 0,
             last_control: 0,
+            taken_control: 0,
             ended: None,
             device_fault: None,
             histogram: Histogram::new(),
@@ -269,6 +275,7 @@ impl Unit {
             && c.seq != self.last_control
         {
             self.last_control = c.seq;
+            self.taken_control = c.seq;
             request = match c.request {
                 1 => DriverRequest::EStop,
                 2 => DriverRequest::Enable,
@@ -419,6 +426,7 @@ impl Unit {
             self.state.seq = k;
             self.state.time_ns = k * period_ns;
             self.state.driver_state = self.safety.state() as u32;
+            self.state.control_seq = self.taken_control;
             self.state.applied_effort = [0.0; MAX_JOINTS];
             self.state.publish_mono_ns = monotonic_ns();
             self.state_pub.publish(&self.state)?;
@@ -430,6 +438,7 @@ impl Unit {
         self.state.seq = k;
         self.state.time_ns = k * period_ns;
         self.state.driver_state = self.safety.state() as u32;
+        self.state.control_seq = self.taken_control;
         for i in 0..joints {
             self.pos_min[i] = self.pos_min[i].min(self.state.position[i]);
             self.pos_max[i] = self.pos_max[i].max(self.state.position[i]);

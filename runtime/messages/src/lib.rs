@@ -63,7 +63,7 @@ impl DriverState {
 /// What the driver measured at one tick, published every period.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
-#[type_name("tonus::DeviceState")]
+#[type_name("tonus::DeviceState.2")]
 pub struct DeviceState {
     /// Tick number, from 0 at the start of the session.
     pub seq: u64,
@@ -97,6 +97,10 @@ pub struct DeviceState {
     /// bumper (N·m, or N on a prismatic joint); 0 for a joint driven by
     /// velocity or position, or off. Written by the driver, not the device.
     pub applied_effort: Joints,
+    /// `seq` of the last [`DriverControl`] request the driver took, 0 before
+    /// the first: a client that sent one knows from the first state naming
+    /// it that its request was applied in that cycle.
+    pub control_seq: u64,
 }
 
 /// What the active behaviour asks of each joint, computed from one [`DeviceState`].
