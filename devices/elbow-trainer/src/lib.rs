@@ -156,7 +156,7 @@ impl Profile for ElbowProfile {
             vec![self.joint_limits()],
             1.0 / (self.motor.torque_constant_nm_per_a.get() * p.drivetrain_ratio),
             self.motor.current_limit_a.get(),
-            drive::rad_per_count(p.total_ratio),
+            p.total_ratio,
             self.device.period_s(),
             self.device.fault_ramp_s.get(),
         )?))

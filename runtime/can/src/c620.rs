@@ -21,7 +21,9 @@
 //! assert_eq!((fb.drive, fb.angle, fb.speed_rpm, fb.temperature_c), (1, 8191, -100, 36));
 //! ```
 
-use crate::Frame;
+use crate::drive::{self, Drive, Setpoint, Taken};
+use crate::{Bus, BusError, Frame};
+use core::f64::consts::TAU;
 
 /// Set-point units per ampere: 16384 for 20 A.
 pub const RAW_PER_AMP: f64 = 16384.0 / 20.0;
@@ -166,25 +168,101 @@ impl Turns {
     }
 }
 
+/// A C620 behind the drive interface: current set-points, the rotor's
+/// angle counted over turns, its speed, current and temperature.
+pub struct C620 {
+    id: u8,
+    current_limit_a: f64,
+    turns: Turns,
+    feedback: Option<drive::Feedback>,
+}
+
+impl C620 {
+    /// Drive `id` (1-8), its current held within ±`current_limit_a`.
+    pub fn new(id: u8, current_limit_a: f64) -> Self {
+        Self {
+            id,
+            current_limit_a,
+            turns: Turns::default(),
+            feedback: None,
+        }
+    }
+
+    fn send_amps(&mut self, bus: &mut dyn Bus, amps: f64) -> Result<(), BusError> {
+        let raw = raw_from_amps(amps.clamp(-self.current_limit_a, self.current_limit_a));
+        let (id, slot) = setpoint_slot(self.id);
+        let mut values = [0i16; 4];
+        values[slot] = raw;
+        bus.send(&setpoints(id, values))
+    }
+}
+
+impl Drive for C620 {
+    fn describe(&self) -> String {
+        format!("C620 drive {}", self.id)
+    }
+
+    /// A zero set-point: the drive streams its feedback anyway; a lockstep
+    /// simulated drive answers it.
+    fn begin(&mut self, bus: &mut dyn Bus) -> Result<(), BusError> {
+        self.send_amps(bus, 0.0)
+    }
+
+    fn ready(&self) -> bool {
+        self.feedback.is_some()
+    }
+
+    fn waiting_for(&self, bus: &str, within_s: f64) -> String {
+        format!(
+            "no C620 drive {id} answers on {bus} (no frame {:#x} within {within_s} s): \
+             is the drive powered, on this bus, and set to id {id}? \
+             (`tonus can probe --bus {bus}` lists the drives that answer)",
+            feedback_id(self.id),
+            id = self.id,
+        )
+    }
+
+    /// A current set-point; anything else (the C620 takes current only) is
+    /// zero.
+    fn send(&mut self, bus: &mut dyn Bus, setpoint: Setpoint) -> Result<(), BusError> {
+        let amps = match setpoint {
+            Setpoint::Current(a) => a,
+            _ => 0.0,
+        };
+        self.send_amps(bus, amps)
+    }
+
+    fn take(&mut self, frame: &Frame, _: &mut dyn Bus) -> Taken {
+        match Feedback::decode(frame).filter(|f| f.drive == self.id) {
+            Some(fb) => {
+                let counts = self.turns.update(fb.angle) as f64;
+                self.feedback = Some(drive::Feedback {
+                    position_rad: counts * TAU / f64::from(COUNTS_PER_TURN),
+                    velocity_rad_s: f64::from(fb.speed_rpm) * TAU / 60.0,
+                    current_a: amps_from_raw(fb.current),
+                    temperature_c: Some(f64::from(fb.temperature_c)),
+                    aux_position_rad: None,
+                });
+                Taken::Feedback
+            }
+            None => Taken::Other,
+        }
+    }
+
+    fn feedback(&self) -> Option<drive::Feedback> {
+        self.feedback
+    }
+
+    /// A zero set-point.
+    fn stop(&mut self, bus: &mut dyn Bus) {
+        let _ = self.send_amps(bus, 0.0);
+    }
+}
+
 /// What `tonus can dump` prints after a frame it knows.
 pub fn describe(frame: &Frame) -> Option<String> {
     if frame.is_error() {
-        let class = frame.id & 0x1FFF_FFFF;
-        let mut what = Vec::new();
-        for (bit, name) in [
-            (crate::ERR_BUSOFF, "bus-off"),
-            (crate::ERR_CRTL, "controller problem"),
-            (crate::ERR_ACK, "no acknowledgement"),
-            (crate::ERR_BUSERROR, "bus error"),
-        ] {
-            if class & bit != 0 {
-                what.push(name);
-            }
-        }
-        if what.is_empty() {
-            what.push("other");
-        }
-        return Some(format!("error frame: {}", what.join(", ")));
+        return Some(crate::describe_error(frame.id & 0x1FFF_FFFF));
     }
     if let Some(f) = Feedback::decode(frame) {
         return Some(format!(

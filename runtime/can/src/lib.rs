@@ -2,7 +2,8 @@
 //! until a deadline) over a real adapter or a kernel `vcan` ([`socket`],
 //! SocketCAN) or over a virtual bus that processes of one host share under a
 //! name in shared memory ([`virtual_bus`], no kernel module needed), and the
-//! frames of the drives tonus knows ([`c620`]).
+//! frames of the drives tonus knows ([`c620`]), and one drive interface
+//! with the bus safety every backend shares ([`drive`]).
 //!
 //! A bus is named as a user types it: `can0` (a SocketCAN interface) or
 //! `sim:NAME` (the virtual bus NAME in a session's namespace).
@@ -19,6 +20,7 @@
 #![warn(missing_docs)]
 
 pub mod c620;
+pub mod drive;
 pub mod socket;
 pub mod virtual_bus;
 
@@ -148,6 +150,25 @@ impl fmt::Display for Frame {
         }
         Ok(())
     }
+}
+
+/// An error frame's class in words (`error frame: bus-off`).
+pub fn describe_error(class: u32) -> String {
+    let mut what = Vec::new();
+    for (bit, name) in [
+        (ERR_BUSOFF, "bus-off"),
+        (ERR_CRTL, "controller problem"),
+        (ERR_ACK, "no acknowledgement"),
+        (ERR_BUSERROR, "bus error"),
+    ] {
+        if class & bit != 0 {
+            what.push(name);
+        }
+    }
+    if what.is_empty() {
+        what.push("other");
+    }
+    format!("error frame: {}", what.join(", "))
 }
 
 /// What went wrong on a bus.
