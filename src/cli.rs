@@ -200,9 +200,11 @@ pub(crate) enum Can {
         /// The frame.
         frame: String,
     },
-    /// Play the C620, its M3508 and the elbow trainer's plant on a virtual
-    /// bus, answering set-points with feedback as the real drive does.
-    SimMotor(crate::can::SimMotorArgs),
+    /// Play a trainer's drive on a virtual bus as the real one answers: the
+    /// elbow trainer's C620 (set-points, feedback) or the elbow pendulum's
+    /// EPOS2 (CANopen: NMT, SDO, SYNC, PDOs); `sim-motor` is the C620's.
+    #[command(alias = "sim-motor")]
+    SimDrive(crate::can::SimDriveArgs),
 }
 
 #[derive(Args)]
@@ -421,6 +423,7 @@ mod tests {
     #[test]
     fn the_helpers_a_session_starts_parse_as_the_supervisor_means_them() {
         let drive = SimDriveCommand {
+            kind: "c620".into(),
             namespace: "ns-7".into(),
             session: "s.toml".into(),
             trainer: "elbow-1".into(),
@@ -431,14 +434,18 @@ mod tests {
         assert_eq!(cli.namespace, "ns-7");
         match cli.command {
             Command::Can {
-                can: Can::SimMotor(a),
-            } if a.bus.is_none() && a.profile.is_none() && a.drive_id.is_none() => {
+                can: Can::SimDrive(a),
+            } if a.bus.is_none()
+                && a.profile.is_none()
+                && a.drive_id.is_none()
+                && a.kind.as_deref() == Some("c620") =>
+            {
                 assert_eq!(a.session, Some(PathBuf::from("s.toml")));
                 assert_eq!(a.trainer.as_deref(), Some("elbow-1"));
                 assert!(a.lockstep);
                 assert_eq!(a.realtime, tonus_config::RealtimeMode::Off);
             }
-            _ => panic!("not can sim-motor: {:?}", drive.to_args()),
+            _ => panic!("not can sim-drive: {:?}", drive.to_args()),
         }
         let station = StationCommand {
             namespace: "ns-8".into(),

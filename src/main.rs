@@ -173,7 +173,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             } => can::dump(&cli.namespace, &bus, seconds, count),
             Can::Probe { bus, seconds } => can::probe(&cli.namespace, &bus, seconds),
             Can::Send { bus, frame } => can::send(&cli.namespace, &bus, &frame),
-            Can::SimMotor(a) => can::sim_motor(&cli.namespace, &a),
+            Can::SimDrive(a) => can::sim_drive(&cli.namespace, &a),
         },
         Command::NewPlugin { name, dir } => new_plugin::create(&name, dir.as_deref()),
         Command::NewDevice { name, checkout } => new_device::create(&name, checkout.as_deref()),

@@ -5,8 +5,8 @@
 
 mod common;
 
+use common::bus::{dump, started, stop, stop_dump};
 use common::{EXAMINER, Sandbox, elbow_profile, json, root, stderr};
-use std::io::{BufRead, BufReader, Read};
 use std::process::{Child, Stdio};
 
 /// A session of `elbow-1` on the C620 over `bus` (with `backend` lines
@@ -25,45 +25,6 @@ fn session(sb: &Sandbox, bus: &str, backend: &str, bystander: bool) -> std::path
     }
     sb.write("can.toml", &text)
 }
-
-/// A background `tonus` that has printed `ready` (on `stream`) before we go on.
-fn started(mut child: Child, from_stderr: bool, ready: &str) -> (Child, Box<dyn Read + Send>) {
-    let out: Box<dyn Read + Send> = if from_stderr {
-        Box::new(child.stderr.take().unwrap())
-    } else {
-        Box::new(child.stdout.take().unwrap())
-    };
-    let mut reader = BufReader::new(out);
-    let mut line = String::new();
-    reader.read_line(&mut line).unwrap();
-    assert!(line.contains(ready), "expected {ready:?}, got {line:?}");
-    (child, Box::new(reader))
-}
-
-/// `tonus can dump` on the bus until stopped; its lines.
-fn dump(sb: &Sandbox, bus: &str) -> Dump {
-    let child = sb
-        .tonus()
-        .args(["can", "dump", "--bus", &format!("sim:{bus}")])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let (mut child, _) = started(child, true, "listening on");
-    let out = child.stdout.take().unwrap();
-    let lines =
-        std::thread::spawn(move || BufReader::new(out).lines().map_while(Result::ok).collect());
-    (child, lines)
-}
-
-fn stop_dump((mut child, lines): Dump) -> Vec<String> {
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    child.wait().unwrap();
-    lines.join().unwrap()
-}
-
-/// A dump and the thread that reads its lines as they come.
-type Dump = (Child, std::thread::JoinHandle<Vec<String>>);
 
 /// The simulated drive of `elbow-1` of `session`, lockstep, with `inject`.
 fn sim_motor(sb: &Sandbox, session: &std::path::Path, extra: &[&str]) -> Child {
@@ -84,11 +45,6 @@ fn sim_motor(sb: &Sandbox, session: &std::path::Path, extra: &[&str]) -> Child {
         .spawn()
         .unwrap();
     started(child, false, "ready: C620 drive").0
-}
-
-fn stop(mut child: Child) {
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    child.wait().unwrap();
 }
 
 /// The set-points of drive 1 in dumped lines (`200#...`), A x 819.2.

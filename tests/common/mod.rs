@@ -9,6 +9,7 @@ use std::process::{Command, Output};
 use std::sync::atomic::{AtomicU32, Ordering};
 
 pub mod browser;
+pub mod bus;
 
 static COUNTER: AtomicU32 = AtomicU32::new(0);
 

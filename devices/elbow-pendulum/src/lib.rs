@@ -14,19 +14,24 @@
 #![warn(missing_docs)]
 
 pub mod analysis;
+pub mod backend;
 #[cfg(feature = "bench")]
 pub mod bench;
 pub mod controller;
+pub mod drive;
 pub mod participant;
 pub mod plant;
 pub mod profile;
+pub mod sim_drive;
 
 use controller::PendulumController;
 use participant::Participant;
 use plant::{Plant, Sensors};
 use profile::PendulumProfile;
 use tonus_config::{ConfigError, DeviceSection, Key, Source};
-use tonus_device::{Controller, Device, DeviceKind, JointKind, JointLimits, Profile, Simulation};
+use tonus_device::{
+    Backend, Controller, Device, DeviceKind, JointKind, JointLimits, Opening, Profile, Simulation,
+};
 use tonus_messages::{CommandMode, DeviceState, MotorCommand};
 
 /// The device kind profiles name.
@@ -79,6 +84,32 @@ impl Profile for PendulumProfile {
         // Nothing of it is a session's to change: any key is refused.
         let _: Option<NoOverrides> = session.deserialize_at(at)?;
         Ok(Box::new(PendulumController::new(self)))
+    }
+
+    fn backend(&self, session: &Source, at: &[Key]) -> Result<Backend, ConfigError> {
+        self.backend_of(session, at)
+    }
+
+    fn open(&self, o: &Opening<'_>) -> Result<Box<dyn Device>, String> {
+        let Some(cfg) = self
+            .canopen_backend(o.session, o.backend_at)
+            .map_err(|e| e.to_string())?
+        else {
+            let sim = self
+                .simulate(o.session, o.operator_at)
+                .map_err(|e| e.to_string())?;
+            return Ok(sim.device);
+        };
+        let period = self.device.period_s();
+        Ok(Box::new(drive::CanopenPendulum::open(
+            &cfg,
+            o.base,
+            o.lockstep,
+            Sensors::new(self, period),
+            vec![self.joint_limits()],
+            period,
+            self.device.fault_ramp_s.get(),
+        )?))
     }
 }
 

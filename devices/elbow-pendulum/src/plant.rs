@@ -165,7 +165,12 @@ impl Sensors {
     /// One sample.
     pub fn read(&mut self, m: &Mechanics) -> Reading {
         let q = |x: f64| (x / self.quantum).round() * self.quantum;
-        let (angle, motor_angle) = (q(m.angle), q(m.motor_angle));
+        self.estimate(q(m.angle), q(m.motor_angle))
+    }
+
+    /// One sample from the encoders' readings (rad, already quantized: a
+    /// drive's counts).
+    pub fn estimate(&mut self, angle: f64, motor_angle: f64) -> Reading {
         let (_, velocity, acceleration) = self.pendulum.step(angle);
         let (_, motor_velocity, _) = self.motor.step(motor_angle);
         Reading {

@@ -96,6 +96,9 @@ pub struct PendulumProfile {
     pub sensors: SensorSection,
     /// `[controller]`.
     pub controller: ControllerSection,
+    /// `[backend]`: simulated (absent) or CANopen.
+    #[serde(default)]
+    pub backend: Option<crate::backend::BackendSection>,
 }
 
 impl PendulumProfile {
@@ -132,6 +135,11 @@ impl PendulumProfile {
                 &at("sensors", "counts_per_rev"),
                 "at least 4 counts per revolution",
             ));
+        }
+        if let Some(b) = &p.backend {
+            b.resolve(&Default::default(), &p, |key, _, message| {
+                src.error_at(&at("backend", key), message)
+            })?;
         }
         Ok(p)
     }

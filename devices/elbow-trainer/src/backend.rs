@@ -7,7 +7,7 @@ use serde::Deserialize;
 use tonus_can::BusSpec;
 use tonus_can::c620;
 use tonus_config::{ConfigError, Finite, Key, Positive, Source};
-use tonus_device::Backend;
+use tonus_device::{Backend, BusFrame};
 
 /// The C620 sends its feedback every millisecond.
 const C620_FEEDBACK_PERIOD_S: f64 = 0.001;
@@ -306,15 +306,43 @@ impl ElbowProfile {
         )
     }
 
-    /// The backend as the runtime lists it.
+    /// The backend as the runtime lists it, with the frames each period
+    /// puts on its 1 Mbit/s bus: the set-point frame (shared by drives 1-4,
+    /// or 5-8), the drive's feedback and the encoder's frame.
     pub fn backend_of(&self, session: &Source, at: &[Key]) -> Result<Backend, ConfigError> {
         Ok(match self.can_backend(session, at)? {
-            None => Backend::Simulated,
-            Some(b) => Backend::Can {
-                bus: b.bus.to_string(),
-                drive: format!("C620 drive {}", b.drive_id),
-                simulated_drive: b.simulated_drive,
-            },
+            None => Backend::simulated(),
+            Some(b) => {
+                let (setpoints, _) = c620::setpoint_slot(b.drive_id);
+                let frame = |id: u32, bytes: usize, what: String, shared: bool| BusFrame {
+                    id,
+                    bytes: bytes as u8,
+                    what,
+                    shared,
+                };
+                Backend {
+                    kind: "c620".into(),
+                    bus: Some(b.bus.to_string()),
+                    bitrate_bit_s: c620::BITRATE_BIT_S,
+                    drive: format!("C620 drive {}", b.drive_id),
+                    simulated_drive: b.simulated_drive.then(|| "c620".to_string()),
+                    frames: vec![
+                        frame(setpoints, 8, "C620 set-points".into(), true),
+                        frame(
+                            c620::feedback_id(b.drive_id),
+                            8,
+                            format!("C620 drive {} feedback", b.drive_id),
+                            false,
+                        ),
+                        frame(
+                            b.encoder.id,
+                            b.encoder.byte + b.encoder.bytes,
+                            "the elbow's encoder".into(),
+                            false,
+                        ),
+                    ],
+                }
+            }
         })
     }
 }

@@ -25,6 +25,8 @@ use crate::drive::{self, Drive, Setpoint, Taken};
 use crate::{Bus, BusError, Frame};
 use core::f64::consts::TAU;
 
+/// The C620's bus runs at 1 Mbit/s.
+pub const BITRATE_BIT_S: f64 = 1_000_000.0;
 /// Set-point units per ampere: 16384 for 20 A.
 pub const RAW_PER_AMP: f64 = 16384.0 / 20.0;
 /// The largest set-point, ±20 A.

@@ -26,6 +26,12 @@
 use crate::{Bus, BusError, Frame};
 use tonus_ipc::clock::monotonic_ns;
 
+/// In lockstep, the longest a period waits for the simulated drive's
+/// answer (at most the answer timeout): a silent drive's periods add up to
+/// its feedback timeout well before the supervisor would take the driver
+/// for hung (500 ms without its heartbeat).
+pub const LOCKSTEP_ANSWER_S: f64 = 0.05;
+
 /// What a drive is asked to do for one period, SI at its own shaft.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Setpoint {
@@ -278,7 +284,8 @@ impl DriveLink {
     /// down an overheating motor, latches what the drive reports.
     pub fn read(&mut self, extra: &mut dyn Extra) {
         let expected = !self.cfg.lockstep || self.awaiting;
-        let deadline = monotonic_ns() + (self.cfg.answer_timeout_s * 1e9) as u64;
+        let wait_s = self.cfg.answer_timeout_s.min(LOCKSTEP_ANSWER_S);
+        let deadline = monotonic_ns() + (wait_s * 1e9) as u64;
         let mut fresh = false;
         loop {
             let wait = if self.cfg.lockstep && self.awaiting {

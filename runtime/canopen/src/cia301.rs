@@ -280,25 +280,26 @@ impl Pdo {
         Frame::new(self.id(node), &data[..at])
     }
 
-    /// The values of a frame of this PDO (None: too short).
-    pub fn unpack(&self, frame: &Frame) -> Option<Vec<i64>> {
+    /// The values of a frame of this PDO, one per object in order (None:
+    /// too short); no allocation, for the loop.
+    pub fn unpack(&self, frame: &Frame) -> Option<[i64; 8]> {
         let d = frame.bytes();
         if d.len() < self.bytes() {
             return None;
         }
         let mut at = 0;
-        let mut out = Vec::with_capacity(self.objects.len());
-        for m in &self.objects {
+        let mut out = [0i64; 8];
+        for (m, v) in self.objects.iter().zip(out.iter_mut()) {
             let n = usize::from(m.bits / 8);
             let mut raw = [0u8; 8];
             raw[..n].copy_from_slice(&d[at..at + n]);
             let u = u64::from_le_bytes(raw);
             let shift = 64 - 8 * n as u32;
-            out.push(if m.signed {
+            *v = if m.signed {
                 ((u << shift) as i64) >> shift
             } else {
                 u as i64
-            });
+            };
             at += n;
         }
         Some(out)
@@ -389,6 +390,22 @@ pub fn describe(frame: &Frame, pdos: &[(u8, Pdo)]) -> Option<String> {
                 fields.join(", ")
             ));
         }
+    }
+    if let Some((kind, n)) = [
+        (0x180, "TPDO1"),
+        (0x200, "RPDO1"),
+        (0x280, "TPDO2"),
+        (0x300, "RPDO2"),
+        (0x380, "TPDO3"),
+        (0x400, "RPDO3"),
+        (0x480, "TPDO4"),
+        (0x500, "RPDO4"),
+    ]
+    .iter()
+    .find(|(base, _)| (base + 1..=base + 0x7F).contains(&id))
+    .map(|(base, n)| (n, id - base))
+    {
+        return Some(format!("node {n} {kind} (mapping not seen)"));
     }
     if (0x581..=0x5FF).contains(&id) || (0x601..=0x67F).contains(&id) {
         let node = (id & 0x7F) as u8;
@@ -494,7 +511,7 @@ mod tests {
         };
         let f = rpdo.pack(1, &[0x000F, -2]);
         assert_eq!(f.to_string(), "201#0F00FEFFFFFF");
-        assert_eq!(rpdo.unpack(&f), Some(vec![0x000F, -2]));
+        assert_eq!(rpdo.unpack(&f).unwrap()[..2], [0x000F, -2]);
         assert_eq!(rpdo.bytes(), 6);
         // The mapping entries: 0x60400010 and 0x20620020.
         assert_eq!(rpdo.objects[0].entry(), 0x6040_0010);
@@ -549,5 +566,122 @@ mod tests {
         );
         assert!(d("081#1023030000000000").unwrap().contains("over-current"));
         assert_eq!(d("123#00"), None);
+        assert_eq!(d("181#0000").unwrap(), "node 1 TPDO1 (mapping not seen)");
+    }
+
+    /// The dump learns a PDO's mapping from the master's SDO writes (here
+    /// 0x1A00.1 = 0x60410010 and 0x1A00.2 = 0x60640020, then the count 2),
+    /// and decodes the PDOs after them, the statusword in CiA 402's words.
+    #[test]
+    fn the_dump_decodes_pdos_by_the_mapping_it_saw_written() {
+        let mut d = Dumper::default();
+        let mut see = |t: &str| d.describe(&Frame::parse(t).unwrap());
+        see("601#23001A0000000000");
+        see("601#2F001A0000000000");
+        see("601#23001A0110004160");
+        see("601#23001A0220006460");
+        see("601#2F001A0002000000");
+        // Statusword 0x0237 (operation enabled), position -2.
+        assert_eq!(
+            see("181#3702FEFFFFFF").unwrap(),
+            "node 1 TPDO1: 6041.00 = 567, 6064.00 = -2 (statusword 0x0237: Some(OperationEnabled))"
+        );
+    }
+}
+
+/// What `tonus can dump` knows of a CANopen bus: the PDO layouts it learns
+/// from the master's SDO writes (the mapping objects 0x1600-0x1603 and
+/// 0x1A00-0x1A03, each node's), so that the PDOs that follow are decoded by
+/// their mapping.
+#[derive(Debug, Default)]
+pub struct Dumper {
+    /// Per node and PDO (transmit, number): the mapping entries written.
+    maps: std::collections::BTreeMap<(u8, bool, u8), Vec<u32>>,
+}
+
+impl Dumper {
+    /// Describes `frame` (None: not CANopen's), learning from SDO writes.
+    pub fn describe(&mut self, frame: &Frame) -> Option<String> {
+        self.learn(frame);
+        let pdos: Vec<(u8, Pdo)> = self
+            .maps
+            .iter()
+            .map(|(&(node, transmit, number), entries)| {
+                let objects = entries
+                    .iter()
+                    .filter(|&&e| e != 0)
+                    .map(|&e| Mapped {
+                        index: (e >> 16) as u16,
+                        sub: (e >> 8) as u8,
+                        bits: e as u8,
+                        signed: e as u8 >= 32,
+                    })
+                    .collect();
+                (
+                    node,
+                    Pdo {
+                        number,
+                        transmit,
+                        objects,
+                    },
+                )
+            })
+            .collect();
+        let d = describe(frame, &pdos)?;
+        Some(self.annotate(frame, &pdos, d))
+    }
+
+    /// A controlword or statusword in a PDO, in CiA 402's words.
+    fn annotate(&self, frame: &Frame, pdos: &[(u8, Pdo)], d: String) -> String {
+        let Some((_, p)) = pdos.iter().find(|(n, p)| p.id(*n) == frame.raw_id()) else {
+            return d;
+        };
+        let Some(values) = p.unpack(frame) else {
+            return d;
+        };
+        let mut notes = Vec::new();
+        for (m, v) in p.objects.iter().zip(values) {
+            if m.index == 0x6041 {
+                let s = crate::cia402::State::from_statusword(v as u16);
+                notes.push(format!("statusword {v:#06x}: {s:?}"));
+            }
+            if m.index == 0x6040 {
+                let c = crate::cia402::Command::from_controlword(v as u16, 0);
+                notes.push(format!("controlword {v:#06x}: {c:?}"));
+            }
+        }
+        if notes.is_empty() {
+            d
+        } else {
+            format!("{d} ({})", notes.join("; "))
+        }
+    }
+
+    fn learn(&mut self, frame: &Frame) {
+        let id = frame.raw_id();
+        let d = frame.bytes();
+        // An expedited SDO download (ccs 1, e and s set) to a node.
+        if !(0x601..=0x67F).contains(&id) || d.len() != 8 || d[0] & 0xE3 != 0x23 {
+            return;
+        }
+        let node = (id - 0x600) as u8;
+        let index = u16::from_le_bytes([d[1], d[2]]);
+        let (transmit, number) = match index {
+            0x1600..=0x1603 => (false, (index - 0x1600) as u8 + 1),
+            0x1A00..=0x1A03 => (true, (index - 0x1A00) as u8 + 1),
+            _ => return,
+        };
+        let value = u32::from_le_bytes([d[4], d[5], d[6], d[7]]);
+        let sub = usize::from(d[3]);
+        let entries = self.maps.entry((node, transmit, number)).or_default();
+        if sub == 0 {
+            // The count: 0 clears the mapping, n keeps the first n entries.
+            entries.truncate(value as usize);
+        } else {
+            if entries.len() < sub {
+                entries.resize(sub, 0);
+            }
+            entries[sub - 1] = value;
+        }
     }
 }

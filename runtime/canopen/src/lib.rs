@@ -16,3 +16,6 @@ pub mod cia301;
 pub mod cia402;
 pub mod master;
 pub mod sim;
+
+/// The value types of SDO transfers (`canopen-rs`'s).
+pub use canopen_rs::{DataType, Value};

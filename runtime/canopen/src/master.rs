@@ -554,6 +554,41 @@ impl Drive for Cia402Drive {
     }
 }
 
+/// Reads object `index`.`sub` of `node` by SDO, waiting up to `within_ns`
+/// for each answer (`tonus can probe`; not for a loop). Ok(None): no
+/// answer; Err: the node refused.
+pub fn sdo_read(
+    bus: &mut dyn Bus,
+    node: u8,
+    index: u16,
+    sub: u8,
+    kind: DataType,
+    within_ns: u64,
+) -> Result<Option<Value>, String> {
+    let id = NodeId::new(node).map_err(|_| format!("node id {node} (1 to 127)"))?;
+    let mut sdo = SdoClient::new(id);
+    let mut p = sdo.read(Address::new(index, sub), kind);
+    loop {
+        bus.send(&cia301::sdo_request(node, &p))
+            .map_err(|e| e.to_string())?;
+        let deadline = tonus_ipc::clock::monotonic_ns() + within_ns;
+        let answer = loop {
+            match bus.recv(deadline).map_err(|e| e.to_string())? {
+                None => return Ok(None),
+                Some(f) if f.raw_id() == cia301::sdo_tx_id(node) && f.len == 8 => break f,
+                Some(_) => {}
+            }
+        };
+        match sdo.on_response(&answer.data) {
+            SdoEvent::Send(next) => p = next,
+            SdoEvent::Complete(v) => return Ok(v),
+            SdoEvent::Aborted(code) => {
+                return Err(format!("SDO abort {code:#010x} ({})", abort_text(code)));
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -195,7 +195,7 @@ pub trait Profile: Send + Sync {
     /// runs simulated and refuses the table.
     fn backend(&self, session: &Source, at: &[Key]) -> Result<Backend, ConfigError> {
         match session.deserialize_at::<toml::Table>(at)? {
-            None => Ok(Backend::Simulated),
+            None => Ok(Backend::simulated()),
             Some(_) => Err(session.error_at(
                 at,
                 format!(
@@ -217,21 +217,60 @@ pub trait Profile: Send + Sync {
 }
 
 /// Which backend runs a trainer's device: the profile's `[backend]`, with
-/// the session's `[trainer.backend]` over it.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Backend {
-    /// The simulation, with the session's operator.
-    Simulated,
-    /// Hardware on a CAN bus.
-    Can {
-        /// The bus as a user names it (`can0`, `sim:NAME`).
-        bus: String,
-        /// What answers on it, for messages (`C620 drive 1`).
-        drive: String,
-        /// The session asks for the simulated drive on this (virtual) bus:
-        /// the supervisor starts `tonus can sim-motor` for the trainer.
-        simulated_drive: bool,
-    },
+/// the session's `[trainer.backend]` over it. A profile names its backends
+/// (the simulation, `c620`, `canopen`, whatever its crate opens); this is
+/// what the runtime needs to know of one, not a list of them.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Backend {
+    /// The backend's name as the profile writes it (`simulated`, `c620`,
+    /// `canopen`).
+    pub kind: String,
+    /// Its bus, as a user names it (`can0`, `sim:NAME`); None: simulated.
+    pub bus: Option<String>,
+    /// The bus's bit rate, bit/s.
+    pub bitrate_bit_s: f64,
+    /// What answers on it, for messages (`C620 drive 1`, `EPOS2 node 1`).
+    pub drive: String,
+    /// The session asks for a simulated drive of this kind (`c620`,
+    /// `epos2`) on its virtual bus: the supervisor starts `tonus can
+    /// sim-drive` for the trainer.
+    pub simulated_drive: Option<String>,
+    /// The frames each period puts on the bus (for the bus budget).
+    pub frames: Vec<BusFrame>,
+}
+
+impl Backend {
+    /// The simulation.
+    pub fn simulated() -> Self {
+        Self {
+            kind: "simulated".into(),
+            ..Self::default()
+        }
+    }
+}
+
+/// One frame a backend puts on its bus every period.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BusFrame {
+    /// Its identifier (11 bits).
+    pub id: u32,
+    /// Its data bytes, 0-8.
+    pub bytes: u8,
+    /// Who sends it, for messages (`SYNC`, `RPDO1 of node 1`).
+    pub what: String,
+    /// Frames that several trainers' drives share (the C620's set-point
+    /// frame of drives 1-4): one process must compose it.
+    pub shared: bool,
+}
+
+impl BusFrame {
+    /// Its length on the wire with worst-case bit stuffing, bits: a
+    /// standard frame of `n` bytes is 47 + 8n bits with its interframe
+    /// space, and up to ⌊(34 + 8n − 1)/4⌋ stuff bits (Davis et al., 2007).
+    pub fn worst_case_bits(&self) -> u32 {
+        let n = u32::from(self.bytes.min(8));
+        47 + 8 * n + (34 + 8 * n - 1) / 4
+    }
 }
 
 /// What the driver gives a profile to open a trainer's device.

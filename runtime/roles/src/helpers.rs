@@ -1,6 +1,6 @@
 //! The command lines of the helpers a session starts beside its roles: a
 //! simulated drive that stands for a trainer's hardware (`tonus can
-//! sim-motor`) and the instructor's station (`tonus serve`). Written here,
+//! sim-drive`) and the instructor's station (`tonus serve`). Written here,
 //! beside [`crate::RoleCommand`], so that the supervisor names no
 //! subcommand of the binary; the binary's own test parses what these write.
 
@@ -8,10 +8,12 @@ use std::ffi::OsString;
 use std::path::PathBuf;
 use tonus_config::RealtimeMode;
 
-/// `tonus can sim-motor` for one trainer of a session: it prints a line
+/// `tonus can sim-drive` for one trainer of a session: it prints a line
 /// starting with `ready` once it is on its bus.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimDriveCommand {
+    /// The drive it plays (`c620`, `epos2`).
+    pub kind: String,
     /// The iceoryx2 namespace base.
     pub namespace: String,
     /// The session file.
@@ -31,7 +33,9 @@ impl SimDriveCommand {
             "--namespace".into(),
             self.namespace.clone().into(),
             "can".into(),
-            "sim-motor".into(),
+            "sim-drive".into(),
+            "--kind".into(),
+            self.kind.clone().into(),
             "--session".into(),
             self.session.clone().into(),
             "--trainer".into(),

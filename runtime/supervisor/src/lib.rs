@@ -949,12 +949,14 @@ fn start_drives_and_station(
 ) -> anyhow::Result<(SimulatedDrives, Option<usize>)> {
     let mut drives = SimulatedDrives(Vec::new());
     for t in &session.trainers {
-        if let Ok(tonus_device::Backend::Can {
-            simulated_drive: true,
+        if let Ok(tonus_device::Backend {
+            simulated_drive: Some(kind),
             ..
         }) = t.profile.backend(&session.source, &t.backend_path())
         {
-            drives.0.push(start_simulated_drive(opts, clock, &t.id)?);
+            drives
+                .0
+                .push(start_simulated_drive(opts, clock, &t.id, &kind)?);
         }
     }
     let station = match session.file.session.serve.as_ref() {
@@ -1385,8 +1387,14 @@ fn start_station(opts: &RunOptions, session: &Session, addr: &str) -> anyhow::Re
 const STATION_START: Duration = Duration::from_secs(20);
 
 /// Starts trainer `id`'s simulated drive and waits until it is on its bus.
-fn start_simulated_drive(opts: &RunOptions, clock: Clock, id: &str) -> anyhow::Result<Child> {
+fn start_simulated_drive(
+    opts: &RunOptions,
+    clock: Clock,
+    id: &str,
+    kind: &str,
+) -> anyhow::Result<Child> {
     let drive = SimDriveCommand {
+        kind: kind.to_string(),
         namespace: opts.namespace_base.clone(),
         session: opts.session_path.clone(),
         trainer: id.to_string(),

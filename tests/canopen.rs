@@ -1,0 +1,284 @@
+//! The elbow pendulum on its EPOS2 over CANopen, on a virtual bus: the
+//! driver configures the drive by SDO, enables it through CiA 402's state
+//! machine and drives it with one RPDO and a SYNC a period; `tonus can
+//! sim-drive --kind epos2` plays the drive, the motor and the participant.
+//! In lockstep, so every figure is deterministic; the frames are read off
+//! the bus with `tonus can dump`.
+
+mod common;
+
+use common::bus::{dump, started, stop, stop_dump};
+use common::{Sandbox, json, root, stderr};
+use std::process::{Child, Stdio};
+
+/// The shipped assistance session and its over-the-wire twin, run as a
+/// user runs them (in lockstep, 20 s of the participant).
+#[test]
+fn the_assistance_session_over_canopen_runs_as_the_direct_simulation() {
+    let sb = Sandbox::new("coassist");
+    let bus = dump(&sb, "pendulum");
+    let run = |session: &str| {
+        json(&sb.run(&["run", session, "--lockstep", "--duration", "20", "--json"]))
+    };
+    let wire = run("profiles/sessions/elbow-assistance-canopen.toml");
+    let frames = stop_dump(bus);
+    let direct = run("profiles/sessions/elbow-assistance.toml");
+    let (w, d) = (&wire["trainers"][0], &direct["trainers"][0]);
+    assert_eq!(w["driver"]["ended"], "duration reached", "{wire}");
+    assert_eq!(w["driver"]["cycles"], 20_000);
+    assert_eq!(w["driver"]["cycles"], d["driver"]["cycles"]);
+    assert!(w["driver"]["device_fault"].is_null(), "{w}");
+    // The loop over the wire allocates nothing, as the direct one.
+    assert_eq!(
+        w["driver"]["steady"]["allocations"], 0,
+        "{}",
+        w["driver"]["steady"]
+    );
+    // The assistance torque tracks as directly: the only difference is the
+    // drive's integer position set-point (0.018 deg).
+    let rmse = |v: &serde_json::Value| v["controller"]["rmse_nm"][0].as_f64().unwrap();
+    let (rw, rd) = (rmse(w), rmse(d));
+    assert!(
+        (rw - rd).abs() <= 0.02 * rd,
+        "assistance torque RMSE over the wire {rw} vs direct {rd}"
+    );
+    // The movement is the same: its range to well under an encoder count.
+    for key in ["position_min", "position_max"] {
+        let (a, b) = (
+            w["driver"]["joints"][0][key].as_f64().unwrap(),
+            d["driver"]["joints"][0][key].as_f64().unwrap(),
+        );
+        assert!((a - b).abs().to_degrees() < 0.018, "{key}: {a} vs {b}");
+    }
+    // The dump decodes the start and the loop as CANopen.
+    let text = frames.join("\n");
+    for expect in [
+        "NMT enter pre-operational, node 1",
+        "SDO request to node 1: read 1000.00",
+        "SDO request to node 1: write 6060.00",
+        "SDO request to node 1: write 1600.01",
+        "NMT start, node 1",
+        "node 1 RPDO1: 6040.00 = 15",
+        "statusword 0x0237: Some(OperationEnabled)",
+        "SYNC",
+    ] {
+        assert!(text.contains(expect), "{expect:?} not in the dump");
+    }
+    // One RPDO and one SYNC per period (and one SYNC to start).
+    let count = |what: &str| frames.iter().filter(|l| l.contains(what)).count();
+    // (cycles 1 to 19999 step the device, then the driver's last off
+    // period and its way out.)
+    let rpdos = count("node 1 RPDO1:");
+    assert!((20_000..=20_001).contains(&rpdos), "{rpdos} RPDOs");
+    // The way out: disable voltage, the last command on the bus.
+    let last = frames
+        .iter()
+        .rev()
+        .find(|l| l.contains("node 1 RPDO1:"))
+        .unwrap();
+    assert!(last.contains("6040.00 = 0,"), "{last}");
+}
+
+/// A session of `pendulum` on its EPOS2 (node 1) on `bus`, with a
+/// simulated `bystander` pendulum beside it if asked; the participant
+/// swings for 3 s.
+fn session(sb: &Sandbox, bus: &str, bystander: bool) -> std::path::PathBuf {
+    let profile = root().join("profiles/elbow-pendulum.toml");
+    let trainer = |id: &str, backend: &str| {
+        format!(
+            "[[trainer]]\nid = \"{id}\"\nprofile = \"{}\"\n{backend}\n[trainer.behaviour]\nname = \"assistance\"\nkappa = 0.3333333333333333\nbody_mass_kg = 75.0\nforearm_length_m = 0.27\n\n[trainer.operator]\nkind = \"participant\"\nbody_mass_kg = 75.0\nforearm_length_m = 0.27\namplitude_deg = 25.0\nduration_s = 3.0\n\n",
+            profile.display()
+        )
+    };
+    let text = format!(
+        "[session]\nname = \"canopen\"\nclock = \"lockstep\"\n\n{}{}",
+        trainer(
+            "pendulum",
+            &format!(
+                "\n[trainer.backend]\nkind = \"canopen\"\nbus = \"{bus}\"\nnode = 1\nanswer_timeout_s = 0.3\n"
+            )
+        ),
+        if bystander {
+            trainer("bystander", "")
+        } else {
+            String::new()
+        }
+    );
+    sb.write("canopen.toml", &text)
+}
+
+/// The simulated EPOS2 of `pendulum`, lockstep, with `extra` arguments.
+fn sim_drive(sb: &Sandbox, session: &std::path::Path, extra: &[&str]) -> Child {
+    let child = sb
+        .tonus()
+        .args([
+            "can",
+            "sim-drive",
+            "--kind",
+            "epos2",
+            "--lockstep",
+            "--trainer",
+            "pendulum",
+            "--session",
+        ])
+        .arg(session)
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    started(child, false, "ready: EPOS2 node").0
+}
+
+/// Each fault the drive or its bus can have, injected at 1 s of the
+/// plant: the output off within its bound, the fault in the drive's own
+/// words, the last command on the bus disable voltage, the bystander whole.
+#[test]
+fn emcy_lost_heartbeat_bus_off_and_silence_turn_the_output_off_in_the_drives_words() {
+    // (injection, what the driver says, the cycles it may latch in): 1 s is
+    // cycle 1000 (the first SYNC took no time); an EMCY or bus-off is read
+    // in the cycle it comes; five silent cycles are the feedback timeout;
+    // the heartbeat (every 100 ms) is missed after 300 ms.
+    for (inject, expect, cycles) in [
+        (
+            "emcy@1",
+            "EPOS2 node 1 on sim:cf: EMCY 0x2310 (continuous over-current), error register 0x03: output off",
+            1000..=1002,
+        ),
+        (
+            "bus-off@1",
+            "sim:cf: error frame: bus-off (error class 0x40)",
+            1000..=1002,
+        ),
+        (
+            "silent@1",
+            "no feedback from EPOS2 node 1 on sim:cf for 5 cycles",
+            1000..=1006,
+        ),
+        (
+            "heartbeat-lost@1",
+            "EPOS2 node 1 on sim:cf: no heartbeat from node 1 for 301 periods",
+            1200..=1402,
+        ),
+    ] {
+        let sb = Sandbox::new("cofault");
+        let s = session(&sb, "sim:cf", true);
+        let bus = dump(&sb, "cf");
+        let drive = sim_drive(&sb, &s, &["--inject", inject]);
+        let out = sb.run(&["run", s.to_str().unwrap(), "--json"]);
+        stop(drive);
+        let frames = stop_dump(bus);
+        let text = String::from_utf8_lossy(&out.stdout);
+        let v: serde_json::Value = serde_json::from_str(text.trim())
+            .unwrap_or_else(|e| panic!("{inject}: {e}: {text} {}", stderr(&out)));
+        let victim = &v["trainers"][0];
+        let fault = &victim["driver"]["device_fault"];
+        let what = fault["what"].as_str().unwrap_or_default();
+        assert!(what.contains(expect), "{inject}: {what}");
+        let cycle = fault["cycle"].as_u64().unwrap();
+        assert!(cycles.contains(&cycle), "{inject}: {fault}");
+        assert!(
+            v["incidents"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|i| i["trainer"] == "pendulum"
+                    && i["what"].as_str().unwrap_or_default().contains(expect)),
+            "{inject}: {}",
+            v["incidents"]
+        );
+        // The last command on the bus: disable voltage.
+        let last = frames
+            .iter()
+            .rev()
+            .find(|l| l.contains("node 1 RPDO1:"))
+            .unwrap();
+        assert!(last.contains("6040.00 = 0,"), "{inject}: {last}");
+        // The bystander ran its whole session.
+        let other = &v["trainers"][1];
+        assert_eq!(other["driver"]["cycles"], 3000, "{inject}: {other}");
+        assert!(other["driver"]["device_fault"].is_null());
+    }
+}
+
+/// A drive that is not there, or answers at another node id, refuses the
+/// start within the answer timeout, naming the bus, the node and what to
+/// do; with nothing ever enabled.
+#[test]
+fn a_node_that_never_answers_and_a_wrong_node_id_refuse_to_start() {
+    for other_node in [None, Some("2")] {
+        let sb = Sandbox::new("conode");
+        let s = session(&sb, "sim:cn", false);
+        let drive = other_node.map(|n| sim_drive(&sb, &s, &["--node", n]));
+        let out = sb.run(&["run", s.to_str().unwrap()]);
+        if let Some(d) = drive {
+            stop(d);
+        }
+        assert!(!out.status.success(), "{other_node:?}");
+        let err = stderr(&out);
+        assert!(
+            err.contains(
+                "no CANopen node 1 answers on sim:cn (no SDO answer to reading 1000.00 within 0.3 s"
+            ) && err.contains("at node id 1?")
+                && err.contains("tonus can probe --bus sim:cn"),
+            "{other_node:?}: {err}"
+        );
+    }
+}
+
+/// `tonus can probe` finds the simulated EPOS2 by SDO and reads its
+/// identity; `tonus can sim-drive` refuses a bad injection.
+#[test]
+fn probe_lists_the_canopen_node_with_its_identity() {
+    let sb = Sandbox::new("coprobe");
+    let drive = sb
+        .tonus()
+        .args([
+            "can",
+            "sim-drive",
+            "--kind",
+            "epos2",
+            "--lockstep",
+            "--bus",
+            "sim:cp",
+            "--node",
+            "7",
+            "--profile",
+        ])
+        .arg(root().join("profiles/elbow-pendulum.toml"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let drive = started(drive, false, "ready: EPOS2 node 7").0;
+    let out = sb.run(&["can", "probe", "--bus", "sim:cp", "--seconds", "0.2"]);
+    stop(drive);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text} {}", stderr(&out));
+    // Maxon's vendor id is 0xFB; a CiA 402 servo drive's type 0x00020192.
+    assert!(
+        text.contains("CANopen node 7: device type 0x00020192 (profile 402), vendor 0x000000fb"),
+        "{text}"
+    );
+    let bad = sb.run(&[
+        "can",
+        "sim-drive",
+        "--kind",
+        "epos2",
+        "--bus",
+        "sim:cp",
+        "--inject",
+        "boom@1",
+        "--profile",
+        root()
+            .join("profiles/elbow-pendulum.toml")
+            .to_str()
+            .unwrap(),
+    ]);
+    assert!(!bad.status.success());
+    assert!(
+        stderr(&bad).contains("emcy, heartbeat-lost, bus-off, silent"),
+        "{}",
+        stderr(&bad)
+    );
+}
