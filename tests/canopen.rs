@@ -282,3 +282,104 @@ fn probe_lists_the_canopen_node_with_its_identity() {
         stderr(&bad)
     );
 }
+
+/// `tonus check` refuses what a bus cannot carry: a load over 80 % with the
+/// numbers, two drives at one node id, two CANopen trainers' SYNCs, two
+/// C620s whose set-points share a frame.
+#[test]
+fn check_refuses_an_overloaded_bus_and_drives_that_collide() {
+    let sb = Sandbox::new("cobudget");
+    let pendulum = root().join("profiles/elbow-pendulum.toml");
+    let elbow = common::elbow_profile();
+    let trainer = |id: &str, profile: &std::path::Path, backend: &str| {
+        let operator = if profile == pendulum.as_path() {
+            "kind = \"participant\"\nduration_s = 3.0\n".to_string()
+        } else {
+            common::EXAMINER.to_string()
+        };
+        let behaviour = if profile == pendulum.as_path() {
+            "assistance"
+        } else {
+            "lead-pipe"
+        };
+        format!(
+            "[[trainer]]\nid = \"{id}\"\nprofile = \"{}\"\n[trainer.backend]\n{backend}\n[trainer.behaviour]\nname = \"{behaviour}\"\n[trainer.operator]\n{operator}\n",
+            profile.display()
+        )
+    };
+    let check = |name: &str, trainers: &[String]| {
+        let s = sb.write(
+            name,
+            &format!("[session]\nname = \"b\"\n\n{}", trainers.concat()),
+        );
+        let out = sb.run(&["check", s.to_str().unwrap()]);
+        (out.status.success(), stderr(&out))
+    };
+    // The pendulum's RPDO (115 bits), SYNC (55), TPDOs (115, 95) at 1 kHz
+    // are 380 kbit/s: 152 % of 250 kbit/s.
+    let slow = "kind = \"canopen\"\nbus = \"can0\"\nbitrate_bit_s = 250000\n";
+    let (ok, err) = check("slow.toml", &[trainer("p1", &pendulum, slow)]);
+    assert!(!ok);
+    assert!(
+        err.contains("bus can0 would be 152.0 % loaded at 250 kbit/s")
+            && err.contains("p1 380 kbit/s (4 frames a period at 1000 Hz)")
+            && err.contains("at most 80 %"),
+        "{err}"
+    );
+    // At 1 Mbit/s, 38 %: valid.
+    let fast = "kind = \"canopen\"\nbus = \"can0\"\n";
+    let (ok, err) = check("fast.toml", &[trainer("p1", &pendulum, fast)]);
+    assert!(ok, "{err}");
+    let node = |n: u8| format!("kind = \"canopen\"\nbus = \"can0\"\nnode = {n}\n");
+    let (ok, err) = check(
+        "same.toml",
+        &[
+            trainer("p1", &pendulum, &node(1)),
+            trainer("p2", &pendulum, &node(1)),
+        ],
+    );
+    assert!(!ok);
+    assert!(
+        err.contains("p1 and p2 both answer with 0x201 (RPDO1 of node 1) on can0"),
+        "{err}"
+    );
+    let (ok, err) = check(
+        "sync.toml",
+        &[
+            trainer("p1", &pendulum, &node(1)),
+            trainer("p2", &pendulum, &node(2)),
+        ],
+    );
+    assert!(!ok);
+    assert!(
+        err.contains("p2 shares SYNC (0x080) with p1 on can0"),
+        "{err}"
+    );
+    let c620 = |id: u8| {
+        format!(
+            "kind = \"c620\"\nbus = \"can1\"\ndrive_id = {id}\njoint_encoder_id = {}\n",
+            0x300 + u32::from(id)
+        )
+    };
+    let (ok, err) = check(
+        "c620.toml",
+        &[
+            trainer("e1", &elbow, &c620(1)),
+            trainer("e2", &elbow, &c620(2)),
+        ],
+    );
+    assert!(!ok);
+    assert!(
+        err.contains("e2 shares C620 set-points (0x200) with e1 on can1"),
+        "{err}"
+    );
+    // Drives 1 and 5 use the two set-point frames: they fit one bus.
+    let (ok, err) = check(
+        "c620-ok.toml",
+        &[
+            trainer("e1", &elbow, &c620(1)),
+            trainer("e2", &elbow, &c620(5)),
+        ],
+    );
+    assert!(ok, "{err}");
+}

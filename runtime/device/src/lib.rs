@@ -7,6 +7,7 @@
 
 #![warn(missing_docs)]
 
+pub mod bus;
 mod session;
 
 pub use session::{

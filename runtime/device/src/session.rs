@@ -611,6 +611,7 @@ pub fn load_session_of(
             Err(e) => errors.push(e),
         }
     }
+    check_buses(&source, &trainers, &mut errors);
     if !errors.is_empty() {
         return Err(ConfigErrors(errors));
     }
@@ -619,6 +620,27 @@ pub fn load_session_of(
         file,
         trainers,
     })
+}
+
+/// The buses the trainers' backends share: their load and their frames
+/// ([`crate::bus::check`]), each problem placed at a trainer's backend.
+fn check_buses(source: &Source, trainers: &[Trainer], errors: &mut Vec<ConfigError>) {
+    let backends: Vec<(&Trainer, crate::Backend)> = trainers
+        .iter()
+        .filter_map(|t| Some((t, t.profile.backend(source, &t.backend_path()).ok()?)))
+        .collect();
+    let uses: Vec<crate::bus::BusUse<'_>> = backends
+        .iter()
+        .map(|(t, backend)| crate::bus::BusUse {
+            trainer: &t.id,
+            rate_hz: t.profile.device().rate_hz.get(),
+            backend,
+        })
+        .collect();
+    for (i, why) in crate::bus::check(&uses) {
+        let index = backends[i].0.index;
+        errors.push(source.error_at(&["trainer".into(), index.into(), "backend".into()], why));
+    }
 }
 
 /// `[table] plugin_dirs` of `source`, resolved against it; a folder that
