@@ -383,3 +383,28 @@ fn check_refuses_an_overloaded_bus_and_drives_that_collide() {
     );
     assert!(ok, "{err}");
 }
+
+/// `tonus bench loop --session` of the CANopen session prints the loop over
+/// the wire beside the same session simulated directly.
+#[test]
+fn bench_loop_prints_the_canopen_wire_beside_the_direct_simulation() {
+    let sb = Sandbox::new("cobench");
+    let out = sb.run(&[
+        "bench",
+        "loop",
+        "--session",
+        "profiles/sessions/elbow-assistance-canopen.toml",
+        "--duration",
+        "1",
+        "--json",
+    ]);
+    let v = json(&out);
+    assert_eq!(v["cycles"], 1000, "{v}");
+    assert_eq!(v["direct"]["cycles"], 1000, "{v}");
+    // Every period an RPDO and a SYNC out, two TPDOs back (real time: the
+    // drive answers each SYNC at once).
+    let c = &v["device_counters"];
+    assert_eq!(c["can_frames_sent"], 1000, "{v}");
+    assert!(c["can_frames_received"].as_u64().unwrap() >= 2 * 990, "{v}");
+    assert!(v["direct"]["device_step_us_per_cycle"].as_f64().unwrap() > 0.0);
+}
