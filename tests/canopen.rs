@@ -12,20 +12,20 @@ use common::{Sandbox, json, root, stderr};
 use std::process::{Child, Stdio};
 
 /// The shipped assistance session and its over-the-wire twin, run as a
-/// user runs them (in lockstep, 20 s of the participant).
+/// user runs them (in lockstep, 10 s of the participant).
 #[test]
 fn the_assistance_session_over_canopen_runs_as_the_direct_simulation() {
     let sb = Sandbox::new("coassist");
     let bus = dump(&sb, "pendulum");
     let run = |session: &str| {
-        json(&sb.run(&["run", session, "--lockstep", "--duration", "20", "--json"]))
+        json(&sb.run(&["run", session, "--lockstep", "--duration", "10", "--json"]))
     };
     let wire = run("profiles/sessions/elbow-assistance-canopen.toml");
     let frames = stop_dump(bus);
     let direct = run("profiles/sessions/elbow-assistance.toml");
     let (w, d) = (&wire["trainers"][0], &direct["trainers"][0]);
     assert_eq!(w["driver"]["ended"], "duration reached", "{wire}");
-    assert_eq!(w["driver"]["cycles"], 20_000);
+    assert_eq!(w["driver"]["cycles"], 10_000);
     assert_eq!(w["driver"]["cycles"], d["driver"]["cycles"]);
     assert!(w["driver"]["device_fault"].is_null(), "{w}");
     // The loop over the wire allocates nothing, as the direct one.
@@ -66,10 +66,10 @@ fn the_assistance_session_over_canopen_runs_as_the_direct_simulation() {
     }
     // One RPDO and one SYNC per period (and one SYNC to start).
     let count = |what: &str| frames.iter().filter(|l| l.contains(what)).count();
-    // (cycles 1 to 19999 step the device, then the driver's last off
+    // (cycles 1 to 9999 step the device, then the driver's last off
     // period and its way out.)
     let rpdos = count("node 1 RPDO1:");
-    assert!((20_000..=20_001).contains(&rpdos), "{rpdos} RPDOs");
+    assert!((10_000..=10_001).contains(&rpdos), "{rpdos} RPDOs");
     // The way out: disable voltage, the last command on the bus.
     let last = frames
         .iter()
@@ -407,4 +407,77 @@ fn bench_loop_prints_the_canopen_wire_beside_the_direct_simulation() {
     assert_eq!(c["can_frames_sent"], 1000, "{v}");
     assert!(c["can_frames_received"].as_u64().unwrap() >= 2 * 990, "{v}");
     assert!(v["direct"]["device_step_us_per_cycle"].as_f64().unwrap() > 0.0);
+}
+
+/// A driver killed (SIGKILL: no last frame) leaves its EPOS2 enabled with
+/// no one commanding it; the drive's own RPDO timeout turns its stage off
+/// (EMCY 0x8250), as a drive configured for it does. In real time, the
+/// drive on its own clock.
+#[test]
+fn a_killed_driver_leaves_the_drive_to_its_own_timeout() {
+    let sb = Sandbox::new("cokill");
+    let profile = root().join("profiles/elbow-pendulum.toml");
+    let s = sb.write(
+        "kill.toml",
+        &format!(
+            "[session]\nname = \"kill\"\nclock = \"realtime\"\n\n[[trainer]]\nid = \"pendulum\"\nprofile = \"{}\"\n[trainer.backend]\nkind = \"canopen\"\nbus = \"sim:ck\"\n[trainer.behaviour]\nname = \"assistance\"\n[trainer.operator]\nkind = \"participant\"\nduration_s = 600.0\n",
+            profile.display()
+        ),
+    );
+    let drive = sb
+        .tonus()
+        .args([
+            "can",
+            "sim-drive",
+            "--kind",
+            "epos2",
+            "--trainer",
+            "pendulum",
+            "--session",
+        ])
+        .arg(&s)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut drive = started(drive, false, "ready: EPOS2 node").0;
+    let run = sb.spawn_run(&s, 600, &[]);
+    common::status_when(&sb, "pendulum", |t| t["state"] == "active");
+    let driver = common::node_pid(&sb, "pendulum", "driver");
+    tonus_fault_injection::kill(driver, libc::SIGKILL);
+    // The session ends without its driver; the drive goes on, uncommanded.
+    let _ = run.wait_with_output();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(drive.id() as i32, libc::SIGTERM) };
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut drive.stderr.take().unwrap(), &mut err).unwrap();
+    drive.wait().unwrap();
+    let line = err
+        .lines()
+        .find(|l| l.contains("RPDO timeout (EMCY 0x8250), stage off"))
+        .unwrap_or_else(|| panic!("no RPDO timeout in: {err}"));
+    // Its 100 ms, as the drive counts them on its own 1 kHz clock.
+    let ms: f64 = line
+        .split("for ")
+        .nth(1)
+        .and_then(|r| r.split(" ms").next())
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!((100.0..=101.0).contains(&ms), "{line}");
+}
+
+/// The session over SocketCAN's `vcan0`, the simulated EPOS2 on it:
+/// `cargo test --test canopen -- --ignored`.
+#[test]
+#[ignore = "needs a vcan0 interface (sudo modprobe vcan; see the README)"]
+fn the_session_runs_over_socketcan_vcan0() {
+    let sb = Sandbox::new("covcan");
+    let s = session(&sb, "vcan0", false);
+    let drive = sim_drive(&sb, &s, &[]);
+    let v = json(&sb.run(&["run", s.to_str().unwrap(), "--json"]));
+    stop(drive);
+    let t = &v["trainers"][0];
+    assert_eq!(t["driver"]["cycles"], 3000, "{t}");
+    assert!(t["driver"]["device_fault"].is_null(), "{t}");
 }

@@ -12,6 +12,11 @@
 //!   master's start, before time passes); the heartbeat every producer time
 //!   of plant time.
 //!
+//! In real time the drive guards itself as a drive does: once enabled, no
+//! RPDO and SYNC for [`SimEpos2::RPDO_TIMEOUT_S`] (a driver killed before it
+//! could disable it) is an RPDO timeout (EMCY 0x8250): the stage goes to
+//! fault and off, whatever the last set-point was.
+//!
 //! Faults a test can inject at a time of the plant: `emcy@S` (an
 //! over-current, 0x2310: the drive faults and says so), `heartbeat-lost@S`
 //! (PDOs go on, the heartbeat stops), `bus-off@S` (an error frame, then
@@ -78,6 +83,13 @@ pub struct SimEpos2 {
 }
 
 impl SimEpos2 {
+    /// How long an enabled drive waits for its next RPDO and SYNC, once the
+    /// loop's have begun, before it faults and turns its stage off (assumed:
+    /// an RPDO timeout set to 100 ms in EPOS Studio: a tenth of a second of
+    /// a person's arm under a motor nobody commands, and longer than the
+    /// stalls a loaded host gives a loop that is not real time).
+    pub const RPDO_TIMEOUT_S: f64 = 0.1;
+
     /// Maxon's CANopen vendor id (0x1018.1).
     pub const MAXON_VENDOR: u32 = 0x0000_00FB;
 
@@ -229,6 +241,20 @@ impl SimEpos2 {
             // The master's start alone does not start the person.
             if self.syncs > 1 && k - last_sync < 3 {
                 self.advance(period_s);
+            }
+            // Its own guard: enabled, and the commands stopped.
+            let quiet_s = (k - last_sync) as f64 * period_s;
+            if self.node.state() == tonus_canopen::cia402::State::OperationEnabled
+                && self.syncs > 1
+                && quiet_s >= Self::RPDO_TIMEOUT_S
+                && !self.silent
+            {
+                bus.send(&self.node.emergency(0x8250, 0x10))?;
+                eprintln!(
+                    "sim-drive: no RPDO and SYNC for {:.0} ms while enabled: RPDO timeout \
+                     (EMCY 0x8250), stage off",
+                    quiet_s * 1e3
+                );
             }
             self.play(bus)?;
             if k.is_multiple_of(heartbeat_periods(self.node.heartbeat_ms())) {

@@ -206,6 +206,7 @@ pub fn error_text(code: u16) -> &'static str {
         0x8130 => "life guard or heartbeat error",
         0x8140 => "recovered from bus-off",
         0x8210 => "PDO not processed: length error",
+        0x8250 => "RPDO timeout",
         0x8611 => "following error",
         0xFF00..=0xFFFF => "manufacturer-specific error",
         _ => match code & 0xF000 {

@@ -421,9 +421,10 @@ mod tests {
         let mut w = wire(3);
         let mut d = Cia402Drive::new(epos2()).unwrap();
         d.begin(&mut w).unwrap();
-        while !d.ready() {
+        for _ in 0..100 {
             pump(&mut d, &mut w);
         }
+        assert!(d.ready(), "{}", d.waiting_for("test", 0.0));
         let e = w.node.emergency(0x2310, 0x02);
         assert_eq!(w.node.state(), State::Fault);
         assert_eq!(w.node.transitions[w.node.transitions.len() - 2..], [13, 14]);

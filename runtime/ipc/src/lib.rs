@@ -170,6 +170,9 @@ const MAX_SUBSCRIBERS: usize = 16;
 const MAX_PUBLISHERS: usize = 4;
 /// How many nodes may open one service.
 const MAX_NODES: usize = 24;
+/// How often a request-response service that another process is creating
+/// is asked again, 20 ms apart: a second in all.
+const CREATION_RETRIES: u32 = 50;
 
 /// A trainer's (or the host's) iceoryx2 namespace: a config prefix under which
 /// every shared-memory file of its services is created.
@@ -414,15 +417,38 @@ impl Namespace {
         Req: ZeroCopySend + fmt::Debug + Copy + 'static,
         Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
     {
-        node.service_builder(&Self::service_name(name)?)
-            .request_response::<Req, Resp>()
-            .max_clients(8)
-            .max_servers(2)
-            .max_active_requests_per_client(4)
-            .max_response_buffer_size(8)
-            .max_nodes(MAX_NODES)
-            .open_or_create()
-            .map_err(|e| Error::new(format!("service {name} in {}", self.prefix), e))
+        use iceoryx2::service::builder::request_response::{
+            RequestResponseOpenError, RequestResponseOpenOrCreateError as E,
+        };
+        let service = Self::service_name(name)?;
+        // A service another process is creating right now (a behaviour host
+        // restarting as a swap is asked) reads as hanging in creation, or the
+        // system as in flux, for a moment: asked again, it opens.
+        let mut tries = 0;
+        loop {
+            let r = node
+                .service_builder(&service)
+                .request_response::<Req, Resp>()
+                .max_clients(8)
+                .max_servers(2)
+                .max_active_requests_per_client(4)
+                .max_response_buffer_size(8)
+                .max_nodes(MAX_NODES)
+                .open_or_create();
+            match r {
+                Err(
+                    E::RequestResponseOpenError(RequestResponseOpenError::HangsInCreation)
+                    | E::SystemInFlux,
+                ) if tries < CREATION_RETRIES => {
+                    tries += 1;
+                    std::thread::sleep(std::time::Duration::from_millis(20));
+                }
+                r => {
+                    return r
+                        .map_err(|e| Error::new(format!("service {name} in {}", self.prefix), e));
+                }
+            }
+        }
     }
 
     /// A server for requests `Req` answered with `Resp` (streams allowed).
