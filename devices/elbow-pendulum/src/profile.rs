@@ -130,6 +130,18 @@ impl PendulumProfile {
                 ),
             ));
         }
+        let nyquist = p.device.rate_hz.get() / 2.0;
+        if p.sensors.velocity_filter_hz.get() >= nyquist {
+            return Err(src.error_at(
+                &at("sensors", "velocity_filter_hz"),
+                format!(
+                    "{} Hz is not below half the loop rate ({} Hz): the velocity estimate \
+                     would be unstable",
+                    tonus_config::sig6(p.sensors.velocity_filter_hz.get()),
+                    tonus_config::sig6(nyquist)
+                ),
+            ));
+        }
         if p.sensors.counts_per_rev < 4 {
             return Err(src.error_at(
                 &at("sensors", "counts_per_rev"),
