@@ -75,16 +75,10 @@ impl Device for CanopenPendulum {
             return;
         };
         let angle = fb.aux_position_rad.unwrap_or(f64::NAN);
-        let r = self.sensors.estimate(angle, fb.position_rad);
-        state.joints = 1;
-        state.position[0] = r.angle;
-        state.velocity[0] = r.velocity;
-        state.acceleration[0] = r.acceleration;
-        state.motor_position[0] = r.motor_angle;
-        state.motor_velocity[0] = r.motor_velocity;
-        state.spring_effort[0] = r.see_torque;
         // The device has no sensor for the person's torque.
-        state.interaction_effort[0] = 0.0;
+        self.sensors
+            .estimate(angle, fb.position_rad)
+            .write(state, 0.0);
     }
 
     fn fault(&self) -> bool {

@@ -139,16 +139,11 @@ impl Device for PendulumDevice {
     }
 
     fn read(&mut self, state: &mut DeviceState) {
-        let r = self.sensors.read(self.plant.mechanics());
-        state.joints = 1;
-        state.position[0] = r.angle;
-        state.velocity[0] = r.velocity;
-        state.acceleration[0] = r.acceleration;
-        state.motor_position[0] = r.motor_angle;
-        state.motor_velocity[0] = r.motor_velocity;
-        state.spring_effort[0] = r.see_torque;
         // The person's own torque: simulation truth (the device has no sensor
         // for it), recorded so that effort can be studied.
-        state.interaction_effort[0] = self.plant.mechanics().person_torque;
+        let person = self.plant.mechanics().person_torque;
+        self.sensors
+            .read(self.plant.mechanics())
+            .write(state, person);
     }
 }

@@ -142,6 +142,21 @@ pub struct Reading {
     pub see_torque: f64,
 }
 
+impl Reading {
+    /// Writes the reading into the driver's state; `person_nm` is the
+    /// person's torque where it is known (the simulation's truth), else 0.
+    pub fn write(&self, state: &mut tonus_messages::DeviceState, person_nm: f64) {
+        state.joints = 1;
+        state.position[0] = self.angle;
+        state.velocity[0] = self.velocity;
+        state.acceleration[0] = self.acceleration;
+        state.motor_position[0] = self.motor_angle;
+        state.motor_velocity[0] = self.motor_velocity;
+        state.spring_effort[0] = self.see_torque;
+        state.interaction_effort[0] = person_nm;
+    }
+}
+
 /// Two encoders (0.018 deg) and the velocity estimates.
 pub struct Sensors {
     quantum: f64,
