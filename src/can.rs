@@ -358,7 +358,7 @@ fn sim_motor(namespace: &str, a: &SimDriveArgs) -> anyhow::Result<ExitCode> {
     println!("ready: C620 drive {} on {name}", cfg.drive_id);
     std::io::Write::flush(&mut std::io::stdout())?;
     eprintln!(
-        "sim-motor: C620 drive {} on {name}, {}",
+        "sim-drive: C620 drive {} on {name}, {}",
         cfg.drive_id,
         if a.lockstep {
             "lockstep"
@@ -373,8 +373,8 @@ fn sim_motor(namespace: &str, a: &SimDriveArgs) -> anyhow::Result<ExitCode> {
         a.lockstep,
         tonus_roles::priority::SIMULATED_DRIVE,
     )
-    .map_err(|d| anyhow::anyhow!("sim-motor: {d}"))?;
-    eprintln!("sim-motor: real time: {}", rt.line());
+    .map_err(|d| anyhow::anyhow!("sim-drive: {d}"))?;
+    eprintln!("sim-drive: real time: {}", rt.line());
     drive.run(
         bus.as_mut(),
         1.0 / rate_hz,
@@ -383,7 +383,7 @@ fn sim_motor(namespace: &str, a: &SimDriveArgs) -> anyhow::Result<ExitCode> {
         signals::stop_requested,
     )?;
     eprintln!(
-        "sim-motor: {} set-points, {} periods of the plant",
+        "sim-drive: {} set-points, {} periods of the plant",
         drive.setpoints, drive.steps
     );
     Ok(ExitCode::SUCCESS)

@@ -195,7 +195,6 @@ pub struct Cia402Drive {
     walk_wrote: bool,
     vendor: Option<u32>,
     periods_since_heartbeat: u64,
-    heard_heartbeat: bool,
     /// Nodes heard that are not this one (for a wrong node id).
     others: BTreeSet<u8>,
 }
@@ -240,15 +239,9 @@ impl Cia402Drive {
             walk_wrote: false,
             vendor: None,
             periods_since_heartbeat: 0,
-            heard_heartbeat: false,
             others: BTreeSet::new(),
             cfg,
         })
-    }
-
-    /// The node's NMT-visible state machine state, from its last statusword.
-    pub fn state(&self) -> Option<State> {
-        self.state
     }
 
     /// Runs start steps until one waits for an answer.
@@ -499,7 +492,6 @@ impl Drive for Cia402Drive {
                 return Taken::Other;
             }
             self.periods_since_heartbeat = 0;
-            self.heard_heartbeat = true;
             if self.up && state != cia301::NmtState::Operational {
                 return Taken::Fault(format!(
                     "node {node} left operational (its heartbeat says {state:?})"
@@ -590,13 +582,14 @@ pub fn sdo_read(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn epos2() -> DriveConfig {
+    /// The pendulum's EPOS2 at `node`, for the tests of this crate.
+    pub(crate) fn epos2(node: u8) -> DriveConfig {
         DriveConfig {
             model: "EPOS2".into(),
-            node: 1,
+            node,
             mode: Mode::Epos2Position,
             counts_per_rev: 20000.0,
             aux_encoder: Some((0x2020, 0, 20000.0)),
@@ -609,7 +602,7 @@ mod tests {
 
     #[test]
     fn the_epos2_pdos_fit_their_frames() {
-        let c = epos2();
+        let c = epos2(1);
         assert_eq!(c.rpdo().bytes(), 6);
         let t = c.tpdos();
         assert_eq!((t.len(), t[0].bytes(), t[1].bytes()), (2, 6, 4));

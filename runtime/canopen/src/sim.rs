@@ -291,7 +291,8 @@ impl SimNode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::master::{Cia402Drive, DriveConfig, Mode};
+    use crate::master::Cia402Drive;
+    use crate::master::tests::epos2;
     use std::collections::VecDeque;
     use tonus_can::drive::{Drive, Setpoint, Taken};
     use tonus_can::{Bus, BusError};
@@ -336,20 +337,6 @@ mod tests {
         out
     }
 
-    fn epos2() -> DriveConfig {
-        DriveConfig {
-            model: "EPOS2".into(),
-            node: 3,
-            mode: Mode::Epos2Position,
-            counts_per_rev: 20000.0,
-            aux_encoder: Some((0x2020, 0, 20000.0)),
-            current_limit_a: 2.63,
-            rated_torque_nm: 1.0,
-            heartbeat_ms: 100,
-            heartbeat_timeout_periods: 300,
-        }
-    }
-
     fn wire(node: u8) -> Wire {
         let node = SimNode::new(Identity {
             node,
@@ -373,7 +360,7 @@ mod tests {
     #[test]
     fn the_master_brings_a_simulated_node_up_and_drives_it() {
         let mut w = wire(3);
-        let mut d = Cia402Drive::new(epos2()).unwrap();
+        let mut d = Cia402Drive::new(epos2(3)).unwrap();
         d.begin(&mut w).unwrap();
         for _ in 0..100 {
             pump(&mut d, &mut w);
@@ -419,7 +406,7 @@ mod tests {
     #[test]
     fn an_emergency_is_a_fault_in_the_drives_words() {
         let mut w = wire(3);
-        let mut d = Cia402Drive::new(epos2()).unwrap();
+        let mut d = Cia402Drive::new(epos2(3)).unwrap();
         d.begin(&mut w).unwrap();
         for _ in 0..100 {
             pump(&mut d, &mut w);
@@ -438,7 +425,7 @@ mod tests {
     fn a_wrong_node_id_is_told_with_the_nodes_heard() {
         let mut w = wire(5);
         let hb = w.node.boot();
-        let mut d = Cia402Drive::new(epos2()).unwrap();
+        let mut d = Cia402Drive::new(epos2(3)).unwrap();
         d.begin(&mut w).unwrap();
         assert_eq!(d.take(&hb, &mut w), Taken::Other);
         pump(&mut d, &mut w);
