@@ -20,7 +20,11 @@ fn open(namespace: &str, bus: &str) -> anyhow::Result<Box<dyn Bus>> {
     Ok(spec.open(namespace)?)
 }
 
-/// `tonus can dump`: every frame, decoded where tonus knows it.
+/// `tonus can dump`: every frame, decoded where tonus knows it. The bus is
+/// read at the lowest real-time priority where the host allows it (above
+/// every normal process, below every loop) and printed from another
+/// thread, so neither a busy host nor a slow reader of the output makes it
+/// overrun its receive queue; the frames it lost anyway are told at the end.
 pub fn dump(
     namespace: &str,
     bus: &str,
@@ -31,45 +35,67 @@ pub fn dump(
     let mut bus = open(namespace, bus)?;
     let start = monotonic_ns();
     let end = seconds.map(|s| start + (s * 1e9) as u64);
-    let mut n = 0u64;
-    let mut origin = None;
-    // CANopen's PDOs are decoded by the mapping the master's SDO writes set.
-    let mut canopen = tonus_canopen::cia301::Dumper::default();
-    // Written in blocks, flushed whenever the bus is quiet: a line per
-    // write could not keep up with a lockstep session's frames.
-    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    let (frames, printed) = std::sync::mpsc::channel::<Frame>();
+    let printer = std::thread::spawn(move || print_frames(start, printed));
+    let raised = tonus_realtime::raise_thread(1);
     eprintln!("listening on {} (Ctrl-C to stop)", bus.name());
+    let mut n = 0u64;
     while !signals::stop_requested() && count.is_none_or(|c| n < c) {
         let now = monotonic_ns();
         if end.is_some_and(|e| now >= e) {
             break;
         }
-        let frame = match bus.recv(0)? {
-            Some(f) => Some(f),
-            None => {
-                out.flush()?;
-                bus.recv(end.unwrap_or(u64::MAX).min(now + 100_000_000))?
-            }
-        };
-        if let Some(f) = frame {
+        if let Some(f) = bus.recv(end.unwrap_or(u64::MAX).min(now + 100_000_000))? {
             n += 1;
-            // Times from the first frame seen.
-            let t0 = *origin.get_or_insert(f.timestamp_ns.min(start));
-            let t_ms = f.timestamp_ns.saturating_sub(t0) as f64 * 1e-6;
-            let known = canopen
-                .describe(&f)
-                .filter(|d| !d.contains("mapping not seen"));
-            match known
-                .or_else(|| c620::describe(&f))
-                .or_else(|| canopen.describe(&f))
-            {
-                Some(d) => writeln!(out, "{t_ms:10.3}  {f:<24} {d}")?,
-                None => writeln!(out, "{t_ms:10.3}  {f}")?,
+            if frames.send(f).is_err() {
+                break;
             }
         }
     }
-    out.flush()?;
+    drop((raised, frames));
+    let printed = printer
+        .join()
+        .map_err(|_| anyhow::anyhow!("the dump's printer panicked"))?;
+    printed?;
+    if let Some(lost) = bus.lost().filter(|&l| l > 0) {
+        eprintln!(
+            "lost {lost} frames: its receive queue overran (the host did not let it read in time)"
+        );
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Prints the dump's frames as they come, times from the first, flushed
+/// whenever none waits.
+fn print_frames(start: u64, frames: std::sync::mpsc::Receiver<Frame>) -> std::io::Result<()> {
+    let mut origin = None;
+    // CANopen's PDOs are decoded by the mapping the master's SDO writes set.
+    let mut canopen = tonus_canopen::cia301::Dumper::default();
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    loop {
+        let f = match frames.try_recv() {
+            Ok(f) => f,
+            Err(_) => {
+                out.flush()?;
+                match frames.recv() {
+                    Ok(f) => f,
+                    Err(_) => return out.flush(),
+                }
+            }
+        };
+        let t0 = *origin.get_or_insert(f.timestamp_ns.min(start));
+        let t_ms = f.timestamp_ns.saturating_sub(t0) as f64 * 1e-6;
+        let known = canopen
+            .describe(&f)
+            .filter(|d| !d.contains("mapping not seen"));
+        match known
+            .or_else(|| c620::describe(&f))
+            .or_else(|| canopen.describe(&f))
+        {
+            Some(d) => writeln!(out, "{t_ms:10.3}  {f:<24} {d}")?,
+            None => writeln!(out, "{t_ms:10.3}  {f}")?,
+        }
+    }
 }
 
 /// `tonus can probe`: the C620s that send feedback within `seconds`, and

@@ -28,21 +28,30 @@ pub fn dump(sb: &Sandbox, bus: &str) -> Dump {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let (mut child, _) = started(child, true, "listening on");
+    let (mut child, stderr) = started(child, true, "listening on");
     let out = child.stdout.take().unwrap();
     let lines =
         std::thread::spawn(move || BufReader::new(out).lines().map_while(Result::ok).collect());
-    (child, lines)
+    (child, lines, stderr)
 }
 
-pub fn stop_dump((mut child, lines): Dump) -> Vec<String> {
+/// Stops the dump: every frame it saw (it says if it lost any, and then
+/// the test fails: a count of frames would not be the bus's).
+pub fn stop_dump((mut child, lines, mut stderr): Dump) -> Vec<String> {
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let mut said = String::new();
+    stderr.read_to_string(&mut said).unwrap();
     child.wait().unwrap();
+    assert!(said.is_empty(), "tonus can dump: {said}");
     lines.join().unwrap()
 }
 
-/// A dump and the thread that reads its lines as they come.
-pub type Dump = (Child, std::thread::JoinHandle<Vec<String>>);
+/// A dump, the thread that reads its lines as they come, and its stderr.
+pub type Dump = (
+    Child,
+    std::thread::JoinHandle<Vec<String>>,
+    Box<dyn Read + Send>,
+);
 
 /// Stops a background `tonus` (SIGTERM) and waits for it.
 pub fn stop(mut child: Child) {

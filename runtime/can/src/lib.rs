@@ -203,6 +203,12 @@ pub trait Bus {
     /// `deadline_ns` on the monotonic clock (a deadline in the past: only
     /// what is already here). `None` at the deadline.
     fn recv(&mut self, deadline_ns: u64) -> Result<Option<Frame>, BusError>;
+
+    /// Frames this node lost to a full receive queue since it opened the
+    /// bus (`None`: this bus does not count them).
+    fn lost(&self) -> Option<u64> {
+        None
+    }
 }
 
 /// Which bus, as a user names it.

@@ -1,21 +1,36 @@
 //! A CAN bus in user space: the processes of one host that open the same
 //! name share it, as the nodes of a wire do. Each frame goes to every other
-//! node (never back to its sender) in the order sent; a node that does not
-//! read for a long time loses the oldest frames, as a controller's receive
-//! queue overruns. No kernel module, so every machine and CI can run the
+//! node (never back to its sender), each sender's in the order sent (a
+//! node that keeps up reads them all in the order sent); a node that does
+//! not read for a long time loses each sender's oldest frames, as a
+//! controller's receive queue overruns. No kernel module, so every machine and CI can run the
 //! whole hardware path.
 //!
+//! A node counts the frames it lost that way ([`Bus::lost`]), as
+//! SocketCAN's `SO_RXQ_OVFL` does: every sender numbers its frames.
+//!
 //! Underneath: an iceoryx2 publish-subscribe service `tonus/can/NAME` of
-//! [`Frame`]s and a wake-up event beside it, in the session's host
-//! namespace.
+//! [`Frame`]s (each with its sender's sequence number in the user header)
+//! and a wake-up event beside it, in the session's host namespace.
 
 use crate::{Bus, BusError, Frame};
 use core::time::Duration;
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use tonus_ipc::clock::monotonic_ns;
-use tonus_ipc::{BUS_PREFIX, Namespace, Node, Service, Wake, WakeListener};
+use tonus_ipc::{BUS_PREFIX, Namespace, Node, Service, Wake, WakeListener, ZeroCopySend};
+
+/// What a frame carries besides itself: who sent it, when.
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[repr(C)]
+struct Sent {
+    /// The sender's count of frames, this one included.
+    seq: u64,
+    /// When the sender joined the bus (monotonic, ns).
+    opened_ns: u64,
+}
 
 /// Frames a node may have waiting: a second of a 1 kHz drive's feedback.
 const QUEUE: usize = 1024;
@@ -25,8 +40,14 @@ const MAX_PORTS: usize = 16;
 /// One node on a virtual bus.
 pub struct VirtualBus {
     name: String,
-    publisher: Publisher<Service, Frame, ()>,
-    subscriber: Subscriber<Service, Frame, ()>,
+    publisher: Publisher<Service, Frame, Sent>,
+    subscriber: Subscriber<Service, Frame, Sent>,
+    /// This node's last frame sent and when it joined.
+    sent: Sent,
+    /// The last number heard from each other sender.
+    heard: [Option<(UniquePublisherId, u64)>; MAX_PORTS],
+    /// Frames lost to a full receive queue.
+    lost: u64,
     wake: Wake,
     woken: WakeListener,
     /// When this node last sent, ns.
@@ -65,6 +86,7 @@ impl VirtualBus {
         let service = node
             .service_builder(&service_name)
             .publish_subscribe::<Frame>()
+            .user_header::<Sent>()
             .history_size(0)
             .subscriber_max_buffer_size(QUEUE)
             .subscriber_max_borrowed_samples(1)
@@ -91,6 +113,12 @@ impl VirtualBus {
             name: format!("sim:{name}"),
             publisher,
             subscriber,
+            sent: Sent {
+                seq: 0,
+                opened_ns: monotonic_ns(),
+            },
+            heard: [None; MAX_PORTS],
+            lost: 0,
             wake,
             woken,
             last_sent_ns: 0,
@@ -104,7 +132,9 @@ impl VirtualBus {
         loop {
             match self.subscriber.receive() {
                 Ok(Some(sample)) => {
-                    if sample.header().publisher_id() != own {
+                    let from = sample.header().publisher_id();
+                    if from != own {
+                        self.count(from, *sample.user_header());
                         return Ok(Some(*sample));
                     }
                 }
@@ -112,6 +142,32 @@ impl VirtualBus {
                 Err(e) => return Err(BusError::Io(format!("{}: receive: {e:?}", self.name))),
             }
         }
+    }
+}
+
+impl VirtualBus {
+    /// Notes frame `sent` of sender `from`: a gap since its last is
+    /// frames the queue dropped. A sender that joined after this node
+    /// counts from its first frame; one that was there before, from the
+    /// first heard.
+    fn count(&mut self, from: UniquePublisherId, sent: Sent) {
+        let known = self.heard.iter_mut().flatten().find(|(id, _)| *id == from);
+        let last = match known {
+            Some((_, last)) => last,
+            None => {
+                let Some(free) = self.heard.iter_mut().find(|h| h.is_none()) else {
+                    return;
+                };
+                let before = if sent.opened_ns > self.sent.opened_ns {
+                    0
+                } else {
+                    sent.seq - 1
+                };
+                &mut free.insert((from, before)).1
+            }
+        };
+        self.lost += sent.seq.saturating_sub(*last + 1);
+        *last = sent.seq;
     }
 }
 
@@ -124,7 +180,9 @@ impl Bus for VirtualBus {
         let mut f = *frame;
         f.timestamp_ns = monotonic_ns();
         let io = |e: &dyn core::fmt::Debug| BusError::Io(format!("{}: send: {e:?}", self.name));
-        let sample = self.publisher.loan_uninit().map_err(|e| io(&e))?;
+        let mut sample = self.publisher.loan_uninit().map_err(|e| io(&e))?;
+        self.sent.seq += 1;
+        *sample.user_header_mut() = self.sent;
         sample.write_payload(f).send().map_err(|e| io(&e))?;
         self.wake.notify().map_err(|e| io(&e))?;
         self.last_sent_ns = f.timestamp_ns;
@@ -142,6 +200,10 @@ impl Bus for VirtualBus {
             }
             self.woken.wait(Duration::from_nanos(deadline_ns - now));
         }
+    }
+
+    fn lost(&self) -> Option<u64> {
+        Some(self.lost)
     }
 }
 
@@ -180,6 +242,42 @@ mod tests {
             0x201
         );
         drop((a, c, d, other));
+        Namespace::host(&b).unwrap().remove_leftovers();
+    }
+
+    #[test]
+    fn a_node_that_does_not_read_loses_the_oldest_frames_and_counts_them() {
+        let b = base("lost");
+        let mut c = VirtualBus::open(&b, "t").unwrap();
+        let mut a = VirtualBus::open(&b, "t").unwrap();
+        let mut d = VirtualBus::open(&b, "t").unwrap();
+        // A queue and ten more from a, seven from d: a's first ten are
+        // gone, d's seven are all there.
+        for i in 0..(QUEUE as u16 + 10) {
+            a.send(&Frame::new(0x200, &i.to_le_bytes())).unwrap();
+        }
+        for i in 0..7u16 {
+            d.send(&Frame::new(0x300, &i.to_le_bytes())).unwrap();
+        }
+        let mut heard = Vec::new();
+        while let Some(f) = c.recv(0).unwrap() {
+            heard.push((f.id, u16::from_le_bytes([f.data[0], f.data[1]])));
+        }
+        let from = |id| heard.iter().filter(move |f| f.0 == id).map(|f| f.1);
+        assert!(from(0x200).eq(10..QUEUE as u16 + 10), "{heard:?}");
+        assert!(from(0x300).eq(0..7));
+        assert_eq!(c.lost(), Some(10));
+        // A node that joins later counts a sender that was there from the
+        // first frame it hears.
+        let mut late = VirtualBus::open(&b, "t").unwrap();
+        for i in 0..(QUEUE as u16 + 5) {
+            a.send(&Frame::new(0x200, &i.to_le_bytes())).unwrap();
+        }
+        while late.recv(0).unwrap().is_some() {}
+        assert_eq!(late.lost(), Some(0));
+        while c.recv(0).unwrap().is_some() {}
+        assert_eq!(c.lost(), Some(15));
+        drop((a, c, d, late));
         Namespace::host(&b).unwrap().remove_leftovers();
     }
 
