@@ -8,7 +8,7 @@ use std::io::Write;
 use std::process::ExitCode;
 use tonus_can::{Bus, BusSpec, Frame, c620};
 use tonus_config::Source;
-use tonus_elbow_trainer::backend::CanBackend;
+use tonus_elbow_trainer::backend::BackendSection;
 use tonus_elbow_trainer::examiner::Operator;
 use tonus_elbow_trainer::profile::ElbowProfile;
 use tonus_elbow_trainer::sim_drive::{Injection, SimDrive};
@@ -248,43 +248,6 @@ pub struct SimDriveArgs {
     pub duration: Option<f64>,
 }
 
-fn c620_of(
-    profile: &ElbowProfile,
-    src: &Source,
-    at: &[tonus_config::Key],
-    bus: Option<&str>,
-    drive_id: Option<u8>,
-) -> anyhow::Result<CanBackend> {
-    let mut over = tonus_elbow_trainer::backend::BackendSection {
-        kind: Some("c620".into()),
-        ..Default::default()
-    };
-    if let Some(session_over) =
-        src.deserialize_at::<tonus_elbow_trainer::backend::BackendSection>(at)?
-    {
-        over = tonus_elbow_trainer::backend::BackendSection {
-            kind: Some("c620".into()),
-            simulated_drive: None,
-            ..session_over
-        };
-    }
-    if let Some(b) = bus {
-        over.bus = Some(b.to_string());
-    }
-    if drive_id.is_some() {
-        over.drive_id = drive_id;
-    }
-    let base = profile.backend.clone().unwrap_or_default();
-    let cfg = base
-        .resolve(&over, profile.sensors.joint_encoder_bits, |key, _, m| {
-            let mut p = at.to_vec();
-            p.push(tonus_config::Key::from(key));
-            src.error_at(&p, m)
-        })
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    cfg.context("no bus: give --bus sim:NAME")
-}
-
 /// `tonus can sim-drive`: the drive of `--kind`, or of the session's
 /// backend, or of the profile's device.
 pub fn sim_drive(namespace: &str, a: &SimDriveArgs) -> anyhow::Result<ExitCode> {
@@ -342,7 +305,7 @@ fn sim_motor(namespace: &str, a: &SimDriveArgs) -> anyhow::Result<ExitCode> {
             );
             let operator = Operator::load(&session.source, &t.operator_path(), rom)
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
-            let cfg = c620_of(
+            let cfg = BackendSection::for_simulated_drive(
                 &profile,
                 &session.source,
                 &t.backend_path(),
@@ -366,7 +329,13 @@ fn sim_motor(namespace: &str, a: &SimDriveArgs) -> anyhow::Result<ExitCode> {
             let empty = Source::from_text("(none)", "");
             let at = [tonus_config::Key::from("operator")];
             let operator = Operator::load(&empty, &at, rom).map_err(|e| anyhow::anyhow!("{e}"))?;
-            let cfg = c620_of(&profile, &empty, &[], a.bus.as_deref(), a.drive_id)?;
+            let cfg = BackendSection::for_simulated_drive(
+                &profile,
+                &empty,
+                &[],
+                a.bus.as_deref(),
+                a.drive_id,
+            )?;
             let rate = profile.device.rate_hz.get();
             (profile, operator, cfg, rate)
         }
@@ -463,27 +432,13 @@ fn sim_epos2(namespace: &str, a: &SimDriveArgs) -> anyhow::Result<ExitCode> {
     };
     let period = profile.device.period_s();
     let person = Participant::load(&src, &at_operator, period).map_err(err)?;
-    let mut over: tonus_elbow_pendulum::backend::BackendSection = src
-        .deserialize_at(&at_backend)
-        .map_err(err)?
-        .unwrap_or_default();
-    over.kind = Some("canopen".into());
-    over.simulated_drive = None;
-    if let Some(b) = &a.bus {
-        over.bus = Some(b.clone());
-    }
-    if a.drive_id.is_some() {
-        over.node = a.drive_id;
-    }
-    let base = profile.backend.clone().unwrap_or_default();
-    let cfg = base
-        .resolve(&over, &profile, |key, _, m| {
-            let mut p = at_backend.clone();
-            p.push(tonus_config::Key::from(key));
-            src.error_at(&p, m)
-        })
-        .map_err(err)?
-        .context("no bus: give --bus sim:NAME")?;
+    let cfg = tonus_elbow_pendulum::backend::BackendSection::for_simulated_drive(
+        &profile,
+        &src,
+        &at_backend,
+        a.bus.as_deref(),
+        a.drive_id,
+    )?;
     let mut bus = cfg.bus.open(namespace)?;
     let name = bus.name().to_string();
     let aux = cfg.drive.aux_encoder.map_or(0x2020, |x| x.0);

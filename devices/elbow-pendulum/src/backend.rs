@@ -102,6 +102,36 @@ impl CanopenBackend {
 }
 
 impl BackendSection {
+    /// The backend a simulated drive plays (`tonus can sim-drive`): the
+    /// profile's `[backend]`, the keys at `at` of `src` over it (a
+    /// session's `[trainer.backend]`), then the command line's `bus` and
+    /// `node` over those.
+    pub fn for_simulated_drive(
+        profile: &PendulumProfile,
+        src: &Source,
+        at: &[Key],
+        bus: Option<&str>,
+        node: Option<u8>,
+    ) -> Result<CanopenBackend, ConfigError> {
+        let mut over: BackendSection = src.deserialize_at(at)?.unwrap_or_default();
+        over.kind = Some("canopen".into());
+        over.simulated_drive = None;
+        if let Some(b) = bus {
+            over.bus = Some(b.into());
+        }
+        if node.is_some() {
+            over.node = node;
+        }
+        let base = profile.backend.clone().unwrap_or_default();
+        let place = |key: &str, _, m| {
+            let mut p = at.to_vec();
+            p.push(Key::from(key));
+            src.error_at(&p, m)
+        };
+        base.resolve(&over, profile, place)?
+            .ok_or_else(|| src.error_at(at, "no bus: give --bus sim:NAME"))
+    }
+
     /// This section with `over`'s keys over it, validated; None when
     /// simulated. `err(key, from_over, message)` places an error.
     pub fn resolve(

@@ -84,6 +84,41 @@ pub struct Options {
     /// Only these assisted conditions, comma-separated (default: all seven).
     #[arg(long, value_delimiter = ',')]
     pub conditions: Vec<String>,
+    /// The pendulum simulated directly, or over the wire: its EPOS2 over
+    /// CANopen on a virtual bus, played by `tonus can sim-drive`.
+    #[arg(long, value_enum, default_value_t = Backend::Direct)]
+    pub backend: Backend,
+}
+
+/// How the bench's pendulum is driven.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// The plant stepped in the driver.
+    Direct,
+    /// The EPOS2 over CANopen, simulated on a virtual bus.
+    Canopen,
+}
+
+impl Backend {
+    /// The trainer's `[trainer.backend]`, if not the profile's simulation.
+    fn table(self) -> Option<Table> {
+        match self {
+            Backend::Direct => None,
+            Backend::Canopen => Some(table([
+                ("kind", "canopen".into()),
+                ("bus", "sim:pendulum".into()),
+                ("node", 1.into()),
+                ("simulated_drive", true.into()),
+            ])),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Backend::Direct => "direct",
+            Backend::Canopen => "canopen",
+        }
+    }
 }
 
 /// One trial of a participant's sequence.
@@ -136,30 +171,28 @@ fn session(
     work: &Path,
     index: usize,
     sequence: &[String],
-    trial_s: f64,
+    (trial_s, backend): (f64, Backend),
 ) -> anyhow::Result<(Vec<Trial>, Columns)> {
     let (mass, length) = PARTICIPANTS[index];
     let profile = ctx.profile("elbow-pendulum.toml")?;
     let total_s = trial_s * sequence.len() as f64;
-    let file = SessionFile::of(
-        "assistance-bench",
-        Clock::Lockstep,
-        vec![
-            TrainerEntry::new(
-                &format!("p{index}"),
-                &profile.display().to_string(),
-                "assistance",
-            )
-            .behaviour_table(behaviour_table(&entries(&sequence[0], mass, length)))
-            .operator(table([
-                ("kind", "participant".into()),
-                ("body_mass_kg", mass.into()),
-                ("forearm_length_m", length.into()),
-                ("damping_ratio", DAMPING_RATIO.into()),
-                ("duration_s", total_s.into()),
-            ])),
-        ],
-    );
+    let mut trainer = TrainerEntry::new(
+        &format!("p{index}"),
+        &profile.display().to_string(),
+        "assistance",
+    )
+    .behaviour_table(behaviour_table(&entries(&sequence[0], mass, length)))
+    .operator(table([
+        ("kind", "participant".into()),
+        ("body_mass_kg", mass.into()),
+        ("forearm_length_m", length.into()),
+        ("damping_ratio", DAMPING_RATIO.into()),
+        ("duration_s", total_s.into()),
+    ]));
+    if let Some(wire) = backend.table() {
+        trainer = trainer.backend(wire);
+    }
+    let file = SessionFile::of("assistance-bench", Clock::Lockstep, vec![trainer]);
     let dir = work.join(format!("p{index}"));
     std::fs::create_dir_all(&dir)?;
     let base = format!("{}-asb{index}", ctx.namespace);
@@ -361,7 +394,7 @@ pub fn run(ctx: &Context, opts: &Options) -> anyhow::Result<ExitCode> {
             sequence.push(c.clone());
             sequence.push("off".into());
         }
-        let (trials, trace) = session(ctx, work, index, &sequence, opts.trial_s)?;
+        let (trials, trace) = session(ctx, work, index, &sequence, (opts.trial_s, opts.backend))?;
         let angle = &trace["position_rad"];
         let freq = an::movement_frequency(angle, 1000.0);
         let osc = replay_oscillator(angle, &trials, 15);
@@ -491,6 +524,7 @@ pub fn run(ctx: &Context, opts: &Options) -> anyhow::Result<ExitCode> {
             "{}",
             serde_json::json!({
                 "bench": "assistance",
+                "backend": opts.backend.name(),
                 "trial_s": opts.trial_s,
                 "agreements": agreements,
                 "tests": tests,
@@ -502,6 +536,7 @@ pub fn run(ctx: &Context, opts: &Options) -> anyhow::Result<ExitCode> {
         );
     } else {
         print_report(
+            opts.backend,
             &per_participant,
             agreements,
             tests,
@@ -573,6 +608,7 @@ pub fn run(ctx: &Context, opts: &Options) -> anyhow::Result<ExitCode> {
 }
 
 fn print_report(
+    backend: Backend,
     per: &[serde_json::Value],
     agreements: usize,
     tests: usize,
@@ -580,7 +616,13 @@ fn print_report(
     sensitivity: &serde_json::Value,
     outcomes: &serde_json::Value,
 ) {
-    println!("bench assistance (lockstep): the protocol of Sec. II-F with simulated participants");
+    println!(
+        "bench assistance (lockstep, {}): the protocol of Sec. II-F with simulated participants",
+        match backend {
+            Backend::Direct => "the pendulum simulated directly",
+            Backend::Canopen => "the pendulum's EPOS2 over CANopen, simulated on a virtual bus",
+        }
+    );
     for (i, p) in per.iter().enumerate() {
         println!(
             "  participant {} ({} kg, forearm {} m), order {}:",

@@ -7,7 +7,7 @@
 
 use crate::backend::CanopenBackend;
 use crate::plant::Sensors;
-use tonus_can::drive::{DriveLink, LinkConfig, Setpoint};
+use tonus_can::drive::{DriveLink, LinkConfig, Setpoint, Stage};
 use tonus_canopen::master::Cia402Drive;
 use tonus_device::{Device, JointLimits};
 use tonus_messages::{CommandMode, DeviceState, MotorCommand};
@@ -67,6 +67,10 @@ impl Device for CanopenPendulum {
             _ => Setpoint::Off,
         };
         self.link.send(setpoint);
+    }
+
+    fn set_stage(&mut self, stage: Stage) {
+        self.link.set_stage(stage);
     }
 
     fn read(&mut self, state: &mut DeviceState) {

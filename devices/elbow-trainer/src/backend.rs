@@ -111,6 +111,36 @@ impl JointEncoder {
 }
 
 impl BackendSection {
+    /// The backend a simulated drive plays (`tonus can sim-drive`): the
+    /// profile's `[backend]`, the keys at `at` of `src` over it (a
+    /// session's `[trainer.backend]`), then the command line's `bus` and
+    /// `drive_id` over those.
+    pub fn for_simulated_drive(
+        profile: &ElbowProfile,
+        src: &Source,
+        at: &[Key],
+        bus: Option<&str>,
+        drive_id: Option<u8>,
+    ) -> Result<CanBackend, ConfigError> {
+        let mut over: BackendSection = src.deserialize_at(at)?.unwrap_or_default();
+        over.kind = Some("c620".into());
+        over.simulated_drive = None;
+        if let Some(b) = bus {
+            over.bus = Some(b.into());
+        }
+        if drive_id.is_some() {
+            over.drive_id = drive_id;
+        }
+        let base = profile.backend.clone().unwrap_or_default();
+        let place = |key: &str, _, m| {
+            let mut p = at.to_vec();
+            p.push(Key::from(key));
+            src.error_at(&p, m)
+        };
+        base.resolve(&over, profile.sensors.joint_encoder_bits, place)?
+            .ok_or_else(|| src.error_at(at, "no bus: give --bus sim:NAME"))
+    }
+
     /// This section with `over`'s keys over it, validated; None when
     /// simulated. `err(key, from_over, message)` places an error.
     pub fn resolve(

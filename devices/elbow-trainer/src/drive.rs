@@ -24,7 +24,7 @@
 use crate::backend::{CanBackend, JointEncoder};
 use crate::plant::Sensors;
 use tonus_can::c620::C620;
-use tonus_can::drive::{DriveLink, Extra, LinkConfig, Setpoint};
+use tonus_can::drive::{DriveLink, Extra, LinkConfig, Setpoint, Stage};
 use tonus_can::{EFF_FLAG, Frame};
 use tonus_device::{Device, JointLimits};
 use tonus_messages::{CommandMode, DeviceState, MotorCommand};
@@ -140,6 +140,10 @@ impl Device for C620Elbow {
             _ => 0.0,
         };
         self.link.send(Setpoint::Current(nm * self.amps_per_nm));
+    }
+
+    fn set_stage(&mut self, stage: Stage) {
+        self.link.set_stage(stage);
     }
 
     fn read(&mut self, state: &mut DeviceState) {

@@ -1,7 +1,7 @@
 //! The simulated C620 and M3508 with the trainer's plant behind them, on a
-//! bus: `tonus can sim-motor`. It answers the drive's set-point frames with
-//! the drive's feedback frames and the elbow encoder's, quantized as the
-//! real ones report (the rotor's 13-bit angle, whole rpm, the current's
+//! bus: `tonus can sim-drive --kind c620`. It answers the drive's set-point
+//! frames with the drive's feedback frames and the elbow encoder's,
+//! quantized as the real ones report (the rotor's 13-bit angle, whole rpm, the current's
 //! 1/819.2 A, whole °C; the encoder's counts), so a session runs the
 //! hardware backend end to end on any machine.
 //!
@@ -14,6 +14,12 @@
 //!
 //! Faults a test can inject at a time of the plant: the drive falls silent,
 //! the bus goes off (an error frame, then silence), the motor overheats.
+//!
+//! Its own guard, in real time: once set-points have flowed, none for
+//! [`SimDrive::SETPOINT_TIMEOUT_S`] (a driver killed before it could send
+//! its zero) turns the current to zero, and the feedback says so. (Assumed:
+//! the C620's manual states no such timeout; check the drive on the bench
+//! before relying on it, and see the README's hardware section.)
 
 use crate::backend::CanBackend;
 use crate::examiner::Operator;
@@ -66,6 +72,8 @@ pub struct SimDrive {
     temperature_c: u8,
     injections: Vec<(Injection, f64)>,
     silent: bool,
+    /// Its own timeout ran out: the current is zero until a set-point.
+    timed_out: bool,
     /// Set-points taken, and the plant's periods stepped.
     pub setpoints: u64,
     /// Periods the plant advanced.
@@ -77,6 +85,9 @@ impl SimDrive {
     pub const HOT_C: u8 = 120;
     /// The temperature it reports otherwise (assumed: a motor at room temperature).
     pub const COLD_C: u8 = 30;
+    /// How long without a set-point, once they flowed, before it zeroes its
+    /// current on its own, s (assumed, as a drive configured for it).
+    pub const SETPOINT_TIMEOUT_S: f64 = 0.1;
 
     /// The simulated drive of `profile` with `operator` on the trainer's arm.
     pub fn new(profile: &ElbowProfile, operator: Operator, cfg: CanBackend) -> Self {
@@ -90,6 +101,7 @@ impl SimDrive {
             temperature_c: Self::COLD_C,
             injections: Vec::new(),
             silent: false,
+            timed_out: false,
             setpoints: 0,
             steps: 0,
         }
@@ -106,6 +118,7 @@ impl SimDrive {
             Some(raw) => {
                 self.setpoint_a = c620::amps_from_raw(raw);
                 self.setpoints += 1;
+                self.timed_out = false;
                 true
             }
             None => false,
@@ -149,7 +162,11 @@ impl SimDrive {
             drive: self.cfg.drive_id,
             angle: rotor_counts.rem_euclid(f64::from(c620::COUNTS_PER_TURN)) as u16,
             speed_rpm: rpm.clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16,
-            current: c620::raw_from_amps(m.drive_torque / self.nm_per_amp),
+            current: if self.timed_out {
+                0
+            } else {
+                c620::raw_from_amps(m.drive_torque / self.nm_per_amp)
+            },
             temperature_c: self.temperature_c,
         };
         bus.send(&fb.encode())
@@ -194,6 +211,15 @@ impl SimDrive {
             // The probe's set-point alone does not start the person.
             if self.setpoints > 1 && k - last_setpoint < 3 {
                 self.advance(period_s);
+            }
+            let quiet_s = (k - last_setpoint) as f64 * period_s;
+            if self.setpoints > 1 && !self.timed_out && quiet_s >= Self::SETPOINT_TIMEOUT_S {
+                self.setpoint_a = 0.0;
+                self.timed_out = true;
+                eprintln!(
+                    "sim-drive: no set-point for {:.0} ms: the drive's own timeout, current zero",
+                    quiet_s * 1e3
+                );
             }
             self.report(bus)?;
         }

@@ -24,6 +24,7 @@
 //! trainer's joint encoder shares the C620's bus).
 
 use crate::{Bus, BusError, Frame};
+pub use tonus_device::Stage;
 use tonus_ipc::clock::monotonic_ns;
 
 /// In lockstep, the longest a period waits for the simulated drive's
@@ -46,6 +47,9 @@ pub enum Setpoint {
     /// Nothing may move: zero current, or the stage disabled (what the
     /// drive does is [`Drive::send`]'s to say).
     Off,
+    /// Stop as the drive stops on its own (CiA 402's quick stop), then
+    /// off; a drive without one: [`Setpoint::Off`].
+    QuickStop,
 }
 
 impl Setpoint {
@@ -196,6 +200,8 @@ pub struct DriveLink {
     ramp_cycles: u64,
     /// Over-temperature: periods of the ramp down left.
     derate: Option<u64>,
+    /// Where the driver wants the power stage.
+    stage: Stage,
     fault: Option<Fault>,
     received: u64,
     ignored: u64,
@@ -221,6 +227,7 @@ impl DriveLink {
             timeout_cycles: ((cfg.feedback_timeout_s / period).round() as u64).max(1),
             ramp_cycles: ((cfg.fault_ramp_s / period).round() as u64).max(1),
             derate: None,
+            stage: Stage::Enabled,
             fault: None,
             received: 0,
             ignored: 0,
@@ -260,13 +267,22 @@ impl DriveLink {
         self.drive.feedback()
     }
 
+    /// Puts the power stage where the driver wants it ([`Stage`]): from
+    /// the next period, `Disabled` sends [`Setpoint::Off`] and `QuickStop`
+    /// [`Setpoint::QuickStop`] whatever the device asks. The link starts
+    /// `Enabled`, as the drive's start left it.
+    pub fn set_stage(&mut self, stage: Stage) {
+        self.stage = stage;
+    }
+
     /// Sends this period's set-point: [`Setpoint::Off`] once a fault is
-    /// latched, scaled down during an over-temperature ramp.
+    /// latched or while the stage is disabled, scaled down during an
+    /// over-temperature ramp.
     pub fn send(&mut self, setpoint: Setpoint) {
-        let mut s = if self.fault.is_some() {
-            Setpoint::Off
-        } else {
-            setpoint
+        let mut s = match (&self.fault, self.stage) {
+            (Some(_), _) | (None, Stage::Disabled) => Setpoint::Off,
+            (None, Stage::QuickStop) => Setpoint::QuickStop,
+            (None, Stage::Enabled) => setpoint,
         };
         if let Some(left) = self.derate {
             s = s.scaled(left as f64 / self.ramp_cycles as f64);

@@ -469,6 +469,12 @@ impl Drive for Cia402Drive {
             (true, Some(s)) => cia402::toward(s, State::OperationEnabled)
                 .map_or(Command::EnableOperation.controlword(), Command::controlword),
             (true, None) => Command::Shutdown.controlword(),
+            // Transition 11, from where the drive stops on its own.
+            (false, Some(State::OperationEnabled | State::QuickStopActive))
+                if setpoint == Setpoint::QuickStop =>
+            {
+                Command::QuickStop.controlword()
+            }
             (false, _) => Command::DisableVoltage.controlword(),
         };
         if on {

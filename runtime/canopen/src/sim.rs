@@ -397,6 +397,22 @@ mod tests {
         d.send(&mut w, Setpoint::Position(0.0)).unwrap();
         pump(&mut d, &mut w);
         assert_eq!(w.node.state(), State::OperationEnabled);
+        // A quick stop: controlword 0x0002 (transition 11); the simulated
+        // drive brakes at once and disables itself (12, option code 2).
+        d.send(&mut w, Setpoint::QuickStop).unwrap();
+        pump(&mut d, &mut w);
+        assert_eq!(w.log[w.log.len() - 2].bytes()[..2], [0x02, 0]);
+        assert_eq!(w.node.transitions[w.node.transitions.len() - 2..], [11, 12]);
+        assert_eq!(w.node.state(), State::SwitchOnDisabled);
+        // A quick stop of a drive that is not enabled: disable voltage.
+        d.send(&mut w, Setpoint::QuickStop).unwrap();
+        pump(&mut d, &mut w);
+        assert_eq!(w.log[w.log.len() - 2].bytes()[..2], [0, 0]);
+        for _ in 0..2 {
+            d.send(&mut w, Setpoint::Position(0.0)).unwrap();
+            pump(&mut d, &mut w);
+        }
+        assert_eq!(w.node.state(), State::OperationEnabled);
         // The way out: disable voltage, then SYNC.
         d.stop(&mut w);
         assert_eq!(w.log[w.log.len() - 2].bytes()[..2], [0, 0]);

@@ -549,6 +549,13 @@ impl TrainerEntry {
         self
     }
 
+    /// `[trainer.backend]`: the device's hardware backend over the
+    /// profile's, as the device's schema names it (`kind` and its keys).
+    pub fn backend(mut self, backend: toml::Table) -> Self {
+        self.backend = Some(backend);
+        self
+    }
+
     /// The behaviour's parameters, beside its `name`.
     pub fn behaviour_table(mut self, parameters: toml::Table) -> Self {
         self.behaviour.extend(parameters);

@@ -124,6 +124,20 @@ impl JointLimits {
     }
 }
 
+/// Where the driver wants a device's power stage (ros2_control's
+/// activate and deactivate; CiA 402's enable operation, disable voltage
+/// and quick stop).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// The drives follow the commands.
+    Enabled,
+    /// Nothing drives the joints: a drive's power stage off, zero current.
+    Disabled,
+    /// Stop where it is, as the drive stops on its own (CiA 402's quick
+    /// stop), then off: the loop is ending on a fault.
+    QuickStop,
+}
+
 /// The plant the driver owns: a simulation (with its operator) or hardware.
 /// It lives in the driver's thread (a bus port is not `Send`).
 pub trait Device {
@@ -136,6 +150,14 @@ pub trait Device {
 
     /// Reads the sensors: fills the joint fields of `state` (not the header).
     fn read(&mut self, state: &mut DeviceState);
+
+    /// Puts the power stage where the driver wants it, when that changes:
+    /// `Enabled` when its output turns on (the start, a release),
+    /// `Disabled` when it turns off (an e-stop, a stop, a latched fault,
+    /// the end), `QuickStop` when the loop ends on the device's fault. Until
+    /// `Enabled` a device drives nothing, whatever [`Device::step`] is
+    /// given. A simulation has no stage: its commands say it all.
+    fn set_stage(&mut self, _stage: Stage) {}
 
     /// A fault of the hardware seen in the last [`Device::read`] (no
     /// feedback, a bus error, over-temperature): the driver turns the output

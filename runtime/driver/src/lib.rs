@@ -33,7 +33,7 @@ use anyhow::bail;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tonus_config::Clock;
-use tonus_device::{Device, Session, Trainer};
+use tonus_device::{Device, Session, Stage, Trainer};
 
 use tonus_ipc::clock::{Periodic, monotonic_ns};
 use tonus_ipc::{Namespace, signals, topics};
@@ -122,6 +122,8 @@ enum Ending {
 struct Unit {
     id: String,
     device: Box<dyn Device>,
+    /// Where the device's power stage was last asked to be.
+    stage: Stage,
     limits: Vec<tonus_device::JointLimits>,
     joints: usize,
     state_pub: tonus_ipc::Publisher<DeviceState>,
@@ -195,7 +197,7 @@ impl Unit {
         let ns = Namespace::trainer(base, &trainer.id)?;
         let node = ns.node("driver")?;
         let dt = section.period_s();
-        let unit = Unit {
+        let mut unit = Unit {
             id: trainer.id.clone(),
             device,
             joints,
@@ -255,7 +257,10 @@ impl Unit {
             max_gap_ns: 0,
             recorder_wait_ns: 0,
             limits,
+            stage: Stage::Disabled,
         };
+        // Off until the output turns on.
+        unit.device.set_stage(Stage::Disabled);
         Ok((unit, node))
     }
 
@@ -379,6 +384,17 @@ impl Unit {
             }
             self.applied = self.output_of(output);
             bumper(&mut self.applied, &self.state, &self.limits);
+            // The power stage follows the output: on while it drives
+            // (ramping up, active, fading after a trip), off otherwise.
+            let stage = match output {
+                Output::Scaled(_) => Stage::Enabled,
+                Output::Fading(left) if left > 0.0 => Stage::Enabled,
+                _ => Stage::Disabled,
+            };
+            if stage != self.stage {
+                self.device.set_stage(stage);
+                self.stage = stage;
+            }
             if let Some(l) = self.latches.last_mut().filter(|l| l.cycle == k) {
                 l.effort = self.applied.effort[..joints]
                     .iter()
@@ -420,6 +436,9 @@ impl Unit {
         if let Some(impossible) = fault {
             // Nothing can control this device: output off now, latched, and
             // its loop ends; the others see the last real state, faulted.
+            // The drive stops as it stops on its own, then is disabled.
+            self.device.set_stage(Stage::QuickStop);
+            self.stage = Stage::QuickStop;
             self.device.step(&off_command(joints), 0.0);
             self.safety.latch_device_fault();
             self.state = last_good;
@@ -517,6 +536,7 @@ impl Unit {
     fn finish(mut self, end: &LoopEnd) -> anyhow::Result<DriverReport> {
         self.safety.finish();
         // Output off, and say so.
+        self.device.set_stage(Stage::Disabled);
         self.device.step(&off_command(self.joints), 0.0);
         // Described off the loop, now that it has ended.
         let device_fault = self.device_fault.take().map(|(cycle, impossible)| {

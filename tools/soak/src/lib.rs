@@ -483,7 +483,10 @@ impl Soak {
                 }
             }
             let due = w.swap.is_none() && now >= w.next_swap && now < self.quiet_from;
-            if due && (i > 0 || victim_free) {
+            // The victim's swaps wait while a fault holds it (its host
+            // restarting, the safe behaviour in charge): no host would
+            // answer them.
+            if due && (i > 0 || (victim_free && w.normal())) {
                 let gap = self.rng.uniform(SWAP_EVERY_S.0, SWAP_EVERY_S.1);
                 self.watched[i].next_swap = now + Duration::from_secs_f64(gap);
                 self.start_swap(i)?;
@@ -1037,8 +1040,15 @@ fn soak(
         }
         // A fault goes into a victim that is running normally: one injected
         // while the machine's last stall still holds its output off (the
-        // driver waiting to be re-enabled) would find nothing to trip.
-        if o.chaos && now >= next_chaos && now < soak.quiet_from && soak.watched[0].normal() {
+        // driver waiting to be re-enabled) would find nothing to trip. And
+        // not into a swap in flight: a behaviour host killed under it
+        // would leave the swap unanswered.
+        if o.chaos
+            && now >= next_chaos
+            && now < soak.quiet_from
+            && soak.watched[0].swap.is_none()
+            && soak.watched[0].normal()
+        {
             if deck.is_empty() {
                 deck = CHAOS.to_vec();
                 round += 1;
