@@ -11,7 +11,7 @@ use common::{Sandbox, json};
 #[test]
 fn the_protocol_confirms_the_papers_predictions() {
     // The whole protocol (five participants, the seven conditions, each
-    // between trials without assistance), with 20 s trials instead of 60.
+    // between trials without assistance), with 15 s trials instead of 60.
     let sb = Sandbox::new("assist");
     let plots = sb.dir.join("plots");
     let out = sb.run(&[
@@ -20,7 +20,7 @@ fn the_protocol_confirms_the_papers_predictions() {
         "--participants",
         "5",
         "--trial-s",
-        "20",
+        "15",
         "--json",
         "--plots",
         plots.to_str().unwrap(),
@@ -42,7 +42,7 @@ fn the_protocol_confirms_the_papers_predictions() {
         // cross-fade at 15 ms a step), 7 × 15 = 105 cycles after the first
         // step at or after the boundary, whatever the machine's load.
         for (j, t) in trials.iter().enumerate().skip(1) {
-            let first_step = (20_000 * j as u64).div_ceil(15) * 15;
+            let first_step = (15_000 * j as u64).div_ceil(15) * 15;
             let start = t["start_s"].as_f64().unwrap();
             assert!(
                 (start - (first_step + 105) as f64 * 1e-3).abs() < 1e-9,

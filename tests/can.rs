@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::bus::{dump, started, stop, stop_dump};
+use common::bus::{dump, kill_the_driver, started, stop, stop_dump};
 use common::{EXAMINER, Sandbox, elbow_profile, json, root, stderr};
 use std::process::{Child, Stdio};
 
@@ -405,4 +405,49 @@ fn bench_loop_prints_the_wire_beside_the_direct_simulation() {
     assert!(received > 1500, "{v}");
     assert!(v["direct"]["device_step_us_per_cycle"].as_f64().unwrap() > 0.0);
     assert!(v["rmse_nm"].as_f64().unwrap() > 0.0 && v["direct"]["rmse_nm"].as_f64().unwrap() > 0.0);
+}
+
+/// A driver killed (SIGKILL: no last zero set-point) leaves its C620 with
+/// the last current and no one commanding it; the drive's own timeout
+/// zeroes it. In real time, the drive on its own clock.
+#[test]
+fn a_killed_driver_leaves_the_drive_to_its_own_timeout() {
+    let sb = Sandbox::new("cankill");
+    let s = sb.write(
+        "kill.toml",
+        &format!(
+            "[session]\nname = \"kill\"\nclock = \"realtime\"\n\n[[trainer]]\nid = \"elbow-1\"\nprofile = \"{}\"\n\n[trainer.backend]\nkind = \"c620\"\nbus = \"sim:ck\"\nanswer_timeout_s = 5.0\n\n[trainer.behaviour]\nname = \"spasticity\"\nmuscle = \"biceps\"\nmas = \"1+\"\n\n[trainer.operator]\n{EXAMINER}",
+            elbow_profile().display()
+        ),
+    );
+    let drive = sb
+        .tonus()
+        .args([
+            "can",
+            "sim-drive",
+            "--kind",
+            "c620",
+            "--trainer",
+            "elbow-1",
+            "--session",
+        ])
+        .arg(&s)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let drive = started(drive, false, "ready: C620 drive").0;
+    let err = kill_the_driver(&sb, &s, "elbow-1", drive);
+    let line = err
+        .lines()
+        .find(|l| l.contains("the drive's own timeout, current zero"))
+        .unwrap_or_else(|| panic!("no timeout in: {err}"));
+    // Its 100 ms, as the drive counts them on its own 1 kHz clock.
+    let ms: f64 = line
+        .split("for ")
+        .nth(1)
+        .and_then(|r| r.split(" ms").next())
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!((100.0..=101.0).contains(&ms), "{line}");
 }

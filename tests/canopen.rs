@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::bus::{dump, started, stop, stop_dump};
+use common::bus::{dump, kill_the_driver, started, stop, stop_dump};
 use common::{Sandbox, json, root, stderr};
 use std::process::{Child, Stdio};
 
@@ -414,7 +414,6 @@ fn bench_loop_prints_the_canopen_wire_beside_the_direct_simulation() {
 /// (EMCY 0x8250), as a drive configured for it does. In real time, the
 /// drive on its own clock.
 #[test]
-#[ignore = "passes alone, but beside other tests its session is sometimes not listed by status within 20 s; not yet understood (issue 34)"]
 fn a_killed_driver_leaves_the_drive_to_its_own_timeout() {
     let sb = Sandbox::new("cokill");
     let profile = root().join("profiles/elbow-pendulum.toml");
@@ -441,19 +440,8 @@ fn a_killed_driver_leaves_the_drive_to_its_own_timeout() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut drive = started(drive, false, "ready: EPOS2 node").0;
-    let run = sb.spawn_run(&s, 600, &[]);
-    common::status_when(&sb, "pendulum", |t| t["state"] == "active");
-    let driver = common::node_pid(&sb, "pendulum", "driver");
-    tonus_fault_injection::kill(driver, libc::SIGKILL);
-    // The session ends without its driver; the drive goes on, uncommanded.
-    let _ = run.wait_with_output();
-    std::thread::sleep(std::time::Duration::from_millis(300));
-    // SAFETY: a signal to our own child.
-    unsafe { libc::kill(drive.id() as i32, libc::SIGTERM) };
-    let mut err = String::new();
-    std::io::Read::read_to_string(&mut drive.stderr.take().unwrap(), &mut err).unwrap();
-    drive.wait().unwrap();
+    let drive = started(drive, false, "ready: EPOS2 node").0;
+    let err = kill_the_driver(&sb, &s, "pendulum", drive);
     let line = err
         .lines()
         .find(|l| l.contains("RPDO timeout (EMCY 0x8250), stage off"))
@@ -481,4 +469,116 @@ fn the_session_runs_over_socketcan_vcan0() {
     let t = &v["trainers"][0];
     assert_eq!(t["driver"]["cycles"], 3000, "{t}");
     assert!(t["driver"]["device_fault"].is_null(), "{t}");
+}
+
+/// The shipped CANopen session as a user runs it (real time, the
+/// supervisor starting the simulated EPOS2), e-stopped and released: the
+/// driver disables the drive's power stage for the e-stop (disable
+/// voltage), walks it back through CiA 402's states for the release
+/// (shutdown, then enable operation), and disables it on the way out.
+#[test]
+fn an_estop_disables_the_drive_and_a_release_enables_it_again() {
+    let sb = Sandbox::new("coestop");
+    let bus = dump(&sb, "pendulum");
+    let shipped = root().join("profiles/sessions/elbow-assistance-canopen.toml");
+    let run = sb.spawn_run(&shipped, 600, &[]);
+    common::status_when(&sb, "pendulum", |t| t["state"] == "active");
+    let ok = |out: std::process::Output| {
+        assert!(out.status.success(), "{}", stderr(&out));
+        String::from_utf8_lossy(&out.stdout).to_string()
+    };
+    ok(sb.run(&["estop", "--trainer", "pendulum"]));
+    common::status_when(&sb, "pendulum", |t| t["state"] == "fault");
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let said = ok(sb.run(&["estop", "--trainer", "pendulum", "--release"]));
+    assert!(said.contains("released"), "{said}");
+    common::status_when(&sb, "pendulum", |t| t["state"] == "active");
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let v = common::interrupt(run);
+    let frames = stop_dump(bus);
+    let d = &v["trainers"][0]["driver"];
+    assert_eq!(d["estops"], 1, "{d}");
+    assert!(d["device_fault"].is_null(), "{d}");
+    // The controlwords the driver sent, each run of one value once.
+    let mut words: Vec<u16> = Vec::new();
+    for l in &frames {
+        let Some(w) = l
+            .split("node 1 RPDO1: 6040.00 = ")
+            .nth(1)
+            .and_then(|r| r.split(',').next())
+            .and_then(|n| n.trim().parse().ok())
+        else {
+            continue;
+        };
+        if words.last() != Some(&w) {
+            words.push(w);
+        }
+    }
+    // 15 enable operation, 0 disable voltage, 6 shutdown.
+    let release = [15, 0, 6, 15];
+    assert!(
+        words.windows(4).any(|w| w == release),
+        "no e-stop and release in the controlwords {words:?}"
+    );
+    assert_eq!(words.last(), Some(&0), "{words:?}");
+}
+
+/// `tonus bench assistance` over the wire against the same bench simulated
+/// directly, a participant through every condition (10 s trials): every
+/// Table I direction the same, each trial's movement frequency and the
+/// oscillator's estimate of it within 0.1 %, the sensitivities within 5 %.
+#[test]
+fn bench_assistance_over_canopen_keeps_every_direction_and_sensitivity() {
+    let sb = Sandbox::new("coassistb");
+    let bench = |backend: &str| {
+        json(&sb.run(&[
+            "bench",
+            "assistance",
+            "--participants",
+            "1",
+            "--trial-s",
+            "10",
+            "--backend",
+            backend,
+            "--json",
+        ]))
+    };
+    let (w, d) = (bench("canopen"), bench("direct"));
+    assert_eq!(
+        (w["backend"].as_str(), d["backend"].as_str()),
+        (Some("canopen"), Some("direct"))
+    );
+    let (pw, pd) = (&w["participants"][0], &d["participants"][0]);
+    let (cw, cd) = (
+        pw["comparisons"].as_array().unwrap(),
+        pd["comparisons"].as_array().unwrap(),
+    );
+    assert_eq!(cd.len(), 9, "{d}");
+    for (a, b) in cw.iter().zip(cd) {
+        assert_eq!(
+            (&a["a"], &a["b"], &a["observed"]),
+            (&b["a"], &b["b"], &b["observed"])
+        );
+    }
+    assert_eq!(w["agreements"], d["agreements"]);
+    let (tw, td) = (
+        pw["trials"].as_array().unwrap(),
+        pd["trials"].as_array().unwrap(),
+    );
+    assert_eq!(tw.len(), 15);
+    let close = |a: &serde_json::Value, b: &serde_json::Value, key: &str, rel: f64| {
+        let (x, y) = (a[key].as_f64().unwrap(), b[key].as_f64().unwrap());
+        assert!(
+            (x - y).abs() <= rel * y.abs(),
+            "{key}: over the wire {x}, direct {y}"
+        );
+    };
+    for (a, b) in tw.iter().zip(td) {
+        assert_eq!(a["condition"], b["condition"]);
+        close(a, b, "median_frequency_rad_s", 1e-3);
+        close(a, b, "oscillator_median_rad_s", 1e-3);
+    }
+    for key in ["s_l", "s_i", "s_b"] {
+        close(&w["sensitivity"], &d["sensitivity"], key, 0.05);
+    }
 }

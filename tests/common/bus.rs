@@ -58,3 +58,60 @@ pub fn stop(mut child: Child) {
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     child.wait().unwrap();
 }
+
+/// Stops a background `tonus` (SIGTERM) whose stderr is piped: what it said.
+pub fn stop_saying(mut child: Child) -> String {
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let mut said = String::new();
+    if let Some(mut err) = child.stderr.take() {
+        err.read_to_string(&mut said).unwrap();
+    }
+    child.wait().unwrap();
+    said
+}
+
+/// Runs `session` in real time beside its simulated drive `drive` (a
+/// `tonus can sim-drive` that has said it is ready, its stderr piped),
+/// kills the driver of trainer `id` once it is active, and returns what
+/// the drive said on stderr, stopped 300 ms after the session ended.
+pub fn kill_the_driver(sb: &Sandbox, session: &std::path::Path, id: &str, drive: Child) -> String {
+    let mut run = sb.spawn_run(session, 600, &[]);
+    // Until the trainer is active; a session that ends first says why.
+    let start = std::time::Instant::now();
+    loop {
+        if run.try_wait().unwrap().is_some() {
+            let out = run.wait_with_output().unwrap();
+            let said = stop_saying(drive);
+            panic!(
+                "the session ended ({}) before {id} was active: {}\nthe drive: {said}",
+                out.status,
+                super::stderr(&out)
+            );
+        }
+        let out = sb.run(&["status", "--json"]);
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
+        let trainers = v["trainers"].as_array().cloned().unwrap_or_default();
+        if trainers
+            .iter()
+            .any(|t| t["id"] == id && t["state"] == "active")
+        {
+            break;
+        }
+        if start.elapsed() > std::time::Duration::from_secs(30) {
+            let _ = run.kill();
+            let out = run.wait_with_output().unwrap();
+            let said = stop_saying(drive);
+            panic!(
+                "{id} not active within 30 s: {v}\nthe session: {}\nthe drive: {said}",
+                super::stderr(&out)
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let driver = super::node_pid(sb, id, "driver");
+    tonus_fault_injection::kill(driver, libc::SIGKILL);
+    // The session ends without its driver; the drive goes on, uncommanded.
+    let _ = run.wait_with_output();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    stop_saying(drive)
+}
