@@ -229,6 +229,26 @@ fn a_drive_id_that_never_answers_refuses_to_start_and_names_the_bus_and_the_id()
         err.contains("no C620 drive 2 answers on sim:t3 (no frame 0x202 within 0.1 s)"),
         "{err}"
     );
+    // Beside a trainer that runs, the same: the run fails and says which
+    // trainer did not run, the other ran whole.
+    let s = session(&sb, "sim:t3", "drive_id = 2\nanswer_timeout_s = 0.1", true);
+    let drive = sim_motor(&sb, &s, &["--drive-id", "1"]);
+    let out = sb.run(&["run", s.to_str().unwrap(), "--json"]);
+    stop(drive);
+    let err = stderr(&out);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("no C620 drive 2 answers on sim:t3"), "{err}");
+    assert!(
+        err.contains("elbow-1: its driver left no report, so the trainer did not run"),
+        "{err}"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["trainers"][0]["driver"].is_null(), "{v}");
+    assert!(
+        v["trainers"][1]["driver"]["cycles"].as_u64().unwrap() > 0,
+        "{v}"
+    );
+    assert!(v["trainers"][1]["driver"]["device_fault"].is_null(), "{v}");
 }
 
 #[test]

@@ -1221,6 +1221,14 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
                 &t.profile.limits(),
             ));
         }
+        // Beside trainers that ran, one whose driver never reported (its
+        // device did not open) did not run: not a session complete.
+        if summary.driver.is_none() {
+            problems.push(format!(
+                "{}: its driver left no report, so the trainer did not run (its error is above)",
+                summary.id
+            ));
+        }
         trainers.push(summary);
     }
     drop(ports);
