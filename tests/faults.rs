@@ -632,3 +632,110 @@ fn group_estop_turns_only_its_trainer_off_within_one_cycle() {
     let mate = mate(&r).driver.as_ref().expect("the mate's driver report");
     assert_eq!(mate.estops, 0);
 }
+
+/// An over-speed trip waits for a person: the elbow's speed limit lowered
+/// under the examiner's stretch, the output stays off past the
+/// supervisor's 300 ms re-enable until `tonus estop --release`, and its
+/// incident says what it was. With the profile's opt-in the supervisor
+/// re-enables it as after a watchdog trip.
+#[test]
+fn an_overspeed_stays_off_until_released_unless_the_profile_opts_in() {
+    let sb = Sandbox::new("overspeed");
+    let profile = |opt_in: bool| {
+        let text = std::fs::read_to_string(elbow_profile()).unwrap();
+        let text = text
+            .replacen(
+                "velocity_limit_deg_s = 720.0",
+                "velocity_limit_deg_s = 40.0",
+                1,
+            )
+            .replacen(
+                "reenable_after_overspeed = false",
+                &format!("reenable_after_overspeed = {opt_in}"),
+                1,
+            );
+        assert!(text.contains("velocity_limit_deg_s = 40.0"));
+        let name = format!("elbow-{opt_in}.toml");
+        sb.write(&name, &text)
+    };
+    let session = |opt_in: bool| {
+        sb.write(
+            &format!("os-{opt_in}.toml"),
+            &format!(
+                "[session]\nname = \"overspeed\"\nclock = \"realtime\"\n\n[[trainer]]\nid = \"elbow-1\"\nprofile = \"{}\"\n[trainer.behaviour]\nname = \"lead-pipe\"\n[trainer.operator]\n{}",
+                profile(opt_in).display(),
+                common::EXAMINER.replace("repetitions = 2", "repetitions = 1")
+            ),
+        )
+    };
+    let incidents = |v: &serde_json::Value| -> Vec<(String, String)> {
+        v["incidents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|i| {
+                (
+                    i["what"].as_str().unwrap().into(),
+                    i["action"].as_str().unwrap().into(),
+                )
+            })
+            .collect()
+    };
+    const WHAT: &str = "over-speed: a joint moved faster than the profile allows";
+    // By default: off, and still off well past the supervisor's 300 ms
+    // (and past the examiner's one stretch: the arm at rest, a release
+    // does not trip again).
+    let run = sb.spawn_run(&session(false), 600, &[]);
+    common::status_when(&sb, "elbow-1", |t| t["state"] == "fault");
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    common::status_when(&sb, "elbow-1", |t| t["state"] == "fault");
+    let out = sb.run(&["estop", "--trainer", "elbow-1", "--release"]);
+    let said = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success() && said.contains("released"),
+        "{said}{}",
+        common::stderr(&out)
+    );
+    let v = interrupted(run);
+    let d = &v["trainers"][0]["driver"];
+    assert!(d["overspeed_trips"].as_u64().unwrap() >= 1, "{d}");
+    assert!(d["enables"].as_u64().unwrap() >= 1, "{d}");
+    let seen = incidents(&v);
+    assert!(
+        seen.iter()
+            .any(|(w, a)| w == WHAT && a.starts_with("output off until a person releases it")),
+        "{seen:?}"
+    );
+    assert!(
+        !seen
+            .iter()
+            .any(|(w, a)| w == WHAT && a.starts_with("re-enabled")),
+        "{seen:?}"
+    );
+    // Opted in: re-enabled by the supervisor, and said so.
+    let run = sb.spawn_run(&session(true), 600, &[]);
+    common::status_when(&sb, "elbow-1", |t| t["state"] == "fault");
+    let reenabled = tonus_fault_injection::wait(std::time::Duration::from_secs(10), || {
+        let out = sb.run(&["status", "--json"]);
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
+        v["trainers"][0]["state"] == "active"
+    });
+    assert!(reenabled.is_some(), "never re-enabled");
+    let v = interrupted(run);
+    let seen = incidents(&v);
+    assert!(
+        seen.iter()
+            .any(|(w, a)| w == WHAT && a == "re-enabled (the profile's reenable_after_overspeed)"),
+        "{seen:?}"
+    );
+}
+
+/// Interrupts a run (SIGINT) and reads its summary, whether or not it
+/// exits 0 (a run that was off most of the time says so, exit 1).
+fn interrupted(child: std::process::Child) -> serde_json::Value {
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", common::stderr(&out)))
+}

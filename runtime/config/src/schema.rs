@@ -31,6 +31,12 @@ pub struct DeviceSection {
     /// failure); 0: only an enable request brings it back.
     #[serde(default = "default_watchdog_resume_s")]
     pub watchdog_resume_s: NonNegative,
+    /// After an over-speed trip (a joint faster than its limit), the
+    /// supervisor re-enables the driver as after a command-watchdog trip;
+    /// false (the default): the output stays off until a person releases
+    /// it (`tonus estop --release`, the station).
+    #[serde(default)]
+    pub reenable_after_overspeed: bool,
     /// Folders (relative to the profile) whose plugins this robot's trainers may load.
     #[serde(default)]
     pub plugin_dirs: Vec<String>,

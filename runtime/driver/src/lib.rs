@@ -525,6 +525,8 @@ impl Unit {
         self.hb.effort_peak = self.effort_peak[0];
         self.hb.flags = if self.safety.estopped() {
             Heartbeat::FLAG_ESTOPPED
+        } else if self.safety.overspeed_latched() {
+            Heartbeat::FLAG_OVERSPEED
         } else {
             0
         };

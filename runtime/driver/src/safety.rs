@@ -106,6 +106,8 @@ pub struct Safety {
     state: DriverState,
     since: u64,
     estopped: bool,
+    /// The last trip was an over-speed.
+    overspeed_latched: bool,
     last_fresh_seq: Option<u64>,
     last_fresh_ns: Option<u64>,
     open: Option<Open>,
@@ -140,6 +142,7 @@ impl Safety {
             state: DriverState::Enabling,
             since: 0,
             estopped: false,
+            overspeed_latched: false,
             last_fresh_seq: None,
             last_fresh_ns: None,
             open: None,
@@ -165,6 +168,11 @@ impl Safety {
     /// Latched by an e-stop (only an enable request leaves it).
     pub fn estopped(&self) -> bool {
         self.estopped
+    }
+
+    /// Whether the latched fault is an over-speed trip.
+    pub fn overspeed_latched(&self) -> bool {
+        self.state == DriverState::FaultLatched && self.overspeed_latched
     }
 
     /// The state the last fresh command was computed from.
@@ -210,6 +218,7 @@ impl Safety {
             DriverRequest::Enable if self.state == DriverState::FaultLatched => {
                 self.state = DriverState::Enabling;
                 self.estopped = false;
+                self.overspeed_latched = false;
                 self.since = k;
                 self.enables += 1;
                 // Only commands from now on count as fresh.
@@ -244,6 +253,7 @@ impl Safety {
             };
             self.went_off(k, cause, i.controller_pid);
             self.state = DriverState::FaultLatched;
+            self.overspeed_latched = cause == Cause::Overspeed;
             self.since = k;
             tripped = true;
         }
@@ -733,6 +743,18 @@ mod tests {
         run(&mut s, 301, 600, true);
         assert_eq!(s.state(), DriverState::FaultLatched);
         assert_eq!(s.intervals()[0].cause, Cause::Overspeed);
+        // Said as an over-speed latch until the enable request.
+        assert!(s.overspeed_latched() && !s.estopped());
+        let mut enable = inputs(true);
+        enable.request = DriverRequest::Enable;
+        s.cycle(600, &enable);
+        assert!(!s.overspeed_latched());
+        assert_eq!(s.state(), DriverState::Enabling);
+        // A watchdog trip is not one.
+        run(&mut s, 601, 700, true);
+        run(&mut s, 700, 800, false);
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        assert!(!s.overspeed_latched());
     }
 
     #[test]

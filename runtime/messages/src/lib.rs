@@ -335,6 +335,9 @@ impl Heartbeat {
     /// The role's loop has ended and its output is off: it is writing its
     /// report and closing its ports, then exits.
     pub const FLAG_ENDED: u32 = 8;
+    /// Driver: the latched fault is an over-speed trip (a person releases
+    /// it, unless the profile lets the supervisor re-enable it).
+    pub const FLAG_OVERSPEED: u32 = 16;
 }
 
 #[cfg(test)]

@@ -338,6 +338,10 @@ struct TrainerRun {
     primed_driver: u32,
     enable_after_controller: bool,
     latched_since: Option<Instant>,
+    /// The profile lets an over-speed latch be re-enabled as a watchdog's.
+    reenable_overspeed: bool,
+    /// This over-speed latch is in the incidents.
+    overspeed_told: bool,
     last_host_status: HostStatus,
     /// The last heartbeat of each role.
     last_hb: PerRole<Heartbeat>,
@@ -630,6 +634,8 @@ fn open_trainer(
         primed_driver: 0,
         enable_after_controller: false,
         latched_since: None,
+        reenable_overspeed: t.profile.device().reenable_after_overspeed,
+        overspeed_told: false,
         last_host_status: HostStatus::default(),
         last_hb: PerRole::default(),
         restarts: 0,
@@ -1707,6 +1713,26 @@ fn reenable(
     let latched = DriverState::from_u32(driver.state) == DriverState::FaultLatched
         && driver.flags & Heartbeat::FLAG_ESTOPPED == 0
         && run.pids.driver != 0;
+    let overspeed = latched && driver.flags & Heartbeat::FLAG_OVERSPEED != 0;
+    const OVERSPEED: &str = "over-speed: a joint moved faster than the profile allows";
+    if !overspeed {
+        run.overspeed_told = false;
+    }
+    if overspeed && !run.reenable_overspeed {
+        // A person looks at the trainee before the output comes back.
+        if !run.overspeed_told {
+            run.overspeed_told = true;
+            incidents.push(Incident::new(
+                Seen::now(session_started),
+                &run.id,
+                "driver",
+                OVERSPEED,
+                "output off until a person releases it (tonus estop --release, the station)",
+            ));
+        }
+        run.latched_since = None;
+        return;
+    }
     match (latched, run.latched_since) {
         (true, None) => run.latched_since = Some(now),
         (false, _) => run.latched_since = None,
@@ -1720,12 +1746,23 @@ fn reenable(
             ) {
                 run.send_driver(DriverRequest::Enable);
                 run.latched_since = None;
+                let (what, action) = if overspeed {
+                    (
+                        OVERSPEED,
+                        "re-enabled (the profile's reenable_after_overspeed)",
+                    )
+                } else {
+                    (
+                        "command watchdog tripped with the controller alive",
+                        "re-enabled",
+                    )
+                };
                 incidents.push(Incident::new(
                     Seen::now(session_started),
                     &run.id,
                     "driver",
-                    "command watchdog tripped with the controller alive",
-                    "re-enabled",
+                    what,
+                    action,
                 ));
             }
         }

@@ -22,7 +22,9 @@
 //!   controller, not an e-stop) is re-enabled once the latch has lasted
 //!   [`REENABLE_AFTER`] and the controller is answering again (its
 //!   heartbeat advanced within [`CONTROLLER_ANSWERING`]); a restarted
-//!   controller re-enables its driver as soon as it says it is ready.
+//!   controller re-enables its driver as soon as it says it is ready. An
+//!   over-speed latch waits for a person unless the profile's
+//!   `reenable_after_overspeed` opts in to the same rule.
 
 use std::time::Duration;
 use tonus_roles::Role;
