@@ -15,7 +15,9 @@
 //! A pathology of its own is a crate under `plugins/` (`tonus new-plugin
 //! NAME` writes one); this is the least such a crate holds.
 
-use tonus_plugin::{Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour};
+use tonus_plugin::{
+    Activity, Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour,
+};
 
 /// τ = −b·ω.
 pub struct Viscosity {
@@ -36,6 +38,7 @@ impl Behaviour for Viscosity {
             c"b: resisting torque (force) per velocity",
         )],
         choices: &[],
+        activity: Activity::Passive,
     };
 
     fn create(p: &ParamValues) -> Result<Self, String> {

@@ -129,7 +129,7 @@ tonus-plugin = {{ path = "{}" }}
 //! Cite the paper and equation each term comes from, and put the unit of every
 //! parameter in its name.
 
-use tonus_plugin::{{Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour}};
+use tonus_plugin::{{Activity, Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour}};
 
 /// The behaviour's state.
 pub struct {ty} {{
@@ -150,6 +150,9 @@ impl Behaviour for {ty} {{
             c"Resistance per unit of stretch speed",
         )],
         choices: &[],
+        // A resistance only takes energy from the person: passive (the
+        // passivity controller keeps it so). One that may push: Active.
+        activity: Activity::Passive,
     }};
 
     fn create(p: &ParamValues) -> Result<Self, String> {{

@@ -77,6 +77,7 @@ pub(crate) fn list_plugins(extra: &[PathBuf]) -> ExitCode {
             Ok(lib) => {
                 let i = lib.info();
                 println!("{} {} — {}", i.name, i.version, i.description);
+                println!("  activity {}", i.activity.map_or("unknown", |a| a.word()));
                 println!("  file {}", path.display());
                 println!("  sha256 {}", tonus_messages::hex(lib.sha256()));
                 for c in &i.choices {

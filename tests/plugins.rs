@@ -58,6 +58,35 @@ fn a_c_plugin_runs_through_the_same_host() {
         text.contains("c-damper") && text.contains("damping_nms_per_rad"),
         "{text}"
     );
+    // Its activity: what the table says, passive for a table from before
+    // the field (whatever lies past its size), refused when undefined.
+    assert!(text.contains("activity passive"), "{text}");
+    for (define, said) in [
+        ("OLD_TABLE", "activity passive"),
+        ("ACTIVE", "activity active"),
+        (
+            "BAD_ACTIVITY",
+            "its activity is neither passive (0) nor active (1)",
+        ),
+    ] {
+        let dir = sb.dir.join(define);
+        std::fs::create_dir_all(&dir).unwrap();
+        let lib = compile_c("damper", &dir, &[define]);
+        let listed = sb.run(&["plugins", "--path", dir.to_str().unwrap()]);
+        let text = String::from_utf8_lossy(&listed.stdout).to_string() + &stderr(&listed);
+        // Its own entry: the activity line just above its file line, or
+        // the refusal that names it.
+        let lines: Vec<&str> = text.lines().collect();
+        let file = format!("file {}", lib.display());
+        let entry = match lines.iter().position(|l| l.trim() == file) {
+            Some(i) => lines[i - 1].trim().to_string(),
+            None => lines
+                .iter()
+                .find(|l| l.contains(&lib.display().to_string()))
+                .map_or(String::new(), |l| l.to_string()),
+        };
+        assert!(entry.contains(said), "{define}: {entry:?} in {text}");
+    }
 
     // A whole session with it: the examiner feels b θ' on top of the forearm.
     let run = |behaviour: &str| {

@@ -181,6 +181,19 @@ fn plugins_lists_the_shipped_behaviours() {
     assert_eq!(names.len(), 7, "{names:?}");
     for name in &names {
         assert!(text.contains(name.as_str()), "{name}: {text}");
+        // Its activity, on the line after its name: the assistance and the
+        // torque signal may give the person energy, every resistance not.
+        let lines: Vec<&str> = text.lines().collect();
+        let at = lines
+            .iter()
+            .position(|l| l.starts_with(&format!("{name} ")))
+            .unwrap_or_else(|| panic!("{name} not listed: {text}"));
+        let expected = if ["assistance", "torque-signal"].contains(&name.as_str()) {
+            "activity active"
+        } else {
+            "activity passive"
+        };
+        assert_eq!(lines[at + 1].trim(), expected, "{name}");
     }
 }
 

@@ -23,8 +23,8 @@
 #![warn(missing_docs)]
 
 use tonus_plugin::{
-    Behaviour, Choice, ChoiceOption, Descriptor, Input, Output, Param, ParamValues, Setting,
-    export_behaviour,
+    Activity, Behaviour, Choice, ChoiceOption, Descriptor, Input, Output, Param, ParamValues,
+    Setting, export_behaviour,
 };
 
 pub use tonus_models::{G, Oscillator, forearm};
@@ -208,6 +208,7 @@ impl Behaviour for Assistance {
         description: c"Rhythmic assistance: an adaptive oscillator and an inverse forearm model give back kappa of the torque",
         params: PARAMS,
         choices: &[Choice::new(c"condition", c"model error of Sec. II-F: none, l-, l+, I-, I+, b-, b+", CONDITIONS, 0)],
+        activity: Activity::Active,
     };
 
     fn create(p: &ParamValues) -> Result<Self, String> {

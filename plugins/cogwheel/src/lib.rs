@@ -16,7 +16,8 @@
 
 use tonus_models::rigidity::{RIGIDITY_PARAMS, UPDRS_CHOICE, lead_pipe_torque};
 use tonus_plugin::{
-    Behaviour, Descriptor, Input, MAX_JOINTS, Output, Param, ParamValues, export_behaviour,
+    Activity, Behaviour, Descriptor, Input, MAX_JOINTS, Output, Param, ParamValues,
+    export_behaviour,
 };
 
 /// Cogwheel rigidity on every joint it is given.
@@ -58,6 +59,7 @@ impl Behaviour for Cogwheel {
         description: c"Cogwheel rigidity, UPDRS 1-3, 6 Hz (eq. 2, Table II)",
         params: &PARAMS,
         choices: &[UPDRS_CHOICE],
+        activity: Activity::Passive,
     };
 
     fn create(p: &ParamValues) -> Result<Self, String> {

@@ -13,7 +13,7 @@
 
 #![warn(missing_docs)]
 
-use tonus_plugin::{Behaviour, Descriptor, Input, Output, ParamValues, export_behaviour};
+use tonus_plugin::{Activity, Behaviour, Descriptor, Input, Output, ParamValues, export_behaviour};
 
 /// Lead-pipe rigidity on every joint it is given.
 pub struct LeadPipe {
@@ -48,6 +48,7 @@ impl Behaviour for LeadPipe {
         description: c"Lead-pipe rigidity, UPDRS 1-3 (eq. 1, Table II)",
         params: &RIGIDITY_PARAMS,
         choices: &[UPDRS_CHOICE],
+        activity: Activity::Passive,
     };
 
     fn create(p: &ParamValues) -> Result<Self, String> {

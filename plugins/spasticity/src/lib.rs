@@ -33,8 +33,8 @@
 #![warn(missing_docs)]
 
 use tonus_plugin::{
-    Behaviour, Choice, ChoiceOption, Descriptor, Input, MAX_JOINTS, Output, Param, ParamValues,
-    Setting, export_behaviour,
+    Activity, Behaviour, Choice, ChoiceOption, Descriptor, Input, MAX_JOINTS, Output, Param,
+    ParamValues, Setting, export_behaviour,
 };
 
 const MAS: &[ChoiceOption] = &[
@@ -376,6 +376,7 @@ impl Behaviour for Spasticity {
                 0,
             ),
         ],
+        activity: Activity::Passive,
     };
 
     fn create(p: &ParamValues) -> Result<Self, String> {

@@ -6,7 +6,9 @@
 
 #![warn(missing_docs)]
 
-use tonus_plugin::{Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour};
+use tonus_plugin::{
+    Activity, Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour,
+};
 
 /// Step plus chirp.
 pub struct TorqueSignal {
@@ -95,6 +97,7 @@ impl Behaviour for TorqueSignal {
             Param::new(c"chirp_at_s", c"s", 0.0, 1e5, 1.0, c"when the chirp starts"),
         ],
         choices: &[],
+        activity: Activity::Active,
     };
 
     fn create(p: &ParamValues) -> Result<Self, String> {

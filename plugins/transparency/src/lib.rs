@@ -6,7 +6,7 @@
 
 #![warn(missing_docs)]
 
-use tonus_plugin::{Behaviour, Descriptor, Input, Output, ParamValues, export_behaviour};
+use tonus_plugin::{Activity, Behaviour, Descriptor, Input, Output, ParamValues, export_behaviour};
 
 /// Zero torque.
 pub struct Transparency;
@@ -18,6 +18,7 @@ impl Behaviour for Transparency {
         description: c"No behaviour torque: healthy on the task trainer, transparent elsewhere",
         params: &[],
         choices: &[],
+        activity: Activity::Passive,
     };
 
     fn create(_: &ParamValues) -> Result<Self, String> {

@@ -7,7 +7,9 @@
 
 #![warn(missing_docs)]
 
-use tonus_plugin::{Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour};
+use tonus_plugin::{
+    Activity, Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour,
+};
 
 /// A spring-damper to a rest position.
 pub struct VirtualSpring {
@@ -48,6 +50,7 @@ impl Behaviour for VirtualSpring {
             ),
         ],
         choices: &[],
+        activity: Activity::Passive,
     };
 
     fn create(p: &ParamValues) -> Result<Self, String> {

@@ -142,10 +142,12 @@ impl Library {
                 "ABI version {abi}, but this host speaks version {ABI_VERSION}; rebuild the plugin against this tonus"
             )));
         }
-        if (size as usize) < core::mem::size_of::<VTable>() {
+        // A table from before a field was appended is shorter: what it
+        // lacks takes its default (an activity: passive).
+        if (size as usize) < tonus_plugin::VTABLE_V1_SIZE {
             return Err(err(format!(
-                "its table is {size} bytes, the ABI's is {}",
-                core::mem::size_of::<VTable>()
+                "its table is {size} bytes, the ABI's is at least {}",
+                tonus_plugin::VTABLE_V1_SIZE
             )));
         }
         // SAFETY: a version-1 table of the right size from a loaded library.

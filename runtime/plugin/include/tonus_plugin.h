@@ -25,6 +25,10 @@ extern "C" {
 
 #define TONUS_PLUGIN_ABI_VERSION 1u
 #define TONUS_MAX_JOINTS 8
+/* activity: a behaviour that only takes energy from the person (a
+ * resistance), or one that may give it (an assistance). */
+#define TONUS_PASSIVE 0u
+#define TONUS_ACTIVE 1u
 
 typedef struct tonus_joint_input {
     double position;      /* rad (m) */
@@ -97,6 +101,10 @@ typedef struct tonus_plugin_vtable {
     int32_t (*step)(void *instance, const tonus_input *input, tonus_output *output);
     void (*reset)(void *instance);
     void (*destroy)(void *instance);
+    /* Appended to version 1: a table whose size ends before it (a plugin
+     * built against the earlier header) is passive. */
+    uint32_t activity;     /* TONUS_PASSIVE or TONUS_ACTIVE */
+    uint32_t reserved;     /* 0 */
 } tonus_plugin_vtable;
 
 const tonus_plugin_vtable *tonus_plugin_entry(void);

@@ -56,6 +56,8 @@ pub struct PluginInfo {
     pub params: Vec<ParamInfo>,
     /// Choices.
     pub choices: Vec<ChoiceInfo>,
+    /// Passive or active (`None`: a number the ABI does not define).
+    pub activity: Option<crate::Activity>,
 }
 
 /// A parameter value as written in a session or on the command line.
@@ -213,7 +215,8 @@ impl PluginInfo {
     ///
     /// # Safety
     /// `v` must be a table returned by a plugin's `tonus_plugin_entry`, with
-    /// valid strings and arrays of the declared lengths.
+    /// valid strings and arrays of the declared lengths, at least
+    /// [`crate::VTABLE_V1_SIZE`] bytes long; nothing past its `size` is read.
     pub unsafe fn from_vtable(v: &VTable) -> Self {
         // SAFETY (whole body): guaranteed by the caller.
         unsafe {
@@ -271,6 +274,15 @@ impl PluginInfo {
                         }
                     })
                     .collect(),
+                activity: if (v.size as usize) < crate::VTABLE_V1_SIZE + 4 {
+                    Some(crate::Activity::Passive)
+                } else {
+                    match core::ptr::addr_of!(v.activity).read() {
+                        0 => Some(crate::Activity::Passive),
+                        1 => Some(crate::Activity::Active),
+                        _ => None,
+                    }
+                },
             }
         }
     }
@@ -280,6 +292,9 @@ impl PluginInfo {
     pub fn validate(&self) -> Result<(), String> {
         if self.name.is_empty() {
             return Err("the plugin has no name".into());
+        }
+        if self.activity.is_none() {
+            return Err("its activity is neither passive (0) nor active (1)".into());
         }
         for p in &self.params {
             if !(p.min <= p.default_value && p.default_value <= p.max) {
@@ -553,6 +568,7 @@ mod tests {
                     },
                 ],
             }],
+            activity: Some(crate::Activity::Passive),
         }
     }
 

@@ -1,7 +1,7 @@
 //! The behaviour plugin ABI, and the safe Rust side of it.
 //!
 //! ```
-//! use tonus_plugin::{Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour};
+//! use tonus_plugin::{Activity, Behaviour, Descriptor, Input, Output, Param, ParamValues, export_behaviour};
 //!
 //! /// A viscous damper: torque against the velocity.
 //! pub struct Damper { b: f64 }
@@ -13,6 +13,7 @@
 //!         description: c"A viscous damper on every joint",
 //!         params: &[Param::new(c"damping_nms_per_rad", c"N·m·s/rad", 0.0, 10.0, 0.5, c"Damping")],
 //!         choices: &[],
+//!         activity: Activity::Passive,
 //!     };
 //!     fn create(p: &ParamValues) -> Result<Self, String> {
 //!         Ok(Damper { b: p.get("damping_nms_per_rad")? })
@@ -321,6 +322,38 @@ pub struct VTable {
     pub reset: InstanceFn,
     /// Destroys an instance.
     pub destroy: InstanceFn,
+    /// [`Activity`] as its number. A table that ends before it (a plugin
+    /// built before it was added: `size` is [`VTABLE_V1_SIZE`]) is passive.
+    pub activity: u32,
+    /// Zero.
+    pub reserved: u32,
+}
+
+/// The size of the first version-1 table, which ends at `destroy`: the
+/// host reads what lies past it only from a table that says it is larger.
+pub const VTABLE_V1_SIZE: usize = core::mem::offset_of!(VTable, activity);
+
+/// Whether a behaviour only takes energy from the person (a resistance:
+/// rigidity, spasticity, a spring, transparency) or may give it (an
+/// assistance, a torque signal). The passivity controller keeps a passive
+/// behaviour passive; an active one it only observes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Activity {
+    /// Takes energy from the person, never gives more than it took.
+    Passive = 0,
+    /// May put energy into the person by design.
+    Active = 1,
+}
+
+impl Activity {
+    /// The word `tonus plugins` prints.
+    pub fn word(self) -> &'static str {
+        match self {
+            Activity::Passive => "passive",
+            Activity::Active => "active",
+        }
+    }
 }
 
 // SAFETY: points at immutable 'static data and functions.
@@ -338,6 +371,8 @@ pub struct Descriptor {
     pub params: &'static [Param],
     /// Clinical choices.
     pub choices: &'static [Choice],
+    /// Passive or active.
+    pub activity: Activity,
 }
 
 /// The parameter values `create` receives, by name.
@@ -494,6 +529,8 @@ pub const fn vtable<B: Behaviour>() -> VTable {
         step: step_shim::<B>,
         reset: reset_shim::<B>,
         destroy: destroy_shim::<B>,
+        activity: d.activity as u32,
+        reserved: 0,
     }
 }
 
@@ -525,7 +562,8 @@ mod tests {
         assert_eq!(core::mem::size_of::<Output>(), 3 * 8 * MAX_JOINTS + 8);
         assert_eq!(core::mem::size_of::<Param>(), 6 * 8);
         assert_eq!(core::mem::size_of::<Choice>(), 5 * 8);
-        assert_eq!(core::mem::size_of::<VTable>(), 8 + 3 * 8 + 4 * 8 + 4 * 8);
+        assert_eq!(VTABLE_V1_SIZE, 8 + 3 * 8 + 4 * 8 + 4 * 8);
+        assert_eq!(core::mem::size_of::<VTable>(), VTABLE_V1_SIZE + 4 + 4);
     }
 }
 

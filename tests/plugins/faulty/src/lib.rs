@@ -2,8 +2,8 @@
 //! steps, for the fault-injection tests. Not a pathology.
 
 use tonus_plugin::{
-    Behaviour, Choice, ChoiceOption, Descriptor, Input, Output, Param, ParamValues, Setting,
-    export_behaviour,
+    Activity, Behaviour, Choice, ChoiceOption, Descriptor, Input, Output, Param, ParamValues,
+    Setting, export_behaviour,
 };
 
 const MODES: &[ChoiceOption] = &[
@@ -61,6 +61,7 @@ impl Behaviour for Faulty {
             ),
         ],
         choices: &[Choice::new(c"mode", c"How to misbehave", MODES, 0)],
+        activity: Activity::Passive,
     };
 
     fn create(p: &ParamValues) -> Result<Self, String> {
