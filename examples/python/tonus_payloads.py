@@ -79,11 +79,13 @@ class MotorCommand(ctypes.Structure):
         ("position", Joints),
         ("desired_effort", Joints),
         ("estimated_effort", Joints),
+        ("behaviour_energy_j", Joints),
+        ("added_damping", Joints),
     ]
 
     @staticmethod
     def type_name():
-        return "tonus::MotorCommand"
+        return "tonus::MotorCommand.2"
 
 
 def open_trainer(trainer, base="tonus"):

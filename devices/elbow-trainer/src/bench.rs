@@ -35,6 +35,31 @@ pub struct Options {
     /// and trial (`LR_UPDRS_2-0.csv`: the controller's `--trace` columns).
     #[arg(long, value_name = "DIR")]
     pub traces: Option<PathBuf>,
+    /// The sessions' passivity observer and controller: enforce (the
+    /// default, as every session), observe or off.
+    #[arg(long, value_enum, default_value_t = Passivity::Enforce)]
+    pub passivity: Passivity,
+}
+
+/// `--passivity`, as a session's `[session] passivity`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Passivity {
+    /// Neither observes nor acts.
+    Off,
+    /// Observes and reports.
+    Observe,
+    /// Keeps a passive behaviour passive.
+    Enforce,
+}
+
+impl Passivity {
+    fn mode(self) -> tonus_config::PassivityMode {
+        match self {
+            Passivity::Off => tonus_config::PassivityMode::Off,
+            Passivity::Observe => tonus_config::PassivityMode::Observe,
+            Passivity::Enforce => tonus_config::PassivityMode::Enforce,
+        }
+    }
 }
 
 /// The four controller settings of Table VI.
@@ -94,7 +119,12 @@ struct Cell {
 /// They run in execution groups: a trainer's simulation, controller and
 /// behaviour are its own whatever shares its processes (`tests/groups.rs`),
 /// and 60 trainers in four groups cost a fraction of 60 sessions.
-fn session_file(profile: &Path, chosen: &[Condition], trial: (f64, f64, f64)) -> SessionFile {
+fn session_file(
+    profile: &Path,
+    chosen: &[Condition],
+    trial: (f64, f64, f64),
+    passivity: Passivity,
+) -> SessionFile {
     let mut trainers = Vec::new();
     for (ci, c) in chosen.iter().enumerate() {
         for (si, (_, ff, dob, hg)) in SETTINGS.iter().enumerate() {
@@ -127,6 +157,7 @@ fn session_file(profile: &Path, chosen: &[Condition], trial: (f64, f64, f64)) ->
     }
     let mut file = SessionFile::of("ablation", Clock::Lockstep, trainers);
     file.session.isolation_written = Some(Isolation::Group);
+    file.session.passivity = passivity.mode();
     file
 }
 
@@ -182,6 +213,9 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         .iter()
         .map(|_| SETTINGS.iter().map(|_| Vec::new()).collect())
         .collect();
+    // Per condition: the periods the passivity controller acted in, and
+    // the largest energy a behaviour gave the person, J.
+    let mut passivity = vec![(0u64, f64::NEG_INFINITY); chosen.len()];
     let started = std::time::Instant::now();
     for (ti, trial) in TRIALS.iter().enumerate() {
         if tonus_ipc::signals::stop_requested() {
@@ -189,7 +223,7 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         }
         let (session, opts) = ctx.generated_session(
             &work.join("session.toml"),
-            &session_file(&profile, &chosen, *trial),
+            &session_file(&profile, &chosen, *trial, options.passivity),
             format!("{}-abl{ti}", ctx.namespace),
         )?;
         // Every trainer's trace: the final setting's give the drive's floor
@@ -225,6 +259,13 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
                     .find(|t| t.id == id)
                     .and_then(|t| t.controller.clone())
                     .with_context(|| format!("no controller report of {}", c.label))?;
+                let p = &mut passivity[ci];
+                p.0 += ctl.passivity.acted_cycles;
+                p.1 = ctl
+                    .passivity
+                    .max_passive_energy_j
+                    .iter()
+                    .fold(p.1, |m, e| m.max(*e));
                 let trace = work.join(format!("{id}.csv"));
                 let floor_nm = if si == SETTINGS.len() - 1 {
                     let file = trace_file(&work, c.label, ti);
@@ -287,7 +328,8 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
     if json {
         let conditions: Vec<serde_json::Value> = rows
             .iter()
-            .map(|(c, cells, falls, below)| {
+            .zip(&passivity)
+            .map(|((c, cells, falls, below), (acted, energy))| {
                 let settings: serde_json::Map<String, serde_json::Value> = SETTINGS
                     .iter()
                     .zip(cells.iter())
@@ -306,6 +348,8 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
                     "rmse_falls_with_each_part": falls,
                     "paper_bound_pct": paper_bound(c),
                     "final_below_paper_bound": below,
+                    "passivity_acted_cycles": acted,
+                    "passivity_max_energy_j": energy.is_finite().then_some(*energy),
                 })
             })
             .collect();

@@ -27,6 +27,8 @@ pub struct Slot {
     pub stepper: Box<dyn Stepper>,
     /// As a candidate: the cycle at which its shadow steps begin (0: at once).
     pub start_cycle: u64,
+    /// The behaviour may give the person energy (its plugin says active).
+    pub active: bool,
     started_at_s: Option<f64>,
     overruns: u32,
 }
@@ -132,6 +134,7 @@ impl Slot {
             id,
             stepper,
             start_cycle: 0,
+            active: false,
             started_at_s: None,
             overruns: 0,
         }
@@ -255,6 +258,8 @@ pub struct Engine {
 pub const SAFE: u32 = 1;
 /// Output flag: a cross-fade produced this step.
 pub const CROSSFADE: u32 = 2;
+/// Output flag: an active behaviour (one that may give energy) is in it.
+pub const ACTIVE: u32 = 4;
 
 fn run(
     slot: &mut Slot,
@@ -377,8 +382,10 @@ impl Engine {
                 }
             }
         }
-        if self.active.is_none() {
-            flags |= SAFE;
+        match &self.active {
+            None => flags |= SAFE,
+            Some(a) if a.active => flags |= ACTIVE,
+            Some(_) => {}
         }
         let mut out = old;
         self.impedance = old_impedance;
@@ -404,6 +411,9 @@ impl Engine {
                         c.shadow_left -= 1;
                     } else {
                         flags |= CROSSFADE;
+                        if c.slot.active {
+                            flags |= ACTIVE;
+                        }
                         c.fade_done += 1;
                         let steps = self.cfg.fade_steps.max(1);
                         let w = c.fade_done as f64 / steps as f64;

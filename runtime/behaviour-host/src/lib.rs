@@ -281,7 +281,11 @@ pub fn try_create(p: &Prepared) -> Result<(), String> {
 fn instantiate(p: &Prepared, id: u64) -> Result<Option<Slot>, String> {
     match &p.library {
         None => Ok(None),
-        Some(lib) => Ok(Some(Slot::new(id, Box::new(lib.instantiate(&p.values)?)))),
+        Some(lib) => {
+            let mut slot = Slot::new(id, Box::new(lib.instantiate(&p.values)?));
+            slot.active = lib.info().activity == Some(tonus_plugin::Activity::Active);
+            Ok(Some(slot))
+        }
     }
 }
 
@@ -414,6 +418,10 @@ impl LoopUnit {
             0
         }) | (if flags & engine::CROSSFADE != 0 {
             BehaviourRef::FLAG_CROSSFADE
+        } else {
+            0
+        }) | (if flags & engine::ACTIVE != 0 {
+            BehaviourRef::FLAG_ACTIVE
         } else {
             0
         });

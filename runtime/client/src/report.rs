@@ -86,6 +86,18 @@ pub struct TrainerReport {
     pub recording: String,
     /// How each role's loop runs.
     pub realtime: PerRole<RealtimeReport>,
+    /// The passivity observer and controller, now.
+    pub passivity: PassivityNow,
+}
+
+/// What the passivity observer sees now.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PassivityNow {
+    /// What the behaviour has given the person since it took over, summed
+    /// over the joints, J (negative: it took energy).
+    pub behaviour_energy_j: f64,
+    /// Periods the passivity controller added damping in.
+    pub damping_cycles: u64,
 }
 
 impl TrainerReport {
@@ -108,6 +120,10 @@ impl TrainerReport {
             restarts: t.restarts,
             recording: read_str(&t.recording),
             realtime: PerRole::of(&t.realtime, RealtimeReport::of),
+            passivity: PassivityNow {
+                behaviour_energy_j: t.behaviour_energy_j,
+                damping_cycles: t.passivity_cycles,
+            },
         }
     }
 }

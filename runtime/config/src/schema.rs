@@ -37,9 +37,29 @@ pub struct DeviceSection {
     /// it (`tonus estop --release`, the station).
     #[serde(default)]
     pub reenable_after_overspeed: bool,
+    /// The energy a passive behaviour may give the person before the
+    /// passivity controller adds damping, J (what it stored and gives back,
+    /// and the sampling's error, fit under it).
+    #[serde(default = "default_passivity_threshold_j")]
+    pub passivity_threshold_j: Positive,
+    /// The largest damping the passivity controller adds on a revolute
+    /// joint: what the device renders stably, N·m·s/rad.
+    #[serde(default = "default_passivity_damping")]
+    pub passivity_max_damping_nms_per_rad: Positive,
+    /// The same on a prismatic joint, N·s/m.
+    #[serde(default = "default_passivity_damping")]
+    pub passivity_max_damping_ns_per_m: Positive,
     /// Folders (relative to the profile) whose plugins this robot's trainers may load.
     #[serde(default)]
     pub plugin_dirs: Vec<String>,
+}
+
+fn default_passivity_threshold_j() -> Positive {
+    Positive::literal(0.05)
+}
+
+fn default_passivity_damping() -> Positive {
+    Positive::literal(2.0)
 }
 
 fn default_enable_ramp_s() -> Positive {
@@ -285,6 +305,31 @@ impl RealtimeMode {
     }
 }
 
+/// What the passivity observer and controller do (`[session] passivity`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PassivityMode {
+    /// Neither observes nor acts.
+    Off,
+    /// Observes the energy each behaviour gives the person, and reports it.
+    Observe,
+    /// Observes, and keeps a passive behaviour passive: damping takes out
+    /// what it would give the person beyond the profile's allowance.
+    #[default]
+    Enforce,
+}
+
+impl PassivityMode {
+    /// The word a session writes.
+    pub fn name(self) -> &'static str {
+        match self {
+            PassivityMode::Off => "off",
+            PassivityMode::Observe => "observe",
+            PassivityMode::Enforce => "enforce",
+        }
+    }
+}
+
 /// Which trainers share a role process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -395,6 +440,11 @@ pub struct SessionSection {
     /// only; lockstep has no deadlines).
     #[serde(default)]
     pub realtime: RealtimeMode,
+    /// `enforce` (default), `observe` or `off`: the passivity observer and
+    /// controller of every trainer (the energy each behaviour gives the
+    /// person; a passive behaviour kept passive).
+    #[serde(default)]
+    pub passivity: PassivityMode,
 }
 
 impl SessionSection {
@@ -422,6 +472,7 @@ impl SessionSection {
             group_size: None,
             pin_written: None,
             realtime: RealtimeMode::default(),
+            passivity: PassivityMode::default(),
         }
     }
 

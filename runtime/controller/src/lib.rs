@@ -13,6 +13,8 @@ use tonus_device::{Controller, Session, Trainer};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, signals, topics};
 use tonus_messages::{BehaviourRef, DeviceState, Heartbeat, MotorCommand, Role};
+pub mod passivity;
+
 pub use tonus_roles::{ControllerReport, FallbackEntry};
 
 /// How the controller runs.
@@ -150,9 +152,9 @@ impl Liveness {
     fn beat(
         &mut self,
         in_fallback: bool,
-        cycles: u64,
-        fallbacks: u64,
+        (cycles, fallbacks): (u64, u64),
         last_state: Option<u64>,
+        passivity: &passivity::Passivity,
     ) -> anyhow::Result<()> {
         if self.seq == 0 || self.last.elapsed() >= Duration::from_millis(100) {
             let flags = Heartbeat::FLAG_READY
@@ -163,6 +165,8 @@ impl Liveness {
                 };
             let mut hb = heartbeat(self.seq, flags, cycles, fallbacks, last_state.unwrap_or(0));
             hb.realtime = self.realtime;
+            hb.energy_j = passivity.energy().iter().sum();
+            hb.passivity_cycles = passivity.acted_cycles();
             self.publisher.publish(&hb)?;
             self.seq += 1;
             self.last = Instant::now();
@@ -218,15 +222,16 @@ struct Unit {
     behaviour_abs: Vec<f64>,
     behaviour_peak: Vec<f64>,
     update_ns: u64,
+    passivity: passivity::Passivity,
 }
 
 impl Unit {
     fn beat(&mut self) -> anyhow::Result<()> {
         self.liveness.beat(
             self.fallback.active(),
-            self.cycles,
-            self.fallback.count,
+            (self.cycles, self.fallback.count),
             self.last_state,
+            &self.passivity,
         )
     }
 
@@ -268,10 +273,18 @@ impl Unit {
         // Transitions are reported through the heartbeat's fallback flag and
         // counter; nothing is logged from the loop.
         let stale = self.fallback.command(self.reference.as_ref(), state);
-        let used = match (&self.reference, stale) {
+        let mut used = match (&self.reference, stale) {
             (Some(r), false) => *r,
             _ => safe_reference(state),
         };
+        // The energy the behaviour gives the person; a passive one kept so.
+        let added_damping = self.passivity.step(
+            state.seq,
+            used.behaviour_instance,
+            used.flags & BehaviourRef::FLAG_ACTIVE != 0,
+            &mut used.effort,
+            &state.velocity,
+        );
         let t_update = monotonic_ns();
         self.controller.update(state, &used, &mut self.command);
         self.update_ns += monotonic_ns() - t_update;
@@ -284,6 +297,8 @@ impl Unit {
         } else {
             0
         };
+        command.behaviour_energy_j = *self.passivity.energy();
+        command.added_damping = added_damping;
         command.publish_mono_ns = monotonic_ns();
         self.command_pub.publish(command)?;
         self.cycles += 1;
@@ -374,6 +389,7 @@ impl Unit {
             update_s: self.update_ns as f64 * 1e-9,
             realtime: Some(realtime.clone()),
             steady,
+            passivity: self.passivity.report(),
         })
     }
 }
@@ -452,6 +468,18 @@ pub fn run(
             behaviour_abs: vec![0.0; joints],
             behaviour_peak: vec![0.0; joints],
             update_ns: 0,
+            passivity: passivity::Passivity::new(
+                session.file.session.passivity,
+                device.passivity_threshold_j.get(),
+                core::array::from_fn(|j| match limits.get(j).map(|l| l.kind) {
+                    Some(tonus_device::JointKind::Prismatic) => {
+                        device.passivity_max_damping_ns_per_m.get()
+                    }
+                    _ => device.passivity_max_damping_nms_per_rad.get(),
+                }),
+                joints,
+                device.period_s(),
+            ),
             limits,
         });
         nodes.push(node);

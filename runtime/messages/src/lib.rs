@@ -139,6 +139,9 @@ impl BehaviourRef {
     pub const FLAG_SAFE: u32 = 1;
     /// Produced during a cross-fade between two behaviours.
     pub const FLAG_CROSSFADE: u32 = 2;
+    /// An active behaviour (one that may give the person energy, an
+    /// assistance) is in it: the passivity controller only observes it.
+    pub const FLAG_ACTIVE: u32 = 4;
 }
 
 /// How the driver interprets a joint's command.
@@ -170,7 +173,7 @@ impl CommandMode {
 /// What the controller asks of the actuators, computed from one [`DeviceState`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
-#[type_name("tonus::MotorCommand")]
+#[type_name("tonus::MotorCommand.2")]
 pub struct MotorCommand {
     /// Command number, counting up from 0.
     pub seq: u64,
@@ -198,6 +201,12 @@ pub struct MotorCommand {
     /// Diagnostics: the interaction torque (force) the controller estimates
     /// the person feels, N·m (N).
     pub estimated_effort: Joints,
+    /// The passivity observer: the energy the behaviour has given the
+    /// person since it took over, J (negative: it took energy).
+    pub behaviour_energy_j: Joints,
+    /// The damping the passivity controller added this period, N·m·s/rad
+    /// (N·s/m); 0 while the behaviour stays passive.
+    pub added_damping: Joints,
 }
 
 impl MotorCommand {
@@ -289,7 +298,7 @@ impl RealtimeState {
 /// Liveness and loop figures of one role, published a few times a second.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
-#[type_name("tonus::Heartbeat.3")]
+#[type_name("tonus::Heartbeat.4")]
 pub struct Heartbeat {
     /// Heartbeat number.
     pub seq: u64,
@@ -321,6 +330,11 @@ pub struct Heartbeat {
     pub latency_max_us: f64,
     /// The driver: the largest |effort| applied so far, per the first joint.
     pub effort_peak: f64,
+    /// The controller: the passivity observer's energy, what the behaviour
+    /// has given the person since it took over, summed over the joints, J.
+    pub energy_j: f64,
+    /// The controller: periods the passivity controller added damping in.
+    pub passivity_cycles: u64,
     /// How the role's loop thread is scheduled.
     pub realtime: RealtimeState,
 }
@@ -357,11 +371,11 @@ mod tests {
         );
         assert_eq!(
             core::mem::size_of::<MotorCommand>(),
-            8 * 4 + 4 * 2 + 4 * MAX_JOINTS + 8 * 5 * MAX_JOINTS
+            8 * 4 + 4 * 2 + 4 * MAX_JOINTS + 8 * 7 * MAX_JOINTS
         );
         assert_eq!(
             core::mem::size_of::<Heartbeat>(),
-            8 * 2 + 4 * 4 + 8 * 5 + 8 * 3 + 16
+            8 * 2 + 4 * 4 + 8 * 5 + 8 * 3 + 8 * 2 + 16
         );
     }
 
@@ -745,7 +759,7 @@ impl TrainerState {
 /// One trainer in a [`SessionStatus`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("tonus::TrainerStatus.2")]
+#[type_name("tonus::TrainerStatus.3")]
 pub struct TrainerStatus {
     /// Trainer id, NUL-padded.
     pub id: [u8; 32],
@@ -779,6 +793,11 @@ pub struct TrainerStatus {
     /// How the loops of its driver, controller and behaviour host are
     /// scheduled, as their last heartbeats said.
     pub realtime: [RealtimeState; 3],
+    /// The passivity observer: what the behaviour has given the person
+    /// since it took over, summed over the joints, J.
+    pub behaviour_energy_j: f64,
+    /// Periods the passivity controller added damping in.
+    pub passivity_cycles: u64,
 }
 
 impl TrainerStatus {
@@ -806,6 +825,8 @@ impl Default for TrainerStatus {
             last_fault: [0; 128],
             recording: [0; 256],
             realtime: [RealtimeState::default(); 3],
+            behaviour_energy_j: 0.0,
+            passivity_cycles: 0,
         }
     }
 }
@@ -813,7 +834,7 @@ impl Default for TrainerStatus {
 /// What a supervisor runs, published on the host namespace a few times a second.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("tonus::SessionStatus.2")]
+#[type_name("tonus::SessionStatus.3")]
 pub struct SessionStatus {
     /// Status number.
     pub seq: u64,

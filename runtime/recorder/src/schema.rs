@@ -144,6 +144,11 @@ pub struct CommandRecord {
     pub effort: Vec<f64>,
     pub desired_effort: Vec<f64>,
     pub estimated_effort: Vec<f64>,
+    // Absent from recordings made before the passivity observer.
+    #[serde(default)]
+    pub behaviour_energy_j: Vec<f64>,
+    #[serde(default)]
+    pub added_damping: Vec<f64>,
 }
 
 impl CommandRecord {
@@ -170,6 +175,16 @@ impl CommandRecord {
             "number[]",
             "interaction torque (N·m) or force (N) the person is estimated to feel",
         ),
+        field(
+            "behaviour_energy_j",
+            "number[]",
+            "the passivity observer: energy the behaviour gave the person since it took over, J",
+        ),
+        field(
+            "added_damping",
+            "number[]",
+            "damping the passivity controller added: N·m·s/rad or N·s/m",
+        ),
     ];
 
     /// The message of command `c`, its first `joints` joints, at `period_s`.
@@ -185,6 +200,8 @@ impl CommandRecord {
             effort: c.effort[..j].to_vec(),
             desired_effort: c.desired_effort[..j].to_vec(),
             estimated_effort: c.estimated_effort[..j].to_vec(),
+            behaviour_energy_j: c.behaviour_energy_j[..j].to_vec(),
+            added_damping: c.added_damping[..j].to_vec(),
         }
     }
 }

@@ -322,6 +322,44 @@ pub struct ControllerReport {
     /// Its loop thread's steady state: allocations and page faults after warm-up.
     #[serde(default)]
     pub steady: Option<Steady>,
+    /// The passivity observer and controller.
+    #[serde(default)]
+    pub passivity: PassivityReport,
+}
+
+/// A stretch of periods in which the controller added damping.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PassivityEvent {
+    /// The joint.
+    pub joint: usize,
+    /// The first period (the state's cycle) it acted in.
+    pub start_cycle: u64,
+    /// Periods it acted in (`None`: still acting at the end).
+    pub cycles: Option<u64>,
+    /// The behaviour's energy to the person when it began, J.
+    pub energy_j: f64,
+    /// The largest damping it added, N·m·s/rad (N·s/m).
+    pub max_damping: f64,
+    /// The energy its damping took out, J.
+    pub dissipated_j: f64,
+}
+
+/// What the passivity observer and controller did over a run, per joint.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PassivityReport {
+    /// `off`, `observe` or `enforce`.
+    pub mode: String,
+    /// The energy the behaviour gave the person since it took over, at the
+    /// end, J.
+    pub energy_j: Vec<f64>,
+    /// The largest energy a passive behaviour gave the person, J.
+    pub max_passive_energy_j: Vec<f64>,
+    /// Periods in which the controller added damping.
+    pub acted_cycles: u64,
+    /// The stretches it acted in (the first 64).
+    pub events: Vec<PassivityEvent>,
+    /// How many there were.
+    pub event_count: u64,
 }
 
 /// When the controller fell back to the safe behaviour.

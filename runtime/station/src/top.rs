@@ -102,7 +102,7 @@ struct Column {
     rank: u8,
 }
 
-const COLUMNS: [Column; 11] = [
+const COLUMNS: [Column; 12] = [
     Column {
         header: "namespace",
         width: 16,
@@ -168,6 +168,14 @@ const COLUMNS: [Column; 11] = [
         width: 15,
         right: true,
         rank: 3,
+    },
+    // The passivity observer: what the behaviour gave the person, J (a
+    // `d` once the controller has added damping).
+    Column {
+        header: "energy J",
+        width: 9,
+        right: true,
+        rank: 11,
     },
 ];
 
@@ -358,6 +366,7 @@ fn local_groups(sessions: &BTreeMap<String, Session>) -> Vec<Group> {
                                 format!("{:.0}us", t.latency_max_us),
                                 t.faults.to_string(),
                                 now,
+                                energy(t.behaviour_energy_j, t.passivity_cycles),
                             ],
                             fault: read_str(&t.last_fault),
                             trace: trace.map(|tr| {
@@ -371,6 +380,11 @@ fn local_groups(sessions: &BTreeMap<String, Session>) -> Vec<Group> {
             (base.clone(), lines)
         })
         .collect()
+}
+
+/// The energy column: J, and `d` once damping was added.
+fn energy(joules: f64, damping_cycles: u64) -> String {
+    format!("{joules:+.2}{}", if damping_cycles > 0 { " d" } else { "" })
 }
 
 fn terminal_width() -> usize {
@@ -508,6 +522,7 @@ fn remote_groups(
                                 format!("{:.0}us", r.latency_us.max),
                                 r.faults.to_string(),
                                 now,
+                                energy(r.passivity.behaviour_energy_j, r.passivity.damping_cycles),
                             ],
                             fault: r.last_fault.clone(),
                             trace,

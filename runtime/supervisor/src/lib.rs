@@ -2039,6 +2039,9 @@ fn trainer_status(run: &mut TrainerRun) -> TrainerStatus {
     s.latency_p50_us = d.latency_p50_us;
     s.latency_max_us = d.latency_max_us;
     s.faults = run.faults + run.last_host_status.faults + d.faults;
+    let c = run.last_hb.controller;
+    s.behaviour_energy_j = c.energy_j;
+    s.passivity_cycles = c.passivity_cycles;
     let last = if run.last_fault.is_empty() {
         read_str(&run.last_host_status.last_fault)
     } else {

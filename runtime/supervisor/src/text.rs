@@ -163,6 +163,23 @@ pub fn print_summary(s: &crate::Summary) {
                 );
             }
             println!("  fallback cycles {}", c.fallback_cycles);
+            let p = &c.passivity;
+            if p.mode != "off" && !p.mode.is_empty() {
+                let joules = |v: &[f64]| {
+                    v.iter()
+                        .map(|e| format!("{e:+.3}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                };
+                println!(
+                    "  passivity ({}): energy to the person {} J (largest by a passive behaviour {} J); damping added in {} cycles, {} times",
+                    p.mode,
+                    joules(&p.energy_j),
+                    joules(&p.max_passive_energy_j),
+                    p.acted_cycles,
+                    p.event_count
+                );
+            }
         }
     }
     for t in &s.trainers {

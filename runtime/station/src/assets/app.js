@@ -120,7 +120,11 @@ function showStatus(s) {
     $(".params", c).textContent = t.params.map(([k, v]) => `${k}=${v}`).join("  ");
     $(".stats", c).textContent =
       `${fmt(t.rate_hz, 1)} Hz · ${t.cycles} cycles · missed ${t.missed_deadlines} · ` +
-      `latency p50 ${fmt(t.latency_us.p50, 0)} µs, max ${fmt(t.latency_us.max, 0)} µs · faults ${t.faults} · restarts ${t.restarts}`;
+      `latency p50 ${fmt(t.latency_us.p50, 0)} µs, max ${fmt(t.latency_us.max, 0)} µs · faults ${t.faults} · restarts ${t.restarts}` +
+      (t.passivity
+        ? ` · energy to the person ${fmt(t.passivity.behaviour_energy_j, 2)} J` +
+          (t.passivity.damping_cycles > 0 ? ` (damping added in ${t.passivity.damping_cycles} cycles)` : "")
+        : "");
     $(".realtime", c).textContent = t.realtime ? "real time: " + realtimeText(t.realtime) : "";
     $(".last-fault", c).textContent = t.last_fault ? `last fault: ${t.last_fault}` : "";
     // The shown joint's units (rad and N·m, or m and N on a linear joint).

@@ -1,5 +1,6 @@
-//! `faulty`: a constant torque that misbehaves on purpose after `after_steps`
-//! steps, for the fault-injection tests. Not a pathology.
+//! `faulty`: a constant torque (and a damper, of either sign) that
+//! misbehaves on purpose after `after_steps` steps, for the fault-injection
+//! and passivity tests. Not a pathology.
 
 use tonus_plugin::{
     Activity, Behaviour, Choice, ChoiceOption, Descriptor, Input, Output, Param, ParamValues,
@@ -24,6 +25,7 @@ pub struct Faulty {
     mode: u32,
     after: u64,
     slow_ms: f64,
+    damping: f64,
     steps: u64,
 }
 
@@ -59,6 +61,14 @@ impl Behaviour for Faulty {
                 5.0,
                 c"How long a slow step takes",
             ),
+            Param::new(
+                c"damping_nms_per_rad",
+                c"N·m·s/rad",
+                -10.0,
+                10.0,
+                0.0,
+                c"A damper on top, -b θ': negative pushes the limb along (a sign error)",
+            ),
         ],
         choices: &[Choice::new(c"mode", c"How to misbehave", MODES, 0)],
         activity: Activity::Passive,
@@ -70,6 +80,7 @@ impl Behaviour for Faulty {
             mode: p.get("mode_code")? as u32,
             after: p.get("after_steps")? as u64,
             slow_ms: p.get("slow_ms")?,
+            damping: p.get("damping_nms_per_rad")?,
             steps: 0,
         })
     }
@@ -77,7 +88,7 @@ impl Behaviour for Faulty {
     fn step(&mut self, input: &Input, output: &mut Output) {
         self.steps += 1;
         for i in 0..input.joint_count() {
-            output.torque[i] = self.torque;
+            output.torque[i] = self.torque - self.damping * input.joint[i].velocity;
         }
         if self.steps <= self.after {
             return;
