@@ -108,6 +108,14 @@ fn each_part_lowers_the_error_down_to_the_papers_level() {
     let mut checked = (0, 0);
     for c in conditions {
         let label = c["condition"].as_str().unwrap();
+        // Every condition is a passive resistance that stays passive: the
+        // passivity controller (enforced, as in every session) never acted,
+        // so it changed none of the figures.
+        assert_eq!(c["passivity_acted_cycles"], 0, "{label}: {c}");
+        assert!(
+            c["passivity_max_energy_j"].as_f64().unwrap() < 1.5,
+            "{label}: {c}"
+        );
         let ours: Vec<f64> = SETTINGS.iter().map(|s| rmse(c, s)).collect();
         // The final setting, from its traces (every trial of it).
         let sign = if label.starts_with("Biceps") {

@@ -1055,6 +1055,22 @@ fn supervise(
     }
 }
 
+/// What trainer `summary` did not do as asked: its driver's problems, or,
+/// beside trainers that ran, that it did not run (its driver never
+/// reported: its device did not open).
+fn trainer_problems(session: &Session, summary: &TrainerSummary) -> Vec<String> {
+    let Some(d) = &summary.driver else {
+        return vec![format!(
+            "{}: its driver left no report, so the trainer did not run (its error is above)",
+            summary.id
+        )];
+    };
+    match session.trainers.iter().find(|t| t.id == summary.id) {
+        Some(t) => verdict::driver_problems(&summary.id, d, &t.profile.limits()),
+        None => Vec::new(),
+    }
+}
+
 /// The trainers whose device faulted, if any did.
 fn device_faults(trainers: &[TrainerSummary]) -> Option<String> {
     let faulted: Vec<&str> = trainers
@@ -1217,24 +1233,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         drop(run);
         shm_files_removed += ns.remove_leftovers();
         account_for_unrecorded(&mut summary);
-        if let (Some(d), Some(t)) = (
-            &summary.driver,
-            session.trainers.iter().find(|t| t.id == summary.id),
-        ) {
-            problems.extend(verdict::driver_problems(
-                &summary.id,
-                d,
-                &t.profile.limits(),
-            ));
-        }
-        // Beside trainers that ran, one whose driver never reported (its
-        // device did not open) did not run: not a session complete.
-        if summary.driver.is_none() {
-            problems.push(format!(
-                "{}: its driver left no report, so the trainer did not run (its error is above)",
-                summary.id
-            ));
-        }
+        problems.extend(trainer_problems(session, &summary));
         trainers.push(summary);
     }
     drop(ports);

@@ -103,6 +103,8 @@ impl Run {
             "realtime": self.mode.name(),
             "load": load,
             "cycles": d.cycles,
+            "ended": d.ended,
+            "device_fault": d.device_fault.as_ref().map(|f| &f.what),
             "missed_deadlines": d.missed_deadlines,
             "missed_rate": missed_rate(d),
             "late_ticks": d.late_ticks,
