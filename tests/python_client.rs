@@ -65,6 +65,11 @@ fn the_published_python_layouts_match_the_rust_payloads() {
             "estimated_effort",
             offset_of!(MotorCommand, estimated_effort),
         ),
+        (
+            "behaviour_energy_j",
+            offset_of!(MotorCommand, behaviour_energy_j),
+        ),
+        ("added_damping", offset_of!(MotorCommand, added_damping)),
     ]
     .into();
     for (name, size, align, fields, type_name) in [
@@ -80,7 +85,7 @@ fn the_published_python_layouts_match_the_rust_payloads() {
             size_of::<MotorCommand>(),
             align_of::<MotorCommand>(),
             &command,
-            "tonus::MotorCommand",
+            "tonus::MotorCommand.2",
         ),
     ] {
         let py = &v[name];

@@ -320,6 +320,12 @@ pub enum PassivityMode {
 }
 
 impl PassivityMode {
+    /// Whether it is the default (`enforce`): a session built in code
+    /// leaves it out, as a person would.
+    pub fn is_default(&self) -> bool {
+        *self == PassivityMode::default()
+    }
+
     /// The word a session writes.
     pub fn name(self) -> &'static str {
         match self {
@@ -443,7 +449,7 @@ pub struct SessionSection {
     /// `enforce` (default), `observe` or `off`: the passivity observer and
     /// controller of every trainer (the energy each behaviour gives the
     /// person; a passive behaviour kept passive).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "PassivityMode::is_default")]
     pub passivity: PassivityMode,
 }
 
