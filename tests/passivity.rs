@@ -92,13 +92,13 @@ fn the_observer_measures_a_sign_error_and_the_controller_holds_it_at_the_allowan
     let text = sb.run(&["run", sb.dir.join("enforce.toml").to_str().unwrap()]);
     let said = String::from_utf8_lossy(&text.stdout).to_string();
     assert!(said.contains("passivity (enforce)"), "{said}");
-    // Live, in real time: `tonus status --json` shows the energy the
-    // behaviour gives and that damping is being added.
+    // Live: `tonus status --json` shows the energy the behaviour gives and
+    // that damping is being added (a long lockstep run, stopped once seen).
     let live = sb.write(
         "live.toml",
         &std::fs::read_to_string(sb.dir.join("enforce.toml"))
             .unwrap()
-            .replacen("clock = \"lockstep\"", "clock = \"realtime\"", 1)
+            .replace("repetitions = 1", "repetitions = 1000")
             .replace("record_overwrite = true", "")
             .replace(
                 &format!("record = \"{}\"", sb.dir.join("enforce.mcap").display()),

@@ -225,19 +225,21 @@ impl SimEpos2 {
         let mut tick = Periodic::start(period_ns);
         let (mut k, mut last_sync) = (0u64, 0u64);
         while !stop() && self.plant.time_s() < duration_s {
-            tick.wait_next();
-            k += 1;
-            while let Some(frame) = bus.recv(0)? {
+            // Until the tick, each frame answered as it comes: a drive
+            // answers a SYNC at once, not at its next period.
+            while let Some(frame) = bus.recv(tick.next_deadline_ns())? {
                 match self.node.on_frame(&frame) {
                     Event::Reply(f) if !self.silent => bus.send(&f)?,
                     Event::Sync => {
                         self.syncs += 1;
-                        last_sync = k;
+                        last_sync = k + 1;
                         self.answer_sync(bus)?;
                     }
                     _ => {}
                 }
             }
+            tick.wait_next();
+            k += 1;
             // The master's start alone does not start the person.
             if self.syncs > 1 && k - last_sync < 3 {
                 self.advance(period_s);
