@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::bus::{dump, kill_the_driver, started, stop, stop_dump};
+use common::bus::{drive_timeout_after_a_killed_driver, dump, started, stop, stop_dump};
 use common::{EXAMINER, Sandbox, elbow_profile, json, root, stderr};
 use std::process::{Child, Stdio};
 
@@ -440,34 +440,12 @@ fn a_killed_driver_leaves_the_drive_to_its_own_timeout() {
             elbow_profile().display()
         ),
     );
-    let drive = sb
-        .tonus()
-        .args([
-            "can",
-            "sim-drive",
-            "--kind",
-            "c620",
-            "--trainer",
-            "elbow-1",
-            "--session",
-        ])
-        .arg(&s)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let drive = started(drive, false, "ready: C620 drive").0;
-    let err = kill_the_driver(&sb, &s, "elbow-1", drive);
-    let line = err
-        .lines()
-        .find(|l| l.contains("the drive's own timeout, current zero"))
-        .unwrap_or_else(|| panic!("no timeout in: {err}"));
     // Its 100 ms, as the drive counts them on its own 1 kHz clock.
-    let ms: f64 = line
-        .split("for ")
-        .nth(1)
-        .and_then(|r| r.split(" ms").next())
-        .and_then(|n| n.parse().ok())
-        .unwrap();
-    assert!((100.0..=101.0).contains(&ms), "{line}");
+    let ms = drive_timeout_after_a_killed_driver(
+        &sb,
+        &s,
+        ("c620", "elbow-1"),
+        "the drive's own timeout, current zero",
+    );
+    assert!((100.0..=101.0).contains(&ms), "{ms} ms");
 }

@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::bus::{dump, kill_the_driver, started, stop, stop_dump};
+use common::bus::{drive_timeout_after_a_killed_driver, dump, started, stop, stop_dump};
 use common::{Sandbox, json, root, stderr};
 use std::process::{Child, Stdio};
 
@@ -424,36 +424,14 @@ fn a_killed_driver_leaves_the_drive_to_its_own_timeout() {
             profile.display()
         ),
     );
-    let drive = sb
-        .tonus()
-        .args([
-            "can",
-            "sim-drive",
-            "--kind",
-            "epos2",
-            "--trainer",
-            "pendulum",
-            "--session",
-        ])
-        .arg(&s)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let drive = started(drive, false, "ready: EPOS2 node").0;
-    let err = kill_the_driver(&sb, &s, "pendulum", drive);
-    let line = err
-        .lines()
-        .find(|l| l.contains("RPDO timeout (EMCY 0x8250), stage off"))
-        .unwrap_or_else(|| panic!("no RPDO timeout in: {err}"));
     // Its 100 ms, as the drive counts them on its own 1 kHz clock.
-    let ms: f64 = line
-        .split("for ")
-        .nth(1)
-        .and_then(|r| r.split(" ms").next())
-        .and_then(|n| n.parse().ok())
-        .unwrap();
-    assert!((100.0..=101.0).contains(&ms), "{line}");
+    let ms = drive_timeout_after_a_killed_driver(
+        &sb,
+        &s,
+        ("epos2", "pendulum"),
+        "RPDO timeout (EMCY 0x8250), stage off",
+    );
+    assert!((100.0..=101.0).contains(&ms), "{ms} ms");
 }
 
 /// The session over SocketCAN's `vcan0`, the simulated EPOS2 on it:

@@ -70,6 +70,45 @@ pub fn stop_saying(mut child: Child) -> String {
     said
 }
 
+/// Starts trainer `id`'s simulated drive of `kind` (real time, on its own
+/// clock) for `session`, runs the session, kills its driver once it is
+/// active, and returns how long the drive says it waited before its own
+/// timeout, ms: the number after "for " on its line that says `timeout`.
+pub fn drive_timeout_after_a_killed_driver(
+    sb: &Sandbox,
+    session: &std::path::Path,
+    (kind, id): (&str, &str),
+    timeout: &str,
+) -> f64 {
+    let drive = sb
+        .tonus()
+        .args([
+            "can",
+            "sim-drive",
+            "--kind",
+            kind,
+            "--trainer",
+            id,
+            "--session",
+        ])
+        .arg(session)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let drive = started(drive, false, "ready: ").0;
+    let err = kill_the_driver(sb, session, id, drive);
+    let line = err
+        .lines()
+        .find(|l| l.contains(timeout))
+        .unwrap_or_else(|| panic!("no {timeout:?} in: {err}"));
+    line.split("for ")
+        .nth(1)
+        .and_then(|r| r.split(" ms").next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no time in {line:?}"))
+}
+
 /// Runs `session` in real time beside its simulated drive `drive` (a
 /// `tonus can sim-drive` that has said it is ready, its stderr piped),
 /// kills the driver of trainer `id` once it is active, and returns what
