@@ -160,12 +160,27 @@ pub(crate) enum Command {
         #[arg(long)]
         joint: Option<String>,
     },
+    /// Replay a recording's states through a behaviour (the recorded one,
+    /// or --behaviour) and write its reference beside the recorded one.
+    Replay(tonus_replay::replay::Options),
+    /// A plugin, offline: `tonus plugin check NAME|PATH`.
+    Plugin {
+        #[command(subcommand)]
+        plugin: Plugin,
+    },
     /// CAN buses: watch one, list its drives, send a frame, or play the
     /// elbow trainer's drive on a virtual bus.
     Can {
         #[command(subcommand)]
         can: Can,
     },
+}
+
+#[derive(Subcommand)]
+pub(crate) enum Plugin {
+    /// Run a behaviour over slow, fast and the examiner's passive stretches:
+    /// its largest step, its energy per stretch, whether it is passive.
+    Check(tonus_replay::check::Options),
 }
 
 #[derive(Subcommand)]

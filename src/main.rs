@@ -125,6 +125,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             | Command::NewPlugin { .. }
             | Command::NewDevice { .. }
             | Command::Plot { .. }
+            | Command::Replay(_)
+            | Command::Plugin { .. }
             | Command::Top { .. }
             | Command::Record(_)
     );
@@ -180,6 +182,10 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Plot { file, out, joint } => {
             tonus_station::plot::run(&file, out, joint.as_deref())
         }
+        Command::Replay(o) => plugins::replay(&o),
+        Command::Plugin {
+            plugin: cli::Plugin::Check(o),
+        } => plugins::check(&o),
         Command::Protocol {
             protocol: Protocol::Classification(o),
         } => tonus_station::classification::classification(&cli.namespace, &o),

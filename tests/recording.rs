@@ -204,6 +204,39 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
     );
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+
+    // `tonus replay` runs the recorded behaviours again, the swap at its
+    // cycles with its parameters: every step outside the cross-fade as the
+    // loop rendered it (the recording is the reference), in real time too.
+    let out = sb.run(&["replay", file.to_str().unwrap(), "--json"]);
+    let r = json(&out);
+    let replayed = r["behaviours"].as_array().unwrap();
+    assert_eq!(replayed.len(), 2, "{r}");
+    assert_eq!(replayed[1]["behaviour"], "lead-pipe");
+    assert_eq!(replayed[1]["parameters"]["updrs"], 2.0, "{r}");
+    assert_eq!(
+        replayed[1]["from_cycle"].as_u64().unwrap(),
+        swapped["requested_cycle"].as_u64().unwrap() + 1,
+        "its first shadow step: {r}"
+    );
+    // Every recorded reference whose state the recorder has (it may miss
+    // states in real time, never slowing the loop for them).
+    let references = ch["/reference"]["count"].as_u64().unwrap();
+    let steps = r["cycles"].as_u64().unwrap();
+    assert!(
+        steps <= references && steps + gaps("/state") >= references,
+        "{r}"
+    );
+    assert_eq!(
+        r["crossfade_cycles"], 50,
+        "the session's 50 ms fade at 1 kHz: {r}"
+    );
+    assert_eq!(r["differing_cycles"], 0, "{r}");
+    assert_eq!(
+        r["identical_cycles"].as_u64().unwrap() + 50,
+        r["cycles"].as_u64().unwrap(),
+        "{r}"
+    );
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 

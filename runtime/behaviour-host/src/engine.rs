@@ -324,6 +324,12 @@ impl Engine {
         self.active.replace(slot)
     }
 
+    /// The safe behaviour from the next step on (as after a fault of the
+    /// active one): a replay of a recorded fault. Gives the active back.
+    pub fn clear(&mut self) -> Option<Slot> {
+        self.active.take()
+    }
+
     /// Id of the active behaviour (None: the safe one).
     pub fn active_id(&self) -> Option<u64> {
         self.active.as_ref().map(|s| s.id)

@@ -21,7 +21,8 @@ use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::time::{Duration, Instant};
 use tonus_config::Clock;
-use tonus_device::{BehaviourSpec, JointLimits, Session, Trainer};
+pub use tonus_device::joint_map;
+use tonus_device::{BehaviourSpec, Session, Trainer};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{ActiveRequest, Namespace, respond, signals, topics};
 use tonus_messages::{
@@ -236,49 +237,15 @@ pub fn spec_entries(spec: &BehaviourSpec) -> Result<Vec<(String, Value)>, (Strin
     entries_from_toml(&table)
 }
 
-/// Which device joints the behaviour acts on, in plugin order (`joints = [...]`, default all).
-pub fn joint_map(spec: &BehaviourSpec, limits: &[JointLimits]) -> Result<Vec<usize>, String> {
-    match spec.params.get("joints") {
-        None => Ok((0..limits.len().min(MAX_JOINTS)).collect()),
-        Some(toml::Value::Array(names)) => {
-            let all = || {
-                limits
-                    .iter()
-                    .map(|l| l.name.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            };
-            if names.is_empty() {
-                return Err(format!(
-                    "`joints` names no joint; name at least one of {} (or leave it out for all)",
-                    all()
-                ));
-            }
-            let mut map: Vec<usize> = Vec::new();
-            for n in names {
-                let n = n.as_str().ok_or("`joints` lists joint names as strings")?;
-                let d = limits.iter().position(|l| l.name == n).ok_or_else(|| {
-                    format!("no joint {n:?} on this device; its joints: {}", all())
-                })?;
-                if map.contains(&d) {
-                    return Err(format!("`joints` names {n:?} twice; name each joint once"));
-                }
-                map.push(d);
-            }
-            Ok(map)
-        }
-        Some(_) => Err("`joints` must be a list of joint names".into()),
-    }
-}
-
-/// Builds a slot from a prepared behaviour (off the loop's thread).
 /// Whether the plugin's own `create` takes the prepared values: the refusal
 /// it would give at start, given before anything runs (`tonus check`).
 pub fn try_create(p: &Prepared) -> Result<(), String> {
     instantiate(p, 0).map(drop)
 }
 
-fn instantiate(p: &Prepared, id: u64) -> Result<Option<Slot>, String> {
+/// The engine's slot of a prepared behaviour, instance `id` (None: the
+/// built-in safe behaviour), off the loop's thread.
+pub fn instantiate(p: &Prepared, id: u64) -> Result<Option<Slot>, String> {
     match &p.library {
         None => Ok(None),
         Some(lib) => {
@@ -638,7 +605,7 @@ fn open_unit(
     }
     let mut engine = Engine::new(EngineConfig {
         shadow_steps: opts.shadow_steps,
-        fade_steps: ((opts.crossfade_s / behaviour_dt).round() as u32).max(1),
+        fade_steps: tonus_device::fade_steps(opts.crossfade_s, behaviour_dt),
         budget_ns: opts.step_budget.as_nanos() as u64,
         torque_limit,
     });
@@ -904,11 +871,26 @@ impl Events {
         behaviour: &Tracked,
         detail: &str,
     ) {
+        self.emit_from(kind, cycle, cycle, instance, behaviour, detail);
+    }
+
+    /// An event whose behaviour stepped first at `first_cycle`: with its
+    /// parameters, so that a replay can create it again.
+    fn emit_from(
+        &mut self,
+        kind: HostEventKind,
+        cycle: u64,
+        first_cycle: u64,
+        instance: u64,
+        behaviour: &Tracked,
+        detail: &str,
+    ) {
         self.seq += 1;
         let mut e = HostEvent {
             seq: self.seq,
             kind: kind as u32,
             cycle,
+            first_cycle,
             instance,
             library_sha256: behaviour.library.as_ref().map_or([0; 32], |l| *l.sha256()),
             ..HostEvent::default()
@@ -918,6 +900,9 @@ impl Events {
             write_str(&mut e.version, &l.info().version);
         }
         write_str(&mut e.detail, detail);
+        // Entries that were accepted fit (a swap request carried them).
+        e.parameter_count =
+            tonus_roles::swap::write_entries(&mut e.parameters, &behaviour.entries).unwrap_or(0);
         // A lost event must not stop the host; the status still tells.
         let _ = self.publisher.publish(&e);
     }
@@ -1115,8 +1100,14 @@ impl Control {
                 self.swaps += 1;
                 self.active_id = Some(id);
                 if let Some(p) = self.pending.take_if(|p| p.id == id) {
-                    self.events
-                        .emit(HostEventKind::TookOver, at, id, &p.tracked, "");
+                    self.events.emit_from(
+                        HostEventKind::TookOver,
+                        at,
+                        first_cycle,
+                        id,
+                        &p.tracked,
+                        "",
+                    );
                     if let Some(req) = &p.request {
                         let mut r = response(
                             SwapStatus::TookOver,

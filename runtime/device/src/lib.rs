@@ -198,6 +198,50 @@ pub struct Simulation {
     pub natural_duration_s: f64,
 }
 
+/// Which device joints the behaviour acts on, in plugin order (`joints = [...]`, default all).
+pub fn joint_map(
+    spec: &session::BehaviourSpec,
+    limits: &[JointLimits],
+) -> Result<Vec<usize>, String> {
+    match spec.params.get("joints") {
+        None => Ok((0..limits.len().min(tonus_messages::MAX_JOINTS)).collect()),
+        Some(toml::Value::Array(names)) => {
+            let all = || {
+                limits
+                    .iter()
+                    .map(|l| l.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            if names.is_empty() {
+                return Err(format!(
+                    "`joints` names no joint; name at least one of {} (or leave it out for all)",
+                    all()
+                ));
+            }
+            let mut map: Vec<usize> = Vec::new();
+            for n in names {
+                let n = n.as_str().ok_or("`joints` lists joint names as strings")?;
+                let d = limits.iter().position(|l| l.name == n).ok_or_else(|| {
+                    format!("no joint {n:?} on this device; its joints: {}", all())
+                })?;
+                if map.contains(&d) {
+                    return Err(format!("`joints` names {n:?} twice; name each joint once"));
+                }
+                map.push(d);
+            }
+            Ok(map)
+        }
+        Some(_) => Err("`joints` must be a list of joint names".into()),
+    }
+}
+
+/// How many behaviour steps a cross-fade of `crossfade_s` takes at a
+/// behaviour step of `behaviour_dt_s` (at least one).
+pub fn fade_steps(crossfade_s: f64, behaviour_dt_s: f64) -> u32 {
+    ((crossfade_s / behaviour_dt_s).round() as u32).max(1)
+}
+
 /// A validated profile of one robot.
 pub trait Profile: Send + Sync {
     /// `[device]` of the profile.

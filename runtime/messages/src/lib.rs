@@ -675,7 +675,7 @@ impl HostEventKind {
 /// keeps every one; see `tonus_ipc::topics::EVENTS_BEHAVIOUR_HOST`).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("tonus::HostEvent")]
+#[type_name("tonus::HostEvent.2")]
 pub struct HostEvent {
     /// Event number, from 1.
     pub seq: u64,
@@ -695,6 +695,15 @@ pub struct HostEvent {
     pub version: [u8; 32],
     /// Detail, NUL-padded.
     pub detail: [u8; 128],
+    /// `took_over`: the cycle of the behaviour's first step (in shadow).
+    pub first_cycle: u64,
+    /// Parameters in use.
+    pub parameter_count: u32,
+    /// Padding.
+    pub reserved2: u32,
+    /// The behaviour's parameters as written (a replay creates it again
+    /// from them).
+    pub parameters: [ParamEntry; MAX_SWAP_PARAMS],
 }
 
 impl Default for HostEvent {
@@ -709,6 +718,10 @@ impl Default for HostEvent {
             behaviour: [0; 64],
             version: [0; 32],
             detail: [0; 128],
+            first_cycle: 0,
+            parameter_count: 0,
+            reserved2: 0,
+            parameters: [ParamEntry::default(); MAX_SWAP_PARAMS],
         }
     }
 }

@@ -10,7 +10,7 @@ pub fn metadata(
     trainer: &tonus_device::Trainer,
     clock: tonus_config::Clock,
 ) -> Vec<(String, std::collections::BTreeMap<String, String>)> {
-    let map = |pairs: &[(&str, String)]| {
+    let map_of = |pairs: &[(&str, String)]| {
         pairs
             .iter()
             .map(|(k, v)| (k.to_string(), v.clone()))
@@ -25,10 +25,48 @@ pub fn metadata(
     };
     let device = trainer.profile.device();
     let limits = trainer.profile.limits();
+    let list = |items: Vec<String>| items.join(",");
+    // What `tonus replay` needs to step the behaviour as the host did.
+    let map = tonus_device::joint_map(&trainer.behaviour, &limits).unwrap_or_default();
+    let behaviour_dt_s = device.behaviour_decimation() as f64 * device.period_s();
+    let replay = map_of(&[
+        ("period_ns", device.period_ns().to_string()),
+        (
+            "behaviour_decimation",
+            device.behaviour_decimation().to_string(),
+        ),
+        ("behaviour_dt_s", behaviour_dt_s.to_string()),
+        (
+            "behaviour_joints",
+            list(map.iter().map(|d| d.to_string()).collect()),
+        ),
+        (
+            "effort_max",
+            list(limits.iter().map(|j| j.effort_max.to_string()).collect()),
+        ),
+        ("shadow_steps", tonus_roles::SHADOW_STEPS.to_string()),
+        (
+            "fade_steps",
+            tonus_device::fade_steps(
+                session.file.session.crossfade_ms.get() * 1e-3,
+                behaviour_dt_s,
+            )
+            .to_string(),
+        ),
+        (
+            "plugin_dirs",
+            trainer
+                .plugin_dirs
+                .iter()
+                .map(|p| absolute(p))
+                .collect::<Vec<_>>()
+                .join("\n"),
+        ),
+    ]);
     vec![
         (
             "session".into(),
-            map(&[
+            map_of(&[
                 ("name", session.file.session.name.clone()),
                 ("file", absolute(session.source.path())),
                 ("file_sha256", hash(session.source.text())),
@@ -44,7 +82,7 @@ pub fn metadata(
         ),
         (
             "trainer".into(),
-            map(&[
+            map_of(&[
                 ("id", trainer.id.clone()),
                 ("behaviour", trainer.behaviour.name.clone()),
                 ("rate_hz", device.rate_hz.get().to_string()),
@@ -56,7 +94,7 @@ pub fn metadata(
         ),
         (
             "profile".into(),
-            map(&[
+            map_of(&[
                 ("kind", device.kind.clone()),
                 ("description", device.description.clone()),
                 ("file", absolute(trainer.profile_source.path())),
@@ -82,6 +120,7 @@ pub fn metadata(
                 ),
             ]),
         ),
+        ("replay".into(), replay),
     ]
 }
 

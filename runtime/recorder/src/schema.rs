@@ -218,6 +218,9 @@ pub struct ReferenceRecord {
     pub effort: Vec<f64>,
     pub stiffness: Vec<f64>,
     pub damping: Vec<f64>,
+    // Absent from recordings made before `tonus replay`.
+    #[serde(default)]
+    pub crossfade: bool,
 }
 
 impl ReferenceRecord {
@@ -234,6 +237,11 @@ impl ReferenceRecord {
         ),
         field("stiffness", "number[]", "N·m/rad or N/m"),
         field("damping", "number[]", "N·m·s/rad or N·s/m"),
+        field(
+            "crossfade",
+            "boolean",
+            "a swap's cross-fade produced it (old and new behaviour blended)",
+        ),
     ];
 
     /// The message of reference `r`, its first `joints` joints, at `period_s`.
@@ -247,6 +255,7 @@ impl ReferenceRecord {
             effort: r.effort[..j].to_vec(),
             stiffness: r.stiffness[..j].to_vec(),
             damping: r.damping[..j].to_vec(),
+            crossfade: r.flags & BehaviourRef::FLAG_CROSSFADE != 0,
         }
     }
 }
@@ -273,6 +282,11 @@ pub struct EventRecord {
     pub instance: Option<u64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cycle: Option<u64>,
+    // Absent from recordings made before `tonus replay`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_cycle: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parameters: Option<serde_json::Map<String, serde_json::Value>>,
 }
 
 /// The kinds an event may be: the behaviour host's, then the heartbeats'.
@@ -310,6 +324,16 @@ impl EventRecord {
         ),
         field("instance", "integer", ""),
         field("cycle", "integer", ""),
+        field(
+            "first_cycle",
+            "integer",
+            "took_over: the cycle of the behaviour's first step (in shadow)",
+        ),
+        field(
+            "parameters",
+            "object",
+            "the behaviour's parameters as written: numbers and words",
+        ),
         field("detail", "string", ""),
     ];
 
@@ -328,6 +352,19 @@ impl EventRecord {
             library_sha256: Some(hex(&e.library_sha256)),
             instance: Some(e.instance),
             cycle: Some(e.cycle),
+            first_cycle: Some(e.first_cycle),
+            parameters: Some(
+                tonus_roles::swap::read_entries(&e.parameters, e.parameter_count)
+                    .into_iter()
+                    .map(|(k, v)| {
+                        let v = match v {
+                            tonus_plugin::Value::Number(n) => serde_json::json!(n),
+                            tonus_plugin::Value::Text(t) => serde_json::json!(t),
+                        };
+                        (k, v)
+                    })
+                    .collect(),
+            ),
         }
     }
 
@@ -344,6 +381,8 @@ impl EventRecord {
             library_sha256: None,
             instance: None,
             cycle: None,
+            first_cycle: None,
+            parameters: None,
         }
     }
 }

@@ -2,7 +2,7 @@
 //! [`SwapRequest`] (what `tonus swap` sends, `HostStatus::active` reports,
 //! and the supervisor re-applies to a restarted behaviour host).
 
-use tonus_messages::{SwapRequest, read_str, write_str};
+use tonus_messages::{ParamEntry, SwapRequest, read_str, write_str};
 use tonus_plugin::Value;
 
 /// Encodes a behaviour and its parameters as a swap request (what `tonus swap`
@@ -20,13 +20,22 @@ pub fn swap_request(
         ));
     }
     write_str(&mut r.behaviour, behaviour);
-    if entries.len() > tonus_messages::MAX_SWAP_PARAMS {
-        return Err(format!(
-            "at most {} parameters per swap",
-            tonus_messages::MAX_SWAP_PARAMS
-        ));
+    r.count = write_entries(&mut r.entries, entries)?;
+    r.reload = reload as u32;
+    Ok(r)
+}
+
+/// The behaviour a request names, and its parameters.
+pub fn request_entries(request: &SwapRequest) -> (String, Vec<(String, Value)>) {
+    (read_str(&request.behaviour), entries_of(request))
+}
+
+/// Writes `entries` into `slots`; their count, or why they do not fit.
+pub fn write_entries(slots: &mut [ParamEntry], entries: &[(String, Value)]) -> Result<u32, String> {
+    if entries.len() > slots.len() {
+        return Err(format!("at most {} parameters per swap", slots.len()));
     }
-    for (slot, (k, v)) in r.entries.iter_mut().zip(entries) {
+    for (slot, (k, v)) in slots.iter_mut().zip(entries) {
         if k.len() >= slot.key.len() {
             return Err(format!(
                 "parameter name `{k}` is longer than {} bytes",
@@ -48,19 +57,17 @@ pub fn swap_request(
             }
         }
     }
-    r.count = entries.len() as u32;
-    r.reload = reload as u32;
-    Ok(r)
-}
-
-/// The behaviour a request names, and its parameters.
-pub fn request_entries(request: &SwapRequest) -> (String, Vec<(String, Value)>) {
-    (read_str(&request.behaviour), entries_of(request))
+    Ok(entries.len() as u32)
 }
 
 /// The parameters of a request.
 pub fn entries_of(request: &SwapRequest) -> Vec<(String, Value)> {
-    request.entries[..(request.count as usize).min(request.entries.len())]
+    read_entries(&request.entries, request.count)
+}
+
+/// The first `count` of `slots`, as entries.
+pub fn read_entries(slots: &[ParamEntry], count: u32) -> Vec<(String, Value)> {
+    slots[..(count as usize).min(slots.len())]
         .iter()
         .map(|e| {
             let key = read_str(&e.key);
