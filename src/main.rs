@@ -182,10 +182,10 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Plot { file, out, joint } => {
             tonus_station::plot::run(&file, out, joint.as_deref())
         }
-        Command::Replay(o) => plugins::replay(&o),
+        Command::Replay(o) => tonus_replay::replay::run(&o),
         Command::Plugin {
             plugin: cli::Plugin::Check(o),
-        } => plugins::check(&o),
+        } => tonus_replay::check::run(&o, &home::profiles()?, devices::DEVICES),
         Command::Protocol {
             protocol: Protocol::Classification(o),
         } => tonus_station::classification::classification(&cli.namespace, &o),

@@ -196,11 +196,13 @@ mod tests {{
     std::fs::write(
         crate_dir.join("README.md"),
         format!(
-            "# tonus-plugin-{name}\n\nBehaviour `{name}`. Describe the condition, the paper and equations it\nfollows, and how you read their units.\n\n    cargo test -p tonus-plugin-{name}\n    cargo build -p tonus-plugin-{name}\n    tonus plugins\n"
+            "# tonus-plugin-{name}\n\nBehaviour `{name}`. Describe the condition, the paper and equations it\nfollows, and how you read their units.\n\n    cargo test -p tonus-plugin-{name}\n    cargo build -p tonus-plugin-{name}\n    tonus plugin check {name}    # offline: largest step, energy per stretch, passive?\n    tonus plugins\n"
         ),
     )?;
     println!("created {}", crate_dir.display());
-    println!("next: cargo test -p tonus-plugin-{name} && cargo build -p tonus-plugin-{name}");
+    println!(
+        "next: cargo test -p tonus-plugin-{name} && cargo build -p tonus-plugin-{name} && tonus plugin check {name}"
+    );
     println!("then: behaviour.name = \"{name}\" in a session, or tonus swap --trainer ID {name}");
     Ok(ExitCode::SUCCESS)
 }

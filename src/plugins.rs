@@ -1,4 +1,4 @@
-//! `tonus swap`, `tonus plugins`, `tonus plugin check` and `tonus replay`.
+//! `tonus swap` and `tonus plugins`.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -109,35 +109,4 @@ pub(crate) fn list_plugins(extra: &[PathBuf]) -> ExitCode {
         }
     }
     ExitCode::SUCCESS
-}
-
-/// `tonus replay`: the summary printed, its files written; 1 when the
-/// recorded behaviours (no --behaviour, no --set) no longer reproduce it.
-pub(crate) fn replay(o: &tonus_replay::replay::Options) -> anyhow::Result<ExitCode> {
-    let s = tonus_replay::replay::replay(o)?;
-    match o.json {
-        true => println!("{}", serde_json::to_string(&s)?),
-        false => print!("{}", tonus_replay::replay::text(&s)),
-    }
-    let own_past = o.behaviour.is_none() && o.set.is_empty();
-    Ok(ExitCode::from(u8::from(own_past && s.differing_cycles > 0)))
-}
-
-/// `tonus plugin check`: 1 when a behaviour declared passive gave energy or faulted.
-pub(crate) fn check(o: &tonus_replay::check::Options) -> anyhow::Result<ExitCode> {
-    let given = std::path::Path::new(&o.profile);
-    let profile = match given.is_file() {
-        true => given.to_path_buf(),
-        false => crate::home::profile(&format!("{}.toml", o.profile))?,
-    };
-    let mut sessions: Vec<PathBuf> = std::fs::read_dir(crate::home::profiles()?.join("sessions"))
-        .map(|d| d.flatten().map(|e| e.path()).collect())
-        .unwrap_or_default();
-    sessions.sort();
-    let r = tonus_replay::check::check(o, &profile, &sessions, crate::devices::DEVICES)?;
-    match o.json {
-        true => println!("{}", serde_json::to_string(&r)?),
-        false => print!("{}", tonus_replay::check::text(&r)),
-    }
-    Ok(ExitCode::from(u8::from(r.failed())))
 }

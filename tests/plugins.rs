@@ -509,6 +509,27 @@ fn the_new_plugin_template_builds_loads_and_passes_its_test() {
         "1",
     ]));
     assert_eq!(v["trainers"][0]["behaviour_host"]["faults"], 0);
+    // What it wrote says to check it offline; the check passes it (a
+    // velocity-dependent tone takes energy in every stretch).
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains("tonus plugin check clonus-test"), "{said}");
+    let readme = std::fs::read_to_string(sb.dir.join("clonus-test/README.md")).unwrap();
+    assert!(
+        readme.contains("tonus plugin check clonus-test"),
+        "{readme}"
+    );
+    let checked = sb
+        .tonus()
+        .env("TONUS_PLUGIN_PATH", &dir)
+        .args(["plugin", "check", "clonus-test", "--json"])
+        .output()
+        .unwrap();
+    let r = json(&checked);
+    assert_eq!(
+        (r["declared"].as_str(), r["passive"].as_bool()),
+        (Some("passive"), Some(true)),
+        "{r}"
+    );
     assert!(sb.shm_files().is_empty());
 }
 

@@ -232,6 +232,8 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
         "the session's 50 ms fade at 1 kHz: {r}"
     );
     assert_eq!(r["differing_cycles"], 0, "{r}");
+    // The cross-fade too: the swap at the recorded cycles blends the same.
+    assert_eq!(r["rmse_vs_recorded"], 0.0, "{r}");
     assert_eq!(
         r["identical_cycles"].as_u64().unwrap() + 50,
         r["cycles"].as_u64().unwrap(),

@@ -290,6 +290,26 @@ fn plugin_check_reports_every_shipped_plugin_passive_or_active() {
             "{text}"
         );
     }
+    for (args, words) in [
+        (
+            &["lead-pipe", "--profile", "nope"][..],
+            &["--profile nope", "no shipped profile"][..],
+        ),
+        (
+            &["no-such-plugin"][..],
+            &["no plugin named \"no-such-plugin\"", "installed:"][..],
+        ),
+        (&["lead-pipe", "--set", "updrs=9"][..], &["updrs"][..]),
+    ] {
+        let mut all = vec!["plugin", "check"];
+        all.extend_from_slice(args);
+        let out = sb.run(&all);
+        assert!(!out.status.success(), "{args:?}");
+        let err = stderr(&out);
+        for w in words {
+            assert!(err.contains(w), "{args:?}: {err:?} lacks {w:?}");
+        }
+    }
 }
 
 /// A damper `τ = -b ω` over a minimum-jerk movement of span `A` in `T`

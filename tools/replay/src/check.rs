@@ -382,3 +382,37 @@ pub fn text(r: &Report) -> String {
     let _ = writeln!(out, "{verdict}");
     out
 }
+
+/// `tonus plugin check`: the profile by its name in `profiles` (the folder
+/// of shipped profiles and sessions) or as a file, the examiners of the
+/// sessions there; the report printed (`--json`: one object); exit 1 when a
+/// behaviour declared passive gave energy, or one faulted.
+pub fn run(
+    o: &Options,
+    profiles: &Path,
+    devices: &[DeviceKind],
+) -> anyhow::Result<std::process::ExitCode> {
+    let given = Path::new(&o.profile);
+    let profile = if given.is_file() {
+        given.to_path_buf()
+    } else {
+        let shipped = profiles.join(format!("{}.toml", o.profile));
+        anyhow::ensure!(
+            shipped.is_file(),
+            "--profile {}: no such profile file, and no shipped profile of that name in {}",
+            o.profile,
+            profiles.display()
+        );
+        shipped
+    };
+    let mut sessions: Vec<PathBuf> = std::fs::read_dir(profiles.join("sessions"))
+        .map(|d| d.flatten().map(|e| e.path()).collect())
+        .unwrap_or_default();
+    sessions.sort();
+    let r = check(o, &profile, &sessions, devices)?;
+    match o.json {
+        true => println!("{}", serde_json::to_string(&r)?),
+        false => print!("{}", text(&r)),
+    }
+    Ok(std::process::ExitCode::from(u8::from(r.failed())))
+}

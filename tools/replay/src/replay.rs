@@ -871,3 +871,18 @@ pub fn text(s: &Summary) -> String {
     );
     out
 }
+
+/// `tonus replay`: the summary printed (`--json`: one object), its files
+/// written; exit 1 when the recorded behaviours (no --behaviour, no --set)
+/// no longer reproduce their recording.
+pub fn run(o: &Options) -> anyhow::Result<std::process::ExitCode> {
+    let s = replay(o)?;
+    match o.json {
+        true => println!("{}", serde_json::to_string(&s)?),
+        false => print!("{}", text(&s)),
+    }
+    let own_past = o.behaviour.is_none() && o.set.is_empty();
+    Ok(std::process::ExitCode::from(u8::from(
+        own_past && s.differing_cycles > 0,
+    )))
+}
