@@ -170,10 +170,24 @@ fn bench_loop_prints_the_loop_beside_a_bare_timer() {
         .as_u64()
         .unwrap();
     assert!(states > 0, "{v}");
-    let text = stdout(&sb.run(&["bench", "loop", "--duration", "0.5"]));
+    // The passivity observer's cost, the same loop without it beside it.
+    let text = stdout(&sb.run(&["bench", "loop", "--duration", "0.5", "--passivity"]));
     assert!(
         text.contains("a bare 1 kHz timer on this machine"),
         "{text}"
+    );
+    let cpu = text
+        .lines()
+        .find(|l| l.contains("controller CPU/cycle (us)"))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(text.contains("passivity off"), "{text}");
+    // One figure per column, the observer's run and the one without it.
+    assert!(
+        cpu.split_whitespace()
+            .filter(|w| w.parse::<f64>().is_ok())
+            .count()
+            >= 2,
+        "{cpu}"
     );
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }

@@ -23,6 +23,10 @@ pub struct LoopArgs {
     /// Run it a second time with a recorder, and print both side by side.
     #[arg(long)]
     pub record: bool,
+    /// Run it a second time without the passivity observer and controller
+    /// (`[session] passivity = "off"`), and print both side by side.
+    #[arg(long)]
+    pub passivity: bool,
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -67,6 +71,14 @@ fn first(s: Summary) -> anyhow::Result<(TrainerSummary, DriverReport)> {
 
 fn missed_rate(d: &DriverReport) -> f64 {
     d.missed_deadlines as f64 / d.cycles.max(1) as f64
+}
+
+/// The controller process's CPU per cycle, us (its whole loop: ports,
+/// control law, passivity observer).
+fn controller_cpu_us(t: &TrainerSummary) -> Option<f64> {
+    t.controller
+        .as_ref()
+        .map(|c| c.cpu_s * 1e6 / c.cycles.max(1) as f64)
 }
 
 fn step_us(d: &DriverReport) -> f64 {
@@ -114,6 +126,7 @@ impl Run {
             "page_faults": { "minor": minor, "major": major },
             "allocations_per_cycle": alloc,
             "port_allocations": ports,
+            "controller_cpu_us_per_cycle": controller_cpu_us(t),
             "bare_timer": timer_json(&self.timer),
             "roles": {
                 "driver": d.realtime,
@@ -166,7 +179,10 @@ pub fn run(ctx: &tonus_bench_kit::Context, a: LoopArgs) -> anyhow::Result<ExitCo
     // A session on hardware runs once more with every device simulated, in
     // the same invocation, so the wire's cost reads beside the direct loop.
     let direct = crate::runs::simulated_copy(&path)?;
-    let steps = 2 * modes.len() + usize::from(a.record) + usize::from(direct.is_some());
+    let steps = 2 * modes.len()
+        + usize::from(a.record)
+        + usize::from(a.passivity)
+        + usize::from(direct.is_some());
     let started = std::time::Instant::now();
     let ticks = (duration * 1000.0).round() as u64;
     // The load lasts through every run, so the runs compare under the same.
@@ -204,6 +220,15 @@ pub fn run(ctx: &tonus_bench_kit::Context, a: LoopArgs) -> anyhow::Result<ExitCo
         let (t, d) = first(s?)?;
         let rec = t.recorder.clone().context("no recorder report")?;
         Some((d, rec, t))
+    } else {
+        None
+    };
+    // With --passivity, the same run without the observer.
+    let unobserved = if a.passivity {
+        progress::report(step, steps, started, "the loop, passivity off");
+        step += 1;
+        let copy = crate::runs::passivity_off_copy(&path)?;
+        Some(first(realtime(ctx, copy.path(), duration, last, None)?)?)
     } else {
         None
     };
@@ -255,6 +280,15 @@ pub fn run(ctx: &tonus_bench_kit::Context, a: LoopArgs) -> anyhow::Result<ExitCo
                 "rmse_nm": dc.as_ref().and_then(|c| c.rmse_nm.first().copied()),
             });
         }
+        if let Some((t, od)) = &unobserved {
+            out["passivity_off"] = serde_json::json!({
+                "cycles": od.cycles,
+                "missed_deadlines": od.missed_deadlines,
+                "late_ticks": od.late_ticks,
+                "latency_us": od.latency_us,
+                "controller_cpu_us_per_cycle": controller_cpu_us(t),
+            });
+        }
         if let Some((rd, rec, _)) = &recorded {
             out["recorded"] = serde_json::json!({
                 "cycles": rd.cycles,
@@ -283,6 +317,7 @@ pub fn run(ctx: &tonus_bench_kit::Context, a: LoopArgs) -> anyhow::Result<ExitCo
             format!("{:.1}", d.latency_us.p99),
             format!("{:.1}", d.latency_us.p999),
             format!("{:.1}", d.latency_us.max),
+            controller_cpu_us(&r.trainer).map_or("-".into(), |c| format!("{c:.2}")),
             d.watchdog_trips.to_string(),
             d.off_intervals_total.to_string(),
             format!("{minor} / {major}"),
@@ -300,6 +335,7 @@ pub fn run(ctx: &tonus_bench_kit::Context, a: LoopArgs) -> anyhow::Result<ExitCo
         "latency p99 (us)",
         "latency p99.9 (us)",
         "latency max (us)",
+        "controller CPU/cycle (us)",
         "watchdog trips",
         "off intervals",
         "page faults min / maj",
@@ -323,6 +359,9 @@ pub fn run(ctx: &tonus_bench_kit::Context, a: LoopArgs) -> anyhow::Result<ExitCo
     };
     if let Some((rd, _, t)) = &recorded {
         columns.push(("recording".into(), beside(t, rd)));
+    }
+    if let Some((t, od)) = &unobserved {
+        columns.push(("passivity off".into(), beside(t, od)));
     }
     if let Some((dd, _, t)) = &direct {
         columns.push(("simulated directly".into(), beside(t, dd)));

@@ -534,25 +534,57 @@ impl Drop for SimulatedCopy {
 /// `session` with every `[trainer.backend]` removed and its profile paths
 /// made absolute, if any trainer had a backend table (None: nothing to compare).
 pub fn simulated_copy(session: &Path) -> anyhow::Result<Option<SimulatedCopy>> {
+    copy_with(session, "direct", |doc| {
+        let mut any = false;
+        if let Some(toml::Value::Array(trainers)) = doc.get_mut("trainer") {
+            for t in trainers.iter_mut().filter_map(toml::Value::as_table_mut) {
+                any |= t.remove("backend").is_some();
+            }
+        }
+        any
+    })
+}
+
+/// `session` with `[session] passivity = "off"`: the loop without the
+/// passivity observer and controller.
+pub fn passivity_off_copy(session: &Path) -> anyhow::Result<SimulatedCopy> {
+    let copy = copy_with(session, "passivity-off", |doc| {
+        if let Some(s) = doc
+            .entry("session")
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+        {
+            s.insert("passivity".into(), toml::Value::String("off".into()));
+        }
+        true
+    })?;
+    copy.context("no copy of the session")
+}
+
+/// A temporary copy of `session` as `edit` changes it (None when `edit`
+/// says nothing changed), its trainers' profile paths made absolute.
+fn copy_with(
+    session: &Path,
+    tag: &str,
+    edit: impl FnOnce(&mut toml::Table) -> bool,
+) -> anyhow::Result<Option<SimulatedCopy>> {
     let text = std::fs::read_to_string(session)
         .with_context(|| format!("reading {}", session.display()))?;
     let mut doc: toml::Table =
         toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", session.display()))?;
+    if !edit(&mut doc) {
+        return Ok(None);
+    }
     let dir = session.parent().unwrap_or(Path::new("."));
-    let mut any = false;
     if let Some(toml::Value::Array(trainers)) = doc.get_mut("trainer") {
         for t in trainers.iter_mut().filter_map(toml::Value::as_table_mut) {
-            any |= t.remove("backend").is_some();
             if let Some(toml::Value::String(p)) = t.get_mut("profile") {
                 let abs = std::path::absolute(dir.join(&*p))?;
                 *p = abs.to_string_lossy().into_owned();
             }
         }
     }
-    if !any {
-        return Ok(None);
-    }
-    let path = std::env::temp_dir().join(format!("tonus-bench-direct-{}.toml", std::process::id()));
+    let path = std::env::temp_dir().join(format!("tonus-bench-{tag}-{}.toml", std::process::id()));
     std::fs::write(&path, toml::to_string(&doc)?)?;
     Ok(Some(SimulatedCopy(path)))
 }
