@@ -11,7 +11,8 @@ use common::{Sandbox, json};
 #[test]
 fn the_protocol_confirms_the_papers_predictions() {
     // The whole protocol (five participants, the seven conditions, each
-    // between trials without assistance), with 15 s trials instead of 60.
+    // between trials without assistance), with 12 s trials instead of 60
+    // (45 of 45 directions at 12, 15 and 60 s; 12 s pays for the replay tests).
     let sb = Sandbox::new("assist");
     let plots = sb.dir.join("plots");
     let out = sb.run(&[
@@ -20,7 +21,7 @@ fn the_protocol_confirms_the_papers_predictions() {
         "--participants",
         "5",
         "--trial-s",
-        "15",
+        "12",
         "--json",
         "--plots",
         plots.to_str().unwrap(),

@@ -308,7 +308,8 @@ enum Read {
     State(DeviceState),
     Command(MotorCommand),
     Reference(BehaviourRef),
-    HostEvent(HostEvent),
+    // Boxed: an event (with its parameters) is four times a state, and rare.
+    HostEvent(Box<HostEvent>),
     /// What a heartbeat told ([`Incidents`]), at device time `time_s`.
     Incident {
         kind: &'static str,
@@ -433,7 +434,7 @@ fn read(
             })?;
             n += command_sub.drain(|c| send(Read::Command(*c)))?;
             n += reference_sub.drain(|r| send(Read::Reference(*r)))?;
-            n += events_sub.drain(|e| send(Read::HostEvent(*e)))?;
+            n += events_sub.drain(|e| send(Read::HostEvent(Box::new(*e))))?;
             for (kind, detail) in incidents.look(&driver_hb, &controller_hb)? {
                 send(Read::Incident {
                     kind,
