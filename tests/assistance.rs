@@ -8,6 +8,9 @@ mod common;
 
 use common::{Sandbox, json};
 
+/// The protocol test's trial length, s (60 in the paper).
+const TRIAL_S: u64 = 12;
+
 #[test]
 fn the_protocol_confirms_the_papers_predictions() {
     // The whole protocol (five participants, the seven conditions, each
@@ -21,7 +24,7 @@ fn the_protocol_confirms_the_papers_predictions() {
         "--participants",
         "5",
         "--trial-s",
-        "12",
+        &TRIAL_S.to_string(),
         "--json",
         "--plots",
         plots.to_str().unwrap(),
@@ -43,7 +46,7 @@ fn the_protocol_confirms_the_papers_predictions() {
         // cross-fade at 15 ms a step), 7 × 15 = 105 cycles after the first
         // step at or after the boundary, whatever the machine's load.
         for (j, t) in trials.iter().enumerate().skip(1) {
-            let first_step = (15_000 * j as u64).div_ceil(15) * 15;
+            let first_step = (1_000 * TRIAL_S * j as u64).div_ceil(15) * 15;
             let start = t["start_s"].as_f64().unwrap();
             assert!(
                 (start - (first_step + 105) as f64 * 1e-3).abs() < 1e-9,
