@@ -1477,7 +1477,7 @@ fn held(hold_at: u64, seq: u64) -> bool {
 }
 
 /// The built-in safe behaviour as a swappable instance.
-struct Zero;
+pub struct Zero;
 
 impl engine::Stepper for Zero {
     fn step(&mut self, _: &Input, output: &mut tonus_plugin::Output) -> i32 {

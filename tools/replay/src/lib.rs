@@ -11,7 +11,7 @@ pub mod check;
 pub mod replay;
 
 use tonus_behaviour_host::engine::{self, Engine, EngineConfig};
-use tonus_behaviour_host::{Plugins, Prepared, instantiate, prepare};
+use tonus_behaviour_host::{Plugins, Prepared, Zero, instantiate, prepare};
 use tonus_plugin::{Input, MAX_JOINTS, Value};
 
 /// One joint's sample as a behaviour reads it, SI.
@@ -177,16 +177,6 @@ impl Offline {
             crossfade: flags & engine::CROSSFADE != 0,
             safe: flags & engine::SAFE != 0,
         }
-    }
-}
-
-/// The built-in safe behaviour as an offered instance.
-struct Zero;
-
-impl engine::Stepper for Zero {
-    fn step(&mut self, _: &Input, output: &mut tonus_plugin::Output) -> i32 {
-        output.torque = [0.0; MAX_JOINTS];
-        0
     }
 }
 
