@@ -116,6 +116,8 @@ pub struct Safety {
     recent_resumes: [Option<u64>; MAX_RESUMES],
     /// The enable ramp's share of the command when the watchdog last tripped.
     trip_scale: f64,
+    /// The controller process the driver last heard from.
+    controller_pid: u32,
     /// Times the watchdog tripped.
     pub trips: u64,
     /// Times a joint exceeded its speed limit.
@@ -149,6 +151,7 @@ impl Safety {
             intervals: Vec::with_capacity(MAX_INTERVALS),
             recent_resumes: [None; MAX_RESUMES],
             trip_scale: 0.0,
+            controller_pid: 0,
             trips: 0,
             overspeeds: 0,
             estops: 0,
@@ -194,6 +197,7 @@ impl Safety {
     /// watchdog or an over-speed tripped (the caller keeps the output it
     /// applied last, to fade it).
     pub fn cycle(&mut self, k: u64, i: &Inputs) -> (Output, bool) {
+        self.controller_pid = i.controller_pid;
         if k > 0 && i.arrived {
             self.last_fresh_seq = Some(k - 1);
             if let Some(o) = self.open.as_mut() {
@@ -361,6 +365,7 @@ impl Safety {
                 way_back: None,
                 resume_budget_spent: false,
                 resumes: 0,
+                resuming_at_end: false,
             });
             self.intervals.len() - 1
         });
@@ -417,9 +422,24 @@ impl Safety {
         self.fault_cycles += 1;
     }
 
-    /// At the end of the loop: an open interval keeps what it found.
+    /// At the end of the loop: an open interval keeps what it found. A
+    /// watchdog interval whose controller was answering again (fresh
+    /// commands from the same process, not yet enough to resume) when the
+    /// loop ended says so: a stall the end cut short.
     pub fn finish(&mut self) {
         self.sync();
+        if let Some(o) = self.open
+            && o.cause == Cause::Watchdog
+            && o.way_back.is_none()
+            && !self.estopped
+            && o.fresh_run > 0
+            && o.pid != 0
+            && self.controller_pid == o.pid
+            && let Some(x) = o.index.and_then(|n| self.intervals.get_mut(n))
+        {
+            x.resuming_at_end = true;
+            x.controller_restarted = Some(false);
+        }
     }
 }
 
@@ -535,6 +555,37 @@ mod tests {
         assert_eq!(x.stall_ms, Some(21.0));
         assert_eq!(s.resumes, 1);
         assert_eq!(s.enables, 0);
+    }
+
+    /// A stall that the loop's end cuts short: the same controller's
+    /// commands had come again (not yet five) when it ended: a machine
+    /// stall. None came, or another controller's: not one.
+    #[test]
+    fn a_stall_the_end_cuts_short_while_its_controller_answers_is_the_machines() {
+        let ended = |fresh_from: Option<u64>, pid: u32| {
+            let mut s = active(300);
+            run(&mut s, 300, 320, false); // tripped at 304
+            if let Some(from) = fresh_from {
+                for k in from..322 {
+                    s.cycle(
+                        k,
+                        &Inputs {
+                            controller_pid: pid,
+                            ..inputs(true)
+                        },
+                    );
+                }
+            }
+            s.finish();
+            assert_eq!(s.state(), DriverState::FaultLatched);
+            s.intervals()[0]
+        };
+        let cut = ended(Some(320), PID);
+        assert!(cut.resuming_at_end && cut.machine_stall(), "{cut:?}");
+        assert_eq!(cut.way_back, None);
+        for x in [ended(None, PID), ended(Some(320), PID + 1)] {
+            assert!(!x.resuming_at_end && !x.machine_stall(), "{x:?}");
+        }
     }
 
     #[test]

@@ -228,6 +228,11 @@ pub struct OffInterval {
     /// interval may hold several; its `way_back` is the last).
     #[serde(default)]
     pub resumes: u32,
+    /// Watchdog: still off when the loop ended, but its controller was
+    /// answering again (fresh commands from the same process, not yet the
+    /// run of them a resume waits for): a stall the end cut short.
+    #[serde(default)]
+    pub resuming_at_end: bool,
 }
 
 impl OffInterval {
@@ -235,15 +240,17 @@ impl OffInterval {
     /// controller alive, ramped back on by the driver itself once that
     /// controller's commands came again, or, on a machine that stalled more
     /// often than the driver resumes, one it would have resumed, re-enabled
-    /// by the supervisor. (On a kernel without preemption a busy machine
-    /// holds a real-time loop a few ms; a failure does not end this way.)
+    /// by the supervisor, or one the loop's end cut short while that
+    /// controller answered again. (On a kernel without preemption a busy
+    /// machine holds a real-time loop a few ms; a failure does not end this
+    /// way.)
     pub fn machine_stall(&self) -> bool {
         self.cause == Cause::Watchdog
             && self.controller_restarted == Some(false)
             && match self.way_back {
                 Some(WayBack::Resumed) => true,
                 Some(WayBack::ReEnabled) => self.resume_budget_spent,
-                None => false,
+                None => self.resuming_at_end,
             }
     }
 
