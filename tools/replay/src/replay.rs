@@ -401,13 +401,8 @@ fn out_dir(o: &Options) -> anyhow::Result<PathBuf> {
     Ok(dir)
 }
 
-/// Replays `o.recording` as `o` says, writes the CSV, the summary and (with
-/// `--plots`) the plot, and says what it found.
-pub fn replay(o: &Options) -> anyhow::Result<Summary> {
-    let path = &o.recording;
-    let rec = Recording::open(path)?;
-    rec.check_format()?;
-    let s = setup(&rec, path, o.trainer.as_deref())?;
+/// The recording's events.
+fn events(rec: &Recording, path: &Path) -> anyhow::Result<Vec<EventRecord>> {
     let mut events = Vec::new();
     let mut bad = None;
     rec.each_raw(&["/events"], |_, bytes| {
@@ -416,77 +411,21 @@ pub fn replay(o: &Options) -> anyhow::Result<Summary> {
             Err(e) => bad = bad.take().or(Some(e)),
         }
     })?;
-    if let Some(e) = bad {
-        bail!("{}: an event that does not read: {e}", path.display());
+    match bad {
+        Some(e) => bail!("{}: an event that does not read: {e}", path.display()),
+        None => Ok(events),
     }
-    let (plans, faults) = plan(o, &events, path)?;
-    let mut prepared: Vec<Prepared> = Vec::new();
-    for p in &plans {
-        let what = if o.behaviour.is_some() {
-            "--behaviour"
-        } else {
-            "the recorded behaviour"
-        };
-        prepared.push(
-            load(&p.name, p.entries.clone(), s.linear, &s.plugins)
-                .with_context(|| format!("{what} {:?}", p.name))?,
-        );
-    }
-    let dir = out_dir(o)?;
+}
 
-    let mut offline = Offline::new(
-        s.map.len(),
-        s.dt_s,
-        &s.effort_max,
-        s.shadow_steps,
-        s.fade_steps,
-    );
-    let mut replayed: Vec<Replayed> = Vec::new();
-    let mut next_plan = 0;
-    let mut next_fault = 0;
-    let mut rows: Vec<Row> = Vec::new();
-    let mut pair =
-        |state: StateRecord, r: ReferenceRecord, offline: &mut Offline| -> anyhow::Result<()> {
-            let c = r.state_seq;
-            while let Some(p) = plans.get(next_plan)
-                && (p.first_cycle.is_none() || p.first_cycle.is_some_and(|f| f <= c))
-            {
-                let at = match p.first_cycle {
-                    None => {
-                        offline.install(&prepared[next_plan])?;
-                        c
-                    }
-                    Some(f) => {
-                        offline.offer(&prepared[next_plan], f.max(c))?;
-                        f.max(c)
-                    }
-                };
-                replayed.push(described(&prepared[next_plan], p, at));
-                next_plan += 1;
-            }
-            while faults.get(next_fault).is_some_and(|&f| f <= c) {
-                offline.clear();
-                next_fault += 1;
-            }
-            let samples: Vec<Sample> = s
-                .map
-                .iter()
-                .map(|&d| Sample {
-                    position: state.position.get(d).copied().unwrap_or(0.0),
-                    velocity: state.velocity.get(d).copied().unwrap_or(0.0),
-                    acceleration: state.acceleration.get(d).copied().unwrap_or(0.0),
-                    user_effort: state.interaction_effort.get(d).copied().unwrap_or(0.0),
-                })
-                .collect();
-            // As the host: the state's device time, from its cycle.
-            let time_s = (c * s.period_ns) as f64 * 1e-9;
-            let step = offline.step(&samples, time_s, c);
-            rows.push(row(&s, c, time_s, &samples, &r, &step));
-            Ok(())
-        };
-    // The recorder writes each topic in order, not the two in step: a
-    // reference may come before its state. Pair them by the driver's run
-    // (a restarted driver counts from 0 again) and cycle.
+/// Every recorded reference with the state it answered, in the order the
+/// host stepped them, and how many references have no recorded state. The
+/// recorder writes each topic in order, not the two in step (a reference
+/// may come before its state), so they pair by the driver's run (a
+/// restarted driver counts from 0 again) and cycle.
+fn pairs(
+    rec: &Recording,
+    path: &Path,
+) -> anyhow::Result<(Vec<(StateRecord, ReferenceRecord)>, u64)> {
     let mut states: HashMap<(u32, u64), StateRecord> = HashMap::new();
     let mut refs: Vec<(u32, ReferenceRecord)> = Vec::new();
     let (mut state_run, mut ref_run) = ((0u32, None::<u64>), (0u32, None::<u64>));
@@ -511,23 +450,97 @@ pub fn replay(o: &Options) -> anyhow::Result<Summary> {
         return Err(e.context(format!("replaying {}", path.display())));
     }
     let mut unmatched = 0u64;
-    let first_step = refs.first().map(|(_, r)| r.seq);
+    let mut out = Vec::with_capacity(refs.len());
     for (run, r) in refs {
         match states.remove(&(run, r.state_seq)) {
-            Some(st) => pair(st, r, &mut offline)?,
+            Some(st) => out.push((st, r)),
             None => unmatched += 1,
         }
     }
-    if rows.is_empty() {
+    Ok((out, unmatched))
+}
+
+/// Replays `o.recording` as `o` says, writes the CSV, the summary and (with
+/// `--plots`) the plot, and says what it found.
+pub fn replay(o: &Options) -> anyhow::Result<Summary> {
+    let path = &o.recording;
+    let rec = Recording::open(path)?;
+    rec.check_format()?;
+    let s = setup(&rec, path, o.trainer.as_deref())?;
+    let (plans, faults) = plan(o, &events(&rec, path)?, path)?;
+    let what = if o.behaviour.is_some() {
+        "--behaviour"
+    } else {
+        "the recorded behaviour"
+    };
+    let prepared = plans
+        .iter()
+        .map(|p| {
+            load(&p.name, p.entries.clone(), s.linear, &s.plugins)
+                .with_context(|| format!("{what} {:?}", p.name))
+        })
+        .collect::<anyhow::Result<Vec<Prepared>>>()?;
+    let dir = out_dir(o)?;
+    let (pairs, unmatched) = pairs(&rec, path)?;
+    let Some(first_step) = pairs.first().map(|(_, r)| r.seq) else {
         bail!(
             "{} holds no behaviour reference to replay against",
             path.display()
         );
+    };
+    let mut offline = Offline::new(
+        s.map.len(),
+        s.dt_s,
+        &s.effort_max,
+        s.shadow_steps,
+        s.fade_steps,
+    );
+    let mut replayed: Vec<Replayed> = Vec::new();
+    let (mut next_plan, mut next_fault) = (0, 0);
+    let mut rows: Vec<Row> = Vec::with_capacity(pairs.len());
+    for (state, r) in pairs {
+        let c = r.state_seq;
+        // The behaviours due: the first at once, a swap from its first
+        // shadow cycle (or the first stepped after it).
+        while let Some(p) = plans.get(next_plan)
+            && p.first_cycle.is_none_or(|f| f <= c)
+        {
+            let at = match p.first_cycle {
+                None => {
+                    offline.install(&prepared[next_plan])?;
+                    c
+                }
+                Some(f) => {
+                    offline.offer(&prepared[next_plan], f.max(c))?;
+                    f.max(c)
+                }
+            };
+            replayed.push(described(&prepared[next_plan], p, at));
+            next_plan += 1;
+        }
+        while faults.get(next_fault).is_some_and(|&f| f <= c) {
+            offline.clear();
+            next_fault += 1;
+        }
+        let samples: Vec<Sample> = s
+            .map
+            .iter()
+            .map(|&d| Sample {
+                position: state.position.get(d).copied().unwrap_or(0.0),
+                velocity: state.velocity.get(d).copied().unwrap_or(0.0),
+                acceleration: state.acceleration.get(d).copied().unwrap_or(0.0),
+                user_effort: state.interaction_effort.get(d).copied().unwrap_or(0.0),
+            })
+            .collect();
+        // As the host: the state's device time, from its cycle.
+        let time_s = (c * s.period_ns) as f64 * 1e-9;
+        let step = offline.step(&samples, time_s, c);
+        rows.push(row(&s, c, time_s, &samples, &r, &step));
     }
     let mut notes = Vec::new();
-    if let Some(n) = first_step.filter(|&n| n > 0) {
+    if first_step > 0 {
         notes.push(format!(
-            "the recording starts at the behaviour's step {n}, not its first: a behaviour with a \
+            "the recording starts at the behaviour's step {first_step}, not its first: a behaviour with a \
              memory of its past steps may differ"
         ));
     }
