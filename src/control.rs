@@ -87,9 +87,8 @@ pub fn estop(namespace: &str, trainer: &str, use_signal: bool) -> anyhow::Result
     }
     let ns = Namespace::trainer(namespace, trainer)?;
     let driver = ns
-        .live_node_pids()
-        .into_iter()
-        .find(|(n, _)| n == "driver")
+        .live_pid_of("driver", std::time::Duration::from_millis(500))
+        .map(|pid| ("driver", pid))
         .with_context(|| {
             format!(
                 "trainer {trainer} has no running driver in namespace {}",

@@ -461,8 +461,16 @@ fn an_estop_disables_the_drive_and_a_release_enables_it_again() {
     let shipped = root().join("profiles/sessions/elbow-assistance-canopen.toml");
     let run = sb.spawn_run(&shipped, 600, &[]);
     common::status_when(&sb, "pendulum", |t| t["state"] == "active");
+    // A command that fails says what the session said of its trainers then.
     let ok = |out: std::process::Output| {
-        assert!(out.status.success(), "{}", stderr(&out));
+        if !out.status.success() {
+            let status = sb.run(&["status", "--json"]);
+            panic!(
+                "{}\nthe session's status then: {}",
+                stderr(&out),
+                String::from_utf8_lossy(&status.stdout)
+            );
+        }
         String::from_utf8_lossy(&out.stdout).to_string()
     };
     ok(sb.run(&["estop", "--trainer", "pendulum"]));

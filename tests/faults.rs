@@ -305,6 +305,17 @@ fn estop_from_the_command_line_and_by_signal() {
         .is_some()
     );
     std::thread::sleep(Duration::from_millis(500));
+    // A trainer the session does not run: refused, by name, both ways.
+    for how in [&[][..], &["--signal"][..]] {
+        let mut args = vec!["estop", "--trainer", "elbow-9"];
+        args.extend_from_slice(how);
+        let out = sb.run(&args);
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(
+            !out.status.success() && err.contains("elbow-9"),
+            "{how:?}: {err}"
+        );
+    }
     let out = sb.run(&["estop", "--trainer", "elbow-1"]);
     assert!(
         out.status.success(),

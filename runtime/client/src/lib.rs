@@ -35,6 +35,11 @@ pub use swap::Outcome;
 /// How long an e-stop or a release waits for the driver to show it took it.
 pub const CONFIRM_WITHIN: Duration = Duration::from_millis(500);
 
+/// How long a request looks for a trainer's driver before it says there is
+/// none (one listing of the nodes can miss a node another process is
+/// touching; an e-stop must not fail on that).
+const DRIVER_LOOKUP: Duration = Duration::from_millis(500);
+
 /// A client of the session in one namespace (its `--namespace` base).
 pub struct Session {
     base: String,
@@ -205,7 +210,7 @@ impl Session {
     fn trainer(&mut self, id: &str) -> anyhow::Result<&mut Trainer> {
         if !self.trainers.contains_key(id) {
             let ns = Namespace::trainer(&self.base, id)?;
-            if !ns.live_node_pids().iter().any(|(n, _)| n == "driver") {
+            if ns.live_pid_of("driver", DRIVER_LOOKUP).is_none() {
                 bail!(
                     "trainer {id} has no running driver in namespace {}",
                     ns.prefix()

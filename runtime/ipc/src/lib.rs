@@ -504,21 +504,46 @@ impl Namespace {
         cleaned
     }
 
-    /// Process ids of the live nodes in this namespace.
+    /// Process ids of the live nodes in this namespace. A listing that
+    /// fails part way (iceoryx2 gives up on the whole list when one node's
+    /// monitor cannot be read, as while another process makes or removes a
+    /// node) is tried again, up to three times.
     pub fn live_node_pids(&self) -> Vec<(String, u32)> {
         let mut pids = Vec::new();
-        let _ = iceoryx2::node::Node::<Service>::list(&self.config, |state| {
-            if let NodeState::Alive(view) = state
-                && let Some(details) = view.details()
-            {
-                pids.push((
-                    details.name().to_string(),
-                    details.process_id().value() as u32,
-                ));
+        for _ in 0..3 {
+            pids.clear();
+            let listed = iceoryx2::node::Node::<Service>::list(&self.config, |state| {
+                if let NodeState::Alive(view) = state
+                    && let Some(details) = view.details()
+                {
+                    pids.push((
+                        details.name().to_string(),
+                        details.process_id().value() as u32,
+                    ));
+                }
+                CallbackProgression::Continue
+            });
+            if listed.is_ok() {
+                break;
             }
-            CallbackProgression::Continue
-        });
+        }
         pids
+    }
+
+    /// The process id of the live node `name` of this namespace, looked for
+    /// until `within` has passed: a node whose details another process is
+    /// reading or writing at that moment may be missing from one listing.
+    pub fn live_pid_of(&self, name: &str, within: std::time::Duration) -> Option<u32> {
+        let start = std::time::Instant::now();
+        loop {
+            if let Some((_, pid)) = self.live_node_pids().into_iter().find(|(n, _)| n == name) {
+                return Some(pid);
+            }
+            if start.elapsed() >= within {
+                return None;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
     }
 
     /// Deletes the files this namespace left in `/dev/shm` once no node of it
