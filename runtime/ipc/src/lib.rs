@@ -642,16 +642,24 @@ impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Publisher<T> {
 /// subscriber, so only the topics a recorder must see whole have it.
 pub const RECORD_DEPTH: usize = 256;
 
+/// How many behaviour-host events a subscriber may keep. An event is
+/// rare (a start, a swap, a fault: a few a second at most) but large (it
+/// carries the behaviour's parameters, ~2.3 kB), so 32 of them hold
+/// seconds of events where [`RECORD_DEPTH`] holds 256 ms of states, in a
+/// publisher's shared memory the size it had before the parameters.
+pub const EVENT_DEPTH: usize = 32;
+
 /// The largest subscriber buffer topic `name` allows.
 pub fn max_buffer(name: &str) -> usize {
     let recorded = [
         topics::STATE.name(),
         topics::COMMAND.name(),
         topics::REFERENCE.name(),
-        topics::EVENTS_BEHAVIOUR_HOST.name(),
     ];
     if recorded.contains(&name) {
         RECORD_DEPTH
+    } else if name == topics::EVENTS_BEHAVIOUR_HOST.name() {
+        EVENT_DEPTH
     } else {
         1
     }

@@ -403,7 +403,8 @@ fn read(
     let state_sub = ns.buffered_subscriber(&node, topics::STATE, RECORD_DEPTH)?;
     let command_sub = ns.buffered_subscriber(&node, topics::COMMAND, RECORD_DEPTH)?;
     let reference_sub = ns.buffered_subscriber(&node, topics::REFERENCE, RECORD_DEPTH)?;
-    let events_sub = ns.buffered_subscriber(&node, topics::EVENTS_BEHAVIOUR_HOST, RECORD_DEPTH)?;
+    let events_sub =
+        ns.buffered_subscriber(&node, topics::EVENTS_BEHAVIOUR_HOST, tonus_ipc::EVENT_DEPTH)?;
     let driver_hb = ns.subscriber(&node, topics::HEARTBEAT_DRIVER)?;
     let controller_hb = ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER)?;
     let host_hb = ns.subscriber(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?;

@@ -94,7 +94,7 @@ impl Events {
         let (ns, node) = (t.namespace(), t.node());
         Some(Self {
             host_events: ns
-                .buffered_subscriber(node, topics::EVENTS_BEHAVIOUR_HOST, tonus_ipc::RECORD_DEPTH)
+                .buffered_subscriber(node, topics::EVENTS_BEHAVIOUR_HOST, tonus_ipc::EVENT_DEPTH)
                 .ok()?,
             driver_hb: ns.subscriber(node, topics::HEARTBEAT_DRIVER).ok()?,
             controller_hb: ns.subscriber(node, topics::HEARTBEAT_CONTROLLER).ok()?,
