@@ -459,16 +459,31 @@ fn an_estop_disables_the_drive_and_a_release_enables_it_again() {
     let sb = Sandbox::new("coestop");
     let bus = dump(&sb, "pendulum");
     let shipped = root().join("profiles/sessions/elbow-assistance-canopen.toml");
-    let run = sb.spawn_run(&shipped, 600, &[]);
+    let run = std::cell::RefCell::new(Some(sb.spawn_run(&shipped, 600, &[])));
     common::status_when(&sb, "pendulum", |t| t["state"] == "active");
-    // A command that fails says what the session said of its trainers then.
+    // A command that fails says what the session said then, and how the
+    // session ended (its summary and its words).
     let ok = |out: std::process::Output| {
         if !out.status.success() {
             let status = sb.run(&["status", "--json"]);
+            let ended = run.borrow_mut().take().map(|mut child| {
+                // SAFETY: a signal to our own child.
+                unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+                let _ = child.wait();
+                let mut text = String::new();
+                if let Some(mut o) = child.stdout.take() {
+                    let _ = std::io::Read::read_to_string(&mut o, &mut text);
+                }
+                if let Some(mut e) = child.stderr.take() {
+                    let _ = std::io::Read::read_to_string(&mut e, &mut text);
+                }
+                text
+            });
             panic!(
-                "{}\nthe session's status then: {}",
+                "{}\nthe session's status then: {}\nthe session said: {}",
                 stderr(&out),
-                String::from_utf8_lossy(&status.stdout)
+                String::from_utf8_lossy(&status.stdout),
+                ended.unwrap_or_default()
             );
         }
         String::from_utf8_lossy(&out.stdout).to_string()
@@ -480,6 +495,7 @@ fn an_estop_disables_the_drive_and_a_release_enables_it_again() {
     assert!(said.contains("released"), "{said}");
     common::status_when(&sb, "pendulum", |t| t["state"] == "active");
     std::thread::sleep(std::time::Duration::from_millis(200));
+    let run = run.borrow_mut().take().expect("the session");
     let v = common::interrupt(run);
     let frames = stop_dump(bus);
     let d = &v["trainers"][0]["driver"];
