@@ -83,7 +83,8 @@ fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
         // one, inside this interval: every resume it counted is an interval
         // that ended after 10 s before this one began.
         match x["kind"].as_str() {
-            Some("off") if x["way_back"] == "resumed" => {}
+            // Resumed, or cut short by the session's end as it was resuming.
+            Some("off") if x["way_back"] == "resumed" || x["resuming_at_end"] == true => {}
             Some("off") => {
                 let start = x["start_s"].as_f64().unwrap();
                 // The driver's resumes in its intervals that ended after
@@ -96,7 +97,11 @@ fn a_minute_of_chaos_loses_nothing_and_accounts_for_every_dropout() {
                     .filter(|y| y["kind"] == "off")
                     .filter(|y| {
                         let y_start = y["start_s"].as_f64().unwrap();
-                        let y_end = y_start + y["length_ms"].as_f64().unwrap() / 1000.0;
+                        // One still open when the run ended lasts to its end.
+                        let length_s = y["length_ms"]
+                            .as_f64()
+                            .map_or(f64::INFINITY, |ms| ms / 1000.0);
+                        let y_end = y_start + length_s;
                         y_start < start && y_end > start - 10.0
                     })
                     .map(resumes)

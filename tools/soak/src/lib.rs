@@ -292,6 +292,9 @@ struct Dropout {
     /// Off: the driver's resumes within it (a stall during the ramp back on
     /// goes on with the interval).
     resumes: u64,
+    /// Off: still off when the session ended, its controller answering
+    /// again (a stall the end cut short).
+    resuming_at_end: bool,
 }
 
 /// Per role: resources over the soak.
@@ -1153,6 +1156,7 @@ fn analyse(
                 stall_ms: x.stall_ms,
                 resume_budget_spent: x.resume_budget_spent,
                 resumes: u64::from(x.resumes),
+                resuming_at_end: x.resuming_at_end,
             });
         }
         // The recording's off runs (after the first active state) are the
@@ -1214,6 +1218,7 @@ fn analyse(
                 stall_ms: None,
                 resume_budget_spent: false,
                 resumes: 0,
+                resuming_at_end: false,
             });
         }
         dropouts.sort_by_key(|x| x.start_cycle);
@@ -1691,6 +1696,7 @@ mod tests {
             stall_ms: None,
             resume_budget_spent: false,
             resumes: 0,
+            resuming_at_end: false,
         }
     }
 
