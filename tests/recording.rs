@@ -214,9 +214,12 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
     assert_eq!(replayed.len(), 2, "{r}");
     assert_eq!(replayed[1]["behaviour"], "lead-pipe");
     assert_eq!(replayed[1]["parameters"]["updrs"], 2.0, "{r}");
+    // Its first shadow step: 5 shadow steps and the 50 of the fade before
+    // the takeover the swap reported (the host's requested cycle is the
+    // one before, which says nothing of a swap taken at cycle 0).
     assert_eq!(
-        replayed[1]["from_cycle"].as_u64().unwrap(),
-        swapped["requested_cycle"].as_u64().unwrap() + 1,
+        replayed[1]["from_cycle"].as_u64().unwrap() + 5 + 50 - 1,
+        takeover,
         "its first shadow step: {r}"
     );
     // Every recorded reference whose state the recorder has (it may miss
