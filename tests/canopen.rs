@@ -7,7 +7,9 @@
 
 mod common;
 
-use common::bus::{drive_timeout_after_a_killed_driver, dump, started, stop, stop_dump};
+use common::bus::{
+    drive_timeout_after_a_killed_driver, dump, sim_drive as spawn_sim_drive, stop, stop_dump,
+};
 use common::{Sandbox, json, root, stderr};
 use std::process::{Child, Stdio};
 
@@ -109,25 +111,19 @@ fn session(sb: &Sandbox, bus: &str, bystander: bool) -> std::path::PathBuf {
 
 /// The simulated EPOS2 of `pendulum`, lockstep, with `extra` arguments.
 fn sim_drive(sb: &Sandbox, session: &std::path::Path, extra: &[&str]) -> Child {
-    let child = sb
-        .tonus()
-        .args([
-            "can",
-            "sim-drive",
-            "--kind",
-            "epos2",
-            "--lockstep",
-            "--trainer",
-            "pendulum",
-            "--session",
-        ])
-        .arg(session)
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    started(child, false, "ready: EPOS2 node").0
+    let mut args: Vec<&std::ffi::OsStr> = [
+        "--kind",
+        "epos2",
+        "--lockstep",
+        "--trainer",
+        "pendulum",
+        "--session",
+    ]
+    .map(std::ffi::OsStr::new)
+    .to_vec();
+    args.push(session.as_os_str());
+    args.extend(extra.iter().map(std::ffi::OsStr::new));
+    spawn_sim_drive(sb, &args, Stdio::null(), "ready: EPOS2 node")
 }
 
 /// Each fault the drive or its bus can have, injected at 1 s of the
@@ -231,26 +227,21 @@ fn a_node_that_never_answers_and_a_wrong_node_id_refuse_to_start() {
 #[test]
 fn probe_lists_the_canopen_node_with_its_identity() {
     let sb = Sandbox::new("coprobe");
-    let drive = sb
-        .tonus()
-        .args([
-            "can",
-            "sim-drive",
-            "--kind",
-            "epos2",
-            "--lockstep",
-            "--bus",
-            "sim:cp",
-            "--node",
-            "7",
-            "--profile",
-        ])
-        .arg(root().join("profiles/elbow-pendulum.toml"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let drive = started(drive, false, "ready: EPOS2 node 7").0;
+    let profile = root().join("profiles/elbow-pendulum.toml");
+    let mut args: Vec<&std::ffi::OsStr> = [
+        "--kind",
+        "epos2",
+        "--lockstep",
+        "--bus",
+        "sim:cp",
+        "--node",
+        "7",
+        "--profile",
+    ]
+    .map(std::ffi::OsStr::new)
+    .to_vec();
+    args.push(profile.as_os_str());
+    let drive = spawn_sim_drive(&sb, &args, Stdio::null(), "ready: EPOS2 node 7");
     let out = sb.run(&["can", "probe", "--bus", "sim:cp", "--seconds", "0.2"]);
     stop(drive);
     let text = String::from_utf8_lossy(&out.stdout);

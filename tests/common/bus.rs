@@ -19,6 +19,20 @@ pub fn started(mut child: Child, from_stderr: bool, ready: &str) -> (Child, Box<
     (child, Box::new(reader))
 }
 
+/// `tonus can sim-drive ARGS` in the background, its stdout piped (where it
+/// says `ready`), its stderr as `stderr`; returned once it said so.
+pub fn sim_drive(sb: &Sandbox, args: &[&std::ffi::OsStr], stderr: Stdio, ready: &str) -> Child {
+    let child = sb
+        .tonus()
+        .args(["can", "sim-drive"])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(stderr)
+        .spawn()
+        .unwrap();
+    started(child, false, ready).0
+}
+
 /// `tonus can dump` on the bus until stopped; its lines.
 pub fn dump(sb: &Sandbox, bus: &str) -> Dump {
     let child = sb
@@ -80,23 +94,10 @@ pub fn drive_timeout_after_a_killed_driver(
     (kind, id): (&str, &str),
     timeout: &str,
 ) -> f64 {
-    let drive = sb
-        .tonus()
-        .args([
-            "can",
-            "sim-drive",
-            "--kind",
-            kind,
-            "--trainer",
-            id,
-            "--session",
-        ])
-        .arg(session)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let drive = started(drive, false, "ready: ").0;
+    let args = ["--kind", kind, "--trainer", id, "--session"].map(std::ffi::OsStr::new);
+    let mut args = args.to_vec();
+    args.push(session.as_os_str());
+    let drive = sim_drive(sb, &args, Stdio::piped(), "ready: ");
     let err = kill_the_driver(sb, session, id, drive);
     let line = err
         .lines()

@@ -144,6 +144,15 @@ pub struct PrepareError {
     pub message: String,
 }
 
+/// The errors of a [`prepare`] in one sentence.
+pub fn explain(errors: &[PrepareError]) -> String {
+    errors
+        .iter()
+        .map(|e| e.message.as_str())
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
 /// Finds, loads and checks behaviour `name` with `entries` (off the loop's
 /// thread). On `linear` joints the entries are written in linear units
 /// (`stiffness_n_per_m` for the plugin's `stiffness_nm_per_rad`).
@@ -589,16 +598,8 @@ fn open_unit(
         .all(|&d| limits[d].kind == tonus_device::JointKind::Prismatic);
     let plugins = Plugins::of(trainer, &session.source)
         .map_err(|e| anyhow::anyhow!("trainer {}: {e}", trainer.id))?;
-    let initial = prepare(&name, entries, linear, &plugins).map_err(|e| {
-        anyhow::anyhow!(
-            "trainer {}: {}",
-            trainer.id,
-            e.iter()
-                .map(|e| e.message.clone())
-                .collect::<Vec<_>>()
-                .join("; ")
-        )
-    })?;
+    let initial = prepare(&name, entries, linear, &plugins)
+        .map_err(|e| anyhow::anyhow!("trainer {}: {}", trainer.id, explain(&e)))?;
     let mut torque_limit = [0.0; MAX_JOINTS];
     for (j, &d) in map.iter().enumerate() {
         torque_limit[j] = limits[d].effort_max;
@@ -1443,12 +1444,8 @@ impl Control {
         }
         self.preparing.store(true, Ordering::SeqCst);
         let _done = Preparing(&self.preparing);
-        let prepared = prepare(name, entries, self.linear, &self.plugins).map_err(|e| {
-            e.iter()
-                .map(|e| e.message.clone())
-                .collect::<Vec<_>>()
-                .join("; ")
-        })?;
+        let prepared =
+            prepare(name, entries, self.linear, &self.plugins).map_err(|e| explain(&e))?;
         let id = self.next_id.fetch_add(1, Ordering::SeqCst);
         let mut slot = match instantiate(&prepared, id)? {
             Some(slot) => slot,

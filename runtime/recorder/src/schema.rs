@@ -353,18 +353,10 @@ impl EventRecord {
             instance: Some(e.instance),
             cycle: Some(e.cycle),
             first_cycle: Some(e.first_cycle),
-            parameters: Some(
-                tonus_roles::swap::read_entries(&e.parameters, e.parameter_count)
-                    .into_iter()
-                    .map(|(k, v)| {
-                        let v = match v {
-                            tonus_plugin::Value::Number(n) => serde_json::json!(n),
-                            tonus_plugin::Value::Text(t) => serde_json::json!(t),
-                        };
-                        (k, v)
-                    })
-                    .collect(),
-            ),
+            parameters: Some(parameters_json(&tonus_roles::swap::read_entries(
+                &e.parameters,
+                e.parameter_count,
+            ))),
         }
     }
 
@@ -385,6 +377,39 @@ impl EventRecord {
             parameters: None,
         }
     }
+}
+
+/// A behaviour's parameters as an event records them: numbers and words.
+pub fn parameters_json(
+    entries: &[(String, tonus_plugin::Value)],
+) -> serde_json::Map<String, serde_json::Value> {
+    entries
+        .iter()
+        .map(|(k, v)| {
+            let v = match v {
+                tonus_plugin::Value::Number(n) => serde_json::json!(n),
+                tonus_plugin::Value::Text(t) => serde_json::json!(t),
+            };
+            (k.clone(), v)
+        })
+        .collect()
+}
+
+/// The parameters an event recorded, as entries (what else it holds is not
+/// a parameter).
+pub fn parameters_of(
+    json: &serde_json::Map<String, serde_json::Value>,
+) -> Vec<(String, tonus_plugin::Value)> {
+    json.iter()
+        .filter_map(|(k, v)| {
+            let v = match v {
+                serde_json::Value::Number(n) => tonus_plugin::Value::Number(n.as_f64()?),
+                serde_json::Value::String(s) => tonus_plugin::Value::Text(s.clone()),
+                _ => return None,
+            };
+            Some((k.clone(), v))
+        })
+        .collect()
 }
 
 /// One message of a recording, of its channel.

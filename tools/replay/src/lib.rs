@@ -11,7 +11,7 @@ pub mod check;
 pub mod replay;
 
 use tonus_behaviour_host::engine::{self, Engine, EngineConfig};
-use tonus_behaviour_host::{Plugins, Prepared, Zero, instantiate, prepare};
+use tonus_behaviour_host::{Plugins, Prepared, Zero, explain, instantiate, prepare};
 use tonus_plugin::{Input, MAX_JOINTS, Value};
 
 /// One joint's sample as a behaviour reads it, SI.
@@ -188,16 +188,8 @@ pub fn load(
     linear: bool,
     plugins: &Plugins,
 ) -> anyhow::Result<Prepared> {
-    prepare(name, entries, linear, plugins).map_err(|errors| {
-        anyhow::anyhow!(
-            "{}",
-            errors
-                .iter()
-                .map(|e| e.message.clone())
-                .collect::<Vec<_>>()
-                .join("; ")
-        )
-    })
+    prepare(name, entries, linear, plugins)
+        .map_err(|errors| anyhow::anyhow!("{}", explain(&errors)))
 }
 
 /// `--set KEY=VALUE` arguments as entries, laid over `base` (a key given

@@ -23,6 +23,7 @@ use tonus_behaviour_host::{Plugins, Prepared};
 use tonus_plugin::{MAX_JOINTS, Value};
 use tonus_plugin_host::SearchPath;
 use tonus_recorder::reader::Recording;
+use tonus_recorder::schema::{parameters_json, parameters_of};
 use tonus_recorder::{EventRecord, ReferenceRecord, StateRecord};
 
 /// `tonus replay`'s arguments.
@@ -251,21 +252,6 @@ fn setup(rec: &Recording, path: &Path, trainer: Option<&str>) -> anyhow::Result<
     })
 }
 
-/// The entries of a recorded event's parameters.
-fn entries_of(parameters: &serde_json::Map<String, serde_json::Value>) -> Vec<(String, Value)> {
-    parameters
-        .iter()
-        .filter_map(|(k, v)| {
-            let v = match v {
-                serde_json::Value::Number(n) => Value::Number(n.as_f64()?),
-                serde_json::Value::String(s) => Value::Text(s.clone()),
-                _ => return None,
-            };
-            Some((k.clone(), v))
-        })
-        .collect()
-}
-
 /// A behaviour to start at a cycle: at once (`first_cycle` None: the
 /// host's first), or as a swap whose shadow steps begin at `first_cycle`.
 struct Planned {
@@ -322,7 +308,7 @@ fn plan(
         })?;
         Ok(Planned {
             name: e.behaviour.clone().unwrap_or_default(),
-            entries: with_set(entries_of(parameters), &o.set)?,
+            entries: with_set(parameters_of(parameters), &o.set)?,
             recorded_sha256: e.library_sha256.clone().unwrap_or_default(),
             first_cycle,
         })
@@ -582,24 +568,14 @@ fn described(p: &Prepared, plan: &Planned, from_cycle: u64) -> Replayed {
         behaviour: p.name.clone(),
         version: lib.map_or(String::new(), |l| l.info().version.clone()),
         file: lib.map_or(String::new(), |l| l.path().display().to_string()),
-        file_sha256: lib.map_or(String::new(), |l| hex(l.sha256())),
+        file_sha256: lib.map_or(String::new(), |l| tonus_messages::hex(l.sha256())),
         // All zeros: the built-in behaviour, no file.
         recorded_file_sha256: if plan.recorded_sha256.trim_start_matches('0').is_empty() {
             String::new()
         } else {
             plan.recorded_sha256.clone()
         },
-        parameters: p
-            .entries
-            .iter()
-            .map(|(k, v)| {
-                let v = match v {
-                    Value::Number(n) => serde_json::json!(n),
-                    Value::Text(t) => serde_json::json!(t),
-                };
-                (k.clone(), v)
-            })
-            .collect(),
+        parameters: parameters_json(&p.entries).into_iter().collect(),
         from_cycle,
     }
 }
@@ -709,13 +685,6 @@ fn effort_unit(s: &Setup) -> &'static str {
     } else {
         "N·m"
     }
-}
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().fold(String::new(), |mut s, b| {
-        let _ = write!(s, "{b:02x}");
-        s
-    })
 }
 
 /// `replay.csv`: per step, the cycle, the device time, and per behaviour
