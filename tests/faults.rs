@@ -749,3 +749,79 @@ fn interrupted(child: std::process::Child) -> serde_json::Value {
     let out = child.wait_with_output().unwrap();
     serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", common::stderr(&out)))
 }
+
+/// A group too heavy for its period (16 trainers at 10 kHz, its three
+/// processes pinned to one CPU: each cycle needs more than its 100 µs) runs
+/// slower than its clock and its behaviour host gets little of the CPU. It
+/// is told overloaded, with the numbers, and no role is killed for being
+/// slow: the session runs to its end with the processes it started with.
+#[test]
+fn group_too_heavy_for_its_period_is_told_overloaded_and_never_killed() {
+    let sb = Sandbox::new("gheavy");
+    let profile = std::fs::read_to_string(elbow_profile())
+        .unwrap()
+        .replace("rate_hz = 1000 ", "rate_hz = 10000 ");
+    assert!(
+        profile.contains("rate_hz = 10000 "),
+        "the profile's rate line"
+    );
+    let profile = sb.write("fast.toml", &profile);
+    let trainers: String = (0..16)
+        .map(|i| {
+            format!(
+                "[[trainer]]\nid = \"t{i}\"\nprofile = \"{}\"\n[trainer.behaviour]\nname = \"lead-pipe\"\n\n",
+                profile.display()
+            )
+        })
+        .collect();
+    let session = sb.write(
+        "heavy.toml",
+        &format!(
+            "[session]\nname = \"heavy\"\nclock = \"realtime\"\nisolation = \"group\"\ngroup_size = 16\npin = true\n\n{trainers}"
+        ),
+    );
+    let out = sb.run(&[
+        "run",
+        session.to_str().unwrap(),
+        "--duration",
+        "5",
+        "--json",
+    ]);
+    let summary: Summary = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!("{e}: {}", common::stderr(&out));
+    });
+    let said: Vec<String> = summary
+        .incidents
+        .iter()
+        .map(|i| format!("{} {}: {} | {}", i.trainer, i.role, i.what, i.action))
+        .collect();
+    assert!(
+        !said.iter().any(|s| s.contains("hung (no heartbeat")),
+        "a role killed as hung: {said:#?}"
+    );
+    let pids: std::collections::BTreeSet<u32> = summary.processes.iter().map(|p| p.pid).collect();
+    assert_eq!(pids.len(), 3, "one process per role all along: {said:#?}");
+    assert_eq!(summary.ended, "session complete", "{said:#?}");
+    // What the loop itself reports: it missed deadlines, as told.
+    let d = summary.trainers[0]
+        .driver
+        .as_ref()
+        .expect("the driver's report");
+    assert!(
+        d.missed_deadlines * 100 > d.cycles,
+        "{} of {} missed: not overloaded after all ({said:#?})",
+        d.missed_deadlines,
+        d.cycles
+    );
+    let told = said
+        .iter()
+        .find(|s| s.contains("overloaded (the group of 16, t0 to t15)"))
+        .unwrap_or_else(|| panic!("no overload told: {said:#?}"));
+    assert!(
+        told.contains("missed their deadline")
+            && told.contains("us of CPU per cycle")
+            && told.contains("of its 100 us period"),
+        "{told}"
+    );
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}

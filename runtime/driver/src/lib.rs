@@ -82,6 +82,9 @@ fn install_estop_signal() {
     }
 }
 
+/// The heartbeat's period: ten beats a second, however slow the cycles.
+const HEARTBEAT_PERIOD_NS: u64 = 100_000_000;
+
 /// Recent latencies for the heartbeat (the full histogram is for the report).
 struct Window {
     values: [f64; 128],
@@ -713,7 +716,7 @@ fn wait_for_commands(
             // every 100 ms, however the waits add up across cycles), so
             // that a stalled peer is blamed and not the driver waiting for it.
             for u in units.iter_mut() {
-                if monotonic_ns().saturating_sub(u.hb.publish_mono_ns) >= 100_000_000 {
+                if monotonic_ns().saturating_sub(u.hb.publish_mono_ns) >= HEARTBEAT_PERIOD_NS {
                     u.publish_hb()?;
                 }
             }
@@ -841,7 +844,7 @@ pub fn run(
                 let waited_from = monotonic_ns();
                 while !u.recorder.keep_up(k)? {
                     // Waiting for the recorder is not hanging.
-                    if monotonic_ns().saturating_sub(u.hb.publish_mono_ns) >= 100_000_000 {
+                    if monotonic_ns().saturating_sub(u.hb.publish_mono_ns) >= HEARTBEAT_PERIOD_NS {
                         u.publish_hb()?;
                     }
                 }
@@ -863,7 +866,14 @@ pub fn run(
         for u in units.iter_mut().filter(|u| u.ended.is_none()) {
             u.cycles = k + 1;
         }
-        if k % heartbeat_every == 0 {
+        // Ten beats a second, by cycles and by time: a group too heavy for
+        // its period runs slower than its clock, and still beats (it is
+        // overloaded, not hung).
+        if k % heartbeat_every == 0
+            || units.first().is_some_and(|u| {
+                monotonic_ns().saturating_sub(u.hb.publish_mono_ns) >= HEARTBEAT_PERIOD_NS
+            })
+        {
             for u in units.iter_mut() {
                 u.heartbeat(k)?;
             }

@@ -266,6 +266,7 @@ struct Realtime {
     summary: RealtimeSummary,
 }
 
+pub mod load;
 mod per_role;
 pub mod policy;
 pub mod text;
@@ -292,6 +293,10 @@ struct RoleSlot {
     last_hb_change: Instant,
     /// Behaviour host: what to re-apply at the next start, per trainer.
     behaviour: Vec<BehaviourOverride>,
+    /// Its process's CPU accounting when its heartbeat last advanced.
+    sched_at_hb: Option<load::Sched>,
+    /// Quiet but starved of the CPU (not hung): told once per stretch.
+    starved_told: bool,
 }
 
 /// Trainers that share their role processes (see `[session] isolation`).
@@ -302,6 +307,19 @@ struct Group {
     cpu: Option<usize>,
     /// Its driver, controller and behaviour host.
     slots: PerRole<RoleSlot>,
+    /// Its clock's period, ns.
+    period_ns: u64,
+    /// Its load over the current window.
+    load: GroupLoad,
+}
+
+/// Where a group's load window began: its driver's heartbeat then (time,
+/// cycles, each member's missed deadlines) and its processes' CPU.
+#[derive(Default)]
+struct GroupLoad {
+    start: Option<(u64, u64, Vec<u64>, u64)>,
+    told: load::Told,
+    margin_told: bool,
 }
 
 impl RoleSlot {
@@ -879,7 +897,11 @@ fn groups_of(session: &Session, count: usize, clock: Clock) -> Vec<Group> {
                 last_hb_seq: vec![None; range.len()],
                 last_hb_change: Instant::now(),
                 behaviour: Vec::new(),
+                sched_at_hb: None,
+                starved_told: false,
             }),
+            period_ns: session.trainers[range.start].profile.device().period_ns(),
+            load: GroupLoad::default(),
             members: range.collect(),
         })
         .collect()
@@ -1590,11 +1612,15 @@ fn watch(
         recorder_exit(run, session_started, incidents);
         reenable(group, run, now, session_started, incidents);
     }
+    if clock == Clock::Realtime {
+        judge_load(group, runs, session_started, incidents);
+    }
     for role in ROLES {
         // When it is seen: what is done about it (removing the dead
         // process's nodes) takes tens of ms on a loaded machine.
         let seen = Seen::now(session_started);
-        if let Some((what, exit_code)) = failure(group, runs, role, now) {
+        if let Some((what, exit_code)) = failure(group, runs, role, now, session_started, incidents)
+        {
             act_on_failure(group, runs, role, what, exit_code, now, seen, incidents);
         }
         // Due restarts.
@@ -1609,6 +1635,7 @@ fn watch(
             // start-up grace, not the 500 ms of a running role (a restarted
             // host slow to start beside a build was killed as hung at 506 ms).
             slot.last_hb_change = inc.started;
+            slot.sched_at_hb = None;
             if let Some(old) = slot.current.replace(inc) {
                 slot.past.push(old);
             }
@@ -1631,6 +1658,103 @@ fn watch(
     Ok(())
 }
 
+/// " (the group of 16, t0 to t15)", or nothing for a trainer alone.
+fn group_words(group: &Group, runs: &[TrainerRun]) -> String {
+    match group.members.as_slice() {
+        [a, .., b] => format!(
+            " (the group of {}, {} to {})",
+            group.members.len(),
+            runs[*a].id,
+            runs[*b].id
+        ),
+        _ => String::new(),
+    }
+}
+
+/// A group's load, judged once per window of its driver's heartbeats
+/// (`load`): an overload, its end, and a group with no margin left are
+/// told, with the numbers, once each.
+fn judge_load(
+    group: &mut Group,
+    runs: &[TrainerRun],
+    session_started: Instant,
+    incidents: &mut Vec<Incident>,
+) {
+    let first = &runs[group.members[0]].last_hb.driver;
+    let running = first.pid != 0
+        && first.pid == group.slots.driver.pid()
+        && first.cycles > 0
+        && first.flags & Heartbeat::FLAG_ENDED == 0;
+    if !running {
+        group.load.start = None;
+        return;
+    }
+    let missed = || -> Vec<u64> {
+        group
+            .members
+            .iter()
+            .map(|&m| runs[m].last_hb.driver.missed_deadlines)
+            .collect()
+    };
+    let cpu = || -> u64 {
+        ROLES
+            .iter()
+            .filter_map(|&r| load::sched_of(group.slots[r].pid()))
+            .map(|s| s.run_ns)
+            .sum()
+    };
+    let Some((t0, cycles0, missed0, cpu0)) = &group.load.start else {
+        group.load.start = Some((first.publish_mono_ns, first.cycles, missed(), cpu()));
+        return;
+    };
+    let length_ns = first.publish_mono_ns.saturating_sub(*t0);
+    if length_ns < load::WINDOW.as_nanos() as u64 {
+        return;
+    }
+    let (missed1, cpu1) = (missed(), cpu());
+    let window = load::Window {
+        cycles: first.cycles.saturating_sub(*cycles0),
+        missed: missed1
+            .iter()
+            .zip(missed0)
+            .map(|(now, then)| now.saturating_sub(*then))
+            .max()
+            .unwrap_or(0),
+        cpu_ns: cpu1.saturating_sub(*cpu0),
+        period_ns: group.period_ns,
+        length: Duration::from_nanos(length_ns),
+    };
+    group.load.start = Some((first.publish_mono_ns, first.cycles, missed1, cpu1));
+    let who = group_words(group, runs);
+    let (what, action) = match load::judge(&mut group.load.told, &window, group.load.margin_told) {
+        load::Tell::Nothing => return,
+        load::Tell::Overloaded => (
+            format!("overloaded{who}: {}", window.describe()),
+            "running on, every output under its watchdog; run fewer trainers per group (group_size) or on this host",
+        ),
+        load::Tell::Recovered => (
+            format!("no longer overloaded{who}: {}", window.describe()),
+            "running on",
+        ),
+        load::Tell::NoMargin => {
+            group.load.margin_told = true;
+            (
+                format!("no margin left{who}: {}", window.describe()),
+                "running on; a stall of the machine will cost deadlines: run fewer trainers per group (group_size) or on this host",
+            )
+        }
+    };
+    let incident = Incident::new(
+        Seen::now(session_started),
+        &runs[group.members[0]].id,
+        Role::Driver.name(),
+        what,
+        action,
+    );
+    tracing::warn!(trainer = %incident.trainer, "{}: {}", incident.what, incident.action);
+    incidents.push(incident);
+}
+
 /// What member `n` of a group (`run`) has said since the last pass: its
 /// behaviour host's status and its roles' heartbeats, noted in the group's
 /// `slots`.
@@ -1643,7 +1767,11 @@ fn hear(slots: &mut PerRole<RoleSlot>, n: usize, run: &mut TrainerRun, now: Inst
             let slot = &mut slots[role];
             if slot.last_hb_seq[n] != Some(h.seq) {
                 slot.last_hb_seq[n] = Some(h.seq);
+                if slot.last_hb_change != now {
+                    slot.sched_at_hb = load::sched_of(slot.pid());
+                }
                 slot.last_hb_change = now;
+                slot.starved_told = false;
             }
             run.realtime[role] = h.realtime;
             run.last_hb[role] = h;
@@ -1776,6 +1904,8 @@ fn failure(
     runs: &mut [TrainerRun],
     role: Role,
     now: Instant,
+    session_started: Instant,
+    incidents: &mut Vec<Incident>,
 ) -> Option<(String, Option<i32>)> {
     let slot = &mut group.slots[role];
     let inc = slot.current.as_mut().filter(|i| i.status.is_none())?;
@@ -1814,6 +1944,38 @@ fn failure(
     ) {
         return None;
     }
+    // Quiet, but runnable and waiting for a CPU all along: its group or the
+    // host is overloaded. Killing it would not give it the CPU.
+    let during = slot
+        .sched_at_hb
+        .zip(load::sched_of(pid))
+        .map(|(at, now)| now.since(at));
+    if heard
+        && !ended
+        && let Some(during) = during.filter(|d| load::starved(*d, quiet))
+    {
+        if !slot.starved_told {
+            slot.starved_told = true;
+            let what = format!(
+                "starved of the CPU{}: no heartbeat for {} ms, in which it ran {} ms and waited {} ms for a CPU (counted; the kernel's real-time throttling is not)",
+                group_words(group, runs),
+                quiet.as_millis(),
+                during.run_ns / 1_000_000,
+                during.wait_ns / 1_000_000,
+            );
+            let incident = Incident::new(
+                Seen::now(session_started),
+                &runs[group.members[0]].id,
+                role.name(),
+                what,
+                "left running (it is slow, not hung); run fewer trainers per group or on this host",
+            );
+            tracing::warn!(trainer = %incident.trainer, role = role.name(), "{}: {}", incident.what, incident.action);
+            incidents.push(incident);
+        }
+        return None;
+    }
+    let inc = slot.current.as_mut()?;
     signal(&inc.child, libc::SIGKILL);
     reap(inc, Duration::from_millis(500));
     Some((
