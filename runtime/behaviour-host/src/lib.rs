@@ -729,9 +729,8 @@ pub fn run(
     // a controller sees as a stale reference).
     let (mut last_step_ns, mut max_step_gap_ns) = (None::<u64>, 0u64);
 
-    let group_node = group_ns.node("behaviour-host-group")?;
-    let wake_controller = group_ns.notifier(&group_node, topics::WAKE_CONTROLLER)?;
-    let wake_me = group_ns.listener(&group_node, topics::WAKE_BEHAVIOUR_HOST)?;
+    let wake_controller = group_ns.notifier(topics::WAKE_CONTROLLER)?;
+    let wake_me = group_ns.listener(topics::WAKE_BEHAVIOUR_HOST)?;
     let mut last_heartbeat: Option<Instant> = None;
     while !signals::stop_requested() {
         beat_every_100_ms(&mut units, &mut last_heartbeat)?;
@@ -787,7 +786,7 @@ pub fn run(
             // the next state wakes it: only the priming cycle and lockstep,
             // where it waits for the reference of the very state, need a wake-up.
             if lockstep || priming {
-                wake_controller.notify()?;
+                wake_controller.notify();
             }
         }
     }

@@ -107,8 +107,8 @@ impl VirtualBus {
             .create()
             .map_err(|e| open(&format!("{e:?}")))?;
         let event = format!("{BUS_PREFIX}{name}/wake");
-        let wake = ns.notifier(&node, &event).map_err(|e| open(&e))?;
-        let woken = ns.listener(&node, &event).map_err(|e| open(&e))?;
+        let wake = ns.notifier(&event).map_err(|e| open(&e))?;
+        let woken = ns.listener(&event).map_err(|e| open(&e))?;
         Ok(Self {
             name: format!("sim:{name}"),
             publisher,
@@ -184,7 +184,7 @@ impl Bus for VirtualBus {
         self.sent.seq += 1;
         *sample.user_header_mut() = self.sent;
         sample.write_payload(f).send().map_err(|e| io(&e))?;
-        self.wake.notify().map_err(|e| io(&e))?;
+        self.wake.notify();
         self.last_sent_ns = f.timestamp_ns;
         Ok(())
     }

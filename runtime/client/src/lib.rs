@@ -220,7 +220,7 @@ impl Session {
             let t = Trainer {
                 state: ns.subscriber(&node, topics::STATE)?,
                 control: ns.publisher(&node, topics::CONTROL_DRIVER)?,
-                wake: ns.notifier(&node, topics::WAKE_DRIVER)?,
+                wake: ns.notifier(topics::WAKE_DRIVER)?,
                 swap: None,
                 node,
                 ns,
@@ -335,7 +335,7 @@ impl Session {
             request: request as u32,
             reserved: 0,
         })?;
-        t.wake.notify()?;
+        t.wake.notify();
         Ok(now)
     }
 

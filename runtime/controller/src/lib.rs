@@ -409,9 +409,8 @@ pub fn run(
     };
     let lockstep = opts.clock == Clock::Lockstep;
     let group_ns = Namespace::trainer(base, &first.id)?;
-    let group_node = group_ns.node("controller-group")?;
-    let wake_driver = group_ns.notifier(&group_node, topics::WAKE_DRIVER)?;
-    let wake_me = group_ns.listener(&group_node, topics::WAKE_CONTROLLER)?;
+    let wake_driver = group_ns.notifier(topics::WAKE_DRIVER)?;
+    let wake_me = group_ns.listener(topics::WAKE_CONTROLLER)?;
     let mut nodes = Vec::with_capacity(trainers.len());
     let mut units = Vec::with_capacity(trainers.len());
     for trainer in trainers {
@@ -536,7 +535,7 @@ pub fn run(
                 u.answer(&state)?;
             }
         }
-        wake_driver.notify()?;
+        wake_driver.notify();
     }
     let steady = meter.finish(answered);
     let cpu_s = tonus_ipc::clock::process_cpu_s() / units.len() as f64;

@@ -777,10 +777,9 @@ pub fn run(
     }
     install_estop_signal();
     let group_ns = Namespace::trainer(base, &first.id)?;
-    let group_node = group_ns.node("driver-group")?;
-    let wake_controller = group_ns.notifier(&group_node, topics::WAKE_CONTROLLER)?;
-    let wake_host = group_ns.notifier(&group_node, topics::WAKE_BEHAVIOUR_HOST)?;
-    let wake_me = group_ns.listener(&group_node, topics::WAKE_DRIVER)?;
+    let wake_controller = group_ns.notifier(topics::WAKE_CONTROLLER)?;
+    let wake_host = group_ns.notifier(topics::WAKE_BEHAVIOUR_HOST)?;
+    let wake_me = group_ns.listener(topics::WAKE_DRIVER)?;
     let mut nodes = Vec::with_capacity(trainers.len());
     let mut units = Vec::with_capacity(trainers.len());
     for trainer in trainers {
@@ -857,9 +856,9 @@ pub fn run(
         // behaviour host wakes it once they are out: it is woken here only
         // for a state the host does not step.
         if !lockstep || units.iter().any(|u| k % u.decimation != 0) {
-            wake_controller.notify()?;
+            wake_controller.notify();
         }
-        wake_host.notify()?;
+        wake_host.notify();
 
         // Wait for the commands computed from these states.
         wait_for_commands(&mut units, k, lockstep, &tick, period_ns, &wake_me, opts)?;

@@ -147,7 +147,12 @@ fn rusage_cpu_s(who: libc::c_int) -> f64 {
     cpu_s(&u)
 }
 
-fn cpu_s(u: &libc::rusage) -> f64 {
+/// The calling thread's CPU time (user + system), s.
+pub(crate) fn thread_cpu_s() -> f64 {
+    rusage_cpu_s(libc::RUSAGE_THREAD)
+}
+
+pub(crate) fn cpu_s(u: &libc::rusage) -> f64 {
     let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
     tv(u.ru_utime) + tv(u.ru_stime)
 }
@@ -162,89 +167,6 @@ pub fn pin_to_cpu(cpu: usize) {
         libc::CPU_SET(cpu, &mut set);
         libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set);
     }
-}
-
-/// The floor under a trainer's cycle on this machine: three processes that
-/// wake each other once per period and do nothing else, as the roles do (a
-/// timer wakes the "driver", which wakes a "controller" and a "host" through
-/// pipes; the controller's answer is read at the next tick). Returns the CPU
-/// all three used per cycle, µs. `cpu`: pin all three to that CPU. For
-/// benchmarks, not loops; it forks, so call it before any thread of yours
-/// holds a lock the children could need (they only read, write and exit).
-pub fn wake_floor_us(period_ns: u64, cycles: u32, cpu: Option<usize>) -> std::io::Result<f64> {
-    fn pipe() -> std::io::Result<[libc::c_int; 2]> {
-        let mut fds = [0; 2];
-        // SAFETY: pipe writes two descriptors into the array we own.
-        if unsafe { libc::pipe(fds.as_mut_ptr()) } != 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-        Ok(fds)
-    }
-    let pin = |cpu: Option<usize>| cpu.map_or((), pin_to_cpu);
-    let (to_controller, to_host, answer) = (pipe()?, pipe()?, pipe()?);
-    let mut byte = 0u8;
-    let buf = (&mut byte as *mut u8).cast::<libc::c_void>();
-    let mut children = Vec::new();
-    for role in 0..2 {
-        // SAFETY: the child only pins itself, reads, writes and exits.
-        let pid = unsafe { libc::fork() };
-        if pid < 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-        if pid == 0 {
-            pin(cpu);
-            for _ in 0..cycles {
-                // SAFETY: one byte into and out of a buffer we own.
-                unsafe {
-                    if role == 0 {
-                        libc::read(to_controller[0], buf, 1);
-                        libc::write(answer[1], buf, 1);
-                    } else {
-                        libc::read(to_host[0], buf, 1);
-                    }
-                }
-            }
-            // SAFETY: the child ends without running the parent's destructors.
-            unsafe { libc::_exit(0) };
-        }
-        children.push(pid);
-    }
-    // The "driver" is a thread of ours, pinned like the others.
-    let driver = std::thread::spawn(move || {
-        pin(cpu);
-        let mut byte = 0u8;
-        let buf = (&mut byte as *mut u8).cast::<libc::c_void>();
-        let mut tick = Periodic::start(period_ns);
-        let cpu0 = rusage_cpu_s(libc::RUSAGE_THREAD);
-        for i in 0..cycles {
-            tick.wait_next();
-            // SAFETY: one byte into and out of a buffer we own.
-            unsafe {
-                if i > 0 {
-                    libc::read(answer[0], buf, 1);
-                }
-                libc::write(to_controller[1], buf, 1);
-                libc::write(to_host[1], buf, 1);
-            }
-        }
-        rusage_cpu_s(libc::RUSAGE_THREAD) - cpu0
-    });
-    let driver_s = driver
-        .join()
-        .map_err(|_| std::io::Error::other("the floor's driver thread panicked"))?;
-    let mut children_s = 0.0;
-    for pid in children {
-        // SAFETY: wait4 on our own child, into a zeroed rusage we own.
-        let mut u: libc::rusage = unsafe { core::mem::zeroed() };
-        let mut status = 0;
-        unsafe { libc::wait4(pid, &mut status, 0, &mut u) };
-        children_s += cpu_s(&u);
-    }
-    for fd in to_controller.iter().chain(&to_host).chain(&answer) {
-        // SAFETY: closing descriptors this call opened.
-        unsafe { libc::close(*fd) };
-    }
-    Ok((driver_s + children_s) * 1e6 / f64::from(cycles.max(1)))
 }
 
 #[cfg(test)]

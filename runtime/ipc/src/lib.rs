@@ -8,9 +8,9 @@
 //! let ns = Namespace::trainer("tonus", "elbow-1")?; // prefix "tonus.elbow-1."
 //! let node = ns.node("driver")?;
 //! let state = ns.publisher(&node, topics::STATE)?; // a Publisher<DeviceState>
-//! let wake = ns.notifier(&node, topics::WAKE_CONTROLLER)?;
+//! let wake = ns.notifier(topics::WAKE_CONTROLLER)?;
 //! state.publish(&DeviceState::default())?;
-//! wake.notify()?;
+//! wake.notify();
 //! # Ok(())
 //! # }
 //! ```
@@ -18,8 +18,10 @@
 #![warn(missing_docs)]
 
 pub mod clock;
+pub mod floor;
 mod service;
 pub mod signals;
+pub mod wake;
 
 use core::fmt;
 use core::marker::PhantomData;
@@ -369,6 +371,22 @@ impl Namespace {
         })
     }
 
+    /// A notifier for the wake-up event `name` (a futex: [`wake`]).
+    pub fn notifier(&self, name: &str) -> Result<Wake, Error> {
+        let file = wake::file_name(&self.prefix, name);
+        wake::FutexNotifier::open(&file)
+            .map(|port| Wake { port })
+            .map_err(|e| Error(format!("notifier on {name} ({file}): {e}")))
+    }
+
+    /// A listener for the wake-up event `name` (a futex: [`wake`]).
+    pub fn listener(&self, name: &str) -> Result<WakeListener, Error> {
+        let file = wake::file_name(&self.prefix, name);
+        wake::FutexListener::open(&file)
+            .map(|port| WakeListener { port })
+            .map_err(|e| Error(format!("listener on {name} ({file}): {e}")))
+    }
+
     fn event(
         &self,
         node: &Node,
@@ -385,24 +403,26 @@ impl Namespace {
             .map_err(|e| Error::new(format!("event {name} in {}", self.prefix), e))
     }
 
-    /// A notifier for the wake-up event `name`.
-    pub fn notifier(&self, node: &Node, name: &str) -> Result<Wake, Error> {
+    /// A notifier of iceoryx2's own (socket) event `name`: what the loops
+    /// woke each other with before [`wake`]; `tonus bench scale` measures
+    /// it beside the futex.
+    pub fn socket_notifier(&self, node: &Node, name: &str) -> Result<SocketWake, Error> {
         let port = self
             .event(node, name)?
             .notifier_builder()
             .create()
             .map_err(|e| Error::new(format!("notifier on {name}"), e))?;
-        Ok(Wake { port })
+        Ok(SocketWake { port })
     }
 
-    /// A listener for the wake-up event `name`.
-    pub fn listener(&self, node: &Node, name: &str) -> Result<WakeListener, Error> {
+    /// A listener of iceoryx2's own (socket) event `name`.
+    pub fn socket_listener(&self, node: &Node, name: &str) -> Result<SocketWakeListener, Error> {
         let port = self
             .event(node, name)?
             .listener_builder()
             .create()
             .map_err(|e| Error::new(format!("listener on {name}"), e))?;
-        Ok(WakeListener { port })
+        Ok(SocketWakeListener { port })
     }
 
     fn request_response<Req, Resp>(
@@ -731,12 +751,42 @@ impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Subscriber<T> {
     }
 }
 
-/// Wakes the processes listening on an event.
+/// Wakes the processes listening on an event (a futex: [`wake`]).
 pub struct Wake {
-    port: Notifier<Service>,
+    port: wake::FutexNotifier,
 }
 
 impl Wake {
+    /// Wakes every listener; cannot fail.
+    pub fn notify(&self) {
+        self.port.notify();
+    }
+}
+
+/// Sleeps until an event arrives; no busy polling.
+pub struct WakeListener {
+    port: wake::FutexListener,
+}
+
+impl WakeListener {
+    /// Waits up to `timeout` for a wake-up and consumes every pending one.
+    /// Returns `true` when woken, `false` on timeout or interruption.
+    pub fn wait(&self, timeout: Duration) -> bool {
+        self.port.wait(timeout)
+    }
+
+    /// Consumes pending wake-ups without blocking; `true` if there were any.
+    pub fn drain(&self) -> bool {
+        self.port.drain()
+    }
+}
+
+/// Wakes the listeners of an iceoryx2 (socket) event.
+pub struct SocketWake {
+    port: Notifier<Service>,
+}
+
+impl SocketWake {
     /// Wakes every listener.
     pub fn notify(&self) -> Result<(), Error> {
         port_operation(|| self.port.notify())
@@ -745,12 +795,12 @@ impl Wake {
     }
 }
 
-/// Sleeps until an event arrives; no busy polling.
-pub struct WakeListener {
+/// Sleeps until an iceoryx2 (socket) event arrives.
+pub struct SocketWakeListener {
     port: Listener<Service>,
 }
 
-impl WakeListener {
+impl SocketWakeListener {
     /// Waits up to `timeout` for a wake-up and consumes every pending one.
     /// Returns `true` when woken, `false` on timeout or interruption.
     ///
@@ -875,8 +925,8 @@ mod tests {
             .expect("namespace");
         {
             let node = ns.node("wake-test").expect("node");
-            let wake = ns.notifier(&node, "wake").expect("notifier");
-            let listener = ns.listener(&node, "wake").expect("listener");
+            let wake = ns.socket_notifier(&node, "wake").expect("notifier");
+            let listener = ns.socket_listener(&node, "wake").expect("listener");
 
             wake.notify().expect("notify");
             // Take the datagram behind iceoryx2's back, as the racing drain did.

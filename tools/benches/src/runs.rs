@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 use tonus_config::{Clock, Isolation};
 use tonus_elbow_trainer::conditions::CONDITIONS;
+use tonus_ipc::floor::{self, Mechanism};
 use tonus_ipc::{Namespace, signals, topics};
 use tonus_messages::SwapStatus;
 use tonus_plugin::Value;
@@ -316,13 +317,25 @@ pub fn scale(
     if !(duration.is_finite() && duration > 0.0) {
         anyhow::bail!("--duration must be a positive number of seconds (got {duration})");
     }
-    // The floor first (it forks): what three processes that only wake each
-    // other at 1 kHz cost this machine, unpinned and on one CPU.
+    // The floors first (they fork): what three processes that only wake
+    // each other cost this machine, at 1 kHz (unpinned and on one CPU) and
+    // in series (lockstep), with the loops' futex and with iceoryx2's
+    // socket events beside it. The top-level figures are the futex's.
     let floor_cycles = ((duration * 1000.0) as u32).clamp(500, 5000);
-    let floor = serde_json::json!({
-        "unpinned_us_per_cycle": tonus_ipc::clock::wake_floor_us(1_000_000, floor_cycles, None)?,
-        "pinned_us_per_cycle": tonus_ipc::clock::wake_floor_us(1_000_000, floor_cycles, Some(0))?,
-    });
+    let mut floor = serde_json::json!({ "mechanism": Mechanism::Futex.name() });
+    for m in [Mechanism::Futex, Mechanism::Socket] {
+        let serial = floor::serial_us(floor_cycles, m)?;
+        floor[m.name()] = serde_json::json!({
+            "unpinned_us_per_cycle": floor::periodic_us(1_000_000, floor_cycles, None, m)?,
+            "pinned_us_per_cycle": floor::periodic_us(1_000_000, floor_cycles, Some(0), m)?,
+            "serial_wall_us_per_round": serial.wall_us,
+            "serial_cpu_us_per_round": serial.cpu_us,
+            "serial_lost_rounds": serial.lost,
+        });
+    }
+    for key in ["unpinned_us_per_cycle", "pinned_us_per_cycle"] {
+        floor[key] = floor["futex"][key].clone();
+    }
     let profile = ctx.profile("elbow-trainer.toml")?;
     let dir = std::env::temp_dir().join(format!("tonus-scale-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -439,12 +452,38 @@ pub fn scale(
             }
         }
     }
+    // One trainer in lockstep, under the same load: a cycle is the three
+    // wake-ups in series and the work, to read beside the serial floor.
+    let lockstep = {
+        let mut room = tonus_bench_kit::room("scale", &profile, 1);
+        room.session.isolation_written = Some(tonus_config::Isolation::Trainer);
+        let (session, opts) = ctx.generated_session(
+            &dir.join("scale-lockstep.toml"),
+            &room,
+            format!("{namespace}-scls"),
+        )?;
+        let opts = RunOptions {
+            clock: Some(Clock::Lockstep),
+            duration_s: Some(duration),
+            ..opts
+        };
+        let summary = tonus_supervisor::run(&session, &opts)?;
+        let d = summary
+            .trainers
+            .first()
+            .and_then(|t| t.driver.clone())
+            .context("the lockstep run left no driver report")?;
+        serde_json::json!({
+            "cycles": d.cycles,
+            "wall_us_per_cycle": d.wall_s * 1e6 / d.cycles.max(1) as f64,
+        })
+    };
     drop(hogs);
     let _ = std::fs::remove_dir_all(&dir);
     if json {
         println!(
             "{}",
-            serde_json::json!({ "bench": "scale", "duration_s": duration, "wake_floor": floor, "runs": runs })
+            serde_json::json!({ "bench": "scale", "duration_s": duration, "wake_floor": floor, "lockstep": lockstep, "runs": runs })
         );
         return Ok(ExitCode::SUCCESS);
     }
@@ -457,12 +496,31 @@ pub fn scale(
         under.load
     );
     let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    for m in [Mechanism::Futex, Mechanism::Socket] {
+        let fl = &floor[m.name()];
+        println!(
+            "the floor ({}{}): three processes that only wake each other at 1 kHz use {:.1} us per cycle ({:.1} % of a core), {:.1} us ({:.1} %) on one CPU; three wake-ups in series take {:.1} us ({:.1} us of CPU)",
+            m.name(),
+            if m == Mechanism::Futex {
+                ", the loops'"
+            } else {
+                ", iceoryx2's events"
+            },
+            f(&fl["unpinned_us_per_cycle"]),
+            f(&fl["unpinned_us_per_cycle"]) / 10.0,
+            f(&fl["pinned_us_per_cycle"]),
+            f(&fl["pinned_us_per_cycle"]) / 10.0,
+            f(&fl["serial_wall_us_per_round"]),
+            f(&fl["serial_cpu_us_per_round"]),
+        );
+    }
+    let serial = f(&floor["futex"]["serial_wall_us_per_round"]);
     println!(
-        "the floor: three processes that only wake each other at 1 kHz (pipes, no work) use {:.1} us per cycle ({:.1} % of a core), {:.1} us ({:.1} %) on one CPU",
-        f(&floor["unpinned_us_per_cycle"]),
-        f(&floor["unpinned_us_per_cycle"]) / 10.0,
-        f(&floor["pinned_us_per_cycle"]),
-        f(&floor["pinned_us_per_cycle"]) / 10.0
+        "lockstep: one trainer's cycle takes {:.1} us ({} cycles), {:.2}x the three serial wake-ups' {:.1} us",
+        f(&lockstep["wall_us_per_cycle"]),
+        lockstep["cycles"],
+        f(&lockstep["wall_us_per_cycle"]) / serial,
+        serial
     );
     println!(
         "{:>8} {:>9} {:>9} {:>5} {:>10} {:>10} {:>5} {:>7} {:>7} {:>8} {:>8} {:>6} {:>8}   us per trainer-cycle: sim / law / behaviour / rest",

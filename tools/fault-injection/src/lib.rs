@@ -850,7 +850,7 @@ pub fn huge_commands(
 ) -> anyhow::Result<(HugeSeen, f64)> {
     let node = ns.node("fault-injector")?;
     let publisher = ns.publisher(&node, topics::COMMAND)?;
-    let wake = ns.notifier(&node, topics::WAKE_DRIVER)?;
+    let wake = ns.notifier(topics::WAKE_DRIVER)?;
     // This thread stands in for the controller, at its priority where the
     // host allows it (a thread at normal priority beside a busy machine's
     // hogs misses most cycles); should it still fall 5 cycles behind, the
@@ -914,7 +914,7 @@ pub fn huge_commands(
             c.mode[0] = CommandMode::Effort as u32;
             c.effort[0] = 10.0 * EFFORT_LIMIT_NM;
             publisher.publish(&c)?;
-            wake.notify()?;
+            wake.notify();
         }
         std::thread::sleep(Duration::from_micros(200));
     }

@@ -1,0 +1,338 @@
+//! The floor under a trainer's cycle on this machine: three processes that
+//! wake each other and do nothing else, as the roles do, with either
+//! wake-up: the futex of [`crate::wake`] (what the loops use) or
+//! iceoryx2's socket events (what they used before). For benchmarks, not
+//! loops; each measurement forks, so call it before any thread of yours
+//! holds a lock the children could need.
+//!
+//! - [`periodic_us`]: a timer wakes the "driver", which wakes a
+//!   "controller" and a "host"; the controller's answer is read at the next
+//!   tick (real time). The CPU all three use per cycle.
+//! - [`serial_us`]: driver → host → controller → driver and again at once,
+//!   three wake-ups in series (lockstep). The wall time and CPU per round.
+
+use crate::clock::{Periodic, pin_to_cpu};
+use crate::{Namespace, Node, SocketWake, SocketWakeListener, Wake, WakeListener};
+use core::time::Duration;
+use std::io;
+
+/// Which wake-up a floor measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mechanism {
+    /// A futex in shared memory ([`crate::wake`]).
+    Futex,
+    /// iceoryx2's socket events.
+    Socket,
+}
+
+impl Mechanism {
+    /// Its name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mechanism::Futex => "futex",
+            Mechanism::Socket => "socket",
+        }
+    }
+}
+
+/// One process's ports.
+enum Notifier {
+    Futex(Wake),
+    Socket(Box<SocketWake>),
+}
+
+impl Notifier {
+    fn notify(&self) {
+        match self {
+            Notifier::Futex(w) => w.notify(),
+            Notifier::Socket(w) => {
+                let _ = w.notify();
+            }
+        }
+    }
+}
+
+enum Listener {
+    Futex(WakeListener),
+    Socket(Box<SocketWakeListener>),
+}
+
+impl Listener {
+    fn wait(&self, timeout: Duration) -> bool {
+        match self {
+            Listener::Futex(l) => l.wait(timeout),
+            Listener::Socket(l) => l.wait(timeout),
+        }
+    }
+}
+
+/// The ports of one role of a floor: its node (sockets), what it listens
+/// on and whom it wakes.
+struct Ports {
+    _node: Option<Node>,
+    listen: Listener,
+    wake: Vec<Notifier>,
+}
+
+fn ports(ns: &Namespace, m: Mechanism, me: &str, wakes: &[&str]) -> io::Result<Ports> {
+    let err = |e: crate::Error| io::Error::other(e.to_string());
+    Ok(match m {
+        Mechanism::Futex => Ports {
+            _node: None,
+            listen: Listener::Futex(ns.listener(me).map_err(err)?),
+            wake: wakes
+                .iter()
+                .map(|w| ns.notifier(w).map(Notifier::Futex))
+                .collect::<Result<_, _>>()
+                .map_err(err)?,
+        },
+        Mechanism::Socket => {
+            let node = ns
+                .node(&format!("floor-{}", me.replace('/', "-")))
+                .map_err(err)?;
+            Ports {
+                listen: Listener::Socket(Box::new(ns.socket_listener(&node, me).map_err(err)?)),
+                wake: wakes
+                    .iter()
+                    .map(|w| {
+                        ns.socket_notifier(&node, w)
+                            .map(|n| Notifier::Socket(Box::new(n)))
+                    })
+                    .collect::<Result<_, _>>()
+                    .map_err(err)?,
+                _node: Some(node),
+            }
+        }
+    })
+}
+
+/// A pipe the children say they are ready on.
+struct Ready([libc::c_int; 2]);
+
+impl Ready {
+    fn new() -> io::Result<Self> {
+        let mut fds = [0; 2];
+        // SAFETY: pipe writes two descriptors into the array we own.
+        if unsafe { libc::pipe(fds.as_mut_ptr()) } != 0 {
+            return Err(io::Error::last_os_error());
+        }
+        Ok(Self(fds))
+    }
+
+    fn say(&self) {
+        let b = 1u8;
+        // SAFETY: one byte from a buffer we own.
+        unsafe { libc::write(self.0[1], (&b as *const u8).cast(), 1) };
+    }
+
+    fn hear(&self, n: usize) {
+        let mut b = 0u8;
+        for _ in 0..n {
+            // SAFETY: one byte into a buffer we own.
+            unsafe { libc::read(self.0[0], (&mut b as *mut u8).cast(), 1) };
+        }
+    }
+}
+
+impl Drop for Ready {
+    fn drop(&mut self) {
+        for fd in self.0 {
+            // SAFETY: descriptors this value opened.
+            unsafe { libc::close(fd) };
+        }
+    }
+}
+
+/// A child that opens its ports, says it is ready, runs `body` and exits.
+fn child(
+    ns: &Namespace,
+    m: Mechanism,
+    me: &'static str,
+    wakes: &'static [&'static str],
+    ready: &Ready,
+    cpu: Option<usize>,
+    body: impl FnOnce(&Ports),
+) -> io::Result<libc::pid_t> {
+    // SAFETY: the child only opens its ports, waits, wakes and exits.
+    let pid = unsafe { libc::fork() };
+    if pid < 0 {
+        return Err(io::Error::last_os_error());
+    }
+    if pid == 0 {
+        if let Some(c) = cpu {
+            pin_to_cpu(c);
+        }
+        if let Ok(p) = ports(ns, m, me, wakes) {
+            ready.say();
+            body(&p);
+        } else {
+            ready.say();
+        }
+        // SAFETY: the child ends without running the parent's destructors.
+        unsafe { libc::_exit(0) };
+    }
+    Ok(pid)
+}
+
+/// Reaps `pids`, returning the CPU they used, s.
+fn reap(pids: &[libc::pid_t]) -> f64 {
+    let mut s = 0.0;
+    for &pid in pids {
+        // SAFETY: wait4 on our own child, into a zeroed rusage we own.
+        let mut u: libc::rusage = unsafe { core::mem::zeroed() };
+        let mut status = 0;
+        unsafe { libc::wait4(pid, &mut status, 0, &mut u) };
+        s += crate::clock::cpu_s(&u);
+    }
+    s
+}
+
+fn namespace(what: &str) -> io::Result<Namespace> {
+    use core::sync::atomic::{AtomicU32, Ordering};
+    static N: AtomicU32 = AtomicU32::new(0);
+    let n = N.fetch_add(1, Ordering::Relaxed);
+    Namespace::with_prefix(&format!("tonus_floor_{}_{what}{n}.", std::process::id()))
+        .map_err(|e| io::Error::other(e.to_string()))
+}
+
+const DRIVER: &str = "floor/driver";
+const CONTROLLER: &str = "floor/controller";
+const HOST: &str = "floor/host";
+/// The longest a floor's process waits for one wake-up: one lost costs
+/// this, and is counted.
+const PATIENCE: Duration = Duration::from_secs(1);
+
+/// The CPU three processes that only wake each other once per `period_ns`
+/// use per cycle, µs, over `cycles` cycles; `cpu`: pin all three to it.
+pub fn periodic_us(
+    period_ns: u64,
+    cycles: u32,
+    cpu: Option<usize>,
+    m: Mechanism,
+) -> io::Result<f64> {
+    let ns = namespace("p")?;
+    let ready = Ready::new()?;
+    let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, cpu, |p| {
+        for _ in 0..cycles {
+            if p.listen.wait(PATIENCE) {
+                p.wake[0].notify();
+            }
+        }
+    })?;
+    let host = child(&ns, m, HOST, &[], &ready, cpu, |p| {
+        for _ in 0..cycles {
+            p.listen.wait(PATIENCE);
+        }
+    })?;
+    ready.hear(2);
+    // The "driver" is a thread of ours, pinned like the others.
+    let in_thread = ns.clone();
+    let driver = std::thread::spawn(move || -> io::Result<f64> {
+        let ns = in_thread;
+        if let Some(c) = cpu {
+            pin_to_cpu(c);
+        }
+        let p = ports(&ns, m, DRIVER, &[CONTROLLER, HOST])?;
+        let mut tick = Periodic::start(period_ns);
+        let cpu0 = crate::clock::thread_cpu_s();
+        for i in 0..cycles {
+            tick.wait_next();
+            if i > 0 {
+                // The answer to the last cycle came while we slept.
+                p.listen.wait(Duration::ZERO);
+            }
+            p.wake[0].notify();
+            p.wake[1].notify();
+        }
+        Ok(crate::clock::thread_cpu_s() - cpu0)
+    });
+    let driver_s = driver
+        .join()
+        .map_err(|_| io::Error::other("the floor's driver thread panicked"))??;
+    let children_s = reap(&[controller, host]);
+    ns.remove_leftovers();
+    Ok((driver_s + children_s) * 1e6 / f64::from(cycles.max(1)))
+}
+
+/// Three wake-ups in series, as a lockstep cycle makes them.
+#[derive(Debug, Clone, Copy)]
+pub struct Serial {
+    /// Wall time per round, µs.
+    pub wall_us: f64,
+    /// CPU of the three processes per round, µs.
+    pub cpu_us: f64,
+    /// Rounds whose wake-up never came back within a second.
+    pub lost: u32,
+}
+
+/// `rounds` rounds of driver → host → controller → driver, each started as
+/// soon as the last ended.
+pub fn serial_us(rounds: u32, m: Mechanism) -> io::Result<Serial> {
+    let ns = namespace("s")?;
+    let ready = Ready::new()?;
+    let host = child(&ns, m, HOST, &[CONTROLLER], &ready, None, |p| {
+        for _ in 0..rounds {
+            if p.listen.wait(PATIENCE) {
+                p.wake[0].notify();
+            }
+        }
+    })?;
+    let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, None, |p| {
+        for _ in 0..rounds {
+            if p.listen.wait(PATIENCE) {
+                p.wake[0].notify();
+            }
+        }
+    })?;
+    ready.hear(2);
+    let in_thread = ns.clone();
+    let driver = std::thread::spawn(move || -> io::Result<(f64, f64, u32)> {
+        let ns = in_thread;
+        let p = ports(&ns, m, DRIVER, &[HOST])?;
+        let cpu0 = crate::clock::thread_cpu_s();
+        let t0 = std::time::Instant::now();
+        let mut lost = 0;
+        for _ in 0..rounds {
+            p.wake[0].notify();
+            if !p.listen.wait(PATIENCE) {
+                lost += 1;
+            }
+        }
+        let wall = t0.elapsed().as_secs_f64();
+        Ok((wall, crate::clock::thread_cpu_s() - cpu0, lost))
+    });
+    let (wall_s, driver_s, lost) = driver
+        .join()
+        .map_err(|_| io::Error::other("the floor's driver thread panicked"))??;
+    let children_s = reap(&[host, controller]);
+    ns.remove_leftovers();
+    let per = |s: f64| s * 1e6 / f64::from(rounds.max(1));
+    Ok(Serial {
+        wall_us: per(wall_s),
+        cpu_us: per(driver_s + children_s),
+        lost,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every round's three wake-ups arrive, with either mechanism, and
+    /// each leaves nothing in /dev/shm.
+    #[test]
+    fn a_serial_round_trip_loses_no_wake_up() {
+        for m in [Mechanism::Futex, Mechanism::Socket] {
+            let s = serial_us(2000, m).unwrap();
+            assert_eq!(s.lost, 0, "{}: {s:?}", m.name());
+            assert!(s.cpu_us > 0.0 && s.wall_us > 0.0, "{s:?}");
+        }
+        let mine = format!("tonus_floor_{}_", std::process::id());
+        let left: Vec<_> = std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&mine))
+            .collect();
+        assert!(left.is_empty(), "{left:?}");
+    }
+}
