@@ -750,8 +750,8 @@ fn interrupted(child: std::process::Child) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", common::stderr(&out)))
 }
 
-/// A group too heavy for its period (16 trainers at 10 kHz, its three
-/// processes pinned to one CPU: each cycle needs more than its 100 µs) runs
+/// A group too heavy for its period (16 trainers at 20 kHz, its three
+/// processes pinned to one CPU: each cycle needs more than its 50 µs) runs
 /// slower than its clock and its behaviour host gets little of the CPU. It
 /// is told overloaded, with the numbers, and no role is killed for being
 /// slow: the session runs to its end with the processes it started with.
@@ -760,9 +760,9 @@ fn group_too_heavy_for_its_period_is_told_overloaded_and_never_killed() {
     let sb = Sandbox::new("gheavy");
     let profile = std::fs::read_to_string(elbow_profile())
         .unwrap()
-        .replace("rate_hz = 1000 ", "rate_hz = 10000 ");
+        .replace("rate_hz = 1000 ", "rate_hz = 20000 ");
     assert!(
-        profile.contains("rate_hz = 10000 "),
+        profile.contains("rate_hz = 20000 "),
         "the profile's rate line"
     );
     let profile = sb.write("fast.toml", &profile);
@@ -820,7 +820,7 @@ fn group_too_heavy_for_its_period_is_told_overloaded_and_never_killed() {
     assert!(
         told.contains("missed their deadline")
             && told.contains("us of CPU per cycle")
-            && told.contains("of its 100 us period"),
+            && told.contains("of its 50 us period"),
         "{told}"
     );
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
