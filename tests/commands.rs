@@ -216,7 +216,26 @@ fn bench_scale_runs_each_count() {
     for key in ["unpinned_us_per_cycle", "pinned_us_per_cycle"] {
         let us = v["wake_floor"][key].as_f64().unwrap();
         assert!(us > 0.0 && us < 1000.0, "{key}: {us}");
+        assert_eq!(
+            v["wake_floor"][key], v["wake_floor"]["futex"][key],
+            "the loops' own"
+        );
     }
+    // Both wake-ups measured, in series too, none lost.
+    for m in ["futex", "socket"] {
+        let f = &v["wake_floor"][m];
+        assert_eq!(f["serial_lost_rounds"], 0, "{m}: {f}");
+        assert!(
+            f["serial_wall_us_per_round"].as_f64().unwrap() > 0.0,
+            "{m}: {f}"
+        );
+    }
+    // One trainer in lockstep, a second of device time.
+    assert_eq!(v["lockstep"]["cycles"], 1000, "{v}");
+    assert!(
+        v["lockstep"]["wall_us_per_cycle"].as_f64().unwrap() > 0.0,
+        "{v}"
+    );
     // Both isolations by default, each count in each.
     let runs = v["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 4, "{v}");

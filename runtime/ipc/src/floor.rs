@@ -106,44 +106,80 @@ fn ports(ns: &Namespace, m: Mechanism, me: &str, wakes: &[&str]) -> io::Result<P
     })
 }
 
-/// A pipe the children say they are ready on.
-struct Ready([libc::c_int; 2]);
+/// A pipe the children say they are ready on, and a flag in memory the
+/// parent shares with them (mapped before they fork) that tells them to stop.
+struct Ready {
+    pipe: [libc::c_int; 2],
+    stop: *const core::sync::atomic::AtomicBool,
+}
 
 impl Ready {
     fn new() -> io::Result<Self> {
-        let mut fds = [0; 2];
+        let mut pipe = [0; 2];
         // SAFETY: pipe writes two descriptors into the array we own.
-        if unsafe { libc::pipe(fds.as_mut_ptr()) } != 0 {
+        if unsafe { libc::pipe(pipe.as_mut_ptr()) } != 0 {
             return Err(io::Error::last_os_error());
         }
-        Ok(Self(fds))
+        // SAFETY: an anonymous shared page, zeroed: a false flag.
+        let p = unsafe {
+            libc::mmap(
+                core::ptr::null_mut(),
+                4096,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED | libc::MAP_ANONYMOUS,
+                -1,
+                0,
+            )
+        };
+        if p == libc::MAP_FAILED {
+            return Err(io::Error::last_os_error());
+        }
+        Ok(Self {
+            pipe,
+            stop: p.cast(),
+        })
+    }
+
+    fn stopped(&self) -> bool {
+        // SAFETY: the page lives as long as `self` (in a child: until it exits).
+        unsafe { (*self.stop).load(core::sync::atomic::Ordering::SeqCst) }
+    }
+
+    fn stop(&self) {
+        // SAFETY: as above.
+        unsafe { (*self.stop).store(true, core::sync::atomic::Ordering::SeqCst) };
     }
 
     fn say(&self) {
         let b = 1u8;
         // SAFETY: one byte from a buffer we own.
-        unsafe { libc::write(self.0[1], (&b as *const u8).cast(), 1) };
+        unsafe { libc::write(self.pipe[1], (&b as *const u8).cast(), 1) };
     }
 
     fn hear(&self, n: usize) {
         let mut b = 0u8;
         for _ in 0..n {
             // SAFETY: one byte into a buffer we own.
-            unsafe { libc::read(self.0[0], (&mut b as *mut u8).cast(), 1) };
+            unsafe { libc::read(self.pipe[0], (&mut b as *mut u8).cast(), 1) };
         }
     }
 }
 
 impl Drop for Ready {
     fn drop(&mut self) {
-        for fd in self.0 {
+        for fd in self.pipe {
             // SAFETY: descriptors this value opened.
             unsafe { libc::close(fd) };
         }
+        // SAFETY: the page this value mapped; no child is left to read it.
+        unsafe { libc::munmap(self.stop.cast_mut().cast(), 4096) };
     }
 }
 
-/// A child that opens its ports, says it is ready, runs `body` and exits.
+/// A child that opens its ports, says it is ready and runs `body` (one
+/// wait, and what it does when woken) until the ready pipe's stop flag is
+/// set: wake-ups that come together read as one, so a child cannot count
+/// the driver's cycles to know its end.
 fn child(
     ns: &Namespace,
     m: Mechanism,
@@ -151,7 +187,7 @@ fn child(
     wakes: &'static [&'static str],
     ready: &Ready,
     cpu: Option<usize>,
-    body: impl FnOnce(&Ports),
+    body: impl Fn(&Ports),
 ) -> io::Result<libc::pid_t> {
     // SAFETY: the child only opens its ports, waits, wakes and exits.
     let pid = unsafe { libc::fork() };
@@ -162,20 +198,24 @@ fn child(
         if let Some(c) = cpu {
             pin_to_cpu(c);
         }
-        if let Ok(p) = ports(ns, m, me, wakes) {
-            ready.say();
-            body(&p);
-        } else {
-            ready.say();
+        let opened = ports(ns, m, me, wakes);
+        ready.say();
+        if let Ok(p) = opened {
+            while !ready.stopped() {
+                body(&p);
+            }
+            drop(p);
         }
+        // Its ports did not open: the driver's waits time out, counted.
         // SAFETY: the child ends without running the parent's destructors.
         unsafe { libc::_exit(0) };
     }
     Ok(pid)
 }
 
-/// Reaps `pids`, returning the CPU they used, s.
-fn reap(pids: &[libc::pid_t]) -> f64 {
+/// Stops and reaps `pids`, returning the CPU they used, s.
+fn reap(ready: &Ready, pids: &[libc::pid_t]) -> f64 {
+    ready.stop();
     let mut s = 0.0;
     for &pid in pids {
         // SAFETY: wait4 on our own child, into a zeroed rusage we own.
@@ -198,9 +238,12 @@ fn namespace(what: &str) -> io::Result<Namespace> {
 const DRIVER: &str = "floor/driver";
 const CONTROLLER: &str = "floor/controller";
 const HOST: &str = "floor/host";
-/// The longest a floor's process waits for one wake-up: one lost costs
+/// The longest the floor's driver waits for one wake-up: one lost costs
 /// this, and is counted.
 const PATIENCE: Duration = Duration::from_secs(1);
+/// The longest a child sleeps before it looks whether it is to stop (ten
+/// wake-ups a second against the floor's thousand).
+const LINGER: Duration = Duration::from_millis(100);
 
 /// The CPU three processes that only wake each other once per `period_ns`
 /// use per cycle, µs, over `cycles` cycles; `cpu`: pin all three to it.
@@ -213,16 +256,12 @@ pub fn periodic_us(
     let ns = namespace("p")?;
     let ready = Ready::new()?;
     let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, cpu, |p| {
-        for _ in 0..cycles {
-            if p.listen.wait(PATIENCE) {
-                p.wake[0].notify();
-            }
+        if p.listen.wait(LINGER) {
+            p.wake[0].notify();
         }
     })?;
     let host = child(&ns, m, HOST, &[], &ready, cpu, |p| {
-        for _ in 0..cycles {
-            p.listen.wait(PATIENCE);
-        }
+        p.listen.wait(LINGER);
     })?;
     ready.hear(2);
     // The "driver" is a thread of ours, pinned like the others.
@@ -249,7 +288,7 @@ pub fn periodic_us(
     let driver_s = driver
         .join()
         .map_err(|_| io::Error::other("the floor's driver thread panicked"))??;
-    let children_s = reap(&[controller, host]);
+    let children_s = reap(&ready, &[controller, host]);
     ns.remove_leftovers();
     Ok((driver_s + children_s) * 1e6 / f64::from(cycles.max(1)))
 }
@@ -271,17 +310,13 @@ pub fn serial_us(rounds: u32, m: Mechanism) -> io::Result<Serial> {
     let ns = namespace("s")?;
     let ready = Ready::new()?;
     let host = child(&ns, m, HOST, &[CONTROLLER], &ready, None, |p| {
-        for _ in 0..rounds {
-            if p.listen.wait(PATIENCE) {
-                p.wake[0].notify();
-            }
+        if p.listen.wait(LINGER) {
+            p.wake[0].notify();
         }
     })?;
     let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, None, |p| {
-        for _ in 0..rounds {
-            if p.listen.wait(PATIENCE) {
-                p.wake[0].notify();
-            }
+        if p.listen.wait(LINGER) {
+            p.wake[0].notify();
         }
     })?;
     ready.hear(2);
@@ -304,7 +339,7 @@ pub fn serial_us(rounds: u32, m: Mechanism) -> io::Result<Serial> {
     let (wall_s, driver_s, lost) = driver
         .join()
         .map_err(|_| io::Error::other("the floor's driver thread panicked"))??;
-    let children_s = reap(&[host, controller]);
+    let children_s = reap(&ready, &[host, controller]);
     ns.remove_leftovers();
     let per = |s: f64| s * 1e6 / f64::from(rounds.max(1));
     Ok(Serial {
@@ -319,13 +354,15 @@ mod tests {
     use super::*;
 
     /// Every round's three wake-ups arrive, with either mechanism, and
-    /// each leaves nothing in /dev/shm.
+    /// neither floor leaves anything in /dev/shm.
     #[test]
     fn a_serial_round_trip_loses_no_wake_up() {
         for m in [Mechanism::Futex, Mechanism::Socket] {
             let s = serial_us(2000, m).unwrap();
             assert_eq!(s.lost, 0, "{}: {s:?}", m.name());
             assert!(s.cpu_us > 0.0 && s.wall_us > 0.0, "{s:?}");
+            // And the periodic floor, 50 cycles at 1 kHz.
+            assert!(periodic_us(1_000_000, 50, None, m).unwrap() > 0.0);
         }
         let mine = format!("tonus_floor_{}_", std::process::id());
         let left: Vec<_> = std::fs::read_dir("/dev/shm")
