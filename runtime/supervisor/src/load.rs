@@ -142,11 +142,16 @@ impl Window {
         (self.length.as_nanos() / u128::from(self.period_ns.max(1))) as u64
     }
 
-    /// Missed deadlines in a sustained way, or fewer cycles run than the
-    /// clock asked by more than that share.
+    /// Too heavy for its period: its processes used more than
+    /// [`CPU_SHARE`] of it per cycle, and it missed deadlines (more than
+    /// [`MISSED_SHARE`] of the cycles due) or ran fewer cycles than the
+    /// clock asked by that share. Deadlines missed at a light load are a
+    /// stall of the machine, which the driver's off intervals tell.
     pub fn overloaded(&self) -> bool {
         let due = self.due_cycles().max(1) as f64;
-        self.missed as f64 > MISSED_SHARE * due || (self.cycles as f64) < (1.0 - MISSED_SHARE) * due
+        let behind = self.missed as f64 > MISSED_SHARE * due
+            || (self.cycles as f64) < (1.0 - MISSED_SHARE) * due;
+        behind && self.cpu_share() > CPU_SHARE
     }
 
     /// The numbers, in a sentence.
@@ -245,13 +250,23 @@ mod tests {
     /// keeps; a pid that is no process has none.
     #[test]
     fn the_kernel_accounts_for_this_process() {
+        // This thread's own CPU clock, which the kernel's run time sums.
+        let cpu_ns = || {
+            let mut ts = libc::timespec {
+                tv_sec: 0,
+                tv_nsec: 0,
+            };
+            // SAFETY: a valid timespec we own.
+            unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+            ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+        };
         let me = sched_of(std::process::id()).expect("/proc/self/task/*/schedstat");
-        let start = std::time::Instant::now();
-        while start.elapsed() < ms(20) {
+        let start = cpu_ns();
+        while cpu_ns() - start < 20_000_000 {
             std::hint::black_box(0u64);
         }
         let later = sched_of(std::process::id()).expect("again");
-        assert!(later.since(me).run_ns >= 10_000_000, "{me:?} {later:?}");
+        assert!(later.since(me).run_ns >= 20_000_000, "{me:?} {later:?}");
         assert!(later.runnable, "this thread runs as it reads");
         assert_eq!(sched_of(0), None);
         assert_eq!(sched_of(u32::MAX), None);
@@ -293,13 +308,17 @@ mod tests {
     }
 
     #[test]
-    fn a_window_is_overloaded_when_it_misses_or_falls_behind() {
-        assert!(!window(1000, 10, 300).overloaded(), "1 % exactly");
-        assert!(window(1000, 11, 300).overloaded());
+    fn a_window_is_overloaded_when_it_misses_or_falls_behind_at_a_heavy_load() {
+        assert!(!window(1000, 10, 800).overloaded(), "1 % exactly");
+        assert!(window(1000, 11, 800).overloaded());
         assert!(
-            window(980, 0, 300).overloaded(),
+            window(980, 0, 800).overloaded(),
             "2 % of its cycles not run"
         );
+        // A stall of the machine: 18 missed at 11 % of the period (the demo
+        // in a loaded run).
+        assert!(!window(1000, 18, 108).overloaded());
+        assert!(!window(980, 0, 300).overloaded());
         let w = window(500, 200, 1800);
         assert_eq!(w.cpu_us_per_cycle(), 1800.0);
         assert!((w.cpu_share() - 1.8).abs() < 1e-12);
