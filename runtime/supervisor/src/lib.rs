@@ -1945,21 +1945,29 @@ fn failure(
         return None;
     }
     // Quiet, but runnable and waiting for a CPU all along: its group or the
-    // host is overloaded. Killing it would not give it the CPU.
-    let during = slot
-        .sched_at_hb
+    // host is overloaded. Killing it would not give it the CPU. A role not
+    // yet heard is judged from its start (the kernel counts from a
+    // thread's creation): a group's roles open every member's ports first.
+    let (baseline, quiet_for) = if heard {
+        (slot.sched_at_hb, quiet)
+    } else {
+        (Some(load::Sched::default()), alive)
+    };
+    let during = baseline
         .zip(load::sched_of(pid))
         .map(|(at, now)| now.since(at));
-    if heard
-        && !ended
-        && let Some(during) = during.filter(|d| load::starved(*d, quiet))
-    {
+    if !ended && let Some(during) = during.filter(|d| load::starved(*d, quiet_for)) {
         if !slot.starved_told {
             slot.starved_told = true;
             let what = format!(
-                "starved of the CPU{}: no heartbeat for {} ms, in which it ran {} ms and waited {} ms for a CPU (counted; the kernel's real-time throttling is not)",
+                "starved of the CPU{}: {} for {} ms, in which it ran {} ms and waited {} ms for a CPU (counted; the kernel's real-time throttling is not)",
                 group_words(group, runs),
-                quiet.as_millis(),
+                if heard {
+                    "no heartbeat"
+                } else {
+                    "not heard since its start"
+                },
+                quiet_for.as_millis(),
                 during.run_ns / 1_000_000,
                 during.wait_ns / 1_000_000,
             );
