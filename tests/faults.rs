@@ -823,5 +823,11 @@ fn group_too_heavy_for_its_period_is_told_overloaded_and_never_killed() {
             && told.contains("of its 50 us period"),
         "{told}"
     );
+    // Notices of the load, and nothing else, say so (a lockstep bench
+    // takes its figures whole beside them).
+    for i in &summary.incidents {
+        let notice = i.what.starts_with("overloaded") || i.what.starts_with("starved");
+        assert_eq!(i.load, notice, "{} {}: {}", i.trainer, i.role, i.what);
+    }
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }

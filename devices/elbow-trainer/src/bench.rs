@@ -235,9 +235,12 @@ pub fn run(ctx: &Context, options: &Options) -> anyhow::Result<ExitCode> {
         let summary = tonus_supervisor::run(&session, &opts)?;
         // A figure from a run with an incident is not the simulated
         // device's: no trainer may have lost a role or its driver's report.
+        // A notice of the machine's load is none (lockstep waits for
+        // every step, however slowly the machine gives them).
         let lost: Vec<String> = summary
             .incidents
             .iter()
+            .filter(|i| !i.load)
             .map(|i| format!("{} {}: {}", i.trainer, i.role, i.what))
             .chain(
                 summary

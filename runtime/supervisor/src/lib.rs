@@ -102,6 +102,11 @@ pub struct Incident {
     pub at_mono_ns: u64,
     /// What was done.
     pub action: String,
+    /// A notice of the machine's load (a role starved of the CPU, a group
+    /// overloaded or with no margin left, its end): no role failed, and a
+    /// lockstep run's figures are whole.
+    #[serde(default)]
+    pub load: bool,
 }
 
 /// When the supervisor saw something happen: seconds into the session and
@@ -138,6 +143,7 @@ impl Incident {
             at_s: seen.at_s,
             at_mono_ns: seen.at_mono_ns,
             action: action.into(),
+            load: false,
         }
     }
 }
@@ -1744,13 +1750,16 @@ fn judge_load(
             )
         }
     };
-    let incident = Incident::new(
-        Seen::now(session_started),
-        &runs[group.members[0]].id,
-        Role::Driver.name(),
-        what,
-        action,
-    );
+    let incident = Incident {
+        load: true,
+        ..Incident::new(
+            Seen::now(session_started),
+            &runs[group.members[0]].id,
+            Role::Driver.name(),
+            what,
+            action,
+        )
+    };
     tracing::warn!(trainer = %incident.trainer, "{}: {}", incident.what, incident.action);
     incidents.push(incident);
 }
@@ -1971,13 +1980,16 @@ fn failure(
                 during.run_ns / 1_000_000,
                 during.wait_ns / 1_000_000,
             );
-            let incident = Incident::new(
-                Seen::now(session_started),
-                &runs[group.members[0]].id,
-                role.name(),
-                what,
-                "left running (it is slow, not hung); run fewer trainers per group or on this host",
-            );
+            let incident = Incident {
+                load: true,
+                ..Incident::new(
+                    Seen::now(session_started),
+                    &runs[group.members[0]].id,
+                    role.name(),
+                    what,
+                    "left running (it is slow, not hung); run fewer trainers per group or on this host",
+                )
+            };
             tracing::warn!(trainer = %incident.trainer, role = role.name(), "{}: {}", incident.what, incident.action);
             incidents.push(incident);
         }
