@@ -289,7 +289,7 @@ fn assert_good_run(out: &Output, what: &str) -> bool {
         .unwrap_or_else(|e| panic!("{what}: no report ({e}):\n{err}"));
     let faulted = v["trainers"]
         .as_array()
-        .unwrap()
+        .unwrap_or_else(|| panic!("{what}: a report without trainers: {v}\n{err}"))
         .iter()
         .any(|t| t["driver"]["device_fault"].is_object());
     if faulted {

@@ -548,15 +548,7 @@ mod tests {
     /// it), a block while it sleeps.
     #[test]
     fn usage_counts_the_threads_cpu_and_blocks() {
-        let thread_cpu_ns = || {
-            let mut t = libc::timespec {
-                tv_sec: 0,
-                tv_nsec: 0,
-            };
-            // SAFETY: fills the struct we own, for the calling thread.
-            unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
-            t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
-        };
+        let thread_cpu_ns = tonus_ipc::clock::thread_cpu_ns;
         note_wake();
         let start = thread_cpu_ns();
         while thread_cpu_ns() - start < 20_000_000 {

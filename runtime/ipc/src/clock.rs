@@ -152,6 +152,18 @@ pub(crate) fn thread_cpu_s() -> f64 {
     rusage_cpu_s(libc::RUSAGE_THREAD)
 }
 
+/// The calling thread's CPU clock, ns (`CLOCK_THREAD_CPUTIME_ID`): what a
+/// test spins on to use a known amount of CPU however often it is preempted.
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: fills the struct we own, for the calling thread.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 pub(crate) fn cpu_s(u: &libc::rusage) -> f64 {
     let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
     tv(u.ru_utime) + tv(u.ru_stime)

@@ -213,6 +213,13 @@ fn child(
     Ok(pid)
 }
 
+/// A child's step that passes a wake-up on: wait, and wake whom it wakes.
+fn answer(p: &Ports) {
+    if p.listen.wait(LINGER) {
+        p.wake[0].notify();
+    }
+}
+
 /// Stops and reaps `pids`, returning the CPU they used, s.
 fn reap(ready: &Ready, pids: &[libc::pid_t]) -> f64 {
     ready.stop();
@@ -255,11 +262,7 @@ pub fn periodic_us(
 ) -> io::Result<f64> {
     let ns = namespace("p")?;
     let ready = Ready::new()?;
-    let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, cpu, |p| {
-        if p.listen.wait(LINGER) {
-            p.wake[0].notify();
-        }
-    })?;
+    let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, cpu, answer)?;
     let host = child(&ns, m, HOST, &[], &ready, cpu, |p| {
         p.listen.wait(LINGER);
     })?;
@@ -309,16 +312,8 @@ pub struct Serial {
 pub fn serial_us(rounds: u32, m: Mechanism) -> io::Result<Serial> {
     let ns = namespace("s")?;
     let ready = Ready::new()?;
-    let host = child(&ns, m, HOST, &[CONTROLLER], &ready, None, |p| {
-        if p.listen.wait(LINGER) {
-            p.wake[0].notify();
-        }
-    })?;
-    let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, None, |p| {
-        if p.listen.wait(LINGER) {
-            p.wake[0].notify();
-        }
-    })?;
+    let host = child(&ns, m, HOST, &[CONTROLLER], &ready, None, answer)?;
+    let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, None, answer)?;
     ready.hear(2);
     let in_thread = ns.clone();
     let driver = std::thread::spawn(move || -> io::Result<(f64, f64, u32)> {

@@ -251,15 +251,7 @@ mod tests {
     #[test]
     fn the_kernel_accounts_for_this_process() {
         // This thread's own CPU clock, which the kernel's run time sums.
-        let cpu_ns = || {
-            let mut ts = libc::timespec {
-                tv_sec: 0,
-                tv_nsec: 0,
-            };
-            // SAFETY: a valid timespec we own.
-            unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-            ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-        };
+        let cpu_ns = tonus_ipc::clock::thread_cpu_ns;
         let me = sched_of(std::process::id()).expect("/proc/self/task/*/schedstat");
         let start = cpu_ns();
         while cpu_ns() - start < 20_000_000 {
