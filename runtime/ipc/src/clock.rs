@@ -14,12 +14,19 @@
 
 /// CLOCK_MONOTONIC in nanoseconds.
 pub fn monotonic_ns() -> u64 {
+    clock_ns(libc::CLOCK_MONOTONIC)
+}
+
+/// Clock `id` in nanoseconds.
+#[inline]
+fn clock_ns(id: libc::clockid_t) -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    // SAFETY: `ts` is a valid, writable timespec; the clocks asked for
+    // (monotonic, this thread's CPU clock) always exist on Linux.
+    unsafe { libc::clock_gettime(id, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
@@ -147,21 +154,11 @@ fn rusage_cpu_s(who: libc::c_int) -> f64 {
     cpu_s(&u)
 }
 
-/// The calling thread's CPU time (user + system), s.
-pub(crate) fn thread_cpu_s() -> f64 {
-    rusage_cpu_s(libc::RUSAGE_THREAD)
-}
-
-/// The calling thread's CPU clock, ns (`CLOCK_THREAD_CPUTIME_ID`): what a
-/// test spins on to use a known amount of CPU however often it is preempted.
+/// The calling thread's CPU clock, ns (`CLOCK_THREAD_CPUTIME_ID`): what the
+/// floors measure their driver thread with, and what a test spins on to use
+/// a known amount of CPU however often it is preempted.
 pub fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: fills the struct we own, for the calling thread.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    clock_ns(libc::CLOCK_THREAD_CPUTIME_ID)
 }
 
 pub(crate) fn cpu_s(u: &libc::rusage) -> f64 {

@@ -276,7 +276,7 @@ pub fn periodic_us(
         }
         let p = ports(&ns, m, DRIVER, &[CONTROLLER, HOST])?;
         let mut tick = Periodic::start(period_ns);
-        let cpu0 = crate::clock::thread_cpu_s();
+        let cpu0 = crate::clock::thread_cpu_ns() as f64 * 1e-9;
         for i in 0..cycles {
             tick.wait_next();
             if i > 0 {
@@ -286,7 +286,7 @@ pub fn periodic_us(
             p.wake[0].notify();
             p.wake[1].notify();
         }
-        Ok(crate::clock::thread_cpu_s() - cpu0)
+        Ok((crate::clock::thread_cpu_ns() as f64 * 1e-9) - cpu0)
     });
     let driver_s = driver
         .join()
@@ -319,7 +319,7 @@ pub fn serial_us(rounds: u32, m: Mechanism) -> io::Result<Serial> {
     let driver = std::thread::spawn(move || -> io::Result<(f64, f64, u32)> {
         let ns = in_thread;
         let p = ports(&ns, m, DRIVER, &[HOST])?;
-        let cpu0 = crate::clock::thread_cpu_s();
+        let cpu0 = crate::clock::thread_cpu_ns() as f64 * 1e-9;
         let t0 = std::time::Instant::now();
         let mut lost = 0;
         for _ in 0..rounds {
@@ -329,7 +329,11 @@ pub fn serial_us(rounds: u32, m: Mechanism) -> io::Result<Serial> {
             }
         }
         let wall = t0.elapsed().as_secs_f64();
-        Ok((wall, crate::clock::thread_cpu_s() - cpu0, lost))
+        Ok((
+            wall,
+            (crate::clock::thread_cpu_ns() as f64 * 1e-9) - cpu0,
+            lost,
+        ))
     });
     let (wall_s, driver_s, lost) = driver
         .join()
