@@ -235,7 +235,12 @@ fn a_plugin_that_segfaults_is_survived() {
 fn a_plugin_that_never_returns_is_survived() {
     let (_sb, r) = scenario("hang", Fault::PluginHang);
     let v = victim(&r);
-    assert_eq!(host_behaviour(v), "safe", "{v:?}");
+    assert_eq!(
+        host_behaviour(v),
+        "safe",
+        "{v:?}\n{:#?}",
+        summary(&r).incidents
+    );
 }
 
 #[test]
@@ -504,10 +509,15 @@ fn group_behaviour_host_killed() {
     assert!(r.recovered_ms.is_some());
     // Not blamed on any trainer: every one gets its behaviour back.
     let (v, m) = (victim(&r), mate(&r));
-    assert!(host_behaviour(v).contains("spasticity"), "{v:?}");
+    assert!(
+        host_behaviour(v).contains("spasticity"),
+        "{v:?}\n{:#?}",
+        summary(&r).incidents
+    );
     assert!(
         host_behaviour(m).replace('_', "-").contains("lead-pipe"),
-        "{m:?}"
+        "{m:?}\n{:#?}",
+        summary(&r).incidents
     );
     let pid = |t: &TrainerSummary| t.behaviour_host.as_ref().map(|h| h.pid);
     assert!(pid(v).is_some());

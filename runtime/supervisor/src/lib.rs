@@ -1777,7 +1777,7 @@ fn hear(slots: &mut PerRole<RoleSlot>, n: usize, run: &mut TrainerRun, now: Inst
             if slot.last_hb_seq[n] != Some(h.seq) {
                 slot.last_hb_seq[n] = Some(h.seq);
                 if slot.last_hb_change != now {
-                    slot.sched_at_hb = load::sched_of(slot.pid());
+                    slot.sched_at_hb = load::loop_sched_of(slot.pid());
                 }
                 slot.last_hb_change = now;
                 slot.starved_told = false;
@@ -1963,13 +1963,13 @@ fn failure(
         (Some(load::Sched::default()), alive)
     };
     let during = baseline
-        .zip(load::sched_of(pid))
+        .zip(load::loop_sched_of(pid))
         .map(|(at, now)| now.since(at));
-    if !ended && let Some(during) = during.filter(|d| load::starved(*d, quiet_for)) {
+    if !ended && let Some(during) = during.filter(|d| load::starved(*d, quiet_for, heard)) {
         if !slot.starved_told {
             slot.starved_told = true;
             let what = format!(
-                "starved of the CPU{}: {} for {} ms, in which it ran {} ms and waited {} ms for a CPU (counted; the kernel's real-time throttling is not)",
+                "starved of the CPU{}: {} for {} ms, in which its loop ran {} ms and waited {} ms for a CPU (as far as the kernel counted: a wait still queued and the real-time throttling are not)",
                 group_words(group, runs),
                 if heard {
                     "no heartbeat"

@@ -57,43 +57,79 @@ pub fn state_of_stat(line: &str) -> Option<char> {
     line.rsplit_once(')')?.1.trim_start().chars().next()
 }
 
-/// The summed times of every thread of `pid`; `None` when the process is
-/// gone or the kernel keeps no such accounting.
+/// One thread's times and state (`/proc/PID/task/TID`).
+fn sched_of_task(task: &std::path::Path) -> Option<Sched> {
+    let text = std::fs::read_to_string(task.join("schedstat")).ok()?;
+    let mut s = parse_schedstat(&text)?;
+    s.runnable = std::fs::read_to_string(task.join("stat"))
+        .ok()
+        .and_then(|l| state_of_stat(&l))
+        == Some('R');
+    Some(s)
+}
+
+/// The summed times of every thread of `pid` (what the process costs);
+/// `None` when the process is gone or the kernel keeps no such accounting.
 pub fn sched_of(pid: u32) -> Option<Sched> {
     if pid == 0 {
         return None;
     }
-    let mut sum = Sched::default();
-    let mut any = false;
+    let mut sum: Option<Sched> = None;
     for task in std::fs::read_dir(format!("/proc/{pid}/task"))
         .ok()?
         .flatten()
     {
-        let Ok(text) = std::fs::read_to_string(task.path().join("schedstat")) else {
-            continue;
-        };
-        if let Some(s) = parse_schedstat(&text) {
-            sum.run_ns += s.run_ns;
-            sum.wait_ns += s.wait_ns;
-            any = true;
+        if let Some(s) = sched_of_task(&task.path()) {
+            let acc = sum.get_or_insert_with(Sched::default);
+            acc.run_ns += s.run_ns;
+            acc.wait_ns += s.wait_ns;
+            acc.runnable |= s.runnable;
         }
-        sum.runnable |= std::fs::read_to_string(task.path().join("stat"))
-            .ok()
-            .and_then(|l| state_of_stat(&l))
-            == Some('R');
     }
-    any.then_some(sum)
+    sum
 }
 
-/// Was a role that stayed quiet for `quiet` starved of the CPU? It ran at
-/// most a quarter of that time, and waited, runnable, at least half of it
-/// or is runnable now (held back by higher priorities and the kernel's
-/// real-time throttling, which counts no wait). A stopped or sleeping
-/// process is neither; a spinning one runs.
-pub fn starved(during: Sched, quiet: Duration) -> bool {
+/// The times of the thread of `pid` that runs its loop and beats: every
+/// role's main thread. Whether a quiet role is starved is its loop's
+/// question alone: a behaviour host's control thread, at normal priority
+/// and free to run on another CPU, used 100 ms in 2 s while the loop
+/// waited for its pinned CPU, and the sum read as a spinning role.
+pub fn loop_sched_of(pid: u32) -> Option<Sched> {
+    if pid == 0 {
+        return None;
+    }
+    sched_of_task(std::path::Path::new(&format!("/proc/{pid}/task/{pid}")))
+}
+
+/// The most CPU a heard role may have used since its last heartbeat and
+/// still be starved, not hung. Every role beats ten times a second by its
+/// own clock, so one given the CPU beats after at most 100 ms and a cycle;
+/// one that ran longer without beating is spinning, however slowly the
+/// machine runs it (a budget in proportion to the quiet time never binds a
+/// spinning role that gets an eighth of a CPU).
+pub const RUN_WITHOUT_BEAT: Duration = Duration::from_millis(150);
+/// The same for a role not yet heard since its start, which opens its
+/// group's ports first (16 trainers' took half a second of CPU on a loaded
+/// machine): at most a quarter of the time since its start, and this.
+pub const RUN_BEFORE_FIRST_BEAT: Duration = Duration::from_secs(5);
+
+/// Was a role whose loop stayed quiet for `quiet` (since its last
+/// heartbeat when `heard`, else since its start) starved of the CPU? Its
+/// loop's thread ran little of that time (see [`RUN_WITHOUT_BEAT`],
+/// [`RUN_BEFORE_FIRST_BEAT`]), and waited, runnable, at least half of it
+/// or is runnable now (the kernel adds a wait to the count only when the
+/// thread gets a CPU, so a thread still queued shows none; and the
+/// real-time throttling holds one back uncounted). A stopped or sleeping
+/// thread is neither; a spinning one runs.
+pub fn starved(during: Sched, quiet: Duration, heard: bool) -> bool {
     let quiet_ns = quiet.as_nanos() as u64;
+    let budget_ns = if heard {
+        RUN_WITHOUT_BEAT.as_nanos() as u64
+    } else {
+        (quiet_ns / 4).min(RUN_BEFORE_FIRST_BEAT.as_nanos() as u64)
+    };
     quiet_ns > 0
-        && during.run_ns <= quiet_ns / 4
+        && during.run_ns <= budget_ns
         && (during.wait_ns >= quiet_ns / 2 || during.runnable)
 }
 
@@ -262,6 +298,34 @@ mod tests {
         assert!(later.runnable, "this thread runs as it reads");
         assert_eq!(sched_of(0), None);
         assert_eq!(sched_of(u32::MAX), None);
+        // The main thread's own, without the others': a thread that spins
+        // beside it adds to the process, not to its loop.
+        let main = loop_sched_of(std::process::id()).expect("the main thread");
+        // (Read while the spinning thread lives: an ended thread takes its
+        // times with it.)
+        let (spun, done) = (
+            std::sync::mpsc::channel::<()>(),
+            std::sync::mpsc::channel::<()>(),
+        );
+        let spin = std::thread::spawn(move || {
+            let start = cpu_ns();
+            while cpu_ns() - start < 50_000_000 {
+                std::hint::black_box(0u64);
+            }
+            let _ = spun.0.send(());
+            let _ = done.1.recv();
+        });
+        spun.1.recv().expect("the spinning thread spun");
+        let main_after = loop_sched_of(std::process::id()).expect("again");
+        let all_after = sched_of(std::process::id()).expect("again");
+        let _ = done.0.send(());
+        spin.join().expect("the spinning thread");
+        assert!(all_after.since(later).run_ns >= 50_000_000);
+        assert!(
+            main_after.since(main).run_ns < 40_000_000,
+            "{main:?} {main_after:?}"
+        );
+        assert_eq!(loop_sched_of(0), None);
     }
 
     #[test]
@@ -272,21 +336,37 @@ mod tests {
             wait_ns: wait * 1_000_000,
             runnable: false,
         };
-        assert!(starved(at(10, 480), quiet), "waited, barely run");
+        assert!(starved(at(10, 480), quiet, true), "waited, barely run");
         let throttled = Sched {
             runnable: true,
             ..at(50, 100)
         };
-        assert!(starved(throttled, quiet), "runnable now, barely run");
+        assert!(starved(throttled, quiet, true), "runnable now, barely run");
         let spinning = Sched {
             runnable: true,
             ..at(480, 0)
         };
-        assert!(!starved(spinning, quiet), "runnable and running: hung");
-        assert!(!starved(at(490, 5), quiet), "spinning: hung");
-        assert!(!starved(at(0, 0), quiet), "stopped or blocked: hung");
-        assert!(!starved(at(200, 300), quiet), "ran 40 %: hung");
-        assert!(!starved(at(0, 0), Duration::ZERO));
+        assert!(
+            !starved(spinning, quiet, true),
+            "runnable and running: hung"
+        );
+        assert!(!starved(at(490, 5), quiet, true), "spinning: hung");
+        assert!(!starved(at(0, 0), quiet, true), "stopped or blocked: hung");
+        assert!(!starved(at(200, 300), quiet, true), "ran 40 %: hung");
+        assert!(!starved(at(0, 0), Duration::ZERO, true));
+        // A spinning role given an eighth of a CPU beside seven others: it
+        // waits most of the time, and is hung once it ran 150 ms unheard.
+        let slow_spin = |quiet_ms: u64| Sched {
+            runnable: true,
+            ..at(quiet_ms / 8, quiet_ms * 7 / 8)
+        };
+        assert!(starved(slow_spin(800), ms(800), true));
+        assert!(!starved(slow_spin(1600), ms(1600), true));
+        // Before its first heartbeat a role may run a quarter of its time,
+        // up to 5 s: opening a group's ports is work.
+        assert!(starved(at(523, 9230), ms(10_010), false));
+        assert!(!starved(at(523, 9230), ms(10_010), true));
+        assert!(!starved(slow_spin(48_000), ms(48_000), false));
     }
 
     fn window(cycles: u64, missed: u64, cpu_us_per_cycle: u64) -> Window {
