@@ -349,6 +349,17 @@ fn sim_motor(namespace: &str, a: &SimDriveArgs) -> anyhow::Result<ExitCode> {
         let (what, at) = Injection::parse(i).map_err(|e| anyhow::anyhow!("--inject {e}"))?;
         drive.inject(what, at);
     }
+    // A drive's microcontroller is never preempted by the host: the
+    // simulated one runs above every loop of the session. Ready only once
+    // it is there: locking its memory takes tens of ms, in which a drive
+    // that had said ready answered nothing, and a driver that started on
+    // the word latched "no feedback" after 5 ms.
+    let rt = tonus_realtime::enter(
+        a.realtime,
+        a.lockstep,
+        tonus_roles::priority::SIMULATED_DRIVE,
+    )
+    .map_err(|d| anyhow::anyhow!("sim-drive: {d}"))?;
     // The supervisor waits for this line.
     println!("ready: C620 drive {} on {name}", cfg.drive_id);
     std::io::Write::flush(&mut std::io::stdout())?;
@@ -361,14 +372,6 @@ fn sim_motor(namespace: &str, a: &SimDriveArgs) -> anyhow::Result<ExitCode> {
             "real time at the profile's rate"
         }
     );
-    // A drive's microcontroller is never preempted by the host: the
-    // simulated one runs above every loop of the session.
-    let rt = tonus_realtime::enter(
-        a.realtime,
-        a.lockstep,
-        tonus_roles::priority::SIMULATED_DRIVE,
-    )
-    .map_err(|d| anyhow::anyhow!("sim-drive: {d}"))?;
     eprintln!("sim-drive: real time: {}", rt.line());
     drive.run(
         bus.as_mut(),
@@ -448,14 +451,15 @@ fn sim_epos2(namespace: &str, a: &SimDriveArgs) -> anyhow::Result<ExitCode> {
         let (what, at) = Injection::parse(i).map_err(|e| anyhow::anyhow!("--inject {e}"))?;
         drive.inject(what, at);
     }
-    println!("ready: EPOS2 node {} on {name}", cfg.drive.node);
-    std::io::Write::flush(&mut std::io::stdout())?;
+    // Ready once at its real-time setting (see `sim_motor`).
     let rt = tonus_realtime::enter(
         a.realtime,
         a.lockstep,
         tonus_roles::priority::SIMULATED_DRIVE,
     )
     .map_err(|d| anyhow::anyhow!("sim-drive: {d}"))?;
+    println!("ready: EPOS2 node {} on {name}", cfg.drive.node);
+    std::io::Write::flush(&mut std::io::stdout())?;
     eprintln!(
         "sim-drive: EPOS2 node {} on {name}, real time: {}",
         cfg.drive.node,

@@ -449,3 +449,47 @@ fn a_killed_driver_leaves_the_drive_to_its_own_timeout() {
     );
     assert!((100.0..=101.0).contains(&ms), "{ms} ms");
 }
+
+/// A simulated drive says `ready` (which the supervisor and these tests
+/// start on) only once it is at its real-time setting: locking its memory
+/// takes tens of ms, in which it answers nothing, and a driver started on
+/// an earlier word latched "no feedback for 5 cycles". Read from /proc the
+/// moment the line arrives: the loop's policy (`stat` field 41, 1 is
+/// SCHED_FIFO) and its locked memory (`status` VmLck).
+#[test]
+fn a_simulated_drive_is_ready_only_at_its_real_time_setting() {
+    let sb = Sandbox::new("canready");
+    for (profile, ready) in [
+        (elbow_profile(), "ready: C620 drive 1"),
+        (
+            root().join("profiles/elbow-pendulum.toml"),
+            "ready: EPOS2 node 1",
+        ),
+    ] {
+        let child = sb
+            .tonus()
+            .args(["can", "sim-drive", "--realtime", "on", "--bus", "sim:rdy"])
+            .arg("--profile")
+            .arg(&profile)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let (child, _) = started(child, false, ready);
+        let pid = child.id();
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+        let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+        stop(child);
+        let after_comm = stat.rsplit_once(')').unwrap().1;
+        // Field 41 counted from the pid; after the command, field 3 is the first.
+        let policy = after_comm.split_whitespace().nth(41 - 3).unwrap();
+        assert_eq!(policy, "1", "{ready}: not yet SCHED_FIFO when it said so");
+        let locked_kb: u64 = status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmLck:"))
+            .and_then(|v| v.split_whitespace().next())
+            .and_then(|v| v.parse().ok())
+            .unwrap();
+        assert!(locked_kb > 0, "{ready}: its memory not yet locked");
+    }
+}

@@ -1458,7 +1458,7 @@ fn start_simulated_drive(
     let mut child = cmd
         .spawn()
         .with_context(|| format!("starting the simulated drive of {id}"))?;
-    // It prints one line once its bus is open.
+    // It prints one line once it is on its bus, at its real-time setting.
     let out = child.stdout.take();
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
