@@ -57,7 +57,12 @@ impl Scenario for Fault {
     fn seconds(self) -> u32 {
         match self {
             Fault::SupervisorKill => 30,
-            Fault::PluginSegfault | Fault::PluginHang => 7,
+            Fault::PluginSegfault => 7,
+            // A solo host gets the safe behaviour at its second death (a
+            // crash loop): two starts, 1500 steps each, two 500 ms silences
+            // and the third host's start and report: 5 to 6 s here, and CI
+            // failed the solo test once at 7 s (its output not kept).
+            Fault::PluginHang => 10,
             // Room for the restart command on a loaded machine (the new
             // driver is active about 1.2 s after the kill on a quiet one).
             Fault::DriverKill => 12,
