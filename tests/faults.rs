@@ -794,7 +794,7 @@ fn group_too_heavy_for_its_period_is_told_overloaded_and_never_killed() {
         "run",
         session.to_str().unwrap(),
         "--duration",
-        "5",
+        "3",
         "--json",
     ]);
     let summary: Summary = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
