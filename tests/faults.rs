@@ -195,6 +195,20 @@ fn a_host_killed_before_its_first_status_gets_the_sessions_behaviour_back() {
 fn driver_stopped_is_killed_as_hung() {
     let (_sb, r) = scenario("dstop", Fault::DriverStop);
     assert!(killed_as_hung(&r), "{:?}", summary(&r).incidents);
+    // The incident says what the kernel showed: a stopped loop, not runnable.
+    assert!(
+        hung_saying(&r, "and is not runnable (blocked or stopped)"),
+        "{:#?}",
+        summary(&r).incidents
+    );
+}
+
+/// Whether a role was killed as hung with `words` in its incident.
+fn hung_saying(r: &FaultResult, words: &str) -> bool {
+    summary(r)
+        .incidents
+        .iter()
+        .any(|i| i.what.contains("hung (no heartbeat") && i.what.contains(words))
 }
 
 #[test]
@@ -239,6 +253,12 @@ fn a_plugin_that_never_returns_is_survived() {
         host_behaviour(v),
         "safe",
         "{v:?}\n{:#?}",
+        summary(&r).incidents
+    );
+    // A spinning loop: runnable, and it ran (150 ms at least) without beating.
+    assert!(
+        hung_saying(&r, "and is runnable"),
+        "{:#?}",
         summary(&r).incidents
     );
 }

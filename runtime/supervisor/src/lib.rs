@@ -1995,11 +1995,28 @@ fn failure(
         }
         return None;
     }
+    // What the kernel showed of its loop, so that a hung role can be told
+    // from a starved one after the fact.
+    let shown = during.map_or(String::new(), |d| {
+        format!(
+            "; its loop ran {} ms of it and waited {} ms for a CPU, and is {}",
+            d.run_ns / 1_000_000,
+            d.wait_ns / 1_000_000,
+            if d.runnable {
+                "runnable"
+            } else {
+                "not runnable (blocked or stopped)"
+            }
+        )
+    });
     let inc = slot.current.as_mut()?;
     signal(&inc.child, libc::SIGKILL);
     reap(inc, Duration::from_millis(500));
     Some((
-        format!("hung (no heartbeat for {} ms)", quiet.as_millis()),
+        format!(
+            "hung (no heartbeat for {} ms{shown})",
+            quiet_for.as_millis()
+        ),
         None,
     ))
 }
