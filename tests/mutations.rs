@@ -297,7 +297,7 @@ fn assert_good_run(out: &Output, what: &str) -> bool {
         assert!(
             v["incidents"]
                 .as_array()
-                .unwrap()
+                .unwrap_or_else(|| panic!("{what}: a device fault, no incidents: {v}\n{err}"))
                 .iter()
                 .any(|i| i["what"].as_str().unwrap_or("").contains("device fault")),
             "{what}: no incident: {v}"
@@ -313,7 +313,10 @@ fn assert_good_run(out: &Output, what: &str) -> bool {
         for k in ["p50", "p99", "max"] {
             assert!(d["latency_us"][k].is_f64(), "{what}: latency {k}: {v}");
         }
-        for j in d["joints"].as_array().unwrap() {
+        let joints = d["joints"]
+            .as_array()
+            .unwrap_or_else(|| panic!("{what}: a driver report without joints: {v}\n{err}"));
+        for j in joints {
             for k in ["position_min", "position_max", "effort_peak"] {
                 assert!(j[k].is_f64(), "{what}: joint {k} is not finite: {j}");
             }
@@ -323,7 +326,10 @@ fn assert_good_run(out: &Output, what: &str) -> bool {
                 assert!(x.abs() < 100.0, "{what}: joint {k} = {x}, exit 0: {j}");
             }
         }
-        for r in t["controller"]["rmse_nm"].as_array().unwrap() {
+        let rmse = t["controller"]["rmse_nm"]
+            .as_array()
+            .unwrap_or_else(|| panic!("{what}: no controller report: {v}\n{err}"));
+        for r in rmse {
             assert!(r.is_f64(), "{what}: RMSE not finite: {v}");
         }
     }

@@ -520,13 +520,57 @@ fn stop_groups(groups: &mut [Group], tracing: bool) {
                 signal(&inc.child, libc::SIGTERM);
             }
         }
-        for group in groups.iter_mut() {
+        // Each one's loop as the kernel counted it when it was asked.
+        let at_signal: Vec<Option<load::Sched>> = groups
+            .iter()
+            .map(|g| load::loop_sched_of(g.slots[role].pid()))
+            .collect();
+        for (group, at) in groups.iter_mut().zip(at_signal) {
             let grace = policy::stop_grace(role, tracing, group.members.len());
             if let Some(inc) = group.slots[role].current.as_mut() {
-                reap(inc, grace.saturating_sub(signalled.elapsed()));
+                reap_stopping(inc, grace, signalled, at);
             }
         }
     }
+}
+
+/// How much longer than its grace a stopping role starved of the CPU is
+/// waited for.
+const STARVED_STOP_EXTRA: Duration = Duration::from_secs(10);
+
+/// Waits for a stopping role: its grace, then on while the kernel shows its
+/// loop starved of the CPU (at most [`STARVED_STOP_EXTRA`] more): a role
+/// killed while it only waits for a CPU loses its report. Then kills it.
+fn reap_stopping(
+    p: &mut Incarnation,
+    grace: Duration,
+    signalled: Instant,
+    at_signal: Option<load::Sched>,
+) {
+    let mut until = grace;
+    loop {
+        let start = Instant::now();
+        let left = until.saturating_sub(signalled.elapsed());
+        while p.status.is_none() && start.elapsed() < left {
+            match p.child.try_wait() {
+                Ok(Some(status)) => p.status = Some(status),
+                Ok(None) => std::thread::sleep(Duration::from_millis(5)),
+                Err(_) => break,
+            }
+        }
+        if p.status.is_some() {
+            return;
+        }
+        let waited = signalled.elapsed();
+        let starved = at_signal
+            .zip(load::loop_sched_of(p.child.id()))
+            .is_some_and(|(at, now)| load::starved(now.since(at), waited, false));
+        if !starved || waited >= grace + STARVED_STOP_EXTRA {
+            break;
+        }
+        until = waited + Duration::from_millis(100);
+    }
+    reap(p, Duration::ZERO);
 }
 
 /// The report of `trainer` among a role process's lines (one per trainer
@@ -1965,7 +2009,11 @@ fn failure(
     let during = baseline
         .zip(load::loop_sched_of(pid))
         .map(|(at, now)| now.since(at));
-    if !ended && let Some(during) = during.filter(|d| load::starved(*d, quiet_for, heard)) {
+    // A role whose loop is over, closing its ports, is judged the same: the
+    // lockstep roles of a session beside a CPU taken whole by real time ran
+    // 5 ms in the 954 ms after their loop ended, runnable all along, and a
+    // driver killed then left no report.
+    if let Some(during) = during.filter(|d| load::starved(*d, quiet_for, heard && !ended)) {
         if !slot.starved_told {
             slot.starved_told = true;
             let what = format!(

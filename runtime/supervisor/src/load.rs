@@ -108,22 +108,25 @@ pub fn loop_sched_of(pid: u32) -> Option<Sched> {
 /// machine runs it (a budget in proportion to the quiet time never binds a
 /// spinning role that gets an eighth of a CPU).
 pub const RUN_WITHOUT_BEAT: Duration = Duration::from_millis(150);
-/// The same for a role not yet heard since its start, which opens its
-/// group's ports first (16 trainers' took half a second of CPU on a loaded
-/// machine): at most a quarter of the time since its start, and this.
+/// The same for a role that does not beat: not yet heard since its start,
+/// which opens its group's ports first (16 trainers' took half a second of
+/// CPU on a loaded machine), or whose loop is over, closing them: at most a
+/// quarter of the time, and this.
 pub const RUN_BEFORE_FIRST_BEAT: Duration = Duration::from_secs(5);
 
-/// Was a role whose loop stayed quiet for `quiet` (since its last
-/// heartbeat when `heard`, else since its start) starved of the CPU? Its
-/// loop's thread ran little of that time (see [`RUN_WITHOUT_BEAT`],
+/// Was a role whose loop stayed quiet for `quiet` starved of the CPU?
+/// `beating`: it beats (heard, its loop not over), and `quiet` is since its
+/// last heartbeat; else since its start, or since its loop ended or it was
+/// asked to stop (closing a group's ports is work too). Its loop's thread
+/// ran little of that time (see [`RUN_WITHOUT_BEAT`],
 /// [`RUN_BEFORE_FIRST_BEAT`]), and waited, runnable, at least half of it
 /// or is runnable now (the kernel adds a wait to the count only when the
 /// thread gets a CPU, so a thread still queued shows none; and the
 /// real-time throttling holds one back uncounted). A stopped or sleeping
 /// thread is neither; a spinning one runs.
-pub fn starved(during: Sched, quiet: Duration, heard: bool) -> bool {
+pub fn starved(during: Sched, quiet: Duration, beating: bool) -> bool {
     let quiet_ns = quiet.as_nanos() as u64;
-    let budget_ns = if heard {
+    let budget_ns = if beating {
         RUN_WITHOUT_BEAT.as_nanos() as u64
     } else {
         (quiet_ns / 4).min(RUN_BEFORE_FIRST_BEAT.as_nanos() as u64)
@@ -367,6 +370,15 @@ mod tests {
         assert!(starved(at(523, 9230), ms(10_010), false));
         assert!(!starved(at(523, 9230), ms(10_010), true));
         assert!(!starved(slow_spin(48_000), ms(48_000), false));
+        // A loop that ended, closing its ports, does not beat: a quarter
+        // of the time. Runnable and 5 ms run in 954 ms is starved; 700 ms
+        // of closing is its own work, the stop grace's to bound.
+        let closing = |run: u64| Sched {
+            runnable: true,
+            ..at(run, 3)
+        };
+        assert!(starved(closing(5), ms(954), false));
+        assert!(!starved(closing(700), ms(954), false));
     }
 
     fn window(cycles: u64, missed: u64, cpu_us_per_cycle: u64) -> Window {
