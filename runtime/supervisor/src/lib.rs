@@ -555,7 +555,7 @@ fn reap_stopping(
             match p.child.try_wait() {
                 Ok(Some(status)) => p.status = Some(status),
                 Ok(None) => std::thread::sleep(Duration::from_millis(5)),
-                Err(_) => break,
+                Err(_) => return reap(p, Duration::ZERO),
             }
         }
         if p.status.is_some() {
