@@ -146,6 +146,11 @@ impl Incident {
             load: false,
         }
     }
+
+    /// The same incident as a notice of the machine's load.
+    pub fn of_load(self) -> Self {
+        Self { load: true, ..self }
+    }
 }
 
 /// What one trainer did.
@@ -490,17 +495,25 @@ fn signal(child: &Child, sig: libc::c_int) {
 
 /// Waits up to `timeout` for `p` to exit; kills it after that.
 fn reap(p: &mut Incarnation, timeout: Duration) {
+    if wait_exit(p, timeout) != Some(true) {
+        signal(&p.child, libc::SIGKILL);
+        p.status = p.child.wait().ok();
+    }
+}
+
+/// Waits up to `timeout` for `p` to exit: whether it did, `None` when its
+/// status cannot be read.
+fn wait_exit(p: &mut Incarnation, timeout: Duration) -> Option<bool> {
     let start = Instant::now();
     while p.status.is_none() {
         match p.child.try_wait() {
             Ok(Some(status)) => p.status = Some(status),
             Ok(None) if start.elapsed() < timeout => std::thread::sleep(Duration::from_millis(5)),
-            _ => {
-                signal(&p.child, libc::SIGKILL);
-                p.status = p.child.wait().ok();
-            }
+            Ok(None) => return Some(false),
+            Err(_) => return None,
         }
     }
+    Some(true)
 }
 
 /// Stops every group's roles: the drivers first (their outputs go off
@@ -549,17 +562,10 @@ fn reap_stopping(
 ) {
     let mut until = grace;
     loop {
-        let start = Instant::now();
-        let left = until.saturating_sub(signalled.elapsed());
-        while p.status.is_none() && start.elapsed() < left {
-            match p.child.try_wait() {
-                Ok(Some(status)) => p.status = Some(status),
-                Ok(None) => std::thread::sleep(Duration::from_millis(5)),
-                Err(_) => return reap(p, Duration::ZERO),
-            }
-        }
-        if p.status.is_some() {
-            return;
+        match wait_exit(p, until.saturating_sub(signalled.elapsed())) {
+            Some(true) => return,
+            Some(false) => {}
+            None => break,
         }
         let waited = signalled.elapsed();
         let starved = at_signal
@@ -1794,16 +1800,14 @@ fn judge_load(
             )
         }
     };
-    let incident = Incident {
-        load: true,
-        ..Incident::new(
-            Seen::now(session_started),
-            &runs[group.members[0]].id,
-            Role::Driver.name(),
-            what,
-            action,
-        )
-    };
+    let incident = Incident::new(
+        Seen::now(session_started),
+        &runs[group.members[0]].id,
+        Role::Driver.name(),
+        what,
+        action,
+    )
+    .of_load();
     tracing::warn!(trainer = %incident.trainer, "{}: {}", incident.what, incident.action);
     incidents.push(incident);
 }
@@ -2028,16 +2032,14 @@ fn failure(
                 during.run_ns / 1_000_000,
                 during.wait_ns / 1_000_000,
             );
-            let incident = Incident {
-                load: true,
-                ..Incident::new(
-                    Seen::now(session_started),
-                    &runs[group.members[0]].id,
-                    role.name(),
-                    what,
-                    "left running (it is slow, not hung); run fewer trainers per group or on this host",
-                )
-            };
+            let incident = Incident::new(
+                Seen::now(session_started),
+                &runs[group.members[0]].id,
+                role.name(),
+                what,
+                "left running (it is slow, not hung); run fewer trainers per group or on this host",
+            )
+            .of_load();
             tracing::warn!(trainer = %incident.trainer, role = role.name(), "{}: {}", incident.what, incident.action);
             incidents.push(incident);
         }
