@@ -101,9 +101,10 @@ pub(crate) fn run(args: &tonus_roles::RoleCommand) -> anyhow::Result<ExitCode> {
             .collect::<Result<_, _>>()?
         }
         Role::Recorder => {
-            let [trainer] = trainers[..] else {
-                anyhow::bail!("a recorder records one trainer");
-            };
+            // Its trainer's group (`trainers`) and which one it records.
+            let ids: Vec<&str> = trainers.iter().map(|t| t.id.as_str()).collect();
+            let group = tonus_recorder::Group::of(namespace, &ids, &args.recorded)?;
+            let trainer = trainers[group.slot];
             let ns = Namespace::trainer(namespace, &trainer.id)?;
             let out = args.out.clone().context("the recorder needs --out FILE")?;
             let opts = tonus_recorder::Options {
@@ -113,7 +114,9 @@ pub(crate) fn run(args: &tonus_roles::RoleCommand) -> anyhow::Result<ExitCode> {
                 joints: trainer.profile.limits().len(),
                 metadata: tonus_recorder::provenance::metadata(&session, trainer, clock),
             };
-            vec![serde_json::to_string(&tonus_recorder::run(&ns, &opts)?)?]
+            vec![serde_json::to_string(&tonus_recorder::run(
+                &ns, &group, &opts,
+            )?)?]
         }
         Role::Supervisor => anyhow::bail!("the supervisor is not a role to play"),
     };

@@ -9,7 +9,7 @@ use common::{Sandbox, elbow_session, python, root};
 use std::collections::BTreeMap;
 use std::mem::{align_of, offset_of, size_of};
 use std::process::Command;
-use tonus_messages::{DeviceState, MotorCommand};
+use tonus_messages::{DeviceState, GroupHeader, MotorCommand, Seat};
 
 fn example_dir() -> std::path::PathBuf {
     root().join("examples/python")
@@ -20,7 +20,7 @@ fn the_published_python_layouts_match_the_rust_payloads() {
     let script = "import ctypes, json, tonus_payloads as tp\n\
         print(json.dumps({c.__name__: {'size': ctypes.sizeof(c), 'align': ctypes.alignment(c), \
         'type_name': c.type_name(), 'fields': {f[0]: getattr(c, f[0]).offset for f in c._fields_}} \
-        for c in (tp.DeviceState, tp.MotorCommand)}))";
+        for c in (tp.DeviceState, tp.MotorCommand, tp.GroupHeader, tp.Seat)}))";
     let out = Command::new(python())
         .arg("-c")
         .arg(script)
@@ -72,7 +72,28 @@ fn the_published_python_layouts_match_the_rust_payloads() {
         ("added_damping", offset_of!(MotorCommand, added_damping)),
     ]
     .into();
+    let header: BTreeMap<&str, usize> = [("written", offset_of!(GroupHeader, written))].into();
+    let seat: BTreeMap<&str, usize> = [
+        ("leader", offset_of!(Seat, leader)),
+        ("slot", offset_of!(Seat, slot)),
+        ("size", offset_of!(Seat, size)),
+    ]
+    .into();
     for (name, size, align, fields, type_name) in [
+        (
+            "GroupHeader",
+            size_of::<GroupHeader>(),
+            align_of::<GroupHeader>(),
+            &header,
+            "tonus::GroupHeader",
+        ),
+        (
+            "Seat",
+            size_of::<Seat>(),
+            align_of::<Seat>(),
+            &seat,
+            "tonus::Seat",
+        ),
         (
             "DeviceState",
             size_of::<DeviceState>(),
@@ -107,12 +128,21 @@ fn the_published_python_layouts_match_the_rust_payloads() {
 #[test]
 fn the_python_example_reads_a_running_trainer_live() {
     let sb = Sandbox::new("py");
+    // Two trainers in one execution group: the script reads the second,
+    // slot 1 of the group's samples in the first one's namespace, through
+    // the seat its driver publishes.
+    let one = elbow_session(
+        "realtime",
+        "name = \"spasticity\"\nmas = \"2\"",
+        &common::examiner(3),
+    );
+    let trainer = &one[one.find("[[trainer]]").unwrap()..];
     let session = sb.write(
         "s.toml",
-        &elbow_session(
-            "realtime",
-            "name = \"spasticity\"\nmas = \"2\"",
-            &common::examiner(3),
+        &format!(
+            "{}\n{}",
+            one.replace("[session]\n", "[session]\nisolation = \"group\"\n"),
+            trainer.replace("id = \"elbow-1\"", "id = \"elbow-2\"")
         ),
     );
     // As the README says: `tonus run &`, then the script at once; it waits
@@ -120,7 +150,7 @@ fn the_python_example_reads_a_running_trainer_live() {
     let child = sb.spawn_run(&session, 5, &[]);
     let out = Command::new(python())
         .arg("read_state.py")
-        .args(["elbow-1", "--namespace", &sb.namespace, "--count", "30"])
+        .args(["elbow-2", "--namespace", &sb.namespace, "--count", "30"])
         .current_dir(example_dir())
         .output()
         .unwrap();
@@ -135,7 +165,8 @@ fn the_python_example_reads_a_running_trainer_live() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(lines.len(), 30);
-    let cycles = summary["trainers"][0]["driver"]["cycles"].as_u64().unwrap();
+    assert_eq!(summary["trainers"][1]["id"], "elbow-2");
+    let cycles = summary["trainers"][1]["driver"]["cycles"].as_u64().unwrap();
     let mut last = None;
     for l in &lines {
         let seq = l["seq"].as_u64().unwrap();

@@ -584,7 +584,12 @@ fn a_recorder_whose_writer_is_held_loses_nothing() {
     };
     let ns = tonus_ipc::Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
     let node = ns.node("test-observer").unwrap();
-    let states = ns.subscriber(&node, tonus_ipc::topics::STATE).unwrap();
+    let mut slots = tonus_client::Slots::new(&ns, &node, "test-observer-group").unwrap();
+    let states = slots
+        .wait(Duration::from_secs(2))
+        .expect("the trainer's seat")
+        .every_state()
+        .unwrap();
     let beats = ns
         .subscriber(&node, tonus_ipc::topics::HEARTBEAT_RECORDER)
         .unwrap();
@@ -600,14 +605,16 @@ fn a_recorder_whose_writer_is_held_loses_nothing() {
     let mut behind = 0;
     let t = std::time::Instant::now();
     while t.elapsed() < Duration::from_millis(1900) {
-        if let (Some(s), Some(h)) = (states.latest().unwrap(), beats.latest().unwrap()) {
+        let mut newest = None;
+        states.drain(|s| newest = Some(*s)).unwrap();
+        if let (Some(s), Some(h)) = (newest, beats.latest().unwrap()) {
             behind = behind.max(s.seq.saturating_sub(h.last_state_seq));
         }
         std::thread::sleep(Duration::from_millis(10));
     }
     spin.join().unwrap();
     set(recorder, libc::SCHED_OTHER, None);
-    drop((states, beats, node));
+    drop((states, slots, beats, node));
     let v = json(&child.wait_with_output().unwrap());
     let rec = &v["trainers"][0]["recorder"];
     // Held far past the topics' own buffers (256 states), and nothing lost.

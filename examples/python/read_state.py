@@ -29,11 +29,22 @@ def main():
 
     deadline = time.monotonic() + args.timeout
     node = tp.open_trainer(args.trainer, args.namespace)
-    # A session just started may not have created its topics yet.
+    # A session just started may not have created its topics yet. The
+    # trainer's driver says where its values are (its group's leader, its
+    # slot); the group's samples are in the leader's namespace.
     while True:
         try:
-            state_sub = tp.subscriber(node, tp.STATE, tp.DeviceState)
-            command_sub = tp.subscriber(node, tp.COMMAND, tp.MotorCommand)
+            seat_sub = tp.subscriber(node, tp.SEAT, tp.Seat)
+            seat = None
+            while seat is None:
+                seat = tp.latest(seat_sub)
+                if seat is None:
+                    if time.monotonic() > deadline:
+                        raise TimeoutError("no seat from its driver")
+                    time.sleep(0.01)
+            leader = tp.open_trainer(seat.leader.decode(), args.namespace)
+            state_sub = tp.group_subscriber(leader, tp.STATE, tp.DeviceState, seat.size)
+            command_sub = tp.group_subscriber(leader, tp.COMMAND, tp.MotorCommand, seat.size)
             break
         except Exception as e:  # iceoryx2 says DoesNotExist until the roles are up
             if time.monotonic() > deadline:
@@ -48,10 +59,10 @@ def main():
     while seen < args.count:
         if time.monotonic() > deadline:
             sys.exit(f"only {seen} of {args.count} states within {args.timeout} s")
-        c = tp.latest(command_sub)
+        c = tp.latest_slot(command_sub, seat.slot)
         if c is not None:
             command = c
-        s = tp.latest(state_sub)
+        s = tp.latest_slot(state_sub, seat.slot)
         if s is None or s.seq == last_seq or command is None:
             time.sleep(0.01)
             continue

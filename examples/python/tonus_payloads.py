@@ -11,6 +11,15 @@ its unit (time_ns).
 
 Namespaces: trainer ID of a session started with namespace base BASE (default
 "tonus") lives under the iceoryx2 config prefix BASE + "." + ID + ".".
+
+Groups: the loop publishes one sample per execution group and direction. The
+states of every trainer of a group are one sample of the topic STATE, a slice
+of DeviceState (slot i: the group's trainer i) behind a GroupHeader (bit i of
+`written`: slot i holds a value), in the namespace of the group's first
+trainer (its leader). A trainer's driver says where its values are in the
+trainer's own namespace, on SEAT (a Seat: the leader's id, the slot, the
+group's size). A trainer isolated in its own group is a group of one, in its
+own namespace. `open_group` and `latest_slot` below read one trainer so.
 """
 
 import ctypes
@@ -20,14 +29,17 @@ import iceoryx2 as iox2
 MAX_JOINTS = 8
 Joints = ctypes.c_double * MAX_JOINTS
 
-# Topic names (iceoryx2 service names) inside a trainer's namespace.
-STATE = "tonus/state"
-COMMAND = "tonus/command"
-REFERENCE = "tonus/reference"
+# Topic names (iceoryx2 service names). The group topics live in the group
+# leader's namespace, SEAT in each trainer's own.
+STATE = "tonus/group/state"
+COMMAND = "tonus/group/command"
+REFERENCE = "tonus/group/reference"
+SEAT = "tonus/seat"
 
 # The attributes every tonus publish-subscribe service is created with; an
-# opener must not ask for more. subscriber_max_buffer_size is 256 on the
-# recorded topics (state, command, reference), 1 elsewhere.
+# opener must not ask for more. A group topic of a group of SIZE admits
+# SIZE - 1 subscribers and nodes more (each trainer's recorder), and its
+# buffer is group_depth(SIZE); every other topic's buffer is 1.
 SERVICE = {
     "history_size": 1,
     "subscriber_max_borrowed_samples": 1,
@@ -35,7 +47,37 @@ SERVICE = {
     "max_subscribers": 16,
     "max_nodes": 24,
 }
-RECORDED_BUFFER = 256
+RECORD_DEPTH = 256
+
+
+def group_depth(size):
+    """The buffer a group topic of a group of `size` is created with."""
+    size = max(size, 1)
+    return max(32, RECORD_DEPTH * SERVICE["max_subscribers"] // (SERVICE["max_subscribers"] + size - 1))
+
+
+class GroupHeader(ctypes.Structure):
+    """tonus::GroupHeader, the user header of every group sample."""
+
+    _fields_ = [("written", ctypes.c_uint64)]
+
+    @staticmethod
+    def type_name():
+        return "tonus::GroupHeader"
+
+
+class Seat(ctypes.Structure):
+    """tonus::Seat, where a trainer's values are in its group's samples."""
+
+    _fields_ = [
+        ("leader", ctypes.c_char * 32),
+        ("slot", ctypes.c_uint32),
+        ("size", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name():
+        return "tonus::Seat"
 
 
 class DeviceState(ctypes.Structure):
@@ -101,14 +143,12 @@ def open_trainer(trainer, base="tonus"):
 
 
 def subscriber(node, topic, payload):
-    """A latest-value subscriber on an existing tonus topic."""
+    """A latest-value subscriber on an existing tonus topic of one trainer (SEAT)."""
     service = (
         node.service_builder(iox2.ServiceName.new(topic))
         .publish_subscribe(payload)
         .history_size(SERVICE["history_size"])
-        .subscriber_max_buffer_size(
-            RECORDED_BUFFER if topic in (STATE, COMMAND, REFERENCE) else 1
-        )
+        .subscriber_max_buffer_size(1)
         .subscriber_max_borrowed_samples(SERVICE["subscriber_max_borrowed_samples"])
         .max_publishers(SERVICE["max_publishers"])
         .max_subscribers(SERVICE["max_subscribers"])
@@ -117,6 +157,39 @@ def subscriber(node, topic, payload):
         .open()
     )
     return service.subscriber_builder().buffer_size(1).create()
+
+
+def group_subscriber(node, topic, payload, size):
+    """A latest-value subscriber on an existing group topic of a group of `size`
+    (`node` in the group leader's namespace)."""
+    service = (
+        node.service_builder(iox2.ServiceName.new(topic))
+        .publish_subscribe(iox2.Slice[payload])
+        .user_header(GroupHeader)
+        .history_size(SERVICE["history_size"])
+        .subscriber_max_buffer_size(group_depth(size))
+        .subscriber_max_borrowed_samples(SERVICE["subscriber_max_borrowed_samples"])
+        .max_publishers(SERVICE["max_publishers"])
+        .max_subscribers(SERVICE["max_subscribers"] + size - 1)
+        .max_nodes(SERVICE["max_nodes"] + size - 1)
+        .enable_safe_overflow(True)
+        .open()
+    )
+    return service.subscriber_builder().buffer_size(1).create()
+
+
+def latest_slot(sub, slot):
+    """Slot `slot` of the newest group sample received since the last call
+    that holds it written (a copy of that slot alone), or None."""
+    newest = None
+    while True:
+        sample = sub.receive()
+        if sample is None:
+            return newest
+        if sample.user_header().contents.written & (1 << slot):
+            values = sample.payload()
+            newest = values.contained_type.from_buffer_copy(values[slot])
+        sample.delete()
 
 
 def latest(sub):

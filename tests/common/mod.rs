@@ -411,11 +411,12 @@ pub fn wait_until_on_for(sb: &Sandbox, id: &str, cycles: u64) {
     use std::time::{Duration, Instant};
     let ns = tonus_ipc::Namespace::trainer(&sb.namespace, id).unwrap();
     let node = ns.node("test-quiet").unwrap();
-    let states = ns.subscriber(&node, tonus_ipc::topics::STATE).unwrap();
+    // The trainer's slot of its group's states.
+    let mut slots = tonus_client::Slots::new(&ns, &node, "test-quiet-group").unwrap();
     let start = Instant::now();
     let mut on_since: Option<u64> = None;
     loop {
-        if let Some(s) = states.latest().unwrap() {
+        if let Some(s) = slots.ports().and_then(|g| g.state().unwrap()) {
             if s.driver_state == tonus_messages::DriverState::Active as u32 {
                 let since = *on_since.get_or_insert(s.seq);
                 if s.seq >= since + cycles {

@@ -286,8 +286,8 @@ struct LoopUnit {
     engine: Engine,
     map: Vec<usize>,
     decimation: u64,
-    state_sub: tonus_ipc::Subscriber<DeviceState>,
-    reference_pub: tonus_ipc::Publisher<BehaviourRef>,
+    /// Its slot of the group's newest states, not yet looked at.
+    incoming: Option<DeviceState>,
     heartbeat_pub: tonus_ipc::Publisher<Heartbeat>,
     from_control: Receiver<Slot>,
     to_control: SyncSender<Event>,
@@ -344,12 +344,12 @@ impl LoopUnit {
     }
 
     /// Takes a behaviour the control side offers, and steps on a new state
-    /// (every `decimation` states). `true`: a reference was published. In
-    /// lockstep a state at or past a hold waits, unstepped, until the next
-    /// swap is asked.
+    /// (every `decimation` states). `true`: a reference was computed (it
+    /// goes out with the group's). In lockstep a state at or past a hold
+    /// waits, unstepped, until the next swap is asked.
     fn run_once(&mut self, index: usize, lockstep: bool) -> anyhow::Result<bool> {
         self.take_offer();
-        let Some(state) = self.state_sub.take_one()? else {
+        let Some(state) = self.incoming.take() else {
             return Ok(false);
         };
         // An older state than the last is a restarted driver's (it counts
@@ -415,9 +415,53 @@ impl LoopUnit {
             }
         }
         reference.publish_mono_ns = monotonic_ns();
-        self.reference_pub.publish(reference)?;
         self.steps += 1;
         Ok(true)
+    }
+}
+
+/// The group's side of the loop: one sample of states in, one of
+/// references out, per wake-up.
+struct GroupPorts {
+    states: tonus_ipc::GroupSubscriber<DeviceState>,
+    references: tonus_ipc::GroupPublisher<BehaviourRef>,
+    /// The references out, slot i trainer i's (preallocated).
+    out: Vec<BehaviourRef>,
+    /// Bit i: trainer i has stepped (its slot is written).
+    stepped_once: u64,
+}
+
+impl GroupPorts {
+    fn open(ns: &Namespace, node: &tonus_ipc::Node, n: usize) -> anyhow::Result<Self> {
+        Ok(Self {
+            states: ns.group_subscriber(node, topics::STATE, n, 1)?,
+            references: ns.group_publisher(node, topics::REFERENCE, n)?,
+            out: vec![BehaviourRef::default(); n],
+            stepped_once: 0,
+        })
+    }
+
+    /// Steps every trainer with a new state of the group's newest sample and
+    /// publishes their references in one: (any stepped, one primed).
+    fn step(&mut self, units: &mut [LoopUnit], lockstep: bool) -> anyhow::Result<(bool, bool)> {
+        let (mut stepped, mut priming) = (false, false);
+        self.states.take(|h, slots| {
+            for (i, (u, s)) in units.iter_mut().zip(slots).enumerate() {
+                u.incoming = h.has(i).then_some(*s);
+            }
+        })?;
+        for (i, (u, r)) in units.iter_mut().zip(self.out.iter_mut()).enumerate() {
+            if u.run_once(i, lockstep)? {
+                stepped = true;
+                priming |= u.last_state == Some(0);
+                *r = u.reference;
+                self.stepped_once |= 1 << i;
+            }
+        }
+        if stepped {
+            self.references.publish(&self.out, self.stepped_once)?;
+        }
+        Ok((stepped, priming))
     }
 }
 
@@ -641,8 +685,7 @@ fn open_unit(
     let unit = LoopUnit {
         engine,
         decimation,
-        state_sub: ns.subscriber(&node, topics::STATE)?,
-        reference_pub: ns.publisher(&node, topics::REFERENCE)?,
+        incoming: None,
         heartbeat_pub: ns.publisher(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
         from_control,
         to_control,
@@ -731,6 +774,8 @@ pub fn run(
 
     let wake_controller = group_ns.notifier(topics::WAKE_CONTROLLER)?;
     let wake_me = group_ns.listener(topics::WAKE_BEHAVIOUR_HOST)?;
+    let group_node = group_ns.node("behaviour-host")?;
+    let mut ports = GroupPorts::open(&group_ns, &group_node, units.len())?;
     let mut last_heartbeat: Option<Instant> = None;
     while !signals::stop_requested() {
         beat_every_100_ms(&mut units, &mut last_heartbeat)?;
@@ -748,14 +793,7 @@ pub fn run(
         }
         engine::note_wake();
         let woke_ns = tonus_ipc::clock::monotonic_ns();
-        let mut stepped = false;
-        let mut priming = false;
-        for (i, u) in units.iter_mut().enumerate() {
-            if u.run_once(i, lockstep)? {
-                stepped = true;
-                priming |= u.last_state == Some(0);
-            }
-        }
+        let (stepped, priming) = ports.step(&mut units, lockstep)?;
         if stepped {
             let now = tonus_ipc::clock::monotonic_ns();
             if let Some(last) = last_step_ns {

@@ -27,9 +27,11 @@ use tonus_messages::{
 
 pub mod observe;
 pub mod report;
+pub mod slots;
 pub mod swap;
 
 pub use observe::{Observed, SessionObserver, TrainerObserver};
+pub use slots::{GroupPorts, SlotBuffer, Slots};
 pub use swap::Outcome;
 
 /// How long an e-stop or a release waits for the driver to show it took it.
@@ -63,12 +65,24 @@ struct HostPorts {
 /// One trainer's ports.
 struct Trainer {
     ns: Namespace,
-    state: Subscriber<DeviceState>,
+    /// Its slot of the group's states.
+    state: Slots,
     control: Publisher<DriverControl>,
     wake: Wake,
     /// Opened at the first swap (a behaviour host serves few clients).
     swap: Option<tonus_ipc::Client<SwapRequest, SwapResponse>>,
     node: Node,
+}
+
+impl Trainer {
+    /// The trainer's newest state since the last read, if any (its seat
+    /// looked for up to [`DRIVER_LOOKUP`] the first time).
+    fn state(&mut self) -> anyhow::Result<Option<DeviceState>> {
+        match self.state.wait(DRIVER_LOOKUP) {
+            Some(g) => Ok(g.state()?),
+            None => Ok(None),
+        }
+    }
 }
 
 /// An e-stop the driver took.
@@ -218,7 +232,7 @@ impl Session {
             }
             let node = ns.node(&node_name("client"))?;
             let t = Trainer {
-                state: ns.subscriber(&node, topics::STATE)?,
+                state: Slots::new(&ns, &node, &node_name("client"))?,
                 control: ns.publisher(&node, topics::CONTROL_DRIVER)?,
                 wake: ns.notifier(topics::WAKE_DRIVER)?,
                 swap: None,
@@ -246,7 +260,7 @@ impl Session {
 
     /// Trainer `id`'s newest state, if its driver published one.
     pub fn state(&mut self, id: &str) -> anyhow::Result<Option<DeviceState>> {
-        Ok(self.trainer(id)?.state.latest()?)
+        self.trainer(id)?.state()
     }
 
     /// E-stops trainer `id` and waits until its driver shows it took it.
@@ -287,7 +301,7 @@ impl Session {
                 let (Some(c), None) = (&confirm[i], &out[i]) else {
                     continue;
                 };
-                let state = match self.trainer(id).map(|t| t.state.latest()) {
+                let state = match self.trainer(id).map(|t| t.state()) {
                     Ok(Ok(s)) => s,
                     Ok(Err(e)) => {
                         out[i] = Some(Err(e.into()));

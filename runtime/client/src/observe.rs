@@ -3,6 +3,7 @@
 //! `tonus top`, the station, the soak and the benches read trainers through
 //! these.
 
+use crate::slots::{GroupPorts, Slots};
 use std::collections::BTreeMap;
 use tonus_ipc::{Namespace, Node, Subscriber, topics};
 use tonus_messages::{
@@ -39,10 +40,9 @@ impl Observed {
 /// One trainer's latest values.
 pub struct TrainerObserver {
     ns: Namespace,
-    // Ports before their node (fields drop in order).
-    state: Subscriber<DeviceState>,
-    command: Subscriber<MotorCommand>,
-    reference: Subscriber<BehaviourRef>,
+    // Ports before their node (fields drop in order). The state, command
+    // and reference are the trainer's slots of its group's samples.
+    slots: Slots,
     host: Subscriber<HostStatus>,
     node: Node,
     seen: Observed,
@@ -56,9 +56,7 @@ impl TrainerObserver {
         let ns = Namespace::trainer(base, id)?;
         let node = ns.node(&format!("{who}-{}", std::process::id()))?;
         Ok(Self {
-            state: ns.subscriber(&node, topics::STATE)?,
-            command: ns.subscriber(&node, topics::COMMAND)?,
-            reference: ns.subscriber(&node, topics::REFERENCE)?,
+            slots: Slots::new(&ns, &node, &format!("{who}-{}", std::process::id()))?,
             host: ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?,
             node,
             ns,
@@ -77,24 +75,28 @@ impl TrainerObserver {
         &self.node
     }
 
-    /// The state topic's subscriber, for an observer that reads every
+    /// The group's ports and the trainer's slot, once its driver said where
+    /// they are (waiting up to `within`): for an observer that reads every
     /// state itself (the fault harness's huge-command check).
-    pub fn state_subscriber(&self) -> &Subscriber<DeviceState> {
-        &self.state
-    }
-
-    /// The command topic's subscriber, likewise.
-    pub fn command_subscriber(&self) -> &Subscriber<MotorCommand> {
-        &self.command
+    pub fn group(&mut self, within: std::time::Duration) -> Option<&GroupPorts> {
+        self.slots.wait(within)
     }
 
     /// Reads every topic's latest value (a topic that cannot be read keeps
     /// what was read before) and returns what is known.
     pub fn sample(&mut self) -> &Observed {
-        if let Ok(Some(s)) = self.state.latest() {
+        let (state, command, reference) = match self.slots.ports() {
+            Some(g) => (
+                g.state().ok().flatten(),
+                g.command().ok().flatten(),
+                g.reference().ok().flatten(),
+            ),
+            None => (None, None, None),
+        };
+        if let Some(s) = state {
             self.seen.state = Some(s);
         }
-        if let Ok(Some(c)) = self.command.latest() {
+        if let Some(c) = command {
             let n = (c.joints as usize).clamp(1, MAX_JOINTS);
             for (p, e) in self.peak.iter_mut().zip(&c.estimated_effort).take(n) {
                 *p = p.max(e.abs());
@@ -104,7 +106,7 @@ impl TrainerObserver {
                 .unwrap_or(0);
             self.seen.command = Some(c);
         }
-        if let Ok(Some(r)) = self.reference.latest() {
+        if let Some(r) = reference {
             self.seen.reference = Some(r);
         }
         if let Ok(Some(h)) = self.host.latest() {
@@ -123,8 +125,12 @@ impl TrainerObserver {
     /// not remove it itself).
     pub fn close(self) {
         let ns = self.ns.clone();
+        let leader = self.slots.leader();
         drop(self);
         ns.remove_leftovers();
+        if let Some(l) = leader {
+            l.remove_leftovers();
+        }
     }
 }
 

@@ -199,15 +199,16 @@ struct Unit {
     joints: usize,
     decimation: u64,
     period_s: f64,
-    state_sub: tonus_ipc::Subscriber<DeviceState>,
-    reference_sub: tonus_ipc::Subscriber<BehaviourRef>,
-    command_pub: tonus_ipc::Publisher<MotorCommand>,
     liveness: Liveness,
     trace_path: Option<std::path::PathBuf>,
     /// The kind of the traced (first) joint: the units of its columns.
     trace_kind: tonus_device::JointKind,
     last_state: Option<u64>,
     reference: Option<BehaviourRef>,
+    /// When the reference last taken was published: a group's sample
+    /// repeats the references of the trainers it did not step, taken once
+    /// (after a restarted driver's first state, not the old one again).
+    reference_ns: u64,
     command: MotorCommand,
     fallback: Fallback,
     cycles: u64,
@@ -235,20 +236,11 @@ impl Unit {
         )
     }
 
-    fn take_reference(&mut self) -> anyhow::Result<()> {
-        if let Some(r) = self.reference_sub.take_one()? {
-            self.reference = Some(r);
-        }
-        Ok(())
-    }
-
-    /// The newest state, if it is one this unit has not yet answered.
-    fn new_state(&mut self) -> anyhow::Result<Option<DeviceState>> {
-        let Some(state) = self.state_sub.take_one()? else {
-            return Ok(None);
-        };
+    /// `state`, this unit's slot of the group's newest states, if it is
+    /// one this unit has not yet answered.
+    fn new_state(&mut self, state: &DeviceState) -> Option<DeviceState> {
         if self.last_state == Some(state.seq) {
-            return Ok(None);
+            return None;
         }
         // A latest-value topic never goes back: an older state is a new
         // driver's (a restarted one counts from 0 again). Start afresh with it.
@@ -256,7 +248,7 @@ impl Unit {
             self.controller.reset();
             self.reference = None;
         }
-        Ok(Some(state))
+        Some(*state)
     }
 
     /// Does `state` wait for the reference computed from it (lockstep, and
@@ -267,8 +259,8 @@ impl Unit {
             && self.reference.is_none_or(|r| r.state_seq < state.seq)
     }
 
-    /// Computes and publishes the command for `state`.
-    fn answer(&mut self, state: &DeviceState) -> anyhow::Result<()> {
+    /// Computes the command for `state` (published with the group's).
+    fn answer(&mut self, state: &DeviceState) {
         self.last_state = Some(state.seq);
         // Transitions are reported through the heartbeat's fallback flag and
         // counter; nothing is logged from the loop.
@@ -300,7 +292,6 @@ impl Unit {
         command.behaviour_energy_j = *self.passivity.energy();
         command.added_damping = added_damping;
         command.publish_mono_ns = monotonic_ns();
-        self.command_pub.publish(command)?;
         self.cycles += 1;
         let command = self.command;
         // Preallocated: a full trace stops growing instead of allocating.
@@ -338,7 +329,6 @@ impl Unit {
             self.behaviour_abs[i] += used.effort[i].abs();
             self.behaviour_peak[i] = self.behaviour_peak[i].max(used.effort[i].abs());
         }
-        Ok(())
     }
 
     fn report(
@@ -394,6 +384,82 @@ impl Unit {
     }
 }
 
+/// Trainer `trainer`'s unit: its control law, figures and heartbeat, and
+/// the node of its namespace.
+fn open_unit(
+    session: &Session,
+    trainer: &Trainer,
+    base: &str,
+    opts: &ControllerOptions,
+) -> anyhow::Result<(Unit, tonus_ipc::Node)> {
+    let device = trainer.profile.device().clone();
+    let controller: Box<dyn Controller> = trainer
+        .profile
+        .controller(&session.source, &trainer.controller_path())
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let limits = trainer.profile.limits();
+    let joints = limits.len();
+    let ns = Namespace::trainer(base, &trainer.id)?;
+    let node = ns.node("controller")?;
+    let trace_path = opts
+        .trace_dir
+        .as_ref()
+        .map(|d| d.join(format!("{}.csv", trainer.id)));
+    let trace_cycles = (opts.duration_s * device.rate_hz.get()) as usize + 16;
+    let unit = Unit {
+        id: trainer.id.clone(),
+        controller,
+        joints,
+        decimation: device.behaviour_decimation(),
+        period_s: device.period_s(),
+        liveness: Liveness {
+            publisher: ns.publisher(&node, topics::HEARTBEAT_CONTROLLER)?,
+            seq: 0,
+            last: Instant::now(),
+            realtime: Default::default(),
+        },
+        trace: Vec::with_capacity(if trace_path.is_some() {
+            trace_cycles
+        } else {
+            0
+        }),
+        trace_path,
+        trace_kind: limits
+            .first()
+            .map_or(tonus_device::JointKind::Revolute, |l| l.kind),
+        last_state: None,
+        reference: None,
+        reference_ns: 0,
+        command: MotorCommand::default(),
+        fallback: Fallback::new(device.reference_timeout_cycles()),
+        cycles: 0,
+        sq: vec![0.0; joints],
+        sq_all: vec![0.0; joints],
+        rmse_cycles: 0,
+        sq_dir: vec![[0.0; 2]; joints],
+        peak_dir: vec![[0.0; 2]; joints],
+        n_dir: vec![[0; 2]; joints],
+        peak: vec![0.0; joints],
+        behaviour_abs: vec![0.0; joints],
+        behaviour_peak: vec![0.0; joints],
+        update_ns: 0,
+        passivity: passivity::Passivity::new(
+            session.file.session.passivity,
+            device.passivity_threshold_j.get(),
+            core::array::from_fn(|j| match limits.get(j).map(|l| l.kind) {
+                Some(tonus_device::JointKind::Prismatic) => {
+                    device.passivity_max_damping_ns_per_m.get()
+                }
+                _ => device.passivity_max_damping_nms_per_rad.get(),
+            }),
+            joints,
+            device.period_s(),
+        ),
+        limits,
+    };
+    Ok((unit, node))
+}
+
 /// Runs the controller of `trainers` (one execution group, each in its own
 /// namespace under `base`) until a stop signal: one wake-up computes every
 /// trainer with a new state, and one wakes the driver. Returns one report
@@ -414,77 +480,32 @@ pub fn run(
     let mut nodes = Vec::with_capacity(trainers.len());
     let mut units = Vec::with_capacity(trainers.len());
     for trainer in trainers {
-        let device = trainer.profile.device().clone();
-        let controller: Box<dyn Controller> = trainer
-            .profile
-            .controller(&session.source, &trainer.controller_path())
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let limits = trainer.profile.limits();
-        let joints = limits.len();
-        let ns = Namespace::trainer(base, &trainer.id)?;
-        let node = ns.node("controller")?;
-        let trace_path = opts
-            .trace_dir
-            .as_ref()
-            .map(|d| d.join(format!("{}.csv", trainer.id)));
-        let trace_cycles = (opts.duration_s * device.rate_hz.get()) as usize + 16;
-        units.push(Unit {
-            id: trainer.id.clone(),
-            controller,
-            joints,
-            decimation: device.behaviour_decimation(),
-            period_s: device.period_s(),
-            state_sub: ns.subscriber(&node, topics::STATE)?,
-            reference_sub: ns.subscriber(&node, topics::REFERENCE)?,
-            command_pub: ns.publisher(&node, topics::COMMAND)?,
-            liveness: Liveness {
-                publisher: ns.publisher(&node, topics::HEARTBEAT_CONTROLLER)?,
-                seq: 0,
-                last: Instant::now(),
-                realtime: Default::default(),
-            },
-            trace: Vec::with_capacity(if trace_path.is_some() {
-                trace_cycles
-            } else {
-                0
-            }),
-            trace_path,
-            trace_kind: limits
-                .first()
-                .map_or(tonus_device::JointKind::Revolute, |l| l.kind),
-            last_state: None,
-            reference: None,
-            command: MotorCommand::default(),
-            fallback: Fallback::new(device.reference_timeout_cycles()),
-            cycles: 0,
-            sq: vec![0.0; joints],
-            sq_all: vec![0.0; joints],
-            rmse_cycles: 0,
-            sq_dir: vec![[0.0; 2]; joints],
-            peak_dir: vec![[0.0; 2]; joints],
-            n_dir: vec![[0; 2]; joints],
-            peak: vec![0.0; joints],
-            behaviour_abs: vec![0.0; joints],
-            behaviour_peak: vec![0.0; joints],
-            update_ns: 0,
-            passivity: passivity::Passivity::new(
-                session.file.session.passivity,
-                device.passivity_threshold_j.get(),
-                core::array::from_fn(|j| match limits.get(j).map(|l| l.kind) {
-                    Some(tonus_device::JointKind::Prismatic) => {
-                        device.passivity_max_damping_ns_per_m.get()
-                    }
-                    _ => device.passivity_max_damping_nms_per_rad.get(),
-                }),
-                joints,
-                device.period_s(),
-            ),
-            limits,
-        });
+        let (unit, node) = open_unit(session, trainer, base, opts)?;
+        units.push(unit);
         nodes.push(node);
     }
-    // The states of this wake-up, one slot per unit (preallocated).
-    let mut pending: Vec<Option<DeviceState>> = vec![None; units.len()];
+    // The group's ports: one sample of states and one of references in,
+    // one of commands out, per cycle.
+    let n = units.len();
+    let group_node = group_ns.node("controller")?;
+    let states = group_ns.group_subscriber(&group_node, topics::STATE, n, 1)?;
+    let references = group_ns.group_subscriber(&group_node, topics::REFERENCE, n, 1)?;
+    let commands = group_ns.group_publisher(&group_node, topics::COMMAND, n)?;
+    // The states of this wake-up and the commands out, one slot per unit
+    // (preallocated); a command slot is written once its unit answered.
+    let mut pending: Vec<Option<DeviceState>> = vec![None; n];
+    let mut out: Vec<MotorCommand> = vec![MotorCommand::default(); n];
+    let mut answered_once = 0u64;
+    let take_references = |units: &mut [Unit]| {
+        references.drain(|h, refs| {
+            for (i, (u, r)) in units.iter_mut().zip(refs).enumerate() {
+                if h.has(i) && r.publish_mono_ns != u.reference_ns {
+                    u.reference = Some(*r);
+                    u.reference_ns = r.publish_mono_ns;
+                }
+            }
+        })
+    };
 
     let (realtime, rt_state) =
         tonus_realtime::enter_loop(opts.realtime, lockstep, tonus_roles::priority::CONTROLLER)
@@ -500,12 +521,19 @@ pub fn run(
             u.beat()?;
         }
         wake_me.wait(Duration::from_millis(100));
+        take_references(&mut units)?;
         let mut any = false;
-        for (u, p) in units.iter_mut().zip(pending.iter_mut()) {
-            u.take_reference()?;
-            *p = u.new_state()?;
-            any |= p.is_some();
-        }
+        states.take(|h, slots| {
+            for (i, ((u, p), s)) in units
+                .iter_mut()
+                .zip(pending.iter_mut())
+                .zip(slots)
+                .enumerate()
+            {
+                *p = if h.has(i) { u.new_state(s) } else { None };
+                any |= p.is_some();
+            }
+        })?;
         if !any {
             continue;
         }
@@ -526,20 +554,26 @@ pub fn run(
                 u.beat()?;
             }
             wake_me.wait(Duration::from_millis(20));
-            for u in units.iter_mut() {
-                u.take_reference()?;
-            }
+            take_references(&mut units)?;
         }
-        for (u, p) in units.iter_mut().zip(pending.iter_mut()) {
+        for (i, ((u, p), c)) in units
+            .iter_mut()
+            .zip(pending.iter_mut())
+            .zip(out.iter_mut())
+            .enumerate()
+        {
             if let Some(state) = p.take() {
-                u.answer(&state)?;
+                u.answer(&state);
+                *c = u.command;
+                answered_once |= 1 << i;
             }
         }
+        commands.publish(&out, answered_once)?;
         wake_driver.notify();
     }
     let steady = meter.finish(answered);
     let cpu_s = tonus_ipc::clock::process_cpu_s() / units.len() as f64;
-    let n = units.len();
+    drop((states, references, commands, group_node));
     let reports = units
         .into_iter()
         .map(|u| u.report(cpu_s, n, &realtime, steady))

@@ -36,10 +36,10 @@ use tonus_config::Clock;
 use tonus_device::{Device, Session, Stage, Trainer};
 
 use tonus_ipc::clock::{Periodic, monotonic_ns};
-use tonus_ipc::{Namespace, signals, topics};
+use tonus_ipc::{GroupPublisher, GroupSubscriber, Namespace, signals, topics};
 use tonus_messages::{
     CommandMode, DeviceState, DriverControl, DriverRequest, DriverState, Heartbeat, MAX_JOINTS,
-    MotorCommand, Role,
+    MotorCommand, Role, Seat,
 };
 
 /// How the driver runs.
@@ -129,8 +129,10 @@ struct Unit {
     stage: Stage,
     limits: Vec<tonus_device::JointLimits>,
     joints: usize,
-    state_pub: tonus_ipc::Publisher<DeviceState>,
-    command_sub: tonus_ipc::Subscriber<MotorCommand>,
+    /// Where its values are in the group's samples (published with every
+    /// heartbeat, for readers that know only the trainer).
+    seat_pub: tonus_ipc::Publisher<Seat>,
+    seat: Seat,
     control_sub: tonus_ipc::Subscriber<DriverControl>,
     heartbeat_pub: tonus_ipc::Publisher<Heartbeat>,
     controller_hb: tonus_ipc::Subscriber<Heartbeat>,
@@ -181,6 +183,7 @@ impl Unit {
     fn open(
         session: &Session,
         trainer: &Trainer,
+        seat: Seat,
         base: &str,
         opts: &DriverOptions,
     ) -> anyhow::Result<(Unit, tonus_ipc::Node)> {
@@ -204,8 +207,8 @@ impl Unit {
             id: trainer.id.clone(),
             device,
             joints,
-            state_pub: ns.publisher(&node, topics::STATE)?,
-            command_sub: ns.subscriber(&node, topics::COMMAND)?,
+            seat_pub: ns.publisher(&node, topics::SEAT)?,
+            seat,
             control_sub: ns.subscriber(&node, topics::CONTROL_DRIVER)?,
             heartbeat_pub: ns.publisher(&node, topics::HEARTBEAT_DRIVER)?,
             controller_hb: ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER)?,
@@ -270,6 +273,7 @@ impl Unit {
     fn publish_hb(&mut self) -> anyhow::Result<()> {
         self.hb.publish_mono_ns = monotonic_ns();
         self.heartbeat_pub.publish(&self.hb)?;
+        self.seat_pub.publish(&self.seat)?;
         self.hb.seq += 1;
         Ok(())
     }
@@ -450,8 +454,8 @@ impl Unit {
             self.state.driver_state = self.safety.state() as u32;
             self.state.control_seq = self.taken_control;
             self.state.applied_effort = [0.0; MAX_JOINTS];
+            // Out with the group's states of this cycle.
             self.state.publish_mono_ns = monotonic_ns();
-            self.state_pub.publish(&self.state)?;
             self.device_fault = Some((k, impossible));
             self.ended = Some("device fault");
             self.cycles = k + 1;
@@ -468,10 +472,10 @@ impl Unit {
         Ok(true)
     }
 
-    /// Publishes the state of cycle `k`; the command computed from it is awaited.
-    fn publish(&mut self, k: u64) -> anyhow::Result<()> {
+    /// Stamps the state of cycle `k`, which goes out with the group's
+    /// states; the command computed from it is awaited.
+    fn stamp(&mut self, k: u64) {
         self.state.publish_mono_ns = monotonic_ns();
-        self.state_pub.publish(&self.state)?;
         if k >= 2 {
             self.max_gap_ns = self.max_gap_ns.max(
                 self.state
@@ -481,15 +485,15 @@ impl Unit {
         }
         self.last_publish_ns = self.state.publish_mono_ns;
         self.command_arrived = false;
-        Ok(())
     }
 
-    /// Takes the newest command; `true` once the one computed from state `k` is here.
-    fn take_command(&mut self, k: u64) -> anyhow::Result<bool> {
+    /// Takes command `c`, its slot of the group's newest commands; `true`
+    /// once the one computed from state `k` is here.
+    fn take_command(&mut self, c: MotorCommand, k: u64) -> bool {
         if self.command_arrived {
-            return Ok(true);
+            return true;
         }
-        if let Some(c) = self.command_sub.latest()? {
+        {
             self.command = c;
             if c.state_seq == k {
                 self.command_arrived = true;
@@ -506,7 +510,7 @@ impl Unit {
                 self.window.push(latency as f64 / 1000.0);
             }
         }
-        Ok(self.command_arrived)
+        self.command_arrived
     }
 
     fn heartbeat(&mut self, k: u64) -> anyhow::Result<()> {
@@ -634,6 +638,44 @@ struct LoopEnd {
 /// Waits until every controller and behaviour host of the group has its
 /// ports up (its heartbeat says ready), telling the supervisor meanwhile;
 /// a request left from before this driver started is not for it.
+/// The group's side of the loop's topics: one sample of every trainer's
+/// state out per cycle, one sample of commands in.
+struct GroupPorts {
+    states: GroupPublisher<DeviceState>,
+    commands: GroupSubscriber<MotorCommand>,
+    /// The states of the cycle, slot i trainer i's (preallocated).
+    out: Vec<DeviceState>,
+}
+
+impl GroupPorts {
+    /// Publishes every unit's state of this cycle in one sample.
+    fn publish(&mut self, units: &[Unit]) -> anyhow::Result<()> {
+        for (slot, u) in self.out.iter_mut().zip(units) {
+            *slot = u.state;
+        }
+        self.states.publish(&self.out, written(units.len()))?;
+        Ok(())
+    }
+
+    /// Takes the newest commands of the units still running; `true` once
+    /// each has the one computed from state `k`.
+    fn take_commands(&self, units: &mut [Unit], k: u64) -> anyhow::Result<bool> {
+        self.commands.drain(|h, commands| {
+            for (i, (u, c)) in units.iter_mut().zip(commands).enumerate() {
+                if h.has(i) && u.ended.is_none() {
+                    u.take_command(*c, k);
+                }
+            }
+        })?;
+        Ok(units.iter().all(|u| u.ended.is_some() || u.command_arrived))
+    }
+}
+
+/// The header of a sample whose first `n` slots are written.
+fn written(n: usize) -> u64 {
+    if n >= 64 { u64::MAX } else { (1u64 << n) - 1 }
+}
+
 fn wait_for_peers(units: &mut [Unit], opts: &DriverOptions) -> anyhow::Result<()> {
     let started = Instant::now();
     let mut ready = vec![(false, false); units.len()];
@@ -685,6 +727,7 @@ fn wait_for_peers(units: &mut [Unit], opts: &DriverOptions) -> anyhow::Result<()
 /// when the tick is already due and the controller still gets half a
 /// period.
 fn wait_for_commands(
+    group: &GroupPorts,
     units: &mut [Unit],
     k: u64,
     lockstep: bool,
@@ -702,10 +745,7 @@ fn wait_for_commands(
             break;
         }
         if look {
-            let mut all = true;
-            for u in units.iter_mut().filter(|u| u.ended.is_none()) {
-                all &= u.take_command(k)?;
-            }
+            let all = group.take_commands(units, k)?;
             if all || signals::stop_requested() {
                 break;
             }
@@ -780,10 +820,17 @@ pub fn run(
     let wake_controller = group_ns.notifier(topics::WAKE_CONTROLLER)?;
     let wake_host = group_ns.notifier(topics::WAKE_BEHAVIOUR_HOST)?;
     let wake_me = group_ns.listener(topics::WAKE_DRIVER)?;
+    let group_node = group_ns.node("driver")?;
+    let mut group = GroupPorts {
+        states: group_ns.group_publisher(&group_node, topics::STATE, trainers.len())?,
+        commands: group_ns.group_subscriber(&group_node, topics::COMMAND, trainers.len(), 1)?,
+        out: vec![DeviceState::default(); trainers.len()],
+    };
     let mut nodes = Vec::with_capacity(trainers.len());
     let mut units = Vec::with_capacity(trainers.len());
-    for trainer in trainers {
-        let (unit, node) = Unit::open(session, trainer, base, opts)?;
+    for (slot, trainer) in trainers.iter().enumerate() {
+        let seat = Seat::new(&first.id, slot, trainers.len());
+        let (unit, node) = Unit::open(session, trainer, seat, base, opts)?;
         units.push(unit);
         nodes.push(node);
     }
@@ -829,9 +876,7 @@ pub fn run(
         }
         if !lockstep && k > 0 {
             // The commands computed from the last states arrived while we slept.
-            for u in units.iter_mut().filter(|u| u.ended.is_none()) {
-                u.take_command(k - 1)?;
-            }
+            group.take_commands(&mut units, k - 1)?;
         }
         // SIGUSR1 since the last cycle: an e-stop of every device.
         let estop_signal = ESTOP_SIGNAL.swap(false, Ordering::SeqCst);
@@ -849,8 +894,9 @@ pub fn run(
                 }
                 u.recorder_wait_ns += monotonic_ns() - waited_from;
             }
-            u.publish(k)?;
+            u.stamp(k);
         }
+        group.publish(&units)?;
         // One wake-up of each peer for the whole group. In lockstep the
         // controller waits for the references of these very states, and the
         // behaviour host wakes it once they are out: it is woken here only
@@ -861,7 +907,9 @@ pub fn run(
         wake_host.notify();
 
         // Wait for the commands computed from these states.
-        wait_for_commands(&mut units, k, lockstep, &tick, period_ns, &wake_me, opts)?;
+        wait_for_commands(
+            &group, &mut units, k, lockstep, &tick, period_ns, &wake_me, opts,
+        )?;
         for u in units.iter_mut().filter(|u| u.ended.is_none()) {
             u.cycles = k + 1;
         }
@@ -892,6 +940,8 @@ pub fn run(
     for u in units {
         reports.push(u.finish(&loop_end)?);
     }
+    drop(group);
+    drop(group_node);
     drop(nodes);
     Ok(reports)
 }

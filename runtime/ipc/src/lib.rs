@@ -7,9 +7,10 @@
 //! # fn main() -> Result<(), tonus_ipc::Error> {
 //! let ns = Namespace::trainer("tonus", "elbow-1")?; // prefix "tonus.elbow-1."
 //! let node = ns.node("driver")?;
-//! let state = ns.publisher(&node, topics::STATE)?; // a Publisher<DeviceState>
+//! // A group of one trainer: a GroupPublisher<DeviceState>, one slot.
+//! let states = ns.group_publisher(&node, topics::STATE, 1)?;
 //! let wake = ns.notifier(topics::WAKE_CONTROLLER)?;
-//! state.publish(&DeviceState::default())?;
+//! states.publish(&[DeviceState::default()], 0b1)?;
 //! wake.notify();
 //! # Ok(())
 //! # }
@@ -19,6 +20,7 @@
 
 pub mod clock;
 pub mod floor;
+pub mod group;
 mod service;
 pub mod signals;
 pub mod wake;
@@ -38,6 +40,7 @@ use tonus_realtime::alloc::port_operation;
 /// The bound of every payload (`#[derive(ZeroCopySend)]` in tonus-messages).
 pub use iceoryx2::prelude::ZeroCopySend;
 
+pub use group::{GroupPublisher, GroupSubscriber, GroupTopic, group_depth};
 /// The iceoryx2 service type every tonus process uses.
 pub use service::Service;
 /// A node of a tonus process.
@@ -105,18 +108,22 @@ impl<Req, Resp> Copy for RequestTopic<Req, Resp> {}
 /// A trainer's services (each lives under the trainer's prefix), each with
 /// the payload it carries; the wake-up events carry none.
 pub mod topics {
-    use super::{RequestTopic, Topic};
+    use super::{GroupTopic, RequestTopic, Topic};
     use tonus_messages::{
         BehaviourRef, DeviceState, DriverControl, Heartbeat, HostEvent, HostStatus, MotorCommand,
-        SessionStatus, SupervisorRequest, SupervisorResponse, SwapRequest, SwapResponse,
+        Seat, SessionStatus, SupervisorRequest, SupervisorResponse, SwapRequest, SwapResponse,
     };
 
-    /// Driver → controller, behaviour host.
-    pub const STATE: Topic<DeviceState> = Topic::new("tonus/state");
-    /// Behaviour host → controller.
-    pub const REFERENCE: Topic<BehaviourRef> = Topic::new("tonus/reference");
-    /// Controller → driver.
-    pub const COMMAND: Topic<MotorCommand> = Topic::new("tonus/command");
+    /// Driver → controller, behaviour host: the group's states, one sample
+    /// per cycle (in the leader's namespace; [`crate::group`]).
+    pub const STATE: GroupTopic<DeviceState> = GroupTopic::new("tonus/group/state");
+    /// Behaviour host → controller: the group's references.
+    pub const REFERENCE: GroupTopic<BehaviourRef> = GroupTopic::new("tonus/group/reference");
+    /// Controller → driver: the group's commands.
+    pub const COMMAND: GroupTopic<MotorCommand> = GroupTopic::new("tonus/group/command");
+    /// Where the trainer's values are in its group's samples, published by
+    /// its driver with every heartbeat (in the trainer's own namespace).
+    pub const SEAT: Topic<Seat> = Topic::new("tonus/seat");
     /// The driver's heartbeat.
     pub const HEARTBEAT_DRIVER: Topic<Heartbeat> = Topic::new("tonus/heartbeat/driver");
     /// The controller's heartbeat.
@@ -657,9 +664,10 @@ impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Publisher<T> {
     }
 }
 
-/// How many values a subscriber of a recorded topic may keep: 256 ms of the
-/// 1 kHz loop. Every publisher preallocates this many samples per possible
-/// subscriber, so only the topics a recorder must see whole have it.
+/// How many values a recorder's subscriber of a trainer's topic may keep:
+/// 256 ms of the 1 kHz loop. Every publisher preallocates this many samples
+/// per possible subscriber, so only the topics a recorder must see whole
+/// have it (in a group, [`group_depth`]).
 pub const RECORD_DEPTH: usize = 256;
 
 /// How many behaviour-host events a subscriber may keep. An event is
@@ -669,16 +677,10 @@ pub const RECORD_DEPTH: usize = 256;
 /// publisher's shared memory the size it had before the parameters.
 pub const EVENT_DEPTH: usize = 32;
 
-/// The largest subscriber buffer topic `name` allows.
+/// The largest subscriber buffer topic `name` allows (the loop's group
+/// topics: [`group_depth`]).
 pub fn max_buffer(name: &str) -> usize {
-    let recorded = [
-        topics::STATE.name(),
-        topics::COMMAND.name(),
-        topics::REFERENCE.name(),
-    ];
-    if recorded.contains(&name) {
-        RECORD_DEPTH
-    } else if name == topics::EVENTS_BEHAVIOUR_HOST.name() {
+    if name == topics::EVENTS_BEHAVIOUR_HOST.name() {
         EVENT_DEPTH
     } else {
         1

@@ -726,6 +726,66 @@ impl Default for HostEvent {
     }
 }
 
+/// The loop's topics carry a whole execution group in one sample: a slice
+/// of one value per trainer, in the group's order, published in the
+/// namespace of the group's first trainer (its *leader*). This header comes
+/// with every such sample.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("tonus::GroupHeader")]
+pub struct GroupHeader {
+    /// Bit i set: slot i holds a value its publisher wrote (a slot not yet
+    /// written, before the trainer's first state, reference or command, is
+    /// zero and must not be read as one).
+    pub written: u64,
+}
+
+impl GroupHeader {
+    /// Whether slot `slot` holds a written value.
+    pub fn has(&self, slot: usize) -> bool {
+        slot < 64 && self.written & (1 << slot) != 0
+    }
+}
+
+/// Where a trainer's values are in its group's samples, published by its
+/// driver in the trainer's own namespace (`tonus/seat`) with every
+/// heartbeat: a reader that knows only the trainer finds its group here.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("tonus::Seat")]
+pub struct Seat {
+    /// The group's first trainer (the namespace of its samples), NUL-padded.
+    pub leader: [u8; 32],
+    /// The trainer's slot in the group's samples.
+    pub slot: u32,
+    /// Trainers in the group (the samples' length).
+    pub size: u32,
+}
+
+impl Seat {
+    /// Trainer `slot` of a group of `size` led by `leader`.
+    pub fn new(leader: &str, slot: usize, size: usize) -> Self {
+        let mut s = Self {
+            leader: [0; 32],
+            slot: slot as u32,
+            size: size as u32,
+        };
+        write_str(&mut s.leader, leader);
+        s
+    }
+
+    /// The leader's id.
+    pub fn leader(&self) -> String {
+        read_str(&self.leader)
+    }
+}
+
+impl Default for Seat {
+    fn default() -> Self {
+        Self::new("", 0, 1)
+    }
+}
+
 /// Most trainers one session runs.
 pub const MAX_TRAINERS: usize = 64;
 

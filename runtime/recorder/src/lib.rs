@@ -47,7 +47,9 @@ use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 use tonus_ipc::clock::monotonic_ns;
 use tonus_ipc::{Namespace, RECORD_DEPTH, signals, topics};
-use tonus_messages::{BehaviourRef, DeviceState, Heartbeat, HostEvent, MotorCommand, Role};
+use tonus_messages::{
+    BehaviourRef, DeviceState, GroupHeader, Heartbeat, HostEvent, MotorCommand, Role,
+};
 
 /// What to record and where.
 #[derive(Debug, Clone)]
@@ -338,6 +340,57 @@ struct Written {
 /// overflow, which the recording counts as gaps) rather than grow without end.
 const MAX_BACKLOG: usize = 120_000;
 
+/// Where the recorded trainer's values are: its group's samples (in the
+/// namespace of the group's first trainer) and its slot in them.
+#[derive(Clone)]
+pub struct Group {
+    /// The group leader's namespace.
+    pub ns: Namespace,
+    /// The trainer's slot.
+    pub slot: usize,
+    /// Trainers in the group.
+    pub size: usize,
+}
+
+impl Group {
+    /// The group of trainers `ids` (in order) under namespace `base`, for
+    /// the one trainer of them `recorded` names.
+    pub fn of(base: &str, ids: &[&str], recorded: &[String]) -> anyhow::Result<Self> {
+        let [recorded] = recorded else {
+            anyhow::bail!("a recorder records one trainer (--recorded ID)");
+        };
+        let (Some(slot), Some(leader)) = (ids.iter().position(|t| t == recorded), ids.first())
+        else {
+            anyhow::bail!("the recorded trainer {recorded} is not one of its group's");
+        };
+        Ok(Self {
+            ns: Namespace::trainer(base, leader)?,
+            slot,
+            size: ids.len(),
+        })
+    }
+}
+
+/// A value of the trainer's slot that the last sample did not already
+/// hold: a group's sample repeats the slots of the trainers it did not
+/// advance (a state of a trainer whose loop ended, a command of one not
+/// answered in that wake-up), which are recorded once.
+fn fresh<T: Copy>(
+    h: &GroupHeader,
+    values: &[T],
+    slot: usize,
+    seq: fn(&T) -> u64,
+    last: &mut Option<u64>,
+) -> Option<T> {
+    let v = *values.get(slot).filter(|_| h.has(slot))?;
+    let s = seq(&v);
+    if *last == Some(s) {
+        return None;
+    }
+    *last = Some(s);
+    Some(v)
+}
+
 /// Records until stopped (SIGTERM or SIGINT), then finishes the file.
 ///
 /// Two threads: one reads the topics and heartbeats, copies each value out
@@ -345,8 +398,8 @@ const MAX_BACKLOG: usize = 120_000;
 /// compresses and writes. A writer held up (by the disk, or by a busy
 /// machine) is caught up on later, and the reader, which needs little CPU,
 /// is soon scheduled again, so its subscribers' buffers
-/// ([`RECORD_DEPTH`], 256 ms) need only cover how long the reader is held.
-pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
+/// ([`tonus_ipc::group_depth`]: 256 ms alone, 136 ms in a group of 16) need only cover how long the reader is held.
+pub fn run(ns: &Namespace, group: &Group, opts: &Options) -> anyhow::Result<RecorderReport> {
     let mut rec = Recording {
         out: Mcap::create(&opts.out, &opts.metadata, opts.overwrite)?,
         period_s: opts.period_ns as f64 * 1e-9,
@@ -360,9 +413,10 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
     let (to_writer, from_reader) = std::sync::mpsc::channel();
     let reader = {
         let (ns, written, period_s) = (ns.clone(), written.clone(), rec.period_s);
+        let group = group.clone();
         std::thread::Builder::new()
             .name("recorder-read".into())
-            .spawn(move || read(&ns, period_s, &written, &to_writer))?
+            .spawn(move || read(&ns, &group, period_s, &written, &to_writer))?
     };
     let mut result = Ok(());
     for m in from_reader {
@@ -395,14 +449,20 @@ pub fn run(ns: &Namespace, opts: &Options) -> anyhow::Result<RecorderReport> {
 /// how each loop ran, as its heartbeats said.
 fn read(
     ns: &Namespace,
+    group: &Group,
     period_s: f64,
     written: &Written,
     to_writer: &std::sync::mpsc::Sender<Read>,
 ) -> anyhow::Result<[tonus_messages::RealtimeState; 3]> {
     let node = ns.node("recorder")?;
-    let state_sub = ns.buffered_subscriber(&node, topics::STATE, RECORD_DEPTH)?;
-    let command_sub = ns.buffered_subscriber(&node, topics::COMMAND, RECORD_DEPTH)?;
-    let reference_sub = ns.buffered_subscriber(&node, topics::REFERENCE, RECORD_DEPTH)?;
+    // The trainer's slot of its group's samples: every sample kept (as
+    // many as the group's topics allow), each new value recorded once.
+    let (g, slot, size) = (&group.ns, group.slot, group.size);
+    let group_node = g.node("recorder")?;
+    let state_sub = g.group_subscriber(&group_node, topics::STATE, size, RECORD_DEPTH)?;
+    let command_sub = g.group_subscriber(&group_node, topics::COMMAND, size, RECORD_DEPTH)?;
+    let reference_sub = g.group_subscriber(&group_node, topics::REFERENCE, size, RECORD_DEPTH)?;
+    let (mut last_state, mut last_command, mut last_reference) = (None, None, None);
     let events_sub =
         ns.buffered_subscriber(&node, topics::EVENTS_BEHAVIOUR_HOST, tonus_ipc::EVENT_DEPTH)?;
     let driver_hb = ns.subscriber(&node, topics::HEARTBEAT_DRIVER)?;
@@ -429,12 +489,25 @@ fn read(
                 let _ = to_writer.send(m);
             };
             // States first: the commands and references that follow refer to them.
-            n += state_sub.drain(|s| {
-                now_s = s.seq as f64 * period_s;
-                send(Read::State(*s));
+            state_sub.drain(|h, v| {
+                if let Some(s) = fresh(h, v, slot, |s| s.seq, &mut last_state) {
+                    now_s = s.seq as f64 * period_s;
+                    send(Read::State(s));
+                    n += 1;
+                }
             })?;
-            n += command_sub.drain(|c| send(Read::Command(*c)))?;
-            n += reference_sub.drain(|r| send(Read::Reference(*r)))?;
+            command_sub.drain(|h, v| {
+                if let Some(c) = fresh(h, v, slot, |c| c.seq, &mut last_command) {
+                    send(Read::Command(c));
+                    n += 1;
+                }
+            })?;
+            reference_sub.drain(|h, v| {
+                if let Some(r) = fresh(h, v, slot, |r| r.seq, &mut last_reference) {
+                    send(Read::Reference(r));
+                    n += 1;
+                }
+            })?;
             n += events_sub.drain(|e| send(Read::HostEvent(Box::new(*e))))?;
             for (kind, detail) in incidents.look(&driver_hb, &controller_hb)? {
                 send(Read::Incident {

@@ -86,7 +86,7 @@ pub struct RoleCommand {
     /// The iceoryx2 namespace base.
     pub namespace: String,
     /// The trainers it serves (its execution group), in order; a recorder
-    /// serves one.
+    /// is given its trainer's group, and records the one `recorded` names.
     pub trainers: Vec<String>,
     /// Real time or lockstep.
     pub clock: Clock,
@@ -98,7 +98,8 @@ pub struct RoleCommand {
     pub behaviours: Vec<BehaviourOverride>,
     /// Recorder: the MCAP file to write.
     pub out: Option<PathBuf>,
-    /// Driver: the trainers that are recorded (lockstep keeps the recorder up).
+    /// Driver: the trainers that are recorded (lockstep keeps the recorder
+    /// up). Recorder: the one trainer of its group it records.
     pub recorded: Vec<String>,
     /// Behaviour host, lockstep: device time stops at this cycle until the
     /// first swap request arrives (a protocol's first moment, as

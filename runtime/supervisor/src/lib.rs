@@ -636,6 +636,7 @@ fn open_trainer(
     clock: Clock,
     duration_s: f64,
     t: &tonus_device::Trainer,
+    group: &[String],
     recordings: &[(String, PathBuf)],
     leftovers: &mut Leftovers,
 ) -> anyhow::Result<TrainerRun> {
@@ -684,9 +685,11 @@ fn open_trainer(
             heartbeat: ns.subscriber(&node, topics::HEARTBEAT_RECORDER)?,
             process: spawn_role(
                 opts,
+                // It reads its trainer's slot of the group's samples.
                 &RoleCommand {
                     out: Some(path.clone()),
-                    ..role_command(opts, clock, duration_s, Role::Recorder, vec![t.id.clone()])
+                    recorded: vec![t.id.clone()],
+                    ..role_command(opts, clock, duration_s, Role::Recorder, group.to_vec())
                 },
                 None,
             )?,
@@ -1247,8 +1250,27 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     // Namespaces: refuse one that is in use, clean one a crashed run left
     // behind. A refusal stops the recorders already started.
     let mut runs = Vec::new();
-    for t in &session.trainers {
-        match open_trainer(opts, clock, duration_s, t, &recordings, &mut leftovers) {
+    let members = session.file.session.groups(session.trainers.len());
+    for (i, t) in session.trainers.iter().enumerate() {
+        let group: Vec<String> =
+            members
+                .iter()
+                .find(|r| r.contains(&i))
+                .map_or_else(Vec::new, |r| {
+                    session.trainers[r.clone()]
+                        .iter()
+                        .map(|t| t.id.clone())
+                        .collect()
+                });
+        match open_trainer(
+            opts,
+            clock,
+            duration_s,
+            t,
+            &group,
+            &recordings,
+            &mut leftovers,
+        ) {
             Ok(run) => runs.push(run),
             Err(e) => {
                 for run in runs.iter_mut() {

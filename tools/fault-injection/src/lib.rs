@@ -13,10 +13,10 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use tonus_client::TrainerObserver;
+use tonus_client::{GroupPorts, Slots, TrainerObserver};
 use tonus_config::{Clock, Isolation, SessionFile, TrainerEntry, table};
 use tonus_ipc::clock::monotonic_ns;
-use tonus_ipc::{Namespace, Subscriber, topics};
+use tonus_ipc::{Namespace, topics};
 use tonus_messages::{
     CommandMode, DeviceState, DriverControl, DriverRequest, DriverState, Heartbeat, MotorCommand,
 };
@@ -264,6 +264,10 @@ pub fn pid_of(ns: &Namespace, node: &str) -> anyhow::Result<u32> {
 /// The victim as `tonus top` reads it: each topic's newest value, kept.
 struct Observer(TrainerObserver);
 
+/// How long a reader waits for a trainer's seat (its driver publishes it
+/// ten times a second).
+const SEAT_WITHIN: Duration = Duration::from_secs(2);
+
 impl Observer {
     fn state(&mut self) -> Option<DeviceState> {
         self.0.sample().state
@@ -416,11 +420,11 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         Fault::DriverKill => {
             let driver = pid_of(obs.ns(), "driver")?;
             // Every state from here (buffered): the new driver's first ones.
-            let states = obs.ns().buffered_subscriber(
-                obs.0.node(),
-                topics::STATE,
-                tonus_ipc::RECORD_DEPTH,
-            )?;
+            let states = obs
+                .0
+                .group(SEAT_WITHIN)
+                .context("the victim's seat")?
+                .every_state()?;
             states.drain(|_| {})?;
             driver_killed_mono_ns = monotonic_ns();
             kill(driver, libc::SIGKILL);
@@ -471,9 +475,15 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             let other = Namespace::trainer(&setup.namespace, "other")?;
             let other_node = other.node("fault-observer")?;
             // Every state of the bystander (buffered), and its commands.
-            let other_state =
-                other.buffered_subscriber(&other_node, topics::STATE, tonus_ipc::RECORD_DEPTH)?;
-            let other_command = other.subscriber(&other_node, topics::COMMAND)?;
+            let mut other_slots = Slots::new(
+                &other,
+                &other_node,
+                &format!("fault-observer-{}", std::process::id()),
+            )?;
+            let other_group = other_slots
+                .wait(SEAT_WITHIN)
+                .context("the bystander's seat")?;
+            let other_state = other_group.every_state()?;
             let hb = [
                 obs.ns()
                     .subscriber(obs.0.node(), topics::HEARTBEAT_DRIVER)?,
@@ -516,8 +526,8 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
                 }
                 watch[0].see(obs.state());
                 other_state.drain(|s| watch[1].see(Some(*s)))?;
-                if other_command
-                    .latest()?
+                if other_group
+                    .command()?
                     .is_some_and(|c| c.flags & MotorCommand::FLAG_FALLBACK != 0)
                 {
                     other_fallbacks += 1;
@@ -557,7 +567,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             // its place.
             let trips = judged_hb.faults.saturating_sub(first_hb.faults);
             let resumed = last[1].resumes.saturating_sub(first_hb.resumes).min(trips);
-            drop((hb, other_state, other_command, other_node, obs));
+            drop((hb, other_state, other_slots, other_node, obs));
             // The next run cleans what the killed one left.
             let again = Command::new(&setup.exe)
                 .env("TONUS_NAMESPACE", &setup.namespace)
@@ -624,13 +634,9 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
         }
         Fault::HugeCommand => {
             let controller = pid_of(obs.ns(), "controller")?;
-            let o = &obs.0;
-            let (seen, peak) = huge_commands(
-                o.namespace(),
-                o.state_subscriber(),
-                o.command_subscriber(),
-                controller,
-            )?;
+            let ns = obs.ns().clone();
+            let group = obs.0.group(SEAT_WITHIN).context("the victim's seat")?;
+            let (seen, peak) = huge_commands(&ns, group, controller)?;
             // Most at the limit: the commands got through, clamped (here;
             // near the end of its range the bumper lowers the effort a
             // command gets, so `tonus bench soak` counts only what exceeds
@@ -849,13 +855,15 @@ pub struct HugeSeen {
 /// a recording sees the controller's topic go on, not a gap.
 pub fn huge_commands(
     ns: &Namespace,
-    state: &Subscriber<DeviceState>,
-    command: &Subscriber<MotorCommand>,
+    group: &GroupPorts,
     controller: u32,
 ) -> anyhow::Result<(HugeSeen, f64)> {
     let node = ns.node("fault-injector")?;
-    let publisher = ns.publisher(&node, topics::COMMAND)?;
-    let wake = ns.notifier(topics::WAKE_DRIVER)?;
+    // The trainer's slot of its group's commands, the others not written.
+    let (leader, slot) = (group.leader(), group.slot());
+    let publisher = leader.group_publisher(group.node(), topics::COMMAND, group.size())?;
+    let mut commands = vec![MotorCommand::default(); group.size()];
+    let wake = leader.notifier(topics::WAKE_DRIVER)?;
     // This thread stands in for the controller, at its priority where the
     // host allows it (a thread at normal priority beside a busy machine's
     // hogs misses most cycles); should it still fall 5 cycles behind, the
@@ -876,9 +884,9 @@ pub fn huge_commands(
         if !stopped && start.elapsed() > Duration::from_millis(100) {
             kill(controller, libc::SIGSTOP);
             stopped = true;
-            seq = command.latest()?.map_or(0, |c| c.seq + 1);
+            seq = group.command()?.map_or(0, |c| c.seq + 1);
         }
-        if let Some(s) = state.latest()?
+        if let Some(s) = group.state()?
             && s.seq != last
         {
             last = s.seq;
@@ -918,7 +926,8 @@ pub fn huge_commands(
             seq += 1;
             c.mode[0] = CommandMode::Effort as u32;
             c.effort[0] = 10.0 * EFFORT_LIMIT_NM;
-            publisher.publish(&c)?;
+            commands[slot] = c;
+            publisher.publish(&commands, 1 << slot)?;
             wake.notify();
         }
         std::thread::sleep(Duration::from_micros(200));

@@ -651,13 +651,13 @@ impl Soak {
             }
             Chaos::HugeCommand => {
                 let pid = pid_of(&ns, "controller")?;
-                let w = &self.watched[0];
-                match huge_commands(
-                    &ns,
-                    w.obs.state_subscriber(),
-                    w.obs.command_subscriber(),
-                    pid,
-                ) {
+                let w = &mut self.watched[0];
+                match w
+                    .obs
+                    .group(Duration::from_secs(2))
+                    .context("the trainer's seat")
+                    .and_then(|g| huge_commands(&ns, g, pid))
+                {
                     Ok((seen, _)) => huge_over = seen.over,
                     Err(e) => note = format!("{e:#}"),
                 }
