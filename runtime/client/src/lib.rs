@@ -304,7 +304,7 @@ impl Session {
                 let state = match self.trainer(id).map(|t| t.state()) {
                     Ok(Ok(s)) => s,
                     Ok(Err(e)) => {
-                        out[i] = Some(Err(e.into()));
+                        out[i] = Some(Err(e));
                         continue;
                     }
                     Err(e) => {

@@ -643,11 +643,22 @@ struct LoopEnd {
 struct GroupPorts {
     states: GroupPublisher<DeviceState>,
     commands: GroupSubscriber<MotorCommand>,
+    /// Woken by the controller once the group's commands are out.
+    wake_me: tonus_ipc::WakeListener,
     /// The states of the cycle, slot i trainer i's (preallocated).
     out: Vec<DeviceState>,
 }
 
 impl GroupPorts {
+    fn open(ns: &Namespace, node: &tonus_ipc::Node, n: usize) -> anyhow::Result<Self> {
+        Ok(Self {
+            states: ns.group_publisher(node, topics::STATE, n)?,
+            commands: ns.group_subscriber(node, topics::COMMAND, n, 1)?,
+            wake_me: ns.listener(topics::WAKE_DRIVER)?,
+            out: vec![DeviceState::default(); n],
+        })
+    }
+
     /// Publishes every unit's state of this cycle in one sample.
     fn publish(&mut self, units: &[Unit]) -> anyhow::Result<()> {
         for (slot, u) in self.out.iter_mut().zip(units) {
@@ -733,7 +744,6 @@ fn wait_for_commands(
     lockstep: bool,
     tick: &Periodic,
     period_ns: u64,
-    wake_me: &tonus_ipc::WakeListener,
     opts: &DriverOptions,
 ) -> anyhow::Result<()> {
     let published_ns = monotonic_ns();
@@ -783,7 +793,7 @@ fn wait_for_commands(
             }
             Duration::from_nanos(deadline - now)
         };
-        wake_me.wait(timeout);
+        group.wake_me.wait(timeout);
     }
     Ok(())
 }
@@ -819,13 +829,8 @@ pub fn run(
     let group_ns = Namespace::trainer(base, &first.id)?;
     let wake_controller = group_ns.notifier(topics::WAKE_CONTROLLER)?;
     let wake_host = group_ns.notifier(topics::WAKE_BEHAVIOUR_HOST)?;
-    let wake_me = group_ns.listener(topics::WAKE_DRIVER)?;
     let group_node = group_ns.node("driver")?;
-    let mut group = GroupPorts {
-        states: group_ns.group_publisher(&group_node, topics::STATE, trainers.len())?,
-        commands: group_ns.group_subscriber(&group_node, topics::COMMAND, trainers.len(), 1)?,
-        out: vec![DeviceState::default(); trainers.len()],
-    };
+    let mut group = GroupPorts::open(&group_ns, &group_node, trainers.len())?;
     let mut nodes = Vec::with_capacity(trainers.len());
     let mut units = Vec::with_capacity(trainers.len());
     for (slot, trainer) in trainers.iter().enumerate() {
@@ -907,9 +912,7 @@ pub fn run(
         wake_host.notify();
 
         // Wait for the commands computed from these states.
-        wait_for_commands(
-            &group, &mut units, k, lockstep, &tick, period_ns, &wake_me, opts,
-        )?;
+        wait_for_commands(&group, &mut units, k, lockstep, &tick, period_ns, opts)?;
         for u in units.iter_mut().filter(|u| u.ended.is_none()) {
             u.cycles = k + 1;
         }

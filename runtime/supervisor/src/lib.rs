@@ -629,6 +629,20 @@ fn other_supervisor(host: &Namespace) -> Option<u32> {
         .map(|(_, pid)| pid)
 }
 
+/// The ids of trainer `i`'s execution group, in order.
+fn group_of(session: &Session, i: usize) -> Vec<String> {
+    let groups = session.file.session.groups(session.trainers.len());
+    groups
+        .iter()
+        .find(|r| r.contains(&i))
+        .map_or_else(Vec::new, |r| {
+            session.trainers[r.clone()]
+                .iter()
+                .map(|t| t.id.clone())
+                .collect()
+        })
+}
+
 /// The supervisor's side of trainer `t`: its namespace (refused if in
 /// use, cleaned if a crashed run left it), its ports and its recorder.
 fn open_trainer(
@@ -1250,18 +1264,8 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     // Namespaces: refuse one that is in use, clean one a crashed run left
     // behind. A refusal stops the recorders already started.
     let mut runs = Vec::new();
-    let members = session.file.session.groups(session.trainers.len());
     for (i, t) in session.trainers.iter().enumerate() {
-        let group: Vec<String> =
-            members
-                .iter()
-                .find(|r| r.contains(&i))
-                .map_or_else(Vec::new, |r| {
-                    session.trainers[r.clone()]
-                        .iter()
-                        .map(|t| t.id.clone())
-                        .collect()
-                });
+        let group = group_of(session, i);
         match open_trainer(
             opts,
             clock,
