@@ -155,3 +155,80 @@ fn isolation_and_group_size_are_checked_with_the_line() {
         );
     }
 }
+
+/// A trainer of a group is recorded from its slot of the group's samples:
+/// each value once (a sample repeats the slots it did not advance), none
+/// lost, and its own: the recording of the group's third trainer holds,
+/// value for value, what that trainer's recording alone holds (lockstep:
+/// the same trace either way).
+#[test]
+fn each_trainer_of_a_group_is_recorded_whole_from_its_slot() {
+    let sb = Sandbox::new("grprec");
+    let three: String = TRAINERS[..3]
+        .iter()
+        .map(|(id, b, reps)| trainer(id, b, *reps))
+        .collect();
+    let group = sb.write(
+        "group.toml",
+        &format!("[session]\nname = \"g\"\nisolation = \"group\"\n\n{three}"),
+    );
+    let (id, behaviour, reps) = TRAINERS[2];
+    let solo = sb.write(
+        "solo.toml",
+        &format!(
+            "[session]\nname = \"g\"\n\n{}",
+            trainer(id, behaviour, reps)
+        ),
+    );
+    let record = |session: &Path, dir: &str| {
+        let file = sb.dir.join(dir).join("{trainer}.mcap");
+        std::fs::create_dir_all(sb.dir.join(dir)).unwrap();
+        json(&sb.run(&[
+            "run",
+            session.to_str().unwrap(),
+            "--lockstep",
+            "--duration",
+            "2",
+            "--json",
+            "--record",
+            file.to_str().unwrap(),
+        ]))
+    };
+    let grouped = record(&group, "group");
+    let alone = record(&solo, "solo");
+    for (i, t) in grouped["trainers"].as_array().unwrap().iter().enumerate() {
+        assert_eq!(t["id"], TRAINERS[i].0);
+        assert_eq!(t["driver"]["group_size"], 3);
+        let rec = &t["recorder"];
+        assert_eq!(rec["messages"]["/state"], 2000, "{}: {rec}", t["id"]);
+        assert_eq!(rec["messages"]["/command"], 2000, "{}: {rec}", t["id"]);
+        for topic in ["/state", "/command", "/reference"] {
+            assert_eq!(rec["gaps"][topic], 0, "{}: {rec}", t["id"]);
+        }
+    }
+    // What a recording says of its trainer, without the clocks' stamps.
+    let values = |file: std::path::PathBuf| {
+        let rec = tonus_recorder::reader::Recording::open(&file).unwrap();
+        let mut out = Vec::new();
+        rec.each(&["/state", "/command", "/reference"], |topic, v, _| {
+            let mut v = v.clone();
+            if let Some(o) = v.as_object_mut() {
+                o.retain(|k, _| !k.contains("mono"));
+            }
+            out.push(format!("{topic} {v}"));
+        })
+        .unwrap();
+        out
+    };
+    let (g, a) = (
+        values(sb.dir.join(format!("group/{id}.mcap"))),
+        values(sb.dir.join(format!("solo/{id}.mcap"))),
+    );
+    assert_eq!(alone["trainers"][0]["recorder"]["messages"]["/state"], 2000);
+    assert!(g.len() >= 4000, "{} values", g.len());
+    if let Some((n, (x, y))) = g.iter().zip(&a).enumerate().find(|(_, (x, y))| x != y) {
+        panic!("{id}: the recordings part at value {n}:\n group {x}\n alone {y}");
+    }
+    assert_eq!(g.len(), a.len());
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}

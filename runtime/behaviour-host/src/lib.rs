@@ -983,6 +983,10 @@ struct Control {
     events: Events,
     driver_hb: tonus_ipc::Subscriber<Heartbeat>,
     driver_missed: u64,
+    /// When the driver's heartbeat was last read: it beats ten times a
+    /// second, and a read per poll (500 a second per trainer) was most of
+    /// this thread's CPU in a group.
+    driver_read: Instant,
     active: Tracked,
     active_id: Option<u64>,
     pending: Option<Pending>,
@@ -1061,6 +1065,7 @@ impl Control {
             events,
             driver_hb,
             driver_missed: 0,
+            driver_read: Instant::now(),
             active,
             active_id: initial_id,
             pending: None,
@@ -1086,8 +1091,11 @@ impl Control {
 
     /// One pass: events from the loop, requests, a rebuilt file, the status.
     fn poll(&mut self) -> anyhow::Result<()> {
-        if let Some(h) = self.driver_hb.latest()? {
-            self.driver_missed = h.missed_deadlines;
+        if self.driver_read.elapsed() >= Duration::from_millis(50) {
+            self.driver_read = Instant::now();
+            if let Some(h) = self.driver_hb.latest()? {
+                self.driver_missed = h.missed_deadlines;
+            }
         }
         // Events from the loop.
         while let Ok(event) = self.from_loop.try_recv() {

@@ -219,6 +219,7 @@ impl Unit {
                 last: None,
                 changed: Instant::now(),
                 given_up: false,
+                slack: tonus_ipc::group_depth(seat.size as usize) as u64 / 2,
             },
             hb: Heartbeat {
                 role: Role::Driver as u32,
@@ -963,13 +964,15 @@ struct RecorderPace {
     /// The recorder fell silent for [`RecorderPace::GONE_AFTER`] and the
     /// loop went on without it (it waits again if the recorder speaks again).
     given_up: bool,
+    /// How far the recorder may fall behind, in states: half the buffer
+    /// its subscriber of the group's states has.
+    slack: u64,
 }
 
 impl RecorderPace {
     /// A recorder that has been silent this long is gone (the supervisor
     /// reports it); the loop goes on without it.
     const GONE_AFTER: Duration = Duration::from_secs(1);
-    const SLACK: u64 = tonus_ipc::RECORD_DEPTH as u64 / 2;
 
     /// `true` once state `k` may be published; `false` after 50 ms of
     /// waiting (the caller keeps its heartbeat going and asks again).
@@ -991,7 +994,7 @@ impl RecorderPace {
                 self.given_up = true;
                 return Ok(true);
             }
-            if written + Self::SLACK >= k || signals::stop_requested() {
+            if written + self.slack >= k || signals::stop_requested() {
                 return Ok(true);
             }
             if started.elapsed() > Duration::from_millis(50) {

@@ -64,7 +64,7 @@ impl<T> Copy for GroupTopic<T> {}
 /// possible subscriber, and a group admits one subscriber more per trainer
 /// (each trainer's recorder), so the depth shrinks as the group grows: the
 /// shared memory of a group's topic is that of `size` single topics of
-/// [`RECORD_DEPTH`] (256 ms at 1 kHz alone, 136 ms in a group of 16, 51 ms
+/// [`RECORD_DEPTH`] (256 ms at 1 kHz alone, 132 ms in a group of 16, 51 ms
 /// in a group of 64), never less than 32 samples.
 pub fn group_depth(size: usize) -> usize {
     let size = size.max(1);
@@ -213,5 +213,73 @@ impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> GroupSubscriber<T> {
             }
         })?;
         Ok(newest)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::topics;
+    use tonus_messages::DeviceState;
+
+    fn state(seq: u64) -> DeviceState {
+        DeviceState {
+            seq,
+            ..DeviceState::default()
+        }
+    }
+
+    #[test]
+    fn a_group_topic_takes_the_shared_memory_of_as_many_single_topics() {
+        assert_eq!(group_depth(1), RECORD_DEPTH);
+        assert_eq!(group_subscribers(1), MAX_SUBSCRIBERS);
+        assert_eq!(group_depth(16), 132);
+        assert_eq!(group_depth(64), 51);
+        for n in 1..=64 {
+            // Samples of the whole group a publisher keeps, in values,
+            // against n single topics (buffer and one borrowed each).
+            let group = group_subscribers(n) * (group_depth(n) + 1) * n;
+            let single = n * MAX_SUBSCRIBERS * (RECORD_DEPTH + 1);
+            assert!(group <= single, "{n}: {group} > {single}");
+            assert!(group_depth(n) >= 32);
+        }
+    }
+
+    #[test]
+    fn a_sample_carries_its_written_slots_and_a_reader_copies_its_own() {
+        let ns =
+            Namespace::with_prefix(&format!("tonus_grouptest_{}.", std::process::id())).unwrap();
+        let node = ns.node("test").unwrap();
+        let out = ns.group_publisher(&node, topics::STATE, 3).unwrap();
+        let newest = ns.group_subscriber(&node, topics::STATE, 3, 1).unwrap();
+        let every = ns.group_subscriber(&node, topics::STATE, 3, 8).unwrap();
+        out.publish(&[state(1), state(2), state(3)], 0b101).unwrap();
+        out.publish(&[state(4), state(5), state(6)], 0b111).unwrap();
+        // The buffered reader sees both, in order, each with its header.
+        let mut seen = Vec::new();
+        let n = every
+            .drain(|h, v| seen.push((h.written, v.iter().map(|s| s.seq).collect::<Vec<_>>())))
+            .unwrap();
+        assert_eq!(n, 2);
+        assert_eq!(seen, [(0b101, vec![1, 2, 3]), (0b111, vec![4, 5, 6])]);
+        // The latest-value reader keeps only the newest.
+        assert_eq!(newest.latest_slot(1).unwrap().map(|s| s.seq), Some(5));
+        assert_eq!(newest.latest_slot(1).unwrap().map(|s| s.seq), None);
+        // A slot not written is not read as a value.
+        out.publish(&[state(7), state(8), state(9)], 0b001).unwrap();
+        assert_eq!(newest.latest_slot(1).unwrap().map(|s| s.seq), None);
+        out.publish(&[state(10), state(11), state(12)], 0b011)
+            .unwrap();
+        assert_eq!(newest.latest_slot(2).unwrap().map(|s| s.seq), None);
+        drop((out, newest, every, node));
+        ns.remove_leftovers();
+        let prefix = ns.prefix().to_string();
+        let left: Vec<String> = std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with(&prefix))
+            .collect();
+        assert!(left.is_empty(), "left in /dev/shm: {left:?}");
     }
 }
