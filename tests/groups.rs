@@ -206,19 +206,26 @@ fn each_trainer_of_a_group_is_recorded_whole_from_its_slot() {
             assert_eq!(rec["gaps"][topic], 0, "{}: {rec}", t["id"]);
         }
     }
-    // What a recording says of its trainer, without the clocks' stamps.
+    // What a recording says of its trainer, without the clocks' stamps and
+    // the behaviour's instance id (the host's count, over the group's):
+    // each channel in its own order (how the channels interleave in the
+    // file is the recorder's reading order, not the trainer's).
     let values = |file: std::path::PathBuf| {
         let rec = tonus_recorder::reader::Recording::open(&file).unwrap();
-        let mut out = Vec::new();
+        let mut out = std::collections::BTreeMap::<String, Vec<String>>::new();
         rec.each(&["/state", "/command", "/reference"], |topic, v, _| {
             let mut v = v.clone();
             if let Some(o) = v.as_object_mut() {
-                o.retain(|k, _| !k.contains("mono"));
+                o.retain(|k, _| !k.contains("mono") && k != "behaviour_instance");
             }
-            out.push(format!("{topic} {v}"));
+            out.entry(topic.to_string())
+                .or_default()
+                .push(v.to_string());
         })
         .unwrap();
-        out
+        out.into_iter()
+            .flat_map(|(topic, vs)| vs.into_iter().map(move |v| format!("{topic} {v}")))
+            .collect::<Vec<_>>()
     };
     let (g, a) = (
         values(sb.dir.join(format!("group/{id}.mcap"))),

@@ -130,18 +130,22 @@ fn the_python_example_reads_a_running_trainer_live() {
     let sb = Sandbox::new("py");
     // Two trainers in one execution group: the script reads the second,
     // slot 1 of the group's samples in the first one's namespace, through
-    // the seat its driver publishes.
+    // the seat its driver publishes. The first one's examiner stays near
+    // 45 degrees (to 50), the second's stretches to 150: a script that read
+    // the wrong slot would never see the second's stretch.
     let one = elbow_session(
         "realtime",
         "name = \"spasticity\"\nmas = \"2\"",
         &common::examiner(3),
     );
-    let trainer = &one[one.find("[[trainer]]").unwrap()..];
+    let at = one.find("[[trainer]]").unwrap();
+    let (head, trainer) = one.split_at(at);
     let session = sb.write(
         "s.toml",
         &format!(
-            "{}\n{}",
-            one.replace("[session]\n", "[session]\nisolation = \"group\"\n"),
+            "{}{}end_deg = 50.0\n\n{}",
+            head.replace("[session]\n", "[session]\nisolation = \"group\"\n"),
+            trainer,
             trainer.replace("id = \"elbow-1\"", "id = \"elbow-2\"")
         ),
     );
@@ -150,7 +154,7 @@ fn the_python_example_reads_a_running_trainer_live() {
     let child = sb.spawn_run(&session, 5, &[]);
     let out = Command::new(python())
         .arg("read_state.py")
-        .args(["elbow-2", "--namespace", &sb.namespace, "--count", "30"])
+        .args(["elbow-2", "--namespace", &sb.namespace, "--count", "150"])
         .current_dir(example_dir())
         .output()
         .unwrap();
@@ -164,7 +168,7 @@ fn the_python_example_reads_a_running_trainer_live() {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    assert_eq!(lines.len(), 30);
+    assert_eq!(lines.len(), 150);
     assert_eq!(summary["trainers"][1]["id"], "elbow-2");
     let cycles = summary["trainers"][1]["driver"]["cycles"].as_u64().unwrap();
     let mut last = None;
@@ -181,6 +185,14 @@ fn the_python_example_reads_a_running_trainer_live() {
         assert!(l["desired_effort"].as_f64().is_some(), "{l}");
         assert!(l["command_state_seq"].as_u64().is_some(), "{l}");
     }
+    // The second trainer's stretch (the first's examiner never passes 50
+    // degrees): 1.5 s of lines from the start hold the stretch from 0.3 s.
+    let top = lines
+        .iter()
+        .map(|l| l["position"].as_f64().unwrap().to_degrees())
+        .fold(f64::MIN, f64::max);
+    assert!(top > 70.0, "elbow-2 never passed {top} degrees");
+    assert_eq!(summary["trainers"][0]["driver"]["group_size"], 2);
     // The newest command is the one computed from (about) the newest state.
     let l = lines.last().unwrap();
     let (seq, cmd) = (

@@ -64,11 +64,13 @@ impl<T> Copy for GroupTopic<T> {}
 /// possible subscriber, and a group admits one subscriber more per trainer
 /// (each trainer's recorder), so the depth shrinks as the group grows: the
 /// shared memory of a group's topic is that of `size` single topics of
-/// [`RECORD_DEPTH`] (256 ms at 1 kHz alone, 132 ms in a group of 16, 51 ms
+/// [`RECORD_DEPTH`] (256 ms at 1 kHz alone, 131 ms in a group of 16, 51 ms
 /// in a group of 64), never less than 32 samples.
 pub fn group_depth(size: usize) -> usize {
+    // Each subscriber's buffer and its one borrowed sample, against a
+    // single topic's.
     let size = size.max(1);
-    (RECORD_DEPTH * MAX_SUBSCRIBERS / (MAX_SUBSCRIBERS + size - 1)).max(32)
+    (MAX_SUBSCRIBERS * (RECORD_DEPTH + 1) / (MAX_SUBSCRIBERS + size - 1) - 1).max(32)
 }
 
 /// How many subscribers a group topic admits: a single topic's, and one
@@ -233,7 +235,7 @@ mod tests {
     fn a_group_topic_takes_the_shared_memory_of_as_many_single_topics() {
         assert_eq!(group_depth(1), RECORD_DEPTH);
         assert_eq!(group_subscribers(1), MAX_SUBSCRIBERS);
-        assert_eq!(group_depth(16), 132);
+        assert_eq!(group_depth(16), 131);
         assert_eq!(group_depth(64), 51);
         for n in 1..=64 {
             // Samples of the whole group a publisher keeps, in values,

@@ -398,7 +398,7 @@ fn fresh<T: Copy>(
 /// compresses and writes. A writer held up (by the disk, or by a busy
 /// machine) is caught up on later, and the reader, which needs little CPU,
 /// is soon scheduled again, so its subscribers' buffers
-/// ([`tonus_ipc::group_depth`]: 256 ms alone, 132 ms in a group of 16) need only cover how long the reader is held.
+/// ([`tonus_ipc::group_depth`]: 256 ms alone, 131 ms in a group of 16) need only cover how long the reader is held.
 pub fn run(ns: &Namespace, group: &Group, opts: &Options) -> anyhow::Result<RecorderReport> {
     let mut rec = Recording {
         out: Mcap::create(&opts.out, &opts.metadata, opts.overwrite)?,
