@@ -20,33 +20,27 @@
 
 use super::{
     Error, MAX_NODES, MAX_PUBLISHERS, MAX_SUBSCRIBERS, Namespace, Node, RECORD_DEPTH, Service,
-    ZeroCopySend,
+    Topic, ZeroCopySend,
 };
 use core::fmt;
-use core::marker::PhantomData;
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use tonus_messages::GroupHeader;
 use tonus_realtime::alloc::port_operation;
 
-/// A group topic and the payload of each of its slots.
-pub struct GroupTopic<T> {
-    name: &'static str,
-    _payload: PhantomData<fn() -> T>,
-}
+/// A group topic: a [`Topic`] whose samples hold one `T` per trainer of
+/// a group (a port opened on it has that type).
+pub struct GroupTopic<T>(Topic<T>);
 
 impl<T> GroupTopic<T> {
     /// The group topic `name`, each slot a `T`.
     pub const fn new(name: &'static str) -> Self {
-        Self {
-            name,
-            _payload: PhantomData,
-        }
+        Self(Topic::new(name))
     }
 
     /// Its name (under the leader's prefix).
     pub const fn name(&self) -> &'static str {
-        self.name
+        self.0.name()
     }
 }
 
