@@ -39,7 +39,8 @@ SEAT = "tonus/seat"
 # The attributes every tonus publish-subscribe service is created with; an
 # opener must not ask for more. A group topic of a group of SIZE admits
 # SIZE - 1 subscribers and nodes more (each trainer's recorder), and its
-# buffer is group_depth(SIZE); every other topic's buffer is 1.
+# buffer is group_depth(SIZE) and its subscribers may borrow 2 samples (this
+# reader asks for 1); every other topic's buffer is 1.
 SERVICE = {
     "history_size": 1,
     "subscriber_max_borrowed_samples": 1,

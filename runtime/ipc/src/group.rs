@@ -61,11 +61,16 @@ impl<T> Copy for GroupTopic<T> {}
 /// [`RECORD_DEPTH`] (256 ms at 1 kHz alone, 131 ms in a group of 16, 51 ms
 /// in a group of 64), never less than 32 samples.
 pub fn group_depth(size: usize) -> usize {
-    // Each subscriber's buffer and its one borrowed sample, against a
-    // single topic's.
+    // Each subscriber's buffer and a borrowed sample, against a single
+    // topic's (a group's subscriber may borrow one more).
     let size = size.max(1);
     (MAX_SUBSCRIBERS * (RECORD_DEPTH + 1) / (MAX_SUBSCRIBERS + size - 1) - 1).max(32)
 }
+
+/// How many samples a subscriber of a group topic may hold at once: a
+/// reader that keeps the newest sample for several readers of its slots
+/// receives the next before it lets the last go.
+pub const GROUP_BORROWED: usize = 2;
 
 /// How many subscribers a group topic admits: a single topic's, and one
 /// per trainer more (its recorder).
@@ -89,7 +94,7 @@ impl Namespace {
             .user_header::<GroupHeader>()
             .history_size(1)
             .subscriber_max_buffer_size(group_depth(size))
-            .subscriber_max_borrowed_samples(1)
+            .subscriber_max_borrowed_samples(GROUP_BORROWED)
             .enable_safe_overflow(true)
             .max_publishers(MAX_PUBLISHERS)
             .max_subscribers(group_subscribers(size))
@@ -163,6 +168,9 @@ impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> GroupPublisher<T> {
     }
 }
 
+/// A received sample of a group topic, held until dropped.
+pub type GroupSample<T> = iceoryx2::sample::Sample<Service, [T], GroupHeader>;
+
 /// Reads a group's samples in place: a reader of one slot copies that slot
 /// and nothing else.
 pub struct GroupSubscriber<T: ZeroCopySend + fmt::Debug + Copy + 'static> {
@@ -195,6 +203,13 @@ impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> GroupSubscriber<T> {
             n += 1;
         }
         Ok(n)
+    }
+
+    /// The next pending sample, to hold (at most [`GROUP_BORROWED`] at
+    /// once, this one included); `None` when there is none.
+    pub fn receive(&self) -> Result<Option<GroupSample<T>>, Error> {
+        port_operation(|| self.port.receive())
+            .map_err(|e| Error::new(format!("receive on {}", self.name), e))
     }
 
     /// Slot `slot` of the newest pending sample that holds it written, if
@@ -233,9 +248,10 @@ mod tests {
         assert_eq!(group_depth(64), 51);
         for n in 1..=64 {
             // Samples of the whole group a publisher keeps, in values,
-            // against n single topics (buffer and one borrowed each).
-            let group = group_subscribers(n) * (group_depth(n) + 1) * n;
-            let single = n * MAX_SUBSCRIBERS * (RECORD_DEPTH + 1);
+            // against n single topics (buffer and one borrowed each), and
+            // the one more a group's subscriber may borrow.
+            let group = group_subscribers(n) * (group_depth(n) + GROUP_BORROWED) * n;
+            let single = n * MAX_SUBSCRIBERS * (RECORD_DEPTH + 1) + group_subscribers(n) * n;
             assert!(group <= single, "{n}: {group} > {single}");
             assert!(group_depth(n) >= 32);
         }

@@ -40,7 +40,7 @@ use tonus_realtime::alloc::port_operation;
 /// The bound of every payload (`#[derive(ZeroCopySend)]` in tonus-messages).
 pub use iceoryx2::prelude::ZeroCopySend;
 
-pub use group::{GroupPublisher, GroupSubscriber, GroupTopic, group_depth};
+pub use group::{GroupPublisher, GroupSample, GroupSubscriber, GroupTopic, group_depth};
 /// The iceoryx2 service type every tonus process uses.
 pub use service::Service;
 /// A node of a tonus process.
