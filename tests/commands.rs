@@ -202,7 +202,7 @@ fn bench_scale_runs_each_count() {
         "--counts",
         "1,3",
         "--duration",
-        "1",
+        "2.5",
         "--load",
         "1",
         "--realtime",
@@ -230,8 +230,8 @@ fn bench_scale_runs_each_count() {
             "{m}: {f}"
         );
     }
-    // One trainer in lockstep, a second of device time.
-    assert_eq!(v["lockstep"]["cycles"], 1000, "{v}");
+    // One trainer in lockstep, its duration of device time.
+    assert_eq!(v["lockstep"]["cycles"], 2500, "{v}");
     assert!(
         v["lockstep"]["wall_us_per_cycle"].as_f64().unwrap() > 0.0,
         "{v}"
@@ -255,8 +255,16 @@ fn bench_scale_runs_each_count() {
         );
         assert_eq!(run["load"], 1, "{run}");
         assert_eq!(run["processes"], processes, "{run}");
-        assert_eq!(run["cycles"], n * 1000, "{run}");
+        assert_eq!(run["cycles"], n * 2500, "{run}");
         assert!(run["cpu_pct"].as_f64().unwrap() > 0.0, "{run}");
+        // What the loops cost while they ran (the supervisor's windows of the
+        // kernel's accounting) is part of what the whole run cost the bench's
+        // children, start and end included (getrusage).
+        let whole_us = run["cpu_us_per_trainer_cycle"].as_f64().unwrap() * n as f64;
+        let loop_us = run["loop_cpu_us_per_cycle"].as_f64().unwrap();
+        assert!(run["loop_windows"].as_u64().unwrap() >= 1, "{run}");
+        assert!(loop_us > 0.0 && loop_us < whole_us, "{run}");
+        assert!(run["loop_vs_floor"].as_f64().unwrap() > 0.0, "{run}");
         // The roles time their own work inside the loop (wall time); the
         // bench takes the processes' CPU from the kernel: the work fits in it,
         // and leaves a rest (the wake-ups and the ports).

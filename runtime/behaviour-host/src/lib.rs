@@ -414,7 +414,6 @@ impl LoopUnit {
                 reference.impedance_mask |= 1 << d;
             }
         }
-        reference.publish_mono_ns = monotonic_ns();
         self.steps += 1;
         Ok(true)
     }
@@ -450,15 +449,25 @@ impl GroupPorts {
                 u.incoming = h.has(i).then_some(*s);
             }
         })?;
+        let mut stepped_now = 0u64;
         for (i, (u, r)) in units.iter_mut().zip(self.out.iter_mut()).enumerate() {
             if u.run_once(i, lockstep)? {
                 stepped = true;
                 priming |= u.last_state == Some(0);
                 *r = u.reference;
-                self.stepped_once |= 1 << i;
+                stepped_now |= 1 << i;
             }
         }
         if stepped {
+            // The references of this wake-up go out in one sample, at one
+            // time: a reader tells a new reference from a repeated one by it.
+            let published_ns = monotonic_ns();
+            for (i, r) in self.out.iter_mut().enumerate() {
+                if stepped_now & (1 << i) != 0 {
+                    r.publish_mono_ns = published_ns;
+                }
+            }
+            self.stepped_once |= stepped_now;
             self.references.publish(&self.out, self.stepped_once)?;
         }
         Ok((stepped, priming))
@@ -538,7 +547,11 @@ impl StuckWatch {
     }
 }
 
-/// The stuck-step watch of a group's host, every 5 ms until `done`; at
+/// How often the stuck-step watch looks: a step is blamed between
+/// [`STUCK_AFTER`] and this much later.
+const STUCK_WATCH_PERIOD: Duration = Duration::from_millis(20);
+
+/// The stuck-step watch of a group's host, every [`STUCK_WATCH_PERIOD`] until `done`; at
 /// SCHED_FIFO above the loop's priority when the loop runs at real time.
 fn stuck_watch(done: &AtomicBool, fifo: bool) {
     if fifo && let Err(d) = tonus_realtime::fifo_thread(tonus_roles::priority::HOST_WATCH) {
@@ -547,7 +560,7 @@ fn stuck_watch(done: &AtomicBool, fifo: bool) {
     let mut stuck = StuckWatch::default();
     while !done.load(Ordering::SeqCst) {
         stuck.check();
-        std::thread::sleep(Duration::from_millis(5));
+        std::thread::sleep(STUCK_WATCH_PERIOD);
     }
 }
 
@@ -1401,8 +1414,13 @@ impl Control {
     }
 }
 
+/// How often the control thread looks at its trainers: swap requests, the
+/// loop's events, the status. A swap's answer waits at most this long; the
+/// loop never waits for it (a lockstep hold is lifted at the next look).
+const CONTROL_PERIOD: Duration = Duration::from_millis(10);
+
 /// The control thread of the host: every trainer's [`Control`], in turn,
-/// every 2 ms, at a lower priority than the loop.
+/// every [`CONTROL_PERIOD`], at a lower priority than the loop.
 fn control_thread(
     starts: Vec<ControlStart>,
     done: Arc<AtomicBool>,
@@ -1424,7 +1442,7 @@ fn control_thread(
         for c in controls.iter_mut() {
             c.poll()?;
         }
-        std::thread::sleep(Duration::from_millis(2));
+        std::thread::sleep(CONTROL_PERIOD);
     }
     // The last events of the loop.
     for c in controls.iter_mut() {

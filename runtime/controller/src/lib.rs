@@ -149,14 +149,16 @@ struct Liveness {
 }
 
 impl Liveness {
+    /// Beats if the last beat is 100 ms older than `now` (or none was).
     fn beat(
         &mut self,
+        now: Instant,
         in_fallback: bool,
         (cycles, fallbacks): (u64, u64),
         last_state: Option<u64>,
         passivity: &passivity::Passivity,
     ) -> anyhow::Result<()> {
-        if self.seq == 0 || self.last.elapsed() >= Duration::from_millis(100) {
+        if self.seq == 0 || now.saturating_duration_since(self.last) >= Duration::from_millis(100) {
             let flags = Heartbeat::FLAG_READY
                 | if in_fallback {
                     Heartbeat::FLAG_FALLBACK
@@ -169,7 +171,7 @@ impl Liveness {
             hb.passivity_cycles = passivity.acted_cycles();
             self.publisher.publish(&hb)?;
             self.seq += 1;
-            self.last = Instant::now();
+            self.last = now;
         }
         Ok(())
     }
@@ -227,8 +229,9 @@ struct Unit {
 }
 
 impl Unit {
-    fn beat(&mut self) -> anyhow::Result<()> {
+    fn beat(&mut self, now: Instant) -> anyhow::Result<()> {
         self.liveness.beat(
+            now,
             self.fallback.active(),
             (self.cycles, self.fallback.count),
             self.last_state,
@@ -291,7 +294,6 @@ impl Unit {
         };
         command.behaviour_energy_j = *self.passivity.energy();
         command.added_damping = added_damping;
-        command.publish_mono_ns = monotonic_ns();
         self.cycles += 1;
         let command = self.command;
         // Preallocated: a full trace stops growing instead of allocating.
@@ -517,8 +519,9 @@ pub fn run(
     let mut meter = tonus_realtime::Meter::default();
     let mut answered = 0u64;
     while !signals::stop_requested() {
+        let now = Instant::now();
         for u in units.iter_mut() {
-            u.beat()?;
+            u.beat(now)?;
         }
         wake_me.wait(Duration::from_millis(100));
         take_references(&mut units)?;
@@ -549,13 +552,15 @@ pub fn run(
             && started.elapsed() < opts.lockstep_reference_wait
             && !signals::stop_requested()
         {
+            let now = Instant::now();
             for u in units.iter_mut() {
                 // Alive while waiting, not hung.
-                u.beat()?;
+                u.beat(now)?;
             }
             wake_me.wait(Duration::from_millis(20));
             take_references(&mut units)?;
         }
+        let mut answered_now = 0u64;
         for (i, ((u, p), c)) in units
             .iter_mut()
             .zip(pending.iter_mut())
@@ -565,7 +570,16 @@ pub fn run(
             if let Some(state) = p.take() {
                 u.answer(&state);
                 *c = u.command;
-                answered_once |= 1 << i;
+                answered_now |= 1 << i;
+            }
+        }
+        answered_once |= answered_now;
+        // The commands of this wake-up go out in one sample, at one time (a
+        // slot not answered now holds an older command, for an older state).
+        let published_ns = monotonic_ns();
+        for (i, c) in out.iter_mut().enumerate() {
+            if answered_now & (1 << i) != 0 {
+                c.publish_mono_ns = published_ns;
             }
         }
         commands.publish(&out, answered_once)?;

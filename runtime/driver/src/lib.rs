@@ -337,12 +337,14 @@ impl Unit {
         }
     }
 
-    /// The first half of cycle `k`: requests, the watchdog, the limited
-    /// command applied for one period, the device read. `false`: the device
-    /// state is impossible, the output is off and this unit has ended.
+    /// The first half of cycle `k`, which began at `began_ns`: requests,
+    /// the watchdog, the limited command applied for one period, the device
+    /// read. `false`: the device state is impossible, the output is off and
+    /// this unit has ended.
     fn advance(
         &mut self,
         k: u64,
+        began_ns: u64,
         dt: f64,
         period_ns: u64,
         estop_signal: bool,
@@ -350,9 +352,8 @@ impl Unit {
         let joints = self.joints;
         // Requests: e-stop (topic or SIGUSR1, which stops every device of
         // the process) and re-enable.
-        let read_ns = monotonic_ns();
         let mut request = self.request(k)?;
-        self.starts[k as usize % STARTS] = read_ns;
+        self.starts[k as usize % STARTS] = began_ns;
         if estop_signal {
             request = DriverRequest::EStop;
         }
@@ -377,6 +378,8 @@ impl Unit {
                 controller_pid: self.controller_pid,
             },
         );
+        // The device's own time: its step and read, timed together.
+        let device_ns;
         if k > 0 {
             if !self.command_arrived {
                 self.missed += 1;
@@ -408,9 +411,8 @@ impl Unit {
                     .iter()
                     .fold(0.0f64, |m, e| m.max(e.abs()));
             }
-            let t_sim = monotonic_ns();
+            device_ns = monotonic_ns();
             self.device.step(&self.applied, dt);
-            self.sim_ns += monotonic_ns() - t_sim;
             for (peak, e) in self
                 .effort_peak
                 .iter_mut()
@@ -419,11 +421,12 @@ impl Unit {
             {
                 *peak = peak.max(e.abs());
             }
+        } else {
+            device_ns = monotonic_ns();
         }
-        let t_read = monotonic_ns();
         let last_good = self.state;
         self.device.read(&mut self.state);
-        self.sim_ns += monotonic_ns() - t_read;
+        self.sim_ns += monotonic_ns() - device_ns;
         // What this driver applied over the last period: an effort-mode
         // joint's effort after its limits, ramps and bumper; 0 for a joint
         // driven by velocity or position, or off.
@@ -474,9 +477,9 @@ impl Unit {
     }
 
     /// Stamps the state of cycle `k`, which goes out with the group's
-    /// states; the command computed from it is awaited.
-    fn stamp(&mut self, k: u64) {
-        self.state.publish_mono_ns = monotonic_ns();
+    /// states at `published_ns`; the command computed from it is awaited.
+    fn stamp(&mut self, k: u64, published_ns: u64) {
+        self.state.publish_mono_ns = published_ns;
         if k >= 2 {
             self.max_gap_ns = self.max_gap_ns.max(
                 self.state
@@ -488,9 +491,9 @@ impl Unit {
         self.command_arrived = false;
     }
 
-    /// Takes command `c`, its slot of the group's newest commands; `true`
-    /// once the one computed from state `k` is here.
-    fn take_command(&mut self, c: MotorCommand, k: u64) -> bool {
+    /// Takes command `c`, its slot of the group's newest commands, taken
+    /// at `taken_ns`; `true` once the one computed from state `k` is here.
+    fn take_command(&mut self, c: MotorCommand, k: u64, taken_ns: u64) -> bool {
         if self.command_arrived {
             return true;
         }
@@ -498,13 +501,13 @@ impl Unit {
             self.command = c;
             if c.state_seq == k {
                 self.command_arrived = true;
-                self.arrived_ns = monotonic_ns();
+                self.arrived_ns = taken_ns;
                 // From the state's publication to the command's, both on
-                // this host's monotonic clock (a command without a stamp: now).
+                // this host's monotonic clock (a command without a stamp: when taken).
                 let held = if c.publish_mono_ns > 0 {
                     c.publish_mono_ns
                 } else {
-                    monotonic_ns()
+                    taken_ns
                 };
                 let latency = held.saturating_sub(self.state.publish_mono_ns);
                 self.histogram.record(latency);
@@ -672,10 +675,11 @@ impl GroupPorts {
     /// Takes the newest commands of the units still running; `true` once
     /// each has the one computed from state `k`.
     fn take_commands(&self, units: &mut [Unit], k: u64) -> anyhow::Result<bool> {
+        let taken_ns = monotonic_ns();
         self.commands.drain(|h, commands| {
             for (i, (u, c)) in units.iter_mut().zip(commands).enumerate() {
                 if h.has(i) && u.ended.is_none() {
-                    u.take_command(*c, k);
+                    u.take_command(*c, k, taken_ns);
                 }
             }
         })?;
@@ -886,8 +890,9 @@ pub fn run(
         }
         // SIGUSR1 since the last cycle: an e-stop of every device.
         let estop_signal = ESTOP_SIGNAL.swap(false, Ordering::SeqCst);
+        let began_ns = monotonic_ns();
         for u in units.iter_mut().filter(|u| u.ended.is_none()) {
-            if !u.advance(k, dt, period_ns, estop_signal)? {
+            if !u.advance(k, began_ns, dt, period_ns, estop_signal)? {
                 continue;
             }
             if lockstep {
@@ -900,7 +905,11 @@ pub fn run(
                 }
                 u.recorder_wait_ns += monotonic_ns() - waited_from;
             }
-            u.stamp(k);
+        }
+        // Every state of the cycle goes out in one sample, at one time.
+        let published_ns = monotonic_ns();
+        for u in units.iter_mut().filter(|u| u.ended.is_none()) {
+            u.stamp(k, published_ns);
         }
         group.publish(&units)?;
         // One wake-up of each peer for the whole group. In lockstep the

@@ -308,16 +308,22 @@ pub struct Serial {
 }
 
 /// `rounds` rounds of driver → host → controller → driver, each started as
-/// soon as the last ended.
-pub fn serial_us(rounds: u32, m: Mechanism) -> io::Result<Serial> {
+/// soon as the last ended; all three on CPU `cpu` when given (a lockstep
+/// session's roles share one, `[session] pin`), else where the kernel puts
+/// them (each wake-up may then cross to an idle CPU, which costs a virtual
+/// machine far more).
+pub fn serial_us(rounds: u32, cpu: Option<usize>, m: Mechanism) -> io::Result<Serial> {
     let ns = namespace("s")?;
     let ready = Ready::new()?;
-    let host = child(&ns, m, HOST, &[CONTROLLER], &ready, None, answer)?;
-    let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, None, answer)?;
+    let host = child(&ns, m, HOST, &[CONTROLLER], &ready, cpu, answer)?;
+    let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, cpu, answer)?;
     ready.hear(2);
     let in_thread = ns.clone();
     let driver = std::thread::spawn(move || -> io::Result<(f64, f64, u32)> {
         let ns = in_thread;
+        if let Some(c) = cpu {
+            pin_to_cpu(c);
+        }
         let p = ports(&ns, m, DRIVER, &[HOST])?;
         let cpu0 = crate::clock::thread_cpu_ns() as f64 * 1e-9;
         let t0 = std::time::Instant::now();
@@ -356,9 +362,13 @@ mod tests {
     /// neither floor leaves anything in /dev/shm.
     #[test]
     fn a_serial_round_trip_loses_no_wake_up() {
-        for m in [Mechanism::Futex, Mechanism::Socket] {
-            let s = serial_us(2000, m).unwrap();
-            assert_eq!(s.lost, 0, "{}: {s:?}", m.name());
+        for (m, cpu) in [
+            (Mechanism::Futex, None),
+            (Mechanism::Futex, Some(0)),
+            (Mechanism::Socket, None),
+        ] {
+            let s = serial_us(2000, cpu, m).unwrap();
+            assert_eq!(s.lost, 0, "{} on {cpu:?}: {s:?}", m.name());
             assert!(s.cpu_us > 0.0 && s.wall_us > 0.0, "{s:?}");
             // And the periodic floor, 50 cycles at 1 kHz.
             assert!(periodic_us(1_000_000, 50, None, m).unwrap() > 0.0);

@@ -172,6 +172,23 @@ pub struct TrainerSummary {
     pub recorder: Option<RecorderReport>,
 }
 
+/// What an execution group's three processes cost while its loop ran, from
+/// the kernel's accounting over whole load windows ([`load::WINDOW`]): the
+/// start (processes, ports, plugins) and the end are not in it.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct GroupCost {
+    /// Its trainers, in slot order.
+    pub trainers: Vec<String>,
+    /// Windows measured.
+    pub windows: u64,
+    /// Group-cycles in them.
+    pub cycles: u64,
+    /// CPU per group-cycle over them, µs (0 without a window).
+    pub cpu_us_per_cycle: f64,
+    /// The heaviest window's.
+    pub peak_cpu_us_per_cycle: f64,
+}
+
 /// What a run did: per trainer, and aggregated at the top.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Summary {
@@ -202,6 +219,9 @@ pub struct Summary {
     /// Real time: asked, allowed, and the supervisor's own; each role's
     /// loop says its own in its report (`realtime`, `steady`).
     pub realtime: RealtimeSummary,
+    /// What each execution group's processes cost while its loop ran.
+    #[serde(default)]
+    pub groups: Vec<GroupCost>,
     /// What went wrong although the run ended in order: a trainer off or
     /// outside its range most of the run, a station that stopped
     /// ([`verdict`]). `tonus run` exits non-zero when there is any.
@@ -331,6 +351,27 @@ struct GroupLoad {
     start: Option<(u64, u64, Vec<u64>, u64)>,
     told: load::Told,
     margin_told: bool,
+    /// Every whole window so far: (windows, cycles, CPU ns, the heaviest's
+    /// CPU per cycle, µs).
+    measured: (u64, u64, u64, f64),
+}
+
+impl Group {
+    /// What its windows measured.
+    fn cost(&self, runs: &[TrainerRun]) -> GroupCost {
+        let (windows, cycles, cpu_ns, peak) = self.load.measured;
+        GroupCost {
+            trainers: self.members.iter().map(|&m| runs[m].id.clone()).collect(),
+            windows,
+            cycles,
+            cpu_us_per_cycle: if cycles > 0 {
+                cpu_ns as f64 / cycles as f64 / 1000.0
+            } else {
+                0.0
+            },
+            peak_cpu_us_per_cycle: peak,
+        }
+    }
 }
 
 impl RoleSlot {
@@ -1322,6 +1363,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     let mut failed = Vec::new();
     let mut processes = Vec::new();
     let reports = take_reports(&mut groups, &runs, &mut failed, &mut processes);
+    let costs: Vec<GroupCost> = groups.iter().map(|g| g.cost(&runs)).collect();
     let mut trainers = Vec::new();
     let mut shm_files_removed = 0;
     for (mut run, lines) in runs.into_iter().zip(reports) {
@@ -1372,6 +1414,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         incidents,
         ended,
         shm_files_removed,
+        groups: costs,
         problems,
     };
     if no_driver {
@@ -1807,6 +1850,13 @@ fn judge_load(
         length: Duration::from_nanos(length_ns),
     };
     group.load.start = Some((first.publish_mono_ns, first.cycles, missed1, cpu1));
+    let m = &mut group.load.measured;
+    *m = (
+        m.0 + 1,
+        m.1 + window.cycles,
+        m.2 + window.cpu_ns,
+        m.3.max(window.cpu_us_per_cycle()),
+    );
     let who = group_words(group, runs);
     let (what, action) = match load::judge(&mut group.load.told, &window, group.load.margin_told) {
         load::Tell::Nothing => return,

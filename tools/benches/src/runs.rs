@@ -324,13 +324,16 @@ pub fn scale(
     let floor_cycles = ((duration * 1000.0) as u32).clamp(500, 5000);
     let mut floor = serde_json::json!({ "mechanism": Mechanism::Futex.name() });
     for m in [Mechanism::Futex, Mechanism::Socket] {
-        let serial = floor::serial_us(floor_cycles, m)?;
+        // In series on one CPU, as the lockstep run below pins its roles.
+        let serial = floor::serial_us(floor_cycles, Some(0), m)?;
+        let unpinned = floor::serial_us(floor_cycles, None, m)?;
         floor[m.name()] = serde_json::json!({
             "unpinned_us_per_cycle": floor::periodic_us(1_000_000, floor_cycles, None, m)?,
             "pinned_us_per_cycle": floor::periodic_us(1_000_000, floor_cycles, Some(0), m)?,
             "serial_wall_us_per_round": serial.wall_us,
             "serial_cpu_us_per_round": serial.cpu_us,
-            "serial_lost_rounds": serial.lost,
+            "serial_lost_rounds": serial.lost + unpinned.lost,
+            "serial_unpinned_wall_us_per_round": unpinned.wall_us,
         });
     }
     for key in ["unpinned_us_per_cycle", "pinned_us_per_cycle"] {
@@ -414,6 +417,18 @@ pub fn scale(
                 let fifo = drivers
                     .iter()
                     .all(|d| d.realtime.as_ref().is_some_and(|r| r.is_fifo()));
+                // While the loops ran (the supervisor's load windows, without
+                // the start and the end): every group's CPU per cycle of the
+                // clock, beside the floor of the same pinning.
+                let pinned = session.file.session.pin(n, Clock::Realtime);
+                let loop_us: f64 = summary.groups.iter().map(|g| g.cpu_us_per_cycle).sum();
+                let floor_us = floor["futex"][if pinned {
+                    "pinned_us_per_cycle"
+                } else {
+                    "unpinned_us_per_cycle"
+                }]
+                .as_f64()
+                .unwrap_or(f64::NAN);
                 runs.push(serde_json::json!({
                 "trainers": n,
                 "isolation": mode.name(),
@@ -421,7 +436,10 @@ pub fn scale(
                 "fifo": fifo,
                 "load": under.load,
                 "watchdog_trips": drivers.iter().map(|d| d.watchdog_trips).sum::<u64>(),
-                "pinned": session.file.session.pin(n, Clock::Realtime),
+                "pinned": pinned,
+                "loop_cpu_us_per_cycle": loop_us,
+                "loop_windows": summary.groups.iter().map(|g| g.windows).min().unwrap_or(0),
+                "loop_vs_floor": loop_us / floor_us,
                 "processes": summary.processes.iter().map(|p| p.pid).collect::<std::collections::BTreeSet<_>>().len(),
                 "cycles": cycles,
                 "missed_deadlines": missed,
@@ -499,7 +517,7 @@ pub fn scale(
     for m in [Mechanism::Futex, Mechanism::Socket] {
         let fl = &floor[m.name()];
         println!(
-            "the floor ({}{}): three processes that only wake each other at 1 kHz use {:.1} us per cycle ({:.1} % of a core), {:.1} us ({:.1} %) on one CPU; three wake-ups in series take {:.1} us ({:.1} us of CPU)",
+            "the floor ({}{}): three processes that only wake each other at 1 kHz use {:.1} us per cycle ({:.1} % of a core), {:.1} us ({:.1} %) on one CPU; three wake-ups in series take {:.1} us on one CPU ({:.1} us of CPU), {:.1} us unpinned",
             m.name(),
             if m == Mechanism::Futex {
                 ", the loops'"
@@ -512,6 +530,7 @@ pub fn scale(
             f(&fl["pinned_us_per_cycle"]) / 10.0,
             f(&fl["serial_wall_us_per_round"]),
             f(&fl["serial_cpu_us_per_round"]),
+            f(&fl["serial_unpinned_wall_us_per_round"]),
         );
     }
     let serial = f(&floor["futex"]["serial_wall_us_per_round"]);
@@ -523,7 +542,7 @@ pub fn scale(
         serial
     );
     println!(
-        "{:>8} {:>9} {:>9} {:>5} {:>10} {:>10} {:>5} {:>7} {:>7} {:>8} {:>8} {:>6} {:>8}   us per trainer-cycle: sim / law / behaviour / rest",
+        "{:>8} {:>9} {:>9} {:>5} {:>10} {:>10} {:>5} {:>7} {:>7} {:>8} {:>8} {:>6} {:>8} {:>8} {:>7}   us per trainer-cycle: sim / law / behaviour / rest",
         "trainers",
         "isolation",
         "real time",
@@ -536,7 +555,9 @@ pub fn scale(
         "p99.9 us",
         "max us",
         "CPU %",
-        "us/cycle"
+        "us/cycle",
+        "loop us",
+        "x floor"
     );
     // Both modes side by side: by count, then mode.
     let mut order: Vec<&serde_json::Value> = runs.iter().collect();
@@ -545,7 +566,7 @@ pub fn scale(
         let l = &r["latency_us"];
         let c = &r["split_us_per_trainer_cycle"];
         println!(
-            "{:>8} {:>9} {:>9} {:>5} {:>10.2e} {:>10.2e} {:>5} {:>7.0} {:>7.0} {:>8.0} {:>8.0} {:>6.1} {:>8.1}   {:.2} / {:.2} / {:.2} / {:.1}",
+            "{:>8} {:>9} {:>9} {:>5} {:>10.2e} {:>10.2e} {:>5} {:>7.0} {:>7.0} {:>8.0} {:>8.0} {:>6.1} {:>8.1} {:>8.1} {:>7.2}   {:.2} / {:.2} / {:.2} / {:.1}",
             r["trainers"],
             r["isolation"].as_str().unwrap_or(""),
             format!(
@@ -563,6 +584,8 @@ pub fn scale(
             f(&l["max"]),
             f(&r["cpu_pct"]),
             f(&r["cpu_us_per_trainer_cycle"]),
+            f(&r["loop_cpu_us_per_cycle"]),
+            f(&r["loop_vs_floor"]),
             f(&c["simulation"]),
             f(&c["control_law"]),
             f(&c["behaviour_steps"]),
