@@ -19,7 +19,7 @@ use anyhow::{Context, bail};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 use tonus_ipc::clock::monotonic_ns;
-use tonus_ipc::{Namespace, Node, Publisher, Subscriber, Wake, next_response, topics};
+use tonus_ipc::{Namespace, Node, Publisher, Subscriber, next_response, topics};
 use tonus_messages::{
     DeviceState, DriverControl, DriverRequest, DriverState, SessionStatus, SupervisorRequest,
     SupervisorResponse, SwapRequest, SwapResponse, SwapStatus, TrainerStatus, read_str, write_str,
@@ -68,7 +68,6 @@ struct Trainer {
     /// Its slot of the group's states.
     state: Slots,
     control: Publisher<DriverControl>,
-    wake: Wake,
     /// Opened at the first swap (a behaviour host serves few clients).
     swap: Option<tonus_ipc::Client<SwapRequest, SwapResponse>>,
     node: Node,
@@ -234,7 +233,6 @@ impl Session {
             let t = Trainer {
                 state: Slots::new(&ns, &node, &node_name("client"))?,
                 control: ns.publisher(&node, topics::CONTROL_DRIVER)?,
-                wake: ns.notifier(topics::WAKE_DRIVER)?,
                 swap: None,
                 node,
                 ns,
@@ -337,9 +335,11 @@ impl Session {
         out.into_iter().flatten().collect()
     }
 
-    /// Sends `request` to trainer `id`'s driver, stamped now, and wakes it;
-    /// its `seq`, which is when it was sent (monotonic ns): the driver's
-    /// states name it as `control_seq` once it took it.
+    /// Sends `request` to trainer `id`'s driver, stamped now; its `seq`,
+    /// which is when it was sent (monotonic ns): the driver's states name
+    /// it as `control_seq` once it took it. The driver reads its requests
+    /// at the start of every cycle, in real time and in lockstep alike (a
+    /// wake-up would only make it look for commands again).
     fn request(&mut self, id: &str, request: DriverRequest) -> anyhow::Result<u64> {
         let t = self.trainer(id)?;
         let now = monotonic_ns();
@@ -349,7 +349,6 @@ impl Session {
             request: request as u32,
             reserved: 0,
         })?;
-        t.wake.notify();
         Ok(now)
     }
 
