@@ -214,14 +214,30 @@ fn a_realtime_recording_is_whole_and_the_official_reader_reads_it() {
     assert_eq!(replayed.len(), 2, "{r}");
     assert_eq!(replayed[1]["behaviour"], "lead-pipe");
     assert_eq!(replayed[1]["parameters"]["updrs"], 2.0, "{r}");
-    // Its first shadow step: 5 shadow steps and the 50 of the fade before
-    // the takeover the swap reported (the host's requested cycle is the
-    // one before, which says nothing of a swap taken at cycle 0).
+    // Its first shadow step is the one the loop recorded (the host's
+    // requested cycle is the one before, which says nothing of a swap taken
+    // at cycle 0), and the takeover came 5 shadow steps and the 50 of the
+    // fade after it: 55 of the host's steps (its references' `seq`). In
+    // real time a host held past a period steps on the newest state, so
+    // the cycles between them may be more than the steps.
+    let first = took["first_cycle"].as_u64().unwrap();
     assert_eq!(
-        replayed[1]["from_cycle"].as_u64().unwrap() + 5 + 50 - 1,
-        takeover,
+        replayed[1]["from_cycle"].as_u64().unwrap(),
+        first,
         "its first shadow step: {r}"
     );
+    let mut step_of = BTreeMap::new();
+    tonus_recorder::reader::Recording::open(&file)
+        .unwrap()
+        .each(&["/reference"], |_, v, _| {
+            step_of.insert(v["state_seq"].as_u64().unwrap(), v["seq"].as_u64().unwrap());
+        })
+        .unwrap();
+    match (step_of.get(&first), step_of.get(&takeover)) {
+        (Some(a), Some(b)) => assert_eq!(b - a, 5 + 50 - 1, "steps from {first} to {takeover}"),
+        // The recorder missed one of the two (counted in its gaps).
+        _ => assert!(takeover >= first + 5 + 50 - 1, "{first} to {takeover}"),
+    }
     // Every recorded reference whose state the recorder has (it may miss
     // states in real time, never slowing the loop for them).
     let references = ch["/reference"]["count"].as_u64().unwrap();
