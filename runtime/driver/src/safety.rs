@@ -86,10 +86,15 @@ struct Open {
     cause: Cause,
     /// The controller's pid at the trip.
     pid: u32,
-    /// When the last fresh command before the trip arrived, ns.
+    /// When the last fresh command before the (last) trip arrived, ns.
     last_fresh_ns: Option<u64>,
+    /// The stall since the last trip is not timed yet (no fresh command
+    /// since it).
+    timing_stall: bool,
     /// Consecutive fresh commands since the trip.
     fresh_run: u64,
+    /// The longest stall in it: a trip while ramping back from a stall is
+    /// the same interval, and its stall counts too.
     stall_ms: Option<f64>,
     controller_restarted: Option<bool>,
     way_back: Option<WayBack>,
@@ -202,11 +207,13 @@ impl Safety {
             self.last_fresh_seq = Some(k - 1);
             if let Some(o) = self.open.as_mut() {
                 o.fresh_run += 1;
-                if o.stall_ms.is_none()
+                if o.timing_stall
                     && let Some(before) = o.last_fresh_ns
                 {
-                    o.stall_ms = Some(i.arrived_ns.saturating_sub(before) as f64 * 1e-6);
+                    let ms = i.arrived_ns.saturating_sub(before) as f64 * 1e-6;
+                    o.stall_ms = Some(o.stall_ms.map_or(ms, |m| m.max(ms)));
                 }
+                o.timing_stall = false;
             }
             self.last_fresh_ns = Some(i.arrived_ns);
         } else if let Some(o) = self.open.as_mut() {
@@ -345,7 +352,13 @@ impl Safety {
         match self.open.as_mut() {
             None => self.open_interval(k, cause, pid),
             Some(_) if !ramping => {}
-            Some(o) if o.cause == Cause::Watchdog && cause == Cause::Watchdog => o.way_back = None,
+            Some(o) if o.cause == Cause::Watchdog && cause == Cause::Watchdog => {
+                // Tripped again while ramping back: the same interval, and
+                // a stall of its own to time.
+                o.way_back = None;
+                o.last_fresh_ns = self.last_fresh_ns;
+                o.timing_stall = true;
+            }
             Some(_) => {
                 self.close_interval(k);
                 self.open_interval(k, cause, pid);
@@ -375,6 +388,7 @@ impl Safety {
             cause,
             pid,
             last_fresh_ns: self.last_fresh_ns,
+            timing_stall: true,
             fresh_run: 0,
             stall_ms: None,
             controller_restarted: None,
@@ -555,6 +569,26 @@ mod tests {
         assert_eq!(x.stall_ms, Some(21.0));
         assert_eq!(s.resumes, 1);
         assert_eq!(s.enables, 0);
+    }
+
+    /// A machine's short stall, and while the output ramps back from it the
+    /// controller's long one: one interval (the output never got back), and
+    /// its stall is the longer (a fault test once saw its 40 ms stall
+    /// reported as the 6 ms one before it).
+    #[test]
+    fn a_second_stall_while_ramping_back_is_the_intervals_stall() {
+        let mut s = active(300);
+        run(&mut s, 300, 310, false); // tripped at 304
+        run(&mut s, 310, 320, true); // fresh from 310 (11 ms after 299), resumed at 314
+        assert_eq!(s.state(), DriverState::Enabling);
+        run(&mut s, 320, 360, false); // tripped again at 324, ramping
+        run(&mut s, 360, 600, true); // fresh from 360 (41 ms after 319), resumed, active
+        assert_eq!(s.state(), DriverState::Active);
+        assert_eq!(s.trips, 2);
+        assert_eq!(s.intervals().len(), 1, "{:?}", s.intervals());
+        let x = s.intervals()[0];
+        assert_eq!(x.stall_ms, Some(41.0), "{x:?}");
+        assert_eq!(x.resumes, 2);
     }
 
     /// A stall that the loop's end cuts short: the same controller's

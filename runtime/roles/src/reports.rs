@@ -213,7 +213,8 @@ pub struct OffInterval {
     pub controller_restarted: Option<bool>,
     /// Watchdog: from the arrival of the last fresh command before the trip
     /// to the first one after it, ms (what the stall lasted as the driver
-    /// saw it). None: none came.
+    /// saw it); the longest, when it tripped again while ramping back (one
+    /// interval). None: none came.
     pub stall_ms: Option<f64>,
     /// How it came back.
     pub way_back: Option<WayBack>,
