@@ -519,6 +519,11 @@ impl Namespace {
     /// Removes the resources of dead nodes in this namespace (a crashed earlier run).
     /// Returns how many were cleaned up.
     pub fn remove_dead_nodes(&self) -> usize {
+        // iceoryx2 opens each service of a dead node to remove it from it,
+        // and waits, without end, for a shared memory file its creator never
+        // sized: a role stopped or killed while it created a service hung
+        // the supervisor that cleaned up after it.
+        remove_unfinished_creations(&self.prefix, UNFINISHED_AFTER);
         let mut cleaned = 0;
         let _ = iceoryx2::node::Node::<Service>::list(&self.config, |state| {
             if let NodeState::Dead(view) = state
@@ -583,6 +588,42 @@ impl Namespace {
         }
         remove_shm_files_with_prefix(&self.prefix)
     }
+}
+
+/// How long a creation may leave its shared memory file empty before it is
+/// taken as abandoned: a live creator sizes it at once.
+const UNFINISHED_AFTER: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Removes the files in `/dev/shm` whose name starts with `prefix` that a
+/// creation left unfinished: empty, not yet readable (iceoryx2 makes a
+/// segment readable once initialized) and unchanged for `after`. Returns
+/// how many.
+fn remove_unfinished_creations(prefix: &str, after: std::time::Duration) -> usize {
+    use std::os::unix::fs::PermissionsExt;
+    let Ok(dir) = std::fs::read_dir("/dev/shm") else {
+        return 0;
+    };
+    let mut removed = 0;
+    for entry in dir.flatten() {
+        if !entry.file_name().to_string_lossy().starts_with(prefix) {
+            continue;
+        }
+        let Ok(meta) = entry.metadata() else {
+            continue;
+        };
+        let abandoned = meta.is_file()
+            && meta.len() == 0
+            && meta.permissions().mode() & 0o400 == 0
+            && meta
+                .modified()
+                .ok()
+                .and_then(|m| m.elapsed().ok())
+                .is_some_and(|age| age >= after);
+        if abandoned && std::fs::remove_file(entry.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
 }
 
 /// Removes every file in `/dev/shm` whose name starts with `prefix`; only
@@ -917,6 +958,100 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A dead node's service whose shared memory its creator never sized:
+    /// iceoryx2 waits for it without end when it removes the node. The
+    /// creator is a forked child that exits in place of the role stopped or
+    /// killed in the middle of it; the file is left as such a creation
+    /// leaves it (empty, write-only, from more than a second ago).
+    #[test]
+    fn a_dead_nodes_unfinished_service_is_removed_not_waited_for() {
+        use std::os::unix::fs::PermissionsExt;
+        let prefix = format!("tonus_test_unfinished_{}_", std::process::id());
+        let ns = Namespace::with_prefix(&prefix).expect("namespace");
+        // SAFETY: the child only opens iceoryx2 ports and exits at once.
+        let child = unsafe { libc::fork() };
+        assert!(child >= 0, "fork");
+        if child == 0 {
+            let code = i32::from(
+                ns.node("doomed")
+                    .and_then(|node| ns.publisher(&node, topics::SEAT).map(|p| (node, p)))
+                    .map(std::mem::forget)
+                    .is_err(),
+            );
+            // SAFETY: leaves without running any destructor: a dead node.
+            unsafe { libc::_exit(code) };
+        }
+        let mut status = 0;
+        // SAFETY: waits for our own child.
+        unsafe { libc::waitpid(child, &mut status, 0) };
+        assert!(libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0);
+        let dynamic: Vec<_> = std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| {
+                let n = p.file_name().unwrap().to_string_lossy().into_owned();
+                n.starts_with(&prefix) && n.ends_with(".dynamic")
+            })
+            .collect();
+        assert!(!dynamic.is_empty(), "the service's dynamic segment");
+        for path in &dynamic {
+            let f = std::fs::File::options().write(true).open(path).unwrap();
+            f.set_len(0).unwrap();
+            f.set_modified(std::time::SystemTime::now() - Duration::from_secs(10))
+                .unwrap();
+            std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o200)).unwrap();
+        }
+        // Not waited for: the removal returns (a hang fails the test after a minute).
+        let (tx, rx) = std::sync::mpsc::channel();
+        let cleaner = ns.clone();
+        std::thread::spawn(move || {
+            let _ = tx.send(cleaner.remove_dead_nodes());
+        });
+        let cleaned = rx.recv_timeout(Duration::from_secs(60));
+        assert!(
+            cleaned.is_ok(),
+            "removing the dead node waited for its service"
+        );
+        assert!(dynamic.iter().all(|p| !p.exists()), "{dynamic:?}");
+        ns.remove_leftovers();
+        remove_shm_files_with_prefix(&prefix);
+    }
+
+    /// Only an unfinished creation of this namespace is removed: empty,
+    /// unreadable and older than the bound.
+    #[test]
+    fn only_an_abandoned_empty_unreadable_file_of_the_prefix_is_removed() {
+        use std::os::unix::fs::PermissionsExt;
+        let prefix = format!("tonus_test_abandoned_{}_", std::process::id());
+        let other = format!("tonus_test_abandonedx_{}_", std::process::id());
+        let make = |name: &str, len: u64, mode: u32, age_s: u64| {
+            let path = std::path::PathBuf::from("/dev/shm").join(name);
+            let f = std::fs::File::create(&path).unwrap();
+            f.set_len(len).unwrap();
+            f.set_modified(std::time::SystemTime::now() - Duration::from_secs(age_s))
+                .unwrap();
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode)).unwrap();
+            path
+        };
+        let abandoned = make(&format!("{prefix}.a.dynamic"), 0, 0o200, 10);
+        let kept = [
+            make(&format!("{prefix}.fresh.dynamic"), 0, 0o200, 0),
+            make(&format!("{prefix}.sized.dynamic"), 8, 0o200, 10),
+            make(&format!("{prefix}.readable.dynamic"), 0, 0o600, 10),
+            make(&format!("{other}.a.dynamic"), 0, 0o200, 10),
+        ];
+        assert_eq!(
+            remove_unfinished_creations(&prefix, Duration::from_secs(1)),
+            1
+        );
+        assert!(!abandoned.exists());
+        for k in &kept {
+            assert!(k.exists(), "{k:?}");
+            std::fs::remove_file(k).unwrap();
+        }
+    }
 
     /// The state a drain racing a notifier leaves behind: the listener marked
     /// as notified, its socket empty. iceoryx2 then sends no datagram for new
