@@ -600,41 +600,34 @@ const UNFINISHED_AFTER: std::time::Duration = std::time::Duration::from_secs(1);
 /// how many.
 fn remove_unfinished_creations(prefix: &str, after: std::time::Duration) -> usize {
     use std::os::unix::fs::PermissionsExt;
-    let Ok(dir) = std::fs::read_dir("/dev/shm") else {
-        return 0;
-    };
-    let mut removed = 0;
-    for entry in dir.flatten() {
-        if !entry.file_name().to_string_lossy().starts_with(prefix) {
-            continue;
-        }
-        let Ok(meta) = entry.metadata() else {
-            continue;
-        };
-        let abandoned = meta.is_file()
+    remove_shm_files_where(prefix, |meta| {
+        meta.is_file()
             && meta.len() == 0
             && meta.permissions().mode() & 0o400 == 0
             && meta
                 .modified()
                 .ok()
                 .and_then(|m| m.elapsed().ok())
-                .is_some_and(|age| age >= after);
-        if abandoned && std::fs::remove_file(entry.path()).is_ok() {
-            removed += 1;
-        }
-    }
-    removed
+                .is_some_and(|age| age >= after)
+    })
 }
 
 /// Removes every file in `/dev/shm` whose name starts with `prefix`; only
 /// ever called with a whole namespace prefix that no live node holds.
 fn remove_shm_files_with_prefix(prefix: &str) -> usize {
+    remove_shm_files_where(prefix, |_| true)
+}
+
+/// Removes the files in `/dev/shm` whose name starts with `prefix` and
+/// whose metadata `remove` accepts; returns how many.
+fn remove_shm_files_where(prefix: &str, remove: impl Fn(&std::fs::Metadata) -> bool) -> usize {
     let Ok(dir) = std::fs::read_dir("/dev/shm") else {
         return 0;
     };
     let mut removed = 0;
     for entry in dir.flatten() {
         if entry.file_name().to_string_lossy().starts_with(prefix)
+            && entry.metadata().is_ok_and(|m| remove(&m))
             && std::fs::remove_file(entry.path()).is_ok()
         {
             removed += 1;

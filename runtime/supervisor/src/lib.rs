@@ -360,15 +360,19 @@ impl Group {
     /// What its windows measured.
     fn cost(&self, runs: &[TrainerRun]) -> GroupCost {
         let (windows, cycles, cpu_ns, peak) = self.load.measured;
+        // All its windows as one.
+        let whole = load::Window {
+            cycles,
+            missed: 0,
+            cpu_ns,
+            period_ns: self.period_ns,
+            length: Duration::ZERO,
+        };
         GroupCost {
             trainers: self.members.iter().map(|&m| runs[m].id.clone()).collect(),
             windows,
             cycles,
-            cpu_us_per_cycle: if cycles > 0 {
-                cpu_ns as f64 / cycles as f64 / 1000.0
-            } else {
-                0.0
-            },
+            cpu_us_per_cycle: whole.cpu_us_per_cycle(),
             peak_cpu_us_per_cycle: peak,
         }
     }
