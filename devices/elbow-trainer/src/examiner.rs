@@ -258,6 +258,14 @@ impl Examiner {
         2.0 * self.rest_s + self.repetitions as f64 * self.cycle_s()
     }
 
+    /// Time `t` (>= 0) into its stretch-and-return cycle, s: `t % cycle_s`,
+    /// which is exact, so `t` itself within the first cycle (the remainder
+    /// costs a software division the simulation does 9 times per period).
+    fn within_cycle(&self, t: f64) -> f64 {
+        let cycle = self.cycle_s();
+        if t < cycle { t } else { t % cycle }
+    }
+
     /// The phase at time `t`: `Some(true)` during a stretch (extension),
     /// `Some(false)` during a return (flexion), `None` at rest or holding.
     pub fn moving(&self, t: f64) -> Option<bool> {
@@ -265,7 +273,7 @@ impl Examiner {
         if t < 0.0 || t >= self.repetitions as f64 * self.cycle_s() {
             return None;
         }
-        let c = t % self.cycle_s();
+        let c = self.within_cycle(t);
         if c < self.stretch_s {
             Some(true)
         } else if c >= self.stretch_s + self.hold_s
@@ -284,7 +292,7 @@ impl Examiner {
         if t <= 0.0 || t >= self.repetitions as f64 * self.cycle_s() {
             return (self.start, 0.0, 0.0);
         }
-        let c = t % self.cycle_s();
+        let c = self.within_cycle(t);
         let (from, sign, s, dur) = if c < self.stretch_s {
             (self.start, 1.0, c / self.stretch_s, self.stretch_s)
         } else if c < self.stretch_s + self.hold_s {
@@ -303,9 +311,9 @@ impl Examiner {
         )
     }
 
-    /// Torque the examiner's arm applies (before its hand's inertia), N·m.
-    pub fn arm_torque(&self, t: f64, angle: f64, velocity: f64) -> f64 {
-        let (r, rv, _) = self.reference(t);
+    /// Torque the examiner's arm applies (before its hand's inertia) toward
+    /// the reference angle and velocity of [`Examiner::reference`], N·m.
+    pub fn arm_torque(&self, (r, rv): (f64, f64), angle: f64, velocity: f64) -> f64 {
         self.stiffness * (r - angle) + self.damping * (rv - velocity)
     }
 }

@@ -96,9 +96,22 @@ impl Plant {
         }
     }
 
-    /// Time derivatives of the mechanics under commanded geared torque `command`;
-    /// returns them with the operator's torque on the forearm.
-    fn derivatives(&self, t: f64, m: &Mechanics, command: f64) -> (Mechanics, f64, f64) {
+    /// Where the operator's hand aims at time `t`: the examiner's reference
+    /// angle and velocity (a blocked forearm aims nowhere).
+    fn aim(&self, t: f64) -> (f64, f64) {
+        match &self.operator {
+            Operator::Blocked { .. } => (0.0, 0.0),
+            Operator::Examiner(e) => {
+                let (r, rv, _) = e.reference(t);
+                (r, rv)
+            }
+        }
+    }
+
+    /// Time derivatives of the mechanics under commanded geared torque
+    /// `command`, the operator aiming at `aim` (see [`Plant::aim`]); returns
+    /// them with the operator's torque on the forearm.
+    fn derivatives(&self, aim: (f64, f64), m: &Mechanics, command: f64) -> (Mechanics, f64, f64) {
         let p = &self.p;
         let drive_rate = if p.current_tau > 0.0 {
             (command - m.drive_torque) / p.current_tau
@@ -118,7 +131,7 @@ impl Plant {
         let (forearm_acc, interaction) = match &self.operator {
             Operator::Blocked { .. } => (0.0, -spring),
             Operator::Examiner(e) => {
-                let arm = e.arm_torque(t, m.forearm_angle, m.forearm_velocity);
+                let arm = e.arm_torque(aim, m.forearm_angle, m.forearm_velocity);
                 let gravity = p.forearm_mass * G * p.com_distance * m.forearm_angle.cos();
                 let passive = spring - gravity - p.joint_damping * m.forearm_velocity
                     + self.stop_torque(m.forearm_angle, m.forearm_velocity);
@@ -150,23 +163,30 @@ impl Plant {
         let h = dt_s / SUBSTEPS as f64;
         let mut x: [f64; 5] = self.m.into();
         let mut t = self.t;
+        // The operator's aim depends on time alone: k2 and k3 share the
+        // midpoint's, k4 and the next sub-step's k1 the end's.
+        let mut aim = self.aim(t);
         {
-            let f =
-                |t: f64, x: [f64; 5]| self.derivatives(t, &Mechanics::from(x), command).0.into();
+            let f = |aim: (f64, f64), x: [f64; 5]| {
+                self.derivatives(aim, &Mechanics::from(x), command).0.into()
+            };
             for _ in 0..SUBSTEPS {
-                let k1: [f64; 5] = f(t, x);
-                let k2: [f64; 5] = f(t + h / 2.0, axpy(x, k1, h / 2.0));
-                let k3: [f64; 5] = f(t + h / 2.0, axpy(x, k2, h / 2.0));
-                let k4: [f64; 5] = f(t + h, axpy(x, k3, h));
+                let mid = self.aim(t + h / 2.0);
+                let end = self.aim(t + h);
+                let k1: [f64; 5] = f(aim, x);
+                let k2: [f64; 5] = f(mid, axpy(x, k1, h / 2.0));
+                let k3: [f64; 5] = f(mid, axpy(x, k2, h / 2.0));
+                let k4: [f64; 5] = f(end, axpy(x, k3, h));
                 for i in 0..5 {
                     x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
                 }
                 t += h;
+                aim = end;
             }
         }
         self.m = Mechanics::from(x);
         self.t = t;
-        let (_, interaction, acc) = self.derivatives(self.t, &self.m, command);
+        let (_, interaction, acc) = self.derivatives(aim, &self.m, command);
         self.interaction = interaction;
         self.forearm_acceleration = acc;
     }

@@ -290,6 +290,9 @@ struct LoopUnit {
     incoming: Option<DeviceState>,
     heartbeat_pub: tonus_ipc::Publisher<Heartbeat>,
     from_control: Receiver<Slot>,
+    /// Behaviours offered to any trainer of the host and not yet taken (the
+    /// loop looks at its trainers' offers only while some are).
+    offered: Arc<AtomicU64>,
     to_control: SyncSender<Event>,
     cycle: Arc<AtomicU64>,
     /// The control side is preparing a behaviour for this trainer.
@@ -312,10 +315,11 @@ impl LoopUnit {
     /// Takes a behaviour the control side offers; one the engine has no room
     /// for goes back as busy.
     fn take_offer(&mut self) {
-        if let Ok(slot) = self.from_control.try_recv()
-            && let Err(slot) = self.engine.offer(slot)
-        {
-            let _ = self.to_control.try_send(Event::Busy(slot));
+        if let Ok(slot) = self.from_control.try_recv() {
+            self.offered.fetch_sub(1, Ordering::AcqRel);
+            if let Err(slot) = self.engine.offer(slot) {
+                let _ = self.to_control.try_send(Event::Busy(slot));
+            }
         }
     }
 
@@ -347,8 +351,11 @@ impl LoopUnit {
     /// (every `decimation` states). `true`: a reference was computed (it
     /// goes out with the group's). In lockstep a state at or past a hold
     /// waits, unstepped, until the next swap is asked.
-    fn run_once(&mut self, index: usize, lockstep: bool) -> anyhow::Result<bool> {
-        self.take_offer();
+    /// `offers`: a behaviour is offered to some trainer of the host.
+    fn run_once(&mut self, index: usize, lockstep: bool, offers: bool) -> anyhow::Result<bool> {
+        if offers {
+            self.take_offer();
+        }
         let Some(state) = self.incoming.take() else {
             return Ok(false);
         };
@@ -450,8 +457,12 @@ impl GroupPorts {
             }
         })?;
         let mut stepped_now = 0u64;
+        // One look for the whole group at whether any behaviour is offered.
+        let offers = units
+            .first()
+            .is_some_and(|u| u.offered.load(Ordering::Acquire) != 0);
         for (i, (u, r)) in units.iter_mut().zip(self.out.iter_mut()).enumerate() {
-            if u.run_once(i, lockstep)? {
+            if u.run_once(i, lockstep, offers)? {
                 stepped = true;
                 priming |= u.last_state == Some(0);
                 *r = u.reference;
@@ -629,6 +640,7 @@ fn open_unit(
     base: &str,
     opts: &HostOptions,
     next_id: &Arc<AtomicU64>,
+    offered: &Arc<AtomicU64>,
 ) -> anyhow::Result<(LoopUnit, ControlStart, tonus_ipc::Node)> {
     let device = trainer.profile.device().clone();
     let limits = trainer.profile.limits();
@@ -683,6 +695,7 @@ fn open_unit(
         initial,
         initial_id: engine.active_id(),
         to_loop,
+        offered: Arc::clone(offered),
         from_loop,
         cycle: Arc::clone(&cycle),
         next_id: Arc::clone(next_id),
@@ -701,6 +714,7 @@ fn open_unit(
         incoming: None,
         heartbeat_pub: ns.publisher(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
         from_control,
+        offered: Arc::clone(offered),
         to_control,
         cycle,
         preparing,
@@ -742,13 +756,14 @@ pub fn run(
     }
     let group_ns = Namespace::trainer(base, &first.id)?;
     let next_id = Arc::new(AtomicU64::new(1));
+    let offered = Arc::new(AtomicU64::new(0));
     let mut units = Vec::with_capacity(trainers.len());
     let mut starts = Vec::with_capacity(trainers.len());
     let mut nodes = Vec::with_capacity(trainers.len());
     // The longest a trainer of the loop waits between two steps, ns.
     let mut step_interval_ns = 0u64;
     for trainer in trainers {
-        let (unit, start, node) = open_unit(session, trainer, base, opts, &next_id)?;
+        let (unit, start, node) = open_unit(session, trainer, base, opts, &next_id, &offered)?;
         step_interval_ns = step_interval_ns.max((unit.input.dt_s * 1e9).round() as u64);
         units.push(unit);
         starts.push(start);
@@ -1007,11 +1022,16 @@ struct Control {
     faults: u64,
     last_fault: String,
     status: HostStatus,
+    /// The instance the status's behaviour texts describe (they are made
+    /// anew only when the active behaviour changes).
+    status_of: Option<Option<u64>>,
     last_status: Instant,
     last_reload_check: Instant,
     stamp: Option<(u64, i64, u64)>,
     changed_stamp: Option<(u64, i64, u64)>,
     to_loop: SyncSender<Slot>,
+    /// Counted up before a behaviour goes to the loop (see `LoopUnit::offered`).
+    offered: Arc<AtomicU64>,
     from_loop: Receiver<Event>,
     cycle: Arc<AtomicU64>,
     next_id: Arc<AtomicU64>,
@@ -1028,6 +1048,8 @@ struct ControlStart {
     initial: Prepared,
     initial_id: Option<u64>,
     to_loop: SyncSender<Slot>,
+    /// Counted up before a behaviour goes to the loop (see `LoopUnit::offered`).
+    offered: Arc<AtomicU64>,
     from_loop: Receiver<Event>,
     cycle: Arc<AtomicU64>,
     next_id: Arc<AtomicU64>,
@@ -1043,6 +1065,7 @@ impl Control {
             initial,
             initial_id,
             to_loop,
+            offered,
             from_loop,
             cycle,
             next_id,
@@ -1086,11 +1109,13 @@ impl Control {
             faults: 0,
             last_fault: String::new(),
             status: HostStatus::default(),
+            status_of: None,
             last_status: Instant::now() - Duration::from_secs(1),
             last_reload_check: Instant::now(),
             stamp,
             changed_stamp: None,
             to_loop,
+            offered,
             from_loop,
             cycle,
             next_id,
@@ -1359,28 +1384,30 @@ impl Control {
     fn publish_status(&mut self) -> anyhow::Result<()> {
         if self.last_status.elapsed() >= Duration::from_millis(100) {
             self.status.seq += 1;
-            write_str(&mut self.status.behaviour, &display_name(&self.active));
+            if self.status_of != Some(self.active_id) {
+                self.status_of = Some(self.active_id);
+                write_str(&mut self.status.behaviour, &display_name(&self.active));
+                self.status.library_sha256 = self
+                    .active
+                    .library
+                    .as_ref()
+                    .map_or([0; 32], |l| *l.sha256());
+                let path = self
+                    .active
+                    .library
+                    .as_ref()
+                    .map(|l| l.path().display().to_string());
+                self.status.active = swap_request(
+                    path.as_deref().unwrap_or(&self.active.name),
+                    &self.active.entries,
+                    false,
+                )
+                .unwrap_or_default();
+            }
             self.status.instance = self.active_id.unwrap_or(0);
             self.status.swaps = self.swaps;
             self.status.faults = self.faults;
             write_str(&mut self.status.last_fault, &self.last_fault);
-            self.status.library_sha256 = self
-                .active
-                .library
-                .as_ref()
-                .map_or([0; 32], |l| *l.sha256());
-            let path = self
-                .active
-                .library
-                .as_ref()
-                .map(|l| l.path().display().to_string());
-            if let Ok(r) = swap_request(
-                path.as_deref().unwrap_or(&self.active.name),
-                &self.active.entries,
-                false,
-            ) {
-                self.status.active = r;
-            }
             self.status_pub.publish(&self.status)?;
             self.last_status = Instant::now();
         }
@@ -1516,9 +1543,13 @@ impl Control {
         };
         slot.start_cycle = start_cycle;
         let before = self.cycle.load(Ordering::SeqCst);
-        self.to_loop
-            .try_send(slot)
-            .map_err(|_| "the loop is not taking new behaviours".to_string())?;
+        // Counted before it is sent, so that the count is never below what
+        // the loop can find.
+        self.offered.fetch_add(1, Ordering::AcqRel);
+        if self.to_loop.try_send(slot).is_err() {
+            self.offered.fetch_sub(1, Ordering::AcqRel);
+            return Err("the loop is not taking new behaviours".to_string());
+        }
         Ok((
             id,
             Tracked {

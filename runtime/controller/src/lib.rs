@@ -295,7 +295,7 @@ impl Unit {
         command.behaviour_energy_j = *self.passivity.energy();
         command.added_damping = added_damping;
         self.cycles += 1;
-        let command = self.command;
+        let command = &self.command;
         // Preallocated: a full trace stops growing instead of allocating.
         if self.trace_path.is_some() && self.trace.len() < self.trace.capacity() {
             self.trace.push(TraceRow {
