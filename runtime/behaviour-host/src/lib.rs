@@ -11,6 +11,7 @@
 #![warn(missing_docs)]
 
 pub mod engine;
+mod mailbox;
 
 pub use tonus_roles::swap::{request_entries, swap_request};
 pub use tonus_roles::{EXIT_BLAME, HostReport, blamed};
@@ -293,7 +294,7 @@ struct LoopUnit {
     /// Behaviours offered to any trainer of the host and not yet taken (the
     /// loop looks at its trainers' offers only while some are).
     offered: Arc<AtomicU64>,
-    to_control: SyncSender<Event>,
+    to_control: mailbox::Sender<Event>,
     cycle: Arc<AtomicU64>,
     /// The control side is preparing a behaviour for this trainer.
     preparing: Arc<AtomicBool>,
@@ -318,7 +319,7 @@ impl LoopUnit {
         if let Ok(slot) = self.from_control.try_recv() {
             self.offered.fetch_sub(1, Ordering::AcqRel);
             if let Err(slot) = self.engine.offer(slot) {
-                let _ = self.to_control.try_send(Event::Busy(slot));
+                let _ = self.to_control.send(Event::Busy(slot));
             }
         }
     }
@@ -383,7 +384,7 @@ impl LoopUnit {
         let mut emit = |ev: Event| {
             // The control thread drains this; if it ever fell 256 events behind,
             // the event (and a retired instance in it) is dropped here.
-            let _ = to_control.try_send(ev);
+            let _ = to_control.send(ev);
         };
         let flags = self
             .engine
@@ -685,7 +686,7 @@ fn open_unit(
         engine.install(slot);
     }
     let (to_loop, from_control) = sync_channel::<Slot>(4);
-    let (to_control, from_loop) = sync_channel::<Event>(256);
+    let (to_control, from_loop) = mailbox::mailbox::<Event>(256);
     let cycle = Arc::new(AtomicU64::new(0));
     let preparing = Arc::new(AtomicBool::new(false));
     let hold_at = Arc::new(AtomicU64::new(opts.hold_at_cycle));
@@ -835,7 +836,7 @@ pub fn run(
                     let step_ns = now.saturating_sub(woke_ns);
                     let usage = engine::usage_since_wake();
                     for u in units.iter() {
-                        let _ = u.to_control.try_send(Event::Stalled {
+                        let _ = u.to_control.send(Event::Stalled {
                             cycle: u.last_state.unwrap_or(0),
                             gap_ns,
                             step_ns,
@@ -1010,11 +1011,10 @@ struct Control {
     status_pub: tonus_ipc::Publisher<HostStatus>,
     events: Events,
     driver_hb: tonus_ipc::Subscriber<Heartbeat>,
+    /// The driver's missed deadlines as its newest heartbeat read said
+    /// (read only when a swap is asked for or takes over: a read per poll,
+    /// 500 a second per trainer, was most of this thread's CPU in a group).
     driver_missed: u64,
-    /// When the driver's heartbeat was last read: it beats ten times a
-    /// second, and a read per poll (500 a second per trainer) was most of
-    /// this thread's CPU in a group.
-    driver_read: Instant,
     active: Tracked,
     active_id: Option<u64>,
     pending: Option<Pending>,
@@ -1032,7 +1032,7 @@ struct Control {
     to_loop: SyncSender<Slot>,
     /// Counted up before a behaviour goes to the loop (see `LoopUnit::offered`).
     offered: Arc<AtomicU64>,
-    from_loop: Receiver<Event>,
+    from_loop: mailbox::Receiver<Event>,
     cycle: Arc<AtomicU64>,
     next_id: Arc<AtomicU64>,
     preparing: Arc<AtomicBool>,
@@ -1050,7 +1050,7 @@ struct ControlStart {
     to_loop: SyncSender<Slot>,
     /// Counted up before a behaviour goes to the loop (see `LoopUnit::offered`).
     offered: Arc<AtomicU64>,
-    from_loop: Receiver<Event>,
+    from_loop: mailbox::Receiver<Event>,
     cycle: Arc<AtomicU64>,
     next_id: Arc<AtomicU64>,
     preparing: Arc<AtomicBool>,
@@ -1101,7 +1101,6 @@ impl Control {
             events,
             driver_hb,
             driver_missed: 0,
-            driver_read: Instant::now(),
             active,
             active_id: initial_id,
             pending: None,
@@ -1127,16 +1126,20 @@ impl Control {
         })
     }
 
+    /// The driver's missed deadlines, from its newest heartbeat (the value
+    /// read before when none came since, or the topic cannot be read: a
+    /// swap's report is no reason to stop serving swaps).
+    fn driver_missed(&mut self) -> u64 {
+        if let Ok(Some(h)) = self.driver_hb.latest() {
+            self.driver_missed = h.missed_deadlines;
+        }
+        self.driver_missed
+    }
+
     /// One pass: events from the loop, requests, a rebuilt file, the status.
     fn poll(&mut self) -> anyhow::Result<()> {
-        if self.driver_read.elapsed() >= Duration::from_millis(50) {
-            self.driver_read = Instant::now();
-            if let Some(h) = self.driver_hb.latest()? {
-                self.driver_missed = h.missed_deadlines;
-            }
-        }
         // Events from the loop.
-        while let Ok(event) = self.from_loop.try_recv() {
+        while let Some(event) = self.from_loop.try_recv() {
             self.on_event(event);
         }
         // Requests from `tonus swap`.
@@ -1203,7 +1206,8 @@ impl Control {
                         // on a busy machine).
                         r.requested_cycle = first_cycle.saturating_sub(1);
                         r.takeover_cycle = at;
-                        r.missed_deadlines = self.driver_missed.saturating_sub(p.missed_at_request);
+                        r.missed_deadlines =
+                            self.driver_missed().saturating_sub(p.missed_at_request);
                         r.max_effort_step = max_effort_step;
                         r.effort_step_bound = effort_step_bound;
                         r.instance = id;
@@ -1317,7 +1321,7 @@ impl Control {
                 self.pending = Some(Pending {
                     id,
                     request: Some(request),
-                    missed_at_request: self.driver_missed,
+                    missed_at_request: self.driver_missed(),
                     tracked,
                 });
             }
@@ -1362,7 +1366,7 @@ impl Control {
                                 self.pending = Some(Pending {
                                     id,
                                     request: None,
-                                    missed_at_request: self.driver_missed,
+                                    missed_at_request: self.driver_missed(),
                                     tracked,
                                 });
                             }
