@@ -853,10 +853,19 @@ fn group_too_heavy_for_its_period_is_told_overloaded_and_never_killed() {
             && told.contains("of its 50 us period"),
         "{told}"
     );
-    // Notices of the load, and nothing else, say so (a lockstep bench
-    // takes its figures whole beside them).
+    // Notices of the load (an overload, its end, no margin left, a starved
+    // role), and nothing else, say so (a lockstep bench takes its figures
+    // whole beside them). A first window may miss too few deadlines to be
+    // an overload and tell only that no margin is left.
     for i in &summary.incidents {
-        let notice = i.what.starts_with("overloaded") || i.what.starts_with("starved");
+        let notice = [
+            "overloaded",
+            "no longer overloaded",
+            "no margin left",
+            "starved",
+        ]
+        .iter()
+        .any(|p| i.what.starts_with(p));
         assert_eq!(i.load, notice, "{} {}: {}", i.trainer, i.role, i.what);
     }
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
