@@ -780,7 +780,7 @@ fn interrupted(child: std::process::Child) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", common::stderr(&out)))
 }
 
-/// A group too heavy for its period (16 trainers at 20 kHz, its three
+/// A group too heavy for its period (32 trainers at 20 kHz, its three
 /// processes pinned to one CPU: each cycle needs more than its 50 µs) runs
 /// slower than its clock and its behaviour host gets little of the CPU. It
 /// is told overloaded, with the numbers, and no role is killed for being
@@ -796,7 +796,7 @@ fn group_too_heavy_for_its_period_is_told_overloaded_and_never_killed() {
         "the profile's rate line"
     );
     let profile = sb.write("fast.toml", &profile);
-    let trainers: String = (0..16)
+    let trainers: String = (0..32)
         .map(|i| {
             format!(
                 "[[trainer]]\nid = \"t{i}\"\nprofile = \"{}\"\n[trainer.behaviour]\nname = \"lead-pipe\"\n\n",
@@ -807,7 +807,7 @@ fn group_too_heavy_for_its_period_is_told_overloaded_and_never_killed() {
     let session = sb.write(
         "heavy.toml",
         &format!(
-            "[session]\nname = \"heavy\"\nclock = \"realtime\"\nisolation = \"group\"\ngroup_size = 16\npin = true\n\n{trainers}"
+            "[session]\nname = \"heavy\"\nclock = \"realtime\"\nisolation = \"group\"\ngroup_size = 32\npin = true\n\n{trainers}"
         ),
     );
     let out = sb.run(&[
@@ -845,12 +845,34 @@ fn group_too_heavy_for_its_period_is_told_overloaded_and_never_killed() {
     );
     let told = said
         .iter()
-        .find(|s| s.contains("overloaded (the group of 16, t0 to t15)"))
+        .find(|s| s.contains("overloaded (the group of 32, t0 to t31)"))
         .unwrap_or_else(|| panic!("no overload told: {said:#?}"));
     assert!(
         told.contains("missed their deadline")
             && told.contains("us of CPU per cycle")
             && told.contains("of its 50 us period"),
+        "{told}"
+    );
+    // And the group size that would fit, from the numbers it gives: fewer
+    // than 32, at least one, and inside 70 % of the period at the CPU per
+    // trainer-cycle it measured.
+    let (per_trainer_us, fit) = told
+        .split_once("at ")
+        .and_then(|(_, rest)| rest.split_once(" us per trainer-cycle ("))
+        .and_then(|(per, rest)| {
+            let rest = rest.split_once("about ")?.1;
+            let fit = rest
+                .split_once(" trainers fit a group here (group_size = ")?
+                .0;
+            Some((per.parse::<f64>().ok()?, fit.parse::<usize>().ok()?))
+        })
+        .unwrap_or_else(|| panic!("no group size that fits: {told}"));
+    assert!((1..32).contains(&fit), "{told}");
+    // (The figure is told to 0.01 us.)
+    let slack = 0.005 * (fit + 1) as f64;
+    assert!(fit as f64 * per_trainer_us <= 0.7 * 50.0 + slack, "{told}");
+    assert!(
+        (fit + 1) as f64 * per_trainer_us > 0.7 * 50.0 - slack,
         "{told}"
     );
     // Notices of the load (an overload, its end, no margin left, a starved

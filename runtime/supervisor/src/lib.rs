@@ -1862,21 +1862,25 @@ fn judge_load(
         m.3.max(window.cpu_us_per_cycle()),
     );
     let who = group_words(group, runs);
+    let advice = || window.advice(group.members.len());
     let (what, action) = match load::judge(&mut group.load.told, &window, group.load.margin_told) {
         load::Tell::Nothing => return,
         load::Tell::Overloaded => (
             format!("overloaded{who}: {}", window.describe()),
-            "running on, every output under its watchdog; run fewer trainers per group (group_size) or on this host",
+            format!("running on, every output under its watchdog; {}", advice()),
         ),
         load::Tell::Recovered => (
             format!("no longer overloaded{who}: {}", window.describe()),
-            "running on",
+            "running on".to_string(),
         ),
         load::Tell::NoMargin => {
             group.load.margin_told = true;
             (
                 format!("no margin left{who}: {}", window.describe()),
-                "running on; a stall of the machine will cost deadlines: run fewer trainers per group (group_size) or on this host",
+                format!(
+                    "running on; a stall of the machine will cost deadlines: {}",
+                    advice()
+                ),
             )
         }
     };

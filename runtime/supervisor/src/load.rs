@@ -193,6 +193,36 @@ impl Window {
         behind && self.cpu_share() > CPU_SHARE
     }
 
+    /// How many trainers a group of this host would keep inside
+    /// [`CPU_SHARE`] of the period, at this window's CPU per trainer-cycle
+    /// (a group of `trainers`): about, since the group's own wake-ups are
+    /// in that figure, and a smaller group pays them from fewer trainers.
+    pub fn fitting_group_size(&self, trainers: usize) -> usize {
+        let per_trainer_us = self.cpu_us_per_cycle() / trainers.max(1) as f64;
+        if per_trainer_us <= 0.0 {
+            return trainers;
+        }
+        let period_us = self.period_ns as f64 / 1000.0;
+        (CPU_SHARE * period_us / per_trainer_us).floor() as usize
+    }
+
+    /// What to do about a group of `trainers` this heavy, with the
+    /// numbers: the group size that would fit, or that a trainer alone
+    /// does not.
+    pub fn advice(&self, trainers: usize) -> String {
+        let per_trainer_us = self.cpu_us_per_cycle() / trainers.max(1) as f64;
+        let period_us = self.period_ns as f64 / 1000.0;
+        match self.fitting_group_size(trainers) {
+            0 => format!(
+                "a trainer alone needs {per_trainer_us:.0} us of its {period_us:.0} us period here: run it on a faster host or at a lower rate"
+            ),
+            fit if fit < trainers => format!(
+                "at {per_trainer_us:.2} us per trainer-cycle (its share of the group's wake-ups included), about {fit} trainers fit a group here (group_size = {fit}; fewer where the wake-ups are most of it), or run fewer on this host"
+            ),
+            _ => "run fewer trainers per group (group_size) or on this host".to_string(),
+        }
+    }
+
     /// The numbers, in a sentence.
     pub fn describe(&self) -> String {
         format!(
@@ -266,6 +296,38 @@ mod tests {
 
     fn ms(n: u64) -> Duration {
         Duration::from_millis(n)
+    }
+
+    /// A group of 64 that used 877 us of its 1000 us period per cycle:
+    /// 13.7 us per trainer-cycle, of which 700 us hold 51.
+    #[test]
+    fn a_heavy_group_is_told_the_group_size_that_would_fit() {
+        let w = |cpu_us: u64| Window {
+            cycles: 1000,
+            missed: 0,
+            cpu_ns: cpu_us * 1000 * 1000,
+            period_ns: 1_000_000,
+            length: Duration::from_secs(1),
+        };
+        assert_eq!(w(877).fitting_group_size(64), 51);
+        assert!(
+            w(877)
+                .advice(64)
+                .starts_with("at 13.70 us per trainer-cycle (its share of the group's wake-ups included), about 51 trainers fit a group here (group_size = 51;"),
+            "{}",
+            w(877).advice(64)
+        );
+        // A trainer alone over 70 % of its period: no group size fits.
+        assert_eq!(w(800).fitting_group_size(1), 0);
+        assert!(
+            w(800)
+                .advice(1)
+                .starts_with("a trainer alone needs 800 us of its 1000 us period")
+        );
+        // A light group fits whole.
+        assert_eq!(w(350).fitting_group_size(16), 32);
+        assert!(w(350).advice(16).starts_with("run fewer"));
+        assert_eq!(w(0).fitting_group_size(16), 16);
     }
 
     #[test]
