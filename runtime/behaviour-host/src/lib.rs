@@ -1042,6 +1042,20 @@ struct Control {
     plugins: Plugins,
 }
 
+/// Answers a swap request; an answer that cannot be sent is said on the
+/// host's standard error (the supervisor's log), since its asker will wait
+/// in vain: the host serves on.
+fn answer(request: &ActiveRequest<SwapRequest, SwapResponse>, response: SwapResponse) {
+    if let Err(e) = respond(request, response) {
+        let status = SwapStatus::from_u32(response.status).map_or("unknown", SwapStatus::name);
+        eprintln!(
+            "behaviour host: the answer \"{status}: {}\" to a swap request for \"{}\" could not be sent: {e}",
+            read_str(&response.message),
+            read_str(&request.payload().behaviour)
+        );
+    }
+}
+
 /// What the control side of a trainer starts from.
 struct ControlStart {
     ns: Namespace,
@@ -1170,7 +1184,7 @@ impl Control {
                 if let Some(p) = self.pending.take_if(|p| p.id == slot.id)
                     && let Some(req) = &p.request
                 {
-                    let _ = respond(
+                    answer(
                         req,
                         response(SwapStatus::Refused, "a swap is already in progress"),
                     );
@@ -1211,7 +1225,7 @@ impl Control {
                         r.max_effort_step = max_effort_step;
                         r.effort_step_bound = effort_step_bound;
                         r.instance = id;
-                        let _ = respond(req, r);
+                        answer(req, r);
                     }
                     self.stamp = p
                         .tracked
@@ -1238,7 +1252,7 @@ impl Control {
                         &message,
                     );
                     if let Some(req) = &p.request {
-                        let _ = respond(req, response(SwapStatus::Failed, &message));
+                        answer(req, response(SwapStatus::Failed, &message));
                     }
                 }
             }
@@ -1283,7 +1297,7 @@ impl Control {
         // follows).
         if self.pending.is_some() {
             self.hold_at.store(0, Ordering::SeqCst);
-            let _ = respond(
+            answer(
                 &request,
                 response(SwapStatus::Refused, "a swap is already in progress"),
             );
@@ -1294,7 +1308,7 @@ impl Control {
                 Some(l) => (l.path().display().to_string(), self.active.entries.clone()),
                 None => {
                     self.hold_at.store(0, Ordering::SeqCst);
-                    let _ = respond(
+                    answer(
                         &request,
                         response(
                             SwapStatus::Refused,
@@ -1312,7 +1326,7 @@ impl Control {
                 let mut r = response(SwapStatus::Accepted, &format!("{name} loaded; in shadow"));
                 r.requested_cycle = before;
                 r.instance = id;
-                let _ = respond(&request, r);
+                answer(&request, r);
                 // After the behaviour went to the loop: a held loop
                 // takes it before it steps on.
                 self.hold_at.store(asked.hold_at_cycle, Ordering::SeqCst);
@@ -1335,7 +1349,7 @@ impl Control {
                 let at = self.cycle.load(Ordering::SeqCst);
                 self.events
                     .emit(HostEventKind::SwapFailed, at, 0, &asked, &message);
-                let _ = respond(&request, response(SwapStatus::Refused, &message));
+                answer(&request, response(SwapStatus::Refused, &message));
             }
         }
     }
@@ -1423,7 +1437,7 @@ impl Control {
         if let Some(p) = self.pending.take()
             && let Some(req) = &p.request
         {
-            let _ = respond(
+            answer(
                 req,
                 response(
                     SwapStatus::Failed,

@@ -23,12 +23,7 @@ impl Outcome {
     pub fn json(&self) -> serde_json::Value {
         let l = &self.last;
         serde_json::json!({
-            "status": match self.status() {
-                Some(SwapStatus::TookOver) => "took-over",
-                Some(SwapStatus::Refused) => "refused",
-                Some(SwapStatus::Failed) => "failed",
-                _ => "unknown",
-            },
+            "status": self.status().map_or("unknown", SwapStatus::name),
             "message": read_str(&l.message),
             "requested_cycle": l.requested_cycle,
             "takeover_cycle": l.takeover_cycle,

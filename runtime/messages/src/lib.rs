@@ -540,6 +540,16 @@ impl SwapStatus {
             _ => None,
         }
     }
+
+    /// Its name as `tonus swap --json` prints it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Accepted => "accepted",
+            Self::Refused => "refused",
+            Self::TookOver => "took-over",
+            Self::Failed => "failed",
+        }
+    }
 }
 
 /// One answer to a [`SwapRequest`].
