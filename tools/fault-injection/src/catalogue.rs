@@ -174,7 +174,7 @@ impl Fault {
             Fault::ControllerStall => (
                 WATCHDOG_CYCLES,
                 "cycles",
-                "driver output off, then resumed by the driver with the same controller",
+                "driver output off, then back with the same controller: resumed by the driver, or re-enabled once its resume budget is spent",
             ),
             Fault::DriverKill => (
                 50.0,

@@ -1332,13 +1332,12 @@ fn analyse(
                 | Chaos::PluginHang
                 | Chaos::EStopDuringCatch => None,
             };
-            // The stall must come back by the driver's own resume.
+            // The stall must come back as the policy says: by the
+            // driver's own resume, with the same controller.
             let resumed = f.chaos != Chaos::ControllerStall
-                || d.off_intervals.iter().any(|x| {
-                    within(x.start_cycle)
-                        && x.way_back == Some(WayBack::Resumed)
-                        && x.controller_restarted == Some(false)
-                });
+                || d.off_intervals
+                    .iter()
+                    .any(|x| within(x.start_cycle) && stall_back_by_policy(x));
             f.holds = f.note.is_empty()
                 && resumed
                 && f.recovered_cycle.is_some()
@@ -1358,6 +1357,20 @@ fn analyse(
         incidents: summary.incidents.clone(),
         verdict,
     })
+}
+
+/// A controller stall's off interval came back as the policy says: the
+/// same controller, the driver's own resume, or, once the resume budget was
+/// spent (the machine's own stalls may have spent it first: a kernel
+/// without preemption holds a real-time loop 6-9 ms now and then), the
+/// re-enable that follows.
+fn stall_back_by_policy(x: &OffInterval) -> bool {
+    x.controller_restarted == Some(false)
+        && match x.way_back {
+            Some(WayBack::Resumed) => true,
+            Some(WayBack::ReEnabled) => x.resume_budget_spent,
+            None => false,
+        }
 }
 
 /// An off interval's cause as the driver's report names it.
@@ -1596,6 +1609,22 @@ fn print_incarnation(role: &str, i: &Incarnation) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_stall_is_back_by_its_resume_or_by_re_enable_once_the_budget_is_spent() {
+        let x = |restarted: &str, way_back: &str, spent: bool| {
+            let text = format!(
+                r#"{{"start_cycle": 10, "cycles": 590, "cause": "watchdog", "controller_restarted": {restarted}, "stall_ms": 40.0, "way_back": {way_back}, "resume_budget_spent": {spent}}}"#
+            );
+            stall_back_by_policy(&serde_json::from_str(&text).expect("an off interval"))
+        };
+        assert!(x("false", r#""resumed""#, false));
+        assert!(x("false", r#""re-enabled""#, true));
+        assert!(!x("false", r#""re-enabled""#, false));
+        assert!(!x("true", r#""resumed""#, false));
+        assert!(!x("true", r#""re-enabled""#, true));
+        assert!(!x("false", "null", true));
+    }
 
     #[test]
     fn runs_are_maximal_and_a_gap_in_the_sequence_ends_one() {
