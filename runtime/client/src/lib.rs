@@ -416,7 +416,7 @@ impl Session {
             empty => empty.insert(t.ns.client(&t.node, topics::CONTROL_BEHAVIOUR)?),
         };
         let started = Instant::now();
-        let pending = client.send(req).context("sending the swap request")?;
+        let mut pending = None;
         let mut answered = false;
         loop {
             if tonus_ipc::signals::stop_requested() {
@@ -424,11 +424,27 @@ impl Session {
             }
             if started.elapsed() > timeout {
                 bail!(
-                    "no {} from trainer {id} within {timeout:?}",
-                    if answered { "takeover" } else { "answer" }
+                    "{} from trainer {id} within {timeout:?}",
+                    match (&pending, answered) {
+                        (None, _) => "no behaviour host took the swap request",
+                        (Some(_), false) => "no answer",
+                        (Some(_), true) => "no takeover",
+                    }
                 );
             }
-            match next_response(&pending)? {
+            // A request that reached no behaviour host (its server not
+            // connected yet, as while a host restarts or still opens its
+            // trainers' services, or no longer) is with nobody: sent again.
+            let Some(p) = &pending else {
+                pending = client
+                    .send_to_a_server(req)
+                    .context("sending the swap request")?;
+                if pending.is_none() {
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                continue;
+            };
+            match next_response(p)? {
                 Some(r) => {
                     answered = true;
                     if SwapStatus::from_u32(r.status) != Some(SwapStatus::Accepted) {

@@ -933,6 +933,17 @@ where
     pub fn send(&self, request: Req) -> Result<PendingResponse<Req, Resp>, Error> {
         port_operation(|| self.port.send_copy(request)).map_err(|e| Error::new("send request", e))
     }
+
+    /// Sends `request` to the servers connected now; `None` when it reached
+    /// none (none yet, or none any more): nobody has it, and it may be sent
+    /// again without being served twice.
+    pub fn send_to_a_server(
+        &self,
+        request: Req,
+    ) -> Result<Option<PendingResponse<Req, Resp>>, Error> {
+        let pending = self.send(request)?;
+        Ok((pending.number_of_server_connections() > 0).then_some(pending))
+    }
 }
 
 /// The next response to `pending`, if one has arrived.
@@ -951,6 +962,42 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A request sent before any server is there reaches nobody, and says
+    /// so; sent again once one is, it reaches that server once.
+    #[test]
+    fn a_request_that_reached_no_server_says_so_and_is_served_once_sent_again() {
+        /// Removes the namespace's files last, a failed check's too.
+        struct Leftovers(Namespace);
+        impl Drop for Leftovers {
+            fn drop(&mut self) {
+                self.0.remove_leftovers();
+            }
+        }
+        let prefix = format!("tonus_test_noserver_{}_", std::process::id());
+        let ns = Namespace::with_prefix(&prefix).expect("namespace");
+        let _leftovers = Leftovers(ns.clone());
+        let node = ns.node("asker").expect("node");
+        let client = ns.client(&node, topics::CONTROL_BEHAVIOUR).expect("client");
+        let request = tonus_messages::SwapRequest::default();
+        assert!(client.send_to_a_server(request).expect("send").is_none());
+        let host = ns.node("host").expect("node");
+        let server = ns.server(&host, topics::CONTROL_BEHAVIOUR).expect("server");
+        let pending = client
+            .send_to_a_server(request)
+            .expect("send")
+            .expect("a server is connected now");
+        let mut served = 0;
+        for _ in 0..100 {
+            while let Some(active) = server.receive().expect("receive") {
+                served += 1;
+                respond(&active, tonus_messages::SwapResponse::default()).expect("respond");
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        assert_eq!(served, 1, "the request that reached nobody is not served");
+        assert!(next_response(&pending).expect("receive").is_some());
+    }
 
     /// A dead node's service whose shared memory its creator never sized:
     /// iceoryx2 waits for it without end when it removes the node. The
