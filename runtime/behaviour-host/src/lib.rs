@@ -19,7 +19,6 @@ pub use tonus_roles::{EXIT_BLAME, HostReport, blamed};
 use engine::{Engine, EngineConfig, Event, Slot};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::time::{Duration, Instant};
 use tonus_config::Clock;
 pub use tonus_device::joint_map;
@@ -290,10 +289,9 @@ struct LoopUnit {
     /// Its slot of the group's newest states, not yet looked at.
     incoming: Option<DeviceState>,
     heartbeat_pub: tonus_ipc::Publisher<Heartbeat>,
-    from_control: Receiver<Slot>,
-    /// Behaviours offered to any trainer of the host and not yet taken (the
-    /// loop looks at its trainers' offers only while some are).
-    offered: Arc<AtomicU64>,
+    /// Behaviours offered to this trainer; its count is the host's (the
+    /// loop looks at its trainers' offers only while one is in flight).
+    from_control: mailbox::Receiver<Slot>,
     to_control: mailbox::Sender<Event>,
     cycle: Arc<AtomicU64>,
     /// The control side is preparing a behaviour for this trainer.
@@ -316,11 +314,10 @@ impl LoopUnit {
     /// Takes a behaviour the control side offers; one the engine has no room
     /// for goes back as busy.
     fn take_offer(&mut self) {
-        if let Ok(slot) = self.from_control.try_recv() {
-            self.offered.fetch_sub(1, Ordering::AcqRel);
-            if let Err(slot) = self.engine.offer(slot) {
-                let _ = self.to_control.send(Event::Busy(slot));
-            }
+        if let Some(slot) = self.from_control.try_recv()
+            && let Err(slot) = self.engine.offer(slot)
+        {
+            let _ = self.to_control.send(Event::Busy(slot));
         }
     }
 
@@ -461,7 +458,7 @@ impl GroupPorts {
         // One look for the whole group at whether any behaviour is offered.
         let offers = units
             .first()
-            .is_some_and(|u| u.offered.load(Ordering::Acquire) != 0);
+            .is_some_and(|u| u.from_control.anything_sent());
         for (i, (u, r)) in units.iter_mut().zip(self.out.iter_mut()).enumerate() {
             if u.run_once(i, lockstep, offers)? {
                 stepped = true;
@@ -685,7 +682,7 @@ fn open_unit(
     {
         engine.install(slot);
     }
-    let (to_loop, from_control) = sync_channel::<Slot>(4);
+    let (to_loop, from_control) = mailbox::shared::<Slot>(4, offered);
     let (to_control, from_loop) = mailbox::mailbox::<Event>(256);
     let cycle = Arc::new(AtomicU64::new(0));
     let preparing = Arc::new(AtomicBool::new(false));
@@ -696,7 +693,6 @@ fn open_unit(
         initial,
         initial_id: engine.active_id(),
         to_loop,
-        offered: Arc::clone(offered),
         from_loop,
         cycle: Arc::clone(&cycle),
         next_id: Arc::clone(next_id),
@@ -715,7 +711,6 @@ fn open_unit(
         incoming: None,
         heartbeat_pub: ns.publisher(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
         from_control,
-        offered: Arc::clone(offered),
         to_control,
         cycle,
         preparing,
@@ -757,6 +752,7 @@ pub fn run(
     }
     let group_ns = Namespace::trainer(base, &first.id)?;
     let next_id = Arc::new(AtomicU64::new(1));
+    // The count of behaviours in flight to the loop, shared by its trainers.
     let offered = Arc::new(AtomicU64::new(0));
     let mut units = Vec::with_capacity(trainers.len());
     let mut starts = Vec::with_capacity(trainers.len());
@@ -1029,9 +1025,7 @@ struct Control {
     last_reload_check: Instant,
     stamp: Option<(u64, i64, u64)>,
     changed_stamp: Option<(u64, i64, u64)>,
-    to_loop: SyncSender<Slot>,
-    /// Counted up before a behaviour goes to the loop (see `LoopUnit::offered`).
-    offered: Arc<AtomicU64>,
+    to_loop: mailbox::Sender<Slot>,
     from_loop: mailbox::Receiver<Event>,
     cycle: Arc<AtomicU64>,
     next_id: Arc<AtomicU64>,
@@ -1061,9 +1055,7 @@ struct ControlStart {
     ns: Namespace,
     initial: Prepared,
     initial_id: Option<u64>,
-    to_loop: SyncSender<Slot>,
-    /// Counted up before a behaviour goes to the loop (see `LoopUnit::offered`).
-    offered: Arc<AtomicU64>,
+    to_loop: mailbox::Sender<Slot>,
     from_loop: mailbox::Receiver<Event>,
     cycle: Arc<AtomicU64>,
     next_id: Arc<AtomicU64>,
@@ -1079,7 +1071,6 @@ impl Control {
             initial,
             initial_id,
             to_loop,
-            offered,
             from_loop,
             cycle,
             next_id,
@@ -1128,7 +1119,6 @@ impl Control {
             stamp,
             changed_stamp: None,
             to_loop,
-            offered,
             from_loop,
             cycle,
             next_id,
@@ -1561,13 +1551,9 @@ impl Control {
         };
         slot.start_cycle = start_cycle;
         let before = self.cycle.load(Ordering::SeqCst);
-        // Counted before it is sent, so that the count is never below what
-        // the loop can find.
-        self.offered.fetch_add(1, Ordering::AcqRel);
-        if self.to_loop.try_send(slot).is_err() {
-            self.offered.fetch_sub(1, Ordering::AcqRel);
-            return Err("the loop is not taking new behaviours".to_string());
-        }
+        self.to_loop
+            .send(slot)
+            .map_err(|_| "the loop is not taking new behaviours".to_string())?;
         Ok((
             id,
             Tracked {

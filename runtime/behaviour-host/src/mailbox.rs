@@ -1,67 +1,81 @@
 //! A bounded channel between the host's loop and its control thread that
-//! its receiver can look at for nothing: a count of what was sent, read
-//! before the channel. Both directions are rare (a behaviour offered, a
+//! its receiver can look at for nothing: a count of the values in flight,
+//! read before the channel. Both directions are rare (a behaviour offered, a
 //! swap's event), and each side looks every pass: in a group of 64 the
 //! control thread's receives from the loop were a fifth of its work, the
-//! loop's from the control thread one per trainer and cycle.
+//! loop's from the control thread one per trainer and cycle. Mailboxes may
+//! share their count ([`shared`]): the loop then looks once per group-cycle
+//! whether any of its trainers was offered a behaviour.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, SyncSender};
 
-/// A mailbox of `capacity` values: its sending and its receiving side.
+/// A mailbox of `capacity` values with a count of its own.
 pub fn mailbox<T>(capacity: usize) -> (Sender<T>, Receiver<T>) {
+    shared(capacity, &Arc::new(AtomicU64::new(0)))
+}
+
+/// A mailbox of `capacity` values counted in `in_flight`, with every other
+/// mailbox that shares it.
+pub fn shared<T>(capacity: usize, in_flight: &Arc<AtomicU64>) -> (Sender<T>, Receiver<T>) {
     let (tx, rx) = mpsc::sync_channel(capacity);
-    let sent = Arc::new(AtomicU64::new(0));
     (
         Sender {
             tx,
-            sent: Arc::clone(&sent),
+            in_flight: Arc::clone(in_flight),
         },
-        Receiver { rx, sent, taken: 0 },
+        Receiver {
+            rx,
+            in_flight: Arc::clone(in_flight),
+        },
     )
 }
 
 /// The sending side.
 pub struct Sender<T> {
     tx: SyncSender<T>,
-    /// Values in the channel and counted: each counted after it went in.
-    sent: Arc<AtomicU64>,
+    /// Values in the mailboxes of this count, or about to be: counted up
+    /// before a value goes in, down after it came out (or did not go in),
+    /// so never below what a receiver can find.
+    in_flight: Arc<AtomicU64>,
 }
 
 impl<T> Sender<T> {
     /// Sends `value`, or gives it back when the mailbox is full (or its
     /// receiver gone). Never blocks.
     pub fn send(&self, value: T) -> Result<(), T> {
-        match self.tx.try_send(value) {
-            Ok(()) => {
-                self.sent.fetch_add(1, Ordering::Release);
-                Ok(())
+        self.in_flight.fetch_add(1, Ordering::AcqRel);
+        self.tx.try_send(value).map_err(|e| {
+            self.in_flight.fetch_sub(1, Ordering::AcqRel);
+            match e {
+                mpsc::TrySendError::Full(v) | mpsc::TrySendError::Disconnected(v) => v,
             }
-            Err(mpsc::TrySendError::Full(v) | mpsc::TrySendError::Disconnected(v)) => Err(v),
-        }
+        })
     }
 }
 
 /// The receiving side.
 pub struct Receiver<T> {
     rx: mpsc::Receiver<T>,
-    sent: Arc<AtomicU64>,
-    /// Values received: never more than were counted as sent, since a value
-    /// is counted only once it is in the channel, and the channel hands out
-    /// the oldest first.
-    taken: u64,
+    in_flight: Arc<AtomicU64>,
 }
 
 impl<T> Receiver<T> {
-    /// The oldest value sent and counted, if any; looks at the channel only
-    /// when the count says one is there.
+    /// Something is in flight in a mailbox of this count (this one's or
+    /// another's that shares it).
+    pub fn anything_sent(&self) -> bool {
+        self.in_flight.load(Ordering::Acquire) != 0
+    }
+
+    /// The oldest value sent, if any; looks at the channel only when the
+    /// count says something is in flight.
     pub fn try_recv(&mut self) -> Option<T> {
-        if self.sent.load(Ordering::Acquire) == self.taken {
+        if !self.anything_sent() {
             return None;
         }
         let value = self.rx.try_recv().ok()?;
-        self.taken += 1;
+        self.in_flight.fetch_sub(1, Ordering::AcqRel);
         Some(value)
     }
 }
@@ -82,6 +96,23 @@ mod tests {
         assert_eq!(rx.try_recv(), Some(2));
         assert_eq!(rx.try_recv(), Some(4));
         assert_eq!(rx.try_recv(), None);
+        assert!(!rx.anything_sent());
+    }
+
+    #[test]
+    fn mailboxes_sharing_a_count_each_receive_their_own() {
+        let count = Arc::new(AtomicU64::new(0));
+        let (tx_a, mut rx_a) = shared::<u32>(2, &count);
+        let (tx_b, mut rx_b) = shared::<u32>(2, &count);
+        assert!(!rx_a.anything_sent());
+        assert_eq!(tx_b.send(7), Ok(()));
+        assert!(rx_a.anything_sent());
+        assert_eq!(rx_a.try_recv(), None);
+        assert_eq!(rx_b.try_recv(), Some(7));
+        assert!(!rx_a.anything_sent());
+        assert_eq!(tx_a.send(1), Ok(()));
+        assert_eq!(rx_a.try_recv(), Some(1));
+        assert_eq!(count.load(Ordering::Acquire), 0);
     }
 
     #[test]

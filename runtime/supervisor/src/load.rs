@@ -198,20 +198,28 @@ impl Window {
     /// (a group of `trainers`): about, since the group's own wake-ups are
     /// in that figure, and a smaller group pays them from fewer trainers.
     pub fn fitting_group_size(&self, trainers: usize) -> usize {
-        let per_trainer_us = self.cpu_us_per_cycle() / trainers.max(1) as f64;
+        let per_trainer_us = self.per_trainer_us(trainers);
         if per_trainer_us <= 0.0 {
             return trainers;
         }
-        let period_us = self.period_ns as f64 / 1000.0;
-        (CPU_SHARE * period_us / per_trainer_us).floor() as usize
+        (CPU_SHARE * self.period_us() / per_trainer_us).floor() as usize
+    }
+
+    /// CPU per cycle of each of a group's `trainers`, µs.
+    fn per_trainer_us(&self, trainers: usize) -> f64 {
+        self.cpu_us_per_cycle() / trainers.max(1) as f64
+    }
+
+    /// The period, µs.
+    fn period_us(&self) -> f64 {
+        self.period_ns as f64 / 1000.0
     }
 
     /// What to do about a group of `trainers` this heavy, with the
     /// numbers: the group size that would fit, or that a trainer alone
     /// does not.
     pub fn advice(&self, trainers: usize) -> String {
-        let per_trainer_us = self.cpu_us_per_cycle() / trainers.max(1) as f64;
-        let period_us = self.period_ns as f64 / 1000.0;
+        let (per_trainer_us, period_us) = (self.per_trainer_us(trainers), self.period_us());
         match self.fitting_group_size(trainers) {
             0 => format!(
                 "a trainer alone needs {per_trainer_us:.0} us of its {period_us:.0} us period here: run it on a faster host or at a lower rate"
@@ -233,7 +241,7 @@ impl Window {
             self.cycles,
             self.cpu_us_per_cycle(),
             100.0 * self.cpu_share(),
-            self.period_ns as f64 / 1000.0
+            self.period_us()
         )
     }
 }
