@@ -239,3 +239,132 @@ fn each_trainer_of_a_group_is_recorded_whole_from_its_slot() {
     assert_eq!(g.len(), a.len());
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
+
+/// A session of groups without a `group_size` is sized by the host: 20
+/// trainers at 10 kHz, where a default group of 16 needs more than 70 % of
+/// the 100 us period. The host measures a trainer alone and a group of 16
+/// side by side, and the size it chooses is the largest whose group-cycle,
+/// at the costs it measured, keeps 70 % of the period; the drivers serve
+/// groups of that size, and what the groups then cost is what the
+/// measurement foretold (within a factor of two: a busy host's figures
+/// move by that much from second to second).
+#[test]
+fn groups_without_a_size_are_sized_by_the_host_to_keep_a_margin() {
+    let sb = Sandbox::new("gfit");
+    let profile = std::fs::read_to_string(elbow_profile())
+        .unwrap()
+        .replace("rate_hz = 1000 ", "rate_hz = 10000 ");
+    assert!(
+        profile.contains("rate_hz = 10000 "),
+        "the profile's rate line"
+    );
+    let profile = sb.write("fast.toml", &profile);
+    let trainers: String = (0..20)
+        .map(|i| {
+            format!(
+                "[[trainer]]\nid = \"t{i}\"\nprofile = \"{}\"\n[trainer.behaviour]\nname = \"lead-pipe\"\n\n",
+                profile.display()
+            )
+        })
+        .collect();
+    let session = sb.write(
+        "fit.toml",
+        &format!(
+            "[session]\nname = \"fit\"\nclock = \"realtime\"\nisolation = \"group\"\n\n{trainers}"
+        ),
+    );
+    let out = sb.run(&[
+        "run",
+        session.to_str().unwrap(),
+        "--duration",
+        "2",
+        "--json",
+    ]);
+    let err = common::stderr(&out);
+    let summary = json(&out);
+    assert!(
+        err.contains("sizing the groups: 17 trainers measured for 2.5 s"),
+        "{err}"
+    );
+    let sizing = &summary["sizing"];
+    let f = |key: &str| {
+        sizing[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{key}: {sizing}"))
+    };
+    let ids =
+        |from: usize, to: usize| -> Vec<String> { (from..to).map(|i| format!("t{i}")).collect() };
+    let measured_on: Vec<String> = serde_json::from_value(sizing["measured_on"].clone()).unwrap();
+    assert_eq!(measured_on, ids(0, 17), "{sizing}");
+    // The two figures are what the two groups measured: one alone costs
+    // fixed + per trainer, sixteen fixed + 16 per trainer.
+    let (fixed, per, alone, group) = (
+        f("fixed_us_per_cycle"),
+        f("per_trainer_us_per_cycle"),
+        f("alone_us_per_cycle"),
+        f("group_us_per_cycle"),
+    );
+    assert!(per > 0.0 && fixed > 0.0, "{sizing}");
+    assert!((fixed + per - alone).abs() < 1e-6 * alone, "{sizing}");
+    assert!(
+        (fixed + 16.0 * per - group).abs() < 1e-6 * group,
+        "{sizing}"
+    );
+    assert_eq!(f("period_us"), 100.0);
+    // The largest size inside 70 us, at most the default 16; when a trainer
+    // alone needs more, the default stays and the session is told.
+    let size = sizing["group_size"].as_u64().unwrap() as usize;
+    let need = |n: usize| fixed + n as f64 * per;
+    let short = sizing["short"].as_str();
+    if need(1) > 70.0 {
+        assert_eq!(size, 16, "{sizing}");
+        assert!(
+            short.is_some_and(|s| s.starts_with("a trainer alone needs")),
+            "{sizing}"
+        );
+    } else {
+        assert!((1..=16).contains(&size), "{sizing}");
+        assert!(need(size) <= 70.0, "{sizing}");
+        assert!(size == 16 || need(size + 1) > 70.0, "{sizing}");
+    }
+    // Told as an incident from the start, when it is told at all.
+    let told: Vec<&serde_json::Value> = summary["incidents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|i| {
+            i["what"]
+                .as_str()
+                .is_some_and(|w| w.starts_with("the session does not fit this host: "))
+        })
+        .collect();
+    assert_eq!(told.len(), usize::from(short.is_some()), "{summary}");
+    for i in told {
+        assert_eq!(
+            (i["at_s"].as_f64(), i["load"].as_bool()),
+            (Some(0.0), Some(true))
+        );
+    }
+    // The drivers serve groups of that size, in order.
+    let groups = summary["groups"].as_array().unwrap();
+    assert_eq!(groups.len(), 20usize.div_ceil(size), "{summary}");
+    for (g, cost) in groups.iter().enumerate() {
+        let members: Vec<String> = serde_json::from_value(cost["trainers"].clone()).unwrap();
+        assert_eq!(members, ids(g * size, (g * size + size).min(20)));
+        // What it cost, against what the measurement foretold.
+        let measured = cost["cpu_us_per_cycle"].as_f64().unwrap();
+        let foretold = need(members.len());
+        assert!(
+            cost["windows"].as_u64() > Some(0)
+                && measured < 2.0 * foretold
+                && measured > 0.5 * foretold,
+            "group {g}: {measured} us per cycle, foretold {foretold}: {summary}"
+        );
+    }
+    for (i, t) in summary["trainers"].as_array().unwrap().iter().enumerate() {
+        let in_group = (size).min(20 - i / size * size);
+        assert_eq!(t["driver"]["group_size"], in_group, "{}", t["id"]);
+    }
+    assert_eq!(summary["ended"], "session complete");
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}

@@ -53,7 +53,8 @@ pub mod args {
 pub use numbers::{Finite, Fraction, NonNegative, Positive, exactly, sig6};
 pub use schema::{
     Clock, DEFAULT_GROUP_SIZE, DeviceSection, ISOLATED_UP_TO, Isolation, MAX_GROUP_SIZE,
-    PassivityMode, ProfileHeader, RealtimeMode, SessionFile, SessionSection, TrainerEntry, table,
+    PassivityMode, ProfileHeader, RealtimeMode, SessionFile, SessionSection, TrainerEntry,
+    consecutive_groups, table,
 };
 /// A table of a session built in code (a behaviour's parameters, an
 /// operator, a controller's overrides), as [`table`] makes one.

@@ -500,21 +500,34 @@ impl SessionSection {
             .unwrap_or(self.isolation(trainers) == Isolation::Group || clock == Clock::Lockstep)
     }
 
-    /// The session's execution groups, as index ranges into its trainers:
-    /// one per trainer, or consecutive runs of `group_size`.
-    pub fn groups(&self, trainers: usize) -> Vec<core::ops::Range<usize>> {
-        let size = match self.isolation(trainers) {
+    /// Trainers per execution group: 1 with trainer isolation, else
+    /// `group_size` or the default (which the supervisor may make smaller
+    /// for a group to fit its period: see [`SessionSection::sized_by_host`]).
+    pub fn group_size_of(&self, trainers: usize) -> usize {
+        match self.isolation(trainers) {
             Isolation::Trainer => 1,
             Isolation::Group => self
                 .group_size
                 .unwrap_or(DEFAULT_GROUP_SIZE)
                 .clamp(1, MAX_GROUP_SIZE),
-        };
-        (0..trainers)
-            .step_by(size)
-            .map(|start| start..(start + size).min(trainers))
-            .collect()
+        }
     }
+
+    /// Whether the groups' size is the host's to choose: group isolation
+    /// without a `group_size`.
+    pub fn sized_by_host(&self, trainers: usize) -> bool {
+        self.isolation(trainers) == Isolation::Group && self.group_size.is_none()
+    }
+}
+
+/// `count` trainers in consecutive groups of `size` (the last may be
+/// smaller), as index ranges.
+pub fn consecutive_groups(count: usize, size: usize) -> Vec<core::ops::Range<usize>> {
+    let size = size.max(1);
+    (0..count)
+        .step_by(size)
+        .map(|start| start..(start + size).min(count))
+        .collect()
 }
 
 fn default_step_budget_us() -> Positive {

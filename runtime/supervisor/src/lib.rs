@@ -227,6 +227,10 @@ pub struct Summary {
     /// ([`verdict`]). `tonus run` exits non-zero when there is any.
     #[serde(default)]
     pub problems: Vec<String>,
+    /// How the host sized the session's groups, and what it measured
+    /// (None: not the host's to size: see [`fit`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sizing: Option<fit::Sizing>,
 }
 
 /// Now, local time, as a recording's `{time}`: `20261218-225445`.
@@ -297,6 +301,7 @@ struct Realtime {
     summary: RealtimeSummary,
 }
 
+pub mod fit;
 pub mod load;
 mod per_role;
 pub mod policy;
@@ -354,6 +359,8 @@ struct GroupLoad {
     /// Every whole window so far: (windows, cycles, CPU ns, the heaviest's
     /// CPU per cycle, µs).
     measured: (u64, u64, u64, f64),
+    /// Measured, never told (a probe of the host).
+    quiet: bool,
 }
 
 impl Group {
@@ -674,18 +681,41 @@ fn other_supervisor(host: &Namespace) -> Option<u32> {
         .map(|(_, pid)| pid)
 }
 
-/// The ids of trainer `i`'s execution group, in order.
-fn group_of(session: &Session, i: usize) -> Vec<String> {
-    let groups = session.file.session.groups(session.trainers.len());
-    groups
-        .iter()
-        .find(|r| r.contains(&i))
-        .map_or_else(Vec::new, |r| {
-            session.trainers[r.clone()]
-                .iter()
-                .map(|t| t.id.clone())
-                .collect()
-        })
+/// Which of a session's trainers a run starts, and how it groups them.
+struct Plan {
+    /// Indexes into the session's trainers, in the run's order.
+    trainers: Vec<usize>,
+    /// Its execution groups, as ranges of `trainers`.
+    groups: Vec<core::ops::Range<usize>>,
+    /// A measurement of the host ([`fit`]): nothing recorded, no station or
+    /// simulated drive, its load told to nobody.
+    probe: bool,
+}
+
+impl Plan {
+    /// Every trainer of the session, in consecutive groups of `group_size`
+    /// (1 with trainer isolation).
+    fn whole(session: &Session, group_size: usize) -> Plan {
+        let count = session.trainers.len();
+        Plan {
+            trainers: (0..count).collect(),
+            groups: tonus_config::consecutive_groups(count, group_size),
+            probe: false,
+        }
+    }
+
+    /// The ids of the run's trainer `i`'s execution group, in order.
+    fn group_of(&self, session: &Session, i: usize) -> Vec<String> {
+        self.groups
+            .iter()
+            .find(|r| r.contains(&i))
+            .map_or_else(Vec::new, |r| {
+                self.trainers[r.clone()]
+                    .iter()
+                    .map(|&t| session.trainers[t].id.clone())
+                    .collect()
+            })
+    }
 }
 
 /// The supervisor's side of trainer `t`: its namespace (refused if in
@@ -988,21 +1018,18 @@ fn trainer_summary(
     summary
 }
 
-/// The session's execution groups of its `count` trainers, each on its CPU
-/// when the session pins them, none of their processes started.
-fn groups_of(session: &Session, count: usize, clock: Clock) -> Vec<Group> {
-    let cpus = if session.file.session.pin(count, clock) {
+/// The run's execution groups (`plan`), each on its CPU when the session
+/// pins them, none of their processes started.
+fn groups_of(session: &Session, plan: &Plan, clock: Clock) -> Vec<Group> {
+    let cpus = if session.file.session.pin(session.trainers.len(), clock) {
         allowed_cpus()
     } else {
         Vec::new()
     };
     // Sessions side by side start their groups on different CPUs.
     let first_cpu = std::process::id() as usize;
-    session
-        .file
-        .session
-        .groups(count)
-        .into_iter()
+    plan.groups
+        .iter()
         .enumerate()
         .map(|(g, range)| Group {
             cpu: (!cpus.is_empty()).then(|| cpus[(first_cpu + g) % cpus.len()]),
@@ -1018,9 +1045,15 @@ fn groups_of(session: &Session, count: usize, clock: Clock) -> Vec<Group> {
                 sched_at_hb: None,
                 starved_told: false,
             }),
-            period_ns: session.trainers[range.start].profile.device().period_ns(),
-            load: GroupLoad::default(),
-            members: range.collect(),
+            period_ns: session.trainers[plan.trainers[range.start]]
+                .profile
+                .device()
+                .period_ns(),
+            load: GroupLoad {
+                quiet: plan.probe,
+                ..GroupLoad::default()
+            },
+            members: range.clone().collect(),
         })
         .collect()
 }
@@ -1281,6 +1314,7 @@ fn claim_host(
 }
 
 /// Runs a loaded session to its end (or Ctrl-C) and returns what it did.
+/// A session whose groups the host sizes ([`fit`]) measures them first.
 pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     let clock = opts.clock.unwrap_or(session.file.session.clock);
     let realtime = realtime_of(session, opts, clock)?;
@@ -1292,7 +1326,186 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     // Refused before anything starts.
     let stamp = time_stamp();
     let duration_s = refusals(session, opts, &stamp)?;
-    let recordings = session.recordings(opts.record.as_deref(), &stamp);
+    let count = session.trainers.len();
+    let sizing = size_groups(session, opts, clock, &realtime)?;
+    let plan = Plan::whole(
+        session,
+        sizing.as_ref().map_or_else(
+            || session.file.session.group_size_of(count),
+            |s| s.group_size,
+        ),
+    );
+    let told = sizing
+        .as_ref()
+        .and_then(|s| unfit(s, &session.trainers[0].id));
+    let mut summary = run_plan(session, opts, clock, duration_s, &realtime, &plan, &stamp)?;
+    summary.incidents.splice(0..0, told);
+    summary.sizing = sizing;
+    Ok(summary)
+}
+
+/// A session that does not fit its host, as an incident of its start
+/// (told before it).
+fn unfit(sizing: &fit::Sizing, trainer: &str) -> Option<Incident> {
+    let short = sizing.short.as_ref()?;
+    let start = Seen {
+        at_s: 0.0,
+        at_mono_ns: monotonic_ns(),
+    };
+    Some(
+        Incident::new(
+            start,
+            trainer,
+            "supervisor",
+            format!("the session does not fit this host: {short}"),
+            format!(
+                "running on, every output under its watchdog; {}",
+                sizing.describe()
+            ),
+        )
+        .of_load(),
+    )
+}
+
+/// How long the host's groups are measured ([`size_groups`]): a whole load
+/// window of both once their loops run.
+const PROBE_S: f64 = 2.5;
+
+/// The group size of a session whose groups the host sizes
+/// (`[session] isolation = "group"` without `group_size`, in real time, of
+/// simulated trainers): its first trainer alone and the next (up to a
+/// default group) as one group run side by side for [`PROBE_S`] in a
+/// namespace of their own, and what their processes used per cycle gives
+/// the size that keeps a margin ([`fit::Sizing`]). None: not the host's to
+/// size. A session that does not fit is told here, before it starts.
+fn size_groups(
+    session: &Session,
+    opts: &RunOptions,
+    clock: Clock,
+    realtime: &Realtime,
+) -> anyhow::Result<Option<fit::Sizing>> {
+    let count = session.trainers.len();
+    if clock != Clock::Realtime || count < 2 || !session.file.session.sized_by_host(count) {
+        return Ok(None);
+    }
+    let probed = count.min(tonus_config::DEFAULT_GROUP_SIZE + 1);
+    // Drives are not run twice: a session with one is sized as written.
+    let simulated = |t: &tonus_device::Trainer| {
+        t.profile
+            .backend(&session.source, &t.backend_path())
+            .is_ok_and(|b| b.bus.is_none())
+    };
+    if !session.trainers[..probed].iter().all(simulated) {
+        return Ok(None);
+    }
+    let base = &opts.namespace_base;
+    let probe_opts = RunOptions {
+        namespace_base: format!(
+            "{}-fit",
+            &base[..base.len().min(tonus_ipc::MAX_BASE_LEN - 4)]
+        ),
+        duration_s: Some(PROBE_S),
+        record: None,
+        trace_dir: None,
+        hold_at_cycle: 0,
+        ..opts.clone()
+    };
+    let plan = Plan {
+        trainers: (0..probed).collect(),
+        groups: vec![0..1, 1..probed],
+        probe: true,
+    };
+    eprintln!(
+        "sizing the groups: {probed} trainers measured for {PROBE_S} s (set [session] group_size to choose it yourself)"
+    );
+    let measured = run_plan(
+        session,
+        &probe_opts,
+        clock,
+        PROBE_S,
+        realtime,
+        &plan,
+        &time_stamp(),
+    )
+    .context(
+        "measuring the host to size the session's groups (set [session] group_size to skip it)",
+    )?;
+    if signals::stop_requested() {
+        bail!(
+            "stopped by signal {} before the session started",
+            signals::last_signal()
+        );
+    }
+    let [alone, group] = &measured.groups[..] else {
+        bail!("measuring the host to size the session's groups: not two groups measured");
+    };
+    if alone.windows == 0 || group.windows == 0 {
+        eprintln!(
+            "warning: the session's groups keep the default size ({}): measuring the host, their loops did not run a whole second in {PROBE_S} s",
+            session.file.session.group_size_of(count)
+        );
+        return Ok(None);
+    }
+    let period_us = session.trainers[0].profile.device().period_ns() as f64 / 1000.0;
+    let cost = fit::Cost::from_probe(
+        alone.cpu_us_per_cycle,
+        group.cpu_us_per_cycle,
+        group.trainers.len(),
+    );
+    let pinned = session.file.session.pin(count, clock);
+    let cpus = if pinned {
+        allowed_cpus().len()
+    } else {
+        available_cpus()
+    };
+    let sizing = fit::Sizing {
+        measured_on: alone
+            .trainers
+            .iter()
+            .chain(&group.trainers)
+            .cloned()
+            .collect(),
+        alone_us_per_cycle: alone.cpu_us_per_cycle,
+        group_us_per_cycle: group.cpu_us_per_cycle,
+        ..fit::Sizing::choose(
+            cost,
+            period_us,
+            count,
+            tonus_config::DEFAULT_GROUP_SIZE,
+            cpus,
+            pinned,
+        )
+    };
+    if let Some(short) = &sizing.short {
+        tracing::warn!(
+            "the session does not fit this host: {short}; {}",
+            sizing.describe()
+        );
+    }
+    Ok(Some(sizing))
+}
+
+/// The CPUs this process may run on, counted (at least one).
+fn available_cpus() -> usize {
+    allowed_cpus().len().max(1)
+}
+
+/// Runs `plan` of a session to its end (or Ctrl-C).
+#[allow(clippy::too_many_arguments)]
+fn run_plan(
+    session: &Session,
+    opts: &RunOptions,
+    clock: Clock,
+    duration_s: f64,
+    realtime: &Realtime,
+    plan: &Plan,
+    stamp: &str,
+) -> anyhow::Result<Summary> {
+    let recordings = if plan.probe {
+        Vec::new()
+    } else {
+        session.recordings(opts.record.as_deref(), stamp)
+    };
     // Whatever happens from here on, an error return included, the run's
     // namespaces leave nothing in /dev/shm once its ports are gone (a
     // namespace in which anything still lives is never touched). Declared
@@ -1304,13 +1517,17 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
     // The simulated drives and the station the session asks for: up before
     // any driver opens its bus, stopped after every role (and on any error
     // return).
-    let (mut drives, station) = start_drives_and_station(session, opts, clock)?;
+    let (mut drives, station) = if plan.probe {
+        (SimulatedDrives(Vec::new()), None)
+    } else {
+        start_drives_and_station(session, opts, clock)?
+    };
 
     // Namespaces: refuse one that is in use, clean one a crashed run left
     // behind. A refusal stops the recorders already started.
     let mut runs = Vec::new();
-    for (i, t) in session.trainers.iter().enumerate() {
-        let group = group_of(session, i);
+    for (i, &t) in plan.trainers.iter().enumerate() {
+        let (t, group) = (&session.trainers[t], plan.group_of(session, i));
         match open_trainer(
             opts,
             clock,
@@ -1329,7 +1546,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
             }
         }
     }
-    let mut groups = groups_of(session, runs.len(), clock);
+    let mut groups = groups_of(session, plan, clock);
     // Recorders first, and ready before anything they record exists.
     if let Err(e) = runs.iter_mut().try_for_each(wait_for_recorder) {
         runs.iter_mut().for_each(stop_recorder);
@@ -1420,6 +1637,7 @@ pub fn run(session: &Session, opts: &RunOptions) -> anyhow::Result<Summary> {
         shm_files_removed,
         groups: costs,
         problems,
+        sizing: None,
     };
     if no_driver {
         bail!(
@@ -1861,6 +2079,9 @@ fn judge_load(
         m.2 + window.cpu_ns,
         m.3.max(window.cpu_us_per_cycle()),
     );
+    if group.load.quiet {
+        return;
+    }
     let who = group_words(group, runs);
     let advice = || window.advice(group.members.len());
     let (what, action) = match load::judge(&mut group.load.told, &window, group.load.margin_told) {

@@ -89,6 +89,12 @@ pub fn print_summary(s: &crate::Summary) {
         },
         s.realtime.rt_throttling
     );
+    if let Some(sizing) = &s.sizing {
+        println!("{}; {}", sizing.chosen(), sizing.describe());
+        if let Some(short) = &sizing.short {
+            println!("  the session does not fit this host: {short}");
+        }
+    }
     for t in &s.trainers {
         println!("trainer {} (namespace {})", t.id, t.namespace);
         print_realtime(t);
