@@ -433,7 +433,11 @@ pub struct SessionSection {
     /// trainers, `group` beyond (see [`SessionSection::isolation`]).
     #[serde(default, rename = "isolation", skip_serializing_if = "Option::is_none")]
     pub isolation_written: Option<Isolation>,
-    /// Trainers per group with `isolation = "group"` (1 to [`MAX_GROUP_SIZE`]).
+    /// Trainers per group with `isolation = "group"` (1 to [`MAX_GROUP_SIZE`]);
+    /// without it, a real-time session of simulated trainers is sized by
+    /// the host (up to [`DEFAULT_GROUP_SIZE`], each group inside 70 % of its
+    /// period at the cost measured before it starts), any other
+    /// [`DEFAULT_GROUP_SIZE`].
     #[serde(skip_serializing_if = "Option::is_none")]
     pub group_size: Option<usize>,
     /// Run each group's driver, controller and behaviour host on one CPU

@@ -718,6 +718,12 @@ impl Plan {
     }
 }
 
+/// Whether a node of this name is a session's (its supervisor or a role),
+/// not a reader's.
+fn of_a_session(name: &str) -> bool {
+    name == "behaviour-host-control" || Role::from_name(name).is_some()
+}
+
 /// The supervisor's side of trainer `t`: its namespace (refused if in
 /// use, cleaned if a crashed run left it), its ports and its recorder.
 fn open_trainer(
@@ -731,7 +737,14 @@ fn open_trainer(
 ) -> anyhow::Result<TrainerRun> {
     let ns = Namespace::trainer(&opts.namespace_base, &t.id)?;
     leftovers.0.push(ns.clone());
-    let alive = ns.live_node_pids();
+    // A session's own node: a reader that waits for the trainer (the
+    // Python example started beside `tonus run`, `tonus top`) is no
+    // session, and was there first while the host measured its groups.
+    let alive: Vec<(String, u32)> = ns
+        .live_node_pids()
+        .into_iter()
+        .filter(|(name, _)| of_a_session(name))
+        .collect();
     if !alive.is_empty() {
         let pids: Vec<String> = alive
             .iter()
@@ -1453,11 +1466,6 @@ fn size_groups(
         group.trainers.len(),
     );
     let pinned = session.file.session.pin(count, clock);
-    let cpus = if pinned {
-        allowed_cpus().len()
-    } else {
-        available_cpus()
-    };
     let sizing = fit::Sizing {
         measured_on: alone
             .trainers
@@ -1472,7 +1480,7 @@ fn size_groups(
             period_us,
             count,
             tonus_config::DEFAULT_GROUP_SIZE,
-            cpus,
+            allowed_cpus().len(),
             pinned,
         )
     };
@@ -1485,9 +1493,30 @@ fn size_groups(
     Ok(Some(sizing))
 }
 
-/// The CPUs this process may run on, counted (at least one).
-fn available_cpus() -> usize {
-    allowed_cpus().len().max(1)
+/// The supervisor's side of every trainer of `plan` ([`open_trainer`]):
+/// a namespace in use is refused, one a crashed run left behind cleaned; a
+/// refusal stops the recorders already started.
+fn open_trainers(
+    session: &Session,
+    plan: &Plan,
+    opts: &RunOptions,
+    clock: Clock,
+    duration_s: f64,
+    recordings: &[(String, PathBuf)],
+    leftovers: &mut Leftovers,
+) -> anyhow::Result<Vec<TrainerRun>> {
+    let mut runs = Vec::new();
+    for (i, &t) in plan.trainers.iter().enumerate() {
+        let (t, group) = (&session.trainers[t], plan.group_of(session, i));
+        match open_trainer(opts, clock, duration_s, t, &group, recordings, leftovers) {
+            Ok(run) => runs.push(run),
+            Err(e) => {
+                runs.iter_mut().for_each(stop_recorder);
+                return Err(e);
+            }
+        }
+    }
+    Ok(runs)
 }
 
 /// Runs `plan` of a session to its end (or Ctrl-C).
@@ -1523,29 +1552,15 @@ fn run_plan(
         start_drives_and_station(session, opts, clock)?
     };
 
-    // Namespaces: refuse one that is in use, clean one a crashed run left
-    // behind. A refusal stops the recorders already started.
-    let mut runs = Vec::new();
-    for (i, &t) in plan.trainers.iter().enumerate() {
-        let (t, group) = (&session.trainers[t], plan.group_of(session, i));
-        match open_trainer(
-            opts,
-            clock,
-            duration_s,
-            t,
-            &group,
-            &recordings,
-            &mut leftovers,
-        ) {
-            Ok(run) => runs.push(run),
-            Err(e) => {
-                for run in runs.iter_mut() {
-                    stop_recorder(run);
-                }
-                return Err(e);
-            }
-        }
-    }
+    let mut runs = open_trainers(
+        session,
+        plan,
+        opts,
+        clock,
+        duration_s,
+        &recordings,
+        &mut leftovers,
+    )?;
     let mut groups = groups_of(session, plan, clock);
     // Recorders first, and ready before anything they record exists.
     if let Err(e) = runs.iter_mut().try_for_each(wait_for_recorder) {
