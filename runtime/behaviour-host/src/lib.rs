@@ -704,7 +704,7 @@ fn open_unit(
             plugins,
         },
     };
-    let node = ns.node("behaviour-host")?;
+    let node = ns.role_node("behaviour-host")?;
     let unit = LoopUnit {
         engine,
         decimation,
@@ -799,7 +799,7 @@ pub fn run(
 
     let wake_controller = group_ns.notifier(topics::WAKE_CONTROLLER)?;
     let wake_me = group_ns.listener(topics::WAKE_BEHAVIOUR_HOST)?;
-    let group_node = group_ns.node("behaviour-host")?;
+    let group_node = group_ns.role_node("behaviour-host")?;
     let mut ports = GroupPorts::open(&group_ns, &group_node, units.len())?;
     let mut last_heartbeat: Option<Instant> = None;
     while !signals::stop_requested() {
@@ -1078,7 +1078,7 @@ impl Control {
             hold_at,
             options,
         } = start;
-        let node = ns.node("behaviour-host-control")?;
+        let node = ns.role_node("behaviour-host-control")?;
         let server = ns.server(&node, topics::CONTROL_BEHAVIOUR)?;
         let status_pub = ns.publisher(&node, topics::STATUS_BEHAVIOUR_HOST)?;
         let mut events = Events {

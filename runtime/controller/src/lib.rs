@@ -402,7 +402,7 @@ fn open_unit(
     let limits = trainer.profile.limits();
     let joints = limits.len();
     let ns = Namespace::trainer(base, &trainer.id)?;
-    let node = ns.node("controller")?;
+    let node = ns.role_node("controller")?;
     let trace_path = opts
         .trace_dir
         .as_ref()
@@ -489,7 +489,7 @@ pub fn run(
     // The group's ports: one sample of states and one of references in,
     // one of commands out, per cycle.
     let n = units.len();
-    let group_node = group_ns.node("controller")?;
+    let group_node = group_ns.role_node("controller")?;
     let states = group_ns.group_subscriber(&group_node, topics::STATE, n, 1)?;
     let references = group_ns.group_subscriber(&group_node, topics::REFERENCE, n, 1)?;
     let commands = group_ns.group_publisher(&group_node, topics::COMMAND, n)?;

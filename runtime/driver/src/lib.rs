@@ -201,7 +201,7 @@ impl Unit {
         let limits = device.limits().to_vec();
         let joints = limits.len();
         let ns = Namespace::trainer(base, &trainer.id)?;
-        let node = ns.node("driver")?;
+        let node = ns.role_node("driver")?;
         let dt = section.period_s();
         let mut unit = Unit {
             id: trainer.id.clone(),
@@ -834,7 +834,7 @@ pub fn run(
     let group_ns = Namespace::trainer(base, &first.id)?;
     let wake_controller = group_ns.notifier(topics::WAKE_CONTROLLER)?;
     let wake_host = group_ns.notifier(topics::WAKE_BEHAVIOUR_HOST)?;
-    let group_node = group_ns.node("driver")?;
+    let group_node = group_ns.role_node("driver")?;
     let mut group = GroupPorts::open(&group_ns, &group_node, trainers.len())?;
     let mut nodes = Vec::with_capacity(trainers.len());
     let mut units = Vec::with_capacity(trainers.len());

@@ -288,6 +288,30 @@ impl Namespace {
             .map_err(|e| Error::new(format!("node {name} in {}", self.prefix), e))
     }
 
+    /// A node of a session's role (driver, controller, behaviour host,
+    /// recorder). Unlike [`Namespace::node`] it does not look for dead
+    /// nodes to clean when it is made or dropped: iceoryx2 then lists every
+    /// node of every namespace on the host, so that a group of 64, one
+    /// node per trainer, made 64 listings of hundreds of files at its start
+    /// (the behaviour host's control thread spent 170 ms of CPU a second on
+    /// it for 10 s while the loop ran) and as many at its end. The
+    /// supervisor cleans a namespace's dead nodes itself: before a run
+    /// opens it, and before it starts a role again.
+    pub fn role_node(&self, name: &str) -> Result<Node, Error> {
+        let mut config = self.config.clone();
+        config.global.node.cleanup_dead_nodes_on_creation = false;
+        config.global.node.cleanup_dead_nodes_on_destruction = false;
+        let node_name: NodeName = name
+            .try_into()
+            .map_err(|e| Error::new(format!("node name {name:?}"), e))?;
+        NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Service>()
+            .map_err(|e| Error::new(format!("node {name} in {}", self.prefix), e))
+    }
+
     fn service_name(name: &str) -> Result<ServiceName, Error> {
         name.try_into()
             .map_err(|e| Error::new(format!("service name {name:?}"), e))

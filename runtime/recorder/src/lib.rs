@@ -454,11 +454,11 @@ fn read(
     written: &Written,
     to_writer: &std::sync::mpsc::Sender<Read>,
 ) -> anyhow::Result<[tonus_messages::RealtimeState; 3]> {
-    let node = ns.node("recorder")?;
+    let node = ns.role_node("recorder")?;
     // The trainer's slot of its group's samples: every sample kept (as
     // many as the group's topics allow), each new value recorded once.
     let (g, slot, size) = (&group.ns, group.slot, group.size);
-    let group_node = g.node("recorder")?;
+    let group_node = g.role_node("recorder")?;
     let state_sub = g.group_subscriber(&group_node, topics::STATE, size, RECORD_DEPTH)?;
     let command_sub = g.group_subscriber(&group_node, topics::COMMAND, size, RECORD_DEPTH)?;
     let reference_sub = g.group_subscriber(&group_node, topics::REFERENCE, size, RECORD_DEPTH)?;

@@ -1990,6 +1990,11 @@ fn watch(
             && now >= when
         {
             group.slots[role].restart_at = None;
+            // What the process it replaces left (a role's node cleans no
+            // dead node itself: `Namespace::role_node`).
+            for &m in &group.members {
+                runs[m].ns.remove_dead_nodes();
+            }
             let command = command_of(opts, clock, duration_s, group, runs, role);
             let inc = spawn_role(opts, &command, group.cpu)?;
             let slot = &mut group.slots[role];
