@@ -296,7 +296,8 @@ impl Namespace {
     /// (the behaviour host's control thread spent 170 ms of CPU a second on
     /// it for 10 s while the loop ran) and as many at its end. The
     /// supervisor cleans a namespace's dead nodes itself: before a run
-    /// opens it, and before it starts a role again.
+    /// opens it, when one of its roles failed, and before it starts a
+    /// role again.
     pub fn role_node(&self, name: &str) -> Result<Node, Error> {
         let mut config = self.config.clone();
         config.global.node.cleanup_dead_nodes_on_creation = false;
