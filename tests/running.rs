@@ -21,9 +21,12 @@ fn active(t: &serde_json::Value) -> bool {
     t["state"] == "active"
 }
 
-/// `tonus restart --trainer ID controller`, then `behaviour-host`: each comes
-/// back as a new process, the trainer is active again, and the summary
-/// lists both restarts as asked for.
+/// `tonus restart --trainer ID controller`, five times, then
+/// `behaviour-host`: each comes back as a new process, the trainer is
+/// active again, and the summary lists every restart as asked for. Six
+/// controllers in a row are more than a topic admits publishers (4): what a
+/// killed one left in its services must be gone before the next one opens
+/// them (a role's node does not clean dead nodes itself).
 #[test]
 fn restart_brings_back_the_controller_and_the_behaviour_host() {
     let sb = Sandbox::new("restart");
@@ -32,11 +35,10 @@ fn restart_brings_back_the_controller_and_the_behaviour_host() {
         &common::elbow_session("realtime", "name = \"lead-pipe\"", &common::examiner(1000)),
     );
     let child = start(&sb, &session);
-    let before = status_when(&sb, "elbow-1", active);
-    for (role, key) in [
-        ("controller", "controller"),
-        ("behaviour-host", "behaviour_host"),
-    ] {
+    let mut before = status_when(&sb, "elbow-1", active);
+    for (role, key) in std::iter::repeat_n(("controller", "controller"), 5)
+        .chain([("behaviour-host", "behaviour_host")])
+    {
         let old = before["processes"][key].as_u64().unwrap();
         let out = sb.run(&["restart", "--trainer", "elbow-1", role]);
         assert!(
@@ -52,6 +54,7 @@ fn restart_brings_back_the_controller_and_the_behaviour_host() {
                     .is_some_and(|p| p != 0 && p != old)
         });
         assert!(now["restarts"].as_u64().unwrap() >= 1, "{now}");
+        before = now;
     }
     // A role that does not exist is refused with the ones that do.
     let out = sb.run(&["restart", "--trainer", "elbow-1", "recorder"]);
@@ -62,7 +65,7 @@ fn restart_brings_back_the_controller_and_the_behaviour_host() {
     );
     let v = interrupt(child);
     let t = &v["trainers"][0];
-    assert_eq!(t["restarts"], 2, "{v}");
+    assert_eq!(t["restarts"], 6, "{v}");
     let incidents = v["incidents"].to_string();
     for role in ["controller", "behaviour-host"] {
         assert!(
