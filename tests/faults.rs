@@ -228,7 +228,12 @@ fn supervisor_stopped_leaves_the_trainers_running() {
 }
 
 fn ran_on_without_its_supervisor(r: &FaultResult) {
-    assert_eq!(victim(r).restarts, 0);
+    assert_eq!(
+        victim(r).restarts,
+        0,
+        "restarted: {:#?}",
+        summary(r).incidents
+    );
     // Its loop never paused for the stopped supervisor.
     assert!(
         r.time_to_safe_ms <= tonus_fault_injection::BYSTANDER_GAP_MS,
