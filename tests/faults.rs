@@ -793,22 +793,7 @@ fn interrupted(child: std::process::Child) -> serde_json::Value {
 #[test]
 fn group_too_heavy_for_its_period_is_told_overloaded_and_never_killed() {
     let sb = Sandbox::new("gheavy");
-    let profile = std::fs::read_to_string(elbow_profile())
-        .unwrap()
-        .replace("rate_hz = 1000 ", "rate_hz = 20000 ");
-    assert!(
-        profile.contains("rate_hz = 20000 "),
-        "the profile's rate line"
-    );
-    let profile = sb.write("fast.toml", &profile);
-    let trainers: String = (0..32)
-        .map(|i| {
-            format!(
-                "[[trainer]]\nid = \"t{i}\"\nprofile = \"{}\"\n[trainer.behaviour]\nname = \"lead-pipe\"\n\n",
-                profile.display()
-            )
-        })
-        .collect();
+    let trainers = common::elbow_trainers_at(&sb, 20000, 32);
     let session = sb.write(
         "heavy.toml",
         &format!(

@@ -251,22 +251,7 @@ fn each_trainer_of_a_group_is_recorded_whole_from_its_slot() {
 #[test]
 fn groups_without_a_size_are_sized_by_the_host_to_keep_a_margin() {
     let sb = Sandbox::new("gfit");
-    let profile = std::fs::read_to_string(elbow_profile())
-        .unwrap()
-        .replace("rate_hz = 1000 ", "rate_hz = 10000 ");
-    assert!(
-        profile.contains("rate_hz = 10000 "),
-        "the profile's rate line"
-    );
-    let profile = sb.write("fast.toml", &profile);
-    let trainers: String = (0..20)
-        .map(|i| {
-            format!(
-                "[[trainer]]\nid = \"t{i}\"\nprofile = \"{}\"\n[trainer.behaviour]\nname = \"lead-pipe\"\n\n",
-                profile.display()
-            )
-        })
-        .collect();
+    let trainers = common::elbow_trainers_at(&sb, 10000, 20);
     let session = sb.write(
         "fit.toml",
         &format!(

@@ -125,6 +125,25 @@ pub fn elbow_session(clock: &str, behaviour: &str, operator: &str) -> String {
     )
 }
 
+/// `count` lead-pipe trainers `t0`, `t1`, ... of the elbow profile run at
+/// `rate_hz` (its copy written into `sb`), as `[[trainer]]` tables.
+pub fn elbow_trainers_at(sb: &Sandbox, rate_hz: u32, count: usize) -> String {
+    let rate = format!("rate_hz = {rate_hz} ");
+    let profile = std::fs::read_to_string(elbow_profile())
+        .unwrap()
+        .replace("rate_hz = 1000 ", &rate);
+    assert!(profile.contains(&rate), "the profile's rate line");
+    let profile = sb.write(&format!("elbow-{rate_hz}.toml"), &profile);
+    (0..count)
+        .map(|i| {
+            format!(
+                "[[trainer]]\nid = \"t{i}\"\nprofile = \"{}\"\n[trainer.behaviour]\nname = \"lead-pipe\"\n\n",
+                profile.display()
+            )
+        })
+        .collect()
+}
+
 /// The demo's examiner: two stretches through the ROM in about 1 s each.
 pub const EXAMINER: &str = "kind = \"examiner\"\nstart_deg = 45.0\nend_deg = 150.0\nstretch_time_s = 1.0\nhold_s = 0.5\nrest_s = 0.5\nrepetitions = 2\n";
 

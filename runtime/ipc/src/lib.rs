@@ -277,15 +277,7 @@ impl Namespace {
     /// Creates a node in this namespace; tonus handles signals itself, so the
     /// node never installs handlers.
     pub fn node(&self, name: &str) -> Result<Node, Error> {
-        let node_name: NodeName = name
-            .try_into()
-            .map_err(|e| Error::new(format!("node name {name:?}"), e))?;
-        NodeBuilder::new()
-            .name(&node_name)
-            .config(&self.config)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Service>()
-            .map_err(|e| Error::new(format!("node {name} in {}", self.prefix), e))
+        self.node_of(name, &self.config)
     }
 
     /// A node of a session's role (driver, controller, behaviour host,
@@ -302,12 +294,17 @@ impl Namespace {
         let mut config = self.config.clone();
         config.global.node.cleanup_dead_nodes_on_creation = false;
         config.global.node.cleanup_dead_nodes_on_destruction = false;
+        self.node_of(name, &config)
+    }
+
+    /// A node named `name` with `config` (this namespace's prefix).
+    fn node_of(&self, name: &str, config: &Config) -> Result<Node, Error> {
         let node_name: NodeName = name
             .try_into()
             .map_err(|e| Error::new(format!("node name {name:?}"), e))?;
         NodeBuilder::new()
             .name(&node_name)
-            .config(&config)
+            .config(config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Service>()
             .map_err(|e| Error::new(format!("node {name} in {}", self.prefix), e))

@@ -108,9 +108,9 @@ impl Sizing {
         // wake-ups, so the default stays and the session is told.
         let group_size = if fit == 0 { most } else { fit };
         let cpus = cpus.max(1);
-        let groups: Vec<usize> = (0..trainers)
-            .step_by(group_size)
-            .map(|start| group_size.min(trainers - start))
+        let groups: Vec<usize> = tonus_config::consecutive_groups(trainers, group_size)
+            .iter()
+            .map(|g| g.len())
             .collect();
         let mut per_cpu = vec![0.0; cpus];
         for (g, &n) in groups.iter().enumerate() {

@@ -1412,6 +1412,8 @@ fn size_groups(
         return Ok(None);
     }
     let base = &opts.namespace_base;
+    // Checked before it is cut (letters, digits, '_' and '-': one byte each).
+    tonus_ipc::check_base(base)?;
     let probe_opts = RunOptions {
         namespace_base: format!(
             "{}-fit",

@@ -202,7 +202,12 @@ impl Window {
         if per_trainer_us <= 0.0 {
             return trainers;
         }
-        (CPU_SHARE * self.period_us() / per_trainer_us).floor() as usize
+        // All of it per trainer: no part of the group's own.
+        crate::fit::Cost {
+            fixed_us: 0.0,
+            per_trainer_us,
+        }
+        .fitting_size(self.period_us(), usize::MAX)
     }
 
     /// CPU per cycle of each of a group's `trainers`, µs.
