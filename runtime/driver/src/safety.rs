@@ -10,7 +10,8 @@
 //! - **E-stop**: latched, output off at once; only an enable request leaves it.
 //! - **Resume** (the short way back from a stall): after a watchdog trip,
 //!   once `timeout_cycles` consecutive fresh commands have arrived from the
-//!   same controller process, within `resume_within_cycles` of the trip and
+//!   same controller process, within `resume_within_cycles` of the trip (the
+//!   latest, when it tripped again while ramping back) and
 //!   at most [`MAX_RESUMES`] times in [`RESUME_WINDOW_S`], the output ramps
 //!   back on from where the fade had reached, at the enable ramp's rate. A
 //!   restarted controller, an over-speed and an e-stop never resume: they
@@ -83,6 +84,10 @@ struct Open {
     /// Index into `intervals` (None: the list was full).
     index: Option<usize>,
     start_cycle: u64,
+    /// The cycle of its latest trip: a stall during the ramp back from a
+    /// stall goes on with the interval, and is resumed within the resume
+    /// window of its own trip, not the interval's first.
+    trip_cycle: u64,
     cause: Cause,
     /// The controller's pid at the trip.
     pid: u32,
@@ -326,7 +331,7 @@ impl Safety {
             && !self.estopped
             && o.cause == Cause::Watchdog
             && t.resume_within_cycles > 0
-            && k - o.start_cycle <= t.resume_within_cycles
+            && k - o.trip_cycle <= t.resume_within_cycles
             && o.fresh_run >= t.timeout_cycles
             && o.pid != 0
             && i.controller_pid == o.pid;
@@ -356,6 +361,7 @@ impl Safety {
                 // Tripped again while ramping back: the same interval, and
                 // a stall of its own to time.
                 o.way_back = None;
+                o.trip_cycle = k;
                 o.last_fresh_ns = self.last_fresh_ns;
                 o.timing_stall = true;
             }
@@ -385,6 +391,7 @@ impl Safety {
         self.open = Some(Open {
             index,
             start_cycle: k,
+            trip_cycle: k,
             cause,
             pid,
             last_fresh_ns: self.last_fresh_ns,
@@ -746,6 +753,38 @@ mod tests {
         // Both resumes are the one interval's, as the budget counts them.
         assert_eq!(s.intervals()[0].resumes, 2);
         assert_eq!(s.resumes, 2);
+    }
+
+    /// The chaos soak, beside a loaded machine: three stalls in a row, the
+    /// second and third while ramping back, are one interval whose third
+    /// trip came 296 cycles after its first. The window of 250 once counted
+    /// from the first: the third stall, as short as the others, was never
+    /// resumed, its budget unspent, and the supervisor's enable left it
+    /// unexplained. Each trip has the window of its own.
+    #[test]
+    fn each_stall_while_ramping_back_has_its_own_resume_window() {
+        let mut s = active(300);
+        run(&mut s, 300, 320, false); // trips at 304
+        run(&mut s, 320, 496, true); // resumed at 324, ramping
+        run(&mut s, 496, 502, false); // trips again at 500
+        run(&mut s, 502, 596, true); // resumed at 506, ramping
+        assert_eq!(s.state(), DriverState::Enabling);
+        run(&mut s, 596, 602, false); // trips a third time at 600
+        assert_eq!((s.trips, s.intervals_total), (3, 1));
+        run(&mut s, 602, 900, true); // fresh again: resumed at 606
+        assert_eq!(s.state(), DriverState::Active);
+        assert_eq!(s.resumes, 3);
+        let x = s.intervals()[0];
+        assert_eq!((x.resumes, x.way_back), (3, Some(WayBack::Resumed)));
+        assert!(x.machine_stall(), "{x:?}");
+        // A stall longer than the window after the latest trip still waits.
+        let mut s = active(300);
+        run(&mut s, 300, 320, false);
+        run(&mut s, 320, 496, true);
+        run(&mut s, 496, 760, false); // trips at 500, answers again 260 later
+        run(&mut s, 760, 900, true);
+        assert_eq!(s.state(), DriverState::FaultLatched);
+        assert_eq!(s.resumes, 1);
     }
 
     fn request(s: &mut Safety, k: u64, request: DriverRequest) {
