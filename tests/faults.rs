@@ -399,6 +399,68 @@ fn estop_from_the_command_line_and_by_signal() {
     assert!(sb.shm_files().is_empty());
 }
 
+/// Another program's e-stop, published on the driver's control topic with
+/// iceoryx2 alone (without the doorbell every tonus sender rings): the
+/// driver still reads the topic every 16th cycle, so the request latches
+/// at most 16 cycles after it was sent.
+#[test]
+fn an_estop_from_a_plain_iceoryx2_publisher_latches_within_sixteen_cycles() {
+    use std::process::Stdio;
+    use std::time::Duration;
+    use tonus_messages::{DriverControl, DriverRequest};
+    let sb = Sandbox::new("estopplain");
+    let session = sb.write(
+        "s.toml",
+        &common::elbow_session("realtime", "name = \"lead-pipe\"", &common::examiner(10)),
+    );
+    let child = sb
+        .tonus()
+        .args([
+            "run",
+            session.to_str().unwrap(),
+            "--json",
+            "--duration",
+            "600",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let ns = tonus_ipc::Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
+    assert!(
+        tonus_fault_injection::wait(Duration::from_secs(20), || ns
+            .live_node_pids()
+            .iter()
+            .any(|(n, _)| n == "driver"))
+        .is_some()
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let node = ns.node("another-program").unwrap();
+    let plain = ns
+        .publisher(&node, tonus_ipc::topics::CONTROL_DRIVER)
+        .unwrap();
+    // Connected first (a request that asks nothing), so that the e-stop's
+    // stamp times the request, not a new port's setting up.
+    let request = |seq, request: DriverRequest| DriverControl {
+        seq,
+        sent_mono_ns: tonus_ipc::clock::monotonic_ns(),
+        request: request as u32,
+        reserved: 0,
+    };
+    plain.publish(&request(7, DriverRequest::None)).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    plain.publish(&request(8, DriverRequest::EStop)).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    drop(plain);
+    drop(node);
+    let v = common::interrupt(child);
+    let d = &v["trainers"][0]["driver"];
+    assert_eq!(d["estops"], 1, "{d}");
+    let late = d["estop_latches"][0]["cycles_late"].as_u64().unwrap();
+    assert!(late <= 16, "{d}");
+    assert!(sb.shm_files().is_empty());
+}
+
 /// A controller stalled for 40 ms (SIGSTOP, then SIGCONT, as a loaded
 /// machine stalls a process): the watchdog turns the output off, and the
 /// driver ramps it back on as soon as five fresh commands have come from the

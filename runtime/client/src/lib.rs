@@ -19,7 +19,7 @@ use anyhow::{Context, bail};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 use tonus_ipc::clock::monotonic_ns;
-use tonus_ipc::{Namespace, Node, Publisher, Subscriber, next_response, topics};
+use tonus_ipc::{Namespace, Node, RungPublisher, Subscriber, next_response, topics};
 use tonus_messages::{
     DeviceState, DriverControl, DriverRequest, DriverState, SessionStatus, SupervisorRequest,
     SupervisorResponse, SwapRequest, SwapResponse, SwapStatus, TrainerStatus, read_str, write_str,
@@ -67,7 +67,7 @@ struct Trainer {
     ns: Namespace,
     /// Its slot of the group's states.
     state: Slots,
-    control: Publisher<DriverControl>,
+    control: RungPublisher<DriverControl>,
     /// Opened at the first swap (a behaviour host serves few clients).
     swap: Option<tonus_ipc::Client<SwapRequest, SwapResponse>>,
     node: Node,
@@ -232,7 +232,7 @@ impl Session {
             let node = ns.node(&node_name("client"))?;
             let t = Trainer {
                 state: Slots::new(&ns, &node, &node_name("client"))?,
-                control: ns.publisher(&node, topics::CONTROL_DRIVER)?,
+                control: ns.rung_publisher(&node, topics::CONTROL_DRIVER)?,
                 swap: None,
                 node,
                 ns,

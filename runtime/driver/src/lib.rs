@@ -85,6 +85,11 @@ fn install_estop_signal() {
 /// The heartbeat's period: ten beats a second, however slow the cycles.
 const HEARTBEAT_PERIOD_NS: u64 = 100_000_000;
 
+/// The driver reads a trainer's control topic when its doorbell rang, and
+/// at least once in this many cycles (a request that does not ring: one
+/// published with iceoryx2 by another program). 16 ms at 1 kHz.
+const LOOK_EVERY: u64 = 16;
+
 /// Recent latencies for the heartbeat (the full histogram is for the report).
 struct Window {
     values: [f64; 128],
@@ -133,7 +138,7 @@ struct Unit {
     /// heartbeat, for readers that know only the trainer).
     seat_pub: tonus_ipc::Publisher<Seat>,
     seat: Seat,
-    control_sub: tonus_ipc::Subscriber<DriverControl>,
+    control_sub: tonus_ipc::RungSubscriber<DriverControl>,
     heartbeat_pub: tonus_ipc::Publisher<Heartbeat>,
     controller_hb: tonus_ipc::Subscriber<Heartbeat>,
     host_hb: tonus_ipc::Subscriber<Heartbeat>,
@@ -209,7 +214,7 @@ impl Unit {
             joints,
             seat_pub: ns.publisher(&node, topics::SEAT)?,
             seat,
-            control_sub: ns.subscriber(&node, topics::CONTROL_DRIVER)?,
+            control_sub: ns.rung_subscriber(&node, topics::CONTROL_DRIVER)?,
             heartbeat_pub: ns.publisher(&node, topics::HEARTBEAT_DRIVER)?,
             controller_hb: ns.subscriber(&node, topics::HEARTBEAT_CONTROLLER)?,
             host_hb: ns.subscriber(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
@@ -284,7 +289,11 @@ impl Unit {
     /// before this one.
     fn request(&mut self, k: u64) -> anyhow::Result<DriverRequest> {
         let mut request = DriverRequest::None;
-        if let Some(c) = self.control_sub.latest()?
+        // Read when its doorbell rang (every tonus sender rings it), and
+        // anyway every LOOK_EVERY cycles, each trainer of a group in its
+        // own cycle: a sender that does not ring waits that long at most.
+        let anyway = k % LOOK_EVERY == u64::from(self.seat.slot) % LOOK_EVERY;
+        if let Some(c) = self.control_sub.latest(anyway)?
             && c.seq != self.last_control
         {
             self.last_control = c.seq;
@@ -731,7 +740,7 @@ fn wait_for_peers(units: &mut [Unit], opts: &DriverOptions) -> anyhow::Result<()
     }
     for u in units.iter_mut() {
         // A request left over from before this driver started is not for it.
-        u.last_control = u.control_sub.latest()?.map_or(0, |c| c.seq);
+        u.last_control = u.control_sub.latest(true)?.map_or(0, |c| c.seq);
     }
     Ok(())
 }

@@ -400,6 +400,31 @@ impl Namespace {
         })
     }
 
+    /// A publisher on `topic` that rings its doorbell ([`RungPublisher`]).
+    pub fn rung_publisher<T: ZeroCopySend + fmt::Debug + Copy + 'static>(
+        &self,
+        node: &Node,
+        topic: Topic<T>,
+    ) -> Result<RungPublisher<T>, Error> {
+        Ok(RungPublisher {
+            publisher: self.publisher(node, topic)?,
+            bell: self.notifier(&bell_of(topic.name()))?,
+        })
+    }
+
+    /// A latest-value subscriber of `topic` that reads it when its doorbell
+    /// rang ([`RungSubscriber`]); rings before it are not its.
+    pub fn rung_subscriber<T: ZeroCopySend + fmt::Debug + Copy + 'static>(
+        &self,
+        node: &Node,
+        topic: Topic<T>,
+    ) -> Result<RungSubscriber<T>, Error> {
+        Ok(RungSubscriber {
+            subscriber: self.subscriber(node, topic)?,
+            bell: self.listener(&bell_of(topic.name()))?,
+        })
+    }
+
     /// A notifier for the wake-up event `name` (a futex: [`wake`]).
     pub fn notifier(&self, name: &str) -> Result<Wake, Error> {
         let file = wake::file_name(&self.prefix, name);
@@ -720,6 +745,54 @@ impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> Publisher<T> {
     }
 }
 
+/// A latest-value publisher whose every value also rings the topic's
+/// doorbell (a futex counter of the namespace, as a wake-up event with
+/// nobody asleep on it: one atomic add), so that a reader that looks every
+/// cycle asks iceoryx2 only when something came. The driver's control
+/// topic, empty in nearly every cycle of every trainer of a group, is one:
+/// an empty receive costs more than the rest of a trainer's bookkeeping.
+pub struct RungPublisher<T: ZeroCopySend + fmt::Debug + Copy + 'static> {
+    publisher: Publisher<T>,
+    bell: Wake,
+}
+
+impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> RungPublisher<T> {
+    /// Publishes `value`, then rings (a reader that hears the bell finds
+    /// the value).
+    pub fn publish(&self, value: &T) -> Result<(), Error> {
+        self.publisher.publish(value)?;
+        self.bell.notify();
+        Ok(())
+    }
+}
+
+/// The reader of a [`RungPublisher`]'s topic.
+pub struct RungSubscriber<T: ZeroCopySend + fmt::Debug + Copy + 'static> {
+    subscriber: Subscriber<T>,
+    bell: WakeListener,
+}
+
+impl<T: ZeroCopySend + fmt::Debug + Copy + 'static> RungSubscriber<T> {
+    /// The newest value since the last look that found one, if any; the
+    /// topic is read only when the bell rang since the last call, or when
+    /// `anyway` (a publisher that does not ring, an iceoryx2 program of
+    /// someone else's, is heard at those looks).
+    pub fn latest(&self, anyway: bool) -> Result<Option<T>, Error> {
+        // The bell first: a value published after it is found now or
+        // rings again for the next call.
+        if self.bell.drain() || anyway {
+            self.subscriber.latest()
+        } else {
+            Ok(None)
+        }
+    }
+}
+
+/// The doorbell's event name of topic `name`.
+fn bell_of(name: &str) -> String {
+    format!("{name}/bell")
+}
+
 /// How many values a recorder's subscriber of a trainer's topic may keep:
 /// 256 ms of the 1 kHz loop. Every publisher preallocates this many samples
 /// per possible subscriber, so only the topics a recorder must see whole
@@ -984,6 +1057,44 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A rung value is read at the next look; one published without the
+    /// bell (another program's plain publisher) only at a look `anyway`;
+    /// and nothing is read twice.
+    #[test]
+    fn a_rung_topic_is_read_when_its_bell_rang_or_when_asked_anyway() {
+        struct Leftovers(Namespace);
+        impl Drop for Leftovers {
+            fn drop(&mut self) {
+                self.0.remove_leftovers();
+            }
+        }
+        let prefix = format!("tonus_test_rung_{}_", std::process::id());
+        let ns = Namespace::with_prefix(&prefix).expect("namespace");
+        let _leftovers = Leftovers(ns.clone());
+        let node = ns.node("reader").expect("node");
+        let reader = ns
+            .rung_subscriber(&node, topics::CONTROL_DRIVER)
+            .expect("subscriber");
+        let rung = ns
+            .rung_publisher(&node, topics::CONTROL_DRIVER)
+            .expect("publisher");
+        let plain = ns
+            .publisher(&node, topics::CONTROL_DRIVER)
+            .expect("publisher");
+        let request = |seq| tonus_messages::DriverControl {
+            seq,
+            ..Default::default()
+        };
+        assert_eq!(reader.latest(true).expect("look").map(|c| c.seq), None);
+        rung.publish(&request(1)).expect("publish");
+        assert_eq!(reader.latest(false).expect("look").map(|c| c.seq), Some(1));
+        assert_eq!(reader.latest(false).expect("look").map(|c| c.seq), None);
+        plain.publish(&request(2)).expect("publish");
+        assert_eq!(reader.latest(false).expect("look").map(|c| c.seq), None);
+        assert_eq!(reader.latest(true).expect("look").map(|c| c.seq), Some(2));
+        assert_eq!(reader.latest(true).expect("look").map(|c| c.seq), None);
+    }
 
     /// A request sent before any server is there reaches nobody, and says
     /// so; sent again once one is, it reaches that server once.

@@ -412,7 +412,7 @@ struct TrainerRun {
     _node: tonus_ipc::Node,
     heartbeats: PerRole<Subscriber<Heartbeat>>,
     host_status: Subscriber<HostStatus>,
-    driver_control: Publisher<DriverControl>,
+    driver_control: tonus_ipc::RungPublisher<DriverControl>,
     control_seq: u64,
     /// The driver whose control port this publisher has connected to (with
     /// a request that asks nothing), so that a re-enable opens nothing new.
@@ -772,7 +772,7 @@ fn open_trainer(
         behaviour_host: ns.subscriber(&node, topics::HEARTBEAT_BEHAVIOUR_HOST)?,
     };
     let host_status = ns.subscriber(&node, topics::STATUS_BEHAVIOUR_HOST)?;
-    let driver_control = ns.publisher(&node, topics::CONTROL_DRIVER)?;
+    let driver_control = ns.rung_publisher(&node, topics::CONTROL_DRIVER)?;
     let recording =
         recordings
             .iter()

@@ -658,7 +658,7 @@ pub fn run(setup: &Setup, fault: Fault) -> anyhow::Result<FaultResult> {
             // request, not the setting up of a new port (which can outlast a
             // cycle on a loaded machine and read as a late latch).
             let node = obs.ns().node("fault-estop")?;
-            let publisher = obs.ns().publisher(&node, topics::CONTROL_DRIVER)?;
+            let publisher = obs.ns().rung_publisher(&node, topics::CONTROL_DRIVER)?;
             publisher.publish(&DriverControl {
                 seq: 76,
                 sent_mono_ns: 0,
@@ -870,7 +870,7 @@ pub fn huge_commands(
     // watchdog latches as it must. It re-enables the driver as the
     // supervisor would, and only states of a live output count below.
     let _raised = tonus_realtime::raise_thread(tonus_roles::priority::CONTROLLER);
-    let enable = ns.publisher(&node, topics::CONTROL_DRIVER)?;
+    let enable = ns.rung_publisher(&node, topics::CONTROL_DRIVER)?;
     let mut enable_seq = monotonic_ns();
     let mut huge = HugeSeen::default();
     let mut peak: f64 = 0.0;
