@@ -1141,14 +1141,17 @@ impl Control {
     }
 
     /// One pass: events from the loop, requests, a rebuilt file, the status.
-    fn poll(&mut self) -> anyhow::Result<()> {
+    fn poll(&mut self, anyway: bool) -> anyhow::Result<()> {
         // Events from the loop.
         while let Some(event) = self.from_loop.try_recv() {
             self.on_event(event);
         }
-        // Requests from `tonus swap`.
-        while let Some(request) = self.server.receive()? {
-            self.answer_swap(request);
+        // Requests from `tonus swap` and the station, which ring; another
+        // program's are seen at the looks `anyway`.
+        if self.server.rang() || anyway {
+            while let Some(request) = self.server.receive()? {
+                self.answer_swap(request);
+            }
         }
         self.check_reload();
         self.publish_status()
@@ -1454,6 +1457,13 @@ impl Control {
 /// loop never waits for it (a lockstep hold is lifted at the next look).
 const CONTROL_PERIOD: Duration = Duration::from_millis(10);
 
+/// The control thread reads a trainer's swap requests when a client rang,
+/// and anyway every this many looks (100 ms), each trainer in a look of
+/// its own: an empty receive of a request-response server checks every
+/// client's connection (3 us a trainer, 17 us of CPU per 1 ms cycle for a
+/// group of 64 when every look asked).
+const LOOK_ANYWAY_EVERY: u64 = 10;
+
 /// The control thread of the host: every trainer's [`Control`], in turn,
 /// every [`CONTROL_PERIOD`], at a lower priority than the loop.
 fn control_thread(
@@ -1473,15 +1483,17 @@ fn control_thread(
         .into_iter()
         .map(Control::new)
         .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut looks = 0u64;
     while !done.load(Ordering::SeqCst) {
-        for c in controls.iter_mut() {
-            c.poll()?;
+        for (i, c) in controls.iter_mut().enumerate() {
+            c.poll(looks % LOOK_ANYWAY_EVERY == i as u64 % LOOK_ANYWAY_EVERY)?;
         }
+        looks += 1;
         std::thread::sleep(CONTROL_PERIOD);
     }
     // The last events of the loop.
     for c in controls.iter_mut() {
-        c.poll()?;
+        c.poll(true)?;
         c.abandon();
     }
     Ok(controls.into_iter().map(Control::summary).collect())

@@ -541,7 +541,10 @@ impl Namespace {
             .server_builder()
             .create()
             .map_err(|e| Error::new(format!("server on {name}"), e))?;
-        Ok(Server { port })
+        Ok(Server {
+            port,
+            bell: self.listener(&bell_of(name))?,
+        })
     }
 
     /// A client sending `Req` and receiving `Resp`.
@@ -560,7 +563,10 @@ impl Namespace {
             .client_builder()
             .create()
             .map_err(|e| Error::new(format!("client on {name}"), e))?;
-        Ok(Client { port })
+        Ok(Client {
+            port,
+            bell: self.notifier(&bell_of(name))?,
+        })
     }
 
     /// Removes the resources of dead nodes in this namespace (a crashed earlier run).
@@ -980,6 +986,8 @@ where
     Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
 {
     port: iceoryx2::port::server::Server<Service, Req, (), Resp, ()>,
+    /// The topic's doorbell, rung by every [`Client`] after a request.
+    bell: WakeListener,
 }
 
 /// A request being answered; keep it to stream more responses.
@@ -994,6 +1002,14 @@ where
     /// The next pending request, if any (never blocks).
     pub fn receive(&self) -> Result<Option<ActiveRequest<Req, Resp>>, Error> {
         port_operation(|| self.port.receive()).map_err(|e| Error::new("receive request", e))
+    }
+
+    /// Whether a [`Client`] rang since the last call: a server that polls
+    /// often calls [`Server::receive`] only then, and now and again anyway
+    /// (a client that does not ring, another program's), since an empty
+    /// receive checks every client's connection and costs microseconds.
+    pub fn rang(&self) -> bool {
+        self.bell.drain()
     }
 }
 
@@ -1013,6 +1029,8 @@ where
     Resp: ZeroCopySend + fmt::Debug + Copy + 'static,
 {
     port: iceoryx2::port::client::Client<Service, Req, (), Resp, ()>,
+    /// The topic's doorbell (see [`Server::rang`]).
+    bell: Wake,
 }
 
 /// A sent request whose responses are still coming.
@@ -1026,7 +1044,10 @@ where
 {
     /// Sends `request`.
     pub fn send(&self, request: Req) -> Result<PendingResponse<Req, Resp>, Error> {
-        port_operation(|| self.port.send_copy(request)).map_err(|e| Error::new("send request", e))
+        let pending = port_operation(|| self.port.send_copy(request))
+            .map_err(|e| Error::new("send request", e))?;
+        self.bell.notify();
+        Ok(pending)
     }
 
     /// Sends `request` to the servers connected now; `None` when it reached
@@ -1130,6 +1151,30 @@ mod tests {
         }
         assert_eq!(served, 1, "the request that reached nobody is not served");
         assert!(next_response(&pending).expect("receive").is_some());
+        // A client's request rings the server's bell, once; another
+        // program's (an iceoryx2 client alone) rings nothing and is there
+        // for a receive all the same.
+        assert!(server.rang(), "the requests above rang");
+        assert!(!server.rang());
+        client.send(request).expect("send");
+        assert!(server.rang());
+        assert!(!server.rang());
+        let plain = ns
+            .request_response::<tonus_messages::SwapRequest, tonus_messages::SwapResponse>(
+                &node,
+                topics::CONTROL_BEHAVIOUR.name(),
+            )
+            .expect("service")
+            .client_builder()
+            .create()
+            .expect("client");
+        let _pending = plain.send_copy(request).expect("send");
+        assert!(!server.rang());
+        let mut received = 0;
+        while server.receive().expect("receive").is_some() {
+            received += 1;
+        }
+        assert_eq!(received, 2);
     }
 
     /// A dead node's service whose shared memory its creator never sized:

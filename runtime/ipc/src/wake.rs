@@ -161,9 +161,17 @@ impl FutexListener {
     }
 
     /// Consumes every wake-up since the last call; `true` if there was any.
+    /// A listener is drained by one thread at a time (each role's is its
+    /// loop's).
     pub fn drain(&self) -> bool {
         let now = self.map.word().seq.load(Ordering::SeqCst);
-        self.seen.swap(now, Ordering::Relaxed) != now
+        // `seen` is this listener's alone: a plain load and store (no
+        // locked swap; a driver drains a doorbell per trainer every cycle).
+        if self.seen.load(Ordering::Relaxed) == now {
+            return false;
+        }
+        self.seen.store(now, Ordering::Relaxed);
+        true
     }
 
     /// Waits up to `timeout` for a wake-up, consuming every pending one.
