@@ -451,40 +451,59 @@ fn an_estop_disables_the_drive_and_a_release_enables_it_again() {
     let bus = dump(&sb, "pendulum");
     let shipped = root().join("profiles/sessions/elbow-assistance-canopen.toml");
     let run = std::cell::RefCell::new(Some(sb.spawn_run(&shipped, 600, &[])));
-    common::status_when(&sb, "pendulum", |t| t["state"] == "active");
+    // How the session ended (its summary and its words), for a failure.
+    let ended = || {
+        run.borrow_mut().take().map(|mut child| {
+            // SAFETY: a signal to our own child.
+            unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+            let _ = child.wait();
+            let mut text = String::new();
+            if let Some(mut o) = child.stdout.take() {
+                let _ = std::io::Read::read_to_string(&mut o, &mut text);
+            }
+            if let Some(mut e) = child.stderr.take() {
+                let _ = std::io::Read::read_to_string(&mut e, &mut text);
+            }
+            text
+        })
+    };
+    // The trainer's state as `tonus status` tells it, within 20 s.
+    let when = |state: &str| {
+        let mut last = serde_json::Value::Null;
+        let found = tonus_fault_injection::wait(std::time::Duration::from_secs(20), || {
+            let out = sb.run(&["status", "--json"]);
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
+            last = v["trainers"][0].clone();
+            last["id"] == "pendulum" && last["state"] == state
+        });
+        if found.is_none() {
+            panic!(
+                "pendulum never {state}: {last}\nthe session said: {}",
+                ended().unwrap_or_default()
+            );
+        }
+    };
+    when("active");
     // A command that fails says what the session said then, and how the
-    // session ended (its summary and its words).
+    // session ended.
     let ok = |out: std::process::Output| {
         if !out.status.success() {
             let status = sb.run(&["status", "--json"]);
-            let ended = run.borrow_mut().take().map(|mut child| {
-                // SAFETY: a signal to our own child.
-                unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-                let _ = child.wait();
-                let mut text = String::new();
-                if let Some(mut o) = child.stdout.take() {
-                    let _ = std::io::Read::read_to_string(&mut o, &mut text);
-                }
-                if let Some(mut e) = child.stderr.take() {
-                    let _ = std::io::Read::read_to_string(&mut e, &mut text);
-                }
-                text
-            });
             panic!(
                 "{}\nthe session's status then: {}\nthe session said: {}",
                 stderr(&out),
                 String::from_utf8_lossy(&status.stdout),
-                ended.unwrap_or_default()
+                ended().unwrap_or_default()
             );
         }
         String::from_utf8_lossy(&out.stdout).to_string()
     };
     ok(sb.run(&["estop", "--trainer", "pendulum"]));
-    common::status_when(&sb, "pendulum", |t| t["state"] == "fault");
+    when("fault");
     std::thread::sleep(std::time::Duration::from_millis(200));
     let said = ok(sb.run(&["estop", "--trainer", "pendulum", "--release"]));
     assert!(said.contains("released"), "{said}");
-    common::status_when(&sb, "pendulum", |t| t["state"] == "active");
+    when("active");
     std::thread::sleep(std::time::Duration::from_millis(200));
     let run = run.borrow_mut().take().expect("the session");
     let v = common::interrupt(run);
