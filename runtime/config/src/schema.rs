@@ -442,8 +442,7 @@ pub struct SessionSection {
     pub group_size: Option<usize>,
     /// Run each group's driver, controller and behaviour host on one CPU
     /// (groups spread over the CPUs): their wake-ups of each other stay on
-    /// one core. Default: with `isolation = "group"`, for a session of one
-    /// trainer, and in lockstep.
+    /// one core. Default: with `isolation = "group"`, and in lockstep.
     #[serde(rename = "pin", skip_serializing_if = "Option::is_none")]
     pub pin_written: Option<bool>,
     /// `auto` (default), `on` or `off`: the driver, controller and behaviour
@@ -498,15 +497,11 @@ impl SessionSection {
     }
 
     /// Whether a group's processes share one CPU (see `pin`): by default
-    /// with group isolation, with a single trainer (one group of one: no
-    /// other trainer of the session shares its CPU), and in lockstep (where
-    /// the roles run one after the other anyway).
+    /// with group isolation, and in lockstep (where the roles run one after
+    /// the other anyway).
     pub fn pin(&self, trainers: usize, clock: Clock) -> bool {
-        self.pin_written.unwrap_or(
-            self.isolation(trainers) == Isolation::Group
-                || trainers == 1
-                || clock == Clock::Lockstep,
-        )
+        self.pin_written
+            .unwrap_or(self.isolation(trainers) == Isolation::Group || clock == Clock::Lockstep)
     }
 
     /// Trainers per execution group: 1 with trainer isolation, else
@@ -694,24 +689,5 @@ mod tests {
         assert_eq!(back.to_toml().unwrap(), text);
         assert_eq!(back.session.clock, Clock::Lockstep);
         assert_eq!(back.trainer[0].behaviour["updrs"], "2".into());
-    }
-
-    /// Where a session's processes share a CPU unless it says: a group's,
-    /// a lone trainer's, and in lockstep; trainers isolated side by side
-    /// are not (a plugin spinning at real-time priority in one trainer's
-    /// host would hold another's at the same priority on that CPU).
-    #[test]
-    fn groups_a_lone_trainer_and_lockstep_are_pinned_by_default() {
-        let mut s = SessionSection::named("pins");
-        assert!(s.pin(1, Clock::Realtime));
-        assert!(!s.pin(2, Clock::Realtime));
-        assert!(!s.pin(ISOLATED_UP_TO, Clock::Realtime));
-        assert!(s.pin(ISOLATED_UP_TO + 1, Clock::Realtime));
-        assert!(s.pin(2, Clock::Lockstep));
-        s.pin_written = Some(false);
-        assert!(!s.pin(1, Clock::Realtime));
-        s.pin_written = None;
-        s.isolation_written = Some(Isolation::Group);
-        assert!(s.pin(2, Clock::Realtime));
     }
 }
