@@ -469,19 +469,12 @@ fn an_estop_disables_the_drive_and_a_release_enables_it_again() {
     };
     // The trainer's state as `tonus status` tells it, within 20 s.
     let when = |state: &str| {
-        let mut last = serde_json::Value::Null;
-        let found = tonus_fault_injection::wait(std::time::Duration::from_secs(20), || {
-            let out = sb.run(&["status", "--json"]);
-            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
-            last = v["trainers"][0].clone();
-            last["id"] == "pendulum" && last["state"] == state
-        });
-        if found.is_none() {
-            panic!(
-                "pendulum never {state}: {last}\nthe session said: {}",
-                ended().unwrap_or_default()
-            );
-        }
+        common::status_when_else(
+            &sb,
+            "pendulum",
+            |t| t["state"] == state,
+            || format!("the session said: {}", ended().unwrap_or_default()),
+        )
     };
     when("active");
     // A command that fails says what the session said then, and how the

@@ -405,7 +405,6 @@ fn estop_from_the_command_line_and_by_signal() {
 /// at most 16 cycles after it was sent.
 #[test]
 fn an_estop_from_a_plain_iceoryx2_publisher_latches_within_sixteen_cycles() {
-    use std::process::Stdio;
     use std::time::Duration;
     use tonus_messages::{DriverControl, DriverRequest};
     let sb = Sandbox::new("estopplain");
@@ -413,28 +412,9 @@ fn an_estop_from_a_plain_iceoryx2_publisher_latches_within_sixteen_cycles() {
         "s.toml",
         &common::elbow_session("realtime", "name = \"lead-pipe\"", &common::examiner(10)),
     );
-    let child = sb
-        .tonus()
-        .args([
-            "run",
-            session.to_str().unwrap(),
-            "--json",
-            "--duration",
-            "600",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let child = sb.spawn_run(&session, 600, &[]);
+    common::status_when(&sb, "elbow-1", |t| t["state"] == "active");
     let ns = tonus_ipc::Namespace::trainer(&sb.namespace, "elbow-1").unwrap();
-    assert!(
-        tonus_fault_injection::wait(Duration::from_secs(20), || ns
-            .live_node_pids()
-            .iter()
-            .any(|(n, _)| n == "driver"))
-        .is_some()
-    );
-    std::thread::sleep(Duration::from_millis(500));
     let node = ns.node("another-program").unwrap();
     let plain = ns
         .publisher(&node, tonus_ipc::topics::CONTROL_DRIVER)

@@ -389,6 +389,16 @@ pub fn status_when(
     id: &str,
     f: impl Fn(&serde_json::Value) -> bool,
 ) -> serde_json::Value {
+    status_when_else(sb, id, f, String::new)
+}
+
+/// [`status_when`], whose failure also says `more()` (what the session said).
+pub fn status_when_else(
+    sb: &Sandbox,
+    id: &str,
+    f: impl Fn(&serde_json::Value) -> bool,
+    more: impl FnOnce() -> String,
+) -> serde_json::Value {
     let mut last = serde_json::Value::Null;
     let found = tonus_fault_injection::wait(std::time::Duration::from_secs(20), || {
         let out = sb.run(&["status", "--json"]);
@@ -400,10 +410,9 @@ pub fn status_when(
             .unwrap_or_default();
         f(&last)
     });
-    assert!(
-        found.is_some(),
-        "{id} never reached the state asked: {last}"
-    );
+    if found.is_none() {
+        panic!("{id} never reached the state asked: {last}\n{}", more());
+    }
     last
 }
 

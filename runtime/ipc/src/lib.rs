@@ -1079,20 +1079,27 @@ where
 mod tests {
     use super::*;
 
+    /// Removes a test namespace's files when dropped, a failed check's too.
+    struct Leftovers(Namespace);
+    impl Drop for Leftovers {
+        fn drop(&mut self) {
+            self.0.remove_leftovers();
+        }
+    }
+
+    /// A namespace of this process for test `name`, and its cleaning.
+    fn test_namespace(name: &str) -> (Namespace, Leftovers) {
+        let prefix = format!("tonus_test_{name}_{}_", std::process::id());
+        let ns = Namespace::with_prefix(&prefix).expect("namespace");
+        (ns.clone(), Leftovers(ns))
+    }
+
     /// A rung value is read at the next look; one published without the
     /// bell (another program's plain publisher) only at a look `anyway`;
     /// and nothing is read twice.
     #[test]
     fn a_rung_topic_is_read_when_its_bell_rang_or_when_asked_anyway() {
-        struct Leftovers(Namespace);
-        impl Drop for Leftovers {
-            fn drop(&mut self) {
-                self.0.remove_leftovers();
-            }
-        }
-        let prefix = format!("tonus_test_rung_{}_", std::process::id());
-        let ns = Namespace::with_prefix(&prefix).expect("namespace");
-        let _leftovers = Leftovers(ns.clone());
+        let (ns, _leftovers) = test_namespace("rung");
         let node = ns.node("reader").expect("node");
         let reader = ns
             .rung_subscriber(&node, topics::CONTROL_DRIVER)
@@ -1121,16 +1128,7 @@ mod tests {
     /// so; sent again once one is, it reaches that server once.
     #[test]
     fn a_request_that_reached_no_server_says_so_and_is_served_once_sent_again() {
-        /// Removes the namespace's files last, a failed check's too.
-        struct Leftovers(Namespace);
-        impl Drop for Leftovers {
-            fn drop(&mut self) {
-                self.0.remove_leftovers();
-            }
-        }
-        let prefix = format!("tonus_test_noserver_{}_", std::process::id());
-        let ns = Namespace::with_prefix(&prefix).expect("namespace");
-        let _leftovers = Leftovers(ns.clone());
+        let (ns, _leftovers) = test_namespace("noserver");
         let node = ns.node("asker").expect("node");
         let client = ns.client(&node, topics::CONTROL_BEHAVIOUR).expect("client");
         let request = tonus_messages::SwapRequest::default();
