@@ -221,6 +221,12 @@ fn bench_scale_runs_each_count() {
             "the loops' own"
         );
     }
+    // The runs are real time: the loops' floor at their priorities too.
+    let fifo_floor = &v["wake_floor"]["futex"]["fifo"];
+    for key in ["unpinned_us_per_cycle", "pinned_us_per_cycle"] {
+        let us = fifo_floor[key].as_f64().unwrap_or(f64::NAN);
+        assert!(us > 0.0 && us < 1000.0, "fifo {key}: {us}");
+    }
     // Both wake-ups measured, in series too, none lost.
     for m in ["futex", "socket"] {
         let f = &v["wake_floor"][m];
@@ -264,7 +270,23 @@ fn bench_scale_runs_each_count() {
         let loop_us = run["loop_cpu_us_per_cycle"].as_f64().unwrap();
         assert!(run["loop_windows"].as_u64().unwrap() >= 1, "{run}");
         assert!(loop_us > 0.0 && loop_us < whole_us, "{run}");
-        assert!(run["loop_vs_floor"].as_f64().unwrap() > 0.0, "{run}");
+        // Each run beside the floor of its own pinning and scheduling (a
+        // lone trainer and trainers side by side unpinned, a group pinned;
+        // all at SCHED_FIFO here), and the ratio is to that floor.
+        let pinned = isolation == "group";
+        assert_eq!(run["pinned"], pinned, "{run}");
+        let floor_us = &fifo_floor[if pinned {
+            "pinned_us_per_cycle"
+        } else {
+            "unpinned_us_per_cycle"
+        }];
+        assert_eq!(&run["floor_us_per_cycle"], floor_us, "{run}");
+        let ratio = run["loop_vs_floor"].as_f64().unwrap();
+        let expected = loop_us / floor_us.as_f64().unwrap();
+        assert!(
+            ratio > 0.0 && (ratio - expected).abs() < 1e-9 * expected,
+            "{run}"
+        );
         // The roles time their own work inside the loop (wall time); the
         // bench takes the processes' CPU from the kernel: the work fits in it,
         // and leaves a rest (the wake-ups and the ports).
@@ -274,8 +296,13 @@ fn bench_scale_runs_each_count() {
         }
         assert!(run["bare_timer_late_rate"].is_f64(), "{run}");
     }
-    // The table shows both modes side by side.
+    // The table shows both modes side by side, and says which floor the
+    // real-time runs are read against.
     let text = stdout(&sb.run(&["bench", "scale", "--counts", "2", "--duration", "0.5"]));
+    assert!(
+        text.contains("at the loops' real-time priorities (SCHED_FIFO 49, 48, 46)"),
+        "{text}"
+    );
     let rows: Vec<&str> = text
         .lines()
         .filter(|l| l.trim_start().starts_with('2'))
@@ -285,7 +312,8 @@ fn bench_scale_runs_each_count() {
         rows[0].contains("trainer") && rows[1].contains("group"),
         "{text}"
     );
-    // One isolation when asked for one.
+    // One isolation when asked for one; at normal priority, no floor at
+    // real-time priorities to read it against.
     let text = stdout(&sb.run(&[
         "bench",
         "scale",
@@ -295,12 +323,19 @@ fn bench_scale_runs_each_count() {
         "2",
         "--duration",
         "0.5",
+        "--realtime",
+        "off",
     ]));
     let rows: Vec<&str> = text
         .lines()
         .filter(|l| l.trim_start().starts_with('2'))
         .collect();
     assert!(rows.len() == 1 && rows[0].contains("group"), "{text}");
+    assert!(
+        rows[0].contains("off") && !rows[0].contains("fifo"),
+        "{text}"
+    );
+    assert!(!text.contains("real-time priorities"), "{text}");
     assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
 }
 

@@ -7,7 +7,11 @@
 //!
 //! - [`periodic_us`]: a timer wakes the "driver", which wakes a
 //!   "controller" and a "host"; the controller's answer is read at the next
-//!   tick (real time). The CPU all three use per cycle.
+//!   tick (real time). The CPU all three use per cycle, at normal priority
+//!   or at the loops' real-time priorities ([`Fifo`]): the kernel places
+//!   woken SCHED_FIFO processes differently (each on a CPU where nothing of
+//!   its priority or above runs, often an idle one), which on a virtual
+//!   machine costs the wake-ups themselves more.
 //! - [`serial_us`]: driver → host → controller → driver and again at once,
 //!   three wake-ups in series (lockstep). The wall time and CPU per round.
 
@@ -33,6 +37,28 @@ impl Mechanism {
             Mechanism::Socket => "socket",
         }
     }
+}
+
+/// The SCHED_FIFO priorities of a floor's three processes: a floor of
+/// loops that run in real time runs as they do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Fifo {
+    /// The "driver"'s.
+    pub driver: u32,
+    /// The "controller"'s.
+    pub controller: u32,
+    /// The "host"'s.
+    pub host: u32,
+}
+
+/// SCHED_FIFO `priority` for the calling thread (a forked child: its
+/// process); whether the kernel agreed.
+fn enter_fifo(priority: u32) -> bool {
+    let param = libc::sched_param {
+        sched_priority: priority as i32,
+    };
+    // SAFETY: a syscall on the calling thread with a param we own.
+    unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
 }
 
 /// One process's ports.
@@ -150,18 +176,24 @@ impl Ready {
         unsafe { (*self.stop).store(true, core::sync::atomic::Ordering::SeqCst) };
     }
 
-    fn say(&self) {
-        let b = 1u8;
+    /// Tells the parent this child is ready; `ok`: as asked (its ports
+    /// open, its priority granted).
+    fn say(&self, ok: bool) {
+        let b = u8::from(ok);
         // SAFETY: one byte from a buffer we own.
         unsafe { libc::write(self.pipe[1], (&b as *const u8).cast(), 1) };
     }
 
-    fn hear(&self, n: usize) {
-        let mut b = 0u8;
+    /// Waits for `n` children; whether every one is as asked.
+    fn hear(&self, n: usize) -> bool {
+        let mut all = true;
         for _ in 0..n {
+            let mut b = 0u8;
             // SAFETY: one byte into a buffer we own.
-            unsafe { libc::read(self.pipe[0], (&mut b as *mut u8).cast(), 1) };
+            let got = unsafe { libc::read(self.pipe[0], (&mut b as *mut u8).cast(), 1) };
+            all &= got == 1 && b == 1;
         }
+        all
     }
 }
 
@@ -176,6 +208,14 @@ impl Drop for Ready {
     }
 }
 
+/// Where a floor's process runs: on one CPU or where the kernel puts it,
+/// at normal priority or SCHED_FIFO.
+#[derive(Debug, Clone, Copy)]
+struct Placement {
+    cpu: Option<usize>,
+    fifo: Option<u32>,
+}
+
 /// A child that opens its ports, says it is ready and runs `body` (one
 /// wait, and what it does when woken) until the ready pipe's stop flag is
 /// set: wake-ups that come together read as one, so a child cannot count
@@ -186,7 +226,7 @@ fn child(
     me: &'static str,
     wakes: &'static [&'static str],
     ready: &Ready,
-    cpu: Option<usize>,
+    at: Placement,
     body: impl Fn(&Ports),
 ) -> io::Result<libc::pid_t> {
     // SAFETY: the child only opens its ports, waits, wakes and exits.
@@ -195,18 +235,19 @@ fn child(
         return Err(io::Error::last_os_error());
     }
     if pid == 0 {
-        if let Some(c) = cpu {
+        if let Some(c) = at.cpu {
             pin_to_cpu(c);
         }
+        let granted = at.fifo.is_none_or(enter_fifo);
         let opened = ports(ns, m, me, wakes);
-        ready.say();
+        ready.say(granted && opened.is_ok());
+        // Not as asked: the parent stops it at once.
         if let Ok(p) = opened {
             while !ready.stopped() {
                 body(&p);
             }
             drop(p);
         }
-        // Its ports did not open: the driver's waits time out, counted.
         // SAFETY: the child ends without running the parent's destructors.
         unsafe { libc::_exit(0) };
     }
@@ -253,26 +294,60 @@ const PATIENCE: Duration = Duration::from_secs(1);
 const LINGER: Duration = Duration::from_millis(100);
 
 /// The CPU three processes that only wake each other once per `period_ns`
-/// use per cycle, µs, over `cycles` cycles; `cpu`: pin all three to it.
+/// use per cycle, µs, over `cycles` cycles; `cpu`: pin all three to it;
+/// `fifo`: at these real-time priorities (an error if the kernel refuses
+/// one).
 pub fn periodic_us(
     period_ns: u64,
     cycles: u32,
     cpu: Option<usize>,
+    fifo: Option<Fifo>,
     m: Mechanism,
 ) -> io::Result<f64> {
     let ns = namespace("p")?;
     let ready = Ready::new()?;
-    let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, cpu, answer)?;
-    let host = child(&ns, m, HOST, &[], &ready, cpu, |p| {
+    let at = |f: fn(&Fifo) -> u32| Placement {
+        cpu,
+        fifo: fifo.as_ref().map(f),
+    };
+    let controller = child(
+        &ns,
+        m,
+        CONTROLLER,
+        &[DRIVER],
+        &ready,
+        at(|f| f.controller),
+        answer,
+    )?;
+    let host = child(&ns, m, HOST, &[], &ready, at(|f| f.host), |p| {
         p.listen.wait(LINGER);
     })?;
-    ready.hear(2);
-    // The "driver" is a thread of ours, pinned like the others.
+    if !ready.hear(2) {
+        reap(&ready, &[controller, host]);
+        ns.remove_leftovers();
+        return Err(io::Error::other(match fifo {
+            Some(f) => format!(
+                "a floor's process could not open its ports or run at SCHED_FIFO {} or {}",
+                f.controller, f.host
+            ),
+            None => "a floor's process could not open its ports".into(),
+        }));
+    }
+    // The "driver" is a thread of ours, placed like the others.
     let in_thread = ns.clone();
+    let driver_at = at(|f| f.driver);
     let driver = std::thread::spawn(move || -> io::Result<f64> {
         let ns = in_thread;
-        if let Some(c) = cpu {
+        if let Some(c) = driver_at.cpu {
             pin_to_cpu(c);
+        }
+        if let Some(p) = driver_at.fifo
+            && !enter_fifo(p)
+        {
+            return Err(io::Error::other(format!(
+                "the floor's driver could not run at SCHED_FIFO {p}: {}",
+                io::Error::last_os_error()
+            )));
         }
         let p = ports(&ns, m, DRIVER, &[CONTROLLER, HOST])?;
         let mut tick = Periodic::start(period_ns);
@@ -290,10 +365,10 @@ pub fn periodic_us(
     });
     let driver_s = driver
         .join()
-        .map_err(|_| io::Error::other("the floor's driver thread panicked"))??;
+        .map_err(|_| io::Error::other("the floor's driver thread panicked"));
     let children_s = reap(&ready, &[controller, host]);
     ns.remove_leftovers();
-    Ok((driver_s + children_s) * 1e6 / f64::from(cycles.max(1)))
+    Ok((driver_s?? + children_s) * 1e6 / f64::from(cycles.max(1)))
 }
 
 /// Three wake-ups in series, as a lockstep cycle makes them.
@@ -315,9 +390,16 @@ pub struct Serial {
 pub fn serial_us(rounds: u32, cpu: Option<usize>, m: Mechanism) -> io::Result<Serial> {
     let ns = namespace("s")?;
     let ready = Ready::new()?;
-    let host = child(&ns, m, HOST, &[CONTROLLER], &ready, cpu, answer)?;
-    let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, cpu, answer)?;
-    ready.hear(2);
+    let at = Placement { cpu, fifo: None };
+    let host = child(&ns, m, HOST, &[CONTROLLER], &ready, at, answer)?;
+    let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, at, answer)?;
+    if !ready.hear(2) {
+        reap(&ready, &[host, controller]);
+        ns.remove_leftovers();
+        return Err(io::Error::other(
+            "a floor's process could not open its ports",
+        ));
+    }
     let in_thread = ns.clone();
     let driver = std::thread::spawn(move || -> io::Result<(f64, f64, u32)> {
         let ns = in_thread;
@@ -358,10 +440,56 @@ pub fn serial_us(rounds: u32, cpu: Option<usize>, m: Mechanism) -> io::Result<Se
 mod tests {
     use super::*;
 
+    /// This process's floors' files in /dev/shm; the tests that look take
+    /// turns (under `cargo test` they share the process).
+    fn leftovers() -> Vec<std::fs::DirEntry> {
+        let mine = format!("tonus_floor_{}_", std::process::id());
+        std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&mine))
+            .collect()
+    }
+
+    static TURNS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+    /// A floor at real-time priorities runs there, or says it could not:
+    /// never a floor at normal priority read as one in real time.
+    #[test]
+    fn a_floor_at_real_time_priorities_runs_there_or_says_why_not() {
+        let _turn = TURNS.lock().unwrap_or_else(|e| e.into_inner());
+        let roles = Fifo {
+            driver: 49,
+            controller: 48,
+            host: 46,
+        };
+        // Priorities no kernel grants (SCHED_FIFO ends at 99).
+        for refused in [
+            Fifo {
+                controller: 100,
+                ..roles
+            },
+            Fifo {
+                driver: 100,
+                ..roles
+            },
+        ] {
+            let e = periodic_us(1_000_000, 20, None, Some(refused), Mechanism::Futex).unwrap_err();
+            assert!(e.to_string().contains("SCHED_FIFO"), "{e}");
+        }
+        // Where this process may use real time, the floor runs in it.
+        let may = std::thread::spawn(|| enter_fifo(49)).join().unwrap();
+        let r = periodic_us(1_000_000, 50, None, Some(roles), Mechanism::Futex);
+        assert_eq!(r.is_ok(), may, "{r:?}");
+        let left = leftovers();
+        assert!(left.is_empty(), "{left:?}");
+    }
+
     /// Every round's three wake-ups arrive, with either mechanism, and
     /// neither floor leaves anything in /dev/shm.
     #[test]
     fn a_serial_round_trip_loses_no_wake_up() {
+        let _turn = TURNS.lock().unwrap_or_else(|e| e.into_inner());
         for (m, cpu) in [
             (Mechanism::Futex, None),
             (Mechanism::Futex, Some(0)),
@@ -371,14 +499,9 @@ mod tests {
             assert_eq!(s.lost, 0, "{} on {cpu:?}: {s:?}", m.name());
             assert!(s.cpu_us > 0.0 && s.wall_us > 0.0, "{s:?}");
             // And the periodic floor, 50 cycles at 1 kHz.
-            assert!(periodic_us(1_000_000, 50, None, m).unwrap() > 0.0);
+            assert!(periodic_us(1_000_000, 50, None, None, m).unwrap() > 0.0);
         }
-        let mine = format!("tonus_floor_{}_", std::process::id());
-        let left: Vec<_> = std::fs::read_dir("/dev/shm")
-            .unwrap()
-            .flatten()
-            .filter(|e| e.file_name().to_string_lossy().starts_with(&mine))
-            .collect();
+        let left = leftovers();
         assert!(left.is_empty(), "{left:?}");
     }
 }

@@ -328,12 +328,33 @@ pub fn scale(
         let serial = floor::serial_us(floor_cycles, Some(0), m)?;
         let unpinned = floor::serial_us(floor_cycles, None, m)?;
         floor[m.name()] = serde_json::json!({
-            "unpinned_us_per_cycle": floor::periodic_us(1_000_000, floor_cycles, None, m)?,
-            "pinned_us_per_cycle": floor::periodic_us(1_000_000, floor_cycles, Some(0), m)?,
+            "unpinned_us_per_cycle": floor::periodic_us(1_000_000, floor_cycles, None, None, m)?,
+            "pinned_us_per_cycle": floor::periodic_us(1_000_000, floor_cycles, Some(0), None, m)?,
             "serial_wall_us_per_round": serial.wall_us,
             "serial_cpu_us_per_round": serial.cpu_us,
             "serial_lost_rounds": serial.lost + unpinned.lost,
             "serial_unpinned_wall_us_per_round": unpinned.wall_us,
+        });
+    }
+    // Loops in real time are placed by the kernel as SCHED_FIFO processes
+    // (a woken one goes where nothing of its priority runs), which costs
+    // their wake-ups more than at normal priority: their floor runs at the
+    // roles' priorities, measured when a run below may be real time.
+    let fifo_floor = under
+        .realtime
+        .iter()
+        .any(|&m| m != tonus_config::RealtimeMode::Off)
+        && tonus_realtime::permission().is_ok();
+    if fifo_floor {
+        let roles = Some(floor::Fifo {
+            driver: tonus_roles::priority::DRIVER,
+            controller: tonus_roles::priority::CONTROLLER,
+            host: tonus_roles::priority::HOST_LOOP,
+        });
+        let m = Mechanism::Futex;
+        floor["futex"]["fifo"] = serde_json::json!({
+            "unpinned_us_per_cycle": floor::periodic_us(1_000_000, floor_cycles, None, roles, m)?,
+            "pinned_us_per_cycle": floor::periodic_us(1_000_000, floor_cycles, Some(0), roles, m)?,
         });
     }
     for key in ["unpinned_us_per_cycle", "pinned_us_per_cycle"] {
@@ -419,10 +440,15 @@ pub fn scale(
                     .all(|d| d.realtime.as_ref().is_some_and(|r| r.is_fifo()));
                 // While the loops ran (the supervisor's load windows, without
                 // the start and the end): every group's CPU per cycle of the
-                // clock, beside the floor of the same pinning.
+                // clock, beside the floor of the same pinning and scheduling.
                 let pinned = session.file.session.pin(n, Clock::Realtime);
                 let loop_us: f64 = summary.groups.iter().map(|g| g.cpu_us_per_cycle).sum();
-                let floor_us = floor["futex"][if pinned {
+                let scheduled = if fifo {
+                    &floor["futex"]["fifo"]
+                } else {
+                    &floor["futex"]
+                };
+                let floor_us = scheduled[if pinned {
                     "pinned_us_per_cycle"
                 } else {
                     "unpinned_us_per_cycle"
@@ -439,6 +465,7 @@ pub fn scale(
                 "pinned": pinned,
                 "loop_cpu_us_per_cycle": loop_us,
                 "loop_windows": summary.groups.iter().map(|g| g.windows).min().unwrap_or(0),
+                "floor_us_per_cycle": floor_us,
                 "loop_vs_floor": loop_us / floor_us,
                 "processes": summary.processes.iter().map(|p| p.pid).collect::<std::collections::BTreeSet<_>>().len(),
                 "cycles": cycles,
@@ -531,6 +558,19 @@ pub fn scale(
             f(&fl["serial_wall_us_per_round"]),
             f(&fl["serial_cpu_us_per_round"]),
             f(&fl["serial_unpinned_wall_us_per_round"]),
+        );
+    }
+    let fl = &floor["futex"]["fifo"];
+    if fl.is_object() {
+        println!(
+            "the floor (futex) at the loops' real-time priorities (SCHED_FIFO {}, {}, {}): {:.1} us per cycle ({:.1} % of a core), {:.1} us ({:.1} %) on one CPU; a run in real time is compared with it",
+            tonus_roles::priority::DRIVER,
+            tonus_roles::priority::CONTROLLER,
+            tonus_roles::priority::HOST_LOOP,
+            f(&fl["unpinned_us_per_cycle"]),
+            f(&fl["unpinned_us_per_cycle"]) / 10.0,
+            f(&fl["pinned_us_per_cycle"]),
+            f(&fl["pinned_us_per_cycle"]) / 10.0,
         );
     }
     let serial = f(&floor["futex"]["serial_wall_us_per_round"]);
