@@ -238,10 +238,14 @@ fn bench_scale_runs_each_count() {
     }
     // One trainer in lockstep, its duration of device time.
     assert_eq!(v["lockstep"]["cycles"], 2500, "{v}");
-    assert!(
-        v["lockstep"]["wall_us_per_cycle"].as_f64().unwrap() > 0.0,
-        "{v}"
-    );
+    // Read against the serial floor measured beside it, none lost.
+    let l = &v["lockstep"];
+    let wall = l["wall_us_per_cycle"].as_f64().unwrap();
+    let serial = l["serial_floor_us_per_round"].as_f64().unwrap();
+    assert!(wall > 0.0 && serial > 0.0, "{l}");
+    assert_eq!(l["serial_floor_lost_rounds"], 0, "{l}");
+    let ratio = l["vs_serial_floor"].as_f64().unwrap();
+    assert!((ratio - wall / serial).abs() < 1e-9 * ratio, "{l}");
     // Both isolations by default, each count in each.
     let runs = v["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 4, "{v}");

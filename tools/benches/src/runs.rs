@@ -498,7 +498,11 @@ pub fn scale(
         }
     }
     // One trainer in lockstep, under the same load: a cycle is the three
-    // wake-ups in series and the work, to read beside the serial floor.
+    // wake-ups in series and the work, read against the serial floor
+    // measured just before and just after it (this machine's speed drifts
+    // over the minutes of the runs above; the floor of the start can be of
+    // another hour).
+    let serial_before = floor::serial_us(floor_cycles, Some(0), Mechanism::Futex)?;
     let lockstep = {
         let mut room = tonus_bench_kit::room("scale", &profile, 1);
         room.session.isolation_written = Some(tonus_config::Isolation::Trainer);
@@ -518,9 +522,15 @@ pub fn scale(
             .first()
             .and_then(|t| t.driver.clone())
             .context("the lockstep run left no driver report")?;
+        let serial_after = floor::serial_us(floor_cycles, Some(0), Mechanism::Futex)?;
+        let wall_us = d.wall_s * 1e6 / d.cycles.max(1) as f64;
+        let serial_us = (serial_before.wall_us + serial_after.wall_us) / 2.0;
         serde_json::json!({
             "cycles": d.cycles,
-            "wall_us_per_cycle": d.wall_s * 1e6 / d.cycles.max(1) as f64,
+            "wall_us_per_cycle": wall_us,
+            "serial_floor_us_per_round": serial_us,
+            "serial_floor_lost_rounds": serial_before.lost + serial_after.lost,
+            "vs_serial_floor": wall_us / serial_us,
         })
     };
     drop(hogs);
@@ -573,13 +583,12 @@ pub fn scale(
             f(&fl["pinned_us_per_cycle"]) / 10.0,
         );
     }
-    let serial = f(&floor["futex"]["serial_wall_us_per_round"]);
     println!(
-        "lockstep: one trainer's cycle takes {:.1} us ({} cycles), {:.2}x the three serial wake-ups' {:.1} us",
+        "lockstep: one trainer's cycle takes {:.1} us ({} cycles), {:.2}x the three serial wake-ups' {:.1} us (on one CPU, measured just before and after it)",
         f(&lockstep["wall_us_per_cycle"]),
         lockstep["cycles"],
-        f(&lockstep["wall_us_per_cycle"]) / serial,
-        serial
+        f(&lockstep["vs_serial_floor"]),
+        f(&lockstep["serial_floor_us_per_round"]),
     );
     println!(
         "{:>8} {:>9} {:>9} {:>5} {:>10} {:>10} {:>5} {:>7} {:>7} {:>8} {:>8} {:>6} {:>8} {:>8} {:>7}   us per trainer-cycle: sim / law / behaviour / rest",
