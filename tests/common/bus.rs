@@ -46,26 +46,40 @@ pub fn dump(sb: &Sandbox, bus: &str) -> Dump {
     let out = child.stdout.take().unwrap();
     let lines =
         std::thread::spawn(move || BufReader::new(out).lines().map_while(Result::ok).collect());
-    (child, lines, stderr)
+    Dump {
+        child,
+        lines: Some(lines),
+        stderr,
+    }
 }
 
-/// Stops the dump: every frame it saw (it says if it lost any, and then
-/// the test fails: a count of frames would not be the bus's).
-pub fn stop_dump((mut child, lines, mut stderr): Dump) -> Vec<String> {
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+/// Stops the dump (SIGTERM): the frames it printed. It must have said
+/// nothing on stderr.
+pub fn stop_dump(mut dump: Dump) -> Vec<String> {
+    unsafe { libc::kill(dump.child.id() as i32, libc::SIGTERM) };
     let mut said = String::new();
-    stderr.read_to_string(&mut said).unwrap();
-    child.wait().unwrap();
+    dump.stderr.read_to_string(&mut said).unwrap();
+    dump.child.wait().unwrap();
     assert!(said.is_empty(), "tonus can dump: {said}");
-    lines.join().unwrap()
+    dump.lines.take().unwrap().join().unwrap()
 }
 
-/// A dump, the thread that reads its lines as they come, and its stderr.
-pub type Dump = (
-    Child,
-    std::thread::JoinHandle<Vec<String>>,
-    Box<dyn Read + Send>,
-);
+/// A background `tonus can dump`, the thread that reads its lines as they
+/// come, and its stderr. Dropped without [`stop_dump`] (a test that failed
+/// before it), the dump is killed: it never outlives its test.
+pub struct Dump {
+    child: Child,
+    lines: Option<std::thread::JoinHandle<Vec<String>>>,
+    stderr: Box<dyn Read + Send>,
+}
+
+impl Drop for Dump {
+    fn drop(&mut self) {
+        // Nothing once waited for: std sends no signal to a reaped child.
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
 
 /// Stops a background `tonus` (SIGTERM) and waits for it.
 pub fn stop(mut child: Child) {
