@@ -352,6 +352,15 @@ fn estop_from_the_command_line_and_by_signal() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // What the command says it took, ms (checked below against the driver's
+    // own account of the cycle it latched in).
+    let said = String::from_utf8_lossy(&out.stdout).to_string();
+    let told_ms: f64 = said
+        .split(" ms after the request")
+        .next()
+        .and_then(|l| l.rsplit('(').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no latency in {said:?}"));
     std::thread::sleep(Duration::from_millis(300));
     let out = sb.run(&["estop", "--trainer", "elbow-1", "--signal"]);
     assert!(out.status.success());
@@ -380,6 +389,19 @@ fn estop_from_the_command_line_and_by_signal() {
     let d = &v["trainers"][0]["driver"];
     assert_eq!(d["estops"], 2, "{d}");
     assert_eq!(d["enables"], 1, "{d}");
+    // `tonus estop` tells when the driver took the request: in a cycle that
+    // began at most `cycles_late` periods after the first that could see
+    // it, so within that many periods and one, and the longest the loop was
+    // held (its longest gap between two states). It told the publication of
+    // the first state it could read, 80-140 ms later: a new reader waits
+    // for the trainer's seat, published ten times a second.
+    let latch = &d["estop_latches"][0];
+    let late = latch["cycles_late"].as_u64().unwrap() as f64;
+    let held_ms = d["max_state_gap_us"].as_f64().unwrap() / 1e3;
+    assert!(
+        told_ms >= 0.0 && told_ms <= late + 1.0 + held_ms,
+        "told {told_ms} ms; held {held_ms} ms; the driver: {latch}"
+    );
     // One interval off for both e-stops, from the first to the end of the
     // ramp after the release (more than the latch's 1.0 s and the 0.2 s
     // ramp), and brought back by the release, not by the driver. Any other

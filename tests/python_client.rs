@@ -47,6 +47,7 @@ fn the_published_python_layouts_match_the_rust_payloads() {
         ),
         ("applied_effort", offset_of!(DeviceState, applied_effort)),
         ("control_seq", offset_of!(DeviceState, control_seq)),
+        ("control_mono_ns", offset_of!(DeviceState, control_mono_ns)),
     ]
     .into();
     let command: BTreeMap<&str, usize> = [
@@ -99,7 +100,7 @@ fn the_published_python_layouts_match_the_rust_payloads() {
             size_of::<DeviceState>(),
             align_of::<DeviceState>(),
             &state,
-            "tonus::DeviceState.2",
+            "tonus::DeviceState.3",
         ),
         (
             "MotorCommand",

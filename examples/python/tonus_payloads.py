@@ -99,11 +99,12 @@ class DeviceState(ctypes.Structure):
         ("interaction_effort", Joints),
         ("applied_effort", Joints),
         ("control_seq", ctypes.c_uint64),
+        ("control_mono_ns", ctypes.c_uint64),
     ]
 
     @staticmethod
     def type_name():
-        return "tonus::DeviceState.2"
+        return "tonus::DeviceState.3"
 
 
 class MotorCommand(ctypes.Structure):

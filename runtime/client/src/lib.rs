@@ -89,10 +89,11 @@ impl Trainer {
 pub struct Estopped {
     /// The driver's process.
     pub driver_pid: u32,
-    /// The first state that shows it (its `seq`).
+    /// The first state this client read that shows it (its `seq`).
     pub state_seq: u64,
-    /// From the request to that state's publication, on the host's
-    /// monotonic clock, s.
+    /// From the request to the driver taking it (the cycle that turned the
+    /// output off), on the host's monotonic clock, s: the driver's own
+    /// stamp, however late this client read the state.
     pub latency_s: f64,
 }
 
@@ -316,7 +317,7 @@ impl Session {
                     out[i] = Some(Ok(Estopped {
                         driver_pid: pids.get(*id).copied().unwrap_or(0),
                         state_seq: s.seq,
-                        latency_s: s.publish_mono_ns.saturating_sub(c.seq) as f64 * 1e-9,
+                        latency_s: s.control_mono_ns.saturating_sub(c.seq) as f64 * 1e-9,
                     }));
                 }
             }

@@ -163,6 +163,8 @@ struct Unit {
     /// `seq` of the last request this driver took (0: none yet), published
     /// in every state as `control_seq`.
     taken_control: u64,
+    /// When this driver took it (CLOCK_MONOTONIC, ns), as `control_mono_ns`.
+    taken_control_mono_ns: u64,
     /// Why this unit's loop ended (None: it runs).
     ended: Option<&'static str>,
     device_fault: Option<(u64, Ending)>,
@@ -249,6 +251,7 @@ impl Unit {
             controller_pid: 0,
             last_control: 0,
             taken_control: 0,
+            taken_control_mono_ns: 0,
             ended: None,
             device_fault: None,
             histogram: Histogram::new(),
@@ -298,6 +301,7 @@ impl Unit {
         {
             self.last_control = c.seq;
             self.taken_control = c.seq;
+            self.taken_control_mono_ns = monotonic_ns();
             request = match c.request {
                 1 => DriverRequest::EStop,
                 2 => DriverRequest::Enable,
@@ -466,6 +470,7 @@ impl Unit {
             self.state.time_ns = k * period_ns;
             self.state.driver_state = self.safety.state() as u32;
             self.state.control_seq = self.taken_control;
+            self.state.control_mono_ns = self.taken_control_mono_ns;
             self.state.applied_effort = [0.0; MAX_JOINTS];
             // Out with the group's states of this cycle.
             self.state.publish_mono_ns = monotonic_ns();
@@ -478,6 +483,7 @@ impl Unit {
         self.state.time_ns = k * period_ns;
         self.state.driver_state = self.safety.state() as u32;
         self.state.control_seq = self.taken_control;
+        self.state.control_mono_ns = self.taken_control_mono_ns;
         for i in 0..joints {
             self.pos_min[i] = self.pos_min[i].min(self.state.position[i]);
             self.pos_max[i] = self.pos_max[i].max(self.state.position[i]);

@@ -63,7 +63,7 @@ impl DriverState {
 /// What the driver measured at one tick, published every period.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
-#[type_name("tonus::DeviceState.2")]
+#[type_name("tonus::DeviceState.3")]
 pub struct DeviceState {
     /// Tick number, from 0 at the start of the session.
     pub seq: u64,
@@ -101,6 +101,11 @@ pub struct DeviceState {
     /// the first: a client that sent one knows from the first state naming
     /// it that its request was applied in that cycle.
     pub control_seq: u64,
+    /// CLOCK_MONOTONIC when the driver took that request, ns (0 before the
+    /// first): its cycle applied it from then on. A client that reads the
+    /// state later (a new subscriber waits for the trainer's seat) still
+    /// knows when its e-stop turned the output off.
+    pub control_mono_ns: u64,
 }
 
 /// What the active behaviour asks of each joint, computed from one [`DeviceState`].
