@@ -368,7 +368,7 @@ mod tests {
         // 8-byte aligned, sizes are the sum of their fields.
         assert_eq!(
             core::mem::size_of::<DeviceState>(),
-            8 * 3 + 4 * 2 + 8 * 8 * MAX_JOINTS + 8
+            8 * 3 + 4 * 2 + 8 * 8 * MAX_JOINTS + 8 * 2
         );
         assert_eq!(
             core::mem::size_of::<BehaviourRef>(),
