@@ -52,7 +52,9 @@ pub struct Fifo {
 }
 
 /// SCHED_FIFO `priority` for the calling thread (a forked child: its
-/// process); whether the kernel agreed.
+/// process); whether the kernel agreed. Not `tonus_realtime::fifo_thread`,
+/// which caps a loop's priority at `MAX_PRIORITY`: a floor runs at exactly
+/// the priorities it is given, or says it could not.
 fn enter_fifo(priority: u32) -> bool {
     let param = libc::sched_param {
         sched_priority: priority as i32,
@@ -261,8 +263,9 @@ fn answer(p: &Ports) {
     }
 }
 
-/// Stops and reaps `pids`, returning the CPU they used, s.
-fn reap(ready: &Ready, pids: &[libc::pid_t]) -> f64 {
+/// Stops and reaps `pids`, removes the floor's files in `ns`, and returns
+/// the CPU the children used, s.
+fn reap(ready: &Ready, ns: &Namespace, pids: &[libc::pid_t]) -> f64 {
     ready.stop();
     let mut s = 0.0;
     for &pid in pids {
@@ -272,6 +275,7 @@ fn reap(ready: &Ready, pids: &[libc::pid_t]) -> f64 {
         unsafe { libc::wait4(pid, &mut status, 0, &mut u) };
         s += crate::clock::cpu_s(&u);
     }
+    ns.remove_leftovers();
     s
 }
 
@@ -323,8 +327,7 @@ pub fn periodic_us(
         p.listen.wait(LINGER);
     })?;
     if !ready.hear(2) {
-        reap(&ready, &[controller, host]);
-        ns.remove_leftovers();
+        reap(&ready, &ns, &[controller, host]);
         return Err(io::Error::other(match fifo {
             Some(f) => format!(
                 "a floor's process could not open its ports or run at SCHED_FIFO {} or {}",
@@ -366,8 +369,7 @@ pub fn periodic_us(
     let driver_s = driver
         .join()
         .map_err(|_| io::Error::other("the floor's driver thread panicked"));
-    let children_s = reap(&ready, &[controller, host]);
-    ns.remove_leftovers();
+    let children_s = reap(&ready, &ns, &[controller, host]);
     Ok((driver_s?? + children_s) * 1e6 / f64::from(cycles.max(1)))
 }
 
@@ -394,8 +396,7 @@ pub fn serial_us(rounds: u32, cpu: Option<usize>, m: Mechanism) -> io::Result<Se
     let host = child(&ns, m, HOST, &[CONTROLLER], &ready, at, answer)?;
     let controller = child(&ns, m, CONTROLLER, &[DRIVER], &ready, at, answer)?;
     if !ready.hear(2) {
-        reap(&ready, &[host, controller]);
-        ns.remove_leftovers();
+        reap(&ready, &ns, &[host, controller]);
         return Err(io::Error::other(
             "a floor's process could not open its ports",
         ));
@@ -426,8 +427,7 @@ pub fn serial_us(rounds: u32, cpu: Option<usize>, m: Mechanism) -> io::Result<Se
     let (wall_s, driver_s, lost) = driver
         .join()
         .map_err(|_| io::Error::other("the floor's driver thread panicked"))??;
-    let children_s = reap(&ready, &[host, controller]);
-    ns.remove_leftovers();
+    let children_s = reap(&ready, &ns, &[host, controller]);
     let per = |s: f64| s * 1e6 / f64::from(rounds.max(1));
     Ok(Serial {
         wall_us: per(wall_s),
