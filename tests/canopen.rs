@@ -528,6 +528,108 @@ fn an_estop_disables_the_drive_and_a_release_enables_it_again() {
     assert_eq!(words.last(), Some(&0), "{words:?}");
 }
 
+/// The pid of the simulated drive the supervisor started for the sandbox's
+/// session (its command line: `--namespace NS can sim-drive ...`).
+fn supervised_sim_drive(sb: &Sandbox) -> u32 {
+    let find = || {
+        std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
+            let pid: u32 = e.file_name().to_str()?.parse().ok()?;
+            let cmdline = std::fs::read(e.path().join("cmdline")).ok()?;
+            let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
+            let ours = args
+                .windows(2)
+                .any(|w| w[0] == b"--namespace" && w[1] == sb.namespace.as_bytes());
+            (ours && args.contains(&&b"sim-drive"[..])).then_some(pid)
+        })
+    };
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(pid) = find() {
+            return pid;
+        }
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(20),
+            "the supervisor's simulated drive never started"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// A simulated drive is a process of this host, and a stall of the machine
+/// stops it as it stops the loops: in the shipped real-time session, the
+/// simulated EPOS2 stopped 40 ms (as a stall of its CPU would) is a stall
+/// the driver resumes from by itself, as from a stalled controller (its
+/// commands, computed from old feedback, are not fresh: the watchdog turns
+/// the output off), with no device fault; stopped longer than the profile's
+/// resume window (0.25 s), its silence latches the device fault, in words
+/// that say why it waited that long.
+#[test]
+fn a_simulated_drive_stalled_with_its_host_is_resumed_and_a_longer_silence_faults() {
+    let sb = Sandbox::new("costall");
+    let shipped = root().join("profiles/sessions/elbow-assistance-canopen.toml");
+    let run = sb.spawn_run(&shipped, 600, &[]);
+    common::wait_for_trainer(&sb, "pendulum", 3);
+    let drive = supervised_sim_drive(&sb);
+    common::wait_until_on_for(&sb, "pendulum", 300);
+    common::stall_process(drive, 40);
+    // Resumed: on again, for good (a device fault would end the loop).
+    common::wait_until_on_for(&sb, "pendulum", 300);
+    common::stall_process(drive, 400);
+    // The device fault ends the pendulum's loop, and the session with it.
+    let mut run = run;
+    let ended = tonus_fault_injection::wait(std::time::Duration::from_secs(20), || {
+        matches!(run.try_wait(), Ok(Some(_)))
+    });
+    if ended.is_none() {
+        // SAFETY: a signal to our own child.
+        unsafe { libc::kill(run.id() as i32, libc::SIGINT) };
+    }
+    let v = common::json_any(&run.wait_with_output().unwrap());
+    assert!(
+        ended.is_some(),
+        "the session went on after its drive's fault: {v}"
+    );
+    let d = &v["trainers"][0]["driver"];
+    // The 40 ms stall: the longest stall the driver resumed from (the
+    // machine's own are shorter), timed on the driver's clock between the
+    // commands computed from fresh feedback before and after it.
+    let resumed = d["off_intervals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|x| x["cause"] == "watchdog" && x["way_back"] == "resumed")
+        .max_by(|a, b| {
+            let ms = |x: &serde_json::Value| x["stall_ms"].as_f64().unwrap_or(0.0);
+            ms(a).total_cmp(&ms(b))
+        })
+        .unwrap_or_else(|| panic!("no stall resumed from: {d}"));
+    let stall_ms = resumed["stall_ms"].as_f64().unwrap();
+    assert!((35.0..250.0).contains(&stall_ms), "{resumed}");
+    assert_eq!(resumed["controller_restarted"], false, "{resumed}");
+    // The 400 ms one: off from its trip (the watchdog's interval, never
+    // resumed), then the device fault of a silent drive: no heartbeat for
+    // its consumer's 300 ms (the last one came up to 100 ms before the
+    // stall), or no feedback for 5 periods (feedback_timeout_s) and 250
+    // more (watchdog_resume_s), whichever came first.
+    let last = d["off_intervals"].as_array().unwrap().last().unwrap();
+    assert_eq!(last["cause"], "watchdog", "{d}");
+    assert!(last["way_back"].is_null(), "{last}");
+    let fault = &d["device_fault"];
+    let what = fault["what"].as_str().unwrap_or_default();
+    let after = fault["cycle"].as_u64().unwrap() - last["start_cycle"].as_u64().unwrap();
+    let silent = what.contains("no feedback from EPOS2 node 1 on sim:pendulum for 255 cycles")
+        && what.contains("and 0.25 s more for a drive of this host");
+    let unheard = what.contains("EPOS2 node 1 on sim:pendulum: no heartbeat from node 1");
+    assert!(silent || unheard, "{fault}");
+    // The trip came 5 cycles into the silence (the command timeout).
+    let bound = if silent { 248..=251 } else { 190..=251 };
+    assert!(
+        bound.contains(&after),
+        "{after} cycles after the trip: {fault}"
+    );
+    assert!(sb.shm_files().is_empty(), "{:?}", sb.shm_files());
+}
+
 /// `tonus bench assistance` over the wire against the same bench simulated
 /// directly, a participant through the forearm-length conditions (10 s
 /// trials; the whole protocol, 45 directions and three sensitivities, is

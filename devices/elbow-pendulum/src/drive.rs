@@ -9,6 +9,7 @@ use crate::backend::CanopenBackend;
 use crate::plant::Sensors;
 use tonus_can::drive::{DriveLink, LinkConfig, Setpoint, Stage};
 use tonus_canopen::master::Cia402Drive;
+use tonus_config::DeviceSection;
 use tonus_device::{Device, JointLimits};
 use tonus_messages::{CommandMode, DeviceState, MotorCommand};
 
@@ -21,15 +22,15 @@ pub struct CanopenPendulum {
 
 impl CanopenPendulum {
     /// Starts the drive on its bus (configured by SDO, enabled) and waits
-    /// up to `answer_timeout_s` for its first TPDOs.
+    /// up to `answer_timeout_s` for its first TPDOs; `device` is the
+    /// profile's loop timing.
     pub fn open(
         cfg: &CanopenBackend,
         base: &str,
         lockstep: bool,
         sensors: Sensors,
         limits: Vec<JointLimits>,
-        period_s: f64,
-        fault_ramp_s: f64,
+        device: &DeviceSection,
     ) -> Result<Self, String> {
         let bus = cfg.bus.open(base).map_err(|e| e.to_string())?;
         let drive = Cia402Drive::new(cfg.drive.clone())?;
@@ -37,12 +38,13 @@ impl CanopenPendulum {
             bus,
             Box::new(drive),
             LinkConfig {
-                period_s,
+                period_s: device.period_s(),
                 feedback_timeout_s: cfg.feedback_timeout_s,
                 answer_timeout_s: cfg.answer_timeout_s,
                 temperature_limit_c: None,
-                fault_ramp_s,
+                fault_ramp_s: device.fault_ramp_s.get(),
                 lockstep,
+                stall_resume_s: device.watchdog_resume_s.get(),
             },
             &mut (),
         )?;
@@ -87,6 +89,10 @@ impl Device for CanopenPendulum {
 
     fn fault(&self) -> bool {
         self.link.fault().is_some()
+    }
+
+    fn feedback_stale(&self) -> bool {
+        self.link.stale()
     }
 
     fn describe_fault(&self) -> String {

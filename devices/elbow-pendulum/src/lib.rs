@@ -107,8 +107,7 @@ impl Profile for PendulumProfile {
             o.lockstep,
             Sensors::new(self, period),
             vec![self.joint_limits()],
-            period,
-            self.device.fault_ramp_s.get(),
+            &self.device,
         )?))
     }
 }

@@ -26,6 +26,7 @@ use crate::plant::Sensors;
 use tonus_can::c620::C620;
 use tonus_can::drive::{DriveLink, Extra, LinkConfig, Setpoint, Stage};
 use tonus_can::{EFF_FLAG, Frame};
+use tonus_config::DeviceSection;
 use tonus_device::{Device, JointLimits};
 use tonus_messages::{CommandMode, DeviceState, MotorCommand};
 
@@ -79,7 +80,8 @@ pub struct C620Elbow {
 impl C620Elbow {
     /// Opens the drive on its bus and waits (up to `answer_timeout_s`) for
     /// its first feedback and the encoder's first frame; sends a zero
-    /// set-point first, which a lockstep simulated drive answers.
+    /// set-point first, which a lockstep simulated drive answers. `device`
+    /// is the profile's loop timing.
     #[allow(clippy::too_many_arguments)]
     pub fn open(
         cfg: CanBackend,
@@ -90,8 +92,7 @@ impl C620Elbow {
         amps_per_nm: f64,
         current_limit_a: f64,
         ratio: f64,
-        period_s: f64,
-        fault_ramp_s: f64,
+        device: &DeviceSection,
     ) -> Result<Self, String> {
         let bus = cfg.bus.open(base).map_err(|e| e.to_string())?;
         let mut encoder = Encoder {
@@ -102,12 +103,13 @@ impl C620Elbow {
             bus,
             Box::new(C620::new(cfg.drive_id, current_limit_a)),
             LinkConfig {
-                period_s,
+                period_s: device.period_s(),
                 feedback_timeout_s: cfg.feedback_timeout_s,
                 answer_timeout_s: cfg.answer_timeout_s,
                 temperature_limit_c: Some(cfg.temperature_limit_c),
-                fault_ramp_s,
+                fault_ramp_s: device.fault_ramp_s.get(),
                 lockstep,
+                stall_resume_s: device.watchdog_resume_s.get(),
             },
             &mut encoder,
         )?;
@@ -158,6 +160,10 @@ impl Device for C620Elbow {
 
     fn fault(&self) -> bool {
         self.link.fault().is_some()
+    }
+
+    fn feedback_stale(&self) -> bool {
+        self.link.stale()
     }
 
     fn describe_fault(&self) -> String {

@@ -157,8 +157,7 @@ impl Profile for ElbowProfile {
             1.0 / (self.motor.torque_constant_nm_per_a.get() * p.drivetrain_ratio),
             self.motor.current_limit_a.get(),
             p.total_ratio,
-            self.device.period_s(),
-            self.device.fault_ramp_s.get(),
+            &self.device,
         )?))
     }
 }

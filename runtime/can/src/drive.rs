@@ -17,6 +17,13 @@
 //!   reports (an emergency, a lost heartbeat: [`Taken::Fault`],
 //!   [`Drive::check`]); over-temperature ramps the set-point down over
 //!   `fault_ramp_s` first, then faults;
+//! - **a drive of this host** (on a virtual bus, in real time: a simulated
+//!   drive) stops when the host stalls, as the driver's controller does: its
+//!   silence latches only `stall_resume_s` later than a wire's drive's.
+//!   Meanwhile [`DriveLink::stale`] says the feedback is old, the driver
+//!   takes no command computed from it as fresh, and its watchdog turns the
+//!   output off and resumes as after a stalled controller. In lockstep the
+//!   link waits for each answer, so no stall makes a silence there;
 //! - **every way out** (a stop, an error, a panic unwinding) ends with the
 //!   drive's [`Drive::stop`] frames: a zero set-point, or disable.
 //!
@@ -170,6 +177,11 @@ pub struct LinkConfig {
     pub fault_ramp_s: f64,
     /// The session runs in lockstep: a simulated drive answers each period.
     pub lockstep: bool,
+    /// In real time on a bus of this host's processes
+    /// ([`Bus::on_this_host`]), how much longer than `feedback_timeout_s`
+    /// a silence may be this host's stall before it latches (the profile's
+    /// `watchdog_resume_s`), s.
+    pub stall_resume_s: f64,
 }
 
 /// A latched fault of the drive or its bus.
@@ -197,6 +209,9 @@ pub struct DriveLink {
     awaiting: bool,
     silent_cycles: u64,
     timeout_cycles: u64,
+    /// Silent periods taken for this host's stall, beyond `timeout_cycles`
+    /// (0: the bus has a wire, or the session runs in lockstep).
+    stall_cycles: u64,
     ramp_cycles: u64,
     /// Over-temperature: periods of the ramp down left.
     derate: Option<u64>,
@@ -219,12 +234,18 @@ impl DriveLink {
     ) -> Result<Self, String> {
         let period = cfg.period_s;
         drive.begin(bus.as_mut()).map_err(|e| e.to_string())?;
+        let stall_cycles = if !cfg.lockstep && bus.on_this_host() {
+            (cfg.stall_resume_s.max(0.0) / period).round() as u64
+        } else {
+            0
+        };
         let mut link = Self {
             bus,
             drive,
             awaiting: false,
             silent_cycles: 0,
             timeout_cycles: ((cfg.feedback_timeout_s / period).round() as u64).max(1),
+            stall_cycles,
             ramp_cycles: ((cfg.fault_ramp_s / period).round() as u64).max(1),
             derate: None,
             stage: Stage::Enabled,
@@ -326,7 +347,7 @@ impl DriveLink {
             self.silent_cycles = 0;
         } else {
             self.silent_cycles += 1;
-            if self.silent_cycles >= self.timeout_cycles {
+            if self.silent_cycles >= self.timeout_cycles + self.stall_cycles {
                 self.fault.get_or_insert(Fault::Silent(self.silent_cycles));
             }
         }
@@ -375,6 +396,12 @@ impl DriveLink {
         }
     }
 
+    /// The last [`DriveLink::read`] brought no feedback from a drive of this
+    /// host (see the module): what the driver has of it is old.
+    pub fn stale(&self) -> bool {
+        self.stall_cycles > 0 && self.silent_cycles > 0
+    }
+
     /// The latched fault, if any.
     pub fn fault(&self) -> Option<&Fault> {
         self.fault.as_ref()
@@ -391,6 +418,13 @@ impl DriveLink {
     fn describe(&self, f: &Fault) -> String {
         let (drive, bus) = (self.drive.describe(), self.bus.name());
         match f {
+            Fault::Silent(n) if self.stall_cycles > 0 => format!(
+                "no feedback from {drive} on {bus} for {n} cycles (the profile's \
+                 feedback_timeout_s is {} s, and {} s more for a drive of this host, which the \
+                 host's stalls stop: watchdog_resume_s): output off; restart the driver once \
+                 the drive answers",
+                self.cfg.feedback_timeout_s, self.cfg.stall_resume_s
+            ),
             Fault::Silent(n) => format!(
                 "no feedback from {drive} on {bus} for {n} cycles (the profile's \
                  feedback_timeout_s is {} s): output off; restart the driver once the drive answers",
@@ -424,5 +458,164 @@ impl Drop for DriveLink {
     /// Whatever ends the driver, the drive's last frames leave it safe.
     fn drop(&mut self) {
         self.drive.stop(self.bus.as_mut());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    /// A bus on which the drive answers each set-point with its feedback,
+    /// until `silent` is set.
+    struct Echo {
+        host: bool,
+        silent: Arc<AtomicBool>,
+        answer: Option<Frame>,
+    }
+
+    impl Bus for Echo {
+        fn name(&self) -> &str {
+            "test"
+        }
+        fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
+            if !self.silent.load(Ordering::Relaxed) {
+                self.answer = Some(*frame);
+            }
+            Ok(())
+        }
+        fn recv(&mut self, _deadline_ns: u64) -> Result<Option<Frame>, BusError> {
+            Ok(self.answer.take())
+        }
+        fn on_this_host(&self) -> bool {
+            self.host
+        }
+    }
+
+    /// A drive whose every frame back is its feedback.
+    struct Plain {
+        fed: bool,
+    }
+
+    impl Drive for Plain {
+        fn describe(&self) -> String {
+            "drive 1".into()
+        }
+        fn begin(&mut self, bus: &mut dyn Bus) -> Result<(), BusError> {
+            bus.send(&Frame::new(1, &[]))
+        }
+        fn ready(&self) -> bool {
+            self.fed
+        }
+        fn waiting_for(&self, bus: &str, _within_s: f64) -> String {
+            format!("nothing on {bus}")
+        }
+        fn send(&mut self, bus: &mut dyn Bus, _setpoint: Setpoint) -> Result<(), BusError> {
+            bus.send(&Frame::new(1, &[]))
+        }
+        fn take(&mut self, _frame: &Frame, _bus: &mut dyn Bus) -> Taken {
+            self.fed = true;
+            Taken::Feedback
+        }
+        fn feedback(&self) -> Option<Feedback> {
+            self.fed.then(Feedback::default)
+        }
+        fn stop(&mut self, _bus: &mut dyn Bus) {}
+    }
+
+    /// A link at 1 kHz (5 ms feedback timeout, 250 ms stall window), and
+    /// the switch that silences its drive.
+    fn link(host: bool, lockstep: bool) -> (DriveLink, Arc<AtomicBool>) {
+        let silent = Arc::new(AtomicBool::new(false));
+        let bus = Echo {
+            host,
+            silent: silent.clone(),
+            answer: None,
+        };
+        let cfg = LinkConfig {
+            period_s: 1e-3,
+            feedback_timeout_s: 5e-3,
+            answer_timeout_s: 0.1,
+            temperature_limit_c: None,
+            fault_ramp_s: 0.01,
+            lockstep,
+            stall_resume_s: 0.25,
+        };
+        let link = DriveLink::open(Box::new(bus), Box::new(Plain { fed: false }), cfg, &mut ())
+            .expect("the drive answers");
+        (link, silent)
+    }
+
+    /// Periods of silence until the link latches its fault, and in how
+    /// many of them it called its feedback stale.
+    fn silent_until_latched(link: &mut DriveLink, silent: &AtomicBool) -> (u64, u64) {
+        for _ in 0..10 {
+            link.send(Setpoint::Off);
+            link.read(&mut ());
+            assert!(!link.stale() && link.fault().is_none());
+        }
+        silent.store(true, Ordering::Relaxed);
+        let (mut periods, mut stale) = (0, 0);
+        while link.fault().is_none() {
+            assert!(periods < 1000, "never latched");
+            link.send(Setpoint::Off);
+            link.read(&mut ());
+            periods += 1;
+            stale += u64::from(link.stale());
+        }
+        (periods, stale)
+    }
+
+    #[test]
+    fn a_wire_drives_silence_latches_at_the_feedback_timeout() {
+        let (mut l, silent) = link(false, false);
+        assert_eq!(silent_until_latched(&mut l, &silent), (5, 0));
+        assert_eq!(l.fault(), Some(&Fault::Silent(5)));
+        assert!(
+            l.describe_fault()
+                .starts_with("no feedback from drive 1 on test for 5 cycles (the profile's feedback_timeout_s is 0.005 s)"),
+            "{}",
+            l.describe_fault()
+        );
+    }
+
+    #[test]
+    fn a_drive_of_this_host_is_stale_first_and_latches_a_stall_window_later() {
+        let (mut l, silent) = link(true, false);
+        // Stale from the first silent period (the driver's watchdog trips
+        // on it), latched after 5 + 250.
+        assert_eq!(silent_until_latched(&mut l, &silent), (255, 255));
+        assert_eq!(l.fault(), Some(&Fault::Silent(255)));
+        assert!(
+            l.describe_fault().contains(
+                "for 255 cycles (the profile's feedback_timeout_s is 0.005 s, and 0.25 s more \
+                 for a drive of this host"
+            ),
+            "{}",
+            l.describe_fault()
+        );
+        // Answering again within the window, it is fresh at once.
+        let (mut l, silent) = link(true, false);
+        for _ in 0..10 {
+            l.send(Setpoint::Off);
+            l.read(&mut ());
+        }
+        silent.store(true, Ordering::Relaxed);
+        for _ in 0..100 {
+            l.send(Setpoint::Off);
+            l.read(&mut ());
+        }
+        assert!(l.stale() && l.fault().is_none());
+        silent.store(false, Ordering::Relaxed);
+        l.send(Setpoint::Off);
+        l.read(&mut ());
+        assert!(!l.stale() && l.fault().is_none());
+    }
+
+    #[test]
+    fn in_lockstep_a_drive_of_this_host_latches_at_the_feedback_timeout() {
+        let (mut l, silent) = link(true, true);
+        assert_eq!(silent_until_latched(&mut l, &silent), (5, 0));
     }
 }

@@ -209,6 +209,12 @@ pub trait Bus {
     fn lost(&self) -> Option<u64> {
         None
     }
+
+    /// Every node of this bus is a process of this host (a virtual bus): a
+    /// node's silence can be this host's stall, which stops it too.
+    fn on_this_host(&self) -> bool {
+        false
+    }
 }
 
 /// Which bus, as a user names it.

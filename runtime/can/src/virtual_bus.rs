@@ -205,6 +205,10 @@ impl Bus for VirtualBus {
     fn lost(&self) -> Option<u64> {
         Some(self.lost)
     }
+
+    fn on_this_host(&self) -> bool {
+        true
+    }
 }
 
 #[cfg(test)]

@@ -167,6 +167,16 @@ pub trait Device {
         false
     }
 
+    /// The last [`Device::read`] brought nothing new from a device that this
+    /// host's stalls stop too (a simulated drive on a virtual bus, in real
+    /// time): the driver takes the command computed from that state as not
+    /// fresh, so its watchdog turns the output off and resumes as after a
+    /// stalled controller. A silence that outlasts the resume window is a
+    /// [`Device::fault`], as for any drive. Cheap: the loop asks every cycle.
+    fn feedback_stale(&self) -> bool {
+        false
+    }
+
     /// What the fault was, in words (asked once, off the loop).
     fn describe_fault(&self) -> String {
         String::new()

@@ -12,7 +12,10 @@
 //! over-speed, an e-stop), with the output ramped to zero over
 //! `fault_ramp_s` (an e-stop: at once) until a re-enable request, or, after
 //! a watchdog trip that a stall caused, until fresh commands flow again
-//! (`watchdog_resume_s`); stopping.
+//! (`watchdog_resume_s`); stopping. A command computed from a state that a
+//! drive of this host, stalled with it, had nothing new for is not fresh
+//! (`Device::feedback_stale`): that drive's stall trips the watchdog and
+//! resumes as the controller's does.
 
 #![warn(missing_docs)]
 
@@ -381,11 +384,14 @@ impl Unit {
         let overspeed = k > 0
             && (0..joints).any(|i| self.state.velocity[i].abs() > self.limits[i].velocity_max);
         let last_fresh = self.safety.last_fresh_seq();
+        // A command computed from a state the device had nothing new for
+        // (a drive of this host, stalled with it) is no fresh command.
+        let stale = self.device.feedback_stale();
         let (output, tripped) = self.safety.cycle(
             k,
             &Inputs {
                 request,
-                arrived: self.command_arrived,
+                arrived: self.command_arrived && !stale,
                 arrived_ns: self.arrived_ns,
                 overspeed,
                 controller_pid: self.controller_pid,

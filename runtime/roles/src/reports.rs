@@ -181,7 +181,9 @@ pub const EXIT_DEVICE_FAULT: u8 = 3;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Cause {
-    /// The command watchdog: no fresh command within the timeout.
+    /// The command watchdog: no fresh command within the timeout (one
+    /// computed from a state a stalled drive of this host had nothing new
+    /// for is not fresh: `Device::feedback_stale` of tonus-device).
     Watchdog,
     /// A joint over its speed limit.
     Overspeed,
