@@ -66,6 +66,36 @@ pub fn sha256(bytes: &[u8]) -> Sha256 {
     sha2::Sha256::digest(bytes).into()
 }
 
+/// Copies `source` to a new file `to` through one 64 KiB buffer: the
+/// SHA-256 of what was copied, and whether it begins as an ELF file does.
+fn copy_hashing(source: &mut std::fs::File, to: &Path) -> Result<(Sha256, bool), String> {
+    use sha2::Digest;
+    use std::io::{Read, Write};
+    let mut out =
+        std::fs::File::create(to).map_err(|e| format!("cannot copy to {}: {e}", to.display()))?;
+    let mut hash = sha2::Sha256::new();
+    let mut buf = vec![0u8; 64 * 1024];
+    let (mut head, mut head_len) = ([0u8; 4], 0);
+    loop {
+        let n = match source.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(format!("cannot read: {e}")),
+        };
+        let chunk = &buf[..n];
+        let take = chunk.len().min(4 - head_len);
+        head[head_len..head_len + take].copy_from_slice(&chunk[..take]);
+        head_len += take;
+        hash.update(chunk);
+        out.write_all(chunk)
+            .map_err(|e| format!("cannot copy to {}: {e}", to.display()))?;
+    }
+    out.flush()
+        .map_err(|e| format!("cannot copy to {}: {e}", to.display()))?;
+    Ok((hash.finalize().into(), head_len == 4 && head == *b"\x7fELF"))
+}
+
 /// Parses 64 hex digits (either case) into a digest.
 pub fn parse_sha256(text: &str) -> Option<Sha256> {
     let t = text.trim();
@@ -89,23 +119,14 @@ impl Library {
             path: path.to_path_buf(),
             reason,
         };
-        let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read: {e}")))?;
-        if bytes.len() < 4 || &bytes[..4] != b"\x7fELF" {
-            return Err(err("not a shared library (no ELF header)".into()));
-        }
-        let digest = sha256(&bytes);
-        if let Some(pin) = pin
-            && *pin != digest
-        {
-            return Err(err(format!(
-                "its sha256 is {}, but the session pins {}; refused before loading",
-                hex(&digest),
-                hex(pin)
-            )));
-        }
         // Load a private copy: a rebuild that rewrites the file in place would
         // otherwise change code under a running loop. The copy is unlinked as
-        // soon as it is mapped.
+        // soon as it is mapped. What is hashed and checked is what was
+        // copied, through one small buffer: the whole file read into memory
+        // (4.5 MB a debug build's plugin) stayed in the heap of a host that
+        // had loaded plugins before, its allocator's threshold for giving
+        // memory back raised by the first (the soak saw a host grow 4.4 MB).
+        let mut source = std::fs::File::open(path).map_err(|e| err(format!("cannot read: {e}")))?;
         let dir = std::env::temp_dir().join(format!("tonus-plugins-{}", std::process::id()));
         std::fs::create_dir_all(&dir)
             .map_err(|e| err(format!("cannot create {}: {e}", dir.display())))?;
@@ -115,8 +136,24 @@ impl Library {
             .map(|f| f.to_string_lossy().to_string())
             .unwrap_or_default();
         let copy = dir.join(format!("{n}-{file}"));
-        std::fs::write(&copy, &bytes)
-            .map_err(|e| err(format!("cannot copy to {}: {e}", copy.display())))?;
+        let refused = |reason: String| {
+            let _ = std::fs::remove_file(&copy);
+            let _ = std::fs::remove_dir(&dir);
+            err(reason)
+        };
+        let (digest, elf) = copy_hashing(&mut source, &copy).map_err(refused)?;
+        if !elf {
+            return Err(refused("not a shared library (no ELF header)".into()));
+        }
+        if let Some(pin) = pin
+            && *pin != digest
+        {
+            return Err(refused(format!(
+                "its sha256 is {}, but the session pins {}; refused before loading",
+                hex(&digest),
+                hex(pin)
+            )));
+        }
         // SAFETY: loading a library runs its initializers; that is the contract of a plugin.
         let lib = unsafe { libloading::Library::new(&copy) };
         let _ = std::fs::remove_file(&copy);
