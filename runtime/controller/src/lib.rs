@@ -499,7 +499,9 @@ pub fn run(
     let mut out: Vec<MotorCommand> = vec![MotorCommand::default(); n];
     let mut answered_once = 0u64;
     let take_references = |units: &mut [Unit]| {
-        references.drain(|h, refs| {
+        // One receive: the subscriber keeps the host's newest (see the
+        // driver's commands).
+        references.take(|h, refs| {
             for (i, (u, r)) in units.iter_mut().zip(refs).enumerate() {
                 if h.has(i) && r.publish_mono_ns != u.reference_ns {
                     u.reference = Some(*r);

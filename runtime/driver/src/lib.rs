@@ -694,10 +694,14 @@ impl GroupPorts {
     }
 
     /// Takes the newest commands of the units still running; `true` once
-    /// each has the one computed from state `k`.
+    /// each has the one computed from state `k`. One receive: the
+    /// subscriber keeps one sample per publisher, the controller's newest
+    /// (a restarted controller overlapping its predecessor is heard at the
+    /// next call); a second receive, which finds none, cost as much as the
+    /// first.
     fn take_commands(&self, units: &mut [Unit], k: u64) -> anyhow::Result<bool> {
         let taken_ns = monotonic_ns();
-        self.commands.drain(|h, commands| {
+        self.commands.take(|h, commands| {
             for (i, (u, c)) in units.iter_mut().zip(commands).enumerate() {
                 if h.has(i) && u.ended.is_none() {
                     u.take_command(*c, k, taken_ns);
