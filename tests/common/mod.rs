@@ -324,11 +324,14 @@ pub fn run_bounded(mut cmd: Command, limit: std::time::Duration, what: &str) -> 
 /// `cmd` as a user would run it from their shell: without the variables
 /// cargo sets for this test process (a build script that reads
 /// `CARGO_MANIFEST_DIR`, as ring's does, would otherwise see it changed, and
-/// every crate above it would be rebuilt).
+/// every crate above it would be rebuilt). The user's own settings stay:
+/// `CARGO_HOME`, and `CARGO_INCREMENTAL` (CI builds without incremental
+/// state; a nested build with it would rebuild every workspace crate: the
+/// new robot's test took 315-344 s in CI's runs where it took 67 s warm).
 pub fn as_from_a_shell(cmd: &mut Command) -> &mut Command {
     for (key, _) in std::env::vars_os() {
         let key = key.to_string_lossy().to_string();
-        if key.starts_with("CARGO_") && key != "CARGO_HOME" {
+        if key.starts_with("CARGO_") && key != "CARGO_HOME" && key != "CARGO_INCREMENTAL" {
             cmd.env_remove(&key);
         }
     }
