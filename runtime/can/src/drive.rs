@@ -418,18 +418,23 @@ impl DriveLink {
     fn describe(&self, f: &Fault) -> String {
         let (drive, bus) = (self.drive.describe(), self.bus.name());
         match f {
-            Fault::Silent(n) if self.stall_cycles > 0 => format!(
-                "no feedback from {drive} on {bus} for {n} cycles (the profile's \
-                 feedback_timeout_s is {} s, and {} s more for a drive of this host, which the \
-                 host's stalls stop: watchdog_resume_s): output off; restart the driver once \
-                 the drive answers",
-                self.cfg.feedback_timeout_s, self.cfg.stall_resume_s
-            ),
-            Fault::Silent(n) => format!(
-                "no feedback from {drive} on {bus} for {n} cycles (the profile's \
-                 feedback_timeout_s is {} s): output off; restart the driver once the drive answers",
-                self.cfg.feedback_timeout_s
-            ),
+            Fault::Silent(n) => {
+                let stall = if self.stall_cycles > 0 {
+                    format!(
+                        ", and {} s more for a drive of this host, which the host's stalls \
+                         stop: watchdog_resume_s",
+                        self.cfg.stall_resume_s
+                    )
+                } else {
+                    String::new()
+                };
+                format!(
+                    "no feedback from {drive} on {bus} for {n} cycles (the profile's \
+                     feedback_timeout_s is {} s{stall}): output off; restart the driver once \
+                     the drive answers",
+                    self.cfg.feedback_timeout_s
+                )
+            }
             Fault::Bus(class) => format!(
                 "{bus}: {} (error class {class:#x}): output off; restart the driver once the bus is up",
                 crate::describe_error(*class)
@@ -547,24 +552,30 @@ mod tests {
         (link, silent)
     }
 
+    /// `n` periods: a set-point out, what came back in.
+    fn periods(link: &mut DriveLink, n: usize) {
+        for _ in 0..n {
+            link.send(Setpoint::Off);
+            link.read(&mut ());
+        }
+    }
+
     /// Periods of silence until the link latches its fault, and in how
     /// many of them it called its feedback stale.
     fn silent_until_latched(link: &mut DriveLink, silent: &AtomicBool) -> (u64, u64) {
         for _ in 0..10 {
-            link.send(Setpoint::Off);
-            link.read(&mut ());
+            periods(link, 1);
             assert!(!link.stale() && link.fault().is_none());
         }
         silent.store(true, Ordering::Relaxed);
-        let (mut periods, mut stale) = (0, 0);
+        let (mut silent_periods, mut stale) = (0, 0);
         while link.fault().is_none() {
-            assert!(periods < 1000, "never latched");
-            link.send(Setpoint::Off);
-            link.read(&mut ());
-            periods += 1;
+            assert!(silent_periods < 1000, "never latched");
+            periods(link, 1);
+            silent_periods += 1;
             stale += u64::from(link.stale());
         }
-        (periods, stale)
+        (silent_periods, stale)
     }
 
     #[test]
@@ -597,19 +608,12 @@ mod tests {
         );
         // Answering again within the window, it is fresh at once.
         let (mut l, silent) = link(true, false);
-        for _ in 0..10 {
-            l.send(Setpoint::Off);
-            l.read(&mut ());
-        }
+        periods(&mut l, 10);
         silent.store(true, Ordering::Relaxed);
-        for _ in 0..100 {
-            l.send(Setpoint::Off);
-            l.read(&mut ());
-        }
+        periods(&mut l, 100);
         assert!(l.stale() && l.fault().is_none());
         silent.store(false, Ordering::Relaxed);
-        l.send(Setpoint::Off);
-        l.read(&mut ());
+        periods(&mut l, 1);
         assert!(!l.stale() && l.fault().is_none());
     }
 
